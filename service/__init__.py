@@ -1,0 +1,1 @@
+"""The ontime fleet supervision service: REST and WebSocket API, workers, alerts, history."""

@@ -1,0 +1,1 @@
+"""The production manager's 3D dashboard (the only package that imports viser)."""
