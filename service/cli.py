@@ -1,44 +1,55 @@
-"""The `ontime` command line: one entry point, one subcommand per job."""
+"""The `ontime` command line: one entry point, one module per subcommand."""
 
 from __future__ import annotations
 
 import argparse
+import importlib
 import sys
-from collections.abc import Callable, Sequence
+from collections.abc import Sequence
 from importlib.metadata import PackageNotFoundError, version
+
+# Each module defines `add_parser(subparsers)`, which registers its parser and sets
+# `handler` (a function of the parsed arguments returning the exit status). Modules
+# import their heavy dependencies inside the handler so that `ontime --help` stays fast.
+COMMAND_MODULES = (
+    "service.commands.serve",
+    "service.commands.simulate",
+    "service.commands.paper",
+    "service.commands.bench",
+)
 
 
 def _version() -> str:
     try:
         return version("ontime")
-    except PackageNotFoundError:  # running from a source tree that is not installed
+    except PackageNotFoundError:  # a source tree that is not installed
         return "0+unknown"
-
-
-Handler = Callable[[argparse.Namespace], int]
 
 
 def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(
         prog="ontime",
         description=(
-            "Fleet supervision for four-mecanum-wheel fab transport robots: "
-            "predicts each robot's lateness from its motion limits and re-plans to recover it."
+            "Fleet supervision for four-mecanum-wheel fab transport robots: predicts each "
+            "robot's lateness from its motion limits and re-plans to recover it."
         ),
     )
     parser.add_argument("--version", action="version", version=f"ontime {_version()}")
-    parser.add_subparsers(dest="command", metavar="COMMAND")
+    sub = parser.add_subparsers(dest="command", metavar="COMMAND")
+    for name in COMMAND_MODULES:
+        importlib.import_module(name).add_parser(sub)
     return parser
 
 
 def main(argv: Sequence[str] | None = None) -> int:
     parser = build_parser()
     args = parser.parse_args(argv)
-    handler: Handler | None = getattr(args, "handler", None)
+    handler = getattr(args, "handler", None)
     if handler is None:
         parser.print_help()
         return 0
-    return handler(args)
+    status: int = handler(args)
+    return status
 
 
 if __name__ == "__main__":

@@ -1,1 +1,1 @@
-"""Pure numerics of ontime: the robot, its controller, profiles, the fab map and the delay margin."""
+"""Pure numerics of ontime: robot, controller, profiles, fab map and the delay margin."""

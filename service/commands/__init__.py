@@ -1,0 +1,1 @@
+"""Subcommands of `ontime`, one module each."""
