@@ -1,0 +1,121 @@
+"""The value types every part of ontime exchanges: poses, waypoints, missions, obstacles."""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+from typing import Literal
+
+Policy = Literal["asap", "deadline"]
+"""How a late robot recovers: `asap` catches up as early as it can, then follows the
+original plan again (the paper's); `deadline` ends the current leg exactly at its planned
+end with the lowest peak speed that does it."""
+
+Mode = Literal["idle", "following", "recovering", "stopping", "waiting", "bypassing", "done"]
+"""What the navigator is doing: `following` the planned profile, `recovering` on a
+re-planned (max-limit) profile, `stopping` for an obstacle ahead, `waiting` for it to
+leave, `bypassing` it in straight lines, `done` at the last waypoint."""
+
+Action = Literal["bypass_left", "bypass_right", "wait"]
+
+
+@dataclass(frozen=True, slots=True)
+class Pose:
+    """A planar pose in the fab's world frame."""
+
+    x: float  # [m]
+    y: float  # [m]
+    theta: float = 0.0  # [rad] heading of the robot's x axis from the world x axis
+
+
+@dataclass(frozen=True, slots=True)
+class Waypoint:
+    """A point the robot must reach, at rest, at the end of a leg of planned duration."""
+
+    x: float  # [m]
+    y: float  # [m]
+    theta: float  # [rad]
+    duration_s: float  # [s] planned duration of the leg that ends here
+
+
+@dataclass(frozen=True, slots=True)
+class Disturbance:
+    """An obstacle that steps in during a mission: at a place, or ahead of the robot.
+
+    With `ahead_m` the obstacle is centred on the robot's path, `ahead_m` metres ahead of
+    the robot's front along the path (shifted `offset_m` to the left of it); otherwise it
+    stands at (`x`, `y`), its depth along `yaw_rad`.
+    """
+
+    at_s: float  # [s] since mission start
+    width_m: float  # [m] across the path
+    depth_m: float  # [m] along the path
+    lifetime_s: float | None = None  # [s] from its appearance; None: until removed
+    ahead_m: float | None = None  # [m]
+    offset_m: float = 0.0  # [m] lateral shift to the left of the path, with ahead_m
+    x: float | None = None  # [m]
+    y: float | None = None  # [m]
+    yaw_rad: float = 0.0  # [rad] orientation of its depth axis, with x and y
+
+
+@dataclass(frozen=True, slots=True)
+class MissionSpec:
+    """A transport mission: the same shape as `POST /missions` and `ontime simulate`."""
+
+    start: Pose
+    waypoints: tuple[Waypoint, ...]
+    policy: Policy = "asap"
+    disturbances: tuple[Disturbance, ...] = ()
+
+
+@dataclass(frozen=True, slots=True)
+class Rect:
+    """An oriented rectangle on the floor: a piece of equipment, a wall or an obstacle."""
+
+    cx: float  # [m] centre, world frame
+    cy: float  # [m]
+    length_m: float  # [m] extent along its own x axis
+    width_m: float  # [m] extent along its own y axis
+    yaw: float = 0.0  # [rad] its x axis from the world x axis
+    kind: str = "equipment"
+    name: str = ""
+
+    def corners(self) -> tuple[tuple[float, float], ...]:
+        """The four corners, counter-clockwise, world frame."""
+        c, s = math.cos(self.yaw), math.sin(self.yaw)
+        hl, hw = self.length_m / 2, self.width_m / 2
+        return tuple(
+            (self.cx + c * u - s * v, self.cy + s * u + c * v)
+            for u, v in ((hl, hw), (-hl, hw), (-hl, -hw), (hl, -hw))
+        )
+
+    def contains(self, x: float, y: float, margin: float = 0.0) -> bool:
+        """Whether (x, y) lies inside the rectangle grown by `margin` on every side."""
+        c, s = math.cos(self.yaw), math.sin(self.yaw)
+        dx, dy = x - self.cx, y - self.cy
+        u, v = c * dx + s * dy, -s * dx + c * dy
+        return abs(u) <= self.length_m / 2 + margin and abs(v) <= self.width_m / 2 + margin
+
+
+@dataclass(frozen=True, slots=True)
+class Obstacle:
+    """A dynamic obstacle in the shared world, as every robot's lasers see it."""
+
+    id: str
+    rect: Rect
+    appeared_s: float  # [s] world sim time
+    lifetime_s: float | None = None  # [s]; None: until an operator removes it
+
+    def alive(self, t_s: float) -> bool:
+        return t_s >= self.appeared_s and (
+            self.lifetime_s is None or t_s < self.appeared_s + self.lifetime_s
+        )
+
+
+@dataclass(frozen=True, slots=True)
+class Event:
+    """Something a robot's navigator did that a person or the history wants to know."""
+
+    t_s: float  # [s] since mission start
+    kind: str  # obstacle_detected | replanned | leg_completed | mission_completed | ...
+    data: dict[str, object] = field(default_factory=dict)
