@@ -1,0 +1,236 @@
+"""Mission planning: feasibility of every leg (t_min), planned profiles, and the margin.
+
+The margin of the paper's section 4 is `deadline - (t + T_rem)`, T_rem the least time to
+finish every remaining leg from the current state at the max limits. `remaining_time`
+computes T_rem in O(1) from the precomputed suffix sums.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+from typing import Any
+
+from sim import profiles
+from sim.profiles import MAX, REC, Limits, Profile
+from sim.types import Disturbance, MissionSpec, Pose, Waypoint
+
+MAX_WAYPOINTS = 1000
+MIN_LEG_M = 0.01  # [m] a shorter leg is a zero-length leg: a mistake in the plan
+MAX_LEG_S = 7000.0  # [s] a longer leg is absurd in a fab (and beyond ruckig's range)
+MAX_OBSTACLE_M = 20.0  # [m] largest side of a disturbance
+
+
+@dataclass(frozen=True, slots=True)
+class LegProblem:
+    """One thing wrong with a plan, said so that a person can fix it."""
+
+    index: int | None  # 1-based leg (None: the whole mission)
+    field: str  # where, e.g. "waypoints[1].duration_s"
+    message: str
+    t_min_s: float | None = None
+    duration_s: float | None = None
+
+    def as_dict(self) -> dict[str, Any]:
+        return {
+            "leg": self.index,
+            "field": self.field,
+            "message": self.message,
+            "t_min_s": self.t_min_s,
+            "duration_s": self.duration_s,
+        }
+
+
+class PlanError(ValueError):
+    """A mission that cannot be planned; `problems` lists every reason."""
+
+    def __init__(self, problems: list[LegProblem]) -> None:
+        super().__init__("; ".join(p.message for p in problems))
+        self.problems = problems
+
+
+@dataclass(frozen=True, slots=True)
+class LegPlan:
+    """One straight leg of a mission as planned, times in seconds since mission start."""
+
+    index: int  # 1-based
+    start: Pose
+    end: Waypoint
+    distance_m: float
+    heading_rad: float  # [rad] direction of travel φ
+    duration_s: float
+    t_min_s: float  # at the recommended limits
+    t_min_max_s: float  # at the max limits
+    planned_start_s: float
+    planned_end_s: float
+    profile: Profile  # the planned profile, absolute mission time
+
+
+@dataclass(frozen=True, slots=True)
+class MissionPlan:
+    """Every leg planned; `deadline_s` is the planned end of the last leg."""
+
+    legs: tuple[LegPlan, ...]
+    deadline_s: float
+    margin_start_s: float
+    max_limits: Limits = MAX
+    _suffix_max_s: tuple[float, ...] = field(default=(), repr=False, compare=False)
+
+    def remaining_time(self, leg: int, s_m: float, v_mps: float) -> float:
+        """T_rem [s]: least time to finish leg `leg` (0-based) from position `s_m` along it
+        at speed `v_mps`, then every later leg, at the max limits."""
+        lp = self.legs[leg]
+        here = profiles.min_time_s(s_m, v_mps, lp.distance_m, self.max_limits)
+        return here + self._suffix_max_s[leg + 1]
+
+    def remaining_after(self, leg: int) -> float:
+        """[s] least time for the legs after `leg` (0-based) at the max limits."""
+        return self._suffix_max_s[leg + 1]
+
+    def margin(self, t_s: float, leg: int, s_m: float, v_mps: float) -> float:
+        """margin(t) = deadline - (t + T_rem(t)) [s]."""
+        return self.deadline_s - (t_s + self.remaining_time(leg, s_m, v_mps))
+
+
+def _finite(value: float, where: str, problems: list[LegProblem], index: int | None) -> bool:
+    if isinstance(value, bool) or not isinstance(value, int | float) or not math.isfinite(value):
+        problems.append(LegProblem(index, where, f"{where} must be a finite number, got {value!r}"))
+        return False
+    return True
+
+
+def _check_disturbance(i: int, d: Disturbance, problems: list[LegProblem]) -> None:
+    where = f"disturbances[{i}]"
+    ok = all(
+        _finite(getattr(d, name), f"{where}.{name}", problems, None)
+        for name in ("at_s", "width_m", "depth_m", "offset_m", "yaw_rad")
+    )
+    for name in ("lifetime_s", "ahead_m", "x", "y"):
+        value = getattr(d, name)
+        if value is not None:
+            ok = _finite(value, f"{where}.{name}", problems, None) and ok
+    if not ok:
+        return
+    if d.at_s < 0:
+        problems.append(LegProblem(None, f"{where}.at_s", f"{where}.at_s must be >= 0 s"))
+    for name in ("width_m", "depth_m"):
+        value = getattr(d, name)
+        if not 0 < value <= MAX_OBSTACLE_M:
+            problems.append(
+                LegProblem(
+                    None, f"{where}.{name}", f"{where}.{name} must be in (0, {MAX_OBSTACLE_M}] m"
+                )
+            )
+    if d.lifetime_s is not None and d.lifetime_s <= 0:
+        problems.append(
+            LegProblem(None, f"{where}.lifetime_s", f"{where}.lifetime_s must be > 0 s or null")
+        )
+    placed_ahead = d.ahead_m is not None
+    placed_at = d.x is not None and d.y is not None
+    if placed_ahead == placed_at or (not placed_at and (d.x is not None or d.y is not None)):
+        problems.append(
+            LegProblem(None, where, f"{where} needs either ahead_m, or both x and y (not both)")
+        )
+    if d.ahead_m is not None and not 0 <= d.ahead_m <= 100:
+        problems.append(
+            LegProblem(None, f"{where}.ahead_m", f"{where}.ahead_m must be in [0, 100] m")
+        )
+
+
+def plan_mission(spec: MissionSpec, rec: Limits = REC, max_: Limits = MAX) -> MissionPlan:
+    """Check every leg and plan it; raise PlanError listing every problem at once."""
+    problems: list[LegProblem] = []
+    n = len(spec.waypoints)
+    if not 1 <= n <= MAX_WAYPOINTS:
+        raise PlanError(
+            [
+                LegProblem(
+                    None,
+                    "waypoints",
+                    f"a mission needs 1 to {MAX_WAYPOINTS} waypoints, got {n}",
+                )
+            ]
+        )
+    for name in ("x", "y", "theta"):
+        _finite(getattr(spec.start, name), f"start.{name}", problems, None)
+    for i, wp in enumerate(spec.waypoints):
+        for name in ("x", "y", "theta", "duration_s"):
+            _finite(getattr(wp, name), f"waypoints[{i}].{name}", problems, i + 1)
+    for i, d in enumerate(spec.disturbances):
+        _check_disturbance(i, d, problems)
+    if problems:
+        raise PlanError(problems)
+
+    legs: list[LegPlan] = []
+    start = spec.start
+    t = 0.0
+    for i, wp in enumerate(spec.waypoints):
+        index = i + 1
+        dx, dy = wp.x - start.x, wp.y - start.y
+        dist = math.hypot(dx, dy)
+        where = f"waypoints[{i}]"
+        tmin = profiles.t_min(dist, rec)
+        tmax = profiles.t_min(dist, max_)
+        if dist < MIN_LEG_M:
+            problems.append(
+                LegProblem(
+                    index,
+                    where,
+                    f"leg {index} has zero length: waypoint {i} is where the robot already is "
+                    f"({wp.x:g}, {wp.y:g}); remove it or move it",
+                )
+            )
+        elif not 0 < wp.duration_s <= MAX_LEG_S:
+            problems.append(
+                LegProblem(
+                    index,
+                    f"{where}.duration_s",
+                    f"leg {index}: duration_s must be in (0, {MAX_LEG_S:.0f}] s, "
+                    f"got {wp.duration_s:g}",
+                    tmin,
+                    wp.duration_s,
+                )
+            )
+        elif wp.duration_s < tmin - 1e-9:
+            problems.append(
+                LegProblem(
+                    index,
+                    f"{where}.duration_s",
+                    f"leg {index} needs at least {tmin:.2f} s at the recommended limits; "
+                    f"{wp.duration_s:g} s was planned",
+                    tmin,
+                    wp.duration_s,
+                )
+            )
+        else:
+            prof = profiles.rest_to_rest(dist, wp.duration_s, rec, t0=t)
+            legs.append(
+                LegPlan(
+                    index=index,
+                    start=start,
+                    end=wp,
+                    distance_m=dist,
+                    heading_rad=math.atan2(dy, dx),
+                    duration_s=wp.duration_s,
+                    t_min_s=tmin,
+                    t_min_max_s=tmax,
+                    planned_start_s=t,
+                    planned_end_s=t + wp.duration_s,
+                    profile=prof,
+                )
+            )
+        t += wp.duration_s if math.isfinite(wp.duration_s) else 0.0
+        start = Pose(wp.x, wp.y, wp.theta)
+    if problems:
+        raise PlanError(problems)
+    suffix = [0.0] * (len(legs) + 1)
+    for j in range(len(legs) - 1, -1, -1):
+        suffix[j] = suffix[j + 1] + legs[j].t_min_max_s
+    deadline = legs[-1].planned_end_s
+    return MissionPlan(
+        legs=tuple(legs),
+        deadline_s=deadline,
+        margin_start_s=deadline - suffix[0],
+        max_limits=max_,
+        _suffix_max_s=tuple(suffix),
+    )

@@ -1,0 +1,797 @@
+"""One simulated robot, stepped one control period at a time.
+
+Each step: the sensors measure the true state (y = C X + w), the Kalman filter updates
+the estimate, the corner lasers scan (at their own rate), the navigator decides what to
+do (follow the plan, stop for an obstacle, bypass it, wait, recover the delay), the
+reference of the current straight line is evaluated, the feedback-linearising controller
+turns it into wheel torques from the *estimate*, and the plant is integrated over the
+period. Nothing here reads a clock: time advances by `config.dt_s` per step.
+"""
+
+from __future__ import annotations
+
+import math
+import pickle
+from collections.abc import Sequence
+from dataclasses import dataclass, field
+from typing import Any
+
+import numpy as np
+
+from sim import model, profiles
+from sim.estimator import Estimator
+from sim.params import SimConfig
+from sim.planning import LegPlan, MissionPlan, plan_mission
+from sim.profiles import Profile
+from sim.types import Action, Disturbance, Event, MissionSpec, Mode, Obstacle, Pose, Rect
+from sim.world import FabMap, LaserRig, LaserScan, RectSet, lateral_clearance, unexplained_hits
+
+ASSUMED_DEPTH_M = 1.5  # [m] depth of an obstacle assumed for the map check before its side is seen
+MAX_BYPASS_DEPTH_M = 5.0  # [m] hits farther behind the near face belong to something else
+
+
+@dataclass(frozen=True, slots=True)
+class Telemetry:
+    """What a robot reports each control period (estimated state, as a real robot would)."""
+
+    mission_id: str | None
+    t_s: float | None  # [s] since mission start
+    x: float  # [m]
+    y: float  # [m]
+    theta: float  # [rad]
+    vx: float  # [m/s] world frame
+    vy: float  # [m/s]
+    omega: float  # [rad/s]
+    speed_mps: float
+    v_ref_mps: float
+    mode: Mode
+    leg: int | None  # 1-based
+    margin_s: float | None
+    lateness_s: float | None  # predicted while running, final once done
+
+
+@dataclass(slots=True)
+class StepOutput:
+    telemetry: Telemetry
+    events: list[Event] = field(default_factory=list)
+    spawned: list[Obstacle] = field(default_factory=list)
+
+
+@dataclass(slots=True)
+class _Line:
+    """A straight-line reference: origin + s(t) · u, heading θ0 + Δθ · s / length."""
+
+    ox: float
+    oy: float
+    ux: float
+    uy: float
+    length: float
+    theta0: float
+    dtheta: float
+    profile: Profile
+
+    def ref(self, t: float) -> tuple[float, ...]:
+        s, v, a = self.profile.at(t)
+        k = self.dtheta / self.length if self.length > 0 else 0.0
+        return (
+            self.ox + s * self.ux,
+            self.oy + s * self.uy,
+            self.theta0 + k * s,
+            v * self.ux,
+            v * self.uy,
+            k * v,
+            a * self.ux,
+            a * self.uy,
+            k * a,
+            v,
+        )
+
+
+@dataclass(slots=True)
+class _Obstacle:
+    """What the navigator knows of the obstacle it is dealing with."""
+
+    at_s: float
+    s_near: float  # [m] along the leg, its nearest face
+    e_lo: float  # [m] lateral extent seen, path frame (left positive)
+    e_hi: float
+    ref_profile: Profile  # the leg profile in force when it was seen (for its delay)
+    action: Action | None = None
+    delay_s: float | None = None
+
+
+@dataclass(slots=True)
+class _Bypass:
+    side: int  # +1 left, -1 right
+    e_target: float  # [m] lateral offset of the robot's centre while passing
+    s_start: float  # [m] along the leg where the robot stepped aside
+    s_pass: float  # [m] along the leg where it steps back
+    stage: str  # "aside" | "forward" | "back"
+
+
+@dataclass(slots=True)
+class _Run:
+    """A mission under way."""
+
+    id: str
+    spec: MissionSpec
+    plan: MissionPlan
+    t0: float  # [s] robot clock at mission start
+    leg_i: int = 0
+    mode: Mode = "following"
+    leg_profile: Profile | None = None
+    leg_results: list[dict[str, Any]] = field(default_factory=list)
+    obstacles: list[_Obstacle] = field(default_factory=list)
+    current: _Obstacle | None = None
+    bypass: _Bypass | None = None
+    pending: list[tuple[int, Disturbance]] = field(default_factory=list)
+    s_hold: float = 0.0
+    margin_s: float = 0.0
+    end_s: float | None = None
+    status: str = "running"
+
+
+class RobotSim:
+    """A robot on a fab map: plant, sensors, estimator, controller and navigator."""
+
+    def __init__(
+        self, pose: Pose, fab_map: FabMap, config: SimConfig | None = None, seed: int = 0
+    ) -> None:
+        self.config = config or SimConfig()
+        self.config.validate()
+        c = self.config
+        self._rng = np.random.default_rng(seed)
+        self._x: model.State = (pose.x, pose.y, pose.theta, 0.0, 0.0, 0.0)
+        self._est = Estimator.start(
+            (pose.x, pose.y, pose.theta),
+            c.sensors.sigma_xy_m,
+            c.sensors.sigma_theta_rad,
+            c.controller.accel_process_sigma,
+        )
+        self._acc_cmd: tuple[float, float, float] = (0.0, 0.0, 0.0)
+        self._t = 0.0
+        self._k = 0  # steps taken
+        self._gains = c.controller.gains()
+        self._scan_every = max(1, round(1.0 / (c.sensors.laser_hz * c.dt_s)))
+        self._noise = np.empty((0, 3))
+        self._noise_i = 0
+        self._line = self._hold_line(pose.x, pose.y, pose.theta)
+        self._run: _Run | None = None
+        self._last_scan: tuple[LaserScan, np.ndarray] | None = None
+        self._attach(fab_map)
+
+    # ------------------------------------------------------------------ lifecycle
+
+    def _attach(self, fab_map: FabMap) -> None:
+        c = self.config
+        self.fab_map = fab_map
+        self._map_rects: RectSet = fab_map.rects
+        self._rig = LaserRig(
+            chassis_length_m=c.robot.length_m,
+            chassis_width_m=c.robot.width_m,
+            beams_per_scanner=c.sensors.laser_beams,
+            max_range_m=c.sensors.laser_range_m,
+            range_sigma_m=c.sensors.laser_sigma_m,
+        )
+        self._scene_key: tuple[str, ...] | None = None
+        self._scene: RectSet = self._map_rects
+
+    def checkpoint(self) -> bytes:
+        """The whole state, to resume exactly where it is (the map is not included)."""
+        state = {k: getattr(self, k) for k in self.__dict__ if k not in _UNSAVED}
+        return pickle.dumps(state, protocol=pickle.HIGHEST_PROTOCOL)
+
+    @classmethod
+    def restore(cls, blob: bytes, fab_map: FabMap) -> RobotSim:
+        robot = cls.__new__(cls)
+        robot.__dict__.update(pickle.loads(blob))
+        robot._attach(fab_map)
+        return robot
+
+    # ------------------------------------------------------------------ queries
+
+    def pose(self) -> Pose:
+        """The estimated pose, as the robot knows it."""
+        x = self._est.x
+        return Pose(x[0], x[1], x[2])
+
+    def reference_position(self) -> tuple[float, float]:
+        """Where the reference wants the robot now [m] (the last evaluated step)."""
+        run = self._run
+        ref = self._line.ref(self._t - (run.t0 if run else 0.0))
+        return ref[0], ref[1]
+
+    def true_state(self) -> model.State:
+        """The plant's true state X (for evaluation; the robot itself never sees it)."""
+        return self._x
+
+    @property
+    def mission_active(self) -> bool:
+        return self._run is not None and self._run.status == "running"
+
+    @property
+    def mission_id(self) -> str | None:
+        return self._run.id if self._run is not None else None
+
+    @property
+    def plan(self) -> MissionPlan | None:
+        return self._run.plan if self._run is not None else None
+
+    def mission_time(self) -> float | None:
+        return self._t - self._run.t0 if self._run is not None else None
+
+    def telemetry(self) -> Telemetry:
+        x = self._est.x
+        run = self._run
+        ref = self._line.ref(self._t - (run.t0 if run else 0.0))
+        active = run is not None
+        margin = run.margin_s if run else None
+        lateness: float | None = None
+        if run is not None:
+            if run.end_s is not None:
+                lateness = max(0.0, run.end_s - run.plan.deadline_s)
+            else:
+                lateness = max(0.0, -run.margin_s)
+        return Telemetry(
+            mission_id=run.id if run else None,
+            t_s=(self._t - run.t0) if run else None,
+            x=x[0],
+            y=x[1],
+            theta=x[2],
+            vx=x[3],
+            vy=x[4],
+            omega=x[5],
+            speed_mps=math.hypot(x[3], x[4]),
+            v_ref_mps=abs(ref[9]),
+            mode=run.mode if active and run else "idle",
+            leg=(run.leg_i + 1) if run and run.leg_i < len(run.plan.legs) else None,
+            margin_s=margin,
+            lateness_s=lateness,
+        )
+
+    # ------------------------------------------------------------------ missions
+
+    def start_mission(self, spec: MissionSpec, mission_id: str) -> MissionPlan:
+        """Plan `spec` (raises PlanError) and start it now; `spec.start` is overridden by
+        nothing: it must be where the robot is (within 0.1 m)."""
+        plan = plan_mission(spec, self.config.rec, self.config.max)
+        here = self.pose()
+        if math.hypot(spec.start.x - here.x, spec.start.y - here.y) > 0.1:
+            raise ValueError(
+                f"the mission starts at ({spec.start.x:g}, {spec.start.y:g}) but the robot is "
+                f"at ({here.x:.2f}, {here.y:.2f})"
+            )
+        run = _Run(id=mission_id, spec=spec, plan=plan, t0=self._t)
+        run.pending = sorted(enumerate(spec.disturbances), key=lambda p: p[1].at_s)
+        run.margin_s = plan.margin_start_s
+        self._run = run
+        self._begin_leg(0, 0.0, [])
+        return plan
+
+    def cancel(self) -> None:
+        """Brake to rest where it is; the mission ends as cancelled."""
+        run = self._run
+        if run is None or run.status != "running":
+            return
+        tau = self._t - run.t0
+        s, v, _ = self._line.profile.at(tau)
+        brake = self.config.max.d_mps2
+        self._line.profile = profiles.min_time(
+            s, v, s + v * v / (2 * brake), profiles.Limits(max(v, 1e-3), brake, brake), tau
+        )
+        run.status = "cancelled"
+        run.mode = "done"
+        run.end_s = tau
+
+    # ------------------------------------------------------------------ the step
+
+    def step(self, obstacles: Sequence[Obstacle] = (), world_t_s: float = 0.0) -> StepOutput:
+        """Advance one control period. `obstacles`: the shared world's dynamic obstacles."""
+        c = self.config
+        dt = c.dt_s
+        events: list[Event] = []
+        spawned: list[Obstacle] = []
+        run = self._run
+        tau = self._t - run.t0 if run else self._t
+
+        if run is not None and run.status == "running":
+            while run.pending and run.pending[0][1].at_s <= tau + 1e-9:
+                i, d = run.pending.pop(0)
+                spawned.append(self._spawn(run, i, d, world_t_s))
+
+        # measure and estimate
+        n = self._next_noise()
+        y = (
+            self._x[0] + n[0] * c.sensors.sigma_xy_m,
+            self._x[1] + n[1] * c.sensors.sigma_xy_m,
+            self._x[2] + n[2] * c.sensors.sigma_theta_rad,
+        )
+        if self._k > 0:
+            self._est.step(self._acc_cmd, y, dt)
+
+        # lasers, at their own rate
+        scan_now = self._k % self._scan_every == 0 and run is not None and run.status == "running"
+        if scan_now:
+            self._last_scan = self._scan([*obstacles, *spawned], world_t_s)
+
+        if run is not None and run.status == "running":
+            self._navigate(run, tau, scan_now, events)
+
+        # control: feedback linearisation on the estimate, eq. (6)
+        ref = self._line.ref(tau)
+        a0, a1 = self._gains
+        est = self._est.x
+        eth = math.atan2(math.sin(ref[2] - est[2]), math.cos(ref[2] - est[2]))
+        acc = (
+            ref[6] + a1 * (ref[3] - est[3]) + a0 * (ref[0] - est[0]),
+            ref[7] + a1 * (ref[4] - est[4]) + a0 * (ref[1] - est[1]),
+            ref[8] + a1 * (ref[5] - est[5]) + a0 * eth,
+        )
+        u = model.torques_for(acc[0], acc[1], acc[2], est[2], c.robot)
+        telemetry = self.telemetry()
+        self._x = model.step(self._x, u, dt, c.robot)
+        self._acc_cmd = acc
+        self._t += dt
+        self._k += 1
+        return StepOutput(telemetry, events, spawned)
+
+    # ------------------------------------------------------------------ internals
+
+    def _next_noise(self) -> np.ndarray:
+        if self._noise_i >= len(self._noise):
+            self._noise = self._rng.standard_normal((512, 3))
+            self._noise_i = 0
+        row = self._noise[self._noise_i]
+        self._noise_i += 1
+        return row
+
+    def _hold_line(self, x: float, y: float, theta: float, t: float = 0.0) -> _Line:
+        return _Line(x, y, 1.0, 0.0, 0.0, theta, 0.0, Profile(t, 0.0, 0.0, (), ()))
+
+    def _scan(
+        self, obstacles: Sequence[Obstacle], world_t_s: float
+    ) -> tuple[LaserScan, np.ndarray]:
+        alive = [o for o in obstacles if o.alive(world_t_s)]
+        key = tuple(o.id for o in alive)
+        if key != self._scene_key:
+            self._scene = (
+                self._map_rects.merged(RectSet.from_rects([o.rect for o in alive]))
+                if alive
+                else self._map_rects
+            )
+            self._scene_key = key
+        x = self._x
+        scan = self._rig.scan(Pose(x[0], x[1], x[2]), self._scene, self._rng)
+        return scan, unexplained_hits(scan, self._map_rects, self.config.nav.map_tol_m)
+
+    def _footprint(self, heading: float, theta: float) -> tuple[float, float]:
+        """Half extents of the chassis (along, across) a direction of travel [m]."""
+        r = self.config.robot
+        dc, ds = abs(math.cos(heading - theta)), abs(math.sin(heading - theta))
+        return r.length_m / 2 * dc + r.width_m / 2 * ds, r.length_m / 2 * ds + r.width_m / 2 * dc
+
+    def _leg_frame_points(self, lp: LegPlan) -> tuple[np.ndarray, np.ndarray] | None:
+        """Unexplained hit points of the last scan in the leg's path frame: (s, e)."""
+        if self._last_scan is None:
+            return None
+        scan, mask = self._last_scan
+        if not mask.any():
+            return None
+        pts = scan.points[mask]
+        c, s = math.cos(lp.heading_rad), math.sin(lp.heading_rad)
+        dx, dy = pts[:, 0] - lp.start.x, pts[:, 1] - lp.start.y
+        return c * dx + s * dy, -s * dx + c * dy
+
+    def _spawn(self, run: _Run, i: int, d: Disturbance, world_t_s: float) -> Obstacle:
+        if d.ahead_m is not None:
+            lp = run.plan.legs[min(run.leg_i, len(run.plan.legs) - 1)]
+            c, s = math.cos(lp.heading_rad), math.sin(lp.heading_rad)
+            x = self._x
+            along = c * (x[0] - lp.start.x) + s * (x[1] - lp.start.y)
+            half_along, _ = self._footprint(lp.heading_rad, x[2])
+            centre = along + half_along + d.ahead_m + d.depth_m / 2
+            cx = lp.start.x + c * centre - s * d.offset_m
+            cy = lp.start.y + s * centre + c * d.offset_m
+            rect = Rect(
+                cx, cy, d.depth_m, d.width_m, lp.heading_rad, "obstacle", f"disturbance {i}"
+            )
+        else:
+            assert d.x is not None and d.y is not None
+            rect = Rect(d.x, d.y, d.depth_m, d.width_m, d.yaw_rad, "obstacle", f"disturbance {i}")
+        return Obstacle(f"{run.id}-d{i}", rect, world_t_s, d.lifetime_s)
+
+    def _leg_line(self, lp: LegPlan, profile: Profile) -> _Line:
+        dth = math.atan2(
+            math.sin(lp.end.theta - lp.start.theta), math.cos(lp.end.theta - lp.start.theta)
+        )
+        return _Line(
+            lp.start.x,
+            lp.start.y,
+            math.cos(lp.heading_rad),
+            math.sin(lp.heading_rad),
+            lp.distance_m,
+            lp.start.theta,
+            dth,
+            profile,
+        )
+
+    def _replan(self, run: _Run, leg_i: int, s0: float, v0: float, tau: float) -> Profile:
+        """The profile that recovers a delay from (s0, v0) at tau, with the max limits."""
+        lp = run.plan.legs[leg_i]
+        lim = self.config.max
+        if run.spec.policy == "asap":
+            return profiles.catch_up(lp.profile, s0, v0, tau, lp.distance_m, lim)
+        remaining = lp.planned_end_s - tau
+        if profiles.min_time_s(s0, v0, lp.distance_m, lim) < remaining:
+            return profiles.fit_duration(s0, v0, lp.distance_m, remaining, lim, tau)
+        return profiles.min_time(s0, v0, lp.distance_m, lim, tau)
+
+    def _begin_leg(self, leg_i: int, tau: float, events: list[Event]) -> None:
+        run = self._run
+        assert run is not None
+        lp = run.plan.legs[leg_i]
+        run.leg_i = leg_i
+        if tau <= lp.planned_start_s + 1e-6:
+            prof = lp.profile
+            run.mode = "following"
+        else:  # the previous leg ended late: start this one on a recovery profile
+            prof = self._replan(run, leg_i, 0.0, 0.0, tau)
+            run.mode = "recovering"
+            events.append(Event(tau, "replanned", {"leg": lp.index, "reason": "late_start"}))
+        run.leg_profile = prof
+        self._line = self._leg_line(lp, prof)
+        if leg_i == 0:
+            events.append(self._profile_event(run, tau, "planned"))
+
+    def _set_leg_profile(
+        self, run: _Run, prof: Profile, tau: float, events: list[Event], why: str
+    ) -> None:
+        lp = run.plan.legs[run.leg_i]
+        run.leg_profile = prof
+        run.mode = "recovering"
+        self._line = self._leg_line(lp, prof)
+        events.append(Event(tau, "replanned", {"leg": lp.index, "reason": why}))
+        events.append(self._profile_event(run, tau, "reconfigured"))
+
+    def _profile_event(self, run: _Run, tau: float, reason: str) -> Event:
+        ts, vs = self.predicted_profile(tau)
+        return Event(tau, "profile", {"reason": reason, "t_s": ts, "v_mps": vs})
+
+    def predicted_profile(self, tau: float) -> tuple[list[float], list[float]]:
+        """The reference speed from `tau` to the end if nothing else happens: breakpoints
+        of a piecewise-linear v(t) (mission time)."""
+        run = self._run
+        assert run is not None and run.leg_profile is not None
+        ts: list[float] = []
+        vs: list[float] = []
+
+        def add(p: Profile, t_from: float) -> None:
+            tb, _, vb = p.boundaries
+            if t_from > tb[0]:
+                ts.append(t_from)
+                vs.append(p.at(t_from)[1])
+            for t, v in zip(tb, vb, strict=True):
+                if t >= t_from:
+                    ts.append(t)
+                    vs.append(v)
+
+        add(run.leg_profile, tau)
+        t_end = run.leg_profile.t_end
+        for j in range(run.leg_i + 1, len(run.plan.legs)):
+            lp = run.plan.legs[j]
+            if t_end <= lp.planned_start_s + 1e-6:
+                p = lp.profile
+            else:
+                p = self._replan(run, j, 0.0, 0.0, t_end)
+            add(p, p.t0)
+            t_end = p.t_end
+        return [round(t, 4) for t in ts], [round(max(v, 0.0), 4) for v in vs]
+
+    def _finish_leg(self, run: _Run, tau: float, end_s: float, events: list[Event]) -> None:
+        lp = run.plan.legs[run.leg_i]
+        lateness = max(0.0, end_s - lp.planned_end_s)
+        result = {
+            "index": lp.index,
+            "planned_end_s": lp.planned_end_s,
+            "actual_end_s": end_s,
+            "lateness_s": lateness,
+        }
+        run.leg_results.append(result)
+        events.append(Event(tau, "leg_completed", dict(result)))
+        if run.leg_i + 1 < len(run.plan.legs):
+            nxt = run.plan.legs[run.leg_i + 1]
+            self._begin_leg(run.leg_i + 1, max(end_s, nxt.planned_start_s), events)
+            if run.mode == "recovering":
+                events.append(self._profile_event(run, tau, "reconfigured"))
+        else:
+            run.status = "completed"
+            run.mode = "done"
+            run.end_s = end_s
+            run.margin_s = run.plan.deadline_s - end_s
+            wp = lp.end
+            self._line = self._hold_line(wp.x, wp.y, wp.theta, tau)
+            events.append(
+                Event(
+                    tau,
+                    "mission_completed",
+                    {
+                        "final_lateness_s": max(0.0, end_s - run.plan.deadline_s),
+                        "legs": [dict(r) for r in run.leg_results],
+                        "obstacles": self.obstacle_summary(),
+                    },
+                )
+            )
+
+    def obstacle_summary(self) -> list[dict[str, Any]]:
+        run = self._run
+        if run is None:
+            return []
+        return [
+            {"at_s": round(o.at_s, 3), "action": o.action, "delay_s": o.delay_s}
+            for o in run.obstacles
+        ]
+
+    def leg_results(self) -> list[dict[str, Any]]:
+        return [dict(r) for r in self._run.leg_results] if self._run else []
+
+    # ------------------------------------------------------------------ navigator
+
+    def _navigate(self, run: _Run, tau: float, scanned: bool, events: list[Event]) -> None:
+        nav = self.config.nav
+        lp = run.plan.legs[run.leg_i]
+        mode = run.mode
+        if mode in ("following", "recovering"):
+            prof = run.leg_profile
+            assert prof is not None
+            s, v, _ = prof.at(tau)
+            if scanned and (hit := self._obstacle_ahead(lp, s)) is not None:
+                half_along, _ = self._footprint(lp.heading_rad, self._line.theta0)
+                s_stop = min(hit - nav.protection_m - half_along, lp.distance_m)
+                stop = profiles.stop_at(s, v, max(s_stop, s), self.config.rec, tau, nav.brake_mps2)
+                run.current = _Obstacle(tau, hit, 0.0, 0.0, prof)
+                run.obstacles.append(run.current)
+                run.mode = "stopping"
+                run.leg_profile = stop
+                self._line = self._leg_line(lp, stop)
+                events.append(
+                    Event(
+                        tau, "obstacle_detected", {"leg": lp.index, "distance_m": round(hit - s, 3)}
+                    )
+                )
+                self._update_margin(run, tau)
+                return
+            if mode == "recovering":
+                sp, vp, _ = lp.profile.at(tau)
+                if abs(sp - s) < 1e-6 and abs(vp - v) < 1e-6 and tau > lp.profile.t0:
+                    run.mode = "following"
+            if tau >= prof.t_end - 1e-9:
+                est = self._est.x
+                if math.hypot(est[0] - lp.end.x, est[1] - lp.end.y) <= nav.arrive_tol_m:
+                    end_s = prof.t_end if tau - prof.t_end < 2 * self.config.dt_s else tau
+                    self._finish_leg(run, tau, end_s, events)
+                    if run.status != "running":
+                        return
+        elif mode == "stopping":
+            prof = run.leg_profile
+            assert prof is not None and run.current is not None
+            s, v, _ = prof.at(tau)
+            if scanned:
+                hit = self._obstacle_ahead(lp, s)
+                if hit is None:  # it left before the robot stopped: go on at once
+                    self._obstacle_cleared(run, tau, s, events)
+                    self._set_leg_profile(
+                        run, self._replan(run, run.leg_i, s, v, tau), tau, events, "obstacle_left"
+                    )
+                    return
+                run.current.s_near = min(run.current.s_near, hit)
+            if tau >= prof.t_end and scanned:
+                self._decide(run, lp, prof.s_end, tau, events)
+        elif mode == "waiting":
+            if scanned and self._obstacle_ahead(lp, run.s_hold) is None:
+                self._obstacle_cleared(run, tau, run.s_hold, events)
+                self._set_leg_profile(
+                    run,
+                    self._replan(run, run.leg_i, run.s_hold, 0.0, tau),
+                    tau,
+                    events,
+                    "obstacle_left",
+                )
+                return
+        elif mode == "bypassing":
+            self._bypass_step(run, lp, tau, scanned, events)
+        self._update_margin(run, tau)
+
+    def _obstacle_ahead(self, lp: LegPlan, s_robot: float) -> float | None:
+        """Along-leg position [m] of the nearest unexpected hit in the robot's corridor ahead."""
+        pts = self._leg_frame_points(lp)
+        if pts is None:
+            return None
+        s_hits, e_hits = pts
+        nav = self.config.nav
+        half_along, half_across = self._footprint(lp.heading_rad, self._line.theta0)
+        front = s_robot + half_along
+        sel = (
+            (s_hits > front - 0.05)
+            & (s_hits < front + nav.detect_m)
+            & (np.abs(e_hits) < half_across + nav.corridor_margin_m)
+            & (s_hits < lp.distance_m + half_along)
+        )
+        if not sel.any():
+            return None
+        return float(s_hits[sel].min())
+
+    def _decide(
+        self, run: _Run, lp: LegPlan, s_robot: float, tau: float, events: list[Event]
+    ) -> None:
+        """Stopped before an obstacle: bypass on the left if it fits, else on the right,
+        else wait (paper section 3.3)."""
+        nav = self.config.nav
+        obs = run.current
+        assert obs is not None
+        pts = self._leg_frame_points(lp)
+        half_along, half_across = self._footprint(lp.heading_rad, self._line.theta0)
+        side_reach = nav.max_bypass_offset_m + half_across + 1.0
+        action: Action = "wait"
+        target = 0.0
+        if pts is not None:
+            s_hits, e_hits = pts
+            body = (
+                (s_hits >= obs.s_near - 0.05)
+                & (s_hits <= obs.s_near + ASSUMED_DEPTH_M)
+                & (np.abs(e_hits) <= side_reach)
+            )
+            if body.any():
+                obs.e_lo, obs.e_hi = float(e_hits[body].min()), float(e_hits[body].max())
+            s_far = obs.s_near + ASSUMED_DEPTH_M + nav.clearance_m + 2 * half_along
+            if s_far < lp.distance_m:
+                for side, edge in ((1, obs.e_hi), (-1, obs.e_lo)):
+                    e_target = edge + side * (nav.clearance_m + half_across)
+                    if abs(e_target) > nav.max_bypass_offset_m:
+                        continue
+                    outer = abs(e_target) + half_across + nav.clearance_m
+                    room = lateral_clearance(
+                        self.fab_map,
+                        (lp.start.x, lp.start.y),
+                        lp.heading_rad,
+                        s_robot - half_along,
+                        s_far,
+                        0.0,
+                        side,
+                    )
+                    # lasers: anything else unexpected in the strip the robot would use
+                    strip = (
+                        (s_hits >= s_robot - half_along)
+                        & (s_hits <= s_far)
+                        & (side * e_hits > side * edge + 0.05)
+                        & (side * e_hits <= outer)
+                    )
+                    if room >= outer and not strip.any():
+                        action = "bypass_left" if side > 0 else "bypass_right"
+                        target = e_target
+                        break
+        obs.action = action
+        events.append(Event(tau, "obstacle_action", {"leg": lp.index, "action": action}))
+        if action == "wait":
+            run.mode = "waiting"
+            run.s_hold = s_robot
+            self._line = self._leg_line(lp, Profile(tau, s_robot, 0.0, (), ()))
+            return
+        side = 1 if action == "bypass_left" else -1
+        run.bypass = _Bypass(side, target, s_robot, s_robot, "aside")
+        run.mode = "bypassing"
+        self._bypass_line(run, lp, s_robot, 0.0, s_robot, target, tau)
+
+    def _bypass_line(
+        self,
+        run: _Run,
+        lp: LegPlan,
+        s0: float,
+        e0: float,
+        s1: float,
+        e1: float,
+        tau: float,
+        v0: float = 0.0,
+    ) -> None:
+        """A straight bypass segment from (s0, e0) to (s1, e1) in the leg frame, at the
+        recommended limits."""
+        c, s = math.cos(lp.heading_rad), math.sin(lp.heading_rad)
+        ox, oy = lp.start.x + c * s0 - s * e0, lp.start.y + s * s0 + c * e0
+        ds, de = s1 - s0, e1 - e0
+        length = math.hypot(ds, de)
+        ux, uy = (c * ds - s * de) / length, (s * ds + c * de) / length
+        prof = profiles.min_time(0.0, v0, length, self.config.rec, tau)
+        theta_now = self._line.ref(tau)[2]
+        self._line = _Line(ox, oy, ux, uy, length, theta_now, 0.0, prof)
+
+    def _bypass_step(
+        self, run: _Run, lp: LegPlan, tau: float, scanned: bool, events: list[Event]
+    ) -> None:
+        nav = self.config.nav
+        bp = run.bypass
+        obs = run.current
+        assert bp is not None and obs is not None
+        half_along, _ = self._footprint(lp.heading_rad, self._line.theta0)
+        line = self._line
+        if bp.stage == "forward" and scanned:
+            pts = self._leg_frame_points(lp)
+            if pts is not None:
+                s_hits, e_hits = pts
+                side_face = (
+                    (s_hits >= obs.s_near - 0.05)
+                    & (e_hits >= obs.e_lo - 0.1)
+                    & (e_hits <= obs.e_hi + 0.1)
+                    & (s_hits <= obs.s_near + MAX_BYPASS_DEPTH_M)
+                )
+                if side_face.any():
+                    s_pass = float(s_hits[side_face].max()) + nav.clearance_m + half_along
+                    s_pass = min(s_pass, lp.distance_m)
+                    if s_pass > bp.s_pass + 0.02:
+                        s_now, v_now, _ = line.profile.at(tau)
+                        bp.s_pass = s_pass
+                        self._bypass_line(
+                            run,
+                            lp,
+                            bp.s_start + s_now,
+                            bp.e_target,
+                            s_pass,
+                            bp.e_target,
+                            tau,
+                            v_now,
+                        )
+                        line = self._line
+                        bp.s_start = bp.s_start + s_now
+        if tau < line.profile.t_end:
+            return
+        if bp.stage == "aside":
+            bp.stage = "forward"
+            s_pass = min(obs.s_near + 0.3 + nav.clearance_m + half_along, lp.distance_m)
+            bp.s_pass = s_pass
+            self._bypass_line(run, lp, bp.s_start, bp.e_target, s_pass, bp.e_target, tau)
+        elif bp.stage == "forward":
+            bp.stage = "back"
+            self._bypass_line(run, lp, bp.s_pass, bp.e_target, bp.s_pass, 0.0, tau)
+        else:
+            run.bypass = None
+            self._obstacle_cleared(run, tau, bp.s_pass, events)
+            self._set_leg_profile(
+                run, self._replan(run, run.leg_i, bp.s_pass, 0.0, tau), tau, events, "bypassed"
+            )
+
+    def _obstacle_cleared(self, run: _Run, tau: float, s: float, events: list[Event]) -> None:
+        obs = run.current
+        if obs is None:
+            return
+        obs.delay_s = round(max(0.0, tau - obs.ref_profile.time_at(s)), 3)
+        if obs.action is None:
+            obs.action = "wait"
+        events.append(
+            Event(tau, "obstacle_cleared", {"action": obs.action, "delay_s": obs.delay_s})
+        )
+        run.current = None
+
+    def _update_margin(self, run: _Run, tau: float) -> None:
+        plan = run.plan
+        i = run.leg_i
+        mode = run.mode
+        if mode in ("following", "recovering"):
+            assert run.leg_profile is not None
+            s, v, _ = run.leg_profile.at(tau)
+            run.margin_s = plan.margin(tau, i, s, v)
+        elif mode == "stopping":
+            assert run.leg_profile is not None
+            t_stop = max(run.leg_profile.t_end, tau)
+            run.margin_s = plan.margin(t_stop, i, run.leg_profile.s_end, 0.0)
+        elif mode == "waiting":
+            run.margin_s = plan.margin(tau, i, run.s_hold, 0.0)
+        elif mode == "bypassing" and run.bypass is not None:
+            bp = run.bypass
+            rest = max(self._line.profile.t_end - tau, 0.0)
+            rec = self.config.rec
+            if bp.stage == "aside":
+                rest += profiles.t_min(max(bp.s_pass - bp.s_start, 0.3), rec)
+            if bp.stage in ("aside", "forward"):
+                rest += profiles.t_min(abs(bp.e_target), rec)
+            run.margin_s = plan.margin(tau + rest, i, bp.s_pass, 0.0)
+
+
+_UNSAVED = frozenset({"fab_map", "_map_rects", "_rig", "_scene", "_scene_key"})
