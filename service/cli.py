@@ -16,6 +16,7 @@ COMMAND_MODULES = (
     "service.commands.simulate",
     "service.commands.paper",
     "service.commands.bench",
+    "service.commands.openapi",
 )
 
 

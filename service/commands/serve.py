@@ -1,15 +1,88 @@
-"""`ontime serve`."""
+"""`ontime serve`: the fleet supervision service (REST, WebSockets, workers, dashboard)."""
 
 from __future__ import annotations
 
 import argparse
+import logging
+import sys
 from typing import Any
 
 
 def add_parser(sub: Any) -> None:
-    p: argparse.ArgumentParser = sub.add_parser("serve", help="(being built)")
+    p: argparse.ArgumentParser = sub.add_parser(
+        "serve",
+        help="run the fleet supervision service",
+        description=(
+            "Run the REST and WebSocket API, the robot workers and the dashboard. "
+            "With ONTIME_TOKEN set in the environment, every write and every WebSocket "
+            "needs 'Authorization: Bearer <token>'; a --host other than loopback is "
+            "refused without it."
+        ),
+    )
+    p.add_argument("--host", default="127.0.0.1", help="address to bind (default 127.0.0.1)")
+    p.add_argument("--port", type=int, default=8000, help="API port (default 8000)")
+    p.add_argument(
+        "--viser-port",
+        type=int,
+        default=8080,
+        help="dashboard port (default 8080; the next free one if taken)",
+    )
+    p.add_argument("--db", default="ontime.db", help="SQLite history file (default ontime.db)")
+    p.add_argument(
+        "--speed", type=float, default=1.0, help="sim seconds per wall second (default 1)"
+    )
+    p.add_argument("--map", default="paper", help="fab map: a name or a JSON file (paper)")
+    p.add_argument(
+        "--demo", action="store_true", help="three robots running the paper's scenarios 2-4"
+    )
+    p.add_argument(
+        "--telemetry-hz",
+        type=float,
+        default=10.0,
+        help="pose messages per robot per second (default 10)",
+    )
+    p.add_argument("--workers", type=int, default=None, help="worker processes (default: CPUs)")
+    p.add_argument("--no-dashboard", action="store_true", help="do not start the dashboard")
+    p.add_argument(
+        "--log-level", default="info", choices=["critical", "error", "warning", "info", "debug"]
+    )
     p.set_defaults(handler=_run)
 
 
 def _run(args: argparse.Namespace) -> int:
-    raise SystemExit("ontime serve is not built yet")
+    import uvicorn
+
+    from service.app import create_app
+    from service.settings import SettingsError, build_settings
+
+    try:
+        settings = build_settings(
+            host=args.host,
+            port=args.port,
+            viser_port=args.viser_port,
+            db_path=args.db,
+            speed=args.speed,
+            map_name=args.map,
+            demo=args.demo,
+            telemetry_hz=args.telemetry_hz,
+            dashboard=not args.no_dashboard,
+            workers=args.workers,
+        )
+    except SettingsError as exc:
+        print(f"ontime serve: {exc}", file=sys.stderr)
+        return 2
+    logging.basicConfig(
+        level=args.log_level.upper(), format="%(asctime)s %(levelname)s %(name)s: %(message)s"
+    )
+    config = uvicorn.Config(
+        create_app(settings),
+        host=settings.host,
+        port=settings.port,
+        log_level=args.log_level,
+        lifespan="on",
+        timeout_graceful_shutdown=5,
+        ws_ping_interval=20,
+    )
+    server = uvicorn.Server(config)
+    server.run()  # handles SIGINT and SIGTERM: the lifespan then stops everything
+    return 0 if server.started else 1

@@ -1,0 +1,54 @@
+"""/obstacles: put obstacles in the shared world that every robot's lasers see."""
+
+from __future__ import annotations
+
+from typing import Annotated
+
+from fastapi import APIRouter, Path, Response
+
+from service.api.deps import FleetDep, Writer
+from service.api.responses import INVALID, TOO_LARGE, UNAUTHORIZED, merge, problem
+from service.schemas import ObstacleCreate, ObstaclePublic
+
+router = APIRouter(prefix="/obstacles", tags=["obstacles"])
+
+NOT_FOUND = problem(404, "No obstacle has this id.", "There is no obstacle 'o-1a2b3c4d'.")
+
+
+@router.post(
+    "",
+    status_code=201,
+    summary="Put an obstacle at a point, or ahead of a robot",
+    operation_id="create_obstacle",
+    dependencies=Writer,
+    responses=merge(
+        UNAUTHORIZED,
+        problem(404, "The robot does not exist.", "There is no robot 'amr-9'."),
+        TOO_LARGE,
+        INVALID,
+    ),
+)
+async def create_obstacle(body: ObstacleCreate, fleet: FleetDep) -> ObstaclePublic:
+    return ObstaclePublic.model_validate(fleet.add_obstacle(body))
+
+
+@router.get("", summary="The obstacles in the shared world", operation_id="list_obstacles")
+async def list_obstacles(fleet: FleetDep) -> list[ObstaclePublic]:
+    return [ObstaclePublic.model_validate(o) for o in fleet.obstacles_public()]
+
+
+@router.delete(
+    "/{obstacle_id}",
+    status_code=204,
+    summary="Remove an obstacle (an operator moved it away)",
+    description="A robot waiting for it goes on.",
+    operation_id="delete_obstacle",
+    dependencies=Writer,
+    responses=merge(UNAUTHORIZED, NOT_FOUND),
+)
+async def delete_obstacle(
+    obstacle_id: Annotated[str, Path(min_length=1, max_length=100, examples=["o-1a2b3c4d"])],
+    fleet: FleetDep,
+) -> Response:
+    fleet.remove_obstacle(obstacle_id)
+    return Response(status_code=204)

@@ -1,0 +1,55 @@
+"""OpenAPI descriptions of the error responses, with examples."""
+
+from __future__ import annotations
+
+from typing import Any
+
+from service.schemas import Problem
+
+
+def problem(status: int, description: str, example: str) -> dict[int | str, dict[str, Any]]:
+    return {
+        status: {
+            "model": Problem,
+            "description": description,
+            "content": {"application/json": {"example": {"detail": example}}},
+        }
+    }
+
+
+UNAUTHORIZED = problem(
+    401,
+    "ONTIME_TOKEN is set and the request has no valid bearer token.",
+    "This write needs the header 'Authorization: Bearer <ONTIME_TOKEN>'.",
+)
+TOO_LARGE = problem(
+    413, "The body is over 1 MiB.", "The request body is over 1 MiB (1048576 bytes)."
+)
+INVALID: dict[int | str, dict[str, Any]] = {
+    422: {
+        "description": "A field is invalid; each error names it in `loc` and says why in `msg`.",
+        "content": {
+            "application/json": {
+                "example": {
+                    "detail": [
+                        {
+                            "type": "infeasible_leg",
+                            "loc": ["body", "waypoints", 1, "duration_s"],
+                            "msg": "leg 2 needs at least 50.97 s at the recommended limits; "
+                            "45 s was planned",
+                            "input": 45,
+                            "ctx": {"leg": 2, "t_min_s": 50.97},
+                        }
+                    ]
+                }
+            }
+        },
+    }
+}
+
+
+def merge(*parts: dict[int | str, dict[str, Any]]) -> dict[int | str, dict[str, Any]]:
+    out: dict[int | str, dict[str, Any]] = {}
+    for p in parts:
+        out.update(p)
+    return out

@@ -1,0 +1,189 @@
+"""The FastAPI app: `create_app(settings)`; one lifespan owns everything it starts."""
+
+from __future__ import annotations
+
+import asyncio
+import contextlib
+import logging
+from collections.abc import AsyncIterator
+from contextlib import AsyncExitStack, asynccontextmanager
+from dataclasses import dataclass
+from typing import Any
+
+from fastapi import FastAPI, Request
+from fastapi.responses import JSONResponse
+
+from service import __doc__ as service_doc
+from service.api import history, missions, obstacles, robots, streams
+from service.clock import WorldClock
+from service.errors import Invalid, ServiceError
+from service.fleet import Fleet, sleep_ticks
+from service.hub import Hub
+from service.limits import BodySizeLimit
+from service.settings import Settings
+from service.store import Store
+from service.worker import WorkerConfig
+
+log = logging.getLogger(__name__)
+
+TICK_S = 0.1  # [s] wall, fleet housekeeping period
+
+
+@dataclass
+class Services:
+    settings: Settings
+    clock: WorldClock
+    store: Store
+    hub: Hub
+    fleet: Fleet
+    pool: Any
+    dashboard: Any = None
+    dashboard_port: int | None = None
+
+
+class DashboardActions:
+    """What the dashboard may do, called from its own thread, run on the event loop."""
+
+    def __init__(self, fleet: Fleet, loop: asyncio.AbstractEventLoop) -> None:
+        self._fleet = fleet
+        self._loop = loop
+
+    def _run(self, fn: Any, *args: Any) -> None:
+        def call() -> None:
+            try:
+                fn(*args)
+            except ServiceError as exc:
+                log.info("A dashboard action was refused: %s", exc.detail)
+
+        self._loop.call_soon_threadsafe(call)
+
+    def remove_obstacle(self, obstacle_id: str) -> None:
+        self._run(self._fleet.remove_obstacle, obstacle_id)
+
+    def drop_obstacle(self, robot_id: str, ahead_m: float) -> None:
+        from service.schemas import ObstacleCreate
+
+        self._run(
+            lambda: self._fleet.add_obstacle(
+                ObstacleCreate.model_validate({"robot_id": robot_id, "ahead_m": ahead_m})
+            )
+        )
+
+
+async def start_services(
+    settings: Settings, stack: AsyncExitStack, sim_spec: str = "service.worker:default_sim"
+) -> Services:
+    """Start the store, the workers, the fleet, the dashboard; `stack` stops them."""
+    from service.pool import WorkerPool
+
+    loop = asyncio.get_running_loop()
+    module_name, _, attr = sim_spec.partition(":")
+    import importlib
+
+    _, _, load_map = getattr(importlib.import_module(module_name), attr)()
+    fab_map = load_map(settings.map_name)
+    clock = WorldClock.start(settings.speed)
+
+    store = Store(settings.db_path)
+    store.start()
+    stack.callback(store.close)
+
+    hub = Hub()
+    stack.callback(hub.close)
+    fleet = Fleet(settings, clock, store, hub, fab_map)
+    stack.callback(fleet.shutdown)  # runs before the store closes: its writes get flushed
+
+    def make_config(index: int) -> WorkerConfig:
+        return WorkerConfig(
+            index=index,
+            map_name=settings.map_name,
+            clock=clock,
+            telemetry_hz=settings.telemetry_hz,
+            history_hz=settings.history_hz,
+            checkpoint_s=settings.checkpoint_s,
+            margin_thresholds=(0.0, settings.margin_recover_s),
+        )
+
+    pool = WorkerPool(settings.workers, make_config, loop, fleet.on_batch, fleet.on_death, sim_spec)
+    fleet.attach_pool(pool)
+    await asyncio.to_thread(pool.start)
+    stack.callback(pool.stop)
+    await asyncio.to_thread(fleet.load)
+
+    services = Services(settings, clock, store, hub, fleet, pool)
+    if settings.dashboard:
+        _start_dashboard(services, stack, loop)
+
+    ticker = asyncio.create_task(sleep_ticks(fleet, TICK_S), name="ontime-ticker")
+    stack.push_async_callback(_cancel, ticker)
+    if settings.demo:
+        from service.demo import run_demo
+
+        demo = asyncio.create_task(run_demo(fleet), name="ontime-demo")
+        stack.push_async_callback(_cancel, demo)
+    return services
+
+
+def _start_dashboard(
+    services: Services, stack: AsyncExitStack, loop: asyncio.AbstractEventLoop
+) -> None:
+    try:
+        from web.dashboard import Dashboard  # type: ignore[import-not-found,unused-ignore]
+    except ImportError as exc:
+        log.warning("The dashboard is not available (%s); serving the API without it.", exc)
+        return
+    s = services.settings
+    dash = Dashboard(
+        services.fleet.fab_map, s.host, s.viser_port, DashboardActions(services.fleet, loop)
+    )
+    dash.start()
+    stack.callback(dash.stop)
+    services.dashboard = dash
+    services.dashboard_port = int(dash.port)
+    services.fleet.sinks.append(dash.publish)
+    for msg in services.fleet.snapshot():
+        dash.publish(msg)
+
+
+async def _cancel(task: asyncio.Task[Any]) -> None:
+    task.cancel()
+    with contextlib.suppress(asyncio.CancelledError):
+        await task
+
+
+def create_app(settings: Settings, sim_spec: str = "service.worker:default_sim") -> FastAPI:
+    @asynccontextmanager
+    async def lifespan(app: FastAPI) -> AsyncIterator[None]:
+        async with AsyncExitStack() as stack:
+            app.state.services = await start_services(settings, stack, sim_spec)
+            yield
+
+    from service.cli import _version
+
+    app = FastAPI(
+        title="ontime",
+        version=_version(),
+        summary=service_doc,
+        description=(
+            "Fleet supervision for four-mecanum-wheel fab transport robots: checks each "
+            "mission's plan against the motion limits, runs the robots, predicts lateness "
+            "from the compensable-delay margin and re-plans to recover it. Times are sim "
+            "seconds since a mission's start (`*_s`) and ISO 8601 UTC (`*_at`, `time`). "
+            "WebSocket streams: /ws/telemetry and /ws/alerts (see docs/streams.md)."
+        ),
+        lifespan=lifespan,
+    )
+    app.state.settings = settings
+    app.add_middleware(BodySizeLimit, max_bytes=settings.max_body_bytes)
+
+    @app.exception_handler(ServiceError)
+    async def _service_error(request: Request, exc: ServiceError) -> JSONResponse:
+        return JSONResponse({"detail": exc.detail}, status_code=exc.status_code)
+
+    @app.exception_handler(Invalid)
+    async def _invalid(request: Request, exc: Invalid) -> JSONResponse:
+        return JSONResponse({"detail": exc.errors}, status_code=422)
+
+    for module in (robots, missions, obstacles, history, streams):
+        app.include_router(module.router)
+    return app

@@ -1,0 +1,53 @@
+"""The world clock: one per service, sim seconds advancing at `speed` times the wall clock."""
+
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass
+from datetime import UTC, datetime
+
+
+@dataclass(frozen=True, slots=True)
+class WorldClock:
+    """Maps wall time to world sim time and back.
+
+    Every process computes `now()` from the same epoch: `time.monotonic` is system-wide
+    on Linux, so workers and the API agree on the world time without messages.
+    """
+
+    speed: float  # sim seconds per wall second
+    epoch_mono: float  # [s] time.monotonic() at world time 0
+    epoch_wall: float  # [s] time.time() at world time 0 (Unix)
+
+    @classmethod
+    def start(cls, speed: float) -> WorldClock:
+        return cls(speed=speed, epoch_mono=time.monotonic(), epoch_wall=time.time())
+
+    def now(self) -> float:
+        """[s] world sim time now."""
+        return (time.monotonic() - self.epoch_mono) * self.speed
+
+    def wall_of(self, world_s: float) -> float:
+        """[s] Unix wall time at which the world clock reads `world_s`."""
+        return self.epoch_wall + world_s / self.speed
+
+    def iso(self, world_s: float) -> str:
+        """ISO 8601 UTC wall time at which the world clock reads `world_s`."""
+        return iso_from_unix(self.wall_of(world_s))
+
+    def world_of_unix(self, unix_s: float) -> float:
+        """[s] world sim time at Unix wall time `unix_s`."""
+        return (unix_s - self.epoch_wall) * self.speed
+
+
+def iso_from_unix(unix_s: float) -> str:
+    """ISO 8601 UTC with milliseconds and a `Z`, e.g. 2025-01-02T03:04:05.678Z."""
+    return (
+        datetime.fromtimestamp(unix_s, UTC)
+        .isoformat(timespec="milliseconds")
+        .replace("+00:00", "Z")
+    )
+
+
+def iso_now() -> str:
+    return iso_from_unix(time.time())

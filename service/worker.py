@@ -1,0 +1,356 @@
+"""A worker process: steps its robots' simulations on the world clock, one period at a time.
+
+The process talks to the API process over two pipes. Commands come in as tuples
+(see `Worker.handle`); out goes one list of records per loop turn:
+
+- `("tel", robot_id, k, telemetry, flags)`: a telemetry sample after step `k`; flags has
+  `PUBLISH` (due on the wire), `HISTORY` (due in the 2 Hz history), or both.
+- `("evt", robot_id, k, mission_id, t_s, kind, data)`: a navigator event of step `k`.
+- `("spawn", robot_id, k, obstacle)`: one of a mission's own disturbances appeared.
+- `("ckpt", robot_id, k, world_t_s, blob)`: the robot's state after step `k`.
+- `("started", robot_id, mission_id, plan, world_t_s, k)` or
+  `("start_failed", robot_id, mission_id, message, problems)`.
+- `("stats", steps, late_steps)`: control periods stepped, and those more than a period late.
+
+`k` counts a robot's control periods; after a restart from a checkpoint the robot repeats
+the steps past it, and the API drops every record whose `k` it has already seen.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import logging
+import math
+import time
+from collections.abc import Callable
+from dataclasses import dataclass
+from multiprocessing.connection import Connection
+from typing import Any
+
+from service.clock import WorldClock
+
+log = logging.getLogger(__name__)
+
+PUBLISH = 1
+HISTORY = 2
+MAX_CATCHUP_STEPS = 500  # per robot per loop turn, so one lagging robot starves no other
+STATS_EVERY_S = 1.0  # [s] wall
+
+
+@dataclass(frozen=True, slots=True)
+class WorkerConfig:
+    index: int
+    map_name: str
+    clock: WorldClock
+    telemetry_hz: float  # [Hz] wall
+    history_hz: float  # [Hz] sim
+    checkpoint_s: float  # [s] sim
+    margin_thresholds: tuple[float, ...]  # [s] crossing one publishes at once
+
+
+def telemetry_tuple(tel: Any) -> tuple[Any, ...]:
+    """The sim's Telemetry as a plain tuple, in `TELEMETRY_FIELDS` order."""
+    return (
+        tel.mission_id,
+        tel.t_s,
+        tel.x,
+        tel.y,
+        tel.theta,
+        tel.vx,
+        tel.vy,
+        tel.omega,
+        tel.speed_mps,
+        tel.v_ref_mps,
+        tel.mode,
+        tel.leg,
+        tel.margin_s,
+        tel.lateness_s,
+    )
+
+
+TELEMETRY_FIELDS = (
+    "mission_id",
+    "t_s",
+    "x",
+    "y",
+    "theta",
+    "vx",
+    "vy",
+    "omega",
+    "speed_mps",
+    "v_ref_mps",
+    "mode",
+    "leg",
+    "margin_s",
+    "lateness_s",
+)
+
+
+class _Robot:
+    __slots__ = (
+        "band",
+        "id",
+        "k",
+        "last_ckpt_t",
+        "last_hist_t",
+        "last_mode",
+        "last_pub_wall",
+        "mission_id",
+        "sim",
+        "world_t",
+    )
+
+    def __init__(self, robot_id: str, sim: Any, k: int, world_t: float) -> None:
+        self.id = robot_id
+        self.sim = sim
+        self.k = k  # control periods stepped
+        self.world_t = world_t  # [s] world time at the end of step k
+        self.last_pub_wall = -math.inf
+        self.last_hist_t = -math.inf
+        self.last_ckpt_t = -math.inf
+        self.last_mode: str | None = None
+        self.band: int | None = None
+        self.mission_id: str | None = None  # the latest mission started on it
+
+
+class Worker:
+    """The robots of one process and the shared obstacles it was last told about."""
+
+    def __init__(
+        self,
+        config: WorkerConfig,
+        robot_factory: Callable[..., Any],
+        restore: Callable[[bytes, Any], Any],
+        fab_map: Any,
+    ) -> None:
+        self.config = config
+        self._factory = robot_factory
+        self._restore = restore
+        self.fab_map = fab_map
+        self.robots: dict[str, _Robot] = {}
+        self._shared: list[Any] = []  # the API's list of world obstacles
+        self._removed: set[str] = set()  # ids the API removed: never resurrect them
+        self._own: dict[str, Any] = {}  # spawned here, not yet in the API's list
+        self.obstacles: list[Any] = []
+        self.out: list[tuple[Any, ...]] = []
+        self.steps = 0
+        self.late_steps = 0
+        self.running = True
+
+    # --- commands ------------------------------------------------------------------
+
+    def handle(self, cmd: tuple[Any, ...]) -> None:
+        op = cmd[0]
+        if op == "add":
+            _, robot_id, pose = cmd
+            self._add(robot_id, self._factory(pose, self.fab_map), 0)
+        elif op == "restore":
+            _, robot_id, blob, k, world_t, mission_id = cmd
+            r = _Robot(robot_id, self._restore(blob, self.fab_map), k, world_t)
+            r.mission_id = mission_id
+            r.last_ckpt_t = self._sim_t(r)
+            self.robots[robot_id] = r
+        elif op == "reset":
+            _, robot_id, pose = cmd
+            old = self.robots.get(robot_id)
+            self._add(robot_id, self._factory(pose, self.fab_map), old.k if old else 0)
+        elif op == "remove":
+            self.robots.pop(cmd[1], None)
+        elif op == "start":
+            self._start(*cmd[1:])
+        elif op == "cancel":
+            robot = self.robots.get(cmd[1])
+            if robot is not None and robot.sim.mission_active:
+                robot.sim.cancel()
+                self._emit_telemetry(robot, PUBLISH | HISTORY, time.monotonic())
+        elif op == "obstacles":
+            _, shared, removed = cmd
+            self._shared = list(shared)
+            self._removed = set(removed)
+            known = {o.id for o in self._shared}
+            self._own = {i: o for i, o in self._own.items() if i not in known | self._removed}
+            self._rebuild_obstacles()
+        elif op == "stop":
+            self.running = False
+        else:
+            raise ValueError(f"Unknown worker command {op!r}.")
+
+    def _add(self, robot_id: str, sim: Any, k: int) -> None:
+        r = _Robot(robot_id, sim, k, self._aligned_now())
+        self.robots[robot_id] = r
+        self._emit_telemetry(r, PUBLISH | HISTORY, time.monotonic())
+        self._checkpoint(r)
+
+    def _start(self, robot_id: str, mission_id: str, spec: Any) -> None:
+        r = self.robots.get(robot_id)
+        if r is None:
+            self.out.append(("start_failed", robot_id, mission_id, "the robot is gone", []))
+            return
+        spec = dataclasses.replace(spec, start=r.sim.pose())
+        try:
+            plan = r.sim.start_mission(spec, mission_id)
+        except ValueError as exc:  # PlanError is a ValueError
+            problems = [
+                {"index": p.index, "field": p.field, "message": p.message, "t_min_s": p.t_min_s}
+                for p in getattr(exc, "problems", [])
+            ]
+            self.out.append(("start_failed", robot_id, mission_id, str(exc), problems))
+            return
+        r.world_t = self._aligned_now()
+        r.mission_id = mission_id
+        r.last_hist_t = -math.inf
+        r.band = None
+        self.out.append(("started", robot_id, mission_id, plan, r.world_t, r.k))
+        self._emit_telemetry(r, PUBLISH | HISTORY, time.monotonic())
+        self._checkpoint(r)
+
+    # --- stepping ------------------------------------------------------------------
+
+    def _aligned_now(self) -> float:
+        return self.config.clock.now()
+
+    def _sim_t(self, r: _Robot) -> float:
+        t = r.sim.telemetry().t_s
+        return float(t) if t is not None else r.world_t
+
+    def _rebuild_obstacles(self) -> None:
+        shared = [o for o in self._shared if o.id not in self._removed]
+        self.obstacles = shared + list(self._own.values())
+
+    def step_due(self) -> float | None:
+        """Step every robot whose next period has come; return the world time next due."""
+        clock = self.config.clock
+        dt_next: float | None = None
+        for r in list(self.robots.values()):
+            if not r.sim.mission_active:
+                continue
+            dt = r.sim.config.dt_s
+            n = 0
+            now = clock.now()
+            while r.world_t + dt <= now and n < MAX_CATCHUP_STEPS and r.sim.mission_active:
+                self._step(r, dt)
+                n += 1
+                now = clock.now()
+            if r.sim.mission_active:
+                due = r.world_t + dt
+                dt_next = due if dt_next is None else min(dt_next, due)
+        return dt_next
+
+    def _step(self, r: _Robot, dt: float) -> None:
+        t_world = r.world_t + dt
+        out = r.sim.step(self.obstacles, t_world)
+        r.world_t = t_world
+        r.k += 1
+        self.steps += 1
+        if self.config.clock.now() - t_world > dt:
+            self.late_steps += 1
+        for obstacle in out.spawned:
+            if obstacle.id in self._removed or any(o.id == obstacle.id for o in self._shared):
+                continue
+            self._own[obstacle.id] = obstacle
+            self.out.append(("spawn", r.id, r.k, obstacle))
+            self._rebuild_obstacles()
+        flags = 0
+        for ev in out.events:
+            self.out.append(("evt", r.id, r.k, r.mission_id, ev.t_s, ev.kind, dict(ev.data)))
+            flags = PUBLISH | HISTORY
+        wall = time.monotonic()
+        tel = r.sim.telemetry()
+        if wall - r.last_pub_wall >= 1.0 / self.config.telemetry_hz:
+            flags |= PUBLISH
+        if tel.t_s is not None and tel.t_s - r.last_hist_t >= 1.0 / self.config.history_hz:
+            flags |= HISTORY
+        band = _band(tel.margin_s, self.config.margin_thresholds)
+        if band != r.band or tel.mode != r.last_mode or not r.sim.mission_active:
+            flags |= PUBLISH
+        if flags:
+            self._emit_telemetry(r, flags, wall, tel, band)
+        if tel.t_s is not None and (
+            tel.t_s - r.last_ckpt_t >= self.config.checkpoint_s or not r.sim.mission_active
+        ):
+            self._checkpoint(r)
+
+    def _emit_telemetry(
+        self, r: _Robot, flags: int, wall: float, tel: Any = None, band: int | None = None
+    ) -> None:
+        tel = tel if tel is not None else r.sim.telemetry()
+        if flags & PUBLISH:
+            r.last_pub_wall = wall
+            r.last_mode = tel.mode
+            r.band = (
+                band if band is not None else _band(tel.margin_s, self.config.margin_thresholds)
+            )
+        if flags & HISTORY and tel.t_s is not None:
+            r.last_hist_t = tel.t_s
+        self.out.append(("tel", r.id, r.k, telemetry_tuple(tel), flags))
+
+    def _checkpoint(self, r: _Robot) -> None:
+        tel_t = r.sim.telemetry().t_s
+        r.last_ckpt_t = tel_t if tel_t is not None else -math.inf
+        self.out.append(("ckpt", r.id, r.k, r.world_t, r.sim.checkpoint()))
+
+    def take_output(self) -> list[tuple[Any, ...]]:
+        out, self.out = self.out, []
+        return out
+
+
+def _band(margin_s: float | None, thresholds: tuple[float, ...]) -> int | None:
+    """How many thresholds the margin is at or above: a change is a crossing."""
+    if margin_s is None:
+        return None
+    return sum(1 for th in thresholds if margin_s >= th)
+
+
+def default_sim() -> tuple[Callable[..., Any], Callable[[bytes, Any], Any], Callable[[str], Any]]:
+    """The real simulation: robot factory, restore, and map loader."""
+    from sim.world import load_map
+
+    from sim.robot import RobotSim
+    from sim.types import Pose
+
+    def factory(pose: tuple[float, float, float], fab_map: Any) -> Any:
+        # Seed 0, as `ontime simulate` does, so that a mission run here and offline sees
+        # the same sensor noise and ends with the same lateness.
+        return RobotSim(Pose(*pose), fab_map, seed=0)
+
+    return factory, RobotSim.restore, load_map
+
+
+def worker_main(
+    config: WorkerConfig,
+    cmd_conn: Connection,
+    out_conn: Connection,
+    sim_spec: str = "service.worker:default_sim",
+) -> None:
+    """The worker process's entry point: loop until told to stop or the API goes away."""
+    import importlib
+    import signal
+
+    signal.signal(signal.SIGINT, signal.SIG_IGN)  # Ctrl-C is the API process's to handle
+    module_name, _, attr = sim_spec.partition(":")
+    factory, restore, load_map = getattr(importlib.import_module(module_name), attr)()
+    worker = Worker(config, factory, restore, load_map(config.map_name))
+    clock = config.clock
+    last_stats = time.monotonic()
+    try:
+        while worker.running:
+            while cmd_conn.poll(0):
+                worker.handle(cmd_conn.recv())
+            if not worker.running:
+                break
+            due = worker.step_due()
+            now_mono = time.monotonic()
+            if now_mono - last_stats >= STATS_EVERY_S:
+                worker.out.append(("stats", worker.steps, worker.late_steps))
+                last_stats = now_mono
+            batch = worker.take_output()
+            if batch:
+                out_conn.send(batch)
+            wait = 0.05 if due is None else (due - clock.now()) / clock.speed
+            if wait > 0:
+                cmd_conn.poll(min(wait, 0.05))
+    except (EOFError, BrokenPipeError, ConnectionResetError):
+        pass  # the API process is gone: nothing left to do
+    finally:
+        out_conn.close()
+        cmd_conn.close()

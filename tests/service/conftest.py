@@ -1,0 +1,123 @@
+"""Fixtures: a real server (uvicorn on a free 127.0.0.1 port, in a thread), one database each."""
+
+from __future__ import annotations
+
+import json
+import socket
+import threading
+import time
+from collections.abc import Callable, Iterator
+from dataclasses import dataclass, replace
+from pathlib import Path
+from typing import Any
+
+import httpx
+import pytest
+import uvicorn
+from websockets.sync.client import ClientConnection, connect
+
+from service.app import create_app
+from service.settings import Settings
+
+
+def free_port() -> int:
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        port: int = s.getsockname()[1]
+        return port
+
+
+@dataclass
+class Server:
+    base: str
+    settings: Settings
+    http: httpx.Client
+
+    def ws(self, path: str, headers: dict[str, str] | None = None) -> ClientConnection:
+        return connect(
+            self.base.replace("http", "ws", 1) + path,
+            additional_headers=headers or {},
+            open_timeout=10,
+        )
+
+
+class ThreadedServer:
+    """uvicorn in a thread, so the test and the app share nothing but sockets."""
+
+    def __init__(self, settings: Settings, sim_spec: str) -> None:
+        self.settings = settings
+        config = uvicorn.Config(
+            create_app(settings, sim_spec=sim_spec),
+            host="127.0.0.1",
+            port=settings.port,
+            log_level="warning",
+            lifespan="on",
+            timeout_graceful_shutdown=2,
+        )
+        self.server = uvicorn.Server(config)
+        self.thread = threading.Thread(target=self.server.run, daemon=True)
+
+    def __enter__(self) -> ThreadedServer:
+        self.thread.start()
+        deadline = time.monotonic() + 30
+        while not self.server.started:
+            if not self.thread.is_alive() or time.monotonic() > deadline:
+                raise RuntimeError("The test server did not start.")
+            time.sleep(0.01)
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        self.server.should_exit = True
+        self.thread.join(30)
+
+
+REAL_SIM = "service.worker:default_sim"
+
+
+@pytest.fixture
+def make_server(tmp_path: Path) -> Iterator[Callable[..., Server]]:
+    started: list[tuple[ThreadedServer, httpx.Client]] = []
+
+    def make(sim_spec: str = REAL_SIM, **overrides: Any) -> Server:
+        settings = Settings(
+            db_path=tmp_path / "ontime.db", port=free_port(), dashboard=False, workers=2
+        )
+        settings = replace(settings, **overrides)
+        ts = ThreadedServer(settings, sim_spec).__enter__()
+        base = f"http://127.0.0.1:{settings.port}"
+        client = httpx.Client(base_url=base, timeout=30)
+        started.append((ts, client))
+        return Server(base, settings, client)
+
+    yield make
+    for ts, client in reversed(started):
+        client.close()
+        ts.__exit__(None, None, None)
+
+
+def receive(ws: ClientConnection, timeout_s: float = 60) -> dict[str, Any]:
+    msg: dict[str, Any] = json.loads(ws.recv(timeout=timeout_s))
+    return msg
+
+
+def wait_for(
+    ws: ClientConnection, accept: Callable[[dict[str, Any]], bool], timeout_s: float = 120
+) -> dict[str, Any]:
+    """The first message that `accept` takes, or a failure after `timeout_s` (a bound, not
+    a measurement: it only stops a broken test from hanging)."""
+    deadline = time.monotonic() + timeout_s
+    while True:
+        left = deadline - time.monotonic()
+        if left <= 0:
+            raise AssertionError("The awaited message never came.")
+        msg = receive(ws, left)
+        if accept(msg):
+            return msg
+
+
+def mission_status(mission_id: str, status: str) -> Callable[[dict[str, Any]], bool]:
+    def accept(msg: dict[str, Any]) -> bool:
+        m = msg.get("mission") if msg["type"] == "mission" else None
+        return bool(m and m["id"] == mission_id and m["status"] == status)
+
+    return accept

@@ -1,0 +1,46 @@
+"""Settings: built by a function, from arguments and an injected environment."""
+
+from __future__ import annotations
+
+import pytest
+
+from service.settings import SettingsError, build_settings, is_loopback
+
+
+def test_defaults_bind_loopback_without_a_token() -> None:
+    s = build_settings(environ={})
+    assert s.host == "127.0.0.1" and s.token is None and s.port == 8000
+
+
+def test_a_public_host_without_a_token_is_refused() -> None:
+    with pytest.raises(SettingsError, match="ONTIME_TOKEN"):
+        build_settings(host="0.0.0.0", environ={})
+
+
+def test_a_public_host_with_a_token_is_accepted_and_the_token_not_shown() -> None:
+    s = build_settings(host="0.0.0.0", environ={"ONTIME_TOKEN": "s3cret"})
+    assert s.token == "s3cret"
+    assert "s3cret" not in repr(s)
+
+
+@pytest.mark.parametrize("host", ["127.0.0.1", "::1", "localhost", "127.1.2.3"])
+def test_loopback_hosts(host: str) -> None:
+    assert is_loopback(host)
+
+
+@pytest.mark.parametrize("host", ["0.0.0.0", "10.0.0.1", "::", "example.com"])
+def test_other_hosts(host: str) -> None:
+    assert not is_loopback(host)
+
+
+@pytest.mark.parametrize(
+    ("kw", "message"),
+    [
+        ({"speed": 0}, "--speed"),
+        ({"telemetry_hz": -1}, "--telemetry-hz"),
+        ({"port": 70000}, "--port"),
+    ],
+)
+def test_bad_options_name_the_flag(kw: dict[str, float], message: str) -> None:
+    with pytest.raises(SettingsError, match=message):
+        build_settings(environ={}, **kw)  # type: ignore[arg-type]

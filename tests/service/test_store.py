@@ -1,0 +1,80 @@
+"""The SQLite store: migrations, WAL, ordered batched writes, reads that see them."""
+
+from __future__ import annotations
+
+import asyncio
+import sqlite3
+from pathlib import Path
+
+import pytest
+
+from service import store as db
+
+
+def test_migrations_reach_the_current_version_once(tmp_path: Path) -> None:
+    path = tmp_path / "h.db"
+    conn = db.connect(path)
+    assert conn.execute("PRAGMA user_version").fetchone()[0] == db.SCHEMA_VERSION
+    assert conn.execute("PRAGMA journal_mode").fetchone()[0] == "wal"
+    conn.close()
+    conn = db.connect(path)  # again: nothing to apply, nothing breaks
+    tables = {r[0] for r in conn.execute("SELECT name FROM sqlite_master WHERE type='table'")}
+    assert {"robots", "missions", "legs", "events", "alerts", "telemetry"} <= tables
+    conn.close()
+
+
+def test_a_newer_schema_is_refused_with_a_message(tmp_path: Path) -> None:
+    path = tmp_path / "h.db"
+    raw = sqlite3.connect(path)
+    raw.execute(f"PRAGMA user_version = {db.SCHEMA_VERSION + 1}")
+    raw.close()
+    with pytest.raises(RuntimeError, match="newer than this ontime"):
+        db.connect(path)
+
+
+def test_reads_see_the_writes_submitted_before_them(tmp_path: Path) -> None:
+    store = db.Store(tmp_path / "h.db")
+    store.start()
+    try:
+        for i in range(500):
+            store.submit_sql(
+                "INSERT INTO robots (id, x, y, theta, created_at) VALUES (?, 0, 0, 0, 'now')",
+                (f"r{i}",),
+            )
+        n = asyncio.run(
+            store.call(lambda c: c.execute("SELECT COUNT(*) FROM robots").fetchone()[0])
+        )
+        assert n == 500
+        assert store.batches < 500  # batched, not one transaction per row
+    finally:
+        store.close()
+
+
+def test_a_failing_job_raises_in_its_caller_and_spares_the_batch(tmp_path: Path) -> None:
+    store = db.Store(tmp_path / "h.db")
+    store.start()
+    try:
+        store.submit_sql(
+            "INSERT INTO robots (id, x, y, theta, created_at) VALUES ('a', 0, 0, 0, 'now')"
+        )
+
+        def bad(c: sqlite3.Connection) -> None:
+            c.execute("INSERT INTO nowhere VALUES (1)")
+
+        with pytest.raises(sqlite3.OperationalError):
+            asyncio.run(store.call(bad))
+        n = store.call_blocking(lambda c: c.execute("SELECT COUNT(*) FROM robots").fetchone()[0])
+        assert n == 1
+    finally:
+        store.close()
+
+
+def test_close_flushes_what_is_queued(tmp_path: Path) -> None:
+    path = tmp_path / "h.db"
+    store = db.Store(path)
+    store.start()
+    store.submit_sql("INSERT INTO robots (id, x, y, theta, created_at) VALUES ('a', 1, 2, 3, 'x')")
+    store.close()
+    conn = db.connect(path)
+    assert tuple(conn.execute("SELECT x, y, theta FROM robots").fetchone()) == (1.0, 2.0, 3.0)
+    conn.close()
