@@ -1088,22 +1088,22 @@ class Fleet:
     async def lateness_report(
         self, robot_id: str | None, since: datetime | None, until: datetime | None
     ) -> dict[str, Any]:
-        where: list[str] = ["status IN ('completed', 'cancelled', 'failed', 'interrupted')"]
+        where: list[str] = ["m.status IN ('completed', 'cancelled', 'failed', 'interrupted')"]
         params: list[Any] = []
         if robot_id is not None:
-            where.append("robot_id = ?")
+            where.append("m.robot_id = ?")
             params.append(robot_id)
         if since is not None:
-            where.append("ended_unix >= ?")
+            where.append("m.ended_unix >= ?")
             params.append(_unix(since))
         if until is not None:
-            where.append("ended_unix < ?")
+            where.append("m.ended_unix < ?")
             params.append(_unix(until))
         clause = " AND ".join(where)
 
         def job(conn: Any) -> tuple[list[Any], list[Any]]:
             rows = conn.execute(
-                f"SELECT id, robot_id, status, lateness_s FROM missions WHERE {clause}", params
+                f"SELECT id, robot_id, status, lateness_s FROM missions m WHERE {clause}", params
             ).fetchall()
             causes = conn.execute(
                 "SELECT m.robot_id, e.data_json FROM events e JOIN missions m "

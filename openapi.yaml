@@ -1,0 +1,1931 @@
+openapi: 3.1.0
+info:
+  title: ontime
+  summary: 'The ontime fleet supervision service: REST and WebSocket API, workers, alerts, history.'
+  description: 'Fleet supervision for four-mecanum-wheel fab transport robots: checks each mission''s
+    plan against the motion limits, runs the robots, predicts lateness from the compensable-delay margin
+    and re-plans to recover it. Times are sim seconds since a mission''s start (`*_s`) and ISO 8601 UTC
+    (`*_at`, `time`). WebSocket streams: /ws/telemetry and /ws/alerts (see docs/streams.md).'
+  version: 0.1.0
+paths:
+  /robots:
+    get:
+      tags:
+      - robots
+      summary: Every robot's live state
+      operationId: list_robots
+      responses:
+        '200':
+          description: Successful Response
+          content:
+            application/json:
+              schema:
+                items:
+                  $ref: '#/components/schemas/RobotPublic'
+                type: array
+                title: Response List Robots
+    post:
+      tags:
+      - robots
+      summary: Add a simulated robot at a pose
+      operationId: create_robot
+      requestBody:
+        content:
+          application/json:
+            schema:
+              $ref: '#/components/schemas/RobotCreate'
+        required: true
+      responses:
+        '201':
+          description: Successful Response
+          content:
+            application/json:
+              schema:
+                $ref: '#/components/schemas/RobotPublic'
+        '401':
+          description: ONTIME_TOKEN is set and the request has no valid bearer token.
+          content:
+            application/json:
+              schema:
+                $ref: '#/components/schemas/Problem'
+              example:
+                detail: 'This write needs the header ''Authorization: Bearer <ONTIME_TOKEN>''.'
+        '413':
+          description: The body is over 1 MiB.
+          content:
+            application/json:
+              schema:
+                $ref: '#/components/schemas/Problem'
+              example:
+                detail: The request body is over 1 MiB (1048576 bytes).
+        '422':
+          description: A field is invalid; each error names it in `loc` and says why in `msg`.
+          content:
+            application/json:
+              example:
+                detail:
+                - type: infeasible_leg
+                  loc:
+                  - body
+                  - waypoints
+                  - 1
+                  - duration_s
+                  msg: leg 2 needs at least 50.97 s at the recommended limits; 45 s was planned
+                  input: 45
+                  ctx:
+                    leg: 2
+                    t_min_s: 50.97
+        '409':
+          description: A robot has this id already.
+          content:
+            application/json:
+              schema:
+                $ref: '#/components/schemas/Problem'
+              example:
+                detail: Robot 'amr-1' already exists.
+      security:
+      - HTTPBearer: []
+  /robots/{robot_id}:
+    get:
+      tags:
+      - robots
+      summary: One robot's live state
+      operationId: get_robot
+      parameters:
+      - name: robot_id
+        in: path
+        required: true
+        schema:
+          type: string
+          minLength: 1
+          maxLength: 64
+          examples:
+          - amr-1
+          title: Robot Id
+      responses:
+        '200':
+          description: Successful Response
+          content:
+            application/json:
+              schema:
+                $ref: '#/components/schemas/RobotPublic'
+        '404':
+          description: No robot has this id.
+          content:
+            application/json:
+              example:
+                detail: There is no robot 'amr-9'.
+              schema:
+                $ref: '#/components/schemas/Problem'
+        '422':
+          description: Validation Error
+          content:
+            application/json:
+              schema:
+                $ref: '#/components/schemas/HTTPValidationError'
+    delete:
+      tags:
+      - robots
+      summary: Remove an idle robot
+      operationId: delete_robot
+      security:
+      - HTTPBearer: []
+      parameters:
+      - name: robot_id
+        in: path
+        required: true
+        schema:
+          type: string
+          minLength: 1
+          maxLength: 64
+          examples:
+          - amr-1
+          title: Robot Id
+      responses:
+        '204':
+          description: Successful Response
+        '401':
+          description: ONTIME_TOKEN is set and the request has no valid bearer token.
+          content:
+            application/json:
+              example:
+                detail: 'This write needs the header ''Authorization: Bearer <ONTIME_TOKEN>''.'
+              schema:
+                $ref: '#/components/schemas/Problem'
+        '404':
+          description: No robot has this id.
+          content:
+            application/json:
+              example:
+                detail: There is no robot 'amr-9'.
+              schema:
+                $ref: '#/components/schemas/Problem'
+        '409':
+          description: The robot has a mission running or queued.
+          content:
+            application/json:
+              example:
+                detail: 'Robot ''amr-1'' has mission ''m-3f2a9c1b7d40'' running or queued: cancel its
+                  missions before removing it.'
+              schema:
+                $ref: '#/components/schemas/Problem'
+        '422':
+          description: Validation Error
+          content:
+            application/json:
+              schema:
+                $ref: '#/components/schemas/HTTPValidationError'
+  /missions:
+    post:
+      tags:
+      - missions
+      summary: Check a mission's plan and queue it on its robot
+      description: The mission starts from the robot's pose, or where its last queued mission ends. Every
+        leg must be feasible at the recommended limits; a 422 names each bad leg and its minimum time.
+        With an `Idempotency-Key`, a retry with the same body returns the same mission, and the same key
+        with another body is a 409.
+      operationId: create_mission
+      security:
+      - HTTPBearer: []
+      parameters:
+      - name: Idempotency-Key
+        in: header
+        required: false
+        schema:
+          anyOf:
+          - type: string
+            minLength: 1
+            maxLength: 200
+          - type: 'null'
+          description: 'A client-chosen key: retries with it never create a second mission.'
+          examples:
+          - mes-4711
+          title: Idempotency-Key
+        description: 'A client-chosen key: retries with it never create a second mission.'
+      requestBody:
+        required: true
+        content:
+          application/json:
+            schema:
+              $ref: '#/components/schemas/MissionCreate'
+      responses:
+        '201':
+          description: Successful Response
+          content:
+            application/json:
+              schema:
+                $ref: '#/components/schemas/MissionPublic'
+        '401':
+          description: ONTIME_TOKEN is set and the request has no valid bearer token.
+          content:
+            application/json:
+              example:
+                detail: 'This write needs the header ''Authorization: Bearer <ONTIME_TOKEN>''.'
+              schema:
+                $ref: '#/components/schemas/Problem'
+        '404':
+          description: The robot does not exist.
+          content:
+            application/json:
+              example:
+                detail: There is no robot 'amr-9'.
+              schema:
+                $ref: '#/components/schemas/Problem'
+        '409':
+          description: The Idempotency-Key was used with another body.
+          content:
+            application/json:
+              example:
+                detail: 'Idempotency-Key ''mes-4711'' was already used with another body (mission ''m-3f2a9c1b7d40''):
+                  use a new key for a new mission.'
+              schema:
+                $ref: '#/components/schemas/Problem'
+        '413':
+          description: The body is over 1 MiB.
+          content:
+            application/json:
+              example:
+                detail: The request body is over 1 MiB (1048576 bytes).
+              schema:
+                $ref: '#/components/schemas/Problem'
+        '422':
+          description: A field is invalid; each error names it in `loc` and says why in `msg`.
+          content:
+            application/json:
+              example:
+                detail:
+                - type: infeasible_leg
+                  loc:
+                  - body
+                  - waypoints
+                  - 1
+                  - duration_s
+                  msg: leg 2 needs at least 50.97 s at the recommended limits; 45 s was planned
+                  input: 45
+                  ctx:
+                    leg: 2
+                    t_min_s: 50.97
+    get:
+      tags:
+      - missions
+      summary: Missions, newest first, filtered and paged
+      operationId: list_missions
+      parameters:
+      - name: robot_id
+        in: query
+        required: false
+        schema:
+          anyOf:
+          - type: string
+            maxLength: 64
+          - type: 'null'
+          examples:
+          - amr-1
+          title: Robot Id
+      - name: status
+        in: query
+        required: false
+        schema:
+          anyOf:
+          - enum:
+            - queued
+            - running
+            - completed
+            - cancelled
+            - failed
+            - interrupted
+            type: string
+          - type: 'null'
+          title: Status
+      - name: since
+        in: query
+        required: false
+        schema:
+          anyOf:
+          - type: string
+            format: date-time
+          - type: 'null'
+          description: created at or after (ISO 8601; UTC if no zone)
+          title: Since
+        description: created at or after (ISO 8601; UTC if no zone)
+      - name: limit
+        in: query
+        required: false
+        schema:
+          type: integer
+          maximum: 500
+          minimum: 1
+          default: 50
+          title: Limit
+      - name: cursor
+        in: query
+        required: false
+        schema:
+          anyOf:
+          - type: string
+            maxLength: 100
+          - type: 'null'
+          description: '`next_cursor` of the previous page'
+          title: Cursor
+        description: '`next_cursor` of the previous page'
+      responses:
+        '200':
+          description: Successful Response
+          content:
+            application/json:
+              schema:
+                $ref: '#/components/schemas/MissionPage'
+        '422':
+          description: A field is invalid; each error names it in `loc` and says why in `msg`.
+          content:
+            application/json:
+              example:
+                detail:
+                - type: infeasible_leg
+                  loc:
+                  - body
+                  - waypoints
+                  - 1
+                  - duration_s
+                  msg: leg 2 needs at least 50.97 s at the recommended limits; 45 s was planned
+                  input: 45
+                  ctx:
+                    leg: 2
+                    t_min_s: 50.97
+  /missions/{mission_id}:
+    get:
+      tags:
+      - missions
+      summary: 'A mission: legs planned vs actual, lateness and events'
+      operationId: get_mission
+      parameters:
+      - name: mission_id
+        in: path
+        required: true
+        schema:
+          type: string
+          minLength: 1
+          maxLength: 64
+          examples:
+          - m-3f2a9c1b7d40
+          title: Mission Id
+      responses:
+        '200':
+          description: Successful Response
+          content:
+            application/json:
+              schema:
+                $ref: '#/components/schemas/MissionDetail'
+        '404':
+          description: No mission has this id.
+          content:
+            application/json:
+              example:
+                detail: There is no mission 'm-000000000000'.
+              schema:
+                $ref: '#/components/schemas/Problem'
+        '422':
+          description: Validation Error
+          content:
+            application/json:
+              schema:
+                $ref: '#/components/schemas/HTTPValidationError'
+  /missions/{mission_id}/cancel:
+    post:
+      tags:
+      - missions
+      summary: Cancel a queued or running mission
+      description: A running robot brakes to rest where it is; the next queued mission starts.
+      operationId: cancel_mission
+      security:
+      - HTTPBearer: []
+      parameters:
+      - name: mission_id
+        in: path
+        required: true
+        schema:
+          type: string
+          minLength: 1
+          maxLength: 64
+          examples:
+          - m-3f2a9c1b7d40
+          title: Mission Id
+      responses:
+        '200':
+          description: Successful Response
+          content:
+            application/json:
+              schema:
+                $ref: '#/components/schemas/MissionPublic'
+        '401':
+          description: ONTIME_TOKEN is set and the request has no valid bearer token.
+          content:
+            application/json:
+              example:
+                detail: 'This write needs the header ''Authorization: Bearer <ONTIME_TOKEN>''.'
+              schema:
+                $ref: '#/components/schemas/Problem'
+        '404':
+          description: No mission has this id.
+          content:
+            application/json:
+              example:
+                detail: There is no mission 'm-000000000000'.
+              schema:
+                $ref: '#/components/schemas/Problem'
+        '409':
+          description: The mission has already ended.
+          content:
+            application/json:
+              example:
+                detail: 'Mission ''m-3f2a9c1b7d40'' has already ended (completed): there is nothing to
+                  cancel.'
+              schema:
+                $ref: '#/components/schemas/Problem'
+        '422':
+          description: Validation Error
+          content:
+            application/json:
+              schema:
+                $ref: '#/components/schemas/HTTPValidationError'
+  /obstacles:
+    get:
+      tags:
+      - obstacles
+      summary: The obstacles in the shared world
+      operationId: list_obstacles
+      responses:
+        '200':
+          description: Successful Response
+          content:
+            application/json:
+              schema:
+                items:
+                  $ref: '#/components/schemas/ObstaclePublic'
+                type: array
+                title: Response List Obstacles
+    post:
+      tags:
+      - obstacles
+      summary: Put an obstacle at a point, or ahead of a robot
+      operationId: create_obstacle
+      requestBody:
+        content:
+          application/json:
+            schema:
+              $ref: '#/components/schemas/ObstacleCreate'
+        required: true
+      responses:
+        '201':
+          description: Successful Response
+          content:
+            application/json:
+              schema:
+                $ref: '#/components/schemas/ObstaclePublic'
+        '401':
+          description: ONTIME_TOKEN is set and the request has no valid bearer token.
+          content:
+            application/json:
+              schema:
+                $ref: '#/components/schemas/Problem'
+              example:
+                detail: 'This write needs the header ''Authorization: Bearer <ONTIME_TOKEN>''.'
+        '404':
+          description: The robot does not exist.
+          content:
+            application/json:
+              schema:
+                $ref: '#/components/schemas/Problem'
+              example:
+                detail: There is no robot 'amr-9'.
+        '413':
+          description: The body is over 1 MiB.
+          content:
+            application/json:
+              schema:
+                $ref: '#/components/schemas/Problem'
+              example:
+                detail: The request body is over 1 MiB (1048576 bytes).
+        '422':
+          description: A field is invalid; each error names it in `loc` and says why in `msg`.
+          content:
+            application/json:
+              example:
+                detail:
+                - type: infeasible_leg
+                  loc:
+                  - body
+                  - waypoints
+                  - 1
+                  - duration_s
+                  msg: leg 2 needs at least 50.97 s at the recommended limits; 45 s was planned
+                  input: 45
+                  ctx:
+                    leg: 2
+                    t_min_s: 50.97
+      security:
+      - HTTPBearer: []
+  /obstacles/{obstacle_id}:
+    delete:
+      tags:
+      - obstacles
+      summary: Remove an obstacle (an operator moved it away)
+      description: A robot waiting for it goes on.
+      operationId: delete_obstacle
+      security:
+      - HTTPBearer: []
+      parameters:
+      - name: obstacle_id
+        in: path
+        required: true
+        schema:
+          type: string
+          minLength: 1
+          maxLength: 100
+          examples:
+          - o-1a2b3c4d
+          title: Obstacle Id
+      responses:
+        '204':
+          description: Successful Response
+        '401':
+          description: ONTIME_TOKEN is set and the request has no valid bearer token.
+          content:
+            application/json:
+              example:
+                detail: 'This write needs the header ''Authorization: Bearer <ONTIME_TOKEN>''.'
+              schema:
+                $ref: '#/components/schemas/Problem'
+        '404':
+          description: No obstacle has this id.
+          content:
+            application/json:
+              example:
+                detail: There is no obstacle 'o-1a2b3c4d'.
+              schema:
+                $ref: '#/components/schemas/Problem'
+        '422':
+          description: Validation Error
+          content:
+            application/json:
+              schema:
+                $ref: '#/components/schemas/HTTPValidationError'
+  /history/lateness:
+    get:
+      tags:
+      - history
+      summary: 'Lateness per robot: on time, late, mean / p95 / max, delay by cause'
+      description: Over missions that ended in [since, until). Lateness statistics are over completed
+        missions; a mission is on time when it ends at most 0.1 s late.
+      operationId: history_lateness
+      parameters:
+      - name: robot_id
+        in: query
+        required: false
+        schema:
+          anyOf:
+          - type: string
+            maxLength: 64
+          - type: 'null'
+          examples:
+          - amr-1
+          title: Robot Id
+      - name: since
+        in: query
+        required: false
+        schema:
+          anyOf:
+          - type: string
+            format: date-time
+          - type: 'null'
+          description: ISO 8601; UTC if no zone
+          title: Since
+        description: ISO 8601; UTC if no zone
+      - name: until
+        in: query
+        required: false
+        schema:
+          anyOf:
+          - type: string
+            format: date-time
+          - type: 'null'
+          description: ISO 8601; UTC if no zone
+          title: Until
+        description: ISO 8601; UTC if no zone
+      responses:
+        '200':
+          description: Successful Response
+          content:
+            application/json:
+              schema:
+                $ref: '#/components/schemas/LatenessReport'
+        '422':
+          description: A field is invalid; each error names it in `loc` and says why in `msg`.
+          content:
+            application/json:
+              example:
+                detail:
+                - type: infeasible_leg
+                  loc:
+                  - body
+                  - waypoints
+                  - 1
+                  - duration_s
+                  msg: leg 2 needs at least 50.97 s at the recommended limits; 45 s was planned
+                  input: 45
+                  ctx:
+                    leg: 2
+                    t_min_s: 50.97
+  /healthz:
+    get:
+      tags:
+      - history
+      - health
+      summary: Liveness, the world clock and the worker processes
+      operationId: healthz
+      responses:
+        '200':
+          description: Successful Response
+          content:
+            application/json:
+              schema:
+                $ref: '#/components/schemas/Health'
+components:
+  schemas:
+    DisturbanceIn:
+      properties:
+        at_s:
+          type: number
+          maximum: 1000000.0
+          minimum: 0.0
+          title: At S
+          description: '[s] since the mission started'
+        width_m:
+          type: number
+          maximum: 100.0
+          exclusiveMinimum: 0.0
+          title: Width M
+          description: '[m] across the path'
+        depth_m:
+          type: number
+          maximum: 100.0
+          exclusiveMinimum: 0.0
+          title: Depth M
+          description: '[m] along the path'
+        lifetime_s:
+          anyOf:
+          - type: number
+            maximum: 1000000.0
+            exclusiveMinimum: 0.0
+          - type: 'null'
+          title: Lifetime S
+          description: '[s] from its appearance; null: until removed'
+        ahead_m:
+          anyOf:
+          - type: number
+            maximum: 1000.0
+            exclusiveMinimum: 0.0
+          - type: 'null'
+          title: Ahead M
+          description: '[m] ahead of the robot'
+        offset_m:
+          type: number
+          maximum: 100.0
+          minimum: -100.0
+          title: Offset M
+          description: '[m] to the left of the path'
+          default: 0.0
+        x:
+          anyOf:
+          - type: number
+            maximum: 1000000.0
+            minimum: -1000000.0
+          - type: 'null'
+          title: X
+        y:
+          anyOf:
+          - type: number
+            maximum: 1000000.0
+            minimum: -1000000.0
+          - type: 'null'
+          title: Y
+        yaw_rad:
+          type: number
+          maximum: 1000.0
+          minimum: -1000.0
+          title: Yaw Rad
+          default: 0.0
+      additionalProperties: false
+      type: object
+      required:
+      - at_s
+      - width_m
+      - depth_m
+      title: DisturbanceIn
+      description: 'An obstacle that steps in during the mission: at (`x`, `y`) or `ahead_m` ahead.'
+    EventPublic:
+      properties:
+        t_s:
+          anyOf:
+          - type: number
+          - type: 'null'
+          title: T S
+          description: '[s] since mission start'
+        time:
+          type: string
+          title: Time
+        kind:
+          type: string
+          title: Kind
+        data:
+          additionalProperties: true
+          type: object
+          title: Data
+      type: object
+      required:
+      - t_s
+      - time
+      - kind
+      - data
+      title: EventPublic
+    HTTPValidationError:
+      properties:
+        detail:
+          items:
+            $ref: '#/components/schemas/ValidationError'
+          type: array
+          title: Detail
+      type: object
+      title: HTTPValidationError
+    Health:
+      properties:
+        status:
+          type: string
+          enum:
+          - ok
+          - degraded
+          title: Status
+        world_t_s:
+          type: number
+          title: World T S
+          description: '[s] world sim time since the service started'
+        speed:
+          type: number
+          title: Speed
+        map:
+          type: string
+          title: Map
+        robots:
+          type: integer
+          title: Robots
+        dashboard_port:
+          anyOf:
+          - type: integer
+          - type: 'null'
+          title: Dashboard Port
+        workers:
+          items:
+            $ref: '#/components/schemas/WorkerHealth'
+          type: array
+          title: Workers
+      type: object
+      required:
+      - status
+      - world_t_s
+      - speed
+      - map
+      - robots
+      - dashboard_port
+      - workers
+      title: Health
+      examples:
+      - dashboard_port: 8080
+        map: paper
+        robots: 3
+        speed: 1.0
+        status: ok
+        workers:
+        - alive: true
+          index: 0
+          late_steps: 3
+          pid: 4242
+          restarts: 0
+          robots:
+          - amr-1
+          steps: 123400
+        world_t_s: 1234.5
+    LatenessReport:
+      properties:
+        since:
+          anyOf:
+          - type: string
+          - type: 'null'
+          title: Since
+        until:
+          anyOf:
+          - type: string
+          - type: 'null'
+          title: Until
+        robots:
+          items:
+            $ref: '#/components/schemas/RobotLateness'
+          type: array
+          title: Robots
+      type: object
+      required:
+      - since
+      - until
+      - robots
+      title: LatenessReport
+      examples:
+      - robots:
+        - completed: 4
+          delay_by_cause_s:
+            bypass: 9.3
+            wait: 21.0
+          late: 2
+          max_lateness_s: 19.8
+          mean_lateness_s: 6.9
+          missions: 4
+          on_time: 2
+          p95_lateness_s: 19.1
+          robot_id: amr-1
+    LegPublic:
+      properties:
+        index:
+          type: integer
+          title: Index
+          description: 'from 1: leg i ends at waypoints[i - 1]'
+        start:
+          $ref: '#/components/schemas/Pose'
+        end:
+          $ref: '#/components/schemas/Pose'
+        duration_s:
+          type: number
+          title: Duration S
+          description: '[s] planned'
+        distance_m:
+          type: number
+          title: Distance M
+        t_min_s:
+          type: number
+          title: T Min S
+          description: '[s] minimum time at the recommended limits'
+        t_min_max_s:
+          type: number
+          title: T Min Max S
+          description: '[s] minimum time at the max limits'
+        planned_start_s:
+          type: number
+          title: Planned Start S
+          description: '[s] since mission start'
+        planned_end_s:
+          type: number
+          title: Planned End S
+        planned_start_at:
+          anyOf:
+          - type: string
+          - type: 'null'
+          title: Planned Start At
+          description: ISO 8601 (estimated while queued)
+        planned_end_at:
+          anyOf:
+          - type: string
+          - type: 'null'
+          title: Planned End At
+        actual_end_s:
+          anyOf:
+          - type: number
+          - type: 'null'
+          title: Actual End S
+        actual_end_at:
+          anyOf:
+          - type: string
+          - type: 'null'
+          title: Actual End At
+        lateness_s:
+          anyOf:
+          - type: number
+          - type: 'null'
+          title: Lateness S
+          description: '[s] actual minus planned end, >= 0'
+      type: object
+      required:
+      - index
+      - start
+      - end
+      - duration_s
+      - distance_m
+      - t_min_s
+      - t_min_max_s
+      - planned_start_s
+      - planned_end_s
+      - planned_start_at
+      - planned_end_at
+      title: LegPublic
+    MissionCreate:
+      properties:
+        robot_id:
+          type: string
+          maxLength: 64
+          minLength: 1
+          pattern: ^[A-Za-z0-9][A-Za-z0-9_.-]*$
+          title: Robot Id
+          description: Letters, digits, `_`, `.` and `-`, starting with a letter or digit.
+          examples:
+          - amr-1
+        waypoints:
+          items:
+            $ref: '#/components/schemas/WaypointIn'
+          type: array
+          maxItems: 1000
+          minItems: 1
+          title: Waypoints
+        policy:
+          type: string
+          enum:
+          - asap
+          - deadline
+          title: Policy
+          description: 'asap: catch up as early as possible, then follow the plan again; deadline: end
+            the current leg exactly on time with the lowest peak speed'
+          default: asap
+        start_at:
+          anyOf:
+          - type: string
+            format: date-time
+          - type: 'null'
+          title: Start At
+          description: ISO 8601 wall time before which the mission does not start
+        disturbances:
+          items:
+            $ref: '#/components/schemas/DisturbanceIn'
+          type: array
+          maxItems: 100
+          title: Disturbances
+      additionalProperties: false
+      type: object
+      required:
+      - robot_id
+      - waypoints
+      title: MissionCreate
+      description: A transport mission; it starts from the robot's pose (or where its queue ends).
+      examples:
+      - disturbances:
+        - ahead_m: 3
+          at_s: 20
+          depth_m: 0.5
+          lifetime_s: 8
+          width_m: 1
+        policy: asap
+        robot_id: amr-1
+        waypoints:
+        - duration_s: 60
+          theta: 0
+          x: 50
+          y: 50
+        - duration_s: 60
+          theta: 0
+          x: 90
+          y: 0
+        - duration_s: 60
+          theta: 0
+          x: 150
+          y: 1
+    MissionDetail:
+      properties:
+        id:
+          type: string
+          title: Id
+        robot_id:
+          type: string
+          title: Robot Id
+        status:
+          type: string
+          enum:
+          - queued
+          - running
+          - completed
+          - cancelled
+          - failed
+          - interrupted
+          title: Status
+        policy:
+          type: string
+          title: Policy
+        start:
+          $ref: '#/components/schemas/Pose'
+        waypoints:
+          items:
+            additionalProperties:
+              type: number
+            type: object
+          type: array
+          title: Waypoints
+        disturbances:
+          items:
+            additionalProperties: true
+            type: object
+          type: array
+          title: Disturbances
+        legs:
+          items:
+            $ref: '#/components/schemas/LegPublic'
+          type: array
+          title: Legs
+        deadline_s:
+          type: number
+          title: Deadline S
+          description: '[s] planned end of the last leg, since start'
+        deadline_at:
+          anyOf:
+          - type: string
+          - type: 'null'
+          title: Deadline At
+          description: ISO 8601 (estimated while queued)
+        margin_start_s:
+          type: number
+          title: Margin Start S
+          description: '[s] the margin at the start'
+        margin_s:
+          anyOf:
+          - type: number
+          - type: 'null'
+          title: Margin S
+          description: '[s] the live margin (final once ended)'
+        lateness_s:
+          anyOf:
+          - type: number
+          - type: 'null'
+          title: Lateness S
+          description: '[s] final lateness once ended (0 when on time); predicted while running'
+        leg:
+          anyOf:
+          - type: integer
+          - type: 'null'
+          title: Leg
+          description: the current leg, from 1
+        t_s:
+          anyOf:
+          - type: number
+          - type: 'null'
+          title: T S
+          description: '[s] sim time since start, latest known'
+        created_at:
+          type: string
+          title: Created At
+        start_at:
+          anyOf:
+          - type: string
+          - type: 'null'
+          title: Start At
+        started_at:
+          anyOf:
+          - type: string
+          - type: 'null'
+          title: Started At
+        ended_at:
+          anyOf:
+          - type: string
+          - type: 'null'
+          title: Ended At
+        reason:
+          anyOf:
+          - type: string
+          - type: 'null'
+          title: Reason
+          description: why it failed, was cancelled or interrupted
+        events:
+          items:
+            $ref: '#/components/schemas/EventPublic'
+          type: array
+          title: Events
+      type: object
+      required:
+      - id
+      - robot_id
+      - status
+      - policy
+      - start
+      - waypoints
+      - disturbances
+      - legs
+      - deadline_s
+      - deadline_at
+      - margin_start_s
+      - margin_s
+      - lateness_s
+      - created_at
+      - start_at
+      - started_at
+      - ended_at
+      - reason
+      - events
+      title: MissionDetail
+      examples:
+      - created_at: '2025-01-02T03:04:05.000Z'
+        deadline_at: '2025-01-02T03:07:05.000Z'
+        deadline_s: 180
+        disturbances:
+        - ahead_m: 3
+          at_s: 20
+          depth_m: 0.5
+          lifetime_s: 8
+          width_m: 1
+        events:
+        - data:
+            action: bypass_left
+            obstacle_id: m-3f2a9c1b7d40/d0
+          kind: obstacle_detected
+          t_s: 21.3
+          time: '2025-01-02T03:04:26.300Z'
+        id: m-3f2a9c1b7d40
+        lateness_s: 0.0
+        leg: 1
+        legs:
+        - distance_m: 70.71
+          duration_s: 60
+          end:
+            theta: 0
+            x: 50
+            y: 50
+          index: 1
+          planned_end_at: '2025-01-02T03:05:05.000Z'
+          planned_end_s: 60
+          planned_start_at: '2025-01-02T03:04:05.000Z'
+          planned_start_s: 0
+          start:
+            theta: 0
+            x: 0
+            y: 0
+          t_min_max_s: 40.1
+          t_min_s: 55.88
+        margin_s: 48.2
+        margin_start_s: 48.2
+        policy: asap
+        robot_id: amr-1
+        start:
+          theta: 0
+          x: 0
+          y: 0
+        started_at: '2025-01-02T03:04:05.000Z'
+        status: running
+        t_s: 0.0
+        waypoints:
+        - duration_s: 60
+          theta: 0
+          x: 50
+          y: 50
+        - duration_s: 60
+          theta: 0
+          x: 90
+          y: 0
+        - duration_s: 60
+          theta: 0
+          x: 150
+          y: 1
+    MissionPage:
+      properties:
+        missions:
+          items:
+            $ref: '#/components/schemas/MissionPublic'
+          type: array
+          title: Missions
+        next_cursor:
+          anyOf:
+          - type: string
+          - type: 'null'
+          title: Next Cursor
+          description: pass as `cursor` for the next page
+      type: object
+      required:
+      - missions
+      - next_cursor
+      title: MissionPage
+      examples:
+      - missions:
+        - created_at: '2025-01-02T03:04:05.000Z'
+          deadline_at: '2025-01-02T03:07:05.000Z'
+          deadline_s: 180
+          disturbances:
+          - ahead_m: 3
+            at_s: 20
+            depth_m: 0.5
+            lifetime_s: 8
+            width_m: 1
+          id: m-3f2a9c1b7d40
+          lateness_s: 0.0
+          leg: 1
+          legs:
+          - distance_m: 70.71
+            duration_s: 60
+            end:
+              theta: 0
+              x: 50
+              y: 50
+            index: 1
+            planned_end_at: '2025-01-02T03:05:05.000Z'
+            planned_end_s: 60
+            planned_start_at: '2025-01-02T03:04:05.000Z'
+            planned_start_s: 0
+            start:
+              theta: 0
+              x: 0
+              y: 0
+            t_min_max_s: 40.1
+            t_min_s: 55.88
+          margin_s: 48.2
+          margin_start_s: 48.2
+          policy: asap
+          robot_id: amr-1
+          start:
+            theta: 0
+            x: 0
+            y: 0
+          started_at: '2025-01-02T03:04:05.000Z'
+          status: running
+          t_s: 0.0
+          waypoints:
+          - duration_s: 60
+            theta: 0
+            x: 50
+            y: 50
+          - duration_s: 60
+            theta: 0
+            x: 90
+            y: 0
+          - duration_s: 60
+            theta: 0
+            x: 150
+            y: 1
+    MissionPublic:
+      properties:
+        id:
+          type: string
+          title: Id
+        robot_id:
+          type: string
+          title: Robot Id
+        status:
+          type: string
+          enum:
+          - queued
+          - running
+          - completed
+          - cancelled
+          - failed
+          - interrupted
+          title: Status
+        policy:
+          type: string
+          title: Policy
+        start:
+          $ref: '#/components/schemas/Pose'
+        waypoints:
+          items:
+            additionalProperties:
+              type: number
+            type: object
+          type: array
+          title: Waypoints
+        disturbances:
+          items:
+            additionalProperties: true
+            type: object
+          type: array
+          title: Disturbances
+        legs:
+          items:
+            $ref: '#/components/schemas/LegPublic'
+          type: array
+          title: Legs
+        deadline_s:
+          type: number
+          title: Deadline S
+          description: '[s] planned end of the last leg, since start'
+        deadline_at:
+          anyOf:
+          - type: string
+          - type: 'null'
+          title: Deadline At
+          description: ISO 8601 (estimated while queued)
+        margin_start_s:
+          type: number
+          title: Margin Start S
+          description: '[s] the margin at the start'
+        margin_s:
+          anyOf:
+          - type: number
+          - type: 'null'
+          title: Margin S
+          description: '[s] the live margin (final once ended)'
+        lateness_s:
+          anyOf:
+          - type: number
+          - type: 'null'
+          title: Lateness S
+          description: '[s] final lateness once ended (0 when on time); predicted while running'
+        leg:
+          anyOf:
+          - type: integer
+          - type: 'null'
+          title: Leg
+          description: the current leg, from 1
+        t_s:
+          anyOf:
+          - type: number
+          - type: 'null'
+          title: T S
+          description: '[s] sim time since start, latest known'
+        created_at:
+          type: string
+          title: Created At
+        start_at:
+          anyOf:
+          - type: string
+          - type: 'null'
+          title: Start At
+        started_at:
+          anyOf:
+          - type: string
+          - type: 'null'
+          title: Started At
+        ended_at:
+          anyOf:
+          - type: string
+          - type: 'null'
+          title: Ended At
+        reason:
+          anyOf:
+          - type: string
+          - type: 'null'
+          title: Reason
+          description: why it failed, was cancelled or interrupted
+      type: object
+      required:
+      - id
+      - robot_id
+      - status
+      - policy
+      - start
+      - waypoints
+      - disturbances
+      - legs
+      - deadline_s
+      - deadline_at
+      - margin_start_s
+      - margin_s
+      - lateness_s
+      - created_at
+      - start_at
+      - started_at
+      - ended_at
+      - reason
+      title: MissionPublic
+      examples:
+      - created_at: '2025-01-02T03:04:05.000Z'
+        deadline_at: '2025-01-02T03:07:05.000Z'
+        deadline_s: 180
+        disturbances:
+        - ahead_m: 3
+          at_s: 20
+          depth_m: 0.5
+          lifetime_s: 8
+          width_m: 1
+        id: m-3f2a9c1b7d40
+        lateness_s: 0.0
+        leg: 1
+        legs:
+        - distance_m: 70.71
+          duration_s: 60
+          end:
+            theta: 0
+            x: 50
+            y: 50
+          index: 1
+          planned_end_at: '2025-01-02T03:05:05.000Z'
+          planned_end_s: 60
+          planned_start_at: '2025-01-02T03:04:05.000Z'
+          planned_start_s: 0
+          start:
+            theta: 0
+            x: 0
+            y: 0
+          t_min_max_s: 40.1
+          t_min_s: 55.88
+        margin_s: 48.2
+        margin_start_s: 48.2
+        policy: asap
+        robot_id: amr-1
+        start:
+          theta: 0
+          x: 0
+          y: 0
+        started_at: '2025-01-02T03:04:05.000Z'
+        status: running
+        t_s: 0.0
+        waypoints:
+        - duration_s: 60
+          theta: 0
+          x: 50
+          y: 50
+        - duration_s: 60
+          theta: 0
+          x: 90
+          y: 0
+        - duration_s: 60
+          theta: 0
+          x: 150
+          y: 1
+    ObstacleCreate:
+      properties:
+        x:
+          anyOf:
+          - type: number
+            maximum: 1000000.0
+            minimum: -1000000.0
+          - type: 'null'
+          title: X
+        y:
+          anyOf:
+          - type: number
+            maximum: 1000000.0
+            minimum: -1000000.0
+          - type: 'null'
+          title: Y
+        yaw:
+          type: number
+          maximum: 1000.0
+          minimum: -1000.0
+          title: Yaw
+          description: '[rad] orientation of its depth axis'
+          default: 0.0
+        robot_id:
+          anyOf:
+          - type: string
+            maxLength: 64
+            minLength: 1
+            pattern: ^[A-Za-z0-9][A-Za-z0-9_.-]*$
+            description: Letters, digits, `_`, `.` and `-`, starting with a letter or digit.
+            examples:
+            - amr-1
+          - type: 'null'
+          title: Robot Id
+        ahead_m:
+          anyOf:
+          - type: number
+            maximum: 1000.0
+            exclusiveMinimum: 0.0
+          - type: 'null'
+          title: Ahead M
+          description: '[m] ahead of the robot'
+        offset_m:
+          type: number
+          maximum: 100.0
+          minimum: -100.0
+          title: Offset M
+          description: '[m] to the left of the path'
+          default: 0.0
+        width_m:
+          type: number
+          maximum: 100.0
+          exclusiveMinimum: 0.0
+          title: Width M
+          description: '[m] across the path'
+          default: 1.0
+        depth_m:
+          type: number
+          maximum: 100.0
+          exclusiveMinimum: 0.0
+          title: Depth M
+          description: '[m] along the path'
+          default: 0.5
+        lifetime_s:
+          anyOf:
+          - type: number
+            maximum: 1000000.0
+            exclusiveMinimum: 0.0
+          - type: 'null'
+          title: Lifetime S
+          description: '[s]; null: until removed'
+      additionalProperties: false
+      type: object
+      title: ObstacleCreate
+      description: At (`x`, `y`), or `ahead_m` ahead of robot `robot_id` on its path.
+      examples:
+      - ahead_m: 3
+        depth_m: 0.5
+        robot_id: amr-1
+        width_m: 1
+      - depth_m: 1
+        lifetime_s: 30
+        width_m: 1
+        x: 20
+        y: 20
+    ObstaclePublic:
+      properties:
+        id:
+          type: string
+          title: Id
+        x:
+          type: number
+          title: X
+        y:
+          type: number
+          title: Y
+        yaw:
+          type: number
+          title: Yaw
+        width_m:
+          type: number
+          title: Width M
+        depth_m:
+          type: number
+          title: Depth M
+        lifetime_s:
+          anyOf:
+          - type: number
+          - type: 'null'
+          title: Lifetime S
+        appeared_at:
+          type: string
+          title: Appeared At
+        robot_id:
+          anyOf:
+          - type: string
+          - type: 'null'
+          title: Robot Id
+          description: the robot it was dropped ahead of
+      type: object
+      required:
+      - id
+      - x
+      - y
+      - yaw
+      - width_m
+      - depth_m
+      - lifetime_s
+      - appeared_at
+      title: ObstaclePublic
+      examples:
+      - appeared_at: '2025-01-02T03:04:05.000Z'
+        depth_m: 0.5
+        id: o-1a2b3c4d
+        robot_id: amr-1
+        width_m: 1.0
+        x: 20.0
+        y: 20.0
+        yaw: 0.7854
+    Pose:
+      properties:
+        x:
+          type: number
+          title: X
+          description: '[m]'
+        y:
+          type: number
+          title: Y
+          description: '[m]'
+        theta:
+          type: number
+          title: Theta
+          description: '[rad]'
+      type: object
+      required:
+      - x
+      - y
+      - theta
+      title: Pose
+    PoseIn:
+      properties:
+        x:
+          type: number
+          maximum: 1000000.0
+          minimum: -1000000.0
+          title: X
+          description: '[m] world frame'
+        y:
+          type: number
+          maximum: 1000000.0
+          minimum: -1000000.0
+          title: Y
+          description: '[m] world frame'
+        theta:
+          type: number
+          maximum: 1000.0
+          minimum: -1000.0
+          title: Theta
+          description: '[rad] heading of the robot''s x axis'
+          default: 0.0
+      additionalProperties: false
+      type: object
+      required:
+      - x
+      - y
+      title: PoseIn
+    Problem:
+      properties:
+        detail:
+          type: string
+          title: Detail
+      type: object
+      required:
+      - detail
+      title: Problem
+      description: 'The body of a 4xx other than 422: one sentence saying what is wrong.'
+      examples:
+      - detail: There is no robot 'amr-9'.
+    RobotCreate:
+      properties:
+        id:
+          type: string
+          maxLength: 64
+          minLength: 1
+          pattern: ^[A-Za-z0-9][A-Za-z0-9_.-]*$
+          title: Id
+          description: Letters, digits, `_`, `.` and `-`, starting with a letter or digit.
+          examples:
+          - amr-1
+        pose:
+          $ref: '#/components/schemas/PoseIn'
+      additionalProperties: false
+      type: object
+      required:
+      - id
+      - pose
+      title: RobotCreate
+      examples:
+      - id: amr-1
+        pose:
+          theta: 0
+          x: 0
+          y: 0
+    RobotLateness:
+      properties:
+        robot_id:
+          type: string
+          title: Robot Id
+        missions:
+          type: integer
+          title: Missions
+          description: missions that ended in the window
+        completed:
+          type: integer
+          title: Completed
+        on_time:
+          type: integer
+          title: On Time
+        late:
+          type: integer
+          title: Late
+        mean_lateness_s:
+          anyOf:
+          - type: number
+          - type: 'null'
+          title: Mean Lateness S
+        p95_lateness_s:
+          anyOf:
+          - type: number
+          - type: 'null'
+          title: P95 Lateness S
+        max_lateness_s:
+          anyOf:
+          - type: number
+          - type: 'null'
+          title: Max Lateness S
+        delay_by_cause_s:
+          additionalProperties:
+            type: number
+          type: object
+          title: Delay By Cause S
+          description: '[s] total delay caused by obstacles, by the action taken (bypass, wait)'
+      type: object
+      required:
+      - robot_id
+      - missions
+      - completed
+      - on_time
+      - late
+      - mean_lateness_s
+      - p95_lateness_s
+      - max_lateness_s
+      - delay_by_cause_s
+      title: RobotLateness
+    RobotPublic:
+      properties:
+        id:
+          type: string
+          title: Id
+        pose:
+          $ref: '#/components/schemas/Pose'
+        velocity:
+          $ref: '#/components/schemas/Velocity'
+        speed_mps:
+          type: number
+          title: Speed Mps
+          description: '[m/s] estimated ground speed'
+        v_ref_mps:
+          anyOf:
+          - type: number
+          - type: 'null'
+          title: V Ref Mps
+          description: '[m/s] reference speed of the profile'
+        mode:
+          type: string
+          enum:
+          - idle
+          - following
+          - recovering
+          - stopping
+          - waiting
+          - bypassing
+          - done
+          title: Mode
+        mission_id:
+          anyOf:
+          - type: string
+          - type: 'null'
+          title: Mission Id
+          description: the running mission, if any
+        leg:
+          anyOf:
+          - type: integer
+          - type: 'null'
+          title: Leg
+          description: the current leg, from 1
+        t_s:
+          anyOf:
+          - type: number
+          - type: 'null'
+          title: T S
+          description: '[s] sim time since the mission started'
+        margin_s:
+          anyOf:
+          - type: number
+          - type: 'null'
+          title: Margin S
+          description: '[s] compensable-delay margin: delay it can still absorb'
+        lateness_s:
+          anyOf:
+          - type: number
+          - type: 'null'
+          title: Lateness S
+          description: '[s] current lateness behind the plan'
+        worker:
+          type: integer
+          title: Worker
+          description: index of the worker process that runs it
+      type: object
+      required:
+      - id
+      - pose
+      - velocity
+      - speed_mps
+      - mode
+      - mission_id
+      - worker
+      title: RobotPublic
+      examples:
+      - id: amr-1
+        lateness_s: 0.0
+        leg: 1
+        margin_s: 11.2
+        mission_id: m-3f2a9c1b7d40
+        mode: following
+        pose:
+          theta: 0.0
+          x: 12.31
+          y: 12.02
+        speed_mps: 1.29
+        t_s: 17.5
+        v_ref_mps: 1.3
+        velocity:
+          omega: 0.0
+          vx: 0.92
+          vy: 0.9
+        worker: 0
+    ValidationError:
+      properties:
+        loc:
+          items:
+            anyOf:
+            - type: string
+            - type: integer
+          type: array
+          title: Location
+        msg:
+          type: string
+          title: Message
+        type:
+          type: string
+          title: Error Type
+        input:
+          title: Input
+        ctx:
+          type: object
+          title: Context
+      type: object
+      required:
+      - loc
+      - msg
+      - type
+      title: ValidationError
+    Velocity:
+      properties:
+        vx:
+          type: number
+          title: Vx
+          description: '[m/s]'
+        vy:
+          type: number
+          title: Vy
+          description: '[m/s]'
+        omega:
+          type: number
+          title: Omega
+          description: '[rad/s]'
+      type: object
+      required:
+      - vx
+      - vy
+      - omega
+      title: Velocity
+      description: VDA 5050 naming, world frame.
+    WaypointIn:
+      properties:
+        x:
+          type: number
+          maximum: 1000000.0
+          minimum: -1000000.0
+          title: X
+          description: '[m]'
+        y:
+          type: number
+          maximum: 1000000.0
+          minimum: -1000000.0
+          title: Y
+          description: '[m]'
+        theta:
+          type: number
+          maximum: 1000.0
+          minimum: -1000.0
+          title: Theta
+          description: '[rad] heading at the waypoint'
+        duration_s:
+          type: number
+          maximum: 1000000.0
+          exclusiveMinimum: 0.0
+          title: Duration S
+          description: '[s] planned duration of the leg that ends here'
+      additionalProperties: false
+      type: object
+      required:
+      - x
+      - y
+      - theta
+      - duration_s
+      title: WaypointIn
+    WorkerHealth:
+      properties:
+        index:
+          type: integer
+          title: Index
+        pid:
+          anyOf:
+          - type: integer
+          - type: 'null'
+          title: Pid
+        alive:
+          type: boolean
+          title: Alive
+        restarts:
+          type: integer
+          title: Restarts
+        robots:
+          items:
+            type: string
+          type: array
+          title: Robots
+        steps:
+          type: integer
+          title: Steps
+          description: control periods stepped since the worker started
+        late_steps:
+          type: integer
+          title: Late Steps
+          description: control periods stepped more than one period late
+      type: object
+      required:
+      - index
+      - pid
+      - alive
+      - restarts
+      - robots
+      - steps
+      - late_steps
+      title: WorkerHealth
+  securitySchemes:
+    HTTPBearer:
+      type: http
+      description: Needed on every write when the service runs with ONTIME_TOKEN set.
+      scheme: bearer

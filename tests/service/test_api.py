@@ -1,0 +1,277 @@
+"""The REST edge: every bad input gets its status code and a message naming the field."""
+
+from __future__ import annotations
+
+from collections.abc import Callable, Iterator
+from typing import Any
+
+import httpx
+import pytest
+from websockets.exceptions import InvalidStatus
+
+from tests.service.conftest import Server
+
+PAPER_WAYPOINTS = [
+    {"x": 50, "y": 50, "theta": 0, "duration_s": 60},
+    {"x": 90, "y": 0, "theta": 0, "duration_s": 60},
+    {"x": 150, "y": 1, "theta": 0, "duration_s": 60},
+]
+
+
+@pytest.fixture
+def srv(make_server: Callable[..., Server]) -> Iterator[Server]:
+    server = make_server()
+    r = server.http.post("/robots", json={"id": "amr-1", "pose": {"x": 0, "y": 0, "theta": 0}})
+    assert r.status_code == 201, r.text
+    yield server
+
+
+def errors(r: httpx.Response) -> list[dict[str, Any]]:
+    detail = r.json()["detail"]
+    assert isinstance(detail, list), detail
+    return detail
+
+
+def locs(r: httpx.Response) -> list[list[Any]]:
+    return [e["loc"] for e in errors(r)]
+
+
+def mission(**extra: Any) -> dict[str, Any]:
+    return {"robot_id": "amr-1", "waypoints": PAPER_WAYPOINTS, **extra}
+
+
+# --- robots -----------------------------------------------------------------------
+
+
+def test_robots_add_list_get_delete(srv: Server) -> None:
+    r = srv.http.get("/robots/amr-1")
+    assert r.status_code == 200
+    body = r.json()
+    assert body["pose"] == {"x": 0, "y": 0, "theta": 0}
+    assert body["velocity"] == {"vx": 0, "vy": 0, "omega": 0}
+    assert body["mode"] == "idle" and body["mission_id"] is None
+    assert [x["id"] for x in srv.http.get("/robots").json()] == ["amr-1"]
+    assert srv.http.delete("/robots/amr-1").status_code == 204
+    assert srv.http.get("/robots/amr-1").status_code == 404
+
+
+def test_robot_errors(srv: Server) -> None:
+    dup = srv.http.post("/robots", json={"id": "amr-1", "pose": {"x": 0, "y": 0}})
+    assert dup.status_code == 409 and "already exists" in dup.json()["detail"]
+    missing = srv.http.get("/robots/amr-9")
+    assert missing.status_code == 404 and "amr-9" in missing.json()["detail"]
+    assert srv.http.delete("/robots/amr-9").status_code == 404
+    outside = srv.http.post("/robots", json={"id": "b", "pose": {"x": 5000, "y": 0}})
+    assert outside.status_code == 422
+    assert locs(outside) == [["body", "pose"]] and "outside the map" in errors(outside)[0]["msg"]
+    extra = srv.http.post("/robots", json={"id": "b", "pose": {"x": 1, "y": 1}, "colour": "red"})
+    assert extra.status_code == 422 and locs(extra) == [["body", "colour"]]
+    nan = srv.http.post(
+        "/robots",
+        content=b'{"id": "b", "pose": {"x": NaN, "y": 1}}',
+        headers={"content-type": "application/json"},
+    )
+    assert nan.status_code == 422 and locs(nan) == [["body", "pose", "x"]]
+    bad_id = srv.http.post("/robots", json={"id": "no spaces", "pose": {"x": 1, "y": 1}})
+    assert bad_id.status_code == 422 and locs(bad_id) == [["body", "id"]]
+
+
+# --- missions ---------------------------------------------------------------------
+
+
+def test_a_feasible_mission_returns_its_legs_and_margin(srv: Server) -> None:
+    r = srv.http.post("/missions", json=mission())
+    assert r.status_code == 201, r.text
+    m = r.json()
+    assert m["status"] in ("queued", "running")
+    assert m["start"] == {"x": 0, "y": 0, "theta": 0}
+    assert [leg["index"] for leg in m["legs"]] == [1, 2, 3]
+    assert [round(leg["t_min_s"], 2) for leg in m["legs"]] == [55.88, 50.97, 48.01]
+    assert m["legs"][0]["distance_m"] == pytest.approx(70.71, abs=0.01)
+    assert m["legs"][2]["planned_end_s"] == 180 and m["deadline_s"] == 180
+    assert m["legs"][0]["planned_start_at"].endswith("Z") and m["deadline_at"].endswith("Z")
+    assert 0 < m["margin_start_s"] < 180 and m["margin_s"] == m["margin_start_s"]
+    robot = srv.http.get("/robots/amr-1").json()
+    assert robot["worker"] in (0, 1)
+
+
+def test_an_infeasible_leg_is_named_with_its_t_min(srv: Server) -> None:
+    wps = [dict(w) for w in PAPER_WAYPOINTS]
+    wps[1]["duration_s"] = 45
+    r = srv.http.post("/missions", json=mission(waypoints=wps))
+    assert r.status_code == 422
+    (err,) = errors(r)
+    assert err["loc"] == ["body", "waypoints", 1, "duration_s"]
+    assert err["msg"] == "leg 2 needs at least 50.97 s at the recommended limits; 45 s was planned"
+    assert err["ctx"] == {"leg": 2, "t_min_s": 50.97}
+
+
+def test_every_infeasible_leg_is_reported_at_once(srv: Server) -> None:
+    wps = [dict(w, duration_s=10) for w in PAPER_WAYPOINTS]
+    r = srv.http.post("/missions", json=mission(waypoints=wps))
+    assert r.status_code == 422
+    assert [e["ctx"]["leg"] for e in errors(r)] == [1, 2, 3]
+
+
+def test_a_zero_length_leg_is_refused(srv: Server) -> None:
+    wps = [PAPER_WAYPOINTS[0], dict(PAPER_WAYPOINTS[0])]
+    r = srv.http.post("/missions", json=mission(waypoints=wps))
+    assert r.status_code == 422
+    assert locs(r) == [["body", "waypoints", 1]] and "zero length" in errors(r)[0]["msg"]
+
+
+@pytest.mark.parametrize(
+    ("body", "loc"),
+    [
+        (mission(waypoints=[]), ["body", "waypoints"]),
+        (mission(waypoints=[dict(PAPER_WAYPOINTS[0])] * 1001), ["body", "waypoints"]),
+        (mission(priority=3), ["body", "priority"]),
+        (mission(policy="fastest"), ["body", "policy"]),
+        ({"waypoints": PAPER_WAYPOINTS}, ["body", "robot_id"]),
+        (
+            mission(waypoints=[{"x": 1, "y": 1, "theta": 0, "duration_s": -1}]),
+            ["body", "waypoints", 0, "duration_s"],
+        ),
+        (mission(waypoints=[{"x": 1, "y": 1, "theta": 0}]), ["body", "waypoints", 0, "duration_s"]),
+        (
+            mission(waypoints=[{"x": 9000, "y": 1, "theta": 0, "duration_s": 60}]),
+            ["body", "waypoints", 0],
+        ),
+        (
+            mission(disturbances=[{"at_s": 1, "width_m": 1, "depth_m": 1}]),
+            ["body", "disturbances", 0],
+        ),
+    ],
+)
+def test_bad_missions_name_the_field(srv: Server, body: dict[str, Any], loc: list[Any]) -> None:
+    r = srv.http.post("/missions", json=body)
+    assert r.status_code == 422, r.text
+    assert loc in locs(r), locs(r)
+    assert all(e["msg"] for e in errors(r))
+
+
+def test_infinity_is_refused(srv: Server) -> None:
+    raw = (
+        b'{"robot_id": "amr-1", "waypoints": [{"x": 1, "y": 1, "theta": 0, '
+        b'"duration_s": Infinity}]}'
+    )
+    r = srv.http.post("/missions", content=raw, headers={"content-type": "application/json"})
+    assert r.status_code == 422 and locs(r) == [["body", "waypoints", 0, "duration_s"]]
+
+
+def test_an_unknown_robot_is_404(srv: Server) -> None:
+    r = srv.http.post("/missions", json=mission(robot_id="amr-9"))
+    assert r.status_code == 404 and r.json()["detail"] == "There is no robot 'amr-9'."
+
+
+def test_a_body_over_one_mebibyte_is_413_declared_or_streamed(srv: Server) -> None:
+    big = b'{"robot_id": "amr-1", "waypoints": [], "pad": "' + b"x" * (1 << 20) + b'"}'
+    r = srv.http.post("/missions", content=big, headers={"content-type": "application/json"})
+    assert r.status_code == 413 and "1048576 bytes" in r.json()["detail"]
+
+    def chunks() -> Iterator[bytes]:  # no Content-Length: the size is counted as it comes
+        for i in range(0, len(big), 65536):
+            yield big[i : i + 65536]
+
+    r = srv.http.post("/missions", content=chunks(), headers={"content-type": "application/json"})
+    assert r.status_code == 413
+
+
+def test_an_idempotency_key_never_creates_a_duplicate(srv: Server) -> None:
+    key = {"Idempotency-Key": "mes-4711"}
+    first = srv.http.post("/missions", json=mission(), headers=key)
+    again = srv.http.post("/missions", json=mission(), headers=key)
+    assert first.status_code == 201 and again.status_code == 201
+    assert again.json()["id"] == first.json()["id"]
+    assert again.headers["Idempotent-Replayed"] == "true"
+    other = srv.http.post("/missions", json=mission(policy="deadline"), headers=key)
+    assert other.status_code == 409 and "mes-4711" in other.json()["detail"]
+    assert len(srv.http.get("/missions").json()["missions"]) == 1
+
+
+def test_missions_queue_and_feasibility_counts_from_the_previous_end(srv: Server) -> None:
+    first = srv.http.post("/missions", json=mission()).json()
+    back = [{"x": 0, "y": 0, "theta": 0, "duration_s": 150}]
+    second = srv.http.post("/missions", json=mission(waypoints=back))
+    assert second.status_code == 201, second.text
+    s = second.json()
+    assert s["status"] == "queued"
+    assert s["start"] == {"x": 150, "y": 1, "theta": 0}  # where the first one ends
+    assert s["legs"][0]["distance_m"] == pytest.approx(150.0, abs=0.01)
+    # 150 m cannot be done in 50 s from there, although 0 m could from the robot's pose
+    short = srv.http.post("/missions", json=mission(waypoints=[dict(back[0], duration_s=50)]))
+    assert short.status_code == 422
+    cancelled = srv.http.post(f"/missions/{s['id']}/cancel")
+    assert cancelled.status_code == 200 and cancelled.json()["status"] == "cancelled"
+    assert srv.http.post(f"/missions/{s['id']}/cancel").status_code == 409
+    assert srv.http.delete("/robots/amr-1").status_code == 409  # its first mission is on
+    listed = srv.http.get("/missions", params={"status": "cancelled"}).json()["missions"]
+    assert [m["id"] for m in listed] == [s["id"]]
+    assert srv.http.post(f"/missions/{first['id']}/cancel").json()["status"] == "cancelled"
+    assert srv.http.get("/missions/m-000000000000").status_code == 404
+
+
+def test_mission_pages_follow_the_cursor(srv: Server) -> None:
+    ids = []
+    for i in range(5):
+        wp = {"x": 10.0 + i, "y": 0, "theta": 0, "duration_s": 60}
+        ids.append(srv.http.post("/missions", json=mission(waypoints=[wp])).json()["id"])
+    seen: list[str] = []
+    cursor = None
+    while True:
+        params: dict[str, Any] = {"limit": 2, "robot_id": "amr-1"}
+        if cursor:
+            params["cursor"] = cursor
+        page = srv.http.get("/missions", params=params).json()
+        seen += [m["id"] for m in page["missions"]]
+        cursor = page["next_cursor"]
+        if cursor is None:
+            break
+    assert seen == ids[::-1]
+    bad = srv.http.get("/missions", params={"cursor": "garbage!"})
+    assert bad.status_code == 422 and locs(bad) == [["query", "cursor"]]
+    assert srv.http.get("/missions", params={"status": "lost"}).status_code == 422
+
+
+# --- obstacles --------------------------------------------------------------------
+
+
+def test_obstacles_at_a_point_and_ahead_of_a_robot(srv: Server) -> None:
+    at = srv.http.post("/obstacles", json={"x": 20, "y": 20, "width_m": 1, "depth_m": 1})
+    assert at.status_code == 201, at.text
+    ahead = srv.http.post("/obstacles", json={"robot_id": "amr-1", "ahead_m": 3})
+    assert ahead.status_code == 201
+    a = ahead.json()
+    assert a["robot_id"] == "amr-1" and a["x"] == pytest.approx(3.5) and a["y"] == pytest.approx(0)
+    assert {o["id"] for o in srv.http.get("/obstacles").json()} == {at.json()["id"], a["id"]}
+    assert srv.http.delete(f"/obstacles/{a['id']}").status_code == 204
+    assert srv.http.delete(f"/obstacles/{a['id']}").status_code == 404
+    assert srv.http.post("/obstacles", json={"robot_id": "amr-9", "ahead_m": 3}).status_code == 404
+    half = srv.http.post("/obstacles", json={"x": 20})
+    assert half.status_code == 422 and "x and y" in errors(half)[0]["msg"]
+
+
+# --- history, auth ----------------------------------------------------------------
+
+
+def test_history_lateness_is_empty_before_anything_ended(srv: Server) -> None:
+    r = srv.http.get("/history/lateness", params={"robot_id": "amr-1"})
+    assert r.status_code == 200 and r.json()["robots"] == []
+    assert srv.http.get("/history/lateness", params={"since": "yesterday"}).status_code == 422
+
+
+def test_a_token_guards_writes_and_streams(make_server: Callable[..., Server]) -> None:
+    srv = make_server(token="s3cret")
+    body = {"id": "r", "pose": {"x": 1, "y": 1}}
+    assert srv.http.post("/robots", json=body).status_code == 401
+    wrong = srv.http.post("/robots", json=body, headers={"Authorization": "Bearer nope"})
+    assert wrong.status_code == 401 and wrong.headers["WWW-Authenticate"] == "Bearer"
+    ok = srv.http.post("/robots", json=body, headers={"Authorization": "Bearer s3cret"})
+    assert ok.status_code == 201
+    assert srv.http.get("/robots").status_code == 200  # reads stay open
+    assert srv.http.delete("/robots/r").status_code == 401
+    with pytest.raises(InvalidStatus) as refused:
+        srv.ws("/ws/alerts").close()
+    assert refused.value.response.status_code == 401
+    with srv.ws("/ws/telemetry", {"Authorization": "Bearer s3cret"}) as ws:
+        assert '"snapshot"' in str(ws.recv(timeout=10))
