@@ -14,7 +14,10 @@ from dataclasses import dataclass
 
 @dataclass(slots=True)
 class AxisFilter:
-    """A [position, velocity] Kalman filter with acceleration input; P = [[p00, p01], [p01, p11]]."""
+    """A [position, velocity] Kalman filter with acceleration input.
+
+    P = [[p00, p01], [p01, p11]].
+    """
 
     p00: float
     p01: float
@@ -69,16 +72,18 @@ class Estimator:
         the measurement y = (x, y, θ)."""
         x = self.x
         half = 0.5 * dt * dt
-        for i in range(3):
-            x[i] += dt * x[i + 3] + half * acc_cmd[i]
-            x[i + 3] += dt * acc_cmd[i]
+        ax, ay, ath = acc_cmd
+        px = x[0] + dt * x[3] + half * ax
+        py = x[1] + dt * x[4] + half * ay
+        pth = x[2] + dt * x[5] + half * ath
+        vx, vy, vth = x[3] + dt * ax, x[4] + dt * ay, x[5] + dt * ath
         self.xy.predict(dt)
         self.th.predict(dt)
-        kx0, kx1 = self.xy.gain()
+        k0, k1 = self.xy.gain()
         kt0, kt1 = self.th.gain()
-        for i, (k0, k1) in enumerate(((kx0, kx1), (kx0, kx1), (kt0, kt1))):
-            innov = y[i] - x[i]
-            if i == 2:  # heading: innovate on the circle
-                innov = math.atan2(math.sin(innov), math.cos(innov))
-            x[i] += k0 * innov
-            x[i + 3] += k1 * innov
+        ix, iy = y[0] - px, y[1] - py
+        ith = y[2] - pth
+        if not -math.pi < ith <= math.pi:  # heading: innovate on the circle
+            ith = math.atan2(math.sin(ith), math.cos(ith))
+        x[0], x[1], x[2] = px + k0 * ix, py + k0 * iy, pth + kt0 * ith
+        x[3], x[4], x[5] = vx + k1 * ix, vy + k1 * iy, vth + kt1 * ith

@@ -27,21 +27,21 @@ def body_accelerations(u: Torques, p: RobotParams) -> tuple[float, float, float]
     t1, t2, t3, t4 = u
     a = 2 * p.mass_kg * p.wheel_radius_m
     b = 2 * p.iz_kgm2 * p.wheel_radius_m
-    l = p.lx_m + p.ly_m
-    return (t1 + t2 + t3 + t4) / a, (t1 - t2 + t3 - t4) / a, l * (t1 - t2 - t3 + t4) / b
+    l_sum = p.lx_m + p.ly_m
+    return (t1 + t2 + t3 + t4) / a, (t1 - t2 + t3 - t4) / a, l_sum * (t1 - t2 - t3 + t4) / b
 
 
 def beta(theta: float, p: RobotParams) -> npt.NDArray[np.float64]:
     """β_θ of eq. (5): the (3, 4) map from torques to world-frame accelerations."""
     a = 2 * p.mass_kg * p.wheel_radius_m
     b = 2 * p.iz_kgm2 * p.wheel_radius_m
-    l = p.lx_m + p.ly_m
+    l_sum = p.lx_m + p.ly_m
     c, d = math.cos(theta), math.sin(theta)
     return np.array(
         [
             [(c - d) / a, (c + d) / a, (c - d) / a, (c + d) / a],
             [(c + d) / a, (d - c) / a, (c + d) / a, (d - c) / a],
-            [l / b, -l / b, -l / b, l / b],
+            [l_sum / b, -l_sum / b, -l_sum / b, l_sum / b],
         ]
     )
 
@@ -54,12 +54,12 @@ def torques_for(ax: float, ay: float, alpha: float, theta: float, p: RobotParams
     """
     a = 2 * p.mass_kg * p.wheel_radius_m
     b = 2 * p.iz_kgm2 * p.wheel_radius_m
-    l = p.lx_m + p.ly_m
+    l_sum = p.lx_m + p.ly_m
     c, d = math.cos(theta), math.sin(theta)
     # world-frame demand rotated into the robot frame, scaled by a/4 and b/(4l)
     fx = (c * ax + d * ay) * a / 4  # forward
     fy = (-d * ax + c * ay) * a / 4  # leftward
-    mz = alpha * b / (4 * l)
+    mz = alpha * b / (4 * l_sum)
     return (fx + fy + mz, fx - fy - mz, fx + fy - mz, fx - fy + mz)
 
 

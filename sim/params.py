@@ -35,7 +35,7 @@ class SensorParams:
 
     sigma_xy_m: float = 0.01  # [m] positioning system, per axis
     sigma_theta_rad: float = 0.003  # [rad] gyroscope heading
-    laser_hz: float = 20.0  # [Hz] scans of the four corner lasers
+    laser_hz: float = 10.0  # [Hz] scans of the four corner lasers (0.18 m of travel at v_max)
     laser_range_m: float = 6.0  # [m]
     laser_beams: int = 28  # per scanner over 270°: one beam every 10°, one straight sideways
     laser_sigma_m: float = 0.01  # [m] range noise

@@ -234,3 +234,41 @@ def plan_mission(spec: MissionSpec, rec: Limits = REC, max_: Limits = MAX) -> Mi
         max_limits=max_,
         _suffix_max_s=tuple(suffix),
     )
+
+
+def check_on_map(spec: MissionSpec, fab_map: Any, half_width_m: float = 0.3) -> list[LegProblem]:
+    """Problems with where the mission goes on `fab_map` (a `sim.world.FabMap`): the start
+    and every waypoint on free floor, every leg clear of the equipment."""
+    problems: list[LegProblem] = []
+    if not fab_map.is_free(spec.start.x, spec.start.y, 0.0):
+        problems.append(
+            LegProblem(
+                None,
+                "start",
+                f"the start ({spec.start.x:g}, {spec.start.y:g}) is not on free floor of map "
+                f"{fab_map.name!r}",
+            )
+        )
+    prev = (spec.start.x, spec.start.y)
+    for i, wp in enumerate(spec.waypoints):
+        here = (wp.x, wp.y)
+        if not fab_map.is_free(wp.x, wp.y, 0.0):
+            problems.append(
+                LegProblem(
+                    i + 1,
+                    f"waypoints[{i}]",
+                    f"waypoint {i} ({wp.x:g}, {wp.y:g}) is outside map {fab_map.name!r} or "
+                    "inside a fixture",
+                )
+            )
+        elif not fab_map.segment_is_free(prev, here, half_width_m):
+            problems.append(
+                LegProblem(
+                    i + 1,
+                    f"waypoints[{i}]",
+                    f"leg {i + 1} from ({prev[0]:g}, {prev[1]:g}) to ({wp.x:g}, {wp.y:g}) runs "
+                    f"through equipment or a wall of map {fab_map.name!r}",
+                )
+            )
+        prev = here
+    return problems

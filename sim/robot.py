@@ -52,7 +52,9 @@ class Telemetry:
 
 @dataclass(slots=True)
 class StepOutput:
-    telemetry: Telemetry
+    """What one control period produced besides the motion: events, and the mission's own
+    disturbances that appeared (the caller adds them to the shared world)."""
+
     events: list[Event] = field(default_factory=list)
     spawned: list[Obstacle] = field(default_factory=list)
 
@@ -156,6 +158,8 @@ class RobotSim:
         self._noise = np.empty((0, 3))
         self._noise_i = 0
         self._line = self._hold_line(pose.x, pose.y, pose.theta)
+        self._ref: tuple[float, ...] = self._line.ref(0.0)
+        self._track_err = 0.0
         self._run: _Run | None = None
         self._last_scan: tuple[LaserScan, np.ndarray] | None = None
         self._attach(fab_map)
@@ -196,10 +200,12 @@ class RobotSim:
         return Pose(x[0], x[1], x[2])
 
     def reference_position(self) -> tuple[float, float]:
-        """Where the reference wants the robot now [m] (the last evaluated step)."""
-        run = self._run
-        ref = self._line.ref(self._t - (run.t0 if run else 0.0))
-        return ref[0], ref[1]
+        """Where the reference wanted the robot at the last step [m]."""
+        return self._ref[0], self._ref[1]
+
+    def tracking_error(self) -> float:
+        """[m] distance of the true position from the reference at the last step."""
+        return self._track_err
 
     def true_state(self) -> model.State:
         """The plant's true state X (for evaluation; the robot itself never sees it)."""
@@ -223,7 +229,7 @@ class RobotSim:
     def telemetry(self) -> Telemetry:
         x = self._est.x
         run = self._run
-        ref = self._line.ref(self._t - (run.t0 if run else 0.0))
+        ref = self._ref
         active = run is not None
         margin = run.margin_s if run else None
         lateness: float | None = None
@@ -328,12 +334,14 @@ class RobotSim:
             ref[8] + a1 * (ref[5] - est[5]) + a0 * eth,
         )
         u = model.torques_for(acc[0], acc[1], acc[2], est[2], c.robot)
-        telemetry = self.telemetry()
-        self._x = model.step(self._x, u, dt, c.robot)
+        x = self._x
+        self._track_err = math.hypot(x[0] - ref[0], x[1] - ref[1])
+        self._x = model.step(x, u, dt, c.robot)
         self._acc_cmd = acc
+        self._ref = ref
         self._t += dt
         self._k += 1
-        return StepOutput(telemetry, events, spawned)
+        return StepOutput(events, spawned)
 
     # ------------------------------------------------------------------ internals
 
@@ -341,7 +349,7 @@ class RobotSim:
         if self._noise_i >= len(self._noise):
             self._noise = self._rng.standard_normal((512, 3))
             self._noise_i = 0
-        row = self._noise[self._noise_i]
+        row: np.ndarray = self._noise[self._noise_i]
         self._noise_i += 1
         return row
 
@@ -383,21 +391,29 @@ class RobotSim:
         return c * dx + s * dy, -s * dx + c * dy
 
     def _spawn(self, run: _Run, i: int, d: Disturbance, world_t_s: float) -> Obstacle:
-        if d.ahead_m is not None:
-            lp = run.plan.legs[min(run.leg_i, len(run.plan.legs) - 1)]
-            c, s = math.cos(lp.heading_rad), math.sin(lp.heading_rad)
-            x = self._x
-            along = c * (x[0] - lp.start.x) + s * (x[1] - lp.start.y)
-            half_along, _ = self._footprint(lp.heading_rad, x[2])
-            centre = along + half_along + d.ahead_m + d.depth_m / 2
-            cx = lp.start.x + c * centre - s * d.offset_m
-            cy = lp.start.y + s * centre + c * d.offset_m
-            rect = Rect(
-                cx, cy, d.depth_m, d.width_m, lp.heading_rad, "obstacle", f"disturbance {i}"
-            )
-        else:
+        """Place a mission disturbance: at its point, or `ahead_m` in front of the robot
+        along its route (into the next legs when the current one ends sooner)."""
+        name = f"disturbance {i}"
+        if d.ahead_m is None:
             assert d.x is not None and d.y is not None
-            rect = Rect(d.x, d.y, d.depth_m, d.width_m, d.yaw_rad, "obstacle", f"disturbance {i}")
+            rect = Rect(d.x, d.y, d.depth_m, d.width_m, d.yaw_rad, "obstacle", name)
+            return Obstacle(f"{run.id}-d{i}", rect, world_t_s, d.lifetime_s)
+        legs = run.plan.legs
+        j = min(run.leg_i, len(legs) - 1)
+        lp = legs[j]
+        x = self._x
+        c, s = math.cos(lp.heading_rad), math.sin(lp.heading_rad)
+        along = c * (x[0] - lp.start.x) + s * (x[1] - lp.start.y)
+        half_along, _ = self._footprint(lp.heading_rad, x[2])
+        centre = along + half_along + d.ahead_m + d.depth_m / 2
+        while centre > lp.distance_m and j + 1 < len(legs):
+            centre -= lp.distance_m
+            j += 1
+            lp = legs[j]
+        c, s = math.cos(lp.heading_rad), math.sin(lp.heading_rad)
+        cx = lp.start.x + c * centre - s * d.offset_m
+        cy = lp.start.y + s * centre + c * d.offset_m
+        rect = Rect(cx, cy, d.depth_m, d.width_m, lp.heading_rad, "obstacle", name)
         return Obstacle(f"{run.id}-d{i}", rect, world_t_s, d.lifetime_s)
 
     def _leg_line(self, lp: LegPlan, profile: Profile) -> _Line:

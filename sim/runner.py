@@ -53,25 +53,26 @@ def simulate(
     max_err = 0.0
     peak = 0.0
     limit_s = plan.deadline_s + max_overrun_s
+    next_expiry = math.inf
     k = 0
     while robot.mission_active:
         t = k * dt
         if t > limit_s:
             raise RuntimeError(f"mission did not finish within {limit_s:.0f} s of sim time")
-        alive = [o for o in world if o.alive(t)]
-        if len(alive) != len(world):
-            world = alive
+        if world and t >= next_expiry:
+            world = [o for o in world if o.alive(t)]
+            next_expiry = _next_expiry(world)
         out = robot.step(world, t)
+        if out.spawned:
+            next_expiry = min(next_expiry, _next_expiry(out.spawned))
         world.extend(out.spawned)
         events.extend(out.events)
         x = robot.true_state()
-        xr, yr = robot.reference_position()
-        err = math.hypot(x[0] - xr, x[1] - yr)
-        max_err = max(max_err, err)
+        max_err = max(max_err, robot.tracking_error())
         speed = math.hypot(x[3], x[4])
         peak = max(peak, speed)
         if k % every == 0:
-            tel = out.telemetry
+            tel = robot.telemetry()
             cols["t_s"].append(round(t, 3))
             cols["x"].append(round(x[0], 4))
             cols["y"].append(round(x[1], 4))
@@ -81,6 +82,7 @@ def simulate(
             cols["margin_s"].append(None if tel.margin_s is None else round(tel.margin_s, 3))
             cols["mode"].append(tel.mode)
         if keep_path:
+            xr, yr = robot.reference_position()
             path["t_s"].append(t)
             path["x"].append(x[0])
             path["y"].append(x[1])
@@ -100,3 +102,8 @@ def simulate(
         peak_speed_mps=peak,
         path=path,
     )
+
+
+def _next_expiry(obstacles: list[Obstacle]) -> float:
+    ends = [o.appeared_s + o.lifetime_s for o in obstacles if o.lifetime_s is not None]
+    return min(ends, default=math.inf)

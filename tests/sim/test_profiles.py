@@ -174,7 +174,7 @@ def test_ruckig_errors_are_ours() -> None:
 def test_ruckig_finite_jerk_is_smooth_and_on_time() -> None:
     traj = ruckig_profiles.smooth(0.0, 0.0, 50.0, REC, jerk_mps3=0.5, duration_s=60.0)
     assert traj.duration == pytest.approx(60.0)
-    p, v, a = traj.at_time(60.0)
+    p, v, _ = traj.at_time(60.0)
     assert p[0] == pytest.approx(50.0, abs=1e-6)
     assert abs(v[0]) < 1e-6
 

@@ -1,0 +1,225 @@
+"""The robot end to end: tracking, obstacle decisions on crafted maps, policies, margin,
+checkpoints, and the paper's scenarios."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+
+from sim.planning import PlanError
+from sim.robot import RobotSim
+from sim.runner import simulate
+from sim.scenarios import PAPER_FINAL_DELAY_S, paper_mission
+from sim.types import Disturbance, MissionSpec, Obstacle, Pose, Rect, Waypoint
+from sim.world import FabMap, load_map
+
+PAPER = load_map("paper")
+
+
+def corridor(left_m: float | None, right_m: float | None) -> FabMap:
+    """A 60 m straight aisle along +x; walls whose faces stand this far from the path."""
+    walls = []
+    if left_m is not None:
+        walls.append(Rect(30.0, left_m + 0.5, 50.0, 1.0, 0.0, "equipment", "left row"))
+    if right_m is not None:
+        walls.append(Rect(30.0, -right_m - 0.5, 50.0, 1.0, 0.0, "equipment", "right row"))
+    return FabMap("corridor", (-5.0, -10.0, 65.0, 10.0), tuple(walls))
+
+
+def one_leg(
+    width: float = 0.8, lifetime: float | None = 8.0, policy: str = "asap", duration: float = 60.0
+) -> MissionSpec:
+    return MissionSpec(
+        start=Pose(0.0, 0.0, 0.0),
+        waypoints=(Waypoint(50.0, 0.0, 0.0, duration),),
+        policy="deadline" if policy == "deadline" else "asap",
+        disturbances=(
+            Disturbance(at_s=12.0, width_m=width, depth_m=0.8, lifetime_s=lifetime, ahead_m=3.0),
+        ),
+    )
+
+
+@pytest.mark.parametrize(
+    ("left", "right", "action"),
+    [
+        (None, None, "bypass_left"),  # open floor: the left is preferred
+        (4.0, 4.0, "bypass_left"),
+        (1.0, 4.0, "bypass_right"),  # equipment close on the left
+        (1.0, 1.0, "wait"),  # a narrow aisle
+    ],
+)
+def test_left_right_wait_from_the_map(left: float | None, right: float | None, action: str) -> None:
+    r = simulate(one_leg(), corridor(left, right))
+    assert [o["action"] for o in r.obstacles] == [action]
+    assert r.status == "completed"
+    assert r.legs[0]["actual_end_s"] > 0
+
+
+def test_an_obstacle_wider_than_the_bypass_limit_is_waited_out() -> None:
+    r = simulate(one_leg(width=6.0), corridor(None, None))
+    assert [o["action"] for o in r.obstacles] == ["wait"]
+
+
+def test_wait_lasts_as_long_as_the_obstacle() -> None:
+    r = simulate(one_leg(lifetime=20.0), corridor(1.0, 1.0))
+    waiting = [
+        t for t, m in zip(r.timeline["t_s"], r.timeline["mode"], strict=True) if m == "waiting"
+    ]
+    # it appears at 12 s and stays 20 s; the robot needs a few seconds to stop in front of it
+    assert waiting[0] == pytest.approx(15.5, abs=1.0)
+    assert waiting[-1] == pytest.approx(32.0, abs=0.2)
+
+
+def test_removing_the_obstacle_lets_the_waiting_robot_go_on() -> None:
+    fab = corridor(1.0, 1.0)
+    spec = MissionSpec(Pose(0, 0, 0), (Waypoint(40.0, 0.0, 0.0, 60.0),))
+    robot = RobotSim(spec.start, fab, seed=1)
+    robot.start_mission(spec, "m")
+    blocker = Obstacle("o1", Rect(20.0, 0.0, 0.8, 0.8, 0.0, "obstacle"), 0.0, None)
+    world = [blocker]
+    t, waited = 0.0, 0.0
+    while robot.mission_active and t < 300:
+        robot.step(world, t)
+        t += 0.01
+        if robot.telemetry().mode == "waiting":
+            waited += 0.01
+            if waited > 5.0:
+                world = []  # an operator moved it away
+    assert waited == pytest.approx(5.0, abs=0.2)
+    assert not robot.mission_active
+    assert robot.telemetry().mode == "done"
+
+
+def test_tracking_stays_within_5_cm_without_obstacles() -> None:
+    r = simulate(paper_mission(1), PAPER)
+    assert r.max_tracking_error_m < 0.05
+    assert r.final_lateness_s == pytest.approx(0.0, abs=1e-6)
+    assert [leg["actual_end_s"] for leg in r.legs] == pytest.approx([60.0, 120.0, 180.0], abs=0.02)
+    assert max(r.timeline["v_ref_mps"]) <= 1.36
+
+
+def test_paper_scenarios_within_tolerance() -> None:
+    actions = {}
+    for n in (1, 2, 3, 4):
+        r = simulate(paper_mission(n), PAPER)
+        tol = 0.5 if n <= 2 else 2.0
+        assert r.final_lateness_s == pytest.approx(PAPER_FINAL_DELAY_S[n], abs=tol), n
+        assert r.max_tracking_error_m < 0.05
+        assert r.peak_speed_mps < 1.85  # the max limit, plus what tracking adds
+        actions[n] = [o["action"] for o in r.obstacles]
+        assert all(math.isfinite(m) for m in r.timeline["margin_s"] if m is not None)
+    assert actions == {
+        1: [],
+        2: ["bypass_left", "wait", "bypass_right"],
+        3: ["bypass_left", "wait", "bypass_right"],
+        4: ["bypass_left", "wait"],
+    }
+
+
+def test_deadline_policy_ends_the_leg_on_time_with_a_lower_peak() -> None:
+    fab = corridor(1.0, 1.0)
+    asap = simulate(one_leg(lifetime=12.0, duration=60.0), fab)
+    deadline = simulate(one_leg(lifetime=12.0, duration=60.0, policy="deadline"), fab)
+    for r in (asap, deadline):
+        assert r.final_lateness_s == pytest.approx(0.0, abs=0.05)
+    after = [
+        v
+        for t, v in zip(deadline.timeline["t_s"], deadline.timeline["v_ref_mps"], strict=True)
+        if t > 30
+    ]
+    after_asap = [
+        v for t, v in zip(asap.timeline["t_s"], asap.timeline["v_ref_mps"], strict=True) if t > 30
+    ]
+    assert max(after) < max(after_asap)
+
+
+def test_a_delay_not_absorbed_carries_into_the_next_leg() -> None:
+    fab = corridor(1.0, 1.0)
+    spec = MissionSpec(
+        Pose(0, 0, 0),
+        (Waypoint(25.0, 0.0, 0.0, 25.0), Waypoint(50.0, 0.0, 0.0, 40.0)),
+        disturbances=(
+            Disturbance(at_s=8.0, width_m=0.8, depth_m=0.8, lifetime_s=10.0, ahead_m=3.0),
+        ),
+    )
+    r = simulate(spec, fab)
+    assert r.legs[0]["lateness_s"] > 1.0  # leg 1 could not absorb it
+    assert r.legs[1]["lateness_s"] == pytest.approx(0.0, abs=0.05)  # leg 2 did
+
+
+def _random_mission(rng: np.random.Generator) -> MissionSpec:
+    pts = [(0.0, 0.0)]
+    wps = []
+    for _ in range(int(rng.integers(1, 4))):
+        ang, dist = rng.uniform(-math.pi, math.pi), rng.uniform(10.0, 35.0)
+        x, y = pts[-1][0] + dist * math.cos(ang), pts[-1][1] + dist * math.sin(ang)
+        pts.append((x, y))
+        from sim.profiles import REC, t_min
+
+        wps.append(Waypoint(x, y, 0.0, t_min(dist, REC) + float(rng.uniform(0.0, 12.0))))
+    dists = []
+    for _ in range(int(rng.integers(1, 3))):
+        dists.append(
+            Disturbance(
+                at_s=float(rng.uniform(2.0, sum(w.duration_s for w in wps) * 0.7)),
+                width_m=float(rng.choice([0.6, 0.8, 5.0])),
+                depth_m=0.8,
+                lifetime_s=float(rng.uniform(3.0, 25.0)),
+                ahead_m=float(rng.uniform(2.0, 4.5)),
+            )
+        )
+    return MissionSpec(Pose(0, 0, 0), tuple(wps), "asap", tuple(dists))
+
+
+@pytest.mark.parametrize("seed", range(8))
+def test_margin_is_honest_once_the_last_obstacle_has_cleared(seed: int) -> None:
+    rng = np.random.default_rng(seed)
+    spec = _random_mission(rng)
+    r = simulate(spec, load_map("open"), seed=seed)
+    cleared = [e.t_s for e in r.events if e.kind == "obstacle_cleared"]
+    detected = [e.t_s for e in r.events if e.kind == "obstacle_detected"]
+    t_last = 0.0 if not cleared or len(cleared) != len(detected) else cleared[-1]
+    after = [
+        m
+        for t, m in zip(r.timeline["t_s"], r.timeline["margin_s"], strict=True)
+        if t > t_last + 0.2 and m is not None
+    ]
+    assert after, "no margin sampled after the last obstacle"
+    assert max(0.0, -after[0]) == pytest.approx(r.final_lateness_s, abs=0.5)
+
+
+def test_checkpoint_resumes_exactly() -> None:
+    spec = paper_mission(2)
+    a = RobotSim(spec.start, PAPER, seed=3)
+    a.start_mission(spec, "m")
+    world: list[Obstacle] = []
+    for k in range(3500):  # into the first bypass
+        out = a.step(world, k * 0.01)
+        world.extend(out.spawned)
+    b = RobotSim.restore(a.checkpoint(), PAPER)
+    for k in range(3500, 6000):
+        a.step(world, k * 0.01)
+        b.step(world, k * 0.01)
+    assert a.true_state() == b.true_state()
+    assert a.telemetry() == b.telemetry()
+
+
+def test_a_mission_must_start_where_the_robot_is() -> None:
+    robot = RobotSim(Pose(5.0, 5.0, 0.0), PAPER)
+    with pytest.raises(ValueError, match="the robot is at"):
+        robot.start_mission(paper_mission(1), "m")
+
+
+def test_infeasible_mission_names_each_bad_leg() -> None:
+    spec = MissionSpec(
+        Pose(0, 0, 0), (Waypoint(50.0, 50.0, 0.0, 40.0), Waypoint(90.0, 0.0, 0.0, 45.0))
+    )
+    with pytest.raises(PlanError) as exc:
+        RobotSim(spec.start, PAPER).start_mission(spec, "m")
+    messages = [p.message for p in exc.value.problems]
+    assert messages == [
+        "leg 1 needs at least 55.88 s at the recommended limits; 40 s was planned",
+        "leg 2 needs at least 50.97 s at the recommended limits; 45 s was planned",
+    ]
