@@ -36,7 +36,7 @@ Message = dict[str, Any]
 Sink = Callable[[Message], None]
 
 MAX_TOMBSTONES = 10_000  # removed obstacle ids the workers are told never to resurrect
-ROBOT_FRONT_M = 0.5  # [m] from the robot's centre to its front, for `ahead_m`
+ROBOT_FRONT_M = 0.4  # [m] centre to front: half the chassis length (sim.params.RobotParams)
 
 
 @dataclass(slots=True)
@@ -460,21 +460,35 @@ class Fleet:
         r = self.robots.get(body.robot_id)
         if r is None:
             raise NotFound(f"There is no robot {body.robot_id!r}.")
-        from sim.planning import PlanError, plan_mission
+        from sim.planning import PlanError, check_on_map, plan_mission
         from sim.types import Disturbance, MissionSpec, Pose, Waypoint
 
         start = self._plan_start(r)
-        problems: list[dict[str, Any]] = []
-        for i, wp in enumerate(body.waypoints):
-            problems += self._pose_problems(("body", "waypoints", i), (wp.x, wp.y, wp.theta))
-        if problems:
-            raise Invalid(problems)
+        if (
+            body.start is not None
+            and math.hypot(body.start.x - start[0], body.start.y - start[1]) > 0.1
+        ):
+            raise Invalid(
+                [
+                    field_error(
+                        ("body", "start"),
+                        f"start ({body.start.x:g}, {body.start.y:g}) is not where the mission "
+                        f"would begin: robot {r.id} is (or its queue ends) at "
+                        f"({start[0]:.2f}, {start[1]:.2f}); leave start out.",
+                        body.start.model_dump(),
+                        "start_mismatch",
+                    )
+                ]
+            )
         spec = MissionSpec(
             start=Pose(*start),
             waypoints=tuple(Waypoint(w.x, w.y, w.theta, w.duration_s) for w in body.waypoints),
             policy=body.policy,
             disturbances=tuple(Disturbance(**d.model_dump()) for d in body.disturbances),
         )
+        on_map = check_on_map(spec, self.fab_map)
+        if on_map:
+            raise Invalid([_problem_error(p) for p in on_map])
         try:
             plan = plan_mission(spec)
         except PlanError as exc:
@@ -719,7 +733,7 @@ class Fleet:
             if r is None:
                 raise NotFound(f"There is no robot {body.robot_id!r}.")
             assert body.ahead_m is not None
-            cx, cy, yaw = self._ahead_of(r, body.ahead_m, body.offset_m)
+            cx, cy, yaw = self._ahead_of(r, body.ahead_m, body.offset_m, body.depth_m)
         else:
             assert body.x is not None and body.y is not None
             cx, cy, yaw = body.x, body.y, body.yaw
@@ -733,8 +747,11 @@ class Fleet:
         self._add_obstacle(o, body.robot_id)
         return self.obstacle_public(o)
 
-    def _ahead_of(self, r: RobotState, ahead_m: float, offset_m: float) -> tuple[float, ...]:
-        """A point `ahead_m` in front of the robot along its current leg (or heading)."""
+    def _ahead_of(
+        self, r: RobotState, ahead_m: float, offset_m: float, depth_m: float
+    ) -> tuple[float, ...]:
+        """The centre of an obstacle whose near face is `ahead_m` in front of the robot,
+        on its current leg (or along its heading when idle), as the sim places them."""
         x, y, theta = r.pose
         heading = theta
         if r.mission_id is not None and r.tel and r.tel.get("leg") is not None:
@@ -747,7 +764,7 @@ class Fleet:
             ux, uy = math.cos(heading), math.sin(heading)
             along = (x - s["x"]) * ux + (y - s["y"]) * uy
             x, y = s["x"] + along * ux, s["y"] + along * uy
-        d = ROBOT_FRONT_M + ahead_m
+        d = ROBOT_FRONT_M + ahead_m + depth_m / 2
         cx = x + d * math.cos(heading) - offset_m * math.sin(heading)
         cy = y + d * math.sin(heading) + offset_m * math.cos(heading)
         return cx, cy, heading
@@ -1239,17 +1256,20 @@ def field_loc(where: str) -> tuple[str | int, ...]:
     return tuple(loc)
 
 
+def _problem_error(p: Any) -> dict[str, Any]:
+    ctx: dict[str, Any] = {}
+    if p.index is not None:
+        ctx["leg"] = p.index
+    if p.t_min_s is not None:
+        ctx["t_min_s"] = round(float(p.t_min_s), 2)
+    kind = "infeasible_leg" if p.t_min_s is not None else "invalid_plan"
+    return field_error(field_loc(p.field or "waypoints"), p.message, p.duration_s, kind, **ctx)
+
+
 def _plan_problems(exc: Any, body: MissionCreate) -> list[dict[str, Any]]:
     out = []
     for p in getattr(exc, "problems", None) or []:
-        ctx: dict[str, Any] = {}
-        if p.index is not None:
-            ctx["leg"] = p.index
-        if p.t_min_s is not None:
-            ctx["t_min_s"] = round(float(p.t_min_s), 2)
-        value = p.duration_s
-        kind = "infeasible_leg" if p.t_min_s is not None else "invalid_plan"
-        out.append(field_error(field_loc(p.field or "waypoints"), p.message, value, kind, **ctx))
+        out.append(_problem_error(p))
     if not out:
         out.append(field_error(("body", "waypoints"), str(exc), None, "invalid_plan"))
     return out

@@ -159,6 +159,13 @@ class MissionCreate(Strict):
     model_config = ConfigDict(json_schema_extra={"examples": [MISSION_CREATE_EXAMPLE]})
 
     robot_id: RobotId
+    start: PoseIn | None = Field(
+        None,
+        description=(
+            "optional, as in an `ontime simulate` file: it must be the robot's pose (or where "
+            "its queue ends), within 0.1 m"
+        ),
+    )
     waypoints: list[WaypointIn] = Field(min_length=1, max_length=1000)
     policy: Literal["asap", "deadline"] = Field(
         "asap",

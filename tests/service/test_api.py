@@ -242,7 +242,7 @@ def test_obstacles_at_a_point_and_ahead_of_a_robot(srv: Server) -> None:
     ahead = srv.http.post("/obstacles", json={"robot_id": "amr-1", "ahead_m": 3})
     assert ahead.status_code == 201
     a = ahead.json()
-    assert a["robot_id"] == "amr-1" and a["x"] == pytest.approx(3.5) and a["y"] == pytest.approx(0)
+    assert a["robot_id"] == "amr-1" and a["x"] == pytest.approx(3.65) and a["y"] == pytest.approx(0)
     assert {o["id"] for o in srv.http.get("/obstacles").json()} == {at.json()["id"], a["id"]}
     assert srv.http.delete(f"/obstacles/{a['id']}").status_code == 204
     assert srv.http.delete(f"/obstacles/{a['id']}").status_code == 404

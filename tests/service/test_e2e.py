@@ -1,0 +1,208 @@
+"""End to end: `ontime serve` as a process on free ports with a real database file and the
+real simulation; the paper's scenario 4 through POST /missions at --speed 50."""
+
+from __future__ import annotations
+
+import json
+import os
+import signal
+import subprocess
+import sys
+import time
+from collections.abc import Iterator
+from pathlib import Path
+from typing import Any
+
+import httpx
+import pytest
+from websockets.sync.client import connect
+
+from tests.service.conftest import free_port, mission_status, wait_for
+
+pytestmark = pytest.mark.e2e
+
+
+class ServeProcess:
+    def __init__(self, db: Path, speed: float = 50.0) -> None:
+        self.port = free_port()
+        self.base = f"http://127.0.0.1:{self.port}"
+        self.proc = subprocess.Popen(
+            [
+                sys.executable,
+                "-m",
+                "service.cli",
+                "serve",
+                "--port",
+                str(self.port),
+                "--db",
+                str(db),
+                "--speed",
+                str(speed),
+                "--no-dashboard",
+                "--workers",
+                "2",
+                "--log-level",
+                "warning",
+            ],
+            stdout=subprocess.PIPE,
+            stderr=subprocess.STDOUT,
+            text=True,
+        )
+        deadline = time.monotonic() + 60
+        while True:
+            if self.proc.poll() is not None:
+                raise RuntimeError(f"ontime serve exited: {self.proc.stdout.read()}")  # type: ignore[union-attr]
+            try:
+                if httpx.get(self.base + "/healthz", timeout=1).status_code == 200:
+                    break
+            except httpx.HTTPError:
+                pass
+            if time.monotonic() > deadline:
+                raise RuntimeError("ontime serve did not come up")
+            time.sleep(0.05)  # waiting for a process to bind: there is no clock to drive
+        self.http = httpx.Client(base_url=self.base, timeout=30)
+
+    def ws(self, path: str) -> Any:
+        return connect(f"ws://127.0.0.1:{self.port}{path}", open_timeout=10)
+
+    def stop(self) -> int:
+        self.http.close()
+        if self.proc.poll() is None:
+            self.proc.send_signal(signal.SIGTERM)
+        try:
+            return self.proc.wait(30)
+        finally:
+            if self.proc.poll() is None:
+                self.proc.kill()
+                self.proc.wait(5)
+            if self.proc.stdout is not None:
+                self.proc.stdout.close()
+
+
+@pytest.fixture
+def db(tmp_path: Path) -> Path:
+    return tmp_path / "ontime.db"
+
+
+@pytest.fixture
+def serve(db: Path) -> Iterator[ServeProcess]:
+    srv = ServeProcess(db)
+    yield srv
+    srv.stop()
+
+
+def scenario_body(n: int, robot_id: str) -> dict[str, Any]:
+    from sim.scenarios import paper_mission
+    from sim.spec import mission_to_dict
+
+    body = mission_to_dict(paper_mission(n))
+    body["robot_id"] = robot_id
+    return body
+
+
+def offline_lateness(n: int, tmp_path: Path) -> float:
+    from sim.scenarios import paper_mission
+    from sim.spec import mission_to_dict
+
+    path = tmp_path / f"scenario{n}.json"
+    path.write_text(json.dumps(mission_to_dict(paper_mission(n))))
+    done = subprocess.run(
+        [sys.executable, "-m", "service.cli", "simulate", str(path), "--json"],
+        capture_output=True,
+        text=True,
+        check=True,
+    )
+    return float(json.loads(done.stdout)["final_lateness_s"])
+
+
+def test_scenario_4_alerts_completes_like_simulate_and_survives_a_restart(
+    serve: ServeProcess, db: Path, tmp_path: Path
+) -> None:
+    assert (
+        serve.http.post("/robots", json={"id": "amr-4", "pose": {"x": 0, "y": 0}}).status_code
+        == 201
+    )
+    with serve.ws("/ws/alerts") as alerts, serve.ws("/ws/telemetry?robot_id=amr-4") as tel:
+        assert wait_for(tel, lambda m: True)["type"] == "snapshot"
+        created = serve.http.post("/missions", json=scenario_body(4, "amr-4"))
+        assert created.status_code == 201, created.text
+        mid = created.json()["id"]
+        alert = wait_for(alerts, lambda m: m["type"] == "margin_negative", timeout_s=300)
+        assert alert["mission_id"] == mid and alert["robot_id"] == "amr-4"
+        assert alert["margin_s"] < 0 and alert["predicted_lateness_s"] > 0
+        assert alert["time"].endswith("Z") and "late" in alert["message"]
+        done = wait_for(tel, mission_status(mid, "completed"), timeout_s=300)["mission"]
+        last = wait_for(alerts, lambda m: m["type"] == "mission_completed", timeout_s=60)
+        assert last["mission_id"] == mid
+    expected = offline_lateness(4, tmp_path)
+    assert expected > 10  # the paper's scenario 4 ends late
+    assert done["lateness_s"] == pytest.approx(expected, abs=0.5)
+
+    detail = serve.http.get(f"/missions/{mid}").json()
+    kinds = [e["kind"] for e in detail["events"]]
+    assert "obstacle_detected" in kinds and "replanned" in kinds and "margin_negative" in kinds
+    assert [leg["actual_end_s"] is not None for leg in detail["legs"]] == [True, True, True]
+    report = serve.http.get("/history/lateness", params={"robot_id": "amr-4"}).json()
+    (row,) = report["robots"]
+    assert row["completed"] == 1 and row["late"] == 1
+    assert row["max_lateness_s"] == pytest.approx(done["lateness_s"])
+    assert row["delay_by_cause_s"]["wait"] > 0
+
+    assert serve.stop() == 0
+    again = ServeProcess(db)
+    try:
+        kept = again.http.get(f"/missions/{mid}").json()
+        assert kept["status"] == "completed"
+        assert kept["lateness_s"] == pytest.approx(done["lateness_s"])
+        assert [r["id"] for r in again.http.get("/robots").json()] == ["amr-4"]
+    finally:
+        again.stop()
+
+
+def test_a_worker_killed_mid_mission_the_mission_completes_with_the_fault(
+    serve: ServeProcess,
+) -> None:
+    assert (
+        serve.http.post("/robots", json={"id": "amr-2", "pose": {"x": 0, "y": 0}}).status_code
+        == 201
+    )
+    with serve.ws("/ws/telemetry?robot_id=amr-2") as tel, serve.ws("/ws/alerts") as alerts:
+        wait_for(tel, lambda m: True)
+        mid = serve.http.post("/missions", json=scenario_body(2, "amr-2")).json()["id"]
+        wait_for(tel, lambda m: m["type"] == "pose" and (m["t_s"] or 0) > 40, timeout_s=300)
+        worker = next(
+            w for w in serve.http.get("/healthz").json()["workers"] if "amr-2" in w["robots"]
+        )
+        os.kill(worker["pid"], signal.SIGKILL)
+        fault = wait_for(alerts, lambda m: m["type"] == "worker_failed", timeout_s=30)
+        assert fault["mission_id"] == mid and str(worker["pid"]) in fault["message"]
+        done = wait_for(tel, mission_status(mid, "completed"), timeout_s=300)["mission"]
+    assert done["lateness_s"] is not None
+    detail = serve.http.get(f"/missions/{mid}").json()
+    faults = [e for e in detail["events"] if e["kind"] == "worker_failed"]
+    assert len(faults) == 1 and faults[0]["data"]["pid"] == worker["pid"]
+    assert [e["kind"] for e in detail["events"]].count("mission_completed") == 1
+    health = serve.http.get("/healthz").json()
+    assert health["status"] == "ok" and health["workers"][worker["index"]]["restarts"] == 1
+
+
+def test_running_missions_end_interrupted_after_the_process_is_killed(db: Path) -> None:
+    srv = ServeProcess(db)
+    try:
+        srv.http.post("/robots", json={"id": "amr-3", "pose": {"x": 0, "y": 0}})
+        with srv.ws("/ws/telemetry?robot_id=amr-3") as tel:
+            wait_for(tel, lambda m: True)
+            mid = srv.http.post("/missions", json=scenario_body(3, "amr-3")).json()["id"]
+            seen = wait_for(tel, lambda m: m["type"] == "pose" and (m["t_s"] or 0) > 20)
+        srv.proc.kill()  # no clean shutdown: the next start finds the mission running
+        srv.proc.wait(10)
+    finally:
+        srv.stop()
+    again = ServeProcess(db)
+    try:
+        m = again.http.get(f"/missions/{mid}").json()
+        assert m["status"] == "interrupted"
+        assert m["t_s"] >= seen["t_s"] - 5  # the last 2 Hz history row before the kill
+        assert m["ended_at"] >= m["started_at"] and m["lateness_s"] is None
+    finally:
+        again.stop()
