@@ -155,7 +155,7 @@ class RobotSim:
         self._k = 0  # steps taken
         self._gains = c.controller.gains()
         self._scan_every = max(1, round(1.0 / (c.sensors.laser_hz * c.dt_s)))
-        self._noise = np.empty((0, 3))
+        self._noise: list[list[float]] = []
         self._noise_i = 0
         self._line = self._hold_line(pose.x, pose.y, pose.theta)
         self._ref: tuple[float, ...] = self._line.ref(0.0)
@@ -345,11 +345,12 @@ class RobotSim:
 
     # ------------------------------------------------------------------ internals
 
-    def _next_noise(self) -> np.ndarray:
+    def _next_noise(self) -> list[float]:
+        """Three standard normal draws (x, y, θ sensors), from a block drawn 512 at a time."""
         if self._noise_i >= len(self._noise):
-            self._noise = self._rng.standard_normal((512, 3))
+            self._noise = self._rng.standard_normal((512, 3)).tolist()
             self._noise_i = 0
-        row: np.ndarray = self._noise[self._noise_i]
+        row: list[float] = self._noise[self._noise_i]
         self._noise_i += 1
         return row
 

@@ -1,15 +1,62 @@
-"""`ontime bench`."""
+"""`ontime bench`: the benchmarks, as figures (recorded in BENCHMARKS.md, never in tests)."""
 
 from __future__ import annotations
 
 import argparse
+import importlib
+import json
+import os
+import platform
+import sys
+from datetime import UTC, datetime
 from typing import Any
+
+# section name -> (module, function); a section whose module is not there is skipped
+SECTIONS = {
+    "sim": ("service.bench_sim", "bench_sim"),
+    "service": ("service.bench_service", "bench_service"),
+    "web": ("web.bench", "bench_dashboard"),
+}
 
 
 def add_parser(sub: Any) -> None:
-    p: argparse.ArgumentParser = sub.add_parser("bench", help="(being built)")
-    p.set_defaults(handler=_run)
+    p: argparse.ArgumentParser = sub.add_parser(
+        "bench", help="run the benchmarks and print their figures"
+    )
+    p.add_argument("--json", action="store_true", help="print one JSON object")
+    p.add_argument(
+        "--only", choices=sorted(SECTIONS), action="append", help="run only this section"
+    )
+    p.set_defaults(handler=run)
 
 
-def _run(args: argparse.Namespace) -> int:
-    raise SystemExit("ontime bench is not built yet")
+def machine() -> dict[str, Any]:
+    return {
+        "date": datetime.now(UTC).strftime("%Y-%m-%d"),
+        "python": platform.python_version(),
+        "cpu": platform.processor() or platform.machine(),
+        "cores": os.cpu_count(),
+        "system": platform.platform(),
+    }
+
+
+def run(args: argparse.Namespace) -> int:
+    out: dict[str, Any] = {"machine": machine()}
+    for name in args.only or SECTIONS:
+        module, fn = SECTIONS[name]
+        try:
+            mod = importlib.import_module(module)
+        except ModuleNotFoundError:
+            continue
+        if not args.json:
+            print(f"running {name} ...", file=sys.stderr)
+        out[name] = getattr(mod, fn)()
+    if args.json:
+        json.dump(out, sys.stdout)
+        print()
+        return 0
+    for section, figures in out.items():
+        print(f"[{section}]")
+        for key, value in figures.items():
+            print(f"  {key}: {value}")
+    return 0
