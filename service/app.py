@@ -205,4 +205,12 @@ def create_app(settings: Settings, sim_spec: str = "service.worker:default_sim")
 
     for module in (robots, missions, obstacles, history, streams):
         app.include_router(module.router)
+    if settings.bench_endpoint:
+        from service.schemas import MissionCreate
+
+        @app.post("/bench/parse", include_in_schema=False)
+        async def _bench_parse(body: MissionCreate) -> dict[str, int]:
+            # The baseline of `ontime bench`: the same body parsed, nothing else done.
+            return {"waypoints": len(body.waypoints)}
+
     return app

@@ -43,6 +43,7 @@ def add_parser(sub: Any) -> None:
     )
     p.add_argument("--workers", type=int, default=None, help="worker processes (default: CPUs)")
     p.add_argument("--no-dashboard", action="store_true", help="do not start the dashboard")
+    p.add_argument("--bench-endpoint", action="store_true", help=argparse.SUPPRESS)
     p.add_argument(
         "--log-level", default="info", choices=["critical", "error", "warning", "info", "debug"]
     )
@@ -67,6 +68,7 @@ def _run(args: argparse.Namespace) -> int:
             telemetry_hz=args.telemetry_hz,
             dashboard=not args.no_dashboard,
             workers=args.workers,
+            bench_endpoint=args.bench_endpoint,
         )
     except SettingsError as exc:
         print(f"ontime serve: {exc}", file=sys.stderr)

@@ -1,0 +1,242 @@
+"""Benchmarks of the service: 100 live robots at --speed 1, and POST /missions under load.
+
+Each figure runs a real `ontime serve` process on free 127.0.0.1 ports with its own
+database file; the client here shares the machine with it, as a real client would.
+"""
+
+from __future__ import annotations
+
+import asyncio
+import json
+import os
+import signal
+import socket
+import statistics
+import subprocess
+import sys
+import tempfile
+import threading
+import time
+from collections.abc import Iterator
+from contextlib import contextmanager
+from datetime import datetime
+from pathlib import Path
+from typing import Any
+
+import httpx
+
+FLEET_ROBOTS = 100
+FLEET_WINDOW_S = 30.0  # [s] wall, measured once every robot runs
+POST_RATE_HZ = 100.0
+POST_WINDOW_S = 10.0  # [s] wall, per endpoint
+POST_ROBOTS = 10
+
+
+def _free_port() -> int:
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        port: int = s.getsockname()[1]
+        return port
+
+
+@contextmanager
+def _serve(db: Path, *extra: str) -> Iterator[tuple[str, subprocess.Popen[bytes]]]:
+    port = _free_port()
+    proc = subprocess.Popen(
+        [
+            sys.executable,
+            "-m",
+            "service.cli",
+            "serve",
+            "--port",
+            str(port),
+            "--db",
+            str(db),
+            "--no-dashboard",
+            "--log-level",
+            "warning",
+            *extra,
+        ],
+        stdout=subprocess.DEVNULL,
+        stderr=subprocess.DEVNULL,
+    )
+    base = f"http://127.0.0.1:{port}"
+    try:
+        deadline = time.monotonic() + 60
+        while True:
+            if proc.poll() is not None:
+                raise RuntimeError("ontime serve exited during the benchmark")
+            try:
+                if httpx.get(base + "/healthz", timeout=1).status_code == 200:
+                    break
+            except httpx.HTTPError:
+                pass
+            if time.monotonic() > deadline:
+                raise RuntimeError("ontime serve did not come up")
+            time.sleep(0.05)
+        yield base, proc
+    finally:
+        proc.send_signal(signal.SIGTERM)
+        try:
+            proc.wait(30)
+        except subprocess.TimeoutExpired:
+            proc.kill()
+            proc.wait(5)
+
+
+def _rss_mib(pid: int) -> float:
+    """Resident memory of `pid` and all its descendants [MiB]."""
+    total_kib = 0
+    pids = [pid]
+    seen: set[int] = set()
+    while pids:
+        p = pids.pop()
+        if p in seen:
+            continue
+        seen.add(p)
+        try:
+            for line in Path(f"/proc/{p}/status").read_text().splitlines():
+                if line.startswith("VmRSS:"):
+                    total_kib += int(line.split()[1])
+            children = Path(f"/proc/{p}/task/{p}/children").read_text().split()
+            pids += [int(c) for c in children]
+        except (OSError, ValueError):
+            continue
+    return total_kib / 1024
+
+
+def _pct(values: list[float], q: float) -> float:
+    xs = sorted(values)
+    if not xs:
+        return float("nan")
+    k = min(len(xs) - 1, max(0, round(q / 100 * (len(xs) - 1))))
+    return xs[k]
+
+
+def _unix(iso: str) -> float:
+    return datetime.fromisoformat(iso.replace("Z", "+00:00")).timestamp()
+
+
+def bench_fleet(n_robots: int = FLEET_ROBOTS, window_s: float = FLEET_WINDOW_S) -> dict[str, Any]:
+    """n robots running the paper's mission (no obstacles) at --speed 1."""
+    from websockets.sync.client import connect
+
+    from sim.scenarios import paper_mission
+    from sim.spec import mission_to_dict
+
+    body = mission_to_dict(paper_mission(1))
+    body.pop("start")
+    with (
+        tempfile.TemporaryDirectory() as tmp,
+        _serve(Path(tmp) / "b.db", "--speed", "1") as (
+            base,
+            proc,
+        ),
+    ):
+        http = httpx.Client(base_url=base, timeout=30)
+        for i in range(n_robots):
+            http.post("/robots", json={"id": f"b{i:03d}", "pose": {"x": 0, "y": 0}})
+        for i in range(n_robots):
+            r = http.post("/missions", json={**body, "robot_id": f"b{i:03d}"})
+            r.raise_for_status()
+        time.sleep(2.0)  # let every robot get going before measuring
+        lat_ms: list[float] = []
+        stop = threading.Event()
+
+        def listen() -> None:
+            with connect(base.replace("http", "ws") + "/ws/telemetry") as ws:
+                while not stop.is_set():
+                    try:
+                        raw = ws.recv(timeout=0.5)
+                    except TimeoutError:
+                        continue
+                    now = time.time()
+                    msg = json.loads(raw)
+                    if msg["type"] == "pose" and msg["t_s"] is not None:
+                        lat_ms.append((now - _unix(msg["time"])) * 1000)
+
+        before = http.get("/healthz").json()["workers"]
+        t = threading.Thread(target=listen, daemon=True)
+        t.start()
+        time.sleep(window_s)
+        stop.set()
+        t.join(5)
+        after = http.get("/healthz").json()["workers"]
+        rss = _rss_mib(proc.pid)
+        running = sum(1 for r in http.get("/robots").json() if r["mission_id"] is not None)
+        http.close()
+    steps = sum(a["steps"] - b["steps"] for a, b in zip(after, before, strict=True))
+    late = sum(a["late_steps"] - b["late_steps"] for a, b in zip(after, before, strict=True))
+    return {
+        "fleet_robots": n_robots,
+        "fleet_robots_running_at_end": running,
+        "fleet_window_s": window_s,
+        "fleet_control_periods": steps,
+        "fleet_on_time_pct": round(100.0 * (1 - late / steps), 3) if steps else None,
+        "fleet_telemetry_messages": len(lat_ms),
+        "fleet_telemetry_latency_p50_ms": round(_pct(lat_ms, 50), 2),
+        "fleet_telemetry_latency_p99_ms": round(_pct(lat_ms, 99), 2),
+        "fleet_rss_mib": round(rss, 1),
+    }
+
+
+async def _load(base: str, path: str, bodies: list[dict[str, Any]], rate_hz: float) -> list[float]:
+    """Open-loop load: one request every 1/rate s whatever the answers; latencies [ms]."""
+    lat: list[float] = []
+    async with httpx.AsyncClient(base_url=base, timeout=30) as client:
+
+        async def one(b: dict[str, Any]) -> None:
+            t0 = time.perf_counter()
+            r = await client.post(path, json=b)
+            lat.append((time.perf_counter() - t0) * 1000)
+            if r.status_code >= 300:
+                raise RuntimeError(f"{path} answered {r.status_code}: {r.text}")
+
+        tasks = []
+        start = time.perf_counter()
+        for i, b in enumerate(bodies):
+            delay = start + i / rate_hz - time.perf_counter()
+            if delay > 0:
+                await asyncio.sleep(delay)
+            tasks.append(asyncio.create_task(one(b)))
+        await asyncio.gather(*tasks)
+    return lat
+
+
+def bench_post(rate_hz: float = POST_RATE_HZ, window_s: float = POST_WINDOW_S) -> dict[str, Any]:
+    """POST /missions at `rate_hz`, then the bare parsing endpoint at the same rate."""
+    out_and_back = [
+        {"x": 50, "y": 50, "theta": 0, "duration_s": 60},
+        {"x": 0, "y": 0, "theta": 0, "duration_s": 60},
+    ]
+    n = int(rate_hz * window_s)
+    with (
+        tempfile.TemporaryDirectory() as tmp,
+        _serve(Path(tmp) / "p.db", "--speed", "1", "--bench-endpoint") as (base, _proc),
+        httpx.Client(base_url=base, timeout=30) as http,
+    ):
+        for i in range(POST_ROBOTS):
+            http.post("/robots", json={"id": f"p{i}", "pose": {"x": 0, "y": 0}})
+        bodies = [{"robot_id": f"p{i % POST_ROBOTS}", "waypoints": out_and_back} for i in range(n)]
+        # Warm up both paths (imports, first plans) before measuring.
+        asyncio.run(_load(base, "/missions", bodies[:20], rate_hz))
+        asyncio.run(_load(base, "/bench/parse", bodies[:20], rate_hz))
+        missions = asyncio.run(_load(base, "/missions", bodies, rate_hz))
+        bare = asyncio.run(_load(base, "/bench/parse", bodies, rate_hz))
+    m50, b50 = statistics.median(missions), statistics.median(bare)
+    return {
+        "post_missions_rate_hz": rate_hz,
+        "post_missions_requests": len(missions),
+        "post_missions_p50_ms": round(m50, 2),
+        "post_missions_p99_ms": round(_pct(missions, 99), 2),
+        "post_bare_p50_ms": round(b50, 2),
+        "post_bare_p99_ms": round(_pct(bare, 99), 2),
+        "post_missions_over_bare_p50": round(m50 / b50, 2),
+    }
+
+
+def bench_service() -> dict[str, Any]:
+    out: dict[str, Any] = {"cores": os.cpu_count()}
+    out.update(bench_post())
+    out.update(bench_fleet())
+    return out
