@@ -313,7 +313,7 @@ def test_fab_map_constructed_in_code_is_validated() -> None:
 
 
 def test_to_dict_round_trips() -> None:
-    for m in (map_from_dict(small_map()), load_map("open")):
+    for m in (map_from_dict(small_map()), load_map("paper"), load_map("open")):
         again = map_from_dict(json.loads(json.dumps(m.to_dict())))
         assert again == m
         assert again.to_dict() == m.to_dict()
@@ -321,17 +321,22 @@ def test_to_dict_round_trips() -> None:
 
 
 def test_builtin_maps_load() -> None:
-    assert "open" in builtin_map_names()
+    assert set(builtin_map_names()) >= {"open", "paper"}
     open_map = load_map("open")
     assert open_map.name == "open"
     assert open_map.bounds == (-150.0, -150.0, 150.0, 150.0)
     assert open_map.fixtures == ()
+    paper = load_map("paper")
+    assert paper.name == "paper"
+    assert paper.bounds == (-10.0, -12.0, 160.0, 62.0)
+    assert {f.kind for f in paper.fixtures} == {"equipment", "wall"}
+    assert len(paper.rects) == len(paper.fixtures) + 4  # and the boundary walls
 
 
 def test_unknown_builtin_name_lists_the_known_ones() -> None:
     with pytest.raises(ValueError, match="unknown map 'fab9'") as exc:
         load_map("fab9")
-    assert "known: open" in str(exc.value)
+    assert "open" in str(exc.value) and "paper" in str(exc.value)
 
 
 def test_load_map_from_a_file(tmp_path: Path) -> None:
@@ -539,3 +544,38 @@ class TestLateralClearance:
             lateral_clearance(self.fab, (0.0, 0.0), 0.0, 2.0, 1.0, 0.0, 1)
         with pytest.raises(ValueError, match="path_dir_rad"):
             lateral_clearance(self.fab, (0.0, 0.0), float("nan"), 0.0, 1.0, 0.0, 1)
+
+
+# --------------------------------------------------------------------------- the paper's floor
+
+ROUTE = [(0.0, 0.0), (50.0, 50.0), (90.0, 0.0), (150.0, 1.0)]
+PAPER_CLEARANCE = [  # (left, right) [m] per leg
+    (4.0, 1.5),  # leg 1: bypass on the left
+    (1.1, 1.1),  # leg 2: narrow aisle, wait
+    (1.1, 4.0),  # leg 3: bypass on the right
+]
+
+
+@pytest.mark.parametrize("leg", [0, 1, 2])
+def test_paper_map_corridors(leg: int) -> None:
+    fab = load_map("paper")
+    (ax, ay), (bx, by) = ROUTE[leg], ROUTE[leg + 1]
+    heading = math.atan2(by - ay, bx - ax)
+    length = math.hypot(bx - ax, by - ay)
+    left, right = PAPER_CLEARANCE[leg]
+    for s in np.linspace(6.0, length - 6.0, 7):
+        for e_from, half_window in ((0.0, 1.0), (0.3, 2.0)):
+            window = (ax, ay), heading, s - half_window, s + half_window, e_from
+            assert lateral_clearance(fab, *window, 1) == pytest.approx(left - e_from, abs=1e-4)
+            assert lateral_clearance(fab, *window, -1) == pytest.approx(right + e_from, abs=1e-4)
+
+
+def test_paper_route_is_free_and_the_corners_open() -> None:
+    fab = load_map("paper")
+    n = len(fab.fixtures)
+    for leg in range(3):
+        a, b = np.array(ROUTE[leg]), np.array(ROUTE[leg + 1])
+        assert fab.segment_is_free(a, b, 0.5)
+        assert fab.rects.segment_distances(a, b)[:n].min() >= 1.0
+    for x, y in ROUTE:
+        assert fab.rects.distance(np.array([[x, y]]))[0] >= 3.0  # open round each waypoint
