@@ -48,8 +48,9 @@ def _homogeneous(points: FloatArray) -> FloatArray:
 class RectSet:
     """M oriented rectangles packed for vectorised queries: build once, query every cycle.
 
-    Build it with `from_rects` or `from_arrays`; the arrays are read-only. Axis 0 of the
-    packed arrays runs over a rectangle's own axes, u (its length) then v (its width).
+    Build it with `from_rects` or `from_arrays`, which pack the arrays below; the set
+    makes them read-only. Axis 0 of the packed arrays runs over a rectangle's own axes,
+    u (along its length) then v (along its width).
     """
 
     centers: FloatArray
@@ -559,13 +560,13 @@ class LaserRig:
             )
         if self.fov_rad > 2 * math.pi:
             raise ValueError(f"LaserRig.fov_rad must be at most 2π; got {self.fov_rad!r}")
-        if not (isinstance(self.beams_per_scanner, int) and self.beams_per_scanner >= 1):
+        b = self.beams_per_scanner
+        if isinstance(b, bool) or not (isinstance(b, int) and b >= 1):
             raise ValueError(
                 f"LaserRig.beams_per_scanner must be a positive integer; "
                 f"got {self.beams_per_scanner!r}"
             )
         corners = self.corners_robot()
-        b = self.beams_per_scanner
         fan = (  # [rad] from the corner's bisector
             np.linspace(-self.fov_rad / 2, self.fov_rad / 2, b) if b > 1 else np.zeros(1)
         )
@@ -596,8 +597,9 @@ class LaserRig:
         return 4 * self.beams_per_scanner
 
     def scan(self, pose: Pose, rects: RectSet, rng: np.random.Generator | None) -> LaserScan:
-        """One sweep from `pose` (world frame) against `rects`; `rng=None` gives exact ranges.
+        """One sweep from `pose` against `rects`; `rng=None` gives exact ranges.
 
+        `pose` is the chassis centre in the world frame, `theta` its x axis (its length).
         The noise goes on the ranges of beams that hit something, which are then clipped
         to [0, max_range_m].
         """

@@ -152,7 +152,7 @@ angle = st.floats(-4, 4, allow_nan=False)
 rect_st = st.builds(Rect, coord, coord, size, size, angle)
 
 
-@settings(max_examples=150, deadline=None)
+@settings(max_examples=150, deadline=None, derandomize=True)
 @given(st.lists(rect_st, min_size=1, max_size=8), coord, coord, angle, st.floats(0.5, 20))
 def test_cast_hits_a_boundary_and_crosses_nothing_before(
     rects: list[Rect], x: float, y: float, heading: float, max_range: float
@@ -188,6 +188,17 @@ def test_near_keeps_every_rectangle_a_ray_can_reach() -> None:
         np.testing.assert_array_equal(
             culled.cast(origins, directions, 6.0), rs.cast(origins, directions, 6.0)
         )
+
+
+def test_subset_by_mask_or_index() -> None:
+    rects = [Rect(float(i), 0.0, 0.5, 0.5 + i) for i in range(5)]
+    rs = RectSet.from_rects(rects)
+    by_mask = rs.subset(np.array([False, True, False, True, False]))
+    by_index = rs.subset(np.array([1, 3]))
+    for part in (by_mask, by_index):
+        np.testing.assert_allclose(part.centers, [[1.0, 0.0], [3.0, 0.0]])
+        np.testing.assert_allclose(part.half_sizes, [[0.25, 0.75], [0.25, 1.75]])
+    assert not rs.centers.flags.writeable  # packed once, read-only
 
 
 def test_merged_sees_both_sets() -> None:
@@ -404,6 +415,13 @@ def test_rig_beams_start_at_the_corners_and_point_outwards() -> None:
         off = np.degrees(np.arccos(np.clip(fan @ bisector, -1, 1)))
         assert off.max() == pytest.approx(135.0)
         assert off.min() < 10.0
+
+
+def test_rig_is_a_value() -> None:
+    assert LaserRig() == LaserRig()
+    assert LaserRig(max_range_m=8.0) != LaserRig()
+    assert len({LaserRig(), LaserRig()}) == 1
+    assert LaserRig(beams_per_scanner=20).n_beams == 80
 
 
 def test_rig_ranges_and_hit_points_in_a_room() -> None:
