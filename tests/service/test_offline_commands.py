@@ -32,13 +32,27 @@ def test_paper_json_has_the_documented_shape(paper_json: dict) -> None:
     assert [leg["t_min_s"] for leg in legs] == [55.88, 50.97, 48.01]
     assert [leg["t_min_paper_s"] for leg in legs] == [58.2, 53.0, 49.8]
     for leg in legs:
-        assert set(leg) >= {"index", "distance_m", "duration_s", "t_min_s", "t_min_paper_s", "t_min_max_s"}
+        assert set(leg) >= {
+            "index",
+            "distance_m",
+            "duration_s",
+            "t_min_s",
+            "t_min_paper_s",
+            "t_min_max_s",
+        }
     sc = {s["id"]: s for s in paper_json["scenarios"]}
     assert sorted(sc) == [1, 2, 3, 4]
     for s in sc.values():
         assert set(s) >= {
-            "id", "final_delay_s", "paper_final_delay_s", "leg_delays_s", "obstacles",
-            "max_tracking_error_m", "peak_speed_mps", "margin_start_s", "mission",
+            "id",
+            "final_delay_s",
+            "paper_final_delay_s",
+            "leg_delays_s",
+            "obstacles",
+            "max_tracking_error_m",
+            "peak_speed_mps",
+            "margin_start_s",
+            "mission",
         }
         assert abs(s["final_delay_s"] - s["paper_final_delay_s"]) <= 2.0
     assert [o["action"] for o in sc[2]["obstacles"]] == ["bypass_left", "wait", "bypass_right"]
@@ -54,7 +68,16 @@ def test_each_scenario_replays_through_simulate(paper_json: dict, tmp_path: Path
     out = json.loads(done.stdout)
     assert out["final_lateness_s"] == pytest.approx(sc4["final_delay_s"], abs=0.01)
     assert [leg["index"] for leg in out["legs"]] == [1, 2, 3]
-    assert set(out["timeline"]) == {"t_s", "x", "y", "theta", "speed_mps", "v_ref_mps", "margin_s", "mode"}
+    assert set(out["timeline"]) == {
+        "t_s",
+        "x",
+        "y",
+        "theta",
+        "speed_mps",
+        "v_ref_mps",
+        "margin_s",
+        "mode",
+    }
     t = out["timeline"]["t_s"]
     assert t[1] - t[0] == pytest.approx(0.1)  # 10 Hz
     assert [o["action"] for o in out["obstacles"]] == ["bypass_left", "wait"]
@@ -80,7 +103,8 @@ def test_simulate_writes_figures(tmp_path: Path, capsys: pytest.CaptureFixture[s
             "leg 1 needs at least 55.88 s at the recommended limits; 40 s was planned",
         ),
         (
-            '{"start": {"x": 0, "y": 0}, "waypoints": [{"x": 50, "y": 50, "duration_s": 60}], "speed": 3}',
+            '{"start": {"x": 0, "y": 0}, "speed": 3,'
+            ' "waypoints": [{"x": 50, "y": 50, "duration_s": 60}]}',
             "unknown field(s) speed",
         ),
         (
@@ -101,7 +125,9 @@ def test_simulate_writes_figures(tmp_path: Path, capsys: pytest.CaptureFixture[s
         ),
     ],
 )
-def test_a_bad_mission_file_gets_a_message_and_status_2(tmp_path: Path, body: str, message: str) -> None:
+def test_a_bad_mission_file_gets_a_message_and_status_2(
+    tmp_path: Path, body: str, message: str
+) -> None:
     f = tmp_path / "bad.json"
     f.write_text(body)
     done = ontime("simulate", str(f))
