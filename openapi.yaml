@@ -934,6 +934,12 @@ components:
           description: Letters, digits, `_`, `.` and `-`, starting with a letter or digit.
           examples:
           - amr-1
+        start:
+          anyOf:
+          - $ref: '#/components/schemas/PoseIn'
+          - type: 'null'
+          description: 'optional, as in an `ontime simulate` file: it must be the robot''s pose (or where
+            its queue ends), within 0.1 m'
         waypoints:
           items:
             $ref: '#/components/schemas/WaypointIn'

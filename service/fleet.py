@@ -36,6 +36,7 @@ Message = dict[str, Any]
 Sink = Callable[[Message], None]
 
 MAX_TOMBSTONES = 10_000  # removed obstacle ids the workers are told never to resurrect
+RETIRED_KEEP_S = 600.0  # [s] world time an expired obstacle is still sent to workers
 ROBOT_FRONT_M = 0.4  # [m] centre to front: half the chassis length (sim.params.RobotParams)
 
 
@@ -189,7 +190,11 @@ class Fleet:
         self.missions: dict[str, MissionState] = {}  # queued and running only
         self.obstacles: dict[str, Any] = {}  # id -> sim.types.Obstacle
         self.obstacle_meta: dict[str, dict[str, Any]] = {}  # id -> {robot_id, appeared_at}
-        self.tombstones: deque[str] = deque(maxlen=MAX_TOMBSTONES)
+        self.tombstones: deque[str] = deque(maxlen=MAX_TOMBSTONES)  # removed by an operator
+        # Obstacles whose lifetime has passed on the world clock: gone from the API, but
+        # still sent to workers for a while, for robots whose clocks lag the world's (and
+        # for a restart that replays steps past a checkpoint).
+        self.retired: dict[str, Any] = {}
         self.idempotency: dict[str, tuple[str, str]] = {}  # key -> (body hash, mission id)
         self.sinks: list[Sink] = []  # in-process consumers of every message (dashboard)
         self.worker_stats: dict[int, tuple[int, int]] = {}
@@ -770,7 +775,7 @@ class Fleet:
         return cx, cy, heading
 
     def _add_obstacle(self, o: Any, robot_id: str | None) -> None:
-        if o.id in self.obstacles or o.id in self.tombstones:
+        if o.id in self.obstacles or o.id in self.tombstones or o.id in self.retired:
             return
         self.obstacles[o.id] = o
         self.obstacle_meta[o.id] = {
@@ -794,7 +799,7 @@ class Fleet:
         self._emit("telemetry", {"type": "obstacle", "event": "removed", "obstacle": public})
 
     def _broadcast_obstacles(self) -> None:
-        shared = list(self.obstacles.values())
+        shared = [*self.obstacles.values(), *self.retired.values()]
         removed = list(self.tombstones)
         for w in self.pool.workers:
             self.pool.send(w.index, ("obstacles", shared, removed))
@@ -803,7 +808,16 @@ class Fleet:
         now = self.clock.now()
         for o in list(self.obstacles.values()):
             if o.lifetime_s is not None and now >= o.appeared_s + o.lifetime_s:
-                self.remove_obstacle(o.id)
+                public = self.obstacle_public(o)
+                del self.obstacles[o.id]
+                self.obstacle_meta.pop(o.id, None)
+                self.retired[o.id] = o
+                self._emit(
+                    "telemetry", {"type": "obstacle", "event": "removed", "obstacle": public}
+                )
+        for oid, o in list(self.retired.items()):
+            if now >= o.appeared_s + o.lifetime_s + RETIRED_KEEP_S:
+                del self.retired[oid]
 
     # --- ticker --------------------------------------------------------------------
 

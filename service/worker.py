@@ -128,10 +128,14 @@ class Worker:
         self._restore = restore
         self.fab_map = fab_map
         self.robots: dict[str, _Robot] = {}
-        self._shared: list[Any] = []  # the API's list of world obstacles
-        self._removed: set[str] = set()  # ids the API removed: never resurrect them
-        self._own: dict[str, Any] = {}  # spawned here, not yet in the API's list
+        # Every obstacle this worker knows: the API's, and those its robots spawned. One
+        # leaves only when an operator removes it (the API's `removed` ids), or when its
+        # lifetime has passed for every robot here: a robot's clock may lag the world's,
+        # and it must see the obstacle for as long as it would have offline.
+        self._known: dict[str, Any] = {}
+        self._removed: set[str] = set()
         self.obstacles: list[Any] = []
+        self._next_prune = 0.0
         self.out: list[tuple[Any, ...]] = []
         self.steps = 0
         self.late_steps = 0
@@ -165,10 +169,12 @@ class Worker:
                 self._emit_telemetry(robot, PUBLISH | HISTORY, time.monotonic())
         elif op == "obstacles":
             _, shared, removed = cmd
-            self._shared = list(shared)
             self._removed = set(removed)
-            known = {o.id for o in self._shared}
-            self._own = {i: o for i, o in self._own.items() if i not in known | self._removed}
+            for o in shared:
+                if o.id not in self._removed:
+                    self._known[o.id] = o
+            for oid in self._removed:
+                self._known.pop(oid, None)
             self._rebuild_obstacles()
         elif op == "stop":
             self.running = False
@@ -214,8 +220,23 @@ class Worker:
         return float(t) if t is not None else r.world_t
 
     def _rebuild_obstacles(self) -> None:
-        shared = [o for o in self._shared if o.id not in self._removed]
-        self.obstacles = shared + list(self._own.values())
+        self.obstacles = list(self._known.values())
+
+    def prune_obstacles(self) -> None:
+        """Forget the obstacles whose lifetime has passed for every robot of this worker."""
+        if not self.robots:
+            t_min = self.config.clock.now()
+        else:
+            t_min = min(r.world_t for r in self.robots.values())
+        dead = [
+            oid
+            for oid, o in self._known.items()
+            if o.lifetime_s is not None and t_min >= o.appeared_s + o.lifetime_s
+        ]
+        for oid in dead:
+            del self._known[oid]
+        if dead:
+            self._rebuild_obstacles()
 
     def step_due(self) -> float | None:
         """Step every robot whose next period has come; return the world time next due."""
@@ -245,9 +266,9 @@ class Worker:
         if self.config.clock.now() - t_world > dt:
             self.late_steps += 1
         for obstacle in out.spawned:
-            if obstacle.id in self._removed or any(o.id == obstacle.id for o in self._shared):
-                continue
-            self._own[obstacle.id] = obstacle
+            if obstacle.id in self._removed or obstacle.id in self._known:
+                continue  # a repeat of a step past a checkpoint, or removed meanwhile
+            self._known[obstacle.id] = obstacle
             self.out.append(("spawn", r.id, r.k, obstacle))
             self._rebuild_obstacles()
         flags = 0
@@ -303,10 +324,9 @@ def _band(margin_s: float | None, thresholds: tuple[float, ...]) -> int | None:
 
 def default_sim() -> tuple[Callable[..., Any], Callable[[bytes, Any], Any], Callable[[str], Any]]:
     """The real simulation: robot factory, restore, and map loader."""
-    from sim.world import load_map
-
     from sim.robot import RobotSim
     from sim.types import Pose
+    from sim.world import load_map
 
     def factory(pose: tuple[float, float, float], fab_map: Any) -> Any:
         # Seed 0, as `ontime simulate` does, so that a mission run here and offline sees
@@ -340,6 +360,9 @@ def worker_main(
                 break
             due = worker.step_due()
             now_mono = time.monotonic()
+            if now_mono >= worker._next_prune:
+                worker.prune_obstacles()
+                worker._next_prune = now_mono + 1.0
             if now_mono - last_stats >= STATS_EVERY_S:
                 worker.out.append(("stats", worker.steps, worker.late_steps))
                 last_stats = now_mono

@@ -51,6 +51,9 @@ class FakeMap:
     def is_free(self, x: float, y: float, margin: float = 0.0) -> bool:
         return True
 
+    def segment_is_free(self, p0: Any, p1: Any, half_width_m: float = 0.0) -> bool:
+        return True
+
     def to_dict(self) -> dict[str, Any]:
         return {"name": self.name, "bounds": list(self.bounds), "fixtures": []}
 

@@ -191,16 +191,18 @@ def test_an_idempotency_key_never_creates_a_duplicate(srv: Server) -> None:
 
 def test_missions_queue_and_feasibility_counts_from_the_previous_end(srv: Server) -> None:
     first = srv.http.post("/missions", json=mission()).json()
-    back = [{"x": 0, "y": 0, "theta": 0, "duration_s": 150}]
-    second = srv.http.post("/missions", json=mission(waypoints=back))
+    back = [{"x": 90, "y": 0, "theta": 0, "duration_s": 40}]
+    # 60 m from where the first mission ends needs 48 s: 40 s is too short there
+    short = srv.http.post("/missions", json=mission(waypoints=back))
+    assert short.status_code == 422 and errors(short)[0]["ctx"]["t_min_s"] == 48.01
+    # 50 s is enough from (150, 1), although 90 m from the robot's pose would not be
+    second = srv.http.post("/missions", json=mission(waypoints=[dict(back[0], duration_s=50)]))
     assert second.status_code == 201, second.text
     s = second.json()
     assert s["status"] == "queued"
     assert s["start"] == {"x": 150, "y": 1, "theta": 0}  # where the first one ends
-    assert s["legs"][0]["distance_m"] == pytest.approx(150.0, abs=0.01)
-    # 150 m cannot be done in 50 s from there, although 0 m could from the robot's pose
-    short = srv.http.post("/missions", json=mission(waypoints=[dict(back[0], duration_s=50)]))
-    assert short.status_code == 422
+    assert s["legs"][0]["distance_m"] == pytest.approx(60.01, abs=0.01)
+    assert s["legs"][0]["planned_start_at"] > first["deadline_at"] or first["deadline_at"] is None
     cancelled = srv.http.post(f"/missions/{s['id']}/cancel")
     assert cancelled.status_code == 200 and cancelled.json()["status"] == "cancelled"
     assert srv.http.post(f"/missions/{s['id']}/cancel").status_code == 409
@@ -214,7 +216,8 @@ def test_missions_queue_and_feasibility_counts_from_the_previous_end(srv: Server
 def test_mission_pages_follow_the_cursor(srv: Server) -> None:
     ids = []
     for i in range(5):
-        wp = {"x": 10.0 + i, "y": 0, "theta": 0, "duration_s": 60}
+        x = 0 if i % 2 else 50  # out along the paper's first leg and back
+        wp = {"x": x, "y": x, "theta": 0, "duration_s": 60}
         ids.append(srv.http.post("/missions", json=mission(waypoints=[wp])).json()["id"])
     seen: list[str] = []
     cursor = None
