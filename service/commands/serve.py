@@ -7,6 +7,10 @@ import logging
 import sys
 from typing import Any
 
+# The demo's default speed: scenario 4's margin turns negative 120 s into the mission;
+# at 4x a visitor sees it half a minute after the start.
+DEMO_SPEED = 4.0
+
 
 def add_parser(sub: Any) -> None:
     p: argparse.ArgumentParser = sub.add_parser(
@@ -29,11 +33,16 @@ def add_parser(sub: Any) -> None:
     )
     p.add_argument("--db", default="ontime.db", help="SQLite history file (default ontime.db)")
     p.add_argument(
-        "--speed", type=float, default=1.0, help="sim seconds per wall second (default 1)"
+        "--speed",
+        type=float,
+        default=None,
+        help=f"sim seconds per wall second (default 1; {DEMO_SPEED:g} with --demo)",
     )
     p.add_argument("--map", default="paper", help="fab map: a name or a JSON file (paper)")
     p.add_argument(
-        "--demo", action="store_true", help="three robots running the paper's scenarios 2-4"
+        "--demo",
+        action="store_true",
+        help="three robots running the paper's scenarios 2, 3 and 4, over and over",
     )
     p.add_argument(
         "--telemetry-hz",
@@ -62,7 +71,7 @@ def _run(args: argparse.Namespace) -> int:
             port=args.port,
             viser_port=args.viser_port,
             db_path=args.db,
-            speed=args.speed,
+            speed=args.speed if args.speed is not None else DEMO_SPEED if args.demo else 1.0,
             map_name=args.map,
             demo=args.demo,
             telemetry_hz=args.telemetry_hz,
