@@ -23,6 +23,7 @@ from service.errors import Invalid, ServiceError
 from service.fleet import Fleet, sleep_ticks
 from service.hub import Hub
 from service.limits import BodySizeLimit
+from service.schemas import MissionCreate
 from service.settings import Settings
 from service.store import Store
 from service.worker import WorkerConfig
@@ -206,7 +207,6 @@ def create_app(settings: Settings, sim_spec: str = "service.worker:default_sim")
     for module in (robots, missions, obstacles, history, streams):
         app.include_router(module.router)
     if settings.bench_endpoint:
-        from service.schemas import MissionCreate
 
         @app.post("/bench/parse", include_in_schema=False)
         async def _bench_parse(body: MissionCreate) -> dict[str, int]:

@@ -215,7 +215,8 @@ class Fleet:
             conn.execute(
                 "UPDATE missions SET status = 'interrupted', "
                 "ended_at = COALESCE(last_seen_at, started_at, created_at), "
-                "ended_unix = COALESCE(ended_unix, created_unix), lateness_s = NULL, "
+                "ended_unix = COALESCE(started_unix + t_s / speed, created_unix), "
+                "lateness_s = NULL, "
                 "reason = 'The service stopped before the mission ended (noticed at "
                 + now_iso
                 + ").' WHERE status IN ('queued', 'running')"

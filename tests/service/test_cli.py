@@ -1,5 +1,6 @@
 """The `ontime` entry point: help and version work from an installed package."""
 
+import os
 import subprocess
 import sys
 
@@ -23,3 +24,24 @@ def test_console_script_help_runs() -> None:
     )
     assert done.returncode == 0, done.stderr
     assert "usage: ontime" in done.stdout
+
+
+def test_serve_refuses_a_public_host_without_a_token() -> None:
+    env = {k: v for k, v in os.environ.items() if k != "ONTIME_TOKEN"}
+    done = subprocess.run(
+        [sys.executable, "-m", "service.cli", "serve", "--host", "0.0.0.0", "--no-dashboard"],
+        capture_output=True,
+        text=True,
+        check=False,
+        env=env,
+        timeout=60,
+    )
+    assert done.returncode == 2
+    assert "ONTIME_TOKEN" in done.stderr and "0.0.0.0" in done.stderr
+
+
+def test_openapi_command_prints_the_schema() -> None:
+    done = subprocess.run(
+        [sys.executable, "-m", "service.cli", "openapi"], capture_output=True, text=True, check=True
+    )
+    assert done.stdout.startswith("openapi: 3.")
