@@ -27,6 +27,7 @@ from sim.types import Action, Disturbance, Event, MissionSpec, Mode, Obstacle, P
 from sim.world import FabMap, LaserRig, LaserScan, RectSet, lateral_clearance, unexplained_hits
 
 ASSUMED_DEPTH_M = 1.5  # [m] depth of an obstacle assumed for the map check before its side is seen
+CULL_SLACK_M = 1.0  # [m] the lasers' scene is re-culled after this much travel
 MAX_BYPASS_DEPTH_M = 5.0  # [m] hits farther behind the near face belong to something else
 
 
@@ -179,6 +180,8 @@ class RobotSim:
         )
         self._scene_key: tuple[str, ...] | None = None
         self._scene: RectSet = self._map_rects
+        self._near_map: RectSet = self._map_rects
+        self._cull_xy = (math.inf, math.inf)
 
     def checkpoint(self) -> bytes:
         """The whole state, to resume exactly where it is (the map is not included)."""
@@ -362,16 +365,21 @@ class RobotSim:
     ) -> tuple[LaserScan, np.ndarray]:
         alive = [o for o in obstacles if o.alive(world_t_s)]
         key = tuple(o.id for o in alive)
-        if key != self._scene_key:
+        x = self._x
+        moved = math.hypot(x[0] - self._cull_xy[0], x[1] - self._cull_xy[1])
+        if key != self._scene_key or moved > CULL_SLACK_M:
+            # Only what the lasers can reach matters: cull once per metre of travel.
+            r = self.config.robot
+            reach = self.config.sensors.laser_range_m + math.hypot(r.length_m, r.width_m) / 2
+            near_map = self._map_rects.near(x[0], x[1], reach + CULL_SLACK_M)
+            self._near_map = near_map
             self._scene = (
-                self._map_rects.merged(RectSet.from_rects([o.rect for o in alive]))
-                if alive
-                else self._map_rects
+                near_map.merged(RectSet.from_rects([o.rect for o in alive])) if alive else near_map
             )
             self._scene_key = key
-        x = self._x
+            self._cull_xy = (x[0], x[1])
         scan = self._rig.scan(Pose(x[0], x[1], x[2]), self._scene, self._rng)
-        return scan, unexplained_hits(scan, self._map_rects, self.config.nav.map_tol_m)
+        return scan, unexplained_hits(scan, self._near_map, self.config.nav.map_tol_m)
 
     def _footprint(self, heading: float, theta: float) -> tuple[float, float]:
         """Half extents of the chassis (along, across) a direction of travel [m]."""
@@ -811,4 +819,6 @@ class RobotSim:
             run.margin_s = plan.margin(tau + rest, i, bp.s_pass, 0.0)
 
 
-_UNSAVED = frozenset({"fab_map", "_map_rects", "_rig", "_scene", "_scene_key"})
+_UNSAVED = frozenset(
+    {"fab_map", "_map_rects", "_rig", "_scene", "_scene_key", "_near_map", "_cull_xy"}
+)
