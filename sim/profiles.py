@@ -274,6 +274,17 @@ def stop_at(
     return _profile(t0, s0, v0, [(v0 / dec, -dec)])
 
 
+def _remainder(plan: Profile, t0: float) -> Profile:
+    """`plan` from `t0` on, as a profile that starts there."""
+    tb, _, _ = plan.boundaries
+    s0, v0, _ = plan.at(t0)
+    phases = []
+    for i, acc in enumerate(plan.accels):
+        if tb[i + 1] > t0:
+            phases.append((tb[i + 1] - max(tb[i], t0), acc))
+    return _profile(t0, s0, v0, phases)
+
+
 def _cruise_window(plan: Profile) -> tuple[float, float, float] | None:
     """(start time, end time, speed) of a planned profile's cruise, or None."""
     tb, _, vb = plan.boundaries
@@ -291,13 +302,16 @@ def catch_up(
 
     The robot meets the plan during its cruise: in the frame moving at the cruise speed
     this is a rest-to-rest manoeuvre with relative limits. When the plan cannot be
-    joined before its cruise ends, the leg is finished at its planned end with the lowest
-    peak speed; when even that is too late, as fast as the limits allow (the delay then
-    carries into the next leg).
+    joined before its cruise ends (or the leg is too short to cruise), the leg is finished
+    at its planned end with the lowest peak speed; when even that is too late, as fast as
+    the limits allow (the delay then carries into the next leg).
     """
     v0 = max(v0, 0.0)
     t_end = plan.t_end
     remaining = t_end - t0
+    sp, vp, _ = plan.at(t0)
+    if abs(sp - s0) < 1e-9 and abs(vp - v0) < 1e-9:  # on the plan: nothing to recover
+        return _remainder(plan, t0)
     if min_time_s(s0, v0, length_m, lim) >= remaining - 1e-9:
         return min_time(s0, v0, length_m, lim, t0)
     window = _cruise_window(plan)
