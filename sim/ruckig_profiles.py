@@ -35,9 +35,16 @@ def _calculate(
             f"a duration of {minimum_duration_s:.0f} s is over ruckig's limit of "
             f"{MAX_DURATION_S:.0f} s; split the leg"
         )
+    v0 = max(v0, 0.0)
+    if v0 * v0 > 2 * lim.d_mps2 * max(length_m - s0, 0.0) + 1e-12:
+        # ruckig would overshoot the target and come back: never a motion for a robot
+        raise RuckigError(
+            f"cannot stop within {length_m - s0:.3f} m from {v0:.3f} m/s at "
+            f"{lim.d_mps2} m/s²; ruckig would overshoot and reverse"
+        )
     inp = InputParameter(1)
     inp.current_position = [s0]
-    inp.current_velocity = [max(v0, 0.0)]
+    inp.current_velocity = [v0]
     inp.current_acceleration = [0.0]
     inp.target_position = [length_m]
     inp.target_velocity = [0.0]

@@ -176,6 +176,11 @@ def test_ruckig_errors_are_ours() -> None:
         ruckig_profiles.rest_to_rest(10_000.0, 8000.0, REC)
 
 
+def test_ruckig_is_never_asked_to_overshoot_and_reverse() -> None:
+    with pytest.raises(ruckig_profiles.RuckigError, match="overshoot"):
+        ruckig_profiles.min_time(9.5, 1.5, 10.0, MAX)
+
+
 def test_ruckig_finite_jerk_is_smooth_and_on_time() -> None:
     traj = ruckig_profiles.smooth(0.0, 0.0, 50.0, REC, jerk_mps3=0.5, duration_s=60.0)
     assert traj.duration == pytest.approx(60.0)
