@@ -34,6 +34,22 @@ def _scenario_4() -> tuple[float, float, int]:
     return time.perf_counter() - w0, time.process_time() - c0, k
 
 
+def profile_step(top: int = 12) -> list[tuple[str, float]]:
+    """Where a control period's time goes: cProfile of scenario 4, (function, share)."""
+    import cProfile
+    import pstats
+
+    prof = cProfile.Profile()
+    prof.enable()
+    _scenario_4()
+    prof.disable()
+    stats = pstats.Stats(prof)
+    raw: dict[Any, Any] = stats.stats  # type: ignore[attr-defined]
+    total = sum(v[2] for v in raw.values())
+    rows = sorted(raw.items(), key=lambda kv: kv[1][2], reverse=True)[:top]
+    return [(f"{fn[0].split('/')[-1]}:{fn[2]}", round(100 * v[2] / total, 1)) for fn, v in rows]
+
+
 def _median_us(fn: Any, n: int) -> float:
     samples = []
     for _ in range(n):

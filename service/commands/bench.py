@@ -27,6 +27,11 @@ def add_parser(sub: Any) -> None:
     p.add_argument(
         "--only", choices=sorted(SECTIONS), action="append", help="run only this section"
     )
+    p.add_argument(
+        "--profile-step",
+        action="store_true",
+        help="print where a simulated control period spends its time (cProfile, own time)",
+    )
     p.set_defaults(handler=run)
 
 
@@ -41,6 +46,13 @@ def machine() -> dict[str, Any]:
 
 
 def run(args: argparse.Namespace) -> int:
+    if args.profile_step:
+        from service.bench_sim import profile_step
+
+        print("share of the time of scenario 4 spent in each function itself (cProfile):")
+        for name, share in profile_step():
+            print(f"  {share:5.1f} %  {name}")
+        return 0
     out: dict[str, Any] = {"machine": machine()}
     for name in args.only or SECTIONS:
         module, fn = SECTIONS[name]
@@ -49,7 +61,7 @@ def run(args: argparse.Namespace) -> int:
         except ModuleNotFoundError:
             continue
         if not args.json:
-            print(f"running {name} ...", file=sys.stderr)
+            print(f"running {name} ...", file=sys.stderr, flush=True)
         out[name] = getattr(mod, fn)()
     if args.json:
         json.dump(out, sys.stdout)
