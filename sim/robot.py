@@ -10,6 +10,7 @@ period. Nothing here reads a clock: time advances by `config.dt_s` per step.
 
 from __future__ import annotations
 
+import dataclasses
 import math
 import pickle
 from collections.abc import Sequence
@@ -378,7 +379,15 @@ class RobotSim:
             )
             self._scene_key = key
             self._cull_xy = (x[0], x[1])
+        # The beams travel from the true pose; the robot places what they hit from where
+        # it believes it is (its estimate), as a real robot does.
         scan = self._rig.scan(Pose(x[0], x[1], x[2]), self._scene, self._rng)
+        est = self._est.x
+        c, s = math.cos(est[2]), math.sin(est[2])
+        rot_t = np.array([[c, s], [-s, c]])
+        origins = self._rig.origins_robot @ rot_t + (est[0], est[1])
+        points = origins + scan.ranges_m[:, None] * (self._rig.directions_robot @ rot_t)
+        scan = dataclasses.replace(scan, origins=origins, points=points)
         return scan, unexplained_hits(scan, self._near_map, self.config.nav.map_tol_m)
 
     def _footprint(self, heading: float, theta: float) -> tuple[float, float]:

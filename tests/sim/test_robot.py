@@ -223,3 +223,15 @@ def test_infeasible_mission_names_each_bad_leg() -> None:
         "leg 1 needs at least 55.88 s at the recommended limits; 40 s was planned",
         "leg 2 needs at least 50.97 s at the recommended limits; 45 s was planned",
     ]
+
+
+def test_heading_follows_the_waypoints() -> None:
+    spec = MissionSpec(
+        Pose(0, 0, 0), (Waypoint(30.0, 0.0, 1.2, 40.0), Waypoint(30.0, 20.0, -0.5, 30.0))
+    )
+    r = simulate(spec, load_map("open"))
+    assert r.final_lateness_s == pytest.approx(0.0, abs=1e-6)
+    assert r.max_tracking_error_m < 0.05
+    at_40 = r.timeline["t_s"].index(40.0)
+    assert r.timeline["theta"][at_40] == pytest.approx(1.2, abs=0.02)
+    assert r.timeline["theta"][-1] == pytest.approx(-0.5, abs=0.02)
