@@ -6,8 +6,6 @@ import statistics
 import time
 from typing import Any
 
-from sim.world import LaserRig, load_map
-
 from sim import model, profiles
 from sim.estimator import Estimator
 from sim.params import RobotParams
@@ -15,6 +13,7 @@ from sim.profiles import MAX, REC
 from sim.robot import RobotSim
 from sim.scenarios import paper_mission
 from sim.types import Obstacle, Pose
+from sim.world import LaserRig, load_map
 
 
 def _scenario_4() -> tuple[float, float, int]:

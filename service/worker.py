@@ -22,6 +22,7 @@ import dataclasses
 import logging
 import math
 import time
+import zlib
 from collections.abc import Callable
 from dataclasses import dataclass
 from multiprocessing.connection import Connection
@@ -35,6 +36,7 @@ PUBLISH = 1
 HISTORY = 2
 MAX_CATCHUP_STEPS = 500  # per robot per loop turn, so one lagging robot starves no other
 STATS_EVERY_S = 1.0  # [s] wall
+MARGIN_CHECK_EVERY = 5  # control periods: a margin crossing is seen within 50 ms of sim time
 
 
 @dataclass(frozen=True, slots=True)
@@ -202,22 +204,27 @@ class Worker:
             ]
             self.out.append(("start_failed", robot_id, mission_id, str(exc), problems))
             return
-        r.world_t = self._aligned_now()
+        r.world_t = self._aligned_now(r.sim.config.dt_s)
         r.mission_id = mission_id
         r.last_hist_t = -math.inf
         r.band = None
         self.out.append(("started", robot_id, mission_id, plan, r.world_t, r.k))
         self._emit_telemetry(r, PUBLISH | HISTORY, time.monotonic())
         self._checkpoint(r)
+        # Robots started together would all checkpoint in the same period (a pickle costs
+        # about a millisecond): spread their next ones over the interval.
+        r.last_ckpt_t -= self.config.checkpoint_s * (zlib.crc32(robot_id.encode()) % 997) / 997
 
     # --- stepping ------------------------------------------------------------------
 
-    def _aligned_now(self) -> float:
-        return self.config.clock.now()
+    def _aligned_now(self, dt: float = 0.01) -> float:
+        """The world time now, down to a whole control period: every robot then steps on
+        the same grid, so the worker wakes once per period for all of them."""
+        return math.floor(self.config.clock.now() / dt) * dt
 
     def _sim_t(self, r: _Robot) -> float:
-        t = r.sim.telemetry().t_s
-        return float(t) if t is not None else r.world_t
+        t = r.sim.mission_time()
+        return float(t) if t is not None else -math.inf
 
     def _rebuild_obstacles(self) -> None:
         self.obstacles = list(self._known.values())
@@ -258,12 +265,14 @@ class Worker:
         return dt_next
 
     def _step(self, r: _Robot, dt: float) -> None:
+        cfg = self.config
         t_world = r.world_t + dt
         out = r.sim.step(self.obstacles, t_world)
         r.world_t = t_world
         r.k += 1
         self.steps += 1
-        if self.config.clock.now() - t_world > dt:
+        wall = time.monotonic()
+        if (wall - cfg.clock.epoch_mono) * cfg.clock.speed - t_world > dt:
             self.late_steps += 1
         for obstacle in out.spawned:
             if obstacle.id in self._removed or obstacle.id in self._known:
@@ -275,20 +284,22 @@ class Worker:
         for ev in out.events:
             self.out.append(("evt", r.id, r.k, r.mission_id, ev.t_s, ev.kind, dict(ev.data)))
             flags = PUBLISH | HISTORY
-        wall = time.monotonic()
-        tel = r.sim.telemetry()
-        if wall - r.last_pub_wall >= 1.0 / self.config.telemetry_hz:
+        active = r.sim.mission_active
+        t = r.sim.mission_time()
+        if wall - r.last_pub_wall >= 1.0 / cfg.telemetry_hz:
             flags |= PUBLISH
-        if tel.t_s is not None and tel.t_s - r.last_hist_t >= 1.0 / self.config.history_hz:
+        if t is not None and t - r.last_hist_t >= 1.0 / cfg.history_hz:
             flags |= HISTORY
-        band = _band(tel.margin_s, self.config.margin_thresholds)
-        if band != r.band or tel.mode != r.last_mode or not r.sim.mission_active:
-            flags |= PUBLISH
-        if flags:
-            self._emit_telemetry(r, flags, wall, tel, band)
-        if tel.t_s is not None and (
-            tel.t_s - r.last_ckpt_t >= self.config.checkpoint_s or not r.sim.mission_active
-        ):
+        # The full telemetry costs a third of a step: build it when something is due, and
+        # every few periods to catch a margin crossing or a change of mode at once.
+        if flags or not active or r.k % MARGIN_CHECK_EVERY == 0:
+            tel = r.sim.telemetry()
+            band = _band(tel.margin_s, cfg.margin_thresholds)
+            if band != r.band or tel.mode != r.last_mode or not active:
+                flags |= PUBLISH
+            if flags:
+                self._emit_telemetry(r, flags, wall, tel, band)
+        if t is not None and (t - r.last_ckpt_t >= cfg.checkpoint_s or not active):
             self._checkpoint(r)
 
     def _emit_telemetry(
@@ -306,8 +317,8 @@ class Worker:
         self.out.append(("tel", r.id, r.k, telemetry_tuple(tel), flags))
 
     def _checkpoint(self, r: _Robot) -> None:
-        tel_t = r.sim.telemetry().t_s
-        r.last_ckpt_t = tel_t if tel_t is not None else -math.inf
+        t = r.sim.mission_time()
+        r.last_ckpt_t = t if t is not None else -math.inf
         self.out.append(("ckpt", r.id, r.k, r.world_t, r.sim.checkpoint()))
 
     def take_output(self) -> list[tuple[Any, ...]]:

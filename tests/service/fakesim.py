@@ -121,6 +121,9 @@ class FakeRobot:
             self.y += (ty - self.y) / d * step
         return out
 
+    def mission_time(self) -> float | None:
+        return self.t if self.mission else None
+
     def telemetry(self) -> FakeTelemetry:
         return FakeTelemetry(
             self.mission,
