@@ -12,9 +12,9 @@ import matplotlib.pyplot as plt
 from matplotlib.axes import Axes
 from matplotlib.figure import Figure
 from matplotlib.patches import Polygon
-from sim.world import FabMap
 
 from sim.runner import RunResult
+from sim.world import FabMap
 
 Runs = Sequence[tuple[str, RunResult]]
 
