@@ -220,8 +220,8 @@ def bench_post(rate_hz: float = POST_RATE_HZ, window_s: float = POST_WINDOW_S) -
             http.post("/robots", json={"id": f"p{i}", "pose": {"x": 0, "y": 0}})
         bodies = [{"robot_id": f"p{i % POST_ROBOTS}", "waypoints": out_and_back} for i in range(n)]
         # Warm up both paths (imports, first plans) before measuring.
-        asyncio.run(_load(base, "/missions", bodies[:20], rate_hz))
-        asyncio.run(_load(base, "/bench/parse", bodies[:20], rate_hz))
+        asyncio.run(_load(base, "/missions", bodies[:200], rate_hz))
+        asyncio.run(_load(base, "/bench/parse", bodies[:200], rate_hz))
         missions = asyncio.run(_load(base, "/missions", bodies, rate_hz))
         bare = asyncio.run(_load(base, "/bench/parse", bodies, rate_hz))
     m50, b50 = statistics.median(missions), statistics.median(bare)

@@ -165,19 +165,41 @@ class Store:
         self._jobs: queue.SimpleQueue[Any] = queue.SimpleQueue()
         self._conn = connect(path)
         self._thread = threading.Thread(target=self._run, name="ontime-store", daemon=True)
+        # The writer never checkpoints the WAL itself (that fsyncs, and would stall the
+        # commit a request waits on): a second connection does it in the background.
+        self._conn.execute("PRAGMA wal_autocheckpoint = 0")
+        self._stop_ckpt = threading.Event()
+        self._ckpt_thread = threading.Thread(
+            target=self._checkpoint_loop, name="ontime-wal-checkpoint", daemon=True
+        )
         self._closed = False
         self.batches = 0  # transactions committed
 
     def start(self) -> None:
         self._thread.start()
+        self._ckpt_thread.start()
+
+    def _checkpoint_loop(self, period_s: float = 2.0) -> None:
+        conn = sqlite3.connect(self.path, check_same_thread=False, isolation_level=None)
+        try:
+            while not self._stop_ckpt.wait(period_s):
+                try:
+                    conn.execute("PRAGMA wal_checkpoint(PASSIVE)")
+                except sqlite3.OperationalError:
+                    log.warning("A WAL checkpoint failed; the next one will catch up.")
+        finally:
+            conn.close()
 
     def close(self) -> None:
         """Flush what is queued, then close the connection."""
         if self._closed:
             return
         self._closed = True
+        self._stop_ckpt.set()
+        self._ckpt_thread.join(timeout=30)
         self._jobs.put(_STOP)
         self._thread.join(timeout=30)
+        self._conn.execute("PRAGMA wal_checkpoint(TRUNCATE)")
         self._conn.close()
 
     def submit(self, job: Job) -> None:
