@@ -202,7 +202,7 @@ def test_missions_queue_and_feasibility_counts_from_the_previous_end(srv: Server
     assert s["status"] == "queued"
     assert s["start"] == {"x": 150, "y": 1, "theta": 0}  # where the first one ends
     assert s["legs"][0]["distance_m"] == pytest.approx(60.01, abs=0.01)
-    assert s["legs"][0]["planned_start_at"] > first["deadline_at"] or first["deadline_at"] is None
+    assert s["legs"][0]["planned_start_at"] >= first["deadline_at"]  # after the first ends
     cancelled = srv.http.post(f"/missions/{s['id']}/cancel")
     assert cancelled.status_code == 200 and cancelled.json()["status"] == "cancelled"
     assert srv.http.post(f"/missions/{s['id']}/cancel").status_code == 409
