@@ -17,12 +17,14 @@ _bearer = HTTPBearer(
 )
 
 
-def get_fleet(request: Request) -> Fleet:
+# Dependencies are `async def`: FastAPI runs a plain `def` one in a thread pool, a thread
+# hop per dependency per request for what is an attribute lookup.
+async def get_fleet(request: Request) -> Fleet:
     fleet: Fleet = request.app.state.services.fleet
     return fleet
 
 
-def get_settings(request: Request) -> Settings:
+def app_settings(request: Request) -> Settings:
     settings: Settings = request.app.state.settings
     return settings
 
@@ -39,11 +41,11 @@ def token_ok(expected: str | None, authorization: str | None) -> bool:
     return hmac.compare_digest(given.strip().encode(), expected.encode())
 
 
-def require_writer(
+async def require_writer(
     request: Request,
     credentials: Annotated[HTTPAuthorizationCredentials | None, Depends(_bearer)],
 ) -> None:
-    settings = get_settings(request)
+    settings = app_settings(request)
     if not token_ok(settings.token, request.headers.get("authorization")):
         raise HTTPException(
             status_code=401,
