@@ -41,9 +41,12 @@ class WorldClock:
 
 
 def iso_from_unix(unix_s: float) -> str:
-    """ISO 8601 UTC with milliseconds and a `Z`, e.g. 2025-01-02T03:04:05.678Z."""
+    """ISO 8601 UTC with milliseconds and a `Z`, e.g. 2025-01-02T03:04:05.678Z.
+
+    Rounded to the millisecond (isoformat alone truncates), so that two sums that differ
+    by a float's last bits name the same instant."""
     return (
-        datetime.fromtimestamp(unix_s, UTC)
+        datetime.fromtimestamp(round(unix_s, 3), UTC)
         .isoformat(timespec="milliseconds")
         .replace("+00:00", "Z")
     )
