@@ -1,0 +1,265 @@
+"""The dashboard's state-keeping: stream messages in, the latest state per robot out."""
+
+from __future__ import annotations
+
+import math
+from typing import Any
+
+import numpy as np
+import pytest
+
+from sim.types import Rect
+from web import fleet as fleet_mod
+from web.bench import SyntheticFleet
+from web.fleet import FleetState, MapView, path_from_mission, robot_status
+
+
+def pose(robot: str = "r1", mission: str | None = "m1", t: float | None = 1.0, **kw: Any) -> dict:
+    msg = {
+        "type": "pose", "robot_id": robot, "mission_id": mission, "t_s": t,
+        "time": "2025-01-01T00:00:00+00:00", "x": 1.0, "y": 2.0, "theta": 0.5,
+        "velocity": {"vx": 0.5, "vy": 0.0, "omega": 0.0}, "speed_mps": 0.5,
+        "v_ref_mps": 0.5, "mode": "following", "leg": 1, "margin_s": 4.0, "lateness_s": 0.0,
+    }  # fmt: skip
+    msg.update(kw)
+    return msg
+
+
+MISSION = {
+    "id": "m1", "robot_id": "r1", "status": "running", "policy": "asap",
+    "start": {"x": 0.0, "y": 0.0, "theta": 0.0},
+    "waypoints": [{"x": 5.0, "y": 0.0, "theta": 0.0, "duration_s": 10.0},
+                  {"x": 5.0, "y": 4.0, "theta": 1.57, "duration_s": 8.0}],
+    "legs": [], "deadline_s": 18.0, "margin_s": 3.0, "lateness_s": 0.0,
+}  # fmt: skip
+
+
+@pytest.mark.parametrize(
+    ("mode", "margin", "status"),
+    [
+        ("following", 2.0, "on_plan"),
+        ("following", 0.0, "on_plan"),
+        ("recovering", 1.0, "catching_up"),
+        ("waiting", 1.0, "held"),
+        ("stopping", 1.0, "held"),
+        ("bypassing", 1.0, "held"),
+        ("following", -0.1, "late"),
+        ("bypassing", -3.0, "late"),
+        ("idle", None, "idle"),
+        ("done", 5.0, "idle"),
+    ],
+)
+def test_status_from_mode_and_margin(mode: str, margin: float | None, status: str) -> None:
+    assert robot_status(mode, margin) == status
+
+
+def test_map_from_rects_and_from_dict_agree() -> None:
+    rects = (Rect(3.0, 4.0, 2.0, 1.0, 0.3, "equipment", "etch-1"), Rect(0, 5, 0.2, 10, kind="wall"))
+
+    class FabMap:
+        name = "bay"
+        bounds = (0.0, 0.0, 20.0, 10.0)
+        fixtures = rects
+
+    d = {
+        "name": "bay",
+        "bounds": [0, 0, 20, 10],
+        "fixtures": [
+            {"cx": r.cx, "cy": r.cy, "length_m": r.length_m, "width_m": r.width_m,
+             "yaw": r.yaw, "kind": r.kind, "name": r.name}
+            for r in rects
+        ],
+    }  # fmt: skip
+    assert MapView.from_map(FabMap()) == MapView.from_dict(d)
+
+
+def test_pose_keeps_the_latest_state_per_robot() -> None:
+    state = FleetState()
+    state.apply(pose("r1", x=1.0, t=1.0))
+    state.apply(pose("r2", x=7.0, t=1.0, mode="waiting", margin_s=-2.0, lateness_s=2.0))
+    state.apply(pose("r1", x=1.5, t=1.1, mode="recovering"))
+    assert state.robot_ids() == ["r1", "r2"]
+    r1, r2 = state.robots["r1"], state.robots["r2"]
+    assert (r1.x, r1.mode, r1.status) == (1.5, "recovering", "catching_up")
+    assert (r2.margin_s, r2.lateness_s, r2.status) == (-2.0, 2.0, "late")
+    assert r1.hist_t_s == [1.0, 1.1]
+    assert r1.pose_version == 2
+
+
+def test_robot_ids_sort_naturally() -> None:
+    state = FleetState()
+    for r in ("r10", "r2", "r1"):
+        state.apply(pose(r))
+    assert state.robot_ids() == ["r1", "r2", "r10"]
+
+
+def test_trail_grows_by_distance_and_by_status_change() -> None:
+    state = FleetState()
+    state.apply(pose(x=0.0, y=0.0, t=0.0))
+    state.apply(pose(x=0.01, y=0.0, t=0.1))  # too close: no new trail point
+    state.apply(pose(x=0.2, y=0.0, t=0.2))
+    state.apply(pose(x=0.21, y=0.0, t=0.3, mode="bypassing"))  # close, but the status changed
+    track = state.robots["r1"]
+    assert track.trail_x == [0.0, 0.2, 0.21]
+    assert track.trail_status == ["on_plan", "on_plan", "held"]
+
+
+def test_long_trail_is_thinned_and_still_ends_under_the_robot(
+    monkeypatch: pytest.MonkeyPatch,
+) -> None:
+    monkeypatch.setattr(fleet_mod, "TRAIL_MAX_POINTS", 10)
+    monkeypatch.setattr(fleet_mod, "HISTORY_MAX_SAMPLES", 10)
+    state = FleetState()
+    for k in range(25):
+        state.apply(pose(x=float(k), t=float(k)))
+    track = state.robots["r1"]
+    assert len(track.trail_x) <= 10
+    assert track.trail_x[-1] == 24.0
+    assert len(track.hist_t_s) <= 10
+    assert track.hist_t_s == sorted(track.hist_t_s)
+
+
+def test_out_of_order_pose_moves_the_robot_but_not_the_plots() -> None:
+    state = FleetState()
+    state.apply(pose(t=2.0, x=2.0))
+    state.apply(pose(t=1.0, x=1.0))
+    track = state.robots["r1"]
+    assert track.x == 1.0
+    assert track.hist_t_s == [2.0]
+
+
+def test_mission_gives_the_planned_path() -> None:
+    state = FleetState()
+    state.apply({"type": "mission", "mission": MISSION})
+    track = state.robots["r1"]
+    assert track.mission_id == "m1"
+    np.testing.assert_allclose(track.path_xy, [[0, 0], [5, 0], [5, 4]])
+    assert path_from_mission(MISSION).shape == (3, 2)
+
+
+def test_new_mission_resets_trail_plots_and_profiles() -> None:
+    state = FleetState()
+    state.apply({"type": "mission", "mission": MISSION})
+    state.apply(pose(t=1.0))
+    state.apply(
+        {"type": "profile", "robot_id": "r1", "mission_id": "m1", "reason": "planned",
+         "t_s": [0, 5, 10], "v_mps": [0, 1, 0]}
+    )  # fmt: skip
+    assert state.robots["r1"].planned
+    state.apply(pose(mission="m2", t=0.5, x=9.0))
+    track = state.robots["r1"]
+    assert track.mission_id == "m2"
+    assert track.planned == [] and track.hist_t_s == [0.5] and track.trail_x == [9.0]
+    assert track.path_xy.shape == (0, 2)
+
+
+def test_finished_mission_does_not_take_over_the_robot() -> None:
+    state = FleetState()
+    state.apply({"type": "mission", "mission": MISSION})
+    state.apply({"type": "mission", "mission": {**MISSION, "id": "m0", "status": "completed"}})
+    assert state.robots["r1"].mission_id == "m1"
+
+
+def test_profiles_planned_per_leg_extend_and_a_new_plan_replaces() -> None:
+    state = FleetState()
+
+    def profile(reason: str, t: list[float], v: list[float]) -> None:
+        state.apply({"type": "profile", "robot_id": "r1", "mission_id": "m1", "reason": reason,
+                     "t_s": t, "v_mps": v})  # fmt: skip
+
+    profile("planned", [0, 5, 10], [0, 1, 0])
+    profile("planned", [10, 14, 18], [0, 1, 0])
+    assert [p.t_s[0] for p in state.robots["r1"].planned] == [0, 10]
+    profile("reconfigured", [12, 13, 16], [0, 1.5, 0])
+    assert len(state.robots["r1"].reconfigured) == 1
+    profile("planned", [0, 9, 18], [0, 1, 0])
+    assert [p.t_s[-1] for p in state.robots["r1"].planned] == [18]
+
+
+def test_malformed_profile_is_ignored() -> None:
+    state = FleetState()
+    state.apply({"type": "profile", "robot_id": "r1", "mission_id": "m1", "reason": "planned",
+                 "t_s": [0, 1], "v_mps": [0]})  # fmt: skip
+    assert state.robots["r1"].planned == []
+    assert state.ignored == 1
+
+
+def test_obstacles_appear_and_leave() -> None:
+    state = FleetState()
+    ob = {"id": "o1", "x": 3.0, "y": 1.0, "yaw": 0.0, "width_m": 0.8, "depth_m": 0.5,
+          "lifetime_s": None, "appeared_at": "2025-01-01T00:00:00+00:00"}  # fmt: skip
+    state.apply({"type": "obstacle", "event": "added", "obstacle": ob})
+    assert list(state.obstacles) == ["o1"]
+    v = state.obstacles_version
+    state.apply({"type": "obstacle", "event": "removed", "obstacle": ob})
+    assert state.obstacles == {} and state.obstacles_version == v + 1
+    state.apply({"type": "obstacle", "event": "removed", "obstacle": ob})  # already gone
+    assert state.obstacles_version == v + 1
+
+
+def test_alerts_are_numbered_and_kept() -> None:
+    state = FleetState()
+    for kind in ("margin_negative", "margin_recovered", "mission_late"):
+        state.apply({"type": kind, "robot_id": "r1", "mission_id": "m1", "t_s": 3.0,
+                     "time": "", "margin_s": -1.0, "predicted_lateness_s": 1.0,
+                     "message": "r1 late"})  # fmt: skip
+    assert [a["type"] for _, a in state.alerts_after(1)] == ["margin_recovered", "mission_late"]
+    assert state.alerts_seq == 3
+
+
+def test_unknown_message_type_is_counted() -> None:
+    state = FleetState()
+    state.apply({"type": "hello"})
+    assert state.ignored == 1 and state.robots == {}
+
+
+def test_nan_and_null_fields_read_as_unknown() -> None:
+    state = FleetState()
+    state.apply(pose(margin_s=None, speed_mps=math.nan, leg=None))
+    track = state.robots["r1"]
+    assert track.margin_s is None and track.speed_mps is None and track.leg is None
+    assert math.isnan(track.hist_speed_mps[-1])
+
+
+def test_snapshot_sets_map_robots_missions_obstacles() -> None:
+    fleet = SyntheticFleet(5)
+    state = FleetState()
+    state.apply(pose("ghost"))
+    state.apply(fleet.snapshot())
+    assert state.robot_ids() == ["r1", "r2", "r3", "r4", "r5"]
+    assert state.map is not None and state.map.name == "synthetic"
+    assert len(state.map.fixtures) == len(fleet.map.fixtures)
+    assert state.robots["r3"].mission_id == "m3"
+    assert state.robots["r3"].path_xy.shape == (5, 2)
+
+
+def test_snapshot_keeps_what_was_learnt_of_the_same_mission() -> None:
+    fleet = SyntheticFleet(2)
+    state = FleetState()
+    for msg in fleet.start():
+        state.apply(msg)
+    for _ in range(20):
+        for msg in fleet.tick(0.1):
+            state.apply(msg)
+    before = list(state.robots["r1"].hist_t_s)
+    version = state.robots["r1"].trail_version
+    state.apply(fleet.snapshot())
+    assert state.robots["r1"].hist_t_s == before
+    assert state.robots["r1"].planned
+    assert state.robots["r1"].trail_version >= version
+
+
+def test_synthetic_fleet_drives_every_message_type() -> None:
+    fleet = SyntheticFleet(6)
+    state = FleetState()
+    kinds: set[str] = set()
+    for msg in fleet.start():
+        kinds.add(msg["type"])
+        state.apply(msg)
+    for _ in range(250):
+        for msg in fleet.tick(0.1):
+            kinds.add(msg["type"])
+            state.apply(msg)
+    assert {"snapshot", "profile", "pose", "obstacle", "event", "margin_negative"} <= kinds
+    assert state.ignored == 0
+    assert state.robots["r2"].reconfigured

@@ -1,0 +1,103 @@
+"""The plot arrays and the robot's meshes: pure numpy, checked without a browser."""
+
+from __future__ import annotations
+
+import numpy as np
+
+from web import geometry, plots
+from web.fleet import FleetState
+
+
+def _track_with_profiles() -> FleetState:
+    state = FleetState()
+    state.apply({"type": "profile", "robot_id": "r1", "mission_id": "m1", "reason": "planned",
+                 "t_s": [0, 2, 8, 10], "v_mps": [0, 1, 1, 0]})  # fmt: skip
+    state.apply({"type": "profile", "robot_id": "r1", "mission_id": "m1", "reason": "reconfigured",
+                 "t_s": [5, 6, 9], "v_mps": [0, 1.5, 0]})  # fmt: skip
+    for k in range(40):
+        t = 0.1 * k
+        state.apply({"type": "pose", "robot_id": "r1", "mission_id": "m1", "t_s": t, "x": t,
+                     "y": 0.0, "theta": 0.0, "speed_mps": min(1.0, t / 2), "mode": "following",
+                     "margin_s": 3.0 - t})  # fmt: skip
+    return state
+
+
+def test_velocity_series_shares_one_sorted_x_and_is_nan_only_outside_each_span() -> None:
+    track = _track_with_profiles().robots["r1"]
+    s = plots.velocity_series(track)
+    assert s.labels == ("planned", "reconfigured", "measured")
+    assert np.all(np.diff(s.x) > 0)
+    assert all(y.shape == s.x.shape for y in s.ys)
+    for y in s.ys:
+        finite = np.flatnonzero(np.isfinite(y))
+        assert finite.size > 0
+        # One contiguous finite run: uPlot would join across an inner NaN.
+        assert np.all(np.isfinite(y[finite[0] : finite[-1] + 1]))
+    planned, reconf, measured = s.ys
+    assert planned[s.x == 8.0][0] == 1.0
+    assert np.isnan(reconf[s.x < 5]).all() and reconf[s.x == 6.0][0] == 1.5
+    assert np.isnan(measured[s.x > 3.95]).all()
+    lo, hi = s.y_range
+    assert lo == 0.0 and hi >= 1.5
+
+
+def test_margin_series_ends_at_the_latest_sample_and_ranges_below_zero() -> None:
+    track = _track_with_profiles().robots["r1"]
+    s = plots.margin_series(track)
+    assert s.x[-1] == track.hist_t_s[-1]
+    assert s.labels == ("margin", "deadline")
+    assert np.all(s.ys[1] == 0)
+    assert s.y_range[0] < 0 < s.y_range[1]
+
+
+def test_series_of_a_long_history_stay_small() -> None:
+    state = FleetState()
+    for k in range(3 * plots.MAX_POINTS):
+        state.apply({"type": "pose", "robot_id": "r1", "mission_id": "m1", "t_s": 0.1 * k,
+                     "x": 0.0, "y": 0.0, "speed_mps": 1.0, "margin_s": 1.0})  # fmt: skip
+    track = state.robots["r1"]
+    assert plots.velocity_series(track).x.size <= plots.MAX_POINTS + 1
+    assert plots.margin_series(track).x.size <= plots.MAX_POINTS + 1
+
+
+def test_empty_track_gives_plottable_ranges() -> None:
+    state = FleetState()
+    state.apply({"type": "pose", "robot_id": "r1", "mission_id": None, "t_s": None,
+                 "x": 0.0, "y": 0.0})  # fmt: skip
+    s = plots.velocity_series(state.robots["r1"])
+    assert s.y_range[1] > s.y_range[0]
+
+
+def test_robot_is_to_scale() -> None:
+    m = geometry.robot_meshes()
+    body = m.body[0]
+    # Chassis 0.80 x 0.55 m.
+    assert np.isclose(body[:, 0].max() - body[:, 0].min(), geometry.CHASSIS_LENGTH_M)
+    assert np.isclose(body[:, 1].max() - body[:, 1].min(), geometry.CHASSIS_WIDTH_M)
+    # Four wheels of radius 0.125 m at (±0.28, ±0.1825) m, touching the floor.
+    centers = geometry.wheel_centers()
+    assert sorted(map(tuple, np.round(centers[:, :2], 4).tolist())) == sorted(
+        [(0.28, 0.1825), (0.28, -0.1825), (-0.28, 0.1825), (-0.28, -0.1825)]
+    )
+    rollers = m.details[0]
+    assert np.isclose(rollers[:, 2].min(), 0.0, atol=0.01)  # the rollers meet the floor
+    assert rollers[:, 2].max() <= geometry.DECK_TOP_M + 0.01
+    for v, f in (m.body, m.wheels, m.details):
+        assert v.dtype == np.float32 and f.dtype == np.uint32
+        assert f.max() < len(v)
+
+
+def test_quaternions_from_yaw() -> None:
+    yaws = np.array([0.0, np.pi / 2, -np.pi])
+    q = geometry.wxyzs_from_yaws(yaws)
+    np.testing.assert_allclose(np.linalg.norm(q, axis=1), 1.0)
+    np.testing.assert_allclose(q[1], geometry.wxyz_from_yaw(np.pi / 2))
+    np.testing.assert_allclose(q[0], (1, 0, 0, 0))
+
+
+def test_box_faces_point_outwards() -> None:
+    v, f = geometry.box((0.0, 0.0, 0.0), (2.0, 1.0, 1.0))
+    tri = v[f].astype(np.float64)
+    normals = np.cross(tri[:, 1] - tri[:, 0], tri[:, 2] - tri[:, 0])
+    centroids = tri.mean(axis=1)
+    assert np.all(np.einsum("ij,ij->i", normals, centroids) > 0)

@@ -1,0 +1,314 @@
+"""The dashboard's share of one core while it renders a fleet, and the synthetic fleet it uses.
+
+`bench_dashboard()` runs a real `Dashboard` (a viser server on a free port) fed by
+`SyntheticFleet`, which emits the messages of docs/streams.md at the service's rate: a pose
+per robot per tick, profiles at mission start and after re-plans, obstacles coming and going,
+events and alerts. It reports process CPU time over wall time while it runs.
+"""
+
+from __future__ import annotations
+
+import math
+import time
+from collections.abc import Iterator
+from dataclasses import dataclass, field
+from datetime import UTC, datetime
+from typing import Any
+
+CELL_X_M = 9.0  # [m] each robot loops in its own bay of the floor
+CELL_Y_M = 7.0
+LOOP_X_M = 6.0
+LOOP_Y_M = 4.0
+V_MPS = 1.0  # [m/s] cruise speed of the planned profile
+LEG_S = 8.0  # [s] planned duration of each leg
+
+
+@dataclass(frozen=True, slots=True)
+class SynthRect:
+    """A fixture with the attributes of `sim.types.Rect`."""
+
+    cx: float
+    cy: float
+    length_m: float
+    width_m: float
+    yaw: float = 0.0
+    kind: str = "equipment"
+    name: str = ""
+
+
+@dataclass(frozen=True, slots=True)
+class SynthMap:
+    """A floor with the attributes of `sim.world.FabMap`: bays in a grid, tools between them."""
+
+    name: str
+    bounds: tuple[float, float, float, float]
+    fixtures: tuple[SynthRect, ...]
+
+    def to_dict(self) -> dict[str, Any]:
+        return {
+            "name": self.name,
+            "bounds": list(self.bounds),
+            "fixtures": [
+                {
+                    "cx": f.cx,
+                    "cy": f.cy,
+                    "length_m": f.length_m,
+                    "width_m": f.width_m,
+                    "yaw": f.yaw,
+                    "kind": f.kind,
+                    "name": f.name,
+                }
+                for f in self.fixtures
+            ],
+        }
+
+
+def synthetic_map(n_robots: int) -> SynthMap:
+    cols = max(1, math.ceil(math.sqrt(n_robots)))
+    rows = max(1, math.ceil(n_robots / cols))
+    w, h = cols * CELL_X_M, rows * CELL_Y_M
+    fixtures: list[SynthRect] = []
+    for i in range(cols):
+        for j in range(rows):
+            cx, cy = (i + 0.5) * CELL_X_M, (j + 0.5) * CELL_Y_M
+            fixtures.append(SynthRect(cx, cy, LOOP_X_M - 2.0, LOOP_Y_M - 2.0, name=f"tool-{i}-{j}"))
+    t = 0.2
+    fixtures += [
+        SynthRect(w / 2, -t / 2, w, t, kind="wall", name="south"),
+        SynthRect(w / 2, h + t / 2, w, t, kind="wall", name="north"),
+        SynthRect(-t / 2, h / 2, t, h, kind="wall", name="west"),
+        SynthRect(w + t / 2, h / 2, t, h, kind="wall", name="east"),
+    ]
+    return SynthMap("synthetic", (0.0, 0.0, w, h), tuple(fixtures))
+
+
+def _trapezoid(duration_s: float, length_m: float, n: int = 21) -> tuple[list[float], list[float]]:
+    """A rest-to-rest trapezoidal speed profile covering `length_m` in `duration_s`."""
+    ramp = duration_s / 4
+    v = length_m / (duration_s - ramp)
+    ts = [duration_s * k / (n - 1) for k in range(n)]
+    vs = [v * min(1.0, t / ramp, (duration_s - t) / ramp) for t in ts]
+    return ts, vs
+
+
+@dataclass(slots=True)
+class _Robot:
+    robot_id: str
+    mission_id: str
+    corners: list[tuple[float, float]]
+    blocked: bool  # meets an obstacle on its second leg
+    t_s: float = 0.0
+    late: bool = False
+    obstacle_id: str | None = None
+    events: list[str] = field(default_factory=list)
+
+
+class SyntheticFleet:
+    """Robots looping round their bays, as stream messages. `tick(dt_s)` yields one tick's."""
+
+    def __init__(self, n_robots: int, blocked_every: int = 4) -> None:
+        self.map = synthetic_map(n_robots)
+        cols = max(1, math.ceil(math.sqrt(n_robots)))
+        self.robots: list[_Robot] = []
+        for k in range(n_robots):
+            i, j = k % cols, k // cols
+            x0, y0 = (
+                i * CELL_X_M + (CELL_X_M - LOOP_X_M) / 2,
+                j * CELL_Y_M + (CELL_Y_M - LOOP_Y_M) / 2,
+            )
+            corners = [(x0, y0), (x0 + LOOP_X_M, y0), (x0 + LOOP_X_M, y0 + LOOP_Y_M),
+                       (x0, y0 + LOOP_Y_M), (x0, y0)]  # fmt: skip
+            self.robots.append(
+                _Robot(f"r{k + 1}", f"m{k + 1}", corners, blocked=k % blocked_every == 1)
+            )
+        self.obstacles: dict[str, dict[str, Any]] = {}
+
+    def mission(self, r: _Robot) -> dict[str, Any]:
+        x0, y0 = r.corners[0]
+        waypoints = []
+        for (ax, ay), (bx, by) in zip(r.corners, r.corners[1:], strict=False):
+            waypoints.append(
+                {"x": bx, "y": by, "theta": math.atan2(by - ay, bx - ax), "duration_s": LEG_S}
+            )
+        deadline = LEG_S * len(waypoints)
+        return {
+            "id": r.mission_id, "robot_id": r.robot_id, "status": "running", "policy": "asap",
+            "start": {"x": x0, "y": y0, "theta": 0.0}, "waypoints": waypoints, "legs": [],
+            "deadline_s": deadline, "margin_s": 6.0, "lateness_s": 0.0,
+        }  # fmt: skip
+
+    def snapshot(self) -> dict[str, Any]:
+        return {
+            "type": "snapshot",
+            "robots": [{"id": r.robot_id, "mission_id": r.mission_id} for r in self.robots],
+            "missions": [self.mission(r) for r in self.robots],
+            "obstacles": list(self.obstacles.values()),
+            "map": self.map.to_dict(),
+        }
+
+    def start(self) -> Iterator[dict[str, Any]]:
+        """The messages at mission start: the snapshot, then each mission's planned profile."""
+        yield self.snapshot()
+        for r in self.robots:
+            yield self._planned(r)
+
+    def _planned(self, r: _Robot) -> dict[str, Any]:
+        ts: list[float] = []
+        vs: list[float] = []
+        for leg, ((ax, ay), (bx, by)) in enumerate(zip(r.corners, r.corners[1:], strict=False)):
+            t, v = _trapezoid(LEG_S, math.hypot(bx - ax, by - ay))
+            ts += [leg * LEG_S + x for x in t]
+            vs += v
+        return {"type": "profile", "robot_id": r.robot_id, "mission_id": r.mission_id,
+                "reason": "planned", "t_s": ts, "v_mps": vs}  # fmt: skip
+
+    def _where(self, r: _Robot, t: float) -> tuple[float, float, float, float, int]:
+        """Position, heading, speed and leg (1-based) at mission time `t` on the plan."""
+        legs = len(r.corners) - 1
+        t = t % (LEG_S * legs)
+        leg = min(int(t // LEG_S), legs - 1)
+        (ax, ay), (bx, by) = r.corners[leg], r.corners[leg + 1]
+        length = math.hypot(bx - ax, by - ay)
+        ts, vs = _trapezoid(LEG_S, length, 81)
+        tau = t - leg * LEG_S
+        s = 0.0
+        speed = 0.0
+        for k in range(1, len(ts)):
+            if ts[k] > tau:
+                frac = (tau - ts[k - 1]) / (ts[k] - ts[k - 1])
+                speed = vs[k - 1] + frac * (vs[k] - vs[k - 1])
+                s += 0.5 * (vs[k - 1] + speed) * (tau - ts[k - 1])
+                break
+            s += 0.5 * (vs[k - 1] + vs[k]) * (ts[k] - ts[k - 1])
+        f = min(1.0, s / length)
+        return ax + f * (bx - ax), ay + f * (by - ay), math.atan2(by - ay, bx - ax), speed, leg + 1
+
+    def tick(self, dt_s: float) -> Iterator[dict[str, Any]]:
+        """Advance every robot by `dt_s` of mission time; yield the messages that makes."""
+        now = datetime.now(UTC).isoformat()
+        for r in self.robots:
+            r.t_s += dt_s
+            mode, t_plan = "following", r.t_s
+            # A blocked robot waits 6 s for an obstacle on its second leg, then catches up.
+            if r.blocked and 11.0 <= r.t_s % 32.0 < 17.0:
+                mode, t_plan = "waiting", 11.0 + (r.t_s // 32.0) * 32.0
+                if r.obstacle_id is None:
+                    yield from self._block(r, now)
+            elif r.blocked and 17.0 <= r.t_s % 32.0 < 24.0:
+                mode = "recovering"
+                if r.obstacle_id is not None:
+                    yield from self._unblock(r, now)
+            x, y, theta, speed, leg = self._where(r, t_plan)
+            if mode == "waiting":
+                speed = 0.0
+            # Waiting eats the margin (6 s down to -3 s); catching up wins it back.
+            phase = r.t_s % 32.0
+            margin = 6.0
+            if mode == "waiting":
+                margin = 6.0 - 1.5 * (phase - 11.0)
+            elif mode == "recovering":
+                margin = -3.0 + 9.0 * (phase - 17.0) / 7.0
+            yield {
+                "type": "pose", "robot_id": r.robot_id, "mission_id": r.mission_id,
+                "t_s": r.t_s, "time": now, "x": x, "y": y, "theta": theta,
+                "velocity": {"vx": speed * math.cos(theta), "vy": speed * math.sin(theta),
+                             "omega": 0.0},
+                "speed_mps": speed, "v_ref_mps": speed, "mode": mode, "leg": leg,
+                "margin_s": margin, "lateness_s": max(0.0, -margin),
+            }  # fmt: skip
+            if margin < 0 and not r.late:
+                r.late = True
+                yield self._alert(r, "margin_negative", margin, now)
+            elif margin >= 0 and r.late:
+                r.late = False
+                yield self._alert(r, "margin_recovered", margin, now)
+
+    def _block(self, r: _Robot, now: str) -> Iterator[dict[str, Any]]:
+        x, y, theta, _, _ = self._where(r, r.t_s + 1.5)
+        r.obstacle_id = f"ob-{r.robot_id}"
+        obstacle = {"id": r.obstacle_id, "x": x, "y": y, "yaw": theta, "width_m": 0.8,
+                    "depth_m": 0.5, "lifetime_s": 6.0, "appeared_at": now,
+                    "robot_id": r.robot_id}  # fmt: skip
+        self.obstacles[r.obstacle_id] = obstacle
+        yield {"type": "obstacle", "event": "added", "obstacle": obstacle}
+        yield {"type": "event", "robot_id": r.robot_id, "mission_id": r.mission_id,
+               "t_s": r.t_s, "time": now, "kind": "obstacle_detected",
+               "data": {"action": "wait"}}  # fmt: skip
+
+    def _unblock(self, r: _Robot, now: str) -> Iterator[dict[str, Any]]:
+        assert r.obstacle_id is not None
+        obstacle = self.obstacles.pop(r.obstacle_id)
+        r.obstacle_id = None
+        yield {"type": "obstacle", "event": "removed", "obstacle": obstacle}
+        t0 = r.t_s
+        ts = [t0 + k * 0.5 for k in range(15)]
+        vs = [min(1.6, 0.8 * (k * 0.5)) * min(1.0, (7.0 - k * 0.5) / 1.5) for k in range(15)]
+        yield {"type": "profile", "robot_id": r.robot_id, "mission_id": r.mission_id,
+               "reason": "reconfigured", "t_s": ts, "v_mps": vs}  # fmt: skip
+        yield {"type": "event", "robot_id": r.robot_id, "mission_id": r.mission_id,
+               "t_s": t0, "time": now, "kind": "replanned", "data": {}}  # fmt: skip
+
+    def _alert(self, r: _Robot, kind: str, margin: float, now: str) -> dict[str, Any]:
+        text = (
+            f"{r.robot_id} will be late by {-margin:.1f} s"
+            if kind == "margin_negative"
+            else f"{r.robot_id} is back within its margin ({margin:.1f} s)"
+        )
+        return {"type": kind, "robot_id": r.robot_id, "mission_id": r.mission_id,
+                "t_s": r.t_s, "time": now, "margin_s": margin,
+                "predicted_lateness_s": max(0.0, -margin), "message": text}  # fmt: skip
+
+
+def bench_dashboard(n_robots: int = 100, hz: float = 10.0, seconds: float = 10.0) -> dict[str, Any]:
+    """Run the dashboard for `seconds` with `n_robots` posing at `hz`; its share of one core.
+
+    Returns `cpu_share` (process CPU time over wall time, feeding included: the messages are
+    built and published in this process), `render_cpu_share` (the render thread alone),
+    `publish_us` (mean time of one `publish`), and the counts behind them.
+    """
+    from web.dashboard import Dashboard
+
+    fleet = SyntheticFleet(n_robots)
+    dash = Dashboard(fleet.map, host="127.0.0.1", port=0, render_hz=hz)
+    for msg in fleet.start():
+        dash.publish(msg)
+    dash.start()
+    try:
+        period = 1.0 / hz
+        messages = 0
+        publish_s = 0.0
+        render_cpu0, passes0 = dash.render_cpu_s, dash.render_passes
+        cpu0, wall0 = time.process_time(), time.monotonic()
+        next_tick = wall0
+        while time.monotonic() - wall0 < seconds:
+            batch = list(fleet.tick(period))
+            p0 = time.perf_counter()
+            for msg in batch:
+                dash.publish(msg)
+            publish_s += time.perf_counter() - p0
+            messages += len(batch)
+            next_tick += period
+            time.sleep(max(0.0, next_tick - time.monotonic()))
+        wall = time.monotonic() - wall0
+        cpu = time.process_time() - cpu0
+        render_cpu = dash.render_cpu_s - render_cpu0
+        passes = dash.render_passes - passes0
+    finally:
+        dash.stop()
+    return {
+        "n_robots": n_robots,
+        "hz": hz,
+        "seconds": round(wall, 2),
+        "messages": messages,
+        "render_passes": passes,
+        "cpu_share": cpu / wall,
+        "render_cpu_share": render_cpu / wall,
+        "publish_us": 1e6 * publish_s / max(1, messages),
+        "target_cpu_share": 0.10,
+    }
+
+
+if __name__ == "__main__":
+    import json
+
+    print(json.dumps(bench_dashboard(), indent=2))

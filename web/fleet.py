@@ -1,0 +1,464 @@
+"""What the dashboard knows about the fleet: the latest state per robot, kept from stream messages.
+
+`FleetState.apply(msg)` takes any message of docs/streams.md and updates the state in O(1)
+(a snapshot is the one exception: it replaces everything). Nothing here imports viser; the
+renderer reads the state through `FleetState.lock` and per-item version counters, so that it
+redraws only what changed.
+"""
+
+from __future__ import annotations
+
+import math
+import threading
+from collections import deque
+from collections.abc import Iterable, Mapping, Sequence
+from dataclasses import dataclass, field
+from typing import Any, Literal, Protocol
+
+import numpy as np
+
+Status = Literal["on_plan", "catching_up", "held", "late", "idle"]
+"""How a robot is doing, as its colour says: `on_plan` following with margin >= 0,
+`catching_up` on a re-planned profile, `held` stopping, waiting or bypassing for an obstacle,
+`late` margin negative (whatever the mode), `idle` without a mission or done."""
+
+ALERT_TYPES = frozenset(
+    {"margin_negative", "margin_recovered", "mission_late", "mission_completed", "worker_failed"}
+)
+TERMINAL_MISSION_STATUSES = frozenset(
+    {"completed", "done", "cancelled", "canceled", "failed", "rejected", "late"}
+)
+
+TRAIL_STEP_M = 0.05  # [m] a new trail point once the robot moved this far (or changed status)
+TRAIL_MAX_POINTS = 20_000  # past this a trail keeps every second point
+HISTORY_MAX_SAMPLES = 4_000  # past this a robot's time series keeps every second sample
+PROFILE_MAX_PIECES = 8  # reconfigured profiles kept per mission (the latest)
+RECENT_MAX = 50  # alerts and events kept for the panel
+
+
+class FixtureLike(Protocol):
+    """A map fixture: what the dashboard needs of `sim.types.Rect`."""
+
+    @property
+    def cx(self) -> float: ...
+    @property
+    def cy(self) -> float: ...
+    @property
+    def length_m(self) -> float: ...
+    @property
+    def width_m(self) -> float: ...
+    @property
+    def yaw(self) -> float: ...
+    @property
+    def kind(self) -> str: ...
+    @property
+    def name(self) -> str: ...
+
+
+class FabMapLike(Protocol):
+    """A fab map: what the dashboard needs of `sim.world.FabMap`."""
+
+    @property
+    def name(self) -> str: ...
+    @property
+    def bounds(self) -> tuple[float, float, float, float]: ...
+    @property
+    def fixtures(self) -> Sequence[FixtureLike]: ...
+
+
+@dataclass(frozen=True, slots=True)
+class Fixture:
+    """A fixture as the scene draws it (from a map object or a snapshot's `map` dict)."""
+
+    cx: float  # [m] centre, world frame
+    cy: float  # [m]
+    length_m: float  # [m] along its own x axis
+    width_m: float  # [m] along its own y axis
+    yaw: float = 0.0  # [rad]
+    kind: str = "equipment"
+    name: str = ""
+
+
+@dataclass(frozen=True, slots=True)
+class MapView:
+    """The floor the scene shows: its name, bounds (xmin, ymin, xmax, ymax) [m], fixtures."""
+
+    name: str
+    bounds: tuple[float, float, float, float]
+    fixtures: tuple[Fixture, ...]
+
+    @staticmethod
+    def from_map(fab_map: FabMapLike) -> MapView:
+        xmin, ymin, xmax, ymax = (float(v) for v in fab_map.bounds)
+        return MapView(
+            name=str(fab_map.name),
+            bounds=(xmin, ymin, xmax, ymax),
+            fixtures=tuple(
+                Fixture(
+                    float(f.cx),
+                    float(f.cy),
+                    float(f.length_m),
+                    float(f.width_m),
+                    float(f.yaw),
+                    str(f.kind),
+                    str(f.name),
+                )
+                for f in fab_map.fixtures
+            ),
+        )
+
+    @staticmethod
+    def from_dict(d: Mapping[str, Any]) -> MapView:
+        xmin, ymin, xmax, ymax = (float(v) for v in d["bounds"])
+        return MapView(
+            name=str(d.get("name", "")),
+            bounds=(xmin, ymin, xmax, ymax),
+            fixtures=tuple(
+                Fixture(
+                    float(f["cx"]),
+                    float(f["cy"]),
+                    float(f["length_m"]),
+                    float(f["width_m"]),
+                    float(f.get("yaw", 0.0)),
+                    str(f.get("kind", "equipment")),
+                    str(f.get("name", "")),
+                )
+                for f in d.get("fixtures", ())
+            ),
+        )
+
+
+def robot_status(mode: str | None, margin_s: float | None) -> Status:
+    """The status a robot's colour shows, from its navigator mode and its margin [s]."""
+    if margin_s is not None and margin_s < 0:
+        return "late"
+    if mode == "recovering":
+        return "catching_up"
+    if mode in ("stopping", "waiting", "bypassing"):
+        return "held"
+    if mode == "following":
+        return "on_plan"
+    return "idle"
+
+
+@dataclass(slots=True)
+class ProfilePiece:
+    """One reference speed profile: v_mps [m/s] at t_s [s since mission start], shape (K,)."""
+
+    t_s: np.ndarray
+    v_mps: np.ndarray
+
+
+@dataclass(slots=True)
+class RobotTrack:
+    """Everything the dashboard keeps about one robot; reset when its mission changes."""
+
+    robot_id: str
+    mission_id: str | None = None
+    # Latest pose.
+    x: float = 0.0  # [m]
+    y: float = 0.0  # [m]
+    theta: float = 0.0  # [rad]
+    t_s: float | None = None  # [s] since mission start
+    mode: str = "idle"
+    leg: int | None = None
+    margin_s: float | None = None
+    lateness_s: float | None = None
+    speed_mps: float | None = None
+    v_ref_mps: float | None = None
+    has_pose: bool = False
+    # The mission's planned path: start then each waypoint, shape (K, 2) [m].
+    path_xy: np.ndarray = field(default_factory=lambda: np.zeros((0, 2)))
+    # The trail actually driven: points [m] and the status at each.
+    trail_x: list[float] = field(default_factory=list)
+    trail_y: list[float] = field(default_factory=list)
+    trail_status: list[Status] = field(default_factory=list)
+    # Time series for the plots, one sample per pose with a mission time.
+    hist_t_s: list[float] = field(default_factory=list)
+    hist_speed_mps: list[float] = field(default_factory=list)
+    hist_margin_s: list[float] = field(default_factory=list)
+    # Reference profiles of the current mission.
+    planned: list[ProfilePiece] = field(default_factory=list)
+    reconfigured: list[ProfilePiece] = field(default_factory=list)
+    # Versions: bumped whenever the matching part changes.
+    pose_version: int = 0
+    path_version: int = 0
+    trail_version: int = 0
+    series_version: int = 0
+
+    @property
+    def status(self) -> Status:
+        return robot_status(self.mode, self.margin_s)
+
+    def reset_mission(self, mission_id: str | None) -> None:
+        """Start over for a new mission: the trail, the time series and the profiles go."""
+        self.mission_id = mission_id
+        self.path_xy = np.zeros((0, 2))
+        self.trail_x, self.trail_y, self.trail_status = [], [], []
+        self.hist_t_s, self.hist_speed_mps, self.hist_margin_s = [], [], []
+        self.planned, self.reconfigured = [], []
+        self.path_version += 1
+        self.trail_version += 1
+        self.series_version += 1
+
+
+def _num(value: Any) -> float | None:
+    """A finite float, or None (JSON null, missing, NaN)."""
+    if value is None:
+        return None
+    try:
+        f = float(value)
+    except (TypeError, ValueError):
+        return None
+    return f if math.isfinite(f) else None
+
+
+def path_from_mission(mission: Mapping[str, Any]) -> np.ndarray:
+    """The planned path of a mission: its start, then every waypoint, shape (K, 2) [m]."""
+    points: list[tuple[float, float]] = []
+    start = mission.get("start")
+    if isinstance(start, Mapping) and _num(start.get("x")) is not None:
+        points.append((float(start["x"]), float(start["y"])))
+    for wp in mission.get("waypoints") or ():
+        if isinstance(wp, Mapping) and _num(wp.get("x")) is not None:
+            points.append((float(wp["x"]), float(wp["y"])))
+    return np.asarray(points, dtype=np.float64).reshape(-1, 2)
+
+
+class FleetState:
+    """The latest state of the fleet, kept from stream messages; safe to use from any thread.
+
+    Writers call `apply`; a reader holds `lock` while it copies what it needs.
+    """
+
+    def __init__(self, fab_map: MapView | None = None) -> None:
+        self.lock = threading.Lock()
+        self.map: MapView | None = fab_map
+        self.map_version = 0
+        self.robots: dict[str, RobotTrack] = {}
+        self.roster_version = 0  # bumped when a robot appears or goes
+        self.missions: dict[str, dict[str, Any]] = {}
+        self.obstacles: dict[str, dict[str, Any]] = {}
+        self.obstacles_version = 0
+        self.alerts: deque[tuple[int, dict[str, Any]]] = deque(maxlen=RECENT_MAX)
+        self.alerts_seq = 0  # sequence number of the latest alert
+        self.events: deque[dict[str, Any]] = deque(maxlen=RECENT_MAX)
+        self.events_version = 0
+        self.ignored = 0  # messages of a type the dashboard does not know
+
+    # -- writing -------------------------------------------------------------------------
+
+    def apply(self, msg: Mapping[str, Any]) -> None:
+        """Update the state from one stream message (unknown types are counted, not raised)."""
+        kind = msg.get("type")
+        with self.lock:
+            if kind == "pose":
+                self._pose(msg)
+            elif kind == "profile":
+                self._profile(msg)
+            elif kind == "mission":
+                mission = msg.get("mission")
+                if isinstance(mission, Mapping):
+                    self._mission(mission)
+            elif kind == "obstacle":
+                self._obstacle(msg)
+            elif kind == "event":
+                self.events.append(dict(msg))
+                self.events_version += 1
+            elif kind in ALERT_TYPES:
+                self.alerts_seq += 1
+                self.alerts.append((self.alerts_seq, dict(msg)))
+            elif kind == "snapshot":
+                self._snapshot(msg)
+            else:
+                self.ignored += 1
+
+    def _track(self, robot_id: str) -> RobotTrack:
+        track = self.robots.get(robot_id)
+        if track is None:
+            track = self.robots[robot_id] = RobotTrack(robot_id)
+            self.roster_version += 1
+        return track
+
+    def _follow_mission(self, track: RobotTrack, mission_id: Any) -> None:
+        """A message of another mission than the robot's current one starts that mission."""
+        if mission_id is None or mission_id == track.mission_id:
+            return
+        track.reset_mission(str(mission_id))
+        mission = self.missions.get(str(mission_id))
+        if mission is not None:
+            track.path_xy = path_from_mission(mission)
+
+    def _pose(self, msg: Mapping[str, Any]) -> None:
+        track = self._track(str(msg["robot_id"]))
+        self._follow_mission(track, msg.get("mission_id"))
+        x, y = _num(msg.get("x")), _num(msg.get("y"))
+        if x is None or y is None:
+            return
+        track.x, track.y = x, y
+        track.theta = _num(msg.get("theta")) or 0.0
+        track.t_s = _num(msg.get("t_s"))
+        track.mode = str(msg.get("mode") or "idle")
+        leg = msg.get("leg")
+        track.leg = int(leg) if isinstance(leg, int | float) else None
+        track.margin_s = _num(msg.get("margin_s"))
+        track.lateness_s = _num(msg.get("lateness_s"))
+        track.speed_mps = _num(msg.get("speed_mps"))
+        track.v_ref_mps = _num(msg.get("v_ref_mps"))
+        track.has_pose = True
+        track.pose_version += 1
+
+        status = track.status
+        if (
+            not track.trail_x
+            or track.trail_status[-1] != status
+            or math.hypot(x - track.trail_x[-1], y - track.trail_y[-1]) >= TRAIL_STEP_M
+        ):
+            track.trail_x.append(x)
+            track.trail_y.append(y)
+            track.trail_status.append(status)
+            if len(track.trail_x) > TRAIL_MAX_POINTS:
+                # Keep the latest point exactly: the trail must end under the robot.
+                last = (track.trail_x[-1], track.trail_y[-1], track.trail_status[-1])
+                track.trail_x = [*track.trail_x[:-1:2], last[0]]
+                track.trail_y = [*track.trail_y[:-1:2], last[1]]
+                track.trail_status = [*track.trail_status[:-1:2], last[2]]
+            track.trail_version += 1
+
+        if track.t_s is not None and track.mission_id is not None:
+            if track.hist_t_s and track.t_s < track.hist_t_s[-1]:
+                return  # out of order: the plots keep time increasing
+            track.hist_t_s.append(track.t_s)
+            track.hist_speed_mps.append(
+                track.speed_mps if track.speed_mps is not None else math.nan
+            )
+            track.hist_margin_s.append(track.margin_s if track.margin_s is not None else math.nan)
+            if len(track.hist_t_s) > HISTORY_MAX_SAMPLES:
+                track.hist_t_s = track.hist_t_s[::2]
+                track.hist_speed_mps = track.hist_speed_mps[::2]
+                track.hist_margin_s = track.hist_margin_s[::2]
+            track.series_version += 1
+
+    def _profile(self, msg: Mapping[str, Any]) -> None:
+        track = self._track(str(msg["robot_id"]))
+        self._follow_mission(track, msg.get("mission_id"))
+        t = np.asarray(msg.get("t_s") or (), dtype=np.float64).ravel()
+        v = np.asarray(msg.get("v_mps") or (), dtype=np.float64).ravel()
+        if t.size == 0 or t.shape != v.shape:
+            self.ignored += 1
+            return
+        order = np.argsort(t, kind="stable")
+        piece = ProfilePiece(t[order], v[order])
+        if msg.get("reason") == "reconfigured":
+            track.reconfigured.append(piece)
+            del track.reconfigured[:-PROFILE_MAX_PIECES]
+        else:
+            # A planned profile that starts no later than the ones kept is a new plan;
+            # one that starts later extends the plan (a profile per leg).
+            if track.planned and piece.t_s[0] <= track.planned[0].t_s[0]:
+                track.planned = []
+            track.planned.append(piece)
+            track.planned.sort(key=lambda p: float(p.t_s[0]))
+        track.series_version += 1
+
+    def _mission(self, mission: Mapping[str, Any]) -> None:
+        mission_id = mission.get("id")
+        if mission_id is None:
+            self.ignored += 1
+            return
+        self.missions[str(mission_id)] = dict(mission)
+        robot_id = mission.get("robot_id")
+        if robot_id is None:
+            return
+        track = self._track(str(robot_id))
+        if track.mission_id == str(mission_id):
+            path = path_from_mission(mission)
+            if not np.array_equal(path, track.path_xy):
+                track.path_xy = path
+                track.path_version += 1
+        elif str(mission.get("status", "")).lower() not in TERMINAL_MISSION_STATUSES:
+            self._follow_mission(track, mission_id)
+
+    def _obstacle(self, msg: Mapping[str, Any]) -> None:
+        obstacle = msg.get("obstacle")
+        if not isinstance(obstacle, Mapping) or obstacle.get("id") is None:
+            self.ignored += 1
+            return
+        obstacle_id = str(obstacle["id"])
+        if msg.get("event") == "removed":
+            if self.obstacles.pop(obstacle_id, None) is not None:
+                self.obstacles_version += 1
+        else:
+            self.obstacles[obstacle_id] = dict(obstacle)
+            self.obstacles_version += 1
+
+    def _snapshot(self, msg: Mapping[str, Any]) -> None:
+        map_dict = msg.get("map")
+        if isinstance(map_dict, Mapping) and "bounds" in map_dict:
+            view = MapView.from_dict(map_dict)
+            if view != self.map:
+                self.map = view
+                self.map_version += 1
+        old = self.robots
+        self.robots = {}
+        self.missions = {}
+        for mission in msg.get("missions") or ():
+            if isinstance(mission, Mapping) and mission.get("id") is not None:
+                self.missions[str(mission["id"])] = dict(mission)
+        for robot in msg.get("robots") or ():
+            if not isinstance(robot, Mapping):
+                continue
+            robot_id = robot.get("id", robot.get("robot_id"))
+            if robot_id is None:
+                continue
+            previous = old.get(str(robot_id))
+            track = self._track(str(robot_id))
+            if previous is not None:  # keep versions increasing across snapshots
+                track.pose_version = previous.pose_version
+                track.path_version = previous.path_version
+                track.trail_version = previous.trail_version
+                track.series_version = previous.series_version
+            mission_id = robot.get("mission_id")
+            if previous is not None and previous.mission_id == mission_id:
+                # Same mission: keep what was learnt of it.
+                track.trail_x, track.trail_y = previous.trail_x, previous.trail_y
+                track.trail_status = previous.trail_status
+                track.hist_t_s, track.hist_speed_mps = previous.hist_t_s, previous.hist_speed_mps
+                track.hist_margin_s = previous.hist_margin_s
+                track.planned, track.reconfigured = previous.planned, previous.reconfigured
+                track.mission_id = previous.mission_id
+            else:
+                self._follow_mission(track, mission_id)
+            if track.mission_id is not None and track.mission_id in self.missions:
+                track.path_xy = path_from_mission(self.missions[track.mission_id])
+            track.path_version += 1
+            nested = robot.get("pose")
+            pose: Mapping[str, Any] = nested if isinstance(nested, Mapping) else robot
+            if _num(pose.get("x")) is not None and _num(pose.get("y")) is not None:
+                self._pose({**robot, **pose, "robot_id": robot_id, "mission_id": track.mission_id})
+        self.roster_version += 1
+        self.obstacles = {}
+        for obstacle in msg.get("obstacles") or ():
+            if isinstance(obstacle, Mapping) and obstacle.get("id") is not None:
+                self.obstacles[str(obstacle["id"])] = dict(obstacle)
+        self.obstacles_version += 1
+
+    # -- reading (hold `lock`) -----------------------------------------------------------
+
+    def robot_ids(self) -> list[str]:
+        return sorted(self.robots, key=_natural_key)
+
+    def alerts_after(self, seq: int) -> list[tuple[int, dict[str, Any]]]:
+        """Alerts with a sequence number above `seq`, oldest first."""
+        return [(s, a) for s, a in self.alerts if s > seq]
+
+
+def _natural_key(name: str) -> tuple[Any, ...]:
+    """Sort r2 before r10."""
+    head = name.rstrip("0123456789")
+    tail = name[len(head) :]
+    return (head, int(tail) if tail else -1, name)
+
+
+def natural_sorted(names: Iterable[str]) -> list[str]:
+    return sorted(names, key=_natural_key)
