@@ -262,8 +262,8 @@ class SyntheticFleet:
 def bench_dashboard(n_robots: int = 100, hz: float = 10.0, seconds: float = 10.0) -> dict[str, Any]:
     """Run the dashboard for `seconds` with `n_robots` posing at `hz`; its share of one core.
 
-    Returns `cpu_share` (process CPU time over wall time, feeding included: the messages are
-    built and published in this process), `render_cpu_share` (the render thread alone),
+    Returns `cpu_share` (process CPU time over wall time, less the time spent building the
+    messages; publishing them counts), `render_cpu_share` (the render thread alone),
     `publish_us` (mean time of one `publish`), and the counts behind them.
     """
     from web.dashboard import Dashboard
@@ -280,8 +280,11 @@ def bench_dashboard(n_robots: int = 100, hz: float = 10.0, seconds: float = 10.0
         render_cpu0, passes0 = dash.render_cpu_s, dash.render_passes
         cpu0, wall0 = time.process_time(), time.monotonic()
         next_tick = wall0
+        feed_cpu = 0.0  # [s] building the messages: the service's work, not the dashboard's
         while time.monotonic() - wall0 < seconds:
+            f0 = time.thread_time()
             batch = list(fleet.tick(period))
+            feed_cpu += time.thread_time() - f0
             p0 = time.perf_counter()
             for msg in batch:
                 dash.publish(msg)
@@ -290,7 +293,7 @@ def bench_dashboard(n_robots: int = 100, hz: float = 10.0, seconds: float = 10.0
             next_tick += period
             time.sleep(max(0.0, next_tick - time.monotonic()))
         wall = time.monotonic() - wall0
-        cpu = time.process_time() - cpu0
+        cpu = time.process_time() - cpu0 - feed_cpu
         render_cpu = dash.render_cpu_s - render_cpu0
         passes = dash.render_passes - passes0
     finally:

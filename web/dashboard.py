@@ -45,6 +45,7 @@ OBSTACLE_RGB = (249, 115, 22)
 OBSTACLE_HEIGHT_M = 1.1
 PATH_RGB = (71, 85, 105)
 LABEL_HEIGHT_M = 0.95
+LABEL_STEP_M = 0.05  # [m] a label moves once its robot moved this far
 TRAIL_CHUNK = 400  # trail points per line-segment node; full chunks are never resent
 NotificationColor = Literal["red", "green", "blue", "gray"]
 ALERT_COLOR: dict[str, NotificationColor] = {
@@ -103,7 +104,9 @@ class Dashboard:
         demo: bool = False,
         *,
         render_hz: float = 10.0,  # [Hz] scene updates
-        panel_hz: float = 2.0,  # [Hz] table, plots and trails
+        panel_hz: float = 2.0,  # [Hz] table, plots
+        label_hz: float = 5.0,  # [Hz] robot id labels
+        trail_hz: float = 1.0,  # [Hz] paths and trails
     ) -> None:
         self.state = FleetState(MapView.from_map(fab_map) if fab_map is not None else None)
         self.host = host
@@ -112,6 +115,9 @@ class Dashboard:
         self.demo = demo
         self.render_hz = render_hz
         self.panel_hz = panel_hz
+        self.label_hz = label_hz
+        self.trail_hz = trail_hz
+        self._next_trails = 0.0
         self.render_cpu_s = 0.0  # [s] CPU time the render thread spent in its passes
         self.render_passes = 0
         self._server: viser.ViserServer | None = None
@@ -130,6 +136,8 @@ class Dashboard:
         self._wheels: viser.BatchedMeshHandle | None = None
         self._details: viser.BatchedMeshHandle | None = None
         self._labels: dict[str, viser.LabelHandle] = {}
+        self._label_xy: dict[str, tuple[float, float]] = {}
+        self._next_labels = 0.0
         self._paths: dict[str, tuple[int, viser.LineSegmentsHandle | None]] = {}
         self._trails: dict[str, _TrailNodes] = {}
         self._obstacles_drawn = -1
@@ -214,8 +222,10 @@ class Dashboard:
             self._draw_obstacles(server)
             self._send_alerts(server)
             self._follow_cameras()
-            if panel_due:
+            if force_panel or now >= self._next_trails:
+                self._next_trails = now + 1.0 / self.trail_hz
                 self._draw_paths_and_trails(server)
+            if panel_due:
                 self._draw_panel()
                 self._draw_client_plots()
         self.render_cpu_s += time.thread_time() - cpu0
@@ -292,9 +302,19 @@ class Dashboard:
         if not np.array_equal(colors, self._colors):
             self._body.batched_colors = colors
             self._colors = colors
-        for robot_id, version, x, y, _, _ in changed:
-            self._labels[robot_id].position = (x, y, LABEL_HEIGHT_M)
+        for robot_id, version, *_ in changed:
             self._pose_drawn[robot_id] = version
+        # A label costs a message of its own (the meshes are batched): move it at label_hz,
+        # and only if the robot moved.
+        now = time.monotonic()
+        if now < self._next_labels:
+            return
+        self._next_labels = now + 1.0 / self.label_hz
+        for robot_id, _, x, y, _, _ in rows:
+            old = self._label_xy.get(robot_id)
+            if old is None or math.hypot(x - old[0], y - old[1]) >= LABEL_STEP_M:
+                self._labels[robot_id].position = (x, y, LABEL_HEIGHT_M)
+                self._label_xy[robot_id] = (x, y)
 
     def _rebuild_fleet(self, server: viser.ViserServer, ids: list[str]) -> None:
         """Batched meshes are sized by the fleet: a robot coming or going rebuilds them."""
@@ -304,6 +324,7 @@ class Dashboard:
         self._body = self._wheels = self._details = None
         for robot_id in set(self._labels) - set(ids):
             self._labels.pop(robot_id).remove()
+            self._label_xy.pop(robot_id, None)
         self._roster = list(ids)
         self._pose_drawn = {}
         self._colors = np.zeros((0, 3), dtype=np.uint8)
@@ -336,34 +357,30 @@ class Dashboard:
                 )
 
     def _draw_paths_and_trails(self, server: viser.ViserServer) -> None:
+        paths = []
+        trails = []
         with self.state.lock:
-            work = []
             for robot_id, r in self.state.robots.items():
-                path_new = self._paths.get(robot_id, (-1, None))[0] != r.path_version
-                nodes = self._trails.get(robot_id)
-                trail_new = nodes is None or nodes.version != r.trail_version
-                if path_new or trail_new:
-                    work.append(
-                        (
-                            robot_id,
-                            r.mission_id,
-                            r.path_version,
-                            r.path_xy.copy() if path_new else None,
-                            r.trail_version,
-                            (
-                                np.array(r.trail_x),
-                                np.array(r.trail_y),
-                                list(r.trail_status),
-                            )
-                            if trail_new
-                            else None,
-                        )
+                if self._paths.get(robot_id, (-1, None))[0] != r.path_version:
+                    paths.append((robot_id, r.path_version, r.path_xy.copy()))
+                nodes = self._trails.setdefault(robot_id, _TrailNodes())
+                if nodes.version == r.trail_version:
+                    continue
+                n = len(r.trail_x)
+                restart = nodes.mission_id != r.mission_id or n < nodes.points
+                # Copy only what is not drawn yet: from the start of the last chunk on.
+                first = 0 if restart else max(0, len(nodes.chunks) - 1) * TRAIL_CHUNK
+                trails.append(
+                    (
+                        robot_id, r.mission_id, r.trail_version, restart, first, n,
+                        np.array(r.trail_x[first:]), np.array(r.trail_y[first:]),
+                        [STATUS_RGB[st] for st in r.trail_status[first:]],
                     )
-        for robot_id, mission_id, path_version, path_xy, trail_version, trail in work:
-            if path_xy is not None:
-                self._draw_path(server, robot_id, path_version, path_xy)
-            if trail is not None:
-                self._draw_trail(server, robot_id, mission_id, trail_version, *trail)
+                )  # fmt: skip
+        for robot_id, version, path_xy in paths:
+            self._draw_path(server, robot_id, version, path_xy)
+        for trail in trails:
+            self._draw_trail(server, *trail)
 
     def _draw_path(
         self, server: viser.ViserServer, robot_id: str, version: int, path_xy: np.ndarray
@@ -396,36 +413,41 @@ class Dashboard:
         robot_id: str,
         mission_id: str | None,
         version: int,
+        restart: bool,
+        first: int,
+        n: int,
         xs: np.ndarray,
         ys: np.ndarray,
-        statuses: list[Status],
+        rgbs: list[tuple[int, int, int]],
     ) -> None:
-        nodes = self._trails.setdefault(robot_id, _TrailNodes())
-        n = len(xs)
-        if nodes.mission_id != mission_id or n < nodes.points:
-            for chunk in nodes.chunks:  # a new mission or a thinned trail: start over
+        """Chunk k holds trail points [k * TRAIL_CHUNK, (k + 1) * TRAIL_CHUNK]; a full chunk is
+        never sent again, the last one is updated in place (cheaper than a new node)."""
+        nodes = self._trails[robot_id]
+        if restart:  # a new mission or a thinned trail: start over
+            for chunk in nodes.chunks:
                 chunk.remove()
-            nodes.chunks, nodes.points = [], 0
-        nodes.mission_id, nodes.version = mission_id, version
+            nodes.chunks = []
+        nodes.mission_id, nodes.version, nodes.points = mission_id, version, n
         if n < 2:
             return
-        rgb = np.array([STATUS_RGB[s] for s in statuses], dtype=np.uint8)
-        # Chunk k covers points [k * TRAIL_CHUNK, (k + 1) * TRAIL_CHUNK]; only the last changes.
-        first = max(0, len(nodes.chunks) - 1)
-        if nodes.chunks:
-            nodes.chunks.pop().remove()
-        for k in range(first, (n - 2) // TRAIL_CHUNK + 1):
-            lo, hi = k * TRAIL_CHUNK, min(n - 1, (k + 1) * TRAIL_CHUNK)
-            pts = np.c_[xs[lo : hi + 1], ys[lo : hi + 1], np.full(hi - lo + 1, 0.03)]
-            segments = np.stack([pts[:-1], pts[1:]], axis=1)
+        rgb = np.asarray(rgbs, dtype=np.uint8)
+        z = np.full(len(xs), 0.03)
+        pts = np.stack([xs, ys, z], axis=1)
+        for k in range(first // TRAIL_CHUNK, (n - 2) // TRAIL_CHUNK + 1):
+            lo, hi = k * TRAIL_CHUNK - first, min(n - 1, (k + 1) * TRAIL_CHUNK) - first
+            segments = np.stack([pts[lo:hi], pts[lo + 1 : hi + 1]], axis=1).astype(np.float32)
             seg_rgb = rgb[lo + 1 : hi + 1]
             colors = np.stack([seg_rgb, seg_rgb], axis=1)
-            nodes.chunks.append(
-                server.scene.add_line_segments(
-                    f"/trails/{robot_id}/{k}", segments, colors, thickness=0.07
+            if k < len(nodes.chunks):
+                chunk = nodes.chunks[k]
+                chunk.points = segments
+                chunk.colors = colors
+            else:
+                nodes.chunks.append(
+                    server.scene.add_line_segments(
+                        f"/trails/{_safe_name(robot_id)}/{k}", segments, colors, thickness=0.07
+                    )
                 )
-            )
-        nodes.points = n
 
     def _draw_obstacles(self, server: viser.ViserServer) -> None:
         with self.state.lock:
