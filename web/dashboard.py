@@ -39,8 +39,8 @@ STATUS_LABEL: dict[Status, str] = {
     "late": "margin negative",
     "idle": "idle",
 }
-FIXTURE_HEIGHT_M = {"wall": 2.0, "equipment": 1.4}
-FIXTURE_RGB = {"wall": (96, 104, 118), "equipment": (186, 198, 214)}
+FIXTURE_HEIGHT_M = {"wall": 1.2, "equipment": 1.0}  # low enough to see robots behind them
+FIXTURE_RGB = {"wall": (132, 140, 152), "equipment": (190, 202, 218)}
 OBSTACLE_RGB = (249, 115, 22)
 OBSTACLE_HEIGHT_M = 1.1
 PATH_RGB = (71, 85, 105)
@@ -272,7 +272,7 @@ class Dashboard:
             self._map_nodes.append(box)
         span = max(w, h)
         server.initial_camera.look_at = (cx, cy, 0.0)
-        server.initial_camera.position = (cx, cy - 0.75 * span, 0.65 * span)
+        server.initial_camera.position = (cx, cy - 0.6 * span, 0.75 * span)
 
     def _draw_fleet(self, server: viser.ViserServer) -> None:
         with self.state.lock:
@@ -851,7 +851,7 @@ def _add_v_plot(
         title="v(t) [m/s]: planned, reconfigured, measured",
         scales=_scales(y_range),
         legend=uplot.Legend(show=True),
-        aspect=1.6,
+        aspect=2.0,
         order=23,
     )
 
@@ -865,7 +865,7 @@ def _add_m_plot(
         title="margin(t) [s]",
         scales=_scales(y_range),
         legend=uplot.Legend(show=True),
-        aspect=1.6,
+        aspect=2.0,
         order=24,
     )
 

@@ -1,0 +1,174 @@
+"""The dashboard of a real `ontime serve --demo`, in a real headless chromium, on free ports.
+
+Runs once `ontime serve` is built (it is skipped, saying so, while `serve` is the stub of the
+foundation). Everything here goes through the service: the robots come from /robots, the
+obstacle removal must let the waiting robot go on in the service's own simulation.
+"""
+
+from __future__ import annotations
+
+import os
+import socket
+import subprocess
+import sys
+import time
+from collections.abc import Iterator
+from pathlib import Path
+from typing import Any
+
+import httpx
+import numpy as np
+import pytest
+from PIL import Image
+
+LOAD_TIMEOUT_MS = 60_000
+EVENT_TIMEOUT_MS = 180_000  # the demo's scenario has to play up to the obstacle
+SPEED = "5"  # sim seconds per wall second: fast, yet slow enough to watch a robot wait
+
+
+def _serve_is_built() -> bool:
+    done = subprocess.run(
+        [sys.executable, "-m", "service.cli", "serve", "--help"],
+        capture_output=True,
+        text=True,
+        check=False,
+    )
+    return done.returncode == 0 and "--viser-port" in done.stdout
+
+
+pytestmark = [
+    pytest.mark.browser,
+    pytest.mark.e2e,
+    pytest.mark.skipif(not _serve_is_built(), reason="`ontime serve` is not built yet"),
+]
+
+
+def _free_port() -> int:
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        port: int = s.getsockname()[1]
+        return port
+
+
+def _items(body: Any, key: str) -> list[dict[str, Any]]:
+    """A list endpoint's items, whether it answers a list or an object holding one."""
+    if isinstance(body, dict):
+        body = body.get(key, body.get("items", []))
+    return list(body)
+
+
+@pytest.fixture(scope="module")
+def served(tmp_path_factory: pytest.TempPathFactory) -> Iterator[tuple[str, str]]:
+    """`ontime serve --demo` on free ports; yields (api_url, dashboard_url); stops it after."""
+    api_port, viser_port = _free_port(), _free_port()
+    tmp = tmp_path_factory.mktemp("serve")
+    log = (tmp / "serve.log").open("w")
+    env = {k: v for k, v in os.environ.items() if k != "ONTIME_TOKEN"}
+    proc = subprocess.Popen(
+        [sys.executable, "-m", "service.cli", "serve", "--demo",
+         "--host", "127.0.0.1", "--port", str(api_port), "--viser-port", str(viser_port),
+         "--db", str(tmp / "ontime.db"), "--speed", SPEED],
+        stdout=log, stderr=subprocess.STDOUT, env=env,
+    )  # fmt: skip
+    api = f"http://127.0.0.1:{api_port}"
+    try:
+        deadline = time.monotonic() + LOAD_TIMEOUT_MS / 1000
+        while True:  # the service is another process: its readiness can only be polled
+            assert proc.poll() is None, (tmp / "serve.log").read_text()
+            try:
+                if httpx.get(f"{api}/healthz", timeout=1.0).status_code == 200:
+                    break
+            except httpx.TransportError:
+                pass
+            assert time.monotonic() < deadline, "ontime serve did not answer /healthz"
+            time.sleep(0.2)
+        yield api, f"http://127.0.0.1:{viser_port}/"
+    finally:
+        proc.terminate()
+        try:
+            proc.wait(timeout=15)
+        except subprocess.TimeoutExpired:
+            proc.kill()
+            proc.wait()
+        log.close()
+
+
+@pytest.fixture(scope="module")
+def page(served: tuple[str, str], browser: Any) -> Iterator[Any]:
+    _, url = served
+    page = browser.new_page(viewport={"width": 1400, "height": 900})
+    page.console_errors = []  # type: ignore[attr-defined]
+    page.on("console", lambda m: page.console_errors.append(m.text) if m.type == "error" else None)
+    page.on("pageerror", lambda e: page.console_errors.append(str(e)))
+    page.goto(url)
+    page.wait_for_selector("canvas", timeout=LOAD_TIMEOUT_MS)
+    page.get_by_text("Selected robot").wait_for(timeout=LOAD_TIMEOUT_MS)
+    notice = page.locator(".mantine-Notification-root", has_text="Software WebGL")
+    if notice.count():
+        notice.first.locator("button").click()
+    yield page
+    page.close()
+
+
+def _mode(page: Any, robot_id: str) -> str:
+    cells = page.locator(f'table.ontime-fleet tr[data-robot="{robot_id}"] td').all_inner_texts()
+    return cells[3].strip() if len(cells) > 3 else ""
+
+
+def test_fleet_table_names_every_robot(served: tuple[str, str], page: Any) -> None:
+    api, _ = served
+    robots = _items(httpx.get(f"{api}/robots", timeout=5.0).json(), "robots")
+    ids = sorted(str(r.get("id", r.get("robot_id"))) for r in robots)
+    assert ids
+    page.wait_for_function(
+        "n => document.querySelectorAll('table.ontime-fleet tr[data-robot]').length >= n",
+        arg=len(ids),
+        timeout=LOAD_TIMEOUT_MS,
+    )
+    shown = page.locator("table.ontime-fleet tr[data-robot]").evaluate_all(
+        "rows => rows.map(r => r.dataset.robot)"
+    )
+    assert sorted(shown) == ids
+
+
+def test_negative_margin_shows_a_notification(page: Any) -> None:
+    note = page.locator(".mantine-Notification-root", has_text="predicted late")
+    note.first.wait_for(timeout=EVENT_TIMEOUT_MS)
+    page.locator('table.ontime-fleet tr[data-late="true"]').first.wait_for(timeout=EVENT_TIMEOUT_MS)
+
+
+def test_removing_an_obstacle_lets_the_waiting_robot_go_on(
+    served: tuple[str, str], page: Any
+) -> None:
+    api, _ = served
+    waiting = page.locator("table.ontime-fleet tr[data-robot]", has_text="waiting")
+    waiting.first.wait_for(timeout=EVENT_TIMEOUT_MS)
+    robot_id = waiting.first.get_attribute("data-robot")
+    assert robot_id
+    obstacles = _items(httpx.get(f"{api}/obstacles", timeout=5.0).json(), "obstacles")
+    assert obstacles
+    blocking = [o for o in obstacles if o.get("robot_id") == robot_id] or obstacles
+    obstacle_id = str(blocking[0]["id"])
+    page.get_by_role("combobox", name="Obstacle").click()
+    page.get_by_role("option", name=obstacle_id, exact=True).click()
+    page.get_by_role("button", name="Remove obstacle").click()
+    page.wait_for_function(
+        "([robot]) => { const r = document.querySelector("
+        '`table.ontime-fleet tr[data-robot="${robot}"]`);'
+        " return r && !r.innerText.includes('waiting'); }",
+        arg=[robot_id],
+        timeout=EVENT_TIMEOUT_MS,
+    )
+    left = _items(httpx.get(f"{api}/obstacles", timeout=5.0).json(), "obstacles")
+    assert obstacle_id not in {str(o["id"]) for o in left}
+    assert _mode(page, robot_id) != "waiting"
+
+
+def test_screenshot_is_not_blank_and_no_console_errors(page: Any, artifacts: Path) -> None:
+    page.wait_for_timeout(1500)
+    path = artifacts / "dashboard-serve.png"
+    page.screenshot(path=str(path))
+    pixels = np.asarray(Image.open(path).convert("RGB"), dtype=np.float64)
+    assert pixels.std() > 20.0
+    assert len(np.unique(pixels.reshape(-1, 3), axis=0)) > 500
+    assert page.console_errors == []
