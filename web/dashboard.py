@@ -174,6 +174,8 @@ class Dashboard:
             control_width="large",
             brand_color=(37, 99, 235),
         )
+        # The default environment light washes the status colours out; dim it.
+        server.scene.configure_environment_map("warehouse", environment_intensity=0.45)
         self._build_panel(server)
         server.on_client_connect(self._client_connected)
         server.on_client_disconnect(self._client_disconnected)
@@ -566,9 +568,9 @@ class Dashboard:
         late = sum(1 for row in rows if row["late"])
         header = (
             f'<div style="padding:0 4px"><b>ontime</b> · map <b>{html.escape(map_name)}</b> · '
-            f"{len(rows)} robots · "
+            f"{_count(len(rows), 'robot')} · "
             + (f'<b style="color:rgb{STATUS_RGB["late"]}">{late} late</b>' if late else "0 late")
-            + f" · {n_obstacles} obstacles</div>"
+            + f" · {_count(n_obstacles, 'obstacle')}</div>"
         )
         if header != self._header_html:
             self._header.content = self._header_html = header
@@ -709,6 +711,10 @@ def _safe_name(s: str) -> str:
     return "".join(c if c.isalnum() or c in "-_" else "_" for c in s)
 
 
+def _count(n: int, noun: str) -> str:
+    return f"{n} {noun}" if n == 1 else f"{n} {noun}s"
+
+
 def _muted(text: str) -> str:
     return f'<div style="color:#6b7280;font-size:13px;padding:0 4px">{html.escape(text)}</div>'
 
@@ -807,22 +813,18 @@ def _alerts_html(alerts: list[dict[str, Any]]) -> str:
     )
 
 
-V_COLORS = {"planned": "#64748b", "measured": "#2563eb"}
-RECONF_COLORS = ("#f97316", "#db2777", "#a855f7", "#0d9488", "#ca8a04", "#dc2626")
+V_COLORS = {"planned": "#64748b", "reconfigured": "#f97316", "measured": "#2563eb"}
 
 
 def _v_series(labels: tuple[str, ...]) -> tuple[uplot.Series, ...]:
     series: list[uplot.Series] = [uplot.Series(label="t [s]")]
-    k = 0
     for label in labels:
         if label == "planned":
             series.append(uplot.Series(label=label, stroke=V_COLORS[label], width=2, dash=(6, 4)))
         elif label == "measured":
             series.append(uplot.Series(label=label, stroke=V_COLORS[label], width=1.5))
         else:
-            color = RECONF_COLORS[k % len(RECONF_COLORS)]
-            series.append(uplot.Series(label=label, stroke=color, width=2))
-            k += 1
+            series.append(uplot.Series(label=label, stroke=V_COLORS["reconfigured"], width=2))
     return tuple(series)
 
 

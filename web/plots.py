@@ -2,8 +2,8 @@
 
 uPlot wants one x array shared by every series. viser sends float arrays, so a gap is NaN;
 uPlot then skips the point but joins its neighbours, and cannot range an axis that holds NaN.
-So every series here is NaN only before and after its own span (each reconfigured profile is
-its own series), and every plot comes with an explicit y range.
+So every series here is NaN only before and after its own span, and every plot comes with an
+explicit y range.
 """
 
 from __future__ import annotations
@@ -54,7 +54,7 @@ def _merged(pieces: list[ProfilePiece]) -> ProfilePiece | None:
 
 
 def velocity_series(track: RobotTrack) -> Series:
-    """v(t) [m/s] over mission time [s]: planned, each reconfigured profile, and measured."""
+    """v(t) [m/s] over mission time [s]: planned, reconfigured (if re-planned), measured."""
     hist_t = np.asarray(track.hist_t_s, dtype=np.float64)
     hist_v = np.asarray(track.hist_speed_mps, dtype=np.float64)
     step = _stride(hist_t.size)
@@ -71,12 +71,24 @@ def velocity_series(track: RobotTrack) -> Series:
         _on_grid(grid, planned.t_s, planned.v_mps) if planned else np.full(grid.shape, np.nan)
     )
     labels.append("planned")
-    for i, piece in enumerate(track.reconfigured, start=1):
-        ys.append(_on_grid(grid, piece.t_s, piece.v_mps))
-        labels.append(f"reconfigured {i}" if len(track.reconfigured) > 1 else "reconfigured")
+    if track.reconfigured:
+        ys.append(_latest_on_grid(grid, track.reconfigured))
+        labels.append("reconfigured")
     ys.append(_measured_on_grid(grid, hist_t, hist_v))
     labels.append("measured")
     return Series(grid, tuple(ys), tuple(labels), _range(ys, floor=0.0, least=1.0))
+
+
+def _latest_on_grid(grid: np.ndarray, pieces: list[ProfilePiece]) -> np.ndarray:
+    """The reconfigured reference: at each time, the latest re-plan that covers it.
+
+    Each re-plan runs from its own start to the end of the mission, so the pieces chain
+    into one line, as in the paper's Fig. 5."""
+    out = np.full(grid.shape, np.nan)
+    for piece in pieces:  # oldest first: a later re-plan overwrites from its start on
+        inside = (grid >= piece.t_s[0]) & (grid <= piece.t_s[-1])
+        out[inside] = np.interp(grid[inside], piece.t_s, piece.v_mps)
+    return out
 
 
 def _measured_on_grid(grid: np.ndarray, t: np.ndarray, v: np.ndarray) -> np.ndarray:

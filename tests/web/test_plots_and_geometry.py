@@ -41,6 +41,19 @@ def test_velocity_series_shares_one_sorted_x_and_is_nan_only_outside_each_span()
     assert lo == 0.0 and hi >= 1.5
 
 
+def test_reconfigured_profiles_chain_into_one_line_the_latest_winning() -> None:
+    state = _track_with_profiles()
+    state.apply({"type": "profile", "robot_id": "r1", "mission_id": "m1", "reason": "reconfigured",
+                 "t_s": [7, 8, 9.5], "v_mps": [0.5, 1.8, 0]})  # fmt: skip
+    s = plots.velocity_series(state.robots["r1"])
+    assert s.labels == ("planned", "reconfigured", "measured")
+    reconf = s.ys[1]
+    assert reconf[s.x == 6.0][0] == 1.5  # the first re-plan, before the second starts
+    assert reconf[s.x == 8.0][0] == 1.8  # the second re-plan from its start on
+    finite = np.flatnonzero(np.isfinite(reconf))
+    assert np.all(np.isfinite(reconf[finite[0] : finite[-1] + 1]))
+
+
 def test_margin_series_ends_at_the_latest_sample_and_ranges_below_zero() -> None:
     track = _track_with_profiles().robots["r1"]
     s = plots.margin_series(track)

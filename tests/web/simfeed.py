@@ -1,0 +1,215 @@
+"""Stream messages from the real simulation, for driving the dashboard in tests.
+
+A few `sim.robot.RobotSim` robots share one world of obstacles on a `sim.world.FabMap`; the
+test advances their sim clock directly and gets the messages of docs/streams.md that the
+service would publish: poses at 10 Hz of sim time, profiles, missions, obstacles, events,
+and margin alerts. It also implements the dashboard's operator actions on that world.
+"""
+
+from __future__ import annotations
+
+import math
+import threading
+from dataclasses import dataclass, field
+from typing import Any
+
+from sim.robot import RobotSim
+from sim.types import MissionSpec, Obstacle, Pose, Rect
+from sim.world import FabMap
+
+POSE_HZ = 10.0  # [Hz] of sim time
+TIME = "2025-01-01T00:00:00+00:00"
+
+
+@dataclass
+class _Entry:
+    robot_id: str
+    sim: RobotSim
+    spec: MissionSpec | None
+    starts_at_s: float
+    mission_id: str | None = None
+    late: bool = False
+
+
+@dataclass
+class SimFeed:
+    """Robots of the real simulation on one map. `advance(seconds)` returns the messages."""
+
+    fab_map: FabMap
+    entries: list[_Entry] = field(default_factory=list)
+    world: list[Obstacle] = field(default_factory=list)
+    t_s: float = 0.0  # [s] world sim time
+    actions: list[tuple[Any, ...]] = field(default_factory=list)
+    _pending: list[tuple[Any, ...]] = field(default_factory=list)
+    _lock: threading.Lock = field(default_factory=threading.Lock)
+    _k: int = 0
+    _dropped: int = 0
+
+    def add_robot(
+        self, robot_id: str, pose: Pose, spec: MissionSpec | None = None, starts_at_s: float = 0.0
+    ) -> None:
+        sim = RobotSim(spec.start if spec else pose, self.fab_map, seed=len(self.entries) + 1)
+        self.entries.append(_Entry(robot_id, sim, spec, starts_at_s))
+
+    # -- operator actions (called from the dashboard's threads; applied at the next step) --
+
+    def remove_obstacle(self, obstacle_id: str) -> None:
+        with self._lock:
+            self.actions.append(("remove_obstacle", obstacle_id))
+            self._pending.append(("remove_obstacle", obstacle_id))
+
+    def drop_obstacle(self, robot_id: str, ahead_m: float) -> None:
+        with self._lock:
+            self.actions.append(("drop_obstacle", robot_id, ahead_m))
+            self._pending.append(("drop_obstacle", robot_id, ahead_m))
+
+    # -- messages ------------------------------------------------------------------------
+
+    def snapshot(self) -> dict[str, Any]:
+        return {
+            "type": "snapshot",
+            "robots": [
+                {"id": e.robot_id, "mission_id": e.mission_id, **self._pose_fields(e)}
+                for e in self.entries
+            ],
+            "missions": [self._mission(e, "running") for e in self.entries if e.mission_id],
+            "obstacles": [_obstacle_public(o) for o in self.world],
+            "map": self.fab_map.to_dict(),
+        }
+
+    def advance(self, seconds: float) -> list[dict[str, Any]]:
+        """Step every robot by `seconds` of sim time; the messages that produced, in order."""
+        out: list[dict[str, Any]] = []
+        dt = self.entries[0].sim.config.dt_s
+        pose_every = max(1, round(1.0 / (POSE_HZ * dt)))
+        for _ in range(round(seconds / dt)):
+            self._apply_actions(out)
+            for o in [o for o in self.world if not o.alive(self.t_s)]:
+                self.world.remove(o)
+                out.append(
+                    {"type": "obstacle", "event": "removed", "obstacle": _obstacle_public(o)}
+                )
+            for e in self.entries:
+                if e.spec is not None and e.mission_id is None and self.t_s >= e.starts_at_s:
+                    out.extend(self._start(e))
+                step = e.sim.step(self.world, self.t_s)
+                for o in step.spawned:
+                    self.world.append(o)
+                    out.append(
+                        {"type": "obstacle", "event": "added", "obstacle": _obstacle_public(o)}
+                    )
+                for ev in step.events:
+                    out.extend(self._event(e, ev.t_s, ev.kind, ev.data))
+            self.t_s += dt
+            self._k += 1
+            if self._k % pose_every == 0:
+                for e in self.entries:
+                    out.extend(self._pose(e))
+        return out
+
+    def _start(self, e: _Entry) -> list[dict[str, Any]]:
+        assert e.spec is not None
+        e.mission_id = f"m-{e.robot_id}"
+        e.sim.start_mission(e.spec, e.mission_id)
+        ts, vs = e.sim.predicted_profile(0.0)
+        return [
+            {"type": "mission", "mission": self._mission(e, "running")},
+            {"type": "profile", "robot_id": e.robot_id, "mission_id": e.mission_id,
+             "reason": "planned", "t_s": ts, "v_mps": vs},
+        ]  # fmt: skip
+
+    def _mission(self, e: _Entry, status: str) -> dict[str, Any]:
+        assert e.spec is not None
+        plan = e.sim.plan
+        tel = e.sim.telemetry()
+        return {
+            "id": e.mission_id, "robot_id": e.robot_id, "status": status,
+            "policy": e.spec.policy,
+            "start": {"x": e.spec.start.x, "y": e.spec.start.y, "theta": e.spec.start.theta},
+            "waypoints": [{"x": w.x, "y": w.y, "theta": w.theta, "duration_s": w.duration_s}
+                          for w in e.spec.waypoints],
+            "legs": [], "deadline_s": plan.deadline_s if plan else None,
+            "margin_s": tel.margin_s, "lateness_s": tel.lateness_s,
+        }  # fmt: skip
+
+    def _pose_fields(self, e: _Entry) -> dict[str, Any]:
+        tel = e.sim.telemetry()
+        return {
+            "t_s": tel.t_s, "time": TIME, "x": tel.x, "y": tel.y, "theta": tel.theta,
+            "velocity": {"vx": tel.vx, "vy": tel.vy, "omega": tel.omega},
+            "speed_mps": tel.speed_mps, "v_ref_mps": tel.v_ref_mps, "mode": tel.mode,
+            "leg": tel.leg, "margin_s": tel.margin_s, "lateness_s": tel.lateness_s,
+        }  # fmt: skip
+
+    def _pose(self, e: _Entry) -> list[dict[str, Any]]:
+        fields = self._pose_fields(e)
+        out: list[dict[str, Any]] = [
+            {"type": "pose", "robot_id": e.robot_id, "mission_id": e.mission_id, **fields}
+        ]
+        margin = fields["margin_s"]
+        if margin is not None and (margin < 0) != e.late and fields["mode"] != "done":
+            e.late = margin < 0
+            kind = "margin_negative" if e.late else "margin_recovered"
+            text = (
+                f"{e.robot_id} is predicted {-margin:.1f} s late"
+                if e.late
+                else f"{e.robot_id} is back within its margin ({margin:.1f} s)"
+            )
+            out.append(
+                {"type": kind, "robot_id": e.robot_id, "mission_id": e.mission_id,
+                 "t_s": fields["t_s"], "time": TIME, "margin_s": margin,
+                 "predicted_lateness_s": max(0.0, -margin), "message": text}
+            )  # fmt: skip
+        return out
+
+    def _event(
+        self, e: _Entry, t_s: float, kind: str, data: dict[str, Any]
+    ) -> list[dict[str, Any]]:
+        if kind == "profile":
+            return [
+                {"type": "profile", "robot_id": e.robot_id, "mission_id": e.mission_id,
+                 "reason": data["reason"], "t_s": data["t_s"], "v_mps": data["v_mps"]}
+            ]  # fmt: skip
+        out: list[dict[str, Any]] = [
+            {"type": "event", "robot_id": e.robot_id, "mission_id": e.mission_id,
+             "t_s": t_s, "time": TIME, "kind": kind, "data": data}
+        ]  # fmt: skip
+        if kind == "mission_completed":
+            out.append({"type": "mission", "mission": self._mission(e, "completed")})
+        return out
+
+    def _apply_actions(self, out: list[dict[str, Any]]) -> None:
+        with self._lock:
+            pending, self._pending = self._pending, []
+        for action in pending:
+            if action[0] == "remove_obstacle":
+                for o in [o for o in self.world if o.id == action[1]]:
+                    self.world.remove(o)
+                    out.append(
+                        {"type": "obstacle", "event": "removed", "obstacle": _obstacle_public(o)}
+                    )
+            else:
+                _, robot_id, ahead_m = action
+                e = next(e for e in self.entries if e.robot_id == robot_id)
+                pose = e.sim.pose()
+                d = ahead_m + 0.4 + 0.4  # front of the chassis, then half the obstacle
+                self._dropped += 1
+                o = Obstacle(
+                    f"drop-{self._dropped}",
+                    Rect(pose.x + d * math.cos(pose.theta), pose.y + d * math.sin(pose.theta),
+                         0.8, 0.8, pose.theta, "obstacle", "dropped"),
+                    self.t_s,
+                )  # fmt: skip
+                self.world.append(o)
+                out.append(
+                    {"type": "obstacle", "event": "added",
+                     "obstacle": {**_obstacle_public(o), "robot_id": robot_id}}
+                )  # fmt: skip
+
+
+def _obstacle_public(o: Obstacle) -> dict[str, Any]:
+    return {
+        "id": o.id, "x": o.rect.cx, "y": o.rect.cy, "yaw": o.rect.yaw,
+        "width_m": o.rect.width_m, "depth_m": o.rect.length_m,
+        "lifetime_s": o.lifetime_s, "appeared_at": TIME,
+    }  # fmt: skip
