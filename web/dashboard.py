@@ -45,6 +45,7 @@ OBSTACLE_RGB = (249, 115, 22)
 OBSTACLE_HEIGHT_M = 1.1
 PATH_RGB = (71, 85, 105)
 LABEL_HEIGHT_M = 0.95
+RETIRE_AFTER_S = 30.0  # [s] a replaced chart stays (hidden) this long before it is removed
 LABEL_STEP_M = 0.05  # [m] a label moves once its robot moved this far
 TRAIL_CHUNK = 400  # trail points per line-segment node; full chunks are never resent
 NotificationColor = Literal["red", "green", "blue", "gray"]
@@ -68,6 +69,13 @@ class Actions(Protocol):
 
 
 @dataclass(slots=True)
+class _Plot:
+    handle: viser.GuiUplotHandle
+    y_range: tuple[float, float]
+    key: str  # the robot it shows
+
+
+@dataclass(slots=True)
 class _ClientPanel:
     """One browser's own controls: which robot it looks at, whether its camera follows it."""
 
@@ -75,13 +83,10 @@ class _ClientPanel:
     folder: viser.GuiFolderHandle
     robot: viser.GuiDropdownHandle[str]
     follow: viser.GuiCheckboxHandle
-    v_plot: viser.GuiUplotHandle
-    m_plot: viser.GuiUplotHandle
+    v: _Plot | None = None  # v(t), made once the robot has data
+    m: _Plot | None = None  # margin(t)
     drawn: tuple[str, int] = ("", -1)  # (robot, series version) on the plots
-    drawn_robot: str = ""
-    v_range: tuple[float, float] = (0.0, 1.0)
-    m_range: tuple[float, float] = (-5.0, 5.0)
-    v_labels: tuple[str, ...] = ("planned", "measured")
+    retired: list[tuple[float, viser.GuiUplotHandle]] = field(default_factory=list)
 
 
 @dataclass(slots=True)
@@ -142,6 +147,7 @@ class Dashboard:
         self._trails: dict[str, _TrailNodes] = {}
         self._obstacles_drawn = -1
         self._obstacle_nodes: dict[str, tuple[viser.BoxHandle, viser.LabelHandle]] = {}
+        self._obstacle_drawn: dict[str, dict[str, Any]] = {}
         self._alerts_sent = 0
         self._next_panel = 0.0
         self._meshes = geometry.robot_meshes()
@@ -458,12 +464,15 @@ class Dashboard:
                 return
             obstacles = {k: dict(v) for k, v in self.state.obstacles.items()}
         self._obstacles_drawn = version
-        for obstacle_id in set(self._obstacle_nodes) - set(obstacles):
-            for handle in self._obstacle_nodes.pop(obstacle_id):
-                handle.remove()
+        for obstacle_id in list(self._obstacle_nodes):
+            if obstacles.get(obstacle_id) != self._obstacle_drawn.get(obstacle_id):
+                for handle in self._obstacle_nodes.pop(obstacle_id):  # gone, or moved
+                    handle.remove()
+                self._obstacle_drawn.pop(obstacle_id, None)
         for obstacle_id, ob in obstacles.items():
             if obstacle_id in self._obstacle_nodes:
                 continue
+            self._obstacle_drawn[obstacle_id] = ob
             x, y = float(ob.get("x", 0.0)), float(ob.get("y", 0.0))
             yaw = float(ob.get("yaw", 0.0) or 0.0)
             depth, width = float(ob.get("depth_m", 0.5)), float(ob.get("width_m", 0.5))
@@ -532,9 +541,7 @@ class Dashboard:
         with folder:
             robot = gui.add_dropdown("Robot", tuple(ids) or (NO_ROBOT,), order=21)
             follow = gui.add_checkbox("Follow with camera", False, order=22)
-            v_plot = _add_v_plot(gui, ("planned", "measured"), (0.0, 1.0), _EMPTY)
-            m_plot = _add_m_plot(gui, (-5.0, 5.0), _EMPTY)
-        panel = _ClientPanel(client, folder, robot, follow, v_plot, m_plot)
+        panel = _ClientPanel(client, folder, robot, follow)
 
         @follow.on_update
         def _(_: Any) -> None:
@@ -586,6 +593,7 @@ class Dashboard:
                 panel.robot.options = options
 
     def _draw_client_plots(self) -> None:
+        now = time.monotonic()
         for panel in self._panels():
             robot_id = panel.robot.value
             with self.state.lock:
@@ -593,33 +601,54 @@ class Dashboard:
                 if track is None or panel.drawn == (robot_id, track.series_version):
                     continue
                 panel.drawn = (robot_id, track.series_version)
+                key = robot_id  # not the mission: a new mission reuses the charts
                 v = plots.velocity_series(track)
                 m = plots.margin_series(track)
-            # uPlot keeps growing with new data, but not once its series or scales change:
-            # then the chart is made anew (rarely: ranges move in coarse steps).
-            v_range, m_range = _nice(v.y_range, 0.5), _nice(m.y_range, 5.0)
-            if panel.drawn_robot == panel.drawn[0]:  # same robot: ranges only ever grow
-                v_range = _union(v_range, panel.v_range)
-                m_range = _union(m_range, panel.m_range)
-            panel.drawn_robot = panel.drawn[0]
             with panel.client.atomic(), panel.folder:
-                if v.labels != panel.v_labels or v_range != panel.v_range:
-                    panel.v_plot.remove()
-                    panel.v_plot = _add_v_plot(panel.client.gui, v.labels, v_range, v.data)
-                    panel.v_labels, panel.v_range = v.labels, v_range
-                else:
-                    panel.v_plot.data = v.data
-                if m_range != panel.m_range:
-                    panel.m_plot.remove()
-                    panel.m_plot = _add_m_plot(panel.client.gui, m_range, m.data)
-                    panel.m_range = m_range
-                else:
-                    panel.m_plot.data = m.data
+                panel.v = self._plot(panel, panel.v, key, v, _roomy_v_range, _add_v_plot, now)
+                panel.m = self._plot(panel, panel.m, key, m, _roomy_m_range, _add_m_plot, now)
+            for retired_at, handle in list(panel.retired):
+                if now - retired_at > RETIRE_AFTER_S:
+                    handle.remove()
+                    panel.retired.remove((retired_at, handle))
+
+    @staticmethod
+    def _plot(
+        panel: _ClientPanel,
+        plot: _Plot | None,
+        key: str,
+        series: plots.Series,
+        roomy: Any,
+        add: Any,
+        now: float,
+    ) -> _Plot:
+        """Update a chart's data; make it anew for another robot, or when its data outgrow its
+        y range. uPlot keeps growing with new data but stops once its scales or
+        series change, so those are fixed per chart, with room to spare."""
+        lo, hi = _data_range(series)
+        if plot is not None and plot.key == key and plot.y_range[0] <= lo and hi <= plot.y_range[1]:
+            plot.handle.data = series.data
+            return plot
+        y_range = roomy(lo, hi)
+        if plot is not None:
+            if plot.key == key:
+                y_range = _union(y_range, plot.y_range)
+            # Removed later, not now: viser drops a chart's creation still waiting for a
+            # lagging browser when it is removed, but not its data updates, which the
+            # browser then reports as errors.
+            plot.handle.visible = False
+            panel.retired.append((now, plot.handle))
+        return _Plot(add(panel.client.gui, y_range, series.data), y_range, key)
 
     def _update_obstacle_controls(self, obstacles: dict[str, dict[str, Any]]) -> None:
         ids = sorted(obstacles)
-        self._obstacle_pick.options = tuple(ids) or (NO_OBSTACLE,)
-        self._remove_button.disabled = not ids or self.actions is None
+        # Only on change: setting the options re-renders the dropdown (and closes it if open).
+        options = tuple(ids) or (NO_OBSTACLE,)
+        if self._obstacle_pick.options != options:
+            self._obstacle_pick.options = options
+        disabled = not ids or self.actions is None
+        if self._remove_button.disabled != disabled:
+            self._remove_button.disabled = disabled
         items = "".join(
             f"<li><b>{html.escape(i)}</b> at ({float(o.get('x', 0)):.1f}, "
             f"{float(o.get('y', 0)):.1f}) m"
@@ -627,11 +656,13 @@ class Dashboard:
             + "</li>"
             for i, o in sorted(obstacles.items())
         )
-        self._obstacle_list.content = (
+        content = (
             f'<ul style="margin:0 0 0 4px;padding-left:16px;font-size:13px">{items}</ul>'
             if items
             else _muted("No obstacles on the floor.")
         )
+        if self._obstacle_list.content != content:
+            self._obstacle_list.content = content
 
     def _remove_clicked(self, event: Any) -> None:
         obstacle_id = self._obstacle_pick.value
@@ -769,9 +800,9 @@ def _table_html(rows: list[dict[str, Any]]) -> str:
         late_attr = ' data-late="true"' if row["late"] else ""
         body.append(f'<tr data-robot="{html.escape(row["robot"])}"{late_attr}{style}>{cells}</tr>')
     return (
-        '<div style="max-height:320px;overflow-y:auto;padding:0 4px">'
+        '<div style="max-height:320px;overflow:auto;padding:0 4px">'
         '<table class="ontime-fleet" style="width:100%;border-collapse:collapse;font-size:12px;'
-        'font-variant-numeric:tabular-nums">'
+        'font-variant-numeric:tabular-nums;white-space:nowrap">'
         f"<thead><tr>{head}</tr></thead><tbody>{''.join(body)}</tbody></table></div>"
     )
 
@@ -836,20 +867,30 @@ def _m_series() -> tuple[uplot.Series, ...]:
     )
 
 
-_EMPTY = (np.zeros(1), np.full(1, np.nan), np.full(1, np.nan))  # uPlot never grows from empty
+def _data_range(series: plots.Series) -> tuple[float, float]:
+    finite = [y[np.isfinite(y)] for y in series.ys]
+    values = np.concatenate(finite) if finite else np.zeros(0)
+    return (float(values.min()), float(values.max())) if values.size else (0.0, 0.0)
+
+
+def _roomy_v_range(lo: float, hi: float) -> tuple[float, float]:
+    """From 0 to well above the top: a re-plan at the max limits goes ~1.5x the planned."""
+    return (min(0.0, _nice((lo, lo), 0.5)[0]), _nice((0.0, max(1.0, 1.45 * hi)), 0.5)[1])
+
+
+def _roomy_m_range(lo: float, hi: float) -> tuple[float, float]:
+    """Room below zero for the delays to come, and above the margin at the start."""
+    top = max(10.0, 1.1 * hi)
+    bottom = min(-10.0, -0.5 * top, 1.2 * lo)
+    return _nice((bottom, top), 5.0)
 
 
 def _add_v_plot(
-    gui: viser.GuiApi,
-    labels: tuple[str, ...],
-    y_range: tuple[float, float],
-    data: tuple[np.ndarray, ...],
+    gui: viser.GuiApi, y_range: tuple[float, float], data: tuple[np.ndarray, ...]
 ) -> viser.GuiUplotHandle:
-    if len(data) != len(labels) + 1:
-        data = (data[0], *(np.full(data[0].shape, np.nan) for _ in labels))
     return gui.add_uplot(
         data,
-        _v_series(labels),
+        _v_series(("planned", "reconfigured", "measured")),
         title="v(t) [m/s]: planned, reconfigured, measured",
         scales=_scales(y_range),
         legend=uplot.Legend(show=True),

@@ -34,6 +34,7 @@ TRAIL_MAX_POINTS = 20_000  # past this a trail keeps every second point
 HISTORY_MAX_SAMPLES = 4_000  # past this a robot's time series keeps every second sample
 PROFILE_MAX_PIECES = 8  # reconfigured profiles kept per mission (the latest)
 RECENT_MAX = 50  # alerts and events kept for the panel
+PAST_MISSIONS_KEPT = 20
 
 
 class FixtureLike(Protocol):
@@ -180,6 +181,7 @@ class RobotTrack:
     # Reference profiles of the current mission.
     planned: list[ProfilePiece] = field(default_factory=list)
     reconfigured: list[ProfilePiece] = field(default_factory=list)
+    past_missions: list[str] = field(default_factory=list)  # left behind: late news ignored
     # Versions: bumped whenever the matching part changes.
     pose_version: int = 0
     path_version: int = 0
@@ -200,6 +202,10 @@ class RobotTrack:
         self.path_version += 1
         self.trail_version += 1
         self.series_version += 1
+
+
+def _is_live(mission: Mapping[str, Any]) -> bool:
+    return bool(mission) and str(mission.get("status", "")).lower() not in TERMINAL_MISSION_STATUSES
 
 
 def _num(value: Any) -> float | None:
@@ -280,18 +286,26 @@ class FleetState:
             self.roster_version += 1
         return track
 
-    def _follow_mission(self, track: RobotTrack, mission_id: Any) -> None:
-        """A message of another mission than the robot's current one starts that mission."""
-        if mission_id is None or mission_id == track.mission_id:
-            return
+    def _follow_mission(self, track: RobotTrack, mission_id: Any) -> bool:
+        """A message of another mission than the robot's current one starts that mission;
+        one of a mission the robot already left is late news: False, ignore it."""
+        if mission_id is None or str(mission_id) == track.mission_id:
+            return True
+        if str(mission_id) in track.past_missions:
+            return False
+        if track.mission_id is not None:
+            track.past_missions.append(track.mission_id)
+            del track.past_missions[:-PAST_MISSIONS_KEPT]
         track.reset_mission(str(mission_id))
         mission = self.missions.get(str(mission_id))
         if mission is not None:
             track.path_xy = path_from_mission(mission)
+        return True
 
     def _pose(self, msg: Mapping[str, Any]) -> None:
         track = self._track(str(msg["robot_id"]))
-        self._follow_mission(track, msg.get("mission_id"))
+        if not self._follow_mission(track, msg.get("mission_id")):
+            return
         x, y = _num(msg.get("x")), _num(msg.get("y"))
         if x is None or y is None:
             return
@@ -341,7 +355,8 @@ class FleetState:
 
     def _profile(self, msg: Mapping[str, Any]) -> None:
         track = self._track(str(msg["robot_id"]))
-        self._follow_mission(track, msg.get("mission_id"))
+        if not self._follow_mission(track, msg.get("mission_id")):
+            return
         t = np.asarray(msg.get("t_s") or (), dtype=np.float64).ravel()
         v = np.asarray(msg.get("v_mps") or (), dtype=np.float64).ravel()
         if t.size == 0 or t.shape != v.shape:
@@ -376,7 +391,11 @@ class FleetState:
             if not np.array_equal(path, track.path_xy):
                 track.path_xy = path
                 track.path_version += 1
-        elif str(mission.get("status", "")).lower() not in TERMINAL_MISSION_STATUSES:
+        elif _is_live(mission) and (
+            track.mission_id is None or not _is_live(self.missions.get(track.mission_id, {}))
+        ):
+            # The robot has nothing running: show the new mission's path at once. (A mission
+            # queued behind a running one takes over with its first pose or profile.)
             self._follow_mission(track, mission_id)
 
     def _obstacle(self, msg: Mapping[str, Any]) -> None:
@@ -388,7 +407,7 @@ class FleetState:
         if msg.get("event") == "removed":
             if self.obstacles.pop(obstacle_id, None) is not None:
                 self.obstacles_version += 1
-        else:
+        elif self.obstacles.get(obstacle_id) != obstacle:  # a repeat changes nothing
             self.obstacles[obstacle_id] = dict(obstacle)
             self.obstacles_version += 1
 

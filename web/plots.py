@@ -54,7 +54,7 @@ def _merged(pieces: list[ProfilePiece]) -> ProfilePiece | None:
 
 
 def velocity_series(track: RobotTrack) -> Series:
-    """v(t) [m/s] over mission time [s]: planned, reconfigured (if re-planned), measured."""
+    """v(t) [m/s] over mission time [s]: planned, reconfigured, measured."""
     hist_t = np.asarray(track.hist_t_s, dtype=np.float64)
     hist_v = np.asarray(track.hist_speed_mps, dtype=np.float64)
     step = _stride(hist_t.size)
@@ -71,9 +71,9 @@ def velocity_series(track: RobotTrack) -> Series:
         _on_grid(grid, planned.t_s, planned.v_mps) if planned else np.full(grid.shape, np.nan)
     )
     labels.append("planned")
-    if track.reconfigured:
-        ys.append(_latest_on_grid(grid, track.reconfigured))
-        labels.append("reconfigured")
+    # Always there (all NaN until a re-plan): a chart whose series change must be made anew.
+    ys.append(_latest_on_grid(grid, track.reconfigured))
+    labels.append("reconfigured")
     ys.append(_measured_on_grid(grid, hist_t, hist_v))
     labels.append("measured")
     return Series(grid, tuple(ys), tuple(labels), _range(ys, floor=0.0, least=1.0))

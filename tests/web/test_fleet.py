@@ -153,6 +153,29 @@ def test_new_mission_resets_trail_plots_and_profiles() -> None:
     assert track.path_xy.shape == (0, 2)
 
 
+def test_late_news_of_a_previous_mission_does_not_undo_the_new_one() -> None:
+    state = FleetState()
+    state.apply(pose(mission="m1", t=50.0))
+    state.apply(
+        {"type": "profile", "robot_id": "r1", "mission_id": "m2", "reason": "planned",
+         "t_s": [0, 5, 10], "v_mps": [0, 1, 0]}
+    )  # fmt: skip
+    state.apply(pose(mission="m1", t=50.1, x=5.0, mode="done"))  # sent before m2 started
+    track = state.robots["r1"]
+    assert track.mission_id == "m2" and track.planned and track.x == 1.0
+
+
+def test_mission_queued_behind_a_running_one_waits_for_its_first_pose() -> None:
+    state = FleetState()
+    state.apply({"type": "mission", "mission": MISSION})
+    state.apply(pose(mission="m1", t=1.0))
+    state.apply({"type": "mission", "mission": {**MISSION, "id": "m2", "status": "queued"}})
+    assert state.robots["r1"].mission_id == "m1"
+    state.apply({"type": "mission", "mission": {**MISSION, "status": "completed"}})
+    state.apply({"type": "mission", "mission": {**MISSION, "id": "m3", "status": "queued"}})
+    assert state.robots["r1"].mission_id == "m3"  # nothing runs: the next one shows
+
+
 def test_finished_mission_does_not_take_over_the_robot() -> None:
     state = FleetState()
     state.apply({"type": "mission", "mission": MISSION})

@@ -82,7 +82,10 @@ def served(tmp_path_factory: pytest.TempPathFactory) -> Iterator[tuple[str, str]
                 pass
             assert time.monotonic() < deadline, "ontime serve did not answer /healthz"
             time.sleep(0.2)
-        yield api, f"http://127.0.0.1:{viser_port}/"
+        # viser moves on when the port is taken: the service reports the one it bound.
+        health = httpx.get(f"{api}/healthz", timeout=5.0).json()
+        port = health.get("dashboard_port") or viser_port
+        yield api, f"http://127.0.0.1:{port}/"
     finally:
         proc.terminate()
         try:
