@@ -10,7 +10,6 @@ waits only for the browser to show the result. The same checks against a real
 from __future__ import annotations
 
 import math
-import re
 from collections.abc import Iterator
 from dataclasses import dataclass
 from pathlib import Path
@@ -201,8 +200,11 @@ def test_page_loads_without_console_errors_and_fetches_nothing_from_outside(
         if not url.startswith("data:")
     }
     assert hosts == {f"127.0.0.1:{session.dash.port}"}
-    # The share button is hidden.
-    assert session.page.get_by_role("button", name=re.compile("share", re.I)).count() == 0
+    # The share button is hidden (viser shows it by default: a share icon titled "Share").
+    assert (
+        session.page.locator("svg.tabler-icon-share, [title*=hare], [aria-label*=hare]").count()
+        == 0
+    )
 
 
 def _camera_on(
