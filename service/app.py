@@ -131,14 +131,15 @@ async def start_services(
 def _start_dashboard(
     services: Services, stack: AsyncExitStack, loop: asyncio.AbstractEventLoop
 ) -> None:
-    try:
-        from web.dashboard import Dashboard  # type: ignore[import-not-found,unused-ignore]
-    except ImportError as exc:
-        log.warning("The dashboard is not available (%s); serving the API without it.", exc)
-        return
+    from web.dashboard import Dashboard
+
     s = services.settings
     dash = Dashboard(
-        services.fleet.fab_map, s.host, s.viser_port, DashboardActions(services.fleet, loop)
+        services.fleet.fab_map,
+        s.host,
+        s.viser_port,
+        DashboardActions(services.fleet, loop),
+        demo=s.demo,
     )
     dash.start()
     stack.callback(dash.stop)
