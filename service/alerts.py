@@ -66,8 +66,13 @@ class AlertEngine:
                         t_s,
                         time,
                         margin_s,
-                        f"Robot {robot_id} will be {_fmt(late_by)} s late on mission "
-                        f"{mission_id} even at its max limits (margin {_fmt(margin_s)} s).",
+                        (
+                            f"Robot {robot_id} will be {_fmt(late_by)} s late on mission "
+                            f"{mission_id} even at its max limits (margin {_fmt(margin_s)} s)."
+                            if late_by >= 0.05
+                            else f"Robot {robot_id} has no margin left on mission {mission_id}: "
+                            "any further delay makes it late, even at its max limits."
+                        ),
                     )
                 )
             elif st.negative and margin_s >= self.recover_s:

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import argparse
+import contextlib
 import importlib
 import json
 import os
@@ -60,9 +61,10 @@ def run(args: argparse.Namespace) -> int:
             mod = importlib.import_module(module)
         except ModuleNotFoundError:
             continue
-        if not args.json:
-            print(f"running {name} ...", file=sys.stderr, flush=True)
-        out[name] = getattr(mod, fn)()
+        print(f"running {name} ...", file=sys.stderr, flush=True)
+        # what a section's libraries print (viser's banner) must not mix into the figures
+        with contextlib.redirect_stdout(sys.stderr):
+            out[name] = getattr(mod, fn)()
     if args.json:
         json.dump(out, sys.stdout)
         print()
