@@ -722,7 +722,11 @@ components:
       - width_m
       - depth_m
       title: DisturbanceIn
-      description: 'An obstacle that steps in during the mission: at (`x`, `y`) or `ahead_m` ahead.'
+      description: 'A scripted obstacle that steps in during the mission, at (`x`, `y`) or `ahead_m`
+
+        ahead: a scenario replayed on this mission''s robot. Only this robot meets it (it is
+
+        shown, and an operator may remove it); POST /obstacles puts one that every robot sees.'
     EventPublic:
       properties:
         t_s:

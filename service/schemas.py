@@ -118,7 +118,9 @@ class WaypointIn(Strict):
 
 
 class DisturbanceIn(Strict):
-    """An obstacle that steps in during the mission: at (`x`, `y`) or `ahead_m` ahead."""
+    """A scripted obstacle that steps in during the mission, at (`x`, `y`) or `ahead_m`
+    ahead: a scenario replayed on this mission's robot. Only this robot meets it (it is
+    shown, and an operator may remove it); POST /obstacles puts one that every robot sees."""
 
     at_s: float = Field(ge=0, le=1e6, description="[s] since the mission started")
     width_m: float = Field(gt=0, le=100, description="[m] across the path")

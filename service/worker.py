@@ -137,6 +137,7 @@ class Worker:
         self._known: dict[str, Any] = {}
         self._removed: set[str] = set()
         self.obstacles: list[Any] = []
+        self._views: dict[str, list[Any]] = {}
         self._next_prune = 0.0
         self.out: list[tuple[Any, ...]] = []
         self.steps = 0
@@ -227,7 +228,16 @@ class Worker:
         return float(t) if t is not None else -math.inf
 
     def _rebuild_obstacles(self) -> None:
-        self.obstacles = list(self._known.values())
+        """Everyone's obstacles, and per mission the view with its own scripted ones."""
+        known = list(self._known.values())
+        self.obstacles = [o for o in known if o.owner is None]
+        owners = {o.owner for o in known if o.owner is not None}
+        self._views = {m: [o for o in known if o.seen_by(m)] for m in owners}
+
+    def _view(self, r: _Robot) -> list[Any]:
+        if not self._views or r.mission_id is None:
+            return self.obstacles
+        return self._views.get(r.mission_id, self.obstacles)
 
     def prune_obstacles(self) -> None:
         """Forget the obstacles whose lifetime has passed for every robot of this worker."""
@@ -267,7 +277,7 @@ class Worker:
     def _step(self, r: _Robot, dt: float) -> None:
         cfg = self.config
         t_world = r.world_t + dt
-        out = r.sim.step(self.obstacles, t_world)
+        out = r.sim.step(self._view(r), t_world)
         r.world_t = t_world
         r.k += 1
         self.steps += 1

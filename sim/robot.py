@@ -364,7 +364,8 @@ class RobotSim:
     def _scan(
         self, obstacles: Sequence[Obstacle], world_t_s: float
     ) -> tuple[LaserScan, np.ndarray]:
-        alive = [o for o in obstacles if o.alive(world_t_s)]
+        mission = self._run.id if self._run is not None else None
+        alive = [o for o in obstacles if o.alive(world_t_s) and o.seen_by(mission)]
         key = tuple(o.id for o in alive)
         x = self._x
         moved = math.hypot(x[0] - self._cull_xy[0], x[1] - self._cull_xy[1])
@@ -415,7 +416,7 @@ class RobotSim:
         if d.ahead_m is None:
             assert d.x is not None and d.y is not None
             rect = Rect(d.x, d.y, d.depth_m, d.width_m, d.yaw_rad, "obstacle", name)
-            return Obstacle(f"{run.id}-d{i}", rect, world_t_s, d.lifetime_s)
+            return Obstacle(f"{run.id}-d{i}", rect, world_t_s, d.lifetime_s, run.id)
         legs = run.plan.legs
         j = min(run.leg_i, len(legs) - 1)
         lp = legs[j]
@@ -432,7 +433,7 @@ class RobotSim:
         cx = lp.start.x + c * centre - s * d.offset_m
         cy = lp.start.y + s * centre + c * d.offset_m
         rect = Rect(cx, cy, d.depth_m, d.width_m, lp.heading_rad, "obstacle", name)
-        return Obstacle(f"{run.id}-d{i}", rect, world_t_s, d.lifetime_s)
+        return Obstacle(f"{run.id}-d{i}", rect, world_t_s, d.lifetime_s, run.id)
 
     def _leg_line(self, lp: LegPlan, profile: Profile) -> _Line:
         dth = math.atan2(

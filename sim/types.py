@@ -105,6 +105,12 @@ class Obstacle:
     rect: Rect
     appeared_s: float  # [s] world sim time
     lifetime_s: float | None = None  # [s]; None: until an operator removes it
+    owner: str | None = None
+    """The mission whose scripted disturbance this is: only that mission's robot meets it
+    (a scenario replayed in a live fleet must not block the others). None: everyone's."""
+
+    def seen_by(self, mission_id: str | None) -> bool:
+        return self.owner is None or self.owner == mission_id
 
     def alive(self, t_s: float) -> bool:
         return t_s >= self.appeared_s and (

@@ -235,3 +235,19 @@ def test_heading_follows_the_waypoints() -> None:
     at_40 = r.timeline["t_s"].index(40.0)
     assert r.timeline["theta"][at_40] == pytest.approx(1.2, abs=0.02)
     assert r.timeline["theta"][-1] == pytest.approx(-0.5, abs=0.02)
+
+
+def test_another_missions_scripted_obstacle_is_not_met() -> None:
+    fab = corridor(1.0, 1.0)
+    spec = MissionSpec(Pose(0, 0, 0), (Waypoint(40.0, 0.0, 0.0, 60.0),))
+    rect = Rect(20.0, 0.0, 0.8, 0.8, 0.0, "obstacle")
+    theirs = Obstacle("other-d0", rect, 0.0, None, owner="other")
+    mine = Obstacle("m-d0", rect, 0.0, None, owner="m")
+    for world, blocked in (([theirs], False), ([mine], True)):
+        robot = RobotSim(spec.start, fab, seed=1)
+        robot.start_mission(spec, "m")
+        modes = set()
+        for k in range(3000):
+            robot.step(world, k * 0.01)
+            modes.add(robot.telemetry().mode)
+        assert ("waiting" in modes) is blocked

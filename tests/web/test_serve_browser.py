@@ -19,6 +19,7 @@ import httpx
 import numpy as np
 import pytest
 from PIL import Image
+from playwright.sync_api import TimeoutError as PlaywrightTimeout
 
 LOAD_TIMEOUT_MS = 60_000
 EVENT_TIMEOUT_MS = 180_000  # the demo's scenario has to play up to the obstacle
@@ -132,17 +133,43 @@ def test_negative_margin_shows_a_notification(page: Any) -> None:
 def test_removing_an_obstacle_lets_the_waiting_robot_go_on(
     served: tuple[str, str], page: Any
 ) -> None:
+    """An operator's obstacle, too wide to bypass, stops a moving robot until it is
+    removed from the panel."""
     api, _ = served
-    waiting = page.locator("table.ontime-fleet tr[data-robot]", has_text="waiting")
-    waiting.first.wait_for(timeout=EVENT_TIMEOUT_MS)
-    robot_id = waiting.first.get_attribute("data-robot")
+    moving = page.locator("table.ontime-fleet tr[data-robot]", has_text="following")
+    moving.first.wait_for(timeout=EVENT_TIMEOUT_MS)
+    robot_id = moving.first.get_attribute("data-robot")
     assert robot_id
-    obstacles = _items(httpx.get(f"{api}/obstacles", timeout=5.0).json(), "obstacles")
-    assert obstacles
-    blocking = [o for o in obstacles if o.get("robot_id") == robot_id] or obstacles
-    obstacle_id = str(blocking[0]["id"])
-    page.get_by_role("combobox", name="Obstacle").click()
-    page.get_by_role("option", name=obstacle_id, exact=True).click()
+    made = httpx.post(
+        f"{api}/obstacles",
+        json={"robot_id": robot_id, "ahead_m": 3.0, "width_m": 6.0, "depth_m": 0.8},
+        timeout=5.0,
+    )
+    assert made.status_code == 201, made.text
+    obstacle_id = str(made.json()["id"])
+    page.wait_for_function(
+        "([robot]) => { const r = document.querySelector("
+        '`table.ontime-fleet tr[data-robot="${robot}"]`);'
+        " return r && r.innerText.includes('waiting'); }",
+        arg=[robot_id],
+        timeout=EVENT_TIMEOUT_MS,
+    )
+    # The list is re-rendered (and the dropdown closed) whenever an obstacle comes or goes in
+    # the running demo: pick again until the pick holds.
+    pick = page.get_by_role("combobox", name="Obstacle")
+    for _ in range(20):
+        try:
+            pick.click(timeout=5000)
+            page.get_by_role("option", name=obstacle_id, exact=True).click(timeout=3000)
+            page.wait_for_function(
+                "([id]) => [...document.querySelectorAll('input')].some(i => i.value === id)",
+                arg=[obstacle_id],
+                timeout=2000,
+            )
+            break
+        except PlaywrightTimeout:
+            page.keyboard.press("Escape")
+    assert pick.input_value() == obstacle_id
     page.get_by_role("button", name="Remove obstacle").click()
     page.wait_for_function(
         "([robot]) => { const r = document.querySelector("
