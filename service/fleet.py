@@ -439,6 +439,19 @@ class Fleet:
             return (wp.x, wp.y, wp.theta)
         return r.pose
 
+    def _reestimate_queue(self, r: RobotState, end_unix: float) -> None:
+        """The robot's mission has started: its queue now starts from that mission's real
+        deadline, not from the estimate made when each was queued."""
+        for mid in r.queue:
+            q = self.missions[mid]
+            begin = end_unix
+            if q.start_at_world is not None:
+                begin = max(begin, self.clock.wall_of(q.start_at_world))
+            if q.row["expected_start_unix"] != begin:
+                q.row["expected_start_unix"] = begin
+                self._save_mission(q, "expected_start_unix")
+            end_unix = begin + q.row["deadline_s"] / q.row["speed"]
+
     def _expected_end_world(self, r: RobotState) -> float:
         """When the robot's queue is expected to be done, in world time."""
         t = self.clock.now()
@@ -886,6 +899,7 @@ class Fleet:
         )
         m.legs = _leg_rows(mission_id, plan)
         self._save_mission(m)
+        self._reestimate_queue(r, started_unix + plan.deadline_s / self.clock.speed)
         legs = list(m.legs)
 
         def job(conn: Any) -> None:

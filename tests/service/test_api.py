@@ -3,13 +3,14 @@
 from __future__ import annotations
 
 from collections.abc import Callable, Iterator
+from datetime import datetime
 from typing import Any
 
 import httpx
 import pytest
 from websockets.exceptions import InvalidStatus
 
-from tests.service.conftest import Server
+from tests.service.conftest import Server, mission_status, wait_for
 
 PAPER_WAYPOINTS = [
     {"x": 50, "y": 50, "theta": 0, "duration_s": 60},
@@ -190,27 +191,37 @@ def test_an_idempotency_key_never_creates_a_duplicate(srv: Server) -> None:
 
 
 def test_missions_queue_and_feasibility_counts_from_the_previous_end(srv: Server) -> None:
-    first = srv.http.post("/missions", json=mission()).json()
-    back = [{"x": 90, "y": 0, "theta": 0, "duration_s": 40}]
-    # 60 m from where the first mission ends needs 48 s: 40 s is too short there
-    short = srv.http.post("/missions", json=mission(waypoints=back))
-    assert short.status_code == 422 and errors(short)[0]["ctx"]["t_min_s"] == 48.01
-    # 50 s is enough from (150, 1), although 90 m from the robot's pose would not be
-    second = srv.http.post("/missions", json=mission(waypoints=[dict(back[0], duration_s=50)]))
-    assert second.status_code == 201, second.text
-    s = second.json()
-    assert s["status"] == "queued"
-    assert s["start"] == {"x": 150, "y": 1, "theta": 0}  # where the first one ends
-    assert s["legs"][0]["distance_m"] == pytest.approx(60.01, abs=0.01)
-    assert s["legs"][0]["planned_start_at"] >= first["deadline_at"]  # after the first ends
-    cancelled = srv.http.post(f"/missions/{s['id']}/cancel")
-    assert cancelled.status_code == 200 and cancelled.json()["status"] == "cancelled"
-    assert srv.http.post(f"/missions/{s['id']}/cancel").status_code == 409
-    assert srv.http.delete("/robots/amr-1").status_code == 409  # its first mission is on
-    listed = srv.http.get("/missions", params={"status": "cancelled"}).json()["missions"]
-    assert [m["id"] for m in listed] == [s["id"]]
-    assert srv.http.post(f"/missions/{first['id']}/cancel").json()["status"] == "cancelled"
-    assert srv.http.get("/missions/m-000000000000").status_code == 404
+    with srv.ws("/ws/telemetry") as ws:
+        assert wait_for(ws, lambda m: True)["type"] == "snapshot"
+        first = srv.http.post("/missions", json=mission()).json()
+        back = [{"x": 90, "y": 0, "theta": 0, "duration_s": 40}]
+        # 60 m from where the first mission ends needs 48 s: 40 s is too short there
+        short = srv.http.post("/missions", json=mission(waypoints=back))
+        assert short.status_code == 422 and errors(short)[0]["ctx"]["t_min_s"] == 48.01
+        # 50 s is enough from (150, 1), although 90 m from the robot's pose would not be
+        second = srv.http.post("/missions", json=mission(waypoints=[dict(back[0], duration_s=50)]))
+        assert second.status_code == 201, second.text
+        s = second.json()
+        assert s["status"] == "queued"
+        assert s["start"] == {"x": 150, "y": 1, "theta": 0}  # where the first one ends
+        assert s["legs"][0]["distance_m"] == pytest.approx(60.01, abs=0.01)
+        # it starts when the first ends: once the first has started (the times of both were
+        # estimates until then), exactly at its deadline
+        wait_for(ws, mission_status(first["id"], "running"))
+        first_now = srv.http.get(f"/missions/{first['id']}").json()
+        second_now = srv.http.get(f"/missions/{s['id']}").json()
+        gap = datetime.fromisoformat(
+            second_now["legs"][0]["planned_start_at"]
+        ) - datetime.fromisoformat(first_now["deadline_at"])
+        assert abs(gap.total_seconds()) <= 0.002
+        cancelled = srv.http.post(f"/missions/{s['id']}/cancel")
+        assert cancelled.status_code == 200 and cancelled.json()["status"] == "cancelled"
+        assert srv.http.post(f"/missions/{s['id']}/cancel").status_code == 409
+        assert srv.http.delete("/robots/amr-1").status_code == 409  # its first mission is on
+        listed = srv.http.get("/missions", params={"status": "cancelled"}).json()["missions"]
+        assert [m["id"] for m in listed] == [s["id"]]
+        assert srv.http.post(f"/missions/{first['id']}/cancel").json()["status"] == "cancelled"
+        assert srv.http.get("/missions/m-000000000000").status_code == 404
 
 
 def test_mission_pages_follow_the_cursor(srv: Server) -> None:
