@@ -279,8 +279,10 @@ class Dashboard:
             )
             self._map_nodes.append(box)
         span = max(w, h)
-        server.initial_camera.look_at = (cx, cy, 0.0)
-        server.initial_camera.position = (cx, cy - 0.6 * span, 0.75 * span)
+        # an overview of the whole floor, aimed right of its centre so that the panel on
+        # the right covers as little of it as it can
+        server.initial_camera.look_at = (cx + 0.1 * span, cy, 0.0)
+        server.initial_camera.position = (cx + 0.1 * span, cy - 0.5 * span, 0.55 * span)
 
     def _draw_fleet(self, server: viser.ViserServer) -> None:
         with self.state.lock:
