@@ -74,6 +74,7 @@ class NavParams:
     brake_mps2: float = 1.0  # hardest braking for an obstacle closer than the stop distance
     arrive_tol_m: float = 0.05  # a leg ends when the robot is this close to its waypoint
     map_tol_m: float = 0.08  # a laser hit this close to a known fixture is the fixture
+    clear_s: float = 0.5  # [s] the way must be seen clear this long before the robot goes on
 
 
 @dataclass(frozen=True, slots=True)

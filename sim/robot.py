@@ -111,6 +111,7 @@ class _Bypass:
     s_start: float  # [m] along the leg where the robot stepped aside
     s_pass: float  # [m] along the leg where it steps back
     stage: str  # "aside" | "forward" | "back"
+    held: bool = False  # stopped on the current line: something stepped into it
 
 
 @dataclass(slots=True)
@@ -130,6 +131,7 @@ class _Run:
     bypass: _Bypass | None = None
     pending: list[tuple[int, Disturbance]] = field(default_factory=list)
     s_hold: float = 0.0
+    clear_since: float | None = None  # [s] since when the lasers have seen the way clear
     margin_s: float = 0.0
     end_s: float | None = None
     status: str = "running"
@@ -622,7 +624,7 @@ class RobotSim:
             if tau >= prof.t_end and scanned:
                 self._decide(run, lp, prof.s_end, tau, events)
         elif mode == "waiting":
-            if scanned and self._obstacle_ahead(lp, run.s_hold) is None:
+            if scanned and self._seen_clear(run, tau, self._obstacle_ahead(lp, run.s_hold)):
                 self._obstacle_cleared(run, tau, run.s_hold, events)
                 self._set_leg_profile(
                     run,
@@ -747,6 +749,10 @@ class RobotSim:
         assert bp is not None and obs is not None
         half_along, _ = self._footprint(lp.heading_rad, self._line.theta0)
         line = self._line
+        if scanned and self._hold_for_blocker(line, bp, tau, events):
+            return
+        if bp.held:
+            return
         if bp.stage == "forward" and scanned:
             pts = self._leg_frame_points(lp)
             if pts is not None:
@@ -791,6 +797,66 @@ class RobotSim:
             self._set_leg_profile(
                 run, self._replan(run, run.leg_i, bp.s_pass, 0.0, tau), tau, events, "bypassed"
             )
+
+    def _seen_clear(self, run: _Run, tau: float, hit: float | None) -> bool:
+        """Whether the way has been seen clear for `nav.clear_s` (a person may fall between
+        two beams for one scan: one clear scan is not enough to go on)."""
+        if hit is not None:
+            run.clear_since = None
+            return False
+        if run.clear_since is None:
+            run.clear_since = tau
+        if tau - run.clear_since >= self.config.nav.clear_s - 1e-9:
+            run.clear_since = None
+            return True
+        return False
+
+    def _hold_for_blocker(self, line: _Line, bp: _Bypass, tau: float, events: list[Event]) -> bool:
+        """Someone stepped into the bypass line the robot is on: stop short of them, and go
+        on along the same line once the lasers see it clear. True while held."""
+        nav = self.config.nav
+        s_now, v_now, _ = line.profile.at(tau)
+        hit = self._line_ahead(line, s_now)
+        run = self._run
+        assert run is not None
+        if hit is not None and not bp.held:
+            half_along, _ = self._footprint(math.atan2(line.uy, line.ux), line.theta0)
+            # stop now at the recommended deceleration, harder if that would come too close
+            rec = self.config.rec
+            soon = s_now + v_now * v_now / (2 * rec.d_mps2)
+            s_stop = max(min(hit - nav.protection_m - half_along, soon), s_now)
+            line.profile = profiles.stop_at(s_now, v_now, s_stop, rec, tau, nav.brake_mps2)
+            bp.held = True
+            events.append(
+                Event(tau, "bypass_held", {"stage": bp.stage, "distance_m": round(hit - s_now, 3)})
+            )
+        elif bp.held and self._seen_clear(run, tau, hit) and tau >= line.profile.t_end:
+            line.profile = profiles.min_time(s_now, 0.0, line.length, self.config.rec, tau)
+            bp.held = False
+            events.append(Event(tau, "bypass_resumed", {"stage": bp.stage}))
+        return bp.held
+
+    def _line_ahead(self, line: _Line, s_robot: float) -> float | None:
+        """Position along `line` [m] of the nearest unexpected hit in the corridor the robot
+        will still sweep on it."""
+        if self._last_scan is None:
+            return None
+        scan, mask = self._last_scan
+        if not mask.any():
+            return None
+        pts = scan.points[mask]
+        dx, dy = pts[:, 0] - line.ox, pts[:, 1] - line.oy
+        along = line.ux * dx + line.uy * dy
+        across = -line.uy * dx + line.ux * dy
+        nav = self.config.nav
+        half_along, half_across = self._footprint(math.atan2(line.uy, line.ux), line.theta0)
+        front = s_robot + half_along
+        sel = (
+            (along > front - 0.05)
+            & (along < min(front + nav.detect_m, line.length + half_along))
+            & (np.abs(across) < half_across + nav.corridor_margin_m)
+        )
+        return float(along[sel].min()) if sel.any() else None
 
     def _obstacle_cleared(self, run: _Run, tau: float, s: float, events: list[Event]) -> None:
         obs = run.current

@@ -16,9 +16,10 @@ PAPER_WAIT_S = {2: 10.0, 3: 25.0, 4: 50.0}
 # Where the obstacles step in: ahead of the robot's front, on its path [m].
 AHEAD_M = 3.0
 OBSTACLE_SIZE_M = 0.8  # width and depth: a person with a cart
-# The second obstacle stays this much longer than the robot waits: the time the robot
-# needs to stop in front of it after it appears.
-STOP_ALLOWANCE_S = 4.0
+# The second obstacle stays this much longer than the robot waits (the paper's 10, 25 and
+# 50 s): the 3.75 s the robot needs to stop in front of it after it appears, less the
+# 0.5 s the lasers must see the way clear before it goes on (`NavParams.clear_s`).
+STOP_ALLOWANCE_S = 3.25
 BYPASSED_LIFETIME_S = 60.0  # the first and third obstacles leave after a minute
 
 

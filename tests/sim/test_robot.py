@@ -67,9 +67,10 @@ def test_wait_lasts_as_long_as_the_obstacle() -> None:
     waiting = [
         t for t, m in zip(r.timeline["t_s"], r.timeline["mode"], strict=True) if m == "waiting"
     ]
-    # it appears at 12 s and stays 20 s; the robot needs a few seconds to stop in front of it
+    # it appears at 12 s and stays 20 s; the robot needs a few seconds to stop in front of it,
+    # and goes on once its lasers have seen the way clear for 0.5 s
     assert waiting[0] == pytest.approx(15.5, abs=1.0)
-    assert waiting[-1] == pytest.approx(32.0, abs=0.2)
+    assert waiting[-1] == pytest.approx(32.5, abs=0.2)
 
 
 def test_removing_the_obstacle_lets_the_waiting_robot_go_on() -> None:
@@ -87,7 +88,7 @@ def test_removing_the_obstacle_lets_the_waiting_robot_go_on() -> None:
             waited += 0.01
             if waited > 5.0:
                 world = []  # an operator moved it away
-    assert waited == pytest.approx(5.0, abs=0.2)
+    assert waited == pytest.approx(5.0 + 0.5, abs=0.15)  # and 0.5 s to see the way clear
     assert not robot.mission_active
     assert robot.telemetry().mode == "done"
 
@@ -251,3 +252,26 @@ def test_another_missions_scripted_obstacle_is_not_met() -> None:
             robot.step(world, k * 0.01)
             modes.add(robot.telemetry().mode)
         assert ("waiting" in modes) is blocked
+
+
+def test_someone_stepping_into_the_bypass_stops_the_robot_until_they_leave() -> None:
+    spec = MissionSpec(
+        Pose(0, 0, 0),
+        (Waypoint(50.0, 0.0, 0.0, 60.0),),
+        disturbances=(
+            Disturbance(at_s=12.0, width_m=0.8, depth_m=0.8, lifetime_s=None, ahead_m=3.0),
+            # a person steps onto the bypass line while the robot is stepping aside
+            Disturbance(at_s=17.0, width_m=0.4, depth_m=0.3, lifetime_s=6.0, x=14.4, y=1.0),
+        ),
+    )
+    r = simulate(spec, corridor(None, None))
+    kinds = [e.kind for e in r.events]
+    assert "bypass_held" in kinds and "bypass_resumed" in kinds
+    held = next(e.t_s for e in r.events if e.kind == "bypass_held")
+    resumed = next(e.t_s for e in r.events if e.kind == "bypass_resumed")
+    assert resumed == pytest.approx(23.0 + 0.5, abs=0.2)  # it left at 23 s, seen clear 0.5 s
+    for t, x, y in zip(r.timeline["t_s"], r.timeline["x"], r.timeline["y"], strict=True):
+        if held + 1.5 < t < resumed:
+            assert math.hypot(x - 14.4, y - 1.0) > 1.2  # stopped well short of the person
+    assert [o["action"] for o in r.obstacles] == ["bypass_left"]
+    assert r.final_lateness_s == pytest.approx(0.0, abs=0.05)
