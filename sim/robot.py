@@ -478,7 +478,7 @@ class RobotSim:
         run.leg_profile = prof
         self._line = self._leg_line(lp, prof)
         if leg_i == 0:
-            events.append(self._profile_event(run, tau, "planned"))
+            events.append(self._profile_event(tau, "planned"))
 
     def _set_leg_profile(
         self, run: _Run, prof: Profile, tau: float, events: list[Event], why: str
@@ -488,9 +488,9 @@ class RobotSim:
         run.mode = "recovering"
         self._line = self._leg_line(lp, prof)
         events.append(Event(tau, "replanned", {"leg": lp.index, "reason": why}))
-        events.append(self._profile_event(run, tau, "reconfigured"))
+        events.append(self._profile_event(tau, "reconfigured"))
 
-    def _profile_event(self, run: _Run, tau: float, reason: str) -> Event:
+    def _profile_event(self, tau: float, reason: str) -> Event:
         ts, vs = self.predicted_profile(tau)
         return Event(tau, "profile", {"reason": reason, "t_s": ts, "v_mps": vs})
 
@@ -539,7 +539,7 @@ class RobotSim:
             nxt = run.plan.legs[run.leg_i + 1]
             self._begin_leg(run.leg_i + 1, max(end_s, nxt.planned_start_s), events)
             if run.mode == "recovering":
-                events.append(self._profile_event(run, tau, "reconfigured"))
+                events.append(self._profile_event(tau, "reconfigured"))
         else:
             run.status = "completed"
             run.mode = "done"
@@ -716,11 +716,10 @@ class RobotSim:
         side = 1 if action == "bypass_left" else -1
         run.bypass = _Bypass(side, target, s_robot, s_robot, "aside")
         run.mode = "bypassing"
-        self._bypass_line(run, lp, s_robot, 0.0, s_robot, target, tau)
+        self._bypass_line(lp, s_robot, 0.0, s_robot, target, tau)
 
     def _bypass_line(
         self,
-        run: _Run,
         lp: LegPlan,
         s0: float,
         e0: float,
@@ -770,7 +769,6 @@ class RobotSim:
                         s_now, v_now, _ = line.profile.at(tau)
                         bp.s_pass = s_pass
                         self._bypass_line(
-                            run,
                             lp,
                             bp.s_start + s_now,
                             bp.e_target,
@@ -787,10 +785,10 @@ class RobotSim:
             bp.stage = "forward"
             s_pass = min(obs.s_near + 0.3 + nav.clearance_m + half_along, lp.distance_m)
             bp.s_pass = s_pass
-            self._bypass_line(run, lp, bp.s_start, bp.e_target, s_pass, bp.e_target, tau)
+            self._bypass_line(lp, bp.s_start, bp.e_target, s_pass, bp.e_target, tau)
         elif bp.stage == "forward":
             bp.stage = "back"
-            self._bypass_line(run, lp, bp.s_pass, bp.e_target, bp.s_pass, 0.0, tau)
+            self._bypass_line(lp, bp.s_pass, bp.e_target, bp.s_pass, 0.0, tau)
         else:
             run.bypass = None
             self._obstacle_cleared(run, tau, bp.s_pass, events)
