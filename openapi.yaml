@@ -1145,8 +1145,8 @@ components:
         events:
         - data:
             action: bypass_left
-            obstacle_id: m-3f2a9c1b7d40/d0
-          kind: obstacle_detected
+            leg: 1
+          kind: obstacle_action
           t_s: 21.3
           time: '2025-01-02T03:04:26.300Z'
         id: m-3f2a9c1b7d40

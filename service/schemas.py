@@ -283,8 +283,8 @@ class MissionDetail(MissionPublic):
                         {
                             "t_s": 21.3,
                             "time": "2025-01-02T03:04:26.300Z",
-                            "kind": "obstacle_detected",
-                            "data": {"action": "bypass_left", "obstacle_id": "m-3f2a9c1b7d40/d0"},
+                            "kind": "obstacle_action",
+                            "data": {"leg": 1, "action": "bypass_left"},
                         }
                     ],
                 }
