@@ -13,7 +13,7 @@ from __future__ import annotations
 import dataclasses
 import math
 import pickle
-from collections.abc import Sequence
+from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, field
 from typing import Any
 
@@ -28,6 +28,7 @@ from sim.types import Action, Disturbance, Event, MissionSpec, Mode, Obstacle, P
 from sim.world import FabMap, LaserRig, LaserScan, RectSet, lateral_clearance, unexplained_hits
 
 ASSUMED_DEPTH_M = 1.5  # [m] depth of an obstacle assumed for the map check before its side is seen
+NOISE_BLOCK = 512  # sensor noise is drawn this many periods at a time
 CULL_SLACK_M = 1.0  # [m] the lasers' scene is re-culled after this much travel
 MAX_BYPASS_DEPTH_M = 5.0  # [m] hits farther behind the near face belong to something else
 
@@ -160,6 +161,7 @@ class RobotSim:
         self._gains = c.controller.gains()
         self._scan_every = max(1, round(1.0 / (c.sensors.laser_hz * c.dt_s)))
         self._noise: list[list[float]] = []
+        self._noise_state: Mapping[str, Any] | None = None
         self._noise_i = 0
         self._line = self._hold_line(pose.x, pose.y, pose.theta)
         self._ref: tuple[float, ...] = self._line.ref(0.0)
@@ -189,12 +191,18 @@ class RobotSim:
     def checkpoint(self) -> bytes:
         """The whole state, to resume exactly where it is (the map is not included)."""
         state = {k: getattr(self, k) for k in self.__dict__ if k not in _UNSAVED}
+        del state["_noise"]  # more than half the size: redrawn from `_noise_state` instead
         return pickle.dumps(state, protocol=pickle.HIGHEST_PROTOCOL)
 
     @classmethod
     def restore(cls, blob: bytes, fab_map: FabMap) -> RobotSim:
         robot = cls.__new__(cls)
         robot.__dict__.update(pickle.loads(blob))
+        robot._noise = []
+        if robot._noise_state is not None:
+            again = np.random.default_rng()
+            again.bit_generator.state = robot._noise_state
+            robot._noise = again.standard_normal((NOISE_BLOCK, 3)).tolist()
         robot._attach(fab_map)
         return robot
 
@@ -354,7 +362,8 @@ class RobotSim:
     def _next_noise(self) -> list[float]:
         """Three standard normal draws (x, y, θ sensors), from a block drawn 512 at a time."""
         if self._noise_i >= len(self._noise):
-            self._noise = self._rng.standard_normal((512, 3)).tolist()
+            self._noise_state = self._rng.bit_generator.state  # to redraw it on restore
+            self._noise = self._rng.standard_normal((NOISE_BLOCK, 3)).tolist()
             self._noise_i = 0
         row: list[float] = self._noise[self._noise_i]
         self._noise_i += 1
