@@ -410,15 +410,23 @@ class RobotSim:
 
     def _leg_frame_points(self, lp: LegPlan) -> tuple[np.ndarray, np.ndarray] | None:
         """Unexplained hit points of the last scan in the leg's path frame: (s, e)."""
+        return self._hits_in_frame(
+            lp.start.x, lp.start.y, math.cos(lp.heading_rad), math.sin(lp.heading_rad)
+        )
+
+    def _hits_in_frame(
+        self, ox: float, oy: float, ux: float, uy: float
+    ) -> tuple[np.ndarray, np.ndarray] | None:
+        """Unexplained hit points of the last scan in the frame with origin (ox, oy) and unit
+        x axis (ux, uy): (along, to the left), or None when there are none."""
         if self._last_scan is None:
             return None
         scan, mask = self._last_scan
         if not mask.any():
             return None
         pts = scan.points[mask]
-        c, s = math.cos(lp.heading_rad), math.sin(lp.heading_rad)
-        dx, dy = pts[:, 0] - lp.start.x, pts[:, 1] - lp.start.y
-        return c * dx + s * dy, -s * dx + c * dy
+        dx, dy = pts[:, 0] - ox, pts[:, 1] - oy
+        return ux * dx + uy * dy, -uy * dx + ux * dy
 
     def _spawn(self, run: _Run, i: int, d: Disturbance, world_t_s: float) -> Obstacle:
         """Place a mission disturbance: at its point, or `ahead_m` in front of the robot
@@ -846,15 +854,10 @@ class RobotSim:
     def _line_ahead(self, line: _Line, s_robot: float) -> float | None:
         """Position along `line` [m] of the nearest unexpected hit in the corridor the robot
         will still sweep on it."""
-        if self._last_scan is None:
+        pts = self._hits_in_frame(line.ox, line.oy, line.ux, line.uy)
+        if pts is None:
             return None
-        scan, mask = self._last_scan
-        if not mask.any():
-            return None
-        pts = scan.points[mask]
-        dx, dy = pts[:, 0] - line.ox, pts[:, 1] - line.oy
-        along = line.ux * dx + line.uy * dy
-        across = -line.uy * dx + line.ux * dy
+        along, across = pts
         nav = self.config.nav
         half_along, half_across = self._footprint(math.atan2(line.uy, line.ux), line.theta0)
         front = s_robot + half_along

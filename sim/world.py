@@ -415,6 +415,21 @@ class FabMap:
         }
 
 
+def _check_keys(
+    obj: Mapping[str, Any], allowed: frozenset[str], required: frozenset[str], where: str, what: str
+) -> None:
+    """Reject unknown keys and missing required ones, naming them."""
+    unknown = sorted(set(obj) - allowed)
+    if unknown:
+        raise ValueError(
+            f"{where}: unknown key(s) {', '.join(map(repr, unknown))}; "
+            f"{what} has only {', '.join(sorted(allowed))}"
+        )
+    missing = sorted(required - set(obj))
+    if missing:
+        raise ValueError(f"{where}: missing key(s) {', '.join(map(repr, missing))}")
+
+
 def map_from_dict(data: object, source: str = "map") -> FabMap:
     """A validated `FabMap` from its JSON shape; `source` names it in error messages.
 
@@ -424,15 +439,7 @@ def map_from_dict(data: object, source: str = "map") -> FabMap:
     """
     if not isinstance(data, Mapping):
         raise ValueError(f"{source}: a map must be a JSON object; got {type(data).__name__}")
-    unknown = sorted(set(data) - _MAP_KEYS)
-    if unknown:
-        raise ValueError(
-            f"{source}: unknown key(s) {', '.join(map(repr, unknown))}; "
-            f"a map has only {', '.join(sorted(_MAP_KEYS))}"
-        )
-    missing = sorted(_MAP_KEYS - set(data))
-    if missing:
-        raise ValueError(f"{source}: missing key(s) {', '.join(map(repr, missing))}")
+    _check_keys(data, _MAP_KEYS, _MAP_KEYS, source, "a map")
     fixtures_data = data["fixtures"]
     if not isinstance(fixtures_data, list | tuple):
         raise ValueError(f"{source}: fixtures must be a list; got {type(fixtures_data).__name__}")
@@ -441,15 +448,7 @@ def map_from_dict(data: object, source: str = "map") -> FabMap:
         where = f"{source}: fixtures[{i}]"
         if not isinstance(fd, Mapping):
             raise ValueError(f"{where} must be an object; got {fd!r}")
-        unknown = sorted(set(fd) - _FIXTURE_KEYS)
-        if unknown:
-            raise ValueError(
-                f"{where}: unknown key(s) {', '.join(map(repr, unknown))}; "
-                f"a fixture has only {', '.join(sorted(_FIXTURE_KEYS))}"
-            )
-        missing = sorted(_FIXTURE_REQUIRED - set(fd))
-        if missing:
-            raise ValueError(f"{where}: missing key(s) {', '.join(map(repr, missing))}")
+        _check_keys(fd, _FIXTURE_KEYS, _FIXTURE_REQUIRED, where, "a fixture")
         fname = fd["name"]
         if not isinstance(fname, str):
             raise ValueError(f"{where}.name must be a string; got {fname!r}")
