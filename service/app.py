@@ -26,7 +26,9 @@ from service.limits import BodySizeLimit
 from service.schemas import MissionCreate
 from service.settings import Settings
 from service.store import Store
-from service.worker import WorkerConfig
+from service.workers.backend import SimBackend
+from service.workers.process import WorkerConfig
+from service.workers.sim import REAL_SIM
 
 log = logging.getLogger(__name__)
 
@@ -40,7 +42,7 @@ class Services:
     store: Store
     hub: Hub
     fleet: Fleet
-    pool: Any
+    backend: Any
     dashboard: Any = None
     dashboard_port: int | None = None
 
@@ -75,17 +77,13 @@ class DashboardActions:
 
 
 async def start_services(
-    settings: Settings, stack: AsyncExitStack, sim_spec: str = "service.worker:default_sim"
+    settings: Settings, stack: AsyncExitStack, sim: SimBackend = REAL_SIM
 ) -> Services:
     """Start the store, the workers, the fleet, the dashboard; `stack` stops them."""
-    from service.pool import WorkerPool
+    from service.workers.pool import WorkerPool
 
     loop = asyncio.get_running_loop()
-    module_name, _, attr = sim_spec.partition(":")
-    import importlib
-
-    _, _, load_map = getattr(importlib.import_module(module_name), attr)()
-    fab_map = load_map(settings.map_name)
+    fab_map = sim.load_map(settings.map_name)
     clock = WorldClock.start(settings.speed)
 
     store = Store(settings.db_path)
@@ -94,8 +92,6 @@ async def start_services(
 
     hub = Hub()
     stack.callback(hub.close)
-    fleet = Fleet(settings, clock, store, hub, fab_map)
-    stack.callback(fleet.shutdown)  # runs before the store closes: its writes get flushed
 
     def make_config(index: int) -> WorkerConfig:
         return WorkerConfig(
@@ -108,10 +104,11 @@ async def start_services(
             margin_thresholds=(0.0, settings.margin_recover_s),
         )
 
-    pool = WorkerPool(settings.workers, make_config, loop, fleet.on_batch, fleet.on_death, sim_spec)
-    fleet.attach_pool(pool)
-    await asyncio.to_thread(pool.start)
-    stack.callback(pool.stop)
+    pool = WorkerPool(settings.workers, make_config, loop, sim)
+    fleet = Fleet(settings, clock, store, hub, fab_map, pool)
+    stack.callback(fleet.shutdown)  # runs before the store closes: its writes get flushed
+    await asyncio.to_thread(pool.start, fleet)
+    stack.callback(pool.stop)  # runs before the fleet's shutdown: no record comes after it
     await asyncio.to_thread(fleet.load)
 
     services = Services(settings, clock, store, hub, fleet, pool)
@@ -166,11 +163,11 @@ def _json_safe(value: Any) -> Any:
     return value
 
 
-def create_app(settings: Settings, sim_spec: str = "service.worker:default_sim") -> FastAPI:
+def create_app(settings: Settings, sim: SimBackend = REAL_SIM) -> FastAPI:
     @asynccontextmanager
     async def lifespan(app: FastAPI) -> AsyncIterator[None]:
         async with AsyncExitStack() as stack:
-            app.state.services = await start_services(settings, stack, sim_spec)
+            app.state.services = await start_services(settings, stack, sim)
             yield
 
     from service.cli import _version

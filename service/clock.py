@@ -5,6 +5,22 @@ from __future__ import annotations
 import time
 from dataclasses import dataclass
 from datetime import UTC, datetime
+from typing import Protocol
+
+
+class Clock(Protocol):
+    """World sim time and its wall time: the one clock of a service and its workers."""
+
+    @property
+    def speed(self) -> float:
+        """sim seconds per wall second"""
+        ...
+
+    def now(self) -> float: ...
+    def unix_now(self) -> float: ...
+    def wall_of(self, world_s: float) -> float: ...
+    def iso(self, world_s: float) -> str: ...
+    def world_of_unix(self, unix_s: float) -> float: ...
 
 
 @dataclass(frozen=True, slots=True)
@@ -26,6 +42,10 @@ class WorldClock:
     def now(self) -> float:
         """[s] world sim time now."""
         return (time.monotonic() - self.epoch_mono) * self.speed
+
+    def unix_now(self) -> float:
+        """[s] Unix wall time now."""
+        return time.time()
 
     def wall_of(self, world_s: float) -> float:
         """[s] Unix wall time at which the world clock reads `world_s`."""
@@ -54,3 +74,30 @@ def iso_from_unix(unix_s: float) -> str:
 
 def iso_now() -> str:
     return iso_from_unix(time.time())
+
+
+@dataclass(slots=True)
+class ManualClock:
+    """A world clock that moves only when told to: the in-process backend's, for tests."""
+
+    speed: float = 1.0
+    epoch_wall: float = 1_700_000_000.0  # [s] Unix time at world time 0
+    t_s: float = 0.0  # [s] world sim time now
+
+    def advance(self, dt_s: float) -> None:
+        self.t_s += dt_s
+
+    def now(self) -> float:
+        return self.t_s
+
+    def unix_now(self) -> float:
+        return self.wall_of(self.t_s)
+
+    def wall_of(self, world_s: float) -> float:
+        return self.epoch_wall + world_s / self.speed
+
+    def iso(self, world_s: float) -> str:
+        return iso_from_unix(self.wall_of(world_s))
+
+    def world_of_unix(self, unix_s: float) -> float:
+        return (unix_s - self.epoch_wall) * self.speed

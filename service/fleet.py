@@ -1,6 +1,6 @@
 """The fleet: robots, missions and world obstacles in the API process, fed by the workers.
 
-Everything here runs on the event loop. Workers send records (see `service.worker`);
+Everything here runs on the event loop. Workers send records (`service.workers.protocol`);
 the fleet turns them into live state, stream messages, alerts and history rows.
 """
 
@@ -13,22 +13,36 @@ import logging
 import math
 import re
 import secrets
-import time
 from collections import deque
-from collections.abc import Callable, Iterable
+from collections.abc import Callable, Iterable, Sequence
 from dataclasses import dataclass, field
 from datetime import UTC, datetime
 from typing import Any
 
 from service import store as db
 from service.alerts import ON_TIME_TOLERANCE_S, AlertEngine
-from service.clock import WorldClock, iso_from_unix
+from service.clock import Clock, iso_from_unix
 from service.errors import Conflict, Invalid, NotFound, field_error
 from service.hub import Hub
 from service.schemas import MissionCreate, ObstacleCreate
 from service.settings import Settings
 from service.store import Store
-from service.worker import HISTORY, PUBLISH, TELEMETRY_FIELDS
+from service.workers.backend import WorkerBackend, WorkerRestart
+from service.workers.protocol import (
+    HISTORY,
+    PUBLISH,
+    Checkpoint,
+    CheckpointRec,
+    EventRec,
+    ObstaclesChanged,
+    Record,
+    SpawnRec,
+    StartedRec,
+    StartFailedRec,
+    TelemetryRec,
+    TelemetrySample,
+)
+from sim.types import Obstacle, Pose
 
 log = logging.getLogger(__name__)
 
@@ -46,12 +60,12 @@ class RobotState:
     worker: int
     pose: tuple[float, float, float]
     created_at: str
-    tel: dict[str, Any] | None = None
+    tel: TelemetrySample | None = None
     mission_id: str | None = None  # running (or starting) mission
     queue: deque[str] = field(default_factory=deque)  # queued mission ids, in order
     high_k: int = -1  # highest step whose records were handled
     replay_until: int = -1  # after a restart, records up to this step are repeats
-    ckpt: tuple[int, float, bytes] | None = None  # (k, world_t_s, blob)
+    ckpt: Checkpoint | None = None
     profile: Message | None = None  # the latest profile message, for snapshots
     last_world_t: float = 0.0
 
@@ -61,6 +75,7 @@ class MissionState:
     row: dict[str, Any]  # the `missions` row, as stored
     legs: list[dict[str, Any]]  # the `legs` rows, as stored
     spec: Any  # sim.types.MissionSpec (start: where it was planned from)
+    plan: Any  # sim.planning.MissionPlan of `spec`, the one the robot runs
     start_at_world: float | None = None
     started_world: float | None = None  # world time at its t_s = 0
     starting: bool = False  # the start command is out, no answer yet
@@ -174,10 +189,11 @@ class Fleet:
     def __init__(
         self,
         settings: Settings,
-        clock: WorldClock,
+        clock: Clock,
         store: Store,
         hub: Hub,
         fab_map: Any,
+        backend: WorkerBackend,
     ) -> None:
         self.settings = settings
         self.clock = clock
@@ -185,7 +201,7 @@ class Fleet:
         self.hub = hub
         self.fab_map = fab_map
         self.alerts = AlertEngine(enter_s=0.0, recover_s=settings.margin_recover_s)
-        self.pool: Any = None  # service.pool.WorkerPool, attached by `attach_pool`
+        self.backend = backend
         self.robots: dict[str, RobotState] = {}
         self.missions: dict[str, MissionState] = {}  # queued and running only
         self.obstacles: dict[str, Any] = {}  # id -> sim.types.Obstacle
@@ -197,13 +213,9 @@ class Fleet:
         self.retired: dict[str, Any] = {}
         self.idempotency: dict[str, tuple[str, str]] = {}  # key -> (body hash, mission id)
         self.sinks: list[Sink] = []  # in-process consumers of every message (dashboard)
-        self.worker_stats: dict[int, tuple[int, int]] = {}
         self.on_mission_ended: list[Callable[[str, str], None]] = []  # (robot_id, status)
 
     # --- lifecycle -----------------------------------------------------------------
-
-    def attach_pool(self, pool: Any) -> None:
-        self.pool = pool
 
     def load(self) -> None:
         """Restore robots and idempotency keys from the database; mark lost missions."""
@@ -211,7 +223,7 @@ class Fleet:
         def job(conn: Any) -> tuple[list[Any], list[Any]]:
             # A mission that was queued or running when the last process ended did not
             # finish: it ends `interrupted`, at the time of its last telemetry.
-            now_iso = iso_from_unix(time.time())
+            now_iso = iso_from_unix(self.clock.unix_now())
             conn.execute(
                 "UPDATE missions SET status = 'interrupted', "
                 "ended_at = COALESCE(last_seen_at, started_at, created_at), "
@@ -238,10 +250,8 @@ class Fleet:
             self._place_robot(r["id"], (r["x"], r["y"], r["theta"]), r["created_at"])
 
     def _place_robot(self, robot_id: str, pose: tuple[float, float, float], created: str) -> None:
-        index = self.pool.least_loaded()
+        index = self.backend.add_robot(robot_id, Pose(*pose))
         self.robots[robot_id] = RobotState(robot_id, index, pose, created)
-        self.pool.workers[index].robots.add(robot_id)
-        self.pool.send(index, ("add", robot_id, pose))
 
     # --- publishing ----------------------------------------------------------------
 
@@ -329,25 +339,29 @@ class Fleet:
         return self._robot_public(r)
 
     def _robot_public(self, r: RobotState) -> dict[str, Any]:
-        tel = r.tel or {}
-        running = r.mission_id is not None and not self.missions[r.mission_id].starting
+        tel = r.tel
+        running = (
+            tel is not None
+            and r.mission_id is not None
+            and not self.missions[r.mission_id].starting
+        )
         x, y, theta = r.pose
         return {
             "id": r.id,
             "pose": {"x": x, "y": y, "theta": theta},
             "velocity": {
-                "vx": tel.get("vx") or 0.0,
-                "vy": tel.get("vy") or 0.0,
-                "omega": tel.get("omega") or 0.0,
+                "vx": _finite(tel.vx) or 0.0 if tel else 0.0,
+                "vy": _finite(tel.vy) or 0.0 if tel else 0.0,
+                "omega": _finite(tel.omega) or 0.0 if tel else 0.0,
             },
-            "speed_mps": tel.get("speed_mps") or 0.0,
-            "v_ref_mps": tel.get("v_ref_mps") if running else None,
-            "mode": tel.get("mode", "idle") if running else "idle",
+            "speed_mps": _finite(tel.speed_mps) or 0.0 if tel else 0.0,
+            "v_ref_mps": _finite(tel.v_ref_mps) if tel and running else None,
+            "mode": tel.mode if tel and running else "idle",
             "mission_id": r.mission_id if running else None,
-            "leg": tel.get("leg") if running else None,
-            "t_s": tel.get("t_s") if running else None,
-            "margin_s": tel.get("margin_s") if running else None,
-            "lateness_s": tel.get("lateness_s") if running else None,
+            "leg": tel.leg if tel and running else None,
+            "t_s": _finite(tel.t_s) if tel and running else None,
+            "margin_s": _finite(tel.margin_s) if tel and running else None,
+            "lateness_s": _finite(tel.lateness_s) if tel and running else None,
             "worker": r.worker,
         }
 
@@ -360,7 +374,7 @@ class Fleet:
         problems = self._pose_problems(("body", "pose"), pose)
         if problems:
             raise Invalid(problems)
-        created = iso_from_unix(time.time())
+        created = iso_from_unix(self.clock.unix_now())
 
         def job(conn: Any) -> None:
             conn.execute(
@@ -385,9 +399,8 @@ class Fleet:
                 "missions before removing it."
             )
         del self.robots[robot_id]
-        self.pool.workers[r.worker].robots.discard(robot_id)
-        self.pool.send(r.worker, ("remove", robot_id))
-        now = iso_from_unix(time.time())
+        self.backend.remove_robot(robot_id)
+        now = iso_from_unix(self.clock.unix_now())
         await self.store.call(
             lambda c: c.execute("UPDATE robots SET removed_at = ? WHERE id = ?", (now, robot_id))
         )
@@ -400,7 +413,7 @@ class Fleet:
         r.pose = pose
         r.tel = None
         r.ckpt = None
-        self.pool.send(r.worker, ("reset", robot_id, pose))
+        self.backend.reset_robot(robot_id, Pose(*pose))
 
     def _pose_problems(
         self, loc: tuple[str | int, ...], pose: tuple[float, float, float]
@@ -517,7 +530,7 @@ class Fleet:
             # Another request with this key got here first while we planned.
             return await self.create_mission(body, raw_hash, idempotency_key)
         mid = _new_id("m")
-        now_unix = time.time()
+        now_unix = self.clock.unix_now()
         start_at_world = None
         start_at_iso = None
         if body.start_at is not None:
@@ -555,7 +568,7 @@ class Fleet:
             "idempotency_key": idempotency_key,
             "body_hash": raw_hash if idempotency_key else None,
         }
-        m = MissionState(row=row, legs=_leg_rows(mid, plan), spec=spec)
+        m = MissionState(row=row, legs=_leg_rows(mid, plan), spec=spec, plan=plan)
         m.start_at_world = start_at_world
         self.missions[mid] = m
         r.queue.append(mid)
@@ -589,7 +602,7 @@ class Fleet:
         r.queue.popleft()
         r.mission_id = m.id
         m.starting = True
-        self.pool.send(r.worker, ("start", r.id, m.id, m.spec))
+        self.backend.start_mission(r.id, m.id, m.spec, m.plan)
 
     async def cancel_mission(self, mission_id: str) -> dict[str, Any]:
         m = self.missions.get(mission_id)
@@ -600,9 +613,9 @@ class Fleet:
                 "nothing to cancel."
             )
         r = self.robots[m.row["robot_id"]]
-        t_s = r.tel.get("t_s") if (r.tel and r.mission_id == mission_id) else None
+        t_s = _finite(r.tel.t_s) if (r.tel and r.mission_id == mission_id) else None
         if r.mission_id == mission_id:
-            self.pool.send(r.worker, ("cancel", r.id, mission_id))
+            self.backend.cancel_mission(r.id, mission_id)
             r.mission_id = None
         else:
             r.queue.remove(mission_id)
@@ -618,7 +631,7 @@ class Fleet:
         lateness_s: float | None,
         reason: str | None,
     ) -> None:
-        now_unix = time.time()
+        now_unix = self.clock.unix_now()
         if m.started_world is not None and t_s is not None:
             now_unix = self.clock.wall_of(m.started_world + t_s)
         m.row.update(
@@ -745,7 +758,7 @@ class Fleet:
         return [self.obstacle_public(o) for o in self.obstacles.values()]
 
     def add_obstacle(self, body: ObstacleCreate) -> dict[str, Any]:
-        from sim.types import Obstacle, Rect
+        from sim.types import Rect
 
         if body.robot_id is not None:
             r = self.robots.get(body.robot_id)
@@ -773,10 +786,10 @@ class Fleet:
         on its current leg (or along its heading when idle), as the sim places them."""
         x, y, theta = r.pose
         heading = theta
-        if r.mission_id is not None and r.tel and r.tel.get("leg") is not None:
+        if r.mission_id is not None and r.tel and r.tel.leg is not None:
             m = self.missions[r.mission_id]
             legs = m.legs
-            leg = legs[max(0, min(int(r.tel["leg"]) - 1, len(legs) - 1))]  # leg is 1-based
+            leg = legs[max(0, min(r.tel.leg - 1, len(legs) - 1))]  # leg is 1-based
             s, e = db.loads(leg["start_json"]), db.loads(leg["end_json"])
             heading = math.atan2(e["y"] - s["y"], e["x"] - s["x"])
             # Project the robot onto the leg's line, so the obstacle sits on the path.
@@ -796,7 +809,7 @@ class Fleet:
             "robot_id": robot_id,
             "appeared_at": self.clock.iso(o.appeared_s),
         }
-        self._broadcast_obstacles()
+        self.backend.change_obstacles(ObstaclesChanged(added=(o,)))
         self._emit(
             "telemetry", {"type": "obstacle", "event": "added", "obstacle": self.obstacle_public(o)}
         )
@@ -809,14 +822,13 @@ class Fleet:
         del self.obstacles[obstacle_id]
         self.obstacle_meta.pop(obstacle_id, None)
         self.tombstones.append(obstacle_id)
-        self._broadcast_obstacles()
+        self.backend.change_obstacles(ObstaclesChanged(removed=(obstacle_id,)))
         self._emit("telemetry", {"type": "obstacle", "event": "removed", "obstacle": public})
 
-    def _broadcast_obstacles(self) -> None:
-        shared = [*self.obstacles.values(), *self.retired.values()]
-        removed = list(self.tombstones)
-        for w in self.pool.workers:
-            self.pool.send(w.index, ("obstacles", shared, removed))
+    def _all_obstacles(self) -> ObstaclesChanged:
+        """The whole obstacle state, for a worker that knows nothing yet."""
+        shared = (*self.obstacles.values(), *self.retired.values())
+        return ObstaclesChanged(added=shared, removed=tuple(self.tombstones))
 
     def expire_obstacles(self) -> None:
         now = self.clock.now()
@@ -843,74 +855,79 @@ class Fleet:
 
     # --- worker records ------------------------------------------------------------
 
-    def on_batch(self, index: int, generation: int, batch: list[tuple[Any, ...]]) -> None:
-        if self.pool is None or self.pool.workers[index].generation != generation:
-            return  # from a process that has since been replaced
-        for rec in batch:
+    def on_records(self, worker: int, records: Sequence[Record]) -> None:
+        for rec in records:
             try:
-                self._on_record(index, rec)
+                self._on_record(rec)
             except Exception:
-                log.exception("Could not handle the worker record %r.", rec[:3])
+                log.exception("Could not handle the worker record %r.", type(rec).__name__)
 
-    def _on_record(self, index: int, rec: tuple[Any, ...]) -> None:
-        kind = rec[0]
-        if kind == "stats":
-            self.worker_stats[index] = (rec[1], rec[2])
-            return
-        r = self.robots.get(rec[1])
+    def _on_record(self, rec: Record) -> None:
+        r = self.robots.get(rec.robot_id) if hasattr(rec, "robot_id") else None
         if r is None:
             return
-        if kind in ("tel", "evt", "spawn", "ckpt"):
-            k = rec[2]
-            if k <= r.replay_until:
-                return
-            r.high_k = max(r.high_k, k)
-        if kind == "tel":
-            self._on_telemetry(r, rec[3], rec[4])
-        elif kind == "evt":
-            self._on_event(r, rec[3], rec[4], rec[5], rec[6])
-        elif kind == "spawn":
-            self._add_obstacle(rec[3], r.id)
-        elif kind == "ckpt":
-            r.ckpt = (rec[2], rec[3], rec[4])
-            r.last_world_t = rec[3]
-        elif kind == "started":
-            self._on_started(r, rec[2], rec[3], rec[4])
-        elif kind == "start_failed":
-            self._on_start_failed(r, rec[2], rec[3])
+        match rec:
+            case TelemetryRec(k=k) | EventRec(k=k) | SpawnRec(k=k):
+                if k <= r.replay_until:
+                    return
+                r.high_k = max(r.high_k, k)
+            case CheckpointRec(checkpoint=ckpt):
+                if ckpt.k <= r.replay_until:
+                    return
+                r.high_k = max(r.high_k, ckpt.k)
+        match rec:
+            case TelemetryRec(telemetry=tel, flags=flags):
+                self._on_telemetry(r, tel, flags)
+            case EventRec(mission_id=mid, t_s=t_s, kind=kind, data=data):
+                self._on_event(r, mid, t_s, kind, data)
+            case SpawnRec(obstacle=obstacle):
+                self._add_obstacle(obstacle, r.id)
+            case CheckpointRec(checkpoint=ckpt):
+                r.ckpt = ckpt
+                r.last_world_t = ckpt.world_t_s
+            case StartedRec():
+                self._on_started(r, rec)
+            case StartFailedRec(mission_id=mid, message=message):
+                self._on_start_failed(r, mid, message)
 
-    def _on_started(self, r: RobotState, mission_id: str, plan: Any, world_t: float) -> None:
-        m = self.missions.get(mission_id)
-        if m is None or r.mission_id != mission_id:
+    def _on_started(self, r: RobotState, rec: StartedRec) -> None:
+        m = self.missions.get(rec.mission_id)
+        if m is None or r.mission_id != rec.mission_id:
             return  # cancelled before it started: the cancel is on its way
+        replanned = rec.plan is not None
+        if rec.plan is not None:
+            m.plan = rec.plan
+        plan = m.plan
         m.starting = False
-        m.started_world = world_t
-        started_unix = self.clock.wall_of(world_t)
+        m.started_world = rec.world_t_s
+        started_unix = self.clock.wall_of(rec.world_t_s)
         m.row.update(
             status="running",
             started_unix=started_unix,
             started_at=iso_from_unix(started_unix),
-            start_json=db.dumps(_pose_dict(r.pose)),
+            start_json=db.dumps(_pose_dict((rec.start.x, rec.start.y, rec.start.theta))),
             deadline_s=plan.deadline_s,
             margin_start_s=plan.margin_start_s,
             margin_s=plan.margin_start_s,
             t_s=0.0,
             leg=1,
         )
-        m.legs = _leg_rows(mission_id, plan)
         self._save_mission(m)
         self._reestimate_queue(r, started_unix + plan.deadline_s / self.clock.speed)
-        legs = list(m.legs)
+        if replanned:
+            m.legs = _leg_rows(m.id, plan)
+            legs = list(m.legs)
+            mission_id = m.id
 
-        def job(conn: Any) -> None:
-            conn.execute("DELETE FROM legs WHERE mission_id = ?", (mission_id,))
-            lcols = list(legs[0])
-            conn.executemany(
-                f"INSERT INTO legs ({', '.join(lcols)}) VALUES ({', '.join('?' * len(lcols))})",
-                [[leg[c] for c in lcols] for leg in legs],
-            )
+            def job(conn: Any) -> None:
+                conn.execute("DELETE FROM legs WHERE mission_id = ?", (mission_id,))
+                lcols = list(legs[0])
+                conn.executemany(
+                    f"INSERT INTO legs ({', '.join(lcols)}) VALUES ({', '.join('?' * len(lcols))})",
+                    [[leg[c] for c in lcols] for leg in legs],
+                )
 
-        self.store.submit(job)
+            self.store.submit(job)
         self._publish_mission(m)
 
     def _on_start_failed(self, r: RobotState, mission_id: str, message: str) -> None:
@@ -927,11 +944,11 @@ class Fleet:
     def _mission_time(self, m: MissionState | None, t_s: float | None) -> str:
         if m is not None and m.started_world is not None and t_s is not None:
             return self.clock.iso(m.started_world + t_s)
-        return iso_from_unix(time.time())
+        return iso_from_unix(self.clock.unix_now())
 
-    def _on_telemetry(self, r: RobotState, values: tuple[Any, ...], flags: int) -> None:
-        tel = {k: _finite(v) for k, v in zip(TELEMETRY_FIELDS, values, strict=True)}
-        r.tel = tel
+    def _on_telemetry(self, r: RobotState, sample: TelemetrySample, flags: int) -> None:
+        tel = {k: _finite(getattr(sample, k)) for k in sample.__struct_fields__}
+        r.tel = sample
         r.pose = (tel["x"], tel["y"], tel["theta"])
         mid = tel["mission_id"]
         m = self.missions.get(mid) if mid is not None else None
@@ -974,7 +991,7 @@ class Fleet:
                 },
             )
         if flags & HISTORY:
-            unix = time.time() if m is None else self.clock.wall_of(m.started_world + t_s)  # type: ignore[operator]
+            unix = self.clock.unix_now() if m is None else self.clock.wall_of(m.started_world + t_s)  # type: ignore[operator]
             self.store.submit_sql(
                 "INSERT INTO telemetry (mission_id, robot_id, t_s, time, unix, x, y, theta, "
                 "speed_mps, mode, leg, margin_s, lateness_s) "
@@ -1055,46 +1072,40 @@ class Fleet:
 
     # --- worker faults -------------------------------------------------------------
 
-    def on_death(self, index: int, generation: int, exitcode: int | None) -> None:
-        pool = self.pool
-        if pool is None or pool._stopping or pool.workers[index].generation != generation:
-            return
-        old_pid = pool.workers[index].pid
-        new = pool.restart(index)
-        log.warning(
-            "Worker %d (pid %s) died with exit code %s; restarted as pid %s.",
-            index,
-            old_pid,
-            exitcode,
-            new.pid,
+    def on_worker_restarted(self, restart: WorkerRestart) -> None:
+        index, old_pid, new_pid, exitcode = (
+            restart.index,
+            restart.old_pid,
+            restart.new_pid,
+            restart.exitcode,
         )
-        for rid in sorted(new.robots):
+        self.backend.change_obstacles(self._all_obstacles())
+        for rid in restart.robots:
             r = self.robots.get(rid)
             if r is None:
                 continue
             r.replay_until = r.high_k
             if r.ckpt is not None:
-                k, world_t, blob = r.ckpt
                 mid = (
                     r.mission_id
                     if r.mission_id and not self.missions[r.mission_id].starting
                     else None
                 )
-                pool.send(index, ("restore", rid, blob, k, world_t, mid))
+                self.backend.restore_robot(rid, r.ckpt, mid)
             else:
-                pool.send(index, ("add", rid, r.pose))
+                self.backend.reset_robot(rid, Pose(*r.pose))
             m = self.missions.get(r.mission_id) if r.mission_id else None
             if m is None or m.starting:
-                pool.send(index, ("cancel", rid, None))  # a checkpoint may predate a cancel
+                self.backend.cancel_mission(rid, None)  # a checkpoint may predate a cancel
             if m is not None and m.starting:
-                pool.send(index, ("start", rid, m.id, m.spec))
+                self.backend.start_mission(rid, m.id, m.spec, m.plan)
             ckpt_t = None
             if m is not None and m.started_world is not None and r.ckpt is not None:
-                ckpt_t = max(0.0, r.ckpt[1] - m.started_world)
+                ckpt_t = max(0.0, r.ckpt.world_t_s - m.started_world)
             when = self._mission_time(m, m.row["t_s"] if m else None)
             message = (
                 f"Worker {index} (pid {old_pid}) running robot {rid} died (exit code "
-                f"{exitcode}); it was restarted as pid {new.pid}"
+                f"{exitcode}); it was restarted as pid {new_pid}"
                 + (
                     f" and mission {m.id} goes on from its checkpoint at t = {ckpt_t:.1f} s."
                     if m is not None and ckpt_t is not None
@@ -1112,7 +1123,7 @@ class Fleet:
                         "worker": index,
                         "pid": old_pid,
                         "exitcode": exitcode,
-                        "new_pid": new.pid,
+                        "new_pid": new_pid,
                         "restored_from_t_s": ckpt_t,
                         "message": message,
                     },
@@ -1127,7 +1138,6 @@ class Fleet:
                     message,
                 )
             )
-        self._broadcast_obstacles()
 
     # --- history -------------------------------------------------------------------
 
@@ -1208,7 +1218,7 @@ class Fleet:
             m.row.update(
                 status="interrupted",
                 ended_at=m.row["last_seen_at"] or m.row["started_at"] or m.row["created_at"],
-                ended_unix=time.time(),
+                ended_unix=self.clock.unix_now(),
                 lateness_s=None,
                 reason="The service was stopped before the mission ended.",
             )
@@ -1216,20 +1226,18 @@ class Fleet:
             self.missions.pop(m.id, None)
 
     def health(self) -> dict[str, Any]:
-        workers = []
-        for w in self.pool.workers:
-            steps, late = self.worker_stats.get(w.index, (0, 0))
-            workers.append(
-                {
-                    "index": w.index,
-                    "pid": w.pid,
-                    "alive": w.alive,
-                    "restarts": self.pool.restarts[w.index],
-                    "robots": sorted(w.robots),
-                    "steps": steps,
-                    "late_steps": late,
-                }
-            )
+        workers = [
+            {
+                "index": w.index,
+                "pid": w.pid,
+                "alive": w.alive,
+                "restarts": w.restarts,
+                "robots": list(w.robots),
+                "steps": w.steps,
+                "late_steps": w.late_steps,
+            }
+            for w in self.backend.status()
+        ]
         return {
             "status": "ok" if all(w["alive"] for w in workers) else "degraded",
             "world_t_s": self.clock.now(),

@@ -271,10 +271,14 @@ class RobotSim:
 
     # ------------------------------------------------------------------ missions
 
-    def start_mission(self, spec: MissionSpec, mission_id: str) -> MissionPlan:
+    def start_mission(
+        self, spec: MissionSpec, mission_id: str, plan: MissionPlan | None = None
+    ) -> MissionPlan:
         """Plan `spec` (raises PlanError) and start it now; `spec.start` is overridden by
-        nothing: it must be where the robot is (within 0.1 m)."""
-        plan = plan_mission(spec, self.config.rec, self.config.max)
+        nothing: it must be where the robot is (within 0.1 m). `plan`: the plan of `spec`
+        made already (by the API, at this robot's limits), used as it is."""
+        if plan is None:
+            plan = plan_mission(spec, self.config.rec, self.config.max)
         here = self.pose()
         if math.hypot(spec.start.x - here.x, spec.start.y - here.y) > 0.1:
             raise ValueError(

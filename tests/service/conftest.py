@@ -18,6 +18,8 @@ from websockets.sync.client import ClientConnection, connect
 
 from service.app import create_app
 from service.settings import Settings
+from service.workers.backend import SimBackend
+from service.workers.sim import REAL_SIM
 
 
 def free_port() -> int:
@@ -44,10 +46,10 @@ class Server:
 class ThreadedServer:
     """uvicorn in a thread, so the test and the app share nothing but sockets."""
 
-    def __init__(self, settings: Settings, sim_spec: str) -> None:
+    def __init__(self, settings: Settings, sim: SimBackend) -> None:
         self.settings = settings
         config = uvicorn.Config(
-            create_app(settings, sim_spec=sim_spec),
+            create_app(settings, sim),
             host="127.0.0.1",
             port=settings.port,
             log_level="warning",
@@ -71,19 +73,27 @@ class ThreadedServer:
         self.thread.join(30)
 
 
-REAL_SIM = "service.worker:default_sim"
+def resolve_sim(sim: SimBackend | str) -> SimBackend:
+    """A `SimBackend`, or the "module:attr" name of one."""
+    if not isinstance(sim, str):
+        return sim
+    import importlib
+
+    module_name, _, attr = sim.partition(":")
+    backend: SimBackend = getattr(importlib.import_module(module_name), attr)
+    return backend
 
 
 @pytest.fixture
 def make_server(tmp_path: Path) -> Iterator[Callable[..., Server]]:
     started: list[tuple[ThreadedServer, httpx.Client]] = []
 
-    def make(sim_spec: str = REAL_SIM, **overrides: Any) -> Server:
+    def make(sim: SimBackend | str = REAL_SIM, **overrides: Any) -> Server:
         settings = Settings(
             db_path=tmp_path / "ontime.db", port=free_port(), dashboard=False, workers=2
         )
         settings = replace(settings, **overrides)
-        ts = ThreadedServer(settings, sim_spec).__enter__()
+        ts = ThreadedServer(settings, resolve_sim(sim)).__enter__()
         base = f"http://127.0.0.1:{settings.port}"
         client = httpx.Client(base_url=base, timeout=30)
         started.append((ts, client))

@@ -85,10 +85,10 @@ class FakeRobot:
     def mission_active(self) -> bool:
         return self.active
 
-    def start_mission(self, spec: Any, mission_id: str) -> FakePlan:
+    def start_mission(self, spec: Any, mission_id: str, plan: Any = None) -> FakePlan:
         from sim.planning import plan_mission
 
-        plan = plan_mission(spec)
+        plan = plan if plan is not None else plan_mission(spec)
         self.mission = mission_id
         self.legs = [(w.x, w.y) for w in spec.waypoints]
         self.leg = 0
@@ -152,5 +152,17 @@ class FakeRobot:
         return robot
 
 
-def fake_sim() -> tuple[Any, Any, Any]:
-    return (lambda pose, fab_map: FakeRobot(Pose(*pose))), FakeRobot.restore, lambda name: FakeMap()
+class FakeSim:
+    """The stand-in as a worker's `SimBackend`."""
+
+    def new_robot(self, pose: Pose, fab_map: Any) -> FakeRobot:
+        return FakeRobot(pose)
+
+    def restore_robot(self, blob: bytes, fab_map: Any) -> FakeRobot:
+        return FakeRobot.restore(blob, fab_map)
+
+    def load_map(self, name: str) -> FakeMap:
+        return FakeMap()
+
+
+fake_sim = FakeSim()

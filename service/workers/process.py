@@ -1,19 +1,10 @@
-"""A worker process: steps its robots' simulations on the world clock, one period at a time.
+"""A worker: steps its robots' simulations on the world clock, one period at a time.
 
-The process talks to the API process over two pipes. Commands come in as tuples
-(see `Worker.handle`); out goes one list of records per loop turn:
-
-- `("tel", robot_id, k, telemetry, flags)`: a telemetry sample after step `k`; flags has
-  `PUBLISH` (due on the wire), `HISTORY` (due in the 2 Hz history), or both.
-- `("evt", robot_id, k, mission_id, t_s, kind, data)`: a navigator event of step `k`.
-- `("spawn", robot_id, k, obstacle)`: one of a mission's own disturbances appeared.
-- `("ckpt", robot_id, k, world_t_s, blob)`: the robot's state after step `k`.
-- `("started", robot_id, mission_id, plan, world_t_s, k)` or
-  `("start_failed", robot_id, mission_id, message, problems)`.
-- `("stats", steps, late_steps)`: control periods stepped, and those more than a period late.
-
-`k` counts a robot's control periods; after a restart from a checkpoint the robot repeats
-the steps past it, and the API drops every record whose `k` it has already seen.
+`Worker` is the loop's state and logic, free of pipes (the in-process backend drives it
+directly); `worker_main` is the process around it. Commands and records are the types of
+`service.workers.protocol`. `k` counts a robot's control periods; after a restart from a
+checkpoint the robot repeats the steps past it, and the API drops every record whose `k`
+it has already seen.
 """
 
 from __future__ import annotations
@@ -23,69 +14,66 @@ import logging
 import math
 import time
 import zlib
-from collections.abc import Callable
+from collections import OrderedDict
 from dataclasses import dataclass
 from multiprocessing.connection import Connection
-from typing import Any
+from typing import TYPE_CHECKING
 
-from service.clock import WorldClock
+from service.clock import Clock
+from service.workers.backend import SimBackend, SimRobot
+from service.workers.protocol import (
+    HISTORY,
+    PUBLISH,
+    AddRobot,
+    CancelMission,
+    Checkpoint,
+    CheckpointRec,
+    Command,
+    EventRec,
+    ObstaclesChanged,
+    Record,
+    RemoveRobot,
+    ResetRobot,
+    RestoreRobot,
+    SpawnRec,
+    StartedRec,
+    StartFailedRec,
+    StartMission,
+    StatsRec,
+    Stop,
+    TelemetryRec,
+    TelemetrySample,
+)
+
+if TYPE_CHECKING:
+    from sim.robot import Telemetry
+    from sim.types import Obstacle
+    from sim.world import FabMap
 
 log = logging.getLogger(__name__)
 
-PUBLISH = 1
-HISTORY = 2
 MAX_CATCHUP_STEPS = 500  # per robot per loop turn, so one lagging robot starves no other
 STATS_EVERY_S = 1.0  # [s] wall
 MARGIN_CHECK_EVERY = 5  # control periods: a margin crossing is seen within 50 ms of sim time
+MAX_REMOVED_IDS = 10_000  # operator-removed obstacle ids remembered, never to resurrect
+PLAN_START_TOL_M = 0.1  # [m] the API's plan is reused when the robot stands this near its start
+_TELEMETRY_FIELDS = TelemetrySample.__struct_fields__
 
 
 @dataclass(frozen=True, slots=True)
 class WorkerConfig:
     index: int
     map_name: str
-    clock: WorldClock
+    clock: Clock
     telemetry_hz: float  # [Hz] wall
     history_hz: float  # [Hz] sim
     checkpoint_s: float  # [s] sim
     margin_thresholds: tuple[float, ...]  # [s] crossing one publishes at once
 
 
-def telemetry_tuple(tel: Any) -> tuple[Any, ...]:
-    """The sim's Telemetry as a plain tuple, in `TELEMETRY_FIELDS` order."""
-    return (
-        tel.mission_id,
-        tel.t_s,
-        tel.x,
-        tel.y,
-        tel.theta,
-        tel.vx,
-        tel.vy,
-        tel.omega,
-        tel.speed_mps,
-        tel.v_ref_mps,
-        tel.mode,
-        tel.leg,
-        tel.margin_s,
-        tel.lateness_s,
-    )
-
-
-TELEMETRY_FIELDS = (
-    "mission_id",
-    "t_s",
-    "x",
-    "y",
-    "theta",
-    "vx",
-    "vy",
-    "omega",
-    "speed_mps",
-    "v_ref_mps",
-    "mode",
-    "leg",
-    "margin_s",
-    "lateness_s",
-)
+def sample_of(tel: Telemetry) -> TelemetrySample:
+    """The sim's Telemetry as the pipe's record (the same fields, in the same order)."""
+    return TelemetrySample(*[getattr(tel, f) for f in _TELEMETRY_FIELDS])
 
 
 class _Robot:
@@ -102,7 +90,7 @@ class _Robot:
         "world_t",
     )
 
-    def __init__(self, robot_id: str, sim: Any, k: int, world_t: float) -> None:
+    def __init__(self, robot_id: str, sim: SimRobot, k: int, world_t: float) -> None:
         self.id = robot_id
         self.sim = sim
         self.k = k  # control periods stepped
@@ -116,105 +104,110 @@ class _Robot:
 
 
 class Worker:
-    """The robots of one process and the shared obstacles it was last told about."""
+    """The robots of one worker and the shared obstacles it was last told about."""
 
-    def __init__(
-        self,
-        config: WorkerConfig,
-        robot_factory: Callable[..., Any],
-        restore: Callable[[bytes, Any], Any],
-        fab_map: Any,
-    ) -> None:
+    def __init__(self, config: WorkerConfig, sim: SimBackend, fab_map: FabMap) -> None:
         self.config = config
-        self._factory = robot_factory
-        self._restore = restore
+        self._sim = sim
         self.fab_map = fab_map
         self.robots: dict[str, _Robot] = {}
         # Every obstacle this worker knows: the API's, and those its robots spawned. One
-        # leaves only when an operator removes it (the API's `removed` ids), or when its
-        # lifetime has passed for every robot here: a robot's clock may lag the world's,
-        # and it must see the obstacle for as long as it would have offline.
-        self._known: dict[str, Any] = {}
-        self._removed: set[str] = set()
-        self.obstacles: list[Any] = []
-        self._views: dict[str, list[Any]] = {}
-        self._next_prune = 0.0
-        self.out: list[tuple[Any, ...]] = []
+        # leaves only when an operator removes it, or when its lifetime has passed for
+        # every robot here: a robot's clock may lag the world's, and it must see the
+        # obstacle for as long as it would have offline.
+        self._known: dict[str, Obstacle] = {}
+        self._removed: OrderedDict[str, None] = OrderedDict()
+        self.obstacles: list[Obstacle] = []
+        self._views: dict[str, list[Obstacle]] = {}
+        self.next_prune_wall = 0.0
+        self.out: list[Record] = []
         self.steps = 0
         self.late_steps = 0
         self.running = True
 
+    def _wall(self) -> float:
+        """[s] wall seconds on the world clock's own scale (publish rates are wall rates)."""
+        return self.config.clock.now() / self.config.clock.speed
+
     # --- commands ------------------------------------------------------------------
 
-    def handle(self, cmd: tuple[Any, ...]) -> None:
-        op = cmd[0]
-        if op == "add":
-            _, robot_id, pose = cmd
-            self._add(robot_id, self._factory(pose, self.fab_map), 0)
-        elif op == "restore":
-            _, robot_id, blob, k, world_t, mission_id = cmd
-            r = _Robot(robot_id, self._restore(blob, self.fab_map), k, world_t)
-            r.mission_id = mission_id
-            r.last_ckpt_t = self._sim_t(r)
-            self.robots[robot_id] = r
-        elif op == "reset":
-            _, robot_id, pose = cmd
-            old = self.robots.get(robot_id)
-            self._add(robot_id, self._factory(pose, self.fab_map), old.k if old else 0)
-        elif op == "remove":
-            self.robots.pop(cmd[1], None)
-        elif op == "start":
-            self._start(*cmd[1:])
-        elif op == "cancel":
-            robot = self.robots.get(cmd[1])
-            if robot is not None and robot.sim.mission_active:
-                robot.sim.cancel()
-                self._emit_telemetry(robot, PUBLISH | HISTORY, time.monotonic())
-        elif op == "obstacles":
-            _, shared, removed = cmd
-            self._removed = set(removed)
-            for o in shared:
-                if o.id not in self._removed:
-                    self._known[o.id] = o
-            for oid in self._removed:
-                self._known.pop(oid, None)
-            self._rebuild_obstacles()
-        elif op == "stop":
-            self.running = False
-        else:
-            raise ValueError(f"Unknown worker command {op!r}.")
+    def handle(self, cmd: Command) -> None:
+        match cmd:
+            case AddRobot(robot_id, pose):
+                self._add(robot_id, self._sim.new_robot(pose, self.fab_map), 0)
+            case RestoreRobot(robot_id, ckpt, mission_id):
+                sim = self._sim.restore_robot(ckpt.blob, self.fab_map)
+                r = _Robot(robot_id, sim, ckpt.k, ckpt.world_t_s)
+                r.mission_id = mission_id
+                r.last_ckpt_t = self._sim_t(r)
+                self.robots[robot_id] = r
+            case ResetRobot(robot_id, pose):
+                old = self.robots.get(robot_id)
+                self._add(robot_id, self._sim.new_robot(pose, self.fab_map), old.k if old else 0)
+            case RemoveRobot(robot_id):
+                self.robots.pop(robot_id, None)
+            case StartMission():
+                self._start(cmd)
+            case CancelMission(robot_id, _):
+                robot = self.robots.get(robot_id)
+                if robot is not None and robot.sim.mission_active:
+                    robot.sim.cancel()
+                    self._emit_telemetry(robot, PUBLISH | HISTORY, self._wall())
+            case ObstaclesChanged(added, removed):
+                self._change_obstacles(added, removed)
+            case Stop():
+                self.running = False
+            case _:
+                raise ValueError(f"Unknown worker command {cmd!r}.")
 
-    def _add(self, robot_id: str, sim: Any, k: int) -> None:
+    def _change_obstacles(self, added: tuple[Obstacle, ...], removed: tuple[str, ...]) -> None:
+        for oid in removed:
+            self._removed[oid] = None
+            self._known.pop(oid, None)
+        while len(self._removed) > MAX_REMOVED_IDS:
+            self._removed.popitem(last=False)
+        for o in added:
+            if o.id not in self._removed:
+                self._known[o.id] = o
+        self._rebuild_obstacles()
+
+    def _add(self, robot_id: str, sim: SimRobot, k: int) -> None:
         r = _Robot(robot_id, sim, k, self._aligned_now())
         self.robots[robot_id] = r
-        self._emit_telemetry(r, PUBLISH | HISTORY, time.monotonic())
+        self._emit_telemetry(r, PUBLISH | HISTORY, self._wall())
         self._checkpoint(r)
 
-    def _start(self, robot_id: str, mission_id: str, spec: Any) -> None:
-        r = self.robots.get(robot_id)
+    def _start(self, cmd: StartMission) -> None:
+        r = self.robots.get(cmd.robot_id)
         if r is None:
-            self.out.append(("start_failed", robot_id, mission_id, "the robot is gone", []))
+            self.out.append(StartFailedRec(cmd.robot_id, cmd.mission_id, "the robot is gone"))
             return
-        spec = dataclasses.replace(spec, start=r.sim.pose())
+        here = r.sim.pose()
+        start = cmd.spec.start
+        reuse = math.hypot(here.x - start.x, here.y - start.y) <= PLAN_START_TOL_M
+        # From where the API planned it, the API's plan is the plan; from anywhere else
+        # (a cancel left the robot elsewhere) it is planned again, from the robot's pose.
+        spec = dataclasses.replace(cmd.spec, start=here)
         try:
-            plan = r.sim.start_mission(spec, mission_id)
+            plan = r.sim.start_mission(spec, cmd.mission_id, cmd.plan if reuse else None)
         except ValueError as exc:  # PlanError is a ValueError
-            problems = [
-                {"index": p.index, "field": p.field, "message": p.message, "t_min_s": p.t_min_s}
-                for p in getattr(exc, "problems", [])
-            ]
-            self.out.append(("start_failed", robot_id, mission_id, str(exc), problems))
+            problems = tuple(getattr(exc, "problems", ()))
+            self.out.append(StartFailedRec(cmd.robot_id, cmd.mission_id, str(exc), problems))
             return
         r.world_t = self._aligned_now(r.sim.config.dt_s)
-        r.mission_id = mission_id
+        r.mission_id = cmd.mission_id
         r.last_hist_t = -math.inf
         r.band = None
-        self.out.append(("started", robot_id, mission_id, plan, r.world_t, r.k))
-        self._emit_telemetry(r, PUBLISH | HISTORY, time.monotonic())
+        self.out.append(
+            StartedRec(
+                r.id, cmd.mission_id, r.world_t, r.k, here, None if plan is cmd.plan else plan
+            )
+        )
+        self._emit_telemetry(r, PUBLISH | HISTORY, self._wall())
         self._checkpoint(r)
         # Robots started together would all checkpoint in the same period (a pickle costs
         # about a millisecond): spread their next ones over the interval.
-        r.last_ckpt_t -= self.config.checkpoint_s * (zlib.crc32(robot_id.encode()) % 997) / 997
+        r.last_ckpt_t -= self.config.checkpoint_s * (zlib.crc32(r.id.encode()) % 997) / 997
 
     # --- stepping ------------------------------------------------------------------
 
@@ -234,7 +227,7 @@ class Worker:
         owners = {o.owner for o in known if o.owner is not None}
         self._views = {m: [o for o in known if o.seen_by(m)] for m in owners}
 
-    def _view(self, r: _Robot) -> list[Any]:
+    def _view(self, r: _Robot) -> list[Obstacle]:
         if not self._views or r.mission_id is None:
             return self.obstacles
         return self._views.get(r.mission_id, self.obstacles)
@@ -281,18 +274,18 @@ class Worker:
         r.world_t = t_world
         r.k += 1
         self.steps += 1
-        wall = time.monotonic()
-        if (wall - cfg.clock.epoch_mono) * cfg.clock.speed - t_world > dt:
+        if cfg.clock.now() - t_world > dt:
             self.late_steps += 1
+        wall = self._wall()
         for obstacle in out.spawned:
             if obstacle.id in self._removed or obstacle.id in self._known:
                 continue  # a repeat of a step past a checkpoint, or removed meanwhile
             self._known[obstacle.id] = obstacle
-            self.out.append(("spawn", r.id, r.k, obstacle))
+            self.out.append(SpawnRec(r.id, r.k, obstacle))
             self._rebuild_obstacles()
         flags = 0
         for ev in out.events:
-            self.out.append(("evt", r.id, r.k, r.mission_id, ev.t_s, ev.kind, dict(ev.data)))
+            self.out.append(EventRec(r.id, r.k, r.mission_id, ev.t_s, ev.kind, dict(ev.data)))
             flags = PUBLISH | HISTORY
         active = r.sim.mission_active
         t = r.sim.mission_time()
@@ -313,7 +306,12 @@ class Worker:
             self._checkpoint(r)
 
     def _emit_telemetry(
-        self, r: _Robot, flags: int, wall: float, tel: Any = None, band: int | None = None
+        self,
+        r: _Robot,
+        flags: int,
+        wall: float,
+        tel: Telemetry | None = None,
+        band: int | None = None,
     ) -> None:
         tel = tel if tel is not None else r.sim.telemetry()
         if flags & PUBLISH:
@@ -324,14 +322,17 @@ class Worker:
             )
         if flags & HISTORY and tel.t_s is not None:
             r.last_hist_t = tel.t_s
-        self.out.append(("tel", r.id, r.k, telemetry_tuple(tel), flags))
+        self.out.append(TelemetryRec(r.id, r.k, sample_of(tel), flags))
 
     def _checkpoint(self, r: _Robot) -> None:
         t = r.sim.mission_time()
         r.last_ckpt_t = t if t is not None else -math.inf
-        self.out.append(("ckpt", r.id, r.k, r.world_t, r.sim.checkpoint()))
+        self.out.append(CheckpointRec(r.id, Checkpoint(r.k, r.world_t, r.sim.checkpoint())))
 
-    def take_output(self) -> list[tuple[Any, ...]]:
+    def stats(self) -> StatsRec:
+        return StatsRec(self.steps, self.late_steps)
+
+    def take_output(self) -> list[Record]:
         out, self.out = self.out, []
         return out
 
@@ -343,34 +344,14 @@ def _band(margin_s: float | None, thresholds: tuple[float, ...]) -> int | None:
     return sum(1 for th in thresholds if margin_s >= th)
 
 
-def default_sim() -> tuple[Callable[..., Any], Callable[[bytes, Any], Any], Callable[[str], Any]]:
-    """The real simulation: robot factory, restore, and map loader."""
-    from sim.robot import RobotSim
-    from sim.types import Pose
-    from sim.world import load_map
-
-    def factory(pose: tuple[float, float, float], fab_map: Any) -> Any:
-        # Seed 0, as `ontime simulate` does, so that a mission run here and offline sees
-        # the same sensor noise and ends with the same lateness.
-        return RobotSim(Pose(*pose), fab_map, seed=0)
-
-    return factory, RobotSim.restore, load_map
-
-
 def worker_main(
-    config: WorkerConfig,
-    cmd_conn: Connection,
-    out_conn: Connection,
-    sim_spec: str = "service.worker:default_sim",
+    config: WorkerConfig, cmd_conn: Connection, out_conn: Connection, sim: SimBackend
 ) -> None:
     """The worker process's entry point: loop until told to stop or the API goes away."""
-    import importlib
     import signal
 
     signal.signal(signal.SIGINT, signal.SIG_IGN)  # Ctrl-C is the API process's to handle
-    module_name, _, attr = sim_spec.partition(":")
-    factory, restore, load_map = getattr(importlib.import_module(module_name), attr)()
-    worker = Worker(config, factory, restore, load_map(config.map_name))
+    worker = Worker(config, sim, sim.load_map(config.map_name))
     clock = config.clock
     last_stats = time.monotonic()
     try:
@@ -381,11 +362,11 @@ def worker_main(
                 break
             due = worker.step_due()
             now_mono = time.monotonic()
-            if now_mono >= worker._next_prune:
+            if now_mono >= worker.next_prune_wall:
                 worker.prune_obstacles()
-                worker._next_prune = now_mono + 1.0
+                worker.next_prune_wall = now_mono + 1.0
             if now_mono - last_stats >= STATS_EVERY_S:
-                worker.out.append(("stats", worker.steps, worker.late_steps))
+                worker.out.append(worker.stats())
                 last_stats = now_mono
             batch = worker.take_output()
             if batch:

@@ -1,0 +1,1 @@
+"""The robots' hosts: the pipe protocol, the backend seams, the process pool, the worker loop."""

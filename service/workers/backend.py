@@ -1,0 +1,112 @@
+"""The two seams of the worker layer: what a worker simulates, and what the fleet drives.
+
+`SimBackend` makes robots and loads maps inside a worker (the real simulation, or a
+stand-in in the pool's own tests). `WorkerBackend` is everything the fleet may ask of the
+robots' hosts; the process pool and the in-process backend both implement it, so the
+fleet never sees processes, pipes or slots. `FleetSink` is what a backend calls back, on
+the event loop.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+from dataclasses import dataclass
+from typing import TYPE_CHECKING, Protocol
+
+from service.workers.protocol import Checkpoint, ObstaclesChanged, Record
+
+if TYPE_CHECKING:
+    from sim.planning import MissionPlan
+    from sim.robot import StepOutput, Telemetry
+    from sim.types import MissionSpec, Obstacle, Pose
+    from sim.world import FabMap
+
+
+class StepConfig(Protocol):
+    @property
+    def dt_s(self) -> float:
+        """[s] control period"""
+        ...
+
+
+class SimRobot(Protocol):
+    """One simulated robot as a worker steps it (`sim.robot.RobotSim`)."""
+
+    @property
+    def mission_active(self) -> bool: ...
+
+    def pose(self) -> Pose: ...
+    def mission_time(self) -> float | None: ...
+    def telemetry(self) -> Telemetry: ...
+    def start_mission(
+        self, spec: MissionSpec, mission_id: str, plan: MissionPlan | None = None
+    ) -> MissionPlan: ...
+    def cancel(self) -> None: ...
+    def step(self, obstacles: Sequence[Obstacle], world_t_s: float) -> StepOutput: ...
+    def checkpoint(self) -> bytes: ...
+    @property
+    def config(self) -> StepConfig: ...
+
+
+class SimBackend(Protocol):
+    """Makes robots and maps in a worker. Must pickle: it is sent to each worker process."""
+
+    def new_robot(self, pose: Pose, fab_map: FabMap) -> SimRobot: ...
+    def restore_robot(self, blob: bytes, fab_map: FabMap) -> SimRobot: ...
+    def load_map(self, name: str) -> FabMap: ...
+
+
+@dataclass(frozen=True, slots=True)
+class WorkerStatus:
+    """One worker as /healthz shows it."""
+
+    index: int
+    pid: int | None
+    alive: bool
+    restarts: int
+    robots: tuple[str, ...]
+    steps: int  # control periods stepped since it started
+    late_steps: int  # of those, stepped more than one period late
+
+
+@dataclass(frozen=True, slots=True)
+class WorkerRestart:
+    """A worker died and a new one took its slot; it holds none of its robots yet."""
+
+    index: int
+    old_pid: int | None
+    new_pid: int | None
+    exitcode: int | None
+    robots: tuple[str, ...]  # the robots it ran, to be restored on the new one
+
+
+class FleetSink(Protocol):
+    """What a backend calls, always on the event loop."""
+
+    def on_records(self, worker: int, records: Sequence[Record]) -> None: ...
+    def on_worker_restarted(self, restart: WorkerRestart) -> None: ...
+
+
+class WorkerBackend(Protocol):
+    """The robots' hosts, as the fleet drives them. Every call returns at once."""
+
+    def start(self, sink: FleetSink) -> None: ...
+    def stop(self) -> None: ...
+    def add_robot(self, robot_id: str, pose: Pose) -> int:
+        """Place a new robot on the least loaded worker; return that worker's index."""
+        ...
+
+    def restore_robot(
+        self, robot_id: str, checkpoint: Checkpoint, mission_id: str | None
+    ) -> None: ...
+    def reset_robot(self, robot_id: str, pose: Pose) -> None: ...
+    def remove_robot(self, robot_id: str) -> None: ...
+    def start_mission(
+        self, robot_id: str, mission_id: str, spec: MissionSpec, plan: MissionPlan
+    ) -> None: ...
+    def cancel_mission(self, robot_id: str, mission_id: str | None) -> None: ...
+    def change_obstacles(self, change: ObstaclesChanged) -> None:
+        """Tell every worker."""
+        ...
+
+    def status(self) -> list[WorkerStatus]: ...

@@ -1,0 +1,180 @@
+"""The worker pipe's contract: every command to a worker and every record from it, typed once.
+
+Both sides import these and nothing else crosses the pipe. They are msgspec structs:
+pickled, a batch of them costs about what the positional tuples did, a third to a tenth of
+a slotted dataclass (benchmarks/pipe_records.py, figures in BENCHMARKS.md).
+"""
+
+from __future__ import annotations
+
+from typing import TYPE_CHECKING
+
+import msgspec
+
+if TYPE_CHECKING:
+    from sim.planning import LegProblem, MissionPlan
+    from sim.types import MissionSpec, Mode, Obstacle, Pose
+else:  # msgspec reads the annotations at class creation; the sim types stay opaque here
+    LegProblem = MissionPlan = MissionSpec = Obstacle = Pose = object
+    Mode = str
+
+PUBLISH = 1  # a telemetry flag: due on the wire
+HISTORY = 2  # a telemetry flag: due in the history (sim rate)
+
+
+class _Msg(msgspec.Struct, frozen=True, array_like=True):
+    pass
+
+
+# --- commands: API process -> worker -------------------------------------------------
+
+
+class AddRobot(_Msg, frozen=True, array_like=True):
+    robot_id: str
+    pose: Pose
+
+
+class RestoreRobot(_Msg, frozen=True, array_like=True):
+    """Resume a robot from its last checkpoint (after its worker died)."""
+
+    robot_id: str
+    checkpoint: Checkpoint
+    mission_id: str | None  # the mission it runs, if its checkpoint is of a running one
+
+
+class ResetRobot(_Msg, frozen=True, array_like=True):
+    """Put an idle robot back at `pose`, keeping its step counter."""
+
+    robot_id: str
+    pose: Pose
+
+
+class RemoveRobot(_Msg, frozen=True, array_like=True):
+    robot_id: str
+
+
+class StartMission(_Msg, frozen=True, array_like=True):
+    """Start `spec` now. `plan` is the API's plan of it, reused when the robot stands where
+    the plan starts; from anywhere else the worker plans again from the robot's pose."""
+
+    robot_id: str
+    mission_id: str
+    spec: MissionSpec
+    plan: MissionPlan
+
+
+class CancelMission(_Msg, frozen=True, array_like=True):
+    robot_id: str
+    mission_id: str | None  # None: whatever it runs
+
+
+class ObstaclesChanged(_Msg, frozen=True, array_like=True):
+    """A change of the shared world's obstacles: added (or re-sent), and removed by an
+    operator (their ids are never resurrected, e.g. by steps repeated after a restart)."""
+
+    added: tuple[Obstacle, ...] = ()
+    removed: tuple[str, ...] = ()
+
+
+class Stop(_Msg, frozen=True, array_like=True):
+    pass
+
+
+Command = (
+    AddRobot
+    | RestoreRobot
+    | ResetRobot
+    | RemoveRobot
+    | StartMission
+    | CancelMission
+    | ObstaclesChanged
+    | Stop
+)
+
+
+# --- records: worker -> API process ---------------------------------------------------
+
+
+class TelemetrySample(_Msg, frozen=True, array_like=True):
+    """What a robot reports (its estimated state): `sim.robot.Telemetry`, field for field."""
+
+    mission_id: str | None
+    t_s: float | None  # [s] since mission start
+    x: float  # [m]
+    y: float  # [m]
+    theta: float  # [rad]
+    vx: float  # [m/s] world frame
+    vy: float  # [m/s]
+    omega: float  # [rad/s]
+    speed_mps: float
+    v_ref_mps: float
+    mode: Mode
+    leg: int | None  # 1-based
+    margin_s: float | None
+    lateness_s: float | None  # predicted while running, final once done
+
+
+class Checkpoint(_Msg, frozen=True, array_like=True):
+    k: int  # the robot's step count at the checkpoint
+    world_t_s: float  # [s] world time at the end of step k
+    blob: bytes
+
+
+class TelemetryRec(_Msg, frozen=True, array_like=True):
+    """A telemetry sample after step `k`; `flags` says where it is due (PUBLISH, HISTORY)."""
+
+    robot_id: str
+    k: int
+    telemetry: TelemetrySample
+    flags: int
+
+
+class EventRec(_Msg, frozen=True, array_like=True):
+    """A navigator event of step `k`."""
+
+    robot_id: str
+    k: int
+    mission_id: str | None
+    t_s: float  # [s] since mission start
+    kind: str
+    data: dict[str, object]
+
+
+class SpawnRec(_Msg, frozen=True, array_like=True):
+    """One of a mission's own disturbances appeared at step `k`."""
+
+    robot_id: str
+    k: int
+    obstacle: Obstacle
+
+
+class CheckpointRec(_Msg, frozen=True, array_like=True):
+    robot_id: str
+    checkpoint: Checkpoint
+
+
+class StartedRec(_Msg, frozen=True, array_like=True):
+    """The mission runs from world time `world_t_s`; `plan` is set when the worker planned
+    again (the robot was not where the API's plan starts), None when it used that plan."""
+
+    robot_id: str
+    mission_id: str
+    world_t_s: float
+    k: int
+    start: Pose
+    plan: MissionPlan | None
+
+
+class StartFailedRec(_Msg, frozen=True, array_like=True):
+    robot_id: str
+    mission_id: str
+    message: str
+    problems: tuple[LegProblem, ...] = ()
+
+
+class StatsRec(_Msg, frozen=True, array_like=True):
+    steps: int  # control periods stepped since the worker started
+    late_steps: int  # of those, stepped more than one period late
+
+
+Record = TelemetryRec | EventRec | SpawnRec | CheckpointRec | StartedRec | StartFailedRec | StatsRec
