@@ -639,7 +639,6 @@ paths:
   /healthz:
     get:
       tags:
-      - history
       - health
       summary: Liveness, the world clock and the worker processes
       operationId: healthz

@@ -3,9 +3,11 @@
 from __future__ import annotations
 
 from dataclasses import dataclass
-from typing import Any
 
-Alert = dict[str, Any]
+from service.messages import AlertMsg
+from service.schemas import AlertType
+
+Alert = AlertMsg
 
 ON_TIME_TOLERANCE_S = 0.1  # [s] a mission that ends this late or less is on time
 
@@ -153,7 +155,7 @@ class AlertEngine:
 
 
 def _alert(
-    kind: str,
+    kind: AlertType,
     robot_id: str,
     mission_id: str | None,
     t_s: float | None,
@@ -161,13 +163,13 @@ def _alert(
     margin_s: float | None,
     message: str,
 ) -> Alert:
-    return {
-        "type": kind,
-        "robot_id": robot_id,
-        "mission_id": mission_id,
-        "t_s": t_s,
-        "time": time,
-        "margin_s": margin_s,
-        "predicted_lateness_s": None if margin_s is None else max(0.0, -margin_s),
-        "message": message,
-    }
+    return AlertMsg(
+        type=kind,
+        robot_id=robot_id,
+        mission_id=mission_id,
+        t_s=t_s,
+        time=time,
+        margin_s=margin_s,
+        predicted_lateness_s=None if margin_s is None else max(0.0, -margin_s),
+        message=message,
+    )

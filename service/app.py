@@ -6,7 +6,7 @@ import asyncio
 import contextlib
 import logging
 import math
-from collections.abc import AsyncIterator
+from collections.abc import AsyncIterator, Callable
 from contextlib import AsyncExitStack, asynccontextmanager
 from dataclasses import dataclass
 from typing import Any
@@ -17,12 +17,13 @@ from fastapi.exceptions import RequestValidationError
 from fastapi.responses import JSONResponse
 
 from service import __doc__ as service_doc
-from service.api import history, missions, obstacles, robots, streams
+from service.api import health, history, missions, obstacles, robots, streams
 from service.clock import WorldClock
 from service.errors import Invalid, ServiceError
-from service.fleet import Fleet, sleep_ticks
-from service.hub import Hub
+from service.fleet.core import Fleet, sleep_ticks
+from service.hub import Hub, Subscription
 from service.limits import BodySizeLimit
+from service.messages import as_json_dict
 from service.schemas import MissionCreate
 from service.settings import Settings
 from service.store import Store
@@ -142,9 +143,23 @@ def _start_dashboard(
     stack.callback(dash.stop)
     services.dashboard = dash
     services.dashboard_port = int(dash.port)
-    services.fleet.sinks.append(dash.publish)
+    # The dashboard is one more subscriber of the hub: subscribed before the snapshot is
+    # taken, in the same loop turn, so that nothing falls between.
+    subs = [services.hub.subscribe("telemetry"), services.hub.subscribe("alerts")]
     for msg in services.fleet.snapshot():
-        dash.publish(msg)
+        dash.publish(as_json_dict(msg))
+    for sub in subs:
+        task = asyncio.create_task(_feed(sub, dash.publish), name="ontime-dashboard-feed")
+        stack.push_async_callback(_cancel, task)
+
+
+async def _feed(sub: Subscription, publish: Callable[[dict[str, Any]], None]) -> None:
+    while not sub.closed:
+        for msg in await sub.next_batch():
+            try:
+                publish(as_json_dict(msg))
+            except Exception:  # the dashboard's bug must not stop its feed
+                log.exception("The dashboard failed on a %s message.", type(msg).__name__)
 
 
 async def _cancel(task: asyncio.Task[Any]) -> None:
@@ -202,7 +217,7 @@ def create_app(settings: Settings, sim: SimBackend = REAL_SIM) -> FastAPI:
     async def _invalid(request: Request, exc: Invalid) -> JSONResponse:
         return JSONResponse({"detail": _json_safe(exc.errors)}, status_code=422)
 
-    for module in (robots, missions, obstacles, history, streams):
+    for module in (robots, missions, obstacles, history, health, streams):
         app.include_router(module.router)
     if settings.bench_endpoint:
 

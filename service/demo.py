@@ -13,8 +13,12 @@ import dataclasses
 import logging
 
 from service.errors import Conflict, Invalid, ServiceError
-from service.fleet import Fleet
+from service.fleet.core import Fleet
+from service.hub import Filter
+from service.messages import ENDED_STATUSES, MissionMsg, StreamMessage
 from service.schemas import MissionCreate
+from service.store.records import disturbance_json
+from sim.types import MissionSpec
 
 log = logging.getLogger(__name__)
 
@@ -27,53 +31,72 @@ def robot_id(scenario: int) -> str:
     return f"scenario-{scenario}"
 
 
-def mission_body(rid: str, spec: object) -> MissionCreate:
+def mission_body(rid: str, spec: MissionSpec) -> MissionCreate:
     return MissionCreate.model_validate(
         {
             "robot_id": rid,
-            "policy": spec.policy,  # type: ignore[attr-defined]
-            "waypoints": [dataclasses.asdict(w) for w in spec.waypoints],  # type: ignore[attr-defined]
-            "disturbances": [
-                {k: v for k, v in dataclasses.asdict(d).items() if v is not None}
-                for d in spec.disturbances  # type: ignore[attr-defined]
-            ],
+            "policy": spec.policy,
+            "waypoints": [dataclasses.asdict(w) for w in spec.waypoints],
+            "disturbances": [disturbance_json(d) for d in spec.disturbances],
         }
     )
+
+
+def _ended_on(robots: set[str]) -> Filter:
+    def accept(msg: StreamMessage) -> bool:
+        return (
+            isinstance(msg, MissionMsg)
+            and msg.mission.robot_id in robots
+            and msg.mission.status in ENDED_STATUSES
+        )
+
+    return accept
 
 
 async def run_demo(fleet: Fleet) -> None:
     from sim.scenarios import paper_mission
 
-    specs = {n: paper_mission(n) for n in SCENARIOS}
-    for i, n in enumerate(SCENARIOS):
-        rid = robot_id(n)
-        s = specs[n].start
-        if rid not in fleet.robots:
-            with contextlib.suppress(Conflict):
-                await fleet.add_robot(rid, (s.x, s.y, s.theta))
-        if i:
-            await asyncio.sleep(STAGGER_S)
-        await _run_once(fleet, rid, specs[n])
-    idle_since: dict[str, float] = {}
-    loop = asyncio.get_running_loop()
-    while True:
-        await asyncio.sleep(0.5)
-        for n in SCENARIOS:
-            rid = robot_id(n)
-            r = fleet.robots.get(rid)
-            if r is None or r.mission_id is not None or r.queue:
-                idle_since.pop(rid, None)
-                continue
-            since = idle_since.setdefault(rid, loop.time())
-            if loop.time() - since >= PAUSE_S:
-                idle_since.pop(rid, None)
-                await _run_once(fleet, rid, specs[n])
-
-
-async def _run_once(fleet: Fleet, rid: str, spec: object) -> None:
-    s = spec.start  # type: ignore[attr-defined]
+    specs = {robot_id(n): paper_mission(n) for n in SCENARIOS}
+    # Subscribed before the first run: no end is missed. A robot whose mission ended runs
+    # its scenario again after a pause.
+    ended = fleet.hub.subscribe("telemetry", _ended_on(set(specs)))
+    pending: set[asyncio.Task[None]] = set()
     try:
-        fleet.reset_robot(rid, (s.x, s.y, s.theta))
+        for i, (rid, spec) in enumerate(specs.items()):
+            s = spec.start
+            if rid not in fleet.robots:
+                with contextlib.suppress(Conflict):
+                    await fleet.add_robot(rid, s)
+            if i:
+                await asyncio.sleep(STAGGER_S)
+            await _run_once(fleet, rid, spec)
+        while True:
+            for msg in await ended.next_batch():
+                if ended.closed:
+                    return
+                assert isinstance(msg, MissionMsg)
+                rid = msg.mission.robot_id
+                task = asyncio.create_task(_again(fleet, rid, specs[rid]))
+                pending.add(task)
+                task.add_done_callback(pending.discard)
+            if ended.closed:
+                return
+    finally:
+        fleet.hub.unsubscribe("telemetry", ended)
+        for task in pending:
+            task.cancel()
+
+
+async def _again(fleet: Fleet, rid: str, spec: MissionSpec) -> None:
+    await asyncio.sleep(PAUSE_S)
+    r = fleet.robots.get(rid)
+    if r is not None and r.mission_id is None and not r.queue:
+        await _run_once(fleet, rid, spec)
+
+
+async def _run_once(fleet: Fleet, rid: str, spec: MissionSpec) -> None:
+    try:
+        fleet.reset_robot(rid, spec.start)
         await fleet.create_mission(mission_body(rid, spec), "", None)
     except (ServiceError, Invalid) as exc:
         log.warning("The demo could not start a run on %s: %s", rid, exc)

@@ -2,7 +2,12 @@
 
 from __future__ import annotations
 
-from typing import Any
+import re
+from collections.abc import Sequence
+from typing import TYPE_CHECKING, Any
+
+if TYPE_CHECKING:
+    from sim.planning import LegProblem
 
 
 class ServiceError(Exception):
@@ -36,3 +41,38 @@ def field_error(
     if ctx:
         err["ctx"] = ctx
     return err
+
+
+_FIELD_PART = re.compile(r"([A-Za-z_]+)(?:\[(\d+)\])?")
+
+
+def field_loc(where: str) -> tuple[str | int, ...]:
+    """'waypoints[1].duration_s' -> ('body', 'waypoints', 1, 'duration_s')."""
+    loc: list[str | int] = ["body"]
+    for part in where.split("."):
+        match = _FIELD_PART.fullmatch(part)
+        if match is None:
+            loc.append(part)
+            continue
+        loc.append(match.group(1))
+        if match.group(2) is not None:
+            loc.append(int(match.group(2)))
+    return tuple(loc)
+
+
+def plan_errors(problems: Sequence[LegProblem], fallback: str) -> Invalid:
+    """A 422 naming each problem of a plan (`fallback`: the message when none is listed)."""
+    out = []
+    for p in problems:
+        ctx: dict[str, Any] = {}
+        if p.index is not None:
+            ctx["leg"] = p.index
+        if p.t_min_s is not None:
+            ctx["t_min_s"] = round(float(p.t_min_s), 2)
+        kind = "infeasible_leg" if p.t_min_s is not None else "invalid_plan"
+        out.append(
+            field_error(field_loc(p.field or "waypoints"), p.message, p.duration_s, kind, **ctx)
+        )
+    if not out:
+        out.append(field_error(("body", "waypoints"), fallback, None, "invalid_plan"))
+    return Invalid(out)

@@ -5,28 +5,23 @@ from __future__ import annotations
 import asyncio
 import itertools
 from collections.abc import Callable, Iterator
-from typing import Any
 
-Message = dict[str, Any]
+from service.messages import StreamMessage, Topic
+
+Message = StreamMessage
 Filter = Callable[[Message], bool]
+Slot = tuple[str, str] | tuple[str, int]
 
 MAX_UNKEYED = 1000  # pending one-off messages (events, alerts) per client before dropping
 
 
-def message_key(msg: Message) -> tuple[Any, ...] | None:
+def message_key(msg: Message) -> tuple[str, str] | None:
     """The slot a message overwrites in a slow client's queue; None: it queues on its own.
 
     The latest pose or profile of a robot, the latest state of a mission or obstacle is
-    all a late reader needs; events and alerts are one-offs.
+    all a late reader needs; events and alerts are one-offs (`StreamMessage.key`).
     """
-    kind = msg.get("type")
-    if kind in ("pose", "profile"):
-        return (kind, msg.get("robot_id"))
-    if kind == "mission":
-        return ("mission", msg["mission"]["id"])
-    if kind == "obstacle":
-        return ("obstacle", msg["obstacle"]["id"])
-    return None
+    return msg.key()
 
 
 class Subscription:
@@ -34,7 +29,7 @@ class Subscription:
 
     def __init__(self, accept: Filter | None = None) -> None:
         self._accept = accept
-        self._pending: dict[tuple[Any, ...], Message] = {}
+        self._pending: dict[Slot, Message] = {}
         self._seq = itertools.count()
         self._unkeyed = 0
         self._ready = asyncio.Event()
@@ -44,7 +39,7 @@ class Subscription:
     def offer(self, msg: Message) -> None:
         if self.closed or (self._accept is not None and not self._accept(msg)):
             return
-        key = message_key(msg)
+        key: Slot | None = message_key(msg)
         if key is None:
             if self._unkeyed >= MAX_UNKEYED:
                 oldest = next(k for k in self._pending if k[0] == "#")
@@ -80,22 +75,22 @@ class Hub:
     """Topics of subscriptions, used from the event loop only."""
 
     def __init__(self) -> None:
-        self._subs: dict[str, set[Subscription]] = {}
+        self._subs: dict[Topic, set[Subscription]] = {}
 
-    def subscribe(self, topic: str, accept: Filter | None = None) -> Subscription:
+    def subscribe(self, topic: Topic, accept: Filter | None = None) -> Subscription:
         sub = Subscription(accept)
         self._subs.setdefault(topic, set()).add(sub)
         return sub
 
-    def unsubscribe(self, topic: str, sub: Subscription) -> None:
+    def unsubscribe(self, topic: Topic, sub: Subscription) -> None:
         sub.close()
         self._subs.get(topic, set()).discard(sub)
 
-    def publish(self, topic: str, msg: Message) -> None:
+    def publish(self, topic: Topic, msg: Message) -> None:
         for sub in self._subs.get(topic, ()):
             sub.offer(msg)
 
-    def subscribers(self, topic: str) -> Iterator[Subscription]:
+    def subscribers(self, topic: Topic) -> Iterator[Subscription]:
         return iter(tuple(self._subs.get(topic, ())))
 
     def close(self) -> None:

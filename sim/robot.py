@@ -22,6 +22,7 @@ import numpy as np
 from sim import model, profiles
 from sim.estimator import Estimator
 from sim.params import SimConfig
+from sim.placement import ahead_of_robot, half_extents
 from sim.planning import LegPlan, MissionPlan, plan_mission
 from sim.profiles import Profile
 from sim.types import Action, Disturbance, Event, MissionSpec, Mode, Obstacle, Pose, Rect
@@ -408,9 +409,7 @@ class RobotSim:
 
     def _footprint(self, heading: float, theta: float) -> tuple[float, float]:
         """Half extents of the chassis (along, across) a direction of travel [m]."""
-        r = self.config.robot
-        dc, ds = abs(math.cos(heading - theta)), abs(math.sin(heading - theta))
-        return r.length_m / 2 * dc + r.width_m / 2 * ds, r.length_m / 2 * ds + r.width_m / 2 * dc
+        return half_extents(self.config.robot, heading, theta)
 
     def _leg_frame_points(self, lp: LegPlan) -> tuple[np.ndarray, np.ndarray] | None:
         """Unexplained hit points of the last scan in the leg's path frame: (s, e)."""
@@ -440,22 +439,19 @@ class RobotSim:
             assert d.x is not None and d.y is not None
             rect = Rect(d.x, d.y, d.depth_m, d.width_m, d.yaw_rad, "obstacle", name)
             return Obstacle(f"{run.id}-d{i}", rect, world_t_s, d.lifetime_s, run.id)
-        legs = run.plan.legs
-        j = min(run.leg_i, len(legs) - 1)
-        lp = legs[j]
         x = self._x
-        c, s = math.cos(lp.heading_rad), math.sin(lp.heading_rad)
-        along = c * (x[0] - lp.start.x) + s * (x[1] - lp.start.y)
-        half_along, _ = self._footprint(lp.heading_rad, x[2])
-        centre = along + half_along + d.ahead_m + d.depth_m / 2
-        while centre > lp.distance_m and j + 1 < len(legs):
-            centre -= lp.distance_m
-            j += 1
-            lp = legs[j]
-        c, s = math.cos(lp.heading_rad), math.sin(lp.heading_rad)
-        cx = lp.start.x + c * centre - s * d.offset_m
-        cy = lp.start.y + s * centre + c * d.offset_m
-        rect = Rect(cx, cy, d.depth_m, d.width_m, lp.heading_rad, "obstacle", name)
+        cx, cy, yaw = ahead_of_robot(
+            self.config.robot,
+            x[0],
+            x[1],
+            x[2],
+            run.plan.legs,
+            run.leg_i,
+            d.ahead_m,
+            d.depth_m,
+            d.offset_m,
+        )
+        rect = Rect(cx, cy, d.depth_m, d.width_m, yaw, "obstacle", name)
         return Obstacle(f"{run.id}-d{i}", rect, world_t_s, d.lifetime_s, run.id)
 
     def _leg_line(self, lp: LegPlan, profile: Profile) -> _Line:

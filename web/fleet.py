@@ -17,6 +17,8 @@ from typing import Any, Literal, Protocol
 
 import numpy as np
 
+from service.messages import ENDED_STATUSES
+
 Status = Literal["on_plan", "catching_up", "held", "late", "idle"]
 """How a robot is doing, as its colour says: `on_plan` following with margin >= 0,
 `catching_up` on a re-planned profile, `held` stopping, waiting or bypassing for an obstacle,
@@ -25,9 +27,7 @@ Status = Literal["on_plan", "catching_up", "held", "late", "idle"]
 ALERT_TYPES = frozenset(
     {"margin_negative", "margin_recovered", "mission_late", "mission_completed", "worker_failed"}
 )
-TERMINAL_MISSION_STATUSES = frozenset(
-    {"completed", "done", "cancelled", "canceled", "failed", "rejected", "late"}
-)
+TERMINAL_MISSION_STATUSES = ENDED_STATUSES
 
 TRAIL_STEP_M = 0.05  # [m] a new trail point once the robot moved this far (or changed status)
 TRAIL_MAX_POINTS = 20_000  # past this a trail keeps every second point

@@ -8,7 +8,7 @@ from typing import Annotated
 from fastapi import Depends, HTTPException, Request, WebSocket
 from fastapi.security import HTTPAuthorizationCredentials, HTTPBearer
 
-from service.fleet import Fleet
+from service.fleet.core import Fleet
 from service.settings import Settings
 
 _bearer = HTTPBearer(

@@ -1,15 +1,15 @@
-"""/history and /healthz: what the database remembers, and whether the service is well."""
+"""/history: what the database remembers."""
 
 from __future__ import annotations
 
 from datetime import datetime
 from typing import Annotated
 
-from fastapi import APIRouter, Query, Request
+from fastapi import APIRouter, Query
 
 from service.api.deps import FleetDep
 from service.api.responses import INVALID
-from service.schemas import Health, LatenessReport
+from service.schemas import LatenessReport
 
 router = APIRouter(tags=["history"])
 
@@ -30,16 +30,4 @@ async def history_lateness(
     since: Annotated[datetime | None, Query(description="ISO 8601; UTC if no zone")] = None,
     until: Annotated[datetime | None, Query(description="ISO 8601; UTC if no zone")] = None,
 ) -> LatenessReport:
-    return LatenessReport.model_validate(await fleet.lateness_report(robot_id, since, until))
-
-
-@router.get(
-    "/healthz",
-    summary="Liveness, the world clock and the worker processes",
-    operation_id="healthz",
-    tags=["health"],
-)
-async def healthz(request: Request, fleet: FleetDep) -> Health:
-    health = fleet.health()
-    health["dashboard_port"] = request.app.state.services.dashboard_port
-    return Health.model_validate(health)
+    return await fleet.lateness_report(robot_id, since, until)

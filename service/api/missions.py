@@ -9,8 +9,8 @@ from fastapi import APIRouter, Header, Path, Query, Response
 
 from service.api.deps import FleetDep, Writer
 from service.api.responses import INVALID, TOO_LARGE, UNAUTHORIZED, merge, problem
-from service.fleet import body_hash
 from service.schemas import MissionCreate, MissionDetail, MissionPage, MissionPublic, MissionStatus
+from service.util import body_hash
 
 router = APIRouter(prefix="/missions", tags=["missions"])
 
@@ -62,7 +62,7 @@ async def create_mission(
     mission, created = await fleet.create_mission(body, digest, idempotency_key)
     if not created:
         response.headers["Idempotent-Replayed"] = "true"
-    return MissionPublic.model_validate(mission)
+    return mission
 
 
 @router.get(
@@ -83,9 +83,7 @@ async def list_missions(
         str | None, Query(max_length=100, description="`next_cursor` of the previous page")
     ] = None,
 ) -> MissionPage:
-    return MissionPage.model_validate(
-        await fleet.list_missions(robot_id, status, since, limit, cursor)
-    )
+    return await fleet.list_missions(robot_id, status, since, limit, cursor)
 
 
 @router.get(
@@ -95,7 +93,7 @@ async def list_missions(
     responses=NOT_FOUND,
 )
 async def get_mission(mission_id: MissionPath, fleet: FleetDep) -> MissionDetail:
-    return MissionDetail.model_validate(await fleet.get_mission(mission_id))
+    return await fleet.get_mission(mission_id)
 
 
 @router.post(
@@ -115,4 +113,4 @@ async def get_mission(mission_id: MissionPath, fleet: FleetDep) -> MissionDetail
     ),
 )
 async def cancel_mission(mission_id: MissionPath, fleet: FleetDep) -> MissionPublic:
-    return MissionPublic.model_validate(await fleet.cancel_mission(mission_id))
+    return await fleet.cancel_mission(mission_id)

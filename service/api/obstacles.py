@@ -29,12 +29,12 @@ NOT_FOUND = problem(404, "No obstacle has this id.", "There is no obstacle 'o-1a
     ),
 )
 async def create_obstacle(body: ObstacleCreate, fleet: FleetDep) -> ObstaclePublic:
-    return ObstaclePublic.model_validate(fleet.add_obstacle(body))
+    return fleet.add_obstacle(body)
 
 
 @router.get("", summary="The obstacles in the shared world", operation_id="list_obstacles")
 async def list_obstacles(fleet: FleetDep) -> list[ObstaclePublic]:
-    return [ObstaclePublic.model_validate(o) for o in fleet.obstacles_public()]
+    return fleet.obstacles_public()
 
 
 @router.delete(

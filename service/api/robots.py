@@ -9,6 +9,7 @@ from fastapi import APIRouter, Path, Response
 from service.api.deps import FleetDep, Writer
 from service.api.responses import INVALID, TOO_LARGE, UNAUTHORIZED, merge, problem
 from service.schemas import RobotCreate, RobotPublic
+from sim.types import Pose
 
 router = APIRouter(prefix="/robots", tags=["robots"])
 
@@ -31,12 +32,12 @@ NOT_FOUND = problem(404, "No robot has this id.", "There is no robot 'amr-9'.")
 )
 async def create_robot(body: RobotCreate, fleet: FleetDep) -> RobotPublic:
     p = body.pose
-    return RobotPublic.model_validate(await fleet.add_robot(body.id, (p.x, p.y, p.theta)))
+    return await fleet.add_robot(body.id, Pose(p.x, p.y, p.theta))
 
 
 @router.get("", summary="Every robot's live state", operation_id="list_robots")
 async def list_robots(fleet: FleetDep) -> list[RobotPublic]:
-    return [RobotPublic.model_validate(r) for r in fleet.robots_public()]
+    return fleet.robots_public()
 
 
 @router.get(
@@ -46,7 +47,7 @@ async def list_robots(fleet: FleetDep) -> list[RobotPublic]:
     responses=NOT_FOUND,
 )
 async def get_robot(robot_id: RobotPath, fleet: FleetDep) -> RobotPublic:
-    return RobotPublic.model_validate(fleet.robot_public(robot_id))
+    return fleet.robot_public(robot_id)
 
 
 @router.delete(

@@ -5,15 +5,15 @@ from __future__ import annotations
 import asyncio
 import contextlib
 import enum
-import json
-from typing import Any
+from collections.abc import Sequence
 
 from fastapi import APIRouter, WebSocket, WebSocketDisconnect
 from fastapi.responses import JSONResponse
 
 from service.api.deps import websocket_authorized
-from service.fleet import Fleet, jsonable
-from service.hub import Hub, Message, Subscription
+from service.fleet.core import Fleet
+from service.hub import Filter, Hub, Subscription
+from service.messages import StreamMessage, Topic, encode
 
 router = APIRouter(tags=["streams"])
 
@@ -24,20 +24,10 @@ class StreamState(enum.Enum):
     CLOSED = "closed"
 
 
-def dumps(msg: Message) -> str:
-    try:
-        return json.dumps(msg, separators=(",", ":"), allow_nan=False)
-    except ValueError:  # a NaN slipped through: send null rather than invalid JSON
-        return json.dumps(jsonable(msg), separators=(",", ":"), allow_nan=False)
-
-
-def _for_robot(robot_id: str) -> Any:
-    def accept(msg: Message) -> bool:
-        if msg.get("type") == "mission":
-            return bool(msg["mission"].get("robot_id") == robot_id)
-        if msg.get("type") == "obstacle":
-            return True
-        return msg.get("robot_id") == robot_id
+def _for_robot(robot_id: str) -> Filter:
+    def accept(msg: StreamMessage) -> bool:
+        about = msg.robot()
+        return about is None or about == robot_id
 
     return accept
 
@@ -54,18 +44,18 @@ async def _refuse(ws: WebSocket) -> None:
         await ws.close(code=1008, reason="unauthorized")
 
 
-async def _serve(ws: WebSocket, sub: Subscription, first: list[Message]) -> None:
+async def _serve(ws: WebSocket, sub: Subscription, first: Sequence[StreamMessage]) -> None:
     """Send `first`, then whatever the subscription collects, until either side closes."""
 
     async def pump() -> None:
         for msg in first:
-            await ws.send_text(dumps(msg))
+            await ws.send_text(encode(msg))
         while True:
             batch = await sub.next_batch()
             if sub.closed:
                 return
             for msg in batch:
-                await ws.send_text(dumps(msg))
+                await ws.send_text(encode(msg))
 
     async def drain() -> None:
         with contextlib.suppress(WebSocketDisconnect):
@@ -85,7 +75,7 @@ async def _serve(ws: WebSocket, sub: Subscription, first: list[Message]) -> None
                 await t
 
 
-async def _stream(ws: WebSocket, topic: str, robot_id: str | None, snapshot: bool) -> None:
+async def _stream(ws: WebSocket, topic: Topic, robot_id: str | None, snapshot: bool) -> None:
     state = StreamState.CONNECTING
     if not websocket_authorized(ws):
         await _refuse(ws)

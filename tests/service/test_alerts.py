@@ -6,10 +6,11 @@ import numpy as np
 import pytest
 
 from service.alerts import AlertEngine
+from service.messages import AlertMsg
 
 
-def kinds(alerts: list[dict[str, object]]) -> list[object]:
-    return [a["type"] for a in alerts]
+def kinds(alerts: list[AlertMsg]) -> list[str]:
+    return [a.type for a in alerts]
 
 
 def test_a_margin_hovering_at_zero_sends_one_alert() -> None:
@@ -29,8 +30,8 @@ def test_negative_then_recovered_then_negative_again() -> None:
         sent += engine.on_sample("a", "m1", float(i), "t", m, deadline_s=100)
     assert kinds(sent) == ["margin_negative", "margin_recovered", "margin_negative"]
     first = sent[0]
-    assert first["predicted_lateness_s"] == pytest.approx(0.1)
-    assert "0.1 s late" in str(first["message"])
+    assert first.predicted_lateness_s == pytest.approx(0.1)
+    assert "0.1 s late" in first.message
 
 
 def test_passing_the_deadline_sends_mission_late_once_and_completion_follows() -> None:
@@ -40,7 +41,7 @@ def test_passing_the_deadline_sends_mission_late_once_and_completion_follows() -
         sent += engine.on_sample("a", "m1", t, "t", -5.0, deadline_s=180.0)
     sent += engine.on_completed("a", "m1", 199.8, "t", lateness_s=19.8)
     assert kinds(sent) == ["margin_negative", "mission_late", "mission_completed"]
-    assert "19.8 s late" in str(sent[-1]["message"])
+    assert "19.8 s late" in sent[-1].message
 
 
 def test_a_late_end_without_a_passed_deadline_still_says_late() -> None:

@@ -5,10 +5,43 @@ from __future__ import annotations
 import asyncio
 
 from service.hub import MAX_UNKEYED, Hub
+from service.messages import AlertMsg, PoseMsg, StreamMessage, Velocity
 
 
-def pose(robot: str, t: float) -> dict[str, object]:
-    return {"type": "pose", "robot_id": robot, "t_s": t}
+def pose(robot: str, t: float) -> PoseMsg:
+    return PoseMsg(
+        robot_id=robot,
+        mission_id=None,
+        t_s=t,
+        time="2025-01-02T03:04:05.000Z",
+        x=0.0,
+        y=0.0,
+        theta=0.0,
+        velocity=Velocity(0.0, 0.0, 0.0),
+        speed_mps=0.0,
+        v_ref_mps=None,
+        mode="idle",
+        leg=None,
+        margin_s=None,
+        lateness_s=None,
+    )
+
+
+def alert(n: int) -> AlertMsg:
+    return AlertMsg(
+        type="margin_negative",
+        robot_id="a",
+        mission_id=None,
+        t_s=None,
+        time="2025-01-02T03:04:05.000Z",
+        margin_s=None,
+        predicted_lateness_s=None,
+        message=str(n),
+    )
+
+
+def robot_of(m: StreamMessage) -> str | None:
+    return m.robot()
 
 
 def test_a_slow_client_gets_the_latest_pose_per_robot() -> None:
@@ -19,26 +52,27 @@ def test_a_slow_client_gets_the_latest_pose_per_robot() -> None:
         hub.publish("telemetry", pose("b", i))
     assert len(sub) == 2
     batch = sub.drain()
-    assert [(m["robot_id"], m["t_s"]) for m in batch] == [("a", 9999), ("b", 9999)]
+    assert [(m.robot(), getattr(m, "t_s", None)) for m in batch] == [("a", 9999), ("b", 9999)]
 
 
 def test_one_off_messages_are_bounded_and_the_oldest_dropped() -> None:
     hub = Hub()
     sub = hub.subscribe("alerts")
     for i in range(MAX_UNKEYED + 50):
-        hub.publish("alerts", {"type": "margin_negative", "robot_id": "a", "n": i})
+        hub.publish("alerts", alert(i))
     assert len(sub) == MAX_UNKEYED
     assert sub.dropped == 50
-    assert sub.drain()[0]["n"] == 50
+    first = sub.drain()[0]
+    assert isinstance(first, AlertMsg) and first.message == "50"
 
 
 def test_a_filter_sees_only_its_robot_and_topics_are_separate() -> None:
     hub = Hub()
-    only_a = hub.subscribe("telemetry", lambda m: m.get("robot_id") == "a")
+    only_a = hub.subscribe("telemetry", lambda m: m.robot() == "a")
     alerts = hub.subscribe("alerts")
     hub.publish("telemetry", pose("a", 1))
     hub.publish("telemetry", pose("b", 1))
-    assert [m["robot_id"] for m in only_a.drain()] == ["a"]
+    assert [robot_of(m) for m in only_a.drain()] == ["a"]
     assert len(alerts) == 0
 
 
@@ -49,7 +83,7 @@ def test_next_batch_wakes_on_publish_and_on_close() -> None:
         waiter = asyncio.create_task(sub.next_batch())
         await asyncio.sleep(0)
         hub.publish("telemetry", pose("a", 1))
-        assert (await waiter)[0]["t_s"] == 1
+        assert (await waiter)[0] == pose("a", 1)
         waiter = asyncio.create_task(sub.next_batch())
         await asyncio.sleep(0)
         hub.close()

@@ -1,0 +1,226 @@
+"""The fleet's one face to the API, the lifespan and the workers: it composes the parts.
+
+Everything here runs on the event loop. Workers send records (`service.workers.protocol`)
+through the backend; `Ingest` turns them into live state, stream messages, alerts and
+history rows.
+"""
+
+from __future__ import annotations
+
+import asyncio
+import base64
+import logging
+from collections.abc import Sequence
+from datetime import datetime
+from typing import TYPE_CHECKING
+
+from service.alerts import AlertEngine
+from service.clock import Clock
+from service.errors import Invalid, field_error
+from service.fleet import reports
+from service.fleet.ingest import Ingest
+from service.fleet.missions import MissionBook
+from service.fleet.obstacles import Obstacles
+from service.fleet.publish import Publisher
+from service.fleet.recovery import Recovery
+from service.fleet.robots import Robots
+from service.fleet.state import MissionState, RobotState
+from service.hub import Hub
+from service.messages import TelemetryMessage
+from service.schemas import (
+    Health,
+    LatenessReport,
+    MissionCreate,
+    MissionDetail,
+    MissionPage,
+    MissionPublic,
+    ObstacleCreate,
+    ObstaclePublic,
+    RobotPublic,
+)
+from service.settings import Settings
+from service.store import robots as robots_db
+from service.store.records import RobotRecord
+from service.store.writer import Store
+from service.workers.backend import WorkerBackend, WorkerRestart
+from service.workers.protocol import Record
+from sim.params import RobotParams
+from sim.types import Pose
+
+if TYPE_CHECKING:
+    import sqlite3
+
+    from sim.world import FabMap
+
+log = logging.getLogger(__name__)
+
+
+class Fleet:
+    """The live state of robots, missions and obstacles, and what changes it."""
+
+    def __init__(
+        self,
+        settings: Settings,
+        clock: Clock,
+        store: Store,
+        hub: Hub,
+        fab_map: FabMap,
+        backend: WorkerBackend,
+    ) -> None:
+        self.settings = settings
+        self.clock = clock
+        self.store = store
+        self.hub = hub
+        self.fab_map = fab_map
+        self.backend = backend
+        self.alerts = AlertEngine(enter_s=0.0, recover_s=settings.margin_recover_s)
+        publish = Publisher(hub, store)
+        live: dict[str, MissionState] = {}
+        self._robots = Robots(clock, store, backend, fab_map, live)
+        self.missions = MissionBook(
+            clock, store, backend, publish, self.alerts, self._robots, fab_map, live
+        )
+        self.obstacles = Obstacles(clock, backend, publish, RobotParams())
+        self.ingest = Ingest(
+            clock, store, publish, self.alerts, self._robots, self.missions, self.obstacles
+        )
+        self.recovery = Recovery(
+            backend, publish, self.alerts, self._robots, self.missions, self.obstacles, self.ingest
+        )
+
+    @property
+    def robots(self) -> dict[str, RobotState]:
+        return self._robots.by_id
+
+    # --- lifecycle -----------------------------------------------------------------
+
+    def load(self) -> None:
+        """Restore robots and idempotency keys from the database; end lost missions."""
+
+        def job(conn: sqlite3.Connection) -> list[RobotRecord]:
+            self.missions.load(conn)
+            return robots_db.active(conn)
+
+        for record in self.store.call_blocking(job):
+            self._robots.place(record)
+
+    def tick(self) -> None:
+        """Periodic housekeeping: due queued missions, expired obstacles."""
+        self.obstacles.expire()
+        for r in self._robots.by_id.values():
+            self.missions.maybe_start(r)
+
+    def shutdown(self) -> None:
+        self.missions.shutdown()
+
+    # --- FleetSink -----------------------------------------------------------------
+
+    def on_records(self, worker: int, records: Sequence[Record]) -> None:
+        self.ingest.on_records(records)
+
+    def on_worker_restarted(self, restart: WorkerRestart) -> None:
+        self.recovery.on_worker_restarted(restart)
+
+    # --- robots --------------------------------------------------------------------
+
+    def robot_public(self, robot_id: str) -> RobotPublic:
+        return self._robots.public(self._robots.get(robot_id))
+
+    def robots_public(self) -> list[RobotPublic]:
+        return [self._robots.public(r) for r in self._robots.by_id.values()]
+
+    async def add_robot(self, robot_id: str, pose: Pose) -> RobotPublic:
+        return self._robots.public(await self._robots.add(robot_id, pose))
+
+    async def remove_robot(self, robot_id: str) -> None:
+        await self._robots.remove(robot_id)
+
+    def reset_robot(self, robot_id: str, pose: Pose) -> None:
+        self._robots.reset(robot_id, pose)
+
+    # --- missions ------------------------------------------------------------------
+
+    async def create_mission(
+        self, body: MissionCreate, raw_hash: str, idempotency_key: str | None
+    ) -> tuple[MissionPublic, bool]:
+        return await self.missions.create(body, raw_hash, idempotency_key)
+
+    async def cancel_mission(self, mission_id: str) -> MissionPublic:
+        return await self.missions.cancel(mission_id)
+
+    async def get_mission(self, mission_id: str) -> MissionDetail:
+        return await self.missions.detail(mission_id)
+
+    async def list_missions(
+        self,
+        robot_id: str | None,
+        status: str | None,
+        since: datetime | None,
+        limit: int,
+        cursor: str | None,
+    ) -> MissionPage:
+        before = decode_cursor(cursor) if cursor is not None else None
+        missions, next_seq = await self.missions.page(robot_id, status, since, limit, before)
+        return MissionPage(
+            missions=missions, next_cursor=None if next_seq is None else encode_cursor(next_seq)
+        )
+
+    # --- obstacles -----------------------------------------------------------------
+
+    def add_obstacle(self, body: ObstacleCreate) -> ObstaclePublic:
+        robot = self._robots.get(body.robot_id) if body.robot_id is not None else None
+        mission = self._robots.running(robot) if robot is not None else None
+        return self.obstacles.create(body, robot, mission)
+
+    def remove_obstacle(self, obstacle_id: str) -> None:
+        self.obstacles.remove(obstacle_id)
+
+    def obstacles_public(self) -> list[ObstaclePublic]:
+        return self.obstacles.all_public()
+
+    # --- reports -------------------------------------------------------------------
+
+    async def lateness_report(
+        self, robot_id: str | None, since: datetime | None, until: datetime | None
+    ) -> LatenessReport:
+        return await reports.lateness_report(self.store, robot_id, since, until)
+
+    def health(self, dashboard_port: int | None = None) -> Health:
+        return reports.health(
+            self.clock, self.backend, self.fab_map, len(self._robots.by_id), dashboard_port
+        )
+
+    def snapshot(self, robot_id: str | None = None) -> list[TelemetryMessage]:
+        return reports.snapshot(self._robots, self.missions, self.obstacles, self.fab_map, robot_id)
+
+
+def encode_cursor(seq: int) -> str:
+    return base64.urlsafe_b64encode(f"seq:{seq}".encode()).decode().rstrip("=")
+
+
+def decode_cursor(cursor: str) -> int:
+    try:
+        text = base64.urlsafe_b64decode(cursor + "=" * (-len(cursor) % 4)).decode()
+        if not text.startswith("seq:"):
+            raise ValueError
+        return int(text[4:])
+    except (ValueError, UnicodeDecodeError):
+        raise Invalid(
+            [
+                field_error(
+                    ("query", "cursor"),
+                    "cursor is not one this service gave out: pass next_cursor from the "
+                    "previous page unchanged.",
+                    cursor,
+                )
+            ]
+        ) from None
+
+
+async def sleep_ticks(fleet: Fleet, period_s: float) -> None:
+    while True:
+        await asyncio.sleep(period_s)
+        try:
+            fleet.tick()
+        except Exception:
+            log.exception("The fleet's housekeeping failed.")

@@ -1,0 +1,234 @@
+"""Worker records -> live state, stream messages, alerts and history rows."""
+
+from __future__ import annotations
+
+import logging
+import math
+from collections.abc import Sequence
+
+from service.alerts import AlertEngine
+from service.clock import Clock, iso_from_unix
+from service.fleet.missions import MissionBook
+from service.fleet.obstacles import Obstacles
+from service.fleet.publish import Publisher
+from service.fleet.robots import Robots
+from service.fleet.state import MissionState, RobotState
+from service.messages import PoseMsg, ProfileMsg, Velocity
+from service.store import history
+from service.store import missions as missions_db
+from service.store import robots as robots_db
+from service.store.records import TelemetryRecord
+from service.store.writer import Store
+from service.util import finite, jsonable
+from service.workers.protocol import (
+    HISTORY,
+    PUBLISH,
+    CheckpointRec,
+    EventRec,
+    Record,
+    SpawnRec,
+    StartedRec,
+    StartFailedRec,
+    TelemetryRec,
+    TelemetrySample,
+)
+from sim.types import Pose
+
+log = logging.getLogger(__name__)
+
+
+def _float_list(value: object) -> list[float]:
+    if not isinstance(value, list | tuple):
+        return []
+    return [float(v) if isinstance(v, int | float) else math.nan for v in value]
+
+
+class Ingest:
+    def __init__(
+        self,
+        clock: Clock,
+        store: Store,
+        publish: Publisher,
+        alerts: AlertEngine,
+        robots: Robots,
+        missions: MissionBook,
+        obstacles: Obstacles,
+    ) -> None:
+        self.clock = clock
+        self.store = store
+        self.publish = publish
+        self.alerts = alerts
+        self.robots = robots
+        self.missions = missions
+        self.obstacles = obstacles
+
+    def mission_time(self, m: MissionState | None, t_s: float | None) -> str:
+        """ISO 8601 wall time of a mission's sim time `t_s` (now when unknown)."""
+        if m is not None and m.started_world is not None and t_s is not None:
+            return self.clock.iso(m.started_world + t_s)
+        return iso_from_unix(self.clock.unix_now())
+
+    def on_records(self, records: Sequence[Record]) -> None:
+        for rec in records:
+            try:
+                self._on_record(rec)
+            except Exception:
+                log.exception("Could not handle the worker record %s.", type(rec).__name__)
+
+    def _on_record(self, rec: Record) -> None:
+        robot_id = getattr(rec, "robot_id", None)
+        r = self.robots.by_id.get(robot_id) if robot_id is not None else None
+        if r is None:
+            return
+        step = rec.checkpoint.k if isinstance(rec, CheckpointRec) else getattr(rec, "k", None)
+        if step is not None and not isinstance(rec, StartedRec):
+            if step <= r.replay_until:
+                return  # a repeat of a step past the checkpoint a restart resumed from
+            r.high_k = max(r.high_k, step)
+        match rec:
+            case TelemetryRec(telemetry=tel, flags=flags):
+                self._on_telemetry(r, tel, flags)
+            case EventRec(mission_id=mid, t_s=t_s, kind=kind, data=data):
+                self._on_event(r, mid, t_s, kind, data)
+            case SpawnRec(obstacle=obstacle):
+                self.obstacles.add(obstacle, r.id)
+            case CheckpointRec(checkpoint=ckpt):
+                r.ckpt = ckpt
+            case StartedRec():
+                self.missions.on_started(r, rec)
+            case StartFailedRec(mission_id=mid, message=message):
+                self.missions.on_start_failed(r, mid, message)
+
+    def _on_telemetry(self, r: RobotState, tel: TelemetrySample, flags: int) -> None:
+        r.tel = tel
+        r.pose = Pose(tel.x, tel.y, tel.theta)
+        m = self.robots.running(r)
+        if m is None or m.id != tel.mission_id:
+            m = None
+        t_s = finite(tel.t_s) if m is not None else None
+        margin = finite(tel.margin_s)
+        when = self.mission_time(m, t_s)
+        if m is not None:
+            rec = m.record
+            rec.margin_s = margin
+            rec.lateness_s = None if margin is None else max(0.0, -margin)
+            rec.leg = tel.leg
+            rec.t_s = t_s
+            rec.last_seen_at = when
+            if t_s is not None:
+                self.publish.alerts(
+                    self.alerts.on_sample(r.id, m.id, t_s, when, margin, rec.deadline_s)
+                )
+        on_mission = m is not None
+        if flags & PUBLISH:
+            self.publish.telemetry(
+                PoseMsg(
+                    robot_id=r.id,
+                    mission_id=m.id if m is not None else None,
+                    t_s=t_s,
+                    time=when,
+                    x=tel.x,
+                    y=tel.y,
+                    theta=tel.theta,
+                    velocity=Velocity(tel.vx, tel.vy, tel.omega),
+                    speed_mps=finite(tel.speed_mps),
+                    v_ref_mps=finite(tel.v_ref_mps),
+                    mode=tel.mode if on_mission else "idle",
+                    leg=tel.leg if on_mission else None,
+                    margin_s=margin if on_mission else None,
+                    lateness_s=finite(tel.lateness_s) if on_mission else None,
+                )
+            )
+        if flags & HISTORY:
+            self._keep(r, m, t_s, when, tel)
+
+    def _keep(
+        self,
+        r: RobotState,
+        m: MissionState | None,
+        t_s: float | None,
+        when: str,
+        tel: TelemetrySample,
+    ) -> None:
+        unix = self.clock.unix_now()
+        if m is not None and m.started_world is not None and t_s is not None:
+            unix = self.clock.wall_of(m.started_world + t_s)
+        row = TelemetryRecord(
+            mission_id=m.id if m else None,
+            robot_id=r.id,
+            t_s=t_s,
+            time=when,
+            unix=unix,
+            x=tel.x,
+            y=tel.y,
+            theta=tel.theta,
+            speed_mps=finite(tel.speed_mps) or 0.0,
+            mode=tel.mode or "idle",
+            leg=tel.leg,
+            margin_s=finite(tel.margin_s),
+            lateness_s=finite(tel.lateness_s),
+        )
+        pose, rid = r.pose, r.id
+        self.store.submit(lambda conn: history.insert_telemetry(conn, row))
+        self.store.submit(lambda conn: robots_db.update_pose(conn, rid, pose))
+        if m is not None:
+            self.missions.save_progress(m)
+
+    def _on_event(
+        self,
+        r: RobotState,
+        mission_id: str | None,
+        t_s: float,
+        kind: str,
+        raw: dict[str, object],
+    ) -> None:
+        m = self.missions.live.get(mission_id) if mission_id is not None else None
+        when = self.mission_time(m, t_s)
+        data: dict[str, object] = jsonable(raw)
+        if kind == "profile":
+            reason = data.get("reason")
+            msg = ProfileMsg(
+                robot_id=r.id,
+                mission_id=mission_id,
+                reason=reason if isinstance(reason, str) else None,
+                t_s=_float_list(data.get("t_s")),
+                v_mps=_float_list(data.get("v_mps")),
+            )
+            r.profile = msg
+            self.publish.telemetry(msg)
+            return  # the speed samples are too bulky for the history; replans are kept
+        self.publish.event(r.id, mission_id, t_s, when, kind, data)
+        if m is None:
+            return
+        if kind == "leg_completed":
+            self._leg_completed(m, data)
+        elif kind == "mission_completed":
+            self._mission_completed(r, m, t_s, when, data)
+
+    def _leg_completed(self, m: MissionState, data: dict[str, object]) -> None:
+        idx = data.get("index")  # 1-based, as everywhere on the API
+        if not isinstance(idx, int) or not 1 <= idx <= len(m.legs):
+            return
+        leg = m.legs[idx - 1]
+        leg.actual_end_s = _number(data.get("actual_end_s"))
+        lateness = _number(data.get("lateness_s"))
+        leg.lateness_s = None if lateness is None else max(0.0, lateness)
+        self.store.submit(lambda conn: missions_db.update_leg_result(conn, leg))
+
+    def _mission_completed(
+        self, r: RobotState, m: MissionState, t_s: float, when: str, data: dict[str, object]
+    ) -> None:
+        final = _number(data.get("final_lateness_s"))
+        lateness = max(0.0, final) if final is not None else 0.0
+        legs_data = data.get("legs")
+        for i, leg_data in enumerate(legs_data if isinstance(legs_data, list) else []):
+            if isinstance(leg_data, dict) and i < len(m.legs) and m.legs[i].actual_end_s is None:
+                m.legs[i].actual_end_s = _number(leg_data.get("actual_end_s"))
+                lat = _number(leg_data.get("lateness_s"))
+                m.legs[i].lateness_s = None if lat is None else max(0.0, lat)
+        self.publish.alerts(self.alerts.on_completed(r.id, m.id, t_s, when, lateness))
+        self.missions.on_completed(r, m, t_s, lateness)
+
+
+def _number(value: object) -> float | None:
+    return float(value) if isinstance(value, int | float) and not isinstance(value, bool) else None

@@ -1,0 +1,385 @@
+"""The missions: created (checked on the map and planned once), queued, started, ended.
+
+`MissionBook._to` is the one writer of a mission's status: it checks the transition, writes
+the record, streams the change and, at an end, forgets the mission's alert state.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import replace
+from datetime import datetime
+from functools import partial
+from typing import TYPE_CHECKING
+
+from service.alerts import AlertEngine
+from service.clock import Clock, iso_from_unix
+from service.errors import Conflict, Invalid, NotFound, field_error, plan_errors
+from service.fleet.publish import Publisher
+from service.fleet.robots import Robots
+from service.fleet.state import MissionState, RobotState
+from service.fleet.status import MissionStatus, check_transition
+from service.fleet.views import live_public, mission_detail, mission_public
+from service.messages import MissionMsg
+from service.schemas import MissionCreate, MissionDetail, MissionPublic
+from service.store import missions as missions_db
+from service.store.records import LegRecord, MissionRecord
+from service.store.writer import Store
+from service.util import new_id, unix_of
+from service.workers.backend import WorkerBackend
+from service.workers.protocol import StartedRec
+from sim.planning import PlanError, check_on_map, plan_mission
+from sim.types import Disturbance, MissionSpec, Pose, Waypoint
+
+if TYPE_CHECKING:
+    import sqlite3
+
+    from sim.world import FabMap
+
+START_TOLERANCE_M = 0.1  # [m] a given `start` must be this near where the mission begins
+S, Q, R = MissionStatus, MissionStatus.QUEUED, MissionStatus.RUNNING
+
+
+def interrupted_reason(noticed_at: str) -> str:
+    return f"The service stopped before the mission ended (noticed at {noticed_at})."
+
+
+def interrupt(m: MissionRecord, noticed_at: str) -> None:
+    """A queued or running mission whose service stopped: it ends at its last sample."""
+    check_transition(m.status, S.INTERRUPTED)
+    m.status = S.INTERRUPTED
+    m.ended_at = m.last_seen_at or m.started_at or m.created_at
+    if m.started_unix is not None and m.t_s is not None:
+        m.ended_unix = m.started_unix + m.t_s / m.speed
+    else:
+        m.ended_unix = m.created_unix
+    m.lateness_s = None
+    m.reason = interrupted_reason(noticed_at)
+
+
+class MissionBook:
+    def __init__(
+        self,
+        clock: Clock,
+        store: Store,
+        backend: WorkerBackend,
+        publish: Publisher,
+        alerts: AlertEngine,
+        robots: Robots,
+        fab_map: FabMap,
+        live: dict[str, MissionState],
+    ) -> None:
+        self.clock = clock
+        self.store = store
+        self.backend = backend
+        self.publish = publish
+        self.alerts = alerts
+        self.robots = robots
+        self.fab_map = fab_map
+        self.live = live  # queued and running, by id
+        self.idempotency: dict[str, tuple[str, str]] = {}  # key -> (body hash, mission id)
+
+    # --- the lifecycle -------------------------------------------------------------
+
+    def _to(self, m: MissionState, status: MissionStatus) -> None:
+        """The one writer of a mission's status (its record's other fields set before)."""
+        check_transition(m.status, status)
+        m.record.status = status
+        m.starting = False
+        if status.ended:
+            self.live.pop(m.id, None)
+            self.alerts.forget(m.id)
+        self._save(m)
+        self.publish.telemetry(MissionMsg(mission=live_public(m)))
+
+    def _end(
+        self,
+        m: MissionState,
+        status: MissionStatus,
+        t_s: float | None,
+        lateness_s: float | None,
+        reason: str | None,
+    ) -> None:
+        now_unix = self.clock.unix_now()
+        if m.started_world is not None and t_s is not None:
+            now_unix = self.clock.wall_of(m.started_world + t_s)
+        rec = m.record
+        rec.lateness_s = lateness_s
+        rec.ended_at = iso_from_unix(now_unix)
+        rec.ended_unix = now_unix
+        rec.reason = reason
+        if t_s is not None:
+            rec.t_s = t_s
+        self._to(m, status)
+
+    def _save(self, m: MissionState, *fields: str) -> None:
+        rec = m.record
+        self.store.submit(lambda conn: missions_db.update(conn, rec, fields))
+
+    def save_progress(self, m: MissionState) -> None:
+        self._save(m, "margin_s", "lateness_s", "leg", "t_s", "last_seen_at")
+
+    def load(self, conn: sqlite3.Connection) -> None:
+        """At start: what the last process left queued or running ends interrupted."""
+        noticed = iso_from_unix(self.clock.unix_now())
+        for record in missions_db.unfinished(conn):
+            interrupt(record, noticed)
+            missions_db.update(conn, record)
+        for key, digest, mid in missions_db.idempotency_keys(conn):
+            self.idempotency[key] = (digest, mid)
+
+    def shutdown(self) -> None:
+        """The process is stopping: what still runs ends `interrupted`, at its last sample."""
+        noticed = iso_from_unix(self.clock.unix_now())
+        for m in list(self.live.values()):
+            r = self.robots.by_id.get(m.robot_id)
+            if r is not None:
+                r.mission_id = None
+                r.queue.clear()
+            interrupt(m.record, noticed)
+            self.live.pop(m.id, None)
+            rec = m.record
+            self.store.submit(partial(missions_db.update, m=rec))
+
+    # --- create --------------------------------------------------------------------
+
+    def plan_start(self, r: RobotState) -> Pose:
+        """Where the robot's next mission starts: where its queue ends, or where it is."""
+        last = r.queue[-1] if r.queue else r.mission_id
+        if last is not None:
+            wp = self.live[last].spec.waypoints[-1]
+            return Pose(wp.x, wp.y, wp.theta)
+        return r.pose
+
+    async def create(
+        self, body: MissionCreate, raw_hash: str, idempotency_key: str | None
+    ) -> tuple[MissionPublic, bool]:
+        """Check, plan and queue a mission; (mission, created). Raises on bad input."""
+        if idempotency_key is not None:
+            seen = self.idempotency.get(idempotency_key)
+            if seen is not None:
+                if seen[0] != raw_hash:
+                    raise Conflict(
+                        f"Idempotency-Key {idempotency_key!r} was already used with another "
+                        f"body (mission {seen[1]!r}): use a new key for a new mission."
+                    )
+                return await self.get(seen[1]), False
+        r = self.robots.get(body.robot_id)
+        spec = self._spec(body, self.plan_start(r), r.id)
+        problems = check_on_map(spec, self.fab_map)
+        if problems:
+            raise plan_errors(problems, "the mission does not fit the map")
+        try:
+            plan = plan_mission(spec)
+        except PlanError as exc:
+            raise plan_errors(exc.problems, str(exc)) from exc
+        if idempotency_key is not None and idempotency_key in self.idempotency:
+            # Another request with this key got here first while we planned.
+            return await self.create(body, raw_hash, idempotency_key)
+
+        mid = new_id("m")
+        now_unix = self.clock.unix_now()
+        start_at_world = start_at_iso = None
+        if body.start_at is not None:
+            start_at_unix = unix_of(body.start_at)
+            start_at_world = self.clock.world_of_unix(start_at_unix)
+            start_at_iso = iso_from_unix(start_at_unix)
+        expected = max(self.expected_end_world(r), start_at_world or -math.inf)
+        record = MissionRecord(
+            id=mid,
+            robot_id=r.id,
+            status=Q,
+            policy=body.policy,
+            start=spec.start,
+            waypoints=spec.waypoints,
+            disturbances=spec.disturbances,
+            deadline_s=plan.deadline_s,
+            margin_start_s=plan.margin_start_s,
+            speed=self.clock.speed,
+            margin_s=plan.margin_start_s,
+            created_at=iso_from_unix(now_unix),
+            created_unix=now_unix,
+            start_at=start_at_iso,
+            expected_start_unix=self.clock.wall_of(expected),
+            idempotency_key=idempotency_key,
+            body_hash=raw_hash if idempotency_key else None,
+        )
+        legs = [LegRecord.of_plan(mid, leg) for leg in plan.legs]
+        m = MissionState(record, legs, spec, plan, start_at_world=start_at_world)
+        self.live[mid] = m
+        r.queue.append(mid)
+        if idempotency_key is not None:
+            self.idempotency[idempotency_key] = (raw_hash, mid)
+        await self.store.call(lambda conn: missions_db.insert(conn, record, legs))
+        self.publish.telemetry(MissionMsg(mission=live_public(m)))
+        self.maybe_start(r)
+        return live_public(m), True
+
+    def _spec(self, body: MissionCreate, start: Pose, robot_id: str) -> MissionSpec:
+        if body.start is not None and (
+            math.hypot(body.start.x - start.x, body.start.y - start.y) > START_TOLERANCE_M
+        ):
+            raise Invalid(
+                [
+                    field_error(
+                        ("body", "start"),
+                        f"start ({body.start.x:g}, {body.start.y:g}) is not where the mission "
+                        f"would begin: robot {robot_id} is (or its queue ends) at "
+                        f"({start.x:.2f}, {start.y:.2f}); leave start out.",
+                        body.start.model_dump(),
+                        "start_mismatch",
+                    )
+                ]
+            )
+        return MissionSpec(
+            start=start,
+            waypoints=tuple(Waypoint(w.x, w.y, w.theta, w.duration_s) for w in body.waypoints),
+            policy=body.policy,
+            disturbances=tuple(Disturbance(**d.model_dump()) for d in body.disturbances),
+        )
+
+    # --- queue ---------------------------------------------------------------------
+
+    def expected_end_world(self, r: RobotState) -> float:
+        """When the robot's queue is expected to be done, in world time."""
+        t = self.clock.now()
+        for mid in [*([r.mission_id] if r.mission_id else []), *r.queue]:
+            m = self.live[mid]
+            begin = m.started_world if m.started_world is not None else t
+            if m.start_at_world is not None and m.started_world is None:
+                begin = max(begin, m.start_at_world)
+            t = max(t, begin + m.record.deadline_s)
+        return t
+
+    def _reestimate_queue(self, r: RobotState, end_unix: float) -> None:
+        """The robot's mission has started: its queue now starts from that mission's real
+        deadline, not from the estimate made when each was queued."""
+        for mid in r.queue:
+            q = self.live[mid]
+            begin = end_unix
+            if q.start_at_world is not None:
+                begin = max(begin, self.clock.wall_of(q.start_at_world))
+            if q.record.expected_start_unix != begin:
+                q.record.expected_start_unix = begin
+                self._save(q, "expected_start_unix")
+            end_unix = begin + q.record.deadline_s / q.record.speed
+
+    def maybe_start(self, r: RobotState) -> None:
+        """Send the robot its next queued mission, if it is free and the mission is due."""
+        if r.mission_id is not None or not r.queue:
+            return
+        m = self.live[r.queue[0]]
+        if m.start_at_world is not None and m.start_at_world > self.clock.now():
+            return  # the ticker starts it when its time comes
+        r.queue.popleft()
+        r.mission_id = m.id
+        m.starting = True
+        self.backend.start_mission(r.id, m.id, m.spec, m.plan)
+
+    # --- what the robot says -------------------------------------------------------
+
+    def on_started(self, r: RobotState, rec: StartedRec) -> None:
+        m = self.live.get(rec.mission_id)
+        if m is None or r.mission_id != rec.mission_id:
+            return  # cancelled before it started: the cancel is on its way
+        if rec.plan is not None:  # the robot was elsewhere: it planned again from there
+            m.plan = rec.plan
+            m.spec = replace(m.spec, start=rec.start)
+            m.legs = [LegRecord.of_plan(m.id, leg) for leg in rec.plan.legs]
+            legs = m.legs
+            mid = m.id
+            self.store.submit(lambda conn: missions_db.replace_legs(conn, mid, legs))
+        plan = m.plan
+        m.started_world = rec.world_t_s
+        started_unix = self.clock.wall_of(rec.world_t_s)
+        rec_m = m.record
+        rec_m.started_unix = started_unix
+        rec_m.started_at = iso_from_unix(started_unix)
+        rec_m.start = rec.start
+        rec_m.deadline_s = plan.deadline_s
+        rec_m.margin_start_s = plan.margin_start_s
+        rec_m.margin_s = plan.margin_start_s
+        rec_m.t_s = 0.0
+        rec_m.leg = 1
+        self._to(m, R)
+        self._reestimate_queue(r, started_unix + plan.deadline_s / self.clock.speed)
+
+    def on_start_failed(self, r: RobotState, mission_id: str, message: str) -> None:
+        m = self.live.get(mission_id)
+        if m is None:
+            return
+        if r.mission_id == mission_id:
+            r.mission_id = None
+        self._end(
+            m, S.FAILED, None, None, f"The plan failed from the robot's actual pose: {message}"
+        )
+        self.maybe_start(r)
+
+    def on_completed(self, r: RobotState, m: MissionState, t_s: float, lateness_s: float) -> None:
+        if r.mission_id == m.id:
+            r.mission_id = None
+        if lateness_s > 0:
+            m.record.margin_s = -lateness_s
+        self._end(m, S.COMPLETED, t_s, lateness_s, None)
+        self.maybe_start(r)
+
+    # --- cancel, read --------------------------------------------------------------
+
+    async def cancel(self, mission_id: str) -> MissionPublic:
+        m = self.live.get(mission_id)
+        if m is None:
+            found = await self.get(mission_id)
+            raise Conflict(
+                f"Mission {mission_id!r} has already ended ({found.status}): there is "
+                "nothing to cancel."
+            )
+        r = self.robots.get(m.robot_id)
+        t_s = None
+        if r.mission_id == mission_id:
+            if r.tel is not None:
+                t_s = r.tel.t_s if r.tel.t_s is not None and math.isfinite(r.tel.t_s) else None
+            self.backend.cancel_mission(r.id, mission_id)
+            r.mission_id = None
+        else:
+            r.queue.remove(mission_id)
+        self._end(m, S.CANCELLED, t_s, None, "Cancelled through the API.")
+        self.maybe_start(r)
+        return live_public(m)
+
+    async def get(self, mission_id: str) -> MissionPublic:
+        live = self.live.get(mission_id)
+        if live is not None:
+            return live_public(live)
+        stored = await self.store.call(lambda conn: missions_db.get(conn, mission_id, False))
+        if stored is None:
+            raise NotFound(f"There is no mission {mission_id!r}.")
+        return mission_public(stored.mission, stored.legs)
+
+    async def detail(self, mission_id: str) -> MissionDetail:
+        stored = await self.store.call(lambda conn: missions_db.get(conn, mission_id, True))
+        live = self.live.get(mission_id)
+        if stored is None and live is None:
+            raise NotFound(f"There is no mission {mission_id!r}.")
+        events = stored.events or [] if stored is not None else []
+        if live is not None:
+            return mission_detail(live.record, live.legs, events)
+        assert stored is not None
+        return mission_detail(stored.mission, stored.legs, events)
+
+    async def page(
+        self,
+        robot_id: str | None,
+        status: str | None,
+        since: datetime | None,
+        limit: int,
+        before_seq: int | None,
+    ) -> tuple[list[MissionPublic], int | None]:
+        where = missions_db.MissionFilter(
+            robot_id, status, None if since is None else unix_of(since), before_seq
+        )
+        found = await self.store.call(lambda conn: missions_db.page(conn, where, limit))
+        out = []
+        for stored in found.missions:
+            live = self.live.get(stored.mission.id)
+            out.append(live_public(live) if live else mission_public(stored.mission, stored.legs))
+        return out, found.next_seq

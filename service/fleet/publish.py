@@ -1,0 +1,70 @@
+"""Where the fleet's news goes: the hub's streams, and the history's events and alerts."""
+
+from __future__ import annotations
+
+from collections.abc import Iterable
+from functools import partial
+
+from service.hub import Hub
+from service.messages import AlertMsg, EventMsg, TelemetryMessage
+from service.store import history
+from service.store.history import AlertRecord
+from service.store.records import EventRecord
+from service.store.writer import Store
+from service.util import jsonable
+
+MARGIN_ALERTS = ("margin_negative", "margin_recovered")  # also kept as a mission's events
+
+
+class Publisher:
+    def __init__(self, hub: Hub, store: Store) -> None:
+        self.hub = hub
+        self.store = store
+
+    def telemetry(self, msg: TelemetryMessage) -> None:
+        self.hub.publish("telemetry", msg)
+
+    def event(
+        self,
+        robot_id: str,
+        mission_id: str | None,
+        t_s: float | None,
+        time_iso: str,
+        kind: str,
+        data: dict[str, object],
+        publish: bool = True,
+    ) -> None:
+        """Keep an event in the history and, unless `publish` is False, stream it."""
+        clean: dict[str, object] = jsonable(data)
+        record = EventRecord(mission_id, robot_id, t_s, time_iso, kind, clean)
+        self.store.submit(lambda conn: history.insert_event(conn, record))
+        if publish:
+            self.telemetry(
+                EventMsg(
+                    robot_id=robot_id,
+                    mission_id=mission_id,
+                    t_s=t_s,
+                    time=time_iso,
+                    kind=kind,
+                    data=clean,
+                )
+            )
+
+    def alerts(self, alerts: Iterable[AlertMsg]) -> None:
+        for a in alerts:
+            record = AlertRecord(
+                a.type,
+                a.robot_id,
+                a.mission_id,
+                a.t_s,
+                a.time,
+                a.margin_s,
+                a.predicted_lateness_s,
+                a.message,
+            )
+            self.store.submit(partial(history.insert_alert, a=record))
+            self.hub.publish("alerts", a)
+            if a.type in MARGIN_ALERTS and a.mission_id:
+                self.event(
+                    a.robot_id, a.mission_id, a.t_s, a.time, a.type, {"margin_s": a.margin_s}
+                )

@@ -1,0 +1,119 @@
+"""The fleet's robots: add, remove, reset, where they are, and how the API shows them."""
+
+from __future__ import annotations
+
+from typing import TYPE_CHECKING
+
+from service.clock import Clock, iso_from_unix
+from service.errors import Conflict, Invalid, NotFound, field_error
+from service.fleet.state import MissionState, RobotState
+from service.fleet.views import robot_public
+from service.schemas import RobotPublic
+from service.store import robots as robots_db
+from service.store.records import RobotRecord
+from service.store.writer import Store
+from service.workers.backend import WorkerBackend
+from sim.types import Pose
+
+if TYPE_CHECKING:
+    from sim.world import FabMap
+
+
+class Robots:
+    """The registry of robots, and the one place their poses are checked on the map."""
+
+    def __init__(
+        self,
+        clock: Clock,
+        store: Store,
+        backend: WorkerBackend,
+        fab_map: FabMap,
+        missions: dict[str, MissionState],
+    ) -> None:
+        self.clock = clock
+        self.store = store
+        self.backend = backend
+        self.fab_map = fab_map
+        self._missions = missions  # queued and running, by id (the mission book's)
+        self.by_id: dict[str, RobotState] = {}
+
+    def get(self, robot_id: str) -> RobotState:
+        r = self.by_id.get(robot_id)
+        if r is None:
+            raise NotFound(f"There is no robot {robot_id!r}.")
+        return r
+
+    def running(self, r: RobotState) -> MissionState | None:
+        """The mission the robot runs (started, and the robot said so)."""
+        m = self._missions.get(r.mission_id) if r.mission_id is not None else None
+        return m if m is not None and not m.starting else None
+
+    def public(self, r: RobotState) -> RobotPublic:
+        return robot_public(r, self.running(r) is not None)
+
+    def place(self, record: RobotRecord) -> RobotState:
+        """Put a robot on a worker (a new one, or one restored from the history)."""
+        index = self.backend.add_robot(record.id, record.pose)
+        r = RobotState(record.id, index, record.pose, record.created_at)
+        self.by_id[record.id] = r
+        return r
+
+    async def add(self, robot_id: str, pose: Pose) -> RobotState:
+        if robot_id in self.by_id:
+            raise Conflict(f"Robot {robot_id!r} already exists.")
+        problems = self.pose_problems(("body", "pose"), pose)
+        if problems:
+            raise Invalid(problems)
+        record = RobotRecord(robot_id, pose, iso_from_unix(self.clock.unix_now()))
+        r = self.place(record)
+        await self.store.call(lambda conn: robots_db.upsert(conn, record))
+        return r
+
+    async def remove(self, robot_id: str) -> None:
+        r = self.get(robot_id)
+        if r.mission_id is not None or r.queue:
+            busy = r.mission_id or r.queue[0]
+            raise Conflict(
+                f"Robot {robot_id!r} has mission {busy!r} running or queued: cancel its "
+                "missions before removing it."
+            )
+        del self.by_id[robot_id]
+        self.backend.remove_robot(robot_id)
+        now = iso_from_unix(self.clock.unix_now())
+        await self.store.call(lambda conn: robots_db.mark_removed(conn, robot_id, now))
+
+    def reset(self, robot_id: str, pose: Pose) -> None:
+        """Put an idle robot back at `pose` (the demo does this between runs)."""
+        r = self.get(robot_id)
+        if r.mission_id is not None:
+            raise Conflict(f"Robot {robot_id!r} is running a mission.")
+        r.pose = pose
+        r.tel = None
+        r.ckpt = None
+        self.backend.reset_robot(robot_id, pose)
+
+    def pose_problems(self, loc: tuple[str | int, ...], pose: Pose) -> list[dict[str, object]]:
+        x, y = pose.x, pose.y
+        m = self.fab_map
+        given = {"x": x, "y": y, "theta": pose.theta}
+        xmin, ymin, xmax, ymax = m.bounds
+        if not (xmin <= x <= xmax and ymin <= y <= ymax):
+            return [
+                field_error(
+                    loc,
+                    f"({x:g}, {y:g}) is outside the map {m.name!r}, whose bounds "
+                    f"are x in [{xmin:g}, {xmax:g}] m and y in [{ymin:g}, {ymax:g}] m.",
+                    given,
+                    "outside_map",
+                )
+            ]
+        if not m.is_free(x, y, 0.0):
+            return [
+                field_error(
+                    loc,
+                    f"({x:g}, {y:g}) is inside a fixture of the map {m.name!r}.",
+                    given,
+                    "not_free",
+                )
+            ]
+        return []

@@ -1,0 +1,117 @@
+"""How the API and the streams show a mission, a robot, an obstacle: the REST models."""
+
+from __future__ import annotations
+
+import dataclasses
+
+from service.clock import iso_from_unix
+from service.fleet.state import MissionState, RobotState
+from service.schemas import (
+    EventPublic,
+    LegPublic,
+    MissionDetail,
+    MissionPublic,
+    Pose,
+    RobotPublic,
+    Velocity,
+)
+from service.store.records import EventRecord, LegRecord, MissionRecord, disturbance_json
+from service.util import finite
+from sim.types import Pose as SimPose
+
+
+def _pose(p: SimPose) -> Pose:
+    return Pose(x=p.x, y=p.y, theta=p.theta)
+
+
+def mission_public(m: MissionRecord, legs: list[LegRecord]) -> MissionPublic:
+    """A mission as the API shows it, from its record."""
+    return MissionPublic.model_validate(_mission_fields(m, legs))
+
+
+def mission_detail(
+    m: MissionRecord, legs: list[LegRecord], events: list[EventRecord]
+) -> MissionDetail:
+    fields = _mission_fields(m, legs)
+    fields["events"] = [
+        EventPublic(t_s=e.t_s, time=e.time, kind=e.kind, data=e.data) for e in events
+    ]
+    return MissionDetail.model_validate(fields)
+
+
+def live_public(m: MissionState) -> MissionPublic:
+    return mission_public(m.record, m.legs)
+
+
+def _mission_fields(m: MissionRecord, legs: list[LegRecord]) -> dict[str, object]:
+    t0 = m.started_unix if m.started_unix is not None else m.expected_start_unix
+
+    def at(t_s: float | None) -> str | None:
+        if t_s is None or t0 is None:
+            return None
+        return iso_from_unix(t0 + t_s / m.speed)
+
+    return {
+        "id": m.id,
+        "robot_id": m.robot_id,
+        "status": m.status.value,
+        "policy": m.policy,
+        "start": _pose(m.start),
+        "waypoints": [dataclasses.asdict(w) for w in m.waypoints],
+        "disturbances": [disturbance_json(d) for d in m.disturbances],
+        "legs": [
+            LegPublic(
+                index=leg.idx,
+                start=_pose(leg.start),
+                end=_pose(leg.end),
+                duration_s=leg.duration_s,
+                distance_m=leg.distance_m,
+                t_min_s=leg.t_min_s,
+                t_min_max_s=leg.t_min_max_s,
+                planned_start_s=leg.planned_start_s,
+                planned_end_s=leg.planned_end_s,
+                planned_start_at=at(leg.planned_start_s),
+                planned_end_at=at(leg.planned_end_s),
+                actual_end_s=leg.actual_end_s,
+                actual_end_at=at(leg.actual_end_s),
+                lateness_s=leg.lateness_s,
+            )
+            for leg in legs
+        ],
+        "deadline_s": m.deadline_s,
+        "deadline_at": at(m.deadline_s),
+        "margin_start_s": m.margin_start_s,
+        "margin_s": m.margin_s,
+        "lateness_s": m.lateness_s,
+        "leg": m.leg,
+        "t_s": m.t_s,
+        "created_at": m.created_at,
+        "start_at": m.start_at,
+        "started_at": m.started_at,
+        "ended_at": m.ended_at,
+        "reason": m.reason,
+    }
+
+
+def robot_public(r: RobotState, running: bool) -> RobotPublic:
+    """A robot as the API shows it; `running`: its mission has started."""
+    tel = r.tel
+    live = tel if running else None
+    return RobotPublic(
+        id=r.id,
+        pose=_pose(r.pose),
+        velocity=Velocity(
+            vx=finite(tel.vx) or 0.0 if tel else 0.0,
+            vy=finite(tel.vy) or 0.0 if tel else 0.0,
+            omega=finite(tel.omega) or 0.0 if tel else 0.0,
+        ),
+        speed_mps=finite(tel.speed_mps) or 0.0 if tel else 0.0,
+        v_ref_mps=finite(live.v_ref_mps) if live else None,
+        mode=live.mode if live else "idle",
+        mission_id=r.mission_id if live else None,
+        leg=live.leg if live else None,
+        t_s=finite(live.t_s) if live else None,
+        margin_s=finite(live.margin_s) if live else None,
+        lateness_s=finite(live.lateness_s) if live else None,
+        worker=r.worker,
+    )

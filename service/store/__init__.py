@@ -1,0 +1,6 @@
+"""The SQLite history: the file and its migrations, the one writer, typed records, crud."""
+
+from service.store.db import MIGRATIONS, SCHEMA_VERSION, connect, dumps, loads, migrate
+from service.store.writer import Store
+
+__all__ = ["MIGRATIONS", "SCHEMA_VERSION", "Store", "connect", "dumps", "loads", "migrate"]

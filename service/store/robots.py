@@ -1,0 +1,41 @@
+"""The robots table: typed reads and writes, the only SQL about robots."""
+
+from __future__ import annotations
+
+import sqlite3
+
+from service.store.records import RobotRecord
+from sim.types import Pose
+
+Conn = sqlite3.Connection
+
+
+def upsert(conn: Conn, robot: RobotRecord) -> None:
+    """Add a robot, or bring back a removed one of the same id."""
+    p = robot.pose
+    conn.execute(
+        "INSERT INTO robots (id, x, y, theta, created_at) VALUES (?, ?, ?, ?, ?) "
+        "ON CONFLICT (id) DO UPDATE SET x = excluded.x, y = excluded.y, "
+        "theta = excluded.theta, created_at = excluded.created_at, removed_at = NULL",
+        (robot.id, p.x, p.y, p.theta, robot.created_at),
+    )
+
+
+def mark_removed(conn: Conn, robot_id: str, removed_at: str) -> None:
+    conn.execute("UPDATE robots SET removed_at = ? WHERE id = ?", (removed_at, robot_id))
+
+
+def update_pose(conn: Conn, robot_id: str, pose: Pose) -> None:
+    conn.execute(
+        "UPDATE robots SET x = ?, y = ?, theta = ? WHERE id = ?",
+        (pose.x, pose.y, pose.theta, robot_id),
+    )
+
+
+def active(conn: Conn) -> list[RobotRecord]:
+    """The robots not removed, oldest first."""
+    rows = conn.execute(
+        "SELECT id, x, y, theta, created_at FROM robots WHERE removed_at IS NULL "
+        "ORDER BY created_at"
+    ).fetchall()
+    return [RobotRecord(r["id"], Pose(r["x"], r["y"], r["theta"]), r["created_at"]) for r in rows]
