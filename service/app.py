@@ -2,13 +2,10 @@
 
 from __future__ import annotations
 
-import asyncio
-import contextlib
 import logging
 import math
-from collections.abc import AsyncIterator, Callable
+from collections.abc import AsyncIterator
 from contextlib import AsyncExitStack, asynccontextmanager
-from dataclasses import dataclass
 from typing import Any
 
 from fastapi import FastAPI, Request
@@ -18,154 +15,16 @@ from fastapi.responses import JSONResponse
 
 from service import __doc__ as service_doc
 from service.api import health, history, missions, obstacles, robots, streams
-from service.clock import WorldClock
+from service.clock import Clock
 from service.errors import Invalid, ServiceError
-from service.fleet.core import Fleet, sleep_ticks
-from service.hub import Hub, Subscription
+from service.lifespan import start_services
 from service.limits import BodySizeLimit
-from service.messages import as_json_dict
 from service.schemas import MissionCreate
 from service.settings import Settings
-from service.store import Store
-from service.workers.backend import SimBackend
-from service.workers.process import WorkerConfig
+from service.workers.backend import SimBackend, WorkerBackend
 from service.workers.sim import REAL_SIM
 
 log = logging.getLogger(__name__)
-
-TICK_S = 0.1  # [s] wall, fleet housekeeping period
-
-
-@dataclass
-class Services:
-    settings: Settings
-    clock: WorldClock
-    store: Store
-    hub: Hub
-    fleet: Fleet
-    backend: Any
-    dashboard: Any = None
-    dashboard_port: int | None = None
-
-
-class DashboardActions:
-    """What the dashboard may do, called from its own thread, run on the event loop."""
-
-    def __init__(self, fleet: Fleet, loop: asyncio.AbstractEventLoop) -> None:
-        self._fleet = fleet
-        self._loop = loop
-
-    def _run(self, fn: Any, *args: Any) -> None:
-        def call() -> None:
-            try:
-                fn(*args)
-            except ServiceError as exc:
-                log.info("A dashboard action was refused: %s", exc.detail)
-
-        self._loop.call_soon_threadsafe(call)
-
-    def remove_obstacle(self, obstacle_id: str) -> None:
-        self._run(self._fleet.remove_obstacle, obstacle_id)
-
-    def drop_obstacle(self, robot_id: str, ahead_m: float) -> None:
-        from service.schemas import ObstacleCreate
-
-        self._run(
-            lambda: self._fleet.add_obstacle(
-                ObstacleCreate.model_validate({"robot_id": robot_id, "ahead_m": ahead_m})
-            )
-        )
-
-
-async def start_services(
-    settings: Settings, stack: AsyncExitStack, sim: SimBackend = REAL_SIM
-) -> Services:
-    """Start the store, the workers, the fleet, the dashboard; `stack` stops them."""
-    from service.workers.pool import WorkerPool
-
-    loop = asyncio.get_running_loop()
-    fab_map = sim.load_map(settings.map_name)
-    clock = WorldClock.start(settings.speed)
-
-    store = Store(settings.db_path)
-    store.start()
-    stack.callback(store.close)
-
-    hub = Hub()
-    stack.callback(hub.close)
-
-    def make_config(index: int) -> WorkerConfig:
-        return WorkerConfig(
-            index=index,
-            map_name=settings.map_name,
-            clock=clock,
-            telemetry_hz=settings.telemetry_hz,
-            history_hz=settings.history_hz,
-            checkpoint_s=settings.checkpoint_s,
-            margin_thresholds=(0.0, settings.margin_recover_s),
-        )
-
-    pool = WorkerPool(settings.workers, make_config, loop, sim)
-    fleet = Fleet(settings, clock, store, hub, fab_map, pool)
-    stack.callback(fleet.shutdown)  # runs before the store closes: its writes get flushed
-    await asyncio.to_thread(pool.start, fleet)
-    stack.callback(pool.stop)  # runs before the fleet's shutdown: no record comes after it
-    await asyncio.to_thread(fleet.load)
-
-    services = Services(settings, clock, store, hub, fleet, pool)
-    if settings.dashboard:
-        _start_dashboard(services, stack, loop)
-
-    ticker = asyncio.create_task(sleep_ticks(fleet, TICK_S), name="ontime-ticker")
-    stack.push_async_callback(_cancel, ticker)
-    if settings.demo:
-        from service.demo import run_demo
-
-        demo = asyncio.create_task(run_demo(fleet), name="ontime-demo")
-        stack.push_async_callback(_cancel, demo)
-    return services
-
-
-def _start_dashboard(
-    services: Services, stack: AsyncExitStack, loop: asyncio.AbstractEventLoop
-) -> None:
-    from web.dashboard import Dashboard
-
-    s = services.settings
-    dash = Dashboard(
-        services.fleet.fab_map,
-        s.host,
-        s.viser_port,
-        DashboardActions(services.fleet, loop),
-        demo=s.demo,
-    )
-    dash.start()
-    stack.callback(dash.stop)
-    services.dashboard = dash
-    services.dashboard_port = int(dash.port)
-    # The dashboard is one more subscriber of the hub: subscribed before the snapshot is
-    # taken, in the same loop turn, so that nothing falls between.
-    subs = [services.hub.subscribe("telemetry"), services.hub.subscribe("alerts")]
-    for msg in services.fleet.snapshot():
-        dash.publish(as_json_dict(msg))
-    for sub in subs:
-        task = asyncio.create_task(_feed(sub, dash.publish), name="ontime-dashboard-feed")
-        stack.push_async_callback(_cancel, task)
-
-
-async def _feed(sub: Subscription, publish: Callable[[dict[str, Any]], None]) -> None:
-    while not sub.closed:
-        for msg in await sub.next_batch():
-            try:
-                publish(as_json_dict(msg))
-            except Exception:  # the dashboard's bug must not stop its feed
-                log.exception("The dashboard failed on a %s message.", type(msg).__name__)
-
-
-async def _cancel(task: asyncio.Task[Any]) -> None:
-    task.cancel()
-    with contextlib.suppress(asyncio.CancelledError):
-        await task
 
 
 def _json_safe(value: Any) -> Any:
@@ -178,11 +37,18 @@ def _json_safe(value: Any) -> Any:
     return value
 
 
-def create_app(settings: Settings, sim: SimBackend = REAL_SIM) -> FastAPI:
+def create_app(
+    settings: Settings,
+    sim: SimBackend = REAL_SIM,
+    clock: Clock | None = None,
+    backend: WorkerBackend | None = None,
+) -> FastAPI:
+    """The app; `sim`, `clock` and `backend` are for tests (see `start_services`)."""
+
     @asynccontextmanager
     async def lifespan(app: FastAPI) -> AsyncIterator[None]:
         async with AsyncExitStack() as stack:
-            app.state.services = await start_services(settings, stack, sim)
+            app.state.services = await start_services(settings, stack, sim, clock, backend)
             yield
 
     from service.cli import _version

@@ -1,16 +1,21 @@
-"""The REST edge: every bad input gets its status code and a message naming the field."""
+"""The REST edge: every bad input gets its status code and a message naming the field.
+
+In process (the app over the ASGI transport, the robots on the in-process backend), but
+for the bearer token on the WebSocket streams, which needs a real server."""
 
 from __future__ import annotations
 
-from collections.abc import Callable, Iterator
+from collections.abc import AsyncIterator, Callable, Iterator
 from datetime import datetime
+from pathlib import Path
 from typing import Any
 
 import httpx
 import pytest
 from websockets.exceptions import InvalidStatus
 
-from tests.service.conftest import Server, mission_status, wait_for
+from tests.service.conftest import Server
+from tests.service.inprocess import InProcessService
 
 PAPER_WAYPOINTS = [
     {"x": 50, "y": 50, "theta": 0, "duration_s": 60},
@@ -20,11 +25,12 @@ PAPER_WAYPOINTS = [
 
 
 @pytest.fixture
-def srv(make_server: Callable[..., Server]) -> Iterator[Server]:
-    server = make_server()
+def srv(tmp_path: Path) -> Iterator[InProcessService]:
+    server = InProcessService(tmp_path)
     r = server.http.post("/robots", json={"id": "amr-1", "pose": {"x": 0, "y": 0, "theta": 0}})
     assert r.status_code == 201, r.text
     yield server
+    server.close()
 
 
 def errors(r: httpx.Response) -> list[dict[str, Any]]:
@@ -44,7 +50,7 @@ def mission(**extra: Any) -> dict[str, Any]:
 # --- robots -----------------------------------------------------------------------
 
 
-def test_robots_add_list_get_delete(srv: Server) -> None:
+def test_robots_add_list_get_delete(srv: InProcessService) -> None:
     r = srv.http.get("/robots/amr-1")
     assert r.status_code == 200
     body = r.json()
@@ -56,7 +62,7 @@ def test_robots_add_list_get_delete(srv: Server) -> None:
     assert srv.http.get("/robots/amr-1").status_code == 404
 
 
-def test_robot_errors(srv: Server) -> None:
+def test_robot_errors(srv: InProcessService) -> None:
     dup = srv.http.post("/robots", json={"id": "amr-1", "pose": {"x": 0, "y": 0}})
     assert dup.status_code == 409 and "already exists" in dup.json()["detail"]
     missing = srv.http.get("/robots/amr-9")
@@ -80,7 +86,7 @@ def test_robot_errors(srv: Server) -> None:
 # --- missions ---------------------------------------------------------------------
 
 
-def test_a_feasible_mission_returns_its_legs_and_margin(srv: Server) -> None:
+def test_a_feasible_mission_returns_its_legs_and_margin(srv: InProcessService) -> None:
     r = srv.http.post("/missions", json=mission())
     assert r.status_code == 201, r.text
     m = r.json()
@@ -96,7 +102,7 @@ def test_a_feasible_mission_returns_its_legs_and_margin(srv: Server) -> None:
     assert robot["worker"] in (0, 1)
 
 
-def test_an_infeasible_leg_is_named_with_its_t_min(srv: Server) -> None:
+def test_an_infeasible_leg_is_named_with_its_t_min(srv: InProcessService) -> None:
     wps = [dict(w) for w in PAPER_WAYPOINTS]
     wps[1]["duration_s"] = 45
     r = srv.http.post("/missions", json=mission(waypoints=wps))
@@ -107,14 +113,14 @@ def test_an_infeasible_leg_is_named_with_its_t_min(srv: Server) -> None:
     assert err["ctx"] == {"leg": 2, "t_min_s": 50.97}
 
 
-def test_every_infeasible_leg_is_reported_at_once(srv: Server) -> None:
+def test_every_infeasible_leg_is_reported_at_once(srv: InProcessService) -> None:
     wps = [dict(w, duration_s=10) for w in PAPER_WAYPOINTS]
     r = srv.http.post("/missions", json=mission(waypoints=wps))
     assert r.status_code == 422
     assert [e["ctx"]["leg"] for e in errors(r)] == [1, 2, 3]
 
 
-def test_a_zero_length_leg_is_refused(srv: Server) -> None:
+def test_a_zero_length_leg_is_refused(srv: InProcessService) -> None:
     wps = [PAPER_WAYPOINTS[0], dict(PAPER_WAYPOINTS[0])]
     r = srv.http.post("/missions", json=mission(waypoints=wps))
     assert r.status_code == 422
@@ -144,14 +150,16 @@ def test_a_zero_length_leg_is_refused(srv: Server) -> None:
         ),
     ],
 )
-def test_bad_missions_name_the_field(srv: Server, body: dict[str, Any], loc: list[Any]) -> None:
+def test_bad_missions_name_the_field(
+    srv: InProcessService, body: dict[str, Any], loc: list[Any]
+) -> None:
     r = srv.http.post("/missions", json=body)
     assert r.status_code == 422, r.text
     assert loc in locs(r), locs(r)
     assert all(e["msg"] for e in errors(r))
 
 
-def test_infinity_is_refused(srv: Server) -> None:
+def test_infinity_is_refused(srv: InProcessService) -> None:
     raw = (
         b'{"robot_id": "amr-1", "waypoints": [{"x": 1, "y": 1, "theta": 0, '
         b'"duration_s": Infinity}]}'
@@ -160,17 +168,17 @@ def test_infinity_is_refused(srv: Server) -> None:
     assert r.status_code == 422 and locs(r) == [["body", "waypoints", 0, "duration_s"]]
 
 
-def test_an_unknown_robot_is_404(srv: Server) -> None:
+def test_an_unknown_robot_is_404(srv: InProcessService) -> None:
     r = srv.http.post("/missions", json=mission(robot_id="amr-9"))
     assert r.status_code == 404 and r.json()["detail"] == "There is no robot 'amr-9'."
 
 
-def test_a_body_over_one_mebibyte_is_413_declared_or_streamed(srv: Server) -> None:
+def test_a_body_over_one_mebibyte_is_413_declared_or_streamed(srv: InProcessService) -> None:
     big = b'{"robot_id": "amr-1", "waypoints": [], "pad": "' + b"x" * (1 << 20) + b'"}'
     r = srv.http.post("/missions", content=big, headers={"content-type": "application/json"})
     assert r.status_code == 413 and "1048576 bytes" in r.json()["detail"]
 
-    def chunks() -> Iterator[bytes]:  # no Content-Length: the size is counted as it comes
+    async def chunks() -> AsyncIterator[bytes]:  # no Content-Length: counted as it comes
         for i in range(0, len(big), 65536):
             yield big[i : i + 65536]
 
@@ -178,7 +186,7 @@ def test_a_body_over_one_mebibyte_is_413_declared_or_streamed(srv: Server) -> No
     assert r.status_code == 413
 
 
-def test_an_idempotency_key_never_creates_a_duplicate(srv: Server) -> None:
+def test_an_idempotency_key_never_creates_a_duplicate(srv: InProcessService) -> None:
     key = {"Idempotency-Key": "mes-4711"}
     first = srv.http.post("/missions", json=mission(), headers=key)
     again = srv.http.post("/missions", json=mission(), headers=key)
@@ -190,41 +198,39 @@ def test_an_idempotency_key_never_creates_a_duplicate(srv: Server) -> None:
     assert len(srv.http.get("/missions").json()["missions"]) == 1
 
 
-def test_missions_queue_and_feasibility_counts_from_the_previous_end(srv: Server) -> None:
-    with srv.ws("/ws/telemetry") as ws:
-        assert wait_for(ws, lambda m: True)["type"] == "snapshot"
-        first = srv.http.post("/missions", json=mission()).json()
-        back = [{"x": 90, "y": 0, "theta": 0, "duration_s": 40}]
-        # 60 m from where the first mission ends needs 48 s: 40 s is too short there
-        short = srv.http.post("/missions", json=mission(waypoints=back))
-        assert short.status_code == 422 and errors(short)[0]["ctx"]["t_min_s"] == 48.01
-        # 50 s is enough from (150, 1), although 90 m from the robot's pose would not be
-        second = srv.http.post("/missions", json=mission(waypoints=[dict(back[0], duration_s=50)]))
-        assert second.status_code == 201, second.text
-        s = second.json()
-        assert s["status"] == "queued"
-        assert s["start"] == {"x": 150, "y": 1, "theta": 0}  # where the first one ends
-        assert s["legs"][0]["distance_m"] == pytest.approx(60.01, abs=0.01)
-        # it starts when the first ends: once the first has started (the times of both were
-        # estimates until then), exactly at its deadline
-        wait_for(ws, mission_status(first["id"], "running"))
-        first_now = srv.http.get(f"/missions/{first['id']}").json()
-        second_now = srv.http.get(f"/missions/{s['id']}").json()
-        gap = datetime.fromisoformat(
-            second_now["legs"][0]["planned_start_at"]
-        ) - datetime.fromisoformat(first_now["deadline_at"])
-        assert abs(gap.total_seconds()) <= 0.002
-        cancelled = srv.http.post(f"/missions/{s['id']}/cancel")
-        assert cancelled.status_code == 200 and cancelled.json()["status"] == "cancelled"
-        assert srv.http.post(f"/missions/{s['id']}/cancel").status_code == 409
-        assert srv.http.delete("/robots/amr-1").status_code == 409  # its first mission is on
-        listed = srv.http.get("/missions", params={"status": "cancelled"}).json()["missions"]
-        assert [m["id"] for m in listed] == [s["id"]]
-        assert srv.http.post(f"/missions/{first['id']}/cancel").json()["status"] == "cancelled"
-        assert srv.http.get("/missions/m-000000000000").status_code == 404
+def test_missions_queue_and_feasibility_counts_from_the_previous_end(srv: InProcessService) -> None:
+    first = srv.http.post("/missions", json=mission()).json()
+    back = [{"x": 90, "y": 0, "theta": 0, "duration_s": 40}]
+    # 60 m from where the first mission ends needs 48 s: 40 s is too short there
+    short = srv.http.post("/missions", json=mission(waypoints=back))
+    assert short.status_code == 422 and errors(short)[0]["ctx"]["t_min_s"] == 48.01
+    # 50 s is enough from (150, 1), although 90 m from the robot's pose would not be
+    second = srv.http.post("/missions", json=mission(waypoints=[dict(back[0], duration_s=50)]))
+    assert second.status_code == 201, second.text
+    s = second.json()
+    assert s["status"] == "queued"
+    assert s["start"] == {"x": 150, "y": 1, "theta": 0}  # where the first one ends
+    assert s["legs"][0]["distance_m"] == pytest.approx(60.01, abs=0.01)
+    # it starts when the first ends: once the first has started (the times of both were
+    # estimates until then), exactly at its deadline
+    srv.until(lambda: srv.fleet.missions.live[first["id"]].running, within_s=1)
+    first_now = srv.http.get(f"/missions/{first['id']}").json()
+    second_now = srv.http.get(f"/missions/{s['id']}").json()
+    gap = datetime.fromisoformat(
+        second_now["legs"][0]["planned_start_at"]
+    ) - datetime.fromisoformat(first_now["deadline_at"])
+    assert abs(gap.total_seconds()) <= 0.002
+    cancelled = srv.http.post(f"/missions/{s['id']}/cancel")
+    assert cancelled.status_code == 200 and cancelled.json()["status"] == "cancelled"
+    assert srv.http.post(f"/missions/{s['id']}/cancel").status_code == 409
+    assert srv.http.delete("/robots/amr-1").status_code == 409  # its first mission is on
+    listed = srv.http.get("/missions", params={"status": "cancelled"}).json()["missions"]
+    assert [m["id"] for m in listed] == [s["id"]]
+    assert srv.http.post(f"/missions/{first['id']}/cancel").json()["status"] == "cancelled"
+    assert srv.http.get("/missions/m-000000000000").status_code == 404
 
 
-def test_mission_pages_follow_the_cursor(srv: Server) -> None:
+def test_mission_pages_follow_the_cursor(srv: InProcessService) -> None:
     ids = []
     for i in range(5):
         x = 0 if i % 2 else 50  # out along the paper's first leg and back
@@ -250,7 +256,7 @@ def test_mission_pages_follow_the_cursor(srv: Server) -> None:
 # --- obstacles --------------------------------------------------------------------
 
 
-def test_obstacles_at_a_point_and_ahead_of_a_robot(srv: Server) -> None:
+def test_obstacles_at_a_point_and_ahead_of_a_robot(srv: InProcessService) -> None:
     at = srv.http.post("/obstacles", json={"x": 20, "y": 20, "width_m": 1, "depth_m": 1})
     assert at.status_code == 201, at.text
     ahead = srv.http.post("/obstacles", json={"robot_id": "amr-1", "ahead_m": 3})
@@ -268,7 +274,7 @@ def test_obstacles_at_a_point_and_ahead_of_a_robot(srv: Server) -> None:
 # --- history, auth ----------------------------------------------------------------
 
 
-def test_history_lateness_is_empty_before_anything_ended(srv: Server) -> None:
+def test_history_lateness_is_empty_before_anything_ended(srv: InProcessService) -> None:
     r = srv.http.get("/history/lateness", params={"robot_id": "amr-1"})
     assert r.status_code == 200 and r.json()["robots"] == []
     assert srv.http.get("/history/lateness", params={"since": "yesterday"}).status_code == 422

@@ -8,6 +8,7 @@ from typing import Any
 import numpy as np
 import pytest
 
+from service.messages import ENDED_STATUSES
 from sim.types import Rect
 from web import fleet as fleet_mod
 from web.bench import SyntheticFleet
@@ -181,6 +182,15 @@ def test_finished_mission_does_not_take_over_the_robot() -> None:
     state.apply({"type": "mission", "mission": MISSION})
     state.apply({"type": "mission", "mission": {**MISSION, "id": "m0", "status": "completed"}})
     assert state.robots["r1"].mission_id == "m1"
+
+
+@pytest.mark.parametrize("status", sorted(ENDED_STATUSES))
+def test_after_any_end_the_service_sends_the_next_mission_takes_over(status: str) -> None:
+    state = FleetState()
+    state.apply({"type": "mission", "mission": MISSION})
+    state.apply({"type": "mission", "mission": {**MISSION, "status": status}})
+    state.apply({"type": "mission", "mission": {**MISSION, "id": "m2", "status": "queued"}})
+    assert state.robots["r1"].mission_id == "m2"
 
 
 def test_profiles_planned_per_leg_extend_and_a_new_plan_replaces() -> None:

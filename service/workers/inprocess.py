@@ -1,0 +1,173 @@
+"""The worker backend in this process, on a clock the caller moves: the real `Worker` loop
+and simulation without processes or pipes, so the fleet's logic is testable in milliseconds."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from typing import TYPE_CHECKING
+
+from service.clock import ManualClock
+from service.workers.backend import FleetSink, SimBackend, WorkerRestart, WorkerStatus
+from service.workers.process import Worker, WorkerConfig
+from service.workers.protocol import (
+    AddRobot,
+    CancelMission,
+    Checkpoint,
+    Command,
+    ObstaclesChanged,
+    RemoveRobot,
+    ResetRobot,
+    RestoreRobot,
+    StartMission,
+    Stop,
+)
+
+if TYPE_CHECKING:
+    from sim.planning import MissionPlan
+    from sim.types import MissionSpec, Pose
+
+LOOP_TURN_S = 0.05  # [s] world time a worker loop turn covers, as a real worker's does
+
+
+@dataclass(eq=False)
+class _Slot:
+    index: int
+    worker: Worker
+    robots: set[str] = field(default_factory=set)
+    inbox: list[Command] = field(default_factory=list)
+    restarts: int = 0
+
+
+class InProcessBackend:
+    """`WorkerBackend` with `n` workers in this process. Nothing moves until the caller
+    calls `pump` (deliver commands and records) or `advance` (move the clock and step)."""
+
+    def __init__(self, clock: ManualClock, sim: SimBackend, config: WorkerConfig, n: int = 1):
+        self.clock = clock
+        self._sim = sim
+        self._config = config
+        self._n = n
+        self._sink: FleetSink | None = None
+        self._slots: list[_Slot] = []
+        self._where: dict[str, int] = {}
+
+    def _new_worker(self, index: int) -> Worker:
+        config = WorkerConfig(
+            index=index,
+            map_name=self._config.map_name,
+            clock=self.clock,
+            telemetry_hz=self._config.telemetry_hz,
+            history_hz=self._config.history_hz,
+            checkpoint_s=self._config.checkpoint_s,
+            margin_thresholds=self._config.margin_thresholds,
+        )
+        return Worker(config, self._sim, self._sim.load_map(config.map_name))
+
+    # --- WorkerBackend -------------------------------------------------------------
+
+    def start(self, sink: FleetSink) -> None:
+        self._sink = sink
+        self._slots = [_Slot(i, self._new_worker(i)) for i in range(self._n)]
+
+    def stop(self) -> None:
+        for slot in self._slots:
+            slot.worker.handle(Stop())
+
+    def add_robot(self, robot_id: str, pose: Pose) -> int:
+        slot = min(self._slots, key=lambda s: (len(s.robots), s.index))
+        slot.robots.add(robot_id)
+        self._where[robot_id] = slot.index
+        slot.inbox.append(AddRobot(robot_id, pose))
+        return slot.index
+
+    def restore_robot(self, robot_id: str, checkpoint: Checkpoint, mission_id: str | None) -> None:
+        self._to_robot(robot_id, RestoreRobot(robot_id, checkpoint, mission_id))
+
+    def reset_robot(self, robot_id: str, pose: Pose) -> None:
+        self._to_robot(robot_id, ResetRobot(robot_id, pose))
+
+    def remove_robot(self, robot_id: str) -> None:
+        index = self._where.pop(robot_id, None)
+        if index is not None:
+            self._slots[index].robots.discard(robot_id)
+            self._slots[index].inbox.append(RemoveRobot(robot_id))
+
+    def start_mission(
+        self, robot_id: str, mission_id: str, spec: MissionSpec, plan: MissionPlan
+    ) -> None:
+        self._to_robot(robot_id, StartMission(robot_id, mission_id, spec, plan))
+
+    def cancel_mission(self, robot_id: str, mission_id: str | None) -> None:
+        self._to_robot(robot_id, CancelMission(robot_id, mission_id))
+
+    def change_obstacles(self, change: ObstaclesChanged) -> None:
+        for slot in self._slots:
+            slot.inbox.append(change)
+
+    def status(self) -> list[WorkerStatus]:
+        return [
+            WorkerStatus(
+                index=s.index,
+                pid=None,
+                alive=s.worker.running,
+                restarts=s.restarts,
+                robots=tuple(sorted(s.robots)),
+                steps=s.worker.steps,
+                late_steps=s.worker.late_steps,
+            )
+            for s in self._slots
+        ]
+
+    def _to_robot(self, robot_id: str, cmd: Command) -> None:
+        index = self._where.get(robot_id)
+        if index is not None:
+            self._slots[index].inbox.append(cmd)
+
+    # --- driven by the caller ------------------------------------------------------
+
+    def pump(self) -> None:
+        """One loop turn of every worker without moving the clock: commands in, records out
+        (and what a command makes the fleet send next, until nothing is left)."""
+        for _ in range(100):
+            busy = False
+            for slot in self._slots:
+                inbox, slot.inbox = slot.inbox, []
+                for cmd in inbox:
+                    slot.worker.handle(cmd)
+                busy = self._deliver(slot) or busy or bool(inbox)
+            if not busy:
+                return
+
+    def advance(self, seconds: float) -> None:
+        """Move the world clock by `seconds`, one worker loop turn at a time, stepping every
+        robot whose periods have come and delivering the records after each turn."""
+        left = seconds
+        while left > 1e-12:
+            dt = min(LOOP_TURN_S, left)
+            self.clock.advance(dt)
+            left -= dt
+            self.pump()
+            for slot in self._slots:
+                slot.worker.step_due()
+                slot.worker.prune_obstacles()
+                self._deliver(slot)
+            self.pump()
+
+    def kill(self, index: int) -> None:
+        """The worker in slot `index` dies: a fresh one takes the slot, and the fleet is
+        told, as the process pool tells it after a kill -9."""
+        slot = self._slots[index]
+        slot.worker = self._new_worker(index)
+        slot.inbox.clear()
+        slot.restarts += 1
+        if self._sink is not None:
+            self._sink.on_worker_restarted(
+                WorkerRestart(index, None, None, -9, tuple(sorted(slot.robots)))
+            )
+        self.pump()
+
+    def _deliver(self, slot: _Slot) -> bool:
+        records = slot.worker.take_output()
+        if records and self._sink is not None:
+            self._sink.on_records(slot.index, records)
+        return bool(records)

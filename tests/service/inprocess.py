@@ -1,0 +1,116 @@
+"""The service in this process: the real app, fleet and simulation on a clock the test moves.
+
+`InProcessService` runs the ASGI app over httpx's ASGI transport on an event loop of the
+test's own thread, with `InProcessBackend` in place of the worker processes: no server,
+no subprocess, and simulated time passes only in `advance`.
+"""
+
+from __future__ import annotations
+
+import asyncio
+from collections.abc import Callable
+from contextlib import AbstractAsyncContextManager
+from dataclasses import replace
+from pathlib import Path
+from typing import Any
+
+import httpx
+
+from service.app import create_app
+from service.clock import ManualClock
+from service.fleet.core import Fleet
+from service.hub import Subscription
+from service.lifespan import Services, worker_config
+from service.messages import StreamMessage
+from service.settings import Settings
+from service.workers.backend import SimBackend
+from service.workers.inprocess import InProcessBackend
+from service.workers.sim import REAL_SIM
+
+
+class SyncClient:
+    """The few httpx.Client calls the tests make, run on the service's loop."""
+
+    def __init__(self, service: InProcessService) -> None:
+        self._service = service
+
+    def request(self, method: str, url: str, **kw: Any) -> httpx.Response:
+        s = self._service
+        response = s.run(s.client.request(method, url, **kw))
+        s.settle()
+        return response
+
+    def get(self, url: str, **kw: Any) -> httpx.Response:
+        return self.request("GET", url, **kw)
+
+    def post(self, url: str, **kw: Any) -> httpx.Response:
+        return self.request("POST", url, **kw)
+
+    def delete(self, url: str, **kw: Any) -> httpx.Response:
+        return self.request("DELETE", url, **kw)
+
+
+class InProcessService:
+    def __init__(self, tmp_path: Path, sim: SimBackend = REAL_SIM, **overrides: Any) -> None:
+        settings = Settings(db_path=tmp_path / "ontime.db", dashboard=False, workers=1)
+        self.settings = replace(settings, **overrides)
+        self.clock = ManualClock(speed=self.settings.speed)
+        self.backend = InProcessBackend(
+            self.clock, sim, worker_config(self.settings, self.clock, 0), self.settings.workers
+        )
+        self.app = create_app(self.settings, sim, clock=self.clock, backend=self.backend)
+        self.loop = asyncio.new_event_loop()
+        self._lifespan: AbstractAsyncContextManager[None] = self.app.router.lifespan_context(
+            self.app
+        )
+        self.run(self._lifespan.__aenter__())
+        self.client = httpx.AsyncClient(
+            transport=httpx.ASGITransport(app=self.app), base_url="http://ontime.test"
+        )
+        self.http = SyncClient(self)
+        self.settle()
+
+    @property
+    def services(self) -> Services:
+        services: Services = self.app.state.services
+        return services
+
+    @property
+    def fleet(self) -> Fleet:
+        return self.services.fleet
+
+    def run(self, coro: Any) -> Any:
+        return self.loop.run_until_complete(coro)
+
+    def settle(self) -> None:
+        """Let the workers take their commands and the fleet their records."""
+        self.backend.pump()
+        self.run(asyncio.sleep(0))
+
+    def advance(self, seconds: float) -> None:
+        """Move simulated time by `seconds`; the robots step, the fleet hears of it."""
+        self.backend.advance(seconds)
+        self.fleet.tick()
+        self.settle()
+
+    def until(self, done: Callable[[], bool], within_s: float, step_s: float = 0.5) -> float:
+        """Advance until `done()`; the simulated seconds it took (fails after `within_s`)."""
+        t = 0.0
+        while not done():
+            if t >= within_s:
+                raise AssertionError(f"Not done after {within_s} s of simulated time.")
+            self.advance(step_s)
+            t += step_s
+        return t
+
+    def subscribe(self, topic: str = "telemetry") -> Subscription:
+        return self.services.hub.subscribe(topic)  # type: ignore[arg-type]
+
+    @staticmethod
+    def drain(sub: Subscription) -> list[StreamMessage]:
+        return sub.drain()
+
+    def close(self) -> None:
+        self.run(self.client.aclose())
+        self.run(self._lifespan.__aexit__(None, None, None))
+        self.loop.close()
