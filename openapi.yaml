@@ -661,13 +661,13 @@ components:
           description: '[s] since the mission started'
         width_m:
           type: number
-          maximum: 100.0
+          maximum: 20.0
           exclusiveMinimum: 0.0
           title: Width M
           description: '[m] across the path'
         depth_m:
           type: number
-          maximum: 100.0
+          maximum: 20.0
           exclusiveMinimum: 0.0
           title: Depth M
           description: '[m] along the path'
@@ -682,7 +682,7 @@ components:
         ahead_m:
           anyOf:
           - type: number
-            maximum: 1000.0
+            maximum: 100.0
             exclusiveMinimum: 0.0
           - type: 'null'
           title: Ahead M
@@ -1483,7 +1483,7 @@ components:
         ahead_m:
           anyOf:
           - type: number
-            maximum: 1000.0
+            maximum: 100.0
             exclusiveMinimum: 0.0
           - type: 'null'
           title: Ahead M
@@ -1497,14 +1497,14 @@ components:
           default: 0.0
         width_m:
           type: number
-          maximum: 100.0
+          maximum: 20.0
           exclusiveMinimum: 0.0
           title: Width M
           description: '[m] across the path'
           default: 1.0
         depth_m:
           type: number
-          maximum: 100.0
+          maximum: 20.0
           exclusiveMinimum: 0.0
           title: Depth M
           description: '[m] along the path'
@@ -1882,7 +1882,7 @@ components:
           description: '[rad] heading at the waypoint'
         duration_s:
           type: number
-          maximum: 1000000.0
+          maximum: 7000.0
           exclusiveMinimum: 0.0
           title: Duration S
           description: '[s] planned duration of the leg that ends here'

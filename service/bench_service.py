@@ -122,8 +122,8 @@ def bench_fleet(n_robots: int = FLEET_ROBOTS, window_s: float = FLEET_WINDOW_S) 
     """n robots running the paper's mission (no obstacles) at --speed 1."""
     from websockets.sync.client import connect
 
+    from service.schemas import mission_to_dict
     from sim.scenarios import paper_mission
-    from sim.spec import mission_to_dict
 
     body = mission_to_dict(paper_mission(1))
     body.pop("start")

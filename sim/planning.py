@@ -19,6 +19,7 @@ MAX_WAYPOINTS = 1000
 MIN_LEG_M = 0.01  # [m] a shorter leg is a zero-length leg: a mistake in the plan
 MAX_LEG_S = 7000.0  # [s] a longer leg is absurd in a fab (and beyond ruckig's range)
 MAX_OBSTACLE_M = 20.0  # [m] largest side of a disturbance
+MAX_AHEAD_M = 100.0  # [m] farthest a disturbance may appear ahead of the robot
 
 
 @dataclass(frozen=True, slots=True)
@@ -131,9 +132,11 @@ def _check_disturbance(i: int, d: Disturbance, problems: list[LegProblem]) -> No
         problems.append(
             LegProblem(None, where, f"{where} needs either ahead_m, or both x and y (not both)")
         )
-    if d.ahead_m is not None and not 0 <= d.ahead_m <= 100:
+    if d.ahead_m is not None and not 0 <= d.ahead_m <= MAX_AHEAD_M:
         problems.append(
-            LegProblem(None, f"{where}.ahead_m", f"{where}.ahead_m must be in [0, 100] m")
+            LegProblem(
+                None, f"{where}.ahead_m", f"{where}.ahead_m must be in [0, {MAX_AHEAD_M:g}] m"
+            )
         )
 
 

@@ -30,11 +30,11 @@ def compare(
     map_name: str = "paper", policy: str = "asap", seed: int = 0
 ) -> tuple[dict[str, Any], list[Any]]:
     """The comparison object of `ontime paper --json`, and the runs behind it."""
+    from service.schemas import mission_to_dict
     from sim import profiles
     from sim.profiles import Limits
     from sim.runner import simulate
     from sim.scenarios import PAPER_FINAL_DELAY_S, PAPER_T_MIN_S, paper_mission
-    from sim.spec import mission_to_dict
     from sim.world import load_map
 
     fab_map = load_map(map_name)

@@ -295,3 +295,36 @@ def test_a_token_guards_writes_and_streams(make_server: Callable[..., Server]) -
     assert refused.value.response.status_code == 401
     with srv.ws("/ws/telemetry", {"Authorization": "Bearer s3cret"}) as ws:
         assert '"snapshot"' in str(ws.recv(timeout=10))
+
+
+# --- one set of limits ------------------------------------------------------------
+
+
+def test_the_limits_of_the_sim_are_the_apis(srv: InProcessService) -> None:
+    wide = {"at_s": 1, "ahead_m": 3, "width_m": 50, "depth_m": 1}
+    r = srv.http.post("/missions", json=mission(disturbances=[wide]))
+    assert r.status_code == 422
+    (err,) = errors(r)
+    assert err["loc"] == ["body", "disturbances", 0, "width_m"]
+    assert err["type"] == "less_than_equal" and err["ctx"] == {"le": 20.0}
+    long = [dict(PAPER_WAYPOINTS[0], duration_s=8000)]
+    r = srv.http.post("/missions", json=mission(waypoints=long))
+    assert r.status_code == 422 and errors(r)[0]["ctx"] == {"le": 7000.0}
+    far = srv.http.post("/obstacles", json={"robot_id": "amr-1", "ahead_m": 500})
+    assert far.status_code == 422 and locs(far) == [["body", "ahead_m"]]
+
+
+def test_a_simulate_file_is_checked_by_the_same_models() -> None:
+    from service.schemas import mission_from_dict
+    from sim.planning import PlanError
+
+    body = {
+        "start": {"x": 0, "y": 0},
+        "waypoints": PAPER_WAYPOINTS,
+        "disturbances": [{"at_s": 1, "ahead_m": 3, "width_m": 50, "depth_m": 1}],
+    }
+    with pytest.raises(PlanError) as bad:
+        mission_from_dict(body)
+    (problem,) = bad.value.problems
+    assert problem.field == "disturbances[0].width_m"
+    assert problem.message == ("disturbances[0].width_m: Input should be less than or equal to 20")

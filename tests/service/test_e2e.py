@@ -92,8 +92,8 @@ def serve(db: Path) -> Iterator[ServeProcess]:
 
 
 def scenario_body(n: int, robot_id: str) -> dict[str, Any]:
+    from service.schemas import mission_to_dict
     from sim.scenarios import paper_mission
-    from sim.spec import mission_to_dict
 
     body = mission_to_dict(paper_mission(n))
     body["robot_id"] = robot_id
@@ -101,8 +101,8 @@ def scenario_body(n: int, robot_id: str) -> dict[str, Any]:
 
 
 def offline_lateness(n: int, tmp_path: Path) -> float:
+    from service.schemas import mission_to_dict
     from sim.scenarios import paper_mission
-    from sim.spec import mission_to_dict
 
     path = tmp_path / f"scenario{n}.json"
     path.write_text(json.dumps(mission_to_dict(paper_mission(n))))

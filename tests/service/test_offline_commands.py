@@ -10,8 +10,8 @@ from pathlib import Path
 import pytest
 
 from service import cli
+from service.schemas import mission_to_dict
 from sim.scenarios import paper_mission
-from sim.spec import mission_to_dict
 
 
 def ontime(*args: str) -> subprocess.CompletedProcess[str]:
@@ -97,7 +97,10 @@ def test_simulate_writes_figures(tmp_path: Path, capsys: pytest.CaptureFixture[s
     ("body", "message"),
     [
         ("{not json", "is not valid JSON"),
-        ('{"start": {"x": 0, "y": 0}, "waypoints": []}', "needs 1 to 1000 waypoints"),
+        (
+            '{"start": {"x": 0, "y": 0}, "waypoints": []}',
+            "waypoints: List should have at least 1 item",
+        ),
         (
             '{"start": {"x": 0, "y": 0}, "waypoints": [{"x": 50, "y": 50, "duration_s": 40}]}',
             "leg 1 needs at least 55.88 s at the recommended limits; 40 s was planned",
@@ -105,11 +108,11 @@ def test_simulate_writes_figures(tmp_path: Path, capsys: pytest.CaptureFixture[s
         (
             '{"start": {"x": 0, "y": 0}, "speed": 3,'
             ' "waypoints": [{"x": 50, "y": 50, "duration_s": 60}]}',
-            "unknown field(s) speed",
+            "speed: unknown field, remove it",
         ),
         (
             '{"start": {"x": 0, "y": 0}, "waypoints": [{"x": 1e999, "y": 0, "duration_s": 60}]}',
-            "waypoints[0].x must be finite",
+            "waypoints[0].x: Input should be a finite number",
         ),
         (
             '{"start": {"x": 0, "y": 0}, "waypoints": [{"x": 0, "y": 0, "duration_s": 60}]}',

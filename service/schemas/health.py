@@ -1,0 +1,55 @@
+"""/healthz: the service, its world clock and its worker processes."""
+
+from __future__ import annotations
+
+from typing import Literal
+
+from pydantic import ConfigDict, Field
+
+from service.schemas.common import Out
+
+
+class WorkerHealth(Out):
+    index: int
+    pid: int | None
+    alive: bool
+    restarts: int
+    robots: list[str]
+    steps: int = Field(description="control periods stepped since the worker started")
+    late_steps: int = Field(description="control periods stepped more than one period late")
+
+
+class Health(Out):
+    model_config = ConfigDict(
+        json_schema_extra={
+            "examples": [
+                {
+                    "status": "ok",
+                    "world_t_s": 1234.5,
+                    "speed": 1.0,
+                    "map": "paper",
+                    "robots": 3,
+                    "dashboard_port": 8080,
+                    "workers": [
+                        {
+                            "index": 0,
+                            "pid": 4242,
+                            "alive": True,
+                            "restarts": 0,
+                            "robots": ["amr-1"],
+                            "steps": 123400,
+                            "late_steps": 3,
+                        }
+                    ],
+                }
+            ]
+        }
+    )
+
+    status: Literal["ok", "degraded"]
+    world_t_s: float = Field(description="[s] world sim time since the service started")
+    speed: float
+    map: str
+    robots: int
+    dashboard_port: int | None
+    workers: list[WorkerHealth]

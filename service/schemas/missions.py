@@ -1,0 +1,297 @@
+"""/missions and `ontime simulate` files: a mission as posted or read, and as shown."""
+
+from __future__ import annotations
+
+import dataclasses
+from datetime import datetime
+from typing import Any, Literal
+
+from pydantic import ConfigDict, Field, ValidationError, model_validator
+
+from service.schemas.common import (
+    MAX_AHEAD_M,
+    MAX_DISTURBANCES,
+    MAX_LEG_S,
+    MAX_OBSTACLE_M,
+    MAX_TIME_S,
+    MAX_WAYPOINTS,
+    Metres,
+    MissionStatus,
+    Out,
+    Pose,
+    PoseIn,
+    Radians,
+    RobotId,
+    Strict,
+)
+from sim.planning import LegProblem, PlanError
+from sim.types import Disturbance, MissionSpec, Waypoint
+from sim.types import Pose as SimPose
+
+
+class WaypointIn(Strict):
+    x: Metres = Field(description="[m]")
+    y: Metres = Field(description="[m]")
+    theta: Radians = Field(description="[rad] heading at the waypoint")
+    duration_s: float = Field(
+        gt=0, le=MAX_LEG_S, description="[s] planned duration of the leg that ends here"
+    )
+
+
+class DisturbanceIn(Strict):
+    """A scripted obstacle that steps in during the mission, at (`x`, `y`) or `ahead_m`
+    ahead: a scenario replayed on this mission's robot. Only this robot meets it (it is
+    shown, and an operator may remove it); POST /obstacles puts one that every robot sees."""
+
+    at_s: float = Field(ge=0, le=MAX_TIME_S, description="[s] since the mission started")
+    width_m: float = Field(gt=0, le=MAX_OBSTACLE_M, description="[m] across the path")
+    depth_m: float = Field(gt=0, le=MAX_OBSTACLE_M, description="[m] along the path")
+    lifetime_s: float | None = Field(
+        None, gt=0, le=MAX_TIME_S, description="[s] from its appearance; null: until removed"
+    )
+    ahead_m: float | None = Field(None, gt=0, le=MAX_AHEAD_M, description="[m] ahead of the robot")
+    offset_m: float = Field(0.0, ge=-100, le=100, description="[m] to the left of the path")
+    x: Metres | None = None
+    y: Metres | None = None
+    yaw_rad: Radians = 0.0
+
+    @model_validator(mode="after")
+    def _placed(self) -> DisturbanceIn:
+        if self.ahead_m is None and (self.x is None or self.y is None):
+            raise ValueError("a disturbance needs either ahead_m, or both x and y")
+        if self.ahead_m is not None and (self.x is not None or self.y is not None):
+            raise ValueError("a disturbance takes ahead_m or x and y, not both")
+        return self
+
+
+MISSION_CREATE_EXAMPLE: dict[str, Any] = {
+    "robot_id": "amr-1",
+    "waypoints": [
+        {"x": 50, "y": 50, "theta": 0, "duration_s": 60},
+        {"x": 90, "y": 0, "theta": 0, "duration_s": 60},
+        {"x": 150, "y": 1, "theta": 0, "duration_s": 60},
+    ],
+    "policy": "asap",
+    "disturbances": [{"at_s": 20, "ahead_m": 3, "width_m": 1, "depth_m": 0.5, "lifetime_s": 8}],
+}
+
+
+class MissionCreate(Strict):
+    """A transport mission; it starts from the robot's pose (or where its queue ends)."""
+
+    model_config = ConfigDict(json_schema_extra={"examples": [MISSION_CREATE_EXAMPLE]})
+
+    robot_id: RobotId
+    start: PoseIn | None = Field(
+        None,
+        description=(
+            "optional, as in an `ontime simulate` file: it must be the robot's pose (or where "
+            "its queue ends), within 0.1 m"
+        ),
+    )
+    waypoints: list[WaypointIn] = Field(min_length=1, max_length=MAX_WAYPOINTS)
+    policy: Literal["asap", "deadline"] = Field(
+        "asap",
+        description=(
+            "asap: catch up as early as possible, then follow the plan again; deadline: "
+            "end the current leg exactly on time with the lowest peak speed"
+        ),
+    )
+    start_at: datetime | None = Field(
+        None, description="ISO 8601 wall time before which the mission does not start"
+    )
+    disturbances: list[DisturbanceIn] = Field(default_factory=list, max_length=MAX_DISTURBANCES)
+
+
+class LegPublic(Out):
+    index: int = Field(description="from 1: leg i ends at waypoints[i - 1]")
+    start: Pose
+    end: Pose
+    duration_s: float = Field(description="[s] planned")
+    distance_m: float
+    t_min_s: float = Field(description="[s] minimum time at the recommended limits")
+    t_min_max_s: float = Field(description="[s] minimum time at the max limits")
+    planned_start_s: float = Field(description="[s] since mission start")
+    planned_end_s: float
+    planned_start_at: str | None = Field(description="ISO 8601 (estimated while queued)")
+    planned_end_at: str | None
+    actual_end_s: float | None = None
+    actual_end_at: str | None = None
+    lateness_s: float | None = Field(None, description="[s] actual minus planned end, >= 0")
+
+
+class EventPublic(Out):
+    t_s: float | None = Field(description="[s] since mission start")
+    time: str
+    kind: str
+    data: dict[str, Any]
+
+
+LEG_EXAMPLE: dict[str, Any] = {
+    "index": 1,
+    "start": {"x": 0, "y": 0, "theta": 0},
+    "end": {"x": 50, "y": 50, "theta": 0},
+    "duration_s": 60,
+    "distance_m": 70.71,
+    "t_min_s": 55.88,
+    "t_min_max_s": 40.1,
+    "planned_start_s": 0,
+    "planned_end_s": 60,
+    "planned_start_at": "2025-01-02T03:04:05.000Z",
+    "planned_end_at": "2025-01-02T03:05:05.000Z",
+    "actual_end_s": None,
+    "actual_end_at": None,
+    "lateness_s": None,
+}
+MISSION_EXAMPLE: dict[str, Any] = {
+    "id": "m-3f2a9c1b7d40",
+    "robot_id": "amr-1",
+    "status": "running",
+    "policy": "asap",
+    "start": {"x": 0, "y": 0, "theta": 0},
+    "waypoints": MISSION_CREATE_EXAMPLE["waypoints"],
+    "disturbances": MISSION_CREATE_EXAMPLE["disturbances"],
+    "legs": [LEG_EXAMPLE],
+    "deadline_s": 180,
+    "deadline_at": "2025-01-02T03:07:05.000Z",
+    "margin_start_s": 48.2,
+    "margin_s": 48.2,
+    "lateness_s": 0.0,
+    "leg": 1,
+    "t_s": 0.0,
+    "created_at": "2025-01-02T03:04:05.000Z",
+    "start_at": None,
+    "started_at": "2025-01-02T03:04:05.000Z",
+    "ended_at": None,
+    "reason": None,
+}
+
+
+class MissionPublic(Out):
+    model_config = ConfigDict(json_schema_extra={"examples": [MISSION_EXAMPLE]})
+
+    id: str
+    robot_id: str
+    status: MissionStatus
+    policy: str
+    start: Pose
+    waypoints: list[dict[str, float]]
+    disturbances: list[dict[str, Any]]
+    legs: list[LegPublic]
+    deadline_s: float = Field(description="[s] planned end of the last leg, since start")
+    deadline_at: str | None = Field(description="ISO 8601 (estimated while queued)")
+    margin_start_s: float = Field(description="[s] the margin at the start")
+    margin_s: float | None = Field(description="[s] the live margin (final once ended)")
+    lateness_s: float | None = Field(
+        description="[s] final lateness once ended (0 when on time); predicted while running"
+    )
+    leg: int | None = Field(None, description="the current leg, from 1")
+    t_s: float | None = Field(None, description="[s] sim time since start, latest known")
+    created_at: str
+    start_at: str | None
+    started_at: str | None
+    ended_at: str | None
+    reason: str | None = Field(description="why it failed, was cancelled or interrupted")
+
+
+class MissionDetail(MissionPublic):
+    model_config = ConfigDict(
+        json_schema_extra={
+            "examples": [
+                {
+                    **MISSION_EXAMPLE,
+                    "events": [
+                        {
+                            "t_s": 21.3,
+                            "time": "2025-01-02T03:04:26.300Z",
+                            "kind": "obstacle_action",
+                            "data": {"leg": 1, "action": "bypass_left"},
+                        }
+                    ],
+                }
+            ]
+        }
+    )
+    events: list[EventPublic]
+
+
+class MissionPage(Out):
+    model_config = ConfigDict(
+        json_schema_extra={"examples": [{"missions": [MISSION_EXAMPLE], "next_cursor": None}]}
+    )
+
+    missions: list[MissionPublic]
+    next_cursor: str | None = Field(description="pass as `cursor` for the next page")
+
+
+# --- `ontime simulate` files ------------------------------------------------------------
+
+
+class WaypointFileIn(WaypointIn):
+    theta: Radians = Field(0.0, description="[rad] heading at the waypoint")
+
+
+class MissionFile(Strict):
+    """An `ontime simulate` file: a mission as POST /missions takes it, from a given start."""
+
+    start: PoseIn
+    waypoints: list[WaypointFileIn] = Field(min_length=1, max_length=MAX_WAYPOINTS)
+    policy: Literal["asap", "deadline"] = "asap"
+    disturbances: list[DisturbanceIn] = Field(default_factory=list, max_length=MAX_DISTURBANCES)
+
+
+def _where(loc: tuple[int | str, ...]) -> str:
+    """('waypoints', 0, 'x') -> 'waypoints[0].x'."""
+    out = ""
+    for part in loc:
+        out += f"[{part}]" if isinstance(part, int) else (f".{part}" if out else str(part))
+    return out or "mission"
+
+
+def mission_from_dict(data: object) -> MissionSpec:
+    """A mission file's JSON as the sim's spec, checked by the API's own models; raises
+    PlanError naming every bad field (feasibility is `plan_mission`'s to check)."""
+    try:
+        m = MissionFile.model_validate(data)
+    except ValidationError as exc:
+        problems = []
+        for e in exc.errors():
+            where = _where(tuple(e["loc"]))
+            msg = str(e["msg"]).removeprefix("Value error, ")
+            if e["type"] == "extra_forbidden":
+                msg = "unknown field, remove it"
+            elif e["type"] in ("model_type", "model_attributes_type", "dict_type"):
+                msg = "must be a JSON object"
+            problems.append(LegProblem(None, where, f"{where}: {msg}"))
+        raise PlanError(problems) from None
+    return MissionSpec(
+        start=SimPose(m.start.x, m.start.y, m.start.theta),
+        waypoints=tuple(Waypoint(w.x, w.y, w.theta, w.duration_s) for w in m.waypoints),
+        policy=m.policy,
+        disturbances=tuple(Disturbance(**d.model_dump()) for d in m.disturbances),
+    )
+
+
+def mission_to_dict(spec: MissionSpec) -> dict[str, Any]:
+    """The JSON shape of `spec` (what `mission_from_dict` reads)."""
+    out: dict[str, Any] = {
+        "start": {"x": spec.start.x, "y": spec.start.y, "theta": spec.start.theta},
+        "waypoints": [dataclasses.asdict(w) for w in spec.waypoints],
+        "policy": spec.policy,
+        "disturbances": [],
+    }
+    for d in spec.disturbances:
+        item: dict[str, Any] = {
+            "at_s": d.at_s,
+            "width_m": d.width_m,
+            "depth_m": d.depth_m,
+            "lifetime_s": d.lifetime_s,
+        }
+        if d.ahead_m is not None:
+            item["ahead_m"] = d.ahead_m
+            if d.offset_m:
+                item["offset_m"] = d.offset_m
+        else:
+            item.update({"x": d.x, "y": d.y, "yaw_rad": d.yaw_rad})
+        out["disturbances"].append(item)
+    return out
