@@ -150,6 +150,14 @@ def _start_dashboard(
         dash.publish(msg)
 
 
+def begin_shutdown(app: FastAPI) -> None:
+    """The server was told to stop (a signal came; the lifespan ends later): from now on a
+    worker that dies went with the stop and is not restarted. Safe in a signal handler."""
+    services: Services | None = getattr(app.state, "services", None)
+    if services is not None:
+        services.pool.begin_stop()
+
+
 async def _cancel(task: asyncio.Task[Any]) -> None:
     task.cancel()
     with contextlib.suppress(asyncio.CancelledError):

@@ -71,6 +71,15 @@ class WorkerPool:
         self.workers: list[WorkerHandle] = []
         self.restarts = [0] * n
         self._stopping = False
+        # Every worker holds the read end of this pipe and nothing ever comes down it: the
+        # write end lives in this process alone (forkserver children do not inherit it), so
+        # the workers read EOF the moment this process is gone, however it ended.
+        self._lifeline_r, self._lifeline_w = self._ctx.Pipe(duplex=False)
+
+    def begin_stop(self) -> None:
+        """The service is stopping (a stop signal came): from now on a worker that dies was
+        stopped, not crashed, and is never restarted. `stop` then ends the rest."""
+        self._stopping = True
 
     def start(self) -> None:
         self.workers = [self._spawn(i, 0) for i in range(self.n)]
@@ -80,7 +89,13 @@ class WorkerPool:
         out_parent, out_child = self._ctx.Pipe(duplex=False)
         process = self._ctx.Process(
             target=worker_main,
-            args=(self._make_config(index), cmd_parent, out_child, self._sim_spec),
+            args=(
+                self._make_config(index),
+                cmd_parent,
+                out_child,
+                self._sim_spec,
+                self._lifeline_r,
+            ),
             name=f"ontime-worker-{index}",
             daemon=True,
         )
@@ -115,6 +130,8 @@ class WorkerPool:
 
         Commands queued for the dead process and not yet written are dropped.
         """
+        if self._stopping:
+            raise RuntimeError("The worker pool is stopping: no worker is restarted.")
         old = self.workers[index]
         old.alive = False
         self.restarts[index] += 1
@@ -124,7 +141,7 @@ class WorkerPool:
         return new
 
     def stop(self, timeout_s: float = 5.0) -> None:
-        self._stopping = True
+        self.begin_stop()
         for w in self.workers:
             w.commands.put(("stop",))
             w.commands.put(None)
@@ -137,6 +154,9 @@ class WorkerPool:
             for conn in (w.cmd_conn, w.out_conn):
                 with contextlib.suppress(OSError):
                     conn.close()
+        for conn in (self._lifeline_w, self._lifeline_r):
+            with contextlib.suppress(OSError):
+                conn.close()
 
     # --- threads -------------------------------------------------------------------
 
@@ -161,9 +181,16 @@ class WorkerPool:
             self._call(self._on_batch, w.index, w.generation, batch)
         w.alive = False
         w.process.join(1.0)
-        if not self._stopping:
-            self._call(self._on_death, w.index, w.generation, w.process.exitcode)
+        self._call(self._died, w, w.process.exitcode)
         w.commands.put(None)
+
+    def _died(self, w: WorkerHandle, exitcode: int | None) -> None:
+        # On the event loop, where a stop signal's handler has already run: a worker that
+        # died of the signal that stops the service (a process group's SIGTERM) is not a
+        # crash, and neither is one of an older generation.
+        if self._stopping or self.workers[w.index] is not w:
+            return
+        self._on_death(w.index, w.generation, exitcode)
 
     def _call(self, fn: Callable[..., None], *args: Any) -> None:
         with contextlib.suppress(RuntimeError):  # a closed loop: we are shutting down

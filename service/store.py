@@ -5,6 +5,7 @@ from __future__ import annotations
 import asyncio
 import json
 import logging
+import os
 import queue
 import sqlite3
 import threading
@@ -111,6 +112,10 @@ MIGRATIONS: tuple[str, ...] = (
 SCHEMA_VERSION = len(MIGRATIONS)
 
 
+class DatabaseUnusable(RuntimeError):
+    """The database file cannot hold the history; the message says why and what to do."""
+
+
 def connect(path: Path) -> sqlite3.Connection:
     """Open the database file in WAL mode and bring its schema up to date."""
     conn = sqlite3.connect(path, check_same_thread=False, isolation_level=None)
@@ -126,7 +131,7 @@ def migrate(conn: sqlite3.Connection) -> int:
     """Apply the migrations past the file's `user_version`; return the version reached."""
     version = int(conn.execute("PRAGMA user_version").fetchone()[0])
     if version > SCHEMA_VERSION:
-        raise RuntimeError(
+        raise DatabaseUnusable(
             f"The database has schema version {version}, newer than this ontime "
             f"({SCHEMA_VERSION}): use a newer ontime or another --db file."
         )
@@ -141,6 +146,50 @@ def migrate(conn: sqlite3.Connection) -> int:
             conn.execute("ROLLBACK")
             raise
     return SCHEMA_VERSION
+
+
+def check_database(path: Path) -> None:
+    """Open `path` as the history (creating it if absent), bring it up to date and take its
+    write lock once; raise `DatabaseUnusable` with one sentence naming what is wrong."""
+    try:
+        conn = connect(path)
+    except sqlite3.Error as exc:
+        raise DatabaseUnusable(_why_unusable(path, exc)) from exc
+    try:
+        conn.execute("BEGIN IMMEDIATE")  # a read-only file opens, but cannot take this lock
+        conn.execute("ROLLBACK")
+    except sqlite3.Error as exc:
+        raise DatabaseUnusable(_why_unusable(path, exc)) from exc
+    finally:
+        conn.close()
+
+
+def _why_unusable(path: Path, exc: sqlite3.Error) -> str:
+    said = str(exc).rstrip(".")
+    where = path.absolute().parent
+    if path.is_dir():
+        return f"--db {path} is a directory: give the path of a file, such as {path / 'ontime.db'}."
+    if not where.is_dir():
+        return (
+            f"--db {path}: the directory {where} does not exist: create it "
+            f"(mkdir -p {where}) or choose another --db."
+        )
+    if path.exists() and not os.access(path, os.W_OK):
+        return f"--db {path} is read-only: make it writable (chmod u+w) or choose another --db."
+    if not os.access(where, os.W_OK | os.X_OK):
+        return (
+            f"--db {path}: the directory {where} is read-only, and SQLite writes its "
+            f"{path.name}-wal and {path.name}-shm files beside the database: make the "
+            "directory writable or choose another --db."
+        )
+    if type(exc) is sqlite3.DatabaseError:  # "file is not a database", not an I/O error
+        return (
+            f"--db {path} is not an SQLite database ({said}): move it away or choose another --db."
+        )
+    return (
+        f"--db {path} cannot be used ({said}): check the file, its directory and their "
+        "permissions, or choose another --db."
+    )
 
 
 def _statements(script: str) -> list[str]:

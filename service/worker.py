@@ -21,6 +21,8 @@ from __future__ import annotations
 import dataclasses
 import logging
 import math
+import os
+import threading
 import time
 import zlib
 from collections.abc import Callable
@@ -357,17 +359,41 @@ def default_sim() -> tuple[Callable[..., Any], Callable[[bytes, Any], Any], Call
     return factory, RobotSim.restore, load_map
 
 
+def exit_when_orphaned(lifeline: Connection) -> threading.Thread:
+    """Watch `lifeline`, a pipe whose only write end the API process holds, and end this
+    process the moment it reads EOF: the API is gone, however it ended (kill -9 included).
+
+    A thread, so that a worker in the middle of a long turn (hundreds of robots catching
+    up) or stuck in a step still notices at once; nothing is left to flush, since the
+    records' only reader went with the API.
+    """
+
+    def watch() -> None:
+        try:
+            while True:
+                lifeline.recv_bytes()  # nothing is ever sent: this returns only at EOF
+        except (EOFError, OSError):
+            os._exit(0)
+
+    thread = threading.Thread(target=watch, name="ontime-lifeline", daemon=True)
+    thread.start()
+    return thread
+
+
 def worker_main(
     config: WorkerConfig,
     cmd_conn: Connection,
     out_conn: Connection,
     sim_spec: str = "service.worker:default_sim",
+    lifeline: Connection | None = None,
 ) -> None:
     """The worker process's entry point: loop until told to stop or the API goes away."""
     import importlib
     import signal
 
     signal.signal(signal.SIGINT, signal.SIG_IGN)  # Ctrl-C is the API process's to handle
+    if lifeline is not None:
+        exit_when_orphaned(lifeline)
     module_name, _, attr = sim_spec.partition(":")
     factory, restore, load_map = getattr(importlib.import_module(module_name), attr)()
     worker = Worker(config, factory, restore, load_map(config.map_name))

@@ -62,8 +62,10 @@ def add_parser(sub: Any) -> None:
 def _run(args: argparse.Namespace) -> int:
     import uvicorn
 
-    from service.app import create_app
+    from service.app import begin_shutdown, create_app
+    from service.server import Server, stop_signals_end_cleanly
     from service.settings import SettingsError, build_settings
+    from service.store import DatabaseUnusable, check_database
 
     try:
         settings = build_settings(
@@ -79,14 +81,16 @@ def _run(args: argparse.Namespace) -> int:
             workers=args.workers,
             bench_endpoint=args.bench_endpoint,
         )
-    except SettingsError as exc:
+        check_database(settings.db_path)
+    except (SettingsError, DatabaseUnusable) as exc:
         print(f"ontime serve: {exc}", file=sys.stderr)
         return 2
     logging.basicConfig(
         level=args.log_level.upper(), format="%(asctime)s %(levelname)s %(name)s: %(message)s"
     )
+    app = create_app(settings)
     config = uvicorn.Config(
-        create_app(settings),
+        app,
         host=settings.host,
         port=settings.port,
         log_level=args.log_level,
@@ -94,6 +98,7 @@ def _run(args: argparse.Namespace) -> int:
         timeout_graceful_shutdown=5,
         ws_ping_interval=20,
     )
-    server = uvicorn.Server(config)
-    server.run()  # handles SIGINT and SIGTERM: the lifespan then stops everything
+    server = Server(config, on_stop_signal=lambda: begin_shutdown(app))
+    with stop_signals_end_cleanly():
+        server.run()  # SIGINT and SIGTERM stop it gracefully: the lifespan ends everything
     return 0 if server.started else 1

@@ -154,3 +154,18 @@ class FakeRobot:
 
 def fake_sim() -> tuple[Any, Any, Any]:
     return (lambda pose, fab_map: FakeRobot(Pose(*pose))), FakeRobot.restore, lambda name: FakeMap()
+
+
+def stuck_sim() -> tuple[Any, Any, Any]:
+    """The stand-in whose map never finishes loading: a worker busy for good (a long turn,
+    a step that hangs) that reads none of its pipes. Loading writes the worker's pid to
+    the file named by the map name, so that a test knows when the worker is stuck."""
+    import os
+    import threading
+    from pathlib import Path
+
+    def load_map(name: str) -> Any:
+        Path(name).write_text(str(os.getpid()))
+        threading.Event().wait()
+
+    return (lambda pose, fab_map: FakeRobot(Pose(*pose))), FakeRobot.restore, load_map

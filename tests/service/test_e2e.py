@@ -148,8 +148,7 @@ def test_scenario_4_alerts_completes_like_simulate_and_survives_a_restart(
     assert row["max_lateness_s"] == pytest.approx(done["lateness_s"])
     assert row["delay_by_cause_s"]["wait"] > 0
 
-    # uvicorn shuts down cleanly on SIGTERM, then re-raises it: -15 is the clean exit
-    assert serve.stop() in (0, -signal.SIGTERM)
+    assert serve.stop() == 0  # a clean stop on SIGTERM
     again = ServeProcess(db)
     try:
         kept = again.http.get(f"/missions/{mid}").json()
