@@ -17,7 +17,7 @@ from service import __doc__ as service_doc
 from service.api import health, history, missions, obstacles, robots, streams
 from service.clock import Clock
 from service.errors import Invalid, ServiceError
-from service.lifespan import start_services
+from service.lifespan import Services, start_services
 from service.limits import BodySizeLimit
 from service.schemas import MissionCreate
 from service.settings import Settings
@@ -25,6 +25,14 @@ from service.workers.backend import SimBackend, WorkerBackend
 from service.workers.sim import REAL_SIM
 
 log = logging.getLogger(__name__)
+
+
+def begin_shutdown(app: FastAPI) -> None:
+    """The server was told to stop (a signal came; the lifespan ends later): from now on a
+    worker that dies went with the stop and is not restarted. Safe in a signal handler."""
+    services: Services | None = getattr(app.state, "services", None)
+    if services is not None:
+        services.backend.begin_stop()
 
 
 def _json_safe(value: Any) -> Any:

@@ -91,6 +91,10 @@ class WorkerBackend(Protocol):
     """The robots' hosts, as the fleet drives them. Every call returns at once."""
 
     def start(self, sink: FleetSink) -> None: ...
+    def begin_stop(self) -> None:
+        """The service is stopping: a worker that dies now is not restarted (signal-safe)."""
+        ...
+
     def stop(self) -> None: ...
     def add_robot(self, robot_id: str, pose: Pose) -> int:
         """Place a new robot on the least loaded worker; return that worker's index."""

@@ -50,6 +50,7 @@ class InProcessBackend:
         self._sink: FleetSink | None = None
         self._slots: list[_Slot] = []
         self._where: dict[str, int] = {}
+        self._stopping = False
 
     def _new_worker(self, index: int) -> Worker:
         config = WorkerConfig(
@@ -69,7 +70,11 @@ class InProcessBackend:
         self._sink = sink
         self._slots = [_Slot(i, self._new_worker(i)) for i in range(self._n)]
 
+    def begin_stop(self) -> None:
+        self._stopping = True
+
     def stop(self) -> None:
+        self._stopping = True
         for slot in self._slots:
             slot.worker.handle(Stop())
 
@@ -156,6 +161,8 @@ class InProcessBackend:
     def kill(self, index: int) -> None:
         """The worker in slot `index` dies: a fresh one takes the slot, and the fleet is
         told, as the process pool tells it after a kill -9."""
+        if self._stopping:
+            return
         slot = self._slots[index]
         slot.worker = self._new_worker(index)
         slot.inbox.clear()

@@ -84,6 +84,10 @@ class WorkerPool:
         self._where: dict[str, int] = {}  # robot id -> worker index
         self._restarts = [0] * n
         self._stopping = False
+        # Every worker holds the read end of this pipe and nothing ever comes down it: the
+        # write end lives in this process alone (forkserver children do not inherit it), so
+        # the workers read EOF the moment this process is gone, however it ended.
+        self._lifeline_r, self._lifeline_w = self._ctx.Pipe(duplex=False)
 
     # --- WorkerBackend -------------------------------------------------------------
 
@@ -136,8 +140,13 @@ class WorkerPool:
             for w in self._workers
         ]
 
-    def stop(self, timeout_s: float = 5.0) -> None:
+    def begin_stop(self) -> None:
+        """The service is stopping (a stop signal came): from now on a worker that dies was
+        stopped, not crashed, and is never restarted. `stop` then ends the rest."""
         self._stopping = True
+
+    def stop(self, timeout_s: float = 5.0) -> None:
+        self.begin_stop()
         for w in self._workers:
             w.commands.put(Stop())
             w.commands.put(None)
@@ -150,6 +159,9 @@ class WorkerPool:
             for conn in (w.cmd_conn, w.out_conn):
                 with contextlib.suppress(OSError):
                     conn.close()
+        for conn in (self._lifeline_w, self._lifeline_r):
+            with contextlib.suppress(OSError):
+                conn.close()
 
     # --- processes -----------------------------------------------------------------
 
@@ -166,7 +178,7 @@ class WorkerPool:
         out_parent, out_child = self._ctx.Pipe(duplex=False)
         process = self._ctx.Process(
             target=worker_main,
-            args=(self._make_config(index), cmd_parent, out_child, self._sim),
+            args=(self._make_config(index), cmd_parent, out_child, self._sim, self._lifeline_r),
             name=f"ontime-worker-{index}",
             daemon=True,
         )
@@ -193,6 +205,8 @@ class WorkerPool:
     def _restart(self, index: int) -> WorkerHandle:
         """Start a new process in slot `index`; commands queued for the dead one and not
         yet written are dropped (the fleet sends the new one the whole state)."""
+        if self._stopping:
+            raise RuntimeError("The worker pool is stopping: no worker is restarted.")
         old = self._workers[index]
         old.alive = False
         self._restarts[index] += 1
@@ -216,6 +230,9 @@ class WorkerPool:
             self._sink.on_records(w.index, records)
 
     def _on_death(self, w: WorkerHandle, exitcode: int | None) -> None:
+        # On the event loop, where a stop signal's handler has already run: a worker that
+        # died of the signal that stops the service (a process group's SIGTERM) is not a
+        # crash, and neither is one of an older generation.
         if self._stopping or self._workers[w.index] is not w:
             return
         new = self._restart(w.index)
@@ -254,8 +271,7 @@ class WorkerPool:
             self._call(self._on_batch, w, batch)
         w.alive = False
         w.process.join(1.0)
-        if not self._stopping:
-            self._call(self._on_death, w, w.process.exitcode)
+        self._call(self._on_death, w, w.process.exitcode)
         w.commands.put(None)
 
     def _call(self, fn: Callable[..., None], *args: object) -> None:

@@ -166,3 +166,21 @@ class FakeSim:
 
 
 fake_sim = FakeSim()
+
+
+class StuckSim(FakeSim):
+    """The stand-in whose map never finishes loading: a worker busy for good (a long turn,
+    a step that hangs) that reads none of its pipes. Loading writes the worker's pid to
+    the file named by the map name, so that a test knows when the worker is stuck."""
+
+    def load_map(self, name: str) -> FakeMap:
+        import os
+        import threading
+        from pathlib import Path
+
+        Path(name).write_text(str(os.getpid()))
+        threading.Event().wait()
+        raise AssertionError("unreachable")
+
+
+stuck_sim = StuckSim()
