@@ -3,10 +3,8 @@
 from __future__ import annotations
 
 import logging
-import math
 from collections.abc import AsyncIterator
 from contextlib import AsyncExitStack, asynccontextmanager
-from typing import Any
 
 from fastapi import FastAPI, Request
 from fastapi.encoders import jsonable_encoder
@@ -21,6 +19,7 @@ from service.lifespan import Services, start_services
 from service.limits import BodySizeLimit
 from service.schemas import MissionCreate
 from service.settings import Settings
+from service.util import jsonable, package_version
 from service.workers.backend import SimBackend, WorkerBackend
 from service.workers.sim import REAL_SIM
 
@@ -33,16 +32,6 @@ def begin_shutdown(app: FastAPI) -> None:
     services: Services | None = getattr(app.state, "services", None)
     if services is not None:
         services.backend.begin_stop()
-
-
-def _json_safe(value: Any) -> Any:
-    if isinstance(value, float) and not math.isfinite(value):
-        return str(value)
-    if isinstance(value, dict):
-        return {k: _json_safe(v) for k, v in value.items()}
-    if isinstance(value, list):
-        return [_json_safe(v) for v in value]
-    return value
 
 
 def create_app(
@@ -59,11 +48,9 @@ def create_app(
             app.state.services = await start_services(settings, stack, sim, clock, backend)
             yield
 
-    from service.cli import _version
-
     app = FastAPI(
         title="ontime",
-        version=_version(),
+        version=package_version(),
         summary=service_doc,
         description=(
             "Fleet supervision for four-mecanum-wheel fab transport robots: checks each "
@@ -83,13 +70,13 @@ def create_app(
 
     @app.exception_handler(RequestValidationError)
     async def _request_invalid(request: Request, exc: RequestValidationError) -> JSONResponse:
-        # FastAPI's own shape, but an input of NaN or inf is echoed as a string: JSON has
-        # no such numbers, and the echo must not turn a 422 into a 500.
-        return JSONResponse({"detail": _json_safe(jsonable_encoder(exc.errors()))}, 422)
+        # FastAPI's own shape, but an input of NaN or inf is echoed as null: JSON has no
+        # such numbers, and the echo must not turn a 422 into a 500.
+        return JSONResponse({"detail": jsonable(jsonable_encoder(exc.errors()))}, 422)
 
     @app.exception_handler(Invalid)
     async def _invalid(request: Request, exc: Invalid) -> JSONResponse:
-        return JSONResponse({"detail": _json_safe(exc.errors)}, status_code=422)
+        return JSONResponse({"detail": jsonable(exc.errors)}, status_code=422)
 
     for module in (robots, missions, obstacles, history, health, streams):
         app.include_router(module.router)

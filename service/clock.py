@@ -23,8 +23,28 @@ class Clock(Protocol):
     def world_of_unix(self, unix_s: float) -> float: ...
 
 
+class _WallTime:
+    """World time <-> wall time, from `speed` and `epoch_wall` (the Unix time at world 0)."""
+
+    __slots__ = ()
+    speed: float
+    epoch_wall: float
+
+    def wall_of(self, world_s: float) -> float:
+        """[s] Unix wall time at which the world clock reads `world_s`."""
+        return self.epoch_wall + world_s / self.speed
+
+    def iso(self, world_s: float) -> str:
+        """ISO 8601 UTC wall time at which the world clock reads `world_s`."""
+        return iso_from_unix(self.wall_of(world_s))
+
+    def world_of_unix(self, unix_s: float) -> float:
+        """[s] world sim time at Unix wall time `unix_s`."""
+        return (unix_s - self.epoch_wall) * self.speed
+
+
 @dataclass(frozen=True, slots=True)
-class WorldClock:
+class WorldClock(_WallTime):
     """Maps wall time to world sim time and back.
 
     Every process computes `now()` from the same epoch: `time.monotonic` is system-wide
@@ -47,18 +67,6 @@ class WorldClock:
         """[s] Unix wall time now."""
         return time.time()
 
-    def wall_of(self, world_s: float) -> float:
-        """[s] Unix wall time at which the world clock reads `world_s`."""
-        return self.epoch_wall + world_s / self.speed
-
-    def iso(self, world_s: float) -> str:
-        """ISO 8601 UTC wall time at which the world clock reads `world_s`."""
-        return iso_from_unix(self.wall_of(world_s))
-
-    def world_of_unix(self, unix_s: float) -> float:
-        """[s] world sim time at Unix wall time `unix_s`."""
-        return (unix_s - self.epoch_wall) * self.speed
-
 
 def iso_from_unix(unix_s: float) -> str:
     """ISO 8601 UTC with milliseconds and a `Z`, e.g. 2025-01-02T03:04:05.678Z.
@@ -77,7 +85,7 @@ def iso_now() -> str:
 
 
 @dataclass(slots=True)
-class ManualClock:
+class ManualClock(_WallTime):
     """A world clock that moves only when told to: the in-process backend's, for tests."""
 
     speed: float = 1.0
@@ -92,12 +100,3 @@ class ManualClock:
 
     def unix_now(self) -> float:
         return self.wall_of(self.t_s)
-
-    def wall_of(self, world_s: float) -> float:
-        return self.epoch_wall + world_s / self.speed
-
-    def iso(self, world_s: float) -> str:
-        return iso_from_unix(self.wall_of(world_s))
-
-    def world_of_unix(self, unix_s: float) -> float:
-        return (unix_s - self.epoch_wall) * self.speed

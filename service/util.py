@@ -60,3 +60,13 @@ def unix_of(dt: datetime) -> float:
 def body_hash(raw: bytes) -> str:
     """The digest an Idempotency-Key is bound to."""
     return hashlib.sha256(raw).hexdigest()
+
+
+def package_version() -> str:
+    """The installed distribution's version (a source tree that is not installed: 0+unknown)."""
+    from importlib.metadata import PackageNotFoundError, version
+
+    try:
+        return version("ontime")
+    except PackageNotFoundError:
+        return "0+unknown"

@@ -32,15 +32,6 @@ class LegProblem:
     t_min_s: float | None = None
     duration_s: float | None = None
 
-    def as_dict(self) -> dict[str, Any]:
-        return {
-            "leg": self.index,
-            "field": self.field,
-            "message": self.message,
-            "t_min_s": self.t_min_s,
-            "duration_s": self.duration_s,
-        }
-
 
 class PlanError(ValueError):
     """A mission that cannot be planned; `problems` lists every reason."""

@@ -8,7 +8,6 @@ from functools import partial
 from service.hub import Hub
 from service.messages import AlertMsg, EventMsg, TelemetryMessage
 from service.store import history
-from service.store.history import AlertRecord
 from service.store.records import EventRecord
 from service.store.writer import Store
 from service.util import jsonable
@@ -52,17 +51,7 @@ class Publisher:
 
     def alerts(self, alerts: Iterable[AlertMsg]) -> None:
         for a in alerts:
-            record = AlertRecord(
-                a.type,
-                a.robot_id,
-                a.mission_id,
-                a.t_s,
-                a.time,
-                a.margin_s,
-                a.predicted_lateness_s,
-                a.message,
-            )
-            self.store.submit(partial(history.insert_alert, a=record))
+            self.store.submit(partial(history.insert_alert, a=a))
             self.hub.publish("alerts", a)
             if a.type in MARGIN_ALERTS and a.mission_id:
                 self.event(

@@ -183,6 +183,23 @@ def _why_unusable(path: Path, exc: sqlite3.Error) -> str:
     )
 
 
+Value = str | int | float | None
+
+
+def conditions(*parts: tuple[str, Value]) -> tuple[str, list[Value]]:
+    """A WHERE clause: each (condition, value) whose value is set, a condition with no
+    placeholder always; and the parameters, in order."""
+    clauses: list[str] = []
+    params: list[Value] = []
+    for clause, value in parts:
+        if "?" not in clause:
+            clauses.append(clause)
+        elif value is not None:
+            clauses.append(clause)
+            params.append(value)
+    return " AND ".join(clauses), params
+
+
 def _statements(script: str) -> list[str]:
     return [s.strip() for s in script.split(";") if s.strip()]
 

@@ -6,8 +6,9 @@ import sqlite3
 from dataclasses import dataclass
 
 from service.fleet.status import ENDED, MissionStatus
-from service.store.db import dumps, loads
-from service.store.records import EndedMission, EventRecord, ObstacleDelay, TelemetryRecord, Value
+from service.messages import AlertMsg
+from service.store.db import conditions, dumps, loads
+from service.store.records import EndedMission, EventRecord, ObstacleDelay, TelemetryRecord
 
 Conn = sqlite3.Connection
 
@@ -20,21 +21,8 @@ def insert_event(conn: Conn, e: EventRecord) -> None:
     )
 
 
-@dataclass(frozen=True, slots=True)
-class AlertRecord:
-    """A row of `alerts`."""
-
-    type: str
-    robot_id: str
-    mission_id: str | None
-    t_s: float | None
-    time: str
-    margin_s: float | None
-    predicted_lateness_s: float | None
-    message: str
-
-
-def insert_alert(conn: Conn, a: AlertRecord) -> None:
+def insert_alert(conn: Conn, a: AlertMsg) -> None:
+    """An alert, as it went out on /ws/alerts."""
     conn.execute(
         "INSERT INTO alerts (type, robot_id, mission_id, t_s, time, margin_s, "
         "predicted_lateness_s, message) VALUES (?, ?, ?, ?, ?, ?, ?, ?)",
@@ -86,18 +74,12 @@ def ended_missions(
 ) -> tuple[list[EndedMission], list[ObstacleDelay]]:
     """Missions that ended in the window, and the obstacle delays of their events."""
     ended = ", ".join(f"'{s.value}'" for s in sorted(ENDED))
-    clauses = [f"m.status IN ({ended})"]
-    params: list[Value] = []
-    if window.robot_id is not None:
-        clauses.append("m.robot_id = ?")
-        params.append(window.robot_id)
-    if window.since_unix is not None:
-        clauses.append("m.ended_unix >= ?")
-        params.append(window.since_unix)
-    if window.until_unix is not None:
-        clauses.append("m.ended_unix < ?")
-        params.append(window.until_unix)
-    where = " AND ".join(clauses)
+    where, params = conditions(
+        (f"m.status IN ({ended})", None),
+        ("m.robot_id = ?", window.robot_id),
+        ("m.ended_unix >= ?", window.since_unix),
+        ("m.ended_unix < ?", window.until_unix),
+    )
     missions = [
         EndedMission(r["id"], r["robot_id"], MissionStatus(r["status"]), r["lateness_s"])
         for r in conn.execute(

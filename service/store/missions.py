@@ -6,7 +6,7 @@ import sqlite3
 from collections.abc import Iterable, Sequence
 from dataclasses import dataclass
 
-from service.store.db import loads
+from service.store.db import Value, conditions, loads
 from service.store.records import (
     COLUMN_OF,
     LEG_COLUMNS,
@@ -14,7 +14,6 @@ from service.store.records import (
     EventRecord,
     LegRecord,
     MissionRecord,
-    Value,
 )
 
 Conn = sqlite3.Connection
@@ -132,22 +131,15 @@ class MissionPageRecords:
 
 def page(conn: Conn, where: MissionFilter, limit: int) -> MissionPageRecords:
     """Missions newest first, `limit` of them."""
-    clauses: list[str] = ["1 = 1"]
-    params: list[Value] = []
-    if where.robot_id is not None:
-        clauses.append("robot_id = ?")
-        params.append(where.robot_id)
-    if where.status is not None:
-        clauses.append("status = ?")
-        params.append(where.status)
-    if where.created_since_unix is not None:
-        clauses.append("created_unix >= ?")
-        params.append(where.created_since_unix)
-    if where.before_seq is not None:
-        clauses.append("seq < ?")
-        params.append(where.before_seq)
+    clause, params = conditions(
+        ("1 = 1", None),
+        ("robot_id = ?", where.robot_id),
+        ("status = ?", where.status),
+        ("created_unix >= ?", where.created_since_unix),
+        ("seq < ?", where.before_seq),
+    )
     rows = conn.execute(
-        f"SELECT * FROM missions WHERE {' AND '.join(clauses)} ORDER BY seq DESC LIMIT ?",
+        f"SELECT * FROM missions WHERE {clause} ORDER BY seq DESC LIMIT ?",
         [*params, limit + 1],
     ).fetchall()
     shown = rows[:limit]

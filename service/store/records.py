@@ -8,14 +8,13 @@ from dataclasses import dataclass, field
 from typing import TYPE_CHECKING
 
 from service.fleet.status import MissionStatus
-from service.store.db import dumps, loads
+from service.store.db import Value, dumps, loads
 from sim.types import Disturbance, Pose, Waypoint
 
 if TYPE_CHECKING:
     from sim.planning import LegPlan
 
 Row = sqlite3.Row
-Value = str | int | float | None
 
 
 def pose_json(p: Pose) -> dict[str, float]:

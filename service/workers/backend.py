@@ -114,3 +114,30 @@ class WorkerBackend(Protocol):
         ...
 
     def status(self) -> list[WorkerStatus]: ...
+
+
+class Placement:
+    """Which worker runs which robot; a new robot goes to the least loaded (lowest index
+    on a tie). Both backends place robots with it."""
+
+    def __init__(self, n: int) -> None:
+        self._robots: list[set[str]] = [set() for _ in range(n)]
+        self._where: dict[str, int] = {}
+
+    def place(self, robot_id: str) -> int:
+        index = min(range(len(self._robots)), key=lambda i: (len(self._robots[i]), i))
+        self._robots[index].add(robot_id)
+        self._where[robot_id] = index
+        return index
+
+    def remove(self, robot_id: str) -> int | None:
+        index = self._where.pop(robot_id, None)
+        if index is not None:
+            self._robots[index].discard(robot_id)
+        return index
+
+    def worker_of(self, robot_id: str) -> int | None:
+        return self._where.get(robot_id)
+
+    def robots_on(self, index: int) -> tuple[str, ...]:
+        return tuple(sorted(self._robots[index]))

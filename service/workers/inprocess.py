@@ -7,7 +7,13 @@ from dataclasses import dataclass, field
 from typing import TYPE_CHECKING
 
 from service.clock import ManualClock
-from service.workers.backend import FleetSink, SimBackend, WorkerRestart, WorkerStatus
+from service.workers.backend import (
+    FleetSink,
+    Placement,
+    SimBackend,
+    WorkerRestart,
+    WorkerStatus,
+)
 from service.workers.process import Worker, WorkerConfig
 from service.workers.protocol import (
     AddRobot,
@@ -33,7 +39,6 @@ LOOP_TURN_S = 0.05  # [s] world time a worker loop turn covers, as a real worker
 class _Slot:
     index: int
     worker: Worker
-    robots: set[str] = field(default_factory=set)
     inbox: list[Command] = field(default_factory=list)
     restarts: int = 0
 
@@ -49,7 +54,7 @@ class InProcessBackend:
         self._n = n
         self._sink: FleetSink | None = None
         self._slots: list[_Slot] = []
-        self._where: dict[str, int] = {}
+        self._placement = Placement(n)
         self._stopping = False
 
     def _new_worker(self, index: int) -> Worker:
@@ -79,11 +84,9 @@ class InProcessBackend:
             slot.worker.handle(Stop())
 
     def add_robot(self, robot_id: str, pose: Pose) -> int:
-        slot = min(self._slots, key=lambda s: (len(s.robots), s.index))
-        slot.robots.add(robot_id)
-        self._where[robot_id] = slot.index
-        slot.inbox.append(AddRobot(robot_id, pose))
-        return slot.index
+        index = self._placement.place(robot_id)
+        self._slots[index].inbox.append(AddRobot(robot_id, pose))
+        return index
 
     def restore_robot(self, robot_id: str, checkpoint: Checkpoint, mission_id: str | None) -> None:
         self._to_robot(robot_id, RestoreRobot(robot_id, checkpoint, mission_id))
@@ -92,9 +95,8 @@ class InProcessBackend:
         self._to_robot(robot_id, ResetRobot(robot_id, pose))
 
     def remove_robot(self, robot_id: str) -> None:
-        index = self._where.pop(robot_id, None)
+        index = self._placement.remove(robot_id)
         if index is not None:
-            self._slots[index].robots.discard(robot_id)
             self._slots[index].inbox.append(RemoveRobot(robot_id))
 
     def start_mission(
@@ -116,7 +118,7 @@ class InProcessBackend:
                 pid=None,
                 alive=s.worker.running,
                 restarts=s.restarts,
-                robots=tuple(sorted(s.robots)),
+                robots=self._placement.robots_on(s.index),
                 steps=s.worker.steps,
                 late_steps=s.worker.late_steps,
             )
@@ -124,7 +126,7 @@ class InProcessBackend:
         ]
 
     def _to_robot(self, robot_id: str, cmd: Command) -> None:
-        index = self._where.get(robot_id)
+        index = self._placement.worker_of(robot_id)
         if index is not None:
             self._slots[index].inbox.append(cmd)
 
@@ -169,7 +171,7 @@ class InProcessBackend:
         slot.restarts += 1
         if self._sink is not None:
             self._sink.on_worker_restarted(
-                WorkerRestart(index, None, None, -9, tuple(sorted(slot.robots)))
+                WorkerRestart(index, None, None, -9, self._placement.robots_on(index))
             )
         self.pump()
 

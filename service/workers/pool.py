@@ -14,7 +14,13 @@ from multiprocessing.connection import Connection
 from multiprocessing.process import BaseProcess
 from typing import TYPE_CHECKING
 
-from service.workers.backend import FleetSink, SimBackend, WorkerRestart, WorkerStatus
+from service.workers.backend import (
+    FleetSink,
+    Placement,
+    SimBackend,
+    WorkerRestart,
+    WorkerStatus,
+)
 from service.workers.process import WorkerConfig, worker_main
 from service.workers.protocol import (
     AddRobot,
@@ -50,7 +56,6 @@ class WorkerHandle:
     cmd_conn: Connection
     out_conn: Connection
     commands: queue.SimpleQueue[Command | None]
-    robots: set[str] = field(default_factory=set)
     stats: StatsRec = field(default_factory=lambda: StatsRec(0, 0))
     alive: bool = True
 
@@ -81,7 +86,7 @@ class WorkerPool:
         preload = [m for m in _PRELOAD if _importable(m)]
         self._ctx.set_forkserver_preload(preload)
         self._workers: list[WorkerHandle] = []
-        self._where: dict[str, int] = {}  # robot id -> worker index
+        self._placement = Placement(n)
         self._restarts = [0] * n
         self._stopping = False
         # Every worker holds the read end of this pipe and nothing ever comes down it: the
@@ -96,9 +101,7 @@ class WorkerPool:
         self._workers = [self._spawn(i, 0) for i in range(self.n)]
 
     def add_robot(self, robot_id: str, pose: Pose) -> int:
-        index = min(range(self.n), key=lambda i: (len(self._workers[i].robots), i))
-        self._where[robot_id] = index
-        self._workers[index].robots.add(robot_id)
+        index = self._placement.place(robot_id)
         self._send(index, AddRobot(robot_id, pose))
         return index
 
@@ -109,9 +112,8 @@ class WorkerPool:
         self._to_robot(robot_id, ResetRobot(robot_id, pose))
 
     def remove_robot(self, robot_id: str) -> None:
-        index = self._where.pop(robot_id, None)
+        index = self._placement.remove(robot_id)
         if index is not None:
-            self._workers[index].robots.discard(robot_id)
             self._send(index, RemoveRobot(robot_id))
 
     def start_mission(
@@ -133,7 +135,7 @@ class WorkerPool:
                 pid=w.pid,
                 alive=w.alive,
                 restarts=self._restarts[w.index],
-                robots=tuple(sorted(w.robots)),
+                robots=self._placement.robots_on(w.index),
                 steps=w.stats.steps,
                 late_steps=w.stats.late_steps,
             )
@@ -169,7 +171,7 @@ class WorkerPool:
         self._workers[index].commands.put(cmd)
 
     def _to_robot(self, robot_id: str, cmd: Command) -> None:
-        index = self._where.get(robot_id)
+        index = self._placement.worker_of(robot_id)
         if index is not None:
             self._send(index, cmd)
 
@@ -211,7 +213,6 @@ class WorkerPool:
         old.alive = False
         self._restarts[index] += 1
         new = self._spawn(index, old.generation + 1)
-        new.robots = set(old.robots)
         self._workers[index] = new
         return new
 
@@ -245,7 +246,7 @@ class WorkerPool:
         )
         if self._sink is not None:
             self._sink.on_worker_restarted(
-                WorkerRestart(w.index, w.pid, new.pid, exitcode, tuple(sorted(new.robots)))
+                WorkerRestart(w.index, w.pid, new.pid, exitcode, self._placement.robots_on(w.index))
             )
 
     # --- threads -------------------------------------------------------------------

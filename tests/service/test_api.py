@@ -79,6 +79,7 @@ def test_robot_errors(srv: InProcessService) -> None:
         headers={"content-type": "application/json"},
     )
     assert nan.status_code == 422 and locs(nan) == [["body", "pose", "x"]]
+    assert errors(nan)[0]["input"] is None  # JSON has no NaN: echoed as null, like every NaN
     bad_id = srv.http.post("/robots", json={"id": "no spaces", "pose": {"x": 1, "y": 1}})
     assert bad_id.status_code == 422 and locs(bad_id) == [["body", "id"]]
 

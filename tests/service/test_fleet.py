@@ -183,3 +183,11 @@ def test_a_killed_worker_resumes_from_its_checkpoint(tmp_path: Path) -> None:
         assert svc.http.get("/healthz").json()["workers"][0]["restarts"] == 1
     finally:
         svc.close()
+
+
+def test_the_apis_statuses_are_the_lifecycles() -> None:
+    from typing import get_args
+
+    from service.schemas import MissionStatus as ApiStatus
+
+    assert set(get_args(ApiStatus)) == {s.value for s in MissionStatus}
