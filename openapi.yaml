@@ -305,9 +305,11 @@ paths:
           - type: string
             format: date-time
           - type: 'null'
-          description: created at or after (ISO 8601; UTC if no zone)
+          description: created at or after (ISO 8601; UTC if no zone), from 1970-01-01T00:00:00+00:00
+            up to 3000-01-01T00:00:00+00:00
           title: Since
-        description: created at or after (ISO 8601; UTC if no zone)
+        description: created at or after (ISO 8601; UTC if no zone), from 1970-01-01T00:00:00+00:00 up
+          to 3000-01-01T00:00:00+00:00
       - name: limit
         in: query
         required: false
@@ -598,9 +600,9 @@ paths:
           - type: string
             format: date-time
           - type: 'null'
-          description: ISO 8601; UTC if no zone
+          description: ISO 8601; UTC if no zone; from 1970-01-01T00:00:00+00:00 up to 3000-01-01T00:00:00+00:00
           title: Since
-        description: ISO 8601; UTC if no zone
+        description: ISO 8601; UTC if no zone; from 1970-01-01T00:00:00+00:00 up to 3000-01-01T00:00:00+00:00
       - name: until
         in: query
         required: false
@@ -609,9 +611,9 @@ paths:
           - type: string
             format: date-time
           - type: 'null'
-          description: ISO 8601; UTC if no zone
+          description: ISO 8601; UTC if no zone; from 1970-01-01T00:00:00+00:00 up to 3000-01-01T00:00:00+00:00
           title: Until
-        description: ISO 8601; UTC if no zone
+        description: ISO 8601; UTC if no zone; from 1970-01-01T00:00:00+00:00 up to 3000-01-01T00:00:00+00:00
       responses:
         '200':
           description: Successful Response
@@ -966,7 +968,8 @@ components:
             format: date-time
           - type: 'null'
           title: Start At
-          description: ISO 8601 wall time before which the mission does not start
+          description: ISO 8601 wall time before which the mission does not start (UTC if no zone); at
+            most 366 days ahead
         disturbances:
           items:
             $ref: '#/components/schemas/DisturbanceIn'
@@ -1207,6 +1210,12 @@ components:
           - type: 'null'
           title: Next Cursor
           description: pass as `cursor` for the next page
+        skipped:
+          type: integer
+          title: Skipped
+          description: stored missions of this page that could not be shown (each is logged); 0 unless
+            the database holds a row this version cannot read
+          default: 0
       type: object
       required:
       - missions
@@ -1268,6 +1277,7 @@ components:
             theta: 0
             x: 150
             y: 1
+        skipped: 0
     MissionPublic:
       properties:
         id:
@@ -1883,7 +1893,7 @@ components:
           description: '[rad] heading at the waypoint'
         duration_s:
           type: number
-          maximum: 1000000.0
+          maximum: 7000.0
           exclusiveMinimum: 0.0
           title: Duration S
           description: '[s] planned duration of the leg that ends here'

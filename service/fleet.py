@@ -25,7 +25,14 @@ from service.alerts import ON_TIME_TOLERANCE_S, AlertEngine
 from service.clock import WorldClock, iso_from_unix
 from service.errors import Conflict, Invalid, NotFound, field_error
 from service.hub import Hub
-from service.schemas import MissionCreate, ObstacleCreate
+from service.schemas import (
+    MAX_CURSOR_SEQ,
+    QUEUE_HORIZON_DAYS,
+    TIME_MAX_UNIX,
+    TIME_MIN_UNIX,
+    MissionCreate,
+    ObstacleCreate,
+)
 from service.settings import Settings
 from service.store import Store
 from service.worker import HISTORY, PUBLISH, TELEMETRY_FIELDS
@@ -38,6 +45,9 @@ Sink = Callable[[Message], None]
 MAX_TOMBSTONES = 10_000  # removed obstacle ids the workers are told never to resurrect
 RETIRED_KEEP_S = 600.0  # [s] world time an expired obstacle is still sent to workers
 ROBOT_FRONT_M = 0.4  # [m] centre to front: half the chassis length (sim.params.RobotParams)
+# [m] closest two robot centres may be: the chassis diagonal (0.80 m x 0.55 m), so that
+# two footprints never overlap whatever their headings
+ROBOT_CLEARANCE_M = math.hypot(0.80, 0.55)
 
 
 @dataclass(slots=True)
@@ -118,7 +128,7 @@ def mission_public(
     def at(t_s: float | None) -> str | None:
         if t_s is None or t0 is None:
             return None
-        return iso_from_unix(t0 + t_s / speed)
+        return iso_in_bounds(t0 + t_s / speed)
 
     out_legs = []
     for leg in legs:
@@ -168,6 +178,25 @@ def mission_public(
     return out
 
 
+def iso_in_bounds(unix_s: float) -> str | None:
+    """ISO 8601 of `unix_s`, or None for a time outside what the API shows."""
+    if not TIME_MIN_UNIX <= unix_s < TIME_MAX_UNIX:
+        return None
+    return iso_from_unix(unix_s)
+
+
+def try_mission_public(
+    row: dict[str, Any], legs: list[dict[str, Any]], events: list[dict[str, Any]] | None = None
+) -> dict[str, Any] | None:
+    """`mission_public`, or None (logged) for a row that cannot be shown: one bad row
+    must not take a list, a snapshot or a stream down with it."""
+    try:
+        return mission_public(row, legs, events)
+    except Exception:
+        log.warning("Mission %r cannot be shown; it was left out.", row.get("id"), exc_info=True)
+        return None
+
+
 class Fleet:
     """The live state of robots, missions and obstacles, and what changes it."""
 
@@ -209,9 +238,11 @@ class Fleet:
         """Restore robots and idempotency keys from the database; mark lost missions."""
 
         def job(conn: Any) -> tuple[list[Any], list[Any]]:
+            now_iso = iso_from_unix(time.time())
+            for mid in db.repair_unshowable_missions(conn, now_iso):
+                log.warning("Mission %r had times that cannot be shown: marked failed.", mid)
             # A mission that was queued or running when the last process ended did not
             # finish: it ends `interrupted`, at the time of its last telemetry.
-            now_iso = iso_from_unix(time.time())
             conn.execute(
                 "UPDATE missions SET status = 'interrupted', "
                 "ended_at = COALESCE(last_seen_at, started_at, created_at), "
@@ -311,7 +342,9 @@ class Fleet:
             )
 
     def _publish_mission(self, m: MissionState) -> None:
-        self._emit("telemetry", {"type": "mission", "mission": mission_public(m.row, m.legs)})
+        shown = try_mission_public(m.row, m.legs)
+        if shown is not None:
+            self._emit("telemetry", {"type": "mission", "mission": shown})
 
     def _save_mission(self, m: MissionState, *columns: str) -> None:
         cols = columns or tuple(k for k in m.row if k != "seq")
@@ -360,6 +393,13 @@ class Fleet:
         problems = self._pose_problems(("body", "pose"), pose)
         if problems:
             raise Invalid(problems)
+        other = robot_in_the_way(self.robots.values(), pose)
+        if other is not None:
+            raise Conflict(
+                f"Robot {other.id!r} is at ({other.pose[0]:.2f}, {other.pose[1]:.2f}), within "
+                f"{ROBOT_CLEARANCE_M:.2f} m of ({pose[0]:g}, {pose[1]:g}): put robot "
+                f"{robot_id!r} somewhere else, or remove {other.id!r} first."
+            )
         created = iso_from_unix(time.time())
 
         def job(conn: Any) -> None:
@@ -406,17 +446,9 @@ class Fleet:
         self, loc: tuple[str | int, ...], pose: tuple[float, float, float]
     ) -> list[dict[str, Any]]:
         x, y = pose[0], pose[1]
-        xmin, ymin, xmax, ymax = self.fab_map.bounds
-        if not (xmin <= x <= xmax and ymin <= y <= ymax):
-            return [
-                field_error(
-                    loc,
-                    f"({x:g}, {y:g}) is outside the map {self.fab_map.name!r}, whose bounds "
-                    f"are x in [{xmin:g}, {xmax:g}] m and y in [{ymin:g}, {ymax:g}] m.",
-                    _pose_dict(pose),
-                    "outside_map",
-                )
-            ]
+        outside = outside_map_error(self.fab_map, loc, x, y, _pose_dict(pose))
+        if outside is not None:
+            return [outside]
         if not self.fab_map.is_free(x, y, 0.0):
             return [
                 field_error(
@@ -505,9 +537,15 @@ class Fleet:
             policy=body.policy,
             disturbances=tuple(Disturbance(**d.model_dump()) for d in body.disturbances),
         )
-        on_map = check_on_map(spec, self.fab_map)
+        on_map = [_problem_error(p) for p in check_on_map(spec, self.fab_map)]
+        for i, d in enumerate(body.disturbances):
+            if d.x is not None and d.y is not None:
+                err = outside_map_error(
+                    self.fab_map, ("body", "disturbances", i), d.x, d.y, d.model_dump()
+                )
+                on_map += [err] if err is not None else []
         if on_map:
-            raise Invalid([_problem_error(p) for p in on_map])
+            raise Invalid(on_map)
         try:
             plan = plan_mission(spec)
         except PlanError as exc:
@@ -525,6 +563,11 @@ class Fleet:
             start_at_world = self.clock.world_of_unix(start_at_unix)
             start_at_iso = iso_from_unix(start_at_unix)
         expected = max(self._expected_end_world(r), start_at_world or -math.inf)
+        too_late = queue_horizon_error(
+            self.clock.wall_of(expected) + plan.deadline_s / self.clock.speed, now_unix
+        )
+        if too_late is not None:
+            raise Invalid([too_late])
         row: dict[str, Any] = {
             "id": mid,
             "robot_id": r.id,
@@ -667,9 +710,17 @@ class Fleet:
             if with_events
             else None
         )
-        if live is not None:
-            return mission_public(live.row, live.legs, ev)
-        return mission_public(dict(row), [dict(x) for x in legs], ev)
+        shown = (
+            try_mission_public(live.row, live.legs, ev)
+            if live is not None
+            else try_mission_public(dict(row), [dict(x) for x in legs], ev)
+        )
+        if shown is None:
+            raise Conflict(
+                f"Mission {mission_id!r} is stored in a form this version cannot show; "
+                "the service log has the details."
+            )
+        return shown
 
     async def list_missions(
         self,
@@ -716,14 +767,20 @@ class Fleet:
         for leg in legs:
             by_mission.setdefault(leg["mission_id"], []).append(dict(leg))
         out = []
+        skipped = 0
         for row in rows[:limit]:
             live = self.missions.get(row["id"])
-            if live is not None:
-                out.append(mission_public(live.row, live.legs))
+            shown = (
+                try_mission_public(live.row, live.legs)
+                if live is not None
+                else try_mission_public(dict(row), by_mission.get(row["id"], []))
+            )
+            if shown is None:
+                skipped += 1
             else:
-                out.append(mission_public(dict(row), by_mission.get(row["id"], [])))
+                out.append(shown)
         next_cursor = encode_cursor(rows[limit - 1]["seq"]) if len(rows) > limit else None
-        return {"missions": out, "next_cursor": next_cursor}
+        return {"missions": out, "next_cursor": next_cursor, "skipped": skipped}
 
     # --- obstacles -----------------------------------------------------------------
 
@@ -756,6 +813,9 @@ class Fleet:
         else:
             assert body.x is not None and body.y is not None
             cx, cy, yaw = body.x, body.y, body.yaw
+            outside = outside_map_error(self.fab_map, ("body",), cx, cy, {"x": body.x, "y": body.y})
+            if outside is not None:
+                raise Invalid([outside])
         now = self.clock.now()
         o = Obstacle(
             id=_new_id("o"),
@@ -1248,11 +1308,12 @@ class Fleet:
             for r in self.robots.values()
             if robot_id is None or r.id == robot_id
         ]
-        missions = [
-            mission_public(m.row, m.legs)
+        shown = (
+            try_mission_public(m.row, m.legs)
             for m in self.missions.values()
             if robot_id is None or m.row["robot_id"] == robot_id
-        ]
+        )
+        missions = [m for m in shown if m is not None]
         msgs: list[Message] = [
             {
                 "type": "snapshot",
@@ -1344,7 +1405,10 @@ def decode_cursor(cursor: str) -> int:
         text = base64.urlsafe_b64decode(cursor + "=" * (-len(cursor) % 4)).decode()
         if not text.startswith("seq:"):
             raise ValueError
-        return int(text[4:])
+        seq = int(text[4:])
+        if not 0 <= seq <= MAX_CURSOR_SEQ:
+            raise ValueError
+        return seq
     except (ValueError, UnicodeDecodeError):
         raise Invalid(
             [
@@ -1356,6 +1420,48 @@ def decode_cursor(cursor: str) -> int:
                 )
             ]
         ) from None
+
+
+def outside_map_error(
+    fab_map: Any, loc: tuple[str | int, ...], x: float, y: float, value: Any
+) -> dict[str, Any] | None:
+    """A 422 error for a point outside the map's bounds, naming them; None if inside."""
+    xmin, ymin, xmax, ymax = fab_map.bounds
+    if xmin <= x <= xmax and ymin <= y <= ymax:
+        return None
+    return field_error(
+        loc,
+        f"({x:g}, {y:g}) is outside the map {fab_map.name!r}, whose bounds "
+        f"are x in [{xmin:g}, {xmax:g}] m and y in [{ymin:g}, {ymax:g}] m.",
+        value,
+        "outside_map",
+    )
+
+
+def robot_in_the_way(
+    robots: Iterable[RobotState], pose: tuple[float, float, float]
+) -> RobotState | None:
+    """A robot whose centre is within ROBOT_CLEARANCE_M of `pose`, if any."""
+    for r in robots:
+        if math.hypot(r.pose[0] - pose[0], r.pose[1] - pose[1]) < ROBOT_CLEARANCE_M:
+            return r
+    return None
+
+
+def queue_horizon_error(end_unix: float, now_unix: float) -> dict[str, Any] | None:
+    """A 422 error when a mission would end (wall time, after its robot's queue) past the
+    queue horizon; None when it ends within it."""
+    ahead_days = (end_unix - now_unix) / 86400.0
+    if ahead_days <= QUEUE_HORIZON_DAYS:
+        return None
+    return field_error(
+        ("body", "waypoints"),
+        f"the mission would end {ahead_days:.0f} days from now, after its robot's queue "
+        f"and at this world speed; a robot's queue must end within {QUEUE_HORIZON_DAYS} "
+        "days: shorten the legs, or wait for the queue to shorten.",
+        None,
+        "queue_too_long",
+    )
 
 
 def percentile(values: list[float], q: float) -> float:

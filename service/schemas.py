@@ -2,10 +2,13 @@
 
 from __future__ import annotations
 
-from datetime import datetime
+import time
+from datetime import UTC, datetime
 from typing import Annotated, Any, Literal
 
-from pydantic import BaseModel, ConfigDict, Field, model_validator
+from pydantic import AfterValidator, BaseModel, ConfigDict, Field, field_validator, model_validator
+
+from sim.planning import MAX_LEG_S
 
 MissionStatus = Literal["queued", "running", "completed", "cancelled", "failed", "interrupted"]
 ENDED_STATUSES: frozenset[str] = frozenset({"completed", "cancelled", "failed", "interrupted"})
@@ -14,7 +17,40 @@ AlertType = Literal[
     "margin_negative", "margin_recovered", "mission_late", "mission_completed", "worker_failed"
 ]
 
-Metres = Annotated[float, Field(ge=-1e6, le=1e6)]
+# --- bounds ---------------------------------------------------------------------------
+# Every time and number the API takes is bounded here, once, so that whatever is derived
+# from it (due times, deadlines, ISO times, SQLite integers) stays representable.
+
+MAX_COORD_M = 1e6  # [m] any coordinate, before the map's own bounds are checked
+MAX_LEG_DURATION_S = MAX_LEG_S  # [s] sim: one leg, the planner's own limit
+MAX_MISSION_DURATION_S = 1e6  # [s] sim: all legs of a mission together (about 11.6 days)
+START_AT_HORIZON_DAYS = 366  # start_at at most this many days after now
+QUEUE_HORIZON_DAYS = 2 * START_AT_HORIZON_DAYS  # a robot's queue ends within this from now
+TIME_MIN = datetime(1970, 1, 1, tzinfo=UTC)  # the earliest time the API takes or shows
+TIME_MAX = datetime(3000, 1, 1, tzinfo=UTC)  # the latest
+TIME_MIN_UNIX = TIME_MIN.timestamp()
+TIME_MAX_UNIX = TIME_MAX.timestamp()
+MAX_CURSOR_SEQ = 2**63 - 1  # SQLite's largest integer
+
+
+def within_time_bounds(value: datetime) -> datetime:
+    """The time, zoned (UTC if it has no zone), if it lies in [TIME_MIN, TIME_MAX)."""
+    if value.tzinfo is None:
+        value = value.replace(tzinfo=UTC)
+    try:
+        inside = TIME_MIN <= value < TIME_MAX
+    except OverflowError:  # its UTC time is before year 1 or after 9999
+        inside = False
+    if not inside:
+        raise ValueError(
+            f"must be from {TIME_MIN.isoformat()} up to (not including) "
+            f"{TIME_MAX.isoformat()}, got {value.isoformat()}"
+        )
+    return value
+
+
+ApiTime = Annotated[datetime, AfterValidator(within_time_bounds)]
+Metres = Annotated[float, Field(ge=-MAX_COORD_M, le=MAX_COORD_M)]
 Radians = Annotated[float, Field(ge=-1e3, le=1e3)]
 RobotId = Annotated[
     str,
@@ -113,7 +149,7 @@ class WaypointIn(Strict):
     y: Metres = Field(description="[m]")
     theta: Radians = Field(description="[rad] heading at the waypoint")
     duration_s: float = Field(
-        gt=0, le=1e6, description="[s] planned duration of the leg that ends here"
+        gt=0, le=MAX_LEG_DURATION_S, description="[s] planned duration of the leg that ends here"
     )
 
 
@@ -177,9 +213,44 @@ class MissionCreate(Strict):
         ),
     )
     start_at: datetime | None = Field(
-        None, description="ISO 8601 wall time before which the mission does not start"
+        None,
+        description=(
+            "ISO 8601 wall time before which the mission does not start (UTC if no zone); "
+            f"at most {START_AT_HORIZON_DAYS} days ahead"
+        ),
     )
     disturbances: list[DisturbanceIn] = Field(default_factory=list, max_length=100)
+
+    @field_validator("waypoints")
+    @classmethod
+    def _not_too_long(cls, waypoints: list[WaypointIn]) -> list[WaypointIn]:
+        total_s = sum(w.duration_s for w in waypoints)
+        if total_s > MAX_MISSION_DURATION_S:
+            raise ValueError(
+                f"the legs last {total_s:g} s in all; a mission may last at most "
+                f"{MAX_MISSION_DURATION_S:g} s: split it into several missions"
+            )
+        return waypoints
+
+    @field_validator("start_at")
+    @classmethod
+    def _within_horizon(cls, start_at: datetime | None) -> datetime | None:
+        if start_at is None:
+            return None
+        if start_at.tzinfo is None:
+            start_at = start_at.replace(tzinfo=UTC)
+        latest = datetime.fromtimestamp(time.time() + START_AT_HORIZON_DAYS * 86400.0, UTC)
+        try:
+            inside = TIME_MIN <= start_at <= latest
+        except OverflowError:  # its UTC time is before year 1 or after 9999
+            inside = False
+        if not inside:
+            raise ValueError(
+                f"start_at must be from {TIME_MIN.isoformat()} up to {START_AT_HORIZON_DAYS} "
+                f"days after now ({latest.isoformat(timespec='seconds')}), got "
+                f"{start_at.isoformat()}"
+            )
+        return start_at
 
 
 class LegPublic(Out):
@@ -296,11 +367,20 @@ class MissionDetail(MissionPublic):
 
 class MissionPage(Out):
     model_config = ConfigDict(
-        json_schema_extra={"examples": [{"missions": [MISSION_EXAMPLE], "next_cursor": None}]}
+        json_schema_extra={
+            "examples": [{"missions": [MISSION_EXAMPLE], "next_cursor": None, "skipped": 0}]
+        }
     )
 
     missions: list[MissionPublic]
     next_cursor: str | None = Field(description="pass as `cursor` for the next page")
+    skipped: int = Field(
+        0,
+        description=(
+            "stored missions of this page that could not be shown (each is logged); "
+            "0 unless the database holds a row this version cannot read"
+        ),
+    )
 
 
 # --- obstacles ----------------------------------------------------------------------

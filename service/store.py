@@ -13,6 +13,8 @@ from concurrent.futures import Future
 from pathlib import Path
 from typing import Any, TypeVar
 
+from service.schemas import TIME_MAX_UNIX, TIME_MIN_UNIX
+
 T = TypeVar("T")
 log = logging.getLogger(__name__)
 
@@ -145,6 +147,47 @@ def migrate(conn: sqlite3.Connection) -> int:
 
 def _statements(script: str) -> list[str]:
     return [s.strip() for s in script.split(";") if s.strip()]
+
+
+# The times a mission row derives its ISO times from: each, plus up to its deadline, must
+# fall where the API can show it. Earlier versions stored some that did not (a far-future
+# start_at), and every list that held such a row failed.
+_UNSHOWABLE = """
+    speed <= 0
+    OR created_unix NOT BETWEEN :lo AND :hi
+    OR ended_unix NOT BETWEEN :lo AND :hi
+    OR expected_start_unix NOT BETWEEN :lo AND :hi
+    OR expected_start_unix + deadline_s / speed NOT BETWEEN :lo AND :hi
+    OR started_unix NOT BETWEEN :lo AND :hi
+    OR started_unix + deadline_s / speed NOT BETWEEN :lo AND :hi
+"""
+
+
+def repair_unshowable_missions(conn: sqlite3.Connection, now_iso: str) -> list[str]:
+    """Mark `failed`, with the reason, each mission whose times cannot be shown, and drop
+    the estimate that cannot; return their ids. Idempotent: a repaired row is showable."""
+    bounds = {"lo": TIME_MIN_UNIX, "hi": TIME_MAX_UNIX}
+    rows = conn.execute(
+        f"SELECT id, start_at, created_at FROM missions WHERE {_UNSHOWABLE}", bounds
+    ).fetchall()
+    for mission_id, start_at, created_at in rows:
+        asked = f" (start_at {start_at})" if start_at else ""
+        reason = (
+            f"Stored by an earlier version with times out of the range the API shows{asked}; "
+            f"marked failed on startup at {now_iso}."
+        )
+        conn.execute(
+            "UPDATE missions SET status = 'failed', reason = :reason, lateness_s = NULL, "
+            "speed = CASE WHEN speed > 0 THEN speed ELSE 1.0 END, "
+            "expected_start_unix = NULL, "
+            "started_unix = CASE WHEN started_unix BETWEEN :lo AND :hi - deadline_s / speed "
+            "THEN started_unix END, "
+            "created_unix = MIN(MAX(created_unix, :lo), :hi), "
+            "ended_unix = MIN(MAX(COALESCE(ended_unix, created_unix), :lo), :hi), "
+            "ended_at = COALESCE(ended_at, :created_at) WHERE id = :id",
+            {**bounds, "reason": reason, "created_at": created_at, "id": mission_id},
+        )
+    return [r[0] for r in rows]
 
 
 Job = Callable[[sqlite3.Connection], Any]

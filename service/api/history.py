@@ -2,14 +2,15 @@
 
 from __future__ import annotations
 
-from datetime import datetime
 from typing import Annotated
 
 from fastapi import APIRouter, Query, Request
 
 from service.api.deps import FleetDep
 from service.api.responses import INVALID
-from service.schemas import Health, LatenessReport
+from service.schemas import TIME_MAX, TIME_MIN, ApiTime, Health, LatenessReport
+
+WINDOW_TIME = f"ISO 8601; UTC if no zone; from {TIME_MIN.isoformat()} up to {TIME_MAX.isoformat()}"
 
 router = APIRouter(tags=["history"])
 
@@ -27,8 +28,8 @@ router = APIRouter(tags=["history"])
 async def history_lateness(
     fleet: FleetDep,
     robot_id: Annotated[str | None, Query(max_length=64, examples=["amr-1"])] = None,
-    since: Annotated[datetime | None, Query(description="ISO 8601; UTC if no zone")] = None,
-    until: Annotated[datetime | None, Query(description="ISO 8601; UTC if no zone")] = None,
+    since: Annotated[ApiTime | None, Query(description=WINDOW_TIME)] = None,
+    until: Annotated[ApiTime | None, Query(description=WINDOW_TIME)] = None,
 ) -> LatenessReport:
     return LatenessReport.model_validate(await fleet.lateness_report(robot_id, since, until))
 

@@ -2,7 +2,6 @@
 
 from __future__ import annotations
 
-from datetime import datetime
 from typing import Annotated
 
 from fastapi import APIRouter, Header, Path, Query, Response
@@ -10,7 +9,16 @@ from fastapi import APIRouter, Header, Path, Query, Response
 from service.api.deps import FleetDep, Writer
 from service.api.responses import INVALID, TOO_LARGE, UNAUTHORIZED, merge, problem
 from service.fleet import body_hash
-from service.schemas import MissionCreate, MissionDetail, MissionPage, MissionPublic, MissionStatus
+from service.schemas import (
+    TIME_MAX,
+    TIME_MIN,
+    ApiTime,
+    MissionCreate,
+    MissionDetail,
+    MissionPage,
+    MissionPublic,
+    MissionStatus,
+)
 
 router = APIRouter(prefix="/missions", tags=["missions"])
 
@@ -76,7 +84,13 @@ async def list_missions(
     robot_id: Annotated[str | None, Query(max_length=64, examples=["amr-1"])] = None,
     status: Annotated[MissionStatus | None, Query()] = None,
     since: Annotated[
-        datetime | None, Query(description="created at or after (ISO 8601; UTC if no zone)")
+        ApiTime | None,
+        Query(
+            description=(
+                "created at or after (ISO 8601; UTC if no zone), from "
+                f"{TIME_MIN.isoformat()} up to {TIME_MAX.isoformat()}"
+            )
+        ),
     ] = None,
     limit: Annotated[int, Query(ge=1, le=500)] = 50,
     cursor: Annotated[
