@@ -166,6 +166,10 @@ def _json_safe(value: Any) -> Any:
     return value
 
 
+def _text_of_bytes(raw: bytes) -> str:
+    return raw.decode("utf-8", errors="replace")
+
+
 def create_app(settings: Settings, sim_spec: str = "service.worker:default_sim") -> FastAPI:
     @asynccontextmanager
     async def lifespan(app: FastAPI) -> AsyncIterator[None]:
@@ -199,7 +203,9 @@ def create_app(settings: Settings, sim_spec: str = "service.worker:default_sim")
     async def _request_invalid(request: Request, exc: RequestValidationError) -> JSONResponse:
         # FastAPI's own shape, but an input of NaN or inf is echoed as a string: JSON has
         # no such numbers, and the echo must not turn a 422 into a 500.
-        return JSONResponse({"detail": _json_safe(jsonable_encoder(exc.errors()))}, 422)
+        # A body that is not UTF-8 is echoed with its bad bytes replaced.
+        detail = jsonable_encoder(exc.errors(), custom_encoder={bytes: _text_of_bytes})
+        return JSONResponse({"detail": _json_safe(detail)}, 422)
 
     @app.exception_handler(Invalid)
     async def _invalid(request: Request, exc: Invalid) -> JSONResponse:

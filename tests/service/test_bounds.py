@@ -239,3 +239,36 @@ def test_a_row_that_cannot_be_shown_is_skipped_and_counted(
     assert page["missions"] == [] and page["skipped"] == 1
     one = srv.http.get("/missions/m-0123456789ab")
     assert one.status_code == 409 and "cannot show" in one.json()["detail"]
+
+
+def test_the_bench_fleet_stands_apart_on_free_floor_and_plans() -> None:
+    import math
+
+    from service.bench_service import row_fleet
+    from service.fleet import ROBOT_CLEARANCE_M
+    from sim.planning import check_on_map, plan_mission
+    from sim.types import MissionSpec, Pose, Waypoint
+    from sim.world import load_map
+
+    fab_map = load_map("paper")
+    fleet = row_fleet(100, legs=3)
+    poses = [(p["x"], p["y"]) for p, _ in fleet]
+    closest = min(math.dist(a, b) for i, a in enumerate(poses) for b in poses[i + 1 :])
+    assert closest > ROBOT_CLEARANCE_M
+    for pose, waypoints in fleet:
+        spec = MissionSpec(
+            start=Pose(pose["x"], pose["y"], 0.0),
+            waypoints=tuple(Waypoint(**w) for w in waypoints),
+        )
+        assert check_on_map(spec, fab_map) == []
+        plan_mission(spec)  # raises PlanError on an infeasible leg
+
+
+# --- found by the stateful fuzz ---------------------------------------------------
+
+
+@pytest.mark.parametrize("ctype", ["text/plain", "application/octet-stream"])
+def test_a_body_that_is_not_utf8_is_a_422(srv_b0: Server, ctype: str) -> None:
+    r = srv_b0.http.post("/robots", content=b"\xba|\xc4ss", headers={"content-type": ctype})
+    assert r.status_code == 422, r.text
+    assert errors(r)[0]["loc"] == ["body"]
