@@ -32,6 +32,21 @@ POST_WINDOW_S = 10.0  # [s] wall, per endpoint
 POST_ROBOTS = 10
 
 
+def row_fleet(n: int, legs: int) -> list[tuple[dict[str, float], list[dict[str, float]]]]:
+    """`n` robots' poses and missions on the paper map: rows of 20, 1.2 m apart (more than
+    a robot's clearance) in its south-west corridor, each driving `legs` 40 m legs out and
+    back along its row, 60 s each."""
+    out = []
+    for i in range(n):
+        x, y = -8.0 + 1.2 * (i % 20), -10.6 + 1.2 * (i // 20 % 5)
+        ends = [(x + 40.0, y), (x, y)]
+        waypoints = [
+            {"x": ends[k % 2][0], "y": y, "theta": 0.0, "duration_s": 60.0} for k in range(legs)
+        ]
+        out.append(({"x": x, "y": y, "theta": 0.0}, waypoints))
+    return out
+
+
 def _free_port() -> int:
     with socket.socket() as s:
         s.bind(("127.0.0.1", 0))
@@ -119,14 +134,10 @@ def _unix(iso: str) -> float:
 
 
 def bench_fleet(n_robots: int = FLEET_ROBOTS, window_s: float = FLEET_WINDOW_S) -> dict[str, Any]:
-    """n robots running the paper's mission (no obstacles) at --speed 1."""
+    """n robots running a 3-leg, 180 s mission (no obstacles) at --speed 1."""
     from websockets.sync.client import connect
 
-    from sim.scenarios import paper_mission
-    from sim.spec import mission_to_dict
-
-    body = mission_to_dict(paper_mission(1))
-    body.pop("start")
+    fleet = row_fleet(n_robots, legs=3)
     with (
         tempfile.TemporaryDirectory() as tmp,
         _serve(Path(tmp) / "b.db", "--speed", "1") as (
@@ -135,10 +146,10 @@ def bench_fleet(n_robots: int = FLEET_ROBOTS, window_s: float = FLEET_WINDOW_S) 
         ),
     ):
         http = httpx.Client(base_url=base, timeout=30)
-        for i in range(n_robots):
-            http.post("/robots", json={"id": f"b{i:03d}", "pose": {"x": 0, "y": 0}})
-        for i in range(n_robots):
-            r = http.post("/missions", json={**body, "robot_id": f"b{i:03d}"})
+        for i, (pose, _) in enumerate(fleet):
+            http.post("/robots", json={"id": f"b{i:03d}", "pose": pose}).raise_for_status()
+        for i, (_, waypoints) in enumerate(fleet):
+            r = http.post("/missions", json={"robot_id": f"b{i:03d}", "waypoints": waypoints})
             r.raise_for_status()
         time.sleep(2.0)  # let every robot get going before measuring
         lat_ms: list[float] = []
@@ -206,19 +217,19 @@ async def _load(base: str, path: str, bodies: list[dict[str, Any]], rate_hz: flo
 
 def bench_post(rate_hz: float = POST_RATE_HZ, window_s: float = POST_WINDOW_S) -> dict[str, Any]:
     """POST /missions at `rate_hz`, then the bare parsing endpoint at the same rate."""
-    out_and_back = [
-        {"x": 50, "y": 50, "theta": 0, "duration_s": 60},
-        {"x": 0, "y": 0, "theta": 0, "duration_s": 60},
-    ]
+    fleet = row_fleet(POST_ROBOTS, legs=2)  # out and back: each queue ends where it began
     n = int(rate_hz * window_s)
     with (
         tempfile.TemporaryDirectory() as tmp,
         _serve(Path(tmp) / "p.db", "--speed", "1", "--bench-endpoint") as (base, _proc),
         httpx.Client(base_url=base, timeout=30) as http,
     ):
-        for i in range(POST_ROBOTS):
-            http.post("/robots", json={"id": f"p{i}", "pose": {"x": 0, "y": 0}})
-        bodies = [{"robot_id": f"p{i % POST_ROBOTS}", "waypoints": out_and_back} for i in range(n)]
+        for i, (pose, _) in enumerate(fleet):
+            http.post("/robots", json={"id": f"p{i}", "pose": pose}).raise_for_status()
+        bodies = [
+            {"robot_id": f"p{i % POST_ROBOTS}", "waypoints": fleet[i % POST_ROBOTS][1]}
+            for i in range(n)
+        ]
         # Warm up both paths (imports, first plans) before measuring.
         asyncio.run(_load(base, "/missions", bodies[:200], rate_hz))
         asyncio.run(_load(base, "/bench/parse", bodies[:200], rate_hz))

@@ -48,11 +48,11 @@ async def run_demo(fleet: Fleet) -> None:
     for i, n in enumerate(SCENARIOS):
         rid = robot_id(n)
         s = specs[n].start
+        if i:  # the robot before has left the start pose by now: the next one fits there
+            await asyncio.sleep(STAGGER_S)
         if rid not in fleet.robots:
             with contextlib.suppress(Conflict):
                 await fleet.add_robot(rid, (s.x, s.y, s.theta))
-        if i:
-            await asyncio.sleep(STAGGER_S)
         await _run_once(fleet, rid, specs[n])
     idle_since: dict[str, float] = {}
     loop = asyncio.get_running_loop()
