@@ -6,7 +6,7 @@ BIN := $(VENV)/bin
 STAMP := $(VENV)/.installed-stamp
 CHROMIUM := /usr/bin/chromium
 
-.PHONY: demo test lint bench browser clean
+.PHONY: demo test fuzz lint bench browser clean
 
 $(STAMP): pyproject.toml
 	@test -x $(BIN)/python || $(PYTHON) -m venv $(VENV)
@@ -33,6 +33,11 @@ demo: $(STAMP)
 
 test: $(STAMP) browser
 	$(BIN)/python -m pytest
+
+# The stateful fuzz of the API with a longer budget than `make test` gives it.
+FUZZ_STEPS ?= 3000
+fuzz: $(STAMP)
+	ONTIME_FUZZ_STEPS=$(FUZZ_STEPS) $(BIN)/python -m pytest tests/service/test_fuzz_stateful.py -s
 
 lint: $(STAMP)
 	$(BIN)/ruff check .
