@@ -810,6 +810,9 @@ class Fleet:
                 raise NotFound(f"There is no robot {body.robot_id!r}.")
             assert body.ahead_m is not None
             cx, cy, yaw = self._ahead_of(r, body.ahead_m, body.offset_m, body.depth_m)
+            outside = outside_map_error(self.fab_map, ("body", "ahead_m"), cx, cy, body.ahead_m)
+            if outside is not None:
+                raise Invalid([outside])
         else:
             assert body.x is not None and body.y is not None
             cx, cy, yaw = body.x, body.y, body.yaw

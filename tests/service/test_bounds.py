@@ -204,6 +204,15 @@ def test_an_obstacle_far_outside_the_map_is_refused(srv_b0: Server) -> None:
     assert srv_b0.http.get("/obstacles").json() == []
 
 
+def test_an_obstacle_ahead_of_a_robot_beyond_the_map_is_refused(srv_b0: Server) -> None:
+    r = srv_b0.http.post("/obstacles", json={"robot_id": "b0", "ahead_m": 500})
+    assert r.status_code == 422, r.text
+    (err,) = errors(r)
+    assert err["loc"] == ["body", "ahead_m"] and "outside the map" in err["msg"]
+    near = srv_b0.http.post("/obstacles", json={"robot_id": "b0", "ahead_m": 3})
+    assert near.status_code == 201, near.text
+
+
 def test_a_disturbance_far_outside_the_map_is_refused(srv_b0: Server) -> None:
     dist = {"at_s": 1, "x": -1e5, "y": 3, "width_m": 1, "depth_m": 1}
     r = srv_b0.http.post(
