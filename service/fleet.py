@@ -36,6 +36,7 @@ from service.schemas import (
 from service.settings import Settings
 from service.store import Store
 from service.worker import HISTORY, PUBLISH, TELEMETRY_FIELDS
+from sim.params import RobotParams
 
 log = logging.getLogger(__name__)
 
@@ -45,9 +46,9 @@ Sink = Callable[[Message], None]
 MAX_TOMBSTONES = 10_000  # removed obstacle ids the workers are told never to resurrect
 RETIRED_KEEP_S = 600.0  # [s] world time an expired obstacle is still sent to workers
 ROBOT_FRONT_M = 0.4  # [m] centre to front: half the chassis length (sim.params.RobotParams)
-# [m] closest two robot centres may be: the chassis diagonal (0.80 m x 0.55 m), so that
-# two footprints never overlap whatever their headings
-ROBOT_CLEARANCE_M = math.hypot(0.80, 0.55)
+# [m] closest two robot centres may be: the chassis diagonal, so that two footprints
+# never overlap whatever their headings (0.97 m for the 0.80 x 0.55 m chassis)
+ROBOT_CLEARANCE_M = math.hypot(RobotParams().length_m, RobotParams().width_m)
 
 
 @dataclass(slots=True)

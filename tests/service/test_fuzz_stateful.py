@@ -65,7 +65,19 @@ def _iso(d: datetime, zone: str) -> str:
     return d.replace(tzinfo=None).isoformat() + zone
 
 
+EDGE_TIMES = st.sampled_from(
+    [
+        "9999-12-31T23:59:59Z",
+        "9999-12-31T23:59:59.999999+00:00",
+        "9999-12-31T23:59:59.999999-14:00",
+        "0001-01-01T00:00:00+14:00",
+        "0001-01-01T00:00:00",
+        "1969-12-31T23:59:59Z",
+        "2999-12-31T23:59:59Z",
+    ]
+)
 TIMES = st.one_of(
+    EDGE_TIMES,
     st.builds(
         _iso,
         st.datetimes(min_value=datetime(1, 1, 1), max_value=datetime(9999, 12, 31, 23, 59, 59)),
@@ -79,6 +91,7 @@ TIMES = st.one_of(
     st.integers(),
 )
 CURSORS = st.one_of(
+    st.sampled_from(["c2VxOjk5OTk5OTk5OTk5OTk5OTk5OTk5OTk5", "c2VxOi0x", "c2VxOjA", "", "===="]),
     st.builds(
         lambda n: base64.urlsafe_b64encode(f"seq:{n}".encode()).decode().rstrip("="),
         st.integers(min_value=-(2**80), max_value=2**80),
@@ -224,6 +237,19 @@ class ServiceMachine(RuleBasedStateMachine):
 
     @rule(
         target=missions,
+        rid=robots,
+        waypoints=st.lists(spot_waypoint(), min_size=1, max_size=2),
+        start_at=TIMES,
+    )
+    def post_a_mission_at_any_time(
+        self, rid: str, waypoints: list[dict[str, Any]], start_at: Any
+    ) -> Any:
+        body = {"robot_id": rid, "waypoints": waypoints, "start_at": start_at}
+        r = self.call("POST", "/missions", json=body)
+        return multiple(r.json()["id"]) if r.status_code == 201 else multiple()
+
+    @rule(
+        target=missions,
         rid=st.one_of(robots, ROBOT_IDS),
         waypoints=st.one_of(
             st.lists(spot_waypoint(), min_size=1, max_size=4),
@@ -355,10 +381,14 @@ class ServiceMachine(RuleBasedStateMachine):
 
 
 def test_random_calls_and_restarts_never_break_the_service() -> None:
-    steps = int(os.environ.get("ONTIME_FUZZ_STEPS", DEFAULT_STEPS))
+    budget = os.environ.get("ONTIME_FUZZ_STEPS")
+    steps = int(budget) if budget else DEFAULT_STEPS
     run_state_machine_as_test(
         ServiceMachine,
         settings=settings(
+            # The default run is the same every time (a failure in `make test` is one
+            # anybody can replay); a run with its own budget explores afresh.
+            derandomize=budget is None,
             max_examples=max(1, steps // STEPS_PER_EXAMPLE),
             stateful_step_count=STEPS_PER_EXAMPLE,
             deadline=None,
