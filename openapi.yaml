@@ -386,6 +386,15 @@ paths:
                 detail: There is no mission 'm-000000000000'.
               schema:
                 $ref: '#/components/schemas/Problem'
+        '409':
+          description: The stored mission cannot be shown (logged); a restart repairs what it can.
+          content:
+            application/json:
+              example:
+                detail: Mission 'm-3f2a9c1b7d40' is stored in a form this version cannot show; the service
+                  log has the details.
+              schema:
+                $ref: '#/components/schemas/Problem'
         '422':
           description: Validation Error
           content:

@@ -106,7 +106,15 @@ async def list_missions(
     "/{mission_id}",
     summary="A mission: legs planned vs actual, lateness and events",
     operation_id="get_mission",
-    responses=NOT_FOUND,
+    responses=merge(
+        NOT_FOUND,
+        problem(
+            409,
+            "The stored mission cannot be shown (logged); a restart repairs what it can.",
+            "Mission 'm-3f2a9c1b7d40' is stored in a form this version cannot show; the "
+            "service log has the details.",
+        ),
+    ),
 )
 async def get_mission(mission_id: MissionPath, fleet: FleetDep) -> MissionDetail:
     return MissionDetail.model_validate(await fleet.get_mission(mission_id))
