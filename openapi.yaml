@@ -387,7 +387,7 @@ paths:
               schema:
                 $ref: '#/components/schemas/Problem'
         '409':
-          description: The stored mission cannot be shown (logged); a restart repairs what it can.
+          description: The stored mission cannot be shown (the service log says why).
           content:
             application/json:
               example:

@@ -110,7 +110,7 @@ async def list_missions(
         NOT_FOUND,
         problem(
             409,
-            "The stored mission cannot be shown (logged); a restart repairs what it can.",
+            "The stored mission cannot be shown (the service log says why).",
             "Mission 'm-3f2a9c1b7d40' is stored in a form this version cannot show; the "
             "service log has the details.",
         ),
