@@ -34,6 +34,10 @@ def begin_shutdown(app: FastAPI) -> None:
         services.backend.begin_stop()
 
 
+def _text_of_bytes(raw: bytes) -> str:
+    return raw.decode("utf-8", errors="replace")
+
+
 def create_app(
     settings: Settings,
     sim: SimBackend = REAL_SIM,
@@ -71,8 +75,10 @@ def create_app(
     @app.exception_handler(RequestValidationError)
     async def _request_invalid(request: Request, exc: RequestValidationError) -> JSONResponse:
         # FastAPI's own shape, but an input of NaN or inf is echoed as null: JSON has no
-        # such numbers, and the echo must not turn a 422 into a 500.
-        return JSONResponse({"detail": jsonable(jsonable_encoder(exc.errors()))}, 422)
+        # such numbers, and the echo must not turn a 422 into a 500. A body that is not
+        # UTF-8 is echoed with its bad bytes replaced.
+        detail = jsonable_encoder(exc.errors(), custom_encoder={bytes: _text_of_bytes})
+        return JSONResponse({"detail": jsonable(detail)}, 422)
 
     @app.exception_handler(Invalid)
     async def _invalid(request: Request, exc: Invalid) -> JSONResponse:

@@ -63,12 +63,11 @@ async def run_demo(fleet: Fleet) -> None:
     pending: set[asyncio.Task[None]] = set()
     try:
         for i, (rid, spec) in enumerate(specs.items()):
-            s = spec.start
+            if i:  # the robot before has left the start pose by now: the next one fits there
+                await asyncio.sleep(STAGGER_S)
             if rid not in fleet.robots:
                 with contextlib.suppress(Conflict):
-                    await fleet.add_robot(rid, s)
-            if i:
-                await asyncio.sleep(STAGGER_S)
+                    await fleet.add_robot(rid, spec.start)
             await _run_once(fleet, rid, spec)
         while True:
             for msg in await ended.next_batch():

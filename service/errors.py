@@ -62,6 +62,14 @@ def field_loc(where: str) -> tuple[str | int, ...]:
 
 def plan_errors(problems: Sequence[LegProblem], fallback: str) -> Invalid:
     """A 422 naming each problem of a plan (`fallback`: the message when none is listed)."""
+    out = plan_error_list(problems)
+    if not out:
+        out.append(field_error(("body", "waypoints"), fallback, None, "invalid_plan"))
+    return Invalid(out)
+
+
+def plan_error_list(problems: Sequence[LegProblem]) -> list[dict[str, Any]]:
+    """Each problem of a plan as a 422 error naming its field."""
     out = []
     for p in problems:
         ctx: dict[str, Any] = {}
@@ -73,6 +81,4 @@ def plan_errors(problems: Sequence[LegProblem], fallback: str) -> Invalid:
         out.append(
             field_error(field_loc(p.field or "waypoints"), p.message, p.duration_s, kind, **ctx)
         )
-    if not out:
-        out.append(field_error(("body", "waypoints"), fallback, None, "invalid_plan"))
-    return Invalid(out)
+    return out

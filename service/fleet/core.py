@@ -28,6 +28,7 @@ from service.fleet.state import MissionState, RobotState
 from service.hub import Hub
 from service.messages import TelemetryMessage
 from service.schemas import (
+    MAX_CURSOR_SEQ,
     Health,
     LatenessReport,
     MissionCreate,
@@ -80,7 +81,7 @@ class Fleet:
         self.missions = MissionBook(
             clock, store, backend, publish, self.alerts, self._robots, fab_map, live
         )
-        self.obstacles = Obstacles(clock, backend, publish, RobotParams())
+        self.obstacles = Obstacles(clock, backend, publish, RobotParams(), fab_map)
         self.ingest = Ingest(
             clock, store, publish, self.alerts, self._robots, self.missions, self.obstacles
         )
@@ -160,9 +161,13 @@ class Fleet:
         cursor: str | None,
     ) -> MissionPage:
         before = decode_cursor(cursor) if cursor is not None else None
-        missions, next_seq = await self.missions.page(robot_id, status, since, limit, before)
+        missions, next_seq, skipped = await self.missions.page(
+            robot_id, status, since, limit, before
+        )
         return MissionPage(
-            missions=missions, next_cursor=None if next_seq is None else encode_cursor(next_seq)
+            missions=missions,
+            next_cursor=None if next_seq is None else encode_cursor(next_seq),
+            skipped=skipped,
         )
 
     # --- obstacles -----------------------------------------------------------------
@@ -203,7 +208,10 @@ def decode_cursor(cursor: str) -> int:
         text = base64.urlsafe_b64decode(cursor + "=" * (-len(cursor) % 4)).decode()
         if not text.startswith("seq:"):
             raise ValueError
-        return int(text[4:])
+        seq = int(text[4:])
+        if not 0 <= seq <= MAX_CURSOR_SEQ:
+            raise ValueError
+        return seq
     except (ValueError, UnicodeDecodeError):
         raise Invalid(
             [

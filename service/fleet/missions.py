@@ -6,6 +6,7 @@ the record, streams the change and, at an end, forgets the mission's alert state
 
 from __future__ import annotations
 
+import logging
 import math
 from dataclasses import replace
 from datetime import datetime
@@ -14,12 +15,20 @@ from typing import TYPE_CHECKING
 
 from service.alerts import AlertEngine
 from service.clock import Clock, iso_from_unix
-from service.errors import Conflict, Invalid, NotFound, field_error, plan_errors
+from service.errors import (
+    Conflict,
+    Invalid,
+    NotFound,
+    field_error,
+    plan_error_list,
+    plan_errors,
+)
+from service.fleet.onmap import outside_map_error, queue_horizon_error
 from service.fleet.publish import Publisher
 from service.fleet.robots import Robots
 from service.fleet.state import MissionState, RobotState
 from service.fleet.status import MissionStatus, check_transition
-from service.fleet.views import live_public, mission_detail, mission_public
+from service.fleet.views import live_public, try_detail, try_public
 from service.messages import MissionMsg
 from service.schemas import MissionCreate, MissionDetail, MissionPublic
 from service.store import missions as missions_db
@@ -35,6 +44,8 @@ if TYPE_CHECKING:
     import sqlite3
 
     from sim.world import FabMap
+
+log = logging.getLogger(__name__)
 
 START_TOLERANCE_M = 0.1  # [m] a given `start` must be this near where the mission begins
 S, Q, R = MissionStatus, MissionStatus.QUEUED, MissionStatus.RUNNING
@@ -90,7 +101,12 @@ class MissionBook:
             self.live.pop(m.id, None)
             self.alerts.forget(m.id)
         self._save(m)
-        self.publish.telemetry(MissionMsg(mission=live_public(m)))
+        self._publish(m)
+
+    def _publish(self, m: MissionState) -> None:
+        shown = try_public(m.record, m.legs)
+        if shown is not None:
+            self.publish.telemetry(MissionMsg(mission=shown))
 
     def _end(
         self,
@@ -120,8 +136,11 @@ class MissionBook:
         self._save(m, "margin_s", "lateness_s", "leg", "t_s", "last_seen_at")
 
     def load(self, conn: sqlite3.Connection) -> None:
-        """At start: what the last process left queued or running ends interrupted."""
+        """At start: a row that cannot be shown is repaired (marked failed); what the last
+        process left queued or running ends interrupted."""
         noticed = iso_from_unix(self.clock.unix_now())
+        for mid in missions_db.repair_unshowable(conn, noticed):
+            log.warning("Mission %r had times that cannot be shown: marked failed.", mid)
         for record in missions_db.unfinished(conn):
             interrupt(record, noticed)
             missions_db.update(conn, record)
@@ -166,9 +185,15 @@ class MissionBook:
                 return await self.get(seen[1]), False
         r = self.robots.get(body.robot_id)
         spec = self._spec(body, self.plan_start(r), r.id)
-        problems = check_on_map(spec, self.fab_map)
-        if problems:
-            raise plan_errors(problems, "the mission does not fit the map")
+        on_map = plan_error_list(check_on_map(spec, self.fab_map))
+        for i, d in enumerate(body.disturbances):
+            if d.x is not None and d.y is not None:
+                err = outside_map_error(
+                    self.fab_map, ("body", "disturbances", i), d.x, d.y, d.model_dump()
+                )
+                on_map += [err] if err is not None else []
+        if on_map:
+            raise Invalid(on_map)
         try:
             plan = plan_mission(spec)
         except PlanError as exc:
@@ -185,6 +210,11 @@ class MissionBook:
             start_at_world = self.clock.world_of_unix(start_at_unix)
             start_at_iso = iso_from_unix(start_at_unix)
         expected = max(self.expected_end_world(r), start_at_world or -math.inf)
+        too_late = queue_horizon_error(
+            self.clock.wall_of(expected) + plan.deadline_s / self.clock.speed, now_unix
+        )
+        if too_late is not None:
+            raise Invalid([too_late])
         record = MissionRecord(
             id=mid,
             robot_id=r.id,
@@ -211,7 +241,7 @@ class MissionBook:
         if idempotency_key is not None:
             self.idempotency[idempotency_key] = (raw_hash, mid)
         await self.store.call(lambda conn: missions_db.insert(conn, record, legs))
-        self.publish.telemetry(MissionMsg(mission=live_public(m)))
+        self._publish(m)
         self.maybe_start(r)
         return live_public(m), True
 
@@ -346,25 +376,42 @@ class MissionBook:
         self.maybe_start(r)
         return live_public(m)
 
+    async def _stored(self, mission_id: str, with_events: bool) -> missions_db.StoredMission | None:
+        try:
+            return await self.store.call(
+                lambda conn: missions_db.get(conn, mission_id, with_events)
+            )
+        except missions_db.Unreadable:
+            if mission_id in self.live:
+                return None
+            raise _unshowable(mission_id) from None
+
     async def get(self, mission_id: str) -> MissionPublic:
         live = self.live.get(mission_id)
         if live is not None:
             return live_public(live)
-        stored = await self.store.call(lambda conn: missions_db.get(conn, mission_id, False))
+        stored = await self._stored(mission_id, with_events=False)
         if stored is None:
             raise NotFound(f"There is no mission {mission_id!r}.")
-        return mission_public(stored.mission, stored.legs)
+        shown = try_public(stored.mission, stored.legs)
+        if shown is None:
+            raise _unshowable(mission_id)
+        return shown
 
     async def detail(self, mission_id: str) -> MissionDetail:
-        stored = await self.store.call(lambda conn: missions_db.get(conn, mission_id, True))
+        stored = await self._stored(mission_id, with_events=True)
         live = self.live.get(mission_id)
         if stored is None and live is None:
             raise NotFound(f"There is no mission {mission_id!r}.")
         events = stored.events or [] if stored is not None else []
         if live is not None:
-            return mission_detail(live.record, live.legs, events)
-        assert stored is not None
-        return mission_detail(stored.mission, stored.legs, events)
+            detail = try_detail(live.record, live.legs, events)
+        else:
+            assert stored is not None
+            detail = try_detail(stored.mission, stored.legs, events)
+        if detail is None:
+            raise _unshowable(mission_id)
+        return detail
 
     async def page(
         self,
@@ -373,13 +420,28 @@ class MissionBook:
         since: datetime | None,
         limit: int,
         before_seq: int | None,
-    ) -> tuple[list[MissionPublic], int | None]:
+    ) -> tuple[list[MissionPublic], int | None, int]:
+        """A page of missions, the seq the next one starts before, and how many stored
+        missions of this page could not be shown (each is logged)."""
         where = missions_db.MissionFilter(
             robot_id, status, None if since is None else unix_of(since), before_seq
         )
         found = await self.store.call(lambda conn: missions_db.page(conn, where, limit))
         out = []
+        skipped = found.unreadable
         for stored in found.missions:
             live = self.live.get(stored.mission.id)
-            out.append(live_public(live) if live else mission_public(stored.mission, stored.legs))
-        return out, found.next_seq
+            rec, legs = (live.record, live.legs) if live else (stored.mission, stored.legs)
+            shown = try_public(rec, legs)
+            if shown is None:
+                skipped += 1
+            else:
+                out.append(shown)
+        return out, found.next_seq, skipped
+
+
+def _unshowable(mission_id: str) -> Conflict:
+    return Conflict(
+        f"Mission {mission_id!r} is stored in a form this version cannot show; "
+        "the service log has the details."
+    )

@@ -4,9 +4,11 @@ from __future__ import annotations
 
 from collections import deque
 from dataclasses import dataclass
+from typing import TYPE_CHECKING
 
 from service.clock import Clock
-from service.errors import NotFound
+from service.errors import Invalid, NotFound
+from service.fleet.onmap import outside_map_error
 from service.fleet.publish import Publisher
 from service.fleet.state import MissionState, RobotState
 from service.messages import ObstacleMsg
@@ -17,6 +19,9 @@ from service.workers.protocol import ObstaclesChanged
 from sim.params import RobotParams
 from sim.placement import ahead_of_robot
 from sim.types import Obstacle, Rect
+
+if TYPE_CHECKING:
+    from sim.world import FabMap
 
 MAX_TOMBSTONES = 10_000  # removed obstacle ids the workers are told never to resurrect
 RETIRED_KEEP_S = 600.0  # [s] world time an expired obstacle is still sent to workers
@@ -30,9 +35,15 @@ class _Meta:
 
 class Obstacles:
     def __init__(
-        self, clock: Clock, backend: WorkerBackend, publish: Publisher, robot: RobotParams
+        self,
+        clock: Clock,
+        backend: WorkerBackend,
+        publish: Publisher,
+        robot: RobotParams,
+        fab_map: FabMap,
     ) -> None:
         self.clock = clock
+        self.fab_map = fab_map
         self.backend = backend
         self.publish = publish
         self.robot = robot  # the chassis, for "ahead of the robot"
@@ -68,9 +79,13 @@ class Obstacles:
         if robot is not None:
             assert body.ahead_m is not None
             cx, cy, yaw = self.ahead_of(robot, mission, body.ahead_m, body.depth_m, body.offset_m)
+            outside = outside_map_error(self.fab_map, ("body", "ahead_m"), cx, cy, body.ahead_m)
         else:
             assert body.x is not None and body.y is not None
             cx, cy, yaw = body.x, body.y, body.yaw
+            outside = outside_map_error(self.fab_map, ("body",), cx, cy, {"x": cx, "y": cy})
+        if outside is not None:
+            raise Invalid([outside])
         o = Obstacle(
             id=new_id("o"),
             rect=Rect(cx, cy, body.depth_m, body.width_m, yaw, kind="obstacle", name="api"),

@@ -11,7 +11,7 @@ from service.fleet.missions import MissionBook
 from service.fleet.obstacles import Obstacles
 from service.fleet.robots import Robots
 from service.fleet.status import MissionStatus
-from service.fleet.views import live_public
+from service.fleet.views import try_public
 from service.messages import ProfileMsg, SnapshotMsg, TelemetryMessage
 from service.schemas import Health, LatenessReport, RobotLateness, WorkerHealth
 from service.store import history
@@ -113,7 +113,11 @@ def snapshot(
 
     first = SnapshotMsg(
         robots=[robots.public(r) for r in robots.by_id.values() if wanted(r.id)],
-        missions=[live_public(m) for m in missions.live.values() if wanted(m.robot_id)],
+        missions=[
+            shown
+            for m in missions.live.values()
+            if wanted(m.robot_id) and (shown := try_public(m.record, m.legs)) is not None
+        ],
         obstacles=obstacles.all_public(),
         map=jsonable(fab_map.to_dict()),
     )

@@ -6,6 +6,7 @@ from typing import TYPE_CHECKING
 
 from service.clock import Clock, iso_from_unix
 from service.errors import Conflict, Invalid, NotFound, field_error
+from service.fleet.onmap import ROBOT_CLEARANCE_M, outside_map_error, robot_in_the_way
 from service.fleet.state import MissionState, RobotState
 from service.fleet.views import robot_public
 from service.schemas import RobotPublic
@@ -64,6 +65,13 @@ class Robots:
         problems = self.pose_problems(("body", "pose"), pose)
         if problems:
             raise Invalid(problems)
+        other = robot_in_the_way(self.by_id.values(), pose)
+        if other is not None:
+            raise Conflict(
+                f"Robot {other.id!r} is at ({other.pose.x:.2f}, {other.pose.y:.2f}), within "
+                f"{ROBOT_CLEARANCE_M:.2f} m of ({pose.x:g}, {pose.y:g}): put robot "
+                f"{robot_id!r} somewhere else, or remove {other.id!r} first."
+            )
         record = RobotRecord(robot_id, pose, iso_from_unix(self.clock.unix_now()))
         r = self.place(record)
         await self.store.call(lambda conn: robots_db.upsert(conn, record))
@@ -96,17 +104,9 @@ class Robots:
         x, y = pose.x, pose.y
         m = self.fab_map
         given = {"x": x, "y": y, "theta": pose.theta}
-        xmin, ymin, xmax, ymax = m.bounds
-        if not (xmin <= x <= xmax and ymin <= y <= ymax):
-            return [
-                field_error(
-                    loc,
-                    f"({x:g}, {y:g}) is outside the map {m.name!r}, whose bounds "
-                    f"are x in [{xmin:g}, {xmax:g}] m and y in [{ymin:g}, {ymax:g}] m.",
-                    given,
-                    "outside_map",
-                )
-            ]
+        outside = outside_map_error(m, loc, x, y, given)
+        if outside is not None:
+            return [outside]
         if not m.is_free(x, y, 0.0):
             return [
                 field_error(

@@ -3,10 +3,13 @@
 from __future__ import annotations
 
 import dataclasses
+import logging
 
 from service.clock import iso_from_unix
 from service.fleet.state import MissionState, RobotState
 from service.schemas import (
+    TIME_MAX_UNIX,
+    TIME_MIN_UNIX,
     EventPublic,
     LegPublic,
     MissionDetail,
@@ -18,6 +21,8 @@ from service.schemas import (
 from service.store.records import EventRecord, LegRecord, MissionRecord, disturbance_json
 from service.util import finite
 from sim.types import Pose as SimPose
+
+log = logging.getLogger(__name__)
 
 
 def _pose(p: SimPose) -> Pose:
@@ -43,13 +48,40 @@ def live_public(m: MissionState) -> MissionPublic:
     return mission_public(m.record, m.legs)
 
 
+def try_public(m: MissionRecord, legs: list[LegRecord]) -> MissionPublic | None:
+    """`mission_public`, or None (logged) for a record that cannot be shown: one bad row
+    must not take a list, a snapshot or a stream down with it."""
+    try:
+        return mission_public(m, legs)
+    except Exception:
+        log.warning("Mission %r cannot be shown; it was left out.", m.id, exc_info=True)
+        return None
+
+
+def try_detail(
+    m: MissionRecord, legs: list[LegRecord], events: list[EventRecord]
+) -> MissionDetail | None:
+    try:
+        return mission_detail(m, legs, events)
+    except Exception:
+        log.warning("Mission %r cannot be shown; it was left out.", m.id, exc_info=True)
+        return None
+
+
+def iso_in_bounds(unix_s: float) -> str | None:
+    """ISO 8601 of `unix_s`, or None for a time outside what the API shows."""
+    if not TIME_MIN_UNIX <= unix_s < TIME_MAX_UNIX:
+        return None
+    return iso_from_unix(unix_s)
+
+
 def _mission_fields(m: MissionRecord, legs: list[LegRecord]) -> dict[str, object]:
     t0 = m.started_unix if m.started_unix is not None else m.expected_start_unix
 
     def at(t_s: float | None) -> str | None:
         if t_s is None or t0 is None:
             return None
-        return iso_from_unix(t0 + t_s / m.speed)
+        return iso_in_bounds(t0 + t_s / m.speed)
 
     return {
         "id": m.id,

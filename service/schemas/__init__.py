@@ -3,12 +3,23 @@ and what goes out. `ontime simulate` files go through the same models."""
 
 from service.schemas.common import (
     MAX_AHEAD_M,
+    MAX_COORD_M,
+    MAX_CURSOR_SEQ,
     MAX_DISTURBANCES,
+    MAX_LEG_DURATION_S,
     MAX_LEG_S,
+    MAX_MISSION_DURATION_S,
     MAX_OBSTACLE_M,
     MAX_TIME_S,
     MAX_WAYPOINTS,
+    QUEUE_HORIZON_DAYS,
+    START_AT_HORIZON_DAYS,
+    TIME_MAX,
+    TIME_MAX_UNIX,
+    TIME_MIN,
+    TIME_MIN_UNIX,
     AlertType,
+    ApiTime,
     Metres,
     MissionStatus,
     Mode,
@@ -20,6 +31,7 @@ from service.schemas.common import (
     RobotId,
     Strict,
     Velocity,
+    within_time_bounds,
 )
 from service.schemas.health import Health, WorkerHealth
 from service.schemas.history import LatenessReport, RobotLateness
@@ -41,12 +53,23 @@ from service.schemas.robots import RobotCreate, RobotPublic
 
 __all__ = [
     "MAX_AHEAD_M",
+    "MAX_COORD_M",
+    "MAX_CURSOR_SEQ",
     "MAX_DISTURBANCES",
+    "MAX_LEG_DURATION_S",
     "MAX_LEG_S",
+    "MAX_MISSION_DURATION_S",
     "MAX_OBSTACLE_M",
     "MAX_TIME_S",
     "MAX_WAYPOINTS",
+    "QUEUE_HORIZON_DAYS",
+    "START_AT_HORIZON_DAYS",
+    "TIME_MAX",
+    "TIME_MAX_UNIX",
+    "TIME_MIN",
+    "TIME_MIN_UNIX",
     "AlertType",
+    "ApiTime",
     "DisturbanceIn",
     "EventPublic",
     "Health",
@@ -77,4 +100,5 @@ __all__ = [
     "WorkerHealth",
     "mission_from_dict",
     "mission_to_dict",
+    "within_time_bounds",
 ]

@@ -2,23 +2,57 @@
 
 from __future__ import annotations
 
+from datetime import UTC, datetime
 from typing import Annotated, Literal
 
-from pydantic import BaseModel, ConfigDict, Field
+from pydantic import AfterValidator, BaseModel, ConfigDict, Field
 
 from sim import planning
 from sim.types import Mode
 
 __all__ = ["Mode"]
 
-# The limits of a mission, one set for POST /missions, POST /obstacles and `ontime
+# --- bounds ---------------------------------------------------------------------------
+# Every time and number the API takes is bounded here, once, so that whatever is derived
+# from it (due times, deadlines, ISO times, SQLite integers) stays representable. The
+# limits of a mission are one set for POST /missions, POST /obstacles and `ontime
 # simulate` files: the sim's own, so that no valid-looking body fails in a later layer.
+
 MAX_WAYPOINTS = planning.MAX_WAYPOINTS
-MAX_LEG_S = planning.MAX_LEG_S  # [s] longest planned leg
+MAX_LEG_S = planning.MAX_LEG_S  # [s] sim: one leg, the planner's own limit
+MAX_LEG_DURATION_S = MAX_LEG_S
 MAX_OBSTACLE_M = planning.MAX_OBSTACLE_M  # [m] largest side of an obstacle
 MAX_AHEAD_M = planning.MAX_AHEAD_M  # [m] farthest "ahead of the robot"
 MAX_DISTURBANCES = 100
 MAX_TIME_S = 1e6  # [s] latest appearance and longest lifetime of an obstacle
+MAX_COORD_M = 1e6  # [m] any coordinate, before the map's own bounds are checked
+MAX_MISSION_DURATION_S = 1e6  # [s] sim: all legs of a mission together (about 11.6 days)
+START_AT_HORIZON_DAYS = 366  # start_at at most this many days after now
+QUEUE_HORIZON_DAYS = 2 * START_AT_HORIZON_DAYS  # a robot's queue ends within this from now
+TIME_MIN = datetime(1970, 1, 1, tzinfo=UTC)  # the earliest time the API takes or shows
+TIME_MAX = datetime(3000, 1, 1, tzinfo=UTC)  # the latest
+TIME_MIN_UNIX = TIME_MIN.timestamp()
+TIME_MAX_UNIX = TIME_MAX.timestamp()
+MAX_CURSOR_SEQ = 2**63 - 1  # SQLite's largest integer
+
+
+def within_time_bounds(value: datetime) -> datetime:
+    """The time, zoned (UTC if it has no zone), if it lies in [TIME_MIN, TIME_MAX)."""
+    if value.tzinfo is None:
+        value = value.replace(tzinfo=UTC)
+    try:
+        inside = TIME_MIN <= value < TIME_MAX
+    except OverflowError:  # its UTC time is before year 1 or after 9999
+        inside = False
+    if not inside:
+        raise ValueError(
+            f"must be from {TIME_MIN.isoformat()} up to (not including) "
+            f"{TIME_MAX.isoformat()}, got {value.isoformat()}"
+        )
+    return value
+
+
+ApiTime = Annotated[datetime, AfterValidator(within_time_bounds)]
 
 MissionStatus = Literal["queued", "running", "completed", "cancelled", "failed", "interrupted"]
 """As the API spells it; the lifecycle is `service.fleet.status.MissionStatus`."""
@@ -26,7 +60,7 @@ AlertType = Literal[
     "margin_negative", "margin_recovered", "mission_late", "mission_completed", "worker_failed"
 ]
 
-Metres = Annotated[float, Field(ge=-1e6, le=1e6)]
+Metres = Annotated[float, Field(ge=-MAX_COORD_M, le=MAX_COORD_M)]
 Radians = Annotated[float, Field(ge=-1e3, le=1e3)]
 RobotId = Annotated[
     str,

@@ -3,18 +3,22 @@
 from __future__ import annotations
 
 import dataclasses
-from datetime import datetime
-from typing import Any, Literal
+import time
+from datetime import UTC, datetime
+from typing import Any, Literal, TypeVar
 
-from pydantic import ConfigDict, Field, ValidationError, model_validator
+from pydantic import ConfigDict, Field, ValidationError, field_validator, model_validator
 
 from service.schemas.common import (
     MAX_AHEAD_M,
     MAX_DISTURBANCES,
     MAX_LEG_S,
+    MAX_MISSION_DURATION_S,
     MAX_OBSTACLE_M,
     MAX_TIME_S,
     MAX_WAYPOINTS,
+    START_AT_HORIZON_DAYS,
+    TIME_MIN,
     Metres,
     MissionStatus,
     Out,
@@ -36,6 +40,9 @@ class WaypointIn(Strict):
     duration_s: float = Field(
         gt=0, le=MAX_LEG_S, description="[s] planned duration of the leg that ends here"
     )
+
+
+WaypointInT = TypeVar("WaypointInT", bound=WaypointIn)
 
 
 class DisturbanceIn(Strict):
@@ -98,9 +105,49 @@ class MissionCreate(Strict):
         ),
     )
     start_at: datetime | None = Field(
-        None, description="ISO 8601 wall time before which the mission does not start"
+        None,
+        description=(
+            "ISO 8601 wall time before which the mission does not start (UTC if no zone); "
+            f"at most {START_AT_HORIZON_DAYS} days ahead"
+        ),
     )
     disturbances: list[DisturbanceIn] = Field(default_factory=list, max_length=MAX_DISTURBANCES)
+
+    @field_validator("waypoints")
+    @classmethod
+    def _not_too_long(cls, waypoints: list[WaypointIn]) -> list[WaypointIn]:
+        return not_too_long(waypoints)
+
+    @field_validator("start_at")
+    @classmethod
+    def _within_horizon(cls, start_at: datetime | None) -> datetime | None:
+        if start_at is None:
+            return None
+        if start_at.tzinfo is None:
+            start_at = start_at.replace(tzinfo=UTC)
+        latest = datetime.fromtimestamp(time.time() + START_AT_HORIZON_DAYS * 86400.0, UTC)
+        try:
+            inside = TIME_MIN <= start_at <= latest
+        except OverflowError:  # its UTC time is before year 1 or after 9999
+            inside = False
+        if not inside:
+            raise ValueError(
+                f"start_at must be from {TIME_MIN.isoformat()} up to {START_AT_HORIZON_DAYS} "
+                f"days after now ({latest.isoformat(timespec='seconds')}), got "
+                f"{start_at.isoformat()}"
+            )
+        return start_at
+
+
+def not_too_long(waypoints: list[WaypointInT]) -> list[WaypointInT]:
+    """The legs of one mission last at most MAX_MISSION_DURATION_S in all."""
+    total_s = sum(w.duration_s for w in waypoints)
+    if total_s > MAX_MISSION_DURATION_S:
+        raise ValueError(
+            f"the legs last {total_s:g} s in all; a mission may last at most "
+            f"{MAX_MISSION_DURATION_S:g} s: split it into several missions"
+        )
+    return waypoints
 
 
 class LegPublic(Out):
@@ -217,11 +264,20 @@ class MissionDetail(MissionPublic):
 
 class MissionPage(Out):
     model_config = ConfigDict(
-        json_schema_extra={"examples": [{"missions": [MISSION_EXAMPLE], "next_cursor": None}]}
+        json_schema_extra={
+            "examples": [{"missions": [MISSION_EXAMPLE], "next_cursor": None, "skipped": 0}]
+        }
     )
 
     missions: list[MissionPublic]
     next_cursor: str | None = Field(description="pass as `cursor` for the next page")
+    skipped: int = Field(
+        0,
+        description=(
+            "stored missions of this page that could not be shown (each is logged); "
+            "0 unless the database holds a row this version cannot read"
+        ),
+    )
 
 
 # --- `ontime simulate` files ------------------------------------------------------------
@@ -238,6 +294,11 @@ class MissionFile(Strict):
     waypoints: list[WaypointFileIn] = Field(min_length=1, max_length=MAX_WAYPOINTS)
     policy: Literal["asap", "deadline"] = "asap"
     disturbances: list[DisturbanceIn] = Field(default_factory=list, max_length=MAX_DISTURBANCES)
+
+    @field_validator("waypoints")
+    @classmethod
+    def _not_too_long(cls, waypoints: list[WaypointFileIn]) -> list[WaypointFileIn]:
+        return not_too_long(waypoints)
 
 
 def _where(loc: tuple[int | str, ...]) -> str:

@@ -2,10 +2,12 @@
 
 from __future__ import annotations
 
+import logging
 import sqlite3
 from collections.abc import Iterable, Sequence
 from dataclasses import dataclass
 
+from service.schemas import TIME_MAX_UNIX, TIME_MIN_UNIX
 from service.store.db import Value, conditions, loads
 from service.store.records import (
     COLUMN_OF,
@@ -17,6 +19,7 @@ from service.store.records import (
 )
 
 Conn = sqlite3.Connection
+log = logging.getLogger(__name__)
 
 
 def _columns(fields: Iterable[str]) -> list[str]:
@@ -89,6 +92,18 @@ def _legs_of(conn: Conn, ids: Sequence[str]) -> dict[str, list[LegRecord]]:
     return out
 
 
+class Unreadable(Exception):
+    """A stored mission this version cannot read (the log has the row's error)."""
+
+
+def _record(row: sqlite3.Row) -> MissionRecord | None:
+    try:
+        return MissionRecord.from_row(row)
+    except (ValueError, TypeError, KeyError):  # json.JSONDecodeError is a ValueError
+        log.warning("Mission %r cannot be read; it was left out.", row["id"], exc_info=True)
+        return None
+
+
 @dataclass(frozen=True, slots=True)
 class StoredMission:
     mission: MissionRecord
@@ -97,9 +112,13 @@ class StoredMission:
 
 
 def get(conn: Conn, mission_id: str, with_events: bool) -> StoredMission | None:
+    """The mission, or None when there is none; raises Unreadable for a row that is."""
     row = conn.execute("SELECT * FROM missions WHERE id = ?", (mission_id,)).fetchone()
     if row is None:
         return None
+    record = _record(row)
+    if record is None:
+        raise Unreadable(mission_id)
     events = None
     if with_events:
         events = [
@@ -110,9 +129,7 @@ def get(conn: Conn, mission_id: str, with_events: bool) -> StoredMission | None:
                 (mission_id,),
             ).fetchall()
         ]
-    return StoredMission(
-        MissionRecord.from_row(row), _legs_of(conn, [mission_id])[mission_id], events
-    )
+    return StoredMission(record, _legs_of(conn, [mission_id])[mission_id], events)
 
 
 @dataclass(frozen=True, slots=True)
@@ -127,6 +144,7 @@ class MissionFilter:
 class MissionPageRecords:
     missions: list[StoredMission]
     next_seq: int | None  # the seq the next page starts before; None: this was the last
+    unreadable: int  # rows of this page that could not be read (each is logged)
 
 
 def page(conn: Conn, where: MissionFilter, limit: int) -> MissionPageRecords:
@@ -144,7 +162,50 @@ def page(conn: Conn, where: MissionFilter, limit: int) -> MissionPageRecords:
     ).fetchall()
     shown = rows[:limit]
     legs = _legs_of(conn, [r["id"] for r in shown])
+    records = [(r, _record(r)) for r in shown]
     return MissionPageRecords(
-        [StoredMission(MissionRecord.from_row(r), legs[r["id"]], None) for r in shown],
+        [StoredMission(rec, legs[r["id"]], None) for r, rec in records if rec is not None],
         rows[limit - 1]["seq"] if len(rows) > limit else None,
+        sum(1 for _, rec in records if rec is None),
     )
+
+
+# The times a mission row derives its ISO times from: each, plus up to its deadline, must
+# fall where the API can show it. Earlier versions stored some that did not (a far-future
+# start_at), and every list that held such a row failed.
+_UNSHOWABLE = """
+    speed <= 0
+    OR created_unix NOT BETWEEN :lo AND :hi
+    OR ended_unix NOT BETWEEN :lo AND :hi
+    OR expected_start_unix NOT BETWEEN :lo AND :hi
+    OR expected_start_unix + deadline_s / speed NOT BETWEEN :lo AND :hi
+    OR started_unix NOT BETWEEN :lo AND :hi
+    OR started_unix + deadline_s / speed NOT BETWEEN :lo AND :hi
+"""
+
+
+def repair_unshowable(conn: Conn, now_iso: str) -> list[str]:
+    """Mark `failed`, with the reason, each mission whose times cannot be shown, and drop
+    the estimate that cannot; return their ids. Idempotent: a repaired row is showable."""
+    bounds = {"lo": TIME_MIN_UNIX, "hi": TIME_MAX_UNIX}
+    rows = conn.execute(
+        f"SELECT id, start_at, created_at FROM missions WHERE {_UNSHOWABLE}", bounds
+    ).fetchall()
+    for mission_id, start_at, created_at in rows:
+        asked = f" (start_at {start_at})" if start_at else ""
+        reason = (
+            f"Stored by an earlier version with times out of the range the API shows{asked}; "
+            f"marked failed on startup at {now_iso}."
+        )
+        conn.execute(
+            "UPDATE missions SET status = 'failed', reason = :reason, lateness_s = NULL, "
+            "speed = CASE WHEN speed > 0 THEN speed ELSE 1.0 END, "
+            "expected_start_unix = NULL, "
+            "started_unix = CASE WHEN started_unix BETWEEN :lo AND :hi - deadline_s / speed "
+            "THEN started_unix END, "
+            "created_unix = MIN(MAX(created_unix, :lo), :hi), "
+            "ended_unix = MIN(MAX(COALESCE(ended_unix, created_unix), :lo), :hi), "
+            "ended_at = COALESCE(ended_at, :created_at) WHERE id = :id",
+            {**bounds, "reason": reason, "created_at": created_at, "id": mission_id},
+        )
+    return [r[0] for r in rows]

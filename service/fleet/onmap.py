@@ -1,0 +1,60 @@
+"""Where a robot, a mission and an obstacle may be: inside the map, apart, within the horizon."""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Iterable
+from typing import TYPE_CHECKING, Any
+
+from service.errors import field_error
+from service.fleet.state import RobotState
+from service.schemas import QUEUE_HORIZON_DAYS
+from sim.params import RobotParams
+from sim.types import Pose
+
+if TYPE_CHECKING:
+    from sim.world import FabMap
+
+# [m] closest two robot centres may be: the chassis diagonal, so that two footprints
+# never overlap whatever their headings (0.97 m for the 0.80 x 0.55 m chassis)
+ROBOT_CLEARANCE_M = math.hypot(RobotParams().length_m, RobotParams().width_m)
+
+
+def outside_map_error(
+    fab_map: FabMap, loc: tuple[str | int, ...], x: float, y: float, value: Any
+) -> dict[str, Any] | None:
+    """A 422 error for a point outside the map's bounds, naming them; None if inside."""
+    xmin, ymin, xmax, ymax = fab_map.bounds
+    if xmin <= x <= xmax and ymin <= y <= ymax:
+        return None
+    return field_error(
+        loc,
+        f"({x:g}, {y:g}) is outside the map {fab_map.name!r}, whose bounds "
+        f"are x in [{xmin:g}, {xmax:g}] m and y in [{ymin:g}, {ymax:g}] m.",
+        value,
+        "outside_map",
+    )
+
+
+def robot_in_the_way(robots: Iterable[RobotState], pose: Pose) -> RobotState | None:
+    """A robot whose centre is within ROBOT_CLEARANCE_M of `pose`, if any."""
+    for r in robots:
+        if math.hypot(r.pose.x - pose.x, r.pose.y - pose.y) < ROBOT_CLEARANCE_M:
+            return r
+    return None
+
+
+def queue_horizon_error(end_unix: float, now_unix: float) -> dict[str, Any] | None:
+    """A 422 error when a mission would end (wall time, after its robot's queue) past the
+    queue horizon; None when it ends within it."""
+    ahead_days = (end_unix - now_unix) / 86400.0
+    if ahead_days <= QUEUE_HORIZON_DAYS:
+        return None
+    return field_error(
+        ("body", "waypoints"),
+        f"the mission would end {ahead_days:.0f} days from now, after its robot's queue "
+        f"and at this world speed; a robot's queue must end within {QUEUE_HORIZON_DAYS} "
+        "days: shorten the legs, or wait for the queue to shorten.",
+        None,
+        "queue_too_long",
+    )
