@@ -14,9 +14,9 @@ from typing import Any
 
 # section name -> (module, function); a section whose module is not there is skipped
 SECTIONS = {
-    "sim": ("service.bench_sim", "bench_sim"),
-    "service": ("service.bench_service", "bench_service"),
-    "web": ("web.bench", "bench_dashboard"),
+    "sim": ("cli.benchmarks.sim", "bench_sim"),
+    "service": ("cli.benchmarks.service", "bench_service"),
+    "web": ("cli.benchmarks.dashboard", "bench_dashboard"),
 }
 
 
@@ -48,7 +48,7 @@ def machine() -> dict[str, Any]:
 
 def run(args: argparse.Namespace) -> int:
     if args.profile_step:
-        from service.bench_sim import profile_step
+        from cli.benchmarks.sim import profile_step
 
         print("share of the time of scenario 4 spent in each function itself (cProfile):")
         for name, share in profile_step():

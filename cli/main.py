@@ -6,25 +6,19 @@ import argparse
 import importlib
 import sys
 from collections.abc import Sequence
-from importlib.metadata import PackageNotFoundError, version
+
+from service.version import package_version
 
 # Each module defines `add_parser(subparsers)`, which registers its parser and sets
 # `handler` (a function of the parsed arguments returning the exit status). Modules
 # import their heavy dependencies inside the handler so that `ontime --help` stays fast.
 COMMAND_MODULES = (
-    "service.commands.serve",
-    "service.commands.simulate",
-    "service.commands.paper",
-    "service.commands.bench",
-    "service.commands.openapi",
+    "cli.serve",
+    "cli.simulate",
+    "cli.paper",
+    "cli.bench",
+    "cli.openapi",
 )
-
-
-def _version() -> str:
-    try:
-        return version("ontime")
-    except PackageNotFoundError:  # a source tree that is not installed
-        return "0+unknown"
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -35,7 +29,7 @@ def build_parser() -> argparse.ArgumentParser:
             "robot's lateness from its motion limits and re-plans to recover it."
         ),
     )
-    parser.add_argument("--version", action="version", version=f"ontime {_version()}")
+    parser.add_argument("--version", action="version", version=f"ontime {package_version()}")
     sub = parser.add_subparsers(dest="command", metavar="COMMAND")
     for name in COMMAND_MODULES:
         importlib.import_module(name).add_parser(sub)

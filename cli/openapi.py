@@ -14,7 +14,7 @@ def add_parser(sub: Any) -> None:
 
 
 def _run(args: argparse.Namespace) -> int:
-    from service.openapi_doc import openapi_yaml
+    from cli.openapi_doc import openapi_yaml
 
     print(openapi_yaml(), end="")
     return 0

@@ -84,7 +84,7 @@ def run(args: argparse.Namespace) -> int:
         return 2
     data, runs = compare(args.map, args.policy, args.seed)
     if args.out:
-        from service import figures
+        from cli import figures
 
         figures.all_figures(runs, fab_map, args.out)
     if args.json:

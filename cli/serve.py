@@ -5,7 +5,11 @@ from __future__ import annotations
 import argparse
 import logging
 import sys
-from typing import Any
+from collections.abc import Callable
+from typing import TYPE_CHECKING, Any
+
+if TYPE_CHECKING:
+    from fastapi import FastAPI
 
 # The demo's default speed: scenario 4's margin turns negative 120 s into the mission;
 # at 4x a visitor sees it half a minute after the start.
@@ -52,14 +56,14 @@ def add_parser(sub: Any) -> None:
     )
     p.add_argument("--workers", type=int, default=None, help="worker processes (default: CPUs)")
     p.add_argument("--no-dashboard", action="store_true", help="do not start the dashboard")
-    p.add_argument("--bench-endpoint", action="store_true", help=argparse.SUPPRESS)
     p.add_argument(
         "--log-level", default="info", choices=["critical", "error", "warning", "info", "debug"]
     )
-    p.set_defaults(handler=_run)
+    p.set_defaults(handler=run)
 
 
-def _run(args: argparse.Namespace) -> int:
+def run(args: argparse.Namespace, extend_app: Callable[[FastAPI], None] | None = None) -> int:
+    """Serve until SIGINT or SIGTERM; `extend_app` may add routes (the benchmark's baseline)."""
     import uvicorn
 
     from service.app import create_app
@@ -77,7 +81,6 @@ def _run(args: argparse.Namespace) -> int:
             telemetry_hz=args.telemetry_hz,
             dashboard=not args.no_dashboard,
             workers=args.workers,
-            bench_endpoint=args.bench_endpoint,
         )
     except SettingsError as exc:
         print(f"ontime serve: {exc}", file=sys.stderr)
@@ -85,8 +88,11 @@ def _run(args: argparse.Namespace) -> int:
     logging.basicConfig(
         level=args.log_level.upper(), format="%(asctime)s %(levelname)s %(name)s: %(message)s"
     )
+    app = create_app(settings)
+    if extend_app is not None:
+        extend_app(app)
     config = uvicorn.Config(
-        create_app(settings),
+        app,
         host=settings.host,
         port=settings.port,
         log_level=args.log_level,

@@ -70,7 +70,7 @@ def run(args: argparse.Namespace) -> int:
         return fail(f"{args.mission} cannot be run:\n{lines}")
     result = simulate(spec, fab_map, seed=args.seed, keep_path=False)
     if args.out:
-        from service import figures
+        from cli import figures
 
         figures.all_figures([(args.mission.stem, result)], fab_map, args.out)
     if args.json:

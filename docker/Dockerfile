@@ -15,6 +15,7 @@ COPY pyproject.toml README.md ./
 COPY sim ./sim
 COPY service ./service
 COPY web ./web
+COPY cli ./cli
 RUN pip install .
 
 USER ontime

@@ -23,9 +23,9 @@ from service.errors import Invalid, ServiceError
 from service.fleet import Fleet, sleep_ticks
 from service.hub import Hub
 from service.limits import BodySizeLimit
-from service.schemas import MissionCreate
 from service.settings import Settings
 from service.store import Store
+from service.version import package_version
 from service.worker import WorkerConfig
 
 log = logging.getLogger(__name__)
@@ -173,11 +173,9 @@ def create_app(settings: Settings, sim_spec: str = "service.worker:default_sim")
             app.state.services = await start_services(settings, stack, sim_spec)
             yield
 
-    from service.cli import _version
-
     app = FastAPI(
         title="ontime",
-        version=_version(),
+        version=package_version(),
         summary=service_doc,
         description=(
             "Fleet supervision for four-mecanum-wheel fab transport robots: checks each "
@@ -207,11 +205,4 @@ def create_app(settings: Settings, sim_spec: str = "service.worker:default_sim")
 
     for module in (robots, missions, obstacles, history, streams):
         app.include_router(module.router)
-    if settings.bench_endpoint:
-
-        @app.post("/bench/parse", include_in_schema=False)
-        async def _bench_parse(body: MissionCreate) -> dict[str, int]:
-            # The baseline of `ontime bench`: the same body parsed, nothing else done.
-            return {"waypoints": len(body.waypoints)}
-
     return app

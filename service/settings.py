@@ -34,7 +34,6 @@ class Settings:
     checkpoint_s: float = 1.0  # [s] sim time between checkpoints of a robot
     max_body_bytes: int = DEFAULT_MAX_BODY_BYTES
     margin_recover_s: float = 0.5  # [s] hysteresis: margin that re-arms margin_negative
-    bench_endpoint: bool = False  # POST /bench/parse, for `ontime bench` only
 
 
 def is_loopback(host: str) -> bool:
@@ -59,7 +58,6 @@ def build_settings(
     telemetry_hz: float = 10.0,
     dashboard: bool = True,
     workers: int | None = None,
-    bench_endpoint: bool = False,
     environ: Mapping[str, str] | None = None,
 ) -> Settings:
     """Check the options and read `ONTIME_TOKEN` from `environ` (the process's by default)."""
@@ -92,5 +90,4 @@ def build_settings(
         dashboard=dashboard,
         token=token,
         workers=n_workers,
-        bench_endpoint=bench_endpoint,
     )

@@ -12,7 +12,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from web.fleet import ProfilePiece, RobotTrack
+from web.state import ProfilePiece, RobotTrack
 
 MAX_POINTS = 1_500  # samples of a measured series sent to a plot
 

@@ -20,8 +20,8 @@ import numpy as np
 import viser
 import viser.uplot as uplot
 
-from web import geometry, plots
-from web.fleet import FabMapLike, FleetState, MapView, RobotTrack, Status, robot_status
+from web import charts, geometry
+from web.state import FabMapLike, FleetState, MapView, RobotTrack, Status, robot_status
 
 log = logging.getLogger(__name__)
 
@@ -604,8 +604,8 @@ class Dashboard:
                     continue
                 panel.drawn = (robot_id, track.series_version)
                 key = robot_id  # not the mission: a new mission reuses the charts
-                v = plots.velocity_series(track)
-                m = plots.margin_series(track)
+                v = charts.velocity_series(track)
+                m = charts.margin_series(track)
             with panel.client.atomic(), panel.folder:
                 panel.v = self._plot(panel, panel.v, key, v, _roomy_v_range, _add_v_plot, now)
                 panel.m = self._plot(panel, panel.m, key, m, _roomy_m_range, _add_m_plot, now)
@@ -619,7 +619,7 @@ class Dashboard:
         panel: _ClientPanel,
         plot: _Plot | None,
         key: str,
-        series: plots.Series,
+        series: charts.Series,
         roomy: Any,
         add: Any,
         now: float,
@@ -869,7 +869,7 @@ def _m_series() -> tuple[uplot.Series, ...]:
     )
 
 
-def _data_range(series: plots.Series) -> tuple[float, float]:
+def _data_range(series: charts.Series) -> tuple[float, float]:
     finite = [y[np.isfinite(y)] for y in series.ys]
     values = np.concatenate(finite) if finite else np.zeros(0)
     return (float(values.min()), float(values.max())) if values.size else (0.0, 0.0)

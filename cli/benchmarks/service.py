@@ -25,6 +25,8 @@ from typing import Any
 
 import httpx
 
+from cli.benchmarks.baseline import PARSE_PATH
+
 FLEET_ROBOTS = 100
 FLEET_WINDOW_S = 30.0  # [s] wall, measured once every robot runs
 POST_RATE_HZ = 100.0
@@ -39,15 +41,21 @@ def _free_port() -> int:
         return port
 
 
+# `ontime serve` as a module run, and the same with the baseline route of the POST figures
+SERVE = ("cli.main", "serve")
+SERVE_WITH_BASELINE = ("cli.benchmarks.baseline",)
+
+
 @contextmanager
-def _serve(db: Path, *extra: str) -> Iterator[tuple[str, subprocess.Popen[bytes]]]:
+def _serve(
+    db: Path, *extra: str, command: tuple[str, ...] = SERVE
+) -> Iterator[tuple[str, subprocess.Popen[bytes]]]:
     port = _free_port()
     proc = subprocess.Popen(
         [
             sys.executable,
             "-m",
-            "service.cli",
-            "serve",
+            *command,
             "--port",
             str(port),
             "--db",
@@ -213,7 +221,7 @@ def bench_post(rate_hz: float = POST_RATE_HZ, window_s: float = POST_WINDOW_S) -
     n = int(rate_hz * window_s)
     with (
         tempfile.TemporaryDirectory() as tmp,
-        _serve(Path(tmp) / "p.db", "--speed", "1", "--bench-endpoint") as (base, _proc),
+        _serve(Path(tmp) / "p.db", "--speed", "1", command=SERVE_WITH_BASELINE) as (base, _proc),
         httpx.Client(base_url=base, timeout=30) as http,
     ):
         for i in range(POST_ROBOTS):
@@ -221,9 +229,9 @@ def bench_post(rate_hz: float = POST_RATE_HZ, window_s: float = POST_WINDOW_S) -
         bodies = [{"robot_id": f"p{i % POST_ROBOTS}", "waypoints": out_and_back} for i in range(n)]
         # Warm up both paths (imports, first plans) before measuring.
         asyncio.run(_load(base, "/missions", bodies[:200], rate_hz))
-        asyncio.run(_load(base, "/bench/parse", bodies[:200], rate_hz))
+        asyncio.run(_load(base, PARSE_PATH, bodies[:200], rate_hz))
         missions = asyncio.run(_load(base, "/missions", bodies, rate_hz))
-        bare = asyncio.run(_load(base, "/bench/parse", bodies, rate_hz))
+        bare = asyncio.run(_load(base, PARSE_PATH, bodies, rate_hz))
     m50, b50 = statistics.median(missions), statistics.median(bare)
     return {
         "post_missions_rate_hz": rate_hz,

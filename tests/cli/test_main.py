@@ -6,7 +6,7 @@ import sys
 
 import pytest
 
-from service import cli
+from cli import main as cli
 
 
 def test_version_names_the_package(capsys: pytest.CaptureFixture[str]) -> None:
@@ -20,7 +20,7 @@ def test_version_names_the_package(capsys: pytest.CaptureFixture[str]) -> None:
 
 def test_console_script_help_runs() -> None:
     done = subprocess.run(
-        [sys.executable, "-m", "service.cli", "--help"], capture_output=True, text=True, check=False
+        [sys.executable, "-m", "cli.main", "--help"], capture_output=True, text=True, check=False
     )
     assert done.returncode == 0, done.stderr
     assert "usage: ontime" in done.stdout
@@ -29,7 +29,7 @@ def test_console_script_help_runs() -> None:
 def test_serve_refuses_a_public_host_without_a_token() -> None:
     env = {k: v for k, v in os.environ.items() if k != "ONTIME_TOKEN"}
     done = subprocess.run(
-        [sys.executable, "-m", "service.cli", "serve", "--host", "0.0.0.0", "--no-dashboard"],
+        [sys.executable, "-m", "cli.main", "serve", "--host", "0.0.0.0", "--no-dashboard"],
         capture_output=True,
         text=True,
         check=False,
@@ -42,6 +42,6 @@ def test_serve_refuses_a_public_host_without_a_token() -> None:
 
 def test_openapi_command_prints_the_schema() -> None:
     done = subprocess.run(
-        [sys.executable, "-m", "service.cli", "openapi"], capture_output=True, text=True, check=True
+        [sys.executable, "-m", "cli.main", "openapi"], capture_output=True, text=True, check=True
     )
     assert done.stdout.startswith("openapi: 3.")

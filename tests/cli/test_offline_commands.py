@@ -9,14 +9,14 @@ from pathlib import Path
 
 import pytest
 
-from service import cli
+from cli import main as cli
 from sim.scenarios import paper_mission
 from sim.spec import mission_to_dict
 
 
 def ontime(*args: str) -> subprocess.CompletedProcess[str]:
     return subprocess.run(
-        [sys.executable, "-m", "service.cli", *args], capture_output=True, text=True, check=False
+        [sys.executable, "-m", "cli.main", *args], capture_output=True, text=True, check=False
     )
 
 

@@ -7,7 +7,7 @@ from typing import Any
 
 import yaml
 
-from service.openapi_doc import openapi_schema, openapi_yaml
+from cli.openapi_doc import openapi_schema, openapi_yaml
 
 ROOT = Path(__file__).resolve().parents[2]
 

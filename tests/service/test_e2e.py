@@ -30,7 +30,7 @@ class ServeProcess:
             [
                 sys.executable,
                 "-m",
-                "service.cli",
+                "cli.main",
                 "serve",
                 "--port",
                 str(self.port),
@@ -107,7 +107,7 @@ def offline_lateness(n: int, tmp_path: Path) -> float:
     path = tmp_path / f"scenario{n}.json"
     path.write_text(json.dumps(mission_to_dict(paper_mission(n))))
     done = subprocess.run(
-        [sys.executable, "-m", "service.cli", "simulate", str(path), "--json"],
+        [sys.executable, "-m", "cli.main", "simulate", str(path), "--json"],
         capture_output=True,
         text=True,
         check=True,

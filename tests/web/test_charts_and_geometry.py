@@ -4,8 +4,8 @@ from __future__ import annotations
 
 import numpy as np
 
-from web import geometry, plots
-from web.fleet import FleetState
+from web import charts, geometry
+from web.state import FleetState
 
 
 def _track_with_profiles() -> FleetState:
@@ -24,7 +24,7 @@ def _track_with_profiles() -> FleetState:
 
 def test_velocity_series_shares_one_sorted_x_and_is_nan_only_outside_each_span() -> None:
     track = _track_with_profiles().robots["r1"]
-    s = plots.velocity_series(track)
+    s = charts.velocity_series(track)
     assert s.labels == ("planned", "reconfigured", "measured")
     assert np.all(np.diff(s.x) > 0)
     assert all(y.shape == s.x.shape for y in s.ys)
@@ -45,7 +45,7 @@ def test_reconfigured_profiles_chain_into_one_line_the_latest_winning() -> None:
     state = _track_with_profiles()
     state.apply({"type": "profile", "robot_id": "r1", "mission_id": "m1", "reason": "reconfigured",
                  "t_s": [7, 8, 9.5], "v_mps": [0.5, 1.8, 0]})  # fmt: skip
-    s = plots.velocity_series(state.robots["r1"])
+    s = charts.velocity_series(state.robots["r1"])
     assert s.labels == ("planned", "reconfigured", "measured")
     reconf = s.ys[1]
     assert reconf[s.x == 6.0][0] == 1.5  # the first re-plan, before the second starts
@@ -56,7 +56,7 @@ def test_reconfigured_profiles_chain_into_one_line_the_latest_winning() -> None:
 
 def test_margin_series_ends_at_the_latest_sample_and_ranges_below_zero() -> None:
     track = _track_with_profiles().robots["r1"]
-    s = plots.margin_series(track)
+    s = charts.margin_series(track)
     assert s.x[-1] == track.hist_t_s[-1]
     assert s.labels == ("margin", "deadline")
     assert np.all(s.ys[1] == 0)
@@ -65,19 +65,19 @@ def test_margin_series_ends_at_the_latest_sample_and_ranges_below_zero() -> None
 
 def test_series_of_a_long_history_stay_small() -> None:
     state = FleetState()
-    for k in range(3 * plots.MAX_POINTS):
+    for k in range(3 * charts.MAX_POINTS):
         state.apply({"type": "pose", "robot_id": "r1", "mission_id": "m1", "t_s": 0.1 * k,
                      "x": 0.0, "y": 0.0, "speed_mps": 1.0, "margin_s": 1.0})  # fmt: skip
     track = state.robots["r1"]
-    assert plots.velocity_series(track).x.size <= plots.MAX_POINTS + 1
-    assert plots.margin_series(track).x.size <= plots.MAX_POINTS + 1
+    assert charts.velocity_series(track).x.size <= charts.MAX_POINTS + 1
+    assert charts.margin_series(track).x.size <= charts.MAX_POINTS + 1
 
 
 def test_empty_track_gives_plottable_ranges() -> None:
     state = FleetState()
     state.apply({"type": "pose", "robot_id": "r1", "mission_id": None, "t_s": None,
                  "x": 0.0, "y": 0.0})  # fmt: skip
-    s = plots.velocity_series(state.robots["r1"])
+    s = charts.velocity_series(state.robots["r1"])
     assert s.y_range[1] > s.y_range[0]
 
 

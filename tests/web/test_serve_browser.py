@@ -54,7 +54,7 @@ def served(tmp_path_factory: pytest.TempPathFactory) -> Iterator[tuple[str, str]
     log = (tmp / "serve.log").open("w")
     env = {k: v for k, v in os.environ.items() if k != "ONTIME_TOKEN"}
     proc = subprocess.Popen(
-        [sys.executable, "-m", "service.cli", "serve", "--demo",
+        [sys.executable, "-m", "cli.main", "serve", "--demo",
          "--host", "127.0.0.1", "--port", str(api_port), "--viser-port", str(viser_port),
          "--db", str(tmp / "ontime.db"), "--speed", SPEED],
         stdout=log, stderr=subprocess.STDOUT, env=env,

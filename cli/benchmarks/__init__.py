@@ -1,0 +1,1 @@
+"""Benchmarks behind `ontime bench`: the sim, the service and the dashboard, as figures."""
