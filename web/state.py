@@ -13,28 +13,30 @@ import threading
 from collections import deque
 from collections.abc import Iterable, Mapping, Sequence
 from dataclasses import dataclass, field
-from typing import Any, Literal, Protocol
+from typing import Any, Literal, Protocol, get_args
 
 import numpy as np
+
+from service.schemas import ENDED_STATUSES, AlertType
 
 Status = Literal["on_plan", "catching_up", "held", "late", "idle"]
 """How a robot is doing, as its colour says: `on_plan` following with margin >= 0,
 `catching_up` on a re-planned profile, `held` stopping, waiting or bypassing for an obstacle,
 `late` margin negative (whatever the mode), `idle` without a mission or done."""
 
-ALERT_TYPES = frozenset(
-    {"margin_negative", "margin_recovered", "mission_late", "mission_completed", "worker_failed"}
-)
-TERMINAL_MISSION_STATUSES = frozenset(
-    {"completed", "done", "cancelled", "canceled", "failed", "rejected", "late"}
-)
+ALERT_TYPES: frozenset[str] = frozenset(get_args(AlertType))
 
-TRAIL_STEP_M = 0.05  # [m] a new trail point once the robot moved this far (or changed status)
-TRAIL_MAX_POINTS = 20_000  # past this a trail keeps every second point
-HISTORY_MAX_SAMPLES = 4_000  # past this a robot's time series keeps every second sample
-PROFILE_MAX_PIECES = 8  # reconfigured profiles kept per mission (the latest)
-RECENT_MAX = 50  # alerts and events kept for the panel
-PAST_MISSIONS_KEPT = 20
+
+@dataclass(frozen=True, slots=True)
+class StateLimits:
+    """How much `FleetState` keeps; past a limit it thins or drops the oldest."""
+
+    trail_step_m: float = 0.05  # [m] a new trail point once the robot moved this far
+    trail_max_points: int = 20_000  # past this a trail keeps every second point
+    history_max_samples: int = 4_000  # past this a time series keeps every second sample
+    profile_max_pieces: int = 8  # reconfigured profiles kept per mission (the latest)
+    recent_max: int = 50  # alerts and events kept for the panel
+    past_missions_kept: int = 20  # per robot: late news of these missions is ignored
 
 
 class FixtureLike(Protocol):
@@ -205,7 +207,7 @@ class RobotTrack:
 
 
 def _is_live(mission: Mapping[str, Any]) -> bool:
-    return bool(mission) and str(mission.get("status", "")).lower() not in TERMINAL_MISSION_STATUSES
+    return bool(mission) and str(mission.get("status", "")) not in ENDED_STATUSES
 
 
 def _num(value: Any) -> float | None:
@@ -237,7 +239,8 @@ class FleetState:
     Writers call `apply`; a reader holds `lock` while it copies what it needs.
     """
 
-    def __init__(self, fab_map: MapView | None = None) -> None:
+    def __init__(self, fab_map: MapView | None = None, limits: StateLimits = StateLimits()) -> None:
+        self.limits = limits
         self.lock = threading.Lock()
         self.map: MapView | None = fab_map
         self.map_version = 0
@@ -246,9 +249,9 @@ class FleetState:
         self.missions: dict[str, dict[str, Any]] = {}
         self.obstacles: dict[str, dict[str, Any]] = {}
         self.obstacles_version = 0
-        self.alerts: deque[tuple[int, dict[str, Any]]] = deque(maxlen=RECENT_MAX)
+        self.alerts: deque[tuple[int, dict[str, Any]]] = deque(maxlen=limits.recent_max)
         self.alerts_seq = 0  # sequence number of the latest alert
-        self.events: deque[dict[str, Any]] = deque(maxlen=RECENT_MAX)
+        self.events: deque[dict[str, Any]] = deque(maxlen=limits.recent_max)
         self.events_version = 0
         self.ignored = 0  # messages of a type the dashboard does not know
 
@@ -295,7 +298,7 @@ class FleetState:
             return False
         if track.mission_id is not None:
             track.past_missions.append(track.mission_id)
-            del track.past_missions[:-PAST_MISSIONS_KEPT]
+            del track.past_missions[: -self.limits.past_missions_kept]
         track.reset_mission(str(mission_id))
         mission = self.missions.get(str(mission_id))
         if mission is not None:
@@ -326,12 +329,12 @@ class FleetState:
         if (
             not track.trail_x
             or track.trail_status[-1] != status
-            or math.hypot(x - track.trail_x[-1], y - track.trail_y[-1]) >= TRAIL_STEP_M
+            or math.hypot(x - track.trail_x[-1], y - track.trail_y[-1]) >= self.limits.trail_step_m
         ):
             track.trail_x.append(x)
             track.trail_y.append(y)
             track.trail_status.append(status)
-            if len(track.trail_x) > TRAIL_MAX_POINTS:
+            if len(track.trail_x) > self.limits.trail_max_points:
                 # Keep the latest point exactly: the trail must end under the robot.
                 last = (track.trail_x[-1], track.trail_y[-1], track.trail_status[-1])
                 track.trail_x = [*track.trail_x[:-1:2], last[0]]
@@ -347,7 +350,7 @@ class FleetState:
                 track.speed_mps if track.speed_mps is not None else math.nan
             )
             track.hist_margin_s.append(track.margin_s if track.margin_s is not None else math.nan)
-            if len(track.hist_t_s) > HISTORY_MAX_SAMPLES:
+            if len(track.hist_t_s) > self.limits.history_max_samples:
                 track.hist_t_s = track.hist_t_s[::2]
                 track.hist_speed_mps = track.hist_speed_mps[::2]
                 track.hist_margin_s = track.hist_margin_s[::2]
@@ -366,7 +369,7 @@ class FleetState:
         piece = ProfilePiece(t[order], v[order])
         if msg.get("reason") == "reconfigured":
             track.reconfigured.append(piece)
-            del track.reconfigured[:-PROFILE_MAX_PIECES]
+            del track.reconfigured[: -self.limits.profile_max_pieces]
         else:
             # A planned profile that starts no later than the ones kept is a new plan;
             # one that starts later extends the plan (a profile per leg).

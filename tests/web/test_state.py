@@ -8,10 +8,10 @@ from typing import Any
 import numpy as np
 import pytest
 
+from cli.benchmarks.dashboard import SyntheticFleet
+from service.schemas import ENDED_STATUSES
 from sim.types import Rect
-from web import fleet as fleet_mod
-from web.bench import SyntheticFleet
-from web.fleet import FleetState, MapView, path_from_mission, robot_status
+from web.state import FleetState, MapView, StateLimits, path_from_mission, robot_status
 
 
 def pose(robot: str = "r1", mission: str | None = "m1", t: float | None = 1.0, **kw: Any) -> dict:
@@ -104,12 +104,8 @@ def test_trail_grows_by_distance_and_by_status_change() -> None:
     assert track.trail_status == ["on_plan", "on_plan", "held"]
 
 
-def test_long_trail_is_thinned_and_still_ends_under_the_robot(
-    monkeypatch: pytest.MonkeyPatch,
-) -> None:
-    monkeypatch.setattr(fleet_mod, "TRAIL_MAX_POINTS", 10)
-    monkeypatch.setattr(fleet_mod, "HISTORY_MAX_SAMPLES", 10)
-    state = FleetState()
+def test_long_trail_is_thinned_and_still_ends_under_the_robot() -> None:
+    state = FleetState(limits=StateLimits(trail_max_points=10, history_max_samples=10))
     for k in range(25):
         state.apply(pose(x=float(k), t=float(k)))
     track = state.robots["r1"]
@@ -174,6 +170,16 @@ def test_mission_queued_behind_a_running_one_waits_for_its_first_pose() -> None:
     state.apply({"type": "mission", "mission": {**MISSION, "status": "completed"}})
     state.apply({"type": "mission", "mission": {**MISSION, "id": "m3", "status": "queued"}})
     assert state.robots["r1"].mission_id == "m3"  # nothing runs: the next one shows
+
+
+@pytest.mark.parametrize("ended", sorted(ENDED_STATUSES))
+def test_every_status_the_service_ends_a_mission_with_frees_the_robot(ended: str) -> None:
+    state = FleetState()
+    state.apply({"type": "mission", "mission": MISSION})
+    state.apply(pose(mission="m1", t=1.0))
+    state.apply({"type": "mission", "mission": {**MISSION, "status": ended}})
+    state.apply({"type": "mission", "mission": {**MISSION, "id": "m2", "status": "queued"}})
+    assert state.robots["r1"].mission_id == "m2"
 
 
 def test_finished_mission_does_not_take_over_the_robot() -> None:
