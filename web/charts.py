@@ -1,4 +1,4 @@
-"""The selected robot's plots as uPlot arrays: v(t) (the paper's Fig. 5), margin(t) (Fig. 7).
+"""The selected robot's uPlot charts: v(t) (the paper's Fig. 5) and margin(t) (Fig. 7).
 
 uPlot wants one x array shared by every series. viser sends float arrays, so a gap is NaN;
 uPlot then skips the point but joins its neighbours, and cannot range an axis that holds NaN.
@@ -8,13 +8,19 @@ explicit y range.
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+import math
+from dataclasses import dataclass, field
+from typing import Protocol
 
 import numpy as np
+import viser
+import viser.uplot as uplot
 
 from web.state import ProfilePiece, RobotTrack
 
 MAX_POINTS = 1_500  # samples of a measured series sent to a plot
+RETIRE_AFTER_S = 30.0  # [s] a replaced chart stays (hidden) this long before it is removed
+V_COLORS = {"planned": "#64748b", "reconfigured": "#f97316", "measured": "#2563eb"}
 
 
 @dataclass(frozen=True, slots=True)
@@ -126,3 +132,160 @@ def _range(
     if hi - lo < least:
         hi = lo + least
     return (lo, hi)
+
+
+# -- the charts in a browser's panel -----------------------------------------------------
+
+
+@dataclass(slots=True)
+class Chart:
+    """One uPlot chart: its handle, its fixed y range, the robot it shows."""
+
+    handle: viser.GuiUplotHandle
+    y_range: tuple[float, float]
+    key: str
+
+
+class _ChartKind(Protocol):
+    def roomy_range(self, lo: float, hi: float) -> tuple[float, float]: ...
+
+    def add(
+        self, gui: viser.GuiApi, y_range: tuple[float, float], data: tuple[np.ndarray, ...]
+    ) -> viser.GuiUplotHandle: ...
+
+
+@dataclass(slots=True)
+class RobotCharts:
+    """One browser's v(t) and margin(t) charts of the robot it selected."""
+
+    v: Chart | None = None
+    m: Chart | None = None
+    drawn: tuple[str, int] = ("", -1)  # (robot, series version) on the charts
+    retired: list[tuple[float, viser.GuiUplotHandle]] = field(default_factory=list)
+
+    def draw(self, gui: viser.GuiApi, key: str, v: Series, m: Series, now: float) -> None:
+        """Show `v` and `m` for robot `key` (call inside the client's atomic() and folder)."""
+        self.v = self._update(gui, self.v, key, v, _VELOCITY, now)
+        self.m = self._update(gui, self.m, key, m, _MARGIN, now)
+
+    def remove_retired(self, now: float) -> None:
+        for retired_at, handle in list(self.retired):
+            if now - retired_at > RETIRE_AFTER_S:
+                handle.remove()
+                self.retired.remove((retired_at, handle))
+
+    def _update(
+        self,
+        gui: viser.GuiApi,
+        chart: Chart | None,
+        key: str,
+        series: Series,
+        kind: _ChartKind,
+        now: float,
+    ) -> Chart:
+        """Update a chart's data; make it anew for another robot, or when its data outgrow its
+        y range. uPlot keeps growing with new data but stops once its scales or
+        series change, so those are fixed per chart, with room to spare."""
+        lo, hi = _data_range(series)
+        fits = chart is not None and chart.y_range[0] <= lo and hi <= chart.y_range[1]
+        if chart is not None and chart.key == key and fits:
+            chart.handle.data = series.data
+            return chart
+        y_range = kind.roomy_range(lo, hi)
+        if chart is not None:
+            if chart.key == key:
+                y_range = _union(y_range, chart.y_range)
+            # Removed later, not now: viser drops a chart's creation still waiting for a
+            # lagging browser when it is removed, but not its data updates, which the
+            # browser then reports as errors.
+            chart.handle.visible = False
+            self.retired.append((now, chart.handle))
+        return Chart(kind.add(gui, y_range, series.data), y_range, key)
+
+
+class _Velocity:
+    @staticmethod
+    def roomy_range(lo: float, hi: float) -> tuple[float, float]:
+        """From 0 to well above the top: a re-plan at the max limits goes ~1.5x the planned."""
+        return (min(0.0, _nice((lo, lo), 0.5)[0]), _nice((0.0, max(1.0, 1.45 * hi)), 0.5)[1])
+
+    @staticmethod
+    def add(
+        gui: viser.GuiApi, y_range: tuple[float, float], data: tuple[np.ndarray, ...]
+    ) -> viser.GuiUplotHandle:
+        return gui.add_uplot(
+            data,
+            _v_series(("planned", "reconfigured", "measured")),
+            title="v(t) [m/s]: planned, reconfigured, measured",
+            scales=_scales(y_range),
+            legend=uplot.Legend(show=True),
+            aspect=2.0,
+            order=23,
+        )
+
+
+class _Margin:
+    @staticmethod
+    def roomy_range(lo: float, hi: float) -> tuple[float, float]:
+        """Room below zero for the delays to come, and above the margin at the start."""
+        top = max(10.0, 1.1 * hi)
+        bottom = min(-10.0, -0.5 * top, 1.2 * lo)
+        return _nice((bottom, top), 5.0)
+
+    @staticmethod
+    def add(
+        gui: viser.GuiApi, y_range: tuple[float, float], data: tuple[np.ndarray, ...]
+    ) -> viser.GuiUplotHandle:
+        return gui.add_uplot(
+            data,
+            _m_series(),
+            title="margin(t) [s]",
+            scales=_scales(y_range),
+            legend=uplot.Legend(show=True),
+            aspect=2.0,
+            order=24,
+        )
+
+
+_VELOCITY = _Velocity()
+_MARGIN = _Margin()
+
+
+def _v_series(labels: tuple[str, ...]) -> tuple[uplot.Series, ...]:
+    series: list[uplot.Series] = [uplot.Series(label="t [s]")]
+    for label in labels:
+        if label == "planned":
+            series.append(uplot.Series(label=label, stroke=V_COLORS[label], width=2, dash=(6, 4)))
+        elif label == "measured":
+            series.append(uplot.Series(label=label, stroke=V_COLORS[label], width=1.5))
+        else:
+            series.append(uplot.Series(label=label, stroke=V_COLORS["reconfigured"], width=2))
+    return tuple(series)
+
+
+def _m_series() -> tuple[uplot.Series, ...]:
+    return (
+        uplot.Series(label="t [s]"),
+        uplot.Series(label="margin", stroke="#16a34a", width=2),
+        uplot.Series(label="deadline", stroke="#dc2626", width=1, dash=(4, 4)),
+    )
+
+
+def _data_range(series: Series) -> tuple[float, float]:
+    finite = [y[np.isfinite(y)] for y in series.ys]
+    values = np.concatenate(finite) if finite else np.zeros(0)
+    return (float(values.min()), float(values.max())) if values.size else (0.0, 0.0)
+
+
+def _scales(y_range: tuple[float, float]) -> dict[str, uplot.Scale]:
+    return {"x": uplot.Scale(time=False, auto=True), "y": uplot.Scale(range=y_range)}
+
+
+def _union(a: tuple[float, float], b: tuple[float, float]) -> tuple[float, float]:
+    return (min(a[0], b[0]), max(a[1], b[1]))
+
+
+def _nice(y_range: tuple[float, float], step: float) -> tuple[float, float]:
+    """The range widened to multiples of `step`, so that it rarely changes."""
+    lo, hi = y_range
+    return (math.floor(lo / step) * step, math.ceil(hi / step) * step)

@@ -1,0 +1,400 @@
+"""The dashboard's side panel: fleet table, alerts, operator actions, each browser's controls."""
+
+from __future__ import annotations
+
+import html
+import logging
+import math
+import threading
+import time
+from collections.abc import Mapping
+from dataclasses import dataclass, field
+from typing import Any, Literal, Protocol
+
+import numpy as np
+import viser
+
+from web import charts
+from web.charts import RobotCharts
+from web.state import FleetState, RobotTrack, Status, robot_status
+from web.style import STATUS_LABEL, STATUS_RGB, stylesheet
+
+log = logging.getLogger(__name__)
+
+NotificationColor = Literal["red", "green", "blue", "gray"]
+ALERT_COLOR: dict[str, NotificationColor] = {
+    "margin_negative": "red",
+    "mission_late": "red",
+    "worker_failed": "red",
+    "margin_recovered": "green",
+    "mission_completed": "blue",
+}
+NO_OBSTACLE = "(none)"
+NO_ROBOT = "(none)"
+
+
+class Actions(Protocol):
+    """What an operator can do from the dashboard; the service implements it thread-safely."""
+
+    def remove_obstacle(self, obstacle_id: str) -> None: ...
+
+    def drop_obstacle(self, robot_id: str, ahead_m: float) -> None: ...
+
+
+@dataclass(slots=True)
+class ClientPanel:
+    """One browser's own controls: which robot it looks at, whether its camera follows it."""
+
+    client: viser.ClientHandle
+    folder: viser.GuiFolderHandle
+    robot: viser.GuiDropdownHandle[str]
+    follow: viser.GuiCheckboxHandle
+    charts: RobotCharts = field(default_factory=RobotCharts)
+
+
+class Panel:
+    """The GUI of the dashboard. `build(server)` once, then the `draw_*` methods redraw what
+    changed (render thread); viser calls the client and button callbacks on its own threads."""
+
+    def __init__(self, state: FleetState, actions: Actions | None, demo: bool) -> None:
+        self.state = state
+        self.actions = actions
+        self.demo = demo
+        self._clients: dict[int, ClientPanel] = {}
+        self._clients_lock = threading.Lock()
+        self._alerts_sent = 0
+        self._obstacles_drawn = -1
+        self._table_html = ""
+        self._header_html = ""
+        self._alerts_html = ""
+
+    # -- building ------------------------------------------------------------------------
+
+    def build(self, server: viser.ViserServer) -> None:
+        gui = server.gui
+        gui.add_html(f"<style>{stylesheet()}</style>", order=0)
+        legend = " ".join(
+            f'<span class="ontime-legend-item"><span class="ontime-swatch ontime-status-{s}">'
+            f"</span>{STATUS_LABEL[s]}</span>"
+            for s in STATUS_RGB
+        )
+        self._header = gui.add_html("", order=1)
+        gui.add_html(f'<div class="ontime-legend">{legend}</div>', order=2)
+        with gui.add_folder("Fleet", order=10):
+            self._table = gui.add_html("", order=11)
+        with gui.add_folder("Obstacles", order=40):
+            self._obstacle_list = gui.add_html("", order=41)
+            self._obstacle_pick = gui.add_dropdown("Obstacle", (NO_OBSTACLE,), order=42)
+            self._remove_button = gui.add_button(
+                "Remove obstacle", disabled=True, color="orange", order=43,
+                hint="An operator moved it away: the waiting robot goes on.",
+            )  # fmt: skip
+        self._remove_button.on_click(self._remove_clicked)
+        self._drop_button: viser.GuiButtonHandle | None = None
+        if self.demo:
+            with gui.add_folder("Demo", order=50):
+                self._drop_ahead = gui.add_number(
+                    "Ahead [m]", initial_value=3.0, min=0.5, max=20.0, step=0.5, order=51
+                )
+                self._drop_button = gui.add_button(
+                    "Drop obstacle ahead of robot", color="red", order=52,
+                    hint="Puts an obstacle on the selected robot's path.",
+                )  # fmt: skip
+            self._drop_button.on_click(self._drop_clicked)
+        with gui.add_folder("Alerts", order=60):
+            self._alert_log = gui.add_html(_muted("No alerts yet."), order=61)
+        server.on_client_connect(self._client_connected)
+        server.on_client_disconnect(self._client_disconnected)
+
+    def _client_connected(self, client: viser.ClientHandle) -> None:
+        gui = client.gui
+        with self.state.lock:
+            ids = self.state.robot_ids()
+        folder = gui.add_folder("Selected robot", order=20)
+        with folder:
+            robot = gui.add_dropdown("Robot", tuple(ids) or (NO_ROBOT,), order=21)
+            follow = gui.add_checkbox("Follow with camera", False, order=22)
+        panel = ClientPanel(client, folder, robot, follow)
+
+        @follow.on_update
+        def _(_: Any) -> None:
+            if follow.value:
+                self._aim_camera(panel, jump=True)
+
+        @robot.on_update
+        def _(_: Any) -> None:
+            if follow.value:
+                self._aim_camera(panel, jump=True)
+
+        with self._clients_lock:
+            self._clients[client.client_id] = panel
+
+    def _client_disconnected(self, client: viser.ClientHandle) -> None:
+        with self._clients_lock:
+            self._clients.pop(client.client_id, None)
+
+    def _panels(self) -> list[ClientPanel]:
+        with self._clients_lock:
+            return list(self._clients.values())
+
+    # -- drawing -------------------------------------------------------------------------
+
+    def draw_table(self) -> None:
+        """The header, the fleet table, the alert log and each browser's robot choices."""
+        with self.state.lock:
+            ids = self.state.robot_ids()
+            robots = [self.state.robots[i] for i in ids]
+            rows = [_row(r, self.state.missions.get(r.mission_id or "")) for r in robots]
+            map_name = self.state.map.name if self.state.map else ""
+            n_obstacles = len(self.state.obstacles)
+            alerts = [a for _, a in self.state.alerts][-8:]
+        late = sum(1 for row in rows if row.late)
+        header = (
+            f'<div class="ontime-header"><b>ontime</b> · map <b>{html.escape(map_name)}</b> · '
+            f"{_count(len(rows), 'robot')} · "
+            + (f'<b class="ontime-late">{late} late</b>' if late else "0 late")
+            + f" · {_count(n_obstacles, 'obstacle')}</div>"
+        )
+        if header != self._header_html:
+            self._header.content = self._header_html = header
+        table = _table_html(rows)
+        if table != self._table_html:
+            self._table.content = self._table_html = table
+        alerts_html = _alerts_html(alerts)
+        if alerts_html != self._alerts_html:
+            self._alert_log.content = self._alerts_html = alerts_html
+        options = tuple(ids) or (NO_ROBOT,)
+        for panel in self._panels():
+            if panel.robot.options != options:
+                panel.robot.options = options
+
+    def draw_charts(self) -> None:
+        """Each browser's v(t) and margin(t) of the robot it selected, if they changed."""
+        now = time.monotonic()
+        for panel in self._panels():
+            robot_id = panel.robot.value
+            with self.state.lock:
+                track = self.state.robots.get(robot_id)
+                if track is None or panel.charts.drawn == (robot_id, track.series_version):
+                    continue
+                panel.charts.drawn = (robot_id, track.series_version)
+                v = charts.velocity_series(track)
+                m = charts.margin_series(track)
+            with panel.client.atomic(), panel.folder:
+                # keyed by the robot, not the mission: a new mission reuses the charts
+                panel.charts.draw(panel.client.gui, robot_id, v, m, now)
+            panel.charts.remove_retired(now)
+
+    def draw_obstacles(self) -> None:
+        """The obstacle list and the remove control, when the obstacles changed."""
+        with self.state.lock:
+            version = self.state.obstacles_version
+            if version == self._obstacles_drawn:
+                return
+            obstacles = {k: dict(v) for k, v in self.state.obstacles.items()}
+        self._obstacles_drawn = version
+        ids = sorted(obstacles)
+        # Only on change: setting the options re-renders the dropdown (and closes it if open).
+        options = tuple(ids) or (NO_OBSTACLE,)
+        if self._obstacle_pick.options != options:
+            self._obstacle_pick.options = options
+        disabled = not ids or self.actions is None
+        if self._remove_button.disabled != disabled:
+            self._remove_button.disabled = disabled
+        items = "".join(
+            f"<li><b>{html.escape(i)}</b> at ({float(o.get('x', 0)):.1f}, "
+            f"{float(o.get('y', 0)):.1f}) m"
+            + (f", ahead of {html.escape(str(o['robot_id']))}" if o.get("robot_id") else "")
+            + "</li>"
+            for i, o in sorted(obstacles.items())
+        )
+        content = (
+            f'<ul class="ontime-obstacles">{items}</ul>'
+            if items
+            else _muted("No obstacles on the floor.")
+        )
+        if self._obstacle_list.content != content:
+            self._obstacle_list.content = content
+
+    def send_alerts(self, server: viser.ViserServer) -> None:
+        """Every new alert as a notification in every open browser."""
+        with self.state.lock:
+            new = self.state.alerts_after(self._alerts_sent)
+        if not new:
+            return
+        self._alerts_sent = new[-1][0]
+        clients = list(server.get_clients().values())
+        for _, alert in new:
+            title, body = _alert_text(alert)
+            kind = str(alert.get("type"))
+            bad = ALERT_COLOR.get(kind) == "red"
+            for client in clients:
+                client.add_notification(
+                    title,
+                    body,
+                    color=ALERT_COLOR.get(kind, "gray"),
+                    auto_close_seconds=60.0 if bad else 8.0,
+                )
+
+    def follow_cameras(self) -> None:
+        for panel in self._panels():
+            if panel.follow.value:
+                self._aim_camera(panel, jump=False)
+
+    def _aim_camera(self, panel: ClientPanel, jump: bool) -> None:
+        with self.state.lock:
+            track = self.state.robots.get(panel.robot.value)
+            if track is None or not track.has_pose:
+                return
+            target = np.array([track.x, track.y, 0.3])
+        camera = panel.client.camera
+        with panel.client.atomic():
+            if jump:
+                camera.look_at = target
+                camera.position = target + np.array([-4.0, -4.0, 3.5])
+                camera.look_at = target
+            else:
+                delta = target - np.asarray(camera.look_at)
+                if float(np.abs(delta).max()) > 1e-3:
+                    camera.position = np.asarray(camera.position) + delta
+
+    # -- operator actions ----------------------------------------------------------------
+
+    def _remove_clicked(self, event: Any) -> None:
+        obstacle_id = self._obstacle_pick.value
+        if self.actions is None or obstacle_id == NO_OBSTACLE:
+            return
+        try:
+            self.actions.remove_obstacle(obstacle_id)
+        except Exception as exc:
+            log.exception("remove_obstacle(%r) failed", obstacle_id)
+            if event.client is not None:
+                event.client.add_notification(
+                    "Could not remove the obstacle", str(exc), color="red", auto_close_seconds=10
+                )
+
+    def _drop_clicked(self, event: Any) -> None:
+        panel = self._clients.get(event.client_id) if event.client_id is not None else None
+        robot_id = panel.robot.value if panel is not None else NO_ROBOT
+        if self.actions is None or robot_id == NO_ROBOT:
+            return
+        try:
+            self.actions.drop_obstacle(robot_id, float(self._drop_ahead.value))
+        except Exception as exc:
+            log.exception("drop_obstacle(%r) failed", robot_id)
+            if event.client is not None:
+                event.client.add_notification(
+                    "Could not drop an obstacle", str(exc), color="red", auto_close_seconds=10
+                )
+
+
+# -- formatting ------------------------------------------------------------------------
+
+
+@dataclass(frozen=True, slots=True)
+class _Row:
+    """One line of the fleet table, as text."""
+
+    robot: str
+    mission: str
+    leg: str
+    mode: str
+    lateness: str  # [s]
+    margin: str  # [s]
+    status: Status
+
+    @property
+    def late(self) -> bool:
+        return self.status == "late"
+
+
+def _count(n: int, noun: str) -> str:
+    return f"{n} {noun}" if n == 1 else f"{n} {noun}s"
+
+
+def _muted(text: str) -> str:
+    return f'<div class="ontime-muted">{html.escape(text)}</div>'
+
+
+def _fmt(value: float | None, fmt: str = "{:.1f}") -> str:
+    return "–" if value is None or not math.isfinite(value) else fmt.format(value)
+
+
+def _row(r: RobotTrack, mission: Mapping[str, Any] | None) -> _Row:
+    n_legs = len(mission.get("waypoints") or ()) if mission else 0
+    leg = "–" if r.leg is None else (f"{r.leg}/{n_legs}" if n_legs else str(r.leg))
+    return _Row(
+        robot=r.robot_id,
+        mission=r.mission_id or "–",
+        leg=leg,
+        mode=r.mode if r.has_pose else "–",
+        lateness=_fmt(r.lateness_s),
+        margin=_fmt(r.margin_s),
+        status=robot_status(r.mode, r.margin_s),
+    )
+
+
+# (title, right-aligned)
+_COLUMNS = (
+    ("Robot", False), ("Mission", False), ("Leg", True), ("Mode", False),
+    ("Late [s]", True), ("Margin [s]", True),
+)  # fmt: skip
+
+
+def _table_html(rows: list[_Row]) -> str:
+    if not rows:
+        return _muted("No robots reported yet.")
+    head = "".join(
+        f'<th class="ontime-num">{h}</th>' if num else f"<th>{h}</th>" for h, num in _COLUMNS
+    )
+    body = []
+    for row in rows:
+        dot = f'<span class="ontime-dot ontime-status-{row.status}"></span>'
+        cells = (
+            f"<td>{dot}{html.escape(row.robot)}</td>"
+            f"<td>{html.escape(row.mission)}</td>"
+            f'<td class="ontime-num">{row.leg}</td>'
+            f"<td>{html.escape(row.mode)}</td>"
+            f'<td class="ontime-num">{row.lateness}</td>'
+            f'<td class="ontime-num ontime-margin">{row.margin}</td>'
+        )
+        late_attr = ' data-late="true"' if row.late else ""
+        body.append(f'<tr data-robot="{html.escape(row.robot)}"{late_attr}>{cells}</tr>')
+    return (
+        '<div class="ontime-table-wrap"><table class="ontime-fleet">'
+        f"<thead><tr>{head}</tr></thead><tbody>{''.join(body)}</tbody></table></div>"
+    )
+
+
+def _alert_text(alert: Mapping[str, Any]) -> tuple[str, str]:
+    kind = str(alert.get("type"))
+    robot = str(alert.get("robot_id") or "?")
+    margin = alert.get("margin_s")
+    titles = {
+        "margin_negative": f"{robot}: predicted late",
+        "mission_late": f"{robot}: mission late",
+        "margin_recovered": f"{robot}: back within its margin",
+        "mission_completed": f"{robot}: mission completed",
+        "worker_failed": f"{robot}: worker failed",
+    }
+    title = titles.get(kind, f"{robot}: {kind}")
+    body = str(alert.get("message") or "")
+    if not body and isinstance(margin, int | float):
+        body = f"margin {margin:.1f} s"
+    return title, body
+
+
+def _alerts_html(alerts: list[dict[str, Any]]) -> str:
+    if not alerts:
+        return _muted("No alerts yet.")
+    items = []
+    for alert in reversed(alerts):
+        title, body = _alert_text(alert)
+        bad = ALERT_COLOR.get(str(alert.get("type"))) == "red"
+        cls = ' class="ontime-alert-bad"' if bad else ""
+        when = str(alert.get("time") or "")[11:19]
+        items.append(
+            f"<li{cls}><b>{html.escape(title)}</b> "
+            f'{html.escape(body)} <span class="ontime-when">{html.escape(when)}</span></li>'
+        )
+    return f'<ul class="ontime-alerts">{"".join(items)}</ul>'

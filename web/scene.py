@@ -1,0 +1,337 @@
+"""The dashboard's 3D scene: the fab floor, the robots, their paths and trails, the obstacles."""
+
+from __future__ import annotations
+
+import math
+import time
+from dataclasses import dataclass, field
+from typing import Any
+
+import numpy as np
+import viser
+
+from web import geometry
+from web.state import FleetState, Status
+from web.style import STATUS_RGB
+
+FIXTURE_HEIGHT_M = {"wall": 1.2, "equipment": 1.0}  # low enough to see robots behind them
+FIXTURE_RGB = {"wall": (132, 140, 152), "equipment": (190, 202, 218)}
+OBSTACLE_RGB = (249, 115, 22)
+OBSTACLE_HEIGHT_M = 1.1
+PATH_RGB = (71, 85, 105)
+LABEL_HEIGHT_M = 0.95
+LABEL_STEP_M = 0.05  # [m] a label moves once its robot moved this far
+TRAIL_CHUNK = 400  # trail points per line-segment node; full chunks are never resent
+
+
+@dataclass(frozen=True, slots=True)
+class _Shown:
+    """A robot as the scene draws it, copied under the state's lock."""
+
+    robot_id: str
+    pose_version: int
+    x: float  # [m]
+    y: float  # [m]
+    theta: float  # [rad]
+    status: Status
+
+
+@dataclass(slots=True)
+class _TrailNodes:
+    mission_id: str | None = None
+    version: int = -1
+    points: int = 0  # trail points drawn
+    chunks: list[viser.LineSegmentsHandle] = field(default_factory=list)
+
+
+@dataclass(frozen=True, slots=True)
+class _TrailUpdate:
+    """What changed in a robot's trail: points from index `first` on, of `n` in all."""
+
+    robot_id: str
+    mission_id: str | None
+    version: int
+    restart: bool  # a new mission or a thinned trail: draw it anew
+    first: int
+    n: int
+    xs: np.ndarray  # [m] shape (n - first,)
+    ys: np.ndarray  # [m] shape (n - first,)
+    rgbs: list[tuple[int, int, int]]
+
+
+class Scene:
+    """Draws `state` into a viser scene; each method redraws only what changed since its last
+    call (render thread only)."""
+
+    def __init__(self, state: FleetState, label_hz: float) -> None:
+        self.state = state
+        self.label_hz = label_hz  # [Hz] robot id labels move at most this often
+        self._map_drawn = -1
+        self._map_nodes: list[viser.SceneNodeHandle] = []
+        self._roster: list[str] = []
+        self._roster_drawn = -1
+        self._pose_drawn: dict[str, int] = {}
+        self._colors = np.zeros((0, 3), dtype=np.uint8)
+        self._body: viser.BatchedMeshHandle | None = None
+        self._wheels: viser.BatchedMeshHandle | None = None
+        self._details: viser.BatchedMeshHandle | None = None
+        self._labels: dict[str, viser.LabelHandle] = {}
+        self._label_xy: dict[str, tuple[float, float]] = {}
+        self._next_labels = 0.0
+        self._paths: dict[str, tuple[int, viser.LineSegmentsHandle | None]] = {}
+        self._trails: dict[str, _TrailNodes] = {}
+        self._obstacles_drawn = -1
+        self._obstacle_nodes: dict[str, tuple[viser.BoxHandle, viser.LabelHandle]] = {}
+        self._obstacle_drawn: dict[str, dict[str, Any]] = {}
+        self._meshes = geometry.robot_meshes()
+
+    def draw_map(self, server: viser.ViserServer) -> None:
+        with self.state.lock:
+            version, view = self.state.map_version, self.state.map
+        if version == self._map_drawn:
+            return
+        self._map_drawn = version
+        for handle in self._map_nodes:
+            handle.remove()
+        self._map_nodes = []
+        if view is None:
+            return
+        xmin, ymin, xmax, ymax = view.bounds
+        cx, cy = (xmin + xmax) / 2, (ymin + ymax) / 2
+        w, h = xmax - xmin, ymax - ymin
+        floor = server.scene.add_grid(
+            "/map/floor",
+            width=w,
+            height=h,
+            cell_size=1.0,
+            section_size=5.0,
+            cell_color=(214, 218, 224),
+            section_color=(160, 168, 180),
+            plane_color=(246, 247, 249),
+            plane_opacity=1.0,
+            position=(cx, cy, 0.0),
+        )
+        self._map_nodes.append(floor)
+        for i, f in enumerate(view.fixtures):
+            height = FIXTURE_HEIGHT_M.get(f.kind, 1.0)
+            box = server.scene.add_box(
+                f"/map/fixtures/{i}",
+                color=FIXTURE_RGB.get(f.kind, (205, 196, 176)),
+                dimensions=(f.length_m, f.width_m, height),
+                position=(f.cx, f.cy, height / 2),
+                wxyz=geometry.wxyz_from_yaw(f.yaw),
+            )
+            self._map_nodes.append(box)
+        span = max(w, h)
+        # an overview of the whole floor, aimed right of its centre so that the panel on
+        # the right covers as little of it as it can
+        server.initial_camera.look_at = (cx + 0.1 * span, cy, 0.0)
+        server.initial_camera.position = (cx + 0.1 * span, cy - 0.5 * span, 0.55 * span)
+
+    def draw_fleet(self, server: viser.ViserServer) -> None:
+        with self.state.lock:
+            roster_version = self.state.roster_version
+            ids = self.state.robot_ids()
+            rows = [
+                _Shown(r.robot_id, r.pose_version, r.x, r.y, r.theta, r.status)
+                for r in (self.state.robots[i] for i in ids)
+                if r.has_pose
+            ]
+        shown = [row.robot_id for row in rows]
+        if shown != self._roster or roster_version != self._roster_drawn:
+            self._rebuild_fleet(server, shown)
+            self._roster_drawn = roster_version
+        if not rows:
+            return
+        changed = [row for row in rows if self._pose_drawn.get(row.robot_id) != row.pose_version]
+        if not changed:
+            return
+        xy = np.array([[row.x, row.y, 0.0] for row in rows])
+        wxyzs = geometry.wxyzs_from_yaws(np.array([row.theta for row in rows]))
+        colors = np.array([STATUS_RGB[row.status] for row in rows], dtype=np.uint8)
+        assert self._body is not None and self._wheels is not None and self._details is not None
+        for handle in (self._body, self._wheels, self._details):
+            handle.batched_positions = xy
+            handle.batched_wxyzs = wxyzs
+        if not np.array_equal(colors, self._colors):
+            self._body.batched_colors = colors
+            self._colors = colors
+        for row in changed:
+            self._pose_drawn[row.robot_id] = row.pose_version
+        # A label costs a message of its own (the meshes are batched): move it at label_hz,
+        # and only if the robot moved.
+        now = time.monotonic()
+        if now < self._next_labels:
+            return
+        self._next_labels = now + 1.0 / self.label_hz
+        for row in rows:
+            old = self._label_xy.get(row.robot_id)
+            if old is None or math.hypot(row.x - old[0], row.y - old[1]) >= LABEL_STEP_M:
+                self._labels[row.robot_id].position = (row.x, row.y, LABEL_HEIGHT_M)
+                self._label_xy[row.robot_id] = (row.x, row.y)
+
+    def _rebuild_fleet(self, server: viser.ViserServer, ids: list[str]) -> None:
+        """Batched meshes are sized by the fleet: a robot coming or going rebuilds them."""
+        for handle in (self._body, self._wheels, self._details):
+            if handle is not None:
+                handle.remove()
+        self._body = self._wheels = self._details = None
+        for robot_id in set(self._labels) - set(ids):
+            self._labels.pop(robot_id).remove()
+            self._label_xy.pop(robot_id, None)
+        self._roster = list(ids)
+        self._pose_drawn = {}
+        self._colors = np.zeros((0, 3), dtype=np.uint8)
+        if not ids:
+            return
+        n = len(ids)
+        zeros, unit = np.zeros((n, 3)), np.tile([1.0, 0.0, 0.0, 0.0], (n, 1))
+        m = self._meshes
+        self._body = server.scene.add_batched_meshes_simple(
+            "/fleet/body", *m.body, batched_wxyzs=unit, batched_positions=zeros,
+            batched_colors=np.tile(STATUS_RGB["idle"], (n, 1)).astype(np.uint8),
+            flat_shading=True, lod="off",
+        )  # fmt: skip
+        self._wheels = server.scene.add_batched_meshes_simple(
+            "/fleet/wheels", *m.wheels, batched_wxyzs=unit, batched_positions=zeros,
+            batched_colors=(38, 41, 48), lod="off",
+        )  # fmt: skip
+        self._details = server.scene.add_batched_meshes_simple(
+            "/fleet/details", *m.details, batched_wxyzs=unit, batched_positions=zeros,
+            batched_colors=(226, 230, 236), flat_shading=True, lod="off",
+        )  # fmt: skip
+        for robot_id in ids:
+            if robot_id not in self._labels:
+                self._labels[robot_id] = server.scene.add_label(
+                    f"/fleet/labels/{robot_id}",
+                    robot_id,
+                    position=(0.0, 0.0, LABEL_HEIGHT_M),
+                    anchor="bottom-center",
+                    font_screen_scale=0.9,
+                )
+
+    def draw_paths_and_trails(self, server: viser.ViserServer) -> None:
+        paths = []
+        trails = []
+        with self.state.lock:
+            for robot_id, r in self.state.robots.items():
+                if self._paths.get(robot_id, (-1, None))[0] != r.path_version:
+                    paths.append((robot_id, r.path_version, r.path_xy.copy()))
+                nodes = self._trails.setdefault(robot_id, _TrailNodes())
+                if nodes.version == r.trail_version:
+                    continue
+                n = len(r.trail_x)
+                restart = nodes.mission_id != r.mission_id or n < nodes.points
+                # Copy only what is not drawn yet: from the start of the last chunk on.
+                first = 0 if restart else max(0, len(nodes.chunks) - 1) * TRAIL_CHUNK
+                trails.append(
+                    _TrailUpdate(
+                        robot_id, r.mission_id, r.trail_version, restart, first, n,
+                        np.array(r.trail_x[first:]), np.array(r.trail_y[first:]),
+                        [STATUS_RGB[st] for st in r.trail_status[first:]],
+                    )
+                )  # fmt: skip
+        for robot_id, version, path_xy in paths:
+            self._draw_path(server, robot_id, version, path_xy)
+        for trail in trails:
+            self._draw_trail(server, trail)
+
+    def _draw_path(
+        self, server: viser.ViserServer, robot_id: str, version: int, path_xy: np.ndarray
+    ) -> None:
+        _, old = self._paths.get(robot_id, (-1, None))
+        if old is not None:
+            old.remove()
+        handle = None
+        if len(path_xy) >= 2:
+            z = 0.015
+            legs = np.stack(
+                [np.c_[path_xy[:-1], np.full(len(path_xy) - 1, z)],
+                 np.c_[path_xy[1:], np.full(len(path_xy) - 1, z)]], axis=1,
+            )  # fmt: skip
+            posts = np.stack(
+                [np.c_[path_xy[1:], np.zeros(len(path_xy) - 1)],
+                 np.c_[path_xy[1:], np.full(len(path_xy) - 1, 0.6)]], axis=1,
+            )  # fmt: skip
+            handle = server.scene.add_line_segments(
+                f"/paths/{robot_id}",
+                np.concatenate([legs, posts]),
+                PATH_RGB,
+                thickness=0.04,
+            )
+        self._paths[robot_id] = (version, handle)
+
+    def _draw_trail(self, server: viser.ViserServer, trail: _TrailUpdate) -> None:
+        """Chunk k holds trail points [k * TRAIL_CHUNK, (k + 1) * TRAIL_CHUNK]; a full chunk is
+        never sent again, the last one is updated in place (cheaper than a new node)."""
+        nodes = self._trails[trail.robot_id]
+        if trail.restart:
+            for chunk in nodes.chunks:
+                chunk.remove()
+            nodes.chunks = []
+        first, n = trail.first, trail.n
+        nodes.mission_id, nodes.version, nodes.points = trail.mission_id, trail.version, n
+        if n < 2:
+            return
+        rgb = np.asarray(trail.rgbs, dtype=np.uint8)
+        z = np.full(len(trail.xs), 0.03)
+        pts = np.stack([trail.xs, trail.ys, z], axis=1)
+        for k in range(first // TRAIL_CHUNK, (n - 2) // TRAIL_CHUNK + 1):
+            lo, hi = k * TRAIL_CHUNK - first, min(n - 1, (k + 1) * TRAIL_CHUNK) - first
+            segments = np.stack([pts[lo:hi], pts[lo + 1 : hi + 1]], axis=1).astype(np.float32)
+            seg_rgb = rgb[lo + 1 : hi + 1]
+            colors = np.stack([seg_rgb, seg_rgb], axis=1)
+            if k < len(nodes.chunks):
+                chunk = nodes.chunks[k]
+                chunk.points = segments
+                chunk.colors = colors
+            else:
+                nodes.chunks.append(
+                    server.scene.add_line_segments(
+                        f"/trails/{_safe_name(trail.robot_id)}/{k}",
+                        segments,
+                        colors,
+                        thickness=0.07,
+                    )
+                )
+
+    def draw_obstacles(self, server: viser.ViserServer) -> None:
+        with self.state.lock:
+            version = self.state.obstacles_version
+            if version == self._obstacles_drawn:
+                return
+            obstacles = {k: dict(v) for k, v in self.state.obstacles.items()}
+        self._obstacles_drawn = version
+        for obstacle_id in list(self._obstacle_nodes):
+            if obstacles.get(obstacle_id) != self._obstacle_drawn.get(obstacle_id):
+                for handle in self._obstacle_nodes.pop(obstacle_id):  # gone, or moved
+                    handle.remove()
+                self._obstacle_drawn.pop(obstacle_id, None)
+        for obstacle_id, ob in obstacles.items():
+            if obstacle_id in self._obstacle_nodes:
+                continue
+            self._obstacle_drawn[obstacle_id] = ob
+            x, y = float(ob.get("x", 0.0)), float(ob.get("y", 0.0))
+            yaw = float(ob.get("yaw", 0.0) or 0.0)
+            depth, width = float(ob.get("depth_m", 0.5)), float(ob.get("width_m", 0.5))
+            safe = _safe_name(obstacle_id)
+            box = server.scene.add_box(
+                f"/obstacles/{safe}/box",
+                color=OBSTACLE_RGB,
+                dimensions=(depth, width, OBSTACLE_HEIGHT_M),
+                position=(x, y, OBSTACLE_HEIGHT_M / 2),
+                wxyz=geometry.wxyz_from_yaw(yaw),
+            )
+            label = server.scene.add_label(
+                f"/obstacles/{safe}/label",
+                f"obstacle {obstacle_id}",
+                position=(x, y, OBSTACLE_HEIGHT_M + 0.15),
+                anchor="bottom-center",
+                font_screen_scale=0.8,
+            )
+            self._obstacle_nodes[obstacle_id] = (box, label)
+
+
+def _safe_name(s: str) -> str:
+    """`s` as one segment of a scene node path: letters, digits, `-` and `_` only."""
+    return "".join(c if c.isalnum() or c in "-_" else "_" for c in s)
