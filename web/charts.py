@@ -9,8 +9,8 @@ explicit y range.
 from __future__ import annotations
 
 import math
+from collections.abc import Callable
 from dataclasses import dataclass, field
-from typing import Protocol
 
 import numpy as np
 import viser
@@ -30,11 +30,16 @@ class Series:
     x: np.ndarray
     ys: tuple[np.ndarray, ...]
     labels: tuple[str, ...]
-    y_range: tuple[float, float]
 
     @property
     def data(self) -> tuple[np.ndarray, ...]:
         return (self.x, *self.ys)
+
+    def finite_range(self) -> tuple[float, float]:
+        """The least and the greatest finite value of the ys ((0, 0) if there is none)."""
+        finite = [y[np.isfinite(y)] for y in self.ys]
+        values = np.concatenate(finite) if finite else np.zeros(0)
+        return (float(values.min()), float(values.max())) if values.size else (0.0, 0.0)
 
 
 def _stride(n: int, limit: int = MAX_POINTS) -> int:
@@ -82,7 +87,7 @@ def velocity_series(track: RobotTrack) -> Series:
     labels.append("reconfigured")
     ys.append(_measured_on_grid(grid, hist_t, hist_v))
     labels.append("measured")
-    return Series(grid, tuple(ys), tuple(labels), _range(ys, floor=0.0, least=1.0))
+    return Series(grid, tuple(ys), tuple(labels))
 
 
 def _latest_on_grid(grid: np.ndarray, pieces: list[ProfilePiece]) -> np.ndarray:
@@ -112,26 +117,7 @@ def margin_series(track: RobotTrack) -> Series:
         t = np.append(t, track.hist_t_s[-1])
         m = np.append(m, track.hist_margin_s[-1])
     zero = np.zeros(t.shape)
-    return Series(t, (m, zero), ("margin", "deadline"), _range([m, zero], least=1.0))
-
-
-def _range(
-    ys: list[np.ndarray], floor: float | None = None, least: float = 1.0
-) -> tuple[float, float]:
-    """A y range holding every finite value with 10 % head room, at least `least` tall."""
-    finite = [y[np.isfinite(y)] for y in ys]
-    values = np.concatenate(finite) if finite else np.zeros(0)
-    if values.size == 0:
-        lo, hi = (floor if floor is not None else 0.0), least
-    else:
-        lo, hi = float(values.min()), float(values.max())
-        if floor is not None:
-            lo = min(lo, floor)
-        pad = 0.1 * max(hi - lo, least)
-        lo, hi = (lo if floor is not None and lo == floor else lo - pad), hi + pad
-    if hi - lo < least:
-        hi = lo + least
-    return (lo, hi)
+    return Series(t, (m, zero), ("margin", "deadline"))
 
 
 # -- the charts in a browser's panel -----------------------------------------------------
@@ -146,12 +132,27 @@ class Chart:
     key: str
 
 
-class _ChartKind(Protocol):
-    def roomy_range(self, lo: float, hi: float) -> tuple[float, float]: ...
+@dataclass(frozen=True, slots=True)
+class ChartKind:
+    """What a chart shows and how its fixed y range is chosen from its data."""
+
+    title: str
+    series: tuple[uplot.Series, ...]  # the x axis, then one per y
+    order: int  # its place in the panel
+    roomy_range: Callable[[float, float], tuple[float, float]]  # (lo, hi) -> y range
 
     def add(
         self, gui: viser.GuiApi, y_range: tuple[float, float], data: tuple[np.ndarray, ...]
-    ) -> viser.GuiUplotHandle: ...
+    ) -> viser.GuiUplotHandle:
+        return gui.add_uplot(
+            data,
+            self.series,
+            title=self.title,
+            scales={"x": uplot.Scale(time=False, auto=True), "y": uplot.Scale(range=y_range)},
+            legend=uplot.Legend(show=True),
+            aspect=2.0,
+            order=self.order,
+        )
 
 
 @dataclass(slots=True)
@@ -165,8 +166,8 @@ class RobotCharts:
 
     def draw(self, gui: viser.GuiApi, key: str, v: Series, m: Series, now: float) -> None:
         """Show `v` and `m` for robot `key` (call inside the client's atomic() and folder)."""
-        self.v = self._update(gui, self.v, key, v, _VELOCITY, now)
-        self.m = self._update(gui, self.m, key, m, _MARGIN, now)
+        self.v = self._update(gui, self.v, key, v, VELOCITY, now)
+        self.m = self._update(gui, self.m, key, m, MARGIN, now)
 
     def remove_retired(self, now: float) -> None:
         for retired_at, handle in list(self.retired):
@@ -180,13 +181,13 @@ class RobotCharts:
         chart: Chart | None,
         key: str,
         series: Series,
-        kind: _ChartKind,
+        kind: ChartKind,
         now: float,
     ) -> Chart:
         """Update a chart's data; make it anew for another robot, or when its data outgrow its
         y range. uPlot keeps growing with new data but stops once its scales or
         series change, so those are fixed per chart, with room to spare."""
-        lo, hi = _data_range(series)
+        lo, hi = series.finite_range()
         fits = chart is not None and chart.y_range[0] <= lo and hi <= chart.y_range[1]
         if chart is not None and chart.key == key and fits:
             chart.handle.data = series.data
@@ -203,82 +204,39 @@ class RobotCharts:
         return Chart(kind.add(gui, y_range, series.data), y_range, key)
 
 
-class _Velocity:
-    @staticmethod
-    def roomy_range(lo: float, hi: float) -> tuple[float, float]:
-        """From 0 to well above the top: a re-plan at the max limits goes ~1.5x the planned."""
-        return (min(0.0, _nice((lo, lo), 0.5)[0]), _nice((0.0, max(1.0, 1.45 * hi)), 0.5)[1])
-
-    @staticmethod
-    def add(
-        gui: viser.GuiApi, y_range: tuple[float, float], data: tuple[np.ndarray, ...]
-    ) -> viser.GuiUplotHandle:
-        return gui.add_uplot(
-            data,
-            _v_series(("planned", "reconfigured", "measured")),
-            title="v(t) [m/s]: planned, reconfigured, measured",
-            scales=_scales(y_range),
-            legend=uplot.Legend(show=True),
-            aspect=2.0,
-            order=23,
-        )
+def _roomy_v_range(lo: float, hi: float) -> tuple[float, float]:
+    """From 0 to well above the top: a re-plan at the max limits goes ~1.5x the planned."""
+    return (min(0.0, _nice((lo, lo), 0.5)[0]), _nice((0.0, max(1.0, 1.45 * hi)), 0.5)[1])
 
 
-class _Margin:
-    @staticmethod
-    def roomy_range(lo: float, hi: float) -> tuple[float, float]:
-        """Room below zero for the delays to come, and above the margin at the start."""
-        top = max(10.0, 1.1 * hi)
-        bottom = min(-10.0, -0.5 * top, 1.2 * lo)
-        return _nice((bottom, top), 5.0)
-
-    @staticmethod
-    def add(
-        gui: viser.GuiApi, y_range: tuple[float, float], data: tuple[np.ndarray, ...]
-    ) -> viser.GuiUplotHandle:
-        return gui.add_uplot(
-            data,
-            _m_series(),
-            title="margin(t) [s]",
-            scales=_scales(y_range),
-            legend=uplot.Legend(show=True),
-            aspect=2.0,
-            order=24,
-        )
+def _roomy_m_range(lo: float, hi: float) -> tuple[float, float]:
+    """Room below zero for the delays to come, and above the margin at the start."""
+    top = max(10.0, 1.1 * hi)
+    bottom = min(-10.0, -0.5 * top, 1.2 * lo)
+    return _nice((bottom, top), 5.0)
 
 
-_VELOCITY = _Velocity()
-_MARGIN = _Margin()
-
-
-def _v_series(labels: tuple[str, ...]) -> tuple[uplot.Series, ...]:
-    series: list[uplot.Series] = [uplot.Series(label="t [s]")]
-    for label in labels:
-        if label == "planned":
-            series.append(uplot.Series(label=label, stroke=V_COLORS[label], width=2, dash=(6, 4)))
-        elif label == "measured":
-            series.append(uplot.Series(label=label, stroke=V_COLORS[label], width=1.5))
-        else:
-            series.append(uplot.Series(label=label, stroke=V_COLORS["reconfigured"], width=2))
-    return tuple(series)
-
-
-def _m_series() -> tuple[uplot.Series, ...]:
-    return (
+VELOCITY = ChartKind(
+    title="v(t) [m/s]: planned, reconfigured, measured",
+    series=(
+        uplot.Series(label="t [s]"),
+        uplot.Series(label="planned", stroke=V_COLORS["planned"], width=2, dash=(6, 4)),
+        uplot.Series(label="reconfigured", stroke=V_COLORS["reconfigured"], width=2),
+        uplot.Series(label="measured", stroke=V_COLORS["measured"], width=1.5),
+    ),
+    order=23,
+    roomy_range=_roomy_v_range,
+)
+MARGIN = ChartKind(
+    title="margin(t) [s]",
+    series=(
         uplot.Series(label="t [s]"),
         uplot.Series(label="margin", stroke="#16a34a", width=2),
         uplot.Series(label="deadline", stroke="#dc2626", width=1, dash=(4, 4)),
-    )
-
-
-def _data_range(series: Series) -> tuple[float, float]:
-    finite = [y[np.isfinite(y)] for y in series.ys]
-    values = np.concatenate(finite) if finite else np.zeros(0)
-    return (float(values.min()), float(values.max())) if values.size else (0.0, 0.0)
-
-
-def _scales(y_range: tuple[float, float]) -> dict[str, uplot.Scale]:
-    return {"x": uplot.Scale(time=False, auto=True), "y": uplot.Scale(range=y_range)}
+    ),
+    order=24,
+    roomy_range=_roomy_m_range,
+)
 
 
 def _union(a: tuple[float, float], b: tuple[float, float]) -> tuple[float, float]:

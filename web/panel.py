@@ -187,12 +187,10 @@ class Panel:
 
     def draw_obstacles(self) -> None:
         """The obstacle list and the remove control, when the obstacles changed."""
-        with self.state.lock:
-            version = self.state.obstacles_version
-            if version == self._obstacles_drawn:
-                return
-            obstacles = {k: dict(v) for k, v in self.state.obstacles.items()}
-        self._obstacles_drawn = version
+        changed = self.state.obstacles_since(self._obstacles_drawn)
+        if changed is None:
+            return
+        self._obstacles_drawn, obstacles = changed
         ids = sorted(obstacles)
         # Only on change: setting the options re-renders the dropdown (and closes it if open).
         options = tuple(ids) or (NO_OBSTACLE,)

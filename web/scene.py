@@ -296,12 +296,10 @@ class Scene:
                 )
 
     def draw_obstacles(self, server: viser.ViserServer) -> None:
-        with self.state.lock:
-            version = self.state.obstacles_version
-            if version == self._obstacles_drawn:
-                return
-            obstacles = {k: dict(v) for k, v in self.state.obstacles.items()}
-        self._obstacles_drawn = version
+        changed = self.state.obstacles_since(self._obstacles_drawn)
+        if changed is None:
+            return
+        self._obstacles_drawn, obstacles = changed
         for obstacle_id in list(self._obstacle_nodes):
             if obstacles.get(obstacle_id) != self._obstacle_drawn.get(obstacle_id):
                 for handle in self._obstacle_nodes.pop(obstacle_id):  # gone, or moved

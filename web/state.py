@@ -11,7 +11,7 @@ from __future__ import annotations
 import math
 import threading
 from collections import deque
-from collections.abc import Iterable, Mapping, Sequence
+from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, field
 from typing import Any, Literal, Protocol, get_args
 
@@ -35,7 +35,7 @@ class StateLimits:
     trail_max_points: int = 20_000  # past this a trail keeps every second point
     history_max_samples: int = 4_000  # past this a time series keeps every second sample
     profile_max_pieces: int = 8  # reconfigured profiles kept per mission (the latest)
-    recent_max: int = 50  # alerts and events kept for the panel
+    recent_max: int = 50  # alerts kept for the panel
     past_missions_kept: int = 20  # per robot: late news of these missions is ignored
 
 
@@ -251,8 +251,6 @@ class FleetState:
         self.obstacles_version = 0
         self.alerts: deque[tuple[int, dict[str, Any]]] = deque(maxlen=limits.recent_max)
         self.alerts_seq = 0  # sequence number of the latest alert
-        self.events: deque[dict[str, Any]] = deque(maxlen=limits.recent_max)
-        self.events_version = 0
         self.ignored = 0  # messages of a type the dashboard does not know
 
     # -- writing -------------------------------------------------------------------------
@@ -272,8 +270,7 @@ class FleetState:
             elif kind == "obstacle":
                 self._obstacle(msg)
             elif kind == "event":
-                self.events.append(dict(msg))
-                self.events_version += 1
+                pass  # a navigator event: nothing on the dashboard shows it
             elif kind in ALERT_TYPES:
                 self.alerts_seq += 1
                 self.alerts.append((self.alerts_seq, dict(msg)))
@@ -465,10 +462,17 @@ class FleetState:
                 self.obstacles[str(obstacle["id"])] = dict(obstacle)
         self.obstacles_version += 1
 
-    # -- reading (hold `lock`) -----------------------------------------------------------
+    # -- reading (hold `lock`, but for obstacles_since, which takes it) -----------------
 
     def robot_ids(self) -> list[str]:
         return sorted(self.robots, key=_natural_key)
+
+    def obstacles_since(self, version: int) -> tuple[int, dict[str, dict[str, Any]]] | None:
+        """(version, a copy of the obstacles) if they changed since `version`, else None."""
+        with self.lock:
+            if self.obstacles_version == version:
+                return None
+            return self.obstacles_version, {k: dict(v) for k, v in self.obstacles.items()}
 
     def alerts_after(self, seq: int) -> list[tuple[int, dict[str, Any]]]:
         """Alerts with a sequence number above `seq`, oldest first."""
@@ -480,7 +484,3 @@ def _natural_key(name: str) -> tuple[Any, ...]:
     head = name.rstrip("0123456789")
     tail = name[len(head) :]
     return (head, int(tail) if tail else -1, name)
-
-
-def natural_sorted(names: Iterable[str]) -> list[str]:
-    return sorted(names, key=_natural_key)

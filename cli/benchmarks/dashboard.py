@@ -15,6 +15,8 @@ from dataclasses import dataclass, field
 from datetime import UTC, datetime
 from typing import Any
 
+from web.state import Fixture
+
 CELL_X_M = 9.0  # [m] each robot loops in its own bay of the floor
 CELL_Y_M = 7.0
 LOOP_X_M = 6.0
@@ -24,25 +26,12 @@ LEG_S = 8.0  # [s] planned duration of each leg
 
 
 @dataclass(frozen=True, slots=True)
-class SynthRect:
-    """A fixture with the attributes of `sim.types.Rect`."""
-
-    cx: float
-    cy: float
-    length_m: float
-    width_m: float
-    yaw: float = 0.0
-    kind: str = "equipment"
-    name: str = ""
-
-
-@dataclass(frozen=True, slots=True)
 class SynthMap:
     """A floor with the attributes of `sim.world.FabMap`: bays in a grid, tools between them."""
 
     name: str
     bounds: tuple[float, float, float, float]
-    fixtures: tuple[SynthRect, ...]
+    fixtures: tuple[Fixture, ...]
 
     def to_dict(self) -> dict[str, Any]:
         return {
@@ -67,17 +56,17 @@ def synthetic_map(n_robots: int) -> SynthMap:
     cols = max(1, math.ceil(math.sqrt(n_robots)))
     rows = max(1, math.ceil(n_robots / cols))
     w, h = cols * CELL_X_M, rows * CELL_Y_M
-    fixtures: list[SynthRect] = []
+    fixtures: list[Fixture] = []
     for i in range(cols):
         for j in range(rows):
             cx, cy = (i + 0.5) * CELL_X_M, (j + 0.5) * CELL_Y_M
-            fixtures.append(SynthRect(cx, cy, LOOP_X_M - 2.0, LOOP_Y_M - 2.0, name=f"tool-{i}-{j}"))
+            fixtures.append(Fixture(cx, cy, LOOP_X_M - 2.0, LOOP_Y_M - 2.0, name=f"tool-{i}-{j}"))
     t = 0.2
     fixtures += [
-        SynthRect(w / 2, -t / 2, w, t, kind="wall", name="south"),
-        SynthRect(w / 2, h + t / 2, w, t, kind="wall", name="north"),
-        SynthRect(-t / 2, h / 2, t, h, kind="wall", name="west"),
-        SynthRect(w + t / 2, h / 2, t, h, kind="wall", name="east"),
+        Fixture(w / 2, -t / 2, w, t, kind="wall", name="south"),
+        Fixture(w / 2, h + t / 2, w, t, kind="wall", name="north"),
+        Fixture(-t / 2, h / 2, t, h, kind="wall", name="west"),
+        Fixture(w + t / 2, h / 2, t, h, kind="wall", name="east"),
     ]
     return SynthMap("synthetic", (0.0, 0.0, w, h), tuple(fixtures))
 
@@ -309,9 +298,3 @@ def bench_dashboard(n_robots: int = 100, hz: float = 10.0, seconds: float = 10.0
         "publish_us": 1e6 * publish_s / max(1, messages),
         "target_cpu_share": 0.10,
     }
-
-
-if __name__ == "__main__":
-    import json
-
-    print(json.dumps(bench_dashboard(), indent=2))

@@ -37,7 +37,7 @@ def test_velocity_series_shares_one_sorted_x_and_is_nan_only_outside_each_span()
     assert planned[s.x == 8.0][0] == 1.0
     assert np.isnan(reconf[s.x < 5]).all() and reconf[s.x == 6.0][0] == 1.5
     assert np.isnan(measured[s.x > 3.95]).all()
-    lo, hi = s.y_range
+    lo, hi = charts.VELOCITY.roomy_range(*s.finite_range())
     assert lo == 0.0 and hi >= 1.5
 
 
@@ -60,7 +60,8 @@ def test_margin_series_ends_at_the_latest_sample_and_ranges_below_zero() -> None
     assert s.x[-1] == track.hist_t_s[-1]
     assert s.labels == ("margin", "deadline")
     assert np.all(s.ys[1] == 0)
-    assert s.y_range[0] < 0 < s.y_range[1]
+    lo, hi = charts.MARGIN.roomy_range(*s.finite_range())
+    assert lo < 0 < hi
 
 
 def test_series_of_a_long_history_stay_small() -> None:
@@ -78,7 +79,8 @@ def test_empty_track_gives_plottable_ranges() -> None:
     state.apply({"type": "pose", "robot_id": "r1", "mission_id": None, "t_s": None,
                  "x": 0.0, "y": 0.0})  # fmt: skip
     s = charts.velocity_series(state.robots["r1"])
-    assert s.y_range[1] > s.y_range[0]
+    lo, hi = charts.VELOCITY.roomy_range(*s.finite_range())
+    assert hi > lo
 
 
 def test_robot_is_to_scale() -> None:

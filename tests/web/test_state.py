@@ -217,9 +217,12 @@ def test_obstacles_appear_and_leave() -> None:
     state = FleetState()
     ob = {"id": "o1", "x": 3.0, "y": 1.0, "yaw": 0.0, "width_m": 0.8, "depth_m": 0.5,
           "lifetime_s": None, "appeared_at": "2025-01-01T00:00:00+00:00"}  # fmt: skip
+    assert state.obstacles_since(-1) == (state.obstacles_version, {})
     state.apply({"type": "obstacle", "event": "added", "obstacle": ob})
     assert list(state.obstacles) == ["o1"]
     v = state.obstacles_version
+    assert state.obstacles_since(v - 1) == (v, {"o1": ob})
+    assert state.obstacles_since(v) is None  # nothing new to draw
     state.apply({"type": "obstacle", "event": "removed", "obstacle": ob})
     assert state.obstacles == {} and state.obstacles_version == v + 1
     state.apply({"type": "obstacle", "event": "removed", "obstacle": ob})  # already gone
