@@ -24,6 +24,7 @@ from pathlib import Path
 from typing import Any
 
 import httpx
+import numpy as np
 
 from cli.benchmarks.baseline import PARSE_PATH
 
@@ -115,11 +116,8 @@ def _rss_mib(pid: int) -> float:
 
 
 def _pct(values: list[float], q: float) -> float:
-    xs = sorted(values)
-    if not xs:
-        return float("nan")
-    k = min(len(xs) - 1, max(0, round(q / 100 * (len(xs) - 1))))
-    return xs[k]
+    """The q-th percentile, linear between closest ranks (as the lateness report's); NaN if none."""
+    return float(np.percentile(values, q)) if values else float("nan")
 
 
 def _unix(iso: str) -> float:
