@@ -1,1 +1,1 @@
-"""Subcommands of `ontime`, one module each."""
+"""The `ontime` command line and the offline tooling: everything `ontime serve` does not run."""
