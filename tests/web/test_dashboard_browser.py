@@ -81,7 +81,9 @@ def _close_software_gl_notice(page: Any) -> None:
     """viser warns that WebGL runs in software (it does, here): close it so it hides nothing."""
     notice = page.locator(".mantine-Notification-root", has_text="Software WebGL")
     if notice.count():
-        notice.first.locator("button").click()
+        # force: Playwright's "stable" check wants two equal animation frames, which a page
+        # drawing WebGL in software on a loaded machine may not paint within the timeout.
+        notice.first.locator("button").click(force=True)
         notice.first.wait_for(state="detached", timeout=UI_TIMEOUT_MS)
 
 

@@ -98,7 +98,8 @@ def page(served: tuple[str, str], browser: Any) -> Iterator[Any]:
     page.get_by_text("Selected robot").wait_for(timeout=LOAD_TIMEOUT_MS)
     notice = page.locator(".mantine-Notification-root", has_text="Software WebGL")
     if notice.count():
-        notice.first.locator("button").click()
+        # force: see _close_software_gl_notice in test_dashboard_browser.py
+        notice.first.locator("button").click(force=True)
     yield page
     page.close()
 
