@@ -54,7 +54,7 @@ def served(tmp_path_factory: pytest.TempPathFactory) -> Iterator[tuple[str, str]
     log = (tmp / "serve.log").open("w")
     env = {k: v for k, v in os.environ.items() if k != "ONTIME_TOKEN"}
     proc = subprocess.Popen(
-        [sys.executable, "-m", "service.cli", "serve", "--demo",
+        [sys.executable, "-m", "cli.main", "serve", "--demo",
          "--host", "127.0.0.1", "--port", str(api_port), "--viser-port", str(viser_port),
          "--db", str(tmp / "ontime.db"), "--speed", SPEED],
         stdout=log, stderr=subprocess.STDOUT, env=env,
@@ -98,7 +98,8 @@ def page(served: tuple[str, str], browser: Any) -> Iterator[Any]:
     page.get_by_text("Selected robot").wait_for(timeout=LOAD_TIMEOUT_MS)
     notice = page.locator(".mantine-Notification-root", has_text="Software WebGL")
     if notice.count():
-        notice.first.locator("button").click()
+        # force: see _close_software_gl_notice in test_dashboard_browser.py
+        notice.first.locator("button").click(force=True)
     yield page
     page.close()
 

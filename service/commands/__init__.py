@@ -1,1 +1,0 @@
-"""Subcommands of `ontime`, one module each."""
