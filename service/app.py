@@ -17,9 +17,9 @@ from service.clock import Clock
 from service.errors import Invalid, ServiceError
 from service.lifespan import Services, start_services
 from service.limits import BodySizeLimit
-from service.schemas import MissionCreate
 from service.settings import Settings
-from service.util import jsonable, package_version
+from service.util import jsonable
+from service.version import package_version
 from service.workers.backend import SimBackend, WorkerBackend
 from service.workers.sim import REAL_SIM
 
@@ -86,11 +86,4 @@ def create_app(
 
     for module in (robots, missions, obstacles, history, health, streams):
         app.include_router(module.router)
-    if settings.bench_endpoint:
-
-        @app.post("/bench/parse", include_in_schema=False)
-        async def _bench_parse(body: MissionCreate) -> dict[str, int]:
-            # The baseline of `ontime bench`: the same body parsed, nothing else done.
-            return {"waypoints": len(body.waypoints)}
-
     return app

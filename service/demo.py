@@ -15,8 +15,8 @@ import logging
 from service.errors import Conflict, Invalid, ServiceError
 from service.fleet.core import Fleet
 from service.hub import Filter
-from service.messages import ENDED_STATUSES, MissionMsg, StreamMessage
-from service.schemas import MissionCreate
+from service.messages import MissionMsg, StreamMessage
+from service.schemas import ENDED_STATUSES, MissionCreate
 from service.store.records import disturbance_json
 from sim.types import MissionSpec
 

@@ -15,13 +15,16 @@ from typing import Any, Literal
 import msgspec
 from pydantic import BaseModel
 
-from service.fleet.status import ENDED
-from service.schemas import AlertType, MissionPublic, Mode, ObstaclePublic, RobotPublic
+from service.schemas import (
+    AlertType,
+    MissionPublic,
+    Mode,
+    ObstaclePublic,
+    RobotPublic,
+)
 
 Topic = Literal["telemetry", "alerts"]
 Key = tuple[str, str]
-ENDED_STATUSES: frozenset[str] = frozenset(s.value for s in ENDED)
-"""The statuses a `mission` message carries once its mission is over."""
 
 
 class _Message(msgspec.Struct, tag_field="type", kw_only=True):

@@ -2,6 +2,7 @@
 and what goes out. `ontime simulate` files go through the same models."""
 
 from service.schemas.common import (
+    ENDED_STATUSES,
     MAX_AHEAD_M,
     MAX_COORD_M,
     MAX_CURSOR_SEQ,
@@ -52,6 +53,7 @@ from service.schemas.obstacles import ObstacleCreate, ObstaclePublic
 from service.schemas.robots import RobotCreate, RobotPublic
 
 __all__ = [
+    "ENDED_STATUSES",
     "MAX_AHEAD_M",
     "MAX_COORD_M",
     "MAX_CURSOR_SEQ",

@@ -7,6 +7,7 @@ from typing import Annotated, Literal
 
 from pydantic import AfterValidator, BaseModel, ConfigDict, Field
 
+from service.fleet.status import ENDED
 from sim import planning
 from sim.types import Mode
 
@@ -56,6 +57,8 @@ ApiTime = Annotated[datetime, AfterValidator(within_time_bounds)]
 
 MissionStatus = Literal["queued", "running", "completed", "cancelled", "failed", "interrupted"]
 """As the API spells it; the lifecycle is `service.fleet.status.MissionStatus`."""
+ENDED_STATUSES: frozenset[str] = frozenset(s.value for s in ENDED)
+"""The statuses a mission has once it is over (the lifecycle's ends)."""
 AlertType = Literal[
     "margin_negative", "margin_recovered", "mission_late", "mission_completed", "worker_failed"
 ]

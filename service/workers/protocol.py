@@ -2,7 +2,7 @@
 
 Both sides import these and nothing else crosses the pipe. They are msgspec structs:
 pickled, a batch of them costs about what the positional tuples did, a third to a tenth of
-a slotted dataclass (benchmarks/pipe_records.py, figures in BENCHMARKS.md).
+a slotted dataclass (`ontime bench --only pipe`, figures in BENCHMARKS.md).
 """
 
 from __future__ import annotations

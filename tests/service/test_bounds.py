@@ -256,7 +256,7 @@ def test_a_row_that_cannot_be_shown_is_skipped_and_counted(
 def test_the_bench_fleet_stands_apart_on_free_floor_and_plans() -> None:
     import math
 
-    from service.bench_service import row_fleet
+    from cli.benchmarks.service import row_fleet
     from service.fleet.onmap import ROBOT_CLEARANCE_M
     from sim.planning import check_on_map, plan_mission
     from sim.types import MissionSpec, Pose, Waypoint

@@ -36,7 +36,7 @@ def serve_command(port: int, db: Path) -> list[str]:
     return [
         sys.executable,
         "-m",
-        "service.cli",
+        "cli.main",
         "serve",
         "--port",
         str(port),

@@ -1,8 +1,9 @@
 """What a worker's telemetry record costs on its pipe: positional tuple, dataclass, struct.
 
-Run: `python benchmarks/pipe_records.py` (figures in BENCHMARKS.md). A batch of 100
-telemetry records (one loop turn of a worker with 100 robots publishing) is sent over a
-`multiprocessing` pipe to a reader thread and decoded there, as the pool does.
+`ontime bench --only pipe`: a batch of 100 telemetry records (one loop turn of a worker
+with 100 robots publishing) is sent over a `multiprocessing` pipe to a reader thread and
+decoded there, as the pool does; the protocol's msgspec structs (pickled) beside the
+positional tuples they replaced, slotted dataclasses and msgpack.
 """
 
 from __future__ import annotations
@@ -105,10 +106,5 @@ def measure(batch: Any, encode: Any, decode: Any) -> dict[str, float]:
     }
 
 
-def main() -> None:
-    for name, (batch, encode, decode) in batches().items():
-        print(f"{name:28s} {measure(batch, encode, decode)}")
-
-
-if __name__ == "__main__":
-    main()
+def bench_pipe() -> dict[str, Any]:
+    return {name: measure(*case) for name, case in batches().items()}
