@@ -260,15 +260,17 @@ def fit_duration(
 def stop_at(
     s0: float, v0: float, s_stop: float, lim: Limits, t0: float, brake_mps2: float
 ) -> Profile:
-    """Keep the current speed, then decelerate at `d` to stop at `s_stop`; brake harder
-    (up to `brake_mps2`) when `s_stop` is closer than the stopping distance."""
+    """The approach to a stop point: the fastest motion from (s0, v0) to rest at `s_stop`
+    within `lim` (it speeds up when the stop point is far, brakes when it is near, and never
+    passes it); when `s_stop` is closer than the stopping distance at `d`, it brakes at
+    the deceleration that stops it there, up to `brake_mps2` (then it may overrun)."""
     v0 = max(v0, 0.0)
-    if v0 <= 1e-9:
-        return _profile(t0, s0, 0.0, [])
     dist = s_stop - s0
     d = lim.d_mps2
-    if dist > v0 * v0 / (2 * d):
-        return _profile(t0, s0, v0, [((dist - v0 * v0 / (2 * d)) / v0, 0.0), (v0 / d, -d)])
+    if v0 * v0 < 2 * d * dist:
+        return min_time(s0, v0, s_stop, lim, t0)
+    if v0 <= 1e-9:
+        return _profile(t0, s0, 0.0, [])
     dec = v0 * v0 / (2 * dist) if dist > EPS_S else brake_mps2
     dec = min(max(dec, d), brake_mps2)
     return _profile(t0, s0, v0, [(v0 / dec, -dec)])

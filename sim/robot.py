@@ -31,6 +31,7 @@ ASSUMED_DEPTH_M = 1.5  # [m] depth of an obstacle assumed for the map check befo
 NOISE_BLOCK = 512  # sensor noise is drawn this many periods at a time
 CULL_SLACK_M = 1.0  # [m] the lasers' scene is re-culled after this much travel
 MAX_BYPASS_DEPTH_M = 5.0  # [m] hits farther behind the near face belong to something else
+RESTOP_M = 0.05  # [m] a near face seen this much closer than before re-plans the approach
 
 
 @dataclass(frozen=True, slots=True)
@@ -599,17 +600,20 @@ class RobotSim:
             assert prof is not None
             s, v, _ = prof.at(tau)
             if scanned and (hit := self._obstacle_ahead(lp, s)) is not None:
-                half_along, _ = self._footprint(lp.heading_rad, self._line.theta0)
-                s_stop = min(hit - nav.protection_m - half_along, lp.distance_m)
-                stop = profiles.stop_at(s, v, max(s_stop, s), self.config.rec, tau, nav.brake_mps2)
                 run.current = _Obstacle(tau, hit, 0.0, 0.0, prof)
                 run.obstacles.append(run.current)
                 run.mode = "stopping"
-                run.leg_profile = stop
-                self._line = self._leg_line(lp, stop)
+                stop = self._approach(run, lp, s, v, hit, tau)
                 events.append(
                     Event(
-                        tau, "obstacle_detected", {"leg": lp.index, "distance_m": round(hit - s, 3)}
+                        tau,
+                        "obstacle_detected",
+                        {
+                            "leg": lp.index,
+                            "distance_m": round(hit - s, 3),
+                            "speed_mps": round(v, 4),
+                            "stop_in_m": round(stop.s_end - s, 4),
+                        },
                     )
                 )
                 self._update_margin(run, tau)
@@ -637,6 +641,8 @@ class RobotSim:
                         run, self._replan(run, run.leg_i, s, v, tau), tau, events, "obstacle_left"
                     )
                     return
+                if hit < run.current.s_near - RESTOP_M:  # its near face is closer than seen
+                    self._approach(run, lp, s, v, hit, tau)
                 run.current.s_near = min(run.current.s_near, hit)
             if tau >= prof.t_end and scanned:
                 self._decide(run, lp, prof.s_end, tau, events)
@@ -654,6 +660,20 @@ class RobotSim:
         elif mode == "bypassing":
             self._bypass_step(run, lp, tau, scanned, events)
         self._update_margin(run, tau)
+
+    def _approach(
+        self, run: _Run, lp: LegPlan, s: float, v: float, hit: float, tau: float
+    ) -> Profile:
+        """Head for the stop point short of an obstacle whose near face is at `hit`: the
+        time-optimal approach at the recommended limits from (s, v), braking harder only
+        when the stop point is closer than the stopping distance."""
+        nav = self.config.nav
+        half_along, _ = self._footprint(lp.heading_rad, self._line.theta0)
+        s_stop = min(hit - nav.protection_m - half_along, lp.distance_m)
+        stop = profiles.stop_at(s, v, max(s_stop, s), self.config.rec, tau, nav.brake_mps2)
+        run.leg_profile = stop
+        self._line = self._leg_line(lp, stop)
+        return stop
 
     def _obstacle_ahead(self, lp: LegPlan, s_robot: float) -> float | None:
         """Along-leg position [m] of the nearest unexpected hit in the robot's corridor ahead."""

@@ -162,13 +162,41 @@ def test_catch_up_meets_the_plan_in_its_cruise() -> None:
         assert rec.at(t)[0] == pytest.approx(plan.at(t)[0], abs=1e-6)
 
 
-def test_stop_at_keeps_speed_then_decelerates() -> None:
-    p = profiles.stop_at(10.0, 1.2, 14.0, REC, 5.0, brake_mps2=1.0)
-    assert p.s_end == pytest.approx(14.0)
+def test_the_approach_speeds_up_when_the_stop_point_is_far() -> None:
+    # the crawl: 0.175 m/s just after a leg's start, the stop point 2.4 m ahead
+    p = profiles.stop_at(0.0, 0.175, 2.4, REC, 0.5, brake_mps2=1.0)
+    assert p.s_end == pytest.approx(2.4, abs=1e-9)
     assert p.v_end == pytest.approx(0.0, abs=1e-12)
-    assert min(p.accels) == pytest.approx(-REC.d_mps2)
-    close = profiles.stop_at(10.0, 1.2, 10.5, REC, 5.0, brake_mps2=1.0)
+    assert p.duration == pytest.approx(4.79, abs=0.01)  # not 2.4 / 0.175 = 13.7 s
+    assert p.v_peak > 0.9
+    _within(p, REC)
+
+
+def test_the_approach_brakes_at_d_when_just_far_enough_and_harder_when_closer() -> None:
+    v0 = 1.2
+    at_d = profiles.stop_at(10.0, v0, 10.0 + v0 * v0 / (2 * REC.d_mps2), REC, 5.0, 1.0)
+    assert at_d.accels == pytest.approx((-REC.d_mps2,))
+    close = profiles.stop_at(10.0, v0, 10.5, REC, 5.0, brake_mps2=1.0)
     assert min(close.accels) == pytest.approx(-1.0)  # brakes as hard as allowed
+
+
+@settings(max_examples=200, deadline=None)
+@given(dist=st.floats(0.01, 12.0), v0=st.floats(0.0, 1.8))
+def test_the_approach_is_time_optimal_and_never_passes_the_stop_point(
+    dist: float, v0: float
+) -> None:
+    p = profiles.stop_at(3.0, v0, 3.0 + dist, REC, 0.0, brake_mps2=1.0)
+    assert abs(p.v_end) < 1e-9
+    for _, s, v, a in _sampled(p):
+        assert s <= 3.0 + max(dist, v0 * v0 / 2.0) + 1e-9
+        assert v >= -1e-9
+        assert a <= REC.a_mps2 + 1e-12 and a >= -1.0 - 1e-12
+    if v0 * v0 < 2 * REC.d_mps2 * dist:  # it can stop in time: time-optimal, exactly there
+        assert p.s_end == pytest.approx(3.0 + dist, abs=1e-7)
+        if v0 <= REC.v_mps:
+            theirs = ruckig_profiles.min_time(3.0, v0, 3.0 + dist, REC)
+            assert p.duration == pytest.approx(theirs.duration, abs=1e-6)
+            _within(p, REC)
 
 
 def test_ruckig_errors_are_ours() -> None:
