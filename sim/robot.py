@@ -114,6 +114,7 @@ class _Bypass:
     s_pass: float  # [m] along the leg where it steps back
     stage: str  # "aside" | "forward" | "back"
     held: bool = False  # stopped on the current line: something stepped into it
+    end_blocked: bool = False  # beside the waypoint, which something unexpected occupies
 
 
 @dataclass(slots=True)
@@ -716,8 +717,13 @@ class RobotSim:
             )
             if body.any():
                 obs.e_lo, obs.e_hi = float(e_hits[body].min()), float(e_hits[body].max())
-            s_far = obs.s_near + ASSUMED_DEPTH_M + nav.clearance_m + 2 * half_along
-            if s_far < lp.distance_m:
+            # Near the leg's end the bypass rejoins at the waypoint: the room it needs
+            # ends there, however far the obstacle may reach beyond it.
+            s_far = min(
+                obs.s_near + ASSUMED_DEPTH_M + nav.clearance_m + 2 * half_along,
+                lp.distance_m + half_along,
+            )
+            if s_far > s_robot:
                 for side, edge in ((1, obs.e_hi), (-1, obs.e_lo)):
                     e_target = edge + side * (nav.clearance_m + half_across)
                     if abs(e_target) > nav.max_bypass_offset_m:
@@ -824,6 +830,10 @@ class RobotSim:
             bp.s_pass = s_pass
             self._bypass_line(lp, bp.s_start, bp.e_target, s_pass, bp.e_target, tau)
         elif bp.stage == "forward":
+            if bp.s_pass >= lp.distance_m - 1e-6 and not self._rejoin_waypoint(
+                run, lp, bp, tau, scanned, events
+            ):
+                return
             bp.stage = "back"
             self._bypass_line(lp, bp.s_pass, bp.e_target, bp.s_pass, 0.0, tau)
         else:
@@ -832,6 +842,38 @@ class RobotSim:
             self._set_leg_profile(
                 run, self._replan(run, run.leg_i, bp.s_pass, 0.0, tau), tau, events, "bypassed"
             )
+
+    def _rejoin_waypoint(
+        self, run: _Run, lp: LegPlan, bp: _Bypass, tau: float, scanned: bool, events: list[Event]
+    ) -> bool:
+        """Beside the waypoint at the end of a bypass: whether the robot may step back onto
+        it. It stays aside while anything unexpected stands within the clearance of the
+        robot's footprint on the waypoint, and goes on once the way has been seen clear."""
+        if not scanned:
+            return False
+        nav = self.config.nav
+        half_along, half_across = self._footprint(lp.heading_rad, self._line.theta0)
+        blocked = False
+        pts = self._leg_frame_points(lp)
+        if pts is not None:
+            s_hits, e_hits = pts
+            reach_s = half_along + nav.clearance_m
+            reach_e = half_across + nav.clearance_m
+            blocked = bool(
+                ((np.abs(s_hits - lp.distance_m) <= reach_s) & (np.abs(e_hits) <= reach_e)).any()
+            )
+        if not bp.end_blocked and not blocked:
+            return True
+        if not bp.end_blocked:
+            bp.end_blocked = True
+            run.clear_since = None
+            events.append(Event(tau, "bypass_held", {"stage": "back", "distance_m": 0.0}))
+            return False
+        if self._seen_clear(run, tau, 0.0 if blocked else None):
+            bp.end_blocked = False
+            events.append(Event(tau, "bypass_resumed", {"stage": "back"}))
+            return True
+        return False
 
     def _seen_clear(self, run: _Run, tau: float, hit: float | None) -> bool:
         """Whether the way has been seen clear for `nav.clear_s` (a person may fall between

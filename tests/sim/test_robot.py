@@ -275,3 +275,36 @@ def test_someone_stepping_into_the_bypass_stops_the_robot_until_they_leave() -> 
             assert math.hypot(x - 14.4, y - 1.0) > 1.2  # stopped well short of the person
     assert [o["action"] for o in r.obstacles] == ["bypass_left"]
     assert r.final_lateness_s == pytest.approx(0.0, abs=0.05)
+
+
+def _near_the_end(x_m: float, lifetime_s: float) -> MissionSpec:
+    """Two legs turning left at (20, 0); an obstacle on the first, `x_m` along it."""
+    return MissionSpec(
+        Pose(0, 0, 0),
+        (Waypoint(20.0, 0.0, 0.0, 40.0), Waypoint(20.0, 15.0, 0.0, 30.0)),
+        disturbances=(
+            Disturbance(at_s=5.0, width_m=0.8, depth_m=0.8, lifetime_s=lifetime_s, x=x_m, y=0.0),
+        ),
+    )
+
+
+def test_an_obstacle_near_the_end_of_a_leg_is_bypassed_where_the_map_allows() -> None:
+    # its far side is 1.1 m short of the waypoint: closer than the depth the robot assumes
+    r = simulate(_near_the_end(18.5, 30.0), corridor(None, None))
+    assert [o["action"] for o in r.obstacles] == ["bypass_left"]
+    assert r.final_lateness_s == pytest.approx(0.0, abs=0.05)
+    narrow = simulate(_near_the_end(18.5, 30.0), corridor(1.0, 1.0))
+    assert [o["action"] for o in narrow.obstacles] == ["wait"]
+
+
+def test_a_bypass_waits_beside_a_waypoint_that_the_obstacle_occupies() -> None:
+    r = simulate(_near_the_end(20.3, 50.0), corridor(None, None))
+    assert [o["action"] for o in r.obstacles] == ["bypass_left"]
+    held = [e for e in r.events if e.kind == "bypass_held"]
+    resumed = [e for e in r.events if e.kind == "bypass_resumed"]
+    assert [e.data["stage"] for e in held] == ["back"] and len(resumed) == 1
+    assert resumed[0].t_s == pytest.approx(55.0 + 0.5, abs=0.2)  # it left at 55 s
+    for t, y in zip(r.timeline["t_s"], r.timeline["y"], strict=True):
+        if held[0].t_s < t < resumed[0].t_s:
+            assert y > 0.8  # aside, clear of the obstacle on the waypoint
+    assert r.legs[0]["actual_end_s"] > 55.5 and len(r.legs) == 2
