@@ -22,7 +22,7 @@ import numpy as np
 from sim import model, profiles
 from sim.estimator import Estimator
 from sim.params import SimConfig
-from sim.planning import LegPlan, MissionPlan, plan_mission
+from sim.planning import LegPlan, MissionPlan, PlanError, check_on_map, plan_mission
 from sim.profiles import Profile
 from sim.types import Action, Disturbance, Event, MissionSpec, Mode, Obstacle, Pose, Rect
 from sim.world import FabMap, LaserRig, LaserScan, RectSet, lateral_clearance, unexplained_hits
@@ -274,9 +274,13 @@ class RobotSim:
     # ------------------------------------------------------------------ missions
 
     def start_mission(self, spec: MissionSpec, mission_id: str) -> MissionPlan:
-        """Plan `spec` (raises PlanError) and start it now; `spec.start` is overridden by
-        nothing: it must be where the robot is (within 0.1 m)."""
+        """Plan `spec` and start it now. Raises PlanError when a leg is shorter than its
+        t_min or crosses the map's fixtures; `spec.start` is overridden by nothing: it must
+        be where the robot is (within 0.1 m)."""
         plan = plan_mission(spec, self.config.rec, self.config.max)
+        problems = check_on_map(spec, self.fab_map)
+        if problems:
+            raise PlanError(problems)
         here = self.pose()
         if math.hypot(spec.start.x - here.x, spec.start.y - here.y) > 0.1:
             raise ValueError(
@@ -415,6 +419,16 @@ class RobotSim:
         return self._hits_in_frame(
             lp.start.x, lp.start.y, math.cos(lp.heading_rad), math.sin(lp.heading_rad)
         )
+
+    def _beam_gaps(self) -> np.ndarray:
+        """[m] per unexplained hit of the last scan (as `_hits_in_frame` orders them): the
+        gap to the next beam of its scanner at its range, how far an edge may lie beyond it."""
+        assert self._last_scan is not None
+        scan, mask = self._last_scan
+        sensors = self.config.sensors
+        step = self._rig.fov_rad / max(sensors.laser_beams - 1, 1)
+        gaps: np.ndarray = scan.ranges_m[mask] * step
+        return gaps
 
     def _hits_in_frame(
         self, ox: float, oy: float, ux: float, uy: float
@@ -677,7 +691,8 @@ class RobotSim:
         return stop
 
     def _obstacle_ahead(self, lp: LegPlan, s_robot: float) -> float | None:
-        """Along-leg position [m] of the nearest unexpected hit in the robot's corridor ahead."""
+        """Along-leg position [m] of the nearest unexpected hit in the robot's corridor ahead,
+        up to the protection distance beyond the footprint on the waypoint."""
         pts = self._leg_frame_points(lp)
         if pts is None:
             return None
@@ -689,7 +704,7 @@ class RobotSim:
             (s_hits > front - 0.05)
             & (s_hits < front + nav.detect_m)
             & (np.abs(e_hits) < half_across + nav.corridor_margin_m)
-            & (s_hits < lp.distance_m + half_along)
+            & (s_hits < lp.distance_m + half_along + nav.protection_m)
         )
         if not sel.any():
             return None
@@ -716,7 +731,12 @@ class RobotSim:
                 & (np.abs(e_hits) <= side_reach)
             )
             if body.any():
-                obs.e_lo, obs.e_hi = float(e_hits[body].min()), float(e_hits[body].max())
+                # the edge lies at most one beam gap beyond the outermost hit on it
+                gaps = self._beam_gaps()[body]
+                e_body = e_hits[body]
+                lo, hi = int(np.argmin(e_body)), int(np.argmax(e_body))
+                obs.e_lo = float(e_body[lo] - gaps[lo])
+                obs.e_hi = float(e_body[hi] + gaps[hi])
             # Near the leg's end the bypass rejoins at the waypoint: the room it needs
             # ends there, however far the obstacle may reach beyond it.
             s_far = min(
@@ -806,7 +826,10 @@ class RobotSim:
                     & (s_hits <= obs.s_near + MAX_BYPASS_DEPTH_M)
                 )
                 if side_face.any():
-                    s_pass = float(s_hits[side_face].max()) + nav.clearance_m + half_along
+                    s_side = s_hits[side_face]
+                    far = int(np.argmax(s_side))  # the far side: one beam gap beyond at most
+                    s_far = float(s_side[far] + self._beam_gaps()[side_face][far])
+                    s_pass = s_far + nav.clearance_m + half_along
                     s_pass = min(s_pass, lp.distance_m)
                     if s_pass > bp.s_pass + 0.02:
                         s_now, v_now, _ = line.profile.at(tau)

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import math
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
 from typing import Any
 
@@ -38,8 +39,12 @@ def simulate(
     sample_hz: float = 10.0,
     keep_path: bool = False,
     max_overrun_s: float = 1800.0,
+    observe: Callable[[RobotSim, Sequence[Obstacle], float], None] | None = None,
 ) -> RunResult:
-    """Run `spec` to its end on `fab_map` (its disturbances appear in the robot's world)."""
+    """Run `spec` to its end on `fab_map` (its disturbances appear in the robot's world).
+
+    `observe(robot, obstacles, t_s)`, when given, is called after every control period with
+    the obstacles of the world during it (for checks that need every period)."""
     robot = RobotSim(spec.start, fab_map, config, seed)
     plan = robot.start_mission(spec, "offline")
     dt = robot.config.dt_s
@@ -67,6 +72,8 @@ def simulate(
             next_expiry = min(next_expiry, _next_expiry(out.spawned))
         world.extend(out.spawned)
         events.extend(out.events)
+        if observe is not None:
+            observe(robot, world, t)
         x = robot.true_state()
         max_err = max(max_err, robot.tracking_error())
         speed = math.hypot(x[3], x[4])

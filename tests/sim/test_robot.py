@@ -278,10 +278,10 @@ def test_someone_stepping_into_the_bypass_stops_the_robot_until_they_leave() -> 
 
 
 def _near_the_end(x_m: float, lifetime_s: float) -> MissionSpec:
-    """Two legs turning left at (20, 0); an obstacle on the first, `x_m` along it."""
+    """Two legs of 20 m along the aisle; an obstacle on the first, `x_m` along it."""
     return MissionSpec(
         Pose(0, 0, 0),
-        (Waypoint(20.0, 0.0, 0.0, 40.0), Waypoint(20.0, 15.0, 0.0, 30.0)),
+        (Waypoint(20.0, 0.0, 0.0, 40.0), Waypoint(40.0, 0.0, 0.0, 30.0)),
         disturbances=(
             Disturbance(at_s=5.0, width_m=0.8, depth_m=0.8, lifetime_s=lifetime_s, x=x_m, y=0.0),
         ),
