@@ -877,7 +877,7 @@ class Fleet:
         elif kind == "started":
             self._on_started(r, rec[2], rec[3], rec[4])
         elif kind == "start_failed":
-            self._on_start_failed(r, rec[2], rec[3])
+            self._on_start_failed(r, rec[2], rec[3], rec[4])
 
     def _on_started(self, r: RobotState, mission_id: str, plan: Any, world_t: float) -> None:
         m = self.missions.get(mission_id)
@@ -913,15 +913,27 @@ class Fleet:
         self.store.submit(job)
         self._publish_mission(m)
 
-    def _on_start_failed(self, r: RobotState, mission_id: str, message: str) -> None:
+    def _on_start_failed(
+        self, r: RobotState, mission_id: str, message: str, problems: list[dict[str, Any]]
+    ) -> None:
         m = self.missions.get(mission_id)
         if m is None:
             return
         if r.mission_id == mission_id:
             r.mission_id = None
-        self._end_mission(
-            m, "failed", None, None, f"The plan failed from the robot's actual pose: {message}"
+        # The robot is not where the mission was checked from (after a cancel, say): the
+        # plan from its real pose failed the map or t_min check, so it never drives it.
+        reason = f"The plan failed from the robot's actual pose: {message}"
+        pose = _pose_dict(r.pose)
+        self._record_event(
+            r.id,
+            mission_id,
+            None,
+            iso_from_unix(time.time()),
+            "mission_failed",
+            {"reason": reason, "pose": pose, "problems": problems},
         )
+        self._end_mission(m, "failed", None, None, reason)
         self._maybe_start(r)
 
     def _mission_time(self, m: MissionState | None, t_s: float | None) -> str:
