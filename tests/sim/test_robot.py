@@ -4,6 +4,7 @@ checkpoints, and the paper's scenarios."""
 from __future__ import annotations
 
 import math
+from collections.abc import Sequence
 
 import numpy as np
 import pytest
@@ -308,3 +309,50 @@ def test_a_bypass_waits_beside_a_waypoint_that_the_obstacle_occupies() -> None:
         if held[0].t_s < t < resumed[0].t_s:
             assert y > 0.8  # aside, clear of the obstacle on the waypoint
     assert r.legs[0]["actual_end_s"] > 55.5 and len(r.legs) == 2
+
+
+def test_an_obstacle_seen_while_slow_is_approached_at_speed() -> None:
+    # 3 m ahead 0.5 s after the start: the robot used to crawl to it at 0.175 m/s for 14 s
+    spec = MissionSpec(
+        Pose(0, 0, 0),
+        (Waypoint(50.0, 50.0, 0.0, 60.0),),
+        disturbances=(
+            Disturbance(at_s=0.5, width_m=0.8, depth_m=0.8, lifetime_s=20.0, ahead_m=3.0),
+        ),
+    )
+    r = simulate(spec, load_map("open"))
+    stopping = [
+        t for t, m in zip(r.timeline["t_s"], r.timeline["mode"], strict=True) if m == "stopping"
+    ]
+    assert stopping[-1] - stopping[0] < 5.0  # the time-optimal approach takes 4.8 s
+    assert [o["action"] for o in r.obstacles] == ["bypass_left"]
+    assert min(m for m in r.timeline["margin_s"] if m is not None) > -0.01  # no alert
+    assert r.final_lateness_s == pytest.approx(0.0, abs=0.05)  # the bypass is absorbed
+
+
+def test_deadline_ends_scenario_3_as_asap_does_with_the_obstacles_where_asap_met_them() -> None:
+    spec = paper_mission(3)
+    met: dict[str, Obstacle] = {}
+
+    def keep(robot: RobotSim, world: Sequence[Obstacle], t_s: float) -> None:
+        for o in world:
+            met.setdefault(o.id, o)
+
+    asap = simulate(spec, PAPER, observe=keep)
+    placed = tuple(
+        Disturbance(
+            at_s=d.at_s,
+            width_m=d.width_m,
+            depth_m=d.depth_m,
+            lifetime_s=d.lifetime_s,
+            x=o.rect.cx,
+            y=o.rect.cy,
+            yaw_rad=o.rect.yaw,
+        )
+        for d, o in zip(spec.disturbances, met.values(), strict=True)
+    )
+    deadline = simulate(
+        MissionSpec(spec.start, spec.waypoints, "deadline", placed), PAPER, observe=None
+    )
+    assert [o["action"] for o in deadline.obstacles] == ["bypass_left", "wait", "bypass_right"]
+    assert deadline.final_lateness_s == pytest.approx(asap.final_lateness_s, abs=1.0)
