@@ -300,6 +300,26 @@ BEAM_GAP_CASE = MissionSpec(
         Disturbance(at_s=30.23, width_m=2.0, depth_m=0.3, lifetime_s=29.0, ahead_m=5.46),
     ),
 )
+# Found by the generator: an obstacle appeared just beyond a waypoint, outside the lookout
+# of the leg ending there, and the robot parked 0.25 m from it (the lookout now reaches the
+# protection distance past the footprint on the waypoint).
+BEYOND_WAYPOINT_CASE = MissionSpec(
+    start=Pose(0.0, 0.0, 0.0),
+    waypoints=(
+        Waypoint(0.44594153775893836, 8.71527755053846, 0.0, 20.19),
+        Waypoint(0.9264555142739395, 18.10622303923826, 0.0, 10.8),
+        Waypoint(2.01539419716428, 39.387942846280126, 0.0, 21.76),
+    ),
+    policy="deadline",
+    disturbances=(
+        Disturbance(
+            at_s=27.56, width_m=1.2, depth_m=0.8, lifetime_s=23.15, ahead_m=3.19, offset_m=0.2
+        ),
+        Disturbance(
+            at_s=1.5, width_m=6.0, depth_m=0.3, lifetime_s=13.87, ahead_m=4.24, offset_m=0.2
+        ),
+    ),
+)
 # The crawl: an obstacle 3 m ahead just after the start, while the robot is slow.
 CRAWL_CASE = MissionSpec(
     start=Pose(0.0, 0.0, 0.0),
@@ -311,6 +331,7 @@ CRAWL_CASE = MissionSpec(
 @CASES
 @example(spec=BEAM_GAP_CASE)
 @example(spec=CRAWL_CASE)
+@example(spec=BEYOND_WAYPOINT_CASE)
 @given(spec=missions("open", (1, 2)))
 def test_generated_cases_on_the_open_map(spec: MissionSpec) -> None:
     check_case(spec, "open")
