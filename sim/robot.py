@@ -31,6 +31,7 @@ ASSUMED_DEPTH_M = 1.5  # [m] depth of an obstacle assumed for the map check befo
 NOISE_BLOCK = 512  # sensor noise is drawn this many periods at a time
 CULL_SLACK_M = 1.0  # [m] the lasers' scene is re-culled after this much travel
 MAX_BYPASS_DEPTH_M = 5.0  # [m] hits farther behind the near face belong to something else
+MARGIN_DECIMALS = 6  # [s] the margin is reported to the microsecond
 RESTOP_M = 0.05  # [m] a near face seen this much closer than before re-plans the approach
 
 
@@ -988,6 +989,9 @@ class RobotSim:
             if bp.stage in ("aside", "forward"):
                 rest += profiles.t_min(abs(bp.e_target), rec)
             run.margin_s = plan.margin(tau + rest, i, bp.s_pass, 0.0)
+        # A recovery that ends exactly on time has no margin left in its last deceleration
+        # at d_max: zero, which rounding error must not turn into "late".
+        run.margin_s = round(run.margin_s, MARGIN_DECIMALS) + 0.0
 
 
 _UNSAVED = frozenset(
