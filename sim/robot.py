@@ -22,7 +22,7 @@ import numpy as np
 from sim import model, profiles
 from sim.estimator import Estimator
 from sim.params import SimConfig
-from sim.planning import LegPlan, MissionPlan, plan_mission
+from sim.planning import LegPlan, MissionPlan, PlanError, check_on_map, plan_mission
 from sim.profiles import Profile
 from sim.types import Action, Disturbance, Event, MissionSpec, Mode, Obstacle, Pose, Rect
 from sim.world import FabMap, LaserRig, LaserScan, RectSet, lateral_clearance, unexplained_hits
@@ -31,6 +31,8 @@ ASSUMED_DEPTH_M = 1.5  # [m] depth of an obstacle assumed for the map check befo
 NOISE_BLOCK = 512  # sensor noise is drawn this many periods at a time
 CULL_SLACK_M = 1.0  # [m] the lasers' scene is re-culled after this much travel
 MAX_BYPASS_DEPTH_M = 5.0  # [m] hits farther behind the near face belong to something else
+MARGIN_DECIMALS = 6  # [s] the margin is reported to the microsecond
+RESTOP_M = 0.05  # [m] a near face seen this much closer than before re-plans the approach
 
 
 @dataclass(frozen=True, slots=True)
@@ -113,6 +115,7 @@ class _Bypass:
     s_pass: float  # [m] along the leg where it steps back
     stage: str  # "aside" | "forward" | "back"
     held: bool = False  # stopped on the current line: something stepped into it
+    end_blocked: bool = False  # beside the waypoint, which something unexpected occupies
 
 
 @dataclass(slots=True)
@@ -272,9 +275,13 @@ class RobotSim:
     # ------------------------------------------------------------------ missions
 
     def start_mission(self, spec: MissionSpec, mission_id: str) -> MissionPlan:
-        """Plan `spec` (raises PlanError) and start it now; `spec.start` is overridden by
-        nothing: it must be where the robot is (within 0.1 m)."""
+        """Plan `spec` and start it now. Raises PlanError when a leg is shorter than its
+        t_min or crosses the map's fixtures; `spec.start` is overridden by nothing: it must
+        be where the robot is (within 0.1 m)."""
         plan = plan_mission(spec, self.config.rec, self.config.max)
+        problems = check_on_map(spec, self.fab_map)
+        if problems:
+            raise PlanError(problems)
         here = self.pose()
         if math.hypot(spec.start.x - here.x, spec.start.y - here.y) > 0.1:
             raise ValueError(
@@ -413,6 +420,16 @@ class RobotSim:
         return self._hits_in_frame(
             lp.start.x, lp.start.y, math.cos(lp.heading_rad), math.sin(lp.heading_rad)
         )
+
+    def _beam_gaps(self) -> np.ndarray:
+        """[m] per unexplained hit of the last scan (as `_hits_in_frame` orders them): the
+        gap to the next beam of its scanner at its range, how far an edge may lie beyond it."""
+        assert self._last_scan is not None
+        scan, mask = self._last_scan
+        sensors = self.config.sensors
+        step = self._rig.fov_rad / max(sensors.laser_beams - 1, 1)
+        gaps: np.ndarray = scan.ranges_m[mask] * step
+        return gaps
 
     def _hits_in_frame(
         self, ox: float, oy: float, ux: float, uy: float
@@ -599,17 +616,20 @@ class RobotSim:
             assert prof is not None
             s, v, _ = prof.at(tau)
             if scanned and (hit := self._obstacle_ahead(lp, s)) is not None:
-                half_along, _ = self._footprint(lp.heading_rad, self._line.theta0)
-                s_stop = min(hit - nav.protection_m - half_along, lp.distance_m)
-                stop = profiles.stop_at(s, v, max(s_stop, s), self.config.rec, tau, nav.brake_mps2)
                 run.current = _Obstacle(tau, hit, 0.0, 0.0, prof)
                 run.obstacles.append(run.current)
                 run.mode = "stopping"
-                run.leg_profile = stop
-                self._line = self._leg_line(lp, stop)
+                stop = self._approach(run, lp, s, v, hit, tau)
                 events.append(
                     Event(
-                        tau, "obstacle_detected", {"leg": lp.index, "distance_m": round(hit - s, 3)}
+                        tau,
+                        "obstacle_detected",
+                        {
+                            "leg": lp.index,
+                            "distance_m": round(hit - s, 3),
+                            "speed_mps": round(v, 4),
+                            "stop_in_m": round(stop.s_end - s, 4),
+                        },
                     )
                 )
                 self._update_margin(run, tau)
@@ -637,6 +657,8 @@ class RobotSim:
                         run, self._replan(run, run.leg_i, s, v, tau), tau, events, "obstacle_left"
                     )
                     return
+                if hit < run.current.s_near - RESTOP_M:  # its near face is closer than seen
+                    self._approach(run, lp, s, v, hit, tau)
                 run.current.s_near = min(run.current.s_near, hit)
             if tau >= prof.t_end and scanned:
                 self._decide(run, lp, prof.s_end, tau, events)
@@ -655,8 +677,23 @@ class RobotSim:
             self._bypass_step(run, lp, tau, scanned, events)
         self._update_margin(run, tau)
 
+    def _approach(
+        self, run: _Run, lp: LegPlan, s: float, v: float, hit: float, tau: float
+    ) -> Profile:
+        """Head for the stop point short of an obstacle whose near face is at `hit`: the
+        time-optimal approach at the recommended limits from (s, v), braking harder only
+        when the stop point is closer than the stopping distance."""
+        nav = self.config.nav
+        half_along, _ = self._footprint(lp.heading_rad, self._line.theta0)
+        s_stop = min(hit - nav.protection_m - half_along, lp.distance_m)
+        stop = profiles.stop_at(s, v, max(s_stop, s), self.config.rec, tau, nav.brake_mps2)
+        run.leg_profile = stop
+        self._line = self._leg_line(lp, stop)
+        return stop
+
     def _obstacle_ahead(self, lp: LegPlan, s_robot: float) -> float | None:
-        """Along-leg position [m] of the nearest unexpected hit in the robot's corridor ahead."""
+        """Along-leg position [m] of the nearest unexpected hit in the robot's corridor ahead,
+        up to the protection distance beyond the footprint on the waypoint."""
         pts = self._leg_frame_points(lp)
         if pts is None:
             return None
@@ -668,7 +705,7 @@ class RobotSim:
             (s_hits > front - 0.05)
             & (s_hits < front + nav.detect_m)
             & (np.abs(e_hits) < half_across + nav.corridor_margin_m)
-            & (s_hits < lp.distance_m + half_along)
+            & (s_hits < lp.distance_m + half_along + nav.protection_m)
         )
         if not sel.any():
             return None
@@ -695,9 +732,19 @@ class RobotSim:
                 & (np.abs(e_hits) <= side_reach)
             )
             if body.any():
-                obs.e_lo, obs.e_hi = float(e_hits[body].min()), float(e_hits[body].max())
-            s_far = obs.s_near + ASSUMED_DEPTH_M + nav.clearance_m + 2 * half_along
-            if s_far < lp.distance_m:
+                # the edge lies at most one beam gap beyond the outermost hit on it
+                gaps = self._beam_gaps()[body]
+                e_body = e_hits[body]
+                lo, hi = int(np.argmin(e_body)), int(np.argmax(e_body))
+                obs.e_lo = float(e_body[lo] - gaps[lo])
+                obs.e_hi = float(e_body[hi] + gaps[hi])
+            # Near the leg's end the bypass rejoins at the waypoint: the room it needs
+            # ends there, however far the obstacle may reach beyond it.
+            s_far = min(
+                obs.s_near + ASSUMED_DEPTH_M + nav.clearance_m + 2 * half_along,
+                lp.distance_m + half_along,
+            )
+            if s_far > s_robot:
                 for side, edge in ((1, obs.e_hi), (-1, obs.e_lo)):
                     e_target = edge + side * (nav.clearance_m + half_across)
                     if abs(e_target) > nav.max_bypass_offset_m:
@@ -780,7 +827,10 @@ class RobotSim:
                     & (s_hits <= obs.s_near + MAX_BYPASS_DEPTH_M)
                 )
                 if side_face.any():
-                    s_pass = float(s_hits[side_face].max()) + nav.clearance_m + half_along
+                    s_side = s_hits[side_face]
+                    far = int(np.argmax(s_side))  # the far side: one beam gap beyond at most
+                    s_far = float(s_side[far] + self._beam_gaps()[side_face][far])
+                    s_pass = s_far + nav.clearance_m + half_along
                     s_pass = min(s_pass, lp.distance_m)
                     if s_pass > bp.s_pass + 0.02:
                         s_now, v_now, _ = line.profile.at(tau)
@@ -804,6 +854,10 @@ class RobotSim:
             bp.s_pass = s_pass
             self._bypass_line(lp, bp.s_start, bp.e_target, s_pass, bp.e_target, tau)
         elif bp.stage == "forward":
+            if bp.s_pass >= lp.distance_m - 1e-6 and not self._rejoin_waypoint(
+                run, lp, bp, tau, scanned, events
+            ):
+                return
             bp.stage = "back"
             self._bypass_line(lp, bp.s_pass, bp.e_target, bp.s_pass, 0.0, tau)
         else:
@@ -812,6 +866,38 @@ class RobotSim:
             self._set_leg_profile(
                 run, self._replan(run, run.leg_i, bp.s_pass, 0.0, tau), tau, events, "bypassed"
             )
+
+    def _rejoin_waypoint(
+        self, run: _Run, lp: LegPlan, bp: _Bypass, tau: float, scanned: bool, events: list[Event]
+    ) -> bool:
+        """Beside the waypoint at the end of a bypass: whether the robot may step back onto
+        it. It stays aside while anything unexpected stands within the clearance of the
+        robot's footprint on the waypoint, and goes on once the way has been seen clear."""
+        if not scanned:
+            return False
+        nav = self.config.nav
+        half_along, half_across = self._footprint(lp.heading_rad, self._line.theta0)
+        blocked = False
+        pts = self._leg_frame_points(lp)
+        if pts is not None:
+            s_hits, e_hits = pts
+            reach_s = half_along + nav.clearance_m
+            reach_e = half_across + nav.clearance_m
+            blocked = bool(
+                ((np.abs(s_hits - lp.distance_m) <= reach_s) & (np.abs(e_hits) <= reach_e)).any()
+            )
+        if not bp.end_blocked and not blocked:
+            return True
+        if not bp.end_blocked:
+            bp.end_blocked = True
+            run.clear_since = None
+            events.append(Event(tau, "bypass_held", {"stage": "back", "distance_m": 0.0}))
+            return False
+        if self._seen_clear(run, tau, 0.0 if blocked else None):
+            bp.end_blocked = False
+            events.append(Event(tau, "bypass_resumed", {"stage": "back"}))
+            return True
+        return False
 
     def _seen_clear(self, run: _Run, tau: float, hit: float | None) -> bool:
         """Whether the way has been seen clear for `nav.clear_s` (a person may fall between
@@ -903,6 +989,9 @@ class RobotSim:
             if bp.stage in ("aside", "forward"):
                 rest += profiles.t_min(abs(bp.e_target), rec)
             run.margin_s = plan.margin(tau + rest, i, bp.s_pass, 0.0)
+        # A recovery that ends exactly on time has no margin left in its last deceleration
+        # at d_max: zero, which rounding error must not turn into "late".
+        run.margin_s = round(run.margin_s, MARGIN_DECIMALS) + 0.0
 
 
 _UNSAVED = frozenset(
