@@ -24,6 +24,17 @@ paths:
                   $ref: '#/components/schemas/RobotPublic'
                 type: array
                 title: Response List Robots
+        '401':
+          description: ONTIME_TOKEN is set and the request has no valid bearer token.
+          content:
+            application/json:
+              schema:
+                $ref: '#/components/schemas/Problem'
+              example:
+                detail: 'This request needs the header ''Authorization: Bearer <token>'' with ONTIME_TOKEN
+                  or ONTIME_READ_TOKEN (a browser opens /dashboard/?token=<token> once).'
+      security:
+      - HTTPBearer: []
     post:
       tags:
       - robots
@@ -50,6 +61,23 @@ paths:
                 $ref: '#/components/schemas/Problem'
               example:
                 detail: 'This write needs the header ''Authorization: Bearer <ONTIME_TOKEN>''.'
+        '403':
+          description: The Origin header names another site (see --allow-origin), or the token is the
+            read-only one.
+          content:
+            application/json:
+              schema:
+                $ref: '#/components/schemas/Problem'
+              example:
+                detail: 'The read-only token (ONTIME_READ_TOKEN) cannot write: this write needs ONTIME_TOKEN.'
+        '409':
+          description: A robot has this id already.
+          content:
+            application/json:
+              schema:
+                $ref: '#/components/schemas/Problem'
+              example:
+                detail: Robot 'amr-1' already exists.
         '413':
           description: The body is over 1 MiB.
           content:
@@ -58,6 +86,15 @@ paths:
                 $ref: '#/components/schemas/Problem'
               example:
                 detail: The request body is over 1 MiB (1048576 bytes).
+        '415':
+          description: The body is not declared JSON.
+          content:
+            application/json:
+              schema:
+                $ref: '#/components/schemas/Problem'
+              example:
+                detail: 'This write needs the header ''Content-Type: application/json'' (got ''application/x-www-form-urlencoded'');
+                  send ''{}'' when there is nothing in the body.'
         '422':
           description: A field is invalid; each error names it in `loc` and says why in `msg`.
           content:
@@ -75,14 +112,6 @@ paths:
                   ctx:
                     leg: 2
                     t_min_s: 50.97
-        '409':
-          description: A robot has this id already.
-          content:
-            application/json:
-              schema:
-                $ref: '#/components/schemas/Problem'
-              example:
-                detail: Robot 'amr-1' already exists.
       security:
       - HTTPBearer: []
   /robots/{robot_id}:
@@ -109,6 +138,15 @@ paths:
             application/json:
               schema:
                 $ref: '#/components/schemas/RobotPublic'
+        '401':
+          description: ONTIME_TOKEN is set and the request has no valid bearer token.
+          content:
+            application/json:
+              schema:
+                $ref: '#/components/schemas/Problem'
+              example:
+                detail: 'This request needs the header ''Authorization: Bearer <token>'' with ONTIME_TOKEN
+                  or ONTIME_READ_TOKEN (a browser opens /dashboard/?token=<token> once).'
         '404':
           description: No robot has this id.
           content:
@@ -123,6 +161,8 @@ paths:
             application/json:
               schema:
                 $ref: '#/components/schemas/HTTPValidationError'
+      security:
+      - HTTPBearer: []
     delete:
       tags:
       - robots
@@ -152,6 +192,15 @@ paths:
                 detail: 'This write needs the header ''Authorization: Bearer <ONTIME_TOKEN>''.'
               schema:
                 $ref: '#/components/schemas/Problem'
+        '403':
+          description: The Origin header names another site (see --allow-origin), or the token is the
+            read-only one.
+          content:
+            application/json:
+              schema:
+                $ref: '#/components/schemas/Problem'
+              example:
+                detail: 'The read-only token (ONTIME_READ_TOKEN) cannot write: this write needs ONTIME_TOKEN.'
         '404':
           description: No robot has this id.
           content:
@@ -223,6 +272,15 @@ paths:
                 detail: 'This write needs the header ''Authorization: Bearer <ONTIME_TOKEN>''.'
               schema:
                 $ref: '#/components/schemas/Problem'
+        '403':
+          description: The Origin header names another site (see --allow-origin), or the token is the
+            read-only one.
+          content:
+            application/json:
+              schema:
+                $ref: '#/components/schemas/Problem'
+              example:
+                detail: 'The read-only token (ONTIME_READ_TOKEN) cannot write: this write needs ONTIME_TOKEN.'
         '404':
           description: The robot does not exist.
           content:
@@ -248,6 +306,15 @@ paths:
                 detail: The request body is over 1 MiB (1048576 bytes).
               schema:
                 $ref: '#/components/schemas/Problem'
+        '415':
+          description: The body is not declared JSON.
+          content:
+            application/json:
+              schema:
+                $ref: '#/components/schemas/Problem'
+              example:
+                detail: 'This write needs the header ''Content-Type: application/json'' (got ''application/x-www-form-urlencoded'');
+                  send ''{}'' when there is nothing in the body.'
         '422':
           description: A field is invalid; each error names it in `loc` and says why in `msg`.
           content:
@@ -335,6 +402,15 @@ paths:
             application/json:
               schema:
                 $ref: '#/components/schemas/MissionPage'
+        '401':
+          description: ONTIME_TOKEN is set and the request has no valid bearer token.
+          content:
+            application/json:
+              schema:
+                $ref: '#/components/schemas/Problem'
+              example:
+                detail: 'This request needs the header ''Authorization: Bearer <token>'' with ONTIME_TOKEN
+                  or ONTIME_READ_TOKEN (a browser opens /dashboard/?token=<token> once).'
         '422':
           description: A field is invalid; each error names it in `loc` and says why in `msg`.
           content:
@@ -352,6 +428,8 @@ paths:
                   ctx:
                     leg: 2
                     t_min_s: 50.97
+      security:
+      - HTTPBearer: []
   /missions/{mission_id}:
     get:
       tags:
@@ -376,6 +454,15 @@ paths:
             application/json:
               schema:
                 $ref: '#/components/schemas/MissionDetail'
+        '401':
+          description: ONTIME_TOKEN is set and the request has no valid bearer token.
+          content:
+            application/json:
+              schema:
+                $ref: '#/components/schemas/Problem'
+              example:
+                detail: 'This request needs the header ''Authorization: Bearer <token>'' with ONTIME_TOKEN
+                  or ONTIME_READ_TOKEN (a browser opens /dashboard/?token=<token> once).'
         '404':
           description: No mission has this id.
           content:
@@ -390,6 +477,8 @@ paths:
             application/json:
               schema:
                 $ref: '#/components/schemas/HTTPValidationError'
+      security:
+      - HTTPBearer: []
   /missions/{mission_id}/cancel:
     post:
       tags:
@@ -425,6 +514,15 @@ paths:
                 detail: 'This write needs the header ''Authorization: Bearer <ONTIME_TOKEN>''.'
               schema:
                 $ref: '#/components/schemas/Problem'
+        '403':
+          description: The Origin header names another site (see --allow-origin), or the token is the
+            read-only one.
+          content:
+            application/json:
+              schema:
+                $ref: '#/components/schemas/Problem'
+              example:
+                detail: 'The read-only token (ONTIME_READ_TOKEN) cannot write: this write needs ONTIME_TOKEN.'
         '404':
           description: No mission has this id.
           content:
@@ -442,6 +540,15 @@ paths:
                   cancel.'
               schema:
                 $ref: '#/components/schemas/Problem'
+        '415':
+          description: The body is not declared JSON.
+          content:
+            application/json:
+              schema:
+                $ref: '#/components/schemas/Problem'
+              example:
+                detail: 'This write needs the header ''Content-Type: application/json'' (got ''application/x-www-form-urlencoded'');
+                  send ''{}'' when there is nothing in the body.'
         '422':
           description: Validation Error
           content:
@@ -464,6 +571,17 @@ paths:
                   $ref: '#/components/schemas/ObstaclePublic'
                 type: array
                 title: Response List Obstacles
+        '401':
+          description: ONTIME_TOKEN is set and the request has no valid bearer token.
+          content:
+            application/json:
+              schema:
+                $ref: '#/components/schemas/Problem'
+              example:
+                detail: 'This request needs the header ''Authorization: Bearer <token>'' with ONTIME_TOKEN
+                  or ONTIME_READ_TOKEN (a browser opens /dashboard/?token=<token> once).'
+      security:
+      - HTTPBearer: []
     post:
       tags:
       - obstacles
@@ -490,6 +608,15 @@ paths:
                 $ref: '#/components/schemas/Problem'
               example:
                 detail: 'This write needs the header ''Authorization: Bearer <ONTIME_TOKEN>''.'
+        '403':
+          description: The Origin header names another site (see --allow-origin), or the token is the
+            read-only one.
+          content:
+            application/json:
+              schema:
+                $ref: '#/components/schemas/Problem'
+              example:
+                detail: 'The read-only token (ONTIME_READ_TOKEN) cannot write: this write needs ONTIME_TOKEN.'
         '404':
           description: The robot does not exist.
           content:
@@ -506,6 +633,15 @@ paths:
                 $ref: '#/components/schemas/Problem'
               example:
                 detail: The request body is over 1 MiB (1048576 bytes).
+        '415':
+          description: The body is not declared JSON.
+          content:
+            application/json:
+              schema:
+                $ref: '#/components/schemas/Problem'
+              example:
+                detail: 'This write needs the header ''Content-Type: application/json'' (got ''application/x-www-form-urlencoded'');
+                  send ''{}'' when there is nothing in the body.'
         '422':
           description: A field is invalid; each error names it in `loc` and says why in `msg`.
           content:
@@ -556,6 +692,15 @@ paths:
                 detail: 'This write needs the header ''Authorization: Bearer <ONTIME_TOKEN>''.'
               schema:
                 $ref: '#/components/schemas/Problem'
+        '403':
+          description: The Origin header names another site (see --allow-origin), or the token is the
+            read-only one.
+          content:
+            application/json:
+              schema:
+                $ref: '#/components/schemas/Problem'
+              example:
+                detail: 'The read-only token (ONTIME_READ_TOKEN) cannot write: this write needs ONTIME_TOKEN.'
         '404':
           description: No obstacle has this id.
           content:
@@ -619,6 +764,15 @@ paths:
             application/json:
               schema:
                 $ref: '#/components/schemas/LatenessReport'
+        '401':
+          description: ONTIME_TOKEN is set and the request has no valid bearer token.
+          content:
+            application/json:
+              schema:
+                $ref: '#/components/schemas/Problem'
+              example:
+                detail: 'This request needs the header ''Authorization: Bearer <token>'' with ONTIME_TOKEN
+                  or ONTIME_READ_TOKEN (a browser opens /dashboard/?token=<token> once).'
         '422':
           description: A field is invalid; each error names it in `loc` and says why in `msg`.
           content:
@@ -636,6 +790,8 @@ paths:
                   ctx:
                     leg: 2
                     t_min_s: 50.97
+      security:
+      - HTTPBearer: []
   /healthz:
     get:
       tags:
@@ -1937,5 +2093,6 @@ components:
   securitySchemes:
     HTTPBearer:
       type: http
-      description: Needed on every write when the service runs with ONTIME_TOKEN set.
+      description: 'With ONTIME_TOKEN set, every route but /healthz needs a token: ONTIME_TOKEN, or ONTIME_READ_TOKEN
+        for the reads and the streams.'
       scheme: bearer

@@ -8,18 +8,21 @@ import logging
 import math
 from collections.abc import AsyncIterator
 from contextlib import AsyncExitStack, asynccontextmanager
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from typing import Any
 
+import httpx
 from fastapi import FastAPI, Request
 from fastapi.encoders import jsonable_encoder
 from fastapi.exceptions import RequestValidationError
 from fastapi.responses import JSONResponse
 
 from service import __doc__ as service_doc
-from service.api import history, missions, obstacles, robots, streams
+from service.api import dashboard, history, missions, obstacles, robots, streams
+from service.api.dashboard import DashboardActions, Tickets
 from service.clock import WorldClock
-from service.errors import Invalid, ServiceError
+from service.door import DASHBOARD_PATH, Door, document_access
+from service.errors import Invalid, Refused, ServiceError
 from service.fleet import Fleet, sleep_ticks
 from service.hub import Hub
 from service.limits import BodySizeLimit
@@ -42,36 +45,9 @@ class Services:
     fleet: Fleet
     pool: Any
     dashboard: Any = None
-    dashboard_port: int | None = None
-
-
-class DashboardActions:
-    """What the dashboard may do, called from its own thread, run on the event loop."""
-
-    def __init__(self, fleet: Fleet, loop: asyncio.AbstractEventLoop) -> None:
-        self._fleet = fleet
-        self._loop = loop
-
-    def _run(self, fn: Any, *args: Any) -> None:
-        def call() -> None:
-            try:
-                fn(*args)
-            except ServiceError as exc:
-                log.info("A dashboard action was refused: %s", exc.detail)
-
-        self._loop.call_soon_threadsafe(call)
-
-    def remove_obstacle(self, obstacle_id: str) -> None:
-        self._run(self._fleet.remove_obstacle, obstacle_id)
-
-    def drop_obstacle(self, robot_id: str, ahead_m: float) -> None:
-        from service.schemas import ObstacleCreate
-
-        self._run(
-            lambda: self._fleet.add_obstacle(
-                ObstacleCreate.model_validate({"robot_id": robot_id, "ahead_m": ahead_m})
-            )
-        )
+    dashboard_port: int | None = None  # viser's own port, on loopback
+    dashboard_tickets: Tickets = field(default_factory=Tickets)
+    dashboard_http: httpx.AsyncClient | None = None  # the proxy's client to viser
 
 
 async def start_services(
@@ -136,15 +112,25 @@ def _start_dashboard(
     s = services.settings
     dash = Dashboard(
         services.fleet.fab_map,
-        s.host,
+        s.dashboard_host,
         s.viser_port,
-        DashboardActions(services.fleet, loop),
+        DashboardActions(services.fleet, s, services.dashboard_tickets, loop),
         demo=s.demo,
     )
     dash.start()
     stack.callback(dash.stop)
     services.dashboard = dash
     services.dashboard_port = int(dash.port)
+    services.dashboard_http = httpx.AsyncClient(timeout=httpx.Timeout(30.0, connect=5.0))
+    stack.push_async_callback(services.dashboard_http.aclose)
+    shown = "127.0.0.1" if s.host in ("0.0.0.0", "::") else s.host
+    log.info(
+        "dashboard at http://%s:%d%s/%s",
+        f"[{shown}]" if ":" in shown else shown,
+        s.port,
+        DASHBOARD_PATH,
+        " (open it once as /dashboard/?token=<token>)" if s.token is not None else "",
+    )
     services.fleet.sinks.append(dash.publish)
     for msg in services.fleet.snapshot():
         dash.publish(msg)
@@ -190,10 +176,12 @@ def create_app(settings: Settings, sim_spec: str = "service.worker:default_sim")
     )
     app.state.settings = settings
     app.add_middleware(BodySizeLimit, max_bytes=settings.max_body_bytes)
+    app.add_middleware(Door, settings=settings)  # added last: the outermost, before all else
 
     @app.exception_handler(ServiceError)
     async def _service_error(request: Request, exc: ServiceError) -> JSONResponse:
-        return JSONResponse({"detail": exc.detail}, status_code=exc.status_code)
+        headers = exc.headers if isinstance(exc, Refused) else None
+        return JSONResponse({"detail": exc.detail}, status_code=exc.status_code, headers=headers)
 
     @app.exception_handler(RequestValidationError)
     async def _request_invalid(request: Request, exc: RequestValidationError) -> JSONResponse:
@@ -205,8 +193,15 @@ def create_app(settings: Settings, sim_spec: str = "service.worker:default_sim")
     async def _invalid(request: Request, exc: Invalid) -> JSONResponse:
         return JSONResponse({"detail": _json_safe(exc.errors)}, status_code=422)
 
-    for module in (robots, missions, obstacles, history, streams):
+    for module in (robots, missions, obstacles, history, streams, dashboard):
         app.include_router(module.router)
+
+    def openapi() -> dict[str, Any]:
+        if app.openapi_schema is None:
+            app.openapi_schema = document_access(FastAPI.openapi(app))
+        return app.openapi_schema
+
+    app.openapi = openapi  # type: ignore[method-assign]
     if settings.bench_endpoint:
 
         @app.post("/bench/parse", include_in_schema=False)

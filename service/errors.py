@@ -4,6 +4,8 @@ from __future__ import annotations
 
 from typing import Any
 
+from service.door import Refusal
+
 
 class ServiceError(Exception):
     status_code = 400
@@ -19,6 +21,15 @@ class NotFound(ServiceError):
 
 class Conflict(ServiceError):
     status_code = 409
+
+
+class Refused(ServiceError):
+    """The door's refusal (service.door.Refusal) raised where a route or an action checks."""
+
+    def __init__(self, refusal: Refusal) -> None:
+        super().__init__(refusal.detail)
+        self.status_code = refusal.status
+        self.headers: dict[str, str] = dict(refusal.headers)
 
 
 class Invalid(Exception):

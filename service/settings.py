@@ -4,11 +4,16 @@ from __future__ import annotations
 
 import ipaddress
 import os
-from collections.abc import Mapping
+from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
 
+from service.door import normalize_origin
+
 DEFAULT_MAX_BODY_BYTES = 1024 * 1024  # [B] 1 MiB, the largest request body accepted
+# viser has no authentication of its own: it listens on this machine only, whatever --host
+# says, and browsers reach it through the API's port at /dashboard/, behind the same door.
+DASHBOARD_HOST = "127.0.0.1"
 
 
 class SettingsError(ValueError):
@@ -29,12 +34,19 @@ class Settings:
     telemetry_hz: float = 10.0  # [Hz] pose messages per robot, wall clock
     history_hz: float = 2.0  # [Hz] telemetry rows kept per robot, sim clock
     dashboard: bool = True
-    token: str | None = field(default=None, repr=False)
+    token: str | None = field(default=None, repr=False)  # ONTIME_TOKEN: reads and writes
+    read_token: str | None = field(default=None, repr=False)  # ONTIME_READ_TOKEN: reads only
+    allow_origins: tuple[str, ...] = ()  # other sites' origins allowed to write and stream
     workers: int = 2  # worker processes
     checkpoint_s: float = 1.0  # [s] sim time between checkpoints of a robot
     max_body_bytes: int = DEFAULT_MAX_BODY_BYTES
     margin_recover_s: float = 0.5  # [s] hysteresis: margin that re-arms margin_negative
     bench_endpoint: bool = False  # POST /bench/parse, for `ontime bench` only
+
+    @property
+    def dashboard_host(self) -> str:
+        """The address viser binds: loopback, never --host."""
+        return DASHBOARD_HOST
 
 
 def is_loopback(host: str) -> bool:
@@ -60,11 +72,34 @@ def build_settings(
     dashboard: bool = True,
     workers: int | None = None,
     bench_endpoint: bool = False,
+    allow_origins: Sequence[str] = (),
     environ: Mapping[str, str] | None = None,
 ) -> Settings:
-    """Check the options and read `ONTIME_TOKEN` from `environ` (the process's by default)."""
+    """Check the options and read `ONTIME_TOKEN`, `ONTIME_READ_TOKEN` and `ONTIME_ALLOW_ORIGIN`
+    (comma-separated) from `environ` (the process's by default)."""
     env = os.environ if environ is None else environ
     token = env.get("ONTIME_TOKEN") or None
+    read_token = env.get("ONTIME_READ_TOKEN") or None
+    if read_token is not None and token is None:
+        raise SettingsError(
+            "ONTIME_READ_TOKEN is set without ONTIME_TOKEN: the writes would stay open. "
+            "Set ONTIME_TOKEN as well, or unset ONTIME_READ_TOKEN."
+        )
+    if read_token is not None and read_token == token:
+        raise SettingsError(
+            "ONTIME_READ_TOKEN equals ONTIME_TOKEN: a reader could write. Give it its own value."
+        )
+    from_env = [o for o in env.get("ONTIME_ALLOW_ORIGIN", "").split(",") if o.strip()]
+    origins: list[str] = []
+    for given in [*allow_origins, *from_env]:
+        origin = normalize_origin(given)
+        if origin is None:
+            raise SettingsError(
+                f"--allow-origin {given!r} is not an origin: give a scheme, a host and an "
+                "optional port, nothing else, as in https://mes.fab.example:8443."
+            )
+        if origin not in origins:
+            origins.append(origin)
     if not is_loopback(host) and token is None:
         raise SettingsError(
             f"--host {host} would expose the service beyond this machine without "
@@ -91,6 +126,8 @@ def build_settings(
         telemetry_hz=telemetry_hz,
         dashboard=dashboard,
         token=token,
+        read_token=read_token,
+        allow_origins=tuple(origins),
         workers=n_workers,
         bench_endpoint=bench_endpoint,
     )

@@ -60,12 +60,36 @@ NO_OBSTACLE = "(none)"
 NO_ROBOT = "(none)"
 
 
+class ActionRefused(Exception):
+    """An action the service refused (no access, no such obstacle...); the message says why."""
+
+
+def _handshake_headers(server: viser.ViserServer, client_id: int) -> dict[str, str]:
+    """The headers of a browser's websocket handshake (lower-case names). viser keeps them on
+    its connection object only, a private attribute: when it is not there the headers read as
+    none, and the browser gets the access of one that showed no credentials."""
+    try:
+        connection = server._websock_server._live_connections[client_id]
+        request = connection.request
+        if request is None:
+            return {}
+        return {k.lower(): v for k, v in request.headers.raw_items()}
+    except (AttributeError, KeyError, TypeError):
+        return {}
+
+
 class Actions(Protocol):
-    """What an operator can do from the dashboard; the service implements it thread-safely."""
+    """What an operator can do from the dashboard; the service implements it thread-safely.
 
-    def remove_obstacle(self, obstacle_id: str) -> None: ...
+    `identify` turns the headers of a browser's websocket handshake into whoever it is (an
+    object the dashboard keeps for that browser and hands back with each of its actions);
+    an action that is not allowed raises `ActionRefused`."""
 
-    def drop_obstacle(self, robot_id: str, ahead_m: float) -> None: ...
+    def identify(self, handshake: Mapping[str, str]) -> object: ...
+
+    def remove_obstacle(self, operator: object, obstacle_id: str) -> None: ...
+
+    def drop_obstacle(self, operator: object, robot_id: str, ahead_m: float) -> None: ...
 
 
 @dataclass(slots=True)
@@ -83,6 +107,7 @@ class _ClientPanel:
     folder: viser.GuiFolderHandle
     robot: viser.GuiDropdownHandle[str]
     follow: viser.GuiCheckboxHandle
+    operator: object = None  # who this browser is, as `Actions.identify` said
     v: _Plot | None = None  # v(t), made once the robot has data
     m: _Plot | None = None  # margin(t)
     drawn: tuple[str, int] = ("", -1)  # (robot, series version) on the plots
@@ -189,7 +214,7 @@ class Dashboard:
         self._stop.clear()
         self._thread = threading.Thread(target=self._run, name="ontime-dashboard", daemon=True)
         self._thread.start()
-        log.info("dashboard at http://%s:%d", self.host, self.port)
+        log.info("viser on http://%s:%d", self.host, self.port)
 
     def publish(self, msg: Mapping[str, Any]) -> None:
         """Take one stream message (docs/streams.md); thread-safe, never blocks on rendering."""
@@ -543,7 +568,12 @@ class Dashboard:
         with folder:
             robot = gui.add_dropdown("Robot", tuple(ids) or (NO_ROBOT,), order=21)
             follow = gui.add_checkbox("Follow with camera", False, order=22)
-        panel = _ClientPanel(client, folder, robot, follow)
+        operator = (
+            self.actions.identify(_handshake_headers(self.server, client.client_id))
+            if self.actions is not None
+            else None
+        )
+        panel = _ClientPanel(client, folder, robot, follow, operator)
 
         @follow.on_update
         def _(_: Any) -> None:
@@ -666,32 +696,49 @@ class Dashboard:
         if self._obstacle_list.content != content:
             self._obstacle_list.content = content
 
+    def _operator(self, event: Any) -> object:
+        """Who clicked: the browser's operator, or no one (a click before its connect
+        callback ran, or from a browser the dashboard does not know)."""
+        with self._clients_lock:
+            panel = self._clients.get(event.client_id) if event.client_id is not None else None
+        return panel.operator if panel is not None else None
+
     def _remove_clicked(self, event: Any) -> None:
         obstacle_id = self._obstacle_pick.value
         if self.actions is None or obstacle_id == NO_OBSTACLE:
             return
-        try:
-            self.actions.remove_obstacle(obstacle_id)
-        except Exception as exc:
-            log.exception("remove_obstacle(%r) failed", obstacle_id)
-            if event.client is not None:
-                event.client.add_notification(
-                    "Could not remove the obstacle", str(exc), color="red", auto_close_seconds=10
-                )
+        self._act(
+            event,
+            "Could not remove the obstacle",
+            lambda: self.actions.remove_obstacle(self._operator(event), obstacle_id),
+        )
 
     def _drop_clicked(self, event: Any) -> None:
-        panel = self._clients.get(event.client_id) if event.client_id is not None else None
+        with self._clients_lock:
+            panel = self._clients.get(event.client_id) if event.client_id is not None else None
         robot_id = panel.robot.value if panel is not None else NO_ROBOT
         if self.actions is None or robot_id == NO_ROBOT:
             return
+        ahead_m = float(self._drop_ahead.value)
+        self._act(
+            event,
+            "Could not drop an obstacle",
+            lambda: self.actions.drop_obstacle(self._operator(event), robot_id, ahead_m),
+        )
+
+    def _act(self, event: Any, title: str, action: Any) -> None:
         try:
-            self.actions.drop_obstacle(robot_id, float(self._drop_ahead.value))
+            action()
+        except ActionRefused as exc:
+            log.info("%s: %s", title, exc)
+            self._notify(event, title, str(exc))
         except Exception as exc:
-            log.exception("drop_obstacle(%r) failed", robot_id)
-            if event.client is not None:
-                event.client.add_notification(
-                    "Could not drop an obstacle", str(exc), color="red", auto_close_seconds=10
-                )
+            log.exception(title)
+            self._notify(event, title, str(exc))
+
+    def _notify(self, event: Any, title: str, body: str) -> None:
+        if event.client is not None:
+            event.client.add_notification(title, body, color="red", auto_close_seconds=10)
 
     # -- alerts and cameras ----------------------------------------------------------------
 

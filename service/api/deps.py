@@ -1,19 +1,24 @@
-"""Dependencies shared by the routers: the fleet, and bearer-token auth on writes."""
+"""Dependencies shared by the routers: the fleet, and the caller's access (service.door)."""
 
 from __future__ import annotations
 
-import hmac
 from typing import Annotated
 
-from fastapi import Depends, HTTPException, Request, WebSocket
+from fastapi import Depends, Request, WebSocket
 from fastapi.security import HTTPAuthorizationCredentials, HTTPBearer
 
+from service.door import WRITE_METHODS, Access, write_refusal
+from service.door import request_access as door_access
+from service.errors import Refused
 from service.fleet import Fleet
 from service.settings import Settings
 
 _bearer = HTTPBearer(
     auto_error=False,
-    description="Needed on every write when the service runs with ONTIME_TOKEN set.",
+    description=(
+        "With ONTIME_TOKEN set, every route but /healthz needs a token: ONTIME_TOKEN, "
+        "or ONTIME_READ_TOKEN for the reads and the streams."
+    ),
 )
 
 
@@ -29,35 +34,29 @@ def app_settings(request: Request) -> Settings:
     return settings
 
 
-def token_ok(expected: str | None, authorization: str | None) -> bool:
-    """Whether an `Authorization` header value carries the token (constant-time compare)."""
-    if expected is None:
-        return True
-    if not authorization:
-        return False
-    scheme, _, given = authorization.partition(" ")
-    if scheme.lower() != "bearer":
-        return False
-    return hmac.compare_digest(given.strip().encode(), expected.encode())
+async def request_access(request: Request) -> Access:
+    """The caller's access, by the door's own rule (service.door)."""
+    write = request.method.upper() in WRITE_METHODS
+    return door_access(app_settings(request), request.headers, write=write)
 
 
 async def require_writer(
     request: Request,
     credentials: Annotated[HTTPAuthorizationCredentials | None, Depends(_bearer)],
 ) -> None:
-    settings = app_settings(request)
-    if not token_ok(settings.token, request.headers.get("authorization")):
-        raise HTTPException(
-            status_code=401,
-            detail="This write needs the header 'Authorization: Bearer <ONTIME_TOKEN>'.",
-            headers={"WWW-Authenticate": "Bearer"},
-        )
+    # The door has refused a caller that may not write before this runs; declared on the
+    # routes so that the schema shows the bearer scheme, and checked again to be sure.
+    access = door_access(app_settings(request), request.headers, write=True)
+    refusal = write_refusal(access)
+    if refusal is not None:
+        raise Refused(refusal)
 
 
 def websocket_authorized(ws: WebSocket) -> bool:
     settings: Settings = ws.app.state.settings
-    return token_ok(settings.token, ws.headers.get("authorization"))
+    return door_access(settings, ws.headers, write=False) >= Access.READ
 
 
 FleetDep = Annotated[Fleet, Depends(get_fleet)]
+AccessDep = Annotated[Access, Depends(request_access)]
 Writer = [Depends(require_writer)]

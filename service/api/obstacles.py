@@ -6,7 +6,8 @@ from typing import Annotated
 
 from fastapi import APIRouter, Path, Response
 
-from service.api.deps import FleetDep, Writer
+from service import operator
+from service.api.deps import AccessDep, FleetDep, Writer
 from service.api.responses import INVALID, TOO_LARGE, UNAUTHORIZED, merge, problem
 from service.schemas import ObstacleCreate, ObstaclePublic
 
@@ -28,8 +29,10 @@ NOT_FOUND = problem(404, "No obstacle has this id.", "There is no obstacle 'o-1a
         INVALID,
     ),
 )
-async def create_obstacle(body: ObstacleCreate, fleet: FleetDep) -> ObstaclePublic:
-    return ObstaclePublic.model_validate(fleet.add_obstacle(body))
+async def create_obstacle(
+    body: ObstacleCreate, fleet: FleetDep, access: AccessDep
+) -> ObstaclePublic:
+    return ObstaclePublic.model_validate(operator.add_obstacle(fleet, access, body))
 
 
 @router.get("", summary="The obstacles in the shared world", operation_id="list_obstacles")
@@ -49,6 +52,7 @@ async def list_obstacles(fleet: FleetDep) -> list[ObstaclePublic]:
 async def delete_obstacle(
     obstacle_id: Annotated[str, Path(min_length=1, max_length=100, examples=["o-1a2b3c4d"])],
     fleet: FleetDep,
+    access: AccessDep,
 ) -> Response:
-    fleet.remove_obstacle(obstacle_id)
+    operator.remove_obstacle(fleet, access, obstacle_id)
     return Response(status_code=204)

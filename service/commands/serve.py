@@ -17,10 +17,14 @@ def add_parser(sub: Any) -> None:
         "serve",
         help="run the fleet supervision service",
         description=(
-            "Run the REST and WebSocket API, the robot workers and the dashboard. "
-            "With ONTIME_TOKEN set in the environment, every write and every WebSocket "
-            "needs 'Authorization: Bearer <token>'; a --host other than loopback is "
-            "refused without it."
+            "Run the REST and WebSocket API, the robot workers and the dashboard (at "
+            "/dashboard/ on the API's port). With ONTIME_TOKEN set in the environment, every "
+            "route but /healthz needs 'Authorization: Bearer <token>' (ONTIME_READ_TOKEN, "
+            "if set, opens the reads and the streams only); a browser opens "
+            "/dashboard/?token=<token> once. A --host other than loopback is refused without "
+            "ONTIME_TOKEN. Writes and WebSocket upgrades from another site's Origin get 403 "
+            "unless that origin is given with --allow-origin (or ONTIME_ALLOW_ORIGIN, "
+            "comma-separated)."
         ),
     )
     p.add_argument("--host", default="127.0.0.1", help="address to bind (default 127.0.0.1)")
@@ -29,7 +33,16 @@ def add_parser(sub: Any) -> None:
         "--viser-port",
         type=int,
         default=8080,
-        help="dashboard port (default 8080; the next free one if taken)",
+        help="the dashboard's own port, on 127.0.0.1 only (default 8080; the next free one "
+        "if taken); browsers reach it at /dashboard/ on --port",
+    )
+    p.add_argument(
+        "--allow-origin",
+        action="append",
+        default=[],
+        metavar="ORIGIN",
+        help="another site allowed to write and open streams, as https://mes.example:8443 "
+        "(repeatable)",
     )
     p.add_argument("--db", default="ontime.db", help="SQLite history file (default ontime.db)")
     p.add_argument(
@@ -78,6 +91,7 @@ def _run(args: argparse.Namespace) -> int:
             dashboard=not args.no_dashboard,
             workers=args.workers,
             bench_endpoint=args.bench_endpoint,
+            allow_origins=args.allow_origin,
         )
     except SettingsError as exc:
         print(f"ontime serve: {exc}", file=sys.stderr)

@@ -214,13 +214,16 @@ def test_missions_queue_and_feasibility_counts_from_the_previous_end(srv: Server
             second_now["legs"][0]["planned_start_at"]
         ) - datetime.fromisoformat(first_now["deadline_at"])
         assert abs(gap.total_seconds()) <= 0.002
-        cancelled = srv.http.post(f"/missions/{s['id']}/cancel")
+        cancelled = srv.http.post(f"/missions/{s['id']}/cancel", json={})
         assert cancelled.status_code == 200 and cancelled.json()["status"] == "cancelled"
-        assert srv.http.post(f"/missions/{s['id']}/cancel").status_code == 409
+        assert srv.http.post(f"/missions/{s['id']}/cancel", json={}).status_code == 409
         assert srv.http.delete("/robots/amr-1").status_code == 409  # its first mission is on
         listed = srv.http.get("/missions", params={"status": "cancelled"}).json()["missions"]
         assert [m["id"] for m in listed] == [s["id"]]
-        assert srv.http.post(f"/missions/{first['id']}/cancel").json()["status"] == "cancelled"
+        assert (
+            srv.http.post(f"/missions/{first['id']}/cancel", json={}).json()["status"]
+            == "cancelled"
+        )
         assert srv.http.get("/missions/m-000000000000").status_code == 404
 
 
@@ -282,7 +285,7 @@ def test_a_token_guards_writes_and_streams(make_server: Callable[..., Server]) -
     assert wrong.status_code == 401 and wrong.headers["WWW-Authenticate"] == "Bearer"
     ok = srv.http.post("/robots", json=body, headers={"Authorization": "Bearer s3cret"})
     assert ok.status_code == 201
-    assert srv.http.get("/robots").status_code == 200  # reads stay open
+    assert srv.http.get("/robots", headers={"Authorization": "Bearer s3cret"}).status_code == 200
     assert srv.http.delete("/robots/r").status_code == 401
     with pytest.raises(InvalidStatus) as refused:
         srv.ws("/ws/alerts").close()

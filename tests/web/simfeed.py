@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import math
 import threading
+from collections.abc import Mapping
 from dataclasses import dataclass, field
 from typing import Any
 
@@ -53,12 +54,15 @@ class SimFeed:
 
     # -- operator actions (called from the dashboard's threads; applied at the next step) --
 
-    def remove_obstacle(self, obstacle_id: str) -> None:
+    def identify(self, handshake: Mapping[str, str]) -> object:
+        return "operator"  # this feed lets every browser act
+
+    def remove_obstacle(self, operator: object, obstacle_id: str) -> None:
         with self._lock:
             self.actions.append(("remove_obstacle", obstacle_id))
             self._pending.append(("remove_obstacle", obstacle_id))
 
-    def drop_obstacle(self, robot_id: str, ahead_m: float) -> None:
+    def drop_obstacle(self, operator: object, robot_id: str, ahead_m: float) -> None:
         with self._lock:
             self.actions.append(("drop_obstacle", robot_id, ahead_m))
             self._pending.append(("drop_obstacle", robot_id, ahead_m))
