@@ -48,7 +48,10 @@ def test_a_form_post_to_cancel_is_415_and_cancels_nothing(
     bare = srv.http.post(f"/missions/{mission_id}/cancel")  # no content type at all
     assert bare.status_code == 415
     assert srv.http.get(f"/missions/{mission_id}").json()["status"] != "cancelled"
-    ok = srv.http.post(f"/missions/{mission_id}/cancel", json={})
+    # the header is all a cancel needs: no body
+    ok = srv.http.post(
+        f"/missions/{mission_id}/cancel", headers={"content-type": "application/json"}
+    )
     assert ok.status_code == 200 and ok.json()["status"] == "cancelled"
 
 
@@ -219,14 +222,37 @@ def dashboard(make_server: Callable[..., Server]) -> Server:
     )
 
 
+def test_a_dashboard_browser_is_the_access_its_ticket_names() -> None:
+    import asyncio
+
+    from service.api.dashboard import TICKET_HEADER, DashboardActions, Tickets
+    from service.door import Access
+
+    tickets = Tickets()
+    loop = asyncio.new_event_loop()
+    try:
+        locked = build_settings(environ={"ONTIME_TOKEN": "s3cret"})
+        actions = DashboardActions(None, locked, tickets, loop)  # type: ignore[arg-type]
+        with tickets.issued(Access.READ) as ticket:
+            assert actions.identify({TICKET_HEADER: ticket}) is Access.READ
+        assert actions.identify({TICKET_HEADER: ticket}) is Access.NONE  # spent with its link
+        # viser's own loopback port, no ticket: no one while a token is set, anyone without
+        assert actions.identify({}) is Access.NONE
+        open_ = DashboardActions(None, build_settings(environ={}), tickets, loop)  # type: ignore[arg-type]
+        assert open_.identify({}) is Access.WRITE
+    finally:
+        loop.close()
+
+
 def _viser_port(srv: Server) -> int:
     port = srv.http.get("/healthz").json()["dashboard_port"]
     assert isinstance(port, int)
     return port
 
 
-def test_viser_listens_on_loopback_only(dashboard: Server) -> None:
-    assert _listening(_viser_port(dashboard)) == {"127.0.0.1"}
+def test_viser_listens_on_loopback_only(make_server: Callable[..., Server]) -> None:
+    srv = make_server(host="0.0.0.0", token="s3cret", dashboard=True, viser_port=free_port())
+    assert _listening(_viser_port(srv)) == {"127.0.0.1"}
 
 
 def test_the_dashboard_page_needs_the_token_and_trades_it_for_a_cookie(dashboard: Server) -> None:

@@ -6,11 +6,6 @@ obstacle removal must let the waiting robot go on in the service's own simulatio
 
 from __future__ import annotations
 
-import os
-import socket
-import subprocess
-import sys
-import time
 from collections.abc import Iterator
 from pathlib import Path
 from typing import Any
@@ -20,6 +15,8 @@ import numpy as np
 import pytest
 from PIL import Image
 from playwright.sync_api import TimeoutError as PlaywrightTimeout
+
+from tests.web.serving import close_software_gl_notice, serve
 
 LOAD_TIMEOUT_MS = 60_000
 EVENT_TIMEOUT_MS = 180_000  # the demo's scenario has to play up to the obstacle
@@ -32,13 +29,6 @@ pytestmark = [
 ]
 
 
-def _free_port() -> int:
-    with socket.socket() as s:
-        s.bind(("127.0.0.1", 0))
-        port: int = s.getsockname()[1]
-        return port
-
-
 def _items(body: Any, key: str) -> list[dict[str, Any]]:
     """A list endpoint's items, whether it answers a list or an object holding one."""
     if isinstance(body, dict):
@@ -48,42 +38,9 @@ def _items(body: Any, key: str) -> list[dict[str, Any]]:
 
 @pytest.fixture(scope="module")
 def served(tmp_path_factory: pytest.TempPathFactory) -> Iterator[tuple[str, str]]:
-    """`ontime serve --demo` on free ports; yields (api_url, dashboard_url); stops it after."""
-    api_port, viser_port = _free_port(), _free_port()
-    tmp = tmp_path_factory.mktemp("serve")
-    log = (tmp / "serve.log").open("w")
-    env = {k: v for k, v in os.environ.items() if k != "ONTIME_TOKEN"}
-    proc = subprocess.Popen(
-        [sys.executable, "-m", "service.cli", "serve", "--demo",
-         "--host", "127.0.0.1", "--port", str(api_port), "--viser-port", str(viser_port),
-         "--db", str(tmp / "ontime.db"), "--speed", SPEED],
-        stdout=log, stderr=subprocess.STDOUT, env=env,
-    )  # fmt: skip
-    api = f"http://127.0.0.1:{api_port}"
-    try:
-        deadline = time.monotonic() + LOAD_TIMEOUT_MS / 1000
-        while True:  # the service is another process: its readiness can only be polled
-            assert proc.poll() is None, (tmp / "serve.log").read_text()
-            try:
-                if httpx.get(f"{api}/healthz", timeout=1.0).status_code == 200:
-                    break
-            except httpx.TransportError:
-                pass
-            assert time.monotonic() < deadline, "ontime serve did not answer /healthz"
-            time.sleep(0.2)
-        # viser moves on when the port is taken: the service reports the one it bound.
-        health = httpx.get(f"{api}/healthz", timeout=5.0).json()
-        port = health["dashboard_port"]
-        assert port, health
-        yield api, f"http://127.0.0.1:{port}/"
-    finally:
-        proc.terminate()
-        try:
-            proc.wait(timeout=15)
-        except subprocess.TimeoutExpired:
-            proc.kill()
-            proc.wait()
-        log.close()
+    """`ontime serve --demo` without a token; yields (api_url, dashboard_url at /dashboard/)."""
+    with serve(tmp_path_factory.mktemp("serve"), "--demo", "--speed", SPEED) as s:
+        yield s.api, s.dashboard
 
 
 @pytest.fixture(scope="module")
@@ -96,9 +53,7 @@ def page(served: tuple[str, str], browser: Any) -> Iterator[Any]:
     page.goto(url)
     page.wait_for_selector("canvas", timeout=LOAD_TIMEOUT_MS)
     page.get_by_text("Selected robot").wait_for(timeout=LOAD_TIMEOUT_MS)
-    notice = page.locator(".mantine-Notification-root", has_text="Software WebGL")
-    if notice.count():
-        notice.first.locator("button").click()
+    close_software_gl_notice(page, LOAD_TIMEOUT_MS)
     yield page
     page.close()
 
