@@ -19,7 +19,8 @@ RUN pip install .
 
 USER ontime
 VOLUME ["/data"]
-EXPOSE 8000 8080
+EXPOSE 8000
+# The dashboard is at /dashboard/ on 8000; viser itself listens on the loopback only.
 
 # The service refuses a non-loopback --host without ONTIME_TOKEN: pass one at run time.
 HEALTHCHECK --interval=15s --timeout=3s --start-period=20s --retries=3 \

@@ -5,10 +5,9 @@ services:
       context: ..
       dockerfile: docker/Dockerfile
     environment:
-      ONTIME_TOKEN: ${ONTIME_TOKEN:?set ONTIME_TOKEN: writes and WebSockets need a bearer token off loopback}
+      ONTIME_TOKEN: ${ONTIME_TOKEN:?set ONTIME_TOKEN: every route but /healthz needs a bearer token off loopback}
     ports:
-      - "8000:8000"
-      - "8080:8080"
+      - "8000:8000"  # the API and the dashboard at /dashboard/ (viser stays on the container's loopback)
     volumes:
       - ontime-data:/data
     restart: unless-stopped
