@@ -17,6 +17,7 @@ from dataclasses import dataclass, field
 from typing import Any, Literal, Protocol
 
 import numpy as np
+import rich
 import viser
 import viser.uplot as uplot
 
@@ -196,7 +197,10 @@ class Dashboard:
         """Start the viser server and the render thread; returns once the server serves."""
         if self._server is not None:
             raise RuntimeError("The dashboard is already started.")
-        server = viser.ViserServer(host=self.host, port=self.requested_port, verbose=False)
+        # viser prints a banner with its own URL whatever `verbose` says: keep it out of the
+        # service's output, which names the address browsers use (/dashboard/ on the API).
+        with rich.get_console().capture():
+            server = viser.ViserServer(host=self.host, port=self.requested_port, verbose=False)
         self._server = server
         server.gui.set_panel_label("ontime")
         server.gui.configure_theme(

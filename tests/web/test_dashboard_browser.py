@@ -23,6 +23,7 @@ from PIL import Image
 from sim.scenarios import paper_mission
 from sim.types import Pose
 from sim.world import load_map
+from tests.web.serving import close_software_gl_notice
 from tests.web.simfeed import SimFeed
 from web.dashboard import Dashboard
 
@@ -78,11 +79,7 @@ def session(browser: Any) -> Iterator[Session]:
 
 
 def _close_software_gl_notice(page: Any) -> None:
-    """viser warns that WebGL runs in software (it does, here): close it so it hides nothing."""
-    notice = page.locator(".mantine-Notification-root", has_text="Software WebGL")
-    if notice.count():
-        notice.first.locator("button").click()
-        notice.first.wait_for(state="detached", timeout=UI_TIMEOUT_MS)
+    close_software_gl_notice(page, LOAD_TIMEOUT_MS)
 
 
 def _table_robots(page: Any) -> list[str]:
