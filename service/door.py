@@ -223,10 +223,11 @@ class Door:
         """The door's verdict on a request: None to let it in, or the refusal to send."""
         write = method in WRITE_METHODS
         origin = headers.get("origin")
-        foreign = origin is not None and not origin_allowed(
-            origin, scope, headers.get("host"), self.settings.allow_origins
-        )
-        if (write or websocket) and origin is not None and foreign:
+        if (
+            (write or websocket)
+            and origin is not None
+            and not origin_allowed(origin, scope, headers.get("host"), self.settings.allow_origins)
+        ):
             return Refusal(
                 403,
                 f"Origin {origin!r} is not this service's own: writes and streams are "
