@@ -14,15 +14,16 @@ import time
 from collections.abc import Mapping
 from typing import Any
 
+import rich
 import viser
 
-from web.panel import Actions, Panel
+from web.panel import ActionRefused, Actions, Panel
 from web.scene import Scene
 from web.state import FabMapLike, FleetState, MapView, StateLimits
 
 log = logging.getLogger(__name__)
 
-__all__ = ["Actions", "Dashboard"]
+__all__ = ["ActionRefused", "Actions", "Dashboard"]
 
 
 class Dashboard:
@@ -80,7 +81,10 @@ class Dashboard:
         """Start the viser server and the render thread; returns once the server serves."""
         if self._server is not None:
             raise RuntimeError("The dashboard is already started.")
-        server = viser.ViserServer(host=self.host, port=self.requested_port, verbose=False)
+        # viser prints a banner with its own URL whatever `verbose` says: keep it out of the
+        # service's output, which names the address browsers use (/dashboard/ on the API).
+        with rich.get_console().capture():
+            server = viser.ViserServer(host=self.host, port=self.requested_port, verbose=False)
         self._server = server
         server.gui.set_panel_label("ontime")
         server.gui.configure_theme(
@@ -96,7 +100,7 @@ class Dashboard:
         self._stop.clear()
         self._thread = threading.Thread(target=self._run, name="ontime-dashboard", daemon=True)
         self._thread.start()
-        log.info("dashboard at http://%s:%d", self.host, self.port)
+        log.info("viser on http://%s:%d", self.host, self.port)
 
     def publish(self, msg: Mapping[str, Any]) -> None:
         """Take one stream message (docs/streams.md); thread-safe, never blocks on rendering."""

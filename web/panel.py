@@ -33,12 +33,36 @@ NO_OBSTACLE = "(none)"
 NO_ROBOT = "(none)"
 
 
+class ActionRefused(Exception):
+    """An action the service refused (no access, no such obstacle...); the message says why."""
+
+
+def _handshake_headers(server: viser.ViserServer, client_id: int) -> dict[str, str]:
+    """The headers of a browser's websocket handshake (lower-case names). viser keeps them on
+    its connection object only, a private attribute: when it is not there the headers read as
+    none, and the browser gets the access of one that showed no credentials."""
+    try:
+        connection = server._websock_server._live_connections[client_id]
+        request = connection.request
+        if request is None:
+            return {}
+        return {k.lower(): v for k, v in request.headers.raw_items()}
+    except (AttributeError, KeyError, TypeError):
+        return {}
+
+
 class Actions(Protocol):
-    """What an operator can do from the dashboard; the service implements it thread-safely."""
+    """What an operator can do from the dashboard; the service implements it thread-safely.
 
-    def remove_obstacle(self, obstacle_id: str) -> None: ...
+    `identify` turns the headers of a browser's websocket handshake into whoever it is (an
+    object the dashboard keeps for that browser and hands back with each of its actions);
+    an action that is not allowed raises `ActionRefused`."""
 
-    def drop_obstacle(self, robot_id: str, ahead_m: float) -> None: ...
+    def identify(self, handshake: Mapping[str, str]) -> object: ...
+
+    def remove_obstacle(self, operator: object, obstacle_id: str) -> None: ...
+
+    def drop_obstacle(self, operator: object, robot_id: str, ahead_m: float) -> None: ...
 
 
 @dataclass(slots=True)
@@ -49,6 +73,7 @@ class ClientPanel:
     folder: viser.GuiFolderHandle
     robot: viser.GuiDropdownHandle[str]
     follow: viser.GuiCheckboxHandle
+    operator: object = None  # who this browser is, as `Actions.identify` said
     charts: RobotCharts = field(default_factory=RobotCharts)
 
 
@@ -62,6 +87,7 @@ class Panel:
         self.demo = demo
         self._clients: dict[int, ClientPanel] = {}
         self._clients_lock = threading.Lock()
+        self._server: viser.ViserServer | None = None
         self._alerts_sent = 0
         self._obstacles_drawn = -1
         self._table_html = ""
@@ -71,6 +97,7 @@ class Panel:
     # -- building ------------------------------------------------------------------------
 
     def build(self, server: viser.ViserServer) -> None:
+        self._server = server
         gui = server.gui
         gui.add_html(f"<style>{stylesheet()}</style>", order=0)
         legend = " ".join(
@@ -114,7 +141,12 @@ class Panel:
         with folder:
             robot = gui.add_dropdown("Robot", tuple(ids) or (NO_ROBOT,), order=21)
             follow = gui.add_checkbox("Follow with camera", False, order=22)
-        panel = ClientPanel(client, folder, robot, follow)
+        operator = (
+            self.actions.identify(_handshake_headers(self._server, client.client_id))
+            if self.actions is not None and self._server is not None
+            else None
+        )
+        panel = ClientPanel(client, folder, robot, follow, operator)
 
         @follow.on_update
         def _(_: Any) -> None:
@@ -258,32 +290,51 @@ class Panel:
 
     # -- operator actions ----------------------------------------------------------------
 
+    def _operator(self, event: Any) -> object:
+        """Who clicked: the browser's operator, or no one (a click before its connect
+        callback ran, or from a browser the dashboard does not know)."""
+        with self._clients_lock:
+            panel = self._clients.get(event.client_id) if event.client_id is not None else None
+        return panel.operator if panel is not None else None
+
     def _remove_clicked(self, event: Any) -> None:
         obstacle_id = self._obstacle_pick.value
-        if self.actions is None or obstacle_id == NO_OBSTACLE:
+        actions = self.actions
+        if actions is None or obstacle_id == NO_OBSTACLE:
             return
-        try:
-            self.actions.remove_obstacle(obstacle_id)
-        except Exception as exc:
-            log.exception("remove_obstacle(%r) failed", obstacle_id)
-            if event.client is not None:
-                event.client.add_notification(
-                    "Could not remove the obstacle", str(exc), color="red", auto_close_seconds=10
-                )
+        self._act(
+            event,
+            "Could not remove the obstacle",
+            lambda: actions.remove_obstacle(self._operator(event), obstacle_id),
+        )
 
     def _drop_clicked(self, event: Any) -> None:
-        panel = self._clients.get(event.client_id) if event.client_id is not None else None
+        with self._clients_lock:
+            panel = self._clients.get(event.client_id) if event.client_id is not None else None
         robot_id = panel.robot.value if panel is not None else NO_ROBOT
-        if self.actions is None or robot_id == NO_ROBOT:
+        actions = self.actions
+        if actions is None or robot_id == NO_ROBOT:
             return
+        ahead_m = float(self._drop_ahead.value)
+        self._act(
+            event,
+            "Could not drop an obstacle",
+            lambda: actions.drop_obstacle(self._operator(event), robot_id, ahead_m),
+        )
+
+    def _act(self, event: Any, title: str, action: Any) -> None:
         try:
-            self.actions.drop_obstacle(robot_id, float(self._drop_ahead.value))
+            action()
+        except ActionRefused as exc:
+            log.info("%s: %s", title, exc)
+            self._notify(event, title, str(exc))
         except Exception as exc:
-            log.exception("drop_obstacle(%r) failed", robot_id)
-            if event.client is not None:
-                event.client.add_notification(
-                    "Could not drop an obstacle", str(exc), color="red", auto_close_seconds=10
-                )
+            log.exception(title)
+            self._notify(event, title, str(exc))
+
+    def _notify(self, event: Any, title: str, body: str) -> None:
+        if event.client is not None:
+            event.client.add_notification(title, body, color="red", auto_close_seconds=10)
 
 
 # -- formatting ------------------------------------------------------------------------
