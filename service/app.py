@@ -5,6 +5,7 @@ from __future__ import annotations
 import logging
 from collections.abc import AsyncIterator
 from contextlib import AsyncExitStack, asynccontextmanager
+from typing import Any
 
 from fastapi import FastAPI, Request
 from fastapi.encoders import jsonable_encoder
@@ -12,9 +13,10 @@ from fastapi.exceptions import RequestValidationError
 from fastapi.responses import JSONResponse
 
 from service import __doc__ as service_doc
-from service.api import health, history, missions, obstacles, robots, streams
+from service.api import dashboard, health, history, missions, obstacles, robots, streams
 from service.clock import Clock
-from service.errors import Invalid, ServiceError
+from service.door import Door, document_access
+from service.errors import Invalid, Refused, ServiceError
 from service.lifespan import Services, start_services
 from service.limits import BodySizeLimit
 from service.settings import Settings
@@ -67,10 +69,12 @@ def create_app(
     )
     app.state.settings = settings
     app.add_middleware(BodySizeLimit, max_bytes=settings.max_body_bytes)
+    app.add_middleware(Door, settings=settings)  # added last: the outermost, before all else
 
     @app.exception_handler(ServiceError)
     async def _service_error(request: Request, exc: ServiceError) -> JSONResponse:
-        return JSONResponse({"detail": exc.detail}, status_code=exc.status_code)
+        headers = exc.headers if isinstance(exc, Refused) else None
+        return JSONResponse({"detail": exc.detail}, status_code=exc.status_code, headers=headers)
 
     @app.exception_handler(RequestValidationError)
     async def _request_invalid(request: Request, exc: RequestValidationError) -> JSONResponse:
@@ -84,6 +88,13 @@ def create_app(
     async def _invalid(request: Request, exc: Invalid) -> JSONResponse:
         return JSONResponse({"detail": jsonable(exc.errors)}, status_code=422)
 
-    for module in (robots, missions, obstacles, history, health, streams):
+    for module in (robots, missions, obstacles, history, health, streams, dashboard):
         app.include_router(module.router)
+
+    def openapi() -> dict[str, Any]:
+        if app.openapi_schema is None:
+            app.openapi_schema = document_access(FastAPI.openapi(app))
+        return app.openapi_schema
+
+    app.openapi = openapi  # type: ignore[method-assign]
     return app

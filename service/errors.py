@@ -9,6 +9,8 @@ from typing import TYPE_CHECKING, Any
 if TYPE_CHECKING:
     from sim.planning import LegProblem
 
+from service.door import Refusal
+
 
 class ServiceError(Exception):
     status_code = 400
@@ -24,6 +26,15 @@ class NotFound(ServiceError):
 
 class Conflict(ServiceError):
     status_code = 409
+
+
+class Refused(ServiceError):
+    """The door's refusal (service.door.Refusal) raised where a route or an action checks."""
+
+    def __init__(self, refusal: Refusal) -> None:
+        super().__init__(refusal.detail)
+        self.status_code = refusal.status
+        self.headers: dict[str, str] = dict(refusal.headers)
 
 
 class Invalid(Exception):

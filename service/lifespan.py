@@ -7,11 +7,14 @@ import contextlib
 import logging
 from collections.abc import Callable
 from contextlib import AsyncExitStack
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from typing import TYPE_CHECKING, Any
 
+import httpx
+
+from service.api.dashboard import DashboardActions, Tickets
 from service.clock import Clock, WorldClock
-from service.errors import ServiceError
+from service.door import DASHBOARD_PATH
 from service.fleet.core import Fleet, sleep_ticks
 from service.hub import Hub, Subscription
 from service.messages import as_json_dict
@@ -50,36 +53,9 @@ class Services:
     fleet: Fleet
     backend: WorkerBackend
     dashboard: Dashboard | None = None
-    dashboard_port: int | None = None
-
-
-class DashboardActions:
-    """What the dashboard may do, called from its own thread, run on the event loop."""
-
-    def __init__(self, fleet: Fleet, loop: asyncio.AbstractEventLoop) -> None:
-        self._fleet = fleet
-        self._loop = loop
-
-    def _run(self, fn: Any, *args: Any) -> None:
-        def call() -> None:
-            try:
-                fn(*args)
-            except ServiceError as exc:
-                log.info("A dashboard action was refused: %s", exc.detail)
-
-        self._loop.call_soon_threadsafe(call)
-
-    def remove_obstacle(self, obstacle_id: str) -> None:
-        self._run(self._fleet.remove_obstacle, obstacle_id)
-
-    def drop_obstacle(self, robot_id: str, ahead_m: float) -> None:
-        from service.schemas import ObstacleCreate
-
-        self._run(
-            lambda: self._fleet.add_obstacle(
-                ObstacleCreate.model_validate({"robot_id": robot_id, "ahead_m": ahead_m})
-            )
-        )
+    dashboard_port: int | None = None  # viser's own port, on loopback
+    dashboard_tickets: Tickets = field(default_factory=Tickets)
+    dashboard_http: httpx.AsyncClient | None = None  # the proxy's client to viser
 
 
 async def start_services(
@@ -138,15 +114,25 @@ def _start_dashboard(
     s = services.settings
     dash = Dashboard(
         services.fleet.fab_map,
-        s.host,
+        s.dashboard_host,
         s.viser_port,
-        DashboardActions(services.fleet, loop),
+        DashboardActions(services.fleet, s, services.dashboard_tickets, loop),
         demo=s.demo,
     )
     dash.start()
     stack.callback(dash.stop)
     services.dashboard = dash
     services.dashboard_port = int(dash.port)
+    services.dashboard_http = httpx.AsyncClient(timeout=httpx.Timeout(30.0, connect=5.0))
+    stack.push_async_callback(services.dashboard_http.aclose)
+    shown = "127.0.0.1" if s.host in ("0.0.0.0", "::") else s.host
+    log.info(
+        "dashboard at http://%s:%d%s/%s",
+        f"[{shown}]" if ":" in shown else shown,
+        s.port,
+        DASHBOARD_PATH,
+        " (open it once as /dashboard/?token=<token>)" if s.token is not None else "",
+    )
     # The dashboard is one more subscriber of the hub: subscribed before the snapshot is
     # taken, in the same loop turn, so that nothing falls between.
     subs = [services.hub.subscribe("telemetry"), services.hub.subscribe("alerts")]

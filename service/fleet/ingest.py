@@ -96,8 +96,8 @@ class Ingest:
                 r.ckpt = ckpt
             case StartedRec():
                 self.missions.on_started(r, rec)
-            case StartFailedRec(mission_id=mid, message=message):
-                self.missions.on_start_failed(r, mid, message)
+            case StartFailedRec():
+                self.missions.on_start_failed(r, rec)
 
     def _on_telemetry(self, r: RobotState, tel: TelemetrySample, flags: int) -> None:
         r.tel = tel

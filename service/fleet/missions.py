@@ -32,11 +32,11 @@ from service.fleet.views import live_public, try_detail, try_public
 from service.messages import MissionMsg
 from service.schemas import MissionCreate, MissionDetail, MissionPublic
 from service.store import missions as missions_db
-from service.store.records import LegRecord, MissionRecord
+from service.store.records import LegRecord, MissionRecord, pose_json
 from service.store.writer import Store
 from service.util import new_id, unix_of
 from service.workers.backend import WorkerBackend
-from service.workers.protocol import StartedRec
+from service.workers.protocol import StartedRec, StartFailedRec
 from sim.planning import PlanError, check_on_map, plan_mission
 from sim.types import Disturbance, MissionSpec, Pose, Waypoint
 
@@ -334,15 +334,31 @@ class MissionBook:
         self._to(m, R)
         self._reestimate_queue(r, started_unix + plan.deadline_s / self.clock.speed)
 
-    def on_start_failed(self, r: RobotState, mission_id: str, message: str) -> None:
-        m = self.live.get(mission_id)
+    def on_start_failed(self, r: RobotState, rec: StartFailedRec) -> None:
+        m = self.live.get(rec.mission_id)
         if m is None:
             return
-        if r.mission_id == mission_id:
+        if r.mission_id == rec.mission_id:
             r.mission_id = None
-        self._end(
-            m, S.FAILED, None, None, f"The plan failed from the robot's actual pose: {message}"
+        # The robot is not where the mission was checked from (after a cancel, say): the
+        # plan from its real pose failed the map or t_min check, so it never drives it.
+        reason = f"The plan failed from the robot's actual pose: {rec.message}"
+        self.publish.event(
+            r.id,
+            rec.mission_id,
+            None,
+            iso_from_unix(self.clock.unix_now()),
+            "mission_failed",
+            {
+                "reason": reason,
+                "pose": pose_json(r.pose),
+                "problems": [
+                    {"index": p.index, "field": p.field, "message": p.message, "t_min_s": p.t_min_s}
+                    for p in rec.problems
+                ],
+            },
         )
+        self._end(m, S.FAILED, None, None, reason)
         self.maybe_start(r)
 
     def on_completed(self, r: RobotState, m: MissionState, t_s: float, lateness_s: float) -> None:

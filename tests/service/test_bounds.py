@@ -152,7 +152,7 @@ def test_an_old_unrenderable_mission_is_repaired_on_startup(
     assert "9999" in m["reason"] and m["deadline_at"] is None
     one = srv.http.get("/missions/m-0123456789ab")
     assert one.status_code == 200 and one.json()["status"] == "failed"
-    cancel = srv.http.post("/missions/m-0123456789ab/cancel")
+    cancel = srv.http.post("/missions/m-0123456789ab/cancel", json={})
     assert cancel.status_code == 409
     assert srv.http.delete("/robots/b0").status_code == 204
 
@@ -279,8 +279,10 @@ def test_the_bench_fleet_stands_apart_on_free_floor_and_plans() -> None:
 # --- found by the stateful fuzz ---------------------------------------------------
 
 
-@pytest.mark.parametrize("ctype", ["text/plain", "application/octet-stream"])
-def test_a_body_that_is_not_utf8_is_a_422(srv_b0: Server, ctype: str) -> None:
-    r = srv_b0.http.post("/robots", content=b"\xba|\xc4ss", headers={"content-type": ctype})
-    assert r.status_code == 422, r.text
-    assert errors(r)[0]["loc"] == ["body"]
+def test_a_body_that_is_not_utf8_is_refused_never_a_500(srv_b0: Server) -> None:
+    body = b"\xba|\xc4ss"
+    r = srv_b0.http.post("/robots", content=body, headers={"content-type": "application/json"})
+    assert r.status_code == 400 and "parsing the body" in r.json()["detail"], r.text
+    for ctype in ("text/plain", "application/octet-stream"):  # the door's 415, never a 500
+        other = srv_b0.http.post("/robots", content=body, headers={"content-type": ctype})
+        assert other.status_code == 415, other.text

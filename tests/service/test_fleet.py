@@ -67,20 +67,18 @@ def test_the_worker_runs_the_plan_the_api_made(svc: InProcessService) -> None:
 def test_a_queued_mission_is_planned_again_from_where_a_cancel_left_the_robot(
     svc: InProcessService,
 ) -> None:
-    first = post_mission(svc)
-    back = [{"x": 90, "y": 0, "theta": 0, "duration_s": 100}]
+    first = post_mission(svc, waypoints=[PAPER_WAYPOINTS[0]])  # out to (50, 50)
+    back = [{"x": 0, "y": 0, "theta": 0, "duration_s": 100}]  # and back along the same line
     second = svc.http.post("/missions", json={"robot_id": "r1", "waypoints": back}).json()
-    assert second["start"] == {"x": 150, "y": 1, "theta": 0}  # planned from the queue's end
+    assert second["start"] == {"x": 50, "y": 50, "theta": 0}  # planned from the queue's end
     svc.advance(20.0)
-    assert svc.http.post(f"/missions/{first['id']}/cancel").status_code == 200
-    svc.until(lambda: svc.fleet.missions.live[second["id"]].running, within_s=5)
+    assert svc.http.post(f"/missions/{first['id']}/cancel", json={}).status_code == 200
+    svc.until(lambda: status_of(svc, second["id"]) == "running", within_s=5)
     now = svc.http.get(f"/missions/{second['id']}").json()
     start = now["start"]
-    assert math.hypot(start["x"] - 150, start["y"] - 1) > 100  # from the robot, not (150, 1)
+    assert math.hypot(start["x"] - 50, start["y"] - 50) > 30  # from the robot, not (50, 50)
     assert now["legs"][0]["start"] == start
-    assert now["legs"][0]["distance_m"] == pytest.approx(
-        math.hypot(90 - start["x"], 0 - start["y"]), 1e-6
-    )
+    assert now["legs"][0]["distance_m"] == pytest.approx(math.hypot(start["x"], start["y"]), 1e-6)
 
 
 def test_an_obstacle_ahead_near_a_legs_end_stands_on_the_next_leg(svc: InProcessService) -> None:

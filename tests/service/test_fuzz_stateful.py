@@ -284,7 +284,7 @@ class ServiceMachine(RuleBasedStateMachine):
 
     @rule(mid=st.one_of(missions, st.text(max_size=70)))
     def cancel_mission(self, mid: str) -> None:
-        self.call("POST", f"/missions/{seg(mid)}/cancel")
+        self.call("POST", f"/missions/{seg(mid)}/cancel", json={})
 
     @rule(
         target=cursors,
