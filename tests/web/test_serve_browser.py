@@ -16,6 +16,8 @@ import pytest
 from PIL import Image
 from playwright.sync_api import TimeoutError as PlaywrightTimeout
 
+from service.demo import SCENARIOS as DEMO_SCENARIOS
+from service.demo import robot_id as demo_robot_id
 from tests.web.serving import close_software_gl_notice, serve
 
 LOAD_TIMEOUT_MS = 60_000
@@ -65,9 +67,8 @@ def _mode(page: Any, robot_id: str) -> str:
 
 def test_fleet_table_names_every_robot(served: tuple[str, str], page: Any) -> None:
     api, _ = served
-    robots = _items(httpx.get(f"{api}/robots", timeout=5.0).json(), "robots")
-    ids = sorted(str(r.get("id", r.get("robot_id"))) for r in robots)
-    assert ids
+    # the demo adds its robots a few seconds apart: wait for the table to show them all
+    ids = sorted(demo_robot_id(n) for n in DEMO_SCENARIOS)
     page.wait_for_function(
         "n => document.querySelectorAll('table.ontime-fleet tr[data-robot]').length >= n",
         arg=len(ids),
@@ -77,6 +78,8 @@ def test_fleet_table_names_every_robot(served: tuple[str, str], page: Any) -> No
         "rows => rows.map(r => r.dataset.robot)"
     )
     assert sorted(shown) == ids
+    robots = _items(httpx.get(f"{api}/robots", timeout=5.0).json(), "robots")
+    assert sorted(str(r.get("id", r.get("robot_id"))) for r in robots) == ids
 
 
 def test_negative_margin_shows_a_notification(page: Any) -> None:
