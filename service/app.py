@@ -16,6 +16,7 @@ from fastapi import FastAPI, Request
 from fastapi.encoders import jsonable_encoder
 from fastapi.exceptions import RequestValidationError
 from fastapi.responses import JSONResponse
+from starlette.exceptions import HTTPException as StarletteHTTPException
 
 from service import __doc__ as service_doc
 from service.api import dashboard, history, missions, obstacles, robots, streams
@@ -200,6 +201,14 @@ def create_app(settings: Settings, sim_spec: str = "service.worker:default_sim")
         # A body that is not UTF-8 is echoed with its bad bytes replaced.
         detail = jsonable_encoder(exc.errors(), custom_encoder={bytes: _text_of_bytes})
         return JSONResponse({"detail": _json_safe(detail)}, 422)
+
+    @app.exception_handler(StarletteHTTPException)
+    async def _http_error(request: Request, exc: StarletteHTTPException) -> JSONResponse:
+        detail = exc.detail
+        if exc.status_code == 400 and detail == "There was an error parsing the body":
+            # FastAPI's words for a body it could not decode at all (not UTF-8, say).
+            detail = "The body is not JSON text in UTF-8: send a JSON object."
+        return JSONResponse({"detail": detail}, exc.status_code, headers=exc.headers)
 
     @app.exception_handler(Invalid)
     async def _invalid(request: Request, exc: Invalid) -> JSONResponse:

@@ -152,7 +152,7 @@ def test_an_old_unrenderable_mission_is_repaired_on_startup(
     assert "9999" in m["reason"] and m["deadline_at"] is None
     one = srv.http.get("/missions/m-0123456789ab")
     assert one.status_code == 200 and one.json()["status"] == "failed"
-    cancel = srv.http.post("/missions/m-0123456789ab/cancel")
+    cancel = srv.http.post("/missions/m-0123456789ab/cancel", json={})
     assert cancel.status_code == 409
     assert srv.http.delete("/robots/b0").status_code == 204
 
@@ -276,8 +276,15 @@ def test_the_bench_fleet_stands_apart_on_free_floor_and_plans() -> None:
 # --- found by the stateful fuzz ---------------------------------------------------
 
 
-@pytest.mark.parametrize("ctype", ["text/plain", "application/octet-stream"])
-def test_a_body_that_is_not_utf8_is_a_422(srv_b0: Server, ctype: str) -> None:
+@pytest.mark.parametrize("ctype", ["application/json", "application/json; charset=utf-8"])
+def test_a_body_that_is_not_utf8_is_a_400_saying_so(srv_b0: Server, ctype: str) -> None:
     r = srv_b0.http.post("/robots", content=b"\xba|\xc4ss", headers={"content-type": ctype})
-    assert r.status_code == 422, r.text
-    assert errors(r)[0]["loc"] == ["body"]
+    assert r.status_code == 400, r.text
+    assert r.json()["detail"] == "The body is not JSON text in UTF-8: send a JSON object."
+
+
+@pytest.mark.parametrize("ctype", ["text/plain", "application/octet-stream"])
+def test_a_body_that_is_not_utf8_nor_json_is_a_415(srv_b0: Server, ctype: str) -> None:
+    r = srv_b0.http.post("/robots", content=b"\xba|\xc4ss", headers={"content-type": ctype})
+    assert r.status_code == 415, r.text
+    assert "application/json" in r.json()["detail"]

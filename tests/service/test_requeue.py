@@ -28,7 +28,7 @@ def test_a_queued_mission_that_no_longer_fits_after_a_cancel_fails_with_its_reas
             ws,
             lambda m: m["type"] == "pose" and (m.get("t_s") or 0.0) > 4.0,
         )
-        assert srv.http.post(f"/missions/{first['id']}/cancel").status_code == 200
+        assert srv.http.post(f"/missions/{first['id']}/cancel", json={}).status_code == 200
         wait_for(ws, mission_status(second_id, "failed"))
     failed = srv.http.get(f"/missions/{second_id}").json()
     assert failed["status"] == "failed"
