@@ -37,6 +37,7 @@ Sink = Callable[[Message], None]
 
 MAX_TOMBSTONES = 10_000  # removed obstacle ids the workers are told never to resurrect
 RETIRED_KEEP_S = 600.0  # [s] world time an expired obstacle is still sent to workers
+SNAPSHOT_QUEUED_MAX = 100  # queued missions a snapshot lists; GET /missions pages the rest
 ROBOT_FRONT_M = 0.4  # [m] centre to front: half the chassis length (sim.params.RobotParams)
 
 
@@ -1242,29 +1243,34 @@ class Fleet:
 
     # --- snapshots, health ---------------------------------------------------------
 
-    def snapshot(self, robot_id: str | None = None) -> list[Message]:
-        robots = [
-            self._robot_public(r)
-            for r in self.robots.values()
-            if robot_id is None or r.id == robot_id
-        ]
-        missions = [
-            mission_public(m.row, m.legs)
-            for m in self.missions.values()
-            if robot_id is None or m.row["robot_id"] == robot_id
-        ]
+    def snapshot(
+        self, robot_id: str | None = None, queued_max: int = SNAPSHOT_QUEUED_MAX
+    ) -> list[Message]:
+        """The snapshot message, then each robot's latest profile; bounded however long
+        the queues are: every robot's current mission and at most `queued_max` queued ones
+        (the next of every robot first), with `queued_total` saying how many are queued."""
+        robots = [r for r in self.robots.values() if robot_id is None or r.id == robot_id]
+        current = [self.missions[r.mission_id] for r in robots if r.mission_id in self.missions]
+        queued: list[MissionState] = []
+        queues = [r.queue for r in robots if r.queue]
+        depth = 0
+        while queues and len(queued) < queued_max:  # the next of every robot, then the one after
+            for q in queues:
+                if depth < len(q) and len(queued) < queued_max:
+                    queued.append(self.missions[q[depth]])
+            depth += 1
+            queues = [q for q in queues if len(q) > depth]
         msgs: list[Message] = [
             {
                 "type": "snapshot",
-                "robots": robots,
-                "missions": missions,
+                "robots": [self._robot_public(r) for r in robots],
+                "missions": [mission_public(m.row, m.legs) for m in current + queued],
+                "queued_total": sum(len(r.queue) for r in robots),
                 "obstacles": self.obstacles_public(),
                 "map": jsonable(self.fab_map.to_dict()),
             }
         ]
-        for r in self.robots.values():
-            if r.profile is not None and (robot_id is None or r.id == robot_id):
-                msgs.append(r.profile)
+        msgs += [r.profile for r in robots if r.profile is not None]
         return msgs
 
 

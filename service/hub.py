@@ -1,16 +1,28 @@
-"""Fan-out of stream messages to WebSocket clients; a slow client gets the latest per key."""
+"""Fan-out of stream messages to WebSocket clients: encoded once, the latest per key kept."""
 
 from __future__ import annotations
 
 import asyncio
 import itertools
+import json
 from collections.abc import Callable, Iterator
 from typing import Any
 
 Message = dict[str, Any]
 Filter = Callable[[Message], bool]
+Encoder = Callable[[Message], str]
 
 MAX_UNKEYED = 1000  # pending one-off messages (events, alerts) per client before dropping
+
+
+def encode_message(msg: Message) -> str:
+    """The JSON text of one stream message (compact, one line, finite numbers only)."""
+    try:
+        return json.dumps(msg, separators=(",", ":"), allow_nan=False)
+    except ValueError:  # a NaN slipped through: send null rather than invalid JSON
+        from service.fleet import jsonable  # the fleet imports the hub
+
+        return json.dumps(jsonable(msg), separators=(",", ":"), allow_nan=False)
 
 
 def message_key(msg: Message) -> tuple[Any, ...] | None:
@@ -30,21 +42,26 @@ def message_key(msg: Message) -> tuple[Any, ...] | None:
 
 
 class Subscription:
-    """One client's pending messages: an insertion-ordered dict of slots, bounded."""
+    """One client's pending messages, already encoded: insertion-ordered slots, bounded.
+
+    The texts are shared by every subscription that holds them; a slot costs a client a
+    dict entry, not a copy of the message.
+    """
 
     def __init__(self, accept: Filter | None = None) -> None:
         self._accept = accept
-        self._pending: dict[tuple[Any, ...], Message] = {}
+        self._pending: dict[tuple[Any, ...], str] = {}
         self._seq = itertools.count()
         self._unkeyed = 0
         self._ready = asyncio.Event()
         self.dropped = 0  # one-off messages dropped because the client was too slow
         self.closed = False
 
-    def offer(self, msg: Message) -> None:
-        if self.closed or (self._accept is not None and not self._accept(msg)):
-            return
-        key = message_key(msg)
+    def accepts(self, msg: Message) -> bool:
+        return not self.closed and (self._accept is None or self._accept(msg))
+
+    def put(self, key: tuple[Any, ...] | None, text: str) -> None:
+        """Keep `text` in slot `key` (None: a one-off), replacing what the slot held."""
         if key is None:
             if self._unkeyed >= MAX_UNKEYED:
                 oldest = next(k for k in self._pending if k[0] == "#")
@@ -53,22 +70,27 @@ class Subscription:
                 self.dropped += 1
             key = ("#", next(self._seq))
             self._unkeyed += 1
-        self._pending[key] = msg
+        self._pending[key] = text
         self._ready.set()
 
     def __len__(self) -> int:
         return len(self._pending)
 
-    def drain(self) -> list[Message]:
+    def drain(self) -> list[str]:
+        """Take every pending message text, oldest slot first."""
         out = list(self._pending.values())
         self._pending.clear()
         self._unkeyed = 0
         self._ready.clear()
         return out
 
-    async def next_batch(self) -> list[Message]:
-        """Wait until something is pending, then take all of it, oldest first."""
+    async def wait(self) -> None:
+        """Until something is pending or the subscription is closed."""
         await self._ready.wait()
+
+    async def next_batch(self) -> list[str]:
+        """Wait until something is pending, then take all of it, oldest first."""
+        await self.wait()
         return self.drain()
 
     def close(self) -> None:
@@ -77,10 +99,15 @@ class Subscription:
 
 
 class Hub:
-    """Topics of subscriptions, used from the event loop only."""
+    """Topics of subscriptions, used from the event loop only.
 
-    def __init__(self) -> None:
+    A message is encoded at most once, however many subscriptions take it, and not at
+    all when none does.
+    """
+
+    def __init__(self, encode: Encoder = encode_message) -> None:
         self._subs: dict[str, set[Subscription]] = {}
+        self._encode = encode
 
     def subscribe(self, topic: str, accept: Filter | None = None) -> Subscription:
         sub = Subscription(accept)
@@ -92,8 +119,20 @@ class Hub:
         self._subs.get(topic, set()).discard(sub)
 
     def publish(self, topic: str, msg: Message) -> None:
-        for sub in self._subs.get(topic, ()):
-            sub.offer(msg)
+        subs = self._subs.get(topic)
+        if not subs:
+            return
+        text: str | None = None
+        key = message_key(msg)
+        for sub in subs:
+            if sub.accepts(msg):
+                if text is None:
+                    text = self._encode(msg)
+                sub.put(key, text)
+
+    def encode(self, msg: Message) -> str:
+        """The text of a message sent outside `publish` (a snapshot), with the same encoder."""
+        return self._encode(msg)
 
     def subscribers(self, topic: str) -> Iterator[Subscription]:
         return iter(tuple(self._subs.get(topic, ())))

@@ -35,6 +35,7 @@ class Settings:
     max_body_bytes: int = DEFAULT_MAX_BODY_BYTES
     margin_recover_s: float = 0.5  # [s] hysteresis: margin that re-arms margin_negative
     bench_endpoint: bool = False  # POST /bench/parse, for `ontime bench` only
+    stream_send_timeout_s: float = 10.0  # [s] a WebSocket client that takes no data is dropped
 
 
 def is_loopback(host: str) -> bool:

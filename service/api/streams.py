@@ -5,30 +5,25 @@ from __future__ import annotations
 import asyncio
 import contextlib
 import enum
-import json
 from typing import Any
 
 from fastapi import APIRouter, WebSocket, WebSocketDisconnect
 from fastapi.responses import JSONResponse
 
 from service.api.deps import websocket_authorized
-from service.fleet import Fleet, jsonable
+from service.fleet import Fleet
 from service.hub import Hub, Message, Subscription
 
 router = APIRouter(tags=["streams"])
+
+FRAME_INTERVAL_S = 0.05  # [s] at least this between two frames to one client (at 10 Hz poses)
+CLOSE_TIMEOUT_S = 1.0  # [s] for the close frame; a client that takes nothing is let go
 
 
 class StreamState(enum.Enum):
     CONNECTING = "connecting"
     OPEN = "open"
     CLOSED = "closed"
-
-
-def dumps(msg: Message) -> str:
-    try:
-        return json.dumps(msg, separators=(",", ":"), allow_nan=False)
-    except ValueError:  # a NaN slipped through: send null rather than invalid JSON
-        return json.dumps(jsonable(msg), separators=(",", ":"), allow_nan=False)
 
 
 def _for_robot(robot_id: str) -> Any:
@@ -54,18 +49,50 @@ async def _refuse(ws: WebSocket) -> None:
         await ws.close(code=1008, reason="unauthorized")
 
 
-async def _serve(ws: WebSocket, sub: Subscription, first: list[Message]) -> None:
-    """Send `first`, then whatever the subscription collects, until either side closes."""
+class Stalled(Exception):
+    """The client took no data for longer than the send timeout."""
+
+
+async def _send(ws: WebSocket, text: str, timeout_s: float) -> None:
+    try:
+        await asyncio.wait_for(ws.send_text(text), timeout_s)
+    except TimeoutError:
+        raise Stalled from None
+
+
+async def _serve(
+    ws: WebSocket,
+    sub: Subscription,
+    first: list[str],
+    send_timeout_s: float,
+    frame_interval_s: float = FRAME_INTERVAL_S,
+) -> None:
+    """Send `first` (the snapshot alone in the first frame), then whatever the subscription
+    collects, until either side closes or the client stops taking data.
+
+    A frame carries every message pending for the client, one per line; at most one frame
+    leaves per `frame_interval_s`, so a burst of poses costs one send, not one per pose.
+    """
+    loop = asyncio.get_running_loop()
 
     async def pump() -> None:
-        for msg in first:
-            await ws.send_text(dumps(msg))
+        if first:
+            await _send(ws, first[0], send_timeout_s)
+        if first[1:]:
+            await _send(ws, "\n".join(first[1:]), send_timeout_s)
+        last_s = loop.time()
         while True:
-            batch = await sub.next_batch()
+            await sub.wait()
             if sub.closed:
                 return
-            for msg in batch:
-                await ws.send_text(dumps(msg))
+            wait_s = last_s + frame_interval_s - loop.time()
+            if wait_s > 0:
+                await asyncio.sleep(wait_s)
+            batch = sub.drain()
+            if not batch:
+                continue
+            last_s = loop.time()
+            await _send(ws, "\n".join(batch), send_timeout_s)
 
     async def drain() -> None:
         with contextlib.suppress(WebSocketDisconnect):
@@ -74,7 +101,8 @@ async def _serve(ws: WebSocket, sub: Subscription, first: list[Message]) -> None
                 if message["type"] == "websocket.disconnect":
                     return
 
-    tasks = [asyncio.create_task(pump()), asyncio.create_task(drain())]
+    pumping = asyncio.create_task(pump())
+    tasks = [pumping, asyncio.create_task(drain())]
     try:
         await asyncio.wait(tasks, return_when=asyncio.FIRST_COMPLETED)
     finally:
@@ -83,6 +111,8 @@ async def _serve(ws: WebSocket, sub: Subscription, first: list[Message]) -> None
         for t in tasks:
             with contextlib.suppress(asyncio.CancelledError, Exception):
                 await t
+    if pumping.done() and not pumping.cancelled() and isinstance(pumping.exception(), Stalled):
+        raise Stalled
 
 
 async def _stream(ws: WebSocket, topic: str, robot_id: str | None, snapshot: bool) -> None:
@@ -101,17 +131,28 @@ async def _stream(ws: WebSocket, topic: str, robot_id: str | None, snapshot: boo
     state = StreamState.OPEN
     # Subscribe before taking the snapshot, in the same loop turn: nothing falls between.
     sub = hub.subscribe(topic, _for_robot(robot_id) if robot_id else None)
-    first = fleet.snapshot(robot_id) if snapshot else []
+    first = [hub.encode(m) for m in fleet.snapshot(robot_id)] if snapshot else []
+    settings = services.settings
+    # twice a robot's pose rate at least, so that a client that keeps up misses none
+    frame_interval_s = min(FRAME_INTERVAL_S, 0.5 / settings.telemetry_hz)
+    stalled = False
     try:
-        await _serve(ws, sub, first)
+        await _serve(ws, sub, first, settings.stream_send_timeout_s, frame_interval_s)
+    except Stalled:
+        stalled = True
     except (WebSocketDisconnect, RuntimeError, OSError):
         pass
     finally:
         hub.unsubscribe(topic, sub)
         if state is StreamState.OPEN:
             state = StreamState.CLOSED
-            with contextlib.suppress(RuntimeError, OSError, WebSocketDisconnect):
-                await ws.close(code=1001 if sub.closed else 1000)
+            # a stalled client cannot take a close frame either: it gets the end of the
+            # connection once it reads what was already sent
+            with contextlib.suppress(RuntimeError, OSError, WebSocketDisconnect, TimeoutError):
+                await asyncio.wait_for(
+                    ws.close(code=1008 if stalled else 1001 if sub.closed else 1000),
+                    CLOSE_TIMEOUT_S,
+                )
 
 
 @router.websocket("/ws/telemetry")

@@ -6,6 +6,8 @@ import json
 import socket
 import threading
 import time
+import weakref
+from collections import deque
 from collections.abc import Callable, Iterator
 from dataclasses import dataclass, replace
 from pathlib import Path
@@ -53,6 +55,7 @@ class ThreadedServer:
             log_level="warning",
             lifespan="on",
             timeout_graceful_shutdown=2,
+            ws_ping_interval=None,  # no keepalive: a test's client that stops reading stays
         )
         self.server = uvicorn.Server(config)
         self.thread = threading.Thread(target=self.server.run, daemon=True)
@@ -95,8 +98,15 @@ def make_server(tmp_path: Path) -> Iterator[Callable[..., Server]]:
         ts.__exit__(None, None, None)
 
 
+_unread: weakref.WeakKeyDictionary[ClientConnection, deque[str]] = weakref.WeakKeyDictionary()
+
+
 def receive(ws: ClientConnection, timeout_s: float = 60) -> dict[str, Any]:
-    msg: dict[str, Any] = json.loads(ws.recv(timeout=timeout_s))
+    """The next message: a frame carries one or more, one JSON object per line."""
+    lines = _unread.setdefault(ws, deque())
+    if not lines:
+        lines.extend(str(ws.recv(timeout=timeout_s)).split("\n"))
+    msg: dict[str, Any] = json.loads(lines.popleft())
     return msg
 
 
