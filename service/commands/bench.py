@@ -16,6 +16,7 @@ from typing import Any
 SECTIONS = {
     "sim": ("service.bench_sim", "bench_sim"),
     "service": ("service.bench_service", "bench_service"),
+    "viewers": ("service.bench_viewers", "bench_viewers"),
     "web": ("web.bench", "bench_dashboard"),
 }
 

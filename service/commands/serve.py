@@ -93,6 +93,9 @@ def _run(args: argparse.Namespace) -> int:
         lifespan="on",
         timeout_graceful_shutdown=5,
         ws_ping_interval=20,
+        # Compression is per connection: it would undo encoding each message once for all
+        # clients (200 viewers of 100 robots: 80 MB/s through zlib, one core and more).
+        ws_per_message_deflate=False,
     )
     server = uvicorn.Server(config)
     server.run()  # handles SIGINT and SIGTERM: the lifespan then stops everything
