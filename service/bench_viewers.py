@@ -14,6 +14,7 @@ import sys
 import tempfile
 import threading
 import time
+from collections import Counter
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -174,6 +175,7 @@ def _shares(viewers: list[Viewer], due: int) -> dict[str, Any]:
         "clients_dropped_or_failed": sum(1 for v in viewers if v.failed is not None),
         "pose_share_min_pct": round(100 * min(got), 1) if got else None,
         "pose_share_median_pct": round(100 * statistics.median(got), 1) if got else None,
+        "clients_failed_by": dict(Counter(v.failed for v in viewers if v.failed is not None)),
     }
 
 
