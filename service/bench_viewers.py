@@ -8,6 +8,7 @@ Everything is bounded: a fixed number of clients, fixed windows, then the server
 from __future__ import annotations
 
 import asyncio
+import os
 import re
 import statistics
 import sys
@@ -42,6 +43,12 @@ def _api_rss_mib(pid: int) -> float:
         if line.startswith("VmRSS:"):
             return int(line.split()[1]) / 1024
     return float("nan")
+
+
+def _cpu_s(pid: int) -> float:
+    """CPU time (user + system) the process has used so far [s]."""
+    fields = Path(f"/proc/{pid}/stat").read_text().rsplit(")", 1)[1].split()
+    return (int(fields[11]) + int(fields[12])) / os.sysconf("SC_CLK_TCK")
 
 
 class RssSampler:
@@ -212,8 +219,12 @@ def bench_viewers(
         # 2. n clients
         with RssSampler(proc.pid) as rss:
             before = http.get("/healthz").json()["workers"]
+            api_cpu0, own_cpu0, t0 = _cpu_s(proc.pid), time.process_time(), time.monotonic()
             viewers, handshakes_s = _run_viewers(ws_url, n_clients, window_s)
             after = http.get("/healthz").json()["workers"]
+            wall_s = time.monotonic() - t0
+            out["api_cpu_pct_with_clients"] = round(100 * (_cpu_s(proc.pid) - api_cpu0) / wall_s, 1)
+            out["clients_cpu_pct"] = round(100 * (time.process_time() - own_cpu0) / wall_s, 1)
         out["on_time_pct_with_clients"] = _on_time(before, after)
         running = sum(1 for r in http.get("/robots").json() if r["mission_id"] is not None)
         union: set[tuple[bytes, bytes]] = set()
