@@ -5,6 +5,7 @@ from __future__ import annotations
 import base64
 import os
 import socket
+import time
 from collections.abc import Callable
 from typing import Any
 
@@ -125,5 +126,10 @@ def test_a_client_that_never_reads_is_dropped_and_the_others_keep_receiving(
                 total += len(chunk)
         except TimeoutError:
             pytest.fail(f"The stalled client was never dropped ({total} bytes read).")
+        # every robot done before the server stops: no records in flight at shutdown
+        deadline = time.monotonic() + 120  # a bound, not a measurement
+        while any(r["mission_id"] for r in srv.http.get("/robots").json()):
+            assert time.monotonic() < deadline, "the robots never finished their missions"
+            time.sleep(0.5)
     finally:
         stalled.close()
