@@ -116,6 +116,9 @@ def run(args: argparse.Namespace, extend_app: Callable[[FastAPI], None] | None =
         lifespan="on",
         timeout_graceful_shutdown=5,
         ws_ping_interval=20,
+        # Compression is per connection: it would undo encoding each message once for all
+        # clients (200 viewers of 100 robots: 80 MB/s through zlib, one core and more).
+        ws_per_message_deflate=False,
     )
     server = Server(config, on_stop_signal=lambda: begin_shutdown(app))
     with stop_signals_end_cleanly():
