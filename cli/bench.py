@@ -16,6 +16,7 @@ from typing import Any
 SECTIONS = {
     "sim": ("cli.benchmarks.sim", "bench_sim"),
     "service": ("cli.benchmarks.service", "bench_service"),
+    "viewers": ("cli.benchmarks.viewers", "bench_viewers"),
     "web": ("cli.benchmarks.dashboard", "bench_dashboard"),
     "pipe": ("cli.benchmarks.pipe", "bench_pipe"),
 }

@@ -10,6 +10,7 @@ from __future__ import annotations
 import asyncio
 import contextlib
 import dataclasses
+import json
 import logging
 
 from service.errors import Conflict, Invalid, ServiceError
@@ -70,11 +71,10 @@ async def run_demo(fleet: Fleet) -> None:
                     await fleet.add_robot(rid, spec.start)
             await _run_once(fleet, rid, spec)
         while True:
-            for msg in await ended.next_batch():
+            for text in await ended.next_batch():
                 if ended.closed:
                     return
-                assert isinstance(msg, MissionMsg)
-                rid = msg.mission.robot_id
+                rid = str(json.loads(text)["mission"]["robot_id"])
                 task = asyncio.create_task(_again(fleet, rid, specs[rid]))
                 pending.add(task)
                 task.add_done_callback(pending.discard)

@@ -1,4 +1,4 @@
-"""Fan-out of stream messages to WebSocket clients; a slow client gets the latest per key."""
+"""Fan-out of stream messages to WebSocket clients: encoded once, the latest per key kept."""
 
 from __future__ import annotations
 
@@ -6,13 +6,19 @@ import asyncio
 import itertools
 from collections.abc import Callable, Iterator
 
-from service.messages import StreamMessage, Topic
+from service.messages import StreamMessage, Topic, encode
 
 Message = StreamMessage
 Filter = Callable[[Message], bool]
+Encoder = Callable[[Message], str]
 Slot = tuple[str, str] | tuple[str, int]
 
 MAX_UNKEYED = 1000  # pending one-off messages (events, alerts) per client before dropping
+
+
+def encode_message(msg: Message) -> str:
+    """The JSON text of one stream message (compact, one line, finite numbers only)."""
+    return encode(msg)
 
 
 def message_key(msg: Message) -> tuple[str, str] | None:
@@ -25,45 +31,58 @@ def message_key(msg: Message) -> tuple[str, str] | None:
 
 
 class Subscription:
-    """One client's pending messages: an insertion-ordered dict of slots, bounded."""
+    """One client's pending messages, already encoded: insertion-ordered slots, bounded.
+
+    The texts are shared by every subscription that holds them; a slot costs a client a
+    dict entry, not a copy of the message.
+    """
 
     def __init__(self, accept: Filter | None = None) -> None:
         self._accept = accept
-        self._pending: dict[Slot, Message] = {}
+        self._pending: dict[Slot, str] = {}
         self._seq = itertools.count()
         self._unkeyed = 0
         self._ready = asyncio.Event()
         self.dropped = 0  # one-off messages dropped because the client was too slow
         self.closed = False
 
-    def offer(self, msg: Message) -> None:
-        if self.closed or (self._accept is not None and not self._accept(msg)):
-            return
-        key: Slot | None = message_key(msg)
+    def accepts(self, msg: Message) -> bool:
+        return not self.closed and (self._accept is None or self._accept(msg))
+
+    def put(self, key: tuple[str, str] | None, text: str) -> None:
+        """Keep `text` in slot `key` (None: a one-off), replacing what the slot held."""
+        slot: Slot
         if key is None:
             if self._unkeyed >= MAX_UNKEYED:
                 oldest = next(k for k in self._pending if k[0] == "#")
                 del self._pending[oldest]
                 self._unkeyed -= 1
                 self.dropped += 1
-            key = ("#", next(self._seq))
+            slot = ("#", next(self._seq))
             self._unkeyed += 1
-        self._pending[key] = msg
+        else:
+            slot = key
+        self._pending[slot] = text
         self._ready.set()
 
     def __len__(self) -> int:
         return len(self._pending)
 
-    def drain(self) -> list[Message]:
+    def drain(self) -> list[str]:
+        """Take every pending message text, oldest slot first."""
         out = list(self._pending.values())
         self._pending.clear()
         self._unkeyed = 0
         self._ready.clear()
         return out
 
-    async def next_batch(self) -> list[Message]:
-        """Wait until something is pending, then take all of it, oldest first."""
+    async def wait(self) -> None:
+        """Until something is pending or the subscription is closed."""
         await self._ready.wait()
+
+    async def next_batch(self) -> list[str]:
+        """Wait until something is pending, then take all of it, oldest first."""
+        await self.wait()
         return self.drain()
 
     def close(self) -> None:
@@ -72,10 +91,15 @@ class Subscription:
 
 
 class Hub:
-    """Topics of subscriptions, used from the event loop only."""
+    """Topics of subscriptions, used from the event loop only.
 
-    def __init__(self) -> None:
+    A message is encoded at most once, however many subscriptions take it, and not at
+    all when none does.
+    """
+
+    def __init__(self, encode: Encoder = encode_message) -> None:
         self._subs: dict[Topic, set[Subscription]] = {}
+        self._encode = encode
 
     def subscribe(self, topic: Topic, accept: Filter | None = None) -> Subscription:
         sub = Subscription(accept)
@@ -87,8 +111,20 @@ class Hub:
         self._subs.get(topic, set()).discard(sub)
 
     def publish(self, topic: Topic, msg: Message) -> None:
-        for sub in self._subs.get(topic, ()):
-            sub.offer(msg)
+        subs = self._subs.get(topic)
+        if not subs:
+            return
+        text: str | None = None
+        key = message_key(msg)
+        for sub in subs:
+            if sub.accepts(msg):
+                if text is None:
+                    text = self._encode(msg)
+                sub.put(key, text)
+
+    def encode(self, msg: Message) -> str:
+        """The text of a message sent outside `publish` (a snapshot), with the same encoder."""
+        return self._encode(msg)
 
     def subscribers(self, topic: Topic) -> Iterator[Subscription]:
         return iter(tuple(self._subs.get(topic, ())))

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import asyncio
 import contextlib
+import json
 import logging
 from collections.abc import Callable
 from contextlib import AsyncExitStack
@@ -145,11 +146,11 @@ def _start_dashboard(
 
 async def _feed(sub: Subscription, publish: Callable[[dict[str, Any]], None]) -> None:
     while not sub.closed:
-        for msg in await sub.next_batch():
+        for text in await sub.next_batch():
             try:
-                publish(as_json_dict(msg))
+                publish(json.loads(text))
             except Exception:  # the dashboard's bug must not stop its feed
-                log.exception("The dashboard failed on a %s message.", type(msg).__name__)
+                log.exception("The dashboard failed on the message %.80s.", text)
 
 
 async def _cancel(task: asyncio.Task[Any]) -> None:

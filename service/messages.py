@@ -144,7 +144,8 @@ class SnapshotMsg(_Message, tag="snapshot", kw_only=True):
     """The first message of /ws/telemetry: what is live now (queued and running missions)."""
 
     robots: list[RobotPublic]
-    missions: list[MissionPublic]
+    missions: list[MissionPublic]  # every running one, and the first queued ones
+    queued_total: int  # how many missions are queued (the snapshot lists at most 100)
     obstacles: list[ObstaclePublic]
     map: dict[str, Any]
 

@@ -41,6 +41,7 @@ class Settings:
     checkpoint_s: float = 1.0  # [s] sim time between checkpoints of a robot
     max_body_bytes: int = DEFAULT_MAX_BODY_BYTES
     margin_recover_s: float = 0.5  # [s] hysteresis: margin that re-arms margin_negative
+    stream_send_timeout_s: float = 10.0  # [s] a WebSocket client that takes no data is dropped
 
     @property
     def dashboard_host(self) -> str:

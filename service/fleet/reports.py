@@ -10,6 +10,7 @@ from service.clock import Clock, iso_from_unix
 from service.fleet.missions import MissionBook
 from service.fleet.obstacles import Obstacles
 from service.fleet.robots import Robots
+from service.fleet.state import MissionState
 from service.fleet.status import MissionStatus
 from service.fleet.views import try_public
 from service.messages import ProfileMsg, SnapshotMsg, TelemetryMessage
@@ -99,29 +100,40 @@ def health(
     )
 
 
+SNAPSHOT_QUEUED_MAX = 100  # queued missions a snapshot lists; GET /missions pages the rest
+
+
 def snapshot(
     robots: Robots,
     missions: MissionBook,
     obstacles: Obstacles,
     fab_map: FabMap,
     robot_id: str | None = None,
+    queued_max: int = SNAPSHOT_QUEUED_MAX,
 ) -> list[TelemetryMessage]:
-    """The snapshot message, then the latest profile of each robot that has one."""
-
-    def wanted(rid: str) -> bool:
-        return robot_id is None or rid == robot_id
-
+    """The snapshot message, then each robot's latest profile; bounded however long the
+    queues are: every robot's current mission and at most `queued_max` queued ones (the
+    next of every robot first), with `queued_total` saying how many are queued."""
+    shown_robots = [r for r in robots.by_id.values() if robot_id is None or r.id == robot_id]
+    live = missions.live
+    current = [live[r.mission_id] for r in shown_robots if r.mission_id in live]
+    queued: list[MissionState] = []
+    queues = [r.queue for r in shown_robots if r.queue]
+    depth = 0
+    while queues and len(queued) < queued_max:  # the next of every robot, then the one after
+        for q in queues:
+            if depth < len(q) and len(queued) < queued_max:
+                queued.append(live[q[depth]])
+        depth += 1
+        queues = [q for q in queues if len(q) > depth]
     first = SnapshotMsg(
-        robots=[robots.public(r) for r in robots.by_id.values() if wanted(r.id)],
+        robots=[robots.public(r) for r in shown_robots],
         missions=[
-            shown
-            for m in missions.live.values()
-            if wanted(m.robot_id) and (shown := try_public(m.record, m.legs)) is not None
+            shown for m in current + queued if (shown := try_public(m.record, m.legs)) is not None
         ],
+        queued_total=sum(len(r.queue) for r in shown_robots),
         obstacles=obstacles.all_public(),
         map=jsonable(fab_map.to_dict()),
     )
-    profiles: list[ProfileMsg] = [
-        r.profile for r in robots.by_id.values() if r.profile is not None and wanted(r.id)
-    ]
+    profiles: list[ProfileMsg] = [r.profile for r in shown_robots if r.profile is not None]
     return [first, *profiles]

@@ -21,7 +21,6 @@ from service.clock import ManualClock
 from service.fleet.core import Fleet
 from service.hub import Subscription
 from service.lifespan import Services, worker_config
-from service.messages import StreamMessage
 from service.settings import Settings
 from service.workers.backend import SimBackend
 from service.workers.inprocess import InProcessBackend
@@ -105,10 +104,6 @@ class InProcessService:
 
     def subscribe(self, topic: str = "telemetry") -> Subscription:
         return self.services.hub.subscribe(topic)  # type: ignore[arg-type]
-
-    @staticmethod
-    def drain(sub: Subscription) -> list[StreamMessage]:
-        return sub.drain()
 
     def close(self) -> None:
         self.run(self.client.aclose())

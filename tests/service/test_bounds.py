@@ -279,10 +279,15 @@ def test_the_bench_fleet_stands_apart_on_free_floor_and_plans() -> None:
 # --- found by the stateful fuzz ---------------------------------------------------
 
 
-def test_a_body_that_is_not_utf8_is_refused_never_a_500(srv_b0: Server) -> None:
-    body = b"\xba|\xc4ss"
-    r = srv_b0.http.post("/robots", content=body, headers={"content-type": "application/json"})
-    assert r.status_code == 400 and "parsing the body" in r.json()["detail"], r.text
-    for ctype in ("text/plain", "application/octet-stream"):  # the door's 415, never a 500
-        other = srv_b0.http.post("/robots", content=body, headers={"content-type": ctype})
-        assert other.status_code == 415, other.text
+@pytest.mark.parametrize("ctype", ["application/json", "application/json; charset=utf-8"])
+def test_a_body_that_is_not_utf8_is_a_400_saying_so(srv_b0: Server, ctype: str) -> None:
+    r = srv_b0.http.post("/robots", content=b"\xba|\xc4ss", headers={"content-type": ctype})
+    assert r.status_code == 400, r.text
+    assert r.json()["detail"] == "The body is not JSON text in UTF-8: send a JSON object."
+
+
+@pytest.mark.parametrize("ctype", ["text/plain", "application/octet-stream"])
+def test_a_body_that_is_not_utf8_nor_json_is_a_415(srv_b0: Server, ctype: str) -> None:
+    r = srv_b0.http.post("/robots", content=b"\xba|\xc4ss", headers={"content-type": ctype})
+    assert r.status_code == 415, r.text
+    assert "application/json" in r.json()["detail"]

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import json
 import math
 from collections.abc import Iterator
 from pathlib import Path
@@ -10,7 +11,7 @@ from typing import Any
 import pytest
 
 from service.fleet.status import ALLOWED, ENDED, MissionStatus, TransitionError, check_transition
-from service.messages import MissionMsg, PoseMsg
+from service.hub import Subscription
 from service.store.records import disturbance_json
 from sim.runner import simulate
 from sim.scenarios import paper_mission
@@ -38,6 +39,11 @@ def post_mission(svc: InProcessService, **extra: Any) -> dict[str, Any]:
     assert r.status_code == 201, r.text
     body: dict[str, Any] = r.json()
     return body
+
+
+def decoded(sub: Subscription) -> list[dict[str, Any]]:
+    """What a slow reader gets: the latest text per slot, one JSON object each."""
+    return [json.loads(t) for t in sub.drain()]
 
 
 def status_of(svc: InProcessService, mission_id: str) -> str:
@@ -127,7 +133,7 @@ def test_a_stopped_service_interrupts_what_runs_the_same_way_as_a_restart_finds_
         again.close()
 
 
-def test_a_paper_scenario_ends_as_offline_and_streams_typed_messages(
+def test_a_paper_scenario_ends_as_offline_and_streams_its_messages(
     svc: InProcessService,
 ) -> None:
     spec = paper_mission(3)
@@ -144,15 +150,15 @@ def test_a_paper_scenario_ends_as_offline_and_streams_typed_messages(
     }
     mid = svc.http.post("/missions", json=body).json()["id"]
     # a slow reader keeps the latest state of each mission: queued, then running already
-    assert [m.mission.status for m in sub.drain() if isinstance(m, MissionMsg)] == ["running"]
+    assert [m["mission"]["status"] for m in decoded(sub) if m["type"] == "mission"] == ["running"]
     svc.until(lambda: status_of(svc, mid) == "completed", within_s=300, step_s=5.0)
     done = svc.http.get(f"/missions/{mid}").json()
     assert done["lateness_s"] == pytest.approx(offline.final_lateness_s, abs=0.05)
     kinds = [e["kind"] for e in done["events"]]
     assert kinds.count("mission_completed") == 1 and "replanned" in kinds
-    seen = sub.drain()
-    assert [m.mission.status for m in seen if isinstance(m, MissionMsg)] == ["completed"]
-    assert any(isinstance(m, PoseMsg) and m.robot_id == "r1" for m in seen)
+    seen = decoded(sub)
+    assert [m["mission"]["status"] for m in seen if m["type"] == "mission"] == ["completed"]
+    assert any(m["type"] == "pose" and m["robot_id"] == "r1" for m in seen)
 
 
 def test_a_killed_worker_resumes_from_its_checkpoint(tmp_path: Path) -> None:
