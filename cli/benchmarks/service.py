@@ -169,9 +169,10 @@ def bench_fleet(n_robots: int = FLEET_ROBOTS, window_s: float = FLEET_WINDOW_S) 
                     except TimeoutError:
                         continue
                     now = time.time()
-                    msg = json.loads(raw)
-                    if msg["type"] == "pose" and msg["t_s"] is not None:
-                        lat_ms.append((now - _unix(msg["time"])) * 1000)
+                    for line in str(raw).split("\n"):  # a frame: one message per line
+                        msg = json.loads(line)
+                        if msg["type"] == "pose" and msg["t_s"] is not None:
+                            lat_ms.append((now - _unix(msg["time"])) * 1000)
 
         before = http.get("/healthz").json()["workers"]
         t = threading.Thread(target=listen, daemon=True)
