@@ -872,7 +872,9 @@ class RobotSim:
     ) -> bool:
         """Beside the waypoint at the end of a bypass: whether the robot may step back onto
         it. It stays aside while anything unexpected stands within the clearance of the
-        robot's footprint on the waypoint, and goes on once the way has been seen clear."""
+        robot's footprint on the waypoint, or within the protection distance ahead of it
+        (stepping back that close would stop it at once), and goes on once the way has been
+        seen clear."""
         if not scanned:
             return False
         nav = self.config.nav
@@ -881,10 +883,12 @@ class RobotSim:
         pts = self._leg_frame_points(lp)
         if pts is not None:
             s_hits, e_hits = pts
-            reach_s = half_along + nav.clearance_m
+            ds = s_hits - lp.distance_m
+            behind_m = half_along + nav.clearance_m
+            ahead_m = half_along + max(nav.clearance_m, nav.protection_m)
             reach_e = half_across + nav.clearance_m
             blocked = bool(
-                ((np.abs(s_hits - lp.distance_m) <= reach_s) & (np.abs(e_hits) <= reach_e)).any()
+                ((ds >= -behind_m) & (ds <= ahead_m) & (np.abs(e_hits) <= reach_e)).any()
             )
         if not bp.end_blocked and not blocked:
             return True

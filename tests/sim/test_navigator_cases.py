@@ -320,6 +320,19 @@ BEYOND_WAYPOINT_CASE = MissionSpec(
         ),
     ),
 )
+# Found by the generated cases: an obstacle just beyond a waypoint, 0.76 m past it. The
+# bypass rejoined at the waypoint, 0.36 m short of it, and had to bypass it again on the
+# next leg; it now waits beside the waypoint until the way ahead of it is clear too.
+REJOIN_TOO_CLOSE_CASE = MissionSpec(
+    start=Pose(0.0, 0.0, 0.0),
+    waypoints=(
+        Waypoint(4.75, 0.0, 0.0, 8.12),
+        Waypoint(9.25, 0.0, 0.0, 7.18),
+        Waypoint(26.75, 0.0, 0.0, 16.76),
+        Waypoint(30.75, 0.0, 0.0, 6.77),
+    ),
+    disturbances=(Disturbance(at_s=29.0, width_m=0.4, depth_m=0.3, lifetime_s=11.0, ahead_m=2.0),),
+)
 # The crawl: an obstacle 3 m ahead just after the start, while the robot is slow.
 CRAWL_CASE = MissionSpec(
     start=Pose(0.0, 0.0, 0.0),
@@ -332,6 +345,7 @@ CRAWL_CASE = MissionSpec(
 @example(spec=BEAM_GAP_CASE)
 @example(spec=CRAWL_CASE)
 @example(spec=BEYOND_WAYPOINT_CASE)
+@example(spec=REJOIN_TOO_CLOSE_CASE)
 @given(spec=missions("open", (1, 2)))
 def test_generated_cases_on_the_open_map(spec: MissionSpec) -> None:
     check_case(spec, "open")
