@@ -982,6 +982,7 @@ components:
           restarts: 0
           robots:
           - amr-1
+          send_blocked_s: 0.8
           steps: 123400
         world_t_s: 1234.5
     LatenessReport:
@@ -2098,6 +2099,12 @@ components:
           type: integer
           title: Late Steps
           description: control periods stepped more than one period late
+        send_blocked_s:
+          type: number
+          title: Send Blocked S
+          description: '[s] wall time the worker spent writing its records to the API process (long when
+            the API reads them too slowly)'
+          default: 0.0
       type: object
       required:
       - index

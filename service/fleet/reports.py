@@ -86,6 +86,7 @@ def health(
             robots=list(w.robots),
             steps=w.steps,
             late_steps=w.late_steps,
+            send_blocked_s=round(w.send_blocked_s, 3),
         )
         for w in backend.status()
     ]

@@ -17,6 +17,11 @@ class WorkerHealth(Out):
     robots: list[str]
     steps: int = Field(description="control periods stepped since the worker started")
     late_steps: int = Field(description="control periods stepped more than one period late")
+    send_blocked_s: float = Field(
+        0.0,
+        description="[s] wall time the worker spent writing its records to the API process "
+        "(long when the API reads them too slowly)",
+    )
 
 
 class Health(Out):
@@ -39,6 +44,7 @@ class Health(Out):
                             "robots": ["amr-1"],
                             "steps": 123400,
                             "late_steps": 3,
+                            "send_blocked_s": 0.8,
                         }
                     ],
                 }

@@ -67,6 +67,7 @@ class WorkerStatus:
     robots: tuple[str, ...]
     steps: int  # control periods stepped since it started
     late_steps: int  # of those, stepped more than one period late
+    send_blocked_s: float = 0.0  # [s] wall spent writing records to the API process
 
 
 @dataclass(frozen=True, slots=True)

@@ -138,6 +138,7 @@ class WorkerPool:
                 robots=self._placement.robots_on(w.index),
                 steps=w.stats.steps,
                 late_steps=w.stats.late_steps,
+                send_blocked_s=w.stats.send_blocked_s,
             )
             for w in self._workers
         ]

@@ -56,6 +56,11 @@ log = logging.getLogger(__name__)
 
 MAX_CATCHUP_STEPS = 500  # per robot per loop turn, so one lagging robot starves no other
 STATS_EVERY_S = 1.0  # [s] wall
+# [s] wall: telemetry and checkpoints of a few loop turns go in one pipe message, so that
+# the API process wakes 40 times a second per worker, not once per control period (each
+# write wakes it, and the writer may lose its core to it); any other record (an event, a
+# start) goes at once, with what waited before it
+OUTPUT_EVERY_S = 0.025
 MARGIN_CHECK_EVERY = 5  # control periods: a margin crossing is seen within 50 ms of sim time
 MAX_REMOVED_IDS = 10_000  # operator-removed obstacle ids remembered, never to resurrect
 PLAN_START_TOL_M = 0.1  # [m] the API's plan is reused when the robot stands this near its start
@@ -331,8 +336,8 @@ class Worker:
         r.last_ckpt_t = t if t is not None else -math.inf
         self.out.append(CheckpointRec(r.id, Checkpoint(r.k, r.world_t, r.sim.checkpoint())))
 
-    def stats(self) -> StatsRec:
-        return StatsRec(self.steps, self.late_steps)
+    def stats(self, send_blocked_s: float = 0.0) -> StatsRec:
+        return StatsRec(self.steps, self.late_steps, send_blocked_s)
 
     def take_output(self) -> list[Record]:
         out, self.out = self.out, []
@@ -344,6 +349,14 @@ def _band(margin_s: float | None, thresholds: tuple[float, ...]) -> int | None:
     if margin_s is None:
         return None
     return sum(1 for th in thresholds if margin_s >= th)
+
+
+_ROUTINE = (TelemetryRec, CheckpointRec, StatsRec)
+
+
+def routine(records: list[Record]) -> bool:
+    """Whether every record may wait for the next regular send (telemetry, checkpoints)."""
+    return all(isinstance(rec, _ROUTINE) for rec in records)
 
 
 def exit_when_orphaned(lifeline: Connection) -> threading.Thread:
@@ -382,7 +395,8 @@ def worker_main(
         exit_when_orphaned(lifeline)
     worker = Worker(config, sim, sim.load_map(config.map_name))
     clock = config.clock
-    last_stats = time.monotonic()
+    last_stats = last_send = time.monotonic()
+    send_blocked_s = 0.0  # [s] wall in out_conn.send: the API not reading fast enough
     try:
         while worker.running:
             while cmd_conn.poll(0):
@@ -395,14 +409,17 @@ def worker_main(
                 worker.prune_obstacles()
                 worker.next_prune_wall = now_mono + 1.0
             if now_mono - last_stats >= STATS_EVERY_S:
-                worker.out.append(worker.stats())
+                worker.out.append(worker.stats(send_blocked_s))
                 last_stats = now_mono
-            batch = worker.take_output()
-            if batch:
-                out_conn.send(batch)
+            if worker.out and (now_mono - last_send >= OUTPUT_EVERY_S or not routine(worker.out)):
+                out_conn.send(worker.take_output())
+                last_send = time.monotonic()
+                send_blocked_s += last_send - now_mono
             wait = 0.05 if due is None else (due - clock.now()) / clock.speed
             if wait > 0:
                 cmd_conn.poll(min(wait, 0.05))
+        if worker.out:
+            out_conn.send(worker.take_output())  # told to stop: what is left goes too
     except (EOFError, BrokenPipeError, ConnectionResetError):
         pass  # the API process is gone: nothing left to do
     finally:

@@ -175,6 +175,8 @@ class StartFailedRec(_Msg, frozen=True, array_like=True):
 class StatsRec(_Msg, frozen=True, array_like=True):
     steps: int  # control periods stepped since the worker started
     late_steps: int  # of those, stepped more than one period late
+    # [s] wall the worker spent writing its records to the API (blocked on a full pipe)
+    send_blocked_s: float = 0.0
 
 
 Record = TelemetryRec | EventRec | SpawnRec | CheckpointRec | StartedRec | StartFailedRec | StatsRec
