@@ -24,8 +24,9 @@ def encode_message(msg: Message) -> str:
 def message_key(msg: Message) -> tuple[str, str] | None:
     """The slot a message overwrites in a slow client's queue; None: it queues on its own.
 
-    The latest pose or profile of a robot, the latest state of a mission or obstacle is
-    all a late reader needs; events and alerts are one-offs (`StreamMessage.key`).
+    The latest profile of a robot (its two latest poses: `Subscription.put`), the latest
+    state of a mission or obstacle is all a late reader needs; events and alerts are
+    one-offs (`StreamMessage.key`).
     """
     return msg.key()
 
@@ -50,9 +51,19 @@ class Subscription:
         return not self.closed and (self._accept is None or self._accept(msg))
 
     def put(self, key: tuple[str, str] | None, text: str) -> None:
-        """Keep `text` in slot `key` (None: a one-off), replacing what the slot held."""
+        """Keep `text` in slot `key` (None: a one-off), replacing what the slot held.
+
+        A pose key has two slots, the robot's two latest poses, oldest first: a client
+        served once per pose period gets every pose even when two of one robot fall
+        between two of its frames (the worker's and the frames' periods drift apart).
+        """
         slot: Slot
-        if key is None:
+        if key is not None and key[0] == "pose" and key in self._pending:
+            later = ("pose+", key[1])
+            if later in self._pending:
+                self._pending[key] = self._pending[later]  # the oldest of the three goes
+            slot = later
+        elif key is None:
             if self._unkeyed >= MAX_UNKEYED:
                 oldest = next(k for k in self._pending if k[0] == "#")
                 del self._pending[oldest]

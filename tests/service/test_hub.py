@@ -1,4 +1,4 @@
-"""The hub: a slow client keeps the latest message per key, never an unbounded queue; a
+"""The hub: a slow client keeps the latest messages per key, never an unbounded queue; a
 message is encoded once, however many clients take it."""
 
 from __future__ import annotations
@@ -47,15 +47,20 @@ def alert(n: int) -> AlertMsg:
     )
 
 
-def test_a_slow_client_gets_the_latest_pose_per_robot() -> None:
+def test_a_slow_client_gets_the_latest_two_poses_per_robot() -> None:
     hub = Hub()
     sub = hub.subscribe("telemetry")
     for i in range(10_000):
         hub.publish("telemetry", pose("a", i))
         hub.publish("telemetry", pose("b", i))
-    assert len(sub) == 2
+    assert len(sub) == 4  # two slots per robot, however many poses came
     batch = decoded(sub.drain())
-    assert [(m["robot_id"], m["t_s"]) for m in batch] == [("a", 9999), ("b", 9999)]
+    assert [(m["robot_id"], m["t_s"]) for m in batch] == [
+        ("a", 9998),
+        ("b", 9998),
+        ("a", 9999),
+        ("b", 9999),
+    ]
 
 
 def test_one_off_messages_are_bounded_and_the_oldest_dropped() -> None:
@@ -115,3 +120,16 @@ def test_a_message_is_encoded_once_for_all_its_subscribers() -> None:
     assert len(only_b) == 0
     hub.publish("alerts", pose("a", 2))  # a topic nobody reads costs no encoding
     assert len(encoded) == 2
+
+
+def test_two_poses_of_one_robot_between_two_frames_both_arrive_in_order() -> None:
+    hub = Hub()
+    sub = hub.subscribe("telemetry")
+    hub.publish("telemetry", pose("a", 1))
+    hub.publish("telemetry", pose("b", 1))
+    hub.publish("telemetry", pose("a", 2))
+    batch = decoded(sub.drain())
+    assert [(m["robot_id"], m["t_s"]) for m in batch] == [("a", 1), ("b", 1), ("a", 2)]
+    for t in (3, 4, 5):  # a third pose pushes out the oldest; the two latest stay in order
+        hub.publish("telemetry", pose("a", t))
+    assert [m["t_s"] for m in decoded(sub.drain())] == [4, 5]
