@@ -26,6 +26,7 @@ from service.workers.process import WorkerConfig
 from service.workers.sim import REAL_SIM
 
 if TYPE_CHECKING:
+    from service.api.streams import EncodedSnapshot
     from web.dashboard import Dashboard
 
 log = logging.getLogger(__name__)
@@ -57,6 +58,8 @@ class Services:
     dashboard_port: int | None = None  # viser's own port, on loopback
     dashboard_tickets: Tickets = field(default_factory=Tickets)
     dashboard_http: httpx.AsyncClient | None = None  # the proxy's client to viser
+    # the encoded /ws/telemetry snapshots, per robot filter (api/streams.py)
+    snapshots: dict[str | None, EncodedSnapshot] = field(default_factory=dict)
 
 
 async def start_services(

@@ -106,6 +106,17 @@ def _on_time(before: list[dict[str, Any]], after: list[dict[str, Any]]) -> float
     return round(100.0 * (1 - late / steps), 3) if steps else None
 
 
+def _send_blocked_pct(
+    before: list[dict[str, Any]], after: list[dict[str, Any]], wall_s: float
+) -> float:
+    """The share of wall time the workers spent blocked writing to the API [%], mean of all."""
+    blocked = sum(
+        a.get("send_blocked_s", 0.0) - b.get("send_blocked_s", 0.0)
+        for a, b in zip(after, before, strict=True)
+    )
+    return round(100.0 * blocked / (wall_s * len(after)), 1) if after else 0.0
+
+
 async def _viewers(
     ws_url: str, viewers: list[Viewer], counting: asyncio.Event, done: asyncio.Event
 ) -> None:
@@ -148,12 +159,13 @@ async def _viewers(
 
 
 def _run_viewers(
-    ws_url: str, n: int, window_s: float, during: Any = None
+    ws_url: str, n: int, window_s: float, during: Any = None, at_window: Any = None
 ) -> tuple[list[Viewer], float]:
     """Connect n clients, count for `window_s` once all are in, then close them all.
 
     Returns the viewers and the time all handshakes took [s]; `during()` runs in a thread
-    while the clients count (to ask the REST API something meanwhile)."""
+    while the clients count (to ask the REST API something meanwhile), `at_window()` in a
+    thread as the window opens, before the clients count."""
 
     viewers = [Viewer(sampled=i < SAMPLED_CLIENTS) for i in range(n)]
 
@@ -164,6 +176,8 @@ def _run_viewers(
         while not all(v.snapshot_s is not None or v.failed for v in viewers):
             await asyncio.sleep(0.1)
         handshakes_s = max((v.snapshot_s or 0.0) for v in viewers)
+        if at_window is not None:
+            await asyncio.to_thread(at_window)
         counting.set()
         extra = asyncio.to_thread(during) if during is not None else asyncio.sleep(0)
         await asyncio.gather(asyncio.sleep(window_s), extra)
@@ -190,8 +204,12 @@ def bench_viewers(
     n_robots: int = VIEWER_ROBOTS,
     n_clients: int = VIEWER_CLIENTS,
     window_s: float = VIEWER_WINDOW_S,
-    n_queued: int = QUEUED_MISSIONS,
+    n_queued: int | None = None,
 ) -> dict[str, Any]:
+    """The viewers figures; `n_queued` 0 (or ONTIME_BENCH_VIEWERS_QUEUED=0) skips the long
+    queue, the slow part, to iterate on the 100-robot figures alone."""
+    if n_queued is None:
+        n_queued = int(os.environ.get("ONTIME_BENCH_VIEWERS_QUEUED", QUEUED_MISSIONS))
     out: dict[str, Any] = {"robots": n_robots, "clients": n_clients, "window_s": window_s}
     with (
         tempfile.TemporaryDirectory() as tmp,
@@ -210,22 +228,39 @@ def bench_viewers(
         out["rss_api_start_mib"] = round(_api_rss_mib(proc.pid), 1)
 
         # 1. no clients
-        before = http.get("/healthz").json()["workers"]
+        before, t0 = http.get("/healthz").json()["workers"], time.monotonic()
         time.sleep(window_s)
-        out["on_time_pct_without_clients"] = _on_time(
-            before, http.get("/healthz").json()["workers"]
+        after = http.get("/healthz").json()["workers"]
+        out["on_time_pct_without_clients"] = _on_time(before, after)
+        out["worker_send_blocked_pct_without_clients"] = _send_blocked_pct(
+            before, after, time.monotonic() - t0
         )
 
         # 2. n clients
         with RssSampler(proc.pid) as rss:
             before = http.get("/healthz").json()["workers"]
-            api_cpu0, own_cpu0, t0 = _cpu_s(proc.pid), time.process_time(), time.monotonic()
-            viewers, handshakes_s = _run_viewers(ws_url, n_clients, window_s)
+            # the handshakes and the window are told apart: the window starts here
+            window: dict[str, Any] = {}
+
+            def window_opens() -> None:
+                window["workers"] = http.get("/healthz").json()["workers"]
+                window["api_cpu_s"], window["own_cpu_s"] = _cpu_s(proc.pid), time.process_time()
+                window["t_s"] = time.monotonic()
+
+            viewers, handshakes_s = _run_viewers(
+                ws_url, n_clients, window_s, at_window=window_opens
+            )
             after = http.get("/healthz").json()["workers"]
-            wall_s = time.monotonic() - t0
-            out["api_cpu_pct_with_clients"] = round(100 * (_cpu_s(proc.pid) - api_cpu0) / wall_s, 1)
-            out["clients_cpu_pct"] = round(100 * (time.process_time() - own_cpu0) / wall_s, 1)
-        out["on_time_pct_with_clients"] = _on_time(before, after)
+            wall_s = time.monotonic() - window["t_s"]
+            api_cpu_s = _cpu_s(proc.pid) - window["api_cpu_s"]
+            out["api_cpu_pct_with_clients"] = round(100 * api_cpu_s / wall_s, 1)
+            own_cpu_s = time.process_time() - window["own_cpu_s"]
+            out["clients_cpu_pct"] = round(100 * own_cpu_s / wall_s, 1)
+        out["on_time_pct_during_handshakes"] = _on_time(before, window["workers"])
+        out["on_time_pct_with_clients"] = _on_time(window["workers"], after)
+        out["worker_send_blocked_pct_with_clients"] = _send_blocked_pct(
+            window["workers"], after, wall_s
+        )
         running = sum(1 for r in http.get("/robots").json() if r["mission_id"] is not None)
         union: set[tuple[bytes, bytes]] = set()
         for v in viewers:
@@ -238,6 +273,8 @@ def bench_viewers(
         time.sleep(5.0)
         out["rss_api_after_mib"] = round(_api_rss_mib(proc.pid), 1)
 
+        if n_queued <= 0:
+            return out
         # 3. a long queue: n_queued missions behind the running ones, then n clients at once
         per_robot = n_queued // n_robots
 

@@ -5,6 +5,8 @@ from __future__ import annotations
 import asyncio
 import contextlib
 import enum
+from dataclasses import dataclass
+from typing import Any
 
 from fastapi import APIRouter, WebSocket, WebSocketDisconnect
 from fastapi.responses import JSONResponse
@@ -18,6 +20,37 @@ router = APIRouter(tags=["streams"])
 
 FRAME_INTERVAL_S = 0.05  # [s] at least this between two frames to one client (at 10 Hz poses)
 CLOSE_TIMEOUT_S = 1.0  # [s] for the close frame; a client that takes nothing is let go
+SNAPSHOT_MAX_AGE_S = 0.5  # [s] a snapshot's texts serve every client that connects meanwhile
+
+
+@dataclass(frozen=True, slots=True)
+class EncodedSnapshot:
+    """The texts of one snapshot, with the fleet's state version and the time it was made."""
+
+    state_version: int
+    made_s: float  # [s] event loop time
+    texts: list[str]
+
+
+def snapshot_texts(
+    services: Any, robot_id: str | None, max_age_s: float = SNAPSHOT_MAX_AGE_S
+) -> list[str]:
+    """The snapshot, encoded: the one already made if nothing but poses changed since and
+    it is younger than `max_age_s`, so that 200 clients connecting together cost one
+    snapshot, not 200 (each renders every running mission and the map).
+
+    A reused snapshot is older only in what poses carry (positions, margins), which the
+    client's next pose of each robot brings within a pose period.
+    """
+    fleet: Fleet = services.fleet
+    now_s = asyncio.get_running_loop().time()
+    cached: EncodedSnapshot | None = services.snapshots.get(robot_id)
+    version = fleet.state_version
+    if cached is not None and cached.state_version == version and now_s - cached.made_s < max_age_s:
+        return cached.texts
+    texts = [services.hub.encode(m) for m in fleet.snapshot(robot_id)]
+    services.snapshots[robot_id] = EncodedSnapshot(version, now_s, texts)
+    return texts
 
 
 class StreamState(enum.Enum):
@@ -128,9 +161,10 @@ async def _stream(ws: WebSocket, topic: Topic, robot_id: str | None, snapshot: b
     state = StreamState.OPEN
     # Subscribe before taking the snapshot, in the same loop turn: nothing falls between.
     sub = hub.subscribe(topic, _for_robot(robot_id) if robot_id else None)
-    first = [hub.encode(m) for m in fleet.snapshot(robot_id)] if snapshot else []
+    first = snapshot_texts(services, robot_id) if snapshot else []
     settings = services.settings
-    # twice a robot's pose rate at least, so that a client that keeps up misses none
+    # twice a robot's pose rate at least, so that a client that keeps up misses none (and
+    # the hub keeps two poses per robot for when one frame is late)
     frame_interval_s = min(FRAME_INTERVAL_S, 0.5 / settings.telemetry_hz)
     stalled = False
     try:

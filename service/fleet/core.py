@@ -75,7 +75,7 @@ class Fleet:
         self.fab_map = fab_map
         self.backend = backend
         self.alerts = AlertEngine(enter_s=0.0, recover_s=settings.margin_recover_s)
-        publish = Publisher(hub, store)
+        publish = self._publish = Publisher(hub, store)
         live: dict[str, MissionState] = {}
         self._robots = Robots(clock, store, backend, fab_map, live)
         self.missions = MissionBook(
@@ -92,6 +92,12 @@ class Fleet:
     @property
     def robots(self) -> dict[str, RobotState]:
         return self._robots.by_id
+
+    @property
+    def state_version(self) -> int:
+        """Grows with every change a snapshot shows that a pose message does not carry (a
+        robot added, removed or reset; any telemetry message but a pose)."""
+        return self._publish.changes + self._robots.changes
 
     # --- lifecycle -----------------------------------------------------------------
 

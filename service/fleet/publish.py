@@ -6,7 +6,7 @@ from collections.abc import Iterable
 from functools import partial
 
 from service.hub import Hub
-from service.messages import AlertMsg, EventMsg, TelemetryMessage
+from service.messages import AlertMsg, EventMsg, PoseMsg, TelemetryMessage
 from service.store import history
 from service.store.records import EventRecord
 from service.store.writer import Store
@@ -19,8 +19,13 @@ class Publisher:
     def __init__(self, hub: Hub, store: Store) -> None:
         self.hub = hub
         self.store = store
+        # Bumped by every telemetry message but a pose: a snapshot taken at the same
+        # count differs from a fresh one only in what the next poses bring.
+        self.changes = 0
 
     def telemetry(self, msg: TelemetryMessage) -> None:
+        if not isinstance(msg, PoseMsg):
+            self.changes += 1
         self.hub.publish("telemetry", msg)
 
     def event(

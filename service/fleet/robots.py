@@ -37,6 +37,7 @@ class Robots:
         self.fab_map = fab_map
         self._missions = missions  # queued and running, by id (the mission book's)
         self.by_id: dict[str, RobotState] = {}
+        self.changes = 0  # robots placed, removed or reset: what a snapshot shows changed
 
     def get(self, robot_id: str) -> RobotState:
         r = self.by_id.get(robot_id)
@@ -57,6 +58,7 @@ class Robots:
         index = self.backend.add_robot(record.id, record.pose)
         r = RobotState(record.id, index, record.pose, record.created_at)
         self.by_id[record.id] = r
+        self.changes += 1
         return r
 
     async def add(self, robot_id: str, pose: Pose) -> RobotState:
@@ -86,6 +88,7 @@ class Robots:
                 "missions before removing it."
             )
         del self.by_id[robot_id]
+        self.changes += 1
         self.backend.remove_robot(robot_id)
         now = iso_from_unix(self.clock.unix_now())
         await self.store.call(lambda conn: robots_db.mark_removed(conn, robot_id, now))
@@ -97,6 +100,7 @@ class Robots:
             raise Conflict(f"Robot {robot_id!r} is running a mission.")
         r.pose = pose
         r.tel = None
+        self.changes += 1
         r.ckpt = None
         self.backend.reset_robot(robot_id, pose)
 

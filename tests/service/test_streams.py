@@ -133,3 +133,61 @@ def test_a_client_that_never_reads_is_dropped_and_the_others_keep_receiving(
             time.sleep(0.5)
     finally:
         stalled.close()
+
+
+def test_clients_connecting_together_share_a_snapshot_until_something_but_poses_changes() -> None:
+    import asyncio
+    from types import SimpleNamespace
+
+    from service.api.streams import snapshot_texts
+    from service.hub import Hub
+    from service.messages import EventMsg
+
+    class Fleet:
+        state_version = 0
+        built = 0
+
+        def snapshot(self, robot_id: str | None) -> list[EventMsg]:
+            self.built += 1
+            data: dict[str, object] = {"n": self.built}
+            return [
+                EventMsg(
+                    robot_id=robot_id or "-",
+                    mission_id=None,
+                    t_s=None,
+                    time="t",
+                    kind="x",
+                    data=data,
+                )
+            ]
+
+    async def scenario() -> None:
+        fleet = Fleet()
+        services = SimpleNamespace(fleet=fleet, hub=Hub(), snapshots={})
+        first = snapshot_texts(services, None)
+        assert snapshot_texts(services, None) is first  # nothing changed: built once
+        assert fleet.built == 1
+        assert snapshot_texts(services, "amr-0") != first  # another filter, its own
+        fleet.state_version += 1  # a mission, an obstacle, a robot added...
+        assert '"n":3' in snapshot_texts(services, None)[0]
+        assert '"n":4' in snapshot_texts(services, None, max_age_s=0.0)[0]  # too old
+
+    asyncio.run(scenario())
+
+
+def test_a_client_that_connects_right_after_a_change_sees_it_in_its_snapshot(
+    make_server: Callable[..., Server],
+) -> None:
+    srv = make_server(FAKE)
+    (a,) = add_robots(srv, 1)
+    with srv.ws("/ws/telemetry") as ws:
+        assert receive(ws)["missions"] == []
+    r = srv.http.post("/missions", json=out_and_back(a, lane_y(0)))
+    assert r.status_code == 201, r.text
+    with srv.ws("/ws/telemetry") as ws:  # well within the reuse age of the first one
+        assert [m["id"] for m in receive(ws)["missions"]] == [r.json()["id"]]
+    assert srv.http.delete(f"/robots/{a}").status_code == 409  # busy: still there
+    r = srv.http.post("/robots", json={"id": "amr-9", "pose": {"x": 0, "y": lane_y(3)}})
+    assert r.status_code == 201, r.text
+    with srv.ws("/ws/telemetry") as ws:
+        assert "amr-9" in [robot["id"] for robot in receive(ws)["robots"]]
