@@ -7,6 +7,7 @@ ONTIME_READ_TOKEN the scene renders and the same click is refused.
 
 from __future__ import annotations
 
+import time
 from collections.abc import Iterator
 from pathlib import Path
 from typing import Any
@@ -17,7 +18,9 @@ import pytest
 from PIL import Image
 from playwright.sync_api import TimeoutError as PlaywrightTimeout
 
-from tests.web.serving import Served, close_software_gl_notice, serve
+from service.demo import SCENARIOS as DEMO_SCENARIOS
+from service.demo import robot_id as demo_robot_id
+from tests.web.serving import START_TIMEOUT_S, Served, close_software_gl_notice, serve
 
 pytestmark = [pytest.mark.browser, pytest.mark.e2e]
 
@@ -27,12 +30,19 @@ WRITER = {"Authorization": f"Bearer {TOKEN}"}
 LOAD_TIMEOUT_MS = 120_000
 UI_TIMEOUT_MS = 60_000
 SPEED = "4"
+DEMO_ROBOTS = sorted(demo_robot_id(n) for n in DEMO_SCENARIOS)
 
 
 @pytest.fixture(scope="module")
 def served(tmp_path_factory: pytest.TempPathFactory) -> Iterator[Served]:
     env = {"ONTIME_TOKEN": TOKEN, "ONTIME_READ_TOKEN": READ_TOKEN}
     with serve(tmp_path_factory.mktemp("serve-auth"), "--demo", "--speed", SPEED, environ=env) as s:
+        # /healthz answers before the demo has registered its robots: wait for all of them,
+        # or the table and /robots would be compared at two different moments.
+        deadline = time.monotonic() + START_TIMEOUT_S
+        while _robots(s) != DEMO_ROBOTS:
+            assert time.monotonic() < deadline, f"the demo registered {_robots(s)}"
+            time.sleep(0.2)
         yield s
 
 
