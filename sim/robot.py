@@ -486,11 +486,18 @@ class RobotSim:
             profile,
         )
 
-    def _replan(self, run: _Run, leg_i: int, s0: float, v0: float, tau: float) -> Profile:
-        """The profile that recovers a delay from (s0, v0) at tau, with the max limits."""
+    def _replan(
+        self, run: _Run, leg_i: int, s0: float, v0: float, tau: float, late_start: bool = False
+    ) -> Profile:
+        """The profile that recovers a delay from (s0, v0) at tau, with the max limits.
+
+        `deadline` spends the least speed on a delay met within a leg: it ends that leg at its
+        planned end. A leg that starts late (the previous one could not absorb its delay even
+        at the max limits) joins the plan as early as it can under both policies: coasting on
+        the slack left would leave none for the next disturbance."""
         lp = run.plan.legs[leg_i]
         lim = self.config.max
-        if run.spec.policy == "asap":
+        if run.spec.policy == "asap" or late_start:
             return profiles.catch_up(lp.profile, s0, v0, tau, lp.distance_m, lim)
         remaining = lp.planned_end_s - tau
         if profiles.min_time_s(s0, v0, lp.distance_m, lim) < remaining:
@@ -506,7 +513,7 @@ class RobotSim:
             prof = lp.profile
             run.mode = "following"
         else:  # the previous leg ended late: start this one on a recovery profile
-            prof = self._replan(run, leg_i, 0.0, 0.0, tau)
+            prof = self._replan(run, leg_i, 0.0, 0.0, tau, late_start=True)
             run.mode = "recovering"
             events.append(Event(tau, "replanned", {"leg": lp.index, "reason": "late_start"}))
         run.leg_profile = prof
@@ -553,7 +560,7 @@ class RobotSim:
             if t_end <= lp.planned_start_s + 1e-6:
                 p = lp.profile
             else:
-                p = self._replan(run, j, 0.0, 0.0, t_end)
+                p = self._replan(run, j, 0.0, 0.0, t_end, late_start=True)
             add(p, p.t0)
             t_end = p.t_end
         return [round(t, 4) for t in ts], [round(max(v, 0.0), 4) for v in vs]

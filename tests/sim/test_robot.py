@@ -356,3 +356,17 @@ def test_deadline_ends_scenario_3_as_asap_does_with_the_obstacles_where_asap_met
     )
     assert [o["action"] for o in deadline.obstacles] == ["bypass_left", "wait", "bypass_right"]
     assert deadline.final_lateness_s == pytest.approx(asap.final_lateness_s, abs=1.0)
+
+
+def test_deadline_ends_the_papers_scenario_3_within_a_second_of_asap() -> None:
+    """Issue's case: the obstacles placed ahead of the robot wherever it is at their time.
+    Leg 2 starts 8 s late; coasting to its planned end left the robot behind the plan when
+    the second obstacle blocked it (12.83 s late against 8.91 s)."""
+    spec = paper_mission(3)
+    asap = simulate(spec, PAPER, observe=None)
+    deadline = simulate(
+        MissionSpec(spec.start, spec.waypoints, "deadline", spec.disturbances), PAPER, observe=None
+    )
+    assert [o["action"] for o in deadline.obstacles] == ["bypass_left", "wait", "bypass_right"]
+    assert deadline.final_lateness_s == pytest.approx(asap.final_lateness_s, abs=1.0)
+    assert len(deadline.legs) == 3
