@@ -77,6 +77,7 @@ class Agent:
     speed_mps: float = 0.0
     still_since_s: float | None = None  # [s] standing still since then; None while moving
     yielding: bool = False  # standing still because it yields (never a static obstacle)
+    waiting_for: str | None = None  # the robot its lasers stopped it for, if one did
 
 
 @dataclass(frozen=True, slots=True)
@@ -140,6 +141,10 @@ class TrafficView:
 
     yields: dict[str, Yield] = field(default_factory=dict)  # by yielding robot
     deadlocks: list[Deadlock] = field(default_factory=list)  # found at this decision
+    standing: dict[str, frozenset[str]] = field(default_factory=dict)
+    """Per robot, the robots it may treat as standing obstacles (bypass them where the map
+    leaves room): those that yield to it, those standing still for a reason of their own
+    for `static_after_s`, and the one its lasers wait for when that wait closed a ring."""
 
 
 class Traffic:
@@ -166,6 +171,7 @@ class Traffic:
         self._narrow: dict[tuple[float, float, float, float], FloatArray] = {}
         self.yields: dict[str, Yield] = {}
         self.deadlocks: list[Deadlock] = []
+        self._ring_broken: dict[str, str] = {}  # robot -> the robot it may bypass to break a ring
 
     # ------------------------------------------------------------------ the decision
 
@@ -183,7 +189,21 @@ class Traffic:
                     self._consider(a, b, samples[a.id], samples[b.id], t_s)
         found = self._break_cycles(by_id, t_s)
         self.deadlocks.extend(found)
-        return TrafficView(dict(self.yields), found)
+        return TrafficView(dict(self.yields), found, self._standing(agents, t_s))
+
+    def _standing(self, agents: Sequence[Agent], t_s: float) -> dict[str, frozenset[str]]:
+        # without a mission a robot stands until it gets one: not worth waiting for
+        static = {a.id for a in agents if not a.route or self._is_static(a, t_s)}
+        out: dict[str, frozenset[str]] = {}
+        for a in agents:
+            mine = {y.robot_id for y in self.yields.values() if y.for_robot == a.id}
+            broken = self._ring_broken.get(a.id)
+            if broken is not None and a.waiting_for == broken:
+                mine.add(broken)
+            elif broken is not None:
+                del self._ring_broken[a.id]
+            out[a.id] = frozenset((mine | static) - {a.id})
+        return out
 
     def _pair_decided(self, a: str, b: str) -> bool:
         ya, yb = self.yields.get(a), self.yields.get(b)
@@ -277,12 +297,23 @@ class Traffic:
     def _break_cycles(self, by_id: Mapping[str, Agent], t_s: float) -> list[Deadlock]:
         """Robots waiting for each other in a ring: let the one with the smallest margin go."""
         found: list[Deadlock] = []
-        while (ring := _cycle({k: y.for_robot for k, y in self.yields.items()})) is not None:
+        lasers = {
+            a.id: a.waiting_for
+            for a in by_id.values()
+            if a.waiting_for is not None and self._ring_broken.get(a.id) != a.waiting_for
+        }
+        while True:
+            waits = {**lasers, **{k: y.for_robot for k, y in self.yields.items()}}
+            ring = _cycle(waits)
+            if ring is None:
+                return found
             agents = [by_id[r] for r in ring if r in by_id]
             go = min(agents, key=_priority).id if agents else ring[0]
-            del self.yields[go]
+            if go in self.yields:
+                del self.yields[go]
+            else:  # its lasers wait for a robot of the ring: it may bypass that one
+                self._ring_broken[go] = lasers.pop(go)
             found.append(Deadlock(tuple(ring), t_s, go))
-        return found
 
     # ------------------------------------------------------------------ geometry
 

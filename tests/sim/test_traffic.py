@@ -115,3 +115,27 @@ def test_a_ring_of_waits_is_broken_by_letting_the_smallest_margin_go() -> None:
 def test_traffic_parameters_are_checked() -> None:
     with pytest.raises(ValueError, match="horizon_s"):
         Traffic(OPEN, params=TrafficParams(horizon_s=0.0))
+
+
+def test_who_may_be_treated_as_a_standing_obstacle() -> None:
+    traffic = Traffic(OPEN, params=TrafficParams(static_after_s=10.0))
+    a = _agent("a", [(10, 30), (50, 30)], 3.0)
+    b = _agent("b", [(30, 12), (30, 50)], 9.0)
+    idle = Agent("idle", 70, 70, still_since_s=0.0)
+    view = traffic.update([a, b, idle], 0.0)
+    # b yields to a: to a it is a standing obstacle; to b, a is not (it goes first)
+    assert view.standing["a"] == {"b", "idle"}
+    assert view.standing["b"] == {"idle"}
+
+
+def test_a_ring_closed_by_a_laser_wait_lets_the_smallest_margin_bypass() -> None:
+    traffic = Traffic(OPEN)
+    a = _agent("a", [(10, 30), (50, 30)], 3.0)
+    b = _agent("b", [(30, 12), (30, 50)], 9.0)
+    assert set(traffic.update([a, b], 0.0).yields) == {"b"}
+    # a's lasers stopped it for b, which waits for a: a ring of two
+    a_stopped = Agent("a", a.x, a.y, a.route, 0.0, 3.0, 0.0, 0.5, waiting_for="b")
+    view = traffic.update([a_stopped, b], 1.0)
+    assert [(d.robots, d.released) for d in view.deadlocks] == [(("a", "b"), "a")]
+    assert "b" in view.standing["a"]
+    assert set(view.yields) == {"b"}
