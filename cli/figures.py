@@ -13,8 +13,8 @@ from matplotlib.axes import Axes
 from matplotlib.figure import Figure
 from matplotlib.patches import Polygon
 
+from sim.fabmap import FabMap
 from sim.runner import RunResult
-from sim.world import FabMap
 
 Runs = Sequence[tuple[str, RunResult]]
 

@@ -32,10 +32,10 @@ def compare(
     """The comparison object of `ontime paper --json`, and the runs behind it."""
     from service.schemas import mission_to_dict
     from sim import profiles
+    from sim.fabmap import load_map
     from sim.profiles import Limits
     from sim.runner import simulate
     from sim.scenarios import PAPER_FINAL_DELAY_S, PAPER_T_MIN_S, paper_mission
-    from sim.world import load_map
 
     fab_map = load_map(map_name)
     runs = []
@@ -75,7 +75,7 @@ def compare(
 
 
 def run(args: argparse.Namespace) -> int:
-    from sim.world import load_map
+    from sim.fabmap import load_map
 
     try:
         fab_map = load_map(args.map)

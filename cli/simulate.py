@@ -45,9 +45,9 @@ def result_json(result: Any) -> dict[str, Any]:
 
 def run(args: argparse.Namespace) -> int:
     from service.schemas import mission_from_dict
+    from sim.fabmap import load_map
     from sim.planning import PlanError, check_on_map, plan_mission
     from sim.runner import simulate
-    from sim.world import load_map
 
     try:
         data = json.loads(args.mission.read_text())

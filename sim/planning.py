@@ -231,7 +231,7 @@ def plan_mission(spec: MissionSpec, rec: Limits = REC, max_: Limits = MAX) -> Mi
 
 
 def check_on_map(spec: MissionSpec, fab_map: Any, half_width_m: float = 0.3) -> list[LegProblem]:
-    """Problems with where the mission goes on `fab_map` (a `sim.world.FabMap`): the start
+    """Problems with where the mission goes on `fab_map` (a `sim.fabmap.FabMap`): the start
     and every waypoint on free floor, every leg clear of the equipment."""
     problems: list[LegProblem] = []
     if not fab_map.is_free(spec.start.x, spec.start.y, 0.0):

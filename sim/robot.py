@@ -21,12 +21,14 @@ import numpy as np
 
 from sim import model, profiles
 from sim.estimator import Estimator
+from sim.fabmap import FabMap
+from sim.geometry import RectSet
+from sim.lasers import LaserRig, LaserScan, lateral_clearance, unexplained_hits
 from sim.params import SimConfig
 from sim.placement import ahead_of_robot, half_extents
 from sim.planning import LegPlan, MissionPlan, PlanError, check_on_map, plan_mission
 from sim.profiles import Profile
 from sim.types import Action, Disturbance, Event, MissionSpec, Mode, Obstacle, Pose, Rect
-from sim.world import FabMap, LaserRig, LaserScan, RectSet, lateral_clearance, unexplained_hits
 
 ASSUMED_DEPTH_M = 1.5  # [m] depth of an obstacle assumed for the map check before its side is seen
 NOISE_BLOCK = 512  # sensor noise is drawn this many periods at a time

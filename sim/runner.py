@@ -7,11 +7,11 @@ from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
 from typing import Any
 
+from sim.fabmap import FabMap
 from sim.params import SimConfig
 from sim.planning import MissionPlan
 from sim.robot import RobotSim
 from sim.types import Event, MissionSpec, Obstacle
-from sim.world import FabMap
 
 
 @dataclass(slots=True)

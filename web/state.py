@@ -59,7 +59,7 @@ class FixtureLike(Protocol):
 
 
 class FabMapLike(Protocol):
-    """A fab map: what the dashboard needs of `sim.world.FabMap`."""
+    """A fab map: what the dashboard needs of `sim.fabmap.FabMap`."""
 
     @property
     def name(self) -> str: ...

@@ -27,7 +27,7 @@ LEG_S = 8.0  # [s] planned duration of each leg
 
 @dataclass(frozen=True, slots=True)
 class SynthMap:
-    """A floor with the attributes of `sim.world.FabMap`: bays in a grid, tools between them."""
+    """A floor with the attributes of `sim.fabmap.FabMap`: bays in a grid, tools between them."""
 
     name: str
     bounds: tuple[float, float, float, float]

@@ -8,12 +8,13 @@ from typing import Any
 
 from sim import model, profiles
 from sim.estimator import Estimator
+from sim.fabmap import load_map
+from sim.lasers import LaserRig
 from sim.params import RobotParams
 from sim.profiles import MAX, REC
 from sim.robot import RobotSim
 from sim.scenarios import paper_mission
 from sim.types import Obstacle, Pose
-from sim.world import LaserRig, load_map
 
 
 def _scenario_4() -> tuple[float, float, int]:

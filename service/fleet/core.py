@@ -51,7 +51,7 @@ from sim.types import Pose
 if TYPE_CHECKING:
     import sqlite3
 
-    from sim.world import FabMap
+    from sim.fabmap import FabMap
 
 log = logging.getLogger(__name__)
 

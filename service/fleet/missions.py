@@ -43,7 +43,7 @@ from sim.types import Disturbance, MissionSpec, Pose, Waypoint
 if TYPE_CHECKING:
     import sqlite3
 
-    from sim.world import FabMap
+    from sim.fabmap import FabMap
 
 log = logging.getLogger(__name__)
 

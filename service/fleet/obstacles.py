@@ -21,7 +21,7 @@ from sim.placement import ahead_of_robot
 from sim.types import Obstacle, Rect
 
 if TYPE_CHECKING:
-    from sim.world import FabMap
+    from sim.fabmap import FabMap
 
 MAX_TOMBSTONES = 10_000  # removed obstacle ids the workers are told never to resurrect
 RETIRED_KEEP_S = 600.0  # [s] world time an expired obstacle is still sent to workers

@@ -13,7 +13,7 @@ from sim.params import RobotParams
 from sim.types import Pose
 
 if TYPE_CHECKING:
-    from sim.world import FabMap
+    from sim.fabmap import FabMap
 
 # [m] closest two robot centres may be: the chassis diagonal, so that two footprints
 # never overlap whatever their headings (0.97 m for the 0.80 x 0.55 m chassis)

@@ -21,7 +21,7 @@ from service.util import jsonable, percentile, unix_of
 from service.workers.backend import WorkerBackend
 
 if TYPE_CHECKING:
-    from sim.world import FabMap
+    from sim.fabmap import FabMap
 
 
 def delay_cause(action: str) -> str:

@@ -17,7 +17,7 @@ from service.workers.backend import WorkerBackend
 from sim.types import Pose
 
 if TYPE_CHECKING:
-    from sim.world import FabMap
+    from sim.fabmap import FabMap
 
 
 class Robots:

@@ -16,10 +16,10 @@ from typing import TYPE_CHECKING, Protocol
 from service.workers.protocol import Checkpoint, ObstaclesChanged, Record
 
 if TYPE_CHECKING:
+    from sim.fabmap import FabMap
     from sim.planning import MissionPlan
     from sim.robot import StepOutput, Telemetry
     from sim.types import MissionSpec, Obstacle, Pose
-    from sim.world import FabMap
 
 
 class StepConfig(Protocol):

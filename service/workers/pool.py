@@ -43,7 +43,14 @@ if TYPE_CHECKING:
 
 log = logging.getLogger(__name__)
 
-_PRELOAD = ["service.workers.process", "sim.robot", "sim.world", "sim.planning", "numpy"]
+_PRELOAD = [
+    "service.workers.process",
+    "sim.robot",
+    "sim.fabmap",
+    "sim.lasers",
+    "sim.planning",
+    "numpy",
+]
 
 
 @dataclass(eq=False)

@@ -48,9 +48,9 @@ from service.workers.protocol import (
 )
 
 if TYPE_CHECKING:
+    from sim.fabmap import FabMap
     from sim.robot import Telemetry
     from sim.types import Obstacle
-    from sim.world import FabMap
 
 log = logging.getLogger(__name__)
 

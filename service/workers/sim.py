@@ -1,13 +1,13 @@
-"""The real simulation as a worker's `SimBackend`: `sim.robot.RobotSim` on a `sim.world` map."""
+"""The real simulation as a worker's `SimBackend`: `sim.robot.RobotSim` on a `sim.fabmap` map."""
 
 from __future__ import annotations
 
 from typing import TYPE_CHECKING
 
 if TYPE_CHECKING:
+    from sim.fabmap import FabMap
     from sim.robot import RobotSim
     from sim.types import Pose
-    from sim.world import FabMap
 
 
 class RealSim:
@@ -25,7 +25,7 @@ class RealSim:
         return RobotSim.restore(blob, fab_map)
 
     def load_map(self, name: str) -> FabMap:
-        from sim.world import load_map
+        from sim.fabmap import load_map
 
         return load_map(name)
 

@@ -258,9 +258,9 @@ def test_the_bench_fleet_stands_apart_on_free_floor_and_plans() -> None:
 
     from cli.benchmarks.service import row_fleet
     from service.fleet.onmap import ROBOT_CLEARANCE_M
+    from sim.fabmap import load_map
     from sim.planning import check_on_map, plan_mission
     from sim.types import MissionSpec, Pose, Waypoint
-    from sim.world import load_map
 
     fab_map = load_map("paper")
     fleet = row_fleet(100, legs=3)

@@ -13,9 +13,9 @@ import pytest
 from service.fleet.status import ALLOWED, ENDED, MissionStatus, TransitionError, check_transition
 from service.hub import Subscription
 from service.store.records import disturbance_json
+from sim.fabmap import load_map
 from sim.runner import simulate
 from sim.scenarios import paper_mission
-from sim.world import load_map
 from tests.service.fakesim import fake_sim
 from tests.service.inprocess import InProcessService
 

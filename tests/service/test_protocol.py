@@ -23,11 +23,11 @@ from service.workers.protocol import (
     TelemetrySample,
 )
 from service.workers.sim import REAL_SIM
+from sim.fabmap import load_map
 from sim.planning import LegProblem, plan_mission
 from sim.robot import RobotSim, Telemetry
 from sim.scenarios import paper_mission
 from sim.types import Obstacle, Pose, Rect
-from sim.world import load_map
 
 
 def test_the_pipes_telemetry_is_the_sims_field_for_field() -> None:

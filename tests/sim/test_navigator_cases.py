@@ -12,13 +12,13 @@ from hypothesis import HealthCheck, example, given, settings
 from hypothesis import strategies as st
 
 from sim import profiles
+from sim.fabmap import load_map
 from sim.params import SimConfig
 from sim.planning import check_on_map, plan_mission
 from sim.robot import RobotSim
 from sim.runner import RunResult, simulate
 from sim.scenarios import ROUTE
 from sim.types import Disturbance, MissionSpec, Obstacle, Pose, Waypoint
-from sim.world import load_map
 
 CONFIG = SimConfig(dt_s=0.02)
 """The real robot at a 50 Hz control period rather than 100 Hz, so that a few hundred

@@ -9,12 +9,12 @@ from collections.abc import Sequence
 import numpy as np
 import pytest
 
+from sim.fabmap import FabMap, load_map
 from sim.planning import PlanError
 from sim.robot import RobotSim
 from sim.runner import simulate
 from sim.scenarios import PAPER_FINAL_DELAY_S, paper_mission
 from sim.types import Disturbance, MissionSpec, Obstacle, Pose, Rect, Waypoint
-from sim.world import FabMap, load_map
 
 PAPER = load_map("paper")
 

@@ -1,6 +1,6 @@
 """Stream messages from the real simulation, for driving the dashboard in tests.
 
-A few `sim.robot.RobotSim` robots share one world of obstacles on a `sim.world.FabMap`; the
+A few `sim.robot.RobotSim` robots share one world of obstacles on a `sim.fabmap.FabMap`; the
 test advances their sim clock directly and gets the messages of docs/streams.md that the
 service would publish: poses at 10 Hz of sim time, profiles, missions, obstacles, events,
 and margin alerts. It also implements the dashboard's operator actions on that world.
@@ -14,9 +14,9 @@ from collections.abc import Mapping
 from dataclasses import dataclass, field
 from typing import Any
 
+from sim.fabmap import FabMap
 from sim.robot import RobotSim
 from sim.types import MissionSpec, Obstacle, Pose, Rect
-from sim.world import FabMap
 
 POSE_HZ = 10.0  # [Hz] of sim time
 TIME = "2025-01-01T00:00:00+00:00"

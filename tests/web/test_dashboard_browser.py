@@ -20,9 +20,9 @@ import numpy as np
 import pytest
 from PIL import Image
 
+from sim.fabmap import load_map
 from sim.scenarios import paper_mission
 from sim.types import Pose
-from sim.world import load_map
 from tests.web.serving import close_software_gl_notice
 from tests.web.simfeed import SimFeed
 from web.dashboard import Dashboard
