@@ -20,6 +20,7 @@ from typing import Any
 import numpy as np
 
 from sim import model, profiles
+from sim.control import Controller, Line, Reference
 from sim.estimator import Estimator
 from sim.fabmap import FabMap
 from sim.geometry import RectSet
@@ -65,36 +66,6 @@ class StepOutput:
 
     events: list[Event] = field(default_factory=list)
     spawned: list[Obstacle] = field(default_factory=list)
-
-
-@dataclass(slots=True)
-class _Line:
-    """A straight-line reference: origin + s(t) · u, heading θ0 + Δθ · s / length."""
-
-    ox: float
-    oy: float
-    ux: float
-    uy: float
-    length: float
-    theta0: float
-    dtheta: float
-    profile: Profile
-
-    def ref(self, t: float) -> tuple[float, ...]:
-        s, v, a = self.profile.at(t)
-        k = self.dtheta / self.length if self.length > 0 else 0.0
-        return (
-            self.ox + s * self.ux,
-            self.oy + s * self.uy,
-            self.theta0 + k * s,
-            v * self.ux,
-            v * self.uy,
-            k * v,
-            a * self.ux,
-            a * self.uy,
-            k * a,
-            v,
-        )
 
 
 @dataclass(slots=True)
@@ -164,13 +135,13 @@ class RobotSim:
         self._acc_cmd: tuple[float, float, float] = (0.0, 0.0, 0.0)
         self._t = 0.0
         self._k = 0  # steps taken
-        self._gains = c.controller.gains()
+        self._controller = Controller.from_params(c.controller, c.robot)
         self._scan_every = max(1, round(1.0 / (c.sensors.laser_hz * c.dt_s)))
         self._noise: list[list[float]] = []
         self._noise_state: Mapping[str, Any] | None = None
         self._noise_i = 0
-        self._line = self._hold_line(pose.x, pose.y, pose.theta)
-        self._ref: tuple[float, ...] = self._line.ref(0.0)
+        self._line = Line.hold(pose.x, pose.y, pose.theta)
+        self._ref: Reference = self._line.at(0.0)
         self._track_err = 0.0
         self._run: _Run | None = None
         self._last_scan: tuple[LaserScan, np.ndarray] | None = None
@@ -221,7 +192,7 @@ class RobotSim:
 
     def reference_position(self) -> tuple[float, float]:
         """Where the reference wanted the robot at the last step [m]."""
-        return self._ref[0], self._ref[1]
+        return self._ref.x, self._ref.y
 
     def tracking_error(self) -> float:
         """[m] distance of the true position from the reference at the last step."""
@@ -268,7 +239,7 @@ class RobotSim:
             vy=x[4],
             omega=x[5],
             speed_mps=math.hypot(x[3], x[4]),
-            v_ref_mps=abs(ref[9]),
+            v_ref_mps=abs(ref.speed_mps),
             mode=run.mode if active and run else "idle",
             leg=(run.leg_i + 1) if run and run.leg_i < len(run.plan.legs) else None,
             margin_s=margin,
@@ -352,20 +323,12 @@ class RobotSim:
             self._navigate(run, tau, scan_now, events)
 
         # control: feedback linearisation on the estimate, eq. (6)
-        ref = self._line.ref(tau)
-        a0, a1 = self._gains
-        est = self._est.x
-        eth = math.atan2(math.sin(ref[2] - est[2]), math.cos(ref[2] - est[2]))
-        acc = (
-            ref[6] + a1 * (ref[3] - est[3]) + a0 * (ref[0] - est[0]),
-            ref[7] + a1 * (ref[4] - est[4]) + a0 * (ref[1] - est[1]),
-            ref[8] + a1 * (ref[5] - est[5]) + a0 * eth,
-        )
-        u = model.torques_for(acc[0], acc[1], acc[2], est[2], c.robot)
+        ref = self._line.at(tau)
+        cmd = self._controller.update(ref, self._est.x)
         x = self._x
-        self._track_err = math.hypot(x[0] - ref[0], x[1] - ref[1])
-        self._x = model.step(x, u, dt, c.robot)
-        self._acc_cmd = acc
+        self._track_err = math.hypot(x[0] - ref.x, x[1] - ref.y)
+        self._x = model.step(x, cmd.torques, dt, c.robot)
+        self._acc_cmd = cmd.accel
         self._ref = ref
         self._t += dt
         self._k += 1
@@ -382,9 +345,6 @@ class RobotSim:
         row: list[float] = self._noise[self._noise_i]
         self._noise_i += 1
         return row
-
-    def _hold_line(self, x: float, y: float, theta: float, t: float = 0.0) -> _Line:
-        return _Line(x, y, 1.0, 0.0, 0.0, theta, 0.0, Profile(t, 0.0, 0.0, (), ()))
 
     def _scan(
         self, obstacles: Sequence[Obstacle], world_t_s: float
@@ -473,21 +433,6 @@ class RobotSim:
         rect = Rect(cx, cy, d.depth_m, d.width_m, yaw, "obstacle", name)
         return Obstacle(f"{run.id}-d{i}", rect, world_t_s, d.lifetime_s, run.id)
 
-    def _leg_line(self, lp: LegPlan, profile: Profile) -> _Line:
-        dth = math.atan2(
-            math.sin(lp.end.theta - lp.start.theta), math.cos(lp.end.theta - lp.start.theta)
-        )
-        return _Line(
-            lp.start.x,
-            lp.start.y,
-            math.cos(lp.heading_rad),
-            math.sin(lp.heading_rad),
-            lp.distance_m,
-            lp.start.theta,
-            dth,
-            profile,
-        )
-
     def _replan(
         self, run: _Run, leg_i: int, s0: float, v0: float, tau: float, late_start: bool = False
     ) -> Profile:
@@ -519,7 +464,7 @@ class RobotSim:
             run.mode = "recovering"
             events.append(Event(tau, "replanned", {"leg": lp.index, "reason": "late_start"}))
         run.leg_profile = prof
-        self._line = self._leg_line(lp, prof)
+        self._line = Line.along(lp, prof)
         if leg_i == 0:
             events.append(self._profile_event(tau, "planned"))
 
@@ -529,7 +474,7 @@ class RobotSim:
         lp = run.plan.legs[run.leg_i]
         run.leg_profile = prof
         run.mode = "recovering"
-        self._line = self._leg_line(lp, prof)
+        self._line = Line.along(lp, prof)
         events.append(Event(tau, "replanned", {"leg": lp.index, "reason": why}))
         events.append(self._profile_event(tau, "reconfigured"))
 
@@ -589,7 +534,7 @@ class RobotSim:
             run.end_s = end_s
             run.margin_s = run.plan.deadline_s - end_s
             wp = lp.end
-            self._line = self._hold_line(wp.x, wp.y, wp.theta, tau)
+            self._line = Line.hold(wp.x, wp.y, wp.theta, tau)
             events.append(
                 Event(
                     tau,
@@ -697,7 +642,7 @@ class RobotSim:
         s_stop = min(hit - nav.protection_m - half_along, lp.distance_m)
         stop = profiles.stop_at(s, v, max(s_stop, s), self.config.rec, tau, nav.brake_mps2)
         run.leg_profile = stop
-        self._line = self._leg_line(lp, stop)
+        self._line = Line.along(lp, stop)
         return stop
 
     def _obstacle_ahead(self, lp: LegPlan, s_robot: float) -> float | None:
@@ -784,7 +729,7 @@ class RobotSim:
         if action == "wait":
             run.mode = "waiting"
             run.s_hold = s_robot
-            self._line = self._leg_line(lp, Profile(tau, s_robot, 0.0, (), ()))
+            self._line = Line.along(lp, Profile(tau, s_robot, 0.0, (), ()))
             return
         side = 1 if action == "bypass_left" else -1
         run.bypass = _Bypass(side, target, s_robot, s_robot, "aside")
@@ -809,8 +754,8 @@ class RobotSim:
         length = math.hypot(ds, de)
         ux, uy = (c * ds - s * de) / length, (s * ds + c * de) / length
         prof = profiles.min_time(0.0, v0, length, self.config.rec, tau)
-        theta_now = self._line.ref(tau)[2]
-        self._line = _Line(ox, oy, ux, uy, length, theta_now, 0.0, prof)
+        theta_now = self._line.at(tau).theta
+        self._line = Line(ox, oy, ux, uy, length, theta_now, 0.0, prof)
 
     def _bypass_step(
         self, run: _Run, lp: LegPlan, tau: float, scanned: bool, events: list[Event]
@@ -925,7 +870,7 @@ class RobotSim:
             return True
         return False
 
-    def _hold_for_blocker(self, line: _Line, bp: _Bypass, tau: float, events: list[Event]) -> bool:
+    def _hold_for_blocker(self, line: Line, bp: _Bypass, tau: float, events: list[Event]) -> bool:
         """Someone stepped into the bypass line the robot is on: stop short of them, and go
         on along the same line once the lasers see it clear. True while held."""
         nav = self.config.nav
@@ -934,7 +879,7 @@ class RobotSim:
         run = self._run
         assert run is not None
         if hit is not None and not bp.held:
-            half_along, _ = self._footprint(math.atan2(line.uy, line.ux), line.theta0)
+            half_along, _ = self._footprint(line.heading_rad, line.theta0)
             # stop now at the recommended deceleration, harder if that would come too close
             rec = self.config.rec
             soon = s_now + v_now * v_now / (2 * rec.d_mps2)
@@ -950,7 +895,7 @@ class RobotSim:
             events.append(Event(tau, "bypass_resumed", {"stage": bp.stage}))
         return bp.held
 
-    def _line_ahead(self, line: _Line, s_robot: float) -> float | None:
+    def _line_ahead(self, line: Line, s_robot: float) -> float | None:
         """Position along `line` [m] of the nearest unexpected hit in the corridor the robot
         will still sweep on it."""
         pts = self._hits_in_frame(line.ox, line.oy, line.ux, line.uy)
@@ -958,7 +903,7 @@ class RobotSim:
             return None
         along, across = pts
         nav = self.config.nav
-        half_along, half_across = self._footprint(math.atan2(line.uy, line.ux), line.theta0)
+        half_along, half_across = self._footprint(line.heading_rad, line.theta0)
         front = s_robot + half_along
         sel = (
             (along > front - 0.05)
