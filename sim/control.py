@@ -6,15 +6,18 @@ import math
 from collections.abc import Sequence
 from dataclasses import dataclass
 
-from sim import model
+from sim import model, profiles
 from sim.params import ControllerParams, RobotParams
 from sim.planning import LegPlan
 from sim.profiles import Profile
 
 
-@dataclass(frozen=True, slots=True)
+@dataclass(slots=True)
 class Reference:
-    """Y_ref and its first two derivatives at one time, world frame: what eq. (6) tracks."""
+    """Y_ref and its first two derivatives at one time, world frame: what eq. (6) tracks.
+
+    Built every control period: not frozen, since a frozen dataclass of eleven fields
+    costs several times more to build (each field set through `object.__setattr__`)."""
 
     t_s: float  # [s] mission time it is for
     x: float  # [m]
@@ -66,6 +69,30 @@ class Line:
             profile,
         )
 
+    @classmethod
+    def offset(
+        cls,
+        lp: LegPlan,
+        s0: float,
+        e0: float,
+        s1: float,
+        e1: float,
+        theta: float,
+        limits: profiles.Limits,
+        t0: float,
+        v0: float = 0.0,
+    ) -> Line:
+        """From (s0, e0) to (s1, e1) [m] in the path frame of leg `lp` (s along it, e to its
+        left), heading held at `theta`: from speed `v0` at mission time `t0` to rest at the
+        end, time-optimal at `limits` (a bypass segment)."""
+        c, s = math.cos(lp.heading_rad), math.sin(lp.heading_rad)
+        ox, oy = lp.start.x + c * s0 - s * e0, lp.start.y + s * s0 + c * e0
+        ds, de = s1 - s0, e1 - e0
+        length = math.hypot(ds, de)
+        ux, uy = (c * ds - s * de) / length, (s * ds + c * de) / length
+        prof = profiles.min_time(0.0, v0, length, limits, t0)
+        return cls(ox, oy, ux, uy, length, theta, 0.0, prof)
+
     @property
     def heading_rad(self) -> float:
         """[rad] direction of travel."""
@@ -90,7 +117,7 @@ class Line:
         )
 
 
-@dataclass(frozen=True, slots=True)
+@dataclass(slots=True)
 class ControlOutput:
     """What the controller commands for one period."""
 

@@ -10,6 +10,7 @@ of a fab robot (θ̇ < 1 rad/s), far under the sensors' noise.
 from __future__ import annotations
 
 import math
+from dataclasses import dataclass
 
 import numpy as np
 import numpy.typing as npt
@@ -98,6 +99,18 @@ def step(x: State, u: Torques, dt: float, p: RobotParams) -> State:
         x[4] + w6 * (fy0 + 4 * fy1 + fy2),
         w0 + alpha * dt,
     )
+
+
+@dataclass(slots=True)
+class Plant:
+    """The robot itself: its true state X, integrated one period at a time with `step`."""
+
+    state: State
+    robot: RobotParams
+
+    def step(self, u: Torques, dt: float) -> None:
+        """Hold the torques `u` [N·m] over `dt` [s]."""
+        self.state = step(self.state, u, dt, self.robot)
 
 
 def step_rk4(x: State, u: Torques, dt: float, p: RobotParams) -> State:

@@ -1,0 +1,146 @@
+"""A mission under way: its plan, the current leg, the delay recovery (paper section 4)."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from typing import Any
+
+from sim import profiles
+from sim.planning import MissionPlan
+from sim.profiles import Limits, Profile
+from sim.types import Action, Disturbance, Event, MissionSpec
+
+
+@dataclass(slots=True)
+class Encounter:
+    """What the navigator knows of one obstacle it met on the way."""
+
+    at_s: float  # [s] mission time it was seen
+    s_near: float  # [m] along the leg, its nearest face
+    e_lo: float  # [m] lateral extent seen, path frame (left positive)
+    e_hi: float
+    ref_profile: Profile  # the leg profile in force when it was seen (for its delay)
+    action: Action | None = None
+    delay_s: float | None = None
+
+
+@dataclass(slots=True)
+class MissionRun:
+    """A mission under way, from its start to its end (completed or cancelled)."""
+
+    id: str
+    spec: MissionSpec
+    plan: MissionPlan
+    t0: float  # [s] robot clock at mission start
+    max_limits: Limits  # the limits a delay is recovered with
+    leg_i: int = 0
+    leg_profile: Profile | None = None  # the current leg's profile in force
+    leg_results: list[dict[str, Any]] = field(default_factory=list)
+    encounters: list[Encounter] = field(default_factory=list)
+    pending: list[tuple[int, Disturbance]] = field(default_factory=list)
+    """The mission's scripted disturbances not yet appeared, by time: (index, disturbance)."""
+    margin_s: float = 0.0
+    end_s: float | None = None
+    status: str = "running"  # running | completed | cancelled
+
+    @classmethod
+    def start(
+        cls, mission_id: str, spec: MissionSpec, plan: MissionPlan, t0: float, max_limits: Limits
+    ) -> MissionRun:
+        run = cls(mission_id, spec, plan, t0, max_limits)
+        run.pending = sorted(enumerate(spec.disturbances), key=lambda p: p[1].at_s)
+        run.margin_s = plan.margin_start_s
+        return run
+
+    @property
+    def running(self) -> bool:
+        return self.status == "running"
+
+    def due_disturbances(self, tau: float) -> list[tuple[int, Disturbance]]:
+        """The scripted disturbances due by mission time `tau`, taken off the pending list."""
+        due: list[tuple[int, Disturbance]] = []
+        if not self.pending or self.pending[0][1].at_s > tau + 1e-9:
+            return due
+        while self.pending and self.pending[0][1].at_s <= tau + 1e-9:
+            due.append(self.pending.pop(0))
+        return due
+
+    def lateness_s(self) -> float:
+        """[s] final once ended, else predicted from the margin."""
+        if self.end_s is not None:
+            return max(0.0, self.end_s - self.plan.deadline_s)
+        return max(0.0, -self.margin_s)
+
+    def replan(
+        self, leg_i: int, s0: float, v0: float, tau: float, late_start: bool = False
+    ) -> Profile:
+        """The profile that recovers a delay from (s0, v0) at tau, with the max limits.
+
+        `deadline` spends the least speed on a delay met within a leg: it ends that leg at its
+        planned end. A leg that starts late (the previous one could not absorb its delay even
+        at the max limits) joins the plan as early as it can under both policies: coasting on
+        the slack left would leave none for the next disturbance."""
+        lp = self.plan.legs[leg_i]
+        lim = self.max_limits
+        if self.spec.policy == "asap" or late_start:
+            return profiles.catch_up(lp.profile, s0, v0, tau, lp.distance_m, lim)
+        remaining = lp.planned_end_s - tau
+        if profiles.min_time_s(s0, v0, lp.distance_m, lim) < remaining:
+            return profiles.fit_duration(s0, v0, lp.distance_m, remaining, lim, tau)
+        return profiles.min_time(s0, v0, lp.distance_m, lim, tau)
+
+    def predicted_profile(self, tau: float) -> tuple[list[float], list[float]]:
+        """The reference speed from `tau` to the end if nothing else happens: breakpoints
+        of a piecewise-linear v(t) (mission time)."""
+        assert self.leg_profile is not None
+        ts: list[float] = []
+        vs: list[float] = []
+
+        def add(p: Profile, t_from: float) -> None:
+            tb, _, vb = p.boundaries
+            if t_from > tb[0]:
+                ts.append(t_from)
+                vs.append(p.at(t_from)[1])
+            for t, v in zip(tb, vb, strict=True):
+                if t >= t_from:
+                    ts.append(t)
+                    vs.append(v)
+
+        add(self.leg_profile, tau)
+        t_end = self.leg_profile.t_end
+        for j in range(self.leg_i + 1, len(self.plan.legs)):
+            lp = self.plan.legs[j]
+            if t_end <= lp.planned_start_s + 1e-6:
+                p = lp.profile
+            else:
+                p = self.replan(j, 0.0, 0.0, t_end, late_start=True)
+            add(p, p.t0)
+            t_end = p.t_end
+        return [round(t, 4) for t in ts], [round(max(v, 0.0), 4) for v in vs]
+
+    def profile_event(self, tau: float, reason: str) -> Event:
+        ts, vs = self.predicted_profile(tau)
+        return Event(tau, "profile", {"reason": reason, "t_s": ts, "v_mps": vs})
+
+    def record_leg(self, end_s: float) -> dict[str, Any]:
+        """The current leg ended at `end_s`: its result, kept."""
+        lp = self.plan.legs[self.leg_i]
+        result = {
+            "index": lp.index,
+            "planned_end_s": lp.planned_end_s,
+            "actual_end_s": end_s,
+            "lateness_s": max(0.0, end_s - lp.planned_end_s),
+        }
+        self.leg_results.append(result)
+        return result
+
+    def complete(self, end_s: float) -> None:
+        self.status = "completed"
+        self.end_s = end_s
+        self.margin_s = self.plan.deadline_s - end_s
+
+    def obstacle_summary(self) -> list[dict[str, Any]]:
+        return [
+            {"at_s": round(o.at_s, 3), "action": o.action, "delay_s": o.delay_s}
+            for o in self.encounters
+        ]

@@ -1,0 +1,490 @@
+"""The navigator: follow the plan, stop for an obstacle, bypass or wait, recover the delay.
+
+An explicit state machine (`NavState`, paper sections 3.3 and 4). Each period of a running
+mission it reads the estimate and, when the lasers scanned, their unexplained hits; it
+sets the straight-line reference the controller tracks (`line`) and the mission's margin,
+and reports what it did as events. A new state is one more `NavState` value, its handler
+in `Navigator._HANDLERS` and its rule in `Navigator._update_margin`; a new kind of
+obstacle is one more query in `sim.lookout`.
+"""
+
+from __future__ import annotations
+
+import enum
+import math
+from collections.abc import Callable, Sequence
+from dataclasses import dataclass
+from typing import Any, ClassVar, Literal
+
+from sim import lookout, profiles
+from sim.control import Line
+from sim.fabmap import FabMap
+from sim.mission import Encounter, MissionRun
+from sim.params import SimConfig
+from sim.placement import half_extents
+from sim.planning import LegPlan
+from sim.profiles import Profile
+from sim.sensors import Hits
+from sim.types import Action, Event
+
+MARGIN_DECIMALS = 6  # [s] the margin is reported to the microsecond
+RESTOP_M = 0.05  # [m] a near face seen this much closer than before re-plans the approach
+
+
+class NavState(enum.StrEnum):
+    """What the navigator is doing; the values are the `mode` of the telemetry
+    (`sim.types.Mode`, which adds `idle` for a robot without a mission)."""
+
+    FOLLOWING = "following"  # the planned profile
+    RECOVERING = "recovering"  # a re-planned (max-limit) profile
+    STOPPING = "stopping"  # for an obstacle ahead, at the protection distance
+    WAITING = "waiting"  # for it to leave: no room to bypass it
+    BYPASSING = "bypassing"  # it, in straight lines
+    DONE = "done"  # at the last waypoint, or cancelled
+
+
+BypassStage = Literal["aside", "forward", "back"]
+_Handler = Callable[["Navigator", MissionRun, "NavInput", list[Event]], None]
+
+
+@dataclass(slots=True)
+class NavInput:
+    """What the navigator reads in one period."""
+
+    tau: float  # [s] mission time
+    est: Sequence[float]  # the estimate X̂ = (x, y, θ, ẋ, ẏ, θ̇)
+    hits: Hits | None  # the lasers' unexplained hits, when they scanned this period
+
+
+@dataclass(slots=True)
+class Bypass:
+    """A bypass under way, in the leg's path frame (s along it, e to its left)."""
+
+    side: int  # +1 left, -1 right
+    e_target: float  # [m] lateral offset of the robot's centre while passing
+    s_start: float  # [m] along the leg where the robot stepped aside
+    s_pass: float  # [m] along the leg where it steps back
+    stage: BypassStage
+    held: bool = False  # stopped on the current line: something stepped into it
+    end_blocked: bool = False  # beside the waypoint, which something unexpected occupies
+
+
+class Navigator:
+    """The obstacle state machine of one robot, and the reference line it sets."""
+
+    def __init__(self, config: SimConfig, fab_map: FabMap, line: Line) -> None:
+        self.config = config
+        self.line = line
+        self.run: MissionRun | None = None
+        self.state = NavState.DONE
+        self._current: Encounter | None = None
+        self._bypass: Bypass | None = None
+        self._s_hold = 0.0  # [m] along the leg where it waits
+        self._clear_since: float | None = None  # [s] since when the way has been seen clear
+        self.attach(fab_map)
+
+    def attach(self, fab_map: FabMap) -> None:
+        """Use `fab_map` (again, after a restore: it is not part of the saved state)."""
+        self.fab_map = fab_map
+
+    def __getstate__(self) -> dict[str, Any]:
+        return {k: v for k, v in self.__dict__.items() if k != "fab_map"}
+
+    # ------------------------------------------------------------------ commands
+
+    def start(self, run: MissionRun) -> None:
+        """Begin `run` at its first leg, now (its mission time 0)."""
+        self.run = run
+        self._current = None
+        self._bypass = None
+        self._s_hold = 0.0
+        self._clear_since = None
+        self._begin_leg(0, 0.0, [])
+
+    def cancel(self, tau: float) -> None:
+        """Brake to rest on the current line at the max deceleration; the run ends."""
+        run = self.run
+        assert run is not None
+        s, v, _ = self.line.profile.at(tau)
+        brake = self.config.max.d_mps2
+        self.line.profile = profiles.min_time(
+            s, v, s + v * v / (2 * brake), profiles.Limits(max(v, 1e-3), brake, brake), tau
+        )
+        run.status = "cancelled"
+        self.state = NavState.DONE
+        run.end_s = tau
+
+    def step(self, inp: NavInput) -> list[Event]:
+        """One period of the running mission: what the navigator did, as events."""
+        run = self.run
+        assert run is not None and run.running
+        events: list[Event] = []
+        self._HANDLERS[self.state](self, run, inp, events)
+        return events
+
+    # ------------------------------------------------------------------ the states
+
+    def _on_moving(self, run: MissionRun, inp: NavInput, events: list[Event]) -> None:
+        """Following or recovering: watch for an obstacle ahead, rejoin the plan once the
+        recovery meets it, end the leg at the waypoint."""
+        tau, est, hits = inp.tau, inp.est, inp.hits
+        lp = run.plan.legs[run.leg_i]
+        prof = run.leg_profile
+        assert prof is not None
+        s, v, _ = prof.at(tau)
+        if hits is not None and (hit := self._obstacle_ahead(hits, lp, s)) is not None:
+            self._current = Encounter(tau, hit, 0.0, 0.0, prof)
+            run.encounters.append(self._current)
+            self.state = NavState.STOPPING
+            stop = self._approach(run, lp, s, v, hit, tau)
+            events.append(
+                Event(
+                    tau,
+                    "obstacle_detected",
+                    {
+                        "leg": lp.index,
+                        "distance_m": round(hit - s, 3),
+                        "speed_mps": round(v, 4),
+                        "stop_in_m": round(stop.s_end - s, 4),
+                    },
+                )
+            )
+            self._update_margin(run, tau)
+            return
+        if self.state is NavState.RECOVERING:
+            sp, vp, _ = lp.profile.at(tau)
+            if abs(sp - s) < 1e-6 and abs(vp - v) < 1e-6 and tau > lp.profile.t0:
+                self.state = NavState.FOLLOWING
+        nav = self.config.nav
+        if tau >= prof.t_end - 1e-9 and math.hypot(est[0] - lp.end.x, est[1] - lp.end.y) <= (
+            nav.arrive_tol_m
+        ):
+            end_s = prof.t_end if tau - prof.t_end < 2 * self.config.dt_s else tau
+            self._finish_leg(run, tau, end_s, events)
+            if not run.running:
+                return
+        self._update_margin(run, tau)
+
+    def _on_stopping(self, run: MissionRun, inp: NavInput, events: list[Event]) -> None:
+        """Braking for an obstacle: go on if it leaves, re-plan the stop if its near face
+        comes closer, decide once at rest."""
+        tau, hits = inp.tau, inp.hits
+        lp = run.plan.legs[run.leg_i]
+        prof = run.leg_profile
+        current = self._current
+        assert prof is not None and current is not None
+        s, v, _ = prof.at(tau)
+        if hits is not None:
+            hit = self._obstacle_ahead(hits, lp, s)
+            if hit is None:  # it left before the robot stopped: go on at once
+                self._obstacle_cleared(run, tau, s, events)
+                self._set_leg_profile(
+                    run, run.replan(run.leg_i, s, v, tau), tau, events, "obstacle_left"
+                )
+                return
+            if hit < current.s_near - RESTOP_M:  # its near face is closer than seen
+                self._approach(run, lp, s, v, hit, tau)
+            current.s_near = min(current.s_near, hit)
+            if tau >= prof.t_end:
+                self._decide(run, hits, lp, prof.s_end, tau, events)
+        self._update_margin(run, tau)
+
+    def _on_waiting(self, run: MissionRun, inp: NavInput, events: list[Event]) -> None:
+        """At rest before an obstacle there is no room to pass: go on once it has left."""
+        tau, hits = inp.tau, inp.hits
+        lp = run.plan.legs[run.leg_i]
+        if hits is not None and self._seen_clear(tau, self._obstacle_ahead(hits, lp, self._s_hold)):
+            self._obstacle_cleared(run, tau, self._s_hold, events)
+            self._set_leg_profile(
+                run, run.replan(run.leg_i, self._s_hold, 0.0, tau), tau, events, "obstacle_left"
+            )
+            return
+        self._update_margin(run, tau)
+
+    def _on_bypassing(self, run: MissionRun, inp: NavInput, events: list[Event]) -> None:
+        """Aside, forward past the obstacle (as far as its side is seen), back onto the leg."""
+        self._bypass_step(run, run.plan.legs[run.leg_i], inp.tau, inp.hits, events)
+        self._update_margin(run, inp.tau)
+
+    _HANDLERS: ClassVar[dict[NavState, _Handler]] = {
+        NavState.FOLLOWING: _on_moving,
+        NavState.RECOVERING: _on_moving,
+        NavState.STOPPING: _on_stopping,
+        NavState.WAITING: _on_waiting,
+        NavState.BYPASSING: _on_bypassing,
+    }
+
+    # ------------------------------------------------------------------ obstacle handling
+
+    def _footprint(self, heading: float, theta: float) -> tuple[float, float]:
+        """Half extents of the chassis (along, across) a direction of travel [m]."""
+        return half_extents(self.config.robot, heading, theta)
+
+    def _obstacle_ahead(self, hits: Hits, lp: LegPlan, s_robot: float) -> float | None:
+        half_along, half_across = self._footprint(lp.heading_rad, self.line.theta0)
+        return lookout.obstacle_ahead(hits, lp, s_robot, half_along, half_across, self.config.nav)
+
+    def _approach(
+        self, run: MissionRun, lp: LegPlan, s: float, v: float, hit: float, tau: float
+    ) -> Profile:
+        """Head for the stop point short of an obstacle whose near face is at `hit`: the
+        time-optimal approach at the recommended limits from (s, v), braking harder only
+        when the stop point is closer than the stopping distance."""
+        nav = self.config.nav
+        half_along, _ = self._footprint(lp.heading_rad, self.line.theta0)
+        s_stop = min(hit - nav.protection_m - half_along, lp.distance_m)
+        stop = profiles.stop_at(s, v, max(s_stop, s), self.config.rec, tau, nav.brake_mps2)
+        run.leg_profile = stop
+        self.line = Line.along(lp, stop)
+        return stop
+
+    def _decide(
+        self,
+        run: MissionRun,
+        hits: Hits,
+        lp: LegPlan,
+        s_robot: float,
+        tau: float,
+        events: list[Event],
+    ) -> None:
+        """Stopped before an obstacle: bypass on the left if it fits, else on the right,
+        else wait (paper section 3.3)."""
+        nav = self.config.nav
+        obs = self._current
+        assert obs is not None
+        pts = lookout.leg_points(hits, lp)
+        half_along, half_across = self._footprint(lp.heading_rad, self.line.theta0)
+        action: Action = "wait"
+        target = 0.0
+        if pts is not None:
+            side_reach = nav.max_bypass_offset_m + half_across + 1.0
+            extent = lookout.body_extent(pts, hits.gaps_m, obs.s_near, side_reach)
+            if extent is not None:
+                obs.e_lo, obs.e_hi = extent
+            action, target = lookout.choose_bypass(
+                pts, self.fab_map, lp, s_robot, obs.s_near, obs.e_lo, obs.e_hi,
+                half_along, half_across, nav,
+            )  # fmt: skip
+        obs.action = action
+        events.append(Event(tau, "obstacle_action", {"leg": lp.index, "action": action}))
+        if action == "wait":
+            self.state = NavState.WAITING
+            self._s_hold = s_robot
+            self.line = Line.along(lp, Profile(tau, s_robot, 0.0, (), ()))
+            return
+        side = 1 if action == "bypass_left" else -1
+        self._bypass = Bypass(side, target, s_robot, s_robot, "aside")
+        self.state = NavState.BYPASSING
+        self.line = self._bypass_line(lp, s_robot, 0.0, s_robot, target, tau)
+
+    def _bypass_line(
+        self, lp: LegPlan, s0: float, e0: float, s1: float, e1: float, tau: float, v0: float = 0.0
+    ) -> Line:
+        """A straight bypass segment from (s0, e0) to (s1, e1) in the leg frame, at the
+        recommended limits, the heading held where it is."""
+        theta = self.line.at(tau).theta
+        return Line.offset(lp, s0, e0, s1, e1, theta, self.config.rec, tau, v0)
+
+    def _bypass_step(
+        self, run: MissionRun, lp: LegPlan, tau: float, hits: Hits | None, events: list[Event]
+    ) -> None:
+        nav = self.config.nav
+        bp = self._bypass
+        obs = self._current
+        assert bp is not None and obs is not None
+        half_along, _ = self._footprint(lp.heading_rad, self.line.theta0)
+        line = self.line
+        if hits is not None and self._hold_for_blocker(hits, line, bp, tau, events):
+            return
+        if bp.held:
+            return
+        if bp.stage == "forward" and hits is not None:
+            s_far = lookout.far_side(hits, lp, obs.s_near, obs.e_lo, obs.e_hi)
+            if s_far is not None:
+                s_pass = s_far + nav.clearance_m + half_along
+                s_pass = min(s_pass, lp.distance_m)
+                if s_pass > bp.s_pass + 0.02:
+                    s_now, v_now, _ = line.profile.at(tau)
+                    bp.s_pass = s_pass
+                    self.line = self._bypass_line(
+                        lp, bp.s_start + s_now, bp.e_target, s_pass, bp.e_target, tau, v_now
+                    )
+                    line = self.line
+                    bp.s_start = bp.s_start + s_now
+        if tau < line.profile.t_end:
+            return
+        if bp.stage == "aside":
+            bp.stage = "forward"
+            s_pass = min(obs.s_near + 0.3 + nav.clearance_m + half_along, lp.distance_m)
+            bp.s_pass = s_pass
+            self.line = self._bypass_line(lp, bp.s_start, bp.e_target, s_pass, bp.e_target, tau)
+        elif bp.stage == "forward":
+            if bp.s_pass >= lp.distance_m - 1e-6 and not self._rejoin_waypoint(
+                lp, bp, tau, hits, events
+            ):
+                return
+            bp.stage = "back"
+            self.line = self._bypass_line(lp, bp.s_pass, bp.e_target, bp.s_pass, 0.0, tau)
+        else:
+            self._bypass = None
+            self._obstacle_cleared(run, tau, bp.s_pass, events)
+            self._set_leg_profile(
+                run, run.replan(run.leg_i, bp.s_pass, 0.0, tau), tau, events, "bypassed"
+            )
+
+    def _rejoin_waypoint(
+        self, lp: LegPlan, bp: Bypass, tau: float, hits: Hits | None, events: list[Event]
+    ) -> bool:
+        """Beside the waypoint at the end of a bypass: whether the robot may step back onto
+        it. It stays aside while anything unexpected stands within the clearance of the
+        robot's footprint on the waypoint, or within the protection distance ahead of it
+        (stepping back that close would stop it at once), and goes on once the way has been
+        seen clear."""
+        if hits is None:
+            return False
+        half_along, half_across = self._footprint(lp.heading_rad, self.line.theta0)
+        blocked = lookout.waypoint_blocked(hits, lp, half_along, half_across, self.config.nav)
+        if not bp.end_blocked and not blocked:
+            return True
+        if not bp.end_blocked:
+            bp.end_blocked = True
+            self._clear_since = None
+            events.append(Event(tau, "bypass_held", {"stage": "back", "distance_m": 0.0}))
+            return False
+        if self._seen_clear(tau, 0.0 if blocked else None):
+            bp.end_blocked = False
+            events.append(Event(tau, "bypass_resumed", {"stage": "back"}))
+            return True
+        return False
+
+    def _seen_clear(self, tau: float, hit: float | None) -> bool:
+        """Whether the way has been seen clear for `nav.clear_s` (a person may fall between
+        two beams for one scan: one clear scan is not enough to go on)."""
+        if hit is not None:
+            self._clear_since = None
+            return False
+        if self._clear_since is None:
+            self._clear_since = tau
+        if tau - self._clear_since >= self.config.nav.clear_s - 1e-9:
+            self._clear_since = None
+            return True
+        return False
+
+    def _hold_for_blocker(
+        self, hits: Hits, line: Line, bp: Bypass, tau: float, events: list[Event]
+    ) -> bool:
+        """Someone stepped into the bypass line the robot is on: stop short of them, and go
+        on along the same line once the lasers see it clear. True while held."""
+        nav = self.config.nav
+        s_now, v_now, _ = line.profile.at(tau)
+        half_along, half_across = self._footprint(line.heading_rad, line.theta0)
+        hit = lookout.line_ahead(hits, line, s_now, half_along, half_across, nav)
+        if hit is not None and not bp.held:
+            # stop now at the recommended deceleration, harder if that would come too close
+            rec = self.config.rec
+            soon = s_now + v_now * v_now / (2 * rec.d_mps2)
+            s_stop = max(min(hit - nav.protection_m - half_along, soon), s_now)
+            line.profile = profiles.stop_at(s_now, v_now, s_stop, rec, tau, nav.brake_mps2)
+            bp.held = True
+            events.append(
+                Event(tau, "bypass_held", {"stage": bp.stage, "distance_m": round(hit - s_now, 3)})
+            )
+        elif bp.held and self._seen_clear(tau, hit) and tau >= line.profile.t_end:
+            line.profile = profiles.min_time(s_now, 0.0, line.length, self.config.rec, tau)
+            bp.held = False
+            events.append(Event(tau, "bypass_resumed", {"stage": bp.stage}))
+        return bp.held
+
+    def _obstacle_cleared(self, run: MissionRun, tau: float, s: float, events: list[Event]) -> None:
+        obs = self._current
+        if obs is None:
+            return
+        obs.delay_s = round(max(0.0, tau - obs.ref_profile.time_at(s)), 3)
+        if obs.action is None:
+            obs.action = "wait"
+        events.append(
+            Event(tau, "obstacle_cleared", {"action": obs.action, "delay_s": obs.delay_s})
+        )
+        self._current = None
+
+    def _update_margin(self, run: MissionRun, tau: float) -> None:
+        """The margin if nothing else happens, from where the current state leads."""
+        plan = run.plan
+        i = run.leg_i
+        state = self.state
+        if state is NavState.FOLLOWING or state is NavState.RECOVERING:
+            assert run.leg_profile is not None
+            s, v, _ = run.leg_profile.at(tau)
+            run.margin_s = plan.margin(tau, i, s, v)
+        elif state is NavState.STOPPING:
+            assert run.leg_profile is not None
+            t_stop = max(run.leg_profile.t_end, tau)
+            run.margin_s = plan.margin(t_stop, i, run.leg_profile.s_end, 0.0)
+        elif state is NavState.WAITING:
+            run.margin_s = plan.margin(tau, i, self._s_hold, 0.0)
+        elif state is NavState.BYPASSING and self._bypass is not None:
+            bp = self._bypass
+            rest = max(self.line.profile.t_end - tau, 0.0)
+            rec = self.config.rec
+            if bp.stage == "aside":
+                rest += profiles.t_min(max(bp.s_pass - bp.s_start, 0.3), rec)
+            if bp.stage in ("aside", "forward"):
+                rest += profiles.t_min(abs(bp.e_target), rec)
+            run.margin_s = plan.margin(tau + rest, i, bp.s_pass, 0.0)
+        # A recovery that ends exactly on time has no margin left in its last deceleration
+        # at d_max: zero, which rounding error must not turn into "late".
+        run.margin_s = round(run.margin_s, MARGIN_DECIMALS) + 0.0
+
+    # ------------------------------------------------------------------ legs
+
+    def _begin_leg(self, leg_i: int, tau: float, events: list[Event]) -> None:
+        run = self.run
+        assert run is not None
+        lp = run.plan.legs[leg_i]
+        run.leg_i = leg_i
+        if tau <= lp.planned_start_s + 1e-6:
+            prof = lp.profile
+            self.state = NavState.FOLLOWING
+        else:  # the previous leg ended late: start this one on a recovery profile
+            prof = run.replan(leg_i, 0.0, 0.0, tau, late_start=True)
+            self.state = NavState.RECOVERING
+            events.append(Event(tau, "replanned", {"leg": lp.index, "reason": "late_start"}))
+        run.leg_profile = prof
+        self.line = Line.along(lp, prof)
+        if leg_i == 0:
+            events.append(run.profile_event(tau, "planned"))
+
+    def _set_leg_profile(
+        self, run: MissionRun, prof: Profile, tau: float, events: list[Event], why: str
+    ) -> None:
+        lp = run.plan.legs[run.leg_i]
+        run.leg_profile = prof
+        self.state = NavState.RECOVERING
+        self.line = Line.along(lp, prof)
+        events.append(Event(tau, "replanned", {"leg": lp.index, "reason": why}))
+        events.append(run.profile_event(tau, "reconfigured"))
+
+    def _finish_leg(self, run: MissionRun, tau: float, end_s: float, events: list[Event]) -> None:
+        result = run.record_leg(end_s)
+        events.append(Event(tau, "leg_completed", dict(result)))
+        if run.leg_i + 1 < len(run.plan.legs):
+            nxt = run.plan.legs[run.leg_i + 1]
+            self._begin_leg(run.leg_i + 1, max(end_s, nxt.planned_start_s), events)
+            if self.state is NavState.RECOVERING:
+                events.append(run.profile_event(tau, "reconfigured"))
+            return
+        run.complete(end_s)
+        self.state = NavState.DONE
+        wp = run.plan.legs[run.leg_i].end
+        self.line = Line.hold(wp.x, wp.y, wp.theta, tau)
+        events.append(
+            Event(
+                tau,
+                "mission_completed",
+                {
+                    "final_lateness_s": max(0.0, end_s - run.plan.deadline_s),
+                    "legs": [dict(r) for r in run.leg_results],
+                    "obstacles": run.obstacle_summary(),
+                },
+            )
+        )
