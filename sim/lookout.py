@@ -27,6 +27,24 @@ def leg_points(hits: Hits, lp: LegPlan) -> LegPoints | None:
     return hits.in_frame(lp.start.x, lp.start.y, math.cos(lp.heading_rad), math.sin(lp.heading_rad))
 
 
+def _nearest_in_corridor(
+    along: FloatArray,
+    across: FloatArray,
+    front: float,
+    along_max: float,
+    half_across: float,
+    nav: NavParams,
+) -> float | None:
+    """The least `along` [m] of the points in the corridor ahead of the robot's `front`:
+    from just behind it up to `along_max`, within half its width plus the corridor margin."""
+    sel = (
+        (along > front - 0.05)
+        & (along < along_max)
+        & (np.abs(across) < half_across + nav.corridor_margin_m)
+    )
+    return float(along[sel].min()) if sel.any() else None
+
+
 def obstacle_ahead(
     hits: Hits, lp: LegPlan, s_robot: float, half_along: float, half_across: float, nav: NavParams
 ) -> float | None:
@@ -35,17 +53,9 @@ def obstacle_ahead(
     pts = leg_points(hits, lp)
     if pts is None:
         return None
-    s_hits, e_hits = pts
     front = s_robot + half_along
-    sel = (
-        (s_hits > front - 0.05)
-        & (s_hits < front + nav.detect_m)
-        & (np.abs(e_hits) < half_across + nav.corridor_margin_m)
-        & (s_hits < lp.distance_m + half_along + nav.protection_m)
-    )
-    if not sel.any():
-        return None
-    return float(s_hits[sel].min())
+    along_max = min(front + nav.detect_m, lp.distance_m + half_along + nav.protection_m)
+    return _nearest_in_corridor(*pts, front, along_max, half_across, nav)
 
 
 def line_ahead(
@@ -56,14 +66,9 @@ def line_ahead(
     pts = hits.in_frame(line.ox, line.oy, line.ux, line.uy)
     if pts is None:
         return None
-    along, across = pts
     front = s_robot + half_along
-    sel = (
-        (along > front - 0.05)
-        & (along < min(front + nav.detect_m, line.length + half_along))
-        & (np.abs(across) < half_across + nav.corridor_margin_m)
-    )
-    return float(along[sel].min()) if sel.any() else None
+    along_max = min(front + nav.detect_m, line.length + half_along)
+    return _nearest_in_corridor(*pts, front, along_max, half_across, nav)
 
 
 def body_extent(
