@@ -24,8 +24,9 @@ from dataclasses import dataclass, field
 import numpy as np
 import numpy.typing as npt
 
+from sim.fabmap import FabMap
+from sim.lasers import lateral_clearance
 from sim.params import NavParams, RobotParams
-from sim.world import FabMap, lateral_clearance
 
 FloatArray = npt.NDArray[np.float64]
 BoolArray = npt.NDArray[np.bool_]

@@ -6,8 +6,8 @@ from dataclasses import replace
 
 import pytest
 
+from sim.fabmap import load_map
 from sim.traffic import Agent, RouteLeg, Traffic, TrafficParams
-from sim.world import load_map
 
 PAPER = load_map("paper")
 OPEN = load_map("open")
