@@ -14,6 +14,7 @@ from matplotlib.figure import Figure
 from matplotlib.patches import Polygon
 
 from sim.fabmap import FabMap
+from sim.fleetrun import FleetResult
 from sim.runner import RunResult
 
 Runs = Sequence[tuple[str, RunResult]]
@@ -108,6 +109,55 @@ def margins(runs: Runs, out: Path) -> Path:
     ax.set_title("Compensable-delay margin: deadline - (t + T_rem at the max limits)")
     ax.legend(fontsize=8)
     return _save(fig, out / "fig7_margin.png")
+
+
+def fleet_figure(result: FleetResult, fab_map: FabMap, out: Path) -> Path:
+    """A fleet run: every robot's path on the map (start a circle, end a square), and each
+    robot's margin over world time, its yields shaded."""
+    out.mkdir(parents=True, exist_ok=True)
+    fig, (ax, am) = plt.subplots(2, 1, figsize=(11, 9), height_ratios=(3, 2))
+    _draw_map(ax, fab_map)
+    xs_all: list[float] = []
+    ys_all: list[float] = []
+    for rid, o in result.robots.items():
+        xs, ys = o.timeline["x"], o.timeline["y"]
+        if not xs:
+            continue
+        (line,) = ax.plot(xs, ys, lw=1.2, label=rid)
+        ax.plot(xs[0], ys[0], "o", color=line.get_color(), ms=5)
+        ax.plot(xs[-1], ys[-1], "s", color=line.get_color(), ms=5)
+        xs_all += xs
+        ys_all += ys
+        t = o.timeline["t_s"]
+        m = [float("nan") if v is None else v for v in o.timeline["margin_s"]]
+        am.plot(
+            t, m, lw=1.1, color=line.get_color(), label=f"{rid} ({o.final_lateness_s:.1f} s late)"
+        )
+        yielding = [mode == "yielding" for mode in o.timeline["mode"]]
+        if any(yielding):
+            am.fill_between(
+                t, 0, 1, where=yielding, color=line.get_color(), alpha=0.15,
+                transform=am.get_xaxis_transform(), linewidth=0,
+            )  # fmt: skip
+    xmin, ymin, xmax, ymax = fab_map.bounds
+    if xs_all:
+        ax.set_xlim(max(xmin, min(xs_all) - 8), min(xmax, max(xs_all) + 8))
+        ax.set_ylim(max(ymin, min(ys_all) - 8), min(ymax, max(ys_all) + 8))
+    ax.set_aspect("equal")
+    ax.set_xlabel("x [m]")
+    ax.set_ylabel("y [m]")
+    clear = result.min_clearance_m
+    ax.set_title(
+        f"Fleet paths (least clearance {clear:.2f} m, {len(result.collisions)} collisions, "
+        f"{len(result.deadlocks)} rings of waits)"
+    )
+    ax.legend(loc="upper right", fontsize=7, ncol=2)
+    am.axhline(0.0, color="k", lw=0.8)
+    am.set_xlabel("world time [s]")
+    am.set_ylabel("margin [s]")
+    am.set_title("Margins (shaded: yielding)")
+    am.legend(fontsize=7, ncol=2)
+    return _save(fig, out / "fleet.png")
 
 
 def all_figures(runs: Runs, fab_map: FabMap, out: Path) -> list[Path]:

@@ -12,13 +12,19 @@ from typing import Any
 def add_parser(sub: Any) -> None:
     p: argparse.ArgumentParser = sub.add_parser(
         "simulate",
-        help="run one mission offline (the POST /missions body as a JSON file)",
+        help="run one mission, or a fleet of robots in one world, offline",
         description=(
-            "Run one mission offline on a fab map: the dynamic model, controller, sensors, "
-            "lasers and navigator, faster than real time. Exit status 2 on a bad file."
+            "Run one mission, or a fleet file's robots and missions in one shared world, "
+            "offline on a fab map: the dynamic model, controller, sensors, lasers, navigator "
+            "and traffic rules, faster than real time. Exit status 2 on a bad file."
         ),
     )
-    p.add_argument("mission", type=Path, help="JSON file: start, waypoints, policy, disturbances")
+    p.add_argument(
+        "mission",
+        type=Path,
+        help="JSON file: one mission (start, waypoints, policy, disturbances), or a fleet "
+        "(robots with their starts, and missions queued on them by robot_id)",
+    )
     p.add_argument("--map", default="paper", help="built-in map name or a map JSON file")
     p.add_argument("--json", action="store_true", help="print the result as one JSON object")
     p.add_argument("--out", type=Path, help="write path, profile and margin figures here")
@@ -45,6 +51,7 @@ def result_json(result: Any) -> dict[str, Any]:
 
 def run(args: argparse.Namespace) -> int:
     from service.schemas import mission_from_dict
+    from service.schemas.fleetfile import is_fleet_file
     from sim.fabmap import load_map
     from sim.planning import PlanError, check_on_map, plan_mission
     from sim.runner import simulate
@@ -59,6 +66,8 @@ def run(args: argparse.Namespace) -> int:
         fab_map = load_map(args.map)
     except (OSError, ValueError) as exc:
         return fail(str(exc))
+    if is_fleet_file(data):
+        return run_fleet(args, data, fab_map)
     try:
         spec = mission_from_dict(data)
         plan_mission(spec)
@@ -86,6 +95,60 @@ def run(args: argparse.Namespace) -> int:
         )
     for o in result.obstacles:
         print(f"obstacle at {o['at_s']:.1f} s: {o['action']}, delay {o['delay_s']} s")
+    if args.out:
+        print(f"figures in {args.out}")
+    return 0
+
+
+def fleet_json(result: Any) -> dict[str, Any]:
+    """The `--json` answer of a fleet file."""
+    return {
+        "robots": {
+            rid: {
+                "final_lateness_s": o.final_lateness_s,
+                "missions": o.missions,
+                "delays": o.delays,
+                "timeline": o.timeline,
+            }
+            for rid, o in result.robots.items()
+        },
+        "min_clearance_m": round(result.min_clearance_m, 3),
+        "collisions": result.collisions,
+        "deadlocks": result.deadlocks,
+    }
+
+
+def run_fleet(args: argparse.Namespace, data: object, fab_map: Any) -> int:
+    from service.schemas.fleetfile import fleet_from_dict
+    from sim.fleetrun import simulate_fleet
+    from sim.planning import PlanError
+
+    try:
+        spec = fleet_from_dict(data)
+    except PlanError as exc:
+        lines = "\n".join(f"  - {p.message}" for p in exc.problems)
+        return fail(f"{args.mission} cannot be run:\n{lines}")
+    for r in spec.robots:
+        if not fab_map.is_free(r.start.x, r.start.y):
+            return fail(
+                f"{args.mission}: robot {r.id!r} starts at ({r.start.x:g}, {r.start.y:g}), "
+                f"inside a fixture or outside the map {fab_map.name!r}"
+            )
+    result = simulate_fleet(spec, fab_map, seed=args.seed)
+    if args.out:
+        from cli import figures
+
+        figures.fleet_figure(result, fab_map, args.out)
+    if args.json:
+        json.dump(fleet_json(result), sys.stdout)
+        print()
+        return 0
+    print(f"{'robot':<12} {'missions':>8} {'final lateness [s]':>19}  delays by cause")
+    for rid, o in result.robots.items():
+        causes = ", ".join(f"{d['cause']} {d['lateness_share_s']:.2f} s" for d in o.delays)
+        print(f"{rid:<12} {len(o.missions):>8} {o.final_lateness_s:>19.2f}  {causes or '-'}")
+    print(f"least clearance between footprints: {fleet_json(result)['min_clearance_m']} m")
+    print(f"collisions: {len(result.collisions)}, deadlocks: {len(result.deadlocks)}")
     if args.out:
         print(f"figures in {args.out}")
     return 0

@@ -22,6 +22,9 @@ class Encounter:
     ref_profile: Profile  # the leg profile in force when it was seen (for its delay)
     action: Action | None = None
     delay_s: float | None = None
+    cause: str = "unknown"  # obstacle:<id> | robot:<id> | unknown
+    robot: str | None = None  # the robot it is, when it is one
+    standing_checked: bool = False  # looked at again once that robot stood for good
 
 
 @dataclass(slots=True)
@@ -143,4 +146,13 @@ class MissionRun:
         return [
             {"at_s": round(o.at_s, 3), "action": o.action, "delay_s": o.delay_s}
             for o in self.encounters
+            if o.action != "yield"
+        ]
+
+    def delays(self) -> list[dict[str, Any]]:
+        """Every delay met so far with its cause: obstacles and yields, in order."""
+        return [
+            {"cause": o.cause, "action": o.action, "at_s": round(o.at_s, 3), "delay_s": o.delay_s}
+            for o in self.encounters
+            if o.delay_s is not None
         ]

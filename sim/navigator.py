@@ -25,6 +25,8 @@ from sim.placement import half_extents
 from sim.planning import LegPlan
 from sim.profiles import Profile
 from sim.sensors import Hits
+from sim.shared import robot_obstacle_id, robot_of
+from sim.traffic import Yield
 from sim.types import Action, Event
 
 MARGIN_DECIMALS = 6  # [s] the margin is reported to the microsecond
@@ -40,6 +42,7 @@ class NavState(enum.StrEnum):
     STOPPING = "stopping"  # for an obstacle ahead, at the protection distance
     WAITING = "waiting"  # for it to leave: no room to bypass it
     BYPASSING = "bypassing"  # it, in straight lines
+    YIELDING = "yielding"  # short of a stretch another robot goes through first (traffic)
     DONE = "done"  # at the last waypoint, or cancelled
 
 
@@ -54,6 +57,7 @@ class NavInput:
     tau: float  # [s] mission time
     est: Sequence[float]  # the estimate X̂ = (x, y, θ, ẋ, ẏ, θ̇)
     hits: Hits | None  # the lasers' unexplained hits, when they scanned this period
+    world_t_s: float = 0.0  # [s] world time (the traffic rules' clock)
 
 
 @dataclass(slots=True)
@@ -81,6 +85,9 @@ class Navigator:
         self._bypass: Bypass | None = None
         self._s_hold = 0.0  # [m] along the leg where it waits
         self._clear_since: float | None = None  # [s] since when the way has been seen clear
+        self.order: Yield | None = None  # the traffic rules' yield for this robot, if any
+        self.standing: frozenset[str] = frozenset()  # robots it may treat as standing obstacles
+        self._world_minus_tau = 0.0  # [s] world time minus mission time, this period
         self.attach(fab_map)
 
     def attach(self, fab_map: FabMap) -> None:
@@ -114,11 +121,26 @@ class Navigator:
         self.state = NavState.DONE
         run.end_s = tau
 
+    def set_traffic(self, order: Yield | None, standing: frozenset[str]) -> None:
+        """What the traffic rules say now: where to wait for which robot (None: nowhere),
+        and which robots may be treated as standing obstacles (bypassed)."""
+        self.order = order
+        self.standing = standing
+
+    @property
+    def waiting_for(self) -> str | None:
+        """The robot the lasers stopped this one for, while stopped or waiting for it."""
+        cur = self._current
+        if cur is not None and self.state in (NavState.STOPPING, NavState.WAITING):
+            return cur.robot
+        return None
+
     def step(self, inp: NavInput) -> list[Event]:
         """One period of the running mission: what the navigator did, as events."""
         run = self.run
         assert run is not None and run.running
         events: list[Event] = []
+        self._world_minus_tau = inp.world_t_s - inp.tau
         self._HANDLERS[self.state](self, run, inp, events)
         return events
 
@@ -133,23 +155,10 @@ class Navigator:
         assert prof is not None
         s, v, _ = prof.at(tau)
         if hits is not None and (hit := self._obstacle_ahead(hits, lp, s)) is not None:
-            self._current = Encounter(tau, hit, 0.0, 0.0, prof)
-            run.encounters.append(self._current)
-            self.state = NavState.STOPPING
-            stop = self._approach(run, lp, s, v, hit, tau)
-            events.append(
-                Event(
-                    tau,
-                    "obstacle_detected",
-                    {
-                        "leg": lp.index,
-                        "distance_m": round(hit - s, 3),
-                        "speed_mps": round(v, 4),
-                        "stop_in_m": round(stop.s_end - s, 4),
-                    },
-                )
-            )
-            self._update_margin(run, tau)
+            self._detected(run, hits, lp, prof, s, v, hit, tau, events)
+            return
+        if self._yield_due(lp, s):
+            self._begin_yield(run, lp, s, v, tau, events)
             return
         if self.state is NavState.RECOVERING:
             sp, vp, _ = lp.profile.at(tau)
@@ -164,6 +173,128 @@ class Navigator:
             if not run.running:
                 return
         self._update_margin(run, tau)
+
+    def _detected(
+        self,
+        run: MissionRun,
+        hits: Hits,
+        lp: LegPlan,
+        prof: Profile,
+        s: float,
+        v: float,
+        hit: float,
+        tau: float,
+        events: list[Event],
+    ) -> None:
+        """An obstacle ahead at `hit` along the leg: what it is (the world knows), and the
+        approach to the stop point short of it."""
+        enc = Encounter(tau, hit, 0.0, 0.0, prof)
+        _, half_across = self._footprint(lp.heading_rad, self.line.theta0)
+        ux, uy = math.cos(lp.heading_rad), math.sin(lp.heading_rad)
+        src = hits.source_at(
+            lp.start.x + ux * (hit + 0.05),
+            lp.start.y + uy * (hit + 0.05),
+            half_across + self.config.nav.corridor_margin_m,
+        )
+        if src is not None:
+            enc.robot = robot_of(src.id)
+            enc.cause = src.id if enc.robot is not None else f"obstacle:{src.id}"
+        self._current = enc
+        run.encounters.append(enc)
+        self.state = NavState.STOPPING
+        stop = self._approach(run, lp, s, v, hit, tau)
+        events.append(
+            Event(
+                tau,
+                "obstacle_detected",
+                {
+                    "leg": lp.index,
+                    "distance_m": round(hit - s, 3),
+                    "speed_mps": round(v, 4),
+                    "stop_in_m": round(stop.s_end - s, 4),
+                    "cause": enc.cause,
+                },
+            )
+        )
+        self._update_margin(run, tau)
+
+    # ------------------------------------------------------------------ yields
+
+    def _yield_due(self, lp: LegPlan, s: float) -> bool:
+        """A yield holds on this leg and the robot has not passed its hold point."""
+        y = self.order
+        return y is not None and y.hold.leg == lp.index and s <= y.hold.s_m + 0.05
+
+    def _release_tau(self) -> float:
+        """[s] mission time the robot it yields to is predicted to have left the stretch."""
+        y = self.order
+        return -math.inf if y is None else y.release_s - self._world_minus_tau
+
+    def _begin_yield(
+        self, run: MissionRun, lp: LegPlan, s: float, v: float, tau: float, events: list[Event]
+    ) -> None:
+        """Stop at the hold point the traffic rules gave, short of the shared stretch."""
+        y = self.order
+        prof = run.leg_profile
+        assert y is not None and prof is not None
+        nav = self.config.nav
+        enc = Encounter(tau, y.hold.s_m, 0.0, 0.0, prof, action="yield")
+        enc.robot = y.for_robot
+        enc.cause = robot_obstacle_id(y.for_robot)
+        self._current = enc
+        run.encounters.append(enc)
+        self.state = NavState.YIELDING
+        stop = profiles.stop_at(s, v, max(y.hold.s_m, s), self.config.rec, tau, nav.brake_mps2)
+        run.leg_profile = stop
+        self.line = Line.along(lp, stop)
+        events.append(
+            Event(
+                tau,
+                "yield_started",
+                {
+                    "leg": lp.index,
+                    "for_robot": y.for_robot,
+                    "kind": y.kind,
+                    "reason": y.reason,
+                    "hold_in_m": round(stop.s_end - s, 3),
+                    "release_t_s": round(self._release_tau(), 3),
+                },
+            )
+        )
+        self._update_margin(run, tau)
+
+    def _on_yielding(self, run: MissionRun, inp: NavInput, events: list[Event]) -> None:
+        """Short of the stretch another robot goes through first: on again once the rules
+        release it; an obstacle closer than the hold point is met as any obstacle."""
+        tau, hits = inp.tau, inp.hits
+        lp = run.plan.legs[run.leg_i]
+        prof = run.leg_profile
+        cur = self._current
+        assert prof is not None and cur is not None
+        s, v, _ = prof.at(tau)
+        if hits is not None and (hit := self._obstacle_ahead(hits, lp, s)) is not None:
+            half_along, _ = self._footprint(lp.heading_rad, self.line.theta0)
+            if hit - self.config.nav.protection_m - half_along < prof.s_end - 0.05:
+                self._end_yield(run, tau, s, events)
+                self._detected(run, hits, lp, prof, s, v, hit, tau, events)
+                return
+        y = self.order
+        if y is None or y.for_robot != cur.robot or y.hold.leg != lp.index:
+            self._end_yield(run, tau, s, events)
+            self._set_leg_profile(run, run.replan(run.leg_i, s, v, tau), tau, events, "yielded")
+            self._update_margin(run, tau)
+            return
+        self._update_margin(run, tau)
+
+    def _end_yield(self, run: MissionRun, tau: float, s: float, events: list[Event]) -> None:
+        cur = self._current
+        if cur is None:
+            return
+        cur.delay_s = round(max(0.0, tau - cur.ref_profile.time_at(s)), 3)
+        events.append(Event(tau, "yield_ended", {"for_robot": cur.robot, "delay_s": cur.delay_s}))
+        self._current = None
+
+    # ------------------------------------------------------------------ obstacles
 
     def _on_stopping(self, run: MissionRun, inp: NavInput, events: list[Event]) -> None:
         """Braking for an obstacle: go on if it leaves, re-plan the stop if its near face
@@ -193,6 +324,18 @@ class Navigator:
         """At rest before an obstacle there is no room to pass: go on once it has left."""
         tau, hits = inp.tau, inp.hits
         lp = run.plan.legs[run.leg_i]
+        cur = self._current
+        if (
+            hits is not None
+            and cur is not None
+            and cur.robot is not None
+            and cur.robot in self.standing
+            and not cur.standing_checked
+        ):  # the robot waited for stands for good, or yields to this one: bypass it if it fits
+            cur.standing_checked = True
+            self._decide(run, hits, lp, self._s_hold, tau, events)
+            if self.state is not NavState.WAITING:
+                return
         if hits is not None and self._seen_clear(tau, self._obstacle_ahead(hits, lp, self._s_hold)):
             self._obstacle_cleared(run, tau, self._s_hold, events)
             self._set_leg_profile(
@@ -212,6 +355,7 @@ class Navigator:
         NavState.STOPPING: _on_stopping,
         NavState.WAITING: _on_waiting,
         NavState.BYPASSING: _on_bypassing,
+        NavState.YIELDING: _on_yielding,
     }
 
     # ------------------------------------------------------------------ obstacle handling
@@ -265,6 +409,8 @@ class Navigator:
                 pts, self.fab_map, lp, s_robot, obs.s_near, obs.e_lo, obs.e_hi,
                 half_along, half_across, nav,
             )  # fmt: skip
+        if obs.robot is not None and obs.robot not in self.standing:
+            action = "wait"  # a robot on its way, or stopped for a moment: it will move on
         obs.action = action
         events.append(Event(tau, "obstacle_action", {"leg": lp.index, "action": action}))
         if action == "wait":
@@ -416,6 +562,15 @@ class Navigator:
             assert run.leg_profile is not None
             s, v, _ = run.leg_profile.at(tau)
             run.margin_s = plan.margin(tau, i, s, v)
+            y = self.order
+            if y is not None and (y.hold.leg - 1 > i or (y.hold.leg - 1 == i and s <= y.hold.s_m)):
+                # a yield decided ahead: the robot stands at its hold point until release
+                t_go = max(self._release_tau(), tau)
+                run.margin_s = min(run.margin_s, plan.margin(t_go, y.hold.leg - 1, y.hold.s_m, 0.0))
+        elif state is NavState.YIELDING:
+            assert run.leg_profile is not None
+            t_go = max(self._release_tau(), run.leg_profile.t_end, tau)
+            run.margin_s = plan.margin(t_go, i, run.leg_profile.s_end, 0.0)
         elif state is NavState.STOPPING:
             assert run.leg_profile is not None
             t_stop = max(run.leg_profile.t_end, tau)

@@ -27,6 +27,7 @@ from sim.params import SimConfig
 from sim.placement import ahead_of_robot
 from sim.planning import MissionPlan, PlanError, check_on_map, plan_mission
 from sim.sensors import Sensors
+from sim.traffic import Yield
 from sim.types import Disturbance, Event, MissionSpec, Mode, Obstacle, Pose, Rect
 
 
@@ -171,6 +172,21 @@ class RobotSim:
         run = self._nav.run
         return run.obstacle_summary() if run is not None else []
 
+    def delays(self) -> list[dict[str, Any]]:
+        """The delays of the current (or last) mission so far, each with its cause."""
+        run = self._nav.run
+        return run.delays() if run is not None else []
+
+    @property
+    def waiting_for(self) -> str | None:
+        """The robot this one's lasers stopped it for, while it waits for that robot."""
+        return self._nav.waiting_for if self.mission_active else None
+
+    def set_traffic(self, order: Yield | None, standing: frozenset[str] = frozenset()) -> None:
+        """The traffic rules' word for this robot (`sim.traffic`): where to wait for whom,
+        and which robots it may treat as standing obstacles."""
+        self._nav.set_traffic(order, standing)
+
     def leg_results(self) -> list[dict[str, Any]]:
         run = self._nav.run
         return [dict(r) for r in run.leg_results] if run is not None else []
@@ -233,7 +249,7 @@ class RobotSim:
                 hits = self._sensors.scan(
                     self._plant.state, self._est.x, [*obstacles, *spawned], run.id, world_t_s
                 )
-            events = self._nav.step(NavInput(tau, self._est.x, hits))
+            events = self._nav.step(NavInput(tau, self._est.x, hits, world_t_s))
 
         # control: feedback linearisation on the estimate, eq. (6); then the plant
         ref = self._nav.line.at(tau)

@@ -31,6 +31,21 @@ class Hits:
     gaps_m: FloatArray
     """(M,) gap to the next beam of the same scanner at the hit's range [m]: how far an
     edge may lie beyond the outermost hit on it."""
+    sources: tuple[Obstacle, ...] = ()
+    """The world's obstacles in the scene of this scan (other robots among them): the
+    world knows what stands where, which tells a robot from a person."""
+
+    def source_at(self, x: float, y: float, margin_m: float) -> Obstacle | None:
+        """The obstacle of the scene standing at (x, y) [m], its rectangle grown by
+        `margin_m`; the nearest centre when several do; None when none does."""
+        best: Obstacle | None = None
+        best_d = math.inf
+        for o in self.sources:
+            if o.rect.contains(x, y, margin_m):
+                d = math.hypot(o.rect.cx - x, o.rect.cy - y)
+                if d < best_d:
+                    best, best_d = o, d
+        return best
 
     def in_frame(
         self, ox: float, oy: float, ux: float, uy: float
@@ -72,7 +87,7 @@ class Sensors:
             range_sigma_m=c.sensors.laser_sigma_m,
         )
         self._beam_step_rad = self._rig.fov_rad / max(c.sensors.laser_beams - 1, 1)
-        self._scene_key: tuple[str, ...] | None = None
+        self._scene_key: tuple[object, ...] | None = None
         self._scene: RectSet = self._map_rects
         self._near_map: RectSet = self._map_rects
         self._cull_xy = (math.inf, math.inf)
@@ -110,7 +125,11 @@ class Sensors:
         """One sweep from the true state `x` against the map and the `obstacles` alive at
         `world_t_s` that this mission meets; the hits are placed from the estimate `est`."""
         alive = [o for o in obstacles if o.alive(world_t_s) and o.seen_by(mission_id)]
-        key = tuple(o.id for o in alive)
+        # other robots move under the same id: their place is part of the scene's key
+        key = tuple(
+            (o.id, o.rect.cx, o.rect.cy, o.rect.yaw) if o.rect.kind == "robot" else o.id
+            for o in alive
+        )
         moved = math.hypot(x[0] - self._cull_xy[0], x[1] - self._cull_xy[1])
         if key != self._scene_key or moved > CULL_SLACK_M:
             # Only what the lasers can reach matters: cull once per metre of travel.
@@ -132,7 +151,7 @@ class Sensors:
         points = origins + scan.ranges_m[:, None] * (self._rig.directions_robot @ rot_t)
         scan = dataclasses.replace(scan, origins=origins, points=points)
         mask = unexplained_hits(scan, self._near_map, self.config.nav.map_tol_m)
-        return Hits(scan.points[mask], scan.ranges_m[mask] * self._beam_step_rad)
+        return Hits(scan.points[mask], scan.ranges_m[mask] * self._beam_step_rad, tuple(alive))
 
     def _next_noise(self) -> list[float]:
         """Three standard normal draws (x, y, θ sensors), from a block drawn 512 at a time."""

@@ -17,6 +17,8 @@ decision, by letting the robot of the cycle with the smallest margin go.
 
 from __future__ import annotations
 
+import dataclasses
+import itertools
 import math
 from collections.abc import Iterable, Mapping, Sequence
 from dataclasses import dataclass, field
@@ -79,6 +81,20 @@ class Agent:
     still_since_s: float | None = None  # [s] standing still since then; None while moving
     yielding: bool = False  # standing still because it yields (never a static obstacle)
     waiting_for: str | None = None  # the robot its lasers stopped it for, if one did
+    eta: tuple[tuple[float, float], ...] = ()
+    """When it will have driven how far along `route` if nothing else happens: (along [m],
+    in [s] from now) breakpoints, increasing; () when unknown (`cruise_mps` stands in)."""
+
+    def time_to(self, along_m: float, cruise_mps: float) -> float:
+        """[s] from now until it has driven `along_m` along its route."""
+        eta = self.eta
+        if not eta or along_m <= 0.0:
+            return max(along_m, 0.0) / cruise_mps
+        for (s0, t0), (s1, t1) in itertools.pairwise(eta):
+            if along_m <= s1:
+                return t0 + (t1 - t0) * (along_m - s0) / (s1 - s0) if s1 > s0 else t1
+        s_end, t_end = eta[-1]
+        return t_end + (along_m - s_end) / cruise_mps
 
 
 @dataclass(frozen=True, slots=True)
@@ -228,14 +244,14 @@ class Traffic:
             return
         p = self.params
         v = p.cruise_mps
-        a_in, a_out = (sa.along_m[stretch.a[0]], sa.along_m[stretch.a[1]])
-        b_in, b_out = (sb.along_m[stretch.b[0]], sb.along_m[stretch.b[1]])
-        if min(a_in, b_in) / v > p.horizon_s:
-            return
         span = 2 * self.radius_m
-        if (a_out + span) / v + p.pad_s < b_in / v - p.pad_s or (
-            b_out + span
-        ) / v + p.pad_s < a_in / v - p.pad_s:
+        a_in, a_out = (float(sa.along_m[stretch.a[0]]), float(sa.along_m[stretch.a[1]]))
+        b_in, b_out = (float(sb.along_m[stretch.b[0]]), float(sb.along_m[stretch.b[1]]))
+        ta_in, tb_in = a.time_to(a_in, v), b.time_to(b_in, v)
+        if min(ta_in, tb_in) > p.horizon_s:
+            return
+        ta_out, tb_out = a.time_to(a_out + span, v), b.time_to(b_out + span, v)
+        if ta_out + p.pad_s < tb_in - p.pad_s or tb_out + p.pad_s < ta_in - p.pad_s:
             return  # one will have left before the other arrives
         inside_a = a_in <= self.radius_m
         inside_b = b_in <= self.radius_m
@@ -258,7 +274,7 @@ class Traffic:
             reason = "the other could not stop short of it"
         if hold is None or then.id in self.yields:
             return
-        release = t_s + (s_first.along_m[r_first[1]] + span) / v
+        release = t_s + first.time_to(float(s_first.along_m[r_first[1]]) + span, v)
         i0, i1 = r_then
         zone = (
             (float(s_then.xy[i0, 0]), float(s_then.xy[i0, 1])),
@@ -291,9 +307,16 @@ class Traffic:
             if other is None or not other.route or self._is_static(other, t_s):
                 del self.yields[rid]
                 continue
-            stretch = self.conflict(samples[rid], samples[other.id])
+            s_other = samples[other.id]
+            stretch = self.conflict(samples[rid], s_other)
             if stretch is None:
                 del self.yields[rid]
+                continue
+            # the other's prediction moves (it may be stopped itself): so does the release
+            out_m = float(s_other.along_m[stretch.b[1]]) + 2 * self.radius_m
+            release = t_s + other.time_to(out_m, self.params.cruise_mps)
+            if abs(release - y.release_s) > 0.05:
+                self.yields[rid] = dataclasses.replace(y, release_s=release)
 
     def _break_cycles(self, by_id: Mapping[str, Agent], t_s: float) -> list[Deadlock]:
         """Robots waiting for each other in a ring: let the one with the smallest margin go."""

@@ -11,13 +11,15 @@ Policy = Literal["asap", "deadline"]
 original plan again (the paper's); `deadline` ends the current leg exactly at its planned
 end with the lowest peak speed that does it."""
 
-Mode = Literal["idle", "following", "recovering", "stopping", "waiting", "bypassing", "done"]
+Mode = Literal[
+    "idle", "following", "recovering", "stopping", "waiting", "bypassing", "yielding", "done"
+]
 """What the navigator is doing (`sim.navigator.NavState`, and `idle` without a mission):
 `following` the planned profile, `recovering` on a re-planned (max-limit) profile,
 `stopping` for an obstacle ahead, `waiting` for it to leave, `bypassing` it in straight
 lines, `done` at the last waypoint."""
 
-Action = Literal["bypass_left", "bypass_right", "wait"]
+Action = Literal["bypass_left", "bypass_right", "wait", "yield"]
 
 
 @dataclass(frozen=True, slots=True)

@@ -309,22 +309,27 @@ def _where(loc: tuple[int | str, ...]) -> str:
     return out or "mission"
 
 
+def problems_of(exc: ValidationError) -> list[LegProblem]:
+    """A file's validation errors as problems naming the field and what to fix."""
+    problems = []
+    for e in exc.errors():
+        where = _where(tuple(e["loc"]))
+        msg = str(e["msg"]).removeprefix("Value error, ")
+        if e["type"] == "extra_forbidden":
+            msg = "unknown field, remove it"
+        elif e["type"] in ("model_type", "model_attributes_type", "dict_type"):
+            msg = "must be a JSON object"
+        problems.append(LegProblem(None, where, f"{where}: {msg}"))
+    return problems
+
+
 def mission_from_dict(data: object) -> MissionSpec:
     """A mission file's JSON as the sim's spec, checked by the API's own models; raises
     PlanError naming every bad field (feasibility is `plan_mission`'s to check)."""
     try:
         m = MissionFile.model_validate(data)
     except ValidationError as exc:
-        problems = []
-        for e in exc.errors():
-            where = _where(tuple(e["loc"]))
-            msg = str(e["msg"]).removeprefix("Value error, ")
-            if e["type"] == "extra_forbidden":
-                msg = "unknown field, remove it"
-            elif e["type"] in ("model_type", "model_attributes_type", "dict_type"):
-                msg = "must be a JSON object"
-            problems.append(LegProblem(None, where, f"{where}: {msg}"))
-        raise PlanError(problems) from None
+        raise PlanError(problems_of(exc)) from None
     return MissionSpec(
         start=SimPose(m.start.x, m.start.y, m.start.theta),
         waypoints=tuple(Waypoint(w.x, w.y, w.theta, w.duration_s) for w in m.waypoints),

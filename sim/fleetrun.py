@@ -1,0 +1,231 @@
+"""Run a fleet offline: several robots and their queued missions in one shared world."""
+
+from __future__ import annotations
+
+import math
+from collections import deque
+from collections.abc import Sequence
+from dataclasses import dataclass, field
+from typing import Any
+
+from sim.fabmap import FabMap
+from sim.params import SimConfig
+from sim.planning import PlanError, check_on_map
+from sim.robot import RobotSim
+from sim.shared import SharedWorld, least_clearance, state_of
+from sim.traffic import Traffic, TrafficParams
+from sim.types import Disturbance, MissionSpec, Obstacle, Policy, Pose, Waypoint
+
+CLEARANCE_CAP_M = 1e3  # [m] reported when nothing ever came closer
+STALL_S = 120.0  # [s] no robot with a mission moved for this long: a deadlock left unbroken
+
+
+@dataclass(frozen=True, slots=True)
+class FleetRobot:
+    id: str
+    start: Pose
+
+
+@dataclass(frozen=True, slots=True)
+class FleetMission:
+    """A mission queued on a robot: it starts where the robot stands when its turn comes."""
+
+    robot_id: str
+    waypoints: tuple[Waypoint, ...]
+    policy: Policy = "asap"
+    disturbances: tuple[Disturbance, ...] = ()
+
+
+@dataclass(frozen=True, slots=True)
+class FleetSpec:
+    robots: tuple[FleetRobot, ...]
+    missions: tuple[FleetMission, ...]
+
+
+@dataclass(slots=True)
+class RobotOutcome:
+    """One robot's run: its missions in order, their delays by cause, its timeline."""
+
+    final_lateness_s: float = 0.0
+    missions: list[dict[str, Any]] = field(default_factory=list)
+    delays: list[dict[str, Any]] = field(default_factory=list)
+    timeline: dict[str, list[Any]] = field(default_factory=dict)
+
+
+@dataclass(slots=True)
+class FleetResult:
+    robots: dict[str, RobotOutcome]
+    min_clearance_m: float
+    collisions: list[dict[str, Any]]
+    deadlocks: list[dict[str, Any]]
+    t_end_s: float
+
+
+_COLUMNS = ("t_s", "x", "y", "theta", "speed_mps", "v_ref_mps", "margin_s", "mode")
+
+
+def simulate_fleet(
+    spec: FleetSpec,
+    fab_map: FabMap,
+    config: SimConfig | None = None,
+    traffic_params: TrafficParams | None = None,
+    seed: int = 0,
+    sample_hz: float = 10.0,
+    max_s: float | None = None,
+) -> FleetResult:
+    """Run every robot's missions, in order, to their end (or to `max_s` of world time)."""
+    config = config or SimConfig()
+    robots = {r.id: RobotSim(r.start, fab_map, config, seed + i) for i, r in enumerate(spec.robots)}
+    queues: dict[str, deque[FleetMission]] = {r.id: deque() for r in spec.robots}
+    for m in spec.missions:
+        queues[m.robot_id].append(m)
+    outcome = {rid: RobotOutcome(timeline={k: [] for k in _COLUMNS}) for rid in robots}
+    counts = dict.fromkeys(robots, 0)
+    r0 = config.robot
+    diag = math.hypot(r0.length_m, r0.width_m)
+    shared = SharedWorld(r0, config.sensors.laser_range_m + diag)
+    traffic = Traffic(fab_map, r0, config.nav, traffic_params)
+    dt = config.dt_s
+    scan_every = max(1, round(1.0 / (config.sensors.laser_hz * dt)))
+    sample_every = max(1, round(1.0 / (sample_hz * dt)))
+    world: list[Obstacle] = []
+    collisions: list[dict[str, Any]] = []
+    deadlocks: list[dict[str, Any]] = []
+    touching: set[tuple[str, str]] = set()
+    least = CLEARANCE_CAP_M
+    last_move = 0.0
+    k = 0
+    t = 0.0
+    while True:
+        t = k * dt
+        for rid, robot in robots.items():
+            if not robot.mission_active and queues[rid]:
+                _start_next(robot, rid, queues[rid], counts, outcome[rid], fab_map)
+        busy = [rid for rid, r in robots.items() if r.mission_active]
+        if not busy and not any(queues.values()):
+            break
+        if max_s is not None and t > max_s:
+            break
+        if k % scan_every == 0:
+            world = [o for o in world if o.alive(t)]
+            for rid, robot in robots.items():
+                shared.update(state_of(rid, robot, t))
+            view = traffic.update(shared.agents(), t)
+            for rid, robot in robots.items():
+                robot.set_traffic(view.yields.get(rid), view.standing.get(rid, frozenset()))
+            for d in view.deadlocks:
+                deadlocks.append(
+                    {
+                        "t_s": round(t, 2),
+                        "robots": list(d.robots),
+                        "released": d.released,
+                        "broken": True,
+                    }
+                )
+            feet = {rid: s.footprint(r0) for rid, s in shared.states.items()}
+            d_min, touch = least_clearance(feet, fab_map.rects, [o.rect for o in world], least)
+            least = min(least, d_min)
+            for a, b in touch:
+                if (a, b) not in touching:
+                    collisions.append({"t_s": round(t, 2), "robot_id": a, "with": b})
+            touching = set(touch)
+            if any(shared.states[rid].speed_mps > 0.02 for rid in busy):
+                last_move = t
+            elif t - last_move > STALL_S:
+                deadlocks.append(
+                    {
+                        "t_s": round(t, 2),
+                        "robots": sorted(busy),
+                        "released": None,
+                        "broken": False,
+                    }
+                )
+                break
+        for rid, robot in robots.items():
+            was = robot.mission_active
+            out = robot.step([*world, *shared.view(rid)], t)
+            world.extend(out.spawned)
+            if k % sample_every == 0:
+                _sample(outcome[rid].timeline, robot, t)
+            if was and not robot.mission_active:
+                _ended(robot, outcome[rid])
+        k += 1
+    for rid, robot in robots.items():
+        if robot.mission_active:
+            _ended(robot, outcome[rid], status="unfinished")
+    return FleetResult(outcome, least, collisions, deadlocks, t)
+
+
+def _start_next(
+    robot: RobotSim,
+    rid: str,
+    queue: deque[FleetMission],
+    counts: dict[str, int],
+    out: RobotOutcome,
+    fab_map: FabMap,
+) -> None:
+    """Start the robot's next mission from where it stands; one that no longer fits the
+    map from there fails with its reason, and the next is tried."""
+    while queue:
+        m = queue.popleft()
+        counts[rid] += 1
+        mission_id = f"{rid}-{counts[rid]}"
+        spec = MissionSpec(robot.pose(), m.waypoints, m.policy, m.disturbances)
+        problems = check_on_map(spec, fab_map)
+        try:
+            if problems:
+                raise PlanError(problems)
+            robot.start_mission(spec, mission_id)
+            return
+        except (PlanError, ValueError) as exc:
+            out.missions.append({"id": mission_id, "status": "failed", "reason": str(exc)})
+
+
+def _sample(cols: dict[str, list[Any]], robot: RobotSim, t: float) -> None:
+    x = robot.true_state()
+    tel = robot.telemetry()
+    cols["t_s"].append(round(t, 3))
+    cols["x"].append(round(x[0], 4))
+    cols["y"].append(round(x[1], 4))
+    cols["theta"].append(round(x[2], 5))
+    cols["speed_mps"].append(round(math.hypot(x[3], x[4]), 4))
+    cols["v_ref_mps"].append(round(tel.v_ref_mps, 4))
+    cols["margin_s"].append(None if tel.margin_s is None else round(tel.margin_s, 3))
+    cols["mode"].append(tel.mode)
+
+
+def _ended(robot: RobotSim, out: RobotOutcome, status: str = "completed") -> None:
+    tel = robot.telemetry()
+    lateness = tel.lateness_s or 0.0
+    delays = robot.delays()
+    shares = lateness_shares(lateness, [d["delay_s"] for d in delays])
+    causes = [
+        {"cause": d["cause"], "delay_s": d["delay_s"], "lateness_share_s": share}
+        for d, share in zip(delays, shares, strict=True)
+    ]
+    if lateness > 0 and not delays:
+        causes.append({"cause": "unknown", "delay_s": 0.0, "lateness_share_s": round(lateness, 3)})
+    out.missions.append(
+        {
+            "id": robot.mission_id,
+            "status": status,
+            "final_lateness_s": round(lateness, 3),
+            "legs": robot.leg_results(),
+            "delays": causes,
+        }
+    )
+    out.delays.extend(causes)
+    out.final_lateness_s = round(lateness, 3)
+
+
+def lateness_shares(lateness_s: float, delays_s: Sequence[float]) -> list[float]:
+    """The final lateness split over the delays that caused it, in proportion to each
+    delay (what the recovery absorbed is absorbed from all alike); sums to the lateness."""
+    total = sum(delays_s)
+    if lateness_s <= 0 or total <= 0:
+        return [0.0 for _ in delays_s]
+    shares = [round(lateness_s * d / total, 3) for d in delays_s]
+    if shares:  # rounding: the largest share takes the last millisecond
+        i = max(range(len(shares)), key=lambda j: delays_s[j])
+        shares[i] = round(shares[i] + round(lateness_s, 3) - sum(shares), 3)
+    return shares

@@ -1,0 +1,256 @@
+"""One shared world: every robot's footprint in every other robot's laser scene, and the
+traffic rules fed from the robots themselves. The offline fleet run and the service use it.
+
+A robot appears to the others as an `Obstacle` whose id is `robot:<id>` and whose
+rectangle is its chassis at its true pose (the lasers add their own noise). The footprints
+are refreshed at the laser rate, so what a robot sees of another is at most one laser
+period (0.1 s) old, plus whatever the transport adds (stated where it is used).
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Iterable, Mapping, Sequence
+from dataclasses import dataclass
+from typing import TYPE_CHECKING, Any
+
+import numpy as np
+
+from sim.geometry import RectSet
+from sim.params import RobotParams
+from sim.planning import MissionPlan
+from sim.traffic import Agent, RouteLeg
+from sim.types import Obstacle, Rect
+
+if TYPE_CHECKING:
+    from sim.robot import RobotSim
+
+ROBOT_PREFIX = "robot:"
+STILL_MPS = 0.02  # [m/s] slower than this, a robot stands still
+
+
+def robot_obstacle_id(robot_id: str) -> str:
+    return f"{ROBOT_PREFIX}{robot_id}"
+
+
+def robot_of(obstacle_id: str) -> str | None:
+    """The robot an obstacle id stands for, or None for anything else."""
+    return obstacle_id[len(ROBOT_PREFIX) :] if obstacle_id.startswith(ROBOT_PREFIX) else None
+
+
+@dataclass(frozen=True, slots=True)
+class RobotState:
+    """What the shared world keeps of one robot: its true pose, and what traffic needs."""
+
+    id: str
+    x: float  # [m] true
+    y: float  # [m]
+    theta: float  # [rad]
+    speed_mps: float
+    t_s: float  # [s] world time of this state
+    margin_s: float | None = None
+    route: tuple[RouteLeg, ...] = ()
+    s_m: float = 0.0  # [m] along the first leg of `route`
+    yielding: bool = False
+    waiting_for: str | None = None  # the robot its lasers stopped it for
+    eta: tuple[tuple[float, float], ...] = ()  # (along [m], in [s]): see `traffic.Agent`
+
+    def footprint(self, robot: RobotParams) -> Rect:
+        return Rect(self.x, self.y, robot.length_m, robot.width_m, self.theta, "robot", self.id)
+
+
+def route_left(
+    plan: MissionPlan, leg_i: int, x: float, y: float
+) -> tuple[tuple[RouteLeg, ...], float]:
+    """The legs a robot still has to drive from leg `leg_i` (0-based) and how far along it
+    the point (x, y) lies [m] (its projection on the leg, clipped to it)."""
+    legs = plan.legs[leg_i:]
+    route = tuple(RouteLeg(lp.index, lp.start.x, lp.start.y, lp.end.x, lp.end.y) for lp in legs)
+    if not route:
+        return (), 0.0
+    first = plan.legs[leg_i]
+    ux, uy = math.cos(first.heading_rad), math.sin(first.heading_rad)
+    s = (x - first.start.x) * ux + (y - first.start.y) * uy
+    return route, min(max(s, 0.0), first.distance_m)
+
+
+def state_of(rid: str, robot: RobotSim, t: float) -> RobotState:
+    """What the shared world keeps of `robot` at world time `t` (true pose, route left)."""
+    x = robot.true_state()
+    tel = robot.telemetry()
+    plan = robot.plan
+    route: tuple[Any, ...] = ()
+    s_m = 0.0
+    eta: tuple[tuple[float, float], ...] = ()
+    if robot.mission_active and plan is not None and tel.leg is not None:
+        route, s_m = route_left(plan, tel.leg - 1, x[0], x[1])
+        if tel.t_s is not None:
+            eta = eta_of(*robot.predicted_profile(tel.t_s), tel.t_s)
+    return RobotState(
+        rid,
+        x[0],
+        x[1],
+        x[2],
+        math.hypot(x[3], x[4]),
+        t,
+        tel.margin_s if robot.mission_active else None,
+        route,
+        s_m,
+        tel.mode == "yielding",
+        robot.waiting_for,
+        eta,
+    )
+
+
+def eta_of(ts: list[float], vs: list[float], tau: float) -> tuple[tuple[float, float], ...]:
+    """(along [m], in [s] from `tau`) breakpoints of a piecewise-linear speed v(t)."""
+    out = [(0.0, 0.0)]
+    along = 0.0
+    for k in range(1, len(ts)):
+        along += 0.5 * (vs[k] + vs[k - 1]) * (ts[k] - ts[k - 1])
+        out.append((along, ts[k] - tau))
+    return tuple(out)
+
+
+class SharedWorld:
+    """Robots' latest true states, the footprints the others see, and how long each has
+    been standing still (the traffic rules stop waiting for one that stands too long)."""
+
+    def __init__(self, robot: RobotParams, view_radius_m: float) -> None:
+        self.robot = robot
+        self.view_radius_m = view_radius_m  # a footprint farther than this is not shown
+        self.states: dict[str, RobotState] = {}
+        self._still_since: dict[str, float] = {}
+        self._obstacles: dict[str, Obstacle] = {}
+
+    def update(self, state: RobotState) -> None:
+        self.states[state.id] = state
+        if state.speed_mps < STILL_MPS:
+            self._still_since.setdefault(state.id, state.t_s)
+        else:
+            self._still_since.pop(state.id, None)
+        self._obstacles[state.id] = Obstacle(
+            robot_obstacle_id(state.id), state.footprint(self.robot), 0.0
+        )
+
+    def remove(self, robot_id: str) -> None:
+        self.states.pop(robot_id, None)
+        self._still_since.pop(robot_id, None)
+        self._obstacles.pop(robot_id, None)
+
+    def still_since(self, robot_id: str) -> float | None:
+        return self._still_since.get(robot_id)
+
+    def view(self, robot_id: str) -> list[Obstacle]:
+        """The other robots' footprints within the view radius of `robot_id`."""
+        me = self.states.get(robot_id)
+        if me is None:
+            return []
+        r2 = self.view_radius_m**2
+        return [
+            o
+            for rid, o in self._obstacles.items()
+            if rid != robot_id and (o.rect.cx - me.x) ** 2 + (o.rect.cy - me.y) ** 2 <= r2
+        ]
+
+    def agents(self) -> list[Agent]:
+        """Every robot as the traffic rules see it."""
+        return [
+            Agent(
+                s.id,
+                s.x,
+                s.y,
+                s.route,
+                s.s_m,
+                s.margin_s,
+                s.speed_mps,
+                self._still_since.get(s.id),
+                s.yielding,
+                s.waiting_for,
+                s.eta,
+            )
+            for s in self.states.values()
+        ]
+
+
+# --------------------------------------------------------------------------- clearance
+
+
+def rect_distance(a: Rect, b: Rect) -> float:
+    """[m] the least distance between two rectangles; 0 when they touch or overlap."""
+    pa, pb = a.corners(), b.corners()
+    if _overlap(pa, pb):
+        return 0.0
+    best = math.inf
+    for pts, poly in ((pa, pb), (pb, pa)):
+        for px, py in pts:
+            for i in range(4):
+                (x0, y0), (x1, y1) = poly[i], poly[(i + 1) % 4]
+                best = min(best, _point_segment(px, py, x0, y0, x1, y1))
+    return best
+
+
+def _point_segment(px: float, py: float, x0: float, y0: float, x1: float, y1: float) -> float:
+    dx, dy = x1 - x0, y1 - y0
+    dd = dx * dx + dy * dy
+    t = 0.0 if dd <= 0 else min(max(((px - x0) * dx + (py - y0) * dy) / dd, 0.0), 1.0)
+    return math.hypot(px - (x0 + t * dx), py - (y0 + t * dy))
+
+
+def _overlap(pa: Sequence[tuple[float, float]], pb: Sequence[tuple[float, float]]) -> bool:
+    """Separating axes of two convex quadrilaterals."""
+    for poly in (pa, pb):
+        for i in range(4):
+            (x0, y0), (x1, y1) = poly[i], poly[(i + 1) % 4]
+            nx, ny = y0 - y1, x1 - x0
+            a = [nx * x + ny * y for x, y in pa]
+            b = [nx * x + ny * y for x, y in pb]
+            if max(a) < min(b) or max(b) < min(a):
+                return False
+    return True
+
+
+def least_clearance(
+    footprints: Mapping[str, Rect], fixtures: RectSet, obstacles: Iterable[Rect], below_m: float
+) -> tuple[float, list[tuple[str, str]]]:
+    """The least distance [m] between any two footprints, and between a footprint and a
+    fixture or an obstacle, where it is below `below_m` (else `below_m`); and the pairs
+    that touch: (robot id, what it touches). Exact: a pair is skipped only when the
+    distance of the centres, less both half diagonals, already exceeds the least found."""
+    best = below_m
+    touching: list[tuple[str, str]] = []
+    items = sorted(footprints.items())
+    fixed = list(obstacles)
+    for i, (ida, ra) in enumerate(items):
+        rad_a = math.hypot(ra.length_m, ra.width_m) / 2
+        for idb, rb in items[i + 1 :]:
+            rad_b = math.hypot(rb.length_m, rb.width_m) / 2
+            if math.hypot(ra.cx - rb.cx, ra.cy - rb.cy) - rad_a - rad_b > best:
+                continue
+            d = rect_distance(ra, rb)
+            best = min(best, d)
+            if d <= 0.0:
+                touching.append((ida, robot_obstacle_id(idb)))
+        for rf in fixed:
+            rad_f = math.hypot(rf.length_m, rf.width_m) / 2
+            if math.hypot(ra.cx - rf.cx, ra.cy - rf.cy) - rad_a - rad_f > best:
+                continue
+            d = rect_distance(ra, rf)
+            best = min(best, d)
+            if d <= 0.0:
+                touching.append((ida, rf.name or rf.kind))
+        near = fixtures.near(ra.cx, ra.cy, best + rad_a) if len(fixtures) else fixtures
+        if len(near):
+            corners = ra.corners()
+            d_fix = min(
+                float(
+                    near.segment_distances(
+                        np.array(corners[k]), np.array(corners[(k + 1) % 4])
+                    ).min()
+                )
+                for k in range(4)
+            )
+            best = min(best, d_fix)
+            if d_fix <= 0.0:
+                touching.append((ida, "fixture"))
+    return best, touching

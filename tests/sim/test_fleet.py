@@ -1,0 +1,154 @@
+"""Several robots in one world (sim/fleetrun.py): they see each other, yield by margin, and
+every delay names its cause. The full physics: model, controller, sensors, lasers."""
+
+from __future__ import annotations
+
+import math
+import random
+
+import pytest
+
+from sim.fabmap import load_map
+from sim.fleetrun import FleetMission, FleetResult, FleetRobot, FleetSpec, simulate_fleet
+from sim.planning import check_on_map, plan_mission
+from sim.profiles import REC, t_min
+from sim.types import MissionSpec, Pose, Waypoint
+
+PAPER = load_map("paper")
+OPEN = load_map("open")
+P, Q = (50.0, 50.0), (90.0, 0.0)  # the narrow aisle of the paper map (scenario 2 waits in it)
+
+
+def _mission(rid: str, points: list[tuple[float, float]], durations: list[float]) -> FleetMission:
+    return FleetMission(
+        rid, tuple(Waypoint(x, y, 0.0, d) for (x, y), d in zip(points, durations, strict=True))
+    )
+
+
+def _yielders(result: FleetResult) -> list[str]:
+    return [rid for rid, o in result.robots.items() if "yielding" in o.timeline["mode"]]
+
+
+def _causes_sum_to_lateness(result: FleetResult) -> None:
+    for o in result.robots.values():
+        for m in o.missions:
+            if m["status"] != "completed":
+                continue
+            shares = sum(d["lateness_share_s"] for d in m["delays"])
+            assert shares == pytest.approx(m["final_lateness_s"], abs=0.002), m
+
+
+@pytest.fixture(scope="module")
+def head_on() -> FleetResult:
+    """a and b meet head-on in the narrow aisle; b has the smaller margin."""
+    spec = FleetSpec(
+        robots=(FleetRobot("a", Pose(50, 56, 0)), FleetRobot("b", Pose(96, -1, 0))),
+        missions=(
+            _mission("a", [P, Q, (90, -8)], [15, 85, 15]),
+            _mission("b", [Q, P, (44, 56)], [15, 70, 15]),
+        ),
+    )
+    return simulate_fleet(spec, PAPER)
+
+
+def test_head_on_in_the_narrow_aisle_one_yields_and_both_complete(head_on: FleetResult) -> None:
+    r = head_on
+    assert [m["status"] for o in r.robots.values() for m in o.missions] == ["completed"] * 2
+    assert r.collisions == [] and r.deadlocks == []
+    assert r.min_clearance_m > 0.0
+    assert _yielders(r) == ["a"]  # the larger margin waits
+    a = r.robots["a"]
+    causes = {d["cause"] for d in a.delays}
+    assert causes == {"robot:b"}
+    assert r.robots["b"].delays == [] or all(d["delay_s"] < 0.5 for d in r.robots["b"].delays)
+    _causes_sum_to_lateness(r)
+
+
+def test_the_yield_waits_before_the_aisle_and_its_margin_is_honest(head_on: FleetResult) -> None:
+    a = head_on.robots["a"]
+    tl = a.timeline
+    held = [i for i, m in enumerate(tl["mode"]) if m == "yielding"]
+    # it waited on its first leg, short of the aisle's mouth at (50, 50)
+    assert min(tl["y"][i] for i in held) > P[1] + 1.0
+    # once the yield was over, -margin is its final lateness
+    after = held[-1] + 1
+    lateness = a.missions[0]["final_lateness_s"]
+    margins = [m for m in tl["margin_s"][after:] if m is not None]
+    assert lateness > 0.0
+    assert -margins[0] == pytest.approx(lateness, abs=0.5)
+
+
+def test_crossing_on_the_open_map() -> None:
+    spec = FleetSpec(
+        robots=(FleetRobot("a", Pose(10, 30, 0)), FleetRobot("b", Pose(30, 10, 0))),
+        missions=(
+            _mission("a", [(50, 30)], [45]),
+            _mission("b", [(30, 50)], [60]),
+        ),
+    )
+    r = simulate_fleet(spec, OPEN)
+    assert [m["status"] for o in r.robots.values() for m in o.missions] == ["completed"] * 2
+    assert r.collisions == [] and r.deadlocks == []
+    assert r.min_clearance_m > 0.0
+    assert _yielders(r) == ["b"]
+    assert {d["cause"] for d in r.robots["b"].delays} == {"robot:a"}
+    _causes_sum_to_lateness(r)
+
+
+def _random_fleet(n: int, seed: int, missions_each: int) -> FleetSpec:
+    """`n` robots at free, distinct starts on the paper map, each with missions of 1-3
+    legs that the map and the recommended limits allow, at 1.3-2 times t_min."""
+    rng = random.Random(seed)
+    xmin, ymin, xmax, ymax = PAPER.bounds
+
+    def free_point() -> tuple[float, float]:
+        while True:
+            x, y = rng.uniform(xmin + 2, xmax - 2), rng.uniform(ymin + 2, ymax - 2)
+            if PAPER.is_free(x, y, 0.9):
+                return x, y
+
+    starts: list[tuple[float, float]] = []
+    while len(starts) < n:
+        p = free_point()
+        if all(math.hypot(p[0] - q[0], p[1] - q[1]) > 3.0 for q in starts):
+            starts.append(p)
+    robots = tuple(FleetRobot(f"r{i:02d}", Pose(*p, 0.0)) for i, p in enumerate(starts))
+    missions: list[FleetMission] = []
+    for robot, start in zip(robots, starts, strict=True):
+        here = start
+        for _ in range(missions_each):
+            for _attempt in range(200):
+                legs = rng.randint(1, 3)
+                pts = [free_point() for _ in range(legs)]
+                # a mission's end must not be another robot's start
+                if any(math.hypot(pts[-1][0] - s[0], pts[-1][1] - s[1]) < 3.0 for s in starts):
+                    continue
+                chain = [here, *pts]
+                lengths = [math.dist(chain[i], chain[i + 1]) for i in range(legs)]
+                if min(lengths) < 3.0 or sum(lengths) > 90.0:
+                    continue
+                wps = tuple(
+                    Waypoint(x, y, 0.0, round(t_min(d, REC) * rng.uniform(1.3, 2.0), 2))
+                    for (x, y), d in zip(pts, lengths, strict=True)
+                )
+                spec = MissionSpec(Pose(*here, 0.0), wps)
+                if check_on_map(spec, PAPER):
+                    continue
+                plan_mission(spec)
+                missions.append(FleetMission(robot.id, wps))
+                here = pts[-1]
+                break
+    return FleetSpec(robots, tuple(missions))
+
+
+def test_twenty_robots_for_ten_minutes_on_the_paper_map() -> None:
+    spec = _random_fleet(20, seed=7, missions_each=4)
+    r = simulate_fleet(spec, PAPER, max_s=600.0)
+    assert r.collisions == []
+    assert [d for d in r.deadlocks if not d["broken"]] == []
+    assert r.min_clearance_m > 0.0
+    ended = [m for o in r.robots.values() for m in o.missions]
+    assert ended
+    for m in ended:
+        assert m["status"] in ("completed", "unfinished"), m
+    _causes_sum_to_lateness(r)
