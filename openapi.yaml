@@ -1924,6 +1924,7 @@ components:
           - stopping
           - waiting
           - bypassing
+          - yielding
           - done
           title: Mode
         mission_id:

@@ -21,8 +21,9 @@ from service.schemas import ENDED_STATUSES, AlertType
 
 Status = Literal["on_plan", "catching_up", "held", "late", "idle"]
 """How a robot is doing, as its colour says: `on_plan` following with margin >= 0,
-`catching_up` on a re-planned profile, `held` stopping, waiting or bypassing for an obstacle,
-`late` margin negative (whatever the mode), `idle` without a mission or done."""
+`catching_up` on a re-planned profile, `held` stopping, waiting or bypassing for an
+obstacle, or yielding to another robot, `late` margin negative (whatever the mode), `idle`
+without a mission or done."""
 
 ALERT_TYPES: frozenset[str] = frozenset(get_args(AlertType))
 
@@ -137,7 +138,7 @@ def robot_status(mode: str | None, margin_s: float | None) -> Status:
         return "late"
     if mode == "recovering":
         return "catching_up"
-    if mode in ("stopping", "waiting", "bypassing"):
+    if mode in ("stopping", "waiting", "bypassing", "yielding"):
         return "held"
     if mode == "following":
         return "on_plan"
