@@ -818,6 +818,34 @@ paths:
                 $ref: '#/components/schemas/Health'
 components:
   schemas:
+    CausePublic:
+      properties:
+        cause:
+          type: string
+          title: Cause
+          description: obstacle:<id>, queue:<mission id> (the wait behind that mission), start (the robot's
+            own start delay, or a due_at out of reach at submit) or unknown
+        lateness_share_s:
+          type: number
+          title: Lateness Share S
+          description: '[s] its share of the final lateness; the shares sum to lateness_s'
+        delay_s:
+          type: number
+          title: Delay S
+          description: '[s] the delay it caused in all, absorbed or not'
+        zone:
+          anyOf:
+          - type: string
+          - type: 'null'
+          title: Zone
+          description: 'the map zone where it happened: the name of the nearest fixture'
+      type: object
+      required:
+      - cause
+      - lateness_share_s
+      - delay_s
+      - zone
+      title: CausePublic
     DisturbanceIn:
       properties:
         at_s:
@@ -1141,6 +1169,25 @@ components:
           type: array
           maxItems: 100
           title: Disturbances
+        due_at:
+          anyOf:
+          - type: string
+            format: date-time
+          - type: 'null'
+          title: Due At
+          description: 'ISO 8601 wall time with a UTC offset (e.g. 2025-01-02T10:42:00+01:00) by which
+            the mission must end, as the MES gives it: its deadline. Without it, the deadline is fixed
+            at submit: the predicted start then plus the legs'' durations'
+        if_late:
+          type: string
+          enum:
+          - accept
+          - reject
+          title: If Late
+          description: 'a due_at that cannot be met even at the max limits from the predicted start: accept
+            the mission (it is flagged at once: a mission_predicted_late alert) or reject it (422 naming
+            the predicted lateness)'
+          default: accept
       additionalProperties: false
       type: object
       required:
@@ -1211,32 +1258,66 @@ components:
             $ref: '#/components/schemas/LegPublic'
           type: array
           title: Legs
+        due_at:
+          anyOf:
+          - type: string
+          - type: 'null'
+          title: Due At
+          description: 'ISO 8601 UTC: the due time given, if any'
         deadline_s:
           type: number
           title: Deadline S
-          description: '[s] planned end of the last leg, since start'
+          description: '[s] the deadline, since the start (the predicted start while queued)'
         deadline_at:
           anyOf:
           - type: string
           - type: 'null'
           title: Deadline At
-          description: ISO 8601 (estimated while queued)
+          description: 'ISO 8601: the deadline, absolute: due_at, or the predicted start at submit plus
+            the legs'' durations; fixed at submit, it never moves'
+        predicted_start_at:
+          anyOf:
+          - type: string
+          - type: 'null'
+          title: Predicted Start At
+          description: 'ISO 8601: predicted while queued; the start once started (null if never)'
+        predicted_end_at:
+          anyOf:
+          - type: string
+          - type: 'null'
+          title: Predicted End At
+          description: 'ISO 8601: predicted while queued or running; the end once ended'
         margin_start_s:
           type: number
           title: Margin Start S
-          description: '[s] the margin at the start'
+          description: '[s] the margin at the start (predicted while queued)'
         margin_s:
           anyOf:
           - type: number
           - type: 'null'
           title: Margin S
-          description: '[s] the live margin (final once ended)'
+          description: '[s] deadline − (earliest end at the max limits): predicted from the predicted
+            start while queued, live while running, final once ended'
+        predicted_lateness_s:
+          anyOf:
+          - type: number
+          - type: 'null'
+          title: Predicted Lateness S
+          description: '[s] max(0, −margin_s) while queued or running; the final lateness once completed'
         lateness_s:
           anyOf:
           - type: number
           - type: 'null'
           title: Lateness S
-          description: '[s] final lateness once ended (0 when on time); predicted while running'
+          description: '[s] against the deadline: final once ended (0 when on time); predicted while running;
+            null while queued (see predicted_lateness_s)'
+        causes:
+          items:
+            $ref: '#/components/schemas/CausePublic'
+          type: array
+          title: Causes
+          description: a completed mission's lateness split by cause (the shares sum to lateness_s); empty
+            before
         leg:
           anyOf:
           - type: integer
@@ -1288,11 +1369,16 @@ components:
       - waypoints
       - disturbances
       - legs
+      - due_at
       - deadline_s
       - deadline_at
+      - predicted_start_at
+      - predicted_end_at
       - margin_start_s
       - margin_s
+      - predicted_lateness_s
       - lateness_s
+      - causes
       - created_at
       - start_at
       - started_at
@@ -1301,7 +1387,8 @@ components:
       - events
       title: MissionDetail
       examples:
-      - created_at: '2025-01-02T03:04:05.000Z'
+      - causes: []
+        created_at: '2025-01-02T03:04:05.000Z'
         deadline_at: '2025-01-02T03:07:05.000Z'
         deadline_s: 180
         disturbances:
@@ -1341,6 +1428,9 @@ components:
         margin_s: 48.2
         margin_start_s: 48.2
         policy: asap
+        predicted_end_at: '2025-01-02T03:07:05.000Z'
+        predicted_lateness_s: 0.0
+        predicted_start_at: '2025-01-02T03:04:05.000Z'
         robot_id: amr-1
         start:
           theta: 0
@@ -1388,7 +1478,8 @@ components:
       title: MissionPage
       examples:
       - missions:
-        - created_at: '2025-01-02T03:04:05.000Z'
+        - causes: []
+          created_at: '2025-01-02T03:04:05.000Z'
           deadline_at: '2025-01-02T03:07:05.000Z'
           deadline_s: 180
           disturbances:
@@ -1421,6 +1512,9 @@ components:
           margin_s: 48.2
           margin_start_s: 48.2
           policy: asap
+          predicted_end_at: '2025-01-02T03:07:05.000Z'
+          predicted_lateness_s: 0.0
+          predicted_start_at: '2025-01-02T03:04:05.000Z'
           robot_id: amr-1
           start:
             theta: 0
@@ -1484,32 +1578,66 @@ components:
             $ref: '#/components/schemas/LegPublic'
           type: array
           title: Legs
+        due_at:
+          anyOf:
+          - type: string
+          - type: 'null'
+          title: Due At
+          description: 'ISO 8601 UTC: the due time given, if any'
         deadline_s:
           type: number
           title: Deadline S
-          description: '[s] planned end of the last leg, since start'
+          description: '[s] the deadline, since the start (the predicted start while queued)'
         deadline_at:
           anyOf:
           - type: string
           - type: 'null'
           title: Deadline At
-          description: ISO 8601 (estimated while queued)
+          description: 'ISO 8601: the deadline, absolute: due_at, or the predicted start at submit plus
+            the legs'' durations; fixed at submit, it never moves'
+        predicted_start_at:
+          anyOf:
+          - type: string
+          - type: 'null'
+          title: Predicted Start At
+          description: 'ISO 8601: predicted while queued; the start once started (null if never)'
+        predicted_end_at:
+          anyOf:
+          - type: string
+          - type: 'null'
+          title: Predicted End At
+          description: 'ISO 8601: predicted while queued or running; the end once ended'
         margin_start_s:
           type: number
           title: Margin Start S
-          description: '[s] the margin at the start'
+          description: '[s] the margin at the start (predicted while queued)'
         margin_s:
           anyOf:
           - type: number
           - type: 'null'
           title: Margin S
-          description: '[s] the live margin (final once ended)'
+          description: '[s] deadline − (earliest end at the max limits): predicted from the predicted
+            start while queued, live while running, final once ended'
+        predicted_lateness_s:
+          anyOf:
+          - type: number
+          - type: 'null'
+          title: Predicted Lateness S
+          description: '[s] max(0, −margin_s) while queued or running; the final lateness once completed'
         lateness_s:
           anyOf:
           - type: number
           - type: 'null'
           title: Lateness S
-          description: '[s] final lateness once ended (0 when on time); predicted while running'
+          description: '[s] against the deadline: final once ended (0 when on time); predicted while running;
+            null while queued (see predicted_lateness_s)'
+        causes:
+          items:
+            $ref: '#/components/schemas/CausePublic'
+          type: array
+          title: Causes
+          description: a completed mission's lateness split by cause (the shares sum to lateness_s); empty
+            before
         leg:
           anyOf:
           - type: integer
@@ -1556,11 +1684,16 @@ components:
       - waypoints
       - disturbances
       - legs
+      - due_at
       - deadline_s
       - deadline_at
+      - predicted_start_at
+      - predicted_end_at
       - margin_start_s
       - margin_s
+      - predicted_lateness_s
       - lateness_s
+      - causes
       - created_at
       - start_at
       - started_at
@@ -1568,7 +1701,8 @@ components:
       - reason
       title: MissionPublic
       examples:
-      - created_at: '2025-01-02T03:04:05.000Z'
+      - causes: []
+        created_at: '2025-01-02T03:04:05.000Z'
         deadline_at: '2025-01-02T03:07:05.000Z'
         deadline_s: 180
         disturbances:
@@ -1601,6 +1735,9 @@ components:
         margin_s: 48.2
         margin_start_s: 48.2
         policy: asap
+        predicted_end_at: '2025-01-02T03:07:05.000Z'
+        predicted_lateness_s: 0.0
+        predicted_start_at: '2025-01-02T03:04:05.000Z'
         robot_id: amr-1
         start:
           theta: 0

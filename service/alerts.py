@@ -40,6 +40,7 @@ class AlertEngine:
         self.enter_s = enter_s
         self.recover_s = recover_s
         self._state: dict[str, _MissionAlertState] = {}
+        self._predicted_late: set[str] = set()  # queued missions inside such an episode
 
     def is_negative(self, mission_id: str) -> bool:
         st = self._state.get(mission_id)
@@ -150,8 +151,39 @@ class AlertEngine:
     ) -> list[Alert]:
         return [_alert("worker_failed", robot_id, mission_id, t_s, time, margin_s, message)]
 
+    def on_prediction(
+        self, robot_id: str, mission_id: str, time: str, margin_s: float, why: str
+    ) -> list[Alert]:
+        """A queued mission's predicted margin: mission_predicted_late when it drops below
+        `enter_s`, before the mission starts; it re-arms once the margin is back at
+        `recover_s`. `why`: what makes it late, said in the alert."""
+        out: list[Alert] = []
+        if mission_id not in self._predicted_late and margin_s < self.enter_s:
+            self._predicted_late.add(mission_id)
+            out.append(
+                _alert(
+                    "mission_predicted_late",
+                    robot_id,
+                    mission_id,
+                    None,
+                    time,
+                    margin_s,
+                    f"Mission {mission_id} on robot {robot_id} is predicted "
+                    f"{_fmt(max(0.0, -margin_s))} s late before it starts (margin "
+                    f"{_fmt(margin_s)} s): {why}",
+                )
+            )
+        elif mission_id in self._predicted_late and margin_s >= self.recover_s:
+            self._predicted_late.discard(mission_id)
+        return out
+
+    def left_queue(self, mission_id: str) -> None:
+        """The mission started: its margin is the running one's from now on."""
+        self._predicted_late.discard(mission_id)
+
     def forget(self, mission_id: str) -> None:
         self._state.pop(mission_id, None)
+        self._predicted_late.discard(mission_id)
 
 
 def _alert(

@@ -8,7 +8,7 @@ computes T_rem in O(1) from the precomputed suffix sums.
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from typing import Any
 
 from sim import profiles
@@ -60,7 +60,8 @@ class LegPlan:
 
 @dataclass(frozen=True, slots=True)
 class MissionPlan:
-    """Every leg planned; `deadline_s` is the planned end of the last leg."""
+    """Every leg planned; `deadline_s` is when the mission must end (the planned end of
+    the last leg, unless `on_schedule` gave it a deadline of its own)."""
 
     legs: tuple[LegPlan, ...]
     deadline_s: float
@@ -75,6 +76,11 @@ class MissionPlan:
         here = profiles.min_time_s(s_m, v_mps, lp.distance_m, self.max_limits)
         return here + self._suffix_max_s[leg + 1]
 
+    @property
+    def min_duration_s(self) -> float:
+        """[s] least time for every leg at the max limits, each from rest to rest."""
+        return self._suffix_max_s[0]
+
     def remaining_after(self, leg: int) -> float:
         """[s] least time for the legs after `leg` (0-based) at the max limits."""
         return self._suffix_max_s[leg + 1]
@@ -82,6 +88,34 @@ class MissionPlan:
     def margin(self, t_s: float, leg: int, s_m: float, v_mps: float) -> float:
         """margin(t) = deadline - (t + T_rem(t)) [s]."""
         return self.deadline_s - (t_s + self.remaining_time(leg, s_m, v_mps))
+
+
+def on_schedule(plan: MissionPlan, deadline_s: float) -> MissionPlan:
+    """The plan of a mission that must end by `deadline_s` [s since its start].
+
+    The margin and the lateness count from `deadline_s`. When it falls before the last
+    leg's planned end, the mission starts behind its schedule: every leg is planned that
+    much earlier, so that the robot recovers the late start at the max limits as it
+    recovers any delay. When it falls after, the legs keep their planned times (the robot
+    does not wait for its schedule to come). Idempotent.
+    """
+    late_s = plan.legs[-1].planned_end_s - deadline_s
+    legs = plan.legs
+    if late_s > 0:
+        legs = tuple(
+            replace(
+                leg,
+                planned_start_s=leg.planned_start_s - late_s,
+                planned_end_s=leg.planned_end_s - late_s,
+                profile=replace(leg.profile, t0=leg.profile.t0 - late_s),
+            )
+            for leg in plan.legs
+        )
+    if late_s <= 0 and deadline_s == plan.deadline_s:
+        return plan
+    return replace(
+        plan, legs=legs, deadline_s=deadline_s, margin_start_s=deadline_s - plan.min_duration_s
+    )
 
 
 def _finite(value: float, where: str, problems: list[LegProblem], index: int | None) -> bool:

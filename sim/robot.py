@@ -23,7 +23,14 @@ from sim import model, profiles
 from sim.estimator import Estimator
 from sim.params import SimConfig
 from sim.placement import ahead_of_robot, half_extents
-from sim.planning import LegPlan, MissionPlan, PlanError, check_on_map, plan_mission
+from sim.planning import (
+    LegPlan,
+    MissionPlan,
+    PlanError,
+    check_on_map,
+    on_schedule,
+    plan_mission,
+)
 from sim.profiles import Profile
 from sim.types import Action, Disturbance, Event, MissionSpec, Mode, Obstacle, Pose, Rect
 from sim.world import FabMap, LaserRig, LaserScan, RectSet, lateral_clearance, unexplained_hits
@@ -276,17 +283,25 @@ class RobotSim:
     # ------------------------------------------------------------------ missions
 
     def start_mission(
-        self, spec: MissionSpec, mission_id: str, plan: MissionPlan | None = None
+        self,
+        spec: MissionSpec,
+        mission_id: str,
+        plan: MissionPlan | None = None,
+        deadline_s: float | None = None,
     ) -> MissionPlan:
         """Plan `spec` and start it now. Raises PlanError when a leg is shorter than its
         t_min or crosses the map's fixtures; `spec.start` is overridden by nothing: it must
         be where the robot is (within 0.1 m). `plan`: the plan of `spec` made and checked
-        on this map already (by the API, at this robot's limits), used as it is."""
+        on this map already (by the API, at this robot's limits), used as it is.
+        `deadline_s` [s from now]: when the mission must end, if not at its planned end
+        (`sim.planning.on_schedule`: a late start is recovered like any delay)."""
         if plan is None:
             plan = plan_mission(spec, self.config.rec, self.config.max)
             problems = check_on_map(spec, self.fab_map)
             if problems:
                 raise PlanError(problems)
+        if deadline_s is not None:
+            plan = on_schedule(plan, deadline_s)
         here = self.pose()
         if math.hypot(spec.start.x - here.x, spec.start.y - here.y) > 0.1:
             raise ValueError(

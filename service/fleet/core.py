@@ -116,6 +116,7 @@ class Fleet:
         self.obstacles.expire()
         for r in self._robots.by_id.values():
             self.missions.maybe_start(r)
+        self.missions.reschedule_due()
 
     def shutdown(self) -> None:
         self.missions.shutdown()

@@ -8,8 +8,10 @@ from collections.abc import Sequence
 
 from service.alerts import AlertEngine
 from service.clock import Clock, iso_from_unix
+from service.fleet.causes import UNKNOWN, obstacle_cause
 from service.fleet.missions import MissionBook
 from service.fleet.obstacles import Obstacles
+from service.fleet.onmap import nearest_fixture
 from service.fleet.publish import Publisher
 from service.fleet.robots import Robots
 from service.fleet.state import MissionState, RobotState
@@ -115,6 +117,10 @@ class Ingest:
             rec.leg = tel.leg
             rec.t_s = t_s
             rec.last_seen_at = when
+            if margin is not None:
+                rec.predicted_lateness_s = rec.lateness_s
+                m.causes.sample(margin)
+                self.missions.mark(r)
             if t_s is not None:
                 self.publish.alerts(
                     self.alerts.on_sample(r.id, m.id, t_s, when, margin, rec.deadline_s)
@@ -185,6 +191,8 @@ class Ingest:
         m = self.missions.live.get(mission_id) if mission_id is not None else None
         when = self.mission_time(m, t_s)
         data: dict[str, object] = jsonable(raw)
+        if m is not None and kind in ("obstacle_detected", "obstacle_cleared"):
+            self._delay_cause(r, m, kind, data)
         if kind == "profile":
             reason = data.get("reason")
             msg = ProfileMsg(
@@ -204,6 +212,29 @@ class Ingest:
             self._leg_completed(m, data)
         elif kind == "mission_completed":
             self._mission_completed(r, m, t_s, when, data)
+
+    def _delay_cause(
+        self, r: RobotState, m: MissionState, kind: str, data: dict[str, object]
+    ) -> None:
+        """Name what delays the robot in the event (`data["cause"]`), and book the
+        mission's lateness to it from its detection to its clearing."""
+        if kind == "obstacle_cleared":
+            cause = m.causes.current
+            m.causes.end(cause, _number(data.get("delay_s")) or 0.0)
+            data["cause"] = cause
+            return
+        given = data.get("obstacle_id")
+        oid = given if isinstance(given, str) else None
+        x, y = r.pose.x, r.pose.y
+        leg = data.get("leg")
+        distance = _number(data.get("distance_m"))
+        if isinstance(leg, int) and 1 <= leg <= len(m.plan.legs) and distance is not None:
+            heading = m.plan.legs[leg - 1].heading_rad  # the hit lies ahead along the leg
+            hx, hy = x + distance * math.cos(heading), y + distance * math.sin(heading)
+            oid = oid or self.obstacles.met_at(m.id, hx, hy)
+        cause = obstacle_cause(oid) if oid is not None else UNKNOWN
+        m.causes.begin(cause, nearest_fixture(self.obstacles.fab_map, x, y))
+        data["cause"] = cause
 
     def _leg_completed(self, m: MissionState, data: dict[str, object]) -> None:
         idx = data.get("index")  # 1-based, as everywhere on the API

@@ -11,7 +11,7 @@ import math
 from dataclasses import replace
 from datetime import datetime
 from functools import partial
-from typing import TYPE_CHECKING
+from typing import TYPE_CHECKING, Any
 
 from service.alerts import AlertEngine
 from service.clock import Clock, iso_from_unix
@@ -23,9 +23,16 @@ from service.errors import (
     plan_error_list,
     plan_errors,
 )
-from service.fleet.onmap import outside_map_error, queue_horizon_error
+from service.fleet.onmap import nearest_fixture, outside_map_error, queue_horizon_error
 from service.fleet.publish import Publisher
 from service.fleet.robots import Robots
+from service.fleet.schedule import (
+    Prediction,
+    Queued,
+    predict,
+    queued_end_world,
+    running_end_world,
+)
 from service.fleet.state import MissionState, RobotState
 from service.fleet.status import MissionStatus, check_transition
 from service.fleet.views import live_public, try_detail, try_public
@@ -37,7 +44,7 @@ from service.store.writer import Store
 from service.util import new_id, unix_of
 from service.workers.backend import WorkerBackend
 from service.workers.protocol import StartedRec, StartFailedRec
-from sim.planning import PlanError, check_on_map, plan_mission
+from sim.planning import PlanError, check_on_map, on_schedule, plan_mission
 from sim.types import Disturbance, MissionSpec, Pose, Waypoint
 
 if TYPE_CHECKING:
@@ -48,6 +55,8 @@ if TYPE_CHECKING:
 log = logging.getLogger(__name__)
 
 START_TOLERANCE_M = 0.1  # [m] a given `start` must be this near where the mission begins
+RESCHEDULE_PERIOD_S = 0.5  # [s] wall: a queue is predicted again at most this often
+PREDICTION_STEP_S = 0.01  # [s] a queued mission's prediction that moves more is streamed
 S, Q, R = MissionStatus, MissionStatus.QUEUED, MissionStatus.RUNNING
 
 
@@ -89,6 +98,8 @@ class MissionBook:
         self.fab_map = fab_map
         self.live = live  # queued and running, by id
         self.idempotency: dict[str, tuple[str, str]] = {}  # key -> (body hash, mission id)
+        self._dirty: set[str] = set()  # robots whose queue is due to be predicted again
+        self._rescheduled: dict[str, float] = {}  # robot -> [s] unix of its last prediction
 
     # --- the lifecycle -------------------------------------------------------------
 
@@ -215,6 +226,17 @@ class MissionBook:
         )
         if too_late is not None:
             raise Invalid([too_late])
+        due_iso = None
+        if body.due_at is not None:
+            deadline_unix = unix_of(body.due_at)
+            deadline_world = self.clock.world_of_unix(deadline_unix)
+            due_iso = iso_from_unix(deadline_unix)
+        else:
+            deadline_world = expected + plan.deadline_s
+            deadline_unix = self.clock.wall_of(deadline_world)
+        margin = deadline_world - (expected + plan.min_duration_s)
+        if margin < 0 and body.if_late == "reject":
+            raise Invalid([_unreachable(due_iso or "", -margin, self.clock.iso(expected))])
         record = MissionRecord(
             id=mid,
             robot_id=r.id,
@@ -223,23 +245,37 @@ class MissionBook:
             start=spec.start,
             waypoints=spec.waypoints,
             disturbances=spec.disturbances,
-            deadline_s=plan.deadline_s,
-            margin_start_s=plan.margin_start_s,
+            deadline_s=deadline_world - expected,
+            margin_start_s=margin,
             speed=self.clock.speed,
-            margin_s=plan.margin_start_s,
+            margin_s=margin,
             created_at=iso_from_unix(now_unix),
             created_unix=now_unix,
             start_at=start_at_iso,
             expected_start_unix=self.clock.wall_of(expected),
             idempotency_key=idempotency_key,
             body_hash=raw_hash if idempotency_key else None,
+            due_at=due_iso,
+            deadline_unix=deadline_unix,
+            submitted_start_unix=self.clock.wall_of(expected),
+            submitted_margin_s=margin,
+            predicted_lateness_s=max(0.0, -margin),
         )
         legs = [LegRecord.of_plan(mid, leg) for leg in plan.legs]
-        m = MissionState(record, legs, spec, plan, start_at_world=start_at_world)
+        m = MissionState(
+            record,
+            legs,
+            spec,
+            plan,
+            deadline_world=deadline_world,
+            submitted_start_world=expected,
+            start_at_world=start_at_world,
+        )
         self.live[mid] = m
         r.queue.append(mid)
         if idempotency_key is not None:
             self.idempotency[idempotency_key] = (raw_hash, mid)
+        self.reschedule(r, publish=False)
         await self.store.call(lambda conn: missions_db.insert(conn, record, legs))
         self._publish(m)
         self.maybe_start(r)
@@ -270,29 +306,113 @@ class MissionBook:
 
     # --- queue ---------------------------------------------------------------------
 
-    def expected_end_world(self, r: RobotState) -> float:
-        """When the robot's queue is expected to be done, in world time."""
-        t = self.clock.now()
-        for mid in [*([r.mission_id] if r.mission_id else []), *r.queue]:
-            m = self.live[mid]
-            begin = m.started_world if m.started_world is not None else t
-            if m.start_at_world is not None and m.started_world is None:
-                begin = max(begin, m.start_at_world)
-            t = max(t, begin + m.record.deadline_s)
-        return t
+    def _queued(self, m: MissionState) -> Queued:
+        return Queued(
+            m.id,
+            m.deadline_world,
+            m.plan.legs[-1].planned_end_s - m.plan.legs[0].planned_start_s,
+            m.plan.min_duration_s,
+            m.start_at_world,
+        )
 
-    def _reestimate_queue(self, r: RobotState, end_unix: float) -> None:
-        """The robot's mission has started: its queue now starts from that mission's real
-        deadline, not from the estimate made when each was queued."""
-        for mid in r.queue:
-            q = self.live[mid]
-            begin = end_unix
-            if q.start_at_world is not None:
-                begin = max(begin, self.clock.wall_of(q.start_at_world))
-            if q.record.expected_start_unix != begin:
-                q.record.expected_start_unix = begin
-                self._save(q, "expected_start_unix")
-            end_unix = begin + q.record.deadline_s / q.record.speed
+    def _free(self, r: RobotState) -> tuple[float, str | None]:
+        """When the robot is predicted to be free for its queue, and the mission it is
+        busy with until then (None: it is free now)."""
+        now = self.clock.now()
+        m = self.live.get(r.mission_id) if r.mission_id is not None else None
+        if m is None:
+            return now, None
+        if m.started_world is None:  # the start is on its way
+            return queued_end_world(now, self._queued(m)), m.id
+        rec = m.record
+        margin = rec.margin_s if rec.margin_s is not None else m.plan.margin_start_s
+        end = running_end_world(
+            m.started_world, m.plan.legs[-1].planned_end_s, m.deadline_world, margin
+        )
+        return max(end, now), m.id
+
+    def predictions(self, r: RobotState) -> list[Prediction]:
+        free, ahead = self._free(r)
+        return predict(free, ahead, [self._queued(self.live[mid]) for mid in r.queue])
+
+    def expected_end_world(self, r: RobotState) -> float:
+        """When the robot's queue is predicted to be done, in world time."""
+        preds = self.predictions(r)
+        return preds[-1].end_world_s if preds else self._free(r)[0]
+
+    def mark(self, r: RobotState) -> None:
+        """The robot's running prediction changed: its queue is predicted again soon."""
+        if r.queue:
+            self._dirty.add(r.id)
+
+    def reschedule_due(self) -> None:
+        """Predict again the queues whose running mission changed its prediction, each at
+        most once per RESCHEDULE_PERIOD_S of wall time."""
+        now = self.clock.unix_now()
+        for rid in list(self._dirty):
+            if now - self._rescheduled.get(rid, -math.inf) < RESCHEDULE_PERIOD_S:
+                continue
+            self._dirty.discard(rid)
+            r = self.robots.by_id.get(rid)
+            if r is not None:
+                self.reschedule(r)
+
+    def reschedule(self, r: RobotState, publish: bool = True) -> None:
+        """Predict the robot's queue again; stream each queued mission whose prediction
+        moved, and raise mission_predicted_late for one whose margin went negative."""
+        self._rescheduled[r.id] = self.clock.unix_now()
+        self._dirty.discard(r.id)
+        running = self.live.get(r.mission_id) if r.mission_id is not None else None
+        free, _ = self._free(r)
+        if running is not None and running.started_world is not None:
+            running.record.predicted_end_unix = self.clock.wall_of(free)
+        when = iso_from_unix(self.clock.unix_now())
+        for p in self.predictions(r):
+            m = self.live[p.mission_id]
+            rec = m.record
+            start_unix = self.clock.wall_of(p.start_world_s)
+            end_unix = self.clock.wall_of(p.end_world_s)
+            moved = (
+                rec.expected_start_unix is None
+                or abs(start_unix - rec.expected_start_unix) * rec.speed > PREDICTION_STEP_S
+                or rec.predicted_end_unix is None
+                or abs(end_unix - rec.predicted_end_unix) * rec.speed > PREDICTION_STEP_S
+                or rec.margin_s is None
+                or abs(p.margin_s - rec.margin_s) > PREDICTION_STEP_S
+            )
+            if moved:
+                rec.expected_start_unix = start_unix
+                rec.predicted_end_unix = end_unix
+                rec.deadline_s = m.deadline_world - p.start_world_s
+                rec.margin_s = rec.margin_start_s = p.margin_s
+                rec.predicted_lateness_s = p.lateness_s
+                if publish:
+                    self._publish(m)
+            self.publish.alerts(
+                self.alerts.on_prediction(r.id, m.id, when, p.margin_s, self._why_late(m, p))
+            )
+
+    def _why_late(self, m: MissionState, p: Prediction) -> str:
+        """What makes a queued mission late, in words: the mission ahead and its cause."""
+        if m.start_at_world is not None and p.start_world_s <= m.start_at_world:
+            return f"its start_at ({m.record.start_at}) leaves too little time before its deadline."
+        if p.ahead_id is None:
+            return "its deadline cannot be met even at the max limits from now."
+        ahead = self.live.get(p.ahead_id)
+        if ahead is None:
+            return f"it starts after mission {p.ahead_id}."
+        lateness = max(0.0, -(ahead.record.margin_s or 0.0))
+        if ahead.started_world is None:
+            cause = (
+                f"which is itself queued and predicted {lateness:.1f} s late"
+                if lateness > 0
+                else "which is itself queued"
+            )
+        elif lateness > 0:
+            cause = f"which is predicted {lateness:.1f} s late because of {ahead.causes.leading()}"
+        else:
+            cause = "which is on time but ends too late for this deadline"
+        return f"it starts after mission {p.ahead_id} on the same robot, {cause}."
 
     def maybe_start(self, r: RobotState) -> None:
         """Send the robot its next queued mission, if it is free and the mission is due."""
@@ -304,7 +424,15 @@ class MissionBook:
         r.queue.popleft()
         r.mission_id = m.id
         m.starting = True
-        self.backend.start_mission(r.id, m.id, m.spec, m.plan)
+        self.alerts.left_queue(m.id)
+        self.backend.start_mission(
+            r.id, m.id, m.spec, m.plan, m.deadline_world, self.start_from(r, m)
+        )
+
+    def start_from(self, r: RobotState, m: MissionState) -> float:
+        """[s] The world time the mission starts at: when the robot became free for it."""
+        created = self.clock.world_of_unix(m.record.created_unix)
+        return max(r.free_world, created, m.start_at_world or -math.inf)
 
     # --- what the robot says -------------------------------------------------------
 
@@ -312,14 +440,18 @@ class MissionBook:
         m = self.live.get(rec.mission_id)
         if m is None or r.mission_id != rec.mission_id:
             return  # cancelled before it started: the cancel is on its way
+        # The plan runs on the mission's schedule, as the worker runs it (the same function
+        # of the same times): a late start is planned as a delay to recover.
+        base = rec.plan if rec.plan is not None else m.plan
+        plan = on_schedule(base, m.deadline_world - rec.world_t_s)
         if rec.plan is not None:  # the robot was elsewhere: it planned again from there
-            m.plan = rec.plan
             m.spec = replace(m.spec, start=rec.start)
-            m.legs = [LegRecord.of_plan(m.id, leg) for leg in rec.plan.legs]
+        if rec.plan is not None or plan.legs is not m.plan.legs:
+            m.legs = [LegRecord.of_plan(m.id, leg) for leg in plan.legs]
             legs = m.legs
             mid = m.id
             self.store.submit(lambda conn: missions_db.replace_legs(conn, mid, legs))
-        plan = m.plan
+        m.plan = plan
         m.started_world = rec.world_t_s
         started_unix = self.clock.wall_of(rec.world_t_s)
         rec_m = m.record
@@ -329,10 +461,23 @@ class MissionBook:
         rec_m.deadline_s = plan.deadline_s
         rec_m.margin_start_s = plan.margin_start_s
         rec_m.margin_s = plan.margin_start_s
+        rec_m.predicted_lateness_s = max(0.0, -plan.margin_start_s)
         rec_m.t_s = 0.0
         rec_m.leg = 1
+        # What the start cost: the wait behind the mission that held the robot past the
+        # predicted start, then the robot's own delay.
+        submitted = m.submitted_start_world
+        ahead = r.freed_by if r.free_world > submitted else None
+        queue_s = max(0.0, min(r.free_world, rec.world_t_s) - submitted) if ahead else 0.0
+        m.causes.started(
+            rec_m.submitted_margin_s if rec_m.submitted_margin_s is not None else 0.0,
+            queue_s,
+            ahead,
+            rec.world_t_s - submitted - queue_s,
+            nearest_fixture(self.fab_map, rec.start.x, rec.start.y),
+        )
         self._to(m, R)
-        self._reestimate_queue(r, started_unix + plan.deadline_s / self.clock.speed)
+        self.reschedule(r)
 
     def on_start_failed(self, r: RobotState, rec: StartFailedRec) -> None:
         m = self.live.get(rec.mission_id)
@@ -340,6 +485,7 @@ class MissionBook:
             return
         if r.mission_id == rec.mission_id:
             r.mission_id = None
+            r.free_world, r.freed_by = self.clock.now(), m.id
         # The robot is not where the mission was checked from (after a cancel, say): the
         # plan from its real pose failed the map or t_min check, so it never drives it.
         reason = f"The plan failed from the robot's actual pose: {rec.message}"
@@ -360,14 +506,21 @@ class MissionBook:
         )
         self._end(m, S.FAILED, None, None, reason)
         self.maybe_start(r)
+        self.reschedule(r)
 
     def on_completed(self, r: RobotState, m: MissionState, t_s: float, lateness_s: float) -> None:
         if r.mission_id == m.id:
             r.mission_id = None
+            if m.started_world is not None:
+                r.free_world, r.freed_by = m.started_world + t_s, m.id
+        rec = m.record
         if lateness_s > 0:
-            m.record.margin_s = -lateness_s
+            rec.margin_s = -lateness_s
+        rec.predicted_lateness_s = lateness_s
+        rec.causes = m.causes.final(lateness_s)
         self._end(m, S.COMPLETED, t_s, lateness_s, None)
         self.maybe_start(r)
+        self.reschedule(r)
 
     # --- cancel, read --------------------------------------------------------------
 
@@ -386,10 +539,12 @@ class MissionBook:
                 t_s = r.tel.t_s if r.tel.t_s is not None and math.isfinite(r.tel.t_s) else None
             self.backend.cancel_mission(r.id, mission_id)
             r.mission_id = None
+            r.free_world, r.freed_by = self.clock.now(), mission_id
         else:
             r.queue.remove(mission_id)
         self._end(m, S.CANCELLED, t_s, None, "Cancelled through the API.")
         self.maybe_start(r)
+        self.reschedule(r)
         return live_public(m)
 
     async def _stored(self, mission_id: str, with_events: bool) -> missions_db.StoredMission | None:
@@ -454,6 +609,21 @@ class MissionBook:
             else:
                 out.append(shown)
         return out, found.next_seq, skipped
+
+
+def _unreachable(due_at: str, late_s: float, start_at: str) -> dict[str, Any]:
+    """The 422 error of a due time that cannot be met, refused by `if_late: reject`."""
+    said = f"due_at {due_at}" if due_at else "the deadline"
+    return field_error(
+        ("body", "due_at"),
+        f"{said} cannot be met: even at the max limits from its predicted start "
+        f"({start_at}) the mission would end {late_s:.2f} s late; give a later due_at, "
+        "or if_late: accept to queue it flagged late",
+        due_at,
+        "due_unreachable",
+        predicted_lateness_s=round(late_s, 3),
+        predicted_start_at=start_at,
+    )
 
 
 def _unshowable(mission_id: str) -> Conflict:

@@ -8,7 +8,7 @@ from typing import TYPE_CHECKING
 
 from service.clock import Clock
 from service.errors import Invalid, NotFound
-from service.fleet.onmap import outside_map_error
+from service.fleet.onmap import nearest_rect, outside_map_error
 from service.fleet.publish import Publisher
 from service.fleet.state import MissionState, RobotState
 from service.messages import ObstacleMsg
@@ -24,6 +24,7 @@ if TYPE_CHECKING:
     from sim.world import FabMap
 
 MAX_TOMBSTONES = 10_000  # removed obstacle ids the workers are told never to resurrect
+MET_WITHIN_M = 0.5  # [m] a detected hit this near an obstacle's outline is that obstacle
 RETIRED_KEEP_S = 600.0  # [s] world time an expired obstacle is still sent to workers
 
 
@@ -115,6 +116,16 @@ class Obstacles:
         return ahead_of_robot(
             self.robot, p.x, p.y, p.theta, mission.plan.legs, leg - 1, ahead_m, depth_m, offset_m
         )
+
+    def met_at(self, mission_id: str | None, x: float, y: float) -> str | None:
+        """The id of the obstacle that a robot on `mission_id` saw at (x, y): the nearest
+        one it can meet, within a laser beam gap of the point; None if none is."""
+        seen = (
+            (o.id, o.rect)
+            for o in [*self.live.values(), *self.retired.values()]
+            if o.seen_by(mission_id)
+        )
+        return nearest_rect(seen, x, y, MET_WITHIN_M)
 
     def add(self, o: Obstacle, robot_id: str | None) -> None:
         """A new obstacle: from the API, or spawned by a mission's script."""

@@ -10,7 +10,7 @@ from service.errors import field_error
 from service.fleet.state import RobotState
 from service.schemas import QUEUE_HORIZON_DAYS
 from sim.params import RobotParams
-from sim.types import Pose
+from sim.types import Pose, Rect
 
 if TYPE_CHECKING:
     from sim.world import FabMap
@@ -58,3 +58,30 @@ def queue_horizon_error(end_unix: float, now_unix: float) -> dict[str, Any] | No
         None,
         "queue_too_long",
     )
+
+
+def _rect_distance_m(rect: Rect, x: float, y: float) -> float:
+    """[m] from (x, y) to the rectangle (0 inside it)."""
+    c, s = math.cos(rect.yaw), math.sin(rect.yaw)
+    dx, dy = x - rect.cx, y - rect.cy
+    u, v = c * dx + s * dy, -s * dx + c * dy
+    return math.hypot(max(abs(u) - rect.length_m / 2, 0.0), max(abs(v) - rect.width_m / 2, 0.0))
+
+
+def nearest_fixture(fab_map: FabMap, x: float, y: float) -> str | None:
+    """The map zone of a point: the name of the fixture nearest to it (None on a map
+    without fixtures)."""
+    best = min(fab_map.fixtures, key=lambda f: _rect_distance_m(f, x, y), default=None)
+    return None if best is None else best.name or best.kind
+
+
+def nearest_rect(
+    rects: Iterable[tuple[str, Rect]], x: float, y: float, within_m: float
+) -> str | None:
+    """The id of the rectangle nearest to (x, y), if one is within `within_m`."""
+    best: tuple[float, str] | None = None
+    for rid, rect in rects:
+        d = _rect_distance_m(rect, x, y)
+        if d <= within_m and (best is None or d < best[0]):
+            best = (d, rid)
+    return None if best is None else best[1]

@@ -2,10 +2,12 @@
 
 from __future__ import annotations
 
+import math
 from collections import deque
 from dataclasses import dataclass, field
 from typing import TYPE_CHECKING
 
+from service.fleet.causes import Attribution
 from service.fleet.status import MissionStatus
 from service.store.records import LegRecord, MissionRecord
 
@@ -29,6 +31,8 @@ class RobotState:
     replay_until: int = -1  # after a restart, records up to this step are repeats
     ckpt: Checkpoint | None = None
     profile: ProfileMsg | None = None  # the latest profile message, for snapshots
+    free_world: float = -math.inf  # [s] world time its last mission ended
+    freed_by: str | None = None  # that mission
 
 
 @dataclass(slots=True)
@@ -38,10 +42,13 @@ class MissionState:
     record: MissionRecord
     legs: list[LegRecord]
     spec: MissionSpec  # start: where it was planned from
-    plan: MissionPlan  # the plan the robot runs
+    plan: MissionPlan  # the plan the robot runs (on its schedule once started)
+    deadline_world: float  # [s] world time by which it must end, fixed at submit
+    submitted_start_world: float  # [s] its predicted start when it was submitted
     start_at_world: float | None = None  # [s] world time before which it does not start
     started_world: float | None = None  # [s] world time at its t_s = 0
     starting: bool = False  # the start command is out, no answer yet
+    causes: Attribution = field(default_factory=Attribution)
 
     @property
     def id(self) -> str:

@@ -7,9 +7,11 @@ import logging
 
 from service.clock import iso_from_unix
 from service.fleet.state import MissionState, RobotState
+from service.fleet.status import MissionStatus
 from service.schemas import (
     TIME_MAX_UNIX,
     TIME_MIN_UNIX,
+    CausePublic,
     EventPublic,
     LegPublic,
     MissionDetail,
@@ -75,8 +77,13 @@ def iso_in_bounds(unix_s: float) -> str | None:
     return iso_from_unix(unix_s)
 
 
+def _unix_iso(unix_s: float | None) -> str | None:
+    return None if unix_s is None else iso_in_bounds(unix_s)
+
+
 def _mission_fields(m: MissionRecord, legs: list[LegRecord]) -> dict[str, object]:
     t0 = m.started_unix if m.started_unix is not None else m.expected_start_unix
+    queued = m.status is MissionStatus.QUEUED
 
     def at(t_s: float | None) -> str | None:
         if t_s is None or t0 is None:
@@ -110,11 +117,26 @@ def _mission_fields(m: MissionRecord, legs: list[LegRecord]) -> dict[str, object
             )
             for leg in legs
         ],
+        "due_at": m.due_at,
         "deadline_s": m.deadline_s,
-        "deadline_at": at(m.deadline_s),
+        "deadline_at": at(m.deadline_s)
+        if m.deadline_unix is None
+        else iso_in_bounds(m.deadline_unix),
+        "predicted_start_at": _unix_iso(t0 if m.started_unix is not None or queued else None),
+        "predicted_end_at": _unix_iso(m.ended_unix if m.status.ended else m.predicted_end_unix),
         "margin_start_s": m.margin_start_s,
         "margin_s": m.margin_s,
+        "predicted_lateness_s": m.predicted_lateness_s,
         "lateness_s": m.lateness_s,
+        "causes": [
+            CausePublic(
+                cause=c.cause,
+                lateness_share_s=c.lateness_share_s,
+                delay_s=c.delay_s,
+                zone=c.zone,
+            )
+            for c in m.causes
+        ],
         "leg": m.leg,
         "t_s": m.t_s,
         "created_at": m.created_at,

@@ -37,6 +37,7 @@ from service.schemas.common import (
 from service.schemas.health import Health, WorkerHealth
 from service.schemas.history import LatenessReport, RobotLateness
 from service.schemas.missions import (
+    CausePublic,
     DisturbanceIn,
     EventPublic,
     LegPublic,
@@ -72,6 +73,7 @@ __all__ = [
     "TIME_MIN_UNIX",
     "AlertType",
     "ApiTime",
+    "CausePublic",
     "DisturbanceIn",
     "EventPublic",
     "Health",

@@ -60,7 +60,12 @@ MissionStatus = Literal["queued", "running", "completed", "cancelled", "failed",
 ENDED_STATUSES: frozenset[str] = frozenset(s.value for s in ENDED)
 """The statuses a mission has once it is over (the lifecycle's ends)."""
 AlertType = Literal[
-    "margin_negative", "margin_recovered", "mission_late", "mission_completed", "worker_failed"
+    "margin_negative",
+    "margin_recovered",
+    "mission_late",
+    "mission_completed",
+    "worker_failed",
+    "mission_predicted_late",
 ]
 
 Metres = Annotated[float, Field(ge=-MAX_COORD_M, le=MAX_COORD_M)]

@@ -112,11 +112,50 @@ class MissionCreate(Strict):
         ),
     )
     disturbances: list[DisturbanceIn] = Field(default_factory=list, max_length=MAX_DISTURBANCES)
+    due_at: datetime | None = Field(
+        None,
+        description=(
+            "ISO 8601 wall time with a UTC offset (e.g. 2025-01-02T10:42:00+01:00) by which "
+            "the mission must end, as the MES gives it: its deadline. Without it, the "
+            "deadline is fixed at submit: the predicted start then plus the legs' durations"
+        ),
+    )
+    if_late: Literal["accept", "reject"] = Field(
+        "accept",
+        description=(
+            "a due_at that cannot be met even at the max limits from the predicted start: "
+            "accept the mission (it is flagged at once: a mission_predicted_late alert) "
+            "or reject it (422 naming the predicted lateness)"
+        ),
+    )
 
     @field_validator("waypoints")
     @classmethod
     def _not_too_long(cls, waypoints: list[WaypointIn]) -> list[WaypointIn]:
         return not_too_long(waypoints)
+
+    @field_validator("due_at")
+    @classmethod
+    def _zoned_and_bounded(cls, due_at: datetime | None) -> datetime | None:
+        if due_at is None:
+            return None
+        if due_at.tzinfo is None:
+            raise ValueError(
+                f"due_at {due_at.isoformat()} has no UTC offset: give one, as in "
+                f"{due_at.isoformat()}Z (UTC) or {due_at.isoformat()}+01:00"
+            )
+        latest = datetime.fromtimestamp(time.time() + START_AT_HORIZON_DAYS * 86400.0, UTC)
+        try:
+            inside = TIME_MIN <= due_at <= latest
+        except OverflowError:  # its UTC time is before year 1 or after 9999
+            inside = False
+        if not inside:
+            raise ValueError(
+                f"due_at must be from {TIME_MIN.isoformat()} up to {START_AT_HORIZON_DAYS} "
+                f"days after now ({latest.isoformat(timespec='seconds')}), got "
+                f"{due_at.isoformat()}"
+            )
+        return due_at
 
     @field_validator("start_at")
     @classmethod
@@ -167,6 +206,22 @@ class LegPublic(Out):
     lateness_s: float | None = Field(None, description="[s] actual minus planned end, >= 0")
 
 
+class CausePublic(Out):
+    cause: str = Field(
+        description=(
+            "obstacle:<id>, queue:<mission id> (the wait behind that mission), start (the "
+            "robot's own start delay, or a due_at out of reach at submit) or unknown"
+        )
+    )
+    lateness_share_s: float = Field(
+        description="[s] its share of the final lateness; the shares sum to lateness_s"
+    )
+    delay_s: float = Field(description="[s] the delay it caused in all, absorbed or not")
+    zone: str | None = Field(
+        description="the map zone where it happened: the name of the nearest fixture"
+    )
+
+
 class EventPublic(Out):
     t_s: float | None = Field(description="[s] since mission start")
     time: str
@@ -199,11 +254,16 @@ MISSION_EXAMPLE: dict[str, Any] = {
     "waypoints": MISSION_CREATE_EXAMPLE["waypoints"],
     "disturbances": MISSION_CREATE_EXAMPLE["disturbances"],
     "legs": [LEG_EXAMPLE],
+    "due_at": None,
     "deadline_s": 180,
     "deadline_at": "2025-01-02T03:07:05.000Z",
+    "predicted_start_at": "2025-01-02T03:04:05.000Z",
+    "predicted_end_at": "2025-01-02T03:07:05.000Z",
     "margin_start_s": 48.2,
     "margin_s": 48.2,
+    "predicted_lateness_s": 0.0,
     "lateness_s": 0.0,
+    "causes": [],
     "leg": 1,
     "t_s": 0.0,
     "created_at": "2025-01-02T03:04:05.000Z",
@@ -225,12 +285,47 @@ class MissionPublic(Out):
     waypoints: list[dict[str, float]]
     disturbances: list[dict[str, Any]]
     legs: list[LegPublic]
-    deadline_s: float = Field(description="[s] planned end of the last leg, since start")
-    deadline_at: str | None = Field(description="ISO 8601 (estimated while queued)")
-    margin_start_s: float = Field(description="[s] the margin at the start")
-    margin_s: float | None = Field(description="[s] the live margin (final once ended)")
+    due_at: str | None = Field(description="ISO 8601 UTC: the due time given, if any")
+    deadline_s: float = Field(
+        description="[s] the deadline, since the start (the predicted start while queued)"
+    )
+    deadline_at: str | None = Field(
+        description=(
+            "ISO 8601: the deadline, absolute: due_at, or the predicted start at submit "
+            "plus the legs' durations; fixed at submit, it never moves"
+        )
+    )
+    predicted_start_at: str | None = Field(
+        description="ISO 8601: predicted while queued; the start once started (null if never)"
+    )
+    predicted_end_at: str | None = Field(
+        description="ISO 8601: predicted while queued or running; the end once ended"
+    )
+    margin_start_s: float = Field(
+        description="[s] the margin at the start (predicted while queued)"
+    )
+    margin_s: float | None = Field(
+        description=(
+            "[s] deadline − (earliest end at the max limits): predicted from the predicted "
+            "start while queued, live while running, final once ended"
+        )
+    )
+    predicted_lateness_s: float | None = Field(
+        description=(
+            "[s] max(0, −margin_s) while queued or running; the final lateness once completed"
+        )
+    )
     lateness_s: float | None = Field(
-        description="[s] final lateness once ended (0 when on time); predicted while running"
+        description=(
+            "[s] against the deadline: final once ended (0 when on time); predicted while "
+            "running; null while queued (see predicted_lateness_s)"
+        )
+    )
+    causes: list[CausePublic] = Field(
+        description=(
+            "a completed mission's lateness split by cause (the shares sum to lateness_s); "
+            "empty before"
+        )
     )
     leg: int | None = Field(None, description="the current leg, from 1")
     t_s: float | None = Field(None, description="[s] sim time since start, latest known")

@@ -99,6 +99,24 @@ MIGRATIONS: tuple[str, ...] = (
     );
     CREATE INDEX telemetry_mission ON telemetry (mission_id, t_s);
     """,
+    # due times, the schedule's predictions and the causes of lateness; the indexes that
+    # the retention job and GET /alerts read by
+    """
+    ALTER TABLE missions ADD COLUMN due_at TEXT;
+    ALTER TABLE missions ADD COLUMN deadline_unix REAL;
+    ALTER TABLE missions ADD COLUMN submitted_start_unix REAL;
+    ALTER TABLE missions ADD COLUMN submitted_margin_s REAL;
+    ALTER TABLE missions ADD COLUMN predicted_end_unix REAL;
+    ALTER TABLE missions ADD COLUMN predicted_lateness_s REAL;
+    ALTER TABLE missions ADD COLUMN causes_json TEXT NOT NULL DEFAULT '[]';
+    UPDATE missions SET deadline_unix =
+        COALESCE(started_unix, expected_start_unix, created_unix) + deadline_s / speed
+        WHERE speed > 0;
+    CREATE INDEX missions_ended ON missions (ended_unix);
+    CREATE INDEX telemetry_unix ON telemetry (unix);
+    CREATE INDEX events_time ON events (time);
+    CREATE INDEX alerts_time ON alerts (time);
+    """,
 )
 SCHEMA_VERSION = len(MIGRATIONS)
 

@@ -5,7 +5,7 @@ from __future__ import annotations
 import dataclasses
 import sqlite3
 from dataclasses import dataclass, field
-from typing import TYPE_CHECKING
+from typing import TYPE_CHECKING, Any
 
 from service.fleet.status import MissionStatus
 from service.store.db import Value, dumps, loads
@@ -31,6 +31,36 @@ def _pose(text: str) -> Pose:
     return Pose(float(d["x"]), float(d["y"]), float(d.get("theta", 0.0)))
 
 
+@dataclass(frozen=True, slots=True)
+class CauseShare:
+    """One cause of a finished mission's lateness: its share of the final lateness (the
+    shares sum to it), the delay it caused in all (part of it may have been absorbed), and
+    the map zone (the fixture nearest to where it happened)."""
+
+    cause: str  # obstacle:<id> | queue:<mission id> | start | unknown
+    lateness_share_s: float
+    delay_s: float
+    zone: str | None = None
+
+    def json(self) -> dict[str, object]:
+        return {
+            "cause": self.cause,
+            "lateness_share_s": self.lateness_share_s,
+            "delay_s": self.delay_s,
+            "zone": self.zone,
+        }
+
+    @classmethod
+    def of_json(cls, d: dict[str, Any]) -> CauseShare:
+        zone = d.get("zone")
+        return cls(
+            str(d["cause"]),
+            float(d["lateness_share_s"]),
+            float(d.get("delay_s") or 0.0),
+            None if zone is None else str(zone),
+        )
+
+
 @dataclass(slots=True)
 class MissionRecord:
     """A row of `missions` (its `seq` aside): a mission as the history keeps it."""
@@ -42,7 +72,7 @@ class MissionRecord:
     start: Pose
     waypoints: tuple[Waypoint, ...]
     disturbances: tuple[Disturbance, ...]
-    deadline_s: float  # [s] planned end of the last leg, since its start
+    deadline_s: float  # [s] the deadline, since its start (its predicted start while queued)
     margin_start_s: float
     speed: float  # sim seconds per wall second when it was created
     created_at: str
@@ -61,6 +91,13 @@ class MissionRecord:
     reason: str | None = None
     idempotency_key: str | None = None
     body_hash: str | None = None
+    due_at: str | None = None  # as the MES gave it, in UTC
+    deadline_unix: float | None = None  # [s] fixed at submit; None only in rows before it
+    submitted_start_unix: float | None = None  # [s] its predicted start when submitted
+    submitted_margin_s: float | None = None  # [s] its predicted margin when submitted
+    predicted_end_unix: float | None = None
+    predicted_lateness_s: float | None = None
+    causes: tuple[CauseShare, ...] = ()
 
     def column(self, name: str) -> Value:
         """The value of column `name`, as stored."""
@@ -70,6 +107,8 @@ class MissionRecord:
             return dumps([dataclasses.asdict(w) for w in self.waypoints])
         if name == "disturbances":
             return dumps([disturbance_json(d) for d in self.disturbances])
+        if name == "causes":
+            return dumps([c.json() for c in self.causes])
         value: Value = getattr(self, name)
         return value
 
@@ -80,6 +119,7 @@ class MissionRecord:
         values["start"] = _pose(row["start_json"])
         values["waypoints"] = tuple(Waypoint(**w) for w in loads(row["waypoints_json"]))
         values["disturbances"] = tuple(Disturbance(**d) for d in loads(row["disturbances_json"]))
+        values["causes"] = tuple(CauseShare.of_json(c) for c in loads(row["causes_json"]) or [])
         return cls(**values)
 
 
@@ -88,6 +128,7 @@ COLUMN_OF = {
     "start": "start_json",
     "waypoints": "waypoints_json",
     "disturbances": "disturbances_json",
+    "causes": "causes_json",
 }
 
 
@@ -211,6 +252,7 @@ class EndedMission:
     robot_id: str
     status: MissionStatus
     lateness_s: float | None
+    causes: tuple[CauseShare, ...] = ()
 
 
 @dataclass(frozen=True, slots=True)

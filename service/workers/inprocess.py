@@ -100,9 +100,18 @@ class InProcessBackend:
             self._slots[index].inbox.append(RemoveRobot(robot_id))
 
     def start_mission(
-        self, robot_id: str, mission_id: str, spec: MissionSpec, plan: MissionPlan
+        self,
+        robot_id: str,
+        mission_id: str,
+        spec: MissionSpec,
+        plan: MissionPlan,
+        deadline_world_s: float,
+        at_world_s: float,
     ) -> None:
-        self._to_robot(robot_id, StartMission(robot_id, mission_id, spec, plan))
+        self._to_robot(
+            robot_id,
+            StartMission(robot_id, mission_id, spec, plan, deadline_world_s, at_world_s),
+        )
 
     def cancel_mission(self, robot_id: str, mission_id: str | None) -> None:
         self._to_robot(robot_id, CancelMission(robot_id, mission_id))

@@ -150,7 +150,13 @@ class Worker:
                 self.robots[robot_id] = r
             case ResetRobot(robot_id, pose):
                 old = self.robots.get(robot_id)
-                self._add(robot_id, self._sim.new_robot(pose, self.fab_map), old.k if old else 0)
+                # it keeps its clock too: it has stood idle since, and may start from then
+                self._add(
+                    robot_id,
+                    self._sim.new_robot(pose, self.fab_map),
+                    old.k if old else 0,
+                    old.world_t if old else None,
+                )
             case RemoveRobot(robot_id):
                 self.robots.pop(robot_id, None)
             case StartMission():
@@ -178,8 +184,8 @@ class Worker:
                 self._known[o.id] = o
         self._rebuild_obstacles()
 
-    def _add(self, robot_id: str, sim: SimRobot, k: int) -> None:
-        r = _Robot(robot_id, sim, k, self._aligned_now())
+    def _add(self, robot_id: str, sim: SimRobot, k: int, world_t: float | None = None) -> None:
+        r = _Robot(robot_id, sim, k, self._aligned_now() if world_t is None else world_t)
         self.robots[robot_id] = r
         self._emit_telemetry(r, PUBLISH | HISTORY, self._wall())
         self._checkpoint(r)
@@ -195,20 +201,27 @@ class Worker:
         # From where the API planned it, the API's plan is the plan; from anywhere else
         # (a cancel left the robot elsewhere) it is planned again, from the robot's pose.
         spec = dataclasses.replace(cmd.spec, start=here)
+        dt = r.sim.config.dt_s
+        start_world = min(
+            self._aligned_now(dt), max(math.floor(cmd.at_world_s / dt) * dt, r.world_t)
+        )
         try:
-            plan = r.sim.start_mission(spec, cmd.mission_id, cmd.plan if reuse else None)
+            plan = r.sim.start_mission(
+                spec,
+                cmd.mission_id,
+                cmd.plan if reuse else None,
+                cmd.deadline_world_s - start_world,
+            )
         except ValueError as exc:  # PlanError is a ValueError
             problems = tuple(getattr(exc, "problems", ()))
             self.out.append(StartFailedRec(cmd.robot_id, cmd.mission_id, str(exc), problems))
             return
-        r.world_t = self._aligned_now(r.sim.config.dt_s)
+        r.world_t = start_world
         r.mission_id = cmd.mission_id
         r.last_hist_t = -math.inf
         r.band = None
         self.out.append(
-            StartedRec(
-                r.id, cmd.mission_id, r.world_t, r.k, here, None if plan is cmd.plan else plan
-            )
+            StartedRec(r.id, cmd.mission_id, r.world_t, r.k, here, None if reuse else plan)
         )
         self._emit_telemetry(r, PUBLISH | HISTORY, self._wall())
         self._checkpoint(r)

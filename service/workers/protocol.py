@@ -55,12 +55,18 @@ class RemoveRobot(_Msg, frozen=True, array_like=True):
 
 class StartMission(_Msg, frozen=True, array_like=True):
     """Start `spec` now. `plan` is the API's plan of it, reused when the robot stands where
-    the plan starts; from anywhere else the worker plans again from the robot's pose."""
+    the plan starts; from anywhere else the worker plans again from the robot's pose.
+    Either way the plan runs on the mission's schedule (`sim.planning.on_schedule`): it
+    must end by world time `deadline_world_s`. It starts at world time `at_world_s` (when
+    the robot became free for it) if the robot has stood idle since: the command takes a
+    while to arrive, and the robot steps from then to catch up, as a late worker does."""
 
     robot_id: str
     mission_id: str
     spec: MissionSpec
     plan: MissionPlan
+    deadline_world_s: float  # [s] world time
+    at_world_s: float  # [s] world time
 
 
 class CancelMission(_Msg, frozen=True, array_like=True):
@@ -155,7 +161,8 @@ class CheckpointRec(_Msg, frozen=True, array_like=True):
 
 class StartedRec(_Msg, frozen=True, array_like=True):
     """The mission runs from world time `world_t_s`; `plan` is set when the worker planned
-    again (the robot was not where the API's plan starts), None when it used that plan."""
+    again (the robot was not where the API's plan starts), None when it used that plan;
+    either on the mission's schedule (`on_schedule` to its deadline from `world_t_s`)."""
 
     robot_id: str
     mission_id: str

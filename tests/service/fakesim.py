@@ -47,6 +47,7 @@ class FakeOut:
 class FakeMap:
     name = "fake"
     bounds = (-10.0, -10.0, 200.0, 100.0)
+    fixtures: tuple[Any, ...] = ()
 
     def is_free(self, x: float, y: float, margin: float = 0.0) -> bool:
         return True
@@ -85,10 +86,14 @@ class FakeRobot:
     def mission_active(self) -> bool:
         return self.active
 
-    def start_mission(self, spec: Any, mission_id: str, plan: Any = None) -> FakePlan:
-        from sim.planning import plan_mission
+    def start_mission(
+        self, spec: Any, mission_id: str, plan: Any = None, deadline_s: float | None = None
+    ) -> FakePlan:
+        from sim.planning import on_schedule, plan_mission
 
         plan = plan if plan is not None else plan_mission(spec)
+        if deadline_s is not None:
+            plan = on_schedule(plan, deadline_s)
         self.mission = mission_id
         self.legs = [(w.x, w.y) for w in spec.waypoints]
         self.leg = 0

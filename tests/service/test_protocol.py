@@ -45,7 +45,7 @@ def test_commands_and_records_survive_the_pipe() -> None:
     obstacle = Obstacle("o-1", Rect(1, 2, 0.5, 1.0, 0.0, "obstacle"), 3.0, 8.0)
     messages = [
         AddRobot("r1", Pose(1, 2, 3)),
-        StartMission("r1", "m-1", spec, plan),
+        StartMission("r1", "m-1", spec, plan, 180.0, 0.0),
         ObstaclesChanged(added=(obstacle,), removed=("o-0",)),
         TelemetryRec("r1", 7, sample_of(robot.telemetry()), 3),
         CheckpointRec("r1", Checkpoint(7, 0.07, robot.checkpoint())),

@@ -1,0 +1,130 @@
+"""Lateness by cause: a mission's predicted lateness, split over the causes as it grows.
+
+The predicted lateness of a mission is max(0, −margin): it changes only while the
+margin is negative, and once the mission ends it is the final lateness. Every change
+of it is booked to the cause at work when it happened: at the start, the parts of the
+late start (a due time already out of reach at submit and the robot's own start delay:
+`start`; the wait behind the mission ahead: `queue:<id>`); while the robot deals with an
+obstacle (from its detection to its clearing), that obstacle; otherwise `unknown`. The
+shares therefore sum to the final lateness; a cause whose booked share came out negative
+(the lateness fell back while it was at work) is shown with 0, the others scaled so that
+the sum still holds. The delay of a cause is what it cost in all, absorbed or not.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+from service.store.records import CauseShare
+
+UNKNOWN = "unknown"
+START = "start"
+
+
+def queue_cause(mission_id: str) -> str:
+    return f"queue:{mission_id}"
+
+
+def obstacle_cause(obstacle_id: str) -> str:
+    return f"obstacle:{obstacle_id}"
+
+
+def describe(cause: str) -> str:
+    kind, _, what = cause.partition(":")
+    if kind == "obstacle":
+        return f"obstacle {what}"
+    if kind == "queue":
+        return f"its wait behind mission {what}"
+    if kind == "robot":
+        return f"robot {what}"
+    if cause == START:
+        return "its late start"
+    return "an unknown cause"
+
+
+def _late(margin_s: float) -> float:
+    return max(0.0, -margin_s)
+
+
+@dataclass(slots=True)
+class Attribution:
+    """The causes of one mission's lateness, booked as its samples come."""
+
+    lateness_s: float = 0.0  # [s] the predicted lateness booked so far
+    current: str = UNKNOWN
+    shares: dict[str, float] = field(default_factory=dict)  # insertion order: first seen
+    delays: dict[str, float] = field(default_factory=dict)
+    zones: dict[str, str | None] = field(default_factory=dict)
+
+    def _book(self, cause: str, lateness_s: float, zone: str | None = None) -> None:
+        self.shares[cause] = self.shares.get(cause, 0.0) + lateness_s - self.lateness_s
+        self.zones.setdefault(cause, zone)
+        self.lateness_s = lateness_s
+
+    def delayed(self, cause: str, delay_s: float, zone: str | None = None) -> None:
+        """`cause` cost `delay_s` in all."""
+        self.delays[cause] = self.delays.get(cause, 0.0) + max(0.0, delay_s)
+        self.shares.setdefault(cause, 0.0)
+        self.zones.setdefault(cause, zone)
+
+    def started(
+        self,
+        submitted_margin_s: float,
+        queue_s: float,
+        ahead_id: str | None,
+        start_delay_s: float,
+        zone: str | None,
+    ) -> None:
+        """The mission started: predicted `submitted_margin_s` when submitted, it waited
+        `queue_s` longer than predicted for the mission `ahead_id`, then `start_delay_s`
+        more (negative: it started earlier than predicted)."""
+        m = submitted_margin_s
+        self._book(START, _late(m), zone)
+        if ahead_id is not None and queue_s > 0:
+            cause = queue_cause(ahead_id)
+            self.delayed(cause, queue_s, zone)
+            m -= queue_s
+            self._book(cause, _late(m))
+        if start_delay_s > 0:
+            self.delayed(START, start_delay_s, zone)
+        m -= start_delay_s
+        self._book(START, _late(m))
+        if self.shares.get(START) == 0.0 and START not in self.delays:
+            del self.shares[START]
+
+    def sample(self, margin_s: float) -> None:
+        """A margin sample of the running mission."""
+        self._book(self.current, _late(margin_s))
+
+    def begin(self, cause: str, zone: str | None) -> None:
+        """The robot meets `cause` (an obstacle): what follows is booked to it."""
+        self.current = cause
+        self.shares.setdefault(cause, 0.0)
+        self.zones.setdefault(cause, zone)
+
+    def end(self, cause: str, delay_s: float) -> None:
+        """The robot is past `cause`, which cost it `delay_s`."""
+        self.delayed(cause, delay_s)
+        if self.current == cause:
+            self.current = UNKNOWN
+
+    def leading(self) -> str:
+        """The cause with the largest share so far, in words."""
+        booked = {c: v for c, v in self.shares.items() if v > 0}
+        cause = max(booked, key=lambda c: booked[c]) if booked else self.current
+        return describe(cause)
+
+    def final(self, lateness_s: float) -> tuple[CauseShare, ...]:
+        """The shares of the final lateness (they sum to it), each cause once."""
+        self._book(self.current, max(0.0, lateness_s))
+        total = self.lateness_s
+        positive = {c: v for c, v in self.shares.items() if v > 0}
+        scale = total / sum(positive.values()) if positive and total > 0 else 0.0
+        out = []
+        for cause, share in self.shares.items():
+            delay = self.delays.get(cause, 0.0)
+            part = share * scale if share > 0 else 0.0
+            if part == 0.0 and delay == 0.0:
+                continue  # booked and given back within the same cause: nothing to show
+            out.append(CauseShare(cause, part, delay, self.zones.get(cause)))
+        return tuple(out)
