@@ -1,0 +1,172 @@
+"""The schedule's truth in process: due times, predictions for queued missions, causes."""
+
+from __future__ import annotations
+
+import json
+from collections.abc import Iterator
+from datetime import UTC, datetime, timedelta
+from pathlib import Path
+from typing import Any
+
+import pytest
+
+from service.schemas import mission_to_dict
+from sim.planning import plan_mission
+from sim.scenarios import paper_mission
+from sim.types import MissionSpec, Pose, Waypoint
+from tests.service.inprocess import InProcessService
+
+ONE_LEG = [{"x": 50, "y": 50, "theta": 0, "duration_s": 60}]
+BACK = {"x": 110, "y": 1, "theta": 0, "duration_s": 45}  # from where scenario 4 ends
+
+
+@pytest.fixture
+def svc(tmp_path: Path) -> Iterator[InProcessService]:
+    s = InProcessService(tmp_path)
+    assert s.http.post("/robots", json={"id": "r1", "pose": {"x": 0, "y": 0}}).status_code == 201
+    yield s
+    s.close()
+
+
+def iso(svc: InProcessService, world_s: float) -> str:
+    return svc.clock.iso(world_s)
+
+
+def unix(text: str) -> float:
+    return datetime.fromisoformat(text).timestamp()
+
+
+def min_duration_s(start: tuple[float, float], waypoints: list[dict[str, float]]) -> float:
+    spec = MissionSpec(
+        Pose(*start, 0.0),
+        tuple(Waypoint(w["x"], w["y"], w["theta"], w["duration_s"]) for w in waypoints),
+    )
+    return plan_mission(spec).min_duration_s
+
+
+def test_without_due_at_the_deadline_is_fixed_at_submit_and_never_moves(
+    svc: InProcessService,
+) -> None:
+    first = svc.http.post("/missions", json={"robot_id": "r1", "waypoints": ONE_LEG}).json()
+    assert first["due_at"] is None
+    assert unix(first["deadline_at"]) == pytest.approx(unix(first["created_at"]) + 60, abs=0.01)
+    back = [{"x": 0, "y": 0, "theta": 0, "duration_s": 80}]
+    second = svc.http.post("/missions", json={"robot_id": "r1", "waypoints": back}).json()
+    assert second["status"] == "queued"
+    # queued behind the first: its predicted start is the first's predicted end
+    assert second["predicted_start_at"] == first["predicted_end_at"] == first["deadline_at"]
+    assert unix(second["deadline_at"]) == pytest.approx(unix(first["deadline_at"]) + 80, abs=0.01)
+    assert second["margin_s"] == pytest.approx(80 - min_duration_s((50, 50), back), abs=1e-6)
+    svc.advance(20.0)
+    svc.http.post(f"/missions/{first['id']}/cancel", json={})  # it ends 40 s early
+    svc.advance(5.0)
+    started = svc.http.get(f"/missions/{second['id']}").json()
+    assert started["status"] == "running"
+    assert started["deadline_at"] == second["deadline_at"]  # it did not move with the start
+    assert started["margin_s"] > second["margin_s"] + 30  # it started half a minute early
+
+
+def test_a_due_at_without_an_offset_is_refused(svc: InProcessService) -> None:
+    r = svc.http.post(
+        "/missions", json={"robot_id": "r1", "waypoints": ONE_LEG, "due_at": "2031-01-02T10:42:00"}
+    )
+    assert r.status_code == 422
+    (err,) = r.json()["detail"]
+    assert err["loc"] == ["body", "due_at"] and "UTC offset" in err["msg"]
+
+
+@pytest.mark.parametrize("ahead_s", [-600.0, 30.0])  # in the past; in the future, too near
+def test_an_unreachable_due_at_is_refused_or_accepted_and_flagged(
+    svc: InProcessService, ahead_s: float
+) -> None:
+    alerts = svc.subscribe("alerts")
+    t_max = min_duration_s((0, 0), ONE_LEG)  # about 42 s: 30 s ahead cannot be met
+    due = iso(svc, svc.clock.now() + ahead_s)
+    body = {"robot_id": "r1", "waypoints": ONE_LEG, "due_at": due, "if_late": "reject"}
+    refused = svc.http.post("/missions", json=body)
+    assert refused.status_code == 422
+    (err,) = refused.json()["detail"]
+    late = t_max - ahead_s
+    assert err["type"] == "due_unreachable" and err["loc"] == ["body", "due_at"]
+    assert err["ctx"]["predicted_lateness_s"] == pytest.approx(late, abs=0.01)
+    assert f"{late:.2f} s late" in err["msg"]
+    assert svc.http.get("/missions").json()["missions"] == []  # nothing was queued
+    assert alerts.drain() == []
+
+    body["if_late"] = "accept"
+    accepted = svc.http.post("/missions", json=body)
+    assert accepted.status_code == 201
+    m = accepted.json()
+    assert m["due_at"] == m["deadline_at"] == due
+    assert m["predicted_lateness_s"] == pytest.approx(late, abs=0.01)
+    assert m["margin_s"] == pytest.approx(-late, abs=0.01)
+    sent = [json.loads(t) for t in alerts.drain()]
+    assert sent[0]["type"] == "mission_predicted_late"  # at once, before it starts
+    flag = sent[0]
+    assert flag["mission_id"] == m["id"] and flag["margin_s"] == pytest.approx(-late, abs=0.01)
+    assert {a["type"] for a in sent[1:]} <= {"margin_negative", "mission_late"}  # it runs
+    assert "cannot be met" in flag["message"]
+    svc.until(lambda: svc.http.get(f"/missions/{m['id']}").json()["status"] == "completed", 200)
+    done = svc.http.get(f"/missions/{m['id']}").json()
+    assert done["lateness_s"] == pytest.approx(late, abs=0.2)  # ran at the max limits
+    assert [c["cause"] for c in done["causes"]] == ["start"]
+    assert sum(c["lateness_share_s"] for c in done["causes"]) == pytest.approx(done["lateness_s"])
+
+
+def test_a_mission_queued_behind_a_late_one_is_predicted_late_before_it_starts(
+    svc: InProcessService,
+) -> None:
+    """The issue's scenario in process: A meets scenario 4's obstacles and ends about 19 s
+    late; B, queued behind it, is due 5 s after A's deadline plus its own least time."""
+    tel, alerts = svc.subscribe("telemetry"), svc.subscribe("alerts")
+    a = svc.http.post("/missions", json={**mission_to_dict(paper_mission(4)), "robot_id": "r1"})
+    a_id = a.json()["id"]
+    t_max_b = min_duration_s((150, 1), [BACK])
+    due = datetime.fromisoformat(a.json()["deadline_at"]) + timedelta(seconds=t_max_b + 5.0)
+    b = svc.http.post(
+        "/missions",
+        json={"robot_id": "r1", "waypoints": [BACK], "due_at": due.astimezone(UTC).isoformat()},
+    ).json()
+    assert b["status"] == "queued" and b["margin_s"] == pytest.approx(5.0, abs=0.01)
+    cleared = 0
+    predicted_after_last_clear: float | None = None
+    predicted_late: dict[str, Any] | None = None
+    done: dict[str, Any] | None = None
+    status_b = "queued"
+    for _ in range(1000):
+        svc.advance(0.5)
+        for text in tel.drain():
+            msg = json.loads(text)
+            if msg["type"] == "event" and msg["mission_id"] == a_id:
+                cleared += msg["kind"] == "obstacle_cleared"
+            if msg["type"] == "mission" and msg["mission"]["id"] == b["id"]:
+                shown = msg["mission"]
+                status_b = shown["status"]
+                if cleared == 2 and predicted_after_last_clear is None:
+                    assert status_b == "queued"
+                    predicted_after_last_clear = shown["predicted_lateness_s"]
+                if status_b == "completed":
+                    done = shown
+        for text in alerts.drain():
+            alert = json.loads(text)
+            if alert["type"] == "mission_predicted_late" and alert["mission_id"] == b["id"]:
+                assert predicted_late is None  # once
+                assert status_b == "queued"
+                predicted_late = alert
+        if done is not None:
+            break
+    assert predicted_late is not None and a_id in predicted_late["message"]
+    assert "obstacle" in predicted_late["message"]  # A's cause
+    assert predicted_late["margin_s"] < 0 and predicted_late["predicted_lateness_s"] > 0
+    assert done is not None and predicted_after_last_clear is not None
+    assert done["lateness_s"] > 10
+    assert done["lateness_s"] == pytest.approx(predicted_after_last_clear, abs=0.5)
+    causes = {c["cause"]: c for c in done["causes"]}
+    assert causes[f"queue:{a_id}"]["lateness_share_s"] > 10
+    assert sum(c["lateness_share_s"] for c in done["causes"]) == pytest.approx(done["lateness_s"])
+    a_done = svc.http.get(f"/missions/{a_id}").json()
+    (wait,) = [c for c in a_done["causes"] if c["lateness_share_s"] > 1]
+    assert wait["cause"] == f"obstacle:{a_id}-d1" and wait["zone"]
+    assert sum(c["lateness_share_s"] for c in a_done["causes"]) == pytest.approx(
+        a_done["lateness_s"]
+    )
