@@ -124,7 +124,7 @@ class Attribution:
         for cause, share in self.shares.items():
             delay = self.delays.get(cause, 0.0)
             part = share * scale if share > 0 else 0.0
-            if part == 0.0 and delay == 0.0:
+            if part <= 1e-9 and delay == 0.0:
                 continue  # booked and given back within the same cause: nothing to show
             out.append(CauseShare(cause, part, delay, self.zones.get(cause)))
         return tuple(out)

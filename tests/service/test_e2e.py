@@ -206,3 +206,72 @@ def test_running_missions_end_interrupted_after_the_process_is_killed(db: Path) 
         assert m["ended_at"] >= m["started_at"] and m["lateness_s"] is None
     finally:
         again.stop()
+
+
+def test_a_mission_queued_behind_a_late_one_is_predicted_late_while_queued(
+    db: Path,
+) -> None:
+    """The schedule's truth through `ontime serve`: A meets scenario 4's obstacles and ends
+    about 19 s late; B, queued behind it, is due 5 s after A's deadline plus B's least
+    time, so it holds only if A is on time."""
+    from datetime import UTC, datetime, timedelta
+
+    from sim.planning import plan_mission
+    from sim.types import MissionSpec, Pose, Waypoint
+    from tests.service.conftest import receive
+
+    speed = 20.0
+    srv = ServeProcess(db, speed=speed)
+    try:
+        assert srv.http.post("/robots", json={"id": "r1", "pose": {"x": 0, "y": 0}}).is_success
+        back = {"x": 110.0, "y": 1.0, "theta": 0.0, "duration_s": 45.0}
+        t_max_b = plan_mission(MissionSpec(Pose(150, 1, 0), (Waypoint(**back),))).min_duration_s
+        with srv.ws("/ws/alerts") as alerts, srv.ws("/ws/telemetry?robot_id=r1") as tel:
+            assert wait_for(tel, lambda m: True)["type"] == "snapshot"
+            a = srv.http.post("/missions", json=scenario_body(4, "r1")).json()
+            due = datetime.fromisoformat(a["deadline_at"]) + timedelta(
+                seconds=(t_max_b + 5.0) / speed
+            )
+            body = {
+                "robot_id": "r1",
+                "waypoints": [back],
+                "due_at": due.astimezone(UTC).isoformat(),
+            }
+            created = srv.http.post("/missions", json=body)
+            assert created.status_code == 201, created.text
+            b = created.json()
+            assert b["status"] == "queued" and b["margin_s"] == pytest.approx(5.0, abs=0.05)
+            assert b["predicted_start_at"] == a["predicted_end_at"]
+            cleared = 0
+            predicted: float | None = None
+            deadline = time.monotonic() + 300
+            while True:
+                assert time.monotonic() < deadline, "B never completed"
+                msg = receive(tel, 60)
+                if msg["type"] == "event" and msg["mission_id"] == a["id"]:
+                    cleared += msg["kind"] == "obstacle_cleared"
+                if msg["type"] != "mission" or msg["mission"]["id"] != b["id"]:
+                    continue
+                shown = msg["mission"]
+                if cleared == 2 and predicted is None:
+                    # the first prediction made after A's last obstacle cleared
+                    assert shown["status"] == "queued"
+                    predicted = shown["predicted_lateness_s"]
+                if shown["status"] == "completed":
+                    done = shown
+                    break
+            flag = wait_for(
+                alerts,
+                lambda m: m["type"] == "mission_predicted_late" and m["mission_id"] == b["id"],
+                timeout_s=30,
+            )
+        assert flag["time"] < done["started_at"]  # raised while B was still queued
+        assert a["id"] in flag["message"] and flag["margin_s"] < 0
+        assert predicted is not None and done["lateness_s"] > 10
+        assert done["lateness_s"] == pytest.approx(predicted, abs=0.5)
+        causes = {c["cause"]: c["lateness_share_s"] for c in done["causes"]}
+        assert causes[f"queue:{a['id']}"] > 10
+        assert sum(causes.values()) == pytest.approx(done["lateness_s"])
+        assert srv.http.get(f"/missions/{b['id']}").json()["causes"] == done["causes"]
+    finally:
+        srv.stop()
