@@ -336,6 +336,8 @@ paths:
       tags:
       - missions
       summary: Missions, newest first, filtered and paged
+      description: 'With `Accept: text/csv`, the page as CSV (one row per mission, a header row); the
+        next page''s cursor is then in the `X-Next-Cursor` header.'
       operationId: list_missions
       parameters:
       - name: robot_id
@@ -399,11 +401,19 @@ paths:
         description: '`next_cursor` of the previous page'
       responses:
         '200':
-          description: Successful Response
+          description: 'JSON, or with `Accept: text/csv` the same as CSV with a header row.'
           content:
             application/json:
               schema:
                 $ref: '#/components/schemas/MissionPage'
+            text/csv:
+              schema:
+                type: string
+              example: 'id,robot_id,status,policy,created_at,start_at,due_at,deadline_at,predicted_start_at,predicted_end_at,started_at,ended_at,deadline_s,margin_s,predicted_lateness_s,lateness_s,causes,reason
+
+                m-3f2a9c1b7d40,amr-1,completed,asap,...
+
+                '
         '401':
           description: ONTIME_TOKEN is set and the request has no valid bearer token.
           content:
@@ -480,6 +490,65 @@ paths:
               example:
                 detail: Mission 'm-3f2a9c1b7d40' is stored in a form this version cannot show; the service
                   log has the details.
+              schema:
+                $ref: '#/components/schemas/Problem'
+        '422':
+          description: Validation Error
+          content:
+            application/json:
+              schema:
+                $ref: '#/components/schemas/HTTPValidationError'
+      security:
+      - HTTPBearer: []
+  /missions/{mission_id}/trace:
+    get:
+      tags:
+      - missions
+      summary: 'A mission''s stored samples: pose, speed, v_ref and margin (Fig. 5 and 7)'
+      description: 'Running or ended, at the history rate (2 Hz of sim time, and at every event). With
+        `Accept: text/csv`, the same as CSV.'
+      operationId: get_mission_trace
+      parameters:
+      - name: mission_id
+        in: path
+        required: true
+        schema:
+          type: string
+          minLength: 1
+          maxLength: 64
+          examples:
+          - m-3f2a9c1b7d40
+          title: Mission Id
+      responses:
+        '200':
+          description: 'JSON, or with `Accept: text/csv` the same as CSV with a header row.'
+          content:
+            application/json:
+              schema:
+                $ref: '#/components/schemas/MissionTrace'
+            text/csv:
+              schema:
+                type: string
+              example: 't_s,time,x,y,theta,speed_mps,v_ref_mps,margin_s,lateness_s,mode,leg
+
+                0.0,...
+
+                '
+        '401':
+          description: ONTIME_TOKEN is set and the request has no valid bearer token.
+          content:
+            application/json:
+              schema:
+                $ref: '#/components/schemas/Problem'
+              example:
+                detail: 'This request needs the header ''Authorization: Bearer <token>'' with ONTIME_TOKEN
+                  or ONTIME_READ_TOKEN (a browser opens /dashboard/?token=<token> once).'
+        '404':
+          description: No mission has this id.
+          content:
+            application/json:
+              example:
+                detail: There is no mission 'm-000000000000'.
               schema:
                 $ref: '#/components/schemas/Problem'
         '422':
@@ -730,9 +799,12 @@ paths:
     get:
       tags:
       - history
-      summary: 'Lateness per robot: on time, late, mean / p95 / max, delay by cause'
-      description: Over missions that ended in [since, until). Lateness statistics are over completed
-        missions; a mission is on time when it ends at most 0.1 s late.
+      summary: Lateness by robot, by cause and by map zone; on time, late, mean / p95 / max
+      description: 'Over missions that ended in [since, until). Lateness statistics are over completed
+        missions; a mission is on time when it ends at most 0.1 s late. Each completed mission''s lateness
+        is split by cause (obstacle:<id>, queue:<mission id>, start, unknown; the shares sum to it), and
+        each cause lies in a map zone, the fixture nearest to where it happened. With `Accept: text/csv`,
+        one row per robot, cause and zone (`group` says which).'
       operationId: history_lateness
       parameters:
       - name: robot_id
@@ -770,11 +842,141 @@ paths:
         description: ISO 8601; UTC if no zone; from 1970-01-01T00:00:00+00:00 up to 3000-01-01T00:00:00+00:00
       responses:
         '200':
-          description: Successful Response
+          description: 'JSON, or with `Accept: text/csv` the same as CSV with a header row.'
           content:
             application/json:
               schema:
                 $ref: '#/components/schemas/LatenessReport'
+            text/csv:
+              schema:
+                type: string
+              example: 'group,key,missions,completed,on_time,late,mean_lateness_s,p95_lateness_s,max_lateness_s,lateness_share_s,delay_s
+
+                robot,amr-1,4,4,2,2,6.9,19.1,19.8,27.6,30.3
+
+                '
+        '401':
+          description: ONTIME_TOKEN is set and the request has no valid bearer token.
+          content:
+            application/json:
+              schema:
+                $ref: '#/components/schemas/Problem'
+              example:
+                detail: 'This request needs the header ''Authorization: Bearer <token>'' with ONTIME_TOKEN
+                  or ONTIME_READ_TOKEN (a browser opens /dashboard/?token=<token> once).'
+        '422':
+          description: A field is invalid; each error names it in `loc` and says why in `msg`.
+          content:
+            application/json:
+              example:
+                detail:
+                - type: infeasible_leg
+                  loc:
+                  - body
+                  - waypoints
+                  - 1
+                  - duration_s
+                  msg: leg 2 needs at least 50.97 s at the recommended limits; 45 s was planned
+                  input: 45
+                  ctx:
+                    leg: 2
+                    t_min_s: 50.97
+      security:
+      - HTTPBearer: []
+  /alerts:
+    get:
+      tags:
+      - history
+      summary: The alerts sent on /ws/alerts, oldest first, filtered and paged
+      operationId: list_alerts
+      parameters:
+      - name: since
+        in: query
+        required: false
+        schema:
+          anyOf:
+          - type: string
+            format: date-time
+          - type: 'null'
+          description: sent at or after; ISO 8601; UTC if no zone; from 1970-01-01T00:00:00+00:00 up to
+            3000-01-01T00:00:00+00:00
+          title: Since
+        description: sent at or after; ISO 8601; UTC if no zone; from 1970-01-01T00:00:00+00:00 up to
+          3000-01-01T00:00:00+00:00
+      - name: until
+        in: query
+        required: false
+        schema:
+          anyOf:
+          - type: string
+            format: date-time
+          - type: 'null'
+          description: sent before; ISO 8601; UTC if no zone; from 1970-01-01T00:00:00+00:00 up to 3000-01-01T00:00:00+00:00
+          title: Until
+        description: sent before; ISO 8601; UTC if no zone; from 1970-01-01T00:00:00+00:00 up to 3000-01-01T00:00:00+00:00
+      - name: type
+        in: query
+        required: false
+        schema:
+          anyOf:
+          - enum:
+            - margin_negative
+            - margin_recovered
+            - mission_late
+            - mission_completed
+            - worker_failed
+            - mission_predicted_late
+            type: string
+          - type: 'null'
+          title: Type
+      - name: robot_id
+        in: query
+        required: false
+        schema:
+          anyOf:
+          - type: string
+            maxLength: 64
+          - type: 'null'
+          examples:
+          - amr-1
+          title: Robot Id
+      - name: mission_id
+        in: query
+        required: false
+        schema:
+          anyOf:
+          - type: string
+            maxLength: 64
+          - type: 'null'
+          title: Mission Id
+      - name: after_id
+        in: query
+        required: false
+        schema:
+          anyOf:
+          - type: integer
+            maximum: 9223372036854775807
+            minimum: 0
+          - type: 'null'
+          description: '`next_after_id` of the previous page'
+          title: After Id
+        description: '`next_after_id` of the previous page'
+      - name: limit
+        in: query
+        required: false
+        schema:
+          type: integer
+          maximum: 1000
+          minimum: 1
+          default: 200
+          title: Limit
+      responses:
+        '200':
+          description: Successful Response
+          content:
+            application/json:
+              schema:
+                $ref: '#/components/schemas/AlertPage'
         '401':
           description: ONTIME_TOKEN is set and the request has no valid bearer token.
           content:
@@ -818,6 +1020,106 @@ paths:
                 $ref: '#/components/schemas/Health'
 components:
   schemas:
+    AlertPage:
+      properties:
+        alerts:
+          items:
+            $ref: '#/components/schemas/AlertPublic'
+          type: array
+          title: Alerts
+        next_after_id:
+          anyOf:
+          - type: integer
+          - type: 'null'
+          title: Next After Id
+          description: pass as after_id for the next page
+      type: object
+      required:
+      - alerts
+      - next_after_id
+      title: AlertPage
+    AlertPublic:
+      properties:
+        id:
+          type: integer
+          title: Id
+          description: 'grows with every alert: pass the last as after_id'
+        type:
+          type: string
+          enum:
+          - margin_negative
+          - margin_recovered
+          - mission_late
+          - mission_completed
+          - worker_failed
+          - mission_predicted_late
+          title: Type
+        robot_id:
+          type: string
+          title: Robot Id
+        mission_id:
+          anyOf:
+          - type: string
+          - type: 'null'
+          title: Mission Id
+        t_s:
+          anyOf:
+          - type: number
+          - type: 'null'
+          title: T S
+        time:
+          type: string
+          title: Time
+        margin_s:
+          anyOf:
+          - type: number
+          - type: 'null'
+          title: Margin S
+        predicted_lateness_s:
+          anyOf:
+          - type: number
+          - type: 'null'
+          title: Predicted Lateness S
+        message:
+          type: string
+          title: Message
+      type: object
+      required:
+      - id
+      - type
+      - robot_id
+      - mission_id
+      - t_s
+      - time
+      - margin_s
+      - predicted_lateness_s
+      - message
+      title: AlertPublic
+    CauseLateness:
+      properties:
+        cause:
+          type: string
+          title: Cause
+          description: obstacle:<id>, queue:<mission id>, start or unknown
+        missions:
+          type: integer
+          title: Missions
+          description: completed missions it delayed or made late
+        lateness_share_s:
+          type: number
+          title: Lateness Share S
+          description: '[s] its share of their lateness, in all'
+        delay_s:
+          type: number
+          title: Delay S
+          description: '[s] the delay it caused, absorbed or not'
+      type: object
+      required:
+      - cause
+      - missions
+      - lateness_share_s
+      - delay_s
+      title: CauseLateness
     CausePublic:
       properties:
         cause:
@@ -1030,19 +1332,48 @@ components:
             $ref: '#/components/schemas/RobotLateness'
           type: array
           title: Robots
+        by_cause:
+          items:
+            $ref: '#/components/schemas/CauseLateness'
+          type: array
+          title: By Cause
+          description: largest share first
+        by_zone:
+          items:
+            $ref: '#/components/schemas/ZoneLateness'
+          type: array
+          title: By Zone
+          description: largest share first
       type: object
       required:
       - since
       - until
       - robots
+      - by_cause
+      - by_zone
       title: LatenessReport
       examples:
-      - robots:
+      - by_cause:
+        - cause: obstacle:m-3f2a9c1b7d40-d1
+          delay_s: 46.3
+          lateness_share_s: 19.8
+          missions: 1
+        by_zone:
+        - causes:
+            obstacle: 19.8
+          delay_s: 46.3
+          lateness_share_s: 19.8
+          missions: 1
+          zone: CVD cluster C2
+        robots:
         - completed: 4
           delay_by_cause_s:
             bypass: 9.3
             wait: 21.0
           late: 2
+          lateness_by_cause_s:
+            obstacle:m-3f2a9c1b7d40-d1: 19.8
+            queue:m-3f2a9c1b7d40: 7.8
           max_lateness_s: 19.8
           mean_lateness_s: 6.9
           missions: 4
@@ -1759,6 +2090,22 @@ components:
           theta: 0
           x: 150
           y: 1
+    MissionTrace:
+      properties:
+        mission_id:
+          type: string
+          title: Mission Id
+        samples:
+          items:
+            $ref: '#/components/schemas/TraceSample'
+          type: array
+          title: Samples
+          description: in time order, at the history rate (2 Hz of sim time) and at every event
+      type: object
+      required:
+      - mission_id
+      - samples
+      title: MissionTrace
     ObstacleCreate:
       properties:
         x:
@@ -2021,6 +2368,13 @@ components:
           type: object
           title: Delay By Cause S
           description: '[s] total delay caused by obstacles, by the action taken (bypass, wait)'
+        lateness_by_cause_s:
+          additionalProperties:
+            type: number
+          type: object
+          title: Lateness By Cause S
+          description: '[s] the completed missions'' lateness by cause (obstacle:<id>, queue:<mission
+            id>, start, unknown); it sums to their lateness'
       type: object
       required:
       - robot_id
@@ -2032,6 +2386,7 @@ components:
       - p95_lateness_s
       - max_lateness_s
       - delay_by_cause_s
+      - lateness_by_cause_s
       title: RobotLateness
     RobotPublic:
       properties:
@@ -2126,6 +2481,69 @@ components:
           vx: 0.92
           vy: 0.9
         worker: 0
+    TraceSample:
+      properties:
+        t_s:
+          anyOf:
+          - type: number
+          - type: 'null'
+          title: T S
+          description: '[s] since the mission started'
+        time:
+          type: string
+          title: Time
+        x:
+          type: number
+          title: X
+          description: '[m] estimated'
+        y:
+          type: number
+          title: Y
+        theta:
+          type: number
+          title: Theta
+        speed_mps:
+          type: number
+          title: Speed Mps
+        v_ref_mps:
+          anyOf:
+          - type: number
+          - type: 'null'
+          title: V Ref Mps
+          description: '[m/s] the reference speed (Fig. 5)'
+        margin_s:
+          anyOf:
+          - type: number
+          - type: 'null'
+          title: Margin S
+          description: '[s] the margin (Fig. 7)'
+        lateness_s:
+          anyOf:
+          - type: number
+          - type: 'null'
+          title: Lateness S
+        mode:
+          type: string
+          title: Mode
+        leg:
+          anyOf:
+          - type: integer
+          - type: 'null'
+          title: Leg
+      type: object
+      required:
+      - t_s
+      - time
+      - x
+      - y
+      - theta
+      - speed_mps
+      - v_ref_mps
+      - margin_s
+      - lateness_s
+      - mode
+      - leg
+      title: TraceSample
     ValidationError:
       properties:
         loc:
@@ -2252,6 +2670,37 @@ components:
       - steps
       - late_steps
       title: WorkerHealth
+    ZoneLateness:
+      properties:
+        zone:
+          anyOf:
+          - type: string
+          - type: 'null'
+          title: Zone
+          description: 'the fixture nearest to where the delays happened (null: a map without)'
+        missions:
+          type: integer
+          title: Missions
+        lateness_share_s:
+          type: number
+          title: Lateness Share S
+        delay_s:
+          type: number
+          title: Delay S
+        causes:
+          additionalProperties:
+            type: number
+          type: object
+          title: Causes
+          description: '[s] lateness share by kind of cause'
+      type: object
+      required:
+      - zone
+      - missions
+      - lateness_share_s
+      - delay_s
+      - causes
+      title: ZoneLateness
   securitySchemes:
     HTTPBearer:
       type: http

@@ -67,6 +67,13 @@ def add_parser(sub: Any) -> None:
         default=10.0,
         help="pose messages per robot per second (default 10)",
     )
+    p.add_argument(
+        "--history-days",
+        type=float,
+        default=30.0,
+        help="days of history kept (missions, telemetry, events, alerts; default 30): a job "
+        "deletes what is older at start and every hour",
+    )
     p.add_argument("--workers", type=int, default=None, help="worker processes (default: CPUs)")
     p.add_argument("--no-dashboard", action="store_true", help="do not start the dashboard")
     p.add_argument(
@@ -97,6 +104,7 @@ def run(args: argparse.Namespace, extend_app: Callable[[FastAPI], None] | None =
             dashboard=not args.no_dashboard,
             workers=args.workers,
             allow_origins=args.allow_origin,
+            history_days=args.history_days,
         )
         check_database(settings.db_path)
     except (SettingsError, DatabaseUnusable) as exc:

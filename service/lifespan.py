@@ -16,7 +16,7 @@ import httpx
 from service.api.dashboard import DashboardActions, Tickets
 from service.clock import Clock, WorldClock
 from service.door import DASHBOARD_PATH
-from service.fleet.core import Fleet, sleep_ticks
+from service.fleet.core import Fleet, prune_periodically, sleep_ticks
 from service.hub import Hub, Subscription
 from service.messages import as_json_dict
 from service.settings import Settings
@@ -102,6 +102,8 @@ async def start_services(
 
     ticker = asyncio.create_task(sleep_ticks(fleet, TICK_S), name="ontime-ticker")
     stack.push_async_callback(_cancel, ticker)
+    retention = asyncio.create_task(prune_periodically(fleet), name="ontime-retention")
+    stack.push_async_callback(_cancel, retention)
     if settings.demo:
         from service.demo import run_demo
 

@@ -42,6 +42,7 @@ class Settings:
     max_body_bytes: int = DEFAULT_MAX_BODY_BYTES
     margin_recover_s: float = 0.5  # [s] hysteresis: margin that re-arms margin_negative
     stream_send_timeout_s: float = 10.0  # [s] a WebSocket client that takes no data is dropped
+    history_days: float = 30.0  # [days] history kept; the retention job deletes what is older
 
     @property
     def dashboard_host(self) -> str:
@@ -72,6 +73,7 @@ def build_settings(
     dashboard: bool = True,
     workers: int | None = None,
     allow_origins: Sequence[str] = (),
+    history_days: float = 30.0,
     environ: Mapping[str, str] | None = None,
 ) -> Settings:
     """Check the options and read `ONTIME_TOKEN`, `ONTIME_READ_TOKEN` and `ONTIME_ALLOW_ORIGIN`
@@ -111,6 +113,8 @@ def build_settings(
     for name, value in (("--port", port), ("--viser-port", viser_port)):
         if not 0 <= value <= 65535:
             raise SettingsError(f"{name} must be a TCP port (0 to 65535), got {value}.")
+    if not (history_days > 0 and history_days <= 36500):
+        raise SettingsError(f"--history-days must be in (0, 36500], got {history_days}.")
     n_workers = workers if workers is not None else max(1, min(os.cpu_count() or 1, 8))
     if n_workers < 1:
         raise SettingsError(f"--workers must be at least 1, got {n_workers}.")
@@ -128,4 +132,5 @@ def build_settings(
         read_token=read_token,
         allow_origins=tuple(origins),
         workers=n_workers,
+        history_days=history_days,
     )

@@ -4,10 +4,19 @@ from __future__ import annotations
 
 from typing import Annotated
 
-from fastapi import APIRouter, Header, Path, Query, Response
+from fastapi import APIRouter, Header, Path, Query, Request, Response
 
 from service.api.deps import FleetDep, Writer
 from service.api.responses import INVALID, TOO_LARGE, UNAUTHORIZED, merge, problem
+from service.api.tables import (
+    MISSION_COLUMNS,
+    TRACE_COLUMNS,
+    csv_doc,
+    csv_response,
+    mission_rows,
+    trace_rows,
+    wants_csv,
+)
 from service.schemas import (
     TIME_MAX,
     TIME_MIN,
@@ -17,6 +26,7 @@ from service.schemas import (
     MissionPage,
     MissionPublic,
     MissionStatus,
+    MissionTrace,
 )
 from service.util import body_hash
 
@@ -76,11 +86,19 @@ async def create_mission(
 @router.get(
     "",
     summary="Missions, newest first, filtered and paged",
+    description=(
+        "With `Accept: text/csv`, the page as CSV (one row per mission, a header row); the "
+        "next page's cursor is then in the `X-Next-Cursor` header."
+    ),
     operation_id="list_missions",
-    responses=INVALID,
+    responses=merge(
+        csv_doc(",".join(MISSION_COLUMNS) + "\nm-3f2a9c1b7d40,amr-1,completed,asap,...\n"),
+        INVALID,
+    ),
 )
 async def list_missions(
     fleet: FleetDep,
+    request: Request,
     robot_id: Annotated[str | None, Query(max_length=64, examples=["amr-1"])] = None,
     status: Annotated[MissionStatus | None, Query()] = None,
     since: Annotated[
@@ -97,7 +115,11 @@ async def list_missions(
         str | None, Query(max_length=100, description="`next_cursor` of the previous page")
     ] = None,
 ) -> MissionPage:
-    return await fleet.list_missions(robot_id, status, since, limit, cursor)
+    page = await fleet.list_missions(robot_id, status, since, limit, cursor)
+    if wants_csv(request):
+        more = {"X-Next-Cursor": page.next_cursor} if page.next_cursor else None
+        return csv_response(MISSION_COLUMNS, mission_rows(page.missions), more)  # type: ignore[return-value]
+    return page
 
 
 @router.get(
@@ -116,6 +138,25 @@ async def list_missions(
 )
 async def get_mission(mission_id: MissionPath, fleet: FleetDep) -> MissionDetail:
     return await fleet.get_mission(mission_id)
+
+
+@router.get(
+    "/{mission_id}/trace",
+    summary="A mission's stored samples: pose, speed, v_ref and margin (Fig. 5 and 7)",
+    description=(
+        "Running or ended, at the history rate (2 Hz of sim time, and at every event). "
+        "With `Accept: text/csv`, the same as CSV."
+    ),
+    operation_id="get_mission_trace",
+    responses=merge(csv_doc(",".join(TRACE_COLUMNS) + "\n0.0,...\n"), NOT_FOUND),
+)
+async def get_mission_trace(
+    mission_id: MissionPath, fleet: FleetDep, request: Request
+) -> MissionTrace:
+    trace = await fleet.mission_trace(mission_id)
+    if wants_csv(request):
+        return csv_response(TRACE_COLUMNS, trace_rows(trace))  # type: ignore[return-value]
+    return trace
 
 
 @router.post(

@@ -115,7 +115,8 @@ class Attribution:
         return describe(cause)
 
     def final(self, lateness_s: float) -> tuple[CauseShare, ...]:
-        """The shares of the final lateness (they sum to it), each cause once."""
+        """The shares of the final lateness (they sum to it), each cause once, the largest
+        first."""
         self._book(self.current, max(0.0, lateness_s))
         total = self.lateness_s
         positive = {c: v for c, v in self.shares.items() if v > 0}
@@ -127,4 +128,4 @@ class Attribution:
             if part <= 1e-9 and delay == 0.0:
                 continue  # booked and given back within the same cause: nothing to show
             out.append(CauseShare(cause, part, delay, self.zones.get(cause)))
-        return tuple(out)
+        return tuple(sorted(out, key=lambda c: (-c.lateness_share_s, -c.delay_s)))

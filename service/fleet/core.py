@@ -14,8 +14,10 @@ from collections.abc import Sequence
 from datetime import datetime
 from typing import TYPE_CHECKING
 
+import msgspec
+
 from service.alerts import AlertEngine
-from service.clock import Clock
+from service.clock import Clock, iso_from_unix
 from service.errors import Invalid, field_error
 from service.fleet import reports
 from service.fleet.ingest import Ingest
@@ -39,10 +41,13 @@ from service.schemas import (
     ObstaclePublic,
     RobotPublic,
 )
+from service.schemas.history import AlertPage, AlertPublic, MissionTrace, TraceSample
 from service.settings import Settings
+from service.store import history
 from service.store import robots as robots_db
 from service.store.records import RobotRecord
 from service.store.writer import Store
+from service.util import unix_of
 from service.workers.backend import WorkerBackend, WorkerRestart
 from service.workers.protocol import Record
 from sim.params import RobotParams
@@ -54,6 +59,9 @@ if TYPE_CHECKING:
     from sim.world import FabMap
 
 log = logging.getLogger(__name__)
+
+PRUNE_BATCH_ROWS = 500  # rows of each table one retention job deletes
+PRUNE_PERIOD_S = 3600.0  # [s] wall between two runs of the retention job
 
 
 class Fleet:
@@ -197,6 +205,68 @@ class Fleet:
     ) -> LatenessReport:
         return await reports.lateness_report(self.store, robot_id, since, until)
 
+    async def mission_trace(self, mission_id: str) -> MissionTrace:
+        await self.missions.get(mission_id)  # 404 for a mission that does not exist
+        rows = await self.store.call(lambda conn: history.trace(conn, mission_id))
+        return MissionTrace(
+            mission_id=mission_id,
+            samples=[
+                TraceSample(
+                    t_s=t.t_s,
+                    time=t.time,
+                    x=t.x,
+                    y=t.y,
+                    theta=t.theta,
+                    speed_mps=t.speed_mps,
+                    v_ref_mps=t.v_ref_mps,
+                    margin_s=t.margin_s,
+                    lateness_s=t.lateness_s,
+                    mode=t.mode,
+                    leg=t.leg,
+                )
+                for t in rows
+            ],
+        )
+
+    async def alerts_page(
+        self,
+        since: datetime | None,
+        until: datetime | None,
+        kind: str | None,
+        robot_id: str | None,
+        mission_id: str | None,
+        after_id: int | None,
+        limit: int,
+    ) -> AlertPage:
+        where = history.AlertFilter(
+            None if since is None else iso_from_unix(unix_of(since)),
+            None if until is None else iso_from_unix(unix_of(until)),
+            kind,
+            robot_id,
+            mission_id,
+            after_id,
+        )
+        found = await self.store.call(lambda conn: history.alerts(conn, where, limit))
+        return AlertPage(
+            alerts=[AlertPublic(id=s.id, **msgspec.structs.asdict(s.alert)) for s in found],
+            next_after_id=found[-1].id if len(found) == limit else None,
+        )
+
+    async def prune_history(self, now_unix: float | None = None) -> int:
+        """Delete what is older than `history_days`, a batch per writer job (other writes
+        run between two batches: the writer is never held for long); the rows deleted."""
+        now = self.clock.unix_now() if now_unix is None else now_unix
+        before = now - self.settings.history_days * 86400.0
+        before_iso = iso_from_unix(before)
+        deleted = 0
+        while True:
+            n = await self.store.call(
+                lambda conn: history.prune(conn, before, before_iso, PRUNE_BATCH_ROWS)
+            )
+            deleted += n
+            if n == 0:
+                return deleted
+
     def health(self, dashboard_port: int | None = None) -> Health:
         return reports.health(
             self.clock, self.backend, self.fab_map, len(self._robots.by_id), dashboard_port
@@ -230,6 +300,19 @@ def decode_cursor(cursor: str) -> int:
                 )
             ]
         ) from None
+
+
+async def prune_periodically(fleet: Fleet, period_s: float = PRUNE_PERIOD_S) -> None:
+    """The retention job: at start, then every `period_s`."""
+    while True:
+        try:
+            deleted = await fleet.prune_history()
+            if deleted:
+                log.info("Retention: %d history rows older than %g days deleted.", deleted,
+                         fleet.settings.history_days)  # fmt: skip
+        except Exception:
+            log.exception("The retention job failed; it runs again in %g s.", period_s)
+        await asyncio.sleep(period_s)
 
 
 async def sleep_ticks(fleet: Fleet, period_s: float) -> None:

@@ -173,6 +173,7 @@ class Ingest:
             leg=tel.leg,
             margin_s=finite(tel.margin_s),
             lateness_s=finite(tel.lateness_s),
+            v_ref_mps=finite(tel.v_ref_mps),
         )
         pose, rid = r.pose, r.id
         self.store.submit(lambda conn: history.insert_telemetry(conn, row))

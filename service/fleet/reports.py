@@ -14,7 +14,14 @@ from service.fleet.state import MissionState
 from service.fleet.status import MissionStatus
 from service.fleet.views import try_public
 from service.messages import ProfileMsg, SnapshotMsg, TelemetryMessage
-from service.schemas import Health, LatenessReport, RobotLateness, WorkerHealth
+from service.schemas import (
+    CauseLateness,
+    Health,
+    LatenessReport,
+    RobotLateness,
+    WorkerHealth,
+    ZoneLateness,
+)
 from service.store import history
 from service.store.writer import Store
 from service.util import jsonable, percentile, unix_of
@@ -50,6 +57,30 @@ async def lateness_report(
         bucket = by_cause.setdefault(d.robot_id, {"bypass": 0.0, "wait": 0.0})
         cause = delay_cause(d.action)
         bucket[cause] = bucket.get(cause, 0.0) + d.delay_s
+    by_robot_cause: dict[str, dict[str, float]] = {}
+    causes: dict[str, list[float]] = {}  # cause -> [missions, share, delay]
+    zones: dict[str | None, list[float]] = {}
+    zone_kinds: dict[str | None, dict[str, float]] = {}
+    for m in ended:
+        if m.status is not MissionStatus.COMPLETED:
+            continue
+        seen_zones: set[str | None] = set()
+        for c in m.causes:
+            mine = by_robot_cause.setdefault(m.robot_id, {})
+            mine[c.cause] = mine.get(c.cause, 0.0) + c.lateness_share_s
+            row = causes.setdefault(c.cause, [0, 0.0, 0.0])
+            row[0] += 1
+            row[1] += c.lateness_share_s
+            row[2] += c.delay_s
+            z = zones.setdefault(c.zone, [0, 0.0, 0.0])
+            if c.zone not in seen_zones:
+                z[0] += 1
+                seen_zones.add(c.zone)
+            z[1] += c.lateness_share_s
+            z[2] += c.delay_s
+            kinds = zone_kinds.setdefault(c.zone, {})
+            kind = c.cause.partition(":")[0]
+            kinds[kind] = kinds.get(kind, 0.0) + c.lateness_share_s
     robots = []
     for rid in sorted(count):
         lat = lateness[rid]
@@ -65,12 +96,27 @@ async def lateness_report(
                 p95_lateness_s=percentile(lat, 95.0) if lat else None,
                 max_lateness_s=max(lat) if lat else None,
                 delay_by_cause_s=by_cause.get(rid, {"bypass": 0.0, "wait": 0.0}),
+                lateness_by_cause_s=by_robot_cause.get(rid, {}),
             )
         )
     return LatenessReport(
         since=None if window.since_unix is None else iso_from_unix(window.since_unix),
         until=None if window.until_unix is None else iso_from_unix(window.until_unix),
         robots=robots,
+        by_cause=[
+            CauseLateness(cause=c, missions=int(v[0]), lateness_share_s=v[1], delay_s=v[2])
+            for c, v in sorted(causes.items(), key=lambda kv: (-kv[1][1], kv[0]))
+        ],
+        by_zone=[
+            ZoneLateness(
+                zone=z,
+                missions=int(v[0]),
+                lateness_share_s=v[1],
+                delay_s=v[2],
+                causes=zone_kinds.get(z, {}),
+            )
+            for z, v in sorted(zones.items(), key=lambda kv: (-kv[1][1], kv[0] or ""))
+        ],
     )
 
 

@@ -35,7 +35,16 @@ from service.schemas.common import (
     within_time_bounds,
 )
 from service.schemas.health import Health, WorkerHealth
-from service.schemas.history import LatenessReport, RobotLateness
+from service.schemas.history import (
+    AlertPage,
+    AlertPublic,
+    CauseLateness,
+    LatenessReport,
+    MissionTrace,
+    RobotLateness,
+    TraceSample,
+    ZoneLateness,
+)
 from service.schemas.missions import (
     CausePublic,
     DisturbanceIn,
@@ -71,8 +80,11 @@ __all__ = [
     "TIME_MAX_UNIX",
     "TIME_MIN",
     "TIME_MIN_UNIX",
+    "AlertPage",
+    "AlertPublic",
     "AlertType",
     "ApiTime",
+    "CauseLateness",
     "CausePublic",
     "DisturbanceIn",
     "EventPublic",
@@ -86,6 +98,7 @@ __all__ = [
     "MissionPage",
     "MissionPublic",
     "MissionStatus",
+    "MissionTrace",
     "Mode",
     "ObstacleCreate",
     "ObstaclePublic",
@@ -99,9 +112,11 @@ __all__ = [
     "RobotLateness",
     "RobotPublic",
     "Strict",
+    "TraceSample",
     "Velocity",
     "WaypointIn",
     "WorkerHealth",
+    "ZoneLateness",
     "mission_from_dict",
     "mission_to_dict",
     "within_time_bounds",

@@ -1,10 +1,11 @@
-"""/history: lateness over the missions that ended in a window."""
+"""/history and /alerts: lateness over the missions that ended in a window, by robot, cause
+and zone; a mission's stored samples; the alerts sent."""
 
 from __future__ import annotations
 
 from pydantic import ConfigDict, Field
 
-from service.schemas.common import Out
+from service.schemas.common import AlertType, Out
 
 
 class RobotLateness(Out):
@@ -19,6 +20,29 @@ class RobotLateness(Out):
     delay_by_cause_s: dict[str, float] = Field(
         description="[s] total delay caused by obstacles, by the action taken (bypass, wait)"
     )
+    lateness_by_cause_s: dict[str, float] = Field(
+        description=(
+            "[s] the completed missions' lateness by cause (obstacle:<id>, queue:<mission "
+            "id>, start, unknown); it sums to their lateness"
+        )
+    )
+
+
+class CauseLateness(Out):
+    cause: str = Field(description="obstacle:<id>, queue:<mission id>, start or unknown")
+    missions: int = Field(description="completed missions it delayed or made late")
+    lateness_share_s: float = Field(description="[s] its share of their lateness, in all")
+    delay_s: float = Field(description="[s] the delay it caused, absorbed or not")
+
+
+class ZoneLateness(Out):
+    zone: str | None = Field(
+        description="the fixture nearest to where the delays happened (null: a map without)"
+    )
+    missions: int
+    lateness_share_s: float
+    delay_s: float
+    causes: dict[str, float] = Field(description="[s] lateness share by kind of cause")
 
 
 class LatenessReport(Out):
@@ -39,6 +63,27 @@ class LatenessReport(Out):
                             "p95_lateness_s": 19.1,
                             "max_lateness_s": 19.8,
                             "delay_by_cause_s": {"bypass": 9.3, "wait": 21.0},
+                            "lateness_by_cause_s": {
+                                "obstacle:m-3f2a9c1b7d40-d1": 19.8,
+                                "queue:m-3f2a9c1b7d40": 7.8,
+                            },
+                        }
+                    ],
+                    "by_cause": [
+                        {
+                            "cause": "obstacle:m-3f2a9c1b7d40-d1",
+                            "missions": 1,
+                            "lateness_share_s": 19.8,
+                            "delay_s": 46.3,
+                        }
+                    ],
+                    "by_zone": [
+                        {
+                            "zone": "CVD cluster C2",
+                            "missions": 1,
+                            "lateness_share_s": 19.8,
+                            "delay_s": 46.3,
+                            "causes": {"obstacle": 19.8},
                         }
                     ],
                 }
@@ -49,3 +94,43 @@ class LatenessReport(Out):
     since: str | None
     until: str | None
     robots: list[RobotLateness]
+    by_cause: list[CauseLateness] = Field(description="largest share first")
+    by_zone: list[ZoneLateness] = Field(description="largest share first")
+
+
+class TraceSample(Out):
+    t_s: float | None = Field(description="[s] since the mission started")
+    time: str
+    x: float = Field(description="[m] estimated")
+    y: float
+    theta: float
+    speed_mps: float
+    v_ref_mps: float | None = Field(description="[m/s] the reference speed (Fig. 5)")
+    margin_s: float | None = Field(description="[s] the margin (Fig. 7)")
+    lateness_s: float | None
+    mode: str
+    leg: int | None
+
+
+class MissionTrace(Out):
+    mission_id: str
+    samples: list[TraceSample] = Field(
+        description="in time order, at the history rate (2 Hz of sim time) and at every event"
+    )
+
+
+class AlertPublic(Out):
+    id: int = Field(description="grows with every alert: pass the last as after_id")
+    type: AlertType
+    robot_id: str
+    mission_id: str | None
+    t_s: float | None
+    time: str
+    margin_s: float | None
+    predicted_lateness_s: float | None
+    message: str
+
+
+class AlertPage(Out):
+    alerts: list[AlertPublic]
+    next_after_id: int | None = Field(description="pass as after_id for the next page")

@@ -109,6 +109,7 @@ MIGRATIONS: tuple[str, ...] = (
     ALTER TABLE missions ADD COLUMN predicted_end_unix REAL;
     ALTER TABLE missions ADD COLUMN predicted_lateness_s REAL;
     ALTER TABLE missions ADD COLUMN causes_json TEXT NOT NULL DEFAULT '[]';
+    ALTER TABLE telemetry ADD COLUMN v_ref_mps REAL;
     UPDATE missions SET deadline_unix =
         COALESCE(started_unix, expected_start_unix, created_unix) + deadline_s / speed
         WHERE speed > 0;

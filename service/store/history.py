@@ -8,7 +8,14 @@ from dataclasses import dataclass
 from service.fleet.status import ENDED, MissionStatus
 from service.messages import AlertMsg
 from service.store.db import conditions, dumps, loads
-from service.store.records import EndedMission, EventRecord, ObstacleDelay, TelemetryRecord
+from service.store.records import (
+    CauseShare,
+    EndedMission,
+    EventRecord,
+    ObstacleDelay,
+    StoredAlert,
+    TelemetryRecord,
+)
 
 Conn = sqlite3.Connection
 
@@ -42,8 +49,8 @@ def insert_alert(conn: Conn, a: AlertMsg) -> None:
 def insert_telemetry(conn: Conn, t: TelemetryRecord) -> None:
     conn.execute(
         "INSERT INTO telemetry (mission_id, robot_id, t_s, time, unix, x, y, theta, "
-        "speed_mps, mode, leg, margin_s, lateness_s) "
-        "VALUES (?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?)",
+        "speed_mps, mode, leg, margin_s, lateness_s, v_ref_mps) "
+        "VALUES (?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?)",
         (
             t.mission_id,
             t.robot_id,
@@ -58,6 +65,7 @@ def insert_telemetry(conn: Conn, t: TelemetryRecord) -> None:
             t.leg,
             t.margin_s,
             t.lateness_s,
+            t.v_ref_mps,
         ),
     )
 
@@ -81,9 +89,16 @@ def ended_missions(
         ("m.ended_unix < ?", window.until_unix),
     )
     missions = [
-        EndedMission(r["id"], r["robot_id"], MissionStatus(r["status"]), r["lateness_s"])
+        EndedMission(
+            r["id"],
+            r["robot_id"],
+            MissionStatus(r["status"]),
+            r["lateness_s"],
+            tuple(CauseShare.of_json(c) for c in loads(r["causes_json"]) or []),
+        )
         for r in conn.execute(
-            f"SELECT id, robot_id, status, lateness_s FROM missions m WHERE {where}", params
+            f"SELECT id, robot_id, status, lateness_s, causes_json FROM missions m WHERE {where}",
+            params,
         ).fetchall()
     ]
     delays = []
@@ -97,3 +112,98 @@ def ended_missions(
             ObstacleDelay(robot_id, str(data.get("action", "")), float(data.get("delay_s") or 0.0))
         )
     return missions, delays
+
+
+_TELEMETRY_COLUMNS = (
+    "mission_id, robot_id, t_s, time, unix, x, y, theta, speed_mps, mode, leg, margin_s, "
+    "lateness_s, v_ref_mps"
+)
+
+
+def trace(conn: Conn, mission_id: str) -> list[TelemetryRecord]:
+    """The stored samples of a mission, in time order."""
+    rows = conn.execute(
+        f"SELECT {_TELEMETRY_COLUMNS} FROM telemetry WHERE mission_id = ? ORDER BY t_s, rowid",
+        (mission_id,),
+    ).fetchall()
+    return [TelemetryRecord(*row) for row in rows]
+
+
+@dataclass(frozen=True, slots=True)
+class AlertFilter:
+    since_iso: str | None = None  # at or after
+    until_iso: str | None = None  # before
+    type: str | None = None
+    robot_id: str | None = None
+    mission_id: str | None = None
+    after_id: int | None = None
+
+
+def alerts(conn: Conn, where: AlertFilter, limit: int) -> list[StoredAlert]:
+    """Stored alerts, oldest first, `limit` of them."""
+    clause, params = conditions(
+        ("1 = 1", None),
+        ("time >= ?", where.since_iso),
+        ("time < ?", where.until_iso),
+        ("type = ?", where.type),
+        ("robot_id = ?", where.robot_id),
+        ("mission_id = ?", where.mission_id),
+        ("id > ?", where.after_id),
+    )
+    rows = conn.execute(
+        "SELECT id, type, robot_id, mission_id, t_s, time, margin_s, predicted_lateness_s, "
+        f"message FROM alerts WHERE {clause} ORDER BY id LIMIT ?",
+        [*params, limit],
+    ).fetchall()
+    return [
+        StoredAlert(
+            r["id"],
+            AlertMsg(
+                type=r["type"],
+                robot_id=r["robot_id"],
+                mission_id=r["mission_id"],
+                t_s=r["t_s"],
+                time=r["time"],
+                margin_s=r["margin_s"],
+                predicted_lateness_s=r["predicted_lateness_s"],
+                message=r["message"],
+            ),
+        )
+        for r in rows
+    ]
+
+
+def prune(conn: Conn, before_unix: float, before_iso: str, limit: int) -> int:
+    """Delete at most `limit` rows of each history table older than the cutoff (ended
+    missions with their legs, telemetry, events, alerts); the rows deleted. Queued and
+    running missions are never touched."""
+    ended = ", ".join(f"'{s.value}'" for s in sorted(ENDED))
+    ids = [
+        r[0]
+        for r in conn.execute(
+            f"SELECT id FROM missions WHERE status IN ({ended}) AND ended_unix < ? LIMIT ?",
+            (before_unix, limit),
+        ).fetchall()
+    ]
+    n = 0
+    if ids:
+        marks = ", ".join("?" * len(ids))
+        conn.execute(f"DELETE FROM legs WHERE mission_id IN ({marks})", ids)
+        n += conn.execute(f"DELETE FROM missions WHERE id IN ({marks})", ids).rowcount
+    for sql, cutoff in (
+        (
+            "DELETE FROM telemetry WHERE rowid IN (SELECT rowid FROM telemetry "
+            "WHERE unix < ? LIMIT ?)",
+            before_unix,
+        ),
+        (
+            "DELETE FROM events WHERE id IN (SELECT id FROM events WHERE time < ? LIMIT ?)",
+            before_iso,
+        ),
+        (
+            "DELETE FROM alerts WHERE id IN (SELECT id FROM alerts WHERE time < ? LIMIT ?)",
+            before_iso,
+        ),
+    ):
+        n += conn.execute(sql, (cutoff, limit)).rowcount
+    return n

@@ -12,6 +12,7 @@ from service.store.db import Value, dumps, loads
 from sim.types import Disturbance, Pose, Waypoint
 
 if TYPE_CHECKING:
+    from service.messages import AlertMsg
     from sim.planning import LegPlan
 
 Row = sqlite3.Row
@@ -233,6 +234,15 @@ class TelemetryRecord:
     leg: int | None
     margin_s: float | None
     lateness_s: float | None
+    v_ref_mps: float | None = None
+
+
+@dataclass(frozen=True, slots=True)
+class StoredAlert:
+    """A row of `alerts`: an alert as it went out, and its id."""
+
+    id: int
+    alert: AlertMsg
 
 
 @dataclass(frozen=True, slots=True)

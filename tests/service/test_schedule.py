@@ -170,3 +170,76 @@ def test_a_mission_queued_behind_a_late_one_is_predicted_late_before_it_starts(
     assert sum(c["lateness_share_s"] for c in a_done["causes"]) == pytest.approx(
         a_done["lateness_s"]
     )
+
+
+def parse_csv(response: Any) -> list[dict[str, str]]:
+    import csv
+    import io
+
+    assert response.status_code == 200, response.text
+    assert response.headers["content-type"].startswith("text/csv")
+    rows = list(csv.DictReader(io.StringIO(response.text)))
+    assert rows, "a header and at least one row"
+    return rows
+
+
+def test_history_reads_back_as_json_and_csv_and_retention_deletes_it(
+    svc: InProcessService,
+) -> None:
+    a = svc.http.post("/missions", json={**mission_to_dict(paper_mission(4)), "robot_id": "r1"})
+    a_id = a.json()["id"]
+    svc.until(lambda: svc.http.get(f"/missions/{a_id}").json()["status"] == "completed", 400)
+    done = svc.http.get(f"/missions/{a_id}").json()
+    wait = f"obstacle:{a_id}-d1"
+
+    report = svc.http.get("/history/lateness").json()
+    (robot,) = report["robots"]
+    assert robot["lateness_by_cause_s"][wait] == pytest.approx(done["lateness_s"], abs=0.05)
+    assert report["by_cause"][0]["cause"] == wait and report["by_cause"][0]["missions"] == 1
+    (zone,) = [z for z in report["by_zone"] if z["lateness_share_s"] > 1]
+    assert zone["zone"] and zone["causes"]["obstacle"] == pytest.approx(
+        done["lateness_s"], abs=0.05
+    )
+    rows = parse_csv(svc.http.get("/history/lateness", headers={"Accept": "text/csv"}))
+    assert {r["group"] for r in rows} == {"robot", "cause", "zone"}
+    (cause_row,) = [r for r in rows if r["group"] == "cause" and r["key"] == wait]
+    assert float(cause_row["lateness_share_s"]) == pytest.approx(done["lateness_s"], abs=0.05)
+
+    listed = parse_csv(svc.http.get("/missions", headers={"accept": "text/csv"}))
+    assert [r["id"] for r in listed] == [a_id]
+    assert float(listed[0]["lateness_s"]) == pytest.approx(done["lateness_s"])
+    assert listed[0]["causes"].startswith(f"{wait}=")
+
+    trace = svc.http.get(f"/missions/{a_id}/trace").json()
+    samples = trace["samples"]
+    assert len(samples) > 300  # 2 Hz of sim time over about 200 s
+    assert [s["t_s"] for s in samples] == sorted(s["t_s"] for s in samples)
+    assert max(s["v_ref_mps"] for s in samples) > 1.3  # the recovery at the max limits
+    assert min(s["margin_s"] for s in samples) == pytest.approx(-done["lateness_s"], abs=0.5)
+    assert {"waiting", "bypassing"} <= {s["mode"] for s in samples}
+    as_csv = parse_csv(svc.http.get(f"/missions/{a_id}/trace", headers={"Accept": "text/csv"}))
+    assert len(as_csv) == len(samples) and float(as_csv[-1]["t_s"]) == samples[-1]["t_s"]
+    assert svc.http.get("/missions/m-000000000000/trace").status_code == 404
+
+    sent = svc.http.get("/alerts", params={"robot_id": "r1"}).json()["alerts"]
+    kinds = [s["type"] for s in sent]
+    assert kinds.index("margin_negative") < kinds.index("mission_completed")
+    assert [s["id"] for s in sent] == sorted(s["id"] for s in sent)
+    late = svc.http.get("/alerts", params={"type": "mission_late"}).json()["alerts"]
+    assert [s["mission_id"] for s in late] == [a_id]
+    after = svc.http.get("/alerts", params={"since": sent[-1]["time"]}).json()["alerts"]
+    assert after and all(s["time"] >= sent[-1]["time"] for s in after)
+    assert svc.http.get("/alerts", params={"robot_id": "r9"}).json()["alerts"] == []
+    assert svc.http.get("/alerts", params={"type": "nope"}).status_code == 422
+
+    queued = svc.http.post(
+        "/missions", json={"robot_id": "r1", "waypoints": [BACK], "start_at": iso(svc, 1e5)}
+    ).json()
+    # a month on: what ended is deleted, the queued mission stays
+    deleted = svc.run(svc.fleet.prune_history(svc.clock.unix_now() + 31 * 86400.0))
+    assert deleted > len(samples)
+    assert svc.http.get(f"/missions/{a_id}").status_code == 404
+    assert svc.http.get(f"/missions/{a_id}/trace").status_code == 404
+    assert svc.http.get("/alerts").json()["alerts"] == []
+    assert svc.http.get(f"/missions/{queued['id']}").json()["status"] == "queued"
+    assert svc.run(svc.fleet.prune_history()) == 0  # within the window: nothing to delete

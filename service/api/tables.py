@@ -1,0 +1,130 @@
+"""The text/csv answers: when a client asks for one, and the tables they hold."""
+
+from __future__ import annotations
+
+import csv
+import io
+from collections.abc import Iterable, Sequence
+from typing import Any
+
+from fastapi import Request, Response
+
+from service.schemas import LatenessReport, MissionPublic, MissionTrace
+
+CSV = "text/csv"
+
+
+def wants_csv(request: Request) -> bool:
+    """Whether the `Accept` header asks for text/csv (JSON stays the default)."""
+    return CSV in request.headers.get("accept", "").lower()
+
+
+def csv_doc(example: str) -> dict[int | str, dict[str, Any]]:
+    """The OpenAPI entry of a 200 that also answers text/csv."""
+    return {
+        200: {
+            "description": f"JSON, or with `Accept: {CSV}` the same as CSV with a header row.",
+            "content": {CSV: {"schema": {"type": "string"}, "example": example}},
+        }
+    }
+
+
+def csv_response(
+    header: Sequence[str], rows: Iterable[Sequence[object]], headers: dict[str, str] | None = None
+) -> Response:
+    out = io.StringIO()
+    writer = csv.writer(out, lineterminator="\n")
+    writer.writerow(header)
+    for row in rows:
+        writer.writerow(["" if v is None else v for v in row])
+    return Response(out.getvalue(), media_type=f"{CSV}; charset=utf-8", headers=headers)
+
+
+MISSION_COLUMNS = (
+    "id",
+    "robot_id",
+    "status",
+    "policy",
+    "created_at",
+    "start_at",
+    "due_at",
+    "deadline_at",
+    "predicted_start_at",
+    "predicted_end_at",
+    "started_at",
+    "ended_at",
+    "deadline_s",
+    "margin_s",
+    "predicted_lateness_s",
+    "lateness_s",
+    "causes",
+    "reason",
+)
+
+
+def mission_rows(missions: Iterable[MissionPublic]) -> Iterable[list[object]]:
+    """One row per mission; `causes` as `cause=share_s` pairs joined by `;`."""
+    for m in missions:
+        fields = m.model_dump()
+        fields["causes"] = ";".join(f"{c.cause}={c.lateness_share_s:.3f}" for c in m.causes)
+        yield [fields[c] for c in MISSION_COLUMNS]
+
+
+TRACE_COLUMNS = (
+    "t_s",
+    "time",
+    "x",
+    "y",
+    "theta",
+    "speed_mps",
+    "v_ref_mps",
+    "margin_s",
+    "lateness_s",
+    "mode",
+    "leg",
+)
+
+
+def trace_rows(trace: MissionTrace) -> Iterable[list[object]]:
+    for s in trace.samples:
+        fields = s.model_dump()
+        yield [fields[c] for c in TRACE_COLUMNS]
+
+
+LATENESS_COLUMNS = (
+    "group",
+    "key",
+    "missions",
+    "completed",
+    "on_time",
+    "late",
+    "mean_lateness_s",
+    "p95_lateness_s",
+    "max_lateness_s",
+    "lateness_share_s",
+    "delay_s",
+)
+
+
+def lateness_rows(report: LatenessReport) -> Iterable[list[object]]:
+    """One row per robot, per cause and per zone (`group` says which; `key` names it)."""
+    for r in report.robots:
+        yield [
+            "robot",
+            r.robot_id,
+            r.missions,
+            r.completed,
+            r.on_time,
+            r.late,
+            r.mean_lateness_s,
+            r.p95_lateness_s,
+            r.max_lateness_s,
+            sum(r.lateness_by_cause_s.values()),
+            sum(r.delay_by_cause_s.values()),
+        ]
+    for c in report.by_cause:
+        yield ["cause", c.cause, c.missions, None, None, None, None, None, None,
+               c.lateness_share_s, c.delay_s]  # fmt: skip
+    for z in report.by_zone:
+        yield ["zone", z.zone, z.missions, None, None, None, None, None, None,
+               z.lateness_share_s, z.delay_s]  # fmt: skip
