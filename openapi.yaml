@@ -1038,6 +1038,18 @@ components:
       - alerts
       - next_after_id
       title: AlertPage
+      examples:
+      - alerts:
+        - id: 41
+          margin_s: -3.2
+          message: 'Mission m-7c1e0b2a9f33 on robot amr-1 is predicted 3.2 s late before it starts (margin
+            -3.2 s): it starts after mission m-3f2a9c1b7d40 on the same robot, which is predicted 8.2
+            s late because of obstacle m-3f2a9c1b7d40-d1.'
+          mission_id: m-7c1e0b2a9f33
+          predicted_lateness_s: 3.2
+          robot_id: amr-1
+          time: '2025-01-02T03:06:12.400Z'
+          type: mission_predicted_late
     AlertPublic:
       properties:
         id:

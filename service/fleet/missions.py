@@ -341,9 +341,9 @@ class MissionBook:
         return preds[-1].end_world_s if preds else self._free(r)[0]
 
     def mark(self, r: RobotState) -> None:
-        """The robot's running prediction changed: its queue is predicted again soon."""
-        if r.queue:
-            self._dirty.add(r.id)
+        """The robot's running mission has a new margin: its predicted end, and its queue,
+        are predicted again soon."""
+        self._dirty.add(r.id)
 
     def reschedule_due(self) -> None:
         """Predict again the queues whose running mission changed its prediction, each at
@@ -365,7 +365,12 @@ class MissionBook:
         running = self.live.get(r.mission_id) if r.mission_id is not None else None
         free, _ = self._free(r)
         if running is not None and running.started_world is not None:
-            running.record.predicted_end_unix = self.clock.wall_of(free)
+            end_unix = self.clock.wall_of(free)
+            shown = running.record.predicted_end_unix
+            running.record.predicted_end_unix = end_unix
+            step = PREDICTION_STEP_S / running.record.speed
+            if publish and (shown is None or abs(end_unix - shown) > step):
+                self._publish(running)
         when = iso_from_unix(self.clock.unix_now())
         for p in self.predictions(r):
             m = self.live[p.mission_id]
@@ -462,6 +467,11 @@ class MissionBook:
         rec_m.margin_start_s = plan.margin_start_s
         rec_m.margin_s = plan.margin_start_s
         rec_m.predicted_lateness_s = max(0.0, -plan.margin_start_s)
+        rec_m.predicted_end_unix = self.clock.wall_of(
+            running_end_world(
+                rec.world_t_s, plan.legs[-1].planned_end_s, m.deadline_world, plan.margin_start_s
+            )
+        )
         rec_m.t_s = 0.0
         rec_m.leg = 1
         # What the start cost: the wait behind the mission that held the robot past the

@@ -132,5 +132,31 @@ class AlertPublic(Out):
 
 
 class AlertPage(Out):
+    model_config = ConfigDict(
+        json_schema_extra={
+            "examples": [
+                {
+                    "alerts": [
+                        {
+                            "id": 41,
+                            "type": "mission_predicted_late",
+                            "robot_id": "amr-1",
+                            "mission_id": "m-7c1e0b2a9f33",
+                            "t_s": None,
+                            "time": "2025-01-02T03:06:12.400Z",
+                            "margin_s": -3.2,
+                            "predicted_lateness_s": 3.2,
+                            "message": "Mission m-7c1e0b2a9f33 on robot amr-1 is predicted "
+                            "3.2 s late before it starts (margin -3.2 s): it starts after "
+                            "mission m-3f2a9c1b7d40 on the same robot, which is predicted "
+                            "8.2 s late because of obstacle m-3f2a9c1b7d40-d1.",
+                        }
+                    ],
+                    "next_after_id": None,
+                }
+            ]
+        }
+    )
+
     alerts: list[AlertPublic]
     next_after_id: int | None = Field(description="pass as after_id for the next page")
