@@ -44,3 +44,10 @@ def test_other_hosts(host: str) -> None:
 def test_bad_options_name_the_flag(kw: dict[str, float], message: str) -> None:
     with pytest.raises(SettingsError, match=message):
         build_settings(environ={}, **kw)  # type: ignore[arg-type]
+
+
+def test_history_days_default_to_thirty_and_must_be_positive() -> None:
+    assert build_settings(environ={}).history_days == 30.0
+    assert build_settings(history_days=7, environ={}).history_days == 7
+    with pytest.raises(SettingsError, match="--history-days"):
+        build_settings(history_days=0, environ={})
