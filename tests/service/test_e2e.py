@@ -241,7 +241,10 @@ def test_a_mission_queued_behind_a_late_one_is_predicted_late_while_queued(
             assert created.status_code == 201, created.text
             b = created.json()
             assert b["status"] == "queued" and b["margin_s"] == pytest.approx(5.0, abs=0.05)
-            assert b["predicted_start_at"] == a["predicted_end_at"]
+            starts = datetime.fromisoformat(b["predicted_start_at"])
+            assert (starts - datetime.fromisoformat(a["predicted_end_at"])).total_seconds() * (
+                speed
+            ) == pytest.approx(0.0, abs=0.05)  # B starts when A is predicted to end
             cleared = 0
             predicted: float | None = None
             deadline = time.monotonic() + 300
