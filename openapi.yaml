@@ -336,6 +336,8 @@ paths:
       tags:
       - missions
       summary: Missions, newest first, filtered and paged
+      description: 'With `Accept: text/csv`, the page as CSV (one row per mission, a header row); the
+        next page''s cursor is then in the `X-Next-Cursor` header.'
       operationId: list_missions
       parameters:
       - name: robot_id
@@ -399,11 +401,19 @@ paths:
         description: '`next_cursor` of the previous page'
       responses:
         '200':
-          description: Successful Response
+          description: 'JSON, or with `Accept: text/csv` the same as CSV with a header row.'
           content:
             application/json:
               schema:
                 $ref: '#/components/schemas/MissionPage'
+            text/csv:
+              schema:
+                type: string
+              example: 'id,robot_id,status,policy,created_at,start_at,due_at,deadline_at,predicted_start_at,predicted_end_at,started_at,ended_at,deadline_s,margin_s,predicted_lateness_s,lateness_s,causes,reason
+
+                m-3f2a9c1b7d40,amr-1,completed,asap,...
+
+                '
         '401':
           description: ONTIME_TOKEN is set and the request has no valid bearer token.
           content:
@@ -480,6 +490,65 @@ paths:
               example:
                 detail: Mission 'm-3f2a9c1b7d40' is stored in a form this version cannot show; the service
                   log has the details.
+              schema:
+                $ref: '#/components/schemas/Problem'
+        '422':
+          description: Validation Error
+          content:
+            application/json:
+              schema:
+                $ref: '#/components/schemas/HTTPValidationError'
+      security:
+      - HTTPBearer: []
+  /missions/{mission_id}/trace:
+    get:
+      tags:
+      - missions
+      summary: 'A mission''s stored samples: pose, speed, v_ref and margin (Fig. 5 and 7)'
+      description: 'Running or ended, at the history rate (2 Hz of sim time, and at every event). With
+        `Accept: text/csv`, the same as CSV.'
+      operationId: get_mission_trace
+      parameters:
+      - name: mission_id
+        in: path
+        required: true
+        schema:
+          type: string
+          minLength: 1
+          maxLength: 64
+          examples:
+          - m-3f2a9c1b7d40
+          title: Mission Id
+      responses:
+        '200':
+          description: 'JSON, or with `Accept: text/csv` the same as CSV with a header row.'
+          content:
+            application/json:
+              schema:
+                $ref: '#/components/schemas/MissionTrace'
+            text/csv:
+              schema:
+                type: string
+              example: 't_s,time,x,y,theta,speed_mps,v_ref_mps,margin_s,lateness_s,mode,leg
+
+                0.0,...
+
+                '
+        '401':
+          description: ONTIME_TOKEN is set and the request has no valid bearer token.
+          content:
+            application/json:
+              schema:
+                $ref: '#/components/schemas/Problem'
+              example:
+                detail: 'This request needs the header ''Authorization: Bearer <token>'' with ONTIME_TOKEN
+                  or ONTIME_READ_TOKEN (a browser opens /dashboard/?token=<token> once).'
+        '404':
+          description: No mission has this id.
+          content:
+            application/json:
+              example:
+                detail: There is no mission 'm-000000000000'.
               schema:
                 $ref: '#/components/schemas/Problem'
         '422':
@@ -730,9 +799,12 @@ paths:
     get:
       tags:
       - history
-      summary: 'Lateness per robot: on time, late, mean / p95 / max, delay by cause'
-      description: Over missions that ended in [since, until). Lateness statistics are over completed
-        missions; a mission is on time when it ends at most 0.1 s late.
+      summary: Lateness by robot, by cause and by map zone; on time, late, mean / p95 / max
+      description: 'Over missions that ended in [since, until). Lateness statistics are over completed
+        missions; a mission is on time when it ends at most 0.1 s late. Each completed mission''s lateness
+        is split by cause (obstacle:<id>, queue:<mission id>, start, unknown; the shares sum to it), and
+        each cause lies in a map zone, the fixture nearest to where it happened. With `Accept: text/csv`,
+        one row per robot, cause and zone (`group` says which).'
       operationId: history_lateness
       parameters:
       - name: robot_id
@@ -770,11 +842,141 @@ paths:
         description: ISO 8601; UTC if no zone; from 1970-01-01T00:00:00+00:00 up to 3000-01-01T00:00:00+00:00
       responses:
         '200':
-          description: Successful Response
+          description: 'JSON, or with `Accept: text/csv` the same as CSV with a header row.'
           content:
             application/json:
               schema:
                 $ref: '#/components/schemas/LatenessReport'
+            text/csv:
+              schema:
+                type: string
+              example: 'group,key,missions,completed,on_time,late,mean_lateness_s,p95_lateness_s,max_lateness_s,lateness_share_s,delay_s
+
+                robot,amr-1,4,4,2,2,6.9,19.1,19.8,27.6,30.3
+
+                '
+        '401':
+          description: ONTIME_TOKEN is set and the request has no valid bearer token.
+          content:
+            application/json:
+              schema:
+                $ref: '#/components/schemas/Problem'
+              example:
+                detail: 'This request needs the header ''Authorization: Bearer <token>'' with ONTIME_TOKEN
+                  or ONTIME_READ_TOKEN (a browser opens /dashboard/?token=<token> once).'
+        '422':
+          description: A field is invalid; each error names it in `loc` and says why in `msg`.
+          content:
+            application/json:
+              example:
+                detail:
+                - type: infeasible_leg
+                  loc:
+                  - body
+                  - waypoints
+                  - 1
+                  - duration_s
+                  msg: leg 2 needs at least 50.97 s at the recommended limits; 45 s was planned
+                  input: 45
+                  ctx:
+                    leg: 2
+                    t_min_s: 50.97
+      security:
+      - HTTPBearer: []
+  /alerts:
+    get:
+      tags:
+      - history
+      summary: The alerts sent on /ws/alerts, oldest first, filtered and paged
+      operationId: list_alerts
+      parameters:
+      - name: since
+        in: query
+        required: false
+        schema:
+          anyOf:
+          - type: string
+            format: date-time
+          - type: 'null'
+          description: sent at or after; ISO 8601; UTC if no zone; from 1970-01-01T00:00:00+00:00 up to
+            3000-01-01T00:00:00+00:00
+          title: Since
+        description: sent at or after; ISO 8601; UTC if no zone; from 1970-01-01T00:00:00+00:00 up to
+          3000-01-01T00:00:00+00:00
+      - name: until
+        in: query
+        required: false
+        schema:
+          anyOf:
+          - type: string
+            format: date-time
+          - type: 'null'
+          description: sent before; ISO 8601; UTC if no zone; from 1970-01-01T00:00:00+00:00 up to 3000-01-01T00:00:00+00:00
+          title: Until
+        description: sent before; ISO 8601; UTC if no zone; from 1970-01-01T00:00:00+00:00 up to 3000-01-01T00:00:00+00:00
+      - name: type
+        in: query
+        required: false
+        schema:
+          anyOf:
+          - enum:
+            - margin_negative
+            - margin_recovered
+            - mission_late
+            - mission_completed
+            - worker_failed
+            - mission_predicted_late
+            type: string
+          - type: 'null'
+          title: Type
+      - name: robot_id
+        in: query
+        required: false
+        schema:
+          anyOf:
+          - type: string
+            maxLength: 64
+          - type: 'null'
+          examples:
+          - amr-1
+          title: Robot Id
+      - name: mission_id
+        in: query
+        required: false
+        schema:
+          anyOf:
+          - type: string
+            maxLength: 64
+          - type: 'null'
+          title: Mission Id
+      - name: after_id
+        in: query
+        required: false
+        schema:
+          anyOf:
+          - type: integer
+            maximum: 9223372036854775807
+            minimum: 0
+          - type: 'null'
+          description: '`next_after_id` of the previous page'
+          title: After Id
+        description: '`next_after_id` of the previous page'
+      - name: limit
+        in: query
+        required: false
+        schema:
+          type: integer
+          maximum: 1000
+          minimum: 1
+          default: 200
+          title: Limit
+      responses:
+        '200':
+          description: Successful Response
+          content:
+            application/json:
+              schema:
+                $ref: '#/components/schemas/AlertPage'
         '401':
           description: ONTIME_TOKEN is set and the request has no valid bearer token.
           content:
@@ -818,6 +1020,146 @@ paths:
                 $ref: '#/components/schemas/Health'
 components:
   schemas:
+    AlertPage:
+      properties:
+        alerts:
+          items:
+            $ref: '#/components/schemas/AlertPublic'
+          type: array
+          title: Alerts
+        next_after_id:
+          anyOf:
+          - type: integer
+          - type: 'null'
+          title: Next After Id
+          description: pass as after_id for the next page
+      type: object
+      required:
+      - alerts
+      - next_after_id
+      title: AlertPage
+      examples:
+      - alerts:
+        - id: 41
+          margin_s: -3.2
+          message: 'Mission m-7c1e0b2a9f33 on robot amr-1 is predicted 3.2 s late before it starts (margin
+            -3.2 s): it starts after mission m-3f2a9c1b7d40 on the same robot, which is predicted 8.2
+            s late because of obstacle m-3f2a9c1b7d40-d1.'
+          mission_id: m-7c1e0b2a9f33
+          predicted_lateness_s: 3.2
+          robot_id: amr-1
+          time: '2025-01-02T03:06:12.400Z'
+          type: mission_predicted_late
+    AlertPublic:
+      properties:
+        id:
+          type: integer
+          title: Id
+          description: 'grows with every alert: pass the last as after_id'
+        type:
+          type: string
+          enum:
+          - margin_negative
+          - margin_recovered
+          - mission_late
+          - mission_completed
+          - worker_failed
+          - mission_predicted_late
+          title: Type
+        robot_id:
+          type: string
+          title: Robot Id
+        mission_id:
+          anyOf:
+          - type: string
+          - type: 'null'
+          title: Mission Id
+        t_s:
+          anyOf:
+          - type: number
+          - type: 'null'
+          title: T S
+        time:
+          type: string
+          title: Time
+        margin_s:
+          anyOf:
+          - type: number
+          - type: 'null'
+          title: Margin S
+        predicted_lateness_s:
+          anyOf:
+          - type: number
+          - type: 'null'
+          title: Predicted Lateness S
+        message:
+          type: string
+          title: Message
+      type: object
+      required:
+      - id
+      - type
+      - robot_id
+      - mission_id
+      - t_s
+      - time
+      - margin_s
+      - predicted_lateness_s
+      - message
+      title: AlertPublic
+    CauseLateness:
+      properties:
+        cause:
+          type: string
+          title: Cause
+          description: obstacle:<id>, queue:<mission id>, start or unknown
+        missions:
+          type: integer
+          title: Missions
+          description: completed missions it delayed or made late
+        lateness_share_s:
+          type: number
+          title: Lateness Share S
+          description: '[s] its share of their lateness, in all'
+        delay_s:
+          type: number
+          title: Delay S
+          description: '[s] the delay it caused, absorbed or not'
+      type: object
+      required:
+      - cause
+      - missions
+      - lateness_share_s
+      - delay_s
+      title: CauseLateness
+    CausePublic:
+      properties:
+        cause:
+          type: string
+          title: Cause
+          description: obstacle:<id>, queue:<mission id> (the wait behind that mission), start (the robot's
+            own start delay, or a due_at out of reach at submit) or unknown
+        lateness_share_s:
+          type: number
+          title: Lateness Share S
+          description: '[s] its share of the final lateness; the shares sum to lateness_s'
+        delay_s:
+          type: number
+          title: Delay S
+          description: '[s] the delay it caused in all, absorbed or not'
+        zone:
+          anyOf:
+          - type: string
+          - type: 'null'
+          title: Zone
+          description: 'the map zone where it happened: the name of the nearest fixture'
+      type: object
+      required:
+      - cause
+      - lateness_share_s
+      - delay_s
+      - zone
+      title: CausePublic
     DisturbanceIn:
       properties:
         at_s:
@@ -1002,19 +1344,48 @@ components:
             $ref: '#/components/schemas/RobotLateness'
           type: array
           title: Robots
+        by_cause:
+          items:
+            $ref: '#/components/schemas/CauseLateness'
+          type: array
+          title: By Cause
+          description: largest share first
+        by_zone:
+          items:
+            $ref: '#/components/schemas/ZoneLateness'
+          type: array
+          title: By Zone
+          description: largest share first
       type: object
       required:
       - since
       - until
       - robots
+      - by_cause
+      - by_zone
       title: LatenessReport
       examples:
-      - robots:
+      - by_cause:
+        - cause: obstacle:m-3f2a9c1b7d40-d1
+          delay_s: 46.3
+          lateness_share_s: 19.8
+          missions: 1
+        by_zone:
+        - causes:
+            obstacle: 19.8
+          delay_s: 46.3
+          lateness_share_s: 19.8
+          missions: 1
+          zone: CVD cluster C2
+        robots:
         - completed: 4
           delay_by_cause_s:
             bypass: 9.3
             wait: 21.0
           late: 2
+          lateness_by_cause_s:
+            obstacle:m-3f2a9c1b7d40-d1: 19.8
+            queue:m-3f2a9c1b7d40: 7.8
           max_lateness_s: 19.8
           mean_lateness_s: 6.9
           missions: 4
@@ -1141,6 +1512,25 @@ components:
           type: array
           maxItems: 100
           title: Disturbances
+        due_at:
+          anyOf:
+          - type: string
+            format: date-time
+          - type: 'null'
+          title: Due At
+          description: 'ISO 8601 wall time with a UTC offset (e.g. 2025-01-02T10:42:00+01:00) by which
+            the mission must end, as the MES gives it: its deadline. Without it, the deadline is fixed
+            at submit: the predicted start then plus the legs'' durations'
+        if_late:
+          type: string
+          enum:
+          - accept
+          - reject
+          title: If Late
+          description: 'a due_at that cannot be met even at the max limits from the predicted start: accept
+            the mission (it is flagged at once: a mission_predicted_late alert) or reject it (422 naming
+            the predicted lateness)'
+          default: accept
       additionalProperties: false
       type: object
       required:
@@ -1211,32 +1601,66 @@ components:
             $ref: '#/components/schemas/LegPublic'
           type: array
           title: Legs
+        due_at:
+          anyOf:
+          - type: string
+          - type: 'null'
+          title: Due At
+          description: 'ISO 8601 UTC: the due time given, if any'
         deadline_s:
           type: number
           title: Deadline S
-          description: '[s] planned end of the last leg, since start'
+          description: '[s] the deadline, since the start (the predicted start while queued)'
         deadline_at:
           anyOf:
           - type: string
           - type: 'null'
           title: Deadline At
-          description: ISO 8601 (estimated while queued)
+          description: 'ISO 8601: the deadline, absolute: due_at, or the predicted start at submit plus
+            the legs'' durations; fixed at submit, it never moves'
+        predicted_start_at:
+          anyOf:
+          - type: string
+          - type: 'null'
+          title: Predicted Start At
+          description: 'ISO 8601: predicted while queued; the start once started (null if never)'
+        predicted_end_at:
+          anyOf:
+          - type: string
+          - type: 'null'
+          title: Predicted End At
+          description: 'ISO 8601: predicted while queued or running; the end once ended'
         margin_start_s:
           type: number
           title: Margin Start S
-          description: '[s] the margin at the start'
+          description: '[s] the margin at the start (predicted while queued)'
         margin_s:
           anyOf:
           - type: number
           - type: 'null'
           title: Margin S
-          description: '[s] the live margin (final once ended)'
+          description: '[s] deadline − (earliest end at the max limits): predicted from the predicted
+            start while queued, live while running, final once ended'
+        predicted_lateness_s:
+          anyOf:
+          - type: number
+          - type: 'null'
+          title: Predicted Lateness S
+          description: '[s] max(0, −margin_s) while queued or running; the final lateness once completed'
         lateness_s:
           anyOf:
           - type: number
           - type: 'null'
           title: Lateness S
-          description: '[s] final lateness once ended (0 when on time); predicted while running'
+          description: '[s] against the deadline: final once ended (0 when on time); predicted while running;
+            null while queued (see predicted_lateness_s)'
+        causes:
+          items:
+            $ref: '#/components/schemas/CausePublic'
+          type: array
+          title: Causes
+          description: a completed mission's lateness split by cause (the shares sum to lateness_s); empty
+            before
         leg:
           anyOf:
           - type: integer
@@ -1288,11 +1712,16 @@ components:
       - waypoints
       - disturbances
       - legs
+      - due_at
       - deadline_s
       - deadline_at
+      - predicted_start_at
+      - predicted_end_at
       - margin_start_s
       - margin_s
+      - predicted_lateness_s
       - lateness_s
+      - causes
       - created_at
       - start_at
       - started_at
@@ -1301,7 +1730,8 @@ components:
       - events
       title: MissionDetail
       examples:
-      - created_at: '2025-01-02T03:04:05.000Z'
+      - causes: []
+        created_at: '2025-01-02T03:04:05.000Z'
         deadline_at: '2025-01-02T03:07:05.000Z'
         deadline_s: 180
         disturbances:
@@ -1341,6 +1771,9 @@ components:
         margin_s: 48.2
         margin_start_s: 48.2
         policy: asap
+        predicted_end_at: '2025-01-02T03:07:05.000Z'
+        predicted_lateness_s: 0.0
+        predicted_start_at: '2025-01-02T03:04:05.000Z'
         robot_id: amr-1
         start:
           theta: 0
@@ -1388,7 +1821,8 @@ components:
       title: MissionPage
       examples:
       - missions:
-        - created_at: '2025-01-02T03:04:05.000Z'
+        - causes: []
+          created_at: '2025-01-02T03:04:05.000Z'
           deadline_at: '2025-01-02T03:07:05.000Z'
           deadline_s: 180
           disturbances:
@@ -1421,6 +1855,9 @@ components:
           margin_s: 48.2
           margin_start_s: 48.2
           policy: asap
+          predicted_end_at: '2025-01-02T03:07:05.000Z'
+          predicted_lateness_s: 0.0
+          predicted_start_at: '2025-01-02T03:04:05.000Z'
           robot_id: amr-1
           start:
             theta: 0
@@ -1484,32 +1921,66 @@ components:
             $ref: '#/components/schemas/LegPublic'
           type: array
           title: Legs
+        due_at:
+          anyOf:
+          - type: string
+          - type: 'null'
+          title: Due At
+          description: 'ISO 8601 UTC: the due time given, if any'
         deadline_s:
           type: number
           title: Deadline S
-          description: '[s] planned end of the last leg, since start'
+          description: '[s] the deadline, since the start (the predicted start while queued)'
         deadline_at:
           anyOf:
           - type: string
           - type: 'null'
           title: Deadline At
-          description: ISO 8601 (estimated while queued)
+          description: 'ISO 8601: the deadline, absolute: due_at, or the predicted start at submit plus
+            the legs'' durations; fixed at submit, it never moves'
+        predicted_start_at:
+          anyOf:
+          - type: string
+          - type: 'null'
+          title: Predicted Start At
+          description: 'ISO 8601: predicted while queued; the start once started (null if never)'
+        predicted_end_at:
+          anyOf:
+          - type: string
+          - type: 'null'
+          title: Predicted End At
+          description: 'ISO 8601: predicted while queued or running; the end once ended'
         margin_start_s:
           type: number
           title: Margin Start S
-          description: '[s] the margin at the start'
+          description: '[s] the margin at the start (predicted while queued)'
         margin_s:
           anyOf:
           - type: number
           - type: 'null'
           title: Margin S
-          description: '[s] the live margin (final once ended)'
+          description: '[s] deadline − (earliest end at the max limits): predicted from the predicted
+            start while queued, live while running, final once ended'
+        predicted_lateness_s:
+          anyOf:
+          - type: number
+          - type: 'null'
+          title: Predicted Lateness S
+          description: '[s] max(0, −margin_s) while queued or running; the final lateness once completed'
         lateness_s:
           anyOf:
           - type: number
           - type: 'null'
           title: Lateness S
-          description: '[s] final lateness once ended (0 when on time); predicted while running'
+          description: '[s] against the deadline: final once ended (0 when on time); predicted while running;
+            null while queued (see predicted_lateness_s)'
+        causes:
+          items:
+            $ref: '#/components/schemas/CausePublic'
+          type: array
+          title: Causes
+          description: a completed mission's lateness split by cause (the shares sum to lateness_s); empty
+            before
         leg:
           anyOf:
           - type: integer
@@ -1556,11 +2027,16 @@ components:
       - waypoints
       - disturbances
       - legs
+      - due_at
       - deadline_s
       - deadline_at
+      - predicted_start_at
+      - predicted_end_at
       - margin_start_s
       - margin_s
+      - predicted_lateness_s
       - lateness_s
+      - causes
       - created_at
       - start_at
       - started_at
@@ -1568,7 +2044,8 @@ components:
       - reason
       title: MissionPublic
       examples:
-      - created_at: '2025-01-02T03:04:05.000Z'
+      - causes: []
+        created_at: '2025-01-02T03:04:05.000Z'
         deadline_at: '2025-01-02T03:07:05.000Z'
         deadline_s: 180
         disturbances:
@@ -1601,6 +2078,9 @@ components:
         margin_s: 48.2
         margin_start_s: 48.2
         policy: asap
+        predicted_end_at: '2025-01-02T03:07:05.000Z'
+        predicted_lateness_s: 0.0
+        predicted_start_at: '2025-01-02T03:04:05.000Z'
         robot_id: amr-1
         start:
           theta: 0
@@ -1622,6 +2102,22 @@ components:
           theta: 0
           x: 150
           y: 1
+    MissionTrace:
+      properties:
+        mission_id:
+          type: string
+          title: Mission Id
+        samples:
+          items:
+            $ref: '#/components/schemas/TraceSample'
+          type: array
+          title: Samples
+          description: in time order, at the history rate (2 Hz of sim time) and at every event
+      type: object
+      required:
+      - mission_id
+      - samples
+      title: MissionTrace
     ObstacleCreate:
       properties:
         x:
@@ -1884,6 +2380,13 @@ components:
           type: object
           title: Delay By Cause S
           description: '[s] total delay caused by obstacles, by the action taken (bypass, wait)'
+        lateness_by_cause_s:
+          additionalProperties:
+            type: number
+          type: object
+          title: Lateness By Cause S
+          description: '[s] the completed missions'' lateness by cause (obstacle:<id>, queue:<mission
+            id>, start, unknown); it sums to their lateness'
       type: object
       required:
       - robot_id
@@ -1895,6 +2398,7 @@ components:
       - p95_lateness_s
       - max_lateness_s
       - delay_by_cause_s
+      - lateness_by_cause_s
       title: RobotLateness
     RobotPublic:
       properties:
@@ -1990,6 +2494,69 @@ components:
           vx: 0.92
           vy: 0.9
         worker: 0
+    TraceSample:
+      properties:
+        t_s:
+          anyOf:
+          - type: number
+          - type: 'null'
+          title: T S
+          description: '[s] since the mission started'
+        time:
+          type: string
+          title: Time
+        x:
+          type: number
+          title: X
+          description: '[m] estimated'
+        y:
+          type: number
+          title: Y
+        theta:
+          type: number
+          title: Theta
+        speed_mps:
+          type: number
+          title: Speed Mps
+        v_ref_mps:
+          anyOf:
+          - type: number
+          - type: 'null'
+          title: V Ref Mps
+          description: '[m/s] the reference speed (Fig. 5)'
+        margin_s:
+          anyOf:
+          - type: number
+          - type: 'null'
+          title: Margin S
+          description: '[s] the margin (Fig. 7)'
+        lateness_s:
+          anyOf:
+          - type: number
+          - type: 'null'
+          title: Lateness S
+        mode:
+          type: string
+          title: Mode
+        leg:
+          anyOf:
+          - type: integer
+          - type: 'null'
+          title: Leg
+      type: object
+      required:
+      - t_s
+      - time
+      - x
+      - y
+      - theta
+      - speed_mps
+      - v_ref_mps
+      - margin_s
+      - lateness_s
+      - mode
+      - leg
+      title: TraceSample
     ValidationError:
       properties:
         loc:
@@ -2116,6 +2683,37 @@ components:
       - steps
       - late_steps
       title: WorkerHealth
+    ZoneLateness:
+      properties:
+        zone:
+          anyOf:
+          - type: string
+          - type: 'null'
+          title: Zone
+          description: 'the fixture nearest to where the delays happened (null: a map without)'
+        missions:
+          type: integer
+          title: Missions
+        lateness_share_s:
+          type: number
+          title: Lateness Share S
+        delay_s:
+          type: number
+          title: Delay S
+        causes:
+          additionalProperties:
+            type: number
+          type: object
+          title: Causes
+          description: '[s] lateness share by kind of cause'
+      type: object
+      required:
+      - zone
+      - missions
+      - lateness_share_s
+      - delay_s
+      - causes
+      title: ZoneLateness
   securitySchemes:
     HTTPBearer:
       type: http

@@ -35,8 +35,18 @@ from service.schemas.common import (
     within_time_bounds,
 )
 from service.schemas.health import Health, WorkerHealth
-from service.schemas.history import LatenessReport, RobotLateness
+from service.schemas.history import (
+    AlertPage,
+    AlertPublic,
+    CauseLateness,
+    LatenessReport,
+    MissionTrace,
+    RobotLateness,
+    TraceSample,
+    ZoneLateness,
+)
 from service.schemas.missions import (
+    CausePublic,
     DisturbanceIn,
     EventPublic,
     LegPublic,
@@ -70,8 +80,12 @@ __all__ = [
     "TIME_MAX_UNIX",
     "TIME_MIN",
     "TIME_MIN_UNIX",
+    "AlertPage",
+    "AlertPublic",
     "AlertType",
     "ApiTime",
+    "CauseLateness",
+    "CausePublic",
     "DisturbanceIn",
     "EventPublic",
     "Health",
@@ -84,6 +98,7 @@ __all__ = [
     "MissionPage",
     "MissionPublic",
     "MissionStatus",
+    "MissionTrace",
     "Mode",
     "ObstacleCreate",
     "ObstaclePublic",
@@ -97,9 +112,11 @@ __all__ = [
     "RobotLateness",
     "RobotPublic",
     "Strict",
+    "TraceSample",
     "Velocity",
     "WaypointIn",
     "WorkerHealth",
+    "ZoneLateness",
     "mission_from_dict",
     "mission_to_dict",
     "within_time_bounds",
