@@ -17,13 +17,13 @@ from typing import Any
 import rich
 import viser
 
-from web.panel import ActionRefused, Actions, Panel
+from web.panel import ActionRefused, Actions, History, Panel
 from web.scene import Scene
 from web.state import FabMapLike, FleetState, MapView, StateLimits
 
 log = logging.getLogger(__name__)
 
-__all__ = ["ActionRefused", "Actions", "Dashboard"]
+__all__ = ["ActionRefused", "Actions", "Dashboard", "History"]
 
 
 class Dashboard:
@@ -39,9 +39,10 @@ class Dashboard:
         *,
         render_hz: float = 10.0,  # [Hz] scene updates
         panel_hz: float = 2.0,  # [Hz] table, charts
-        label_hz: float = 5.0,  # [Hz] robot id labels
+        label_hz: float = 5.0,  # [Hz] robot and obstacle labels
         trail_hz: float = 1.0,  # [Hz] paths and trails
         limits: StateLimits | None = None,  # what the state keeps (its defaults if None)
+        history: History | None = None,  # the service's history (else `actions`, if it is one)
     ) -> None:
         view = MapView.from_map(fab_map) if fab_map is not None else None
         self.state = FleetState(view, limits or StateLimits())
@@ -53,7 +54,7 @@ class Dashboard:
         self.panel_hz = panel_hz
         self.trail_hz = trail_hz
         self.scene = Scene(self.state, label_hz)
-        self.panel = Panel(self.state, actions, demo)
+        self.panel = Panel(self.state, actions, demo, history)
         self.render_cpu_s = 0.0  # [s] CPU time the render thread spent in its passes
         self.render_passes = 0
         self._next_panel = 0.0
@@ -139,6 +140,7 @@ class Dashboard:
             self.scene.draw_map(server)
             self.scene.draw_fleet(server)
             self.scene.draw_obstacles(server)
+            self.scene.draw_labels(server)
             self.panel.draw_obstacles()
             self.panel.send_alerts(server)
             self.panel.follow_cameras()

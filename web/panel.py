@@ -9,14 +9,15 @@ import threading
 import time
 from collections.abc import Mapping
 from dataclasses import dataclass, field
-from typing import Any, Literal, Protocol
+from datetime import UTC, datetime, timedelta
+from typing import Any, Literal, Protocol, runtime_checkable
 
 import numpy as np
 import viser
 
-from web import charts
+from web import charts, schedule
 from web.charts import RobotCharts
-from web.state import FleetState, RobotTrack, Status, robot_status
+from web.state import FleetState, LatenessSummary, RobotTrack, Status, natural_key, robot_status
 from web.style import STATUS_LABEL, STATUS_RGB, stylesheet
 
 log = logging.getLogger(__name__)
@@ -31,6 +32,8 @@ ALERT_COLOR: dict[str, NotificationColor] = {
 }
 NO_OBSTACLE = "(none)"
 NO_ROBOT = "(none)"
+HISTORY_WINDOW = timedelta(hours=24)  # the header's on-time figures cover this
+HISTORY_PERIOD_S = 15.0  # [s] wall between two reads of the service's history
 
 
 class ActionRefused(Exception):
@@ -65,6 +68,15 @@ class Actions(Protocol):
     def drop_obstacle(self, operator: object, robot_id: str, ahead_m: float) -> None: ...
 
 
+@runtime_checkable
+class History(Protocol):
+    """The service's history, as the dashboard reads it (from any thread)."""
+
+    def lateness(self, since: datetime) -> Mapping[str, Any]:
+        """What GET /history/lateness?since=`since` answers, as JSON."""
+        ...
+
+
 @dataclass(slots=True)
 class ClientPanel:
     """One browser's own controls: which robot it looks at, whether its camera follows it."""
@@ -81,10 +93,24 @@ class Panel:
     """The GUI of the dashboard. `build(server)` once, then the `draw_*` methods redraw what
     changed (render thread); viser calls the client and button callbacks on its own threads."""
 
-    def __init__(self, state: FleetState, actions: Actions | None, demo: bool) -> None:
+    def __init__(
+        self,
+        state: FleetState,
+        actions: Actions | None,
+        demo: bool,
+        history: History | None = None,
+    ) -> None:
         self.state = state
         self.actions = actions
         self.demo = demo
+        # The service's history if it offers one (passed, or as a part of its actions);
+        # else the header counts the missions the dashboard saw end.
+        if history is None and isinstance(actions, History):
+            history = actions
+        self.history = history
+        self._history_summary: LatenessSummary | None = None
+        self._history_next = 0.0  # [s] monotonic: when to read the history again
+        self._history_busy = threading.Event()
         self._clients: dict[int, ClientPanel] = {}
         self._clients_lock = threading.Lock()
         self._server: viser.ViserServer | None = None
@@ -93,6 +119,7 @@ class Panel:
         self._table_html = ""
         self._header_html = ""
         self._alerts_html = ""
+        self._schedule_html = ""
 
     # -- building ------------------------------------------------------------------------
 
@@ -109,6 +136,8 @@ class Panel:
         gui.add_html(f'<div class="ontime-legend">{legend}</div>', order=2)
         with gui.add_folder("Fleet", order=10):
             self._table = gui.add_html("", order=11)
+        with gui.add_folder("Schedule", order=15):
+            self._schedule = gui.add_html(_muted("No running or queued missions."), order=16)
         with gui.add_folder("Obstacles", order=40):
             self._obstacle_list = gui.add_html("", order=41)
             self._obstacle_pick = gui.add_dropdown("Obstacle", (NO_OBSTACLE,), order=42)
@@ -172,7 +201,9 @@ class Panel:
     # -- drawing -------------------------------------------------------------------------
 
     def draw_table(self) -> None:
-        """The header, the fleet table, the alert log and each browser's robot choices."""
+        """The header, the fleet table, the schedule, the alert log and each browser's
+        robot choices."""
+        now = datetime.now(UTC)
         with self.state.lock:
             ids = self.state.robot_ids()
             robots = [self.state.robots[i] for i in ids]
@@ -180,18 +211,25 @@ class Panel:
             map_name = self.state.map.name if self.state.map else ""
             n_obstacles = len(self.state.obstacles)
             alerts = [a for _, a in self.state.alerts][-8:]
+            live = self.state.live_missions()
+            margins = {r.robot_id: r.margin_s for r in robots}
+            seen = LatenessSummary.from_ended(list(self.state.ended), now - HISTORY_WINDOW)
         late = sum(1 for row in rows if row.late)
         header = (
             f'<div class="ontime-header"><b>ontime</b> · map <b>{html.escape(map_name)}</b> · '
             f"{_count(len(rows), 'robot')} · "
             + (f'<b class="ontime-late">{late} late</b>' if late else "0 late")
             + f" · {_count(n_obstacles, 'obstacle')}</div>"
+            + _on_time_html(self._lateness_summary(now) or seen)
         )
         if header != self._header_html:
             self._header.content = self._header_html = header
-        table = _table_html(rows)
+        table = _table_html(sorted(rows, key=_by_margin))
         if table != self._table_html:
             self._table.content = self._table_html = table
+        plan = schedule.schedule_svg(schedule.schedule_rows(live, now, margins), now)
+        if plan != self._schedule_html:
+            self._schedule.content = self._schedule_html = plan
         alerts_html = _alerts_html(alerts)
         if alerts_html != self._alerts_html:
             self._alert_log.content = self._alerts_html = alerts_html
@@ -199,6 +237,30 @@ class Panel:
         for panel in self._panels():
             if panel.robot.options != options:
                 panel.robot.options = options
+
+    def _lateness_summary(self, now: datetime) -> LatenessSummary | None:
+        """The latest summary read from the service's history; reads it again, on a thread of
+        its own (the render thread never waits for the database), every HISTORY_PERIOD_S."""
+        history = self.history
+        if history is None:
+            return None
+        mono = time.monotonic()
+        if mono >= self._history_next and not self._history_busy.is_set():
+            self._history_next = mono + HISTORY_PERIOD_S
+            self._history_busy.set()
+
+            def read() -> None:
+                try:
+                    summary = LatenessSummary.from_report(history.lateness(now - HISTORY_WINDOW))
+                    if summary is not None:
+                        self._history_summary = summary
+                except Exception:
+                    log.exception("Could not read the lateness history.")
+                finally:
+                    self._history_busy.clear()
+
+            threading.Thread(target=read, name="ontime-dashboard-history", daemon=True).start()
+        return self._history_summary
 
     def draw_charts(self) -> None:
         """Each browser's v(t) and margin(t) of the robot it selected, if they changed."""
@@ -342,7 +404,7 @@ class Panel:
 
 @dataclass(frozen=True, slots=True)
 class _Row:
-    """One line of the fleet table, as text."""
+    """One line of the fleet table, as text (and its margin, to sort by)."""
 
     robot: str
     mission: str
@@ -351,6 +413,7 @@ class _Row:
     lateness: str  # [s]
     margin: str  # [s]
     status: Status
+    margin_s: float | None = None
 
     @property
     def late(self) -> bool:
@@ -380,13 +443,41 @@ def _row(r: RobotTrack, mission: Mapping[str, Any] | None) -> _Row:
         lateness=_fmt(r.lateness_s),
         margin=_fmt(r.margin_s),
         status=robot_status(r.mode, r.margin_s),
+        margin_s=r.margin_s if r.margin_s is not None and math.isfinite(r.margin_s) else None,
     )
 
 
-# (title, right-aligned)
+def _by_margin(row: _Row) -> tuple[bool, float, tuple[Any, ...]]:
+    """The least margin first; robots without one last; ties by robot id."""
+    return (row.margin_s is None, row.margin_s or 0.0, natural_key(row.robot))
+
+
+def _on_time_html(summary: LatenessSummary) -> str:
+    """The header's second line: on-time share and mean lateness over the last 24 h."""
+    pct = summary.on_time_pct
+    where = "history" if summary.source == "history" else "missions seen since start"
+    if pct is None or summary.mean_lateness_s is None:
+        body = "no mission completed"
+        attrs = ""
+    else:
+        cls = ' class="ontime-late"' if summary.on_time < summary.completed else ""
+        body = (
+            f"<b{cls}>{pct:.0f} % on time</b> ({summary.on_time} of {summary.completed}) · "
+            f"mean lateness <b>{summary.mean_lateness_s:.1f} s</b>"
+        )
+        attrs = (
+            f' data-on-time-pct="{pct:.1f}" data-mean-lateness-s="{summary.mean_lateness_s:.2f}"'
+        )
+    return (
+        f'<div class="ontime-header ontime-history"{attrs} title="over the missions completed'
+        f' in the last 24 h ({where})">last 24 h: {body}</div>'
+    )
+
+
+# (title, right-aligned); the margin right after the robot, so that it always shows
 _COLUMNS = (
-    ("Robot", False), ("Mission", False), ("Leg", True), ("Mode", False),
-    ("Late [s]", True), ("Margin [s]", True),
+    ("Robot", False), ("Margin [s]", True), ("Late [s]", True), ("Mode", False),
+    ("Leg", True), ("Mission", False),
 )  # fmt: skip
 
 
@@ -400,12 +491,14 @@ def _table_html(rows: list[_Row]) -> str:
     for row in rows:
         dot = f'<span class="ontime-dot ontime-status-{row.status}"></span>'
         cells = (
-            f"<td>{dot}{html.escape(row.robot)}</td>"
-            f"<td>{html.escape(row.mission)}</td>"
-            f'<td class="ontime-num">{row.leg}</td>'
-            f"<td>{html.escape(row.mode)}</td>"
-            f'<td class="ontime-num">{row.lateness}</td>'
+            f'<td class="ontime-robot" title="{html.escape(row.robot)}">{dot}'
+            f"{html.escape(row.robot)}</td>"
             f'<td class="ontime-num ontime-margin">{row.margin}</td>'
+            f'<td class="ontime-num">{row.lateness}</td>'
+            f"<td>{html.escape(row.mode)}</td>"
+            f'<td class="ontime-num">{row.leg}</td>'
+            f'<td class="ontime-mission" title="{html.escape(row.mission)}">'
+            f"{html.escape(row.mission)}</td>"
         )
         late_attr = ' data-late="true"' if row.late else ""
         body.append(f'<tr data-robot="{html.escape(row.robot)}"{late_attr}>{cells}</tr>')

@@ -11,6 +11,7 @@ import numpy as np
 import viser
 
 from web import geometry
+from web.labels import Anchor, LabelItem, Overview, declutter
 from web.state import FleetState, Status
 from web.style import STATUS_RGB
 
@@ -19,7 +20,13 @@ FIXTURE_RGB = {"wall": (132, 140, 152), "equipment": (190, 202, 218)}
 OBSTACLE_RGB = (249, 115, 22)
 OBSTACLE_HEIGHT_M = 1.1
 PATH_RGB = (71, 85, 105)
-LABEL_HEIGHT_M = 0.95
+PIN_BOTTOM_M = 0.62  # [m] the marker's dot, just above the robot's load
+PIN_TOP_M = 2.4  # [m] the top of the marker's pin, where the robot's label sits
+DOT_PX = 13.0  # [px] the marker's dot: a constant size on screen, however far the camera
+PIN_PX = 3.0  # [px] the pin's thickness
+DOT_SPAN_M = 0.02  # [m] the dot is a segment this short: its round caps make it a disc
+ROBOT_LABEL_SCALE = 0.95  # font_screen_scale of a robot's label
+OBSTACLE_LABEL_SCALE = 0.8  # of an obstacle's
 LABEL_STEP_M = 0.05  # [m] a label moves once its robot moved this far
 TRAIL_CHUNK = 400  # trail points per line-segment node; full chunks are never resent
 
@@ -34,6 +41,17 @@ class _Shown:
     y: float  # [m]
     theta: float  # [rad]
     status: Status
+
+
+@dataclass(slots=True)
+class _Label:
+    """A label as drawn."""
+
+    handle: viser.LabelHandle
+    text: str
+    xyz: tuple[float, float, float]  # [m]
+    anchor: Anchor
+    font_scale: float
 
 
 @dataclass(slots=True)
@@ -75,13 +93,16 @@ class Scene:
         self._body: viser.BatchedMeshHandle | None = None
         self._wheels: viser.BatchedMeshHandle | None = None
         self._details: viser.BatchedMeshHandle | None = None
-        self._labels: dict[str, viser.LabelHandle] = {}
-        self._label_xy: dict[str, tuple[float, float]] = {}
+        self._dots: viser.LineSegmentsHandle | None = None
+        self._pins: viser.LineSegmentsHandle | None = None
+        # the label layer: robots and obstacles, merged where they would overlap
+        self._overview = Overview.of(10.0, 7.0)
+        self._labels: dict[str, _Label] = {}  # by the key of its first item
         self._next_labels = 0.0
         self._paths: dict[str, tuple[int, viser.LineSegmentsHandle | None]] = {}
         self._trails: dict[str, _TrailNodes] = {}
         self._obstacles_drawn = -1
-        self._obstacle_nodes: dict[str, tuple[viser.BoxHandle, viser.LabelHandle]] = {}
+        self._obstacle_nodes: dict[str, viser.BoxHandle] = {}
         self._obstacle_drawn: dict[str, dict[str, Any]] = {}
         self._meshes = geometry.robot_meshes()
 
@@ -127,6 +148,7 @@ class Scene:
         # the right covers as little of it as it can
         server.initial_camera.look_at = (cx + 0.1 * span, cy, 0.0)
         server.initial_camera.position = (cx + 0.1 * span, cy - 0.5 * span, 0.55 * span)
+        self._overview = Overview.of(math.hypot(0.5 * span, 0.55 * span), 0.55 * span)
 
     def draw_fleet(self, server: viser.ViserServer) -> None:
         with self.state.lock:
@@ -158,27 +180,64 @@ class Scene:
             self._colors = colors
         for row in changed:
             self._pose_drawn[row.robot_id] = row.pose_version
-        # A label costs a message of its own (the meshes are batched): move it at label_hz,
-        # and only if the robot moved.
+        assert self._dots is not None and self._pins is not None
+        self._dots.points, self._dots.colors = _markers(rows, PIN_BOTTOM_M, DOT_SPAN_M)
+        self._pins.points, self._pins.colors = _markers(rows, PIN_TOP_M, None)
+
+    def draw_labels(self, server: viser.ViserServer) -> None:
+        """The robots' and the obstacles' labels, at label_hz (each label is a message of its
+        own), merged where they would overlap at the overview camera."""
         now = time.monotonic()
         if now < self._next_labels:
             return
         self._next_labels = now + 1.0 / self.label_hz
-        for row in rows:
-            old = self._label_xy.get(row.robot_id)
-            if old is None or math.hypot(row.x - old[0], row.y - old[1]) >= LABEL_STEP_M:
-                self._labels[row.robot_id].position = (row.x, row.y, LABEL_HEIGHT_M)
-                self._label_xy[row.robot_id] = (row.x, row.y)
+        with self.state.lock:
+            items = [
+                LabelItem(f"robot:{r.robot_id}", r.robot_id, r.x, r.y, PIN_TOP_M, ROBOT_LABEL_SCALE)
+                for r in (self.state.robots[i] for i in self.state.robot_ids())
+                if r.has_pose
+            ]
+            items += [
+                LabelItem(
+                    f"obstacle:{i}",
+                    f"obstacle {i}",
+                    float(o.get("x", 0.0)),
+                    float(o.get("y", 0.0)),
+                    OBSTACLE_HEIGHT_M + 0.15,
+                    OBSTACLE_LABEL_SCALE,
+                )
+                for i, o in sorted(self.state.obstacles.items())
+            ]
+        previous = {k: d.anchor for k, d in self._labels.items()}
+        groups = declutter(items, self._overview, previous)
+        shown = {g.keys[0]: g for g in groups}
+        for key in set(self._labels) - set(shown):
+            self._labels.pop(key).handle.remove()
+        for key, g in shown.items():
+            drawn = self._labels.get(key)
+            xyz = (g.x, g.y, g.z)
+            if drawn is not None and (drawn.anchor, drawn.font_scale) != (g.anchor, g.font_scale):
+                drawn.handle.remove()  # viser cannot move a label's anchor: make it anew
+                drawn = None
+            if drawn is None:
+                handle = server.scene.add_label(
+                    f"/labels/{_safe_name(key)}", g.text, position=xyz, anchor=g.anchor,
+                    font_screen_scale=g.font_scale,
+                )  # fmt: skip
+                self._labels[key] = _Label(handle, g.text, xyz, g.anchor, g.font_scale)
+                continue
+            if drawn.text != g.text:
+                drawn.handle.text = drawn.text = g.text
+            if math.hypot(xyz[0] - drawn.xyz[0], xyz[1] - drawn.xyz[1]) >= LABEL_STEP_M:
+                drawn.handle.position = drawn.xyz = xyz
 
     def _rebuild_fleet(self, server: viser.ViserServer, ids: list[str]) -> None:
         """Batched meshes are sized by the fleet: a robot coming or going rebuilds them."""
-        for handle in (self._body, self._wheels, self._details):
+        for handle in (self._body, self._wheels, self._details, self._dots, self._pins):
             if handle is not None:
                 handle.remove()
         self._body = self._wheels = self._details = None
-        for robot_id in set(self._labels) - set(ids):
-            self._labels.pop(robot_id).remove()
-            self._label_xy.pop(robot_id, None)
+        self._dots = self._pins = None
         self._roster = list(ids)
         self._pose_drawn = {}
         self._colors = np.zeros((0, 3), dtype=np.uint8)
@@ -200,15 +259,16 @@ class Scene:
             "/fleet/details", *m.details, batched_wxyzs=unit, batched_positions=zeros,
             batched_colors=(226, 230, 236), flat_shading=True, lod="off",
         )  # fmt: skip
-        for robot_id in ids:
-            if robot_id not in self._labels:
-                self._labels[robot_id] = server.scene.add_label(
-                    f"/fleet/labels/{robot_id}",
-                    robot_id,
-                    position=(0.0, 0.0, LABEL_HEIGHT_M),
-                    anchor="bottom-center",
-                    font_screen_scale=0.9,
-                )
+        # A marker that keeps its size on screen: a disc over the robot and a pin up to its
+        # label, so that every robot is found at a glance on the whole floor.
+        empty = np.zeros((n, 2, 3), dtype=np.float32)
+        grey = np.tile(np.array(STATUS_RGB["idle"], dtype=np.uint8), (n, 2, 1))
+        self._pins = server.scene.add_line_segments(
+            "/fleet/pins", empty, grey, thickness=PIN_PX, thickness_units="screen"
+        )
+        self._dots = server.scene.add_line_segments(
+            "/fleet/dots", empty, grey, thickness=DOT_PX, thickness_units="screen"
+        )
 
     def draw_paths_and_trails(self, server: viser.ViserServer) -> None:
         paths = []
@@ -302,8 +362,7 @@ class Scene:
         self._obstacles_drawn, obstacles = changed
         for obstacle_id in list(self._obstacle_nodes):
             if obstacles.get(obstacle_id) != self._obstacle_drawn.get(obstacle_id):
-                for handle in self._obstacle_nodes.pop(obstacle_id):  # gone, or moved
-                    handle.remove()
+                self._obstacle_nodes.pop(obstacle_id).remove()  # gone, or moved
                 self._obstacle_drawn.pop(obstacle_id, None)
         for obstacle_id, ob in obstacles.items():
             if obstacle_id in self._obstacle_nodes:
@@ -320,14 +379,25 @@ class Scene:
                 position=(x, y, OBSTACLE_HEIGHT_M / 2),
                 wxyz=geometry.wxyz_from_yaw(yaw),
             )
-            label = server.scene.add_label(
-                f"/obstacles/{safe}/label",
-                f"obstacle {obstacle_id}",
-                position=(x, y, OBSTACLE_HEIGHT_M + 0.15),
-                anchor="bottom-center",
-                font_screen_scale=0.8,
-            )
-            self._obstacle_nodes[obstacle_id] = (box, label)
+            self._obstacle_nodes[obstacle_id] = box  # its label is in the label layer
+
+
+def _markers(
+    rows: list[_Shown], z_top: float, dot_span_m: float | None
+) -> tuple[np.ndarray, np.ndarray]:
+    """Segments (N, 2, 3) [m] and colours (N, 2, 3) of the robots' markers, by status: each a
+    pin from the dot up to `z_top`, or (with `dot_span_m`) a dot, a segment that short."""
+    n = len(rows)
+    xy = np.array([[row.x, row.y] for row in rows], dtype=np.float64).reshape(n, 2)
+    pts = np.zeros((n, 2, 3), dtype=np.float32)
+    pts[:, :, :2] = xy[:, None, :]
+    if dot_span_m is None:
+        pts[:, 0, 2], pts[:, 1, 2] = PIN_BOTTOM_M, z_top
+    else:
+        pts[:, :, 2] = z_top
+        pts[:, 1, 0] += dot_span_m
+    rgb = np.array([STATUS_RGB[row.status] for row in rows], dtype=np.uint8).reshape(n, 3)
+    return pts, np.repeat(rgb[:, None, :], 2, axis=1)
 
 
 def _safe_name(s: str) -> str:

@@ -13,10 +13,12 @@ import threading
 from collections import deque
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, field
+from datetime import UTC, datetime
 from typing import Any, Literal, Protocol, get_args
 
 import numpy as np
 
+from service.alerts import ON_TIME_TOLERANCE_S
 from service.schemas import ENDED_STATUSES, AlertType
 
 Status = Literal["on_plan", "catching_up", "held", "late", "idle"]
@@ -37,6 +39,7 @@ class StateLimits:
     profile_max_pieces: int = 8  # reconfigured profiles kept per mission (the latest)
     recent_max: int = 50  # alerts kept for the panel
     past_missions_kept: int = 20  # per robot: late news of these missions is ignored
+    ended_kept: int = 10_000  # ended missions remembered for the on-time figures
 
 
 class FixtureLike(Protocol):
@@ -206,6 +209,63 @@ class RobotTrack:
         self.series_version += 1
 
 
+@dataclass(frozen=True, slots=True)
+class EndedMission:
+    """A mission the dashboard saw end: when (wall clock, UTC), on which robot, how late."""
+
+    ended_at: datetime
+    robot_id: str
+    completed: bool
+    lateness_s: float  # [s] 0 when on time
+
+
+@dataclass(frozen=True, slots=True)
+class LatenessSummary:
+    """On-time share and mean lateness over the missions completed in a window."""
+
+    completed: int
+    on_time: int
+    mean_lateness_s: float | None  # [s] over the completed missions
+    source: Literal["history", "seen"]  # the service's history, or what the dashboard saw
+
+    @property
+    def on_time_pct(self) -> float | None:
+        return 100.0 * self.on_time / self.completed if self.completed else None
+
+    @staticmethod
+    def from_ended(ended: Sequence[EndedMission], since: datetime) -> LatenessSummary:
+        """The rule of GET /history/lateness: completed missions only; on time when at most
+        ON_TIME_TOLERANCE_S late."""
+        lat = [e.lateness_s for e in ended if e.completed and e.ended_at >= since]
+        on_time = sum(1 for x in lat if x <= ON_TIME_TOLERANCE_S)
+        mean = sum(lat) / len(lat) if lat else None
+        return LatenessSummary(len(lat), on_time, mean, "seen")
+
+    @staticmethod
+    def from_report(report: Any) -> LatenessSummary | None:
+        """From a GET /history/lateness answer (JSON): its per-robot counts summed, the mean
+        weighted by completed missions. None if it holds no per-robot list it can read."""
+        if not isinstance(report, Mapping):
+            return None
+        robots = report.get("robots", report.get("by_robot"))
+        if not isinstance(robots, Sequence) or isinstance(robots, str):
+            return None
+        completed = on_time = 0
+        total_s = 0.0
+        for r in robots:
+            if not isinstance(r, Mapping):
+                continue
+            n = r.get("completed")
+            ok = r.get("on_time")
+            if not isinstance(n, int) or not isinstance(ok, int) or n <= 0:
+                continue
+            completed += n
+            on_time += ok
+            total_s += n * (_num(r.get("mean_lateness_s")) or 0.0)
+        mean = total_s / completed if completed else None
+        return LatenessSummary(completed, on_time, mean, "history")
+
+
 def _is_live(mission: Mapping[str, Any]) -> bool:
     return bool(mission) and str(mission.get("status", "")) not in ENDED_STATUSES
 
@@ -247,6 +307,9 @@ class FleetState:
         self.robots: dict[str, RobotTrack] = {}
         self.roster_version = 0  # bumped when a robot appears or goes
         self.missions: dict[str, dict[str, Any]] = {}
+        self.live: dict[str, dict[str, dict[str, Any]]] = {}  # robot -> its live missions by id
+        self.schedule_version = 0  # bumped when a live mission changes
+        self.ended: deque[EndedMission] = deque(maxlen=limits.ended_kept)
         self.obstacles: dict[str, dict[str, Any]] = {}
         self.obstacles_version = 0
         self.alerts: deque[tuple[int, dict[str, Any]]] = deque(maxlen=limits.recent_max)
@@ -381,10 +444,14 @@ class FleetState:
         if mission_id is None:
             self.ignored += 1
             return
+        previous = self.missions.get(str(mission_id))
         self.missions[str(mission_id)] = dict(mission)
         robot_id = mission.get("robot_id")
         if robot_id is None:
             return
+        self._keep_live(str(robot_id), str(mission_id), mission)
+        if not _is_live(mission) and (previous is None or _is_live(previous)):
+            self._ended(str(robot_id), mission)
         track = self._track(str(robot_id))
         if track.mission_id == str(mission_id):
             path = path_from_mission(mission)
@@ -397,6 +464,29 @@ class FleetState:
             # The robot has nothing running: show the new mission's path at once. (A mission
             # queued behind a running one takes over with its first pose or profile.)
             self._follow_mission(track, mission_id)
+
+    def _keep_live(self, robot_id: str, mission_id: str, mission: Mapping[str, Any]) -> None:
+        live = self.live.setdefault(robot_id, {})
+        if _is_live(mission):
+            live[mission_id] = dict(mission)
+            self.schedule_version += 1
+        elif live.pop(mission_id, None) is not None:
+            self.schedule_version += 1
+            if not live:
+                del self.live[robot_id]
+
+    def _ended(self, robot_id: str, mission: Mapping[str, Any]) -> None:
+        ended_at = parse_time(mission.get("ended_at"))
+        if ended_at is None:
+            return
+        self.ended.append(
+            EndedMission(
+                ended_at,
+                robot_id,
+                str(mission.get("status")) == "completed",
+                max(0.0, _num(mission.get("lateness_s")) or 0.0),
+            )
+        )
 
     def _obstacle(self, msg: Mapping[str, Any]) -> None:
         obstacle = msg.get("obstacle")
@@ -421,9 +511,13 @@ class FleetState:
         old = self.robots
         self.robots = {}
         self.missions = {}
+        self.live = {}
+        self.schedule_version += 1
         for mission in msg.get("missions") or ():
             if isinstance(mission, Mapping) and mission.get("id") is not None:
                 self.missions[str(mission["id"])] = dict(mission)
+                if mission.get("robot_id") is not None:
+                    self._keep_live(str(mission["robot_id"]), str(mission["id"]), mission)
         for robot in msg.get("robots") or ():
             if not isinstance(robot, Mapping):
                 continue
@@ -465,7 +559,11 @@ class FleetState:
     # -- reading (hold `lock`, but for obstacles_since, which takes it) -----------------
 
     def robot_ids(self) -> list[str]:
-        return sorted(self.robots, key=_natural_key)
+        return sorted(self.robots, key=natural_key)
+
+    def live_missions(self) -> dict[str, list[dict[str, Any]]]:
+        """Each robot's running and queued missions (copies), as the dashboard last heard."""
+        return {r: [dict(m) for m in ms.values()] for r, ms in self.live.items()}
 
     def obstacles_since(self, version: int) -> tuple[int, dict[str, dict[str, Any]]] | None:
         """(version, a copy of the obstacles) if they changed since `version`, else None."""
@@ -479,7 +577,18 @@ class FleetState:
         return [(s, a) for s, a in self.alerts if s > seq]
 
 
-def _natural_key(name: str) -> tuple[Any, ...]:
+def parse_time(value: Any) -> datetime | None:
+    """An ISO 8601 time as an aware UTC datetime (UTC if it has no zone), or None."""
+    if not isinstance(value, str) or not value:
+        return None
+    try:
+        t = datetime.fromisoformat(value.replace("Z", "+00:00"))
+    except ValueError:
+        return None
+    return (t if t.tzinfo is not None else t.replace(tzinfo=UTC)).astimezone(UTC)
+
+
+def natural_key(name: str) -> tuple[Any, ...]:
     """Sort r2 before r10."""
     head = name.rstrip("0123456789")
     tail = name[len(head) :]

@@ -1,0 +1,170 @@
+"""Labels that never overlap: each placed where it meets no other, at the overview camera.
+
+viser draws a label at a constant size on screen, so two labels over things a few metres
+apart overlap once the camera is far enough. The scene's overview camera (the whole floor)
+is the farthest one the dashboard sets; here each label's box is estimated on screen at that
+camera and the label is put above, beside or below its point, wherever it meets no label
+placed before it; one that fits nowhere becomes a line of the label it meets. Closer cameras
+only spread the labels further apart.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Mapping, Sequence
+from dataclasses import dataclass
+from typing import Literal
+
+# viser's screen-size labels: a 12 px em at font_screen_scale 1 in an 800 px high viewport,
+# and the same share of the viewport at any other height (its label renderer says so).
+EM_PX = 12.0
+REFERENCE_VIEWPORT_PX = 800.0
+CHAR_EM = 0.55  # a character's mean advance, in em (digits, lower case, '-'; measured 0.49)
+LINE_EM = 1.25  # a line's height, in em
+PAD_EM = 0.6  # padding and a small gap between two labels, in em
+MAX_LINES = 4  # a merged label lists at most this many lines, the last "+k more"
+OVERVIEW_FOV_RAD = math.radians(75.0)  # viser's default vertical field of view
+
+
+@dataclass(frozen=True, slots=True)
+class Overview:
+    """The overview camera, as the decluttering needs it."""
+
+    m_per_px: float  # [m] at the look-at point, per label pixel
+    elevation_rad: float  # [rad] of the camera above the floor, seen from the look-at point
+
+    @staticmethod
+    def of(distance_m: float, height_m: float, fov_rad: float = OVERVIEW_FOV_RAD) -> Overview:
+        """The camera `distance_m` from its look-at point, `height_m` above it."""
+        m_per_px = 2.0 * distance_m * math.tan(fov_rad / 2.0) / REFERENCE_VIEWPORT_PX
+        return Overview(m_per_px, math.asin(min(1.0, max(1e-3, height_m / distance_m))))
+
+
+Anchor = Literal["bottom-center", "top-center", "center-left", "center-right"]
+ANCHORS: tuple[Anchor, ...] = ("bottom-center", "center-left", "center-right", "top-center")
+"""Where a label may sit, in viser's terms (the label's point that is at the item's point):
+above the point first, then right of it, left of it, below it."""
+
+
+@dataclass(frozen=True, slots=True)
+class LabelItem:
+    """One label to show: `text` at the point (x, y, z) [m], world frame (z up)."""
+
+    key: str
+    text: str
+    x: float
+    y: float
+    z: float
+    font_scale: float = 1.0  # viser's font_screen_scale
+
+
+@dataclass(frozen=True, slots=True)
+class LabelGroup:
+    """Labels shown as one: the text of each on its own line, at the first one's point."""
+
+    keys: tuple[str, ...]
+    text: str
+    x: float
+    y: float
+    z: float
+    anchor: Anchor
+    font_scale: float
+
+
+@dataclass(slots=True)
+class _Box:
+    keys: list[str]
+    texts: list[str]
+    x: float
+    y_screen: float  # [m] the point, as a floor distance along the view
+    item: LabelItem
+    anchor: Anchor
+
+    def extent(self, overview: Overview) -> tuple[float, float, float, float]:
+        """(x0, x1, y0, y1) [m]: the label's box on screen at the overview camera, in floor
+        metres (screen y as the floor distance that covers as many pixels)."""
+        em_m = EM_PX * self.item.font_scale * overview.m_per_px
+        lines = _shown(self.texts)
+        w = (max(len(t) for t in lines) * CHAR_EM + PAD_EM) * em_m
+        h = (len(lines) * LINE_EM + PAD_EM) * em_m / math.sin(overview.elevation_rad)
+        x, y = self.x, self.y_screen
+        if self.anchor == "bottom-center":
+            return (x - w / 2, x + w / 2, y, y + h)
+        if self.anchor == "top-center":
+            return (x - w / 2, x + w / 2, y - h, y)
+        if self.anchor == "center-left":
+            return (x, x + w, y - h / 2, y + h / 2)
+        return (x - w, x, y - h / 2, y + h / 2)
+
+
+def _shown(texts: Sequence[str]) -> list[str]:
+    if len(texts) <= MAX_LINES:
+        return list(texts)
+    return [*texts[: MAX_LINES - 1], f"+{len(texts) - MAX_LINES + 1} more"]
+
+
+def _overlap(a: tuple[float, ...], b: tuple[float, ...]) -> bool:
+    return a[0] < b[1] and b[0] < a[1] and a[2] < b[3] and b[2] < a[3]
+
+
+def declutter(
+    items: Sequence[LabelItem],
+    overview: Overview,
+    previous: Mapping[str, Anchor] | None = None,
+) -> list[LabelGroup]:
+    """The labels to draw, so that no two overlap at the overview camera. In the order of
+    `items`, each label takes the first place of ANCHORS (the one it had in `previous`
+    first, so that labels do not hop about) where it meets no label placed before it; where
+    none is free, it joins the label it meets at its first place, as a line of that one (and
+    a label that grew is merged again with any it now meets). O(n²) at worst."""
+    cot = 1.0 / math.tan(overview.elevation_rad)
+    before = previous or {}
+    boxes: list[_Box] = []
+    for item in items:
+        y_screen = item.y + item.z * cot
+        old = before.get(item.key)
+        order = (old, *(a for a in ANCHORS if a != old)) if old in ANCHORS else ANCHORS
+        placed = None
+        for anchor in order:
+            box = _Box([item.key], [item.text], item.x, y_screen, item, anchor)
+            ext = box.extent(overview)
+            if not any(_overlap(b.extent(overview), ext) for b in boxes):
+                placed = box
+                break
+        if placed is not None:
+            boxes.append(placed)
+            continue
+        first = _Box([item.key], [item.text], item.x, y_screen, item, order[0]).extent(overview)
+        into = next(b for b in boxes if _overlap(b.extent(overview), first))
+        into.keys.append(item.key)
+        into.texts.append(item.text)
+        _settle(boxes, into, overview)
+    return [
+        LabelGroup(
+            tuple(b.keys),
+            "\n".join(_shown(b.texts)),
+            b.item.x,
+            b.item.y,
+            b.item.z,
+            b.anchor,
+            b.item.font_scale,
+        )
+        for b in boxes
+    ]
+
+
+def _settle(boxes: list[_Box], grown: _Box, overview: Overview) -> None:
+    """A label that grew may now meet another: merge those into the earlier one, again."""
+    while True:
+        ext = grown.extent(overview)
+        other = next(
+            (b for b in boxes if b is not grown and _overlap(b.extent(overview), ext)), None
+        )
+        if other is None:
+            return
+        earlier = boxes.index(other) < boxes.index(grown)
+        first, second = (other, grown) if earlier else (grown, other)
+        first.keys.extend(second.keys)
+        first.texts.extend(second.texts)
+        boxes.remove(second)
+        grown = first
