@@ -97,6 +97,15 @@ class _Box:
         return (x - w, x, y - h / 2, y + h / 2)
 
 
+def extent(group: LabelGroup, overview: Overview) -> tuple[float, float, float, float]:
+    """(x0, x1, y0, y1) [m]: where a drawn label lies on screen at the overview camera."""
+    cot = 1.0 / math.tan(overview.elevation_rad)
+    item = LabelItem(group.keys[0], "", group.x, group.y, group.z, group.font_scale)
+    box = _Box(list(group.keys), group.text.split("\n"), group.x, group.y + group.z * cot, item,
+               group.anchor)  # fmt: skip
+    return box.extent(overview)
+
+
 def _shown(texts: Sequence[str]) -> list[str]:
     if len(texts) <= MAX_LINES:
         return list(texts)

@@ -224,7 +224,7 @@ class Panel:
         )
         if header != self._header_html:
             self._header.content = self._header_html = header
-        table = _table_html(sorted(rows, key=_by_margin))
+        table = _table_html(rows)
         if table != self._table_html:
             self._table.content = self._table_html = table
         plan = schedule.schedule_svg(schedule.schedule_rows(live, now, margins), now)
@@ -482,8 +482,10 @@ _COLUMNS = (
 
 
 def _table_html(rows: list[_Row]) -> str:
+    """The fleet table, the least margin first."""
     if not rows:
         return _muted("No robots reported yet.")
+    rows = sorted(rows, key=_by_margin)
     head = "".join(
         f'<th class="ontime-num">{h}</th>' if num else f"<th>{h}</th>" for h, num in _COLUMNS
     )

@@ -2,8 +2,10 @@
 
 from __future__ import annotations
 
-from web.panel import _row, _table_html
-from web.state import FleetState
+import re
+
+from web.panel import _on_time_html, _row, _table_html
+from web.state import FleetState, LatenessSummary
 from web.style import STATUS_RGB, css_rgb, stylesheet
 
 
@@ -25,3 +27,25 @@ def test_a_late_robot_is_marked_in_the_table_and_the_others_are_not() -> None:
     assert '<tr data-robot="r2">' in table
     assert "ontime-status-late" in table and "ontime-status-held" in table
     assert "style=" not in table  # the look is in static/dashboard.css
+
+
+def test_the_fleet_table_puts_the_least_margin_first_and_its_margin_second() -> None:
+    state = FleetState()
+    for robot, margin in (("r1", 12.0), ("r2", None), ("r3", -4.0), ("r10", 12.0)):
+        state.apply({"type": "pose", "robot_id": robot, "mission_id": f"m-{robot}", "t_s": 1.0,
+                     "x": 0.0, "y": 0.0, "mode": "following", "margin_s": margin})  # fmt: skip
+    table = _table_html([_row(state.robots[r], None) for r in state.robot_ids()])
+    order = re.findall(r'<tr data-robot="([^"]+)"', table)
+    assert order == ["r3", "r1", "r10", "r2"]
+    heads = re.findall(r"<th[^>]*>([^<]+)</th>", table)
+    assert heads[:2] == ["Robot", "Margin [s]"]
+    first_row = table[table.index('<tr data-robot="r3"') :]
+    cells = re.findall(r"<td[^>]*>(.*?)</td>", first_row)
+    assert cells[1] == "-4.0"
+
+
+def test_the_header_shows_the_on_time_share_and_the_mean_lateness() -> None:
+    text = _on_time_html(LatenessSummary(4, 3, 2.25, "history"))
+    assert 'data-on-time-pct="75.0"' in text and 'data-mean-lateness-s="2.25"' in text
+    assert "75 % on time" in text and "(3 of 4)" in text and "2.2 s" in text
+    assert "no mission completed" in _on_time_html(LatenessSummary(0, 0, None, "seen"))

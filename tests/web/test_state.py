@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import math
+from datetime import UTC, datetime
 from typing import Any
 
 import numpy as np
@@ -11,7 +12,14 @@ import pytest
 from cli.benchmarks.dashboard import SyntheticFleet
 from service.schemas import ENDED_STATUSES
 from sim.types import Rect
-from web.state import FleetState, MapView, StateLimits, path_from_mission, robot_status
+from web.state import (
+    FleetState,
+    LatenessSummary,
+    MapView,
+    StateLimits,
+    path_from_mission,
+    robot_status,
+)
 
 
 def pose(robot: str = "r1", mission: str | None = "m1", t: float | None = 1.0, **kw: Any) -> dict:
@@ -304,3 +312,74 @@ def test_synthetic_fleet_drives_every_message_type() -> None:
     assert {"snapshot", "profile", "pose", "obstacle", "event", "margin_negative"} <= kinds
     assert state.ignored == 0
     assert state.robots["r2"].reconfigured
+
+
+def _mission_msg(mid: str, status: str, robot: str = "r1", **kw: Any) -> dict:
+    return {"type": "mission", "mission": {**MISSION, "id": mid, "robot_id": robot,
+                                           "status": status, **kw}}  # fmt: skip
+
+
+def test_live_missions_follow_the_lifecycle_and_the_snapshot() -> None:
+    state = FleetState()
+    state.apply(_mission_msg("A", "running", predicted_end_at="2026-03-01T10:01:00Z"))
+    state.apply(_mission_msg("B", "queued", due_at="2026-03-01T10:05:00+00:00"))
+    version = state.schedule_version
+    assert {r: sorted(m["id"] for m in ms) for r, ms in state.live_missions().items()} == {
+        "r1": ["A", "B"]
+    }
+    assert state.live_missions()["r1"][1]["due_at"] == "2026-03-01T10:05:00+00:00"
+    state.apply(_mission_msg("A", "completed", ended_at="2026-03-01T10:01:02Z"))
+    assert state.schedule_version > version
+    assert [m["id"] for m in state.live_missions()["r1"]] == ["B"]
+    state.apply(_mission_msg("B", "cancelled", ended_at="2026-03-01T10:02:00Z"))
+    assert state.live_missions() == {}
+    state.apply({"type": "snapshot", "robots": [], "obstacles": [],
+                 "missions": [{**MISSION, "id": "C", "status": "queued"}]})  # fmt: skip
+    assert [m["id"] for m in state.live_missions()["r1"]] == ["C"]
+
+
+def test_ended_missions_are_counted_once_and_by_the_on_time_rule_of_the_history() -> None:
+    state = FleetState()
+    t = "2026-03-01T10:0{}:00Z"
+    for i, (status, late) in enumerate(
+        [("completed", 0.0), ("completed", 0.1), ("completed", 8.0), ("failed", 30.0)]
+    ):
+        for _ in range(2):  # a repeat of an end is not a second end
+            state.apply(_mission_msg(f"m{i}", status, ended_at=t.format(i), lateness_s=late))
+    state.apply(_mission_msg("old", "completed", ended_at="2026-02-27T10:00:00Z", lateness_s=50))
+    since = datetime(2026, 2, 28, 10, 0, tzinfo=UTC)
+    summary = LatenessSummary.from_ended(list(state.ended), since)
+    assert (summary.completed, summary.on_time, summary.source) == (3, 2, "seen")
+    assert summary.mean_lateness_s == pytest.approx(8.1 / 3)
+    assert summary.on_time_pct == pytest.approx(200 / 3)
+
+
+def test_the_lateness_report_is_read_as_it_is_today_and_when_it_grows() -> None:
+    today = {
+        "since": None, "until": None,
+        "robots": [
+            {"robot_id": "a", "missions": 3, "completed": 2, "on_time": 1, "late": 1,
+             "mean_lateness_s": 9.0, "p95_lateness_s": 17.1, "max_lateness_s": 18.0,
+             "delay_by_cause_s": {"bypass": 3.0, "wait": 20.0}},
+            {"robot_id": "b", "missions": 1, "completed": 1, "on_time": 1, "late": 0,
+             "mean_lateness_s": 0.0, "p95_lateness_s": 0.0, "max_lateness_s": 0.0,
+             "delay_by_cause_s": {}},
+            {"robot_id": "c", "missions": 1, "completed": 0, "on_time": 0, "late": 0,
+             "mean_lateness_s": None, "p95_lateness_s": None, "max_lateness_s": None,
+             "delay_by_cause_s": {}},
+        ],
+    }  # fmt: skip
+    s = LatenessSummary.from_report(today)
+    assert s is not None and (s.completed, s.on_time, s.source) == (3, 2, "history")
+    assert s.mean_lateness_s == pytest.approx(6.0)
+    grown = {
+        **today,
+        "by_cause": [{"cause": "obstacle:o1", "lateness_s": 3.0}],
+        "by_zone": {"litho": 1.0},
+        "robots": [{**r, "by_cause": {}} for r in today["robots"]],
+    }
+    assert LatenessSummary.from_report(grown) == s
+    assert LatenessSummary.from_report({"detail": "nope"}) is None
+    assert LatenessSummary.from_report([1, 2]) is None
+    empty = LatenessSummary.from_report({"robots": []})
+    assert empty is not None and empty.on_time_pct is None and empty.mean_lateness_s is None
