@@ -21,8 +21,9 @@ OBSTACLE_RGB = (249, 115, 22)
 OBSTACLE_HEIGHT_M = 1.1
 PATH_RGB = (71, 85, 105)
 PIN_BOTTOM_M = 0.62  # [m] the marker's dot, just above the robot's load
-PIN_TOP_M = 2.4  # [m] the top of the marker's pin, where the robot's label sits
-DOT_PX = 13.0  # [px] the marker's dot: a constant size on screen, however far the camera
+PIN_TOP_M = 3.4  # [m] the top of the marker's pin, where the robot's label sits: high enough
+# that at the overview camera the label clears the dot below it
+DOT_PX = 11.0  # [px] the marker's dot: a constant size on screen, however far the camera
 PIN_PX = 3.0  # [px] the pin's thickness
 DOT_SPAN_M = 0.02  # [m] the dot is a segment this short: its round caps make it a disc
 ROBOT_LABEL_SCALE = 0.95  # font_screen_scale of a robot's label
@@ -217,12 +218,14 @@ class Scene:
             drawn = self._labels.get(key)
             xyz = (g.x, g.y, g.z)
             if drawn is not None and (drawn.anchor, drawn.font_scale) != (g.anchor, g.font_scale):
-                drawn.handle.remove()  # viser cannot move a label's anchor: make it anew
+                drawn.handle.remove()  # a label moved about its point: made anew
                 drawn = None
             if drawn is None:
+                # named by its place too: the removal of the old one and this one are not
+                # messages about the same node, which viser could merge
                 handle = server.scene.add_label(
-                    f"/labels/{_safe_name(key)}", g.text, position=xyz, anchor=g.anchor,
-                    font_screen_scale=g.font_scale,
+                    f"/labels/{_safe_name(key)}/{g.anchor}", g.text, position=xyz,
+                    anchor=g.anchor, font_screen_scale=g.font_scale,
                 )  # fmt: skip
                 self._labels[key] = _Label(handle, g.text, xyz, g.anchor, g.font_scale)
                 continue
@@ -262,7 +265,7 @@ class Scene:
         # A marker that keeps its size on screen: a disc over the robot and a pin up to its
         # label, so that every robot is found at a glance on the whole floor.
         empty = np.zeros((n, 2, 3), dtype=np.float32)
-        grey = np.tile(np.array(STATUS_RGB["idle"], dtype=np.uint8), (n, 2, 1))
+        grey = np.tile(np.array(LINE_STATUS_RGB["idle"], dtype=np.uint8), (n, 2, 1))
         self._pins = server.scene.add_line_segments(
             "/fleet/pins", empty, grey, thickness=PIN_PX, thickness_units="screen"
         )
@@ -396,8 +399,26 @@ def _markers(
     else:
         pts[:, :, 2] = z_top
         pts[:, 1, 0] += dot_span_m
-    rgb = np.array([STATUS_RGB[row.status] for row in rows], dtype=np.uint8).reshape(n, 3)
+    rgb = np.array([LINE_STATUS_RGB[row.status] for row in rows], dtype=np.uint8).reshape(n, 3)
     return pts, np.repeat(rgb[:, None, :], 2, axis=1)
+
+
+def linear_rgb(rgb: tuple[int, int, int]) -> tuple[int, int, int]:
+    """The colour to give a line so that it shows as `rgb` (sRGB): three.js takes vertex
+    colours as linear and encodes them to sRGB on screen, which washes sRGB values out."""
+
+    def channel(c: int) -> int:
+        v = c / 255.0
+        lin = v / 12.92 if v <= 0.04045 else ((v + 0.055) / 1.055) ** 2.4
+        return round(255.0 * lin)
+
+    r, g, b = rgb
+    return (channel(r), channel(g), channel(b))
+
+
+LINE_STATUS_RGB: dict[Status, tuple[int, int, int]] = {
+    s: linear_rgb(rgb) for s, rgb in STATUS_RGB.items()
+}
 
 
 def _safe_name(s: str) -> str:

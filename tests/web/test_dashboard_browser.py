@@ -96,11 +96,16 @@ def test_fleet_table_names_every_robot(session: Session) -> None:
         arg=len(ROBOTS),
         timeout=UI_TIMEOUT_MS,
     )
-    assert _table_robots(page) == ROBOTS
+    assert sorted(_table_robots(page)) == ROBOTS
     header = page.locator("table.ontime-fleet th").all_inner_texts()
     assert [h.split(" [")[0] for h in header] == [
-        "Robot", "Mission", "Leg", "Mode", "Late", "Margin",
+        "Robot", "Margin", "Late", "Mode", "Leg", "Mission",
     ]  # fmt: skip
+    # One reading of the table: its rows are in the order of their margins, none last.
+    margins = page.locator("table.ontime-fleet td.ontime-margin").all_inner_texts()
+    known = [float(m) for m in margins if m.strip() not in ("–", "")]
+    assert known == sorted(known)
+    assert margins[len(known) :] == ["–"] * (len(margins) - len(known))
     assert "idle" in page.locator('table.ontime-fleet tr[data-robot="r3"]').inner_text()
 
 

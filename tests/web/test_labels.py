@@ -18,7 +18,7 @@ def overlap(a: tuple[float, ...], b: tuple[float, ...]) -> bool:
 
 
 def robots(points: list[tuple[float, float]]) -> list[LabelItem]:
-    return [LabelItem(f"robot:r{i}", f"scenario-{i}", x, y, 2.4) for i, (x, y) in enumerate(points)]
+    return [LabelItem(f"robot:r{i}", f"scenario-{i}", x, y, 3.4) for i, (x, y) in enumerate(points)]
 
 
 def test_far_apart_labels_sit_above_their_points() -> None:

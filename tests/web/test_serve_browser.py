@@ -19,10 +19,12 @@ from playwright.sync_api import TimeoutError as PlaywrightTimeout
 from service.demo import SCENARIOS as DEMO_SCENARIOS
 from service.demo import robot_id as demo_robot_id
 from tests.web.serving import close_software_gl_notice, serve
+from web.style import STATUS_RGB
 
 LOAD_TIMEOUT_MS = 60_000
 EVENT_TIMEOUT_MS = 180_000  # the demo's scenario has to play up to the obstacle
 SPEED = "5"  # sim seconds per wall second: fast, yet slow enough to watch a robot wait
+VIEWPORT = {"width": 1400, "height": 850}  # a laptop's browser window
 
 
 pytestmark = [
@@ -48,7 +50,7 @@ def served(tmp_path_factory: pytest.TempPathFactory) -> Iterator[tuple[str, str]
 @pytest.fixture(scope="module")
 def page(served: tuple[str, str], browser: Any) -> Iterator[Any]:
     _, url = served
-    page = browser.new_page(viewport={"width": 1400, "height": 900})
+    page = browser.new_page(viewport=VIEWPORT)
     page.console_errors = []  # type: ignore[attr-defined]
     page.on("console", lambda m: page.console_errors.append(m.text) if m.type == "error" else None)
     page.on("pageerror", lambda e: page.console_errors.append(str(e)))
@@ -80,6 +82,84 @@ def test_fleet_table_names_every_robot(served: tuple[str, str], page: Any) -> No
     assert sorted(shown) == ids
     robots = _items(httpx.get(f"{api}/robots", timeout=5.0).json(), "robots")
     assert sorted(str(r.get("id", r.get("robot_id"))) for r in robots) == ids
+
+
+def test_the_margin_column_is_in_view_at_the_default_panel_width(page: Any) -> None:
+    """At 1400 x 850 the margin of every robot shows: its header and cells lie inside the
+    table's visible box and the window, and nothing covers them."""
+    page.wait_for_function(
+        "n => document.querySelectorAll('table.ontime-fleet tr[data-robot]').length >= n",
+        arg=len(DEMO_SCENARIOS),
+        timeout=LOAD_TIMEOUT_MS,
+    )
+    hidden = page.evaluate(
+        """() => {
+        const wrap = document.querySelector('.ontime-table-wrap').getBoundingClientRect();
+        const cells = [...document.querySelectorAll('table.ontime-fleet th')]
+            .filter(th => th.innerText.startsWith('Margin'))
+            .concat([...document.querySelectorAll('table.ontime-fleet td.ontime-margin')]);
+        if (cells.length < 2) return ['no margin column'];
+        return cells.filter(c => {
+            const r = c.getBoundingClientRect();
+            const inside = r.left >= wrap.left - 0.5 && r.right <= wrap.right + 0.5
+                && r.right <= window.innerWidth && r.width > 0;
+            const top = document.elementFromPoint((r.left + r.right) / 2, (r.top + r.bottom) / 2);
+            return !inside || !(top === c || c.contains(top));
+        }).map(c => c.innerText || c.tagName);
+        }"""
+    )
+    assert hidden == []
+
+
+def test_the_schedule_shows_each_robots_missions_against_their_deadlines(
+    served: tuple[str, str], page: Any
+) -> None:
+    """Every demo robot has a row with its running mission's bar, coloured by margin, and a
+    deadline tick; each mission shown is one the service has, on that robot."""
+    api, _ = served
+    rows = "svg.ontime-schedule g.ontime-schedule-row"
+    page.wait_for_function(
+        "([sel, n]) => [...document.querySelectorAll(sel)]"
+        ".filter(g => g.querySelector('rect.ontime-bar')).length >= n",
+        arg=[rows, len(DEMO_SCENARIOS)],
+        timeout=EVENT_TIMEOUT_MS,
+    )
+    shown = page.locator(rows).evaluate_all(
+        """gs => gs.map(g => ({
+            robot: g.dataset.robot,
+            bars: [...g.querySelectorAll('rect.ontime-bar')].map(r => ({
+                mission: r.dataset.mission, margin: r.dataset.margin,
+                width: parseFloat(r.getAttribute('width')), fill: r.getAttribute('fill')})),
+            deadlines: g.querySelectorAll('path.ontime-deadline').length}))"""
+    )
+    ids = sorted(demo_robot_id(n) for n in DEMO_SCENARIOS)
+    assert sorted(row["robot"] for row in shown) == ids
+    for row in shown:
+        assert row["bars"], row
+        assert row["deadlines"] >= 1, row
+        for bar in row["bars"]:
+            assert bar["margin"] in ("late", "risk", "ok", "unknown")
+            assert bar["width"] > 0 and bar["fill"].startswith("rgb(")
+            # A mission's robot never changes: this holds whenever it is read.
+            got = httpx.get(f"{api}/missions/{bar['mission']}", timeout=5.0)
+            assert got.status_code == 200, got.text
+            assert got.json()["robot_id"] == row["robot"]
+    # in one evaluation: the panel redraws the schedule (a new element) as time goes on
+    box = page.evaluate(
+        "() => { const r = document.querySelector('svg.ontime-schedule')"
+        ".getBoundingClientRect(); return [r.left, r.right, r.height]; }"
+    )
+    assert box[1] - box[0] > 200 and box[1] <= VIEWPORT["width"] and box[2] > 40
+
+
+def test_the_header_shows_the_on_time_share_of_the_last_24_h(page: Any) -> None:
+    figures = page.locator(".ontime-history[data-on-time-pct]")
+    figures.wait_for(timeout=EVENT_TIMEOUT_MS)  # once the first demo mission has ended
+    pct = float(figures.get_attribute("data-on-time-pct") or "nan")
+    mean_s = float(figures.get_attribute("data-mean-lateness-s") or "nan")
+    assert 0.0 <= pct <= 100.0 and mean_s >= 0.0
+    text = figures.inner_text()
+    assert "last 24 h" in text and "% on time" in text and "mean lateness" in text
 
 
 def test_negative_margin_shows_a_notification(page: Any) -> None:
@@ -148,4 +228,44 @@ def test_screenshot_is_not_blank_and_no_console_errors(page: Any, artifacts: Pat
     pixels = np.asarray(Image.open(path).convert("RGB"), dtype=np.float64)
     assert pixels.std() > 20.0
     assert len(np.unique(pixels.reshape(-1, 3), axis=0)) > 500
+    # At the default camera (the whole floor) the robots' markers are discs of a status
+    # colour, far larger than the few pixels of a robot: at least one shows in the 3D view
+    # (the panel is right of x = 990; notifications may cover some of the left).
+    assert _marker_discs(pixels[:, :990]) >= 1
+    page.locator(".ontime-schedule-wrap").screenshot(path=str(artifacts / "schedule-serve.png"))
+    page.locator(".ontime-table-wrap").screenshot(path=str(artifacts / "fleet-table-serve.png"))
     assert page.console_errors == []
+
+
+def _marker_discs(pixels: np.ndarray, side: int = 6) -> int:
+    """How many blobs of a status colour (idle's grey aside: shaded fixtures come close to
+    it) are at least `side` px wide and high: lines (the trails, the pins) are thinner and
+    drop out; a marker's disc stays."""
+    solid = np.zeros(pixels.shape[:2], dtype=bool)
+    for status, rgb in STATUS_RGB.items():
+        if status == "idle":
+            continue
+        # within 24 of it per channel: the renderer's tone mapping shifts colours by ~15
+        solid |= np.abs(pixels - np.asarray(rgb, dtype=np.float64)).max(axis=2) <= 24
+    # erosion by a side x side square: a pixel stays if its whole square is solid
+    h, w = solid.shape
+    core = np.ones((h - side + 1, w - side + 1), dtype=bool)
+    for dy in range(side):
+        for dx in range(side):
+            core &= solid[dy : dy + h - side + 1, dx : dx + w - side + 1]
+    blobs = 0
+    seen = np.zeros_like(core)
+    for y, x in zip(*np.nonzero(core), strict=True):
+        if seen[y, x]:
+            continue
+        blobs += 1
+        stack = [(y, x)]
+        while stack:
+            cy, cx = stack.pop()
+            if not (0 <= cy < core.shape[0] and 0 <= cx < core.shape[1]):
+                continue
+            if seen[cy, cx] or not core[cy, cx]:
+                continue
+            seen[cy, cx] = True
+            stack.extend([(cy + 1, cx), (cy - 1, cx), (cy, cx + 1), (cy, cx - 1)])
+    return blobs
