@@ -116,35 +116,61 @@ def _overlap(a: tuple[float, ...], b: tuple[float, ...]) -> bool:
     return a[0] < b[1] and b[0] < a[1] and a[2] < b[3] and b[2] < a[3]
 
 
+@dataclass(frozen=True, slots=True)
+class Marker:
+    """Something of a constant size on screen that labels must not cover: a disc of
+    `size_px` [px] at the point (x, y, z) [m]."""
+
+    x: float
+    y: float
+    z: float
+    size_px: float
+
+
+def _marker_extent(m: Marker, overview: Overview) -> tuple[float, float, float, float]:
+    cot = 1.0 / math.tan(overview.elevation_rad)
+    half = 0.5 * m.size_px * overview.m_per_px
+    y = m.y + m.z * cot
+    half_y = half / math.sin(overview.elevation_rad)
+    return (m.x - half, m.x + half, y - half_y, y + half_y)
+
+
 def declutter(
     items: Sequence[LabelItem],
     overview: Overview,
     previous: Mapping[str, Anchor] | None = None,
+    markers: Sequence[Marker] = (),
 ) -> list[LabelGroup]:
-    """The labels to draw, so that no two overlap at the overview camera. In the order of
-    `items`, each label takes the first place of ANCHORS (the one it had in `previous`
-    first, so that labels do not hop about) where it meets no label placed before it; where
-    none is free, it joins the label it meets at its first place, as a line of that one (and
-    a label that grew is merged again with any it now meets). O(n²) at worst."""
+    """The labels to draw, so that no two overlap at the overview camera, nor cover a marker.
+    In the order of `items`, each label takes the first free place of: above its point, the
+    place it had in `previous` (so that labels do not hop about), the other ANCHORS; where
+    none is free, it joins the label it meets above its point, as a line of that one (and a
+    label that grew is merged again with any it now meets). O(n²) at worst."""
     cot = 1.0 / math.tan(overview.elevation_rad)
     before = previous or {}
+    clear = [_marker_extent(m, overview) for m in markers]
     boxes: list[_Box] = []
     for item in items:
         y_screen = item.y + item.z * cot
         old = before.get(item.key)
-        order = (old, *(a for a in ANCHORS if a != old)) if old in ANCHORS else ANCHORS
+        order = tuple(dict.fromkeys([ANCHORS[0], *([old] if old in ANCHORS else []), *ANCHORS]))
         placed = None
         for anchor in order:
             box = _Box([item.key], [item.text], item.x, y_screen, item, anchor)
             ext = box.extent(overview)
-            if not any(_overlap(b.extent(overview), ext) for b in boxes):
+            if not any(_overlap(b.extent(overview), ext) for b in boxes) and not any(
+                _overlap(c, ext) for c in clear
+            ):
                 placed = box
                 break
         if placed is not None:
             boxes.append(placed)
             continue
         first = _Box([item.key], [item.text], item.x, y_screen, item, order[0]).extent(overview)
-        into = next(b for b in boxes if _overlap(b.extent(overview), first))
+        into = next((b for b in boxes if _overlap(b.extent(overview), first)), None)
+        if into is None:  # only markers in the way: better over a marker than not at all
+            boxes.append(_Box([item.key], [item.text], item.x, y_screen, item, order[0]))
+            continue
         into.keys.append(item.key)
         into.texts.append(item.text)
         _settle(boxes, into, overview)

@@ -11,7 +11,7 @@ import numpy as np
 import viser
 
 from web import geometry
-from web.labels import Anchor, LabelItem, Overview, declutter
+from web.labels import Anchor, LabelItem, Marker, Overview, declutter
 from web.state import FleetState, Status
 from web.style import STATUS_RGB
 
@@ -23,7 +23,7 @@ PATH_RGB = (71, 85, 105)
 PIN_BOTTOM_M = 0.62  # [m] the marker's dot, just above the robot's load
 PIN_TOP_M = 3.4  # [m] the top of the marker's pin, where the robot's label sits: high enough
 # that at the overview camera the label clears the dot below it
-DOT_PX = 11.0  # [px] the marker's dot: a constant size on screen, however far the camera
+DOT_PX = 12.0  # [px] the marker's dot: a constant size on screen, however far the camera
 PIN_PX = 3.0  # [px] the pin's thickness
 DOT_SPAN_M = 0.02  # [m] the dot is a segment this short: its round caps make it a disc
 ROBOT_LABEL_SCALE = 0.95  # font_screen_scale of a robot's label
@@ -99,6 +99,7 @@ class Scene:
         # the label layer: robots and obstacles, merged where they would overlap
         self._overview = Overview.of(10.0, 7.0)
         self._labels: dict[str, _Label] = {}  # by the key of its first item
+        self._labels_made = 0
         self._next_labels = 0.0
         self._paths: dict[str, tuple[int, viser.LineSegmentsHandle | None]] = {}
         self._trails: dict[str, _TrailNodes] = {}
@@ -209,8 +210,13 @@ class Scene:
                 )
                 for i, o in sorted(self.state.obstacles.items())
             ]
+            markers = [
+                Marker(r.x, r.y, PIN_BOTTOM_M, DOT_PX + 2.0)
+                for r in self.state.robots.values()
+                if r.has_pose
+            ]
         previous = {k: d.anchor for k, d in self._labels.items()}
-        groups = declutter(items, self._overview, previous)
+        groups = declutter(items, self._overview, previous, markers)
         shown = {g.keys[0]: g for g in groups}
         for key in set(self._labels) - set(shown):
             self._labels.pop(key).handle.remove()
@@ -221,11 +227,12 @@ class Scene:
                 drawn.handle.remove()  # a label moved about its point: made anew
                 drawn = None
             if drawn is None:
-                # named by its place too: the removal of the old one and this one are not
-                # messages about the same node, which viser could merge
+                # a name never used before: a label removed and made again under its old
+                # name does not always show again
+                self._labels_made += 1
                 handle = server.scene.add_label(
-                    f"/labels/{_safe_name(key)}/{g.anchor}", g.text, position=xyz,
-                    anchor=g.anchor, font_screen_scale=g.font_scale,
+                    f"/labels/{self._labels_made}", g.text, position=xyz, anchor=g.anchor,
+                    font_screen_scale=g.font_scale,
                 )  # fmt: skip
                 self._labels[key] = _Label(handle, g.text, xyz, g.anchor, g.font_scale)
                 continue

@@ -6,7 +6,7 @@ import itertools
 
 import numpy as np
 
-from web.labels import MAX_LINES, LabelItem, Overview, declutter, extent
+from web.labels import MAX_LINES, LabelItem, Marker, Overview, _marker_extent, declutter, extent
 
 # the overview of the paper's floor (about 170 m across), as web/scene.py sets it
 SPAN_M = 170.0
@@ -50,8 +50,20 @@ def test_a_label_keeps_its_previous_place_when_that_is_free() -> None:
     first = declutter(items, OVERVIEW)
     kept = declutter(items, OVERVIEW, {g.keys[0]: g.anchor for g in first})
     assert [g.anchor for g in kept] == [g.anchor for g in first]
-    moved = declutter(items, OVERVIEW, {"robot:r0": "top-center"})
-    assert moved[0].anchor == "top-center"
+    # above its point first, whatever it had; blocked there, the place it had before
+    moved = declutter(items, OVERVIEW, {"robot:r0": "top-center", "robot:r1": "top-center"})
+    assert [g.anchor for g in moved] == ["bottom-center", "top-center"]
+
+
+def test_a_label_does_not_cover_a_robots_marker_when_it_can_sit_elsewhere() -> None:
+    robot = Marker(30.0, 30.0, 0.62, 13.0)
+    # an obstacle just in front of the robot: above its point the label would cover the dot
+    obstacle = LabelItem("obstacle:o1", "obstacle o1", 30.0, 27.0, 1.25, 0.8)
+    (free,) = declutter([obstacle], OVERVIEW)
+    assert overlap(extent(free, OVERVIEW), _marker_extent(robot, OVERVIEW))
+    (placed,) = declutter([obstacle], OVERVIEW, markers=[robot])
+    assert placed.anchor != "bottom-center"
+    assert not overlap(extent(placed, OVERVIEW), _marker_extent(robot, OVERVIEW))
 
 
 def test_no_two_labels_overlap_whatever_the_crowd() -> None:

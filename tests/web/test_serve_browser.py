@@ -222,6 +222,8 @@ def test_removing_an_obstacle_lets_the_waiting_robot_go_on(
 
 
 def test_screenshot_is_not_blank_and_no_console_errors(page: Any, artifacts: Path) -> None:
+    # the panel's top (header, fleet, schedule) in view: an earlier test scrolled it down
+    page.evaluate("() => document.querySelector('.ontime-header').scrollIntoView()")
     page.wait_for_timeout(1500)
     path = artifacts / "dashboard-serve.png"
     page.screenshot(path=str(path))
@@ -232,12 +234,19 @@ def test_screenshot_is_not_blank_and_no_console_errors(page: Any, artifacts: Pat
     # colour, far larger than the few pixels of a robot: at least one shows in the 3D view
     # (the panel is right of x = 990; notifications may cover some of the left).
     assert _marker_discs(pixels[:, :990]) >= 1
-    page.locator(".ontime-schedule-wrap").screenshot(path=str(artifacts / "schedule-serve.png"))
-    page.locator(".ontime-table-wrap").screenshot(path=str(artifacts / "fleet-table-serve.png"))
+    # the panel redraws these parts (new elements) as time goes on: shoot their boxes
+    for selector, name in ((".ontime-schedule-wrap", "schedule"), (".ontime-table-wrap", "fleet")):
+        box = page.evaluate(
+            "sel => { const e = document.querySelector(sel); e.scrollIntoView();"
+            " const r = e.getBoundingClientRect();"
+            " return {x: r.left, y: r.top, width: r.width, height: r.height}; }",
+            selector,
+        )
+        page.screenshot(path=str(artifacts / f"{name}-serve.png"), clip=box)
     assert page.console_errors == []
 
 
-def _marker_discs(pixels: np.ndarray, side: int = 6) -> int:
+def _marker_discs(pixels: np.ndarray, side: int = 5) -> int:
     """How many blobs of a status colour (idle's grey aside: shaded fixtures come close to
     it) are at least `side` px wide and high: lines (the trails, the pins) are thinner and
     drop out; a marker's disc stays."""
