@@ -3,8 +3,13 @@
 from __future__ import annotations
 
 import re
+import threading
+import time
+from collections.abc import Mapping
+from datetime import UTC, datetime, timedelta
+from typing import Any
 
-from web.panel import _on_time_html, _row, _table_html
+from web.panel import Panel, _on_time_html, _row, _table_html
 from web.state import FleetState, LatenessSummary
 from web.style import STATUS_RGB, css_rgb, stylesheet
 
@@ -49,3 +54,41 @@ def test_the_header_shows_the_on_time_share_and_the_mean_lateness() -> None:
     assert 'data-on-time-pct="75.0"' in text and 'data-mean-lateness-s="2.25"' in text
     assert "75 % on time" in text and "(3 of 4)" in text and "2.2 s" in text
     assert "no mission completed" in _on_time_html(LatenessSummary(0, 0, None, "seen"))
+
+
+class _History:
+    """The service's history as the dashboard reads it: answers like GET /history/lateness."""
+
+    def __init__(self) -> None:
+        self.asked: list[datetime] = []
+        self.answered = threading.Event()
+
+    def lateness(self, since: datetime) -> Mapping[str, Any]:
+        self.asked.append(since)
+        self.answered.set()
+        return {"since": since.isoformat(), "until": None, "robots": [
+            {"robot_id": "a", "missions": 2, "completed": 2, "on_time": 1, "late": 1,
+             "mean_lateness_s": 4.0, "delay_by_cause_s": {}}]}  # fmt: skip
+
+
+def test_the_header_reads_the_services_history_when_it_has_one() -> None:
+    history = _History()
+    panel = Panel(FleetState(), None, False, history)
+    now = datetime(2026, 3, 1, 12, 0, tzinfo=UTC)
+    panel._lateness_summary(now)  # starts the read, on a thread of its own
+    assert history.answered.wait(10.0)
+    deadline = time.monotonic() + 10.0
+    while panel._lateness_summary(now) is None and time.monotonic() < deadline:
+        time.sleep(0.01)
+    assert panel._lateness_summary(now) == LatenessSummary(2, 1, 4.0, "history")
+    assert history.asked == [now - timedelta(hours=24)]  # not again within the period
+
+
+def test_actions_that_also_read_the_history_serve_as_it() -> None:
+    class Both(_History):
+        def identify(self, handshake: Mapping[str, str]) -> object:
+            return None
+
+    both = Both()
+    assert Panel(FleetState(), both, False).history is both  # type: ignore[arg-type]
+    assert Panel(FleetState(), None, False).history is None
