@@ -135,6 +135,40 @@ def _marker_extent(m: Marker, overview: Overview) -> tuple[float, float, float, 
     return (m.x - half, m.x + half, y - half_y, y + half_y)
 
 
+Extent = tuple[float, float, float, float]
+
+
+class _Grid:
+    """Boxes by the cells of a square grid that their extents cover, so that a query looks at
+    the boxes nearby only."""
+
+    def __init__(self, cell_m: float) -> None:
+        self.cell_m = cell_m
+        self.cells: dict[tuple[int, int], list[int]] = {}
+        self.extents: dict[int, Extent] = {}
+
+    def _cells(self, ext: Extent) -> list[tuple[int, int]]:
+        c = self.cell_m
+        i0, i1 = math.floor(ext[0] / c), math.floor(ext[1] / c)
+        j0, j1 = math.floor(ext[2] / c), math.floor(ext[3] / c)
+        return [(i, j) for i in range(i0, i1 + 1) for j in range(j0, j1 + 1)]
+
+    def add(self, key: int, ext: Extent) -> None:
+        self.extents[key] = ext
+        for cell in self._cells(ext):
+            self.cells.setdefault(cell, []).append(key)
+
+    def remove(self, key: int) -> None:
+        ext = self.extents.pop(key)
+        for cell in self._cells(ext):
+            self.cells[cell].remove(key)
+
+    def hits(self, ext: Extent) -> list[int]:
+        """The boxes that overlap `ext`, in the order they were first added."""
+        near = {k for cell in self._cells(ext) for k in self.cells.get(cell, ())}
+        return sorted(k for k in near if _overlap(self.extents[k], ext))
+
+
 def declutter(
     items: Sequence[LabelItem],
     overview: Overview,
@@ -144,36 +178,39 @@ def declutter(
     """The labels to draw, so that no two overlap at the overview camera, nor cover a marker.
     In the order of `items`, each label takes the first free place of: above its point, the
     place it had in `previous` (so that labels do not hop about), the other ANCHORS; where
-    none is free, it joins the label it meets above its point, as a line of that one (and a
-    label that grew is merged again with any it now meets). O(n²) at worst."""
+    none is free, it joins the earliest label it meets above its point, as a line of that
+    one (and a label that grew is merged again with any it now meets). A grid of cells about
+    a label's size keeps each look-up to the labels nearby."""
     cot = 1.0 / math.tan(overview.elevation_rad)
     before = previous or {}
-    clear = [_marker_extent(m, overview) for m in markers]
-    boxes: list[_Box] = []
-    for item in items:
+    cell_m = 10.0 * EM_PX * overview.m_per_px
+    clear = _Grid(cell_m)
+    for k, m in enumerate(markers):
+        clear.add(k, _marker_extent(m, overview))
+    placed = _Grid(cell_m)
+    boxes: dict[int, _Box] = {}  # by the order they were placed in
+    for n, item in enumerate(items):
         y_screen = item.y + item.z * cot
         old = before.get(item.key)
         order = tuple(dict.fromkeys([ANCHORS[0], *([old] if old in ANCHORS else []), *ANCHORS]))
-        placed = None
         for anchor in order:
             box = _Box([item.key], [item.text], item.x, y_screen, item, anchor)
             ext = box.extent(overview)
-            if not any(_overlap(b.extent(overview), ext) for b in boxes) and not any(
-                _overlap(c, ext) for c in clear
-            ):
-                placed = box
+            if not placed.hits(ext) and not clear.hits(ext):
+                boxes[n] = box
+                placed.add(n, ext)
                 break
-        if placed is not None:
-            boxes.append(placed)
-            continue
-        first = _Box([item.key], [item.text], item.x, y_screen, item, order[0]).extent(overview)
-        into = next((b for b in boxes if _overlap(b.extent(overview), first)), None)
-        if into is None:  # only markers in the way: better over a marker than not at all
-            boxes.append(_Box([item.key], [item.text], item.x, y_screen, item, order[0]))
-            continue
-        into.keys.append(item.key)
-        into.texts.append(item.text)
-        _settle(boxes, into, overview)
+        else:
+            first = _Box([item.key], [item.text], item.x, y_screen, item, order[0])
+            met = placed.hits(first.extent(overview))
+            if not met:  # only markers in the way: better over a marker than not at all
+                boxes[n] = first
+                placed.add(n, first.extent(overview))
+                continue
+            into = met[0]
+            boxes[into].keys.append(item.key)
+            boxes[into].texts.append(item.text)
+            _settle(boxes, placed, into, overview)
     return [
         LabelGroup(
             tuple(b.keys),
@@ -184,22 +221,22 @@ def declutter(
             b.anchor,
             b.item.font_scale,
         )
-        for b in boxes
+        for _, b in sorted(boxes.items())
     ]
 
 
-def _settle(boxes: list[_Box], grown: _Box, overview: Overview) -> None:
+def _settle(boxes: dict[int, _Box], placed: _Grid, grown: int, overview: Overview) -> None:
     """A label that grew may now meet another: merge those into the earlier one, again."""
     while True:
-        ext = grown.extent(overview)
-        other = next(
-            (b for b in boxes if b is not grown and _overlap(b.extent(overview), ext)), None
-        )
-        if other is None:
+        placed.remove(grown)
+        ext = boxes[grown].extent(overview)
+        placed.add(grown, ext)
+        others = [k for k in placed.hits(ext) if k != grown]
+        if not others:
             return
-        earlier = boxes.index(other) < boxes.index(grown)
-        first, second = (other, grown) if earlier else (grown, other)
-        first.keys.extend(second.keys)
-        first.texts.extend(second.texts)
-        boxes.remove(second)
+        first, second = min(others[0], grown), max(others[0], grown)
+        boxes[first].keys.extend(boxes[second].keys)
+        boxes[first].texts.extend(boxes[second].texts)
+        placed.remove(second)
+        del boxes[second]
         grown = first

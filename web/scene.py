@@ -29,6 +29,7 @@ DOT_SPAN_M = 0.02  # [m] the dot is a segment this short: its round caps make it
 ROBOT_LABEL_SCALE = 0.95  # font_screen_scale of a robot's label
 OBSTACLE_LABEL_SCALE = 0.8  # of an obstacle's
 LABEL_STEP_M = 0.05  # [m] a label moves once its robot moved this far
+LABEL_BUDGET_INVERSE = 10.0  # label passes take at most 1/10 of the render thread's time
 TRAIL_CHUNK = 400  # trail points per line-segment node; full chunks are never resent
 
 
@@ -192,7 +193,15 @@ class Scene:
         now = time.monotonic()
         if now < self._next_labels:
             return
-        self._next_labels = now + 1.0 / self.label_hz
+        try:
+            self._place_labels(server)
+        finally:
+            # At label_hz, or slower when placing them costs more than a tenth of the time
+            # (a thousand robots): the render thread has the scene to draw too.
+            spent = time.monotonic() - now
+            self._next_labels = now + max(1.0 / self.label_hz, LABEL_BUDGET_INVERSE * spent)
+
+    def _place_labels(self, server: viser.ViserServer) -> None:
         with self.state.lock:
             items = [
                 LabelItem(f"robot:{r.robot_id}", r.robot_id, r.x, r.y, PIN_TOP_M, ROBOT_LABEL_SCALE)
