@@ -11,7 +11,7 @@ from __future__ import annotations
 
 import html
 import math
-from collections.abc import Iterable, Mapping, Sequence
+from collections.abc import Callable, Iterable, Mapping, Sequence
 from dataclasses import dataclass
 from datetime import UTC, datetime, timedelta
 from typing import Any, Literal
@@ -79,6 +79,7 @@ class Bar:
     deadline: datetime | None
     margin_s: float | None  # [s] sim: deadline - predicted end at the max limits
     estimated: bool  # True when start or end was estimated here, not given by the service
+    predicted_lateness_s: float | None = None  # [s] sim, as the service predicts it
 
     @property
     def margin_class(self) -> MarginClass:
@@ -153,8 +154,9 @@ def robot_row(
         if status != "running" and margin is None and deadline is not None:
             # Its margin, as the service defines it, from the times it gave or we estimated.
             margin = (deadline - end).total_seconds() / scale
+        lateness = _num(m.get("predicted_lateness_s"))
         bars.append(
-            Bar(str(m.get("id")), status, start, end, deadline, margin, estimated)
+            Bar(str(m.get("id")), status, start, end, deadline, margin, estimated, lateness)
         )  # fmt: skip
         previous_end = max(previous_end, end)
     return RobotRow(robot_id, tuple(bars))
@@ -253,7 +255,7 @@ def schedule_svg(rows: Sequence[RobotRow], now: datetime) -> str:
             f"{html.escape(name)}<title>{html.escape(row.robot_id)}</title></text>"
         )
         for bar in row.bars:
-            parts.append(_bar_svg(bar, x_of, y + (ROW_H - BAR_H) / 2, now))
+            parts.append(_bar_svg(bar, x_of, y + (ROW_H - BAR_H) / 2))
         parts.append("</g>")
     x_now = x_of(now)
     parts.append(
@@ -272,7 +274,7 @@ def schedule_svg(rows: Sequence[RobotRow], now: datetime) -> str:
     )
 
 
-def _bar_svg(bar: Bar, x_of: Any, y: float, now: datetime) -> str:
+def _bar_svg(bar: Bar, x_of: Callable[[datetime], float], y: float) -> str:
     x0, x1 = x_of(bar.start), x_of(bar.end)
     w = max(2.0, x1 - x0)
     cls = bar.margin_class
@@ -282,6 +284,11 @@ def _bar_svg(bar: Bar, x_of: Any, y: float, now: datetime) -> str:
     title = (
         f"{bar.mission_id} ({bar.status}): {bar.start:%H:%M:%S} → {bar.end:%H:%M:%S}"
         f"{' (estimated)' if bar.estimated else ''}, deadline {deadline}, margin {margin}"
+        + (
+            f", predicted {bar.predicted_lateness_s:.1f} s late"
+            if bar.predicted_lateness_s is not None and bar.predicted_lateness_s > 0
+            else ""
+        )
     )
     dashed = ' stroke-dasharray="3 2"' if bar.estimated else ""
     out = (

@@ -59,6 +59,8 @@ def test_the_services_predictions_are_drawn_as_given() -> None:
     assert not a.estimated and not b.estimated
     assert a.margin_class == b.margin_class == "late"
     assert row.least_margin_s == -39.0
+    assert b.predicted_lateness_s == 39.0
+    assert "predicted 39.0 s late" in schedule_svg([row], NOW)
 
 
 def test_the_live_margin_of_the_running_mission_wins_over_its_dict() -> None:
@@ -162,5 +164,5 @@ def test_times_parse_with_z_offsets_or_none() -> None:
 
 def test_a_bar_never_has_a_negative_width() -> None:
     bar = Bar("A", "running", at(10), at(5), None, None, True)
-    html = schedule._bar_svg(bar, lambda t: (t - NOW).total_seconds(), 0.0, NOW)
+    html = schedule._bar_svg(bar, lambda t: (t - NOW).total_seconds(), 0.0)
     assert 'width="2.0"' in html
