@@ -117,24 +117,29 @@ def test_the_schedule_shows_each_robots_missions_against_their_deadlines(
     """Every demo robot has a row with its running mission's bar, coloured by margin, and a
     deadline tick; each mission shown is one the service has, on that robot."""
     api, _ = served
-    rows = "svg.ontime-schedule g.ontime-schedule-row"
-    page.wait_for_function(
-        "([sel, n]) => [...document.querySelectorAll(sel)]"
-        ".filter(g => g.querySelector('rect.ontime-bar')).length >= n",
-        arg=[rows, len(DEMO_SCENARIOS)],
-        timeout=EVENT_TIMEOUT_MS,
-    )
-    shown = page.locator(rows).evaluate_all(
-        """gs => gs.map(g => ({
+    # Read in the same evaluation that sees every row: a robot between two runs has no
+    # live mission, and the panel redraws the schedule twice a second.
+    shown = page.wait_for_function(
+        """n => {
+        const gs = [...document.querySelectorAll('svg.ontime-schedule g.ontime-schedule-row')];
+        const rows = gs.map(g => ({
             robot: g.dataset.robot,
             bars: [...g.querySelectorAll('rect.ontime-bar')].map(r => ({
                 mission: r.dataset.mission, margin: r.dataset.margin,
                 width: parseFloat(r.getAttribute('width')), fill: r.getAttribute('fill')})),
-            deadlines: g.querySelectorAll('path.ontime-deadline').length}))"""
-    )
+            deadlines: g.querySelectorAll('path.ontime-deadline').length}));
+        if (rows.filter(r => r.bars.length).length < n) return null;
+        const box = document.querySelector('svg.ontime-schedule').getBoundingClientRect();
+        return {rows: rows, box: [box.left, box.right, box.height]};
+        }""",
+        arg=len(DEMO_SCENARIOS),
+        timeout=EVENT_TIMEOUT_MS,
+    ).json_value()
+    box = shown["box"]
+    assert box[1] - box[0] > 200 and box[1] <= VIEWPORT["width"] and box[2] > 40
     ids = sorted(demo_robot_id(n) for n in DEMO_SCENARIOS)
-    assert sorted(row["robot"] for row in shown) == ids
-    for row in shown:
+    assert sorted(row["robot"] for row in shown["rows"]) == ids
+    for row in shown["rows"]:
         assert row["bars"], row
         assert row["deadlines"] >= 1, row
         for bar in row["bars"]:
@@ -144,12 +149,6 @@ def test_the_schedule_shows_each_robots_missions_against_their_deadlines(
             got = httpx.get(f"{api}/missions/{bar['mission']}", timeout=5.0)
             assert got.status_code == 200, got.text
             assert got.json()["robot_id"] == row["robot"]
-    # in one evaluation: the panel redraws the schedule (a new element) as time goes on
-    box = page.evaluate(
-        "() => { const r = document.querySelector('svg.ontime-schedule')"
-        ".getBoundingClientRect(); return [r.left, r.right, r.height]; }"
-    )
-    assert box[1] - box[0] > 200 and box[1] <= VIEWPORT["width"] and box[2] > 40
 
 
 def test_the_header_shows_the_on_time_share_of_the_last_24_h(page: Any) -> None:
@@ -226,22 +225,28 @@ def test_screenshot_is_not_blank_and_no_console_errors(page: Any, artifacts: Pat
     page.evaluate("() => document.querySelector('.ontime-header').scrollIntoView()")
     page.wait_for_timeout(1500)
     path = artifacts / "dashboard-serve.png"
-    page.screenshot(path=str(path))
-    pixels = np.asarray(Image.open(path).convert("RGB"), dtype=np.float64)
+    # At the default camera (the whole floor) the robots' markers are discs of a status
+    # colour, far larger than the few pixels of a robot: one at least shows in the 3D view
+    # (the panel is right of x = 990). Notifications cover the left, where the demo's robots
+    # start, and a robot is idle (grey) between runs: look again until one shows.
+    for _ in range(30):
+        page.screenshot(path=str(path))
+        pixels = np.asarray(Image.open(path).convert("RGB"), dtype=np.float64)
+        if _marker_discs(pixels[:, :990]) >= 1:
+            break
+        page.wait_for_timeout(1000)
+    assert _marker_discs(pixels[:, :990]) >= 1
     assert pixels.std() > 20.0
     assert len(np.unique(pixels.reshape(-1, 3), axis=0)) > 500
-    # At the default camera (the whole floor) the robots' markers are discs of a status
-    # colour, far larger than the few pixels of a robot: at least one shows in the 3D view
-    # (the panel is right of x = 990; notifications may cover some of the left).
-    assert _marker_discs(pixels[:, :990]) >= 1
     # the panel redraws these parts (new elements) as time goes on: shoot their boxes
     for selector, name in ((".ontime-schedule-wrap", "schedule"), (".ontime-table-wrap", "fleet")):
-        box = page.evaluate(
-            "sel => { const e = document.querySelector(sel); e.scrollIntoView();"
-            " const r = e.getBoundingClientRect();"
+        box = page.wait_for_function(  # the schedule is away while no mission is live
+            "sel => { const e = document.querySelector(sel); if (!e) return null;"
+            " e.scrollIntoView(); const r = e.getBoundingClientRect();"
             " return {x: r.left, y: r.top, width: r.width, height: r.height}; }",
-            selector,
-        )
+            arg=selector,
+            timeout=EVENT_TIMEOUT_MS,
+        ).json_value()
         page.screenshot(path=str(artifacts / f"{name}-serve.png"), clip=box)
     assert page.console_errors == []
 
