@@ -140,6 +140,28 @@ class AlertMsg(msgspec.Struct, kw_only=True):
         return self.robot_id
 
 
+class YieldOut(msgspec.Struct, kw_only=True):
+    """A right-of-way decision in force: `robot_id` waits at `hold` until `for_robot` has
+    left the stretch `zone` (its two ends on the waiting robot's route)."""
+
+    robot_id: str
+    for_robot: str
+    kind: str  # head_on | crossing
+    reason: str
+    hold: tuple[float, float]  # [m]
+    zone: tuple[tuple[float, float], tuple[float, float]]  # [m]
+    release_at: str | None  # ISO 8601: when the other is predicted to have left it
+
+
+class TrafficMsg(_Message, tag="traffic", kw_only=True):
+    """Who waits for whom now, sent whenever that changes (and in every snapshot)."""
+
+    yields: list[YieldOut]
+
+    def key(self) -> Key:
+        return ("traffic", "")
+
+
 class SnapshotMsg(_Message, tag="snapshot", kw_only=True):
     """The first message of /ws/telemetry: what is live now (queued and running missions)."""
 
@@ -148,9 +170,12 @@ class SnapshotMsg(_Message, tag="snapshot", kw_only=True):
     queued_total: int  # how many missions are queued (the snapshot lists at most 100)
     obstacles: list[ObstaclePublic]
     map: dict[str, Any]
+    yields: list[YieldOut] = []  # the traffic decisions in force (as `traffic` sends them)
 
 
-TelemetryMessage = PoseMsg | ProfileMsg | MissionMsg | ObstacleMsg | EventMsg | SnapshotMsg
+TelemetryMessage = (
+    PoseMsg | ProfileMsg | MissionMsg | ObstacleMsg | EventMsg | TrafficMsg | SnapshotMsg
+)
 StreamMessage = TelemetryMessage | AlertMsg
 
 

@@ -333,6 +333,9 @@ class Navigator:
             and not cur.standing_checked
         ):  # the robot waited for stands for good, or yields to this one: bypass it if it fits
             cur.standing_checked = True
+            hit = self._obstacle_ahead(hits, lp, self._s_hold)
+            if hit is not None:  # it may have moved on since it was first seen
+                cur.s_near = hit
             self._decide(run, hits, lp, self._s_hold, tau, events)
             if self.state is not NavState.WAITING:
                 return

@@ -27,6 +27,7 @@ from sim.params import SimConfig
 from sim.placement import ahead_of_robot
 from sim.planning import MissionPlan, PlanError, check_on_map, on_schedule, plan_mission
 from sim.sensors import Sensors
+from sim.shared import RobotState, state_of
 from sim.traffic import Yield
 from sim.types import Disturbance, Event, MissionSpec, Mode, Obstacle, Pose, Rect
 
@@ -181,6 +182,10 @@ class RobotSim:
     def waiting_for(self) -> str | None:
         """The robot this one's lasers stopped it for, while it waits for that robot."""
         return self._nav.waiting_for if self.mission_active else None
+
+    def shared_state(self, robot_id: str, world_t_s: float) -> RobotState:
+        """What the shared world keeps of this robot now (`sim.shared.state_of`)."""
+        return state_of(robot_id, self, world_t_s)
 
     def set_traffic(self, order: Yield | None, standing: frozenset[str] = frozenset()) -> None:
         """The traffic rules' word for this robot (`sim.traffic`): where to wait for whom,

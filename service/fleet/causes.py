@@ -5,7 +5,9 @@ margin is negative, and once the mission ends it is the final lateness. Every ch
 of it is booked to the cause at work when it happened: at the start, the parts of the
 late start (a due time already out of reach at submit and the robot's own start delay:
 `start`; the wait behind the mission ahead: `queue:<id>`); while the robot deals with an
-obstacle (from its detection to its clearing), that obstacle; otherwise `unknown`. The
+obstacle (from its detection to its clearing), that obstacle (`obstacle:<id>`, or
+`robot:<id>` when it is another robot); while it yields to another robot, that robot
+(`robot:<id>`); otherwise `unknown`. The
 shares therefore sum to the final lateness; a cause whose booked share came out negative
 (the lateness fell back while it was at work) is shown with 0, the others scaled so that
 the sum still holds. The delay of a cause is what it cost in all, absorbed or not.
@@ -27,6 +29,10 @@ def queue_cause(mission_id: str) -> str:
 
 def obstacle_cause(obstacle_id: str) -> str:
     return f"obstacle:{obstacle_id}"
+
+
+def robot_cause(robot_id: str) -> str:
+    return f"robot:{robot_id}"
 
 
 def describe(cause: str) -> str:

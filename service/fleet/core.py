@@ -27,8 +27,9 @@ from service.fleet.publish import Publisher
 from service.fleet.recovery import Recovery
 from service.fleet.robots import Robots
 from service.fleet.state import MissionState, RobotState
+from service.fleet.traffic import FleetTraffic
 from service.hub import Hub
-from service.messages import TelemetryMessage
+from service.messages import SnapshotMsg, TelemetryMessage
 from service.schemas import (
     MAX_CURSOR_SEQ,
     Health,
@@ -49,7 +50,7 @@ from service.store.records import RobotRecord
 from service.store.writer import Store
 from service.util import unix_of
 from service.workers.backend import WorkerBackend, WorkerRestart
-from service.workers.protocol import Record
+from service.workers.protocol import Record, RobotStateRec
 from sim.params import RobotParams
 from sim.types import Pose
 
@@ -93,6 +94,7 @@ class Fleet:
         self.ingest = Ingest(
             clock, store, publish, self.alerts, self._robots, self.missions, self.obstacles
         )
+        self.traffic = FleetTraffic(clock, backend, publish, fab_map)
         self.recovery = Recovery(
             backend, publish, self.alerts, self._robots, self.missions, self.obstacles, self.ingest
         )
@@ -120,11 +122,13 @@ class Fleet:
             self._robots.place(record)
 
     def tick(self) -> None:
-        """Periodic housekeeping: due queued missions, expired obstacles."""
+        """Periodic housekeeping: due queued missions, expired obstacles, the traffic
+        decisions and the shared world's relay."""
         self.obstacles.expire()
         for r in self._robots.by_id.values():
             self.missions.maybe_start(r)
         self.missions.reschedule_due()
+        self.traffic.tick()
 
     def shutdown(self) -> None:
         self.missions.shutdown()
@@ -132,7 +136,14 @@ class Fleet:
     # --- FleetSink -----------------------------------------------------------------
 
     def on_records(self, worker: int, records: Sequence[Record]) -> None:
-        self.ingest.on_records(records)
+        rest = []
+        for rec in records:
+            if isinstance(rec, RobotStateRec):
+                if rec.robot_id in self._robots.by_id:
+                    self.traffic.on_state(rec.state)
+            else:
+                rest.append(rec)
+        self.ingest.on_records(rest)
 
     def on_worker_restarted(self, restart: WorkerRestart) -> None:
         self.recovery.on_worker_restarted(restart)
@@ -150,6 +161,7 @@ class Fleet:
 
     async def remove_robot(self, robot_id: str) -> None:
         await self._robots.remove(robot_id)
+        self.traffic.remove(robot_id)
 
     def reset_robot(self, robot_id: str, pose: Pose) -> None:
         self._robots.reset(robot_id, pose)
@@ -273,7 +285,15 @@ class Fleet:
         )
 
     def snapshot(self, robot_id: str | None = None) -> list[TelemetryMessage]:
-        return reports.snapshot(self._robots, self.missions, self.obstacles, self.fab_map, robot_id)
+        out = reports.snapshot(self._robots, self.missions, self.obstacles, self.fab_map, robot_id)
+        first = out[0]
+        if isinstance(first, SnapshotMsg):
+            first.yields = [
+                y
+                for y in self.traffic.yields_out()
+                if robot_id is None or robot_id in (y.robot_id, y.for_robot)
+            ]
+        return out
 
 
 def encode_cursor(seq: int) -> str:

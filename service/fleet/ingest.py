@@ -8,7 +8,7 @@ from collections.abc import Sequence
 
 from service.alerts import AlertEngine
 from service.clock import Clock, iso_from_unix
-from service.fleet.causes import UNKNOWN, obstacle_cause
+from service.fleet.causes import UNKNOWN, obstacle_cause, robot_cause
 from service.fleet.missions import MissionBook
 from service.fleet.obstacles import Obstacles
 from service.fleet.onmap import nearest_fixture
@@ -37,6 +37,9 @@ from service.workers.protocol import (
 from sim.types import Pose
 
 log = logging.getLogger(__name__)
+
+# the events that begin or end a delay, booked to its cause
+DELAY_EVENTS = frozenset({"obstacle_detected", "obstacle_cleared", "yield_started", "yield_ended"})
 
 
 def _float_list(value: object) -> list[float]:
@@ -192,7 +195,7 @@ class Ingest:
         m = self.missions.live.get(mission_id) if mission_id is not None else None
         when = self.mission_time(m, t_s)
         data: dict[str, object] = jsonable(raw)
-        if m is not None and kind in ("obstacle_detected", "obstacle_cleared"):
+        if m is not None and kind in DELAY_EVENTS:
             self._delay_cause(r, m, kind, data)
         if kind == "profile":
             reason = data.get("reason")
@@ -219,10 +222,20 @@ class Ingest:
     ) -> None:
         """Name what delays the robot in the event (`data["cause"]`), and book the
         mission's lateness to it from its detection to its clearing."""
-        if kind == "obstacle_cleared":
+        if kind in ("obstacle_cleared", "yield_ended"):
             cause = m.causes.current
             m.causes.end(cause, _number(data.get("delay_s")) or 0.0)
             data["cause"] = cause
+            return
+        if kind == "yield_started":
+            other = data.get("for_robot")
+            cause = robot_cause(other) if isinstance(other, str) else UNKNOWN
+            m.causes.begin(cause, nearest_fixture(self.obstacles.fab_map, r.pose.x, r.pose.y))
+            data["cause"] = cause
+            return
+        named = data.get("cause")  # the robot's world knew what it met
+        if isinstance(named, str) and named != UNKNOWN:
+            m.causes.begin(named, nearest_fixture(self.obstacles.fab_map, r.pose.x, r.pose.y))
             return
         given = data.get("obstacle_id")
         oid = given if isinstance(given, str) else None

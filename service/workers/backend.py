@@ -9,16 +9,18 @@ the event loop.
 
 from __future__ import annotations
 
-from collections.abc import Sequence
+from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
 from typing import TYPE_CHECKING, Protocol
 
-from service.workers.protocol import Checkpoint, ObstaclesChanged, Record
+from service.workers.protocol import Checkpoint, ObstaclesChanged, Record, TrafficOrder
 
 if TYPE_CHECKING:
     from sim.fabmap import FabMap
     from sim.planning import MissionPlan
     from sim.robot import StepOutput, Telemetry
+    from sim.shared import RobotState
+    from sim.traffic import Yield
     from sim.types import MissionSpec, Obstacle, Pose
 
 
@@ -48,6 +50,14 @@ class SimRobot(Protocol):
     def cancel(self) -> None: ...
     def step(self, obstacles: Sequence[Obstacle], world_t_s: float) -> StepOutput: ...
     def checkpoint(self) -> bytes: ...
+    def shared_state(self, robot_id: str, world_t_s: float) -> RobotState:
+        """Its true state for the shared world (`sim.shared.RobotState`)."""
+        ...
+
+    def set_traffic(self, order: Yield | None, standing: frozenset[str] = ...) -> None:
+        """The traffic rules' word for it (`sim.traffic`)."""
+        ...
+
     @property
     def config(self) -> StepConfig: ...
 
@@ -122,6 +132,12 @@ class WorkerBackend(Protocol):
     def cancel_mission(self, robot_id: str, mission_id: str | None) -> None: ...
     def change_obstacles(self, change: ObstaclesChanged) -> None:
         """Tell every worker."""
+        ...
+
+    def share_world(
+        self, states: tuple[RobotState, ...], orders: Mapping[str, TrafficOrder]
+    ) -> None:
+        """Tell every worker the robots' states, and each its robots' traffic orders."""
         ...
 
     def status(self) -> list[WorkerStatus]: ...

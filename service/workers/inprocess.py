@@ -3,6 +3,7 @@ and simulation without processes or pipes, so the fleet's logic is testable in m
 
 from __future__ import annotations
 
+from collections.abc import Mapping
 from dataclasses import dataclass, field
 from typing import TYPE_CHECKING
 
@@ -26,10 +27,13 @@ from service.workers.protocol import (
     RestoreRobot,
     StartMission,
     Stop,
+    TrafficOrder,
+    WorldShared,
 )
 
 if TYPE_CHECKING:
     from sim.planning import MissionPlan
+    from sim.shared import RobotState
     from sim.types import MissionSpec, Pose
 
 LOOP_TURN_S = 0.05  # [s] world time a worker loop turn covers, as a real worker's does
@@ -119,6 +123,15 @@ class InProcessBackend:
     def change_obstacles(self, change: ObstaclesChanged) -> None:
         for slot in self._slots:
             slot.inbox.append(change)
+
+    def share_world(
+        self, states: tuple[RobotState, ...], orders: Mapping[str, TrafficOrder]
+    ) -> None:
+        for slot in self._slots:
+            mine = tuple(
+                o for rid, o in orders.items() if self._placement.worker_of(rid) == slot.index
+            )
+            slot.inbox.append(WorldShared(states, mine))
 
     def status(self) -> list[WorkerStatus]:
         return [

@@ -8,7 +8,7 @@ import logging
 import multiprocessing as mp
 import queue
 import threading
-from collections.abc import Callable
+from collections.abc import Callable, Mapping
 from dataclasses import dataclass, field
 from multiprocessing.connection import Connection
 from multiprocessing.process import BaseProcess
@@ -35,10 +35,13 @@ from service.workers.protocol import (
     StartMission,
     StatsRec,
     Stop,
+    TrafficOrder,
+    WorldShared,
 )
 
 if TYPE_CHECKING:
     from sim.planning import MissionPlan
+    from sim.shared import RobotState
     from sim.types import MissionSpec, Pose
 
 log = logging.getLogger(__name__)
@@ -143,6 +146,15 @@ class WorkerPool:
     def change_obstacles(self, change: ObstaclesChanged) -> None:
         for w in self._workers:
             self._send(w.index, change)
+
+    def share_world(
+        self, states: tuple[RobotState, ...], orders: Mapping[str, TrafficOrder]
+    ) -> None:
+        for w in self._workers:
+            mine = tuple(
+                o for rid, o in orders.items() if self._placement.worker_of(rid) == w.index
+            )
+            self._send(w.index, WorldShared(states, mine))
 
     def status(self) -> list[WorkerStatus]:
         return [

@@ -37,6 +37,7 @@ from service.workers.protocol import (
     RemoveRobot,
     ResetRobot,
     RestoreRobot,
+    RobotStateRec,
     SpawnRec,
     StartedRec,
     StartFailedRec,
@@ -45,11 +46,16 @@ from service.workers.protocol import (
     Stop,
     TelemetryRec,
     TelemetrySample,
+    WorldShared,
 )
+from sim.params import SimConfig
+from sim.shared import SharedWorld
 
 if TYPE_CHECKING:
+    from service.workers.protocol import TrafficOrder
     from sim.fabmap import FabMap
     from sim.robot import Telemetry
+    from sim.shared import RobotState
     from sim.types import Obstacle
 
 log = logging.getLogger(__name__)
@@ -94,6 +100,7 @@ class _Robot:
         "last_pub_wall",
         "mission_id",
         "sim",
+        "view",
         "world_t",
     )
 
@@ -108,6 +115,7 @@ class _Robot:
         self.last_mode: str | None = None
         self.band: int | None = None
         self.mission_id: str | None = None  # the latest mission started on it
+        self.view: list[Obstacle] | None = None  # what its lasers see; None: to look up
 
 
 class Worker:
@@ -126,6 +134,11 @@ class Worker:
         self._removed: OrderedDict[str, None] = OrderedDict()
         self.obstacles: list[Obstacle] = []
         self._views: dict[str, list[Obstacle]] = {}
+        # Every robot's latest true footprint: this worker's own at the laser rate, the
+        # others' as the API process last relayed them (at most a fleet tick behind).
+        c = SimConfig()
+        self.world = SharedWorld(c.robot, c.sensors.laser_range_m + 2.0)
+        self._scan_every = max(1, round(1.0 / (c.sensors.laser_hz * c.dt_s)))
         self.next_prune_wall = 0.0
         self.out: list[Record] = []
         self.steps = 0
@@ -159,6 +172,7 @@ class Worker:
                 )
             case RemoveRobot(robot_id):
                 self.robots.pop(robot_id, None)
+                self.world.remove(robot_id)
             case StartMission():
                 self._start(cmd)
             case CancelMission(robot_id, _):
@@ -168,6 +182,8 @@ class Worker:
                     self._emit_telemetry(robot, PUBLISH | HISTORY, self._wall())
             case ObstaclesChanged(added, removed):
                 self._change_obstacles(added, removed)
+            case WorldShared(states, orders):
+                self._share(states, orders)
             case Stop():
                 self.running = False
             case _:
@@ -189,6 +205,27 @@ class Worker:
         self.robots[robot_id] = r
         self._emit_telemetry(r, PUBLISH | HISTORY, self._wall())
         self._checkpoint(r)
+        self._share_state(r)
+
+    def _share(self, states: tuple[RobotState, ...], orders: tuple[TrafficOrder, ...]) -> None:
+        """The API's relay of the shared world: the other workers' robots, and the traffic
+        rules' orders for the robots here."""
+        for state in states:
+            if state.id not in self.robots:
+                self.world.update(state)
+        known = {st.id for st in states} | set(self.robots)
+        for rid in [rid for rid in self.world.states if rid not in known]:
+            self.world.remove(rid)
+        for o in orders:
+            r = self.robots.get(o.robot_id)
+            if r is not None:
+                r.sim.set_traffic(o.order, frozenset(o.standing))
+
+    def _share_state(self, r: _Robot) -> None:
+        """This robot's true state, for its neighbours here and, through the API, there."""
+        state = r.sim.shared_state(r.id, r.world_t)
+        self.world.update(state)
+        self.out.append(RobotStateRec(r.id, r.k, state))
 
     def _start(self, cmd: StartMission) -> None:
         r = self.robots.get(cmd.robot_id)
@@ -246,11 +283,20 @@ class Worker:
         self.obstacles = [o for o in known if o.owner is None]
         owners = {o.owner for o in known if o.owner is not None}
         self._views = {m: [o for o in known if o.seen_by(m)] for m in owners}
+        for r in self.robots.values():
+            r.view = None
 
     def _view(self, r: _Robot) -> list[Obstacle]:
-        if not self._views or r.mission_id is None:
-            return self.obstacles
-        return self._views.get(r.mission_id, self.obstacles)
+        """The obstacles and the other robots the lasers of `r` may see. The robots are
+        looked up at the laser rate, when its lasers scan; the list is kept in between."""
+        if r.view is None or r.k % self._scan_every == 0:
+            if not self._views or r.mission_id is None:
+                base = self.obstacles
+            else:
+                base = self._views.get(r.mission_id, self.obstacles)
+            others = self.world.view(r.id)
+            r.view = [*base, *others] if others else base
+        return r.view
 
     def prune_obstacles(self) -> None:
         """Forget the obstacles whose lifetime has passed for every robot of this worker."""
@@ -293,6 +339,8 @@ class Worker:
         out = r.sim.step(self._view(r), t_world)
         r.world_t = t_world
         r.k += 1
+        if r.k % self._scan_every == 0 or not r.sim.mission_active:
+            self._share_state(r)
         self.steps += 1
         if cfg.clock.now() - t_world > dt:
             self.late_steps += 1
@@ -364,7 +412,7 @@ def _band(margin_s: float | None, thresholds: tuple[float, ...]) -> int | None:
     return sum(1 for th in thresholds if margin_s >= th)
 
 
-_ROUTINE = (TelemetryRec, CheckpointRec, StatsRec)
+_ROUTINE = (TelemetryRec, CheckpointRec, RobotStateRec, StatsRec)
 
 
 def routine(records: list[Record]) -> bool:

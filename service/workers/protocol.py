@@ -13,9 +13,11 @@ import msgspec
 
 if TYPE_CHECKING:
     from sim.planning import LegProblem, MissionPlan
+    from sim.shared import RobotState
+    from sim.traffic import Yield
     from sim.types import MissionSpec, Mode, Obstacle, Pose
 else:  # msgspec reads the annotations at class creation; the sim types stay opaque here
-    LegProblem = MissionPlan = MissionSpec = Obstacle = Pose = object
+    LegProblem = MissionPlan = MissionSpec = Obstacle = Pose = RobotState = Yield = object
     Mode = str
 
 PUBLISH = 1  # a telemetry flag: due on the wire
@@ -82,6 +84,24 @@ class ObstaclesChanged(_Msg, frozen=True, array_like=True):
     removed: tuple[str, ...] = ()
 
 
+class TrafficOrder(_Msg, frozen=True, array_like=True):
+    """The traffic rules' word for one robot: where to wait for whom (None: nowhere), and
+    the robots it may treat as standing obstacles."""
+
+    robot_id: str
+    order: Yield | None
+    standing: tuple[str, ...] = ()
+
+
+class WorldShared(_Msg, frozen=True, array_like=True):
+    """The shared world as the API process last heard of it: every robot's true state (the
+    worker shows the others' footprints to its robots' lasers), and the traffic orders of
+    this worker's robots."""
+
+    states: tuple[RobotState, ...]
+    orders: tuple[TrafficOrder, ...] = ()
+
+
 class Stop(_Msg, frozen=True, array_like=True):
     pass
 
@@ -94,6 +114,7 @@ Command = (
     | StartMission
     | CancelMission
     | ObstaclesChanged
+    | WorldShared
     | Stop
 )
 
@@ -179,6 +200,14 @@ class StartFailedRec(_Msg, frozen=True, array_like=True):
     problems: tuple[LegProblem, ...] = ()
 
 
+class RobotStateRec(_Msg, frozen=True, array_like=True):
+    """A robot's true state for the shared world, at the laser rate while it drives."""
+
+    robot_id: str
+    k: int
+    state: RobotState
+
+
 class StatsRec(_Msg, frozen=True, array_like=True):
     steps: int  # control periods stepped since the worker started
     late_steps: int  # of those, stepped more than one period late
@@ -186,4 +215,13 @@ class StatsRec(_Msg, frozen=True, array_like=True):
     send_blocked_s: float = 0.0
 
 
-Record = TelemetryRec | EventRec | SpawnRec | CheckpointRec | StartedRec | StartFailedRec | StatsRec
+Record = (
+    TelemetryRec
+    | EventRec
+    | SpawnRec
+    | CheckpointRec
+    | StartedRec
+    | StartFailedRec
+    | RobotStateRec
+    | StatsRec
+)

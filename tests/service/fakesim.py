@@ -12,6 +12,7 @@ import pickle
 from dataclasses import dataclass, field
 from typing import Any
 
+from sim.shared import RobotState
 from sim.types import Event, Obstacle, Pose
 
 
@@ -146,6 +147,12 @@ class FakeRobot:
             self.deadline - self.t if self.mission else None,
             0.0 if self.mission else None,
         )
+
+    def shared_state(self, robot_id: str, world_t_s: float) -> RobotState:
+        return RobotState(robot_id, self.x, self.y, self.theta, 0.0, world_t_s)
+
+    def set_traffic(self, order: Any, standing: frozenset[str] = frozenset()) -> None:
+        pass
 
     def checkpoint(self) -> bytes:
         return pickle.dumps(self.__dict__)

@@ -14,6 +14,7 @@ from service.workers.protocol import (
     CheckpointRec,
     EventRec,
     ObstaclesChanged,
+    RobotStateRec,
     StartedRec,
     StartFailedRec,
     StartMission,
@@ -90,5 +91,5 @@ def test_a_stopping_worker_sends_what_was_left() -> None:
             records.extend(out_recv.recv())
     except EOFError:  # the worker closed its end when it stopped
         pass
-    assert [type(r) for r in records] == [TelemetryRec, CheckpointRec]
+    assert [type(r) for r in records] == [TelemetryRec, CheckpointRec, RobotStateRec]
     assert all(r.robot_id == "r1" for r in records)

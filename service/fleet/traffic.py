@@ -1,0 +1,86 @@
+"""The shared world across workers: every robot's true state relayed to every worker, and
+the traffic rules decided once for the whole fleet (`sim.traffic`, as offline)."""
+
+from __future__ import annotations
+
+import math
+from typing import TYPE_CHECKING
+
+from service.clock import Clock
+from service.fleet.publish import Publisher
+from service.messages import TrafficMsg, YieldOut
+from service.workers.backend import WorkerBackend
+from service.workers.protocol import TrafficOrder
+from sim.params import SimConfig
+from sim.shared import RobotState, SharedWorld
+from sim.traffic import Traffic, TrafficView
+
+if TYPE_CHECKING:
+    from sim.fabmap import FabMap
+
+
+class FleetTraffic:
+    """Collects the robots' states from the workers; each fleet tick, decides right of way
+    and sends every worker the others' states and its robots' orders.
+
+    What a robot's lasers see of a robot on another worker is at most one fleet tick
+    (0.1 s of wall time) plus the pipe's latency old; of one on its own worker, at most
+    one laser period (0.1 s of sim time)."""
+
+    def __init__(
+        self, clock: Clock, backend: WorkerBackend, publish: Publisher, fab_map: FabMap
+    ) -> None:
+        c = SimConfig()
+        self.clock = clock
+        self.backend = backend
+        self.publish = publish
+        self.world = SharedWorld(c.robot, c.sensors.laser_range_m + 2.0)
+        self.traffic = Traffic(fab_map, c.robot, c.nav)
+        self.view = TrafficView()
+        self._shown: tuple[YieldOut, ...] = ()
+
+    def on_state(self, state: RobotState) -> None:
+        self.world.update(state)
+
+    def remove(self, robot_id: str) -> None:
+        self.world.remove(robot_id)
+
+    def tick(self) -> None:
+        """Decide, relay, and tell the streams when who waits for whom has changed."""
+        if not self.world.states:
+            return
+        t = self.clock.now()
+        self.view = self.traffic.update(self.world.agents(), t)
+        orders = {
+            rid: TrafficOrder(
+                rid, self.view.yields.get(rid), tuple(sorted(self.view.standing.get(rid, ())))
+            )
+            for rid in self.world.states
+        }
+        self.backend.share_world(tuple(self.world.states.values()), orders)
+        shown = self.yields_out()
+        if shown != self._shown:
+            self._shown = shown
+            self.publish.telemetry(TrafficMsg(yields=list(shown)))
+
+    def yields_out(self) -> tuple[YieldOut, ...]:
+        """The yields in force, as the streams show them (sorted by robot)."""
+        out = []
+        for rid in sorted(self.view.yields):
+            y = self.view.yields[rid]
+            release = y.release_s if math.isfinite(y.release_s) else None
+            out.append(
+                YieldOut(
+                    robot_id=rid,
+                    for_robot=y.for_robot,
+                    kind=y.kind,
+                    reason=y.reason,
+                    hold=(round(y.hold.x, 3), round(y.hold.y, 3)),
+                    zone=(
+                        (round(y.zone[0][0], 3), round(y.zone[0][1], 3)),
+                        (round(y.zone[1][0], 3), round(y.zone[1][1], 3)),
+                    ),
+                    release_at=None if release is None else self.clock.iso(release),
+                )
+            )
+        return tuple(out)

@@ -1,0 +1,121 @@
+"""The shared world through the service: robots on two workers see each other and yield by
+margin (in process, the real simulation on two workers of one process)."""
+
+from __future__ import annotations
+
+import json
+import math
+from collections.abc import Iterator
+from pathlib import Path
+from typing import Any
+
+import pytest
+
+from tests.service.inprocess import InProcessService
+
+P, Q = (50.0, 50.0), (90.0, 0.0)  # the paper map's narrow aisle
+
+
+@pytest.fixture
+def svc(tmp_path: Path) -> Iterator[InProcessService]:
+    s = InProcessService(tmp_path, workers=2)
+    yield s
+    s.close()
+
+
+def _wp(x: float, y: float, d: float) -> dict[str, float]:
+    return {"x": x, "y": y, "theta": 0.0, "duration_s": d}
+
+
+def test_two_robots_on_two_workers_meet_head_on_and_the_larger_margin_yields(
+    svc: InProcessService,
+) -> None:
+    for rid, (x, y) in (("a", (50, 56)), ("b", (96, -1))):
+        r = svc.http.post("/robots", json={"id": rid, "pose": {"x": x, "y": y, "theta": 0}})
+        assert r.status_code == 201, r.text
+    workers = {w["index"]: w["robots"] for w in svc.http.get("/healthz").json()["workers"]}
+    assert sorted(map(tuple, workers.values())) == [("a",), ("b",)]  # one robot each
+    tel = svc.subscribe("telemetry")
+    ids = {}
+    for rid, wps in (
+        ("a", [_wp(*P, 15), _wp(*Q, 85), _wp(90, -8, 15)]),
+        ("b", [_wp(*Q, 15), _wp(*P, 70), _wp(44, 56, 15)]),
+    ):
+        m = svc.http.post("/missions", json={"robot_id": rid, "waypoints": wps})
+        assert m.status_code == 201, m.text
+        ids[rid] = m.json()["id"]
+    yields: dict[str, list[str]] = {"a": [], "b": []}
+    shown: list[dict[str, Any]] = []
+    for _ in range(2000):
+        svc.advance(0.1)
+        for text in tel.drain():
+            msg = json.loads(text)
+            if msg["type"] == "event" and msg["kind"] == "yield_started":
+                yields[msg["robot_id"]].append(msg["data"]["for_robot"])
+            if msg["type"] == "traffic":
+                shown.append(msg)
+        done = [svc.http.get(f"/missions/{i}").json() for i in ids.values()]
+        if all(m["status"] == "completed" for m in done):
+            break
+    assert [m["status"] for m in done] == ["completed", "completed"]
+    assert yields == {"a": ["b"], "b": []}
+    # the streams showed the yield while it held, then its end
+    assert shown[0]["yields"][0]["robot_id"] == "a" and shown[0]["yields"][0]["for_robot"] == "b"
+    assert shown[-1]["yields"] == []
+    a = svc.http.get(f"/missions/{ids['a']}").json()
+    causes = {c["cause"]: c["lateness_share_s"] for c in a["causes"]}
+    assert a["lateness_s"] > 5
+    assert causes["robot:b"] == pytest.approx(a["lateness_s"], abs=0.5)
+    b = svc.http.get(f"/missions/{ids['b']}").json()
+    assert b["lateness_s"] == pytest.approx(0.0, abs=0.05)
+
+
+@pytest.fixture
+def open_svc(tmp_path: Path) -> Iterator[InProcessService]:
+    s = InProcessService(tmp_path, workers=2, map_name="open")
+    yield s
+    s.close()
+
+
+def test_a_robot_on_another_worker_is_in_the_lasers_scene(open_svc: InProcessService) -> None:
+    """b follows a on one line, faster: b's lasers see a (on the other worker) and b waits
+    behind it rather than driving through it or around it; once a stands at its goal, on
+    b's way, b goes round it."""
+    svc = open_svc
+    for rid, x in (("a", 10.0), ("b", 5.0)):
+        r = svc.http.post("/robots", json={"id": rid, "pose": {"x": x, "y": 30, "theta": 0}})
+        assert r.status_code == 201, r.text
+    workers = {w["index"]: w["robots"] for w in svc.http.get("/healthz").json()["workers"]}
+    assert sorted(map(tuple, workers.values())) == [("a",), ("b",)]
+    tel = svc.subscribe("telemetry")
+    ids = {
+        rid: svc.http.post(
+            "/missions", json={"robot_id": rid, "waypoints": [_wp(x, 30, d)]}
+        ).json()["id"]
+        for rid, x, d in (("a", 40.0, 90.0), ("b", 46.0, 40.0))
+    }
+    gap = float("inf")
+    xy: dict[str, tuple[float, float]] = {}
+    detected: list[dict[str, Any]] = []
+    for _ in range(3000):
+        svc.advance(0.1)
+        for text in tel.drain():
+            msg = json.loads(text)
+            if msg["type"] == "pose":
+                xy[msg["robot_id"]] = (msg["x"], msg["y"])
+                if len(xy) == 2:
+                    gap = min(gap, math.dist(xy["a"], xy["b"]))
+            if (
+                msg["type"] == "event"
+                and msg["robot_id"] == "b"
+                and msg["kind"] == ("obstacle_detected")
+            ):
+                detected.append(msg["data"])
+        done = [svc.http.get(f"/missions/{i}").json()["status"] for i in ids.values()]
+        if done == ["completed", "completed"]:
+            break
+    assert done == ["completed", "completed"]
+    assert detected and detected[0]["cause"] == "robot:a"
+    # behind it, the centres keep two half lengths and the protection distance (1.4 m);
+    # beside it, two half widths and the clearance (0.85 m); less the sensing noise
+    assert gap > 0.85 - 0.1
