@@ -16,7 +16,7 @@ import httpx
 from service.api.dashboard import DashboardActions, Tickets
 from service.clock import Clock, WorldClock
 from service.door import DASHBOARD_PATH
-from service.fleet.core import Fleet, prune_periodically, sleep_ticks
+from service.fleet.core import Fleet, prune_periodically, sleep_ticks, traffic_ticks
 from service.hub import Hub, Subscription
 from service.messages import as_json_dict
 from service.settings import Settings
@@ -32,6 +32,8 @@ if TYPE_CHECKING:
 log = logging.getLogger(__name__)
 
 TICK_S = 0.1  # [s] wall, fleet housekeeping period
+TRAFFIC_S = 0.1  # [s] world, traffic decision period
+MIN_TRAFFIC_WALL_S = 0.01  # [s] wall, the shortest traffic decision period
 
 
 def worker_config(settings: Settings, clock: Clock, index: int) -> WorkerConfig:
@@ -102,6 +104,11 @@ async def start_services(
 
     ticker = asyncio.create_task(sleep_ticks(fleet, TICK_S), name="ontime-ticker")
     stack.push_async_callback(_cancel, ticker)
+    # The traffic rules decide every 0.1 s of world time, at the laser rate (every 10 ms of
+    # wall time at most, however fast the world runs).
+    period = max(TRAFFIC_S / world.speed, MIN_TRAFFIC_WALL_S)
+    traffic = asyncio.create_task(traffic_ticks(fleet, period), name="ontime-traffic")
+    stack.push_async_callback(_cancel, traffic)
     retention = asyncio.create_task(prune_periodically(fleet), name="ontime-retention")
     stack.push_async_callback(_cancel, retention)
     if settings.demo:

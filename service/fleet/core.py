@@ -122,13 +122,11 @@ class Fleet:
             self._robots.place(record)
 
     def tick(self) -> None:
-        """Periodic housekeeping: due queued missions, expired obstacles, the traffic
-        decisions and the shared world's relay."""
+        """Periodic housekeeping: due queued missions, expired obstacles."""
         self.obstacles.expire()
         for r in self._robots.by_id.values():
             self.missions.maybe_start(r)
         self.missions.reschedule_due()
-        self.traffic.tick()
 
     def shutdown(self) -> None:
         self.missions.shutdown()
@@ -333,6 +331,16 @@ async def prune_periodically(fleet: Fleet, period_s: float = PRUNE_PERIOD_S) -> 
         except Exception:
             log.exception("The retention job failed; it runs again in %g s.", period_s)
         await asyncio.sleep(period_s)
+
+
+async def traffic_ticks(fleet: Fleet, period_s: float) -> None:
+    """The traffic decisions and the shared world's relay, every `period_s` of wall time."""
+    while True:
+        await asyncio.sleep(period_s)
+        try:
+            fleet.traffic.tick()
+        except Exception:
+            log.exception("The traffic decision failed.")
 
 
 async def sleep_ticks(fleet: Fleet, period_s: float) -> None:

@@ -119,3 +119,50 @@ def test_a_robot_on_another_worker_is_in_the_lasers_scene(open_svc: InProcessSer
     # behind it, the centres keep two half lengths and the protection distance (1.4 m);
     # beside it, two half widths and the clearance (0.85 m); less the sensing noise
     assert gap > 0.85 - 0.1
+
+
+@pytest.mark.e2e
+def test_through_ontime_serve_robots_on_two_worker_processes_yield(tmp_path: Path) -> None:
+    """The head-on meeting in the narrow aisle, through a real `ontime serve` whose two
+    robots run in two worker processes."""
+    from tests.service.conftest import wait_for
+    from tests.service.test_e2e import ServeProcess
+
+    srv = ServeProcess(tmp_path / "ontime.db", speed=10.0)
+    try:
+        for rid, (x, y) in (("a", (50, 56)), ("b", (96, -1))):
+            r = srv.http.post("/robots", json={"id": rid, "pose": {"x": x, "y": y, "theta": 0}})
+            assert r.status_code == 201, r.text
+        workers = srv.http.get("/healthz").json()["workers"]
+        assert sorted(tuple(w["robots"]) for w in workers) == [("a",), ("b",)]
+        assert len({w["pid"] for w in workers}) == 2
+        with srv.ws("/ws/telemetry") as ws:
+            ids = {}
+            for rid, wps in (
+                ("a", [_wp(*P, 15), _wp(*Q, 85), _wp(90, -8, 15)]),
+                ("b", [_wp(*Q, 15), _wp(*P, 70), _wp(44, 56, 15)]),
+            ):
+                m = srv.http.post("/missions", json={"robot_id": rid, "waypoints": wps})
+                assert m.status_code == 201, m.text
+                ids[rid] = m.json()["id"]
+            started = wait_for(
+                ws, lambda msg: msg["type"] == "event" and msg["kind"] == "yield_started"
+            )
+            assert started["robot_id"] == "a" and started["data"]["for_robot"] == "b"
+            completed: set[str] = set()
+
+            def both_done(msg: dict[str, Any]) -> bool:
+                m = msg.get("mission") if msg["type"] == "mission" else None
+                if m is not None and m["status"] == "completed":
+                    completed.add(m["id"])
+                return completed >= set(ids.values())
+
+            wait_for(ws, both_done, timeout_s=180)
+        a = srv.http.get(f"/missions/{ids['a']}").json()
+        b = srv.http.get(f"/missions/{ids['b']}").json()
+        assert a["lateness_s"] > 5 and b["lateness_s"] == pytest.approx(0.0, abs=0.05)
+        causes = {c["cause"]: c["lateness_share_s"] for c in a["causes"]}
+        assert causes["robot:b"] == pytest.approx(a["lateness_s"], abs=0.5)
+        assert [e for e in b.get("events", []) if e["kind"] == "yield_started"] == []
+    finally:
+        srv.stop()
