@@ -1,8 +1,11 @@
-"""`ontime serve --demo`: three robots run the paper's scenarios 2, 3 and 4, over and over.
+"""`ontime serve --demo`: three robots run the paper's scenarios 2, 3 and 4, over and over,
+and a shuttle drives to and fro through the aisle of their second leg.
 
-Between runs each robot is put back at the scenario's start pose: a reset, not a drive
-back. The demo is about the scenarios (re-planning, a negative margin and its alert); a
-return trip would only add minutes of uneventful driving between them.
+Between runs each scenario robot is put back at the scenario's start pose: a reset, not a
+drive back. The demo is about the scenarios (re-planning, a negative margin and its alert)
+and about sharing the floor: the shuttle meets them head-on in the narrow aisle between the
+wet benches and the furnaces and crosses their route at its two corners, so that a robot
+yields to another within the first minute, with the yield as its delay's cause.
 """
 
 from __future__ import annotations
@@ -19,17 +22,35 @@ from service.hub import Filter
 from service.messages import MissionMsg, StreamMessage
 from service.schemas import ENDED_STATUSES, MissionCreate
 from service.store.records import disturbance_json
-from sim.types import MissionSpec
+from sim.types import MissionSpec, Pose, Waypoint
 
 log = logging.getLogger(__name__)
 
 SCENARIOS = (2, 3, 4)
 PAUSE_S = 3.0  # [s] wall, at rest between two runs
-STAGGER_S = 4.0  # [s] wall between the robots' first starts, so they do not overlap
+STAGGER_S = 30.0  # [s] world between the scenario robots' first starts: they follow apart
+SHUTTLE = "shuttle-1"
+# The aisle of the paper route's second leg, from (50, 50) to (90, 0), and the shuttle's
+# two stops beyond its ends, off the paper route: it goes round and back, forever.
+SHUTTLE_TRIPS = (
+    ((50.0, 50.0, 20.0), (90.0, 0.0, 75.0), (90.0, -8.0, 20.0)),
+    ((90.0, 0.0, 20.0), (50.0, 50.0, 75.0), (50.0, 57.0, 20.0)),
+)
+SHUTTLE_START = Pose(50.0, 57.0, 0.0)
 
 
 def robot_id(scenario: int) -> str:
     return f"scenario-{scenario}"
+
+
+ROBOT_IDS: tuple[str, ...] = (*(robot_id(n) for n in SCENARIOS), SHUTTLE)
+"""Every robot the demo runs."""
+
+
+def shuttle_spec(trip: int, start: Pose) -> MissionSpec:
+    """The shuttle's trip `trip` (0: south-east through the aisle, 1: back) from `start`."""
+    legs = SHUTTLE_TRIPS[trip % 2]
+    return MissionSpec(start, tuple(Waypoint(x, y, 0.0, d) for x, y, d in legs))
 
 
 def mission_body(rid: str, spec: MissionSpec) -> MissionCreate:
@@ -59,13 +80,18 @@ async def run_demo(fleet: Fleet) -> None:
 
     specs = {robot_id(n): paper_mission(n) for n in SCENARIOS}
     # Subscribed before the first run: no end is missed. A robot whose mission ended runs
-    # its scenario again after a pause.
-    ended = fleet.hub.subscribe("telemetry", _ended_on(set(specs)))
+    # its scenario again after a pause; the shuttle drives back at once.
+    ended = fleet.hub.subscribe("telemetry", _ended_on({*specs, SHUTTLE}))
     pending: set[asyncio.Task[None]] = set()
+    trips = 0
     try:
+        if SHUTTLE not in fleet.robots:
+            with contextlib.suppress(Conflict):
+                await fleet.add_robot(SHUTTLE, SHUTTLE_START)
+        await _trip(fleet, trips)
         for i, (rid, spec) in enumerate(specs.items()):
             if i:  # the robot before has left the start pose by now: the next one fits there
-                await asyncio.sleep(STAGGER_S)
+                await asyncio.sleep(STAGGER_S / fleet.clock.speed)
             if rid not in fleet.robots:
                 with contextlib.suppress(Conflict):
                     await fleet.add_robot(rid, spec.start)
@@ -75,6 +101,10 @@ async def run_demo(fleet: Fleet) -> None:
                 if ended.closed:
                     return
                 rid = str(json.loads(text)["mission"]["robot_id"])
+                if rid == SHUTTLE:
+                    trips += 1
+                    await _trip(fleet, trips)
+                    continue
                 task = asyncio.create_task(_again(fleet, rid, specs[rid]))
                 pending.add(task)
                 task.add_done_callback(pending.discard)
@@ -91,6 +121,17 @@ async def _again(fleet: Fleet, rid: str, spec: MissionSpec) -> None:
     r = fleet.robots.get(rid)
     if r is not None and r.mission_id is None and not r.queue:
         await _run_once(fleet, rid, spec)
+
+
+async def _trip(fleet: Fleet, trip: int) -> None:
+    """The shuttle's next trip, from where it stands."""
+    r = fleet.robots.get(SHUTTLE)
+    if r is None:
+        return
+    try:
+        await fleet.create_mission(mission_body(SHUTTLE, shuttle_spec(trip, r.pose)), "", None)
+    except (ServiceError, Invalid) as exc:
+        log.warning("The demo could not start the shuttle's trip: %s", exc)
 
 
 async def _run_once(fleet: Fleet, rid: str, spec: MissionSpec) -> None:

@@ -18,6 +18,7 @@ from web.style import STATUS_RGB
 FIXTURE_HEIGHT_M = {"wall": 1.2, "equipment": 1.0}  # low enough to see robots behind them
 FIXTURE_RGB = {"wall": (132, 140, 152), "equipment": (190, 202, 218)}
 OBSTACLE_RGB = (249, 115, 22)
+YIELD_RGB = (168, 85, 247)  # who waits for whom, and the stretch it keeps clear
 OBSTACLE_HEIGHT_M = 1.1
 PATH_RGB = (71, 85, 105)
 PIN_BOTTOM_M = 0.62  # [m] the marker's dot, just above the robot's load
@@ -108,6 +109,8 @@ class Scene:
         self._obstacle_nodes: dict[str, viser.BoxHandle] = {}
         self._obstacle_drawn: dict[str, dict[str, Any]] = {}
         self._meshes = geometry.robot_meshes()
+        self._yields_node: viser.LineSegmentsHandle | None = None
+        self._yields_drawn: list[tuple[float, ...]] = []
 
     def draw_map(self, server: viser.ViserServer) -> None:
         with self.state.lock:
@@ -373,6 +376,35 @@ class Scene:
                         thickness=0.07,
                     )
                 )
+
+    def draw_yields(self, server: viser.ViserServer) -> None:
+        """Each yield: the stretch it keeps clear (a thick line on the waiting robot's route)
+        and a line from where it waits to the robot it waits for."""
+        with self.state.lock:
+            segments: list[tuple[float, ...]] = []
+            for y in self.state.yields:
+                (x0, y0), (x1, y1) = y["zone"]
+                hx, hy = y["hold"]
+                segments.append((x0, y0, x1, y1))
+                other = self.state.robots.get(str(y["for_robot"]))
+                if other is not None:
+                    segments.append((hx, hy, round(other.x, 1), round(other.y, 1)))
+        if segments == self._yields_drawn:
+            return
+        self._yields_drawn = segments
+        if self._yields_node is not None:
+            self._yields_node.remove()
+            self._yields_node = None
+        if segments:
+            z = 0.08
+            points = np.array([[(a, b, z), (c, d, z)] for a, b, c, d in segments], dtype=float)
+            self._yields_node = server.scene.add_line_segments(
+                "/traffic/yields",
+                points,
+                linear_rgb(YIELD_RGB),
+                thickness=3.0,
+                thickness_units="screen",
+            )
 
     def draw_obstacles(self, server: viser.ViserServer) -> None:
         changed = self.state.obstacles_since(self._obstacles_drawn)

@@ -313,6 +313,9 @@ class FleetState:
         self.ended: deque[EndedMission] = deque(maxlen=limits.ended_kept)
         self.obstacles: dict[str, dict[str, Any]] = {}
         self.obstacles_version = 0
+        # the traffic decisions in force: who waits where for whom (`traffic` messages)
+        self.yields: list[dict[str, Any]] = []
+        self.yields_version = 0
         self.alerts: deque[tuple[int, dict[str, Any]]] = deque(maxlen=limits.recent_max)
         self.alerts_seq = 0  # sequence number of the latest alert
         self.ignored = 0  # messages of a type the dashboard does not know
@@ -338,10 +341,19 @@ class FleetState:
             elif kind in ALERT_TYPES:
                 self.alerts_seq += 1
                 self.alerts.append((self.alerts_seq, dict(msg)))
+            elif kind == "traffic":
+                self._yields(msg.get("yields"))
             elif kind == "snapshot":
                 self._snapshot(msg)
+                self._yields(msg.get("yields"))
             else:
                 self.ignored += 1
+
+    def _yields(self, yields: Any) -> None:
+        shown = [dict(y) for y in yields or () if isinstance(y, Mapping) and y.get("robot_id")]
+        if shown != self.yields:
+            self.yields = shown
+            self.yields_version += 1
 
     def _track(self, robot_id: str) -> RobotTrack:
         track = self.robots.get(robot_id)

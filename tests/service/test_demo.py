@@ -1,9 +1,11 @@
-"""`ontime serve --demo`: three robots on the paper's scenarios 2, 3 and 4, repeating."""
+"""`ontime serve --demo`: three robots on the paper's scenarios 2, 3 and 4, repeating, and a
+shuttle that meets them in the aisle of their second leg."""
 
 from __future__ import annotations
 
 from collections.abc import Callable
 
+from service.demo import ROBOT_IDS, SHUTTLE
 from tests.service.conftest import Server, wait_for
 
 
@@ -12,9 +14,17 @@ def test_the_demo_replans_alerts_and_starts_over(make_server: Callable[..., Serv
     with srv.ws("/ws/alerts") as alerts, srv.ws("/ws/telemetry") as tel:
         wait_for(tel, lambda m: m["type"] == "snapshot")
         wait_for(tel, lambda m: m["type"] == "event" and m["kind"] == "replanned")
+        # a robot yields to another: the traffic message names both
+        shown = wait_for(tel, lambda m: m["type"] == "traffic" and m["yields"], timeout_s=120)
+        y = shown["yields"][0]
+        assert {y["robot_id"], y["for_robot"]} <= set(ROBOT_IDS)
         late = wait_for(alerts, lambda m: m["type"] == "margin_negative")
-        assert late["robot_id"] in ("scenario-3", "scenario-4")
-        first = wait_for(alerts, lambda m: m["type"] == "mission_completed", timeout_s=300)
+        assert late["robot_id"] in ROBOT_IDS
+        first = wait_for(
+            alerts,
+            lambda m: m["type"] == "mission_completed" and m["robot_id"] != SHUTTLE,
+            timeout_s=300,
+        )
         # the robot that finished is put back at the start and runs its scenario again
         again = wait_for(
             tel,
@@ -27,8 +37,4 @@ def test_the_demo_replans_alerts_and_starts_over(make_server: Callable[..., Serv
             timeout_s=60,
         )
     assert again["mission"]["start"] == {"x": 0, "y": 0, "theta": 0}
-    assert sorted(r["id"] for r in srv.http.get("/robots").json()) == [
-        "scenario-2",
-        "scenario-3",
-        "scenario-4",
-    ]
+    assert sorted(r["id"] for r in srv.http.get("/robots").json()) == sorted(ROBOT_IDS)

@@ -18,8 +18,7 @@ import pytest
 from PIL import Image
 from playwright.sync_api import TimeoutError as PlaywrightTimeout
 
-from service.demo import SCENARIOS as DEMO_SCENARIOS
-from service.demo import robot_id as demo_robot_id
+from service.demo import ROBOT_IDS as DEMO_ROBOT_IDS
 from tests.web.serving import START_TIMEOUT_S, Served, close_software_gl_notice, serve
 
 pytestmark = [pytest.mark.browser, pytest.mark.e2e]
@@ -30,7 +29,7 @@ WRITER = {"Authorization": f"Bearer {TOKEN}"}
 LOAD_TIMEOUT_MS = 120_000
 UI_TIMEOUT_MS = 60_000
 SPEED = "4"
-DEMO_ROBOTS = sorted(demo_robot_id(n) for n in DEMO_SCENARIOS)
+DEMO_ROBOTS = sorted(DEMO_ROBOT_IDS)
 
 
 @pytest.fixture(scope="module")

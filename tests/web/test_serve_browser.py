@@ -16,8 +16,7 @@ import pytest
 from PIL import Image
 from playwright.sync_api import TimeoutError as PlaywrightTimeout
 
-from service.demo import SCENARIOS as DEMO_SCENARIOS
-from service.demo import robot_id as demo_robot_id
+from service.demo import ROBOT_IDS as DEMO_ROBOT_IDS
 from tests.web.serving import close_software_gl_notice, serve
 from web.style import STATUS_RGB
 
@@ -70,7 +69,7 @@ def _mode(page: Any, robot_id: str) -> str:
 def test_fleet_table_names_every_robot(served: tuple[str, str], page: Any) -> None:
     api, _ = served
     # the demo adds its robots a few seconds apart: wait for the table to show them all
-    ids = sorted(demo_robot_id(n) for n in DEMO_SCENARIOS)
+    ids = sorted(DEMO_ROBOT_IDS)
     page.wait_for_function(
         "n => document.querySelectorAll('table.ontime-fleet tr[data-robot]').length >= n",
         arg=len(ids),
@@ -89,7 +88,7 @@ def test_the_margin_column_is_in_view_at_the_default_panel_width(page: Any) -> N
     table's visible box and the window, and nothing covers them."""
     page.wait_for_function(
         "n => document.querySelectorAll('table.ontime-fleet tr[data-robot]').length >= n",
-        arg=len(DEMO_SCENARIOS),
+        arg=len(DEMO_ROBOT_IDS),
         timeout=LOAD_TIMEOUT_MS,
     )
     hidden = page.evaluate(
@@ -132,12 +131,12 @@ def test_the_schedule_shows_each_robots_missions_against_their_deadlines(
         const box = document.querySelector('svg.ontime-schedule').getBoundingClientRect();
         return {rows: rows, box: [box.left, box.right, box.height]};
         }""",
-        arg=len(DEMO_SCENARIOS),
+        arg=len(DEMO_ROBOT_IDS),
         timeout=EVENT_TIMEOUT_MS,
     ).json_value()
     box = shown["box"]
     assert box[1] - box[0] > 200 and box[1] <= VIEWPORT["width"] and box[2] > 40
-    ids = sorted(demo_robot_id(n) for n in DEMO_SCENARIOS)
+    ids = sorted(DEMO_ROBOT_IDS)
     assert sorted(row["robot"] for row in shown["rows"]) == ids
     for row in shown["rows"]:
         assert row["bars"], row

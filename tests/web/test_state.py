@@ -383,3 +383,22 @@ def test_the_lateness_report_is_read_as_it_is_today_and_when_it_grows() -> None:
     assert LatenessSummary.from_report([1, 2]) is None
     empty = LatenessSummary.from_report({"robots": []})
     assert empty is not None and empty.on_time_pct is None and empty.mean_lateness_s is None
+
+
+def test_traffic_messages_and_the_snapshot_give_the_yields_in_force() -> None:
+    state = FleetState()
+    y = {
+        "robot_id": "a",
+        "for_robot": "b",
+        "kind": "head_on",
+        "reason": "smaller margin",
+        "hold": [50.0, 52.2],
+        "zone": [[50.0, 51.2], [90.0, 0.0]],
+        "release_at": None,
+    }
+    state.apply({"type": "traffic", "yields": [y]})
+    assert state.yields == [y] and state.yields_version == 1
+    state.apply({"type": "traffic", "yields": [y]})  # a repeat changes nothing
+    assert state.yields_version == 1
+    state.apply({"type": "snapshot", "robots": [], "missions": [], "obstacles": [], "yields": []})
+    assert state.yields == [] and state.yields_version == 2
