@@ -38,6 +38,7 @@ test: $(STAMP) browser
 FUZZ_STEPS ?= 3000
 fuzz: $(STAMP)
 	ONTIME_FUZZ_STEPS=$(FUZZ_STEPS) $(BIN)/python -m pytest tests/service/test_fuzz_stateful.py -s
+	ONTIME_EXPLORE=1 $(BIN)/python -m pytest tests/sim/test_navigator_cases.py
 
 lint: $(STAMP)
 	$(BIN)/ruff check .

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import itertools
 import math
+import os
 from collections.abc import Sequence
 from dataclasses import dataclass, field
 
@@ -279,9 +280,14 @@ def check_case(spec: MissionSpec, map_name: str, seed: int = 0) -> RunResult:
     return r
 
 
+# `make test` runs the same cases every time (a run of CI must not fail on a case drawn
+# for it alone); `make fuzz` (ONTIME_EXPLORE=1) draws new ones. A case that fails in
+# either is kept below as a fixed example.
 CASES = settings(
     max_examples=80,
     deadline=None,
+    derandomize=not os.environ.get("ONTIME_EXPLORE"),
+    database=None if not os.environ.get("ONTIME_EXPLORE") else settings.default.database,
     suppress_health_check=[HealthCheck.too_slow, HealthCheck.data_too_large],
 )
 
