@@ -19,6 +19,7 @@ SECTIONS = {
     "viewers": ("cli.benchmarks.viewers", "bench_viewers"),
     "web": ("cli.benchmarks.dashboard", "bench_dashboard"),
     "pipe": ("cli.benchmarks.pipe", "bench_pipe"),
+    "traffic": ("cli.benchmarks.traffic", "bench_traffic"),
 }
 
 

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import math
+import random
 from collections import deque
 from collections.abc import Sequence
 from dataclasses import dataclass, field
@@ -10,7 +11,8 @@ from typing import Any
 
 from sim.fabmap import FabMap
 from sim.params import SimConfig
-from sim.planning import PlanError, check_on_map
+from sim.planning import PlanError, check_on_map, plan_mission
+from sim.profiles import REC, t_min
 from sim.robot import RobotSim
 from sim.shared import SharedWorld, least_clearance, state_of
 from sim.traffic import Traffic, TrafficParams
@@ -229,3 +231,51 @@ def lateness_shares(lateness_s: float, delays_s: Sequence[float]) -> list[float]
         i = max(range(len(shares)), key=lambda j: delays_s[j])
         shares[i] = round(shares[i] + round(lateness_s, 3) - sum(shares), 3)
     return shares
+
+
+def random_fleet(fab_map: FabMap, n: int, seed: int, missions_each: int) -> FleetSpec:
+    """`n` robots at free starts at least 3 m apart on `fab_map`, each with
+    `missions_each` missions of 1-3 legs (each leg at least 3 m, a mission at most 90 m)
+    that the map and the recommended limits allow, each leg planned at 1.3-2 times its
+    t_min; no mission ends within 3 m of a robot's start. Seeded: the same fleet each time."""
+    rng = random.Random(seed)
+    xmin, ymin, xmax, ymax = fab_map.bounds
+
+    def free_point() -> tuple[float, float]:
+        while True:
+            x, y = rng.uniform(xmin + 2, xmax - 2), rng.uniform(ymin + 2, ymax - 2)
+            if fab_map.is_free(x, y, 0.9):
+                return x, y
+
+    starts: list[tuple[float, float]] = []
+    while len(starts) < n:
+        p = free_point()
+        if all(math.hypot(p[0] - q[0], p[1] - q[1]) > 3.0 for q in starts):
+            starts.append(p)
+    robots = tuple(FleetRobot(f"r{i:02d}", Pose(*p, 0.0)) for i, p in enumerate(starts))
+    missions: list[FleetMission] = []
+    for robot, start in zip(robots, starts, strict=True):
+        here = start
+        for _ in range(missions_each):
+            for _attempt in range(200):
+                legs = rng.randint(1, 3)
+                pts = [free_point() for _ in range(legs)]
+                # a mission's end must not be another robot's start
+                if any(math.hypot(pts[-1][0] - s[0], pts[-1][1] - s[1]) < 3.0 for s in starts):
+                    continue
+                chain = [here, *pts]
+                lengths = [math.dist(chain[i], chain[i + 1]) for i in range(legs)]
+                if min(lengths) < 3.0 or sum(lengths) > 90.0:
+                    continue
+                wps = tuple(
+                    Waypoint(x, y, 0.0, round(t_min(d, REC) * rng.uniform(1.3, 2.0), 2))
+                    for (x, y), d in zip(pts, lengths, strict=True)
+                )
+                spec = MissionSpec(Pose(*here, 0.0), wps)
+                if check_on_map(spec, fab_map):
+                    continue
+                plan_mission(spec)
+                missions.append(FleetMission(robot.id, wps))
+                here = pts[-1]
+                break
+    return FleetSpec(robots, tuple(missions))

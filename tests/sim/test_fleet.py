@@ -3,16 +3,18 @@ every delay names its cause. The full physics: model, controller, sensors, laser
 
 from __future__ import annotations
 
-import math
-import random
-
 import pytest
 
 from sim.fabmap import load_map
-from sim.fleetrun import FleetMission, FleetResult, FleetRobot, FleetSpec, simulate_fleet
-from sim.planning import check_on_map, plan_mission
-from sim.profiles import REC, t_min
-from sim.types import MissionSpec, Pose, Waypoint
+from sim.fleetrun import (
+    FleetMission,
+    FleetResult,
+    FleetRobot,
+    FleetSpec,
+    random_fleet,
+    simulate_fleet,
+)
+from sim.types import Pose, Waypoint
 
 PAPER = load_map("paper")
 OPEN = load_map("open")
@@ -95,54 +97,8 @@ def test_crossing_on_the_open_map() -> None:
     _causes_sum_to_lateness(r)
 
 
-def _random_fleet(n: int, seed: int, missions_each: int) -> FleetSpec:
-    """`n` robots at free, distinct starts on the paper map, each with missions of 1-3
-    legs that the map and the recommended limits allow, at 1.3-2 times t_min."""
-    rng = random.Random(seed)
-    xmin, ymin, xmax, ymax = PAPER.bounds
-
-    def free_point() -> tuple[float, float]:
-        while True:
-            x, y = rng.uniform(xmin + 2, xmax - 2), rng.uniform(ymin + 2, ymax - 2)
-            if PAPER.is_free(x, y, 0.9):
-                return x, y
-
-    starts: list[tuple[float, float]] = []
-    while len(starts) < n:
-        p = free_point()
-        if all(math.hypot(p[0] - q[0], p[1] - q[1]) > 3.0 for q in starts):
-            starts.append(p)
-    robots = tuple(FleetRobot(f"r{i:02d}", Pose(*p, 0.0)) for i, p in enumerate(starts))
-    missions: list[FleetMission] = []
-    for robot, start in zip(robots, starts, strict=True):
-        here = start
-        for _ in range(missions_each):
-            for _attempt in range(200):
-                legs = rng.randint(1, 3)
-                pts = [free_point() for _ in range(legs)]
-                # a mission's end must not be another robot's start
-                if any(math.hypot(pts[-1][0] - s[0], pts[-1][1] - s[1]) < 3.0 for s in starts):
-                    continue
-                chain = [here, *pts]
-                lengths = [math.dist(chain[i], chain[i + 1]) for i in range(legs)]
-                if min(lengths) < 3.0 or sum(lengths) > 90.0:
-                    continue
-                wps = tuple(
-                    Waypoint(x, y, 0.0, round(t_min(d, REC) * rng.uniform(1.3, 2.0), 2))
-                    for (x, y), d in zip(pts, lengths, strict=True)
-                )
-                spec = MissionSpec(Pose(*here, 0.0), wps)
-                if check_on_map(spec, PAPER):
-                    continue
-                plan_mission(spec)
-                missions.append(FleetMission(robot.id, wps))
-                here = pts[-1]
-                break
-    return FleetSpec(robots, tuple(missions))
-
-
 def test_twenty_robots_for_ten_minutes_on_the_paper_map() -> None:
-    spec = _random_fleet(20, seed=7, missions_each=4)
+    spec = random_fleet(PAPER, 20, seed=7, missions_each=4)
     r = simulate_fleet(spec, PAPER, max_s=600.0)
     assert r.collisions == []
     assert [d for d in r.deadlocks if not d["broken"]] == []

@@ -1,0 +1,126 @@
+"""The cost of the shared world: a 20-robot fleet offline, and 100 robots with crossing
+traffic in a real `ontime serve` at --speed 1."""
+
+from __future__ import annotations
+
+import json
+import tempfile
+import threading
+import time
+from pathlib import Path
+from typing import Any
+
+import httpx
+
+from cli.benchmarks.service import _rss_mib, _serve
+
+OFFLINE_ROBOTS = 20
+OFFLINE_SIM_S = 120.0  # [s] of world time
+CROSS_ROBOTS = 100
+CROSS_WINDOW_S = 30.0  # [s] wall, measured once every robot runs
+
+
+def bench_offline(n: int = OFFLINE_ROBOTS, sim_s: float = OFFLINE_SIM_S) -> dict[str, Any]:
+    """`n` robots with random feasible missions on the paper map (`random_fleet`, seed 7),
+    `sim_s` of world time in one process: the real-time factor of the whole fleet."""
+    from sim.fabmap import load_map
+    from sim.fleetrun import random_fleet, simulate_fleet
+
+    fab_map = load_map("paper")
+    spec = random_fleet(fab_map, n, seed=7, missions_each=4)
+    t0 = time.perf_counter()
+    result = simulate_fleet(spec, fab_map, max_s=sim_s)
+    wall = time.perf_counter() - t0
+    yielded = sum("yielding" in o.timeline["mode"] for o in result.robots.values())
+    return {
+        "offline_robots": n,
+        "offline_sim_s": round(result.t_end_s, 1),
+        "offline_wall_s": round(wall, 2),
+        "offline_real_time_factor": round(result.t_end_s / wall, 2),
+        "offline_robots_that_yielded": yielded,
+        "offline_min_clearance_m": round(result.min_clearance_m, 3),
+        "offline_collisions": len(result.collisions),
+    }
+
+
+def crossing_fleet(n: int) -> list[tuple[str, dict[str, float], list[dict[str, float]]]]:
+    """`n` robots on the open map in two crossing flows: half in rows driving east, half in
+    columns driving north through them, 3 m apart, 40 m each way, 60 s a leg."""
+    out = []
+    half = n // 2
+    for i in range(n):
+        k = i % half
+        lane, place = divmod(k, 10)
+        if i < half:  # rows, driving east and back
+            x, y = -20.0 + 3.0 * place - 40.0, -12.0 + 3.0 * lane
+            ends = [(x + 40.0, y), (x, y)]
+        else:  # columns, driving north and back, through the rows
+            x, y = -12.0 + 3.0 * lane, -20.0 + 3.0 * place - 40.0
+            ends = [(x, y + 40.0), (x, y)]
+        waypoints = [{"x": ex, "y": ey, "theta": 0.0, "duration_s": 60.0} for ex, ey in ends]
+        out.append((f"c{i:03d}", {"x": x, "y": y, "theta": 0.0}, waypoints))
+    return out
+
+
+def bench_crossing(n: int = CROSS_ROBOTS, window_s: float = CROSS_WINDOW_S) -> dict[str, Any]:
+    """Control periods on time with `n` robots in crossing traffic at --speed 1 (two
+    workers, the traffic rules deciding every 0.1 s), and how many yields it took."""
+    from websockets.sync.client import connect
+
+    fleet = crossing_fleet(n)
+    with (
+        tempfile.TemporaryDirectory() as tmp,
+        _serve(Path(tmp) / "t.db", "--speed", "1", "--map", "open") as (base, proc),
+    ):
+        http = httpx.Client(base_url=base, timeout=30)
+        for rid, pose, _ in fleet:
+            http.post("/robots", json={"id": rid, "pose": pose}).raise_for_status()
+        for rid, _, waypoints in fleet:
+            http.post(
+                "/missions", json={"robot_id": rid, "waypoints": waypoints}
+            ).raise_for_status()
+        time.sleep(2.0)
+        yielders: set[str] = set()
+        most = 0
+        stop = threading.Event()
+
+        def listen() -> None:
+            nonlocal most
+            with connect(base.replace("http", "ws") + "/ws/telemetry") as ws:
+                while not stop.is_set():
+                    try:
+                        raw = ws.recv(timeout=0.5)
+                    except TimeoutError:
+                        continue
+                    for line in str(raw).split("\n"):
+                        msg = json.loads(line)
+                        if msg["type"] == "traffic":
+                            yielders.update(y["robot_id"] for y in msg["yields"])
+                            most = max(most, len(msg["yields"]))
+
+        before = http.get("/healthz").json()["workers"]
+        t = threading.Thread(target=listen, daemon=True)
+        t.start()
+        time.sleep(window_s)
+        stop.set()
+        t.join(5)
+        after = http.get("/healthz").json()["workers"]
+        rss = _rss_mib(proc.pid)
+        http.close()
+    steps = sum(a["steps"] - b["steps"] for a, b in zip(after, before, strict=True))
+    late = sum(a["late_steps"] - b["late_steps"] for a, b in zip(after, before, strict=True))
+    return {
+        "crossing_robots": n,
+        "crossing_window_s": window_s,
+        "crossing_control_periods": steps,
+        "crossing_on_time_pct": round(100.0 * (1 - late / steps), 3) if steps else None,
+        "crossing_robots_that_yielded": len(yielders),
+        "crossing_most_yields_at_once": most,
+        "crossing_rss_mib": round(rss, 1),
+    }
+
+
+def bench_traffic() -> dict[str, Any]:
+    out = bench_offline()
+    out.update(bench_crossing())
+    return out
