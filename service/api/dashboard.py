@@ -8,6 +8,7 @@ import logging
 import secrets
 import threading
 from collections.abc import Iterator, Mapping
+from datetime import datetime
 from typing import Any
 
 import httpx
@@ -96,6 +97,16 @@ class DashboardActions:
             future.result(timeout=ACTION_TIMEOUT_S)
         except ServiceError as exc:
             raise ActionRefused(exc.detail) from exc
+
+    def lateness(self, since: datetime) -> Mapping[str, Any]:
+        """What GET /history/lateness?since=`since` answers, as JSON (the dashboard's header
+        reads the last 24 h with it, from a thread of its own)."""
+        future = asyncio.run_coroutine_threadsafe(
+            self._fleet.lateness_report(None, since, None), self._loop
+        )
+        report = future.result(timeout=ACTION_TIMEOUT_S)
+        out: dict[str, Any] = report.model_dump(mode="json")
+        return out
 
     def remove_obstacle(self, operator_: object, obstacle_id: str) -> None:
         access = _as_access(operator_)

@@ -243,3 +243,31 @@ def test_history_reads_back_as_json_and_csv_and_retention_deletes_it(
     assert svc.http.get("/alerts").json()["alerts"] == []
     assert svc.http.get(f"/missions/{queued['id']}").json()["status"] == "queued"
     assert svc.run(svc.fleet.prune_history()) == 0  # within the window: nothing to delete
+
+
+def test_the_dashboard_reads_the_lateness_history_as_the_rest_route_answers_it(
+    svc: InProcessService,
+) -> None:
+    import asyncio
+    import threading
+
+    from service.api.dashboard import DashboardActions, Tickets
+    from web.panel import History
+
+    m = svc.http.post("/missions", json={**mission_to_dict(paper_mission(1)), "robot_id": "r1"})
+    assert m.status_code == 201, m.text
+    svc.until(
+        lambda: svc.http.get(f"/missions/{m.json()['id']}").json()["status"] == "completed", 400
+    )
+    actions = DashboardActions(svc.fleet, svc.settings, Tickets(), svc.loop)
+    assert isinstance(actions, History)  # the panel's header reads the history through it
+    since = datetime.fromisoformat(svc.clock.iso(0.0)) - timedelta(hours=1)  # the test's clock
+    box: dict[str, Any] = {}
+    reader = threading.Thread(target=lambda: box.update(report=actions.lateness(since)))
+    reader.start()  # from a thread of its own, as the panel reads it
+    while reader.is_alive():
+        svc.run(asyncio.sleep(0.01))
+    rest = svc.http.get("/history/lateness", params={"since": since.isoformat()}).json()
+    assert box["report"] == rest
+    (robot,) = box["report"]["robots"]
+    assert robot["robot_id"] == "r1" and robot["missions"] == 1
