@@ -183,9 +183,12 @@ class RobotSim:
         """The robot this one's lasers stopped it for, while it waits for that robot."""
         return self._nav.waiting_for if self.mission_active else None
 
-    def shared_state(self, robot_id: str, world_t_s: float) -> RobotState:
-        """What the shared world keeps of this robot now (`sim.shared.state_of`)."""
-        return state_of(robot_id, self, world_t_s)
+    def shared_state(
+        self, robot_id: str, world_t_s: float, eta: tuple[tuple[float, float], ...] | None = None
+    ) -> RobotState:
+        """What the shared world keeps of this robot now (`sim.shared.state_of`); `eta`: the
+        predictions to use, if they are known (else computed)."""
+        return state_of(robot_id, self, world_t_s, eta)
 
     def set_traffic(self, order: Yield | None, standing: frozenset[str] = frozenset()) -> None:
         """The traffic rules' word for this robot (`sim.traffic`): where to wait for whom,

@@ -131,17 +131,19 @@ class Sensors:
             for o in alive
         )
         moved = math.hypot(x[0] - self._cull_xy[0], x[1] - self._cull_xy[1])
-        if key != self._scene_key or moved > CULL_SLACK_M:
+        if moved > CULL_SLACK_M:
             # Only what the lasers can reach matters: cull once per metre of travel.
             r = self.config.robot
             reach = self.config.sensors.laser_range_m + math.hypot(r.length_m, r.width_m) / 2
-            near_map = self._map_rects.near(x[0], x[1], reach + CULL_SLACK_M)
-            self._near_map = near_map
+            self._near_map = self._map_rects.near(x[0], x[1], reach + CULL_SLACK_M)
+            self._cull_xy = (x[0], x[1])
+            self._scene_key = None
+        if key != self._scene_key:  # what stands near changed (another robot moved, say)
+            near_map = self._near_map
             self._scene = (
                 near_map.merged(RectSet.from_rects([o.rect for o in alive])) if alive else near_map
             )
             self._scene_key = key
-            self._cull_xy = (x[0], x[1])
         # The beams travel from the true pose; the robot places what they hit from where
         # it believes it is (its estimate), as a real robot does.
         scan = self._rig.scan(Pose(x[0], x[1], x[2]), self._scene, self._rng)

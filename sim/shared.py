@@ -74,18 +74,22 @@ def route_left(
     return route, min(max(s, 0.0), first.distance_m)
 
 
-def state_of(rid: str, robot: RobotSim, t: float) -> RobotState:
-    """What the shared world keeps of `robot` at world time `t` (true pose, route left)."""
+def state_of(
+    rid: str, robot: RobotSim, t: float, eta: tuple[tuple[float, float], ...] | None = None
+) -> RobotState:
+    """What the shared world keeps of `robot` at world time `t` (true pose, route left);
+    `eta`: its predictions if the caller has them (computing them costs a re-plan)."""
     x = robot.true_state()
     tel = robot.telemetry()
     plan = robot.plan
     route: tuple[Any, ...] = ()
     s_m = 0.0
-    eta: tuple[tuple[float, float], ...] = ()
     if robot.mission_active and plan is not None and tel.leg is not None:
         route, s_m = route_left(plan, tel.leg - 1, x[0], x[1])
-        if tel.t_s is not None:
+        if eta is None and tel.t_s is not None:
             eta = eta_of(*robot.predicted_profile(tel.t_s), tel.t_s)
+    if eta is None or not route:
+        eta = ()
     return RobotState(
         rid,
         x[0],

@@ -44,9 +44,23 @@ class TrafficParams:
     pad_s: float = 5.0  # [s] predicted occupancy of a stretch, widened by this each side
     static_after_s: float = 10.0  # [s] a robot standing still this long is an obstacle
     cruise_mps: float = 1.0  # [m/s] for predicted times along a route: below the planned cruise
+    near_m: float = 20.0  # [m] robots closer than this are looked at every decision
+    far_every: int = 5  # robots farther apart, every this many decisions (in turn)
 
     def validate(self) -> None:
-        for name in ("period_s", "horizon_s", "step_m", "pad_s", "static_after_s", "cruise_mps"):
+        if self.far_every < 1:
+            raise ValueError(
+                f"traffic parameter far_every must be at least 1, got {self.far_every}"
+            )
+        for name in (
+            "period_s",
+            "horizon_s",
+            "step_m",
+            "pad_s",
+            "static_after_s",
+            "cruise_mps",
+            "near_m",
+        ):
             value = getattr(self, name)
             if not (math.isfinite(value) and value > 0):
                 raise ValueError(f"traffic parameter {name} must be positive, got {value!r}")
@@ -131,7 +145,7 @@ class Deadlock:
     released: str  # the robot let go
 
 
-@dataclass(slots=True)
+@dataclass
 class _Samples:
     """A route sampled from the robot's position: points, their leg and place on it."""
 
@@ -140,7 +154,16 @@ class _Samples:
     leg: npt.NDArray[np.int64]  # (n,) mission leg index
     s_on_leg: FloatArray  # (n,) [m] along that leg
     tangent: FloatArray  # (n, 2) unit direction of travel
-    narrow: BoolArray  # (n,) no room beside the route to bypass a robot standing there
+    legs_sampled: tuple[RouteLeg, ...]  # the legs the samples lie on, in order
+    narrow: BoolArray | None = None  # (n,) no room to bypass a robot there (once looked up)
+
+    def __post_init__(self) -> None:
+        # where a new leg begins (its corner), and the box the route lies in
+        self.corners = np.flatnonzero(np.diff(self.leg) != 0) + 1
+        if len(self.xy):
+            self.lo, self.hi = self.xy.min(axis=0), self.xy.max(axis=0)
+        else:
+            self.lo = self.hi = np.zeros(2)
 
 
 @dataclass(frozen=True, slots=True)
@@ -181,14 +204,22 @@ class Traffic:
         self.params.validate()
         r = self.robot
         self.radius_m = math.hypot(r.length_m, r.width_m) / 2
-        # two footprints (each in its circle) and the clearance kept to anything
-        self.reach_m = 2 * self.radius_m + self.nav.clearance_m
+        # two routes closer than two half widths and the clearance: their robots cannot
+        # pass each other side by side (0.85 m for the paper's robot)
+        self.reach_m = r.width_m + self.nav.clearance_m
+        # a yield is over once the other's route keeps farther than this from the waiting
+        # robot's: two footprints in their circles, the clearance and the protection
+        # distance (1.87 m), so that the waiting robot's lasers do not stop it at once
+        self.clear_m = 2 * self.radius_m + self.nav.clearance_m + self.nav.protection_m
         # room a bypass of a robot standing on the route needs on one side of it
         self.bypass_room_m = r.width_m / 2 + 2 * self.nav.clearance_m + r.width_m
         self._narrow: dict[tuple[float, float, float, float], FloatArray] = {}
         self.yields: dict[str, Yield] = {}
         self.deadlocks: list[Deadlock] = []
-        self._ring_broken: dict[str, str] = {}  # robot -> the robot it may bypass to break a ring
+        self._ring_broken: dict[str, str] = {}
+        self._tick = 0
+        # far pairs: the next decision that looks at them
+        self._next_look: dict[tuple[str, str], int] = {}
 
     # ------------------------------------------------------------------ the decision
 
@@ -200,10 +231,26 @@ class Traffic:
         self._release(by_id, samples, t_s)
         active = [a for a in agents if a.route and not self._is_static(a, t_s)]
         active.sort(key=lambda a: a.id)
+        reach = self.reach_m
+        self._tick += 1
+        near2 = self.params.near_m**2
+        k = 0
         for i, a in enumerate(active):
+            sa = samples[a.id]
             for b in active[i + 1 :]:
+                k += 1
+                sb = samples[b.id]
+                # robots far apart are looked at every `far_every` decisions, in turn
+                if (a.x - b.x) ** 2 + (a.y - b.y) ** 2 > near2:
+                    pair = (a.id, b.id)
+                    if self._tick < self._next_look.get(pair, 0):
+                        continue
+                    self._next_look[pair] = self._tick + 1 + k % self.params.far_every
+                # routes whose boxes lie farther apart than the reach cannot meet
+                if (sa.lo > sb.hi + reach).any() or (sb.lo > sa.hi + reach).any():
+                    continue
                 if not self._pair_decided(a.id, b.id):
-                    self._consider(a, b, samples[a.id], samples[b.id], t_s)
+                    self._consider(a, b, sa, sb, t_s)
         found = self._break_cycles(by_id, t_s)
         self.deadlocks.extend(found)
         return TrafficView(dict(self.yields), found, self._standing(agents, t_s))
@@ -308,7 +355,7 @@ class Traffic:
                 del self.yields[rid]
                 continue
             s_other = samples[other.id]
-            stretch = self.conflict(samples[rid], s_other)
+            stretch = self.conflict(samples[rid], s_other, self.clear_m)
             if stretch is None:
                 del self.yields[rid]
                 continue
@@ -341,16 +388,18 @@ class Traffic:
 
     # ------------------------------------------------------------------ geometry
 
-    def conflict(self, sa: _Samples, sb: _Samples) -> _Stretch | None:
-        """The first stretch where the two routes come within `reach_m`, unless they run
+    def conflict(self, sa: _Samples, sb: _Samples, reach_m: float | None = None) -> _Stretch | None:
+        """The first stretch where the two routes come within `reach_m` (by default the
+        traffic's own), unless they run
         the same way there; in a narrow aisle, head-on, the whole aisle."""
         if len(sa.xy) == 0 or len(sb.xy) == 0:
             return None
-        near_a = _near(sa.xy, _polyline(sb), self.reach_m)
+        reach = self.reach_m if reach_m is None else reach_m
+        near_a = _near(sa.xy, _polyline(sb), reach)
         if not near_a.any():
             return None
         a0, a1 = _first_run(near_a)
-        near_b = _near(sb.xy, _polyline(sa, a0, a1), self.reach_m)
+        near_b = _near(sb.xy, _polyline(sa, a0, a1), reach)
         if not near_b.any():
             return None
         b0, b1 = _first_run(near_b)
@@ -362,8 +411,8 @@ class Traffic:
             return None  # following: the lasers keep the gap
         kind = "head_on" if dot < -0.5 else "crossing"
         if kind == "head_on":
-            a0, a1 = _widen(sa.narrow, a0, a1)
-            b0, b1 = _widen(sb.narrow, b0, b1)
+            a0, a1 = _widen(self.narrow_of(sa), a0, a1)
+            b0, b1 = _widen(self.narrow_of(sb), b0, b1)
         return _Stretch(kind, (a0, a1), (b0, b1))
 
     def _sample(self, agent: Agent) -> _Samples:
@@ -376,7 +425,7 @@ class Traffic:
         legs: list[npt.NDArray[np.int64]] = []
         s_on: list[FloatArray] = []
         tan: list[FloatArray] = []
-        narrow: list[BoolArray] = []
+        sampled: list[RouteLeg] = []
         done = 0.0
         for k, leg in enumerate(agent.route):
             length = leg.length_m
@@ -391,23 +440,32 @@ class Traffic:
             legs.append(np.full(len(s), leg.index, dtype=np.int64))
             s_on.append(s)
             tan.append(np.tile((ux, uy), (len(s), 1)))
-            narrow.append(self._narrow_at(leg, s))
+            sampled.append(leg)
             done += length - s0
             if done > reach:
                 break
         if not pts:
             empty = np.zeros((0, 2))
-            return _Samples(
-                empty, np.zeros(0), np.zeros(0, np.int64), np.zeros(0), empty, np.zeros(0, bool)
-            )
+            return _Samples(empty, np.zeros(0), np.zeros(0, np.int64), np.zeros(0), empty, ())
         return _Samples(
             np.concatenate(pts),
             np.concatenate(along),
             np.concatenate(legs),
             np.concatenate(s_on),
             np.concatenate(tan),
-            np.concatenate(narrow),
+            tuple(sampled),
         )
+
+    def narrow_of(self, samples: _Samples) -> BoolArray:
+        """(n,) whether each sample is in a narrow stretch (looked up once per sampling: it
+        costs a look at the map per leg the first time, so only head-on meetings ask)."""
+        if samples.narrow is None:
+            out = np.zeros(len(samples.xy), dtype=bool)
+            for leg in samples.legs_sampled:
+                mask = samples.leg == leg.index
+                out[mask] = self._narrow_at(leg, samples.s_on_leg[mask])
+            samples.narrow = out
+        return samples.narrow
 
     def _narrow_at(self, leg: RouteLeg, s: FloatArray) -> BoolArray:
         """Whether, at each `s` along `leg`, neither side leaves room to bypass a robot
@@ -447,9 +505,8 @@ def _polyline(s: _Samples, i0: int = 0, i1: int | None = None) -> FloatArray:
     """(k, 2) the corners of the route between samples i0 and i1: its ends and every
     start of a new leg in between (a leg's first sample is its corner)."""
     i1 = len(s.xy) - 1 if i1 is None else i1
-    inner = [i for i in range(i0 + 1, i1 + 1) if s.leg[i] != s.leg[i - 1]]
-    idx = [i0, *inner, i1]
-    return s.xy[idx]
+    inner = s.corners[(s.corners > i0) & (s.corners <= i1)]
+    return s.xy[np.concatenate(([i0], inner, [i1]))]
 
 
 def _near(points: FloatArray, corners: FloatArray, reach_m: float) -> BoolArray:

@@ -19,13 +19,19 @@ if TYPE_CHECKING:
     from sim.fabmap import FabMap
 
 
+# The states are relayed every tick (0.1 s of world time); the right of way is decided
+# every fifth (0.5 s): a decision is about a meeting up to 30 s ahead, and it costs about
+# 40 ms for 100 robots in crossing traffic (`ontime bench --only traffic`).
+DECIDE_EVERY = 5
+
+
 class FleetTraffic:
     """Collects the robots' states from the workers; each fleet tick, decides right of way
     and sends every worker the others' states and its robots' orders.
 
-    What a robot's lasers see of a robot on another worker is at most one fleet tick
-    (0.1 s of wall time) plus the pipe's latency old; of one on its own worker, at most
-    one laser period (0.1 s of sim time)."""
+    What a robot's lasers see of a robot on another worker is at most one tick (0.1 s of
+    world time, and at least 10 ms of wall time) plus the pipe's latency old; of one on its
+    own worker, at most one laser period (0.1 s of world time)."""
 
     def __init__(
         self, clock: Clock, backend: WorkerBackend, publish: Publisher, fab_map: FabMap
@@ -38,6 +44,7 @@ class FleetTraffic:
         self.traffic = Traffic(fab_map, c.robot, c.nav)
         self.view = TrafficView()
         self._shown: tuple[YieldOut, ...] = ()
+        self._ticks = 0
 
     def on_state(self, state: RobotState) -> None:
         self.world.update(state)
@@ -50,14 +57,21 @@ class FleetTraffic:
         if not self.world.states:
             return
         t = self.clock.now()
-        self.view = self.traffic.update(self.world.agents(), t)
+        self._ticks += 1
+        if self._ticks % DECIDE_EVERY == 1 or DECIDE_EVERY == 1:
+            self.view = self.traffic.update(self.world.agents(), t)
         orders = {
             rid: TrafficOrder(
                 rid, self.view.yields.get(rid), tuple(sorted(self.view.standing.get(rid, ())))
             )
             for rid in self.world.states
         }
-        self.backend.share_world(tuple(self.world.states.values()), orders)
+        # the workers need the others' footprints only: routes and predictions stay here
+        light = tuple(
+            RobotState(s.id, s.x, s.y, s.theta, s.speed_mps, s.t_s)
+            for s in self.world.states.values()
+        )
+        self.backend.share_world(light, orders)
         shown = self.yields_out()
         if shown != self._shown:
             self._shown = shown

@@ -50,7 +50,9 @@ class SimRobot(Protocol):
     def cancel(self) -> None: ...
     def step(self, obstacles: Sequence[Obstacle], world_t_s: float) -> StepOutput: ...
     def checkpoint(self) -> bytes: ...
-    def shared_state(self, robot_id: str, world_t_s: float) -> RobotState:
+    def shared_state(
+        self, robot_id: str, world_t_s: float, eta: tuple[tuple[float, float], ...] | None = None
+    ) -> RobotState:
         """Its true state for the shared world (`sim.shared.RobotState`)."""
         ...
 
@@ -137,7 +139,8 @@ class WorkerBackend(Protocol):
     def share_world(
         self, states: tuple[RobotState, ...], orders: Mapping[str, TrafficOrder]
     ) -> None:
-        """Tell every worker the robots' states, and each its robots' traffic orders."""
+        """Tell every worker the other workers' robots' states, and its own robots' traffic
+        orders."""
         ...
 
     def status(self) -> list[WorkerStatus]: ...

@@ -131,7 +131,8 @@ class InProcessBackend:
             mine = tuple(
                 o for rid, o in orders.items() if self._placement.worker_of(rid) == slot.index
             )
-            slot.inbox.append(WorldShared(states, mine))
+            others = tuple(s for s in states if self._placement.worker_of(s.id) != slot.index)
+            slot.inbox.append(WorldShared(others, mine))
 
     def status(self) -> list[WorkerStatus]:
         return [

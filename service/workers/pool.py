@@ -154,7 +154,8 @@ class WorkerPool:
             mine = tuple(
                 o for rid, o in orders.items() if self._placement.worker_of(rid) == w.index
             )
-            self._send(w.index, WorldShared(states, mine))
+            others = tuple(s for s in states if self._placement.worker_of(s.id) != w.index)
+            self._send(w.index, WorldShared(others, mine))
 
     def status(self) -> list[WorkerStatus]:
         return [

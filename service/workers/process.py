@@ -69,6 +69,7 @@ STATS_EVERY_S = 1.0  # [s] wall
 OUTPUT_EVERY_S = 0.025
 MARGIN_CHECK_EVERY = 5  # control periods: a margin crossing is seen within 50 ms of sim time
 MAX_REMOVED_IDS = 10_000  # operator-removed obstacle ids remembered, never to resurrect
+ETA_EVERY = 5  # states: a robot's predictions are made again every 0.5 s of world time
 PLAN_START_TOL_M = 0.1  # [m] the API's plan is reused when the robot stands this near its start
 _TELEMETRY_FIELDS = TelemetrySample.__struct_fields__
 
@@ -92,6 +93,8 @@ def sample_of(tel: Telemetry) -> TelemetrySample:
 class _Robot:
     __slots__ = (
         "band",
+        "eta",
+        "eta_t",
         "id",
         "k",
         "last_ckpt_t",
@@ -116,6 +119,8 @@ class _Robot:
         self.band: int | None = None
         self.mission_id: str | None = None  # the latest mission started on it
         self.view: list[Obstacle] | None = None  # what its lasers see; None: to look up
+        self.eta: tuple[tuple[float, float], ...] | None = None  # its last predictions
+        self.eta_t = 0.0  # [s] world time they were made
 
 
 class Worker:
@@ -223,7 +228,15 @@ class Worker:
 
     def _share_state(self, r: _Robot) -> None:
         """This robot's true state, for its neighbours here and, through the API, there."""
-        state = r.sim.shared_state(r.id, r.world_t)
+        # the predictions (a re-plan) every ETA_EVERY states; shifted to now in between
+        n = r.k // self._scan_every
+        eta = None
+        if r.eta is not None and n % ETA_EVERY and r.sim.mission_active:
+            age = r.world_t - r.eta_t
+            eta = tuple((s, t - age) for s, t in r.eta)
+        state = r.sim.shared_state(r.id, r.world_t, eta)
+        if eta is None:
+            r.eta, r.eta_t = state.eta, r.world_t
         self.world.update(state)
         self.out.append(RobotStateRec(r.id, r.k, state))
 
@@ -255,6 +268,7 @@ class Worker:
             return
         r.world_t = start_world
         r.mission_id = cmd.mission_id
+        r.eta = None  # the last mission's predictions are not this one's
         r.last_hist_t = -math.inf
         r.band = None
         self.out.append(

@@ -148,7 +148,7 @@ class FakeRobot:
             0.0 if self.mission else None,
         )
 
-    def shared_state(self, robot_id: str, world_t_s: float) -> RobotState:
+    def shared_state(self, robot_id: str, world_t_s: float, eta: Any = None) -> RobotState:
         return RobotState(robot_id, self.x, self.y, self.theta, 0.0, world_t_s)
 
     def set_traffic(self, order: Any, standing: frozenset[str] = frozenset()) -> None:

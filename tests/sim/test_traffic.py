@@ -41,7 +41,7 @@ def test_head_on_in_the_narrow_aisle_the_larger_margin_waits_before_the_aisle() 
     assert y.hold.leg == 1 and y.hold.y > P[1]
     samples = traffic._sample(a)  # the hold point is not in a narrow stretch
     i = int(abs(samples.xy - (y.hold.x, y.hold.y)).sum(axis=1).argmin())
-    assert not samples.narrow[i]
+    assert not traffic.narrow_of(samples)[i]
     # b will have left the aisle after driving its 64 m at the predicted cruise speed
     assert y.release_s > 64.0 / traffic.params.cruise_mps
 
