@@ -204,9 +204,9 @@ class Traffic:
         self.params.validate()
         r = self.robot
         self.radius_m = math.hypot(r.length_m, r.width_m) / 2
-        # two routes closer than two half widths and the clearance: their robots cannot
-        # pass each other side by side (0.85 m for the paper's robot)
-        self.reach_m = r.width_m + self.nav.clearance_m
+        # two routes closer than two footprints (each in its circle) and the clearance:
+        # their robots cannot pass each other, side by side or across (1.27 m)
+        self.reach_m = 2 * self.radius_m + self.nav.clearance_m
         # a yield is over once the other's route keeps farther than this from the waiting
         # robot's: two footprints in their circles, the clearance and the protection
         # distance (1.87 m), so that the waiting robot's lasers do not stop it at once

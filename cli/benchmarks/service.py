@@ -108,6 +108,16 @@ def _serve(
             proc.wait(5)
 
 
+def periods_on_time(
+    before: list[dict[str, Any]], after: list[dict[str, Any]]
+) -> tuple[int, float | None]:
+    """Control periods stepped between two /healthz readings of the workers, and the share
+    of them on time [%]."""
+    steps = sum(a["steps"] - b["steps"] for a, b in zip(after, before, strict=True))
+    late = sum(a["late_steps"] - b["late_steps"] for a, b in zip(after, before, strict=True))
+    return steps, round(100.0 * (1 - late / steps), 3) if steps else None
+
+
 def _rss_mib(pid: int) -> float:
     """Resident memory of `pid` and all its descendants [MiB]."""
     total_kib = 0
@@ -184,14 +194,13 @@ def bench_fleet(n_robots: int = FLEET_ROBOTS, window_s: float = FLEET_WINDOW_S) 
         rss = _rss_mib(proc.pid)
         running = sum(1 for r in http.get("/robots").json() if r["mission_id"] is not None)
         http.close()
-    steps = sum(a["steps"] - b["steps"] for a, b in zip(after, before, strict=True))
-    late = sum(a["late_steps"] - b["late_steps"] for a, b in zip(after, before, strict=True))
+    steps, on_time = periods_on_time(before, after)
     return {
         "fleet_robots": n_robots,
         "fleet_robots_running_at_end": running,
         "fleet_window_s": window_s,
         "fleet_control_periods": steps,
-        "fleet_on_time_pct": round(100.0 * (1 - late / steps), 3) if steps else None,
+        "fleet_on_time_pct": on_time,
         "fleet_telemetry_messages": len(lat_ms),
         "fleet_telemetry_latency_p50_ms": round(_pct(lat_ms, 50), 2),
         "fleet_telemetry_latency_p99_ms": round(_pct(lat_ms, 99), 2),

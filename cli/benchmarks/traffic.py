@@ -12,7 +12,7 @@ from typing import Any
 
 import httpx
 
-from cli.benchmarks.service import _rss_mib, _serve
+from cli.benchmarks.service import _rss_mib, _serve, periods_on_time
 
 OFFLINE_ROBOTS = 20
 OFFLINE_SIM_S = 120.0  # [s] of world time
@@ -107,13 +107,12 @@ def bench_crossing(n: int = CROSS_ROBOTS, window_s: float = CROSS_WINDOW_S) -> d
         after = http.get("/healthz").json()["workers"]
         rss = _rss_mib(proc.pid)
         http.close()
-    steps = sum(a["steps"] - b["steps"] for a, b in zip(after, before, strict=True))
-    late = sum(a["late_steps"] - b["late_steps"] for a, b in zip(after, before, strict=True))
+    steps, on_time = periods_on_time(before, after)
     return {
         "crossing_robots": n,
         "crossing_window_s": window_s,
         "crossing_control_periods": steps,
-        "crossing_on_time_pct": round(100.0 * (1 - late / steps), 3) if steps else None,
+        "crossing_on_time_pct": on_time,
         "crossing_robots_that_yielded": len(yielders),
         "crossing_most_yields_at_once": most,
         "crossing_rss_mib": round(rss, 1),

@@ -3,17 +3,11 @@
 from __future__ import annotations
 
 import math
-from typing import Literal
 
-from pydantic import Field, ValidationError, field_validator, model_validator
+from pydantic import Field, ValidationError, model_validator
 
-from service.schemas.common import MAX_DISTURBANCES, MAX_WAYPOINTS, PoseIn, RobotId, Strict
-from service.schemas.missions import (
-    DisturbanceIn,
-    WaypointFileIn,
-    not_too_long,
-    problems_of,
-)
+from service.schemas.common import PoseIn, RobotId, Strict
+from service.schemas.missions import MissionInFile, problems_of
 from sim.fleetrun import FleetMission, FleetRobot, FleetSpec
 from sim.params import RobotParams
 from sim.planning import PlanError
@@ -30,18 +24,10 @@ class FleetRobotIn(Strict):
     start: PoseIn
 
 
-class FleetMissionIn(Strict):
-    """A mission as POST /missions takes it: it starts where its robot stands then."""
+class FleetMissionIn(MissionInFile):
+    """A mission queued on `robot_id`: it starts where its robot stands then."""
 
     robot_id: RobotId
-    waypoints: list[WaypointFileIn] = Field(min_length=1, max_length=MAX_WAYPOINTS)
-    policy: Literal["asap", "deadline"] = "asap"
-    disturbances: list[DisturbanceIn] = Field(default_factory=list, max_length=MAX_DISTURBANCES)
-
-    @field_validator("waypoints")
-    @classmethod
-    def _not_too_long(cls, waypoints: list[WaypointFileIn]) -> list[WaypointFileIn]:
-        return not_too_long(waypoints)
 
 
 class FleetFile(Strict):

@@ -382,10 +382,9 @@ class WaypointFileIn(WaypointIn):
     theta: Radians = Field(0.0, description="[rad] heading at the waypoint")
 
 
-class MissionFile(Strict):
-    """An `ontime simulate` file: a mission as POST /missions takes it, from a given start."""
+class MissionInFile(Strict):
+    """A mission as POST /missions takes it, in an `ontime simulate` file."""
 
-    start: PoseIn
     waypoints: list[WaypointFileIn] = Field(min_length=1, max_length=MAX_WAYPOINTS)
     policy: Literal["asap", "deadline"] = "asap"
     disturbances: list[DisturbanceIn] = Field(default_factory=list, max_length=MAX_DISTURBANCES)
@@ -394,6 +393,12 @@ class MissionFile(Strict):
     @classmethod
     def _not_too_long(cls, waypoints: list[WaypointFileIn]) -> list[WaypointFileIn]:
         return not_too_long(waypoints)
+
+
+class MissionFile(MissionInFile):
+    """An `ontime simulate` file: one mission, from a given start."""
+
+    start: PoseIn
 
 
 def _where(loc: tuple[int | str, ...]) -> str:

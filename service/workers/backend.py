@@ -13,7 +13,13 @@ from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
 from typing import TYPE_CHECKING, Protocol
 
-from service.workers.protocol import Checkpoint, ObstaclesChanged, Record, TrafficOrder
+from service.workers.protocol import (
+    Checkpoint,
+    ObstaclesChanged,
+    Record,
+    TrafficOrder,
+    WorldShared,
+)
 
 if TYPE_CHECKING:
     from sim.fabmap import FabMap
@@ -144,6 +150,18 @@ class WorkerBackend(Protocol):
         ...
 
     def status(self) -> list[WorkerStatus]: ...
+
+
+def world_for(
+    placement: Placement,
+    index: int,
+    states: tuple[RobotState, ...],
+    orders: Mapping[str, TrafficOrder],
+) -> WorldShared:
+    """What worker `index` is told of the shared world: the others' robots, its own orders."""
+    mine = tuple(o for rid, o in orders.items() if placement.worker_of(rid) == index)
+    others = tuple(s for s in states if placement.worker_of(s.id) != index)
+    return WorldShared(others, mine)
 
 
 class Placement:

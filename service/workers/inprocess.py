@@ -14,6 +14,7 @@ from service.workers.backend import (
     SimBackend,
     WorkerRestart,
     WorkerStatus,
+    world_for,
 )
 from service.workers.process import Worker, WorkerConfig
 from service.workers.protocol import (
@@ -28,7 +29,6 @@ from service.workers.protocol import (
     StartMission,
     Stop,
     TrafficOrder,
-    WorldShared,
 )
 
 if TYPE_CHECKING:
@@ -128,11 +128,7 @@ class InProcessBackend:
         self, states: tuple[RobotState, ...], orders: Mapping[str, TrafficOrder]
     ) -> None:
         for slot in self._slots:
-            mine = tuple(
-                o for rid, o in orders.items() if self._placement.worker_of(rid) == slot.index
-            )
-            others = tuple(s for s in states if self._placement.worker_of(s.id) != slot.index)
-            slot.inbox.append(WorldShared(others, mine))
+            slot.inbox.append(world_for(self._placement, slot.index, states, orders))
 
     def status(self) -> list[WorkerStatus]:
         return [

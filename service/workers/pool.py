@@ -20,6 +20,7 @@ from service.workers.backend import (
     SimBackend,
     WorkerRestart,
     WorkerStatus,
+    world_for,
 )
 from service.workers.process import WorkerConfig, worker_main
 from service.workers.protocol import (
@@ -36,7 +37,6 @@ from service.workers.protocol import (
     StatsRec,
     Stop,
     TrafficOrder,
-    WorldShared,
 )
 
 if TYPE_CHECKING:
@@ -151,11 +151,7 @@ class WorkerPool:
         self, states: tuple[RobotState, ...], orders: Mapping[str, TrafficOrder]
     ) -> None:
         for w in self._workers:
-            mine = tuple(
-                o for rid, o in orders.items() if self._placement.worker_of(rid) == w.index
-            )
-            others = tuple(s for s in states if self._placement.worker_of(s.id) != w.index)
-            self._send(w.index, WorldShared(others, mine))
+            self._send(w.index, world_for(self._placement, w.index, states, orders))
 
     def status(self) -> list[WorkerStatus]:
         return [

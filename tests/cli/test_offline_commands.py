@@ -146,3 +146,66 @@ def test_a_missing_file_and_an_unknown_map(tmp_path: Path) -> None:
     f.write_text(json.dumps(mission_to_dict(paper_mission(1))))
     done = ontime("simulate", str(f), "--map", "atlantis")
     assert done.returncode == 2 and "paper" in done.stderr and "Traceback" not in done.stderr
+
+
+def _wp(x: float, y: float, d: float) -> dict[str, float]:
+    return {"x": x, "y": y, "theta": 0.0, "duration_s": d}
+
+
+def test_a_fleet_file_runs_its_robots_in_one_world(tmp_path: Path) -> None:
+    """The README's fleet file: b goes through the narrow aisle first, a waits for it."""
+    fleet = {
+        "robots": [
+            {"id": "a", "start": {"x": 50, "y": 56, "theta": 0}},
+            {"id": "b", "start": {"x": 96, "y": -1, "theta": 0}},
+        ],
+        "missions": [
+            {"robot_id": "a", "waypoints": [_wp(50, 50, 15), _wp(90, 0, 85), _wp(90, -8, 15)]},
+            {"robot_id": "b", "waypoints": [_wp(90, 0, 15), _wp(50, 50, 70), _wp(44, 56, 15)]},
+        ],
+    }
+    f = tmp_path / "fleet.json"
+    f.write_text(json.dumps(fleet))
+    done = ontime("simulate", str(f), "--json")
+    assert done.returncode == 0, done.stderr
+    out = json.loads(done.stdout)
+    assert set(out) == {"robots", "min_clearance_m", "collisions", "deadlocks"}
+    assert out["collisions"] == [] and out["deadlocks"] == [] and out["min_clearance_m"] > 0
+    a, b = out["robots"]["a"], out["robots"]["b"]
+    assert set(a) == {"final_lateness_s", "missions", "delays", "timeline"}
+    assert b["final_lateness_s"] == 0.0 and a["final_lateness_s"] > 5
+    assert {d["cause"] for d in a["delays"]} == {"robot:b"}
+    assert sum(d["lateness_share_s"] for d in a["delays"]) == pytest.approx(a["final_lateness_s"])
+
+
+@pytest.mark.parametrize(
+    ("fleet", "message"),
+    [
+        ({"robots": []}, "robots: List should have at least 1 item"),
+        (
+            {"robots": [{"id": "a", "start": {"x": 0, "y": 0}}],
+             "missions": [{"robot_id": "z", "waypoints": [_wp(10, 0, 30)]}]},
+            "'z' is not among the robots",
+        ),
+        (
+            {"robots": [{"id": "a", "start": {"x": 0, "y": 0}},
+                        {"id": "b", "start": {"x": 0.5, "y": 0}}]},
+            "start 0.50 m apart",
+        ),
+        (
+            {"robots": [{"id": "a", "start": {"x": 0, "y": 0}},
+                        {"id": "a", "start": {"x": 9, "y": 0}}]},
+            "given twice",
+        ),
+        ({"robots": [{"id": "a", "start": {"x": 50, "y": 24}}]}, "inside a fixture"),
+    ],
+)  # fmt: skip
+def test_a_bad_fleet_file_gets_a_message_and_status_2(
+    tmp_path: Path, fleet: dict, message: str
+) -> None:
+    f = tmp_path / "bad.json"
+    f.write_text(json.dumps(fleet))
+    done = ontime("simulate", str(f))
+    assert done.returncode == 2, done.stdout
+    assert message in done.stderr, done.stderr
+    assert "Traceback" not in done.stderr
