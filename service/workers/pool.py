@@ -56,6 +56,9 @@ _PRELOAD = [
 ]
 
 
+READER_JOIN_S = 2.0  # [s] a stop waits this long for a reader to see the pipe's end
+
+
 @dataclass(eq=False)
 class WorkerHandle:
     """The API side of one worker process (one generation of it)."""
@@ -68,6 +71,7 @@ class WorkerHandle:
     commands: queue.SimpleQueue[Command | None]
     stats: StatsRec = field(default_factory=lambda: StatsRec(0, 0))
     alive: bool = True
+    reader: threading.Thread | None = None  # hands its records to the loop
 
     @property
     def pid(self) -> int | None:
@@ -184,6 +188,10 @@ class WorkerPool:
                 w.process.kill()
                 w.process.join(1.0)
             w.alive = False
+            # the process is gone, so its reader sees the end of the pipe: let it finish
+            # before the pipe is closed under it
+            if w.reader is not None:
+                w.reader.join(READER_JOIN_S)
             for conn in (w.cmd_conn, w.out_conn):
                 with contextlib.suppress(OSError):
                     conn.close()
@@ -225,9 +233,10 @@ class WorkerPool:
         threading.Thread(
             target=self._send_loop, args=(handle,), name=f"ontime-send-{index}", daemon=True
         ).start()
-        threading.Thread(
+        handle.reader = threading.Thread(
             target=self._read_loop, args=(handle,), name=f"ontime-read-{index}", daemon=True
-        ).start()
+        )
+        handle.reader.start()
         return handle
 
     def _restart(self, index: int) -> WorkerHandle:
@@ -295,6 +304,10 @@ class WorkerPool:
                 batch = w.out_conn.recv()
             except (EOFError, OSError):
                 break
+            except TypeError:
+                if w.out_conn.closed:  # closed under it, by a stop that could not wait
+                    break
+                raise
             self._call(self._on_batch, w, batch)
         w.alive = False
         w.process.join(1.0)
