@@ -199,3 +199,44 @@ def lateral_clearance(
         return CLEARANCE_CAP_M
     gap = float(np.maximum(lo[beyond] - e_ref, 0.0).min())
     return min(gap, CLEARANCE_CAP_M)
+
+
+def lateral_clearances(
+    fab_map: FabMap,
+    origin: Sequence[float],
+    path_dir_rad: float,
+    s_from_m: FloatArray,
+    s_to_m: FloatArray,
+    e_from_m: float,
+    side: int,
+) -> FloatArray:
+    """`lateral_clearance` for many windows [s_from_m[k], s_to_m[k]] of one path at once
+    (the same exact clipping, batched; the forecast asks it of every metre of a route)."""
+    if side not in (1, -1):
+        raise ValueError(f"side must be +1 (left) or -1 (right); got {side!r}")
+    s_lo = np.asarray(s_from_m, dtype=float)[:, None, None]  # (S, 1, 1)
+    s_hi = np.asarray(s_to_m, dtype=float)[:, None, None]
+    ox, oy = float(origin[0]), float(origin[1])
+    rects = fab_map.rects
+    local = np.array(CORNER_SIGNS)[None, :, :] * rects.half_sizes[:, None, :]
+    c, s = rects.cos_yaw[:, None], rects.sin_yaw[:, None]
+    wx = rects.centers[:, 0:1] + c * local[..., 0] - s * local[..., 1] - ox
+    wy = rects.centers[:, 1:2] + s * local[..., 0] + c * local[..., 1] - oy
+    ch, sh = math.cos(path_dir_rad), math.sin(path_dir_rad)
+    ps = (ch * wx + sh * wy)[None]  # (1, M, 4)
+    pe = (side * (-sh * wx + ch * wy))[None]
+    e_ref = side * e_from_m
+    inside = (ps >= s_lo) & (ps <= s_hi)
+    lo = np.where(inside, pe, np.inf).min(axis=2)
+    hi = np.where(inside, pe, -np.inf).max(axis=2)
+    ps1, pe1 = np.roll(ps, -1, axis=2), np.roll(pe, -1, axis=2)
+    ds = ps1 - ps
+    for line in (s_lo, s_hi):
+        crosses = ((ps - line) * (ps1 - line) <= 0.0) & (ds != 0.0)
+        t = np.divide(line - ps, ds, out=np.zeros(np.broadcast(line, ds).shape), where=ds != 0.0)
+        e_cross = pe + t * (pe1 - pe)
+        lo = np.minimum(lo, np.where(crosses, e_cross, np.inf).min(axis=2))
+        hi = np.maximum(hi, np.where(crosses, e_cross, -np.inf).max(axis=2))
+    beyond = hi > e_ref  # (S, M)
+    gap: FloatArray = np.where(beyond, np.maximum(lo - e_ref, 0.0), CLEARANCE_CAP_M).min(axis=1)
+    return np.minimum(gap, CLEARANCE_CAP_M)

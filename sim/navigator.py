@@ -213,6 +213,8 @@ class Navigator:
                     "speed_mps": round(v, 4),
                     "stop_in_m": round(stop.s_end - s, 4),
                     "cause": enc.cause,
+                    "x": round(lp.start.x + ux * s, 3),  # where the robot was: the
+                    "y": round(lp.start.y + uy * s, 3),  # obstacle model's place of it
                 },
             )
         )
