@@ -193,6 +193,97 @@ def _bypass_here(
     return out
 
 
+@dataclass(slots=True)
+class _Walk:
+    """Every draw of one mission, walked leg by leg: leg j restarted from (s_r, v_r) at
+    time t_r (mission time)."""
+
+    plan: MissionPlan
+    config: SimConfig
+    t_r: np.ndarray
+    s_r: np.ndarray
+    v_r: np.ndarray
+
+    def meet(
+        self,
+        j: int,
+        leg: _Leg,
+        r: np.ndarray,
+        s_at: np.ndarray,
+        t_plan: np.ndarray,
+        blocking: np.ndarray,
+        bypass: np.ndarray,
+    ) -> None:
+        """Draws `r` (distinct) each meet one obstacle stepping in at `s_at` along leg j
+        (planned there at `t_plan`), staying `blocking` s; bypassed where `bypass`."""
+        nav = self.config.nav
+        lim = self.plan.max_limits
+        stop_dur, stop_pos, stop_vel = _stop_tables(self.config.rec, nav, AHEAD_M)
+        d_stop = AHEAD_M - nav.protection_m
+        s_b = np.maximum(s_at, self.s_r[r])
+        t_fast, v_fast = _fast(self.s_r[r], self.v_r[r], leg.length, s_b, lim)
+        on_plan = t_plan >= self.t_r[r] + t_fast
+        arrive = np.where(on_plan, t_plan, self.t_r[r] + t_fast)
+        v_plan = np.interp(t_plan, *_plan_speed(self.plan.legs[j]))
+        v = np.where(on_plan, v_plan, v_fast)
+        vi = np.clip(np.rint(v / (_STOP_V[1] - _STOP_V[0])), 0, len(_STOP_V) - 1).astype(int)
+        t_stop = stop_dur[vi]
+        stopped = blocking >= t_stop
+        ti = np.clip(np.rint(blocking / (_STOP_T[1] - _STOP_T[0])), 0, len(_STOP_T) - 1)
+        ti = ti.astype(int)
+        wait_t = np.where(stopped, arrive + blocking + nav.clear_s, arrive + blocking)
+        wait_s = np.where(stopped, s_b + d_stop, s_b + stop_pos[vi, ti])
+        wait_v = np.where(stopped, 0.0, stop_vel[vi, ti])
+        self.t_r[r] = np.where(bypass, arrive + t_stop + BYPASS_S, wait_t)
+        self.s_r[r] = np.minimum(np.where(bypass, s_b + d_stop + BYPASS_M, wait_s), leg.length)
+        self.v_r[r] = np.where(bypass, 0.0, wait_v)
+
+    def end_leg(self, leg: _Leg) -> None:
+        """The leg ends on plan, or as soon as the max limits allow from the last restart."""
+        n = len(self.t_r)
+        t_end, _ = _fast(
+            self.s_r, self.v_r, leg.length, np.full(n, leg.length), self.plan.max_limits
+        )
+        self.t_r = np.maximum(leg.planned_end, self.t_r + t_end)
+        self.s_r = np.zeros(n)
+        self.v_r = np.zeros(n)
+
+
+def _start(
+    plan: MissionPlan,
+    config: SimConfig,
+    n: int,
+    start_delay_s: float | np.ndarray,
+    progress: Progress | None,
+) -> tuple[int, _Walk]:
+    if progress is None:
+        delay = np.broadcast_to(np.asarray(start_delay_s, dtype=float), (n,))
+        t_r = plan.legs[0].planned_start_s + delay
+        return 0, _Walk(plan, config, t_r.astype(float), np.zeros(n), np.zeros(n))
+    if not 0 <= progress.leg < len(plan.legs):
+        raise ValueError(f"progress.leg {progress.leg} is not a leg of this plan")
+    return progress.leg, _Walk(
+        plan,
+        config,
+        np.full(n, progress.tau_s),
+        np.full(n, progress.s_m),
+        np.full(n, max(progress.v_mps, 0.0)),
+    )
+
+
+def _result(walk: _Walk, deadline_s: float) -> Forecast:
+    lateness = np.maximum(walk.t_r - deadline_s, 0.0)
+    p50, p90 = np.quantile(lateness, (0.5, 0.9))
+    return Forecast(
+        p_late=float(np.mean(lateness > ON_TIME_TOLERANCE_S)),
+        lateness_p50_s=float(p50),
+        lateness_p90_s=float(p90),
+        samples=len(lateness),
+        end_s=walk.t_r,
+        lateness_s=lateness,
+    )
+
+
 def forecast(
     plan: MissionPlan,
     fab_map: FabMap,
@@ -215,94 +306,81 @@ def forecast(
     if samples < 1:
         raise ValueError(f"samples must be at least 1; got {samples}")
     config = config or SimConfig()
-    nav = config.nav
-    lim = plan.max_limits
     rng = np.random.default_rng(seed)
-    deadline = plan.deadline_s if deadline_s is None else deadline_s
     legs = [_leg_bins(leg, fab_map, config, theta0) for leg in plan.legs]
-    stop_dur, stop_pos, stop_vel = _stop_tables(config.rec, nav, AHEAD_M)
-    d_stop = AHEAD_M - nav.protection_m
-
-    # Where every draw stands: leg j, restarted at (s_r, v_r) at time t_r.
-    n = samples
-    if progress is None:
-        first = 0
-        t_r = plan.legs[0].planned_start_s + np.broadcast_to(
-            np.asarray(start_delay_s, dtype=float), (n,)
-        ).astype(float)
-        s_r = np.zeros(n)
-        v_r = np.zeros(n)
-    else:
-        first = progress.leg
-        t_r = np.full(n, progress.tau_s)
-        s_r = np.full(n, progress.s_m)
-        v_r = np.full(n, max(progress.v_mps, 0.0))
-
-    # The obstacles of every draw, leg by leg: which bins they step into.
+    first, walk = _start(plan, config, samples, start_delay_s, progress)
     route_zones = sorted({z for leg in legs[first:] for z in leg.zone_bin})
     zone_models = {z: model.of(z) for z in route_zones}
-    rates = {z: zone_models[z].draw_rates(rng, n) for z in route_zones}
-
+    rates = {z: zone_models[z].draw_rates(rng, samples) for z in route_zones}
     for j in range(first, len(legs)):
         leg = legs[j]
-        zone_of_bin = leg.zone_bin
-        lam = np.empty((n, len(leg.s_bin)))
-        for k, z in enumerate(zone_of_bin):
+        lam = np.empty((samples, len(leg.s_bin)))
+        for k, z in enumerate(leg.zone_bin):
             lam[:, k] = rates[z] * leg.ds_bin[k]
         hit = rng.random(lam.shape) < -np.expm1(-lam)  # P(at least one) in each bin
         if j == first:
-            hit &= leg.s_bin[None, :] > s_r[:, None]
+            hit &= leg.s_bin[None, :] > walk.s_r[:, None]
         hit &= leg.bypass_bin[None, :] >= 0
-        rows, bins = np.nonzero(hit)
+        rows, bins = np.nonzero(hit)  # row-major: each draw's obstacles in order along the leg
         blocking = np.empty(len(rows))
-        for z in sorted({zone_of_bin[b] for b in bins}):
-            mask = np.array([zone_of_bin[b] == z for b in bins], dtype=bool)
+        zone_of = np.array(leg.zone_bin)[bins] if len(bins) else np.empty(0, dtype=str)
+        for z in sorted(set(zone_of.tolist())):
+            mask = zone_of == z
             blocking[mask] = zone_models[z].draw_blocking(rng, int(mask.sum()))
-        # Meet them in order along the leg; np.nonzero gives row-major order already.
-        order = np.lexsort((bins, rows))
-        rows, bins, blocking = rows[order], bins[order], blocking[order]
         rank = np.zeros(len(rows), dtype=int)
         if len(rows):
             starts = np.r_[0, np.flatnonzero(np.diff(rows)) + 1]
-            counts = np.diff(np.r_[starts, len(rows)])
-            rank = np.arange(len(rows)) - np.repeat(starts, counts)
+            rank = np.arange(len(rows)) - np.repeat(starts, np.diff(np.r_[starts, len(rows)]))
         for k in range(int(rank.max(initial=-1)) + 1):
             sel = rank == k
-            r, b, blk = rows[sel], bins[sel], blocking[sel]
-            s_b = np.maximum(leg.s_bin[b], s_r[r])
-            t_fast, v_fast = _fast(s_r[r], v_r[r], leg.length, s_b, lim)
-            on_plan = leg.t_bin[b] >= t_r[r] + t_fast
-            arrive = np.where(on_plan, leg.t_bin[b], t_r[r] + t_fast)
-            v_plan = np.interp(leg.t_bin[b], *_plan_speed(plan.legs[j]))
-            v = np.where(on_plan, v_plan, v_fast)
-            vi = np.clip(np.rint(v / (_STOP_V[1] - _STOP_V[0])), 0, len(_STOP_V) - 1).astype(int)
-            t_stop = stop_dur[vi]
-            stopped = blk >= t_stop
-            ti = np.clip(np.rint(blk / (_STOP_T[1] - _STOP_T[0])), 0, len(_STOP_T) - 1)
-            ti = ti.astype(int)
-            bypass = leg.bypass_bin[b] == 1
-            wait_t = np.where(stopped, arrive + blk + nav.clear_s, arrive + blk)
-            wait_s = np.where(stopped, s_b + d_stop, s_b + stop_pos[vi, ti])
-            wait_v = np.where(stopped, 0.0, stop_vel[vi, ti])
-            t_r[r] = np.where(bypass, arrive + t_stop + BYPASS_S, wait_t)
-            s_r[r] = np.minimum(np.where(bypass, s_b + d_stop + BYPASS_M, wait_s), leg.length)
-            v_r[r] = np.where(bypass, 0.0, wait_v)
-        # The leg ends on plan, or as soon as the max limits allow from the last restart.
-        t_end, _ = _fast(s_r, v_r, leg.length, np.full(n, leg.length), lim)
-        t_r = np.maximum(leg.planned_end, t_r + t_end)
-        s_r = np.zeros(n)
-        v_r = np.zeros(n)
+            b = bins[sel]
+            walk.meet(
+                j, leg, rows[sel], leg.s_bin[b], leg.t_bin[b], blocking[sel],
+                leg.bypass_bin[b] == 1,
+            )  # fmt: skip
+        walk.end_leg(leg)
+    return _result(walk, plan.deadline_s if deadline_s is None else deadline_s)
 
-    lateness = np.maximum(t_r - deadline, 0.0)
-    p50, p90 = np.quantile(lateness, (0.5, 0.9))
-    return Forecast(
-        p_late=float(np.mean(lateness > ON_TIME_TOLERANCE_S)),
-        lateness_p50_s=float(p50),
-        lateness_p90_s=float(p90),
-        samples=n,
-        end_s=t_r,
-        lateness_s=lateness,
-    )
+
+@dataclass(frozen=True, slots=True)
+class Met:
+    """One obstacle given rather than drawn: on leg `leg` (0-based), stepping in when the
+    robot is `s_m` along it, staying `blocking_s`."""
+
+    leg: int
+    s_m: float
+    blocking_s: float
+
+
+def lateness_with(
+    plan: MissionPlan,
+    fab_map: FabMap,
+    met: list[Met],
+    *,
+    deadline_s: float | None = None,
+    config: SimConfig | None = None,
+    theta0: float = 0.0,
+) -> float:
+    """[s] The surrogate's lateness of `plan` with exactly the obstacles `met` (the check of
+    the surrogate against the full simulation, one case at a time)."""
+    config = config or SimConfig()
+    legs = [_leg_bins(leg, fab_map, config, theta0) for leg in plan.legs]
+    _, walk = _start(plan, config, 1, 0.0, None)
+    for j, leg in enumerate(legs):
+        lp = plan.legs[j]
+        half_along, half_across = half_extents(config.robot, lp.heading_rad, theta0)
+        for m in sorted((m for m in met if m.leg == j), key=lambda m: m.s_m):
+            at = np.array([m.s_m])
+            here = _bypass_here(lp, fab_map, config.nav, at, half_along, half_across)
+            if here[0] < 0:
+                continue
+            walk.meet(
+                j, leg, np.array([0]), at, np.array([lp.profile.time_at(m.s_m)]),
+                np.array([m.blocking_s]), here == 1,
+            )  # fmt: skip
+        walk.end_leg(leg)
+    deadline = plan.deadline_s if deadline_s is None else deadline_s
+    return float(max(walk.t_r[0] - deadline, 0.0))
 
 
 @lru_cache(maxsize=256)
