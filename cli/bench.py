@@ -10,6 +10,7 @@ import os
 import platform
 import sys
 from datetime import UTC, datetime
+from pathlib import Path
 from typing import Any
 
 # section name -> (module, function); a section whose module is not there is skipped
@@ -20,7 +21,9 @@ SECTIONS = {
     "web": ("cli.benchmarks.dashboard", "bench_dashboard"),
     "pipe": ("cli.benchmarks.pipe", "bench_pipe"),
     "traffic": ("cli.benchmarks.traffic", "bench_traffic"),
+    "forecast": ("cli.benchmarks.forecast", "bench_forecast"),
 }
+DRAWS = frozenset({"forecast"})  # sections that draw a figure into --out
 
 
 def add_parser(sub: Any) -> None:
@@ -30,6 +33,9 @@ def add_parser(sub: Any) -> None:
     p.add_argument("--json", action="store_true", help="print one JSON object")
     p.add_argument(
         "--only", choices=sorted(SECTIONS), action="append", help="run only this section"
+    )
+    p.add_argument(
+        "--out", type=Path, help="directory for the figures of the sections that draw one"
     )
     p.add_argument(
         "--profile-step",
@@ -67,7 +73,8 @@ def run(args: argparse.Namespace) -> int:
         print(f"running {name} ...", file=sys.stderr, flush=True)
         # what a section's libraries print (viser's banner) must not mix into the figures
         with contextlib.redirect_stdout(sys.stderr):
-            out[name] = getattr(mod, fn)()
+            kwargs = {"out": args.out} if name in DRAWS and args.out is not None else {}
+            out[name] = getattr(mod, fn)(**kwargs)
     if args.json:
         json.dump(out, sys.stdout)
         print()

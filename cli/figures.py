@@ -4,6 +4,7 @@ from __future__ import annotations
 
 from collections.abc import Sequence
 from pathlib import Path
+from typing import Any
 
 import matplotlib
 
@@ -158,6 +159,51 @@ def fleet_figure(result: FleetResult, fab_map: FabMap, out: Path) -> Path:
     am.set_title("Margins (shaded: yielding)")
     am.legend(fontsize=7, ncol=2)
     return _save(fig, out / "fleet.png")
+
+
+def reliability_figure(
+    bins: Sequence[Sequence[float]],
+    p_late: Sequence[float],
+    figures: dict[str, Any],
+    out: Path,
+    min_n: int = 30,
+) -> Path:
+    """The forecast's reliability diagram: observed frequency of lateness against the
+    forecast P(late) per bin (the diagonal is perfect calibration, the band is +-0.1), and
+    how the forecasts spread (the histogram below)."""
+    out.mkdir(parents=True, exist_ok=True)
+    fig, (ax, hx) = plt.subplots(
+        2, 1, figsize=(6.4, 7.2), gridspec_kw={"height_ratios": [3, 1]}, sharex=True
+    )
+    ax.fill_between([0, 1], [-0.1, 0.9], [0.1, 1.1], color="0.9", label="within 0.1")
+    ax.plot([0, 1], [0, 1], color="0.5", lw=1, ls="--", label="perfect calibration")
+    xs = [b[2] for b in bins]
+    ys = [b[3] for b in bins]
+    ax.plot(xs, ys, "-", color="tab:blue", lw=1)
+    judged = [b for b in bins if b[4] >= min_n]
+    small = [b for b in bins if b[4] < min_n]
+    ax.scatter([b[2] for b in judged], [b[3] for b in judged], color="tab:blue", zorder=3,
+               label=f"forecast vs full simulation (bins of {min_n}+ missions)")  # fmt: skip
+    ax.scatter([b[2] for b in small], [b[3] for b in small], facecolors="white", zorder=3,
+               edgecolors="tab:blue", label=f"bins of fewer than {min_n}: not judged")  # fmt: skip
+    for b in bins:
+        ax.annotate(f"n={int(b[4])}", (b[2], b[3]), textcoords="offset points", xytext=(6, -10),
+                    fontsize=8)  # fmt: skip
+    base = figures["late_share"]
+    ax.axhline(base, color="tab:orange", lw=1, ls=":", label=f"climatology ({base:.2f})")
+    ax.set_xlim(0, 1)
+    ax.set_ylim(0, 1)
+    ax.set_ylabel("observed share late")
+    ax.set_title(
+        f"{figures['missions']} missions, paper map: Brier {figures['brier']:.3f}, "
+        f"climatology {figures['brier_climatology']:.3f}, skill {figures['brier_skill']:.2f}",
+        fontsize=10,
+    )
+    ax.legend(loc="upper left", fontsize=8)
+    hx.hist(list(p_late), bins=20, range=(0, 1), color="tab:blue", alpha=0.7)
+    hx.set_xlabel("forecast P(late)")
+    hx.set_ylabel("missions")
+    return _save(fig, out / "forecast-reliability.png")
 
 
 def all_figures(runs: Runs, fab_map: FabMap, out: Path) -> list[Path]:

@@ -21,7 +21,7 @@ forecasts are calibrated against it.
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from functools import lru_cache
 
 import numpy as np
@@ -196,13 +196,18 @@ def _bypass_here(
 @dataclass(slots=True)
 class _Walk:
     """Every draw of one mission, walked leg by leg: leg j restarted from (s_r, v_r) at
-    time t_r (mission time)."""
+    time t_r (mission time); `held`: when the robot came to the obstacle it last waited
+    for (NaN when the last one was bypassed, or none was met on this leg yet)."""
 
     plan: MissionPlan
     config: SimConfig
     t_r: np.ndarray
     s_r: np.ndarray
     v_r: np.ndarray
+    held: np.ndarray = field(default_factory=lambda: np.empty(0))
+
+    def __post_init__(self) -> None:
+        self.held = np.full(len(self.t_r), np.nan)
 
     def meet(
         self,
@@ -215,12 +220,25 @@ class _Walk:
         bypass: np.ndarray,
     ) -> None:
         """Draws `r` (distinct) each meet one obstacle stepping in at `s_at` along leg j
-        (planned there at `t_plan`), staying `blocking` s; bypassed where `bypass`."""
+        (planned there at `t_plan`), staying `blocking` s; bypassed where `bypass`.
+
+        One that steps in while the robot still deals with the one before, short of where
+        it went on from, joins that one: a bypass passes both, a wait lasts until both left."""
         nav = self.config.nav
+        inside = s_at < self.s_r[r]
+        if inside.any():
+            ri, held = r[inside], self.held[r[inside]]
+            waited = ~np.isnan(held)
+            self.t_r[ri[waited]] = np.maximum(
+                self.t_r[ri[waited]], held[waited] + blocking[inside][waited] + nav.clear_s
+            )
+            keep = ~inside
+            r, s_at, t_plan = r[keep], s_at[keep], t_plan[keep]
+            blocking, bypass = blocking[keep], bypass[keep]
         lim = self.plan.max_limits
         stop_dur, stop_pos, stop_vel = _stop_tables(self.config.rec, nav, AHEAD_M)
         d_stop = AHEAD_M - nav.protection_m
-        s_b = np.maximum(s_at, self.s_r[r])
+        s_b = s_at
         t_fast, v_fast = _fast(self.s_r[r], self.v_r[r], leg.length, s_b, lim)
         on_plan = t_plan >= self.t_r[r] + t_fast
         arrive = np.where(on_plan, t_plan, self.t_r[r] + t_fast)
@@ -229,6 +247,7 @@ class _Walk:
         vi = np.clip(np.rint(v / (_STOP_V[1] - _STOP_V[0])), 0, len(_STOP_V) - 1).astype(int)
         t_stop = stop_dur[vi]
         stopped = blocking >= t_stop
+        bypass = bypass & stopped  # one that leaves before the robot is at rest is not passed
         ti = np.clip(np.rint(blocking / (_STOP_T[1] - _STOP_T[0])), 0, len(_STOP_T) - 1)
         ti = ti.astype(int)
         wait_t = np.where(stopped, arrive + blocking + nav.clear_s, arrive + blocking)
@@ -237,6 +256,7 @@ class _Walk:
         self.t_r[r] = np.where(bypass, arrive + t_stop + BYPASS_S, wait_t)
         self.s_r[r] = np.minimum(np.where(bypass, s_b + d_stop + BYPASS_M, wait_s), leg.length)
         self.v_r[r] = np.where(bypass, 0.0, wait_v)
+        self.held[r] = np.where(bypass, np.nan, arrive)
 
     def end_leg(self, leg: _Leg) -> None:
         """The leg ends on plan, or as soon as the max limits allow from the last restart."""
@@ -247,6 +267,7 @@ class _Walk:
         self.t_r = np.maximum(leg.planned_end, self.t_r + t_end)
         self.s_r = np.zeros(n)
         self.v_r = np.zeros(n)
+        self.held = np.full(n, np.nan)
 
 
 def _start(
@@ -312,6 +333,7 @@ def forecast(
     route_zones = sorted({z for leg in legs[first:] for z in leg.zone_bin})
     zone_models = {z: model.of(z) for z in route_zones}
     rates = {z: zone_models[z].draw_rates(rng, samples) for z in route_zones}
+    carried: np.ndarray = np.zeros(samples, dtype=bool)
     for j in range(first, len(legs)):
         leg = legs[j]
         lam = np.empty((samples, len(leg.s_bin)))
@@ -320,6 +342,10 @@ def forecast(
         hit = rng.random(lam.shape) < -np.expm1(-lam)  # P(at least one) in each bin
         if j == first:
             hit &= leg.s_bin[None, :] > walk.s_r[:, None]
+        hit[:, 0] |= carried
+        # One that steps in when the waypoint is closer than AHEAD_M stands on the next
+        # leg's path (placed ahead along the route): met as that leg starts.
+        carried = np.asarray((hit & (leg.bypass_bin[None, :] < 0)).any(axis=1), dtype=bool)
         hit &= leg.bypass_bin[None, :] >= 0
         rows, bins = np.nonzero(hit)  # row-major: each draw's obstacles in order along the leg
         blocking = np.empty(len(rows))
@@ -366,13 +392,17 @@ def lateness_with(
     config = config or SimConfig()
     legs = [_leg_bins(leg, fab_map, config, theta0) for leg in plan.legs]
     _, walk = _start(plan, config, 1, 0.0, None)
+    carried: list[Met] = []
     for j, leg in enumerate(legs):
         lp = plan.legs[j]
         half_along, half_across = half_extents(config.robot, lp.heading_rad, theta0)
-        for m in sorted((m for m in met if m.leg == j), key=lambda m: m.s_m):
+        mine = [Met(j, 0.0, m.blocking_s) for m in carried]
+        carried = []
+        for m in [*mine, *sorted((m for m in met if m.leg == j), key=lambda m: m.s_m)]:
             at = np.array([m.s_m])
             here = _bypass_here(lp, fab_map, config.nav, at, half_along, half_across)
             if here[0] < 0:
+                carried.append(m)
                 continue
             walk.meet(
                 j, leg, np.array([0]), at, np.array([lp.profile.time_at(m.s_m)]),

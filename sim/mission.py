@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass, field
 from typing import Any
 
@@ -59,14 +60,29 @@ class MissionRun:
     def running(self) -> bool:
         return self.status == "running"
 
-    def due_disturbances(self, tau: float) -> list[tuple[int, Disturbance]]:
-        """The scripted disturbances due by mission time `tau`, taken off the pending list."""
-        due: list[tuple[int, Disturbance]] = []
+    def due_disturbances(self, tau: float, route_m: float = 0.0) -> list[tuple[int, Disturbance]]:
+        """The scripted disturbances due by mission time `tau` with the robot `route_m`
+        along its route, taken off the pending list (which is in `at_s` order)."""
         if not self.pending or self.pending[0][1].at_s > tau + 1e-9:
-            return due
-        while self.pending and self.pending[0][1].at_s <= tau + 1e-9:
-            due.append(self.pending.pop(0))
+            return []
+        due = [
+            p
+            for p in self.pending
+            if p[1].at_s <= tau + 1e-9 and (p[1].at_m is None or p[1].at_m <= route_m + 1e-9)
+        ]
+        if due:
+            taken = {i for i, _ in due}
+            self.pending = [p for p in self.pending if p[0] not in taken]
         return due
+
+    def route_m(self, x: float, y: float) -> float:
+        """[m] how far along its route a robot at (x, y) is: the legs done, and its
+        projection on the current leg's line."""
+        lp = self.plan.legs[self.leg_i]
+        done = sum(leg.distance_m for leg in self.plan.legs[: self.leg_i])
+        ux, uy = math.cos(lp.heading_rad), math.sin(lp.heading_rad)
+        s = (x - lp.start.x) * ux + (y - lp.start.y) * uy
+        return done + min(max(s, 0.0), lp.distance_m)
 
     def lateness_s(self) -> float:
         """[s] final once ended, else predicted from the margin."""

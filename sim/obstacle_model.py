@@ -203,12 +203,25 @@ class ObstacleModel:
 
     @classmethod
     def known(
-        cls, grid: ZoneGrid, rate_per_m: float, blocking_median_s: float, blocking_sigma: float
+        cls,
+        grid: ZoneGrid,
+        rate_per_m: float | Mapping[str, float],
+        blocking_median_s: float,
+        blocking_sigma: float,
     ) -> ObstacleModel:
-        """A model that is sure of its every zone: the same known rate and log-normal
-        blocking time everywhere (for a forecast checked against that very distribution)."""
-        prior = Prior(rate_per_m, math.inf, blocking_median_s, blocking_sigma, math.inf)
-        return cls(grid, prior)
+        """A model that is sure of its every zone: a known rate (one for all zones, or one
+        per zone, 0 for a zone not named) and the same known log-normal blocking time (for
+        a forecast checked against that very distribution)."""
+
+        def sure(rate: float) -> Prior:
+            return Prior(rate, math.inf, blocking_median_s, blocking_sigma, math.inf)
+
+        if not isinstance(rate_per_m, Mapping):
+            return cls(grid, sure(rate_per_m))
+        model = cls(grid, sure(0.0))
+        for zone, rate in rate_per_m.items():
+            model._zones[zone] = ZoneModel(grid.zone(zone), sure(rate))
+        return model
 
     def of(self, zone: str) -> ZoneModel:
         found = self._zones.get(zone)

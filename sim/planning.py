@@ -131,7 +131,7 @@ def _check_disturbance(i: int, d: Disturbance, problems: list[LegProblem]) -> No
         _finite(getattr(d, name), f"{where}.{name}", problems, None)
         for name in ("at_s", "width_m", "depth_m", "offset_m", "yaw_rad")
     )
-    for name in ("lifetime_s", "ahead_m", "x", "y"):
+    for name in ("lifetime_s", "ahead_m", "x", "y", "at_m"):
         value = getattr(d, name)
         if value is not None:
             ok = _finite(value, f"{where}.{name}", problems, None) and ok
@@ -156,6 +156,10 @@ def _check_disturbance(i: int, d: Disturbance, problems: list[LegProblem]) -> No
     if placed_ahead == placed_at or (not placed_at and (d.x is not None or d.y is not None)):
         problems.append(
             LegProblem(None, where, f"{where} needs either ahead_m, or both x and y (not both)")
+        )
+    if d.at_m is not None and (d.at_m < 0 or d.ahead_m is None):
+        problems.append(
+            LegProblem(None, f"{where}.at_m", f"{where}.at_m must be >= 0 m, and goes with ahead_m")
         )
     if d.ahead_m is not None and not 0 <= d.ahead_m <= MAX_AHEAD_M:
         problems.append(

@@ -249,8 +249,9 @@ class RobotSim:
         tau = self._t - run.t0 if run else self._t
         running = run is not None and run.running
 
-        if run is not None and running:
-            for i, d in run.due_disturbances(tau):
+        if run is not None and running and run.pending:
+            x_est = self._est.x
+            for i, d in run.due_disturbances(tau, run.route_m(x_est[0], x_est[1])):
                 spawned.append(self._spawn(run, i, d, world_t_s))
 
         # measure and estimate

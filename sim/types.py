@@ -43,7 +43,8 @@ class Waypoint:
 
 @dataclass(frozen=True, slots=True)
 class Disturbance:
-    """An obstacle that steps in during a mission: at a place, or ahead of the robot.
+    """An obstacle that steps in during a mission (at `at_s`, or once the robot has come
+    `at_m` along its route): at a place, or ahead of the robot.
 
     With `ahead_m` the obstacle is centred on the robot's path, `ahead_m` metres ahead of
     the robot's front along the path (shifted `offset_m` to the left of it); otherwise it
@@ -59,6 +60,10 @@ class Disturbance:
     x: float | None = None  # [m]
     y: float | None = None  # [m]
     yaw_rad: float = 0.0  # [rad] orientation of its depth axis, with x and y
+    at_m: float | None = None
+    """[m] with ahead_m: it steps in once the robot has also come this far along its route
+    (the legs' lengths summed; at_s is then the earliest time): an obstacle of a place
+    rather than of a moment, as the forecast's obstacle model has them."""
 
 
 @dataclass(frozen=True, slots=True)

@@ -1,0 +1,200 @@
+"""How well the forecast is calibrated: random missions on the paper map, obstacles from a
+known distribution, each forecast against its own run through the full simulation."""
+
+from __future__ import annotations
+
+import itertools
+import math
+import os
+import random
+import time
+from concurrent.futures import ProcessPoolExecutor
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from sim.fabmap import FabMap, load_map
+from sim.forecast import AHEAD_M, OBSTACLE_M, ON_TIME_TOLERANCE_S, forecast
+from sim.obstacle_model import ObstacleModel
+from sim.planning import check_on_map, plan_mission
+from sim.profiles import REC, t_min
+from sim.types import Disturbance, MissionSpec, Pose, Waypoint
+from sim.zones import ZoneGrid
+
+MISSIONS = 500
+SAMPLES = 1000
+SEED = 13
+BUSY_SHARE = 0.15
+BUSY_RATE_PER_M = 1 / 3
+QUIET_RATE_PER_M = 1 / 1000
+"""[1/m] the known distribution: a zone is busy (people and carts cross it all the time:
+an obstacle every 3 m travelled) with probability 0.15, else quiet (one every km)..."""
+BLOCKING_MEDIAN_S = 12.0
+BLOCKING_SIGMA = 0.9
+"""...and stay a log-normal time: median 12 s, log standard deviation 0.9 (p90 38 s)."""
+SLACK = (1.0, 1.6)
+"""Each leg is planned at this many times its t_min at the recommended limits (uniform)."""
+BINS = 10  # reliability bins of width 0.1
+MIN_BIN_N = 30  # bins with fewer missions are shown but not judged
+
+
+@dataclass(frozen=True, slots=True)
+class Case:
+    index: int
+    spec: MissionSpec  # with the drawn obstacles as scripted disturbances
+
+
+def random_mission(fab_map: FabMap, rng: random.Random) -> MissionSpec:
+    """A feasible mission of 1-3 straight legs (5-60 m each, 120 m at most) between free
+    points of `fab_map`, each leg planned at `SLACK` times its t_min."""
+    xmin, ymin, xmax, ymax = fab_map.bounds
+
+    def free_point() -> tuple[float, float]:
+        while True:
+            x, y = rng.uniform(xmin + 2, xmax - 2), rng.uniform(ymin + 2, ymax - 2)
+            if fab_map.is_free(x, y, 0.9):
+                return x, y
+
+    while True:
+        chain = [free_point()]
+        for _ in range(rng.randint(1, 3)):
+            chain.append(free_point())
+        lengths = [math.dist(a, b) for a, b in itertools.pairwise(chain)]
+        if min(lengths) < 5.0 or max(lengths) > 60.0 or sum(lengths) > 120.0:
+            continue
+        wps = tuple(
+            Waypoint(x, y, 0.0, round(t_min(d, REC) * rng.uniform(*SLACK), 2))
+            for (x, y), d in zip(chain[1:], lengths, strict=True)
+        )
+        spec = MissionSpec(Pose(*chain[0], 0.0), wps)
+        if not check_on_map(spec, fab_map):
+            return spec
+
+
+def zone_rates(grid: ZoneGrid, seed: int = SEED) -> dict[str, float]:
+    """[1/m] each zone's rate in the known distribution (seeded: the same fab each time)."""
+    rng = random.Random(seed)
+    return {
+        z.id: BUSY_RATE_PER_M if rng.random() < BUSY_SHARE else QUIET_RATE_PER_M
+        for z in grid.zones()
+    }
+
+
+def with_obstacles(
+    spec: MissionSpec, grid: ZoneGrid, rates: dict[str, float], rng: np.random.Generator
+) -> MissionSpec:
+    """`spec` with obstacles from the known distribution: along the route a Poisson process
+    at each zone's rate; each steps in `AHEAD_M` ahead of the robot when the robot comes to
+    its place (`at_m`), and stays a log-normal blocking time."""
+    plan = plan_mission(spec)
+    found: list[Disturbance] = []
+    done = 0.0
+    for lp in plan.legs:
+        s0 = 0.0
+        for zone, metres in grid.segment_lengths(lp.start.x, lp.start.y, lp.end.x, lp.end.y):
+            count = rng.poisson(rates[zone] * metres)
+            for s in np.sort(rng.uniform(s0, s0 + metres, count)):
+                blocking = BLOCKING_MEDIAN_S * math.exp(BLOCKING_SIGMA * rng.normal())
+                found.append(
+                    Disturbance(
+                        at_s=0.0,
+                        width_m=OBSTACLE_M,
+                        depth_m=OBSTACLE_M,
+                        lifetime_s=round(max(blocking, 0.01), 2),
+                        ahead_m=AHEAD_M,
+                        at_m=round(done + float(s), 3),
+                    )
+                )
+            s0 += metres
+        done += lp.distance_m
+    return MissionSpec(spec.start, spec.waypoints, spec.policy, tuple(found))
+
+
+def cases(n: int, seed: int = SEED) -> list[Case]:
+    fab_map = load_map("paper")
+    grid = ZoneGrid.of_map(fab_map)
+    rates = zone_rates(grid, seed)
+    rng = random.Random(seed)
+    draws = np.random.default_rng(seed)
+    return [
+        Case(i, with_obstacles(random_mission(fab_map, rng), grid, rates, draws)) for i in range(n)
+    ]
+
+
+def _run(case: Case) -> float:
+    from sim.runner import simulate
+
+    return simulate(case.spec, load_map("paper"), seed=case.index).final_lateness_s
+
+
+def reliability(p: np.ndarray, late: np.ndarray, bins: int = BINS) -> list[list[float | int]]:
+    """[[p_low, p_high, predicted_mean, observed_freq, n], ...] of the bins with a mission."""
+    out: list[list[float | int]] = []
+    edges = np.linspace(0.0, 1.0, bins + 1)
+    idx = np.clip(np.digitize(p, edges[1:-1]), 0, bins - 1)
+    for b in range(bins):
+        sel = idx == b
+        if sel.any():
+            out.append(
+                [
+                    round(float(edges[b]), 2),
+                    round(float(edges[b + 1]), 2),
+                    round(float(p[sel].mean()), 4),
+                    round(float(late[sel].mean()), 4),
+                    int(sel.sum()),
+                ]
+            )
+    return out
+
+
+def bench_forecast(missions: int = MISSIONS, out: Path | None = None) -> dict[str, Any]:
+    """Forecast `missions` random missions with the model of the known distribution
+    (1000 draws each, timed one at a time, cold: every route is new), run each through
+    the full simulation (plant, estimator, controller, lasers, navigator), and compare."""
+    fab_map = load_map("paper")
+    grid = ZoneGrid.of_map(fab_map)
+    model = ObstacleModel.known(grid, zone_rates(grid), BLOCKING_MEDIAN_S, BLOCKING_SIGMA)
+    todo = cases(missions)
+    p = np.empty(len(todo))
+    ms: list[float] = []
+    for c in todo:
+        plan = plan_mission(MissionSpec(c.spec.start, c.spec.waypoints, c.spec.policy))
+        t0 = time.perf_counter()
+        p[c.index] = forecast(plan, fab_map, model, samples=SAMPLES, seed=c.index).p_late
+        ms.append((time.perf_counter() - t0) * 1e3)
+    workers = max(1, min(os.cpu_count() or 1, 8))
+    with ProcessPoolExecutor(workers) as pool:
+        lateness = np.array(list(pool.map(_run, todo, chunksize=4)))
+    late = (lateness > ON_TIME_TOLERANCE_S).astype(float)
+    brier = float(np.mean((p - late) ** 2))
+    base = float(late.mean())
+    clim = float(np.mean((base - late) ** 2))
+    bins = reliability(p, late)
+    judged = [b for b in bins if int(b[4]) >= MIN_BIN_N]
+    result: dict[str, Any] = {
+        "missions": len(todo),
+        "samples": SAMPLES,
+        "late_share": round(base, 4),
+        "brier": round(brier, 4),
+        "brier_climatology": round(clim, 4),
+        "brier_skill": round(1 - brier / clim, 4) if clim > 0 else None,
+        "reliability": bins,
+        "worst_judged_bin_gap": round(max((abs(b[2] - b[3]) for b in judged), default=0.0), 4),
+        "ms_per_mission_1000_samples": round(float(np.mean(ms)), 2),
+        "ms_per_mission_p95": round(float(np.percentile(ms, 95)), 2),
+        "distribution": {
+            "busy_zone_share": BUSY_SHARE,
+            "busy_rate_per_m": round(BUSY_RATE_PER_M, 4),
+            "quiet_rate_per_m": QUIET_RATE_PER_M,
+            "blocking_median_s": BLOCKING_MEDIAN_S,
+            "blocking_sigma": BLOCKING_SIGMA,
+            "slack": list(SLACK),
+        },
+    }
+    if out is not None:
+        from cli.figures import reliability_figure
+
+        result["figure"] = str(reliability_figure(bins, p.tolist(), result, out, MIN_BIN_N))
+    return result
