@@ -36,6 +36,7 @@ BLOCKING_SIGMA = 0.9
 """...and stay a log-normal time: median 12 s, log standard deviation 0.9 (p90 38 s)."""
 SLACK = (1.0, 1.6)
 """Each leg is planned at this many times its t_min at the recommended limits (uniform)."""
+UNIFORM_MISSIONS = 200  # the contrast: a fab as busy on average, but everywhere alike
 BINS = 10  # reliability bins of width 0.1
 MIN_BIN_N = 30  # bins with fewer missions are shown but not judged
 
@@ -112,10 +113,11 @@ def with_obstacles(
     return MissionSpec(spec.start, spec.waypoints, spec.policy, tuple(found))
 
 
-def cases(n: int, seed: int = SEED) -> list[Case]:
+def cases(n: int, seed: int = SEED, rates: dict[str, float] | None = None) -> list[Case]:
+    """`n` random missions with their obstacles (the zoned fab's unless `rates` given)."""
     fab_map = load_map("paper")
     grid = ZoneGrid.of_map(fab_map)
-    rates = zone_rates(grid, seed)
+    rates = zone_rates(grid, seed) if rates is None else rates
     rng = random.Random(seed)
     draws = np.random.default_rng(seed)
     return [
@@ -149,41 +151,72 @@ def reliability(p: np.ndarray, late: np.ndarray, bins: int = BINS) -> list[list[
     return out
 
 
-def bench_forecast(missions: int = MISSIONS, out: Path | None = None) -> dict[str, Any]:
-    """Forecast `missions` random missions with the model of the known distribution
-    (1000 draws each, timed one at a time, cold: every route is new), run each through
-    the full simulation (plant, estimator, controller, lasers, navigator), and compare."""
+@dataclass(frozen=True, slots=True)
+class Scores:
+    p_late: np.ndarray  # forecast, per mission
+    p90_s: np.ndarray  # forecast lateness p90 [s]
+    lateness_s: np.ndarray  # full simulation [s]
+    ms: list[float]  # time of each forecast [ms]
+
+    @property
+    def late(self) -> np.ndarray:
+        return (self.lateness_s > ON_TIME_TOLERANCE_S).astype(float)
+
+    def brier(self) -> dict[str, Any]:
+        late = self.late
+        brier = float(np.mean((self.p_late - late) ** 2))
+        base = float(late.mean())
+        clim = float(np.mean((base - late) ** 2))
+        return {
+            "missions": len(late),
+            "late_share": round(base, 4),
+            "brier": round(brier, 4),
+            "brier_climatology": round(clim, 4),
+            "brier_skill": round(1 - brier / clim, 4) if clim > 0 else None,
+        }
+
+
+def calibrate(todo: list[Case], model: ObstacleModel) -> Scores:
+    """Forecast each case (1000 draws, timed one at a time, cold: every route is new),
+    then run each through the full simulation (plant, estimator, controller, lasers,
+    navigator) on every core."""
     fab_map = load_map("paper")
-    grid = ZoneGrid.of_map(fab_map)
-    model = ObstacleModel.known(grid, zone_rates(grid), BLOCKING_MEDIAN_S, BLOCKING_SIGMA)
-    todo = cases(missions)
     p = np.empty(len(todo))
+    p90 = np.empty(len(todo))
     ms: list[float] = []
-    for c in todo:
+    for k, c in enumerate(todo):
         plan = plan_mission(MissionSpec(c.spec.start, c.spec.waypoints, c.spec.policy))
         t0 = time.perf_counter()
-        p[c.index] = forecast(plan, fab_map, model, samples=SAMPLES, seed=c.index).p_late
+        f = forecast(plan, fab_map, model, samples=SAMPLES, seed=c.index)
         ms.append((time.perf_counter() - t0) * 1e3)
+        p[k], p90[k] = f.p_late, f.lateness_p90_s
     workers = max(1, min(os.cpu_count() or 1, 8))
     with ProcessPoolExecutor(workers) as pool:
         lateness = np.array(list(pool.map(_run, todo, chunksize=4)))
-    late = (lateness > ON_TIME_TOLERANCE_S).astype(float)
-    brier = float(np.mean((p - late) ** 2))
-    base = float(late.mean())
-    clim = float(np.mean((base - late) ** 2))
-    bins = reliability(p, late)
+    return Scores(p, p90, lateness, ms)
+
+
+def bench_forecast(
+    missions: int = MISSIONS, out: Path | None = None, uniform_missions: int = UNIFORM_MISSIONS
+) -> dict[str, Any]:
+    """The forecast of `missions` random missions with the model of the known (zoned)
+    distribution against the full simulation; and, for contrast, `uniform_missions` in a
+    fab with the same mean rate everywhere."""
+    fab_map = load_map("paper")
+    grid = ZoneGrid.of_map(fab_map)
+    rates = zone_rates(grid)
+    model = ObstacleModel.known(grid, rates, BLOCKING_MEDIAN_S, BLOCKING_SIGMA)
+    scores = calibrate(cases(missions), model)
+    bins = reliability(scores.p_late, scores.late)
     judged = [b for b in bins if int(b[4]) >= MIN_BIN_N]
     result: dict[str, Any] = {
-        "missions": len(todo),
+        **scores.brier(),
         "samples": SAMPLES,
-        "late_share": round(base, 4),
-        "brier": round(brier, 4),
-        "brier_climatology": round(clim, 4),
-        "brier_skill": round(1 - brier / clim, 4) if clim > 0 else None,
         "reliability": bins,
         "worst_judged_bin_gap": round(max((abs(b[2] - b[3]) for b in judged), default=0.0), 4),
-        "ms_per_mission_1000_samples": round(float(np.mean(ms)), 2),
-        "ms_per_mission_p95": round(float(np.percentile(ms, 95)), 2),
+        "p90_coverage": round(float(np.mean(scores.lateness_s <= scores.p90_s + 1e-9)), 4),
+        "ms_per_mission_1000_samples": round(float(np.mean(scores.ms)), 2),
+        "ms_per_mission_p95": round(float(np.percentile(scores.ms, 95)), 2),
         "distribution": {
             "busy_zone_share": BUSY_SHARE,
             "busy_rate_per_m": round(BUSY_RATE_PER_M, 4),
@@ -193,8 +226,17 @@ def bench_forecast(missions: int = MISSIONS, out: Path | None = None) -> dict[st
             "slack": list(SLACK),
         },
     }
+    if uniform_missions > 0:
+        mean_rate = sum(rates.values()) / len(rates)
+        flat = {z: mean_rate for z in rates}
+        uniform = ObstacleModel.known(grid, flat, BLOCKING_MEDIAN_S, BLOCKING_SIGMA)
+        result["uniform_fab"] = {
+            "rate_per_m": round(mean_rate, 5),
+            **calibrate(cases(uniform_missions, rates=flat), uniform).brier(),
+        }
     if out is not None:
         from cli.figures import reliability_figure
 
-        result["figure"] = str(reliability_figure(bins, p.tolist(), result, out, MIN_BIN_N))
+        figure = reliability_figure(bins, scores.p_late.tolist(), result, out, MIN_BIN_N)
+        result["figure"] = str(figure)
     return result

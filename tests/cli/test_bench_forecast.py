@@ -35,7 +35,7 @@ def test_the_cases_are_feasible_missions_on_the_paper_map_with_obstacles_of_plac
 
 
 def test_the_bench_reports_the_issues_figures_and_draws_the_diagram(tmp_path: Path) -> None:
-    got = bench_forecast(missions=6, out=tmp_path)
+    got = bench_forecast(missions=6, out=tmp_path, uniform_missions=4)
     for key in ("missions", "brier", "brier_climatology", "reliability"):
         assert key in got
     assert got["missions"] == 6
@@ -44,6 +44,8 @@ def test_the_bench_reports_the_issues_figures_and_draws_the_diagram(tmp_path: Pa
     assert 0.0 <= got["brier"] <= 1.0
     assert Path(got["figure"]).stat().st_size > 10_000
     assert got["brier_skill"] is None or got["brier_skill"] <= 1.0
+    assert got["uniform_fab"]["missions"] == 4
+    assert 0.0 <= got["p90_coverage"] <= 1.0
 
 
 def test_an_obstacle_of_a_place_must_be_ahead_of_the_robot() -> None:
