@@ -29,6 +29,15 @@ def add_parser(sub: Any) -> None:
     p.add_argument("--json", action="store_true", help="print the result as one JSON object")
     p.add_argument("--out", type=Path, help="write path, profile and margin figures here")
     p.add_argument("--seed", type=int, default=0, help="seed of the sensor noise")
+    p.add_argument(
+        "--forecast",
+        action="store_true",
+        help="what-if instead of a run: the mission's plan and its forecast (P(late) and "
+        "lateness quantiles over obstacles drawn from the fab's obstacle model), as "
+        "POST /missions?dry_run=true answers it; the file's scripted disturbances are not "
+        "part of it",
+    )
+    p.add_argument("--samples", type=int, default=1000, help="draws of the forecast (default 1000)")
     p.set_defaults(handler=run)
 
 
@@ -77,6 +86,8 @@ def run(args: argparse.Namespace) -> int:
     except PlanError as exc:
         lines = "\n".join(f"  - {p.message}" for p in exc.problems)
         return fail(f"{args.mission} cannot be run:\n{lines}")
+    if args.forecast:
+        return run_forecast(args, spec, fab_map)
     result = simulate(spec, fab_map, seed=args.seed, keep_path=False)
     if args.out:
         from cli import figures
@@ -97,6 +108,55 @@ def run(args: argparse.Namespace) -> int:
         print(f"obstacle at {o['at_s']:.1f} s: {o['action']}, delay {o['delay_s']} s")
     if args.out:
         print(f"figures in {args.out}")
+    return 0
+
+
+def run_forecast(args: argparse.Namespace, spec: Any, fab_map: Any) -> int:
+    """`--forecast`: the plan and its forecast, with the obstacle model of the map's zones
+    on the paper's prior (no history offline)."""
+    from sim.forecast import forecast
+    from sim.obstacle_model import ObstacleModel
+    from sim.planning import plan_mission
+    from sim.types import MissionSpec
+    from sim.zones import ZoneGrid
+
+    if args.samples < 1:
+        return fail(f"--samples must be at least 1; got {args.samples}")
+    plan = plan_mission(MissionSpec(spec.start, spec.waypoints, spec.policy))
+    model = ObstacleModel(ZoneGrid.of_map(fab_map))
+    f = forecast(plan, fab_map, model, samples=args.samples, seed=args.seed)
+    legs = [
+        {
+            "index": lp.index,
+            "distance_m": round(lp.distance_m, 3),
+            "duration_s": lp.duration_s,
+            "t_min_s": round(lp.t_min_s, 2),
+            "planned_end_s": round(lp.planned_end_s, 3),
+        }
+        for lp in plan.legs
+    ]
+    model_text = "the paper's prior in every zone (offline: no history)"
+    answer = {
+        "legs": legs,
+        "deadline_s": round(plan.deadline_s, 3),
+        "margin_s": round(plan.margin_start_s, 3),
+        "forecast": f.public(),
+        "model": model_text,
+    }
+    if args.json:
+        json.dump(answer, sys.stdout)
+        print()
+        return 0
+    print(f"deadline {plan.deadline_s:.2f} s after the start, margin {plan.margin_start_s:.2f} s")
+    for leg in legs:
+        print(
+            f"leg {leg['index']}: {leg['distance_m']:.2f} m, ends at {leg['planned_end_s']:.2f} s"
+        )
+    pub = f.public()
+    print(
+        f"P(late) {pub['p_late']:.3f}, lateness p50 {pub['lateness_p50_s']:.2f} s, "
+        f"p90 {pub['lateness_p90_s']:.2f} s ({pub['samples']} draws; {model_text})"
+    )
     return 0
 
 

@@ -209,3 +209,28 @@ def test_a_bad_fleet_file_gets_a_message_and_status_2(
     assert done.returncode == 2, done.stdout
     assert message in done.stderr, done.stderr
     assert "Traceback" not in done.stderr
+
+
+def test_simulate_forecast_answers_the_what_if_without_running(tmp_path: Path) -> None:
+    f = tmp_path / "paper.json"
+    f.write_text(json.dumps(mission_to_dict(paper_mission(4))))
+    done = ontime("simulate", str(f), "--forecast", "--json")
+    assert done.returncode == 0, done.stderr
+    got = json.loads(done.stdout)
+    assert [leg["planned_end_s"] for leg in got["legs"]] == [60.0, 120.0, 180.0]
+    assert got["margin_s"] == pytest.approx(61.0, abs=0.01)
+    fc = got["forecast"]
+    assert fc["samples"] == 1000
+    assert 0.0 < fc["p_late"] < 1.0
+    assert fc["lateness_p50_s"] <= fc["lateness_p90_s"]
+    assert "timeline" not in got  # nothing was run
+    again = ontime("simulate", str(f), "--forecast", "--json")
+    assert json.loads(again.stdout)["forecast"] == fc  # seeded
+
+
+def test_simulate_forecast_refuses_no_samples(tmp_path: Path) -> None:
+    f = tmp_path / "paper.json"
+    f.write_text(json.dumps(mission_to_dict(paper_mission(1))))
+    done = ontime("simulate", str(f), "--forecast", "--samples", "0")
+    assert done.returncode == 2
+    assert "--samples must be at least 1" in done.stderr
