@@ -16,9 +16,9 @@ from typing import Any
 import numpy as np
 
 from sim.fabmap import FabMap, load_map
-from sim.forecast import AHEAD_M, OBSTACLE_M, ON_TIME_TOLERANCE_S, forecast
+from sim.forecast import AHEAD_M, OBSTACLE_M, ON_TIME_TOLERANCE_S, Met, forecast, lateness_with
 from sim.obstacle_model import ObstacleModel
-from sim.planning import check_on_map, plan_mission
+from sim.planning import MissionPlan, check_on_map, plan_mission
 from sim.profiles import REC, t_min
 from sim.types import Disturbance, MissionSpec, Pose, Waypoint
 from sim.zones import ZoneGrid
@@ -156,6 +156,7 @@ class Scores:
     p_late: np.ndarray  # forecast, per mission
     p90_s: np.ndarray  # forecast lateness p90 [s]
     lateness_s: np.ndarray  # full simulation [s]
+    given_s: np.ndarray  # the surrogate's lateness with the mission's very obstacles [s]
     ms: list[float]  # time of each forecast [ms]
 
     @property
@@ -183,6 +184,7 @@ def calibrate(todo: list[Case], model: ObstacleModel) -> Scores:
     fab_map = load_map("paper")
     p = np.empty(len(todo))
     p90 = np.empty(len(todo))
+    given = np.empty(len(todo))
     ms: list[float] = []
     for k, c in enumerate(todo):
         plan = plan_mission(MissionSpec(c.spec.start, c.spec.waypoints, c.spec.policy))
@@ -190,10 +192,25 @@ def calibrate(todo: list[Case], model: ObstacleModel) -> Scores:
         f = forecast(plan, fab_map, model, samples=SAMPLES, seed=c.index)
         ms.append((time.perf_counter() - t0) * 1e3)
         p[k], p90[k] = f.p_late, f.lateness_p90_s
+        given[k] = lateness_with(plan, fab_map, _met(plan, c.spec))
     workers = max(1, min(os.cpu_count() or 1, 8))
     with ProcessPoolExecutor(workers) as pool:
         lateness = np.array(list(pool.map(_run, todo, chunksize=4)))
-    return Scores(p, p90, lateness, ms)
+    return Scores(p, p90, lateness, given, ms)
+
+
+def _met(plan: MissionPlan, spec: MissionSpec) -> list[Met]:
+    """The obstacles of places of `spec`, as `lateness_with` takes them."""
+    out = []
+    for d in spec.disturbances:
+        assert d.at_m is not None and d.lifetime_s is not None
+        done = 0.0
+        for j, lp in enumerate(plan.legs):
+            if d.at_m < done + lp.distance_m or j == len(plan.legs) - 1:
+                out.append(Met(j, d.at_m - done, d.lifetime_s))
+                break
+            done += lp.distance_m
+    return out
 
 
 def bench_forecast(
@@ -215,6 +232,15 @@ def bench_forecast(
         "reliability": bins,
         "worst_judged_bin_gap": round(max((abs(b[2] - b[3]) for b in judged), default=0.0), 4),
         "p90_coverage": round(float(np.mean(scores.lateness_s <= scores.p90_s + 1e-9)), 4),
+        "surrogate_agrees_on_late": round(
+            float(np.mean((scores.given_s > ON_TIME_TOLERANCE_S) == (scores.late > 0))), 4
+        ),
+        "surrogate_mean_abs_error_s": round(
+            float(np.mean(np.abs(scores.given_s - scores.lateness_s))), 2
+        ),
+        "surrogate_worst_error_s": round(
+            float(np.max(np.abs(scores.given_s - scores.lateness_s), initial=0.0)), 2
+        ),
         "ms_per_mission_1000_samples": round(float(np.mean(scores.ms)), 2),
         "ms_per_mission_p95": round(float(np.percentile(scores.ms, 95)), 2),
         "distribution": {

@@ -46,6 +46,7 @@ def test_the_bench_reports_the_issues_figures_and_draws_the_diagram(tmp_path: Pa
     assert got["brier_skill"] is None or got["brier_skill"] <= 1.0
     assert got["uniform_fab"]["missions"] == 4
     assert 0.0 <= got["p90_coverage"] <= 1.0
+    assert 0.0 <= got["surrogate_agrees_on_late"] <= 1.0
 
 
 def test_an_obstacle_of_a_place_must_be_ahead_of_the_robot() -> None:
