@@ -228,15 +228,29 @@ paths:
     post:
       tags:
       - missions
-      summary: Check a mission's plan and queue it on its robot
+      summary: 'Check a mission''s plan and queue it on its robot (or try it: dry_run)'
       description: The mission starts from the robot's pose, or where its last queued mission ends. Every
         leg must be feasible at the recommended limits; a 422 names each bad leg and its minimum time.
-        With an `Idempotency-Key`, a retry with the same body returns the same mission, and the same key
-        with another body is a 409.
+        Without `robot_id`, ontime considers every robot (idle or with a queue) from where its queue ends,
+        and chooses the lowest predicted lateness, then the lowest P(late), then the earliest predicted
+        start, then the lowest id; `dispatch` says which robots it considered and why this one (a 422
+        says why each robot cannot take it). The answer carries the mission's `forecast`. With `dry_run=true`,
+        the same checks and the same answer (200), with nothing stored, queued, streamed or alerted. With
+        an `Idempotency-Key`, a retry with the same body returns the same mission, and the same key with
+        another body is a 409 (a dry run neither uses nor checks the key).
       operationId: create_mission
       security:
       - HTTPBearer: []
       parameters:
+      - name: dry_run
+        in: query
+        required: false
+        schema:
+          type: boolean
+          description: 'check, plan and forecast only: store, queue and publish nothing'
+          default: false
+          title: Dry Run
+        description: 'check, plan and forecast only: store, queue and publish nothing'
       - name: Idempotency-Key
         in: header
         required: false
@@ -258,12 +272,18 @@ paths:
             schema:
               $ref: '#/components/schemas/MissionCreate'
       responses:
+        '200':
+          description: 'dry_run=true: what the 201 would say; nothing was stored'
+          content:
+            application/json:
+              schema:
+                $ref: '#/components/schemas/MissionWhatIf'
         '201':
           description: Successful Response
           content:
             application/json:
               schema:
-                $ref: '#/components/schemas/MissionPublic'
+                $ref: '#/components/schemas/MissionCreated'
         '401':
           description: ONTIME_TOKEN is set and the request has no valid bearer token.
           content:
@@ -446,7 +466,11 @@ paths:
     get:
       tags:
       - missions
-      summary: 'A mission: legs planned vs actual, lateness and events'
+      summary: 'A mission: legs planned vs actual, lateness, events and its forecast'
+      description: 'A queued or running mission carries `forecast`: P(late) and the lateness quantiles
+        of what remains of it (running: from where its robot is; queued: behind the draws of the missions
+        ahead of it on its robot). The draws are seeded by the mission''s id: the same state gives the
+        same forecast. Null once ended.'
       operationId: get_mission
       parameters:
       - name: mission_id
@@ -883,6 +907,64 @@ paths:
                     t_min_s: 50.97
       security:
       - HTTPBearer: []
+  /history/obstacles:
+    get:
+      tags:
+      - history
+      summary: The fab's obstacle model per map zone, learned from the completed missions
+      description: 'Zones are square cells of `zone_m` metres from the map''s lower-left corner, row by
+        row from the bottom. Per zone: the metres travelled there and the obstacles met there by completed
+        missions (robots met aside), the rate of obstacles per metre and the blocking-time quantiles (a
+        Gamma and a log-normal prior from the paper''s scenarios, updated with the zone''s history), and
+        the history''s weight; `enough` once the history weighs `enough_weight` of the model. A zone with
+        no history shows the prior. The forecast of every mission draws from this model; it moves each
+        time a mission completes.'
+      operationId: history_obstacles
+      parameters:
+      - name: with_history
+        in: query
+        required: false
+        schema:
+          type: boolean
+          description: only the zones with any history (metres or obstacles)
+          default: false
+          title: With History
+        description: only the zones with any history (metres or obstacles)
+      responses:
+        '200':
+          description: Successful Response
+          content:
+            application/json:
+              schema:
+                $ref: '#/components/schemas/ObstacleModelPublic'
+        '401':
+          description: ONTIME_TOKEN is set and the request has no valid bearer token.
+          content:
+            application/json:
+              schema:
+                $ref: '#/components/schemas/Problem'
+              example:
+                detail: 'This request needs the header ''Authorization: Bearer <token>'' with ONTIME_TOKEN
+                  or ONTIME_READ_TOKEN (a browser opens /dashboard/?token=<token> once).'
+        '422':
+          description: A field is invalid; each error names it in `loc` and says why in `msg`.
+          content:
+            application/json:
+              example:
+                detail:
+                - type: infeasible_leg
+                  loc:
+                  - body
+                  - waypoints
+                  - 1
+                  - duration_s
+                  msg: leg 2 needs at least 50.97 s at the recommended limits; 45 s was planned
+                  input: 45
+                  ctx:
+                    leg: 2
+                    t_min_s: 50.97
+      security:
+      - HTTPBearer: []
   /alerts:
     get:
       tags:
@@ -1160,6 +1242,85 @@ components:
       - delay_s
       - zone
       title: CausePublic
+    DispatchCandidate:
+      properties:
+        robot_id:
+          type: string
+          title: Robot Id
+        feasible:
+          type: boolean
+          title: Feasible
+        predicted_lateness_s:
+          anyOf:
+          - type: number
+          - type: 'null'
+          title: Predicted Lateness S
+          description: '[s] the schedule''s deterministic prediction on this robot; null if infeasible'
+        p_late:
+          anyOf:
+          - type: number
+          - type: 'null'
+          title: P Late
+          description: the forecast's P(late) on this robot
+        predicted_start_at:
+          anyOf:
+          - type: string
+          - type: 'null'
+          title: Predicted Start At
+          description: 'ISO 8601: when it would start there (where the robot''s queue ends)'
+        note:
+          type: string
+          title: Note
+          description: why it cannot take the mission, or how it compares
+      type: object
+      required:
+      - robot_id
+      - feasible
+      - predicted_lateness_s
+      - p_late
+      - predicted_start_at
+      - note
+      title: DispatchCandidate
+    DispatchPublic:
+      properties:
+        robot_id:
+          type: string
+          title: Robot Id
+          description: the robot chosen
+        reason:
+          type: string
+          title: Reason
+          description: why this one, in words
+        candidates:
+          items:
+            $ref: '#/components/schemas/DispatchCandidate'
+          type: array
+          title: Candidates
+          description: 'every robot considered, by id: feasible ones by predicted lateness, then P(late),
+            then predicted start, then id'
+      type: object
+      required:
+      - robot_id
+      - reason
+      - candidates
+      title: DispatchPublic
+      description: Which robot took a mission posted without `robot_id`, and why.
+      examples:
+      - candidates:
+        - feasible: true
+          note: P(late) 0.41
+          p_late: 0.41
+          predicted_lateness_s: 0.0
+          predicted_start_at: '2025-01-02T03:04:05.000Z'
+          robot_id: amr-1
+        - feasible: true
+          note: chosen
+          p_late: 0.03
+          predicted_lateness_s: 0.0
+          predicted_start_at: '2025-01-02T03:04:05.000Z'
+          robot_id: amr-2
+        reason: lowest predicted lateness (0.00 s), then lowest P(late) (0.03 against 0.41 for amr-1)
+        robot_id: amr-2
     DisturbanceIn:
       properties:
         at_s:
@@ -1260,6 +1421,43 @@ components:
       - kind
       - data
       title: EventPublic
+    ForecastPublic:
+      properties:
+        p_late:
+          type: number
+          title: P Late
+          description: share of the draws that end more than 0.1 s after the deadline
+        lateness_p50_s:
+          type: number
+          title: Lateness P50 S
+          description: '[s] median lateness over the draws (0: on time)'
+        lateness_p90_s:
+          type: number
+          title: Lateness P90 S
+          description: '[s] 90th percentile of the lateness'
+        samples:
+          type: integer
+          title: Samples
+          description: how many draws
+      type: object
+      required:
+      - p_late
+      - lateness_p50_s
+      - lateness_p90_s
+      - samples
+      title: ForecastPublic
+      description: 'How likely the mission is to be late: Monte Carlo over the obstacles the fab''s model
+
+        (GET /history/obstacles) draws along what remains of its route, each met with the
+
+        navigator''s own decision for that place (bypass or wait) and recovered at the max
+
+        limits; behind the draws of the missions ahead of it on its robot.'
+      examples:
+      - lateness_p50_s: 0.0
+        lateness_p90_s: 4.8
+        p_late: 0.12
+        samples: 1000
     HTTPValidationError:
       properties:
         detail:
@@ -1468,14 +1666,19 @@ components:
     MissionCreate:
       properties:
         robot_id:
-          type: string
-          maxLength: 64
-          minLength: 1
-          pattern: ^[A-Za-z0-9][A-Za-z0-9_.-]*$
+          anyOf:
+          - type: string
+            maxLength: 64
+            minLength: 1
+            pattern: ^[A-Za-z0-9][A-Za-z0-9_.-]*$
+            description: Letters, digits, `_`, `.` and `-`, starting with a letter or digit.
+            examples:
+            - amr-1
+          - type: 'null'
           title: Robot Id
-          description: Letters, digits, `_`, `.` and `-`, starting with a letter or digit.
-          examples:
-          - amr-1
+          description: 'the robot to queue it on; leave it out and ontime chooses the robot (idle or with
+            a queue) with the lowest predicted lateness, then the lowest P(late): the answer''s `dispatch`
+            says which robots it considered and why'
         start:
           anyOf:
           - $ref: '#/components/schemas/PoseIn'
@@ -1534,7 +1737,6 @@ components:
       additionalProperties: false
       type: object
       required:
-      - robot_id
       - waypoints
       title: MissionCreate
       description: A transport mission; it starts from the robot's pose (or where its queue ends).
@@ -1547,6 +1749,249 @@ components:
           width_m: 1
         policy: asap
         robot_id: amr-1
+        waypoints:
+        - duration_s: 60
+          theta: 0
+          x: 50
+          y: 50
+        - duration_s: 60
+          theta: 0
+          x: 90
+          y: 0
+        - duration_s: 60
+          theta: 0
+          x: 150
+          y: 1
+    MissionCreated:
+      properties:
+        id:
+          type: string
+          title: Id
+        robot_id:
+          type: string
+          title: Robot Id
+        status:
+          type: string
+          enum:
+          - queued
+          - running
+          - completed
+          - cancelled
+          - failed
+          - interrupted
+          title: Status
+        policy:
+          type: string
+          title: Policy
+        start:
+          $ref: '#/components/schemas/Pose'
+        waypoints:
+          items:
+            additionalProperties:
+              type: number
+            type: object
+          type: array
+          title: Waypoints
+        disturbances:
+          items:
+            additionalProperties: true
+            type: object
+          type: array
+          title: Disturbances
+        legs:
+          items:
+            $ref: '#/components/schemas/LegPublic'
+          type: array
+          title: Legs
+        due_at:
+          anyOf:
+          - type: string
+          - type: 'null'
+          title: Due At
+          description: 'ISO 8601 UTC: the due time given, if any'
+        deadline_s:
+          type: number
+          title: Deadline S
+          description: '[s] the deadline, since the start (the predicted start while queued)'
+        deadline_at:
+          anyOf:
+          - type: string
+          - type: 'null'
+          title: Deadline At
+          description: 'ISO 8601: the deadline, absolute: due_at, or the predicted start at submit plus
+            the legs'' durations; fixed at submit, it never moves'
+        predicted_start_at:
+          anyOf:
+          - type: string
+          - type: 'null'
+          title: Predicted Start At
+          description: 'ISO 8601: predicted while queued; the start once started (null if never)'
+        predicted_end_at:
+          anyOf:
+          - type: string
+          - type: 'null'
+          title: Predicted End At
+          description: 'ISO 8601: predicted while queued or running; the end once ended'
+        margin_start_s:
+          type: number
+          title: Margin Start S
+          description: '[s] the margin at the start (predicted while queued)'
+        margin_s:
+          anyOf:
+          - type: number
+          - type: 'null'
+          title: Margin S
+          description: '[s] deadline − (earliest end at the max limits): predicted from the predicted
+            start while queued, live while running, final once ended'
+        predicted_lateness_s:
+          anyOf:
+          - type: number
+          - type: 'null'
+          title: Predicted Lateness S
+          description: '[s] max(0, −margin_s) while queued or running; the final lateness once completed'
+        lateness_s:
+          anyOf:
+          - type: number
+          - type: 'null'
+          title: Lateness S
+          description: '[s] against the deadline: final once ended (0 when on time); predicted while running;
+            null while queued (see predicted_lateness_s)'
+        causes:
+          items:
+            $ref: '#/components/schemas/CausePublic'
+          type: array
+          title: Causes
+          description: a completed mission's lateness split by cause (the shares sum to lateness_s); empty
+            before
+        leg:
+          anyOf:
+          - type: integer
+          - type: 'null'
+          title: Leg
+          description: the current leg, from 1
+        t_s:
+          anyOf:
+          - type: number
+          - type: 'null'
+          title: T S
+          description: '[s] sim time since start, latest known'
+        created_at:
+          type: string
+          title: Created At
+        start_at:
+          anyOf:
+          - type: string
+          - type: 'null'
+          title: Start At
+        started_at:
+          anyOf:
+          - type: string
+          - type: 'null'
+          title: Started At
+        ended_at:
+          anyOf:
+          - type: string
+          - type: 'null'
+          title: Ended At
+        reason:
+          anyOf:
+          - type: string
+          - type: 'null'
+          title: Reason
+          description: why it failed, was cancelled or interrupted
+        forecast:
+          anyOf:
+          - $ref: '#/components/schemas/ForecastPublic'
+          - type: 'null'
+          description: 'P(late) and the lateness quantiles of what remains of the mission (queued: behind
+            the draws of the missions ahead of it on its robot; running: from where it is), over the fab''s
+            obstacle model; null once it has ended'
+        dispatch:
+          anyOf:
+          - $ref: '#/components/schemas/DispatchPublic'
+          - type: 'null'
+          description: the robots considered and why this one, when the body left robot_id out
+      type: object
+      required:
+      - id
+      - robot_id
+      - status
+      - policy
+      - start
+      - waypoints
+      - disturbances
+      - legs
+      - due_at
+      - deadline_s
+      - deadline_at
+      - predicted_start_at
+      - predicted_end_at
+      - margin_start_s
+      - margin_s
+      - predicted_lateness_s
+      - lateness_s
+      - causes
+      - created_at
+      - start_at
+      - started_at
+      - ended_at
+      - reason
+      - dispatch
+      title: MissionCreated
+      description: 'The 201 answer: the mission as queued, its forecast at submit, and how its robot was
+
+        chosen (null when the body named it).'
+      examples:
+      - causes: []
+        created_at: '2025-01-02T03:04:05.000Z'
+        deadline_at: '2025-01-02T03:07:05.000Z'
+        deadline_s: 180
+        disturbances:
+        - ahead_m: 3
+          at_s: 20
+          depth_m: 0.5
+          lifetime_s: 8
+          width_m: 1
+        forecast:
+          lateness_p50_s: 0.0
+          lateness_p90_s: 4.8
+          p_late: 0.12
+          samples: 1000
+        id: m-3f2a9c1b7d40
+        lateness_s: 0.0
+        leg: 1
+        legs:
+        - distance_m: 70.71
+          duration_s: 60
+          end:
+            theta: 0
+            x: 50
+            y: 50
+          index: 1
+          planned_end_at: '2025-01-02T03:05:05.000Z'
+          planned_end_s: 60
+          planned_start_at: '2025-01-02T03:04:05.000Z'
+          planned_start_s: 0
+          start:
+            theta: 0
+            x: 0
+            y: 0
+          t_min_max_s: 40.1
+          t_min_s: 55.88
+        margin_s: 48.2
+        margin_start_s: 48.2
+        policy: asap
+        predicted_end_at: '2025-01-02T03:07:05.000Z'
+        predicted_lateness_s: 0.0
+        predicted_start_at: '2025-01-02T03:04:05.000Z'
+        robot_id: amr-1
+        start:
+          theta: 0
+          x: 0
+          y: 0
+        started_at: '2025-01-02T03:04:05.000Z'
+        status: queued
+        t_s: 0.0
         waypoints:
         - duration_s: 60
           theta: 0
@@ -1702,6 +2147,13 @@ components:
             $ref: '#/components/schemas/EventPublic'
           type: array
           title: Events
+        forecast:
+          anyOf:
+          - $ref: '#/components/schemas/ForecastPublic'
+          - type: 'null'
+          description: 'P(late) and the lateness quantiles of what remains of the mission (queued: behind
+            the draws of the missions ahead of it on its robot; running: from where it is), over the fab''s
+            obstacle model; null once it has ended'
       type: object
       required:
       - id
@@ -1747,6 +2199,11 @@ components:
           kind: obstacle_action
           t_s: 21.3
           time: '2025-01-02T03:04:26.300Z'
+        forecast:
+          lateness_p50_s: 0.0
+          lateness_p90_s: 4.8
+          p_late: 0.12
+          samples: 1000
         id: m-3f2a9c1b7d40
         lateness_s: 0.0
         leg: 1
@@ -2118,6 +2575,168 @@ components:
       - mission_id
       - samples
       title: MissionTrace
+    MissionWhatIf:
+      properties:
+        dry_run:
+          type: boolean
+          const: true
+          title: Dry Run
+          description: 'always true: nothing was stored or queued'
+          default: true
+        robot_id:
+          type: string
+          title: Robot Id
+          description: the robot it would be queued on
+        policy:
+          type: string
+          title: Policy
+        start:
+          $ref: '#/components/schemas/Pose'
+          description: 'where it would start: where the robot''s queue ends'
+        waypoints:
+          items:
+            additionalProperties:
+              type: number
+            type: object
+          type: array
+          title: Waypoints
+        disturbances:
+          items:
+            additionalProperties: true
+            type: object
+          type: array
+          title: Disturbances
+        legs:
+          items:
+            $ref: '#/components/schemas/LegPublic'
+          type: array
+          title: Legs
+        due_at:
+          anyOf:
+          - type: string
+          - type: 'null'
+          title: Due At
+        deadline_s:
+          type: number
+          title: Deadline S
+          description: '[s] the deadline, since its predicted start'
+        deadline_at:
+          anyOf:
+          - type: string
+          - type: 'null'
+          title: Deadline At
+        predicted_start_at:
+          anyOf:
+          - type: string
+          - type: 'null'
+          title: Predicted Start At
+        predicted_end_at:
+          anyOf:
+          - type: string
+          - type: 'null'
+          title: Predicted End At
+        margin_start_s:
+          type: number
+          title: Margin Start S
+        margin_s:
+          anyOf:
+          - type: number
+          - type: 'null'
+          title: Margin S
+        predicted_lateness_s:
+          anyOf:
+          - type: number
+          - type: 'null'
+          title: Predicted Lateness S
+        start_at:
+          anyOf:
+          - type: string
+          - type: 'null'
+          title: Start At
+        forecast:
+          $ref: '#/components/schemas/ForecastPublic'
+        dispatch:
+          anyOf:
+          - $ref: '#/components/schemas/DispatchPublic'
+          - type: 'null'
+      type: object
+      required:
+      - robot_id
+      - policy
+      - start
+      - waypoints
+      - disturbances
+      - legs
+      - due_at
+      - deadline_s
+      - deadline_at
+      - predicted_start_at
+      - predicted_end_at
+      - margin_start_s
+      - margin_s
+      - predicted_lateness_s
+      - start_at
+      - forecast
+      - dispatch
+      title: MissionWhatIf
+      description: 'The answer of a dry run: what the 201 would say, with nothing stored or queued.'
+      examples:
+      - deadline_at: '2025-01-02T03:07:05.000Z'
+        deadline_s: 180
+        disturbances:
+        - ahead_m: 3
+          at_s: 20
+          depth_m: 0.5
+          lifetime_s: 8
+          width_m: 1
+        dry_run: true
+        forecast:
+          lateness_p50_s: 0.0
+          lateness_p90_s: 4.8
+          p_late: 0.12
+          samples: 1000
+        legs:
+        - distance_m: 70.71
+          duration_s: 60
+          end:
+            theta: 0
+            x: 50
+            y: 50
+          index: 1
+          planned_end_at: '2025-01-02T03:05:05.000Z'
+          planned_end_s: 60
+          planned_start_at: '2025-01-02T03:04:05.000Z'
+          planned_start_s: 0
+          start:
+            theta: 0
+            x: 0
+            y: 0
+          t_min_max_s: 40.1
+          t_min_s: 55.88
+        margin_s: 48.2
+        margin_start_s: 48.2
+        policy: asap
+        predicted_end_at: '2025-01-02T03:07:05.000Z'
+        predicted_lateness_s: 0.0
+        predicted_start_at: '2025-01-02T03:04:05.000Z'
+        robot_id: amr-1
+        start:
+          theta: 0
+          x: 0
+          y: 0
+        waypoints:
+        - duration_s: 60
+          theta: 0
+          x: 50
+          y: 50
+        - duration_s: 60
+          theta: 0
+          x: 90
+          y: 0
+        - duration_s: 60
+          theta: 0
+          x: 150
+          y: 1
     ObstacleCreate:
       properties:
         x:
@@ -2203,6 +2822,34 @@ components:
         width_m: 1
         x: 20
         y: 20
+    ObstacleModelPublic:
+      properties:
+        map:
+          type: string
+          title: Map
+        zone_m:
+          type: number
+          title: Zone M
+          description: '[m] side of a zone (square cells from the map''s lower-left corner)'
+        prior:
+          $ref: '#/components/schemas/PriorPublic'
+        enough_weight:
+          type: number
+          title: Enough Weight
+        zones:
+          items:
+            $ref: '#/components/schemas/ZonePublic'
+          type: array
+          title: Zones
+          description: row by row, from the bottom
+      type: object
+      required:
+      - map
+      - zone_m
+      - prior
+      - enough_weight
+      - zones
+      title: ObstacleModelPublic
     ObstaclePublic:
       properties:
         id:
@@ -2304,6 +2951,36 @@ components:
       - x
       - y
       title: PoseIn
+    PriorPublic:
+      properties:
+        rate_per_m:
+          type: number
+          title: Rate Per M
+          description: '[1/m] obstacles per metre travelled'
+        metres:
+          type: number
+          title: Metres
+          description: '[m] how much travel the prior''s rate is worth'
+        blocking_median_s:
+          type: number
+          title: Blocking Median S
+          description: '[s] log-normal blocking time: median'
+        blocking_sigma:
+          type: number
+          title: Blocking Sigma
+          description: its log standard deviation
+        weight:
+          type: number
+          title: Weight
+          description: how many observed waits the prior's blocking time is worth
+      type: object
+      required:
+      - rate_per_m
+      - metres
+      - blocking_median_s
+      - blocking_sigma
+      - weight
+      title: PriorPublic
     Problem:
       properties:
         detail:
@@ -2714,6 +3391,74 @@ components:
       - delay_s
       - causes
       title: ZoneLateness
+    ZonePublic:
+      properties:
+        id:
+          type: string
+          title: Id
+          description: 'z<col>-<row>: column from the left, row from the bottom'
+        x0:
+          type: number
+          title: X0
+          description: '[m] lower-left corner'
+        y0:
+          type: number
+          title: Y0
+        x1:
+          type: number
+          title: X1
+          description: '[m] upper-right corner'
+        y1:
+          type: number
+          title: Y1
+        metres:
+          type: number
+          title: Metres
+          description: '[m] travelled there by the completed missions'
+        obstacles:
+          type: integer
+          title: Obstacles
+          description: obstacles met there (robots aside)
+        waits:
+          type: integer
+          title: Waits
+          description: of them, waits whose blocking time was observed
+        rate_per_m:
+          type: number
+          title: Rate Per M
+          description: '[1/m] obstacles per metre, prior and history'
+        blocking_p50_s:
+          type: number
+          title: Blocking P50 S
+          description: '[s] median blocking time, prior and history'
+        blocking_p90_s:
+          type: number
+          title: Blocking P90 S
+          description: '[s] 90th percentile of the blocking time'
+        history_weight:
+          type: number
+          title: History Weight
+          description: 'the history''s share of the model, 0 to 1: the lower of rate and blocking'
+        enough:
+          type: boolean
+          title: Enough
+          description: the history outweighs the prior (history_weight >= enough_weight)
+      type: object
+      required:
+      - id
+      - x0
+      - y0
+      - x1
+      - y1
+      - metres
+      - obstacles
+      - waits
+      - rate_per_m
+      - blocking_p50_s
+      - blocking_p90_s
+      - history_weight
+      - enough
+      title: ZonePublic
   securitySchemes:
     HTTPBearer:
       type: http

@@ -74,6 +74,12 @@ def add_parser(sub: Any) -> None:
         help="days of history kept (missions, telemetry, events, alerts; default 30): a job "
         "deletes what is older at start and every hour",
     )
+    p.add_argument(
+        "--forecast-samples",
+        type=int,
+        default=1000,
+        help="draws of a mission's forecast of lateness (default 1000, about 15 ms)",
+    )
     p.add_argument("--workers", type=int, default=None, help="worker processes (default: CPUs)")
     p.add_argument("--no-dashboard", action="store_true", help="do not start the dashboard")
     p.add_argument(
@@ -105,6 +111,7 @@ def run(args: argparse.Namespace, extend_app: Callable[[FastAPI], None] | None =
             workers=args.workers,
             allow_origins=args.allow_origin,
             history_days=args.history_days,
+            forecast_samples=args.forecast_samples,
         )
         check_database(settings.db_path)
     except (SettingsError, DatabaseUnusable) as exc:

@@ -14,6 +14,7 @@ DEFAULT_MAX_BODY_BYTES = 1024 * 1024  # [B] 1 MiB, the largest request body acce
 # viser has no authentication of its own: it listens on this machine only, whatever --host
 # says, and browsers reach it through the API's port at /dashboard/, behind the same door.
 DASHBOARD_HOST = "127.0.0.1"
+MAX_FORECAST_SAMPLES = 100_000  # a forecast's draws: 1000 take about 15 ms, this 1.5 s
 
 
 class SettingsError(ValueError):
@@ -43,6 +44,7 @@ class Settings:
     margin_recover_s: float = 0.5  # [s] hysteresis: margin that re-arms margin_negative
     stream_send_timeout_s: float = 10.0  # [s] a WebSocket client that takes no data is dropped
     history_days: float = 30.0  # [days] history kept; the retention job deletes what is older
+    forecast_samples: int = 1000  # draws of a mission's forecast (about 15 ms per 1000)
 
     @property
     def dashboard_host(self) -> str:
@@ -74,6 +76,7 @@ def build_settings(
     workers: int | None = None,
     allow_origins: Sequence[str] = (),
     history_days: float = 30.0,
+    forecast_samples: int = 1000,
     environ: Mapping[str, str] | None = None,
 ) -> Settings:
     """Check the options and read `ONTIME_TOKEN`, `ONTIME_READ_TOKEN` and `ONTIME_ALLOW_ORIGIN`
@@ -115,6 +118,10 @@ def build_settings(
             raise SettingsError(f"{name} must be a TCP port (0 to 65535), got {value}.")
     if not (history_days > 0 and history_days <= 36500):
         raise SettingsError(f"--history-days must be in (0, 36500], got {history_days}.")
+    if not 1 <= forecast_samples <= MAX_FORECAST_SAMPLES:
+        raise SettingsError(
+            f"--forecast-samples must be from 1 to {MAX_FORECAST_SAMPLES}, got {forecast_samples}."
+        )
     n_workers = workers if workers is not None else max(1, min(os.cpu_count() or 1, 8))
     if n_workers < 1:
         raise SettingsError(f"--workers must be at least 1, got {n_workers}.")
@@ -133,4 +140,5 @@ def build_settings(
         allow_origins=tuple(origins),
         workers=n_workers,
         history_days=history_days,
+        forecast_samples=forecast_samples,
     )

@@ -108,6 +108,16 @@ class DashboardActions:
         out: dict[str, Any] = report.model_dump(mode="json")
         return out
 
+    def obstacles(self) -> Mapping[str, Any]:
+        """What GET /history/obstacles answers, as JSON (the dashboard colours the zones
+        by it, from a thread of its own)."""
+
+        async def read() -> dict[str, Any]:
+            out: dict[str, Any] = self._fleet.obstacle_model().model_dump(mode="json")
+            return out
+
+        return asyncio.run_coroutine_threadsafe(read(), self._loop).result(timeout=ACTION_TIMEOUT_S)
+
     def remove_obstacle(self, operator_: object, obstacle_id: str) -> None:
         access = _as_access(operator_)
         self._run(lambda: operator.remove_obstacle(self._fleet, access, obstacle_id))

@@ -16,6 +16,7 @@ from service.schemas import (
     AlertType,
     ApiTime,
     LatenessReport,
+    ObstacleModelPublic,
 )
 
 WINDOW_TIME = f"ISO 8601; UTC if no zone; from {TIME_MIN.isoformat()} up to {TIME_MAX.isoformat()}"
@@ -51,6 +52,31 @@ async def history_lateness(
     if wants_csv(request):
         return csv_response(LATENESS_COLUMNS, lateness_rows(report))  # type: ignore[return-value]
     return report
+
+
+@router.get(
+    "/history/obstacles",
+    summary="The fab's obstacle model per map zone, learned from the completed missions",
+    description=(
+        "Zones are square cells of `zone_m` metres from the map's lower-left corner, row "
+        "by row from the bottom. Per zone: the metres travelled there and the obstacles "
+        "met there by completed missions (robots met aside), the rate of obstacles per "
+        "metre and the blocking-time quantiles (a Gamma and a log-normal prior from the "
+        "paper's scenarios, updated with the zone's history), and the history's weight; "
+        "`enough` once the history weighs `enough_weight` of the model. A zone with no "
+        "history shows the prior. The forecast of every mission draws from this model; it "
+        "moves each time a mission completes."
+    ),
+    operation_id="history_obstacles",
+    responses=INVALID,
+)
+async def history_obstacles(
+    fleet: FleetDep,
+    with_history: Annotated[
+        bool, Query(description="only the zones with any history (metres or obstacles)")
+    ] = False,
+) -> ObstacleModelPublic:
+    return fleet.obstacle_model(with_history)
 
 
 @router.get(

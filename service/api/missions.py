@@ -5,6 +5,7 @@ from __future__ import annotations
 from typing import Annotated
 
 from fastapi import APIRouter, Header, Path, Query, Request, Response
+from fastapi.responses import JSONResponse
 
 from service.api.deps import FleetDep, Writer
 from service.api.responses import INVALID, TOO_LARGE, UNAUTHORIZED, merge, problem
@@ -22,11 +23,13 @@ from service.schemas import (
     TIME_MIN,
     ApiTime,
     MissionCreate,
+    MissionCreated,
     MissionDetail,
     MissionPage,
     MissionPublic,
     MissionStatus,
     MissionTrace,
+    MissionWhatIf,
 )
 from service.util import body_hash
 
@@ -39,16 +42,29 @@ NOT_FOUND = problem(404, "No mission has this id.", "There is no mission 'm-0000
 @router.post(
     "",
     status_code=201,
-    summary="Check a mission's plan and queue it on its robot",
+    summary="Check a mission's plan and queue it on its robot (or try it: dry_run)",
     description=(
         "The mission starts from the robot's pose, or where its last queued mission ends. "
         "Every leg must be feasible at the recommended limits; a 422 names each bad leg "
-        "and its minimum time. With an `Idempotency-Key`, a retry with the same body "
-        "returns the same mission, and the same key with another body is a 409."
+        "and its minimum time. Without `robot_id`, ontime considers every robot (idle or "
+        "with a queue) from where its queue ends, and chooses the lowest predicted "
+        "lateness, then the lowest P(late), then the earliest predicted start, then the "
+        "lowest id; `dispatch` says which robots it considered and why this one (a 422 "
+        "says why each robot cannot take it). The answer carries the mission's `forecast`. "
+        "With `dry_run=true`, the same checks and the same answer (200), with nothing "
+        "stored, queued, streamed or alerted. With an `Idempotency-Key`, a retry with the "
+        "same body returns the same mission, and the same key with another body is a 409 "
+        "(a dry run neither uses nor checks the key)."
     ),
     operation_id="create_mission",
     dependencies=Writer,
     responses=merge(
+        {
+            200: {
+                "model": MissionWhatIf,
+                "description": "dry_run=true: what the 201 would say; nothing was stored",
+            }
+        },
         UNAUTHORIZED,
         problem(404, "The robot does not exist.", "There is no robot 'amr-9'."),
         problem(
@@ -65,6 +81,10 @@ async def create_mission(
     body: MissionCreate,
     fleet: FleetDep,
     response: Response,
+    dry_run: Annotated[
+        bool,
+        Query(description="check, plan and forecast only: store, queue and publish nothing"),
+    ] = False,
     idempotency_key: Annotated[
         str | None,
         Header(
@@ -75,9 +95,11 @@ async def create_mission(
             examples=["mes-4711"],
         ),
     ] = None,
-) -> MissionPublic:
+) -> MissionCreated:
     digest = body_hash(body.model_dump_json().encode())
-    mission, created = await fleet.create_mission(body, digest, idempotency_key)
+    mission, created = await fleet.create_mission(body, digest, idempotency_key, dry_run)
+    if isinstance(mission, MissionWhatIf):
+        return JSONResponse(mission.model_dump(mode="json"), status_code=200)  # type: ignore[return-value]
     if not created:
         response.headers["Idempotent-Replayed"] = "true"
     return mission
@@ -124,7 +146,13 @@ async def list_missions(
 
 @router.get(
     "/{mission_id}",
-    summary="A mission: legs planned vs actual, lateness and events",
+    summary="A mission: legs planned vs actual, lateness, events and its forecast",
+    description=(
+        "A queued or running mission carries `forecast`: P(late) and the lateness "
+        "quantiles of what remains of it (running: from where its robot is; queued: "
+        "behind the draws of the missions ahead of it on its robot). The draws are seeded "
+        "by the mission's id: the same state gives the same forecast. Null once ended."
+    ),
     operation_id="get_mission",
     responses=merge(
         NOT_FOUND,

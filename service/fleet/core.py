@@ -28,6 +28,7 @@ from service.fleet.recovery import Recovery
 from service.fleet.robots import Robots
 from service.fleet.state import MissionState, RobotState
 from service.fleet.traffic import FleetTraffic
+from service.fleet.zonehistory import ZoneHistory
 from service.hub import Hub
 from service.messages import SnapshotMsg, TelemetryMessage
 from service.schemas import (
@@ -35,10 +36,13 @@ from service.schemas import (
     Health,
     LatenessReport,
     MissionCreate,
+    MissionCreated,
     MissionDetail,
     MissionPage,
     MissionPublic,
+    MissionWhatIf,
     ObstacleCreate,
+    ObstacleModelPublic,
     ObstaclePublic,
     RobotPublic,
 )
@@ -46,7 +50,7 @@ from service.schemas.history import AlertPage, AlertPublic, MissionTrace, TraceS
 from service.settings import Settings
 from service.store import history
 from service.store import robots as robots_db
-from service.store.records import RobotRecord
+from service.store.records import CompletedRoute, RobotRecord
 from service.store.writer import Store
 from service.util import unix_of
 from service.workers.backend import WorkerBackend, WorkerRestart
@@ -87,8 +91,18 @@ class Fleet:
         publish = self._publish = Publisher(hub, store)
         live: dict[str, MissionState] = {}
         self._robots = Robots(clock, store, backend, fab_map, live)
+        self.zones = ZoneHistory(fab_map)
         self.missions = MissionBook(
-            clock, store, backend, publish, self.alerts, self._robots, fab_map, live
+            clock,
+            store,
+            backend,
+            publish,
+            self.alerts,
+            self._robots,
+            fab_map,
+            live,
+            self.zones,
+            settings.forecast_samples,
         )
         self.obstacles = Obstacles(clock, backend, publish, RobotParams(), fab_map)
         self.ingest = Ingest(
@@ -114,12 +128,14 @@ class Fleet:
     def load(self) -> None:
         """Restore robots and idempotency keys from the database; end lost missions."""
 
-        def job(conn: sqlite3.Connection) -> list[RobotRecord]:
+        def job(conn: sqlite3.Connection) -> tuple[list[RobotRecord], list[CompletedRoute]]:
             self.missions.load(conn)
-            return robots_db.active(conn)
+            return robots_db.active(conn), history.completed_routes(conn)
 
-        for record in self.store.call_blocking(job):
+        robots, routes = self.store.call_blocking(job)
+        for record in robots:
             self._robots.place(record)
+        self.zones.learn(routes)  # the obstacle model, from every completed mission
 
     def tick(self) -> None:
         """Periodic housekeeping: due queued missions, expired obstacles."""
@@ -167,9 +183,13 @@ class Fleet:
     # --- missions ------------------------------------------------------------------
 
     async def create_mission(
-        self, body: MissionCreate, raw_hash: str, idempotency_key: str | None
-    ) -> tuple[MissionPublic, bool]:
-        return await self.missions.create(body, raw_hash, idempotency_key)
+        self,
+        body: MissionCreate,
+        raw_hash: str,
+        idempotency_key: str | None,
+        dry_run: bool = False,
+    ) -> tuple[MissionCreated | MissionWhatIf, bool]:
+        return await self.missions.create(body, raw_hash, idempotency_key, dry_run)
 
     async def cancel_mission(self, mission_id: str) -> MissionPublic:
         return await self.missions.cancel(mission_id)
@@ -214,6 +234,10 @@ class Fleet:
         self, robot_id: str | None, since: datetime | None, until: datetime | None
     ) -> LatenessReport:
         return await reports.lateness_report(self.store, robot_id, since, until)
+
+    def obstacle_model(self, with_history: bool = False) -> ObstacleModelPublic:
+        """GET /history/obstacles: the obstacle model per zone, as learned so far."""
+        return self.zones.public(with_history)
 
     async def mission_trace(self, mission_id: str) -> MissionTrace:
         await self.missions.get(mission_id)  # 404 for a mission that does not exist

@@ -15,11 +15,12 @@ from service.fleet.onmap import nearest_fixture
 from service.fleet.publish import Publisher
 from service.fleet.robots import Robots
 from service.fleet.state import MissionState, RobotState
+from service.fleet.zonehistory import OBSTACLE_EVENTS
 from service.messages import PoseMsg, ProfileMsg, Velocity
 from service.store import history
 from service.store import missions as missions_db
 from service.store import robots as robots_db
-from service.store.records import TelemetryRecord
+from service.store.records import EventRecord, TelemetryRecord
 from service.store.writer import Store
 from service.util import finite, jsonable
 from service.workers.protocol import (
@@ -212,6 +213,8 @@ class Ingest:
         self.publish.event(r.id, mission_id, t_s, when, kind, data)
         if m is None:
             return
+        if kind in OBSTACLE_EVENTS:  # what the obstacle model learns once it completes
+            m.obstacle_events.append(EventRecord(m.id, r.id, t_s, when, kind, data))
         if kind == "leg_completed":
             self._leg_completed(m, data)
         elif kind == "mission_completed":

@@ -8,7 +8,8 @@ from __future__ import annotations
 
 import logging
 import math
-from dataclasses import replace
+from collections.abc import Sequence
+from dataclasses import dataclass, replace
 from datetime import datetime
 from functools import partial
 from typing import TYPE_CHECKING, Any
@@ -23,6 +24,7 @@ from service.errors import (
     plan_error_list,
     plan_errors,
 )
+from service.fleet.forecasts import Forecaster, Step, progress_of
 from service.fleet.onmap import nearest_fixture, outside_map_error, queue_horizon_error
 from service.fleet.publish import Publisher
 from service.fleet.robots import Robots
@@ -35,16 +37,28 @@ from service.fleet.schedule import (
 )
 from service.fleet.state import MissionState, RobotState
 from service.fleet.status import MissionStatus, check_transition
-from service.fleet.views import live_public, try_detail, try_public
+from service.fleet.views import live_public, mission_public, try_detail, try_public
+from service.fleet.zonehistory import ZoneHistory
 from service.messages import MissionMsg
-from service.schemas import MissionCreate, MissionDetail, MissionPublic
+from service.schemas import (
+    DispatchCandidate,
+    DispatchPublic,
+    ForecastPublic,
+    MissionCreate,
+    MissionCreated,
+    MissionDetail,
+    MissionPublic,
+    MissionWhatIf,
+)
+from service.schemas.missions import WHAT_IF_FIELDS
 from service.store import missions as missions_db
-from service.store.records import LegRecord, MissionRecord, pose_json
+from service.store.records import CompletedRoute, LegRecord, MissionRecord, pose_json
 from service.store.writer import Store
 from service.util import new_id, unix_of
 from service.workers.backend import WorkerBackend
 from service.workers.protocol import StartedRec, StartFailedRec
-from sim.planning import PlanError, check_on_map, on_schedule, plan_mission
+from sim.forecast import Forecast
+from sim.planning import MissionPlan, PlanError, check_on_map, on_schedule, plan_mission
 from sim.types import Disturbance, MissionSpec, Pose, Waypoint
 
 if TYPE_CHECKING:
@@ -77,6 +91,26 @@ def interrupt(m: MissionRecord, noticed_at: str) -> None:
     m.reason = interrupted_reason(noticed_at)
 
 
+@dataclass(frozen=True, slots=True)
+class Draft:
+    """A mission checked and planned on one robot, not yet queued: its predicted schedule."""
+
+    robot: RobotState
+    spec: MissionSpec
+    plan: MissionPlan
+    start_world: float  # [s] its predicted start: where the robot's queue ends, or start_at
+    end_world: float  # [s] its predicted end
+    deadline_world: float
+    margin_s: float
+    start_at_world: float | None
+    start_at_iso: str | None
+    due_iso: str | None
+
+    @property
+    def predicted_lateness_s(self) -> float:
+        return max(0.0, -self.margin_s)
+
+
 class MissionBook:
     def __init__(
         self,
@@ -88,6 +122,8 @@ class MissionBook:
         robots: Robots,
         fab_map: FabMap,
         live: dict[str, MissionState],
+        zones: ZoneHistory,
+        forecast_samples: int,
     ) -> None:
         self.clock = clock
         self.store = store
@@ -97,6 +133,8 @@ class MissionBook:
         self.robots = robots
         self.fab_map = fab_map
         self.live = live  # queued and running, by id
+        self.zones = zones  # the obstacle model, learned from the completed missions
+        self.forecaster = Forecaster(fab_map, lambda: zones.model, forecast_samples)
         self.idempotency: dict[str, tuple[str, str]] = {}  # key -> (body hash, mission id)
         self._dirty: set[str] = set()  # robots whose queue is due to be predicted again
         self._rescheduled: dict[str, float] = {}  # robot -> [s] unix of its last prediction
@@ -182,10 +220,17 @@ class MissionBook:
         return r.pose
 
     async def create(
-        self, body: MissionCreate, raw_hash: str, idempotency_key: str | None
-    ) -> tuple[MissionPublic, bool]:
-        """Check, plan and queue a mission; (mission, created). Raises on bad input."""
-        if idempotency_key is not None:
+        self,
+        body: MissionCreate,
+        raw_hash: str,
+        idempotency_key: str | None,
+        dry_run: bool = False,
+    ) -> tuple[MissionCreated | MissionWhatIf, bool]:
+        """Check, plan and queue a mission; (mission, created). Raises on bad input.
+
+        `dry_run`: the same checks and plan, and the answer the mission would get, with
+        nothing stored, queued, published or alerted (its Idempotency-Key is not used)."""
+        if idempotency_key is not None and not dry_run:
             seen = self.idempotency.get(idempotency_key)
             if seen is not None:
                 if seen[0] != raw_hash:
@@ -193,8 +238,67 @@ class MissionBook:
                         f"Idempotency-Key {idempotency_key!r} was already used with another "
                         f"body (mission {seen[1]!r}): use a new key for a new mission."
                     )
-                return await self.get(seen[1]), False
-        r = self.robots.get(body.robot_id)
+                return await self.created(seen[1]), False
+        dispatch: DispatchPublic | None = None
+        if body.robot_id is not None:
+            d = self._draft(body, self.robots.get(body.robot_id))
+            fc = self._forecast_draft(d, raw_hash)
+        else:
+            d, fc, dispatch = self._dispatch(body, raw_hash)
+        if dry_run:
+            return self._what_if(d, fc, dispatch), False
+        r = d.robot
+        mid = new_id("m")
+        now_unix = self.clock.unix_now()
+        record = MissionRecord(
+            id=mid,
+            robot_id=r.id,
+            status=Q,
+            policy=body.policy,
+            start=d.spec.start,
+            waypoints=d.spec.waypoints,
+            disturbances=d.spec.disturbances,
+            deadline_s=d.deadline_world - d.start_world,
+            margin_start_s=d.margin_s,
+            speed=self.clock.speed,
+            margin_s=d.margin_s,
+            created_at=iso_from_unix(now_unix),
+            created_unix=now_unix,
+            start_at=d.start_at_iso,
+            expected_start_unix=self.clock.wall_of(d.start_world),
+            idempotency_key=idempotency_key,
+            body_hash=raw_hash if idempotency_key else None,
+            due_at=d.due_iso,
+            deadline_unix=self.clock.wall_of(d.deadline_world),
+            submitted_start_unix=self.clock.wall_of(d.start_world),
+            submitted_margin_s=d.margin_s,
+            predicted_lateness_s=d.predicted_lateness_s,
+        )
+        legs = [LegRecord.of_plan(mid, leg) for leg in d.plan.legs]
+        m = MissionState(
+            record,
+            legs,
+            d.spec,
+            d.plan,
+            deadline_world=d.deadline_world,
+            submitted_start_world=d.start_world,
+            start_at_world=d.start_at_world,
+            dispatch=dispatch,
+            seed_key=self._seed_key(d.robot, raw_hash),
+        )
+        self.live[mid] = m
+        r.queue.append(mid)
+        if idempotency_key is not None:
+            self.idempotency[idempotency_key] = (raw_hash, mid)
+        self.reschedule(r, publish=False)
+        await self.store.call(lambda conn: missions_db.insert(conn, record, legs))
+        self._publish(m)
+        self.maybe_start(r)
+        return self._created(m, fc), True
+
+    def _draft(self, body: MissionCreate, r: RobotState) -> Draft:
+        """The mission checked and planned on robot `r`, from where its queue ends, and
+        its predicted schedule there; Invalid (422) naming what is wrong."""
         spec = self._spec(body, self.plan_start(r), r.id)
         on_map = plan_error_list(check_on_map(spec, self.fab_map))
         for i, d in enumerate(body.disturbances):
@@ -209,11 +313,6 @@ class MissionBook:
             plan = plan_mission(spec)
         except PlanError as exc:
             raise plan_errors(exc.problems, str(exc)) from exc
-        if idempotency_key is not None and idempotency_key in self.idempotency:
-            # Another request with this key got here first while we planned.
-            return await self.create(body, raw_hash, idempotency_key)
-
-        mid = new_id("m")
         now_unix = self.clock.unix_now()
         start_at_world = start_at_iso = None
         if body.start_at is not None:
@@ -233,53 +332,179 @@ class MissionBook:
             due_iso = iso_from_unix(deadline_unix)
         else:
             deadline_world = expected + plan.deadline_s
-            deadline_unix = self.clock.wall_of(deadline_world)
         margin = deadline_world - (expected + plan.min_duration_s)
         if margin < 0 and body.if_late == "reject":
             raise Invalid([_unreachable(due_iso or "", -margin, self.clock.iso(expected))])
+        end = queued_end_world(
+            expected,
+            Queued(
+                "",
+                deadline_world,
+                plan.legs[-1].planned_end_s - plan.legs[0].planned_start_s,
+                plan.min_duration_s,
+            ),
+        )
+        return Draft(
+            r, spec, plan, expected, end, deadline_world, margin, start_at_world, start_at_iso,
+            due_iso,
+        )  # fmt: skip
+
+    # --- the forecast, dispatch ----------------------------------------------------
+
+    def _steps(self, r: RobotState) -> tuple[float, list[Step]]:
+        """The robot's schedule as the forecast takes it: its running mission (or the one
+        whose start is on its way), then its queue at its predicted starts."""
+        now = self.clock.now()
+        steps: list[Step] = []
+        m = self.live.get(r.mission_id) if r.mission_id is not None else None
+        if m is not None:
+            if m.started_world is None:
+                steps.append(
+                    Step(m.id, m.seed_key, m.plan, m.deadline_world, now, m.start_at_world)
+                )
+            else:
+                tel = r.tel if r.tel is not None and r.tel.mission_id == m.id else None
+                progress = progress_of(m.plan, tel, now - m.started_world)
+                steps.append(
+                    Step(
+                        m.id, m.seed_key, m.plan, m.deadline_world, m.started_world, None, progress
+                    )
+                )
+        for p in self.predictions(r):
+            q = self.live[p.mission_id]
+            steps.append(
+                Step(q.id, q.seed_key, q.plan, q.deadline_world, p.start_world_s, q.start_at_world)
+            )
+        return now, steps
+
+    def forecast_of(self, m: MissionState) -> Forecast | None:
+        """The forecast of a queued or running mission, for what remains of it."""
+        r = self.robots.by_id.get(m.robot_id)
+        if r is None:
+            return None
+        now, steps = self._steps(r)
+        upto = next((i for i, st in enumerate(steps) if st.mission_id == m.id), None)
+        if upto is None:
+            return None
+        return self.forecaster.chain(now, steps[: upto + 1])[-1]
+
+    def _seed_key(self, r: RobotState, raw_hash: str) -> str:
+        """What seeds the draws of a mission posted now on `r`: its body and the mission it
+        follows. A dry run and the POST that follows it draw alike; the candidates of a
+        dispatch share their draws (the comparison is not noise); two equal missions
+        queued one behind the other do not."""
+        last = r.queue[-1] if r.queue else r.mission_id
+        return f"{raw_hash}:{last or ''}"
+
+    def _forecast_draft(self, d: Draft, raw_hash: str) -> Forecast:
+        """The forecast of a mission not yet queued, behind the robot's schedule."""
+        now, steps = self._steps(d.robot)
+        key = self._seed_key(d.robot, raw_hash)
+        step = Step("", key, d.plan, d.deadline_world, d.start_world, d.start_at_world)
+        return self.forecaster.chain(now, [*steps, step])[-1]
+
+    def _dispatch(
+        self, body: MissionCreate, raw_hash: str
+    ) -> tuple[Draft, Forecast, DispatchPublic]:
+        """The robot that takes a mission posted without one: of every robot that can take
+        it (from where its queue ends), the lowest predicted lateness, then the lowest
+        P(late), then the earliest predicted start, then the id."""
+        tried: list[tuple[RobotState, Draft | None, Forecast | None, str]] = []
+        for r in sorted(self.robots.by_id.values(), key=lambda r: r.id):
+            try:
+                d = self._draft(body, r)
+            except Invalid as exc:
+                tried.append((r, None, None, "; ".join(str(e["msg"]) for e in exc.errors)))
+                continue
+            tried.append((r, d, self._forecast_draft(d, raw_hash), ""))
+        feasible = [(d, f) for _, d, f, _ in tried if d is not None and f is not None]
+        if not feasible:
+            raise Invalid([_no_robot(tried)])
+
+        def rank(df: tuple[Draft, Forecast]) -> tuple[float, float, float, str]:
+            d, f = df
+            return (round(d.predicted_lateness_s, 3), f.p_late, d.start_world, d.robot.id)
+
+        ranked = sorted(feasible, key=rank)
+        best, best_f = ranked[0]
+        candidates = []
+        for r, dr, f, why in tried:
+            if dr is None or f is None:
+                candidates.append(
+                    DispatchCandidate(
+                        robot_id=r.id,
+                        feasible=False,
+                        predicted_lateness_s=None,
+                        p_late=None,
+                        predicted_start_at=None,
+                        note=why,
+                    )
+                )
+                continue
+            candidates.append(
+                DispatchCandidate(
+                    robot_id=r.id,
+                    feasible=True,
+                    predicted_lateness_s=round(dr.predicted_lateness_s, 3),
+                    p_late=round(f.p_late, 4),
+                    predicted_start_at=self.clock.iso(dr.start_world),
+                    note="chosen" if dr is best else _behind(dr, f, best, best_f),
+                )
+            )
+        reason = _why_chosen(best, best_f, ranked[1:])
+        return (
+            best,
+            best_f,
+            DispatchPublic(robot_id=best.robot.id, reason=reason, candidates=candidates),
+        )
+
+    def _what_if(self, d: Draft, fc: Forecast, dispatch: DispatchPublic | None) -> MissionWhatIf:
+        """What the 201 would say, from a record that is never stored."""
         record = MissionRecord(
-            id=mid,
-            robot_id=r.id,
+            id="dry-run",
+            robot_id=d.robot.id,
             status=Q,
-            policy=body.policy,
-            start=spec.start,
-            waypoints=spec.waypoints,
-            disturbances=spec.disturbances,
-            deadline_s=deadline_world - expected,
-            margin_start_s=margin,
+            policy=d.spec.policy,
+            start=d.spec.start,
+            waypoints=d.spec.waypoints,
+            disturbances=d.spec.disturbances,
+            deadline_s=d.deadline_world - d.start_world,
+            margin_start_s=d.margin_s,
             speed=self.clock.speed,
-            margin_s=margin,
-            created_at=iso_from_unix(now_unix),
-            created_unix=now_unix,
-            start_at=start_at_iso,
-            expected_start_unix=self.clock.wall_of(expected),
-            idempotency_key=idempotency_key,
-            body_hash=raw_hash if idempotency_key else None,
-            due_at=due_iso,
-            deadline_unix=deadline_unix,
-            submitted_start_unix=self.clock.wall_of(expected),
-            submitted_margin_s=margin,
-            predicted_lateness_s=max(0.0, -margin),
+            margin_s=d.margin_s,
+            created_at=iso_from_unix(self.clock.unix_now()),
+            created_unix=self.clock.unix_now(),
+            start_at=d.start_at_iso,
+            expected_start_unix=self.clock.wall_of(d.start_world),
+            due_at=d.due_iso,
+            deadline_unix=self.clock.wall_of(d.deadline_world),
+            predicted_end_unix=self.clock.wall_of(d.end_world),
+            predicted_lateness_s=d.predicted_lateness_s,
         )
-        legs = [LegRecord.of_plan(mid, leg) for leg in plan.legs]
-        m = MissionState(
-            record,
-            legs,
-            spec,
-            plan,
-            deadline_world=deadline_world,
-            submitted_start_world=expected,
-            start_at_world=start_at_world,
+        shown = mission_public(record, [LegRecord.of_plan("dry-run", leg) for leg in d.plan.legs])
+        fields = shown.model_dump()
+        return MissionWhatIf(
+            **{k: fields[k] for k in WHAT_IF_FIELDS},
+            forecast=ForecastPublic.model_validate(fc.public()),
+            dispatch=dispatch,
         )
-        self.live[mid] = m
-        r.queue.append(mid)
-        if idempotency_key is not None:
-            self.idempotency[idempotency_key] = (raw_hash, mid)
-        self.reschedule(r, publish=False)
-        await self.store.call(lambda conn: missions_db.insert(conn, record, legs))
-        self._publish(m)
-        self.maybe_start(r)
-        return live_public(m), True
+
+    def _created(self, m: MissionState, fc: Forecast | None) -> MissionCreated:
+        shown = live_public(m)
+        return MissionCreated(
+            **shown.model_dump(),
+            forecast=None if fc is None else ForecastPublic.model_validate(fc.public()),
+            dispatch=m.dispatch,
+        )
+
+    async def created(self, mission_id: str) -> MissionCreated:
+        """A mission as its 201 said it (an idempotent replay): its forecast now, while it
+        is queued or running, and its dispatch while it is live."""
+        m = self.live.get(mission_id)
+        if m is not None:
+            return self._created(m, self.forecast_of(m))
+        shown = await self.get(mission_id)
+        return MissionCreated(**shown.model_dump(), forecast=None, dispatch=None)
 
     def _spec(self, body: MissionCreate, start: Pose, robot_id: str) -> MissionSpec:
         if body.start is not None and (
@@ -529,6 +754,10 @@ class MissionBook:
         rec.predicted_lateness_s = lateness_s
         rec.causes = m.causes.final(lateness_s)
         self._end(m, S.COMPLETED, t_s, lateness_s, None)
+        start = m.spec.start
+        route = ((start.x, start.y), *((w.x, w.y) for w in m.spec.waypoints))
+        self.zones.add(CompletedRoute(route, tuple(m.obstacle_events)))
+        self.zones.relearn()
         self.maybe_start(r)
         self.reschedule(r)
 
@@ -592,6 +821,9 @@ class MissionBook:
             detail = try_detail(stored.mission, stored.legs, events)
         if detail is None:
             raise _unshowable(mission_id)
+        if live is not None:
+            fc = self.forecast_of(live)
+            detail.forecast = None if fc is None else ForecastPublic.model_validate(fc.public())
         return detail
 
     async def page(
@@ -634,6 +866,58 @@ def _unreachable(due_at: str, late_s: float, start_at: str) -> dict[str, Any]:
         predicted_lateness_s=round(late_s, 3),
         predicted_start_at=start_at,
     )
+
+
+def _no_robot(
+    tried: Sequence[tuple[RobotState, Draft | None, Forecast | None, str]],
+) -> dict[str, Any]:
+    """The 422 error of a mission posted without robot_id that no robot can take."""
+    if not tried:
+        msg = "no robot can take this mission: there is none; add one (POST /robots) first"
+    else:
+        msg = "no robot can take this mission: " + "; ".join(
+            f"{r.id}: {why}" for r, _, _, why in tried
+        )
+    return field_error(
+        ("body", "robot_id"),
+        msg,
+        None,
+        "no_robot_can_take_it",
+        robots={r.id: why for r, _, _, why in tried},
+    )
+
+
+def _behind(d: Draft, f: Forecast, best: Draft, best_f: Forecast) -> str:
+    """How a feasible candidate compares with the chosen one."""
+    if round(d.predicted_lateness_s, 3) > round(best.predicted_lateness_s, 3):
+        return f"predicted {d.predicted_lateness_s:.2f} s late"
+    if f.p_late > best_f.p_late:
+        return f"P(late) {f.p_late:.3f}"
+    if d.start_world > best.start_world:
+        return "starts later"
+    return "same forecast; the lower id wins"
+
+
+def _why_chosen(best: Draft, best_f: Forecast, rest: Sequence[tuple[Draft, Forecast]]) -> str:
+    said = (
+        f"lowest predicted lateness ({best.predicted_lateness_s:.2f} s)"
+        f", then lowest P(late) ({best_f.p_late:.3f})"
+    )
+    if not rest:
+        return (
+            f"the only robot that can take it: predicted {best.predicted_lateness_s:.2f} s "
+            f"late, P(late) {best_f.p_late:.3f}"
+        )
+    d, f = rest[0]
+    if round(d.predicted_lateness_s, 3) > round(best.predicted_lateness_s, 3):
+        why = f"{d.robot.id} is predicted {d.predicted_lateness_s:.2f} s late"
+    elif f.p_late > best_f.p_late:
+        why = f"P(late) {f.p_late:.3f} for {d.robot.id}, the next best"
+    elif d.start_world > best.start_world:
+        why = f"the same forecast as {d.robot.id}, which starts later"
+    else:
+        why = f"the same forecast as {d.robot.id}: the lower id"
+    return f"{said}: {why}"
 
 
 def _unshowable(mission_id: str) -> Conflict:

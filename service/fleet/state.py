@@ -9,10 +9,11 @@ from typing import TYPE_CHECKING
 
 from service.fleet.causes import Attribution
 from service.fleet.status import MissionStatus
-from service.store.records import LegRecord, MissionRecord
+from service.store.records import EventRecord, LegRecord, MissionRecord
 
 if TYPE_CHECKING:
     from service.messages import ProfileMsg
+    from service.schemas.forecast import DispatchPublic
     from service.workers.protocol import Checkpoint, TelemetrySample
     from sim.planning import MissionPlan
     from sim.types import MissionSpec, Pose
@@ -49,6 +50,9 @@ class MissionState:
     started_world: float | None = None  # [s] world time at its t_s = 0
     starting: bool = False  # the start command is out, no answer yet
     causes: Attribution = field(default_factory=Attribution)
+    obstacle_events: list[EventRecord] = field(default_factory=list)  # for the obstacle model
+    dispatch: DispatchPublic | None = None  # how its robot was chosen, if ontime chose it
+    seed_key: str = ""  # seeds its forecast's draws (service.fleet.forecasts.seed_of)
 
     @property
     def id(self) -> str:

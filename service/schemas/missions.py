@@ -28,6 +28,7 @@ from service.schemas.common import (
     RobotId,
     Strict,
 )
+from service.schemas.forecast import FORECAST_EXAMPLE, DispatchPublic, ForecastPublic
 from sim.planning import LegProblem, PlanError
 from sim.types import Disturbance, MissionSpec, Waypoint
 from sim.types import Pose as SimPose
@@ -88,7 +89,14 @@ class MissionCreate(Strict):
 
     model_config = ConfigDict(json_schema_extra={"examples": [MISSION_CREATE_EXAMPLE]})
 
-    robot_id: RobotId
+    robot_id: RobotId | None = Field(
+        None,
+        description=(
+            "the robot to queue it on; leave it out and ontime chooses the robot (idle or "
+            "with a queue) with the lowest predicted lateness, then the lowest P(late): "
+            "the answer's `dispatch` says which robots it considered and why"
+        ),
+    )
     start: PoseIn | None = Field(
         None,
         description=(
@@ -336,12 +344,106 @@ class MissionPublic(Out):
     reason: str | None = Field(description="why it failed, was cancelled or interrupted")
 
 
+FORECAST_FIELD = Field(
+    None,
+    description=(
+        "P(late) and the lateness quantiles of what remains of the mission (queued: behind "
+        "the draws of the missions ahead of it on its robot; running: from where it is), "
+        "over the fab's obstacle model; null once it has ended"
+    ),
+)
+
+
+class MissionCreated(MissionPublic):
+    """The 201 answer: the mission as queued, its forecast at submit, and how its robot was
+    chosen (null when the body named it)."""
+
+    model_config = ConfigDict(
+        json_schema_extra={
+            "examples": [
+                {
+                    **MISSION_EXAMPLE,
+                    "status": "queued",
+                    "forecast": FORECAST_EXAMPLE,
+                    "dispatch": None,
+                }
+            ]
+        }
+    )
+
+    forecast: ForecastPublic | None = FORECAST_FIELD
+    dispatch: DispatchPublic | None = Field(
+        description="the robots considered and why this one, when the body left robot_id out"
+    )
+
+
+WHAT_IF_EXAMPLE_FIELDS = (
+    "robot_id",
+    "policy",
+    "start",
+    "waypoints",
+    "disturbances",
+    "legs",
+    "due_at",
+    "deadline_s",
+    "deadline_at",
+    "predicted_start_at",
+    "predicted_end_at",
+    "margin_start_s",
+    "margin_s",
+    "predicted_lateness_s",
+    "start_at",
+)
+
+
+class MissionWhatIf(Out):
+    """The answer of a dry run: what the 201 would say, with nothing stored or queued."""
+
+    model_config = ConfigDict(
+        json_schema_extra={
+            "examples": [
+                {
+                    "dry_run": True,
+                    **{k: MISSION_EXAMPLE[k] for k in WHAT_IF_EXAMPLE_FIELDS},
+                    "forecast": FORECAST_EXAMPLE,
+                    "dispatch": None,
+                }
+            ]
+        }
+    )
+
+    dry_run: Literal[True] = Field(True, description="always true: nothing was stored or queued")
+    robot_id: str = Field(description="the robot it would be queued on")
+    policy: str
+    start: Pose = Field(description="where it would start: where the robot's queue ends")
+    waypoints: list[dict[str, float]]
+    disturbances: list[dict[str, Any]]
+    legs: list[LegPublic]
+    due_at: str | None
+    deadline_s: float = Field(description="[s] the deadline, since its predicted start")
+    deadline_at: str | None
+    predicted_start_at: str | None
+    predicted_end_at: str | None
+    margin_start_s: float
+    margin_s: float | None
+    predicted_lateness_s: float | None
+    start_at: str | None
+    forecast: ForecastPublic
+    dispatch: DispatchPublic | None
+
+
+WHAT_IF_FIELDS: tuple[str, ...] = tuple(
+    f for f in MissionWhatIf.model_fields if f not in ("dry_run", "forecast", "dispatch")
+)
+
+
 class MissionDetail(MissionPublic):
     model_config = ConfigDict(
         json_schema_extra={
             "examples": [
                 {
                     **MISSION_EXAMPLE,
+                    "forecast": FORECAST_EXAMPLE,
                     "events": [
                         {
                             "t_s": 21.3,
@@ -355,6 +457,7 @@ class MissionDetail(MissionPublic):
         }
     )
     events: list[EventPublic]
+    forecast: ForecastPublic | None = FORECAST_FIELD
 
 
 class MissionPage(Out):

@@ -10,6 +10,7 @@ from service.messages import AlertMsg
 from service.store.db import conditions, dumps, loads
 from service.store.records import (
     CauseShare,
+    CompletedRoute,
     EndedMission,
     EventRecord,
     ObstacleDelay,
@@ -112,6 +113,45 @@ def ended_missions(
             ObstacleDelay(robot_id, str(data.get("action", "")), float(data.get("delay_s") or 0.0))
         )
     return missions, delays
+
+
+OBSTACLE_EVENT_KINDS = ("obstacle_detected", "obstacle_action", "obstacle_cleared")
+
+
+def completed_routes(conn: Conn) -> list[CompletedRoute]:
+    """Every completed mission's route and its obstacle events, in the order they happened
+    (what the obstacle model learns from). A row that cannot be read is left out."""
+    kinds = ", ".join(f"'{k}'" for k in OBSTACLE_EVENT_KINDS)
+    events: dict[str, list[EventRecord]] = {}
+    for r in conn.execute(
+        "SELECT e.mission_id, e.robot_id, e.t_s, e.time, e.kind, e.data_json FROM events e "
+        "JOIN missions m ON m.id = e.mission_id "
+        f"WHERE m.status = 'completed' AND e.kind IN ({kinds}) ORDER BY e.id"
+    ).fetchall():
+        data = loads(r["data_json"])
+        events.setdefault(r["mission_id"], []).append(
+            EventRecord(
+                r["mission_id"],
+                r["robot_id"],
+                r["t_s"],
+                r["time"],
+                r["kind"],
+                data if isinstance(data, dict) else {},
+            )
+        )
+    out = []
+    for r in conn.execute(
+        "SELECT id, start_json, waypoints_json FROM missions WHERE status = 'completed' "
+        "ORDER BY seq"
+    ).fetchall():
+        try:
+            start = loads(r["start_json"])
+            points = [(float(start["x"]), float(start["y"]))]
+            points += [(float(w["x"]), float(w["y"])) for w in loads(r["waypoints_json"])]
+        except (ValueError, TypeError, KeyError):
+            continue
+        out.append(CompletedRoute(tuple(points), tuple(events.get(r["id"], ()))))
+    return out
 
 
 _TELEMETRY_COLUMNS = (

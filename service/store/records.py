@@ -272,3 +272,11 @@ class ObstacleDelay:
     robot_id: str
     action: str
     delay_s: float
+
+
+@dataclass(frozen=True, slots=True)
+class CompletedRoute:
+    """What the obstacle model learns from one completed mission."""
+
+    points: tuple[tuple[float, float], ...]  # [m] its start, then each waypoint
+    events: tuple[EventRecord, ...]  # its obstacle events, in order

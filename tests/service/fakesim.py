@@ -12,8 +12,9 @@ import pickle
 from dataclasses import dataclass, field
 from typing import Any
 
+from sim.geometry import RectSet
 from sim.shared import RobotState
-from sim.types import Event, Obstacle, Pose
+from sim.types import Event, Obstacle, Pose, Rect
 
 
 @dataclass(frozen=True)
@@ -49,6 +50,8 @@ class FakeMap:
     name = "fake"
     bounds = (-10.0, -10.0, 200.0, 100.0)
     fixtures: tuple[Any, ...] = ()
+    # nothing in the way: one wall far off the floor (the forecast asks the map for room)
+    rects = RectSet.from_rects((Rect(1e4, 1e4, 1.0, 1.0, kind="wall"),))
 
     def is_free(self, x: float, y: float, margin: float = 0.0) -> bool:
         return True

@@ -135,7 +135,7 @@ def test_a_zero_length_leg_is_refused(srv: InProcessService) -> None:
         (mission(waypoints=[dict(PAPER_WAYPOINTS[0])] * 1001), ["body", "waypoints"]),
         (mission(priority=3), ["body", "priority"]),
         (mission(policy="fastest"), ["body", "policy"]),
-        ({"waypoints": PAPER_WAYPOINTS}, ["body", "robot_id"]),
+        ({"robot_id": "", "waypoints": PAPER_WAYPOINTS}, ["body", "robot_id"]),
         (
             mission(waypoints=[{"x": 1, "y": 1, "theta": 0, "duration_s": -1}]),
             ["body", "waypoints", 0, "duration_s"],

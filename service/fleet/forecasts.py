@@ -1,0 +1,100 @@
+"""The forecast of a robot's schedule: its running mission from where it is, then each
+queued one behind the draws of the one ahead of it, sample by sample.
+
+Each mission's draws are seeded by a key of its own, fixed at submit (the same state
+gives the same forecast); a
+mission's start in draw k is when the mission ahead of it ended in draw k (or its
+`start_at`), so a mission behind a risky one is itself at risk.
+"""
+
+from __future__ import annotations
+
+import math
+import zlib
+from collections.abc import Callable, Sequence
+from dataclasses import dataclass
+
+import numpy as np
+
+from service.workers.protocol import TelemetrySample
+from sim.fabmap import FabMap
+from sim.forecast import Forecast, Progress, forecast
+from sim.obstacle_model import ObstacleModel
+from sim.planning import MissionPlan
+
+
+def seed_of(key: str) -> int:
+    """The draws' seed of a mission's key, the same in every process."""
+    return zlib.crc32(key.encode())
+
+
+@dataclass(frozen=True, slots=True)
+class Step:
+    """One mission of a robot's schedule, as the forecast takes it."""
+
+    mission_id: str  # "" for a mission not yet queued
+    key: str  # what seeds its draws (`seed_of`)
+    plan: MissionPlan  # mission time 0: its planned start
+    deadline_world_s: float
+    zero_world_s: float  # [s] world time of its mission time 0: started, or predicted start
+    not_before_world_s: float | None = None  # start_at
+    progress: Progress | None = None  # under way: only what remains is forecast
+
+
+def progress_of(plan: MissionPlan, tel: TelemetrySample | None, tau_s: float) -> Progress:
+    """Where a running mission is, from its robot's latest sample: the leg it reports, the
+    robot's place projected on that leg, its speed."""
+    if tel is None or tel.leg is None or tel.t_s is None or not math.isfinite(tel.t_s):
+        return Progress(0, 0.0, 0.0, max(0.0, tau_s))
+    i = min(max(tel.leg - 1, 0), len(plan.legs) - 1)
+    leg = plan.legs[i]
+    along = (tel.x - leg.start.x) * math.cos(leg.heading_rad) + (tel.y - leg.start.y) * math.sin(
+        leg.heading_rad
+    )
+    s_m = min(max(along, 0.0), leg.distance_m)
+    v = tel.speed_mps if math.isfinite(tel.speed_mps) else 0.0
+    return Progress(i, s_m, max(0.0, v), max(0.0, tel.t_s))
+
+
+class Forecaster:
+    """Forecasts on the fab's map with the obstacle model of the moment."""
+
+    def __init__(self, fab_map: FabMap, model: Callable[[], ObstacleModel], samples: int) -> None:
+        self.fab_map = fab_map
+        self._model = model
+        self.samples = samples
+
+    def chain(self, free_world_s: float, steps: Sequence[Step]) -> list[Forecast]:
+        """The forecast of each step in turn, the robot free from `free_world_s` for the
+        first one that has not started."""
+        model = self._model()
+        free = np.full(self.samples, free_world_s)
+        out = []
+        for st in steps:
+            deadline_s = st.deadline_world_s - st.zero_world_s
+            if st.progress is not None:
+                f = forecast(
+                    st.plan,
+                    self.fab_map,
+                    model,
+                    deadline_s=deadline_s,
+                    progress=st.progress,
+                    samples=self.samples,
+                    seed=seed_of(st.key),
+                )
+            else:
+                start = free
+                if st.not_before_world_s is not None:
+                    start = np.maximum(free, st.not_before_world_s)
+                f = forecast(
+                    st.plan,
+                    self.fab_map,
+                    model,
+                    deadline_s=deadline_s,
+                    start_delay_s=start - st.zero_world_s,
+                    samples=self.samples,
+                    seed=seed_of(st.key),
+                )
+            free = st.zero_world_s + f.end_s
+            out.append(f)
+        return out
