@@ -54,7 +54,7 @@ from service.schemas.missions import WHAT_IF_FIELDS
 from service.store import missions as missions_db
 from service.store.records import CompletedRoute, LegRecord, MissionRecord, pose_json
 from service.store.writer import Store
-from service.util import new_id, unix_of
+from service.util import body_hash, new_id, unix_of
 from service.workers.backend import WorkerBackend
 from service.workers.protocol import StartedRec, StartFailedRec
 from sim.forecast import Forecast
@@ -389,12 +389,13 @@ class MissionBook:
         return self.forecaster.chain(now, steps[: upto + 1])[-1]
 
     def _seed_key(self, r: RobotState, raw_hash: str) -> str:
-        """What seeds the draws of a mission posted now on `r`: its body and the mission it
-        follows. A dry run and the POST that follows it draw alike; the candidates of a
-        dispatch share their draws (the comparison is not noise); two equal missions
-        queued one behind the other do not."""
+        """What seeds the draws of a mission posted now on `r`: its body and the key of the
+        mission it follows. A dry run and the POST after it draw alike; the candidates of
+        a dispatch share their draws (their comparison is not noise); two equal missions
+        queued one behind the other do not; the same history gives the same draws."""
         last = r.queue[-1] if r.queue else r.mission_id
-        return f"{raw_hash}:{last or ''}"
+        ahead = self.live[last].seed_key if last is not None and last in self.live else ""
+        return body_hash(f"{raw_hash}:{ahead}".encode())[:16]
 
     def _forecast_draft(self, d: Draft, raw_hash: str) -> Forecast:
         """The forecast of a mission not yet queued, behind the robot's schedule."""
