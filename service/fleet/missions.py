@@ -242,11 +242,15 @@ class MissionBook:
         dispatch: DispatchPublic | None = None
         if body.robot_id is not None:
             d = self._draft(body, self.robots.get(body.robot_id))
-            fc = self._forecast_draft(d, raw_hash)
+            if dry_run:
+                return self._what_if(d, self._forecast_draft(d, raw_hash), None), False
         else:
             d, fc, dispatch = self._dispatch(body, raw_hash)
-        if dry_run:
-            return self._what_if(d, fc, dispatch), False
+            if dry_run:
+                return self._what_if(d, fc, dispatch), False
+            # Planned again on the robot chosen: the forecasts took time, and a deadline
+            # fixed at submit must not count it as a late start.
+            d = self._draft(body, d.robot)
         r = d.robot
         mid = new_id("m")
         now_unix = self.clock.unix_now()
@@ -294,7 +298,9 @@ class MissionBook:
         await self.store.call(lambda conn: missions_db.insert(conn, record, legs))
         self._publish(m)
         self.maybe_start(r)
-        return self._created(m, fc), True
+        # The forecast once the mission is queued (or its start is on its way): its cost
+        # never delays the start.
+        return self._created(m, self.forecast_of(m)), True
 
     def _draft(self, body: MissionCreate, r: RobotState) -> Draft:
         """The mission checked and planned on robot `r`, from where its queue ends, and

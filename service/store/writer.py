@@ -131,6 +131,8 @@ class Store:
             conn.execute("COMMIT")
             self.batches += 1
             for fut, result, error in done:
+                if not fut.set_running_or_notify_cancel():
+                    continue  # its caller was cancelled (at shutdown, say): the job ran all the same
                 if error is None:
                     fut.set_result(result)
                 else:

@@ -78,3 +78,51 @@ def test_close_flushes_what_is_queued(tmp_path: Path) -> None:
     conn = db.connect(path)
     assert tuple(conn.execute("SELECT x, y, theta FROM robots").fetchone()) == (1.0, 2.0, 3.0)
     conn.close()
+
+
+def test_a_call_whose_caller_was_cancelled_still_writes_and_spares_the_writer(
+    tmp_path: Path,
+) -> None:
+    """A task cancelled while its job waits (the retention job at shutdown, say): the job
+    runs, and the writer thread goes on with the next ones."""
+    import threading
+
+    store = db.Store(tmp_path / "h.db")
+    store.start()
+    try:
+        held = threading.Event()
+        release = threading.Event()
+
+        def hold(c: sqlite3.Connection) -> None:
+            held.set()
+            release.wait(30)
+
+        store.submit(hold)
+        assert held.wait(30)
+
+        async def cancelled_call() -> None:
+            task = asyncio.ensure_future(
+                store.call(
+                    lambda c: c.execute(
+                        "INSERT INTO robots (id, x, y, theta, created_at) "
+                        "VALUES ('a', 0, 0, 0, 'now')"
+                    )
+                )
+            )
+            await asyncio.sleep(0)  # its job is queued behind the one held
+            task.cancel()
+            with pytest.raises(asyncio.CancelledError):
+                await task
+
+        asyncio.run(cancelled_call())
+        release.set()
+
+        def count(c: sqlite3.Connection) -> int:
+            n: int = c.execute("SELECT COUNT(*) FROM robots").fetchone()[0]
+            return n
+
+        # a bound, not a measurement: a dead writer would never answer
+        assert asyncio.run(asyncio.wait_for(store.call(count), 30)) == 1
+    finally:
+        release.set()
+        store.close()
