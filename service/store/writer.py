@@ -132,7 +132,7 @@ class Store:
             self.batches += 1
             for fut, result, error in done:
                 if not fut.set_running_or_notify_cancel():
-                    continue  # its caller was cancelled (at shutdown, say): the job ran all the same
+                    continue  # its caller was cancelled (at shutdown, say); the job ran
                 if error is None:
                     fut.set_result(result)
                 else:
