@@ -96,30 +96,58 @@ def _round(value: float, digits: int = 6) -> float:
 
 
 class ZoneHistory:
-    """The obstacle model of one map, and the history it was learned from (kept as totals
-    per zone and the sightings, so that a completed mission moves it without a rescan)."""
+    """The obstacle model of one map, and the history it was learned from, kept per zone
+    (metres, obstacles, blocking times): a completed mission rebuilds only the zones it
+    touched, the model and GET /history/obstacles alike."""
 
     def __init__(self, fab_map: FabMap, prior: Prior = PAPER_PRIOR) -> None:
         self.map_name = str(getattr(fab_map, "name", ""))
         self.grid = ZoneGrid.of_map(fab_map)
         self.prior = prior
         self.missions = 0  # completed missions learned from
-        self._travelled: dict[str, float] = {}
-        self._sightings: list[Sighting] = []
-        self.model = ObstacleModel.learn(self.grid, {}, [], prior)
+        self._metres: dict[str, float] = {}
+        self._obstacles: dict[str, int] = {}
+        self._blockings: dict[str, list[float]] = {}
+        self._models: dict[str, ZoneModel] = {}  # the zones with history
+        self._dirty: set[str] = set()  # zones whose model is due to be built again
+        self.model = ObstacleModel(self.grid, prior)
         self.version = 0  # grows with every change of the model
+        self._shown: dict[str, ZonePublic] = {}
+        self._shown_dirty: set[str] = {z.id for z in self.grid.zones()}
         self._public: tuple[int, ObstacleModelPublic] | None = None
         self._prior_quantiles: list[float] | None = None
 
     def add(self, route: CompletedRoute) -> None:
         """Count one completed mission in (the model moves at the next `relearn`)."""
         for zone, metres in self.grid.lengths(route.points).items():
-            self._travelled[zone] = self._travelled.get(zone, 0.0) + metres
-        self._sightings.extend(sightings_of(route.events))
+            if metres > 0:
+                self._metres[zone] = self._metres.get(zone, 0.0) + metres
+                self._dirty.add(zone)
+        for s in sightings_of(route.events):
+            zone = self.grid.zone_at(s.x, s.y)
+            self._obstacles[zone] = self._obstacles.get(zone, 0) + 1
+            if s.blocked_s is not None and math.isfinite(s.blocked_s) and s.blocked_s >= 0:
+                self._blockings.setdefault(zone, []).append(s.blocked_s)
+            self._dirty.add(zone)
         self.missions += 1
 
     def relearn(self) -> None:
-        self.model = ObstacleModel.learn(self.grid, self._travelled, self._sightings, self.prior)
+        """The model with the zones counted in since the last time (the same as
+        `ObstacleModel.learn` over the whole history, zone by zone)."""
+        if not self._dirty:
+            return
+        for zone in self._dirty:
+            self._models[zone] = ZoneModel(
+                self.grid.zone(zone),
+                self.prior,
+                self._metres.get(zone, 0.0),
+                self._obstacles.get(zone, 0),
+                tuple(self._blockings.get(zone, ())),
+            )
+        self._shown_dirty |= self._dirty
+        self._dirty = set()
+        # A new model, never one changed in place: a forecast reads one whole model.
+        self.model = ObstacleModel(self.grid, self.prior, dict(self._models))
         self.version += 1
 
     def learn(self, routes: Iterable[CompletedRoute]) -> None:
@@ -134,10 +162,12 @@ class ZoneHistory:
         shown = self._public[1]
         if not with_history:
             return shown
-        known = {z.zone.id for z in self.model.with_history()}
-        return shown.model_copy(update={"zones": [z for z in shown.zones if z.id in known]})
+        return shown.model_copy(update={"zones": [z for z in shown.zones if z.id in self._models]})
 
     def _build(self) -> ObstacleModelPublic:
+        for zone in self._shown_dirty:
+            self._shown[zone] = self._zone(self.model.of(zone))
+        self._shown_dirty = set()
         p = self.prior
         return ObstacleModelPublic(
             map=self.map_name,
@@ -150,7 +180,7 @@ class ZoneHistory:
                 weight=p.weight,
             ),
             enough_weight=ENOUGH_WEIGHT,
-            zones=[self._zone(z) for z in self.model.all()],
+            zones=[self._shown[z.id] for z in self.grid.zones()],
         )
 
     def _zone(self, z: ZoneModel) -> ZonePublic:

@@ -1,0 +1,99 @@
+"""The obstacle model's history: what a completed mission's events count, and the model
+kept zone by zone equal to the one learned over the whole history at once."""
+
+from __future__ import annotations
+
+import random
+
+import pytest
+
+from service.fleet.zonehistory import ZoneHistory, sightings_of
+from service.store.records import CompletedRoute, EventRecord
+from service.workers.sim import REAL_SIM
+from sim.obstacle_model import ObstacleModel, Sighting, blocking_of_wait
+from sim.params import NavParams
+from sim.zones import ZoneGrid
+
+
+def ev(t_s: float | None, kind: str, **data: object) -> EventRecord:
+    return EventRecord("m-1", "r1", t_s, "2025-01-02T03:04:05.000Z", kind, dict(data))
+
+
+def test_a_wait_counts_its_blocking_time_and_a_bypass_none() -> None:
+    clear_s = NavParams().clear_s
+    events = [
+        ev(10.0, "obstacle_detected", x=1.0, y=2.0, cause="obstacle:o1"),
+        ev(13.0, "obstacle_action", action="wait"),
+        ev(50.0, "obstacle_cleared", action="wait", delay_s=38.0),
+        ev(60.0, "obstacle_detected", x=3.0, y=4.0, cause="obstacle:o2"),
+        ev(63.0, "obstacle_action", action="bypass_left"),
+        ev(75.0, "obstacle_cleared", action="bypass_left", delay_s=12.0),
+        # it left before the robot was at rest: no action, and no clear_s to take off
+        ev(80.0, "obstacle_detected", x=5.0, y=6.0, cause="unknown"),
+        ev(81.5, "obstacle_cleared", action="wait", delay_s=0.4),
+    ]
+    assert sightings_of(events) == [
+        Sighting(1.0, 2.0, "wait", pytest.approx(40.0 - clear_s)),
+        Sighting(3.0, 4.0, "bypass_left", None),
+        Sighting(5.0, 6.0, "wait", pytest.approx(1.5)),
+    ]
+    assert blocking_of_wait(10.0, 50.0, True) == pytest.approx(40.0 - clear_s)
+
+
+def test_robots_events_without_a_place_and_others_are_left_out() -> None:
+    events = [
+        ev(1.0, "leg_completed", index=1),
+        ev(5.0, "obstacle_detected", x=1.0, y=1.0, cause="robot:r2"),  # traffic
+        ev(6.0, "obstacle_action", action="wait"),
+        ev(30.0, "obstacle_cleared", action="wait", cause="robot:r2"),
+        ev(40.0, "obstacle_detected", cause="obstacle:o1"),  # stored before x, y were
+        ev(41.0, "obstacle_action", action="wait"),
+        ev(60.0, "obstacle_cleared", action="wait"),
+        ev(70.0, "obstacle_detected", x=9.0, y=9.0, cause="obstacle:o2"),
+        ev(72.0, "obstacle_action", action="wait"),  # the mission ended before it cleared
+    ]
+    assert sightings_of(events) == [Sighting(9.0, 9.0, "wait", None)]
+
+
+def test_the_model_kept_zone_by_zone_is_the_model_learned_at_once() -> None:
+    fab_map = REAL_SIM.load_map("paper")
+    rng = random.Random(7)
+    routes = []
+    for _ in range(40):
+        pts = tuple((rng.uniform(-5, 155), rng.uniform(-10, 60)) for _ in range(3))
+        events: list[EventRecord] = []
+        t = 0.0
+        for _ in range(rng.randint(0, 3)):
+            x, y = rng.choice(pts)
+            wait = rng.random() < 0.6
+            events += [
+                ev(t, "obstacle_detected", x=x, y=y, cause="obstacle:o"),
+                ev(t + 3, "obstacle_action", action="wait" if wait else "bypass_right"),
+                ev(t + 3 + rng.uniform(1, 60), "obstacle_cleared"),
+            ]
+            t += 100.0
+        routes.append(CompletedRoute(pts, tuple(events)))
+    kept = ZoneHistory(fab_map)
+    kept.learn(routes[:10])
+    shown_before = kept.public(with_history=True)
+    for route in routes[10:]:  # one completion at a time, as the service learns
+        kept.add(route)
+        kept.relearn()
+    grid = ZoneGrid.of_map(fab_map)
+    travelled: dict[str, float] = {}
+    for route in routes:
+        for zone, metres in grid.lengths(route.points).items():
+            travelled[zone] = travelled.get(zone, 0.0) + metres
+    at_once = ObstacleModel.learn(
+        grid, travelled, [s for r in routes for s in sightings_of(r.events)]
+    )
+    assert [(z.zone.id, z.metres, z.obstacles, z.blockings) for z in kept.model.all()] == [
+        (z.zone.id, pytest.approx(z.metres), z.obstacles, z.blockings) for z in at_once.all()
+    ]
+    assert [z.rate_per_m for z in kept.model.all()] == pytest.approx(
+        [z.rate_per_m for z in at_once.all()]
+    )
+    assert kept.missions == 40
+    after = kept.public(with_history=True)
+    assert len(after.zones) > len(shown_before.zones)  # more zones with history
+    assert sum(z.obstacles for z in after.zones) == sum(len(sightings_of(r.events)) for r in routes)
