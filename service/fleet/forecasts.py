@@ -64,11 +64,11 @@ class Forecaster:
         self._model = model
         self.samples = samples
 
-    def chain(self, free_world_s: float, steps: Sequence[Step]) -> list[Forecast]:
-        """The forecast of each step in turn, the robot free from `free_world_s` for the
-        first one that has not started."""
+    def chain(self, free_world_s: float | np.ndarray, steps: Sequence[Step]) -> list[Forecast]:
+        """The forecast of each step in turn, the robot free from `free_world_s` (one time,
+        or one per draw) for the first one that has not started."""
         model = self._model()
-        free = np.full(self.samples, free_world_s)
+        free = np.broadcast_to(np.asarray(free_world_s, dtype=float), (self.samples,))
         out = []
         for st in steps:
             deadline_s = st.deadline_world_s - st.zero_world_s
@@ -98,3 +98,13 @@ class Forecaster:
             free = st.zero_world_s + f.end_s
             out.append(f)
         return out
+
+
+def free_after(
+    steps: Sequence[Step], forecasts: Sequence[Forecast], now_world_s: float
+) -> float | np.ndarray:
+    """[s] When the robot is free in each draw, once the steps forecast are done (now, if
+    there are none)."""
+    if not steps:
+        return now_world_s
+    return steps[-1].zero_world_s + forecasts[-1].end_s

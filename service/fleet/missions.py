@@ -24,7 +24,7 @@ from service.errors import (
     plan_error_list,
     plan_errors,
 )
-from service.fleet.forecasts import Forecaster, Step, progress_of
+from service.fleet.forecasts import Forecaster, Step, free_after, progress_of
 from service.fleet.onmap import nearest_fixture, outside_map_error, queue_horizon_error
 from service.fleet.publish import Publisher
 from service.fleet.robots import Robots
@@ -71,6 +71,7 @@ log = logging.getLogger(__name__)
 START_TOLERANCE_M = 0.1  # [m] a given `start` must be this near where the mission begins
 RESCHEDULE_PERIOD_S = 0.5  # [s] wall: a queue is predicted again at most this often
 PREDICTION_STEP_S = 0.01  # [s] a queued mission's prediction that moves more is streamed
+CHAIN_TTL_S = 1.0  # [s] wall: a robot's schedule forecast is reused this long, if unchanged
 S, Q, R = MissionStatus, MissionStatus.QUEUED, MissionStatus.RUNNING
 
 
@@ -135,6 +136,8 @@ class MissionBook:
         self.live = live  # queued and running, by id
         self.zones = zones  # the obstacle model, learned from the completed missions
         self.forecaster = Forecaster(fab_map, lambda: zones.model, forecast_samples)
+        # robot -> (unix, schedule signature, forecasts): see _chain
+        self._chains: dict[str, tuple[float, object, list[Forecast]]] = {}
         self.idempotency: dict[str, tuple[str, str]] = {}  # key -> (body hash, mission id)
         self._dirty: set[str] = set()  # robots whose queue is due to be predicted again
         self._rescheduled: dict[str, float] = {}  # robot -> [s] unix of its last prediction
@@ -383,16 +386,36 @@ class MissionBook:
             )
         return now, steps
 
+    def _chain(self, r: RobotState) -> tuple[float, list[Step], list[Forecast]]:
+        """The robot's schedule and the forecast of each of its missions, reused for
+        CHAIN_TTL_S of wall time while the schedule and the model stay the same (a burst
+        of requests costs one forecast per mission, and answers alike)."""
+        now, steps = self._steps(r)
+        signature = (
+            self.zones.version,
+            tuple(
+                (st.mission_id, st.key, st.zero_world_s, st.deadline_world_s,
+                 st.not_before_world_s, st.progress is None)
+                for st in steps
+            ),
+        )  # fmt: skip
+        unix = self.clock.unix_now()
+        kept = self._chains.get(r.id)
+        if kept is not None and kept[1] == signature and unix - kept[0] < CHAIN_TTL_S:
+            return now, steps, kept[2]
+        forecasts = self.forecaster.chain(now, steps)
+        self._chains[r.id] = (unix, signature, forecasts)
+        return now, steps, forecasts
+
     def forecast_of(self, m: MissionState) -> Forecast | None:
         """The forecast of a queued or running mission, for what remains of it."""
         r = self.robots.by_id.get(m.robot_id)
         if r is None:
             return None
-        now, steps = self._steps(r)
-        upto = next((i for i, st in enumerate(steps) if st.mission_id == m.id), None)
-        if upto is None:
-            return None
-        return self.forecaster.chain(now, steps[: upto + 1])[-1]
+        _, steps, forecasts = self._chain(r)
+        return next(
+            (f for st, f in zip(steps, forecasts, strict=True) if st.mission_id == m.id), None
+        )
 
     def _seed_key(self, r: RobotState, raw_hash: str) -> str:
         """What seeds the draws of a mission posted now on `r`: its body and the key of the
@@ -405,10 +428,10 @@ class MissionBook:
 
     def _forecast_draft(self, d: Draft, raw_hash: str) -> Forecast:
         """The forecast of a mission not yet queued, behind the robot's schedule."""
-        now, steps = self._steps(d.robot)
+        now, steps, forecasts = self._chain(d.robot)
         key = self._seed_key(d.robot, raw_hash)
         step = Step("", key, d.plan, d.deadline_world, d.start_world, d.start_at_world)
-        return self.forecaster.chain(now, [*steps, step])[-1]
+        return self.forecaster.chain(free_after(steps, forecasts, now), [step])[-1]
 
     def _dispatch(
         self, body: MissionCreate, raw_hash: str
