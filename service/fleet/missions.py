@@ -71,7 +71,7 @@ log = logging.getLogger(__name__)
 START_TOLERANCE_M = 0.1  # [m] a given `start` must be this near where the mission begins
 RESCHEDULE_PERIOD_S = 0.5  # [s] wall: a queue is predicted again at most this often
 PREDICTION_STEP_S = 0.01  # [s] a queued mission's prediction that moves more is streamed
-CHAIN_TTL_S = 1.0  # [s] wall: a robot's schedule forecast is reused this long, if unchanged
+CHAIN_TTL_S = 2.0  # [s] wall: a robot's schedule forecast is reused this long, if unchanged
 S, Q, R = MissionStatus, MissionStatus.QUEUED, MissionStatus.RUNNING
 
 
@@ -112,6 +112,19 @@ class Draft:
         return max(0.0, -self.margin_s)
 
 
+StepSig = tuple[str, float, float, float | None, bool]
+
+
+@dataclass(frozen=True, slots=True)
+class _Chain:
+    """A robot's schedule as last forecast."""
+
+    since: float  # [s] unix: when its first forecast was made
+    version: int  # of the obstacle model
+    sigs: list[StepSig]  # what each step's forecast depends on, in order
+    forecasts: list[Forecast]
+
+
 class MissionBook:
     def __init__(
         self,
@@ -136,8 +149,7 @@ class MissionBook:
         self.live = live  # queued and running, by id
         self.zones = zones  # the obstacle model, learned from the completed missions
         self.forecaster = Forecaster(fab_map, lambda: zones.model, forecast_samples)
-        # robot -> (unix, schedule signature, forecasts): see _chain
-        self._chains: dict[str, tuple[float, object, list[Forecast]]] = {}
+        self._chains: dict[str, _Chain] = {}  # robot -> its schedule's forecasts: see _chain
         self.idempotency: dict[str, tuple[str, str]] = {}  # key -> (body hash, mission id)
         self._dirty: set[str] = set()  # robots whose queue is due to be predicted again
         self._rescheduled: dict[str, float] = {}  # robot -> [s] unix of its last prediction
@@ -386,25 +398,39 @@ class MissionBook:
             )
         return now, steps
 
-    def _chain(self, r: RobotState) -> tuple[float, list[Step], list[Forecast]]:
-        """The robot's schedule and the forecast of each of its missions, reused for
-        CHAIN_TTL_S of wall time while the schedule and the model stay the same (a burst
-        of requests costs one forecast per mission, and answers alike)."""
+    def _chain(
+        self, r: RobotState, extra: Step | None = None
+    ) -> tuple[float, list[Step], list[Forecast]]:
+        """The robot's schedule (and `extra`, a mission not yet queued, at its end) and the
+        forecast of each of its missions. What was forecast before is reused while the
+        model and the schedule up to it stay the same, for CHAIN_TTL_S of wall time (the
+        running mission moves on meanwhile): a mission posted behind a queue costs one
+        forecast, and reads in a burst answer alike."""
         now, steps = self._steps(r)
-        signature = (
-            self.zones.version,
-            tuple(
-                (st.mission_id, st.key, st.zero_world_s, st.deadline_world_s,
-                 st.not_before_world_s, st.progress is None)
-                for st in steps
-            ),
-        )  # fmt: skip
+        if extra is not None:
+            steps.append(extra)
+        sigs: list[StepSig] = [
+            (st.key, st.zero_world_s, st.deadline_world_s, st.not_before_world_s,
+             st.progress is None)
+            for st in steps
+        ]  # fmt: skip
         unix = self.clock.unix_now()
         kept = self._chains.get(r.id)
-        if kept is not None and kept[1] == signature and unix - kept[0] < CHAIN_TTL_S:
-            return now, steps, kept[2]
-        forecasts = self.forecaster.chain(now, steps)
-        self._chains[r.id] = (unix, signature, forecasts)
+        reuse = 0
+        since = unix
+        if (
+            kept is not None
+            and kept.version == self.zones.version
+            and unix - kept.since < CHAIN_TTL_S
+        ):
+            for mine, theirs in zip(sigs, kept.sigs, strict=False):
+                if mine != theirs:
+                    break
+                reuse += 1
+            since = kept.since if reuse else unix
+        forecasts = list(kept.forecasts[:reuse]) if kept is not None else []
+        forecasts += self.forecaster.chain(free_after(steps[:reuse], forecasts, now), steps[reuse:])
+        self._chains[r.id] = _Chain(since, self.zones.version, sigs, forecasts)
         return now, steps, forecasts
 
     def forecast_of(self, m: MissionState) -> Forecast | None:
@@ -428,10 +454,9 @@ class MissionBook:
 
     def _forecast_draft(self, d: Draft, raw_hash: str) -> Forecast:
         """The forecast of a mission not yet queued, behind the robot's schedule."""
-        now, steps, forecasts = self._chain(d.robot)
         key = self._seed_key(d.robot, raw_hash)
         step = Step("", key, d.plan, d.deadline_world, d.start_world, d.start_at_world)
-        return self.forecaster.chain(free_after(steps, forecasts, now), [step])[-1]
+        return self._chain(d.robot, step)[2][-1]
 
     def _dispatch(
         self, body: MissionCreate, raw_hash: str
