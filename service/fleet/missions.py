@@ -102,6 +102,7 @@ class Draft:
     start_world: float  # [s] its predicted start: where the robot's queue ends, or start_at
     end_world: float  # [s] its predicted end
     deadline_world: float
+    deadline_unix: float  # [s] the same, as given (due_at) or fixed now
     margin_s: float
     start_at_world: float | None
     start_at_iso: str | None
@@ -288,7 +289,7 @@ class MissionBook:
             idempotency_key=idempotency_key,
             body_hash=raw_hash if idempotency_key else None,
             due_at=d.due_iso,
-            deadline_unix=self.clock.wall_of(d.deadline_world),
+            deadline_unix=d.deadline_unix,
             submitted_start_unix=self.clock.wall_of(d.start_world),
             submitted_margin_s=d.margin_s,
             predicted_lateness_s=d.predicted_lateness_s,
@@ -353,6 +354,7 @@ class MissionBook:
             due_iso = iso_from_unix(deadline_unix)
         else:
             deadline_world = expected + plan.deadline_s
+            deadline_unix = self.clock.wall_of(deadline_world)
         margin = deadline_world - (expected + plan.min_duration_s)
         if margin < 0 and body.if_late == "reject":
             raise Invalid([_unreachable(due_iso or "", -margin, self.clock.iso(expected))])
@@ -366,8 +368,8 @@ class MissionBook:
             ),
         )
         return Draft(
-            r, spec, plan, expected, end, deadline_world, margin, start_at_world, start_at_iso,
-            due_iso,
+            r, spec, plan, expected, end, deadline_world, deadline_unix, margin, start_at_world,
+            start_at_iso, due_iso,
         )  # fmt: skip
 
     # --- the forecast, dispatch ----------------------------------------------------
@@ -532,7 +534,7 @@ class MissionBook:
             start_at=d.start_at_iso,
             expected_start_unix=self.clock.wall_of(d.start_world),
             due_at=d.due_iso,
-            deadline_unix=self.clock.wall_of(d.deadline_world),
+            deadline_unix=d.deadline_unix,
             predicted_end_unix=self.clock.wall_of(d.end_world),
             predicted_lateness_s=d.predicted_lateness_s,
         )
