@@ -229,15 +229,17 @@ paths:
       tags:
       - missions
       summary: 'Check a mission''s plan and queue it on its robot (or try it: dry_run)'
-      description: The mission starts from the robot's pose, or where its last queued mission ends. Every
-        leg must be feasible at the recommended limits; a 422 names each bad leg and its minimum time.
-        Without `robot_id`, ontime considers every robot (idle or with a queue) from where its queue ends,
-        and chooses the lowest predicted lateness, then the lowest P(late), then the earliest predicted
-        start, then the lowest id; `dispatch` says which robots it considered and why this one (a 422
-        says why each robot cannot take it). The answer carries the mission's `forecast`. With `dry_run=true`,
-        the same checks and the same answer (200), with nothing stored, queued, streamed or alerted. With
-        an `Idempotency-Key`, a retry with the same body returns the same mission, and the same key with
-        another body is a 409 (a dry run neither uses nor checks the key).
+      description: 'The mission starts from the robot''s pose, or where its last queued mission ends.
+        Every leg must be feasible at the recommended limits; a 422 names each bad leg and its minimum
+        time. Without `robot_id`, ontime considers every robot (idle or with a queue) from where its queue
+        ends, and chooses the lowest predicted lateness, then the lowest P(late), then the earliest predicted
+        start, then the lowest id (without `due_at`, the deadline is the same on every robot: the earliest
+        predicted start any of them gives, plus the legs'' durations); `dispatch` says which robots it
+        considered and why this one (a 422 says why each robot cannot take it). The answer carries the
+        mission''s `forecast`. With `dry_run=true`, the same checks and the same answer (200), with nothing
+        stored, queued, streamed or alerted. With an `Idempotency-Key`, a retry with the same body returns
+        the same mission, and the same key with another body is a 409 (a dry run neither uses nor checks
+        the key).'
       operationId: create_mission
       security:
       - HTTPBearer: []
@@ -1677,8 +1679,9 @@ components:
           - type: 'null'
           title: Robot Id
           description: 'the robot to queue it on; leave it out and ontime chooses the robot (idle or with
-            a queue) with the lowest predicted lateness, then the lowest P(late): the answer''s `dispatch`
-            says which robots it considered and why'
+            a queue) with the lowest predicted lateness, then the lowest P(late) (without due_at, against
+            one deadline for all: the earliest predicted start any robot gives, plus the legs'' durations):
+            the answer''s `dispatch` says which robots it considered and why'
         start:
           anyOf:
           - $ref: '#/components/schemas/PoseIn'

@@ -266,7 +266,7 @@ class MissionBook:
                 return self._what_if(d, fc, dispatch), False
             # Planned again on the robot chosen: the forecasts took time, and a deadline
             # fixed at submit must not count it as a late start.
-            d = self._draft(body, d.robot)
+            d = self._draft(body, d.robot, d.deadline_world - d.start_world)
         r = d.robot
         mid = new_id("m")
         now_unix = self.clock.unix_now()
@@ -318,9 +318,11 @@ class MissionBook:
         # never delays the start.
         return self._created(m, self.forecast_of(m)), True
 
-    def _draft(self, body: MissionCreate, r: RobotState) -> Draft:
+    def _draft(self, body: MissionCreate, r: RobotState, deadline_s: float | None = None) -> Draft:
         """The mission checked and planned on robot `r`, from where its queue ends, and
-        its predicted schedule there; Invalid (422) naming what is wrong."""
+        its predicted schedule there; Invalid (422) naming what is wrong. Without due_at,
+        its deadline is `deadline_s` after its predicted start (default: the legs'
+        durations)."""
         spec = self._spec(body, self.plan_start(r), r.id)
         on_map = plan_error_list(check_on_map(spec, self.fab_map))
         for i, d in enumerate(body.disturbances):
@@ -353,10 +355,10 @@ class MissionBook:
             deadline_world = self.clock.world_of_unix(deadline_unix)
             due_iso = iso_from_unix(deadline_unix)
         else:
-            deadline_world = expected + plan.deadline_s
+            deadline_world = expected + (plan.deadline_s if deadline_s is None else deadline_s)
             deadline_unix = self.clock.wall_of(deadline_world)
         margin = deadline_world - (expected + plan.min_duration_s)
-        if margin < 0 and body.if_late == "reject":
+        if margin < 0 and body.due_at is not None and body.if_late == "reject":
             raise Invalid([_unreachable(due_iso or "", -margin, self.clock.iso(expected))])
         end = queued_end_world(
             expected,
@@ -465,15 +467,28 @@ class MissionBook:
     ) -> tuple[Draft, Forecast, DispatchPublic]:
         """The robot that takes a mission posted without one: of every robot that can take
         it (from where its queue ends), the lowest predicted lateness, then the lowest
-        P(late), then the earliest predicted start, then the id."""
-        tried: list[tuple[RobotState, Draft | None, Forecast | None, str]] = []
+        P(late), then the earliest predicted start, then the id. Without due_at, the
+        deadline is the same on every robot: the earliest predicted start any of them
+        gives it, plus the legs' durations (so a robot whose queue would start it later
+        is predicted late by as much, beyond what the mission can recover)."""
+        drafts: list[tuple[RobotState, Draft | None, str]] = []
         for r in sorted(self.robots.by_id.values(), key=lambda r: r.id):
             try:
-                d = self._draft(body, r)
+                drafts.append((r, self._draft(body, r), ""))
             except Invalid as exc:
-                tried.append((r, None, None, "; ".join(str(e["msg"]) for e in exc.errors)))
-                continue
-            tried.append((r, d, self._forecast_draft(d, raw_hash), ""))
+                drafts.append((r, None, "; ".join(str(e["msg"]) for e in exc.errors)))
+        planned = [d for _, d, _ in drafts if d is not None]
+        if body.due_at is None and planned:
+            first = min(planned, key=lambda d: d.start_world)
+            common = first.deadline_world
+            drafts = [
+                (r, None if d is None else self._draft(body, r, common - d.start_world), why)
+                for r, d, why in drafts
+            ]
+        tried: list[tuple[RobotState, Draft | None, Forecast | None, str]] = [
+            (r, d, None if d is None else self._forecast_draft(d, raw_hash), why)
+            for r, d, why in drafts
+        ]
         feasible = [(d, f) for _, d, f, _ in tried if d is not None and f is not None]
         if not feasible:
             raise Invalid([_no_robot(tried)])

@@ -93,8 +93,10 @@ class MissionCreate(Strict):
         None,
         description=(
             "the robot to queue it on; leave it out and ontime chooses the robot (idle or "
-            "with a queue) with the lowest predicted lateness, then the lowest P(late): "
-            "the answer's `dispatch` says which robots it considered and why"
+            "with a queue) with the lowest predicted lateness, then the lowest P(late) "
+            "(without due_at, against one deadline for all: the earliest predicted start "
+            "any robot gives, plus the legs' durations): the answer's `dispatch` says "
+            "which robots it considered and why"
         ),
     )
     start: PoseIn | None = Field(

@@ -369,6 +369,17 @@ def test_dispatch_puts_predicted_lateness_first(svc: InProcessService) -> None:
     assert by_id["a"]["predicted_lateness_s"] > 0 == by_id["b"]["predicted_lateness_s"]
     assert "late" in by_id["a"]["note"] and "predicted lateness" in dispatch["reason"]
 
+    # Without due_at the deadline is the same on both robots: the earliest start any of
+    # them gives (b's, now) plus the legs' durations; a's queue makes it late.
+    del body["due_at"]
+    r = svc.http.post("/missions", json=body)
+    assert r.status_code == 201, r.text
+    m = r.json()
+    by_id = {c["robot_id"]: c for c in m["dispatch"]["candidates"]}
+    assert m["robot_id"] == "b" and by_id["a"]["predicted_lateness_s"] > 30
+    assert m["deadline_at"] == svc.clock.iso(svc.clock.now() + 20.0)
+    assert m["predicted_lateness_s"] == 0 and m["margin_s"] > 0
+
 
 def test_no_robot_can_take_it_is_a_422_naming_each_robot(svc: InProcessService) -> None:
     body = {"waypoints": [leg_to(*UPPER[1])]}
