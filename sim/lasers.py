@@ -218,6 +218,8 @@ def lateral_clearances(
     s_hi = np.asarray(s_to_m, dtype=float)[:, None, None]
     ox, oy = float(origin[0]), float(origin[1])
     rects = fab_map.rects
+    if len(rects.centers) == 0:
+        return np.full(s_lo.shape[0], CLEARANCE_CAP_M)
     local = np.array(CORNER_SIGNS)[None, :, :] * rects.half_sizes[:, None, :]
     c, s = rects.cos_yaw[:, None], rects.sin_yaw[:, None]
     wx = rects.centers[:, 0:1] + c * local[..., 0] - s * local[..., 1] - ox

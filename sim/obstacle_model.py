@@ -223,6 +223,11 @@ class ObstacleModel:
             model._zones[zone] = ZoneModel(grid.zone(zone), sure(rate))
         return model
 
+    @classmethod
+    def of_zones(cls, grid: ZoneGrid, prior: Prior, zones: Iterable[ZoneModel]) -> ObstacleModel:
+        """The model of zones already built (one kept up to date zone by zone)."""
+        return cls(grid, prior, {z.zone.id: z for z in zones})
+
     def of(self, zone: str) -> ZoneModel:
         found = self._zones.get(zone)
         return found if found is not None else ZoneModel(self.grid.zone(zone), self.prior)

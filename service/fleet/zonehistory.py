@@ -147,7 +147,7 @@ class ZoneHistory:
         self._shown_dirty |= self._dirty
         self._dirty = set()
         # A new model, never one changed in place: a forecast reads one whole model.
-        self.model = ObstacleModel(self.grid, self.prior, dict(self._models))
+        self.model = ObstacleModel.of_zones(self.grid, self.prior, self._models.values())
         self.version += 1
 
     def learn(self, routes: Iterable[CompletedRoute]) -> None:
