@@ -3,7 +3,8 @@
 `Dashboard.publish(msg)` only updates `FleetState` (a lock, a few dict and list operations);
 a render thread redraws what changed at `render_hz` (the scene) and `panel_hz` (the table, the
 charts), `trail_hz` (paths and trails), each pass grouped with `server.atomic()`. What is
-drawn lives in web/scene.py (3D) and web/panel.py (the side panel, web/charts.py its charts).
+drawn lives in web/scene.py (3D), web/panel.py (the side panel, web/charts.py its charts) and
+web/zones.py (the zone layer: the obstacle history per zone, read on a thread of its own).
 """
 
 from __future__ import annotations
@@ -20,6 +21,7 @@ import viser
 from web.panel import ActionRefused, Actions, History, Panel
 from web.scene import Scene
 from web.state import FabMapLike, FleetState, MapView, StateLimits
+from web.zones import ZONE_PERIOD_S, ZoneLayer
 
 log = logging.getLogger(__name__)
 
@@ -43,6 +45,7 @@ class Dashboard:
         trail_hz: float = 1.0,  # [Hz] paths and trails
         limits: StateLimits | None = None,  # what the state keeps (its defaults if None)
         history: History | None = None,  # the service's history (else `actions`, if it is one)
+        zone_period_s: float = ZONE_PERIOD_S,  # [s] wall between two reads of the zone layer
     ) -> None:
         view = MapView.from_map(fab_map) if fab_map is not None else None
         self.state = FleetState(view, limits or StateLimits())
@@ -55,6 +58,7 @@ class Dashboard:
         self.trail_hz = trail_hz
         self.scene = Scene(self.state, label_hz)
         self.panel = Panel(self.state, actions, demo, history)
+        self.zones = ZoneLayer(self.panel.history, zone_period_s)
         self.render_cpu_s = 0.0  # [s] CPU time the render thread spent in its passes
         self.render_passes = 0
         self._next_panel = 0.0
@@ -97,6 +101,7 @@ class Dashboard:
         # The default environment light washes the status colours out; dim it.
         server.scene.configure_environment_map("warehouse", environment_intensity=0.45)
         self.panel.build(server)
+        self.zones.build(server)
         self._render_pass(force=True)
         self._stop.clear()
         self._thread = threading.Thread(target=self._run, name="ontime-dashboard", daemon=True)
@@ -151,5 +156,6 @@ class Dashboard:
             if panel_due:
                 self.panel.draw_table()
                 self.panel.draw_charts()
+                self.zones.draw(server)
         self.render_cpu_s += time.thread_time() - cpu0
         self.render_passes += 1

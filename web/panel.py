@@ -76,6 +76,11 @@ class History(Protocol):
         """What GET /history/lateness?since=`since` answers, as JSON."""
         ...
 
+    def obstacles(self) -> Mapping[str, Any]:
+        """What GET /history/obstacles answers, as JSON: the obstacle model per zone (the
+        zone layer, web/zones.py, reads it from a thread of its own)."""
+        ...
+
 
 @dataclass(slots=True)
 class ClientPanel:

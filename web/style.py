@@ -14,6 +14,11 @@ STATUS_RGB: dict[Status, tuple[int, int, int]] = {
     "late": (220, 38, 38),
     "idle": (148, 156, 168),
 }
+ZONE_RAMP_RGB: tuple[tuple[int, int, int], ...] = (
+    (255, 255, 204), (254, 217, 118), (253, 141, 60), (227, 26, 28), (128, 0, 38),
+)  # fmt: skip
+"""The zone layer's sequential scale (ColorBrewer's YlOrRd), from no obstacles to many:
+pale where the floor is quiet, dark red where obstacles are."""
 STATUS_LABEL: dict[Status, str] = {
     "on_plan": "on plan",
     "catching_up": "catching up",
@@ -29,10 +34,15 @@ def css_rgb(rgb: tuple[int, int, int]) -> str:
 
 @cache
 def stylesheet() -> str:
-    """The panel's CSS: the static file, then the status colours of STATUS_RGB."""
+    """The panel's CSS: the static file, then the status colours of STATUS_RGB and the zone
+    layer's colour ramp."""
     static = files("web").joinpath("static/dashboard.css").read_text(encoding="utf-8")
     colours = "\n".join(
         f".ontime-status-{status} {{ background: {css_rgb(rgb)}; }}"
         for status, rgb in STATUS_RGB.items()
     )
-    return f"{static}\n:root {{ --ontime-late: {css_rgb(STATUS_RGB['late'])}; }}\n{colours}\n"
+    ramp = ", ".join(css_rgb(rgb) for rgb in ZONE_RAMP_RGB)
+    return (
+        f"{static}\n:root {{ --ontime-late: {css_rgb(STATUS_RGB['late'])}; }}\n{colours}\n"
+        f".ontime-zone-ramp {{ background: linear-gradient(to right, {ramp}); }}\n"
+    )

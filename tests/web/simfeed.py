@@ -4,6 +4,7 @@ A few `sim.robot.RobotSim` robots share one world of obstacles on a `sim.fabmap.
 test advances their sim clock directly and gets the messages of docs/streams.md that the
 service would publish: poses at 10 Hz of sim time, profiles, missions, obstacles, events,
 and margin alerts. It also implements the dashboard's operator actions on that world.
+`obstacle_history` renders a `sim.obstacle_model.ObstacleModel` as GET /history/obstacles.
 """
 
 from __future__ import annotations
@@ -15,8 +16,10 @@ from dataclasses import dataclass, field
 from typing import Any
 
 from sim.fabmap import FabMap
+from sim.obstacle_model import ENOUGH_WEIGHT, ObstacleModel, Sighting, ZoneModel
 from sim.robot import RobotSim
 from sim.types import MissionSpec, Obstacle, Pose, Rect
+from sim.zones import ZoneGrid
 
 POSE_HZ = 10.0  # [Hz] of sim time
 TIME = "2025-01-01T00:00:00+00:00"
@@ -217,3 +220,50 @@ def _obstacle_public(o: Obstacle) -> dict[str, Any]:
         "width_m": o.rect.width_m, "depth_m": o.rect.length_m,
         "lifetime_s": o.lifetime_s, "appeared_at": TIME,
     }  # fmt: skip
+
+
+def obstacle_history(model: ObstacleModel, map_name: str) -> dict[str, Any]:
+    """`model` as GET /history/obstacles answers it: every zone of its grid, row by row."""
+    prior = model.prior
+
+    def zone(z: ZoneModel) -> dict[str, Any]:
+        p50, p90 = z.blocking_quantiles([0.5, 0.9])
+        return {
+            "id": z.zone.id, "x0": z.zone.x0, "y0": z.zone.y0, "x1": z.zone.x1,
+            "y1": z.zone.y1, "metres": round(z.metres, 1), "obstacles": z.obstacles,
+            "waits": len(z.blockings), "rate_per_m": float(f"{z.rate_per_m:.6g}"),
+            "blocking_p50_s": round(p50, 1), "blocking_p90_s": round(p90, 1),
+            "history_weight": round(min(z.rate_weight, z.blocking_weight), 3),
+            "enough": z.enough,
+        }  # fmt: skip
+
+    return {
+        "map": map_name,
+        "zone_m": model.grid.size_m,
+        "prior": {
+            "rate_per_m": float(f"{prior.rate_per_m:.6g}"),
+            "metres": prior.metres,
+            "blocking_median_s": round(prior.blocking_median_s, 2),
+            "blocking_sigma": round(prior.blocking_sigma, 3),
+            "weight": prior.weight,
+        },
+        "enough_weight": ENOUGH_WEIGHT,
+        "zones": [zone(z) for z in model.all()],
+    }
+
+
+BUSY_ZONE = "z3-2"  # on the paper map: x 20 to 30 m, y 8 to 18 m
+QUIET_ZONE = "z8-1"  # x 70 to 80 m, y -2 to 8 m
+
+
+def learned_obstacles(fab_map: FabMap) -> ObstacleModel:
+    """A history learned on `fab_map`'s zones: BUSY_ZONE met 30 obstacles in 1000 m, 20 of
+    them waited for 40 to 78 s; QUIET_ZONE 14 short waits in 4000 m; the rest none."""
+    grid = ZoneGrid.of_map(fab_map)
+    busy, quiet = grid.zone(BUSY_ZONE), grid.zone(QUIET_ZONE)
+    waits = [Sighting(busy.x0 + 1.0 + 0.25 * k, busy.y0 + 5.0, "wait", 40.0 + 2.0 * k)
+             for k in range(20)]  # fmt: skip
+    bypasses = [Sighting(busy.x0 + 6.0 + 0.25 * k, busy.y0 + 5.0, "bypass_left") for k in range(10)]
+    short = [Sighting(quiet.x0 + 2.0, quiet.y0 + 1.0 + 0.5 * k, "wait", 5.0) for k in range(14)]
+    sightings = waits + bypasses + short
+    return ObstacleModel.learn(grid, {BUSY_ZONE: 1000.0, QUIET_ZONE: 4000.0}, sightings)
