@@ -301,12 +301,14 @@ class ZoneLayer:
             return
         tiles = zone_tiles(report, ColourScale.of(report))
         n = len(report.zones)
+        # three.js takes a batched mesh's colours as linear, as it does a line's
+        colours = np.array([linear_rgb((int(r), int(g), int(b))) for r, g, b in tiles.colours])
         visible = bool(self.checkbox.value)
         self._tiles = server.scene.add_batched_meshes_simple(
             "/zones/tiles", UNIT_SQUARE_VERTICES, UNIT_SQUARE_FACES,
             batched_wxyzs=np.tile([1.0, 0.0, 0.0, 0.0], (n, 1)),
             batched_positions=tiles.positions, batched_scales=tiles.scales,
-            batched_colors=tiles.colours, batched_opacities=tiles.opacities, opacity=1.0,
+            batched_colors=colours.astype(np.uint8), batched_opacities=tiles.opacities, opacity=1.0,
             side="double", flat_shading=True, cast_shadow=False, receive_shadow=False,
             lod="off", visible=visible,
         )  # fmt: skip

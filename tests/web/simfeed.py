@@ -254,16 +254,23 @@ def obstacle_history(model: ObstacleModel, map_name: str) -> dict[str, Any]:
 
 BUSY_ZONE = "z3-2"  # on the paper map: x 20 to 30 m, y 8 to 18 m
 QUIET_ZONE = "z8-1"  # x 70 to 80 m, y -2 to 8 m
+PARTLY_KNOWN = {"z2-1": 6, "z4-3": 8, "z5-4": 0, "z6-2": 3}  # obstacles met in 300 m each
 
 
 def learned_obstacles(fab_map: FabMap) -> ObstacleModel:
     """A history learned on `fab_map`'s zones: BUSY_ZONE met 30 obstacles in 1000 m, 20 of
-    them waited for 40 to 78 s; QUIET_ZONE 14 short waits in 4000 m; the rest none."""
+    them waited for 40 to 78 s; QUIET_ZONE 14 short waits in 4000 m (both enough history);
+    PARTLY_KNOWN zones 300 m each, with a few obstacles or none (not enough yet); the rest
+    none."""
     grid = ZoneGrid.of_map(fab_map)
     busy, quiet = grid.zone(BUSY_ZONE), grid.zone(QUIET_ZONE)
     waits = [Sighting(busy.x0 + 1.0 + 0.25 * k, busy.y0 + 5.0, "wait", 40.0 + 2.0 * k)
              for k in range(20)]  # fmt: skip
     bypasses = [Sighting(busy.x0 + 6.0 + 0.25 * k, busy.y0 + 5.0, "bypass_left") for k in range(10)]
     short = [Sighting(quiet.x0 + 2.0, quiet.y0 + 1.0 + 0.5 * k, "wait", 5.0) for k in range(14)]
-    sightings = waits + bypasses + short
-    return ObstacleModel.learn(grid, {BUSY_ZONE: 1000.0, QUIET_ZONE: 4000.0}, sightings)
+    partly = []
+    for zone, met in PARTLY_KNOWN.items():
+        x, y = grid.zone(zone).centre
+        partly += [Sighting(x, y, "wait" if k % 2 else "bypass_right", 30.0) for k in range(met)]
+    travelled = {BUSY_ZONE: 1000.0, QUIET_ZONE: 4000.0} | dict.fromkeys(PARTLY_KNOWN, 300.0)
+    return ObstacleModel.learn(grid, travelled, waits + bypasses + short + partly)
