@@ -231,6 +231,7 @@ class ZoneLayer:
         self._outlines: viser.LineSegmentsHandle | None = None
         self._shown_drawn = False
         self._legend_html = ""
+        self._legend_drawn: tuple[int, bool] | None = None  # (report version, shown)
 
     def build(self, server: viser.ViserServer) -> None:
         gui = server.gui
@@ -266,10 +267,12 @@ class ZoneLayer:
             for handle in (self._tiles, self._outlines):
                 if handle is not None:
                     handle.visible = shown
-        scale = ColourScale.of(report) if report is not None else None
-        legend = legend_html(report, scale, shown)
-        if legend != self._legend_html:
-            self._legend.content = self._legend_html = legend
+        if (version, shown) != self._legend_drawn:
+            self._legend_drawn = (version, shown)
+            scale = ColourScale.of(report) if report is not None else None
+            legend = legend_html(report, scale, shown)
+            if legend != self._legend_html:
+                self._legend.content = self._legend_html = legend
 
     def _maybe_read(self) -> None:
         history = self.history
