@@ -239,7 +239,7 @@ class ZoneLayer:
             self.checkbox = gui.add_checkbox(
                 "Colour zones by obstacle rate", False, order=46,
                 disabled=self.history is None,
-                hint="Each 10 m zone of the floor, by the obstacles met per metre travelled.",
+                hint="Each zone of the floor, by the obstacles met there per metre travelled.",
             )  # fmt: skip
             self._legend = gui.add_html(legend_html(None, None, False), order=47)
 
@@ -286,8 +286,9 @@ class ZoneLayer:
             try:
                 report = ZoneReport.from_json(history.obstacles())
                 with self._lock:
-                    self._report = report
-                    self._report_version += 1
+                    if report != self._report:  # the same again: nothing to send
+                        self._report = report
+                        self._report_version += 1
             except Exception:
                 log.exception("Could not read the obstacle history.")
             finally:

@@ -222,8 +222,20 @@ def test_the_layer_reads_the_history_only_when_on_and_draws_one_mesh(
     layer.draw(server)
     assert not layer._tiles.visible and not layer._outlines.visible
     layer.checkbox.value = True
-    _draw_until(layer, server, lambda: source.reads == 2 and layer._drawn_version == 2)
+    _draw_until(layer, server, lambda: source.reads == 2 and not _reading(layer))
+    layer.draw(server)
     assert layer._tiles.visible  # turned on again: read again at once, shown
+    assert layer._drawn_version == 1  # the same report: the tiles were not sent again
+    source.answer = {**history, "zones": history["zones"][:10]}
+    layer.checkbox.value = False
+    layer.draw(server)
+    layer.checkbox.value = True  # read again
+    _draw_until(layer, server, lambda: layer._drawn_version == 2)
+    assert layer._tiles.batched_positions.shape == (10, 3)
+
+
+def _reading(layer: ZoneLayer) -> bool:
+    return layer._busy.is_set()
 
 
 def test_a_failing_history_is_logged_and_the_layer_stays_empty(
