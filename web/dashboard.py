@@ -18,14 +18,14 @@ from typing import Any
 import rich
 import viser
 
-from web.panel import ActionRefused, Actions, History, Panel
+from web.panel import ActionRefused, Actions, History, ObstacleHistory, Panel
 from web.scene import Scene
 from web.state import FabMapLike, FleetState, MapView, StateLimits
 from web.zones import ZONE_PERIOD_S, ZoneLayer
 
 log = logging.getLogger(__name__)
 
-__all__ = ["ActionRefused", "Actions", "Dashboard", "History"]
+__all__ = ["ActionRefused", "Actions", "Dashboard", "History", "ObstacleHistory"]
 
 
 class Dashboard:
@@ -44,7 +44,8 @@ class Dashboard:
         label_hz: float = 5.0,  # [Hz] robot and obstacle labels
         trail_hz: float = 1.0,  # [Hz] paths and trails
         limits: StateLimits | None = None,  # what the state keeps (its defaults if None)
-        history: History | None = None,  # the service's history (else `actions`, if it is one)
+        history: History | None = None,  # the service's history (else `actions`, if it is one);
+        # the zone layer reads it too if it is an ObstacleHistory
         zone_period_s: float = ZONE_PERIOD_S,  # [s] wall between two reads of the zone layer
     ) -> None:
         view = MapView.from_map(fab_map) if fab_map is not None else None
@@ -58,7 +59,10 @@ class Dashboard:
         self.trail_hz = trail_hz
         self.scene = Scene(self.state, label_hz)
         self.panel = Panel(self.state, actions, demo, history)
-        self.zones = ZoneLayer(self.panel.history, zone_period_s)
+        history = self.panel.history
+        self.zones = ZoneLayer(
+            history if isinstance(history, ObstacleHistory) else None, zone_period_s
+        )
         self.render_cpu_s = 0.0  # [s] CPU time the render thread spent in its passes
         self.render_passes = 0
         self._next_panel = 0.0

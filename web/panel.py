@@ -76,9 +76,15 @@ class History(Protocol):
         """What GET /history/lateness?since=`since` answers, as JSON."""
         ...
 
+
+@runtime_checkable
+class ObstacleHistory(History, Protocol):
+    """A history that also knows the fab's obstacles per zone (the zone layer, web/zones.py,
+    reads it from a thread of its own). A protocol of its own, so that a history without it
+    still serves the header."""
+
     def obstacles(self) -> Mapping[str, Any]:
-        """What GET /history/obstacles answers, as JSON: the obstacle model per zone (the
-        zone layer, web/zones.py, reads it from a thread of its own)."""
+        """What GET /history/obstacles answers, as JSON: the obstacle model per zone."""
         ...
 
 

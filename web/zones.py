@@ -14,7 +14,7 @@ from typing import Any
 import numpy as np
 import viser
 
-from web.panel import History
+from web.panel import ObstacleHistory
 from web.scene import linear_rgb
 from web.style import ZONE_RAMP_RGB
 
@@ -218,7 +218,7 @@ class ZoneLayer:
     render thread does nothing until a new report came in. The history is read on a thread of
     its own, every `period_s` while the layer is on and as soon as it is turned on."""
 
-    def __init__(self, history: History | None, period_s: float = ZONE_PERIOD_S) -> None:
+    def __init__(self, history: ObstacleHistory | None, period_s: float = ZONE_PERIOD_S) -> None:
         self.history = history
         self.period_s = period_s
         self._lock = threading.Lock()

@@ -70,10 +70,6 @@ class _History:
             {"robot_id": "a", "missions": 2, "completed": 2, "on_time": 1, "late": 1,
              "mean_lateness_s": 4.0, "delay_by_cause_s": {}}]}  # fmt: skip
 
-    def obstacles(self) -> Mapping[str, Any]:
-        return {"map": "", "zone_m": 10.0, "prior": {"rate_per_m": 0.01}, "enough_weight": 0.8,
-                "zones": []}  # fmt: skip
-
 
 def test_the_header_reads_the_services_history_when_it_has_one() -> None:
     history = _History()

@@ -260,3 +260,20 @@ def test_without_a_history_the_box_is_disabled(server: viser.ViserServer) -> Non
     layer = ZoneLayer(None)
     layer.build(server)
     assert layer.checkbox.disabled
+
+
+def test_the_layer_reads_a_history_that_knows_obstacles_and_the_header_any_history(
+    history: dict[str, Any],
+) -> None:
+    from web.dashboard import Dashboard
+
+    class LatenessOnly:
+        def lateness(self, since: datetime) -> Mapping[str, Any]:
+            return {"since": since.isoformat(), "until": None, "robots": []}
+
+    both = _History(history)
+    dash = Dashboard(None, history=both)
+    assert dash.panel.history is both and dash.zones.history is both
+    only = LatenessOnly()
+    dash = Dashboard(None, history=only)
+    assert dash.panel.history is only and dash.zones.history is None

@@ -65,7 +65,8 @@ def session(browser: Any) -> Iterator[Session]:
     feed.add_robot("r1", Pose(0.0, 0.0), paper_mission(4))
     feed.add_robot("r2", Pose(0.0, 0.0), paper_mission(2))
     history = _History(obstacle_history(learned_obstacles(fab_map), fab_map.name))
-    dash = Dashboard(fab_map, host="127.0.0.1", port=0, history=history)
+    # read when the box is ticked, never by the period while the test runs: reads can be counted
+    dash = Dashboard(fab_map, host="127.0.0.1", port=0, history=history, zone_period_s=3600.0)
     dash.publish(feed.snapshot())
     for msg in feed.advance(30.0):
         dash.publish(msg)
