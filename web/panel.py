@@ -77,6 +77,17 @@ class History(Protocol):
         ...
 
 
+@runtime_checkable
+class ObstacleHistory(History, Protocol):
+    """A history that also knows the fab's obstacles per zone (the zone layer, web/zones.py,
+    reads it from a thread of its own). A protocol of its own, so that a history without it
+    still serves the header."""
+
+    def obstacles(self) -> Mapping[str, Any]:
+        """What GET /history/obstacles answers, as JSON: the obstacle model per zone."""
+        ...
+
+
 @dataclass(slots=True)
 class ClientPanel:
     """One browser's own controls: which robot it looks at, whether its camera follows it."""
