@@ -282,3 +282,20 @@ def _marker_discs(pixels: np.ndarray, side: int = 5) -> int:
             seen[cy, cx] = True
             stack.extend([(cy + 1, cx), (cy - 1, cx), (cy, cx + 1), (cy, cx - 1)])
     return blobs
+
+
+def test_the_zone_layer_reads_the_services_obstacle_history(
+    served: tuple[str, str], page: Any
+) -> None:
+    """Through the service's own reading of GET /history/obstacles: every zone of the map
+    (last in this file: the layer stays on and tints the floor)."""
+    api, _ = served
+    model = httpx.get(f"{api}/history/obstacles", timeout=30).json()
+    box = page.get_by_text("Colour zones by obstacle rate")
+    box.click()
+    legend = page.locator(f'.ontime-zone-legend[data-zones="{len(model["zones"])}"]')
+    legend.wait_for(timeout=EVENT_TIMEOUT_MS)
+    assert len(model["zones"]) == 17 * 8  # the paper map's 10 m zones
+    # a fresh database: no zone can have 800 m of its own history within this test's run
+    assert not any(z["enough"] for z in model["zones"])
+    assert legend.get_attribute("data-enough") == "0"
