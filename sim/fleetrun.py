@@ -233,19 +233,25 @@ def lateness_shares(lateness_s: float, delays_s: Sequence[float]) -> list[float]
     return shares
 
 
+def random_free_point(fab_map: FabMap, rng: random.Random) -> tuple[float, float]:
+    """A point drawn uniformly on `fab_map`, 2 m inside its bounds, with a robot's room
+    (0.9 m) free of every fixture."""
+    xmin, ymin, xmax, ymax = fab_map.bounds
+    while True:
+        x, y = rng.uniform(xmin + 2, xmax - 2), rng.uniform(ymin + 2, ymax - 2)
+        if fab_map.is_free(x, y, 0.9):
+            return x, y
+
+
 def random_fleet(fab_map: FabMap, n: int, seed: int, missions_each: int) -> FleetSpec:
     """`n` robots at free starts at least 3 m apart on `fab_map`, each with
     `missions_each` missions of 1-3 legs (each leg at least 3 m, a mission at most 90 m)
     that the map and the recommended limits allow, each leg planned at 1.3-2 times its
     t_min; no mission ends within 3 m of a robot's start. Seeded: the same fleet each time."""
     rng = random.Random(seed)
-    xmin, ymin, xmax, ymax = fab_map.bounds
 
     def free_point() -> tuple[float, float]:
-        while True:
-            x, y = rng.uniform(xmin + 2, xmax - 2), rng.uniform(ymin + 2, ymax - 2)
-            if fab_map.is_free(x, y, 0.9):
-                return x, y
+        return random_free_point(fab_map, rng)
 
     starts: list[tuple[float, float]] = []
     while len(starts) < n:

@@ -171,34 +171,10 @@ def lateral_clearance(
     e0 = check_number(e_from_m, "e_from_m")
     ox, oy = (check_number(v, f"origin[{i}]") for i, v in enumerate(origin))
     heading = check_number(path_dir_rad, "path_dir_rad")
-    rects = fab_map.rects
-    # Corners of every rectangle in the path frame: (M, 4).
-    local = np.array(CORNER_SIGNS)[None, :, :] * rects.half_sizes[:, None, :]  # (M, 4, 2) own frame
-    c, s = rects.cos_yaw[:, None], rects.sin_yaw[:, None]
-    wx = rects.centers[:, 0:1] + c * local[..., 0] - s * local[..., 1] - ox
-    wy = rects.centers[:, 1:2] + s * local[..., 0] + c * local[..., 1] - oy
-    ch, sh = math.cos(heading), math.sin(heading)
-    ps = ch * wx + sh * wy
-    pe = side * (-sh * wx + ch * wy)  # lateral coordinate, positive towards `side`
-    e_ref = side * e0
-    # Candidate points of (rectangle ∩ window): corners inside the window, and the
-    # crossings of each edge with the window's two end lines.
-    inside = (ps >= s_lo) & (ps <= s_hi)
-    lo = np.where(inside, pe, np.inf).min(axis=1)
-    hi = np.where(inside, pe, -np.inf).max(axis=1)
-    ps1, pe1 = np.roll(ps, -1, axis=1), np.roll(pe, -1, axis=1)
-    ds = ps1 - ps
-    for line in (s_lo, s_hi):
-        crosses = ((ps - line) * (ps1 - line) <= 0.0) & (ds != 0.0)
-        t = np.divide(line - ps, ds, out=np.zeros_like(ds), where=ds != 0.0)
-        e_cross = pe + t * (pe1 - pe)
-        lo = np.minimum(lo, np.where(crosses, e_cross, np.inf).min(axis=1))
-        hi = np.maximum(hi, np.where(crosses, e_cross, -np.inf).max(axis=1))
-    beyond = hi > e_ref  # has a part in the window on `side` of e_from
-    if not np.any(beyond):
-        return CLEARANCE_CAP_M
-    gap = float(np.maximum(lo[beyond] - e_ref, 0.0).min())
-    return min(gap, CLEARANCE_CAP_M)
+    one = lateral_clearances(
+        fab_map, (ox, oy), heading, np.array([s_lo]), np.array([s_hi]), e0, side
+    )
+    return float(one[0])
 
 
 def lateral_clearances(
@@ -211,7 +187,10 @@ def lateral_clearances(
     side: int,
 ) -> FloatArray:
     """`lateral_clearance` for many windows [s_from_m[k], s_to_m[k]] of one path at once
-    (the same exact clipping, batched; the forecast asks it of every metre of a route)."""
+    (the forecast asks it of every metre of a route); the arguments are not checked here.
+
+    Candidate points of (rectangle ∩ window): corners inside the window, and the crossings
+    of each edge with the window's two end lines."""
     if side not in (1, -1):
         raise ValueError(f"side must be +1 (left) or -1 (right); got {side!r}")
     s_lo = np.asarray(s_from_m, dtype=float)[:, None, None]  # (S, 1, 1)

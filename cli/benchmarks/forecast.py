@@ -16,6 +16,7 @@ from typing import Any
 import numpy as np
 
 from sim.fabmap import FabMap, load_map
+from sim.fleetrun import random_free_point
 from sim.forecast import AHEAD_M, OBSTACLE_M, ON_TIME_TOLERANCE_S, Met, forecast, lateness_with
 from sim.obstacle_model import ObstacleModel
 from sim.planning import MissionPlan, check_on_map, plan_mission
@@ -50,13 +51,9 @@ class Case:
 def random_mission(fab_map: FabMap, rng: random.Random) -> MissionSpec:
     """A feasible mission of 1-3 straight legs (5-60 m each, 120 m at most) between free
     points of `fab_map`, each leg planned at `SLACK` times its t_min."""
-    xmin, ymin, xmax, ymax = fab_map.bounds
 
     def free_point() -> tuple[float, float]:
-        while True:
-            x, y = rng.uniform(xmin + 2, xmax - 2), rng.uniform(ymin + 2, ymax - 2)
-            if fab_map.is_free(x, y, 0.9):
-                return x, y
+        return random_free_point(fab_map, rng)
 
     while True:
         chain = [free_point()]
