@@ -24,19 +24,15 @@ from service.errors import (
     plan_error_list,
     plan_errors,
 )
-from service.fleet.forecasts import Forecaster, Step, free_after, progress_of
+from service.fleet.chains import Chains
+from service.fleet.forecasts import Forecaster, Step
 from service.fleet.onmap import nearest_fixture, outside_map_error, queue_horizon_error
 from service.fleet.publish import Publisher
 from service.fleet.robots import Robots
-from service.fleet.schedule import (
-    Prediction,
-    Queued,
-    predict,
-    queued_end_world,
-    running_end_world,
-)
+from service.fleet.schedule import Prediction, Queued, queued_end_world, running_end_world
 from service.fleet.state import MissionState, RobotState
 from service.fleet.status import MissionStatus, check_transition
+from service.fleet.timetable import Timetable
 from service.fleet.views import live_public, mission_public, try_detail, try_public
 from service.fleet.zonehistory import ZoneHistory
 from service.messages import MissionMsg
@@ -54,7 +50,7 @@ from service.schemas.missions import WHAT_IF_FIELDS
 from service.store import missions as missions_db
 from service.store.records import CompletedRoute, LegRecord, MissionRecord, pose_json
 from service.store.writer import Store
-from service.util import body_hash, new_id, unix_of
+from service.util import new_id, unix_of
 from service.workers.backend import WorkerBackend
 from service.workers.protocol import StartedRec, StartFailedRec
 from sim.forecast import Forecast
@@ -69,9 +65,6 @@ if TYPE_CHECKING:
 log = logging.getLogger(__name__)
 
 START_TOLERANCE_M = 0.1  # [m] a given `start` must be this near where the mission begins
-RESCHEDULE_PERIOD_S = 0.5  # [s] wall: a queue is predicted again at most this often
-PREDICTION_STEP_S = 0.01  # [s] a queued mission's prediction that moves more is streamed
-CHAIN_TTL_S = 2.0  # [s] wall: a robot's schedule forecast is reused this long, if unchanged
 S, Q, R = MissionStatus, MissionStatus.QUEUED, MissionStatus.RUNNING
 
 
@@ -113,19 +106,6 @@ class Draft:
         return max(0.0, -self.margin_s)
 
 
-StepSig = tuple[str, float, float, float | None, bool]
-
-
-@dataclass(frozen=True, slots=True)
-class _Chain:
-    """A robot's schedule as last forecast."""
-
-    since: float  # [s] unix: when its first forecast was made
-    version: int  # of the obstacle model
-    sigs: list[StepSig]  # what each step's forecast depends on, in order
-    forecasts: list[Forecast]
-
-
 class MissionBook:
     def __init__(
         self,
@@ -149,11 +129,10 @@ class MissionBook:
         self.fab_map = fab_map
         self.live = live  # queued and running, by id
         self.zones = zones  # the obstacle model, learned from the completed missions
-        self.forecaster = Forecaster(fab_map, lambda: zones.model, forecast_samples)
-        self._chains: dict[str, _Chain] = {}  # robot -> its schedule's forecasts: see _chain
         self.idempotency: dict[str, tuple[str, str]] = {}  # key -> (body hash, mission id)
-        self._dirty: set[str] = set()  # robots whose queue is due to be predicted again
-        self._rescheduled: dict[str, float] = {}  # robot -> [s] unix of its last prediction
+        self.timetable = Timetable(clock, live, robots, alerts, publish, self._publish)
+        forecaster = Forecaster(fab_map, lambda: zones.model, forecast_samples)
+        self.chains = Chains(clock, live, robots, zones, self.timetable, forecaster)
 
     # --- the lifecycle -------------------------------------------------------------
 
@@ -229,11 +208,7 @@ class MissionBook:
 
     def plan_start(self, r: RobotState) -> Pose:
         """Where the robot's next mission starts: where its queue ends, or where it is."""
-        last = r.queue[-1] if r.queue else r.mission_id
-        if last is not None:
-            wp = self.live[last].spec.waypoints[-1]
-            return Pose(wp.x, wp.y, wp.theta)
-        return r.pose
+        return self.timetable.plan_start(r)
 
     async def create(
         self,
@@ -304,7 +279,7 @@ class MissionBook:
             submitted_start_world=d.start_world,
             start_at_world=d.start_at_world,
             dispatch=dispatch,
-            seed_key=self._seed_key(d.robot, raw_hash),
+            seed_key=self.chains.seed_key(d.robot, raw_hash),
         )
         self.live[mid] = m
         r.queue.append(mid)
@@ -376,91 +351,15 @@ class MissionBook:
 
     # --- the forecast, dispatch ----------------------------------------------------
 
-    def _steps(self, r: RobotState) -> tuple[float, list[Step]]:
-        """The robot's schedule as the forecast takes it: its running mission (or the one
-        whose start is on its way), then its queue at its predicted starts."""
-        now = self.clock.now()
-        steps: list[Step] = []
-        m = self.live.get(r.mission_id) if r.mission_id is not None else None
-        if m is not None:
-            if m.started_world is None:
-                steps.append(
-                    Step(m.id, m.seed_key, m.plan, m.deadline_world, now, m.start_at_world)
-                )
-            else:
-                tel = r.tel if r.tel is not None and r.tel.mission_id == m.id else None
-                progress = progress_of(m.plan, tel, now - m.started_world)
-                steps.append(
-                    Step(
-                        m.id, m.seed_key, m.plan, m.deadline_world, m.started_world, None, progress
-                    )
-                )
-        for p in self.predictions(r):
-            q = self.live[p.mission_id]
-            steps.append(
-                Step(q.id, q.seed_key, q.plan, q.deadline_world, p.start_world_s, q.start_at_world)
-            )
-        return now, steps
-
-    def _chain(
-        self, r: RobotState, extra: Step | None = None
-    ) -> tuple[float, list[Step], list[Forecast]]:
-        """The robot's schedule (and `extra`, a mission not yet queued, at its end) and the
-        forecast of each of its missions. What was forecast before is reused while the
-        model and the schedule up to it stay the same, for CHAIN_TTL_S of wall time (the
-        running mission moves on meanwhile): a mission posted behind a queue costs one
-        forecast, and reads in a burst answer alike."""
-        now, steps = self._steps(r)
-        if extra is not None:
-            steps.append(extra)
-        sigs: list[StepSig] = [
-            (st.key, st.zero_world_s, st.deadline_world_s, st.not_before_world_s,
-             st.progress is None)
-            for st in steps
-        ]  # fmt: skip
-        unix = self.clock.unix_now()
-        kept = self._chains.get(r.id)
-        reuse = 0
-        since = unix
-        if (
-            kept is not None
-            and kept.version == self.zones.version
-            and unix - kept.since < CHAIN_TTL_S
-        ):
-            for mine, theirs in zip(sigs, kept.sigs, strict=False):
-                if mine != theirs:
-                    break
-                reuse += 1
-            since = kept.since if reuse else unix
-        forecasts = list(kept.forecasts[:reuse]) if kept is not None else []
-        forecasts += self.forecaster.chain(free_after(steps[:reuse], forecasts, now), steps[reuse:])
-        self._chains[r.id] = _Chain(since, self.zones.version, sigs, forecasts)
-        return now, steps, forecasts
-
     def forecast_of(self, m: MissionState) -> Forecast | None:
         """The forecast of a queued or running mission, for what remains of it."""
-        r = self.robots.by_id.get(m.robot_id)
-        if r is None:
-            return None
-        _, steps, forecasts = self._chain(r)
-        return next(
-            (f for st, f in zip(steps, forecasts, strict=True) if st.mission_id == m.id), None
-        )
-
-    def _seed_key(self, r: RobotState, raw_hash: str) -> str:
-        """What seeds the draws of a mission posted now on `r`: its body and the key of the
-        mission it follows. A dry run and the POST after it draw alike; the candidates of
-        a dispatch share their draws (their comparison is not noise); two equal missions
-        queued one behind the other do not; the same history gives the same draws."""
-        last = r.queue[-1] if r.queue else r.mission_id
-        ahead = self.live[last].seed_key if last is not None and last in self.live else ""
-        return body_hash(f"{raw_hash}:{ahead}".encode())[:16]
+        return self.chains.forecast_of(m)
 
     def _forecast_draft(self, d: Draft, raw_hash: str) -> Forecast:
         """The forecast of a mission not yet queued, behind the robot's schedule."""
-        key = self._seed_key(d.robot, raw_hash)
+        key = self.chains.seed_key(d.robot, raw_hash)
         step = Step("", key, d.plan, d.deadline_world, d.start_world, d.start_at_world)
-        return self._chain(d.robot, step)[2][-1]
+        return self.chains.chain(d.robot, step).forecasts[-1]
 
     def _dispatch(
         self, body: MissionCreate, raw_hash: str
@@ -603,118 +502,22 @@ class MissionBook:
 
     # --- queue ---------------------------------------------------------------------
 
-    def _queued(self, m: MissionState) -> Queued:
-        return Queued(
-            m.id,
-            m.deadline_world,
-            m.plan.legs[-1].planned_end_s - m.plan.legs[0].planned_start_s,
-            m.plan.min_duration_s,
-            m.start_at_world,
-        )
-
-    def _free(self, r: RobotState) -> tuple[float, str | None]:
-        """When the robot is predicted to be free for its queue, and the mission it is
-        busy with until then (None: it is free now)."""
-        now = self.clock.now()
-        m = self.live.get(r.mission_id) if r.mission_id is not None else None
-        if m is None:
-            return now, None
-        if m.started_world is None:  # the start is on its way
-            return queued_end_world(now, self._queued(m)), m.id
-        rec = m.record
-        margin = rec.margin_s if rec.margin_s is not None else m.plan.margin_start_s
-        end = running_end_world(
-            m.started_world, m.plan.legs[-1].planned_end_s, m.deadline_world, margin
-        )
-        return max(end, now), m.id
-
     def predictions(self, r: RobotState) -> list[Prediction]:
-        free, ahead = self._free(r)
-        return predict(free, ahead, [self._queued(self.live[mid]) for mid in r.queue])
+        return self.timetable.predictions(r)
 
     def expected_end_world(self, r: RobotState) -> float:
         """When the robot's queue is predicted to be done, in world time."""
-        preds = self.predictions(r)
-        return preds[-1].end_world_s if preds else self._free(r)[0]
+        return self.timetable.expected_end_world(r)
 
     def mark(self, r: RobotState) -> None:
-        """The robot's running mission has a new margin: its predicted end, and its queue,
-        are predicted again soon."""
-        self._dirty.add(r.id)
+        """The robot's running mission has a new margin: its queue is predicted again soon."""
+        self.timetable.mark(r)
 
     def reschedule_due(self) -> None:
-        """Predict again the queues whose running mission changed its prediction, each at
-        most once per RESCHEDULE_PERIOD_S of wall time."""
-        now = self.clock.unix_now()
-        for rid in list(self._dirty):
-            if now - self._rescheduled.get(rid, -math.inf) < RESCHEDULE_PERIOD_S:
-                continue
-            self._dirty.discard(rid)
-            r = self.robots.by_id.get(rid)
-            if r is not None:
-                self.reschedule(r)
+        self.timetable.reschedule_due()
 
     def reschedule(self, r: RobotState, publish: bool = True) -> None:
-        """Predict the robot's queue again; stream each queued mission whose prediction
-        moved, and raise mission_predicted_late for one whose margin went negative."""
-        self._rescheduled[r.id] = self.clock.unix_now()
-        self._dirty.discard(r.id)
-        running = self.live.get(r.mission_id) if r.mission_id is not None else None
-        free, _ = self._free(r)
-        if running is not None and running.started_world is not None:
-            end_unix = self.clock.wall_of(free)
-            shown = running.record.predicted_end_unix
-            running.record.predicted_end_unix = end_unix
-            step = PREDICTION_STEP_S / running.record.speed
-            if publish and (shown is None or abs(end_unix - shown) > step):
-                self._publish(running)
-        when = iso_from_unix(self.clock.unix_now())
-        for p in self.predictions(r):
-            m = self.live[p.mission_id]
-            rec = m.record
-            start_unix = self.clock.wall_of(p.start_world_s)
-            end_unix = self.clock.wall_of(p.end_world_s)
-            moved = (
-                rec.expected_start_unix is None
-                or abs(start_unix - rec.expected_start_unix) * rec.speed > PREDICTION_STEP_S
-                or rec.predicted_end_unix is None
-                or abs(end_unix - rec.predicted_end_unix) * rec.speed > PREDICTION_STEP_S
-                or rec.margin_s is None
-                or abs(p.margin_s - rec.margin_s) > PREDICTION_STEP_S
-            )
-            if moved:
-                rec.expected_start_unix = start_unix
-                rec.predicted_end_unix = end_unix
-                rec.deadline_s = m.deadline_world - p.start_world_s
-                rec.margin_s = rec.margin_start_s = p.margin_s
-                rec.predicted_lateness_s = p.lateness_s
-                if publish:
-                    self._publish(m)
-            self.publish.alerts(
-                self.alerts.on_prediction(r.id, m.id, when, p.margin_s, self._why_late(m, p))
-            )
-
-    def _why_late(self, m: MissionState, p: Prediction) -> str:
-        """What makes a queued mission late, in words: the mission ahead and its cause."""
-        if m.start_at_world is not None and p.start_world_s <= m.start_at_world:
-            return f"its start_at ({m.record.start_at}) leaves too little time before its deadline."
-        if p.ahead_id is None:
-            return "its deadline cannot be met even at the max limits from now."
-        ahead = self.live.get(p.ahead_id)
-        if ahead is None:
-            return f"it starts after mission {p.ahead_id}."
-        lateness = max(0.0, -(ahead.record.margin_s or 0.0))
-        if ahead.started_world is None:
-            cause = (
-                f"which is itself queued and predicted {lateness:.1f} s late"
-                if lateness > 0
-                else "which is itself queued"
-            )
-        elif lateness > 0:
-            cause = f"which is predicted {lateness:.1f} s late because of {ahead.causes.leading()}"
-        else:
-            cause = "which is on time but ends too late for this deadline"
-        return f"it starts after mission {p.ahead_id} on the same robot, {cause}."
+        self.timetable.reschedule(r, publish)
 
     def maybe_start(self, r: RobotState) -> None:
         """Send the robot its next queued mission, if it is free and the mission is due."""
