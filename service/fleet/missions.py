@@ -8,28 +8,24 @@ from __future__ import annotations
 
 import logging
 import math
-from collections.abc import Sequence
-from dataclasses import dataclass, replace
+from dataclasses import replace
 from datetime import datetime
 from functools import partial
-from typing import TYPE_CHECKING, Any
+from typing import TYPE_CHECKING
 
 from service.alerts import AlertEngine
 from service.clock import Clock, iso_from_unix
 from service.errors import (
     Conflict,
-    Invalid,
     NotFound,
-    field_error,
-    plan_error_list,
-    plan_errors,
 )
 from service.fleet.chains import Chains
-from service.fleet.forecasts import Forecaster, Step
-from service.fleet.onmap import nearest_fixture, outside_map_error, queue_horizon_error
+from service.fleet.dispatch import Dispatcher, Draft
+from service.fleet.forecasts import Forecaster
+from service.fleet.onmap import nearest_fixture
 from service.fleet.publish import Publisher
 from service.fleet.robots import Robots
-from service.fleet.schedule import Prediction, Queued, queued_end_world, running_end_world
+from service.fleet.schedule import Prediction, running_end_world
 from service.fleet.state import MissionState, RobotState
 from service.fleet.status import MissionStatus, check_transition
 from service.fleet.timetable import Timetable
@@ -37,7 +33,6 @@ from service.fleet.views import live_public, mission_public, try_detail, try_pub
 from service.fleet.zonehistory import ZoneHistory
 from service.messages import MissionMsg
 from service.schemas import (
-    DispatchCandidate,
     DispatchPublic,
     ForecastPublic,
     MissionCreate,
@@ -54,8 +49,8 @@ from service.util import new_id, unix_of
 from service.workers.backend import WorkerBackend
 from service.workers.protocol import StartedRec, StartFailedRec
 from sim.forecast import Forecast
-from sim.planning import MissionPlan, PlanError, check_on_map, on_schedule, plan_mission
-from sim.types import Disturbance, MissionSpec, Pose, Waypoint
+from sim.planning import on_schedule
+from sim.types import Pose
 
 if TYPE_CHECKING:
     import sqlite3
@@ -64,7 +59,6 @@ if TYPE_CHECKING:
 
 log = logging.getLogger(__name__)
 
-START_TOLERANCE_M = 0.1  # [m] a given `start` must be this near where the mission begins
 S, Q, R = MissionStatus, MissionStatus.QUEUED, MissionStatus.RUNNING
 
 
@@ -83,27 +77,6 @@ def interrupt(m: MissionRecord, noticed_at: str) -> None:
         m.ended_unix = m.created_unix
     m.lateness_s = None
     m.reason = interrupted_reason(noticed_at)
-
-
-@dataclass(frozen=True, slots=True)
-class Draft:
-    """A mission checked and planned on one robot, not yet queued: its predicted schedule."""
-
-    robot: RobotState
-    spec: MissionSpec
-    plan: MissionPlan
-    start_world: float  # [s] its predicted start: where the robot's queue ends, or start_at
-    end_world: float  # [s] its predicted end
-    deadline_world: float
-    deadline_unix: float  # [s] the same, as given (due_at) or fixed now
-    margin_s: float
-    start_at_world: float | None
-    start_at_iso: str | None
-    due_iso: str | None
-
-    @property
-    def predicted_lateness_s(self) -> float:
-        return max(0.0, -self.margin_s)
 
 
 class MissionBook:
@@ -133,6 +106,7 @@ class MissionBook:
         self.timetable = Timetable(clock, live, robots, alerts, publish, self._publish)
         forecaster = Forecaster(fab_map, lambda: zones.model, forecast_samples)
         self.chains = Chains(clock, live, robots, zones, self.timetable, forecaster)
+        self.dispatcher = Dispatcher(clock, fab_map, robots, self.timetable, self.chains)
 
     # --- the lifecycle -------------------------------------------------------------
 
@@ -232,16 +206,17 @@ class MissionBook:
                 return await self.created(seen[1]), False
         dispatch: DispatchPublic | None = None
         if body.robot_id is not None:
-            d = self._draft(body, self.robots.get(body.robot_id))
+            d = self.dispatcher.draft(body, self.robots.get(body.robot_id))
             if dry_run:
-                return self._what_if(d, self._forecast_draft(d, raw_hash), None), False
+                return self._what_if(d, self.dispatcher.forecast(d, raw_hash), None), False
         else:
-            d, fc, dispatch = self._dispatch(body, raw_hash)
+            choice = self.dispatcher.choose(body, raw_hash)
+            d, dispatch = choice.best.draft, choice.dispatch
             if dry_run:
-                return self._what_if(d, fc, dispatch), False
+                return self._what_if(d, choice.best.forecast, dispatch), False
             # Planned again on the robot chosen: the forecasts took time, and a deadline
             # fixed at submit must not count it as a late start.
-            d = self._draft(body, d.robot, d.deadline_world - d.start_world)
+            d = self.dispatcher.draft(body, d.robot, d.deadline_world - d.start_world)
         r = d.robot
         mid = new_id("m")
         now_unix = self.clock.unix_now()
@@ -293,141 +268,11 @@ class MissionBook:
         # never delays the start.
         return self._created(m, self.forecast_of(m)), True
 
-    def _draft(self, body: MissionCreate, r: RobotState, deadline_s: float | None = None) -> Draft:
-        """The mission checked and planned on robot `r`, from where its queue ends, and
-        its predicted schedule there; Invalid (422) naming what is wrong. Without due_at,
-        its deadline is `deadline_s` after its predicted start (default: the legs'
-        durations)."""
-        spec = self._spec(body, self.plan_start(r), r.id)
-        on_map = plan_error_list(check_on_map(spec, self.fab_map))
-        for i, d in enumerate(body.disturbances):
-            if d.x is not None and d.y is not None:
-                err = outside_map_error(
-                    self.fab_map, ("body", "disturbances", i), d.x, d.y, d.model_dump()
-                )
-                on_map += [err] if err is not None else []
-        if on_map:
-            raise Invalid(on_map)
-        try:
-            plan = plan_mission(spec)
-        except PlanError as exc:
-            raise plan_errors(exc.problems, str(exc)) from exc
-        now_unix = self.clock.unix_now()
-        start_at_world = start_at_iso = None
-        if body.start_at is not None:
-            start_at_unix = unix_of(body.start_at)
-            start_at_world = self.clock.world_of_unix(start_at_unix)
-            start_at_iso = iso_from_unix(start_at_unix)
-        expected = max(self.expected_end_world(r), start_at_world or -math.inf)
-        too_late = queue_horizon_error(
-            self.clock.wall_of(expected) + plan.deadline_s / self.clock.speed, now_unix
-        )
-        if too_late is not None:
-            raise Invalid([too_late])
-        due_iso = None
-        if body.due_at is not None:
-            deadline_unix = unix_of(body.due_at)
-            deadline_world = self.clock.world_of_unix(deadline_unix)
-            due_iso = iso_from_unix(deadline_unix)
-        else:
-            deadline_world = expected + (plan.deadline_s if deadline_s is None else deadline_s)
-            deadline_unix = self.clock.wall_of(deadline_world)
-        margin = deadline_world - (expected + plan.min_duration_s)
-        if margin < 0 and body.due_at is not None and body.if_late == "reject":
-            raise Invalid([_unreachable(due_iso or "", -margin, self.clock.iso(expected))])
-        end = queued_end_world(
-            expected,
-            Queued(
-                "",
-                deadline_world,
-                plan.legs[-1].planned_end_s - plan.legs[0].planned_start_s,
-                plan.min_duration_s,
-            ),
-        )
-        return Draft(
-            r, spec, plan, expected, end, deadline_world, deadline_unix, margin, start_at_world,
-            start_at_iso, due_iso,
-        )  # fmt: skip
-
     # --- the forecast, dispatch ----------------------------------------------------
 
     def forecast_of(self, m: MissionState) -> Forecast | None:
         """The forecast of a queued or running mission, for what remains of it."""
         return self.chains.forecast_of(m)
-
-    def _forecast_draft(self, d: Draft, raw_hash: str) -> Forecast:
-        """The forecast of a mission not yet queued, behind the robot's schedule."""
-        key = self.chains.seed_key(d.robot, raw_hash)
-        step = Step("", key, d.plan, d.deadline_world, d.start_world, d.start_at_world)
-        return self.chains.chain(d.robot, step).forecasts[-1]
-
-    def _dispatch(
-        self, body: MissionCreate, raw_hash: str
-    ) -> tuple[Draft, Forecast, DispatchPublic]:
-        """The robot that takes a mission posted without one: of every robot that can take
-        it (from where its queue ends), the lowest predicted lateness, then the lowest
-        P(late), then the earliest predicted start, then the id. Without due_at, the
-        deadline is the same on every robot: the earliest predicted start any of them
-        gives it, plus the legs' durations (so a robot whose queue would start it later
-        is predicted late by as much, beyond what the mission can recover)."""
-        drafts: list[tuple[RobotState, Draft | None, str]] = []
-        for r in sorted(self.robots.by_id.values(), key=lambda r: r.id):
-            try:
-                drafts.append((r, self._draft(body, r), ""))
-            except Invalid as exc:
-                drafts.append((r, None, "; ".join(str(e["msg"]) for e in exc.errors)))
-        planned = [d for _, d, _ in drafts if d is not None]
-        if body.due_at is None and planned:
-            first = min(planned, key=lambda d: d.start_world)
-            common = first.deadline_world
-            drafts = [
-                (r, None if d is None else self._draft(body, r, common - d.start_world), why)
-                for r, d, why in drafts
-            ]
-        tried: list[tuple[RobotState, Draft | None, Forecast | None, str]] = [
-            (r, d, None if d is None else self._forecast_draft(d, raw_hash), why)
-            for r, d, why in drafts
-        ]
-        feasible = [(d, f) for _, d, f, _ in tried if d is not None and f is not None]
-        if not feasible:
-            raise Invalid([_no_robot(tried)])
-
-        def rank(df: tuple[Draft, Forecast]) -> tuple[float, float, float, str]:
-            d, f = df
-            return (round(d.predicted_lateness_s, 3), f.p_late, d.start_world, d.robot.id)
-
-        ranked = sorted(feasible, key=rank)
-        best, best_f = ranked[0]
-        candidates = []
-        for r, dr, f, why in tried:
-            if dr is None or f is None:
-                candidates.append(
-                    DispatchCandidate(
-                        robot_id=r.id,
-                        feasible=False,
-                        predicted_lateness_s=None,
-                        p_late=None,
-                        predicted_start_at=None,
-                        note=why,
-                    )
-                )
-                continue
-            candidates.append(
-                DispatchCandidate(
-                    robot_id=r.id,
-                    feasible=True,
-                    predicted_lateness_s=round(dr.predicted_lateness_s, 3),
-                    p_late=round(f.p_late, 4),
-                    predicted_start_at=self.clock.iso(dr.start_world),
-                    note="chosen" if dr is best else _behind(dr, f, best, best_f),
-                )
-            )
-        reason = _why_chosen(best, best_f, ranked[1:])
-        return (
-            best,
-            best_f,
-            DispatchPublic(robot_id=best.robot.id, reason=reason, candidates=candidates),
-        )
 
     def _what_if(self, d: Draft, fc: Forecast, dispatch: DispatchPublic | None) -> MissionWhatIf:
         """What the 201 would say, from a record that is never stored."""
@@ -476,29 +321,6 @@ class MissionBook:
             return self._created(m, self.forecast_of(m))
         shown = await self.get(mission_id)
         return MissionCreated(**shown.model_dump(), forecast=None, dispatch=None)
-
-    def _spec(self, body: MissionCreate, start: Pose, robot_id: str) -> MissionSpec:
-        if body.start is not None and (
-            math.hypot(body.start.x - start.x, body.start.y - start.y) > START_TOLERANCE_M
-        ):
-            raise Invalid(
-                [
-                    field_error(
-                        ("body", "start"),
-                        f"start ({body.start.x:g}, {body.start.y:g}) is not where the mission "
-                        f"would begin: robot {robot_id} is (or its queue ends) at "
-                        f"({start.x:.2f}, {start.y:.2f}); leave start out.",
-                        body.start.model_dump(),
-                        "start_mismatch",
-                    )
-                ]
-            )
-        return MissionSpec(
-            start=start,
-            waypoints=tuple(Waypoint(w.x, w.y, w.theta, w.duration_s) for w in body.waypoints),
-            policy=body.policy,
-            disturbances=tuple(Disturbance(**d.model_dump()) for d in body.disturbances),
-        )
 
     # --- queue ---------------------------------------------------------------------
 
@@ -726,73 +548,6 @@ class MissionBook:
             else:
                 out.append(shown)
         return out, found.next_seq, skipped
-
-
-def _unreachable(due_at: str, late_s: float, start_at: str) -> dict[str, Any]:
-    """The 422 error of a due time that cannot be met, refused by `if_late: reject`."""
-    said = f"due_at {due_at}" if due_at else "the deadline"
-    return field_error(
-        ("body", "due_at"),
-        f"{said} cannot be met: even at the max limits from its predicted start "
-        f"({start_at}) the mission would end {late_s:.2f} s late; give a later due_at, "
-        "or if_late: accept to queue it flagged late",
-        due_at,
-        "due_unreachable",
-        predicted_lateness_s=round(late_s, 3),
-        predicted_start_at=start_at,
-    )
-
-
-def _no_robot(
-    tried: Sequence[tuple[RobotState, Draft | None, Forecast | None, str]],
-) -> dict[str, Any]:
-    """The 422 error of a mission posted without robot_id that no robot can take."""
-    if not tried:
-        msg = "no robot can take this mission: there is none; add one (POST /robots) first"
-    else:
-        msg = "no robot can take this mission: " + "; ".join(
-            f"{r.id}: {why}" for r, _, _, why in tried
-        )
-    return field_error(
-        ("body", "robot_id"),
-        msg,
-        None,
-        "no_robot_can_take_it",
-        robots={r.id: why for r, _, _, why in tried},
-    )
-
-
-def _behind(d: Draft, f: Forecast, best: Draft, best_f: Forecast) -> str:
-    """How a feasible candidate compares with the chosen one."""
-    if round(d.predicted_lateness_s, 3) > round(best.predicted_lateness_s, 3):
-        return f"predicted {d.predicted_lateness_s:.2f} s late"
-    if f.p_late > best_f.p_late:
-        return f"P(late) {f.p_late:.3f}"
-    if d.start_world > best.start_world:
-        return "starts later"
-    return "same forecast; the lower id wins"
-
-
-def _why_chosen(best: Draft, best_f: Forecast, rest: Sequence[tuple[Draft, Forecast]]) -> str:
-    said = (
-        f"lowest predicted lateness ({best.predicted_lateness_s:.2f} s)"
-        f", then lowest P(late) ({best_f.p_late:.3f})"
-    )
-    if not rest:
-        return (
-            f"the only robot that can take it: predicted {best.predicted_lateness_s:.2f} s "
-            f"late, P(late) {best_f.p_late:.3f}"
-        )
-    d, f = rest[0]
-    if round(d.predicted_lateness_s, 3) > round(best.predicted_lateness_s, 3):
-        why = f"{d.robot.id} is predicted {d.predicted_lateness_s:.2f} s late"
-    elif f.p_late > best_f.p_late:
-        why = f"P(late) {f.p_late:.3f} for {d.robot.id}, the next best"
-    elif d.start_world > best.start_world:
-        why = f"the same forecast as {d.robot.id}, which starts later"
-    else:
-        why = f"the same forecast as {d.robot.id}: the lower id"
-    return f"{said}: {why}"
 
 
 def _unshowable(mission_id: str) -> Conflict:
