@@ -17,35 +17,33 @@ from service.alerts import AlertEngine
 from service.clock import Clock, iso_from_unix
 from service.errors import (
     Conflict,
-    NotFound,
 )
 from service.fleet.chains import Chains
-from service.fleet.dispatch import Dispatcher, Draft
+from service.fleet.dispatch import Dispatcher
 from service.fleet.forecasts import Forecaster
 from service.fleet.onmap import nearest_fixture
 from service.fleet.publish import Publisher
+from service.fleet.reads import MissionReader
 from service.fleet.robots import Robots
 from service.fleet.schedule import Prediction, running_end_world
 from service.fleet.state import MissionState, RobotState
 from service.fleet.status import MissionStatus, check_transition
 from service.fleet.timetable import Timetable
-from service.fleet.views import live_public, mission_public, try_detail, try_public
+from service.fleet.views import live_public, try_public
 from service.fleet.zonehistory import ZoneHistory
 from service.messages import MissionMsg
 from service.schemas import (
     DispatchPublic,
-    ForecastPublic,
     MissionCreate,
     MissionCreated,
     MissionDetail,
     MissionPublic,
     MissionWhatIf,
 )
-from service.schemas.missions import WHAT_IF_FIELDS
 from service.store import missions as missions_db
 from service.store.records import CompletedRoute, LegRecord, MissionRecord, pose_json
 from service.store.writer import Store
-from service.util import new_id, unix_of
+from service.util import new_id
 from service.workers.backend import WorkerBackend
 from service.workers.protocol import StartedRec, StartFailedRec
 from sim.forecast import Forecast
@@ -107,6 +105,7 @@ class MissionBook:
         forecaster = Forecaster(fab_map, lambda: zones.model, forecast_samples)
         self.chains = Chains(clock, live, robots, zones, self.timetable, forecaster)
         self.dispatcher = Dispatcher(clock, fab_map, robots, self.timetable, self.chains)
+        self.reader = MissionReader(clock, store, live, self.chains)
 
     # --- the lifecycle -------------------------------------------------------------
 
@@ -208,12 +207,12 @@ class MissionBook:
         if body.robot_id is not None:
             d = self.dispatcher.draft(body, self.robots.get(body.robot_id))
             if dry_run:
-                return self._what_if(d, self.dispatcher.forecast(d, raw_hash), None), False
+                return self.reader.what_if(d, self.dispatcher.forecast(d, raw_hash), None), False
         else:
             choice = self.dispatcher.choose(body, raw_hash)
             d, dispatch = choice.best.draft, choice.dispatch
             if dry_run:
-                return self._what_if(d, choice.best.forecast, dispatch), False
+                return self.reader.what_if(d, choice.best.forecast, dispatch), False
             # Planned again on the robot chosen: the forecasts took time, and a deadline
             # fixed at submit must not count it as a late start.
             d = self.dispatcher.draft(body, d.robot, d.deadline_world - d.start_world)
@@ -266,61 +265,13 @@ class MissionBook:
         self.maybe_start(r)
         # The forecast once the mission is queued (or its start is on its way): its cost
         # never delays the start.
-        return self._created(m, self.forecast_of(m)), True
+        return self.reader.created_of(m, self.forecast_of(m)), True
 
-    # --- the forecast, dispatch ----------------------------------------------------
+    # --- the forecast --------------------------------------------------------------
 
     def forecast_of(self, m: MissionState) -> Forecast | None:
         """The forecast of a queued or running mission, for what remains of it."""
         return self.chains.forecast_of(m)
-
-    def _what_if(self, d: Draft, fc: Forecast, dispatch: DispatchPublic | None) -> MissionWhatIf:
-        """What the 201 would say, from a record that is never stored."""
-        record = MissionRecord(
-            id="dry-run",
-            robot_id=d.robot.id,
-            status=Q,
-            policy=d.spec.policy,
-            start=d.spec.start,
-            waypoints=d.spec.waypoints,
-            disturbances=d.spec.disturbances,
-            deadline_s=d.deadline_world - d.start_world,
-            margin_start_s=d.margin_s,
-            speed=self.clock.speed,
-            margin_s=d.margin_s,
-            created_at=iso_from_unix(self.clock.unix_now()),
-            created_unix=self.clock.unix_now(),
-            start_at=d.start_at_iso,
-            expected_start_unix=self.clock.wall_of(d.start_world),
-            due_at=d.due_iso,
-            deadline_unix=d.deadline_unix,
-            predicted_end_unix=self.clock.wall_of(d.end_world),
-            predicted_lateness_s=d.predicted_lateness_s,
-        )
-        shown = mission_public(record, [LegRecord.of_plan("dry-run", leg) for leg in d.plan.legs])
-        fields = shown.model_dump()
-        return MissionWhatIf(
-            **{k: fields[k] for k in WHAT_IF_FIELDS},
-            forecast=ForecastPublic.model_validate(fc.public()),
-            dispatch=dispatch,
-        )
-
-    def _created(self, m: MissionState, fc: Forecast | None) -> MissionCreated:
-        shown = live_public(m)
-        return MissionCreated(
-            **shown.model_dump(),
-            forecast=None if fc is None else ForecastPublic.model_validate(fc.public()),
-            dispatch=m.dispatch,
-        )
-
-    async def created(self, mission_id: str) -> MissionCreated:
-        """A mission as its 201 said it (an idempotent replay): its forecast now, while it
-        is queued or running, and its dispatch while it is live."""
-        m = self.live.get(mission_id)
-        if m is not None:
-            return self._created(m, self.forecast_of(m))
-        shown = await self.get(mission_id)
-        return MissionCreated(**shown.model_dump(), forecast=None, dispatch=None)
 
     # --- queue ---------------------------------------------------------------------
 
@@ -458,7 +409,7 @@ class MissionBook:
         self.maybe_start(r)
         self.reschedule(r)
 
-    # --- cancel, read --------------------------------------------------------------
+    # --- cancel --------------------------------------------------------------------
 
     async def cancel(self, mission_id: str) -> MissionPublic:
         m = self.live.get(mission_id)
@@ -483,45 +434,17 @@ class MissionBook:
         self.reschedule(r)
         return live_public(m)
 
-    async def _stored(self, mission_id: str, with_events: bool) -> missions_db.StoredMission | None:
-        try:
-            return await self.store.call(
-                lambda conn: missions_db.get(conn, mission_id, with_events)
-            )
-        except missions_db.Unreadable:
-            if mission_id in self.live:
-                return None
-            raise _unshowable(mission_id) from None
+    # --- read ----------------------------------------------------------------------
+
+    async def created(self, mission_id: str) -> MissionCreated:
+        """A mission as its 201 said it (an idempotent replay)."""
+        return await self.reader.created(mission_id)
 
     async def get(self, mission_id: str) -> MissionPublic:
-        live = self.live.get(mission_id)
-        if live is not None:
-            return live_public(live)
-        stored = await self._stored(mission_id, with_events=False)
-        if stored is None:
-            raise NotFound(f"There is no mission {mission_id!r}.")
-        shown = try_public(stored.mission, stored.legs)
-        if shown is None:
-            raise _unshowable(mission_id)
-        return shown
+        return await self.reader.get(mission_id)
 
     async def detail(self, mission_id: str) -> MissionDetail:
-        stored = await self._stored(mission_id, with_events=True)
-        live = self.live.get(mission_id)
-        if stored is None and live is None:
-            raise NotFound(f"There is no mission {mission_id!r}.")
-        events = stored.events or [] if stored is not None else []
-        if live is not None:
-            detail = try_detail(live.record, live.legs, events)
-        else:
-            assert stored is not None
-            detail = try_detail(stored.mission, stored.legs, events)
-        if detail is None:
-            raise _unshowable(mission_id)
-        if live is not None:
-            fc = self.forecast_of(live)
-            detail.forecast = None if fc is None else ForecastPublic.model_validate(fc.public())
-        return detail
+        return await self.reader.detail(mission_id)
 
     async def page(
         self,
@@ -533,25 +456,4 @@ class MissionBook:
     ) -> tuple[list[MissionPublic], int | None, int]:
         """A page of missions, the seq the next one starts before, and how many stored
         missions of this page could not be shown (each is logged)."""
-        where = missions_db.MissionFilter(
-            robot_id, status, None if since is None else unix_of(since), before_seq
-        )
-        found = await self.store.call(lambda conn: missions_db.page(conn, where, limit))
-        out = []
-        skipped = found.unreadable
-        for stored in found.missions:
-            live = self.live.get(stored.mission.id)
-            rec, legs = (live.record, live.legs) if live else (stored.mission, stored.legs)
-            shown = try_public(rec, legs)
-            if shown is None:
-                skipped += 1
-            else:
-                out.append(shown)
-        return out, found.next_seq, skipped
-
-
-def _unshowable(mission_id: str) -> Conflict:
-    return Conflict(
-        f"Mission {mission_id!r} is stored in a form this version cannot show; "
-        "the service log has the details."
-    )
+        return await self.reader.page(robot_id, status, since, limit, before_seq)
