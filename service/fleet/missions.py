@@ -1,7 +1,9 @@
 """The missions: created (checked on the map and planned once), queued, started, ended.
 
 `MissionBook._to` is the one writer of a mission's status: it checks the transition, writes
-the record, streams the change and, at an end, forgets the mission's alert state.
+the record, streams the change and, at an end, forgets the mission's alert state. It owns
+the drafting and the choice of a robot (dispatch.py), the queues' predictions
+(timetable.py), the schedule forecasts (chains.py) and the reads (reads.py).
 """
 
 from __future__ import annotations
@@ -15,9 +17,7 @@ from typing import TYPE_CHECKING
 
 from service.alerts import AlertEngine
 from service.clock import Clock, iso_from_unix
-from service.errors import (
-    Conflict,
-)
+from service.errors import Conflict
 from service.fleet.chains import Chains
 from service.fleet.dispatch import Dispatcher
 from service.fleet.forecasts import Forecaster
