@@ -1,65 +1,54 @@
 """The missions: created (checked on the map and planned once), queued, started, ended.
 
 `MissionBook._to` is the one writer of a mission's status: it checks the transition, writes
-the record, streams the change and, at an end, forgets the mission's alert state.
+the record, streams the change and, at an end, forgets the mission's alert state. It owns
+the drafting and the choice of a robot (dispatch.py), the queues' predictions
+(timetable.py), the schedule forecasts (chains.py) and the reads (reads.py).
 """
 
 from __future__ import annotations
 
 import logging
 import math
-from collections.abc import Sequence
-from dataclasses import dataclass, replace
+from dataclasses import replace
 from datetime import datetime
 from functools import partial
-from typing import TYPE_CHECKING, Any
+from typing import TYPE_CHECKING
 
 from service.alerts import AlertEngine
 from service.clock import Clock, iso_from_unix
-from service.errors import (
-    Conflict,
-    Invalid,
-    NotFound,
-    field_error,
-    plan_error_list,
-    plan_errors,
-)
-from service.fleet.forecasts import Forecaster, Step, free_after, progress_of
-from service.fleet.onmap import nearest_fixture, outside_map_error, queue_horizon_error
+from service.errors import Conflict
+from service.fleet.chains import Chains
+from service.fleet.dispatch import Dispatcher
+from service.fleet.forecasts import Forecaster
+from service.fleet.onmap import nearest_fixture
 from service.fleet.publish import Publisher
+from service.fleet.reads import MissionReader
 from service.fleet.robots import Robots
-from service.fleet.schedule import (
-    Prediction,
-    Queued,
-    predict,
-    queued_end_world,
-    running_end_world,
-)
+from service.fleet.schedule import Prediction, running_end_world
 from service.fleet.state import MissionState, RobotState
 from service.fleet.status import MissionStatus, check_transition
-from service.fleet.views import live_public, mission_public, try_detail, try_public
+from service.fleet.timetable import Timetable
+from service.fleet.views import live_public, try_public
 from service.fleet.zonehistory import ZoneHistory
 from service.messages import MissionMsg
 from service.schemas import (
-    DispatchCandidate,
     DispatchPublic,
-    ForecastPublic,
     MissionCreate,
     MissionCreated,
     MissionDetail,
     MissionPublic,
     MissionWhatIf,
 )
-from service.schemas.missions import WHAT_IF_FIELDS
 from service.store import missions as missions_db
 from service.store.records import CompletedRoute, LegRecord, MissionRecord, pose_json
 from service.store.writer import Store
-from service.util import body_hash, new_id, unix_of
+from service.util import new_id
 from service.workers.backend import WorkerBackend
 from service.workers.protocol import StartedRec, StartFailedRec
 from sim.forecast import Forecast
-from sim.planning import MissionPlan, PlanError, check_on_map, on_schedule, plan_mission
-from sim.types import Disturbance, MissionSpec, Pose, Waypoint
+from sim.planning import on_schedule
+from sim.types import Pose
 
 if TYPE_CHECKING:
     import sqlite3
@@ -68,10 +57,6 @@ if TYPE_CHECKING:
 
 log = logging.getLogger(__name__)
 
-START_TOLERANCE_M = 0.1  # [m] a given `start` must be this near where the mission begins
-RESCHEDULE_PERIOD_S = 0.5  # [s] wall: a queue is predicted again at most this often
-PREDICTION_STEP_S = 0.01  # [s] a queued mission's prediction that moves more is streamed
-CHAIN_TTL_S = 2.0  # [s] wall: a robot's schedule forecast is reused this long, if unchanged
 S, Q, R = MissionStatus, MissionStatus.QUEUED, MissionStatus.RUNNING
 
 
@@ -90,40 +75,6 @@ def interrupt(m: MissionRecord, noticed_at: str) -> None:
         m.ended_unix = m.created_unix
     m.lateness_s = None
     m.reason = interrupted_reason(noticed_at)
-
-
-@dataclass(frozen=True, slots=True)
-class Draft:
-    """A mission checked and planned on one robot, not yet queued: its predicted schedule."""
-
-    robot: RobotState
-    spec: MissionSpec
-    plan: MissionPlan
-    start_world: float  # [s] its predicted start: where the robot's queue ends, or start_at
-    end_world: float  # [s] its predicted end
-    deadline_world: float
-    deadline_unix: float  # [s] the same, as given (due_at) or fixed now
-    margin_s: float
-    start_at_world: float | None
-    start_at_iso: str | None
-    due_iso: str | None
-
-    @property
-    def predicted_lateness_s(self) -> float:
-        return max(0.0, -self.margin_s)
-
-
-StepSig = tuple[str, float, float, float | None, bool]
-
-
-@dataclass(frozen=True, slots=True)
-class _Chain:
-    """A robot's schedule as last forecast."""
-
-    since: float  # [s] unix: when its first forecast was made
-    version: int  # of the obstacle model
-    sigs: list[StepSig]  # what each step's forecast depends on, in order
-    forecasts: list[Forecast]
 
 
 class MissionBook:
@@ -149,11 +100,12 @@ class MissionBook:
         self.fab_map = fab_map
         self.live = live  # queued and running, by id
         self.zones = zones  # the obstacle model, learned from the completed missions
-        self.forecaster = Forecaster(fab_map, lambda: zones.model, forecast_samples)
-        self._chains: dict[str, _Chain] = {}  # robot -> its schedule's forecasts: see _chain
         self.idempotency: dict[str, tuple[str, str]] = {}  # key -> (body hash, mission id)
-        self._dirty: set[str] = set()  # robots whose queue is due to be predicted again
-        self._rescheduled: dict[str, float] = {}  # robot -> [s] unix of its last prediction
+        self.timetable = Timetable(clock, live, robots, alerts, publish, self._publish)
+        forecaster = Forecaster(fab_map, lambda: zones.model, forecast_samples)
+        self.chains = Chains(clock, live, robots, zones, self.timetable, forecaster)
+        self.dispatcher = Dispatcher(clock, fab_map, robots, self.timetable, self.chains)
+        self.reader = MissionReader(clock, store, live, self.chains)
 
     # --- the lifecycle -------------------------------------------------------------
 
@@ -229,11 +181,7 @@ class MissionBook:
 
     def plan_start(self, r: RobotState) -> Pose:
         """Where the robot's next mission starts: where its queue ends, or where it is."""
-        last = r.queue[-1] if r.queue else r.mission_id
-        if last is not None:
-            wp = self.live[last].spec.waypoints[-1]
-            return Pose(wp.x, wp.y, wp.theta)
-        return r.pose
+        return self.timetable.plan_start(r)
 
     async def create(
         self,
@@ -257,16 +205,17 @@ class MissionBook:
                 return await self.created(seen[1]), False
         dispatch: DispatchPublic | None = None
         if body.robot_id is not None:
-            d = self._draft(body, self.robots.get(body.robot_id))
+            d = self.dispatcher.draft(body, self.robots.get(body.robot_id))
             if dry_run:
-                return self._what_if(d, self._forecast_draft(d, raw_hash), None), False
+                return self.reader.what_if(d, self.dispatcher.forecast(d, raw_hash), None), False
         else:
-            d, fc, dispatch = self._dispatch(body, raw_hash)
+            choice = self.dispatcher.choose(body, raw_hash)
+            d, dispatch = choice.best.draft, choice.dispatch
             if dry_run:
-                return self._what_if(d, fc, dispatch), False
+                return self.reader.what_if(d, choice.best.forecast, dispatch), False
             # Planned again on the robot chosen: the forecasts took time, and a deadline
             # fixed at submit must not count it as a late start.
-            d = self._draft(body, d.robot, d.deadline_world - d.start_world)
+            d = self.dispatcher.draft(body, d.robot, d.deadline_world - d.start_world)
         r = d.robot
         mid = new_id("m")
         now_unix = self.clock.unix_now()
@@ -304,7 +253,7 @@ class MissionBook:
             submitted_start_world=d.start_world,
             start_at_world=d.start_at_world,
             dispatch=dispatch,
-            seed_key=self._seed_key(d.robot, raw_hash),
+            seed_key=self.chains.seed_key(d.robot, raw_hash),
         )
         self.live[mid] = m
         r.queue.append(mid)
@@ -316,405 +265,32 @@ class MissionBook:
         self.maybe_start(r)
         # The forecast once the mission is queued (or its start is on its way): its cost
         # never delays the start.
-        return self._created(m, self.forecast_of(m)), True
+        return self.reader.created_of(m, self.forecast_of(m)), True
 
-    def _draft(self, body: MissionCreate, r: RobotState, deadline_s: float | None = None) -> Draft:
-        """The mission checked and planned on robot `r`, from where its queue ends, and
-        its predicted schedule there; Invalid (422) naming what is wrong. Without due_at,
-        its deadline is `deadline_s` after its predicted start (default: the legs'
-        durations)."""
-        spec = self._spec(body, self.plan_start(r), r.id)
-        on_map = plan_error_list(check_on_map(spec, self.fab_map))
-        for i, d in enumerate(body.disturbances):
-            if d.x is not None and d.y is not None:
-                err = outside_map_error(
-                    self.fab_map, ("body", "disturbances", i), d.x, d.y, d.model_dump()
-                )
-                on_map += [err] if err is not None else []
-        if on_map:
-            raise Invalid(on_map)
-        try:
-            plan = plan_mission(spec)
-        except PlanError as exc:
-            raise plan_errors(exc.problems, str(exc)) from exc
-        now_unix = self.clock.unix_now()
-        start_at_world = start_at_iso = None
-        if body.start_at is not None:
-            start_at_unix = unix_of(body.start_at)
-            start_at_world = self.clock.world_of_unix(start_at_unix)
-            start_at_iso = iso_from_unix(start_at_unix)
-        expected = max(self.expected_end_world(r), start_at_world or -math.inf)
-        too_late = queue_horizon_error(
-            self.clock.wall_of(expected) + plan.deadline_s / self.clock.speed, now_unix
-        )
-        if too_late is not None:
-            raise Invalid([too_late])
-        due_iso = None
-        if body.due_at is not None:
-            deadline_unix = unix_of(body.due_at)
-            deadline_world = self.clock.world_of_unix(deadline_unix)
-            due_iso = iso_from_unix(deadline_unix)
-        else:
-            deadline_world = expected + (plan.deadline_s if deadline_s is None else deadline_s)
-            deadline_unix = self.clock.wall_of(deadline_world)
-        margin = deadline_world - (expected + plan.min_duration_s)
-        if margin < 0 and body.due_at is not None and body.if_late == "reject":
-            raise Invalid([_unreachable(due_iso or "", -margin, self.clock.iso(expected))])
-        end = queued_end_world(
-            expected,
-            Queued(
-                "",
-                deadline_world,
-                plan.legs[-1].planned_end_s - plan.legs[0].planned_start_s,
-                plan.min_duration_s,
-            ),
-        )
-        return Draft(
-            r, spec, plan, expected, end, deadline_world, deadline_unix, margin, start_at_world,
-            start_at_iso, due_iso,
-        )  # fmt: skip
-
-    # --- the forecast, dispatch ----------------------------------------------------
-
-    def _steps(self, r: RobotState) -> tuple[float, list[Step]]:
-        """The robot's schedule as the forecast takes it: its running mission (or the one
-        whose start is on its way), then its queue at its predicted starts."""
-        now = self.clock.now()
-        steps: list[Step] = []
-        m = self.live.get(r.mission_id) if r.mission_id is not None else None
-        if m is not None:
-            if m.started_world is None:
-                steps.append(
-                    Step(m.id, m.seed_key, m.plan, m.deadline_world, now, m.start_at_world)
-                )
-            else:
-                tel = r.tel if r.tel is not None and r.tel.mission_id == m.id else None
-                progress = progress_of(m.plan, tel, now - m.started_world)
-                steps.append(
-                    Step(
-                        m.id, m.seed_key, m.plan, m.deadline_world, m.started_world, None, progress
-                    )
-                )
-        for p in self.predictions(r):
-            q = self.live[p.mission_id]
-            steps.append(
-                Step(q.id, q.seed_key, q.plan, q.deadline_world, p.start_world_s, q.start_at_world)
-            )
-        return now, steps
-
-    def _chain(
-        self, r: RobotState, extra: Step | None = None
-    ) -> tuple[float, list[Step], list[Forecast]]:
-        """The robot's schedule (and `extra`, a mission not yet queued, at its end) and the
-        forecast of each of its missions. What was forecast before is reused while the
-        model and the schedule up to it stay the same, for CHAIN_TTL_S of wall time (the
-        running mission moves on meanwhile): a mission posted behind a queue costs one
-        forecast, and reads in a burst answer alike."""
-        now, steps = self._steps(r)
-        if extra is not None:
-            steps.append(extra)
-        sigs: list[StepSig] = [
-            (st.key, st.zero_world_s, st.deadline_world_s, st.not_before_world_s,
-             st.progress is None)
-            for st in steps
-        ]  # fmt: skip
-        unix = self.clock.unix_now()
-        kept = self._chains.get(r.id)
-        reuse = 0
-        since = unix
-        if (
-            kept is not None
-            and kept.version == self.zones.version
-            and unix - kept.since < CHAIN_TTL_S
-        ):
-            for mine, theirs in zip(sigs, kept.sigs, strict=False):
-                if mine != theirs:
-                    break
-                reuse += 1
-            since = kept.since if reuse else unix
-        forecasts = list(kept.forecasts[:reuse]) if kept is not None else []
-        forecasts += self.forecaster.chain(free_after(steps[:reuse], forecasts, now), steps[reuse:])
-        self._chains[r.id] = _Chain(since, self.zones.version, sigs, forecasts)
-        return now, steps, forecasts
+    # --- the forecast --------------------------------------------------------------
 
     def forecast_of(self, m: MissionState) -> Forecast | None:
         """The forecast of a queued or running mission, for what remains of it."""
-        r = self.robots.by_id.get(m.robot_id)
-        if r is None:
-            return None
-        _, steps, forecasts = self._chain(r)
-        return next(
-            (f for st, f in zip(steps, forecasts, strict=True) if st.mission_id == m.id), None
-        )
-
-    def _seed_key(self, r: RobotState, raw_hash: str) -> str:
-        """What seeds the draws of a mission posted now on `r`: its body and the key of the
-        mission it follows. A dry run and the POST after it draw alike; the candidates of
-        a dispatch share their draws (their comparison is not noise); two equal missions
-        queued one behind the other do not; the same history gives the same draws."""
-        last = r.queue[-1] if r.queue else r.mission_id
-        ahead = self.live[last].seed_key if last is not None and last in self.live else ""
-        return body_hash(f"{raw_hash}:{ahead}".encode())[:16]
-
-    def _forecast_draft(self, d: Draft, raw_hash: str) -> Forecast:
-        """The forecast of a mission not yet queued, behind the robot's schedule."""
-        key = self._seed_key(d.robot, raw_hash)
-        step = Step("", key, d.plan, d.deadline_world, d.start_world, d.start_at_world)
-        return self._chain(d.robot, step)[2][-1]
-
-    def _dispatch(
-        self, body: MissionCreate, raw_hash: str
-    ) -> tuple[Draft, Forecast, DispatchPublic]:
-        """The robot that takes a mission posted without one: of every robot that can take
-        it (from where its queue ends), the lowest predicted lateness, then the lowest
-        P(late), then the earliest predicted start, then the id. Without due_at, the
-        deadline is the same on every robot: the earliest predicted start any of them
-        gives it, plus the legs' durations (so a robot whose queue would start it later
-        is predicted late by as much, beyond what the mission can recover)."""
-        drafts: list[tuple[RobotState, Draft | None, str]] = []
-        for r in sorted(self.robots.by_id.values(), key=lambda r: r.id):
-            try:
-                drafts.append((r, self._draft(body, r), ""))
-            except Invalid as exc:
-                drafts.append((r, None, "; ".join(str(e["msg"]) for e in exc.errors)))
-        planned = [d for _, d, _ in drafts if d is not None]
-        if body.due_at is None and planned:
-            first = min(planned, key=lambda d: d.start_world)
-            common = first.deadline_world
-            drafts = [
-                (r, None if d is None else self._draft(body, r, common - d.start_world), why)
-                for r, d, why in drafts
-            ]
-        tried: list[tuple[RobotState, Draft | None, Forecast | None, str]] = [
-            (r, d, None if d is None else self._forecast_draft(d, raw_hash), why)
-            for r, d, why in drafts
-        ]
-        feasible = [(d, f) for _, d, f, _ in tried if d is not None and f is not None]
-        if not feasible:
-            raise Invalid([_no_robot(tried)])
-
-        def rank(df: tuple[Draft, Forecast]) -> tuple[float, float, float, str]:
-            d, f = df
-            return (round(d.predicted_lateness_s, 3), f.p_late, d.start_world, d.robot.id)
-
-        ranked = sorted(feasible, key=rank)
-        best, best_f = ranked[0]
-        candidates = []
-        for r, dr, f, why in tried:
-            if dr is None or f is None:
-                candidates.append(
-                    DispatchCandidate(
-                        robot_id=r.id,
-                        feasible=False,
-                        predicted_lateness_s=None,
-                        p_late=None,
-                        predicted_start_at=None,
-                        note=why,
-                    )
-                )
-                continue
-            candidates.append(
-                DispatchCandidate(
-                    robot_id=r.id,
-                    feasible=True,
-                    predicted_lateness_s=round(dr.predicted_lateness_s, 3),
-                    p_late=round(f.p_late, 4),
-                    predicted_start_at=self.clock.iso(dr.start_world),
-                    note="chosen" if dr is best else _behind(dr, f, best, best_f),
-                )
-            )
-        reason = _why_chosen(best, best_f, ranked[1:])
-        return (
-            best,
-            best_f,
-            DispatchPublic(robot_id=best.robot.id, reason=reason, candidates=candidates),
-        )
-
-    def _what_if(self, d: Draft, fc: Forecast, dispatch: DispatchPublic | None) -> MissionWhatIf:
-        """What the 201 would say, from a record that is never stored."""
-        record = MissionRecord(
-            id="dry-run",
-            robot_id=d.robot.id,
-            status=Q,
-            policy=d.spec.policy,
-            start=d.spec.start,
-            waypoints=d.spec.waypoints,
-            disturbances=d.spec.disturbances,
-            deadline_s=d.deadline_world - d.start_world,
-            margin_start_s=d.margin_s,
-            speed=self.clock.speed,
-            margin_s=d.margin_s,
-            created_at=iso_from_unix(self.clock.unix_now()),
-            created_unix=self.clock.unix_now(),
-            start_at=d.start_at_iso,
-            expected_start_unix=self.clock.wall_of(d.start_world),
-            due_at=d.due_iso,
-            deadline_unix=d.deadline_unix,
-            predicted_end_unix=self.clock.wall_of(d.end_world),
-            predicted_lateness_s=d.predicted_lateness_s,
-        )
-        shown = mission_public(record, [LegRecord.of_plan("dry-run", leg) for leg in d.plan.legs])
-        fields = shown.model_dump()
-        return MissionWhatIf(
-            **{k: fields[k] for k in WHAT_IF_FIELDS},
-            forecast=ForecastPublic.model_validate(fc.public()),
-            dispatch=dispatch,
-        )
-
-    def _created(self, m: MissionState, fc: Forecast | None) -> MissionCreated:
-        shown = live_public(m)
-        return MissionCreated(
-            **shown.model_dump(),
-            forecast=None if fc is None else ForecastPublic.model_validate(fc.public()),
-            dispatch=m.dispatch,
-        )
-
-    async def created(self, mission_id: str) -> MissionCreated:
-        """A mission as its 201 said it (an idempotent replay): its forecast now, while it
-        is queued or running, and its dispatch while it is live."""
-        m = self.live.get(mission_id)
-        if m is not None:
-            return self._created(m, self.forecast_of(m))
-        shown = await self.get(mission_id)
-        return MissionCreated(**shown.model_dump(), forecast=None, dispatch=None)
-
-    def _spec(self, body: MissionCreate, start: Pose, robot_id: str) -> MissionSpec:
-        if body.start is not None and (
-            math.hypot(body.start.x - start.x, body.start.y - start.y) > START_TOLERANCE_M
-        ):
-            raise Invalid(
-                [
-                    field_error(
-                        ("body", "start"),
-                        f"start ({body.start.x:g}, {body.start.y:g}) is not where the mission "
-                        f"would begin: robot {robot_id} is (or its queue ends) at "
-                        f"({start.x:.2f}, {start.y:.2f}); leave start out.",
-                        body.start.model_dump(),
-                        "start_mismatch",
-                    )
-                ]
-            )
-        return MissionSpec(
-            start=start,
-            waypoints=tuple(Waypoint(w.x, w.y, w.theta, w.duration_s) for w in body.waypoints),
-            policy=body.policy,
-            disturbances=tuple(Disturbance(**d.model_dump()) for d in body.disturbances),
-        )
+        return self.chains.forecast_of(m)
 
     # --- queue ---------------------------------------------------------------------
 
-    def _queued(self, m: MissionState) -> Queued:
-        return Queued(
-            m.id,
-            m.deadline_world,
-            m.plan.legs[-1].planned_end_s - m.plan.legs[0].planned_start_s,
-            m.plan.min_duration_s,
-            m.start_at_world,
-        )
-
-    def _free(self, r: RobotState) -> tuple[float, str | None]:
-        """When the robot is predicted to be free for its queue, and the mission it is
-        busy with until then (None: it is free now)."""
-        now = self.clock.now()
-        m = self.live.get(r.mission_id) if r.mission_id is not None else None
-        if m is None:
-            return now, None
-        if m.started_world is None:  # the start is on its way
-            return queued_end_world(now, self._queued(m)), m.id
-        rec = m.record
-        margin = rec.margin_s if rec.margin_s is not None else m.plan.margin_start_s
-        end = running_end_world(
-            m.started_world, m.plan.legs[-1].planned_end_s, m.deadline_world, margin
-        )
-        return max(end, now), m.id
-
     def predictions(self, r: RobotState) -> list[Prediction]:
-        free, ahead = self._free(r)
-        return predict(free, ahead, [self._queued(self.live[mid]) for mid in r.queue])
+        return self.timetable.predictions(r)
 
     def expected_end_world(self, r: RobotState) -> float:
         """When the robot's queue is predicted to be done, in world time."""
-        preds = self.predictions(r)
-        return preds[-1].end_world_s if preds else self._free(r)[0]
+        return self.timetable.expected_end_world(r)
 
     def mark(self, r: RobotState) -> None:
-        """The robot's running mission has a new margin: its predicted end, and its queue,
-        are predicted again soon."""
-        self._dirty.add(r.id)
+        """The robot's running mission has a new margin: its queue is predicted again soon."""
+        self.timetable.mark(r)
 
     def reschedule_due(self) -> None:
-        """Predict again the queues whose running mission changed its prediction, each at
-        most once per RESCHEDULE_PERIOD_S of wall time."""
-        now = self.clock.unix_now()
-        for rid in list(self._dirty):
-            if now - self._rescheduled.get(rid, -math.inf) < RESCHEDULE_PERIOD_S:
-                continue
-            self._dirty.discard(rid)
-            r = self.robots.by_id.get(rid)
-            if r is not None:
-                self.reschedule(r)
+        self.timetable.reschedule_due()
 
     def reschedule(self, r: RobotState, publish: bool = True) -> None:
-        """Predict the robot's queue again; stream each queued mission whose prediction
-        moved, and raise mission_predicted_late for one whose margin went negative."""
-        self._rescheduled[r.id] = self.clock.unix_now()
-        self._dirty.discard(r.id)
-        running = self.live.get(r.mission_id) if r.mission_id is not None else None
-        free, _ = self._free(r)
-        if running is not None and running.started_world is not None:
-            end_unix = self.clock.wall_of(free)
-            shown = running.record.predicted_end_unix
-            running.record.predicted_end_unix = end_unix
-            step = PREDICTION_STEP_S / running.record.speed
-            if publish and (shown is None or abs(end_unix - shown) > step):
-                self._publish(running)
-        when = iso_from_unix(self.clock.unix_now())
-        for p in self.predictions(r):
-            m = self.live[p.mission_id]
-            rec = m.record
-            start_unix = self.clock.wall_of(p.start_world_s)
-            end_unix = self.clock.wall_of(p.end_world_s)
-            moved = (
-                rec.expected_start_unix is None
-                or abs(start_unix - rec.expected_start_unix) * rec.speed > PREDICTION_STEP_S
-                or rec.predicted_end_unix is None
-                or abs(end_unix - rec.predicted_end_unix) * rec.speed > PREDICTION_STEP_S
-                or rec.margin_s is None
-                or abs(p.margin_s - rec.margin_s) > PREDICTION_STEP_S
-            )
-            if moved:
-                rec.expected_start_unix = start_unix
-                rec.predicted_end_unix = end_unix
-                rec.deadline_s = m.deadline_world - p.start_world_s
-                rec.margin_s = rec.margin_start_s = p.margin_s
-                rec.predicted_lateness_s = p.lateness_s
-                if publish:
-                    self._publish(m)
-            self.publish.alerts(
-                self.alerts.on_prediction(r.id, m.id, when, p.margin_s, self._why_late(m, p))
-            )
-
-    def _why_late(self, m: MissionState, p: Prediction) -> str:
-        """What makes a queued mission late, in words: the mission ahead and its cause."""
-        if m.start_at_world is not None and p.start_world_s <= m.start_at_world:
-            return f"its start_at ({m.record.start_at}) leaves too little time before its deadline."
-        if p.ahead_id is None:
-            return "its deadline cannot be met even at the max limits from now."
-        ahead = self.live.get(p.ahead_id)
-        if ahead is None:
-            return f"it starts after mission {p.ahead_id}."
-        lateness = max(0.0, -(ahead.record.margin_s or 0.0))
-        if ahead.started_world is None:
-            cause = (
-                f"which is itself queued and predicted {lateness:.1f} s late"
-                if lateness > 0
-                else "which is itself queued"
-            )
-        elif lateness > 0:
-            cause = f"which is predicted {lateness:.1f} s late because of {ahead.causes.leading()}"
-        else:
-            cause = "which is on time but ends too late for this deadline"
-        return f"it starts after mission {p.ahead_id} on the same robot, {cause}."
+        self.timetable.reschedule(r, publish)
 
     def maybe_start(self, r: RobotState) -> None:
         """Send the robot its next queued mission, if it is free and the mission is due."""
@@ -833,7 +409,7 @@ class MissionBook:
         self.maybe_start(r)
         self.reschedule(r)
 
-    # --- cancel, read --------------------------------------------------------------
+    # --- cancel --------------------------------------------------------------------
 
     async def cancel(self, mission_id: str) -> MissionPublic:
         m = self.live.get(mission_id)
@@ -858,45 +434,17 @@ class MissionBook:
         self.reschedule(r)
         return live_public(m)
 
-    async def _stored(self, mission_id: str, with_events: bool) -> missions_db.StoredMission | None:
-        try:
-            return await self.store.call(
-                lambda conn: missions_db.get(conn, mission_id, with_events)
-            )
-        except missions_db.Unreadable:
-            if mission_id in self.live:
-                return None
-            raise _unshowable(mission_id) from None
+    # --- read ----------------------------------------------------------------------
+
+    async def created(self, mission_id: str) -> MissionCreated:
+        """A mission as its 201 said it (an idempotent replay)."""
+        return await self.reader.created(mission_id)
 
     async def get(self, mission_id: str) -> MissionPublic:
-        live = self.live.get(mission_id)
-        if live is not None:
-            return live_public(live)
-        stored = await self._stored(mission_id, with_events=False)
-        if stored is None:
-            raise NotFound(f"There is no mission {mission_id!r}.")
-        shown = try_public(stored.mission, stored.legs)
-        if shown is None:
-            raise _unshowable(mission_id)
-        return shown
+        return await self.reader.get(mission_id)
 
     async def detail(self, mission_id: str) -> MissionDetail:
-        stored = await self._stored(mission_id, with_events=True)
-        live = self.live.get(mission_id)
-        if stored is None and live is None:
-            raise NotFound(f"There is no mission {mission_id!r}.")
-        events = stored.events or [] if stored is not None else []
-        if live is not None:
-            detail = try_detail(live.record, live.legs, events)
-        else:
-            assert stored is not None
-            detail = try_detail(stored.mission, stored.legs, events)
-        if detail is None:
-            raise _unshowable(mission_id)
-        if live is not None:
-            fc = self.forecast_of(live)
-            detail.forecast = None if fc is None else ForecastPublic.model_validate(fc.public())
-        return detail
+        return await self.reader.detail(mission_id)
 
     async def page(
         self,
@@ -908,92 +456,4 @@ class MissionBook:
     ) -> tuple[list[MissionPublic], int | None, int]:
         """A page of missions, the seq the next one starts before, and how many stored
         missions of this page could not be shown (each is logged)."""
-        where = missions_db.MissionFilter(
-            robot_id, status, None if since is None else unix_of(since), before_seq
-        )
-        found = await self.store.call(lambda conn: missions_db.page(conn, where, limit))
-        out = []
-        skipped = found.unreadable
-        for stored in found.missions:
-            live = self.live.get(stored.mission.id)
-            rec, legs = (live.record, live.legs) if live else (stored.mission, stored.legs)
-            shown = try_public(rec, legs)
-            if shown is None:
-                skipped += 1
-            else:
-                out.append(shown)
-        return out, found.next_seq, skipped
-
-
-def _unreachable(due_at: str, late_s: float, start_at: str) -> dict[str, Any]:
-    """The 422 error of a due time that cannot be met, refused by `if_late: reject`."""
-    said = f"due_at {due_at}" if due_at else "the deadline"
-    return field_error(
-        ("body", "due_at"),
-        f"{said} cannot be met: even at the max limits from its predicted start "
-        f"({start_at}) the mission would end {late_s:.2f} s late; give a later due_at, "
-        "or if_late: accept to queue it flagged late",
-        due_at,
-        "due_unreachable",
-        predicted_lateness_s=round(late_s, 3),
-        predicted_start_at=start_at,
-    )
-
-
-def _no_robot(
-    tried: Sequence[tuple[RobotState, Draft | None, Forecast | None, str]],
-) -> dict[str, Any]:
-    """The 422 error of a mission posted without robot_id that no robot can take."""
-    if not tried:
-        msg = "no robot can take this mission: there is none; add one (POST /robots) first"
-    else:
-        msg = "no robot can take this mission: " + "; ".join(
-            f"{r.id}: {why}" for r, _, _, why in tried
-        )
-    return field_error(
-        ("body", "robot_id"),
-        msg,
-        None,
-        "no_robot_can_take_it",
-        robots={r.id: why for r, _, _, why in tried},
-    )
-
-
-def _behind(d: Draft, f: Forecast, best: Draft, best_f: Forecast) -> str:
-    """How a feasible candidate compares with the chosen one."""
-    if round(d.predicted_lateness_s, 3) > round(best.predicted_lateness_s, 3):
-        return f"predicted {d.predicted_lateness_s:.2f} s late"
-    if f.p_late > best_f.p_late:
-        return f"P(late) {f.p_late:.3f}"
-    if d.start_world > best.start_world:
-        return "starts later"
-    return "same forecast; the lower id wins"
-
-
-def _why_chosen(best: Draft, best_f: Forecast, rest: Sequence[tuple[Draft, Forecast]]) -> str:
-    said = (
-        f"lowest predicted lateness ({best.predicted_lateness_s:.2f} s)"
-        f", then lowest P(late) ({best_f.p_late:.3f})"
-    )
-    if not rest:
-        return (
-            f"the only robot that can take it: predicted {best.predicted_lateness_s:.2f} s "
-            f"late, P(late) {best_f.p_late:.3f}"
-        )
-    d, f = rest[0]
-    if round(d.predicted_lateness_s, 3) > round(best.predicted_lateness_s, 3):
-        why = f"{d.robot.id} is predicted {d.predicted_lateness_s:.2f} s late"
-    elif f.p_late > best_f.p_late:
-        why = f"P(late) {f.p_late:.3f} for {d.robot.id}, the next best"
-    elif d.start_world > best.start_world:
-        why = f"the same forecast as {d.robot.id}, which starts later"
-    else:
-        why = f"the same forecast as {d.robot.id}: the lower id"
-    return f"{said}: {why}"
-
-
-def _unshowable(mission_id: str) -> Conflict:
-    return Conflict(
-        f"Mission {mission_id!r} is stored in a form this version cannot show; "
-        "the service log has the details."
-    )
+        return await self.reader.page(robot_id, status, since, limit, before_seq)
