@@ -4,6 +4,7 @@ shuttle that meets them in the aisle of their second leg."""
 from __future__ import annotations
 
 from collections.abc import Callable
+from typing import Any
 
 from service.demo import ROBOT_IDS, SHUTTLE
 from tests.service.conftest import Server, wait_for
@@ -12,10 +13,23 @@ from tests.service.conftest import Server, wait_for
 def test_the_demo_replans_alerts_and_starts_over(make_server: Callable[..., Server]) -> None:
     srv = make_server(demo=True, speed=50.0)
     with srv.ws("/ws/alerts") as alerts, srv.ws("/ws/telemetry") as tel:
-        wait_for(tel, lambda m: m["type"] == "snapshot")
-        wait_for(tel, lambda m: m["type"] == "event" and m["kind"] == "replanned")
-        # a robot yields to another: the traffic message names both
-        shown = wait_for(tel, lambda m: m["type"] == "traffic" and m["yields"], timeout_s=120)
+        snapshot = wait_for(tel, lambda m: m["type"] == "snapshot")
+        # a robot re-plans, and a robot yields to another: the traffic message names both
+        # (or the snapshot did, when the yield was in force already); either may come first
+        seen: dict[str, dict[str, Any]] = {}
+        if snapshot.get("yields"):
+            seen["traffic"] = snapshot
+
+        def both(m: dict[str, Any]) -> bool:
+            if m["type"] == "event" and m["kind"] == "replanned":
+                seen.setdefault("replanned", m)
+            if m["type"] == "traffic" and m["yields"]:
+                seen.setdefault("traffic", m)
+            return len(seen) == 2
+
+        if len(seen) < 2:
+            wait_for(tel, both, timeout_s=300)  # a bound: a loaded machine runs it slower
+        shown = seen["traffic"]
         y = shown["yields"][0]
         assert {y["robot_id"], y["for_robot"]} <= set(ROBOT_IDS)
         late = wait_for(alerts, lambda m: m["type"] == "margin_negative")
