@@ -15,7 +15,6 @@ from sim.forecast import (
     BIN_M,
     Met,
     Progress,
-    _bypass_here,
     _leg_bins,
     forecast,
     lateness_with,
@@ -219,4 +218,3 @@ def test_bins_are_a_metre_long() -> None:
     bins = _leg_bins(lp, PAPER, CONFIG, 0.0)
     assert bins.ds_bin.sum() == pytest.approx(lp.distance_m)
     assert bins.ds_bin.max() == pytest.approx(BIN_M)
-    assert _bypass_here is not None
