@@ -34,6 +34,7 @@ from sim.params import NavParams, SimConfig
 from sim.placement import half_extents
 from sim.planning import LegPlan, MissionPlan
 from sim.profiles import Limits
+from sim.zones import ZoneGrid
 
 ON_TIME_TOLERANCE_S = 0.1
 """[s] a mission that ends this late or less is on time (late is more than this)."""
@@ -138,7 +139,9 @@ def _stop_tables(
 
 
 @lru_cache(maxsize=256)
-def _leg_bins(leg: LegPlan, fab_map: FabMap, config: SimConfig, theta0: float) -> _Leg:
+def _leg_bins(
+    leg: LegPlan, fab_map: FabMap, grid: ZoneGrid, config: SimConfig, theta0: float
+) -> _Leg:
     nav = config.nav
     length = leg.distance_m
     n = max(1, math.ceil(length / BIN_M - 1e-9))
@@ -147,9 +150,6 @@ def _leg_bins(leg: LegPlan, fab_map: FabMap, config: SimConfig, theta0: float) -
     ds_bin = np.diff(edges)
     t_bin = np.array([leg.profile.time_at(float(s)) for s in s_bin])
     ux, uy = math.cos(leg.heading_rad), math.sin(leg.heading_rad)
-    from sim.zones import ZoneGrid  # a grid of the map's default zones
-
-    grid = ZoneGrid.of_map(fab_map)
     zones = tuple(grid.zone_at(leg.start.x + ux * s, leg.start.y + uy * s) for s in s_bin)
     half_along, half_across = half_extents(config.robot, leg.heading_rad, theta0)
     bypass = _bypass_here(leg, fab_map, nav, s_bin, half_along, half_across)
@@ -204,7 +204,7 @@ class _Walk:
     t_r: np.ndarray
     s_r: np.ndarray
     v_r: np.ndarray
-    held: np.ndarray = field(default_factory=lambda: np.empty(0))
+    held: np.ndarray = field(init=False)
 
     def __post_init__(self) -> None:
         self.held = np.full(len(self.t_r), np.nan)
@@ -328,7 +328,7 @@ def forecast(
         raise ValueError(f"samples must be at least 1; got {samples}")
     config = config or SimConfig()
     rng = np.random.default_rng(seed)
-    legs = [_leg_bins(leg, fab_map, config, theta0) for leg in plan.legs]
+    legs = [_leg_bins(leg, fab_map, model.grid, config, theta0) for leg in plan.legs]
     first, walk = _start(plan, config, samples, start_delay_s, progress)
     route_zones = sorted({z for leg in legs[first:] for z in leg.zone_bin})
     zone_models = {z: model.of(z) for z in route_zones}
@@ -390,7 +390,8 @@ def lateness_with(
     """[s] The surrogate's lateness of `plan` with exactly the obstacles `met` (the check of
     the surrogate against the full simulation, one case at a time)."""
     config = config or SimConfig()
-    legs = [_leg_bins(leg, fab_map, config, theta0) for leg in plan.legs]
+    grid = ZoneGrid.of_map(fab_map)  # the zones do not matter when the obstacles are given
+    legs = [_leg_bins(leg, fab_map, grid, config, theta0) for leg in plan.legs]
     _, walk = _start(plan, config, 1, 0.0, None)
     carried: list[Met] = []
     for j, leg in enumerate(legs):

@@ -111,7 +111,7 @@ def test_the_batched_decision_is_the_navigators_on_every_metre_of_the_papers_rou
     nav = CONFIG.nav
     seen = set()
     for lp in plan.legs:
-        bins = _leg_bins(lp, PAPER, CONFIG, 0.0)
+        bins = _leg_bins(lp, PAPER, GRID, CONFIG, 0.0)
         ha, hc = half_extents(CONFIG.robot, lp.heading_rad, 0.0)
         for s, got in zip(bins.s_bin, bins.bypass_bin, strict=True):
             s_near = s + 3.0 + ha
@@ -215,6 +215,6 @@ def test_an_obstacle_of_a_place_steps_in_when_the_robot_comes_there() -> None:
 
 def test_bins_are_a_metre_long() -> None:
     lp = plan_mission(paper_mission(1)).legs[0]
-    bins = _leg_bins(lp, PAPER, CONFIG, 0.0)
+    bins = _leg_bins(lp, PAPER, GRID, CONFIG, 0.0)
     assert bins.ds_bin.sum() == pytest.approx(lp.distance_m)
     assert bins.ds_bin.max() == pytest.approx(BIN_M)
