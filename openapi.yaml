@@ -1010,6 +1010,7 @@ paths:
             - mission_completed
             - worker_failed
             - mission_predicted_late
+            - robot_stuck
             type: string
           - type: 'null'
           title: Type
@@ -1134,6 +1135,21 @@ components:
           robot_id: amr-1
           time: '2025-01-02T03:06:12.400Z'
           type: mission_predicted_late
+        - id: 42
+          margin_s: -12.4
+          message: Robot amr-2 has stood still for 60.1 s on mission m-5d0e8a71c2b9, waiting for robot
+            amr-4 (mode yielding).
+          mission_id: m-5d0e8a71c2b9
+          mode: yielding
+          predicted_lateness_s: 12.4
+          robot_id: amr-2
+          still_s: 60.1
+          t_s: 131.5
+          time: '2025-01-02T03:06:14.900Z'
+          type: robot_stuck
+          waiting_for: amr-4
+          x: 50.001
+          y: 52.27
     AlertPublic:
       properties:
         id:
@@ -1149,6 +1165,7 @@ components:
           - mission_completed
           - worker_failed
           - mission_predicted_late
+          - robot_stuck
           title: Type
         robot_id:
           type: string
@@ -1179,6 +1196,46 @@ components:
         message:
           type: string
           title: Message
+        waiting_for:
+          anyOf:
+          - type: string
+          - type: 'null'
+          title: Waiting For
+          description: 'robot_stuck: the robot it yields to or whose footprint stopped it; null when nothing
+            is known (and in the other alerts)'
+        mode:
+          anyOf:
+          - type: string
+            enum:
+            - idle
+            - following
+            - recovering
+            - stopping
+            - waiting
+            - bypassing
+            - yielding
+            - done
+          - type: 'null'
+          title: Mode
+          description: 'robot_stuck: the robot''s mode while it stands'
+        still_s:
+          anyOf:
+          - type: number
+          - type: 'null'
+          title: Still S
+          description: '[s] robot_stuck: world time the robot has stood still'
+        x:
+          anyOf:
+          - type: number
+          - type: 'null'
+          title: X
+          description: '[m] robot_stuck: its true position, world frame'
+        y:
+          anyOf:
+          - type: number
+          - type: 'null'
+          title: Y
+          description: '[m] robot_stuck'
       type: object
       required:
       - id

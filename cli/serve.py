@@ -80,6 +80,13 @@ def add_parser(sub: Any) -> None:
         default=1000,
         help="draws of a mission's forecast of lateness (default 1000, about 15 ms)",
     )
+    p.add_argument(
+        "--stuck-after-s",
+        type=float,
+        default=60.0,
+        help="seconds of world time a robot on a mission may stand still, with no obstacle "
+        "in its way, before a robot_stuck alert (default 60)",
+    )
     p.add_argument("--workers", type=int, default=None, help="worker processes (default: CPUs)")
     p.add_argument("--no-dashboard", action="store_true", help="do not start the dashboard")
     p.add_argument(
@@ -112,6 +119,7 @@ def run(args: argparse.Namespace, extend_app: Callable[[FastAPI], None] | None =
             allow_origins=args.allow_origin,
             history_days=args.history_days,
             forecast_samples=args.forecast_samples,
+            stuck_after_s=args.stuck_after_s,
         )
         check_database(settings.db_path)
     except (SettingsError, DatabaseUnusable) as exc:

@@ -122,7 +122,8 @@ class EventMsg(_Message, tag="event", kw_only=True):
 
 
 class AlertMsg(msgspec.Struct, kw_only=True):
-    """An alert of /ws/alerts; its `type` is the kind of alert."""
+    """An alert of /ws/alerts; its `type` is the kind of alert. The last five fields are
+    robot_stuck's (null in the other alerts)."""
 
     type: AlertType
     robot_id: str
@@ -132,6 +133,11 @@ class AlertMsg(msgspec.Struct, kw_only=True):
     margin_s: float | None
     predicted_lateness_s: float | None
     message: str
+    waiting_for: str | None = None  # the robot it yields to or stopped for, if one is known
+    mode: Mode | None = None  # the robot's mode while it stands
+    still_s: float | None = None  # [s] world time it has stood still
+    x: float | None = None  # [m] true position where it stands, world frame
+    y: float | None = None  # [m]
 
     def key(self) -> Key | None:
         return None

@@ -9,6 +9,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 
 from service.door import normalize_origin
+from service.fleet.stuck import STUCK_AFTER_S, check_stuck_after
 
 DEFAULT_MAX_BODY_BYTES = 1024 * 1024  # [B] 1 MiB, the largest request body accepted
 # viser has no authentication of its own: it listens on this machine only, whatever --host
@@ -45,6 +46,7 @@ class Settings:
     stream_send_timeout_s: float = 10.0  # [s] a WebSocket client that takes no data is dropped
     history_days: float = 30.0  # [days] history kept; the retention job deletes what is older
     forecast_samples: int = 1000  # draws of a mission's forecast (about 15 ms per 1000)
+    stuck_after_s: float = STUCK_AFTER_S  # [s] world: a robot standing longer is robot_stuck
 
     @property
     def dashboard_host(self) -> str:
@@ -77,6 +79,7 @@ def build_settings(
     allow_origins: Sequence[str] = (),
     history_days: float = 30.0,
     forecast_samples: int = 1000,
+    stuck_after_s: float = STUCK_AFTER_S,
     environ: Mapping[str, str] | None = None,
 ) -> Settings:
     """Check the options and read `ONTIME_TOKEN`, `ONTIME_READ_TOKEN` and `ONTIME_ALLOW_ORIGIN`
@@ -122,6 +125,10 @@ def build_settings(
         raise SettingsError(
             f"--forecast-samples must be from 1 to {MAX_FORECAST_SAMPLES}, got {forecast_samples}."
         )
+    try:
+        check_stuck_after(stuck_after_s, "--stuck-after-s")
+    except ValueError as exc:
+        raise SettingsError(str(exc)) from None
     n_workers = workers if workers is not None else max(1, min(os.cpu_count() or 1, 8))
     if n_workers < 1:
         raise SettingsError(f"--workers must be at least 1, got {n_workers}.")
@@ -141,4 +148,5 @@ def build_settings(
         workers=n_workers,
         history_days=history_days,
         forecast_samples=forecast_samples,
+        stuck_after_s=stuck_after_s,
     )

@@ -27,6 +27,7 @@ ALERT_COLOR: dict[str, NotificationColor] = {
     "margin_negative": "red",
     "mission_late": "red",
     "worker_failed": "red",
+    "robot_stuck": "red",
     "margin_recovered": "green",
     "mission_completed": "blue",
 }
@@ -525,12 +526,15 @@ def _alert_text(alert: Mapping[str, Any]) -> tuple[str, str]:
     kind = str(alert.get("type"))
     robot = str(alert.get("robot_id") or "?")
     margin = alert.get("margin_s")
+    waits = alert.get("waiting_for")
+    stuck = f"{robot}: stuck" + (f", waiting for {waits}" if waits else "")
     titles = {
         "margin_negative": f"{robot}: predicted late",
         "mission_late": f"{robot}: mission late",
         "margin_recovered": f"{robot}: back within its margin",
         "mission_completed": f"{robot}: mission completed",
         "worker_failed": f"{robot}: worker failed",
+        "robot_stuck": stuck,
     }
     title = titles.get(kind, f"{robot}: {kind}")
     body = str(alert.get("message") or "")

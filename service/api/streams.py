@@ -194,5 +194,6 @@ async def ws_telemetry(ws: WebSocket, robot_id: str | None = None) -> None:
 
 @router.websocket("/ws/alerts")
 async def ws_alerts(ws: WebSocket, robot_id: str | None = None) -> None:
-    """margin_negative, margin_recovered, mission_late, mission_completed, worker_failed."""
+    """margin_negative, margin_recovered, mission_late, mission_completed, worker_failed,
+    mission_predicted_late, robot_stuck."""
     await _stream(ws, "alerts", robot_id, snapshot=False)

@@ -27,10 +27,11 @@ from service.fleet.publish import Publisher
 from service.fleet.recovery import Recovery
 from service.fleet.robots import Robots
 from service.fleet.state import MissionState, RobotState
+from service.fleet.stuck import Around, StuckWatch
 from service.fleet.traffic import FleetTraffic
 from service.fleet.zonehistory import ZoneHistory
 from service.hub import Hub
-from service.messages import SnapshotMsg, TelemetryMessage
+from service.messages import AlertMsg, SnapshotMsg, TelemetryMessage
 from service.schemas import (
     MAX_CURSOR_SEQ,
     Health,
@@ -109,6 +110,7 @@ class Fleet:
             clock, store, publish, self.alerts, self._robots, self.missions, self.obstacles
         )
         self.traffic = FleetTraffic(clock, backend, publish, fab_map)
+        self.stuck = StuckWatch(settings.stuck_after_s)
         self.recovery = Recovery(
             backend, publish, self.alerts, self._robots, self.missions, self.obstacles, self.ingest
         )
@@ -138,11 +140,37 @@ class Fleet:
         self.zones.learn(routes)  # the obstacle model, from every completed mission
 
     def tick(self) -> None:
-        """Periodic housekeeping: due queued missions, expired obstacles."""
+        """Periodic housekeeping: due queued missions, expired obstacles, stuck robots."""
         self.obstacles.expire()
         for r in self._robots.by_id.values():
             self.missions.maybe_start(r)
         self.missions.reschedule_due()
+        self._publish.alerts(self._stuck_alerts())
+
+    def _stuck_alerts(self) -> list[AlertMsg]:
+        """robot_stuck for the running robots that have stood still too long, each told
+        what holds it: the yield in force, its mission's encounter, the obstacles."""
+        now = self.clock.now()
+        now_iso = self.clock.iso(now)
+        out = []
+        for r in self._robots.by_id.values():
+            m = self._robots.running(r)
+            if m is None:
+                continue
+            held = self.traffic.view.yields.get(r.id)
+            around = Around(
+                mode=r.tel.mode if r.tel is not None else None,
+                t_s=None if m.started_world is None else now - m.started_world,
+                time=now_iso,
+                margin_s=m.record.margin_s,
+                yields_to=held.for_robot if held is not None else None,
+                cause=m.causes.current,
+                on_map=self.obstacles.live,
+            )
+            alert = self.stuck.check(r.id, m.id, now, around)
+            if alert is not None:
+                out.append(alert)
+        return out
 
     def shutdown(self) -> None:
         self.missions.shutdown()
@@ -153,8 +181,14 @@ class Fleet:
         rest = []
         for rec in records:
             if isinstance(rec, RobotStateRec):
-                if rec.robot_id in self._robots.by_id:
+                r = self._robots.by_id.get(rec.robot_id)
+                if r is not None:
                     self.traffic.on_state(rec.state)
+                    m = self._robots.running(r)
+                    st = rec.state
+                    self.stuck.saw(
+                        r.id, m.id if m else None, st.x, st.y, st.waiting_for, self.clock.now()
+                    )
             else:
                 rest.append(rec)
         self.ingest.on_records(rest)
@@ -176,6 +210,7 @@ class Fleet:
     async def remove_robot(self, robot_id: str) -> None:
         await self._robots.remove(robot_id)
         self.traffic.remove(robot_id)
+        self.stuck.forget(robot_id)
 
     def reset_robot(self, robot_id: str, pose: Pose) -> None:
         self._robots.reset(robot_id, pose)

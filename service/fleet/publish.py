@@ -13,6 +13,7 @@ from service.store.writer import Store
 from service.util import jsonable
 
 MARGIN_ALERTS = ("margin_negative", "margin_recovered")  # also kept as a mission's events
+STUCK_ALERT = "robot_stuck"  # also kept as a mission's event, with what holds the robot
 
 
 class Publisher:
@@ -62,3 +63,13 @@ class Publisher:
                 self.event(
                     a.robot_id, a.mission_id, a.t_s, a.time, a.type, {"margin_s": a.margin_s}
                 )
+            elif a.type == STUCK_ALERT and a.mission_id:
+                stuck: dict[str, object] = {
+                    "waiting_for": a.waiting_for,
+                    "mode": a.mode,
+                    "still_s": a.still_s,
+                    "x": a.x,
+                    "y": a.y,
+                    "margin_s": a.margin_s,
+                }
+                self.event(a.robot_id, a.mission_id, a.t_s, a.time, a.type, stuck)

@@ -66,6 +66,7 @@ AlertType = Literal[
     "mission_completed",
     "worker_failed",
     "mission_predicted_late",
+    "robot_stuck",
 ]
 
 Metres = Annotated[float, Field(ge=-MAX_COORD_M, le=MAX_COORD_M)]

@@ -5,7 +5,7 @@ from __future__ import annotations
 
 from pydantic import ConfigDict, Field
 
-from service.schemas.common import AlertType, Out
+from service.schemas.common import AlertType, Mode, Out
 
 
 class RobotLateness(Out):
@@ -129,6 +129,17 @@ class AlertPublic(Out):
     margin_s: float | None
     predicted_lateness_s: float | None
     message: str
+    waiting_for: str | None = Field(
+        None,
+        description="robot_stuck: the robot it yields to or whose footprint stopped it; "
+        "null when nothing is known (and in the other alerts)",
+    )
+    mode: Mode | None = Field(None, description="robot_stuck: the robot's mode while it stands")
+    still_s: float | None = Field(
+        None, description="[s] robot_stuck: world time the robot has stood still"
+    )
+    x: float | None = Field(None, description="[m] robot_stuck: its true position, world frame")
+    y: float | None = Field(None, description="[m] robot_stuck")
 
 
 class AlertPage(Out):
@@ -150,7 +161,24 @@ class AlertPage(Out):
                             "3.2 s late before it starts (margin -3.2 s): it starts after "
                             "mission m-3f2a9c1b7d40 on the same robot, which is predicted "
                             "8.2 s late because of obstacle m-3f2a9c1b7d40-d1.",
-                        }
+                        },
+                        {
+                            "id": 42,
+                            "type": "robot_stuck",
+                            "robot_id": "amr-2",
+                            "mission_id": "m-5d0e8a71c2b9",
+                            "t_s": 131.5,
+                            "time": "2025-01-02T03:06:14.900Z",
+                            "margin_s": -12.4,
+                            "predicted_lateness_s": 12.4,
+                            "message": "Robot amr-2 has stood still for 60.1 s on mission "
+                            "m-5d0e8a71c2b9, waiting for robot amr-4 (mode yielding).",
+                            "waiting_for": "amr-4",
+                            "mode": "yielding",
+                            "still_s": 60.1,
+                            "x": 50.001,
+                            "y": 52.27,
+                        },
                     ],
                     "next_after_id": None,
                 }

@@ -118,6 +118,14 @@ MIGRATIONS: tuple[str, ...] = (
     CREATE INDEX events_time ON events (time);
     CREATE INDEX alerts_time ON alerts (time);
     """,
+    # robot_stuck: whom the robot waits for, its mode, how long and where it stands
+    """
+    ALTER TABLE alerts ADD COLUMN waiting_for TEXT;
+    ALTER TABLE alerts ADD COLUMN mode TEXT;
+    ALTER TABLE alerts ADD COLUMN still_s REAL;
+    ALTER TABLE alerts ADD COLUMN x REAL;
+    ALTER TABLE alerts ADD COLUMN y REAL;
+    """,
 )
 SCHEMA_VERSION = len(MIGRATIONS)
 

@@ -33,7 +33,8 @@ def insert_alert(conn: Conn, a: AlertMsg) -> None:
     """An alert, as it went out on /ws/alerts."""
     conn.execute(
         "INSERT INTO alerts (type, robot_id, mission_id, t_s, time, margin_s, "
-        "predicted_lateness_s, message) VALUES (?, ?, ?, ?, ?, ?, ?, ?)",
+        "predicted_lateness_s, message, waiting_for, mode, still_s, x, y) "
+        "VALUES (?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?)",
         (
             a.type,
             a.robot_id,
@@ -43,6 +44,11 @@ def insert_alert(conn: Conn, a: AlertMsg) -> None:
             a.margin_s,
             a.predicted_lateness_s,
             a.message,
+            a.waiting_for,
+            a.mode,
+            a.still_s,
+            a.x,
+            a.y,
         ),
     )
 
@@ -192,7 +198,8 @@ def alerts(conn: Conn, where: AlertFilter, limit: int) -> list[StoredAlert]:
     )
     rows = conn.execute(
         "SELECT id, type, robot_id, mission_id, t_s, time, margin_s, predicted_lateness_s, "
-        f"message FROM alerts WHERE {clause} ORDER BY id LIMIT ?",
+        "message, waiting_for, mode, still_s, x, y "
+        f"FROM alerts WHERE {clause} ORDER BY id LIMIT ?",
         [*params, limit],
     ).fetchall()
     return [
@@ -207,6 +214,11 @@ def alerts(conn: Conn, where: AlertFilter, limit: int) -> list[StoredAlert]:
                 margin_s=r["margin_s"],
                 predicted_lateness_s=r["predicted_lateness_s"],
                 message=r["message"],
+                waiting_for=r["waiting_for"],
+                mode=r["mode"],
+                still_s=r["still_s"],
+                x=r["x"],
+                y=r["y"],
             ),
         )
         for r in rows

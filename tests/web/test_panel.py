@@ -9,7 +9,7 @@ from collections.abc import Mapping
 from datetime import UTC, datetime, timedelta
 from typing import Any
 
-from web.panel import Panel, _on_time_html, _row, _table_html
+from web.panel import Panel, _alerts_html, _on_time_html, _row, _table_html
 from web.state import FleetState, LatenessSummary
 from web.style import STATUS_RGB, css_rgb, stylesheet
 
@@ -92,3 +92,18 @@ def test_actions_that_also_read_the_history_serve_as_it() -> None:
     both = Both()
     assert Panel(FleetState(), both, False).history is both  # type: ignore[arg-type]
     assert Panel(FleetState(), None, False).history is None
+
+
+def test_a_stuck_robot_is_a_red_alert_naming_whom_it_waits_for() -> None:
+    base = {
+        "type": "robot_stuck",
+        "robot_id": "amr-2",
+        "mission_id": "m-1",
+        "time": "2025-01-02T03:06:14.900Z",
+        "message": "Robot amr-2 has stood still.",
+    }
+    html = _alerts_html([{**base, "waiting_for": "amr-4"}])
+    assert '<li class="ontime-alert-bad"><b>amr-2: stuck, waiting for amr-4</b>' in html
+    assert "Robot amr-2 has stood still." in html and "03:06:14" in html
+    alone = _alerts_html([{**base, "waiting_for": None}])
+    assert "<b>amr-2: stuck</b>" in alone
