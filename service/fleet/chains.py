@@ -73,16 +73,18 @@ class Chains:
         self.forecaster = forecaster
         self._chains: dict[str, _Chain] = {}  # robot -> its schedule's forecasts: see chain
 
-    def _steps(self, r: RobotState) -> tuple[float, list[Step]]:
-        """The robot's schedule as the forecast takes it: its running mission (or the one
-        whose start is on its way), then its queue at its predicted starts."""
-        now = self.clock.now()
+    def _steps(self, r: RobotState) -> tuple[float, float, list[Step]]:
+        """Now, when the robot is free for the first step that has not started, and the
+        robot's schedule as the forecast takes it: its running mission (or the one whose
+        start is on its way, from that start), then its queue at its predicted starts."""
+        now = free = self.clock.now()
         steps: list[Step] = []
         m = self.live.get(r.mission_id) if r.mission_id is not None else None
         if m is not None:
             if m.started_world is None:
+                free = self.timetable.start_of(r, m)
                 steps.append(
-                    Step(m.id, m.seed_key, m.plan, m.deadline_world, now, m.start_at_world)
+                    Step(m.id, m.seed_key, m.plan, m.deadline_world, free, m.start_at_world)
                 )
             else:
                 tel = r.tel if r.tel is not None and r.tel.mission_id == m.id else None
@@ -97,7 +99,7 @@ class Chains:
             steps.append(
                 Step(q.id, q.seed_key, q.plan, q.deadline_world, p.start_world_s, q.start_at_world)
             )
-        return now, steps
+        return now, free, steps
 
     def chain(self, r: RobotState, extra: Step | None = None) -> ChainForecast:
         """The robot's schedule (and `extra`, a mission not yet queued, at its end) and the
@@ -105,7 +107,7 @@ class Chains:
         model and the schedule up to it stay the same, for CHAIN_TTL_S of wall time (the
         running mission moves on meanwhile): a mission posted behind a queue costs one
         forecast, and reads in a burst answer alike."""
-        now, steps = self._steps(r)
+        now, free, steps = self._steps(r)
         if extra is not None:
             steps.append(extra)
         sigs = [_StepSig.of(st) for st in steps]
@@ -124,7 +126,9 @@ class Chains:
                 reuse += 1
             since = kept.since if reuse else unix
         forecasts = list(kept.forecasts[:reuse]) if kept is not None else []
-        forecasts += self.forecaster.chain(free_after(steps[:reuse], forecasts, now), steps[reuse:])
+        forecasts += self.forecaster.chain(
+            free_after(steps[:reuse], forecasts, free), steps[reuse:]
+        )
         self._chains[r.id] = _Chain(since, self.zones.version, sigs, forecasts)
         return ChainForecast(now, steps, forecasts)
 

@@ -101,10 +101,10 @@ class Forecaster:
 
 
 def free_after(
-    steps: Sequence[Step], forecasts: Sequence[Forecast], now_world_s: float
+    steps: Sequence[Step], forecasts: Sequence[Forecast], free_world_s: float
 ) -> float | np.ndarray:
-    """[s] When the robot is free in each draw, once the steps forecast are done (now, if
-    there are none)."""
+    """[s] When the robot is free in each draw, once the steps forecast are done
+    (`free_world_s`, if there are none)."""
     if not steps:
-        return now_world_s
+        return free_world_s
     return steps[-1].zero_world_s + forecasts[-1].end_s

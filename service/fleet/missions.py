@@ -304,13 +304,8 @@ class MissionBook:
         m.starting = True
         self.alerts.left_queue(m.id)
         self.backend.start_mission(
-            r.id, m.id, m.spec, m.plan, m.deadline_world, self.start_from(r, m)
+            r.id, m.id, m.spec, m.plan, m.deadline_world, self.timetable.start_of(r, m)
         )
-
-    def start_from(self, r: RobotState, m: MissionState) -> float:
-        """[s] The world time the mission starts at: when the robot became free for it."""
-        created = self.clock.world_of_unix(m.record.created_unix)
-        return max(r.free_world, created, m.start_at_world or -math.inf)
 
     # --- what the robot says -------------------------------------------------------
 

@@ -48,9 +48,8 @@ class Recovery:
             if not running:
                 self.backend.cancel_mission(rid, None)  # a checkpoint may predate a cancel
             if m is not None and m.starting:
-                self.backend.start_mission(
-                    rid, m.id, m.spec, m.plan, m.deadline_world, self.missions.start_from(r, m)
-                )
+                start = self.missions.timetable.start_of(r, m)
+                self.backend.start_mission(rid, m.id, m.spec, m.plan, m.deadline_world, start)
             ckpt_t = None
             if m is not None and m.started_world is not None and r.ckpt is not None:
                 ckpt_t = max(0.0, r.ckpt.world_t_s - m.started_world)

@@ -70,6 +70,15 @@ class Timetable:
             m.start_at_world,
         )
 
+    def start_of(self, r: RobotState, m: MissionState) -> float:
+        """[s] The world time mission `m` starts at once robot `r` takes it: when the robot
+        became free for it, not before the mission was submitted nor before its start_at.
+        The start command carries it and the worker runs the mission from then however late
+        the command reaches it: a mission whose start is on its way is predicted from it,
+        never from now."""
+        created = self.clock.world_of_unix(m.record.created_unix)
+        return max(r.free_world, created, m.start_at_world or -math.inf)
+
     def free(self, r: RobotState) -> Free:
         """When the robot is predicted to be free for its queue, and the mission it is
         busy with until then."""
@@ -78,7 +87,8 @@ class Timetable:
         if m is None:
             return Free(now, None)
         if m.started_world is None:  # the start is on its way
-            return Free(queued_end_world(now, self._queued(m)), m.id)
+            end = queued_end_world(self.start_of(r, m), self._queued(m))
+            return Free(max(end, now), m.id)
         rec = m.record
         margin = rec.margin_s if rec.margin_s is not None else m.plan.margin_start_s
         end = running_end_world(

@@ -178,6 +178,61 @@ def test_a_dry_run_checks_the_body_as_the_post_does(svc: InProcessService) -> No
     assert count_rows(svc.settings.db_path, "missions") == 0
 
 
+def post_unheard(svc: InProcessService, body: dict[str, Any], moved_s: float = 0.0) -> Any:
+    """POST a mission with the world clock moving `moved_s` while its record is written (the
+    one writer busy, as in a loaded service); no worker hears of it before the answer."""
+    store = svc.services.store
+    write = store.call
+
+    async def slow_write(job: Any) -> Any:
+        svc.clock.advance(moved_s)
+        return await write(job)
+
+    store.call = slow_write  # type: ignore[method-assign]
+    try:
+        return svc.run(svc.client.post("/missions", json=body))
+    finally:
+        del store.call  # the instance's own attribute: the class's method again
+
+
+def same_p_late(dry: dict[str, Any], real: dict[str, Any]) -> None:
+    """Two forecasts of the same mission agree within 3 standard errors of the difference
+    of two binomial shares of n draws each: 3 * sqrt(2 p (1 - p) / n)."""
+    p, n = dry["p_late"], dry["samples"]
+    tolerance = 3 * (2 * p * (1 - p) / n) ** 0.5
+    assert abs(real["p_late"] - p) <= tolerance, (dry, real, tolerance)
+
+
+@pytest.mark.parametrize("robot", ["idle", "busy"])
+def test_a_mission_not_yet_started_is_forecast_from_its_predicted_start(
+    svc: InProcessService, robot: str
+) -> None:
+    """The 201, and a read before its robot started it, say the dry run's P(late) however
+    much world time passed since the mission was submitted: its deadline was fixed at its
+    predicted start, and it is forecast from there, not from now."""
+    add_robot(svc, "r1", *UPPER[0])
+    to = UPPER[1]
+    if robot == "busy":  # a mission whose start is on its way holds the robot
+        ahead = post_unheard(svc, {"robot_id": "r1", "waypoints": [leg_to(*UPPER[1])]})
+        assert ahead.status_code == 201, ahead.text
+        to = UPPER[0]
+    body = {"robot_id": "r1", "waypoints": [leg_to(*to)]}
+    asked = svc.client.post("/missions", params={"dry_run": "true"}, json=body)
+    dry = svc.run(asked).json()
+    # The aisle's wait is the risk, and 20 s is more than its leg can recover: a forecast
+    # drawn from now would say late in every draw.
+    assert 0.05 < dry["forecast"]["p_late"] < 0.6, dry
+    real = post_unheard(svc, body, moved_s=20.0)
+    assert real.status_code == 201, real.text
+    created = real.json()
+    assert created["status"] == "queued"
+    assert created["predicted_start_at"] == dry["predicted_start_at"]
+    same_p_late(dry["forecast"], created["forecast"])
+    svc.clock.advance(20.0)  # more world time, and still no worker has taken the start
+    read = svc.run(svc.client.get(f"/missions/{created['id']}")).json()
+    same_p_late(dry["forecast"], read["forecast"])
+
+
 # --- the obstacle model -----------------------------------------------------------------
 
 
