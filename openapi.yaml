@@ -1330,7 +1330,16 @@ components:
           maximum: 1000000.0
           minimum: 0.0
           title: At S
-          description: '[s] since the mission started'
+          description: '[s] since the mission started (with at_m: the earliest time, 0 for any)'
+        at_m:
+          anyOf:
+          - type: number
+            minimum: 0.0
+          - type: 'null'
+          title: At M
+          description: '[m] with ahead_m: it steps in once the robot has also come this far along its
+            route (its legs'' lengths summed from the mission''s start, at most the route''s length):
+            an obstacle of a place rather than of a moment'
         width_m:
           type: number
           maximum: 20.0
@@ -1393,11 +1402,13 @@ components:
       - width_m
       - depth_m
       title: DisturbanceIn
-      description: 'A scripted obstacle that steps in during the mission, at (`x`, `y`) or `ahead_m`
+      description: 'A scripted obstacle that steps in during the mission (at `at_s`, or once the robot
 
-        ahead: a scenario replayed on this mission''s robot. Only this robot meets it (it is
+        has come `at_m` along its route), at (`x`, `y`) or `ahead_m` ahead: a scenario replayed
 
-        shown, and an operator may remove it); POST /obstacles puts one that every robot sees.'
+        on this mission''s robot. Only this robot meets it (it is shown, and an operator may
+
+        remove it); POST /obstacles puts one that every robot sees.'
     EventPublic:
       properties:
         t_s:

@@ -20,6 +20,7 @@ MIN_LEG_M = 0.01  # [m] a shorter leg is a zero-length leg: a mistake in the pla
 MAX_LEG_S = 7000.0  # [s] a longer leg is absurd in a fab (and beyond ruckig's range)
 MAX_OBSTACLE_M = 20.0  # [m] largest side of a disturbance
 MAX_AHEAD_M = 100.0  # [m] farthest a disturbance may appear ahead of the robot
+AT_M_TOL_M = 1e-3  # [m] a disturbance's at_m may pass the route's end by this (rounding)
 
 
 @dataclass(frozen=True, slots=True)
@@ -196,6 +197,7 @@ def plan_mission(spec: MissionSpec, rec: Limits = REC, max_: Limits = MAX) -> Mi
     legs: list[LegPlan] = []
     start = spec.start
     t = 0.0
+    route_m = 0.0  # [m] the legs' lengths summed, for the disturbances' at_m
     for i, wp in enumerate(spec.waypoints):
         index = i + 1
         dx, dy = wp.x - start.x, wp.y - start.y
@@ -252,7 +254,22 @@ def plan_mission(spec: MissionSpec, rec: Limits = REC, max_: Limits = MAX) -> Mi
                 )
             )
         t += wp.duration_s if math.isfinite(wp.duration_s) else 0.0
+        route_m += dist
         start = Pose(wp.x, wp.y, wp.theta)
+    at_most_m = math.floor(route_m * 100) / 100  # [m] to the centimetre, never beyond
+    for i, d in enumerate(spec.disturbances):
+        if d.at_m is not None and d.at_m > route_m + AT_M_TOL_M:
+            where = f"disturbances[{i}].at_m"
+            problems.append(
+                LegProblem(
+                    None,
+                    where,
+                    f"{where} is {d.at_m:g} m, beyond the end of the route: it is {route_m:.3f} m "
+                    f"long from where the mission starts ({spec.start.x:.2f}, "
+                    f"{spec.start.y:.2f}), its legs' lengths summed; give at most "
+                    f"{at_most_m:.2f} m",
+                )
+            )
     if problems:
         raise PlanError(problems)
     suffix = [0.0] * (len(legs) + 1)

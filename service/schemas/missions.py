@@ -47,11 +47,25 @@ WaypointInT = TypeVar("WaypointInT", bound=WaypointIn)
 
 
 class DisturbanceIn(Strict):
-    """A scripted obstacle that steps in during the mission, at (`x`, `y`) or `ahead_m`
-    ahead: a scenario replayed on this mission's robot. Only this robot meets it (it is
-    shown, and an operator may remove it); POST /obstacles puts one that every robot sees."""
+    """A scripted obstacle that steps in during the mission (at `at_s`, or once the robot
+    has come `at_m` along its route), at (`x`, `y`) or `ahead_m` ahead: a scenario replayed
+    on this mission's robot. Only this robot meets it (it is shown, and an operator may
+    remove it); POST /obstacles puts one that every robot sees."""
 
-    at_s: float = Field(ge=0, le=MAX_TIME_S, description="[s] since the mission started")
+    at_s: float = Field(
+        ge=0,
+        le=MAX_TIME_S,
+        description="[s] since the mission started (with at_m: the earliest time, 0 for any)",
+    )
+    at_m: float | None = Field(
+        None,
+        ge=0,
+        description=(
+            "[m] with ahead_m: it steps in once the robot has also come this far along its "
+            "route (its legs' lengths summed from the mission's start, at most the route's "
+            "length): an obstacle of a place rather than of a moment"
+        ),
+    )
     width_m: float = Field(gt=0, le=MAX_OBSTACLE_M, description="[m] across the path")
     depth_m: float = Field(gt=0, le=MAX_OBSTACLE_M, description="[m] along the path")
     lifetime_s: float | None = Field(
@@ -69,6 +83,12 @@ class DisturbanceIn(Strict):
             raise ValueError("a disturbance needs either ahead_m, or both x and y")
         if self.ahead_m is not None and (self.x is not None or self.y is not None):
             raise ValueError("a disturbance takes ahead_m or x and y, not both")
+        if self.at_m is not None and self.ahead_m is None:
+            raise ValueError(
+                "at_m goes with ahead_m (the obstacle steps in ahead_m ahead of the robot once "
+                "it has come at_m along its route); one at x and y is already at its place: "
+                "give ahead_m, or leave at_m out"
+            )
         return self
 
 
@@ -562,6 +582,8 @@ def mission_to_dict(spec: MissionSpec) -> dict[str, Any]:
             item["ahead_m"] = d.ahead_m
             if d.offset_m:
                 item["offset_m"] = d.offset_m
+            if d.at_m is not None:
+                item["at_m"] = d.at_m
         else:
             item.update({"x": d.x, "y": d.y, "yaw_rad": d.yaw_rad})
         out["disturbances"].append(item)

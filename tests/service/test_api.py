@@ -5,6 +5,7 @@ for the bearer token on the WebSocket streams, which needs a real server."""
 
 from __future__ import annotations
 
+import math
 from collections.abc import AsyncIterator, Callable, Iterator
 from datetime import datetime
 from pathlib import Path
@@ -296,6 +297,86 @@ def test_a_token_guards_writes_and_streams(make_server: Callable[..., Server]) -
     assert refused.value.response.status_code == 401
     with srv.ws("/ws/telemetry", {"Authorization": "Bearer s3cret"}) as ws:
         assert '"snapshot"' in str(ws.recv(timeout=10))
+
+
+# --- disturbances by place ----------------------------------------------------------
+
+
+def test_a_disturbance_at_m_steps_in_at_that_place_on_the_route(srv: InProcessService) -> None:
+    """80 m along the route from (0, 0): 9.29 m into its second leg, the aisle toward
+    (90, 0); the robot meets it there, not at the start where at_s alone would put it."""
+    at = {"at_s": 0, "at_m": 80, "ahead_m": 3, "width_m": 0.8, "depth_m": 0.8, "lifetime_s": 5}
+    r = srv.http.post("/missions", json=mission(waypoints=PAPER_WAYPOINTS[:2], disturbances=[at]))
+    assert r.status_code == 201, r.text
+    created = r.json()
+    assert created["disturbances"] == [{**at, "offset_m": 0.0, "yaw_rad": 0.0}]
+    mid = created["id"]
+    into_m = 80 - math.hypot(50, 50)  # [m] along the second leg, 64.03 m long
+    place = (50 + into_m * 40 / math.hypot(40, 50), 50 - into_m * 50 / math.hypot(40, 50))
+
+    def met() -> list[dict[str, Any]]:
+        events = srv.http.get(f"/missions/{mid}").json()["events"]
+        return [e for e in events if e["kind"] == "obstacle_detected"]
+
+    srv.until(lambda: bool(met()), within_s=120, step_s=1.0)
+    first, *_ = met()
+    assert first["data"]["leg"] == 2
+    # the robot was where the obstacle stepped in, give or take a laser period's travel
+    x, y = first["data"]["x"], first["data"]["y"]
+    assert math.hypot(x - place[0], y - place[1]) < 1.0, (first, place)
+    shown = srv.http.get(f"/missions/{mid}").json()
+    assert shown["disturbances"] == created["disturbances"]
+
+
+AT_M = {"at_s": 0, "ahead_m": 3, "width_m": 1, "depth_m": 1}
+
+
+@pytest.mark.parametrize(
+    ("disturbance", "loc", "says"),
+    [
+        ({**AT_M, "at_m": -1}, ["body", "disturbances", 0, "at_m"], "greater than or equal to 0"),
+        ({**AT_M, "at_m": "far"}, ["body", "disturbances", 0, "at_m"], "valid number"),
+        (
+            {"at_s": 0, "at_m": 5, "x": 20, "y": 20, "width_m": 1, "depth_m": 1},
+            ["body", "disturbances", 0],
+            "at_m goes with ahead_m",
+        ),
+        # The route from (0, 0) by (50, 50) to (90, 0) is 134.74 m long.
+        ({**AT_M, "at_m": 200}, ["body", "disturbances", 0, "at_m"], "give at most 134.74 m"),
+    ],
+)
+@pytest.mark.parametrize("dry_run", [False, True])
+def test_a_bad_at_m_is_a_422_saying_what_to_give(
+    srv: InProcessService, disturbance: dict[str, Any], loc: list[Any], says: str, dry_run: bool
+) -> None:
+    body = mission(waypoints=PAPER_WAYPOINTS[:2], disturbances=[disturbance])
+    params = {"dry_run": "true"} if dry_run else {}
+    r = srv.http.post("/missions", params=params, json=body)
+    assert r.status_code == 422, r.text
+    (err,) = errors(r)
+    assert err["loc"] == loc and says in err["msg"], err
+
+
+@pytest.mark.parametrize("value", ["NaN", "Infinity", "-Infinity"])
+def test_a_non_finite_at_m_is_refused(srv: InProcessService, value: str) -> None:
+    raw = (
+        '{"robot_id": "amr-1", "waypoints": [{"x": 50, "y": 50, "theta": 0, "duration_s": 60}],'
+        f' "disturbances": [{{"at_s": 0, "at_m": {value}, "ahead_m": 3, "width_m": 1,'
+        ' "depth_m": 1}]}'
+    )
+    r = srv.http.post("/missions", content=raw, headers={"content-type": "application/json"})
+    assert r.status_code == 422 and locs(r) == [["body", "disturbances", 0, "at_m"]]
+    assert "finite number" in errors(r)[0]["msg"], errors(r)
+
+
+def test_a_simulate_file_carries_at_m_both_ways() -> None:
+    from service.schemas import mission_from_dict, mission_to_dict
+
+    at = {"at_s": 0, "at_m": 30.5, "ahead_m": 3, "width_m": 1, "depth_m": 1, "lifetime_s": 4}
+    body = {"start": {"x": 0, "y": 0}, "waypoints": PAPER_WAYPOINTS, "disturbances": [at]}
+    spec = mission_from_dict(body)
+    assert spec.disturbances[0].at_m == 30.5
+    assert mission_to_dict(spec)["disturbances"] == [at]
 
 
 # --- one set of limits ------------------------------------------------------------
