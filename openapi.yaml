@@ -33,6 +33,18 @@ paths:
               example:
                 detail: 'This request needs the header ''Authorization: Bearer <token>'' with ONTIME_TOKEN
                   or ONTIME_READ_TOKEN (a browser opens /dashboard/?token=<token> once).'
+        '421':
+          description: The Host header is not a name this service answers to (see --allow-host).
+          content:
+            application/json:
+              schema:
+                $ref: '#/components/schemas/Problem'
+              example:
+                detail: 'Host ''evil.example:8000'' is not a name this service answers to: it answers
+                  only to this machine''s loopback names, its --host and the names given with --allow-host,
+                  so that a page on another site cannot reach it through DNS rebinding. If this is the
+                  service''s own name, start it with --allow-host evil.example (or ONTIME_ALLOW_HOST,
+                  comma-separated).'
       security:
       - HTTPBearer: []
     post:
@@ -95,6 +107,18 @@ paths:
               example:
                 detail: 'This write needs the header ''Content-Type: application/json'' (got ''application/x-www-form-urlencoded'');
                   send ''{}'' when there is nothing in the body.'
+        '421':
+          description: The Host header is not a name this service answers to (see --allow-host).
+          content:
+            application/json:
+              schema:
+                $ref: '#/components/schemas/Problem'
+              example:
+                detail: 'Host ''evil.example:8000'' is not a name this service answers to: it answers
+                  only to this machine''s loopback names, its --host and the names given with --allow-host,
+                  so that a page on another site cannot reach it through DNS rebinding. If this is the
+                  service''s own name, start it with --allow-host evil.example (or ONTIME_ALLOW_HOST,
+                  comma-separated).'
         '422':
           description: A field is invalid; each error names it in `loc` and says why in `msg`.
           content:
@@ -155,6 +179,18 @@ paths:
                 detail: There is no robot 'amr-9'.
               schema:
                 $ref: '#/components/schemas/Problem'
+        '421':
+          description: The Host header is not a name this service answers to (see --allow-host).
+          content:
+            application/json:
+              schema:
+                $ref: '#/components/schemas/Problem'
+              example:
+                detail: 'Host ''evil.example:8000'' is not a name this service answers to: it answers
+                  only to this machine''s loopback names, its --host and the names given with --allow-host,
+                  so that a page on another site cannot reach it through DNS rebinding. If this is the
+                  service''s own name, start it with --allow-host evil.example (or ONTIME_ALLOW_HOST,
+                  comma-separated).'
         '422':
           description: Validation Error
           content:
@@ -218,6 +254,18 @@ paths:
                   missions before removing it.'
               schema:
                 $ref: '#/components/schemas/Problem'
+        '421':
+          description: The Host header is not a name this service answers to (see --allow-host).
+          content:
+            application/json:
+              schema:
+                $ref: '#/components/schemas/Problem'
+              example:
+                detail: 'Host ''evil.example:8000'' is not a name this service answers to: it answers
+                  only to this machine''s loopback names, its --host and the names given with --allow-host,
+                  so that a page on another site cannot reach it through DNS rebinding. If this is the
+                  service''s own name, start it with --allow-host evil.example (or ONTIME_ALLOW_HOST,
+                  comma-separated).'
         '422':
           description: Validation Error
           content:
@@ -337,6 +385,18 @@ paths:
               example:
                 detail: 'This write needs the header ''Content-Type: application/json'' (got ''application/x-www-form-urlencoded'');
                   send ''{}'' when there is nothing in the body.'
+        '421':
+          description: The Host header is not a name this service answers to (see --allow-host).
+          content:
+            application/json:
+              schema:
+                $ref: '#/components/schemas/Problem'
+              example:
+                detail: 'Host ''evil.example:8000'' is not a name this service answers to: it answers
+                  only to this machine''s loopback names, its --host and the names given with --allow-host,
+                  so that a page on another site cannot reach it through DNS rebinding. If this is the
+                  service''s own name, start it with --allow-host evil.example (or ONTIME_ALLOW_HOST,
+                  comma-separated).'
         '422':
           description: A field is invalid; each error names it in `loc` and says why in `msg`.
           content:
@@ -445,6 +505,18 @@ paths:
               example:
                 detail: 'This request needs the header ''Authorization: Bearer <token>'' with ONTIME_TOKEN
                   or ONTIME_READ_TOKEN (a browser opens /dashboard/?token=<token> once).'
+        '421':
+          description: The Host header is not a name this service answers to (see --allow-host).
+          content:
+            application/json:
+              schema:
+                $ref: '#/components/schemas/Problem'
+              example:
+                detail: 'Host ''evil.example:8000'' is not a name this service answers to: it answers
+                  only to this machine''s loopback names, its --host and the names given with --allow-host,
+                  so that a page on another site cannot reach it through DNS rebinding. If this is the
+                  service''s own name, start it with --allow-host evil.example (or ONTIME_ALLOW_HOST,
+                  comma-separated).'
         '422':
           description: A field is invalid; each error names it in `loc` and says why in `msg`.
           content:
@@ -518,6 +590,18 @@ paths:
                   log has the details.
               schema:
                 $ref: '#/components/schemas/Problem'
+        '421':
+          description: The Host header is not a name this service answers to (see --allow-host).
+          content:
+            application/json:
+              schema:
+                $ref: '#/components/schemas/Problem'
+              example:
+                detail: 'Host ''evil.example:8000'' is not a name this service answers to: it answers
+                  only to this machine''s loopback names, its --host and the names given with --allow-host,
+                  so that a page on another site cannot reach it through DNS rebinding. If this is the
+                  service''s own name, start it with --allow-host evil.example (or ONTIME_ALLOW_HOST,
+                  comma-separated).'
         '422':
           description: Validation Error
           content:
@@ -577,6 +661,18 @@ paths:
                 detail: There is no mission 'm-000000000000'.
               schema:
                 $ref: '#/components/schemas/Problem'
+        '421':
+          description: The Host header is not a name this service answers to (see --allow-host).
+          content:
+            application/json:
+              schema:
+                $ref: '#/components/schemas/Problem'
+              example:
+                detail: 'Host ''evil.example:8000'' is not a name this service answers to: it answers
+                  only to this machine''s loopback names, its --host and the names given with --allow-host,
+                  so that a page on another site cannot reach it through DNS rebinding. If this is the
+                  service''s own name, start it with --allow-host evil.example (or ONTIME_ALLOW_HOST,
+                  comma-separated).'
         '422':
           description: Validation Error
           content:
@@ -655,6 +751,18 @@ paths:
               example:
                 detail: 'This write needs the header ''Content-Type: application/json'' (got ''application/x-www-form-urlencoded'');
                   send ''{}'' when there is nothing in the body.'
+        '421':
+          description: The Host header is not a name this service answers to (see --allow-host).
+          content:
+            application/json:
+              schema:
+                $ref: '#/components/schemas/Problem'
+              example:
+                detail: 'Host ''evil.example:8000'' is not a name this service answers to: it answers
+                  only to this machine''s loopback names, its --host and the names given with --allow-host,
+                  so that a page on another site cannot reach it through DNS rebinding. If this is the
+                  service''s own name, start it with --allow-host evil.example (or ONTIME_ALLOW_HOST,
+                  comma-separated).'
         '422':
           description: Validation Error
           content:
@@ -686,6 +794,18 @@ paths:
               example:
                 detail: 'This request needs the header ''Authorization: Bearer <token>'' with ONTIME_TOKEN
                   or ONTIME_READ_TOKEN (a browser opens /dashboard/?token=<token> once).'
+        '421':
+          description: The Host header is not a name this service answers to (see --allow-host).
+          content:
+            application/json:
+              schema:
+                $ref: '#/components/schemas/Problem'
+              example:
+                detail: 'Host ''evil.example:8000'' is not a name this service answers to: it answers
+                  only to this machine''s loopback names, its --host and the names given with --allow-host,
+                  so that a page on another site cannot reach it through DNS rebinding. If this is the
+                  service''s own name, start it with --allow-host evil.example (or ONTIME_ALLOW_HOST,
+                  comma-separated).'
       security:
       - HTTPBearer: []
     post:
@@ -748,6 +868,18 @@ paths:
               example:
                 detail: 'This write needs the header ''Content-Type: application/json'' (got ''application/x-www-form-urlencoded'');
                   send ''{}'' when there is nothing in the body.'
+        '421':
+          description: The Host header is not a name this service answers to (see --allow-host).
+          content:
+            application/json:
+              schema:
+                $ref: '#/components/schemas/Problem'
+              example:
+                detail: 'Host ''evil.example:8000'' is not a name this service answers to: it answers
+                  only to this machine''s loopback names, its --host and the names given with --allow-host,
+                  so that a page on another site cannot reach it through DNS rebinding. If this is the
+                  service''s own name, start it with --allow-host evil.example (or ONTIME_ALLOW_HOST,
+                  comma-separated).'
         '422':
           description: A field is invalid; each error names it in `loc` and says why in `msg`.
           content:
@@ -815,6 +947,18 @@ paths:
                 detail: There is no obstacle 'o-1a2b3c4d'.
               schema:
                 $ref: '#/components/schemas/Problem'
+        '421':
+          description: The Host header is not a name this service answers to (see --allow-host).
+          content:
+            application/json:
+              schema:
+                $ref: '#/components/schemas/Problem'
+              example:
+                detail: 'Host ''evil.example:8000'' is not a name this service answers to: it answers
+                  only to this machine''s loopback names, its --host and the names given with --allow-host,
+                  so that a page on another site cannot reach it through DNS rebinding. If this is the
+                  service''s own name, start it with --allow-host evil.example (or ONTIME_ALLOW_HOST,
+                  comma-separated).'
         '422':
           description: Validation Error
           content:
@@ -890,6 +1034,18 @@ paths:
               example:
                 detail: 'This request needs the header ''Authorization: Bearer <token>'' with ONTIME_TOKEN
                   or ONTIME_READ_TOKEN (a browser opens /dashboard/?token=<token> once).'
+        '421':
+          description: The Host header is not a name this service answers to (see --allow-host).
+          content:
+            application/json:
+              schema:
+                $ref: '#/components/schemas/Problem'
+              example:
+                detail: 'Host ''evil.example:8000'' is not a name this service answers to: it answers
+                  only to this machine''s loopback names, its --host and the names given with --allow-host,
+                  so that a page on another site cannot reach it through DNS rebinding. If this is the
+                  service''s own name, start it with --allow-host evil.example (or ONTIME_ALLOW_HOST,
+                  comma-separated).'
         '422':
           description: A field is invalid; each error names it in `loc` and says why in `msg`.
           content:
@@ -948,6 +1104,18 @@ paths:
               example:
                 detail: 'This request needs the header ''Authorization: Bearer <token>'' with ONTIME_TOKEN
                   or ONTIME_READ_TOKEN (a browser opens /dashboard/?token=<token> once).'
+        '421':
+          description: The Host header is not a name this service answers to (see --allow-host).
+          content:
+            application/json:
+              schema:
+                $ref: '#/components/schemas/Problem'
+              example:
+                detail: 'Host ''evil.example:8000'' is not a name this service answers to: it answers
+                  only to this machine''s loopback names, its --host and the names given with --allow-host,
+                  so that a page on another site cannot reach it through DNS rebinding. If this is the
+                  service''s own name, start it with --allow-host evil.example (or ONTIME_ALLOW_HOST,
+                  comma-separated).'
         '422':
           description: A field is invalid; each error names it in `loc` and says why in `msg`.
           content:
@@ -1070,6 +1238,18 @@ paths:
               example:
                 detail: 'This request needs the header ''Authorization: Bearer <token>'' with ONTIME_TOKEN
                   or ONTIME_READ_TOKEN (a browser opens /dashboard/?token=<token> once).'
+        '421':
+          description: The Host header is not a name this service answers to (see --allow-host).
+          content:
+            application/json:
+              schema:
+                $ref: '#/components/schemas/Problem'
+              example:
+                detail: 'Host ''evil.example:8000'' is not a name this service answers to: it answers
+                  only to this machine''s loopback names, its --host and the names given with --allow-host,
+                  so that a page on another site cannot reach it through DNS rebinding. If this is the
+                  service''s own name, start it with --allow-host evil.example (or ONTIME_ALLOW_HOST,
+                  comma-separated).'
         '422':
           description: A field is invalid; each error names it in `loc` and says why in `msg`.
           content:

@@ -28,7 +28,9 @@ def add_parser(sub: Any) -> None:
             "/dashboard/?token=<token> once. A --host other than loopback is refused without "
             "ONTIME_TOKEN. Writes and WebSocket upgrades from another site's Origin get 403 "
             "unless that origin is given with --allow-origin (or ONTIME_ALLOW_ORIGIN, "
-            "comma-separated)."
+            "comma-separated). Without ONTIME_TOKEN, a request whose Host is not a loopback "
+            "name, --host or one given with --allow-host (or ONTIME_ALLOW_HOST) gets 421: no "
+            "page on another site reaches the service through DNS rebinding."
         ),
     )
     p.add_argument("--host", default="127.0.0.1", help="address to bind (default 127.0.0.1)")
@@ -47,6 +49,14 @@ def add_parser(sub: Any) -> None:
         metavar="ORIGIN",
         help="another site allowed to write and open streams, as https://mes.example:8443 "
         "(repeatable)",
+    )
+    p.add_argument(
+        "--allow-host",
+        action="append",
+        default=[],
+        metavar="NAME",
+        help="a name besides loopback and --host that the service answers to, as "
+        "ontime.fab.example (repeatable; with ONTIME_TOKEN set, giving one pins the names)",
     )
     p.add_argument("--db", default="ontime.db", help="SQLite history file (default ontime.db)")
     p.add_argument(
@@ -110,6 +120,7 @@ def run(args: argparse.Namespace, extend_app: Callable[[FastAPI], None] | None =
             dashboard=not args.no_dashboard,
             workers=args.workers,
             allow_origins=args.allow_origin,
+            allow_hosts=args.allow_host,
             history_days=args.history_days,
             forecast_samples=args.forecast_samples,
         )

@@ -1,4 +1,5 @@
-"""The one door: who may read or write (tokens, the dashboard's cookie) and from which Origin."""
+"""The one door: who may read or write (tokens, the dashboard's cookie), from which Origin and
+to which Host."""
 
 from __future__ import annotations
 
@@ -6,6 +7,7 @@ import enum
 import hashlib
 import hmac
 import html
+import ipaddress
 import json
 from collections.abc import Iterable, Mapping
 from dataclasses import dataclass
@@ -86,6 +88,57 @@ def origin_allowed(
     if given is None:
         return False
     return given == own_origin(scope, host_header) or given in set(allowed)
+
+
+# -- hosts ---------------------------------------------------------------------------------
+
+
+def host_name(text: str) -> str | None:
+    """The name in a Host header (`host[:port]`) in one spelling: lower case, without the
+    port, the IPv6 brackets or a final dot; None when `text` is no `host[:port]`."""
+    try:
+        parts = urlsplit(f"http://{text.strip()}")
+        parts.port  # noqa: B018 (read for its ValueError on a bad port)
+    except ValueError:
+        return None
+    if not parts.hostname or parts.username is not None or parts.password is not None:
+        return None
+    if parts.path or parts.query or parts.fragment:
+        return None
+    return parts.hostname.lower().removesuffix(".")
+
+
+def is_loopback_name(name: str) -> bool:
+    """Whether `name` (as `host_name` spells it) can only mean this machine: "localhost" or
+    a loopback address. No page on another site can rebind such a name to this service."""
+    if name == "localhost":
+        return True
+    try:
+        return ipaddress.ip_address(name).is_loopback
+    except ValueError:
+        return False
+
+
+def host_allowed(host_header: str | None, served: frozenset[str]) -> bool:
+    """Whether a request's Host names this service: a loopback name or one of `served`
+    (--host and --allow-host). A request without Host comes from no browser (every browser
+    sends one), so no rebinding page sent it."""
+    if host_header is None:
+        return True
+    name = host_name(host_header)
+    return name is not None and (is_loopback_name(name) or name in served)
+
+
+def foreign_host(host_header: str) -> Refusal:
+    name = host_name(host_header)
+    given = f"--allow-host {name}" if name else "--allow-host <name>"
+    return Refusal(
+        421,
+        f"Host {host_header!r} is not a name this service answers to: it answers only to this "
+        "machine's loopback names, its --host and the names given with --allow-host, so that "
+        "a page on another site cannot reach it through DNS rebinding. If this is the "
+        f"service's own name, start it with {given} (or ONTIME_ALLOW_HOST, comma-separated).",
+    )
 
 
 # -- credentials -------------------------------------------------------------------------------
@@ -190,9 +243,11 @@ def is_json(content_type: str | None) -> bool:
 
 class Door:
     """ASGI middleware in front of everything, the dashboard's proxy included. In order:
-    a write or WebSocket upgrade from a foreign Origin gets 403; with ONTIME_TOKEN set, every
-    route but /healthz needs a token (401; a read-only token on a write, 403); a write with a
-    body needs a JSON content type (415). `/dashboard/?token=` trades the token for a cookie."""
+    a request to a Host that is not this service's gets 421 (when the Host is checked, see
+    `Settings.checks_host`; the open routes answer any Host); a write or WebSocket upgrade
+    from a foreign Origin gets 403; with ONTIME_TOKEN set, every route but /healthz needs a
+    token (401; a read-only token on a write, 403); a write with a body needs a JSON content
+    type (415). `/dashboard/?token=` trades the token for a cookie."""
 
     def __init__(self, app: Any, settings: Settings) -> None:
         self.app = app
@@ -222,6 +277,15 @@ class Door:
     ) -> Refusal | None:
         """The door's verdict on a request: None to let it in, or the refusal to send."""
         write = method in WRITE_METHODS
+        path = str(scope.get("path", ""))
+        host = headers.get("host")
+        if (
+            self.settings.checks_host
+            and path not in OPEN_PATHS
+            and not host_allowed(host, self.settings.served_hosts)
+        ):
+            assert host is not None
+            return foreign_host(host)
         origin = headers.get("origin")
         if (
             (write or websocket)
@@ -234,7 +298,6 @@ class Door:
                 "refused from other sites. Start the service with --allow-origin "
                 f"{normalize_origin(origin) or '<scheme://host:port>'} to allow it.",
             )
-        path = str(scope.get("path", ""))
         if path not in OPEN_PATHS and not (self._is_login(scope) and method == "GET"):
             access = request_access(self.settings, headers, write=write)
             if write:
@@ -343,8 +406,9 @@ def _problem(description: str, example: str) -> dict[str, Any]:
 
 
 def document_access(schema: dict[str, Any]) -> dict[str, Any]:
-    """Write the door's rule into an OpenAPI schema (in place): the bearer scheme and a 401 on
-    every operation but /healthz, a 403 on every write, a 415 on every write with a body."""
+    """Write the door's rule into an OpenAPI schema (in place): the bearer scheme, a 401 and a
+    421 on every operation but the open ones, a 403 on every write, a 415 on every write with
+    a body."""
     for path, item in schema.get("paths", {}).items():
         if path in OPEN_PATHS:
             continue
@@ -357,6 +421,13 @@ def document_access(schema: dict[str, Any]) -> dict[str, Any]:
                 _problem(
                     "ONTIME_TOKEN is set and the request has no valid bearer token.",
                     unauthorized(write).detail,
+                ),
+            )
+            responses.setdefault(
+                "421",
+                _problem(
+                    "The Host header is not a name this service answers to (see --allow-host).",
+                    foreign_host("evil.example:8000").detail,
                 ),
             )
             if write:

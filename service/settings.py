@@ -2,18 +2,18 @@
 
 from __future__ import annotations
 
-import ipaddress
 import os
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
 
-from service.door import normalize_origin
+from service.door import host_name, is_loopback_name, normalize_origin
 
 DEFAULT_MAX_BODY_BYTES = 1024 * 1024  # [B] 1 MiB, the largest request body accepted
 # viser has no authentication of its own: it listens on this machine only, whatever --host
 # says, and browsers reach it through the API's port at /dashboard/, behind the same door.
 DASHBOARD_HOST = "127.0.0.1"
+WILDCARD_HOSTS = frozenset({"0.0.0.0", "::"})  # bind addresses that name no host
 MAX_FORECAST_SAMPLES = 100_000  # a forecast's draws: 1000 take about 15 ms, this 1.5 s
 
 
@@ -38,6 +38,7 @@ class Settings:
     token: str | None = field(default=None, repr=False)  # ONTIME_TOKEN: reads and writes
     read_token: str | None = field(default=None, repr=False)  # ONTIME_READ_TOKEN: reads only
     allow_origins: tuple[str, ...] = ()  # other sites' origins allowed to write and stream
+    allow_hosts: tuple[str, ...] = ()  # names besides loopback and --host that it answers to
     workers: int = 2  # worker processes
     checkpoint_s: float = 1.0  # [s] sim time between checkpoints of a robot
     max_body_bytes: int = DEFAULT_MAX_BODY_BYTES
@@ -47,6 +48,23 @@ class Settings:
     forecast_samples: int = 1000  # draws of a mission's forecast (about 15 ms per 1000)
 
     @property
+    def checks_host(self) -> bool:
+        """Whether the door refuses a foreign Host. Without ONTIME_TOKEN it must: the service
+        trusts whoever reaches it, and a page on another site reaches it through a name of its
+        own rebound to 127.0.0.1. With the token, that page holds no credential; the Host is
+        checked only when --allow-host names the hosts to pin."""
+        return self.token is None or bool(self.allow_hosts)
+
+    @property
+    def served_hosts(self) -> frozenset[str]:
+        """The names besides loopback that the service answers to: --host (unless it is a
+        wildcard address) and --allow-host, as `service.door.host_name` spells them."""
+        names = set(self.allow_hosts)
+        if self.host not in WILDCARD_HOSTS:
+            names.add(self.host.lower().strip("[]").removesuffix("."))
+        return frozenset(names)
+
+    @property
     def dashboard_host(self) -> str:
         """The address viser binds: loopback, never --host."""
         return DASHBOARD_HOST
@@ -54,12 +72,14 @@ class Settings:
 
 def is_loopback(host: str) -> bool:
     """Whether `host` names only this machine (localhost or a loopback address)."""
-    if host == "localhost":
-        return True
-    try:
-        return ipaddress.ip_address(host).is_loopback
-    except ValueError:
-        return False
+    return is_loopback_name(host)
+
+
+def _bare_host(given: str) -> str | None:
+    """An --allow-host value as `host_name` spells it, or None unless it is a name alone."""
+    name = host_name(given)
+    bare = given.strip().lower().removesuffix(".").strip("[]")
+    return name if name is not None and bare == name else None
 
 
 def build_settings(
@@ -75,12 +95,13 @@ def build_settings(
     dashboard: bool = True,
     workers: int | None = None,
     allow_origins: Sequence[str] = (),
+    allow_hosts: Sequence[str] = (),
     history_days: float = 30.0,
     forecast_samples: int = 1000,
     environ: Mapping[str, str] | None = None,
 ) -> Settings:
-    """Check the options and read `ONTIME_TOKEN`, `ONTIME_READ_TOKEN` and `ONTIME_ALLOW_ORIGIN`
-    (comma-separated) from `environ` (the process's by default)."""
+    """Check the options and read `ONTIME_TOKEN`, `ONTIME_READ_TOKEN`, `ONTIME_ALLOW_ORIGIN`
+    and `ONTIME_ALLOW_HOST` (both comma-separated) from `environ` (the process's by default)."""
     env = os.environ if environ is None else environ
     token = env.get("ONTIME_TOKEN") or None
     read_token = env.get("ONTIME_READ_TOKEN") or None
@@ -104,6 +125,17 @@ def build_settings(
             )
         if origin not in origins:
             origins.append(origin)
+    hosts: list[str] = []
+    from_env = [h for h in env.get("ONTIME_ALLOW_HOST", "").split(",") if h.strip()]
+    for given in [*allow_hosts, *from_env]:
+        name = _bare_host(given)
+        if name is None:
+            raise SettingsError(
+                f"--allow-host {given!r} is not a host name: give the name alone, without a "
+                "scheme, a port or a path, as in ontime.fab.example."
+            )
+        if name not in hosts:
+            hosts.append(name)
     if not is_loopback(host) and token is None:
         raise SettingsError(
             f"--host {host} would expose the service beyond this machine without "
@@ -138,6 +170,7 @@ def build_settings(
         token=token,
         read_token=read_token,
         allow_origins=tuple(origins),
+        allow_hosts=tuple(hosts),
         workers=n_workers,
         history_days=history_days,
         forecast_samples=forecast_samples,

@@ -22,7 +22,8 @@ def test_the_app_has_no_bench_route(tmp_path: Path) -> None:
 
 
 def test_the_baseline_route_parses_a_mission_body_like_post_missions(tmp_path: Path) -> None:
-    app = create_app(Settings(db_path=tmp_path / "t.db", dashboard=False))
+    # "test": the name the ASGI client below sends as its Host
+    app = create_app(Settings(db_path=tmp_path / "t.db", dashboard=False, allow_hosts=("test",)))
     add_parse_route(app)
 
     async def post(body: dict[str, Any]) -> httpx.Response:

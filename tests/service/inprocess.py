@@ -51,7 +51,12 @@ class SyncClient:
 
 class InProcessService:
     def __init__(self, tmp_path: Path, sim: SimBackend = REAL_SIM, **overrides: Any) -> None:
-        settings = Settings(db_path=tmp_path / "ontime.db", dashboard=False, workers=1)
+        settings = Settings(
+            db_path=tmp_path / "ontime.db",
+            dashboard=False,
+            workers=1,
+            allow_hosts=("ontime.test",),  # the name the ASGI client below sends
+        )
         self.settings = replace(settings, **overrides)
         self.clock = ManualClock(speed=self.settings.speed)
         self.backend = InProcessBackend(

@@ -10,6 +10,7 @@ from pathlib import Path
 import httpx
 import pytest
 from websockets.exceptions import InvalidStatus
+from websockets.sync.client import ClientConnection, connect
 
 from service.door import COOKIE_NAME, normalize_origin
 from service.settings import SettingsError, build_settings
@@ -139,6 +140,84 @@ def test_origins_are_compared_in_one_spelling(given: str, origin: str | None) ->
 def test_a_bad_allowed_origin_is_refused_at_start() -> None:
     with pytest.raises(SettingsError, match=r"--allow-origin 'mes\.fab\.example'"):
         build_settings(allow_origins=["mes.fab.example"], environ={})
+
+
+# --- the hosts it answers to --------------------------------------------------------------------
+
+
+def _as_host(srv: Server, name: str) -> dict[str, str]:
+    """What a page at http://NAME:PORT sends once NAME is rebound to 127.0.0.1."""
+    port = srv.settings.port
+    return {"Host": f"{name}:{port}", "Origin": f"http://{name}:{port}"}
+
+
+def _ws_as(srv: Server, path: str, name: str, **headers: str) -> ClientConnection:
+    """A WebSocket to `ws://NAME:PORT/...` through a socket connected to the test server."""
+    sock = socket.create_connection(("127.0.0.1", srv.settings.port), timeout=10)
+    url = f"ws://{name}:{srv.settings.port}{path}"
+    return connect(url, sock=sock, additional_headers=headers, open_timeout=10)
+
+
+def test_a_dns_rebinding_page_gets_421_without_a_token(make_server: Callable[..., Server]) -> None:
+    srv = make_server()
+    mission_id = _mission(srv)
+    evil = _as_host(srv, "evil.example")
+    cancel = srv.http.post(f"/missions/{mission_id}/cancel", json={}, headers=evil)
+    assert cancel.status_code == 421
+    assert "--allow-host evil.example" in cancel.json()["detail"]
+    assert srv.http.post("/obstacles", json={"x": 30, "y": 30}, headers=evil).status_code == 421
+    assert srv.http.get("/robots", headers=evil).status_code == 421
+    assert srv.http.get("/missions", headers={"Host": "evil.example"}).status_code == 421
+    for path in ("/ws/telemetry", "/ws/alerts"):
+        with pytest.raises(InvalidStatus) as refused:
+            _ws_as(srv, path, "evil.example", Origin=evil["Origin"]).close()
+        assert refused.value.response.status_code == 421
+        assert b"--allow-host evil.example" in refused.value.response.body
+    assert srv.http.get(f"/missions/{mission_id}").json()["status"] != "cancelled"
+    assert srv.http.get("/obstacles").json() == []
+    # liveness answers any name, as a probe may use one; it says nothing about missions
+    assert srv.http.get("/healthz", headers=evil).status_code == 200
+
+
+def test_loopback_names_and_the_allowed_hosts_pass(make_server: Callable[..., Server]) -> None:
+    srv = make_server(allow_hosts=("ontime.fab.example",))
+    for name in ("localhost", "127.0.0.1", "[::1]", "ontime.fab.example", "ONTIME.fab.example."):
+        assert srv.http.get("/robots", headers=_as_host(srv, name)).status_code == 200, name
+    fab = _as_host(srv, "ontime.fab.example")
+    assert srv.http.post("/robots", json=ROBOT, headers=fab).status_code == 201
+    with _ws_as(srv, "/ws/telemetry", "ontime.fab.example", Origin=fab["Origin"]) as ws:
+        assert receive(ws, 10)["type"] == "snapshot"
+    assert srv.http.get("/robots", headers=_as_host(srv, "other.fab.example")).status_code == 421
+
+
+def test_the_allowed_hosts_come_from_the_options_and_the_environment() -> None:
+    s = build_settings(
+        allow_hosts=["Ontime.Fab.Example", "[::1]"],
+        environ={"ONTIME_ALLOW_HOST": "viewer.fab.example, 10.0.0.5"},
+    )
+    assert s.allow_hosts == ("ontime.fab.example", "::1", "viewer.fab.example", "10.0.0.5")
+    assert s.served_hosts >= {"127.0.0.1", "ontime.fab.example", "10.0.0.5"}
+    for bad in ("http://ontime.fab.example", "ontime.fab.example:8000", "a/b"):
+        with pytest.raises(SettingsError, match=r"--allow-host .* is not a host name"):
+            build_settings(allow_hosts=[bad], environ={})
+    public = build_settings(host="0.0.0.0", environ={"ONTIME_TOKEN": "s3cret"})
+    assert "0.0.0.0" not in public.served_hosts  # a wildcard address names no host
+
+
+def test_with_a_token_the_host_is_pinned_only_by_allow_host(
+    make_server: Callable[..., Server],
+) -> None:
+    # The token guards every route: a rebinding page holds none (the cookie stays with the
+    # service's real name), so any Host may carry it unless --allow-host pins the names.
+    srv = make_server(token="s3cret")
+    evil = _as_host(srv, "fab-server")
+    assert srv.http.get("/robots", headers=evil).status_code == 401
+    assert srv.http.get("/robots", headers={**evil, **WRITER}).status_code == 200
+    pinned = make_server(token="s3cret", allow_hosts=("ontime.fab.example",))
+    refused = pinned.http.get("/robots", headers={**_as_host(pinned, "fab-server"), **WRITER})
+    assert refused.status_code == 421
+    fab = _as_host(pinned, "ontime.fab.example")
+    assert pinned.http.get("/robots", headers={**fab, **WRITER}).status_code == 200
 
 
 # --- one door, one lock -----------------------------------------------------------------------
@@ -274,6 +353,18 @@ def test_the_dashboard_page_needs_the_token_and_trades_it_for_a_cookie(dashboard
     assert robot.status_code == 401
     redirect = srv.http.get("/dashboard")
     assert redirect.status_code == 307 and redirect.headers["location"] == "/dashboard/"
+
+
+def test_the_dashboard_relay_refuses_a_foreign_host(make_server: Callable[..., Server]) -> None:
+    import viser
+
+    srv = make_server(dashboard=True, viser_port=free_port())
+    assert srv.http.get("/dashboard/").status_code == 200
+    assert srv.http.get("/dashboard/", headers=_as_host(srv, "evil.example")).status_code == 421
+    protocol = f"viser-v{viser.__version__}"
+    with pytest.raises(InvalidStatus) as refused:
+        _ws_as(srv, "/dashboard", "evil.example", **{"Sec-WebSocket-Protocol": protocol}).close()
+    assert refused.value.response.status_code == 421
 
 
 def test_the_dashboards_websocket_is_relayed_behind_the_door(dashboard: Server) -> None:
