@@ -1282,6 +1282,26 @@ paths:
             application/json:
               schema:
                 $ref: '#/components/schemas/Health'
+  /readyz:
+    get:
+      tags:
+      - health
+      summary: 'Readiness: 200 when the store and every worker are up, 503 with the reasons'
+      operationId: readyz
+      responses:
+        '200':
+          description: Successful Response
+          content:
+            application/json:
+              schema:
+                $ref: '#/components/schemas/Readiness'
+        '503':
+          description: 'Not ready: the service is stopping, the store''s writer is down, or a worker is
+            starting or being restarted (`reasons` says which).'
+          content:
+            application/json:
+              schema:
+                $ref: '#/components/schemas/Readiness'
 components:
   schemas:
     AlertPage:
@@ -3176,6 +3196,56 @@ components:
       description: 'The body of a 4xx other than 422: one sentence saying what is wrong.'
       examples:
       - detail: There is no robot 'amr-9'.
+    Readiness:
+      properties:
+        status:
+          type: string
+          enum:
+          - ready
+          - not_ready
+          title: Status
+        reasons:
+          items:
+            type: string
+          type: array
+          title: Reasons
+          description: why it is not ready, one sentence each; empty if it is
+        store:
+          type: boolean
+          title: Store
+          description: the history's writer thread runs
+        workers_ready:
+          type: integer
+          title: Workers Ready
+          description: worker processes up and running their robots
+        workers:
+          type: integer
+          title: Workers
+          description: worker processes the service runs
+      type: object
+      required:
+      - status
+      - reasons
+      - store
+      - workers_ready
+      - workers
+      title: Readiness
+      description: 'Whether the service can take work now: the store''s writer runs and every worker is
+
+        up (alive and heard from since it last started), and the service is not stopping.'
+      examples:
+      - reasons: []
+        status: ready
+        store: true
+        workers: 2
+        workers_ready: 2
+      - reasons:
+        - 'Worker 1 was restarted and has not reported yet (its robots are being restored from their checkpoints):
+          ask again in a moment.'
+        status: not_ready
+        store: true
+        workers: 2
+        workers_ready: 1
     RobotCreate:
       properties:
         id:
@@ -3645,6 +3715,6 @@ components:
   securitySchemes:
     HTTPBearer:
       type: http
-      description: 'With ONTIME_TOKEN set, every route but /healthz needs a token: ONTIME_TOKEN, or ONTIME_READ_TOKEN
-        for the reads and the streams.'
+      description: 'With ONTIME_TOKEN set, every route but /healthz and /readyz needs a token: ONTIME_TOKEN,
+        or ONTIME_READ_TOKEN for the reads and the streams.'
       scheme: bearer

@@ -23,8 +23,8 @@ def add_parser(sub: Any) -> None:
         description=(
             "Run the REST and WebSocket API, the robot workers and the dashboard (at "
             "/dashboard/ on the API's port). With ONTIME_TOKEN set in the environment, every "
-            "route but /healthz needs 'Authorization: Bearer <token>' (ONTIME_READ_TOKEN, "
-            "if set, opens the reads and the streams only); a browser opens "
+            "route but /healthz and /readyz needs 'Authorization: Bearer <token>' "
+            "(ONTIME_READ_TOKEN, if set, opens the reads and the streams only); a browser opens "
             "/dashboard/?token=<token> once. A --host other than loopback is refused without "
             "ONTIME_TOKEN. Writes and WebSocket upgrades from another site's Origin get 403 "
             "unless that origin is given with --allow-origin (or ONTIME_ALLOW_ORIGIN, "

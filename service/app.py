@@ -34,6 +34,7 @@ def begin_shutdown(app: FastAPI) -> None:
     worker that dies went with the stop and is not restarted. Safe in a signal handler."""
     services: Services | None = getattr(app.state, "services", None)
     if services is not None:
+        services.stopping = True
         services.backend.begin_stop()
 
 

@@ -22,7 +22,7 @@ Scope = dict[str, Any]
 Receive = Any
 Send = Any
 
-OPEN_PATHS = frozenset({"/healthz"})  # the only route that needs no token
+OPEN_PATHS = frozenset({"/healthz", "/readyz"})  # the probes: no token, any Host
 WRITE_METHODS = frozenset({"POST", "PUT", "PATCH", "DELETE"})
 # A DELETE carries no body and a browser sends one cross-site only after a CORS preflight,
 # which this service never grants: the JSON rule is for the methods with a body.
@@ -245,7 +245,7 @@ class Door:
     """ASGI middleware in front of everything, the dashboard's proxy included. In order:
     a request to a Host that is not this service's gets 421 (when the Host is checked, see
     `Settings.checks_host`; the open routes answer any Host); a write or WebSocket upgrade
-    from a foreign Origin gets 403; with ONTIME_TOKEN set, every route but /healthz needs a
+    from a foreign Origin gets 403; with ONTIME_TOKEN set, every route but the probes needs a
     token (401; a read-only token on a write, 403); a write with a body needs a JSON content
     type (415). `/dashboard/?token=` trades the token for a cookie."""
 

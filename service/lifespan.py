@@ -62,6 +62,7 @@ class Services:
     dashboard_http: httpx.AsyncClient | None = None  # the proxy's client to viser
     # the encoded /ws/telemetry snapshots, per robot filter (api/streams.py)
     snapshots: dict[str | None, EncodedSnapshot] = field(default_factory=dict)
+    stopping: bool = False  # a stop signal came: /readyz says so until the lifespan ends
 
 
 async def start_services(

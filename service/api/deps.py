@@ -16,7 +16,7 @@ from service.settings import Settings
 _bearer = HTTPBearer(
     auto_error=False,
     description=(
-        "With ONTIME_TOKEN set, every route but /healthz needs a token: ONTIME_TOKEN, "
+        "With ONTIME_TOKEN set, every route but /healthz and /readyz needs a token: ONTIME_TOKEN, "
         "or ONTIME_READ_TOKEN for the reads and the streams."
     ),
 )

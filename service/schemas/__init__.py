@@ -42,7 +42,7 @@ from service.schemas.forecast import (
     PriorPublic,
     ZonePublic,
 )
-from service.schemas.health import Health, WorkerHealth
+from service.schemas.health import Health, Readiness, WorkerHealth
 from service.schemas.history import (
     AlertPage,
     AlertPublic,
@@ -124,6 +124,7 @@ __all__ = [
     "PriorPublic",
     "Problem",
     "Radians",
+    "Readiness",
     "RobotCreate",
     "RobotId",
     "RobotLateness",

@@ -1,4 +1,4 @@
-"""/healthz: the service, its world clock and its worker processes."""
+"""/healthz and /readyz: the service, its world clock and its worker processes."""
 
 from __future__ import annotations
 
@@ -59,3 +59,32 @@ class Health(Out):
     robots: int
     dashboard_port: int | None
     workers: list[WorkerHealth]
+
+
+class Readiness(Out):
+    """Whether the service can take work now: the store's writer runs and every worker is
+    up (alive and heard from since it last started), and the service is not stopping."""
+
+    model_config = ConfigDict(
+        json_schema_extra={
+            "examples": [
+                {"status": "ready", "reasons": [], "store": True, "workers_ready": 2, "workers": 2},
+                {
+                    "status": "not_ready",
+                    "reasons": [
+                        "Worker 1 was restarted and has not reported yet (its robots are being "
+                        "restored from their checkpoints): ask again in a moment."
+                    ],
+                    "store": True,
+                    "workers_ready": 1,
+                    "workers": 2,
+                },
+            ]
+        }
+    )
+
+    status: Literal["ready", "not_ready"]
+    reasons: list[str] = Field(description="why it is not ready, one sentence each; empty if it is")
+    store: bool = Field(description="the history's writer thread runs")
+    workers_ready: int = Field(description="worker processes up and running their robots")
+    workers: int = Field(description="worker processes the service runs")

@@ -45,6 +45,16 @@ class Store:
         self._closed = False
         self.batches = 0  # transactions committed
 
+    @property
+    def writer_alive(self) -> bool:
+        """Whether the writer thread runs and takes jobs (False once closed or dead)."""
+        return self._thread.is_alive() and not self._closed
+
+    @property
+    def queued(self) -> int:
+        """Jobs waiting for the writer (approximate, as a queue's size is)."""
+        return self._jobs.qsize()
+
     def start(self) -> None:
         self._thread.start()
         self._ckpt_thread.start()

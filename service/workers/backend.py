@@ -90,6 +90,7 @@ class WorkerStatus:
     steps: int  # control periods stepped since it started
     late_steps: int  # of those, stepped more than one period late
     send_blocked_s: float = 0.0  # [s] wall spent writing records to the API process
+    ready: bool = True  # alive and heard from since it (re)started: it runs its robots
 
 
 @dataclass(frozen=True, slots=True)

@@ -140,6 +140,7 @@ class InProcessBackend:
                 robots=self._placement.robots_on(s.index),
                 steps=s.worker.steps,
                 late_steps=s.worker.late_steps,
+                ready=s.worker.running,
             )
             for s in self._slots
         ]

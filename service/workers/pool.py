@@ -71,6 +71,7 @@ class WorkerHandle:
     commands: queue.SimpleQueue[Command | None]
     stats: StatsRec = field(default_factory=lambda: StatsRec(0, 0))
     alive: bool = True
+    heard: bool = False  # a batch came from this process: it is up and running its loop
     reader: threading.Thread | None = None  # hands its records to the loop
 
     @property
@@ -168,6 +169,7 @@ class WorkerPool:
                 steps=w.stats.steps,
                 late_steps=w.stats.late_steps,
                 send_blocked_s=w.stats.send_blocked_s,
+                ready=w.alive and w.heard,
             )
             for w in self._workers
         ]
@@ -256,6 +258,7 @@ class WorkerPool:
     def _on_batch(self, w: WorkerHandle, batch: list[Record]) -> None:
         if self._workers[w.index] is not w:
             return  # from a process that has since been replaced
+        w.heard = True
         records = []
         for rec in batch:
             if isinstance(rec, StatsRec):

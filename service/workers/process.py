@@ -470,7 +470,8 @@ def worker_main(
         exit_when_orphaned(lifeline)
     worker = Worker(config, sim, sim.load_map(config.map_name))
     clock = config.clock
-    last_stats = last_send = time.monotonic()
+    last_send = time.monotonic()
+    last_stats = last_send - STATS_EVERY_S  # the first stats go at once: the API hears it is up
     send_blocked_s = 0.0  # [s] wall in out_conn.send: the API not reading fast enough
     try:
         while worker.running:
