@@ -44,6 +44,7 @@ class Store:
         )
         self._closed = False
         self.batches = 0  # transactions committed
+        self.rows_written = 0  # rows inserted, updated or deleted (SQLite's total_changes)
 
     @property
     def writer_alive(self) -> bool:
@@ -140,6 +141,7 @@ class Store:
                         log.exception("A queued database write failed and was skipped.")
             conn.execute("COMMIT")
             self.batches += 1
+            self.rows_written = conn.total_changes
             for fut, result, error in done:
                 if not fut.set_running_or_notify_cancel():
                     continue  # its caller was cancelled (at shutdown, say); the job ran

@@ -91,6 +91,10 @@ class WorkerStatus:
     late_steps: int  # of those, stepped more than one period late
     send_blocked_s: float = 0.0  # [s] wall spent writing records to the API process
     ready: bool = True  # alive and heard from since it (re)started: it runs its robots
+    # what the slot's earlier processes stepped before they died: with `steps`, a count
+    # that only grows over the service's life (/metrics)
+    earlier_steps: int = 0
+    earlier_late_steps: int = 0
 
 
 @dataclass(frozen=True, slots=True)

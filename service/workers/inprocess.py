@@ -45,6 +45,8 @@ class _Slot:
     worker: Worker
     inbox: list[Command] = field(default_factory=list)
     restarts: int = 0
+    earlier_steps: int = 0  # what the slot's earlier workers stepped
+    earlier_late_steps: int = 0
 
 
 class InProcessBackend:
@@ -141,6 +143,8 @@ class InProcessBackend:
                 steps=s.worker.steps,
                 late_steps=s.worker.late_steps,
                 ready=s.worker.running,
+                earlier_steps=s.earlier_steps,
+                earlier_late_steps=s.earlier_late_steps,
             )
             for s in self._slots
         ]
@@ -186,6 +190,8 @@ class InProcessBackend:
         if self._stopping:
             return
         slot = self._slots[index]
+        slot.earlier_steps += slot.worker.steps
+        slot.earlier_late_steps += slot.worker.late_steps
         slot.worker = self._new_worker(index)
         slot.inbox.clear()
         slot.restarts += 1

@@ -103,6 +103,7 @@ class WorkerPool:
         self._workers: list[WorkerHandle] = []
         self._placement = Placement(n)
         self._restarts = [0] * n
+        self._earlier = [StatsRec(0, 0) for _ in range(n)]  # the dead processes' last stats
         self._stopping = False
         # Every worker holds the read end of this pipe and nothing ever comes down it: the
         # write end lives in this process alone (forkserver children do not inherit it), so
@@ -170,6 +171,8 @@ class WorkerPool:
                 late_steps=w.stats.late_steps,
                 send_blocked_s=w.stats.send_blocked_s,
                 ready=w.alive and w.heard,
+                earlier_steps=self._earlier[w.index].steps,
+                earlier_late_steps=self._earlier[w.index].late_steps,
             )
             for w in self._workers
         ]
@@ -249,6 +252,10 @@ class WorkerPool:
         old = self._workers[index]
         old.alive = False
         self._restarts[index] += 1
+        before = self._earlier[index]
+        self._earlier[index] = StatsRec(
+            before.steps + old.stats.steps, before.late_steps + old.stats.late_steps
+        )
         new = self._spawn(index, old.generation + 1)
         self._workers[index] = new
         return new
