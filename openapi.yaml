@@ -1302,6 +1302,58 @@ paths:
             application/json:
               schema:
                 $ref: '#/components/schemas/Readiness'
+  /metrics:
+    get:
+      tags:
+      - metrics
+      summary: 'Prometheus metrics: margins, lateness, missions, workers, store, streams, HTTP'
+      operationId: metrics
+      responses:
+        '200':
+          description: 'The Prometheus text exposition format (README: Metrics lists every name). Read
+            with ONTIME_TOKEN or ONTIME_READ_TOKEN when a token is set.'
+          content:
+            text/plain:
+              schema:
+                type: string
+              example: '# HELP ontime_robot_margin_seconds Compensable-delay margin of the robot''s running
+                mission, sim seconds (negative: predicted late). Only robots that run a mission.
+
+                # TYPE ontime_robot_margin_seconds gauge
+
+                ontime_robot_margin_seconds{robot_id="amr-1"} 12.5
+
+                # HELP ontime_missions_total Missions ended, by outcome (completed, cancelled, failed,
+                interrupted).
+
+                # TYPE ontime_missions_total counter
+
+                ontime_missions_total{outcome="completed"} 3.0
+
+                '
+        '401':
+          description: ONTIME_TOKEN is set and the request has no valid bearer token.
+          content:
+            application/json:
+              schema:
+                $ref: '#/components/schemas/Problem'
+              example:
+                detail: 'This request needs the header ''Authorization: Bearer <token>'' with ONTIME_TOKEN
+                  or ONTIME_READ_TOKEN (a browser opens /dashboard/?token=<token> once).'
+        '421':
+          description: The Host header is not a name this service answers to (see --allow-host).
+          content:
+            application/json:
+              schema:
+                $ref: '#/components/schemas/Problem'
+              example:
+                detail: 'Host ''evil.example:8000'' is not a name this service answers to: it answers
+                  only to this machine''s loopback names, its --host and the names given with --allow-host,
+                  so that a page on another site cannot reach it through DNS rebinding. If this is the
+                  service''s own name, start it with --allow-host evil.example (or ONTIME_ALLOW_HOST,
+                  comma-separated).'
+      security:
+      - HTTPBearer: []
 components:
   schemas:
     AlertPage:

@@ -14,12 +14,22 @@ from fastapi.responses import JSONResponse
 from starlette.exceptions import HTTPException as StarletteHTTPException
 
 from service import __doc__ as service_doc
-from service.api import dashboard, health, history, missions, obstacles, robots, streams
+from service.api import (
+    dashboard,
+    health,
+    history,
+    metrics,
+    missions,
+    obstacles,
+    robots,
+    streams,
+)
 from service.clock import Clock
 from service.door import Door, document_access
 from service.errors import Invalid, Refused, ServiceError
 from service.lifespan import Services, start_services
 from service.limits import BodySizeLimit
+from service.metrics import HttpMetrics, Metrics
 from service.settings import Settings
 from service.util import jsonable
 from service.version import package_version
@@ -53,7 +63,9 @@ def create_app(
     @asynccontextmanager
     async def lifespan(app: FastAPI) -> AsyncIterator[None]:
         async with AsyncExitStack() as stack:
-            app.state.services = await start_services(settings, stack, sim, clock, backend)
+            app.state.services = await start_services(
+                settings, stack, sim, clock, backend, app.state.metrics
+            )
             yield
 
     app = FastAPI(
@@ -70,8 +82,12 @@ def create_app(
         lifespan=lifespan,
     )
     app.state.settings = settings
+    app.state.metrics = Metrics()  # this app's own registry: never the process's global one
     app.add_middleware(BodySizeLimit, max_bytes=settings.max_body_bytes)
-    app.add_middleware(Door, settings=settings)  # added last: the outermost, before all else
+    app.add_middleware(Door, settings=settings)  # before all else but the request's count
+    modules = (robots, missions, obstacles, history, health, metrics, streams, dashboard)
+    routes = [route for module in modules for route in module.router.routes]
+    app.add_middleware(HttpMetrics, metrics=app.state.metrics, routes=routes)
 
     @app.exception_handler(ServiceError)
     async def _service_error(request: Request, exc: ServiceError) -> JSONResponse:
@@ -98,7 +114,7 @@ def create_app(
     async def _invalid(request: Request, exc: Invalid) -> JSONResponse:
         return JSONResponse({"detail": jsonable(exc.errors)}, status_code=422)
 
-    for module in (robots, missions, obstacles, history, health, streams, dashboard):
+    for module in modules:
         app.include_router(module.router)
 
     def openapi() -> dict[str, Any]:

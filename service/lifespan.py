@@ -19,6 +19,7 @@ from service.door import DASHBOARD_PATH
 from service.fleet.core import Fleet, prune_periodically, sleep_ticks, traffic_ticks
 from service.hub import Hub, Subscription
 from service.messages import as_json_dict
+from service.metrics import Metrics
 from service.settings import Settings
 from service.store import Store
 from service.workers.backend import SimBackend, WorkerBackend
@@ -56,6 +57,7 @@ class Services:
     hub: Hub
     fleet: Fleet
     backend: WorkerBackend
+    metrics: Metrics = field(default_factory=Metrics)
     dashboard: Dashboard | None = None
     dashboard_port: int | None = None  # viser's own port, on loopback
     dashboard_tickets: Tickets = field(default_factory=Tickets)
@@ -71,11 +73,14 @@ async def start_services(
     sim: SimBackend = REAL_SIM,
     clock: Clock | None = None,
     backend: WorkerBackend | None = None,
+    metrics: Metrics | None = None,
 ) -> Services:
     """Start the store, the workers, the fleet, the dashboard; `stack` stops them.
 
     By default the robots run in worker processes on the wall clock; a test may pass its
-    own `clock` and `backend` (service.workers.inprocess)."""
+    own `clock` and `backend` (service.workers.inprocess). `metrics` is the app's own
+    (/metrics); the fleet feeds it and it reads the services at every scrape."""
+    metrics = metrics if metrics is not None else Metrics()
     loop = asyncio.get_running_loop()
     fab_map = sim.load_map(settings.map_name)
     world: Clock = clock if clock is not None else WorldClock.start(settings.speed)
@@ -93,13 +98,14 @@ async def start_services(
         backend = WorkerPool(
             settings.workers, lambda i: worker_config(settings, world, i), loop, sim
         )
-    fleet = Fleet(settings, world, store, hub, fab_map, backend)
+    fleet = Fleet(settings, world, store, hub, fab_map, backend, metrics)
     stack.callback(fleet.shutdown)  # runs before the store closes: its writes get flushed
     await asyncio.to_thread(backend.start, fleet)
     stack.callback(backend.stop)  # runs before the fleet's shutdown: no record comes after it
     await asyncio.to_thread(fleet.load)
 
-    services = Services(settings, world, store, hub, fleet, backend)
+    services = Services(settings, world, store, hub, fleet, backend, metrics)
+    stack.callback(metrics.watch(services))
     if settings.dashboard:
         _start_dashboard(services, stack, loop)
 

@@ -159,6 +159,8 @@ async def _stream(ws: WebSocket, topic: Topic, robot_id: str | None, snapshot: b
         return
     await ws.accept()
     state = StreamState.OPEN
+    clients = services.metrics.websocket_clients.labels(topic)
+    clients.inc()
     # Subscribe before taking the snapshot, in the same loop turn: nothing falls between.
     sub = hub.subscribe(topic, _for_robot(robot_id) if robot_id else None)
     first = snapshot_texts(services, robot_id) if snapshot else []
@@ -174,6 +176,7 @@ async def _stream(ws: WebSocket, topic: Topic, robot_id: str | None, snapshot: b
     except (WebSocketDisconnect, RuntimeError, OSError):
         pass
     finally:
+        clients.dec()
         hub.unsubscribe(topic, sub)
         if state is StreamState.OPEN:
             state = StreamState.CLOSED

@@ -10,6 +10,7 @@ from __future__ import annotations
 import asyncio
 import base64
 import logging
+import time
 from collections.abc import Sequence
 from datetime import datetime
 from typing import TYPE_CHECKING
@@ -31,6 +32,7 @@ from service.fleet.traffic import FleetTraffic
 from service.fleet.zonehistory import ZoneHistory
 from service.hub import Hub
 from service.messages import SnapshotMsg, TelemetryMessage
+from service.metrics import Metrics
 from service.schemas import (
     MAX_CURSOR_SEQ,
     Health,
@@ -80,8 +82,10 @@ class Fleet:
         hub: Hub,
         fab_map: FabMap,
         backend: WorkerBackend,
+        metrics: Metrics | None = None,
     ) -> None:
         self.settings = settings
+        self.metrics = metrics if metrics is not None else Metrics()
         self.clock = clock
         self.store = store
         self.hub = hub
@@ -103,6 +107,7 @@ class Fleet:
             live,
             self.zones,
             settings.forecast_samples,
+            self.metrics,
         )
         self.obstacles = Obstacles(clock, backend, publish, RobotParams(), fab_map)
         self.ingest = Ingest(
@@ -143,6 +148,14 @@ class Fleet:
         for r in self._robots.by_id.values():
             self.missions.maybe_start(r)
         self.missions.reschedule_due()
+
+    def traffic_tick(self) -> None:
+        """The traffic rules' tick (`FleetTraffic.tick`); one that decided is timed."""
+        before = self.traffic.view
+        began = time.perf_counter()
+        self.traffic.tick()
+        if self.traffic.view is not before:  # a decision makes a new view
+            self.metrics.traffic_decision.observe(time.perf_counter() - began)
 
     def shutdown(self) -> None:
         self.missions.shutdown()
@@ -362,7 +375,7 @@ async def traffic_ticks(fleet: Fleet, period_s: float) -> None:
     while True:
         await asyncio.sleep(period_s)
         try:
-            fleet.traffic.tick()
+            fleet.traffic_tick()
         except Exception:
             log.exception("The traffic decision failed.")
 

@@ -10,6 +10,7 @@ mission's start in draw k is when the mission ahead of it ended in draw k (or it
 from __future__ import annotations
 
 import math
+import time
 import zlib
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass
@@ -59,10 +60,17 @@ def progress_of(plan: MissionPlan, tel: TelemetrySample | None, tau_s: float) ->
 class Forecaster:
     """Forecasts on the fab's map with the obstacle model of the moment."""
 
-    def __init__(self, fab_map: FabMap, model: Callable[[], ObstacleModel], samples: int) -> None:
+    def __init__(
+        self,
+        fab_map: FabMap,
+        model: Callable[[], ObstacleModel],
+        samples: int,
+        timed: Callable[[float], None] | None = None,
+    ) -> None:
         self.fab_map = fab_map
         self._model = model
         self.samples = samples
+        self._timed = timed  # told the wall time of each mission's forecast (/metrics)
 
     def chain(self, free_world_s: float | np.ndarray, steps: Sequence[Step]) -> list[Forecast]:
         """The forecast of each step in turn, the robot free from `free_world_s` (one time,
@@ -71,6 +79,7 @@ class Forecaster:
         free = np.broadcast_to(np.asarray(free_world_s, dtype=float), (self.samples,))
         out = []
         for st in steps:
+            began = time.perf_counter()
             deadline_s = st.deadline_world_s - st.zero_world_s
             if st.progress is not None:
                 f = forecast(
@@ -95,6 +104,8 @@ class Forecaster:
                     samples=self.samples,
                     seed=seed_of(st.key),
                 )
+            if self._timed is not None:
+                self._timed(time.perf_counter() - began)
             free = st.zero_world_s + f.end_s
             out.append(f)
         return out

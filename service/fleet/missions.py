@@ -32,6 +32,7 @@ from service.fleet.timetable import Timetable
 from service.fleet.views import live_public, try_public
 from service.fleet.zonehistory import ZoneHistory
 from service.messages import MissionMsg
+from service.metrics import Metrics
 from service.schemas import (
     DispatchPublic,
     MissionCreate,
@@ -90,6 +91,7 @@ class MissionBook:
         live: dict[str, MissionState],
         zones: ZoneHistory,
         forecast_samples: int,
+        metrics: Metrics,
     ) -> None:
         self.clock = clock
         self.store = store
@@ -102,7 +104,10 @@ class MissionBook:
         self.zones = zones  # the obstacle model, learned from the completed missions
         self.idempotency: dict[str, tuple[str, str]] = {}  # key -> (body hash, mission id)
         self.timetable = Timetable(clock, live, robots, alerts, publish, self._publish)
-        forecaster = Forecaster(fab_map, lambda: zones.model, forecast_samples)
+        self.metrics = metrics
+        forecaster = Forecaster(
+            fab_map, lambda: zones.model, forecast_samples, metrics.forecast.observe
+        )
         self.chains = Chains(clock, live, robots, zones, self.timetable, forecaster)
         self.dispatcher = Dispatcher(clock, fab_map, robots, self.timetable, self.chains)
         self.reader = MissionReader(clock, store, live, self.chains)
@@ -117,6 +122,7 @@ class MissionBook:
         if status.ended:
             self.live.pop(m.id, None)
             self.alerts.forget(m.id)
+            self.metrics.missions.labels(status.value).inc()
         self._save(m)
         self._publish(m)
 
@@ -402,6 +408,7 @@ class MissionBook:
         rec.predicted_lateness_s = lateness_s
         rec.causes = m.causes.final(lateness_s)
         self._end(m, S.COMPLETED, t_s, lateness_s, None)
+        self.metrics.mission_lateness.observe(lateness_s)
         start = m.spec.start
         route = ((start.x, start.y), *((w.x, w.y) for w in m.spec.waypoints))
         self.zones.add(CompletedRoute(route, tuple(m.obstacle_events)))

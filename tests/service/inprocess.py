@@ -95,7 +95,7 @@ class InProcessService:
         """Move simulated time by `seconds`; the robots step, the fleet hears of it."""
         self.backend.advance(seconds)
         self.fleet.tick()
-        self.fleet.traffic.tick()  # the service's own traffic task, on the test's clock
+        self.fleet.traffic_tick()  # the service's own traffic task, on the test's clock
         self.settle()
 
     def until(self, done: Callable[[], bool], within_s: float, step_s: float = 0.5) -> float:

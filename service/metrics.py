@@ -1,0 +1,244 @@
+"""/metrics: the service's Prometheus metrics, in a registry of the app's own.
+
+What the fleet holds at any moment (margins, queues, the workers' counts, the store's
+queue) is read when Prometheus scrapes, by a collector over the live state: nothing is
+updated per telemetry record. What happens once (a mission ends, a forecast or a traffic
+decision is made, a request is answered) is counted or timed where it happens.
+"""
+
+from __future__ import annotations
+
+import time
+from collections.abc import Callable, Iterator, Sequence
+from typing import TYPE_CHECKING, Any
+
+from prometheus_client import (
+    CollectorRegistry,
+    Counter,
+    Gauge,
+    Histogram,
+    generate_latest,
+)
+from prometheus_client.core import CounterMetricFamily, GaugeMetricFamily, Metric
+from prometheus_client.exposition import CONTENT_TYPE_PLAIN_0_0_4
+from prometheus_client.registry import Collector
+from starlette.routing import BaseRoute, Match
+
+from service.fleet.status import ENDED
+
+if TYPE_CHECKING:
+    from service.lifespan import Services
+
+Scope = dict[str, Any]
+
+# The text exposition format in the version every Prometheus reads (the metric names are
+# plain ASCII: 1.0.0 would add nothing but a header older servers do not know).
+CONTENT_TYPE = CONTENT_TYPE_PLAIN_0_0_4
+STREAMS = ("telemetry", "alerts")  # the WebSocket streams, by their hub topic
+UNMATCHED = "unmatched"  # the route label of a request no route matches (a 404)
+# the method label: any other method a client makes up is "other", not a series of its own
+METHODS = frozenset({"GET", "HEAD", "POST", "PUT", "PATCH", "DELETE", "OPTIONS"})
+
+# [s] a mission's final lateness: the first bucket holds the missions on time
+LATENESS_BUCKETS = (0.0, 1.0, 5.0, 10.0, 30.0, 60.0, 120.0, 300.0, 600.0, 1800.0)
+# [s] wall: a forecast of 1000 draws takes about 15 ms, a traffic decision of 100 robots 40 ms
+COMPUTE_BUCKETS = (0.0005, 0.001, 0.0025, 0.005, 0.01, 0.025, 0.05, 0.1, 0.25, 0.5, 1.0, 2.5)
+HTTP_BUCKETS = (0.001, 0.0025, 0.005, 0.01, 0.025, 0.05, 0.1, 0.25, 0.5, 1.0, 2.5, 5.0, 10.0)
+
+
+class Metrics:
+    """The app's registry, and the instruments the fleet and the API feed as things happen.
+    Each app has its own: two apps in one process (the tests) never share a count."""
+
+    def __init__(self) -> None:
+        self.registry = CollectorRegistry()
+        r = self.registry
+        self.missions = Counter(
+            "ontime_missions",
+            "Missions ended, by outcome (completed, cancelled, failed, interrupted).",
+            ["outcome"],
+            registry=r,
+        )
+        for status in sorted(ENDED):
+            self.missions.labels(status.value)
+        self.mission_lateness = Histogram(
+            "ontime_mission_lateness_seconds",
+            "Final lateness of each completed mission, sim seconds (le=0: on time).",
+            buckets=LATENESS_BUCKETS,
+            registry=r,
+        )
+        self.forecast = Histogram(
+            "ontime_forecast_seconds",
+            "Wall time of one mission's forecast of lateness (--forecast-samples draws).",
+            buckets=COMPUTE_BUCKETS,
+            registry=r,
+        )
+        self.traffic_decision = Histogram(
+            "ontime_traffic_decision_seconds",
+            "Wall time of a traffic tick that decided the right of way for the whole fleet "
+            "(the relay of the robots' states to the workers included).",
+            buckets=COMPUTE_BUCKETS,
+            registry=r,
+        )
+        self.websocket_clients = Gauge(
+            "ontime_websocket_clients",
+            "WebSocket clients connected, per stream (the dashboard's own feed not counted).",
+            ["stream"],
+            registry=r,
+        )
+        for stream in STREAMS:
+            self.websocket_clients.labels(stream)
+        self.http_requests = Counter(
+            "ontime_http_requests",
+            "HTTP requests answered, by method, route template and status (refusals included).",
+            ["method", "route", "status"],
+            registry=r,
+        )
+        self.http_duration = Histogram(
+            "ontime_http_request_duration_seconds",
+            "Wall time from a request's arrival to the end of its answer, by method and route "
+            "template.",
+            ["method", "route"],
+            buckets=HTTP_BUCKETS,
+            registry=r,
+        )
+
+    def watch(self, services: Services) -> Callable[[], None]:
+        """Read the running service's state at every scrape; the call that stops it."""
+        collector = FleetCollector(services)
+        self.registry.register(collector)
+        return lambda: self.registry.unregister(collector)
+
+    def exposition(self) -> bytes:
+        """The text of a scrape. On the event loop: the fleet's state is read as it stands."""
+        return generate_latest(self.registry)
+
+
+class FleetCollector(Collector):
+    """The gauges and the workers' and store's counters, read from the live state."""
+
+    def __init__(self, services: Services) -> None:
+        self.services = services
+
+    def collect(self) -> Iterator[Metric]:
+        s = self.services
+        fleet = s.fleet
+        margin = GaugeMetricFamily(
+            "ontime_robot_margin_seconds",
+            "Compensable-delay margin of the robot's running mission, sim seconds (negative: "
+            "predicted late). Only robots that run a mission.",
+            labels=["robot_id"],
+        )
+        lateness = GaugeMetricFamily(
+            "ontime_robot_predicted_lateness_seconds",
+            "Predicted lateness of the robot's running mission, sim seconds. Only robots that "
+            "run a mission.",
+            labels=["robot_id"],
+        )
+        queued = GaugeMetricFamily(
+            "ontime_robot_queue_length",
+            "Missions queued behind the robot's running one.",
+            labels=["robot_id"],
+        )
+        for robot in fleet.robots_public():
+            if robot.margin_s is not None:
+                margin.add_metric([robot.id], robot.margin_s)
+            if robot.lateness_s is not None:
+                lateness.add_metric([robot.id], robot.lateness_s)
+        for rid, state in fleet.robots.items():
+            queued.add_metric([rid], len(state.queue))
+        yield GaugeMetricFamily("ontime_robots", "Robots in the fleet.", value=len(fleet.robots))
+        yield margin
+        yield lateness
+        yield queued
+
+        steps = CounterMetricFamily(
+            "ontime_worker_control_periods",
+            "Control periods stepped, per worker slot (its restarted processes included).",
+            labels=["worker"],
+        )
+        late = CounterMetricFamily(
+            "ontime_worker_control_periods_late",
+            "Control periods stepped more than one period late, per worker slot.",
+            labels=["worker"],
+        )
+        restarts = CounterMetricFamily(
+            "ontime_worker_restarts",
+            "Times the worker slot's process died and was restarted.",
+            labels=["worker"],
+        )
+        up = GaugeMetricFamily(
+            "ontime_worker_up",
+            "1 when the worker's process is alive and has reported since it (re)started.",
+            labels=["worker"],
+        )
+        for w in s.backend.status():
+            label = [str(w.index)]
+            steps.add_metric(label, w.earlier_steps + w.steps)
+            late.add_metric(label, w.earlier_late_steps + w.late_steps)
+            restarts.add_metric(label, w.restarts)
+            up.add_metric(label, 1.0 if w.ready else 0.0)
+        yield steps
+        yield late
+        yield restarts
+        yield up
+
+        yield GaugeMetricFamily(
+            "ontime_store_queue_depth",
+            "Jobs waiting for the history's writer thread.",
+            value=s.store.queued,
+        )
+        yield CounterMetricFamily(
+            "ontime_store_rows_written",
+            "Rows the history's writer inserted, updated or deleted.",
+            value=s.store.rows_written,
+        )
+
+
+def route_template(scope: Scope, routes: Sequence[BaseRoute]) -> str:
+    """The path template of the route that took (or would take) the request: the label of
+    /missions/{mission_id}, never the raw path, so that ids do not make new series."""
+    path = getattr(scope.get("route"), "path", None)  # set by the route that answered
+    if isinstance(path, str):
+        return path
+    # Refused before routing (by the door): the route that would have taken it.
+    partial = None
+    for route in routes:
+        match, _ = route.matches(scope)
+        if match is Match.FULL:
+            return str(getattr(route, "path", UNMATCHED))
+        if match is Match.PARTIAL and partial is None:  # the path, another method: a 405
+            partial = str(getattr(route, "path", UNMATCHED))
+    return partial or UNMATCHED
+
+
+class HttpMetrics:
+    """ASGI middleware, the outermost but one: counts and times every HTTP request by its
+    route template and status, the door's refusals included."""
+
+    def __init__(self, app: Any, metrics: Metrics, routes: Sequence[BaseRoute]) -> None:
+        self.app = app
+        self.metrics = metrics
+        self.routes = routes  # the app's routes, in the order they match
+
+    async def __call__(self, scope: Scope, receive: Any, send: Any) -> None:
+        if scope["type"] != "http":
+            await self.app(scope, receive, send)
+            return
+        began = time.perf_counter()
+        status = 500  # an app that never answers: the server answers 500 for it
+
+        async def send_status(message: dict[str, Any]) -> None:
+            nonlocal status
+            if message["type"] == "http.response.start":
+                status = int(message["status"])
+            await send(message)
+
+        try:
+            await self.app(scope, receive, send_status)
+        finally:
+            method = str(scope.get("method", "")).upper()
+            method = method if method in METHODS else "other"
+            route = route_template(scope, self.routes)
+            self.metrics.http_requests.labels(method, route, str(status)).inc()
+            self.metrics.http_duration.labels(method, route).observe(time.perf_counter() - began)

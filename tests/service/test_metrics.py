@@ -1,0 +1,220 @@
+"""/metrics: the Prometheus scrape after a mission, parsed by prometheus_client's own parser."""
+
+from __future__ import annotations
+
+import time
+from collections.abc import Callable, Iterator
+from pathlib import Path
+
+import pytest
+from prometheus_client.parser import text_string_to_metric_families
+from prometheus_client.samples import Sample
+
+from tests.service.conftest import Server, receive
+from tests.service.inprocess import InProcessService
+
+ROBOT = {"id": "amr-1", "pose": {"x": 0, "y": 0, "theta": 0}}
+MISSION = {"robot_id": "amr-1", "waypoints": [{"x": 5, "y": 0, "theta": 0, "duration_s": 30}]}
+BOUND_S = 60  # [s] a bound that stops a broken test, not a measurement
+
+
+@pytest.fixture
+def srv(tmp_path: Path) -> Iterator[InProcessService]:
+    server = InProcessService(tmp_path)
+    yield server
+    server.close()
+
+
+def scrape(srv: InProcessService) -> list[Sample]:
+    r = srv.http.get("/metrics")
+    assert r.status_code == 200, r.text
+    assert r.headers["content-type"].startswith("text/plain; version=0.0.4")
+    return [s for family in text_string_to_metric_families(r.text) for s in family.samples]
+
+
+def value(samples: list[Sample], name: str, **labels: str) -> float:
+    found = [s.value for s in samples if s.name == name and s.labels == labels]
+    assert len(found) == 1, f"{name}{labels}: {found}"
+    return found[0]
+
+
+def counters(samples: list[Sample]) -> dict[tuple[str, tuple[tuple[str, str], ...]], float]:
+    """Every sample of a counter or a histogram's running totals, by name and labels."""
+    grows = ("_total", "_count", "_sum", "_bucket")
+    return {
+        (s.name, tuple(sorted(s.labels.items()))): s.value
+        for s in samples
+        if s.name.endswith(grows) and not s.name.startswith("ontime_robot_")
+    }
+
+
+def test_a_mission_shows_in_the_scrape(srv: InProcessService) -> None:
+    assert srv.http.post("/robots", json=ROBOT).status_code == 201
+    made = srv.http.post("/missions", json=MISSION)
+    assert made.status_code == 201, made.text
+    mission_id = made.json()["id"]
+    srv.advance(1.0)
+    srv.until(lambda: srv.http.get("/robots/amr-1").json()["margin_s"] is not None, BOUND_S)
+
+    running = scrape(srv)
+    robot = srv.http.get("/robots/amr-1").json()  # no simulated time passes between the two
+    assert value(running, "ontime_robot_margin_seconds", robot_id="amr-1") == robot["margin_s"]
+    assert (
+        value(running, "ontime_robot_predicted_lateness_seconds", robot_id="amr-1")
+        == robot["lateness_s"]
+    )
+    assert value(running, "ontime_robot_queue_length", robot_id="amr-1") == 0
+    assert value(running, "ontime_robots") == 1
+    assert value(running, "ontime_missions_total", outcome="completed") == 0
+    assert value(running, "ontime_worker_control_periods_total", worker="0") > 0
+    assert value(running, "ontime_worker_up", worker="0") == 1
+    assert value(running, "ontime_forecast_seconds_count") >= 1
+    assert value(running, "ontime_traffic_decision_seconds_count") >= 1
+
+    srv.until(
+        lambda: srv.http.get(f"/missions/{mission_id}").json()["status"] == "completed", BOUND_S
+    )
+    done = scrape(srv)
+    assert value(done, "ontime_missions_total", outcome="completed") == 1
+    assert value(done, "ontime_missions_total", outcome="cancelled") == 0
+    assert value(done, "ontime_mission_lateness_seconds_count") == 1
+    lateness = srv.http.get(f"/missions/{mission_id}").json()["lateness_s"]
+    assert value(done, "ontime_mission_lateness_seconds_sum") == pytest.approx(lateness)
+    # an idle robot has no margin: its series is gone, not a stale value
+    assert not [s for s in done if s.name == "ontime_robot_margin_seconds"]
+    assert value(done, "ontime_store_rows_written_total") > 0
+    assert value(done, "ontime_store_queue_depth") >= 0
+    # the route's template, never the mission's id, and no label names a mission
+    assert (
+        value(
+            done,
+            "ontime_http_requests_total",
+            method="GET",
+            route="/missions/{mission_id}",
+            status="200",
+        )
+        >= 2
+    )
+    assert (
+        value(done, "ontime_http_requests_total", method="POST", route="/missions", status="201")
+        == 1
+    )
+    assert (
+        value(done, "ontime_http_request_duration_seconds_count", method="POST", route="/missions")
+        == 1
+    )
+    assert all("mission_id" not in s.labels for s in done)
+    assert all(mission_id not in s.labels.values() for s in done)
+
+    before = counters(running)
+    after = counters(done)
+    assert before.keys() <= after.keys()
+    shrunk = {k: (v, after[k]) for k, v in before.items() if after[k] < v}
+    assert not shrunk, shrunk
+
+
+def test_worker_counts_keep_growing_across_a_restart(srv: InProcessService) -> None:
+    assert srv.http.post("/robots", json=ROBOT).status_code == 201
+    assert srv.http.post("/missions", json=MISSION).status_code == 201  # an idle robot never steps
+    srv.advance(2.0)
+    first = scrape(srv)
+    steps = value(first, "ontime_worker_control_periods_total", worker="0")
+    assert steps > 0
+    srv.backend.kill(0)  # a fresh worker counts from zero: the slot's count does not
+    after = scrape(srv)
+    assert value(after, "ontime_worker_restarts_total", worker="0") == 1
+    assert value(after, "ontime_worker_control_periods_total", worker="0") >= steps
+    srv.advance(1.0)
+    later = scrape(srv)
+    assert value(later, "ontime_worker_control_periods_total", worker="0") > steps
+
+
+def test_unrouted_and_refused_requests_are_labelled_by_template(tmp_path: Path) -> None:
+    srv = InProcessService(tmp_path, token="s3cret", read_token="look")
+    try:
+        assert srv.http.get("/missions/m-nope").status_code == 401  # refused at the door
+        assert srv.http.get("/no/such/path/42").status_code == 401
+        reader = {"Authorization": "Bearer look"}
+        assert srv.http.get("/no/such/path/42", headers=reader).status_code == 404
+        r = srv.http.get("/metrics", headers=reader)
+        assert r.status_code == 200
+        samples = [s for f in text_string_to_metric_families(r.text) for s in f.samples]
+        total = "ontime_http_requests_total"
+        assert value(samples, total, method="GET", route="/missions/{mission_id}",
+                     status="401") == 1  # fmt: skip
+        assert value(samples, total, method="GET", route="unmatched", status="401") == 1
+        assert value(samples, total, method="GET", route="unmatched", status="404") == 1
+        assert all("42" not in s.labels.get("route", "") for s in samples)
+    finally:
+        srv.close()
+
+
+def test_metrics_are_behind_the_token_rule(tmp_path: Path) -> None:
+    srv = InProcessService(tmp_path, token="s3cret", read_token="look")
+    try:
+        refused = srv.http.get("/metrics")
+        assert refused.status_code == 401
+        assert refused.headers["www-authenticate"] == "Bearer"
+        assert (
+            srv.http.get("/metrics", headers={"Authorization": "Bearer wrong"}).status_code == 401
+        )
+        for token in ("look", "s3cret"):
+            r = srv.http.get("/metrics", headers={"Authorization": f"Bearer {token}"})
+            assert r.status_code == 200 and "ontime_robots " in r.text
+    finally:
+        srv.close()
+
+
+def test_without_a_token_a_foreign_host_gets_421(srv: InProcessService) -> None:
+    assert srv.http.get("/metrics").status_code == 200
+    r = srv.http.get("/metrics", headers={"Host": "evil.example:8000"})
+    assert r.status_code == 421
+
+
+def test_two_apps_in_one_process_count_apart(tmp_path: Path) -> None:
+    (tmp_path / "a").mkdir()
+    (tmp_path / "b").mkdir()
+    a = InProcessService(tmp_path / "a")
+    b = InProcessService(tmp_path / "b")
+    try:
+        assert a.http.post("/robots", json=ROBOT).status_code == 201
+        assert value(scrape(a), "ontime_robots") == 1
+        in_b = scrape(b)
+        assert value(in_b, "ontime_robots") == 0
+        posted = [s for s in in_b if s.name == "ontime_http_requests_total"
+                  and s.labels.get("method") == "POST"]  # fmt: skip
+        assert posted == []
+    finally:
+        a.close()
+        b.close()
+
+
+def _clients(srv: Server, stream: str) -> float:
+    r = srv.http.get("/metrics")
+    assert r.status_code == 200
+    samples = [s for f in text_string_to_metric_families(r.text) for s in f.samples]
+    return value(samples, "ontime_websocket_clients", stream=stream)
+
+
+def _until(done: Callable[[], bool]) -> None:
+    deadline = time.monotonic() + BOUND_S
+    while not done():
+        assert time.monotonic() < deadline, "never came"
+        time.sleep(0.01)  # a server in another thread: there is no clock to drive
+
+
+def test_websocket_clients_per_stream(make_server: Callable[..., Server]) -> None:
+    srv = make_server(workers=1)
+    assert _clients(srv, "telemetry") == 0
+    ws = srv.ws("/ws/telemetry")
+    try:
+        assert receive(ws)["type"] == "snapshot"  # accepted and counted by now
+        assert _clients(srv, "telemetry") == 1
+        assert _clients(srv, "alerts") == 0
+        alerts = srv.ws("/ws/alerts")
+        _until(lambda: _clients(srv, "alerts") == 1)
+        alerts.close()
+        _until(lambda: _clients(srv, "alerts") == 0)
+    finally:
+        ws.close()
+    _until(lambda: _clients(srv, "telemetry") == 0)
