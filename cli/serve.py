@@ -95,6 +95,14 @@ def add_parser(sub: Any) -> None:
     p.add_argument(
         "--log-level", default="info", choices=["critical", "error", "warning", "info", "debug"]
     )
+    p.add_argument(
+        "--log-format",
+        default="text",
+        choices=["text", "json"],
+        help="text: readable lines (default); json: one JSON object per line (time, level, "
+        "logger, message, and robot_id, mission_id, request_id where they apply), uvicorn's "
+        "access log included",
+    )
     p.set_defaults(handler=run)
 
 
@@ -103,6 +111,7 @@ def run(args: argparse.Namespace, extend_app: Callable[[FastAPI], None] | None =
     import uvicorn
 
     from service.app import begin_shutdown, create_app
+    from service.logs import TEXT_FORMAT, configure_json_logging
     from service.server import Server, stop_signals_end_cleanly
     from service.settings import SettingsError, build_settings
     from service.store import DatabaseUnusable, check_database
@@ -128,9 +137,12 @@ def run(args: argparse.Namespace, extend_app: Callable[[FastAPI], None] | None =
     except (SettingsError, DatabaseUnusable) as exc:
         print(f"ontime serve: {exc}", file=sys.stderr)
         return 2
-    logging.basicConfig(
-        level=args.log_level.upper(), format="%(asctime)s %(levelname)s %(name)s: %(message)s"
-    )
+    log_config: dict[str, Any] | None = uvicorn.config.LOGGING_CONFIG
+    if args.log_format == "json":
+        configure_json_logging(args.log_level)
+        log_config = None  # uvicorn's loggers go through the root's JSON handler
+    else:
+        logging.basicConfig(level=args.log_level.upper(), format=TEXT_FORMAT)
     app = create_app(settings)
     if extend_app is not None:
         extend_app(app)
@@ -139,6 +151,7 @@ def run(args: argparse.Namespace, extend_app: Callable[[FastAPI], None] | None =
         host=settings.host,
         port=settings.port,
         log_level=args.log_level,
+        log_config=log_config,
         lifespan="on",
         timeout_graceful_shutdown=5,
         ws_ping_interval=20,

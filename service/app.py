@@ -29,6 +29,7 @@ from service.door import Door, document_access
 from service.errors import Invalid, Refused, ServiceError
 from service.lifespan import Services, start_services
 from service.limits import BodySizeLimit
+from service.logs import RequestId
 from service.metrics import HttpMetrics, Metrics
 from service.settings import Settings
 from service.util import jsonable
@@ -88,6 +89,7 @@ def create_app(
     modules = (robots, missions, obstacles, history, health, metrics, streams, dashboard)
     routes = [route for module in modules for route in module.router.routes]
     app.add_middleware(HttpMetrics, metrics=app.state.metrics, routes=routes)
+    app.add_middleware(RequestId)  # the outermost: every answer and log line has its id
 
     @app.exception_handler(ServiceError)
     async def _service_error(request: Request, exc: ServiceError) -> JSONResponse:

@@ -79,7 +79,13 @@ class Ingest:
             try:
                 self._on_record(rec)
             except Exception:
-                log.exception("Could not handle the worker record %s.", type(rec).__name__)
+                robot_id = getattr(rec, "robot_id", None)
+                log.exception(
+                    "Could not handle the worker record %s of robot %s.",
+                    type(rec).__name__,
+                    robot_id,
+                    extra={"robot_id": robot_id},
+                )
 
     def _on_record(self, rec: Record) -> None:
         robot_id = getattr(rec, "robot_id", None)

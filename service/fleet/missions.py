@@ -119,6 +119,13 @@ class MissionBook:
         check_transition(m.status, status)
         m.record.status = status
         m.starting = False
+        log.info(
+            "Mission %s on robot %s: %s.",
+            m.id,
+            m.robot_id,
+            status.value,
+            extra={"robot_id": m.robot_id, "mission_id": m.id, "status": status.value},
+        )
         if status.ended:
             self.live.pop(m.id, None)
             self.alerts.forget(m.id)
@@ -163,7 +170,8 @@ class MissionBook:
         process left queued or running ends interrupted."""
         noticed = iso_from_unix(self.clock.unix_now())
         for mid in missions_db.repair_unshowable(conn, noticed):
-            log.warning("Mission %r had times that cannot be shown: marked failed.", mid)
+            log.warning("Mission %r had times that cannot be shown: marked failed.", mid,
+                        extra={"mission_id": mid})  # fmt: skip
         for record in missions_db.unfinished(conn):
             interrupt(record, noticed)
             missions_db.update(conn, record)
@@ -263,6 +271,8 @@ class MissionBook:
         )
         self.live[mid] = m
         r.queue.append(mid)
+        log.info("Mission %s on robot %s: queued.", mid, r.id,
+                 extra={"robot_id": r.id, "mission_id": mid, "status": Q.value})  # fmt: skip
         if idempotency_key is not None:
             self.idempotency[idempotency_key] = (raw_hash, mid)
         self.reschedule(r, publish=False)

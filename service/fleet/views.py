@@ -56,7 +56,8 @@ def try_public(m: MissionRecord, legs: list[LegRecord]) -> MissionPublic | None:
     try:
         return mission_public(m, legs)
     except Exception:
-        log.warning("Mission %r cannot be shown; it was left out.", m.id, exc_info=True)
+        log.warning("Mission %r cannot be shown; it was left out.", m.id, exc_info=True,
+                    extra={"robot_id": m.robot_id, "mission_id": m.id})  # fmt: skip
         return None
 
 
@@ -66,7 +67,8 @@ def try_detail(
     try:
         return mission_detail(m, legs, events)
     except Exception:
-        log.warning("Mission %r cannot be shown; it was left out.", m.id, exc_info=True)
+        log.warning("Mission %r cannot be shown; it was left out.", m.id, exc_info=True,
+                    extra={"robot_id": m.robot_id, "mission_id": m.id})  # fmt: skip
         return None
 
 

@@ -288,6 +288,7 @@ class WorkerPool:
             w.pid,
             exitcode,
             new.pid,
+            extra={"worker": w.index, "robots": list(self._placement.robots_on(w.index))},
         )
         if self._sink is not None:
             self._sink.on_worker_restarted(
