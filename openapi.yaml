@@ -33,6 +33,18 @@ paths:
               example:
                 detail: 'This request needs the header ''Authorization: Bearer <token>'' with ONTIME_TOKEN
                   or ONTIME_READ_TOKEN (a browser opens /dashboard/?token=<token> once).'
+        '421':
+          description: The Host header is not a name this service answers to (see --allow-host).
+          content:
+            application/json:
+              schema:
+                $ref: '#/components/schemas/Problem'
+              example:
+                detail: 'Host ''evil.example:8000'' is not a name this service answers to: it answers
+                  only to this machine''s loopback names, its --host and the names given with --allow-host,
+                  so that a page on another site cannot reach it through DNS rebinding. If this is the
+                  service''s own name, start it with --allow-host evil.example (or ONTIME_ALLOW_HOST,
+                  comma-separated).'
       security:
       - HTTPBearer: []
     post:
@@ -95,6 +107,18 @@ paths:
               example:
                 detail: 'This write needs the header ''Content-Type: application/json'' (got ''application/x-www-form-urlencoded'');
                   send ''{}'' when there is nothing in the body.'
+        '421':
+          description: The Host header is not a name this service answers to (see --allow-host).
+          content:
+            application/json:
+              schema:
+                $ref: '#/components/schemas/Problem'
+              example:
+                detail: 'Host ''evil.example:8000'' is not a name this service answers to: it answers
+                  only to this machine''s loopback names, its --host and the names given with --allow-host,
+                  so that a page on another site cannot reach it through DNS rebinding. If this is the
+                  service''s own name, start it with --allow-host evil.example (or ONTIME_ALLOW_HOST,
+                  comma-separated).'
         '422':
           description: A field is invalid; each error names it in `loc` and says why in `msg`.
           content:
@@ -155,6 +179,18 @@ paths:
                 detail: There is no robot 'amr-9'.
               schema:
                 $ref: '#/components/schemas/Problem'
+        '421':
+          description: The Host header is not a name this service answers to (see --allow-host).
+          content:
+            application/json:
+              schema:
+                $ref: '#/components/schemas/Problem'
+              example:
+                detail: 'Host ''evil.example:8000'' is not a name this service answers to: it answers
+                  only to this machine''s loopback names, its --host and the names given with --allow-host,
+                  so that a page on another site cannot reach it through DNS rebinding. If this is the
+                  service''s own name, start it with --allow-host evil.example (or ONTIME_ALLOW_HOST,
+                  comma-separated).'
         '422':
           description: Validation Error
           content:
@@ -218,6 +254,18 @@ paths:
                   missions before removing it.'
               schema:
                 $ref: '#/components/schemas/Problem'
+        '421':
+          description: The Host header is not a name this service answers to (see --allow-host).
+          content:
+            application/json:
+              schema:
+                $ref: '#/components/schemas/Problem'
+              example:
+                detail: 'Host ''evil.example:8000'' is not a name this service answers to: it answers
+                  only to this machine''s loopback names, its --host and the names given with --allow-host,
+                  so that a page on another site cannot reach it through DNS rebinding. If this is the
+                  service''s own name, start it with --allow-host evil.example (or ONTIME_ALLOW_HOST,
+                  comma-separated).'
         '422':
           description: Validation Error
           content:
@@ -337,6 +385,18 @@ paths:
               example:
                 detail: 'This write needs the header ''Content-Type: application/json'' (got ''application/x-www-form-urlencoded'');
                   send ''{}'' when there is nothing in the body.'
+        '421':
+          description: The Host header is not a name this service answers to (see --allow-host).
+          content:
+            application/json:
+              schema:
+                $ref: '#/components/schemas/Problem'
+              example:
+                detail: 'Host ''evil.example:8000'' is not a name this service answers to: it answers
+                  only to this machine''s loopback names, its --host and the names given with --allow-host,
+                  so that a page on another site cannot reach it through DNS rebinding. If this is the
+                  service''s own name, start it with --allow-host evil.example (or ONTIME_ALLOW_HOST,
+                  comma-separated).'
         '422':
           description: A field is invalid; each error names it in `loc` and says why in `msg`.
           content:
@@ -445,6 +505,18 @@ paths:
               example:
                 detail: 'This request needs the header ''Authorization: Bearer <token>'' with ONTIME_TOKEN
                   or ONTIME_READ_TOKEN (a browser opens /dashboard/?token=<token> once).'
+        '421':
+          description: The Host header is not a name this service answers to (see --allow-host).
+          content:
+            application/json:
+              schema:
+                $ref: '#/components/schemas/Problem'
+              example:
+                detail: 'Host ''evil.example:8000'' is not a name this service answers to: it answers
+                  only to this machine''s loopback names, its --host and the names given with --allow-host,
+                  so that a page on another site cannot reach it through DNS rebinding. If this is the
+                  service''s own name, start it with --allow-host evil.example (or ONTIME_ALLOW_HOST,
+                  comma-separated).'
         '422':
           description: A field is invalid; each error names it in `loc` and says why in `msg`.
           content:
@@ -518,6 +590,18 @@ paths:
                   log has the details.
               schema:
                 $ref: '#/components/schemas/Problem'
+        '421':
+          description: The Host header is not a name this service answers to (see --allow-host).
+          content:
+            application/json:
+              schema:
+                $ref: '#/components/schemas/Problem'
+              example:
+                detail: 'Host ''evil.example:8000'' is not a name this service answers to: it answers
+                  only to this machine''s loopback names, its --host and the names given with --allow-host,
+                  so that a page on another site cannot reach it through DNS rebinding. If this is the
+                  service''s own name, start it with --allow-host evil.example (or ONTIME_ALLOW_HOST,
+                  comma-separated).'
         '422':
           description: Validation Error
           content:
@@ -577,6 +661,18 @@ paths:
                 detail: There is no mission 'm-000000000000'.
               schema:
                 $ref: '#/components/schemas/Problem'
+        '421':
+          description: The Host header is not a name this service answers to (see --allow-host).
+          content:
+            application/json:
+              schema:
+                $ref: '#/components/schemas/Problem'
+              example:
+                detail: 'Host ''evil.example:8000'' is not a name this service answers to: it answers
+                  only to this machine''s loopback names, its --host and the names given with --allow-host,
+                  so that a page on another site cannot reach it through DNS rebinding. If this is the
+                  service''s own name, start it with --allow-host evil.example (or ONTIME_ALLOW_HOST,
+                  comma-separated).'
         '422':
           description: Validation Error
           content:
@@ -655,6 +751,18 @@ paths:
               example:
                 detail: 'This write needs the header ''Content-Type: application/json'' (got ''application/x-www-form-urlencoded'');
                   send ''{}'' when there is nothing in the body.'
+        '421':
+          description: The Host header is not a name this service answers to (see --allow-host).
+          content:
+            application/json:
+              schema:
+                $ref: '#/components/schemas/Problem'
+              example:
+                detail: 'Host ''evil.example:8000'' is not a name this service answers to: it answers
+                  only to this machine''s loopback names, its --host and the names given with --allow-host,
+                  so that a page on another site cannot reach it through DNS rebinding. If this is the
+                  service''s own name, start it with --allow-host evil.example (or ONTIME_ALLOW_HOST,
+                  comma-separated).'
         '422':
           description: Validation Error
           content:
@@ -686,6 +794,18 @@ paths:
               example:
                 detail: 'This request needs the header ''Authorization: Bearer <token>'' with ONTIME_TOKEN
                   or ONTIME_READ_TOKEN (a browser opens /dashboard/?token=<token> once).'
+        '421':
+          description: The Host header is not a name this service answers to (see --allow-host).
+          content:
+            application/json:
+              schema:
+                $ref: '#/components/schemas/Problem'
+              example:
+                detail: 'Host ''evil.example:8000'' is not a name this service answers to: it answers
+                  only to this machine''s loopback names, its --host and the names given with --allow-host,
+                  so that a page on another site cannot reach it through DNS rebinding. If this is the
+                  service''s own name, start it with --allow-host evil.example (or ONTIME_ALLOW_HOST,
+                  comma-separated).'
       security:
       - HTTPBearer: []
     post:
@@ -748,6 +868,18 @@ paths:
               example:
                 detail: 'This write needs the header ''Content-Type: application/json'' (got ''application/x-www-form-urlencoded'');
                   send ''{}'' when there is nothing in the body.'
+        '421':
+          description: The Host header is not a name this service answers to (see --allow-host).
+          content:
+            application/json:
+              schema:
+                $ref: '#/components/schemas/Problem'
+              example:
+                detail: 'Host ''evil.example:8000'' is not a name this service answers to: it answers
+                  only to this machine''s loopback names, its --host and the names given with --allow-host,
+                  so that a page on another site cannot reach it through DNS rebinding. If this is the
+                  service''s own name, start it with --allow-host evil.example (or ONTIME_ALLOW_HOST,
+                  comma-separated).'
         '422':
           description: A field is invalid; each error names it in `loc` and says why in `msg`.
           content:
@@ -815,6 +947,18 @@ paths:
                 detail: There is no obstacle 'o-1a2b3c4d'.
               schema:
                 $ref: '#/components/schemas/Problem'
+        '421':
+          description: The Host header is not a name this service answers to (see --allow-host).
+          content:
+            application/json:
+              schema:
+                $ref: '#/components/schemas/Problem'
+              example:
+                detail: 'Host ''evil.example:8000'' is not a name this service answers to: it answers
+                  only to this machine''s loopback names, its --host and the names given with --allow-host,
+                  so that a page on another site cannot reach it through DNS rebinding. If this is the
+                  service''s own name, start it with --allow-host evil.example (or ONTIME_ALLOW_HOST,
+                  comma-separated).'
         '422':
           description: Validation Error
           content:
@@ -890,6 +1034,18 @@ paths:
               example:
                 detail: 'This request needs the header ''Authorization: Bearer <token>'' with ONTIME_TOKEN
                   or ONTIME_READ_TOKEN (a browser opens /dashboard/?token=<token> once).'
+        '421':
+          description: The Host header is not a name this service answers to (see --allow-host).
+          content:
+            application/json:
+              schema:
+                $ref: '#/components/schemas/Problem'
+              example:
+                detail: 'Host ''evil.example:8000'' is not a name this service answers to: it answers
+                  only to this machine''s loopback names, its --host and the names given with --allow-host,
+                  so that a page on another site cannot reach it through DNS rebinding. If this is the
+                  service''s own name, start it with --allow-host evil.example (or ONTIME_ALLOW_HOST,
+                  comma-separated).'
         '422':
           description: A field is invalid; each error names it in `loc` and says why in `msg`.
           content:
@@ -948,6 +1104,18 @@ paths:
               example:
                 detail: 'This request needs the header ''Authorization: Bearer <token>'' with ONTIME_TOKEN
                   or ONTIME_READ_TOKEN (a browser opens /dashboard/?token=<token> once).'
+        '421':
+          description: The Host header is not a name this service answers to (see --allow-host).
+          content:
+            application/json:
+              schema:
+                $ref: '#/components/schemas/Problem'
+              example:
+                detail: 'Host ''evil.example:8000'' is not a name this service answers to: it answers
+                  only to this machine''s loopback names, its --host and the names given with --allow-host,
+                  so that a page on another site cannot reach it through DNS rebinding. If this is the
+                  service''s own name, start it with --allow-host evil.example (or ONTIME_ALLOW_HOST,
+                  comma-separated).'
         '422':
           description: A field is invalid; each error names it in `loc` and says why in `msg`.
           content:
@@ -1071,6 +1239,18 @@ paths:
               example:
                 detail: 'This request needs the header ''Authorization: Bearer <token>'' with ONTIME_TOKEN
                   or ONTIME_READ_TOKEN (a browser opens /dashboard/?token=<token> once).'
+        '421':
+          description: The Host header is not a name this service answers to (see --allow-host).
+          content:
+            application/json:
+              schema:
+                $ref: '#/components/schemas/Problem'
+              example:
+                detail: 'Host ''evil.example:8000'' is not a name this service answers to: it answers
+                  only to this machine''s loopback names, its --host and the names given with --allow-host,
+                  so that a page on another site cannot reach it through DNS rebinding. If this is the
+                  service''s own name, start it with --allow-host evil.example (or ONTIME_ALLOW_HOST,
+                  comma-separated).'
         '422':
           description: A field is invalid; each error names it in `loc` and says why in `msg`.
           content:
@@ -1103,6 +1283,78 @@ paths:
             application/json:
               schema:
                 $ref: '#/components/schemas/Health'
+  /readyz:
+    get:
+      tags:
+      - health
+      summary: 'Readiness: 200 when the store and every worker are up, 503 with the reasons'
+      operationId: readyz
+      responses:
+        '200':
+          description: Successful Response
+          content:
+            application/json:
+              schema:
+                $ref: '#/components/schemas/Readiness'
+        '503':
+          description: 'Not ready: the service is stopping, the store''s writer is down, or a worker is
+            starting or being restarted (`reasons` says which).'
+          content:
+            application/json:
+              schema:
+                $ref: '#/components/schemas/Readiness'
+  /metrics:
+    get:
+      tags:
+      - metrics
+      summary: 'Prometheus metrics: margins, lateness, missions, workers, store, streams, HTTP'
+      operationId: metrics
+      responses:
+        '200':
+          description: 'The Prometheus text exposition format (README: Metrics lists every name). Read
+            with ONTIME_TOKEN or ONTIME_READ_TOKEN when a token is set.'
+          content:
+            text/plain:
+              schema:
+                type: string
+              example: '# HELP ontime_robot_margin_seconds Compensable-delay margin of the robot''s running
+                mission, sim seconds (negative: predicted late). Only robots that run a mission.
+
+                # TYPE ontime_robot_margin_seconds gauge
+
+                ontime_robot_margin_seconds{robot_id="amr-1"} 12.5
+
+                # HELP ontime_missions_total Missions ended, by outcome (completed, cancelled, failed,
+                interrupted).
+
+                # TYPE ontime_missions_total counter
+
+                ontime_missions_total{outcome="completed"} 3.0
+
+                '
+        '401':
+          description: ONTIME_TOKEN is set and the request has no valid bearer token.
+          content:
+            application/json:
+              schema:
+                $ref: '#/components/schemas/Problem'
+              example:
+                detail: 'This request needs the header ''Authorization: Bearer <token>'' with ONTIME_TOKEN
+                  or ONTIME_READ_TOKEN (a browser opens /dashboard/?token=<token> once).'
+        '421':
+          description: The Host header is not a name this service answers to (see --allow-host).
+          content:
+            application/json:
+              schema:
+                $ref: '#/components/schemas/Problem'
+              example:
+                detail: 'Host ''evil.example:8000'' is not a name this service answers to: it answers
+                  only to this machine''s loopback names, its --host and the names given with --allow-host,
+                  so that a page on another site cannot reach it through DNS rebinding. If this is the
+                  service''s own name, start it with --allow-host evil.example (or ONTIME_ALLOW_HOST,
+                  comma-separated).'
+      security:
+      - HTTPBearer: []
 components:
   schemas:
     AlertPage:
@@ -3064,6 +3316,56 @@ components:
       description: 'The body of a 4xx other than 422: one sentence saying what is wrong.'
       examples:
       - detail: There is no robot 'amr-9'.
+    Readiness:
+      properties:
+        status:
+          type: string
+          enum:
+          - ready
+          - not_ready
+          title: Status
+        reasons:
+          items:
+            type: string
+          type: array
+          title: Reasons
+          description: why it is not ready, one sentence each; empty if it is
+        store:
+          type: boolean
+          title: Store
+          description: the history's writer thread runs
+        workers_ready:
+          type: integer
+          title: Workers Ready
+          description: worker processes up and running their robots
+        workers:
+          type: integer
+          title: Workers
+          description: worker processes the service runs
+      type: object
+      required:
+      - status
+      - reasons
+      - store
+      - workers_ready
+      - workers
+      title: Readiness
+      description: 'Whether the service can take work now: the store''s writer runs and every worker is
+
+        up (alive and heard from since it last started), and the service is not stopping.'
+      examples:
+      - reasons: []
+        status: ready
+        store: true
+        workers: 2
+        workers_ready: 2
+      - reasons:
+        - 'Worker 1 was restarted and has not reported yet (its robots are being restored from their checkpoints):
+          ask again in a moment.'
+        status: not_ready
+        store: true
+        workers: 2
+        workers_ready: 1
     RobotCreate:
       properties:
         id:
@@ -3533,6 +3835,6 @@ components:
   securitySchemes:
     HTTPBearer:
       type: http
-      description: 'With ONTIME_TOKEN set, every route but /healthz needs a token: ONTIME_TOKEN, or ONTIME_READ_TOKEN
-        for the reads and the streams.'
+      description: 'With ONTIME_TOKEN set, every route but /healthz and /readyz needs a token: ONTIME_TOKEN,
+        or ONTIME_READ_TOKEN for the reads and the streams.'
       scheme: bearer

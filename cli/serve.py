@@ -23,12 +23,14 @@ def add_parser(sub: Any) -> None:
         description=(
             "Run the REST and WebSocket API, the robot workers and the dashboard (at "
             "/dashboard/ on the API's port). With ONTIME_TOKEN set in the environment, every "
-            "route but /healthz needs 'Authorization: Bearer <token>' (ONTIME_READ_TOKEN, "
-            "if set, opens the reads and the streams only); a browser opens "
+            "route but /healthz and /readyz needs 'Authorization: Bearer <token>' "
+            "(ONTIME_READ_TOKEN, if set, opens the reads and the streams only); a browser opens "
             "/dashboard/?token=<token> once. A --host other than loopback is refused without "
             "ONTIME_TOKEN. Writes and WebSocket upgrades from another site's Origin get 403 "
             "unless that origin is given with --allow-origin (or ONTIME_ALLOW_ORIGIN, "
-            "comma-separated)."
+            "comma-separated). Without ONTIME_TOKEN, a request whose Host is not a loopback "
+            "name, --host or one given with --allow-host (or ONTIME_ALLOW_HOST) gets 421: no "
+            "page on another site reaches the service through DNS rebinding."
         ),
     )
     p.add_argument("--host", default="127.0.0.1", help="address to bind (default 127.0.0.1)")
@@ -47,6 +49,14 @@ def add_parser(sub: Any) -> None:
         metavar="ORIGIN",
         help="another site allowed to write and open streams, as https://mes.example:8443 "
         "(repeatable)",
+    )
+    p.add_argument(
+        "--allow-host",
+        action="append",
+        default=[],
+        metavar="NAME",
+        help="a name besides loopback and --host that the service answers to, as "
+        "ontime.fab.example (repeatable; with ONTIME_TOKEN set, giving one pins the names)",
     )
     p.add_argument("--db", default="ontime.db", help="SQLite history file (default ontime.db)")
     p.add_argument(
@@ -92,6 +102,14 @@ def add_parser(sub: Any) -> None:
     p.add_argument(
         "--log-level", default="info", choices=["critical", "error", "warning", "info", "debug"]
     )
+    p.add_argument(
+        "--log-format",
+        default="text",
+        choices=["text", "json"],
+        help="text: readable lines (default); json: one JSON object per line (time, level, "
+        "logger, message, and robot_id, mission_id, request_id where they apply), uvicorn's "
+        "access log included",
+    )
     p.set_defaults(handler=run)
 
 
@@ -100,6 +118,7 @@ def run(args: argparse.Namespace, extend_app: Callable[[FastAPI], None] | None =
     import uvicorn
 
     from service.app import begin_shutdown, create_app
+    from service.logs import TEXT_FORMAT, configure_json_logging
     from service.server import Server, stop_signals_end_cleanly
     from service.settings import SettingsError, build_settings
     from service.store import DatabaseUnusable, check_database
@@ -117,6 +136,7 @@ def run(args: argparse.Namespace, extend_app: Callable[[FastAPI], None] | None =
             dashboard=not args.no_dashboard,
             workers=args.workers,
             allow_origins=args.allow_origin,
+            allow_hosts=args.allow_host,
             history_days=args.history_days,
             forecast_samples=args.forecast_samples,
             stuck_after_s=args.stuck_after_s,
@@ -125,9 +145,12 @@ def run(args: argparse.Namespace, extend_app: Callable[[FastAPI], None] | None =
     except (SettingsError, DatabaseUnusable) as exc:
         print(f"ontime serve: {exc}", file=sys.stderr)
         return 2
-    logging.basicConfig(
-        level=args.log_level.upper(), format="%(asctime)s %(levelname)s %(name)s: %(message)s"
-    )
+    log_config: dict[str, Any] | None = uvicorn.config.LOGGING_CONFIG
+    if args.log_format == "json":
+        configure_json_logging(args.log_level)
+        log_config = None  # uvicorn's loggers go through the root's JSON handler
+    else:
+        logging.basicConfig(level=args.log_level.upper(), format=TEXT_FORMAT)
     app = create_app(settings)
     if extend_app is not None:
         extend_app(app)
@@ -136,6 +159,7 @@ def run(args: argparse.Namespace, extend_app: Callable[[FastAPI], None] | None =
         host=settings.host,
         port=settings.port,
         log_level=args.log_level,
+        log_config=log_config,
         lifespan="on",
         timeout_graceful_shutdown=5,
         ws_ping_interval=20,

@@ -10,6 +10,7 @@ from __future__ import annotations
 import asyncio
 import base64
 import logging
+import time
 from collections.abc import Sequence
 from datetime import datetime
 from typing import TYPE_CHECKING
@@ -32,6 +33,7 @@ from service.fleet.traffic import FleetTraffic
 from service.fleet.zonehistory import ZoneHistory
 from service.hub import Hub
 from service.messages import AlertMsg, SnapshotMsg, TelemetryMessage
+from service.metrics import Metrics
 from service.schemas import (
     MAX_CURSOR_SEQ,
     Health,
@@ -81,8 +83,10 @@ class Fleet:
         hub: Hub,
         fab_map: FabMap,
         backend: WorkerBackend,
+        metrics: Metrics | None = None,
     ) -> None:
         self.settings = settings
+        self.metrics = metrics if metrics is not None else Metrics()
         self.clock = clock
         self.store = store
         self.hub = hub
@@ -104,6 +108,7 @@ class Fleet:
             live,
             self.zones,
             settings.forecast_samples,
+            self.metrics,
         )
         self.obstacles = Obstacles(clock, backend, publish, RobotParams(), fab_map)
         self.ingest = Ingest(
@@ -171,6 +176,14 @@ class Fleet:
             if alert is not None:
                 out.append(alert)
         return out
+
+    def traffic_tick(self) -> None:
+        """The traffic rules' tick (`FleetTraffic.tick`); one that decided is timed."""
+        before = self.traffic.view
+        began = time.perf_counter()
+        self.traffic.tick()
+        if self.traffic.view is not before:  # a decision makes a new view
+            self.metrics.traffic_decision.observe(time.perf_counter() - began)
 
     def shutdown(self) -> None:
         self.missions.shutdown()
@@ -397,7 +410,7 @@ async def traffic_ticks(fleet: Fleet, period_s: float) -> None:
     while True:
         await asyncio.sleep(period_s)
         try:
-            fleet.traffic.tick()
+            fleet.traffic_tick()
         except Exception:
             log.exception("The traffic decision failed.")
 

@@ -71,6 +71,7 @@ class WorkerHandle:
     commands: queue.SimpleQueue[Command | None]
     stats: StatsRec = field(default_factory=lambda: StatsRec(0, 0))
     alive: bool = True
+    heard: bool = False  # a batch came from this process: it is up and running its loop
     reader: threading.Thread | None = None  # hands its records to the loop
 
     @property
@@ -102,6 +103,7 @@ class WorkerPool:
         self._workers: list[WorkerHandle] = []
         self._placement = Placement(n)
         self._restarts = [0] * n
+        self._earlier = [StatsRec(0, 0) for _ in range(n)]  # the dead processes' last stats
         self._stopping = False
         # Every worker holds the read end of this pipe and nothing ever comes down it: the
         # write end lives in this process alone (forkserver children do not inherit it), so
@@ -168,6 +170,9 @@ class WorkerPool:
                 steps=w.stats.steps,
                 late_steps=w.stats.late_steps,
                 send_blocked_s=w.stats.send_blocked_s,
+                ready=w.alive and w.heard,
+                earlier_steps=self._earlier[w.index].steps,
+                earlier_late_steps=self._earlier[w.index].late_steps,
             )
             for w in self._workers
         ]
@@ -247,6 +252,10 @@ class WorkerPool:
         old = self._workers[index]
         old.alive = False
         self._restarts[index] += 1
+        before = self._earlier[index]
+        self._earlier[index] = StatsRec(
+            before.steps + old.stats.steps, before.late_steps + old.stats.late_steps
+        )
         new = self._spawn(index, old.generation + 1)
         self._workers[index] = new
         return new
@@ -256,6 +265,7 @@ class WorkerPool:
     def _on_batch(self, w: WorkerHandle, batch: list[Record]) -> None:
         if self._workers[w.index] is not w:
             return  # from a process that has since been replaced
+        w.heard = True
         records = []
         for rec in batch:
             if isinstance(rec, StatsRec):
@@ -278,6 +288,7 @@ class WorkerPool:
             w.pid,
             exitcode,
             new.pid,
+            extra={"worker": w.index, "robots": list(self._placement.robots_on(w.index))},
         )
         if self._sink is not None:
             self._sink.on_worker_restarted(

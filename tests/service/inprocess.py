@@ -51,7 +51,12 @@ class SyncClient:
 
 class InProcessService:
     def __init__(self, tmp_path: Path, sim: SimBackend = REAL_SIM, **overrides: Any) -> None:
-        settings = Settings(db_path=tmp_path / "ontime.db", dashboard=False, workers=1)
+        settings = Settings(
+            db_path=tmp_path / "ontime.db",
+            dashboard=False,
+            workers=1,
+            allow_hosts=("ontime.test",),  # the name the ASGI client below sends
+        )
         self.settings = replace(settings, **overrides)
         self.clock = ManualClock(speed=self.settings.speed)
         self.backend = InProcessBackend(
@@ -90,7 +95,7 @@ class InProcessService:
         """Move simulated time by `seconds`; the robots step, the fleet hears of it."""
         self.backend.advance(seconds)
         self.fleet.tick()
-        self.fleet.traffic.tick()  # the service's own traffic task, on the test's clock
+        self.fleet.traffic_tick()  # the service's own traffic task, on the test's clock
         self.settle()
 
     def until(self, done: Callable[[], bool], within_s: float, step_s: float = 0.5) -> float:
