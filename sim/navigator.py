@@ -257,11 +257,12 @@ class Navigator:
         return y is not None and self._holds_here(lp, s) and y.hold.s_m - s <= self._brake_room(v)
 
     def _held_short_of(self, lp: LegPlan, hit: float) -> bool:
-        """Whether the traffic order already stops the robot short of where its lasers
-        would stop it for a hit at `hit` (a robot it follows): then the hit needs nothing."""
+        """Whether an order to wait for a robot already stops this one short of where its
+        lasers would stop it for a hit at `hit` (the robot it follows): then the hit needs
+        nothing."""
         y = self.order
-        if y is None or y.kind == "rejoin" or y.hold.leg != lp.index:
-            return False
+        if y is None or not y.waits or y.hold.leg != lp.index:
+            return False  # an authority alone (not asked for yet) never hides a hit
         half_along, _ = self._footprint(lp.heading_rad, self.line.theta0)
         return y.hold.s_m <= hit - self.config.nav.protection_m - half_along + 0.05
 
@@ -344,8 +345,8 @@ class Navigator:
             self._set_leg_profile(run, run.replan(run.leg_i, s, v, tau), tau, events, "yielded")
             self._update_margin(run, tau)
             return
-        if (y.for_robot or None) != cur.robot:
-            self._wait_for(cur, y.for_robot)
+        if y.for_robot and y.for_robot != cur.robot:
+            self._wait_for(cur, y.for_robot)  # the wait goes on for another robot
         if y.refuge is not None and tau >= prof.t_end - 1e-9 and v < 1e-3:
             self._go_aside(lp, s, y.refuge, tau, events)
         elif abs(y.hold.s_m - prof.s_end) > 0.1:  # the hold moved: stop there instead

@@ -323,7 +323,9 @@ class Traffic:
             out[req.rid] = self._refused(req, blockers, paths, prev, t_s)
             at[req.rid] = req.hold_m
         for rid, req in mouths.items():
-            if rid not in out:  # not asked for yet: the authority ends short of it
+            # not asked for yet: the authority ends short of it (a robot alone on the map
+            # needs none: nobody can take the stretch before it asks)
+            if rid not in out and len(by_id) > 1:
                 out[rid] = self._mouth(paths[rid], req, t_s)
                 at[rid] = req.hold_m
         for rid, pa in paths.items():

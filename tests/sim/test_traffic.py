@@ -116,7 +116,9 @@ def test_a_stretch_not_reached_soon_is_not_asked_for_and_holds_nobody() -> None:
 def test_no_grant_no_entry_the_last_order_stops_a_robot_short_of_the_aisle() -> None:
     traffic = Traffic(PAPER)
     far = _agent("far", [(30, 30), P, Q], 5.0)  # on the paper route, 28 m from P
-    y = traffic.update([far], 0.0).yields["far"]
+    other = Agent("other", 150.0, 1.0, still_since_s=0.0)  # alone, a robot needs no order
+    assert "far" not in traffic.update([far], 0.0).yields
+    y = traffic.update([far, other], 0.1).yields["far"]
     assert y.kind == "reserve" and not y.waits
     samples = traffic._sample(far)
     i = int(abs(samples.xy - (y.hold.x, y.hold.y)).sum(axis=1).argmin())
