@@ -3,7 +3,7 @@
 from __future__ import annotations
 
 import os
-from collections.abc import Mapping, Sequence
+from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -84,6 +84,22 @@ def _bare_host(given: str) -> str | None:
     return name if name is not None and bare == name else None
 
 
+def _listed(
+    given: Sequence[str], from_env: str, parse: Callable[[str], str | None], problem: str
+) -> list[str]:
+    """The values of a repeatable option and of its comma-separated variable, each as
+    `parse` spells it, once each, in order; a SettingsError (`problem` with the value) for
+    one `parse` refuses."""
+    out: list[str] = []
+    for value in [*given, *(v for v in from_env.split(",") if v.strip())]:
+        parsed = parse(value)
+        if parsed is None:
+            raise SettingsError(problem.format(value))
+        if parsed not in out:
+            out.append(parsed)
+    return out
+
+
 def build_settings(
     *,
     host: str = "127.0.0.1",
@@ -117,28 +133,20 @@ def build_settings(
         raise SettingsError(
             "ONTIME_READ_TOKEN equals ONTIME_TOKEN: a reader could write. Give it its own value."
         )
-    from_env = [o for o in env.get("ONTIME_ALLOW_ORIGIN", "").split(",") if o.strip()]
-    origins: list[str] = []
-    for given in [*allow_origins, *from_env]:
-        origin = normalize_origin(given)
-        if origin is None:
-            raise SettingsError(
-                f"--allow-origin {given!r} is not an origin: give a scheme, a host and an "
-                "optional port, nothing else, as in https://mes.fab.example:8443."
-            )
-        if origin not in origins:
-            origins.append(origin)
-    hosts: list[str] = []
-    from_env = [h for h in env.get("ONTIME_ALLOW_HOST", "").split(",") if h.strip()]
-    for given in [*allow_hosts, *from_env]:
-        name = _bare_host(given)
-        if name is None:
-            raise SettingsError(
-                f"--allow-host {given!r} is not a host name: give the name alone, without a "
-                "scheme, a port or a path, as in ontime.fab.example."
-            )
-        if name not in hosts:
-            hosts.append(name)
+    origins = _listed(
+        allow_origins,
+        env.get("ONTIME_ALLOW_ORIGIN", ""),
+        normalize_origin,
+        "--allow-origin {!r} is not an origin: give a scheme, a host and an optional port, "
+        "nothing else, as in https://mes.fab.example:8443.",
+    )
+    hosts = _listed(
+        allow_hosts,
+        env.get("ONTIME_ALLOW_HOST", ""),
+        _bare_host,
+        "--allow-host {!r} is not a host name: give the name alone, without a scheme, a port "
+        "or a path, as in ontime.fab.example.",
+    )
     if not is_loopback(host) and token is None:
         raise SettingsError(
             f"--host {host} would expose the service beyond this machine without "
