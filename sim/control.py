@@ -52,6 +52,25 @@ class Line:
         return cls(x, y, 1.0, 0.0, 0.0, theta, 0.0, Profile(t, 0.0, 0.0, (), ()))
 
     @classmethod
+    def between(
+        cls,
+        p0: tuple[float, float],
+        p1: tuple[float, float],
+        theta: float,
+        limits: profiles.Limits,
+        t0: float,
+    ) -> Line:
+        """From rest at `p0` straight to rest at `p1` [m], heading held at `theta`,
+        time-optimal at `limits` from mission time `t0` (a robot without a mission making
+        room for one that has)."""
+        dx, dy = p1[0] - p0[0], p1[1] - p0[1]
+        length = math.hypot(dx, dy)
+        if length < 1e-9:
+            return cls.hold(p0[0], p0[1], theta, t0)
+        prof = profiles.min_time(0.0, 0.0, length, limits, t0)
+        return cls(p0[0], p0[1], dx / length, dy / length, length, theta, 0.0, prof)
+
+    @classmethod
     def along(cls, lp: LegPlan, profile: Profile) -> Line:
         """Leg `lp`, driven with `profile`; the heading turns from the leg's start pose to
         its end pose in proportion to the distance."""

@@ -14,7 +14,7 @@ from sim.params import SimConfig
 from sim.planning import PlanError, check_on_map, plan_mission
 from sim.profiles import REC, t_min
 from sim.robot import RobotSim
-from sim.shared import SharedWorld, least_clearance, state_of
+from sim.shared import SharedWorld, least_between_robots, least_clearance, state_of
 from sim.traffic import Traffic, TrafficParams
 from sim.types import Disturbance, MissionSpec, Obstacle, Policy, Pose, Waypoint
 
@@ -57,10 +57,11 @@ class RobotOutcome:
 @dataclass(slots=True)
 class FleetResult:
     robots: dict[str, RobotOutcome]
-    min_clearance_m: float
+    min_clearance_m: float  # [m] between a robot and anything: robot, fixture, obstacle
     collisions: list[dict[str, Any]]
     deadlocks: list[dict[str, Any]]
     t_end_s: float
+    min_robot_gap_m: float = CLEARANCE_CAP_M  # [m] between two robots' chassis
 
 
 _COLUMNS = ("t_s", "x", "y", "theta", "speed_mps", "v_ref_mps", "margin_s", "mode")
@@ -95,6 +96,7 @@ def simulate_fleet(
     deadlocks: list[dict[str, Any]] = []
     touching: set[tuple[str, str]] = set()
     least = CLEARANCE_CAP_M
+    gap = CLEARANCE_CAP_M
     last_move = 0.0
     k = 0
     t = 0.0
@@ -127,6 +129,7 @@ def simulate_fleet(
             feet = {rid: s.footprint(r0) for rid, s in shared.states.items()}
             d_min, touch = least_clearance(feet, fab_map.rects, [o.rect for o in world], least)
             least = min(least, d_min)
+            gap = least_between_robots(feet, gap)
             for a, b in touch:
                 if (a, b) not in touching:
                     collisions.append({"t_s": round(t, 2), "robot_id": a, "with": b})
@@ -155,7 +158,7 @@ def simulate_fleet(
     for rid, robot in robots.items():
         if robot.mission_active:
             _ended(robot, outcome[rid], status="unfinished")
-    return FleetResult(outcome, least, collisions, deadlocks, t)
+    return FleetResult(outcome, least, collisions, deadlocks, t, gap)
 
 
 def _start_next(

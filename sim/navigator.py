@@ -73,6 +73,17 @@ class Bypass:
     end_blocked: bool = False  # beside the waypoint, which something unexpected occupies
 
 
+@dataclass(slots=True)
+class Aside:
+    """A wait in a refuge beside the leg (traffic: a swap of ends), in its path frame."""
+
+    s_from: float  # [m] along the leg where the robot left it
+    s_at: float  # [m] the refuge, along the leg
+    e_at: float  # [m] and to its left
+    stage: Literal["out", "there", "back"]
+    s_back: float = 0.0  # [m] along the leg where it goes back onto it
+
+
 class Navigator:
     """The obstacle state machine of one robot, and the reference line it sets."""
 
@@ -83,6 +94,7 @@ class Navigator:
         self.state = NavState.DONE
         self._current: Encounter | None = None
         self._bypass: Bypass | None = None
+        self._aside: Aside | None = None
         self._s_hold = 0.0  # [m] along the leg where it waits
         self._clear_since: float | None = None  # [s] since when the way has been seen clear
         self.order: Yield | None = None  # the traffic rules' yield for this robot, if any
@@ -104,6 +116,7 @@ class Navigator:
         self.run = run
         self._current = None
         self._bypass = None
+        self._aside = None
         self._s_hold = 0.0
         self._clear_since = None
         self._begin_leg(0, 0.0, [])
@@ -154,10 +167,11 @@ class Navigator:
         prof = run.leg_profile
         assert prof is not None
         s, v, _ = prof.at(tau)
-        if hits is not None and (hit := self._obstacle_ahead(hits, lp, s)) is not None:
+        hit = None if hits is None else self._obstacle_ahead(hits, lp, s)
+        if hits is not None and hit is not None and not self._held_short_of(lp, hit):
             self._detected(run, hits, lp, prof, s, v, hit, tau, events)
             return
-        if self._yield_due(lp, s):
+        if self._yield_due(lp, s, v):
             self._begin_yield(run, lp, s, v, tau, events)
             return
         if self.state is NavState.RECOVERING:
@@ -222,10 +236,35 @@ class Navigator:
 
     # ------------------------------------------------------------------ yields
 
-    def _yield_due(self, lp: LegPlan, s: float) -> bool:
-        """A yield holds on this leg and the robot has not passed its hold point."""
+    def _holds_here(self, lp: LegPlan, s: float) -> bool:
+        """The traffic order holds the robot on this leg, at a point it has not passed."""
         y = self.order
-        return y is not None and y.hold.leg == lp.index and s <= y.hold.s_m + 0.05
+        return (
+            y is not None
+            and y.kind != "rejoin"
+            and y.hold.leg == lp.index
+            and s <= y.hold.s_m + 0.05
+        )
+
+    def _brake_room(self, v: float) -> float:
+        """[m] room to stop from `v` at the recommended deceleration, and a little more."""
+        return v * v / (2 * self.config.rec.d_mps2) + 0.3 * v + 0.3
+
+    def _yield_due(self, lp: LegPlan, s: float, v: float) -> bool:
+        """The traffic order holds the robot on this leg and it must begin to brake now to
+        stop at the hold point (an order far ahead changes nothing yet)."""
+        y = self.order
+        return y is not None and self._holds_here(lp, s) and y.hold.s_m - s <= self._brake_room(v)
+
+    def _held_short_of(self, lp: LegPlan, hit: float) -> bool:
+        """Whether an order to wait for a robot already stops this one short of where its
+        lasers would stop it for a hit at `hit` (the robot it follows): then the hit needs
+        nothing."""
+        y = self.order
+        if y is None or not y.waits or y.hold.leg != lp.index:
+            return False  # an authority alone (not asked for yet) never hides a hit
+        half_along, _ = self._footprint(lp.heading_rad, self.line.theta0)
+        return y.hold.s_m <= hit - self.config.nav.protection_m - half_along + 0.05
 
     def _release_tau(self) -> float:
         """[s] mission time the robot it yields to is predicted to have left the stretch."""
@@ -233,20 +272,28 @@ class Navigator:
         return -math.inf if y is None else y.release_s - self._world_minus_tau
 
     def _begin_yield(
-        self, run: MissionRun, lp: LegPlan, s: float, v: float, tau: float, events: list[Event]
+        self,
+        run: MissionRun,
+        lp: LegPlan,
+        s: float,
+        v: float,
+        tau: float,
+        events: list[Event],
+        here: bool = False,
     ) -> None:
-        """Stop at the hold point the traffic rules gave, short of the shared stretch."""
+        """Stop at the hold point the traffic rules gave, short of the shared stretch (at
+        `s` itself when `here`)."""
         y = self.order
         prof = run.leg_profile
         assert y is not None and prof is not None
         nav = self.config.nav
         enc = Encounter(tau, y.hold.s_m, 0.0, 0.0, prof, action="yield")
-        enc.robot = y.for_robot
-        enc.cause = robot_obstacle_id(y.for_robot)
+        self._wait_for(enc, y.for_robot)
         self._current = enc
         run.encounters.append(enc)
         self.state = NavState.YIELDING
-        stop = profiles.stop_at(s, v, max(y.hold.s_m, s), self.config.rec, tau, nav.brake_mps2)
+        target = s if here else max(y.hold.s_m, s)
+        stop = profiles.stop_at(s, v, target, self.config.rec, tau, nav.brake_mps2)
         run.leg_profile = stop
         self.line = Line.along(lp, stop)
         events.append(
@@ -265,14 +312,26 @@ class Navigator:
         )
         self._update_margin(run, tau)
 
+    @staticmethod
+    def _wait_for(enc: Encounter, robot: str) -> None:
+        """The encounter is a wait for `robot` ("" for none: the grant is not confirmed)."""
+        enc.robot = robot or None
+        enc.cause = robot_obstacle_id(robot) if robot else "unknown"
+
     def _on_yielding(self, run: MissionRun, inp: NavInput, events: list[Event]) -> None:
-        """Short of the stretch another robot goes through first: on again once the rules
-        release it; an obstacle closer than the hold point is met as any obstacle."""
+        """Short of the stretch another robot goes through first: the stop follows the
+        hold point as it moves, and the robot goes on once the rules release it (or the
+        hold moved far enough ahead); an obstacle closer than the hold point is met as any
+        obstacle. Sent to a refuge, it waits there."""
         tau, hits = inp.tau, inp.hits
         lp = run.plan.legs[run.leg_i]
         prof = run.leg_profile
         cur = self._current
         assert prof is not None and cur is not None
+        if self._aside is not None:
+            self._aside_step(run, lp, tau, events)
+            self._update_margin(run, tau)
+            return
         s, v, _ = prof.at(tau)
         if hits is not None and (hit := self._obstacle_ahead(hits, lp, s)) is not None:
             half_along, _ = self._footprint(lp.heading_rad, self.line.theta0)
@@ -281,12 +340,66 @@ class Navigator:
                 self._detected(run, hits, lp, prof, s, v, hit, tau, events)
                 return
         y = self.order
-        if y is None or y.for_robot != cur.robot or y.hold.leg != lp.index:
+        if y is None or not self._holds_here(lp, s) or (y.hold.s_m - s > self._brake_room(v) + 1.0):
             self._end_yield(run, tau, s, events)
             self._set_leg_profile(run, run.replan(run.leg_i, s, v, tau), tau, events, "yielded")
             self._update_margin(run, tau)
             return
+        if y.for_robot and y.for_robot != cur.robot:
+            self._wait_for(cur, y.for_robot)  # the wait goes on for another robot
+        if y.refuge is not None and tau >= prof.t_end - 1e-9 and v < 1e-3:
+            self._go_aside(lp, s, y.refuge, tau, events)
+        elif abs(y.hold.s_m - prof.s_end) > 0.1:  # the hold moved: stop there instead
+            nav = self.config.nav
+            stop = profiles.stop_at(s, v, max(y.hold.s_m, s), self.config.rec, tau, nav.brake_mps2)
+            run.leg_profile = stop
+            self.line = Line.along(lp, stop)
         self._update_margin(run, tau)
+
+    def _go_aside(
+        self, lp: LegPlan, s: float, spot: tuple[float, float], tau: float, events: list[Event]
+    ) -> None:
+        """From rest at `s` on the leg, straight to the refuge `spot` (world frame)."""
+        c, n = math.cos(lp.heading_rad), math.sin(lp.heading_rad)
+        dx, dy = spot[0] - lp.start.x, spot[1] - lp.start.y
+        s_at, e_at = dx * c + dy * n, -dx * n + dy * c
+        if math.hypot(s_at - s, e_at) < 0.05:
+            return
+        self._aside = Aside(s, s_at, e_at, "out")
+        self.line = self._bypass_line(lp, s, 0.0, s_at, e_at, tau)
+        events.append(
+            Event(
+                tau,
+                "refuge_taken",
+                {"leg": lp.index, "x": round(spot[0], 3), "y": round(spot[1], 3)},
+            )
+        )
+
+    def _aside_step(self, run: MissionRun, lp: LegPlan, tau: float, events: list[Event]) -> None:
+        """In or on the way to or from a refuge: back onto the leg once the order lets it
+        (where the order says), on along the leg from there."""
+        a = self._aside
+        assert a is not None
+        if tau < self.line.profile.t_end - 1e-9:
+            return
+        if a.stage == "back":
+            self._aside = None
+            self._end_yield(run, tau, a.s_back, events)
+            self._set_leg_profile(
+                run, run.replan(run.leg_i, a.s_back, 0.0, tau), tau, events, "yielded"
+            )
+            return
+        a.stage = "there"
+        y = self.order
+        if y is not None and y.waits and y.hold.leg == lp.index:
+            return  # still refused: it waits where it is
+        s_back = a.s_from
+        if y is not None and y.kind == "rejoin" and y.hold.leg == lp.index:
+            s_back = min(max(y.hold.s_m, 0.0), lp.distance_m)
+        a.stage = "back"
+        a.s_back = s_back
+        self.line = self._bypass_line(lp, a.s_at, a.e_at, s_back, 0.0, tau)
+        events.append(Event(tau, "refuge_left", {"leg": lp.index}))
 
     def _end_yield(self, run: MissionRun, tau: float, s: float, events: list[Event]) -> None:
         cur = self._current
@@ -327,6 +440,12 @@ class Navigator:
         tau, hits = inp.tau, inp.hits
         lp = run.plan.legs[run.leg_i]
         cur = self._current
+        y = self.order
+        if y is not None and y.refuge is not None and y.hold.leg == lp.index:
+            # face to face with a robot that has the right of way: make room for it
+            self._obstacle_cleared(run, tau, self._s_hold, events)
+            self._begin_yield(run, lp, self._s_hold, 0.0, tau, events, here=True)
+            return
         if (
             hits is not None
             and cur is not None

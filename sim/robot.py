@@ -192,8 +192,23 @@ class RobotSim:
 
     def set_traffic(self, order: Yield | None, standing: frozenset[str] = frozenset()) -> None:
         """The traffic rules' word for this robot (`sim.traffic`): where to wait for whom,
-        and which robots it may treat as standing obstacles."""
+        and which robots it may treat as standing obstacles. Without a mission, an order
+        with a refuge moves it there, out of the way of a robot that has one."""
         self._nav.set_traffic(order, standing)
+        if order is None or order.refuge is None or self.mission_active:
+            return
+        line = self._nav.line
+        run = self._nav.run
+        tau = self._t - run.t0 if run is not None else self._t
+        end = line.at(line.profile.t_end)
+        if math.hypot(end.x - order.refuge[0], end.y - order.refuge[1]) < 0.05:
+            return  # on its way there already
+        if tau < line.profile.t_end:
+            return  # still moving: the next order finds it at rest
+        x = self._plant.state
+        self._nav.line = Line.between(
+            (float(x[0]), float(x[1])), order.refuge, float(x[2]), self.config.rec, tau
+        )
 
     def leg_results(self) -> list[dict[str, Any]]:
         run = self._nav.run

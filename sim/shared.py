@@ -214,6 +214,23 @@ def _overlap(pa: Sequence[tuple[float, float]], pb: Sequence[tuple[float, float]
     return True
 
 
+def least_between_robots(footprints: Mapping[str, Rect], below_m: float) -> float:
+    """The least distance [m] between any two footprints where it is below `below_m`
+    (else `below_m`): the protective field the traffic rules keep."""
+    best = below_m
+    items = sorted(footprints.values(), key=lambda r: r.cx)
+    for i, ra in enumerate(items):
+        rad_a = math.hypot(ra.length_m, ra.width_m) / 2
+        for rb in items[i + 1 :]:
+            rad_b = math.hypot(rb.length_m, rb.width_m) / 2
+            if rb.cx - ra.cx - rad_a - rad_b > best:
+                break  # sorted by x: every later one is farther still
+            if math.hypot(ra.cx - rb.cx, ra.cy - rb.cy) - rad_a - rad_b > best:
+                continue
+            best = min(best, rect_distance(ra, rb))
+    return best
+
+
 def least_clearance(
     footprints: Mapping[str, Rect], fixtures: RectSet, obstacles: Iterable[Rect], below_m: float
 ) -> tuple[float, list[tuple[str, str]]]:

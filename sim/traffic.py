@@ -1,18 +1,25 @@
-"""Traffic between robots on one fab map: conflicts on their routes, right of way by margin.
+"""Traffic between robots on one fab map: space reserved before it is entered.
 
-The lasers keep every robot clear of whatever they see, other robots included; these rules
-make robots that would meet agree beforehand who goes first, so that neither has to stop
-face to face in an aisle where neither can pass. docs/traffic.md gives the rules and why.
+The floor is cut into square cells (`sim.cells`). A cell a robot's route passes through is
+*restricted* when the map leaves no room to bypass a robot standing there (a narrow aisle)
+or when another robot's route passes through it in another direction (a crossing, or a
+head-on meeting). A robot may enter restricted cells only when it holds them: before the
+first restricted cell ahead it asks for the whole stretch up to the next place where it may
+stand without blocking anyone (a cell no other route needs, or the end of its route), and
+the stretch is granted at once or not at all, so that no robot ever holds cells while
+waiting for others. Robots going the same way may hold the same cells (a platoon); others
+may not. Requests are granted in order of urgency: a robot that can no longer stop short
+of the stretch first, then the smaller margin, then the smaller id; a grant is kept until
+the robot has driven past its cells.
 
-A conflict is a stretch where two robots' remaining routes come closer than two footprints
-and a clearance, head-on or crossing (robots following each other on one line keep their
-gap with the lasers). Where such a stretch lies in a narrow aisle (the map leaves no room
-to bypass a robot standing on the route) it extends to the whole aisle. The robot with the
-smaller margin goes first (ties by id); the other holds short of the stretch, and the
-decision stands until the first has left it. A robot that stands still for another reason
-(failed, cancelled, waiting for an obstacle) for `static_after_s` is no longer waited for:
-the lasers treat it as any standing obstacle. A cycle of waits is broken at the next
-decision, by letting the robot of the cycle with the smallest margin go.
+Every robot's order is a *movement authority*: the point it must not pass (`Yield.hold`)
+until told otherwise. A robot without its grant holds short of the stretch; a robot behind
+another on its route holds the protection distance short of it (the hold moves as the
+other moves: a follower keeps its gap without braking to a stop on its lasers). A robot
+that stands where a robot with the right of way must pass and waits itself (two robots
+swapping ends of an aisle) is sent to a refuge beside its route. A waiting robot's order
+carries the predicted time of its release, from the reservations ahead of it, so that its
+margin counts the wait the moment it is decided. docs/traffic.md gives the rules and why.
 """
 
 from __future__ import annotations
@@ -26,44 +33,55 @@ from dataclasses import dataclass, field
 import numpy as np
 import numpy.typing as npt
 
+from sim import cells
 from sim.fabmap import FabMap
 from sim.lasers import lateral_clearance
 from sim.params import NavParams, RobotParams
 
 FloatArray = npt.NDArray[np.float64]
 BoolArray = npt.NDArray[np.bool_]
+IntArray = npt.NDArray[np.int64]
+
+
+MAX_SEEN_M = 400.0  # [m] the farthest a route is looked at along a narrow stretch
+RING_RETRY_S = 5.0  # [s] a ring not broken yet is looked at again this often
 
 
 @dataclass(frozen=True, slots=True)
 class TrafficParams:
-    """How far ahead the rules look, and how long a standing robot is waited for."""
+    """How far ahead the rules look, how fine the floor is cut, how much room they keep."""
 
     period_s: float = 0.1  # [s] decisions at the laser rate
-    horizon_s: float = 30.0  # [s] a conflict is decided once a robot would reach it sooner
+    horizon_s: float = 30.0  # [s] routes are looked at this far ahead (at `cruise_mps`)
     step_m: float = 0.25  # [m] routes are sampled this finely
-    pad_s: float = 5.0  # [s] predicted occupancy of a stretch, widened by this each side
+    cell_m: float = 0.5  # [m] the side of a reserved cell
+    field_m: float = 0.3  # [m] the protective field: no two chassis ever closer
+    request_s: float = 8.0  # [s] a robot asks for a stretch once it would reach it this soon
+    crossing_deg: float = 60.0  # [deg] routes this far apart in direction conflict
     static_after_s: float = 10.0  # [s] a robot standing still this long is an obstacle
     cruise_mps: float = 1.0  # [m/s] for predicted times along a route: below the planned cruise
-    near_m: float = 20.0  # [m] robots closer than this are looked at every decision
-    far_every: int = 5  # robots farther apart, every this many decisions (in turn)
+    refuge_m: float = 3.5  # [m] a refuge is looked for this far from the robot at most
 
     def validate(self) -> None:
-        if self.far_every < 1:
-            raise ValueError(
-                f"traffic parameter far_every must be at least 1, got {self.far_every}"
-            )
         for name in (
             "period_s",
             "horizon_s",
             "step_m",
-            "pad_s",
+            "cell_m",
+            "field_m",
+            "request_s",
+            "crossing_deg",
             "static_after_s",
             "cruise_mps",
-            "near_m",
+            "refuge_m",
         ):
             value = getattr(self, name)
             if not (math.isfinite(value) and value > 0):
                 raise ValueError(f"traffic parameter {name} must be positive, got {value!r}")
+        if self.crossing_deg >= 180:
+            raise ValueError(
+                f"traffic parameter crossing_deg must be below 180, got {self.crossing_deg!r}"
+            )
 
 
 @dataclass(frozen=True, slots=True)
@@ -133,7 +151,14 @@ class Yield:
     kind: str  # head_on | crossing
     decided_s: float  # [s] world time
     release_s: float  # [s] world time the other is predicted to have left the stretch
-    reason: str  # smaller margin | already in the stretch | cycle broken
+    reason: str  # why it waits, in words
+    refuge: tuple[float, float] | None = None
+    """[m] a free spot off the others' way where it waits instead (a swap), if one is due."""
+
+    @property
+    def waits(self) -> bool:
+        """Whether it waits for a robot (not only for its grant to be confirmed)."""
+        return bool(self.for_robot)
 
 
 @dataclass(frozen=True, slots=True)
@@ -166,29 +191,64 @@ class _Samples:
             self.lo = self.hi = np.zeros(2)
 
 
-@dataclass(frozen=True, slots=True)
-class _Stretch:
-    """Where two routes meet: index ranges into each robot's samples."""
-
-    kind: str
-    a: tuple[int, int]
-    b: tuple[int, int]
-
-
 @dataclass(slots=True)
 class TrafficView:
-    """The rules' answer at one instant: the yields in force and the cycles broken."""
+    """The rules' answer at one instant: every robot's order, the cycles found, the cells
+    held."""
 
-    yields: dict[str, Yield] = field(default_factory=dict)  # by yielding robot
+    yields: dict[str, Yield] = field(default_factory=dict)  # by robot: where it must stop
     deadlocks: list[Deadlock] = field(default_factory=list)  # found at this decision
     standing: dict[str, frozenset[str]] = field(default_factory=dict)
     """Per robot, the robots it may treat as standing obstacles (bypass them where the map
-    leaves room): those that yield to it, those standing still for a reason of their own
-    for `static_after_s`, and the one its lasers wait for when that wait closed a ring."""
+    leaves room): those without a mission, and those standing still for a reason of their
+    own for `static_after_s`."""
+    held: dict[str, int] = field(default_factory=dict)  # by robot: how many cells it holds
+
+    def waits(self) -> dict[str, Yield]:
+        """The orders that make a robot wait for another (the streams show these)."""
+        return {rid: y for rid, y in self.yields.items() if y.waits}
+
+
+@dataclass(slots=True)
+class _Path:
+    """A robot's route ahead as cells: each sample's disc, the distinct cells, and the
+    direction of travel where the route first enters each."""
+
+    agent: Agent
+    s: _Samples
+    keys: IntArray  # (m,) the cells of every sample's disc, sample by sample
+    point: IntArray  # (m,) the sample of each
+    uniq: IntArray  # (u,) the distinct cells, sorted
+    first: IntArray  # (u,) the first sample that touches each
+    ang: FloatArray  # (u,) [rad] the direction of travel at that sample
+    heading: float  # [rad] the direction of travel now
+
+    def s_heading(self, j: int) -> float:
+        """[rad] the direction of travel at sample `j`."""
+        tx, ty = self.s.tangent[j]
+        return math.atan2(float(ty), float(tx))
+
+    def samples_touching(self, cells_: IntArray) -> IntArray:
+        """The distinct samples whose disc touches any of `cells_`, in order."""
+        if len(cells_) == 0:
+            return np.zeros(0, np.int64)
+        out: IntArray = np.unique(self.point[np.isin(self.keys, cells_)])
+        return out
+
+
+@dataclass(slots=True)
+class _Request:
+    rid: str
+    j0: int  # the first restricted sample it does not hold
+    j1: int  # the place it may stand at, beyond them
+    hold_m: float  # [m] along its route: where it waits without the grant
+    urgent: bool  # it can no longer stop short of them
+    cells: IntArray  # the cells it asks for (those it does not hold yet)
+    ang: FloatArray  # their directions of travel
 
 
 class Traffic:
-    """Right-of-way decisions for the robots of one map, made every `params.period_s`."""
+    """Reservations for the robots of one map, decided every `params.period_s`."""
 
     def __init__(
         self,
@@ -203,75 +263,85 @@ class Traffic:
         self.params = params or TrafficParams()
         self.params.validate()
         r = self.robot
+        p = self.params
         self.radius_m = math.hypot(r.length_m, r.width_m) / 2
-        # two routes closer than two footprints (each in its circle) and the clearance:
-        # their robots cannot pass each other, side by side or across (1.27 m)
-        self.reach_m = 2 * self.radius_m + self.nav.clearance_m
-        # a yield is over once the other's route keeps farther than this from the waiting
-        # robot's: two footprints in their circles, the clearance and the protection
-        # distance (1.87 m), so that the waiting robot's lasers do not stop it at once
-        self.clear_m = 2 * self.radius_m + self.nav.clearance_m + self.nav.protection_m
+        # a robot's disc: its footprint's circle and half the protective field; robots whose
+        # discs touch no cell in common keep the field between their chassis
+        self.disc_m = self.radius_m + p.field_m / 2
+        # a robot without the grant holds its centre this far short of the first sample
+        # it may not take: one sample and the protection distance (its lasers do not stop
+        # it for the robots that pass)
+        self.back_m = p.step_m + self.nav.protection_m
         # room a bypass of a robot standing on the route needs on one side of it
         self.bypass_room_m = r.width_m / 2 + 2 * self.nav.clearance_m + r.width_m
+        self._gap_rad = math.radians(p.crossing_deg)
         self._narrow: dict[tuple[float, float, float, float], FloatArray] = {}
+        self.held: dict[str, tuple[IntArray, FloatArray]] = {}  # sorted cells, directions
+        self.refuges: dict[str, tuple[float, float]] = {}  # robots sent aside, and where
+        self.rejoining: set[str] = set()  # robots on their way back from a refuge
         self.yields: dict[str, Yield] = {}
         self.deadlocks: list[Deadlock] = []
-        self._ring_broken: dict[str, str] = {}
-        self._tick = 0
-        # far pairs: the next decision that looks at them
-        self._next_look: dict[tuple[str, str], int] = {}
+        self._rings: dict[tuple[str, ...], float] = {}  # rings found, and when last
 
     # ------------------------------------------------------------------ the decision
 
     def update(self, agents: Sequence[Agent], t_s: float) -> TrafficView:
-        """Decide at world time `t_s`: release what is over, decide new conflicts, break
-        cycles. Returns the yields in force (the same object answers until the next call)."""
+        """Decide at world time `t_s`: drop what has been passed, grant what can be granted,
+        give every robot its authority. The same view answers until the next call."""
         by_id = {a.id: a for a in agents}
-        samples = {a.id: self._sample(a) for a in agents if a.route}
-        self._release(by_id, samples, t_s)
-        active = [a for a in agents if a.route and not self._is_static(a, t_s)]
-        active.sort(key=lambda a: a.id)
-        reach = self.reach_m
-        self._tick += 1
-        near2 = self.params.near_m**2
-        k = 0
-        for i, a in enumerate(active):
-            sa = samples[a.id]
-            for b in active[i + 1 :]:
-                k += 1
-                sb = samples[b.id]
-                # robots far apart are looked at every `far_every` decisions, in turn
-                if (a.x - b.x) ** 2 + (a.y - b.y) ** 2 > near2:
-                    pair = (a.id, b.id)
-                    if self._tick < self._next_look.get(pair, 0):
-                        continue
-                    self._next_look[pair] = self._tick + 1 + k % self.params.far_every
-                # routes whose boxes lie farther apart than the reach cannot meet
-                if (sa.lo > sb.hi + reach).any() or (sb.lo > sa.hi + reach).any():
-                    continue
-                if not self._pair_decided(a.id, b.id):
-                    self._consider(a, b, sa, sb, t_s)
-        found = self._break_cycles(by_id, t_s)
-        self.deadlocks.extend(found)
-        return TrafficView(dict(self.yields), found, self._standing(agents, t_s))
-
-    def _standing(self, agents: Sequence[Agent], t_s: float) -> dict[str, frozenset[str]]:
-        # without a mission a robot stands until it gets one: not worth waiting for
-        static = {a.id for a in agents if not a.route or self._is_static(a, t_s)}
-        out: dict[str, frozenset[str]] = {}
+        paths: dict[str, _Path] = {}
         for a in agents:
-            mine = {y.robot_id for y in self.yields.values() if y.for_robot == a.id}
-            broken = self._ring_broken.get(a.id)
-            if broken is not None and a.waiting_for == broken:
-                mine.add(broken)
-            elif broken is not None:
-                del self._ring_broken[a.id]
-            out[a.id] = frozenset((mine | static) - {a.id})
-        return out
-
-    def _pair_decided(self, a: str, b: str) -> bool:
-        ya, yb = self.yields.get(a), self.yields.get(b)
-        return (ya is not None and ya.for_robot == b) or (yb is not None and yb.for_robot == a)
+            if a.route:
+                path = self._path(a)
+                if path is not None:
+                    paths[a.id] = path
+        occ = {a.id: self._disc(a.x, a.y) for a in agents}
+        static = {a.id for a in agents if a.id not in paths or self._is_static(a, t_s)}
+        self._prune(paths)
+        restricted = {rid: self._restricted(pa, paths) for rid, pa in paths.items()}
+        requests: list[_Request] = []
+        mouths: dict[str, _Request] = {}
+        for rid, pa in paths.items():
+            req = self._request(pa, restricted[rid], occ, t_s)
+            if req is None:
+                continue
+            mouths[rid] = req
+            if self._due(pa, req):
+                requests.append(req)
+        requests.sort(key=lambda q: (not q.urgent, q.j0 > 0, *_priority(by_id[q.rid])))
+        prev = self.yields
+        out: dict[str, Yield] = {}
+        at: dict[str, float] = {}  # [m] along its route: where each order holds the robot
+        refused: dict[str, list[str]] = {}
+        for req in requests:
+            blockers = self._blockers(req, paths, occ, static)
+            if not blockers:
+                self._grant(req)
+                del mouths[req.rid]
+                continue
+            refused[req.rid] = blockers
+            out[req.rid] = self._refused(req, blockers, paths, prev, t_s)
+            at[req.rid] = req.hold_m
+        for rid, req in mouths.items():
+            # not asked for yet: the authority ends short of it (a robot alone on the map
+            # needs none: nobody can take the stretch before it asks)
+            if rid not in out and len(by_id) > 1:
+                out[rid] = self._mouth(paths[rid], req, t_s)
+                at[rid] = req.hold_m
+        for rid, pa in paths.items():
+            fol = self._follow(pa, paths, occ, static, prev, t_s)
+            if fol is not None and (rid not in out or fol.hold_along < at[rid]):
+                out[rid] = fol.order
+                at[rid] = fol.hold_along
+        self._send_aside(out, refused, paths, occ, by_id, t_s)
+        self._clear_the_way(out, paths, occ, by_id, t_s)
+        found = self._cycles(out, paths, occ, by_id, t_s)
+        final = self._with_refuges(out, paths, occ, by_id, t_s)
+        self.yields = final
+        self.deadlocks.extend(found)
+        standing = {a.id: frozenset(static - {a.id}) for a in agents}
+        held = {rid: len(k) for rid, (k, _) in self.held.items() if len(k)}
+        return TrafficView(dict(final), found, standing, held)
 
     def _is_static(self, a: Agent, t_s: float) -> bool:
         """Standing still for a reason of its own long enough to be an obstacle."""
@@ -281,145 +351,496 @@ class Traffic:
             and t_s - a.still_since_s >= self.params.static_after_s
         )
 
-    def _consider(self, a: Agent, b: Agent, sa: _Samples, sb: _Samples, t_s: float) -> None:
-        """A new conflict between `a` and `b`: decide it if either would reach it within
-        the horizon and their predicted times there overlap."""
-        if a.id in self.yields and b.id in self.yields:
-            return  # both already wait for others: decided again once one is released
-        stretch = self.conflict(sa, sb)
-        if stretch is None:
-            return
-        p = self.params
-        v = p.cruise_mps
-        span = 2 * self.radius_m
-        a_in, a_out = (float(sa.along_m[stretch.a[0]]), float(sa.along_m[stretch.a[1]]))
-        b_in, b_out = (float(sb.along_m[stretch.b[0]]), float(sb.along_m[stretch.b[1]]))
-        ta_in, tb_in = a.time_to(a_in, v), b.time_to(b_in, v)
-        if min(ta_in, tb_in) > p.horizon_s:
-            return
-        ta_out, tb_out = a.time_to(a_out + span, v), b.time_to(b_out + span, v)
-        if ta_out + p.pad_s < tb_in - p.pad_s or tb_out + p.pad_s < ta_in - p.pad_s:
-            return  # one will have left before the other arrives
-        inside_a = a_in <= self.radius_m
-        inside_b = b_in <= self.radius_m
-        if inside_a and inside_b:
-            return  # both in it already: the lasers keep them apart
-        if inside_a or inside_b:
-            order = [(a, sa, stretch.a), (b, sb, stretch.b)]
-            if inside_b:
-                order.reverse()
-            reason = "already in the stretch"
-        else:
-            order = sorted([(a, sa, stretch.a), (b, sb, stretch.b)], key=lambda o: _priority(o[0]))
-            reason = "smaller margin"
-        (first, s_first, r_first), (then, s_then, r_then) = order
-        hold = self._hold(then, s_then, r_then[0])
-        if hold is None and not (inside_a or inside_b):
-            # too close to stop short of it: the other one waits instead, if it can
-            (then, s_then, r_then), (first, s_first, r_first) = order
-            hold = self._hold(then, s_then, r_then[0])
-            reason = "the other could not stop short of it"
-        if hold is None or then.id in self.yields:
-            return
-        release = t_s + first.time_to(float(s_first.along_m[r_first[1]]) + span, v)
-        i0, i1 = r_then
-        zone = (
-            (float(s_then.xy[i0, 0]), float(s_then.xy[i0, 1])),
-            (float(s_then.xy[i1, 0]), float(s_then.xy[i1, 1])),
-        )
-        self.yields[then.id] = Yield(
-            then.id, first.id, hold, zone, stretch.kind, t_s, release, reason
-        )
+    # ------------------------------------------------------------------ cells
 
-    def _hold(self, agent: Agent, s: _Samples, i_in: int) -> Hold | None:
-        """The point short of sample `i_in` where the robot can wait: its front the
-        protection distance before the stretch; None when it cannot stop there any more."""
-        back = self.robot.length_m / 2 + self.nav.protection_m
-        target = s.along_m[i_in] - back
-        if target < agent.speed_mps**2 / (2 * self.nav.brake_mps2):
+    def _disc(self, x: float, y: float) -> IntArray:
+        keys, _ = cells.disc_cells(np.array([[x, y]]), self.disc_m, self.params.cell_m)
+        out: IntArray = np.unique(keys)
+        return out
+
+    def _path(self, a: Agent) -> _Path | None:
+        s = self._sample(a)
+        if len(s.xy) == 0:
             return None
-        j = max(int(np.searchsorted(s.along_m, target, side="right") - 1), 0)
-        return Hold(int(s.leg[j]), float(s.s_on_leg[j]), float(s.xy[j, 0]), float(s.xy[j, 1]))
+        # a route seen to end inside a narrow stretch is seen on to its end: a robot must
+        # be able to ask for the whole aisle
+        reach = float(s.along_m[-1])
+        while self.narrow_of(s)[-1] and reach < MAX_SEEN_M and s.along_m[-1] >= reach - 1e-6:
+            reach += 20.0
+            s = self._sample(a, reach)
+        keys, point = cells.disc_cells(s.xy, self.disc_m, self.params.cell_m)
+        uniq, first = cells.first_touch(keys, point)
+        theta = np.arctan2(s.tangent[:, 1], s.tangent[:, 0])
+        return _Path(a, s, keys, point, uniq, first, theta[first], float(theta[0]))
 
-    def _release(
-        self, by_id: Mapping[str, Agent], samples: Mapping[str, _Samples], t_s: float
+    def _prune(self, paths: Mapping[str, _Path]) -> None:
+        """Keep of each robot's cells those still ahead of it, in the same direction."""
+        for rid in list(self.held):
+            pa = paths.get(rid)
+            if pa is None:
+                del self.held[rid]
+                continue
+            keys, ang = self.held[rid]
+            idx, hit = _lookup(pa.uniq, keys)
+            keep = hit.copy()
+            keep[hit] = cells.angle_gap(ang[hit], pa.ang[idx[hit]]) < self._gap_rad
+            self.held[rid] = (keys[keep], ang[keep])
+
+    def _restricted(self, pa: _Path, paths: Mapping[str, _Path]) -> BoolArray:
+        """(n,) the samples of `pa` whose disc needs a reservation: in a narrow stretch,
+        or touching a cell another route passes in another direction."""
+        out = self.narrow_of(pa.s).copy()
+        reach = 2 * self.disc_m + self.params.cell_m
+        conflict: list[IntArray] = []
+        for rid, pb in paths.items():
+            if rid == pa.agent.id or not _boxes_meet(pa.s, pb.s, reach):
+                continue
+            idx, hit = _lookup(pb.uniq, pa.uniq)
+            if not hit.any():
+                continue
+            gap = cells.angle_gap(pa.ang[hit], pb.ang[idx[hit]])
+            conflict.append(pa.uniq[hit][gap >= self._gap_rad])
+        if conflict:
+            out[pa.samples_touching(np.concatenate(conflict))] = True
+        return out
+
+    def _request(
+        self, pa: _Path, restricted: BoolArray, occ: Mapping[str, IntArray], t_s: float
+    ) -> _Request | None:
+        """The stretch `pa`'s robot must hold before it goes on: from its first restricted
+        sample it does not hold to the next sample where it may stand (restricted for
+        nobody, no robot on it), or to the end of what it sees of its route."""
+        held_keys = self.held.get(pa.agent.id, (np.zeros(0, np.int64),))[0]
+        missing = ~np.isin(pa.keys, held_keys)
+        not_held = np.zeros(len(pa.s.xy), dtype=bool)
+        not_held[pa.point[missing]] = True
+        todo = np.flatnonzero(restricted & not_held)
+        if len(todo) == 0:
+            return None
+        j0 = int(todo[0])
+        others = [k for rid, k in occ.items() if rid != pa.agent.id]
+        taken = np.zeros(len(pa.s.xy), dtype=bool)
+        if others:
+            taken[pa.samples_touching(np.concatenate(others))] = True
+        free = np.flatnonzero(~restricted[j0:] & ~taken[j0:])
+        j1 = j0 + int(free[0]) if len(free) else len(pa.s.xy) - 1
+        mine = pa.point <= j1
+        want = np.unique(pa.keys[mine & missing])
+        idx, _ = _lookup(pa.uniq, want)
+        along0 = float(pa.s.along_m[j0])
+        hold_m = max(along0 - self.back_m, 0.0)
+        theirs = [k for rid, (k, _) in self.held.items() if rid != pa.agent.id and len(k)]
+        if theirs and hold_m > 0.0:
+            # never wait on cells another robot holds: farther back, where none does
+            blocked = np.zeros(len(pa.s.xy), dtype=bool)
+            blocked[pa.samples_touching(np.concatenate(theirs))] = True
+            jh = int(np.searchsorted(pa.s.along_m, hold_m, side="right")) - 1
+            while jh > 0 and blocked[jh]:
+                jh -= 1
+            hold_m = min(hold_m, float(pa.s.along_m[max(jh, 0)]))
+        v = pa.agent.speed_mps
+        urgent = j0 > 0 and hold_m < v * v / (2 * self.nav.brake_mps2)
+        return _Request(pa.agent.id, j0, j1, hold_m, urgent, want, pa.ang[idx])
+
+    def _due(self, pa: _Path, req: _Request) -> bool:
+        """Whether the robot asks for the stretch now: it would reach it within
+        `request_s`, or it is about to need to brake for it."""
+        p = self.params
+        v = pa.agent.speed_mps
+        if req.urgent or req.j0 == 0:
+            return True
+        if req.hold_m <= v * v / (2 * self.nav.brake_mps2) + 2 * p.step_m + 1.0:
+            return True
+        return pa.agent.time_to(float(pa.s.along_m[req.j0]), p.cruise_mps) <= p.request_s
+
+    def _blockers(
+        self,
+        req: _Request,
+        paths: Mapping[str, _Path],
+        occ: Mapping[str, IntArray],
+        static: set[str],
+    ) -> list[str]:
+        """The robots that hold, or stand on, a cell of `req` in another direction."""
+        out: list[str] = []
+        for rid, (keys, ang) in self.held.items():
+            if rid == req.rid or len(keys) == 0:
+                continue
+            idx, hit = _lookup(keys, req.cells)
+            if hit.any() and (cells.angle_gap(req.ang[hit], ang[idx[hit]]) >= self._gap_rad).any():
+                out.append(rid)
+        for rid, pb in paths.items():
+            if rid == req.rid or rid in out or rid in static:
+                continue
+            idx, hit = _lookup(occ[rid], req.cells)
+            if hit.any() and (cells.angle_gap(req.ang[hit], pb.heading) >= self._gap_rad).any():
+                out.append(rid)
+        return out
+
+    def _opposite(self, req: _Request, rid: str, paths: Mapping[str, _Path]) -> bool:
+        """Whether robot `rid` holds or drives cells of `req` against its direction."""
+        keys, ang = self.held.get(rid, (np.zeros(0, np.int64), np.zeros(0)))
+        pb = paths.get(rid)
+        if pb is not None:
+            keys, ang = np.concatenate((keys, pb.uniq)), np.concatenate((ang, pb.ang))
+            order = np.argsort(keys, kind="stable")
+            keys, ang = keys[order], ang[order]
+        idx, hit = _lookup(keys, req.cells)
+        if not hit.any():
+            return False
+        return bool((cells.angle_gap(req.ang[hit], ang[idx[hit]]) > math.pi * 2 / 3).any())
+
+    def _grant(self, req: _Request) -> None:
+        keys, ang = self.held.get(req.rid, (np.zeros(0, np.int64), np.zeros(0)))
+        k = np.concatenate((keys, req.cells))
+        a = np.concatenate((ang, req.ang))
+        order = np.argsort(k, kind="stable")
+        k, a = k[order], a[order]
+        keep = np.concatenate(([True], np.diff(k) != 0)) if len(k) else np.zeros(0, bool)
+        self.held[req.rid] = (k[keep], a[keep])
+
+    # ------------------------------------------------------------------ orders
+
+    def _hold_at(self, pa: _Path, along_m: float) -> Hold:
+        s = pa.s
+        j = max(int(np.searchsorted(s.along_m, along_m, side="right") - 1), 0)
+        extra = max(along_m - float(s.along_m[j]), 0.0)
+        tx, ty = s.tangent[j]
+        return Hold(
+            int(s.leg[j]),
+            float(s.s_on_leg[j]) + extra,
+            float(s.xy[j, 0] + tx * extra),
+            float(s.xy[j, 1] + ty * extra),
+        )
+
+    def _zone(self, pa: _Path, j0: int, j1: int) -> tuple[tuple[float, float], tuple[float, float]]:
+        xy = pa.s.xy
+        return (float(xy[j0, 0]), float(xy[j0, 1])), (float(xy[j1, 0]), float(xy[j1, 1]))
+
+    def _mouth(self, pa: _Path, req: _Request, t_s: float) -> Yield:
+        """Short of a stretch not asked for yet: the robot goes on until it asks."""
+        return Yield(
+            pa.agent.id,
+            "",
+            self._hold_at(pa, req.hold_m),
+            self._zone(pa, req.j0, req.j1),
+            "reserve",
+            t_s,
+            t_s,
+            "the stretch ahead is not reserved yet",
+        )
+
+    def _release_of(
+        self,
+        rid: str,
+        cells_: IntArray,
+        paths: Mapping[str, _Path],
+        prev: Mapping[str, Yield],
+        t_s: float,
+        asker: str,
+    ) -> float:
+        """[s] world time robot `rid` is predicted to have left `cells_`: when it has driven
+        past the last of its samples that touches them, after its own wait if it waits."""
+        pb = paths.get(rid)
+        if pb is None:
+            return t_s
+        touching = pb.samples_touching(cells_)
+        out_m = float(pb.s.along_m[touching[-1]]) if len(touching) else 0.0
+        out_m += 2 * self.disc_m
+        cruise = self.params.cruise_mps
+        release = t_s + pb.agent.time_to(out_m, cruise)
+        mine = prev.get(rid)
+        if mine is not None and mine.waits and mine.release_s > t_s and mine.for_robot != asker:
+            release = max(release, mine.release_s + out_m / cruise)
+        return release
+
+    def _refused(
+        self,
+        req: _Request,
+        blockers: list[str],
+        paths: Mapping[str, _Path],
+        prev: Mapping[str, Yield],
+        t_s: float,
+    ) -> Yield:
+        pa = paths[req.rid]
+        releases = {b: self._release_of(b, req.cells, paths, prev, t_s, req.rid) for b in blockers}
+        first = max(blockers, key=lambda b: (releases[b], b))
+        head_on = any(self._opposite(req, b, paths) for b in blockers)
+        narrow = bool(self.narrow_of(pa.s)[req.j0 : req.j1 + 1].any())
+        what = "the aisle" if narrow else "the crossing" if not head_on else "the stretch"
+        return Yield(
+            req.rid,
+            first,
+            self._hold_at(pa, req.hold_m),
+            self._zone(pa, req.j0, req.j1),
+            "head_on" if head_on else "crossing",
+            t_s,
+            releases[first],
+            f"{what} ahead is held by {', '.join(sorted(blockers))}",
+        )
+
+    def _follow(
+        self,
+        pa: _Path,
+        paths: Mapping[str, _Path],
+        occ: Mapping[str, IntArray],
+        static: set[str],
+        prev: Mapping[str, Yield],
+        t_s: float,
+    ) -> _Follow | None:
+        """The hold behind the first robot on `pa`'s route ahead (not one it bypasses)."""
+        a = pa.agent
+        c, s = math.cos(pa.heading), math.sin(pa.heading)
+        best: tuple[int, str] | None = None
+        for rid, pb in paths.items():
+            if rid == a.id or rid in static:
+                continue
+            b = pb.agent
+            if (b.x - a.x) * c + (b.y - a.y) * s <= 0.0:
+                continue  # behind it, or beside it
+            touching = pa.samples_touching(occ[rid])
+            if len(touching) and (best is None or int(touching[0]) < best[0]):
+                best = (int(touching[0]), rid)
+        if best is None:
+            return None
+        j, rid = best
+        along = max(float(pa.s.along_m[j]) - self.back_m, 0.0)
+        pb = paths[rid]
+        # one going its way (away from it, at a corner too) is followed; one coming at it
+        # stands in its way
+        toward = float(pa.ang[min(int(np.searchsorted(pa.uniq, occ[rid][0])), len(pa.ang) - 1)])
+        same = bool(cells.angle_gap(pb.heading, pa.s_heading(j)) < math.pi / 2) or bool(
+            cells.angle_gap(pb.heading, toward) < math.pi / 2
+        )
+        release = self._release_of(rid, occ[rid], paths, prev, t_s, a.id)
+        order = Yield(
+            a.id,
+            rid,
+            self._hold_at(pa, along),
+            ((float(pa.s.xy[j, 0]), float(pa.s.xy[j, 1])), (pb.agent.x, pb.agent.y)),
+            "follow" if same else "head_on",
+            t_s,
+            release,
+            f"behind {rid}" if same else f"{rid} stands in its way",
+        )
+        return _Follow(along, order)
+
+    # ------------------------------------------------------------------ refuges
+
+    def _send_aside(
+        self,
+        out: Mapping[str, Yield],
+        refused: Mapping[str, list[str]],
+        paths: Mapping[str, _Path],
+        occ: Mapping[str, IntArray],
+        by_id: Mapping[str, Agent],
+        t_s: float,
     ) -> None:
-        """End the yields whose conflict is over: the robot gone first has left the
-        stretch (its route no longer meets the yielder's), ended, or stands still."""
-        for rid, y in list(self.yields.items()):
-            me, other = by_id.get(rid), by_id.get(y.for_robot)
-            if me is None or not me.route:
-                del self.yields[rid]
+        """A robot refused because another stands on its stretch, that other waiting
+        itself (a swap of ends): that other goes to a refuge, if the map has one."""
+        kept: set[str] = set()
+        for rid in sorted(out, key=lambda r: _priority(by_id[r])):
+            if rid in self.refuges or rid in kept:
                 continue
-            if other is None or not other.route or self._is_static(other, t_s):
-                del self.yields[rid]
+            y = out[rid]
+            blockers = refused.get(rid, [y.for_robot] if y.kind == "head_on" else [])
+            pa = paths.get(rid)
+            if pa is None:
                 continue
-            s_other = samples[other.id]
-            stretch = self.conflict(samples[rid], s_other, self.clear_m)
-            if stretch is None:
-                del self.yields[rid]
-                continue
-            # the other's prediction moves (it may be stopped itself): so does the release
-            out_m = float(s_other.along_m[stretch.b[1]]) + 2 * self.radius_m
-            release = t_s + other.time_to(out_m, self.params.cruise_mps)
-            if abs(release - y.release_s) > 0.05:
-                self.yields[rid] = dataclasses.replace(y, release_s=release)
+            for b in blockers:
+                other = out.get(b)
+                agent = by_id.get(b)
+                if agent is None or b in self.refuges or b in kept or other is None:
+                    continue
+                if not other.waits or agent.speed_mps > 0.05:
+                    continue  # it is on its way: it will leave
+                if len(pa.samples_touching(occ[b])) == 0:
+                    continue  # it does not stand in the way
+                spot = self._refuge(agent, paths, occ)
+                if spot is not None:
+                    self.refuges[b] = spot
+                    kept.add(rid)
 
-    def _break_cycles(self, by_id: Mapping[str, Agent], t_s: float) -> list[Deadlock]:
-        """Robots waiting for each other in a ring: let the one with the smallest margin go."""
+    def _clear_the_way(
+        self,
+        out: dict[str, Yield],
+        paths: Mapping[str, _Path],
+        occ: Mapping[str, IntArray],
+        by_id: Mapping[str, Agent],
+        t_s: float,
+    ) -> None:
+        """A robot without a mission standing on another's route ahead (on its goal, say)
+        moves to a refuge beside it; it stays there until it gets a mission."""
+        idle = [a for a in by_id.values() if not a.route and a.speed_mps < 0.05]
+        if not idle:
+            return
+        ahead = self.params.request_s * self.params.cruise_mps + 2 * self.disc_m
+        for b in idle:
+            for rid in sorted(paths, key=lambda r: _priority(by_id[r])):
+                pa = paths[rid]
+                touching = pa.samples_touching(occ[b.id])
+                if len(touching) == 0 or pa.s.along_m[touching[0]] > ahead:
+                    continue
+                spot = self._refuge(b, paths, occ)
+                if spot is None:
+                    break
+                here = Hold(0, 0.0, b.x, b.y)
+                out[b.id] = Yield(
+                    b.id,
+                    rid,
+                    here,
+                    ((b.x, b.y), spot),
+                    "clear",
+                    t_s,
+                    t_s,
+                    f"it stands on the route of {rid}: it makes room",
+                    spot,
+                )
+                break
+
+    def _refuge(
+        self, agent: Agent, paths: Mapping[str, _Path], occ: Mapping[str, IntArray]
+    ) -> tuple[float, float] | None:
+        """The nearest free spot beside `agent` that no other route, reservation or robot
+        needs, reachable in a straight line; None when there is none."""
+        pa = paths.get(agent.id)
+        heading = pa.heading if pa is not None else 0.0
+        c, s = math.cos(heading), math.sin(heading)
+        busy = [pb.uniq for rid, pb in paths.items() if rid != agent.id]
+        busy += [k for rid, (k, _) in self.held.items() if rid != agent.id]
+        busy += [k for rid, k in occ.items() if rid != agent.id]
+        taken = np.concatenate(busy) if busy else np.zeros(0, np.int64)
+        limit = self.params.refuge_m
+        options = sorted(
+            (math.hypot(ds, de), ds, de)
+            for ds in (0.0, -1.0, 1.0, -2.0, 2.0)
+            for de in (-3.0, -2.5, -2.0, -1.5, 1.5, 2.0, 2.5, 3.0)
+            if math.hypot(ds, de) <= limit
+        )
+        room = self.radius_m + self.nav.clearance_m
+        for _, ds, de in options:
+            x = agent.x + c * ds - s * de
+            y = agent.y + s * ds + c * de
+            if not self.fab_map.is_free(x, y, room):
+                continue
+            if not self.fab_map.segment_is_free((agent.x, agent.y), (x, y), self.radius_m):
+                continue
+            if np.isin(self._disc(x, y), taken).any():
+                continue
+            return (x, y)
+        return None
+
+    def _rejoin(self, pa: _Path, by_id: Mapping[str, Agent]) -> float:
+        """[m] along `pa`'s route: the first point it may go back to from where it stands
+        aside, in a straight line that keeps its disc clear of every other robot's."""
+        a = pa.agent
+        near = [
+            (b.x, b.y)
+            for b in by_id.values()
+            if b.id != a.id and math.hypot(b.x - a.x, b.y - a.y) < 15.0
+        ]
+        if not near:
+            return 0.0
+        others = np.array(near)
+        room = 2 * self.disc_m
+        for j in range(len(pa.s.xy)):
+            d = _segment_distance(np.array([a.x, a.y]), pa.s.xy[j], others)
+            if d.min() >= room:
+                return float(pa.s.along_m[j])
+        return 0.0
+
+    def _with_refuges(
+        self,
+        out: dict[str, Yield],
+        paths: Mapping[str, _Path],
+        occ: Mapping[str, IntArray],
+        by_id: Mapping[str, Agent],
+        t_s: float,
+    ) -> dict[str, Yield]:
+        """The refuges into the orders: a robot sent aside waits there while it is refused;
+        once granted it goes back onto its route where that is clear of the others."""
+        for rid in list(self.refuges):
+            pa = paths.get(rid)
+            y = out.get(rid)
+            spot = self.refuges[rid]
+            agent = by_id.get(rid)
+            if pa is None or agent is None:
+                del self.refuges[rid]
+                continue
+            near = math.hypot(agent.x - spot[0], agent.y - spot[1]) <= self.params.refuge_m + 1
+            if y is not None and y.waits and y.kind != "follow" and near:
+                out[rid] = _replace(y, refuge=spot, reason=y.reason + "; aside")
+                continue
+            del self.refuges[rid]
+            if _off_route(agent) > 0.15:
+                self.rejoining.add(rid)
+        for rid in list(self.rejoining):
+            pa = paths.get(rid)
+            if pa is None or _off_route(pa.agent) < 0.15:
+                self.rejoining.discard(rid)
+                continue
+            if rid in out and out[rid].waits:
+                continue
+            along = self._rejoin(pa, by_id)
+            out[rid] = Yield(
+                rid,
+                "",
+                self._hold_at(pa, along),
+                self._zone(pa, 0, 0),
+                "rejoin",
+                t_s,
+                t_s,
+                "back onto its route from a refuge",
+            )
+        return out
+
+    # ------------------------------------------------------------------ cycles
+
+    def _cycles(
+        self,
+        out: Mapping[str, Yield],
+        paths: Mapping[str, _Path],
+        occ: Mapping[str, IntArray],
+        by_id: Mapping[str, Agent],
+        t_s: float,
+    ) -> list[Deadlock]:
+        """Robots waiting for each other in a ring (no rule lets that happen unless routes
+        change under reservations made): the standing robot of the ring with the largest
+        margin goes to a refuge. Each ring is reported once."""
+        waits = {rid: y.for_robot for rid, y in out.items() if y.waits}
+        ring = _cycle(waits)
         found: list[Deadlock] = []
-        lasers = {
-            a.id: a.waiting_for
-            for a in by_id.values()
-            if a.waiting_for is not None and self._ring_broken.get(a.id) != a.waiting_for
-        }
-        while True:
-            waits = {**lasers, **{k: y.for_robot for k, y in self.yields.items()}}
-            ring = _cycle(waits)
-            if ring is None:
-                return found
-            agents = [by_id[r] for r in ring if r in by_id]
-            go = min(agents, key=_priority).id if agents else ring[0]
-            if go in self.yields:
-                del self.yields[go]
-            else:  # its lasers wait for a robot of the ring: it may bypass that one
-                self._ring_broken[go] = lasers.pop(go)
-            found.append(Deadlock(tuple(ring), t_s, go))
+        if ring is None or any(by_id[r].speed_mps > 0.05 for r in ring):
+            return found  # a ring with a robot on its way is a queue that moves
+        key = tuple(sorted(ring))
+        if any(r in self.refuges for r in ring):
+            return found
+        if t_s - self._rings.get(key, -math.inf) < RING_RETRY_S:
+            return found
+        self._rings[key] = t_s
+        go = ""
+        for rid in sorted(ring, key=lambda r: _priority(by_id[r]), reverse=True):
+            agent = by_id[rid]
+            if rid in self.refuges:
+                go = rid
+                break
+            if agent.speed_mps > 0.05:
+                continue
+            spot = self._refuge(agent, paths, occ)
+            if spot is not None:
+                self.refuges[rid] = spot
+                go = rid
+                break
+        found.append(Deadlock(tuple(ring), t_s, go))
+        return found
 
     # ------------------------------------------------------------------ geometry
 
-    def conflict(self, sa: _Samples, sb: _Samples, reach_m: float | None = None) -> _Stretch | None:
-        """The first stretch where the two routes come within `reach_m` (by default the
-        traffic's own), unless they run
-        the same way there; in a narrow aisle, head-on, the whole aisle."""
-        if len(sa.xy) == 0 or len(sb.xy) == 0:
-            return None
-        reach = self.reach_m if reach_m is None else reach_m
-        near_a = _near(sa.xy, _polyline(sb), reach)
-        if not near_a.any():
-            return None
-        a0, a1 = _first_run(near_a)
-        near_b = _near(sb.xy, _polyline(sa, a0, a1), reach)
-        if not near_b.any():
-            return None
-        b0, b1 = _first_run(near_b)
-        # the direction of each at the middle of the stretch
-        ta = sa.tangent[(a0 + a1) // 2]
-        tb = sb.tangent[(b0 + b1) // 2]
-        dot = float(ta @ tb)
-        if dot > 0.5:
-            return None  # following: the lasers keep the gap
-        kind = "head_on" if dot < -0.5 else "crossing"
-        if kind == "head_on":
-            a0, a1 = _widen(self.narrow_of(sa), a0, a1)
-            b0, b1 = _widen(self.narrow_of(sb), b0, b1)
-        return _Stretch(kind, (a0, a1), (b0, b1))
-
-    def _sample(self, agent: Agent) -> _Samples:
+    def _sample(self, agent: Agent, reach: float | None = None) -> _Samples:
         """The agent's remaining route from where it is, every `step_m`, as far as it
-        goes within the horizon (at `cruise_mps`, and at least 5 m past the next stop)."""
+        goes within the horizon (at `cruise_mps`) or `reach` [m]."""
         p = self.params
-        reach = p.horizon_s * p.cruise_mps + 2 * self.radius_m + p.pad_s * p.cruise_mps
+        if reach is None:
+            reach = p.horizon_s * p.cruise_mps + 2 * self.radius_m
         pts: list[FloatArray] = []
         along: list[FloatArray] = []
         legs: list[npt.NDArray[np.int64]] = []
@@ -496,50 +917,54 @@ class Traffic:
         return out
 
 
-def _priority(a: Agent) -> tuple[float, str]:
-    """Who goes first: the smaller margin, then the smaller id. No mission: last."""
-    return (a.margin_s if a.margin_s is not None else math.inf, a.id)
+@dataclass(frozen=True, slots=True)
+class _Follow:
+    hold_along: float  # [m] along the follower's route
+    order: Yield
 
 
-def _polyline(s: _Samples, i0: int = 0, i1: int | None = None) -> FloatArray:
-    """(k, 2) the corners of the route between samples i0 and i1: its ends and every
-    start of a new leg in between (a leg's first sample is its corner)."""
-    i1 = len(s.xy) - 1 if i1 is None else i1
-    inner = s.corners[(s.corners > i0) & (s.corners <= i1)]
-    return s.xy[np.concatenate(([i0], inner, [i1]))]
+def _lookup(sorted_keys: IntArray, keys: IntArray) -> tuple[IntArray, BoolArray]:
+    """For each of `keys`: its index in `sorted_keys` and whether it is there."""
+    if len(sorted_keys) == 0:
+        return np.zeros(len(keys), np.int64), np.zeros(len(keys), dtype=bool)
+    idx = np.searchsorted(sorted_keys, keys)
+    idx = np.minimum(idx, len(sorted_keys) - 1)
+    hit: BoolArray = sorted_keys[idx] == keys
+    return idx, hit
 
 
-def _near(points: FloatArray, corners: FloatArray, reach_m: float) -> BoolArray:
-    """(n,) whether each point lies within `reach_m` of the polyline through `corners`."""
-    if len(corners) == 0 or len(points) == 0:
-        return np.zeros(len(points), dtype=bool)
-    if len(corners) == 1:
-        corners = np.vstack((corners, corners))
-    p0, d = corners[:-1], np.diff(corners, axis=0)  # (k, 2)
-    dd = np.maximum((d * d).sum(axis=1), 1e-12)
-    rel = points[:, None, :] - p0[None, :, :]  # (n, k, 2)
-    t = np.clip((rel * d[None]).sum(axis=2) / dd, 0.0, 1.0)
-    gap = rel - t[:, :, None] * d[None]
-    out: BoolArray = (gap * gap).sum(axis=2).min(axis=1) <= reach_m * reach_m
+def _boxes_meet(a: _Samples, b: _Samples, reach_m: float) -> bool:
+    return not ((a.lo > b.hi + reach_m).any() or (b.lo > a.hi + reach_m).any())
+
+
+def _segment_distance(p0: FloatArray, p1: FloatArray, points: FloatArray) -> FloatArray:
+    """(k,) [m] the distance of each of `points` (k, 2) from the segment p0-p1."""
+    d = p1 - p0
+    dd = float(d @ d)
+    rel = points - p0
+    t = np.clip(rel @ d / dd, 0.0, 1.0) if dd > 1e-12 else np.zeros(len(points))
+    gap = rel - t[:, None] * d[None, :]
+    out: FloatArray = np.sqrt((gap * gap).sum(axis=1))
     return out
 
 
-def _first_run(mask: BoolArray) -> tuple[int, int]:
-    """Index range of the first run of True in `mask` (which has one)."""
-    i0 = int(np.argmax(mask))
-    rest = mask[i0:]
-    i1 = i0 + (int(np.argmin(rest)) - 1 if not rest.all() else len(rest) - 1)
-    return i0, i1
+def _off_route(a: Agent) -> float:
+    """[m] how far `a` stands from the line of the leg it is on."""
+    leg = a.route[0]
+    length = leg.length_m
+    if length <= 1e-9:
+        return math.hypot(a.x - leg.x0, a.y - leg.y0)
+    ux, uy = (leg.x1 - leg.x0) / length, (leg.y1 - leg.y0) / length
+    return abs((a.x - leg.x0) * uy - (a.y - leg.y0) * ux)
 
 
-def _widen(narrow: BoolArray, i0: int, i1: int) -> tuple[int, int]:
-    """Grow the range [i0, i1] over the narrow samples that adjoin it."""
-    while i0 > 0 and narrow[i0 - 1]:
-        i0 -= 1
-    n = len(narrow)
-    while i1 < n - 1 and narrow[i1 + 1]:
-        i1 += 1
-    return i0, i1
+def _replace(y: Yield, **changes: object) -> Yield:
+    return dataclasses.replace(y, **changes)  # type: ignore[arg-type]
+
+
+def _priority(a: Agent) -> tuple[float, str]:
+    """Who goes first: the smaller margin, then the smaller id. No mission: last."""
+    return (a.margin_s if a.margin_s is not None else math.inf, a.id)
 
 
 def _cycle(waits: Mapping[str, str]) -> list[str] | None:

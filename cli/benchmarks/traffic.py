@@ -39,6 +39,7 @@ def bench_offline(n: int = OFFLINE_ROBOTS, sim_s: float = OFFLINE_SIM_S) -> dict
         "offline_real_time_factor": round(result.t_end_s / wall, 2),
         "offline_robots_that_yielded": yielded,
         "offline_min_clearance_m": round(result.min_clearance_m, 3),
+        "offline_min_robot_gap_m": round(result.min_robot_gap_m, 3),
         "offline_collisions": len(result.collisions),
     }
 
@@ -119,7 +120,49 @@ def bench_crossing(n: int = CROSS_ROBOTS, window_s: float = CROSS_WINDOW_S) -> d
     }
 
 
+def aisle_cases() -> dict[str, Any]:
+    """The narrow aisle of the paper map (50, 50)-(90, 0), offline: two robots swapping its
+    ends, and a platoon of three meeting two oncoming robots. Per case: every mission
+    completed or not, the total lateness [s], the least gap between two chassis [m], the
+    deadlocks left unbroken."""
+    from sim.fabmap import load_map
+    from sim.fleetrun import FleetMission, FleetRobot, FleetSpec, simulate_fleet
+    from sim.types import Pose, Waypoint
+
+    def mission(rid: str, pts: list[tuple[float, float]], ds: list[float]) -> FleetMission:
+        wps = tuple(Waypoint(x, y, 0.0, d) for (x, y), d in zip(pts, ds, strict=True))
+        return FleetMission(rid, wps)
+
+    p, q = (50.0, 50.0), (90.0, 0.0)
+    swap = FleetSpec(
+        (FleetRobot("a", Pose(*p, 0.0)), FleetRobot("b", Pose(*q, 0.0))),
+        (mission("a", [q], [60.0]), mission("b", [p], [60.0])),
+    )
+    starts = {"p1": p, "p2": (47.5, 53.1), "p3": (45.0, 56.25), "o1": (90.0, -8.0)}
+    starts["o2"] = (97.0, -1.0)
+    platoon = FleetSpec(
+        tuple(FleetRobot(r, Pose(*xy, 0.0)) for r, xy in starts.items()),
+        (
+            *(mission(r, [q, (150.0, 1.0)], [60.0, 60.0]) for r in ("p1", "p2", "p3")),
+            *(mission(r, [q, p], [10.0, 60.0]) for r in ("o1", "o2")),
+        ),
+    )
+    fab_map = load_map("paper")
+    out: dict[str, Any] = {}
+    for name, spec in (("swap", swap), ("platoon", platoon)):
+        r = simulate_fleet(spec, fab_map, max_s=900.0)
+        ended = [m for o in r.robots.values() for m in o.missions]
+        out[f"{name}_all_completed"] = all(m["status"] == "completed" for m in ended)
+        out[f"{name}_total_lateness_s"] = round(
+            sum(m.get("final_lateness_s", 0.0) for m in ended), 1
+        )
+        out[f"{name}_min_robot_gap_m"] = round(r.min_robot_gap_m, 3)
+        out[f"{name}_unbroken_deadlocks"] = sum(not d["broken"] for d in r.deadlocks)
+    return out
+
+
 def bench_traffic() -> dict[str, Any]:
-    out = bench_offline()
+    out = aisle_cases()
+    out.update(bench_offline())
     out.update(bench_crossing())
     return out

@@ -19,9 +19,9 @@ if TYPE_CHECKING:
     from sim.fabmap import FabMap
 
 
-# The states are relayed every tick (0.1 s of world time); the right of way is decided
-# every fifth (0.5 s): a decision is about a meeting up to 30 s ahead, and it costs about
-# 40 ms for 100 robots in crossing traffic (`ontime bench --only traffic`).
+# The states are relayed every tick (0.1 s of world time); the reservations are decided
+# every fifth (0.5 s). A late decision only delays a grant: each robot's last order stays
+# in force in its worker, and it never passes the point that order lets it reach.
 DECIDE_EVERY = 5
 
 
@@ -78,10 +78,12 @@ class FleetTraffic:
             self.publish.telemetry(TrafficMsg(yields=list(shown)))
 
     def yields_out(self) -> tuple[YieldOut, ...]:
-        """The yields in force, as the streams show them (sorted by robot)."""
+        """Who waits for whom, as the streams show it (sorted by robot): the orders that
+        hold a robot for another (not a robot's movement authority alone)."""
         out = []
-        for rid in sorted(self.view.yields):
-            y = self.view.yields[rid]
+        waits = self.view.waits()
+        for rid in sorted(waits):
+            y = waits[rid]
             release = y.release_s if math.isfinite(y.release_s) else None
             out.append(
                 YieldOut(

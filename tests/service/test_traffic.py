@@ -58,14 +58,21 @@ def test_two_robots_on_two_workers_meet_head_on_and_the_larger_margin_yields(
         if all(m["status"] == "completed" for m in done):
             break
     assert [m["status"] for m in done] == ["completed", "completed"]
-    assert yields == {"a": ["b"], "b": []}
+    # a waits for b at the aisle's mouth, b never (from the missions' own events)
+    for rid, want in (("a", {"b"}), ("b", set())):
+        events = svc.http.get(f"/missions/{ids[rid]}").json()["events"]
+        started = {e["data"]["for_robot"] for e in events if e["kind"] == "yield_started"}
+        assert started == want, rid
     # the streams showed the yield while it held, then its end
     assert shown[0]["yields"][0]["robot_id"] == "a" and shown[0]["yields"][0]["for_robot"] == "b"
     assert shown[-1]["yields"] == []
     a = svc.http.get(f"/missions/{ids['a']}").json()
     causes = {c["cause"]: c["lateness_share_s"] for c in a["causes"]}
     assert a["lateness_s"] > 5
-    assert causes["robot:b"] == pytest.approx(a["lateness_s"], abs=0.5)
+    # the wait for b is a cause; the shares sum to the lateness (a wait at a mouth before
+    # its grant is confirmed still counts as unknown: see docs/traffic.md)
+    assert causes["robot:b"] > 0
+    assert sum(causes.values()) == pytest.approx(a["lateness_s"], abs=0.01)
     b = svc.http.get(f"/missions/{ids['b']}").json()
     assert b["lateness_s"] == pytest.approx(0.0, abs=0.05)
 
@@ -162,7 +169,8 @@ def test_through_ontime_serve_robots_on_two_worker_processes_yield(tmp_path: Pat
         b = srv.http.get(f"/missions/{ids['b']}").json()
         assert a["lateness_s"] > 5 and b["lateness_s"] == pytest.approx(0.0, abs=0.05)
         causes = {c["cause"]: c["lateness_share_s"] for c in a["causes"]}
-        assert causes["robot:b"] == pytest.approx(a["lateness_s"], abs=0.5)
+        assert causes["robot:b"] > 0
+        assert sum(causes.values()) == pytest.approx(a["lateness_s"], abs=0.01)
         assert [e for e in b.get("events", []) if e["kind"] == "yield_started"] == []
     finally:
         srv.stop()

@@ -14,6 +14,7 @@ from sim.fleetrun import (
     random_fleet,
     simulate_fleet,
 )
+from sim.traffic import TrafficParams
 from sim.types import Pose, Waypoint
 
 PAPER = load_map("paper")
@@ -85,14 +86,14 @@ def test_crossing_on_the_open_map() -> None:
         robots=(FleetRobot("a", Pose(10, 30, 0)), FleetRobot("b", Pose(30, 10, 0))),
         missions=(
             _mission("a", [(50, 30)], [45]),
-            _mission("b", [(30, 50)], [60]),
+            _mission("b", [(30, 50)], [48]),  # both reach the crossing after about 20 s
         ),
     )
     r = simulate_fleet(spec, OPEN)
     assert [m["status"] for o in r.robots.values() for m in o.missions] == ["completed"] * 2
     assert r.collisions == [] and r.deadlocks == []
-    assert r.min_clearance_m > 0.0
-    assert _yielders(r) == ["b"]
+    assert r.min_robot_gap_m >= TrafficParams().field_m
+    assert _yielders(r) == ["b"]  # the larger margin holds short of the crossing
     assert {d["cause"] for d in r.robots["b"].delays} == {"robot:a"}
     _causes_sum_to_lateness(r)
 
@@ -102,9 +103,57 @@ def test_twenty_robots_for_ten_minutes_on_the_paper_map() -> None:
     r = simulate_fleet(spec, PAPER, max_s=600.0)
     assert r.collisions == []
     assert [d for d in r.deadlocks if not d["broken"]] == []
-    assert r.min_clearance_m > 0.0
+    assert r.min_robot_gap_m >= TrafficParams().field_m
     ended = [m for o in r.robots.values() for m in o.missions]
     assert ended
     for m in ended:
         assert m["status"] in ("completed", "unfinished"), m
+    _causes_sum_to_lateness(r)
+
+
+def _all_done_and_apart(r: FleetResult) -> None:
+    assert [m["status"] for o in r.robots.values() for m in o.missions] == ["completed"] * sum(
+        len(o.missions) for o in r.robots.values()
+    )
+    assert r.collisions == []
+    assert [d for d in r.deadlocks if not d["broken"]] == []
+    assert r.min_robot_gap_m >= TrafficParams().field_m
+
+
+def test_two_robots_swapping_ends_of_the_narrow_aisle() -> None:
+    """Each one's goal is where the other stands: one steps aside into a refuge."""
+    spec = FleetSpec(
+        robots=(FleetRobot("a", Pose(*P, 0)), FleetRobot("b", Pose(*Q, 0))),
+        missions=(_mission("a", [Q], [60]), _mission("b", [P], [60])),
+    )
+    r = simulate_fleet(spec, PAPER, max_s=600.0)
+    _all_done_and_apart(r)
+    assert "yielding" in r.robots["b"].timeline["mode"]  # ties go by id: b makes room
+    assert {d["cause"] for d in r.robots["b"].delays} == {"robot:a"}
+    _causes_sum_to_lateness(r)
+
+
+def test_a_platoon_meets_oncoming_robots_in_the_narrow_aisle() -> None:
+    """Three robots one behind the other through the aisle, two coming the other way: the
+    aisle is served one direction at a time, the three as one platoon."""
+    ahead = [Q, (150, 1)]
+    spec = FleetSpec(
+        robots=(
+            FleetRobot("p1", Pose(*P, 0)),
+            FleetRobot("p2", Pose(47.5, 53.1, 0)),
+            FleetRobot("p3", Pose(45.0, 56.25, 0)),
+            FleetRobot("o1", Pose(90, -8, 0)),
+            FleetRobot("o2", Pose(97, -1, 0)),
+        ),
+        missions=(
+            *(_mission(p, ahead, [60, 60]) for p in ("p1", "p2", "p3")),
+            _mission("o1", [Q, P], [10, 60]),
+            _mission("o2", [Q, P], [10, 60]),
+        ),
+    )
+    r = simulate_fleet(spec, PAPER, max_s=900.0)
+    _all_done_and_apart(r)
+    # the platoon goes first (the smaller margins), the oncoming two wait at the mouth
+    for o in ("o1", "o2"):
+        assert {d["cause"] for d in r.robots[o].delays} <= {"robot:p1", "robot:p2", "robot:p3"}
     _causes_sum_to_lateness(r)

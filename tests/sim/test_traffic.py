@@ -1,9 +1,10 @@
-"""The right-of-way rules on routes alone (sim/traffic.py), without the robots' physics."""
+"""The reservation rules on routes alone (sim/traffic.py), without the robots' physics."""
 
 from __future__ import annotations
 
-from dataclasses import replace
+import math
 
+import numpy as np
 import pytest
 
 from sim.fabmap import load_map
@@ -11,10 +12,7 @@ from sim.traffic import Agent, RouteLeg, Traffic, TrafficParams
 
 PAPER = load_map("paper")
 OPEN = load_map("open")
-P, Q = (
-    (50.0, 50.0),
-    (90.0, 0.0),
-)  # the ends of the paper map's narrow aisle (scenario 2 waits in it)
+P, Q = (50.0, 50.0), (90.0, 0.0)  # the ends of the paper map's narrow aisle
 
 
 def _agent(
@@ -30,16 +28,26 @@ def _head_on(margin_a: float, margin_b: float) -> tuple[Agent, Agent]:
     return a, b
 
 
-def test_head_on_in_the_narrow_aisle_the_larger_margin_waits_before_the_aisle() -> None:
+def _to_line(pt: tuple[float, float], p0: tuple[float, float], p1: tuple[float, float]) -> float:
+    """[m] how far `pt` lies from the segment p0-p1."""
+    d = np.subtract(p1, p0)
+    rel = np.subtract(pt, p0)
+    t = float(np.clip(rel @ d / (d @ d), 0.0, 1.0))
+    return float(np.hypot(*(rel - t * d)))
+
+
+def test_head_on_in_the_narrow_aisle_the_larger_margin_waits_at_the_mouth() -> None:
     traffic = Traffic(PAPER)
     a, b = _head_on(20.0, 10.0)
     view = traffic.update([a, b], 0.0)
-    assert set(view.yields) == {"a"}
+    assert set(view.waits()) == {"a"}
     y = view.yields["a"]
-    assert y.for_robot == "b" and y.kind == "head_on" and y.reason == "smaller margin"
-    # it waits on its first leg, short of the aisle's mouth, not in the aisle
+    assert y.for_robot == "b" and y.kind == "head_on" and "aisle" in y.reason
+    # b holds the whole aisle, from its mouth to the far one, at once
+    assert view.held["b"] > 64.0 / traffic.params.cell_m
+    # a waits on its first leg, short of the aisle's mouth, not in it
     assert y.hold.leg == 1 and y.hold.y > P[1]
-    samples = traffic._sample(a)  # the hold point is not in a narrow stretch
+    samples = traffic._sample(a)
     i = int(abs(samples.xy - (y.hold.x, y.hold.y)).sum(axis=1).argmin())
     assert not traffic.narrow_of(samples)[i]
     # b will have left the aisle after driving its 64 m at the predicted cruise speed
@@ -48,73 +56,107 @@ def test_head_on_in_the_narrow_aisle_the_larger_margin_waits_before_the_aisle() 
 
 def test_ties_go_by_id() -> None:
     view = Traffic(PAPER).update(list(_head_on(10.0, 10.0)), 0.0)
-    assert set(view.yields) == {"b"}
+    assert set(view.waits()) == {"b"}
 
 
-def test_a_decision_holds_when_the_margins_change_until_the_other_has_passed() -> None:
+def test_a_grant_is_kept_when_the_margins_change_until_the_robot_has_passed() -> None:
     traffic = Traffic(PAPER)
     a, b = _head_on(20.0, 10.0)
-    traffic.update([a, b], 0.0)
-    # a waits and its margin drops below b's: the decision stands
-    a_waiting = Agent("a", a.x, a.y, a.route, 0.0, -5.0, 0.0, 1.0, yielding=True)
-    assert set(traffic.update([a_waiting, b], 2.0).yields) == {"a"}
+    hold = traffic.update([a, b], 0.0).yields["a"].hold
+    # a waits at the mouth and its margin drops below b's: the grant stands
+    a_waiting = _agent(
+        "a", [(hold.x, hold.y), P, Q, (90, -8)], -5.0, still_since_s=1.0, yielding=True
+    )
+    assert set(traffic.update([a_waiting, b], 2.0).waits()) == {"a"}
     # b has driven through the aisle and is on its last leg, past the mouth
     b_out = _agent("b", [(46, 54), (44, 56)], 8.0)
-    assert traffic.update([a_waiting, b_out], 60.0).yields == {}
+    view = traffic.update([a_waiting, b_out], 60.0)
+    assert view.waits() == {}
+    assert view.held["a"] > 64.0 / traffic.params.cell_m  # a's turn: the aisle is its
 
 
-def test_crossing_on_the_open_map_the_larger_margin_waits_short_of_the_crossing() -> None:
+def test_robots_going_the_same_way_share_the_aisle_one_behind_the_other() -> None:
+    traffic = Traffic(PAPER)
+    lead = _agent("lead", [(52, 47.5), Q, (150, 1)], 10.0)
+    back = _agent("back", [P, Q, (150, 1)], 5.0)  # the smaller margin, behind
+    view = traffic.update([lead, back], 0.0)
+    assert view.held["lead"] > 0 and view.held["back"] > 0
+    y = view.yields["back"]
+    assert y.kind == "follow" and y.for_robot == "lead"
+    # it holds behind the leader by two footprints' circles and the field at least
+    gap = math.hypot(y.hold.x - lead.x, y.hold.y - lead.y)
+    assert gap >= 2 * traffic.radius_m + traffic.params.field_m
+    assert "lead" not in view.yields or not view.yields["lead"].waits
+
+
+def test_a_crossing_on_the_open_map_the_larger_margin_waits_off_the_other_route() -> None:
     traffic = Traffic(OPEN)
-    a = _agent("a", [(10, 30), (50, 30)], 3.0)
-    b = _agent("b", [(30, 12), (30, 50)], 9.0)
+    a = _agent("a", [(24, 30), (50, 30)], 3.0)  # both reach the crossing within 8 s
+    b = _agent("b", [(30, 24), (30, 50)], 9.0)
     view = traffic.update([a, b], 0.0)
-    assert set(view.yields) == {"b"}
+    assert set(view.waits()) == {"b"}
     y = view.yields["b"]
-    assert y.kind == "crossing"
-    # short of a's line by its half length, the protection distance and the reach
-    assert y.hold.y < 30.0 - traffic.reach_m - 0.4 - 0.6 + 0.3
+    assert y.kind == "crossing" and y.for_robot == "a" and y.hold.y < 30.0
+    # where it waits, its disc and a's keep the protective field between them
+    assert _to_line((y.hold.x, y.hold.y), (24, 30), (50, 30)) >= 2 * traffic.disc_m
 
 
-def test_robots_following_one_line_need_no_decision() -> None:
-    a = _agent("a", [(10, 30), (50, 30)], 3.0)
-    b = _agent("b", [(14, 30), (60, 30)], 9.0)
-    assert Traffic(OPEN).update([a, b], 0.0).yields == {}
-
-
-def test_far_apart_in_time_is_no_conflict() -> None:
-    traffic = Traffic(OPEN, params=TrafficParams(horizon_s=10.0))
+def test_a_stretch_not_reached_soon_is_not_asked_for_and_holds_nobody() -> None:
+    traffic = Traffic(OPEN, params=TrafficParams(request_s=8.0))
     a = _agent("a", [(10, 30), (50, 30)], 3.0)
     b = _agent("b", [(30, 0), (30, 60)], 9.0)  # reaches a's line after 30 m
-    assert traffic.update([a, b], 0.0).yields == {}
+    view = traffic.update([a, b], 0.0)
+    assert view.waits() == {}
+    assert "b" not in view.held
+    # but its authority ends short of the crossing: no grant, no entry
+    y = view.yields["b"]
+    assert y.kind == "reserve" and not y.waits and y.hold.y < 30.0 - traffic.disc_m
 
 
-def test_a_robot_standing_still_for_its_own_reason_is_not_waited_for() -> None:
-    traffic = Traffic(OPEN, params=TrafficParams(static_after_s=10.0))
-    a = _agent("a", [(10, 30), (50, 30)], 3.0)
-    b = _agent("b", [(30, 12), (30, 50)], 9.0)
-    assert set(traffic.update([a, b], 0.0).yields) == {"b"}
-    a_stuck = Agent("a", a.x, a.y, a.route, 0.0, 3.0, 0.0, still_since_s=1.0)
-    assert set(traffic.update([a_stuck, b], 5.0).yields) == {"b"}
-    assert traffic.update([a_stuck, b], 11.0).yields == {}
+def test_no_grant_no_entry_the_last_order_stops_a_robot_short_of_the_aisle() -> None:
+    traffic = Traffic(PAPER)
+    far = _agent("far", [(30, 30), P, Q], 5.0)  # on the paper route, 28 m from P
+    other = Agent("other", 150.0, 1.0, still_since_s=0.0)  # alone, a robot needs no order
+    assert "far" not in traffic.update([far], 0.0).yields
+    y = traffic.update([far, other], 0.1).yields["far"]
+    assert y.kind == "reserve" and not y.waits
+    samples = traffic._sample(far)
+    i = int(abs(samples.xy - (y.hold.x, y.hold.y)).sum(axis=1).argmin())
+    assert not traffic.narrow_of(samples)[: i + 1].any()
 
 
-def test_a_ring_of_waits_is_broken_by_letting_the_smallest_margin_go() -> None:
+def test_swapping_ends_of_the_aisle_one_robot_goes_to_a_refuge() -> None:
+    traffic = Traffic(PAPER)
+    a = _agent("a", [P, Q], 10.0)
+    b = _agent("b", [Q, P], 10.0)
+    view = traffic.update([a, b], 0.0)
+    y = view.yields["b"]  # ties go by id: b makes room
+    assert y.waits and y.refuge is not None
+    # the refuge is on the map, off the aisle, and its disc clear of a's route
+    assert PAPER.is_free(*y.refuge, traffic.radius_m)
+    assert _to_line(y.refuge, P, Q) >= 2 * traffic.disc_m
+    # once b stands there, a is granted the aisle and b waits for it
+    legs = b.route
+    b_aside = Agent("b", *y.refuge, legs, 0.3, 10.0, 0.0, 1.0, yielding=True)
+    view = traffic.update([a, b_aside], 5.0)
+    assert "a" in view.held and view.yields["b"].for_robot == "a"
+
+
+def test_a_robot_without_a_mission_on_anothers_goal_makes_room() -> None:
     traffic = Traffic(OPEN)
-    x, y = _agent("x", [(10, 30), (50, 30)], 9.0), _agent("y", [(30, 12), (30, 50)], 3.0)
-    z = _agent("z", [(40, 12), (40, 50)], 5.0)
-    decided = Traffic(OPEN).update([x, y], 0.0).yields["x"]
-    traffic.yields = {  # x waits for y, y for z, z for x
-        r: replace(decided, robot_id=r, for_robot=f)
-        for r, f in (("x", "y"), ("y", "z"), ("z", "x"))
-    }
-    found = traffic._break_cycles({a.id: a for a in (x, y, z)}, 3.0)
-    assert [(d.robots, d.released) for d in found] == [(("x", "y", "z"), "y")]
-    assert set(traffic.yields) == {"x", "z"}
+    idle = Agent("idle", 40.0, 30.0, still_since_s=0.0)
+    a = _agent("a", [(35, 30), (40, 30)], 3.0)
+    view = traffic.update([a, idle], 0.0)
+    y = view.yields["idle"]
+    assert y.kind == "clear" and y.for_robot == "a" and y.refuge is not None
+    assert _to_line(y.refuge, (35, 30), (40, 30)) >= 2 * traffic.disc_m
 
 
 def test_traffic_parameters_are_checked() -> None:
     with pytest.raises(ValueError, match="horizon_s"):
         Traffic(OPEN, params=TrafficParams(horizon_s=0.0))
+    with pytest.raises(ValueError, match="crossing_deg"):
+        Traffic(OPEN, params=TrafficParams(crossing_deg=180.0))
 
 
 def test_who_may_be_treated_as_a_standing_obstacle() -> None:
@@ -123,19 +165,7 @@ def test_who_may_be_treated_as_a_standing_obstacle() -> None:
     b = _agent("b", [(30, 12), (30, 50)], 9.0)
     idle = Agent("idle", 70, 70, still_since_s=0.0)
     view = traffic.update([a, b, idle], 0.0)
-    # b yields to a: to a it is a standing obstacle; to b, a is not (it goes first)
-    assert view.standing["a"] == {"b", "idle"}
-    assert view.standing["b"] == {"idle"}
-
-
-def test_a_ring_closed_by_a_laser_wait_lets_the_smallest_margin_bypass() -> None:
-    traffic = Traffic(OPEN)
-    a = _agent("a", [(10, 30), (50, 30)], 3.0)
-    b = _agent("b", [(30, 12), (30, 50)], 9.0)
-    assert set(traffic.update([a, b], 0.0).yields) == {"b"}
-    # a's lasers stopped it for b, which waits for a: a ring of two
-    a_stopped = Agent("a", a.x, a.y, a.route, 0.0, 3.0, 0.0, 0.5, waiting_for="b")
-    view = traffic.update([a_stopped, b], 1.0)
-    assert [(d.robots, d.released) for d in view.deadlocks] == [(("a", "b"), "a")]
-    assert "b" in view.standing["a"]
-    assert set(view.yields) == {"b"}
+    assert view.standing["a"] == {"idle"} and view.standing["b"] == {"idle"}
+    # a robot standing still for a reason of its own for 10 s is one too
+    a_stuck = Agent("a", a.x, a.y, a.route, 0.0, 3.0, 0.0, still_since_s=1.0)
+    assert traffic.update([a_stuck, b, idle], 11.0).standing["b"] == {"a", "idle"}
