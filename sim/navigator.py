@@ -33,6 +33,9 @@ MARGIN_DECIMALS = 6  # [s] the margin is reported to the microsecond
 RESTOP_M = 0.05  # [m] a near face seen this much closer than before re-plans the approach
 
 
+REFUGE_REACH_M = 6.0  # [m] a refuge farther than this from the robot is not for it
+
+
 class NavState(enum.StrEnum):
     """What the navigator is doing; the values are the `mode` of the telemetry
     (`sim.types.Mode`, which adds `idle` for a robot without a mission)."""
@@ -236,15 +239,14 @@ class Navigator:
 
     # ------------------------------------------------------------------ yields
 
-    def _holds_here(self, lp: LegPlan, s: float) -> bool:
-        """The traffic order holds the robot on this leg, at a point it has not passed."""
+    def _hold_s(self, lp: LegPlan) -> float | None:
+        """[m] along this leg: where the traffic order holds the robot; -inf when the hold
+        is on a leg it has left (it stops at once: an authority passed is not a grant);
+        None when the order holds it nowhere on this leg."""
         y = self.order
-        return (
-            y is not None
-            and y.kind != "rejoin"
-            and y.hold.leg == lp.index
-            and s <= y.hold.s_m + 0.05
-        )
+        if y is None or y.kind in ("rejoin", "clear") or not 1 <= y.hold.leg <= lp.index:
+            return None  # (an order to make room is for a robot without a mission)
+        return y.hold.s_m if y.hold.leg == lp.index else -math.inf
 
     def _brake_room(self, v: float) -> float:
         """[m] room to stop from `v` at the recommended deceleration, and a little more."""
@@ -253,8 +255,8 @@ class Navigator:
     def _yield_due(self, lp: LegPlan, s: float, v: float) -> bool:
         """The traffic order holds the robot on this leg and it must begin to brake now to
         stop at the hold point (an order far ahead changes nothing yet)."""
-        y = self.order
-        return y is not None and self._holds_here(lp, s) and y.hold.s_m - s <= self._brake_room(v)
+        h = self._hold_s(lp)
+        return h is not None and h - s <= self._brake_room(v)
 
     def _held_short_of(self, lp: LegPlan, hit: float) -> bool:
         """Whether an order to wait for a robot already stops this one short of where its
@@ -292,7 +294,8 @@ class Navigator:
         self._current = enc
         run.encounters.append(enc)
         self.state = NavState.YIELDING
-        target = s if here else max(y.hold.s_m, s)
+        hold = self._hold_s(lp)
+        target = s if here or hold is None else max(hold, s)
         stop = profiles.stop_at(s, v, target, self.config.rec, tau, nav.brake_mps2)
         run.leg_profile = stop
         self.line = Line.along(lp, stop)
@@ -340,7 +343,8 @@ class Navigator:
                 self._detected(run, hits, lp, prof, s, v, hit, tau, events)
                 return
         y = self.order
-        if y is None or not self._holds_here(lp, s) or (y.hold.s_m - s > self._brake_room(v) + 1.0):
+        h = self._hold_s(lp)
+        if y is None or h is None or h - s > self._brake_room(v) + 1.0:
             self._end_yield(run, tau, s, events)
             self._set_leg_profile(run, run.replan(run.leg_i, s, v, tau), tau, events, "yielded")
             self._update_margin(run, tau)
@@ -349,9 +353,9 @@ class Navigator:
             self._wait_for(cur, y.for_robot)  # the wait goes on for another robot
         if y.refuge is not None and tau >= prof.t_end - 1e-9 and v < 1e-3:
             self._go_aside(lp, s, y.refuge, tau, events)
-        elif abs(y.hold.s_m - prof.s_end) > 0.1:  # the hold moved: stop there instead
+        elif abs(max(h, s) - prof.s_end) > 0.1:  # the hold moved: stop there instead
             nav = self.config.nav
-            stop = profiles.stop_at(s, v, max(y.hold.s_m, s), self.config.rec, tau, nav.brake_mps2)
+            stop = profiles.stop_at(s, v, max(h, s), self.config.rec, tau, nav.brake_mps2)
             run.leg_profile = stop
             self.line = Line.along(lp, stop)
         self._update_margin(run, tau)
@@ -363,8 +367,8 @@ class Navigator:
         c, n = math.cos(lp.heading_rad), math.sin(lp.heading_rad)
         dx, dy = spot[0] - lp.start.x, spot[1] - lp.start.y
         s_at, e_at = dx * c + dy * n, -dx * n + dy * c
-        if math.hypot(s_at - s, e_at) < 0.05:
-            return
+        if not 0.05 <= math.hypot(s_at - s, e_at) <= REFUGE_REACH_M:
+            return  # there already, or an order for another place (a stale one)
         self._aside = Aside(s, s_at, e_at, "out")
         self.line = self._bypass_line(lp, s, 0.0, s_at, e_at, tau)
         events.append(

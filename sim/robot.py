@@ -206,6 +206,8 @@ class RobotSim:
         if tau < line.profile.t_end:
             return  # still moving: the next order finds it at rest
         x = self._plant.state
+        if math.hypot(order.hold.x - x[0], order.hold.y - x[1]) > 1.0:
+            return  # decided for where it stood before (it was put elsewhere since)
         self._nav.line = Line.between(
             (float(x[0]), float(x[1])), order.refuge, float(x[2]), self.config.rec, tau
         )

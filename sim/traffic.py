@@ -44,6 +44,7 @@ IntArray = npt.NDArray[np.int64]
 
 
 MAX_SEEN_M = 400.0  # [m] the farthest a route is looked at along a narrow stretch
+EXIT_SEEN_M = 5.0  # [m] and a route through one is seen at least this far past its end
 RING_RETRY_S = 5.0  # [s] a ring not broken yet is looked at again this often
 
 
@@ -61,6 +62,7 @@ class TrafficParams:
     static_after_s: float = 10.0  # [s] a robot standing still this long is an obstacle
     cruise_mps: float = 1.0  # [m/s] for predicted times along a route: below the planned cruise
     refuge_m: float = 3.5  # [m] a refuge is looked for this far from the robot at most
+    reorder_s: float = 5.0  # [s] a grant is taken back only for a margin this much smaller
 
     def validate(self) -> None:
         for name in (
@@ -74,6 +76,7 @@ class TrafficParams:
             "static_after_s",
             "cruise_mps",
             "refuge_m",
+            "reorder_s",
         ):
             value = getattr(self, name)
             if not (math.isfinite(value) and value > 0):
@@ -282,6 +285,7 @@ class Traffic:
         self.yields: dict[str, Yield] = {}
         self.deadlocks: list[Deadlock] = []
         self._rings: dict[tuple[str, ...], float] = {}  # rings found, and when last
+        self._took: dict[str, IntArray] = {}  # cells granted by taking a grant back: kept
 
     # ------------------------------------------------------------------ the decision
 
@@ -313,15 +317,47 @@ class Traffic:
         out: dict[str, Yield] = {}
         at: dict[str, float] = {}  # [m] along its route: where each order holds the robot
         refused: dict[str, list[str]] = {}
+        revoked: dict[str, str] = {}  # holders whose grant was taken back, and for whom
+        queued: list[_Request] = []  # the requests refused so far, in order
         for req in requests:
             blockers = self._blockers(req, paths, occ, static)
+            if blockers and self._take_back(req, blockers, paths, occ, static, by_id, t_s):
+                revoked.update((b, req.rid) for b in blockers)
+                blockers = self._blockers(req, paths, occ, static)
+            if not blockers and not req.urgent and not len(self.held.get(req.rid, ((),))[0]):
+                # no overtaking: a robot refused earlier in this order (the smaller
+                # margin) keeps its turn over the stretch it waits for, against robots
+                # that hold nothing yet (one that holds may be what it waits for)
+                blockers = [
+                    q.rid
+                    for q in queued
+                    if req.rid not in refused[q.rid]
+                    and _priority(by_id[q.rid]) < _priority(by_id[req.rid])
+                    and self._conflict(req, q.cells, q.ang)
+                ]
+            if blockers:
+                queued.append(req)
             if not blockers:
                 self._grant(req)
-                del mouths[req.rid]
+                # its authority ends short of the next stretch it does not hold: if the
+                # decisions stop coming, it stops there
+                nxt = self._request(paths[req.rid], restricted[req.rid], occ, t_s)
+                if nxt is None:
+                    del mouths[req.rid]
+                else:
+                    mouths[req.rid] = nxt
                 continue
             refused[req.rid] = blockers
             out[req.rid] = self._refused(req, blockers, paths, prev, t_s)
             at[req.rid] = req.hold_m
+        for rid in revoked:
+            again = self._request(paths[rid], restricted[rid], occ, t_s)
+            if again is not None and rid not in out:
+                blockers = self._blockers(again, paths, occ, static) or [revoked[rid]]
+                refused[rid] = blockers
+                out[rid] = self._refused(again, blockers, paths, prev, t_s)
+                at[rid] = again.hold_m
+                mouths.pop(rid, None)
         for rid, req in mouths.items():
             # not asked for yet: the authority ends short of it (a robot alone on the map
             # needs none: nobody can take the stretch before it asks)
@@ -362,10 +398,15 @@ class Traffic:
         s = self._sample(a)
         if len(s.xy) == 0:
             return None
-        # a route seen to end inside a narrow stretch is seen on to its end: a robot must
-        # be able to ask for the whole aisle
+        # a route seen to end inside a narrow stretch is seen on to its end and a little
+        # beyond: a robot must be able to ask for the whole aisle, and the others see
+        # where it comes out
         reach = float(s.along_m[-1])
-        while self.narrow_of(s)[-1] and reach < MAX_SEEN_M and s.along_m[-1] >= reach - 1e-6:
+        while (
+            self.narrow_of(s)[s.along_m >= s.along_m[-1] - EXIT_SEEN_M].any()
+            and reach < MAX_SEEN_M
+            and s.along_m[-1] >= reach - 1e-6
+        ):
             reach += 20.0
             s = self._sample(a, reach)
         keys, point = cells.disc_cells(s.xy, self.disc_m, self.params.cell_m)
@@ -385,6 +426,9 @@ class Traffic:
             keep = hit.copy()
             keep[hit] = cells.angle_gap(ang[hit], pa.ang[idx[hit]]) < self._gap_rad
             self.held[rid] = (keys[keep], ang[keep])
+        for rid in list(self._took):
+            if rid not in self.held or not np.isin(self._took[rid], self.held[rid][0]).any():
+                del self._took[rid]
 
     def _restricted(self, pa: _Path, paths: Mapping[str, _Path]) -> BoolArray:
         """(n,) the samples of `pa` whose disc needs a reservation: in a narrow stretch,
@@ -411,7 +455,8 @@ class Traffic:
         sample it does not hold to the next sample where it may stand (restricted for
         nobody, no robot on it), or to the end of what it sees of its route."""
         held_keys = self.held.get(pa.agent.id, (np.zeros(0, np.int64),))[0]
-        missing = ~np.isin(pa.keys, held_keys)
+        # the cells under it are its own already: the others see it standing there
+        missing = ~np.isin(pa.keys, held_keys) & ~np.isin(pa.keys, occ[pa.agent.id])
         not_held = np.zeros(len(pa.s.xy), dtype=bool)
         not_held[pa.point[missing]] = True
         todo = np.flatnonzero(restricted & not_held)
@@ -453,6 +498,21 @@ class Traffic:
             return True
         return pa.agent.time_to(float(pa.s.along_m[req.j0]), p.cruise_mps) <= p.request_s
 
+    @staticmethod
+    def _ahead(pa: _Path, pb: _Path) -> bool:
+        """Whether `pb`'s robot is in front of `pa`'s (in its direction of travel)."""
+        a, b = pa.agent, pb.agent
+        return (b.x - a.x) * math.cos(pa.heading) + (b.y - a.y) * math.sin(pa.heading) > 0.0
+
+    def _conflict(self, req: _Request, keys: IntArray, ang: FloatArray) -> bool:
+        """Whether `req` asks for one of the cells `keys` (sorted) in another direction."""
+        if len(keys) == 0:
+            return False
+        idx, hit = _lookup(keys, req.cells)
+        return bool(
+            hit.any() and (cells.angle_gap(req.ang[hit], ang[idx[hit]]) >= self._gap_rad).any()
+        )
+
     def _blockers(
         self,
         req: _Request,
@@ -463,18 +523,93 @@ class Traffic:
         """The robots that hold, or stand on, a cell of `req` in another direction."""
         out: list[str] = []
         for rid, (keys, ang) in self.held.items():
-            if rid == req.rid or len(keys) == 0:
-                continue
-            idx, hit = _lookup(keys, req.cells)
-            if hit.any() and (cells.angle_gap(req.ang[hit], ang[idx[hit]]) >= self._gap_rad).any():
+            if rid != req.rid and self._conflict(req, keys, ang):
                 out.append(rid)
         for rid, pb in paths.items():
             if rid == req.rid or rid in out or rid in static:
                 continue
-            idx, hit = _lookup(occ[rid], req.cells)
-            if hit.any() and (cells.angle_gap(req.ang[hit], pb.heading) >= self._gap_rad).any():
-                out.append(rid)
+            _, hit = _lookup(occ[rid], req.cells)
+            if not hit.any():
+                continue
+            if (cells.angle_gap(req.ang[hit], pb.heading) >= self._gap_rad).any():
+                out.append(rid)  # it stands on the stretch, going another way
+            elif self._ahead(paths[req.rid], pb) and self._conflict(req, pb.uniq, pb.ang):
+                out.append(rid)  # one ahead going its way, that turns off across it
         return out
+
+    def _take_back(
+        self,
+        req: _Request,
+        blockers: list[str],
+        paths: Mapping[str, _Path],
+        occ: Mapping[str, IntArray],
+        static: set[str],
+        by_id: Mapping[str, Agent],
+        t_s: float,
+    ) -> bool:
+        """Re-order before entry: the grants of `blockers` are taken back for `req` when
+        its robot has the smaller margin (by `reorder_s`), would be late waiting for them,
+        and every one of them only holds the stretch (stands on none of it) and can still
+        stop short of it. A grant got this way is not taken back in turn."""
+        a = by_id[req.rid]
+        p = self.params
+        # a robot behind it on its way cannot pass it: what it holds across the way of
+        # the one in front goes back whatever the margins
+        heading = paths[req.rid].heading
+        behind = all(
+            b in paths
+            and cells.angle_gap(paths[b].heading, heading) < math.pi / 2
+            and len(paths[b].samples_touching(occ[req.rid])) > 0
+            for b in blockers
+        )
+        if a.margin_s is None and not behind:
+            return False
+        cut: list[str] = []
+        wait = 0.0
+        for b in blockers:
+            pb = paths.get(b)
+            if pb is None or b in self._took or b not in self.held:  # (`_took`: pruned)
+                return False
+            if np.isin(occ[b], req.cells).any():
+                return False  # it stands on the stretch
+            touching = pb.samples_touching(req.cells)
+            if len(touching) == 0:
+                return False
+            j = int(touching[0])
+            room = float(pb.s.along_m[j]) - self.back_m
+            v = pb.agent.speed_mps
+            if room < v * v / (2 * self.nav.brake_mps2) + 2 * p.step_m + 0.5:
+                return False  # it has entered, or can no longer stop short of it
+            cut.append(b)
+            release = self._release_of(b, req.cells, paths, self.yields, t_s, req.rid)
+            wait = max(wait, release - t_s - a.time_to(req.hold_m, p.cruise_mps))
+        # the margins compared are those without this wait (a waiting robot's margin
+        # counts its wait already: the wait itself must not turn the order round)
+        mine = self.yields.get(req.rid)
+        counted = mine is not None and mine.waits and mine.for_robot in blockers
+        own = (a.margin_s or 0.0) + (wait if counted else 0.0)
+        if not behind and own - wait >= 0.0:
+            return False  # it would not be late: first come, first served
+        for b in blockers:
+            m = by_id[b].margin_s
+            if not behind and m is not None and m < own + p.reorder_s:
+                return False
+        before = {b: self.held[b] for b in cut}
+        for b in cut:
+            # all it holds beyond where it can still stop goes back, not the contested
+            # cells alone: what it keeps must not hold up the one it gave way to
+            pb = paths[b]
+            v = pb.agent.speed_mps
+            reach = v * v / (2 * self.nav.brake_mps2) + self.back_m
+            committed = np.unique(pb.keys[pb.s.along_m[pb.point] <= reach])
+            keys, ang = self.held[b]
+            keep = np.isin(keys, committed)
+            self.held[b] = (keys[keep], ang[keep])
+        if self._blockers(req, paths, occ, static):
+            self.held.update(before)  # it would still be refused: nothing is taken back
+            return False
+        self._took[req.rid] = req.cells
+        return True
 
     def _opposite(self, req: _Request, rid: str, paths: Mapping[str, _Path]) -> bool:
         """Whether robot `rid` holds or drives cells of `req` against its direction."""
@@ -717,10 +852,21 @@ class Traffic:
             if math.hypot(ds, de) <= limit
         )
         room = self.radius_m + self.nav.clearance_m
+        # and clear of the others' whole routes, not only of what the horizon shows of them
+        legs = [
+            (leg.x0, leg.y0, leg.x1, leg.y1)
+            for rid, pb in paths.items()
+            if rid != agent.id
+            for leg in pb.agent.route
+        ]
+        ends = np.array(legs, dtype=float).reshape(-1, 4)
+        apart = 2 * self.disc_m + self.params.cell_m
         for _, ds, de in options:
             x = agent.x + c * ds - s * de
             y = agent.y + s * ds + c * de
             if not self.fab_map.is_free(x, y, room):
+                continue
+            if len(ends) and _to_segments(x, y, ends).min() < apart:
                 continue
             if not self.fab_map.segment_is_free((agent.x, agent.y), (x, y), self.radius_m):
                 continue
@@ -769,6 +915,11 @@ class Traffic:
             near = math.hypot(agent.x - spot[0], agent.y - spot[1]) <= self.params.refuge_m + 1
             if y is not None and y.waits and y.kind != "follow" and near:
                 out[rid] = _replace(y, refuge=spot, reason=y.reason + "; aside")
+                # gone aside, it holds nothing of its route: it asks again to go back
+                if rid in self.held:
+                    keys, ang = self.held[rid]
+                    keep = np.isin(keys, occ[rid])
+                    self.held[rid] = (keys[keep], ang[keep])
                 continue
             del self.refuges[rid]
             if _off_route(agent) > 0.15:
@@ -854,8 +1005,11 @@ class Traffic:
             if length <= 1e-9:
                 continue
             ux, uy = (leg.x1 - leg.x0) / length, (leg.y1 - leg.y0) / length
-            s = np.arange(s0, length, p.step_m)
-            s = np.append(s, length)
+            # on a grid fixed to the leg (not to the robot), so that what a robot asks
+            # for and where it holds do not shift as it moves: only its own place is added
+            first = math.ceil((s0 + 1e-6) / p.step_m) * p.step_m
+            s = np.concatenate(([s0], np.arange(first, length, p.step_m), [length]))
+            s = s[np.concatenate(([True], np.diff(s) > 1e-6))]
             pts.append(np.column_stack((leg.x0 + s * ux, leg.y0 + s * uy)))
             along.append(done + (s - s0))
             legs.append(np.full(len(s), leg.index, dtype=np.int64))
@@ -945,6 +1099,16 @@ def _segment_distance(p0: FloatArray, p1: FloatArray, points: FloatArray) -> Flo
     t = np.clip(rel @ d / dd, 0.0, 1.0) if dd > 1e-12 else np.zeros(len(points))
     gap = rel - t[:, None] * d[None, :]
     out: FloatArray = np.sqrt((gap * gap).sum(axis=1))
+    return out
+
+
+def _to_segments(x: float, y: float, ends: FloatArray) -> FloatArray:
+    """(n,) [m] how far the point (x, y) lies from each segment (x0, y0, x1, y1) of `ends`."""
+    p0, d = ends[:, :2], ends[:, 2:] - ends[:, :2]
+    rel = np.array([x, y]) - p0
+    dd = np.maximum((d * d).sum(axis=1), 1e-12)
+    t = np.clip((rel * d).sum(axis=1) / dd, 0.0, 1.0)
+    out: FloatArray = np.hypot(*(rel - t[:, None] * d).T)
     return out
 
 

@@ -157,3 +157,31 @@ def test_a_platoon_meets_oncoming_robots_in_the_narrow_aisle() -> None:
     for o in ("o1", "o2"):
         assert {d["cause"] for d in r.robots[o].delays} <= {"robot:p1", "robot:p2", "robot:p3"}
     _causes_sum_to_lateness(r)
+
+
+def test_an_order_to_make_room_never_steers_a_robot_on_a_mission() -> None:
+    """An idle robot told to make room starts for its refuge; its mission then starts (the
+    order was decided before): the robot drives its mission's first leg, not to the refuge,
+    and an order decided for where it stood before it was moved is not followed."""
+    from sim.robot import RobotSim
+    from sim.scenarios import paper_mission
+    from sim.traffic import Hold, Yield
+
+    def clear(at: tuple[float, float], spot: tuple[float, float]) -> Yield:
+        return Yield("r", "x", Hold(0, 0.0, *at), (at, spot), "clear", 0.0, 0.0, "room", spot)
+
+    robot = RobotSim(Pose(0, 0, 0), PAPER)
+    robot.set_traffic(clear((0.0, 0.0), (0.0, -2.0)))
+    for k in range(40):
+        robot.step([], k * 0.01)
+    robot.start_mission(paper_mission(2), "m")
+    for k in range(1500):
+        robot.step([], k * 0.01)
+    x, y = robot.true_state()[:2]
+    assert x > 5.0 and abs(x - y) < 0.3  # on the first leg, along x = y
+
+    idle = RobotSim(Pose(0, 0, 0), PAPER)
+    idle.set_traffic(clear((150.0, 1.0), (150.0, -1.0)))  # for its place before a reset
+    for k in range(200):
+        idle.step([], k * 0.01)
+    assert abs(idle.true_state()[0]) < 0.05 and abs(idle.true_state()[1]) < 0.05

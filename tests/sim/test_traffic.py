@@ -75,6 +75,49 @@ def test_a_grant_is_kept_when_the_margins_change_until_the_robot_has_passed() ->
     assert view.held["a"] > 64.0 / traffic.params.cell_m  # a's turn: the aisle is its
 
 
+def test_a_grant_not_entered_yet_is_taken_back_for_a_smaller_margin_that_would_be_late() -> None:
+    traffic = Traffic(PAPER, params=TrafficParams(request_s=12.0))
+    a, b = _head_on(60.0, 10.0)  # a, 10 s from the aisle, asks for it
+    b_idle = Agent("b", b.x, b.y, still_since_s=0.0)  # b's mission is not there yet
+    view = traffic.update([a, b_idle], 0.0)
+    assert view.waits() == {} and view.held["a"] > 64.0 / traffic.params.cell_m
+    # b's mission comes: waiting for a through the aisle (over 60 s) would make it late,
+    # and a has not entered: the aisle is b's, a waits at the mouth
+    view = traffic.update([a, b], 0.5)
+    assert set(view.waits()) == {"a"} and view.yields["a"].for_robot == "b"
+    assert view.held["b"] > 64.0 / traffic.params.cell_m
+    # ... and it stays b's although a's margin now falls below b's
+    a_waiting = _agent("a", [(a.x, a.y), P, Q, (90, -8)], -20.0, yielding=True)
+    assert set(traffic.update([a_waiting, b], 1.0).waits()) == {"a"}
+
+
+def test_a_grant_is_not_taken_back_when_the_other_would_not_be_late_or_it_has_entered() -> None:
+    for margin_b, a_points in (
+        (200.0, [(50, 56), P, Q, (90, -8)]),  # b has time to wait
+        (10.0, [(51.5, 48.1), Q, (90, -8)]),  # a is in the aisle already
+    ):
+        traffic = Traffic(PAPER, params=TrafficParams(request_s=12.0))
+        a = _agent("a", a_points, 300.0, speed_mps=1.0)
+        _, b = _head_on(0.0, margin_b)
+        traffic.update([a, Agent("b", b.x, b.y, still_since_s=0.0)], 0.0)
+        view = traffic.update([a, b], 0.5)
+        assert set(view.waits()) == {"b"}, margin_b
+
+
+def test_no_overtaking_a_robot_waiting_for_the_aisle_keeps_its_turn_over_later_ones() -> None:
+    """A stream going one way through the aisle does not starve one waiting the other way:
+    the next of the stream waits behind the one waiting, which has the smaller margin."""
+    traffic = Traffic(PAPER)
+    inside = _agent("inside", [(70, 25), Q, (150, 1)], 30.0, speed_mps=1.0)
+    waiting = _agent("waiting", [(96, -1), Q, P, (44, 56)], -60.0)
+    traffic.update([inside, waiting], 0.0)
+    nxt = _agent("next", [(50, 54), P, Q, (150, 1)], 20.0)  # 8 s from the aisle
+    view = traffic.update([inside, waiting, nxt], 0.5)
+    assert view.yields["waiting"].for_robot == "inside"
+    assert view.yields["next"].waits and view.yields["next"].for_robot == "waiting"
+    assert "next" not in view.held
+
+
 def test_robots_going_the_same_way_share_the_aisle_one_behind_the_other() -> None:
     traffic = Traffic(PAPER)
     lead = _agent("lead", [(52, 47.5), Q, (150, 1)], 10.0)
