@@ -63,6 +63,7 @@ class TrafficParams:
     cruise_mps: float = 1.0  # [m/s] for predicted times along a route: below the planned cruise
     refuge_m: float = 3.5  # [m] a refuge is looked for this far from the robot at most
     reorder_s: float = 5.0  # [s] a grant is taken back only for a margin this much smaller
+    starve_s: float = 20.0  # [s] a robot that has waited this long goes before the margins
 
     def validate(self) -> None:
         for name in (
@@ -77,6 +78,7 @@ class TrafficParams:
             "cruise_mps",
             "refuge_m",
             "reorder_s",
+            "starve_s",
         ):
             value = getattr(self, name)
             if not (math.isfinite(value) and value > 0):
@@ -312,7 +314,17 @@ class Traffic:
             mouths[rid] = req
             if self._due(pa, req):
                 requests.append(req)
-        requests.sort(key=lambda q: (not q.urgent, q.j0 > 0, *_priority(by_id[q.rid])))
+        # who asks first: those that can no longer stop, those inside, those that have
+        # waited `starve_s` already (no robot waits for ever behind a stream of robots
+        # with smaller margins), then by margin
+        starve = self.params.starve_s
+
+        def turn(rid: str) -> tuple[bool, float, str]:
+            a = by_id[rid]
+            waited = a.yielding and a.still_since_s is not None and t_s - a.still_since_s
+            return (not (waited and waited >= starve), *_priority(a))
+
+        requests.sort(key=lambda q: (not q.urgent, q.j0 > 0, *turn(q.rid)))
         prev = self.yields
         out: dict[str, Yield] = {}
         at: dict[str, float] = {}  # [m] along its route: where each order holds the robot
@@ -332,7 +344,7 @@ class Traffic:
                     q.rid
                     for q in queued
                     if req.rid not in refused[q.rid]
-                    and _priority(by_id[q.rid]) < _priority(by_id[req.rid])
+                    and turn(q.rid) < turn(req.rid)
                     and self._conflict(req, q.cells, q.ang)
                 ]
             if blockers:
