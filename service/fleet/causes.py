@@ -7,7 +7,8 @@ late start (a due time already out of reach at submit and the robot's own start 
 `start`; the wait behind the mission ahead: `queue:<id>`); while the robot deals with an
 obstacle (from its detection to its clearing), that obstacle (`obstacle:<id>`, or
 `robot:<id>` when it is another robot); while it yields to another robot, that robot
-(`robot:<id>`); otherwise `unknown`. The
+(`robot:<id>`), and already from the moment the traffic rules decide that wait (the
+margin shows it then, before the robot brakes for it); otherwise `unknown`. The
 shares therefore sum to the final lateness; a cause whose booked share came out negative
 (the lateness fell back while it was at work) is shown with 0, the others scaled so that
 the sum still holds. The delay of a cause is what it cost in all, absorbed or not.
@@ -61,6 +62,7 @@ class Attribution:
     shares: dict[str, float] = field(default_factory=dict)  # insertion order: first seen
     delays: dict[str, float] = field(default_factory=dict)
     zones: dict[str, str | None] = field(default_factory=dict)
+    expected: str | None = None  # a wait decided ahead, not yet begun by an event
 
     def _book(self, cause: str, lateness_s: float, zone: str | None = None) -> None:
         self.shares[cause] = self.shares.get(cause, 0.0) + lateness_s - self.lateness_s
@@ -102,8 +104,24 @@ class Attribution:
         """A margin sample of the running mission."""
         self._book(self.current, _late(margin_s))
 
+    def expect(self, cause: str | None, zone: str | None = None) -> None:
+        """The traffic rules decided a wait for `cause` ahead (None: no wait decided now):
+        the margin it lowers is booked to it, unless another cause is at work. A wait
+        withdrawn before it began books what follows to `unknown` again."""
+        if cause == self.expected:
+            return
+        if self.expected is not None and self.current == self.expected:
+            self.current = UNKNOWN
+        self.expected = None
+        if cause is not None and self.current == UNKNOWN:
+            self.expected = cause
+            self.current = cause
+            self.shares.setdefault(cause, 0.0)
+            self.zones.setdefault(cause, zone)
+
     def begin(self, cause: str, zone: str | None) -> None:
         """The robot meets `cause` (an obstacle): what follows is booked to it."""
+        self.expected = None
         self.current = cause
         self.shares.setdefault(cause, 0.0)
         self.zones.setdefault(cause, zone)

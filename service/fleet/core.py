@@ -21,9 +21,11 @@ from service.alerts import AlertEngine
 from service.clock import Clock, iso_from_unix
 from service.errors import Invalid, field_error
 from service.fleet import reports
+from service.fleet.causes import robot_cause
 from service.fleet.ingest import Ingest
 from service.fleet.missions import MissionBook
 from service.fleet.obstacles import Obstacles
+from service.fleet.onmap import nearest_fixture
 from service.fleet.publish import Publisher
 from service.fleet.recovery import Recovery
 from service.fleet.robots import Robots
@@ -184,6 +186,23 @@ class Fleet:
         self.traffic.tick()
         if self.traffic.view is not before:  # a decision makes a new view
             self.metrics.traffic_decision.observe(time.perf_counter() - began)
+            self._expect_waits()
+
+    def _expect_waits(self) -> None:
+        """Each running mission's lateness is booked to the robot it was just told to wait
+        for, from the decision on (its margin shows the wait before the robot brakes)."""
+        waits = self.traffic.view.waits()
+        fab_map = self.obstacles.fab_map
+        for r in self._robots.by_id.values():
+            m = self._robots.running(r)
+            if m is None:
+                continue
+            y = waits.get(r.id)
+            if y is None or not y.for_robot:
+                m.causes.expect(None)
+            else:
+                zone = nearest_fixture(fab_map, y.hold.x, y.hold.y)
+                m.causes.expect(robot_cause(y.for_robot), zone)
 
     def shutdown(self) -> None:
         self.missions.shutdown()

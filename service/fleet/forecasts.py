@@ -118,4 +118,5 @@ def free_after(
     (`free_world_s`, if there are none)."""
     if not steps:
         return free_world_s
-    return steps[-1].zero_world_s + forecasts[-1].end_s
+    end: np.ndarray = steps[-1].zero_world_s + forecasts[-1].end_s
+    return end

@@ -221,7 +221,8 @@ def test_a_robot_yielding_head_on_for_more_than_a_minute_is_stuck_waiting_for_th
     assert alert["robot_id"] == "a" and alert["mission_id"] == a
     assert alert["waiting_for"] == "b" and alert["mode"] == "yielding"
     assert alert["still_s"] > 60.0 and "waiting for robot b" in alert["message"]
-    assert math.dist((alert["x"], alert["y"]), P) < 3.0  # held before the aisle
+    # held on its way to the aisle's mouth, short of it
+    assert abs(alert["x"] - P[0]) < 0.5 and P[1] < alert["y"] < P[1] + 4.0
     stored = svc.http.get("/alerts", params={"type": "robot_stuck"}).json()["alerts"]
     assert [{k: v for k, v in s.items() if k != "id"} for s in stored] == [alert]
     assert [(e["robot_id"], e["data"]["waiting_for"]) for e in events] == [("a", "b")]

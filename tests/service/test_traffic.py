@@ -69,9 +69,9 @@ def test_two_robots_on_two_workers_meet_head_on_and_the_larger_margin_yields(
     a = svc.http.get(f"/missions/{ids['a']}").json()
     causes = {c["cause"]: c["lateness_share_s"] for c in a["causes"]}
     assert a["lateness_s"] > 5
-    # the wait for b is a cause; the shares sum to the lateness (a wait at a mouth before
-    # its grant is confirmed still counts as unknown: see docs/traffic.md)
-    assert causes["robot:b"] > 0
+    # the wait for b is booked to b from its decision on (the margin shows it before a
+    # brakes): all of a's lateness; the shares sum to the lateness
+    assert causes["robot:b"] == pytest.approx(a["lateness_s"], abs=0.01)
     assert sum(causes.values()) == pytest.approx(a["lateness_s"], abs=0.01)
     b = svc.http.get(f"/missions/{ids['b']}").json()
     assert b["lateness_s"] == pytest.approx(0.0, abs=0.05)
