@@ -183,6 +183,19 @@ class FleetCollector(Collector):
         yield restarts
         yield up
 
+        traffic = fleet.traffic
+        yield GaugeMetricFamily(
+            "ontime_robot_gap_meters",
+            "Least distance between two robots' chassis at the last traffic tick (true poses; "
+            "10 when none is closer).",
+            value=traffic.gap_m,
+        )
+        yield GaugeMetricFamily(
+            "ontime_robot_gap_least_meters",
+            "Least distance between two robots' chassis at any traffic tick since the service "
+            "started (the protective field keeps it at 0.3 m or more).",
+            value=traffic.least_gap_m,
+        )
         yield GaugeMetricFamily(
             "ontime_store_queue_depth",
             "Jobs waiting for the history's writer thread.",

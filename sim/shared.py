@@ -190,11 +190,14 @@ def rect_distance(a: Rect, b: Rect) -> float:
         for px, py in pts:
             for i in range(4):
                 (x0, y0), (x1, y1) = poly[i], poly[(i + 1) % 4]
-                best = min(best, _point_segment(px, py, x0, y0, x1, y1))
+                best = min(best, point_segment_distance(px, py, x0, y0, x1, y1))
     return best
 
 
-def _point_segment(px: float, py: float, x0: float, y0: float, x1: float, y1: float) -> float:
+def point_segment_distance(
+    px: float, py: float, x0: float, y0: float, x1: float, y1: float
+) -> float:
+    """[m] from (px, py) to the segment (x0, y0)-(x1, y1)."""
     dx, dy = x1 - x0, y1 - y0
     dd = dx * dx + dy * dy
     t = 0.0 if dd <= 0 else min(max(((px - x0) * dx + (py - y0) * dy) / dd, 0.0), 1.0)

@@ -61,6 +61,7 @@ from service.util import unix_of
 from service.workers.backend import WorkerBackend, WorkerRestart
 from service.workers.protocol import Record, RobotStateRec
 from sim.params import RobotParams
+from sim.shared import point_segment_distance
 from sim.types import Pose
 
 if TYPE_CHECKING:
@@ -69,6 +70,11 @@ if TYPE_CHECKING:
     from sim.fabmap import FabMap
 
 log = logging.getLogger(__name__)
+
+# [m] an obstacle whose footprint comes this close to the stretch a robot is held short of
+# is in its way (the stretch is its route's centre line; an aisle is about 2 m wide)
+IN_WAY_M = 1.0
+
 
 PRUNE_BATCH_ROWS = 500  # rows of each table one retention job deletes
 PRUNE_PERIOD_S = 3600.0  # [s] wall between two runs of the retention job
@@ -160,6 +166,7 @@ class Fleet:
         now = self.clock.now()
         now_iso = self.clock.iso(now)
         out = []
+        in_way = self._obstacles_in_way()
         for r in self._robots.by_id.values():
             m = self._robots.running(r)
             if m is None:
@@ -173,10 +180,53 @@ class Fleet:
                 yields_to=held.for_robot if held is not None else None,
                 cause=m.causes.current,
                 on_map=self.obstacles.live,
+                in_way=in_way.get(r.id),
             )
             alert = self.stuck.check(r.id, m.id, now, around)
             if alert is not None:
                 out.append(alert)
+        return out
+
+    def _obstacles_in_way(self) -> dict[str, str]:
+        """For each running robot held by an obstacle on the map, that obstacle: the one it
+        deals with, one it can see in the stretch the traffic rules hold it short of, or
+        one that holds the robot it waits for (down a queue of any length)."""
+        live = self.obstacles.live
+        waits = self.traffic.view.waits()
+        states = self.traffic.world.states
+        direct: dict[str, str] = {}
+        waits_for: dict[str, str] = {}
+        for r in self._robots.by_id.values():
+            m = self._robots.running(r)
+            if m is None:
+                continue
+            kind, _, what = m.causes.current.partition(":")
+            y = waits.get(r.id)
+            st = states.get(r.id)
+            if kind == "obstacle" and what in live:
+                direct[r.id] = what
+            elif y is not None:
+                (x0, y0), (x1, y1) = y.zone
+                for o in live.values():
+                    reach = IN_WAY_M + max(o.rect.length_m, o.rect.width_m) / 2
+                    if (
+                        o.seen_by(m.id)
+                        and point_segment_distance(o.rect.cx, o.rect.cy, x0, y0, x1, y1) < reach
+                    ):
+                        direct[r.id] = o.id
+                        break
+            other = (y.for_robot if y is not None else None) or (st.waiting_for if st else None)
+            if other:
+                waits_for[r.id] = other
+        out = dict(direct)
+        for rid in waits_for:
+            seen = {rid}
+            at = waits_for[rid]
+            while at not in out and at in waits_for and at not in seen:
+                seen.add(at)
+                at = waits_for[at]
+            if at in out and rid not in out:
+                out[rid] = out[at]
         return out
 
     def traffic_tick(self) -> None:

@@ -35,6 +35,8 @@ class Around:
     yields_to: str | None  # the robot of the traffic yield in force, if any
     cause: str  # the encounter under way: obstacle:<id>, robot:<id> or unknown
     on_map: Container[str]  # the ids of the obstacles on the map now
+    in_way: str | None = None  # an obstacle on the map that holds it through others (a
+    # queue behind a robot that waits for it, or one in the stretch it waits to enter)
 
 
 @dataclass(frozen=True, slots=True)
@@ -48,16 +50,18 @@ class Holder:
 def holder_of(around: Around, stopped_for: str | None) -> Holder:
     """The robot of the yield in force, else the robot whose footprint the lasers stopped it
     for (`stopped_for`, from its true state), else the encounter's cause: `robot:<id>`, or
-    `obstacle:<id>` while that obstacle is on the map (one gone holds nobody)."""
+    `obstacle:<id>` while that obstacle is on the map (one gone holds nobody). An obstacle
+    the fleet found in its way through others (`Around.in_way`) holds it as well: a robot
+    in a queue behind one that waits for an obstacle is not stuck while the obstacle stays."""
     robot = around.yields_to or stopped_for
     if robot is not None:
-        return Holder(robot=robot)
+        return Holder(robot=robot, obstacle=around.in_way)
     kind, _, what = around.cause.partition(":")
     if kind == "robot" and what:
-        return Holder(robot=what)
+        return Holder(robot=what, obstacle=around.in_way)
     if kind == "obstacle" and what in around.on_map:
         return Holder(obstacle=what)
-    return Holder()
+    return Holder(obstacle=around.in_way)
 
 
 @dataclass(slots=True)

@@ -12,7 +12,7 @@ from service.messages import TrafficMsg, YieldOut
 from service.workers.backend import WorkerBackend
 from service.workers.protocol import TrafficOrder
 from sim.params import SimConfig
-from sim.shared import RobotState, SharedWorld
+from sim.shared import RobotState, SharedWorld, least_between_robots
 from sim.traffic import Traffic, TrafficView
 
 if TYPE_CHECKING:
@@ -23,6 +23,7 @@ if TYPE_CHECKING:
 # every fifth (0.5 s). A late decision only delays a grant: each robot's last order stays
 # in force in its worker, and it never passes the point that order lets it reach.
 DECIDE_EVERY = 5
+GAP_CAP_M = 10.0  # [m] gaps between robots are measured up to this; farther counts as this
 
 
 class FleetTraffic:
@@ -45,6 +46,8 @@ class FleetTraffic:
         self.view = TrafficView()
         self._shown: tuple[YieldOut, ...] = ()
         self._ticks = 0
+        self.gap_m = GAP_CAP_M  # [m] the least gap between two robots' chassis now
+        self.least_gap_m = GAP_CAP_M  # [m] and since the service started
 
     def on_state(self, state: RobotState) -> None:
         self.world.update(state)
@@ -58,6 +61,10 @@ class FleetTraffic:
             return
         t = self.clock.now()
         self._ticks += 1
+        robot = self.world.robot
+        feet = {rid: st.footprint(robot) for rid, st in self.world.states.items()}
+        self.gap_m = least_between_robots(feet, GAP_CAP_M)
+        self.least_gap_m = min(self.least_gap_m, self.gap_m)
         if self._ticks % DECIDE_EVERY == 1 or DECIDE_EVERY == 1:
             self.view = self.traffic.update(self.world.agents(), t)
         orders = {

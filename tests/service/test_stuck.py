@@ -135,6 +135,18 @@ def test_it_names_the_robot_it_waits_for() -> None:
     assert [a.waiting_for for _, a in sent] == ["c"]
 
 
+def test_an_obstacle_that_holds_it_through_others_raises_nothing_until_it_is_gone() -> None:
+    watch = StuckWatch(stuck_after_s=60.0)
+    queued = Around(
+        mode="yielding", t_s=None, time="t", margin_s=-2.0, yields_to="b", cause="robot:b",
+        on_map=frozenset({"o-1"}), in_way="o-1",
+    )  # fmt: skip
+    assert _stand(watch, 300.0, queued) == []
+    # the obstacle has gone and b still holds it: 60 s later it is stuck, waiting for b
+    sent = _stand(watch, 70.0, _around(yields_to="b"), t0=300.1)
+    assert [(round(t), a.waiting_for) for t, a in sent] == [(360, "b")]
+
+
 def test_a_new_mission_starts_a_new_stand_and_no_mission_is_never_stuck() -> None:
     watch = StuckWatch(stuck_after_s=60.0)
     assert _stand(watch, 50.0, _around(), mission_id="m1") == []
@@ -280,6 +292,38 @@ def test_a_robot_waiting_for_an_obstacle_on_the_map_is_not_stuck(svc: InProcessS
     waited = [e for e in detail["events"] if e["kind"] == "obstacle_cleared"]
     assert waited and waited[0]["data"]["delay_s"] > 60.0  # it really stood that long
     assert waited[0]["data"]["cause"] == f"obstacle:{o.json()['id']}"
+
+
+def test_robots_held_behind_a_robot_that_waits_for_an_obstacle_are_not_stuck(
+    svc: InProcessService,
+) -> None:
+    """The obstacle stands in the aisle for two minutes and a waits for it inside the aisle;
+    c behind a (same way) and b at the far mouth (the other way) wait for a, not for the
+    obstacle they may not even reach: no robot_stuck either while the obstacle stays, and
+    all three complete once it has gone."""
+    _robot(svc, "a", 50, 56)
+    _robot(svc, "c", 50, 59)
+    _robot(svc, "b", 96, -1)
+    o = svc.http.post(
+        "/obstacles",
+        json={"x": MIDDLE[0], "y": MIDDLE[1], "yaw": AISLE_YAW, "width_m": 2.0, "depth_m": 0.5,
+              "lifetime_s": 150.0},
+    )  # fmt: skip
+    assert o.status_code == 201, o.text
+    a = _mission(svc, "a", [_wp(*P, 15), _wp(*Q, 85), _wp(90, -8, 15)])
+    c = _mission(svc, "c", [_wp(*P, 20), _wp(*Q, 85), _wp(87, -6, 15)])
+    b = _mission(svc, "b", [_wp(*Q, 15), _wp(*P, 70), _wp(44, 56, 15)])
+    sent, _ = _run(svc, [a, b, c], within_s=600)
+    assert [m for m in sent if m["type"] == "robot_stuck"] == []
+    held = {
+        rid: max(
+            (e["data"]["delay_s"] for e in svc.http.get(f"/missions/{mid}").json()["events"]
+             if e["kind"] in ("obstacle_cleared", "yield_ended")),
+            default=0.0,
+        )
+        for rid, mid in (("a", a), ("b", b), ("c", c))
+    }  # fmt: skip
+    assert held["a"] > 60.0 and held["b"] > 60.0  # they really stood that long
 
 
 def test_the_alert_outlives_a_restart_and_the_interrupted_mission_raises_no_other(
