@@ -159,10 +159,20 @@ class YieldOut(msgspec.Struct, kw_only=True):
     release_at: str | None  # ISO 8601: when the other is predicted to have left it
 
 
+class ReservationOut(msgspec.Struct, kw_only=True):
+    """The stretch of its route a robot holds, ahead of where it stands: the corners it will
+    pass, then the farthest point it may reach."""
+
+    robot_id: str
+    path: list[tuple[float, float]]  # [m]
+
+
 class TrafficMsg(_Message, tag="traffic", kw_only=True):
-    """Who waits for whom now, sent whenever that changes (and in every snapshot)."""
+    """Who waits for whom and who holds which stretch now, sent whenever that changes (and
+    in every snapshot)."""
 
     yields: list[YieldOut]
+    reservations: list[ReservationOut] = []
 
     def key(self) -> Key:
         return ("traffic", "")
@@ -177,6 +187,7 @@ class SnapshotMsg(_Message, tag="snapshot", kw_only=True):
     obstacles: list[ObstaclePublic]
     map: dict[str, Any]
     yields: list[YieldOut] = []  # the traffic decisions in force (as `traffic` sends them)
+    reservations: list[ReservationOut] = []  # the stretches held (as `traffic` sends them)
 
 
 TelemetryMessage = (

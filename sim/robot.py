@@ -129,6 +129,16 @@ class RobotSim:
         return run is not None and run.running
 
     @property
+    def moving(self) -> bool:
+        """Whether stepping it changes anything: it runs a mission, or it drives without one
+        to a refuge the traffic rules sent it to (until its line's profile ends)."""
+        if self.mission_active:
+            return True
+        run = self._nav.run
+        tau = self._t - run.t0 if run is not None else self._t
+        return tau < self._nav.line.profile.t_end
+
+    @property
     def mission_id(self) -> str | None:
         run = self._nav.run
         return run.id if run is not None else None

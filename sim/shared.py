@@ -220,18 +220,29 @@ def _overlap(pa: Sequence[tuple[float, float]], pb: Sequence[tuple[float, float]
 def least_between_robots(footprints: Mapping[str, Rect], below_m: float) -> float:
     """The least distance [m] between any two footprints where it is below `below_m`
     (else `below_m`): the protective field the traffic rules keep."""
+    return closest_robots(footprints, below_m)[0]
+
+
+def closest_robots(
+    footprints: Mapping[str, Rect], below_m: float
+) -> tuple[float, tuple[str, str] | None]:
+    """`least_between_robots`, and the two robots (by id, sorted) at that distance (None
+    when no two are closer than `below_m`)."""
     best = below_m
-    items = sorted(footprints.values(), key=lambda r: r.cx)
-    for i, ra in enumerate(items):
+    pair: tuple[str, str] | None = None
+    items = sorted(footprints.items(), key=lambda kv: kv[1].cx)
+    for i, (ida, ra) in enumerate(items):
         rad_a = math.hypot(ra.length_m, ra.width_m) / 2
-        for rb in items[i + 1 :]:
+        for idb, rb in items[i + 1 :]:
             rad_b = math.hypot(rb.length_m, rb.width_m) / 2
             if rb.cx - ra.cx - rad_a - rad_b > best:
                 break  # sorted by x: every later one is farther still
             if math.hypot(ra.cx - rb.cx, ra.cy - rb.cy) - rad_a - rad_b > best:
                 continue
-            best = min(best, rect_distance(ra, rb))
-    return best
+            d = rect_distance(ra, rb)
+            if d < best:
+                best, pair = d, (min(ida, idb), max(ida, idb))
+    return best, pair
 
 
 def least_clearance(

@@ -208,6 +208,9 @@ class TrafficView:
     leaves room): those without a mission, and those standing still for a reason of their
     own for `static_after_s`."""
     held: dict[str, int] = field(default_factory=dict)  # by robot: how many cells it holds
+    reserved: dict[str, tuple[tuple[float, float], ...]] = field(default_factory=dict)
+    """By robot: the stretch of its route it holds, ahead of it (where it stands now, not
+    included): the corners it will pass, then the farthest point it may reach [m]."""
 
     def waits(self) -> dict[str, Yield]:
         """The orders that make a robot wait for another (the streams show these)."""
@@ -389,7 +392,30 @@ class Traffic:
         self.deadlocks.extend(found)
         standing = {a.id: frozenset(static - {a.id}) for a in agents}
         held = {rid: len(k) for rid, (k, _) in self.held.items() if len(k)}
-        return TrafficView(dict(final), found, standing, held)
+        return TrafficView(dict(final), found, standing, held, self._reserved(paths))
+
+    def _reserved(self, paths: Mapping[str, _Path]) -> dict[str, tuple[tuple[float, float], ...]]:
+        """Each robot's reserved stretch (`TrafficView.reserved`): its route's samples from
+        the first one it holds whole on to the last one before a sample it does not."""
+        out = {}
+        for rid, pa in paths.items():
+            mine = self.held.get(rid)
+            if mine is None or not len(mine[0]):
+                continue
+            whole = np.ones(len(pa.s.xy), dtype=bool)
+            whole[pa.point[~np.isin(pa.keys, mine[0])]] = False
+            first = np.flatnonzero(whole)
+            if not len(first):
+                continue
+            j0 = int(first[0])
+            gaps = np.flatnonzero(~whole[j0:])
+            j1 = j0 + (int(gaps[0]) - 1 if len(gaps) else len(whole) - 1 - j0)
+            if j1 <= j0:
+                continue
+            corners = [int(c) for c in pa.s.corners if j0 < c <= j1]
+            xy = pa.s.xy[[*corners, j1]]
+            out[rid] = tuple((round(float(x), 2), round(float(y), 2)) for x, y in xy)
+        return out
 
     def _is_static(self, a: Agent, t_s: float) -> bool:
         """Standing still for a reason of its own long enough to be an obstacle."""

@@ -150,6 +150,7 @@ class Dashboard:
             self.scene.draw_fleet(server)
             self.scene.draw_obstacles(server)
             self.scene.draw_yields(server)
+            self.scene.draw_reservations(server)
             self.scene.draw_labels(server)
             self.panel.draw_obstacles()
             self.panel.send_alerts(server)

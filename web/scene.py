@@ -19,6 +19,8 @@ FIXTURE_HEIGHT_M = {"wall": 1.2, "equipment": 1.0}  # low enough to see robots b
 FIXTURE_RGB = {"wall": (132, 140, 152), "equipment": (190, 202, 218)}
 OBSTACLE_RGB = (249, 115, 22)
 YIELD_RGB = (168, 85, 247)  # who waits for whom, and the stretch it keeps clear
+RESERVED_RGB = (20, 184, 166)  # the stretch ahead a robot holds
+RESERVED_SNAP_M = 0.5  # [m] the line from a robot is drawn anew once it moved this far
 OBSTACLE_HEIGHT_M = 1.1
 PATH_RGB = (71, 85, 105)
 PIN_BOTTOM_M = 0.62  # [m] the marker's dot, just above the robot's load
@@ -111,6 +113,8 @@ class Scene:
         self._meshes = geometry.robot_meshes()
         self._yields_node: viser.LineSegmentsHandle | None = None
         self._yields_drawn: list[tuple[float, ...]] = []
+        self._reserved_node: viser.LineSegmentsHandle | None = None
+        self._reserved_drawn: list[tuple[float, ...]] = []
 
     def draw_map(self, server: viser.ViserServer) -> None:
         with self.state.lock:
@@ -403,6 +407,36 @@ class Scene:
                 points,
                 linear_rgb(YIELD_RGB),
                 thickness=3.0,
+                thickness_units="screen",
+            )
+
+    def draw_reservations(self, server: viser.ViserServer) -> None:
+        """Each robot's reserved stretch: a line on the floor from the robot along the
+        route it holds, to the farthest point it may reach."""
+        snap = RESERVED_SNAP_M
+        with self.state.lock:
+            segments: list[tuple[float, ...]] = []
+            for rid, path in sorted(self.state.reservations.items()):
+                robot = self.state.robots.get(rid)
+                if robot is None:
+                    continue
+                at = (round(robot.x / snap) * snap, round(robot.y / snap) * snap)
+                for a, b in zip([at, *path[:-1]], path, strict=True):
+                    segments.append((*a, *b))
+        if segments == self._reserved_drawn:
+            return
+        self._reserved_drawn = segments
+        if self._reserved_node is not None:
+            self._reserved_node.remove()
+            self._reserved_node = None
+        if segments:
+            z = 0.05
+            points = np.array([[(a, b, z), (c, d, z)] for a, b, c, d in segments], dtype=float)
+            self._reserved_node = server.scene.add_line_segments(
+                "/traffic/reserved",
+                points,
+                linear_rgb(RESERVED_RGB),
+                thickness=6.0,
                 thickness_units="screen",
             )
 

@@ -316,6 +316,8 @@ class FleetState:
         # the traffic decisions in force: who waits where for whom (`traffic` messages)
         self.yields: list[dict[str, Any]] = []
         self.yields_version = 0
+        # and the stretches reserved: robot -> the points ahead of it it holds up to
+        self.reservations: dict[str, list[tuple[float, float]]] = {}
         self.alerts: deque[tuple[int, dict[str, Any]]] = deque(maxlen=limits.recent_max)
         self.alerts_seq = 0  # sequence number of the latest alert
         self.ignored = 0  # messages of a type the dashboard does not know
@@ -343,9 +345,11 @@ class FleetState:
                 self.alerts.append((self.alerts_seq, dict(msg)))
             elif kind == "traffic":
                 self._yields(msg.get("yields"))
+                self._reservations(msg.get("reservations"))
             elif kind == "snapshot":
                 self._snapshot(msg)
                 self._yields(msg.get("yields"))
+                self._reservations(msg.get("reservations"))
             else:
                 self.ignored += 1
 
@@ -354,6 +358,20 @@ class FleetState:
         if shown != self.yields:
             self.yields = shown
             self.yields_version += 1
+
+    def _reservations(self, reservations: Any) -> None:
+        held: dict[str, list[tuple[float, float]]] = {}
+        for r in reservations or ():
+            if not isinstance(r, Mapping) or not isinstance(r.get("robot_id"), str):
+                continue
+            path = []
+            for p in r.get("path") or ():
+                xy = tuple(map(_num, p)) if isinstance(p, Sequence) and len(p) == 2 else ()
+                if len(xy) == 2 and xy[0] is not None and xy[1] is not None:
+                    path.append((xy[0], xy[1]))
+            if path:
+                held[r["robot_id"]] = path
+        self.reservations = held
 
     def _track(self, robot_id: str) -> RobotTrack:
         track = self.robots.get(robot_id)

@@ -432,6 +432,11 @@ class Fleet:
                 for y in self.traffic.yields_out()
                 if robot_id is None or robot_id in (y.robot_id, y.for_robot)
             ]
+            first.reservations = [
+                r
+                for r in self.traffic.reservations_out()
+                if robot_id is None or robot_id == r.robot_id
+            ]
         return out
 
 

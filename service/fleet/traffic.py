@@ -3,20 +3,23 @@ the traffic rules decided once for the whole fleet (`sim.traffic`, as offline)."
 
 from __future__ import annotations
 
+import logging
 import math
 from typing import TYPE_CHECKING
 
 from service.clock import Clock
 from service.fleet.publish import Publisher
-from service.messages import TrafficMsg, YieldOut
+from service.messages import ReservationOut, TrafficMsg, YieldOut
 from service.workers.backend import WorkerBackend
 from service.workers.protocol import TrafficOrder
 from sim.params import SimConfig
-from sim.shared import RobotState, SharedWorld, least_between_robots
+from sim.shared import RobotState, SharedWorld, closest_robots
 from sim.traffic import Traffic, TrafficView
 
 if TYPE_CHECKING:
     from sim.fabmap import FabMap
+
+log = logging.getLogger(__name__)
 
 
 # The states are relayed every tick (0.1 s of world time); the reservations are decided
@@ -45,9 +48,12 @@ class FleetTraffic:
         self.traffic = Traffic(fab_map, c.robot, c.nav)
         self.view = TrafficView()
         self._shown: tuple[YieldOut, ...] = ()
+        self._held: tuple[ReservationOut, ...] = ()
         self._ticks = 0
         self.gap_m = GAP_CAP_M  # [m] the least gap between two robots' chassis now
         self.least_gap_m = GAP_CAP_M  # [m] and since the service started
+        self.field_m = self.traffic.params.field_m
+        self._inside: tuple[str, str] | None = None  # the closest pair, while inside it
 
     def on_state(self, state: RobotState) -> None:
         self.world.update(state)
@@ -61,10 +67,7 @@ class FleetTraffic:
             return
         t = self.clock.now()
         self._ticks += 1
-        robot = self.world.robot
-        feet = {rid: st.footprint(robot) for rid, st in self.world.states.items()}
-        self.gap_m = least_between_robots(feet, GAP_CAP_M)
-        self.least_gap_m = min(self.least_gap_m, self.gap_m)
+        self._measure_gap(t)
         if self._ticks % DECIDE_EVERY == 1 or DECIDE_EVERY == 1:
             self.view = self.traffic.update(self.world.agents(), t)
         orders = {
@@ -80,9 +83,39 @@ class FleetTraffic:
         )
         self.backend.share_world(light, orders)
         shown = self.yields_out()
-        if shown != self._shown:
-            self._shown = shown
-            self.publish.telemetry(TrafficMsg(yields=list(shown)))
+        held = self.reservations_out()
+        if shown != self._shown or held != self._held:
+            self._shown, self._held = shown, held
+            self.publish.telemetry(TrafficMsg(yields=list(shown), reservations=list(held)))
+
+    def _measure_gap(self, t: float) -> None:
+        """The least gap between two chassis now and since start; a warning each time two
+        robots come inside the protective field (once per pair until they are out of it)."""
+        robot = self.world.robot
+        feet = {rid: st.footprint(robot) for rid, st in self.world.states.items()}
+        self.gap_m, pair = closest_robots(feet, GAP_CAP_M)
+        self.least_gap_m = min(self.least_gap_m, self.gap_m)
+        inside = pair if pair is not None and self.gap_m < self.field_m else None
+        if inside is not None and inside != self._inside:
+            a = self.world.states[inside[0]]
+            log.warning(
+                "Robots %s and %s are %.3f m apart at (%.2f, %.2f), world time %.1f s: "
+                "inside the protective field of %.2f m.",
+                *inside,
+                self.gap_m,
+                a.x,
+                a.y,
+                t,
+                self.field_m,
+            )
+        self._inside = inside
+
+    def reservations_out(self) -> tuple[ReservationOut, ...]:
+        """Who holds which stretch ahead, as the streams show it (sorted by robot)."""
+        return tuple(
+            ReservationOut(robot_id=rid, path=list(path))
+            for rid, path in sorted(self.view.reserved.items())
+        )
 
     def yields_out(self) -> tuple[YieldOut, ...]:
         """Who waits for whom, as the streams show it (sorted by robot): the orders that

@@ -224,7 +224,12 @@ class Worker:
         for o in orders:
             r = self.robots.get(o.robot_id)
             if r is not None:
+                idle = not r.sim.moving
                 r.sim.set_traffic(o.order, frozenset(o.standing))
+                if idle and r.sim.moving:
+                    # sent to a refuge from rest: it has stood still until now, so its steps
+                    # begin now (an idle robot is not stepped)
+                    r.world_t = max(r.world_t, self._aligned_now(r.sim.config.dt_s))
 
     def _share_state(self, r: _Robot) -> None:
         """This robot's true state, for its neighbours here and, through the API, there."""
@@ -333,16 +338,16 @@ class Worker:
         clock = self.config.clock
         dt_next: float | None = None
         for r in list(self.robots.values()):
-            if not r.sim.mission_active:
+            if not r.sim.moving:
                 continue
             dt = r.sim.config.dt_s
             n = 0
             now = clock.now()
-            while r.world_t + dt <= now and n < MAX_CATCHUP_STEPS and r.sim.mission_active:
+            while r.world_t + dt <= now and n < MAX_CATCHUP_STEPS and r.sim.moving:
                 self._step(r, dt)
                 n += 1
                 now = clock.now()
-            if r.sim.mission_active:
+            if r.sim.moving:
                 due = r.world_t + dt
                 dt_next = due if dt_next is None else min(dt_next, due)
         return dt_next
@@ -353,7 +358,8 @@ class Worker:
         out = r.sim.step(self._view(r), t_world)
         r.world_t = t_world
         r.k += 1
-        if r.k % self._scan_every == 0 or not r.sim.mission_active:
+        moving = r.sim.moving  # false: its mission or its move to a refuge has just ended
+        if r.k % self._scan_every == 0 or not moving:
             self._share_state(r)
         self.steps += 1
         if cfg.clock.now() - t_world > dt:
@@ -373,18 +379,18 @@ class Worker:
         t = r.sim.mission_time()
         if wall - r.last_pub_wall >= 1.0 / cfg.telemetry_hz:
             flags |= PUBLISH
-        if t is not None and t - r.last_hist_t >= 1.0 / cfg.history_hz:
+        if active and t is not None and t - r.last_hist_t >= 1.0 / cfg.history_hz:
             flags |= HISTORY
         # The full telemetry costs a third of a step: build it when something is due, and
         # every few periods to catch a margin crossing or a change of mode at once.
-        if flags or not active or r.k % MARGIN_CHECK_EVERY == 0:
+        if flags or not moving or r.k % MARGIN_CHECK_EVERY == 0:
             tel = r.sim.telemetry()
             band = _band(tel.margin_s, cfg.margin_thresholds)
-            if band != r.band or tel.mode != r.last_mode or not active:
+            if band != r.band or tel.mode != r.last_mode or not moving:
                 flags |= PUBLISH
             if flags:
                 self._emit_telemetry(r, flags, wall, tel, band)
-        if t is not None and (t - r.last_ckpt_t >= cfg.checkpoint_s or not active):
+        if t is not None and (t - r.last_ckpt_t >= cfg.checkpoint_s or not moving):
             self._checkpoint(r)
 
     def _emit_telemetry(

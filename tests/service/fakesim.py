@@ -90,6 +90,10 @@ class FakeRobot:
     def mission_active(self) -> bool:
         return self.active
 
+    @property
+    def moving(self) -> bool:
+        return self.active
+
     def start_mission(
         self, spec: Any, mission_id: str, plan: Any = None, deadline_s: float | None = None
     ) -> FakePlan:

@@ -7,7 +7,8 @@ from collections.abc import Callable
 from typing import Any
 
 from service.demo import ROBOT_IDS, SHUTTLE
-from tests.service.conftest import Server, wait_for
+from sim.traffic import TrafficParams
+from tests.service.conftest import Server, receive, wait_for
 
 
 def test_the_demo_replans_alerts_and_starts_over(make_server: Callable[..., Server]) -> None:
@@ -52,3 +53,43 @@ def test_the_demo_replans_alerts_and_starts_over(make_server: Callable[..., Serv
         )
     assert again["mission"]["start"] == {"x": 0, "y": 0, "theta": 0}
     assert sorted(r["id"] for r in srv.http.get("/robots").json()) == sorted(ROBOT_IDS)
+
+
+DEMO_WORLD_S = 1500.0  # [s] of world time: 25 min, a dozen runs of every scenario robot
+DEMO_SPEED = 25.0  # world seconds per wall second
+
+
+def _metric(text: str, name: str) -> float:
+    for line in text.splitlines():
+        if line.startswith(name + " "):
+            return float(line.split()[1])
+    raise AssertionError(f"{name} is not in /metrics")
+
+
+def test_the_demo_never_gridlocks_and_keeps_the_protective_field(
+    make_server: Callable[..., Server],
+) -> None:
+    """25 min of world time: every robot completes run after run to the end, none stands
+    still on a mission for more than 60 s with no obstacle in its way (robot_stuck: a robot
+    queued behind one that waits for an obstacle is held by that obstacle), and no two
+    chassis ever come closer than the protective field."""
+    srv = make_server(demo=True, speed=DEMO_SPEED)
+    completed: dict[str, list[float]] = {rid: [] for rid in ROBOT_IDS}
+    with srv.ws("/ws/alerts") as alerts:
+        while (world := srv.http.get("/healthz").json()["world_t_s"]) < DEMO_WORLD_S:
+            try:
+                msg = receive(alerts, timeout_s=5)
+            except TimeoutError:
+                continue  # a quiet spell: the clock still moves
+            if msg["type"] == "mission_completed":
+                completed[msg["robot_id"]].append(world)
+    stuck = srv.http.get("/alerts", params={"type": "robot_stuck"}).json()["alerts"]
+    assert stuck == []
+    # run after run, to the end: no robot goes 500 s of world time without completing one
+    # (a scenario run is planned for 180 s; the pause between runs is 3 s of wall time)
+    for rid, ends in completed.items():
+        assert len(ends) >= 3, (rid, ends)
+        gaps = [b - a for a, b in zip([0.0, *ends], [*ends, world], strict=True)]
+        assert max(gaps) < 500.0, (rid, ends)
+    metrics = srv.http.get("/metrics").text
+    assert _metric(metrics, "ontime_robot_gap_least_meters") >= TrafficParams().field_m

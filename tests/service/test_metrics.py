@@ -218,3 +218,22 @@ def test_websocket_clients_per_stream(make_server: Callable[..., Server]) -> Non
     finally:
         ws.close()
     _until(lambda: _clients(srv, "telemetry") == 0)
+
+
+def test_the_least_gap_between_two_robots_is_scraped_now_and_since_start(
+    srv: InProcessService,
+) -> None:
+    # side by side on the open floor of the paper map: 1.5 m between the centres, 0.80 m
+    # chassis along x, so 0.70 m between the chassis
+    for rid, x in (("a", 0.0), ("b", 1.5)):
+        made = srv.http.post("/robots", json={"id": rid, "pose": {"x": x, "y": 0.0, "theta": 0}})
+        assert made.status_code == 201, made.text
+    srv.advance(0.5)
+    near = scrape(srv)
+    assert value(near, "ontime_robot_gap_meters") == pytest.approx(0.70, abs=0.01)
+    assert value(near, "ontime_robot_gap_least_meters") == pytest.approx(0.70, abs=0.01)
+    assert srv.http.delete("/robots/b").status_code == 204
+    srv.advance(0.5)
+    alone = scrape(srv)
+    assert value(alone, "ontime_robot_gap_meters") == 10.0  # nobody near: the cap
+    assert value(alone, "ontime_robot_gap_least_meters") == pytest.approx(0.70, abs=0.01)

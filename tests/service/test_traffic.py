@@ -11,6 +11,7 @@ from typing import Any
 
 import pytest
 
+from sim.traffic import TrafficParams
 from tests.service.inprocess import InProcessService
 
 P, Q = (50.0, 50.0), (90.0, 0.0)  # the paper map's narrow aisle
@@ -64,8 +65,15 @@ def test_two_robots_on_two_workers_meet_head_on_and_the_larger_margin_yields(
         started = {e["data"]["for_robot"] for e in events if e["kind"] == "yield_started"}
         assert started == want, rid
     # the streams showed the yield while it held, then its end
-    assert shown[0]["yields"][0]["robot_id"] == "a" and shown[0]["yields"][0]["for_robot"] == "b"
+    first = next(m["yields"][0] for m in shown if m["yields"])
+    assert first["robot_id"] == "a" and first["for_robot"] == "b"
     assert shown[-1]["yields"] == []
+    # and the stretches held: b the aisle while a waited, then a the aisle
+    held = [{r["robot_id"] for r in m["reservations"]} for m in shown]
+    assert {"b"} in held and any("a" in h for h in held)
+    at_first_yield = next(m for m in shown if m["yields"])
+    b_path = next(r["path"] for r in at_first_yield["reservations"] if r["robot_id"] == "b")
+    assert any(math.dist(p, P) < 1.0 for p in b_path)  # b's stretch runs to the far mouth
     a = svc.http.get(f"/missions/{ids['a']}").json()
     causes = {c["cause"]: c["lateness_share_s"] for c in a["causes"]}
     assert a["lateness_s"] > 5
@@ -174,3 +182,30 @@ def test_through_ontime_serve_robots_on_two_worker_processes_yield(tmp_path: Pat
         assert [e for e in b.get("events", []) if e["kind"] == "yield_started"] == []
     finally:
         srv.stop()
+
+
+def test_robots_sent_to_one_goal_make_room_for_each_other_through_the_workers(
+    svc: InProcessService,
+) -> None:
+    """Three robots one behind the other, all to (150, 1): the first to arrive ends its
+    mission there and, without a mission now, drives aside for the next (a worker steps a
+    robot without a mission while it moves to its refuge), and so on: all three complete,
+    never inside the protective field, the first two standing beside the goal."""
+    goal = (150.0, 1.0)
+    ids = []
+    for rid, x in (("r0", 100.0), ("r1", 94.0), ("r2", 88.0)):
+        r = svc.http.post("/robots", json={"id": rid, "pose": {"x": x, "y": (x - 90) / 60}})
+        assert r.status_code == 201, r.text
+    for rid in ("r0", "r1", "r2"):
+        m = svc.http.post("/missions", json={"robot_id": rid, "waypoints": [_wp(*goal, 60)]})
+        assert m.status_code == 201, m.text
+        ids.append(m.json()["id"])
+    svc.until(
+        lambda: all(svc.http.get(f"/missions/{i}").json()["status"] == "completed" for i in ids),
+        within_s=240,
+    )
+    poses = {r["id"]: r["pose"] for r in svc.http.get("/robots").json()}
+    assert math.dist((poses["r2"]["x"], poses["r2"]["y"]), goal) < 0.3
+    for rid in ("r0", "r1"):  # aside, off the goal
+        assert 0.8 < math.dist((poses[rid]["x"], poses[rid]["y"]), goal) < 6.0, poses[rid]
+    assert svc.fleet.traffic.least_gap_m >= TrafficParams().field_m

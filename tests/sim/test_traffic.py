@@ -54,6 +54,16 @@ def test_head_on_in_the_narrow_aisle_the_larger_margin_waits_at_the_mouth() -> N
     assert y.release_s > 64.0 / traffic.params.cruise_mps
 
 
+def test_the_view_shows_the_reserved_stretch_the_aisle_whole_and_nothing_for_the_waiting() -> None:
+    view = Traffic(PAPER).update(list(_head_on(20.0, 10.0)), 0.0)
+    assert "a" not in view.reserved  # a holds nothing: it waits for its grant
+    path = view.reserved["b"]
+    # from b on: the corner at Q, the one at P, then on past the aisle's far mouth
+    assert math.dist(path[0], Q) < 0.6 and math.dist(path[1], P) < 0.6
+    assert len(path) == 3 and _to_line(path[2], P, (44, 56)) < 0.05
+    assert math.dist(path[2], P) > 0.5
+
+
 def test_ties_go_by_id() -> None:
     view = Traffic(PAPER).update(list(_head_on(10.0, 10.0)), 0.0)
     assert set(view.waits()) == {"b"}

@@ -142,6 +142,40 @@ def test_screenshot_is_not_blank(session: Session, artifacts: Path) -> None:
     assert view.std() > 10.0
 
 
+def _changed(a: Path, b: Path) -> np.ndarray:
+    """The pixels of the 3D view that differ between two screenshots, as they are in `b`."""
+    pa = np.asarray(Image.open(a).convert("RGB"), dtype=np.int64)[:, :1000]
+    pb = np.asarray(Image.open(b).convert("RGB"), dtype=np.int64)[:, :1000]
+    changed: np.ndarray = pb[np.abs(pa - pb).max(axis=2) > 60]
+    return changed
+
+
+def test_a_reserved_stretch_is_drawn_from_the_robot_along_its_route(
+    session: Session, artifacts: Path
+) -> None:
+    """A traffic message gives r2 the stretch ahead to (50, 50), then down the aisle: a
+    line in the reserved colour (teal) is drawn, and goes when the stretch is released."""
+    page = session.page
+    _camera_on(session, (54.0, 33.0, 0.0), (42.0, 5.0, 30.0))
+    page.wait_for_timeout(1500)
+    before, drawn, after = (artifacts / f"reserved-{n}.png" for n in ("before", "on", "after"))
+    page.screenshot(path=str(before))
+    held = {"robot_id": "r2", "path": [[50.0, 50.0], [70.0, 25.0]]}
+    session.dash.publish({"type": "traffic", "yields": [], "reservations": [held]})
+    _wait_for(lambda: session.dash.scene._reserved_drawn != [], page)
+    page.wait_for_timeout(1500)
+    page.screenshot(path=str(drawn))
+    line = _changed(before, drawn)
+    assert len(line) > 300
+    r, g, b = np.median(line, axis=0)
+    assert g > r + 60 and b > r + 40 and g > b, (r, g, b)  # teal: RESERVED_RGB as rendered
+    session.dash.publish({"type": "traffic", "yields": [], "reservations": []})
+    _wait_for(lambda: session.dash.scene._reserved_drawn == [], page)
+    page.wait_for_timeout(1500)
+    page.screenshot(path=str(after))
+    assert len(_changed(before, after)) < 100
+
+
 def test_removing_an_obstacle_from_the_panel_lets_the_waiting_robot_go_on(
     session: Session,
 ) -> None:

@@ -402,3 +402,18 @@ def test_traffic_messages_and_the_snapshot_give_the_yields_in_force() -> None:
     assert state.yields_version == 1
     state.apply({"type": "snapshot", "robots": [], "missions": [], "obstacles": [], "yields": []})
     assert state.yields == [] and state.yields_version == 2
+
+
+def test_traffic_messages_and_the_snapshot_give_the_reserved_stretches() -> None:
+    state = FleetState()
+    held = {"robot_id": "a", "path": [[50.0, 50.0], [90.0, 0.0]]}
+    bad = [
+        {"robot_id": "b", "path": [[1.0, float("nan")]]},  # no finite point: not shown
+        {"path": [[1.0, 2.0]]},  # no robot
+        {"robot_id": "c", "path": "nope"},
+    ]
+    state.apply({"type": "traffic", "yields": [], "reservations": [held, *bad]})
+    assert state.reservations == {"a": [(50.0, 50.0), (90.0, 0.0)]}
+    snap = {"type": "snapshot", "robots": [], "missions": [], "obstacles": [], "yields": []}
+    state.apply(snap)  # a service before the reservations sends none: none shown
+    assert state.reservations == {}
