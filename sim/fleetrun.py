@@ -288,3 +288,50 @@ def random_fleet(fab_map: FabMap, n: int, seed: int, missions_each: int) -> Flee
                 here = pts[-1]
                 break
     return FleetSpec(robots, tuple(missions))
+
+
+def crowded_fleet(fab_map: FabMap, n: int, seed: int, swaps: int, shared: int) -> FleetSpec:
+    """`random_fleet` (two missions each) where `swaps` pairs of robots first drive to each
+    other's start (a swap) and `shared` groups of three first drive to one goal each (the
+    first to arrive must make room for the next): the cases where robots' own starts and
+    goals stand in each other's way. Pairs and groups are drawn among robots a free straight
+    leg of 3-60 m apart. Seeded: the same fleet each time."""
+    base = random_fleet(fab_map, n, seed, missions_each=2)
+    rng = random.Random(seed + 1)
+    starts = {r.id: (r.start.x, r.start.y) for r in base.robots}
+    first: dict[str, tuple[float, float]] = {}
+
+    def reach(a: tuple[float, float], b: tuple[float, float]) -> bool:
+        return 3.0 <= math.dist(a, b) <= 60.0 and fab_map.segment_is_free(a, b, 0.6)
+
+    ids = sorted(starts)
+    rng.shuffle(ids)
+    for _ in range(swaps):
+        free = [r for r in ids if r not in first]
+        pair = next(
+            ((a, b) for a in free for b in free if a < b and reach(starts[a], starts[b])), None
+        )
+        if pair is None:
+            break
+        a, b = pair
+        first[a], first[b] = starts[b], starts[a]
+    for _ in range(shared):
+        free = [r for r in ids if r not in first]
+        for _attempt in range(200):
+            goal = random_free_point(fab_map, rng)
+            if any(math.dist(goal, s) < 3.0 for s in starts.values()):
+                continue
+            group = [r for r in free if reach(starts[r], goal)][:3]
+            if len(group) == 3:
+                first.update((r, goal) for r in group)
+                break
+    missions: list[FleetMission] = []
+    for robot in base.robots:
+        if robot.id in first:
+            goal = first[robot.id]
+            d = math.dist(starts[robot.id], goal)
+            duration = round(t_min(d, REC) * rng.uniform(1.3, 2.0), 2)
+            missions.append(FleetMission(robot.id, (Waypoint(*goal, 0.0, duration),)))
+        else:
+            missions.extend(m for m in base.missions if m.robot_id == robot.id)
+    return FleetSpec(base.robots, tuple(missions))

@@ -771,8 +771,11 @@ class Traffic:
             if (b.x - a.x) * c + (b.y - a.y) * s <= 0.0:
                 continue  # behind it, or beside it
             touching = pa.samples_touching(occ[rid])
-            if len(touching) and (best is None or int(touching[0]) < best[0]):
-                best = (int(touching[0]), rid)
+            if not len(touching) or (best is not None and int(touching[0]) >= best[0]):
+                continue
+            if self._leads(pa, pb, occ, prev):
+                continue  # each is ahead of the other (routes that merge): a goes first
+            best = (int(touching[0]), rid)
         if best is None:
             return None
         j, rid = best
@@ -796,6 +799,25 @@ class Traffic:
             f"behind {rid}" if same else f"{rid} stands in its way",
         )
         return _Follow(along, order)
+
+    @staticmethod
+    def _leads(
+        pa: _Path, pb: _Path, occ: Mapping[str, IntArray], prev: Mapping[str, Yield]
+    ) -> bool:
+        """Whether `pa`'s robot goes before `pb`'s though `pb`'s is ahead of it: when `pa`'s
+        is just as much ahead of `pb`'s (two routes that merge, the robots side by side), the
+        one the last decision let lead keeps the lead, else the one with the smaller margin
+        (`_priority`): never each behind the other."""
+        a, b = pa.agent, pb.agent
+        cb, sb = math.cos(pb.heading), math.sin(pb.heading)
+        if (a.x - b.x) * cb + (a.y - b.y) * sb <= 0.0 or not len(pb.samples_touching(occ[a.id])):
+            return False
+        before_a, before_b = prev.get(a.id), prev.get(b.id)
+        if before_b is not None and before_b.kind == "follow" and before_b.for_robot == a.id:
+            return True
+        if before_a is not None and before_a.kind == "follow" and before_a.for_robot == b.id:
+            return False
+        return _priority(a) < _priority(b)
 
     # ------------------------------------------------------------------ refuges
 

@@ -161,8 +161,57 @@ def aisle_cases() -> dict[str, Any]:
     return out
 
 
+DECISION_ROBOTS = 100
+DECISIONS = 20
+
+
+def bench_decision(n: int = DECISION_ROBOTS, decisions: int = DECISIONS) -> dict[str, Any]:
+    """The traffic rules' decision alone (`Traffic.update`, as the API runs it every 0.5 s
+    of world time) for `n` robots of `random_fleet` (seed 7) at their starts, each on its
+    first mission, moving at 1 m/s along it: wall time of the first decision (every
+    route new) and the mean of the `decisions` after it (0.5 s of driving apart)."""
+    from sim.fabmap import load_map
+    from sim.fleetrun import random_fleet
+    from sim.traffic import Agent, RouteLeg, Traffic
+
+    fab_map = load_map("paper")
+    spec = random_fleet(fab_map, n, seed=7, missions_each=1)
+    first = {m.robot_id: m for m in reversed(spec.missions)}
+    traffic = Traffic(fab_map)
+
+    def agents(t_s: float) -> list[Agent]:
+        out = []
+        for i, robot in enumerate(spec.robots):
+            wps = first[robot.id].waypoints
+            pts = [(robot.start.x, robot.start.y), *((w.x, w.y) for w in wps)]
+            legs = tuple(RouteLeg(k + 1, *pts[k], *pts[k + 1]) for k in range(len(pts) - 1))
+            leg = legs[0]
+            along = min(t_s * 1.0, max(leg.length_m - 0.1, 0.0))
+            f = along / leg.length_m
+            x, y = leg.x0 + f * (leg.x1 - leg.x0), leg.y0 + f * (leg.y1 - leg.y0)
+            out.append(Agent(robot.id, x, y, legs, along, 10.0 + i % 7, 1.0))
+        return out
+
+    began = time.perf_counter()
+    traffic.update(agents(0.0), 0.0)
+    cold = time.perf_counter() - began
+    took = []
+    for k in range(1, decisions + 1):
+        a = agents(0.5 * k)
+        began = time.perf_counter()
+        traffic.update(a, 0.5 * k)
+        took.append(time.perf_counter() - began)
+    return {
+        "decision_robots": n,
+        "decision_first_s": round(cold, 3),
+        "decision_mean_s": round(sum(took) / len(took), 4),
+        "decision_max_s": round(max(took), 4),
+    }
+
+
 def bench_traffic() -> dict[str, Any]:
     out = aisle_cases()
+    out.update(bench_decision())
     out.update(bench_offline())
     out.update(bench_crossing())
     return out
