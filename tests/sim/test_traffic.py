@@ -64,6 +64,21 @@ def test_the_view_shows_the_reserved_stretch_the_aisle_whole_and_nothing_for_the
     assert math.dist(path[2], P) > 0.5
 
 
+def test_robots_side_by_side_on_merging_routes_never_follow_each_other() -> None:
+    """Two files merge at the aisle's mouth Q: a and b side by side, each a little ahead of
+    the other on its own route. One leads, the other follows it, decision after decision."""
+    traffic = Traffic(PAPER)
+    leaders = set()
+    for k in range(6):
+        a = _agent("a", [(91.2, -1.0), Q, P], 5.0 + k, speed_mps=0.0)
+        b = _agent("b", [(91.6, 0.3), Q, P], 6.0 - k, speed_mps=0.0)
+        view = traffic.update([a, b], 0.5 * k)
+        follows = {rid: y.for_robot for rid, y in view.yields.items() if y.kind == "follow"}
+        assert not (follows.get("a") == "b" and follows.get("b") == "a"), follows
+        leaders |= {rid for rid in "ab" if rid in follows.values()}
+    assert len(leaders) == 1  # the lead does not flip as the margins cross
+
+
 def test_ties_go_by_id() -> None:
     view = Traffic(PAPER).update(list(_head_on(10.0, 10.0)), 0.0)
     assert set(view.waits()) == {"b"}
