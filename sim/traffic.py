@@ -45,6 +45,9 @@ IntArray = npt.NDArray[np.int64]
 
 MAX_SEEN_M = 400.0  # [m] the farthest a route is looked at along a narrow stretch
 EXIT_SEEN_M = 5.0  # [m] and a route through one is seen at least this far past its end
+# [m] a robot ahead is one whose disc, or its route this far on, touches the follower's
+# route: two routes that merge are seen to before the discs meet
+SWEEP_M = 2.0
 RING_RETRY_S = 5.0  # [s] a ring not broken yet is looked at again this often
 
 
@@ -379,8 +382,9 @@ class Traffic:
             if rid not in out and len(by_id) > 1:
                 out[rid] = self._mouth(paths[rid], req, t_s)
                 at[rid] = req.hold_m
+        sweep = {rid: self._sweep(pa, occ[rid], at.get(rid, math.inf)) for rid, pa in paths.items()}
         for rid, pa in paths.items():
-            fol = self._follow(pa, paths, occ, static, prev, t_s)
+            fol = self._follow(pa, paths, occ, sweep, static, prev, t_s)
             if fol is not None and (rid not in out or fol.hold_along < at[rid]):
                 out[rid] = fol.order
                 at[rid] = fol.hold_along
@@ -756,11 +760,13 @@ class Traffic:
         pa: _Path,
         paths: Mapping[str, _Path],
         occ: Mapping[str, IntArray],
+        sweep: Mapping[str, IntArray],
         static: set[str],
         prev: Mapping[str, Yield],
         t_s: float,
     ) -> _Follow | None:
-        """The hold behind the first robot on `pa`'s route ahead (not one it bypasses)."""
+        """The hold behind the first robot on `pa`'s route ahead (not one it bypasses): one
+        in front of it whose disc or route `SWEEP_M` on touches `pa`'s route."""
         a = pa.agent
         c, s = math.cos(pa.heading), math.sin(pa.heading)
         best: tuple[int, str] | None = None
@@ -770,10 +776,10 @@ class Traffic:
             b = pb.agent
             if (b.x - a.x) * c + (b.y - a.y) * s <= 0.0:
                 continue  # behind it, or beside it
-            touching = pa.samples_touching(occ[rid])
+            touching = pa.samples_touching(sweep[rid])
             if not len(touching) or (best is not None and int(touching[0]) >= best[0]):
                 continue
-            if self._leads(pa, pb, occ, prev):
+            if self._leads(pa, pb, sweep, prev):
                 continue  # each is ahead of the other (routes that merge): a goes first
             best = (int(touching[0]), rid)
         if best is None:
@@ -801,8 +807,19 @@ class Traffic:
         return _Follow(along, order)
 
     @staticmethod
+    def _sweep(pa: _Path, disc: IntArray, hold_m: float) -> IntArray:
+        """The cells of the robot's disc and, while it drives, of its route's discs
+        `SWEEP_M` on (not past `hold_m` along it, where its order holds it)."""
+        a = pa.agent
+        if a.yielding or a.speed_mps < 0.05:
+            return disc
+        near = pa.keys[pa.s.along_m[pa.point] <= min(SWEEP_M, hold_m)]
+        out: IntArray = np.union1d(disc, near)
+        return out
+
+    @staticmethod
     def _leads(
-        pa: _Path, pb: _Path, occ: Mapping[str, IntArray], prev: Mapping[str, Yield]
+        pa: _Path, pb: _Path, sweep: Mapping[str, IntArray], prev: Mapping[str, Yield]
     ) -> bool:
         """Whether `pa`'s robot goes before `pb`'s though `pb`'s is ahead of it: when `pa`'s
         is just as much ahead of `pb`'s (two routes that merge, the robots side by side), the
@@ -810,7 +827,7 @@ class Traffic:
         (`_priority`): never each behind the other."""
         a, b = pa.agent, pb.agent
         cb, sb = math.cos(pb.heading), math.sin(pb.heading)
-        if (a.x - b.x) * cb + (a.y - b.y) * sb <= 0.0 or not len(pb.samples_touching(occ[a.id])):
+        if (a.x - b.x) * cb + (a.y - b.y) * sb <= 0.0 or not len(pb.samples_touching(sweep[a.id])):
             return False
         before_a, before_b = prev.get(a.id), prev.get(b.id)
         if before_b is not None and before_b.kind == "follow" and before_b.for_robot == a.id:

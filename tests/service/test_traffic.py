@@ -3,6 +3,7 @@ margin (in process, the real simulation on two workers of one process)."""
 
 from __future__ import annotations
 
+import itertools
 import json
 import math
 from collections.abc import Iterator
@@ -209,3 +210,74 @@ def test_robots_sent_to_one_goal_make_room_for_each_other_through_the_workers(
     for rid in ("r0", "r1"):  # aside, off the goal
         assert 0.8 < math.dist((poses[rid]["x"], poses[rid]["y"]), goal) < 6.0, poses[rid]
     assert svc.fleet.traffic.least_gap_m >= TrafficParams().field_m
+
+
+def _legs(points: list[tuple[float, float]], speed_mps: float = 0.8) -> list[dict[str, float]]:
+    """Waypoints after the first point, each leg planned at `speed_mps` plus 4 s."""
+    return [
+        _wp(*b, round(math.dist(a, b) / speed_mps + 4.0, 1)) for a, b in itertools.pairwise(points)
+    ]
+
+
+def test_thirty_robots_through_the_blocked_aisle_from_both_ends_all_complete(
+    tmp_path: Path,
+) -> None:
+    """25 robots in two files in the corridor south-east of the aisle, bound for the north
+    through it, and 5 north of it bound for the south-east; an obstacle blocks the aisle for
+    the first 60 s. Every mission completes, the aisle drains one direction at a time (never
+    a robot of each inside), no ring of waits is left, and where the two files merge at the
+    mouth (90, 0) one robot follows the other, never inside the protective field."""
+    svc = InProcessService(tmp_path, workers=2)
+    try:
+        routes: dict[str, list[tuple[float, float]]] = {}
+        for i in range(25):
+            y = -2.5 if i % 2 == 0 else 0.5
+            routes[f"se{i:02d}"] = [
+                (96.0 + 3.0 * (i // 2), y),
+                (93.0, y),
+                Q,
+                P,
+                (60 + 3.2 * i, 56.5),
+            ]
+        for i in range(5):
+            routes[f"nw{i}"] = [(44.0 + 3.0 * i, 58.0), P, Q, (78.0 + 3.0 * i, -9.0)]
+        for rid, pts in routes.items():
+            pose = {"x": pts[0][0], "y": pts[0][1], "theta": 0.0}
+            assert svc.http.post("/robots", json={"id": rid, "pose": pose}).status_code == 201
+        yaw = math.atan2(Q[1] - P[1], Q[0] - P[0])
+        blocked = {"x": 70.0, "y": 25.0, "yaw": yaw, "width_m": 1.2, "depth_m": 0.5}
+        assert svc.http.post("/obstacles", json={**blocked, "lifetime_s": 60}).status_code == 201
+        ids = []
+        for rid, pts in routes.items():
+            m = svc.http.post("/missions", json={"robot_id": rid, "waypoints": _legs(pts)})
+            assert m.status_code == 201, m.text
+            ids.append(m.json()["id"])
+        ux, uy = (Q[0] - P[0]) / math.dist(P, Q), (Q[1] - P[1]) / math.dist(P, Q)
+        both: list[float] = []
+        t = 0.0
+
+        def inside() -> set[str]:
+            """The directions of the robots on a mission inside the aisle now."""
+            out = set()
+            for r in svc.http.get("/robots").json():
+                dx, dy = r["pose"]["x"] - P[0], r["pose"]["y"] - P[1]
+                if r["mission_id"] and 2 < dx * ux + dy * uy < 62 and abs(dy * ux - dx * uy) < 1.5:
+                    out.add(r["id"][:2])
+            return out
+
+        while t < 1200.0:
+            for _ in range(20):  # the service's own pace: a traffic decision every 0.5 s
+                svc.advance(0.1)
+            t += 2.0
+            if len(inside()) == 2:
+                both.append(t)
+            listed = svc.http.get("/missions", params={"limit": 100}).json()["missions"]
+            status = {m["id"]: m["status"] for m in listed}
+            if all(status.get(i) == "completed" for i in ids):
+                break
+        assert [status.get(i) for i in ids] == ["completed"] * 30, status
+        assert both == []
+        assert [d for d in svc.fleet.traffic.traffic.deadlocks] == []
+        assert svc.fleet.traffic.least_gap_m >= TrafficParams().field_m
+    finally:
+        svc.close()
