@@ -246,11 +246,14 @@ def random_free_point(fab_map: FabMap, rng: random.Random) -> tuple[float, float
             return x, y
 
 
-def random_fleet(fab_map: FabMap, n: int, seed: int, missions_each: int) -> FleetSpec:
+def random_fleet(
+    fab_map: FabMap, n: int, seed: int, missions_each: int, half_width_m: float = 0.3
+) -> FleetSpec:
     """`n` robots at free starts at least 3 m apart on `fab_map`, each with
     `missions_each` missions of 1-3 legs (each leg at least 3 m, a mission at most 90 m)
     that the map and the recommended limits allow, each leg planned at 1.3-2 times its
-    t_min; no mission ends within 3 m of a robot's start. Seeded: the same fleet each time."""
+    t_min; no mission ends within 3 m of a robot's start; every leg `half_width_m` clear of
+    the fixtures. Seeded: the same fleet each time."""
     rng = random.Random(seed)
 
     def free_point() -> tuple[float, float]:
@@ -281,7 +284,7 @@ def random_fleet(fab_map: FabMap, n: int, seed: int, missions_each: int) -> Flee
                     for (x, y), d in zip(pts, lengths, strict=True)
                 )
                 spec = MissionSpec(Pose(*here, 0.0), wps)
-                if check_on_map(spec, fab_map):
+                if check_on_map(spec, fab_map, half_width_m):
                     continue
                 plan_mission(spec)
                 missions.append(FleetMission(robot.id, wps))
@@ -290,19 +293,25 @@ def random_fleet(fab_map: FabMap, n: int, seed: int, missions_each: int) -> Flee
     return FleetSpec(robots, tuple(missions))
 
 
+# [m] half the chassis diagonal (0.80 x 0.55 m) and 5 cm: a leg this clear of the fixtures
+# on either side is clear of the chassis whatever the robot's heading on it
+CHASSIS_REACH_M = 0.54
+
+
 def crowded_fleet(fab_map: FabMap, n: int, seed: int, swaps: int, shared: int) -> FleetSpec:
     """`random_fleet` (two missions each) where `swaps` pairs of robots first drive to each
     other's start (a swap) and `shared` groups of three first drive to one goal each (the
     first to arrive must make room for the next): the cases where robots' own starts and
     goals stand in each other's way. Pairs and groups are drawn among robots a free straight
-    leg of 3-60 m apart. Seeded: the same fleet each time."""
-    base = random_fleet(fab_map, n, seed, missions_each=2)
+    leg of 3-60 m apart. Every leg keeps the chassis clear of the fixtures whatever its
+    heading (`CHASSIS_REACH_M` to either side). Seeded: the same fleet each time."""
+    base = random_fleet(fab_map, n, seed, missions_each=2, half_width_m=CHASSIS_REACH_M)
     rng = random.Random(seed + 1)
     starts = {r.id: (r.start.x, r.start.y) for r in base.robots}
     first: dict[str, tuple[float, float]] = {}
 
     def reach(a: tuple[float, float], b: tuple[float, float]) -> bool:
-        return 3.0 <= math.dist(a, b) <= 60.0 and fab_map.segment_is_free(a, b, 0.6)
+        return 3.0 <= math.dist(a, b) <= 60.0 and fab_map.segment_is_free(a, b, CHASSIS_REACH_M)
 
     ids = sorted(starts)
     rng.shuffle(ids)

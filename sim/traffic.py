@@ -881,13 +881,16 @@ class Traffic:
         t_s: float,
     ) -> None:
         """A robot without a mission standing on another's route ahead (on its goal, say)
-        moves to a refuge beside it; it stays there until it gets a mission."""
+        moves to a refuge beside it; it stays there until it gets a mission. Not for a robot
+        in a refuge or on its way back from one: it comes back onto its route where the way
+        is clear, and the idle robot would cross its way back."""
         idle = [a for a in by_id.values() if not a.route and a.speed_mps < 0.05]
         if not idle:
             return
         ahead = self.params.request_s * self.params.cruise_mps + 2 * self.disc_m
+        on_route = [r for r in paths if r not in self.refuges and r not in self.rejoining]
         for b in idle:
-            for rid in sorted(paths, key=lambda r: _priority(by_id[r])):
+            for rid in sorted(on_route, key=lambda r: _priority(by_id[r])):
                 pa = paths[rid]
                 touching = pa.samples_touching(occ[b.id])
                 if len(touching) == 0 or pa.s.along_m[touching[0]] > ahead:

@@ -281,3 +281,42 @@ def test_thirty_robots_through_the_blocked_aisle_from_both_ends_all_complete(
         assert svc.fleet.traffic.least_gap_m >= TrafficParams().field_m
     finally:
         svc.close()
+
+
+def test_a_starved_api_delays_grants_but_never_lets_robots_into_the_aisle_head_on(
+    svc: InProcessService,
+) -> None:
+    """The platoon of three against two oncoming robots, with the API's traffic decisions
+    and relays only every 10 s of world time (the fleet ticks once per 2 s advanced; it
+    decides every fifth tick): the workers hold each robot to its last order, so the
+    robots wait longer at the mouths, but no robot of each direction is ever inside the
+    aisle at once, and every mission completes."""
+    starts = {"p1": P, "p2": (47.5, 53.1), "p3": (45.0, 56.25), "o1": (90.0, -8.0)}
+    starts["o2"] = (97.0, -1.0)
+    for rid, (x, y) in starts.items():
+        r = svc.http.post("/robots", json={"id": rid, "pose": {"x": x, "y": y}})
+        assert r.status_code == 201, r.text
+    ids = []
+    for rid in starts:
+        wps = [_wp(*Q, 60), _wp(150, 1, 60)] if rid[0] == "p" else [_wp(*Q, 10), _wp(*P, 60)]
+        m = svc.http.post("/missions", json={"robot_id": rid, "waypoints": wps})
+        assert m.status_code == 201, m.text
+        ids.append(m.json()["id"])
+    ux, uy = (Q[0] - P[0]) / math.dist(P, Q), (Q[1] - P[1]) / math.dist(P, Q)
+    both = []
+    for _ in range(600):
+        svc.advance(2.0)
+        inside = set()
+        for r in svc.http.get("/robots").json():
+            dx, dy = r["pose"]["x"] - P[0], r["pose"]["y"] - P[1]
+            if r["mission_id"] and 2 < dx * ux + dy * uy < 62 and abs(dy * ux - dx * uy) < 1.5:
+                inside.add(r["id"][0])
+        if len(inside) == 2:
+            both.append(svc.clock.now())
+        listed = svc.http.get("/missions", params={"limit": 100}).json()["missions"]
+        status = {m["id"]: m["status"] for m in listed}
+        if all(status.get(i) == "completed" for i in ids):
+            break
+    assert [status.get(i) for i in ids] == ["completed"] * 5
+    assert both == []
+    assert svc.fleet.traffic.least_gap_m >= TrafficParams().field_m

@@ -133,6 +133,21 @@ def test_two_robots_swapping_ends_of_the_narrow_aisle() -> None:
     _causes_sum_to_lateness(r)
 
 
+def test_two_robots_swapping_ends_of_a_corridor_on_open_floor() -> None:
+    """30 m apart in the corridor south-east of the aisle, each bound for the other's start:
+    one makes room in a refuge; once the other has arrived and stands idle on its goal, the
+    one in the refuge comes back onto its route where the way is clear (the idle robot is
+    not sent across its way back)."""
+    a, b = (94.5, -1.13), (124.33, -0.29)
+    spec = FleetSpec(
+        robots=(FleetRobot("a", Pose(*a, 0)), FleetRobot("b", Pose(*b, 0))),
+        missions=(_mission("a", [b], [40]), _mission("b", [a], [40])),
+    )
+    r = simulate_fleet(spec, PAPER, max_s=300.0)
+    _all_done_and_apart(r)
+    _causes_sum_to_lateness(r)
+
+
 def test_a_platoon_meets_oncoming_robots_in_the_narrow_aisle() -> None:
     """Three robots one behind the other through the aisle, two coming the other way: the
     aisle is served one direction at a time, the three as one platoon."""
