@@ -82,6 +82,38 @@ class _TrailUpdate:
     rgbs: list[tuple[int, int, int]]
 
 
+@dataclass
+class FloorLines:
+    """One scene node of line segments just above the floor, drawn anew only when its
+    segments change."""
+
+    name: str
+    z: float  # [m] above the floor
+    rgb: tuple[int, int, int]
+    thickness_px: float
+    node: viser.LineSegmentsHandle | None = None
+    drawn: list[tuple[float, ...]] = field(default_factory=list)
+
+    def draw(self, server: viser.ViserServer, segments: list[tuple[float, ...]]) -> None:
+        """(x0, y0, x1, y1) per segment [m]; none: the node goes."""
+        if segments == self.drawn:
+            return
+        self.drawn = segments
+        if self.node is not None:
+            self.node.remove()
+            self.node = None
+        if segments:
+            z = self.z
+            points = np.array([[(a, b, z), (c, d, z)] for a, b, c, d in segments], dtype=float)
+            self.node = server.scene.add_line_segments(
+                self.name,
+                points,
+                linear_rgb(self.rgb),
+                thickness=self.thickness_px,
+                thickness_units="screen",
+            )
+
+
 class Scene:
     """Draws `state` into a viser scene; each method redraws only what changed since its last
     call (render thread only)."""
@@ -111,10 +143,8 @@ class Scene:
         self._obstacle_nodes: dict[str, viser.BoxHandle] = {}
         self._obstacle_drawn: dict[str, dict[str, Any]] = {}
         self._meshes = geometry.robot_meshes()
-        self._yields_node: viser.LineSegmentsHandle | None = None
-        self._yields_drawn: list[tuple[float, ...]] = []
-        self._reserved_node: viser.LineSegmentsHandle | None = None
-        self._reserved_drawn: list[tuple[float, ...]] = []
+        self._yield_lines = FloorLines("/traffic/yields", 0.08, YIELD_RGB, 3.0)
+        self._reserved_lines = FloorLines("/traffic/reserved", 0.05, RESERVED_RGB, 6.0)
 
     def draw_map(self, server: viser.ViserServer) -> None:
         with self.state.lock:
@@ -393,22 +423,7 @@ class Scene:
                 other = self.state.robots.get(str(y["for_robot"]))
                 if other is not None:
                     segments.append((hx, hy, round(other.x, 1), round(other.y, 1)))
-        if segments == self._yields_drawn:
-            return
-        self._yields_drawn = segments
-        if self._yields_node is not None:
-            self._yields_node.remove()
-            self._yields_node = None
-        if segments:
-            z = 0.08
-            points = np.array([[(a, b, z), (c, d, z)] for a, b, c, d in segments], dtype=float)
-            self._yields_node = server.scene.add_line_segments(
-                "/traffic/yields",
-                points,
-                linear_rgb(YIELD_RGB),
-                thickness=3.0,
-                thickness_units="screen",
-            )
+        self._yield_lines.draw(server, segments)
 
     def draw_reservations(self, server: viser.ViserServer) -> None:
         """Each robot's reserved stretch: a line on the floor from the robot along the
@@ -423,22 +438,7 @@ class Scene:
                 at = (round(robot.x / snap) * snap, round(robot.y / snap) * snap)
                 for a, b in zip([at, *path[:-1]], path, strict=True):
                     segments.append((*a, *b))
-        if segments == self._reserved_drawn:
-            return
-        self._reserved_drawn = segments
-        if self._reserved_node is not None:
-            self._reserved_node.remove()
-            self._reserved_node = None
-        if segments:
-            z = 0.05
-            points = np.array([[(a, b, z), (c, d, z)] for a, b, c, d in segments], dtype=float)
-            self._reserved_node = server.scene.add_line_segments(
-                "/traffic/reserved",
-                points,
-                linear_rgb(RESERVED_RGB),
-                thickness=6.0,
-                thickness_units="screen",
-            )
+        self._reserved_lines.draw(server, segments)
 
     def draw_obstacles(self, server: viser.ViserServer) -> None:
         changed = self.state.obstacles_since(self._obstacles_drawn)

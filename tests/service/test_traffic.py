@@ -140,7 +140,11 @@ def test_a_robot_on_another_worker_is_in_the_lasers_scene(open_svc: InProcessSer
 @pytest.mark.e2e
 def test_through_ontime_serve_robots_on_two_worker_processes_yield(tmp_path: Path) -> None:
     """The head-on meeting in the narrow aisle, through a real `ontime serve` whose two
-    robots run in two worker processes."""
+    robots run in two worker processes. The missions start one after the other on the
+    wall clock, so the one that asks first may hold the aisle before the other has a
+    mission (a grant is re-ordered only for a margin smaller by 5 s that would be late):
+    which one waits is decided in process (the test above); here exactly one waits for the
+    other, the other never waits for it, and the wait is the waiting one's cause."""
     from tests.service.conftest import wait_for
     from tests.service.test_e2e import ServeProcess
 
@@ -161,26 +165,30 @@ def test_through_ontime_serve_robots_on_two_worker_processes_yield(tmp_path: Pat
                 m = srv.http.post("/missions", json={"robot_id": rid, "waypoints": wps})
                 assert m.status_code == 201, m.text
                 ids[rid] = m.json()["id"]
-            started = wait_for(
-                ws, lambda msg: msg["type"] == "event" and msg["kind"] == "yield_started"
-            )
-            assert started["robot_id"] == "a" and started["data"]["for_robot"] == "b"
             completed: set[str] = set()
+            waited: set[tuple[str, str]] = set()  # (who, for whom) of the yields to a robot
 
             def both_done(msg: dict[str, Any]) -> bool:
+                event = msg if msg["type"] == "event" else {}
+                if event.get("kind") == "yield_started" and event["data"]["for_robot"]:
+                    waited.add((event["robot_id"], event["data"]["for_robot"]))
                 m = msg.get("mission") if msg["type"] == "mission" else None
                 if m is not None and m["status"] == "completed":
                     completed.add(m["id"])
                 return completed >= set(ids.values())
 
             wait_for(ws, both_done, timeout_s=180)
-        a = srv.http.get(f"/missions/{ids['a']}").json()
-        b = srv.http.get(f"/missions/{ids['b']}").json()
-        assert a["lateness_s"] > 5 and b["lateness_s"] == pytest.approx(0.0, abs=0.05)
-        causes = {c["cause"]: c["lateness_share_s"] for c in a["causes"]}
-        assert causes["robot:b"] > 0
-        assert sum(causes.values()) == pytest.approx(a["lateness_s"], abs=0.01)
-        assert [e for e in b.get("events", []) if e["kind"] == "yield_started"] == []
+        assert len(waited) == 1, waited  # one waited for the other, never both
+        ((waiter, other),) = waited
+        assert {waiter, other} == {"a", "b"}
+        w = srv.http.get(f"/missions/{ids[waiter]}").json()
+        o = srv.http.get(f"/missions/{ids[other]}").json()
+        assert w["lateness_s"] > 5
+        causes = {c["cause"]: c["lateness_share_s"] for c in w["causes"]}
+        assert causes[f"robot:{other}"] > 0
+        assert sum(causes.values()) == pytest.approx(w["lateness_s"], abs=0.01)
+        waits = [e for e in o.get("events", []) if e["kind"] == "yield_started"]
+        assert [e for e in waits if e["data"]["for_robot"]] == []
     finally:
         srv.stop()
 

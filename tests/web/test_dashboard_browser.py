@@ -162,7 +162,7 @@ def test_a_reserved_stretch_is_drawn_from_the_robot_along_its_route(
     page.screenshot(path=str(before))
     held = {"robot_id": "r2", "path": [[50.0, 50.0], [70.0, 25.0]]}
     session.dash.publish({"type": "traffic", "yields": [], "reservations": [held]})
-    _wait_for(lambda: session.dash.scene._reserved_drawn != [], page)
+    _wait_for(lambda: session.dash.scene._reserved_lines.drawn != [], page)
     page.wait_for_timeout(1500)
     page.screenshot(path=str(drawn))
     line = _changed(before, drawn)
@@ -170,7 +170,7 @@ def test_a_reserved_stretch_is_drawn_from_the_robot_along_its_route(
     r, g, b = np.median(line, axis=0)
     assert g > r + 60 and b > r + 40 and g > b, (r, g, b)  # teal: RESERVED_RGB as rendered
     session.dash.publish({"type": "traffic", "yields": [], "reservations": []})
-    _wait_for(lambda: session.dash.scene._reserved_drawn == [], page)
+    _wait_for(lambda: session.dash.scene._reserved_lines.drawn == [], page)
     page.wait_for_timeout(1500)
     page.screenshot(path=str(after))
     assert len(_changed(before, after)) < 100
