@@ -867,7 +867,7 @@ class Traffic:
                     continue  # it is on its way: it will leave
                 if len(pa.samples_touching(occ[b])) == 0:
                     continue  # it does not stand in the way
-                spot = self._refuge(agent, paths, occ)
+                spot = self._refuge(agent, paths, occ, by_id)
                 if spot is not None:
                     self.refuges[b] = spot
                     kept.add(rid)
@@ -895,7 +895,7 @@ class Traffic:
                 touching = pa.samples_touching(occ[b.id])
                 if len(touching) == 0 or pa.s.along_m[touching[0]] > ahead:
                     continue
-                spot = self._refuge(b, paths, occ)
+                spot = self._refuge(b, paths, occ, by_id)
                 if spot is None:
                     break
                 here = Hold(0, 0.0, b.x, b.y)
@@ -913,10 +913,15 @@ class Traffic:
                 break
 
     def _refuge(
-        self, agent: Agent, paths: Mapping[str, _Path], occ: Mapping[str, IntArray]
+        self,
+        agent: Agent,
+        paths: Mapping[str, _Path],
+        occ: Mapping[str, IntArray],
+        by_id: Mapping[str, Agent],
     ) -> tuple[float, float] | None:
         """The nearest free spot beside `agent` that no other route, reservation or robot
-        needs, reachable in a straight line; None when there is none."""
+        needs, reachable in a straight line that keeps its disc clear of every other
+        robot's; None when there is none."""
         pa = paths.get(agent.id)
         heading = pa.heading if pa is not None else 0.0
         c, s = math.cos(heading), math.sin(heading)
@@ -941,6 +946,17 @@ class Traffic:
         ]
         ends = np.array(legs, dtype=float).reshape(-1, 4)
         apart = 2 * self.disc_m + self.params.cell_m
+        here = np.array((agent.x, agent.y))
+        near = np.array(
+            [
+                (b.x, b.y)
+                for b in by_id.values()
+                if b.id != agent.id and math.hypot(b.x - agent.x, b.y - agent.y) < limit + apart
+            ],
+            dtype=float,
+        ).reshape(-1, 2)
+        # the way there keeps `apart` from each other robot, or at least as far as it is now
+        keep = np.minimum(apart, np.hypot(*(near - here).T) - 1e-6)
         for _, ds, de in options:
             x = agent.x + c * ds - s * de
             y = agent.y + s * ds + c * de
@@ -952,6 +968,8 @@ class Traffic:
                 continue
             if np.isin(self._disc(x, y), taken).any():
                 continue
+            if len(near) and (_segment_distance(here, np.array((x, y)), near) < keep).any():
+                continue  # the way there comes nearer another robot than is kept
             return (x, y)
         return None
 
@@ -1056,7 +1074,7 @@ class Traffic:
                 break
             if agent.speed_mps > 0.05:
                 continue
-            spot = self._refuge(agent, paths, occ)
+            spot = self._refuge(agent, paths, occ, by_id)
             if spot is not None:
                 self.refuges[rid] = spot
                 go = rid
