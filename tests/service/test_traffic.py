@@ -12,6 +12,7 @@ from typing import Any
 
 import pytest
 
+from sim.shared import RobotState
 from sim.traffic import TrafficParams
 from tests.service.inprocess import InProcessService
 
@@ -220,6 +221,12 @@ def test_robots_sent_to_one_goal_make_room_for_each_other_through_the_workers(
     assert svc.fleet.traffic.least_gap_m >= TrafficParams().field_m
 
 
+def _on_missions(svc: InProcessService) -> list[RobotState]:
+    """The true states (as the traffic rules last had them) of the robots on a mission: the
+    poses on the API are as old as the last telemetry published."""
+    return [st for st in svc.fleet.traffic.world.states.values() if st.route]
+
+
 def _legs(points: list[tuple[float, float]], speed_mps: float = 0.8) -> list[dict[str, float]]:
     """Waypoints after the first point, each leg planned at `speed_mps` plus 4 s."""
     return [
@@ -267,10 +274,10 @@ def test_thirty_robots_through_the_blocked_aisle_from_both_ends_all_complete(
         def inside() -> set[str]:
             """The directions of the robots on a mission inside the aisle now."""
             out = set()
-            for r in svc.http.get("/robots").json():
-                dx, dy = r["pose"]["x"] - P[0], r["pose"]["y"] - P[1]
-                if r["mission_id"] and 2 < dx * ux + dy * uy < 62 and abs(dy * ux - dx * uy) < 1.5:
-                    out.add(r["id"][:2])
+            for st in _on_missions(svc):
+                dx, dy = st.x - P[0], st.y - P[1]
+                if 2 < dx * ux + dy * uy < 62 and abs(dy * ux - dx * uy) < 1.5:
+                    out.add(st.id[:2])
             return out
 
         while t < 1200.0:
@@ -315,10 +322,10 @@ def test_a_starved_api_delays_grants_but_never_lets_robots_into_the_aisle_head_o
     for _ in range(600):
         svc.advance(2.0)
         inside = set()
-        for r in svc.http.get("/robots").json():
-            dx, dy = r["pose"]["x"] - P[0], r["pose"]["y"] - P[1]
-            if r["mission_id"] and 2 < dx * ux + dy * uy < 62 and abs(dy * ux - dx * uy) < 1.5:
-                inside.add(r["id"][0])
+        for st in _on_missions(svc):
+            dx, dy = st.x - P[0], st.y - P[1]
+            if 2 < dx * ux + dy * uy < 62 and abs(dy * ux - dx * uy) < 1.5:
+                inside.add(st.id[0])
         if len(inside) == 2:
             both.append(svc.clock.now())
         listed = svc.http.get("/missions", params={"limit": 100}).json()["missions"]
