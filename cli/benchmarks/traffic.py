@@ -3,6 +3,7 @@ traffic in a real `ontime serve` at --speed 1."""
 
 from __future__ import annotations
 
+import itertools
 import json
 import tempfile
 import threading
@@ -161,6 +162,85 @@ def aisle_cases() -> dict[str, Any]:
     return out
 
 
+AISLE_SPEED = 10.0  # world seconds per wall second for the blocked aisle
+AISLE_WORLD_S = 1500.0  # [s] of world time at most
+
+
+def aisle_fleet() -> list[tuple[str, list[tuple[float, float]]]]:
+    """30 robots for the narrow aisle (50, 50)-(90, 0) of the paper map: 25 in two files in
+    the corridor south-east of it, bound north through it, 5 north of it bound south-east.
+    Per robot: its start, then its waypoints."""
+    p, q = (50.0, 50.0), (90.0, 0.0)
+    out = []
+    for i in range(25):
+        y = -2.5 if i % 2 == 0 else 0.5
+        out.append(
+            (f"se{i:02d}", [(96.0 + 3.0 * (i // 2), y), (93.0, y), q, p, (60 + 3.2 * i, 56.5)])
+        )
+    for i in range(5):
+        out.append((f"nw{i}", [(44.0 + 3.0 * i, 58.0), p, q, (78.0 + 3.0 * i, -9.0)]))
+    return out
+
+
+def bench_blocked_aisle(speed: float = AISLE_SPEED) -> dict[str, Any]:
+    """`aisle_fleet` through a real `ontime serve --speed 10` (two workers), an obstacle
+    blocking the aisle for the first 60 s of world time: how long until every mission has
+    completed (world time), how many did, their total lateness, the least gap between two
+    chassis (`/metrics`) and the robot_stuck alerts raised."""
+    import math
+
+    fleet = aisle_fleet()
+    with (
+        tempfile.TemporaryDirectory() as tmp,
+        _serve(Path(tmp) / "t.db", "--speed", str(speed), "--workers", "2") as (base, _),
+    ):
+        http = httpx.Client(base_url=base, timeout=30)
+        for rid, pts in fleet:
+            pose = {"x": pts[0][0], "y": pts[0][1], "theta": 0.0}
+            http.post("/robots", json={"id": rid, "pose": pose}).raise_for_status()
+        yaw = math.atan2(-50.0, 40.0)
+        http.post(
+            "/obstacles",
+            json={"x": 70.0, "y": 25.0, "yaw": yaw, "width_m": 1.2, "depth_m": 0.5,
+                  "lifetime_s": 60.0},
+        ).raise_for_status()  # fmt: skip
+        t0 = http.get("/healthz").json()["world_t_s"]
+        for rid, pts in fleet:
+            wps = [
+                {
+                    "x": b[0],
+                    "y": b[1],
+                    "theta": 0.0,
+                    "duration_s": round(math.dist(a, b) / 0.8 + 4, 1),
+                }
+                for a, b in itertools.pairwise(pts)
+            ]
+            http.post("/missions", json={"robot_id": rid, "waypoints": wps}).raise_for_status()
+        while True:
+            time.sleep(1.0)
+            world = http.get("/healthz").json()["world_t_s"] - t0
+            listed = http.get("/missions", params={"limit": 100}).json()["missions"]
+            if all(m["status"] == "completed" for m in listed) or world > AISLE_WORLD_S:
+                break
+        metrics = http.get("/metrics").text
+        stuck = http.get("/alerts", params={"type": "robot_stuck", "limit": 500}).json()
+        http.close()
+    gap = next(
+        float(line.split()[1])
+        for line in metrics.splitlines()
+        if line.startswith("ontime_robot_gap_least_meters ")
+    )
+    done = [m for m in listed if m["status"] == "completed"]
+    return {
+        "aisle_robots": len(fleet),
+        "aisle_completed": len(done),
+        "aisle_world_s": round(world, 1),
+        "aisle_total_lateness_s": round(sum(m["lateness_s"] or 0.0 for m in done), 1),
+        "aisle_min_robot_gap_m": round(gap, 3),
+        "aisle_robot_stuck_alerts": len(stuck["alerts"]),
+    }
+
+
 DECISION_ROBOTS = 100
 DECISIONS = 20
 
@@ -212,6 +292,7 @@ def bench_decision(n: int = DECISION_ROBOTS, decisions: int = DECISIONS) -> dict
 def bench_traffic() -> dict[str, Any]:
     out = aisle_cases()
     out.update(bench_decision())
+    out.update(bench_blocked_aisle())
     out.update(bench_offline())
     out.update(bench_crossing())
     return out
