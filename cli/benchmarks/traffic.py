@@ -261,7 +261,7 @@ def bench_decision(n: int = DECISION_ROBOTS, decisions: int = DECISIONS) -> dict
 
     def agents(t_s: float) -> list[Agent]:
         out = []
-        for i, robot in enumerate(spec.robots):
+        for i, robot in enumerate(r for r in spec.robots if r.id in first):
             wps = first[robot.id].waypoints
             pts = [(robot.start.x, robot.start.y), *((w.x, w.y) for w in wps)]
             legs = tuple(RouteLeg(k + 1, *pts[k], *pts[k + 1]) for k in range(len(pts) - 1))
