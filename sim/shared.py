@@ -142,6 +142,10 @@ class SharedWorld:
         self._still_since.pop(robot_id, None)
         self._obstacles.pop(robot_id, None)
 
+    def footprints(self) -> dict[str, Rect]:
+        """Every robot's footprint, by id (as the others see it)."""
+        return {rid: o.rect for rid, o in self._obstacles.items()}
+
     def still_since(self, robot_id: str) -> float | None:
         return self._still_since.get(robot_id)
 

@@ -91,9 +91,7 @@ class FleetTraffic:
     def _measure_gap(self, t: float) -> None:
         """The least gap between two chassis now and since start; a warning each time two
         robots come inside the protective field (once per pair until they are out of it)."""
-        robot = self.world.robot
-        feet = {rid: st.footprint(robot) for rid, st in self.world.states.items()}
-        self.gap_m, pair = closest_robots(feet, GAP_CAP_M)
+        self.gap_m, pair = closest_robots(self.world.footprints(), GAP_CAP_M)
         self.least_gap_m = min(self.least_gap_m, self.gap_m)
         inside = pair if pair is not None and self.gap_m < self.field_m else None
         if inside is not None and inside != self._inside:

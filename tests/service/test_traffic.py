@@ -12,7 +12,7 @@ from typing import Any
 
 import pytest
 
-from sim.shared import RobotState
+from cli.benchmarks.traffic import aisle_fleet
 from sim.traffic import TrafficParams
 from tests.service.inprocess import InProcessService
 
@@ -221,10 +221,17 @@ def test_robots_sent_to_one_goal_make_room_for_each_other_through_the_workers(
     assert svc.fleet.traffic.least_gap_m >= TrafficParams().field_m
 
 
-def _on_missions(svc: InProcessService) -> list[RobotState]:
-    """The true states (as the traffic rules last had them) of the robots on a mission: the
-    poses on the API are as old as the last telemetry published."""
-    return [st for st in svc.fleet.traffic.world.states.values() if st.route]
+def _in_aisle(svc: InProcessService, prefix: int) -> set[str]:
+    """The first `prefix` letters of the ids of the robots on a mission inside the narrow
+    aisle now, from their true states (as the traffic rules last had them: the poses on the
+    API are as old as the last telemetry published)."""
+    ux, uy = (Q[0] - P[0]) / math.dist(P, Q), (Q[1] - P[1]) / math.dist(P, Q)
+    out = set()
+    for st in svc.fleet.traffic.world.states.values():
+        dx, dy = st.x - P[0], st.y - P[1]
+        if st.route and 2 < dx * ux + dy * uy < 62 and abs(dy * ux - dx * uy) < 1.5:
+            out.add(st.id[:prefix])
+    return out
 
 
 def _legs(points: list[tuple[float, float]], speed_mps: float = 0.8) -> list[dict[str, float]]:
@@ -243,18 +250,7 @@ def test_thirty_robots_through_the_blocked_aisle_from_both_ends_all_complete(
     a robot of each inside), and no ring of waits is left."""
     svc = InProcessService(tmp_path, workers=2)
     try:
-        routes: dict[str, list[tuple[float, float]]] = {}
-        for i in range(25):
-            y = -2.5 if i % 2 == 0 else 0.5
-            routes[f"se{i:02d}"] = [
-                (96.0 + 3.0 * (i // 2), y),
-                (93.0, y),
-                Q,
-                P,
-                (60 + 3.2 * i, 56.5),
-            ]
-        for i in range(5):
-            routes[f"nw{i}"] = [(44.0 + 3.0 * i, 58.0), P, Q, (78.0 + 3.0 * i, -9.0)]
+        routes = dict(aisle_fleet())
         for rid, pts in routes.items():
             pose = {"x": pts[0][0], "y": pts[0][1], "theta": 0.0}
             assert svc.http.post("/robots", json={"id": rid, "pose": pose}).status_code == 201
@@ -266,24 +262,13 @@ def test_thirty_robots_through_the_blocked_aisle_from_both_ends_all_complete(
             m = svc.http.post("/missions", json={"robot_id": rid, "waypoints": _legs(pts)})
             assert m.status_code == 201, m.text
             ids.append(m.json()["id"])
-        ux, uy = (Q[0] - P[0]) / math.dist(P, Q), (Q[1] - P[1]) / math.dist(P, Q)
         both: list[float] = []
         t = 0.0
-
-        def inside() -> set[str]:
-            """The directions of the robots on a mission inside the aisle now."""
-            out = set()
-            for st in _on_missions(svc):
-                dx, dy = st.x - P[0], st.y - P[1]
-                if 2 < dx * ux + dy * uy < 62 and abs(dy * ux - dx * uy) < 1.5:
-                    out.add(st.id[:2])
-            return out
-
         while t < 1200.0:
             for _ in range(20):  # the service's own pace: a traffic decision every 0.5 s
                 svc.advance(0.1)
             t += 2.0
-            if len(inside()) == 2:
+            if len(_in_aisle(svc, 2)) == 2:
                 both.append(t)
             listed = svc.http.get("/missions", params={"limit": 100}).json()["missions"]
             status = {m["id"]: m["status"] for m in listed}
@@ -318,16 +303,10 @@ def test_a_starved_api_delays_grants_but_never_lets_robots_into_the_aisle_head_o
         m = svc.http.post("/missions", json={"robot_id": rid, "waypoints": wps})
         assert m.status_code == 201, m.text
         ids.append(m.json()["id"])
-    ux, uy = (Q[0] - P[0]) / math.dist(P, Q), (Q[1] - P[1]) / math.dist(P, Q)
     both = []
     for _ in range(600):
         svc.advance(2.0)
-        inside = set()
-        for st in _on_missions(svc):
-            dx, dy = st.x - P[0], st.y - P[1]
-            if 2 < dx * ux + dy * uy < 62 and abs(dy * ux - dx * uy) < 1.5:
-                inside.add(st.id[0])
-        if len(inside) == 2:
+        if len(_in_aisle(svc, 1)) == 2:
             both.append(svc.clock.now())
         listed = svc.http.get("/missions", params={"limit": 100}).json()["missions"]
         status = {m["id"]: m["status"] for m in listed}
