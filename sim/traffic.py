@@ -35,7 +35,7 @@ import numpy.typing as npt
 
 from sim import cells
 from sim.fabmap import FabMap
-from sim.lasers import lateral_clearance
+from sim.lasers import lateral_clearances
 from sim.params import NavParams, RobotParams
 
 FloatArray = npt.NDArray[np.float64]
@@ -44,6 +44,7 @@ IntArray = npt.NDArray[np.int64]
 
 
 MAX_SEEN_M = 400.0  # [m] the farthest a route is looked at along a narrow stretch
+NARROW_CHUNK = 256  # windows of the map looked at in one array (bounded memory)
 EXIT_SEEN_M = 5.0  # [m] and a route through one is seen at least this far past its end
 # [m] a robot ahead is one whose disc, or its route this far on, touches the follower's
 # route: two routes that merge are seen to before the discs meet
@@ -191,12 +192,7 @@ class _Samples:
     narrow: BoolArray | None = None  # (n,) no room to bypass a robot there (once looked up)
 
     def __post_init__(self) -> None:
-        # where a new leg begins (its corner), and the box the route lies in
-        self.corners = np.flatnonzero(np.diff(self.leg) != 0) + 1
-        if len(self.xy):
-            self.lo, self.hi = self.xy.min(axis=0), self.xy.max(axis=0)
-        else:
-            self.lo = self.hi = np.zeros(2)
+        self.corners = np.flatnonzero(np.diff(self.leg) != 0) + 1  # where a new leg begins
 
 
 @dataclass(slots=True)
@@ -233,18 +229,39 @@ class _Path:
     first: IntArray  # (u,) the first sample that touches each
     ang: FloatArray  # (u,) [rad] the direction of travel at that sample
     heading: float  # [rad] the direction of travel now
+    inv: IntArray  # (m,) the index in `uniq` of each of `keys`
 
     def s_heading(self, j: int) -> float:
         """[rad] the direction of travel at sample `j`."""
         tx, ty = self.s.tangent[j]
         return math.atan2(float(ty), float(tx))
 
+    def cells_in(self, cells_: IntArray) -> BoolArray:
+        """(u,) which of the distinct cells `uniq` are among `cells_` (any order)."""
+        mask = np.zeros(len(self.uniq), dtype=bool)
+        if len(cells_):
+            idx, hit = _lookup(self.uniq, cells_)
+            mask[idx[hit]] = True
+        return mask
+
     def samples_touching(self, cells_: IntArray) -> IntArray:
         """The distinct samples whose disc touches any of `cells_`, in order."""
         if len(cells_) == 0:
             return np.zeros(0, np.int64)
-        out: IntArray = np.unique(self.point[np.isin(self.keys, cells_)])
-        return out
+        touched = np.zeros(len(self.s.xy), dtype=bool)
+        touched[self.point[self.cells_in(cells_)[self.inv]]] = True
+        return np.flatnonzero(touched)
+
+    def first_touching(self, cells_: IntArray) -> int | None:
+        """The first sample whose disc touches any of `cells_`, if one does."""
+        if len(cells_) == 0:
+            return None
+        idx, hit = _lookup(self.uniq, cells_)
+        return int(self.first[idx[hit]].min()) if hit.any() else None
+
+    def keys_in(self, cells_: IntArray) -> BoolArray:
+        """(m,) which of `keys` are among `cells_` (`np.isin(keys, cells_)`, from `uniq`)."""
+        return self.cells_in(cells_)[self.inv]
 
 
 @dataclass(slots=True)
@@ -267,8 +284,12 @@ class Traffic:
         robot: RobotParams | None = None,
         nav: NavParams | None = None,
         params: TrafficParams | None = None,
+        cull: bool = True,
     ) -> None:
+        """`cull`: the broad phase (`_neighbours`); without it every pair is looked at,
+        the reference the broad phase is tested against."""
         self.fab_map = fab_map
+        self.cull = cull
         self.robot = robot or RobotParams()
         self.nav = nav or NavParams()
         self.params = params or TrafficParams()
@@ -294,6 +315,9 @@ class Traffic:
         self.deadlocks: list[Deadlock] = []
         self._rings: dict[tuple[str, ...], float] = {}  # rings found, and when last
         self._took: dict[str, IntArray] = {}  # cells granted by taking a grant back: kept
+        # the decision in progress: per robot, the robots that may share a cell with it
+        # (`_neighbours`), in the order of the agents
+        self._near: dict[str, dict[str, None]] = {}
 
     # ------------------------------------------------------------------ the decision
 
@@ -309,8 +333,10 @@ class Traffic:
                     paths[a.id] = path
         occ = {a.id: self._disc(a.x, a.y) for a in agents}
         static = {a.id for a in agents if a.id not in paths or self._is_static(a, t_s)}
+        self._near = self._neighbours(agents, paths, occ)
         self._prune(paths)
-        restricted = {rid: self._restricted(pa, paths) for rid, pa in paths.items()}
+        crossed = self._crossed(paths)
+        restricted = {rid: self._restricted(pa, crossed[rid]) for rid, pa in paths.items()}
         requests: list[_Request] = []
         mouths: dict[str, _Request] = {}
         for rid, pa in paths.items():
@@ -407,7 +433,7 @@ class Traffic:
             if mine is None or not len(mine[0]):
                 continue
             whole = np.ones(len(pa.s.xy), dtype=bool)
-            whole[pa.point[~np.isin(pa.keys, mine[0])]] = False
+            whole[pa.point[~pa.keys_in(mine[0])]] = False
             first = np.flatnonzero(whole)
             if not len(first):
                 continue
@@ -420,6 +446,47 @@ class Traffic:
             xy = pa.s.xy[[*corners, j1]]
             out[rid] = tuple((round(float(x), 2), round(float(y), 2)) for x, y in xy)
         return out
+
+    def _neighbours(
+        self, agents: Sequence[Agent], paths: Mapping[str, _Path], occ: Mapping[str, IntArray]
+    ) -> dict[str, dict[str, None]]:
+        """The broad phase: per robot, the others that share a cell with it, of their discs
+        or of their routes' discs. Exact for every rule that compares two robots: each asks
+        whether a disc, a route or a reservation of one (reservations lie on the route)
+        touches a cell of the other's. All robots at once: every robot's cells sorted
+        together, and the robots of each cell paired."""
+        ids = [a.id for a in agents]
+        if not self.cull:
+            return {i: dict.fromkeys(j for j in ids if j != i) for i in ids}
+        mine = [
+            np.concatenate((paths[a.id].uniq, occ[a.id])) if a.id in paths else occ[a.id]
+            for a in agents
+        ]
+        keys = np.concatenate(mine) if mine else np.zeros(0, np.int64)
+        owner = np.repeat(np.arange(len(agents)), [len(k) for k in mine])
+        order = np.lexsort((owner, keys))
+        keys, owner = keys[order], owner[order]
+        new_key = np.concatenate(([True], keys[1:] != keys[:-1])) if len(keys) else keys == 0
+        again = ~new_key & np.concatenate(([False], owner[1:] == owner[:-1]))
+        keys, owner, new_key = keys[~again], owner[~again], new_key[~again]
+        starts = np.flatnonzero(new_key)
+        counts = np.diff(np.append(starts, len(keys)))
+        n = len(agents)
+        codes: list[IntArray] = []
+        for c in np.unique(counts[counts >= 2]):
+            group = owner[starts[counts == c][:, None] + np.arange(c)]  # (g, c)
+            pairs = group[:, :, None] * n + group[:, None, :]
+            codes.append(np.unique(pairs))
+        near: dict[str, dict[str, None]] = {i: {} for i in ids}
+        if codes:
+            code = np.unique(np.concatenate(codes))
+            i, j = code // n, code % n
+            keep = i != j
+            i, j = i[keep], j[keep]
+            # `code` is sorted by (i, j): each robot's neighbours come in the agents' order
+            for a, b in zip(i.tolist(), j.tolist(), strict=True):
+                near[ids[a]][ids[b]] = None
+        return near
 
     def _is_static(self, a: Agent, t_s: float) -> bool:
         """Standing still for a reason of its own long enough to be an obstacle."""
@@ -454,7 +521,8 @@ class Traffic:
         keys, point = cells.disc_cells(s.xy, self.disc_m, self.params.cell_m)
         uniq, first = cells.first_touch(keys, point)
         theta = np.arctan2(s.tangent[:, 1], s.tangent[:, 0])
-        return _Path(a, s, keys, point, uniq, first, theta[first], float(theta[0]))
+        inv = np.searchsorted(uniq, keys)
+        return _Path(a, s, keys, point, uniq, first, theta[first], float(theta[0]), inv)
 
     def _prune(self, paths: Mapping[str, _Path]) -> None:
         """Keep of each robot's cells those still ahead of it, in the same direction."""
@@ -472,23 +540,55 @@ class Traffic:
             if rid not in self.held or not np.isin(self._took[rid], self.held[rid][0]).any():
                 del self._took[rid]
 
-    def _restricted(self, pa: _Path, paths: Mapping[str, _Path]) -> BoolArray:
+    def _restricted(self, pa: _Path, crossed: IntArray) -> BoolArray:
         """(n,) the samples of `pa` whose disc needs a reservation: in a narrow stretch,
-        or touching a cell another route passes in another direction."""
+        or touching one of `crossed`, the cells another route passes in another direction
+        (`_crossed`)."""
         out = self.narrow_of(pa.s).copy()
-        reach = 2 * self.disc_m + self.params.cell_m
+        if len(crossed):
+            out[pa.samples_touching(crossed)] = True
+        return out
+
+    def _crossed(self, paths: Mapping[str, _Path]) -> dict[str, IntArray]:
+        """Per robot, the cells of its route that another robot's route passes in another
+        direction (`crossing_deg` apart or more). All routes at once: every route's cells
+        sorted together, each compared with the others of its cell."""
+        ids = list(paths)
+        if not self.cull:
+            return {rid: self._crossed_pairwise(pa, paths) for rid, pa in paths.items()}
+        out = {rid: np.zeros(0, np.int64) for rid in ids}
+        if not ids:
+            return out
+        keys = np.concatenate([paths[r].uniq for r in ids])
+        ang = np.concatenate([paths[r].ang for r in ids])
+        owner = np.repeat(np.arange(len(ids)), [len(paths[r].uniq) for r in ids])
+        order = np.argsort(keys, kind="stable")
+        keys, ang, owner = keys[order], ang[order], owner[order]
+        starts = np.flatnonzero(np.concatenate(([True], keys[1:] != keys[:-1])))
+        counts = np.diff(np.append(starts, len(keys)))
+        hit = np.zeros(len(keys), dtype=bool)
+        for c in np.unique(counts[counts >= 2]):
+            at = starts[counts == c][:, None] + np.arange(c)  # (g, c): one cell's entries
+            a = ang[at]
+            # each route's cells are distinct: the others of a cell are other robots
+            apart = cells.angle_gap(a[:, :, None], a[:, None, :]) >= self._gap_rad
+            hit[at] = apart.any(axis=2)
+        for i in np.unique(owner[hit]).tolist():
+            out[ids[i]] = np.sort(keys[hit & (owner == i)])
+        return out
+
+    def _crossed_pairwise(self, pa: _Path, paths: Mapping[str, _Path]) -> IntArray:
+        """`_crossed` of one robot, pair by pair (the reference of the broad phase)."""
         conflict: list[IntArray] = []
         for rid, pb in paths.items():
-            if rid == pa.agent.id or not _boxes_meet(pa.s, pb.s, reach):
+            if rid == pa.agent.id:
                 continue
             idx, hit = _lookup(pb.uniq, pa.uniq)
             if not hit.any():
                 continue
             gap = cells.angle_gap(pa.ang[hit], pb.ang[idx[hit]])
             conflict.append(pa.uniq[hit][gap >= self._gap_rad])
-        if conflict:
-            out[pa.samples_touching(np.concatenate(conflict))] = True
-        return out
+        return np.concatenate(conflict) if conflict else np.zeros(0, np.int64)
 
     def _request(
         self, pa: _Path, restricted: BoolArray, occ: Mapping[str, IntArray], t_s: float
@@ -498,14 +598,15 @@ class Traffic:
         nobody, no robot on it), or to the end of what it sees of its route."""
         held_keys = self.held.get(pa.agent.id, (np.zeros(0, np.int64),))[0]
         # the cells under it are its own already: the others see it standing there
-        missing = ~np.isin(pa.keys, held_keys) & ~np.isin(pa.keys, occ[pa.agent.id])
+        missing = ~pa.keys_in(held_keys) & ~pa.keys_in(occ[pa.agent.id])
         not_held = np.zeros(len(pa.s.xy), dtype=bool)
         not_held[pa.point[missing]] = True
         todo = np.flatnonzero(restricted & not_held)
         if len(todo) == 0:
             return None
         j0 = int(todo[0])
-        others = [k for rid, k in occ.items() if rid != pa.agent.id]
+        near = self._near[pa.agent.id]
+        others = [occ[rid] for rid in near]
         taken = np.zeros(len(pa.s.xy), dtype=bool)
         if others:
             taken[pa.samples_touching(np.concatenate(others))] = True
@@ -516,11 +617,13 @@ class Traffic:
         idx, _ = _lookup(pa.uniq, want)
         along0 = float(pa.s.along_m[j0])
         hold_m = max(along0 - self.back_m, 0.0)
-        theirs = [k for rid, (k, _) in self.held.items() if rid != pa.agent.id and len(k)]
-        if theirs and hold_m > 0.0:
-            # never wait on cells another robot holds: farther back, where none does
+        theirs = [k for rid, (k, _) in self.held.items() if rid in near and len(k)]
+        if hold_m > 0.0:
+            # on a sample (the grid fixed to the leg), and never on cells another robot
+            # holds: farther back, where none does
             blocked = np.zeros(len(pa.s.xy), dtype=bool)
-            blocked[pa.samples_touching(np.concatenate(theirs))] = True
+            if theirs:
+                blocked[pa.samples_touching(np.concatenate(theirs))] = True
             jh = int(np.searchsorted(pa.s.along_m, hold_m, side="right")) - 1
             while jh > 0 and blocked[jh]:
                 jh -= 1
@@ -564,11 +667,13 @@ class Traffic:
     ) -> list[str]:
         """The robots that hold, or stand on, a cell of `req` in another direction."""
         out: list[str] = []
+        near = self._near[req.rid]
         for rid, (keys, ang) in self.held.items():
-            if rid != req.rid and self._conflict(req, keys, ang):
+            if rid in near and self._conflict(req, keys, ang):
                 out.append(rid)
-        for rid, pb in paths.items():
-            if rid == req.rid or rid in out or rid in static:
+        for rid in near:
+            pb = paths.get(rid)
+            if pb is None or rid in out or rid in static:
                 continue
             _, hit = _lookup(occ[rid], req.cells)
             if not hit.any():
@@ -601,7 +706,7 @@ class Traffic:
         behind = all(
             b in paths
             and cells.angle_gap(paths[b].heading, heading) < math.pi / 2
-            and len(paths[b].samples_touching(occ[req.rid])) > 0
+            and paths[b].first_touching(occ[req.rid]) is not None
             for b in blockers
         )
         if a.margin_s is None and not behind:
@@ -770,18 +875,19 @@ class Traffic:
         a = pa.agent
         c, s = math.cos(pa.heading), math.sin(pa.heading)
         best: tuple[int, str] | None = None
-        for rid, pb in paths.items():
-            if rid == a.id or rid in static:
+        for rid in self._near[a.id]:  # a sweep lies on its robot's route, or is its disc
+            pb = paths.get(rid)
+            if pb is None or rid in static:
                 continue
             b = pb.agent
             if (b.x - a.x) * c + (b.y - a.y) * s <= 0.0:
                 continue  # behind it, or beside it
-            touching = pa.samples_touching(sweep[rid])
-            if not len(touching) or (best is not None and int(touching[0]) >= best[0]):
+            touching = pa.first_touching(sweep[rid])
+            if touching is None or (best is not None and touching >= best[0]):
                 continue
             if self._leads(pa, pb, sweep, prev):
                 continue  # each is ahead of the other (routes that merge): a goes first
-            best = (int(touching[0]), rid)
+            best = (touching, rid)
         if best is None:
             return None
         j, rid = best
@@ -827,7 +933,7 @@ class Traffic:
         (`_priority`): never each behind the other."""
         a, b = pa.agent, pb.agent
         cb, sb = math.cos(pb.heading), math.sin(pb.heading)
-        if (a.x - b.x) * cb + (a.y - b.y) * sb <= 0.0 or not len(pb.samples_touching(sweep[a.id])):
+        if (a.x - b.x) * cb + (a.y - b.y) * sb <= 0.0 or pb.first_touching(sweep[a.id]) is None:
             return False
         before_a, before_b = prev.get(a.id), prev.get(b.id)
         if before_b is not None and before_b.kind == "follow" and before_b.for_robot == a.id:
@@ -890,7 +996,10 @@ class Traffic:
         ahead = self.params.request_s * self.params.cruise_mps + 2 * self.disc_m
         on_route = [r for r in paths if r not in self.refuges and r not in self.rejoining]
         for b in idle:
-            for rid in sorted(on_route, key=lambda r: _priority(by_id[r])):
+            near = self._near[b.id]
+            for rid in sorted(
+                (r for r in on_route if r in near), key=lambda r: _priority(by_id[r])
+            ):
                 pa = paths[rid]
                 touching = pa.samples_touching(occ[b.id])
                 if len(touching) == 0 or pa.s.along_m[touching[0]] > ahead:
@@ -1151,18 +1260,17 @@ class Traffic:
             heading = math.atan2(leg.y1 - leg.y0, leg.x1 - leg.x0)
             half = self.robot.length_m / 2
             grid = np.arange(0.0, length + step, step)
-            room = np.array(
-                [
-                    max(
-                        lateral_clearance(
+            table = np.zeros(len(grid))
+            for k in range(0, len(grid), NARROW_CHUNK):
+                g = grid[k : k + NARROW_CHUNK]
+                table[k : k + len(g)] = np.maximum(
+                    *(
+                        lateral_clearances(
                             self.fab_map, (leg.x0, leg.y0), heading, g - half, g + half, 0.0, side
                         )
                         for side in (1, -1)
                     )
-                    for g in grid
-                ]
-            )
-            table = room
+                )
             self._narrow[key] = table
         i = np.clip(np.rint(s / step).astype(int), 0, len(table) - 1)
         out: BoolArray = table[i] < self.bypass_room_m
@@ -1183,10 +1291,6 @@ def _lookup(sorted_keys: IntArray, keys: IntArray) -> tuple[IntArray, BoolArray]
     idx = np.minimum(idx, len(sorted_keys) - 1)
     hit: BoolArray = sorted_keys[idx] == keys
     return idx, hit
-
-
-def _boxes_meet(a: _Samples, b: _Samples, reach_m: float) -> bool:
-    return not ((a.lo > b.hi + reach_m).any() or (b.lo > a.hi + reach_m).any())
 
 
 def _segment_distance(p0: FloatArray, p1: FloatArray, points: FloatArray) -> FloatArray:

@@ -8,7 +8,8 @@ import numpy as np
 import pytest
 
 from sim.fabmap import load_map
-from sim.traffic import Agent, RouteLeg, Traffic, TrafficParams
+from sim.fleetrun import crowded_fleet, random_fleet, simulate_fleet
+from sim.traffic import Agent, RouteLeg, Traffic, TrafficParams, TrafficView
 
 PAPER = load_map("paper")
 OPEN = load_map("open")
@@ -237,3 +238,57 @@ def test_who_may_be_treated_as_a_standing_obstacle() -> None:
     # a robot standing still for a reason of its own for 10 s is one too
     a_stuck = Agent("a", a.x, a.y, a.route, 0.0, 3.0, 0.0, still_since_s=1.0)
     assert traffic.update([a_stuck, b, idle], 11.0).standing["b"] == {"a", "idle"}
+
+
+# --------------------------------------------------------------------------- broad phase
+
+
+def _moving_fleet(n: int, t_s: float) -> list[Agent]:
+    """`n` robots of `random_fleet` (seed 3), each `t_s` seconds at 1 m/s along its first
+    mission's first leg: a crowded map's snapshot at that instant."""
+    spec = random_fleet(PAPER, n, seed=3, missions_each=1)
+    first = {m.robot_id: m for m in reversed(spec.missions)}
+    out = []
+    for i, robot in enumerate(r for r in spec.robots if r.id in first):
+        pts = [(robot.start.x, robot.start.y), *((w.x, w.y) for w in first[robot.id].waypoints)]
+        legs = tuple(RouteLeg(k + 1, *pts[k], *pts[k + 1]) for k in range(len(pts) - 1))
+        along = min(t_s, max(legs[0].length_m - 0.1, 0.0))
+        f = along / legs[0].length_m
+        x = legs[0].x0 + f * (legs[0].x1 - legs[0].x0)
+        y = legs[0].y0 + f * (legs[0].y1 - legs[0].y0)
+        out.append(Agent(robot.id, x, y, legs, along, 5.0 + i % 11, 1.0))
+    return out
+
+
+@pytest.mark.parametrize("n", [100, 300])
+def test_the_broad_phase_decides_as_every_pair_does_on_a_crowded_map(n: int) -> None:
+    culled, every = Traffic(PAPER), Traffic(PAPER, cull=False)
+    for k in range(4):
+        agents = _moving_fleet(n, 0.5 * k)
+        view = culled.update(agents, 0.5 * k)
+        assert view == every.update(agents, 0.5 * k)
+    assert view.waits() and view.reserved  # robots wait and hold: the rules had work to do
+
+
+def test_the_broad_phase_decides_as_every_pair_does_through_a_fleet_run(
+    monkeypatch: pytest.MonkeyPatch,
+) -> None:
+    """A generated fleet with swaps and a shared goal, as `simulate_fleet` runs it: at every
+    decision the culled rules give the view every pair gives (the reference is fed the same
+    states and so keeps the same reservations)."""
+    every = Traffic(PAPER, cull=False)
+    decide = Traffic.update
+    views: list[TrafficView] = []
+
+    def both(self: Traffic, agents: list[Agent], t_s: float) -> TrafficView:
+        view = decide(self, agents, t_s)
+        if self is not every:
+            assert view == decide(every, agents, t_s), f"the views part at {t_s} s"
+            views.append(view)
+        return view
+
+    monkeypatch.setattr(Traffic, "update", both)
+    result = simulate_fleet(crowded_fleet(PAPER, 12, 5, 1, 1), PAPER, max_s=90.0)
+    assert len(views) > 800
+    assert any(v.waits() for v in views) and any(v.reserved for v in views)
+    assert not result.collisions
