@@ -75,8 +75,8 @@ class Metrics:
         )
         self.traffic_decision = Histogram(
             "ontime_traffic_decision_seconds",
-            "Wall time of a traffic tick that decided the right of way for the whole fleet "
-            "(the relay of the robots' states to the workers included).",
+            "Wall time of one traffic decision for the whole fleet (the right of way, in "
+            "a thread of its own: the relay of the states runs on, with the last orders).",
             buckets=COMPUTE_BUCKETS,
             registry=r,
         )

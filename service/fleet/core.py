@@ -10,7 +10,6 @@ from __future__ import annotations
 import asyncio
 import base64
 import logging
-import time
 from collections.abc import Sequence
 from datetime import datetime
 from typing import TYPE_CHECKING
@@ -229,13 +228,12 @@ class Fleet:
                 out[rid] = out[at]
         return out
 
-    def traffic_tick(self) -> None:
-        """The traffic rules' tick (`FleetTraffic.tick`); one that decided is timed."""
-        before = self.traffic.view
-        began = time.perf_counter()
-        self.traffic.tick()
-        if self.traffic.view is not before:  # a decision makes a new view
-            self.metrics.traffic_decision.observe(time.perf_counter() - began)
+    def traffic_tick(self, settle: bool = False) -> None:
+        """The traffic rules' tick (`FleetTraffic.tick`); a decision taken up is timed.
+        `settle`: wait for the decision the tick starts (a clock moved by hand)."""
+        if self.traffic.tick(wait=settle):
+            if self.traffic.decided_s is not None:
+                self.metrics.traffic_decision.observe(self.traffic.decided_s)
             self._expect_waits()
 
     def _expect_waits(self) -> None:
@@ -255,6 +253,7 @@ class Fleet:
                 m.causes.expect(robot_cause(y.for_robot), zone)
 
     def shutdown(self) -> None:
+        self.traffic.close()
         self.missions.shutdown()
 
     # --- FleetSink -----------------------------------------------------------------

@@ -1,10 +1,14 @@
 """The shared world across workers: every robot's true state relayed to every worker, and
-the traffic rules decided once for the whole fleet (`sim.traffic`, as offline)."""
+the traffic rules decided once for the whole fleet (`sim.traffic`, as offline), in a thread
+of their own: a decision never holds the event loop, a request or a stream."""
 
 from __future__ import annotations
 
+import contextlib
 import logging
 import math
+import time
+from concurrent.futures import Future, ThreadPoolExecutor
 from typing import TYPE_CHECKING
 
 from service.clock import Clock
@@ -14,7 +18,7 @@ from service.workers.backend import WorkerBackend
 from service.workers.protocol import TrafficOrder
 from sim.params import SimConfig
 from sim.shared import RobotState, SharedWorld, closest_robots
-from sim.traffic import Traffic, TrafficView
+from sim.traffic import Agent, Traffic, TrafficView
 
 if TYPE_CHECKING:
     from sim.fabmap import FabMap
@@ -23,8 +27,9 @@ log = logging.getLogger(__name__)
 
 
 # The states are relayed every tick (0.1 s of world time); the reservations are decided
-# every fifth (0.5 s). A late decision only delays a grant: each robot's last order stays
-# in force in its worker, and it never passes the point that order lets it reach.
+# every fifth (0.5 s), or as soon after as the last decision has been made. A late decision
+# only delays a grant: each robot's last order stays in force in its worker, and it never
+# passes the point that order lets it reach.
 DECIDE_EVERY = 5
 GAP_CAP_M = 10.0  # [m] gaps between robots are measured up to this; farther counts as this
 
@@ -35,7 +40,11 @@ class FleetTraffic:
 
     What a robot's lasers see of a robot on another worker is at most one tick (0.1 s of
     world time, and at least 10 ms of wall time) plus the pipe's latency old; of one on its
-    own worker, at most one laser period (0.1 s of world time)."""
+    own worker, at most one laser period (0.1 s of world time).
+
+    The decision runs in one thread (`Traffic` is only ever touched there) on a snapshot
+    of the states taken at its tick; the view it makes is taken up at the first tick after
+    it is done, and the orders relayed meanwhile are the last view's."""
 
     def __init__(
         self, clock: Clock, backend: WorkerBackend, publish: Publisher, fab_map: FabMap
@@ -50,6 +59,10 @@ class FleetTraffic:
         self._shown: tuple[YieldOut, ...] = ()
         self._held: tuple[ReservationOut, ...] = ()
         self._ticks = 0
+        self._since = DECIDE_EVERY  # ticks since the last decision began
+        self._pool = ThreadPoolExecutor(1, thread_name_prefix="ontime-traffic")
+        self._pending: Future[tuple[TrafficView, float]] | None = None
+        self.decided_s: float | None = None  # [s] wall time the last decision took
         self.gap_m = GAP_CAP_M  # [m] the least gap between two robots' chassis now
         self.least_gap_m = GAP_CAP_M  # [m] and since the service started
         self.field_m = self.traffic.params.field_m
@@ -61,15 +74,23 @@ class FleetTraffic:
     def remove(self, robot_id: str) -> None:
         self.world.remove(robot_id)
 
-    def tick(self) -> None:
-        """Decide, relay, and tell the streams when who waits for whom has changed."""
+    def tick(self, wait: bool = False) -> bool:
+        """Take up a decision made, start the next one when due, relay, and tell the
+        streams when who waits for whom has changed. True when a new view was taken up.
+        `wait`: the decision started is waited for and relayed at once (a clock the caller
+        moves by hand)."""
+        adopted = self._adopt()
         if not self.world.states:
-            return
+            return adopted
         t = self.clock.now()
         self._ticks += 1
+        self._since += 1
         self._measure_gap(t)
-        if self._ticks % DECIDE_EVERY == 1 or DECIDE_EVERY == 1:
-            self.view = self.traffic.update(self.world.agents(), t)
+        if self._since >= DECIDE_EVERY and self._pending is None:
+            self._since = 0
+            self._pending = self._pool.submit(self._decide, self.world.agents(), t)
+            if wait:
+                adopted = self.settle() or adopted
         orders = {
             rid: TrafficOrder(
                 rid, self.view.yields.get(rid), tuple(sorted(self.view.standing.get(rid, ())))
@@ -87,6 +108,37 @@ class FleetTraffic:
         if shown != self._shown or held != self._held:
             self._shown, self._held = shown, held
             self.publish.telemetry(TrafficMsg(yields=list(shown), reservations=list(held)))
+        return adopted
+
+    def _decide(self, agents: list[Agent], t: float) -> tuple[TrafficView, float]:
+        began = time.perf_counter()
+        view = self.traffic.update(agents, t)
+        return view, time.perf_counter() - began
+
+    def _adopt(self) -> bool:
+        """Take up the decision in progress if it is done (a failed one is logged and the
+        last view stays in force)."""
+        pending = self._pending
+        if pending is None or not pending.done():
+            return False
+        self._pending = None
+        try:
+            self.view, self.decided_s = pending.result()
+        except Exception:
+            log.exception("The traffic decision failed; the last orders stay in force.")
+            return False
+        return True
+
+    def settle(self, timeout_s: float = 60.0) -> bool:
+        """Wait for the decision in progress and take it up; True when a new view was."""
+        pending = self._pending
+        if pending is not None:
+            with contextlib.suppress(Exception):  # `_adopt` logs it
+                pending.result(timeout_s)
+        return self._adopt()
+
+    def close(self) -> None:
+        self._pool.shutdown(wait=True, cancel_futures=True)
 
     def _measure_gap(self, t: float) -> None:
         """The least gap between two chassis now and since start; a warning each time two

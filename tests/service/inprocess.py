@@ -68,6 +68,12 @@ class InProcessService:
             self.app
         )
         self.run(self._lifespan.__aenter__())
+        # the traffic ticks are the test's (`advance`, on its clock), not the service's task
+        # on wall time: a tick of that task would start decisions at instants the test does
+        # not choose
+        for task in asyncio.all_tasks(self.loop):
+            if task.get_name() == "ontime-traffic":
+                task.cancel()
         self.client = httpx.AsyncClient(
             transport=httpx.ASGITransport(app=self.app), base_url="http://ontime.test"
         )
@@ -95,7 +101,8 @@ class InProcessService:
         """Move simulated time by `seconds`; the robots step, the fleet hears of it."""
         self.backend.advance(seconds)
         self.fleet.tick()
-        self.fleet.traffic_tick()  # the service's own traffic task, on the test's clock
+        # the service's own traffic task, on the test's clock: its decision is waited for
+        self.fleet.traffic_tick(settle=True)
         self.settle()
 
     def until(self, done: Callable[[], bool], within_s: float, step_s: float = 0.5) -> float:

@@ -317,3 +317,54 @@ def test_a_starved_api_delays_grants_but_never_lets_robots_into_the_aisle_head_o
     # Not asserted: the protective field, nor even no contact. With a follower's hold 10 s
     # old and the other worker's robots 2 s old to its lasers, two robots have touched in
     # some runs (a finding for the next issue: the lasers do not stop what stale relays hide).
+
+
+def test_a_decision_in_progress_holds_neither_the_relay_nor_a_request(
+    svc: InProcessService, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    """The decision runs in its own thread: while one is held up, the ticks go on relaying
+    the states with the last orders and the API answers; the view comes in at the first
+    tick after the decision is done."""
+    import threading
+
+    from sim.traffic import Traffic
+
+    for rid, (x, y) in (("a", (50, 56)), ("b", (96, -1))):
+        svc.http.post("/robots", json={"id": rid, "pose": {"x": x, "y": y, "theta": 0}})
+    for rid, wps in (
+        ("a", [_wp(*P, 15), _wp(*Q, 85)]),
+        ("b", [_wp(*Q, 15), _wp(*P, 70)]),
+    ):
+        svc.http.post("/missions", json={"robot_id": rid, "waypoints": wps})
+    svc.advance(1.0)
+    traffic = svc.fleet.traffic
+    release, began = threading.Event(), threading.Event()
+    decide = Traffic.update
+
+    def held_up(self: Traffic, agents: Any, t_s: float) -> Any:
+        began.set()
+        assert release.wait(60.0)
+        return decide(self, agents, t_s)
+
+    monkeypatch.setattr(Traffic, "update", held_up)
+    relayed = []
+    share = svc.backend.share_world
+
+    def relay(states: Any, orders: Any) -> None:
+        relayed.append(orders)
+        share(states, orders)
+
+    monkeypatch.setattr(svc.backend, "share_world", relay)
+    before = traffic.view
+    for _ in range(10):  # ten ticks: a decision is due and starts, and stays held up
+        svc.backend.advance(0.1)
+        svc.fleet.traffic_tick()
+        svc.settle()
+    assert began.is_set() and not release.is_set()
+    assert len(relayed) == 10 and traffic.view is before  # relayed, with the last orders
+    assert relayed[-1]["a"].order == before.yields.get("a")
+    assert svc.http.get("/healthz").status_code == 200
+    assert svc.http.get("/robots").status_code == 200
+    release.set()
+    assert traffic.settle()  # done: the view it made is taken up
+    assert traffic.view is not before and {"a", "b"} <= set(traffic.view.standing)
