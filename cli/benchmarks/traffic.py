@@ -162,7 +162,9 @@ def aisle_cases() -> dict[str, Any]:
     return out
 
 
-AISLE_SPEED = 10.0  # world seconds per wall second for the blocked aisle
+# world seconds per wall second for the blocked aisle: two workers keep 30 robots on time
+# at 2 on a 2-core machine (at 4, about half of the control periods are late)
+AISLE_SPEED = 2.0
 AISLE_WORLD_S = 1500.0  # [s] of world time at most
 
 
@@ -183,10 +185,11 @@ def aisle_fleet() -> list[tuple[str, list[tuple[float, float]]]]:
 
 
 def bench_blocked_aisle(speed: float = AISLE_SPEED) -> dict[str, Any]:
-    """`aisle_fleet` through a real `ontime serve --speed 10` (two workers), an obstacle
+    """`aisle_fleet` through a real `ontime serve --speed <speed>` (two workers), an obstacle
     blocking the aisle for the first 60 s of world time: how long until every mission has
     completed (world time), how many did, their total lateness, the least gap between two
-    chassis (`/metrics`) and the robot_stuck alerts raised."""
+    chassis (`/metrics`), the robot_stuck alerts raised, the control periods on time and
+    the traffic decision's mean wall time."""
     import math
 
     fleet = aisle_fleet()
@@ -204,7 +207,8 @@ def bench_blocked_aisle(speed: float = AISLE_SPEED) -> dict[str, Any]:
             json={"x": 70.0, "y": 25.0, "yaw": yaw, "width_m": 1.2, "depth_m": 0.5,
                   "lifetime_s": 60.0},
         ).raise_for_status()  # fmt: skip
-        t0 = http.get("/healthz").json()["world_t_s"]
+        health = http.get("/healthz").json()
+        t0 = health["world_t_s"]
         for rid, pts in fleet:
             wps = [
                 {
@@ -218,18 +222,21 @@ def bench_blocked_aisle(speed: float = AISLE_SPEED) -> dict[str, Any]:
             http.post("/missions", json={"robot_id": rid, "waypoints": wps}).raise_for_status()
         while True:
             time.sleep(1.0)
-            world = http.get("/healthz").json()["world_t_s"] - t0
+            now = http.get("/healthz").json()
+            world = now["world_t_s"] - t0
             listed = http.get("/missions", params={"limit": 100}).json()["missions"]
             if all(m["status"] == "completed" for m in listed) or world > AISLE_WORLD_S:
                 break
         metrics = http.get("/metrics").text
         stuck = http.get("/alerts", params={"type": "robot_stuck", "limit": 500}).json()
         http.close()
-    gap = next(
-        float(line.split()[1])
-        for line in metrics.splitlines()
-        if line.startswith("ontime_robot_gap_least_meters ")
-    )
+
+    def metric(name: str) -> float:
+        return next(float(ln.split()[1]) for ln in metrics.splitlines() if ln.startswith(name))
+
+    gap = metric("ontime_robot_gap_least_meters ")
+    _, on_time = periods_on_time(health["workers"], now["workers"])
+    decided = metric("ontime_traffic_decision_seconds_count ")
     done = [m for m in listed if m["status"] == "completed"]
     return {
         "aisle_robots": len(fleet),
@@ -238,6 +245,10 @@ def bench_blocked_aisle(speed: float = AISLE_SPEED) -> dict[str, Any]:
         "aisle_total_lateness_s": round(sum(m["lateness_s"] or 0.0 for m in done), 1),
         "aisle_min_robot_gap_m": round(gap, 3),
         "aisle_robot_stuck_alerts": len(stuck["alerts"]),
+        "aisle_periods_on_time_pct": on_time,
+        "aisle_decision_mean_s": round(
+            metric("ontime_traffic_decision_seconds_sum ") / max(decided, 1.0), 4
+        ),
     }
 
 
