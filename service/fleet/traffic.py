@@ -62,6 +62,8 @@ class FleetTraffic:
         self._since = DECIDE_EVERY  # ticks since the last decision began
         self._pool = ThreadPoolExecutor(1, thread_name_prefix="ontime-traffic")
         self._pending: Future[tuple[TrafficView, float]] | None = None
+        self._seen: dict[str, float] = {}  # per robot: the time of the state decided on
+        self._seeing: dict[str, float] = {}  # the same, for the decision in progress
         self.decided_s: float | None = None  # [s] wall time the last decision took
         self.gap_m = GAP_CAP_M  # [m] the least gap between two robots' chassis now
         self.least_gap_m = GAP_CAP_M  # [m] and since the service started
@@ -88,12 +90,16 @@ class FleetTraffic:
         self._measure_gap(t)
         if self._since >= DECIDE_EVERY and self._pending is None:
             self._since = 0
+            self._seeing = {rid: s.t_s for rid, s in self.world.states.items()}
             self._pending = self._pool.submit(self._decide, self.world.agents(), t)
             if wait:
                 adopted = self.settle() or adopted
         orders = {
             rid: TrafficOrder(
-                rid, self.view.yields.get(rid), tuple(sorted(self.view.standing.get(rid, ())))
+                rid,
+                self.view.yields.get(rid),
+                tuple(sorted(self.view.standing.get(rid, ()))),
+                self._seen.get(rid, -math.inf),
             )
             for rid in self.world.states
         }
@@ -124,6 +130,7 @@ class FleetTraffic:
         self._pending = None
         try:
             self.view, self.decided_s = pending.result()
+            self._seen = self._seeing
         except Exception:
             log.exception("The traffic decision failed; the last orders stay in force.")
             return False

@@ -50,6 +50,7 @@ from service.workers.protocol import (
 )
 from sim.params import SimConfig
 from sim.shared import SharedWorld
+from sim.traffic import Hold, Yield
 
 if TYPE_CHECKING:
     from service.workers.protocol import TrafficOrder
@@ -103,6 +104,8 @@ class _Robot:
         "last_pub_wall",
         "mission_id",
         "sim",
+        "started_t",
+        "unseen",
         "view",
         "world_t",
     )
@@ -118,6 +121,10 @@ class _Robot:
         self.last_mode: str | None = None
         self.band: int | None = None
         self.mission_id: str | None = None  # the latest mission started on it
+        self.started_t = -math.inf  # [s] world time it began
+        # the order in force until the traffic rules have seen its route: wait where it
+        # began (None once they have, or before any mission)
+        self.unseen: Yield | None = None
         self.view: list[Obstacle] | None = None  # what its lasers see; None: to look up
         self.eta: tuple[tuple[float, float], ...] | None = None  # its last predictions
         self.eta_t = 0.0  # [s] world time they were made
@@ -225,7 +232,9 @@ class Worker:
             r = self.robots.get(o.robot_id)
             if r is not None:
                 idle = not r.sim.moving
-                r.sim.set_traffic(o.order, frozenset(o.standing))
+                if r.unseen is not None and (o.seen_s > r.started_t or not r.sim.mission_active):
+                    r.unseen = None  # a decision that saw the route (or the mission is over)
+                r.sim.set_traffic(r.unseen or o.order, frozenset(o.standing))
                 if idle and r.sim.moving:
                     # sent to a refuge from rest: it has stood still until now, so its steps
                     # begin now (an idle robot is not stepped)
@@ -273,6 +282,20 @@ class Worker:
             return
         r.world_t = start_world
         r.mission_id = cmd.mission_id
+        # no grant, no entry from the first period: until a decision has seen its route,
+        # the robot's authority ends where it stands
+        r.started_t = start_world
+        r.unseen = Yield(
+            r.id,
+            "",
+            Hold(1, 0.0, here.x, here.y),
+            ((here.x, here.y), (here.x, here.y)),
+            "reserve",
+            start_world,
+            start_world,
+            "the traffic rules have not seen its route yet",
+        )
+        r.sim.set_traffic(r.unseen, frozenset())
         r.eta = None  # the last mission's predictions are not this one's
         r.last_hist_t = -math.inf
         r.band = None

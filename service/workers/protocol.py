@@ -7,6 +7,7 @@ a slotted dataclass (`ontime bench --only pipe`, figures in BENCHMARKS.md).
 
 from __future__ import annotations
 
+import math
 from typing import TYPE_CHECKING
 
 import msgspec
@@ -86,11 +87,14 @@ class ObstaclesChanged(_Msg, frozen=True, array_like=True):
 
 class TrafficOrder(_Msg, frozen=True, array_like=True):
     """The traffic rules' word for one robot: where to wait for whom (None: nowhere), and
-    the robots it may treat as standing obstacles."""
+    the robots it may treat as standing obstacles; `seen_s`: the world time of the state
+    of the robot that the decision saw (-inf: it saw none). A robot whose mission began
+    after that state waits where it stands: the rules have not seen its route yet."""
 
     robot_id: str
     order: Yield | None
     standing: tuple[str, ...] = ()
+    seen_s: float = -math.inf
 
 
 class WorldShared(_Msg, frozen=True, array_like=True):

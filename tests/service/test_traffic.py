@@ -64,8 +64,9 @@ def test_two_robots_on_two_workers_meet_head_on_and_the_larger_margin_yields(
     # a waits for b at the aisle's mouth, b never (from the missions' own events)
     for rid, want in (("a", {"b"}), ("b", set())):
         events = svc.http.get(f"/missions/{ids[rid]}").json()["events"]
+        # (a wait for nobody: at the start, until the rules have seen the route)
         started = {e["data"]["for_robot"] for e in events if e["kind"] == "yield_started"}
-        assert started == want, rid
+        assert started - {""} == want, rid
     # the streams showed the yield while it held, then its end
     first = next(m["yields"][0] for m in shown if m["yields"])
     assert first["robot_id"] == "a" and first["for_robot"] == "b"
@@ -368,3 +369,30 @@ def test_a_decision_in_progress_holds_neither_the_relay_nor_a_request(
     release.set()
     assert traffic.settle()  # done: the view it made is taken up
     assert traffic.view is not before and {"a", "b"} <= set(traffic.view.standing)
+
+
+def test_a_robot_waits_where_it_starts_until_the_rules_have_seen_its_route(
+    svc: InProcessService,
+) -> None:
+    """No grant, no entry from a mission's first period: with no traffic decision after
+    its start (the API starved), the robot keeps still; the first decision that saw its
+    route lets it go."""
+    for rid, (x, y) in (("a", (50, 56)), ("b", (96, -1))):
+        svc.http.post("/robots", json={"id": rid, "pose": {"x": x, "y": y, "theta": 0}})
+    svc.advance(1.0)  # the rules have seen both robots, idle
+    m = svc.http.post("/missions", json={"robot_id": "a", "waypoints": [_wp(*P, 15)]})
+    assert m.status_code == 201, m.text
+
+    def pose() -> tuple[float, float]:
+        r = svc.http.get("/robots/a").json()
+        return r["pose"]["x"], r["pose"]["y"]
+
+    for _ in range(30):  # 3 s of world time with no traffic tick
+        svc.backend.advance(0.1)
+        svc.fleet.tick()
+        svc.settle()
+    assert svc.http.get(f"/missions/{m.json()['id']}").json()["status"] == "running"
+    assert math.dist(pose(), (50, 56)) < 0.05
+    for _ in range(30):  # the rules decide again: it goes
+        svc.advance(0.1)
+    assert math.dist(pose(), (50, 56)) > 0.5
