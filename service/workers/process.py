@@ -283,19 +283,25 @@ class Worker:
         r.world_t = start_world
         r.mission_id = cmd.mission_id
         # no grant, no entry from the first period: until a decision has seen its route,
-        # the robot's authority ends where it stands
+        # the robot's authority ends where it stands (a robot alone needs no grant)
         r.started_t = start_world
-        r.unseen = Yield(
-            r.id,
-            "",
-            Hold(1, 0.0, here.x, here.y),
-            ((here.x, here.y), (here.x, here.y)),
-            "reserve",
-            start_world,
-            start_world,
-            "the traffic rules have not seen its route yet",
+        alone = all(rid == r.id for rid in (*self.robots, *self.world.states))
+        r.unseen = (
+            None
+            if alone
+            else Yield(
+                r.id,
+                "",
+                Hold(1, 0.0, here.x, here.y),
+                ((here.x, here.y), (here.x, here.y)),
+                "reserve",
+                start_world,
+                start_world,
+                "the traffic rules have not seen its route yet",
+            )
         )
-        r.sim.set_traffic(r.unseen, frozenset())
+        if r.unseen is not None:
+            r.sim.set_traffic(r.unseen, frozenset())
         r.eta = None  # the last mission's predictions are not this one's
         r.last_hist_t = -math.inf
         r.band = None
