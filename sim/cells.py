@@ -64,6 +64,18 @@ def first_touch(keys: Keys, point: npt.NDArray[np.int64]) -> tuple[Keys, npt.NDA
     return uniq, point[first]
 
 
+def shared(keys: Keys) -> tuple[npt.NDArray[np.int64], list[npt.NDArray[np.int64]]]:
+    """The cells that several entries of `keys` name: the order that sorts `keys` (stable),
+    and for each count c >= 2, a (g, c) array of the positions, in that sorted order, of
+    the entries of the g cells named c times each."""
+    order = np.argsort(keys, kind="stable")
+    k = keys[order]
+    starts = np.flatnonzero(np.concatenate(([True], k[1:] != k[:-1]))) if len(k) else order
+    counts = np.diff(np.append(starts, len(k)))
+    groups = [starts[counts == c][:, None] + np.arange(c) for c in np.unique(counts[counts >= 2])]
+    return order, groups
+
+
 def angle_gap(a: FloatArray | float, b: FloatArray | float) -> FloatArray:
     """|a - b| wrapped to [0, π] [rad]."""
     d = np.abs((np.asarray(a) - np.asarray(b) + math.pi) % (2 * math.pi) - math.pi)

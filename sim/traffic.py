@@ -249,7 +249,7 @@ class _Path:
         if len(cells_) == 0:
             return np.zeros(0, np.int64)
         touched = np.zeros(len(self.s.xy), dtype=bool)
-        touched[self.point[self.cells_in(cells_)[self.inv]]] = True
+        touched[self.point[self.keys_in(cells_)]] = True
         return np.flatnonzero(touched)
 
     def first_touching(self, cells_: IntArray) -> int | None:
@@ -459,24 +459,14 @@ class Traffic:
         if not self.cull:
             return {i: dict.fromkeys(j for j in ids if j != i) for i in ids}
         mine = [
-            np.concatenate((paths[a.id].uniq, occ[a.id])) if a.id in paths else occ[a.id]
-            for a in agents
+            np.union1d(paths[a.id].uniq, occ[a.id]) if a.id in paths else occ[a.id] for a in agents
         ]
         keys = np.concatenate(mine) if mine else np.zeros(0, np.int64)
         owner = np.repeat(np.arange(len(agents)), [len(k) for k in mine])
-        order = np.lexsort((owner, keys))
-        keys, owner = keys[order], owner[order]
-        new_key = np.concatenate(([True], keys[1:] != keys[:-1])) if len(keys) else keys == 0
-        again = ~new_key & np.concatenate(([False], owner[1:] == owner[:-1]))
-        keys, owner, new_key = keys[~again], owner[~again], new_key[~again]
-        starts = np.flatnonzero(new_key)
-        counts = np.diff(np.append(starts, len(keys)))
+        order, groups = cells.shared(keys)  # each robot's cells are distinct
+        owner = owner[order]
         n = len(agents)
-        codes: list[IntArray] = []
-        for c in np.unique(counts[counts >= 2]):
-            group = owner[starts[counts == c][:, None] + np.arange(c)]  # (g, c)
-            pairs = group[:, :, None] * n + group[:, None, :]
-            codes.append(np.unique(pairs))
+        codes = [np.unique(owner[at][:, :, None] * n + owner[at][:, None, :]) for at in groups]
         near: dict[str, dict[str, None]] = {i: {} for i in ids}
         if codes:
             code = np.unique(np.concatenate(codes))
@@ -562,13 +552,10 @@ class Traffic:
         keys = np.concatenate([paths[r].uniq for r in ids])
         ang = np.concatenate([paths[r].ang for r in ids])
         owner = np.repeat(np.arange(len(ids)), [len(paths[r].uniq) for r in ids])
-        order = np.argsort(keys, kind="stable")
+        order, groups = cells.shared(keys)
         keys, ang, owner = keys[order], ang[order], owner[order]
-        starts = np.flatnonzero(np.concatenate(([True], keys[1:] != keys[:-1])))
-        counts = np.diff(np.append(starts, len(keys)))
         hit = np.zeros(len(keys), dtype=bool)
-        for c in np.unique(counts[counts >= 2]):
-            at = starts[counts == c][:, None] + np.arange(c)  # (g, c): one cell's entries
+        for at in groups:  # (g, c): one cell's entries
             a = ang[at]
             # each route's cells are distinct: the others of a cell are other robots
             apart = cells.angle_gap(a[:, :, None], a[:, None, :]) >= self._gap_rad

@@ -58,7 +58,6 @@ class FleetTraffic:
         self.view = TrafficView()
         self._shown: tuple[YieldOut, ...] = ()
         self._held: tuple[ReservationOut, ...] = ()
-        self._ticks = 0
         self._since = DECIDE_EVERY  # ticks since the last decision began
         self._pool = ThreadPoolExecutor(1, thread_name_prefix="ontime-traffic")
         self._pending: Future[tuple[TrafficView, float]] | None = None
@@ -85,7 +84,6 @@ class FleetTraffic:
         if not self.world.states:
             return adopted
         t = self.clock.now()
-        self._ticks += 1
         self._since += 1
         self._measure_gap(t)
         if self._since >= DECIDE_EVERY and self._pending is None:
