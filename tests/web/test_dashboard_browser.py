@@ -142,11 +142,20 @@ def test_screenshot_is_not_blank(session: Session, artifacts: Path) -> None:
     assert view.std() > 10.0
 
 
+def _view(shot: Path) -> np.ndarray:
+    """The 3D view (left of the panel) of a screenshot, as integer RGB."""
+    return np.asarray(Image.open(shot).convert("RGB"), dtype=np.int64)[:, :1000]
+
+
+def _differs(a: Path, b: Path) -> np.ndarray:
+    """Where the 3D view differs between two screenshots: a boolean mask."""
+    mask: np.ndarray = np.abs(_view(a) - _view(b)).max(axis=2) > 60
+    return mask
+
+
 def _changed(a: Path, b: Path) -> np.ndarray:
     """The pixels of the 3D view that differ between two screenshots, as they are in `b`."""
-    pa = np.asarray(Image.open(a).convert("RGB"), dtype=np.int64)[:, :1000]
-    pb = np.asarray(Image.open(b).convert("RGB"), dtype=np.int64)[:, :1000]
-    changed: np.ndarray = pb[np.abs(pa - pb).max(axis=2) > 60]
+    changed: np.ndarray = _view(b)[_differs(a, b)]
     return changed
 
 
@@ -173,7 +182,11 @@ def test_a_reserved_stretch_is_drawn_from_the_robot_along_its_route(
     _wait_for(lambda: session.dash.scene._reserved_lines.drawn == [], page)
     page.wait_for_timeout(1500)
     page.screenshot(path=str(after))
-    assert len(_changed(before, after)) < 100
+    # The line's own pixels are back as they were; elsewhere in the view a toast of an
+    # earlier test may come or go meanwhile, which says nothing about the line.
+    drawn_at = _differs(before, drawn)
+    left = (drawn_at & _differs(before, after)).sum()
+    assert left < 0.05 * drawn_at.sum(), (left, drawn_at.sum())
 
 
 def test_removing_an_obstacle_from_the_panel_lets_the_waiting_robot_go_on(
