@@ -652,24 +652,45 @@ class Traffic:
         occ: Mapping[str, IntArray],
         static: set[str],
     ) -> list[str]:
-        """The robots that hold, or stand on, a cell of `req` in another direction."""
+        """The robots that hold, or stand on, a cell of `req` in another direction, and
+        those ahead of its robot on its way that will need a cell of `req` in another
+        direction: they go first (it cannot get there before them)."""
         out: list[str] = []
         near = self._near[req.rid]
         for rid, (keys, ang) in self.held.items():
             if rid in near and self._conflict(req, keys, ang):
                 out.append(rid)
+        pa = paths[req.rid]
         for rid in near:
             pb = paths.get(rid)
-            if pb is None or rid in out or rid in static:
+            if pb is None or rid in out:
                 continue
             _, hit = _lookup(occ[rid], req.cells)
-            if not hit.any():
-                continue
-            if (cells.angle_gap(req.ang[hit], pb.heading) >= self._gap_rad).any():
+            if (
+                hit.any()
+                and rid not in static
+                and (cells.angle_gap(req.ang[hit], pb.heading) >= self._gap_rad).any()
+            ):
                 out.append(rid)  # it stands on the stretch, going another way
-            elif self._ahead(paths[req.rid], pb) and self._conflict(req, pb.uniq, pb.ang):
-                out.append(rid)  # one ahead going its way, that turns off across it
+            elif self._in_front(pa, pb, occ[rid], req.j1) and self._conflict(
+                req, pb.uniq, pb.ang
+            ):
+                # one ahead going its way, that turns off across the stretch: a platoon
+                # splits in its order, whoever has the smaller margin (standing still for
+                # a while does not change that: it stands in the way all the same)
+                out.append(rid)
         return out
+
+    def _in_front(self, pa: _Path, pb: _Path, occ_b: IntArray, j1: int) -> bool:
+        """Whether `pb`'s robot stands on `pa`'s route, in front of `pa`'s robot, up to
+        sample `j1`, going the same way."""
+        j = pa.first_touching(occ_b)
+        return (
+            j is not None
+            and j <= j1
+            and cells.angle_gap(pb.heading, pa.s_heading(j)) < math.pi / 2
+            and self._ahead(pa, pb)
+        )
 
     def _take_back(
         self,
@@ -706,6 +727,8 @@ class Traffic:
                 return False
             if np.isin(occ[b], req.cells).any():
                 return False  # it stands on the stretch
+            if self._in_front(paths[req.rid], pb, occ[b], req.j1):
+                return False  # it stands in the way there: it gets there first
             touching = pb.samples_touching(req.cells)
             if len(touching) == 0:
                 return False

@@ -174,6 +174,41 @@ def test_a_platoon_meets_oncoming_robots_in_the_narrow_aisle() -> None:
     _causes_sum_to_lateness(r)
 
 
+@pytest.mark.parametrize(("appears_s", "stays_s"), [(25.0, 28.0), (10.0, 60.0)])
+def test_a_platoon_splits_at_the_far_mouth_in_its_order(appears_s: float, stays_s: float) -> None:
+    """Three robots one behind the other through the aisle; the middle one turns south at
+    its far end (the crossing at Q), the others go on east. The first waits in the aisle
+    for an obstacle. The middle one must not take the crossing first: it cannot get there
+    before the one in front of it, whatever the margins (it did, and the three stood in the
+    aisle for good; the served demo jammed this way)."""
+    from sim.types import Disturbance
+
+    obstacle = Disturbance(
+        at_s=appears_s, width_m=0.8, depth_m=0.8, lifetime_s=stays_s, ahead_m=3.0
+    )
+    spec = FleetSpec(
+        robots=(
+            FleetRobot("lead", Pose(*P, 0)),
+            FleetRobot("turns", Pose(47.5, 53.1, 0)),
+            FleetRobot("tail", Pose(45.0, 56.25, 0)),
+        ),
+        missions=(
+            FleetMission(
+                "lead",
+                (Waypoint(*Q, 0.0, 60), Waypoint(150, 1, 0.0, 60)),
+                disturbances=(obstacle,),
+            ),
+            _mission("turns", [Q, (90, -8)], [60, 20]),
+            _mission("tail", [Q, (150, 1)], [60, 60]),
+        ),
+    )
+    r = simulate_fleet(spec, PAPER, max_s=600.0)
+    _all_done_and_apart(r)
+    assert r.deadlocks == []  # none found: the rules kept them moving, not the detector
+    assert {d["cause"] for d in r.robots["turns"].delays} <= {"robot:lead"}
+    _causes_sum_to_lateness(r)
+
+
 def test_an_order_to_make_room_never_steers_a_robot_on_a_mission() -> None:
     """An idle robot told to make room starts for its refuge; its mission then starts (the
     order was decided before): the robot drives its mission's first leg, not to the refuge,
