@@ -672,9 +672,7 @@ class Traffic:
                 and (cells.angle_gap(req.ang[hit], pb.heading) >= self._gap_rad).any()
             ):
                 out.append(rid)  # it stands on the stretch, going another way
-            elif self._in_front(pa, pb, occ[rid], req.j1) and self._conflict(
-                req, pb.uniq, pb.ang
-            ):
+            elif self._in_front(pa, pb, occ[rid], req.j1) and self._conflict(req, pb.uniq, pb.ang):
                 # one ahead going its way, that turns off across the stretch: a platoon
                 # splits in its order, whoever has the smaller margin (standing still for
                 # a while does not change that: it stands in the way all the same)
@@ -688,7 +686,7 @@ class Traffic:
         return (
             j is not None
             and j <= j1
-            and cells.angle_gap(pb.heading, pa.s_heading(j)) < math.pi / 2
+            and bool(cells.angle_gap(pb.heading, pa.s_heading(j)) < math.pi / 2)
             and self._ahead(pa, pb)
         )
 
