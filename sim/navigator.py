@@ -350,7 +350,10 @@ class Navigator:
             self._update_margin(run, tau)
             return
         if y.for_robot and y.for_robot != cur.robot:
-            self._wait_for(cur, y.for_robot)  # the wait goes on for another robot
+            if cur.robot is not None:
+                self._switch_yield(run, lp, s, v, tau, events)  # a wait of its own
+            else:
+                self._wait_for(cur, y.for_robot)  # whom it waits for is known now
         if y.refuge is not None and tau >= prof.t_end - 1e-9 and v < 1e-3:
             self._go_aside(lp, s, y.refuge, tau, events)
         elif abs(max(h, s) - prof.s_end) > 0.1:  # the hold moved: stop there instead
@@ -404,6 +407,35 @@ class Navigator:
         a.s_back = s_back
         self.line = self._bypass_line(lp, a.s_at, a.e_at, s_back, 0.0, tau)
         events.append(Event(tau, "refuge_left", {"leg": lp.index}))
+
+    def _switch_yield(
+        self, run: MissionRun, lp: LegPlan, s: float, v: float, tau: float, events: list[Event]
+    ) -> None:
+        """The robot now yields to another robot than before: the wait so far ends (its
+        delay booked to the robot it was for) and a new one begins here, booked to the new
+        one and measured against going on as it is now (a queue of robots at a mouth: each
+        its own wait, not the whole wait booked to the last)."""
+        y = self.order
+        assert y is not None
+        self._end_yield(run, tau, s, events)
+        enc = Encounter(tau, s, 0.0, 0.0, Profile(tau, s, v, (), ()), action="yield")
+        self._wait_for(enc, y.for_robot)
+        self._current = enc
+        run.encounters.append(enc)
+        events.append(
+            Event(
+                tau,
+                "yield_started",
+                {
+                    "leg": lp.index,
+                    "for_robot": y.for_robot,
+                    "kind": y.kind,
+                    "reason": y.reason,
+                    "hold_in_m": 0.0,
+                    "release_t_s": round(self._release_tau(), 3),
+                },
+            )
+        )
 
     def _end_yield(self, run: MissionRun, tau: float, s: float, events: list[Event]) -> None:
         cur = self._current

@@ -219,7 +219,8 @@ class TrafficView:
 @dataclass(slots=True)
 class _Path:
     """A robot's route ahead as cells: each sample's disc, the distinct cells, and the
-    direction of travel where the route first enters each."""
+    directions of travel where the route first enters each and where it last touches it
+    (they differ at a corner: a route round a corner passes its cells in both)."""
 
     agent: Agent
     s: _Samples
@@ -230,6 +231,7 @@ class _Path:
     ang: FloatArray  # (u,) [rad] the direction of travel at that sample
     heading: float  # [rad] the direction of travel now
     inv: IntArray  # (m,) the index in `uniq` of each of `keys`
+    ang_out: FloatArray  # (u,) [rad] the direction of travel at the last sample touching each
 
     def s_heading(self, j: int) -> float:
         """[rad] the direction of travel at sample `j`."""
@@ -272,7 +274,8 @@ class _Request:
     hold_m: float  # [m] along its route: where it waits without the grant
     urgent: bool  # it can no longer stop short of them
     cells: IntArray  # the cells it asks for (those it does not hold yet)
-    ang: FloatArray  # their directions of travel
+    ang: FloatArray  # their directions of travel (where its route enters each)
+    ang_out: FloatArray  # and where it last touches each (`_Path.ang_out`)
 
 
 class Traffic:
@@ -311,6 +314,8 @@ class Traffic:
         self.held: dict[str, tuple[IntArray, FloatArray]] = {}  # sorted cells, directions
         self.refuges: dict[str, tuple[float, float]] = {}  # robots sent aside, and where
         self.rejoining: set[str] = set()  # robots on their way back from a refuge
+        # robots without a mission on their way to a refuge: for whom, and where to
+        self.clearing: dict[str, tuple[str, tuple[float, float]]] = {}
         self.yields: dict[str, Yield] = {}
         self.deadlocks: list[Deadlock] = []
         self._rings: dict[tuple[str, ...], float] = {}  # rings found, and when last
@@ -332,7 +337,13 @@ class Traffic:
                 if path is not None:
                     paths[a.id] = path
         occ = {a.id: self._disc(a.x, a.y) for a in agents}
-        static = {a.id for a in agents if a.id not in paths or self._is_static(a, t_s)}
+        # a robot without a mission is an obstacle to bypass once it has stood still for
+        # `static_after_s` (till then it may yet make room, or be on its way aside)
+        static = {
+            a.id
+            for a in agents
+            if self._is_static(a, t_s) or (a.id not in paths and self._stood(a, t_s))
+        }
         self._near = self._neighbours(agents, paths, occ)
         self._prune(paths)
         crossed = self._crossed(paths)
@@ -410,17 +421,19 @@ class Traffic:
                 at[rid] = req.hold_m
         sweep = {rid: self._sweep(pa, occ[rid], at.get(rid, math.inf)) for rid, pa in paths.items()}
         for rid, pa in paths.items():
-            fol = self._follow(pa, paths, occ, sweep, static, prev, t_s)
+            fol = self._follow(pa, paths, occ, sweep, static, prev, t_s, by_id)
             if fol is not None and (rid not in out or fol.hold_along < at[rid]):
                 out[rid] = fol.order
                 at[rid] = fol.hold_along
         self._send_aside(out, refused, paths, occ, by_id, t_s)
-        self._clear_the_way(out, paths, occ, by_id, t_s)
+        making_room = self._clear_the_way(out, at, paths, occ, by_id, t_s)
         found = self._cycles(out, paths, occ, by_id, t_s)
         final = self._with_refuges(out, paths, occ, by_id, t_s)
         self.yields = final
         self.deadlocks.extend(found)
-        standing = {a.id: frozenset(static - {a.id}) for a in agents}
+        # a robot making room for another is not an obstacle to bypass for that one: it
+        # waits for it to leave its route (bypassing, it would meet it on its way aside)
+        standing = {a.id: frozenset(static - {a.id} - making_room.get(a.id, set())) for a in agents}
         held = {rid: len(k) for rid, (k, _) in self.held.items() if len(k)}
         return TrafficView(dict(final), found, standing, held, self._reserved(paths))
 
@@ -480,11 +493,11 @@ class Traffic:
 
     def _is_static(self, a: Agent, t_s: float) -> bool:
         """Standing still for a reason of its own long enough to be an obstacle."""
-        return (
-            not a.yielding
-            and a.still_since_s is not None
-            and t_s - a.still_since_s >= self.params.static_after_s
-        )
+        return not a.yielding and self._stood(a, t_s)
+
+    def _stood(self, a: Agent, t_s: float) -> bool:
+        """Standing still for `static_after_s` at least."""
+        return a.still_since_s is not None and t_s - a.still_since_s >= self.params.static_after_s
 
     # ------------------------------------------------------------------ cells
 
@@ -512,7 +525,11 @@ class Traffic:
         uniq, first = cells.first_touch(keys, point)
         theta = np.arctan2(s.tangent[:, 1], s.tangent[:, 0])
         inv = np.searchsorted(uniq, keys)
-        return _Path(a, s, keys, point, uniq, first, theta[first], float(theta[0]), inv)
+        last = np.zeros(len(uniq), dtype=np.int64)
+        np.maximum.at(last, inv, point)
+        return _Path(
+            a, s, keys, point, uniq, first, theta[first], float(theta[0]), inv, theta[last]
+        )
 
     def _prune(self, paths: Mapping[str, _Path]) -> None:
         """Keep of each robot's cells those still ahead of it, in the same direction."""
@@ -524,7 +541,7 @@ class Traffic:
             keys, ang = self.held[rid]
             idx, hit = _lookup(pa.uniq, keys)
             keep = hit.copy()
-            keep[hit] = cells.angle_gap(ang[hit], pa.ang[idx[hit]]) < self._gap_rad
+            keep[hit] = _least_gap(pa.ang[idx[hit]], pa.ang_out[idx[hit]], ang[hit]) < self._gap_rad
             self.held[rid] = (keys[keep], ang[keep])
         for rid in list(self._took):
             if rid not in self.held or not np.isin(self._took[rid], self.held[rid][0]).any():
@@ -551,14 +568,17 @@ class Traffic:
             return out
         keys = np.concatenate([paths[r].uniq for r in ids])
         ang = np.concatenate([paths[r].ang for r in ids])
+        ang_out = np.concatenate([paths[r].ang_out for r in ids])
         owner = np.repeat(np.arange(len(ids)), [len(paths[r].uniq) for r in ids])
         order, groups = cells.shared(keys)
-        keys, ang, owner = keys[order], ang[order], owner[order]
+        keys, ang, ang_out, owner = keys[order], ang[order], ang_out[order], owner[order]
         hit = np.zeros(len(keys), dtype=bool)
         for at in groups:  # (g, c): one cell's entries
-            a = ang[at]
+            a, o = ang[at], ang_out[at]
             # each route's cells are distinct: the others of a cell are other robots
-            apart = cells.angle_gap(a[:, :, None], a[:, None, :]) >= self._gap_rad
+            apart = _pair_gap(a[:, :, None], o[:, :, None], a[:, None, :], o[:, None, :]) >= (
+                self._gap_rad
+            )
             hit[at] = apart.any(axis=2)
         for i in np.unique(owner[hit]).tolist():
             out[ids[i]] = np.sort(keys[hit & (owner == i)])
@@ -573,7 +593,8 @@ class Traffic:
             idx, hit = _lookup(pb.uniq, pa.uniq)
             if not hit.any():
                 continue
-            gap = cells.angle_gap(pa.ang[hit], pb.ang[idx[hit]])
+            j = idx[hit]
+            gap = _pair_gap(pa.ang[hit], pa.ang_out[hit], pb.ang[j], pb.ang_out[j])
             conflict.append(pa.uniq[hit][gap >= self._gap_rad])
         return np.concatenate(conflict) if conflict else np.zeros(0, np.int64)
 
@@ -617,7 +638,7 @@ class Traffic:
             hold_m = min(hold_m, float(pa.s.along_m[max(jh, 0)]))
         v = pa.agent.speed_mps
         urgent = j0 > 0 and hold_m < v * v / (2 * self.nav.brake_mps2)
-        return _Request(pa.agent.id, j0, j1, hold_m, urgent, want, pa.ang[idx])
+        return _Request(pa.agent.id, j0, j1, hold_m, urgent, want, pa.ang[idx], pa.ang_out[idx])
 
     def _due(self, pa: _Path, req: _Request) -> bool:
         """Whether the robot asks for the stretch now: it would reach it within
@@ -641,9 +662,10 @@ class Traffic:
         if len(keys) == 0:
             return False
         idx, hit = _lookup(keys, req.cells)
-        return bool(
-            hit.any() and (cells.angle_gap(req.ang[hit], ang[idx[hit]]) >= self._gap_rad).any()
-        )
+        if not hit.any():
+            return False
+        gap = _least_gap(req.ang[hit], req.ang_out[hit], ang[idx[hit]])
+        return bool((gap >= self._gap_rad).any())
 
     def _blockers(
         self,
@@ -669,7 +691,7 @@ class Traffic:
             if (
                 hit.any()
                 and rid not in static
-                and (cells.angle_gap(req.ang[hit], pb.heading) >= self._gap_rad).any()
+                and (_least_gap(req.ang[hit], req.ang_out[hit], pb.heading) >= self._gap_rad).any()
             ):
                 out.append(rid)  # it stands on the stretch, going another way
             elif self._in_front(pa, pb, occ[rid], req.j1) and self._conflict(req, pb.uniq, pb.ang):
@@ -768,16 +790,23 @@ class Traffic:
 
     def _opposite(self, req: _Request, rid: str, paths: Mapping[str, _Path]) -> bool:
         """Whether robot `rid` holds or drives cells of `req` against its direction."""
+        against = math.pi * 2 / 3
         keys, ang = self.held.get(rid, (np.zeros(0, np.int64), np.zeros(0)))
-        pb = paths.get(rid)
-        if pb is not None:
-            keys, ang = np.concatenate((keys, pb.uniq)), np.concatenate((ang, pb.ang))
-            order = np.argsort(keys, kind="stable")
-            keys, ang = keys[order], ang[order]
         idx, hit = _lookup(keys, req.cells)
+        if (
+            hit.any()
+            and (_least_gap(req.ang[hit], req.ang_out[hit], ang[idx[hit]]) > against).any()
+        ):
+            return True
+        pb = paths.get(rid)
+        if pb is None:
+            return False
+        idx, hit = _lookup(pb.uniq, req.cells)
         if not hit.any():
             return False
-        return bool((cells.angle_gap(req.ang[hit], ang[idx[hit]]) > math.pi * 2 / 3).any())
+        j = idx[hit]
+        gap = _pair_gap(req.ang[hit], req.ang_out[hit], pb.ang[j], pb.ang_out[j])
+        return bool((gap > against).any())
 
     def _grant(self, req: _Request) -> None:
         keys, ang = self.held.get(req.rid, (np.zeros(0, np.int64), np.zeros(0)))
@@ -877,36 +906,52 @@ class Traffic:
         static: set[str],
         prev: Mapping[str, Yield],
         t_s: float,
+        by_id: Mapping[str, Agent],
     ) -> _Follow | None:
         """The hold behind the first robot on `pa`'s route ahead (not one it bypasses): one
-        in front of it whose disc or route `SWEEP_M` on touches `pa`'s route."""
+        in front of it whose disc or route `SWEEP_M` on touches `pa`'s route, or a robot
+        without a mission standing on it (not yet an obstacle to bypass)."""
         a = pa.agent
         c, s = math.cos(pa.heading), math.sin(pa.heading)
         best: tuple[int, str] | None = None
         for rid in self._near[a.id]:  # a sweep lies on its robot's route, or is its disc
-            pb = paths.get(rid)
-            if pb is None or rid in static:
+            if rid in static:
                 continue
-            b = pb.agent
+            pb = paths.get(rid)
+            b = pb.agent if pb is not None else by_id[rid]
             if (b.x - a.x) * c + (b.y - a.y) * s <= 0.0:
                 continue  # behind it, or beside it
-            touching = pa.first_touching(sweep[rid])
+            touching = pa.first_touching(sweep[rid] if pb is not None else occ[rid])
             if touching is None or (best is not None and touching >= best[0]):
                 continue
-            if self._leads(pa, pb, sweep, prev):
+            if pb is not None and self._leads(pa, pb, sweep, prev):
                 continue  # each is ahead of the other (routes that merge): a goes first
             best = (touching, rid)
         if best is None:
             return None
         j, rid = best
         along = max(float(pa.s.along_m[j]) - self.back_m, 0.0)
+        if rid not in paths:  # without a mission: it stands in the way for now
+            b = by_id[rid]
+            order = Yield(
+                a.id,
+                rid,
+                self._hold_at(pa, along),
+                ((float(pa.s.xy[j, 0]), float(pa.s.xy[j, 1])), (b.x, b.y)),
+                "head_on",
+                t_s,
+                t_s + self.params.static_after_s,
+                f"{rid} stands in its way",
+            )
+            return _Follow(along, order)
         pb = paths[rid]
         # one going its way (away from it, at a corner too) is followed; one coming at it
         # stands in its way
-        toward = float(pa.ang[min(int(np.searchsorted(pa.uniq, occ[rid][0])), len(pa.ang) - 1)])
-        same = bool(cells.angle_gap(pb.heading, pa.s_heading(j)) < math.pi / 2) or bool(
-            cells.angle_gap(pb.heading, toward) < math.pi / 2
-        )
+        same = bool(cells.angle_gap(pb.heading, pa.s_heading(j)) < math.pi / 2)
+        idx, hit = _lookup(pa.uniq, occ[rid])
+        if not same and hit.any():  # where it stands, `pa`'s route passes its way
+            i = idx[hit]
+            same = bool((_least_gap(pa.ang[i], pa.ang_out[i], pb.heading) < math.pi / 2).any())
         release = self._release_of(rid, occ[rid], paths, prev, t_s, a.id)
         order = Yield(
             a.id,
@@ -989,18 +1034,40 @@ class Traffic:
     def _clear_the_way(
         self,
         out: dict[str, Yield],
+        at: dict[str, float],
         paths: Mapping[str, _Path],
         occ: Mapping[str, IntArray],
         by_id: Mapping[str, Agent],
         t_s: float,
-    ) -> None:
+    ) -> dict[str, set[str]]:
         """A robot without a mission standing on another's route ahead (on its goal, say)
         moves to a refuge beside it; it stays there until it gets a mission. Not for a robot
         in a refuge or on its way back from one: it comes back onto its route where the way
-        is clear, and the idle robot would cross its way back."""
-        idle = [a for a in by_id.values() if not a.route and a.speed_mps < 0.05]
+        is clear, and the idle robot would cross its way back. The robot it makes room for
+        holds short of it meanwhile (it must not drive at, or round, a robot on its way
+        aside). Returns, per robot, those making room for it."""
+        making_room: dict[str, set[str]] = {}
+        # one on its way to its refuge goes on there, and the other keeps holding short
+        # of it, until it has arrived (or got a mission, or the other no longer comes)
+        for bid, (rid, dest) in list(self.clearing.items()):
+            b = by_id.get(bid)
+            pa = paths.get(rid)
+            if b is None or b.route or pa is None or math.dist((b.x, b.y), dest) < 0.2:
+                del self.clearing[bid]
+                continue
+            touching = pa.samples_touching(occ[bid])
+            if len(touching) == 0:
+                del self.clearing[bid]
+                continue
+            self._make_room(out, at, pa, b, int(touching[0]), dest, t_s)
+            making_room.setdefault(rid, set()).add(bid)
+        idle = [
+            a
+            for a in by_id.values()
+            if not a.route and a.speed_mps < 0.05 and a.id not in self.clearing
+        ]
         if not idle:
-            return
+            return making_room
         ahead = self.params.request_s * self.params.cruise_mps + 2 * self.disc_m
         on_route = [r for r in paths if r not in self.refuges and r not in self.rejoining]
         for b in idle:
@@ -1015,19 +1082,55 @@ class Traffic:
                 spot = self._refuge(b, paths, occ, by_id)
                 if spot is None:
                     break
-                here = Hold(0, 0.0, b.x, b.y)
-                out[b.id] = Yield(
-                    b.id,
-                    rid,
-                    here,
-                    ((b.x, b.y), spot),
-                    "clear",
-                    t_s,
-                    t_s,
-                    f"it stands on the route of {rid}: it makes room",
-                    spot,
-                )
+                self.clearing[b.id] = (rid, spot)
+                self._make_room(out, at, pa, b, int(touching[0]), spot, t_s)
+                making_room.setdefault(rid, set()).add(b.id)
                 break
+        return making_room
+
+    @staticmethod
+    def _clear_order(b: Agent, rid: str, spot: tuple[float, float], t_s: float) -> Yield:
+        """`b`, without a mission, goes to `spot` out of the way of `rid`."""
+        return Yield(
+            b.id,
+            rid,
+            Hold(0, 0.0, b.x, b.y),
+            ((b.x, b.y), spot),
+            "clear",
+            t_s,
+            t_s,
+            f"it stands in the way of {rid}: it makes room",
+            spot,
+        )
+
+    def _make_room(
+        self,
+        out: dict[str, Yield],
+        at: dict[str, float],
+        pa: _Path,
+        b: Agent,
+        j: int,
+        spot: tuple[float, float],
+        t_s: float,
+    ) -> None:
+        """The orders of one robot without a mission making room: it goes to `spot`, and
+        `pa`'s robot holds short of its route's sample `j`, the first that touches it."""
+        rid = pa.agent.id
+        out[b.id] = self._clear_order(b, rid, spot, t_s)
+        along = max(float(pa.s.along_m[j]) - self.back_m, 0.0)
+        if along < at.get(rid, math.inf):
+            going = math.dist((b.x, b.y), spot) / self.params.cruise_mps
+            out[rid] = Yield(
+                rid,
+                b.id,
+                self._hold_at(pa, along),
+                ((float(pa.s.xy[j, 0]), float(pa.s.xy[j, 1])), (b.x, b.y)),
+                "head_on",
+                t_s,
+                t_s + going,
+                f"{b.id} makes room for it",
+            )
+            at[rid] = along
 
     def _refuge(
         self,
@@ -1090,24 +1193,24 @@ class Traffic:
             return (x, y)
         return None
 
-    def _rejoin(self, pa: _Path, by_id: Mapping[str, Agent]) -> float:
-        """[m] along `pa`'s route: the first point it may go back to from where it stands
-        aside, in a straight line that keeps its disc clear of every other robot's."""
+    def _rejoin(self, pa: _Path, by_id: Mapping[str, Agent]) -> tuple[float | None, str]:
+        """(along [m] `pa`'s route, "") the first point it may go back to from where it
+        stands aside, in a straight line that keeps its disc clear of every other robot's;
+        (None, the nearest robot in the way) when there is none: it stays aside."""
         a = pa.agent
         near = [
-            (b.x, b.y)
-            for b in by_id.values()
-            if b.id != a.id and math.hypot(b.x - a.x, b.y - a.y) < 15.0
+            b for b in by_id.values() if b.id != a.id and math.hypot(b.x - a.x, b.y - a.y) < 15.0
         ]
         if not near:
-            return 0.0
-        others = np.array(near)
+            return 0.0, ""
+        others = np.array([(b.x, b.y) for b in near])
         room = 2 * self.disc_m
         for j in range(len(pa.s.xy)):
             d = _segment_distance(np.array([a.x, a.y]), pa.s.xy[j], others)
             if d.min() >= room:
-                return float(pa.s.along_m[j])
-        return 0.0
+                return float(pa.s.along_m[j]), ""
+        nearest = min(near, key=lambda b: math.hypot(b.x - a.x, b.y - a.y))
+        return None, nearest.id
 
     def _with_refuges(
         self,
@@ -1146,7 +1249,26 @@ class Traffic:
                 continue
             if rid in out and out[rid].waits:
                 continue
-            along = self._rejoin(pa, by_id)
+            along, blocker = self._rejoin(pa, by_id)
+            if along is None:  # no way back clear of the others: it waits aside
+                b = by_id.get(blocker)
+                if b is not None and not b.route and blocker not in self.clearing:
+                    # one without a mission stands in its way back: it makes room
+                    dest = self._refuge(b, paths, occ, by_id)
+                    if dest is not None:
+                        self.clearing[blocker] = (rid, dest)
+                        out[blocker] = self._clear_order(b, rid, dest, t_s)
+                out[rid] = Yield(
+                    rid,
+                    blocker,
+                    self._hold_at(pa, 0.0),
+                    self._zone(pa, 0, 0),
+                    "head_on",
+                    t_s,
+                    t_s + self.params.static_after_s,
+                    f"{blocker} stands where it would go back onto its route",
+                )
+                continue
             out[rid] = Yield(
                 rid,
                 "",
@@ -1172,7 +1294,8 @@ class Traffic:
         """Robots waiting for each other in a ring (no rule lets that happen unless routes
         change under reservations made): the standing robot of the ring with the largest
         margin goes to a refuge. Each ring is reported once."""
-        waits = {rid: y.for_robot for rid, y in out.items() if y.waits}
+        # one making room (`clear`) goes aside for the other: it does not wait for it
+        waits = {rid: y.for_robot for rid, y in out.items() if y.waits and y.kind != "clear"}
         ring = _cycle(waits)
         found: list[Deadlock] = []
         if ring is None or any(by_id[r].speed_mps > 0.05 for r in ring):
@@ -1357,3 +1480,18 @@ def _cycle(waits: Mapping[str, str]) -> list[str] | None:
 def route_of(legs: Iterable[RouteLeg]) -> tuple[RouteLeg, ...]:
     """The legs as a route, the empty ones dropped."""
     return tuple(leg for leg in legs if leg.length_m > 1e-9)
+
+
+def _least_gap(a_in: FloatArray, a_out: FloatArray, b: FloatArray | float) -> FloatArray:
+    """The lesser angle between `b` and either direction a route passes a cell in."""
+    out: FloatArray = np.minimum(cells.angle_gap(a_in, b), cells.angle_gap(a_out, b))
+    return out
+
+
+def _pair_gap(
+    a_in: FloatArray, a_out: FloatArray, b_in: FloatArray, b_out: FloatArray
+) -> FloatArray:
+    """The least angle between the directions two routes pass the same cells in: two
+    routes that pass a cell in directions this far apart at least cross there (a route
+    round a corner and one leaving that corner go the same way)."""
+    return np.minimum(_least_gap(a_in, a_out, b_in), _least_gap(a_in, a_out, b_out))

@@ -168,9 +168,14 @@ def test_a_platoon_meets_oncoming_robots_in_the_narrow_aisle() -> None:
     )
     r = simulate_fleet(spec, PAPER, max_s=900.0)
     _all_done_and_apart(r)
-    # the platoon goes first (the smaller margins), the oncoming two wait at the mouth
+    # the platoon goes first (the smaller margins), the oncoming two wait at the mouth;
+    # their routes merge at Q, where one may wait a moment for the other
+    platoon = {"robot:p1", "robot:p2", "robot:p3"}
     for o in ("o1", "o2"):
-        assert {d["cause"] for d in r.robots[o].delays} <= {"robot:p1", "robot:p2", "robot:p3"}
+        delays = r.robots[o].delays
+        assert {d["cause"] for d in delays} <= platoon | {"robot:o1", "robot:o2"} - {f"robot:{o}"}
+        by_platoon = sum(d["delay_s"] for d in delays if d["cause"] in platoon)
+        assert by_platoon >= 0.9 * sum(d["delay_s"] for d in delays) > 0.0
     _causes_sum_to_lateness(r)
 
 

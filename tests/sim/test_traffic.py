@@ -158,6 +158,24 @@ def test_robots_going_the_same_way_share_the_aisle_one_behind_the_other() -> Non
     assert "lead" not in view.yields or not view.yields["lead"].waits
 
 
+@pytest.mark.parametrize("past_m", [0.4, 0.8, 1.2])
+def test_a_platoon_round_a_corner_is_a_platoon(past_m: float) -> None:
+    """The route turns by 96 degrees at P, the aisle's mouth: a robot just round it and one
+    just before it go the same way, though the cells at the corner are entered in
+    directions 96 degrees apart. The one behind follows (it was told it met the other
+    head-on, or at a crossing, and robots of one platoon sent each other to refuges)."""
+    traffic = Traffic(PAPER)
+    u = np.subtract(Q, P) / math.dist(P, Q)
+    lead_at = (P[0] + u[0] * past_m, P[1] + u[1] * past_m)
+    lead = _agent("lead", [lead_at, Q, (150, 1)], 10.0, speed_mps=0.5)
+    back_at = (P[0] - 1.6, P[1] - 1.6)
+    back = _agent("back", [back_at, P, Q, (150, 1)], 5.0, speed_mps=0.5)  # the smaller margin
+    view = traffic.update([lead, back], 0.0)
+    y = view.yields["back"]
+    assert y.kind == "follow" and y.for_robot == "lead", y
+    assert "lead" not in view.yields or not view.yields["lead"].waits
+
+
 def test_a_crossing_on_the_open_map_the_larger_margin_waits_off_the_other_route() -> None:
     traffic = Traffic(OPEN)
     a = _agent("a", [(24, 30), (50, 30)], 3.0)  # both reach the crossing within 8 s
