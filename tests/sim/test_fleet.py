@@ -214,6 +214,50 @@ def test_a_platoon_splits_at_the_far_mouth_in_its_order(appears_s: float, stays_
     _causes_sum_to_lateness(r)
 
 
+def test_streams_through_the_aisle_whose_goals_stand_in_each_others_way() -> None:
+    """Two robots from each end through the aisle and back; one of them first goes to where
+    another starts (and is back there when it leaves again), one meets an obstacle. A robot
+    arrives on its goal while another comes back from a refuge onto that spot's route: it
+    makes room (to the end: it was told once and the other drove round it into its way
+    aside), and the other waits aside while no way back is clear (it drove back onto a
+    robot standing on its route's start)."""
+    from sim.types import Disturbance
+
+    far_w, far_e = (45.0, 56.25), (118.0, 0.5)
+    spec = FleetSpec(
+        robots=(
+            FleetRobot("r0", Pose(*far_w, 0)),
+            FleetRobot("r1", Pose(50, 60, 0)),
+            FleetRobot("r2", Pose(111, 0.4, 0)),
+            FleetRobot("r3", Pose(*far_e, 0)),
+        ),
+        missions=(
+            FleetMission(
+                "r0",
+                (Waypoint(*P, 0.0, 13.9), Waypoint(*Q, 0.0, 81.3), Waypoint(90, -4, 0.0, 10.5)),
+                disturbances=(
+                    Disturbance(at_s=17.9, width_m=0.8, depth_m=0.8, lifetime_s=59.8, ahead_m=3.0),
+                ),
+            ),
+            _mission("r0", [Q, P, far_w], [9.7, 107.6, 15.5]),
+            _mission("r1", [P, Q, far_e], [20.3, 88.3, 39.7]),
+            _mission("r1", [Q, P, (50, 60)], [43.1, 81.3, 19.9]),
+            FleetMission(
+                "r2",
+                (Waypoint(*Q, 0.0, 37.2), Waypoint(*P, 0.0, 99.8), Waypoint(47.5, 53.1, 0.0, 9.4)),
+                disturbances=(
+                    Disturbance(at_s=52.6, width_m=0.8, depth_m=0.8, lifetime_s=31.0, ahead_m=3.0),
+                ),
+            ),
+            _mission("r2", [P, Q, (111, 0.4)], [10.2, 109.0, 36.7]),
+            _mission("r3", [Q, P, (47, 58)], [43.1, 106.5, 16.2]),
+            _mission("r3", [P, Q, far_e], [18.0, 84.0, 39.5]),
+        ),
+    )
+    r = simulate_fleet(spec, PAPER, max_s=900.0)
+    _all_done_and_apart(r)
+
+
 def test_an_order_to_make_room_never_steers_a_robot_on_a_mission() -> None:
     """An idle robot told to make room starts for its refuge; its mission then starts (the
     order was decided before): the robot drives its mission's first leg, not to the refuge,
