@@ -1285,7 +1285,7 @@ class Traffic:
 
     def _cycles(
         self,
-        out: Mapping[str, Yield],
+        out: dict[str, Yield],
         paths: Mapping[str, _Path],
         occ: Mapping[str, IntArray],
         by_id: Mapping[str, Agent],
@@ -1296,6 +1296,9 @@ class Traffic:
         margin goes to a refuge. Each ring is reported once."""
         # one making room (`clear`) goes aside for the other: it does not wait for it
         waits = {rid: y.for_robot for rid, y in out.items() if y.waits and y.kind != "clear"}
+        for a in by_id.values():  # and those its lasers stopped for a robot, with no order
+            if a.id in paths and a.id not in waits and a.waiting_for in by_id:
+                waits[a.id] = str(a.waiting_for)
         ring = _cycle(waits)
         found: list[Deadlock] = []
         if ring is None or any(by_id[r].speed_mps > 0.05 for r in ring):
@@ -1318,6 +1321,21 @@ class Traffic:
             if spot is not None:
                 self.refuges[rid] = spot
                 go = rid
+                pa = paths.get(rid)
+                y = out.get(rid)
+                if pa is not None and (y is None or not y.waits):
+                    # stopped by its lasers alone: an order to wait, which the refuge joins
+                    other = waits[rid]
+                    out[rid] = Yield(
+                        rid,
+                        other,
+                        self._hold_at(pa, 0.0),
+                        self._zone(pa, 0, 0),
+                        "head_on",
+                        t_s,
+                        t_s + self.params.static_after_s,
+                        f"{other} and it wait for each other: it makes room",
+                    )
                 break
         found.append(Deadlock(tuple(ring), t_s, go))
         return found

@@ -251,7 +251,11 @@ def test_who_may_be_treated_as_a_standing_obstacle() -> None:
     a = _agent("a", [(10, 30), (50, 30)], 3.0)
     b = _agent("b", [(30, 12), (30, 50)], 9.0)
     idle = Agent("idle", 70, 70, still_since_s=0.0)
-    view = traffic.update([a, b, idle], 0.0)
+    # a robot without a mission, once it has stood still for 10 s (before, it may yet make
+    # room or be on its way aside: the others hold short of it)
+    view = traffic.update([a, b, idle], 9.0)
+    assert view.standing["a"] == set() and view.standing["b"] == set()
+    view = traffic.update([a, b, idle], 10.0)
     assert view.standing["a"] == {"idle"} and view.standing["b"] == {"idle"}
     # a robot standing still for a reason of its own for 10 s is one too
     a_stuck = Agent("a", a.x, a.y, a.route, 0.0, 3.0, 0.0, still_since_s=1.0)
