@@ -915,8 +915,8 @@ class Traffic:
         c, s = math.cos(pa.heading), math.sin(pa.heading)
         best: tuple[int, str] | None = None
         for rid in self._near[a.id]:  # a sweep lies on its robot's route, or is its disc
-            if rid in static:
-                continue
+            if rid in static or rid in self.refuges:
+                continue  # (a refuge is off the others' routes: it comes back when clear)
             pb = paths.get(rid)
             b = pb.agent if pb is not None else by_id[rid]
             if (b.x - a.x) * c + (b.y - a.y) * s <= 0.0:
