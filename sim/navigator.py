@@ -289,16 +289,31 @@ class Navigator:
         prof = run.leg_profile
         assert y is not None and prof is not None
         nav = self.config.nav
-        enc = Encounter(tau, y.hold.s_m, 0.0, 0.0, prof, action="yield")
-        self._wait_for(enc, y.for_robot)
-        self._current = enc
-        run.encounters.append(enc)
         self.state = NavState.YIELDING
         hold = self._hold_s(lp)
         target = s if here or hold is None else max(hold, s)
         stop = profiles.stop_at(s, v, target, self.config.rec, tau, nav.brake_mps2)
+        enc = Encounter(tau, y.hold.s_m, 0.0, 0.0, prof, action="yield")
+        self._yield_began(run, lp, enc, stop.s_end - s, tau, events)
         run.leg_profile = stop
         self.line = Line.along(lp, stop)
+        self._update_margin(run, tau)
+
+    def _yield_began(
+        self,
+        run: MissionRun,
+        lp: LegPlan,
+        enc: Encounter,
+        hold_in_m: float,
+        tau: float,
+        events: list[Event],
+    ) -> None:
+        """`enc` is the wait the order in force begins: booked to its robot, told."""
+        y = self.order
+        assert y is not None
+        self._wait_for(enc, y.for_robot)
+        self._current = enc
+        run.encounters.append(enc)
         events.append(
             Event(
                 tau,
@@ -308,12 +323,11 @@ class Navigator:
                     "for_robot": y.for_robot,
                     "kind": y.kind,
                     "reason": y.reason,
-                    "hold_in_m": round(stop.s_end - s, 3),
+                    "hold_in_m": round(hold_in_m, 3),
                     "release_t_s": round(self._release_tau(), 3),
                 },
             )
         )
-        self._update_margin(run, tau)
 
     @staticmethod
     def _wait_for(enc: Encounter, robot: str) -> None:
@@ -415,27 +429,9 @@ class Navigator:
         delay booked to the robot it was for) and a new one begins here, booked to the new
         one and measured against going on as it is now (a queue of robots at a mouth: each
         its own wait, not the whole wait booked to the last)."""
-        y = self.order
-        assert y is not None
         self._end_yield(run, tau, s, events)
         enc = Encounter(tau, s, 0.0, 0.0, Profile(tau, s, v, (), ()), action="yield")
-        self._wait_for(enc, y.for_robot)
-        self._current = enc
-        run.encounters.append(enc)
-        events.append(
-            Event(
-                tau,
-                "yield_started",
-                {
-                    "leg": lp.index,
-                    "for_robot": y.for_robot,
-                    "kind": y.kind,
-                    "reason": y.reason,
-                    "hold_in_m": 0.0,
-                    "release_t_s": round(self._release_tau(), 3),
-                },
-            )
-        )
+        self._yield_began(run, lp, enc, 0.0, tau, events)
 
     def _end_yield(self, run: MissionRun, tau: float, s: float, events: list[Event]) -> None:
         cur = self._current

@@ -95,10 +95,11 @@ def open_svc(tmp_path: Path) -> Iterator[InProcessService]:
     s.close()
 
 
-def test_a_robot_on_another_worker_is_in_the_lasers_scene(open_svc: InProcessService) -> None:
-    """b follows a on one line, faster: b's lasers see a (on the other worker) and b waits
-    behind it rather than driving through it or around it; once a stands at its goal, on
-    b's way, b goes round it."""
+def test_a_robot_on_another_worker_is_followed_and_makes_room(open_svc: InProcessService) -> None:
+    """b follows a on one line, faster: b waits behind a (on the other worker) rather than
+    driving through it or around it; once a stands at its goal, on b's way, a makes room
+    and b goes on, held short of it meanwhile. (The lasers seeing a robot of another
+    worker: tests/service/test_stuck.py, a robot idle in the aisle.)"""
     svc = open_svc
     for rid, x in (("a", 10.0), ("b", 5.0)):
         r = svc.http.post("/robots", json={"id": rid, "pose": {"x": x, "y": 30, "theta": 0}})
@@ -114,7 +115,7 @@ def test_a_robot_on_another_worker_is_in_the_lasers_scene(open_svc: InProcessSer
     }
     gap = float("inf")
     xy: dict[str, tuple[float, float]] = {}
-    detected: list[dict[str, Any]] = []
+    yields: list[dict[str, Any]] = []
     for _ in range(3000):
         svc.advance(0.1)
         for text in tel.drain():
@@ -123,17 +124,13 @@ def test_a_robot_on_another_worker_is_in_the_lasers_scene(open_svc: InProcessSer
                 xy[msg["robot_id"]] = (msg["x"], msg["y"])
                 if len(xy) == 2:
                     gap = min(gap, math.dist(xy["a"], xy["b"]))
-            if (
-                msg["type"] == "event"
-                and msg["robot_id"] == "b"
-                and msg["kind"] == ("obstacle_detected")
-            ):
-                detected.append(msg["data"])
+            if msg["type"] == "event" and msg["robot_id"] == "b" and msg["kind"] == "yield_started":
+                yields.append(msg["data"])
         done = [svc.http.get(f"/missions/{i}").json()["status"] for i in ids.values()]
         if done == ["completed", "completed"]:
             break
     assert done == ["completed", "completed"]
-    assert detected and detected[0]["cause"] == "robot:a"
+    assert yields and {y["for_robot"] for y in yields} == {"a"}
     # behind it, the centres keep two half lengths and the protection distance (1.4 m);
     # beside it, two half widths and the clearance (0.85 m); less the sensing noise
     assert gap > 0.85 - 0.1
