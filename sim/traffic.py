@@ -932,17 +932,8 @@ class Traffic:
         j, rid = best
         along = max(float(pa.s.along_m[j]) - self.back_m, 0.0)
         if rid not in paths:  # without a mission: it stands in the way for now
-            b = by_id[rid]
-            order = Yield(
-                a.id,
-                rid,
-                self._hold_at(pa, along),
-                ((float(pa.s.xy[j, 0]), float(pa.s.xy[j, 1])), (b.x, b.y)),
-                "head_on",
-                t_s,
-                t_s + self.params.static_after_s,
-                f"{rid} stands in its way",
-            )
+            release = t_s + self.params.static_after_s
+            order = self._short_of(pa, by_id[rid], j, along, release, "stands in its way", t_s)
             return _Follow(along, order)
         pb = paths[rid]
         # one going its way (away from it, at a corner too) is followed; one coming at it
@@ -1119,18 +1110,38 @@ class Traffic:
         out[b.id] = self._clear_order(b, rid, spot, t_s)
         along = max(float(pa.s.along_m[j]) - self.back_m, 0.0)
         if along < at.get(rid, math.inf):
-            going = math.dist((b.x, b.y), spot) / self.params.cruise_mps
-            out[rid] = Yield(
-                rid,
-                b.id,
-                self._hold_at(pa, along),
-                ((float(pa.s.xy[j, 0]), float(pa.s.xy[j, 1])), (b.x, b.y)),
-                "head_on",
-                t_s,
-                t_s + going,
-                f"{b.id} makes room for it",
-            )
+            release = t_s + math.dist((b.x, b.y), spot) / self.params.cruise_mps
+            out[rid] = self._short_of(pa, b, j, along, release, "makes room for it", t_s)
             at[rid] = along
+
+    def _short_of(
+        self, pa: _Path, b: Agent, j: int, along: float, release_s: float, why: str, t_s: float
+    ) -> Yield:
+        """`pa`'s robot holds at `along` [m], short of `b`, which stands on its route from
+        sample `j` on ("<b> <why>")."""
+        return Yield(
+            pa.agent.id,
+            b.id,
+            self._hold_at(pa, along),
+            ((float(pa.s.xy[j, 0]), float(pa.s.xy[j, 1])), (b.x, b.y)),
+            "head_on",
+            t_s,
+            release_s,
+            f"{b.id} {why}",
+        )
+
+    def _wait_here(self, pa: _Path, other: str, reason: str, t_s: float) -> Yield:
+        """`pa`'s robot waits where it is for `other` (aside, or to go aside)."""
+        return Yield(
+            pa.agent.id,
+            other,
+            self._hold_at(pa, 0.0),
+            self._zone(pa, 0, 0),
+            "head_on",
+            t_s,
+            t_s + self.params.static_after_s,
+            reason,
+        )
 
     def _refuge(
         self,
@@ -1258,16 +1269,8 @@ class Traffic:
                     if dest is not None:
                         self.clearing[blocker] = (rid, dest)
                         out[blocker] = self._clear_order(b, rid, dest, t_s)
-                out[rid] = Yield(
-                    rid,
-                    blocker,
-                    self._hold_at(pa, 0.0),
-                    self._zone(pa, 0, 0),
-                    "head_on",
-                    t_s,
-                    t_s + self.params.static_after_s,
-                    f"{blocker} stands where it would go back onto its route",
-                )
+                reason = f"{blocker} stands where it would go back onto its route"
+                out[rid] = self._wait_here(pa, blocker, reason, t_s)
                 continue
             out[rid] = Yield(
                 rid,
@@ -1326,16 +1329,8 @@ class Traffic:
                 if pa is not None and (y is None or not y.waits):
                     # stopped by its lasers alone: an order to wait, which the refuge joins
                     other = waits[rid]
-                    out[rid] = Yield(
-                        rid,
-                        other,
-                        self._hold_at(pa, 0.0),
-                        self._zone(pa, 0, 0),
-                        "head_on",
-                        t_s,
-                        t_s + self.params.static_after_s,
-                        f"{other} and it wait for each other: it makes room",
-                    )
+                    reason = f"{other} and it wait for each other: it makes room"
+                    out[rid] = self._wait_here(pa, other, reason, t_s)
                 break
         found.append(Deadlock(tuple(ring), t_s, go))
         return found
