@@ -370,3 +370,20 @@ def test_deadline_ends_the_papers_scenario_3_within_a_second_of_asap() -> None:
     assert [o["action"] for o in deadline.obstacles] == ["bypass_left", "wait", "bypass_right"]
     assert deadline.final_lateness_s == pytest.approx(asap.final_lateness_s, abs=1.0)
     assert len(deadline.legs) == 3
+
+
+def test_a_late_robot_meets_each_scenario_obstacle_on_its_leg() -> None:
+    """The scenarios' obstacles step in at their time, or once the robot has come onto
+    the leg where the paper has them: a robot held up by others (in a shared world) meets
+    the last leg's obstacle, meant to be bypassed, on the last leg, not in the aisle."""
+    from sim.mission import MissionRun
+    from sim.scenarios import leg_start_m
+
+    spec = paper_mission(2)
+    robot = RobotSim(spec.start, load_map("paper"))
+    plan = robot.start_mission(spec, "m")
+    run = MissionRun.start("m", spec, plan, 0.0, robot.config.max)
+    assert run.due_disturbances(150.0, leg_start_m(1) - 5.0) == [(0, spec.disturbances[0])]
+    assert run.due_disturbances(150.0, leg_start_m(1) + 20.0) == [(1, spec.disturbances[1])]
+    assert run.due_disturbances(150.0, leg_start_m(2) - 1.0) == []
+    assert run.due_disturbances(150.0, leg_start_m(2) + 1.0) == [(2, spec.disturbances[2])]
