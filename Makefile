@@ -39,6 +39,8 @@ FUZZ_STEPS ?= 3000
 fuzz: $(STAMP)
 	ONTIME_FUZZ_STEPS=$(FUZZ_STEPS) $(BIN)/python -m pytest tests/service/test_fuzz_stateful.py -s
 	ONTIME_EXPLORE=1 $(BIN)/python -m pytest tests/sim/test_navigator_cases.py
+	ONTIME_FLEET_EXAMPLES=10 ONTIME_FLEET_MAX_ROBOTS=30 ONTIME_STREAM_EXAMPLES=10 \
+		$(BIN)/python -m pytest tests/sim/test_fleets_generated.py
 
 lint: $(STAMP)
 	$(BIN)/ruff check .

@@ -127,7 +127,14 @@ def simulate_fleet(
                     }
                 )
             feet = {rid: s.footprint(r0) for rid, s in shared.states.items()}
-            d_min, touch = least_clearance(feet, fab_map.rects, [o.rect for o in world], least)
+            missions = {r.mission_id: rid for rid, r in robots.items() if r.mission_id}
+            d_min, touch = least_clearance(
+                feet,
+                fab_map.rects,
+                [o.rect for o in world],
+                least,
+                [None if o.owner is None else missions.get(o.owner, "") for o in world],
+            )
             least = min(least, d_min)
             gap = least_between_robots(feet, gap)
             for a, b in touch:

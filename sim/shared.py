@@ -250,16 +250,24 @@ def closest_robots(
 
 
 def least_clearance(
-    footprints: Mapping[str, Rect], fixtures: RectSet, obstacles: Iterable[Rect], below_m: float
+    footprints: Mapping[str, Rect],
+    fixtures: RectSet,
+    obstacles: Iterable[Rect],
+    below_m: float,
+    met_by: Sequence[str | None] | None = None,
 ) -> tuple[float, list[tuple[str, str]]]:
     """The least distance [m] between any two footprints, and between a footprint and a
     fixture or an obstacle, where it is below `below_m` (else `below_m`); and the pairs
     that touch: (robot id, what it touches). Exact: a pair is skipped only when the
-    distance of the centres, less both half diagonals, already exceeds the least found."""
+    distance of the centres, less both half diagonals, already exceeds the least found.
+
+    `met_by`, one per obstacle: the only robot that meets it (a mission's scripted
+    obstacle, which no other robot sees: it is not there for them), or None: every robot."""
     best = below_m
     touching: list[tuple[str, str]] = []
     items = sorted(footprints.items())
     fixed = list(obstacles)
+    only = list(met_by) if met_by is not None else [None] * len(fixed)
     for i, (ida, ra) in enumerate(items):
         rad_a = math.hypot(ra.length_m, ra.width_m) / 2
         for idb, rb in items[i + 1 :]:
@@ -270,7 +278,9 @@ def least_clearance(
             best = min(best, d)
             if d <= 0.0:
                 touching.append((ida, robot_obstacle_id(idb)))
-        for rf in fixed:
+        for rf, who in zip(fixed, only, strict=True):
+            if who is not None and who != ida:
+                continue
             rad_f = math.hypot(rf.length_m, rf.width_m) / 2
             if math.hypot(ra.cx - rf.cx, ra.cy - rf.cy) - rad_a - rad_f > best:
                 continue

@@ -179,6 +179,43 @@ def test_a_platoon_meets_oncoming_robots_in_the_narrow_aisle() -> None:
     _causes_sum_to_lateness(r)
 
 
+def test_the_platoon_and_the_oncoming_go_in_the_best_order(monkeypatch: pytest.MonkeyPatch) -> None:
+    """The case above, its total lateness under the rules against each order of the two
+    platoons forced (the one group before the other, whatever the margins): within 15 %
+    of the better order."""
+    import sim.traffic
+
+    spec = FleetSpec(
+        robots=(
+            FleetRobot("p1", Pose(*P, 0)),
+            FleetRobot("p2", Pose(47.5, 53.1, 0)),
+            FleetRobot("p3", Pose(45.0, 56.25, 0)),
+            FleetRobot("o1", Pose(90, -8, 0)),
+            FleetRobot("o2", Pose(97, -1, 0)),
+        ),
+        missions=(
+            *(_mission(p, [Q, (150, 1)], [60, 60]) for p in ("p1", "p2", "p3")),
+            _mission("o1", [Q, P], [10, 60]),
+            _mission("o2", [Q, P], [10, 60]),
+        ),
+    )
+
+    def total() -> float:
+        r = simulate_fleet(spec, PAPER, max_s=900.0)
+        _all_done_and_apart(r)
+        return sum(m["final_lateness_s"] for o in r.robots.values() for m in o.missions)
+
+    rules = total()
+    by_margin = sim.traffic._priority
+    orders = {}
+    for first in ("p", "o"):
+        monkeypatch.setattr(
+            sim.traffic, "_priority", lambda a, f=first: (0 if a.id[0] == f else 1, *by_margin(a))
+        )
+        orders[first] = total()
+    assert rules <= 1.15 * min(orders.values()), (rules, orders)
+
+
 @pytest.mark.parametrize(("appears_s", "stays_s"), [(25.0, 28.0), (10.0, 60.0)])
 def test_a_platoon_splits_at_the_far_mouth_in_its_order(appears_s: float, stays_s: float) -> None:
     """Three robots one behind the other through the aisle; the middle one turns south at
@@ -284,3 +321,78 @@ def test_an_order_to_make_room_never_steers_a_robot_on_a_mission() -> None:
     for k in range(200):
         idle.step([], k * 0.01)
     assert abs(idle.true_state()[0]) < 0.05 and abs(idle.true_state()[1]) < 0.05
+
+
+def _stream_against(shuttle: tuple[float, float]) -> FleetSpec:
+    """Three robots one after another towards the aisle from the south-west, each to wait
+    in it for an obstacle (10, 25 and 50 s: the demo's scenarios), and one robot through
+    it the other way, starting at `shuttle` (the demo's shuttle)."""
+    import math
+
+    from sim.types import Disturbance
+
+    starts = [(40.0, 40.0), (18.0, 18.0), (-4.0, -4.0)]
+    missions = []
+    for i, (start, stays) in enumerate(zip(starts, (10.0, 25.0, 50.0), strict=True)):
+        to_p = math.dist(start, P)
+        obstacle = Disturbance(
+            at_s=0.0, width_m=0.8, depth_m=0.8, lifetime_s=stays, ahead_m=3.0, at_m=to_p + 20.0
+        )
+        missions.append(
+            FleetMission(
+                f"s{i}",
+                (Waypoint(*P, 0.0, to_p + 4), Waypoint(*Q, 0.0, 60), Waypoint(150, 1, 0.0, 55)),
+                disturbances=(obstacle,),
+            )
+        )
+    missions.append(_mission("sh", [Q, P, (50, 57)], [math.dist(shuttle, Q) + 6, 60, 10]))
+    return FleetSpec(
+        robots=(
+            *(FleetRobot(f"s{i}", Pose(*s, math.pi / 4)) for i, s in enumerate(starts)),
+            FleetRobot("sh", Pose(*shuttle, math.pi / 2)),
+        ),
+        missions=tuple(missions),
+    )
+
+
+def test_a_grant_is_not_taken_back_from_a_robot_inside_the_aisle() -> None:
+    """The shuttle enters the aisle first; the robots coming the other way, with smaller
+    margins, must wait at its mouth. A grant was taken back from the shuttle half way
+    through (it could still stop short of the far mouth, where they stood): it stood in
+    the aisle, they at its mouth, and none of them ever arrived."""
+    r = simulate_fleet(_stream_against((90.0, -8.0)), PAPER, max_s=900.0)
+    _all_done_and_apart(r)
+    assert r.robots["sh"].missions[0]["final_lateness_s"] == 0.0
+    _causes_sum_to_lateness(r)
+
+
+def test_a_stream_through_the_aisle_does_not_keep_the_other_way_waiting() -> None:
+    """The shuttle reaches the far mouth when the first of the three has entered: it waits
+    for those inside, then goes before the next (it has waited longer than `starve_s`),
+    though each of them has the smaller margin and holds the stretch behind it. It waited
+    for all three before: 165 s, the demo's 200 s stands of its shuttle."""
+    r = simulate_fleet(_stream_against((120.0, 0.6)), PAPER, max_s=900.0)
+    _all_done_and_apart(r)
+    waits_for_sh = sum(d["delay_s"] for d in r.robots["s2"].delays if d["cause"] == "robot:sh")
+    assert waits_for_sh > 30.0, r.robots["s2"].delays
+    _causes_sum_to_lateness(r)
+
+
+def test_a_scripted_obstacle_touches_only_the_robot_that_meets_it() -> None:
+    """A mission's scripted obstacle is there for its robot alone (the others' lasers do
+    not see it): another robot driving where it stands is no collision, its own is."""
+    from sim.shared import least_clearance
+    from sim.types import Rect
+
+    feet = {
+        "a": Rect(10.0, 10.0, 1.0, 0.6, 0.0, "robot", "a"),
+        "b": Rect(20.0, 10.0, 1.0, 0.6, 0.0, "robot", "b"),
+    }
+    on_b = Rect(20.2, 10.0, 0.8, 0.8, 0.0, "obstacle", "disturbance 0")
+    fixtures = OPEN.rects
+    _, touch = least_clearance(feet, fixtures, [on_b], 5.0, ["a"])
+    assert touch == []
+    _, touch = least_clearance(feet, fixtures, [on_b], 5.0, ["b"])
+    assert touch == [("b", "disturbance 0")]
+    _, touch = least_clearance(feet, fixtures, [on_b], 5.0)
+    assert touch == [("b", "disturbance 0")]

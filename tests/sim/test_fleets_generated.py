@@ -5,17 +5,23 @@ ONTIME_FLEET_EXAMPLES) draws more."""
 
 from __future__ import annotations
 
+import math
 import os
+import random
 
-from hypothesis import HealthCheck, given, settings
+from hypothesis import HealthCheck, Phase, example, given, settings
 from hypothesis import strategies as st
 
 from sim.fabmap import load_map
-from sim.fleetrun import crowded_fleet, simulate_fleet
+from sim.fleetrun import FleetMission, FleetRobot, FleetSpec, crowded_fleet, simulate_fleet
 from sim.traffic import TrafficParams
+from sim.types import Disturbance, Pose, Waypoint
 
 PAPER = load_map("paper")
 EXAMPLES = int(os.environ.get("ONTIME_FLEET_EXAMPLES", "2"))
+# the aisle streams: `make test` runs the cases that failed before (each a few minutes of
+# wall time); `make fuzz` (or ONTIME_STREAM_EXAMPLES) draws more
+STREAM_EXAMPLES = int(os.environ.get("ONTIME_STREAM_EXAMPLES", "0"))
 MAX_ROBOTS = int(os.environ.get("ONTIME_FLEET_MAX_ROBOTS", "12"))  # `make fuzz`: 30
 WORLD_S = 600.0
 
@@ -42,4 +48,69 @@ def test_generated_fleets_complete_apart_and_without_deadlock(
     assert [d for d in r.deadlocks if not d["broken"]] == []
     statuses = [(rid, m["status"]) for rid, o in r.robots.items() for m in o.missions]
     assert len(statuses) == len(spec.missions)
+    assert [s for s in statuses if s[1] != "completed"] == [], statuses
+
+
+# The narrow aisle of the paper map and spots beyond each of its ends (in the open, off
+# the aisle): where the streams start and end.
+P, Q = (50.0, 50.0), (90.0, 0.0)
+NORTH_WEST = [(50, 57), (47.5, 53.1), (45, 56.25), (47, 58), (50, 60), (42, 46), (53, 58)]
+SOUTH_EAST = [(90, -8), (97, -1), (104, 0.2), (111, 0.4), (90, -4), (118, 0.5), (125, 0.6)]
+
+
+def aisle_streams(seed: int) -> FleetSpec:
+    """1-4 robots beyond each end of the aisle, each through it to a spot beyond the other
+    end (maybe another robot's start) and back; an obstacle steps in on 40 % of the first
+    missions. Leg durations from 1.2 to 1.7 times the leg at 1 m/s, plus 4 s."""
+    rng = random.Random(seed)
+    n_west, n_east = rng.randint(1, 4), rng.randint(1, 4)
+    west, east = rng.sample(NORTH_WEST, n_west), rng.sample(SOUTH_EAST, n_east)
+    robots, missions = [], []
+
+    def leg(a: tuple[float, float], b: tuple[float, float]) -> float:
+        return max(6.0, math.dist(a, b) * rng.uniform(1.2, 1.7) + 4.0)
+
+    for i, start in enumerate([*west, *east]):
+        rid = f"r{i}"
+        robots.append(FleetRobot(rid, Pose(*start, 0.0)))
+        near, far_end = (P, Q) if start in west else (Q, P)
+        far = rng.choice(SOUTH_EAST if start in west else NORTH_WEST)
+        there = [(near, leg(start, near)), (far_end, leg(near, far_end)), (far, leg(far_end, far))]
+        obstacles: tuple[Disturbance, ...] = ()
+        if rng.random() < 0.4:
+            obstacles = (
+                Disturbance(
+                    at_s=rng.uniform(5, 60),
+                    width_m=0.8,
+                    depth_m=0.8,
+                    lifetime_s=rng.uniform(5, 60),
+                    ahead_m=3.0,
+                ),
+            )
+        back = [(far_end, leg(far, far_end)), (near, leg(far_end, near)), (start, leg(near, start))]
+        for legs, dist in ((there, obstacles), (back, ())):
+            wps = tuple(Waypoint(x, y, 0.0, d) for (x, y), d in legs)
+            missions.append(FleetMission(rid, wps, disturbances=dist))
+    return FleetSpec(tuple(robots), tuple(missions))
+
+
+@settings(
+    max_examples=max(1, STREAM_EXAMPLES),
+    phases=(Phase.explicit, Phase.generate) if STREAM_EXAMPLES else (Phase.explicit,),
+    deadline=None,
+    database=None,
+    suppress_health_check=[HealthCheck.too_slow],
+)
+@given(seed=st.integers(0, 2**20))
+@example(seed=12)  # two robots bound for one spot rejoined their routes there together
+def test_generated_streams_through_the_aisle_from_both_ends(seed: int) -> None:
+    """Up to eight robots through the narrow aisle from both ends and back, their goals
+    each other's starts at times, some meeting an obstacle on the way: every mission
+    completes, with no collision, the protective field kept and no deadlock left."""
+    spec = aisle_streams(seed)
+    r = simulate_fleet(spec, PAPER, max_s=900.0)
+    assert r.collisions == []
+    assert r.min_robot_gap_m >= TrafficParams().field_m
+    assert [d for d in r.deadlocks if not d["broken"]] == []
+    statuses = [(rid, m["status"]) for rid, o in r.robots.items() for m in o.missions]
     assert [s for s in statuses if s[1] != "completed"] == [], statuses
