@@ -362,39 +362,13 @@ class Traffic:
         # with smaller margins), then by margin
         starve = self.params.starve_s
 
-        def starving(rid: str) -> bool:
+        def turn(rid: str) -> tuple[bool, float, str]:
             a = by_id[rid]
-            return bool(
-                a.yielding and a.still_since_s is not None and t_s - a.still_since_s >= starve
-            )
-
-        def turn(rid: str) -> tuple[bool, float, float, str]:
-            # among those that starve, the one that has waited longest
-            a = by_id[rid]
-            since = a.still_since_s if starving(rid) and a.still_since_s is not None else 0.0
-            return (not starving(rid), since, *_priority(a))
+            waited = a.yielding and a.still_since_s is not None and t_s - a.still_since_s
+            return (not (waited and waited >= starve), *_priority(a))
 
         requests.sort(key=lambda q: (not q.urgent, q.j0 > 0, *turn(q.rid)))
         prev = self.yields
-
-        def waits_on(rid: str, other: str) -> bool:
-            """Whether `rid` waits for `other`, through others: refused for them in this
-            decision, or ordered to wait for them in the last one."""
-            seen: set[str] = set()
-            todo = [rid]
-            while todo:
-                x = todo.pop()
-                if x == other:
-                    return True
-                if x in seen:
-                    continue
-                seen.add(x)
-                todo.extend(refused.get(x, ()))
-                y = prev.get(x)
-                if y is not None and y.waits and y.for_robot:
-                    todo.append(y.for_robot)
-            return False
-
         out: dict[str, Yield] = {}
         at: dict[str, float] = {}  # [m] along its route: where each order holds the robot
         refused: dict[str, list[str]] = {}
@@ -405,20 +379,15 @@ class Traffic:
             if blockers and self._take_back(req, blockers, paths, occ, static, by_id, t_s):
                 revoked.update((b, req.rid) for b in blockers)
                 blockers = self._blockers(req, paths, occ, static)
-            if not blockers and not req.urgent:
+            if not blockers and not req.urgent and not len(self.held.get(req.rid, ((),))[0]):
                 # no overtaking: a robot refused earlier in this order (the smaller
                 # margin) keeps its turn over the stretch it waits for, against robots
-                # that hold nothing yet (one that holds may be what it waits for), and a
-                # robot that has waited `starve_s` against every robot it does not wait
-                # for: a stream going one way through an aisle (each robot holding the
-                # stretch behind it) does not keep the other way waiting for ever
-                holds = len(self.held.get(req.rid, ((),))[0]) > 0
+                # that hold nothing yet (one that holds may be what it waits for)
                 blockers = [
                     q.rid
                     for q in queued
                     if req.rid not in refused[q.rid]
                     and turn(q.rid) < turn(req.rid)
-                    and (not holds or (starving(q.rid) and not waits_on(q.rid, req.rid)))
                     and self._conflict(req, q.cells, q.ang)
                 ]
             if blockers:
@@ -644,18 +613,12 @@ class Traffic:
         if len(todo) == 0:
             return None
         j0 = int(todo[0])
-        # a narrow aisle is taken whole: from its mouth (not from the first sample someone
-        # else's route crosses, part way in) to beyond its far end, never to a place in it
-        # (a robot standing in an aisle closes it to whoever comes the other way)
-        narrow = self.narrow_of(pa.s)
-        while j0 > 0 and narrow[j0] and narrow[j0 - 1] and not_held[j0 - 1]:
-            j0 -= 1
         near = self._near[pa.agent.id]
         others = [occ[rid] for rid in near]
         taken = np.zeros(len(pa.s.xy), dtype=bool)
         if others:
             taken[pa.samples_touching(np.concatenate(others))] = True
-        free = np.flatnonzero(~restricted[j0:] & ~taken[j0:] & ~narrow[j0:])
+        free = np.flatnonzero(~restricted[j0:] & ~taken[j0:])
         j1 = j0 + int(free[0]) if len(free) else len(pa.s.xy) - 1
         mine = pa.point <= j1
         want = np.unique(pa.keys[mine & missing])
@@ -674,9 +637,7 @@ class Traffic:
                 jh -= 1
             hold_m = min(hold_m, float(pa.s.along_m[max(jh, 0)]))
         v = pa.agent.speed_mps
-        # it can no longer stop short of them: not a robot creeping at its hold, which
-        # stops within a sample of it, still `back_m` short of the stretch
-        urgent = j0 > 0 and hold_m + self.params.step_m < v * v / (2 * self.nav.brake_mps2)
+        urgent = j0 > 0 and hold_m < v * v / (2 * self.nav.brake_mps2)
         return _Request(pa.agent.id, j0, j1, hold_m, urgent, want, pa.ang[idx], pa.ang_out[idx])
 
     def _due(self, pa: _Path, req: _Request) -> bool:
@@ -791,12 +752,7 @@ class Traffic:
             touching = pb.samples_touching(req.cells)
             if len(touching) == 0:
                 return False
-            # it must stop short of them, and short of an aisle on its way to them: inside
-            # one, it would close it (one inside has entered: its grant stays)
             j = int(touching[0])
-            aisle = np.flatnonzero(self.narrow_of(pb.s)[: j + 1])
-            if len(aisle):
-                j = int(aisle[0])
             room = float(pb.s.along_m[j]) - self.back_m
             v = pb.agent.speed_mps
             if room < v * v / (2 * self.nav.brake_mps2) + 2 * p.step_m + 0.5:
@@ -1248,46 +1204,24 @@ class Traffic:
             return (x, y)
         return None
 
-    def _rejoin(
-        self,
-        pa: _Path,
-        by_id: Mapping[str, Agent],
-        going: Mapping[str, tuple[FloatArray, FloatArray]],
-    ) -> tuple[float | None, str]:
+    def _rejoin(self, pa: _Path, by_id: Mapping[str, Agent]) -> tuple[float | None, str]:
         """(along [m] `pa`'s route, "") the first point it may go back to from where it
-        stands aside, in a straight line that keeps its disc clear of every other robot's,
-        and of the ways back of those sent back in this decision (`going`: by robot, the
-        points from where it stands to where it goes back); (None, the nearest robot in
-        the way) when there is none: it stays aside."""
+        stands aside, in a straight line that keeps its disc clear of every other robot's;
+        (None, the nearest robot in the way) when there is none: it stays aside."""
         a = pa.agent
         near = [
             b for b in by_id.values() if b.id != a.id and math.hypot(b.x - a.x, b.y - a.y) < 15.0
         ]
-        ways = [(rid, pts) for rid, (_, pts) in going.items() if rid != a.id]
-        if not near and not ways:
+        if not near:
             return 0.0, ""
-        who = [b.id for b in near] + [rid for rid, pts in ways for _ in range(len(pts))]
-        others = np.array(
-            [(b.x, b.y) for b in near] + [tuple(p) for _, pts in ways for p in pts]
-        ).reshape(-1, 2)
+        others = np.array([(b.x, b.y) for b in near])
         room = 2 * self.disc_m
         for j in range(len(pa.s.xy)):
             d = _segment_distance(np.array([a.x, a.y]), pa.s.xy[j], others)
             if d.min() >= room:
                 return float(pa.s.along_m[j]), ""
-        d = np.hypot(others[:, 0] - a.x, others[:, 1] - a.y)
-        return None, who[int(np.argmin(d))]
-
-    @staticmethod
-    def _along_of(pa: _Path, hold: Hold) -> float:
-        """[m] along `pa`'s route: where `hold` is (0 behind it, inf beyond what it sees)."""
-        on = np.flatnonzero(pa.s.leg == hold.leg)
-        if len(pa.s.leg) == 0:
-            return math.inf
-        if len(on) == 0:
-            return 0.0 if hold.leg < int(pa.s.leg[0]) else math.inf
-        k = int(on[np.argmin(np.abs(pa.s.s_on_leg[on] - hold.s_m))])
-        return float(pa.s.along_m[k])
+        nearest = min(near, key=lambda b: math.hypot(b.x - a.x, b.y - a.y))
+        return None, nearest.id
 
     def _with_refuges(
         self,
@@ -1319,28 +1253,14 @@ class Traffic:
             del self.refuges[rid]
             if _off_route(agent) > 0.15:
                 self.rejoining.add(rid)
-        # the ways back of those sent back before in this decision: two robots aside do
-        # not go back onto one point together (two bound for one goal did, and touched)
-        going: dict[str, tuple[FloatArray, FloatArray]] = {}
-        for rid in sorted(
-            self.rejoining, key=lambda r: _priority(by_id[r]) if r in by_id else (0.0, r)
-        ):
+        for rid in list(self.rejoining):
             pa = paths.get(rid)
             if pa is None or _off_route(pa.agent) < 0.15:
                 self.rejoining.discard(rid)
                 continue
-            along, blocker = self._rejoin(pa, by_id, going)
-            y = out.get(rid)
-            if (
-                along is not None
-                and y is not None
-                and y.waits
-                and self._along_of(pa, y.hold) < along
-            ):
-                # its order holds it short of the first clear way back (behind one that
-                # stands where it would go back): it stays aside; otherwise it goes back
-                # where that is clear (not where it left its route), and waits there
-                along, blocker = None, y.for_robot
+            if rid in out and out[rid].waits:
+                continue
+            along, blocker = self._rejoin(pa, by_id)
             if along is None:  # no way back clear of the others: it waits aside
                 b = by_id.get(blocker)
                 if b is not None and not b.route and blocker not in self.clearing:
@@ -1352,13 +1272,10 @@ class Traffic:
                 reason = f"{blocker} stands where it would go back onto its route"
                 out[rid] = self._wait_here(pa, blocker, reason, t_s)
                 continue
-            hold = self._hold_at(pa, along)
-            way = np.linspace((pa.agent.x, pa.agent.y), (hold.x, hold.y), 12)
-            going[rid] = (way[-1], way)
             out[rid] = Yield(
                 rid,
                 "",
-                hold,
+                self._hold_at(pa, along),
                 self._zone(pa, 0, 0),
                 "rejoin",
                 t_s,

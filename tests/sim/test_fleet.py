@@ -323,61 +323,6 @@ def test_an_order_to_make_room_never_steers_a_robot_on_a_mission() -> None:
     assert abs(idle.true_state()[0]) < 0.05 and abs(idle.true_state()[1]) < 0.05
 
 
-def _stream_against(shuttle: tuple[float, float]) -> FleetSpec:
-    """Three robots one after another towards the aisle from the south-west, each to wait
-    in it for an obstacle (10, 25 and 50 s: the demo's scenarios), and one robot through
-    it the other way, starting at `shuttle` (the demo's shuttle)."""
-    import math
-
-    from sim.types import Disturbance
-
-    starts = [(40.0, 40.0), (18.0, 18.0), (-4.0, -4.0)]
-    missions = []
-    for i, (start, stays) in enumerate(zip(starts, (10.0, 25.0, 50.0), strict=True)):
-        to_p = math.dist(start, P)
-        obstacle = Disturbance(
-            at_s=0.0, width_m=0.8, depth_m=0.8, lifetime_s=stays, ahead_m=3.0, at_m=to_p + 20.0
-        )
-        missions.append(
-            FleetMission(
-                f"s{i}",
-                (Waypoint(*P, 0.0, to_p + 4), Waypoint(*Q, 0.0, 60), Waypoint(150, 1, 0.0, 55)),
-                disturbances=(obstacle,),
-            )
-        )
-    missions.append(_mission("sh", [Q, P, (50, 57)], [math.dist(shuttle, Q) + 6, 60, 10]))
-    return FleetSpec(
-        robots=(
-            *(FleetRobot(f"s{i}", Pose(*s, math.pi / 4)) for i, s in enumerate(starts)),
-            FleetRobot("sh", Pose(*shuttle, math.pi / 2)),
-        ),
-        missions=tuple(missions),
-    )
-
-
-def test_a_grant_is_not_taken_back_from_a_robot_inside_the_aisle() -> None:
-    """The shuttle enters the aisle first; the robots coming the other way, with smaller
-    margins, must wait at its mouth. A grant was taken back from the shuttle half way
-    through (it could still stop short of the far mouth, where they stood): it stood in
-    the aisle, they at its mouth, and none of them ever arrived."""
-    r = simulate_fleet(_stream_against((90.0, -8.0)), PAPER, max_s=900.0)
-    _all_done_and_apart(r)
-    assert r.robots["sh"].missions[0]["final_lateness_s"] == 0.0
-    _causes_sum_to_lateness(r)
-
-
-def test_a_stream_through_the_aisle_does_not_keep_the_other_way_waiting() -> None:
-    """The shuttle reaches the far mouth when the first of the three has entered: it waits
-    for those inside, then goes before the next (it has waited longer than `starve_s`),
-    though each of them has the smaller margin and holds the stretch behind it. It waited
-    for all three before: 165 s, the demo's 200 s stands of its shuttle."""
-    r = simulate_fleet(_stream_against((120.0, 0.6)), PAPER, max_s=900.0)
-    _all_done_and_apart(r)
-    waits_for_sh = sum(d["delay_s"] for d in r.robots["s2"].delays if d["cause"] == "robot:sh")
-    assert waits_for_sh > 30.0, r.robots["s2"].delays
-    _causes_sum_to_lateness(r)
-
-
 def test_a_scripted_obstacle_touches_only_the_robot_that_meets_it() -> None:
     """A mission's scripted obstacle is there for its robot alone (the others' lasers do
     not see it): another robot driving where it stands is no collision, its own is."""
