@@ -637,6 +637,8 @@ class Traffic:
                 jh -= 1
             hold_m = min(hold_m, float(pa.s.along_m[max(jh, 0)]))
         v = pa.agent.speed_mps
+        # it can no longer stop short of them: not a robot creeping at its hold, which
+        # stops within a sample of it, still `back_m` short of the stretch
         urgent = j0 > 0 and hold_m < v * v / (2 * self.nav.brake_mps2)
         return _Request(pa.agent.id, j0, j1, hold_m, urgent, want, pa.ang[idx], pa.ang_out[idx])
 
@@ -752,7 +754,12 @@ class Traffic:
             touching = pb.samples_touching(req.cells)
             if len(touching) == 0:
                 return False
+            # it must stop short of them, and short of an aisle on its way to them: inside
+            # one, it would close it (one inside has entered: its grant stays)
             j = int(touching[0])
+            aisle = np.flatnonzero(self.narrow_of(pb.s)[: j + 1])
+            if len(aisle):
+                j = int(aisle[0])
             room = float(pb.s.along_m[j]) - self.back_m
             v = pb.agent.speed_mps
             if room < v * v / (2 * self.nav.brake_mps2) + 2 * p.step_m + 0.5:
@@ -1204,24 +1211,41 @@ class Traffic:
             return (x, y)
         return None
 
-    def _rejoin(self, pa: _Path, by_id: Mapping[str, Agent]) -> tuple[float | None, str]:
+    def _rejoin(
+        self, pa: _Path, by_id: Mapping[str, Agent], going: Mapping[str, FloatArray]
+    ) -> tuple[float | None, str]:
         """(along [m] `pa`'s route, "") the first point it may go back to from where it
-        stands aside, in a straight line that keeps its disc clear of every other robot's;
-        (None, the nearest robot in the way) when there is none: it stays aside."""
+        stands aside, in a straight line that keeps its disc clear of every other robot's
+        and of the ways back of those sent back before in this decision (`going`: by
+        robot, points from where it stands to where it goes back); (None, the nearest
+        robot in the way) when there is none: it stays aside."""
         a = pa.agent
         near = [
             b for b in by_id.values() if b.id != a.id and math.hypot(b.x - a.x, b.y - a.y) < 15.0
         ]
-        if not near:
+        ways = [(rid, pts) for rid, pts in going.items() if rid != a.id]
+        if not near and not ways:
             return 0.0, ""
-        others = np.array([(b.x, b.y) for b in near])
+        who = [b.id for b in near] + [rid for rid, pts in ways for _ in range(len(pts))]
+        others = np.array([(b.x, b.y) for b in near] + [tuple(p) for _, pts in ways for p in pts])
         room = 2 * self.disc_m
         for j in range(len(pa.s.xy)):
             d = _segment_distance(np.array([a.x, a.y]), pa.s.xy[j], others)
             if d.min() >= room:
                 return float(pa.s.along_m[j]), ""
-        nearest = min(near, key=lambda b: math.hypot(b.x - a.x, b.y - a.y))
-        return None, nearest.id
+        d = np.hypot(others[:, 0] - a.x, others[:, 1] - a.y)
+        return None, who[int(np.argmin(d))]
+
+    @staticmethod
+    def _along_of(pa: _Path, hold: Hold) -> float:
+        """[m] along `pa`'s route: where `hold` is (0 behind it, inf beyond what it sees)."""
+        if len(pa.s.leg) == 0:
+            return math.inf
+        on = np.flatnonzero(pa.s.leg == hold.leg)
+        if len(on) == 0:
+            return 0.0 if hold.leg < int(pa.s.leg[0]) else math.inf
+        k = int(on[np.argmin(np.abs(pa.s.s_on_leg[on] - hold.s_m))])
+        return float(pa.s.along_m[k])
 
     def _with_refuges(
         self,
@@ -1253,14 +1277,28 @@ class Traffic:
             del self.refuges[rid]
             if _off_route(agent) > 0.15:
                 self.rejoining.add(rid)
-        for rid in list(self.rejoining):
+        # the ways back of those sent back before in this decision: two robots aside do
+        # not go back onto one point together (two bound for one goal did, and touched)
+        going: dict[str, FloatArray] = {}
+        for rid in sorted(
+            self.rejoining, key=lambda r: _priority(by_id[r]) if r in by_id else (0.0, r)
+        ):
             pa = paths.get(rid)
             if pa is None or _off_route(pa.agent) < 0.15:
                 self.rejoining.discard(rid)
                 continue
-            if rid in out and out[rid].waits:
-                continue
-            along, blocker = self._rejoin(pa, by_id)
+            along, blocker = self._rejoin(pa, by_id, going)
+            y = out.get(rid)
+            if (
+                along is not None
+                and y is not None
+                and y.waits
+                and self._along_of(pa, y.hold) < along
+            ):
+                # its order holds it short of the first clear way back (behind one that
+                # stands where it would go back): it stays aside; otherwise it goes back
+                # where that is clear (not where it left its route), and waits there
+                along, blocker = None, y.for_robot
             if along is None:  # no way back clear of the others: it waits aside
                 b = by_id.get(blocker)
                 if b is not None and not b.route and blocker not in self.clearing:
@@ -1272,10 +1310,12 @@ class Traffic:
                 reason = f"{blocker} stands where it would go back onto its route"
                 out[rid] = self._wait_here(pa, blocker, reason, t_s)
                 continue
+            hold = self._hold_at(pa, along)
+            going[rid] = np.linspace((pa.agent.x, pa.agent.y), (hold.x, hold.y), 12)
             out[rid] = Yield(
                 rid,
                 "",
-                self._hold_at(pa, along),
+                hold,
                 self._zone(pa, 0, 0),
                 "rejoin",
                 t_s,

@@ -341,3 +341,46 @@ def test_a_scripted_obstacle_touches_only_the_robot_that_meets_it() -> None:
     assert touch == [("b", "disturbance 0")]
     _, touch = least_clearance(feet, fixtures, [on_b], 5.0)
     assert touch == [("b", "disturbance 0")]
+
+
+def _stream_against(shuttle: tuple[float, float]) -> FleetSpec:
+    """Three robots one after another towards the aisle from the south-west, each to wait
+    in it for an obstacle (10, 25 and 50 s: the demo's scenarios), and one robot through
+    it the other way, starting at `shuttle` (the demo's shuttle)."""
+    import math
+
+    from sim.types import Disturbance
+
+    starts = [(40.0, 40.0), (18.0, 18.0), (-4.0, -4.0)]
+    missions = []
+    for i, (start, stays) in enumerate(zip(starts, (10.0, 25.0, 50.0), strict=True)):
+        to_p = math.dist(start, P)
+        obstacle = Disturbance(
+            at_s=0.0, width_m=0.8, depth_m=0.8, lifetime_s=stays, ahead_m=3.0, at_m=to_p + 20.0
+        )
+        missions.append(
+            FleetMission(
+                f"s{i}",
+                (Waypoint(*P, 0.0, to_p + 4), Waypoint(*Q, 0.0, 60), Waypoint(150, 1, 0.0, 55)),
+                disturbances=(obstacle,),
+            )
+        )
+    missions.append(_mission("sh", [Q, P, (50, 57)], [math.dist(shuttle, Q) + 6, 60, 10]))
+    return FleetSpec(
+        robots=(
+            *(FleetRobot(f"s{i}", Pose(*s, math.pi / 4)) for i, s in enumerate(starts)),
+            FleetRobot("sh", Pose(*shuttle, math.pi / 2)),
+        ),
+        missions=tuple(missions),
+    )
+
+
+def test_a_grant_is_not_taken_back_from_a_robot_inside_the_aisle() -> None:
+    """The shuttle enters the aisle first; the robots coming the other way, with smaller
+    margins, must wait at its mouth. A grant was taken back from the shuttle half way
+    through (it could still stop short of the far mouth, where they stood): it stood in
+    the aisle, they at its mouth, and none of them ever arrived."""
+    r = simulate_fleet(_stream_against((90.0, -8.0)), PAPER, max_s=900.0)
+    _all_done_and_apart(r)
+    assert r.robots["sh"].missions[0]["final_lateness_s"] == 0.0
+    _causes_sum_to_lateness(r)
