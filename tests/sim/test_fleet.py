@@ -148,11 +148,10 @@ def test_two_robots_swapping_ends_of_a_corridor_on_open_floor() -> None:
     _causes_sum_to_lateness(r)
 
 
-def test_a_platoon_meets_oncoming_robots_in_the_narrow_aisle() -> None:
-    """Three robots one behind the other through the aisle, two coming the other way: the
-    aisle is served one direction at a time, the three as one platoon."""
-    ahead = [Q, (150, 1)]
-    spec = FleetSpec(
+def _platoon_against_oncoming() -> FleetSpec:
+    """Three robots one behind the other from the aisle's north-west mouth to Q and on east,
+    two from beyond its south-east end to Q and through it to P."""
+    return FleetSpec(
         robots=(
             FleetRobot("p1", Pose(*P, 0)),
             FleetRobot("p2", Pose(47.5, 53.1, 0)),
@@ -161,12 +160,17 @@ def test_a_platoon_meets_oncoming_robots_in_the_narrow_aisle() -> None:
             FleetRobot("o2", Pose(97, -1, 0)),
         ),
         missions=(
-            *(_mission(p, ahead, [60, 60]) for p in ("p1", "p2", "p3")),
+            *(_mission(p, [Q, (150, 1)], [60, 60]) for p in ("p1", "p2", "p3")),
             _mission("o1", [Q, P], [10, 60]),
             _mission("o2", [Q, P], [10, 60]),
         ),
     )
-    r = simulate_fleet(spec, PAPER, max_s=900.0)
+
+
+def test_a_platoon_meets_oncoming_robots_in_the_narrow_aisle() -> None:
+    """Three robots one behind the other through the aisle, two coming the other way: the
+    aisle is served one direction at a time, the three as one platoon."""
+    r = simulate_fleet(_platoon_against_oncoming(), PAPER, max_s=900.0)
     _all_done_and_apart(r)
     # the platoon goes first (the smaller margins), the oncoming two wait at the mouth;
     # their routes merge at Q, where one may wait a moment for the other
@@ -185,20 +189,7 @@ def test_the_platoon_and_the_oncoming_go_in_the_best_order(monkeypatch: pytest.M
     of the better order."""
     import sim.traffic
 
-    spec = FleetSpec(
-        robots=(
-            FleetRobot("p1", Pose(*P, 0)),
-            FleetRobot("p2", Pose(47.5, 53.1, 0)),
-            FleetRobot("p3", Pose(45.0, 56.25, 0)),
-            FleetRobot("o1", Pose(90, -8, 0)),
-            FleetRobot("o2", Pose(97, -1, 0)),
-        ),
-        missions=(
-            *(_mission(p, [Q, (150, 1)], [60, 60]) for p in ("p1", "p2", "p3")),
-            _mission("o1", [Q, P], [10, 60]),
-            _mission("o2", [Q, P], [10, 60]),
-        ),
-    )
+    spec = _platoon_against_oncoming()
 
     def total() -> float:
         r = simulate_fleet(spec, PAPER, max_s=900.0)
