@@ -637,8 +637,6 @@ class Traffic:
                 jh -= 1
             hold_m = min(hold_m, float(pa.s.along_m[max(jh, 0)]))
         v = pa.agent.speed_mps
-        # it can no longer stop short of them: not a robot creeping at its hold, which
-        # stops within a sample of it, still `back_m` short of the stretch
         urgent = j0 > 0 and hold_m < v * v / (2 * self.nav.brake_mps2)
         return _Request(pa.agent.id, j0, j1, hold_m, urgent, want, pa.ang[idx], pa.ang_out[idx])
 
