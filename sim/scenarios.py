@@ -2,8 +2,6 @@
 
 from __future__ import annotations
 
-import itertools
-import math
 
 from sim.types import Disturbance, MissionSpec, Pose, Waypoint
 
@@ -24,18 +22,18 @@ OBSTACLE_SIZE_M = 0.8  # width and depth: a person with a cart
 # 0.5 s the lasers must see the way clear before it goes on (`NavParams.clear_s`).
 STOP_ALLOWANCE_S = 3.25
 BYPASSED_LIFETIME_S = 60.0  # the first and third obstacles leave after a minute
-# Each obstacle steps in at its time or, if the robot is late, once it has come this far onto
-# the leg where the paper has it, whichever is later. On its own the robot is well past that
-# point at each obstacle's time (at 30, 85 and 140 s: 35.4, 97.1 and 137.0 m along the route
-# in scenario 3, the latest): the paper's results are unchanged. In a shared world a robot
-# held up by others meets each obstacle on its leg, not (say) the last leg's obstacle, meant
-# to be bypassed, in the narrow aisle of the second, where it can only be waited for.
-ONTO_LEG_M = 0.5
-
-
-def leg_start_m(leg: int) -> float:
-    """[m] how far along the paper route its leg `leg` (0 to 2) starts."""
-    return sum((math.dist(a, b) for a, b in itertools.pairwise(ROUTE[: leg + 1])), 0.0)
+# Each obstacle steps in at its time or, if the robot is late, once it has come to the place
+# where the paper's robot meets it, whichever is later: a robot held up by others (in a
+# shared world) meets each obstacle where the paper has it, not (say) the last leg's
+# obstacle, meant to be bypassed, in the narrow aisle, nor the second leg's at the aisle's
+# mouth, where the robot waiting for it would close the crossing there. The places: where
+# the robot is on its own at each obstacle's time (a solo `simulate` of the scenario with
+# the obstacles timed only: 35.37 m at 30 s and 97.10 m at 85 s in every scenario, 154.23 m
+# at 140 s in scenario 2 and 137.03 m in scenario 3), less `PLACE_MARGIN_M`, so that on its
+# own the robot still meets each at its time and the paper's results are unchanged.
+PLACE_MARGIN_M = 0.3
+PAPER_PLACE_M = {2: (35.37, 97.10, 154.23), 3: (35.37, 97.10, 137.03), 4: (35.37, 97.10)}
+"""[m] along the route: where the robot of each scenario is at each obstacle's time."""
 
 
 def paper_mission(scenario: int, policy: str = "asap") -> MissionSpec:
@@ -44,25 +42,25 @@ def paper_mission(scenario: int, policy: str = "asap") -> MissionSpec:
         raise ValueError(f"the paper has scenarios 1 to 4, not {scenario!r}")
     waypoints = tuple(Waypoint(x, y, 0.0, LEG_DURATION_S) for x, y in ROUTE[1:])
 
-    def obstacle(at_s: float, lifetime_s: float, leg: int) -> Disturbance:
+    def obstacle(at_s: float, lifetime_s: float, k: int) -> Disturbance:
         return Disturbance(
             at_s=at_s,
             width_m=OBSTACLE_SIZE_M,
             depth_m=OBSTACLE_SIZE_M,
             lifetime_s=lifetime_s,
             ahead_m=AHEAD_M,
-            at_m=round(leg_start_m(leg) + ONTO_LEG_M, 3),
+            at_m=round(PAPER_PLACE_M[scenario][k] - PLACE_MARGIN_M, 3),
         )
 
     disturbances: tuple[Disturbance, ...] = ()
     if scenario >= 2:
         wait = PAPER_WAIT_S[scenario]
         disturbances = (
-            obstacle(30.0, BYPASSED_LIFETIME_S, leg=0),
-            obstacle(85.0, wait + STOP_ALLOWANCE_S, leg=1),
+            obstacle(30.0, BYPASSED_LIFETIME_S, 0),
+            obstacle(85.0, wait + STOP_ALLOWANCE_S, 1),
         )
         if scenario in (2, 3):
-            disturbances += (obstacle(140.0, BYPASSED_LIFETIME_S, leg=2),)
+            disturbances += (obstacle(140.0, BYPASSED_LIFETIME_S, 2),)
     return MissionSpec(
         start=Pose(*ROUTE[0], 0.0),
         waypoints=waypoints,

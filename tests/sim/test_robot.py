@@ -372,18 +372,47 @@ def test_deadline_ends_the_papers_scenario_3_within_a_second_of_asap() -> None:
     assert len(deadline.legs) == 3
 
 
-def test_a_late_robot_meets_each_scenario_obstacle_on_its_leg() -> None:
-    """The scenarios' obstacles step in at their time, or once the robot has come onto
-    the leg where the paper has them: a robot held up by others (in a shared world) meets
-    the last leg's obstacle, meant to be bypassed, on the last leg, not in the aisle."""
-    from sim.mission import MissionRun
-    from sim.scenarios import leg_start_m
+def _along_paper_route(x: float, y: float) -> float:
+    """[m] along the paper's route: at the nearest point of its nearest leg."""
+    from sim.scenarios import ROUTE
 
-    spec = paper_mission(2)
+    best, along, start = math.inf, 0.0, 0.0
+    for (ax, ay), (bx, by) in zip(ROUTE, ROUTE[1:], strict=False):
+        length = math.dist((ax, ay), (bx, by))
+        ux, uy = (bx - ax) / length, (by - ay) / length
+        s = min(max((x - ax) * ux + (y - ay) * uy, 0.0), length)
+        d = math.hypot(x - (ax + ux * s), y - (ay + uy * s))
+        if d < best:
+            best, along = d, start + s
+        start += length
+    return along
+
+
+@pytest.mark.parametrize("scenario", [2, 3])
+def test_a_late_robot_meets_each_scenario_obstacle_where_the_paper_has_it(scenario: int) -> None:
+    """The scenarios' obstacles step in at their time, or once the robot has come to where
+    the paper's robot meets them: on its own the robot is there at each obstacle's time
+    (so the paper's results stand), and a robot held up by others (in a shared world) meets
+    each at its place, not the last leg's, meant to be bypassed, in the narrow aisle."""
+    import dataclasses
+
+    from sim.mission import MissionRun
+    from sim.scenarios import PAPER_PLACE_M
+
+    spec = paper_mission(scenario)
+    timed = dataclasses.replace(
+        spec, disturbances=tuple(dataclasses.replace(d, at_m=None) for d in spec.disturbances)
+    )
+    solo = simulate(timed, PAPER, observe=None)
+    t = np.asarray(solo.timeline["t_s"])
+    for d, place in zip(spec.disturbances, PAPER_PLACE_M[scenario], strict=True):
+        i = int(np.searchsorted(t, d.at_s))
+        x, y = solo.timeline["x"][i], solo.timeline["y"][i]
+        assert _along_paper_route(x, y) == pytest.approx(place, abs=0.05)
+        assert d.at_m is not None and place - 0.5 < d.at_m < place
     robot = RobotSim(spec.start, load_map("paper"))
-    plan = robot.start_mission(spec, "m")
-    run = MissionRun.start("m", spec, plan, 0.0, robot.config.max)
-    assert run.due_disturbances(150.0, leg_start_m(1) - 5.0) == [(0, spec.disturbances[0])]
-    assert run.due_disturbances(150.0, leg_start_m(1) + 20.0) == [(1, spec.disturbances[1])]
-    assert run.due_disturbances(150.0, leg_start_m(2) - 1.0) == []
-    assert run.due_disturbances(150.0, leg_start_m(2) + 1.0) == [(2, spec.disturbances[2])]
+    run = MissionRun.start("m", spec, robot.start_mission(spec, "m"), 0.0, robot.config.max)
+    for k, d in enumerate(spec.disturbances):
+        assert d.at_m is not None
+        assert run.due_disturbances(300.0, d.at_m - 0.1) == []
+        assert run.due_disturbances(300.0, d.at_m + 0.01) == [(k, d)]
