@@ -2,7 +2,6 @@
 
 from __future__ import annotations
 
-
 from sim.types import Disturbance, MissionSpec, Pose, Waypoint
 
 ROUTE = ((0.0, 0.0), (50.0, 50.0), (90.0, 0.0), (150.0, 1.0))

@@ -3,6 +3,7 @@ checkpoints, and the paper's scenarios."""
 
 from __future__ import annotations
 
+import itertools
 import math
 from collections.abc import Sequence
 
@@ -377,7 +378,7 @@ def _along_paper_route(x: float, y: float) -> float:
     from sim.scenarios import ROUTE
 
     best, along, start = math.inf, 0.0, 0.0
-    for (ax, ay), (bx, by) in zip(ROUTE, ROUTE[1:], strict=False):
+    for (ax, ay), (bx, by) in itertools.pairwise(ROUTE):
         length = math.dist((ax, ay), (bx, by))
         ux, uy = (bx - ax) / length, (by - ay) / length
         s = min(max((x - ax) * ux + (y - ay) * uy, 0.0), length)
