@@ -68,6 +68,7 @@ class TrafficParams:
     refuge_m: float = 3.5  # [m] a refuge is looked for this far from the robot at most
     reorder_s: float = 5.0  # [s] a grant is taken back only for a margin this much smaller
     starve_s: float = 20.0  # [s] a robot that has waited this long goes before the margins
+    creep_m: float = 0.05  # [m] a robot that stops this close past its hold point still can
 
     def validate(self) -> None:
         for name in (
@@ -83,6 +84,7 @@ class TrafficParams:
             "refuge_m",
             "reorder_s",
             "starve_s",
+            "creep_m",
         ):
             value = getattr(self, name)
             if not (math.isfinite(value) and value > 0):
@@ -362,13 +364,39 @@ class Traffic:
         # with smaller margins), then by margin
         starve = self.params.starve_s
 
-        def turn(rid: str) -> tuple[bool, float, str]:
+        def starving(rid: str) -> bool:
             a = by_id[rid]
-            waited = a.yielding and a.still_since_s is not None and t_s - a.still_since_s
-            return (not (waited and waited >= starve), *_priority(a))
+            return bool(
+                a.yielding and a.still_since_s is not None and t_s - a.still_since_s >= starve
+            )
+
+        def turn(rid: str) -> tuple[bool, float, float, str]:
+            # among those that starve, the one that has waited longest
+            a = by_id[rid]
+            since = a.still_since_s if starving(rid) and a.still_since_s is not None else 0.0
+            return (not starving(rid), since, *_priority(a))
 
         requests.sort(key=lambda q: (not q.urgent, q.j0 > 0, *turn(q.rid)))
         prev = self.yields
+
+        def waits_on(rid: str, other: str) -> bool:
+            """Whether `rid` waits for `other`, through others: refused for them in this
+            decision, or ordered to wait for them in the last one."""
+            seen: set[str] = set()
+            todo = [rid]
+            while todo:
+                x = todo.pop()
+                if x == other:
+                    return True
+                if x in seen:
+                    continue
+                seen.add(x)
+                todo.extend(refused.get(x, ()))
+                y = prev.get(x)
+                if y is not None and y.waits and y.for_robot:
+                    todo.append(y.for_robot)
+            return False
+
         out: dict[str, Yield] = {}
         at: dict[str, float] = {}  # [m] along its route: where each order holds the robot
         refused: dict[str, list[str]] = {}
@@ -379,15 +407,20 @@ class Traffic:
             if blockers and self._take_back(req, blockers, paths, occ, static, by_id, t_s):
                 revoked.update((b, req.rid) for b in blockers)
                 blockers = self._blockers(req, paths, occ, static)
-            if not blockers and not req.urgent and not len(self.held.get(req.rid, ((),))[0]):
+            if not blockers and not req.urgent:
                 # no overtaking: a robot refused earlier in this order (the smaller
                 # margin) keeps its turn over the stretch it waits for, against robots
-                # that hold nothing yet (one that holds may be what it waits for)
+                # that hold nothing yet (one that holds may be what it waits for), and a
+                # robot that has waited `starve_s` against every robot it does not wait
+                # for: a stream going one way through an aisle (each robot holding the
+                # stretch behind it) does not keep the other way waiting for ever
+                holds = len(self.held.get(req.rid, ((),))[0]) > 0
                 blockers = [
                     q.rid
                     for q in queued
                     if req.rid not in refused[q.rid]
                     and turn(q.rid) < turn(req.rid)
+                    and (not holds or (starving(q.rid) and not waits_on(q.rid, req.rid)))
                     and self._conflict(req, q.cells, q.ang)
                 ]
             if blockers:
@@ -637,7 +670,9 @@ class Traffic:
                 jh -= 1
             hold_m = min(hold_m, float(pa.s.along_m[max(jh, 0)]))
         v = pa.agent.speed_mps
-        urgent = j0 > 0 and hold_m < v * v / (2 * self.nav.brake_mps2)
+        # it can no longer stop short of them: not a robot braking onto its hold point,
+        # which stops within `creep_m` of it, still about `back_m` short of the stretch
+        urgent = j0 > 0 and hold_m + self.params.creep_m < v * v / (2 * self.nav.brake_mps2)
         return _Request(pa.agent.id, j0, j1, hold_m, urgent, want, pa.ang[idx], pa.ang_out[idx])
 
     def _due(self, pa: _Path, req: _Request) -> bool:

@@ -3,6 +3,8 @@ every delay names its cause. The full physics: model, controller, sensors, laser
 
 from __future__ import annotations
 
+import math
+
 import pytest
 
 from sim.fabmap import load_map
@@ -374,4 +376,28 @@ def test_a_grant_is_not_taken_back_from_a_robot_inside_the_aisle() -> None:
     r = simulate_fleet(_stream_against((90.0, -8.0)), PAPER, max_s=900.0)
     _all_done_and_apart(r)
     assert r.robots["sh"].missions[0]["final_lateness_s"] == 0.0
+    _causes_sum_to_lateness(r)
+
+
+def _first_at(r: FleetResult, rid: str, xy: tuple[float, float], within_m: float = 1.0) -> float:
+    """[s] when robot `rid` first comes within `within_m` of `xy`."""
+    tl = r.robots[rid].timeline
+    for t, x, y in zip(tl["t_s"], tl["x"], tl["y"], strict=True):
+        if math.dist((x, y), xy) <= within_m:
+            return float(t)
+    raise AssertionError(f"{rid} never came within {within_m} m of {xy}")
+
+
+def test_a_stream_through_the_aisle_does_not_keep_the_other_way_waiting() -> None:
+    """The shuttle reaches the aisle's south-east mouth while the first of the three robots
+    coming the other way is in it; the second and the third, with smaller margins, each
+    reach the far mouth while the one before them is still in the aisle. Each held the
+    stretch behind it, and "no overtaking" spared robots that hold cells: the shuttle, which
+    had waited `starve_s` long before the third came, stood at the mouth until all three
+    were through (140 s). A robot that has starved is not overtaken by one it does not wait
+    for: the third waits for the shuttle."""
+    r = simulate_fleet(_stream_against((120.0, 0.6)), PAPER, max_s=900.0)
+    _all_done_and_apart(r)
+    assert _first_at(r, "sh", P) < _first_at(r, "s2", P)
+    assert "robot:sh" in {d["cause"] for d in r.robots["s2"].delays}
     _causes_sum_to_lateness(r)
