@@ -9,7 +9,7 @@ import tempfile
 import threading
 import time
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import httpx
 
@@ -121,13 +121,14 @@ def bench_crossing(n: int = CROSS_ROBOTS, window_s: float = CROSS_WINDOW_S) -> d
     }
 
 
-def aisle_cases() -> dict[str, Any]:
-    """The narrow aisle of the paper map (50, 50)-(90, 0), offline: two robots swapping its
-    ends, and a platoon of three meeting two oncoming robots. Per case: every mission
-    completed or not, the total lateness [s], the least gap between two chassis [m], the
-    deadlocks left unbroken."""
-    from sim.fabmap import load_map
-    from sim.fleetrun import FleetMission, FleetRobot, FleetSpec, simulate_fleet
+if TYPE_CHECKING:
+    from sim.fleetrun import FleetSpec
+
+
+def aisle_specs() -> dict[str, FleetSpec]:
+    """The narrow aisle of the paper map (50, 50)-(90, 0): two robots swapping its ends
+    ("swap"), and a platoon of three meeting two oncoming robots ("platoon")."""
+    from sim.fleetrun import FleetMission, FleetRobot, FleetSpec
     from sim.types import Pose, Waypoint
 
     def mission(rid: str, pts: list[tuple[float, float]], ds: list[float]) -> FleetMission:
@@ -148,9 +149,19 @@ def aisle_cases() -> dict[str, Any]:
             *(mission(r, [q, p], [10.0, 60.0]) for r in ("o1", "o2")),
         ),
     )
+    return {"swap": swap, "platoon": platoon}
+
+
+def aisle_cases(served: bool = True) -> dict[str, Any]:
+    """`aisle_specs` offline and, with `served`, through `ontime serve` with two workers
+    (`served_case`). Per case: every mission completed or not, the total lateness [s], the
+    least gap between two chassis [m], the deadlocks left unbroken (offline)."""
+    from sim.fabmap import load_map
+    from sim.fleetrun import simulate_fleet
+
     fab_map = load_map("paper")
     out: dict[str, Any] = {}
-    for name, spec in (("swap", swap), ("platoon", platoon)):
+    for name, spec in aisle_specs().items():
         r = simulate_fleet(spec, fab_map, max_s=900.0)
         ended = [m for o in r.robots.values() for m in o.missions]
         out[f"{name}_all_completed"] = all(m["status"] == "completed" for m in ended)
@@ -159,7 +170,75 @@ def aisle_cases() -> dict[str, Any]:
         )
         out[f"{name}_min_robot_gap_m"] = round(r.min_robot_gap_m, 3)
         out[f"{name}_unbroken_deadlocks"] = sum(not d["broken"] for d in r.deadlocks)
+        if served:
+            got = served_case(spec)
+            out[f"{name}_served_all_completed"] = got["all_completed"]
+            out[f"{name}_served_total_lateness_s"] = round(got["total_lateness_s"], 1)
+            out[f"{name}_served_min_robot_gap_m"] = round(got["min_robot_gap_m"], 3)
     return out
+
+
+SERVED_SPEED = 2.0  # world seconds per wall second for `served_case`
+SERVED_WORLD_S = 900.0  # [s] of world time at most
+
+
+def served_case(spec: FleetSpec, speed: float = SERVED_SPEED) -> dict[str, Any]:
+    """A fleet through a real `ontime serve --speed <speed> --workers 2`: its robots placed
+    at their starts, then every robot's missions POSTed at once (one client each, so they
+    start within a few milliseconds of each other), and watched until all have ended or
+    SERVED_WORLD_S of world time has passed. Each mission's status and lateness [s] (in
+    the order of the spec), their total, and the least gap between two chassis
+    (`/metrics`)."""
+    from concurrent.futures import ThreadPoolExecutor
+
+    def body(m: Any) -> dict[str, Any]:
+        wps = [{"x": w.x, "y": w.y, "theta": w.theta, "duration_s": w.duration_s}
+               for w in m.waypoints]  # fmt: skip
+        return {"robot_id": m.robot_id, "waypoints": wps}
+
+    with (
+        tempfile.TemporaryDirectory() as tmp,
+        _serve(Path(tmp) / "t.db", "--speed", str(speed), "--workers", "2") as (base, _),
+        httpx.Client(base_url=base, timeout=30) as http,
+    ):
+        for robot in spec.robots:
+            pose = {"x": robot.start.x, "y": robot.start.y, "theta": robot.start.theta}
+            http.post("/robots", json={"id": robot.id, "pose": pose}).raise_for_status()
+        robots = sorted({m.robot_id for m in spec.missions})
+
+        def post_all(rid: str) -> list[str]:
+            with httpx.Client(base_url=base, timeout=30) as own:
+                ids = []
+                for m in (m for m in spec.missions if m.robot_id == rid):
+                    r = own.post("/missions", json=body(m))
+                    r.raise_for_status()
+                    ids.append(r.json()["id"])
+                return ids
+
+        t0 = http.get("/healthz").json()["world_t_s"]
+        with ThreadPoolExecutor(len(robots)) as pool:
+            by_robot = dict(zip(robots, pool.map(post_all, robots), strict=True))
+        ids = [by_robot[m.robot_id].pop(0) for m in spec.missions]
+        while True:
+            time.sleep(0.5)
+            got = [http.get(f"/missions/{i}").json() for i in ids]
+            ended = all(g["status"] in ("completed", "failed", "cancelled") for g in got)
+            if ended or http.get("/healthz").json()["world_t_s"] - t0 > SERVED_WORLD_S:
+                break
+        metrics = http.get("/metrics").text
+    gap = next(
+        float(ln.split()[1])
+        for ln in metrics.splitlines()
+        if ln.startswith("ontime_robot_gap_least_meters ")
+    )
+    lateness = [g["lateness_s"] or 0.0 for g in got]
+    return {
+        "status": [g["status"] for g in got],
+        "all_completed": all(g["status"] == "completed" for g in got),
+        "lateness_s": lateness,
+        "total_lateness_s": sum(lateness),
+        "min_robot_gap_m": gap,
+    }
 
 
 # world seconds per wall second for the blocked aisle: two workers keep 30 robots on time

@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import asyncio
 import base64
+import contextlib
 import logging
 from collections.abc import Sequence
 from datetime import datetime
@@ -232,9 +233,17 @@ class Fleet:
         """The traffic rules' tick (`FleetTraffic.tick`); a decision taken up is timed.
         `settle`: wait for the decision the tick starts (a clock moved by hand)."""
         if self.traffic.tick(wait=settle):
-            if self.traffic.decided_s is not None:
-                self.metrics.traffic_decision.observe(self.traffic.decided_s)
-            self._expect_waits()
+            self._took_up_decision()
+
+    def traffic_decided(self) -> None:
+        """A decision is done between two ticks: its orders go out now."""
+        if self.traffic.adopt_now():
+            self._took_up_decision()
+
+    def _took_up_decision(self) -> None:
+        if self.traffic.decided_s is not None:
+            self.metrics.traffic_decision.observe(self.traffic.decided_s)
+        self._expect_waits()
 
     def _expect_waits(self) -> None:
         """Each running mission's lateness is booked to the robot it was just told to wait
@@ -479,13 +488,36 @@ async def prune_periodically(fleet: Fleet, period_s: float = PRUNE_PERIOD_S) -> 
 
 
 async def traffic_ticks(fleet: Fleet, period_s: float) -> None:
-    """The traffic decisions and the shared world's relay, every `period_s` of wall time."""
-    while True:
-        await asyncio.sleep(period_s)
-        try:
-            fleet.traffic_tick()
-        except Exception:
-            log.exception("The traffic decision failed.")
+    """The traffic decisions and the shared world's relay, every `period_s` of wall time;
+    a decision done between two ticks is taken up and its orders relayed as soon as it is
+    (a grant reaches its robot a tick earlier)."""
+    loop = asyncio.get_running_loop()
+    decided = asyncio.Event()
+
+    def tell() -> None:  # from the decision's thread
+        with contextlib.suppress(RuntimeError):  # the loop has closed: the service stopped
+            loop.call_soon_threadsafe(decided.set)
+
+    fleet.traffic.on_decided = tell
+    try:
+        while True:
+            until = loop.time() + period_s
+            while (left := until - loop.time()) > 0:
+                try:
+                    await asyncio.wait_for(decided.wait(), left)
+                except TimeoutError:
+                    break
+                decided.clear()
+                try:
+                    fleet.traffic_decided()
+                except Exception:
+                    log.exception("Taking up the traffic decision failed.")
+            try:
+                fleet.traffic_tick()
+            except Exception:
+                log.exception("The traffic decision failed.")
+    finally:
+        fleet.traffic.on_decided = None
 
 
 async def sleep_ticks(fleet: Fleet, period_s: float) -> None:

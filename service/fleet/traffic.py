@@ -8,6 +8,7 @@ import contextlib
 import logging
 import math
 import time
+from collections.abc import Callable
 from concurrent.futures import Future, ThreadPoolExecutor
 from typing import TYPE_CHECKING
 
@@ -26,11 +27,16 @@ if TYPE_CHECKING:
 log = logging.getLogger(__name__)
 
 
-# The states are relayed every tick (0.1 s of world time); the reservations are decided
-# every fifth (0.5 s), or as soon after as the last decision has been made. A late decision
+# The states are relayed every tick (0.1 s of world time). The reservations are decided at
+# every tick as the simulation offline decides them (at every laser scan) while a decision
+# takes at most DECIDE_DUTY of the wall time since the last one began, and otherwise every
+# DECIDE_EVERY-th tick (0.5 s), or as soon after as the last decision has been made: a
+# large fleet's decisions never take the API's process for themselves. A late decision
 # only delays a grant: each robot's last order stays in force in its worker, and it never
-# passes the point that order lets it reach.
+# passes the point that order lets it reach. A clock moved by hand (`tick(wait=True)`)
+# decides every DECIDE_EVERY-th tick, whatever the wall time, to stay reproducible.
 DECIDE_EVERY = 5
+DECIDE_DUTY = 0.2
 GAP_CAP_M = 10.0  # [m] gaps between robots are measured up to this; farther counts as this
 
 
@@ -59,6 +65,7 @@ class FleetTraffic:
         self._shown: tuple[YieldOut, ...] = ()
         self._held: tuple[ReservationOut, ...] = ()
         self._since = DECIDE_EVERY  # ticks since the last decision began
+        self._began_wall = -math.inf  # [s] perf_counter when the last decision began
         self._pool = ThreadPoolExecutor(1, thread_name_prefix="ontime-traffic")
         self._pending: Future[tuple[TrafficView, float]] | None = None
         self._seen: dict[str, float] = {}  # per robot: the time of the state decided on
@@ -68,6 +75,9 @@ class FleetTraffic:
         self.least_gap_m = GAP_CAP_M  # [m] and since the service started
         self.field_m = self.traffic.params.field_m
         self._inside: tuple[str, str] | None = None  # the closest pair, while inside it
+        # Called from the decision's thread when a decision started by `tick` is done: the
+        # service's loop then takes it up with `adopt_now` (None: at the next tick).
+        self.on_decided: Callable[[], None] | None = None
 
     def on_state(self, state: RobotState) -> None:
         self.world.update(state)
@@ -86,12 +96,30 @@ class FleetTraffic:
         t = self.clock.now()
         self._since += 1
         self._measure_gap(t)
-        if self._since >= DECIDE_EVERY and self._pending is None:
+        if self._pending is None and self._due(wait):
             self._since = 0
+            self._began_wall = time.perf_counter()
             self._seeing = {rid: s.t_s for rid, s in self.world.states.items()}
             self._pending = self._pool.submit(self._decide, self.world.agents(), t)
             if wait:
                 adopted = self.settle() or adopted
+            elif self.on_decided is not None:
+                self._pending.add_done_callback(lambda _done, tell=self.on_decided: tell())
+        self._relay()
+        return adopted
+
+    def adopt_now(self) -> bool:
+        """Take up the decision in progress if it is done, and relay its orders at once
+        rather than at the next tick; True when a new view was taken up."""
+        if not self._adopt():
+            return False
+        if self.world.states:
+            self._relay()
+        return True
+
+    def _relay(self) -> None:
+        """Send every worker the others' states and its robots' orders of the view in
+        force; tell the streams when who waits for whom has changed."""
         orders = {
             rid: TrafficOrder(
                 rid,
@@ -112,7 +140,14 @@ class FleetTraffic:
         if shown != self._shown or held != self._held:
             self._shown, self._held = shown, held
             self.publish.telemetry(TrafficMsg(yields=list(shown), reservations=list(held)))
-        return adopted
+
+    def _due(self, wait: bool) -> bool:
+        """A decision is due at this tick (none is in progress)."""
+        if self._since >= DECIDE_EVERY:
+            return True
+        if wait or self.decided_s is None:
+            return False
+        return time.perf_counter() - self._began_wall >= self.decided_s / DECIDE_DUTY
 
     def _decide(self, agents: list[Agent], t: float) -> tuple[TrafficView, float]:
         began = time.perf_counter()

@@ -192,6 +192,25 @@ def test_through_ontime_serve_robots_on_two_worker_processes_yield(tmp_path: Pat
         srv.stop()
 
 
+@pytest.mark.parametrize("case", ["swap", "platoon"])
+def test_through_ontime_serve_the_aisle_cases_are_as_late_as_offline(case: str) -> None:
+    """Two robots swapping the narrow aisle's ends, and the platoon of three against two
+    oncoming robots, through a real `ontime serve` with two worker processes (at twice real
+    time): every mission completes, their total lateness is the offline run's within 2 s,
+    and no two robots come inside the protective field."""
+    from cli.benchmarks.traffic import aisle_specs, served_case
+    from sim.fabmap import load_map
+    from sim.fleetrun import simulate_fleet
+
+    spec = aisle_specs()[case]
+    offline = simulate_fleet(spec, load_map("paper"), max_s=900.0)
+    offline_total = sum(m["final_lateness_s"] for o in offline.robots.values() for m in o.missions)
+    served = served_case(spec)
+    assert served["status"] == ["completed"] * len(spec.missions), served
+    assert served["total_lateness_s"] == pytest.approx(offline_total, abs=2.0), served
+    assert served["min_robot_gap_m"] >= TrafficParams().field_m, served
+
+
 def test_robots_sent_to_one_goal_make_room_for_each_other_through_the_workers(
     svc: InProcessService,
 ) -> None:
