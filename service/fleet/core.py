@@ -406,7 +406,7 @@ class Fleet:
         """Delete what is older than `history_days`, a batch per writer job (other writes
         run between two batches: the writer is never held for long); the rows deleted."""
         now = self.clock.unix_now() if now_unix is None else now_unix
-        before = now - self.settings.history_days * 86400.0
+        before = history.retention_cutoff(now, self.settings.history_days)
         before_iso = iso_from_unix(before)
         deleted = 0
         while True:

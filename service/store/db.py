@@ -126,6 +126,25 @@ MIGRATIONS: tuple[str, ...] = (
     ALTER TABLE alerts ADD COLUMN x REAL;
     ALTER TABLE alerts ADD COLUMN y REAL;
     """,
+    # alert webhooks: one delivery per alert and webhook, the outbox a restart resumes; a
+    # webhook is named by a digest of its URL (the URL may carry a credential)
+    """
+    CREATE TABLE deliveries (
+        id TEXT PRIMARY KEY,
+        alert_id INTEGER NOT NULL REFERENCES alerts (id) ON DELETE CASCADE,
+        webhook TEXT NOT NULL,
+        host TEXT NOT NULL,
+        robot_id TEXT NOT NULL,
+        state TEXT NOT NULL,
+        attempts INTEGER NOT NULL DEFAULT 0,
+        last_error TEXT,
+        last_attempt_at TEXT,
+        delivered_at TEXT,
+        given_up_reason TEXT,
+        UNIQUE (alert_id, webhook)
+    );
+    CREATE INDEX deliveries_pending ON deliveries (webhook, state, robot_id, alert_id);
+    """,
 )
 SCHEMA_VERSION = len(MIGRATIONS)
 

@@ -3,12 +3,16 @@
 from __future__ import annotations
 
 import sqlite3
+from collections.abc import Iterable
 from dataclasses import dataclass
 
 from service.fleet.status import ENDED, MissionStatus
 from service.messages import AlertMsg
+from service.store import deliveries
 from service.store.db import conditions, dumps, loads
+from service.store.deliveries import Target
 from service.store.records import (
+    ALERT_COLUMNS,
     CauseShare,
     CompletedRoute,
     EndedMission,
@@ -29,9 +33,10 @@ def insert_event(conn: Conn, e: EventRecord) -> None:
     )
 
 
-def insert_alert(conn: Conn, a: AlertMsg) -> None:
-    """An alert, as it went out on /ws/alerts."""
-    conn.execute(
+def insert_alert(conn: Conn, a: AlertMsg, webhooks: Iterable[Target] = ()) -> int:
+    """An alert, as it went out on /ws/alerts, and its pending delivery to each webhook
+    (in the same job: an alert is never kept without them); its id."""
+    cursor = conn.execute(
         "INSERT INTO alerts (type, robot_id, mission_id, t_s, time, margin_s, "
         "predicted_lateness_s, message, waiting_for, mode, still_s, x, y) "
         "VALUES (?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?)",
@@ -51,6 +56,10 @@ def insert_alert(conn: Conn, a: AlertMsg) -> None:
             a.y,
         ),
     )
+    alert_id = cursor.lastrowid
+    assert alert_id is not None  # an INSERT's row id
+    deliveries.insert_pending(conn, alert_id, a.robot_id, webhooks)
+    return alert_id
 
 
 def insert_telemetry(conn: Conn, t: TelemetryRecord) -> None:
@@ -186,7 +195,7 @@ class AlertFilter:
 
 
 def alerts(conn: Conn, where: AlertFilter, limit: int) -> list[StoredAlert]:
-    """Stored alerts, oldest first, `limit` of them."""
+    """Stored alerts, oldest first, `limit` of them, each with its deliveries."""
     clause, params = conditions(
         ("1 = 1", None),
         ("time >= ?", where.since_iso),
@@ -197,38 +206,23 @@ def alerts(conn: Conn, where: AlertFilter, limit: int) -> list[StoredAlert]:
         ("id > ?", where.after_id),
     )
     rows = conn.execute(
-        "SELECT id, type, robot_id, mission_id, t_s, time, margin_s, predicted_lateness_s, "
-        "message, waiting_for, mode, still_s, x, y "
-        f"FROM alerts WHERE {clause} ORDER BY id LIMIT ?",
+        f"SELECT {ALERT_COLUMNS} FROM alerts WHERE {clause} ORDER BY id LIMIT ?",
         [*params, limit],
     ).fetchall()
-    return [
-        StoredAlert(
-            r["id"],
-            AlertMsg(
-                type=r["type"],
-                robot_id=r["robot_id"],
-                mission_id=r["mission_id"],
-                t_s=r["t_s"],
-                time=r["time"],
-                margin_s=r["margin_s"],
-                predicted_lateness_s=r["predicted_lateness_s"],
-                message=r["message"],
-                waiting_for=r["waiting_for"],
-                mode=r["mode"],
-                still_s=r["still_s"],
-                x=r["x"],
-                y=r["y"],
-            ),
-        )
-        for r in rows
-    ]
+    sent = deliveries.of_alerts(conn, [r["id"] for r in rows])
+    return [StoredAlert.from_row(r, tuple(sent.get(r["id"], ()))) for r in rows]
+
+
+def retention_cutoff(now_unix: float, history_days: float) -> float:
+    """[s] Unix: the history older than this is deleted, and a delivery of an alert older
+    than this is given up."""
+    return now_unix - history_days * 86400.0
 
 
 def prune(conn: Conn, before_unix: float, before_iso: str, limit: int) -> int:
     """Delete at most `limit` rows of each history table older than the cutoff (ended
-    missions with their legs, telemetry, events, alerts); the rows deleted. Queued and
-    running missions are never touched."""
+    missions with their legs, telemetry, events, alerts with their deliveries); the rows
+    deleted. Queued and running missions are never touched."""
     ended = ", ".join(f"'{s.value}'" for s in sorted(ENDED))
     ids = [
         r[0]

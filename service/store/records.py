@@ -8,11 +8,12 @@ from dataclasses import dataclass, field
 from typing import TYPE_CHECKING, Any
 
 from service.fleet.status import MissionStatus
+from service.messages import AlertMsg
 from service.store.db import Value, dumps, loads
+from service.webhooks.state import DeliveryState
 from sim.types import Disturbance, Pose, Waypoint
 
 if TYPE_CHECKING:
-    from service.messages import AlertMsg
     from sim.planning import LegPlan
 
 Row = sqlite3.Row
@@ -238,11 +239,88 @@ class TelemetryRecord:
 
 
 @dataclass(frozen=True, slots=True)
+class DeliveryRecord:
+    """A row of `deliveries`: one alert to one webhook, and how its delivery goes."""
+
+    id: str  # the X-Ontime-Delivery header: the same on every attempt
+    alert_id: int
+    webhook: str  # the webhook's key (a digest of its URL)
+    host: str
+    robot_id: str
+    state: DeliveryState
+    attempts: int
+    last_error: str | None  # of the last failed attempt
+    last_attempt_at: str | None
+    delivered_at: str | None
+    given_up_reason: str | None
+
+    @classmethod
+    def from_row(cls, row: Row) -> DeliveryRecord:
+        return cls(
+            id=row["id"],
+            alert_id=row["alert_id"],
+            webhook=row["webhook"],
+            host=row["host"],
+            robot_id=row["robot_id"],
+            state=DeliveryState(row["state"]),
+            attempts=row["attempts"],
+            last_error=row["last_error"],
+            last_attempt_at=row["last_attempt_at"],
+            delivered_at=row["delivered_at"],
+            given_up_reason=row["given_up_reason"],
+        )
+
+
+DELIVERY_COLUMNS = (
+    "id, alert_id, webhook, host, robot_id, state, attempts, last_error, last_attempt_at, "
+    "delivered_at, given_up_reason"
+)
+
+
+@dataclass(frozen=True, slots=True)
 class StoredAlert:
-    """A row of `alerts`: an alert as it went out, and its id."""
+    """A row of `alerts`: an alert as it went out, its id, and its deliveries to webhooks."""
 
     id: int
     alert: AlertMsg
+    deliveries: tuple[DeliveryRecord, ...] = ()
+
+    @classmethod
+    def from_row(cls, row: Row, deliveries: tuple[DeliveryRecord, ...] = ()) -> StoredAlert:
+        """From a row of ALERT_COLUMNS."""
+        return cls(
+            row["id"],
+            AlertMsg(
+                type=row["type"],
+                robot_id=row["robot_id"],
+                mission_id=row["mission_id"],
+                t_s=row["t_s"],
+                time=row["time"],
+                margin_s=row["margin_s"],
+                predicted_lateness_s=row["predicted_lateness_s"],
+                message=row["message"],
+                waiting_for=row["waiting_for"],
+                mode=row["mode"],
+                still_s=row["still_s"],
+                x=row["x"],
+                y=row["y"],
+            ),
+            deliveries,
+        )
+
+
+ALERT_COLUMNS = (
+    "id, type, robot_id, mission_id, t_s, time, margin_s, predicted_lateness_s, message, "
+    "waiting_for, mode, still_s, x, y"
+)
+
+
+@dataclass(frozen=True, slots=True)
+class DueDelivery:
+    """A robot's next delivery to a webhook (its oldest pending one), with its alert."""
+
+    delivery: DeliveryRecord
+    alert: StoredAlert
 
 
 @dataclass(frozen=True, slots=True)

@@ -358,16 +358,19 @@ def test_the_alert_outlives_a_restart_and_the_interrupted_mission_raises_no_othe
         again.close()
 
 
+BEFORE_STUCK = 2  # the schema version before robot_stuck's columns
+
+
 def test_a_history_file_of_the_schema_before_keeps_its_alerts_and_takes_robot_stuck(
     tmp_path: Path,
 ) -> None:
-    """A database file written before robot_stuck (one schema version back) migrates in
+    """A database file written before robot_stuck (schema version 2) migrates in
     place: its alerts read back with the new fields null, and a robot_stuck is kept whole."""
     path = tmp_path / "old.db"
     raw = sqlite3.connect(path)
-    for script in db.MIGRATIONS[:-1]:
+    for script in db.MIGRATIONS[:BEFORE_STUCK]:
         raw.executescript(script)
-    raw.execute(f"PRAGMA user_version = {db.SCHEMA_VERSION - 1}")
+    raw.execute(f"PRAGMA user_version = {BEFORE_STUCK}")
     raw.execute(
         "INSERT INTO alerts (type, robot_id, mission_id, t_s, time, margin_s, "
         "predicted_lateness_s, message) VALUES ('margin_negative', 'amr-1', 'm-1', 3.0, "

@@ -1,0 +1,1 @@
+"""Alert webhooks: every alert POSTed, signed, to each receiver, in order per robot, retried."""
