@@ -97,6 +97,28 @@ def add_parser(sub: Any) -> None:
         help="seconds of world time a robot on a mission may stand still, with no obstacle "
         "in its way, before a robot_stuck alert (default 60)",
     )
+    p.add_argument(
+        "--alert-webhook",
+        action="append",
+        default=[],
+        metavar="URL",
+        help="POST every alert as JSON to this http(s) URL, signed, retried until delivered "
+        "(repeatable; the secret from ONTIME_ALERT_WEBHOOK_SECRET)",
+    )
+    p.add_argument(
+        "--alert-webhook-secret",
+        default=None,
+        metavar="SECRET",
+        help="the secret that signs the webhooks' deliveries (HMAC-SHA256); other users of "
+        "this machine can read a command line: prefer ONTIME_ALERT_WEBHOOK_SECRET",
+    )
+    p.add_argument(
+        "--alert-webhook-config",
+        default=None,
+        metavar="FILE",
+        help="a YAML or JSON file of alert webhooks: {secret, webhooks: [URL or {url, "
+        "secret}], timeout_s, retry_initial_s, retry_max_s}",
+    )
     p.add_argument("--workers", type=int, default=None, help="worker processes (default: CPUs)")
     p.add_argument("--no-dashboard", action="store_true", help="do not start the dashboard")
     p.add_argument(
@@ -140,6 +162,9 @@ def run(args: argparse.Namespace, extend_app: Callable[[FastAPI], None] | None =
             history_days=args.history_days,
             forecast_samples=args.forecast_samples,
             stuck_after_s=args.stuck_after_s,
+            alert_webhooks=args.alert_webhook,
+            alert_webhook_secret=args.alert_webhook_secret,
+            alert_webhook_config=args.alert_webhook_config,
         )
         check_database(settings.db_path)
     except (SettingsError, DatabaseUnusable) as exc:

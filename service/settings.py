@@ -9,6 +9,7 @@ from pathlib import Path
 
 from service.door import host_name, is_loopback_name, normalize_origin
 from service.fleet.stuck import STUCK_AFTER_S, check_stuck_after
+from service.webhooks.config import DeliveryPolicy, Webhook, WebhookConfigError, build_webhooks
 
 DEFAULT_MAX_BODY_BYTES = 1024 * 1024  # [B] 1 MiB, the largest request body accepted
 # viser has no authentication of its own: it listens on this machine only, whatever --host
@@ -48,6 +49,8 @@ class Settings:
     history_days: float = 30.0  # [days] history kept; the retention job deletes what is older
     forecast_samples: int = 1000  # draws of a mission's forecast (about 15 ms per 1000)
     stuck_after_s: float = STUCK_AFTER_S  # [s] world: a robot standing longer is robot_stuck
+    alert_webhooks: tuple[Webhook, ...] = ()  # receivers of every alert, signed (README)
+    webhook_policy: DeliveryPolicy = field(default_factory=DeliveryPolicy)  # timeout, retries
 
     @property
     def checks_host(self) -> bool:
@@ -117,10 +120,14 @@ def build_settings(
     history_days: float = 30.0,
     forecast_samples: int = 1000,
     stuck_after_s: float = STUCK_AFTER_S,
+    alert_webhooks: Sequence[str] = (),
+    alert_webhook_secret: str | None = None,
+    alert_webhook_config: str | Path | None = None,
     environ: Mapping[str, str] | None = None,
 ) -> Settings:
     """Check the options and read `ONTIME_TOKEN`, `ONTIME_READ_TOKEN`, `ONTIME_ALLOW_ORIGIN`
-    and `ONTIME_ALLOW_HOST` (both comma-separated) from `environ` (the process's by default)."""
+    and `ONTIME_ALLOW_HOST` (both comma-separated) and `ONTIME_ALERT_WEBHOOK_SECRET` from
+    `environ` (the process's by default); the webhooks' file, if one is given."""
     env = os.environ if environ is None else environ
     token = env.get("ONTIME_TOKEN") or None
     read_token = env.get("ONTIME_READ_TOKEN") or None
@@ -169,6 +176,15 @@ def build_settings(
         check_stuck_after(stuck_after_s, "--stuck-after-s")
     except ValueError as exc:
         raise SettingsError(str(exc)) from None
+    try:
+        hooks, policy = build_webhooks(
+            alert_webhooks,
+            alert_webhook_secret,
+            None if alert_webhook_config is None else Path(alert_webhook_config),
+            env,
+        )
+    except WebhookConfigError as exc:
+        raise SettingsError(str(exc)) from None
     n_workers = workers if workers is not None else max(1, min(os.cpu_count() or 1, 8))
     if n_workers < 1:
         raise SettingsError(f"--workers must be at least 1, got {n_workers}.")
@@ -190,4 +206,6 @@ def build_settings(
         history_days=history_days,
         forecast_samples=forecast_samples,
         stuck_after_s=stuck_after_s,
+        alert_webhooks=hooks,
+        webhook_policy=policy,
     )
