@@ -58,11 +58,11 @@ class Scan:
     given_up: int  # deliveries this scan gave up: their alert is older than the retention
 
 
-def scan(conn: Conn, webhook: str, before_iso: str, busy: Collection[str], at_iso: str) -> Scan:
+def scan(conn: Conn, webhook: str, before_iso: str, busy: Collection[str]) -> Scan:
     """Give up the webhook's pending deliveries of alerts sent before `before_iso` (the
     retention's cutoff), but those in `busy` (an attempt is under way: its answer decides);
     then each robot's next delivery and the number pending."""
-    given_up = give_up_expired(conn, webhook, before_iso, busy, at_iso)
+    given_up = give_up_expired(conn, webhook, before_iso, busy)
     heads = [
         DeliveryRecord.from_row(row)
         for row in conn.execute(
@@ -129,21 +129,17 @@ def record_attempt(conn: Conn, attempt: Attempt) -> DeliveryState | None:
     return new
 
 
-def give_up_expired(
-    conn: Conn, webhook: str, before_iso: str, busy: Collection[str], at_iso: str
-) -> int:
+def give_up_expired(conn: Conn, webhook: str, before_iso: str, busy: Collection[str]) -> int:
     """Give up the webhook's pending deliveries of alerts sent before `before_iso`, but
     those in `busy`; how many."""
     marks = ", ".join("?" * len(busy))
     spared = f"AND id NOT IN ({marks})" if busy else ""
     return conn.execute(
-        "UPDATE deliveries SET state = ?, given_up_reason = ?, last_attempt_at = "
-        "COALESCE(last_attempt_at, ?) WHERE webhook = ? AND state = ? "
+        "UPDATE deliveries SET state = ?, given_up_reason = ? WHERE webhook = ? AND state = ? "
         f"AND alert_id IN (SELECT id FROM alerts WHERE time < ?) {spared}",
         (
             DeliveryState.GIVEN_UP.value,
             RETENTION_REASON,
-            at_iso,
             webhook,
             DeliveryState.PENDING.value,
             before_iso,

@@ -50,7 +50,7 @@ def conn(tmp_path: Path) -> Iterator[sqlite3.Connection]:
 
 
 def scan(conn: sqlite3.Connection, hook: Hook, busy: tuple[str, ...] = ()) -> deliveries.Scan:
-    return deliveries.scan(conn, hook.key, iso_from_unix(T0 - 86400), busy, iso_from_unix(T0))
+    return deliveries.scan(conn, hook.key, iso_from_unix(T0 - 86400), busy)
 
 
 def test_an_alert_is_kept_with_a_pending_delivery_to_each_webhook(
@@ -139,12 +139,13 @@ def test_deliveries_older_than_the_retention_are_given_up_but_one_under_way(
         (d,) = stored[alert_id].deliveries
         assert d.state is DeliveryState.GIVEN_UP
         assert d.given_up_reason == deliveries.RETENTION_REASON
+        assert d.attempts == 0 and d.last_attempt_at is None  # a give-up is no attempt
 
     # an attempt under way is spared: its answer decides, and a failure then gives it up
     late = history.insert_alert(conn, alert("r3", T0 - 2 * 86400), [A])
     sending = next(
         h.delivery.id
-        for h in deliveries.scan(conn, A.key, iso_from_unix(0), (), iso_from_unix(T0)).heads
+        for h in deliveries.scan(conn, A.key, iso_from_unix(0), ()).heads
         if h.alert.id == late
     )
     assert scan(conn, A, busy=(sending,)).given_up == 0
