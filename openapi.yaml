@@ -1357,6 +1357,76 @@ paths:
       - HTTPBearer: []
 components:
   schemas:
+    AlertDeliveryPublic:
+      properties:
+        id:
+          type: string
+          title: Id
+          description: the delivery's id, sent as X-Ontime-Delivery on every attempt (a receiver takes
+            each id once)
+        webhook:
+          anyOf:
+          - type: integer
+          - type: 'null'
+          title: Webhook
+          description: the webhook's number, from 0, in the order configured (the --alert-webhook flags,
+            then the --alert-webhook-config file's); null when it is no longer configured
+        host:
+          type: string
+          title: Host
+          description: the webhook's host, and its port when the URL names one
+        state:
+          type: string
+          enum:
+          - pending
+          - delivered
+          - given_up
+          title: State
+          description: 'pending: not delivered yet (it is being sent, waits for the robot''s earlier alerts,
+            or for its retry); delivered: the receiver answered 2xx; given_up: not delivered within the
+            history''s retention, or its webhook is no longer configured'
+        attempts:
+          type: integer
+          title: Attempts
+          description: attempts made so far
+        last_error:
+          anyOf:
+          - type: string
+          - type: 'null'
+          title: Last Error
+          description: what went wrong in the last failed attempt (no answer in time, a refused connection,
+            an HTTP status other than 2xx)
+        last_attempt_at:
+          anyOf:
+          - type: string
+          - type: 'null'
+          title: Last Attempt At
+          description: when the last attempt ended (its answer came, or its time ran out)
+        delivered_at:
+          anyOf:
+          - type: string
+          - type: 'null'
+          title: Delivered At
+          description: when the receiver answered 2xx
+        given_up_reason:
+          anyOf:
+          - type: string
+          - type: 'null'
+          title: Given Up Reason
+          description: why it was given up (given_up only)
+      type: object
+      required:
+      - id
+      - webhook
+      - host
+      - state
+      - attempts
+      - last_error
+      - last_attempt_at
+      - delivered_at
+      - given_up_reason
+      title: AlertDeliveryPublic
+      description: The alert's delivery to one webhook (`ontime serve --alert-webhook`).
     AlertPage:
       properties:
         alerts:
@@ -1377,7 +1447,15 @@ components:
       title: AlertPage
       examples:
       - alerts:
-        - id: 41
+        - deliveries:
+          - attempts: 1
+            delivered_at: '2025-01-02T03:06:12.431Z'
+            host: mes.fab.example
+            id: 6f1c2e0a-93b4-4d7e-8a51-0c2b9d4e7f13
+            last_attempt_at: '2025-01-02T03:06:12.431Z'
+            state: delivered
+            webhook: 0
+          id: 41
           margin_s: -3.2
           message: 'Mission m-7c1e0b2a9f33 on robot amr-1 is predicted 3.2 s late before it starts (margin
             -3.2 s): it starts after mission m-3f2a9c1b7d40 on the same robot, which is predicted 8.2
@@ -1387,7 +1465,15 @@ components:
           robot_id: amr-1
           time: '2025-01-02T03:06:12.400Z'
           type: mission_predicted_late
-        - id: 42
+        - deliveries:
+          - attempts: 3
+            host: mes.fab.example
+            id: 0b7d3a52-1e64-4c8f-9f2a-5d8e6c1b4a90
+            last_attempt_at: '2025-01-02T03:06:31.120Z'
+            last_error: No answer within 10 s.
+            state: pending
+            webhook: 0
+          id: 42
           margin_s: -12.4
           message: Robot amr-2 has stood still for 60.1 s on mission m-5d0e8a71c2b9, waiting for robot
             amr-4 (mode yielding).
@@ -1488,6 +1574,13 @@ components:
           - type: 'null'
           title: Y
           description: '[m] robot_stuck'
+        deliveries:
+          items:
+            $ref: '#/components/schemas/AlertDeliveryPublic'
+          type: array
+          title: Deliveries
+          description: its delivery to each alert webhook configured when it was raised (none without
+            webhooks)
       type: object
       required:
       - id

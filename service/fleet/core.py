@@ -50,7 +50,13 @@ from service.schemas import (
     ObstaclePublic,
     RobotPublic,
 )
-from service.schemas.history import AlertPage, AlertPublic, MissionTrace, TraceSample
+from service.schemas.history import (
+    AlertDeliveryPublic,
+    AlertPage,
+    AlertPublic,
+    MissionTrace,
+    TraceSample,
+)
 from service.settings import Settings
 from service.store import history
 from service.store import robots as robots_db
@@ -397,8 +403,29 @@ class Fleet:
             after_id,
         )
         found = await self.store.call(lambda conn: history.alerts(conn, where, limit))
+        numbers = {w.key: w.index for w in self.settings.alert_webhooks}
         return AlertPage(
-            alerts=[AlertPublic(id=s.id, **msgspec.structs.asdict(s.alert)) for s in found],
+            alerts=[
+                AlertPublic(
+                    id=s.id,
+                    **msgspec.structs.asdict(s.alert),
+                    deliveries=[
+                        AlertDeliveryPublic(
+                            id=d.id,
+                            webhook=numbers.get(d.webhook),
+                            host=d.host,
+                            state=d.state.value,
+                            attempts=d.attempts,
+                            last_error=d.last_error,
+                            last_attempt_at=d.last_attempt_at,
+                            delivered_at=d.delivered_at,
+                            given_up_reason=d.given_up_reason,
+                        )
+                        for d in s.deliveries
+                    ],
+                )
+                for s in found
+            ],
             next_after_id=found[-1].id if len(found) == limit else None,
         )
 

@@ -44,6 +44,7 @@ from service.schemas.forecast import (
 )
 from service.schemas.health import Health, Readiness, WorkerHealth
 from service.schemas.history import (
+    AlertDeliveryPublic,
     AlertPage,
     AlertPublic,
     CauseLateness,
@@ -90,6 +91,7 @@ __all__ = [
     "TIME_MAX_UNIX",
     "TIME_MIN",
     "TIME_MIN_UNIX",
+    "AlertDeliveryPublic",
     "AlertPage",
     "AlertPublic",
     "AlertType",

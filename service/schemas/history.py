@@ -3,6 +3,8 @@ and zone; a mission's stored samples; the alerts sent."""
 
 from __future__ import annotations
 
+from typing import Literal
+
 from pydantic import ConfigDict, Field
 
 from service.schemas.common import AlertType, Mode, Out
@@ -119,6 +121,40 @@ class MissionTrace(Out):
     )
 
 
+DeliveryState = Literal["pending", "delivered", "given_up"]
+"""As the API spells it; the lifecycle is `service.webhooks.state.DeliveryState`."""
+
+
+class AlertDeliveryPublic(Out):
+    """The alert's delivery to one webhook (`ontime serve --alert-webhook`)."""
+
+    id: str = Field(
+        description="the delivery's id, sent as X-Ontime-Delivery on every attempt (a "
+        "receiver takes each id once)"
+    )
+    webhook: int | None = Field(
+        description="the webhook's number, from 0, in the order configured (the "
+        "--alert-webhook flags, then the --alert-webhook-config file's); null when it is no "
+        "longer configured"
+    )
+    host: str = Field(description="the webhook's host, and its port when the URL names one")
+    state: DeliveryState = Field(
+        description="pending: not delivered yet (it is being sent, waits for the robot's "
+        "earlier alerts, or for its retry); delivered: the receiver answered 2xx; given_up: "
+        "not delivered within the history's retention, or its webhook is no longer configured"
+    )
+    attempts: int = Field(description="attempts made so far")
+    last_error: str | None = Field(
+        description="what went wrong in the last failed attempt (no answer in time, a refused "
+        "connection, an HTTP status other than 2xx)"
+    )
+    last_attempt_at: str | None = Field(
+        description="when the last attempt ended (its answer came, or its time ran out)"
+    )
+    delivered_at: str | None = Field(description="when the receiver answered 2xx")
+    given_up_reason: str | None = Field(description="why it was given up (given_up only)")
+
+
 class AlertPublic(Out):
     id: int = Field(description="grows with every alert: pass the last as after_id")
     type: AlertType
@@ -140,6 +176,11 @@ class AlertPublic(Out):
     )
     x: float | None = Field(None, description="[m] robot_stuck: its true position, world frame")
     y: float | None = Field(None, description="[m] robot_stuck")
+    deliveries: list[AlertDeliveryPublic] = Field(
+        default_factory=list,
+        description="its delivery to each alert webhook configured when it was raised (none "
+        "without webhooks)",
+    )
 
 
 class AlertPage(Out):
@@ -161,6 +202,19 @@ class AlertPage(Out):
                             "3.2 s late before it starts (margin -3.2 s): it starts after "
                             "mission m-3f2a9c1b7d40 on the same robot, which is predicted "
                             "8.2 s late because of obstacle m-3f2a9c1b7d40-d1.",
+                            "deliveries": [
+                                {
+                                    "id": "6f1c2e0a-93b4-4d7e-8a51-0c2b9d4e7f13",
+                                    "webhook": 0,
+                                    "host": "mes.fab.example",
+                                    "state": "delivered",
+                                    "attempts": 1,
+                                    "last_error": None,
+                                    "last_attempt_at": "2025-01-02T03:06:12.431Z",
+                                    "delivered_at": "2025-01-02T03:06:12.431Z",
+                                    "given_up_reason": None,
+                                }
+                            ],
                         },
                         {
                             "id": 42,
@@ -178,6 +232,19 @@ class AlertPage(Out):
                             "still_s": 60.1,
                             "x": 50.001,
                             "y": 52.27,
+                            "deliveries": [
+                                {
+                                    "id": "0b7d3a52-1e64-4c8f-9f2a-5d8e6c1b4a90",
+                                    "webhook": 0,
+                                    "host": "mes.fab.example",
+                                    "state": "pending",
+                                    "attempts": 3,
+                                    "last_error": "No answer within 10 s.",
+                                    "last_attempt_at": "2025-01-02T03:06:31.120Z",
+                                    "delivered_at": None,
+                                    "given_up_reason": None,
+                                }
+                            ],
                         },
                     ],
                     "next_after_id": None,

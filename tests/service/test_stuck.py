@@ -236,7 +236,11 @@ def test_a_robot_yielding_head_on_for_more_than_a_minute_is_stuck_waiting_for_th
     # held on its way to the aisle's mouth, short of it
     assert abs(alert["x"] - P[0]) < 0.5 and P[1] < alert["y"] < P[1] + 4.0
     stored = svc.http.get("/alerts", params={"type": "robot_stuck"}).json()["alerts"]
-    assert [{k: v for k, v in s.items() if k != "id"} for s in stored] == [alert]
+    # as it went out, with its id and its webhook deliveries (none configured here) beside
+    assert [{k: v for k, v in s.items() if k not in ("id", "deliveries")} for s in stored] == [
+        alert
+    ]
+    assert stored[0]["deliveries"] == []
     assert [(e["robot_id"], e["data"]["waiting_for"]) for e in events] == [("a", "b")]
     kept = [e for e in svc.http.get(f"/missions/{a}").json()["events"]]
     assert [e["data"]["waiting_for"] for e in kept if e["kind"] == "robot_stuck"] == ["b"]
