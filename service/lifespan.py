@@ -22,6 +22,7 @@ from service.messages import as_json_dict
 from service.metrics import Metrics
 from service.settings import Settings
 from service.store import Store
+from service.webhooks.sender import AlertWebhooks
 from service.workers.backend import SimBackend, WorkerBackend
 from service.workers.process import WorkerConfig
 from service.workers.sim import REAL_SIM
@@ -58,6 +59,7 @@ class Services:
     fleet: Fleet
     backend: WorkerBackend
     metrics: Metrics = field(default_factory=Metrics)
+    webhooks: AlertWebhooks | None = None  # the alert webhooks' senders
     dashboard: Dashboard | None = None
     dashboard_port: int | None = None  # viser's own port, on loopback
     dashboard_tickets: Tickets = field(default_factory=Tickets)
@@ -104,7 +106,21 @@ async def start_services(
     stack.callback(backend.stop)  # runs before the fleet's shutdown: no record comes after it
     await asyncio.to_thread(fleet.load)
 
-    services = Services(settings, world, store, hub, fleet, backend, metrics)
+    # The alert webhooks deliver from the history (every alert is kept with its pending
+    # deliveries): what a stop left pending goes now. Stopped first, before the store closes.
+    webhooks = AlertWebhooks(
+        settings.alert_webhooks,
+        settings.webhook_policy,
+        store,
+        hub,
+        world,
+        metrics,
+        settings.history_days,
+    )
+    await webhooks.start()
+    stack.push_async_callback(webhooks.stop)
+
+    services = Services(settings, world, store, hub, fleet, backend, metrics, webhooks=webhooks)
     stack.callback(metrics.watch(services))
     if settings.dashboard:
         _start_dashboard(services, stack, loop)

@@ -44,6 +44,11 @@ LATENESS_BUCKETS = (0.0, 1.0, 5.0, 10.0, 30.0, 60.0, 120.0, 300.0, 600.0, 1800.0
 # [s] wall: a forecast of 1000 draws takes about 15 ms, a traffic decision of 100 robots 40 ms
 COMPUTE_BUCKETS = (0.0005, 0.001, 0.0025, 0.005, 0.01, 0.025, 0.05, 0.1, 0.25, 0.5, 1.0, 2.5)
 HTTP_BUCKETS = (0.001, 0.0025, 0.005, 0.01, 0.025, 0.05, 0.1, 0.25, 0.5, 1.0, 2.5, 5.0, 10.0)
+# [s] wall, an alert raised to its webhook's 2xx: milliseconds when the receiver is up,
+# up to the retention when it is down for long
+DELIVERY_BUCKETS = (0.01, 0.025, 0.05, 0.1, 0.25, 0.5, 1.0, 2.5, 5.0, 10.0, 30.0, 60.0, 300.0,
+                    900.0, 3600.0, 21600.0, 86400.0)  # fmt: skip
+DELIVERY_RESULTS = ("delivered", "failed", "given_up")  # an attempt's outcome, or a give-up
 
 
 class Metrics:
@@ -100,6 +105,28 @@ class Metrics:
             "template.",
             ["method", "route"],
             buckets=HTTP_BUCKETS,
+            registry=r,
+        )
+        self.alert_deliveries = Counter(
+            "ontime_alert_deliveries",
+            "Alert webhook deliveries, by webhook (its number, from 0, in the order "
+            "configured), its host and result: delivered (a 2xx), failed (an attempt that "
+            "gets retried), given_up (not delivered within the history's retention).",
+            ["webhook", "host", "result"],
+            registry=r,
+        )
+        self.alert_deliveries_pending = Gauge(
+            "ontime_alert_deliveries_pending",
+            "Alert webhook deliveries not yet delivered nor given up, by webhook and host "
+            "(as the outbox's last scan counted them).",
+            ["webhook", "host"],
+            registry=r,
+        )
+        self.alert_delivery_latency = Histogram(
+            "ontime_alert_delivery_latency_seconds",
+            "Wall time from an alert's raising to its webhook's 2xx, by webhook and host.",
+            ["webhook", "host"],
+            buckets=DELIVERY_BUCKETS,
             registry=r,
         )
 

@@ -106,7 +106,7 @@ class Fleet:
         self.fab_map = fab_map
         self.backend = backend
         self.alerts = AlertEngine(enter_s=0.0, recover_s=settings.margin_recover_s)
-        publish = self._publish = Publisher(hub, store)
+        publish = self._publish = Publisher(hub, store, settings.alert_webhooks)
         live: dict[str, MissionState] = {}
         self._robots = Robots(clock, store, backend, fab_map, live)
         self.zones = ZoneHistory(fab_map)

@@ -2,12 +2,13 @@
 
 from __future__ import annotations
 
-from collections.abc import Iterable
+from collections.abc import Iterable, Sequence
 from functools import partial
 
 from service.hub import Hub
 from service.messages import AlertMsg, EventMsg, PoseMsg, TelemetryMessage
 from service.store import history
+from service.store.deliveries import Target
 from service.store.records import EventRecord
 from service.store.writer import Store
 from service.util import jsonable
@@ -17,9 +18,10 @@ STUCK_ALERT = "robot_stuck"  # also kept as a mission's event, with what holds t
 
 
 class Publisher:
-    def __init__(self, hub: Hub, store: Store) -> None:
+    def __init__(self, hub: Hub, store: Store, webhooks: Sequence[Target] = ()) -> None:
         self.hub = hub
         self.store = store
+        self.webhooks = tuple(webhooks)  # each alert is kept with a delivery to each
         # Bumped by every telemetry message but a pose: a snapshot taken at the same
         # count differs from a fresh one only in what the next poses bring.
         self.changes = 0
@@ -57,7 +59,7 @@ class Publisher:
 
     def alerts(self, alerts: Iterable[AlertMsg]) -> None:
         for a in alerts:
-            self.store.submit(partial(history.insert_alert, a=a))
+            self.store.submit(partial(history.insert_alert, a=a, webhooks=self.webhooks))
             self.hub.publish("alerts", a)
             if a.type in MARGIN_ALERTS and a.mission_id:
                 self.event(

@@ -1,7 +1,9 @@
-"""The alert webhooks' settings: URLs checked at start, a secret required, the file."""
+"""The alert webhooks: URLs checked at start, a secret required, the file; the signature a
+receiver checks; the back-off of the retries."""
 
 from __future__ import annotations
 
+import json
 from pathlib import Path
 
 import pytest
@@ -9,6 +11,17 @@ import pytest
 from cli import main as cli
 from service.settings import SettingsError, build_settings
 from service.webhooks.config import DeliveryPolicy
+from service.webhooks.sender import backoff_s
+from service.webhooks.signing import (
+    ATTEMPT_HEADER,
+    DELIVERY_HEADER,
+    SIGNATURE_HEADER,
+    TIMESTAMP_HEADER,
+    delivery_body,
+    delivery_headers,
+    signature,
+    verify,
+)
 
 SECRET = "s3cret-0123456789abcdef"
 ENV = {"ONTIME_ALERT_WEBHOOK_SECRET": SECRET}
@@ -130,3 +143,38 @@ def test_serve_refuses_a_bad_webhook_in_one_sentence(
     assert cli.main(["serve", "--db", db, "--alert-webhook", hook]) == 2
     assert "has no secret" in capsys.readouterr().err
     assert not (tmp_path / "ontime.db").exists()  # refused before anything started
+
+
+def test_the_signature_is_the_hmac_sha256_of_the_body_in_hex() -> None:
+    # the HMAC-SHA256 example every implementation is checked against (RFC 4231 style)
+    body = b"The quick brown fox jumps over the lazy dog"
+    expected = "sha256=f7bc83f430538424b13298e6aa6fb143ef4d59a14946175997479dbc2d1a3cd8"
+    assert signature("key", body) == expected
+    assert verify("key", body, expected)
+    assert not verify("key", body + b" ", expected)
+    assert not verify("another key", body, expected)
+    assert not verify("key", body, None)
+
+
+def test_a_delivery_is_signed_over_the_very_bytes_sent() -> None:
+    alert = {"id": 7, "type": "mission_completed", "robot_id": "amr-1", "margin_s": float("nan")}
+    body = delivery_body("d-1", 2, 1_750_000_000, alert)
+    headers = delivery_headers(SECRET, body, "d-1", 2, 1_750_000_000)
+    assert json.loads(body) == {
+        "delivery_id": "d-1",
+        "attempt": 2,
+        "sent_at": "2025-06-15T15:06:40.000Z",
+        "alert": {**alert, "margin_s": None},  # JSON has no NaN
+    }
+    assert headers[DELIVERY_HEADER] == "d-1" and headers[ATTEMPT_HEADER] == "2"
+    assert headers[TIMESTAMP_HEADER] == "1750000000"
+    assert headers["Content-Type"] == "application/json"
+    assert verify(SECRET, body, headers[SIGNATURE_HEADER])
+
+
+def test_the_back_off_doubles_up_to_its_cap_with_a_random_half() -> None:
+    policy = DeliveryPolicy(timeout_s=10.0, retry_initial_s=1.0, retry_max_s=60.0)
+    longest = [backoff_s(n, policy, jitter=1.0 - 1e-12) for n in range(1, 10)]
+    assert longest == pytest.approx([1, 2, 4, 8, 16, 32, 60, 60, 60])
+    assert backoff_s(3, policy, jitter=0.0) == pytest.approx(2.0)  # half of 4 s at least
+    assert backoff_s(10_000, policy, jitter=0.5) == pytest.approx(45.0)  # no overflow
