@@ -9,7 +9,7 @@ import signal
 import subprocess
 import sys
 import time
-from collections.abc import Iterator
+from collections.abc import Iterator, Mapping, Sequence
 from pathlib import Path
 from typing import Any
 
@@ -23,7 +23,15 @@ pytestmark = pytest.mark.e2e
 
 
 class ServeProcess:
-    def __init__(self, db: Path, speed: float = 50.0) -> None:
+    def __init__(
+        self,
+        db: Path,
+        speed: float = 50.0,
+        extra: Sequence[str] = (),
+        env: Mapping[str, str] | None = None,
+    ) -> None:
+        """`ontime serve` on `db` at `speed`, with `extra` options and `env` for its
+        environment (this process's by default)."""
         self.port = free_port()
         self.base = f"http://127.0.0.1:{self.port}"
         self.proc = subprocess.Popen(
@@ -43,10 +51,12 @@ class ServeProcess:
                 "2",
                 "--log-level",
                 "warning",
+                *extra,
             ],
             stdout=subprocess.PIPE,
             stderr=subprocess.STDOUT,
             text=True,
+            env=None if env is None else dict(env),
         )
         deadline = time.monotonic() + 60
         while True:
