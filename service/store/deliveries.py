@@ -24,8 +24,6 @@ from service.webhooks.state import DeliveryState, check_transition
 
 Conn = sqlite3.Connection
 
-MAX_HEADS = 2000  # robots whose next delivery one scan reads (the oldest first)
-
 
 class Target(Protocol):
     """A webhook as the history names it."""
@@ -49,38 +47,57 @@ def insert_pending(conn: Conn, alert_id: int, robot_id: str, targets: Iterable[T
     )
 
 
+_D_COLUMNS = ", ".join(f"d.{c.strip()}" for c in DELIVERY_COLUMNS.split(","))
+
+
+def heads(conn: Conn, webhook: str) -> list[DueDelivery]:
+    """Each robot's next delivery to the webhook (its oldest pending one), the oldest alert
+    first. It reads every pending delivery of the webhook: at start and seldom after;
+    `next_of` is the cheap read."""
+    rows = conn.execute(
+        f"SELECT {_D_COLUMNS} FROM (SELECT MIN(alert_id) AS alert_id FROM deliveries "
+        "WHERE webhook = ? AND state = ? GROUP BY robot_id) AS h "
+        "JOIN deliveries AS d ON d.alert_id = h.alert_id AND d.webhook = ? "
+        "ORDER BY d.alert_id",
+        (webhook, DeliveryState.PENDING.value, webhook),
+    ).fetchall()
+    return _with_alerts(conn, [DeliveryRecord.from_row(r) for r in rows])
+
+
+def next_of(conn: Conn, webhook: str, robots: Iterable[str]) -> dict[str, DueDelivery]:
+    """The next delivery to the webhook of each of `robots` that has one pending; a lookup
+    in the index per robot, whatever the backlog."""
+    found = []
+    for robot_id in robots:
+        row = conn.execute(
+            f"SELECT {DELIVERY_COLUMNS} FROM deliveries "
+            "WHERE webhook = ? AND state = ? AND robot_id = ? ORDER BY alert_id LIMIT 1",
+            (webhook, DeliveryState.PENDING.value, robot_id),
+        ).fetchone()
+        if row is not None:
+            found.append(DeliveryRecord.from_row(row))
+    return {due.delivery.robot_id: due for due in _with_alerts(conn, found)}
+
+
 @dataclass(frozen=True, slots=True)
-class Scan:
-    """One look at a webhook's outbox."""
+class Tidy:
+    """What one tidy of a webhook's outbox did and found."""
 
-    heads: list[DueDelivery]  # each robot's oldest pending delivery, the oldest alert first
-    pending: int  # deliveries pending, heads included
-    given_up: int  # deliveries this scan gave up: their alert is older than the retention
+    given_up: int  # deliveries given up just now: their alert is older than the retention
+    robots: frozenset[str]  # the robots of those deliveries (their next one has changed)
+    pending: int  # deliveries pending after that
 
 
-def scan(conn: Conn, webhook: str, before_iso: str, busy: Collection[str]) -> Scan:
+def tidy(conn: Conn, webhook: str, before_iso: str, busy: Collection[str]) -> Tidy:
     """Give up the webhook's pending deliveries of alerts sent before `before_iso` (the
     retention's cutoff), but those in `busy` (an attempt is under way: its answer decides);
-    then each robot's next delivery and the number pending."""
-    given_up = give_up_expired(conn, webhook, before_iso, busy)
-    heads = [
-        DeliveryRecord.from_row(row)
-        for row in conn.execute(
-            f"SELECT {', '.join('d.' + c.strip() for c in DELIVERY_COLUMNS.split(','))} "
-            "FROM (SELECT MIN(alert_id) AS alert_id FROM deliveries "
-            "WHERE webhook = ? AND state = ? GROUP BY robot_id) AS h "
-            "JOIN deliveries AS d ON d.alert_id = h.alert_id AND d.webhook = ? "
-            "ORDER BY d.alert_id LIMIT ?",
-            (webhook, DeliveryState.PENDING.value, webhook, MAX_HEADS),
-        ).fetchall()
-    ]
-    alerts = _alerts(conn, [d.alert_id for d in heads])
-    due = [DueDelivery(d, alerts[d.alert_id]) for d in heads if d.alert_id in alerts]
+    and count those left pending."""
+    robots = give_up_expired(conn, webhook, before_iso, busy)
     (pending,) = conn.execute(
         "SELECT COUNT(*) FROM deliveries WHERE webhook = ? AND state = ?",
         (webhook, DeliveryState.PENDING.value),
     ).fetchone()
-    return Scan(due, int(pending), given_up)
+    return Tidy(len(robots), frozenset(robots), int(pending))
 
 
 @dataclass(frozen=True, slots=True)
@@ -129,23 +146,28 @@ def record_attempt(conn: Conn, attempt: Attempt) -> DeliveryState | None:
     return new
 
 
-def give_up_expired(conn: Conn, webhook: str, before_iso: str, busy: Collection[str]) -> int:
+def give_up_expired(conn: Conn, webhook: str, before_iso: str, busy: Collection[str]) -> list[str]:
     """Give up the webhook's pending deliveries of alerts sent before `before_iso`, but
-    those in `busy`; how many."""
+    those in `busy`; the robot of each delivery given up."""
     marks = ", ".join("?" * len(busy))
-    spared = f"AND id NOT IN ({marks})" if busy else ""
-    return conn.execute(
-        "UPDATE deliveries SET state = ?, given_up_reason = ? WHERE webhook = ? AND state = ? "
-        f"AND alert_id IN (SELECT id FROM alerts WHERE time < ?) {spared}",
+    spared = f"AND d.id NOT IN ({marks})" if busy else ""
+    # From the old alerts (by their time's index; the retention job keeps them few) to
+    # their deliveries, never through every pending delivery: a CROSS JOIN is SQLite's way
+    # to say which table leads.
+    rows = conn.execute(
+        "UPDATE deliveries SET state = ?, given_up_reason = ? WHERE id IN ("
+        "SELECT d.id FROM alerts AS a CROSS JOIN deliveries AS d ON d.alert_id = a.id "
+        f"AND d.webhook = ? WHERE a.time < ? AND d.state = ? {spared}) RETURNING robot_id",
         (
             DeliveryState.GIVEN_UP.value,
             RETENTION_REASON,
             webhook,
-            DeliveryState.PENDING.value,
             before_iso,
+            DeliveryState.PENDING.value,
             *busy,
         ),
-    ).rowcount
+    ).fetchall()
+    return [row["robot_id"] for row in rows]
 
 
 def give_up_unconfigured(conn: Conn, configured: Collection[str]) -> int:
@@ -180,11 +202,18 @@ def of_alerts(conn: Conn, alert_ids: Sequence[int]) -> dict[int, list[DeliveryRe
     return out
 
 
-def _alerts(conn: Conn, ids: Sequence[int]) -> dict[int, StoredAlert]:
-    if not ids:
-        return {}
-    marks = ", ".join("?" * len(ids))
-    rows = conn.execute(
-        f"SELECT {ALERT_COLUMNS} FROM alerts WHERE id IN ({marks})", list(ids)
-    ).fetchall()
-    return {row["id"]: StoredAlert.from_row(row) for row in rows}
+MAX_IDS = 500  # alert ids one query names (SQLite bounds a statement's parameters)
+
+
+def _with_alerts(conn: Conn, found: Sequence[DeliveryRecord]) -> list[DueDelivery]:
+    """The deliveries with their alerts, in the order given (one whose alert is gone is
+    left out)."""
+    alerts: dict[int, StoredAlert] = {}
+    for start in range(0, len(found), MAX_IDS):
+        ids = [d.alert_id for d in found[start : start + MAX_IDS]]
+        marks = ", ".join("?" * len(ids))
+        for row in conn.execute(
+            f"SELECT {ALERT_COLUMNS} FROM alerts WHERE id IN ({marks})", ids
+        ).fetchall():
+            alerts[row["id"]] = StoredAlert.from_row(row)
+    return [DueDelivery(d, alerts[d.alert_id]) for d in found if d.alert_id in alerts]

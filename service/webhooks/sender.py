@@ -1,15 +1,18 @@
 """The senders: each webhook's outbox delivered off the event loop's critical path.
 
 Every alert is kept with a pending delivery to each webhook (service.store.deliveries), so
-the outbox is the history itself: a restart resumes what was not delivered. A sender
-scans its webhook's outbox when an alert is raised, an attempt ends or a retry is due, and
-POSTs each robot's oldest pending delivery, several robots at once: a robot's next alert
-is never sent before its previous one is delivered or given up, and robots do not wait for
-each other. An attempt is bounded in time (a receiver that takes the connection and never
-answers fails it), a failed one is retried with a doubling, jittered back-off, and a
-delivery still pending once its alert is older than the history's retention is given up.
-All of it is awaited on the event loop (sockets, and the store's writer thread), never
-blocking it.
+the outbox is the history itself: a restart resumes what was not delivered. A sender keeps
+each robot's next pending delivery (read once for all robots at start, then one index
+lookup per robot whose next one may have changed: an alert raised for it, an attempt
+ended) and POSTs it, several robots at once: a robot's next alert is never sent before
+its previous one is delivered or given up, and robots do not wait for each other. An
+attempt is bounded in time (a receiver that takes the connection and never answers fails
+it), a failed one is retried with a doubling, jittered back-off, and a delivery still
+pending once its alert is older than the history's retention is given up. All of it is
+awaited on the event loop (sockets, and the store's writer thread), never blocking it.
+Two reads of the outbox grow with its backlog: every robot's next delivery, at start (and
+every FULL_READ_EVERY_S, or when news of alerts was lost), and the count of what is
+pending, with the retention's give-ups, every TIDY_EVERY_S.
 """
 
 from __future__ import annotations
@@ -17,7 +20,9 @@ from __future__ import annotations
 import asyncio
 import contextlib
 import logging
+import math
 import random
+from collections.abc import Iterable
 from dataclasses import dataclass
 from datetime import datetime
 from functools import partial
@@ -31,9 +36,9 @@ from service.hub import Hub, Subscription
 from service.metrics import DELIVERY_RESULTS, Metrics
 from service.schemas.history import AlertPublic
 from service.store import deliveries
-from service.store.deliveries import Attempt, Scan
+from service.store.deliveries import Attempt
 from service.store.history import retention_cutoff
-from service.store.records import DueDelivery, StoredAlert
+from service.store.records import DeliveryRecord, DueDelivery, StoredAlert
 from service.store.writer import Store
 from service.util import unix_of
 from service.version import package_version
@@ -44,12 +49,13 @@ from service.webhooks.state import DeliveryState
 log = logging.getLogger(__name__)
 
 MAX_IN_FLIGHT = 8  # attempts under way per webhook: robots served side by side
-SCAN_EVERY_S = 0.05  # [s] wall: the least time between two scans (a burst is one scan)
-IDLE_SCAN_S = 60.0  # [s] wall: a scan at least this often, for the retention's give-ups
+TURN_EVERY_S = 0.05  # [s] wall: the least time between two turns (a burst is one turn)
+TIDY_EVERY_S = 5.0  # [s] wall: the retention's give-ups and the count of what is pending
+FULL_READ_EVERY_S = 600.0  # [s] wall: every robot's next delivery read again, to be sure
 MAX_ANSWER_BYTES = 64 * 1024  # of an answer's body read (to keep its connection), no more
 ANSWER_SHOWN_CHARS = 200  # of a refusal's body kept in the delivery's last error
 STOP_GRACE_S = 2.0  # [s] wall: attempts under way at a stop may end within this
-RESCAN_AFTER_ERROR_S = 5.0  # [s] wall: after a scan that failed
+RETRY_AFTER_ERROR_S = 5.0  # [s] wall: after a turn whose read of the outbox failed
 BUSY_STATUSES = frozenset({408, 429})  # with 5xx: the receiver is there but cannot take it
 
 
@@ -69,12 +75,22 @@ def alert_json(stored: StoredAlert) -> dict[str, Any]:
 
 @dataclass(frozen=True, slots=True)
 class _Retry:
-    at: float  # [s] loop time of the next attempt
+    delivery_id: str  # the robot's next delivery, which failed
+    at: float  # [s] loop time of its next attempt
     unreachable: bool  # the receiver did not answer, or answered 408, 429 or 5xx
 
 
 class WebhookSender:
-    """Delivers one webhook's outbox, each robot's alerts in order."""
+    """Delivers one webhook's outbox, each robot's alerts in order.
+
+    One task takes turns: it reads what may have changed, then starts the attempts that
+    are due. Its state is each robot's next delivery as last read, known pending and not
+    under way (`_next`), the robots whose next delivery is to be read (`_unread`), the
+    attempts under way (one per robot at most, a robot never in `_next` and under way at
+    once) and the robots' retry times. Only a turn starts attempts, after its reads: a
+    read can overlap the end of an attempt, never its start, so what a read shows of a
+    robot under way when it began is dropped (it may predate the attempt's answer), and
+    the attempt's end has that robot read again."""
 
     def __init__(
         self,
@@ -109,21 +125,30 @@ class WebhookSender:
             headers={"User-Agent": f"ontime/{package_version()}"},
         )
         self._wake = asyncio.Event()
+        self._next: dict[str, DueDelivery] = {}  # robot id -> its next pending delivery
+        self._unread: set[str] = set()  # robots whose next delivery is to be read
+        self._read_all = True  # every robot's next delivery is to be read (at start)
         self._attempts: dict[str, asyncio.Task[None]] = {}  # robot id -> its attempt
         self._sending: dict[str, DueDelivery] = {}  # robot id -> what that attempt sends
-        self._retries: dict[str, _Retry] = {}  # delivery id -> when it is tried again
-        # Deliveries whose attempt ended them (delivered, given up) while a scan may have
-        # read them still pending: never started again on such a scan's word.
-        self._ended: set[str] = set()
+        self._retries: dict[str, _Retry] = {}  # robot id -> when its next one goes again
         self._task: asyncio.Task[None] | None = None
+        self._last_full = 0.0  # [s] loop time of the last read of every robot
+        self._last_tidy = -math.inf  # [s] loop time of the last tidy
         self._failing = 0  # failed attempts in a row, for the logs
-        self.pending = 0  # as the last scan counted
 
     def start(self) -> None:
         self._task = asyncio.create_task(self._run(), name=f"ontime-webhook-{self.hook.index}")
 
-    def wake(self) -> None:
-        """Scan the outbox soon: an alert was raised, or an attempt ended."""
+    def raised(self, robot_ids: Iterable[str]) -> None:
+        """Alerts were raised for these robots (they are in the store by now): each one's
+        next delivery is read at the next turn, but for a robot under way (the end of its
+        attempt has it read)."""
+        self._unread.update(r for r in robot_ids if r not in self._attempts)
+        self._wake.set()
+
+    def read_all(self) -> None:
+        """Read every robot's next delivery at the next turn (news of alerts was lost)."""
+        self._read_all = True
         self._wake.set()
 
     async def stop(self) -> None:
@@ -148,70 +173,112 @@ class WebhookSender:
             began = loop.time()
             self._wake.clear()
             try:
-                found = await self._scan()
+                await self._read(began)
             except RuntimeError:  # the store is closed: the service is stopping
                 return
             except Exception:
                 log.exception("Alert webhook %d: the outbox could not be read.", self.hook.index)
-                found = None
-            if found is None:
-                wait_s = RESCAN_AFTER_ERROR_S
+                wait_s = RETRY_AFTER_ERROR_S
             else:
-                next_at = self._start_due(found, loop.time())
-                wait_s = IDLE_SCAN_S if next_at is None else max(0.0, next_at - loop.time())
+                wait_s = self._start_due(loop.time())
             with contextlib.suppress(TimeoutError):
                 async with asyncio.timeout(wait_s):
                     await self._wake.wait()
-            await asyncio.sleep(max(0.0, began + SCAN_EVERY_S - loop.time()))
+            await asyncio.sleep(max(0.0, began + TURN_EVERY_S - loop.time()))
 
-    async def _scan(self) -> Scan:
+    async def _read(self, now: float) -> None:
+        """Bring `_next` up to date: tidy every TIDY_EVERY_S, then read every robot (at
+        start, after lost news, every FULL_READ_EVERY_S) or the robots to be read."""
+        if now - self._last_tidy >= TIDY_EVERY_S:
+            self._last_tidy = now
+            await self._tidy()
+        everyone = self._read_all or now - self._last_full >= FULL_READ_EVERY_S
+        if not everyone and not self._unread:
+            return
+        # Taken before the read is queued: a robot marked while it runs (an alert raised,
+        # an attempt ended) stays marked for the next turn.
+        asked, self._unread = self._unread, set()
+        self._read_all = False
+        busy = set(self._attempts)
+        try:
+            if everyone:
+                self._last_full = now
+                every = await self._store.call(partial(deliveries.heads, webhook=self.hook.key))
+                found = {head.delivery.robot_id: head for head in every}
+                asked |= self._next.keys()  # one no longer found has nothing pending
+            else:
+                asked -= busy
+                found = await self._store.call(
+                    partial(deliveries.next_of, webhook=self.hook.key, robots=sorted(asked))
+                )
+        except BaseException:
+            self._unread |= asked
+            self._read_all = self._read_all or everyone
+            raise
+        for robot_id in (asked | found.keys()) - busy:
+            head = found.get(robot_id)
+            if head is None:
+                self._forget(robot_id)
+                continue
+            self._next[robot_id] = head
+            retry = self._retries.get(robot_id)
+            if retry is not None and retry.delivery_id != head.delivery.id:
+                del self._retries[robot_id]  # that one ended: its back-off is no more
+
+    def _forget(self, robot_id: str) -> None:
+        self._next.pop(robot_id, None)
+        self._retries.pop(robot_id, None)
+
+    async def _tidy(self) -> None:
+        """Give up what is past the retention (but the attempts under way: their answer
+        decides), have the robots of those given up read again, and count what is
+        pending (the gauge is as of the last tidy)."""
         now = self._clock.unix_now()
         busy = [head.delivery.id for head in self._sending.values()]
-        found = await self._store.call(
+        done = await self._store.call(
             partial(
-                deliveries.scan,
+                deliveries.tidy,
                 webhook=self.hook.key,
                 before_iso=iso_from_unix(retention_cutoff(now, self._history_days)),
                 busy=busy,
             )
         )
-        if found.given_up:
-            self._counts["given_up"].inc(found.given_up)
-            log.warning(
-                "Alert webhook %d (%s): %d deliveries given up, not delivered within the "
-                "history's retention (%g days).",
-                self.hook.index,
-                self.hook.host,
-                found.given_up,
-                self._history_days,
-            )
-        self.pending = found.pending
-        self._pending.set(found.pending)
-        # What this scan no longer shows is settled in the history before it was read, and
-        # every later scan reads later still.
-        heads = {h.delivery.id for h in found.heads}
-        self._retries = {k: v for k, v in self._retries.items() if k in heads}
-        self._ended &= heads
-        return found
+        self._pending.set(done.pending)
+        if not done.given_up:
+            return
+        self._counts["given_up"].inc(done.given_up)
+        log.warning(
+            "Alert webhook %d (%s): %d deliveries given up, not delivered within the "
+            "history's retention (%g days).",
+            self.hook.index,
+            self.hook.host,
+            done.given_up,
+            self._history_days,
+        )
+        for robot_id in done.robots:
+            if robot_id not in self._attempts:  # else the attempt's end has it read
+                self._forget(robot_id)
+                self._unread.add(robot_id)
 
-    def _start_due(self, found: Scan, now: float) -> float | None:
-        """Start the attempts that are due; the loop time of the next retry, if any."""
-        next_at: float | None = None
-        for head in found.heads:
-            d = head.delivery
-            if d.robot_id in self._attempts or d.id in self._ended:
-                continue  # its attempt is under way (the robot's next waits), or it ended
-            retry = self._retries.get(d.id)
+    def _start_due(self, now: float) -> float:
+        """Start the attempts that are due, the oldest alert first; the wait until the next
+        retry (or until the next tidy, when none comes sooner)."""
+        wait_s = max(0.0, self._last_tidy + TIDY_EVERY_S - now)
+        for robot_id, head in sorted(self._next.items(), key=lambda item: item[1].alert.id):
+            retry = self._retries.get(robot_id)
             if retry is not None and retry.at > now:
-                next_at = retry.at if next_at is None else min(next_at, retry.at)
+                wait_s = min(wait_s, retry.at - now)
                 continue
             if len(self._attempts) >= MAX_IN_FLIGHT:
-                break  # the end of an attempt wakes the scan again
-            self._sending[d.robot_id] = head
-            self._attempts[d.robot_id] = asyncio.create_task(
+                break  # the end of an attempt wakes the sender
+            # Out of `_next` while under way: only a read after the attempt's end puts the
+            # robot back, so a delivery is never started twice on one reading.
+            del self._next[robot_id]
+            self._sending[robot_id] = head
+            self._attempts[robot_id] = asyncio.create_task(
                 self._attempt(head), name=f"ontime-webhook-{self.hook.index}-attempt"
             )
-        return next_at
+        return wait_s
 
     async def _attempt(self, head: DueDelivery) -> None:
         d = head.delivery
@@ -230,19 +297,22 @@ class WebhookSender:
                     attempt=Attempt(d.id, iso_from_unix(done), error, expired),
                 )
             )
-            self._after(d.id, number, error, unreachable, state, done - raised)
+            self._after(d, number, error, unreachable, state, done - raised)
         except Exception:
             log.exception("Alert webhook %d: an attempt failed unexpectedly.", self.hook.index)
             wait_s = backoff_s(number, self.policy, self._rng.random())  # not at once, again
-            self._retries[d.id] = _Retry(asyncio.get_running_loop().time() + wait_s, False)
+            at = asyncio.get_running_loop().time() + wait_s
+            self._retries[d.robot_id] = _Retry(d.id, at, False)
         finally:
+            # Its row has changed (or may have): the robot's next delivery is read again.
             self._attempts.pop(d.robot_id, None)
             self._sending.pop(d.robot_id, None)
-            self.wake()
+            self._unread.add(d.robot_id)
+            self._wake.set()
 
     def _after(
         self,
-        delivery_id: str,
+        d: DeliveryRecord,
         number: int,
         error: str | None,
         unreachable: bool,
@@ -254,8 +324,7 @@ class WebhookSender:
         if error is None:
             self._counts["delivered"].inc()
             self._latency.observe(max(0.0, latency_s))
-            self._retries.pop(delivery_id, None)
-            self._ended.add(delivery_id)
+            self._retries.pop(d.robot_id, None)
             if self._failing:
                 log.info(
                     "Alert webhook %d (%s) delivers again, after %d failed attempts.",
@@ -267,9 +336,9 @@ class WebhookSender:
             # The receiver is back: the deliveries waiting out a back-off because it did
             # not answer go now, not at their retry time.
             now = loop.time()
-            for key, retry in self._retries.items():
+            for robot_id, retry in self._retries.items():
                 if retry.unreachable:
-                    self._retries[key] = _Retry(now, True)
+                    self._retries[robot_id] = _Retry(retry.delivery_id, now, True)
             return
         self._counts["failed"].inc()
         if self._failing == 0:
@@ -282,10 +351,9 @@ class WebhookSender:
         self._failing += 1
         if state is DeliveryState.PENDING:
             wait_s = backoff_s(number, self.policy, self._rng.random())
-            self._retries[delivery_id] = _Retry(loop.time() + wait_s, unreachable)
+            self._retries[d.robot_id] = _Retry(d.id, loop.time() + wait_s, unreachable)
             return
-        self._retries.pop(delivery_id, None)
-        self._ended.add(delivery_id)
+        self._retries.pop(d.robot_id, None)
         if state is DeliveryState.GIVEN_UP:
             self._counts["given_up"].inc()
 
@@ -327,8 +395,14 @@ async def _read_some(answer: httpx.Response) -> str:
     return text[:ANSWER_SHOWN_CHARS]
 
 
+class _RobotOf(msgspec.Struct):
+    """Of an alert the hub streams, what the senders need: whose it is."""
+
+    robot_id: str
+
+
 class AlertWebhooks:
-    """Every configured webhook's sender, woken by each alert the hub streams."""
+    """Every configured webhook's sender, told of each alert the hub streams."""
 
     def __init__(
         self,
@@ -360,7 +434,7 @@ class AlertWebhooks:
                 dropped,
             )
         if self.senders:
-            # Subscribed before the first scans: an alert raised after this wakes one.
+            # Subscribed before the senders' first reads: an alert raised after this is news.
             self._sub = self._hub.subscribe("alerts")
             self._feed = asyncio.create_task(
                 self._wake_on_alerts(self._sub), name="ontime-webhooks"
@@ -378,11 +452,26 @@ class AlertWebhooks:
             sender.start()
 
     async def _wake_on_alerts(self, sub: Subscription) -> None:
+        """Tell the senders whose alerts were raised (they are in the store by then: the
+        fleet submits an alert's write before it streams it). The alerts themselves are
+        read from the store; should the hub drop some, or one not be read, the senders
+        read every robot again."""
+        decode = msgspec.json.Decoder(_RobotOf).decode
+        dropped = 0
         while not sub.closed:
             await sub.wait()
-            sub.drain()  # the alerts are read from the store: this is only the signal
+            robots: set[str] = set()
+            lost = False
+            for text in sub.drain():
+                try:
+                    robots.add(decode(text).robot_id)
+                except msgspec.DecodeError:
+                    lost = True
+            lost, dropped = lost or sub.dropped > dropped, sub.dropped
             for sender in self.senders:
-                sender.wake()
+                if lost:
+                    sender.read_all()
+                sender.raised(robots)
 
     async def stop(self) -> None:
         if self._sub is not None:

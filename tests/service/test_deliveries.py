@@ -49,8 +49,11 @@ def conn(tmp_path: Path) -> Iterator[sqlite3.Connection]:
     c.close()
 
 
-def scan(conn: sqlite3.Connection, hook: Hook, busy: tuple[str, ...] = ()) -> deliveries.Scan:
-    return deliveries.scan(conn, hook.key, iso_from_unix(T0 - 86400), busy)
+CUTOFF = iso_from_unix(T0 - 86400)  # the retention's cutoff: one day before T0
+
+
+def heads(conn: sqlite3.Connection, hook: Hook) -> list[tuple[str, int]]:
+    return [(h.delivery.robot_id, h.alert.id) for h in deliveries.heads(conn, hook.key)]
 
 
 def test_an_alert_is_kept_with_a_pending_delivery_to_each_webhook(
@@ -74,28 +77,27 @@ def test_each_robot_is_served_in_order_and_robots_apart(conn: sqlite3.Connection
         for i in range(3)
         for robot in ("r1", "r2")
     }
-    found = scan(conn, A)
-    assert [(h.delivery.robot_id, h.alert.id) for h in found.heads] == [
-        ("r1", ids["r1", 0]),
-        ("r2", ids["r2", 0]),
-    ]
-    assert found.pending == 6 and found.given_up == 0
-    assert found.heads[0].alert.alert == alert("r1", T0)
+    assert heads(conn, A) == [("r1", ids["r1", 0]), ("r2", ids["r2", 0])]
+    assert deliveries.tidy(conn, A.key, CUTOFF, ()) == deliveries.Tidy(0, frozenset(), 6)
+    found = deliveries.next_of(conn, A.key, ["r1", "r2", "r9"])
+    assert sorted(found) == ["r1", "r2"]  # r9 has nothing pending
+    assert found["r1"].alert.alert == alert("r1", T0)
+    assert deliveries.heads(conn, B.key) == []
 
-    r1 = found.heads[0].delivery
+    r1 = found["r1"].delivery
     failed = Attempt(r1.id, iso_from_unix(T0 + 5), "No answer within 10 s.")
     assert deliveries.record_attempt(conn, failed) is DeliveryState.PENDING
     # a failed attempt holds the robot's later alerts back, and not the other robot's
-    again = scan(conn, A)
-    assert [h.alert.id for h in again.heads] == [ids["r1", 0], ids["r2", 0]]
-    assert again.heads[0].delivery.attempts == 1
-    assert again.heads[0].delivery.last_error == "No answer within 10 s."
+    again = deliveries.next_of(conn, A.key, ["r1"])["r1"].delivery
+    assert again.id == r1.id and again.attempts == 1
+    assert again.last_error == "No answer within 10 s."
+    assert heads(conn, A) == [("r1", ids["r1", 0]), ("r2", ids["r2", 0])]
 
     done = Attempt(r1.id, iso_from_unix(T0 + 9), None)
     assert deliveries.record_attempt(conn, done) is DeliveryState.DELIVERED
-    later = scan(conn, A)
-    assert [h.alert.id for h in later.heads] == [ids["r2", 0], ids["r1", 1]]
-    assert later.pending == 5
+    assert deliveries.next_of(conn, A.key, ["r1"])["r1"].alert.id == ids["r1", 1]
+    assert heads(conn, A) == [("r2", ids["r2", 0]), ("r1", ids["r1", 1])]
+    assert deliveries.tidy(conn, A.key, CUTOFF, ()).pending == 5
     (kept,) = history.alerts(conn, history.AlertFilter(robot_id="r1"), limit=1)[0].deliveries
     assert kept.state is DeliveryState.DELIVERED and kept.attempts == 2
     assert kept.delivered_at == iso_from_unix(T0 + 9)
@@ -104,7 +106,7 @@ def test_each_robot_is_served_in_order_and_robots_apart(conn: sqlite3.Connection
 
 def test_an_ended_delivery_does_not_change(conn: sqlite3.Connection) -> None:
     history.insert_alert(conn, alert("r1", T0), [A])
-    (head,) = scan(conn, A).heads
+    (head,) = deliveries.heads(conn, A.key)
     d = head.delivery.id
     assert deliveries.record_attempt(conn, Attempt(d, "t1", None)) is DeliveryState.DELIVERED
     assert deliveries.record_attempt(conn, Attempt(d, "t2", "late")) is DeliveryState.DELIVERED
@@ -128,11 +130,10 @@ def test_deliveries_older_than_the_retention_are_given_up_but_one_under_way(
 ) -> None:
     old = [history.insert_alert(conn, alert(r, T0 - 2 * 86400), [A]) for r in ("r1", "r2")]
     young = history.insert_alert(conn, alert("r1", T0), [A])
-    found = scan(conn, A)
-    assert found.given_up == 2
-    assert [h.alert.id for h in found.heads] == [young]
-    assert found.pending == 1
-    assert scan(conn, A).given_up == 0  # once
+    given_up = deliveries.tidy(conn, A.key, CUTOFF, ())
+    assert given_up == deliveries.Tidy(2, frozenset({"r1", "r2"}), pending=1)
+    assert heads(conn, A) == [("r1", young)]
+    assert deliveries.tidy(conn, A.key, CUTOFF, ()).given_up == 0  # once
 
     stored = {s.id: s for s in history.alerts(conn, history.AlertFilter(), limit=10)}
     for alert_id in old:
@@ -142,13 +143,9 @@ def test_deliveries_older_than_the_retention_are_given_up_but_one_under_way(
         assert d.attempts == 0 and d.last_attempt_at is None  # a give-up is no attempt
 
     # an attempt under way is spared: its answer decides, and a failure then gives it up
-    late = history.insert_alert(conn, alert("r3", T0 - 2 * 86400), [A])
-    sending = next(
-        h.delivery.id
-        for h in deliveries.scan(conn, A.key, iso_from_unix(0), ()).heads
-        if h.alert.id == late
-    )
-    assert scan(conn, A, busy=(sending,)).given_up == 0
+    history.insert_alert(conn, alert("r3", T0 - 2 * 86400), [A])
+    sending = deliveries.next_of(conn, A.key, ["r3"])["r3"].delivery.id
+    assert deliveries.tidy(conn, A.key, CUTOFF, (sending,)).given_up == 0
     failed = Attempt(sending, iso_from_unix(T0), "HTTP 503 Service Unavailable.", expired=True)
     assert deliveries.record_attempt(conn, failed) is DeliveryState.GIVEN_UP
 
@@ -174,6 +171,19 @@ def test_the_retention_deletes_an_alert_with_its_deliveries(conn: sqlite3.Connec
     history.prune(conn, cutoff, iso_from_unix(cutoff), limit=100)
     rows = conn.execute("SELECT DISTINCT alert_id FROM deliveries").fetchall()
     assert [r[0] for r in rows] == [kept]
+
+
+def test_every_robot_of_a_large_backlog_has_its_next_delivery_read(
+    conn: sqlite3.Connection,
+) -> None:
+    robots = [f"r{i:04d}" for i in range(1200)]  # more alerts than one query names
+    first = {r: history.insert_alert(conn, alert(r, T0), [A]) for r in robots}
+    for r in robots:
+        history.insert_alert(conn, alert(r, T0 + 1), [A])
+    assert heads(conn, A) == [(r, first[r]) for r in robots]
+    found = deliveries.next_of(conn, A.key, robots)
+    assert {r: h.alert.id for r, h in found.items()} == first
+    assert deliveries.tidy(conn, A.key, CUTOFF, ()).pending == 2 * len(robots)
 
 
 def test_a_history_file_before_webhooks_migrates_and_shows_no_deliveries(
