@@ -1,14 +1,15 @@
 """A real webhook receiver for the tests: a stdlib HTTP server on 127.0.0.1, in a thread.
 
 It checks each delivery's signature as a receiver in the field would, keeps what it took
-(the deliveries it answered 2xx), and can hang (take the connection and the body, never
-answer) or be down (nobody listening on its port).
+(the deliveries it answered 2xx), and can be slow (answer each after `delay_s`), hang (take
+the connection and the body, never answer) or be down (nobody listening on its port).
 """
 
 from __future__ import annotations
 
 import json
 import threading
+import time
 from dataclasses import dataclass
 from http.server import BaseHTTPRequestHandler, ThreadingHTTPServer
 from typing import Any
@@ -46,6 +47,7 @@ class Receiver:
         self.url = f"http://127.0.0.1:{self.port}/ontime/alerts"
         self.taken: list[Taken] = []
         self.held = 0  # requests taken in while hanging, never answered
+        self.delay_s = 0.0  # [s] wall: how long it takes to answer each request
         self._lock = threading.Lock()
         self._hanging = threading.Event()
         self._released = threading.Event()
@@ -70,6 +72,7 @@ class Receiver:
                     receiver._released.wait(120)
                     self.close_connection = True  # and no answer at all
                     return
+                time.sleep(receiver.delay_s)
                 taken = Taken(
                     delivery_id=self.headers[DELIVERY_HEADER],
                     attempt=int(self.headers[ATTEMPT_HEADER]),
