@@ -51,7 +51,13 @@ from service.schemas import (
     ObstaclePublic,
     RobotPublic,
 )
-from service.schemas.history import AlertPage, AlertPublic, MissionTrace, TraceSample
+from service.schemas.history import (
+    AlertDeliveryPublic,
+    AlertPage,
+    AlertPublic,
+    MissionTrace,
+    TraceSample,
+)
 from service.settings import Settings
 from service.store import history
 from service.store import robots as robots_db
@@ -101,7 +107,7 @@ class Fleet:
         self.fab_map = fab_map
         self.backend = backend
         self.alerts = AlertEngine(enter_s=0.0, recover_s=settings.margin_recover_s)
-        publish = self._publish = Publisher(hub, store)
+        publish = self._publish = Publisher(hub, store, settings.alert_webhooks)
         live: dict[str, MissionState] = {}
         self._robots = Robots(clock, store, backend, fab_map, live)
         self.zones = ZoneHistory(fab_map)
@@ -406,8 +412,29 @@ class Fleet:
             after_id,
         )
         found = await self.store.call(lambda conn: history.alerts(conn, where, limit))
+        numbers = {w.key: w.index for w in self.settings.alert_webhooks}
         return AlertPage(
-            alerts=[AlertPublic(id=s.id, **msgspec.structs.asdict(s.alert)) for s in found],
+            alerts=[
+                AlertPublic(
+                    id=s.id,
+                    **msgspec.structs.asdict(s.alert),
+                    deliveries=[
+                        AlertDeliveryPublic(
+                            id=d.id,
+                            webhook=numbers.get(d.webhook),
+                            host=d.host,
+                            state=d.state.value,
+                            attempts=d.attempts,
+                            last_error=d.last_error,
+                            last_attempt_at=d.last_attempt_at,
+                            delivered_at=d.delivered_at,
+                            given_up_reason=d.given_up_reason,
+                        )
+                        for d in s.deliveries
+                    ],
+                )
+                for s in found
+            ],
             next_after_id=found[-1].id if len(found) == limit else None,
         )
 
@@ -415,7 +442,7 @@ class Fleet:
         """Delete what is older than `history_days`, a batch per writer job (other writes
         run between two batches: the writer is never held for long); the rows deleted."""
         now = self.clock.unix_now() if now_unix is None else now_unix
-        before = now - self.settings.history_days * 86400.0
+        before = history.retention_cutoff(now, self.settings.history_days)
         before_iso = iso_from_unix(before)
         deleted = 0
         while True:

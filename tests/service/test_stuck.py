@@ -236,7 +236,11 @@ def test_a_robot_yielding_head_on_for_more_than_a_minute_is_stuck_waiting_for_th
     # held on its way to the aisle's mouth, short of it
     assert abs(alert["x"] - P[0]) < 0.5 and P[1] < alert["y"] < P[1] + 4.0
     stored = svc.http.get("/alerts", params={"type": "robot_stuck"}).json()["alerts"]
-    assert [{k: v for k, v in s.items() if k != "id"} for s in stored] == [alert]
+    # as it went out, with its id and its webhook deliveries (none configured here) beside
+    assert [{k: v for k, v in s.items() if k not in ("id", "deliveries")} for s in stored] == [
+        alert
+    ]
+    assert stored[0]["deliveries"] == []
     assert [(e["robot_id"], e["data"]["waiting_for"]) for e in events] == [("a", "b")]
     kept = [e for e in svc.http.get(f"/missions/{a}").json()["events"]]
     assert [e["data"]["waiting_for"] for e in kept if e["kind"] == "robot_stuck"] == ["b"]
@@ -358,16 +362,19 @@ def test_the_alert_outlives_a_restart_and_the_interrupted_mission_raises_no_othe
         again.close()
 
 
+BEFORE_STUCK = 2  # the schema version before robot_stuck's columns
+
+
 def test_a_history_file_of_the_schema_before_keeps_its_alerts_and_takes_robot_stuck(
     tmp_path: Path,
 ) -> None:
-    """A database file written before robot_stuck (one schema version back) migrates in
+    """A database file written before robot_stuck (schema version 2) migrates in
     place: its alerts read back with the new fields null, and a robot_stuck is kept whole."""
     path = tmp_path / "old.db"
     raw = sqlite3.connect(path)
-    for script in db.MIGRATIONS[:-1]:
+    for script in db.MIGRATIONS[:BEFORE_STUCK]:
         raw.executescript(script)
-    raw.execute(f"PRAGMA user_version = {db.SCHEMA_VERSION - 1}")
+    raw.execute(f"PRAGMA user_version = {BEFORE_STUCK}")
     raw.execute(
         "INSERT INTO alerts (type, robot_id, mission_id, t_s, time, margin_s, "
         "predicted_lateness_s, message) VALUES ('margin_negative', 'amr-1', 'm-1', 3.0, "
