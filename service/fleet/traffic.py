@@ -104,7 +104,8 @@ class FleetTraffic:
             if wait:
                 adopted = self.settle() or adopted
             elif self.on_decided is not None:
-                self._pending.add_done_callback(lambda _done, tell=self.on_decided: tell())
+                tell = self.on_decided
+                self._pending.add_done_callback(lambda _done: tell())
         self._relay()
         return adopted
 
