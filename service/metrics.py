@@ -44,6 +44,8 @@ LATENESS_BUCKETS = (0.0, 1.0, 5.0, 10.0, 30.0, 60.0, 120.0, 300.0, 600.0, 1800.0
 # [s] wall: a forecast of 1000 draws takes about 15 ms, a traffic decision of 100 robots 40 ms
 COMPUTE_BUCKETS = (0.0005, 0.001, 0.0025, 0.005, 0.01, 0.025, 0.05, 0.1, 0.25, 0.5, 1.0, 2.5)
 HTTP_BUCKETS = (0.001, 0.0025, 0.005, 0.01, 0.025, 0.05, 0.1, 0.25, 0.5, 1.0, 2.5, 5.0, 10.0)
+# [s] wall, a worker's record to the streams: the worker sends its records every 25 ms
+STREAM_BUCKETS = (0.001, 0.0025, 0.005, 0.01, 0.025, 0.05, 0.1, 0.25, 0.5, 1.0, 2.5, 5.0, 10.0)
 # [s] wall, an alert raised to its webhook's 2xx: milliseconds when the receiver is up,
 # up to the retention when it is down for long
 DELIVERY_BUCKETS = (0.01, 0.025, 0.05, 0.1, 0.25, 0.5, 1.0, 2.5, 5.0, 10.0, 30.0, 60.0, 300.0,
@@ -83,6 +85,24 @@ class Metrics:
             "Wall time of one traffic decision for the whole fleet (the right of way, in "
             "a thread of its own: the relay of the states runs on, with the last orders).",
             buckets=COMPUTE_BUCKETS,
+            registry=r,
+        )
+        self.telemetry_latency = Histogram(
+            "ontime_telemetry_latency_seconds",
+            "Wall time from a worker's making a robot's telemetry record to the API process's "
+            "handing its pose to the telemetry stream (every pose published, whether or not "
+            "a client is connected; a client's next frame takes it, within 50 ms).",
+            buckets=STREAM_BUCKETS,
+            registry=r,
+        )
+        self.alert_latency = Histogram(
+            "ontime_alert_latency_seconds",
+            "Wall time from a worker's making the record an alert is raised on (the "
+            "telemetry sample whose margin crosses or that passes the deadline, the "
+            "mission's completion) to the alert's handing to the alerts stream. Alerts the "
+            "API process raises itself (robot_stuck, worker_failed, mission_predicted_late) "
+            "are handed on in the call that raises them and are not counted.",
+            buckets=STREAM_BUCKETS,
             registry=r,
         )
         self.websocket_clients = Gauge(

@@ -126,7 +126,14 @@ class Fleet:
         )
         self.obstacles = Obstacles(clock, backend, publish, RobotParams(), fab_map)
         self.ingest = Ingest(
-            clock, store, publish, self.alerts, self._robots, self.missions, self.obstacles
+            clock,
+            store,
+            publish,
+            self.alerts,
+            self._robots,
+            self.missions,
+            self.obstacles,
+            self.metrics,
         )
         self.traffic = FleetTraffic(clock, backend, publish, fab_map)
         self.stuck = StuckWatch(settings.stuck_after_s)

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import logging
 import math
+import time
 from collections.abc import Sequence
 
 from service.alerts import AlertEngine
@@ -16,7 +17,8 @@ from service.fleet.publish import Publisher
 from service.fleet.robots import Robots
 from service.fleet.state import MissionState, RobotState
 from service.fleet.zonehistory import OBSTACLE_EVENTS
-from service.messages import PoseMsg, ProfileMsg, Velocity
+from service.messages import AlertMsg, PoseMsg, ProfileMsg, Velocity
+from service.metrics import Metrics
 from service.store import history
 from service.store import missions as missions_db
 from service.store import robots as robots_db
@@ -59,6 +61,7 @@ class Ingest:
         robots: Robots,
         missions: MissionBook,
         obstacles: Obstacles,
+        metrics: Metrics,
     ) -> None:
         self.clock = clock
         self.store = store
@@ -67,6 +70,7 @@ class Ingest:
         self.robots = robots
         self.missions = missions
         self.obstacles = obstacles
+        self.metrics = metrics
 
     def mission_time(self, m: MissionState | None, t_s: float | None) -> str:
         """ISO 8601 wall time of a mission's sim time `t_s` (now when unknown)."""
@@ -98,10 +102,10 @@ class Ingest:
                 return  # a repeat of a step past the checkpoint a restart resumed from
             r.high_k = max(r.high_k, step)
         match rec:
-            case TelemetryRec(telemetry=tel, flags=flags):
-                self._on_telemetry(r, tel, flags)
-            case EventRec(mission_id=mid, t_s=t_s, kind=kind, data=data):
-                self._on_event(r, mid, t_s, kind, data)
+            case TelemetryRec(telemetry=tel, flags=flags, made_s=made_s):
+                self._on_telemetry(r, tel, flags, made_s)
+            case EventRec(mission_id=mid, t_s=t_s, kind=kind, data=data, made_s=made_s):
+                self._on_event(r, mid, t_s, kind, data, made_s)
             case SpawnRec(obstacle=obstacle):
                 self.obstacles.add(obstacle, r.id)
             case CheckpointRec(checkpoint=ckpt):
@@ -111,7 +115,18 @@ class Ingest:
             case StartFailedRec():
                 self.missions.on_start_failed(r, rec)
 
-    def _on_telemetry(self, r: RobotState, tel: TelemetrySample, flags: int) -> None:
+    def _alerts(self, alerts: list[AlertMsg], made_s: float) -> None:
+        """Publish the alerts raised on a worker's record made at Unix time `made_s`, and
+        time how long after it they reach the alerts stream."""
+        if not alerts:
+            return
+        self.publish.alerts(alerts)
+        if made_s > 0.0:
+            latency = max(0.0, time.time() - made_s)
+            for _ in alerts:
+                self.metrics.alert_latency.observe(latency)
+
+    def _on_telemetry(self, r: RobotState, tel: TelemetrySample, flags: int, made_s: float) -> None:
         r.tel = tel
         r.pose = Pose(tel.x, tel.y, tel.theta)
         m = self.robots.running(r)
@@ -132,8 +147,8 @@ class Ingest:
                 m.causes.sample(margin)
                 self.missions.mark(r)
             if t_s is not None:
-                self.publish.alerts(
-                    self.alerts.on_sample(r.id, m.id, t_s, when, margin, rec.deadline_s)
+                self._alerts(
+                    self.alerts.on_sample(r.id, m.id, t_s, when, margin, rec.deadline_s), made_s
                 )
         on_mission = m is not None
         if flags & PUBLISH:
@@ -155,6 +170,8 @@ class Ingest:
                     lateness_s=finite(tel.lateness_s) if on_mission else None,
                 )
             )
+            if made_s > 0.0:
+                self.metrics.telemetry_latency.observe(max(0.0, time.time() - made_s))
         if flags & HISTORY:
             self._keep(r, m, t_s, when, tel)
 
@@ -198,6 +215,7 @@ class Ingest:
         t_s: float,
         kind: str,
         raw: dict[str, object],
+        made_s: float,
     ) -> None:
         m = self.missions.live.get(mission_id) if mission_id is not None else None
         when = self.mission_time(m, t_s)
@@ -224,7 +242,7 @@ class Ingest:
         if kind == "leg_completed":
             self._leg_completed(m, data)
         elif kind == "mission_completed":
-            self._mission_completed(r, m, t_s, when, data)
+            self._mission_completed(r, m, t_s, when, data, made_s)
 
     def _delay_cause(
         self, r: RobotState, m: MissionState, kind: str, data: dict[str, object]
@@ -270,7 +288,13 @@ class Ingest:
         self.store.submit(lambda conn: missions_db.update_leg_result(conn, leg))
 
     def _mission_completed(
-        self, r: RobotState, m: MissionState, t_s: float, when: str, data: dict[str, object]
+        self,
+        r: RobotState,
+        m: MissionState,
+        t_s: float,
+        when: str,
+        data: dict[str, object],
+        made_s: float,
     ) -> None:
         final = _number(data.get("final_lateness_s"))
         lateness = max(0.0, final) if final is not None else 0.0
@@ -280,7 +304,7 @@ class Ingest:
                 m.legs[i].actual_end_s = _number(leg_data.get("actual_end_s"))
                 lat = _number(leg_data.get("lateness_s"))
                 m.legs[i].lateness_s = None if lat is None else max(0.0, lat)
-        self.publish.alerts(self.alerts.on_completed(r.id, m.id, t_s, when, lateness))
+        self._alerts(self.alerts.on_completed(r.id, m.id, t_s, when, lateness), made_s)
         self.missions.on_completed(r, m, t_s, lateness)
 
 

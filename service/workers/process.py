@@ -402,7 +402,9 @@ class Worker:
             self._rebuild_obstacles()
         flags = 0
         for ev in out.events:
-            self.out.append(EventRec(r.id, r.k, r.mission_id, ev.t_s, ev.kind, dict(ev.data)))
+            self.out.append(
+                EventRec(r.id, r.k, r.mission_id, ev.t_s, ev.kind, dict(ev.data), time.time())
+            )
             flags = PUBLISH | HISTORY
         active = r.sim.mission_active
         t = r.sim.mission_time()
@@ -439,7 +441,7 @@ class Worker:
             )
         if flags & HISTORY and tel.t_s is not None:
             r.last_hist_t = tel.t_s
-        self.out.append(TelemetryRec(r.id, r.k, sample_of(tel), flags))
+        self.out.append(TelemetryRec(r.id, r.k, sample_of(tel), flags, time.time()))
 
     def _checkpoint(self, r: _Robot) -> None:
         t = r.sim.mission_time()

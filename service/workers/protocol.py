@@ -158,6 +158,9 @@ class TelemetryRec(_Msg, frozen=True, array_like=True):
     k: int
     telemetry: TelemetrySample
     flags: int
+    # [s] Unix wall time the worker made the record (0: not known); for /metrics only, the
+    # simulation never reads it
+    made_s: float = 0.0
 
 
 class EventRec(_Msg, frozen=True, array_like=True):
@@ -169,6 +172,7 @@ class EventRec(_Msg, frozen=True, array_like=True):
     t_s: float  # [s] since mission start
     kind: str
     data: dict[str, object]
+    made_s: float = 0.0  # [s] Unix wall time the worker made the record (0: not known)
 
 
 class SpawnRec(_Msg, frozen=True, array_like=True):

@@ -3,19 +3,26 @@
 from __future__ import annotations
 
 import time
+from collections import Counter
 from collections.abc import Callable, Iterator
 from pathlib import Path
+from typing import Any
 
 import pytest
 from prometheus_client.parser import text_string_to_metric_families
 from prometheus_client.samples import Sample
 
-from tests.service.conftest import Server, receive
+from service.messages import PoseMsg
+from service.schemas import mission_to_dict
+from sim.scenarios import paper_mission
+from tests.service.conftest import Server, receive, wait_for
 from tests.service.inprocess import InProcessService
 
 ROBOT = {"id": "amr-1", "pose": {"x": 0, "y": 0, "theta": 0}}
 MISSION = {"robot_id": "amr-1", "waypoints": [{"x": 5, "y": 0, "theta": 0, "duration_s": 30}]}
 BOUND_S = 60  # [s] a bound that stops a broken test, not a measurement
+# the alerts the API process raises itself, in the call that publishes them: not timed
+RAISED_BY_THE_API = frozenset({"robot_stuck", "worker_failed", "mission_predicted_late"})
 
 
 @pytest.fixture
@@ -237,3 +244,68 @@ def test_the_least_gap_between_two_robots_is_scraped_now_and_since_start(
     alone = scrape(srv)
     assert value(alone, "ontime_robot_gap_meters") == 10.0  # nobody near: the cap
     assert value(alone, "ontime_robot_gap_least_meters") == pytest.approx(0.70, abs=0.01)
+
+
+def test_the_latency_histograms_count_every_pose_and_alert_the_streams_get(
+    srv: InProcessService,
+) -> None:
+    published: Counter[str] = Counter()  # poses, and alerts by type, handed to the streams
+    hub = srv.services.hub
+    publish = hub.publish
+
+    def counting(topic: Any, msg: Any) -> None:
+        if topic == "alerts":
+            published[msg.type] += 1
+        elif isinstance(msg, PoseMsg):
+            published["pose"] += 1
+        publish(topic, msg)
+
+    hub.publish = counting  # type: ignore[method-assign]
+    scenario = mission_to_dict(paper_mission(4))  # its margin goes negative, it ends late
+    scenario["robot_id"] = "amr-4"
+    assert (
+        srv.http.post("/robots", json={"id": "amr-4", "pose": {"x": 0, "y": 0}}).status_code == 201
+    )
+    made = srv.http.post("/missions", json=scenario)
+    assert made.status_code == 201, made.text
+    mission_id = made.json()["id"]
+    srv.advance(5.0)
+    early = scrape(srv)
+    early_poses = value(early, "ontime_telemetry_latency_seconds_count")
+    assert early_poses == published["pose"] > 0
+    srv.until(
+        lambda: srv.http.get(f"/missions/{mission_id}").json()["status"] == "completed",
+        600,
+        step_s=2.0,
+    )
+    done = scrape(srv)
+    poses = value(done, "ontime_telemetry_latency_seconds_count")
+    assert poses == published["pose"] > early_poses
+    assert value(done, "ontime_telemetry_latency_seconds_sum") >= 0
+    assert published["margin_negative"] == 1 and published["mission_completed"] == 1
+    timed = sum(n for kind, n in published.items() if kind not in RAISED_BY_THE_API | {"pose"})
+    assert value(done, "ontime_alert_latency_seconds_count") == timed
+    assert value(done, "ontime_alert_latency_seconds_sum") >= 0
+
+
+def test_latency_through_the_worker_processes(make_server: Callable[..., Server]) -> None:
+    srv = make_server(workers=1, speed=10.0)
+    assert srv.http.post("/robots", json=ROBOT).status_code == 201
+    with srv.ws("/ws/alerts") as alerts:
+        _until(lambda: _clients(srv, "alerts") == 1)  # subscribed: no alert falls before it
+        made = srv.http.post("/missions", json=MISSION)
+        assert made.status_code == 201, made.text
+        mission_id = made.json()["id"]
+        got = [wait_for(alerts, lambda m: m["mission_id"] == mission_id)]
+        while got[-1]["type"] != "mission_completed":
+            got.append(wait_for(alerts, lambda m: m["mission_id"] == mission_id))
+        samples = [s for f in text_string_to_metric_families(srv.http.get("/metrics").text)
+                   for s in f.samples]  # fmt: skip
+    timed = [a for a in got if a["type"] not in RAISED_BY_THE_API]
+    count = value(samples, "ontime_alert_latency_seconds_count")
+    assert count == len(timed) >= 1
+    # the worker sends its records every 25 ms: a mean over a second is a broken pipeline
+    assert 0 <= value(samples, "ontime_alert_latency_seconds_sum") / count < 1.0
+    poses = value(samples, "ontime_telemetry_latency_seconds_count")
+    assert poses >= 5  # a mission's driving at 10 poses a second, and the stop
+    assert 0 <= value(samples, "ontime_telemetry_latency_seconds_sum") / poses < 1.0
