@@ -5,8 +5,9 @@ VENV := .venv
 BIN := $(VENV)/bin
 STAMP := $(VENV)/.installed-stamp
 CHROMIUM := /usr/bin/chromium
+PROMETHEUS := /usr/bin/prometheus
 
-.PHONY: demo test fuzz lint bench browser clean
+.PHONY: demo test fuzz lint bench browser prometheus clean
 
 $(STAMP): pyproject.toml
 	@test -x $(BIN)/python || $(PYTHON) -m venv $(VENV)
@@ -28,10 +29,25 @@ browser:
 	  fi; \
 	fi
 
+# The Grafana dashboard's test queries Debian's Prometheus scraping the demo; like the
+# browser, a Prometheus that cannot be installed is an error under `make test`. (On a host
+# run by systemd, Debian's package also starts its own prometheus.service on :9090; the
+# test runs one of its own on a free loopback port.)
+prometheus:
+	@if [ ! -x $(PROMETHEUS) ]; then \
+	  if [ "$$(id -u)" = "0" ] && [ -f /etc/debian_version ]; then \
+	    echo "installing Debian's prometheus for the Grafana dashboard's test"; \
+	    apt-get update -qq && DEBIAN_FRONTEND=noninteractive apt-get install -y -qq --no-install-recommends prometheus; \
+	  else \
+	    echo "The Grafana dashboard's test needs Debian's prometheus at $(PROMETHEUS): run 'sudo apt-get install --no-install-recommends prometheus'." >&2; \
+	    exit 1; \
+	  fi; \
+	fi
+
 demo: $(STAMP)
 	$(BIN)/ontime serve --demo
 
-test: $(STAMP) browser
+test: $(STAMP) browser prometheus
 	$(BIN)/python -m pytest
 
 # The stateful fuzz of the API with a longer budget than `make test` gives it.
