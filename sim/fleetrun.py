@@ -9,6 +9,7 @@ from collections.abc import Sequence
 from dataclasses import dataclass, field
 from typing import Any
 
+from sim.causes import UNKNOWN
 from sim.fabmap import FabMap
 from sim.params import SimConfig
 from sim.planning import PlanError, check_on_map, plan_mission
@@ -216,7 +217,7 @@ def _ended(robot: RobotSim, out: RobotOutcome, status: str = "completed") -> Non
         for d, share in zip(delays, shares, strict=True)
     ]
     if lateness > 0 and not delays:
-        causes.append({"cause": "unknown", "delay_s": 0.0, "lateness_share_s": round(lateness, 3)})
+        causes.append({"cause": UNKNOWN, "delay_s": 0.0, "lateness_share_s": round(lateness, 3)})
     out.missions.append(
         {
             "id": robot.mission_id,

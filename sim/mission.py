@@ -7,6 +7,7 @@ from dataclasses import dataclass, field
 from typing import Any
 
 from sim import profiles
+from sim.causes import Cause, text_of
 from sim.planning import MissionPlan
 from sim.profiles import Limits, Profile
 from sim.types import Action, Disturbance, Event, MissionSpec
@@ -23,9 +24,13 @@ class Encounter:
     ref_profile: Profile  # the leg profile in force when it was seen (for its delay)
     action: Action | None = None
     delay_s: float | None = None
-    cause: str = "unknown"  # obstacle:<id> | robot:<id> | unknown
-    robot: str | None = None  # the robot it is, when it is one
+    cause: Cause | None = None  # what it is (a robot, an obstacle), if known
     standing_checked: bool = False  # looked at again once that robot stood for good
+
+    @property
+    def robot(self) -> str | None:
+        """The robot it is, when it is one."""
+        return None if self.cause is None else self.cause.robot_id
 
 
 @dataclass(slots=True)
@@ -168,7 +173,12 @@ class MissionRun:
     def delays(self) -> list[dict[str, Any]]:
         """Every delay met so far with its cause: obstacles and yields, in order."""
         return [
-            {"cause": o.cause, "action": o.action, "at_s": round(o.at_s, 3), "delay_s": o.delay_s}
+            {
+                "cause": text_of(o.cause),
+                "action": o.action,
+                "at_s": round(o.at_s, 3),
+                "delay_s": o.delay_s,
+            }
             for o in self.encounters
             if o.delay_s is not None
         ]

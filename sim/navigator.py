@@ -17,6 +17,7 @@ from dataclasses import dataclass
 from typing import Any, ClassVar, Literal
 
 from sim import lookout, profiles
+from sim.causes import Cause, text_of
 from sim.control import Line
 from sim.fabmap import FabMap
 from sim.mission import Encounter, MissionRun
@@ -25,7 +26,7 @@ from sim.placement import half_extents
 from sim.planning import LegPlan
 from sim.profiles import Profile
 from sim.sensors import Hits
-from sim.shared import robot_obstacle_id, robot_of
+from sim.shared import robot_of
 from sim.traffic import Yield
 from sim.types import Action, Event
 
@@ -214,8 +215,8 @@ class Navigator:
             half_across + self.config.nav.corridor_margin_m,
         )
         if src is not None:
-            enc.robot = robot_of(src.id)
-            enc.cause = src.id if enc.robot is not None else f"obstacle:{src.id}"
+            robot = robot_of(src.id)
+            enc.cause = Cause.of_robot(robot) if robot is not None else Cause.of_obstacle(src.id)
         self._current = enc
         run.encounters.append(enc)
         self.state = NavState.STOPPING
@@ -229,7 +230,7 @@ class Navigator:
                     "distance_m": round(hit - s, 3),
                     "speed_mps": round(v, 4),
                     "stop_in_m": round(stop.s_end - s, 4),
-                    "cause": enc.cause,
+                    "cause": text_of(enc.cause),
                     "x": round(lp.start.x + ux * s, 3),  # where the robot was: the
                     "y": round(lp.start.y + uy * s, 3),  # obstacle model's place of it
                 },
@@ -332,8 +333,7 @@ class Navigator:
     @staticmethod
     def _wait_for(enc: Encounter, robot: str) -> None:
         """The encounter is a wait for `robot` ("" for none: the grant is not confirmed)."""
-        enc.robot = robot or None
-        enc.cause = robot_obstacle_id(robot) if robot else "unknown"
+        enc.cause = Cause.of_robot(robot) if robot else None
 
     def _on_yielding(self, run: MissionRun, inp: NavInput, events: list[Event]) -> None:
         """Short of the stretch another robot goes through first: the stop follows the

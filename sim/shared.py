@@ -16,6 +16,7 @@ from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
+from sim.causes import Cause
 from sim.geometry import RectSet
 from sim.params import RobotParams
 from sim.planning import MissionPlan
@@ -25,17 +26,18 @@ from sim.types import Obstacle, Rect
 if TYPE_CHECKING:
     from sim.robot import RobotSim
 
-ROBOT_PREFIX = "robot:"
 STILL_MPS = 0.02  # [m/s] slower than this, a robot stands still
 
 
 def robot_obstacle_id(robot_id: str) -> str:
-    return f"{ROBOT_PREFIX}{robot_id}"
+    """The id of a robot's footprint in the others' scenes: its cause, `robot:<id>`."""
+    return str(Cause.of_robot(robot_id))
 
 
 def robot_of(obstacle_id: str) -> str | None:
     """The robot an obstacle id stands for, or None for anything else."""
-    return obstacle_id[len(ROBOT_PREFIX) :] if obstacle_id.startswith(ROBOT_PREFIX) else None
+    cause = Cause.parse(obstacle_id)
+    return None if cause is None else cause.robot_id
 
 
 @dataclass(frozen=True, slots=True)

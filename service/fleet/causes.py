@@ -19,8 +19,8 @@ from __future__ import annotations
 from dataclasses import dataclass, field
 
 from service.store.records import CauseShare
+from sim.causes import UNKNOWN, Cause
 
-UNKNOWN = "unknown"
 START = "start"
 
 
@@ -29,21 +29,20 @@ def queue_cause(mission_id: str) -> str:
 
 
 def obstacle_cause(obstacle_id: str) -> str:
-    return f"obstacle:{obstacle_id}"
+    return str(Cause.of_obstacle(obstacle_id))
 
 
 def robot_cause(robot_id: str) -> str:
-    return f"robot:{robot_id}"
+    return str(Cause.of_robot(robot_id))
 
 
 def describe(cause: str) -> str:
+    met = Cause.parse(cause)
+    if met is not None:
+        return f"{met.kind} {met.id}"  # obstacle <id>, robot <id>
     kind, _, what = cause.partition(":")
-    if kind == "obstacle":
-        return f"obstacle {what}"
     if kind == "queue":
         return f"its wait behind mission {what}"
-    if kind == "robot":
-        return f"robot {what}"
     if cause == START:
         return "its late start"
     return "an unknown cause"

@@ -8,7 +8,7 @@ from collections.abc import Sequence
 
 from service.alerts import AlertEngine
 from service.clock import Clock, iso_from_unix
-from service.fleet.causes import UNKNOWN, obstacle_cause, robot_cause
+from service.fleet.causes import obstacle_cause, robot_cause
 from service.fleet.missions import MissionBook
 from service.fleet.obstacles import Obstacles
 from service.fleet.onmap import nearest_fixture
@@ -35,6 +35,7 @@ from service.workers.protocol import (
     TelemetryRec,
     TelemetrySample,
 )
+from sim.causes import UNKNOWN
 from sim.types import Pose
 
 log = logging.getLogger(__name__)

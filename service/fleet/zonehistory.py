@@ -15,6 +15,7 @@ from dataclasses import dataclass
 
 from service.schemas.forecast import ObstacleModelPublic, PriorPublic, ZonePublic
 from service.store.records import CompletedRoute, EventRecord
+from sim.causes import Cause
 from sim.fabmap import FabMap
 from sim.obstacle_model import (
     ENOUGH_WEIGHT,
@@ -28,7 +29,6 @@ from sim.obstacle_model import (
 from sim.zones import ZoneGrid
 
 OBSTACLE_EVENTS = frozenset({"obstacle_detected", "obstacle_action", "obstacle_cleared"})
-ROBOT_CAUSE_PREFIX = "robot:"  # a robot met is traffic, not one of the fab's obstacles
 
 
 @dataclass(slots=True)
@@ -47,6 +47,11 @@ def _number(value: object) -> float | None:
     if isinstance(value, bool) or not isinstance(value, int | float):
         return None
     return float(value) if math.isfinite(value) else None
+
+
+def _is_robot(cause: object) -> bool:
+    met = Cause.parse(cause) if isinstance(cause, str) else None
+    return met is not None and met.kind == "robot"
 
 
 def sightings_of(events: Iterable[EventRecord]) -> list[Sighting]:
@@ -70,8 +75,7 @@ def sightings_of(events: Iterable[EventRecord]) -> list[Sighting]:
             if current is not None:
                 close(current, None, None)
             x, y = _number(e.data.get("x")), _number(e.data.get("y"))
-            cause = e.data.get("cause")
-            robot = isinstance(cause, str) and cause.startswith(ROBOT_CAUSE_PREFIX)
+            robot = _is_robot(e.data.get("cause"))  # traffic, not one of the fab's obstacles
             current = _Open(
                 e.t_s, x or 0.0, y or 0.0, counted=x is not None and y is not None and not robot
             )
