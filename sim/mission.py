@@ -8,9 +8,10 @@ from typing import Any
 
 from sim import profiles
 from sim.causes import Cause, text_of
+from sim.events import ProfileReason, SpeedProfile
 from sim.planning import MissionPlan
 from sim.profiles import Limits, Profile
-from sim.types import Action, Disturbance, Event, MissionSpec
+from sim.types import Action, Disturbance, MissionSpec
 
 
 @dataclass(slots=True)
@@ -142,9 +143,9 @@ class MissionRun:
             t_end = p.t_end
         return [round(t, 4) for t in ts], [round(max(v, 0.0), 4) for v in vs]
 
-    def profile_event(self, tau: float, reason: str) -> Event:
+    def profile_event(self, tau: float, reason: ProfileReason) -> SpeedProfile:
         ts, vs = self.predicted_profile(tau)
-        return Event(tau, "profile", {"reason": reason, "t_s": ts, "v_mps": vs})
+        return SpeedProfile(tau, reason, tuple(ts), tuple(vs))
 
     def record_leg(self, end_s: float) -> dict[str, Any]:
         """The current leg ended at `end_s`: its result, kept."""

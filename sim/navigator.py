@@ -17,8 +17,25 @@ from dataclasses import dataclass
 from typing import Any, ClassVar, Literal
 
 from sim import lookout, profiles
-from sim.causes import Cause, text_of
+from sim.causes import Cause
 from sim.control import Line
+from sim.events import (
+    BypassHeld,
+    BypassResumed,
+    BypassStage,
+    LegCompleted,
+    MissionCompleted,
+    NavEvent,
+    ObstacleAction,
+    ObstacleCleared,
+    ObstacleDetected,
+    RefugeLeft,
+    RefugeTaken,
+    Replanned,
+    ReplanReason,
+    YieldEnded,
+    YieldStarted,
+)
 from sim.fabmap import FabMap
 from sim.mission import Encounter, MissionRun
 from sim.params import SimConfig
@@ -28,7 +45,7 @@ from sim.profiles import Profile
 from sim.sensors import Hits
 from sim.shared import robot_of
 from sim.traffic import Yield
-from sim.types import Action, Event
+from sim.types import Action
 
 MARGIN_DECIMALS = 6  # [s] the margin is reported to the microsecond
 RESTOP_M = 0.05  # [m] a near face seen this much closer than before re-plans the approach
@@ -50,8 +67,7 @@ class NavState(enum.StrEnum):
     DONE = "done"  # at the last waypoint, or cancelled
 
 
-BypassStage = Literal["aside", "forward", "back"]
-_Handler = Callable[["Navigator", MissionRun, "NavInput", list[Event]], None]
+_Handler = Callable[["Navigator", MissionRun, "NavInput", list[NavEvent]], None]
 
 
 @dataclass(slots=True)
@@ -152,18 +168,18 @@ class Navigator:
             return cur.robot
         return None
 
-    def step(self, inp: NavInput) -> list[Event]:
+    def step(self, inp: NavInput) -> list[NavEvent]:
         """One period of the running mission: what the navigator did, as events."""
         run = self.run
         assert run is not None and run.running
-        events: list[Event] = []
+        events: list[NavEvent] = []
         self._world_minus_tau = inp.world_t_s - inp.tau
         self._HANDLERS[self.state](self, run, inp, events)
         return events
 
     # ------------------------------------------------------------------ the states
 
-    def _on_moving(self, run: MissionRun, inp: NavInput, events: list[Event]) -> None:
+    def _on_moving(self, run: MissionRun, inp: NavInput, events: list[NavEvent]) -> None:
         """Following or recovering: watch for an obstacle ahead, rejoin the plan once the
         recovery meets it, end the leg at the waypoint."""
         tau, est, hits = inp.tau, inp.est, inp.hits
@@ -202,7 +218,7 @@ class Navigator:
         v: float,
         hit: float,
         tau: float,
-        events: list[Event],
+        events: list[NavEvent],
     ) -> None:
         """An obstacle ahead at `hit` along the leg: what it is (the world knows), and the
         approach to the stop point short of it."""
@@ -221,21 +237,8 @@ class Navigator:
         run.encounters.append(enc)
         self.state = NavState.STOPPING
         stop = self._approach(run, lp, s, v, hit, tau)
-        events.append(
-            Event(
-                tau,
-                "obstacle_detected",
-                {
-                    "leg": lp.index,
-                    "distance_m": round(hit - s, 3),
-                    "speed_mps": round(v, 4),
-                    "stop_in_m": round(stop.s_end - s, 4),
-                    "cause": text_of(enc.cause),
-                    "x": round(lp.start.x + ux * s, 3),  # where the robot was: the
-                    "y": round(lp.start.y + uy * s, 3),  # obstacle model's place of it
-                },
-            )
-        )
+        x, y = lp.start.x + ux * s, lp.start.y + uy * s  # the obstacle model's place of it
+        events.append(ObstacleDetected(tau, lp.index, hit - s, v, stop.s_end - s, enc.cause, x, y))
         self._update_margin(run, tau)
 
     # ------------------------------------------------------------------ yields
@@ -281,7 +284,7 @@ class Navigator:
         s: float,
         v: float,
         tau: float,
-        events: list[Event],
+        events: list[NavEvent],
         here: bool = False,
     ) -> None:
         """Stop at the hold point the traffic rules gave, short of the shared stretch (at
@@ -307,7 +310,7 @@ class Navigator:
         enc: Encounter,
         hold_in_m: float,
         tau: float,
-        events: list[Event],
+        events: list[NavEvent],
     ) -> None:
         """`enc` is the wait the order in force begins: booked to its robot, told."""
         y = self.order
@@ -316,17 +319,8 @@ class Navigator:
         self._current = enc
         run.encounters.append(enc)
         events.append(
-            Event(
-                tau,
-                "yield_started",
-                {
-                    "leg": lp.index,
-                    "for_robot": y.for_robot,
-                    "kind": y.kind,
-                    "reason": y.reason,
-                    "hold_in_m": round(hold_in_m, 3),
-                    "release_t_s": round(self._release_tau(), 3),
-                },
+            YieldStarted(
+                tau, lp.index, y.for_robot, y.kind, y.reason, hold_in_m, self._release_tau()
             )
         )
 
@@ -335,7 +329,7 @@ class Navigator:
         """The encounter is a wait for `robot` ("" for none: the grant is not confirmed)."""
         enc.cause = Cause.of_robot(robot) if robot else None
 
-    def _on_yielding(self, run: MissionRun, inp: NavInput, events: list[Event]) -> None:
+    def _on_yielding(self, run: MissionRun, inp: NavInput, events: list[NavEvent]) -> None:
         """Short of the stretch another robot goes through first: the stop follows the
         hold point as it moves, and the robot goes on once the rules release it (or the
         hold moved far enough ahead); an obstacle closer than the hold point is met as any
@@ -378,7 +372,7 @@ class Navigator:
         self._update_margin(run, tau)
 
     def _go_aside(
-        self, lp: LegPlan, s: float, spot: tuple[float, float], tau: float, events: list[Event]
+        self, lp: LegPlan, s: float, spot: tuple[float, float], tau: float, events: list[NavEvent]
     ) -> None:
         """From rest at `s` on the leg, straight to the refuge `spot` (world frame)."""
         c, n = math.cos(lp.heading_rad), math.sin(lp.heading_rad)
@@ -388,15 +382,9 @@ class Navigator:
             return  # there already, or an order for another place (a stale one)
         self._aside = Aside(s, s_at, e_at, "out")
         self.line = self._bypass_line(lp, s, 0.0, s_at, e_at, tau)
-        events.append(
-            Event(
-                tau,
-                "refuge_taken",
-                {"leg": lp.index, "x": round(spot[0], 3), "y": round(spot[1], 3)},
-            )
-        )
+        events.append(RefugeTaken(tau, lp.index, spot[0], spot[1]))
 
-    def _aside_step(self, run: MissionRun, lp: LegPlan, tau: float, events: list[Event]) -> None:
+    def _aside_step(self, run: MissionRun, lp: LegPlan, tau: float, events: list[NavEvent]) -> None:
         """In or on the way to or from a refuge: back onto the leg once the order lets it
         (where the order says), on along the leg from there."""
         a = self._aside
@@ -420,10 +408,10 @@ class Navigator:
         a.stage = "back"
         a.s_back = s_back
         self.line = self._bypass_line(lp, a.s_at, a.e_at, s_back, 0.0, tau)
-        events.append(Event(tau, "refuge_left", {"leg": lp.index}))
+        events.append(RefugeLeft(tau, lp.index))
 
     def _switch_yield(
-        self, run: MissionRun, lp: LegPlan, s: float, v: float, tau: float, events: list[Event]
+        self, run: MissionRun, lp: LegPlan, s: float, v: float, tau: float, events: list[NavEvent]
     ) -> None:
         """The robot now yields to another robot than before: the wait so far ends (its
         delay booked to the robot it was for) and a new one begins here, booked to the new
@@ -433,17 +421,17 @@ class Navigator:
         enc = Encounter(tau, s, 0.0, 0.0, Profile(tau, s, v, (), ()), action="yield")
         self._yield_began(run, lp, enc, 0.0, tau, events)
 
-    def _end_yield(self, run: MissionRun, tau: float, s: float, events: list[Event]) -> None:
+    def _end_yield(self, run: MissionRun, tau: float, s: float, events: list[NavEvent]) -> None:
         cur = self._current
         if cur is None:
             return
         cur.delay_s = round(max(0.0, tau - cur.ref_profile.time_at(s)), 3)
-        events.append(Event(tau, "yield_ended", {"for_robot": cur.robot, "delay_s": cur.delay_s}))
+        events.append(YieldEnded(tau, cur.robot, cur.delay_s))
         self._current = None
 
     # ------------------------------------------------------------------ obstacles
 
-    def _on_stopping(self, run: MissionRun, inp: NavInput, events: list[Event]) -> None:
+    def _on_stopping(self, run: MissionRun, inp: NavInput, events: list[NavEvent]) -> None:
         """Braking for an obstacle: go on if it leaves, re-plan the stop if its near face
         comes closer, decide once at rest."""
         tau, hits = inp.tau, inp.hits
@@ -467,7 +455,7 @@ class Navigator:
                 self._decide(run, hits, lp, prof.s_end, tau, events)
         self._update_margin(run, tau)
 
-    def _on_waiting(self, run: MissionRun, inp: NavInput, events: list[Event]) -> None:
+    def _on_waiting(self, run: MissionRun, inp: NavInput, events: list[NavEvent]) -> None:
         """At rest before an obstacle there is no room to pass: go on once it has left."""
         tau, hits = inp.tau, inp.hits
         lp = run.plan.legs[run.leg_i]
@@ -500,7 +488,7 @@ class Navigator:
             return
         self._update_margin(run, tau)
 
-    def _on_bypassing(self, run: MissionRun, inp: NavInput, events: list[Event]) -> None:
+    def _on_bypassing(self, run: MissionRun, inp: NavInput, events: list[NavEvent]) -> None:
         """Aside, forward past the obstacle (as far as its side is seen), back onto the leg."""
         self._bypass_step(run, run.plan.legs[run.leg_i], inp.tau, inp.hits, events)
         self._update_margin(run, inp.tau)
@@ -545,7 +533,7 @@ class Navigator:
         lp: LegPlan,
         s_robot: float,
         tau: float,
-        events: list[Event],
+        events: list[NavEvent],
     ) -> None:
         """Stopped before an obstacle: bypass on the left if it fits, else on the right,
         else wait (paper section 3.3)."""
@@ -568,7 +556,7 @@ class Navigator:
         if obs.robot is not None and obs.robot not in self.standing:
             action = "wait"  # a robot on its way, or stopped for a moment: it will move on
         obs.action = action
-        events.append(Event(tau, "obstacle_action", {"leg": lp.index, "action": action}))
+        events.append(ObstacleAction(tau, lp.index, action))
         if action == "wait":
             self.state = NavState.WAITING
             self._s_hold = s_robot
@@ -588,7 +576,7 @@ class Navigator:
         return Line.offset(lp, s0, e0, s1, e1, theta, self.config.rec, tau, v0)
 
     def _bypass_step(
-        self, run: MissionRun, lp: LegPlan, tau: float, hits: Hits | None, events: list[Event]
+        self, run: MissionRun, lp: LegPlan, tau: float, hits: Hits | None, events: list[NavEvent]
     ) -> None:
         nav = self.config.nav
         bp = self._bypass
@@ -635,7 +623,7 @@ class Navigator:
             )
 
     def _rejoin_waypoint(
-        self, lp: LegPlan, bp: Bypass, tau: float, hits: Hits | None, events: list[Event]
+        self, lp: LegPlan, bp: Bypass, tau: float, hits: Hits | None, events: list[NavEvent]
     ) -> bool:
         """Beside the waypoint at the end of a bypass: whether the robot may step back onto
         it. It stays aside while anything unexpected stands within the clearance of the
@@ -651,11 +639,11 @@ class Navigator:
         if not bp.end_blocked:
             bp.end_blocked = True
             self._clear_since = None
-            events.append(Event(tau, "bypass_held", {"stage": "back", "distance_m": 0.0}))
+            events.append(BypassHeld(tau, "back", 0.0))
             return False
         if self._seen_clear(tau, 0.0 if blocked else None):
             bp.end_blocked = False
-            events.append(Event(tau, "bypass_resumed", {"stage": "back"}))
+            events.append(BypassResumed(tau, "back"))
             return True
         return False
 
@@ -673,7 +661,7 @@ class Navigator:
         return False
 
     def _hold_for_blocker(
-        self, hits: Hits, line: Line, bp: Bypass, tau: float, events: list[Event]
+        self, hits: Hits, line: Line, bp: Bypass, tau: float, events: list[NavEvent]
     ) -> bool:
         """Someone stepped into the bypass line the robot is on: stop short of them, and go
         on along the same line once the lasers see it clear. True while held."""
@@ -688,25 +676,23 @@ class Navigator:
             s_stop = max(min(hit - nav.protection_m - half_along, soon), s_now)
             line.profile = profiles.stop_at(s_now, v_now, s_stop, rec, tau, nav.brake_mps2)
             bp.held = True
-            events.append(
-                Event(tau, "bypass_held", {"stage": bp.stage, "distance_m": round(hit - s_now, 3)})
-            )
+            events.append(BypassHeld(tau, bp.stage, hit - s_now))
         elif bp.held and self._seen_clear(tau, hit) and tau >= line.profile.t_end:
             line.profile = profiles.min_time(s_now, 0.0, line.length, self.config.rec, tau)
             bp.held = False
-            events.append(Event(tau, "bypass_resumed", {"stage": bp.stage}))
+            events.append(BypassResumed(tau, bp.stage))
         return bp.held
 
-    def _obstacle_cleared(self, run: MissionRun, tau: float, s: float, events: list[Event]) -> None:
+    def _obstacle_cleared(
+        self, run: MissionRun, tau: float, s: float, events: list[NavEvent]
+    ) -> None:
         obs = self._current
         if obs is None:
             return
         obs.delay_s = round(max(0.0, tau - obs.ref_profile.time_at(s)), 3)
         if obs.action is None:
             obs.action = "wait"
-        events.append(
-            Event(tau, "obstacle_cleared", {"action": obs.action, "delay_s": obs.delay_s})
-        )
+        events.append(ObstacleCleared(tau, obs.action, obs.delay_s))
         self._current = None
 
     def _update_margin(self, run: MissionRun, tau: float) -> None:
@@ -748,7 +734,7 @@ class Navigator:
 
     # ------------------------------------------------------------------ legs
 
-    def _begin_leg(self, leg_i: int, tau: float, events: list[Event]) -> None:
+    def _begin_leg(self, leg_i: int, tau: float, events: list[NavEvent]) -> None:
         run = self.run
         assert run is not None
         lp = run.plan.legs[leg_i]
@@ -759,25 +745,34 @@ class Navigator:
         else:  # the previous leg ended late: start this one on a recovery profile
             prof = run.replan(leg_i, 0.0, 0.0, tau, late_start=True)
             self.state = NavState.RECOVERING
-            events.append(Event(tau, "replanned", {"leg": lp.index, "reason": "late_start"}))
+            events.append(Replanned(tau, lp.index, "late_start"))
         run.leg_profile = prof
         self.line = Line.along(lp, prof)
         if leg_i == 0:
             events.append(run.profile_event(tau, "planned"))
 
     def _set_leg_profile(
-        self, run: MissionRun, prof: Profile, tau: float, events: list[Event], why: str
+        self,
+        run: MissionRun,
+        prof: Profile,
+        tau: float,
+        events: list[NavEvent],
+        why: ReplanReason,
     ) -> None:
         lp = run.plan.legs[run.leg_i]
         run.leg_profile = prof
         self.state = NavState.RECOVERING
         self.line = Line.along(lp, prof)
-        events.append(Event(tau, "replanned", {"leg": lp.index, "reason": why}))
+        events.append(Replanned(tau, lp.index, why))
         events.append(run.profile_event(tau, "reconfigured"))
 
-    def _finish_leg(self, run: MissionRun, tau: float, end_s: float, events: list[Event]) -> None:
-        result = run.record_leg(end_s)
-        events.append(Event(tau, "leg_completed", dict(result)))
+    def _finish_leg(
+        self, run: MissionRun, tau: float, end_s: float, events: list[NavEvent]
+    ) -> None:
+        r = run.record_leg(end_s)
+        events.append(
+            LegCompleted(tau, r["index"], r["planned_end_s"], r["actual_end_s"], r["lateness_s"])
+        )
         if run.leg_i + 1 < len(run.plan.legs):
             nxt = run.plan.legs[run.leg_i + 1]
             self._begin_leg(run.leg_i + 1, max(end_s, nxt.planned_start_s), events)
@@ -789,13 +784,10 @@ class Navigator:
         wp = run.plan.legs[run.leg_i].end
         self.line = Line.hold(wp.x, wp.y, wp.theta, tau)
         events.append(
-            Event(
+            MissionCompleted(
                 tau,
-                "mission_completed",
-                {
-                    "final_lateness_s": max(0.0, end_s - run.plan.deadline_s),
-                    "legs": [dict(r) for r in run.leg_results],
-                    "obstacles": run.obstacle_summary(),
-                },
+                max(0.0, end_s - run.plan.deadline_s),
+                tuple(dict(r) for r in run.leg_results),
+                tuple(run.obstacle_summary()),
             )
         )

@@ -20,6 +20,7 @@ from typing import Any
 from sim import model
 from sim.control import Controller, Line, Reference
 from sim.estimator import Estimator
+from sim.events import NavEvent
 from sim.fabmap import FabMap
 from sim.mission import MissionRun
 from sim.navigator import Navigator, NavInput
@@ -29,7 +30,7 @@ from sim.planning import MissionPlan, PlanError, check_on_map, on_schedule, plan
 from sim.sensors import Sensors
 from sim.shared import RobotState, state_of
 from sim.traffic import Yield
-from sim.types import Disturbance, Event, MissionSpec, Mode, Obstacle, Pose, Rect
+from sim.types import Disturbance, MissionSpec, Mode, Obstacle, Pose, Rect
 
 
 @dataclass(frozen=True, slots=True)
@@ -57,7 +58,7 @@ class StepOutput:
     """What one control period produced besides the motion: events, and the mission's own
     disturbances that appeared (the caller adds them to the shared world)."""
 
-    events: list[Event] = field(default_factory=list)
+    events: list[NavEvent] = field(default_factory=list)
     spawned: list[Obstacle] = field(default_factory=list)
 
 
@@ -270,7 +271,7 @@ class RobotSim:
         """Advance one control period. `obstacles`: the shared world's dynamic obstacles."""
         c = self.config
         dt = c.dt_s
-        events: list[Event] = []
+        events: list[NavEvent] = []
         spawned: list[Obstacle] = []
         run = self._nav.run
         tau = self._t - run.t0 if run else self._t

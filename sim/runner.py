@@ -7,11 +7,12 @@ from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
 from typing import Any
 
+from sim.events import NavEvent
 from sim.fabmap import FabMap
 from sim.params import SimConfig
 from sim.planning import MissionPlan
 from sim.robot import RobotSim
-from sim.types import Event, MissionSpec, Obstacle
+from sim.types import MissionSpec, Obstacle
 
 
 @dataclass(slots=True)
@@ -24,7 +25,7 @@ class RunResult:
     legs: list[dict[str, Any]]
     obstacles: list[dict[str, Any]]
     timeline: dict[str, list[Any]]
-    events: list[Event]
+    events: list[NavEvent]
     max_tracking_error_m: float
     peak_speed_mps: float
     path: dict[str, list[float]] = field(default_factory=dict)
@@ -50,7 +51,7 @@ def simulate(
     dt = robot.config.dt_s
     every = max(1, round(1.0 / (sample_hz * dt)))
     world: list[Obstacle] = []
-    events: list[Event] = []
+    events: list[NavEvent] = []
     cols: dict[str, list[Any]] = {
         k: [] for k in ("t_s", "x", "y", "theta", "speed_mps", "v_ref_mps", "margin_s", "mode")
     }

@@ -3,7 +3,7 @@
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 from typing import Literal
 
 Policy = Literal["asap", "deadline"]
@@ -124,12 +124,3 @@ class Obstacle:
         return t_s >= self.appeared_s and (
             self.lifetime_s is None or t_s < self.appeared_s + self.lifetime_s
         )
-
-
-@dataclass(frozen=True, slots=True)
-class Event:
-    """Something a robot's navigator did that a person or the history wants to know."""
-
-    t_s: float  # [s] since mission start
-    kind: str  # obstacle_detected | replanned | leg_completed | mission_completed | ...
-    data: dict[str, object] = field(default_factory=dict)

@@ -48,6 +48,7 @@ from service.workers.protocol import (
     TelemetrySample,
     WorldShared,
 )
+from sim.events import wire
 from sim.params import SimConfig
 from sim.shared import SharedWorld
 from sim.traffic import Hold, Yield
@@ -402,7 +403,8 @@ class Worker:
             self._rebuild_obstacles()
         flags = 0
         for ev in out.events:
-            self.out.append(EventRec(r.id, r.k, r.mission_id, ev.t_s, ev.kind, dict(ev.data)))
+            kind, data = wire(ev)
+            self.out.append(EventRec(r.id, r.k, r.mission_id, ev.t_s, kind, data))
             flags = PUBLISH | HISTORY
         active = r.sim.mission_active
         t = r.sim.mission_time()

@@ -12,9 +12,10 @@ import pickle
 from dataclasses import dataclass, field
 from typing import Any
 
+from sim.events import LegCompleted, MissionCompleted, NavEvent
 from sim.geometry import RectSet
 from sim.shared import RobotState
-from sim.types import Event, Obstacle, Pose, Rect
+from sim.types import Obstacle, Pose, Rect
 
 
 @dataclass(frozen=True)
@@ -42,7 +43,7 @@ class FakeTelemetry:
 
 @dataclass
 class FakeOut:
-    events: list[Event] = field(default_factory=list)
+    events: list[NavEvent] = field(default_factory=list)
     spawned: list[Obstacle] = field(default_factory=list)
 
 
@@ -122,13 +123,11 @@ class FakeRobot:
         self.t += dt
         if d <= step:
             self.x, self.y = tx, ty
-            out.events.append(Event(self.t, "leg_completed", {"index": self.leg + 1}))
+            out.events.append(LegCompleted(self.t, self.leg + 1, self.t, self.t, 0.0))
             self.leg += 1
             if self.leg == len(self.legs):
                 self.active = False
-                out.events.append(
-                    Event(self.t, "mission_completed", {"final_lateness_s": 0.0, "legs": []})
-                )
+                out.events.append(MissionCompleted(self.t, 0.0, (), ()))
         else:
             self.x += (tx - self.x) / d * step
             self.y += (ty - self.y) / d * step

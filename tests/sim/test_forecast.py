@@ -10,6 +10,7 @@ import numpy as np
 import pytest
 
 from sim import lookout
+from sim.events import ObstacleDetected
 from sim.fabmap import load_map
 from sim.forecast import (
     BIN_M,
@@ -207,10 +208,10 @@ def test_samples_must_be_at_least_one() -> None:
 def test_an_obstacle_of_a_place_steps_in_when_the_robot_comes_there() -> None:
     spec = _spec((0.0, 0.0), [(60.0, 0.0, 60.0)], [(30.0, 5.0)])
     run = simulate(spec, OPEN)
-    seen = [e for e in run.events if e.kind == "obstacle_detected"]
+    seen = [e for e in run.events if isinstance(e, ObstacleDetected)]
     assert len(seen) == 1
-    assert float(seen[0].data["x"]) == pytest.approx(30.0, abs=0.2)  # seen at the next scan
-    assert math.isclose(float(seen[0].data["y"]), 0.0, abs_tol=0.1)
+    assert seen[0].x == pytest.approx(30.0, abs=0.2)  # seen at the next scan
+    assert math.isclose(seen[0].y, 0.0, abs_tol=0.1)
 
 
 def test_bins_are_a_metre_long() -> None:

@@ -13,6 +13,7 @@ from hypothesis import HealthCheck, example, given, settings
 from hypothesis import strategies as st
 
 from sim import profiles
+from sim.events import ObstacleDetected
 from sim.fabmap import load_map
 from sim.params import SimConfig
 from sim.planning import check_on_map, plan_mission
@@ -260,13 +261,13 @@ def check_case(spec: MissionSpec, map_name: str, seed: int = 0) -> RunResult:
 
     # time in `stopping` after each detection: at most the time-optimal approach from the
     # speed and stop point of the detection, plus one laser period
-    detected = [e for e in r.events if e.kind == "obstacle_detected"]
+    detected = [e for e in r.events if isinstance(e, ObstacleDetected)]
     for e in detected:
         k = int(np.searchsorted(t, e.t_s - 1e-9))
         n = 0
         while k + n < len(modes) and modes[k + n] == "stopping":
             n += 1
-        bound = _approach_s(float(e.data["speed_mps"]), float(e.data["stop_in_m"]))
+        bound = _approach_s(e.speed_mps, e.stop_in_m)
         assert n * dt <= bound + LASER_PERIOD_S + 2 * dt, (e.t_s, n * dt, bound)
 
     # the margin is honest once the last obstacle has cleared: -margin is the lateness

@@ -304,7 +304,7 @@ def test_a_bypass_waits_beside_a_waypoint_that_the_obstacle_occupies() -> None:
     assert [o["action"] for o in r.obstacles] == ["bypass_left"]
     held = [e for e in r.events if e.kind == "bypass_held"]
     resumed = [e for e in r.events if e.kind == "bypass_resumed"]
-    assert [e.data["stage"] for e in held] == ["back"] and len(resumed) == 1
+    assert [e.stage for e in held] == ["back"] and len(resumed) == 1
     assert resumed[0].t_s == pytest.approx(55.0 + 0.5, abs=0.2)  # it left at 55 s
     for t, y in zip(r.timeline["t_s"], r.timeline["y"], strict=True):
         if held[0].t_s < t < resumed[0].t_s:

@@ -15,6 +15,7 @@ from collections.abc import Mapping
 from dataclasses import dataclass, field
 from typing import Any
 
+from sim.events import wire
 from sim.fabmap import FabMap
 from sim.obstacle_model import ENOUGH_WEIGHT, ObstacleModel, Sighting, ZoneModel
 from sim.robot import RobotSim
@@ -106,7 +107,7 @@ class SimFeed:
                         {"type": "obstacle", "event": "added", "obstacle": _obstacle_public(o)}
                     )
                 for ev in step.events:
-                    out.extend(self._event(e, ev.t_s, ev.kind, ev.data))
+                    out.extend(self._event(e, ev.t_s, *wire(ev)))
             self.t_s += dt
             self._k += 1
             if self._k % pose_every == 0:
