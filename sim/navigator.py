@@ -3,9 +3,11 @@
 An explicit state machine (`NavState`, paper sections 3.3 and 4). Each period of a running
 mission it reads the estimate and, when the lasers scanned, their unexplained hits; it
 sets the straight-line reference the controller tracks (`line`) and the mission's margin,
-and reports what it did as events. A new state is one more `NavState` value, its handler
-in `Navigator._HANDLERS` and its rule in `Navigator._update_margin`; a new kind of
-obstacle is one more query in `sim.lookout`.
+and reports what it did as events (`sim.events`). A new state is one more `NavState`
+value, its handler in `Navigator._HANDLERS` and its rule in `Navigator._update_margin`; a
+new kind of obstacle is one more query in `sim.lookout`. The traffic order and the waits it
+makes (`yielding`, a refuge and the way back) are its `Yielder`'s (`sim.yielding`): the
+navigator asks it, and drives what it answers.
 """
 
 from __future__ import annotations
@@ -14,7 +16,7 @@ import enum
 import math
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass
-from typing import Any, ClassVar, Literal
+from typing import Any, ClassVar
 
 from sim import lookout, profiles
 from sim.causes import Cause
@@ -29,12 +31,8 @@ from sim.events import (
     ObstacleAction,
     ObstacleCleared,
     ObstacleDetected,
-    RefugeLeft,
-    RefugeTaken,
     Replanned,
     ReplanReason,
-    YieldEnded,
-    YieldStarted,
 )
 from sim.fabmap import FabMap
 from sim.mission import Encounter, MissionRun
@@ -44,14 +42,11 @@ from sim.planning import LegPlan
 from sim.profiles import Profile
 from sim.sensors import Hits
 from sim.shared import robot_of
-from sim.traffic import Yield
 from sim.types import Action
+from sim.yielding import Drive, Release, Yielder
 
 MARGIN_DECIMALS = 6  # [s] the margin is reported to the microsecond
 RESTOP_M = 0.05  # [m] a near face seen this much closer than before re-plans the approach
-
-
-REFUGE_REACH_M = 6.0  # [m] a refuge farther than this from the robot is not for it
 
 
 class NavState(enum.StrEnum):
@@ -93,33 +88,20 @@ class Bypass:
     end_blocked: bool = False  # beside the waypoint, which something unexpected occupies
 
 
-@dataclass(slots=True)
-class Aside:
-    """A wait in a refuge beside the leg (traffic: a swap of ends), in its path frame."""
-
-    s_from: float  # [m] along the leg where the robot left it
-    s_at: float  # [m] the refuge, along the leg
-    e_at: float  # [m] and to its left
-    stage: Literal["out", "there", "back"]
-    s_back: float = 0.0  # [m] along the leg where it goes back onto it
-
-
 class Navigator:
-    """The obstacle state machine of one robot, and the reference line it sets."""
+    """The obstacle state machine of one robot, and the reference line it sets; `yielder`
+    follows the traffic rules' order for it."""
 
     def __init__(self, config: SimConfig, fab_map: FabMap, line: Line) -> None:
         self.config = config
         self.line = line
         self.run: MissionRun | None = None
         self.state = NavState.DONE
-        self._current: Encounter | None = None
+        self.yielder = Yielder(config)  # the traffic order, and the wait it makes
+        self._current: Encounter | None = None  # the obstacle met, until it is cleared
         self._bypass: Bypass | None = None
-        self._aside: Aside | None = None
         self._s_hold = 0.0  # [m] along the leg where it waits
         self._clear_since: float | None = None  # [s] since when the way has been seen clear
-        self.order: Yield | None = None  # the traffic rules' yield for this robot, if any
-        self.standing: frozenset[str] = frozenset()  # robots it may treat as standing obstacles
-        self._world_minus_tau = 0.0  # [s] world time minus mission time, this period
         self.attach(fab_map)
 
     def attach(self, fab_map: FabMap) -> None:
@@ -134,9 +116,9 @@ class Navigator:
     def start(self, run: MissionRun) -> None:
         """Begin `run` at its first leg, now (its mission time 0)."""
         self.run = run
+        self.yielder.start()
         self._current = None
         self._bypass = None
-        self._aside = None
         self._s_hold = 0.0
         self._clear_since = None
         self._begin_leg(0, 0.0, [])
@@ -154,12 +136,6 @@ class Navigator:
         self.state = NavState.DONE
         run.end_s = tau
 
-    def set_traffic(self, order: Yield | None, standing: frozenset[str]) -> None:
-        """What the traffic rules say now: where to wait for which robot (None: nowhere),
-        and which robots may be treated as standing obstacles (bypassed)."""
-        self.order = order
-        self.standing = standing
-
     @property
     def waiting_for(self) -> str | None:
         """The robot the lasers stopped this one for, while stopped or waiting for it."""
@@ -173,7 +149,7 @@ class Navigator:
         run = self.run
         assert run is not None and run.running
         events: list[NavEvent] = []
-        self._world_minus_tau = inp.world_t_s - inp.tau
+        self.yielder.tick(inp.world_t_s, inp.tau)
         self._HANDLERS[self.state](self, run, inp, events)
         return events
 
@@ -188,10 +164,14 @@ class Navigator:
         assert prof is not None
         s, v, _ = prof.at(tau)
         hit = None if hits is None else self._obstacle_ahead(hits, lp, s)
-        if hits is not None and hit is not None and not self._held_short_of(lp, hit):
+        if (
+            hits is not None
+            and hit is not None
+            and not self.yielder.held_short_of(lp, self._stop_short_s(lp, hit))
+        ):
             self._detected(run, hits, lp, prof, s, v, hit, tau, events)
             return
-        if self._yield_due(lp, s, v):
+        if self.yielder.due(lp, s, v):
             self._begin_yield(run, lp, s, v, tau, events)
             return
         if self.state is NavState.RECOVERING:
@@ -243,40 +223,6 @@ class Navigator:
 
     # ------------------------------------------------------------------ yields
 
-    def _hold_s(self, lp: LegPlan) -> float | None:
-        """[m] along this leg: where the traffic order holds the robot; -inf when the hold
-        is on a leg it has left (it stops at once: an authority passed is not a grant);
-        None when the order holds it nowhere on this leg."""
-        y = self.order
-        if y is None or y.kind in ("rejoin", "clear") or not 1 <= y.hold.leg <= lp.index:
-            return None  # (an order to make room is for a robot without a mission)
-        return y.hold.s_m if y.hold.leg == lp.index else -math.inf
-
-    def _brake_room(self, v: float) -> float:
-        """[m] room to stop from `v` at the recommended deceleration, and a little more."""
-        return v * v / (2 * self.config.rec.d_mps2) + 0.3 * v + 0.3
-
-    def _yield_due(self, lp: LegPlan, s: float, v: float) -> bool:
-        """The traffic order holds the robot on this leg and it must begin to brake now to
-        stop at the hold point (an order far ahead changes nothing yet)."""
-        h = self._hold_s(lp)
-        return h is not None and h - s <= self._brake_room(v)
-
-    def _held_short_of(self, lp: LegPlan, hit: float) -> bool:
-        """Whether an order to wait for a robot already stops this one short of where its
-        lasers would stop it for a hit at `hit` (the robot it follows): then the hit needs
-        nothing."""
-        y = self.order
-        if y is None or not y.waits or y.hold.leg != lp.index:
-            return False  # an authority alone (not asked for yet) never hides a hit
-        half_along, _ = self._footprint(lp.heading_rad, self.line.theta0)
-        return y.hold.s_m <= hit - self.config.nav.protection_m - half_along + 0.05
-
-    def _release_tau(self) -> float:
-        """[s] mission time the robot it yields to is predicted to have left the stretch."""
-        y = self.order
-        return -math.inf if y is None else y.release_s - self._world_minus_tau
-
     def _begin_yield(
         self,
         run: MissionRun,
@@ -289,145 +235,44 @@ class Navigator:
     ) -> None:
         """Stop at the hold point the traffic rules gave, short of the shared stretch (at
         `s` itself when `here`)."""
-        y = self.order
-        prof = run.leg_profile
-        assert y is not None and prof is not None
-        nav = self.config.nav
         self.state = NavState.YIELDING
-        hold = self._hold_s(lp)
-        target = s if here or hold is None else max(hold, s)
-        stop = profiles.stop_at(s, v, target, self.config.rec, tau, nav.brake_mps2)
-        enc = Encounter(tau, y.hold.s_m, 0.0, 0.0, prof, action="yield")
-        self._yield_began(run, lp, enc, stop.s_end - s, tau, events)
-        run.leg_profile = stop
-        self.line = Line.along(lp, stop)
+        self._drive(run, lp, self.yielder.begin(run, lp, s, v, tau, events, here), tau, events)
         self._update_margin(run, tau)
 
-    def _yield_began(
-        self,
-        run: MissionRun,
-        lp: LegPlan,
-        enc: Encounter,
-        hold_in_m: float,
-        tau: float,
-        events: list[NavEvent],
-    ) -> None:
-        """`enc` is the wait the order in force begins: booked to its robot, told."""
-        y = self.order
-        assert y is not None
-        self._wait_for(enc, y.for_robot)
-        self._current = enc
-        run.encounters.append(enc)
-        events.append(
-            YieldStarted(
-                tau, lp.index, y.for_robot, y.kind, y.reason, hold_in_m, self._release_tau()
-            )
-        )
-
-    @staticmethod
-    def _wait_for(enc: Encounter, robot: str) -> None:
-        """The encounter is a wait for `robot` ("" for none: the grant is not confirmed)."""
-        enc.cause = Cause.of_robot(robot) if robot else None
-
     def _on_yielding(self, run: MissionRun, inp: NavInput, events: list[NavEvent]) -> None:
-        """Short of the stretch another robot goes through first: the stop follows the
-        hold point as it moves, and the robot goes on once the rules release it (or the
-        hold moved far enough ahead); an obstacle closer than the hold point is met as any
-        obstacle. Sent to a refuge, it waits there."""
+        """Short of the stretch another robot goes through first, as the order says
+        (`Yielder.step`); an obstacle closer than the hold point is met as any obstacle.
+        Sent to a refuge, it waits there."""
         tau, hits = inp.tau, inp.hits
         lp = run.plan.legs[run.leg_i]
         prof = run.leg_profile
-        cur = self._current
-        assert prof is not None and cur is not None
-        if self._aside is not None:
-            self._aside_step(run, lp, tau, events)
+        assert prof is not None
+        yielder = self.yielder
+        if yielder.aside is not None:
+            self._drive(run, lp, yielder.step_aside(lp, tau, self.line, events), tau, events)
             self._update_margin(run, tau)
             return
         s, v, _ = prof.at(tau)
-        if hits is not None and (hit := self._obstacle_ahead(hits, lp, s)) is not None:
-            half_along, _ = self._footprint(lp.heading_rad, self.line.theta0)
-            if hit - self.config.nav.protection_m - half_along < prof.s_end - 0.05:
-                self._end_yield(run, tau, s, events)
-                self._detected(run, hits, lp, prof, s, v, hit, tau, events)
-                return
-        y = self.order
-        h = self._hold_s(lp)
-        if y is None or h is None or h - s > self._brake_room(v) + 1.0:
-            self._end_yield(run, tau, s, events)
-            self._set_leg_profile(run, run.replan(run.leg_i, s, v, tau), tau, events, "yielded")
-            self._update_margin(run, tau)
+        hit = None if hits is None else self._obstacle_ahead(hits, lp, s)
+        if hits is not None and hit is not None and self._stop_short_s(lp, hit) < prof.s_end - 0.05:
+            yielder.end(tau, s, events)  # an obstacle closer than the hold point
+            self._detected(run, hits, lp, prof, s, v, hit, tau, events)
             return
-        if y.for_robot and y.for_robot != cur.robot:
-            if cur.robot is not None:
-                self._switch_yield(run, lp, s, v, tau, events)  # a wait of its own
-            else:
-                self._wait_for(cur, y.for_robot)  # whom it waits for is known now
-        if y.refuge is not None and tau >= prof.t_end - 1e-9 and v < 1e-3:
-            self._go_aside(lp, s, y.refuge, tau, events)
-        elif abs(max(h, s) - prof.s_end) > 0.1:  # the hold moved: stop there instead
-            nav = self.config.nav
-            stop = profiles.stop_at(s, v, max(h, s), self.config.rec, tau, nav.brake_mps2)
-            run.leg_profile = stop
-            self.line = Line.along(lp, stop)
+        self._drive(run, lp, yielder.step(run, lp, s, v, tau, self.line, events), tau, events)
         self._update_margin(run, tau)
 
-    def _go_aside(
-        self, lp: LegPlan, s: float, spot: tuple[float, float], tau: float, events: list[NavEvent]
+    def _drive(
+        self, run: MissionRun, lp: LegPlan, drive: Drive, tau: float, events: list[NavEvent]
     ) -> None:
-        """From rest at `s` on the leg, straight to the refuge `spot` (world frame)."""
-        c, n = math.cos(lp.heading_rad), math.sin(lp.heading_rad)
-        dx, dy = spot[0] - lp.start.x, spot[1] - lp.start.y
-        s_at, e_at = dx * c + dy * n, -dx * n + dy * c
-        if not 0.05 <= math.hypot(s_at - s, e_at) <= REFUGE_REACH_M:
-            return  # there already, or an order for another place (a stale one)
-        self._aside = Aside(s, s_at, e_at, "out")
-        self.line = self._bypass_line(lp, s, 0.0, s_at, e_at, tau)
-        events.append(RefugeTaken(tau, lp.index, spot[0], spot[1]))
-
-    def _aside_step(self, run: MissionRun, lp: LegPlan, tau: float, events: list[NavEvent]) -> None:
-        """In or on the way to or from a refuge: back onto the leg once the order lets it
-        (where the order says), on along the leg from there."""
-        a = self._aside
-        assert a is not None
-        if tau < self.line.profile.t_end - 1e-9:
-            return
-        if a.stage == "back":
-            self._aside = None
-            self._end_yield(run, tau, a.s_back, events)
-            self._set_leg_profile(
-                run, run.replan(run.leg_i, a.s_back, 0.0, tau), tau, events, "yielded"
-            )
-            return
-        a.stage = "there"
-        y = self.order
-        if y is not None and y.waits and y.hold.leg == lp.index:
-            return  # still refused: it waits where it is
-        s_back = a.s_from
-        if y is not None and y.kind == "rejoin" and y.hold.leg == lp.index:
-            s_back = min(max(y.hold.s_m, 0.0), lp.distance_m)
-        a.stage = "back"
-        a.s_back = s_back
-        self.line = self._bypass_line(lp, a.s_at, a.e_at, s_back, 0.0, tau)
-        events.append(RefugeLeft(tau, lp.index))
-
-    def _switch_yield(
-        self, run: MissionRun, lp: LegPlan, s: float, v: float, tau: float, events: list[NavEvent]
-    ) -> None:
-        """The robot now yields to another robot than before: the wait so far ends (its
-        delay booked to the robot it was for) and a new one begins here, booked to the new
-        one and measured against going on as it is now (a queue of robots at a mouth: each
-        its own wait, not the whole wait booked to the last)."""
-        self._end_yield(run, tau, s, events)
-        enc = Encounter(tau, s, 0.0, 0.0, Profile(tau, s, v, (), ()), action="yield")
-        self._yield_began(run, lp, enc, 0.0, tau, events)
-
-    def _end_yield(self, run: MissionRun, tau: float, s: float, events: list[NavEvent]) -> None:
-        cur = self._current
-        if cur is None:
-            return
-        cur.delay_s = round(max(0.0, tau - cur.ref_profile.time_at(s)), 3)
-        events.append(YieldEnded(tau, cur.robot, cur.delay_s))
-        self._current = None
+        """What the yield asks: a stop along the leg, a line off it, or on along it."""
+        if isinstance(drive, Release):
+            prof = run.replan(run.leg_i, drive.s_m, drive.v_mps, tau)
+            self._set_leg_profile(run, prof, tau, events, "yielded")
+        elif isinstance(drive, Line):
+            self.line = drive
+        elif drive is not None:
+            run.leg_profile = drive
+            self.line = Line.along(lp, drive)
 
     # ------------------------------------------------------------------ obstacles
 
@@ -460,8 +305,7 @@ class Navigator:
         tau, hits = inp.tau, inp.hits
         lp = run.plan.legs[run.leg_i]
         cur = self._current
-        y = self.order
-        if y is not None and y.refuge is not None and y.hold.leg == lp.index:
+        if self.yielder.makes_room(lp):
             # face to face with a robot that has the right of way: make room for it
             self._obstacle_cleared(run, tau, self._s_hold, events)
             self._begin_yield(run, lp, self._s_hold, 0.0, tau, events, here=True)
@@ -470,7 +314,7 @@ class Navigator:
             hits is not None
             and cur is not None
             and cur.robot is not None
-            and cur.robot in self.standing
+            and cur.robot in self.yielder.standing
             and not cur.standing_checked
         ):  # the robot waited for stands for good, or yields to this one: bypass it if it fits
             cur.standing_checked = True
@@ -508,6 +352,12 @@ class Navigator:
         """Half extents of the chassis (along, across) a direction of travel [m]."""
         return half_extents(self.config.robot, heading, theta)
 
+    def _stop_short_s(self, lp: LegPlan, hit: float) -> float:
+        """[m] along the leg: where the robot stops for a hit at `hit` (the protection
+        distance short of it)."""
+        half_along, _ = self._footprint(lp.heading_rad, self.line.theta0)
+        return hit - self.config.nav.protection_m - half_along
+
     def _obstacle_ahead(self, hits: Hits, lp: LegPlan, s_robot: float) -> float | None:
         half_along, half_across = self._footprint(lp.heading_rad, self.line.theta0)
         return lookout.obstacle_ahead(hits, lp, s_robot, half_along, half_across, self.config.nav)
@@ -519,8 +369,7 @@ class Navigator:
         time-optimal approach at the recommended limits from (s, v), braking harder only
         when the stop point is closer than the stopping distance."""
         nav = self.config.nav
-        half_along, _ = self._footprint(lp.heading_rad, self.line.theta0)
-        s_stop = min(hit - nav.protection_m - half_along, lp.distance_m)
+        s_stop = min(self._stop_short_s(lp, hit), lp.distance_m)
         stop = profiles.stop_at(s, v, max(s_stop, s), self.config.rec, tau, nav.brake_mps2)
         run.leg_profile = stop
         self.line = Line.along(lp, stop)
@@ -553,7 +402,7 @@ class Navigator:
                 pts, self.fab_map, lp, s_robot, obs.s_near, obs.e_lo, obs.e_hi,
                 half_along, half_across, nav,
             )  # fmt: skip
-        if obs.robot is not None and obs.robot not in self.standing:
+        if obs.robot is not None and obs.robot not in self.yielder.standing:
             action = "wait"  # a robot on its way, or stopped for a moment: it will move on
         obs.action = action
         events.append(ObstacleAction(tau, lp.index, action))
@@ -704,14 +553,14 @@ class Navigator:
             assert run.leg_profile is not None
             s, v, _ = run.leg_profile.at(tau)
             run.margin_s = plan.margin(tau, i, s, v)
-            y = self.order
+            y = self.yielder.order
             if y is not None and (y.hold.leg - 1 > i or (y.hold.leg - 1 == i and s <= y.hold.s_m)):
                 # a yield decided ahead: the robot stands at its hold point until release
-                t_go = max(self._release_tau(), tau)
+                t_go = max(self.yielder.release_tau(), tau)
                 run.margin_s = min(run.margin_s, plan.margin(t_go, y.hold.leg - 1, y.hold.s_m, 0.0))
         elif state is NavState.YIELDING:
             assert run.leg_profile is not None
-            t_go = max(self._release_tau(), run.leg_profile.t_end, tau)
+            t_go = max(self.yielder.release_tau(), run.leg_profile.t_end, tau)
             run.margin_s = plan.margin(t_go, i, run.leg_profile.s_end, 0.0)
         elif state is NavState.STOPPING:
             assert run.leg_profile is not None

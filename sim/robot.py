@@ -205,7 +205,7 @@ class RobotSim:
         """The traffic rules' word for this robot (`sim.traffic`): where to wait for whom,
         and which robots it may treat as standing obstacles. Without a mission, an order
         with a refuge moves it there, out of the way of a robot that has one."""
-        self._nav.set_traffic(order, standing)
+        self._nav.yielder.set_traffic(order, standing)
         if order is None or order.refuge is None or self.mission_active:
             return
         line = self._nav.line

@@ -1,0 +1,277 @@
+"""The traffic order a robot's navigator follows: where it holds, when it brakes for the hold
+point, when it goes on, and its wait in a refuge beside the leg and the way back.
+
+`Yielder` keeps the order the traffic rules sent (`sim.traffic.Yield`) and the wait it
+makes the robot take (booked to the robot it waits for, told as events). The navigator owns
+it, asks it where to stop, and drives what it answers (`Drive`): the yield never sets the
+reference line itself.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+from typing import Literal
+
+from sim import profiles
+from sim.causes import Cause
+from sim.control import Line
+from sim.events import NavEvent, RefugeLeft, RefugeTaken, YieldEnded, YieldStarted
+from sim.mission import Encounter, MissionRun
+from sim.params import SimConfig
+from sim.planning import LegPlan
+from sim.profiles import Profile
+from sim.traffic import Yield
+
+REFUGE_REACH_M = 6.0  # [m] a refuge farther than this from the robot is not for it
+
+
+@dataclass(slots=True)
+class Aside:
+    """A wait in a refuge beside the leg (traffic: a swap of ends), in its path frame."""
+
+    s_from: float  # [m] along the leg where the robot left it
+    s_at: float  # [m] the refuge, along the leg
+    e_at: float  # [m] and to its left
+    stage: Literal["out", "there", "back"]
+    s_back: float = 0.0  # [m] along the leg where it goes back onto it
+
+
+@dataclass(frozen=True, slots=True)
+class Release:
+    """The wait is over: the robot goes on along the leg from `s_m` at `v_mps` (re-planned)."""
+
+    s_m: float  # [m] along the leg
+    v_mps: float  # [m/s]
+
+
+Drive = Profile | Line | Release | None
+"""What a yield asks the navigator to drive: a stop along the leg (a `Profile`), a line off
+the leg to or from a refuge (a `Line`), on along the leg (`Release`), or nothing new."""
+
+
+class Yielder:
+    """The traffic order in force for one robot, and the wait it makes for it."""
+
+    def __init__(self, config: SimConfig) -> None:
+        self.config = config
+        self.order: Yield | None = None  # the traffic rules' yield for this robot, if any
+        self.standing: frozenset[str] = frozenset()  # robots it may treat as standing obstacles
+        self.wait: Encounter | None = None  # the wait under way, booked to whom it is for
+        self.aside: Aside | None = None  # in a refuge, or on the way to or from one
+        self._world_minus_tau = 0.0  # [s] world time minus mission time, this period
+
+    def set_traffic(self, order: Yield | None, standing: frozenset[str]) -> None:
+        """What the traffic rules say now: where to wait for which robot (None: nowhere),
+        and which robots may be treated as standing obstacles (bypassed)."""
+        self.order = order
+        self.standing = standing
+
+    def start(self) -> None:
+        """A new mission: no wait under way."""
+        self.wait = None
+        self.aside = None
+
+    def tick(self, world_t_s: float, tau: float) -> None:
+        """The clocks of this period: world time (the order's) and mission time [s]."""
+        self._world_minus_tau = world_t_s - tau
+
+    # ------------------------------------------------------------------ queries
+
+    def hold_s(self, lp: LegPlan) -> float | None:
+        """[m] along this leg: where the traffic order holds the robot; -inf when the hold
+        is on a leg it has left (it stops at once: an authority passed is not a grant);
+        None when the order holds it nowhere on this leg."""
+        y = self.order
+        if y is None or y.kind in ("rejoin", "clear") or not 1 <= y.hold.leg <= lp.index:
+            return None  # (an order to make room is for a robot without a mission)
+        return y.hold.s_m if y.hold.leg == lp.index else -math.inf
+
+    def brake_room(self, v: float) -> float:
+        """[m] room to stop from `v` at the recommended deceleration, and a little more."""
+        return v * v / (2 * self.config.rec.d_mps2) + 0.3 * v + 0.3
+
+    def due(self, lp: LegPlan, s: float, v: float) -> bool:
+        """The traffic order holds the robot on this leg and it must begin to brake now to
+        stop at the hold point (an order far ahead changes nothing yet)."""
+        h = self.hold_s(lp)
+        return h is not None and h - s <= self.brake_room(v)
+
+    def held_short_of(self, lp: LegPlan, s_stop: float) -> bool:
+        """Whether an order to wait for a robot already stops this one short of `s_stop`
+        along the leg, where its lasers would stop it for a hit (the robot it follows):
+        then the hit needs nothing."""
+        y = self.order
+        if y is None or not y.waits or y.hold.leg != lp.index:
+            return False  # an authority alone (not asked for yet) never hides a hit
+        return y.hold.s_m <= s_stop + 0.05
+
+    def release_tau(self) -> float:
+        """[s] mission time the robot it yields to is predicted to have left the stretch."""
+        y = self.order
+        return -math.inf if y is None else y.release_s - self._world_minus_tau
+
+    def makes_room(self, lp: LegPlan) -> bool:
+        """Whether the order sends the robot, stopped face to face with one that has the
+        right of way, to a refuge from this leg."""
+        y = self.order
+        return y is not None and y.refuge is not None and y.hold.leg == lp.index
+
+    # ------------------------------------------------------------------ the wait
+
+    def begin(
+        self,
+        run: MissionRun,
+        lp: LegPlan,
+        s: float,
+        v: float,
+        tau: float,
+        events: list[NavEvent],
+        here: bool = False,
+    ) -> Profile:
+        """The stop at the hold point the order gave, short of the shared stretch (at `s`
+        itself when `here`), from (s, v) now; the wait begins."""
+        y = self.order
+        prof = run.leg_profile
+        assert y is not None and prof is not None
+        hold = self.hold_s(lp)
+        target = s if here or hold is None else max(hold, s)
+        stop = profiles.stop_at(s, v, target, self.config.rec, tau, self.config.nav.brake_mps2)
+        enc = Encounter(tau, y.hold.s_m, 0.0, 0.0, prof, action="yield")
+        self._began(run, lp, enc, stop.s_end - s, tau, events)
+        return stop
+
+    def end(self, tau: float, s: float, events: list[NavEvent]) -> None:
+        """The wait is over at `s` along the leg: its delay, booked and told."""
+        cur = self.wait
+        if cur is None:
+            return
+        cur.delay_s = round(max(0.0, tau - cur.ref_profile.time_at(s)), 3)
+        events.append(YieldEnded(tau, cur.robot, cur.delay_s))
+        self.wait = None
+
+    def step(
+        self,
+        run: MissionRun,
+        lp: LegPlan,
+        s: float,
+        v: float,
+        tau: float,
+        line: Line,
+        events: list[NavEvent],
+    ) -> Drive:
+        """One period of the wait on the leg at (s, v), `line` the reference in force: the
+        stop follows the hold point as it moves, the robot goes on once the order releases
+        it (or the hold moved far enough ahead), and goes aside when the order sends it to
+        a refuge."""
+        prof = run.leg_profile
+        cur = self.wait
+        assert prof is not None and cur is not None
+        y = self.order
+        h = self.hold_s(lp)
+        if y is None or h is None or h - s > self.brake_room(v) + 1.0:
+            self.end(tau, s, events)
+            return Release(s, v)
+        if y.for_robot and y.for_robot != cur.robot:
+            if cur.robot is not None:
+                self._switch(run, lp, s, v, tau, events)  # a wait of its own
+            else:
+                self._wait_for(cur, y.for_robot)  # whom it waits for is known now
+        if y.refuge is not None and tau >= prof.t_end - 1e-9 and v < 1e-3:
+            return self._go_aside(lp, s, y.refuge, tau, line, events)
+        if abs(max(h, s) - prof.s_end) > 0.1:  # the hold moved: stop there instead
+            nav = self.config.nav
+            return profiles.stop_at(s, v, max(h, s), self.config.rec, tau, nav.brake_mps2)
+        return None
+
+    def step_aside(
+        self, lp: LegPlan, tau: float, line: Line, events: list[NavEvent]
+    ) -> Line | Release | None:
+        """In or on the way to or from a refuge, on `line`: back onto the leg once the order
+        lets it (where the order says), on along the leg from there."""
+        a = self.aside
+        assert a is not None
+        if tau < line.profile.t_end - 1e-9:
+            return None
+        if a.stage == "back":
+            self.aside = None
+            self.end(tau, a.s_back, events)
+            return Release(a.s_back, 0.0)
+        a.stage = "there"
+        y = self.order
+        if y is not None and y.waits and y.hold.leg == lp.index:
+            return None  # still refused: it waits where it is
+        s_back = a.s_from
+        if y is not None and y.kind == "rejoin" and y.hold.leg == lp.index:
+            s_back = min(max(y.hold.s_m, 0.0), lp.distance_m)
+        a.stage = "back"
+        a.s_back = s_back
+        back = self._off_leg(lp, a.s_at, a.e_at, s_back, 0.0, tau, line)
+        events.append(RefugeLeft(tau, lp.index))
+        return back
+
+    # ------------------------------------------------------------------ its parts
+
+    def _began(
+        self,
+        run: MissionRun,
+        lp: LegPlan,
+        enc: Encounter,
+        hold_in_m: float,
+        tau: float,
+        events: list[NavEvent],
+    ) -> None:
+        """`enc` is the wait the order in force begins: booked to its robot, told."""
+        y = self.order
+        assert y is not None
+        self._wait_for(enc, y.for_robot)
+        self.wait = enc
+        run.encounters.append(enc)
+        events.append(
+            YieldStarted(
+                tau, lp.index, y.for_robot, y.kind, y.reason, hold_in_m, self.release_tau()
+            )
+        )
+
+    @staticmethod
+    def _wait_for(enc: Encounter, robot: str) -> None:
+        """The encounter is a wait for `robot` ("" for none: the grant is not confirmed)."""
+        enc.cause = Cause.of_robot(robot) if robot else None
+
+    def _switch(
+        self, run: MissionRun, lp: LegPlan, s: float, v: float, tau: float, events: list[NavEvent]
+    ) -> None:
+        """The robot now yields to another robot than before: the wait so far ends (its
+        delay booked to the robot it was for) and a new one begins here, booked to the new
+        one and measured against going on as it is now (a queue of robots at a mouth: each
+        its own wait, not the whole wait booked to the last)."""
+        self.end(tau, s, events)
+        enc = Encounter(tau, s, 0.0, 0.0, Profile(tau, s, v, (), ()), action="yield")
+        self._began(run, lp, enc, 0.0, tau, events)
+
+    def _go_aside(
+        self,
+        lp: LegPlan,
+        s: float,
+        spot: tuple[float, float],
+        tau: float,
+        line: Line,
+        events: list[NavEvent],
+    ) -> Line | None:
+        """From rest at `s` on the leg, straight to the refuge `spot` (world frame)."""
+        c, n = math.cos(lp.heading_rad), math.sin(lp.heading_rad)
+        dx, dy = spot[0] - lp.start.x, spot[1] - lp.start.y
+        s_at, e_at = dx * c + dy * n, -dx * n + dy * c
+        if not 0.05 <= math.hypot(s_at - s, e_at) <= REFUGE_REACH_M:
+            return None  # there already, or an order for another place (a stale one)
+        self.aside = Aside(s, s_at, e_at, "out")
+        out = self._off_leg(lp, s, 0.0, s_at, e_at, tau, line)
+        events.append(RefugeTaken(tau, lp.index, spot[0], spot[1]))
+        return out
+
+    def _off_leg(
+        self, lp: LegPlan, s0: float, e0: float, s1: float, e1: float, tau: float, line: Line
+    ) -> Line:
+        """A straight line from (s0, e0) to (s1, e1) in the leg frame, from rest to rest at
+        the recommended limits, the heading held where `line` has it now."""
+        return Line.offset(lp, s0, e0, s1, e1, line.at(tau).theta, self.config.rec, tau)

@@ -1,0 +1,92 @@
+"""The traffic order a navigator follows (sim/yielding.py), without a robot: where it holds,
+when it brakes, when it goes on, the refuge and the way back."""
+
+from __future__ import annotations
+
+import math
+
+from sim.control import Line
+from sim.events import RefugeLeft, RefugeTaken, YieldEnded, YieldStarted
+from sim.mission import MissionRun
+from sim.params import SimConfig
+from sim.planning import plan_mission
+from sim.profiles import MAX
+from sim.traffic import Hold, Yield
+from sim.types import MissionSpec, Pose, Waypoint
+from sim.yielding import Release, Yielder
+
+CONFIG = SimConfig()
+SPEC = MissionSpec(Pose(0, 0, 0), (Waypoint(40.0, 0.0, 0.0, 60.0), Waypoint(40.0, 30.0, 0.0, 40.0)))
+
+
+def _order(
+    leg: int, s_m: float, kind: str = "head_on", refuge: tuple[float, float] | None = None
+) -> Yield:
+    return Yield(
+        "a", "b", Hold(leg, s_m, s_m, 0.0), ((0, 0), (1, 0)), kind, 0.0, 30.0, "aisle", refuge
+    )
+
+
+def _run() -> MissionRun:
+    run = MissionRun.start("m", SPEC, plan_mission(SPEC), 0.0, MAX)
+    run.leg_profile = run.plan.legs[0].profile
+    return run
+
+
+def test_the_hold_is_on_this_leg_behind_it_or_nowhere() -> None:
+    y = Yielder(CONFIG)
+    first, second = _run().plan.legs
+    assert y.hold_s(first) is None  # no order
+    y.set_traffic(_order(1, 20.0), frozenset())
+    assert y.hold_s(first) == 20.0 and y.hold_s(second) == -math.inf  # passed: stop at once
+    y.set_traffic(_order(2, 5.0), frozenset())
+    assert y.hold_s(first) is None and y.hold_s(second) == 5.0
+    y.set_traffic(_order(1, 20.0, kind="clear"), frozenset())
+    assert y.hold_s(first) is None  # an order to make room is for a robot without a mission
+
+
+def test_it_brakes_for_the_hold_only_when_it_must_and_its_release_is_in_mission_time() -> None:
+    y = Yielder(CONFIG)
+    lp = _run().plan.legs[0]
+    y.set_traffic(_order(1, 20.0), frozenset())
+    room = y.brake_room(1.0)
+    assert not y.due(lp, 20.0 - room - 0.01, 1.0) and y.due(lp, 20.0 - room, 1.0)
+    y.tick(world_t_s=110.0, tau=10.0)
+    assert y.release_tau() == 30.0 - 100.0
+
+
+def test_a_wait_begins_is_booked_to_the_robot_and_ends_when_the_order_goes() -> None:
+    y = Yielder(CONFIG)
+    run = _run()
+    lp = run.plan.legs[0]
+    y.set_traffic(_order(1, 20.0), frozenset())
+    events: list = []
+    stop = y.begin(run, lp, 18.0, 1.0, 8.0, events)  # due: 2 m short of the hold
+    run.leg_profile = stop  # as the navigator drives it
+    assert math.isclose(stop.s_end, 20.0) and isinstance(events[0], YieldStarted)
+    assert y.wait is not None and y.wait.robot == "b" and run.encounters == [y.wait]
+    assert y.step(run, lp, 18.5, 0.6, 9.0, Line.along(lp, stop), events) is None
+    y.set_traffic(None, frozenset())
+    assert y.step(run, lp, 19.0, 0.4, 10.0, Line.along(lp, stop), events) == Release(19.0, 0.4)
+    assert isinstance(events[-1], YieldEnded) and events[-1].for_robot == "b"
+    assert y.wait is None and run.delays()[0]["cause"] == "robot:b"
+
+
+def test_sent_to_a_refuge_it_goes_aside_and_comes_back_once_the_order_lets_it() -> None:
+    y = Yielder(CONFIG)
+    run = _run()
+    lp = run.plan.legs[0]
+    y.set_traffic(_order(1, 10.0, refuge=(10.0, 2.0)), frozenset())
+    events: list = []
+    stop = y.begin(run, lp, 10.0, 0.0, 5.0, events, here=True)
+    run.leg_profile = stop
+    out = y.step(run, lp, 10.0, 0.0, 5.0, Line.along(lp, stop), events)
+    assert isinstance(out, Line) and y.aside is not None and isinstance(events[-1], RefugeTaken)
+    t_there = out.profile.t_end
+    assert y.step_aside(lp, t_there - 0.1, out, events) is None  # still on its way
+    assert y.step_aside(lp, t_there, out, events) is None  # there; the order still holds it
+    y.set_traffic(None, frozenset())
+    back = y.step_aside(lp, t_there + 1.0, out, events)
+    assert isinstance(back, Line) and isinstance(events[-1], RefugeLeft)
+    assert y.step_aside(lp, back.profile.t_end, back, events) == Release(10.0, 0.0)
+    assert y.aside is None and isinstance(events[-1], YieldEnded)
