@@ -24,15 +24,6 @@ paths:
                   $ref: '#/components/schemas/RobotPublic'
                 type: array
                 title: Response List Robots
-        '401':
-          description: ONTIME_TOKEN is set and the request has no valid bearer token.
-          content:
-            application/json:
-              schema:
-                $ref: '#/components/schemas/Problem'
-              example:
-                detail: 'This request needs the header ''Authorization: Bearer <token>'' with ONTIME_TOKEN
-                  or ONTIME_READ_TOKEN (a browser opens /dashboard/?token=<token> once).'
         '421':
           description: The Host header is not a name this service answers to (see --allow-host).
           content:
@@ -46,6 +37,7 @@ paths:
                   service''s own name, start it with --allow-host evil.example (or ONTIME_ALLOW_HOST,
                   comma-separated).'
       security:
+      - {}
       - HTTPBearer: []
     post:
       tags:
@@ -65,23 +57,24 @@ paths:
             application/json:
               schema:
                 $ref: '#/components/schemas/RobotPublic'
-        '401':
-          description: ONTIME_TOKEN is set and the request has no valid bearer token.
+        '400':
+          description: The body is not text in UTF-8.
           content:
             application/json:
               schema:
                 $ref: '#/components/schemas/Problem'
               example:
-                detail: 'This write needs the header ''Authorization: Bearer <ONTIME_TOKEN>''.'
+                detail: 'The body is not JSON text in UTF-8: send a JSON object.'
         '403':
-          description: The Origin header names another site (see --allow-origin), or the token is the
-            read-only one.
+          description: The Origin header names another site (see --allow-origin).
           content:
             application/json:
               schema:
                 $ref: '#/components/schemas/Problem'
               example:
-                detail: 'The read-only token (ONTIME_READ_TOKEN) cannot write: this write needs ONTIME_TOKEN.'
+                detail: 'Origin ''https://evil.example'' is not this service''s own: writes and streams
+                  are refused from other sites. Start the service with --allow-origin https://evil.example
+                  to allow it.'
         '409':
           description: A robot has this id already.
           content:
@@ -91,13 +84,14 @@ paths:
               example:
                 detail: Robot 'amr-1' already exists.
         '413':
-          description: The body is over 1 MiB.
+          description: The body is over 1024 KiB.
           content:
             application/json:
               schema:
                 $ref: '#/components/schemas/Problem'
               example:
-                detail: The request body is over 1 MiB (1048576 bytes).
+                detail: 'The request body is over 1024 KiB (1048576 bytes): split the mission or send
+                  fewer waypoints.'
         '415':
           description: The body is not declared JSON.
           content:
@@ -137,6 +131,7 @@ paths:
                     leg: 2
                     t_min_s: 50.97
       security:
+      - {}
       - HTTPBearer: []
   /robots/{robot_id}:
     get:
@@ -162,15 +157,6 @@ paths:
             application/json:
               schema:
                 $ref: '#/components/schemas/RobotPublic'
-        '401':
-          description: ONTIME_TOKEN is set and the request has no valid bearer token.
-          content:
-            application/json:
-              schema:
-                $ref: '#/components/schemas/Problem'
-              example:
-                detail: 'This request needs the header ''Authorization: Bearer <token>'' with ONTIME_TOKEN
-                  or ONTIME_READ_TOKEN (a browser opens /dashboard/?token=<token> once).'
         '404':
           description: No robot has this id.
           content:
@@ -198,6 +184,7 @@ paths:
               schema:
                 $ref: '#/components/schemas/HTTPValidationError'
       security:
+      - {}
       - HTTPBearer: []
     delete:
       tags:
@@ -205,6 +192,7 @@ paths:
       summary: Remove an idle robot
       operationId: delete_robot
       security:
+      - {}
       - HTTPBearer: []
       parameters:
       - name: robot_id
@@ -220,23 +208,16 @@ paths:
       responses:
         '204':
           description: Successful Response
-        '401':
-          description: ONTIME_TOKEN is set and the request has no valid bearer token.
-          content:
-            application/json:
-              example:
-                detail: 'This write needs the header ''Authorization: Bearer <ONTIME_TOKEN>''.'
-              schema:
-                $ref: '#/components/schemas/Problem'
         '403':
-          description: The Origin header names another site (see --allow-origin), or the token is the
-            read-only one.
+          description: The Origin header names another site (see --allow-origin).
           content:
             application/json:
               schema:
                 $ref: '#/components/schemas/Problem'
               example:
-                detail: 'The read-only token (ONTIME_READ_TOKEN) cannot write: this write needs ONTIME_TOKEN.'
+                detail: 'Origin ''https://evil.example'' is not this service''s own: writes and streams
+                  are refused from other sites. Start the service with --allow-origin https://evil.example
+                  to allow it.'
         '404':
           description: No robot has this id.
           content:
@@ -254,6 +235,15 @@ paths:
                   missions before removing it.'
               schema:
                 $ref: '#/components/schemas/Problem'
+        '413':
+          description: The body is over 1024 KiB.
+          content:
+            application/json:
+              schema:
+                $ref: '#/components/schemas/Problem'
+              example:
+                detail: 'The request body is over 1024 KiB (1048576 bytes): split the mission or send
+                  fewer waypoints.'
         '421':
           description: The Host header is not a name this service answers to (see --allow-host).
           content:
@@ -290,6 +280,7 @@ paths:
         the key).'
       operationId: create_mission
       security:
+      - {}
       - HTTPBearer: []
       parameters:
       - name: dry_run
@@ -334,23 +325,24 @@ paths:
             application/json:
               schema:
                 $ref: '#/components/schemas/MissionCreated'
-        '401':
-          description: ONTIME_TOKEN is set and the request has no valid bearer token.
+        '400':
+          description: The body is not text in UTF-8.
           content:
             application/json:
-              example:
-                detail: 'This write needs the header ''Authorization: Bearer <ONTIME_TOKEN>''.'
               schema:
                 $ref: '#/components/schemas/Problem'
+              example:
+                detail: 'The body is not JSON text in UTF-8: send a JSON object.'
         '403':
-          description: The Origin header names another site (see --allow-origin), or the token is the
-            read-only one.
+          description: The Origin header names another site (see --allow-origin).
           content:
             application/json:
               schema:
                 $ref: '#/components/schemas/Problem'
               example:
-                detail: 'The read-only token (ONTIME_READ_TOKEN) cannot write: this write needs ONTIME_TOKEN.'
+                detail: 'Origin ''https://evil.example'' is not this service''s own: writes and streams
+                  are refused from other sites. Start the service with --allow-origin https://evil.example
+                  to allow it.'
         '404':
           description: The robot does not exist.
           content:
@@ -369,13 +361,14 @@ paths:
               schema:
                 $ref: '#/components/schemas/Problem'
         '413':
-          description: The body is over 1 MiB.
+          description: The body is over 1024 KiB.
           content:
             application/json:
-              example:
-                detail: The request body is over 1 MiB (1048576 bytes).
               schema:
                 $ref: '#/components/schemas/Problem'
+              example:
+                detail: 'The request body is over 1024 KiB (1048576 bytes): split the mission or send
+                  fewer waypoints.'
         '415':
           description: The body is not declared JSON.
           content:
@@ -496,15 +489,6 @@ paths:
                 m-3f2a9c1b7d40,amr-1,completed,asap,...
 
                 '
-        '401':
-          description: ONTIME_TOKEN is set and the request has no valid bearer token.
-          content:
-            application/json:
-              schema:
-                $ref: '#/components/schemas/Problem'
-              example:
-                detail: 'This request needs the header ''Authorization: Bearer <token>'' with ONTIME_TOKEN
-                  or ONTIME_READ_TOKEN (a browser opens /dashboard/?token=<token> once).'
         '421':
           description: The Host header is not a name this service answers to (see --allow-host).
           content:
@@ -535,6 +519,7 @@ paths:
                     leg: 2
                     t_min_s: 50.97
       security:
+      - {}
       - HTTPBearer: []
   /missions/{mission_id}:
     get:
@@ -564,15 +549,6 @@ paths:
             application/json:
               schema:
                 $ref: '#/components/schemas/MissionDetail'
-        '401':
-          description: ONTIME_TOKEN is set and the request has no valid bearer token.
-          content:
-            application/json:
-              schema:
-                $ref: '#/components/schemas/Problem'
-              example:
-                detail: 'This request needs the header ''Authorization: Bearer <token>'' with ONTIME_TOKEN
-                  or ONTIME_READ_TOKEN (a browser opens /dashboard/?token=<token> once).'
         '404':
           description: No mission has this id.
           content:
@@ -609,6 +585,7 @@ paths:
               schema:
                 $ref: '#/components/schemas/HTTPValidationError'
       security:
+      - {}
       - HTTPBearer: []
   /missions/{mission_id}/trace:
     get:
@@ -644,15 +621,6 @@ paths:
                 0.0,...
 
                 '
-        '401':
-          description: ONTIME_TOKEN is set and the request has no valid bearer token.
-          content:
-            application/json:
-              schema:
-                $ref: '#/components/schemas/Problem'
-              example:
-                detail: 'This request needs the header ''Authorization: Bearer <token>'' with ONTIME_TOKEN
-                  or ONTIME_READ_TOKEN (a browser opens /dashboard/?token=<token> once).'
         '404':
           description: No mission has this id.
           content:
@@ -680,6 +648,7 @@ paths:
               schema:
                 $ref: '#/components/schemas/HTTPValidationError'
       security:
+      - {}
       - HTTPBearer: []
   /missions/{mission_id}/cancel:
     post:
@@ -689,6 +658,7 @@ paths:
       description: A running robot brakes to rest where it is; the next queued mission starts.
       operationId: cancel_mission
       security:
+      - {}
       - HTTPBearer: []
       parameters:
       - name: mission_id
@@ -708,23 +678,16 @@ paths:
             application/json:
               schema:
                 $ref: '#/components/schemas/MissionPublic'
-        '401':
-          description: ONTIME_TOKEN is set and the request has no valid bearer token.
-          content:
-            application/json:
-              example:
-                detail: 'This write needs the header ''Authorization: Bearer <ONTIME_TOKEN>''.'
-              schema:
-                $ref: '#/components/schemas/Problem'
         '403':
-          description: The Origin header names another site (see --allow-origin), or the token is the
-            read-only one.
+          description: The Origin header names another site (see --allow-origin).
           content:
             application/json:
               schema:
                 $ref: '#/components/schemas/Problem'
               example:
-                detail: 'The read-only token (ONTIME_READ_TOKEN) cannot write: this write needs ONTIME_TOKEN.'
+                detail: 'Origin ''https://evil.example'' is not this service''s own: writes and streams
+                  are refused from other sites. Start the service with --allow-origin https://evil.example
+                  to allow it.'
         '404':
           description: No mission has this id.
           content:
@@ -742,6 +705,15 @@ paths:
                   cancel.'
               schema:
                 $ref: '#/components/schemas/Problem'
+        '413':
+          description: The body is over 1024 KiB.
+          content:
+            application/json:
+              schema:
+                $ref: '#/components/schemas/Problem'
+              example:
+                detail: 'The request body is over 1024 KiB (1048576 bytes): split the mission or send
+                  fewer waypoints.'
         '415':
           description: The body is not declared JSON.
           content:
@@ -785,15 +757,6 @@ paths:
                   $ref: '#/components/schemas/ObstaclePublic'
                 type: array
                 title: Response List Obstacles
-        '401':
-          description: ONTIME_TOKEN is set and the request has no valid bearer token.
-          content:
-            application/json:
-              schema:
-                $ref: '#/components/schemas/Problem'
-              example:
-                detail: 'This request needs the header ''Authorization: Bearer <token>'' with ONTIME_TOKEN
-                  or ONTIME_READ_TOKEN (a browser opens /dashboard/?token=<token> once).'
         '421':
           description: The Host header is not a name this service answers to (see --allow-host).
           content:
@@ -807,6 +770,7 @@ paths:
                   service''s own name, start it with --allow-host evil.example (or ONTIME_ALLOW_HOST,
                   comma-separated).'
       security:
+      - {}
       - HTTPBearer: []
     post:
       tags:
@@ -826,23 +790,24 @@ paths:
             application/json:
               schema:
                 $ref: '#/components/schemas/ObstaclePublic'
-        '401':
-          description: ONTIME_TOKEN is set and the request has no valid bearer token.
+        '400':
+          description: The body is not text in UTF-8.
           content:
             application/json:
               schema:
                 $ref: '#/components/schemas/Problem'
               example:
-                detail: 'This write needs the header ''Authorization: Bearer <ONTIME_TOKEN>''.'
+                detail: 'The body is not JSON text in UTF-8: send a JSON object.'
         '403':
-          description: The Origin header names another site (see --allow-origin), or the token is the
-            read-only one.
+          description: The Origin header names another site (see --allow-origin).
           content:
             application/json:
               schema:
                 $ref: '#/components/schemas/Problem'
               example:
-                detail: 'The read-only token (ONTIME_READ_TOKEN) cannot write: this write needs ONTIME_TOKEN.'
+                detail: 'Origin ''https://evil.example'' is not this service''s own: writes and streams
+                  are refused from other sites. Start the service with --allow-origin https://evil.example
+                  to allow it.'
         '404':
           description: The robot does not exist.
           content:
@@ -852,13 +817,14 @@ paths:
               example:
                 detail: There is no robot 'amr-9'.
         '413':
-          description: The body is over 1 MiB.
+          description: The body is over 1024 KiB.
           content:
             application/json:
               schema:
                 $ref: '#/components/schemas/Problem'
               example:
-                detail: The request body is over 1 MiB (1048576 bytes).
+                detail: 'The request body is over 1024 KiB (1048576 bytes): split the mission or send
+                  fewer waypoints.'
         '415':
           description: The body is not declared JSON.
           content:
@@ -898,6 +864,7 @@ paths:
                     leg: 2
                     t_min_s: 50.97
       security:
+      - {}
       - HTTPBearer: []
   /obstacles/{obstacle_id}:
     delete:
@@ -907,6 +874,7 @@ paths:
       description: A robot waiting for it goes on.
       operationId: delete_obstacle
       security:
+      - {}
       - HTTPBearer: []
       parameters:
       - name: obstacle_id
@@ -922,23 +890,16 @@ paths:
       responses:
         '204':
           description: Successful Response
-        '401':
-          description: ONTIME_TOKEN is set and the request has no valid bearer token.
-          content:
-            application/json:
-              example:
-                detail: 'This write needs the header ''Authorization: Bearer <ONTIME_TOKEN>''.'
-              schema:
-                $ref: '#/components/schemas/Problem'
         '403':
-          description: The Origin header names another site (see --allow-origin), or the token is the
-            read-only one.
+          description: The Origin header names another site (see --allow-origin).
           content:
             application/json:
               schema:
                 $ref: '#/components/schemas/Problem'
               example:
-                detail: 'The read-only token (ONTIME_READ_TOKEN) cannot write: this write needs ONTIME_TOKEN.'
+                detail: 'Origin ''https://evil.example'' is not this service''s own: writes and streams
+                  are refused from other sites. Start the service with --allow-origin https://evil.example
+                  to allow it.'
         '404':
           description: No obstacle has this id.
           content:
@@ -947,6 +908,15 @@ paths:
                 detail: There is no obstacle 'o-1a2b3c4d'.
               schema:
                 $ref: '#/components/schemas/Problem'
+        '413':
+          description: The body is over 1024 KiB.
+          content:
+            application/json:
+              schema:
+                $ref: '#/components/schemas/Problem'
+              example:
+                detail: 'The request body is over 1024 KiB (1048576 bytes): split the mission or send
+                  fewer waypoints.'
         '421':
           description: The Host header is not a name this service answers to (see --allow-host).
           content:
@@ -1025,15 +995,6 @@ paths:
                 robot,amr-1,4,4,2,2,6.9,19.1,19.8,27.6,30.3
 
                 '
-        '401':
-          description: ONTIME_TOKEN is set and the request has no valid bearer token.
-          content:
-            application/json:
-              schema:
-                $ref: '#/components/schemas/Problem'
-              example:
-                detail: 'This request needs the header ''Authorization: Bearer <token>'' with ONTIME_TOKEN
-                  or ONTIME_READ_TOKEN (a browser opens /dashboard/?token=<token> once).'
         '421':
           description: The Host header is not a name this service answers to (see --allow-host).
           content:
@@ -1064,6 +1025,7 @@ paths:
                     leg: 2
                     t_min_s: 50.97
       security:
+      - {}
       - HTTPBearer: []
   /history/obstacles:
     get:
@@ -1095,15 +1057,6 @@ paths:
             application/json:
               schema:
                 $ref: '#/components/schemas/ObstacleModelPublic'
-        '401':
-          description: ONTIME_TOKEN is set and the request has no valid bearer token.
-          content:
-            application/json:
-              schema:
-                $ref: '#/components/schemas/Problem'
-              example:
-                detail: 'This request needs the header ''Authorization: Bearer <token>'' with ONTIME_TOKEN
-                  or ONTIME_READ_TOKEN (a browser opens /dashboard/?token=<token> once).'
         '421':
           description: The Host header is not a name this service answers to (see --allow-host).
           content:
@@ -1134,6 +1087,7 @@ paths:
                     leg: 2
                     t_min_s: 50.97
       security:
+      - {}
       - HTTPBearer: []
   /alerts:
     get:
@@ -1230,15 +1184,6 @@ paths:
             application/json:
               schema:
                 $ref: '#/components/schemas/AlertPage'
-        '401':
-          description: ONTIME_TOKEN is set and the request has no valid bearer token.
-          content:
-            application/json:
-              schema:
-                $ref: '#/components/schemas/Problem'
-              example:
-                detail: 'This request needs the header ''Authorization: Bearer <token>'' with ONTIME_TOKEN
-                  or ONTIME_READ_TOKEN (a browser opens /dashboard/?token=<token> once).'
         '421':
           description: The Host header is not a name this service answers to (see --allow-host).
           content:
@@ -1269,6 +1214,7 @@ paths:
                     leg: 2
                     t_min_s: 50.97
       security:
+      - {}
       - HTTPBearer: []
   /healthz:
     get:
@@ -1332,15 +1278,6 @@ paths:
                 ontime_missions_total{outcome="completed"} 3.0
 
                 '
-        '401':
-          description: ONTIME_TOKEN is set and the request has no valid bearer token.
-          content:
-            application/json:
-              schema:
-                $ref: '#/components/schemas/Problem'
-              example:
-                detail: 'This request needs the header ''Authorization: Bearer <token>'' with ONTIME_TOKEN
-                  or ONTIME_READ_TOKEN (a browser opens /dashboard/?token=<token> once).'
         '421':
           description: The Host header is not a name this service answers to (see --allow-host).
           content:
@@ -1354,6 +1291,7 @@ paths:
                   service''s own name, start it with --allow-host evil.example (or ONTIME_ALLOW_HOST,
                   comma-separated).'
       security:
+      - {}
       - HTTPBearer: []
 components:
   schemas:
@@ -3928,6 +3866,10 @@ components:
   securitySchemes:
     HTTPBearer:
       type: http
-      description: 'With ONTIME_TOKEN set, every route but /healthz and /readyz needs a token: ONTIME_TOKEN,
-        or ONTIME_READ_TOKEN for the reads and the streams.'
+      description: 'With ONTIME_TOKEN set, every route but /healthz and /readyz requires a token: ONTIME_TOKEN,
+        or ONTIME_READ_TOKEN for the reads and the streams (a browser signed in at /dashboard/?token=
+        carries it in a cookie for the reads); a missing or wrong one gets 401. Without ONTIME_TOKEN the
+        service reads no token: every caller may read and write, and no route answers 401. This document
+        describes the service without ONTIME_TOKEN; the service''s own /openapi.json describes it as it
+        runs.'
       scheme: bearer

@@ -84,10 +84,11 @@ def create_app(
     )
     app.state.settings = settings
     app.state.metrics = Metrics()  # this app's own registry: never the process's global one
-    app.add_middleware(BodySizeLimit, max_bytes=settings.max_body_bytes)
-    app.add_middleware(Door, settings=settings)  # before all else but the request's count
     modules = (robots, missions, obstacles, history, health, metrics, streams, dashboard)
     routes = [route for module in modules for route in module.router.routes]
+    app.add_middleware(BodySizeLimit, max_bytes=settings.max_body_bytes)
+    # before all else but the request's count; it answers 405 from the routes' methods
+    app.add_middleware(Door, settings=settings, routes=routes)
     app.add_middleware(HttpMetrics, metrics=app.state.metrics, routes=routes)
     app.add_middleware(RequestId)  # the outermost: every answer and log line has its id
 
@@ -121,7 +122,7 @@ def create_app(
 
     def openapi() -> dict[str, Any]:
         if app.openapi_schema is None:
-            app.openapi_schema = document_access(FastAPI.openapi(app))
+            app.openapi_schema = document_access(FastAPI.openapi(app), settings)
         return app.openapi_schema
 
     app.openapi = openapi  # type: ignore[method-assign]

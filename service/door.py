@@ -9,11 +9,15 @@ import hmac
 import html
 import ipaddress
 import json
-from collections.abc import Iterable, Mapping
+from collections.abc import Iterable, Mapping, Sequence
 from dataclasses import dataclass
 from http.cookies import SimpleCookie
 from typing import TYPE_CHECKING, Any
 from urllib.parse import parse_qs, urlsplit
+
+from starlette.routing import Match
+
+from service.limits import body_too_large
 
 if TYPE_CHECKING:
     from service.settings import Settings
@@ -22,6 +26,7 @@ Scope = dict[str, Any]
 Receive = Any
 Send = Any
 
+BEARER_SCHEME = "HTTPBearer"  # the bearer token's name in the OpenAPI schema
 OPEN_PATHS = frozenset({"/healthz", "/readyz"})  # the probes: no token, any Host
 WRITE_METHODS = frozenset({"POST", "PUT", "PATCH", "DELETE"})
 # A DELETE carries no body and a browser sends one cross-site only after a CORS preflight,
@@ -49,6 +54,35 @@ class Refusal:
     status: int
     detail: str
     headers: tuple[tuple[str, str], ...] = ()
+
+
+# -- methods ---------------------------------------------------------------------------------
+
+
+def allowed_methods(routes: Sequence[Any], scope: Scope) -> frozenset[str] | None:
+    """The methods the routes answer at the request's path, or None when the method is one
+    of them (or no HTTP route has that path: a 404, the router's business). Every route of
+    the path counts: the router alone would name only the first route's methods."""
+    methods: set[str] = set()
+    for route in routes:
+        route_methods = getattr(route, "methods", None)
+        if not route_methods:  # a WebSocket route
+            continue
+        match, _ = route.matches(scope)
+        if match is Match.FULL:
+            return None
+        if match is Match.PARTIAL:
+            methods |= set(route_methods)
+    return frozenset(methods) if methods else None
+
+
+def method_not_allowed(method: str, allowed: Iterable[str]) -> Refusal:
+    allow = ", ".join(sorted(allowed))
+    return Refusal(
+        405,
+        f"{method} is not a method of this path: it answers {allow}.",
+        (("Allow", allow),),
+    )
 
 
 # -- origins -------------------------------------------------------------------------------
@@ -219,6 +253,15 @@ def unauthorized(write: bool) -> Refusal:
     return Refusal(401, detail, (("WWW-Authenticate", "Bearer"),))
 
 
+def _foreign_origin(origin: str) -> Refusal:
+    return Refusal(
+        403,
+        f"Origin {origin!r} is not this service's own: writes and streams are "
+        "refused from other sites. Start the service with --allow-origin "
+        f"{normalize_origin(origin) or '<scheme://host:port>'} to allow it.",
+    )
+
+
 READ_ONLY = Refusal(
     403, "The read-only token (ONTIME_READ_TOKEN) cannot write: this write needs ONTIME_TOKEN."
 )
@@ -246,12 +289,14 @@ class Door:
     a request to a Host that is not this service's gets 421 (when the Host is checked, see
     `Settings.checks_host`; the open routes answer any Host); a write or WebSocket upgrade
     from a foreign Origin gets 403; with ONTIME_TOKEN set, every route but the probes needs a
-    token (401; a read-only token on a write, 403); a write with a body needs a JSON content
-    type (415). `/dashboard/?token=` trades the token for a cookie."""
+    token (401; a read-only token on a write, 403); a method the path does not answer gets
+    405 with the path's methods in `Allow`; a write with a body needs a JSON content type
+    (415). `/dashboard/?token=` trades the token for a cookie."""
 
-    def __init__(self, app: Any, settings: Settings) -> None:
+    def __init__(self, app: Any, settings: Settings, routes: Sequence[Any] = ()) -> None:
         self.app = app
         self.settings = settings
+        self.routes = tuple(routes)
 
     async def __call__(self, scope: Scope, receive: Receive, send: Send) -> None:
         if scope["type"] not in ("http", "websocket"):
@@ -292,12 +337,7 @@ class Door:
             and origin is not None
             and not origin_allowed(origin, scope, headers.get("host"), self.settings.allow_origins)
         ):
-            return Refusal(
-                403,
-                f"Origin {origin!r} is not this service's own: writes and streams are "
-                "refused from other sites. Start the service with --allow-origin "
-                f"{normalize_origin(origin) or '<scheme://host:port>'} to allow it.",
-            )
+            return _foreign_origin(origin)
         if path not in OPEN_PATHS and not (self._is_login(scope) and method == "GET"):
             access = request_access(self.settings, headers, write=write)
             if write:
@@ -306,6 +346,10 @@ class Door:
                     return refusal
             elif access is Access.NONE:
                 return unauthorized(write=False)
+        if not websocket:
+            allowed = allowed_methods(self.routes, scope)
+            if allowed is not None:
+                return method_not_allowed(method, allowed)
         if method in BODY_METHODS and not is_json(headers.get("content-type")):
             got = headers.get("content-type")
             return Refusal(
@@ -405,41 +449,65 @@ def _problem(description: str, example: str) -> dict[str, Any]:
     }
 
 
-def document_access(schema: dict[str, Any]) -> dict[str, Any]:
-    """Write the door's rule into an OpenAPI schema (in place): the bearer scheme, a 401 and a
-    421 on every operation but the open ones, a 403 on every write, a 415 on every write with
-    a body."""
+def document_access(schema: dict[str, Any], settings: Settings) -> dict[str, Any]:
+    """Write the door's rule, as `settings` make it, into an OpenAPI schema (in place).
+
+    Without ONTIME_TOKEN the bearer token is optional (the service reads no credential: every
+    caller may read and write) and no route answers 401; with it, every operation but the
+    probes requires it and declares the 401. Every operation but the probes declares the 421
+    when the Host is checked (`Settings.checks_host`), every write the 403, every POST and
+    DELETE the 413 (a body over the limit, whatever the route), every write with a body the
+    415 and every operation with a request body the 400 (a body that is not UTF-8)."""
+    token = settings.token is not None
     for path, item in schema.get("paths", {}).items():
-        if path in OPEN_PATHS:
-            continue
         for method, op in item.items():
-            write = method.upper() in WRITE_METHODS
-            op.setdefault("security", [{"HTTPBearer": []}])
             responses = op.setdefault("responses", {})
-            responses.setdefault(
-                "401",
-                _problem(
-                    "ONTIME_TOKEN is set and the request has no valid bearer token.",
-                    unauthorized(write).detail,
-                ),
-            )
-            responses.setdefault(
-                "421",
-                _problem(
-                    "The Host header is not a name this service answers to (see --allow-host).",
-                    foreign_host("evil.example:8000").detail,
-                ),
-            )
-            if write:
+            verb = method.upper()
+            if verb not in ("GET", "HEAD", "OPTIONS"):
                 responses.setdefault(
-                    "403",
+                    "413",
                     _problem(
-                        "The Origin header names another site (see --allow-origin), or the "
-                        "token is the read-only one.",
-                        READ_ONLY.detail,
+                        f"The body is over {settings.max_body_bytes // 1024} KiB.",
+                        body_too_large(settings.max_body_bytes),
                     ),
                 )
-            if method.upper() in BODY_METHODS:
+            if "requestBody" in op:
+                responses.setdefault(
+                    "400",
+                    _problem(
+                        "The body is not text in UTF-8.",
+                        "The body is not JSON text in UTF-8: send a JSON object.",
+                    ),
+                )
+            if path in OPEN_PATHS:
+                op.pop("security", None)
+                op["responses"] = _sorted(responses)
+                continue
+            write = verb in WRITE_METHODS
+            if token:
+                op["security"] = [{BEARER_SCHEME: []}]
+                responses["401"] = _problem(
+                    "The request has no valid bearer token.", unauthorized(write).detail
+                )
+            else:
+                op["security"] = [{}, {BEARER_SCHEME: []}]
+                responses.pop("401", None)
+            if settings.checks_host:
+                responses.setdefault(
+                    "421",
+                    _problem(
+                        "The Host header is not a name this service answers to (see "
+                        "--allow-host).",
+                        foreign_host("evil.example:8000").detail,
+                    ),
+                )
+            if write:
+                responses["403"] = _problem(
+                    "The Origin header names another site (see --allow-origin)"
+                    + (", or the token is the read-only one." if token else "."),
+                    READ_ONLY.detail if token else _foreign_origin("https://evil.example").detail,
+                )
+            if verb in BODY_METHODS:
                 responses.setdefault(
                     "415",
                     _problem(
@@ -449,5 +517,21 @@ def document_access(schema: dict[str, Any]) -> dict[str, Any]:
                         "nothing in the body.",
                     ),
                 )
-            op["responses"] = dict(sorted(responses.items(), key=lambda kv: str(kv[0])))
+            op["responses"] = _sorted(responses)
+    scheme = schema.get("components", {}).get("securitySchemes", {}).get(BEARER_SCHEME)
+    if scheme is not None:
+        scheme["description"] = (
+            "With ONTIME_TOKEN set, every route but /healthz and /readyz requires a token: "
+            "ONTIME_TOKEN, or ONTIME_READ_TOKEN for the reads and the streams (a browser "
+            "signed in at /dashboard/?token= carries it in a cookie for the reads); a "
+            "missing or wrong one gets 401. Without ONTIME_TOKEN the service reads no "
+            "token: every caller may read and write, and no route answers 401. This "
+            "document describes the service "
+            + ("with ONTIME_TOKEN set." if token else "without ONTIME_TOKEN; the service's own "
+               "/openapi.json describes it as it runs.")
+        )
     return schema
+
+
+def _sorted(responses: dict[str, Any]) -> dict[str, Any]:
+    return dict(sorted(responses.items(), key=lambda kv: str(kv[0])))

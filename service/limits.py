@@ -7,6 +7,14 @@ import json
 from starlette.types import ASGIApp, Message, Receive, Scope, Send
 
 
+def body_too_large(max_bytes: int) -> str:
+    """The 413's sentence."""
+    return (
+        f"The request body is over {max_bytes // 1024} KiB ({max_bytes} bytes): split the "
+        "mission or send fewer waypoints."
+    )
+
+
 class BodySizeLimit:
     """Refuse a body over `max_bytes`: at once if Content-Length says so, else once the
     streamed chunks add up to more. The body is read here (at most `max_bytes` of it)
@@ -56,12 +64,7 @@ class BodySizeLimit:
         await self.app(scope, replay, send)
 
     async def _refuse(self, send: Send) -> None:
-        body = json.dumps(
-            {
-                "detail": f"The request body is over {self.max_bytes // 1024} KiB "
-                f"({self.max_bytes} bytes): split the mission or send fewer waypoints."
-            }
-        ).encode()
+        body = json.dumps({"detail": body_too_large(self.max_bytes)}).encode()
         await send(
             {
                 "type": "http.response.start",

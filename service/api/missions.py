@@ -8,7 +8,7 @@ from fastapi import APIRouter, Header, Path, Query, Request, Response
 from fastapi.responses import JSONResponse
 
 from service.api.deps import FleetDep, Writer
-from service.api.responses import INVALID, TOO_LARGE, UNAUTHORIZED, merge, problem
+from service.api.responses import INVALID, merge, problem
 from service.api.tables import (
     MISSION_COLUMNS,
     TRACE_COLUMNS,
@@ -67,7 +67,6 @@ NOT_FOUND = problem(404, "No mission has this id.", "There is no mission 'm-0000
                 "description": "dry_run=true: what the 201 would say; nothing was stored",
             }
         },
-        UNAUTHORIZED,
         problem(404, "The robot does not exist.", "There is no robot 'amr-9'."),
         problem(
             409,
@@ -75,7 +74,6 @@ NOT_FOUND = problem(404, "No mission has this id.", "There is no mission 'm-0000
             "Idempotency-Key 'mes-4711' was already used with another body (mission "
             "'m-3f2a9c1b7d40'): use a new key for a new mission.",
         ),
-        TOO_LARGE,
         INVALID,
     ),
 )
@@ -196,7 +194,6 @@ async def get_mission_trace(
     operation_id="cancel_mission",
     dependencies=Writer,
     responses=merge(
-        UNAUTHORIZED,
         NOT_FOUND,
         problem(
             409,

@@ -8,7 +8,7 @@ from fastapi import APIRouter, Path, Response
 
 from service import operator
 from service.api.deps import AccessDep, FleetDep, Writer
-from service.api.responses import INVALID, TOO_LARGE, UNAUTHORIZED, merge, problem
+from service.api.responses import INVALID, merge, problem
 from service.schemas import ObstacleCreate, ObstaclePublic
 
 router = APIRouter(prefix="/obstacles", tags=["obstacles"])
@@ -23,9 +23,7 @@ NOT_FOUND = problem(404, "No obstacle has this id.", "There is no obstacle 'o-1a
     operation_id="create_obstacle",
     dependencies=Writer,
     responses=merge(
-        UNAUTHORIZED,
         problem(404, "The robot does not exist.", "There is no robot 'amr-9'."),
-        TOO_LARGE,
         INVALID,
     ),
 )
@@ -47,7 +45,7 @@ async def list_obstacles(fleet: FleetDep) -> list[ObstaclePublic]:
     description="A robot waiting for it goes on.",
     operation_id="delete_obstacle",
     dependencies=Writer,
-    responses=merge(UNAUTHORIZED, NOT_FOUND),
+    responses=NOT_FOUND,
 )
 async def delete_obstacle(
     obstacle_id: Annotated[str, Path(min_length=1, max_length=100, examples=["o-1a2b3c4d"])],

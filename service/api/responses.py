@@ -17,14 +17,6 @@ def problem(status: int, description: str, example: str) -> dict[int | str, dict
     }
 
 
-UNAUTHORIZED = problem(
-    401,
-    "ONTIME_TOKEN is set and the request has no valid bearer token.",
-    "This write needs the header 'Authorization: Bearer <ONTIME_TOKEN>'.",
-)
-TOO_LARGE = problem(
-    413, "The body is over 1 MiB.", "The request body is over 1 MiB (1048576 bytes)."
-)
 INVALID: dict[int | str, dict[str, Any]] = {
     422: {
         "description": "A field is invalid; each error names it in `loc` and says why in `msg`.",

@@ -7,7 +7,7 @@ from typing import Annotated
 from fastapi import APIRouter, Path, Response
 
 from service.api.deps import FleetDep, Writer
-from service.api.responses import INVALID, TOO_LARGE, UNAUTHORIZED, merge, problem
+from service.api.responses import INVALID, merge, problem
 from service.schemas import RobotCreate, RobotPublic
 from sim.types import Pose
 
@@ -24,8 +24,6 @@ NOT_FOUND = problem(404, "No robot has this id.", "There is no robot 'amr-9'.")
     operation_id="create_robot",
     dependencies=Writer,
     responses=merge(
-        UNAUTHORIZED,
-        TOO_LARGE,
         INVALID,
         problem(409, "A robot has this id already.", "Robot 'amr-1' already exists."),
     ),
@@ -57,7 +55,6 @@ async def get_robot(robot_id: RobotPath, fleet: FleetDep) -> RobotPublic:
     operation_id="delete_robot",
     dependencies=Writer,
     responses=merge(
-        UNAUTHORIZED,
         NOT_FOUND,
         problem(
             409,
