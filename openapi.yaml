@@ -447,13 +447,13 @@ paths:
         schema:
           anyOf:
           - type: string
-            format: date-time
+            pattern: ^((19[7-9][0-9]|2[0-9]{3})-((0[13578]|1[02])-(0[1-9]|[12][0-9]|3[01])|(0[469]|11)-(0[1-9]|[12][0-9]|30)|02-(0[1-9]|1[0-9]|2[0-8]))|(19(7[26]|8[048]|9[26])|2[0-9](0[48]|[2468][048]|[13579][26])|2[048]00)-02-29)[T
+              ]([01][0-9]|2[0-3]):[0-5][0-9](:[0-5][0-9](\.[0-9]{1,6})?)?(Z|[+-]([01][0-9]|2[0-3]):[0-5][0-9])?$
           - type: 'null'
-          description: created at or after (ISO 8601; UTC if no zone), from 1970-01-01T00:00:00+00:00
-            up to 3000-01-01T00:00:00+00:00
+          description: created at or after (ISO 8601; UTC if no offset), from year 1970 up to 2999 as
+            written
           title: Since
-        description: created at or after (ISO 8601; UTC if no zone), from 1970-01-01T00:00:00+00:00 up
-          to 3000-01-01T00:00:00+00:00
+        description: created at or after (ISO 8601; UTC if no offset), from year 1970 up to 2999 as written
       - name: limit
         in: query
         required: false
@@ -469,9 +469,9 @@ paths:
         schema:
           anyOf:
           - type: string
-            maxLength: 100
           - type: 'null'
           description: '`next_cursor` of the previous page'
+          pattern: ^(0|[1-9][0-9]{0,17})$
           title: Cursor
         description: '`next_cursor` of the previous page'
       responses:
@@ -678,6 +678,14 @@ paths:
             application/json:
               schema:
                 $ref: '#/components/schemas/MissionPublic'
+        '400':
+          description: The body is not text in UTF-8.
+          content:
+            application/json:
+              schema:
+                $ref: '#/components/schemas/Problem'
+              example:
+                detail: 'The body is not JSON text in UTF-8: send a JSON object.'
         '403':
           description: The Origin header names another site (see --allow-origin).
           content:
@@ -741,6 +749,15 @@ paths:
             application/json:
               schema:
                 $ref: '#/components/schemas/HTTPValidationError'
+      requestBody:
+        required: true
+        description: '`{}` (or no body, with the header ''Content-Type: application/json'')'
+        content:
+          application/json:
+            schema:
+              type: object
+              maxProperties: 0
+            example: {}
   /obstacles:
     get:
       tags:
@@ -964,22 +981,24 @@ paths:
         schema:
           anyOf:
           - type: string
-            format: date-time
+            pattern: ^((19[7-9][0-9]|2[0-9]{3})-((0[13578]|1[02])-(0[1-9]|[12][0-9]|3[01])|(0[469]|11)-(0[1-9]|[12][0-9]|30)|02-(0[1-9]|1[0-9]|2[0-8]))|(19(7[26]|8[048]|9[26])|2[0-9](0[48]|[2468][048]|[13579][26])|2[048]00)-02-29)[T
+              ]([01][0-9]|2[0-3]):[0-5][0-9](:[0-5][0-9](\.[0-9]{1,6})?)?(Z|[+-]([01][0-9]|2[0-3]):[0-5][0-9])?$
           - type: 'null'
-          description: ISO 8601; UTC if no zone; from 1970-01-01T00:00:00+00:00 up to 3000-01-01T00:00:00+00:00
+          description: ISO 8601; UTC if no offset; from year 1970 up to 2999 as written
           title: Since
-        description: ISO 8601; UTC if no zone; from 1970-01-01T00:00:00+00:00 up to 3000-01-01T00:00:00+00:00
+        description: ISO 8601; UTC if no offset; from year 1970 up to 2999 as written
       - name: until
         in: query
         required: false
         schema:
           anyOf:
           - type: string
-            format: date-time
+            pattern: ^((19[7-9][0-9]|2[0-9]{3})-((0[13578]|1[02])-(0[1-9]|[12][0-9]|3[01])|(0[469]|11)-(0[1-9]|[12][0-9]|30)|02-(0[1-9]|1[0-9]|2[0-8]))|(19(7[26]|8[048]|9[26])|2[0-9](0[48]|[2468][048]|[13579][26])|2[048]00)-02-29)[T
+              ]([01][0-9]|2[0-3]):[0-5][0-9](:[0-5][0-9](\.[0-9]{1,6})?)?(Z|[+-]([01][0-9]|2[0-3]):[0-5][0-9])?$
           - type: 'null'
-          description: ISO 8601; UTC if no zone; from 1970-01-01T00:00:00+00:00 up to 3000-01-01T00:00:00+00:00
+          description: ISO 8601; UTC if no offset; from year 1970 up to 2999 as written
           title: Until
-        description: ISO 8601; UTC if no zone; from 1970-01-01T00:00:00+00:00 up to 3000-01-01T00:00:00+00:00
+        description: ISO 8601; UTC if no offset; from year 1970 up to 2999 as written
       responses:
         '200':
           description: 'JSON, or with `Accept: text/csv` the same as CSV with a header row.'
@@ -1102,24 +1121,24 @@ paths:
         schema:
           anyOf:
           - type: string
-            format: date-time
+            pattern: ^((19[7-9][0-9]|2[0-9]{3})-((0[13578]|1[02])-(0[1-9]|[12][0-9]|3[01])|(0[469]|11)-(0[1-9]|[12][0-9]|30)|02-(0[1-9]|1[0-9]|2[0-8]))|(19(7[26]|8[048]|9[26])|2[0-9](0[48]|[2468][048]|[13579][26])|2[048]00)-02-29)[T
+              ]([01][0-9]|2[0-3]):[0-5][0-9](:[0-5][0-9](\.[0-9]{1,6})?)?(Z|[+-]([01][0-9]|2[0-3]):[0-5][0-9])?$
           - type: 'null'
-          description: sent at or after; ISO 8601; UTC if no zone; from 1970-01-01T00:00:00+00:00 up to
-            3000-01-01T00:00:00+00:00
+          description: sent at or after; ISO 8601; UTC if no offset; from year 1970 up to 2999 as written
           title: Since
-        description: sent at or after; ISO 8601; UTC if no zone; from 1970-01-01T00:00:00+00:00 up to
-          3000-01-01T00:00:00+00:00
+        description: sent at or after; ISO 8601; UTC if no offset; from year 1970 up to 2999 as written
       - name: until
         in: query
         required: false
         schema:
           anyOf:
           - type: string
-            format: date-time
+            pattern: ^((19[7-9][0-9]|2[0-9]{3})-((0[13578]|1[02])-(0[1-9]|[12][0-9]|3[01])|(0[469]|11)-(0[1-9]|[12][0-9]|30)|02-(0[1-9]|1[0-9]|2[0-8]))|(19(7[26]|8[048]|9[26])|2[0-9](0[48]|[2468][048]|[13579][26])|2[048]00)-02-29)[T
+              ]([01][0-9]|2[0-3]):[0-5][0-9](:[0-5][0-9](\.[0-9]{1,6})?)?(Z|[+-]([01][0-9]|2[0-3]):[0-5][0-9])?$
           - type: 'null'
-          description: sent before; ISO 8601; UTC if no zone; from 1970-01-01T00:00:00+00:00 up to 3000-01-01T00:00:00+00:00
+          description: sent before; ISO 8601; UTC if no offset; from year 1970 up to 2999 as written
           title: Until
-        description: sent before; ISO 8601; UTC if no zone; from 1970-01-01T00:00:00+00:00 up to 3000-01-01T00:00:00+00:00
+        description: sent before; ISO 8601; UTC if no offset; from year 1970 up to 2999 as written
       - name: type
         in: query
         required: false
@@ -2058,7 +2077,8 @@ components:
         start_at:
           anyOf:
           - type: string
-            format: date-time
+            pattern: ^((19[7-9][0-9]|2[0-9]{3})-((0[13578]|1[02])-(0[1-9]|[12][0-9]|3[01])|(0[469]|11)-(0[1-9]|[12][0-9]|30)|02-(0[1-9]|1[0-9]|2[0-8]))|(19(7[26]|8[048]|9[26])|2[0-9](0[48]|[2468][048]|[13579][26])|2[048]00)-02-29)[T
+              ]([01][0-9]|2[0-3]):[0-5][0-9](:[0-5][0-9](\.[0-9]{1,6})?)?(Z|[+-]([01][0-9]|2[0-3]):[0-5][0-9])?$
           - type: 'null'
           title: Start At
           description: ISO 8601 wall time before which the mission does not start (UTC if no zone); at
@@ -2072,7 +2092,8 @@ components:
         due_at:
           anyOf:
           - type: string
-            format: date-time
+            pattern: ^((19[7-9][0-9]|2[0-9]{3})-((0[13578]|1[02])-(0[1-9]|[12][0-9]|3[01])|(0[469]|11)-(0[1-9]|[12][0-9]|30)|02-(0[1-9]|1[0-9]|2[0-8]))|(19(7[26]|8[048]|9[26])|2[0-9](0[48]|[2468][048]|[13579][26])|2[048]00)-02-29)[T
+              ]([01][0-9]|2[0-3]):[0-5][0-9](:[0-5][0-9](\.[0-9]{1,6})?)?(Z|[+-]([01][0-9]|2[0-3]):[0-5][0-9])$
           - type: 'null'
           title: Due At
           description: 'ISO 8601 wall time with a UTC offset (e.g. 2025-01-02T10:42:00+01:00) by which

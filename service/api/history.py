@@ -19,7 +19,9 @@ from service.schemas import (
     ObstacleModelPublic,
 )
 
-WINDOW_TIME = f"ISO 8601; UTC if no zone; from {TIME_MIN.isoformat()} up to {TIME_MAX.isoformat()}"
+WINDOW_TIME = (
+    f"ISO 8601; UTC if no offset; from year {TIME_MIN.year} up to {TIME_MAX.year - 1} as written"
+)
 
 router = APIRouter(tags=["history"])
 

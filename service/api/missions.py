@@ -2,10 +2,12 @@
 
 from __future__ import annotations
 
+import json
 from typing import Annotated
 
-from fastapi import APIRouter, Header, Path, Query, Request, Response
+from fastapi import APIRouter, Depends, Header, Path, Query, Request, Response
 from fastapi.responses import JSONResponse
+from starlette.exceptions import HTTPException as StarletteHTTPException
 
 from service.api.deps import FleetDep, Writer
 from service.api.responses import INVALID, merge, problem
@@ -18,7 +20,9 @@ from service.api.tables import (
     trace_rows,
     wants_csv,
 )
+from service.errors import Invalid, field_error
 from service.schemas import (
+    CURSOR_PATTERN,
     TIME_MAX,
     TIME_MIN,
     ApiTime,
@@ -127,14 +131,18 @@ async def list_missions(
         ApiTime | None,
         Query(
             description=(
-                "created at or after (ISO 8601; UTC if no zone), from "
-                f"{TIME_MIN.isoformat()} up to {TIME_MAX.isoformat()}"
+                "created at or after (ISO 8601; UTC if no offset), from year "
+                f"{TIME_MIN.year} up to {TIME_MAX.year - 1} as written"
             )
         ),
     ] = None,
     limit: Annotated[int, Query(ge=1, le=500)] = 50,
     cursor: Annotated[
-        str | None, Query(max_length=100, description="`next_cursor` of the previous page")
+        str | None,
+        Query(
+            description="`next_cursor` of the previous page",
+            json_schema_extra={"pattern": CURSOR_PATTERN},
+        ),
     ] = None,
 ) -> MissionPage:
     page = await fleet.list_missions(robot_id, status, since, limit, cursor)
@@ -187,12 +195,42 @@ async def get_mission_trace(
     return trace
 
 
+NO_BODY_ERROR = "a cancel takes the empty object {} as its body, or no body (with the JSON type)"
+
+
+async def empty_body(request: Request) -> None:
+    """A cancel's body: `{}`, or nothing (the door has seen its JSON content type)."""
+    raw = await request.body()
+    if not raw.strip():
+        return
+    try:
+        value = json.loads(raw.decode("utf-8"))
+    except UnicodeDecodeError:
+        raise StarletteHTTPException(400, "There was an error parsing the body") from None
+    except ValueError:
+        value = raw.decode("utf-8")
+    if value != {}:
+        raise Invalid([field_error(("body",), NO_BODY_ERROR, value)])
+
+
 @router.post(
     "/{mission_id}/cancel",
     summary="Cancel a queued or running mission",
     description="A running robot brakes to rest where it is; the next queued mission starts.",
     operation_id="cancel_mission",
-    dependencies=Writer,
+    dependencies=[*Writer, Depends(empty_body)],
+    openapi_extra={
+        "requestBody": {
+            "required": True,
+            "description": "`{}` (or no body, with the header 'Content-Type: application/json')",
+            "content": {
+                "application/json": {
+                    "schema": {"type": "object", "maxProperties": 0},
+                    "example": {},
+                }
+            },
+        }
+    },
     responses=merge(
         NOT_FOUND,
         problem(

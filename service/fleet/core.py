@@ -8,9 +8,9 @@ history rows.
 from __future__ import annotations
 
 import asyncio
-import base64
 import contextlib
 import logging
+import re
 from collections.abc import Sequence
 from datetime import datetime
 from typing import TYPE_CHECKING
@@ -37,7 +37,7 @@ from service.hub import Hub
 from service.messages import AlertMsg, SnapshotMsg, TelemetryMessage
 from service.metrics import Metrics
 from service.schemas import (
-    MAX_CURSOR_SEQ,
+    CURSOR_PATTERN,
     Health,
     LatenessReport,
     MissionCreate,
@@ -475,20 +475,20 @@ class Fleet:
         return out
 
 
+CURSOR_RE = re.compile(CURSOR_PATTERN)
+
+
 def encode_cursor(seq: int) -> str:
-    return base64.urlsafe_b64encode(f"seq:{seq}".encode()).decode().rstrip("=")
+    """A page's cursor: the sequence number (in decimal) the next page starts before."""
+    return str(seq)
 
 
 def decode_cursor(cursor: str) -> int:
     try:
-        text = base64.urlsafe_b64decode(cursor + "=" * (-len(cursor) % 4)).decode()
-        if not text.startswith("seq:"):
+        if CURSOR_RE.search(cursor) is None:
             raise ValueError
-        seq = int(text[4:])
-        if not 0 <= seq <= MAX_CURSOR_SEQ:
-            raise ValueError
-        return seq
-    except (ValueError, UnicodeDecodeError):
+        return int(cursor)
+    except ValueError:
         raise Invalid(
             [
                 field_error(

@@ -2,6 +2,7 @@
 and what goes out. `ontime simulate` files go through the same models."""
 
 from service.schemas.common import (
+    CURSOR_PATTERN,
     ENDED_STATUSES,
     MAX_AHEAD_M,
     MAX_COORD_M,
@@ -74,6 +75,7 @@ from service.schemas.obstacles import ObstacleCreate, ObstaclePublic
 from service.schemas.robots import RobotCreate, RobotPublic
 
 __all__ = [
+    "CURSOR_PATTERN",
     "ENDED_STATUSES",
     "MAX_AHEAD_M",
     "MAX_COORD_M",

@@ -19,6 +19,7 @@ from service.schemas.common import (
     MAX_WAYPOINTS,
     START_AT_HORIZON_DAYS,
     TIME_MIN,
+    IsoTime,
     Metres,
     MissionStatus,
     Out,
@@ -27,6 +28,7 @@ from service.schemas.common import (
     Radians,
     RobotId,
     Strict,
+    ZonedTime,
 )
 from service.schemas.forecast import FORECAST_EXAMPLE, DispatchPublic, ForecastPublic
 from sim.planning import LegProblem, PlanError
@@ -134,16 +136,18 @@ class MissionCreate(Strict):
             "end the current leg exactly on time with the lowest peak speed"
         ),
     )
-    start_at: datetime | None = Field(
+    start_at: IsoTime | None = Field(
         None,
+        strict=False,
         description=(
             "ISO 8601 wall time before which the mission does not start (UTC if no zone); "
             f"at most {START_AT_HORIZON_DAYS} days ahead"
         ),
     )
     disturbances: list[DisturbanceIn] = Field(default_factory=list, max_length=MAX_DISTURBANCES)
-    due_at: datetime | None = Field(
+    due_at: ZonedTime | None = Field(
         None,
+        strict=False,
         description=(
             "ISO 8601 wall time with a UTC offset (e.g. 2025-01-02T10:42:00+01:00) by which "
             "the mission must end, as the MES gives it: its deadline. Without it, the "

@@ -12,7 +12,7 @@ import pytest
 
 from tests.service.conftest import Server
 
-FAR_FUTURE = "9999-12-31T23:59:59Z"
+FAR_FUTURE = "2999-12-31T23:59:59Z"  # the latest year a time may have: past the horizon
 ONE_LEG = [{"x": 10, "y": -8, "theta": 0, "duration_s": 60}]
 
 
@@ -52,6 +52,13 @@ def test_a_far_future_start_at_is_refused_and_breaks_nothing(
     (err,) = errors(r)
     assert err["loc"] == ["body", "start_at"]
     assert "days" in err["msg"]
+    beyond = srv.http.post(
+        "/missions",
+        json={"robot_id": "b0", "waypoints": ONE_LEG, "start_at": "9999-12-31T23:59:59Z"},
+    )
+    assert beyond.status_code == 422, beyond.text
+    assert errors(beyond)[0]["loc"] == ["body", "start_at"]
+    assert "1970 to 2999" in errors(beyond)[0]["msg"]
     assert srv.http.get("/missions").json()["missions"] == []
     every_read_answers(srv)
     assert srv.http.delete("/robots/b0").status_code == 204

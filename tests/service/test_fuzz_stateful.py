@@ -11,7 +11,6 @@ default, `make fuzz` a longer run).
 
 from __future__ import annotations
 
-import base64
 import json
 import os
 import shutil
@@ -91,11 +90,8 @@ TIMES = st.one_of(
     st.integers(),
 )
 CURSORS = st.one_of(
-    st.sampled_from(["c2VxOjk5OTk5OTk5OTk5OTk5OTk5OTk5OTk5", "c2VxOi0x", "c2VxOjA", "", "===="]),
-    st.builds(
-        lambda n: base64.urlsafe_b64encode(f"seq:{n}".encode()).decode().rstrip("="),
-        st.integers(min_value=-(2**80), max_value=2**80),
-    ),
+    st.sampled_from(["9" * 19, "-1", "0", "007", "", "====", "c2VxOjA"]),
+    st.builds(str, st.integers(min_value=-(2**80), max_value=2**80)),
     st.text(max_size=120),
 )
 
