@@ -1737,17 +1737,19 @@ components:
         x:
           anyOf:
           - type: number
-            maximum: 1000000.0
-            minimum: -1000000.0
+            maximum: 160.0
+            minimum: -10.0
           - type: 'null'
           title: X
+          description: 'on the map ''paper'': from -10 to 160'
         y:
           anyOf:
           - type: number
-            maximum: 1000000.0
-            minimum: -1000000.0
+            maximum: 62.0
+            minimum: -12.0
           - type: 'null'
           title: Y
+          description: 'on the map ''paper'': from -12 to 62'
         yaw_rad:
           type: number
           maximum: 1000.0
@@ -3113,21 +3115,50 @@ components:
           x: 150
           y: 1
     ObstacleCreate:
+      oneOf:
+      - properties:
+          x:
+            type: number
+          y:
+            type: number
+          robot_id:
+            type: 'null'
+          ahead_m:
+            type: 'null'
+        required:
+        - x
+        - y
+        title: At a point
+      - properties:
+          robot_id:
+            type: string
+          ahead_m:
+            type: number
+          x:
+            type: 'null'
+          y:
+            type: 'null'
+        required:
+        - robot_id
+        - ahead_m
+        title: Ahead of a robot
       properties:
         x:
           anyOf:
           - type: number
-            maximum: 1000000.0
-            minimum: -1000000.0
+            maximum: 160.0
+            minimum: -10.0
           - type: 'null'
           title: X
+          description: 'on the map ''paper'': from -10 to 160'
         y:
           anyOf:
           - type: number
-            maximum: 1000000.0
-            minimum: -1000000.0
+            maximum: 62.0
+            minimum: -12.0
           - type: 'null'
           title: Y
+          description: 'on the map ''paper'': from -12 to 62'
         yaw:
           type: number
           maximum: 1000.0
@@ -3303,16 +3334,16 @@ components:
       properties:
         x:
           type: number
-          maximum: 1000000.0
-          minimum: -1000000.0
+          maximum: 160.0
+          minimum: -10.0
           title: X
-          description: '[m] world frame'
+          description: '[m] world frame; on the map ''paper'': from -10 to 160'
         y:
           type: number
-          maximum: 1000000.0
-          minimum: -1000000.0
+          maximum: 62.0
+          minimum: -12.0
           title: Y
-          description: '[m] world frame'
+          description: '[m] world frame; on the map ''paper'': from -12 to 62'
         theta:
           type: number
           maximum: 1000.0
@@ -3710,16 +3741,16 @@ components:
       properties:
         x:
           type: number
-          maximum: 1000000.0
-          minimum: -1000000.0
+          maximum: 160.0
+          minimum: -10.0
           title: X
-          description: '[m]'
+          description: '[m]; on the map ''paper'': from -10 to 160'
         y:
           type: number
-          maximum: 1000000.0
-          minimum: -1000000.0
+          maximum: 62.0
+          minimum: -12.0
           title: Y
-          description: '[m]'
+          description: '[m]; on the map ''paper'': from -12 to 62'
         theta:
           type: number
           maximum: 1000.0

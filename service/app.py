@@ -27,6 +27,7 @@ from service.api import (
 from service.clock import Clock
 from service.door import Door, document_access
 from service.errors import Invalid, Refused, ServiceError
+from service.fleet.onmap import document_bounds
 from service.lifespan import Services, start_services
 from service.limits import BodySizeLimit
 from service.logs import RequestId
@@ -122,7 +123,8 @@ def create_app(
 
     def openapi() -> dict[str, Any]:
         if app.openapi_schema is None:
-            app.openapi_schema = document_access(FastAPI.openapi(app), settings)
+            schema = document_access(FastAPI.openapi(app), settings)
+            app.openapi_schema = document_bounds(schema, sim.load_map(settings.map_name))
         return app.openapi_schema
 
     app.openapi = openapi  # type: ignore[method-assign]

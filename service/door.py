@@ -496,8 +496,7 @@ def document_access(schema: dict[str, Any], settings: Settings) -> dict[str, Any
                 responses.setdefault(
                     "421",
                     _problem(
-                        "The Host header is not a name this service answers to (see "
-                        "--allow-host).",
+                        "The Host header is not a name this service answers to (see --allow-host).",
                         foreign_host("evil.example:8000").detail,
                     ),
                 )
@@ -527,8 +526,12 @@ def document_access(schema: dict[str, Any], settings: Settings) -> dict[str, Any
             "missing or wrong one gets 401. Without ONTIME_TOKEN the service reads no "
             "token: every caller may read and write, and no route answers 401. This "
             "document describes the service "
-            + ("with ONTIME_TOKEN set." if token else "without ONTIME_TOKEN; the service's own "
-               "/openapi.json describes it as it runs.")
+            + (
+                "with ONTIME_TOKEN set."
+                if token
+                else "without ONTIME_TOKEN; the service's own "
+                "/openapi.json describes it as it runs."
+            )
         )
     return schema
 

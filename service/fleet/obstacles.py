@@ -8,7 +8,7 @@ from typing import TYPE_CHECKING
 
 from service.clock import Clock
 from service.errors import Invalid, NotFound
-from service.fleet.onmap import nearest_rect, outside_map_error
+from service.fleet.onmap import nearest_rect, off_floor_error
 from service.fleet.publish import Publisher
 from service.fleet.state import MissionState, RobotState
 from service.messages import ObstacleMsg
@@ -80,11 +80,11 @@ class Obstacles:
         if robot is not None:
             assert body.ahead_m is not None
             cx, cy, yaw = self.ahead_of(robot, mission, body.ahead_m, body.depth_m, body.offset_m)
-            outside = outside_map_error(self.fab_map, ("body", "ahead_m"), cx, cy, body.ahead_m)
+            outside = off_floor_error(self.fab_map, ("body", "ahead_m"), cx, cy, body.ahead_m)
         else:
             assert body.x is not None and body.y is not None
             cx, cy, yaw = body.x, body.y, body.yaw
-            outside = outside_map_error(self.fab_map, ("body",), cx, cy, {"x": cx, "y": cy})
+            outside = off_floor_error(self.fab_map, ("body",), cx, cy, {"x": cx, "y": cy})
         if outside is not None:
             raise Invalid([outside])
         o = Obstacle(

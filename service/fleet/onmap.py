@@ -36,6 +36,26 @@ def outside_map_error(
     )
 
 
+def off_floor_error(
+    fab_map: FabMap, loc: tuple[str | int, ...], x: float, y: float, value: Any
+) -> dict[str, Any] | None:
+    """A 422 error for a point outside the map's bounds or inside one of its fixtures (the
+    equipment and walls), naming them; None if it is on the free floor."""
+    outside = outside_map_error(fab_map, loc, x, y, value)
+    if outside is not None:
+        return outside
+    for fixture in fab_map.fixtures:
+        if fixture.contains(x, y):
+            named = f" ({fixture.kind} {fixture.name!r})" if fixture.name else ""
+            return field_error(
+                loc,
+                f"({x:g}, {y:g}) is inside a fixture of the map {fab_map.name!r}{named}.",
+                value,
+                "not_free",
+            )
+    return None
+
+
 def robot_in_the_way(robots: Iterable[RobotState], pose: Pose) -> RobotState | None:
     """A robot whose centre is within ROBOT_CLEARANCE_M of `pose`, if any."""
     for r in robots:
@@ -85,3 +105,28 @@ def nearest_rect(
         if d <= within_m and (best is None or d < best[0]):
             best = (d, rid)
     return None if best is None else best[1]
+
+
+# The components whose x and y the service checks against the map's bounds (a 422 naming
+# them), and so the OpenAPI schema bounds them too.
+BOUNDED_POINTS = ("PoseIn", "WaypointIn", "DisturbanceIn", "ObstacleCreate")
+
+
+def document_bounds(schema: dict[str, Any], fab_map: FabMap) -> dict[str, Any]:
+    """Write the map's bounds into an OpenAPI schema (in place): every x and y that the
+    service checks against them gets them as its minimum and maximum."""
+    xmin, ymin, xmax, ymax = fab_map.bounds
+    components = schema.get("components", {}).get("schemas", {})
+    for name in BOUNDED_POINTS:
+        props = components.get(name, {}).get("properties", {})
+        for axis, low, high in (("x", xmin, xmax), ("y", ymin, ymax)):
+            prop = props.get(axis)
+            if prop is None:
+                continue
+            for branch in prop.get("anyOf", [prop]):
+                if branch.get("type") == "number":
+                    branch["minimum"], branch["maximum"] = low, high
+            prop["description"] = (prop.get("description", "") + "; ").lstrip(
+                "; "
+            ) + f"on the map {fab_map.name!r}: from {low:g} to {high:g}"
+    return schema

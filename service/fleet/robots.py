@@ -5,8 +5,8 @@ from __future__ import annotations
 from typing import TYPE_CHECKING
 
 from service.clock import Clock, iso_from_unix
-from service.errors import Conflict, Invalid, NotFound, field_error
-from service.fleet.onmap import ROBOT_CLEARANCE_M, outside_map_error, robot_in_the_way
+from service.errors import Conflict, Invalid, NotFound
+from service.fleet.onmap import ROBOT_CLEARANCE_M, off_floor_error, robot_in_the_way
 from service.fleet.state import MissionState, RobotState
 from service.fleet.views import robot_public
 from service.schemas import RobotPublic
@@ -105,19 +105,6 @@ class Robots:
         self.backend.reset_robot(robot_id, pose)
 
     def pose_problems(self, loc: tuple[str | int, ...], pose: Pose) -> list[dict[str, object]]:
-        x, y = pose.x, pose.y
-        m = self.fab_map
-        given = {"x": x, "y": y, "theta": pose.theta}
-        outside = outside_map_error(m, loc, x, y, given)
-        if outside is not None:
-            return [outside]
-        if not m.is_free(x, y, 0.0):
-            return [
-                field_error(
-                    loc,
-                    f"({x:g}, {y:g}) is inside a fixture of the map {m.name!r}.",
-                    given,
-                    "not_free",
-                )
-            ]
-        return []
+        given = {"x": pose.x, "y": pose.y, "theta": pose.theta}
+        off = off_floor_error(self.fab_map, loc, pose.x, pose.y, given)
+        return [off] if off is not None else []

@@ -26,7 +26,30 @@ class ObstacleCreate(Strict):
             "examples": [
                 {"robot_id": "amr-1", "ahead_m": 3, "width_m": 1, "depth_m": 0.5},
                 {"x": 20, "y": 20, "width_m": 1, "depth_m": 1, "lifetime_s": 30},
-            ]
+            ],
+            # what `_placed` checks: x and y, or robot_id and ahead_m (absent or null is none)
+            "oneOf": [
+                {
+                    "title": "At a point",
+                    "required": ["x", "y"],
+                    "properties": {
+                        "x": {"type": "number"},
+                        "y": {"type": "number"},
+                        "robot_id": {"type": "null"},
+                        "ahead_m": {"type": "null"},
+                    },
+                },
+                {
+                    "title": "Ahead of a robot",
+                    "required": ["robot_id", "ahead_m"],
+                    "properties": {
+                        "robot_id": {"type": "string"},
+                        "ahead_m": {"type": "number"},
+                        "x": {"type": "null"},
+                        "y": {"type": "null"},
+                    },
+                },
+            ],
         }
     )
 
