@@ -16,6 +16,7 @@ DEFAULT_MAX_BODY_BYTES = 1024 * 1024  # [B] 1 MiB, the largest request body acce
 # says, and browsers reach it through the API's port at /dashboard/, behind the same door.
 DASHBOARD_HOST = "127.0.0.1"
 WILDCARD_HOSTS = frozenset({"0.0.0.0", "::"})  # bind addresses that name no host
+MIN_HISTORY_DAYS = 1 / 24  # [days] an hour: the retention job runs once an hour
 MAX_FORECAST_SAMPLES = 100_000  # a forecast's draws: 1000 take about 15 ms, this 1.5 s
 
 
@@ -166,8 +167,11 @@ def build_settings(
     for name, value in (("--port", port), ("--viser-port", viser_port)):
         if not 0 <= value <= 65535:
             raise SettingsError(f"{name} must be a TCP port (0 to 65535), got {value}.")
-    if not (history_days > 0 and history_days <= 36500):
-        raise SettingsError(f"--history-days must be in (0, 36500], got {history_days}.")
+    if not (history_days >= MIN_HISTORY_DAYS and history_days <= 36500):
+        raise SettingsError(
+            f"--history-days must be from {MIN_HISTORY_DAYS:.4f} (an hour, the retention "
+            f"job's period) to 36500, got {history_days:g}."
+        )
     if not 1 <= forecast_samples <= MAX_FORECAST_SAMPLES:
         raise SettingsError(
             f"--forecast-samples must be from 1 to {MAX_FORECAST_SAMPLES}, got {forecast_samples}."
