@@ -14,9 +14,45 @@ from service.schemas import LatenessReport, MissionPublic, MissionTrace
 CSV = "text/csv"
 
 
+JSON = "application/json"
+
+
+def accepted_q(accept: str, media: str) -> float | None:
+    """The quality `accept` (an Accept header's value) gives `media` (type/subtype): that of
+    its most specific range (type/subtype, then type/*, then */*), None if none matches."""
+    kind = media.split("/", 1)[0]
+    best: tuple[int, float] | None = None
+    for item in accept.lower().split(","):
+        rng, *params = (part.strip() for part in item.split(";"))
+        if rng == media:
+            rank = 3
+        elif rng == f"{kind}/*":
+            rank = 2
+        elif rng == "*/*":
+            rank = 1
+        else:
+            continue
+        q = 1.0
+        for param in params:
+            name, _, value = param.partition("=")
+            if name.strip() == "q":
+                try:
+                    q = min(max(float(value), 0.0), 1.0)
+                except ValueError:
+                    q = 0.0
+        if best is None or rank > best[0]:
+            best = (rank, q)
+    return None if best is None else best[1]
+
+
 def wants_csv(request: Request) -> bool:
-    """Whether the `Accept` header asks for text/csv (JSON stays the default)."""
-    return CSV in request.headers.get("accept", "").lower()
+    """Whether the `Accept` header names text/csv with a quality above 0 and at least that
+    of JSON. JSON stays the default: `*/*` or `text/*` alone, or `text/csv;q=0`, is JSON."""
+    accept = request.headers.get("accept", "").lower()
+    if not any(item.split(";")[0].strip() == CSV for item in accept.split(",")):
+        return False
+    csv_q = accepted_q(accept, CSV) or 0.0
+    return csv_q > 0 and csv_q >= (accepted_q(accept, JSON) or 0.0)
 
 
 def csv_doc(example: str) -> dict[int | str, dict[str, Any]]:
