@@ -9,7 +9,7 @@ from fastapi.security import HTTPAuthorizationCredentials, HTTPBearer
 
 from service.door import WRITE_METHODS, Access, write_refusal
 from service.door import request_access as door_access
-from service.errors import Refused
+from service.errors import Invalid, Refused, field_error
 from service.fleet.core import Fleet
 from service.settings import Settings
 
@@ -50,6 +50,30 @@ async def require_writer(
     refusal = write_refusal(access)
     if refusal is not None:
         raise Refused(refusal)
+
+
+async def single_query_values(request: Request) -> None:
+    """A 422 for a query parameter of the route given more than once (every one is a single
+    value): `?dry_run=true&dry_run=false` is refused, not read as its last value."""
+    route = request.scope.get("route")
+    dependant = getattr(route, "dependant", None)
+    names = {p.alias for p in getattr(dependant, "query_params", ())}
+    counts: dict[str, list[str]] = {}
+    for name, value in request.query_params.multi_items():
+        if name in names:
+            counts.setdefault(name, []).append(value)
+    errors = [
+        field_error(
+            ("query", name),
+            f"{name} is given {len(values)} times: give it once.",
+            values,
+            "repeated_parameter",
+        )
+        for name, values in counts.items()
+        if len(values) > 1
+    ]
+    if errors:
+        raise Invalid(errors)
 
 
 def websocket_authorized(ws: WebSocket) -> bool:

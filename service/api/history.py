@@ -4,9 +4,9 @@ from __future__ import annotations
 
 from typing import Annotated
 
-from fastapi import APIRouter, Query, Request
+from fastapi import APIRouter, Depends, Query, Request
 
-from service.api.deps import FleetDep
+from service.api.deps import FleetDep, single_query_values
 from service.api.responses import INVALID, merge
 from service.api.tables import LATENESS_COLUMNS, csv_doc, csv_response, lateness_rows, wants_csv
 from service.schemas import (
@@ -23,7 +23,7 @@ WINDOW_TIME = (
     f"ISO 8601; UTC if no offset; from year {TIME_MIN.year} up to {TIME_MAX.year - 1} as written"
 )
 
-router = APIRouter(tags=["history"])
+router = APIRouter(tags=["history"], dependencies=[Depends(single_query_values)])
 
 
 @router.get(

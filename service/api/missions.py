@@ -9,7 +9,7 @@ from fastapi import APIRouter, Depends, Header, Path, Query, Request, Response
 from fastapi.responses import JSONResponse
 from starlette.exceptions import HTTPException as StarletteHTTPException
 
-from service.api.deps import FleetDep, Writer
+from service.api.deps import FleetDep, Writer, single_query_values
 from service.api.responses import INVALID, merge, problem
 from service.api.tables import (
     MISSION_COLUMNS,
@@ -37,7 +37,9 @@ from service.schemas import (
 )
 from service.util import body_hash
 
-router = APIRouter(prefix="/missions", tags=["missions"])
+router = APIRouter(
+    prefix="/missions", tags=["missions"], dependencies=[Depends(single_query_values)]
+)
 
 MissionPath = Annotated[str, Path(min_length=1, max_length=64, examples=["m-3f2a9c1b7d40"])]
 NOT_FOUND = problem(404, "No mission has this id.", "There is no mission 'm-000000000000'.")
