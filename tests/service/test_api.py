@@ -410,3 +410,91 @@ def test_a_simulate_file_is_checked_by_the_same_models() -> None:
     (problem,) = bad.value.problems
     assert problem.field == "disturbances[0].width_m"
     assert problem.message == ("disturbances[0].width_m: Input should be less than or equal to 20")
+
+
+# --- what the contract says (openapi.yaml; tests/service/test_contract.py runs it all) ----
+
+
+def test_text_csv_with_quality_zero_gets_json(srv: InProcessService) -> None:
+    assert srv.http.post("/missions", json=mission()).status_code == 201
+    for accept in ("text/csv;q=0", "text/csv; q=0.0, application/json", "*/*", "text/*"):
+        r = srv.http.get("/missions", headers={"Accept": accept})
+        assert r.status_code == 200
+        assert r.headers["content-type"].startswith("application/json"), accept
+        assert len(r.json()["missions"]) == 1
+    for accept in ("text/csv", "application/json;q=0.5, text/csv;q=0.9", "text/csv, */*"):
+        r = srv.http.get("/missions", headers={"Accept": accept})
+        assert r.headers["content-type"].startswith("text/csv"), accept
+    preferred = srv.http.get("/missions", headers={"Accept": "application/json, text/csv;q=0.5"})
+    assert preferred.headers["content-type"].startswith("application/json")
+    lateness = srv.http.get("/history/lateness", headers={"Accept": "text/csv;q=0"})
+    assert lateness.headers["content-type"].startswith("application/json")
+
+
+@pytest.mark.parametrize(
+    "url",
+    [
+        "/missions?dry_run=true&dry_run=false",
+        "/missions?dry_run=false&dry_run=false",
+    ],
+)
+def test_a_repeated_dry_run_is_a_422_and_stores_nothing(srv: InProcessService, url: str) -> None:
+    r = srv.http.post(url, json=mission())
+    assert r.status_code == 422, r.text
+    (err,) = errors(r)
+    assert err["loc"] == ["query", "dry_run"] and "2 times" in err["msg"]
+    assert srv.http.get("/missions").json()["missions"] == []
+
+
+@pytest.mark.parametrize(
+    ("url", "name"),
+    [
+        ("/missions?limit=5&limit=6", "limit"),
+        ("/missions?status=queued&status=running", "status"),
+        ("/alerts?robot_id=amr-1&robot_id=amr-2", "robot_id"),
+        ("/history/lateness?since=2025-01-01T00:00:00Z&since=2025-01-02T00:00:00Z", "since"),
+        ("/history/obstacles?with_history=true&with_history=false", "with_history"),
+    ],
+)
+def test_every_repeated_query_parameter_is_a_422(
+    srv: InProcessService, url: str, name: str
+) -> None:
+    r = srv.http.get(url)
+    assert r.status_code == 422, r.text
+    assert locs(r) == [["query", name]]
+
+
+def test_an_obstacle_inside_equipment_is_refused_like_one_outside_the_map(
+    srv: InProcessService,
+) -> None:
+    # (10, 17.8) lies in the paper map's litho bay A2, a fixture of kind equipment
+    inside = srv.http.post("/obstacles", json={"x": 10, "y": 17.8})
+    assert inside.status_code == 422, inside.text
+    (err,) = errors(inside)
+    assert err["loc"] == ["body"] and "litho bay A2" in err["msg"]
+    outside = srv.http.post("/obstacles", json={"x": 1000, "y": 17.8})
+    assert outside.status_code == 422 and errors(outside)[0]["loc"] == ["body"]
+    assert srv.http.get("/obstacles").json() == []
+    beside = srv.http.post("/obstacles", json={"x": 20, "y": 20})
+    assert beside.status_code == 201, beside.text
+
+
+@pytest.mark.parametrize(
+    ("method", "url", "allow"),
+    [
+        ("PUT", "/robots", "GET, POST"),
+        ("DELETE", "/missions", "GET, POST"),
+        ("PATCH", "/missions/m-1/cancel", "POST"),
+        ("OPTIONS", "/robots/amr-1", "DELETE, GET"),
+        ("PUT", "/healthz", "GET"),
+        ("POST", "/metrics", "GET"),
+    ],
+)
+def test_a_method_the_path_does_not_answer_is_405_with_its_methods(
+    srv: InProcessService, method: str, url: str, allow: str
+) -> None:
+    # a write method with no JSON body: the 405, not the 415 that a write with a body gets
+    r = srv.http.request(method, url)
+    assert r.status_code == 405, r.text
+    assert r.headers["allow"] == allow
+    assert allow in r.json()["detail"]

@@ -51,3 +51,13 @@ def test_history_days_default_to_thirty_and_must_be_positive() -> None:
     assert build_settings(history_days=7, environ={}).history_days == 7
     with pytest.raises(SettingsError, match="--history-days"):
         build_settings(history_days=0, environ={})
+
+
+@pytest.mark.parametrize("days", [0.5 / 24, 1e-6, 0.0, -1.0])
+def test_history_days_below_an_hour_are_refused_in_one_sentence(days: float) -> None:
+    with pytest.raises(SettingsError) as refused:
+        build_settings(history_days=days, environ={})
+    message = str(refused.value)
+    assert message.startswith("--history-days must be from") and "an hour" in message
+    assert message.endswith(".") and message.count(". ") == 0
+    assert build_settings(history_days=1 / 24, environ={}).history_days == 1 / 24
