@@ -6,7 +6,7 @@ BIN := $(VENV)/bin
 STAMP := $(VENV)/.installed-stamp
 CHROMIUM := /usr/bin/chromium
 
-.PHONY: demo test fuzz lint bench browser clean
+.PHONY: demo test fuzz contract lint bench browser clean
 
 $(STAMP): pyproject.toml
 	@test -x $(BIN)/python || $(PYTHON) -m venv $(VENV)
@@ -41,6 +41,14 @@ fuzz: $(STAMP)
 	ONTIME_EXPLORE=1 $(BIN)/python -m pytest tests/sim/test_navigator_cases.py
 	ONTIME_FLEET_EXAMPLES=10 ONTIME_FLEET_MAX_ROBOTS=30 ONTIME_STREAM_EXAMPLES=10 \
 		$(BIN)/python -m pytest tests/sim/test_fleets_generated.py
+
+# schemathesis with all its checks against `ontime serve`, without a token and with one, with a
+# larger budget than `make test` gives it (cases per operation and phase; the seed picks them).
+CONTRACT_EXAMPLES ?= 500
+CONTRACT_SEED ?= 1
+contract: $(STAMP)
+	ONTIME_CONTRACT_EXAMPLES=$(CONTRACT_EXAMPLES) ONTIME_CONTRACT_SEED=$(CONTRACT_SEED) \
+		$(BIN)/python -m pytest tests/service/test_contract.py
 
 lint: $(STAMP)
 	$(BIN)/ruff check .
