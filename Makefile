@@ -44,7 +44,7 @@ fuzz: $(STAMP)
 
 # schemathesis with all its checks against `ontime serve`, without a token and with one, with a
 # larger budget than `make test` gives it (cases per operation and phase; the seed picks them).
-CONTRACT_EXAMPLES ?= 500
+CONTRACT_EXAMPLES ?= 1000
 CONTRACT_SEED ?= 1
 contract: $(STAMP)
 	ONTIME_CONTRACT_EXAMPLES=$(CONTRACT_EXAMPLES) ONTIME_CONTRACT_SEED=$(CONTRACT_SEED) \

@@ -3,7 +3,7 @@ nothing, once without a token (against the committed openapi.yaml) and once with
 the service's own /openapi.json, which then requires the bearer token, told to schemathesis).
 
 The run is seeded, so that every run sends the same cases; `make contract` runs it with a
-larger budget (ONTIME_CONTRACT_EXAMPLES cases per operation and phase, 50 here).
+larger budget (ONTIME_CONTRACT_EXAMPLES cases per operation and phase, 100 here).
 """
 
 from __future__ import annotations
@@ -28,7 +28,7 @@ pytestmark = pytest.mark.e2e
 ROOT = Path(__file__).resolve().parents[2]
 CONFIG = Path(__file__).with_name("contract.toml")
 SCHEMATHESIS = Path(sys.executable).with_name("schemathesis")
-EXAMPLES = int(os.environ.get("ONTIME_CONTRACT_EXAMPLES", "50"))
+EXAMPLES = int(os.environ.get("ONTIME_CONTRACT_EXAMPLES", "100"))
 SEED = int(os.environ.get("ONTIME_CONTRACT_SEED", "1"))
 TOKEN = "contract-test-token-0123456789"
 RUN_BOUND_S = 600  # [s] only stops a broken run from hanging the suite
