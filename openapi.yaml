@@ -24,15 +24,6 @@ paths:
                   $ref: '#/components/schemas/RobotPublic'
                 type: array
                 title: Response List Robots
-        '401':
-          description: ONTIME_TOKEN is set and the request has no valid bearer token.
-          content:
-            application/json:
-              schema:
-                $ref: '#/components/schemas/Problem'
-              example:
-                detail: 'This request needs the header ''Authorization: Bearer <token>'' with ONTIME_TOKEN
-                  or ONTIME_READ_TOKEN (a browser opens /dashboard/?token=<token> once).'
         '421':
           description: The Host header is not a name this service answers to (see --allow-host).
           content:
@@ -46,6 +37,7 @@ paths:
                   service''s own name, start it with --allow-host evil.example (or ONTIME_ALLOW_HOST,
                   comma-separated).'
       security:
+      - {}
       - HTTPBearer: []
     post:
       tags:
@@ -65,23 +57,24 @@ paths:
             application/json:
               schema:
                 $ref: '#/components/schemas/RobotPublic'
-        '401':
-          description: ONTIME_TOKEN is set and the request has no valid bearer token.
+        '400':
+          description: The body is not text in UTF-8.
           content:
             application/json:
               schema:
                 $ref: '#/components/schemas/Problem'
               example:
-                detail: 'This write needs the header ''Authorization: Bearer <ONTIME_TOKEN>''.'
+                detail: 'The body is not JSON text in UTF-8: send a JSON object.'
         '403':
-          description: The Origin header names another site (see --allow-origin), or the token is the
-            read-only one.
+          description: The Origin header names another site (see --allow-origin).
           content:
             application/json:
               schema:
                 $ref: '#/components/schemas/Problem'
               example:
-                detail: 'The read-only token (ONTIME_READ_TOKEN) cannot write: this write needs ONTIME_TOKEN.'
+                detail: 'Origin ''https://evil.example'' is not this service''s own: writes and streams
+                  are refused from other sites. Start the service with --allow-origin https://evil.example
+                  to allow it.'
         '409':
           description: A robot has this id already.
           content:
@@ -91,13 +84,14 @@ paths:
               example:
                 detail: Robot 'amr-1' already exists.
         '413':
-          description: The body is over 1 MiB.
+          description: The body is over 1024 KiB.
           content:
             application/json:
               schema:
                 $ref: '#/components/schemas/Problem'
               example:
-                detail: The request body is over 1 MiB (1048576 bytes).
+                detail: 'The request body is over 1024 KiB (1048576 bytes): split the mission or send
+                  fewer waypoints.'
         '415':
           description: The body is not declared JSON.
           content:
@@ -137,6 +131,7 @@ paths:
                     leg: 2
                     t_min_s: 50.97
       security:
+      - {}
       - HTTPBearer: []
   /robots/{robot_id}:
     get:
@@ -162,15 +157,6 @@ paths:
             application/json:
               schema:
                 $ref: '#/components/schemas/RobotPublic'
-        '401':
-          description: ONTIME_TOKEN is set and the request has no valid bearer token.
-          content:
-            application/json:
-              schema:
-                $ref: '#/components/schemas/Problem'
-              example:
-                detail: 'This request needs the header ''Authorization: Bearer <token>'' with ONTIME_TOKEN
-                  or ONTIME_READ_TOKEN (a browser opens /dashboard/?token=<token> once).'
         '404':
           description: No robot has this id.
           content:
@@ -198,6 +184,7 @@ paths:
               schema:
                 $ref: '#/components/schemas/HTTPValidationError'
       security:
+      - {}
       - HTTPBearer: []
     delete:
       tags:
@@ -205,6 +192,7 @@ paths:
       summary: Remove an idle robot
       operationId: delete_robot
       security:
+      - {}
       - HTTPBearer: []
       parameters:
       - name: robot_id
@@ -220,23 +208,16 @@ paths:
       responses:
         '204':
           description: Successful Response
-        '401':
-          description: ONTIME_TOKEN is set and the request has no valid bearer token.
-          content:
-            application/json:
-              example:
-                detail: 'This write needs the header ''Authorization: Bearer <ONTIME_TOKEN>''.'
-              schema:
-                $ref: '#/components/schemas/Problem'
         '403':
-          description: The Origin header names another site (see --allow-origin), or the token is the
-            read-only one.
+          description: The Origin header names another site (see --allow-origin).
           content:
             application/json:
               schema:
                 $ref: '#/components/schemas/Problem'
               example:
-                detail: 'The read-only token (ONTIME_READ_TOKEN) cannot write: this write needs ONTIME_TOKEN.'
+                detail: 'Origin ''https://evil.example'' is not this service''s own: writes and streams
+                  are refused from other sites. Start the service with --allow-origin https://evil.example
+                  to allow it.'
         '404':
           description: No robot has this id.
           content:
@@ -254,6 +235,15 @@ paths:
                   missions before removing it.'
               schema:
                 $ref: '#/components/schemas/Problem'
+        '413':
+          description: The body is over 1024 KiB.
+          content:
+            application/json:
+              schema:
+                $ref: '#/components/schemas/Problem'
+              example:
+                detail: 'The request body is over 1024 KiB (1048576 bytes): split the mission or send
+                  fewer waypoints.'
         '421':
           description: The Host header is not a name this service answers to (see --allow-host).
           content:
@@ -290,6 +280,7 @@ paths:
         the key).'
       operationId: create_mission
       security:
+      - {}
       - HTTPBearer: []
       parameters:
       - name: dry_run
@@ -334,23 +325,24 @@ paths:
             application/json:
               schema:
                 $ref: '#/components/schemas/MissionCreated'
-        '401':
-          description: ONTIME_TOKEN is set and the request has no valid bearer token.
+        '400':
+          description: The body is not text in UTF-8.
           content:
             application/json:
-              example:
-                detail: 'This write needs the header ''Authorization: Bearer <ONTIME_TOKEN>''.'
               schema:
                 $ref: '#/components/schemas/Problem'
+              example:
+                detail: 'The body is not JSON text in UTF-8: send a JSON object.'
         '403':
-          description: The Origin header names another site (see --allow-origin), or the token is the
-            read-only one.
+          description: The Origin header names another site (see --allow-origin).
           content:
             application/json:
               schema:
                 $ref: '#/components/schemas/Problem'
               example:
-                detail: 'The read-only token (ONTIME_READ_TOKEN) cannot write: this write needs ONTIME_TOKEN.'
+                detail: 'Origin ''https://evil.example'' is not this service''s own: writes and streams
+                  are refused from other sites. Start the service with --allow-origin https://evil.example
+                  to allow it.'
         '404':
           description: The robot does not exist.
           content:
@@ -369,13 +361,14 @@ paths:
               schema:
                 $ref: '#/components/schemas/Problem'
         '413':
-          description: The body is over 1 MiB.
+          description: The body is over 1024 KiB.
           content:
             application/json:
-              example:
-                detail: The request body is over 1 MiB (1048576 bytes).
               schema:
                 $ref: '#/components/schemas/Problem'
+              example:
+                detail: 'The request body is over 1024 KiB (1048576 bytes): split the mission or send
+                  fewer waypoints.'
         '415':
           description: The body is not declared JSON.
           content:
@@ -454,13 +447,13 @@ paths:
         schema:
           anyOf:
           - type: string
-            format: date-time
+            pattern: ^((19[7-9][0-9]|2[0-9]{3})-((0[13578]|1[02])-(0[1-9]|[12][0-9]|3[01])|(0[469]|11)-(0[1-9]|[12][0-9]|30)|02-(0[1-9]|1[0-9]|2[0-8]))|(19(7[26]|8[048]|9[26])|2[0-9](0[48]|[2468][048]|[13579][26])|2[048]00)-02-29)[T
+              ]([01][0-9]|2[0-3]):[0-5][0-9](:[0-5][0-9](\.[0-9]{1,6})?)?(Z|[+-]([01][0-9]|2[0-3]):[0-5][0-9])?$
           - type: 'null'
-          description: created at or after (ISO 8601; UTC if no zone), from 1970-01-01T00:00:00+00:00
-            up to 3000-01-01T00:00:00+00:00
+          description: created at or after (ISO 8601; UTC if no offset), from year 1970 up to 2999 as
+            written
           title: Since
-        description: created at or after (ISO 8601; UTC if no zone), from 1970-01-01T00:00:00+00:00 up
-          to 3000-01-01T00:00:00+00:00
+        description: created at or after (ISO 8601; UTC if no offset), from year 1970 up to 2999 as written
       - name: limit
         in: query
         required: false
@@ -476,9 +469,9 @@ paths:
         schema:
           anyOf:
           - type: string
-            maxLength: 100
           - type: 'null'
           description: '`next_cursor` of the previous page'
+          pattern: ^(0|[1-9][0-9]{0,17})$
           title: Cursor
         description: '`next_cursor` of the previous page'
       responses:
@@ -496,15 +489,6 @@ paths:
                 m-3f2a9c1b7d40,amr-1,completed,asap,...
 
                 '
-        '401':
-          description: ONTIME_TOKEN is set and the request has no valid bearer token.
-          content:
-            application/json:
-              schema:
-                $ref: '#/components/schemas/Problem'
-              example:
-                detail: 'This request needs the header ''Authorization: Bearer <token>'' with ONTIME_TOKEN
-                  or ONTIME_READ_TOKEN (a browser opens /dashboard/?token=<token> once).'
         '421':
           description: The Host header is not a name this service answers to (see --allow-host).
           content:
@@ -535,6 +519,7 @@ paths:
                     leg: 2
                     t_min_s: 50.97
       security:
+      - {}
       - HTTPBearer: []
   /missions/{mission_id}:
     get:
@@ -564,15 +549,6 @@ paths:
             application/json:
               schema:
                 $ref: '#/components/schemas/MissionDetail'
-        '401':
-          description: ONTIME_TOKEN is set and the request has no valid bearer token.
-          content:
-            application/json:
-              schema:
-                $ref: '#/components/schemas/Problem'
-              example:
-                detail: 'This request needs the header ''Authorization: Bearer <token>'' with ONTIME_TOKEN
-                  or ONTIME_READ_TOKEN (a browser opens /dashboard/?token=<token> once).'
         '404':
           description: No mission has this id.
           content:
@@ -609,6 +585,7 @@ paths:
               schema:
                 $ref: '#/components/schemas/HTTPValidationError'
       security:
+      - {}
       - HTTPBearer: []
   /missions/{mission_id}/trace:
     get:
@@ -644,15 +621,6 @@ paths:
                 0.0,...
 
                 '
-        '401':
-          description: ONTIME_TOKEN is set and the request has no valid bearer token.
-          content:
-            application/json:
-              schema:
-                $ref: '#/components/schemas/Problem'
-              example:
-                detail: 'This request needs the header ''Authorization: Bearer <token>'' with ONTIME_TOKEN
-                  or ONTIME_READ_TOKEN (a browser opens /dashboard/?token=<token> once).'
         '404':
           description: No mission has this id.
           content:
@@ -680,6 +648,7 @@ paths:
               schema:
                 $ref: '#/components/schemas/HTTPValidationError'
       security:
+      - {}
       - HTTPBearer: []
   /missions/{mission_id}/cancel:
     post:
@@ -689,6 +658,7 @@ paths:
       description: A running robot brakes to rest where it is; the next queued mission starts.
       operationId: cancel_mission
       security:
+      - {}
       - HTTPBearer: []
       parameters:
       - name: mission_id
@@ -708,23 +678,24 @@ paths:
             application/json:
               schema:
                 $ref: '#/components/schemas/MissionPublic'
-        '401':
-          description: ONTIME_TOKEN is set and the request has no valid bearer token.
+        '400':
+          description: The body is not text in UTF-8.
           content:
             application/json:
-              example:
-                detail: 'This write needs the header ''Authorization: Bearer <ONTIME_TOKEN>''.'
               schema:
                 $ref: '#/components/schemas/Problem'
+              example:
+                detail: 'The body is not JSON text in UTF-8: send a JSON object.'
         '403':
-          description: The Origin header names another site (see --allow-origin), or the token is the
-            read-only one.
+          description: The Origin header names another site (see --allow-origin).
           content:
             application/json:
               schema:
                 $ref: '#/components/schemas/Problem'
               example:
-                detail: 'The read-only token (ONTIME_READ_TOKEN) cannot write: this write needs ONTIME_TOKEN.'
+                detail: 'Origin ''https://evil.example'' is not this service''s own: writes and streams
+                  are refused from other sites. Start the service with --allow-origin https://evil.example
+                  to allow it.'
         '404':
           description: No mission has this id.
           content:
@@ -742,6 +713,15 @@ paths:
                   cancel.'
               schema:
                 $ref: '#/components/schemas/Problem'
+        '413':
+          description: The body is over 1024 KiB.
+          content:
+            application/json:
+              schema:
+                $ref: '#/components/schemas/Problem'
+              example:
+                detail: 'The request body is over 1024 KiB (1048576 bytes): split the mission or send
+                  fewer waypoints.'
         '415':
           description: The body is not declared JSON.
           content:
@@ -769,6 +749,15 @@ paths:
             application/json:
               schema:
                 $ref: '#/components/schemas/HTTPValidationError'
+      requestBody:
+        required: true
+        description: '`{}` (or no body, with the header ''Content-Type: application/json'')'
+        content:
+          application/json:
+            schema:
+              type: object
+              maxProperties: 0
+            example: {}
   /obstacles:
     get:
       tags:
@@ -785,15 +774,6 @@ paths:
                   $ref: '#/components/schemas/ObstaclePublic'
                 type: array
                 title: Response List Obstacles
-        '401':
-          description: ONTIME_TOKEN is set and the request has no valid bearer token.
-          content:
-            application/json:
-              schema:
-                $ref: '#/components/schemas/Problem'
-              example:
-                detail: 'This request needs the header ''Authorization: Bearer <token>'' with ONTIME_TOKEN
-                  or ONTIME_READ_TOKEN (a browser opens /dashboard/?token=<token> once).'
         '421':
           description: The Host header is not a name this service answers to (see --allow-host).
           content:
@@ -807,6 +787,7 @@ paths:
                   service''s own name, start it with --allow-host evil.example (or ONTIME_ALLOW_HOST,
                   comma-separated).'
       security:
+      - {}
       - HTTPBearer: []
     post:
       tags:
@@ -826,23 +807,24 @@ paths:
             application/json:
               schema:
                 $ref: '#/components/schemas/ObstaclePublic'
-        '401':
-          description: ONTIME_TOKEN is set and the request has no valid bearer token.
+        '400':
+          description: The body is not text in UTF-8.
           content:
             application/json:
               schema:
                 $ref: '#/components/schemas/Problem'
               example:
-                detail: 'This write needs the header ''Authorization: Bearer <ONTIME_TOKEN>''.'
+                detail: 'The body is not JSON text in UTF-8: send a JSON object.'
         '403':
-          description: The Origin header names another site (see --allow-origin), or the token is the
-            read-only one.
+          description: The Origin header names another site (see --allow-origin).
           content:
             application/json:
               schema:
                 $ref: '#/components/schemas/Problem'
               example:
-                detail: 'The read-only token (ONTIME_READ_TOKEN) cannot write: this write needs ONTIME_TOKEN.'
+                detail: 'Origin ''https://evil.example'' is not this service''s own: writes and streams
+                  are refused from other sites. Start the service with --allow-origin https://evil.example
+                  to allow it.'
         '404':
           description: The robot does not exist.
           content:
@@ -852,13 +834,14 @@ paths:
               example:
                 detail: There is no robot 'amr-9'.
         '413':
-          description: The body is over 1 MiB.
+          description: The body is over 1024 KiB.
           content:
             application/json:
               schema:
                 $ref: '#/components/schemas/Problem'
               example:
-                detail: The request body is over 1 MiB (1048576 bytes).
+                detail: 'The request body is over 1024 KiB (1048576 bytes): split the mission or send
+                  fewer waypoints.'
         '415':
           description: The body is not declared JSON.
           content:
@@ -898,6 +881,7 @@ paths:
                     leg: 2
                     t_min_s: 50.97
       security:
+      - {}
       - HTTPBearer: []
   /obstacles/{obstacle_id}:
     delete:
@@ -907,6 +891,7 @@ paths:
       description: A robot waiting for it goes on.
       operationId: delete_obstacle
       security:
+      - {}
       - HTTPBearer: []
       parameters:
       - name: obstacle_id
@@ -922,23 +907,16 @@ paths:
       responses:
         '204':
           description: Successful Response
-        '401':
-          description: ONTIME_TOKEN is set and the request has no valid bearer token.
-          content:
-            application/json:
-              example:
-                detail: 'This write needs the header ''Authorization: Bearer <ONTIME_TOKEN>''.'
-              schema:
-                $ref: '#/components/schemas/Problem'
         '403':
-          description: The Origin header names another site (see --allow-origin), or the token is the
-            read-only one.
+          description: The Origin header names another site (see --allow-origin).
           content:
             application/json:
               schema:
                 $ref: '#/components/schemas/Problem'
               example:
-                detail: 'The read-only token (ONTIME_READ_TOKEN) cannot write: this write needs ONTIME_TOKEN.'
+                detail: 'Origin ''https://evil.example'' is not this service''s own: writes and streams
+                  are refused from other sites. Start the service with --allow-origin https://evil.example
+                  to allow it.'
         '404':
           description: No obstacle has this id.
           content:
@@ -947,6 +925,15 @@ paths:
                 detail: There is no obstacle 'o-1a2b3c4d'.
               schema:
                 $ref: '#/components/schemas/Problem'
+        '413':
+          description: The body is over 1024 KiB.
+          content:
+            application/json:
+              schema:
+                $ref: '#/components/schemas/Problem'
+              example:
+                detail: 'The request body is over 1024 KiB (1048576 bytes): split the mission or send
+                  fewer waypoints.'
         '421':
           description: The Host header is not a name this service answers to (see --allow-host).
           content:
@@ -994,22 +981,24 @@ paths:
         schema:
           anyOf:
           - type: string
-            format: date-time
+            pattern: ^((19[7-9][0-9]|2[0-9]{3})-((0[13578]|1[02])-(0[1-9]|[12][0-9]|3[01])|(0[469]|11)-(0[1-9]|[12][0-9]|30)|02-(0[1-9]|1[0-9]|2[0-8]))|(19(7[26]|8[048]|9[26])|2[0-9](0[48]|[2468][048]|[13579][26])|2[048]00)-02-29)[T
+              ]([01][0-9]|2[0-3]):[0-5][0-9](:[0-5][0-9](\.[0-9]{1,6})?)?(Z|[+-]([01][0-9]|2[0-3]):[0-5][0-9])?$
           - type: 'null'
-          description: ISO 8601; UTC if no zone; from 1970-01-01T00:00:00+00:00 up to 3000-01-01T00:00:00+00:00
+          description: ISO 8601; UTC if no offset; from year 1970 up to 2999 as written
           title: Since
-        description: ISO 8601; UTC if no zone; from 1970-01-01T00:00:00+00:00 up to 3000-01-01T00:00:00+00:00
+        description: ISO 8601; UTC if no offset; from year 1970 up to 2999 as written
       - name: until
         in: query
         required: false
         schema:
           anyOf:
           - type: string
-            format: date-time
+            pattern: ^((19[7-9][0-9]|2[0-9]{3})-((0[13578]|1[02])-(0[1-9]|[12][0-9]|3[01])|(0[469]|11)-(0[1-9]|[12][0-9]|30)|02-(0[1-9]|1[0-9]|2[0-8]))|(19(7[26]|8[048]|9[26])|2[0-9](0[48]|[2468][048]|[13579][26])|2[048]00)-02-29)[T
+              ]([01][0-9]|2[0-3]):[0-5][0-9](:[0-5][0-9](\.[0-9]{1,6})?)?(Z|[+-]([01][0-9]|2[0-3]):[0-5][0-9])?$
           - type: 'null'
-          description: ISO 8601; UTC if no zone; from 1970-01-01T00:00:00+00:00 up to 3000-01-01T00:00:00+00:00
+          description: ISO 8601; UTC if no offset; from year 1970 up to 2999 as written
           title: Until
-        description: ISO 8601; UTC if no zone; from 1970-01-01T00:00:00+00:00 up to 3000-01-01T00:00:00+00:00
+        description: ISO 8601; UTC if no offset; from year 1970 up to 2999 as written
       responses:
         '200':
           description: 'JSON, or with `Accept: text/csv` the same as CSV with a header row.'
@@ -1025,15 +1014,6 @@ paths:
                 robot,amr-1,4,4,2,2,6.9,19.1,19.8,27.6,30.3
 
                 '
-        '401':
-          description: ONTIME_TOKEN is set and the request has no valid bearer token.
-          content:
-            application/json:
-              schema:
-                $ref: '#/components/schemas/Problem'
-              example:
-                detail: 'This request needs the header ''Authorization: Bearer <token>'' with ONTIME_TOKEN
-                  or ONTIME_READ_TOKEN (a browser opens /dashboard/?token=<token> once).'
         '421':
           description: The Host header is not a name this service answers to (see --allow-host).
           content:
@@ -1064,6 +1044,7 @@ paths:
                     leg: 2
                     t_min_s: 50.97
       security:
+      - {}
       - HTTPBearer: []
   /history/obstacles:
     get:
@@ -1095,15 +1076,6 @@ paths:
             application/json:
               schema:
                 $ref: '#/components/schemas/ObstacleModelPublic'
-        '401':
-          description: ONTIME_TOKEN is set and the request has no valid bearer token.
-          content:
-            application/json:
-              schema:
-                $ref: '#/components/schemas/Problem'
-              example:
-                detail: 'This request needs the header ''Authorization: Bearer <token>'' with ONTIME_TOKEN
-                  or ONTIME_READ_TOKEN (a browser opens /dashboard/?token=<token> once).'
         '421':
           description: The Host header is not a name this service answers to (see --allow-host).
           content:
@@ -1134,6 +1106,7 @@ paths:
                     leg: 2
                     t_min_s: 50.97
       security:
+      - {}
       - HTTPBearer: []
   /alerts:
     get:
@@ -1148,24 +1121,24 @@ paths:
         schema:
           anyOf:
           - type: string
-            format: date-time
+            pattern: ^((19[7-9][0-9]|2[0-9]{3})-((0[13578]|1[02])-(0[1-9]|[12][0-9]|3[01])|(0[469]|11)-(0[1-9]|[12][0-9]|30)|02-(0[1-9]|1[0-9]|2[0-8]))|(19(7[26]|8[048]|9[26])|2[0-9](0[48]|[2468][048]|[13579][26])|2[048]00)-02-29)[T
+              ]([01][0-9]|2[0-3]):[0-5][0-9](:[0-5][0-9](\.[0-9]{1,6})?)?(Z|[+-]([01][0-9]|2[0-3]):[0-5][0-9])?$
           - type: 'null'
-          description: sent at or after; ISO 8601; UTC if no zone; from 1970-01-01T00:00:00+00:00 up to
-            3000-01-01T00:00:00+00:00
+          description: sent at or after; ISO 8601; UTC if no offset; from year 1970 up to 2999 as written
           title: Since
-        description: sent at or after; ISO 8601; UTC if no zone; from 1970-01-01T00:00:00+00:00 up to
-          3000-01-01T00:00:00+00:00
+        description: sent at or after; ISO 8601; UTC if no offset; from year 1970 up to 2999 as written
       - name: until
         in: query
         required: false
         schema:
           anyOf:
           - type: string
-            format: date-time
+            pattern: ^((19[7-9][0-9]|2[0-9]{3})-((0[13578]|1[02])-(0[1-9]|[12][0-9]|3[01])|(0[469]|11)-(0[1-9]|[12][0-9]|30)|02-(0[1-9]|1[0-9]|2[0-8]))|(19(7[26]|8[048]|9[26])|2[0-9](0[48]|[2468][048]|[13579][26])|2[048]00)-02-29)[T
+              ]([01][0-9]|2[0-3]):[0-5][0-9](:[0-5][0-9](\.[0-9]{1,6})?)?(Z|[+-]([01][0-9]|2[0-3]):[0-5][0-9])?$
           - type: 'null'
-          description: sent before; ISO 8601; UTC if no zone; from 1970-01-01T00:00:00+00:00 up to 3000-01-01T00:00:00+00:00
+          description: sent before; ISO 8601; UTC if no offset; from year 1970 up to 2999 as written
           title: Until
-        description: sent before; ISO 8601; UTC if no zone; from 1970-01-01T00:00:00+00:00 up to 3000-01-01T00:00:00+00:00
+        description: sent before; ISO 8601; UTC if no offset; from year 1970 up to 2999 as written
       - name: type
         in: query
         required: false
@@ -1230,15 +1203,6 @@ paths:
             application/json:
               schema:
                 $ref: '#/components/schemas/AlertPage'
-        '401':
-          description: ONTIME_TOKEN is set and the request has no valid bearer token.
-          content:
-            application/json:
-              schema:
-                $ref: '#/components/schemas/Problem'
-              example:
-                detail: 'This request needs the header ''Authorization: Bearer <token>'' with ONTIME_TOKEN
-                  or ONTIME_READ_TOKEN (a browser opens /dashboard/?token=<token> once).'
         '421':
           description: The Host header is not a name this service answers to (see --allow-host).
           content:
@@ -1269,6 +1233,7 @@ paths:
                     leg: 2
                     t_min_s: 50.97
       security:
+      - {}
       - HTTPBearer: []
   /healthz:
     get:
@@ -1332,15 +1297,6 @@ paths:
                 ontime_missions_total{outcome="completed"} 3.0
 
                 '
-        '401':
-          description: ONTIME_TOKEN is set and the request has no valid bearer token.
-          content:
-            application/json:
-              schema:
-                $ref: '#/components/schemas/Problem'
-              example:
-                detail: 'This request needs the header ''Authorization: Bearer <token>'' with ONTIME_TOKEN
-                  or ONTIME_READ_TOKEN (a browser opens /dashboard/?token=<token> once).'
         '421':
           description: The Host header is not a name this service answers to (see --allow-host).
           content:
@@ -1354,6 +1310,7 @@ paths:
                   service''s own name, start it with --allow-host evil.example (or ONTIME_ALLOW_HOST,
                   comma-separated).'
       security:
+      - {}
       - HTTPBearer: []
 components:
   schemas:
@@ -1780,17 +1737,19 @@ components:
         x:
           anyOf:
           - type: number
-            maximum: 1000000.0
-            minimum: -1000000.0
+            maximum: 160.0
+            minimum: -10.0
           - type: 'null'
           title: X
+          description: 'on the map ''paper'': from -10 to 160'
         y:
           anyOf:
           - type: number
-            maximum: 1000000.0
-            minimum: -1000000.0
+            maximum: 62.0
+            minimum: -12.0
           - type: 'null'
           title: Y
+          description: 'on the map ''paper'': from -12 to 62'
         yaw_rad:
           type: number
           maximum: 1000.0
@@ -2120,7 +2079,8 @@ components:
         start_at:
           anyOf:
           - type: string
-            format: date-time
+            pattern: ^((19[7-9][0-9]|2[0-9]{3})-((0[13578]|1[02])-(0[1-9]|[12][0-9]|3[01])|(0[469]|11)-(0[1-9]|[12][0-9]|30)|02-(0[1-9]|1[0-9]|2[0-8]))|(19(7[26]|8[048]|9[26])|2[0-9](0[48]|[2468][048]|[13579][26])|2[048]00)-02-29)[T
+              ]([01][0-9]|2[0-3]):[0-5][0-9](:[0-5][0-9](\.[0-9]{1,6})?)?(Z|[+-]([01][0-9]|2[0-3]):[0-5][0-9])?$
           - type: 'null'
           title: Start At
           description: ISO 8601 wall time before which the mission does not start (UTC if no zone); at
@@ -2134,7 +2094,8 @@ components:
         due_at:
           anyOf:
           - type: string
-            format: date-time
+            pattern: ^((19[7-9][0-9]|2[0-9]{3})-((0[13578]|1[02])-(0[1-9]|[12][0-9]|3[01])|(0[469]|11)-(0[1-9]|[12][0-9]|30)|02-(0[1-9]|1[0-9]|2[0-8]))|(19(7[26]|8[048]|9[26])|2[0-9](0[48]|[2468][048]|[13579][26])|2[048]00)-02-29)[T
+              ]([01][0-9]|2[0-3]):[0-5][0-9](:[0-5][0-9](\.[0-9]{1,6})?)?(Z|[+-]([01][0-9]|2[0-3]):[0-5][0-9])$
           - type: 'null'
           title: Due At
           description: 'ISO 8601 wall time with a UTC offset (e.g. 2025-01-02T10:42:00+01:00) by which
@@ -3154,21 +3115,50 @@ components:
           x: 150
           y: 1
     ObstacleCreate:
+      oneOf:
+      - properties:
+          x:
+            type: number
+          y:
+            type: number
+          robot_id:
+            type: 'null'
+          ahead_m:
+            type: 'null'
+        required:
+        - x
+        - y
+        title: At a point
+      - properties:
+          robot_id:
+            type: string
+          ahead_m:
+            type: number
+          x:
+            type: 'null'
+          y:
+            type: 'null'
+        required:
+        - robot_id
+        - ahead_m
+        title: Ahead of a robot
       properties:
         x:
           anyOf:
           - type: number
-            maximum: 1000000.0
-            minimum: -1000000.0
+            maximum: 160.0
+            minimum: -10.0
           - type: 'null'
           title: X
+          description: 'on the map ''paper'': from -10 to 160'
         y:
           anyOf:
           - type: number
-            maximum: 1000000.0
-            minimum: -1000000.0
+            maximum: 62.0
+            minimum: -12.0
           - type: 'null'
           title: Y
+          description: 'on the map ''paper'': from -12 to 62'
         yaw:
           type: number
           maximum: 1000.0
@@ -3344,16 +3334,16 @@ components:
       properties:
         x:
           type: number
-          maximum: 1000000.0
-          minimum: -1000000.0
+          maximum: 160.0
+          minimum: -10.0
           title: X
-          description: '[m] world frame'
+          description: '[m] world frame; on the map ''paper'': from -10 to 160'
         y:
           type: number
-          maximum: 1000000.0
-          minimum: -1000000.0
+          maximum: 62.0
+          minimum: -12.0
           title: Y
-          description: '[m] world frame'
+          description: '[m] world frame; on the map ''paper'': from -12 to 62'
         theta:
           type: number
           maximum: 1000.0
@@ -3751,16 +3741,16 @@ components:
       properties:
         x:
           type: number
-          maximum: 1000000.0
-          minimum: -1000000.0
+          maximum: 160.0
+          minimum: -10.0
           title: X
-          description: '[m]'
+          description: '[m]; on the map ''paper'': from -10 to 160'
         y:
           type: number
-          maximum: 1000000.0
-          minimum: -1000000.0
+          maximum: 62.0
+          minimum: -12.0
           title: Y
-          description: '[m]'
+          description: '[m]; on the map ''paper'': from -12 to 62'
         theta:
           type: number
           maximum: 1000.0
@@ -3928,6 +3918,10 @@ components:
   securitySchemes:
     HTTPBearer:
       type: http
-      description: 'With ONTIME_TOKEN set, every route but /healthz and /readyz needs a token: ONTIME_TOKEN,
-        or ONTIME_READ_TOKEN for the reads and the streams.'
+      description: 'With ONTIME_TOKEN set, every route but /healthz and /readyz requires a token: ONTIME_TOKEN,
+        or ONTIME_READ_TOKEN for the reads and the streams (a browser signed in at /dashboard/?token=
+        carries it in a cookie for the reads); a missing or wrong one gets 401. Without ONTIME_TOKEN the
+        service reads no token: every caller may read and write, and no route answers 401. This document
+        describes the service without ONTIME_TOKEN; the service''s own /openapi.json describes it as it
+        runs.'
       scheme: bearer

@@ -27,6 +27,7 @@ from service.api import (
 from service.clock import Clock
 from service.door import Door, document_access
 from service.errors import Invalid, Refused, ServiceError
+from service.fleet.onmap import document_bounds
 from service.lifespan import Services, start_services
 from service.limits import BodySizeLimit
 from service.logs import RequestId
@@ -84,10 +85,11 @@ def create_app(
     )
     app.state.settings = settings
     app.state.metrics = Metrics()  # this app's own registry: never the process's global one
-    app.add_middleware(BodySizeLimit, max_bytes=settings.max_body_bytes)
-    app.add_middleware(Door, settings=settings)  # before all else but the request's count
     modules = (robots, missions, obstacles, history, health, metrics, streams, dashboard)
     routes = [route for module in modules for route in module.router.routes]
+    app.add_middleware(BodySizeLimit, max_bytes=settings.max_body_bytes)
+    # before all else but the request's count; it answers 405 from the routes' methods
+    app.add_middleware(Door, settings=settings, routes=routes)
     app.add_middleware(HttpMetrics, metrics=app.state.metrics, routes=routes)
     app.add_middleware(RequestId)  # the outermost: every answer and log line has its id
 
@@ -121,7 +123,8 @@ def create_app(
 
     def openapi() -> dict[str, Any]:
         if app.openapi_schema is None:
-            app.openapi_schema = document_access(FastAPI.openapi(app))
+            schema = document_access(FastAPI.openapi(app), settings)
+            app.openapi_schema = document_bounds(schema, sim.load_map(settings.map_name))
         return app.openapi_schema
 
     app.openapi = openapi  # type: ignore[method-assign]

@@ -2,13 +2,15 @@
 
 from __future__ import annotations
 
+import json
 from typing import Annotated
 
-from fastapi import APIRouter, Header, Path, Query, Request, Response
+from fastapi import APIRouter, Depends, Header, Path, Query, Request, Response
 from fastapi.responses import JSONResponse
+from starlette.exceptions import HTTPException as StarletteHTTPException
 
-from service.api.deps import FleetDep, Writer
-from service.api.responses import INVALID, TOO_LARGE, UNAUTHORIZED, merge, problem
+from service.api.deps import FleetDep, Writer, single_query_values
+from service.api.responses import INVALID, merge, problem
 from service.api.tables import (
     MISSION_COLUMNS,
     TRACE_COLUMNS,
@@ -18,7 +20,9 @@ from service.api.tables import (
     trace_rows,
     wants_csv,
 )
+from service.errors import Invalid, field_error
 from service.schemas import (
+    CURSOR_PATTERN,
     TIME_MAX,
     TIME_MIN,
     ApiTime,
@@ -33,7 +37,9 @@ from service.schemas import (
 )
 from service.util import body_hash
 
-router = APIRouter(prefix="/missions", tags=["missions"])
+router = APIRouter(
+    prefix="/missions", tags=["missions"], dependencies=[Depends(single_query_values)]
+)
 
 MissionPath = Annotated[str, Path(min_length=1, max_length=64, examples=["m-3f2a9c1b7d40"])]
 NOT_FOUND = problem(404, "No mission has this id.", "There is no mission 'm-000000000000'.")
@@ -67,7 +73,6 @@ NOT_FOUND = problem(404, "No mission has this id.", "There is no mission 'm-0000
                 "description": "dry_run=true: what the 201 would say; nothing was stored",
             }
         },
-        UNAUTHORIZED,
         problem(404, "The robot does not exist.", "There is no robot 'amr-9'."),
         problem(
             409,
@@ -75,7 +80,6 @@ NOT_FOUND = problem(404, "No mission has this id.", "There is no mission 'm-0000
             "Idempotency-Key 'mes-4711' was already used with another body (mission "
             "'m-3f2a9c1b7d40'): use a new key for a new mission.",
         ),
-        TOO_LARGE,
         INVALID,
     ),
 )
@@ -129,14 +133,18 @@ async def list_missions(
         ApiTime | None,
         Query(
             description=(
-                "created at or after (ISO 8601; UTC if no zone), from "
-                f"{TIME_MIN.isoformat()} up to {TIME_MAX.isoformat()}"
+                "created at or after (ISO 8601; UTC if no offset), from year "
+                f"{TIME_MIN.year} up to {TIME_MAX.year - 1} as written"
             )
         ),
     ] = None,
     limit: Annotated[int, Query(ge=1, le=500)] = 50,
     cursor: Annotated[
-        str | None, Query(max_length=100, description="`next_cursor` of the previous page")
+        str | None,
+        Query(
+            description="`next_cursor` of the previous page",
+            json_schema_extra={"pattern": CURSOR_PATTERN},
+        ),
     ] = None,
 ) -> MissionPage:
     page = await fleet.list_missions(robot_id, status, since, limit, cursor)
@@ -189,14 +197,43 @@ async def get_mission_trace(
     return trace
 
 
+NO_BODY_ERROR = "a cancel takes the empty object {} as its body, or no body (with the JSON type)"
+
+
+async def empty_body(request: Request) -> None:
+    """A cancel's body: `{}`, or nothing (the door has seen its JSON content type)."""
+    raw = await request.body()
+    if not raw.strip():
+        return
+    try:
+        value = json.loads(raw.decode("utf-8"))
+    except UnicodeDecodeError:
+        raise StarletteHTTPException(400, "There was an error parsing the body") from None
+    except ValueError:
+        value = raw.decode("utf-8")
+    if value != {}:
+        raise Invalid([field_error(("body",), NO_BODY_ERROR, value)])
+
+
 @router.post(
     "/{mission_id}/cancel",
     summary="Cancel a queued or running mission",
     description="A running robot brakes to rest where it is; the next queued mission starts.",
     operation_id="cancel_mission",
-    dependencies=Writer,
+    dependencies=[*Writer, Depends(empty_body)],
+    openapi_extra={
+        "requestBody": {
+            "required": True,
+            "description": "`{}` (or no body, with the header 'Content-Type: application/json')",
+            "content": {
+                "application/json": {
+                    "schema": {"type": "object", "maxProperties": 0},
+                    "example": {},
+                }
+            },
+        }
+    },
     responses=merge(
-        UNAUTHORIZED,
         NOT_FOUND,
         problem(
             409,
