@@ -68,7 +68,6 @@ class TrafficParams:
     refuge_m: float = 3.5  # [m] a refuge is looked for this far from the robot at most
     reorder_s: float = 5.0  # [s] a grant is taken back only for a margin this much smaller
     starve_s: float = 20.0  # [s] a robot that has waited this long goes before the margins
-    creep_m: float = 0.05  # [m] a robot that stops this close past its hold point still can
 
     def validate(self) -> None:
         for name in (
@@ -84,7 +83,6 @@ class TrafficParams:
             "refuge_m",
             "reorder_s",
             "starve_s",
-            "creep_m",
         ):
             value = getattr(self, name)
             if not (math.isfinite(value) and value > 0):
@@ -670,9 +668,9 @@ class Traffic:
                 jh -= 1
             hold_m = min(hold_m, float(pa.s.along_m[max(jh, 0)]))
         v = pa.agent.speed_mps
-        # it can no longer stop short of them: not a robot braking onto its hold point,
-        # which stops within `creep_m` of it, still about `back_m` short of the stretch
-        urgent = j0 > 0 and hold_m + self.params.creep_m < v * v / (2 * self.nav.brake_mps2)
+        # it can no longer stop short of them (a robot creeping onto its hold point counts:
+        # see docs/traffic.md on the stream that overtakes a robot that has waited)
+        urgent = j0 > 0 and hold_m < v * v / (2 * self.nav.brake_mps2)
         return _Request(pa.agent.id, j0, j1, hold_m, urgent, want, pa.ang[idx], pa.ang_out[idx])
 
     def _due(self, pa: _Path, req: _Request) -> bool:
