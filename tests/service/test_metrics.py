@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import itertools
 import time
 from collections import Counter
 from collections.abc import Callable, Iterator
@@ -309,3 +310,50 @@ def test_latency_through_the_worker_processes(make_server: Callable[..., Server]
     poses = value(samples, "ontime_telemetry_latency_seconds_count")
     assert poses >= 5  # a mission's driving at 10 poses a second, and the stop
     assert 0 <= value(samples, "ontime_telemetry_latency_seconds_sum") / poses < 1.0
+
+
+def test_the_scrape_of_ontime_serve_demo_agrees_with_its_robots(tmp_path: Path) -> None:
+    """A running `ontime serve --demo` (at 10x), scraped five times a second apart: every
+    running robot's margin in the scrape is the one `GET /robots` gives right after it,
+    within what one telemetry period (0.1 s of wall time, 1 s of world time) can change it,
+    and no counter or histogram total ever shrinks from one scrape to the next."""
+    from tests.service.test_e2e import ServeProcess
+
+    speed = 10.0
+    srv = ServeProcess(tmp_path / "ontime.db", speed=speed, extra=("--demo",))
+    try:
+
+        def running() -> dict[str, float]:
+            robots = srv.http.get("/robots").json()
+            return {r["id"]: r["margin_s"] for r in robots if r["margin_s"] is not None}
+
+        deadline = time.monotonic() + BOUND_S
+        while not running():
+            assert time.monotonic() < deadline, "no demo robot on a mission"
+            time.sleep(0.2)  # the demo starts its robots on the wall clock
+        scrapes = []
+        compared = 0
+        for _ in range(5):
+            r = srv.http.get("/metrics")
+            assert r.status_code == 200, r.text
+            samples = [s for f in text_string_to_metric_families(r.text) for s in f.samples]
+            margins = running()
+            scraped = {
+                s.labels["robot_id"]: s.value
+                for s in samples
+                if s.name == "ontime_robot_margin_seconds"
+            }
+            for rid in scraped.keys() & margins.keys():
+                # one telemetry period of world time, and as much again for the margin's
+                # own change within it (it moves at most about 1 s per second of world)
+                assert abs(scraped[rid] - margins[rid]) <= 2 * speed / 10.0, (rid, scraped)
+                compared += 1
+            scrapes.append(counters(samples))
+            time.sleep(1.0)  # a second of wall time between two scrapes, as Prometheus would
+        assert compared >= 5
+        for before, after in itertools.pairwise(scrapes):
+            assert before.keys() <= after.keys()
+            shrunk = {k: (v, after[k]) for k, v in before.items() if after[k] < v}
+            assert not shrunk, shrunk
+    finally:
+        srv.stop()
