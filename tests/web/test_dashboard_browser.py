@@ -182,10 +182,14 @@ def test_a_reserved_stretch_is_drawn_from_the_robot_along_its_route(
     _wait_for(lambda: session.dash.scene._reserved_lines.drawn == [], page)
     page.wait_for_timeout(1500)
     page.screenshot(path=str(after))
-    # The line's own pixels are back as they were; elsewhere in the view a toast of an
-    # earlier test may come or go meanwhile, which says nothing about the line.
-    drawn_at = _differs(before, drawn)
+    # The line's own pixels (those that turned teal) are back as they were; elsewhere in
+    # the view a toast of an earlier test may come or go meanwhile, and thin grid lines
+    # render a shade apart from frame to frame, which says nothing about the line.
+    rgb = _view(drawn)
+    r, g, b = rgb[..., 0], rgb[..., 1], rgb[..., 2]
+    drawn_at = _differs(before, drawn) & (g > r + 60) & (b > r + 40) & (g > b)
     left = (drawn_at & _differs(before, after)).sum()
+    assert drawn_at.sum() > 300
     assert left < 0.05 * drawn_at.sum(), (left, drawn_at.sum())
 
 
