@@ -492,7 +492,7 @@ def encode_cursor(seq: int) -> str:
 
 def decode_cursor(cursor: str) -> int:
     try:
-        if CURSOR_RE.search(cursor) is None:
+        if CURSOR_RE.fullmatch(cursor) is None:  # ($ alone would let a final newline by)
             raise ValueError
         return int(cursor)
     except ValueError:

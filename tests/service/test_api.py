@@ -252,6 +252,9 @@ def test_mission_pages_follow_the_cursor(srv: InProcessService) -> None:
     assert seen == ids[::-1]
     bad = srv.http.get("/missions", params={"cursor": "garbage!"})
     assert bad.status_code == 422 and locs(bad) == [["query", "cursor"]]
+    for bad_cursor in ("5\n", "05", "-1"):
+        bad = srv.http.get("/missions", params={"cursor": bad_cursor})
+        assert bad.status_code == 422 and locs(bad) == [["query", "cursor"]], bad_cursor
     assert srv.http.get("/missions", params={"status": "lost"}).status_code == 422
 
 
