@@ -180,21 +180,28 @@ def aisle_cases(served: bool = True) -> dict[str, Any]:
 
 SERVED_SPEED = 2.0  # world seconds per wall second for `served_case`
 SERVED_WORLD_S = 900.0  # [s] of world time at most
+SERVED_LEAD_S = 3.0  # [s] of wall time from the POSTs to the missions' common start
 
 
 def served_case(spec: FleetSpec, speed: float = SERVED_SPEED) -> dict[str, Any]:
     """A fleet through a real `ontime serve --speed <speed> --workers 2`: its robots placed
-    at their starts, then every robot's missions POSTed at once (one client each, so they
-    start within a few milliseconds of each other), and watched until all have ended or
-    SERVED_WORLD_S of world time has passed. Each mission's status and lateness [s] (in
+    at their starts, then every robot's missions POSTed at once (one client each), the
+    first of each with one common `start_at` SERVED_LEAD_S ahead, so that they all start
+    at one control period as offline, however long the POSTs take on a loaded machine;
+    then watched until all have ended or SERVED_WORLD_S of world time has passed. Each mission's status and lateness [s] (in
     the order of the spec), their total, and the least gap between two chassis
     (`/metrics`)."""
     from concurrent.futures import ThreadPoolExecutor
 
-    def body(m: Any) -> dict[str, Any]:
+    from service.clock import iso_from_unix
+
+    def body(m: Any, start_at: str | None) -> dict[str, Any]:
         wps = [{"x": w.x, "y": w.y, "theta": w.theta, "duration_s": w.duration_s}
                for w in m.waypoints]  # fmt: skip
-        return {"robot_id": m.robot_id, "waypoints": wps}
+        out: dict[str, Any] = {"robot_id": m.robot_id, "waypoints": wps}
+        if start_at is not None:
+            out["start_at"] = start_at
+        return out
 
     with (
         tempfile.TemporaryDirectory() as tmp,
@@ -205,12 +212,13 @@ def served_case(spec: FleetSpec, speed: float = SERVED_SPEED) -> dict[str, Any]:
             pose = {"x": robot.start.x, "y": robot.start.y, "theta": robot.start.theta}
             http.post("/robots", json={"id": robot.id, "pose": pose}).raise_for_status()
         robots = sorted({m.robot_id for m in spec.missions})
+        start_at = iso_from_unix(time.time() + SERVED_LEAD_S)
 
         def post_all(rid: str) -> list[str]:
             with httpx.Client(base_url=base, timeout=30) as own:
-                ids = []
+                ids: list[str] = []
                 for m in (m for m in spec.missions if m.robot_id == rid):
-                    r = own.post("/missions", json=body(m))
+                    r = own.post("/missions", json=body(m, None if ids else start_at))
                     r.raise_for_status()
                     ids.append(r.json()["id"])
                 return ids
