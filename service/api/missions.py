@@ -17,7 +17,8 @@ from service.api.tables import (
     csv_doc,
     csv_response,
     mission_rows,
-    trace_rows,
+    trace_csv,
+    trace_json,
     wants_csv,
 )
 from service.errors import Invalid, field_error
@@ -191,10 +192,10 @@ async def get_mission(mission_id: MissionPath, fleet: FleetDep) -> MissionDetail
 async def get_mission_trace(
     mission_id: MissionPath, fleet: FleetDep, request: Request
 ) -> MissionTrace:
-    trace = await fleet.mission_trace(mission_id)
+    pages = await fleet.mission_trace(mission_id)
     if wants_csv(request):
-        return csv_response(TRACE_COLUMNS, trace_rows(trace))  # type: ignore[return-value]
-    return trace
+        return trace_csv(pages)  # type: ignore[return-value]
+    return trace_json(mission_id, pages)  # type: ignore[return-value]
 
 
 NO_BODY_ERROR = "a cancel takes the empty object {} as its body, or no body (with the JSON type)"

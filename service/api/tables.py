@@ -4,12 +4,15 @@ from __future__ import annotations
 
 import csv
 import io
-from collections.abc import Iterable, Sequence
+from collections.abc import AsyncIterator, Iterable, Sequence
 from typing import Any
 
+import msgspec
 from fastapi import Request, Response
+from fastapi.responses import StreamingResponse
 
-from service.schemas import LatenessReport, MissionPublic, MissionTrace
+from service.schemas import LatenessReport, MissionPublic, TraceSample
+from service.store.records import TelemetryRecord
 
 CSV = "text/csv"
 
@@ -121,10 +124,46 @@ TRACE_COLUMNS = (
 )
 
 
-def trace_rows(trace: MissionTrace) -> Iterable[list[object]]:
-    for s in trace.samples:
-        fields = s.model_dump()
-        yield [fields[c] for c in TRACE_COLUMNS]
+# A trace sample's fields in the order of `TraceSample` (the JSON answer's).
+TRACE_FIELDS = tuple(TraceSample.model_fields)
+
+
+def _sample(t: TelemetryRecord) -> dict[str, object]:
+    return {f: getattr(t, f) for f in TRACE_FIELDS}
+
+
+def trace_json(mission_id: str, pages: AsyncIterator[list[TelemetryRecord]]) -> Response:
+    """A `MissionTrace` written page by page as the store reads it (bounded memory for a
+    trace of any length): the same document as the model's, in chunks."""
+
+    async def body() -> AsyncIterator[bytes]:
+        yield b'{"mission_id":' + msgspec.json.encode(mission_id) + b',"samples":['
+        first = True
+        async for page in pages:
+            if page:
+                chunk = msgspec.json.encode([_sample(t) for t in page])[1:-1]
+                yield chunk if first else b"," + chunk
+                first = False
+        yield b"]}"
+
+    return StreamingResponse(body(), media_type=JSON)
+
+
+def trace_csv(pages: AsyncIterator[list[TelemetryRecord]]) -> Response:
+    """The trace as CSV (`TRACE_COLUMNS`), page by page as the store reads it."""
+
+    async def body() -> AsyncIterator[str]:
+        yield ",".join(TRACE_COLUMNS) + "\n"
+        async for page in pages:
+            out = io.StringIO()
+            writer = csv.writer(out, lineterminator="\n")
+            for t in page:
+                writer.writerow(
+                    ["" if v is None else v for v in (getattr(t, c) for c in TRACE_COLUMNS)]
+                )
+            yield out.getvalue()
+
+    return StreamingResponse(body(), media_type=f"{CSV}; charset=utf-8")
 
 
 LATENESS_COLUMNS = (

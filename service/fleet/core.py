@@ -9,9 +9,10 @@ from __future__ import annotations
 
 import asyncio
 import contextlib
+import functools
 import logging
 import re
-from collections.abc import Sequence
+from collections.abc import AsyncIterator, Sequence
 from datetime import datetime
 from typing import TYPE_CHECKING
 
@@ -55,13 +56,11 @@ from service.schemas.history import (
     AlertDeliveryPublic,
     AlertPage,
     AlertPublic,
-    MissionTrace,
-    TraceSample,
 )
 from service.settings import Settings
 from service.store import history
 from service.store import robots as robots_db
-from service.store.records import CompletedRoute, RobotRecord
+from service.store.records import CompletedRoute, RobotRecord, TelemetryRecord
 from service.store.writer import Store
 from service.util import unix_of
 from service.workers.backend import WorkerBackend, WorkerRestart
@@ -82,6 +81,7 @@ log = logging.getLogger(__name__)
 IN_WAY_M = 1.0
 
 
+TRACE_PAGE_ROWS = 2000  # samples a trace reads from the store at a time
 PRUNE_BATCH_ROWS = 500  # rows of each table one retention job deletes
 PRUNE_PERIOD_S = 3600.0  # [s] wall between two runs of the retention job
 
@@ -377,28 +377,27 @@ class Fleet:
         """GET /history/obstacles: the obstacle model per zone, as learned so far."""
         return self.zones.public(with_history)
 
-    async def mission_trace(self, mission_id: str) -> MissionTrace:
+    async def mission_trace(self, mission_id: str) -> AsyncIterator[list[TelemetryRecord]]:
+        """A mission's stored samples in time order, TRACE_PAGE_ROWS at a time (the module's
+        value when the read begins): a 404 at once for
+        a mission that does not exist, then pages read one by one as they are consumed, so a
+        trace of any length is served in bounded memory and the writer is held one short
+        query at a time."""
         await self.missions.get(mission_id)  # 404 for a mission that does not exist
-        rows = await self.store.call(lambda conn: history.trace(conn, mission_id))
-        return MissionTrace(
-            mission_id=mission_id,
-            samples=[
-                TraceSample(
-                    t_s=t.t_s,
-                    time=t.time,
-                    x=t.x,
-                    y=t.y,
-                    theta=t.theta,
-                    speed_mps=t.speed_mps,
-                    v_ref_mps=t.v_ref_mps,
-                    margin_s=t.margin_s,
-                    lateness_s=t.lateness_s,
-                    mode=t.mode,
-                    leg=t.leg,
+        store, page_rows = self.store, TRACE_PAGE_ROWS
+
+        async def pages() -> AsyncIterator[list[TelemetryRecord]]:
+            after: history.TraceKey | None = None
+            while True:
+                read = functools.partial(
+                    history.trace_page, mission_id=mission_id, after=after, limit=page_rows
                 )
-                for t in rows
-            ],
-        )
+                rows, after = await store.call(read)
+                yield rows
+                if after is None:
+                    return
+
+        return pages()
 
     async def alerts_page(
         self,

@@ -176,12 +176,40 @@ _TELEMETRY_COLUMNS = (
 
 
 def trace(conn: Conn, mission_id: str) -> list[TelemetryRecord]:
-    """The stored samples of a mission, in time order."""
+    """The stored samples of a mission, in time order, all at once (see `trace_page`)."""
     rows = conn.execute(
         f"SELECT {_TELEMETRY_COLUMNS} FROM telemetry WHERE mission_id = ? ORDER BY t_s, rowid",
         (mission_id,),
     ).fetchall()
     return [TelemetryRecord(*row) for row in rows]
+
+
+TraceKey = tuple[float | None, int]
+"""Where a page of a trace ended: the last sample's t_s (None sorts first) and rowid."""
+
+
+def trace_page(
+    conn: Conn, mission_id: str, after: TraceKey | None, limit: int
+) -> tuple[list[TelemetryRecord], TraceKey | None]:
+    """Up to `limit` of a mission's samples in `trace`'s order, those after `after` (from
+    the first with None), and the key of the last one (None when there are no more): a
+    trace read in pages of bounded size, each a short query on the mission's index, that
+    takes in the samples stored while it is read."""
+    params: tuple[float | int, ...] = ()
+    if after is None:
+        key = ""
+    elif after[0] is None:
+        key, params = " AND (t_s IS NOT NULL OR rowid > ?)", (after[1],)
+    else:
+        key, params = " AND (t_s > ? OR (t_s = ? AND rowid > ?))", (after[0], after[0], after[1])
+    rows = conn.execute(
+        f"SELECT rowid, {_TELEMETRY_COLUMNS} FROM telemetry WHERE mission_id = ?{key} "
+        "ORDER BY t_s, rowid LIMIT ?",
+        (mission_id, *params, limit),
+    ).fetchall()
+    records = [TelemetryRecord(*row[1:]) for row in rows]
+    last = (rows[-1][3], rows[-1][0]) if len(rows) == limit else None
+    return records, last
 
 
 @dataclass(frozen=True, slots=True)

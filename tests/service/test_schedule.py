@@ -10,7 +10,8 @@ from typing import Any
 
 import pytest
 
-from service.schemas import mission_to_dict
+from service.schemas import MissionTrace, TraceSample, mission_to_dict
+from service.store import history
 from sim.planning import plan_mission
 from sim.scenarios import paper_mission
 from sim.types import MissionSpec, Pose, Waypoint
@@ -184,6 +185,7 @@ def parse_csv(response: Any) -> list[dict[str, str]]:
 
 
 def test_history_reads_back_as_json_and_csv_and_retention_deletes_it(
+    monkeypatch: pytest.MonkeyPatch,
     svc: InProcessService,
 ) -> None:
     a = svc.http.post("/missions", json={**mission_to_dict(paper_mission(4)), "robot_id": "r1"})
@@ -219,6 +221,23 @@ def test_history_reads_back_as_json_and_csv_and_retention_deletes_it(
     assert {"waiting", "bypassing"} <= {s["mode"] for s in samples}
     as_csv = parse_csv(svc.http.get(f"/missions/{a_id}/trace", headers={"Accept": "text/csv"}))
     assert len(as_csv) == len(samples) and float(as_csv[-1]["t_s"]) == samples[-1]["t_s"]
+    # read from the store in pages of 7 samples (and one short last page, or an empty one):
+    # the same document, and the same table
+    import service.fleet.core
+
+    monkeypatch.setattr(service.fleet.core, "TRACE_PAGE_ROWS", 7)
+    assert svc.http.get(f"/missions/{a_id}/trace").json() == trace
+    stored = svc.run(svc.fleet.store.call(lambda c: history.trace(c, a_id)))
+    fields = list(TraceSample.model_fields)
+    model = MissionTrace.model_validate(
+        {"mission_id": a_id, "samples": [{f: getattr(t, f) for f in fields} for t in stored]}
+    )
+    assert model.model_dump(mode="json") == trace  # what the model would have answered
+    paged_csv = svc.http.get(f"/missions/{a_id}/trace", headers={"Accept": "text/csv"})
+    assert paged_csv.headers["content-type"].startswith("text/csv")
+    assert parse_csv(paged_csv) == as_csv
+    monkeypatch.setattr(service.fleet.core, "TRACE_PAGE_ROWS", len(samples))
+    assert svc.http.get(f"/missions/{a_id}/trace").json() == trace
     assert svc.http.get("/missions/m-000000000000/trace").status_code == 404
 
     sent = svc.http.get("/alerts", params={"robot_id": "r1"}).json()["alerts"]

@@ -126,3 +126,39 @@ def test_a_call_whose_caller_was_cancelled_still_writes_and_spares_the_writer(
     finally:
         release.set()
         store.close()
+
+
+def test_a_trace_read_in_pages_is_the_trace_read_whole(tmp_path: Path) -> None:
+    """Samples without a t_s first, ties in t_s, other missions' samples in between, and
+    samples stored while the pages are read: each page continues where the last ended,
+    and the pages joined are the whole trace, in its order, each sample once."""
+    from service.store import history
+    from service.store.records import TelemetryRecord
+
+    def sample(mission: str, t_s: float | None, x: float) -> TelemetryRecord:
+        return TelemetryRecord(mission, "r1", t_s, "2025-01-01T00:00:00.000Z", 0.0, x, 0.0,
+                               0.0, 0.0, "moving", 0, 1.0, 0.0, 0.5)  # fmt: skip
+
+    conn = db.connect(tmp_path / "h.db")
+    rng = __import__("random").Random(3)
+    times: list[float | None] = [None, None, 0.0, 0.0, 0.5, 1.0, 1.0, 1.0, 1.5]
+    times += [round(rng.uniform(0, 50), 1) for _ in range(200)]  # many ties
+    for i, t in enumerate(times):
+        history.insert_telemetry(conn, sample("m-a", t, float(i)))
+        history.insert_telemetry(conn, sample("m-b", t, -1.0))
+    whole = history.trace(conn, "m-a")
+    for limit in (1, 2, 7, 209, 500):
+        got, after, n = [], None, 0
+        while True:
+            page, after = history.trace_page(conn, "m-a", after, limit)
+            assert len(page) <= limit
+            got += page
+            n += 1
+            if n == 3:  # stored while the trace is read: after what was read, so it comes
+                history.insert_telemetry(conn, sample("m-a", 99.0, 1000.0 + limit))
+            if after is None:
+                break
+        assert [s.x for s in got] == [s.x for s in whole] + ([1000.0 + limit] if n >= 3 else [])
+        whole = history.trace(conn, "m-a")
+    assert history.trace_page(conn, "m-none", None, 10) == ([], None)
+    conn.close()
