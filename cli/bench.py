@@ -22,6 +22,7 @@ SECTIONS = {
     "pipe": ("cli.benchmarks.pipe", "bench_pipe"),
     "traffic": ("cli.benchmarks.traffic", "bench_traffic"),
     "forecast": ("cli.benchmarks.forecast", "bench_forecast"),
+    "history": ("cli.benchmarks.history", "bench_history"),
 }
 DRAWS = frozenset({"forecast"})  # sections that draw a figure into --out
 

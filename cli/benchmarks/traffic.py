@@ -188,9 +188,9 @@ def served_case(spec: FleetSpec, speed: float = SERVED_SPEED) -> dict[str, Any]:
     at their starts, then every robot's missions POSTed at once (one client each), the
     first of each with one common `start_at` SERVED_LEAD_S ahead, so that they all start
     at one control period as offline, however long the POSTs take on a loaded machine;
-    then watched until all have ended or SERVED_WORLD_S of world time has passed. Each mission's status and lateness [s] (in
-    the order of the spec), their total, and the least gap between two chassis
-    (`/metrics`)."""
+    then watched until all have ended or SERVED_WORLD_S of world time has passed. Each
+    mission's status and lateness [s] (in the order of the spec), their total, and the
+    least gap between two chassis (`/metrics`)."""
     from concurrent.futures import ThreadPoolExecutor
 
     from service.clock import iso_from_unix
