@@ -23,6 +23,7 @@ SECTIONS = {
     "traffic": ("cli.benchmarks.traffic", "bench_traffic"),
     "forecast": ("cli.benchmarks.forecast", "bench_forecast"),
     "history": ("cli.benchmarks.history", "bench_history"),
+    "scale": ("cli.benchmarks.scale", "bench_scale"),
 }
 DRAWS = frozenset({"forecast"})  # sections that draw a figure into --out
 
