@@ -85,6 +85,20 @@ def add_parser(sub: Any) -> None:
         "deletes what is older at start and every hour",
     )
     p.add_argument(
+        "--history-full-hours",
+        type=float,
+        default=6.0,
+        help="hours of traces kept at the full rate (2 Hz of sim time, default 6); older "
+        "traces keep their first and last samples, those beside each change of mode or "
+        "leg, and one every --history-keep-every-s",
+    )
+    p.add_argument(
+        "--history-keep-every-s",
+        type=float,
+        default=60.0,
+        help="seconds of mission time between two samples of a decimated trace (default 60)",
+    )
+    p.add_argument(
         "--forecast-samples",
         type=int,
         default=1000,
@@ -160,6 +174,8 @@ def run(args: argparse.Namespace, extend_app: Callable[[FastAPI], None] | None =
             allow_origins=args.allow_origin,
             allow_hosts=args.allow_host,
             history_days=args.history_days,
+            history_full_hours=args.history_full_hours,
+            history_keep_every_s=args.history_keep_every_s,
             forecast_samples=args.forecast_samples,
             stuck_after_s=args.stuck_after_s,
             alert_webhooks=args.alert_webhook,

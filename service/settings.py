@@ -48,6 +48,8 @@ class Settings:
     margin_recover_s: float = 0.5  # [s] hysteresis: margin that re-arms margin_negative
     stream_send_timeout_s: float = 10.0  # [s] a WebSocket client that takes no data is dropped
     history_days: float = 30.0  # [days] history kept; the retention job deletes what is older
+    history_full_hours: float = 6.0  # [h] traces kept at the full rate; older ones decimated
+    history_keep_every_s: float = 60.0  # [s] of mission time: a decimated trace's spacing
     forecast_samples: int = 1000  # draws of a mission's forecast (about 15 ms per 1000)
     stuck_after_s: float = STUCK_AFTER_S  # [s] world: a robot standing longer is robot_stuck
     alert_webhooks: tuple[Webhook, ...] = ()  # receivers of every alert, signed (README)
@@ -119,6 +121,8 @@ def build_settings(
     allow_origins: Sequence[str] = (),
     allow_hosts: Sequence[str] = (),
     history_days: float = 30.0,
+    history_full_hours: float = 6.0,
+    history_keep_every_s: float = 60.0,
     forecast_samples: int = 1000,
     stuck_after_s: float = STUCK_AFTER_S,
     alert_webhooks: Sequence[str] = (),
@@ -172,6 +176,15 @@ def build_settings(
             f"--history-days must be from {MIN_HISTORY_DAYS:.4f} (an hour, the retention "
             f"job's period) to 36500, got {history_days:g}."
         )
+    if not (history_full_hours >= 1 and history_full_hours <= 36500 * 24):
+        raise SettingsError(
+            f"--history-full-hours must be from 1 (the retention job's period) to "
+            f"{36500 * 24}, got {history_full_hours:g}."
+        )
+    if not (history_keep_every_s >= 1 and history_keep_every_s <= 3600):
+        raise SettingsError(
+            f"--history-keep-every-s must be from 1 to 3600, got {history_keep_every_s:g}."
+        )
     if not 1 <= forecast_samples <= MAX_FORECAST_SAMPLES:
         raise SettingsError(
             f"--forecast-samples must be from 1 to {MAX_FORECAST_SAMPLES}, got {forecast_samples}."
@@ -208,6 +221,8 @@ def build_settings(
         allow_hosts=tuple(hosts),
         workers=n_workers,
         history_days=history_days,
+        history_full_hours=history_full_hours,
+        history_keep_every_s=history_keep_every_s,
         forecast_samples=forecast_samples,
         stuck_after_s=stuck_after_s,
         alert_webhooks=hooks,

@@ -29,6 +29,7 @@ from service.fleet.obstacles import Obstacles
 from service.fleet.onmap import nearest_fixture
 from service.fleet.publish import Publisher
 from service.fleet.recovery import Recovery
+from service.fleet.retention import decimate_history
 from service.fleet.robots import Robots
 from service.fleet.state import MissionState, RobotState
 from service.fleet.stuck import Around, StuckWatch
@@ -459,6 +460,13 @@ class Fleet:
             if n == 0:
                 return deleted
 
+    async def decimate_history(self, now_unix: float | None = None) -> int:
+        """Thin the traces older than --history-full-hours (`service.fleet.retention`); the
+        samples removed."""
+        now = self.clock.unix_now() if now_unix is None else now_unix
+        s = self.settings
+        return await decimate_history(self.store, now, s.history_full_hours, s.history_keep_every_s)
+
     def health(self, dashboard_port: int | None = None) -> Health:
         return reports.health(
             self.clock, self.backend, self.fab_map, len(self._robots.by_id), dashboard_port
@@ -515,6 +523,10 @@ async def prune_periodically(fleet: Fleet, period_s: float = PRUNE_PERIOD_S) -> 
             if deleted:
                 log.info("Retention: %d history rows older than %g days deleted.", deleted,
                          fleet.settings.history_days)  # fmt: skip
+            thinned = await fleet.decimate_history()
+            if thinned:
+                log.info("Retention: %d trace samples older than %g hours decimated.", thinned,
+                         fleet.settings.history_full_hours)  # fmt: skip
         except Exception:
             log.exception("The retention job failed; it runs again in %g s.", period_s)
         await asyncio.sleep(period_s)

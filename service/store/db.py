@@ -145,6 +145,10 @@ MIGRATIONS: tuple[str, ...] = (
     );
     CREATE INDEX deliveries_pending ON deliveries (webhook, state, robot_id, alert_id);
     """,
+    # the jobs' marks: how far the traces have been decimated
+    """
+    CREATE TABLE marks (name TEXT PRIMARY KEY, unix REAL NOT NULL);
+    """,
 )
 SCHEMA_VERSION = len(MIGRATIONS)
 

@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import math
+
 import pytest
 
 from service.settings import SettingsError, build_settings, is_loopback
@@ -61,3 +63,16 @@ def test_history_days_below_an_hour_are_refused_in_one_sentence(days: float) -> 
     assert message.startswith("--history-days must be from") and "an hour" in message
     assert message.endswith(".") and message.count(". ") == 0
     assert build_settings(history_days=1 / 24, environ={}).history_days == 1 / 24
+
+
+@pytest.mark.parametrize(
+    ("option", "value"),
+    [("history_full_hours", 0.5), ("history_full_hours", math.nan),
+     ("history_keep_every_s", 0.0), ("history_keep_every_s", 7200.0),
+     ("history_keep_every_s", math.inf)],
+)  # fmt: skip
+def test_the_decimation_options_out_of_range_are_refused(option: str, value: float) -> None:
+    with pytest.raises(SettingsError, match=f"--{option.replace('_', '-')} must be from"):
+        build_settings(**{option: value}, environ={})  # type: ignore[arg-type]
+    s = build_settings(environ={})
+    assert (s.history_full_hours, s.history_keep_every_s) == (6.0, 60.0)
