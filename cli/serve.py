@@ -89,7 +89,7 @@ def add_parser(sub: Any) -> None:
         type=float,
         default=6.0,
         help="hours of traces kept at the full rate (2 Hz of sim time, default 6); older "
-        "traces keep their first and last samples, those beside each change of mode or "
+        "traces keep their first and last samples, the first of each change of mode or "
         "leg, and one every --history-keep-every-s",
     )
     p.add_argument(

@@ -9,6 +9,7 @@ and its workers) is sampled.
 
 from __future__ import annotations
 
+import functools
 import sqlite3
 import tempfile
 import threading
@@ -23,9 +24,130 @@ from service.clock import iso_from_unix
 
 TRACE_ROWS = 1_000_000
 RSS_SAMPLE_S = 0.05  # [s] between two readings of the resident memory
+WRITER_SAMPLES = 100_000
+DECIMATE_ROBOTS = 50
+DECIMATE_HOURS = 8.0  # [h] of mission time per robot, 2 Hz
 
 
 def bench_history(rows: int = TRACE_ROWS) -> dict[str, Any]:
+    out = bench_writer()
+    out.update(bench_decimation())
+    out.update(bench_trace(rows))
+    return out
+
+
+def bench_writer(samples: int = WRITER_SAMPLES) -> dict[str, Any]:
+    """The writer's throughput as the service feeds it: per history sample, the jobs the
+    API submits (the sample, the robot's pose, the mission's progress), queued as fast as
+    they come, timed until the last is committed."""
+    from service.store import Store, history
+    from service.store import robots as robots_db
+    from service.store.records import TelemetryRecord
+    from sim.types import Pose
+
+    with tempfile.TemporaryDirectory() as tmp:
+        store = Store(Path(tmp) / "w.db")
+        store.start()
+        try:
+            robots = [f"r{i:04d}" for i in range(1000)]
+            for rid in robots:
+                store.submit_sql(
+                    "INSERT INTO robots (id, x, y, theta, created_at) VALUES (?, 0, 0, 0, 'x')",
+                    (rid,),
+                )
+            store.call_blocking(lambda conn: None)
+            t0 = time.perf_counter()
+            for i in range(samples):
+                rid = robots[i % len(robots)]
+                row = TelemetryRecord(f"m-{rid}", rid, 0.5 * i, "x", 1e9 + i, 1.0, 2.0, 0.0, 1.0,
+                                      "moving", 0, 10.0, 0.0, 1.0)  # fmt: skip
+                pose = Pose(1.0, 2.0, 0.0)
+                store.submit(functools.partial(history.insert_telemetry, t=row))
+                store.submit(functools.partial(robots_db.update_pose, robot_id=rid, pose=pose))
+                store.submit_sql("UPDATE missions SET margin_s = ? WHERE id = ?", (1.0, rid))
+            store.call_blocking(lambda conn: None)
+            wall = time.perf_counter() - t0
+        finally:
+            store.close()
+    return {
+        "writer_samples": samples,
+        "writer_samples_per_s": round(samples / wall),
+        "writer_jobs_per_s": round(3 * samples / wall),
+    }
+
+
+def bench_decimation(
+    robots: int = DECIMATE_ROBOTS, hours: float = DECIMATE_HOURS
+) -> dict[str, Any]:
+    """`robots` robots' traces of `hours` at 2 Hz with a change of mode about every 85 s
+    (42 a robot-hour, as the 20-robot random fleet of the traffic bench changes modes),
+    decimated as the retention job does: bytes per robot-hour at the full rate and once
+    decimated (the database's used pages, indexes included), and the job's samples per
+    second."""
+    import asyncio
+    import random
+
+    from service.fleet.retention import decimate_history
+    from service.store import Store
+
+    rng = random.Random(5)
+    with tempfile.TemporaryDirectory() as tmp:
+        db = Path(tmp) / "d.db"
+        store = Store(db)
+        store.start()
+        store.close()  # the schema
+        conn = sqlite3.connect(db)
+        n = int(hours * 7200)
+        t0 = 1e9
+        for r in range(robots):
+            modes = ["moving"]
+            for _ in range(n - 1):
+                modes.append(
+                    rng.choice(("moving", "waiting", "bypassing"))
+                    if rng.random() < 1 / 170
+                    else modes[-1]
+                )
+            with conn:
+                conn.executemany(
+                    "INSERT INTO telemetry (mission_id, robot_id, t_s, time, unix, x, y, theta, "
+                    "speed_mps, mode, leg, margin_s, lateness_s, v_ref_mps) "
+                    "VALUES (?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?)",
+                    ((f"m-{r:04d}", f"r{r:04d}", 0.5 * i, iso_from_unix(t0 + 0.5 * i), t0 + 0.5 * i,
+                      0.01 * i, 1.0, 0.0, 1.2, modes[i], i // 2400, 12.5, 0.0, 1.2)
+                     for i in range(n)),
+                )  # fmt: skip
+        full = _used_bytes(conn)
+        conn.close()
+        store = Store(db)
+        store.start()
+        try:
+            w0 = time.perf_counter()
+            removed = asyncio.run(decimate_history(store, t0 + hours * 3600 + 1.0, 0.0, 60.0))
+            wall = time.perf_counter() - w0
+        finally:
+            store.close()
+        conn = sqlite3.connect(db)
+        conn.execute("VACUUM")  # the pages the decimation freed, counted out
+        thin = _used_bytes(conn)
+        conn.close()
+    robot_hours = robots * hours
+    return {
+        "decimate_samples": robots * n,
+        "decimate_removed": removed,
+        "decimate_samples_per_s": round(robots * n / wall),
+        "bytes_per_robot_hour_full": round(full / robot_hours),
+        "bytes_per_robot_hour_decimated": round(thin / robot_hours),
+    }
+
+
+def _used_bytes(conn: sqlite3.Connection) -> int:
+    pages = conn.execute("PRAGMA page_count").fetchone()[0]
+    free = conn.execute("PRAGMA freelist_count").fetchone()[0]
+    size = conn.execute("PRAGMA page_size").fetchone()[0]
+    return int((pages - free) * size)
+
+
+def bench_trace(rows: int = TRACE_ROWS) -> dict[str, Any]:
     """The trace of `rows` samples read whole as JSON and as CSV: bytes, seconds, and the
     resident memory of the service before and at its peak [MiB]."""
     out: dict[str, Any] = {"trace_rows": rows}

@@ -5,10 +5,11 @@ Once they are older than the full-rate window, a sample is kept only when it is
 
 - the first or the last of its mission,
 - the first of its mission in a bucket of `keep_every_s` seconds of mission time, or
-- next to a change of mode or of leg (the samples on both sides of it),
+- the first of a run of one mode and one leg (where the mode or the leg changes),
 
-so that an old trace still starts and ends where it did, still shows each wait, bypass
-and leg, and keeps one sample per `keep_every_s` in between. Samples without a mission or
+so that an old trace still starts and ends where it did, still shows when each wait,
+bypass and leg began (a run ends where the next begins, half a second after its last
+sample), and keeps one sample per `keep_every_s` in between. Samples without a mission or
 without a mission time are kept.
 
 The job runs over slices of Unix time in order, one writer job per slice, from where the
@@ -106,8 +107,8 @@ def _doomed(conn: sqlite3.Connection, run: list[Row], keep_every_s: float) -> li
         assert row is not None
         if prev is None or nxt is None:
             continue  # the first or the last of its mission
-        if (prev[3], prev[4]) != (row[3], row[4]) or (nxt[3], nxt[4]) != (row[3], row[4]):
-            continue  # beside a change of mode or leg
+        if (prev[3], prev[4]) != (row[3], row[4]):
+            continue  # where the mode or the leg changes
         if math.floor(prev[2] / keep_every_s) != math.floor(row[2] / keep_every_s):
             continue  # the first of its bucket
         out.append(row[0])

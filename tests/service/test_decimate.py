@@ -1,5 +1,5 @@
 """The traces' decimation: full rate for a recent window, then the first and last
-samples, those beside each change of mode or leg, and one per bucket of mission time."""
+samples, the first of each run of a mode and a leg, and one per bucket of mission time."""
 
 from __future__ import annotations
 
@@ -39,8 +39,8 @@ def _expected(samples: list[TelemetryRecord], keep_every_s: float) -> list[int]:
         if k == 0 or k == len(samples) - 1:
             keep.append(k)
             continue
-        p, n = samples[k - 1], samples[k + 1]
-        changes = (p.mode, p.leg) != (s.mode, s.leg) or (n.mode, n.leg) != (s.mode, s.leg)
+        p = samples[k - 1]
+        changes = (p.mode, p.leg) != (s.mode, s.leg)
         assert p.t_s is not None and s.t_s is not None
         if changes or math.floor(p.t_s / keep_every_s) != math.floor(s.t_s / keep_every_s):
             keep.append(k)
