@@ -25,6 +25,9 @@ from web.zones import ZONE_PERIOD_S, ZoneLayer
 
 log = logging.getLogger(__name__)
 
+TRAIL_BUDGET_INVERSE = 40.0  # trail passes take at most 1/40 of the render thread's time
+PANEL_BUDGET_INVERSE = 20.0  # the table, charts and zones at most 1/20 of it
+
 __all__ = ["ActionRefused", "Actions", "Dashboard", "History", "ObstacleHistory"]
 
 
@@ -143,8 +146,6 @@ class Dashboard:
         server = self.server
         now = time.monotonic()
         panel_due = force or now >= self._next_panel
-        if panel_due:
-            self._next_panel = now + 1.0 / self.panel_hz
         with server.atomic():
             self.scene.draw_map(server)
             self.scene.draw_fleet(server)
@@ -156,11 +157,20 @@ class Dashboard:
             self.panel.send_alerts(server)
             self.panel.follow_cameras()
             if force or now >= self._next_trails:
-                self._next_trails = now + 1.0 / self.trail_hz
+                t0 = time.monotonic()
                 self.scene.draw_paths_and_trails(server)
+                # At trail_hz, or slower when drawing them costs more than a fortieth of the
+                # time (a thousand robots' trails): the poses come first.
+                spent = time.monotonic() - t0
+                self._next_trails = now + max(1.0 / self.trail_hz, TRAIL_BUDGET_INVERSE * spent)
             if panel_due:
+                t0 = time.monotonic()
                 self.panel.draw_table()
                 self.panel.draw_charts()
                 self.zones.draw(server)
+                # At panel_hz, or slower when a pass costs more than a twentieth of the time
+                # (the schedule of a thousand robots)
+                spent = time.monotonic() - t0
+                self._next_panel = now + max(1.0 / self.panel_hz, PANEL_BUDGET_INVERSE * spent)
         self.render_cpu_s += time.thread_time() - cpu0
         self.render_passes += 1

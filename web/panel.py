@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import heapq
 import html
 import logging
 import math
@@ -493,11 +494,17 @@ _COLUMNS = (
 )  # fmt: skip
 
 
-def _table_html(rows: list[_Row]) -> str:
-    """The fleet table, the least margin first."""
+TABLE_ROWS_MAX = 50  # robots in the fleet table: the least margins (every late robot first)
+
+
+def _table_html(rows: list[_Row], rows_max: int = TABLE_ROWS_MAX) -> str:
+    """The fleet table, the least margin first: the `rows_max` robots that most need a
+    look, and under them how many are not shown (a browser gets tens of rows, not a
+    thousand, at every panel pass)."""
     if not rows:
         return _muted("No robots reported yet.")
-    rows = sorted(rows, key=_by_margin)
+    total = len(rows)
+    rows = heapq.nsmallest(rows_max, rows, key=_by_margin)
     head = "".join(
         f'<th class="ontime-num">{h}</th>' if num else f"<th>{h}</th>" for h, num in _COLUMNS
     )
@@ -516,9 +523,16 @@ def _table_html(rows: list[_Row]) -> str:
         )
         late_attr = ' data-late="true"' if row.late else ""
         body.append(f'<tr data-robot="{html.escape(row.robot)}"{late_attr}>{cells}</tr>')
+    more = ""
+    if total > len(rows):
+        more = (
+            f'<div class="ontime-muted ontime-table-more" data-shown="{len(rows)}" '
+            f'data-robots="{total}">{len(rows)} of {total} robots, the least margins first; '
+            "choose any robot below to follow it (GET /robots lists them all)</div>"
+        )
     return (
         '<div class="ontime-table-wrap"><table class="ontime-fleet">'
-        f"<thead><tr>{head}</tr></thead><tbody>{''.join(body)}</tbody></table></div>"
+        f"<thead><tr>{head}</tr></thead><tbody>{''.join(body)}</tbody></table></div>" + more
     )
 
 

@@ -32,7 +32,7 @@ DOT_SPAN_M = 0.02  # [m] the dot is a segment this short: its round caps make it
 ROBOT_LABEL_SCALE = 0.95  # font_screen_scale of a robot's label
 OBSTACLE_LABEL_SCALE = 0.8  # of an obstacle's
 LABEL_STEP_M = 0.05  # [m] a label moves once its robot moved this far
-LABEL_BUDGET_INVERSE = 10.0  # label passes take at most 1/10 of the render thread's time
+LABEL_BUDGET_INVERSE = 20.0  # label passes take at most 1/20 of the render thread's time
 TRAIL_CHUNK = 400  # trail points per line-segment node; full chunks are never resent
 
 
@@ -205,12 +205,18 @@ class Scene:
             self._roster_drawn = roster_version
         if not rows:
             return
-        changed = [row for row in rows if self._pose_drawn.get(row.robot_id) != row.pose_version]
-        if not changed:
+        drawn = self._pose_drawn
+        versions = {row.robot_id: row.pose_version for row in rows}
+        if versions == drawn:
             return
-        xy = np.array([[row.x, row.y, 0.0] for row in rows])
-        wxyzs = geometry.wxyzs_from_yaws(np.array([row.theta for row in rows]))
-        colors = np.array([STATUS_RGB[row.status] for row in rows], dtype=np.uint8)
+        self._pose_drawn = versions
+        n = len(rows)
+        xy = np.zeros((n, 3), dtype=np.float32)
+        xy[:, 0] = np.fromiter((row.x for row in rows), np.float32, n)
+        xy[:, 1] = np.fromiter((row.y for row in rows), np.float32, n)
+        wxyzs = geometry.wxyzs_from_yaws(np.fromiter((row.theta for row in rows), float, n))
+        status = np.fromiter((STATUS_INDEX[row.status] for row in rows), np.intp, n)
+        colors = STATUS_TABLE[status]
         assert self._body is not None and self._wheels is not None and self._details is not None
         for handle in (self._body, self._wheels, self._details):
             handle.batched_positions = xy
@@ -218,11 +224,10 @@ class Scene:
         if not np.array_equal(colors, self._colors):
             self._body.batched_colors = colors
             self._colors = colors
-        for row in changed:
-            self._pose_drawn[row.robot_id] = row.pose_version
         assert self._dots is not None and self._pins is not None
-        self._dots.points, self._dots.colors = _markers(rows, PIN_BOTTOM_M, DOT_SPAN_M)
-        self._pins.points, self._pins.colors = _markers(rows, PIN_TOP_M, None)
+        line_rgb = LINE_STATUS_TABLE[status]
+        self._dots.points, self._dots.colors = _markers(xy, line_rgb, PIN_BOTTOM_M, DOT_SPAN_M)
+        self._pins.points, self._pins.colors = _markers(xy, line_rgb, PIN_TOP_M, None)
 
     def draw_labels(self, server: viser.ViserServer) -> None:
         """The robots' and the obstacles' labels, at label_hz (each label is a message of its
@@ -233,7 +238,7 @@ class Scene:
         try:
             self._place_labels(server)
         finally:
-            # At label_hz, or slower when placing them costs more than a tenth of the time
+            # At label_hz, or slower when placing them costs more than a twentieth of the time
             # (a thousand robots): the render thread has the scene to draw too.
             spent = time.monotonic() - now
             self._next_labels = now + max(1.0 / self.label_hz, LABEL_BUDGET_INVERSE * spent)
@@ -468,20 +473,19 @@ class Scene:
 
 
 def _markers(
-    rows: list[_Shown], z_top: float, dot_span_m: float | None
+    xy: np.ndarray, rgb: np.ndarray, z_top: float, dot_span_m: float | None
 ) -> tuple[np.ndarray, np.ndarray]:
-    """Segments (N, 2, 3) [m] and colours (N, 2, 3) of the robots' markers, by status: each a
-    pin from the dot up to `z_top`, or (with `dot_span_m`) a dot, a segment that short."""
-    n = len(rows)
-    xy = np.array([[row.x, row.y] for row in rows], dtype=np.float64).reshape(n, 2)
+    """Segments (N, 2, 3) [m] and colours (N, 2, 3) of the robots' markers at `xy` (N, 2 or
+    more) [m], coloured `rgb` (N, 3): each a pin from the dot up to `z_top`, or (with
+    `dot_span_m`) a dot, a segment that short."""
+    n = len(xy)
     pts = np.zeros((n, 2, 3), dtype=np.float32)
-    pts[:, :, :2] = xy[:, None, :]
+    pts[:, :, :2] = xy[:, None, :2]
     if dot_span_m is None:
         pts[:, 0, 2], pts[:, 1, 2] = PIN_BOTTOM_M, z_top
     else:
         pts[:, :, 2] = z_top
         pts[:, 1, 0] += dot_span_m
-    rgb = np.array([LINE_STATUS_RGB[row.status] for row in rows], dtype=np.uint8).reshape(n, 3)
     return pts, np.repeat(rgb[:, None, :], 2, axis=1)
 
 
@@ -501,6 +505,10 @@ def linear_rgb(rgb: tuple[int, int, int]) -> tuple[int, int, int]:
 LINE_STATUS_RGB: dict[Status, tuple[int, int, int]] = {
     s: linear_rgb(rgb) for s, rgb in STATUS_RGB.items()
 }
+# The statuses as indices into colour tables: a fleet's colours in one lookup.
+STATUS_INDEX: dict[Status, int] = {s: i for i, s in enumerate(STATUS_RGB)}
+STATUS_TABLE = np.array(list(STATUS_RGB.values()), dtype=np.uint8)
+LINE_STATUS_TABLE = np.array([LINE_STATUS_RGB[s] for s in STATUS_RGB], dtype=np.uint8)
 
 
 def _safe_name(s: str) -> str:

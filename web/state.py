@@ -307,6 +307,7 @@ class FleetState:
         self.map_version = 0
         self.robots: dict[str, RobotTrack] = {}
         self.roster_version = 0  # bumped when a robot appears or goes
+        self._ids: tuple[int, list[str]] | None = None  # (roster_version, robot_ids())
         self.missions: dict[str, dict[str, Any]] = {}
         self.live: dict[str, dict[str, dict[str, Any]]] = {}  # robot -> its live missions by id
         self.schedule_version = 0  # bumped when a live mission changes
@@ -590,7 +591,12 @@ class FleetState:
     # -- reading (hold `lock`, but for obstacles_since, which takes it) -----------------
 
     def robot_ids(self) -> list[str]:
-        return sorted(self.robots, key=natural_key)
+        """The robots in natural order (r2 before r10); sorted again only when the roster
+        changed (a thousand robots are read at every render pass)."""
+        cached = self._ids
+        if cached is None or cached[0] != self.roster_version or len(cached[1]) != len(self.robots):
+            cached = self._ids = (self.roster_version, sorted(self.robots, key=natural_key))
+        return list(cached[1])
 
     def live_missions(self) -> dict[str, list[dict[str, Any]]]:
         """Each robot's running and queued missions (copies), as the dashboard last heard."""

@@ -107,3 +107,20 @@ def test_a_stuck_robot_is_a_red_alert_naming_whom_it_waits_for() -> None:
     assert "Robot amr-2 has stood still." in html and "03:06:14" in html
     alone = _alerts_html([{**base, "waiting_for": None}])
     assert "<b>amr-2: stuck</b>" in alone
+
+
+def test_a_large_fleet_shows_the_least_margins_and_says_how_many_are_not_shown() -> None:
+    state = FleetState()
+    margins = {f"r{i}": float((i * 37) % 200 - 20) for i in range(300)}
+    margins["r7"] = None  # type: ignore[assignment]
+    for robot, margin in margins.items():
+        state.apply({"type": "pose", "robot_id": robot, "mission_id": f"m-{robot}", "t_s": 1.0,
+                     "x": 0.0, "y": 0.0, "mode": "moving", "margin_s": margin})  # fmt: skip
+    table = _table_html([_row(state.robots[r], None) for r in state.robot_ids()], rows_max=50)
+    shown = re.findall(r'<tr data-robot="([^"]+)"', table)
+    least = sorted((m, r) for r, m in margins.items() if m is not None)[:50]
+    assert len(shown) == 50 and set(shown) == {r for _, r in least}
+    assert [margins[r] for r in shown] == sorted(margins[r] for r in shown)
+    assert 'data-shown="50" data-robots="300"' in table and "50 of 300 robots" in table
+    small = _table_html([_row(state.robots[r], None) for r in ("r1", "r2")])
+    assert "ontime-table-more" not in small
