@@ -20,6 +20,7 @@ from sim.causes import Cause
 from sim.geometry import RectSet
 from sim.params import RobotParams
 from sim.planning import MissionPlan
+from sim.spatial import FootprintGrid
 from sim.traffic import Agent, RouteLeg
 from sim.types import Obstacle, Rect
 
@@ -120,14 +121,18 @@ def eta_of(ts: list[float], vs: list[float], tau: float) -> tuple[tuple[float, f
 
 class SharedWorld:
     """Robots' latest true states, the footprints the others see, and how long each has
-    been standing still (the traffic rules stop waiting for one that stands too long)."""
+    been standing still (the traffic rules stop waiting for one that stands too long).
+
+    Who is within the view radius of whom is looked up in a grid of cells as large as the
+    radius (`sim.spatial.FootprintGrid`), moved in place as each state arrives."""
 
     def __init__(self, robot: RobotParams, view_radius_m: float) -> None:
         self.robot = robot
-        self.view_radius_m = view_radius_m  # a footprint farther than this is not shown
+        self.view_radius_m = view_radius_m  # [m] a footprint farther than this is not shown
         self.states: dict[str, RobotState] = {}
         self._still_since: dict[str, float] = {}
         self._obstacles: dict[str, Obstacle] = {}
+        self._grid = FootprintGrid(view_radius_m)
 
     def update(self, state: RobotState) -> None:
         self.states[state.id] = state
@@ -138,11 +143,13 @@ class SharedWorld:
         self._obstacles[state.id] = Obstacle(
             robot_obstacle_id(state.id), state.footprint(self.robot), 0.0
         )
+        self._grid.put(state.id, state.x, state.y)
 
     def remove(self, robot_id: str) -> None:
         self.states.pop(robot_id, None)
         self._still_since.pop(robot_id, None)
         self._obstacles.pop(robot_id, None)
+        self._grid.remove(robot_id)
 
     def footprints(self) -> dict[str, Rect]:
         """Every robot's footprint, by id (as the others see it)."""
@@ -152,7 +159,17 @@ class SharedWorld:
         return self._still_since.get(robot_id)
 
     def view(self, robot_id: str) -> list[Obstacle]:
-        """The other robots' footprints within the view radius of `robot_id`."""
+        """The other robots' footprints within the view radius of `robot_id` (their centres,
+        the boundary included), in the order the robots first came (`view_by_scan`'s)."""
+        me = self.states.get(robot_id)
+        if me is None:
+            return []
+        near = self._grid.within(me.x, me.y, self.view_radius_m, skip=robot_id)
+        obstacles = self._obstacles
+        return [obstacles[rid] for rid in near]
+
+    def view_by_scan(self, robot_id: str) -> list[Obstacle]:
+        """`view` by a scan of every robot: the reference the grid is tested against."""
         me = self.states.get(robot_id)
         if me is None:
             return []
