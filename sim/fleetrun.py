@@ -93,6 +93,9 @@ def simulate_fleet(
     scan_every = max(1, round(1.0 / (config.sensors.laser_hz * dt)))
     sample_every = max(1, round(1.0 / (sample_hz * dt)))
     world: list[Obstacle] = []
+    # the others' footprints each robot may see: they change only when the states do, at
+    # the laser rate, so each robot looks them up once per scan
+    views: dict[str, list[Obstacle]] = {}
     collisions: list[dict[str, Any]] = []
     deadlocks: list[dict[str, Any]] = []
     touching: set[tuple[str, str]] = set()
@@ -115,6 +118,7 @@ def simulate_fleet(
             world = [o for o in world if o.alive(t)]
             for rid, robot in robots.items():
                 shared.update(state_of(rid, robot, t))
+            views.clear()
             view = traffic.update(shared.agents(), t)
             for rid, robot in robots.items():
                 robot.set_traffic(view.yields.get(rid), view.standing.get(rid, frozenset()))
@@ -156,7 +160,10 @@ def simulate_fleet(
                 break
         for rid, robot in robots.items():
             was = robot.mission_active
-            out = robot.step([*world, *shared.view(rid)], t)
+            others = views.get(rid)
+            if others is None:
+                others = views[rid] = shared.view(rid)
+            out = robot.step([*world, *others], t)
             world.extend(out.spawned)
             if k % sample_every == 0:
                 _sample(outcome[rid].timeline, robot, t)
