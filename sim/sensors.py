@@ -124,6 +124,29 @@ class Sensors:
     ) -> Hits:
         """One sweep from the true state `x` against the map and the `obstacles` alive at
         `world_t_s` that this mission meets; the hits are placed from the estimate `est`."""
+        scene, alive = self.scene(x, obstacles, mission_id, world_t_s)
+        # The beams travel from the true pose; the robot places what they hit from where
+        # it believes it is (its estimate), as a real robot does.
+        scan = self._rig.scan(Pose(x[0], x[1], x[2]), scene, self._rng)
+        c, s = math.cos(est[2]), math.sin(est[2])
+        rot_t = np.array([[c, s], [-s, c]])
+        origins = self._rig.origins_robot @ rot_t + (est[0], est[1])
+        points = origins + scan.ranges_m[:, None] * (self._rig.directions_robot @ rot_t)
+        scan = dataclasses.replace(scan, origins=origins, points=points)
+        mask = unexplained_hits(scan, self._near_map, self.config.nav.map_tol_m)
+        return Hits(scan.points[mask], scan.ranges_m[mask] * self._beam_step_rad, alive)
+
+    def scene(
+        self,
+        x: Sequence[float],
+        obstacles: Sequence[Obstacle],
+        mission_id: str | None,
+        world_t_s: float,
+    ) -> tuple[RectSet, tuple[Obstacle, ...]]:
+        """What a sweep from the true position (`x[0]`, `x[1]`) [m] is cast against: the
+        map's rectangles within the lasers' reach (culled once per `CULL_SLACK_M` of
+        travel), then the `obstacles` alive at `world_t_s` that this mission meets, in
+        their order; and those obstacles. Packed again only when what stands near changed."""
         alive = [o for o in obstacles if o.alive(world_t_s) and o.seen_by(mission_id)]
         # other robots move under the same id: their place is part of the scene's key
         key = tuple(
@@ -144,16 +167,7 @@ class Sensors:
                 near_map.merged(RectSet.from_rects([o.rect for o in alive])) if alive else near_map
             )
             self._scene_key = key
-        # The beams travel from the true pose; the robot places what they hit from where
-        # it believes it is (its estimate), as a real robot does.
-        scan = self._rig.scan(Pose(x[0], x[1], x[2]), self._scene, self._rng)
-        c, s = math.cos(est[2]), math.sin(est[2])
-        rot_t = np.array([[c, s], [-s, c]])
-        origins = self._rig.origins_robot @ rot_t + (est[0], est[1])
-        points = origins + scan.ranges_m[:, None] * (self._rig.directions_robot @ rot_t)
-        scan = dataclasses.replace(scan, origins=origins, points=points)
-        mask = unexplained_hits(scan, self._near_map, self.config.nav.map_tol_m)
-        return Hits(scan.points[mask], scan.ranges_m[mask] * self._beam_step_rad, tuple(alive))
+        return self._scene, tuple(alive)
 
     def _next_noise(self) -> list[float]:
         """Three standard normal draws (x, y, θ sensors), from a block drawn 512 at a time."""
