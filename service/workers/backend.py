@@ -9,6 +9,7 @@ the event loop.
 
 from __future__ import annotations
 
+import math
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
 from typing import TYPE_CHECKING, Protocol
@@ -20,6 +21,7 @@ from service.workers.protocol import (
     TrafficOrder,
     WorldShared,
 )
+from sim.params import SimConfig
 
 if TYPE_CHECKING:
     from sim.fabmap import FabMap
@@ -155,23 +157,58 @@ class WorkerBackend(Protocol):
     def share_world(
         self, states: tuple[RobotState, ...], orders: Mapping[str, TrafficOrder]
     ) -> None:
-        """Tell every worker the other workers' robots' states, and its own robots' traffic
-        orders."""
+        """Tell every worker the other workers' robots' states (those near its own,
+        `worlds_for`), and its own robots' traffic orders."""
         ...
 
     def status(self) -> list[WorkerStatus]: ...
 
 
-def world_for(
+# [m] another worker's robot is relayed to a worker when it stands this near one of the
+# worker's own: the workers' view radius (the lasers' range and 2 m, `Worker.world`) and a
+# margin for the motion of both between two relays (0.1 s of world time at 2 m/s each is
+# 0.4 m; the rest for a relay that comes late)
+RELAY_REACH_M = SimConfig().sensors.laser_range_m + 2.0 + 2.0
+
+
+def _cell(x: float, y: float, size_m: float) -> tuple[int, int] | None:
+    if not (math.isfinite(x) and math.isfinite(y)):
+        return None
+    return math.floor(x / size_m), math.floor(y / size_m)
+
+
+def worlds_for(
     placement: Placement,
-    index: int,
+    n: int,
     states: tuple[RobotState, ...],
     orders: Mapping[str, TrafficOrder],
-) -> WorldShared:
-    """What worker `index` is told of the shared world: the others' robots, its own orders."""
-    mine = tuple(o for rid, o in orders.items() if placement.worker_of(rid) == index)
-    others = tuple(s for s in states if placement.worker_of(s.id) != index)
-    return WorldShared(others, mine)
+    reach_m: float = RELAY_REACH_M,
+) -> list[WorldShared]:
+    """What each of the `n` workers is told of the shared world: the other workers' robots
+    within `reach_m` [m] of one of its own, how many they are in all, and its own orders.
+
+    Near is decided by square cells of `reach_m`: a robot is sent when its cell touches
+    the cell of one of the worker's robots, so every robot within `reach_m` goes, and a
+    few up to three times as far."""
+    where = [placement.worker_of(s.id) for s in states]
+    cells = [_cell(s.x, s.y, reach_m) for s in states]
+    own_cells: list[set[tuple[int, int]]] = [set() for _ in range(n)]
+    for index, cell in zip(where, cells, strict=True):
+        if index is not None and index < n and cell is not None:
+            own_cells[index].add(cell)
+    out = []
+    for index in range(n):
+        near = {
+            (i + di, j + dj) for i, j in own_cells[index] for di in (-1, 0, 1) for dj in (-1, 0, 1)
+        }
+        sent = tuple(
+            s
+            for s, w, cell in zip(states, where, cells, strict=True)
+            if w != index and cell in near
+        )
+        mine = tuple(o for rid, o in orders.items() if placement.worker_of(rid) == index)
+        out.append(WorldShared(sent, mine, sum(1 for w in where if w != index)))
+    return out
 
 
 class Placement:

@@ -14,7 +14,7 @@ from service.workers.backend import (
     SimBackend,
     WorkerRestart,
     WorkerStatus,
-    world_for,
+    worlds_for,
 )
 from service.workers.process import Worker, WorkerConfig
 from service.workers.protocol import (
@@ -129,8 +129,9 @@ class InProcessBackend:
     def share_world(
         self, states: tuple[RobotState, ...], orders: Mapping[str, TrafficOrder]
     ) -> None:
+        worlds = worlds_for(self._placement, len(self._slots), states, orders)
         for slot in self._slots:
-            slot.inbox.append(world_for(self._placement, slot.index, states, orders))
+            slot.inbox.append(worlds[slot.index])
 
     def status(self) -> list[WorkerStatus]:
         return [

@@ -20,7 +20,7 @@ from service.workers.backend import (
     SimBackend,
     WorkerRestart,
     WorkerStatus,
-    world_for,
+    worlds_for,
 )
 from service.workers.process import WorkerConfig, worker_main
 from service.workers.protocol import (
@@ -156,8 +156,9 @@ class WorkerPool:
     def share_world(
         self, states: tuple[RobotState, ...], orders: Mapping[str, TrafficOrder]
     ) -> None:
+        worlds = worlds_for(self._placement, len(self._workers), states, orders)
         for w in self._workers:
-            self._send(w.index, world_for(self._placement, w.index, states, orders))
+            self._send(w.index, worlds[w.index])
 
     def status(self) -> list[WorkerStatus]:
         return [

@@ -151,6 +151,7 @@ class Worker:
         # others' as the API process last relayed them (at most a fleet tick behind).
         c = SimConfig()
         self.world = SharedWorld(c.robot, c.sensors.laser_range_m + 2.0)
+        self.elsewhere = 0  # robots on the other workers, near these or not (as last relayed)
         self._scan_every = max(1, round(1.0 / (c.sensors.laser_hz * c.dt_s)))
         self.next_prune_wall = 0.0
         self.out: list[Record] = []
@@ -195,7 +196,8 @@ class Worker:
                     self._emit_telemetry(robot, PUBLISH | HISTORY, self._wall())
             case ObstaclesChanged(added, removed):
                 self._change_obstacles(added, removed)
-            case WorldShared(states, orders):
+            case WorldShared(states, orders, elsewhere):
+                self.elsewhere = elsewhere
                 self._share(states, orders)
             case Stop():
                 self.running = False
@@ -221,7 +223,8 @@ class Worker:
         self._share_state(r)
 
     def _share(self, states: tuple[RobotState, ...], orders: tuple[TrafficOrder, ...]) -> None:
-        """The API's relay of the shared world: the other workers' robots, and the traffic
+        """The API's relay of the shared world: the other workers' robots near those here
+        (one that is no longer relayed has gone out of reach, or away), and the traffic
         rules' orders for the robots here."""
         for state in states:
             if state.id not in self.robots:
@@ -286,7 +289,9 @@ class Worker:
         # no grant, no entry from the first period: until a decision has seen its route,
         # the robot's authority ends where it stands (a robot alone needs no grant)
         r.started_t = start_world
-        alone = all(rid == r.id for rid in (*self.robots, *self.world.states))
+        alone = self.elsewhere == 0 and all(
+            rid == r.id for rid in (*self.robots, *self.world.states)
+        )
         r.unseen = (
             None
             if alone

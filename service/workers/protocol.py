@@ -98,12 +98,14 @@ class TrafficOrder(_Msg, frozen=True, array_like=True):
 
 
 class WorldShared(_Msg, frozen=True, array_like=True):
-    """The shared world as the API process last heard of it: every robot's true state (the
-    worker shows the others' footprints to its robots' lasers), and the traffic orders of
-    this worker's robots."""
+    """The shared world as the API process last heard of it: the true states of the other
+    workers' robots near this worker's own (the worker shows their footprints to its
+    robots' lasers), the traffic orders of this worker's robots, and how many robots the
+    other workers have in all (near or not)."""
 
     states: tuple[RobotState, ...]
     orders: tuple[TrafficOrder, ...] = ()
+    elsewhere: int = 0
 
 
 class Stop(_Msg, frozen=True, array_like=True):
