@@ -22,6 +22,7 @@ SECTIONS = {
     "pipe": ("cli.benchmarks.pipe", "bench_pipe"),
     "traffic": ("cli.benchmarks.traffic", "bench_traffic"),
     "forecast": ("cli.benchmarks.forecast", "bench_forecast"),
+    "world": ("cli.benchmarks.world", "bench_world"),
 }
 DRAWS = frozenset({"forecast"})  # sections that draw a figure into --out
 
