@@ -22,6 +22,7 @@ SECTIONS = {
     "pipe": ("cli.benchmarks.pipe", "bench_pipe"),
     "traffic": ("cli.benchmarks.traffic", "bench_traffic"),
     "forecast": ("cli.benchmarks.forecast", "bench_forecast"),
+    "world": ("cli.benchmarks.world", "bench_world"),
     "history": ("cli.benchmarks.history", "bench_history"),
     "scale": ("cli.benchmarks.scale", "bench_scale"),
 }
