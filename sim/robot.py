@@ -278,23 +278,15 @@ class RobotSim:
         running = run is not None and run.running
 
         if run is not None and running and run.pending:
-            x_est = self._est.x
-            for i, d in run.due_disturbances(tau, run.route_m(x_est[0], x_est[1])):
-                spawned.append(self._spawn(run, i, d, world_t_s))
+            spawned = self._spawn_due(run, tau, world_t_s)
 
         # measure and estimate
         y = self._sensors.measure(self._plant.state)
         if self._k > 0:
             self._est.step(self._acc_cmd, y, dt)
 
-        # lasers, at their own rate, and the navigator
         if run is not None and running:
-            hits = None
-            if self._k % self._scan_every == 0:
-                hits = self._sensors.scan(
-                    self._plant.state, self._est.x, [*obstacles, *spawned], run.id, world_t_s
-                )
-            events = self._nav.step(NavInput(tau, self._est.x, hits, world_t_s))
+            events = self._navigate(run, tau, obstacles, spawned, world_t_s)
 
         # control: feedback linearisation on the estimate, eq. (6); then the plant
         ref = self._nav.line.at(tau)
@@ -307,6 +299,34 @@ class RobotSim:
         self._t += dt
         self._k += 1
         return StepOutput(events, spawned)
+
+    # The two parts of a period around the measurement, estimate, control and plant: `step`
+    # runs them between its own, `sim.batch` between its array kernels; both only while
+    # `run` runs (the first only while it has disturbances pending).
+
+    def _spawn_due(self, run: MissionRun, tau: float, world_t_s: float) -> list[Obstacle]:
+        """The mission's disturbances due at mission time `tau` [s], placed."""
+        spawned: list[Obstacle] = []
+        x_est = self._est.x
+        for i, d in run.due_disturbances(tau, run.route_m(x_est[0], x_est[1])):
+            spawned.append(self._spawn(run, i, d, world_t_s))
+        return spawned
+
+    def _navigate(
+        self,
+        run: MissionRun,
+        tau: float,
+        obstacles: Sequence[Obstacle],
+        spawned: list[Obstacle],
+        world_t_s: float,
+    ) -> list[NavEvent]:
+        """The lasers, at their own rate, and the navigator, on the estimate of this period."""
+        hits = None
+        if self._k % self._scan_every == 0:
+            hits = self._sensors.scan(
+                self._plant.state, self._est.x, [*obstacles, *spawned], run.id, world_t_s
+            )
+        return self._nav.step(NavInput(tau, self._est.x, hits, world_t_s))
 
     def _spawn(self, run: MissionRun, i: int, d: Disturbance, world_t_s: float) -> Obstacle:
         """Place a mission disturbance: at its point, or `ahead_m` in front of the robot

@@ -158,9 +158,25 @@ class Sensors:
     def _next_noise(self) -> list[float]:
         """Three standard normal draws (x, y, θ sensors), from a block drawn 512 at a time."""
         if self._noise_i >= len(self._noise):
-            self._noise_state = self._rng.bit_generator.state  # to redraw it on restore
-            self._noise = self._rng.standard_normal((NOISE_BLOCK, 3)).tolist()
+            self._noise = self.draw_noise_block().tolist()
             self._noise_i = 0
         row: list[float] = self._noise[self._noise_i]
         self._noise_i += 1
         return row
+
+    def draw_noise_block(self) -> FloatArray:
+        """The next block of pose noise, (`NOISE_BLOCK`, 3) standard normal draws, from this
+        robot's generator (where `measure` takes them when its block is used up; the
+        batched path, `sim.batch`, draws its own blocks here, in the same order)."""
+        self._noise_state = self._rng.bit_generator.state  # to redraw it on restore
+        return self._rng.standard_normal((NOISE_BLOCK, 3))
+
+    def noise_block(self) -> tuple[list[list[float]], int]:
+        """The pose noise block in use and the index of its next row (`len` of the block
+        when the next `measure` draws a new one)."""
+        return self._noise, self._noise_i
+
+    def set_noise_block(self, block: list[list[float]], index: int) -> None:
+        """Take over a noise block and the index of its next row: what `sim.batch` used
+        while it measured for this robot (drawn by `draw_noise_block`)."""
+        self._noise, self._noise_i = block, index
