@@ -14,7 +14,6 @@ The kernels: numba's when it is importable, numpy's otherwise; `ONTIME_BATCH_BAC
 
 from __future__ import annotations
 
-import importlib.util
 import os
 from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass
@@ -35,7 +34,7 @@ BACKENDS = ("numpy", "numba")
 BACKEND_ENV = "ONTIME_BATCH_BACKEND"
 """Environment variable naming the kernels to use (one of `BACKENDS`)."""
 PHASES = 8
-"""Profile phases the arrays hold at first (widened when a profile has more)."""
+"""Columns of profile phases the arrays hold at first (widened for a longer profile)."""
 
 
 @dataclass(frozen=True, slots=True)
@@ -48,8 +47,12 @@ class Kernels:
 
 
 def numba_available() -> bool:
-    """Whether numba can be imported here."""
-    return importlib.util.find_spec("numba") is not None
+    """Whether numba can be imported here (installed, and fit for this numpy)."""
+    try:
+        import numba  # noqa: F401
+    except ImportError:
+        return False
+    return True
 
 
 def kernels(backend: str | None = None, environ: Mapping[str, str] | None = None) -> Kernels:
@@ -108,9 +111,11 @@ class BatchedRobots:
 
     While they are in the batch, each robot's true state, estimate, reference, command
     and clock are written back into it after every period, so that its queries (`pose`,
-    `true_state`, `telemetry`, `checkpoint`...) and its navigator see what `RobotSim.step`
-    would have left; its filters' covariances and its noise block are the batch's until
-    `release`. A robot must not be stepped on its own while it is in a batch.
+    `true_state`, `telemetry`, `tracking_error`...) and its navigator see what
+    `RobotSim.step` would have left; its filters' covariances and its pose noise block
+    are the batch's, written back by `release` (before a checkpoint, or before the robot
+    steps on its own again). A robot must not be stepped on its own while the batch
+    steps it.
     """
 
     def __init__(self, robots: Sequence[RobotSim], backend: str | None = None) -> None:
@@ -262,7 +267,8 @@ class BatchedRobots:
 
     def release(self) -> list[RobotSim]:
         """The robots, with everything the batch held written back into them (filters'
-        covariances, noise block): each can be stepped on its own again, or checkpointed."""
+        covariances, noise block): each can be checkpointed, or stepped on its own from
+        now on (or the batch goes on stepping them all, and releases them again later)."""
         cov = self._cov.T.tolist()
         for i, r in enumerate(self.robots):
             est = r._est

@@ -341,11 +341,13 @@ def test_the_papers_four_scenarios_in_one_batch_are_the_scalar_runs(backend: str
 
 @pytest.mark.parametrize("backend", BACKENDS)
 def test_robots_joining_at_different_periods_then_going_on_alone_match_their_twins(
-    backend: str,
+    backend: str, monkeypatch: pytest.MonkeyPatch
 ) -> None:
     """Robots stepped alone for different numbers of periods (their noise blocks part
-    used, one still at its first period), then in a batch across block boundaries, then
-    alone again: each stays its scalar twin, to the checkpoint."""
+    used, one still at its first period), then in a batch across block boundaries (its
+    profile columns too few at first), then alone again: each stays its scalar twin, to
+    the checkpoint."""
+    monkeypatch.setattr(batch, "PHASES", 2)
     fab = load_map("open")
     starts = [Pose(10.0 + 3 * i, 10.0, 0.3 * i) for i in range(5)]
     twins = [RobotSim(p, fab, seed=i) for i, p in enumerate(starts)]
