@@ -16,6 +16,7 @@ from typing import Any
 # section name -> (module, function); a section whose module is not there is skipped
 SECTIONS = {
     "sim": ("cli.benchmarks.sim", "bench_sim"),
+    "batch": ("cli.benchmarks.batch", "bench_batch"),
     "service": ("cli.benchmarks.service", "bench_service"),
     "viewers": ("cli.benchmarks.viewers", "bench_viewers"),
     "web": ("cli.benchmarks.dashboard", "bench_dashboard"),
