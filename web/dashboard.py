@@ -26,7 +26,7 @@ from web.zones import ZONE_PERIOD_S, ZoneLayer
 log = logging.getLogger(__name__)
 
 TRAIL_BUDGET_INVERSE = 40.0  # trail passes take at most 1/40 of the render thread's time
-PANEL_BUDGET_INVERSE = 20.0  # the table, charts and zones at most 1/20 of it
+PANEL_BUDGET_INVERSE = 40.0  # the table, charts and zones at most 1/40 of it
 
 __all__ = ["ActionRefused", "Actions", "Dashboard", "History", "ObstacleHistory"]
 
@@ -168,7 +168,7 @@ class Dashboard:
                 self.panel.draw_table()
                 self.panel.draw_charts()
                 self.zones.draw(server)
-                # At panel_hz, or slower when a pass costs more than a twentieth of the time
+                # At panel_hz, or slower when a pass costs more than a fortieth of the time
                 # (the schedule of a thousand robots)
                 spent = time.monotonic() - t0
                 self._next_panel = now + max(1.0 / self.panel_hz, PANEL_BUDGET_INVERSE * spent)

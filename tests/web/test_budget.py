@@ -61,7 +61,7 @@ def test_a_slow_layer_is_drawn_less_often_and_the_poses_every_pass(
     def table() -> None:
         calls["table"] += 1
         draw_table()
-        clock.t += 0.04  # [s]: at 1/20, every 0.8 s at most
+        clock.t += 0.02  # [s]: at 1/40, every 0.8 s at most
 
     def poses(server: Any) -> None:
         calls["fleet"] += 1
