@@ -32,7 +32,7 @@ DOT_SPAN_M = 0.02  # [m] the dot is a segment this short: its round caps make it
 ROBOT_LABEL_SCALE = 0.95  # font_screen_scale of a robot's label
 OBSTACLE_LABEL_SCALE = 0.8  # of an obstacle's
 LABEL_STEP_M = 0.05  # [m] a label moves once its robot moved this far
-LABEL_BUDGET_INVERSE = 40.0  # label passes take at most 1/40 of the render thread's time
+LABEL_BUDGET_INVERSE = 20.0  # label passes take at most 1/20 of the render thread's time
 TRAIL_CHUNK = 400  # trail points per line-segment node; full chunks are never resent
 
 
@@ -238,7 +238,7 @@ class Scene:
         try:
             self._place_labels(server)
         finally:
-            # At label_hz, or slower when placing them costs more than a fortieth of the time
+            # At label_hz, or slower when placing them costs more than a twentieth of the time
             # (a thousand robots): the render thread has the scene to draw too.
             spent = time.monotonic() - now
             self._next_labels = now + max(1.0 / self.label_hz, LABEL_BUDGET_INVERSE * spent)
