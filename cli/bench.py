@@ -21,6 +21,7 @@ SECTIONS = {
     "web": ("cli.benchmarks.dashboard", "bench_dashboard"),
     "pipe": ("cli.benchmarks.pipe", "bench_pipe"),
     "traffic": ("cli.benchmarks.traffic", "bench_traffic"),
+    "traffic_scale": ("cli.benchmarks.traffic_scale", "bench_traffic_scale"),
     "forecast": ("cli.benchmarks.forecast", "bench_forecast"),
 }
 DRAWS = frozenset({"forecast"})  # sections that draw a figure into --out

@@ -37,6 +37,7 @@ from sim import cells
 from sim.fabmap import FabMap
 from sim.lasers import lateral_clearances
 from sim.params import NavParams, RobotParams
+from sim.traffic_index import FleetIndex
 
 FloatArray = npt.NDArray[np.float64]
 BoolArray = npt.NDArray[np.bool_]
@@ -323,6 +324,9 @@ class Traffic:
         # the decision in progress: per robot, the robots that may share a cell with it
         # (`_neighbours`), in the order of the agents
         self._near: dict[str, dict[str, None]] = {}
+        self._index: FleetIndex | None = None  # and its fleet, indexed once asked for
+        # the refuges looked for since the cells held last changed (`_refuge`)
+        self._spots: dict[str, tuple[float, float] | None] = {}
 
     # ------------------------------------------------------------------ the decision
 
@@ -345,6 +349,7 @@ class Traffic:
             if self._is_static(a, t_s) or (a.id not in paths and self._stood(a, t_s))
         }
         self._near = self._neighbours(agents, paths, occ)
+        self._index = None
         self._prune(paths)
         crossed = self._crossed(paths)
         restricted = {rid: self._restricted(pa, crossed[rid]) for rid, pa in paths.items()}
@@ -456,6 +461,7 @@ class Traffic:
             if fol is not None and (rid not in out or fol.hold_along < at[rid]):
                 out[rid] = fol.order
                 at[rid] = fol.hold_along
+        self._spots = {}
         self._send_aside(out, refused, paths, occ, by_id, t_s)
         making_room = self._clear_the_way(out, at, paths, occ, by_id, t_s)
         found = self._cycles(out, paths, occ, by_id, t_s)
@@ -521,6 +527,23 @@ class Traffic:
             for a, b in zip(i.tolist(), j.tolist(), strict=True):
                 near[ids[a]][ids[b]] = None
         return near
+
+    def _fleet_index(
+        self, paths: Mapping[str, _Path], occ: Mapping[str, IntArray], by_id: Mapping[str, Agent]
+    ) -> FleetIndex:
+        """The decision's fleet indexed (`sim.traffic_index`), built the first time a rule
+        asks for it in a decision."""
+        if self._index is None:
+            self._index = FleetIndex.build(
+                by_id,
+                ((a.x, a.y) for a in by_id.values()),
+                {rid: (paths[rid].uniq, k) if rid in paths else (k,) for rid, k in occ.items()},
+                {
+                    rid: [(leg.x0, leg.y0, leg.x1, leg.y1) for leg in pa.agent.route]
+                    for rid, pa in paths.items()
+                },
+            )
+        return self._index
 
     def _is_static(self, a: Agent, t_s: float) -> bool:
         """Standing still for a reason of its own long enough to be an obstacle."""
@@ -1188,17 +1211,37 @@ class Traffic:
         occ: Mapping[str, IntArray],
         by_id: Mapping[str, Agent],
     ) -> tuple[float, float] | None:
+        """`_find_refuge`, looked for once per robot while the cells held stay as they are
+        (the refuges of one decision: many robots may ask for the same one to go aside)."""
+        if not self.cull:
+            return self._find_refuge(agent, paths, occ, by_id)
+        if agent.id not in self._spots:
+            self._spots[agent.id] = self._find_refuge(agent, paths, occ, by_id)
+        return self._spots[agent.id]
+
+    def _find_refuge(
+        self,
+        agent: Agent,
+        paths: Mapping[str, _Path],
+        occ: Mapping[str, IntArray],
+        by_id: Mapping[str, Agent],
+    ) -> tuple[float, float] | None:
         """The nearest free spot beside `agent` that no other route, reservation or robot
         needs, reachable in a straight line that keeps its disc clear of every other
         robot's; None when there is none."""
         pa = paths.get(agent.id)
         heading = pa.heading if pa is not None else 0.0
         c, s = math.cos(heading), math.sin(heading)
-        busy = [pb.uniq for rid, pb in paths.items() if rid != agent.id]
-        busy += [k for rid, (k, _) in self.held.items() if rid != agent.id]
-        busy += [k for rid, k in occ.items() if rid != agent.id]
-        taken = np.concatenate(busy) if busy else np.zeros(0, np.int64)
         limit = self.params.refuge_m
+        apart = 2 * self.disc_m + self.params.cell_m
+        index = self._fleet_index(paths, occ, by_id) if self.cull else None
+        # what the others hold lies on their routes (`_prune`, `_grant`), but it is asked
+        # for all the same: held cells are few
+        busy = [k for rid, (k, _) in self.held.items() if rid != agent.id and len(k)]
+        if index is None:
+            busy += [pb.uniq for rid, pb in paths.items() if rid != agent.id]
+            busy += [k for rid, k in occ.items() if rid != agent.id]
+        taken = np.concatenate(busy) if busy else np.zeros(0, np.int64)
         options = sorted(
             (math.hypot(ds, de), ds, de)
             for ds in (0.0, -1.0, 1.0, -2.0, 2.0)
@@ -1207,23 +1250,24 @@ class Traffic:
         )
         room = self.radius_m + self.nav.clearance_m
         # and clear of the others' whole routes, not only of what the horizon shows of them
-        legs = [
-            (leg.x0, leg.y0, leg.x1, leg.y1)
-            for rid, pb in paths.items()
-            if rid != agent.id
-            for leg in pb.agent.route
-        ]
-        ends = np.array(legs, dtype=float).reshape(-1, 4)
-        apart = 2 * self.disc_m + self.params.cell_m
-        here = np.array((agent.x, agent.y))
-        near = np.array(
-            [
-                (b.x, b.y)
+        if index is None:
+            legs = [
+                (leg.x0, leg.y0, leg.x1, leg.y1)
+                for rid, pb in paths.items()
+                if rid != agent.id
+                for leg in pb.agent.route
+            ]
+            ends = np.array(legs, dtype=float).reshape(-1, 4)
+            close = [
+                b
                 for b in by_id.values()
                 if b.id != agent.id and math.hypot(b.x - agent.x, b.y - agent.y) < limit + apart
-            ],
-            dtype=float,
-        ).reshape(-1, 2)
+            ]
+        else:  # the legs that may come within `apart` of a spot within `limit` of it
+            ends = index.legs_near(agent.x, agent.y, limit + apart, agent.id)
+            close = [by_id[r] for r in index.robots_near(agent.x, agent.y, limit + apart, agent.id)]
+        here = np.array((agent.x, agent.y))
+        near = np.array([(b.x, b.y) for b in close], dtype=float).reshape(-1, 2)
         # the way there keeps `apart` from each other robot, or at least as far as it is now
         keep = np.minimum(apart, np.hypot(*(near - here).T) - 1e-6)
         for _, ds, de in options:
@@ -1235,7 +1279,10 @@ class Traffic:
                 continue
             if not self.fab_map.segment_is_free((agent.x, agent.y), (x, y), self.radius_m):
                 continue
-            if np.isin(self._disc(x, y), taken).any():
+            disc = self._disc(x, y)
+            if np.isin(disc, taken).any():
+                continue
+            if index is not None and index.taken_by_others(disc, agent.id):
                 continue
             if len(near) and (_segment_distance(here, np.array((x, y)), near) < keep).any():
                 continue  # the way there comes nearer another robot than is kept
@@ -1243,7 +1290,12 @@ class Traffic:
         return None
 
     def _rejoin(
-        self, pa: _Path, by_id: Mapping[str, Agent], going: Mapping[str, FloatArray]
+        self,
+        pa: _Path,
+        paths: Mapping[str, _Path],
+        occ: Mapping[str, IntArray],
+        by_id: Mapping[str, Agent],
+        going: Mapping[str, FloatArray],
     ) -> tuple[float | None, str]:
         """(along [m] `pa`'s route, "") the first point it may go back to from where it
         stands aside, in a straight line that keeps its disc clear of every other robot's
@@ -1251,9 +1303,15 @@ class Traffic:
         robot, points from where it stands to where it goes back); (None, the nearest
         robot in the way) when there is none: it stays aside."""
         a = pa.agent
-        near = [
-            b for b in by_id.values() if b.id != a.id and math.hypot(b.x - a.x, b.y - a.y) < 15.0
-        ]
+        if self.cull:
+            index = self._fleet_index(paths, occ, by_id)
+            near = [by_id[r] for r in index.robots_near(a.x, a.y, 15.0, a.id)]
+        else:
+            near = [
+                b
+                for b in by_id.values()
+                if b.id != a.id and math.hypot(b.x - a.x, b.y - a.y) < 15.0
+            ]
         ways = [(rid, pts) for rid, pts in going.items() if rid != a.id]
         if not near and not ways:
             return 0.0, ""
@@ -1308,6 +1366,7 @@ class Traffic:
             del self.refuges[rid]
             if _off_route(agent) > 0.15:
                 self.rejoining.add(rid)
+        self._spots = {}  # (robots gone aside hold less)
         # the ways back of those sent back before in this decision: two robots aside do
         # not go back onto one point together (two bound for one goal did, and touched)
         going: dict[str, FloatArray] = {}
@@ -1318,7 +1377,7 @@ class Traffic:
             if pa is None or _off_route(pa.agent) < 0.15:
                 self.rejoining.discard(rid)
                 continue
-            along, blocker = self._rejoin(pa, by_id, going)
+            along, blocker = self._rejoin(pa, paths, occ, by_id, going)
             y = out.get(rid)
             if (
                 along is not None
