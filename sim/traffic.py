@@ -37,7 +37,7 @@ from sim import cells
 from sim.fabmap import FabMap
 from sim.lasers import lateral_clearances
 from sim.params import NavParams, RobotParams
-from sim.traffic_index import FleetIndex
+from sim.traffic_index import FleetIndex, touching
 
 FloatArray = npt.NDArray[np.float64]
 BoolArray = npt.NDArray[np.bool_]
@@ -324,6 +324,10 @@ class Traffic:
         # the decision in progress: per robot, the robots that may share a cell with it
         # (`_neighbours`), in the order of the agents
         self._near: dict[str, dict[str, None]] = {}
+        # and per robot, those of its neighbours whose disc or route `SWEEP_M` on touch its
+        # route (`_touching`): the only ones that can stand or come in its way
+        self._touch: dict[str, list[str]] = {}
+        self._last_paths: dict[str, _Path] = {}  # the last decision's (`_paths`)
         self._index: FleetIndex | None = None  # and its fleet, indexed once asked for
         # the refuges looked for since the cells held last changed (`_refuge`)
         self._spots: dict[str, tuple[float, float] | None] = {}
@@ -334,13 +338,8 @@ class Traffic:
         """Decide at world time `t_s`: drop what has been passed, grant what can be granted,
         give every robot its authority. The same view answers until the next call."""
         by_id = {a.id: a for a in agents}
-        paths: dict[str, _Path] = {}
-        for a in agents:
-            if a.route:
-                path = self._path(a)
-                if path is not None:
-                    paths[a.id] = path
-        occ = {a.id: self._disc(a.x, a.y) for a in agents}
+        paths = self._paths(agents)
+        occ = self._discs(agents)
         # a robot without a mission is an obstacle to bypass once it has stood still for
         # `static_after_s` (till then it may yet make room, or be on its way aside)
         static = {
@@ -349,6 +348,7 @@ class Traffic:
             if self._is_static(a, t_s) or (a.id not in paths and self._stood(a, t_s))
         }
         self._near = self._neighbours(agents, paths, occ)
+        self._touch = self._touching(agents, paths, occ)
         self._index = None
         self._prune(paths)
         crossed = self._crossed(paths)
@@ -528,6 +528,31 @@ class Traffic:
                 near[ids[a]][ids[b]] = None
         return near
 
+    def _touching(
+        self, agents: Sequence[Agent], paths: Mapping[str, _Path], occ: Mapping[str, IntArray]
+    ) -> dict[str, list[str]]:
+        """Per robot, the others whose disc, or route `SWEEP_M` on, touches a cell of its
+        route, in the order of the agents (every other robot without `cull`). A robot's
+        sweep (`_sweep`) lies within these cells, and so do the cells it stands on: a robot
+        not among them is neither on the route (`_request`, `_blockers`) nor followed
+        (`_follow`)."""
+        ids = [a.id for a in agents]
+        if not self.cull:
+            return {i: list(self._near[i]) for i in ids}
+        empty = np.zeros(0, np.int64)
+        routes = [paths[i].uniq if i in paths else empty for i in ids]
+        marks = []
+        for i in ids:
+            pa = paths.get(i)
+            if pa is None:
+                marks.append(occ[i])
+            else:
+                marks.append(np.union1d(occ[i], pa.keys[pa.s.along_m[pa.point] <= SWEEP_M]))
+        return {
+            ids[k]: [ids[j] for j in near.tolist()]
+            for k, near in enumerate(touching(routes, marks))
+        }
+
     def _fleet_index(
         self, paths: Mapping[str, _Path], occ: Mapping[str, IntArray], by_id: Mapping[str, Agent]
     ) -> FleetIndex:
@@ -559,6 +584,37 @@ class Traffic:
         keys, _ = cells.disc_cells(np.array([[x, y]]), self.disc_m, self.params.cell_m)
         out: IntArray = np.unique(keys)
         return out
+
+    def _paths(self, agents: Sequence[Agent]) -> dict[str, _Path]:
+        """Every robot's route ahead as cells (`_path`). A robot whose route and place on it
+        are those of the last decision (it stands, waiting) keeps the cells found then:
+        they depend on nothing else."""
+        paths: dict[str, _Path] = {}
+        last = self._last_paths
+        for a in agents:
+            if not a.route:
+                continue
+            before = last.get(a.id)
+            if before is not None and before.agent.s_m == a.s_m and before.agent.route == a.route:
+                paths[a.id] = dataclasses.replace(before, agent=a)
+                continue
+            path = self._path(a)
+            if path is not None:
+                paths[a.id] = path
+        if self.cull:
+            self._last_paths = paths
+        return paths
+
+    def _discs(self, agents: Sequence[Agent]) -> dict[str, IntArray]:
+        """Every robot's disc (`_disc`), all in one look at the cells."""
+        if not self.cull or not agents:
+            return {a.id: self._disc(a.x, a.y) for a in agents}
+        xy = np.array([(a.x, a.y) for a in agents], dtype=float)
+        keys, point = cells.disc_cells(xy, self.disc_m, self.params.cell_m)
+        order = np.lexsort((keys, point))  # by robot, then by cell: each robot's distinct
+        keys, point = keys[order], point[order]
+        cut = np.searchsorted(point, np.arange(len(agents) + 1))
+        return {a.id: keys[cut[i] : cut[i + 1]] for i, a in enumerate(agents)}
 
     def _path(self, a: Agent) -> _Path | None:
         s = self._sample(a)
@@ -668,7 +724,7 @@ class Traffic:
             return None
         j0 = int(todo[0])
         near = self._near[pa.agent.id]
-        others = [occ[rid] for rid in near]
+        others = [occ[rid] for rid in self._touch[pa.agent.id]]
         taken = np.zeros(len(pa.s.xy), dtype=bool)
         if others:
             taken[pa.samples_touching(np.concatenate(others))] = True
@@ -739,7 +795,7 @@ class Traffic:
             if rid in near and self._conflict(req, keys, ang):
                 out.append(rid)
         pa = paths[req.rid]
-        for rid in near:
+        for rid in self._touch[req.rid]:  # (neither on its stretch nor in front: the others)
             pb = paths.get(rid)
             if pb is None or rid in out:
                 continue
@@ -975,7 +1031,7 @@ class Traffic:
         a = pa.agent
         c, s = math.cos(pa.heading), math.sin(pa.heading)
         best: tuple[int, str] | None = None
-        for rid in self._near[a.id]:  # a sweep lies on its robot's route, or is its disc
+        for rid in self._touch[a.id]:  # (a sweep that touches no cell of its route: the others)
             if rid in static or rid in self.refuges:
                 continue  # (a refuge is off the others' routes: it comes back when clear)
             pb = paths.get(rid)

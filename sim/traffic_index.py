@@ -112,3 +112,30 @@ class FleetIndex:
             if rid != me and math.hypot(bx - x, by - y) < within_m:
                 out.append(rid)
         return out
+
+
+def touching(routes: list[IntArray], marks: list[IntArray]) -> list[IntArray]:
+    """For each robot i of a fleet (numbered as the lists), the robots j != i (sorted)
+    whose `marks[j]` (cells, distinct per robot) share a cell with `routes[i]` (cells,
+    distinct per robot); an empty route touches none."""
+    n = len(routes)
+    if n == 0:
+        return []
+    r_keys = np.concatenate(routes) if routes else np.zeros(0, np.int64)
+    r_owner = np.repeat(np.arange(n, dtype=np.int64), [len(k) for k in routes])
+    m_keys = np.concatenate(marks) if marks else np.zeros(0, np.int64)
+    m_owner = np.repeat(np.arange(len(marks), dtype=np.int64), [len(k) for k in marks])
+    sort = np.argsort(r_keys, kind="stable")
+    r_keys, r_owner = r_keys[sort], r_owner[sort]
+    lo = np.searchsorted(r_keys, m_keys, side="left")
+    hi = np.searchsorted(r_keys, m_keys, side="right")
+    count = hi - lo
+    # every (route entry, mark entry) of one cell: the route entries lo..hi of each mark
+    mark = np.repeat(np.arange(len(m_keys)), count)
+    start = np.repeat(lo - np.cumsum(count) + count, count)
+    entry = start + np.arange(len(mark))
+    i, j = r_owner[entry], m_owner[mark]
+    keep = i != j
+    code = np.unique(i[keep] * len(marks) + j[keep])
+    cut = np.searchsorted(code, np.arange(n + 1, dtype=np.int64) * len(marks))
+    return [code[cut[k] : cut[k + 1]] - k * len(marks) for k in range(n)]
