@@ -38,6 +38,7 @@ from sim.fabmap import FabMap
 from sim.lasers import lateral_clearances
 from sim.params import NavParams, RobotParams
 from sim.traffic_index import FleetIndex, touching
+from sim.traffic_routes import RouteCells
 
 FloatArray = npt.NDArray[np.float64]
 BoolArray = npt.NDArray[np.bool_]
@@ -328,6 +329,7 @@ class Traffic:
         # route (`_touching`): the only ones that can stand or come in its way
         self._touch: dict[str, list[str]] = {}
         self._last_paths: dict[str, _Path] = {}  # the last decision's (`_paths`)
+        self._grids = RouteCells(self.disc_m, p.cell_m, p.step_m)  # (`_route_cells`)
         self._index: FleetIndex | None = None  # and its fleet, indexed once asked for
         # the refuges looked for since the cells held last changed (`_refuge`)
         self._spots: dict[str, tuple[float, float] | None] = {}
@@ -591,6 +593,7 @@ class Traffic:
         they depend on nothing else."""
         paths: dict[str, _Path] = {}
         last = self._last_paths
+        self._grids.forget_unused()
         for a in agents:
             if not a.route:
                 continue
@@ -631,7 +634,7 @@ class Traffic:
         ):
             reach += 20.0
             s = self._sample(a, reach)
-        keys, point = cells.disc_cells(s.xy, self.disc_m, self.params.cell_m)
+        keys, point = self._route_cells(s)
         uniq, first = cells.first_touch(keys, point)
         theta = np.arctan2(s.tangent[:, 1], s.tangent[:, 0])
         inv = np.searchsorted(uniq, keys)
@@ -640,6 +643,19 @@ class Traffic:
         return _Path(
             a, s, keys, point, uniq, first, theta[first], float(theta[0]), inv, theta[last]
         )
+
+    def _route_cells(self, s: _Samples) -> tuple[IntArray, IntArray]:
+        """`cells.disc_cells` of the samples `s`, from each leg's grid kept across
+        decisions (`sim.traffic_routes`; not without `cull`)."""
+        runs = np.flatnonzero(np.diff(s.leg) != 0) + 1
+        if not self.cull or len(runs) + 1 != len(s.legs_sampled):
+            return cells.disc_cells(s.xy, self.disc_m, self.params.cell_m)
+        ends = [0, *runs.tolist(), len(s.leg)]
+        leg_of = [
+            ((leg.x0, leg.y0, leg.x1, leg.y1), ends[k], ends[k + 1])
+            for k, leg in enumerate(s.legs_sampled)
+        ]
+        return self._grids.disc_cells(s.xy, leg_of, s.s_on_leg)
 
     def _prune(self, paths: Mapping[str, _Path]) -> None:
         """Keep of each robot's cells those still ahead of it, in the same direction."""

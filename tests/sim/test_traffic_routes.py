@@ -1,0 +1,30 @@
+"""A route's cells from its legs' grids kept (sim/traffic_routes.py) are those found anew."""
+
+from __future__ import annotations
+
+import numpy as np
+
+from sim import cells
+from sim.fabmap import load_map
+from sim.traffic import Agent, RouteLeg, Traffic, TrafficParams
+
+
+def test_route_cells_from_kept_grids_equal_those_found_anew() -> None:
+    rng = np.random.default_rng(8)
+    for step in (0.25, 0.1, 0.3):  # on the grid exactly, and steps whose sums round
+        traffic = Traffic(load_map("open"), params=TrafficParams(step_m=step))
+        for _ in range(40):
+            pts = rng.uniform(-30, 30, (int(rng.integers(2, 5)), 2))
+            legs = tuple(RouteLeg(k + 1, *pts[k], *pts[k + 1]) for k in range(len(pts) - 1))
+            along = float(rng.uniform(0, legs[0].length_m))
+            for s_m in (0.0, along, round(along / step) * step, legs[0].length_m):
+                f = s_m / legs[0].length_m
+                agent = Agent("a", pts[0][0] + f * (pts[1][0] - pts[0][0]),
+                              pts[0][1] + f * (pts[1][1] - pts[0][1]), legs, s_m)  # fmt: skip
+                s = traffic._sample(agent)
+                keys, point = traffic._route_cells(s)
+                want_keys, want_point = cells.disc_cells(
+                    s.xy, traffic.disc_m, traffic.params.cell_m
+                )
+                assert np.array_equal(keys, want_keys) and np.array_equal(point, want_point)
+            traffic._grids.forget_unused()
