@@ -185,9 +185,12 @@ def lateral_clearances(
     s_to_m: FloatArray,
     e_from_m: float,
     side: int,
+    rects: RectSet | None = None,
 ) -> FloatArray:
     """`lateral_clearance` for many windows [s_from_m[k], s_to_m[k]] of one path at once
     (the forecast asks it of every metre of a route); the arguments are not checked here.
+    `rects`: the map's rectangles to look at, when the caller has culled them (a window's
+    clearance is then the same wherever it is below the distance culled at).
 
     Candidate points of (rectangle ∩ window): corners inside the window, and the crossings
     of each edge with the window's two end lines."""
@@ -196,7 +199,7 @@ def lateral_clearances(
     s_lo = np.asarray(s_from_m, dtype=float)[:, None, None]  # (S, 1, 1)
     s_hi = np.asarray(s_to_m, dtype=float)[:, None, None]
     ox, oy = float(origin[0]), float(origin[1])
-    rects = fab_map.rects
+    rects = fab_map.rects if rects is None else rects
     if len(rects.centers) == 0:
         return np.full(s_lo.shape[0], CLEARANCE_CAP_M)
     local = np.array(CORNER_SIGNS)[None, :, :] * rects.half_sizes[:, None, :]

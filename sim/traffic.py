@@ -1607,12 +1607,27 @@ class Traffic:
             half = self.robot.length_m / 2
             grid = np.arange(0.0, length + step, step)
             table = np.zeros(len(grid))
+            ch, sh = math.cos(heading), math.sin(heading)
             for k in range(0, len(grid), NARROW_CHUNK):
                 g = grid[k : k + NARROW_CHUNK]
+                rects = None
+                if self.cull:
+                    # only the fixtures that may come within the room a bypass needs of
+                    # these windows: a side clearer than that is clear whatever lies beyond
+                    mid = (float(g[0]) + float(g[-1])) / 2
+                    reach = (float(g[-1]) - float(g[0])) / 2 + half + self.bypass_room_m + 1.0
+                    rects = self.fab_map.rects.near(leg.x0 + ch * mid, leg.y0 + sh * mid, reach)
                 table[k : k + len(g)] = np.maximum(
                     *(
                         lateral_clearances(
-                            self.fab_map, (leg.x0, leg.y0), heading, g - half, g + half, 0.0, side
+                            self.fab_map,
+                            (leg.x0, leg.y0),
+                            heading,
+                            g - half,
+                            g + half,
+                            0.0,
+                            side,
+                            rects,
                         )
                         for side in (1, -1)
                     )

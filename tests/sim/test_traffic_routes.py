@@ -28,3 +28,21 @@ def test_route_cells_from_kept_grids_equal_those_found_anew() -> None:
                 )
                 assert np.array_equal(keys, want_keys) and np.array_equal(point, want_point)
             traffic._grids.forget_unused()
+
+
+def test_narrow_stretches_from_the_fixtures_near_a_leg_equal_those_from_all() -> None:
+    """The narrow-aisle table of a leg from the fixtures culled near it, against the whole
+    map: random legs across the paper map and the aisle both ways."""
+    paper = load_map("paper")
+    culled, every = Traffic(paper), Traffic(paper, cull=False)
+    rng = np.random.default_rng(2)
+    xy = rng.uniform((-10, -12), (160, 62), (120, 2, 2))
+    legs = [RouteLeg(1, *p, *q) for p, q in xy.tolist()]
+    legs += [RouteLeg(1, 50, 50, 90, 0), RouteLeg(2, 90, 0, 50, 50)]
+    narrow = 0
+    for leg in legs:
+        s = np.arange(0.0, leg.length_m, 0.25)
+        got = culled._narrow_at(leg, s)
+        assert np.array_equal(got, every._narrow_at(leg, s))
+        narrow += int(got.sum())
+    assert narrow > 100  # some legs pass between fixtures
