@@ -20,7 +20,8 @@ def decision_times(
 ) -> dict[str, float]:
     """[s] wall time of the first decision (every route new) and p50 / p99 / max of the
     `decisions` after it, `TICK_S` of world time apart, for `n` robots of `layout`
-    ("crossing" or "lanes")."""
+    ("crossing" or "lanes"); and the p50 of their CPU time (the process's: what other
+    work on the machine does not change)."""
     from sim.fabmap import load_map
     from sim.traffic import Traffic
     from sim.traffic_fleets import agents_at, crossing_flows, parallel_lanes
@@ -32,18 +33,20 @@ def decision_times(
     began = time.perf_counter()
     traffic.update(agents, START_S)
     first = time.perf_counter() - began
-    took = []
+    took, cpu = [], []
     for k in range(1, decisions + 1):
         t = START_S + TICK_S * k
         agents = agents_at(movers, t)
-        began = time.perf_counter()
+        began, began_cpu = time.perf_counter(), time.process_time()
         traffic.update(agents, t)
         took.append(time.perf_counter() - began)
+        cpu.append(time.process_time() - began_cpu)
     return {
         "first_s": first,
         "p50_s": float(np.percentile(took, 50)),
         "p99_s": float(np.percentile(took, 99)),
         "max_s": max(took),
+        "cpu_p50_s": float(np.percentile(cpu, 50)),
     }
 
 
