@@ -234,6 +234,7 @@ class _Path:
     heading: float  # [rad] the direction of travel now
     inv: IntArray  # (m,) the index in `uniq` of each of `keys`
     ang_out: FloatArray  # (u,) [rad] the direction of travel at the last sample touching each
+    last: IntArray  # (u,) the last sample that touches each
 
     def s_heading(self, j: int) -> float:
         """[rad] the direction of travel at sample `j`."""
@@ -255,6 +256,13 @@ class _Path:
         touched = np.zeros(len(self.s.xy), dtype=bool)
         touched[self.point[self.keys_in(cells_)]] = True
         return np.flatnonzero(touched)
+
+    def last_touching(self, cells_: IntArray) -> int | None:
+        """The last sample whose disc touches any of `cells_`, if one does."""
+        if len(cells_) == 0:
+            return None
+        idx, hit = _lookup(self.uniq, cells_)
+        return int(self.last[idx[hit]].max()) if hit.any() else None
 
     def first_touching(self, cells_: IntArray) -> int | None:
         """The first sample whose disc touches any of `cells_`, if one does."""
@@ -641,7 +649,7 @@ class Traffic:
         last = np.zeros(len(uniq), dtype=np.int64)
         np.maximum.at(last, inv, point)
         return _Path(
-            a, s, keys, point, uniq, first, theta[first], float(theta[0]), inv, theta[last]
+            a, s, keys, point, uniq, first, theta[first], float(theta[0]), inv, theta[last], last
         )
 
     def _route_cells(self, s: _Samples) -> tuple[IntArray, IntArray]:
@@ -995,8 +1003,8 @@ class Traffic:
         pb = paths.get(rid)
         if pb is None:
             return t_s
-        touching = pb.samples_touching(cells_)
-        out_m = float(pb.s.along_m[touching[-1]]) if len(touching) else 0.0
+        j = pb.last_touching(cells_)
+        out_m = float(pb.s.along_m[j]) if j is not None else 0.0
         out_m += 2 * self.disc_m
         cruise = self.params.cruise_mps
         release = t_s + pb.agent.time_to(out_m, cruise)

@@ -46,3 +46,19 @@ def test_narrow_stretches_from_the_fixtures_near_a_leg_equal_those_from_all() ->
         assert np.array_equal(got, every._narrow_at(leg, s))
         narrow += int(got.sum())
     assert narrow > 100  # some legs pass between fixtures
+
+
+def test_first_and_last_samples_touching_cells_are_those_of_every_sample_touching() -> None:
+    rng = np.random.default_rng(4)
+    traffic = Traffic(load_map("open"))
+    for _ in range(30):
+        pts = rng.uniform(-20, 20, (3, 2))
+        legs = tuple(RouteLeg(k + 1, *pts[k], *pts[k + 1]) for k in range(2))
+        path = traffic._path(Agent("a", *pts[0], legs))
+        assert path is not None
+        for _ in range(10):
+            pick = rng.choice(path.uniq, int(rng.integers(0, 6)))
+            cells_ = np.concatenate((pick, rng.integers(0, 10**6, 2)))  # and some off the route
+            every = path.samples_touching(cells_)
+            assert path.first_touching(cells_) == (int(every[0]) if len(every) else None)
+            assert path.last_touching(cells_) == (int(every[-1]) if len(every) else None)
