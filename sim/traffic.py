@@ -299,8 +299,10 @@ class Traffic:
         params: TrafficParams | None = None,
         cull: bool = True,
     ) -> None:
-        """`cull`: the broad phase (`_neighbours`); without it every pair is looked at,
-        the reference the broad phase is tested against."""
+        """`cull`: the broad phase (`_neighbours`, `_touching`), the decision's fleet index
+        (`_fleet_index`) and what is kept across decisions (`_paths`, `_route_cells`, the
+        fixtures culled for `_narrow_at`); without it every pair is looked at and all is
+        found anew, the reference these are tested against."""
         self.fab_map = fab_map
         self.cull = cull
         self.robot = robot or RobotParams()
