@@ -22,6 +22,7 @@ SECTIONS = {
     "web": ("cli.benchmarks.dashboard", "bench_dashboard"),
     "pipe": ("cli.benchmarks.pipe", "bench_pipe"),
     "traffic": ("cli.benchmarks.traffic", "bench_traffic"),
+    "traffic_scale": ("cli.benchmarks.traffic_scale", "bench_traffic_scale"),
     "forecast": ("cli.benchmarks.forecast", "bench_forecast"),
     "world": ("cli.benchmarks.world", "bench_world"),
     "history": ("cli.benchmarks.history", "bench_history"),

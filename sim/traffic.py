@@ -37,6 +37,8 @@ from sim import cells
 from sim.fabmap import FabMap
 from sim.lasers import lateral_clearances
 from sim.params import NavParams, RobotParams
+from sim.traffic_index import FleetIndex, touching
+from sim.traffic_routes import RouteCells
 
 FloatArray = npt.NDArray[np.float64]
 BoolArray = npt.NDArray[np.bool_]
@@ -232,6 +234,7 @@ class _Path:
     heading: float  # [rad] the direction of travel now
     inv: IntArray  # (m,) the index in `uniq` of each of `keys`
     ang_out: FloatArray  # (u,) [rad] the direction of travel at the last sample touching each
+    last: IntArray  # (u,) the last sample that touches each
 
     def s_heading(self, j: int) -> float:
         """[rad] the direction of travel at sample `j`."""
@@ -253,6 +256,13 @@ class _Path:
         touched = np.zeros(len(self.s.xy), dtype=bool)
         touched[self.point[self.keys_in(cells_)]] = True
         return np.flatnonzero(touched)
+
+    def last_touching(self, cells_: IntArray) -> int | None:
+        """The last sample whose disc touches any of `cells_`, if one does."""
+        if len(cells_) == 0:
+            return None
+        idx, hit = _lookup(self.uniq, cells_)
+        return int(self.last[idx[hit]].max()) if hit.any() else None
 
     def first_touching(self, cells_: IntArray) -> int | None:
         """The first sample whose disc touches any of `cells_`, if one does."""
@@ -289,8 +299,10 @@ class Traffic:
         params: TrafficParams | None = None,
         cull: bool = True,
     ) -> None:
-        """`cull`: the broad phase (`_neighbours`); without it every pair is looked at,
-        the reference the broad phase is tested against."""
+        """`cull`: the broad phase (`_neighbours`, `_touching`), the decision's fleet index
+        (`_fleet_index`) and what is kept across decisions (`_paths`, `_route_cells`, the
+        fixtures culled for `_narrow_at`); without it every pair is looked at and all is
+        found anew, the reference these are tested against."""
         self.fab_map = fab_map
         self.cull = cull
         self.robot = robot or RobotParams()
@@ -323,6 +335,14 @@ class Traffic:
         # the decision in progress: per robot, the robots that may share a cell with it
         # (`_neighbours`), in the order of the agents
         self._near: dict[str, dict[str, None]] = {}
+        # and per robot, those of its neighbours whose disc or route `SWEEP_M` on touch its
+        # route (`_touching`): the only ones that can stand or come in its way
+        self._touch: dict[str, list[str]] = {}
+        self._last_paths: dict[str, _Path] = {}  # the last decision's (`_paths`)
+        self._grids = RouteCells(self.disc_m, p.cell_m, p.step_m)  # (`_route_cells`)
+        self._index: FleetIndex | None = None  # and its fleet, indexed once asked for
+        # the refuges looked for since the cells held last changed (`_refuge`)
+        self._spots: dict[str, tuple[float, float] | None] = {}
 
     # ------------------------------------------------------------------ the decision
 
@@ -330,13 +350,8 @@ class Traffic:
         """Decide at world time `t_s`: drop what has been passed, grant what can be granted,
         give every robot its authority. The same view answers until the next call."""
         by_id = {a.id: a for a in agents}
-        paths: dict[str, _Path] = {}
-        for a in agents:
-            if a.route:
-                path = self._path(a)
-                if path is not None:
-                    paths[a.id] = path
-        occ = {a.id: self._disc(a.x, a.y) for a in agents}
+        paths = self._paths(agents)
+        occ = self._discs(agents)
         # a robot without a mission is an obstacle to bypass once it has stood still for
         # `static_after_s` (till then it may yet make room, or be on its way aside)
         static = {
@@ -345,6 +360,8 @@ class Traffic:
             if self._is_static(a, t_s) or (a.id not in paths and self._stood(a, t_s))
         }
         self._near = self._neighbours(agents, paths, occ)
+        self._touch = self._touching(agents, paths, occ)
+        self._index = None
         self._prune(paths)
         crossed = self._crossed(paths)
         restricted = {rid: self._restricted(pa, crossed[rid]) for rid, pa in paths.items()}
@@ -456,6 +473,7 @@ class Traffic:
             if fol is not None and (rid not in out or fol.hold_along < at[rid]):
                 out[rid] = fol.order
                 at[rid] = fol.hold_along
+        self._spots = {}
         self._send_aside(out, refused, paths, occ, by_id, t_s)
         making_room = self._clear_the_way(out, at, paths, occ, by_id, t_s)
         found = self._cycles(out, paths, occ, by_id, t_s)
@@ -522,6 +540,48 @@ class Traffic:
                 near[ids[a]][ids[b]] = None
         return near
 
+    def _touching(
+        self, agents: Sequence[Agent], paths: Mapping[str, _Path], occ: Mapping[str, IntArray]
+    ) -> dict[str, list[str]]:
+        """Per robot, the others whose disc, or route `SWEEP_M` on, touches a cell of its
+        route, in the order of the agents (every other robot without `cull`). A robot's
+        sweep (`_sweep`) lies within these cells, and so do the cells it stands on: a robot
+        not among them is neither on the route (`_request`, `_blockers`) nor followed
+        (`_follow`)."""
+        ids = [a.id for a in agents]
+        if not self.cull:
+            return {i: list(self._near[i]) for i in ids}
+        empty = np.zeros(0, np.int64)
+        routes = [paths[i].uniq if i in paths else empty for i in ids]
+        marks = []
+        for i in ids:
+            pa = paths.get(i)
+            if pa is None:
+                marks.append(occ[i])
+            else:
+                marks.append(np.union1d(occ[i], pa.keys[pa.s.along_m[pa.point] <= SWEEP_M]))
+        return {
+            ids[k]: [ids[j] for j in near.tolist()]
+            for k, near in enumerate(touching(routes, marks))
+        }
+
+    def _fleet_index(
+        self, paths: Mapping[str, _Path], occ: Mapping[str, IntArray], by_id: Mapping[str, Agent]
+    ) -> FleetIndex:
+        """The decision's fleet indexed (`sim.traffic_index`), built the first time a rule
+        asks for it in a decision."""
+        if self._index is None:
+            self._index = FleetIndex.build(
+                by_id,
+                ((a.x, a.y) for a in by_id.values()),
+                {rid: (paths[rid].uniq, k) if rid in paths else (k,) for rid, k in occ.items()},
+                {
+                    rid: [(leg.x0, leg.y0, leg.x1, leg.y1) for leg in pa.agent.route]
+                    for rid, pa in paths.items()
+                },
+            )
+        return self._index
+
     def _is_static(self, a: Agent, t_s: float) -> bool:
         """Standing still for a reason of its own long enough to be an obstacle."""
         return not a.yielding and self._stood(a, t_s)
@@ -536,6 +596,38 @@ class Traffic:
         keys, _ = cells.disc_cells(np.array([[x, y]]), self.disc_m, self.params.cell_m)
         out: IntArray = np.unique(keys)
         return out
+
+    def _paths(self, agents: Sequence[Agent]) -> dict[str, _Path]:
+        """Every robot's route ahead as cells (`_path`). A robot whose route and place on it
+        are those of the last decision (it stands, waiting) keeps the cells found then:
+        they depend on nothing else."""
+        paths: dict[str, _Path] = {}
+        last = self._last_paths
+        self._grids.forget_unused()
+        for a in agents:
+            if not a.route:
+                continue
+            before = last.get(a.id)
+            if before is not None and before.agent.s_m == a.s_m and before.agent.route == a.route:
+                paths[a.id] = dataclasses.replace(before, agent=a)
+                continue
+            path = self._path(a)
+            if path is not None:
+                paths[a.id] = path
+        if self.cull:
+            self._last_paths = paths
+        return paths
+
+    def _discs(self, agents: Sequence[Agent]) -> dict[str, IntArray]:
+        """Every robot's disc (`_disc`), all in one look at the cells."""
+        if not self.cull or not agents:
+            return {a.id: self._disc(a.x, a.y) for a in agents}
+        xy = np.array([(a.x, a.y) for a in agents], dtype=float)
+        keys, point = cells.disc_cells(xy, self.disc_m, self.params.cell_m)
+        order = np.lexsort((keys, point))  # by robot, then by cell: each robot's distinct
+        keys, point = keys[order], point[order]
+        cut = np.searchsorted(point, np.arange(len(agents) + 1))
+        return {a.id: keys[cut[i] : cut[i + 1]] for i, a in enumerate(agents)}
 
     def _path(self, a: Agent) -> _Path | None:
         s = self._sample(a)
@@ -552,15 +644,28 @@ class Traffic:
         ):
             reach += 20.0
             s = self._sample(a, reach)
-        keys, point = cells.disc_cells(s.xy, self.disc_m, self.params.cell_m)
+        keys, point = self._route_cells(s)
         uniq, first = cells.first_touch(keys, point)
         theta = np.arctan2(s.tangent[:, 1], s.tangent[:, 0])
         inv = np.searchsorted(uniq, keys)
         last = np.zeros(len(uniq), dtype=np.int64)
         np.maximum.at(last, inv, point)
         return _Path(
-            a, s, keys, point, uniq, first, theta[first], float(theta[0]), inv, theta[last]
+            a, s, keys, point, uniq, first, theta[first], float(theta[0]), inv, theta[last], last
         )
+
+    def _route_cells(self, s: _Samples) -> tuple[IntArray, IntArray]:
+        """`cells.disc_cells` of the samples `s`, from each leg's grid kept across
+        decisions (`sim.traffic_routes`; not without `cull`)."""
+        runs = np.flatnonzero(np.diff(s.leg) != 0) + 1
+        if not self.cull or len(runs) + 1 != len(s.legs_sampled):
+            return cells.disc_cells(s.xy, self.disc_m, self.params.cell_m)
+        ends = [0, *runs.tolist(), len(s.leg)]
+        leg_of = [
+            ((leg.x0, leg.y0, leg.x1, leg.y1), ends[k], ends[k + 1])
+            for k, leg in enumerate(s.legs_sampled)
+        ]
+        return self._grids.disc_cells(s.xy, leg_of, s.s_on_leg)
 
     def _prune(self, paths: Mapping[str, _Path]) -> None:
         """Keep of each robot's cells those still ahead of it, in the same direction."""
@@ -645,7 +750,7 @@ class Traffic:
             return None
         j0 = int(todo[0])
         near = self._near[pa.agent.id]
-        others = [occ[rid] for rid in near]
+        others = [occ[rid] for rid in self._touch[pa.agent.id]]
         taken = np.zeros(len(pa.s.xy), dtype=bool)
         if others:
             taken[pa.samples_touching(np.concatenate(others))] = True
@@ -716,7 +821,7 @@ class Traffic:
             if rid in near and self._conflict(req, keys, ang):
                 out.append(rid)
         pa = paths[req.rid]
-        for rid in near:
+        for rid in self._touch[req.rid]:  # (neither on its stretch nor in front: the others)
             pb = paths.get(rid)
             if pb is None or rid in out:
                 continue
@@ -900,8 +1005,8 @@ class Traffic:
         pb = paths.get(rid)
         if pb is None:
             return t_s
-        touching = pb.samples_touching(cells_)
-        out_m = float(pb.s.along_m[touching[-1]]) if len(touching) else 0.0
+        j = pb.last_touching(cells_)
+        out_m = float(pb.s.along_m[j]) if j is not None else 0.0
         out_m += 2 * self.disc_m
         cruise = self.params.cruise_mps
         release = t_s + pb.agent.time_to(out_m, cruise)
@@ -952,7 +1057,7 @@ class Traffic:
         a = pa.agent
         c, s = math.cos(pa.heading), math.sin(pa.heading)
         best: tuple[int, str] | None = None
-        for rid in self._near[a.id]:  # a sweep lies on its robot's route, or is its disc
+        for rid in self._touch[a.id]:  # (a sweep that touches no cell of its route: the others)
             if rid in static or rid in self.refuges:
                 continue  # (a refuge is off the others' routes: it comes back when clear)
             pb = paths.get(rid)
@@ -1188,17 +1293,37 @@ class Traffic:
         occ: Mapping[str, IntArray],
         by_id: Mapping[str, Agent],
     ) -> tuple[float, float] | None:
+        """`_find_refuge`, looked for once per robot while the cells held stay as they are
+        (the refuges of one decision: many robots may ask for the same one to go aside)."""
+        if not self.cull:
+            return self._find_refuge(agent, paths, occ, by_id)
+        if agent.id not in self._spots:
+            self._spots[agent.id] = self._find_refuge(agent, paths, occ, by_id)
+        return self._spots[agent.id]
+
+    def _find_refuge(
+        self,
+        agent: Agent,
+        paths: Mapping[str, _Path],
+        occ: Mapping[str, IntArray],
+        by_id: Mapping[str, Agent],
+    ) -> tuple[float, float] | None:
         """The nearest free spot beside `agent` that no other route, reservation or robot
         needs, reachable in a straight line that keeps its disc clear of every other
         robot's; None when there is none."""
         pa = paths.get(agent.id)
         heading = pa.heading if pa is not None else 0.0
         c, s = math.cos(heading), math.sin(heading)
-        busy = [pb.uniq for rid, pb in paths.items() if rid != agent.id]
-        busy += [k for rid, (k, _) in self.held.items() if rid != agent.id]
-        busy += [k for rid, k in occ.items() if rid != agent.id]
-        taken = np.concatenate(busy) if busy else np.zeros(0, np.int64)
         limit = self.params.refuge_m
+        apart = 2 * self.disc_m + self.params.cell_m
+        index = self._fleet_index(paths, occ, by_id) if self.cull else None
+        # what the others hold lies on their routes (`_prune`, `_grant`), but it is asked
+        # for all the same: held cells are few
+        busy = [k for rid, (k, _) in self.held.items() if rid != agent.id and len(k)]
+        if index is None:
+            busy += [pb.uniq for rid, pb in paths.items() if rid != agent.id]
+            busy += [k for rid, k in occ.items() if rid != agent.id]
+        taken = np.concatenate(busy) if busy else np.zeros(0, np.int64)
         options = sorted(
             (math.hypot(ds, de), ds, de)
             for ds in (0.0, -1.0, 1.0, -2.0, 2.0)
@@ -1207,23 +1332,24 @@ class Traffic:
         )
         room = self.radius_m + self.nav.clearance_m
         # and clear of the others' whole routes, not only of what the horizon shows of them
-        legs = [
-            (leg.x0, leg.y0, leg.x1, leg.y1)
-            for rid, pb in paths.items()
-            if rid != agent.id
-            for leg in pb.agent.route
-        ]
-        ends = np.array(legs, dtype=float).reshape(-1, 4)
-        apart = 2 * self.disc_m + self.params.cell_m
-        here = np.array((agent.x, agent.y))
-        near = np.array(
-            [
-                (b.x, b.y)
+        if index is None:
+            legs = [
+                (leg.x0, leg.y0, leg.x1, leg.y1)
+                for rid, pb in paths.items()
+                if rid != agent.id
+                for leg in pb.agent.route
+            ]
+            ends = np.array(legs, dtype=float).reshape(-1, 4)
+            close = [
+                b
                 for b in by_id.values()
                 if b.id != agent.id and math.hypot(b.x - agent.x, b.y - agent.y) < limit + apart
-            ],
-            dtype=float,
-        ).reshape(-1, 2)
+            ]
+        else:  # the legs that may come within `apart` of a spot within `limit` of it
+            ends = index.legs_near(agent.x, agent.y, limit + apart, agent.id)
+            close = [by_id[r] for r in index.robots_near(agent.x, agent.y, limit + apart, agent.id)]
+        here = np.array((agent.x, agent.y))
+        near = np.array([(b.x, b.y) for b in close], dtype=float).reshape(-1, 2)
         # the way there keeps `apart` from each other robot, or at least as far as it is now
         keep = np.minimum(apart, np.hypot(*(near - here).T) - 1e-6)
         for _, ds, de in options:
@@ -1235,7 +1361,10 @@ class Traffic:
                 continue
             if not self.fab_map.segment_is_free((agent.x, agent.y), (x, y), self.radius_m):
                 continue
-            if np.isin(self._disc(x, y), taken).any():
+            disc = self._disc(x, y)
+            if np.isin(disc, taken).any():
+                continue
+            if index is not None and index.taken_by_others(disc, agent.id):
                 continue
             if len(near) and (_segment_distance(here, np.array((x, y)), near) < keep).any():
                 continue  # the way there comes nearer another robot than is kept
@@ -1243,7 +1372,12 @@ class Traffic:
         return None
 
     def _rejoin(
-        self, pa: _Path, by_id: Mapping[str, Agent], going: Mapping[str, FloatArray]
+        self,
+        pa: _Path,
+        paths: Mapping[str, _Path],
+        occ: Mapping[str, IntArray],
+        by_id: Mapping[str, Agent],
+        going: Mapping[str, FloatArray],
     ) -> tuple[float | None, str]:
         """(along [m] `pa`'s route, "") the first point it may go back to from where it
         stands aside, in a straight line that keeps its disc clear of every other robot's
@@ -1251,9 +1385,15 @@ class Traffic:
         robot, points from where it stands to where it goes back); (None, the nearest
         robot in the way) when there is none: it stays aside."""
         a = pa.agent
-        near = [
-            b for b in by_id.values() if b.id != a.id and math.hypot(b.x - a.x, b.y - a.y) < 15.0
-        ]
+        if self.cull:
+            index = self._fleet_index(paths, occ, by_id)
+            near = [by_id[r] for r in index.robots_near(a.x, a.y, 15.0, a.id)]
+        else:
+            near = [
+                b
+                for b in by_id.values()
+                if b.id != a.id and math.hypot(b.x - a.x, b.y - a.y) < 15.0
+            ]
         ways = [(rid, pts) for rid, pts in going.items() if rid != a.id]
         if not near and not ways:
             return 0.0, ""
@@ -1308,6 +1448,7 @@ class Traffic:
             del self.refuges[rid]
             if _off_route(agent) > 0.15:
                 self.rejoining.add(rid)
+        self._spots = {}  # (robots gone aside hold less)
         # the ways back of those sent back before in this decision: two robots aside do
         # not go back onto one point together (two bound for one goal did, and touched)
         going: dict[str, FloatArray] = {}
@@ -1318,7 +1459,7 @@ class Traffic:
             if pa is None or _off_route(pa.agent) < 0.15:
                 self.rejoining.discard(rid)
                 continue
-            along, blocker = self._rejoin(pa, by_id, going)
+            along, blocker = self._rejoin(pa, paths, occ, by_id, going)
             y = out.get(rid)
             if (
                 along is not None
@@ -1476,12 +1617,27 @@ class Traffic:
             half = self.robot.length_m / 2
             grid = np.arange(0.0, length + step, step)
             table = np.zeros(len(grid))
+            ch, sh = math.cos(heading), math.sin(heading)
             for k in range(0, len(grid), NARROW_CHUNK):
                 g = grid[k : k + NARROW_CHUNK]
+                rects = None
+                if self.cull:
+                    # only the fixtures that may come within the room a bypass needs of
+                    # these windows: a side clearer than that is clear whatever lies beyond
+                    mid = (float(g[0]) + float(g[-1])) / 2
+                    reach = (float(g[-1]) - float(g[0])) / 2 + half + self.bypass_room_m + 1.0
+                    rects = self.fab_map.rects.near(leg.x0 + ch * mid, leg.y0 + sh * mid, reach)
                 table[k : k + len(g)] = np.maximum(
                     *(
                         lateral_clearances(
-                            self.fab_map, (leg.x0, leg.y0), heading, g - half, g + half, 0.0, side
+                            self.fab_map,
+                            (leg.x0, leg.y0),
+                            heading,
+                            g - half,
+                            g + half,
+                            0.0,
+                            side,
+                            rects,
                         )
                         for side in (1, -1)
                     )
