@@ -246,11 +246,93 @@ def least_between_robots(footprints: Mapping[str, Rect], below_m: float) -> floa
     return closest_robots(footprints, below_m)[0]
 
 
+SWEEP_BELOW = 64  # robots: fewer than this, the pairs are swept in Python
+GAP_TOL_M = 1e-9  # [m] a pair no nearer than the best by this is not measured exactly
+
+
 def closest_robots(
     footprints: Mapping[str, Rect], below_m: float
 ) -> tuple[float, tuple[str, str] | None]:
     """`least_between_robots`, and the two robots (by id, sorted) at that distance (None
-    when no two are closer than `below_m`)."""
+    when no two are closer than `below_m`).
+
+    The candidates are the pairs in the same or neighbouring cells of a grid as wide as
+    `below_m` plus the widest chassis (every pair closer than `below_m` is one), found and
+    bounded below by the gap of their axis-aligned boxes at once in numpy; the exact
+    distance is computed for the nearest boxes only, in order, until a box is as far as
+    the best so far (a chassis lies within its box): the least gap to within GAP_TOL_M (the
+    boxes' and the chassis' arithmetic round apart in the last bits). A thousand robots in
+    lanes: one pass of numpy rather than half a million pairs in Python."""
+    n = len(footprints)
+    if n < SWEEP_BELOW or not math.isfinite(below_m):
+        return closest_by_sweep(footprints, below_m)
+    ids = list(footprints)
+    rects = [footprints[i] for i in ids]
+    cx = np.fromiter((r.cx for r in rects), float, n)
+    cy = np.fromiter((r.cy for r in rects), float, n)
+    if not (np.isfinite(cx).all() and np.isfinite(cy).all()):
+        return closest_by_sweep(footprints, below_m)
+    half_l = np.fromiter((r.length_m / 2 for r in rects), float, n)
+    half_w = np.fromiter((r.width_m / 2 for r in rects), float, n)
+    cos = np.abs(np.cos(np.fromiter((r.yaw for r in rects), float, n)))
+    sin = np.sqrt(np.maximum(0.0, 1.0 - cos * cos))
+    hx, hy = half_l * cos + half_w * sin, half_l * sin + half_w * cos  # box half-extents
+    reach = below_m + 2.0 * float(max(hx.max(), hy.max()))
+    a, b = _neighbour_pairs(cx, cy, reach)
+    gap = np.hypot(
+        np.maximum(0.0, np.abs(cx[a] - cx[b]) - hx[a] - hx[b]),
+        np.maximum(0.0, np.abs(cy[a] - cy[b]) - hy[a] - hy[b]),
+    )
+    near = np.flatnonzero(gap < below_m)
+    best, pair = below_m, None
+    for k in near[np.argsort(gap[near], kind="stable")]:
+        if gap[k] >= best - GAP_TOL_M:
+            break  # this box, and every later one, is as far as the best or farther
+        ia, ib = ids[a[k]], ids[b[k]]
+        d = rect_distance(footprints[ia], footprints[ib])
+        if d < best:
+            best, pair = d, (min(ia, ib), max(ia, ib))
+    return best, pair
+
+
+def _neighbour_pairs(
+    cx: np.ndarray, cy: np.ndarray, cell_m: float
+) -> tuple[np.ndarray, np.ndarray]:
+    """Every pair (i < j by cell, then by index) of points in the same or neighbouring
+    square cells `cell_m` wide: indices into `cx`, `cy`."""
+    n = len(cx)
+    ix = np.floor((cx - cx.min()) / cell_m).astype(np.int64)
+    iy = np.floor((cy - cy.min()) / cell_m).astype(np.int64)
+    width = int(iy.max()) + 3
+    key = ix * width + iy
+    order = np.argsort(key, kind="stable")
+    ks = key[order]
+    out_a, out_b = [], []
+    # each pair of neighbouring cells once: the cell itself, and four of its eight
+    for dx, dy in ((0, 0), (1, -1), (1, 0), (1, 1), (0, 1)):
+        lo = np.searchsorted(ks, key + dx * width + dy, "left")
+        hi = np.searchsorted(ks, key + dx * width + dy, "right")
+        counts = hi - lo
+        total = int(counts.sum())
+        if total == 0:
+            continue
+        first = np.repeat(lo, counts)
+        offset = np.arange(total) - np.repeat(np.cumsum(counts) - counts, counts)
+        ia, ib = np.repeat(np.arange(n), counts), order[first + offset]
+        if (dx, dy) == (0, 0):
+            keep = ia < ib
+            ia, ib = ia[keep], ib[keep]
+        out_a.append(ia)
+        out_b.append(ib)
+    if not out_a:
+        return np.zeros(0, np.intp), np.zeros(0, np.intp)
+    return np.concatenate(out_a), np.concatenate(out_b)
+
+
+def closest_by_sweep(
+    footprints: Mapping[str, Rect], below_m: float
+) -> tuple[float, tuple[str, str] | None]:
+    """`closest_robots` by a sweep along x in Python (few robots, and the reference)."""
     best = below_m
     pair: tuple[str, str] | None = None
     items = sorted(footprints.items(), key=lambda kv: kv[1].cx)
