@@ -83,7 +83,7 @@ class Metrics:
         self.traffic_decision = Histogram(
             "ontime_traffic_decision_seconds",
             "Wall time of one traffic decision for the whole fleet (the right of way, in "
-            "a thread of its own: the relay of the states runs on, with the last orders).",
+            "a process of its own: the relay of the states runs on, with the last orders).",
             buckets=COMPUTE_BUCKETS,
             registry=r,
         )

@@ -6,6 +6,7 @@ import os
 from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
+from typing import Literal
 
 from service.door import host_name, is_loopback_name, normalize_origin
 from service.fleet.stuck import STUCK_AFTER_S, check_stuck_after
@@ -48,6 +49,9 @@ class Settings:
     margin_recover_s: float = 0.5  # [s] hysteresis: margin that re-arms margin_negative
     stream_send_timeout_s: float = 10.0  # [s] a WebSocket client that takes no data is dropped
     history_days: float = 30.0  # [days] history kept; the retention job deletes what is older
+    # the traffic decisions: in a process of their own, or (a clock moved by hand, tests)
+    # in a thread of the API process
+    traffic_decider: Literal["process", "thread"] = "process"
     history_full_hours: float = 6.0  # [h] traces kept at the full rate; older ones decimated
     history_keep_every_s: float = 60.0  # [s] of mission time: a decimated trace's spacing
     forecast_samples: int = 1000  # draws of a mission's forecast (about 15 ms per 1000)

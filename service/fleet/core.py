@@ -136,7 +136,7 @@ class Fleet:
             self.obstacles,
             self.metrics,
         )
-        self.traffic = FleetTraffic(clock, backend, publish, fab_map)
+        self.traffic = FleetTraffic(clock, backend, publish, fab_map, settings.traffic_decider)
         self.stuck = StuckWatch(settings.stuck_after_s)
         self.recovery = Recovery(
             backend, publish, self.alerts, self._robots, self.missions, self.obstacles, self.ingest

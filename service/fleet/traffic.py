@@ -1,25 +1,29 @@
 """The shared world across workers: every robot's true state relayed to every worker, and
-the traffic rules decided once for the whole fleet (`sim.traffic`, as offline), in a thread
-of their own: a decision never holds the event loop, a request or a stream."""
+the traffic rules decided once for the whole fleet (`sim.traffic`, as offline), in a
+process of their own (the decider): a decision, CPU-bound Python for up to seconds at a
+thousand robots, never holds the API process's interpreter, its event loop, a request or
+a stream. With a clock moved by hand (tests), in a thread of the API process instead."""
 
 from __future__ import annotations
 
 import contextlib
 import logging
 import math
+import multiprocessing
 import time
 from collections.abc import Callable
-from concurrent.futures import Future, ThreadPoolExecutor
-from typing import TYPE_CHECKING
+from concurrent.futures import Executor, Future, ProcessPoolExecutor, ThreadPoolExecutor
+from concurrent.futures.process import BrokenProcessPool
+from typing import TYPE_CHECKING, Literal
 
 from service.clock import Clock
 from service.fleet.publish import Publisher
 from service.messages import ReservationOut, TrafficMsg, YieldOut
 from service.workers.backend import WorkerBackend
 from service.workers.protocol import TrafficOrder
-from sim.params import SimConfig
+from sim.params import NavParams, RobotParams, SimConfig
 from sim.shared import RobotState, SharedWorld, closest_robots
-from sim.traffic import Agent, Traffic, TrafficView
+from sim.traffic import Agent, Deadlock, Traffic, TrafficParams, TrafficView
 
 if TYPE_CHECKING:
     from sim.fabmap import FabMap
@@ -39,6 +43,29 @@ DECIDE_EVERY = 5
 DECIDE_DUTY = 0.2
 GAP_CAP_M = 10.0  # [m] gaps between robots are measured up to this; farther counts as this
 
+Decider = Literal["process", "thread"]
+
+# The decider's own `Traffic` (the rules keep state from one decision to the next): one
+# per process, made by `_start_decider` when the decider process starts.
+_traffic: Traffic | None = None
+
+
+def _start_decider(fab_map: FabMap, robot: RobotParams, nav: NavParams) -> None:
+    global _traffic
+    _traffic = Traffic(fab_map, robot, nav)
+
+
+def _decide(agents: list[Agent], t: float) -> tuple[TrafficView, float]:
+    """One decision of the rules in the decider process; the view and its wall time [s]."""
+    assert _traffic is not None, "the decider was not started"
+    return _decide_with(_traffic, agents, t)
+
+
+def _decide_with(traffic: Traffic, agents: list[Agent], t: float) -> tuple[TrafficView, float]:
+    began = time.perf_counter()
+    view = traffic.update(agents, t)
+    return view, time.perf_counter() - began
+
 
 class FleetTraffic:
     """Collects the robots' states from the workers; each fleet tick, decides right of way
@@ -53,27 +80,36 @@ class FleetTraffic:
     it is done, and the orders relayed meanwhile are the last view's."""
 
     def __init__(
-        self, clock: Clock, backend: WorkerBackend, publish: Publisher, fab_map: FabMap
+        self,
+        clock: Clock,
+        backend: WorkerBackend,
+        publish: Publisher,
+        fab_map: FabMap,
+        decider: Decider = "process",
     ) -> None:
         c = SimConfig()
         self.clock = clock
         self.backend = backend
         self.publish = publish
         self.world = SharedWorld(c.robot, c.sensors.laser_range_m + 2.0)
-        self.traffic = Traffic(fab_map, c.robot, c.nav)
+        self._decider = decider
+        self._decider_args = (fab_map, c.robot, c.nav)
+        # the thread decider's rules, in this process (the process decider keeps its own)
+        self._local = Traffic(fab_map, c.robot, c.nav) if decider == "thread" else None
+        self.deadlocks: list[Deadlock] = []  # rings of waits found, every decision's
         self.view = TrafficView()
         self._shown: tuple[YieldOut, ...] = ()
         self._held: tuple[ReservationOut, ...] = ()
         self._since = DECIDE_EVERY  # ticks since the last decision began
         self._began_wall = -math.inf  # [s] perf_counter when the last decision began
-        self._pool = ThreadPoolExecutor(1, thread_name_prefix="ontime-traffic")
+        self._pool = self._new_pool()
         self._pending: Future[tuple[TrafficView, float]] | None = None
         self._seen: dict[str, float] = {}  # per robot: the time of the state decided on
         self._seeing: dict[str, float] = {}  # the same, for the decision in progress
         self.decided_s: float | None = None  # [s] wall time the last decision took
         self.gap_m = GAP_CAP_M  # [m] the least gap between two robots' chassis now
         self.least_gap_m = GAP_CAP_M  # [m] and since the service started
-        self.field_m = self.traffic.params.field_m
+        self.field_m = TrafficParams().field_m
         self._inside: tuple[str, str] | None = None  # the closest pair, while inside it
         # Called from the decision's thread when a decision started by `tick` is done: the
         # service's loop then takes it up with `adopt_now` (None: at the next tick).
@@ -100,7 +136,12 @@ class FleetTraffic:
             self._since = 0
             self._began_wall = time.perf_counter()
             self._seeing = {rid: s.t_s for rid, s in self.world.states.items()}
-            self._pending = self._pool.submit(self._decide, self.world.agents(), t)
+            agents = self.world.agents()
+            try:
+                self._pending = self._submit(agents, t)
+            except BrokenProcessPool:
+                self._restart_decider()
+                self._pending = self._submit(agents, t)
             if wait:
                 adopted = self.settle() or adopted
             elif self.on_decided is not None:
@@ -150,10 +191,30 @@ class FleetTraffic:
             return False
         return time.perf_counter() - self._began_wall >= self.decided_s / DECIDE_DUTY
 
-    def _decide(self, agents: list[Agent], t: float) -> tuple[TrafficView, float]:
-        began = time.perf_counter()
-        view = self.traffic.update(agents, t)
-        return view, time.perf_counter() - began
+    def _submit(self, agents: list[Agent], t: float) -> Future[tuple[TrafficView, float]]:
+        if self._local is not None:
+            return self._pool.submit(_decide_with, self._local, agents, t)
+        return self._pool.submit(_decide, agents, t)
+
+    def _new_pool(self) -> Executor:
+        """The decider: a process of its own (spawned: the API process has threads), its
+        `Traffic` made at its start, or a thread of this process."""
+        if self._decider == "thread":
+            return ThreadPoolExecutor(1, thread_name_prefix="ontime-traffic")
+        return ProcessPoolExecutor(
+            1,
+            mp_context=multiprocessing.get_context("spawn"),
+            initializer=_start_decider,
+            initargs=self._decider_args,
+        )
+
+    def _restart_decider(self) -> None:
+        """A decider that died is started again (its rules' memory of the last decisions
+        is lost; the robots' orders stay in force until the next decision)."""
+        log.error("The traffic decider stopped; starting it again.")
+        with contextlib.suppress(Exception):
+            self._pool.shutdown(wait=False, cancel_futures=True)
+        self._pool = self._new_pool()
 
     def _adopt(self) -> bool:
         """Take up the decision in progress if it is done (a failed one is logged and the
@@ -165,6 +226,10 @@ class FleetTraffic:
         try:
             self.view, self.decided_s = pending.result()
             self._seen = self._seeing
+            self.deadlocks.extend(self.view.deadlocks)
+        except BrokenProcessPool:
+            self._restart_decider()
+            return False
         except Exception:
             log.exception("The traffic decision failed; the last orders stay in force.")
             return False

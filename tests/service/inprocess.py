@@ -56,6 +56,7 @@ class InProcessService:
             dashboard=False,
             workers=1,
             allow_hosts=("ontime.test",),  # the name the ASGI client below sends
+            traffic_decider="thread",  # the decisions on the test's clock, in process
         )
         self.settings = replace(settings, **overrides)
         self.clock = ManualClock(speed=self.settings.speed)

@@ -245,7 +245,7 @@ def test_a_robot_yielding_head_on_for_more_than_a_minute_is_stuck_waiting_for_th
     kept = [e for e in svc.http.get(f"/missions/{a}").json()["events"]]
     assert [e["data"]["waiting_for"] for e in kept if e["kind"] == "robot_stuck"] == ["b"]
     # the yield let both through: no ring of waits was found, none was broken
-    assert svc.fleet.traffic.traffic.deadlocks == []
+    assert svc.fleet.traffic.deadlocks == []
 
 
 def test_a_robot_stopped_by_a_parked_robot_in_the_aisle_is_stuck_waiting_for_it(
@@ -270,7 +270,7 @@ def test_a_robot_stopped_by_a_parked_robot_in_the_aisle_is_stuck_waiting_for_it(
     assert math.dist((alert["x"], alert["y"]), MIDDLE) < 4.0  # right behind b
     svc.advance(60.0)  # still standing: the same stand raises nothing more
     assert [m for m in map(json.loads, alerts.drain()) if m["type"] == "robot_stuck"] == []
-    assert svc.fleet.traffic.traffic.deadlocks == []  # a parked robot is no ring of waits
+    assert svc.fleet.traffic.deadlocks == []  # a parked robot is no ring of waits
 
 
 def test_a_robot_waiting_for_an_obstacle_on_the_map_is_not_stuck(svc: InProcessService) -> None:

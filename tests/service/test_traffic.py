@@ -293,7 +293,7 @@ def test_thirty_robots_through_the_blocked_aisle_from_both_ends_all_complete(
                 break
         assert [status.get(i) for i in ids] == ["completed"] * 30, status
         assert both == []
-        assert [d for d in svc.fleet.traffic.traffic.deadlocks] == []
+        assert [d for d in svc.fleet.traffic.deadlocks] == []
         # Not asserted: the protective field. Where the two files merge at (90, 0) the least
         # gap has been 0.17-0.38 m from run to run (the two workers' order of records is
         # not the same every run); the field there is left for the next issue.
@@ -412,3 +412,56 @@ def test_a_robot_waits_where_it_starts_until_the_rules_have_seen_its_route(
     for _ in range(30):  # the rules decide again: it goes
         svc.advance(0.1)
     assert math.dist(pose(), (50, 56)) > 0.5
+
+
+def _head_on(tmp_path: Path, decider: str, kill_at: int | None = None) -> list[float]:
+    """Robots a and b head on through the narrow aisle, in process on the test's clock,
+    the rules decided by `decider`; with `kill_at`, the decider process is killed at that
+    step. The two missions' lateness [s]."""
+    import os
+    import signal
+
+    tmp_path.mkdir()
+    s = InProcessService(tmp_path, workers=2, traffic_decider=decider)
+    try:
+        for rid, (x, y) in (("a", (50, 56)), ("b", (96, -1))):
+            r = s.http.post("/robots", json={"id": rid, "pose": {"x": x, "y": y, "theta": 0}})
+            assert r.status_code == 201, r.text
+        ids = []
+        for rid, wps in (
+            ("a", [_wp(*P, 15), _wp(*Q, 85), _wp(90, -8, 15)]),
+            ("b", [_wp(*Q, 15), _wp(*P, 70), _wp(44, 56, 15)]),
+        ):
+            m = s.http.post("/missions", json={"robot_id": rid, "waypoints": wps})
+            assert m.status_code == 201, m.text
+            ids.append(m.json()["id"])
+        pool = s.fleet.traffic._pool
+        for step in range(3000):
+            if step == kill_at:
+                (pid,) = list(pool._processes)  # type: ignore[attr-defined]
+                os.kill(pid, signal.SIGKILL)
+            s.advance(0.1)
+            got = [s.http.get(f"/missions/{i}").json() for i in ids]
+            if all(g["status"] == "completed" for g in got):
+                break
+        assert [g["status"] for g in got] == ["completed", "completed"], got
+        assert s.fleet.traffic.deadlocks == []
+        if kill_at is not None:
+            assert s.fleet.traffic._pool is not pool  # a new decider
+        return [g["lateness_s"] for g in got]
+    finally:
+        s.close()
+
+
+def test_the_decider_process_decides_as_the_thread_does_and_is_started_again_if_it_dies(
+    tmp_path: Path,
+) -> None:
+    """The service decides in a process of its own: on the test's clock its run is the
+    thread's to the bit (a decision is a pure function of the states and the rules' own
+    memory); killed mid-run, it is started again and the two robots still pass each
+    other, one of them late for the other."""
+    thread = _head_on(tmp_path / "t", "thread")
+    process = _head_on(tmp_path / "p", "process")
+    assert process == thread and max(thread) > 5
+    killed = _head_on(tmp_path / "k", "process", kill_at=150)
+    assert max(killed) > 5
