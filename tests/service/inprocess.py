@@ -72,8 +72,11 @@ class InProcessService:
         # the traffic ticks are the test's (`advance`, on its clock), not the service's task
         # on wall time: a tick of that task would start decisions at instants the test does
         # not choose
+        # Nor the retention job's: its writer jobs at start (the deletion, then the
+        # decimation) would come between a test's own; tests run it by hand
+        # (`fleet.prune_history`, `fleet.decimate_history`).
         for task in asyncio.all_tasks(self.loop):
-            if task.get_name() == "ontime-traffic":
+            if task.get_name() in ("ontime-traffic", "ontime-retention"):
                 task.cancel()
         self.client = httpx.AsyncClient(
             transport=httpx.ASGITransport(app=self.app), base_url="http://ontime.test"
