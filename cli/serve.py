@@ -91,6 +91,13 @@ def add_parser(sub: Any) -> None:
         help="draws of a mission's forecast of lateness (default 1000, about 15 ms)",
     )
     p.add_argument(
+        "--forecast-workers",
+        type=int,
+        default=None,
+        help="processes that run the forecasts, off the event loop (default 2; 0: in the "
+        "API's own process, on its event loop)",
+    )
+    p.add_argument(
         "--stuck-after-s",
         type=float,
         default=60.0,
@@ -161,6 +168,7 @@ def run(args: argparse.Namespace, extend_app: Callable[[FastAPI], None] | None =
             allow_hosts=args.allow_host,
             history_days=args.history_days,
             forecast_samples=args.forecast_samples,
+            forecast_workers=args.forecast_workers,
             stuck_after_s=args.stuck_after_s,
             alert_webhooks=args.alert_webhook,
             alert_webhook_secret=args.alert_webhook_secret,

@@ -27,6 +27,7 @@ from service.api import (
 from service.clock import Clock
 from service.door import Door, document_access
 from service.errors import Invalid, Refused, ServiceError
+from service.fleet.forecastpool import ForecastPool
 from service.fleet.onmap import document_bounds
 from service.lifespan import Services, start_services
 from service.limits import BodySizeLimit
@@ -59,14 +60,16 @@ def create_app(
     sim: SimBackend = REAL_SIM,
     clock: Clock | None = None,
     backend: WorkerBackend | None = None,
+    forecast_pool: ForecastPool | None = None,
 ) -> FastAPI:
-    """The app; `sim`, `clock` and `backend` are for tests (see `start_services`)."""
+    """The app; `sim`, `clock`, `backend` and `forecast_pool` are for tests (see
+    `start_services`)."""
 
     @asynccontextmanager
     async def lifespan(app: FastAPI) -> AsyncIterator[None]:
         async with AsyncExitStack() as stack:
             app.state.services = await start_services(
-                settings, stack, sim, clock, backend, app.state.metrics
+                settings, stack, sim, clock, backend, app.state.metrics, forecast_pool
             )
             yield
 

@@ -17,6 +17,7 @@ from service.api.dashboard import DashboardActions, Tickets
 from service.clock import Clock, WorldClock
 from service.door import DASHBOARD_PATH
 from service.fleet.core import Fleet, prune_periodically, sleep_ticks, traffic_ticks
+from service.fleet.forecastpool import ForecastPool
 from service.hub import Hub, Subscription
 from service.messages import as_json_dict
 from service.metrics import Metrics
@@ -76,11 +77,13 @@ async def start_services(
     clock: Clock | None = None,
     backend: WorkerBackend | None = None,
     metrics: Metrics | None = None,
+    forecast_pool: ForecastPool | None = None,
 ) -> Services:
     """Start the store, the workers, the fleet, the dashboard; `stack` stops them.
 
     By default the robots run in worker processes on the wall clock; a test may pass its
-    own `clock` and `backend` (service.workers.inprocess). `metrics` is the app's own
+    own `clock` and `backend` (service.workers.inprocess), and its `forecast_pool` (by
+    default one of `settings.forecast_workers` processes, or none). `metrics` is the app's own
     (/metrics); the fleet feeds it and it reads the services at every scrape."""
     metrics = metrics if metrics is not None else Metrics()
     loop = asyncio.get_running_loop()
@@ -100,7 +103,12 @@ async def start_services(
         backend = WorkerPool(
             settings.workers, lambda i: worker_config(settings, world, i), loop, sim
         )
-    fleet = Fleet(settings, world, store, hub, fab_map, backend, metrics)
+    if forecast_pool is None and settings.forecast_workers > 0:
+        forecast_pool = ForecastPool(fab_map, settings.forecast_workers)
+    if forecast_pool is not None:
+        stack.callback(forecast_pool.close)  # after the fleet's shutdown: nothing awaits it
+        await asyncio.to_thread(forecast_pool.warm)
+    fleet = Fleet(settings, world, store, hub, fab_map, backend, metrics, forecast_pool)
     stack.callback(fleet.shutdown)  # runs before the store closes: its writes get flushed
     await asyncio.to_thread(backend.start, fleet)
     stack.callback(backend.stop)  # runs before the fleet's shutdown: no record comes after it

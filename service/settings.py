@@ -18,6 +18,8 @@ DASHBOARD_HOST = "127.0.0.1"
 WILDCARD_HOSTS = frozenset({"0.0.0.0", "::"})  # bind addresses that name no host
 MIN_HISTORY_DAYS = 1 / 24  # [days] an hour: the retention job runs once an hour
 MAX_FORECAST_SAMPLES = 100_000  # a forecast's draws: 1000 take about 15 ms, this 1.5 s
+DEFAULT_FORECAST_WORKERS = 2  # processes that forecast, off the event loop
+MAX_FORECAST_WORKERS = 32
 
 
 class SettingsError(ValueError):
@@ -49,6 +51,9 @@ class Settings:
     stream_send_timeout_s: float = 10.0  # [s] a WebSocket client that takes no data is dropped
     history_days: float = 30.0  # [days] history kept; the retention job deletes what is older
     forecast_samples: int = 1000  # draws of a mission's forecast (about 15 ms per 1000)
+    forecast_workers: int = (
+        DEFAULT_FORECAST_WORKERS  # processes that forecast (0: on the event loop, as tests do)
+    )
     stuck_after_s: float = STUCK_AFTER_S  # [s] world: a robot standing longer is robot_stuck
     alert_webhooks: tuple[Webhook, ...] = ()  # receivers of every alert, signed (README)
     webhook_policy: DeliveryPolicy = field(default_factory=DeliveryPolicy)  # timeout, retries
@@ -120,6 +125,7 @@ def build_settings(
     allow_hosts: Sequence[str] = (),
     history_days: float = 30.0,
     forecast_samples: int = 1000,
+    forecast_workers: int | None = None,
     stuck_after_s: float = STUCK_AFTER_S,
     alert_webhooks: Sequence[str] = (),
     alert_webhook_secret: str | None = None,
@@ -176,6 +182,12 @@ def build_settings(
         raise SettingsError(
             f"--forecast-samples must be from 1 to {MAX_FORECAST_SAMPLES}, got {forecast_samples}."
         )
+    n_forecast = forecast_workers if forecast_workers is not None else DEFAULT_FORECAST_WORKERS
+    if not 0 <= n_forecast <= MAX_FORECAST_WORKERS:
+        raise SettingsError(
+            f"--forecast-workers must be from 0 (forecasts on the event loop) to "
+            f"{MAX_FORECAST_WORKERS}, got {n_forecast}."
+        )
     try:
         check_stuck_after(stuck_after_s, "--stuck-after-s")
     except ValueError as exc:
@@ -209,6 +221,7 @@ def build_settings(
         workers=n_workers,
         history_days=history_days,
         forecast_samples=forecast_samples,
+        forecast_workers=n_forecast,
         stuck_after_s=stuck_after_s,
         alert_webhooks=hooks,
         webhook_policy=policy,

@@ -22,6 +22,7 @@ from service.clock import Clock, iso_from_unix
 from service.errors import Invalid, field_error
 from service.fleet import reports
 from service.fleet.causes import robot_cause
+from service.fleet.forecasts import ChainRunner
 from service.fleet.ingest import Ingest
 from service.fleet.missions import MissionBook
 from service.fleet.obstacles import Obstacles
@@ -98,7 +99,9 @@ class Fleet:
         fab_map: FabMap,
         backend: WorkerBackend,
         metrics: Metrics | None = None,
+        forecast_pool: ChainRunner | None = None,
     ) -> None:
+        """`forecast_pool`: where the schedule forecasts run (None: on the event loop)."""
         self.settings = settings
         self.metrics = metrics if metrics is not None else Metrics()
         self.clock = clock
@@ -123,6 +126,7 @@ class Fleet:
             self.zones,
             settings.forecast_samples,
             self.metrics,
+            forecast_pool,
         )
         self.obstacles = Obstacles(clock, backend, publish, RobotParams(), fab_map)
         self.ingest = Ingest(

@@ -26,6 +26,12 @@ if TYPE_CHECKING:
     from sim.fabmap import FabMap
 
 START_TOLERANCE_M = 0.1  # [m] a given `start` must be this near where the mission begins
+CHOOSE_TRIES = 3  # a dispatch whose chosen robot's queue changed during its forecasts
+
+
+def _last(r: RobotState) -> str | None:
+    """The mission a new one would follow on `r` (its queue's last, or the one it runs)."""
+    return r.queue[-1] if r.queue else r.mission_id
 
 
 @dataclass(frozen=True, slots=True)
@@ -147,21 +153,49 @@ class Dispatcher:
             start_at_iso, due_iso,
         )  # fmt: skip
 
-    def forecast(self, d: Draft, raw_hash: str) -> Forecast:
-        """The forecast of a mission not yet queued, behind the robot's schedule."""
+    def _step(self, d: Draft, raw_hash: str) -> Step:
+        """The draft as the forecast takes it: a mission behind the robot's schedule."""
         key = self.chains.seed_key(d.robot, raw_hash)
-        step = Step("", key, d.plan, d.deadline_world, d.start_world, d.start_at_world)
-        return self.chains.chain(d.robot, step).forecasts[-1]
+        return Step("", key, d.plan, d.deadline_world, d.start_world, d.start_at_world)
 
-    def choose(self, body: MissionCreate, raw_hash: str) -> Choice:
+    async def forecast(self, d: Draft, raw_hash: str) -> Forecast:
+        """The forecast of a mission not yet queued, behind the robot's schedule."""
+        (f,) = await self.chains.extras([(d.robot, self._step(d, raw_hash))])
+        return f
+
+    async def choose(self, body: MissionCreate, raw_hash: str) -> Choice:
         """The robot that takes a mission posted without one: of every robot that can take
         it (from where its queue ends), the lowest predicted lateness, then the lowest
         P(late), then the earliest predicted start, then the id. Without due_at, the
         deadline is the same on every robot: the earliest predicted start any of them
         gives it, plus the legs' durations (so a robot whose queue would start it later
-        is predicted late by as much, beyond what the mission can recover)."""
-        robots = sorted(self.robots.by_id.values(), key=lambda r: r.id)
-        drafts: dict[str, Draft | str] = {}  # robot -> its draft, or why it cannot take it
+        is predicted late by as much, beyond what the mission can recover).
+
+        The forecasts are awaited: a robot whose queue has grown or ended meanwhile is
+        not chosen on what it was; the choice is made again (CHOOSE_TRIES times at most;
+        then the last choice stands, and the mission is drafted again on its robot)."""
+        for _ in range(CHOOSE_TRIES):
+            robots = sorted(self.robots.by_id.values(), key=lambda r: r.id)
+            drafts = self._drafts(body, robots)
+            planned = [d for d in drafts.values() if isinstance(d, Draft)]
+            ends = {d.robot.id: _last(d.robot) for d in planned}
+            forecasts = await self.chains.extras(
+                [(d.robot, self._step(d, raw_hash)) for d in planned]
+            )
+            fc = {d.robot.id: f for d, f in zip(planned, forecasts, strict=True)}
+            tried = [
+                Tried(r, Candidate(d, fc[r.id]), "") if isinstance(d, Draft) else Tried(r, None, d)
+                for r, d in ((r, drafts[r.id]) for r in robots)
+            ]
+            choice = self._rank(tried)
+            best = choice.best.draft.robot
+            if self.robots.by_id.get(best.id) is best and _last(best) == ends[best.id]:
+                return choice
+        return choice
+
+    def _drafts(self, body: MissionCreate, robots: list[RobotState]) -> dict[str, Draft | str]:
+        """Each robot's draft of the mission, or why it cannot take it."""
+        drafts: dict[str, Draft | str] = {}
         for r in robots:
             try:
                 drafts[r.id] = self.draft(body, r)
@@ -175,13 +209,9 @@ class Dispatcher:
                 d = drafts[r.id]
                 if isinstance(d, Draft):
                     drafts[r.id] = self.draft(body, r, common - d.start_world)
-        tried: list[Tried] = []
-        for r in robots:
-            d = drafts[r.id]
-            if isinstance(d, Draft):
-                tried.append(Tried(r, Candidate(d, self.forecast(d, raw_hash)), ""))
-            else:
-                tried.append(Tried(r, None, d))
+        return drafts
+
+    def _rank(self, tried: list[Tried]) -> Choice:
         feasible = [t.candidate for t in tried if t.candidate is not None]
         if not feasible:
             raise Invalid([_no_robot(tried)])

@@ -12,8 +12,9 @@ from __future__ import annotations
 import math
 import time
 import zlib
-from collections.abc import Callable, Sequence
+from collections.abc import Awaitable, Callable, Sequence
 from dataclasses import dataclass
+from typing import Protocol
 
 import numpy as np
 
@@ -57,8 +58,72 @@ def progress_of(plan: MissionPlan, tel: TelemetrySample | None, tau_s: float) ->
     return Progress(i, s_m, max(0.0, v), max(0.0, tel.t_s))
 
 
+def forecast_chain(
+    fab_map: FabMap,
+    model: ObstacleModel,
+    samples: int,
+    free_world_s: float | np.ndarray,
+    steps: Sequence[Step],
+) -> tuple[list[Forecast], list[float]]:
+    """The forecast of each step in turn, the robot free from `free_world_s` (one time, or
+    one per draw) for the first one that has not started; and the wall time [s] each took.
+
+    A pure function of its arguments: run here or in a pool's process, the same draws."""
+    free = np.broadcast_to(np.asarray(free_world_s, dtype=float), (samples,))
+    out = []
+    took = []
+    for st in steps:
+        began = time.perf_counter()
+        deadline_s = st.deadline_world_s - st.zero_world_s
+        if st.progress is not None:
+            f = forecast(
+                st.plan,
+                fab_map,
+                model,
+                deadline_s=deadline_s,
+                progress=st.progress,
+                samples=samples,
+                seed=seed_of(st.key),
+            )
+        else:
+            start = free
+            if st.not_before_world_s is not None:
+                start = np.maximum(free, st.not_before_world_s)
+            f = forecast(
+                st.plan,
+                fab_map,
+                model,
+                deadline_s=deadline_s,
+                start_delay_s=start - st.zero_world_s,
+                samples=samples,
+                seed=seed_of(st.key),
+            )
+        took.append(time.perf_counter() - began)
+        free = st.zero_world_s + f.end_s
+        out.append(f)
+    return out, took
+
+
+@dataclass(frozen=True, slots=True)
+class ChainJob:
+    """One robot's schedule to forecast: free from `free_world_s`, then `steps` in turn."""
+
+    free_world_s: float | np.ndarray  # [s] world time, one or one per draw
+    steps: Sequence[Step]
+
+
+class ChainRunner(Protocol):
+    """Where schedule forecasts run: `ForecastPool` (processes) or none (this thread)."""
+
+    def run(
+        self, model: ObstacleModel, samples: int, jobs: Sequence[ChainJob]
+    ) -> Awaitable[list[tuple[list[Forecast], list[float]]]]: ...
+
+
 class Forecaster:
-    """Forecasts on the fab's map with the obstacle model of the moment."""
+    """Forecasts on the fab's map with the obstacle model of the moment: in this thread
+    (no `runner`: a clock moved by hand stays reproducible), or in a pool's processes,
+    awaited (the event loop goes on meanwhile)."""
 
     def __init__(
         self,
@@ -66,57 +131,38 @@ class Forecaster:
         model: Callable[[], ObstacleModel],
         samples: int,
         timed: Callable[[float], None] | None = None,
+        runner: ChainRunner | None = None,
     ) -> None:
         self.fab_map = fab_map
         self._model = model
         self.samples = samples
         self._timed = timed  # told the wall time of each mission's forecast (/metrics)
+        self.runner = runner
+
+    @property
+    def pooled(self) -> bool:
+        """Whether the forecasts run elsewhere (awaiting one lets the loop go on)."""
+        return self.runner is not None
 
     def chain(self, free_world_s: float | np.ndarray, steps: Sequence[Step]) -> list[Forecast]:
-        """The forecast of each step in turn, the robot free from `free_world_s` (one time,
-        or one per draw) for the first one that has not started."""
-        model = self._model()
-        free = np.broadcast_to(np.asarray(free_world_s, dtype=float), (self.samples,))
-        out = []
-        for st in steps:
-            began = time.perf_counter()
-            deadline_s = st.deadline_world_s - st.zero_world_s
-            if st.progress is not None:
-                f = forecast(
-                    st.plan,
-                    self.fab_map,
-                    model,
-                    deadline_s=deadline_s,
-                    progress=st.progress,
-                    samples=self.samples,
-                    seed=seed_of(st.key),
-                )
-            else:
-                start = free
-                if st.not_before_world_s is not None:
-                    start = np.maximum(free, st.not_before_world_s)
-                f = forecast(
-                    st.plan,
-                    self.fab_map,
-                    model,
-                    deadline_s=deadline_s,
-                    start_delay_s=start - st.zero_world_s,
-                    samples=self.samples,
-                    seed=seed_of(st.key),
-                )
-            if self._timed is not None:
-                self._timed(time.perf_counter() - began)
-            free = st.zero_world_s + f.end_s
-            out.append(f)
+        """The forecast of each step in turn, in this thread (`forecast_chain`)."""
+        out, took = forecast_chain(self.fab_map, self._model(), self.samples, free_world_s, steps)
+        self._time(took)
         return out
 
+    async def chains(self, jobs: Sequence[ChainJob]) -> list[list[Forecast]]:
+        """The forecasts of each job, in order: in the pool when there is one, else here
+        (with no suspension: the caller's turn of the loop is not given up)."""
+        if self.runner is None:
+            return [self.chain(j.free_world_s, j.steps) for j in jobs]
+        done = await self.runner.run(self._model(), self.samples, jobs)
+        out = []
+        for forecasts, took in done:
+            self._time(took)
+            out.append(forecasts)
+        return out
 
-def free_after(
-    steps: Sequence[Step], forecasts: Sequence[Forecast], free_world_s: float
-) -> float | np.ndarray:
-    """[s] When the robot is free in each draw, once the steps forecast are done
-    (`free_world_s`, if there are none)."""
-    if not steps:
-        return free_world_s
-    end: np.ndarray = steps[-1].zero_world_s + forecasts[-1].end_s
-    return end
+    def _time(self, took: Sequence[float]) -> None:
+        if self._timed is not None:
+            for t in took:
+                self._timed(t)

@@ -8,6 +8,7 @@ the drafting and the choice of a robot (dispatch.py), the queues' predictions
 
 from __future__ import annotations
 
+import asyncio
 import logging
 import math
 from dataclasses import replace
@@ -19,8 +20,8 @@ from service.alerts import AlertEngine
 from service.clock import Clock, iso_from_unix
 from service.errors import Conflict
 from service.fleet.chains import Chains
-from service.fleet.dispatch import Dispatcher
-from service.fleet.forecasts import Forecaster
+from service.fleet.dispatch import Dispatcher, Draft
+from service.fleet.forecasts import ChainRunner, Forecaster
 from service.fleet.onmap import nearest_fixture
 from service.fleet.publish import Publisher
 from service.fleet.reads import MissionReader
@@ -47,7 +48,6 @@ from service.store.writer import Store
 from service.util import new_id
 from service.workers.backend import WorkerBackend
 from service.workers.protocol import StartedRec, StartFailedRec
-from sim.forecast import Forecast
 from sim.planning import on_schedule
 from sim.types import Pose
 
@@ -92,6 +92,7 @@ class MissionBook:
         zones: ZoneHistory,
         forecast_samples: int,
         metrics: Metrics,
+        forecast_pool: ChainRunner | None = None,
     ) -> None:
         self.clock = clock
         self.store = store
@@ -102,11 +103,16 @@ class MissionBook:
         self.fab_map = fab_map
         self.live = live  # queued and running, by id
         self.zones = zones  # the obstacle model, learned from the completed missions
+        self._dispatching = asyncio.Lock()  # held by a dispatch from its choice to its queueing
         self.idempotency: dict[str, tuple[str, str]] = {}  # key -> (body hash, mission id)
         self.timetable = Timetable(clock, live, robots, alerts, publish, self._publish)
         self.metrics = metrics
         forecaster = Forecaster(
-            fab_map, lambda: zones.model, forecast_samples, metrics.forecast.observe
+            fab_map,
+            lambda: zones.model,
+            forecast_samples,
+            metrics.forecast.observe,
+            forecast_pool,
         )
         self.chains = Chains(clock, live, robots, zones, self.timetable, forecaster)
         self.dispatcher = Dispatcher(clock, fab_map, robots, self.timetable, self.chains)
@@ -209,27 +215,62 @@ class MissionBook:
         `dry_run`: the same checks and plan, and the answer the mission would get, with
         nothing stored, queued, published or alerted (its Idempotency-Key is not used)."""
         if idempotency_key is not None and not dry_run:
-            seen = self.idempotency.get(idempotency_key)
-            if seen is not None:
-                if seen[0] != raw_hash:
-                    raise Conflict(
-                        f"Idempotency-Key {idempotency_key!r} was already used with another "
-                        f"body (mission {seen[1]!r}): use a new key for a new mission."
-                    )
-                return await self.created(seen[1]), False
+            replay = await self._replay(idempotency_key, raw_hash)
+            if replay is not None:
+                return replay, False
         dispatch: DispatchPublic | None = None
         if body.robot_id is not None:
             d = self.dispatcher.draft(body, self.robots.get(body.robot_id))
             if dry_run:
-                return self.reader.what_if(d, self.dispatcher.forecast(d, raw_hash), None), False
+                fc = await self.dispatcher.forecast(d, raw_hash)
+                return self.reader.what_if(d, fc, None), False
+            m = self._queue(body, d, raw_hash, idempotency_key, dispatch)
         else:
-            choice = self.dispatcher.choose(body, raw_hash)
-            d, dispatch = choice.best.draft, choice.dispatch
-            if dry_run:
-                return self.reader.what_if(d, choice.best.forecast, dispatch), False
-            # Planned again on the robot chosen: the forecasts took time, and a deadline
-            # fixed at submit must not count it as a late start.
-            d = self.dispatcher.draft(body, d.robot, d.deadline_world - d.start_world)
+            # One dispatch at a time: two missions posted without a robot are queued in
+            # the order they came, each chosen on the queues the one before left.
+            async with self._dispatching:
+                choice = await self.dispatcher.choose(body, raw_hash)
+                d, dispatch = choice.best.draft, choice.dispatch
+                if dry_run:
+                    return self.reader.what_if(d, choice.best.forecast, dispatch), False
+                if idempotency_key is not None:  # a retry came in during the forecasts
+                    replay = await self._replay(idempotency_key, raw_hash)
+                    if replay is not None:
+                        return replay, False
+                # Planned again on the robot chosen: the forecasts took time, and a
+                # deadline fixed at submit must not count it as a late start.
+                d = self.dispatcher.draft(body, d.robot, d.deadline_world - d.start_world)
+                m = self._queue(body, d, raw_hash, idempotency_key, dispatch)
+        record, legs = m.record, m.legs
+        await self.store.call(lambda conn: missions_db.insert(conn, record, legs))
+        self._publish(m)
+        self.maybe_start(d.robot)
+        # The forecast once the mission is queued (or its start is on its way): its cost
+        # never delays the start. It is forecast behind what was forecast of the queue.
+        return self.reader.created_of(m, await self.chains.forecast_of(m, just_queued=True)), True
+
+    async def _replay(self, idempotency_key: str, raw_hash: str) -> MissionCreated | None:
+        """The mission created before with this key and body (409 for another body)."""
+        seen = self.idempotency.get(idempotency_key)
+        if seen is None:
+            return None
+        if seen[0] != raw_hash:
+            raise Conflict(
+                f"Idempotency-Key {idempotency_key!r} was already used with another "
+                f"body (mission {seen[1]!r}): use a new key for a new mission."
+            )
+        return await self.created(seen[1])
+
+    def _queue(
+        self,
+        body: MissionCreate,
+        d: Draft,
+        raw_hash: str,
+        idempotency_key: str | None,
+        dispatch: DispatchPublic | None,
+    ) -> MissionState:
+        """Queue the mission drafted on its robot, in the turn of the loop it was drafted
+        in: two missions posted for a robot queue in the order they came."""
         r = d.robot
         mid = new_id("m")
         now_unix = self.clock.unix_now()
@@ -276,18 +317,7 @@ class MissionBook:
         if idempotency_key is not None:
             self.idempotency[idempotency_key] = (raw_hash, mid)
         self.reschedule(r, publish=False)
-        await self.store.call(lambda conn: missions_db.insert(conn, record, legs))
-        self._publish(m)
-        self.maybe_start(r)
-        # The forecast once the mission is queued (or its start is on its way): its cost
-        # never delays the start.
-        return self.reader.created_of(m, self.forecast_of(m)), True
-
-    # --- the forecast --------------------------------------------------------------
-
-    def forecast_of(self, m: MissionState) -> Forecast | None:
-        """The forecast of a queued or running mission, for what remains of it."""
-        return self.chains.forecast_of(m)
+        return m
 
     # --- queue ---------------------------------------------------------------------
 

@@ -83,7 +83,7 @@ class MissionReader:
         is queued or running, and its dispatch while it is live."""
         m = self.live.get(mission_id)
         if m is not None:
-            return self.created_of(m, self.chains.forecast_of(m))
+            return self.created_of(m, await self.chains.forecast_of(m))
         shown = await self.get(mission_id)
         return MissionCreated(**shown.model_dump(), forecast=None, dispatch=None)
 
@@ -123,7 +123,7 @@ class MissionReader:
         if detail is None:
             raise _unshowable(mission_id)
         if live is not None:
-            fc = self.chains.forecast_of(live)
+            fc = await self.chains.forecast_of(live)
             detail.forecast = None if fc is None else ForecastPublic.model_validate(fc.public())
         return detail
 

@@ -46,12 +46,14 @@ if TYPE_CHECKING:
 
 log = logging.getLogger(__name__)
 
-_PRELOAD = [
+PRELOAD = [
     "service.workers.process",
     "sim.robot",
     "sim.fabmap",
     "sim.lasers",
     "sim.planning",
+    "sim.forecast",  # the forecast pool's processes come from the same fork server
+    "service.fleet.forecasts",
     "numpy",
 ]
 
@@ -98,7 +100,7 @@ class WorkerPool:
         self._ctx = mp.get_context("forkserver")
         # Modules imported once in the fork server, so that a restart costs a fork, not
         # an interpreter start and a numpy import.
-        preload = [m for m in _PRELOAD if _importable(m)]
+        preload = [m for m in PRELOAD if _importable(m)]
         self._ctx.set_forkserver_preload(preload)
         self._workers: list[WorkerHandle] = []
         self._placement = Placement(n)

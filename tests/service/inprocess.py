@@ -19,6 +19,7 @@ import httpx
 from service.app import create_app
 from service.clock import ManualClock
 from service.fleet.core import Fleet
+from service.fleet.forecastpool import ForecastPool
 from service.hub import Subscription
 from service.lifespan import Services, worker_config
 from service.settings import Settings
@@ -50,19 +51,31 @@ class SyncClient:
 
 
 class InProcessService:
-    def __init__(self, tmp_path: Path, sim: SimBackend = REAL_SIM, **overrides: Any) -> None:
+    """`forecast_pool`: the forecasts in processes of their own (by default they run on the
+    test's loop, as each request comes: reproducible on a clock moved by hand)."""
+
+    def __init__(
+        self,
+        tmp_path: Path,
+        sim: SimBackend = REAL_SIM,
+        forecast_pool: ForecastPool | None = None,
+        **overrides: Any,
+    ) -> None:
         settings = Settings(
             db_path=tmp_path / "ontime.db",
             dashboard=False,
             workers=1,
             allow_hosts=("ontime.test",),  # the name the ASGI client below sends
+            forecast_workers=0,
         )
         self.settings = replace(settings, **overrides)
         self.clock = ManualClock(speed=self.settings.speed)
         self.backend = InProcessBackend(
             self.clock, sim, worker_config(self.settings, self.clock, 0), self.settings.workers
         )
-        self.app = create_app(self.settings, sim, clock=self.clock, backend=self.backend)
+        self.app = create_app(
+            self.settings, sim, clock=self.clock, backend=self.backend, forecast_pool=forecast_pool
+        )
         self.loop = asyncio.new_event_loop()
         self._lifespan: AbstractAsyncContextManager[None] = self.app.router.lifespan_context(
             self.app
