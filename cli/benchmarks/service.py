@@ -1,4 +1,5 @@
-"""Benchmarks of the service: 100 live robots at --speed 1, and POST /missions under load.
+"""Benchmarks of the service: 100 live robots at --speed 1, and POST /missions under load
+(cli/benchmarks/postload.py: open loop with 100 robots live, /healthz during dispatches).
 
 Each figure runs a real `ontime serve` process on free 127.0.0.1 ports with its own
 database file; the client here shares the machine with it, as a real client would.
@@ -64,9 +65,14 @@ SERVE_WITH_BASELINE = ("cli.benchmarks.baseline",)
 
 @contextmanager
 def _serve(
-    db: Path, *extra: str, command: tuple[str, ...] = SERVE
+    db: Path, *extra: str, command: tuple[str, ...] = SERVE, tree: Path | None = None
 ) -> Iterator[tuple[str, subprocess.Popen[bytes]]]:
+    """`ontime serve` on a free port; `tree`: a checkout of another build to run instead
+    (its own `cli` and `service` packages, for a figure measured before and after)."""
     port = _free_port()
+    env = None
+    if tree is not None:
+        env = {**os.environ, "PYTHONPATH": str(tree)}
     proc = subprocess.Popen(
         [
             sys.executable,
@@ -83,6 +89,8 @@ def _serve(
         ],
         stdout=subprocess.DEVNULL,
         stderr=subprocess.DEVNULL,
+        cwd=tree,
+        env=env,
     )
     base = f"http://127.0.0.1:{port}"
     try:
@@ -264,7 +272,10 @@ def bench_post(rate_hz: float = POST_RATE_HZ, window_s: float = POST_WINDOW_S) -
 
 
 def bench_service() -> dict[str, Any]:
+    from cli.benchmarks.postload import bench_post_loads
+
     out: dict[str, Any] = {"cores": os.cpu_count()}
     out.update(bench_post())
+    out.update(bench_post_loads())  # 100 robots live, 100 to 500 requests/s; a dispatch
     out.update(bench_fleet())
     return out
