@@ -10,13 +10,16 @@ process would compute (`tests/service/test_forecastpool.py`).
 from __future__ import annotations
 
 import asyncio
+import contextlib
 import multiprocessing as mp
 import pickle
 from collections.abc import Callable, Sequence
 from concurrent.futures import ProcessPoolExecutor
 from dataclasses import dataclass
+from multiprocessing.connection import Connection
 
 from service.fleet.forecasts import ChainJob, forecast_chain
+from service.workers.process import exit_when_orphaned
 from sim.fabmap import FabMap
 from sim.forecast import Forecast
 from sim.obstacle_model import ObstacleModel
@@ -48,8 +51,9 @@ class _Loaded:
 _LOADED = _Loaded()
 
 
-def _init(fab_map: FabMap) -> None:
+def _init(fab_map: FabMap, lifeline: Connection) -> None:
     _LOADED.fab_map = fab_map
+    exit_when_orphaned(lifeline)  # the API killed: its pool's processes end with it
 
 
 def _model_of(blob: ModelBlob) -> ObstacleModel:
@@ -89,7 +93,12 @@ class ForecastPool:
         from service.workers.pool import PRELOAD as WORKER_PRELOAD
 
         ctx.set_forkserver_preload(sorted({*WORKER_PRELOAD, *PRELOAD}))
-        self._pool = ProcessPoolExecutor(n, mp_context=ctx, initializer=_init, initargs=(fab_map,))
+        # Its only write end stays here: a process of the pool reads EOF once this one is
+        # gone, however it ended (a pool's own queues keep both ends in every process).
+        self._lifeline_r, self._lifeline_w = ctx.Pipe(duplex=False)
+        self._pool = ProcessPoolExecutor(
+            n, mp_context=ctx, initializer=_init, initargs=(fab_map, self._lifeline_r)
+        )
         self._model: ObstacleModel | None = None  # the model last sent, and as it was sent
         self._blob = ModelBlob(-1, b"")
 
@@ -128,6 +137,9 @@ class ForecastPool:
 
     def close(self) -> None:
         self._pool.shutdown(wait=True, cancel_futures=True)
+        for conn in (self._lifeline_w, self._lifeline_r):
+            with contextlib.suppress(OSError):
+                conn.close()
 
 
 def _ready() -> bool:
