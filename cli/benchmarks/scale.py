@@ -19,7 +19,6 @@ A layout's ramp goes on past 1000 robots while 99 % of the periods are on time.
 from __future__ import annotations
 
 import math
-import os
 import tempfile
 import threading
 import time
@@ -33,6 +32,8 @@ import msgspec
 
 from cli.benchmarks.service import _pct, _rss_mib, _serve, _unix, periods_on_time
 from cli.benchmarks.traffic import crossing_fleet
+from cli.benchmarks.viewers import _api_rss_mib as _rss_own_mib
+from cli.benchmarks.viewers import _cpu_s
 
 RAMP = (100, 300, 1000)
 FURTHER = (2000,)  # tried while the step before held (and the layout fits the map)
@@ -74,20 +75,6 @@ def probes() -> Fleet:
 PROBE_OBSTACLE = {"at_s": 2.0, "ahead_m": 1.5, "width_m": 8.0, "depth_m": 1.0, "lifetime_s": 20.0}
 
 LAYOUTS: dict[str, Callable[[int], Fleet]] = {"crossing": crossing_fleet, "lanes": lanes_fleet}
-
-
-def _rss_own_mib(pid: int) -> float:
-    """Resident memory of the process itself [MiB] (not its children)."""
-    for line in Path(f"/proc/{pid}/status").read_text().splitlines():
-        if line.startswith("VmRSS:"):
-            return int(line.split()[1]) / 1024
-    return float("nan")
-
-
-def _cpu_s(pid: int) -> float:
-    """[s] CPU time (user + system) of the process so far."""
-    fields = Path(f"/proc/{pid}/stat").read_text().rsplit(")", 1)[1].split()
-    return (int(fields[11]) + int(fields[12])) / os.sysconf("SC_CLK_TCK")
 
 
 def _histogram(metrics: str, name: str) -> list[tuple[float, float]]:

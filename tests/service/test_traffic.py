@@ -377,7 +377,8 @@ def test_a_decision_in_progress_holds_neither_the_relay_nor_a_request(
         svc.backend.advance(0.1)
         svc.fleet.traffic_tick()
         svc.settle()
-    assert began.is_set() and not release.is_set()
+    # started by now (its thread may take a moment to be scheduled), and held up
+    assert began.wait(30.0) and not release.is_set()
     assert len(relayed) == 10 and traffic.view is before  # relayed, with the last orders
     assert relayed[-1]["a"].order == before.yields.get("a")
     assert svc.http.get("/healthz").status_code == 200
