@@ -14,12 +14,14 @@ import time
 from collections.abc import Callable
 from concurrent.futures import Executor, Future, ProcessPoolExecutor, ThreadPoolExecutor
 from concurrent.futures.process import BrokenProcessPool
+from multiprocessing.connection import Connection
 from typing import TYPE_CHECKING, Literal
 
 from service.clock import Clock
 from service.fleet.publish import Publisher
 from service.messages import ReservationOut, TrafficMsg, YieldOut
 from service.workers.backend import WorkerBackend
+from service.workers.process import exit_when_orphaned
 from service.workers.protocol import TrafficOrder
 from sim.params import NavParams, RobotParams, SimConfig
 from sim.shared import RobotState, SharedWorld, closest_robots
@@ -50,8 +52,11 @@ Decider = Literal["process", "thread"]
 _traffic: Traffic | None = None
 
 
-def _start_decider(fab_map: FabMap, robot: RobotParams, nav: NavParams) -> None:
+def _start_decider(
+    fab_map: FabMap, robot: RobotParams, nav: NavParams, lifeline: Connection
+) -> None:
     global _traffic
+    exit_when_orphaned(lifeline)  # the API killed: the decider ends with it
     _traffic = Traffic(fab_map, robot, nav)
 
 
@@ -94,6 +99,7 @@ class FleetTraffic:
         self.world = SharedWorld(c.robot, c.sensors.laser_range_m + 2.0)
         self._decider = decider
         self._decider_args = (fab_map, c.robot, c.nav)
+        self._lifeline: tuple[Connection, Connection] | None = None
         # the thread decider's rules, in this process (the process decider keeps its own)
         self._local = Traffic(fab_map, c.robot, c.nav) if decider == "thread" else None
         self.deadlocks: list[Deadlock] = []  # rings of waits found, every decision's
@@ -201,12 +207,23 @@ class FleetTraffic:
         `Traffic` made at its start, or a thread of this process."""
         if self._decider == "thread":
             return ThreadPoolExecutor(1, thread_name_prefix="ontime-traffic")
+        ctx = multiprocessing.get_context("spawn")
+        # Its only write end stays here: the decider reads EOF once this process is gone,
+        # however it ended.
+        self._close_lifeline()
+        self._lifeline = ctx.Pipe(duplex=False)
         return ProcessPoolExecutor(
             1,
-            mp_context=multiprocessing.get_context("spawn"),
+            mp_context=ctx,
             initializer=_start_decider,
-            initargs=self._decider_args,
+            initargs=(*self._decider_args, self._lifeline[0]),
         )
+
+    def _close_lifeline(self) -> None:
+        for conn in self._lifeline or ():
+            with contextlib.suppress(OSError):
+                conn.close()
+        self._lifeline = None
 
     def _restart_decider(self) -> None:
         """A decider that died is started again (its rules' memory of the last decisions
@@ -245,6 +262,7 @@ class FleetTraffic:
 
     def close(self) -> None:
         self._pool.shutdown(wait=True, cancel_futures=True)
+        self._close_lifeline()
 
     def _measure_gap(self, t: float) -> None:
         """The least gap between two chassis now and since start; a warning each time two
