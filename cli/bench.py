@@ -17,6 +17,7 @@ from typing import Any
 SECTIONS = {
     "sim": ("cli.benchmarks.sim", "bench_sim"),
     "batch": ("cli.benchmarks.batch", "bench_batch"),
+    "workers": ("cli.benchmarks.workers", "bench_workers"),
     "service": ("cli.benchmarks.service", "bench_service"),
     "viewers": ("cli.benchmarks.viewers", "bench_viewers"),
     "web": ("cli.benchmarks.dashboard", "bench_dashboard"),

@@ -112,6 +112,13 @@ def add_parser(sub: Any) -> None:
         "API's own process, on its event loop)",
     )
     p.add_argument(
+        "--batch-min-robots",
+        type=int,
+        default=None,
+        help="robots due together from which a worker steps them as one batch, their "
+        "continuous part as arrays (default 8; 0: every robot on its own)",
+    )
+    p.add_argument(
         "--stuck-after-s",
         type=float,
         default=60.0,
@@ -186,6 +193,7 @@ def run(args: argparse.Namespace, extend_app: Callable[[FastAPI], None] | None =
             forecast_samples=args.forecast_samples,
             forecast_workers=args.forecast_workers,
             stuck_after_s=args.stuck_after_s,
+            batch_min_robots=args.batch_min_robots,
             alert_webhooks=args.alert_webhook,
             alert_webhook_secret=args.alert_webhook_secret,
             alert_webhook_config=args.alert_webhook_config,

@@ -48,6 +48,7 @@ def worker_config(settings: Settings, clock: Clock, index: int) -> WorkerConfig:
         history_hz=settings.history_hz,
         checkpoint_s=settings.checkpoint_s,
         margin_thresholds=(0.0, settings.margin_recover_s),
+        batch_min_robots=settings.batch_min_robots,
     )
 
 

@@ -11,6 +11,7 @@ from typing import Literal
 from service.door import host_name, is_loopback_name, normalize_origin
 from service.fleet.stuck import STUCK_AFTER_S, check_stuck_after
 from service.webhooks.config import DeliveryPolicy, Webhook, WebhookConfigError, build_webhooks
+from service.workers.stepping import MIN_BATCH
 
 DEFAULT_MAX_BODY_BYTES = 1024 * 1024  # [B] 1 MiB, the largest request body accepted
 # viser has no authentication of its own: it listens on this machine only, whatever --host
@@ -21,6 +22,7 @@ MIN_HISTORY_DAYS = 1 / 24  # [days] an hour: the retention job runs once an hour
 MAX_FORECAST_SAMPLES = 100_000  # a forecast's draws: 1000 take about 15 ms, this 1.5 s
 DEFAULT_FORECAST_WORKERS = 2  # processes that forecast, off the event loop
 MAX_FORECAST_WORKERS = 32
+MAX_BATCH_MIN_ROBOTS = 100_000
 
 
 class SettingsError(ValueError):
@@ -61,6 +63,8 @@ class Settings:
         DEFAULT_FORECAST_WORKERS  # processes that forecast (0: on the event loop, as tests do)
     )
     stuck_after_s: float = STUCK_AFTER_S  # [s] world: a robot standing longer is robot_stuck
+    # robots due together from which a worker steps them as one batch (0: one by one)
+    batch_min_robots: int = MIN_BATCH
     alert_webhooks: tuple[Webhook, ...] = ()  # receivers of every alert, signed (README)
     webhook_policy: DeliveryPolicy = field(default_factory=DeliveryPolicy)  # timeout, retries
 
@@ -135,6 +139,7 @@ def build_settings(
     forecast_samples: int = 1000,
     forecast_workers: int | None = None,
     stuck_after_s: float = STUCK_AFTER_S,
+    batch_min_robots: int | None = None,
     alert_webhooks: Sequence[str] = (),
     alert_webhook_secret: str | None = None,
     alert_webhook_config: str | Path | None = None,
@@ -205,6 +210,12 @@ def build_settings(
             f"--forecast-workers must be from 0 (forecasts on the event loop) to "
             f"{MAX_FORECAST_WORKERS}, got {n_forecast}."
         )
+    batch_min_robots = MIN_BATCH if batch_min_robots is None else batch_min_robots
+    if not 0 <= batch_min_robots <= MAX_BATCH_MIN_ROBOTS:
+        raise SettingsError(
+            f"--batch-min-robots must be from 0 (every robot stepped on its own) to "
+            f"{MAX_BATCH_MIN_ROBOTS}, got {batch_min_robots}."
+        )
     try:
         check_stuck_after(stuck_after_s, "--stuck-after-s")
     except ValueError as exc:
@@ -242,6 +253,7 @@ def build_settings(
         forecast_samples=forecast_samples,
         forecast_workers=n_forecast,
         stuck_after_s=stuck_after_s,
+        batch_min_robots=batch_min_robots,
         alert_webhooks=hooks,
         webhook_policy=policy,
     )

@@ -167,20 +167,26 @@ class BatchedRobots:
             self._drawn[i] = True
 
     def step(
-        self, obstacles: Sequence[Sequence[Obstacle]] | None = None, world_t_s: float = 0.0
+        self,
+        obstacles: Sequence[Sequence[Obstacle]] | None = None,
+        world_t_s: float | Sequence[float] = 0.0,
     ) -> list[StepOutput]:
         """One control period of every robot; `obstacles[i]`: the shared world's dynamic
-        obstacles robot i sees (none when not given). What each robot's period produced,
-        in the order of `robots`."""
+        obstacles robot i sees (none when not given); `world_t_s` [s]: the world time at
+        the end of the period, one for all or one per robot (robots whose clocks began at
+        different periods). What each robot's period produced, in the order of `robots`."""
         robots = self.robots
         n = len(robots)
+        wt = [float(world_t_s)] * n if isinstance(world_t_s, int | float) else list(world_t_s)
+        if len(wt) != n:
+            raise ValueError(f"{len(wt)} world times for {n} robots")
         taus = [0.0] * n
         spawned: list[list[Obstacle]] = [[] for _ in range(n)]
         runs = [r._nav.run for r in robots]
         for i, (r, run) in enumerate(zip(robots, runs, strict=True)):
             taus[i] = r._t - run.t0 if run else r._t
             if run is not None and run.running and run.pending:
-                spawned[i] = r._spawn_due(run, taus[i], world_t_s)
+                spawned[i] = r._spawn_due(run, taus[i], wt[i])
 
         self.sense()
 
@@ -192,7 +198,7 @@ class BatchedRobots:
             events: list[NavEvent] = []
             if run is not None and run.running:
                 seen = obstacles[i] if obstacles is not None else ()
-                events = r._navigate(run, taus[i], seen, spawned[i], world_t_s)
+                events = r._navigate(run, taus[i], seen, spawned[i], wt[i])
             outs.append(StepOutput(events, spawned[i]))
             line = r._nav.line
             packed_line, packed_prof = self._packed[i]
@@ -269,15 +275,21 @@ class BatchedRobots:
         """The robots, with everything the batch held written back into them (filters'
         covariances, noise block): each can be checkpointed, or stepped on its own from
         now on (or the batch goes on stepping them all, and releases them again later)."""
-        cov = self._cov.T.tolist()
-        for i, r in enumerate(self.robots):
-            est = r._est
-            c = cov[i]
-            est.xy.p00, est.xy.p01, est.xy.p11 = c[0], c[1], c[2]
-            est.th.p00, est.th.p01, est.th.p11 = c[3], c[4], c[5]
-            if self._drawn[i]:
-                r._sensors.set_noise_block(self._noise[i].tolist(), int(self._noise_i[i]))
+        for i in range(len(self.robots)):
+            self.settle(i)
         return self.robots
+
+    def settle(self, i: int) -> RobotSim:
+        """Robot i with everything the batch held written back into it, as `release` does
+        for all (before robot i alone is checkpointed); the batch may go on stepping it."""
+        r = self.robots[i]
+        est = r._est
+        c = self._cov[:, i].tolist()
+        est.xy.p00, est.xy.p01, est.xy.p11 = c[0], c[1], c[2]
+        est.th.p00, est.th.p01, est.th.p11 = c[3], c[4], c[5]
+        if self._drawn[i]:
+            r._sensors.set_noise_block(self._noise[i].tolist(), int(self._noise_i[i]))
+        return r
 
     def arrays(self) -> dict[str, Any]:
         """The arrays of the continuous state, by name (read them, do not write them):

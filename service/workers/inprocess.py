@@ -72,6 +72,7 @@ class InProcessBackend:
             history_hz=self._config.history_hz,
             checkpoint_s=self._config.checkpoint_s,
             margin_thresholds=self._config.margin_thresholds,
+            batch_min_robots=self._config.batch_min_robots,
         )
         return Worker(config, self._sim, self._sim.load_map(config.map_name))
 

@@ -48,6 +48,7 @@ log = logging.getLogger(__name__)
 
 PRELOAD = [
     "service.workers.process",
+    "sim.batch_warm",  # the batch kernels compiled before the workers fork
     "sim.robot",
     "sim.fabmap",
     "sim.lasers",

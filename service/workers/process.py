@@ -48,6 +48,7 @@ from service.workers.protocol import (
     TelemetrySample,
     WorldShared,
 )
+from service.workers.stepping import MIN_BATCH, Batched, OneByOne, Stepper
 from sim.events import wire
 from sim.params import SimConfig
 from sim.shared import SharedWorld
@@ -56,7 +57,7 @@ from sim.traffic import Hold, Yield
 if TYPE_CHECKING:
     from service.workers.protocol import TrafficOrder
     from sim.fabmap import FabMap
-    from sim.robot import Telemetry
+    from sim.robot import StepOutput, Telemetry
     from sim.shared import RobotState
     from sim.types import Obstacle
 
@@ -85,6 +86,8 @@ class WorkerConfig:
     history_hz: float  # [Hz] sim
     checkpoint_s: float  # [s] sim
     margin_thresholds: tuple[float, ...]  # [s] crossing one publishes at once
+    # robots due together from which they are stepped as one batch (0: one by one)
+    batch_min_robots: int = MIN_BATCH
 
 
 def sample_of(tel: Telemetry) -> TelemetrySample:
@@ -158,6 +161,9 @@ class Worker:
         self.steps = 0
         self.late_steps = 0
         self.running = True
+        self.stepper: Stepper = (
+            Batched(config.batch_min_robots) if config.batch_min_robots > 0 else OneByOne()
+        )
 
     def _wall(self) -> float:
         """[s] wall seconds on the world clock's own scale (publish rates are wall rates)."""
@@ -369,28 +375,40 @@ class Worker:
             self._rebuild_obstacles()
 
     def step_due(self) -> float | None:
-        """Step every robot whose next period has come; return the world time next due."""
+        """Step every robot whose next period has come, in rounds of one period each (every
+        robot due steps in a round, with the view of the world from before the round), until
+        none is due or `MAX_CATCHUP_STEPS` rounds have run; return the world time next due."""
         clock = self.config.clock
-        dt_next: float | None = None
-        for r in list(self.robots.values()):
-            if not r.sim.moving:
-                continue
-            dt = r.sim.config.dt_s
-            n = 0
+        for _ in range(MAX_CATCHUP_STEPS):
             now = clock.now()
-            while r.world_t + dt <= now and n < MAX_CATCHUP_STEPS and r.sim.moving:
-                self._step(r, dt)
-                n += 1
-                now = clock.now()
+            due = [
+                r
+                for r in self.robots.values()
+                if r.sim.moving and r.world_t + r.sim.config.dt_s <= now
+            ]
+            if not due:
+                break
+            self._round(due)
+        dt_next: float | None = None
+        for r in self.robots.values():
             if r.sim.moving:
-                due = r.world_t + dt
-                dt_next = due if dt_next is None else min(dt_next, due)
+                due_t = r.world_t + r.sim.config.dt_s
+                dt_next = due_t if dt_next is None else min(dt_next, due_t)
         return dt_next
 
-    def _step(self, r: _Robot, dt: float) -> None:
+    def _round(self, due: list[_Robot]) -> None:
+        """One period of each robot in `due`."""
+        views = [self._view(r) for r in due]
+        ends = [r.world_t + r.sim.config.dt_s for r in due]
+        outs = self.stepper.step([r.sim for r in due], views, ends)
+        for r, t_world, out in zip(due, ends, outs, strict=True):
+            self._after_step(r, t_world, out)
+
+    def _after_step(self, r: _Robot, t_world: float, out: StepOutput) -> None:
+        """The bookkeeping of robot `r`'s period ending at `t_world` [s]: its state shared,
+        what it spawned, its events, telemetry and checkpoint."""
         cfg = self.config
-        t_world = r.world_t + dt
-        out = r.sim.step(self._view(r), t_world)
+        dt = r.sim.config.dt_s
         r.world_t = t_world
         r.k += 1
         moving = r.sim.moving  # false: its mission or its move to a refuge has just ended
@@ -449,6 +467,7 @@ class Worker:
         self.out.append(TelemetryRec(r.id, r.k, sample_of(tel), flags, time.time()))
 
     def _checkpoint(self, r: _Robot) -> None:
+        self.stepper.settle(r.sim)
         t = r.sim.mission_time()
         r.last_ckpt_t = t if t is not None else -math.inf
         self.out.append(CheckpointRec(r.id, Checkpoint(r.k, r.world_t, r.sim.checkpoint())))

@@ -41,6 +41,7 @@ def test_other_hosts(host: str) -> None:
         ({"speed": 0}, "--speed"),
         ({"telemetry_hz": -1}, "--telemetry-hz"),
         ({"port": 70000}, "--port"),
+        ({"batch_min_robots": -1}, "--batch-min-robots must be from 0"),
     ],
 )
 def test_bad_options_name_the_flag(kw: dict[str, float], message: str) -> None:
@@ -76,3 +77,8 @@ def test_the_decimation_options_out_of_range_are_refused(option: str, value: flo
         build_settings(**{option: value}, environ={})  # type: ignore[arg-type]
     s = build_settings(environ={})
     assert (s.history_full_hours, s.history_keep_every_s) == (6.0, 60.0)
+
+
+def test_a_worker_steps_its_robots_in_batches_of_eight_or_more_unless_told_not_to() -> None:
+    assert build_settings(environ={}).batch_min_robots == 8
+    assert build_settings(environ={}, batch_min_robots=0).batch_min_robots == 0

@@ -1,0 +1,165 @@
+"""A worker's robots stepped as one batch are the robots stepped one by one."""
+
+from __future__ import annotations
+
+import math
+import pickle
+
+import pytest
+
+from service.clock import ManualClock
+from service.workers.process import Worker, WorkerConfig
+from service.workers.protocol import (
+    AddRobot,
+    CheckpointRec,
+    EventRec,
+    RobotStateRec,
+    StartMission,
+    TelemetryRec,
+    TrafficOrder,
+    WorldShared,
+)
+from service.workers.sim import REAL_SIM
+from service.workers.stepping import Batched, OneByOne
+from sim.batch import numba_available
+from sim.fabmap import load_map
+from sim.planning import plan_mission
+from sim.robot import RobotSim
+from sim.types import Disturbance, MissionSpec, Pose, Waypoint
+
+FAB = load_map("open")
+N = 10
+WORLD_S = 28.0  # [s] each robot 10 m out and back, and some waiting
+
+
+def _specs() -> list[MissionSpec]:
+    """Lanes 1.4 m apart (each robot sees its neighbours), out 10 m east and back; every
+    third robot meets an obstacle ahead of it that it waits for or passes."""
+    out = []
+    for i in range(N):
+        x, y = -140.0, -136.0 + 1.4 * i
+        wps = (Waypoint(x + 10.0, y, 0.0, 13.0), Waypoint(x, y, 0.0, 13.0))
+        dist = (Disturbance(2.0, 0.6, 0.6, 4.0, ahead_m=3.0),) if i % 3 == 0 else ()
+        out.append(MissionSpec(Pose(x, y, 0.0), wps, "asap", dist))
+    return out
+
+
+def _run(stepper: OneByOne | Batched, late_s: float = 0.0) -> list[object]:
+    """The records of the fleet above run by one worker whose robots step with `stepper`;
+    `late_s` [s]: the world clock jumps that far ahead once, so the worker catches up."""
+    clock = ManualClock()
+    config = WorkerConfig(0, "open", clock, 10.0, 10.0, 1.0, (0.0, 0.5))
+    worker = Worker(config, REAL_SIM, FAB)
+    worker.stepper = stepper
+    specs = _specs()
+    for i, spec in enumerate(specs):
+        worker.handle(AddRobot(f"r{i}", spec.start))
+    for i, spec in enumerate(specs):
+        worker.handle(StartMission(f"r{i}", f"m{i}", spec, plan_mission(spec), 60.0, 0.0))
+    # the traffic rules saw every route and hold no robot
+    orders = tuple(TrafficOrder(f"r{i}", None, (), 0.005) for i in range(N))
+    worker.handle(WorldShared((), orders, 0))
+    records: list[object] = list(worker.take_output())
+    if late_s:
+        clock.advance(late_s)
+    while clock.now() < WORLD_S:
+        clock.advance(0.01)
+        worker.step_due()
+        records.extend(worker.take_output())
+    return records
+
+
+def _key(rec: object) -> object:
+    """What a record says, its wall times left out (they differ from run to run)."""
+    if isinstance(rec, TelemetryRec):
+        return ("tel", rec.robot_id, rec.k, rec.telemetry, rec.flags)
+    if isinstance(rec, EventRec):
+        return ("ev", rec.robot_id, rec.k, rec.mission_id, rec.t_s, rec.kind, rec.data)
+    if isinstance(rec, CheckpointRec):
+        robot = pickle.loads(rec.checkpoint.blob)
+        return ("ckpt", rec.robot_id, rec.checkpoint.k, rec.checkpoint.world_t_s, robot)
+    if isinstance(rec, RobotStateRec):
+        return ("state", rec.robot_id, rec.k, rec.state)
+    return rec
+
+
+@pytest.mark.skipif(not numba_available(), reason="the compiled kernels need numba")
+def test_a_batch_of_robots_gives_the_records_of_the_robots_one_by_one() -> None:
+    one = _run(OneByOne())
+    batched = Batched(2, "numba")
+    many = _run(batched)
+    assert batched.rebuilds >= 1
+    kinds = {type(r).__name__ for r in one}
+    assert {"TelemetryRec", "EventRec", "CheckpointRec", "RobotStateRec"} <= kinds
+    events = [r.kind for r in one if isinstance(r, EventRec)]
+    assert "obstacle_detected" in events  # the lasers and the navigator had work to do
+    # the compiled kernels do the scalar code's arithmetic: the same records, to the bit,
+    # the checkpoints (each robot's filters and noise written back before it) included
+    assert [_key(r) for r in many if not isinstance(r, CheckpointRec)] == [
+        _key(r) for r in one if not isinstance(r, CheckpointRec)
+    ]
+    ck_one = [r for r in one if isinstance(r, CheckpointRec)]
+    ck_many = [r for r in many if isinstance(r, CheckpointRec)]
+    assert [(c.robot_id, c.checkpoint.k) for c in ck_many] == [
+        (c.robot_id, c.checkpoint.k) for c in ck_one
+    ]
+    for a, b in zip(ck_one, ck_many, strict=True):
+        ra, rb = pickle.loads(a.checkpoint.blob), pickle.loads(b.checkpoint.blob)
+        # the tracking error (read offline only, never by a worker) is CPython's hypot in
+        # one, the C library's in the other: at most an ulp apart
+        assert math.isclose(ra["_track_err"], rb["_track_err"], rel_tol=4e-16, abs_tol=1e-300)
+        rb["_track_err"] = ra["_track_err"]
+        assert pickle.dumps(rb) == pickle.dumps(ra)
+
+
+def test_the_numpy_kernels_give_the_same_fleet_within_rounding() -> None:
+    one = _run(OneByOne())
+    many = _run(Batched(2, "numpy"))
+    tel_one = [r for r in one if isinstance(r, TelemetryRec)]
+    tel_many = [r for r in many if isinstance(r, TelemetryRec)]
+    assert [(r.robot_id, r.k) for r in tel_many] == [(r.robot_id, r.k) for r in tel_one]
+    for a, b in zip(tel_one, tel_many, strict=True):
+        assert a.telemetry.mode == b.telemetry.mode
+        for f in ("x", "y", "theta"):
+            assert math.isclose(getattr(a.telemetry, f), getattr(b.telemetry, f), abs_tol=1e-9)
+    kinds = [(r.robot_id, r.kind) for r in one if isinstance(r, EventRec)]
+    assert [(r.robot_id, r.kind) for r in many if isinstance(r, EventRec)] == kinds
+
+
+@pytest.mark.skipif(not numba_available(), reason="the compiled kernels need numba")
+def test_a_late_worker_catches_up_in_rounds_as_it_steps_on_time() -> None:
+    """A worker 3 s behind steps every robot period by period, in rounds of one period
+    each, until all are due no more: the same records as on time (the robots started at
+    world time 0 either way)."""
+    on_time = _run(Batched(2, "numba"))
+    late = _run(Batched(2, "numba"), late_s=3.0)
+    # which periods publish is decided on wall time, so it differs; where both published,
+    # the robots' states are the same, and so are their events
+    # (the last record of a period: the first period has those of the robot's start too)
+    late_tel = {(r.robot_id, r.k): r.telemetry for r in late if isinstance(r, TelemetryRec)}
+    on_tel = {(r.robot_id, r.k): r.telemetry for r in on_time if isinstance(r, TelemetryRec)}
+    both = [key for key in on_tel if key in late_tel and key[1] > 0]
+    assert len({rid for rid, _ in both}) == N and len(both) > 5 * N
+    assert all(late_tel[key] == on_tel[key] for key in both)
+    assert [_key(r) for r in late if isinstance(r, EventRec)] == [
+        _key(r) for r in on_time if isinstance(r, EventRec)
+    ]
+
+
+def test_a_batch_takes_only_the_real_simulations_robots_and_enough_of_them() -> None:
+    fab = FAB
+    robots = [RobotSim(Pose(-140.0, -136.0 + 1.4 * i, 0.0), fab, seed=0) for i in range(3)]
+    stepper = Batched(4)
+    stepper.step(robots, [()] * 3, [0.01] * 3)
+    assert stepper.rebuilds == 0  # three robots: each on its own
+    stepper.step([*robots, RobotSim(Pose(-140.0, -131.8, 0.0), fab, seed=0)], [()] * 4, [0.01] * 4)
+    assert stepper.rebuilds == 1
+
+
+def test_a_worker_batches_unless_its_config_says_zero() -> None:
+    def worker(n: int) -> Worker:
+        config = WorkerConfig(0, "open", ManualClock(), 10.0, 10.0, 1.0, (0.0,), n)
+        return Worker(config, REAL_SIM, FAB)
+
+    assert isinstance(worker(8).stepper, Batched) and worker(8).stepper.min_batch == 8
+    assert isinstance(worker(0).stepper, OneByOne)
