@@ -275,21 +275,31 @@ class BatchedRobots:
         """The robots, with everything the batch held written back into them (filters'
         covariances, noise block): each can be checkpointed, or stepped on its own from
         now on (or the batch goes on stepping them all, and releases them again later)."""
-        for i in range(len(self.robots)):
-            self.settle(i)
+        for i, r in enumerate(self.robots):
+            self._settle_filters(i)
+            if self._drawn[i]:
+                r._sensors.set_noise_block(self._noise[i].tolist(), int(self._noise_i[i]))
         return self.robots
 
     def settle(self, i: int) -> RobotSim:
-        """Robot i with everything the batch held written back into it, as `release` does
-        for all (before robot i alone is checkpointed); the batch may go on stepping it."""
+        """Robot i as its checkpoint must see it, the batch going on stepping it: its
+        filters' covariances and the index into its noise block written back. The block
+        itself is not: a checkpoint keeps the generator's state from before the block was
+        drawn (`draw_noise_block`) and draws it again on restore, and a tenth of a
+        millisecond a checkpoint is saved. Only `release` makes a robot fit to step on
+        its own."""
         r = self.robots[i]
-        est = r._est
+        self._settle_filters(i)
+        if self._drawn[i]:
+            block, _ = r._sensors.noise_block()
+            r._sensors.set_noise_block(block, int(self._noise_i[i]))
+        return r
+
+    def _settle_filters(self, i: int) -> None:
+        est = self.robots[i]._est
         c = self._cov[:, i].tolist()
         est.xy.p00, est.xy.p01, est.xy.p11 = c[0], c[1], c[2]
         est.th.p00, est.th.p01, est.th.p11 = c[3], c[4], c[5]
-        if self._drawn[i]:
-            r._sensors.set_noise_block(self._noise[i].tolist(), int(self._noise_i[i]))
-        return r
 
     def arrays(self) -> dict[str, Any]:
         """The arrays of the continuous state, by name (read them, do not write them):

@@ -6,7 +6,9 @@ worker process does per period but reading and writing its pipes) for 100 and 10
 in parallel lanes on the open map, 1.4 m apart (each sees its neighbours), driving 20 m
 east and back: `OneByOne`, and `Batched` with the numba and the numpy kernels. The
 variants run identical fleets on workers of their own, sample by sample in turn, so that
-a load on the machine falls on all alike.
+a load on the machine falls on all alike. The figures are the thread's CPU time (the
+stepping is single-threaded and CPU bound, so other work on the machine inflates it far
+less than wall time): each the least of its samples, with the median beside it.
 """
 
 from __future__ import annotations
@@ -26,7 +28,7 @@ from sim.planning import plan_mission
 from sim.types import MissionSpec, Pose, Waypoint
 
 SIZES = (100, 1000)
-SAMPLES = 5  # per variant and size, in turn
+SAMPLES = 9  # per variant and size, in turn
 ROBOT_PERIODS = 20_000  # per sample (periods = this / robots, at least 10)
 WARMUP_S = 2.0  # [s] world time each worker runs before the samples (past the start)
 
@@ -71,8 +73,9 @@ _MAP = load_map("open")
 def bench_workers(
     sizes: tuple[int, ...] = SIZES, samples: int = SAMPLES, robot_periods: int = ROBOT_PERIODS
 ) -> dict[str, Any]:
-    """`period_us_<variant>_<n>` [µs per robot-period] of each variant for each size n,
-    and the speed-up of each batched variant over one by one."""
+    """`period_us_<variant>_<n>` [µs per robot-period] of each variant for each size n
+    (the least sample; `period_us_median_...` the median), and the speed-up of each
+    batched variant over one by one (of the least samples)."""
     backends = [*(["numba"] if numba_available() else []), "numpy"]
     out: dict[str, Any] = {"batch_min_robots": MIN_BATCH}
     for n in sizes:
@@ -84,11 +87,12 @@ def bench_workers(
         times: dict[str, list[float]] = {k: [] for k in workers}
         for _ in range(samples):
             for name, w in workers.items():
-                t0 = time.perf_counter()
+                t0 = time.thread_time()
                 _run(w, periods)
-                times[name].append((time.perf_counter() - t0) / (periods * n) * 1e6)
+                times[name].append((time.thread_time() - t0) / (periods * n) * 1e6)
         for name, ts in times.items():
-            out[f"period_us_{name}_{n}"] = round(statistics.median(ts), 2)
+            out[f"period_us_{name}_{n}"] = round(min(ts), 2)
+            out[f"period_us_median_{name}_{n}"] = round(statistics.median(ts), 2)
         one = out[f"period_us_one_by_one_{n}"]
         for b in backends:
             out[f"speedup_{b}_{n}"] = round(one / out[f"period_us_batched_{b}_{n}"], 2)
