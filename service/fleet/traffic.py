@@ -10,6 +10,7 @@ import contextlib
 import logging
 import math
 import multiprocessing
+import os
 import time
 from collections.abc import Callable
 from concurrent.futures import Executor, Future, ProcessPoolExecutor, ThreadPoolExecutor
@@ -37,12 +38,19 @@ log = logging.getLogger(__name__)
 # every tick as the simulation offline decides them (at every laser scan) while a decision
 # takes at most DECIDE_DUTY of the wall time since the last one began, and otherwise every
 # DECIDE_EVERY-th tick (0.5 s), or as soon after as the last decision has been made: a
-# large fleet's decisions never take the API's process for themselves. A late decision
-# only delays a grant: each robot's last order stays in force in its worker, and it never
-# passes the point that order lets it reach. A clock moved by hand (`tick(wait=True)`)
-# decides every DECIDE_EVERY-th tick, whatever the wall time, to stay reproducible.
+# large fleet's decisions never take the API's process for themselves; and never more
+# than DECIDE_MAX_DUTY (a decision that took d seconds of wall time is followed by the next
+# d / DECIDE_MAX_DUTY after it began, at the earliest), so that the decider, which runs at
+# a lower priority than the workers (DECIDER_NICE), leaves the cores to the robots' control
+# loops when a fleet's decisions take long (1000 robots: about 2 s of CPU each). A late
+# decision only delays a grant: each robot's last order stays in force in its worker, and
+# it never passes the point that order lets it reach. A clock moved by hand
+# (`tick(wait=True)`) decides every DECIDE_EVERY-th tick, whatever the wall time, to stay
+# reproducible.
 DECIDE_EVERY = 5
 DECIDE_DUTY = 0.2
+DECIDE_MAX_DUTY = 0.5
+DECIDER_NICE = 5  # added to the decider process's niceness: the workers' loops come first
 GAP_CAP_M = 10.0  # [m] gaps between robots are measured up to this; farther counts as this
 
 Decider = Literal["process", "thread"]
@@ -57,6 +65,8 @@ def _start_decider(
 ) -> None:
     global _traffic
     exit_when_orphaned(lifeline)  # the API killed: the decider ends with it
+    with contextlib.suppress(OSError):  # (a platform without niceness: the same priority)
+        os.nice(DECIDER_NICE)
     _traffic = Traffic(fab_map, robot, nav)
 
 
@@ -191,11 +201,11 @@ class FleetTraffic:
 
     def _due(self, wait: bool) -> bool:
         """A decision is due at this tick (none is in progress)."""
-        if self._since >= DECIDE_EVERY:
-            return True
         if wait or self.decided_s is None:
-            return False
-        return time.perf_counter() - self._began_wall >= self.decided_s / DECIDE_DUTY
+            return self._since >= DECIDE_EVERY
+        since = time.perf_counter() - self._began_wall
+        duty = DECIDE_MAX_DUTY if self._since >= DECIDE_EVERY else DECIDE_DUTY
+        return since >= self.decided_s / duty
 
     def _submit(self, agents: list[Agent], t: float) -> Future[tuple[TrafficView, float]]:
         if self._local is not None:

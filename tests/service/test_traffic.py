@@ -13,6 +13,13 @@ from typing import Any
 import pytest
 
 from cli.benchmarks.traffic import aisle_fleet
+from service.fleet.traffic import (
+    DECIDE_DUTY,
+    DECIDE_EVERY,
+    DECIDE_MAX_DUTY,
+    DECIDER_NICE,
+    FleetTraffic,
+)
 from sim.traffic import TrafficParams
 from tests.service.inprocess import InProcessService
 
@@ -442,6 +449,11 @@ def _head_on(tmp_path: Path, decider: str, kill_at: int | None = None) -> list[f
                 (pid,) = list(pool._processes)  # type: ignore[attr-defined]
                 os.kill(pid, signal.SIGKILL)
             s.advance(0.1)
+            if step == 20 and decider == "process" and kill_at is None:
+                # the decider runs below the workers' priority: their loops come first
+                (pid,) = list(s.fleet.traffic._pool._processes)  # type: ignore[attr-defined]
+                own = os.getpriority(os.PRIO_PROCESS, 0)
+                assert os.getpriority(os.PRIO_PROCESS, pid) == min(own + DECIDER_NICE, 19)
             got = [s.http.get(f"/missions/{i}").json() for i in ids]
             if all(g["status"] == "completed" for g in got):
                 break
@@ -466,3 +478,28 @@ def test_the_decider_process_decides_as_the_thread_does_and_is_started_again_if_
     assert process == thread and max(thread) > 5
     killed = _head_on(tmp_path / "k", "process", kill_at=150)
     assert max(killed) > 5
+
+
+def test_a_long_decision_is_followed_by_the_next_only_after_twice_its_time() -> None:
+    """A decision that took 2 s of wall time (1000 robots) is followed by the next no
+    sooner than 4 s after it began, however many ticks have passed: the decider takes at
+    most half a core from the robots' control loops. A quick one (20 ms) is followed at the
+    next half second of world time as before, or sooner while it takes under a fifth of
+    the time since it began."""
+    import time
+
+    ft = FleetTraffic.__new__(FleetTraffic)
+    ft._since, ft.decided_s = DECIDE_EVERY, 2.0
+    ft._began_wall = time.perf_counter() - 3.0
+    assert not ft._due(wait=False)
+    ft._began_wall = time.perf_counter() - 2.0 / DECIDE_MAX_DUTY - 0.01
+    assert ft._due(wait=False)
+    ft._since, ft.decided_s = 1, 0.02
+    ft._began_wall = time.perf_counter() - 0.05
+    assert not ft._due(wait=False)
+    ft._began_wall = time.perf_counter() - 0.02 / DECIDE_DUTY - 0.01
+    assert ft._due(wait=False)
+    ft._began_wall = time.perf_counter()  # the hand-moved clock decides by ticks alone
+    assert not ft._due(wait=True)
+    ft._since = DECIDE_EVERY
+    assert ft._due(wait=True)
