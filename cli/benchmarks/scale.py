@@ -112,6 +112,20 @@ def fits(fleet: Fleet) -> bool:
     return all(abs(x) <= BOUND_M and abs(y) <= BOUND_M for x, y in points)
 
 
+def _spawned(api_pid: int) -> int | None:
+    """The traffic decider: the API process's child started by multiprocessing's spawn
+    (the workers and the forecast pool come from the fork server)."""
+    for stat in Path("/proc").glob("[0-9]*/stat"):
+        try:
+            ppid = int(stat.read_text().rsplit(")", 1)[1].split()[1])
+            cmd = (stat.parent / "cmdline").read_bytes()
+        except (OSError, ValueError):
+            continue
+        if ppid == api_pid and b"spawn_main" in cmd:
+            return int(stat.parent.name)
+    return None
+
+
 def run_step(layout: str, n: int, window_s: float = WINDOW_S) -> dict[str, Any]:
     fleet = LAYOUTS[layout](n)
     probe = probes()
@@ -134,6 +148,9 @@ def run_step(layout: str, n: int, window_s: float = WINDOW_S) -> dict[str, Any]:
         health0 = http.get("/healthz").json()
         metrics0 = http.get("/metrics").text
         pids = {"api": proc.pid} | {f"worker{w['index']}": w["pid"] for w in health0["workers"]}
+        decider = _spawned(proc.pid)
+        if decider is not None:
+            pids["decider"] = decider
         cpu0 = {k: _cpu_s(p) for k, p in pids.items()}
         w0 = time.perf_counter()
         for rid, _, wps in probe:
@@ -148,7 +165,7 @@ def run_step(layout: str, n: int, window_s: float = WINDOW_S) -> dict[str, Any]:
         rss_all = round(_rss_mib(proc.pid), 1)
         watch.stop()
     steps, on_time = periods_on_time(health0["workers"], health1["workers"])
-    worker_cpu = sum(cpu1[k] - cpu0[k] for k in pids if k != "api")
+    worker_cpu = sum(cpu1[k] - cpu0[k] for k in pids if k.startswith("worker"))
     name = "ontime_traffic_decision_seconds"
     h0, h1 = _histogram(metrics0, name), _histogram(metrics1, name)
     p50, p99 = hist_quantile(h0, h1, 0.5), hist_quantile(h0, h1, 0.99)
