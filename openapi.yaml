@@ -1046,6 +1046,103 @@ paths:
       security:
       - {}
       - HTTPBearer: []
+  /history/forecast:
+    get:
+      tags:
+      - history
+      summary: 'How well the forecasts came true: Brier skill, reliability, p90 coverage'
+      description: 'Over the missions that ended in [since, until) (of `robot_id`, or all), the forecast
+        each got at submit (the one of its 201) and the one made from its real start, against how it ended:
+        late when it ended more than 0.1 s after its deadline. Only completed missions are judged; cancelled,
+        failed and interrupted ones are counted in `not_judged` and left out. Per forecast: how many were
+        judged, the share late, the mean forecast P(late), the Brier score, the Brier score of the window''s
+        own share late (climatology) and the skill over it, the share of latenesses within the forecast''s
+        p90, and 10 reliability bins of P(late).'
+      operationId: history_forecast
+      parameters:
+      - name: robot_id
+        in: query
+        required: false
+        schema:
+          anyOf:
+          - type: string
+            maxLength: 64
+          - type: 'null'
+          examples:
+          - amr-1
+          title: Robot Id
+      - name: since
+        in: query
+        required: false
+        schema:
+          anyOf:
+          - type: string
+            pattern: ^((19[7-9][0-9]|2[0-9]{3})-((0[13578]|1[02])-(0[1-9]|[12][0-9]|3[01])|(0[469]|11)-(0[1-9]|[12][0-9]|30)|02-(0[1-9]|1[0-9]|2[0-8]))|(19(7[26]|8[048]|9[26])|2[0-9](0[48]|[2468][048]|[13579][26])|2[048]00)-02-29)[T
+              ]([01][0-9]|2[0-3]):[0-5][0-9](:[0-5][0-9](\.[0-9]{1,6})?)?(Z|[+-]([01][0-9]|2[0-3]):[0-5][0-9])?$
+          - type: 'null'
+          description: ended at or after; ISO 8601; UTC if no offset; from year 1970 up to 2999 as written
+          title: Since
+        description: ended at or after; ISO 8601; UTC if no offset; from year 1970 up to 2999 as written
+      - name: until
+        in: query
+        required: false
+        schema:
+          anyOf:
+          - type: string
+            pattern: ^((19[7-9][0-9]|2[0-9]{3})-((0[13578]|1[02])-(0[1-9]|[12][0-9]|3[01])|(0[469]|11)-(0[1-9]|[12][0-9]|30)|02-(0[1-9]|1[0-9]|2[0-8]))|(19(7[26]|8[048]|9[26])|2[0-9](0[48]|[2468][048]|[13579][26])|2[048]00)-02-29)[T
+              ]([01][0-9]|2[0-3]):[0-5][0-9](:[0-5][0-9](\.[0-9]{1,6})?)?(Z|[+-]([01][0-9]|2[0-3]):[0-5][0-9])?$
+          - type: 'null'
+          description: ended before; ISO 8601; UTC if no offset; from year 1970 up to 2999 as written
+          title: Until
+        description: ended before; ISO 8601; UTC if no offset; from year 1970 up to 2999 as written
+      responses:
+        '200':
+          description: Successful Response
+          content:
+            application/json:
+              schema:
+                $ref: '#/components/schemas/ForecastCalibration'
+        '404':
+          description: No robot has this id, nor has any mission of one in the history.
+          content:
+            application/json:
+              example:
+                detail: 'There is no robot ''amr-9'', nor any mission of one in the history: check the
+                  id (GET /robots lists the robots).'
+              schema:
+                $ref: '#/components/schemas/Problem'
+        '421':
+          description: The Host header is not a name this service answers to (see --allow-host).
+          content:
+            application/json:
+              schema:
+                $ref: '#/components/schemas/Problem'
+              example:
+                detail: 'Host ''evil.example:8000'' is not a name this service answers to: it answers
+                  only to this machine''s loopback names, its --host and the names given with --allow-host,
+                  so that a page on another site cannot reach it through DNS rebinding. If this is the
+                  service''s own name, start it with --allow-host evil.example (or ONTIME_ALLOW_HOST,
+                  comma-separated).'
+        '422':
+          description: A field is invalid; each error names it in `loc` and says why in `msg`.
+          content:
+            application/json:
+              example:
+                detail:
+                - type: infeasible_leg
+                  loc:
+                  - body
+                  - waypoints
+                  - 1
+                  - duration_s
+                  msg: leg 2 needs at least 50.97 s at the recommended limits; 45 s was planned
+                  input: 45
+                  ctx:
+                    leg: 2
+                    t_min_s: 50.97
+      security:
+      - {}
+      - HTTPBearer: []
   /history/obstacles:
     get:
       tags:
@@ -1550,6 +1647,77 @@ components:
       - predicted_lateness_s
       - message
       title: AlertPublic
+    CalibrationPublic:
+      properties:
+        n:
+          type: integer
+          title: N
+          description: 'completed missions of the window with this forecast: judged'
+        without_forecast:
+          type: integer
+          title: Without Forecast
+          description: completed missions of the window without it (stored before the service kept forecasts,
+            or the service stopped before it was made)
+        late_share:
+          anyOf:
+          - type: number
+          - type: 'null'
+          title: Late Share
+          description: the share of the judged missions that ended more than 0.1 s late
+        mean_p_late:
+          anyOf:
+          - type: number
+          - type: 'null'
+          title: Mean P Late
+          description: their mean forecast P(late)
+        brier:
+          anyOf:
+          - type: number
+          - type: 'null'
+          title: Brier
+          description: 'mean of (P(late) - late)^2 over them, late 1 or 0: 0 is perfect'
+        brier_climatology:
+          anyOf:
+          - type: number
+          - type: 'null'
+          title: Brier Climatology
+          description: 'the Brier score of forecasting every mission at the window''s own share late:
+            late_share * (1 - late_share)'
+        brier_skill:
+          anyOf:
+          - type: number
+          - type: 'null'
+          title: Brier Skill
+          description: '1 - brier / brier_climatology: 1 perfect, 0 no better than the share late, negative
+            worse; null when brier_climatology is 0 (every judged mission on time, or every one late:
+            no forecast can beat the base rate, and brier says how near it came) or when nothing was judged'
+        p90_coverage:
+          anyOf:
+          - type: number
+          - type: 'null'
+          title: P90 Coverage
+          description: the share of the judged missions whose lateness was at or below the forecast's
+            lateness_p90_s (a mission on time, 0.1 s late or less, is within any p90); 0.9 when the tail
+            is right
+        bins:
+          items:
+            $ref: '#/components/schemas/ReliabilityBin'
+          type: array
+          title: Bins
+          description: 10 bins of forecast P(late), [0, 0.1) to [0.9, 1], each with its count
+      type: object
+      required:
+      - n
+      - without_forecast
+      - late_share
+      - mean_p_late
+      - brier
+      - brier_climatology
+      - brier_skill
+      - p90_coverage
+      - bins
+      title: CalibrationPublic
+      description: The forecasts made at one moment of the missions' lives, judged on their outcomes.
     CauseLateness:
       properties:
         cause:
@@ -1795,6 +1963,178 @@ components:
       - kind
       - data
       title: EventPublic
+    ForecastCalibration:
+      properties:
+        since:
+          anyOf:
+          - type: string
+          - type: 'null'
+          title: Since
+        until:
+          anyOf:
+          - type: string
+          - type: 'null'
+          title: Until
+        ended:
+          type: integer
+          title: Ended
+          description: missions that ended in [since, until)
+        completed:
+          type: integer
+          title: Completed
+          description: 'of them, completed: the ones whose outcome is judged'
+        not_judged:
+          additionalProperties:
+            type: integer
+          type: object
+          title: Not Judged
+          description: 'the others, by status (cancelled, failed, interrupted): a mission that did not
+            complete has no lateness to judge its forecast by, and is left out'
+        at_submit:
+          $ref: '#/components/schemas/CalibrationPublic'
+          description: the forecast of the 201 (from the predicted start, behind the queue)
+        at_start:
+          $ref: '#/components/schemas/CalibrationPublic'
+          description: the forecast made from the mission's real start, when its robot began it, with
+            the obstacle model of that moment
+      type: object
+      required:
+      - since
+      - until
+      - ended
+      - completed
+      - not_judged
+      - at_submit
+      - at_start
+      title: ForecastCalibration
+      examples:
+      - at_start:
+          bins:
+          - late_share: 0.025
+            mean_p_late: 0.0207
+            n: 80
+            p_high: 0.1
+            p_low: 0.0
+          - late_share: 0.1333
+            mean_p_late: 0.1487
+            n: 15
+            p_high: 0.2
+            p_low: 0.1
+          - late_share: 0.2857
+            mean_p_late: 0.2514
+            n: 14
+            p_high: 0.3
+            p_low: 0.2
+          - late_share: 0.3846
+            mean_p_late: 0.3492
+            n: 13
+            p_high: 0.4
+            p_low: 0.3
+          - late_share: 0.5
+            mean_p_late: 0.4475
+            n: 12
+            p_high: 0.5
+            p_low: 0.4
+          - late_share: 0.5
+            mean_p_late: 0.5518
+            n: 12
+            p_high: 0.6
+            p_low: 0.5
+          - late_share: 0.6154
+            mean_p_late: 0.6462
+            n: 13
+            p_high: 0.7
+            p_low: 0.6
+          - late_share: 0.8333
+            mean_p_late: 0.7508
+            n: 12
+            p_high: 0.8
+            p_low: 0.7
+          - late_share: 0.8462
+            mean_p_late: 0.8462
+            n: 13
+            p_high: 0.9
+            p_low: 0.8
+          - late_share: 1.0
+            mean_p_late: 0.9643
+            n: 14
+            p_high: 1.0
+            p_low: 0.9
+          brier: 0.1498
+          brier_climatology: 0.2205
+          brier_skill: 0.3206
+          late_share: 0.3283
+          mean_p_late: 0.3191
+          n: 198
+          p90_coverage: 0.8939
+          without_forecast: 2
+        at_submit:
+          bins:
+          - late_share: 0.0563
+            mean_p_late: 0.0312
+            n: 71
+            p_high: 0.1
+            p_low: 0.0
+          - late_share: 0.1818
+            mean_p_late: 0.1493
+            n: 22
+            p_high: 0.2
+            p_low: 0.1
+          - late_share: 0.2632
+            mean_p_late: 0.2511
+            n: 19
+            p_high: 0.3
+            p_low: 0.2
+          - late_share: 0.4118
+            mean_p_late: 0.3488
+            n: 17
+            p_high: 0.4
+            p_low: 0.3
+          - late_share: 0.375
+            mean_p_late: 0.4431
+            n: 16
+            p_high: 0.5
+            p_low: 0.4
+          - late_share: 0.5714
+            mean_p_late: 0.5502
+            n: 14
+            p_high: 0.6
+            p_low: 0.5
+          - late_share: 0.6923
+            mean_p_late: 0.6478
+            n: 13
+            p_high: 0.7
+            p_low: 0.6
+          - late_share: 0.7273
+            mean_p_late: 0.7467
+            n: 11
+            p_high: 0.8
+            p_low: 0.7
+          - late_share: 0.8889
+            mean_p_late: 0.8519
+            n: 9
+            p_high: 0.9
+            p_low: 0.8
+          - late_share: 1.0
+            mean_p_late: 0.9625
+            n: 8
+            p_high: 1.0
+            p_low: 0.9
+          brier: 0.1702
+          brier_climatology: 0.2211
+          brier_skill: 0.2302
+          late_share: 0.33
+          mean_p_late: 0.3125
+          n: 200
+          p90_coverage: 0.885
+          without_forecast: 0
+        completed: 200
+        ended: 212
+        not_judged:
+          cancelled: 9
+          failed: 1
+          interrupted: 2
+        since: '2025-01-01T00:00:00.000Z'
     ForecastPublic:
       properties:
         p_late:
@@ -3449,6 +3789,40 @@ components:
         store: true
         workers: 2
         workers_ready: 1
+    ReliabilityBin:
+      properties:
+        p_low:
+          type: number
+          title: P Low
+          description: the bin's lowest forecast P(late) (included)
+        p_high:
+          type: number
+          title: P High
+          description: its highest (excluded; 1 is in the last bin)
+        n:
+          type: integer
+          title: N
+          description: judged missions whose forecast P(late) fell in the bin
+        mean_p_late:
+          anyOf:
+          - type: number
+          - type: 'null'
+          title: Mean P Late
+          description: their mean forecast P(late); null when n is 0
+        late_share:
+          anyOf:
+          - type: number
+          - type: 'null'
+          title: Late Share
+          description: the share of them that ended late; null when n is 0
+      type: object
+      required:
+      - p_low
+      - p_high
+      - n
+      - mean_p_late
+      - late_share
+      title: ReliabilityBin
     RobotCreate:
       properties:
         id:

@@ -142,6 +142,9 @@ async def start_services(
     stack.push_async_callback(_cancel, traffic)
     retention = asyncio.create_task(prune_periodically(fleet), name="ontime-retention")
     stack.push_async_callback(_cancel, retention)
+    # the forecasts at start, kept for GET /history/forecast (in the pool, awaited)
+    at_start = asyncio.create_task(fleet.missions.forecast_log.run(), name="ontime-start-forecasts")
+    stack.push_async_callback(_cancel, at_start)
     if settings.demo:
         from service.demo import run_demo
 

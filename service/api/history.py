@@ -7,17 +7,21 @@ from typing import Annotated
 from fastapi import APIRouter, Depends, Query, Request
 
 from service.api.deps import FleetDep, single_query_values
-from service.api.responses import INVALID, merge
+from service.api.responses import INVALID, merge, problem
 from service.api.tables import LATENESS_COLUMNS, csv_doc, csv_response, lateness_rows, wants_csv
+from service.errors import Invalid, NotFound, field_error
+from service.fleet.calibration import forecast_report
 from service.schemas import (
     TIME_MAX,
     TIME_MIN,
     AlertPage,
     AlertType,
     ApiTime,
+    ForecastCalibration,
     LatenessReport,
     ObstacleModelPublic,
 )
+from service.store import missions as missions_db
 
 WINDOW_TIME = (
     f"ISO 8601; UTC if no offset; from year {TIME_MIN.year} up to {TIME_MAX.year - 1} as written"
@@ -54,6 +58,57 @@ async def history_lateness(
     if wants_csv(request):
         return csv_response(LATENESS_COLUMNS, lateness_rows(report))  # type: ignore[return-value]
     return report
+
+
+@router.get(
+    "/history/forecast",
+    summary="How well the forecasts came true: Brier skill, reliability, p90 coverage",
+    description=(
+        "Over the missions that ended in [since, until) (of `robot_id`, or all), the "
+        "forecast each got at submit (the one of its 201) and the one made from its real "
+        "start, against how it ended: late when it ended more than 0.1 s after its "
+        "deadline. Only completed missions are judged; cancelled, failed and interrupted "
+        "ones are counted in `not_judged` and left out. Per forecast: how many were judged, "
+        "the share late, the mean forecast P(late), the Brier score, the Brier score of the "
+        "window's own share late (climatology) and the skill over it, the share of "
+        "latenesses within the forecast's p90, and 10 reliability bins of P(late)."
+    ),
+    operation_id="history_forecast",
+    responses=merge(
+        problem(
+            404,
+            "No robot has this id, nor has any mission of one in the history.",
+            "There is no robot 'amr-9', nor any mission of one in the history: check the id "
+            "(GET /robots lists the robots).",
+        ),
+        INVALID,
+    ),
+)
+async def history_forecast(
+    fleet: FleetDep,
+    robot_id: Annotated[str | None, Query(max_length=64, examples=["amr-1"])] = None,
+    since: Annotated[ApiTime | None, Query(description="ended at or after; " + WINDOW_TIME)] = None,
+    until: Annotated[ApiTime | None, Query(description="ended before; " + WINDOW_TIME)] = None,
+) -> ForecastCalibration:
+    if since is not None and until is not None and until <= since:
+        raise Invalid(
+            [
+                field_error(
+                    ("query", "until"),
+                    f"until ({until.isoformat()}) must be later than since "
+                    f"({since.isoformat()}): the window [since, until) would hold no mission.",
+                    until.isoformat(),
+                )
+            ]
+        )
+    if robot_id is not None and robot_id not in fleet.robots:
+        rid = robot_id
+        if not await fleet.store.call(lambda conn: missions_db.robot_has_missions(conn, rid)):
+            raise NotFound(
+                f"There is no robot {robot_id!r}, nor any mission of one in the history: "
+                "check the id (GET /robots lists the robots)."
+            )
+    return await forecast_report(fleet.store, robot_id, since, until)
 
 
 @router.get(

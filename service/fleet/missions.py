@@ -21,6 +21,7 @@ from service.clock import Clock, iso_from_unix
 from service.errors import Conflict
 from service.fleet.chains import Chains
 from service.fleet.dispatch import Dispatcher, Draft
+from service.fleet.forecastlog import ForecastLog
 from service.fleet.forecasts import ChainRunner, Forecaster
 from service.fleet.onmap import nearest_fixture
 from service.fleet.publish import Publisher
@@ -115,6 +116,7 @@ class MissionBook:
             forecast_pool,
         )
         self.chains = Chains(clock, live, robots, zones, self.timetable, forecaster)
+        self.forecast_log = ForecastLog(clock, store, forecaster, lambda: zones.missions)
         self.dispatcher = Dispatcher(clock, fab_map, robots, self.timetable, self.chains)
         self.reader = MissionReader(clock, store, live, self.chains)
 
@@ -247,7 +249,9 @@ class MissionBook:
         self.maybe_start(d.robot)
         # The forecast once the mission is queued (or its start is on its way): its cost
         # never delays the start. It is forecast behind what was forecast of the queue.
-        return self.reader.created_of(m, await self.chains.forecast_of(m, just_queued=True)), True
+        made = await self.chains.forecast_of(m, just_queued=True)
+        self.forecast_log.at_submit(m, made)  # kept, to be judged when the mission ends
+        return self.reader.created_of(m, made), True
 
     async def _replay(self, idempotency_key: str, raw_hash: str) -> MissionCreated | None:
         """The mission created before with this key and body (409 for another body)."""
@@ -401,6 +405,7 @@ class MissionBook:
             nearest_fixture(self.fab_map, rec.start.x, rec.start.y),
         )
         self._to(m, R)
+        self.forecast_log.at_start(m)
         self.reschedule(r)
 
     def on_start_failed(self, r: RobotState, rec: StartFailedRec) -> None:

@@ -1,6 +1,7 @@
 """The API's pydantic models, one module per resource: what comes in (validated once, here)
 and what goes out. `ontime simulate` files go through the same models."""
 
+from service.schemas.calibration import CalibrationPublic, ForecastCalibration, ReliabilityBin
 from service.schemas.common import (
     CURSOR_PATTERN,
     ENDED_STATUSES,
@@ -98,12 +99,14 @@ __all__ = [
     "AlertPublic",
     "AlertType",
     "ApiTime",
+    "CalibrationPublic",
     "CauseLateness",
     "CausePublic",
     "DispatchCandidate",
     "DispatchPublic",
     "DisturbanceIn",
     "EventPublic",
+    "ForecastCalibration",
     "ForecastPublic",
     "Health",
     "LatenessReport",
@@ -129,6 +132,7 @@ __all__ = [
     "Problem",
     "Radians",
     "Readiness",
+    "ReliabilityBin",
     "RobotCreate",
     "RobotId",
     "RobotLateness",

@@ -149,6 +149,23 @@ MIGRATIONS: tuple[str, ...] = (
     """
     CREATE TABLE marks (name TEXT PRIMARY KEY, unix REAL NOT NULL);
     """,
+    # each mission's forecast as its 201 said it (at = 'submit') and as made from its real
+    # start (at = 'start'), with what the obstacle model had learned from; its outcome is
+    # the mission's own row (status, lateness_s, ended_unix); deleted with the mission
+    """
+    CREATE TABLE forecasts (
+        mission_id TEXT NOT NULL REFERENCES missions (id) ON DELETE CASCADE,
+        at TEXT NOT NULL,
+        made_unix REAL NOT NULL,
+        p_late REAL NOT NULL,
+        lateness_p50_s REAL NOT NULL,
+        lateness_p90_s REAL NOT NULL,
+        samples INTEGER NOT NULL,
+        model_missions INTEGER NOT NULL,
+        ontime_version TEXT NOT NULL,
+        PRIMARY KEY (mission_id, at)
+    );
+    """,
 )
 SCHEMA_VERSION = len(MIGRATIONS)
 

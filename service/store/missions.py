@@ -62,6 +62,12 @@ def update_leg_result(conn: Conn, leg: LegRecord) -> None:
     )
 
 
+def robot_has_missions(conn: Conn, robot_id: str) -> bool:
+    """Whether any mission of the robot is stored (a robot removed keeps its history)."""
+    row = conn.execute("SELECT 1 FROM missions WHERE robot_id = ? LIMIT 1", (robot_id,))
+    return row.fetchone() is not None
+
+
 def unfinished(conn: Conn) -> list[MissionRecord]:
     """The missions still queued or running."""
     rows = conn.execute(

@@ -227,8 +227,8 @@ def test_with_a_token_every_route_but_healthz_needs_it(make_server: Callable[...
     srv = make_server(token="s3cret")
     assert srv.http.get("/healthz").status_code == 200
     for path in ("/missions", "/missions/m-000000000000", "/robots", "/robots/amr-1",
-                 "/obstacles", "/history/lateness", "/docs", "/openapi.json", "/redoc",
-                 "/dashboard/", "/no/such/route"):  # fmt: skip
+                 "/obstacles", "/history/lateness", "/history/forecast", "/docs",
+                 "/openapi.json", "/redoc", "/dashboard/", "/no/such/route"):  # fmt: skip
         r = srv.http.get(path)
         assert r.status_code == 401, path
         assert r.headers["WWW-Authenticate"] == "Bearer"

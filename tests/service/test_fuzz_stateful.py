@@ -345,6 +345,15 @@ class ServiceMachine(RuleBasedStateMachine):
         self.call("GET", "/history/lateness", params={k: v for k, v in params.items() if v})
 
     @rule(
+        rid=st.one_of(st.none(), robots, ROBOT_IDS),
+        since=st.one_of(st.none(), TIMES),
+        until=st.one_of(st.none(), TIMES),
+    )
+    def forecast_calibration(self, rid: Any, since: Any, until: Any) -> None:
+        params = {k: v for k, v in {"robot_id": rid, "since": since, "until": until}.items()}
+        self.call("GET", "/history/forecast", params={k: v for k, v in params.items() if v})
+
+    @rule(
         path=st.sampled_from(["/robots", "/missions", "/obstacles", "/missions/x/cancel"]),
         content=st.one_of(st.binary(max_size=200), st.text(max_size=200).map(str.encode)),
         json_type=st.booleans(),
@@ -368,7 +377,13 @@ class ServiceMachine(RuleBasedStateMachine):
     def every_read_answers(self) -> None:
         if self.http is None:
             return
-        for path in ("/missions", "/robots", "/obstacles", "/history/lateness"):
+        for path in (
+            "/missions",
+            "/robots",
+            "/obstacles",
+            "/history/lateness",
+            "/history/forecast",
+        ):
             r = self.http.get(path)
             assert r.status_code == 200, f"GET {path}: {r.status_code} {r.text}"
         with connect(self.base.replace("http", "ws", 1) + "/ws/telemetry", open_timeout=30) as ws:
