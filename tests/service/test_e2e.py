@@ -157,6 +157,15 @@ def test_scenario_4_alerts_completes_like_simulate_and_survives_a_restart(
     assert row["completed"] == 1 and row["late"] == 1
     assert row["max_lateness_s"] == pytest.approx(done["lateness_s"])
     assert row["delay_by_cause_s"]["wait"] > 0
+    # its forecasts, the 201's and the one made in the pool from its real start, judged late
+    calibration = serve.http.get("/history/forecast", params={"robot_id": "amr-4"}).json()
+    assert calibration["completed"] == 1
+    for at in ("at_submit", "at_start"):
+        judged = calibration[at]
+        assert judged["n"] == 1 and judged["late_share"] == 1.0, calibration
+        assert judged["brier"] == pytest.approx((1 - judged["mean_p_late"]) ** 2, abs=1e-3)
+        assert judged["brier_skill"] is None  # one mission: no climatology to beat
+    assert calibration["at_submit"]["mean_p_late"] == created.json()["forecast"]["p_late"]
 
     assert serve.stop() == 0  # a clean stop on SIGTERM
     again = ServeProcess(db)
@@ -165,6 +174,7 @@ def test_scenario_4_alerts_completes_like_simulate_and_survives_a_restart(
         assert kept["status"] == "completed"
         assert kept["lateness_s"] == pytest.approx(done["lateness_s"])
         assert [r["id"] for r in again.http.get("/robots").json()] == ["amr-4"]
+        assert again.http.get("/history/forecast").json() == calibration
     finally:
         again.stop()
 
