@@ -4,7 +4,8 @@
 a render thread redraws what changed at `render_hz` (the scene) and `panel_hz` (the table, the
 charts), `trail_hz` (paths and trails), each pass grouped with `server.atomic()`. What is
 drawn lives in web/scene.py (3D), web/panel.py (the side panel, web/charts.py its charts) and
-web/zones.py (the zone layer: the obstacle history per zone, read on a thread of its own).
+web/zones.py (the zone layer: the obstacle history per zone, read on a thread of its own) and
+web/reliability.py (the forecast's reliability diagram, from the forecasts' history).
 """
 
 from __future__ import annotations
@@ -19,6 +20,7 @@ import rich
 import viser
 
 from web.panel import ActionRefused, Actions, History, ObstacleHistory, Panel
+from web.reliability import CALIBRATION_PERIOD_S, ForecastHistory, ReliabilityPanel
 from web.scene import Scene
 from web.state import FabMapLike, FleetState, MapView, StateLimits
 from web.zones import ZONE_PERIOD_S, ZoneLayer
@@ -28,7 +30,14 @@ log = logging.getLogger(__name__)
 TRAIL_BUDGET_INVERSE = 40.0  # trail passes take at most 1/40 of the render thread's time
 PANEL_BUDGET_INVERSE = 40.0  # the table, charts and zones at most 1/40 of it
 
-__all__ = ["ActionRefused", "Actions", "Dashboard", "History", "ObstacleHistory"]
+__all__ = [
+    "ActionRefused",
+    "Actions",
+    "Dashboard",
+    "ForecastHistory",
+    "History",
+    "ObstacleHistory",
+]
 
 
 class Dashboard:
@@ -50,6 +59,8 @@ class Dashboard:
         history: History | None = None,  # the service's history (else `actions`, if it is one);
         # the zone layer reads it too if it is an ObstacleHistory
         zone_period_s: float = ZONE_PERIOD_S,  # [s] wall between two reads of the zone layer
+        # [s] wall between two reads of the forecasts' history (if it is a ForecastHistory)
+        calibration_period_s: float = CALIBRATION_PERIOD_S,
     ) -> None:
         view = MapView.from_map(fab_map) if fab_map is not None else None
         self.state = FleetState(view, limits or StateLimits())
@@ -65,6 +76,9 @@ class Dashboard:
         history = self.panel.history
         self.zones = ZoneLayer(
             history if isinstance(history, ObstacleHistory) else None, zone_period_s
+        )
+        self.reliability = ReliabilityPanel(
+            history if isinstance(history, ForecastHistory) else None, calibration_period_s
         )
         self.render_cpu_s = 0.0  # [s] CPU time the render thread spent in its passes
         self.render_passes = 0
@@ -109,6 +123,7 @@ class Dashboard:
         server.scene.configure_environment_map("warehouse", environment_intensity=0.45)
         self.panel.build(server)
         self.zones.build(server)
+        self.reliability.build(server)
         self._render_pass(force=True)
         self._stop.clear()
         self._thread = threading.Thread(target=self._run, name="ontime-dashboard", daemon=True)
@@ -168,6 +183,7 @@ class Dashboard:
                 self.panel.draw_table()
                 self.panel.draw_charts()
                 self.zones.draw(server)
+                self.reliability.draw()
                 # At panel_hz, or slower when a pass costs more than a fortieth of the time
                 # (the schedule of a thousand robots)
                 spent = time.monotonic() - t0

@@ -22,6 +22,7 @@ from websockets.asyncio.client import ClientConnection
 from service import operator
 from service.door import DASHBOARD_PATH, Access, request_access, token_access
 from service.errors import ServiceError
+from service.fleet.calibration import forecast_report
 from service.fleet.core import Fleet
 from service.schemas import ObstacleCreate
 from service.settings import Settings
@@ -106,6 +107,15 @@ class DashboardActions:
         )
         report = future.result(timeout=ACTION_TIMEOUT_S)
         out: dict[str, Any] = report.model_dump(mode="json")
+        return out
+
+    def forecast_calibration(self, since: datetime) -> Mapping[str, Any]:
+        """What GET /history/forecast?since=`since` answers, as JSON (the dashboard's
+        reliability diagram reads it, from a thread of its own)."""
+        future = asyncio.run_coroutine_threadsafe(
+            forecast_report(self._fleet.store, None, since, None), self._loop
+        )
+        out: dict[str, Any] = future.result(timeout=ACTION_TIMEOUT_S).model_dump(mode="json")
         return out
 
     def obstacles(self) -> Mapping[str, Any]:

@@ -284,6 +284,23 @@ def _marker_discs(pixels: np.ndarray, side: int = 5) -> int:
     return blobs
 
 
+def test_the_reliability_diagram_judges_the_services_own_forecasts(
+    served: tuple[str, str], page: Any
+) -> None:
+    """Once demo missions have completed: the diagram counts what GET /history/forecast
+    counts (read before and after it, as missions go on completing meanwhile)."""
+    api, _ = served
+    diagram = page.locator('.ontime-reliability:not([data-n-submit="0"])')
+    diagram.wait_for(timeout=EVENT_TIMEOUT_MS)
+    shown = int(diagram.get_attribute("data-n-submit") or "0")
+    after = httpx.get(f"{api}/history/forecast", timeout=30).json()
+    assert 1 <= shown <= after["at_submit"]["n"] <= after["completed"]
+    points = int(diagram.get_attribute("data-points-submit") or "0")
+    assert 1 <= points <= min(shown, 10)
+    assert diagram.locator('g[data-at="submit"] .ontime-bin').count() == points
+    assert "Brier skill" in diagram.inner_text()
+
+
 def test_the_zone_layer_reads_the_services_obstacle_history(
     served: tuple[str, str], page: Any
 ) -> None:

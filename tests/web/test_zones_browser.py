@@ -1,8 +1,10 @@
-"""The zone layer in a real headless chromium: the box turns it on, the floor takes its colours.
+"""The zone layer in a real headless chromium: the box turns it on, the floor takes its colours;
+and the forecast's reliability diagram beside it.
 
 The dashboard runs without the service, on the paper map with two robots of the real
 simulation (tests/web/simfeed.py); its history answers GET /history/obstacles from an
-obstacle model learned on the map's own zones, with one busy zone and one quiet one.
+obstacle model learned on the map's own zones, with one busy zone and one quiet one, and
+GET /history/forecast with the figures of the endpoint's own example (200 missions).
 """
 
 from __future__ import annotations
@@ -19,6 +21,7 @@ import numpy as np
 import pytest
 from PIL import Image
 
+from service.schemas.calibration import CALIBRATION_EXAMPLE, ForecastCalibration
 from sim.fabmap import load_map
 from sim.scenarios import paper_mission
 from sim.types import Pose
@@ -26,6 +29,7 @@ from sim.zones import ZoneGrid
 from tests.web.serving import close_software_gl_notice
 from tests.web.simfeed import BUSY_ZONE, SimFeed, learned_obstacles, obstacle_history
 from web.dashboard import Dashboard
+from web.reliability import PAD_B, PAD_L, PAD_R, PAD_T, SIZE
 
 pytestmark = pytest.mark.browser
 
@@ -48,6 +52,13 @@ class _History:
     def obstacles(self) -> Mapping[str, Any]:
         self.obstacle_reads += 1
         return self._obstacles
+
+    def forecast_calibration(self, since: datetime) -> Mapping[str, Any]:
+        # the endpoint's example, through its own model: the shape the service answers
+        doc: dict[str, Any] = ForecastCalibration.model_validate(CALIBRATION_EXAMPLE).model_dump(
+            mode="json"
+        )
+        return doc
 
 
 @dataclass
@@ -169,4 +180,45 @@ def test_screenshot_of_the_floor_by_zone(session: Session, artifacts: Path) -> N
     pixels = np.asarray(Image.open(path).convert("RGB"), dtype=np.float64)
     view = pixels[100:800, 50:900]
     assert view.std() > 10.0
+    assert session.console_errors == []
+
+
+def test_the_reliability_diagram_puts_each_bin_where_its_figures_say(
+    session: Session, artifacts: Path
+) -> None:
+    page = session.page
+    diagram = page.locator('.ontime-reliability[data-n-submit="200"]')
+    diagram.wait_for(timeout=UI_TIMEOUT_MS)
+    assert diagram.get_attribute("data-n-start") == "198"
+    assert diagram.get_attribute("data-skill-submit") == "0.2302"
+    assert diagram.get_attribute("data-coverage-submit") == "0.8850"
+    for at in ("submit", "start"):
+        expected = CALIBRATION_EXAMPLE[f"at_{at}"]["bins"]
+        marks = diagram.locator(f'g[data-at="{at}"] .ontime-bin')
+        assert marks.count() == 10
+        shown = marks.evaluate_all("els => els.map(e => Number(e.dataset.n))")
+        assert shown == [b["n"] for b in expected]
+        labels = diagram.locator(f'g[data-at="{at}"] .ontime-bin-n').all_text_contents()
+        assert labels == [str(b["n"]) for b in expected]
+        figures = diagram.locator(f'.ontime-reliability-figures[data-at="{at}"]').inner_text()
+        assert "Brier skill" in figures and "p90 coverage" in figures
+    text = diagram.inner_text()
+    assert "Brier skill 0.23" in text and "Brier skill 0.32" in text  # submit, start
+    # where the browser drew them: each mark's centre on the plot's axes
+    plot = diagram.locator("svg.ontime-reliability-plot").bounding_box()
+    scale = plot["width"] / SIZE
+    w, h = SIZE - PAD_L - PAD_R, SIZE - PAD_T - PAD_B
+    marks = diagram.locator('g[data-at="submit"] .ontime-bin')
+    for k, b in enumerate(CALIBRATION_EXAMPLE["at_submit"]["bins"]):
+        box = marks.nth(k).bounding_box()
+        cx = (box["x"] + box["width"] / 2 - plot["x"]) / scale
+        cy = (box["y"] + box["height"] / 2 - plot["y"]) / scale
+        assert cx == pytest.approx(PAD_L + w * b["mean_p_late"], abs=1.5)
+        assert cy == pytest.approx(PAD_T + h * (1 - b["late_share"]), abs=1.5)
+    path = artifacts / "dashboard-reliability.png"
+    diagram.screenshot(path=str(path))
+    pixels = np.asarray(Image.open(path).convert("RGB"), dtype=np.float64)
+    blue = (pixels[..., 2] - pixels[..., 0] > 80).sum()  # the marks at submit
+    orange = (pixels[..., 0] - pixels[..., 2] > 80).sum()  # the marks at start
+    assert blue > 100 and orange > 100
     assert session.console_errors == []
