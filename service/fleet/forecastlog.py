@@ -19,8 +19,6 @@ from sim.forecast import Forecast
 
 log = logging.getLogger(__name__)
 
-START_BATCH = 64  # missions started at about the same time forecast together (in the pool)
-
 
 class ForecastLog:
     """Writes each mission's forecasts through the store's writer, off the event loop.
@@ -44,7 +42,9 @@ class ForecastLog:
         self._version = package_version()
         self._started: asyncio.Queue[Step] = asyncio.Queue()
 
-    def _record(self, mission_id: str, at: ForecastAt, fc: Forecast) -> ForecastRecord:
+    def _record(
+        self, mission_id: str, at: ForecastAt, fc: Forecast, learned: int
+    ) -> ForecastRecord:
         shown = fc.public()  # the figures as the API shows them, rounded alike
         return ForecastRecord(
             mission_id=mission_id,
@@ -54,14 +54,14 @@ class ForecastLog:
             lateness_p50_s=float(shown["lateness_p50_s"]),
             lateness_p90_s=float(shown["lateness_p90_s"]),
             samples=int(shown["samples"]),
-            model_missions=self._model_missions(),
+            model_missions=learned,
             ontime_version=self._version,
         )
 
     def at_submit(self, m: MissionState, fc: Forecast | None) -> None:
         """The forecast the mission's 201 carries (None: it had none, nothing is kept)."""
         if fc is not None:
-            record = self._record(m.id, ForecastAt.SUBMIT, fc)
+            record = self._record(m.id, ForecastAt.SUBMIT, fc, self._model_missions())
             self.store.submit(partial(forecasts_db.insert, f=record))
 
     def at_start(self, m: MissionState) -> None:
@@ -80,18 +80,17 @@ class ForecastLog:
         return self._started.qsize()
 
     async def run(self) -> None:
-        """Forecast the started missions as they come, those that came together at once."""
+        """Forecast the started missions as they come, one at a time: one process of the
+        pool at most, so that a request's forecast never waits behind a batch of them (a
+        mission waiting its turn is still forecast from its real start)."""
         while True:
-            batch = [await self._started.get()]
-            while len(batch) < START_BATCH and not self._started.empty():
-                batch.append(self._started.get_nowait())
+            st = await self._started.get()
+            learned = self._model_missions()  # the model the forecast is made with
             try:
-                await self._forecast_starts(batch)
+                ((fc,),) = await self.forecaster.chains([ChainJob(st.zero_world_s, (st,))])
             except Exception:  # a failed forecast must not stop the next ones
-                log.exception("The forecast at start of %d missions failed.", len(batch))
-
-    async def _forecast_starts(self, batch: list[Step]) -> None:
-        done = await self.forecaster.chains([ChainJob(st.zero_world_s, (st,)) for st in batch])
-        for st, (fc,) in zip(batch, done, strict=True):
-            record = self._record(st.mission_id, ForecastAt.START, fc)
+                log.exception("The forecast at start of mission %s failed.", st.mission_id,
+                              extra={"mission_id": st.mission_id})  # fmt: skip
+                continue
+            record = self._record(st.mission_id, ForecastAt.START, fc, learned)
             self.store.submit(partial(forecasts_db.insert, f=record))

@@ -143,8 +143,12 @@ def test_missions_run_to_their_end_are_judged_and_the_figures_survive_a_restart(
         assert got.status_code == 200, got.text
         report = got.json()
         path = svc.settings.db_path
-        for c in created:  # each 201's forecast is what was kept of it
+        for i, c in enumerate(created):  # each 201's forecast is what was kept of it
             kept = stored(path, c["id"])
+            # the model each was made with: none learned at submit (all posted first), and
+            # at its start the missions completed before it
+            assert kept[ForecastAt.SUBMIT].model_missions == 0
+            assert kept[ForecastAt.START].model_missions == i
             f = kept[ForecastAt.SUBMIT]
             assert {
                 "p_late": f.p_late,
