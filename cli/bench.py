@@ -26,6 +26,7 @@ SECTIONS = {
     "forecast": ("cli.benchmarks.forecast", "bench_forecast"),
     "world": ("cli.benchmarks.world", "bench_world"),
     "history": ("cli.benchmarks.history", "bench_history"),
+    "calibration": ("cli.benchmarks.calibration", "bench_calibration"),
     "scale": ("cli.benchmarks.scale", "bench_scale"),
 }
 DRAWS = frozenset({"forecast"})  # sections that draw a figure into --out
