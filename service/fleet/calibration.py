@@ -3,15 +3,15 @@ bins and p90 coverage over the missions that ended in a window (GET /history/for
 
 from __future__ import annotations
 
-import math
-from dataclasses import dataclass, field
+from collections.abc import Iterable
+from dataclasses import dataclass
 from datetime import datetime
 
 from service.clock import iso_from_unix
 from service.fleet.status import MissionStatus
 from service.schemas.calibration import CalibrationPublic, ForecastCalibration, ReliabilityBin
 from service.store import forecasts as forecasts_db
-from service.store.forecasts import ForecastAt
+from service.store.forecasts import BinSums, ForecastAt
 from service.store.history import EndedWindow
 from service.store.writer import Store
 from service.util import unix_of
@@ -19,24 +19,10 @@ from sim.forecast import ON_TIME_TOLERANCE_S
 
 BINS = 10  # reliability bins of P(late), each 0.1 wide
 DIGITS = 4  # the figures are rounded to this many decimals
-
-
-def bin_of(p_late: float, bins: int = BINS) -> int:
-    """The reliability bin of a forecast P(late): [k / bins, (k + 1) / bins), 1 in the last
-    (a P(late) of exactly 0.3 is in [0.3, 0.4), whatever its binary rounding)."""
-    return min(max(math.floor(p_late * bins + 1e-9), 0), bins - 1)
-
-
-def is_late(lateness_s: float) -> bool:
-    """A mission is late when it ends more than ON_TIME_TOLERANCE_S after its deadline, as
-    the forecast's P(late) counts its draws."""
-    return lateness_s > ON_TIME_TOLERANCE_S
-
-
-def within_p90(lateness_s: float, p90_s: float) -> bool:
-    """Whether a lateness [s] is at or below the forecast's p90 [s]; a mission on time is
-    within any p90 (its few hundredths of a second are not lateness)."""
-    return lateness_s <= p90_s or not is_late(lateness_s)
+# A mission is late when it ends more than ON_TIME_TOLERANCE_S after its deadline, as the
+# forecast's P(late) counts its draws; and within the forecast's p90 when its lateness is at
+# or below it, or when it is on time (its hundredths of a second are not lateness). The
+# store sums by these rules (service.store.forecasts.judged).
 
 
 @dataclass(frozen=True, slots=True)
@@ -62,62 +48,42 @@ class Calibration:
     bins: tuple[Bin, ...]
 
 
-@dataclass(slots=True)
-class Tally:
-    """Running sums over forecasts and their outcomes, one at a time (`add`), per bin: a
-    window of any length is judged in constant memory."""
+def calibration(sums: Iterable[BinSums], bins: int = BINS, digits: int = DIGITS) -> Calibration:
+    """The figures of the forecasts whose per-bin sums are `sums` (one moment's)."""
 
-    bins: int = BINS
-    _n: list[int] = field(default_factory=list)
-    _p: list[float] = field(default_factory=list)  # sum of P(late)
-    _late: list[int] = field(default_factory=list)
-    _sq: list[float] = field(default_factory=list)  # sum of (P(late) - late)^2
-    _covered: int = 0
+    def r(x: float) -> float:
+        return round(x, digits)
 
-    def __post_init__(self) -> None:
-        self._n, self._late = [0] * self.bins, [0] * self.bins
-        self._p, self._sq = [0.0] * self.bins, [0.0] * self.bins
-
-    def add(self, p_late: float, lateness_p90_s: float, lateness_s: float) -> None:
-        """One forecast (P(late), lateness p90 [s]) and the mission's final lateness [s]."""
-        k = bin_of(p_late, self.bins)
-        late = is_late(lateness_s)
-        self._n[k] += 1
-        self._p[k] += p_late
-        self._late[k] += late
-        self._sq[k] += (p_late - late) ** 2
-        self._covered += within_p90(lateness_s, lateness_p90_s)
-
-    def result(self, digits: int = DIGITS) -> Calibration:
-        def r(x: float) -> float:
-            return round(x, digits)
-
-        bins = tuple(
+    by_bin = {s.bin: s for s in sums}
+    shown = []
+    for k in range(bins):
+        s = by_bin.get(k)
+        n = s.n if s is not None else 0
+        shown.append(
             Bin(
-                r(k / self.bins),
-                r((k + 1) / self.bins),
+                r(k / bins),
+                r((k + 1) / bins),
                 n,
-                r(self._p[k] / n) if n else None,
-                r(self._late[k] / n) if n else None,
+                r(s.p_late / n) if s is not None and n else None,
+                r(s.late / n) if s is not None and n else None,
             )
-            for k, n in enumerate(self._n)
         )
-        n = sum(self._n)
-        if n == 0:
-            return Calibration(0, None, None, None, None, None, None, bins)
-        base = sum(self._late) / n
-        brier = sum(self._sq) / n
-        climatology = base * (1.0 - base)
-        return Calibration(
-            n=n,
-            late_share=r(base),
-            mean_p_late=r(sum(self._p) / n),
-            brier=r(brier),
-            brier_climatology=r(climatology),
-            brier_skill=r(1.0 - brier / climatology) if climatology > 0 else None,
-            p90_coverage=r(self._covered / n),
-            bins=bins,
-        )
+    n = sum(s.n for s in by_bin.values())
+    if n == 0:
+        return Calibration(0, None, None, None, None, None, None, tuple(shown))
+    base = sum(s.late for s in by_bin.values()) / n
+    brier = sum(s.squared for s in by_bin.values()) / n
+    climatology = base * (1.0 - base)
+    return Calibration(
+        n=n,
+        late_share=r(base),
+        mean_p_late=r(sum(s.p_late for s in by_bin.values()) / n),
+        brier=r(brier),
+        brier_climatology=r(climatology),
+        brier_skill=r(1.0 - brier / climatology) if climatology > 0 else None,
+        p90_coverage=r(sum(s.within_p90 for s in by_bin.values()) / n),
+        bins=tuple(shown),
+    )
 
 
 def calibration_public(c: Calibration, completed: int) -> CalibrationPublic:
@@ -143,15 +109,14 @@ def calibration_public(c: Calibration, completed: int) -> CalibrationPublic:
     )
 
 
-def _tallies(
+def _figures(
     conn: forecasts_db.Conn, window: EndedWindow
 ) -> tuple[dict[MissionStatus, int], dict[ForecastAt, Calibration]]:
-    """On the store's thread: the window's missions by status, and the figures of each
-    forecast, read row by row."""
-    tallies = {at: Tally() for at in ForecastAt}
-    for j in forecasts_db.judged(conn, window):
-        tallies[j.at].add(j.p_late, j.lateness_p90_s, j.lateness_s)
-    return forecasts_db.ended_by_status(conn, window), {at: t.result() for at, t in tallies.items()}
+    """On the store's thread: the window's missions by status, and each moment's figures."""
+    sums = forecasts_db.judged(conn, window, BINS, ON_TIME_TOLERANCE_S)
+    return forecasts_db.ended_by_status(conn, window), {
+        at: calibration(s for s in sums if s.at is at) for at in ForecastAt
+    }
 
 
 async def forecast_report(
@@ -164,7 +129,7 @@ async def forecast_report(
         None if since is None else unix_of(since),
         None if until is None else unix_of(until),
     )
-    by_status, figures = await store.call(lambda conn: _tallies(conn, window))
+    by_status, figures = await store.call(lambda conn: _figures(conn, window))
     completed = by_status.get(MissionStatus.COMPLETED, 0)
     return ForecastCalibration(
         since=None if window.since_unix is None else iso_from_unix(window.since_unix),

@@ -4,7 +4,6 @@ judge them against the missions' outcomes."""
 from __future__ import annotations
 
 import sqlite3
-from collections.abc import Iterator
 from dataclasses import dataclass
 from enum import StrEnum
 
@@ -89,21 +88,32 @@ def ended_by_status(conn: Conn, window: EndedWindow) -> dict[MissionStatus, int]
 
 
 @dataclass(frozen=True, slots=True)
-class Judged:
-    """A completed mission and one of its forecasts: what the forecast said, what came."""
+class BinSums:
+    """The sums over the judged forecasts of one moment (`at`) whose P(late) fell in one
+    reliability bin: what the figures of GET /history/forecast are made of."""
 
     at: ForecastAt
-    p_late: float
-    lateness_p90_s: float  # [s] the forecast's
-    lateness_s: float  # [s] the mission's final lateness
+    bin: int  # 0 .. bins - 1: P(late) in [bin / bins, (bin + 1) / bins), 1 in the last
+    n: int
+    p_late: float  # sum of the forecasts' P(late)
+    late: int  # how many ended late (more than the tolerance after their deadline)
+    squared: float  # sum of (P(late) - late)^2, late 1 or 0
+    within_p90: int  # how many ended at or below the forecast's p90, or on time
 
 
-def judged(conn: Conn, window: EndedWindow) -> Iterator[Judged]:
-    """Each forecast of each mission completed in the window, read row by row."""
+def judged(conn: Conn, window: EndedWindow, bins: int, tolerance_s: float) -> list[BinSums]:
+    """The forecasts of the missions completed in the window against their lateness, summed
+    per moment and reliability bin by SQLite itself (a long window is not read row by row
+    into Python). Late is a lateness over `tolerance_s` [s]; a forecast on a bin's edge
+    (0.3) is in the bin it opens, whatever its binary rounding."""
     where, params = _window(window, ("m.status = 'completed'", None))
-    for r in conn.execute(
-        "SELECT f.at, f.p_late, f.lateness_p90_s, m.lateness_s FROM missions m "
-        f"JOIN forecasts f ON f.mission_id = m.id WHERE {where} AND m.lateness_s IS NOT NULL",
-        params,
-    ):
-        yield Judged(ForecastAt(r[0]), float(r[1]), float(r[2]), float(r[3]))
+    late = "(m.lateness_s > ?)"
+    rows = conn.execute(
+        "SELECT f.at, MAX(0, MIN(CAST(f.p_late * ? + 1e-9 AS INTEGER), ?)) AS k, COUNT(*), "
+        f"SUM(f.p_late), SUM({late}), SUM((f.p_late - {late}) * (f.p_late - {late})), "
+        "SUM(m.lateness_s <= ? OR m.lateness_s <= f.lateness_p90_s) "
+        "FROM missions m JOIN forecasts f ON f.mission_id = m.id "
+        f"WHERE {where} AND m.lateness_s IS NOT NULL GROUP BY f.at, k",
+        [bins, bins - 1, tolerance_s, tolerance_s, tolerance_s, tolerance_s, *params],
+    ).fetchall()
+    return [BinSums(ForecastAt(r[0]), *r[1:]) for r in rows]

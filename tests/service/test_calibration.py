@@ -11,10 +11,12 @@ from typing import Any
 
 import pytest
 
-from service.fleet.calibration import Tally, bin_of, within_p90
+from service.fleet.calibration import BINS, Calibration, calibration
 from service.store import db
 from service.store import forecasts as forecasts_db
 from service.store.forecasts import ForecastAt
+from service.store.history import EndedWindow
+from sim.forecast import ON_TIME_TOLERANCE_S
 from tests.service.inprocess import InProcessService
 
 # The paper map's narrow aisle (tests/service/test_forecast.py): a 40 s obstacle there is
@@ -31,13 +33,44 @@ def leg_to(x: float, y: float, duration_s: float = 40.0) -> dict[str, float]:
 # --- the figures ------------------------------------------------------------------------
 
 
-def test_four_missions_give_the_figures_worked_out_by_hand() -> None:
-    t = Tally()
-    t.add(0.10, 0.0, 0.0)  # on time, as forecast
-    t.add(0.30, 2.0, 5.0)  # late, beyond its p90
-    t.add(0.80, 10.0, 4.0)  # late, within its p90
-    t.add(0.35, 1.0, 0.05)  # 0.05 s: on time (0.1 s tolerance), so within any p90
-    c = t.result()
+def figures(
+    tmp_path: Path, judged: list[tuple[float, float, float]], status: str = "completed"
+) -> Calibration:
+    """The figures at submit of missions stored with (P(late), lateness p90 [s], final
+    lateness [s]), as the store sums them and the report makes them."""
+    conn = db.connect(tmp_path / "figures.db")
+    try:
+        for i, (p_late, p90_s, lateness_s) in enumerate(judged):
+            conn.execute(
+                "INSERT INTO missions (id, robot_id, status, policy, start_json, "
+                "waypoints_json, disturbances_json, deadline_s, margin_start_s, speed, "
+                "created_at, created_unix, lateness_s, ended_unix) VALUES (?, 'r1', ?, "
+                "'asap', '{}', '[]', '[]', 10, 1, 1, 't', 0, ?, ?)",
+                (f"m-{i}", status, lateness_s, 100.0 + i),
+            )
+            forecasts_db.insert(
+                conn,
+                forecasts_db.ForecastRecord(
+                    f"m-{i}", ForecastAt.SUBMIT, 0.0, p_late, 0.0, p90_s, 1000, 0, "0"
+                ),
+            )
+        sums = forecasts_db.judged(conn, EndedWindow(), BINS, ON_TIME_TOLERANCE_S)
+        assert {s.at for s in sums} <= {ForecastAt.SUBMIT}
+        return calibration(sums)
+    finally:
+        conn.close()
+
+
+def test_four_missions_give_the_figures_worked_out_by_hand(tmp_path: Path) -> None:
+    c = figures(
+        tmp_path,
+        [
+            (0.10, 0.0, 0.0),  # on time, as forecast
+            (0.30, 2.0, 5.0),  # late, beyond its p90
+            (0.80, 10.0, 4.0),  # late, within its p90
+            (0.35, 1.0, 0.05),  # 0.05 s: on time (0.1 s tolerance), so within any p90
+        ],
+    )
     assert c.n == 4
     assert c.late_share == 0.5
     assert c.mean_p_late == pytest.approx((0.10 + 0.30 + 0.80 + 0.35) / 4)  # 0.3875
@@ -52,35 +85,31 @@ def test_four_missions_give_the_figures_worked_out_by_hand() -> None:
     assert all(b.mean_p_late is None and b.late_share is None for b in c.bins if not b.n)
 
 
-def test_no_skill_when_every_mission_ended_alike() -> None:
+@pytest.mark.parametrize("lateness_s", [0.0, 12.0])
+def test_no_skill_when_every_mission_ended_alike(tmp_path: Path, lateness_s: float) -> None:
     """Climatology 0 (the window's own share late is 0 or 1): the skill is undefined."""
-    for lateness_s in (0.0, 12.0):
-        t = Tally()
-        t.add(0.2, 0.0, lateness_s)
-        t.add(0.6, 3.0, lateness_s)
-        c = t.result()
-        assert c.brier_climatology == 0.0 and c.brier_skill is None
-        late = 1.0 if lateness_s else 0.0
-        assert c.brier == pytest.approx(((0.2 - late) ** 2 + (0.6 - late) ** 2) / 2)
+    c = figures(tmp_path, [(0.2, 0.0, lateness_s), (0.6, 3.0, lateness_s)])
+    assert c.brier_climatology == 0.0 and c.brier_skill is None
+    late = 1.0 if lateness_s else 0.0
+    assert c.brier == pytest.approx(((0.2 - late) ** 2 + (0.6 - late) ** 2) / 2)
 
 
-def test_nothing_judged_gives_no_figures_but_the_ten_empty_bins() -> None:
-    c = Tally().result()
-    assert (c.n, c.late_share, c.brier, c.brier_skill, c.p90_coverage) == (
-        0,
-        None,
-        None,
-        None,
-        None,
-    )
+def test_nothing_judged_gives_no_figures_but_the_ten_empty_bins(tmp_path: Path) -> None:
+    c = figures(tmp_path, [(0.5, 1.0, 3.0)], status="cancelled")
+    figures_ = (c.late_share, c.mean_p_late, c.brier, c.brier_skill, c.p90_coverage)
+    assert c.n == 0 and figures_ == (None,) * 5
     assert [b.n for b in c.bins] == [0] * 10
 
 
-def test_a_forecast_on_a_bin_edge_is_in_the_bin_it_opens() -> None:
-    assert [bin_of(p) for p in (0.0, 0.0999, 0.1, 0.3, 0.7, 0.9, 0.95, 1.0)] == [
-        0, 0, 1, 3, 7, 9, 9, 9,
-    ]  # fmt: skip
-    assert within_p90(0.09, 0.0) and not within_p90(0.2, 0.0) and within_p90(4.0, 4.0)
+def test_a_forecast_on_a_bin_edge_is_in_the_bin_it_opens(tmp_path: Path) -> None:
+    ps = (0.0, 0.0999, 0.1, 0.3, 0.7, 0.9, 0.95, 1.0)
+    c = figures(tmp_path, [(p, 0.0, 0.0) for p in ps])
+    assert [b.n for b in c.bins] == [2, 1, 0, 1, 0, 0, 0, 1, 0, 3]
+
+
+def test_within_the_p90_or_on_time(tmp_path: Path) -> None:
+    c = figures(tmp_path, [(0.5, 0.0, 0.09), (0.5, 0.0, 0.2), (0.5, 4.0, 4.0), (0.5, 4.0, 4.01)])
+    assert c.p90_coverage == 0.5  # the 0.09 s (on time) and the 4.0 s at its p90
 
 
 # --- through the service ----------------------------------------------------------------
