@@ -74,11 +74,6 @@ class ForecastLog:
                 Step(m.id, m.seed_key, m.plan, m.deadline_world, m.started_world)
             )
 
-    @property
-    def pending(self) -> int:
-        """Missions started whose forecast at start is not made yet."""
-        return self._started.qsize()
-
     async def run(self) -> None:
         """Forecast the started missions as they come, one at a time: one process of the
         pool at most, so that a request's forecast never waits behind a batch of them (a
