@@ -314,9 +314,11 @@ def test_latency_through_the_worker_processes(make_server: Callable[..., Server]
 
 def test_the_scrape_of_ontime_serve_demo_agrees_with_its_robots(tmp_path: Path) -> None:
     """A running `ontime serve --demo` (at 10x), scraped five times a second apart: every
-    running robot's margin in the scrape is the one `GET /robots` gives right after it,
-    within what one telemetry period (0.1 s of wall time, 1 s of world time) can change it,
-    and no counter or histogram total ever shrinks from one scrape to the next."""
+    running robot's margin in the scrape is the one `GET /robots` gives right before or
+    right after it, within what one telemetry period (0.1 s of wall time, 1 s of world
+    time) can change it (a margin also jumps, when an obstacle is seen: the scrape then
+    agrees with one side of the jump), and no counter or histogram total ever shrinks from
+    one scrape to the next."""
     from tests.service.test_e2e import ServeProcess
 
     speed = 10.0
@@ -334,19 +336,21 @@ def test_the_scrape_of_ontime_serve_demo_agrees_with_its_robots(tmp_path: Path) 
         scrapes = []
         compared = 0
         for _ in range(5):
+            before = running()
             r = srv.http.get("/metrics")
             assert r.status_code == 200, r.text
             samples = [s for f in text_string_to_metric_families(r.text) for s in f.samples]
-            margins = running()
+            after = running()
             scraped = {
                 s.labels["robot_id"]: s.value
                 for s in samples
                 if s.name == "ontime_robot_margin_seconds"
             }
-            for rid in scraped.keys() & margins.keys():
+            for rid in scraped.keys() & before.keys() & after.keys():
                 # one telemetry period of world time, and as much again for the margin's
                 # own change within it (it moves at most about 1 s per second of world)
-                assert abs(scraped[rid] - margins[rid]) <= 2 * speed / 10.0, (rid, scraped)
+                off = min(abs(scraped[rid] - before[rid]), abs(scraped[rid] - after[rid]))
+                assert off <= 2 * speed / 10.0, (rid, scraped, before, after)
                 compared += 1
             scrapes.append(counters(samples))
             time.sleep(1.0)  # a second of wall time between two scrapes, as Prometheus would
