@@ -186,7 +186,9 @@ class Navigator:
             self._finish_leg(run, tau, end_s, events)
             if not run.running:
                 return
-        self._update_margin(run, tau)
+            self._update_margin(run, tau)  # on the next leg's profile
+            return
+        self._update_margin(run, tau, (s, v))
 
     def _detected(
         self,
@@ -544,14 +546,17 @@ class Navigator:
         events.append(ObstacleCleared(tau, obs.action, obs.delay_s))
         self._current = None
 
-    def _update_margin(self, run: MissionRun, tau: float) -> None:
-        """The margin if nothing else happens, from where the current state leads."""
+    def _update_margin(
+        self, run: MissionRun, tau: float, sv: tuple[float, float] | None = None
+    ) -> None:
+        """The margin if nothing else happens, from where the current state leads; `sv`:
+        the leg profile's position [m] and speed [m/s] at `tau`, when already known."""
         plan = run.plan
         i = run.leg_i
         state = self.state
         if state is NavState.FOLLOWING or state is NavState.RECOVERING:
             assert run.leg_profile is not None
-            s, v, _ = run.leg_profile.at(tau)
+            s, v = sv if sv is not None else run.leg_profile.at(tau)[:2]
             run.margin_s = plan.margin(tau, i, s, v)
             y = self.yielder.order
             if y is not None and (y.hold.leg - 1 > i or (y.hold.leg - 1 == i and s <= y.hold.s_m)):
