@@ -380,21 +380,25 @@ class Worker:
         none is due or `MAX_CATCHUP_STEPS` rounds have run; return the world time next due."""
         clock = self.config.clock
         for _ in range(MAX_CATCHUP_STEPS):
-            now = clock.now()
-            due = [
-                r
-                for r in self.robots.values()
-                if r.sim.moving and r.world_t + r.sim.config.dt_s <= now
-            ]
+            due, next_t = self._due(clock.now())
             if not due:
-                break
+                return next_t
             self._round(due)
-        dt_next: float | None = None
+        return clock.now()  # still behind: due at once, once commands have been read
+
+    def _due(self, now: float) -> tuple[list[_Robot], float | None]:
+        """The robots whose next period ends by world time `now` [s], and when the first
+        of the others is due (None: no other robot moves)."""
+        due: list[_Robot] = []
+        next_t: float | None = None
         for r in self.robots.values():
             if r.sim.moving:
-                due_t = r.world_t + r.sim.config.dt_s
-                dt_next = due_t if dt_next is None else min(dt_next, due_t)
-        return dt_next
+                t = r.world_t + r.sim.config.dt_s
+                if t <= now:
+                    due.append(r)
+                elif next_t is None or t < next_t:
+                    next_t = t
+        return due, next_t
 
     def _round(self, due: list[_Robot]) -> None:
         """One period of each robot in `due`."""
