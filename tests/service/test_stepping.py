@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import math
 import pickle
+from pathlib import Path
 
 import pytest
 
@@ -163,3 +164,51 @@ def test_a_worker_batches_unless_its_config_says_zero() -> None:
 
     assert isinstance(worker(8).stepper, Batched) and worker(8).stepper.min_batch == 8
     assert isinstance(worker(0).stepper, OneByOne)
+
+
+def _served(tmp_path: Path, batch_min_robots: int) -> list[object]:
+    """The platoon against two oncoming robots (`aisle_specs`) through the service in
+    process on two workers and the test's clock: each mission's status, lateness and the
+    yields each robot was given (its delays' causes)."""
+    from cli.benchmarks.traffic import aisle_specs
+    from tests.service.inprocess import InProcessService
+
+    spec = aisle_specs()["platoon"]
+    tmp_path.mkdir()
+    svc = InProcessService(tmp_path, workers=2, batch_min_robots=batch_min_robots)
+    try:
+        for robot in spec.robots:
+            pose = {"x": robot.start.x, "y": robot.start.y, "theta": robot.start.theta}
+            assert svc.http.post("/robots", json={"id": robot.id, "pose": pose}).status_code == 201
+        ids = []
+        for m in spec.missions:
+            wps = [{"x": w.x, "y": w.y, "theta": w.theta, "duration_s": w.duration_s}
+                   for w in m.waypoints]  # fmt: skip
+            r = svc.http.post("/missions", json={"robot_id": m.robot_id, "waypoints": wps})
+            assert r.status_code == 201, r.text
+            ids.append(r.json()["id"])
+        for _ in range(600):
+            for _ in range(10):
+                svc.advance(0.1)
+            got = [svc.http.get(f"/missions/{i}").json() for i in ids]
+            if all(g["status"] == "completed" for g in got):
+                break
+        steppers = [slot.worker.stepper for slot in svc.backend._slots]
+        batches = sum(st.rebuilds for st in steppers if isinstance(st, Batched))
+        assert (batches > 0) == (batch_min_robots > 0)
+        return [
+            (g["status"], g["lateness_s"], [(c["cause"], c["delay_s"]) for c in g["causes"]])
+            for g in got
+        ]
+    finally:
+        svc.close()
+
+
+def test_a_served_fleet_is_as_late_batched_as_one_by_one(tmp_path: Path) -> None:
+    """The platoon and the oncoming pair through the service: batched (robots due together
+    from two of them) the same statuses, lateness and causes as one by one, to the bit."""
+    one = _served(tmp_path / "one", 0)
+    many = _served(tmp_path / "many", 2)
+    assert [s for s, _, _ in one] == ["completed"] * 5
+    assert sum(late for _, late, _ in one) > 60.0  # the aisle made them wait
+    assert many == one
