@@ -48,7 +48,7 @@ demo: $(STAMP)
 	$(BIN)/ontime serve --demo
 
 test: $(STAMP) browser prometheus
-	$(BIN)/python -m pytest
+	$(BIN)/python -m pytest --durations=30
 
 # The stateful fuzz of the API with a longer budget than `make test` gives it.
 FUZZ_STEPS ?= 3000
