@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import math
+import struct
 from collections.abc import Sequence
 from dataclasses import dataclass
 
@@ -36,6 +37,29 @@ def homogeneous(points: FloatArray) -> FloatArray:
     out[:2] = pts.T
     out[2] = 1.0
     return out
+
+
+ROW_LEN = 19  # float64 in a rectangle's row: centre 2, radius 1, axes 2 x 2, slabs 4 x 3
+_ROW = struct.Struct(f"={ROW_LEN}d")  # native float64, as numpy reads them
+
+
+def rect_row(rect: Rect) -> bytes:
+    """One rectangle packed as one row of `ROW_LEN` float64 (native byte order): centre
+    (x, y) [m], half diagonal [m], unit axes u then v, and the four slabs (low u, low v,
+    high u, high v, each (a, b, c) as in `RectSet.slabs`), by the very operations of
+    `RectSet.from_rects`, so the same bits. Bytes, because a scene's rows are joined into
+    one array at once (`RectSet.from_rows`)."""
+    c, s = float(np.cos(rect.yaw)), float(np.sin(rect.yaw))  # numpy's, as from_rects
+    cx, cy = rect.cx, rect.cy
+    hl, hw = rect.length_m / 2, rect.width_m / 2
+    u = c * cx + s * cy  # the centre's own coordinates
+    v = -s * cx + c * cy
+    return _ROW.pack(
+        *(cx, cy, math.sqrt(hl * hl + hw * hw)),
+        *(c, s, -s, c),
+        *(-c, -s, u - hl, s, -c, v - hw),
+        *(-c, -s, u + hl, s, -c, v + hw),
+    )
 
 
 @dataclass(frozen=True, eq=False)
@@ -99,6 +123,24 @@ class RectSet:
         yaw = np.array([r.yaw for r in rects], dtype=float)
         half = np.array([(r.length_m / 2, r.width_m / 2) for r in rects], dtype=float)
         return cls.from_arrays(centers, np.cos(yaw), np.sin(yaw), half.reshape(-1, 2))
+
+    @classmethod
+    def from_rows(cls, rows: bytes) -> RectSet:
+        """The rectangles of `rows`, rows of `rect_row` joined, unchecked: read-only views
+        into one array (the ray cast copies them once into its own layout)."""
+        a = np.frombuffer(rows).reshape(-1, ROW_LEN)
+        m = len(a)
+        axes = a[:, 3:7].reshape(m, 2, 2).transpose(1, 0, 2)
+        return cls(a[:, 0:2], a[:, 2], axes, a[:, 7:].reshape(m, 4, 3).transpose(1, 0, 2))
+
+    def rows(self) -> bytes:
+        """This set's rectangles as rows of `rect_row` joined (`from_rows` reads them)."""
+        a = np.empty((len(self), ROW_LEN))
+        a[:, 0:2] = self.centers
+        a[:, 2] = self.radius
+        a[:, 3:7] = self.axes.transpose(1, 0, 2).reshape(-1, 4)
+        a[:, 7:] = self.slabs.transpose(1, 0, 2).reshape(-1, 12)
+        return a.tobytes()
 
     def __len__(self) -> int:
         return len(self.centers)

@@ -9,7 +9,7 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from sim.geometry import RectSet
+from sim.geometry import RectSet, rect_row
 from sim.types import Rect
 
 SQRT2 = math.sqrt(2.0)
@@ -197,6 +197,27 @@ def test_merged_sees_both_sets() -> None:
     d = np.array([[1.0, 0.0], [0.0, 1.0], [-1.0, 0.0]])
     np.testing.assert_allclose(both.cast(np.zeros((3, 2)), d, 10.0), [4.0, 2.5, 6.5])
     np.testing.assert_allclose(both.half_sizes[1:], [[0.5, 0.5], [0.5, 0.5]])
+
+
+def test_rows_pack_the_same_bits_as_from_rects_and_merged() -> None:
+    """`rect_row` and `RectSet.from_rows` give the arrays of `from_rects` and `merged`, to
+    the bit, and so the same casts; `rows` gives a set's rows back."""
+    rng = np.random.default_rng(11)
+    for _ in range(300):
+        base = RectSet.from_rects(random_scene(rng, int(rng.integers(0, 6))))
+        rects = random_scene(rng, int(rng.integers(0, 30)))
+        rects += [Rect(float(v), 0.0, 0.8, 0.55, float(v)) for v in rng.uniform(-1e3, 1e3, 2)]
+        want = base.merged(RectSet.from_rects(rects))
+        got = RectSet.from_rows(base.rows() + b"".join(rect_row(r) for r in rects))
+        for name in ("centers", "radius", "axes", "slabs"):
+            a, b = getattr(got, name), getattr(want, name)
+            assert a.shape == b.shape and a.tobytes() == b.tobytes(), name
+        assert not got.slabs.flags.writeable
+        origins = rng.uniform(-10, 10, (40, 2))
+        heading = rng.uniform(-math.pi, math.pi, 40)
+        d = np.stack((np.cos(heading), np.sin(heading)), axis=1)
+        assert got.cast(origins, d, 6.0).tobytes() == want.cast(origins, d, 6.0).tobytes()
+    assert RectSet.from_rows(b"").cast(np.zeros((1, 2)), np.array([[1.0, 0.0]]), 6.0) == 6.0
 
 
 def test_distances_to_rectangles() -> None:
