@@ -2,7 +2,6 @@
 
 from __future__ import annotations
 
-import dataclasses
 import math
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
@@ -13,8 +12,9 @@ import numpy as np
 from sim import model
 from sim.fabmap import FabMap
 from sim.geometry import FloatArray, RectSet
-from sim.lasers import LaserRig, unexplained_hits
+from sim.lasers import LaserRig, LaserScan, unexplained_hits
 from sim.params import SimConfig
+from sim.scene import LaserScene
 from sim.types import Obstacle, Pose
 
 NOISE_BLOCK = 512  # sensor noise is drawn this many periods at a time
@@ -87,10 +87,9 @@ class Sensors:
             range_sigma_m=c.sensors.laser_sigma_m,
         )
         self._beam_step_rad = self._rig.fov_rad / max(c.sensors.laser_beams - 1, 1)
-        self._scene_key: tuple[object, ...] | None = None
-        self._scene: RectSet = self._map_rects
-        self._near_map: RectSet = self._map_rects
-        self._cull_xy = (math.inf, math.inf)
+        # Only what the lasers can reach matters: the beams' range from the corners.
+        reach = c.sensors.laser_range_m + math.hypot(c.robot.length_m, c.robot.width_m) / 2
+        self._scene = LaserScene(self._map_rects, reach, CULL_SLACK_M)
 
     def __getstate__(self) -> dict[str, Any]:
         # The noise block is more than half the size: redrawn from `_noise_state` instead.
@@ -132,8 +131,8 @@ class Sensors:
         rot_t = np.array([[c, s], [-s, c]])
         origins = self._rig.origins_robot @ rot_t + (est[0], est[1])
         points = origins + scan.ranges_m[:, None] * (self._rig.directions_robot @ rot_t)
-        scan = dataclasses.replace(scan, origins=origins, points=points)
-        mask = unexplained_hits(scan, self._near_map, self.config.nav.map_tol_m)
+        scan = LaserScan(origins, scan.directions, scan.ranges_m, points, scan.hit, scan.scanner)
+        mask = unexplained_hits(scan, self._scene.near_map, self.config.nav.map_tol_m)
         return Hits(scan.points[mask], scan.ranges_m[mask] * self._beam_step_rad, alive)
 
     def scene(
@@ -145,29 +144,11 @@ class Sensors:
     ) -> tuple[RectSet, tuple[Obstacle, ...]]:
         """What a sweep from the true position (`x[0]`, `x[1]`) [m] is cast against: the
         map's rectangles within the lasers' reach (culled once per `CULL_SLACK_M` of
-        travel), then the `obstacles` alive at `world_t_s` that this mission meets, in
-        their order; and those obstacles. Packed again only when what stands near changed."""
-        alive = [o for o in obstacles if o.alive(world_t_s) and o.seen_by(mission_id)]
-        # other robots move under the same id: their place is part of the scene's key
-        key = tuple(
-            (o.id, o.rect.cx, o.rect.cy, o.rect.yaw) if o.rect.kind == "robot" else o.id
-            for o in alive
-        )
-        moved = math.hypot(x[0] - self._cull_xy[0], x[1] - self._cull_xy[1])
-        if moved > CULL_SLACK_M:
-            # Only what the lasers can reach matters: cull once per metre of travel.
-            r = self.config.robot
-            reach = self.config.sensors.laser_range_m + math.hypot(r.length_m, r.width_m) / 2
-            self._near_map = self._map_rects.near(x[0], x[1], reach + CULL_SLACK_M)
-            self._cull_xy = (x[0], x[1])
-            self._scene_key = None
-        if key != self._scene_key:  # what stands near changed (another robot moved, say)
-            near_map = self._near_map
-            self._scene = (
-                near_map.merged(RectSet.from_rects([o.rect for o in alive])) if alive else near_map
-            )
-            self._scene_key = key
-        return self._scene, tuple(alive)
+        travel) and those of the `obstacles` alive at `world_t_s` that this mission meets
+        (`sim.scene.LaserScene`: the other robots' footprints added per scan, only those
+        within reach); and those obstacles, in their order."""
+        alive = tuple([o for o in obstacles if o.alive(world_t_s) and o.seen_by(mission_id)])
+        return self._scene.at(x[0], x[1], alive), alive
 
     def _next_noise(self) -> list[float]:
         """Three standard normal draws (x, y, θ sensors), from a block drawn 512 at a time."""

@@ -20,6 +20,7 @@ from sim.causes import Cause
 from sim.geometry import RectSet
 from sim.params import RobotParams
 from sim.planning import MissionPlan
+from sim.scene import Footprint
 from sim.spatial import FootprintGrid
 from sim.traffic import Agent, RouteLeg
 from sim.types import Obstacle, Rect
@@ -140,7 +141,7 @@ class SharedWorld:
             self._still_since.setdefault(state.id, state.t_s)
         else:
             self._still_since.pop(state.id, None)
-        self._obstacles[state.id] = Obstacle(
+        self._obstacles[state.id] = Footprint(
             robot_obstacle_id(state.id), state.footprint(self.robot), 0.0
         )
         self._grid.put(state.id, state.x, state.y)
