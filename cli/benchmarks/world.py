@@ -1,5 +1,6 @@
 """The shared world's cost per robot and control period, in process: who is in view (the
-grid against the scan of every robot it replaced) and the lasers' scene built from it."""
+grid against the scan of every robot it replaced), the lasers' scene built from it and
+the whole laser scan cast against that scene."""
 
 from __future__ import annotations
 
@@ -12,8 +13,8 @@ from cli.benchmarks.traffic import crossing_fleet
 LASER_PERIODS = 10  # control periods per laser scan (10 Hz lasers, 100 Hz control)
 SPREAD_ROBOTS = 50
 SPREAD_GAP_M = 20.0  # [m] between neighbours: farther than the view radius
-CROSS_ROBOTS = 1000
-ROUNDS = {f"spread_{SPREAD_ROBOTS}": 200, f"crossing_{CROSS_ROBOTS}": 11}  # scans measured
+CROSS_ROBOTS = (100, 1000)
+ROUNDS = {f"spread_{SPREAD_ROBOTS}": 200, "crossing_100": 60, "crossing_1000": 11}  # scans
 
 
 def _layouts() -> dict[str, list[tuple[str, float, float, float, float]]]:
@@ -22,18 +23,23 @@ def _layouts() -> dict[str, list[tuple[str, float, float, float, float]]]:
         (f"s{i:02d}", SPREAD_GAP_M * (i % 10) - 90.0, SPREAD_GAP_M * (i // 10) - 40.0, 1.0, 0.0)
         for i in range(SPREAD_ROBOTS)
     ]
-    cross = []
-    for rid, pose, waypoints in crossing_fleet(CROSS_ROBOTS):
-        east = waypoints[0]["y"] == pose["y"]
-        cross.append((rid, pose["x"], pose["y"], 1.0 if east else 0.0, 0.0 if east else 1.0))
-    return {f"spread_{SPREAD_ROBOTS}": spread, f"crossing_{CROSS_ROBOTS}": cross}
+    out = {f"spread_{SPREAD_ROBOTS}": spread}
+    for n in CROSS_ROBOTS:
+        cross = []
+        for rid, pose, waypoints in crossing_fleet(n):
+            east = waypoints[0]["y"] == pose["y"]
+            cross.append((rid, pose["x"], pose["y"], 1.0 if east else 0.0, 0.0 if east else 1.0))
+        out[f"crossing_{n}"] = cross
+    return out
 
 
 def _run(robots: list[tuple[str, float, float, float, float]], rounds: int) -> dict[str, float]:
     """Each round: every robot 0.1 s further, its state into the world, then for each
-    robot the others in view (grid and scan) and the scene its lasers are cast against.
-    Microseconds per robot and control period (of the median round), and the robots in
-    view per scan."""
+    robot the others in view (grid and scan) and the scene its lasers are cast against;
+    then, with sensors of their own (their scenes built anew from the same footprints),
+    each robot's whole laser scan (`Sensors.scan`: scene, ray cast, hits placed and
+    checked against the map). Microseconds per robot and control period (of the median
+    round), and the robots in view per scan."""
     from sim.fabmap import load_map
     from sim.params import SimConfig
     from sim.sensors import Sensors
@@ -43,8 +49,9 @@ def _run(robots: list[tuple[str, float, float, float, float]], rounds: int) -> d
     fab_map = load_map("open")
     world = SharedWorld(config.robot, config.sensors.laser_range_m + 2.0)  # as the workers
     sensors = [Sensors(config, fab_map, i) for i in range(len(robots))]
+    scanning = [Sensors(config, fab_map, i) for i in range(len(robots))]
     pos = [[x, y] for _, x, y, _, _ in robots]
-    keys = ("update", "grid", "scan", "scene")
+    keys = ("update", "grid", "scan", "scene", "laser_scan")
     rounds_s: dict[str, list[float]] = {key: [] for key in keys}  # [s] per round
     seen = 0
     dt = config.dt_s * LASER_PERIODS
@@ -72,6 +79,10 @@ def _run(robots: list[tuple[str, float, float, float, float]], rounds: int) -> d
             spent["grid"] += c - b
             spent["scene"] += d - c
             seen += len(others)
+            x = (pos[i][0], pos[i][1], 0.0, 1.0, 0.0, 0.0)
+            e = clock()
+            scanning[i].scan(x, x, others, "bench", t)
+            spent["laser_scan"] += clock() - e
         for key in keys:
             rounds_s[key].append(spent[key])
     # the median round: a round that lost the core to another process says nothing
@@ -84,6 +95,7 @@ def _run(robots: list[tuple[str, float, float, float, float]], rounds: int) -> d
         "lookup_grid_us": us["grid"],
         "scene_us": us["scene"],
         "lookup_and_scene_us": round(us["update"] + us["grid"] + us["scene"], 2),
+        "laser_scan_us": us["laser_scan"],
     }
 
 
@@ -120,14 +132,14 @@ def _relay(
 
 
 def bench_world(rounds: dict[str, int] | None = None) -> dict[str, Any]:
-    """Per layout (50 robots 20 m apart: none in view; 1000 in crossing flows, 3 m apart):
-    µs per robot-period of the state's update, the lookup of the robots in view by the
-    grid and by the scan of every robot, and the scene build (map near plus the robots in
-    view); the grid's answers are checked against the scan's on the way. And what one
-    tick's relay sends each of two workers."""
+    """Per layout (50 robots 20 m apart: none in view; 100 and 1000 in crossing flows, 3 m
+    apart): µs per robot-period of the state's update, the lookup of the robots in view by
+    the grid and by the scan of every robot, the scene build (map near plus the robots in
+    view) and the whole laser scan; the grid's answers are checked against the scan's on
+    the way. And what one tick's relay sends each of two workers."""
     out: dict[str, Any] = {}
     for name, robots in _layouts().items():
-        n = (rounds or ROUNDS)[name]
+        n = (rounds or {}).get(name, ROUNDS[name])
         for key, value in (_run(robots, n) | _relay(robots)).items():
             out[f"{name}_{key}"] = value
     return out
