@@ -183,6 +183,14 @@ def run_step(layout: str, n: int, window_s: float = WINDOW_S) -> dict[str, Any]:
         "alerts": len(watch.alert_ms),
         "alert_p99_ms": round(_pct(watch.alert_ms, 99), 1),
         "cpu_pct": {k: round(100.0 * (cpu1[k] - cpu0[k]) / wall, 1) for k in pids},
+        # the share of the window each worker spent writing to its pipe (the API not
+        # reading its records fast enough holds the worker there)
+        "send_blocked_pct": {
+            f"worker{w1['index']}": round(
+                100.0 * (w1["send_blocked_s"] - w0["send_blocked_s"]) / wall, 1
+            )
+            for w0, w1 in zip(health0["workers"], health1["workers"], strict=True)
+        },
         "rss_mib": rss,
         "rss_all_mib": rss_all,
         "decision_p50_ms": None if p50 is None else round(1000 * p50, 1),
