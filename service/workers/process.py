@@ -405,12 +405,14 @@ class Worker:
         views = [self._view(r) for r in due]
         ends = [r.world_t + r.sim.config.dt_s for r in due]
         outs = self.stepper.step([r.sim for r in due], views, ends)
+        now = self.config.clock.now()  # the round's periods ended (late or not) by now
         for r, t_world, out in zip(due, ends, outs, strict=True):
-            self._after_step(r, t_world, out)
+            self._after_step(r, t_world, out, now)
 
-    def _after_step(self, r: _Robot, t_world: float, out: StepOutput) -> None:
-        """The bookkeeping of robot `r`'s period ending at `t_world` [s]: its state shared,
-        what it spawned, its events, telemetry and checkpoint."""
+    def _after_step(self, r: _Robot, t_world: float, out: StepOutput, now: float) -> None:
+        """The bookkeeping of robot `r`'s period ending at `t_world` [s], stepped by world
+        time `now` [s]: its state shared, what it spawned, its events, telemetry and
+        checkpoint."""
         cfg = self.config
         dt = r.sim.config.dt_s
         r.world_t = t_world
@@ -419,9 +421,9 @@ class Worker:
         if r.k % self._scan_every == 0 or not moving:
             self._share_state(r)
         self.steps += 1
-        if cfg.clock.now() - t_world > dt:
+        if now - t_world > dt:
             self.late_steps += 1
-        wall = self._wall()
+        wall = now / cfg.clock.speed
         for obstacle in out.spawned:
             if obstacle.id in self._removed or obstacle.id in self._known:
                 continue  # a repeat of a step past a checkpoint, or removed meanwhile
