@@ -53,6 +53,9 @@ class ObstacleCleared:
     t_s: float
     action: Action
     delay_s: float  # [s] behind the profile in force when it was seen (to the ms)
+    seen: tuple[str, ...] = ()
+    """The fab's obstacles ("obstacle:<id>", robots aside) the lasers saw in the way while
+    the robot dealt with it, it included, sorted: the obstacle model counts each."""
 
 
 @dataclass(frozen=True, slots=True)
@@ -198,7 +201,7 @@ def wire(ev: NavEvent) -> tuple[str, dict[str, Any]]:
         case ObstacleAction():
             data = {"leg": ev.leg, "action": ev.action}
         case ObstacleCleared():
-            data = {"action": ev.action, "delay_s": ev.delay_s}
+            data = {"action": ev.action, "delay_s": ev.delay_s, "seen": list(ev.seen)}
         case Replanned():
             data = {"leg": ev.leg, "reason": ev.reason}
         case SpeedProfile():

@@ -13,6 +13,7 @@ from sim.lasers import lateral_clearance
 from sim.params import NavParams
 from sim.planning import LegPlan
 from sim.sensors import Hits
+from sim.shared import robot_of
 from sim.types import Action
 
 ASSUMED_DEPTH_M = 1.5  # [m] depth of an obstacle assumed for the map check before its side is seen
@@ -56,6 +57,45 @@ def obstacle_ahead(
     front = s_robot + half_along
     along_max = min(front + nav.detect_m, lp.distance_m + half_along + nav.protection_m)
     return _nearest_in_corridor(*pts, front, along_max, half_across, nav)
+
+
+ON_RECT_M = 0.05  # [m] a hit this close to an obstacle's rectangle is a hit on it
+
+
+def obstacles_in_way(
+    hits: Hits,
+    lp: LegPlan,
+    s_from: float,
+    s_to: float,
+    half_across: float,
+    nav: NavParams,
+    known: set[str] | frozenset[str] = frozenset(),
+) -> set[str]:
+    """The ids of the fab's obstacles (robots aside, and those in `known`) with a hit on
+    leg `lp`'s corridor between `s_from` and `s_to` along it [m]: what the lasers saw in
+    the way, obstacle by obstacle."""
+    pts = leg_points(hits, lp)
+    if pts is None:
+        return set()
+    along, across = pts
+    way = (
+        (along >= s_from) & (along <= s_to) & (np.abs(across) < half_across + nav.corridor_margin_m)
+    )
+    if not way.any():
+        return set()
+    xy = hits.points[way]
+    out: set[str] = set()
+    for o in hits.sources:
+        if o.id in known or robot_of(o.id) is not None:
+            continue
+        r = o.rect
+        c, s = math.cos(r.yaw), math.sin(r.yaw)
+        dx, dy = xy[:, 0] - r.cx, xy[:, 1] - r.cy
+        u, w = c * dx + s * dy, -s * dx + c * dy
+        on = (np.abs(u) <= r.length_m / 2 + ON_RECT_M) & (np.abs(w) <= r.width_m / 2 + ON_RECT_M)
+        if on.any():
+            out.add(o.id)
+    return out
 
 
 def line_ahead(

@@ -27,6 +27,9 @@ class Encounter:
     delay_s: float | None = None
     cause: Cause | None = None  # what it is (a robot, an obstacle), if known
     standing_checked: bool = False  # looked at again once that robot stood for good
+    seen: set[str] = field(default_factory=set)
+    """The fab's obstacles (ids, robots aside) the lasers saw in the way while the robot
+    dealt with this one, this one included: a cluster passed in one bypass is several."""
 
     @property
     def robot(self) -> str | None:

@@ -213,6 +213,8 @@ class Navigator:
         if src is not None:
             robot = robot_of(src.id)
             enc.cause = Cause.of_robot(robot) if robot is not None else Cause.of_obstacle(src.id)
+            if robot is None:
+                enc.seen.add(src.id)
         self._current = enc
         run.encounters.append(enc)
         self.state = NavState.STOPPING
@@ -286,6 +288,7 @@ class Navigator:
         assert prof is not None and current is not None
         s, v, _ = prof.at(tau)
         if hits is not None:
+            self._note_seen(hits, lp, current)
             hit = self._obstacle_ahead(hits, lp, s)
             if hit is None:  # it left before the robot stopped: go on at once
                 self._obstacle_cleared(run, tau, s, events)
@@ -305,6 +308,8 @@ class Navigator:
         tau, hits = inp.tau, inp.hits
         lp = run.plan.legs[run.leg_i]
         cur = self._current
+        if hits is not None and cur is not None:
+            self._note_seen(hits, lp, cur)
         if self.yielder.makes_room(lp):
             # face to face with a robot that has the right of way: make room for it
             self._obstacle_cleared(run, tau, self._s_hold, events)
@@ -361,6 +366,22 @@ class Navigator:
     def _obstacle_ahead(self, hits: Hits, lp: LegPlan, s_robot: float) -> float | None:
         half_along, half_across = self._footprint(lp.heading_rad, self.line.theta0)
         return lookout.obstacle_ahead(hits, lp, s_robot, half_along, half_across, self.config.nav)
+
+    def _note_seen(self, hits: Hits, lp: LegPlan, enc: Encounter) -> None:
+        """Add to `enc.seen` the fab's obstacles the lasers see in the way the robot deals
+        with: from the near face of the one it met to past the stretch a bypass of it
+        sweeps (or past its pass point, once seen further)."""
+        if not hits.sources:
+            return
+        nav = self.config.nav
+        half_along, half_across = self._footprint(lp.heading_rad, self.line.theta0)
+        s_far = enc.s_near + lookout.ASSUMED_DEPTH_M + nav.clearance_m + 2 * half_along
+        if self._bypass is not None:
+            s_far = max(s_far, self._bypass.s_pass + half_along)
+        s_far = min(s_far, lp.distance_m + half_along + nav.protection_m)
+        enc.seen |= lookout.obstacles_in_way(
+            hits, lp, enc.s_near - RESTOP_M, s_far, half_across, nav, enc.seen
+        )
 
     def _approach(
         self, run: MissionRun, lp: LegPlan, s: float, v: float, hit: float, tau: float
@@ -433,6 +454,8 @@ class Navigator:
         assert bp is not None and obs is not None
         half_along, _ = self._footprint(lp.heading_rad, self.line.theta0)
         line = self.line
+        if hits is not None:
+            self._note_seen(hits, lp, obs)
         if hits is not None and self._hold_for_blocker(hits, line, bp, tau, events):
             return
         if bp.held:
@@ -541,7 +564,8 @@ class Navigator:
         obs.delay_s = round(max(0.0, tau - obs.ref_profile.time_at(s)), 3)
         if obs.action is None:
             obs.action = "wait"
-        events.append(ObstacleCleared(tau, obs.action, obs.delay_s))
+        seen = tuple(sorted(str(Cause.of_obstacle(i)) for i in obs.seen))
+        events.append(ObstacleCleared(tau, obs.action, obs.delay_s, seen))
         self._current = None
 
     def _update_margin(self, run: MissionRun, tau: float) -> None:
