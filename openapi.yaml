@@ -3362,15 +3362,22 @@ components:
         rate_per_m:
           type: number
           title: Rate Per M
-          description: '[1/m] obstacles per metre travelled'
+          description: '[1/m] population mean: obstacles per metre of exposure'
         metres:
           type: number
           title: Metres
-          description: '[m] how much travel the prior''s rate is worth'
+          description: '[m] how much exposure a zone''s prior rate is worth (fitted to the zones'' spread)'
+        neighbour_metres:
+          anyOf:
+          - type: number
+          - type: 'null'
+          title: Neighbour Metres
+          description: '[m] how much exposure the population mean is worth against the neighbouring zones''
+            history in a zone''s prior rate (null: the neighbours do not move it)'
         blocking_median_s:
           type: number
           title: Blocking Median S
-          description: '[s] log-normal blocking time: median'
+          description: '[s] the fab''s blocking time (every zone''s waits and the paper''s): median'
         blocking_sigma:
           type: number
           title: Blocking Sigma
@@ -3378,7 +3385,8 @@ components:
         weight:
           type: number
           title: Weight
-          description: how many observed waits the prior's blocking time is worth
+          description: how many observed waits the fab's blocking time is worth in a zone's (fitted to
+            the zones' spread)
       type: object
       required:
       - rate_per_m
@@ -3387,6 +3395,9 @@ components:
       - blocking_sigma
       - weight
       title: PriorPublic
+      description: 'What a zone without history is believed to be like: the population fitted to every
+
+        zone''s history (empirical Bayes), anchored on the paper''s scenarios.'
     Problem:
       properties:
         detail:
@@ -3870,11 +3881,12 @@ components:
         metres:
           type: number
           title: Metres
-          description: '[m] travelled there by the completed missions'
+          description: '[m] exposure there: the completed missions'' travel where an obstacle could have
+            been met'
         obstacles:
           type: integer
           title: Obstacles
-          description: obstacles met there (robots aside)
+          description: 'obstacles met there, one by one (robots aside): a cluster is several'
         waits:
           type: integer
           title: Waits
@@ -3898,7 +3910,8 @@ components:
         enough:
           type: boolean
           title: Enough
-          description: the history outweighs the prior (history_weight >= enough_weight)
+          description: 'the zone''s own history outweighs its prior (history_weight >= enough_weight);
+            shown only: the model blends prior and history smoothly'
       type: object
       required:
       - id

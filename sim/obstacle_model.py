@@ -1,53 +1,68 @@
 """The fab's obstacles as history knows them: per zone, how often one steps into a robot's
-way (per metre travelled) and how long it stays there.
+way (per metre of exposure: where and when a robot could have met one) and how long it
+stays there.
 
-Each zone's model is a Bayesian update of a prior with the zone's own history:
-- the rate [obstacles per metre] has a Gamma prior worth `Prior.metres` metres of travel at
-  `Prior.rate_per_m`; after a zone's robots travelled L metres and met n obstacles there, it
-  is Gamma(shape = rate·metres + n, rate = metres + L), mean (rate·metres + n) / (metres + L);
+The model is hierarchical (empirical Bayes, `sim.obstacle_pooling`), with no threshold:
+- the rate [obstacles per metre] of zone i is Gamma(β·m_i + n_i, β + E_i) after an
+  exposure of E_i metres with n_i obstacles met; its prior mean m_i blends the population
+  mean μ with the neighbouring zones' history (worth τ metres against it); μ, β and τ are
+  fitted to all the zones' history (their marginal likelihood), so the prior's strength β
+  comes from how much the zones differ;
 - the blocking time (how long an obstacle stays in the way after it steps in) is a mixture
-  of the prior's log-normal, worth `Prior.weight` observations, and the zone's own observed
-  blocking times (drawn as they were seen), in proportion.
-A zone's history is *enough* once it outweighs the prior four to one in both (its weight is
-0.8): with the paper's prior that is 800 m of travel and 12 observed waits.
-
-The prior comes from the paper's scenarios: their obstacles per metre of route, and a
-log-normal fitted to the three waits (10, 25 and 50 s).
+  of the zone's own observed times, in the share k/(k + k0) of its k observed waits, and
+  the fab's (all observed waits, with the anchor's log-normal worth `Prior.anchor_weight`
+  of them); k0 comes from how much the zones' levels differ against the spread within one.
+The anchor, what a fab without history is believed to be like, is the paper's: its
+scenarios' obstacles per metre of route, and a log-normal fitted to its three waits
+(10, 25 and 50 s).
 """
 
 from __future__ import annotations
 
 import math
 from collections.abc import Iterable, Mapping, Sequence
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 
 import numpy as np
 
+from sim.obstacle_pooling import RateHyper, blocking_k0, fit_rates, neighbour_sums
 from sim.params import NavParams
 from sim.planning import plan_mission
 from sim.scenarios import PAPER_WAIT_S, paper_mission
 from sim.zones import Zone, ZoneGrid
 
 ENOUGH_WEIGHT = 0.8
-"""A zone's history is enough when it has this share of the weight, in rate and blocking."""
+"""A zone's history is called enough (`ZoneModel.enough`, shown, never switched on) once it
+has this share of the weight in its rate and its blocking time, against its prior."""
 
 QUANTILE_DRAWS = 4000  # draws behind a zone's blocking-time quantiles (a fixed seed)
 
 
 @dataclass(frozen=True, slots=True)
 class Prior:
-    """What a zone without history is believed to be like."""
+    """What a zone without history is believed to be like: the anchor (the paper's), or the
+    population fitted to a fab's history."""
 
-    rate_per_m: float  # [1/m] obstacles per metre travelled
-    metres: float  # [m] how much travel the rate is worth
-    blocking_median_s: float  # [s] log-normal blocking time: median
+    rate_per_m: float  # [1/m] obstacles per metre of exposure
+    metres: float  # [m] how much travel the rate is worth (β)
+    blocking_median_s: float  # [s] the anchor's log-normal blocking time: median
     blocking_sigma: float  # its log standard deviation
-    weight: float  # how many observations the blocking time is worth
+    weight: float  # how many observed waits the blocking time is worth (k0)
+    neighbour_m: float = math.inf
+    """[m] how much travel the rate is worth against the neighbouring zones' history (τ;
+    inf: the neighbours do not move a zone's prior)."""
+    blockings: tuple[float, ...] = ()
+    """[s] the fab's observed blocking times, every zone's."""
+    anchor_weight: float = 3.0
+    """How many of the fab's observed blocking times the anchor's log-normal is worth."""
 
     def __post_init__(self) -> None:
-        for name in ("rate_per_m", "metres", "blocking_median_s", "blocking_sigma", "weight"):
+        for name in (
+            "rate_per_m", "metres", "blocking_median_s", "blocking_sigma", "weight",
+            "neighbour_m", "anchor_weight",
+        ):  # fmt: skip
             v = getattr(self, name)
-            sure = name in ("metres", "weight") and v == math.inf  # a known distribution
+            sure = name in ("metres", "weight", "neighbour_m") and v == math.inf
             if not (sure or (math.isfinite(v) and v >= 0)):
                 raise ValueError(f"prior {name} must be a finite number >= 0; got {v!r}")
         if self.blocking_median_s <= 0:
@@ -70,10 +85,24 @@ class Prior:
             blocking_median_s=float(np.exp(logs.mean())),
             blocking_sigma=float(logs.std(ddof=1)),
             weight=float(len(logs)),
+            anchor_weight=float(len(logs)),
         )
 
+    @property
+    def lognormal_share(self) -> float:
+        """The anchor's log-normal's share in the fab's blocking time, 0 to 1."""
+        total = self.anchor_weight + len(self.blockings)
+        return self.anchor_weight / total if total > 0 else 1.0
+
     def draw_blocking(self, rng: np.random.Generator, n: int) -> np.ndarray:
-        return self.blocking_median_s * np.exp(self.blocking_sigma * rng.standard_normal(n))
+        """n draws [s] of the fab's blocking time: one of its observed times, or the anchor's
+        log-normal, in proportion."""
+        out = self.blocking_median_s * np.exp(self.blocking_sigma * rng.standard_normal(n))
+        if self.blockings:
+            seen = np.asarray(self.blockings, dtype=float)
+            observed = rng.random(n) >= self.lognormal_share
+            out[observed] = seen[rng.integers(0, len(seen), int(observed.sum()))]
+        return out
 
 
 PAPER_PRIOR = Prior.paper()
@@ -108,35 +137,41 @@ class ZoneModel:
 
     zone: Zone
     prior: Prior
-    metres: float = 0.0  # [m] travelled there by the robots of the history
+    metres: float = 0.0  # [m] exposure there: where the robots of the history could meet one
     obstacles: int = 0  # obstacles met there
     blockings: tuple[float, ...] = ()  # [s] the blocking times observed there (waits)
+    prior_rate_per_m: float | None = None
+    """[1/m] the zone's prior mean rate, its neighbours' history in it (None: the prior's)."""
 
     @property
     def rate_shape(self) -> float:
-        return self.prior.rate_per_m * self.prior.metres + self.obstacles
+        m = self.prior.rate_per_m if self.prior_rate_per_m is None else self.prior_rate_per_m
+        return m * self.prior.metres + self.obstacles
 
     @property
     def rate_per_m(self) -> float:
+        """[1/m] the posterior mean rate."""
         total = self.prior.metres + self.metres
         if total <= 0 or math.isinf(total):
-            return self.prior.rate_per_m
+            return self.prior.rate_per_m if self.prior_rate_per_m is None else self.prior_rate_per_m
         return self.rate_shape / total
 
     @property
     def rate_weight(self) -> float:
-        """The history's share in the rate, 0 to 1."""
+        """The zone's own history's share in its rate, 0 to 1."""
         total = self.prior.metres + self.metres
         return self.metres / total if total > 0 else 1.0
 
     @property
     def blocking_weight(self) -> float:
-        """The history's share in the blocking time, 0 to 1."""
+        """The zone's own history's share in its blocking time, 0 to 1."""
         total = self.prior.weight + len(self.blockings)
         return len(self.blockings) / total if total > 0 else 1.0
 
     @property
     def enough(self) -> bool:
+        """The zone's own history outweighs its prior `ENOUGH_WEIGHT` to the rest in both
+        (shown; the blend itself is smooth)."""
         return min(self.rate_weight, self.blocking_weight) >= ENOUGH_WEIGHT
 
     def draw_rates(self, rng: np.random.Generator, n: int) -> np.ndarray:
@@ -149,8 +184,8 @@ class ZoneModel:
         return rng.gamma(self.rate_shape, 1.0 / total, n)
 
     def draw_blocking(self, rng: np.random.Generator, n: int) -> np.ndarray:
-        """n draws [s] of the blocking time: the prior's log-normal or one of the observed
-        times, in proportion to their weights."""
+        """n draws [s] of the blocking time: one of the zone's observed times, or the fab's
+        (`Prior.draw_blocking`), in proportion to their weights."""
         if not self.blockings:
             return self.prior.draw_blocking(rng, n)
         seen = np.asarray(self.blockings, dtype=float)
@@ -165,6 +200,34 @@ class ZoneModel:
         return [float(v) for v in np.quantile(self.draw_blocking(rng, QUANTILE_DRAWS), qs)]
 
 
+@dataclass(frozen=True, slots=True)
+class History:
+    """What the completed missions told, zone by zone: the model's data."""
+
+    metres: Mapping[str, float]  # [m] exposure
+    obstacles: Mapping[str, int]
+    blockings: Mapping[str, Sequence[float]]  # [s] observed blocking times (waits)
+
+    @classmethod
+    def of(
+        cls, grid: ZoneGrid, travelled: Mapping[str, float], sightings: Iterable[Sighting]
+    ) -> History:
+        """The history of exposures `travelled[zone]` [m] and the obstacles `sightings`."""
+        counts: dict[str, int] = {}
+        blockings: dict[str, list[float]] = {}
+        for s in sightings:
+            zone = grid.zone_at(s.x, s.y)
+            counts[zone] = counts.get(zone, 0) + 1
+            if s.blocked_s is not None and math.isfinite(s.blocked_s) and s.blocked_s >= 0:
+                blockings.setdefault(zone, []).append(s.blocked_s)
+        metres = {z: float(m) for z, m in travelled.items() if m > 0}
+        return cls(metres, counts, blockings)
+
+    @property
+    def zones(self) -> set[str]:
+        return set(self.metres) | set(self.obstacles)
+
+
 @dataclass(slots=True)
 class ObstacleModel:
     """Every zone of a map, each with its history (or none) on top of one prior."""
@@ -172,6 +235,7 @@ class ObstacleModel:
     grid: ZoneGrid
     prior: Prior = PAPER_PRIOR
     _zones: dict[str, ZoneModel] = field(default_factory=dict)
+    _prior_means: dict[str, float] = field(default_factory=dict)  # [1/m] zones without history
 
     @classmethod
     def learn(
@@ -181,23 +245,49 @@ class ObstacleModel:
         sightings: Iterable[Sighting],
         prior: Prior = PAPER_PRIOR,
     ) -> ObstacleModel:
-        """The model after robots travelled `travelled[zone]` metres and met `sightings`."""
-        metres = {z: float(m) for z, m in travelled.items() if m > 0}
-        counts: dict[str, int] = {}
-        blockings: dict[str, list[float]] = {}
-        for s in sightings:
-            zone = grid.zone_at(s.x, s.y)
-            counts[zone] = counts.get(zone, 0) + 1
-            if s.blocked_s is not None and math.isfinite(s.blocked_s) and s.blocked_s >= 0:
-                blockings.setdefault(zone, []).append(s.blocked_s)
-        model = cls(grid, prior)
-        for zone in set(metres) | set(counts):
+        """The model after robots had an exposure of `travelled[zone]` metres and met
+        `sightings`, anchored on `prior`."""
+        return cls.of_history(grid, History.of(grid, travelled, sightings), prior)
+
+    @classmethod
+    def of_history(
+        cls, grid: ZoneGrid, history: History, anchor: Prior = PAPER_PRIOR
+    ) -> ObstacleModel:
+        """The hierarchical model of `history`: the population fitted to every zone's
+        history (`obstacle_pooling`), then each zone's posterior."""
+        if math.isinf(anchor.metres):  # a known distribution: nothing to learn
+            fitted = anchor
+        else:
+            hyper = fit_rates(
+                grid, history.metres, history.obstacles, anchor.rate_per_m, anchor.metres
+            )
+            seen = tuple(float(b) for z in sorted(history.blockings) for b in history.blockings[z])
+            fitted = replace(
+                anchor,
+                rate_per_m=hyper.mu_per_m,
+                metres=hyper.beta_m,
+                neighbour_m=hyper.tau_m,
+                weight=blocking_k0(history.blockings, anchor.weight),
+                blockings=seen,
+            )
+        model = cls(grid, fitted)
+        if math.isinf(fitted.neighbour_m):
+            means: dict[str, float] = {}
+        else:
+            every = [z.id for z in grid.zones()]
+            n_nb, e_nb = neighbour_sums(grid, every, history.obstacles, history.metres)
+            hyper_used = RateHyper(fitted.rate_per_m, fitted.metres, fitted.neighbour_m)
+            m = hyper_used.prior_means(n_nb, e_nb)
+            means = {z: float(v) for z, v, e in zip(every, m, e_nb, strict=True) if e > 0}
+        model._prior_means = means
+        for zone in history.zones:
             model._zones[zone] = ZoneModel(
                 grid.zone(zone),
-                prior,
-                metres.get(zone, 0.0),
-                counts.get(zone, 0),
-                tuple(blockings.get(zone, ())),
+                fitted,
+                history.metres.get(zone, 0.0),
+                history.obstacles.get(zone, 0),
+                tuple(history.blockings.get(zone, ())),
+                means.get(zone),
             )
         return model
 
@@ -223,14 +313,13 @@ class ObstacleModel:
             model._zones[zone] = ZoneModel(grid.zone(zone), sure(rate))
         return model
 
-    @classmethod
-    def of_zones(cls, grid: ZoneGrid, prior: Prior, zones: Iterable[ZoneModel]) -> ObstacleModel:
-        """The model of zones already built (one kept up to date zone by zone)."""
-        return cls(grid, prior, {z.zone.id: z for z in zones})
-
     def of(self, zone: str) -> ZoneModel:
         found = self._zones.get(zone)
-        return found if found is not None else ZoneModel(self.grid.zone(zone), self.prior)
+        if found is not None:
+            return found
+        return ZoneModel(
+            self.grid.zone(zone), self.prior, prior_rate_per_m=self._prior_means.get(zone)
+        )
 
     def with_history(self) -> list[ZoneModel]:
         """The zones with any history, by id."""

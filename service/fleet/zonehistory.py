@@ -1,32 +1,55 @@
 """The fab's obstacle model learned from the history: built from the completed missions at
 start, moved by every mission that completes since.
 
-What a completed mission teaches: the metres its route (start and waypoints) ran in each
-zone (`ZoneGrid.lengths`), and the obstacles it met (its `obstacle_detected` events with
-the robot's place, robots aside), each with the action the navigator took and, for a wait,
-how long the way stayed blocked (`blocking_of_wait`).
+What a completed mission teaches, zone by zone (`docs/forecast.md`):
+- **the obstacles it met**, one by one: every obstacle its lasers saw in the way (the
+  `seen` of an `obstacle_cleared` event, the one detected included), counted once per
+  mission, at the robot's place when it detected the first of them (`obstacle_detected`'s
+  x, y); robots are traffic, not obstacles. A wait also tells the blocking time
+  (`blocking_of_wait`), one per wait;
+- **its exposure**, the metres where it could have met one: its route's metres in each zone
+  (`ZoneGrid.lengths`), less the last `TAIL_M` of the route (one stepping in `AHEAD_M`
+  ahead there would stand past the last waypoint: neither the robot nor the forecast meets
+  it), and less `HIDDEN_SHARE` of the stretch a robot travelled between detecting an
+  obstacle and stopping before it to wait: one stepping in there stands behind the one
+  waited for and is seen only if it outstays it, which for two blocking times drawn alike
+  is one time in two (one that left unseen is not evidence of a quiet zone).
 """
 
 from __future__ import annotations
 
 import math
-from collections.abc import Iterable
-from dataclasses import dataclass
+from collections.abc import Iterable, Sequence
+from dataclasses import dataclass, field
+
+import numpy as np
 
 from service.schemas.forecast import ObstacleModelPublic, PriorPublic, ZonePublic
 from service.store.records import CompletedRoute, EventRecord
 from sim.causes import Cause
 from sim.fabmap import FabMap
+from sim.forecast import AHEAD_M
 from sim.obstacle_model import (
     ENOUGH_WEIGHT,
     PAPER_PRIOR,
+    QUANTILE_DRAWS,
+    History,
     ObstacleModel,
     Prior,
     Sighting,
     ZoneModel,
     blocking_of_wait,
 )
+from sim.params import NavParams
 from sim.zones import ZoneGrid
+
+TAIL_M = AHEAD_M - NavParams().protection_m
+"""[m] the end of a route where nothing can be met: an obstacle stepping in `AHEAD_M`
+ahead of the robot there stands beyond the robot's stop at the last waypoint."""
+HIDDEN_SHARE = 0.5
+"""The share of the stretch from an obstacle's detection to the stop before it that does
+not count as exposure when the robot then waits (one stepping in there is seen only if it
+outstays the one waited for: one time in two for two blocking times drawn alike)."""
 
 OBSTACLE_EVENTS = frozenset({"obstacle_detected", "obstacle_action", "obstacle_cleared"})
 
@@ -39,8 +62,11 @@ class _Open:
     x: float
     y: float
     counted: bool  # not a robot, and placed
+    placed: bool = True
     action: str | None = None
     stopped: bool = False
+    seen: set[str] = field(default_factory=set)  # "obstacle:<id>"
+    stop_in_m: float = 0.0  # [m] from the robot's place to its stop
 
 
 def _number(value: object) -> float | None:
@@ -54,31 +80,74 @@ def _is_robot(cause: object) -> bool:
     return met is not None and met.kind == "robot"
 
 
+def _is_obstacle(cause: str) -> bool:
+    met = Cause.parse(cause)
+    return met is not None and met.kind == "obstacle"
+
+
 def sightings_of(events: Iterable[EventRecord]) -> list[Sighting]:
-    """The obstacles a mission's events tell of, in order. An obstacle without a place (an
+    """The obstacles a mission's events tell of, one by one, in order: each obstacle the
+    lasers saw in the way of an encounter (its `obstacle_cleared`'s `seen`, the one
+    detected included; an event without `seen` counts one), each once in the mission, at
+    the place of the encounter. The first of an encounter carries its action and, for a
+    wait, the blocking time; the others the action only. An encounter without a place (an
     event stored before the robot's place was in it) or met as a robot is left out; one
     never cleared (the mission ended first) counts, with no blocking time."""
     out: list[Sighting] = []
-    current: _Open | None = None
-
-    def close(o: _Open, cleared_s: float | None, action: str | None) -> None:
+    counted: set[str] = set()
+    for o, cleared_s, action in _encounters(events):
         if not o.counted:
-            return
+            continue
         done = o.action or action or "wait"
         blocked = None
         if done == "wait" and cleared_s is not None and o.t_s is not None:
             blocked = blocking_of_wait(o.t_s, cleared_s, o.stopped)
+        fresh = sorted(o.seen - counted)
+        if o.seen and not fresh:
+            continue  # all of them were counted in an encounter before
+        counted |= o.seen
         out.append(Sighting(o.x, o.y, done, blocked))
+        out.extend(Sighting(o.x, o.y, done, None) for _ in fresh[1:])
+    return out
 
+
+def exposure_of(route: CompletedRoute, grid: ZoneGrid) -> dict[str, float]:
+    """[m] per zone: where the mission could have met an obstacle (the module's rules)."""
+    points = list(route.points)
+    out = grid.lengths(points)
+    if len(points) >= 2:
+        (ax, ay), (bx, by) = points[-2], points[-1]
+        last = math.hypot(bx - ax, by - ay)
+        if last > 0:
+            u = max(0.0, 1.0 - TAIL_M / last)
+            tail = grid.segment_lengths(ax + (bx - ax) * u, ay + (by - ay) * u, bx, by)
+            for zone, metres in tail:
+                out[zone] = out.get(zone, 0.0) - metres
+    for o, _, _ in _encounters(route.events):
+        if o.stopped and o.placed:
+            zone = grid.zone_at(o.x, o.y)
+            out[zone] = out.get(zone, 0.0) - HIDDEN_SHARE * o.stop_in_m
+    return {z: max(m, 0.0) for z, m in out.items() if m > 1e-9}
+
+
+def _encounters(events: Iterable[EventRecord]) -> list[tuple[_Open, float | None, str | None]]:
+    """Each obstacle encounter of a mission's events: what was seen, when it was cleared
+    (None: never) and the action the clearing gave."""
+    out: list[tuple[_Open, float | None, str | None]] = []
+    current: _Open | None = None
     for e in events:
         if e.kind == "obstacle_detected":
             if current is not None:
-                close(current, None, None)
+                out.append((current, None, None))
             x, y = _number(e.data.get("x")), _number(e.data.get("y"))
-            robot = _is_robot(e.data.get("cause"))  # traffic, not one of the fab's obstacles
-            current = _Open(
-                e.t_s, x or 0.0, y or 0.0, counted=x is not None and y is not None and not robot
-            )
+            cause = e.data.get("cause")
+            robot = _is_robot(cause)  # traffic, not one of the fab's obstacles
+            placed = x is not None and y is not None
+            current = _Open(e.t_s, x or 0.0, y or 0.0, counted=placed and not robot)
+            current.placed = placed
+            current.stop_in_m = max(_number(e.data.get("stop_in_m")) or 0.0, 0.0)
+            if not robot and isinstance(cause, str) and _is_obstacle(cause):
+                current.seen.add(cause)
         elif current is None:
             continue
         elif e.kind == "obstacle_action":
@@ -87,11 +156,14 @@ def sightings_of(events: Iterable[EventRecord]) -> list[Sighting]:
                 current.action = action
                 current.stopped = current.stopped or action == "wait"
         elif e.kind == "obstacle_cleared":
+            seen = e.data.get("seen")
+            if isinstance(seen, list) and not _is_robot(e.data.get("cause")):
+                current.seen |= {c for c in seen if isinstance(c, str) and _is_obstacle(c)}
             given = e.data.get("action")
-            close(current, e.t_s, given if isinstance(given, str) else None)
+            out.append((current, e.t_s, given if isinstance(given, str) else None))
             current = None
     if current is not None:
-        close(current, None, None)
+        out.append((current, None, None))
     return out
 
 
@@ -101,57 +173,45 @@ def _round(value: float, digits: int = 6) -> float:
 
 class ZoneHistory:
     """The obstacle model of one map, and the history it was learned from, kept per zone
-    (metres, obstacles, blocking times): a completed mission rebuilds only the zones it
-    touched, the model and GET /history/obstacles alike."""
+    (exposure, obstacles, blocking times). The population level is fitted to every zone,
+    so a completed mission moves every zone's model a little: `relearn` builds it again
+    from the per-zone sums (the same as `ObstacleModel.learn` over the whole history)."""
 
     def __init__(self, fab_map: FabMap, prior: Prior = PAPER_PRIOR) -> None:
         self.map_name = str(getattr(fab_map, "name", ""))
         self.grid = ZoneGrid.of_map(fab_map)
-        self.prior = prior
+        self.prior = prior  # the anchor
         self.missions = 0  # completed missions learned from
         self._metres: dict[str, float] = {}
         self._obstacles: dict[str, int] = {}
         self._blockings: dict[str, list[float]] = {}
-        self._models: dict[str, ZoneModel] = {}  # the zones with history
-        self._dirty: set[str] = set()  # zones whose model is due to be built again
+        self._dirty = False  # the model is due to be built again
         self.model = ObstacleModel(self.grid, prior)
         self.version = 0  # grows with every change of the model
-        self._shown: dict[str, ZonePublic] = {}
-        self._shown_dirty: set[str] = {z.id for z in self.grid.zones()}
         self._public: tuple[int, ObstacleModelPublic] | None = None
-        self._prior_quantiles: list[float] | None = None
 
     def add(self, route: CompletedRoute) -> None:
         """Count one completed mission in (the model moves at the next `relearn`)."""
-        for zone, metres in self.grid.lengths(route.points).items():
-            if metres > 0:
-                self._metres[zone] = self._metres.get(zone, 0.0) + metres
-                self._dirty.add(zone)
+        for zone, metres in exposure_of(route, self.grid).items():
+            self._metres[zone] = self._metres.get(zone, 0.0) + metres
         for s in sightings_of(route.events):
             zone = self.grid.zone_at(s.x, s.y)
             self._obstacles[zone] = self._obstacles.get(zone, 0) + 1
             if s.blocked_s is not None and math.isfinite(s.blocked_s) and s.blocked_s >= 0:
                 self._blockings.setdefault(zone, []).append(s.blocked_s)
-            self._dirty.add(zone)
+        self._dirty = True
         self.missions += 1
 
     def relearn(self) -> None:
-        """The model with the zones counted in since the last time (the same as
-        `ObstacleModel.learn` over the whole history, zone by zone)."""
+        """The model with the missions counted in since the last time."""
         if not self._dirty:
             return
-        for zone in self._dirty:
-            self._models[zone] = ZoneModel(
-                self.grid.zone(zone),
-                self.prior,
-                self._metres.get(zone, 0.0),
-                self._obstacles.get(zone, 0),
-                tuple(self._blockings.get(zone, ())),
-            )
-        self._shown_dirty |= self._dirty
-        self._dirty = set()
+        self._dirty = False
+        history = History(dict(self._metres), dict(self._obstacles), {
+            z: tuple(b) for z, b in self._blockings.items()
+        })  # fmt: skip
         # A new model, never one changed in place: a forecast reads one whole model.
-        self.model = ObstacleModel.of_zones(self.grid, self.prior, self._models.values())
+        self.model = ObstacleModel.of_history(self.grid, history, self.prior)
         self.version += 1
 
     def learn(self, routes: Iterable[CompletedRoute]) -> None:
@@ -166,34 +226,32 @@ class ZoneHistory:
         shown = self._public[1]
         if not with_history:
             return shown
-        return shown.model_copy(update={"zones": [z for z in shown.zones if z.id in self._models]})
+        known = {z.zone.id for z in self.model.with_history()}
+        return shown.model_copy(update={"zones": [z for z in shown.zones if z.id in known]})
 
     def _build(self) -> ObstacleModelPublic:
-        for zone in self._shown_dirty:
-            self._shown[zone] = self._zone(self.model.of(zone))
-        self._shown_dirty = set()
-        p = self.prior
+        p = self.model.prior
+        draws = p.draw_blocking(np.random.default_rng(0), QUANTILE_DRAWS)
+        prior_q = [float(v) for v in np.quantile(draws, (0.5, 0.9))]
+        logs = np.log(np.maximum(draws, 1e-3))
         return ObstacleModelPublic(
             map=self.map_name,
             zone_m=self.grid.size_m,
             prior=PriorPublic(
                 rate_per_m=_round(p.rate_per_m),
-                metres=p.metres,
-                blocking_median_s=round(p.blocking_median_s, 3),
-                blocking_sigma=round(p.blocking_sigma, 4),
-                weight=p.weight,
+                metres=_round(p.metres),
+                neighbour_metres=_round(p.neighbour_m) if math.isfinite(p.neighbour_m) else None,
+                blocking_median_s=round(prior_q[0], 3),
+                blocking_sigma=round(float(logs.std()), 4),
+                weight=_round(p.weight),
             ),
             enough_weight=ENOUGH_WEIGHT,
-            zones=[self._shown[z.id] for z in self.grid.zones()],
+            zones=[self._zone(z, prior_q) for z in self.model.all()],
         )
 
-    def _zone(self, z: ZoneModel) -> ZonePublic:
-        if z.blockings:
-            p50, p90 = z.blocking_quantiles((0.5, 0.9))
-        else:  # the prior's, the same in every zone without a wait seen
-            if self._prior_quantiles is None:
-                self._prior_quantiles = z.blocking_quantiles((0.5, 0.9))
-            p50, p90 = self._prior_quantiles
+    def _zone(self, z: ZoneModel, prior_q: Sequence[float]) -> ZonePublic:
+        # a zone without a wait seen has the fab's blocking time, the same in every one
+        p50, p90 = z.blocking_quantiles((0.5, 0.9)) if z.blockings else prior_q
         zone = z.zone
         return ZonePublic(
             id=zone.id,

@@ -89,11 +89,32 @@ class DispatchPublic(Out):
 
 
 class PriorPublic(Out):
-    rate_per_m: float = Field(description="[1/m] obstacles per metre travelled")
-    metres: float = Field(description="[m] how much travel the prior's rate is worth")
-    blocking_median_s: float = Field(description="[s] log-normal blocking time: median")
+    """What a zone without history is believed to be like: the population fitted to every
+    zone's history (empirical Bayes), anchored on the paper's scenarios."""
+
+    rate_per_m: float = Field(description="[1/m] population mean: obstacles per metre of exposure")
+    metres: float = Field(
+        description=(
+            "[m] how much exposure a zone's prior rate is worth (fitted to the zones' spread)"
+        )
+    )
+    neighbour_metres: float | None = Field(
+        default=None,
+        description=(
+            "[m] how much exposure the population mean is worth against the neighbouring "
+            "zones' history in a zone's prior rate (null: the neighbours do not move it)"
+        ),
+    )
+    blocking_median_s: float = Field(
+        description="[s] the fab's blocking time (every zone's waits and the paper's): median"
+    )
     blocking_sigma: float = Field(description="its log standard deviation")
-    weight: float = Field(description="how many observed waits the prior's blocking time is worth")
+    weight: float = Field(
+        description=(
+            "how many observed waits the fab's blocking time is worth in a zone's "
+            "(fitted to the zones' spread)"
+        )
+    )
 
 
 class ZonePublic(Out):
@@ -102,8 +123,15 @@ class ZonePublic(Out):
     y0: float
     x1: float = Field(description="[m] upper-right corner")
     y1: float
-    metres: float = Field(description="[m] travelled there by the completed missions")
-    obstacles: int = Field(description="obstacles met there (robots aside)")
+    metres: float = Field(
+        description=(
+            "[m] exposure there: the completed missions' travel where an obstacle could "
+            "have been met"
+        )
+    )
+    obstacles: int = Field(
+        description="obstacles met there, one by one (robots aside): a cluster is several"
+    )
     waits: int = Field(description="of them, waits whose blocking time was observed")
     rate_per_m: float = Field(description="[1/m] obstacles per metre, prior and history")
     blocking_p50_s: float = Field(description="[s] median blocking time, prior and history")
@@ -112,7 +140,10 @@ class ZonePublic(Out):
         description="the history's share of the model, 0 to 1: the lower of rate and blocking"
     )
     enough: bool = Field(
-        description="the history outweighs the prior (history_weight >= enough_weight)"
+        description=(
+            "the zone's own history outweighs its prior (history_weight >= enough_weight); "
+            "shown only: the model blends prior and history smoothly"
+        )
     )
 
 

@@ -14,6 +14,7 @@ from typing import Any
 
 import pytest
 
+from service.fleet.zonehistory import HIDDEN_SHARE, TAIL_M
 from service.settings import SettingsError, build_settings
 from tests.service.inprocess import InProcessService
 
@@ -261,7 +262,10 @@ def test_the_zone_model_moves_toward_observed_data_as_history_accumulates(
         held_s = events["obstacle_cleared"]["t_s"] - events["obstacle_detected"]["t_s"]
         assert held_s > 30  # the robot waited for the 40 s obstacle
         route_m = first["legs"][0]["distance_m"]
-        assert sum(z["metres"] for z in after_one.values()) == pytest.approx(route_m, abs=0.05)
+        # the exposure: the route but its tail, and half the stretch braked before the wait
+        hidden_m = HIDDEN_SHARE * events["obstacle_detected"]["data"]["stop_in_m"]
+        exposure_m = route_m - TAIL_M - hidden_m
+        assert sum(z["metres"] for z in after_one.values()) == pytest.approx(exposure_m, abs=0.05)
         assert met[0]["rate_per_m"] > prior["rate_per_m"]
         assert prior_p50 < met[0]["blocking_p50_s"] < held_s  # toward what was seen
 
@@ -270,7 +274,9 @@ def test_the_zone_model_moves_toward_observed_data_as_history_accumulates(
         hot = later[zone_id]
         assert hot["obstacles"] > 1 and hot["waits"] == hot["obstacles"]
         assert hot["history_weight"] > after_one[zone_id]["history_weight"]
-        assert abs(hot["blocking_p50_s"] - held_s) < abs(met[0]["blocking_p50_s"] - held_s)
+        # one wait already pulls the zone most of the way (the fab's blocking time is the
+        # waits seen, the paper's log-normal worth 3 of them); more keep it there
+        assert abs(hot["blocking_p50_s"] - held_s) < 0.05 * held_s
         assert hot["rate_per_m"] > met[0]["rate_per_m"]
         shown = svc.http.get("/history/obstacles").json()
     finally:
@@ -311,10 +317,16 @@ def test_a_route_through_zones_with_long_blockings_is_more_likely_late(
     fab: InProcessService,
 ) -> None:
     """The same mission, half of the same aisle: the half where history saw 8 long waits,
-    and the half where it saw nothing (the prior)."""
+    and the half where it travelled as far and met nothing. (A half never travelled would
+    be like the fab's zones with history, these busy ones: the population level.)"""
     model = zones(fab)
     assert sum(z["waits"] for z in model.values()) == 8
     add_robot(fab, "q", *LOWER[0])
+    for k in range(6):  # 6 trips to and fro along the lower half, as the upper one had
+        x, y = LOWER[1] if k % 2 == 0 else LOWER[0]
+        m = run_to_end(fab, {"robot_id": "q", "waypoints": [leg_to(x, y)]})
+        assert m["status"] == "completed", m
+    assert sum(z["obstacles"] for z in zones(fab).values()) == 8
     hot = {"robot_id": "h", "waypoints": [leg_to(*UPPER[1])]}
     quiet = {"robot_id": "q", "waypoints": [leg_to(*LOWER[1])]}
     f_hot = fab.http.post("/missions", params={"dry_run": "true"}, json=hot).json()["forecast"]

@@ -1,5 +1,7 @@
-"""The obstacle model's history: what a completed mission's events count, and the model
-kept zone by zone equal to the one learned over the whole history at once."""
+"""The obstacle model's history: what a completed mission's events count (each obstacle the
+lasers saw, over the exposure where one could have been met), the model kept as missions
+complete equal to the one learned over the whole history at once, and the rates it learns
+from a world that hides obstacles as the real one does."""
 
 from __future__ import annotations
 
@@ -7,7 +9,7 @@ import random
 
 import pytest
 
-from service.fleet.zonehistory import ZoneHistory, sightings_of
+from service.fleet.zonehistory import HIDDEN_SHARE, TAIL_M, ZoneHistory, exposure_of, sightings_of
 from service.store.records import CompletedRoute, EventRecord
 from service.workers.sim import REAL_SIM
 from sim.obstacle_model import ObstacleModel, Sighting, blocking_of_wait
@@ -82,7 +84,7 @@ def test_the_model_kept_zone_by_zone_is_the_model_learned_at_once() -> None:
     grid = ZoneGrid.of_map(fab_map)
     travelled: dict[str, float] = {}
     for route in routes:
-        for zone, metres in grid.lengths(route.points).items():
+        for zone, metres in exposure_of(route, grid).items():
             travelled[zone] = travelled.get(zone, 0.0) + metres
     at_once = ObstacleModel.learn(
         grid, travelled, [s for r in routes for s in sightings_of(r.events)]
@@ -97,3 +99,80 @@ def test_the_model_kept_zone_by_zone_is_the_model_learned_at_once() -> None:
     after = kept.public(with_history=True)
     assert len(after.zones) > len(shown_before.zones)  # more zones with history
     assert sum(z.obstacles for z in after.zones) == sum(len(sightings_of(r.events)) for r in routes)
+
+
+def test_a_cluster_passed_in_one_bypass_counts_each_of_its_obstacles() -> None:
+    events = [
+        ev(10.0, "obstacle_detected", x=25.0, y=13.0, cause="obstacle:a", stop_in_m=2.4),
+        ev(14.0, "obstacle_action", action="bypass_left"),
+        ev(27.0, "obstacle_cleared", action="bypass_left", seen=["obstacle:a", "obstacle:b"]),
+        # b again, met anew further on (it moved): still one obstacle of this mission
+        ev(40.0, "obstacle_detected", x=28.0, y=13.0, cause="obstacle:b", stop_in_m=2.4),
+        ev(44.0, "obstacle_action", action="bypass_left"),
+        ev(57.0, "obstacle_cleared", action="bypass_left", seen=["obstacle:b"]),
+    ]
+    assert sightings_of(events) == [
+        Sighting(25.0, 13.0, "bypass_left", None),
+        Sighting(25.0, 13.0, "bypass_left", None),
+    ]
+    history = ZoneHistory(REAL_SIM.load_map("paper"))
+    history.learn([CompletedRoute(((20.5, 13.0), (29.5, 13.0), (29.5, 17.5)), tuple(events))])
+    zone = history.model.of("z3-2")
+    assert zone.obstacles == 2
+    # a bypass hides nothing: the whole route counts but for its tail
+    assert zone.metres == pytest.approx(9.0 + 4.5 - TAIL_M)
+
+
+def test_a_wait_for_a_cluster_counts_both_and_one_blocking_time() -> None:
+    events = [
+        ev(10.0, "obstacle_detected", x=25.0, y=13.0, cause="obstacle:a", stop_in_m=2.4),
+        ev(12.0, "obstacle_action", action="wait"),
+        ev(40.0, "obstacle_cleared", action="wait", seen=["obstacle:a", "obstacle:b"]),
+    ]
+    clear_s = NavParams().clear_s
+    assert sightings_of(events) == [
+        Sighting(25.0, 13.0, "wait", pytest.approx(30.0 - clear_s)),
+        Sighting(25.0, 13.0, "wait", None),
+    ]
+
+
+def test_the_stretch_before_a_wait_counts_half_and_the_routes_tail_none() -> None:
+    """An obstacle that stepped in behind the one waited for and left before it was seen
+    left no event: the stretch where that could happen is only half exposure (one stepping
+    in there outstays the one waited for one time in two), and the end of the route, where
+    one would stand past the last waypoint, none. A bypass, or a wait that ended before the
+    robot was at rest, hides nothing."""
+    grid = ZoneGrid.of_map(REAL_SIM.load_map("paper"))
+    route = ((21.0, 13.0), (29.0, 13.0))  # 8 m in z3-2
+    waited = (
+        ev(10.0, "obstacle_detected", x=24.0, y=13.0, cause="obstacle:a", stop_in_m=2.4),
+        ev(12.0, "obstacle_action", action="wait"),
+        ev(40.0, "obstacle_cleared", action="wait", seen=["obstacle:a"]),
+    )
+    gone_first = (  # it left while the robot was braking
+        ev(10.0, "obstacle_detected", x=24.0, y=13.0, cause="obstacle:a", stop_in_m=2.4),
+        ev(11.0, "obstacle_cleared", action="wait", seen=["obstacle:a"]),
+    )
+    robot = (  # a robot waited for hides what stands behind it as well
+        ev(10.0, "obstacle_detected", x=24.0, y=13.0, cause="robot:r2", stop_in_m=2.0),
+        ev(12.0, "obstacle_action", action="wait"),
+        ev(20.0, "obstacle_cleared", action="wait", cause="robot:r2"),
+    )
+    full = 8.0 - TAIL_M
+    assert exposure_of(CompletedRoute(route, ()), grid) == {"z3-2": pytest.approx(full)}
+    assert exposure_of(CompletedRoute(route, waited), grid) == {
+        "z3-2": pytest.approx(full - HIDDEN_SHARE * 2.4)
+    }
+    assert exposure_of(CompletedRoute(route, gone_first), grid) == {"z3-2": pytest.approx(full)}
+    assert exposure_of(CompletedRoute(route, robot), grid) == {
+        "z3-2": pytest.approx(full - HIDDEN_SHARE * 2.0)
+    }
+    assert sightings_of(robot) == []
+    # the tail is cut from the last leg only, across the zones it runs in
+    two_zones = ((21.0, 13.0), (29.0, 13.0), (31.0, 13.0))  # 1 m in each zone at the end
+    assert exposure_of(CompletedRoute(two_zones, ()), grid) == {"z3-2": pytest.approx(8.0)}
+    further = ((21.0, 13.0), (29.0, 13.0), (33.0, 13.0))  # the tail all in z4-2
+    assert exposure_of(CompletedRoute(further, ()), grid) == {
+        "z3-2": pytest.approx(9.0),
+        "z4-2": pytest.approx(3.0 - TAIL_M),
+    }

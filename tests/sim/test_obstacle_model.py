@@ -1,4 +1,5 @@
-"""The obstacle model: the paper's prior, and each zone moving toward its own history."""
+"""The obstacle model: the paper's prior, each zone moving toward its own history, and the
+hierarchical estimates against a known distribution of zones."""
 
 from __future__ import annotations
 
@@ -65,13 +66,27 @@ def test_a_zone_moves_toward_what_it_saw_as_its_history_grows() -> None:
     assert abs(rates[1] - seen_rate) > abs(rates[-1] - seen_rate)
 
 
-def test_enough_history_is_four_times_the_priors_weight_in_metres_and_waits() -> None:
-    need_m = PAPER_PRIOR.metres * ENOUGH_WEIGHT / (1 - ENOUGH_WEIGHT)  # 800 m
-    need_waits = PAPER_PRIOR.weight * ENOUGH_WEIGHT / (1 - ENOUGH_WEIGHT)  # 12
-    assert (need_m, need_waits) == pytest.approx((800.0, 12.0))
-    assert _history(need_m, need_m / 12, 20.0).of(ZONE).enough
-    assert not _history(need_m, need_m / 11, 20.0).of(ZONE).enough  # 11 waits
-    assert not _history(need_m - 10, (need_m - 10) / 12, 20.0).of(ZONE).enough
+def test_enough_is_shown_from_the_weights_and_switches_nothing() -> None:
+    """`enough` says the zone's own history has ENOUGH_WEIGHT of its model in both rate and
+    blocking time; the rate is the same blend either side of it (no switch)."""
+    others = [f"z{c}-5" for c in range(2, 14)]  # zones of differing rates around it
+    rates: list[float] = []
+    enough: list[bool] = []
+    for metres in np.linspace(20.0, 2000.0, 100):
+        travelled = {ZONE: float(metres)} | dict.fromkeys(others, 500.0)
+        seen = [Sighting(CX, CY, "wait", 20.0) for _ in range(int(metres / 10))]
+        for k, zone in enumerate(others):
+            x, y = GRID.zone(zone).centre
+            seen += [Sighting(x, y, "wait", 5.0 + 10 * k) for _ in range(2 + 8 * (k % 4))]
+        z = ObstacleModel.learn(GRID, travelled, seen).of(ZONE)
+        assert z.enough == (min(z.rate_weight, z.blocking_weight) >= ENOUGH_WEIGHT)
+        beta, m = z.prior.metres, z.prior_rate_per_m or z.prior.rate_per_m
+        assert z.rate_per_m == pytest.approx((beta * m + z.obstacles) / (beta + z.metres))
+        rates.append(z.rate_per_m)
+        enough.append(z.enough)
+    assert not enough[0] and enough[-1]
+    flip = enough.index(True)
+    assert rates[flip - 1] == pytest.approx(rates[flip], rel=0.02)
 
 
 def test_a_bypassed_obstacle_counts_for_the_rate_not_for_the_blocking_time() -> None:
@@ -102,3 +117,109 @@ def test_a_prior_refuses_what_is_not_a_distribution() -> None:
         Prior(-1.0, 100.0, 10.0, 0.5, 3.0)
     with pytest.raises(ValueError, match="blocking_median_s must be positive"):
         Prior(0.01, 100.0, 0.0, 0.5, 3.0)
+
+
+# ------------------------------------------------------------------ a known distribution
+
+SHAPE, MEAN_RATE = 0.7, 0.03  # zone rates [1/m]: Gamma, shape 0.7, mean one per 33 m
+
+
+def _fab(seed: int) -> tuple[dict[str, float], dict[str, float]]:
+    """Each zone's true rate [1/m] (Gamma) and its blocking-time scale [s] (log-normal
+    about 15 s: zones differ), for a fab drawn with `seed`."""
+    rng = np.random.default_rng(seed)
+    zones = [z.id for z in GRID.zones()]
+    rates = rng.gamma(SHAPE, MEAN_RATE / SHAPE, len(zones))
+    scales = 15.0 * np.exp(0.6 * rng.standard_normal(len(zones)))
+    return dict(zip(zones, rates, strict=True)), dict(zip(zones, scales, strict=True))
+
+
+def _observe(
+    rates: dict[str, float],
+    scales: dict[str, float],
+    metres: dict[str, float],
+    rng: np.random.Generator,
+) -> ObstacleModel:
+    """The model after Poisson counts at the true rates over the exposures `metres`, one in
+    three of the obstacles a wait whose blocking time is seen (Gamma of shape 2: not
+    log-normal)."""
+    sightings: list[Sighting] = []
+    for zone, m in metres.items():
+        cx, cy = GRID.zone(zone).centre
+        for _ in range(int(rng.poisson(rates[zone] * m))):
+            wait = rng.random() < 1 / 3
+            blocked = float(rng.gamma(2.0, scales[zone] / 2.0)) if wait else None
+            sightings.append(Sighting(cx, cy, "wait" if wait else "bypass_left", blocked))
+    return ObstacleModel.learn(GRID, metres, sightings)
+
+
+def test_the_estimates_converge_to_a_known_distribution_as_history_grows() -> None:
+    rates, scales = _fab(3)
+    rng = np.random.default_rng(4)
+    travel = {z: float(rng.lognormal(0.0, 1.0)) for z in rates}  # how busy each zone's traffic is
+    errors = []
+    for per_zone_m in (100.0, 1000.0, 10000.0):
+        metres = {z: per_zone_m * t for z, t in travel.items()}
+        model = _observe(rates, scales, metres, rng)
+        est = np.array([model.of(z).rate_per_m for z in rates])
+        true = np.array(list(rates.values()))
+        errors.append(float(np.median(np.abs(np.log(est / true)))))
+    assert errors[0] > errors[1] > errors[2]
+    expected = {z: rates[z] * metres[z] for z in rates}
+    enough = [z for z in rates if expected[z] >= 150]  # enough travel: 150 obstacles expected
+    assert len(enough) >= 40
+    ratio = np.array([model.of(z).rate_per_m / rates[z] for z in enough])
+    assert np.mean(np.abs(ratio - 1) < 0.2) >= 0.95
+    assert np.median(ratio) == pytest.approx(1.0, abs=0.05)  # no bias
+    # the population level: the prior's strength (β = shape / mean) and mean from the spread
+    assert model.prior.metres == pytest.approx(SHAPE / MEAN_RATE, rel=0.35)
+    assert model.prior.rate_per_m == pytest.approx(np.mean(list(rates.values())), rel=0.25)
+    # blocking times differ by zone, and a zone with many waits follows its own
+    many = [z for z in enough if len(model.of(z).blockings) >= 60]
+    assert len(many) >= 10
+    assert model.prior.weight < 20  # the zones' levels differ: little pooling of blocking
+    median_true = {z: scales[z] / 2.0 * 1.678 for z in many}  # Gamma(2) median: 1.678 scale
+    got = np.array([model.of(z).blocking_quantiles((0.5,))[0] / median_true[z] for z in many])
+    assert np.mean(np.abs(got - 1) < 0.2) >= 0.8
+
+
+def _neg_log_poisson(rate: np.ndarray, n: np.ndarray, metres: np.ndarray) -> float:
+    lam = np.maximum(rate * metres, 1e-12)
+    return float(np.mean(lam - n * np.log(lam)))
+
+
+def test_the_blend_beats_the_prior_alone_and_the_raw_zone_rate_on_held_out_travel() -> None:
+    """Learn from a little travel per zone, score the rates on new travel in the same zones
+    (mean Poisson log score, lower is better): the hierarchical blend beats the fitted
+    population mean alone and each zone's raw count over its metres, fab after fab."""
+    wins = 0
+    for seed in range(8):
+        rates, scales = _fab(100 + seed)
+        rng = np.random.default_rng(200 + seed)
+        metres = {z: float(rng.uniform(20.0, 150.0)) for z in rates}
+        model = _observe(rates, scales, metres, rng)
+        zones = list(rates)
+        later = np.full(len(zones), 500.0)
+        n_later = rng.poisson(np.array([rates[z] for z in zones]) * later)
+        blend = np.array([model.of(z).rate_per_m for z in zones])
+        pooled = np.full(len(zones), model.prior.rate_per_m)
+        raw = np.array([model.of(z).obstacles / metres[z] for z in zones])
+        scores = [_neg_log_poisson(r, n_later, later) for r in (blend, pooled, raw)]
+        wins += scores[0] < min(scores[1:])
+    assert wins == 8
+
+
+def test_neighbours_lend_strength_where_the_fab_is_smooth() -> None:
+    """Rates that change slowly across the floor (busy on the left, quiet on the right):
+    the fit leans on the neighbours (τ well below the travel of a zone's neighbours), and a
+    zone with no history takes its neighbours' rate rather than the fab's mean."""
+    zones = list(GRID.zones())
+    rates = {z.id: 0.2 * math.exp(-z.col / 3.0) + 0.001 for z in zones}
+    rng = np.random.default_rng(9)
+    metres = {z.id: 400.0 for z in zones if z.id != "z0-3"}
+    model = _observe(rates, dict.fromkeys(rates, 10.0), metres, rng)
+    assert model.prior.neighbour_m < 1000.0
+    unseen = model.of("z0-3")
+    assert unseen.metres == 0
+    assert unseen.rate_per_m == pytest.approx(rates["z0-3"], rel=0.35)
+    assert abs(unseen.rate_per_m - rates["z0-3"]) < abs(model.prior.rate_per_m - rates["z0-3"])

@@ -145,10 +145,13 @@ def test_the_legend_states_the_range_and_names_the_busiest_zone_first(
     text = legend_html(report, scale, True)
     assert 'data-zones="136"' in text and 'data-enough="2"' in text
     assert 'data-top-per-100m="5"' in text and "<span>0</span><span>5</span>" in text
-    assert "per 100 m" in text and "(1.03 / 100 m)" in text  # the prior, as the faint tiles
+    prior = f"({report.prior_rate_per_m * 100:.2f} / 100 m)"  # fitted to the zones' history
+    assert "per 100 m" in text and prior in text  # the prior, as the faint tiles
     busiest = text[text.index('<ul class="ontime-zones-busiest">') :]
     assert busiest.index(BUSY_ZONE) < busiest.index("</li>")
-    assert "2.67 / 100 m" in busiest and "30 met in 1000 m" in busiest
+    busy = next(z for z in report.zones if z.zone_id == BUSY_ZONE)
+    assert 2.5 < busy.rate_per_m * 100 < 3.0  # 30 met in 1000 m, a little of the prior's pull
+    assert f"{busy.rate_per_m * 100:.2f} / 100 m" in busiest and "30 met in 1000 m" in busiest
     assert "style=" not in text  # the look is in the stylesheet
     assert ".ontime-zone-ramp { background: linear-gradient(to right, rgb(255, 255, 204)" in (
         stylesheet()
