@@ -22,6 +22,7 @@ from __future__ import annotations
 import math
 from collections.abc import Iterable, Mapping, Sequence
 from dataclasses import dataclass, field, replace
+from functools import lru_cache
 
 import numpy as np
 
@@ -251,14 +252,19 @@ class ObstacleModel:
 
     @classmethod
     def of_history(
-        cls, grid: ZoneGrid, history: History, anchor: Prior = PAPER_PRIOR
+        cls,
+        grid: ZoneGrid,
+        history: History,
+        anchor: Prior = PAPER_PRIOR,
+        rates: RateHyper | None = None,
     ) -> ObstacleModel:
         """The hierarchical model of `history`: the population fitted to every zone's
-        history (`obstacle_pooling`), then each zone's posterior."""
+        history (`obstacle_pooling`; `rates`: the rates' level fitted before, kept), then
+        each zone's posterior."""
         if math.isinf(anchor.metres):  # a known distribution: nothing to learn
             fitted = anchor
         else:
-            hyper = fit_rates(
+            hyper = rates or fit_rates(
                 grid, history.metres, history.obstacles, anchor.rate_per_m, anchor.metres
             )
             seen = tuple(float(b) for z in sorted(history.blockings) for b in history.blockings[z])
@@ -274,15 +280,15 @@ class ObstacleModel:
         if math.isinf(fitted.neighbour_m):
             means: dict[str, float] = {}
         else:
-            every = [z.id for z in grid.zones()]
+            every = [z.id for z in _zones_of(grid)]
             n_nb, e_nb = neighbour_sums(grid, every, history.obstacles, history.metres)
-            hyper_used = RateHyper(fitted.rate_per_m, fitted.metres, fitted.neighbour_m)
-            m = hyper_used.prior_means(n_nb, e_nb)
+            m = RateHyper.of(fitted).prior_means(n_nb, e_nb)
             means = {z: float(v) for z, v, e in zip(every, m, e_nb, strict=True) if e > 0}
         model._prior_means = means
+        by_id = {z.id: z for z in _zones_of(grid)}
         for zone in history.zones:
             model._zones[zone] = ZoneModel(
-                grid.zone(zone),
+                by_id[zone] if zone in by_id else grid.zone(zone),
                 fitted,
                 history.metres.get(zone, 0.0),
                 history.obstacles.get(zone, 0),
@@ -327,4 +333,10 @@ class ObstacleModel:
 
     def all(self) -> list[ZoneModel]:
         """Every zone of the grid, row by row."""
-        return [self.of(z.id) for z in self.grid.zones()]
+        return [self.of(z.id) for z in _zones_of(self.grid)]
+
+
+@lru_cache(maxsize=16)
+def _zones_of(grid: ZoneGrid) -> tuple[Zone, ...]:
+    """Every zone of `grid`, row by row (built once per grid)."""
+    return tuple(grid.zones())

@@ -20,6 +20,7 @@ from __future__ import annotations
 import math
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
+from typing import Protocol
 
 import numpy as np
 
@@ -37,6 +38,15 @@ MIN_BLOCKING_ZONES = 3  # zones with two waits or more before k0 is estimated
 K0_BOUNDS = (1.0, 1e6)  # observations
 
 
+class _HasRates(Protocol):
+    @property
+    def rate_per_m(self) -> float: ...
+    @property
+    def metres(self) -> float: ...
+    @property
+    def neighbour_m(self) -> float: ...
+
+
 @dataclass(frozen=True, slots=True)
 class RateHyper:
     """The fitted population of zone rates."""
@@ -44,6 +54,11 @@ class RateHyper:
     mu_per_m: float  # [1/m] the population mean rate
     beta_m: float  # [m] how much travel a zone's prior is worth
     tau_m: float  # [m] how much travel μ is worth against the neighbours' history
+
+    @classmethod
+    def of(cls, prior: _HasRates) -> RateHyper:
+        """The rates' level of a fitted prior (`sim.obstacle_model.Prior`)."""
+        return cls(prior.rate_per_m, prior.metres, prior.neighbour_m)
 
     def prior_means(self, neighbour_obstacles: np.ndarray, neighbour_m: np.ndarray) -> np.ndarray:
         """[1/m] each zone's prior mean from its neighbours' obstacles and exposure [m]."""
@@ -54,18 +69,17 @@ class RateHyper:
 
 
 def _lgamma(x: np.ndarray) -> np.ndarray:
-    """log Γ(x) for x > 0, elementwise (shifted by 6, then Stirling's series: < 1e-10)."""
+    """log Γ(x) for 0 < x < 1e40, elementwise: Stirling's series at x + 6, less the log of
+    x (x + 1) ... (x + 5) (error < 1e-10)."""
     x = np.asarray(x, dtype=float)
-    shift = np.zeros_like(x)
-    z = x.copy()
-    for _ in range(6):
-        small = z < 7.0
-        shift = shift + np.where(small, np.log(np.where(small, z, 1.0)), 0.0)
-        z = np.where(small, z + 1.0, z)
+    z = x + 6.0
+    product = x * (x + 1.0) * (x + 2.0) * (x + 3.0) * (x + 4.0) * (x + 5.0)
     inv = 1.0 / z
     inv2 = inv * inv
     series = inv * (1 / 12 - inv2 * (1 / 360 - inv2 * (1 / 1260 - inv2 / 1680)))
-    out: np.ndarray = (z - 0.5) * np.log(z) - z + 0.5 * math.log(2 * math.pi) + series - shift
+    out: np.ndarray = (
+        (z - 0.5) * np.log(z) - z + 0.5 * math.log(2 * math.pi) + series - np.log(product)
+    )
     return out
 
 
@@ -129,7 +143,8 @@ def fit_rates(
     anchor_beta_m: float,
 ) -> RateHyper:
     """(μ, β, τ) from the zones' exposure [m] and obstacles, anchored on a prior rate [1/m]
-    worth `anchor_beta_m` metres: a coarse grid in log space, then a compass search."""
+    worth `anchor_beta_m` metres: a coarse grid in log space, then a pattern search on
+    the 27 points around the best, to 1 % in each."""
     zones = sorted(z for z, m in metres.items() if m > 0)
     anchor = np.log([max(anchor_rate_per_m, 1e-9), anchor_beta_m, TAU_ANCHOR_M])
     if not zones:
@@ -146,9 +161,10 @@ def fit_rates(
     best = grid_pts[int(np.argmax(scores))]
     best_score = float(scores.max())
     step = (hi - lo) / (np.array(COARSE) - 1)
-    moves = np.vstack([np.eye(3), -np.eye(3)])
-    while step.max() > 1e-2:
-        trial = np.clip(best[None, :] + moves * step[None, :], lo, hi)
+    stencil = np.stack(np.meshgrid(*[(-1.0, 0.0, 1.0)] * 3, indexing="ij"), axis=-1)
+    stencil = stencil.reshape(-1, 3)
+    while step.max() > 1e-2:  # the 27 points around the best; halve the step once it holds
+        trial = np.clip(best[None, :] + stencil * step[None, :], lo, hi)
         s = _objective(trial, n, e, n_nb, e_nb, anchor)
         k = int(np.argmax(s))
         if s[k] > best_score + 1e-12:
@@ -164,18 +180,22 @@ def blocking_k0(levels: Mapping[str, Sequence[float]], default: float) -> float:
     fab's: within-zone variance of the log times over between-zone variance of their
     levels (one-way random effects, by moments); `default` until `MIN_BLOCKING_ZONES`
     zones have two waits or more."""
-    groups = [np.log(np.maximum(np.asarray(v, dtype=float), 1e-3)) for v in levels.values()]
-    groups = [g for g in groups if len(g) > 0]
-    if sum(1 for g in groups if len(g) >= 2) < MIN_BLOCKING_ZONES:
+    sizes = np.array([len(v) for v in levels.values()], dtype=int)
+    if int((sizes >= 2).sum()) < MIN_BLOCKING_ZONES:
         return default
-    k = np.array([len(g) for g in groups], dtype=float)
+    keep = sizes > 0
+    logs = np.log(
+        np.maximum(np.concatenate([np.asarray(v, dtype=float) for v in levels.values()]), 1e-3)
+    )
+    group = np.repeat(np.arange(len(sizes))[keep], sizes[keep])
+    k = sizes[keep].astype(float)
+    means = np.bincount(group, logs, minlength=len(sizes))[keep] / k
     total = k.sum()
-    means = np.array([g.mean() for g in groups])
     grand = float((k * means).sum() / total)
-    within = sum(float(((g - g.mean()) ** 2).sum()) for g in groups) / (total - len(groups))
+    within = float(((logs - np.repeat(means, sizes[keep])) ** 2).sum()) / (total - len(k))
     between_ss = float((k * (means - grand) ** 2).sum())
-    n0 = (total - float((k * k).sum()) / total) / (len(groups) - 1)
-    between = (between_ss / (len(groups) - 1) - within) / n0
+    n0 = (total - float((k * k).sum()) / total) / (len(k) - 1)
+    between = (between_ss / (len(k) - 1) - within) / n0
     if between <= 0:
         return K0_BOUNDS[1]
     return float(min(max(within / between, K0_BOUNDS[0]), K0_BOUNDS[1]))

@@ -40,12 +40,17 @@ from sim.obstacle_model import (
     ZoneModel,
     blocking_of_wait,
 )
+from sim.obstacle_pooling import RateHyper
 from sim.params import NavParams
 from sim.zones import ZoneGrid
 
 TAIL_M = AHEAD_M - NavParams().protection_m
 """[m] the end of a route where nothing can be met: an obstacle stepping in `AHEAD_M`
 ahead of the robot there stands beyond the robot's stop at the last waypoint."""
+REFIT_GROWTH = 0.01
+"""The rates' level (μ, β, τ) is fitted again once the exposure or the obstacles counted
+have grown by this share since it was last fitted (a fit costs about 15 ms on the paper
+map; each zone's posterior is built again at every completed mission)."""
 HIDDEN_SHARE = 0.5
 """The share of the stretch from an obstacle's detection to the stop before it that does
 not count as exposure when the robot then waits (one stepping in there is seen only if it
@@ -175,7 +180,8 @@ class ZoneHistory:
     """The obstacle model of one map, and the history it was learned from, kept per zone
     (exposure, obstacles, blocking times). The population level is fitted to every zone,
     so a completed mission moves every zone's model a little: `relearn` builds it again
-    from the per-zone sums (the same as `ObstacleModel.learn` over the whole history)."""
+    from the per-zone sums (the same as `ObstacleModel.learn` over the whole history, but
+    for the rates' level, fitted again only once the history grew by `REFIT_GROWTH`)."""
 
     def __init__(self, fab_map: FabMap, prior: Prior = PAPER_PRIOR) -> None:
         self.map_name = str(getattr(fab_map, "name", ""))
@@ -186,6 +192,8 @@ class ZoneHistory:
         self._obstacles: dict[str, int] = {}
         self._blockings: dict[str, list[float]] = {}
         self._dirty = False  # the model is due to be built again
+        self._rates: RateHyper | None = None  # the rates' level, and the sums it was fitted to
+        self._fitted_to = (0.0, 0)
         self.model = ObstacleModel(self.grid, prior)
         self.version = 0  # grows with every change of the model
         self._public: tuple[int, ObstacleModelPublic] | None = None
@@ -210,8 +218,16 @@ class ZoneHistory:
         history = History(dict(self._metres), dict(self._obstacles), {
             z: tuple(b) for z, b in self._blockings.items()
         })  # fmt: skip
+        sums = (sum(self._metres.values()), sum(self._obstacles.values()))
+        was_m, was_n = self._fitted_to
+        if self._rates is not None and (
+            sums[0] > was_m * (1 + REFIT_GROWTH) or sums[1] > was_n * (1 + REFIT_GROWTH)
+        ):
+            self._rates = None  # the history grew enough to move the rates' level: fit it again
         # A new model, never one changed in place: a forecast reads one whole model.
-        self.model = ObstacleModel.of_history(self.grid, history, self.prior)
+        self.model = ObstacleModel.of_history(self.grid, history, self.prior, self._rates)
+        if self._rates is None:
+            self._rates, self._fitted_to = RateHyper.of(self.model.prior), sums
         self.version += 1
 
     def learn(self, routes: Iterable[CompletedRoute]) -> None:

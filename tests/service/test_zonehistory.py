@@ -176,3 +176,39 @@ def test_the_stretch_before_a_wait_counts_half_and_the_routes_tail_none() -> Non
         "z3-2": pytest.approx(9.0),
         "z4-2": pytest.approx(3.0 - TAIL_M),
     }
+
+
+def test_a_long_history_learned_mission_by_mission_keeps_to_the_model_learned_at_once() -> None:
+    """The rates' level is fitted again only once the history grew by REFIT_GROWTH: after
+    600 missions one by one the rates are those of the model learned at once, within 2 %."""
+    fab_map = REAL_SIM.load_map("paper")
+    grid = ZoneGrid.of_map(fab_map)
+    rng = random.Random(11)
+    kept = ZoneHistory(fab_map)
+    routes = []
+    for k in range(600):
+        pts = tuple((rng.uniform(-5, 155), rng.uniform(-10, 60)) for _ in range(2))
+        x, y = pts[0]
+        events = (
+            (
+                ev(1.0, "obstacle_detected", x=x, y=y, cause=f"obstacle:o{k}", stop_in_m=2.4),
+                ev(3.0, "obstacle_action", action="wait"),
+                ev(20.0, "obstacle_cleared", action="wait", seen=[f"obstacle:o{k}"]),
+            )
+            if x < 40 or rng.random() < 0.2  # a busy left end
+            else ()
+        )
+        routes.append(CompletedRoute(pts, events))
+        kept.add(routes[-1])
+        kept.relearn()
+    travelled: dict[str, float] = {}
+    for route in routes:
+        for zone, metres in exposure_of(route, grid).items():
+            travelled[zone] = travelled.get(zone, 0.0) + metres
+    at_once = ObstacleModel.learn(
+        grid, travelled, [s for r in routes for s in sightings_of(r.events)]
+    )
+    assert [z.rate_per_m for z in kept.model.all()] == pytest.approx(
+        [z.rate_per_m for z in at_once.all()], rel=0.02
+    )
+    assert kept.model.prior.metres == pytest.approx(at_once.prior.metres, rel=0.05)
