@@ -9,9 +9,10 @@ The model is hierarchical (empirical Bayes, `sim.obstacle_pooling`), with no thr
   fitted to all the zones' history (their marginal likelihood), so the prior's strength β
   comes from how much the zones differ;
 - the blocking time (how long an obstacle stays in the way after it steps in) is a mixture
-  of the zone's own observed times, in the share k/(k + k0) of its k observed waits, and
-  the fab's (all observed waits, with the anchor's log-normal worth `Prior.anchor_weight`
-  of them); k0 comes from how much the zones' levels differ against the spread within one.
+  of the zone's own law (`sim.blocking`: waits seen whole, bypasses only known longer), in
+  the share k/(k + k0) of its k observations, and the fab's (every zone's, with the
+  anchor's log-normal worth `Prior.anchor_weight` of them); k0 comes from how much the
+  zones' levels differ against the spread within one.
 The anchor, what a fab without history is believed to be like, is the paper's: its
 scenarios' obstacles per metre of route, and a log-normal fitted to its three waits
 (10, 25 and 50 s).
@@ -26,6 +27,7 @@ from functools import lru_cache
 
 import numpy as np
 
+from sim.blocking import BlockingLaw
 from sim.obstacle_pooling import RateHyper, blocking_k0, fit_rates, neighbour_sums
 from sim.params import NavParams
 from sim.planning import plan_mission
@@ -53,9 +55,13 @@ class Prior:
     """[m] how much travel the rate is worth against the neighbouring zones' history (τ;
     inf: the neighbours do not move a zone's prior)."""
     blockings: tuple[float, ...] = ()
-    """[s] the fab's observed blocking times, every zone's."""
+    """[s] the fab's blocking times seen whole (waits), every zone's."""
+    longer: tuple[float, ...] = ()
+    """[s] the fab's blocking times only known to be longer than this (bypasses)."""
     anchor_weight: float = 3.0
     """How many of the fab's observed blocking times the anchor's log-normal is worth."""
+    law: BlockingLaw | None = field(default=None, compare=False, repr=False)
+    """The Kaplan-Meier law of `blockings` and `longer` (None: the log-normal alone)."""
 
     def __post_init__(self) -> None:
         for name in (
@@ -92,17 +98,20 @@ class Prior:
     @property
     def lognormal_share(self) -> float:
         """The anchor's log-normal's share in the fab's blocking time, 0 to 1."""
-        total = self.anchor_weight + len(self.blockings)
+        total = self.anchor_weight + len(self.blockings) + len(self.longer)
         return self.anchor_weight / total if total > 0 else 1.0
 
+    def draw_lognormal(self, rng: np.random.Generator, n: int) -> np.ndarray:
+        """n draws [s] of the anchor's log-normal blocking time."""
+        return self.blocking_median_s * np.exp(self.blocking_sigma * rng.standard_normal(n))
+
     def draw_blocking(self, rng: np.random.Generator, n: int) -> np.ndarray:
-        """n draws [s] of the fab's blocking time: one of its observed times, or the anchor's
-        log-normal, in proportion."""
-        out = self.blocking_median_s * np.exp(self.blocking_sigma * rng.standard_normal(n))
-        if self.blockings:
-            seen = np.asarray(self.blockings, dtype=float)
+        """n draws [s] of the fab's blocking time: its Kaplan-Meier law (beyond the times
+        seen, the log-normal), or the anchor's log-normal, in proportion."""
+        out = self.draw_lognormal(rng, n)
+        if self.law is not None:
             observed = rng.random(n) >= self.lognormal_share
-            out[observed] = seen[rng.integers(0, len(seen), int(observed.sum()))]
+            out[observed] = self.law.draw(rng, int(observed.sum()), self.draw_lognormal)
         return out
 
 
@@ -119,6 +128,9 @@ class Sighting:
     blocked_s: float | None = None
     """[s] how long it stayed in the way after it stepped in: known for a wait, None for a
     bypass (the robot went round before it left)."""
+    longer_s: float | None = None
+    """[s] for a bypass: how long it was known to stay (from its detection until the robot,
+    at rest before it, turned aside); its blocking time is longer."""
 
 
 def blocking_of_wait(
@@ -140,9 +152,12 @@ class ZoneModel:
     prior: Prior
     metres: float = 0.0  # [m] exposure there: where the robots of the history could meet one
     obstacles: int = 0  # obstacles met there
-    blockings: tuple[float, ...] = ()  # [s] the blocking times observed there (waits)
+    blockings: tuple[float, ...] = ()  # [s] the blocking times seen whole there (waits)
     prior_rate_per_m: float | None = None
     """[1/m] the zone's prior mean rate, its neighbours' history in it (None: the prior's)."""
+    longer: tuple[float, ...] = ()  # [s] blocking times only known to be longer (bypasses)
+    law: BlockingLaw | None = field(default=None, compare=False, repr=False)
+    """The Kaplan-Meier law of the zone's own `blockings` and `longer`."""
 
     @property
     def rate_shape(self) -> float:
@@ -166,8 +181,9 @@ class ZoneModel:
     @property
     def blocking_weight(self) -> float:
         """The zone's own history's share in its blocking time, 0 to 1."""
-        total = self.prior.weight + len(self.blockings)
-        return len(self.blockings) / total if total > 0 else 1.0
+        k = len(self.blockings) + len(self.longer)
+        total = self.prior.weight + k
+        return k / total if total > 0 else 1.0
 
     @property
     def enough(self) -> bool:
@@ -185,15 +201,17 @@ class ZoneModel:
         return rng.gamma(self.rate_shape, 1.0 / total, n)
 
     def draw_blocking(self, rng: np.random.Generator, n: int) -> np.ndarray:
-        """n draws [s] of the blocking time: one of the zone's observed times, or the fab's
-        (`Prior.draw_blocking`), in proportion to their weights."""
-        if not self.blockings:
+        """n draws [s] of the blocking time: the zone's own Kaplan-Meier law (beyond the
+        times it saw, the fab's), or the fab's (`Prior.draw_blocking`), in proportion to
+        their weights."""
+        law = self.law
+        if law is None and (self.blockings or self.longer):
+            law = BlockingLaw.of(self.blockings, self.longer)
+        if law is None:
             return self.prior.draw_blocking(rng, n)
-        seen = np.asarray(self.blockings, dtype=float)
-        out = seen[rng.integers(0, len(seen), n)]
-        if self.prior.weight > 0:
-            from_prior = rng.random(n) >= self.blocking_weight
-            out[from_prior] = self.prior.draw_blocking(rng, int(from_prior.sum()))
+        own = rng.random(n) < self.blocking_weight
+        out = self.prior.draw_blocking(rng, n)
+        out[own] = law.draw(rng, int(own.sum()), self.prior.draw_blocking)
         return out
 
     def blocking_quantiles(self, qs: Sequence[float] = (0.5, 0.9)) -> list[float]:
@@ -207,7 +225,9 @@ class History:
 
     metres: Mapping[str, float]  # [m] exposure
     obstacles: Mapping[str, int]
-    blockings: Mapping[str, Sequence[float]]  # [s] observed blocking times (waits)
+    blockings: Mapping[str, Sequence[float]]  # [s] blocking times seen whole (waits)
+    longer: Mapping[str, Sequence[float]] = field(default_factory=dict)
+    """[s] blocking times only known to be longer than these (bypasses)."""
 
     @classmethod
     def of(
@@ -216,13 +236,16 @@ class History:
         """The history of exposures `travelled[zone]` [m] and the obstacles `sightings`."""
         counts: dict[str, int] = {}
         blockings: dict[str, list[float]] = {}
+        longer: dict[str, list[float]] = {}
         for s in sightings:
             zone = grid.zone_at(s.x, s.y)
             counts[zone] = counts.get(zone, 0) + 1
             if s.blocked_s is not None and math.isfinite(s.blocked_s) and s.blocked_s >= 0:
                 blockings.setdefault(zone, []).append(s.blocked_s)
+            elif s.longer_s is not None and math.isfinite(s.longer_s) and s.longer_s >= 0:
+                longer.setdefault(zone, []).append(s.longer_s)
         metres = {z: float(m) for z, m in travelled.items() if m > 0}
-        return cls(metres, counts, blockings)
+        return cls(metres, counts, blockings, longer)
 
     @property
     def zones(self) -> set[str]:
@@ -268,13 +291,18 @@ class ObstacleModel:
                 grid, history.metres, history.obstacles, anchor.rate_per_m, anchor.metres
             )
             seen = tuple(float(b) for z in sorted(history.blockings) for b in history.blockings[z])
+            longer = tuple(float(b) for z in sorted(history.longer) for b in history.longer[z])
+            # zones with bypasses saw only their short blocking times whole: left out of k0
+            whole = {z: b for z, b in history.blockings.items() if not history.longer.get(z)}
             fitted = replace(
                 anchor,
                 rate_per_m=hyper.mu_per_m,
                 metres=hyper.beta_m,
                 neighbour_m=hyper.tau_m,
-                weight=blocking_k0(history.blockings, anchor.weight),
+                weight=blocking_k0(whole, anchor.weight),
                 blockings=seen,
+                longer=longer,
+                law=BlockingLaw.of(seen, longer) if seen or longer else None,
             )
         model = cls(grid, fitted)
         if math.isinf(fitted.neighbour_m):
@@ -287,13 +315,17 @@ class ObstacleModel:
         model._prior_means = means
         by_id = {z.id: z for z in _zones_of(grid)}
         for zone in history.zones:
+            blockings = tuple(history.blockings.get(zone, ()))
+            longer = tuple(history.longer.get(zone, ()))
             model._zones[zone] = ZoneModel(
                 by_id[zone] if zone in by_id else grid.zone(zone),
                 fitted,
                 history.metres.get(zone, 0.0),
                 history.obstacles.get(zone, 0),
-                tuple(history.blockings.get(zone, ())),
+                blockings,
                 means.get(zone),
+                longer,
+                BlockingLaw.of(blockings, longer) if blockings or longer else None,
             )
         return model
 

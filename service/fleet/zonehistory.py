@@ -70,6 +70,7 @@ class _Open:
     placed: bool = True
     action: str | None = None
     stopped: bool = False
+    action_t_s: float | None = None  # [s] when the robot, at rest, decided what to do
     seen: set[str] = field(default_factory=set)  # "obstacle:<id>"
     stop_in_m: float = 0.0  # [m] from the robot's place to its stop
 
@@ -95,7 +96,8 @@ def sightings_of(events: Iterable[EventRecord]) -> list[Sighting]:
     lasers saw in the way of an encounter (its `obstacle_cleared`'s `seen`, the one
     detected included; an event without `seen` counts one), each once in the mission, at
     the place of the encounter. The first of an encounter carries its action and, for a
-    wait, the blocking time; the others the action only. An encounter without a place (an
+    wait, the blocking time (for a bypass, how long it was known to stay: until the robot
+    turned aside); the others the action only. An encounter without a place (an
     event stored before the robot's place was in it) or met as a robot is left out; one
     never cleared (the mission ended first) counts, with no blocking time."""
     out: list[Sighting] = []
@@ -104,14 +106,16 @@ def sightings_of(events: Iterable[EventRecord]) -> list[Sighting]:
         if not o.counted:
             continue
         done = o.action or action or "wait"
-        blocked = None
+        blocked = longer = None
         if done == "wait" and cleared_s is not None and o.t_s is not None:
             blocked = blocking_of_wait(o.t_s, cleared_s, o.stopped)
+        elif done != "wait" and o.action_t_s is not None and o.t_s is not None:
+            longer = max(0.0, o.action_t_s - o.t_s)  # still there when the robot turned aside
         fresh = sorted(o.seen - counted)
         if o.seen and not fresh:
             continue  # all of them were counted in an encounter before
         counted |= o.seen
-        out.append(Sighting(o.x, o.y, done, blocked))
+        out.append(Sighting(o.x, o.y, done, blocked, longer))
         out.extend(Sighting(o.x, o.y, done, None) for _ in fresh[1:])
     return out
 
@@ -160,6 +164,7 @@ def _encounters(events: Iterable[EventRecord]) -> list[tuple[_Open, float | None
             if isinstance(action, str):
                 current.action = action
                 current.stopped = current.stopped or action == "wait"
+                current.action_t_s = e.t_s
         elif e.kind == "obstacle_cleared":
             seen = e.data.get("seen")
             if isinstance(seen, list) and not _is_robot(e.data.get("cause")):
@@ -191,6 +196,7 @@ class ZoneHistory:
         self._metres: dict[str, float] = {}
         self._obstacles: dict[str, int] = {}
         self._blockings: dict[str, list[float]] = {}
+        self._longer: dict[str, list[float]] = {}  # [s] blocking times known to be longer
         self._dirty = False  # the model is due to be built again
         self._rates: RateHyper | None = None  # the rates' level, and the sums it was fitted to
         self._fitted_to = (0.0, 0)
@@ -207,6 +213,8 @@ class ZoneHistory:
             self._obstacles[zone] = self._obstacles.get(zone, 0) + 1
             if s.blocked_s is not None and math.isfinite(s.blocked_s) and s.blocked_s >= 0:
                 self._blockings.setdefault(zone, []).append(s.blocked_s)
+            elif s.longer_s is not None and math.isfinite(s.longer_s) and s.longer_s >= 0:
+                self._longer.setdefault(zone, []).append(s.longer_s)
         self._dirty = True
         self.missions += 1
 
@@ -215,9 +223,12 @@ class ZoneHistory:
         if not self._dirty:
             return
         self._dirty = False
-        history = History(dict(self._metres), dict(self._obstacles), {
-            z: tuple(b) for z, b in self._blockings.items()
-        })  # fmt: skip
+        history = History(
+            dict(self._metres),
+            dict(self._obstacles),
+            {z: tuple(b) for z, b in self._blockings.items()},
+            {z: tuple(b) for z, b in self._longer.items()},
+        )
         sums = (sum(self._metres.values()), sum(self._obstacles.values()))
         was_m, was_n = self._fitted_to
         if self._rates is not None and (

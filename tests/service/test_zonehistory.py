@@ -21,7 +21,7 @@ def ev(t_s: float | None, kind: str, **data: object) -> EventRecord:
     return EventRecord("m-1", "r1", t_s, "2025-01-02T03:04:05.000Z", kind, dict(data))
 
 
-def test_a_wait_counts_its_blocking_time_and_a_bypass_none() -> None:
+def test_a_wait_counts_its_blocking_time_and_a_bypass_a_bound_below_it() -> None:
     clear_s = NavParams().clear_s
     events = [
         ev(10.0, "obstacle_detected", x=1.0, y=2.0, cause="obstacle:o1"),
@@ -36,7 +36,7 @@ def test_a_wait_counts_its_blocking_time_and_a_bypass_none() -> None:
     ]
     assert sightings_of(events) == [
         Sighting(1.0, 2.0, "wait", pytest.approx(40.0 - clear_s)),
-        Sighting(3.0, 4.0, "bypass_left", None),
+        Sighting(3.0, 4.0, "bypass_left", None, 3.0),  # still there 3 s after detection
         Sighting(5.0, 6.0, "wait", pytest.approx(1.5)),
     ]
     assert blocking_of_wait(10.0, 50.0, True) == pytest.approx(40.0 - clear_s)
@@ -112,7 +112,7 @@ def test_a_cluster_passed_in_one_bypass_counts_each_of_its_obstacles() -> None:
         ev(57.0, "obstacle_cleared", action="bypass_left", seen=["obstacle:b"]),
     ]
     assert sightings_of(events) == [
-        Sighting(25.0, 13.0, "bypass_left", None),
+        Sighting(25.0, 13.0, "bypass_left", None, 4.0),
         Sighting(25.0, 13.0, "bypass_left", None),
     ]
     history = ZoneHistory(REAL_SIM.load_map("paper"))
