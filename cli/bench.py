@@ -24,6 +24,7 @@ SECTIONS = {
     "traffic": ("cli.benchmarks.traffic", "bench_traffic"),
     "traffic_scale": ("cli.benchmarks.traffic_scale", "bench_traffic_scale"),
     "forecast": ("cli.benchmarks.forecast", "bench_forecast"),
+    "forecast_learned": ("cli.benchmarks.forecast_learned", "bench_forecast_learned"),
     "world": ("cli.benchmarks.world", "bench_world"),
     "history": ("cli.benchmarks.history", "bench_history"),
     "scale": ("cli.benchmarks.scale", "bench_scale"),
