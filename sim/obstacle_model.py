@@ -325,8 +325,7 @@ class ObstacleModel:
                 blockings,
                 means.get(zone),
                 longer,
-                BlockingLaw.of(blockings, longer) if blockings or longer else None,
-            )
+            )  # its blocking law is built when first asked for (`of`)
         return model
 
     @classmethod
@@ -354,6 +353,9 @@ class ObstacleModel:
     def of(self, zone: str) -> ZoneModel:
         found = self._zones.get(zone)
         if found is not None:
+            if found.law is None and (found.blockings or found.longer):
+                found = replace(found, law=BlockingLaw.of(found.blockings, found.longer))
+                self._zones[zone] = found  # the same zone, its law built once
             return found
         return ZoneModel(
             self.grid.zone(zone), self.prior, prior_rate_per_m=self._prior_means.get(zone)
@@ -361,7 +363,7 @@ class ObstacleModel:
 
     def with_history(self) -> list[ZoneModel]:
         """The zones with any history, by id."""
-        return [self._zones[z] for z in sorted(self._zones)]
+        return [self.of(z) for z in sorted(self._zones)]
 
     def all(self) -> list[ZoneModel]:
         """Every zone of the grid, row by row."""
