@@ -1,7 +1,8 @@
 """The forecast with an obstacle model learned from history: random missions run through the
 full simulation teach the service's `ZoneHistory` (their obstacle events, as the service
 stores them), then new missions are forecast with what it learned and judged against
-their own full simulation, beside the forecast that knows the true distribution."""
+their own full simulation, beside the forecast that knows the true distribution; on the
+forecast bench's zoned distribution and on one continuous across zones."""
 
 from __future__ import annotations
 
@@ -34,6 +35,8 @@ LEARN_MISSIONS = 1000
 JUDGED_MISSIONS = 300
 LEARN_SEED = 101  # the history's missions (the judged ones are the forecast bench's)
 MIN_EXPOSURE_M = 150.0  # [m] zones compared with their true rate
+CONTINUOUS_SHAPE = 0.5  # the Gamma of the continuous distribution's zone rates
+CONTINUOUS_SEED = 17
 
 
 def history_of(case: Case) -> CompletedRoute:
@@ -87,14 +90,21 @@ def _rates_against_truth(model: ObstacleModel, rates: dict[str, float]) -> dict[
     }
 
 
-def bench_forecast_learned(
-    learn: int = LEARN_MISSIONS, judged: int = JUDGED_MISSIONS
-) -> dict[str, Any]:
+def continuous_rates(grid: ZoneGrid, seed: int = CONTINUOUS_SEED) -> dict[str, float]:
+    """[1/m] each zone's rate drawn from a Gamma (shape `CONTINUOUS_SHAPE`, the zoned
+    distribution's mean): a fab whose zones differ by degrees rather than busy or quiet."""
+    rng = np.random.default_rng(seed)
+    mean = float(np.mean(list(zone_rates(grid).values())))
+    zones = [z.id for z in grid.zones()]
+    drawn = rng.gamma(CONTINUOUS_SHAPE, mean / CONTINUOUS_SHAPE, len(zones))
+    return {z: float(r) for z, r in zip(zones, drawn, strict=True)}
+
+
+def _learned_on(rates: dict[str, float], learn: int, judged: int) -> dict[str, Any]:
     """`learn` missions teach the model, `judged` others are forecast with it and with the
     true distribution (the ceiling), each against its full simulation."""
     fab_map = load_map("paper")
     grid = ZoneGrid.of_map(fab_map)
-    rates = zone_rates(grid)
     workers = max(1, min(os.cpu_count() or 1, 8))
     with ProcessPoolExecutor(workers) as pool:
         routes = list(pool.map(history_of, cases(learn, seed=LEARN_SEED, rates=rates), chunksize=8))
@@ -122,4 +132,19 @@ def bench_forecast_learned(
         "mean_p_late": round(float(ceiling.mean()), 4),
     }
     out["rates"] = _rates_against_truth(history.model, rates)
+    return out
+
+
+def bench_forecast_learned(
+    learn: int = LEARN_MISSIONS, judged: int = JUDGED_MISSIONS, continuous: bool = True
+) -> dict[str, Any]:
+    """The learned forecast on the forecast bench's zoned distribution and, with
+    `continuous`, on one whose zone rates are drawn from a Gamma."""
+    grid = ZoneGrid.of_map(load_map("paper"))
+    out = {"zoned": _learned_on(zone_rates(grid), learn, judged)}
+    if continuous:
+        out["continuous"] = {
+            "shape": CONTINUOUS_SHAPE,
+            **_learned_on(continuous_rates(grid), learn, judged),
+        }
     return out

@@ -6,7 +6,8 @@ What a completed mission teaches, zone by zone (`docs/forecast.md`):
   `seen` of an `obstacle_cleared` event, the one detected included), counted once per
   mission, at the robot's place when it detected the first of them (`obstacle_detected`'s
   x, y); robots are traffic, not obstacles. A wait also tells the blocking time
-  (`blocking_of_wait`), one per wait;
+  (`blocking_of_wait`), one per wait, and a bypass a bound below it (the obstacle was
+  still there when the robot turned aside: `sim.blocking`);
 - **its exposure**, the metres where it could have met one: its route's metres in each zone
   (`ZoneGrid.lengths`), less the last `TAIL_M` of the route (one stepping in `AHEAD_M`
   ahead there would stand past the last waypoint: neither the robot nor the forecast meets

@@ -20,7 +20,9 @@ def test_a_learning_mission_brings_its_route_and_its_obstacles_as_the_service_st
 
 
 def test_the_bench_reports_the_learned_forecast_beside_its_ceiling() -> None:
-    got = bench_forecast_learned(learn=12, judged=5)
+    both = bench_forecast_learned(learn=12, judged=5)
+    assert both["continuous"]["shape"] > 0
+    got = both["zoned"]
     assert got["learned_from"] == 12 and got["missions"] == 5
     for name in ("learned", "ceiling"):
         assert 0.0 <= got[name]["brier"] <= 1.0
