@@ -1149,12 +1149,15 @@ paths:
       - history
       summary: The fab's obstacle model per map zone, learned from the completed missions
       description: 'Zones are square cells of `zone_m` metres from the map''s lower-left corner, row by
-        row from the bottom. Per zone: the metres travelled there and the obstacles met there by completed
-        missions (robots met aside), the rate of obstacles per metre and the blocking-time quantiles (a
-        Gamma and a log-normal prior from the paper''s scenarios, updated with the zone''s history), and
-        the history''s weight; `enough` once the history weighs `enough_weight` of the model. A zone with
-        no history shows the prior. The forecast of every mission draws from this model; it moves each
-        time a mission completes.'
+        row from the bottom. Per zone: the metres of exposure there (the completed missions'' travel where
+        an obstacle could have been met) and the obstacles their lasers saw there, each once (robots aside),
+        the rate of obstacles per metre of exposure and the blocking-time quantiles from a hierarchical
+        (empirical Bayes) model: the zone''s own history, its neighbours'' and the fab''s fitted population,
+        anchored on the paper''s scenarios (blocking times from the waits and, as lower bounds, the bypasses),
+        and the history''s weight; `enough` once the zone''s own history weighs `enough_weight` of its
+        estimate (shown only: nothing switches on it). A zone with no history shows what its neighbours
+        and the fab say. The forecast of every mission draws from this model; it moves each time a mission
+        completes.'
       operationId: history_obstacles
       parameters:
       - name: with_history
@@ -3702,15 +3705,22 @@ components:
         rate_per_m:
           type: number
           title: Rate Per M
-          description: '[1/m] obstacles per metre travelled'
+          description: '[1/m] population mean: obstacles per metre of exposure'
         metres:
           type: number
           title: Metres
-          description: '[m] how much travel the prior''s rate is worth'
+          description: '[m] how much exposure a zone''s prior rate is worth (fitted to the zones'' spread)'
+        neighbour_metres:
+          anyOf:
+          - type: number
+          - type: 'null'
+          title: Neighbour Metres
+          description: '[m] how much exposure the population mean is worth against the neighbouring zones''
+            history in a zone''s prior rate (null: the neighbours do not move it)'
         blocking_median_s:
           type: number
           title: Blocking Median S
-          description: '[s] log-normal blocking time: median'
+          description: '[s] the fab''s blocking time (every zone''s waits and the paper''s): median'
         blocking_sigma:
           type: number
           title: Blocking Sigma
@@ -3718,7 +3728,8 @@ components:
         weight:
           type: number
           title: Weight
-          description: how many observed waits the prior's blocking time is worth
+          description: how many observed waits the fab's blocking time is worth in a zone's (fitted to
+            the zones' spread)
       type: object
       required:
       - rate_per_m
@@ -3727,6 +3738,9 @@ components:
       - blocking_sigma
       - weight
       title: PriorPublic
+      description: 'What a zone without history is believed to be like: the population fitted to every
+
+        zone''s history (empirical Bayes), anchored on the paper''s scenarios.'
     Problem:
       properties:
         detail:
@@ -4244,11 +4258,12 @@ components:
         metres:
           type: number
           title: Metres
-          description: '[m] travelled there by the completed missions'
+          description: '[m] exposure there: the completed missions'' travel where an obstacle could have
+            been met'
         obstacles:
           type: integer
           title: Obstacles
-          description: obstacles met there (robots aside)
+          description: 'obstacles met there, one by one (robots aside): a cluster is several'
         waits:
           type: integer
           title: Waits
@@ -4272,7 +4287,8 @@ components:
         enough:
           type: boolean
           title: Enough
-          description: the history outweighs the prior (history_weight >= enough_weight)
+          description: 'the zone''s own history outweighs its prior (history_weight >= enough_weight);
+            shown only: the model blends prior and history smoothly'
       type: object
       required:
       - id

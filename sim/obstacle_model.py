@@ -1,53 +1,75 @@
 """The fab's obstacles as history knows them: per zone, how often one steps into a robot's
-way (per metre travelled) and how long it stays there.
+way (per metre of exposure: where and when a robot could have met one) and how long it
+stays there.
 
-Each zone's model is a Bayesian update of a prior with the zone's own history:
-- the rate [obstacles per metre] has a Gamma prior worth `Prior.metres` metres of travel at
-  `Prior.rate_per_m`; after a zone's robots travelled L metres and met n obstacles there, it
-  is Gamma(shape = rate·metres + n, rate = metres + L), mean (rate·metres + n) / (metres + L);
+The model is hierarchical (empirical Bayes, `sim.obstacle_pooling`), with no threshold:
+- the rate [obstacles per metre] of zone i is Gamma(β·m_i + n_i, β + E_i) after an
+  exposure of E_i metres with n_i obstacles met; its prior mean m_i blends the population
+  mean μ with the neighbouring zones' history (worth τ metres against it); μ, β and τ are
+  fitted to all the zones' history (their marginal likelihood), so the prior's strength β
+  comes from how much the zones differ;
 - the blocking time (how long an obstacle stays in the way after it steps in) is a mixture
-  of the prior's log-normal, worth `Prior.weight` observations, and the zone's own observed
-  blocking times (drawn as they were seen), in proportion.
-A zone's history is *enough* once it outweighs the prior four to one in both (its weight is
-0.8): with the paper's prior that is 800 m of travel and 12 observed waits.
-
-The prior comes from the paper's scenarios: their obstacles per metre of route, and a
-log-normal fitted to the three waits (10, 25 and 50 s).
+  of the zone's own law (`sim.blocking`: waits seen whole, bypasses only known longer), in
+  the share k/(k + k0) of its k observations, and the fab's (every zone's, with the
+  anchor's log-normal worth `Prior.anchor_weight` of them); k0 comes from how much the
+  zones' levels differ against the spread within one.
+The anchor, what a fab without history is believed to be like, is the paper's: its
+scenarios' obstacles per metre of route, and a log-normal fitted to its three waits
+(10, 25 and 50 s).
 """
 
 from __future__ import annotations
 
 import math
 from collections.abc import Iterable, Mapping, Sequence
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
+from functools import lru_cache
 
 import numpy as np
 
+from sim.blocking import BlockingLaw
+from sim.obstacle_pooling import RateHyper, blocking_k0, fit_rates, neighbour_sums
 from sim.params import NavParams
 from sim.planning import plan_mission
 from sim.scenarios import PAPER_WAIT_S, paper_mission
 from sim.zones import Zone, ZoneGrid
 
 ENOUGH_WEIGHT = 0.8
-"""A zone's history is enough when it has this share of the weight, in rate and blocking."""
+"""A zone's history is called enough (`ZoneModel.enough`, shown, never switched on) once it
+has this share of the weight in its rate and its blocking time, against its prior."""
 
 QUANTILE_DRAWS = 4000  # draws behind a zone's blocking-time quantiles (a fixed seed)
 
 
 @dataclass(frozen=True, slots=True)
 class Prior:
-    """What a zone without history is believed to be like."""
+    """What a zone without history is believed to be like: the anchor (the paper's), or the
+    population fitted to a fab's history."""
 
-    rate_per_m: float  # [1/m] obstacles per metre travelled
-    metres: float  # [m] how much travel the rate is worth
-    blocking_median_s: float  # [s] log-normal blocking time: median
+    rate_per_m: float  # [1/m] obstacles per metre of exposure
+    metres: float  # [m] how much travel the rate is worth (β)
+    blocking_median_s: float  # [s] the anchor's log-normal blocking time: median
     blocking_sigma: float  # its log standard deviation
-    weight: float  # how many observations the blocking time is worth
+    weight: float  # how many observed waits the blocking time is worth (k0)
+    neighbour_m: float = math.inf
+    """[m] how much travel the rate is worth against the neighbouring zones' history (τ;
+    inf: the neighbours do not move a zone's prior)."""
+    blockings: tuple[float, ...] = ()
+    """[s] the fab's blocking times seen whole (waits), every zone's."""
+    longer: tuple[float, ...] = ()
+    """[s] the fab's blocking times only known to be longer than this (bypasses)."""
+    anchor_weight: float = 3.0
+    """How many of the fab's observed blocking times the anchor's log-normal is worth."""
+    law: BlockingLaw | None = field(default=None, compare=False, repr=False)
+    """The Kaplan-Meier law of `blockings` and `longer` (None: the log-normal alone)."""
 
     def __post_init__(self) -> None:
-        for name in ("rate_per_m", "metres", "blocking_median_s", "blocking_sigma", "weight"):
+        for name in (
+            "rate_per_m", "metres", "blocking_median_s", "blocking_sigma", "weight",
+            "neighbour_m", "anchor_weight",
+        ):  # fmt: skip
             v = getattr(self, name)
-            sure = name in ("metres", "weight") and v == math.inf  # a known distribution
+            sure = name in ("metres", "weight", "neighbour_m") and v == math.inf
             if not (sure or (math.isfinite(v) and v >= 0)):
                 raise ValueError(f"prior {name} must be a finite number >= 0; got {v!r}")
         if self.blocking_median_s <= 0:
@@ -70,10 +92,27 @@ class Prior:
             blocking_median_s=float(np.exp(logs.mean())),
             blocking_sigma=float(logs.std(ddof=1)),
             weight=float(len(logs)),
+            anchor_weight=float(len(logs)),
         )
 
-    def draw_blocking(self, rng: np.random.Generator, n: int) -> np.ndarray:
+    @property
+    def lognormal_share(self) -> float:
+        """The anchor's log-normal's share in the fab's blocking time, 0 to 1."""
+        total = self.anchor_weight + len(self.blockings) + len(self.longer)
+        return self.anchor_weight / total if total > 0 else 1.0
+
+    def draw_lognormal(self, rng: np.random.Generator, n: int) -> np.ndarray:
+        """n draws [s] of the anchor's log-normal blocking time."""
         return self.blocking_median_s * np.exp(self.blocking_sigma * rng.standard_normal(n))
+
+    def draw_blocking(self, rng: np.random.Generator, n: int) -> np.ndarray:
+        """n draws [s] of the fab's blocking time: its Kaplan-Meier law (beyond the times
+        seen, the log-normal), or the anchor's log-normal, in proportion."""
+        out = self.draw_lognormal(rng, n)
+        if self.law is not None:
+            observed = rng.random(n) >= self.lognormal_share
+            out[observed] = self.law.draw(rng, int(observed.sum()), self.draw_lognormal)
+        return out
 
 
 PAPER_PRIOR = Prior.paper()
@@ -89,6 +128,9 @@ class Sighting:
     blocked_s: float | None = None
     """[s] how long it stayed in the way after it stepped in: known for a wait, None for a
     bypass (the robot went round before it left)."""
+    longer_s: float | None = None
+    """[s] for a bypass: how long it was known to stay (from its detection until the robot,
+    at rest before it, turned aside); its blocking time is longer."""
 
 
 def blocking_of_wait(
@@ -108,35 +150,45 @@ class ZoneModel:
 
     zone: Zone
     prior: Prior
-    metres: float = 0.0  # [m] travelled there by the robots of the history
+    metres: float = 0.0  # [m] exposure there: where the robots of the history could meet one
     obstacles: int = 0  # obstacles met there
-    blockings: tuple[float, ...] = ()  # [s] the blocking times observed there (waits)
+    blockings: tuple[float, ...] = ()  # [s] the blocking times seen whole there (waits)
+    prior_rate_per_m: float | None = None
+    """[1/m] the zone's prior mean rate, its neighbours' history in it (None: the prior's)."""
+    longer: tuple[float, ...] = ()  # [s] blocking times only known to be longer (bypasses)
+    law: BlockingLaw | None = field(default=None, compare=False, repr=False)
+    """The Kaplan-Meier law of the zone's own `blockings` and `longer`."""
 
     @property
     def rate_shape(self) -> float:
-        return self.prior.rate_per_m * self.prior.metres + self.obstacles
+        m = self.prior.rate_per_m if self.prior_rate_per_m is None else self.prior_rate_per_m
+        return m * self.prior.metres + self.obstacles
 
     @property
     def rate_per_m(self) -> float:
+        """[1/m] the posterior mean rate."""
         total = self.prior.metres + self.metres
         if total <= 0 or math.isinf(total):
-            return self.prior.rate_per_m
+            return self.prior.rate_per_m if self.prior_rate_per_m is None else self.prior_rate_per_m
         return self.rate_shape / total
 
     @property
     def rate_weight(self) -> float:
-        """The history's share in the rate, 0 to 1."""
+        """The zone's own history's share in its rate, 0 to 1."""
         total = self.prior.metres + self.metres
         return self.metres / total if total > 0 else 1.0
 
     @property
     def blocking_weight(self) -> float:
-        """The history's share in the blocking time, 0 to 1."""
-        total = self.prior.weight + len(self.blockings)
-        return len(self.blockings) / total if total > 0 else 1.0
+        """The zone's own history's share in its blocking time, 0 to 1."""
+        k = len(self.blockings) + len(self.longer)
+        total = self.prior.weight + k
+        return k / total if total > 0 else 1.0
 
     @property
     def enough(self) -> bool:
+        """The zone's own history outweighs its prior `ENOUGH_WEIGHT` to the rest in both
+        (shown; the blend itself is smooth)."""
         return min(self.rate_weight, self.blocking_weight) >= ENOUGH_WEIGHT
 
     def draw_rates(self, rng: np.random.Generator, n: int) -> np.ndarray:
@@ -149,20 +201,55 @@ class ZoneModel:
         return rng.gamma(self.rate_shape, 1.0 / total, n)
 
     def draw_blocking(self, rng: np.random.Generator, n: int) -> np.ndarray:
-        """n draws [s] of the blocking time: the prior's log-normal or one of the observed
-        times, in proportion to their weights."""
-        if not self.blockings:
+        """n draws [s] of the blocking time: the zone's own Kaplan-Meier law (beyond the
+        times it saw, the fab's), or the fab's (`Prior.draw_blocking`), in proportion to
+        their weights."""
+        law = self.law
+        if law is None and (self.blockings or self.longer):
+            law = BlockingLaw.of(self.blockings, self.longer)
+        if law is None:
             return self.prior.draw_blocking(rng, n)
-        seen = np.asarray(self.blockings, dtype=float)
-        out = seen[rng.integers(0, len(seen), n)]
-        if self.prior.weight > 0:
-            from_prior = rng.random(n) >= self.blocking_weight
-            out[from_prior] = self.prior.draw_blocking(rng, int(from_prior.sum()))
+        own = rng.random(n) < self.blocking_weight
+        out = self.prior.draw_blocking(rng, n)
+        out[own] = law.draw(rng, int(own.sum()), self.prior.draw_blocking)
         return out
 
     def blocking_quantiles(self, qs: Sequence[float] = (0.5, 0.9)) -> list[float]:
         rng = np.random.default_rng(0)
         return [float(v) for v in np.quantile(self.draw_blocking(rng, QUANTILE_DRAWS), qs)]
+
+
+@dataclass(frozen=True, slots=True)
+class History:
+    """What the completed missions told, zone by zone: the model's data."""
+
+    metres: Mapping[str, float]  # [m] exposure
+    obstacles: Mapping[str, int]
+    blockings: Mapping[str, Sequence[float]]  # [s] blocking times seen whole (waits)
+    longer: Mapping[str, Sequence[float]] = field(default_factory=dict)
+    """[s] blocking times only known to be longer than these (bypasses)."""
+
+    @classmethod
+    def of(
+        cls, grid: ZoneGrid, travelled: Mapping[str, float], sightings: Iterable[Sighting]
+    ) -> History:
+        """The history of exposures `travelled[zone]` [m] and the obstacles `sightings`."""
+        counts: dict[str, int] = {}
+        blockings: dict[str, list[float]] = {}
+        longer: dict[str, list[float]] = {}
+        for s in sightings:
+            zone = grid.zone_at(s.x, s.y)
+            counts[zone] = counts.get(zone, 0) + 1
+            if s.blocked_s is not None and math.isfinite(s.blocked_s) and s.blocked_s >= 0:
+                blockings.setdefault(zone, []).append(s.blocked_s)
+            elif s.longer_s is not None and math.isfinite(s.longer_s) and s.longer_s >= 0:
+                longer.setdefault(zone, []).append(s.longer_s)
+        metres = {z: float(m) for z, m in travelled.items() if m > 0}
+        return cls(metres, counts, blockings, longer)
+
+    @property
+    def zones(self) -> set[str]:
+        return set(self.metres) | set(self.obstacles)
 
 
 @dataclass(slots=True)
@@ -172,6 +259,7 @@ class ObstacleModel:
     grid: ZoneGrid
     prior: Prior = PAPER_PRIOR
     _zones: dict[str, ZoneModel] = field(default_factory=dict)
+    _prior_means: dict[str, float] = field(default_factory=dict)  # [1/m] zones without history
 
     @classmethod
     def learn(
@@ -181,24 +269,63 @@ class ObstacleModel:
         sightings: Iterable[Sighting],
         prior: Prior = PAPER_PRIOR,
     ) -> ObstacleModel:
-        """The model after robots travelled `travelled[zone]` metres and met `sightings`."""
-        metres = {z: float(m) for z, m in travelled.items() if m > 0}
-        counts: dict[str, int] = {}
-        blockings: dict[str, list[float]] = {}
-        for s in sightings:
-            zone = grid.zone_at(s.x, s.y)
-            counts[zone] = counts.get(zone, 0) + 1
-            if s.blocked_s is not None and math.isfinite(s.blocked_s) and s.blocked_s >= 0:
-                blockings.setdefault(zone, []).append(s.blocked_s)
-        model = cls(grid, prior)
-        for zone in set(metres) | set(counts):
-            model._zones[zone] = ZoneModel(
-                grid.zone(zone),
-                prior,
-                metres.get(zone, 0.0),
-                counts.get(zone, 0),
-                tuple(blockings.get(zone, ())),
+        """The model after robots had an exposure of `travelled[zone]` metres and met
+        `sightings`, anchored on `prior`."""
+        return cls.of_history(grid, History.of(grid, travelled, sightings), prior)
+
+    @classmethod
+    def of_history(
+        cls,
+        grid: ZoneGrid,
+        history: History,
+        anchor: Prior = PAPER_PRIOR,
+        rates: RateHyper | None = None,
+    ) -> ObstacleModel:
+        """The hierarchical model of `history`: the population fitted to every zone's
+        history (`obstacle_pooling`; `rates`: the rates' level fitted before, kept), then
+        each zone's posterior."""
+        if math.isinf(anchor.metres):  # a known distribution: nothing to learn
+            fitted = anchor
+        else:
+            hyper = rates or fit_rates(
+                grid, history.metres, history.obstacles, anchor.rate_per_m, anchor.metres
             )
+            seen = tuple(float(b) for z in sorted(history.blockings) for b in history.blockings[z])
+            longer = tuple(float(b) for z in sorted(history.longer) for b in history.longer[z])
+            # zones with bypasses saw only their short blocking times whole: left out of k0
+            whole = {z: b for z, b in history.blockings.items() if not history.longer.get(z)}
+            fitted = replace(
+                anchor,
+                rate_per_m=hyper.mu_per_m,
+                metres=hyper.beta_m,
+                neighbour_m=hyper.tau_m,
+                weight=blocking_k0(whole, anchor.weight),
+                blockings=seen,
+                longer=longer,
+                law=BlockingLaw.of(seen, longer) if seen or longer else None,
+            )
+        model = cls(grid, fitted)
+        if math.isinf(fitted.neighbour_m):
+            means: dict[str, float] = {}
+        else:
+            every = [z.id for z in _zones_of(grid)]
+            n_nb, e_nb = neighbour_sums(grid, every, history.obstacles, history.metres)
+            m = RateHyper.of(fitted).prior_means(n_nb, e_nb)
+            means = {z: float(v) for z, v, e in zip(every, m, e_nb, strict=True) if e > 0}
+        model._prior_means = means
+        by_id = {z.id: z for z in _zones_of(grid)}
+        for zone in history.zones:
+            blockings = tuple(history.blockings.get(zone, ()))
+            longer = tuple(history.longer.get(zone, ()))
+            model._zones[zone] = ZoneModel(
+                by_id[zone] if zone in by_id else grid.zone(zone),
+                fitted,
+                history.metres.get(zone, 0.0),
+                history.obstacles.get(zone, 0),
+                blockings,
+                means.get(zone),
+                longer,
+            )  # its blocking law is built when first asked for (`of`)
         return model
 
     @classmethod
@@ -223,19 +350,27 @@ class ObstacleModel:
             model._zones[zone] = ZoneModel(grid.zone(zone), sure(rate))
         return model
 
-    @classmethod
-    def of_zones(cls, grid: ZoneGrid, prior: Prior, zones: Iterable[ZoneModel]) -> ObstacleModel:
-        """The model of zones already built (one kept up to date zone by zone)."""
-        return cls(grid, prior, {z.zone.id: z for z in zones})
-
     def of(self, zone: str) -> ZoneModel:
         found = self._zones.get(zone)
-        return found if found is not None else ZoneModel(self.grid.zone(zone), self.prior)
+        if found is not None:
+            if found.law is None and (found.blockings or found.longer):
+                found = replace(found, law=BlockingLaw.of(found.blockings, found.longer))
+                self._zones[zone] = found  # the same zone, its law built once
+            return found
+        return ZoneModel(
+            self.grid.zone(zone), self.prior, prior_rate_per_m=self._prior_means.get(zone)
+        )
 
     def with_history(self) -> list[ZoneModel]:
         """The zones with any history, by id."""
-        return [self._zones[z] for z in sorted(self._zones)]
+        return [self.of(z) for z in sorted(self._zones)]
 
     def all(self) -> list[ZoneModel]:
         """Every zone of the grid, row by row."""
-        return [self.of(z.id) for z in self.grid.zones()]
+        return [self.of(z.id) for z in _zones_of(self.grid)]
+
+
+@lru_cache(maxsize=16)
+def _zones_of(grid: ZoneGrid) -> tuple[Zone, ...]:
+    """Every zone of `grid`, row by row (built once per grid)."""
+    return tuple(grid.zones())

@@ -116,13 +116,17 @@ async def history_forecast(
     summary="The fab's obstacle model per map zone, learned from the completed missions",
     description=(
         "Zones are square cells of `zone_m` metres from the map's lower-left corner, row "
-        "by row from the bottom. Per zone: the metres travelled there and the obstacles "
-        "met there by completed missions (robots met aside), the rate of obstacles per "
-        "metre and the blocking-time quantiles (a Gamma and a log-normal prior from the "
-        "paper's scenarios, updated with the zone's history), and the history's weight; "
-        "`enough` once the history weighs `enough_weight` of the model. A zone with no "
-        "history shows the prior. The forecast of every mission draws from this model; it "
-        "moves each time a mission completes."
+        "by row from the bottom. Per zone: the metres of exposure there (the completed "
+        "missions' travel where an obstacle could have been met) and the obstacles their "
+        "lasers saw there, each once (robots aside), the rate of obstacles per metre of "
+        "exposure and the blocking-time quantiles from a hierarchical (empirical Bayes) "
+        "model: the zone's own history, its neighbours' and the fab's fitted population, "
+        "anchored on the paper's scenarios (blocking times from the waits and, as lower "
+        "bounds, the bypasses), and the history's weight; `enough` once the zone's own "
+        "history weighs `enough_weight` of its estimate (shown only: nothing switches on "
+        "it). A zone with no history shows what its neighbours and the fab say. The "
+        "forecast of every mission draws from this model; it moves each time a mission "
+        "completes."
     ),
     operation_id="history_obstacles",
     responses=INVALID,
