@@ -387,17 +387,27 @@ class Worker:
         return clock.now()  # still behind: due at once, once commands have been read
 
     def _due(self, now: float) -> tuple[list[_Robot], float | None]:
-        """The robots whose next period ends by world time `now` [s], and when the first
-        of the others is due (None: no other robot moves)."""
+        """The robots whose next period ends by world time `now` [s] and that are furthest
+        behind (those a period or more ahead of them wait for the next round), and when
+        the first of the others is due (None: no other robot moves). Robots started
+        while others were late thus come to step in the same periods as those: the same
+        robots in every round, which a batch keeps (`service.workers.stepping`)."""
         due: list[_Robot] = []
         next_t: float | None = None
+        lo = math.inf
         for r in self.robots.values():
             if r.sim.moving:
                 t = r.world_t + r.sim.config.dt_s
                 if t <= now:
                     due.append(r)
+                    lo = min(lo, r.world_t)
                 elif next_t is None or t < next_t:
                     next_t = t
+        if due:
+            half = due[0].sim.config.dt_s / 2
+            behind = [r for r in due if r.world_t - lo < half]
+            if len(behind) < len(due):
+                return behind, now  # the others are due at once, after this round
         return due, next_t
 
     def _round(self, due: list[_Robot]) -> None:
