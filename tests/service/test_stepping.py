@@ -212,3 +212,29 @@ def test_a_served_fleet_is_as_late_batched_as_one_by_one(tmp_path: Path) -> None
     assert [s for s, _, _ in one] == ["completed"] * 5
     assert sum(late for _, late, _ in one) > 60.0  # the aisle made them wait
     assert many == one
+
+
+def test_robots_ahead_wait_for_those_behind_so_that_a_round_steps_them_all_together() -> None:
+    clock = ManualClock()
+    config = WorkerConfig(0, "open", clock, 10.0, 10.0, 1.0, (0.0, 0.5))
+    worker = Worker(config, REAL_SIM, FAB)
+    batched = Batched(2, "numpy")
+    worker.stepper = batched
+    specs = _specs()[:4]
+    for i, spec in enumerate(specs):
+        worker.handle(AddRobot(f"r{i}", spec.start))
+        worker.handle(StartMission(f"r{i}", f"m{i}", spec, plan_mission(spec), 60.0, 0.0))
+    orders = tuple(TrafficOrder(f"r{i}", None, (), 0.005) for i in range(4))
+    worker.handle(WorldShared((), orders, 0))
+    ahead = worker.robots["r0"]
+    ahead.world_t += 0.01  # started a period later, while the others were late
+    clock.advance(0.05)
+    worker.step_due()
+    ends = {round(r.world_t, 9) for r in worker.robots.values()}
+    assert ends == {0.05}  # caught up together, the one ahead waiting a round
+    assert ahead.k == 4 and worker.robots["r1"].k == 5
+    rebuilds = batched.rebuilds
+    for _ in range(20):
+        clock.advance(0.01)
+        worker.step_due()
+    assert batched.rebuilds == rebuilds  # the same robots in every round since
