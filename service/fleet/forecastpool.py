@@ -19,7 +19,7 @@ from dataclasses import dataclass
 from multiprocessing.connection import Connection
 
 from service.fleet.forecasts import ChainJob, forecast_chain
-from service.workers.process import exit_when_orphaned
+from service.workers.loop import exit_when_orphaned
 from sim.fabmap import FabMap
 from sim.forecast import Forecast
 from sim.obstacle_model import ObstacleModel

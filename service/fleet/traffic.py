@@ -22,7 +22,7 @@ from service.clock import Clock
 from service.fleet.publish import Publisher
 from service.messages import ReservationOut, TrafficMsg, YieldOut
 from service.workers.backend import WorkerBackend
-from service.workers.process import exit_when_orphaned
+from service.workers.loop import exit_when_orphaned
 from service.workers.protocol import TrafficOrder
 from sim.params import NavParams, RobotParams, SimConfig
 from sim.shared import RobotState, SharedWorld, closest_robots

@@ -22,7 +22,8 @@ from service.workers.backend import (
     WorkerStatus,
     worlds_for,
 )
-from service.workers.process import WorkerConfig, worker_main
+from service.workers.loop import worker_main
+from service.workers.process import WorkerConfig
 from service.workers.protocol import (
     AddRobot,
     CancelMission,
@@ -47,7 +48,7 @@ if TYPE_CHECKING:
 log = logging.getLogger(__name__)
 
 PRELOAD = [
-    "service.workers.process",
+    "service.workers.loop",
     "sim.batch_warm",  # the batch kernels compiled before the workers fork
     "sim.robot",
     "sim.fabmap",

@@ -1,10 +1,10 @@
 """A worker: steps its robots' simulations on the world clock, one period at a time.
 
 `Worker` is the loop's state and logic, free of pipes (the in-process backend drives it
-directly); `worker_main` is the process around it. Commands and records are the types of
-`service.workers.protocol`. `k` counts a robot's control periods; after a restart from a
-checkpoint the robot repeats the steps past it, and the API drops every record whose `k`
-it has already seen.
+directly); `service.workers.loop.worker_main` is the process around it. Commands and
+records are the types of `service.workers.protocol`. `k` counts a robot's control
+periods; after a restart from a checkpoint the robot repeats the steps past it, and the
+API drops every record whose `k` it has already seen.
 """
 
 from __future__ import annotations
@@ -12,13 +12,10 @@ from __future__ import annotations
 import dataclasses
 import logging
 import math
-import os
-import threading
 import time
 import zlib
 from collections import OrderedDict
 from dataclasses import dataclass
-from multiprocessing.connection import Connection
 from typing import TYPE_CHECKING
 
 from service.clock import Clock
@@ -63,13 +60,8 @@ if TYPE_CHECKING:
 
 log = logging.getLogger(__name__)
 
-MAX_CATCHUP_STEPS = 500  # per robot per loop turn, so one lagging robot starves no other
-STATS_EVERY_S = 1.0  # [s] wall
-# [s] wall: telemetry and checkpoints of a few loop turns go in one pipe message, so that
-# the API process wakes 40 times a second per worker, not once per control period (each
-# write wakes it, and the writer may lose its core to it); any other record (an event, a
-# start) goes at once, with what waited before it
-OUTPUT_EVERY_S = 0.025
+# rounds per loop turn at most: a worker far behind still reads its commands between them
+MAX_CATCHUP_STEPS = 500
 MARGIN_CHECK_EVERY = 5  # control periods: a margin crossing is seen within 50 ms of sim time
 MAX_REMOVED_IDS = 10_000  # operator-removed obstacle ids remembered, never to resurrect
 ETA_EVERY = 5  # states: a robot's predictions are made again every 0.5 s of world time
@@ -501,80 +493,3 @@ def _band(margin_s: float | None, thresholds: tuple[float, ...]) -> int | None:
     if margin_s is None:
         return None
     return sum(1 for th in thresholds if margin_s >= th)
-
-
-_ROUTINE = (TelemetryRec, CheckpointRec, RobotStateRec, StatsRec)
-
-
-def routine(records: list[Record]) -> bool:
-    """Whether every record may wait for the next regular send (telemetry, checkpoints)."""
-    return all(isinstance(rec, _ROUTINE) for rec in records)
-
-
-def exit_when_orphaned(lifeline: Connection) -> threading.Thread:
-    """Watch `lifeline`, a pipe whose only write end the API process holds, and end this
-    process the moment it reads EOF: the API is gone, however it ended (kill -9 included).
-
-    A thread, so that a worker in the middle of a long turn (hundreds of robots catching
-    up) or stuck in a step still notices at once; nothing is left to flush, since the
-    records' only reader went with the API.
-    """
-
-    def watch() -> None:
-        try:
-            while True:
-                lifeline.recv_bytes()  # nothing is ever sent: this returns only at EOF
-        except (EOFError, OSError):
-            os._exit(0)
-
-    thread = threading.Thread(target=watch, name="ontime-lifeline", daemon=True)
-    thread.start()
-    return thread
-
-
-def worker_main(
-    config: WorkerConfig,
-    cmd_conn: Connection,
-    out_conn: Connection,
-    sim: SimBackend,
-    lifeline: Connection | None = None,
-) -> None:
-    """The worker process's entry point: loop until told to stop or the API goes away."""
-    import signal
-
-    signal.signal(signal.SIGINT, signal.SIG_IGN)  # Ctrl-C is the API process's to handle
-    if lifeline is not None:
-        exit_when_orphaned(lifeline)
-    worker = Worker(config, sim, sim.load_map(config.map_name))
-    clock = config.clock
-    last_send = time.monotonic()
-    last_stats = last_send - STATS_EVERY_S  # the first stats go at once: the API hears it is up
-    send_blocked_s = 0.0  # [s] wall in out_conn.send: the API not reading fast enough
-    try:
-        while worker.running:
-            while cmd_conn.poll(0):
-                worker.handle(cmd_conn.recv())
-            if not worker.running:
-                break
-            due = worker.step_due()
-            now_mono = time.monotonic()
-            if now_mono >= worker.next_prune_wall:
-                worker.prune_obstacles()
-                worker.next_prune_wall = now_mono + 1.0
-            if now_mono - last_stats >= STATS_EVERY_S:
-                worker.out.append(worker.stats(send_blocked_s))
-                last_stats = now_mono
-            if worker.out and (now_mono - last_send >= OUTPUT_EVERY_S or not routine(worker.out)):
-                out_conn.send(worker.take_output())
-                last_send = time.monotonic()
-                send_blocked_s += last_send - now_mono
-            wait = 0.05 if due is None else (due - clock.now()) / clock.speed
-            if wait > 0:
-                cmd_conn.poll(min(wait, 0.05))
-        if worker.out:
-            out_conn.send(worker.take_output())  # told to stop: what is left goes too
-    except (EOFError, BrokenPipeError, ConnectionResetError):
-        pass  # the API process is gone: nothing left to do
-    finally:
-        out_conn.close()
-        cmd_conn.close()

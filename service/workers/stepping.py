@@ -8,7 +8,6 @@ two ways give the same robots the same periods (to the bit with the compiled ker
 
 from __future__ import annotations
 
-import logging
 from collections.abc import Sequence
 from typing import TYPE_CHECKING, Protocol
 
@@ -18,8 +17,6 @@ if TYPE_CHECKING:
     from sim.batch import BatchedRobots
     from sim.robot import StepOutput
     from sim.types import Obstacle
-
-log = logging.getLogger(__name__)
 
 MIN_BATCH = 8
 """Robots due together below which a batch costs more than it saves (two kernel calls and

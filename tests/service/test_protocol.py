@@ -7,7 +7,8 @@ import signal
 from multiprocessing import Pipe
 
 from service.clock import WorldClock
-from service.workers.process import WorkerConfig, routine, sample_of, worker_main
+from service.workers.loop import routine, worker_main
+from service.workers.process import WorkerConfig, sample_of
 from service.workers.protocol import (
     AddRobot,
     Checkpoint,

@@ -1,0 +1,96 @@
+"""The worker process around a `service.workers.process.Worker`: commands read from one
+pipe, records written to the other in batches, and the process's end with the API's."""
+
+from __future__ import annotations
+
+import os
+import threading
+import time
+from multiprocessing.connection import Connection
+
+from service.workers.backend import SimBackend
+from service.workers.process import Worker, WorkerConfig
+from service.workers.protocol import CheckpointRec, Record, RobotStateRec, StatsRec, TelemetryRec
+
+STATS_EVERY_S = 1.0  # [s] wall
+# [s] wall: telemetry and checkpoints of a few loop turns go in one pipe message, so that
+# the API process wakes 40 times a second per worker, not once per control period (each
+# write wakes it, and the writer may lose its core to it); any other record (an event, a
+# start) goes at once, with what waited before it
+OUTPUT_EVERY_S = 0.025
+
+_ROUTINE = (TelemetryRec, CheckpointRec, RobotStateRec, StatsRec)
+
+
+def routine(records: list[Record]) -> bool:
+    """Whether every record may wait for the next regular send (telemetry, checkpoints)."""
+    return all(isinstance(rec, _ROUTINE) for rec in records)
+
+
+def exit_when_orphaned(lifeline: Connection) -> threading.Thread:
+    """Watch `lifeline`, a pipe whose only write end the API process holds, and end this
+    process the moment it reads EOF: the API is gone, however it ended (kill -9 included).
+
+    A thread, so that a worker in the middle of a long turn (hundreds of robots catching
+    up) or stuck in a step still notices at once; nothing is left to flush, since the
+    records' only reader went with the API.
+    """
+
+    def watch() -> None:
+        try:
+            while True:
+                lifeline.recv_bytes()  # nothing is ever sent: this returns only at EOF
+        except (EOFError, OSError):
+            os._exit(0)
+
+    thread = threading.Thread(target=watch, name="ontime-lifeline", daemon=True)
+    thread.start()
+    return thread
+
+
+def worker_main(
+    config: WorkerConfig,
+    cmd_conn: Connection,
+    out_conn: Connection,
+    sim: SimBackend,
+    lifeline: Connection | None = None,
+) -> None:
+    """The worker process's entry point: loop until told to stop or the API goes away."""
+    import signal
+
+    signal.signal(signal.SIGINT, signal.SIG_IGN)  # Ctrl-C is the API process's to handle
+    if lifeline is not None:
+        exit_when_orphaned(lifeline)
+    worker = Worker(config, sim, sim.load_map(config.map_name))
+    clock = config.clock
+    last_send = time.monotonic()
+    last_stats = last_send - STATS_EVERY_S  # the first stats go at once: the API hears it is up
+    send_blocked_s = 0.0  # [s] wall in out_conn.send: the API not reading fast enough
+    try:
+        while worker.running:
+            while cmd_conn.poll(0):
+                worker.handle(cmd_conn.recv())
+            if not worker.running:
+                break
+            due = worker.step_due()
+            now_mono = time.monotonic()
+            if now_mono >= worker.next_prune_wall:
+                worker.prune_obstacles()
+                worker.next_prune_wall = now_mono + 1.0
+            if now_mono - last_stats >= STATS_EVERY_S:
+                worker.out.append(worker.stats(send_blocked_s))
+                last_stats = now_mono
+            if worker.out and (now_mono - last_send >= OUTPUT_EVERY_S or not routine(worker.out)):
+                out_conn.send(worker.take_output())
+                last_send = time.monotonic()
+                send_blocked_s += last_send - now_mono
+            wait = 0.05 if due is None else (due - clock.now()) / clock.speed
+            if wait > 0:
+                cmd_conn.poll(min(wait, 0.05))
+        if worker.out:
+            out_conn.send(worker.take_output())  # told to stop: what is left goes too
+    except (EOFError, BrokenPipeError, ConnectionResetError):
+        pass  # the API process is gone: nothing left to do
+    finally:
+        out_conn.close()
+        cmd_conn.close()
