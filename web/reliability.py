@@ -7,14 +7,14 @@ from __future__ import annotations
 import html
 import logging
 import math
-import threading
-import time
 from collections.abc import Mapping
 from dataclasses import dataclass
 from datetime import UTC, datetime, timedelta
 from typing import Any, Protocol, runtime_checkable
 
 import viser
+
+from web.background import BackgroundRead
 
 log = logging.getLogger(__name__)
 
@@ -234,12 +234,13 @@ class ReliabilityPanel:
         window: timedelta = CALIBRATION_WINDOW,
     ) -> None:
         self.history = history
-        self.period_s = period_s
         self.window = window
-        self._lock = threading.Lock()
-        self._report: Calibration | None = None
-        self._next_read = 0.0  # [s] monotonic
-        self._busy = threading.Event()
+        self._read: BackgroundRead[Calibration] = BackgroundRead(
+            period_s,
+            "ontime-dashboard-reliability",
+            "Could not read the forecasts' history.",
+            log,
+        )
         self._html = ""
         self._handle: viser.GuiHtmlHandle | None = None
 
@@ -253,30 +254,14 @@ class ReliabilityPanel:
     def draw(self) -> None:
         if self._handle is None:
             return
-        self._maybe_read()
-        with self._lock:
-            report = self._report
+        history, window = self.history, self.window
+        if history is not None:
+            self._read.maybe(
+                lambda: Calibration.from_json(
+                    history.forecast_calibration(datetime.now(UTC) - window)
+                )
+            )
+        report, _ = self._read.latest()
         shown = reliability_svg(report, self.window) if report is not None else self._html
         if shown != self._html:
             self._handle.content = self._html = shown
-
-    def _maybe_read(self) -> None:
-        history = self.history
-        mono = time.monotonic()
-        if history is None or mono < self._next_read or self._busy.is_set():
-            return
-        self._next_read = mono + self.period_s
-        self._busy.set()
-        since = datetime.now(UTC) - self.window
-
-        def read() -> None:
-            try:
-                report = Calibration.from_json(history.forecast_calibration(since))
-                with self._lock:
-                    self._report = report
-            except Exception:
-                log.exception("Could not read the forecasts' history.")
-            finally:
-                self._busy.clear()
-
-        threading.Thread(target=read, name="ontime-dashboard-reliability", daemon=True).start()

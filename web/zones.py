@@ -5,8 +5,6 @@ from __future__ import annotations
 import html
 import logging
 import math
-import threading
-import time
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
 from typing import Any
@@ -14,6 +12,7 @@ from typing import Any
 import numpy as np
 import viser
 
+from web.background import BackgroundRead
 from web.panel import ObstacleHistory
 from web.scene import linear_rgb
 from web.style import ZONE_RAMP_RGB
@@ -220,13 +219,10 @@ class ZoneLayer:
 
     def __init__(self, history: ObstacleHistory | None, period_s: float = ZONE_PERIOD_S) -> None:
         self.history = history
-        self.period_s = period_s
-        self._lock = threading.Lock()
-        self._report: ZoneReport | None = None
-        self._report_version = 0
+        self._read: BackgroundRead[ZoneReport] = BackgroundRead(
+            period_s, "ontime-dashboard-zones", "Could not read the obstacle history.", log
+        )
         self._drawn_version = 0
-        self._next_read = 0.0  # [s] monotonic
-        self._busy = threading.Event()
         self._tiles: viser.BatchedMeshHandle | None = None
         self._outlines: viser.LineSegmentsHandle | None = None
         self._shown_drawn = False
@@ -246,19 +242,18 @@ class ZoneLayer:
         @self.checkbox.on_update
         def _(_: Any) -> None:
             if self.checkbox.value:
-                self._next_read = 0.0  # read now, not at the next period
+                self._read.again()  # read now, not at the next period
 
     @property
     def report(self) -> ZoneReport | None:
-        with self._lock:
-            return self._report
+        return self._read.latest()[0]
 
     def draw(self, server: viser.ViserServer) -> None:
         shown = bool(self.checkbox.value)
-        if shown:
-            self._maybe_read()
-        with self._lock:
-            report, version = self._report, self._report_version
+        history = self.history
+        if shown and history is not None:
+            self._read.maybe(lambda: ZoneReport.from_json(history.obstacles()))
+        report, version = self._read.latest()
         if version != self._drawn_version and report is not None:
             self._drawn_version = version
             self._redraw(server, report)
@@ -273,28 +268,6 @@ class ZoneLayer:
             legend = legend_html(report, scale, shown)
             if legend != self._legend_html:
                 self._legend.content = self._legend_html = legend
-
-    def _maybe_read(self) -> None:
-        history = self.history
-        mono = time.monotonic()
-        if history is None or mono < self._next_read or self._busy.is_set():
-            return
-        self._next_read = mono + self.period_s
-        self._busy.set()
-
-        def read() -> None:
-            try:
-                report = ZoneReport.from_json(history.obstacles())
-                with self._lock:
-                    if report != self._report:  # the same again: nothing to send
-                        self._report = report
-                        self._report_version += 1
-            except Exception:
-                log.exception("Could not read the obstacle history.")
-            finally:
-                self._busy.clear()
-
-        threading.Thread(target=read, name="ontime-dashboard-zones", daemon=True).start()
 
     def _redraw(self, server: viser.ViserServer, report: ZoneReport) -> None:
         for handle in (self._tiles, self._outlines):

@@ -238,7 +238,7 @@ def test_the_layer_reads_the_history_only_when_on_and_draws_one_mesh(
 
 
 def _reading(layer: ZoneLayer) -> bool:
-    return layer._busy.is_set()
+    return layer._read.busy.is_set()
 
 
 def test_a_failing_history_is_logged_and_the_layer_stays_empty(
