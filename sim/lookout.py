@@ -74,6 +74,9 @@ def obstacles_in_way(
     """The ids of the fab's obstacles (robots aside, and those in `known`) with a hit on
     leg `lp`'s corridor between `s_from` and `s_to` along it [m]: what the lasers saw in
     the way, obstacle by obstacle."""
+    fab = [o for o in hits.sources if o.id not in known and robot_of(o.id) is None]
+    if not fab:
+        return set()  # only robots and obstacles already seen: no hit to place
     pts = leg_points(hits, lp)
     if pts is None:
         return set()
@@ -85,9 +88,7 @@ def obstacles_in_way(
         return set()
     xy = hits.points[way]
     out: set[str] = set()
-    for o in hits.sources:
-        if o.id in known or robot_of(o.id) is not None:
-            continue
+    for o in fab:
         r = o.rect
         c, s = math.cos(r.yaw), math.sin(r.yaw)
         dx, dy = xy[:, 0] - r.cx, xy[:, 1] - r.cy

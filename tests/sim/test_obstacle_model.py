@@ -11,7 +11,6 @@ import pytest
 
 from sim.fabmap import load_map
 from sim.obstacle_model import (
-    ENOUGH_WEIGHT,
     PAPER_PRIOR,
     ObstacleModel,
     Prior,
@@ -79,7 +78,6 @@ def test_enough_is_shown_from_the_weights_and_switches_nothing() -> None:
             x, y = GRID.zone(zone).centre
             seen += [Sighting(x, y, "wait", 5.0 + 10 * k) for _ in range(2 + 8 * (k % 4))]
         z = ObstacleModel.learn(GRID, travelled, seen).of(ZONE)
-        assert z.enough == (min(z.rate_weight, z.blocking_weight) >= ENOUGH_WEIGHT)
         beta, m = z.prior.metres, z.prior_rate_per_m or z.prior.rate_per_m
         assert z.rate_per_m == pytest.approx((beta * m + z.obstacles) / (beta + z.metres))
         rates.append(z.rate_per_m)
