@@ -242,6 +242,7 @@ class ReliabilityPanel:
             log,
         )
         self._html = ""
+        self._drawn_version = 0  # of the report last drawn (0: none yet)
         self._handle: viser.GuiHtmlHandle | None = None
 
     def build(self, server: viser.ViserServer) -> None:
@@ -261,7 +262,10 @@ class ReliabilityPanel:
                     history.forecast_calibration(datetime.now(UTC) - window)
                 )
             )
-        report, _ = self._read.latest()
-        shown = reliability_svg(report, self.window) if report is not None else self._html
+        report, version = self._read.latest()
+        if report is None or version == self._drawn_version:
+            return  # nothing read yet, or drawn already
+        self._drawn_version = version
+        shown = reliability_svg(report, self.window)
         if shown != self._html:
             self._handle.content = self._html = shown

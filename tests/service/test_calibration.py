@@ -270,7 +270,8 @@ def test_a_robot_never_seen_is_a_404_and_a_removed_one_keeps_its_history(
     r = svc.http.get("/history/forecast", params={"robot_id": "ghost"})
     assert r.status_code == 404, r.text
     assert "ghost" in r.json()["detail"]
-    assert svc.http.post("/robots", json={"id": "r1", "pose": {"x": TOP[0], "y": TOP[1]}})
+    r = svc.http.post("/robots", json={"id": "r1", "pose": {"x": TOP[0], "y": TOP[1]}})
+    assert r.status_code == 201, r.text
     assert svc.http.get("/history/forecast", params={"robot_id": "r1"}).status_code == 200
     r = svc.http.post("/missions", json={"robot_id": "r1", "waypoints": [leg_to(*BOTTOM)]})
     run_all(svc, [r.json()["id"]])

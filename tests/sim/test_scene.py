@@ -17,7 +17,7 @@ from sim.fabmap import FabMap, load_map
 from sim.geometry import RectSet
 from sim.lasers import LaserRig, unexplained_hits
 from sim.params import SimConfig
-from sim.scene import Footprint, LaserScene
+from sim.scene import Footprint, LaserScene, packed
 from sim.sensors import CULL_SLACK_M, Hits, Sensors
 from sim.shared import RobotState, SharedWorld
 from sim.types import Obstacle, Pose, Rect
@@ -272,6 +272,8 @@ def test_a_footprint_is_packed_once_and_keeps_the_obstacle_s_equality_and_pickle
     assert isinstance(fp, Obstacle) and fp.alive(3.0) and fp.seen_by("any")
     back: Any = pickle.loads(pickle.dumps(fp))
     assert back == fp and back.packed() == fp.packed()
+    fresh: Any = pickle.loads(pickle.dumps(Footprint("robot:b", rect, 0.0)))  # never packed
+    assert fresh.packed() == packed(rect)
     one = RectSet.from_rows(fp.packed()[3])
     want = RectSet.from_rects([rect])
     for name in ("centers", "radius", "axes", "slabs"):
