@@ -3553,10 +3553,11 @@ components:
           anyOf:
           - type: number
             maximum: 1000000.0
-            exclusiveMinimum: 0.0
+            minimum: 1.0
           - type: 'null'
           title: Lifetime S
-          description: '[s]; null: until removed'
+          description: '[s], at least 1 (one there for less is gone before a robot could do anything about
+            it); null: until removed'
       additionalProperties: false
       type: object
       title: ObstacleCreate

@@ -17,6 +17,8 @@ from service.schemas.common import (
     Strict,
 )
 
+MIN_LIFETIME_S = 1.0  # [s] the shortest lifetime of an obstacle placed through the API
+
 
 class ObstacleCreate(Strict):
     """At (`x`, `y`), or `ahead_m` ahead of robot `robot_id` on its path."""
@@ -62,7 +64,11 @@ class ObstacleCreate(Strict):
     width_m: float = Field(1.0, gt=0, le=MAX_OBSTACLE_M, description="[m] across the path")
     depth_m: float = Field(0.5, gt=0, le=MAX_OBSTACLE_M, description="[m] along the path")
     lifetime_s: float | None = Field(
-        None, gt=0, le=MAX_TIME_S, description="[s]; null: until removed"
+        None,
+        ge=MIN_LIFETIME_S,
+        le=MAX_TIME_S,
+        description=f"[s], at least {MIN_LIFETIME_S:g} (one there for less is gone before a "
+        "robot could do anything about it); null: until removed",
     )
 
     @model_validator(mode="after")

@@ -482,6 +482,17 @@ def test_an_obstacle_inside_equipment_is_refused_like_one_outside_the_map(
     assert beside.status_code == 201, beside.text
 
 
+def test_an_obstacle_gone_before_a_robot_could_react_is_refused(srv: InProcessService) -> None:
+    """A lifetime under a second (schemathesis posted 4.5e-138 s, then found the obstacle
+    gone when it removed it) is refused naming the field; a second is accepted."""
+    brief = srv.http.post("/obstacles", json={"x": 20, "y": 20, "lifetime_s": 4.5e-138})
+    assert brief.status_code == 422, brief.text
+    (err,) = errors(brief)
+    assert err["loc"] == ["body", "lifetime_s"]
+    second = srv.http.post("/obstacles", json={"x": 20, "y": 20, "lifetime_s": 1.0})
+    assert second.status_code == 201, second.text
+
+
 @pytest.mark.parametrize(
     ("method", "url", "allow"),
     [
