@@ -6,6 +6,7 @@ from __future__ import annotations
 import itertools
 import json
 import math
+import time
 from collections.abc import Iterator
 from pathlib import Path
 from typing import Any
@@ -380,13 +381,23 @@ def test_a_decision_in_progress_holds_neither_the_relay_nor_a_request(
 
     monkeypatch.setattr(svc.backend, "share_world", relay)
     before = traffic.view
-    for _ in range(10):  # ten ticks: a decision is due and starts, and stays held up
+
+    def tick() -> None:
         svc.backend.advance(0.1)
         svc.fleet.traffic_tick()
         svc.settle()
-    # started by now (its thread may take a moment to be scheduled), and held up
-    assert began.wait(30.0) and not release.is_set()
-    assert len(relayed) == 10 and traffic.view is before  # relayed, with the last orders
+
+    # ticks until a decision is due and has started: every fifth tick at the earliest, and
+    # later on a loaded machine (no more than DECIDE_MAX_DUTY of the wall time deciding)
+    ticks, deadline = 0, time.monotonic() + 60.0
+    while not began.wait(0.02):
+        assert time.monotonic() < deadline, "no decision started within a minute"
+        tick()
+        ticks += 1
+    for _ in range(10):  # ten more ticks while it stays held up
+        tick()
+    assert not release.is_set()
+    assert len(relayed) == ticks + 10 and traffic.view is before  # relayed, the last orders
     assert relayed[-1]["a"].order == before.yields.get("a")
     assert svc.http.get("/healthz").status_code == 200
     assert svc.http.get("/robots").status_code == 200
