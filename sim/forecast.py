@@ -9,7 +9,9 @@ The surrogate is the method's own arithmetic without the dynamics:
   with no other laser hit), else wait.
 - A wait ends when the obstacle leaves and the way has been seen clear for `clear_s`; an
   obstacle that leaves before the robot is at rest lets it go on at once at the speed it has.
-  A bypass costs `BYPASS_S` once at rest and ends `BYPASS_M` further on, at rest.
+  A bypass costs `BYPASS_S` once at rest and ends `BYPASS_M` further on, at rest; what
+  steps in while it is under way lengthens it, holds it aside, or is met after it
+  (`sim.forecast_walk`).
 - From there the robot recovers at the max limits: it reaches each place no earlier than
   its plan and no earlier than the fastest motion from where it restarted, and ends each
   leg at its planned end or, when it cannot make that, as soon as the max limits allow;
@@ -21,39 +23,30 @@ forecasts are calibrated against it.
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 from functools import lru_cache
 
 import numpy as np
 
-from sim import lookout, profiles
+from sim import lookout
 from sim.fabmap import FabMap
+from sim.forecast_walk import AHEAD_M as AHEAD_M
+from sim.forecast_walk import BYPASS_M as BYPASS_M
+from sim.forecast_walk import BYPASS_S as BYPASS_S
+from sim.forecast_walk import OBSTACLE_M as OBSTACLE_M
+from sim.forecast_walk import Leg, Walk
 from sim.lasers import lateral_clearances
 from sim.obstacle_model import ObstacleModel
 from sim.params import NavParams, SimConfig
 from sim.placement import half_extents
 from sim.planning import LegPlan, MissionPlan
-from sim.profiles import Limits
 from sim.zones import ZoneGrid
 
 ON_TIME_TOLERANCE_S = 0.1
 """[s] a mission that ends this late or less is on time (late is more than this)."""
-AHEAD_M = 3.0
-"""[m] how far ahead of the robot's front an obstacle steps in (the paper's scenarios)."""
-OBSTACLE_M = 0.8
-"""[m] width and depth of an obstacle: a person with a cart (the paper's scenarios)."""
-BYPASS_S = 13.1
-"""[s] a bypass from rest before the obstacle to rest beside the path past it: aside, pass,
-rejoin in straight lines at the recommended limits (measured with the full simulation on
-a straight leg in the open; `tests/sim/test_forecast.py` keeps it true)."""
-BYPASS_M = 2.8
-"""[m] how far along the path a bypass ends past the point where the robot stopped."""
 BIN_M = 1.0
 """[m] the route is cut into bins this long: at most one obstacle steps in per bin."""
 DEFAULT_SAMPLES = 1000
-
-_STOP_V = np.linspace(0.0, 2.0, 101)  # [m/s] speeds at which the stop is tabulated
-_STOP_T = np.linspace(0.0, 8.0, 161)  # [s] times after the obstacle stepped in
 
 
 @dataclass(frozen=True, slots=True)
@@ -85,63 +78,10 @@ class Forecast:
         }
 
 
-@dataclass(frozen=True, slots=True)
-class _Leg:
-    """A leg cut into bins, with what the plan and the map say of each."""
-
-    length: float
-    planned_end: float
-    t_bin: np.ndarray  # [s] planned time at each bin's centre
-    s_bin: np.ndarray  # [m] each bin's centre along the leg
-    ds_bin: np.ndarray  # [m] each bin's length
-    zone_bin: tuple[str, ...]
-    bypass_bin: np.ndarray  # 1: bypass there, 0: wait, -1: not seen on this leg
-
-
-def _fast(
-    s0: np.ndarray, v0: np.ndarray, length: float, s: np.ndarray, lim: Limits
-) -> tuple[np.ndarray, np.ndarray]:
-    """Time [s] and speed [m/s] at `s` of the fastest motion from (s0, v0) to rest at
-    `length` within `lim` (a trapezoid or a triangle; infinite jerk, as the profiles)."""
-    a, d, vm = lim.a_mps2, lim.d_mps2, lim.v_mps
-    dist = np.maximum(length - s0, 0.0)
-    v0 = np.minimum(np.maximum(v0, 0.0), np.sqrt(2 * d * dist))
-    vp = np.minimum(vm, np.sqrt((2 * a * d * dist + d * v0 * v0) / (a + d)))
-    vp = np.maximum(vp, v0)
-    x_a = (vp * vp - v0 * v0) / (2 * a)
-    x_d = dist - vp * vp / (2 * d)
-    x = np.clip(s - s0, 0.0, dist)
-    v_acc = np.sqrt(v0 * v0 + 2 * a * np.minimum(x, x_a))
-    t_acc = (v_acc - v0) / a
-    t_cruise = np.where(vp > 0, np.maximum(np.minimum(x, x_d) - x_a, 0.0) / np.maximum(vp, 1e-9), 0)
-    v_dec = np.sqrt(np.maximum(vp * vp - 2 * d * np.maximum(x - x_d, 0.0), 0.0))
-    t_dec = (vp - v_dec) / d
-    v = np.where(x <= x_a, v_acc, np.where(x <= x_d, vp, v_dec))
-    return t_acc + t_cruise + t_dec, v
-
-
-@lru_cache(maxsize=4)
-def _stop_tables(
-    rec: Limits, nav: NavParams, ahead_m: float
-) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """The braking to rest `ahead_m - protection_m` further on, from each of `_STOP_V`:
-    (duration, position and speed at each of `_STOP_T`)."""
-    d_stop = ahead_m - nav.protection_m
-    dur = np.empty(len(_STOP_V))
-    pos = np.empty((len(_STOP_V), len(_STOP_T)))
-    vel = np.empty_like(pos)
-    for i, v in enumerate(_STOP_V):
-        p = profiles.stop_at(0.0, float(v), d_stop, rec, 0.0, nav.brake_mps2)
-        dur[i] = p.duration
-        for k, t in enumerate(_STOP_T):
-            pos[i, k], vel[i, k], _ = p.at(float(t))
-    return dur, pos, vel
-
-
 @lru_cache(maxsize=256)
 def _leg_bins(
     leg: LegPlan, fab_map: FabMap, grid: ZoneGrid, config: SimConfig, theta0: float
-) -> _Leg:
+) -> Leg:
     nav = config.nav
     length = leg.distance_m
     n = max(1, math.ceil(length / BIN_M - 1e-9))
@@ -153,7 +93,7 @@ def _leg_bins(
     zones = tuple(grid.zone_at(leg.start.x + ux * s, leg.start.y + uy * s) for s in s_bin)
     half_along, half_across = half_extents(config.robot, leg.heading_rad, theta0)
     bypass = _bypass_here(leg, fab_map, nav, s_bin, half_along, half_across)
-    return _Leg(length, leg.planned_end_s, t_bin, s_bin, ds_bin, zones, bypass)
+    return Leg(length, leg.planned_end_s, t_bin, s_bin, ds_bin, zones, bypass, half_along)
 
 
 def _bypass_here(
@@ -193,97 +133,20 @@ def _bypass_here(
     return out
 
 
-@dataclass(slots=True)
-class _Walk:
-    """Every draw of one mission, walked leg by leg: leg j restarted from (s_r, v_r) at
-    time t_r (mission time); `held`: when the robot came to the obstacle it last waited
-    for (NaN when the last one was bypassed, or none was met on this leg yet)."""
-
-    plan: MissionPlan
-    config: SimConfig
-    t_r: np.ndarray
-    s_r: np.ndarray
-    v_r: np.ndarray
-    held: np.ndarray = field(init=False)
-
-    def __post_init__(self) -> None:
-        self.held = np.full(len(self.t_r), np.nan)
-
-    def meet(
-        self,
-        j: int,
-        leg: _Leg,
-        r: np.ndarray,
-        s_at: np.ndarray,
-        t_plan: np.ndarray,
-        blocking: np.ndarray,
-        bypass: np.ndarray,
-    ) -> None:
-        """Draws `r` (distinct) each meet one obstacle stepping in at `s_at` along leg j
-        (planned there at `t_plan`), staying `blocking` s; bypassed where `bypass`.
-
-        One that steps in while the robot still deals with the one before, short of where
-        it went on from, joins that one: a bypass passes both, a wait lasts until both left."""
-        nav = self.config.nav
-        inside = s_at < self.s_r[r]
-        if inside.any():
-            ri, held = r[inside], self.held[r[inside]]
-            waited = ~np.isnan(held)
-            self.t_r[ri[waited]] = np.maximum(
-                self.t_r[ri[waited]], held[waited] + blocking[inside][waited] + nav.clear_s
-            )
-            keep = ~inside
-            r, s_at, t_plan = r[keep], s_at[keep], t_plan[keep]
-            blocking, bypass = blocking[keep], bypass[keep]
-        lim = self.plan.max_limits
-        stop_dur, stop_pos, stop_vel = _stop_tables(self.config.rec, nav, AHEAD_M)
-        d_stop = AHEAD_M - nav.protection_m
-        s_b = s_at
-        t_fast, v_fast = _fast(self.s_r[r], self.v_r[r], leg.length, s_b, lim)
-        on_plan = t_plan >= self.t_r[r] + t_fast
-        arrive = np.where(on_plan, t_plan, self.t_r[r] + t_fast)
-        v_plan = np.interp(t_plan, *_plan_speed(self.plan.legs[j]))
-        v = np.where(on_plan, v_plan, v_fast)
-        vi = np.clip(np.rint(v / (_STOP_V[1] - _STOP_V[0])), 0, len(_STOP_V) - 1).astype(int)
-        t_stop = stop_dur[vi]
-        stopped = blocking >= t_stop
-        bypass = bypass & stopped  # one that leaves before the robot is at rest is not passed
-        ti = np.clip(np.rint(blocking / (_STOP_T[1] - _STOP_T[0])), 0, len(_STOP_T) - 1)
-        ti = ti.astype(int)
-        wait_t = np.where(stopped, arrive + blocking + nav.clear_s, arrive + blocking)
-        wait_s = np.where(stopped, s_b + d_stop, s_b + stop_pos[vi, ti])
-        wait_v = np.where(stopped, 0.0, stop_vel[vi, ti])
-        self.t_r[r] = np.where(bypass, arrive + t_stop + BYPASS_S, wait_t)
-        self.s_r[r] = np.minimum(np.where(bypass, s_b + d_stop + BYPASS_M, wait_s), leg.length)
-        self.v_r[r] = np.where(bypass, 0.0, wait_v)
-        self.held[r] = np.where(bypass, np.nan, arrive)
-
-    def end_leg(self, leg: _Leg) -> None:
-        """The leg ends on plan, or as soon as the max limits allow from the last restart."""
-        n = len(self.t_r)
-        t_end, _ = _fast(
-            self.s_r, self.v_r, leg.length, np.full(n, leg.length), self.plan.max_limits
-        )
-        self.t_r = np.maximum(leg.planned_end, self.t_r + t_end)
-        self.s_r = np.zeros(n)
-        self.v_r = np.zeros(n)
-        self.held = np.full(n, np.nan)
-
-
 def _start(
     plan: MissionPlan,
     config: SimConfig,
     n: int,
     start_delay_s: float | np.ndarray,
     progress: Progress | None,
-) -> tuple[int, _Walk]:
+) -> tuple[int, Walk]:
     if progress is None:
         delay = np.broadcast_to(np.asarray(start_delay_s, dtype=float), (n,))
         t_r = plan.legs[0].planned_start_s + delay
-        return 0, _Walk(plan, config, t_r.astype(float), np.zeros(n), np.zeros(n))
+        return 0, Walk(plan, config, t_r.astype(float), np.zeros(n), np.zeros(n))
     if not 0 <= progress.leg < len(plan.legs):
         raise ValueError(f"progress.leg {progress.leg} is not a leg of this plan")
-    return progress.leg, _Walk(
+    return progress.leg, Walk(
         plan,
         config,
         np.full(n, progress.tau_s),
@@ -292,7 +155,7 @@ def _start(
     )
 
 
-def _result(walk: _Walk, deadline_s: float) -> Forecast:
+def _result(walk: Walk, deadline_s: float) -> Forecast:
     lateness = np.maximum(walk.t_r - deadline_s, 0.0)
     p50, p90 = np.quantile(lateness, (0.5, 0.9))
     return Forecast(
@@ -412,10 +275,3 @@ def lateness_with(
         walk.end_leg(leg)
     deadline = plan.deadline_s if deadline_s is None else deadline_s
     return float(max(walk.t_r[0] - deadline, 0.0))
-
-
-@lru_cache(maxsize=256)
-def _plan_speed(leg: LegPlan) -> tuple[np.ndarray, np.ndarray]:
-    """The planned speed of a leg at its profile's breakpoints: (t, v) for np.interp."""
-    tb, _, vb = leg.profile.boundaries
-    return np.asarray(tb, dtype=float), np.asarray(vb, dtype=float)

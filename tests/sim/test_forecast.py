@@ -74,7 +74,25 @@ CASES = {
         [(60.0, 0.0, 50.0), (60.0, 40.0, 35.0)],
         [(58.5, 60.0)],
     ),
-}
+    # Obstacles that step in while a bypass is under way (the first one stops the robot
+    # with 2.4 m to go; its pass point is 5.2 m past where the robot was when it stepped
+    # in): seen whole beside the lane, the pass point moves past it...
+    "one more passed in the same bypass": (
+        OPEN, (0.0, 0.0), [(60.0, 0.0, 60.0)], [(20.0, 60.0), (24.0, 30.0)],
+    ),
+    # ...seen only in part: it stands in the way of the step back and holds the robot
+    # aside until it has left (the surrogate let the bypass pass it: 26 s short)...
+    "one in the way of the step back": (
+        OPEN, (0.0, 0.0), [(60.0, 0.0, 60.0)], [(20.0, 60.0), (25.0, 30.0)],
+    ),
+    # ...unseen from the bypass: met as the robot is back on the path (15 s short)
+    "one met after the bypass": (
+        OPEN, (0.0, 0.0), [(60.0, 0.0, 60.0)], [(20.0, 60.0), (25.1, 30.0)],
+    ),
+    # a bypass whose pass point is the waypoint: it waits beside it while the obstacle
+    # stands there (the surrogate went on at once: 27 s short)
+    "bypass beside a taken waypoint": (OPEN, (0.0, 0.0), [(40.0, 0.0, 45.0)], [(36.0, 40.0)]),
+}  # fmt: skip
 
 
 @pytest.mark.parametrize("name", list(CASES))
