@@ -27,7 +27,7 @@ from functools import lru_cache
 
 import numpy as np
 
-from sim.blocking import BlockingLaw
+from sim.blocking import BlockingLaw, lognormal_above, lognormal_survival
 from sim.obstacle_pooling import RateHyper, blocking_k0, fit_rates, neighbour_sums
 from sim.params import NavParams
 from sim.planning import plan_mission
@@ -112,6 +112,45 @@ class Prior:
         if self.law is not None:
             observed = rng.random(n) >= self.lognormal_share
             out[observed] = self.law.draw(rng, int(observed.sum()), self.draw_lognormal)
+        return out
+
+    def lognormal_survival(self, t_s: np.ndarray) -> np.ndarray:
+        """P(the anchor's log-normal blocking time > t) at each of `t_s` [s]."""
+        return lognormal_survival(t_s, self.blocking_median_s, self.blocking_sigma)
+
+    def lognormal_above(self, rng: np.random.Generator, bounds_s: np.ndarray) -> np.ndarray:
+        """One draw [s] of the anchor's log-normal beyond each of `bounds_s` [s]."""
+        return lognormal_above(rng, bounds_s, self.blocking_median_s, self.blocking_sigma)
+
+    def blocking_survival(self, t_s: np.ndarray) -> np.ndarray:
+        """P(the fab's blocking time > t) at each of `t_s` [s] (`draw_blocking`'s law)."""
+        t = np.asarray(t_s, dtype=float)
+        out = self.lognormal_survival(t)
+        if self.law is None:
+            return out
+        law = self.law
+        seen = np.array([law.survival(float(x), self.lognormal_survival) for x in t])
+        return np.asarray(self.lognormal_share * out + (1 - self.lognormal_share) * seen)
+
+    def draw_blocking_above(self, rng: np.random.Generator, bounds_s: np.ndarray) -> np.ndarray:
+        """One draw [s] of the fab's blocking time beyond each of `bounds_s` [s]: its law
+        given that it is longer (the log-normal and the Kaplan-Meier law each in
+        proportion to its share and its probability of lasting that long)."""
+        b = np.asarray(bounds_s, dtype=float)
+        if self.law is None:
+            return self.lognormal_above(rng, b)
+        out = np.empty(len(b))
+        for bound in np.unique(b):
+            at = np.flatnonzero(b == bound)
+            lognormal = self.lognormal_share * float(self.lognormal_survival(np.array([bound]))[0])
+            seen = (1 - self.lognormal_share) * self.law.survival(bound, self.lognormal_survival)
+            total = lognormal + seen
+            from_law = rng.random(len(at)) < (seen / total if total > 0 else 0.0)
+            k = int(from_law.sum())
+            out[at[~from_law]] = self.lognormal_above(rng, np.full(len(at) - k, bound))
+            out[at[from_law]] = self.law.draw_above(
+                rng, k, bound, self.lognormal_survival, self.lognormal_above
+            )
         return out
 
 
@@ -200,13 +239,41 @@ class ZoneModel:
             return np.zeros(n)
         return rng.gamma(self.rate_shape, 1.0 / total, n)
 
+    def _own_law(self) -> BlockingLaw | None:
+        if self.law is None and (self.blockings or self.longer):
+            return BlockingLaw.of(self.blockings, self.longer)
+        return self.law
+
+    def draw_blocking_after(self, rng: np.random.Generator, n: int, elapsed_s: float) -> np.ndarray:
+        """n draws [s] of the blocking time of an obstacle that has stood `elapsed_s` [s]
+        in the way already: `draw_blocking`'s law given that it is longer, each of its
+        parts (the zone's own law, the fab's) in proportion to its weight and its
+        probability of lasting that long."""
+        elapsed = max(float(elapsed_s), 0.0)
+        law = self._own_law()
+        if law is None:
+            return self.prior.draw_blocking_above(rng, np.full(n, elapsed))
+        own = self.blocking_weight * law.survival(elapsed, self.prior.blocking_survival)
+        fab = (1 - self.blocking_weight) * float(
+            self.prior.blocking_survival(np.array([elapsed]))[0]
+        )
+        total = own + fab
+        if total <= 0:  # beyond all the law knows: the anchor's tail alone
+            return self.prior.lognormal_above(rng, np.full(n, elapsed))
+        from_own = rng.random(n) < own / total
+        k = int(from_own.sum())
+        out = np.empty(n)
+        out[~from_own] = self.prior.draw_blocking_above(rng, np.full(n - k, elapsed))
+        out[from_own] = law.draw_above(
+            rng, k, elapsed, self.prior.blocking_survival, self.prior.draw_blocking_above
+        )
+        return out
+
     def draw_blocking(self, rng: np.random.Generator, n: int) -> np.ndarray:
         """n draws [s] of the blocking time: the zone's own Kaplan-Meier law (beyond the
         times it saw, the fab's), or the fab's (`Prior.draw_blocking`), in proportion to
         their weights."""
-        law = self.law
-        if law is None and (self.blockings or self.longer):
-            law = BlockingLaw.of(self.blockings, self.longer)
+        law = self._own_law()
         if law is None:
             return self.prior.draw_blocking(rng, n)
         own = rng.random(n) < self.blocking_weight
