@@ -50,6 +50,19 @@ DEFAULT_SAMPLES = 1000
 
 
 @dataclass(frozen=True, slots=True)
+class Blocked:
+    """The obstacle the robot of a running mission stands before now: braking for it, or
+    waiting for it to leave (a bypass under way is not one)."""
+
+    since_s: float  # [s] mission time it was detected
+    s_m: float  # [m] along the leg under way: where the robot was then
+    v_mps: float  # [m/s] the robot's speed along it then
+    x: float  # [m] where the robot was then: the zone whose blocking time it has
+    y: float  # [m]
+    waiting: bool  # the robot waits for it; else it still brakes, and decides at rest
+
+
+@dataclass(frozen=True, slots=True)
 class Progress:
     """Where a running mission is now: what remains of it is forecast."""
 
@@ -57,6 +70,9 @@ class Progress:
     s_m: float  # [m] along it
     v_mps: float  # [m/s] speed along it
     tau_s: float  # [s] mission time now
+    blocked: Blocked | None = None
+    """The obstacle it stands before: its blocking time is drawn given how long it has
+    stood already (`ZoneModel.draw_blocking_after`), and met from its detection."""
 
 
 @dataclass(frozen=True, slots=True)
@@ -196,6 +212,9 @@ def forecast(
     route_zones = sorted({z for leg in legs[first:] for z in leg.zone_bin})
     zone_models = {z: model.of(z) for z in route_zones}
     rates = {z: zone_models[z].draw_rates(rng, samples) for z in route_zones}
+    s_from = walk.s_r.copy()  # [m] the obstacles still to step in, from here on
+    if progress is not None and progress.blocked is not None:
+        _meet_blocked(walk, first, legs[first], model, progress, progress.blocked, rng)
     carried: np.ndarray = np.zeros(samples, dtype=bool)
     for j in range(first, len(legs)):
         leg = legs[j]
@@ -204,7 +223,7 @@ def forecast(
             lam[:, k] = rates[z] * leg.ds_bin[k]
         hit = rng.random(lam.shape) < -np.expm1(-lam)  # P(at least one) in each bin
         if j == first:
-            hit &= leg.s_bin[None, :] > walk.s_r[:, None]
+            hit &= leg.s_bin[None, :] > s_from[:, None]
         hit[:, 0] |= carried
         # One that steps in when the waypoint is closer than AHEAD_M stands on the next
         # leg's path (placed ahead along the route): met as that leg starts.
@@ -229,6 +248,30 @@ def forecast(
             )  # fmt: skip
         walk.end_leg(leg)
     return _result(walk, plan.deadline_s if deadline_s is None else deadline_s)
+
+
+def _meet_blocked(
+    walk: Walk,
+    j: int,
+    leg: Leg,
+    model: ObstacleModel,
+    progress: Progress,
+    blocked: Blocked,
+    rng: np.random.Generator,
+) -> None:
+    """Every draw meets the obstacle the robot stands before, walked from its detection:
+    its blocking time is the law of its zone given that it has stood until now."""
+    n = len(walk.t_r)
+    zone = model.of(model.grid.zone_at(blocked.x, blocked.y))
+    elapsed = max(progress.tau_s - blocked.since_s, 0.0)
+    blocking = zone.draw_blocking_after(rng, n, elapsed)
+    k = min(max(int(blocked.s_m // BIN_M), 0), len(leg.s_bin) - 1)
+    bypass = np.full(n, (not blocked.waiting) and leg.bypass_bin[k] == 1)
+    walk.t_r[:] = blocked.since_s
+    walk.s_r[:] = min(max(blocked.s_m, 0.0), leg.length)
+    walk.v_r[:] = max(blocked.v_mps, 0.0)
+    at = np.full(n, walk.s_r[0])
+    walk.meet(j, leg, np.arange(n), at, np.full(n, -np.inf), blocking, bypass)
 
 
 @dataclass(frozen=True, slots=True)

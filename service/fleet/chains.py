@@ -8,7 +8,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from service.clock import Clock
-from service.fleet.forecasts import ChainJob, Forecaster, Step, progress_of
+from service.fleet.forecasts import ChainJob, Forecaster, Step, blocked_of, progress_of
 from service.fleet.robots import Robots
 from service.fleet.state import MissionState, RobotState
 from service.fleet.timetable import Timetable
@@ -158,6 +158,7 @@ class Chains:
             else:
                 tel = r.tel if r.tel is not None and r.tel.mission_id == m.id else None
                 progress = progress_of(m.plan, tel, now - m.started_world)
+                progress = blocked_of(m.plan, progress, m.obstacle_events)
                 steps.append(
                     Step(
                         m.id, m.seed_key, m.plan, m.deadline_world, m.started_world, None, progress

@@ -13,14 +13,15 @@ import math
 import time
 import zlib
 from collections.abc import Awaitable, Callable, Sequence
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from typing import Protocol
 
 import numpy as np
 
+from service.store.records import EventRecord
 from service.workers.protocol import TelemetrySample
 from sim.fabmap import FabMap
-from sim.forecast import Forecast, Progress, forecast
+from sim.forecast import Blocked, Forecast, Progress, forecast
 from sim.obstacle_model import ObstacleModel
 from sim.planning import MissionPlan
 
@@ -56,6 +57,41 @@ def progress_of(plan: MissionPlan, tel: TelemetrySample | None, tau_s: float) ->
     s_m = min(max(along, 0.0), leg.distance_m)
     v = tel.speed_mps if math.isfinite(tel.speed_mps) else 0.0
     return Progress(i, s_m, max(0.0, v), max(0.0, tel.t_s))
+
+
+def blocked_of(plan: MissionPlan, progress: Progress, events: Sequence[EventRecord]) -> Progress:
+    """`progress` with the obstacle its robot stands before now, from the mission's
+    obstacle events: the last one detected and not yet cleared, on the leg under way, that
+    it brakes for or waits at (a bypass under way is not one; a robot met on the way is
+    traffic, whose blocking time is not the obstacles' law)."""
+    seen: EventRecord | None = None
+    action: object = None
+    for e in events:
+        if e.kind == "obstacle_detected":
+            seen, action = e, None
+        elif e.kind == "obstacle_action" and seen is not None:
+            action = e.data.get("action")
+        elif e.kind == "obstacle_cleared":
+            seen, action = None, None
+    if seen is None or seen.t_s is None or action not in (None, "wait"):
+        return progress
+    d = seen.data
+    cause, leg = d.get("cause"), d.get("leg")
+    if isinstance(cause, str) and cause.startswith("robot:"):
+        return progress
+    x, y, v = d.get("x"), d.get("y"), d.get("speed_mps")
+    if leg != progress.leg + 1 or not all(isinstance(c, int | float) for c in (x, y, v)):
+        return progress
+    assert isinstance(x, int | float) and isinstance(y, int | float) and isinstance(v, int | float)
+    if not all(math.isfinite(c) for c in (x, y, v, seen.t_s)):
+        return progress
+    lp = plan.legs[progress.leg]
+    along = (x - lp.start.x) * math.cos(lp.heading_rad) + (y - lp.start.y) * math.sin(
+        lp.heading_rad
+    )
+    s_m = min(max(along, 0.0), lp.distance_m)
+    blocked = Blocked(seen.t_s, s_m, max(float(v), 0.0), float(x), float(y), action == "wait")
+    return replace(progress, blocked=blocked)
 
 
 def forecast_chain(

@@ -488,3 +488,24 @@ def test_the_forecast_samples_are_a_setting(tmp_path: Path) -> None:
         assert r.json()["forecast"]["samples"] == 200
     finally:
         svc.close()
+
+
+def test_a_robot_waiting_at_an_obstacle_is_forecast_to_wait_for_what_remains_of_it(
+    svc: InProcessService,
+) -> None:
+    """30 s into a wait in the aisle, the forecast of the running mission counts the rest of
+    that obstacle's blocking time (the fab's law given 30 s already: about 15 s more, on
+    the paper's prior), on top of what the margin says if it left now."""
+    add_robot(svc, "w", *UPPER[0])
+    body = {"robot_id": "w", "waypoints": [leg_to(*UPPER[1])], "disturbances": [LONG_WAIT]}
+    r = svc.http.post("/missions", json=body)
+    assert r.status_code == 201, r.text
+    mid = r.json()["id"]
+    svc.until(lambda: svc.http.get("/robots/w").json()["mode"] == "waiting", 60, 0.5)
+    svc.advance(30.0)
+    robot = svc.http.get("/robots/w").json()
+    assert robot["mode"] == "waiting"
+    if_it_left_now = robot["lateness_s"]
+    forecast = svc.http.get(f"/missions/{mid}").json()["forecast"]
+    assert forecast["lateness_p50_s"] > if_it_left_now + 8.0, (forecast, robot)
+    assert forecast["lateness_p90_s"] > forecast["lateness_p50_s"] + 10.0  # a long tail yet

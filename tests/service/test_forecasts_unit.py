@@ -8,10 +8,11 @@ import math
 import numpy as np
 import pytest
 
-from service.fleet.forecasts import Forecaster, Step, progress_of, seed_of
+from service.fleet.forecasts import Forecaster, Step, blocked_of, progress_of, seed_of
+from service.store.records import EventRecord
 from service.workers.protocol import TelemetrySample
 from service.workers.sim import REAL_SIM
-from sim.forecast import Progress, forecast
+from sim.forecast import Blocked, Progress, forecast
 from sim.obstacle_model import ObstacleModel
 from sim.planning import MissionPlan, plan_mission
 from sim.types import MissionSpec, Pose, Waypoint
@@ -39,6 +40,39 @@ def test_a_running_mission_is_where_its_robot_is_along_the_leg_it_reports() -> N
     # no sample of this mission yet: from the leg's start, at the time it has run
     assert progress_of(p, None, 3.0) == Progress(0, 0.0, 0.0, 3.0)
     assert progress_of(p, sample(None, 95.0, 0.0, 1.0, math.nan), 2.0) == Progress(0, 0.0, 0.0, 2.0)
+
+
+def _event(t_s: float, kind: str, **data: object) -> EventRecord:
+    return EventRecord("m-1", "r-1", t_s, "", kind, dict(data))
+
+
+def _detected(t_s: float, x: float, cause: str = "obstacle:o-1", leg: int = 2) -> EventRecord:
+    return _event(
+        t_s, "obstacle_detected", leg=leg, distance_m=3.3, speed_mps=1.1, stop_in_m=2.3,
+        cause=cause, x=x, y=0.0,
+    )  # fmt: skip
+
+
+def test_the_obstacle_a_running_mission_stands_before_is_the_last_one_not_yet_cleared() -> None:
+    p = plan((90.0, 0.0), (110.0, 0.0, 30.0), (130.0, 0.0, 30.0))
+    now = Progress(1, 6.0, 0.0, 50.0)
+    first = [_detected(20.0, 112.0), _event(24.0, "obstacle_action", leg=2, action="wait")]
+    first.append(_event(30.0, "obstacle_cleared", action="wait", delay_s=8.0, seen=[]))
+    # braking for the second: not decided yet; then waiting for it
+    braking = [*first, _detected(44.0, 113.5)]
+    assert blocked_of(p, now, braking) == Progress(
+        1, 6.0, 0.0, 50.0, Blocked(44.0, 3.5, 1.1, 113.5, 0.0, waiting=False)
+    )
+    waiting = [*braking, _event(48.0, "obstacle_action", leg=2, action="wait")]
+    got = blocked_of(p, now, waiting).blocked
+    assert got is not None and got.waiting and got.since_s == 44.0
+    # none: every one cleared, one bypassed under way, a robot met, one on another leg
+    assert blocked_of(p, now, first) == now
+    bypassing = [*braking, _event(48.0, "obstacle_action", leg=2, action="bypass_left")]
+    assert blocked_of(p, now, bypassing) == now
+    assert blocked_of(p, now, [_detected(44.0, 113.5, cause="robot:r-2")]) == now
+    assert blocked_of(p, now, [_detected(44.0, 93.5, leg=1)]) == now
+    assert blocked_of(p, now, []) == now
 
 
 def test_a_mission_starts_in_each_draw_when_the_one_ahead_ends_in_that_draw() -> None:
