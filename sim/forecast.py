@@ -184,6 +184,15 @@ def _result(walk: Walk, deadline_s: float) -> Forecast:
     )
 
 
+def within_p90(lateness_s: np.ndarray, p90_s: np.ndarray) -> np.ndarray:
+    """Whether each mission's lateness [s] is within its forecast's lateness p90 [s]: at
+    or below it, or on time (`ON_TIME_TOLERANCE_S` late or less: its hundredths of a
+    second are not lateness, as P(late) counts the draws). The p90's coverage is the share
+    of missions within it, in the benches and in GET /history/forecast alike."""
+    lateness = np.asarray(lateness_s, dtype=float)
+    return np.asarray((lateness <= ON_TIME_TOLERANCE_S) | (lateness <= np.asarray(p90_s)))
+
+
 def forecast(
     plan: MissionPlan,
     fab_map: FabMap,

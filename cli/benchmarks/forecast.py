@@ -17,7 +17,15 @@ import numpy as np
 
 from sim.fabmap import FabMap, load_map
 from sim.fleetrun import random_free_point
-from sim.forecast import AHEAD_M, OBSTACLE_M, ON_TIME_TOLERANCE_S, Met, forecast, lateness_with
+from sim.forecast import (
+    AHEAD_M,
+    OBSTACLE_M,
+    ON_TIME_TOLERANCE_S,
+    Met,
+    forecast,
+    lateness_with,
+    within_p90,
+)
 from sim.obstacle_model import ObstacleModel
 from sim.planning import MissionPlan, check_on_map, plan_mission
 from sim.profiles import REC, t_min
@@ -228,7 +236,7 @@ def bench_forecast(
         "samples": SAMPLES,
         "reliability": bins,
         "worst_judged_bin_gap": round(max((abs(b[2] - b[3]) for b in judged), default=0.0), 4),
-        "p90_coverage": round(float(np.mean(scores.lateness_s <= scores.p90_s + 1e-9)), 4),
+        "p90_coverage": round(float(np.mean(within_p90(scores.lateness_s, scores.p90_s))), 4),
         "surrogate_agrees_on_late": round(
             float(np.mean((scores.given_s > ON_TIME_TOLERANCE_S) == (scores.late > 0))), 4
         ),

@@ -25,7 +25,7 @@ from service.fleet.zonehistory import OBSTACLE_EVENTS, ZoneHistory
 from service.store.records import CompletedRoute, EventRecord
 from sim.events import wire
 from sim.fabmap import load_map
-from sim.forecast import forecast
+from sim.forecast import forecast, within_p90
 from sim.obstacle_model import ObstacleModel
 from sim.planning import plan_mission
 from sim.types import MissionSpec
@@ -122,7 +122,7 @@ def _learned_on(rates: dict[str, float], learn: int, judged: int) -> dict[str, A
     out["learned"] = {
         **scores.brier(),
         "mean_p_late": round(float(scores.p_late.mean()), 4),
-        "p90_coverage": round(float(np.mean(scores.lateness_s <= scores.p90_s + 1e-9)), 4),
+        "p90_coverage": round(float(np.mean(within_p90(scores.lateness_s, scores.p90_s))), 4),
     }
     clim = float(np.mean((late.mean() - late) ** 2))
     brier = float(np.mean((ceiling - late) ** 2))

@@ -20,9 +20,11 @@ from sim.forecast import ON_TIME_TOLERANCE_S
 BINS = 10  # reliability bins of P(late), each 0.1 wide
 DIGITS = 4  # the figures are rounded to this many decimals
 # A mission is late when it ends more than ON_TIME_TOLERANCE_S after its deadline, as the
-# forecast's P(late) counts its draws; and within the forecast's p90 when its lateness is at
-# or below it, or when it is on time (its hundredths of a second are not lateness). The
-# store sums by these rules (service.store.forecasts.judged).
+# forecast's P(late) counts its draws; and within the forecast's p90 by sim.forecast's
+# `within_p90` (at or below it, or on time: its hundredths of a second are not lateness),
+# the rule of the benches too. The store sums by these rules in SQLite
+# (service.store.forecasts.judged); tests/service/test_calibration.py holds its sum to
+# `within_p90`.
 
 
 @dataclass(frozen=True, slots=True)

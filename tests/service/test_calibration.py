@@ -9,6 +9,7 @@ from collections.abc import Iterator
 from pathlib import Path
 from typing import Any
 
+import numpy as np
 import pytest
 
 from service.fleet.calibration import BINS, Calibration, calibration
@@ -16,7 +17,7 @@ from service.store import db
 from service.store import forecasts as forecasts_db
 from service.store.forecasts import ForecastAt
 from service.store.history import EndedWindow
-from sim.forecast import ON_TIME_TOLERANCE_S
+from sim.forecast import ON_TIME_TOLERANCE_S, within_p90
 from tests.service.inprocess import InProcessService
 
 # The paper map's narrow aisle (tests/service/test_forecast.py): a 40 s obstacle there is
@@ -110,6 +111,19 @@ def test_a_forecast_on_a_bin_edge_is_in_the_bin_it_opens(tmp_path: Path) -> None
 def test_within_the_p90_or_on_time(tmp_path: Path) -> None:
     c = figures(tmp_path, [(0.5, 0.0, 0.09), (0.5, 0.0, 0.2), (0.5, 4.0, 4.0), (0.5, 4.0, 4.01)])
     assert c.p90_coverage == 0.5  # the 0.09 s (on time) and the 4.0 s at its p90
+
+
+def test_the_stores_p90_coverage_is_the_benches_rule(tmp_path: Path) -> None:
+    """The store sums `within_p90` in SQL: on the edges of both of its clauses, the same."""
+    cases = [  # (lateness p90, final lateness) [s]
+        (0.0, 0.0), (0.0, 0.09), (0.0, 0.1), (0.0, 0.11), (0.1, 0.11), (0.05, 3.0),
+        (4.0, 4.0), (4.0, 4.01), (4.0, 3.99), (12.5, 0.0),
+    ]  # fmt: skip
+    c = figures(tmp_path, [(0.5, p90, late) for p90, late in cases])
+    p90s, lateness = np.array(cases).T
+    rule = within_p90(lateness, p90s)
+    assert rule.tolist() == [True, True, True, False, False, False, True, False, True, True]
+    assert c.p90_coverage == pytest.approx(float(rule.mean()))
 
 
 # --- through the service ----------------------------------------------------------------
