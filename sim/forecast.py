@@ -40,6 +40,7 @@ from sim.obstacle_model import ObstacleModel
 from sim.params import NavParams, SimConfig
 from sim.placement import half_extents
 from sim.planning import LegPlan, MissionPlan
+from sim.types import Action
 from sim.zones import ZoneGrid
 
 ON_TIME_TOLERANCE_S = 0.1
@@ -51,15 +52,17 @@ DEFAULT_SAMPLES = 1000
 
 @dataclass(frozen=True, slots=True)
 class Blocked:
-    """The obstacle the robot of a running mission stands before now: braking for it, or
-    waiting for it to leave (a bypass under way is not one)."""
+    """The obstacle the robot of a running mission deals with now: braking for it,
+    waiting for it to leave, or bypassing it."""
 
     since_s: float  # [s] mission time it was detected
     s_m: float  # [m] along the leg under way: where the robot was then
     v_mps: float  # [m/s] the robot's speed along it then
     x: float  # [m] where the robot was then: the zone whose blocking time it has
     y: float  # [m]
-    waiting: bool  # the robot waits for it; else it still brakes, and decides at rest
+    action: Action | None = None
+    """What the robot decided at rest before it (`wait`, `bypass_left`, `bypass_right`);
+    None: it still brakes, and decides as the navigator would at that place."""
 
 
 @dataclass(frozen=True, slots=True)
@@ -71,8 +74,8 @@ class Progress:
     v_mps: float  # [m/s] speed along it
     tau_s: float  # [s] mission time now
     blocked: Blocked | None = None
-    """The obstacle it stands before: its blocking time is drawn given how long it has
-    stood already (`ZoneModel.draw_blocking_after`), and met from its detection."""
+    """The obstacle it deals with: met from its detection, its blocking time drawn given
+    how long it has stood already (`ZoneModel.draw_blocking_after`)."""
 
 
 @dataclass(frozen=True, slots=True)
@@ -275,7 +278,10 @@ def _meet_blocked(
     elapsed = max(progress.tau_s - blocked.since_s, 0.0)
     blocking = zone.draw_blocking_after(rng, n, elapsed)
     k = min(max(int(blocked.s_m // BIN_M), 0), len(leg.s_bin) - 1)
-    bypass = np.full(n, (not blocked.waiting) and leg.bypass_bin[k] == 1)
+    if blocked.action is None:
+        bypass = np.full(n, leg.bypass_bin[k] == 1)
+    else:
+        bypass = np.full(n, blocked.action in ("bypass_left", "bypass_right"))
     walk.t_r[:] = blocked.since_s
     walk.s_r[:] = min(max(blocked.s_m, 0.0), leg.length)
     walk.v_r[:] = max(blocked.v_mps, 0.0)

@@ -24,6 +24,7 @@ from sim.fabmap import FabMap
 from sim.forecast import Blocked, Forecast, Progress, forecast
 from sim.obstacle_model import ObstacleModel
 from sim.planning import MissionPlan
+from sim.types import Action
 
 
 def seed_of(key: str) -> int:
@@ -59,11 +60,15 @@ def progress_of(plan: MissionPlan, tel: TelemetrySample | None, tau_s: float) ->
     return Progress(i, s_m, max(0.0, v), max(0.0, tel.t_s))
 
 
+DECISIONS: tuple[Action, ...] = ("wait", "bypass_left", "bypass_right")
+"""What a robot decides at rest before an obstacle (`obstacle_action`)."""
+
+
 def blocked_of(plan: MissionPlan, progress: Progress, events: Sequence[EventRecord]) -> Progress:
-    """`progress` with the obstacle its robot stands before now, from the mission's
-    obstacle events: the last one detected and not yet cleared, on the leg under way, that
-    it brakes for or waits at (a bypass under way is not one; a robot met on the way is
-    traffic, whose blocking time is not the obstacles' law)."""
+    """`progress` with the obstacle its robot deals with now, from the mission's obstacle
+    events: the last one detected and not yet cleared, on the leg under way, and what the
+    robot decided about it (a robot met on the way is traffic, whose blocking time is not
+    the obstacles' law: left out)."""
     seen: EventRecord | None = None
     action: object = None
     for e in events:
@@ -73,7 +78,7 @@ def blocked_of(plan: MissionPlan, progress: Progress, events: Sequence[EventReco
             action = e.data.get("action")
         elif e.kind == "obstacle_cleared":
             seen, action = None, None
-    if seen is None or seen.t_s is None or action not in (None, "wait"):
+    if seen is None or seen.t_s is None or action not in (None, *DECISIONS):
         return progress
     d = seen.data
     cause, leg = d.get("cause"), d.get("leg")
@@ -90,7 +95,8 @@ def blocked_of(plan: MissionPlan, progress: Progress, events: Sequence[EventReco
         lp.heading_rad
     )
     s_m = min(max(along, 0.0), lp.distance_m)
-    blocked = Blocked(seen.t_s, s_m, max(float(v), 0.0), float(x), float(y), action == "wait")
+    decided = next((a for a in DECISIONS if a == action), None)
+    blocked = Blocked(seen.t_s, s_m, max(float(v), 0.0), float(x), float(y), decided)
     return replace(progress, blocked=blocked)
 
 

@@ -53,7 +53,7 @@ def _detected(t_s: float, x: float, cause: str = "obstacle:o-1", leg: int = 2) -
     )  # fmt: skip
 
 
-def test_the_obstacle_a_running_mission_stands_before_is_the_last_one_not_yet_cleared() -> None:
+def test_the_obstacle_a_running_mission_deals_with_is_the_last_one_not_yet_cleared() -> None:
     p = plan((90.0, 0.0), (110.0, 0.0, 30.0), (130.0, 0.0, 30.0))
     now = Progress(1, 6.0, 0.0, 50.0)
     first = [_detected(20.0, 112.0), _event(24.0, "obstacle_action", leg=2, action="wait")]
@@ -61,15 +61,17 @@ def test_the_obstacle_a_running_mission_stands_before_is_the_last_one_not_yet_cl
     # braking for the second: not decided yet; then waiting for it
     braking = [*first, _detected(44.0, 113.5)]
     assert blocked_of(p, now, braking) == Progress(
-        1, 6.0, 0.0, 50.0, Blocked(44.0, 3.5, 1.1, 113.5, 0.0, waiting=False)
+        1, 6.0, 0.0, 50.0, Blocked(44.0, 3.5, 1.1, 113.5, 0.0, None)
     )
     waiting = [*braking, _event(48.0, "obstacle_action", leg=2, action="wait")]
     got = blocked_of(p, now, waiting).blocked
-    assert got is not None and got.waiting and got.since_s == 44.0
-    # none: every one cleared, one bypassed under way, a robot met, one on another leg
-    assert blocked_of(p, now, first) == now
+    assert got is not None and got.action == "wait" and got.since_s == 44.0
     bypassing = [*braking, _event(48.0, "obstacle_action", leg=2, action="bypass_left")]
-    assert blocked_of(p, now, bypassing) == now
+    got = blocked_of(p, now, bypassing).blocked
+    assert got is not None and got.action == "bypass_left"
+    # none: every one cleared, a robot met, one on another leg
+    assert blocked_of(p, now, first) == now
+    assert blocked_of(p, now, [*bypassing, first[-1]]) == now
     assert blocked_of(p, now, [_detected(44.0, 113.5, cause="robot:r-2")]) == now
     assert blocked_of(p, now, [_detected(44.0, 93.5, leg=1)]) == now
     assert blocked_of(p, now, []) == now

@@ -1,6 +1,6 @@
-"""The forecast of a mission whose robot stands before an obstacle now (waiting for it, or
-braking for it): the full simulation is stopped there, and the forecast from that moment
-must end where the simulation ends; without the obstacle it would not."""
+"""The forecast of a mission whose robot deals with an obstacle now (waiting for it,
+braking for it, bypassing it): the full simulation is stopped there, and the forecast from
+that moment must end where the simulation ends; without the obstacle it would not."""
 
 from __future__ import annotations
 
@@ -48,9 +48,10 @@ def _progress_at(result: RunResult, after_s: float) -> tuple[Progress, str]:
     acted = [e for e in result.events if isinstance(e, ObstacleAction) and e.t_s <= tau]
     tl = result.timeline
     k = int(np.argmin(np.abs(np.array(tl["t_s"]) - tau)))
-    waiting = bool(acted) and acted[-1].action == "wait"
+    decided = acted[-1].action if acted else None
+    assert decided != "yield"
     blocked = Blocked(
-        seen.t_s, _along(plan, seen.x, seen.y), seen.speed_mps, seen.x, seen.y, waiting
+        seen.t_s, _along(plan, seen.x, seen.y), seen.speed_mps, seen.x, seen.y, decided
     )
     progress = Progress(
         0, _along(plan, tl["x"][k], tl["y"][k]), tl["speed_mps"][k], tl["t_s"][k], blocked
@@ -72,8 +73,10 @@ def _lateness(fab_map: FabMap, plan: MissionPlan, progress: Progress, life_s: fl
         (PAPER, (50.0, 50.0), (90.0, 0.0, 55.0), 40.0, 15.0, "waiting"),
         # in the open, braking for one of 60 s that it will then bypass
         (OPEN, (0.0, 0.0), (60.0, 0.0, 50.0), 60.0, 1.5, "stopping"),
+        # the same, 8 s into the bypass (4.3 s after it turned aside)
+        (OPEN, (0.0, 0.0), (60.0, 0.0, 50.0), 60.0, 8.0, "bypassing"),
     ],
-    ids=["waiting in the aisle", "braking before a bypass"],
+    ids=["waiting in the aisle", "braking before a bypass", "bypassing"],
 )
 def test_a_forecast_made_before_an_obstacle_ends_where_the_full_simulation_does(
     fab_map: FabMap,
