@@ -5,13 +5,11 @@ from __future__ import annotations
 from datetime import datetime
 from typing import TYPE_CHECKING
 
-from service.alerts import ON_TIME_TOLERANCE_S
 from service.clock import Clock, iso_from_unix
 from service.fleet.missions import MissionBook
 from service.fleet.obstacles import Obstacles
 from service.fleet.robots import Robots
 from service.fleet.state import MissionState
-from service.fleet.status import MissionStatus
 from service.fleet.views import try_public
 from service.messages import ProfileMsg, SnapshotMsg, TelemetryMessage
 from service.schemas import (
@@ -22,80 +20,63 @@ from service.schemas import (
     WorkerHealth,
     ZoneLateness,
 )
-from service.store import history
+from service.store import history, rollups
 from service.store.writer import Store
-from service.util import jsonable, percentile, unix_of
+from service.util import jsonable, unix_of
 from service.workers.backend import WorkerBackend
 
 if TYPE_CHECKING:
     from sim.fabmap import FabMap
 
 
-def delay_cause(action: str) -> str:
-    """The cause an obstacle's delay counts under: the action the robot took."""
-    return "wait" if action == "wait" else "bypass" if action.startswith("bypass") else action
-
-
 async def lateness_report(
     store: Store, robot_id: str | None, since: datetime | None, until: datetime | None
 ) -> LatenessReport:
+    """Lateness over the missions ended in [since, until), from the rollups
+    (`service.store.rollups`): the same figures as summing the missions one by one."""
     window = history.EndedWindow(
         robot_id,
         None if since is None else unix_of(since),
         None if until is None else unix_of(until),
     )
-    ended, delays = await store.call(lambda conn: history.ended_missions(conn, window))
-    count: dict[str, int] = {}
-    lateness: dict[str, list[float]] = {}
-    for m in ended:
-        count[m.robot_id] = count.get(m.robot_id, 0) + 1
-        lat = lateness.setdefault(m.robot_id, [])
-        if m.status is MissionStatus.COMPLETED:
-            lat.append(m.lateness_s or 0.0)
-    by_cause: dict[str, dict[str, float]] = {}
-    for d in delays:
-        bucket = by_cause.setdefault(d.robot_id, {"bypass": 0.0, "wait": 0.0})
-        cause = delay_cause(d.action)
-        bucket[cause] = bucket.get(cause, 0.0) + d.delay_s
+    sums = await store.call(lambda conn: rollups.lateness_sums(conn, window))
+    delay_by_cause: dict[str, dict[str, float]] = {}
+    for (rid, cause), (_, delay_s) in sorted(sums.delays.items()):
+        delay_by_cause.setdefault(rid, {"bypass": 0.0, "wait": 0.0})
+        delay_by_cause[rid][cause] = delay_by_cause[rid].get(cause, 0.0) + delay_s
     by_robot_cause: dict[str, dict[str, float]] = {}
     causes: dict[str, list[float]] = {}  # cause -> [missions, share, delay]
-    zones: dict[str | None, list[float]] = {}
+    zones: dict[str | None, list[float]] = {}  # zone -> [missions, share, delay]
     zone_kinds: dict[str | None, dict[str, float]] = {}
-    for m in ended:
-        if m.status is not MissionStatus.COMPLETED:
-            continue
-        seen_zones: set[str | None] = set()
-        for c in m.causes:
-            mine = by_robot_cause.setdefault(m.robot_id, {})
-            mine[c.cause] = mine.get(c.cause, 0.0) + c.lateness_share_s
-            row = causes.setdefault(c.cause, [0, 0.0, 0.0])
-            row[0] += 1
-            row[1] += c.lateness_share_s
-            row[2] += c.delay_s
-            z = zones.setdefault(c.zone, [0, 0.0, 0.0])
-            if c.zone not in seen_zones:
-                z[0] += 1
-                seen_zones.add(c.zone)
-            z[1] += c.lateness_share_s
-            z[2] += c.delay_s
-            kinds = zone_kinds.setdefault(c.zone, {})
-            kind = c.cause.partition(":")[0]
-            kinds[kind] = kinds.get(kind, 0.0) + c.lateness_share_s
+    for (rid, cause, zone), (n, share_s, delay_s) in sorted(
+        sums.causes.items(), key=lambda kv: (kv[0][0], kv[0][1], kv[0][2] or "")
+    ):
+        mine = by_robot_cause.setdefault(rid, {})
+        mine[cause] = mine.get(cause, 0.0) + share_s
+        row = causes.setdefault(cause, [0, 0.0, 0.0])
+        row[0] += n
+        row[1] += share_s
+        row[2] += delay_s
+        z = zones.setdefault(zone, [sums.zones.get(zone, 0), 0.0, 0.0])
+        z[1] += share_s
+        z[2] += delay_s
+        kinds = zone_kinds.setdefault(zone, {})
+        kind = cause.partition(":")[0]
+        kinds[kind] = kinds.get(kind, 0.0) + share_s
     robots = []
-    for rid in sorted(count):
-        lat = lateness[rid]
-        late = [x for x in lat if x > ON_TIME_TOLERANCE_S]
+    for rid in sorted(sums.robots):
+        r = sums.robots[rid]
         robots.append(
             RobotLateness(
                 robot_id=rid,
-                missions=count[rid],
-                completed=len(lat),
-                on_time=len(lat) - len(late),
-                late=len(late),
-                mean_lateness_s=(sum(lat) / len(lat)) if lat else None,
-                p95_lateness_s=percentile(lat, 95.0) if lat else None,
-                max_lateness_s=max(lat) if lat else None,
-                delay_by_cause_s=by_cause.get(rid, {"bypass": 0.0, "wait": 0.0}),
+                missions=r.missions,
+                completed=r.completed,
+                on_time=r.completed - r.late,
+                late=r.late,
+                mean_lateness_s=(r.lateness_s / r.completed) if r.completed else None,
+                p95_lateness_s=r.p95_lateness_s,
+                max_lateness_s=r.max_lateness_s,
+                delay_by_cause_s=delay_by_cause.get(rid, {"bypass": 0.0, "wait": 0.0}),
                 lateness_by_cause_s=by_robot_cause.get(rid, {}),
             )
         )

@@ -8,8 +8,11 @@ import sqlite3
 from pathlib import Path
 from typing import Any
 
-# Each entry migrates the schema from version i to i + 1 (PRAGMA user_version).
-MIGRATIONS: tuple[str, ...] = (
+from service.store import rollup_schema
+
+# Each entry migrates the schema from version i to i + 1 (PRAGMA user_version): a script
+# of statements split at `;`, or the statements themselves (a trigger has `;` inside).
+MIGRATIONS: tuple[str | tuple[str, ...], ...] = (
     """
     CREATE TABLE robots (
         id TEXT PRIMARY KEY,
@@ -166,6 +169,9 @@ MIGRATIONS: tuple[str, ...] = (
         PRIMARY KEY (mission_id, at)
     );
     """,
+    # GET /history/lateness's sums per robot and bucket of ended time (a day, an hour, five
+    # minutes), kept by triggers, and each robot's completed missions by lateness
+    tuple(rollup_schema.migration()),
 )
 SCHEMA_VERSION = len(MIGRATIONS)
 
@@ -267,7 +273,9 @@ def conditions(*parts: tuple[str, Value]) -> tuple[str, list[Value]]:
     return " AND ".join(clauses), params
 
 
-def _statements(script: str) -> list[str]:
+def _statements(script: str | tuple[str, ...]) -> list[str]:
+    if isinstance(script, tuple):
+        return list(script)
     return [s.strip() for s in script.split(";") if s.strip()]
 
 

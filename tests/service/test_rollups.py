@@ -1,0 +1,290 @@
+"""GET /history/lateness from the rollups equals the sums over the missions one by one: at
+window edges, for cancelled and failed missions, after rewrites, deletes, a restart and
+the migration that adds the rollups to a database written before them."""
+
+from __future__ import annotations
+
+import asyncio
+import itertools
+import math
+import sqlite3
+from datetime import UTC, datetime
+from pathlib import Path
+from typing import Any
+
+import pytest
+
+from cli.benchmarks.history_scale import build
+from service.alerts import ON_TIME_TOLERANCE_S
+from service.fleet.reports import lateness_report
+from service.fleet.status import ENDED, MissionStatus
+from service.store import Store, history, rollup_schema, rollups
+from service.store.db import MIGRATIONS, SCHEMA_VERSION, connect
+from service.util import percentile
+
+NOW = 1_800_000_000.0  # [s] Unix: the generated history ends here
+
+
+def direct_report(conn: sqlite3.Connection, window: history.EndedWindow) -> dict[str, Any]:
+    """The report summed over the missions one by one (the computation before the rollups)."""
+    ended, delays = history.ended_missions(conn, window)
+    count: dict[str, int] = {}
+    lateness: dict[str, list[float]] = {}
+    for m in ended:
+        count[m.robot_id] = count.get(m.robot_id, 0) + 1
+        lat = lateness.setdefault(m.robot_id, [])
+        if m.status is MissionStatus.COMPLETED:
+            lat.append(m.lateness_s or 0.0)
+    by_cause: dict[str, dict[str, float]] = {}
+    for d in delays:
+        bucket = by_cause.setdefault(d.robot_id, {"bypass": 0.0, "wait": 0.0})
+        cause = rollups.delay_cause(d.action)
+        bucket[cause] = bucket.get(cause, 0.0) + d.delay_s
+    by_robot_cause: dict[str, dict[str, float]] = {}
+    causes: dict[str, list[float]] = {}
+    zones: dict[str | None, list[float]] = {}
+    zone_kinds: dict[str | None, dict[str, float]] = {}
+    for m in ended:
+        if m.status is not MissionStatus.COMPLETED:
+            continue
+        seen: set[str | None] = set()
+        for c in m.causes:
+            mine = by_robot_cause.setdefault(m.robot_id, {})
+            mine[c.cause] = mine.get(c.cause, 0.0) + c.lateness_share_s
+            row = causes.setdefault(c.cause, [0, 0.0, 0.0])
+            row[0] += 1
+            row[1] += c.lateness_share_s
+            row[2] += c.delay_s
+            z = zones.setdefault(c.zone, [0, 0.0, 0.0])
+            if c.zone not in seen:
+                z[0] += 1
+                seen.add(c.zone)
+            z[1] += c.lateness_share_s
+            z[2] += c.delay_s
+            kinds = zone_kinds.setdefault(c.zone, {})
+            kind = c.cause.partition(":")[0]
+            kinds[kind] = kinds.get(kind, 0.0) + c.lateness_share_s
+    robots = {}
+    for rid in sorted(count):
+        lat = lateness[rid]
+        late = [x for x in lat if x > ON_TIME_TOLERANCE_S]
+        robots[rid] = {
+            "missions": count[rid],
+            "completed": len(lat),
+            "on_time": len(lat) - len(late),
+            "late": len(late),
+            "mean_lateness_s": (sum(lat) / len(lat)) if lat else None,
+            "p95_lateness_s": percentile(lat, 95.0) if lat else None,
+            "max_lateness_s": max(lat) if lat else None,
+            "delay_by_cause_s": by_cause.get(rid, {"bypass": 0.0, "wait": 0.0}),
+            "lateness_by_cause_s": by_robot_cause.get(rid, {}),
+        }
+    return {
+        "robots": robots,
+        "by_cause": {c: v for c, v in causes.items()},
+        "by_zone": {z: [*v, zone_kinds.get(z, {})] for z, v in zones.items()},
+    }
+
+
+def _served(store: Store, window: history.EndedWindow) -> dict[str, Any]:
+    def dt(unix: float | None) -> datetime | None:
+        return None if unix is None else datetime.fromtimestamp(unix, UTC)
+
+    report = asyncio.run(
+        lateness_report(store, window.robot_id, dt(window.since_unix), dt(window.until_unix))
+    )
+    return {
+        "robots": {r.robot_id: r.model_dump(exclude={"robot_id"}) for r in report.robots},
+        "by_cause": {c.cause: [c.missions, c.lateness_share_s, c.delay_s] for c in report.by_cause},
+        "by_zone": {
+            z.zone: [z.missions, z.lateness_share_s, z.delay_s, z.causes] for z in report.by_zone
+        },
+    }
+
+
+def _same(a: Any, b: Any, where: str = "") -> None:
+    """Equal, counts exactly, sums [s] within 1e-9 (SQLite adds them in another order)."""
+    if isinstance(a, dict):
+        assert isinstance(b, dict) and set(a) == set(b), f"{where}: keys {set(a) ^ set(b)}"
+        for k in a:
+            _same(a[k], b[k], f"{where}.{k}")
+    elif isinstance(a, list):
+        assert isinstance(b, list) and len(a) == len(b), where
+        for i, (x, y) in enumerate(zip(a, b, strict=True)):
+            _same(x, y, f"{where}[{i}]")
+    elif isinstance(a, float) or isinstance(b, float):
+        assert a is not None and b is not None, f"{where}: {a} != {b}"
+        assert math.isclose(a, b, rel_tol=1e-9, abs_tol=1e-9), f"{where}: {a} != {b}"
+    else:
+        assert a == b, f"{where}: {a} != {b}"
+
+
+def _windows(conn: sqlite3.Connection) -> list[history.EndedWindow]:
+    ends = [r[0] for r in conn.execute("SELECT ended_unix FROM missions ORDER BY ended_unix")]
+    some = ends[len(ends) // 3]  # a window edge exactly on a mission's end
+    other = ends[2 * len(ends) // 3]
+    day = math.floor(NOW / 86400) * 86400.0
+    return [
+        history.EndedWindow(),
+        history.EndedWindow(since_unix=some),
+        history.EndedWindow(until_unix=other),
+        history.EndedWindow(since_unix=some, until_unix=other),
+        history.EndedWindow("r0001", some, other),
+        history.EndedWindow(since_unix=NOW - 86400.0, until_unix=NOW),
+        history.EndedWindow(since_unix=day - 86400.0, until_unix=day),  # whole buckets
+        history.EndedWindow(since_unix=day - 3600.0 - 0.25, until_unix=day + 300.0 + 1e-6),
+        history.EndedWindow(since_unix=some, until_unix=some + 1e-3),
+        history.EndedWindow(since_unix=other, until_unix=some),  # empty
+    ]
+
+
+def _check(store: Store, path: Path) -> None:
+    conn = sqlite3.connect(path)
+    conn.row_factory = sqlite3.Row
+    try:
+        for w in _windows(conn):
+            _same(direct_report(conn, w), _served(store, w), repr(w))
+    finally:
+        conn.close()
+
+
+@pytest.fixture(scope="module")
+def generated(tmp_path_factory: pytest.TempPathFactory) -> Path:
+    """A few thousand missions of 6 robots over 1.5 days, some ending on bucket edges."""
+    path = tmp_path_factory.mktemp("rollups") / "h.db"
+    build(path, robots=6, days=1.5, seed=3, now_unix=NOW, full_hours=0.25)
+    conn = sqlite3.connect(path)
+    ids = [r[0] for r in conn.execute("SELECT id FROM missions ORDER BY seq")]
+    day = math.floor(NOW / 86400) * 86400.0
+    with conn:
+        for i, edge in enumerate((day, day - 3600.0, day - 300.0, day - 86400.0, day + 600.0)):
+            conn.execute("UPDATE missions SET ended_unix = ? WHERE id = ?", (edge, ids[7 * i]))
+            conn.execute(  # and one a float's last bit before the edge
+                "UPDATE missions SET ended_unix = ? WHERE id = ?",
+                (math.nextafter(edge, 0.0), ids[7 * i + 1]),
+            )
+        for mid in ids[100:130]:
+            conn.execute("UPDATE missions SET status = 'cancelled' WHERE id = ?", (mid,))
+        for mid in ids[130:140]:
+            conn.execute("UPDATE missions SET status = 'failed', lateness_s = NULL WHERE id = ?",
+                         (mid,))  # fmt: skip
+        conn.execute("UPDATE missions SET ended_unix = NULL WHERE id = ?", (ids[200],))
+        conn.execute(  # one exactly at the tolerance: on time
+            "UPDATE missions SET lateness_s = ? WHERE id = ?", (ON_TIME_TOLERANCE_S, ids[210])
+        )
+    conn.close()
+    return path
+
+
+def test_the_generated_history_has_thousands_of_missions_of_every_end(generated: Path) -> None:
+    conn = sqlite3.connect(generated)
+    by_status = dict(conn.execute("SELECT status, COUNT(*) FROM missions GROUP BY status"))
+    conn.close()
+    assert sum(by_status.values()) > 2000
+    assert {"completed", "cancelled", "failed"} <= set(by_status)
+
+
+def test_the_rollups_answer_the_report_the_missions_sum_to(generated: Path) -> None:
+    store = Store(generated)
+    store.start()
+    try:
+        _check(store, generated)
+    finally:
+        store.close()
+    store = Store(generated)  # after a restart, on the same file
+    store.start()
+    try:
+        _check(store, generated)
+    finally:
+        store.close()
+
+
+def test_the_rollups_follow_rewrites_and_deletes(generated: Path, tmp_path: Path) -> None:
+    path = tmp_path / "h.db"
+    src = sqlite3.connect(generated)
+    dst = sqlite3.connect(path)
+    src.backup(dst)
+    src.close()
+    dst.close()
+    store = Store(path)
+    store.start()
+    try:
+
+        def churn(conn: sqlite3.Connection) -> None:
+            ids = [r[0] for r in conn.execute("SELECT id FROM missions ORDER BY seq")]
+            conn.execute("UPDATE missions SET lateness_s = lateness_s + 7.5 WHERE id = ?",
+                         (ids[300],))  # fmt: skip
+            conn.execute("UPDATE missions SET robot_id = 'r0002' WHERE id = ?", (ids[301],))
+            conn.execute("UPDATE missions SET status = 'running', ended_unix = NULL "
+                         "WHERE id = ?", (ids[302],))  # fmt: skip
+            conn.execute("UPDATE missions SET causes_json = '[]' WHERE lateness_s > 0 "
+                         "AND seq % 5 = 0")  # fmt: skip
+            conn.execute("DELETE FROM events WHERE kind = 'obstacle_cleared' AND id % 3 = 0")
+            cutoff = NOW - 86400.0
+            while history.prune(conn, cutoff, "2027-01-15T08:00:00.000Z", 200):
+                pass
+
+        store.call_blocking(churn)
+        _check(store, path)
+    finally:
+        store.close()
+
+
+def test_the_migration_fills_the_rollups_and_keeps_the_rows(
+    generated: Path, tmp_path: Path
+) -> None:
+    path = tmp_path / "h.db"
+    src = sqlite3.connect(generated)
+    dst = sqlite3.connect(path)
+    src.backup(dst)
+    src.close()
+    tables = ("missions", "legs", "events", "alerts", "forecasts", "telemetry", "robots")
+
+    def counts() -> dict[str, int]:
+        return {t: dst.execute(f"SELECT COUNT(*) FROM {t}").fetchone()[0] for t in tables}
+
+    before = counts()
+    # back to the schema before the rollups, as an earlier version left it
+    for name, kind in dst.execute(
+        "SELECT name, type FROM sqlite_schema WHERE name LIKE '%rollup%' "
+        "OR name = 'missions_lateness'"
+    ).fetchall():
+        dst.execute(f"DROP {kind.upper()} IF EXISTS {name}")
+    previous = len(MIGRATIONS) - 1
+    dst.execute(f"PRAGMA user_version = {previous}")
+    dst.commit()
+    assert not dst.execute("SELECT 1 FROM sqlite_schema WHERE name = 'lateness_rollup'").fetchall()
+    dst.close()
+    connect(path).close()  # the migration
+    dst = sqlite3.connect(path)
+    assert dst.execute("PRAGMA user_version").fetchone()[0] == SCHEMA_VERSION
+    assert counts() == before
+    dst.close()
+    store = Store(path)
+    store.start()
+    try:
+        _check(store, path)
+    finally:
+        store.close()
+
+
+def test_the_schema_spells_the_rules_it_copies() -> None:
+    assert rollup_schema.LATE_OVER_S == ON_TIME_TOLERANCE_S
+    ended = "(" + ", ".join(f"'{s.value}'" for s in sorted(ENDED)) + ")"
+    assert ended == rollup_schema.ENDED_SQL
+    spans = rollup_schema.SPANS_S
+    assert all(a % b == 0 for a, b in itertools.pairwise(spans))
+
+
+def test_a_window_is_cut_into_whole_buckets_and_ragged_ends() -> None:
+    day = 86400 * 20000
+    assert rollups.pieces(day, day + 86400.0) == [(86400, 20000, 20001)]
+    got = rollups.pieces(day - 301.5, day + 3600.0 + 10.0)
+    assert got == [
+        (0, day - 301.5, float(day - 300)),
+        (300, (day - 300) // 300, day // 300),
+        (3600, day // 3600, day // 3600 + 1),
+        (0, float(day + 3600), day + 3610.0),
+    ]
+    assert rollups.pieces(None, None) == [(86400, None, None)]
+    assert rollups.pieces(5.0, 5.0) == []
