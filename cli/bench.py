@@ -28,6 +28,7 @@ SECTIONS = {
     "forecast_learned": ("cli.benchmarks.forecast_learned", "bench_forecast_learned"),
     "world": ("cli.benchmarks.world", "bench_world"),
     "history": ("cli.benchmarks.history", "bench_history"),
+    "history_scale": ("cli.benchmarks.history_scale", "bench_history_scale"),
     "calibration": ("cli.benchmarks.calibration", "bench_calibration"),
     "scale": ("cli.benchmarks.scale", "bench_scale"),
 }
