@@ -20,8 +20,9 @@ NOW = 1_800_000_000.0
 def test_the_generator_reports_its_size_by_table(tmp_path: Path) -> None:
     built = build(tmp_path / "h.db", robots=2, days=0.5, now_unix=NOW, full_hours=1.0)
     got = size_report(built)
-    assert set(got) >= {"robots", "days", "rows", "db_bytes", "bytes_per_robot_hour",
-                        "bytes_per_robot_hour_by_table", "fab_1000x30d_gb", "fab_under_20gb"}  # fmt: skip
+    keys = {"robots", "days", "rows", "db_bytes", "bytes_per_robot_hour", "fab_1000x30d_gb",
+            "bytes_per_robot_hour_by_table", "fab_under_20gb"}  # fmt: skip
+    assert set(got) >= keys
     by_table = got["bytes_per_robot_hour_by_table"]
     assert {"missions", "legs", "events", "forecasts", "telemetry"} <= set(by_table)
     assert got["bytes_per_robot_hour"] >= sum(by_table.values()) - 100  # small tables aside
