@@ -391,8 +391,11 @@ def size_report(built: Built) -> dict[str, Any]:
     }
 
 
-def latency(base: str, requests: int = REQUESTS) -> dict[str, dict[str, float]]:
-    """p50 / p99 [ms] of each read, `requests` times each, through the service at `base`."""
+def latency(
+    base: str, requests: int = REQUESTS, requests_of: dict[str, int] | None = None
+) -> dict[str, dict[str, float]]:
+    """p50 / p99 [ms] of each read, `requests` times each (or as `requests_of` names),
+    through the service at `base`."""
     with httpx.Client(base_url=base, timeout=60) as http:
         newest = http.get("/missions", params={"limit": 1}).json()["missions"][0]
         rid = newest["robot_id"]
@@ -412,7 +415,7 @@ def latency(base: str, requests: int = REQUESTS) -> dict[str, dict[str, float]]:
         for name, (path, params) in paths.items():
             http.get(path, params=params).raise_for_status()  # warm
             ms = []
-            for _ in range(requests):
+            for _ in range((requests_of or {}).get(name, requests)):
                 t = time.perf_counter()
                 http.get(path, params=params).raise_for_status()
                 ms.append((time.perf_counter() - t) * 1000)

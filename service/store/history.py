@@ -99,7 +99,8 @@ def ended_missions(
     """Missions that ended in the window, and the obstacle delays of their events."""
     ended = ", ".join(f"'{s.value}'" for s in sorted(ENDED))
     where, params = conditions(
-        (f"m.status IN ({ended})", None),
+        # `+`: not by the status's index (every ended mission) but by the end's, the window
+        (f"+m.status IN ({ended})", None),
         ("m.robot_id = ?", window.robot_id),
         ("m.ended_unix >= ?", window.since_unix),
         ("m.ended_unix < ?", window.until_unix),
@@ -119,8 +120,10 @@ def ended_missions(
     ]
     delays = []
     for robot_id, data_json in conn.execute(
-        "SELECT m.robot_id, e.data_json FROM events e JOIN missions m ON m.id = e.mission_id "
-        f"WHERE e.kind = 'obstacle_cleared' AND {where}",
+        # from the window's missions (by their end's index) to their events, never the
+        # other way round (every obstacle_cleared event ever stored)
+        "SELECT m.robot_id, e.data_json FROM missions m CROSS JOIN events e "
+        f"ON e.mission_id = m.id WHERE e.kind = 'obstacle_cleared' AND {where}",
         params,
     ).fetchall():
         data = loads(data_json) or {}
