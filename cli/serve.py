@@ -87,10 +87,18 @@ def add_parser(sub: Any) -> None:
     p.add_argument(
         "--history-full-hours",
         type=float,
-        default=6.0,
-        help="hours of traces kept at the full rate (2 Hz of sim time, default 6); older "
+        default=1.0,
+        help="hours of traces kept at the full rate (2 Hz of sim time, default 1); older "
         "traces keep their first and last samples, the first of each change of mode or "
         "leg, and one every --history-keep-every-s",
+    )
+    p.add_argument(
+        "--history-detail-days",
+        type=float,
+        default=2.0,
+        help="days of traces kept (default 2), and of the events that restate other rows "
+        "(leg_completed, mission_completed, replanned, the margin alerts' events); the "
+        "missions, their legs, forecasts, alerts and other events stay --history-days",
     )
     p.add_argument(
         "--history-keep-every-s",
@@ -190,6 +198,7 @@ def run(args: argparse.Namespace, extend_app: Callable[[FastAPI], None] | None =
             history_days=args.history_days,
             history_full_hours=args.history_full_hours,
             history_keep_every_s=args.history_keep_every_s,
+            history_detail_days=args.history_detail_days,
             forecast_samples=args.forecast_samples,
             forecast_workers=args.forecast_workers,
             stuck_after_s=args.stuck_after_s,

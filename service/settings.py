@@ -56,7 +56,10 @@ class Settings:
     # the traffic decisions: in a process of their own, or (a clock moved by hand, tests)
     # in a thread of the API process
     traffic_decider: Literal["process", "thread"] = "process"
-    history_full_hours: float = 6.0  # [h] traces kept at the full rate; older ones decimated
+    history_full_hours: float = 1.0  # [h] traces kept at the full rate; older ones decimated
+    # [days] traces kept (decimated past history_full_hours), and the events that restate
+    # other rows; the missions, legs, forecasts, alerts and other events stay history_days
+    history_detail_days: float = 2.0
     history_keep_every_s: float = 60.0  # [s] of mission time: a decimated trace's spacing
     forecast_samples: int = 1000  # draws of a mission's forecast (about 15 ms per 1000)
     forecast_workers: int = (
@@ -134,8 +137,9 @@ def build_settings(
     allow_origins: Sequence[str] = (),
     allow_hosts: Sequence[str] = (),
     history_days: float = 30.0,
-    history_full_hours: float = 6.0,
+    history_full_hours: float = 1.0,
     history_keep_every_s: float = 60.0,
+    history_detail_days: float = 2.0,
     forecast_samples: int = 1000,
     forecast_workers: int | None = None,
     stuck_after_s: float = STUCK_AFTER_S,
@@ -196,6 +200,12 @@ def build_settings(
             f"--history-full-hours must be from 1 (the retention job's period) to "
             f"{36500 * 24}, got {history_full_hours:g}."
         )
+    if not (history_detail_days * 24 >= history_full_hours and history_detail_days <= 36500):
+        raise SettingsError(
+            f"--history-detail-days must be from --history-full-hours / 24 "
+            f"({history_full_hours / 24:g}, the traces' full-rate window) to 36500, got "
+            f"{history_detail_days:g}: raise it, or lower --history-full-hours."
+        )
     if not (history_keep_every_s >= 1 and history_keep_every_s <= 3600):
         raise SettingsError(
             f"--history-keep-every-s must be from 1 to 3600, got {history_keep_every_s:g}."
@@ -250,6 +260,7 @@ def build_settings(
         history_days=history_days,
         history_full_hours=history_full_hours,
         history_keep_every_s=history_keep_every_s,
+        history_detail_days=history_detail_days,
         forecast_samples=forecast_samples,
         forecast_workers=n_forecast,
         stuck_after_s=stuck_after_s,

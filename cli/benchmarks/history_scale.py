@@ -31,7 +31,7 @@ import numpy as np
 
 from service.clock import iso_from_unix
 from service.fleet.status import MissionStatus
-from service.store import decimate
+from service.store import decimate, details, rollup_schema
 from service.store.db import connect, dumps
 from service.store.records import COLUMN_OF, MISSION_FIELDS, CauseShare, LegRecord, MissionRecord
 from sim.events import (
@@ -49,7 +49,8 @@ from sim.types import Pose, Waypoint
 
 ROBOTS = 100  # the bench's size; 1000 x 30 days is extrapolated per robot-hour from it
 DAYS = 30.0
-FULL_HOURS = 6.0  # [h] the full-rate window (the service's default --history-full-hours)
+FULL_HOURS = 1.0  # [h] the full-rate window (the service's default --history-full-hours)
+DETAIL_DAYS = 2.0  # [days] traces and restating events kept (--history-detail-days)
 KEEP_EVERY_S = 60.0  # [s] a decimated trace's spacing (--history-keep-every-s)
 TARGET_BYTES = 20e9  # 1000 robots x 30 days must stay under this
 HISTORY_HZ = 2.0  # [Hz] of mission time: the trace's rate
@@ -100,16 +101,20 @@ def build(
     now_unix: float | None = None,
     full_hours: float = FULL_HOURS,
     keep_every_s: float = KEEP_EVERY_S,
+    detail_days: float = DETAIL_DAYS,
 ) -> Built:
     """Write the history of `robots` robots over the `days` before `now_unix` into `path`
-    (a new file): traces at the full rate for the last `full_hours`, decimated before."""
+    (a new file): traces at the full rate for the last `full_hours`, decimated before, none
+    before `detail_days`, nor the events `service.store.details` deletes as old."""
     t_start = time.perf_counter()
     now = time.time() if now_unix is None else now_unix
     t0, cutoff = now - days * 86400.0, now - full_hours * 3600.0
+    detail = Detail(now - detail_days * 86400.0, iso_from_unix(now - detail_days * 86400.0))
     connect(path).close()  # the schema, through the store's own migrations
     conn = sqlite3.connect(path, isolation_level=None)
     conn.execute("PRAGMA journal_mode=WAL")
     conn.execute("PRAGMA synchronous=OFF")
+    rollup_schema.suspend(conn)  # a bulk load: the rollups are summed once at its end
     rng = random.Random(seed)
     rows = {t: 0 for t in ("robots", "missions", "legs", "events", "alerts", "forecasts")}
     rows["telemetry"] = 0
@@ -121,19 +126,31 @@ def build(
             (rid, iso_from_unix(t0)),
         )
         rows["robots"] += 1
-        for batch in _robot_missions(rng, rid, robots, t0, now, cutoff, keep_every_s):
+        for batch in _robot_missions(rng, rid, robots, t0, now, cutoff, keep_every_s, detail):
             for table, sql, values in batch:
                 conn.executemany(sql, values)
                 rows[table] += len(values)
         conn.execute("COMMIT")
+    conn.execute("BEGIN")
+    rollup_schema.refill(conn)
+    conn.execute("COMMIT")
     # the decimation job's mark, where the job running since would have left it
     conn.execute("INSERT INTO marks (name, unix) VALUES (?, ?)", (decimate.MARK, cutoff))
+    conn.execute("INSERT INTO marks (name, unix) VALUES (?, ?)", (details.MARK, detail.unix))
     conn.execute("PRAGMA wal_checkpoint(TRUNCATE)")
     conn.close()
     return Built(path, robots, days * 24.0, rows, time.perf_counter() - t_start)
 
 
 Batch = list[tuple[str, str, list[tuple[Any, ...]]]]
+
+
+@dataclass(frozen=True, slots=True)
+class Detail:
+    """Where the detail window starts: older samples and restating events are not kept."""
+
+    unix: float  # [s]
+    iso: str  # the same instant as the events' times spell it
 
 
 def _robot_missions(
@@ -144,6 +161,7 @@ def _robot_missions(
     now: float,
     cutoff: float,
     keep_every_s: float,
+    detail: Detail,
 ) -> Iterator[Batch]:
     """One robot's missions back to back from `t0` until `now`, a batch of rows each."""
     t = t0 + rng.uniform(0.0, 300.0)
@@ -181,7 +199,7 @@ def _robot_missions(
         )
         yield _mission_rows(
             rng, rid, robots, mid, status, (x, y), planned, slack, delays, lateness,
-            (t, start_unix, end_unix), cutoff, keep_every_s,
+            (t, start_unix, end_unix), cutoff, keep_every_s, detail,
         )  # fmt: skip
         t = end_unix + rng.expovariate(1 / 30.0)
 
@@ -200,6 +218,7 @@ def _mission_rows(
     times: tuple[float, float, float],
     cutoff: float,
     keep_every_s: float,
+    detail: Detail,
 ) -> Batch:
     created, started, ended = times
     start = Pose(at[0], at[1], 0.0)
@@ -292,8 +311,11 @@ def _mission_rows(
             )
         )
     events.sort(key=lambda e: e[0])
-    event_rows = [(mid, rid, ts, iso_from_unix(started + ts), kind, dumps(data))
-                  for ts, kind, data in events]  # fmt: skip
+    event_rows = [
+        (mid, rid, ts, when, kind, dumps(data))
+        for ts, kind, data in events
+        if (when := iso_from_unix(started + ts)) >= detail.iso or kind not in details.RESTATED_KINDS
+    ]
     forecasts = [
         (mid, at, made, round(rng.betavariate(1, 6), 3), 0.0, round(rng.uniform(0, 20), 3),
          1000, 5000, "0.1.0")
@@ -310,7 +332,8 @@ def _mission_rows(
          "predicted_lateness_s, message) VALUES (?, ?, ?, ?, ?, ?, ?, ?)", alerts),
         ("forecasts", "INSERT INTO forecasts VALUES (?, ?, ?, ?, ?, ?, ?, ?, ?)", forecasts),
         ("telemetry", _TELEMETRY_SQL,
-         _trace(mid, rid, start, planned, delays, started, ended, cutoff, keep_every_s)),
+         _trace(mid, rid, start, planned, delays, started, ended, cutoff, keep_every_s,
+                detail.unix) if ended >= detail.unix else []),
     ]  # fmt: skip
 
 
@@ -324,8 +347,10 @@ def _trace(
     ended: float,
     cutoff: float,
     keep_every_s: float,
+    detail_unix: float,
 ) -> list[tuple[Any, ...]]:
-    """The mission's samples at the history rate, those before `cutoff` decimated."""
+    """The mission's samples at the history rate, those before `cutoff` decimated, none
+    before `detail_unix`."""
     t_s = np.arange(0.0, ended - started, 1.0 / HISTORY_HZ)
     n = len(t_s)
     leg = np.ones(n, dtype=np.int64)
@@ -342,7 +367,7 @@ def _trace(
                 at += dd
         begin += d + leg_delay
     unix = started + t_s
-    keep = kept(t_s, mode, leg, keep_every_s) | (unix >= cutoff)
+    keep = (kept(t_s, mode, leg, keep_every_s) | (unix >= cutoff)) & (unix >= detail_unix)
     names = ("moving", "waiting", "bypassing", "yielding")
     total = ended - started
     out = []

@@ -30,7 +30,7 @@ from service.fleet.obstacles import Obstacles
 from service.fleet.onmap import nearest_fixture
 from service.fleet.publish import Publisher
 from service.fleet.recovery import Recovery
-from service.fleet.retention import decimate_history
+from service.fleet.retention import decimate_history, thin_details
 from service.fleet.robots import Robots
 from service.fleet.state import MissionState, RobotState
 from service.fleet.stuck import Around, StuckWatch
@@ -471,6 +471,12 @@ class Fleet:
         s = self.settings
         return await decimate_history(self.store, now, s.history_full_hours, s.history_keep_every_s)
 
+    async def thin_details(self, now_unix: float | None = None) -> tuple[int, int]:
+        """Delete the traces and the restating events older than --history-detail-days
+        (`service.fleet.retention`); (events, samples) deleted."""
+        now = self.clock.unix_now() if now_unix is None else now_unix
+        return await thin_details(self.store, now, self.settings.history_detail_days)
+
     def health(self, dashboard_port: int | None = None) -> Health:
         return reports.health(
             self.clock, self.backend, self.fab_map, len(self._robots.by_id), dashboard_port
@@ -527,6 +533,11 @@ async def prune_periodically(fleet: Fleet, period_s: float = PRUNE_PERIOD_S) -> 
             if deleted:
                 log.info("Retention: %d history rows older than %g days deleted.", deleted,
                          fleet.settings.history_days)  # fmt: skip
+            events, samples = await fleet.thin_details()
+            if events or samples:
+                days = fleet.settings.history_detail_days
+                log.info("Retention: %d events and %d trace samples older than %g days "
+                         "deleted.", events, samples, days)  # fmt: skip
             thinned = await fleet.decimate_history()
             if thinned:
                 log.info("Retention: %d trace samples older than %g hours decimated.", thinned,

@@ -24,6 +24,8 @@ never NULL):
 
 from __future__ import annotations
 
+import sqlite3
+
 SPANS_S = (86400, 3600, 300)  # [s] each a multiple of the next
 ENDED_SQL = "('cancelled', 'completed', 'failed', 'interrupted')"  # fleet.status.ENDED
 LATE_OVER_S = 0.1  # [s] alerts.ON_TIME_TOLERANCE_S, as this schema version wrote it
@@ -167,7 +169,6 @@ def _backfill() -> list[str]:
 def migration() -> list[str]:
     """The statements of the schema version that adds the rollups, filled from what is
     stored (each statement whole: a trigger's body has `;` inside)."""
-    was, now = f"OLD.status IN {ENDED_SQL}", f"NEW.status IN {ENDED_SQL}"
     tables = [
         "CREATE TABLE lateness_rollup (span INTEGER NOT NULL, bucket INTEGER NOT NULL, "
         "robot_id TEXT NOT NULL, missions INTEGER NOT NULL, completed INTEGER NOT NULL, "
@@ -187,7 +188,40 @@ def migration() -> list[str]:
         "CREATE INDEX missions_lateness ON missions (robot_id, COALESCE(lateness_s, 0.0), "
         "ended_unix) WHERE status = 'completed'",
     ]
-    triggers = [
+    return [*tables, *triggers(), *_backfill()]
+
+
+TABLES = ("lateness_rollup", "cause_rollup", "zone_rollup", "delay_rollup")
+TRIGGERS = (
+    "rollup_mission_insert",
+    "rollup_mission_update",
+    "rollup_mission_delete",
+    "rollup_event_insert",
+    "rollup_event_delete",
+)
+
+
+def suspend(conn: sqlite3.Connection) -> None:
+    """Drop the triggers, for a bulk load of missions and events (`refill` after it)."""
+    for name in TRIGGERS:
+        conn.execute(f"DROP TRIGGER IF EXISTS {name}")
+
+
+def refill(conn: sqlite3.Connection) -> None:
+    """Sum the rollups afresh from the missions and events, and put the triggers back."""
+    for table in TABLES:
+        conn.execute(f"DELETE FROM {table}")
+    for statement in _backfill():
+        conn.execute(statement)
+    suspend(conn)
+    for statement in triggers():
+        conn.execute(statement)
+
+
+def triggers() -> list[str]:
+    """The triggers that keep the rollups."""
+    was, now = f"OLD.status IN {ENDED_SQL}", f"NEW.status IN {ENDED_SQL}"
+    return [
         _trigger(
             "rollup_mission_insert", "INSERT ON missions", now, _mission_part("NEW", "1", "true")
         ),
@@ -221,4 +255,3 @@ def migration() -> list[str]:
             ],
         ),
     ]
-    return [*tables, *triggers, *_backfill()]

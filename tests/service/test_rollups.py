@@ -268,6 +268,32 @@ def test_the_migration_fills_the_rollups_and_keeps_the_rows(
         store.close()
 
 
+def test_a_refill_sums_what_the_triggers_kept(generated: Path, tmp_path: Path) -> None:
+    path = tmp_path / "h.db"
+    src = sqlite3.connect(generated)
+    dst = sqlite3.connect(path)
+    src.backup(dst)
+    src.close()
+
+    def rollups_now() -> dict[str, list[tuple[Any, ...]]]:
+        return {
+            t: [
+                tuple(round(v, 6) if isinstance(v, float) else v for v in row)
+                for row in dst.execute(f"SELECT * FROM {t} ORDER BY 1, 2, 3, 4, 5")
+            ]
+            for t in rollup_schema.TABLES
+        }
+
+    kept = rollups_now()
+    assert all(kept.values())
+    rollup_schema.refill(dst)
+    dst.commit()
+    assert rollups_now() == kept
+    names = {r[0] for r in dst.execute("SELECT name FROM sqlite_schema WHERE type = 'trigger'")}
+    assert names == set(rollup_schema.TRIGGERS)
+    dst.close()
+
+
 def test_the_schema_spells_the_rules_it_copies() -> None:
     assert rollup_schema.LATE_OVER_S == ON_TIME_TOLERANCE_S
     ended = "(" + ", ".join(f"'{s.value}'" for s in sorted(ENDED)) + ")"

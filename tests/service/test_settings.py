@@ -70,13 +70,15 @@ def test_history_days_below_an_hour_are_refused_in_one_sentence(days: float) -> 
     ("option", "value"),
     [("history_full_hours", 0.5), ("history_full_hours", math.nan),
      ("history_keep_every_s", 0.0), ("history_keep_every_s", 7200.0),
-     ("history_keep_every_s", math.inf)],
+     ("history_keep_every_s", math.inf), ("history_detail_days", 0.01),
+     ("history_detail_days", math.nan), ("history_detail_days", 1e6)],
 )  # fmt: skip
 def test_the_decimation_options_out_of_range_are_refused(option: str, value: float) -> None:
     with pytest.raises(SettingsError, match=f"--{option.replace('_', '-')} must be from"):
         build_settings(**{option: value}, environ={})  # type: ignore[arg-type]
     s = build_settings(environ={})
-    assert (s.history_full_hours, s.history_keep_every_s) == (6.0, 60.0)
+    assert (s.history_full_hours, s.history_keep_every_s) == (1.0, 60.0)
+    assert s.history_detail_days == 2.0
 
 
 def test_a_worker_steps_its_robots_in_batches_of_eight_or_more_unless_told_not_to() -> None:
