@@ -33,6 +33,8 @@ SECTIONS = {
     "scale": ("cli.benchmarks.scale", "bench_scale"),
 }
 DRAWS = frozenset({"forecast"})  # sections that draw a figure into --out
+# sections run only when named with --only (history_scale builds a 2 GB file for ~15 min)
+NAMED_ONLY = frozenset({"history_scale"})
 
 
 def add_parser(sub: Any) -> None:
@@ -73,7 +75,7 @@ def run(args: argparse.Namespace) -> int:
             print(f"  {share:5.1f} %  {name}")
         return 0
     out: dict[str, Any] = {"machine": machine()}
-    for name in args.only or SECTIONS:
+    for name in args.only or [n for n in SECTIONS if n not in NAMED_ONLY]:
         module, fn = SECTIONS[name]
         try:
             mod = importlib.import_module(module)

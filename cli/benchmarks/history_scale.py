@@ -15,13 +15,17 @@ exceed its slack, cancelled or failed now and then.
 from __future__ import annotations
 
 import math
+import os
 import random
+import signal
 import sqlite3
 import statistics
+import subprocess
+import sys
 import tempfile
 import time
 from collections.abc import Iterator
-from contextlib import ExitStack
+from contextlib import ExitStack, contextmanager
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -60,6 +64,7 @@ CANCEL_P = 0.01
 FAIL_P = 0.005
 ZONES = tuple(f"bay-{i:02d}" for i in range(24))
 REQUESTS = 200  # per endpoint, for the latency
+LATENESS_REQUESTS = 20  # per window of GET /history/lateness (seconds each at 30 days)
 
 _MISSION_COLS = [COLUMN_OF.get(f, f) for f in MISSION_FIELDS]
 _TELEMETRY_SQL = (
@@ -452,6 +457,47 @@ def latency(
         return out
 
 
+@contextmanager
+def serve(db: Path, tree: Path | None = None, up_within_s: float = 900.0) -> Iterator[str]:
+    """`ontime serve` on `db` (of the checkout `tree`, this one when None) with its retention
+    jobs idle (nothing is old enough for them), its base URL once /healthz answers: on a
+    month of history it takes minutes to start (it learns the obstacle model from it)."""
+    from cli.benchmarks.service import SERVE, _free_port
+
+    port = _free_port()
+    keep = ["--history-days", "45", "--history-full-hours", "12"]
+    if tree is None:  # a checkout before --history-detail-days has no such option
+        keep += ["--history-detail-days", "45"]
+    env = None if tree is None else {**os.environ, "PYTHONPATH": str(tree)}
+    proc = subprocess.Popen(
+        [sys.executable, "-m", *SERVE, "--port", str(port), "--db", str(db), "--no-dashboard",
+         "--log-level", "warning", *keep],
+        stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL, cwd=tree, env=env,
+    )  # fmt: skip
+    base = f"http://127.0.0.1:{port}"
+    try:
+        deadline = time.monotonic() + up_within_s
+        while True:
+            if proc.poll() is not None:
+                raise RuntimeError("ontime serve exited during the benchmark")
+            try:
+                if httpx.get(base + "/healthz", timeout=2).status_code == 200:
+                    break
+            except httpx.HTTPError:
+                pass
+            if time.monotonic() > deadline:
+                raise RuntimeError(f"ontime serve did not come up within {up_within_s:g} s")
+            time.sleep(0.5)
+        yield base
+    finally:
+        proc.send_signal(signal.SIGTERM)
+        try:
+            proc.wait(60)
+        except subprocess.TimeoutExpired:
+            proc.kill()
+            proc.wait(10)
+
+
 def _unix(iso: str) -> float:
     from datetime import datetime
 
@@ -459,16 +505,19 @@ def _unix(iso: str) -> float:
 
 
 def bench_history_scale(
-    robots: int = ROBOTS, days: float = DAYS, db: Path | None = None, requests: int = REQUESTS
+    robots: int = ROBOTS,
+    days: float = DAYS,
+    db: Path | None = None,
+    requests: int = REQUESTS,
+    lateness_requests: int = LATENESS_REQUESTS,
 ) -> dict[str, Any]:
     """Build the database (into a temporary directory unless `db` is given), report its
     size, then the reads' latency through a real `ontime serve` on it."""
-    from cli.benchmarks.service import _serve
-
     with ExitStack() as stack:
         if db is None:
             db = Path(stack.enter_context(tempfile.TemporaryDirectory())) / "fab.db"
         out = size_report(build(db, robots, days))
-        with _serve(db) as (base, _):
-            out["latency"] = latency(base, requests)
+        with serve(db) as base:
+            windows = ("lateness_24h", "lateness_7d", "lateness_30d")
+            out["latency"] = latency(base, requests, dict.fromkeys(windows, lateness_requests))
     return out
