@@ -15,24 +15,19 @@ exceed its slack, cancelled or failed now and then.
 from __future__ import annotations
 
 import math
-import os
 import random
-import signal
 import sqlite3
-import statistics
-import subprocess
-import sys
 import tempfile
 import time
 from collections.abc import Iterator
-from contextlib import ExitStack, contextmanager
+from contextlib import ExitStack
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
-import httpx
 import numpy as np
 
+from cli.benchmarks import history_reads
 from service.clock import iso_from_unix
 from service.fleet.status import MissionStatus
 from service.store import decimate, details, rollup_schema
@@ -63,8 +58,6 @@ YIELD_P = 0.15  # a yield to another robot on a mission
 CANCEL_P = 0.01
 FAIL_P = 0.005
 ZONES = tuple(f"bay-{i:02d}" for i in range(24))
-REQUESTS = 200  # per endpoint, for the latency
-LATENESS_REQUESTS = 20  # per window of GET /history/lateness (seconds each at 30 days)
 
 _MISSION_COLS = [COLUMN_OF.get(f, f) for f in MISSION_FIELDS]
 _TELEMETRY_SQL = (
@@ -421,95 +414,12 @@ def size_report(built: Built) -> dict[str, Any]:
     }
 
 
-def latency(
-    base: str, requests: int = REQUESTS, requests_of: dict[str, int] | None = None
-) -> dict[str, dict[str, float]]:
-    """p50 / p99 [ms] of each read, `requests` times each (or as `requests_of` names),
-    through the service at `base`."""
-    with httpx.Client(base_url=base, timeout=60) as http:
-        newest = http.get("/missions", params={"limit": 1}).json()["missions"][0]
-        rid = newest["robot_id"]
-        page = http.get("/missions", params={"robot_id": rid, "limit": 500}).json()
-        oldest = page["missions"][-1]["id"]
-        until = newest["ended_at"]
-        paths: dict[str, tuple[str, dict[str, Any]]] = {
-            "missions_default": ("/missions", {}),
-            "missions_robot_completed": ("/missions", {"robot_id": rid, "status": "completed"}),
-            "trace_recent": (f"/missions/{newest['id']}/trace", {}),
-            "trace_old": (f"/missions/{oldest}/trace", {}),
-        }
-        for name, hours in (("24h", 24), ("7d", 168), ("30d", 720)):
-            since = iso_from_unix(_unix(until) - hours * 3600.0)
-            paths[f"lateness_{name}"] = ("/history/lateness", {"since": since, "until": until})
-        out = {}
-        for name, (path, params) in paths.items():
-            http.get(path, params=params).raise_for_status()  # warm
-            ms = []
-            for _ in range((requests_of or {}).get(name, requests)):
-                t = time.perf_counter()
-                http.get(path, params=params).raise_for_status()
-                ms.append((time.perf_counter() - t) * 1000)
-            ms.sort()
-            out[name] = {
-                "p50_ms": round(statistics.median(ms), 1),
-                "p99_ms": round(ms[min(len(ms) - 1, math.ceil(0.99 * len(ms)) - 1)], 1),
-            }
-        return out
-
-
-@contextmanager
-def serve(db: Path, tree: Path | None = None, up_within_s: float = 900.0) -> Iterator[str]:
-    """`ontime serve` on `db` (of the checkout `tree`, this one when None) with its retention
-    jobs idle (nothing is old enough for them), its base URL once /healthz answers: on a
-    month of history it takes minutes to start (it learns the obstacle model from it)."""
-    from cli.benchmarks.service import SERVE, _free_port
-
-    port = _free_port()
-    keep = ["--history-days", "45", "--history-full-hours", "12"]
-    if tree is None:  # a checkout before --history-detail-days has no such option
-        keep += ["--history-detail-days", "45"]
-    env = None if tree is None else {**os.environ, "PYTHONPATH": str(tree)}
-    proc = subprocess.Popen(
-        [sys.executable, "-m", *SERVE, "--port", str(port), "--db", str(db), "--no-dashboard",
-         "--log-level", "warning", *keep],
-        stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL, cwd=tree, env=env,
-    )  # fmt: skip
-    base = f"http://127.0.0.1:{port}"
-    try:
-        deadline = time.monotonic() + up_within_s
-        while True:
-            if proc.poll() is not None:
-                raise RuntimeError("ontime serve exited during the benchmark")
-            try:
-                if httpx.get(base + "/healthz", timeout=2).status_code == 200:
-                    break
-            except httpx.HTTPError:
-                pass
-            if time.monotonic() > deadline:
-                raise RuntimeError(f"ontime serve did not come up within {up_within_s:g} s")
-            time.sleep(0.5)
-        yield base
-    finally:
-        proc.send_signal(signal.SIGTERM)
-        try:
-            proc.wait(60)
-        except subprocess.TimeoutExpired:
-            proc.kill()
-            proc.wait(10)
-
-
-def _unix(iso: str) -> float:
-    from datetime import datetime
-
-    return datetime.fromisoformat(iso.replace("Z", "+00:00")).timestamp()
-
-
 def bench_history_scale(
     robots: int = ROBOTS,
     days: float = DAYS,
     db: Path | None = None,
-    requests: int = REQUESTS,
-    lateness_requests: int = LATENESS_REQUESTS,
+    requests: int = history_reads.REQUESTS,
+    lateness_requests: int = history_reads.LATENESS_REQUESTS,
 ) -> dict[str, Any]:
     """Build the database (into a temporary directory unless `db` is given), report its
     size, then the reads' latency through a real `ontime serve` on it."""
@@ -517,7 +427,8 @@ def bench_history_scale(
         if db is None:
             db = Path(stack.enter_context(tempfile.TemporaryDirectory())) / "fab.db"
         out = size_report(build(db, robots, days))
-        with serve(db) as base:
+        with history_reads.serve(db) as base:
             windows = ("lateness_24h", "lateness_7d", "lateness_30d")
-            out["latency"] = latency(base, requests, dict.fromkeys(windows, lateness_requests))
+            fewer = dict.fromkeys(windows, lateness_requests)
+            out["latency"] = history_reads.latency(base, requests, fewer)
     return out
