@@ -7,9 +7,14 @@ of its ragged ends, not every mission in it. SQLite's triggers keep them: each m
 row that is ended (its status in ENDED) adds its part to its bucket of every span when it
 is written and takes it back when it is rewritten or deleted; an `obstacle_cleared` event
 adds its delay to its mission's bucket while the mission is ended. So every write path
-(the fleet, the recovery at start, the retention job, a bulk load) keeps them exact, with
-no code of its own. A mission whose `ended_unix` is NULL counts in span 0 (read only when
-the window is unbounded on both sides, as the missions' own filter reads it).
+(the fleet, the recovery at start, the retention job) keeps them, with no code of its
+own: the counts exactly, the sums up to the order of float additions. A bulk load drops
+the triggers (`suspend`) and sums the tables afresh at its end (`refill`). A mission
+whose `ended_unix` is NULL counts in span 0 (read only when the window is unbounded on
+both sides, as the missions' own filter reads it).
+
+This SQL is schema version 7's, as its triggers were created in every file: a change to
+it needs a migration that drops the triggers and runs `refill`.
 
 The tables (zone_key: '' for no zone, '=' and the zone's name otherwise, a key that is
 never NULL):
