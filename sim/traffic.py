@@ -354,11 +354,7 @@ class Traffic:
         occ = self._discs(agents)
         # a robot without a mission is an obstacle to bypass once it has stood still for
         # `static_after_s` (till then it may yet make room, or be on its way aside)
-        static = {
-            a.id
-            for a in agents
-            if self._is_static(a, t_s) or (a.id not in paths and self._stood(a, t_s))
-        }
+        static = self._static(agents, by_id, paths, t_s)
         self._near = self._neighbours(agents, paths, occ)
         self._touch = self._touching(agents, paths, occ)
         self._index = None
@@ -581,6 +577,35 @@ class Traffic:
                 },
             )
         return self._index
+
+    def _static(
+        self,
+        agents: Sequence[Agent],
+        by_id: Mapping[str, Agent],
+        paths: Mapping[str, _Path],
+        t_s: float,
+    ) -> set[str]:
+        """The robots to bypass: those standing still for a reason of their own long enough
+        to be an obstacle (`_is_static`), those without a mission that have stood as long,
+        and those its lasers stopped for one of these. One its lasers stopped for a robot
+        that stands for no reason of its own is not one: it goes on once that one has gone
+        (bypassed, it is in the way of the one that bypasses it when both go on)."""
+        out = {
+            a.id
+            for a in agents
+            if (self._is_static(a, t_s) and a.waiting_for not in by_id)
+            or (a.id not in paths and self._stood(a, t_s))
+        }
+        grew = True
+        while grew:
+            more = {
+                a.id
+                for a in agents
+                if a.id not in out and a.waiting_for in out and self._is_static(a, t_s)
+            }
+            out |= more
+            grew = bool(more)
+        return out
 
     def _is_static(self, a: Agent, t_s: float) -> bool:
         """Standing still for a reason of its own long enough to be an obstacle."""
@@ -891,10 +916,12 @@ class Traffic:
             if len(touching) == 0:
                 return False
             # it must stop short of them, and short of an aisle on its way to them: inside
-            # one, it would close it (one inside has entered: its grant stays)
+            # one, it would close it (one inside has entered: its grant stays). Behind the
+            # robot that asks, it keeps the aisle: it cannot pass that robot, and the way
+            # on is the first robot's (`_cut_behind`)
             j = int(touching[0])
             aisle = np.flatnonzero(self.narrow_of(pb.s)[: j + 1])
-            if len(aisle):
+            if len(aisle) and not behind:
                 j = int(aisle[0])
             room = float(pb.s.along_m[j]) - self.back_m
             v = pb.agent.speed_mps
@@ -916,6 +943,9 @@ class Traffic:
                 return False
         before = {b: self.held[b] for b in cut}
         for b in cut:
+            if behind:
+                self._cut_behind(b, req, paths)
+                continue
             # all it holds beyond where it can still stop goes back, not the contested
             # cells alone: what it keeps must not hold up the one it gave way to
             pb = paths[b]
@@ -930,6 +960,20 @@ class Traffic:
             return False
         self._took[req.rid] = req.cells
         return True
+
+    def _cut_behind(self, b: str, req: _Request, paths: Mapping[str, _Path]) -> None:
+        """Robot `b`, behind `req`'s robot on its way, gives back what it holds from the
+        first of `req`'s cells on its route: it keeps the stretch up to them (an aisle it is
+        in stays closed to the other way), asks again for the rest once the robot in front
+        has gone through, and never stands in its way in the meantime."""
+        pb = paths[b]
+        j = pb.first_touching(req.cells)
+        keys, ang = self.held[b]
+        if j is None:
+            return
+        before = np.unique(pb.keys[pb.point < j])
+        keep = np.isin(keys, before) & ~np.isin(keys, req.cells)
+        self.held[b] = (keys[keep], ang[keep])
 
     def _opposite(self, req: _Request, rid: str, paths: Mapping[str, _Path]) -> bool:
         """Whether robot `rid` holds or drives cells of `req` against its direction."""
@@ -1148,6 +1192,11 @@ class Traffic:
                 continue
             y = out[rid]
             blockers = refused.get(rid, [y.for_robot] if y.kind == "head_on" else [])
+            lead = out.get(y.for_robot) if y.for_robot else None
+            if y.kind == "follow" and lead is not None and lead.for_robot == rid:
+                # it follows a robot that waits for it, face to face: at an aisle's mouth,
+                # the one outside waiting to go in stands on the way out of the one inside
+                blockers = [y.for_robot]
             pa = paths.get(rid)
             if pa is None:
                 continue

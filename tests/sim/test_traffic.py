@@ -260,6 +260,14 @@ def test_who_may_be_treated_as_a_standing_obstacle() -> None:
     # a robot standing still for a reason of its own for 10 s is one too
     a_stuck = Agent("a", a.x, a.y, a.route, 0.0, 3.0, 0.0, still_since_s=1.0)
     assert traffic.update([a_stuck, b, idle], 11.0).standing["b"] == {"a", "idle"}
+    # one its lasers stopped for a robot is not, unless that robot is one: it goes on as
+    # soon as the other has gone (bypassed, it would stand in the way of the one bypassing)
+    a_stopped = Agent("a", a.x, a.y, a.route, 0.0, 3.0, 0.0, still_since_s=1.0, waiting_for="b")
+    assert traffic.update([a_stopped, b, idle], 12.0).standing["b"] == {"idle"}
+    a_behind_idle = Agent(
+        "a", a.x, a.y, a.route, 0.0, 3.0, 0.0, still_since_s=1.0, waiting_for="idle"
+    )
+    assert traffic.update([a_behind_idle, b, idle], 13.0).standing["b"] == {"a", "idle"}
 
 
 # --------------------------------------------------------------------------- broad phase
