@@ -52,6 +52,7 @@ EXIT_SEEN_M = 5.0  # [m] and a route through one is seen at least this far past 
 # route: two routes that merge are seen to before the discs meet
 SWEEP_M = 2.0
 RING_RETRY_S = 5.0  # [s] a ring not broken yet is looked at again this often
+STOP_SPARE_M = 0.05  # [m] a robot this close to its hold point and creeping onto it can stop there
 
 
 @dataclass(frozen=True, slots=True)
@@ -798,9 +799,10 @@ class Traffic:
                 jh -= 1
             hold_m = min(hold_m, float(pa.s.along_m[max(jh, 0)]))
         v = pa.agent.speed_mps
-        # it can no longer stop short of them (a robot creeping onto its hold point counts:
-        # see docs/traffic.md on the stream that overtakes a robot that has waited)
-        urgent = j0 > 0 and hold_m < v * v / (2 * self.nav.brake_mps2)
+        # it can no longer stop short of them, with STOP_SPARE_M to spare: a robot creeping
+        # onto its hold point can stop there (counted as unable, a stream through the aisle
+        # went before a robot that had waited `starve_s` the other way: docs/traffic.md)
+        urgent = j0 > 0 and hold_m + STOP_SPARE_M < v * v / (2 * self.nav.brake_mps2)
         return _Request(pa.agent.id, j0, j1, hold_m, urgent, want, pa.ang[idx], pa.ang_out[idx])
 
     def _due(self, pa: _Path, req: _Request) -> bool:

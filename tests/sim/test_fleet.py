@@ -388,11 +388,6 @@ def _first_at(r: FleetResult, rid: str, xy: tuple[float, float], within_m: float
     raise AssertionError(f"{rid} never came within {within_m} m of {xy}")
 
 
-@pytest.mark.xfail(
-    strict=True,
-    reason="the third robot creeps onto its hold point at P and counts as unable to stop "
-    "(docs/traffic.md, known faults)",
-)
 def test_a_stream_through_the_aisle_does_not_keep_the_other_way_waiting() -> None:
     """The shuttle reaches the aisle's south-east mouth while the first of the three robots
     coming the other way is in it; the second and the third, with smaller margins, each
