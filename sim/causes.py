@@ -5,11 +5,14 @@ from __future__ import annotations
 from dataclasses import dataclass
 from typing import Literal
 
+from sim.pickling import fast_state
+
 CauseKind = Literal["robot", "obstacle"]
 _KINDS: tuple[CauseKind, ...] = ("robot", "obstacle")
 UNKNOWN = "unknown"  # the wire form of a delay whose cause is not known
 
 
+@fast_state
 @dataclass(frozen=True, slots=True)
 class Cause:
     """A robot or an obstacle, by id; `str` gives the form the events, the API and the

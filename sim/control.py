@@ -8,6 +8,7 @@ from dataclasses import dataclass
 
 from sim import model, profiles
 from sim.params import ControllerParams, RobotParams
+from sim.pickling import fast_state
 from sim.planning import LegPlan
 from sim.profiles import Profile
 
@@ -146,6 +147,7 @@ class ControlOutput:
     """u = β_θ^† v [N·m]."""
 
 
+@fast_state
 @dataclass(frozen=True, slots=True)
 class Controller:
     """Feedback linearisation with pole placement, eq. (6), n = 2, on each output x, y, θ:

@@ -5,9 +5,11 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass, field
 
+from sim.pickling import fast_state
 from sim.profiles import MAX, REC, Limits
 
 
+@fast_state
 @dataclass(frozen=True, slots=True)
 class RobotParams:
     """The 4-MWMMR of the paper (section 5) and its chassis footprint."""
@@ -29,6 +31,7 @@ class RobotParams:
                 )
 
 
+@fast_state
 @dataclass(frozen=True, slots=True)
 class SensorParams:
     """Noise of the outputs y = C X + w and the rate of the lasers."""
@@ -41,6 +44,7 @@ class SensorParams:
     laser_sigma_m: float = 0.01  # [m] range noise
 
 
+@fast_state
 @dataclass(frozen=True, slots=True)
 class ControllerParams:
     """Feedback linearisation with pole placement, eq. (6), n = 2, per output x, y, θ.
@@ -62,6 +66,7 @@ class ControllerParams:
         return (p1 * p2).real, -(p1 + p2).real
 
 
+@fast_state
 @dataclass(frozen=True, slots=True)
 class NavParams:
     """Distances of the obstacle handling (paper section 3.3), in metres from the chassis."""
@@ -77,6 +82,7 @@ class NavParams:
     clear_s: float = 0.5  # [s] the way must be seen clear this long before the robot goes on
 
 
+@fast_state
 @dataclass(frozen=True, slots=True)
 class SimConfig:
     """Everything a simulated robot needs, with the paper's values as defaults."""

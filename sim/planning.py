@@ -12,6 +12,7 @@ from dataclasses import dataclass, field, replace
 from typing import Any
 
 from sim import profiles
+from sim.pickling import fast_state
 from sim.profiles import MAX, REC, Limits, Profile
 from sim.types import Disturbance, MissionSpec, Pose, Waypoint
 
@@ -42,6 +43,7 @@ class PlanError(ValueError):
         self.problems = problems
 
 
+@fast_state
 @dataclass(frozen=True, slots=True)
 class LegPlan:
     """One straight leg of a mission as planned, times in seconds since mission start."""
@@ -59,6 +61,7 @@ class LegPlan:
     profile: Profile  # the planned profile, absolute mission time
 
 
+@fast_state
 @dataclass(frozen=True, slots=True)
 class MissionPlan:
     """Every leg planned; `deadline_s` is when the mission must end (the planned end of

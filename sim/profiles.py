@@ -11,10 +11,13 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass, field
 
+from sim.pickling import fast_state
+
 EPS_T = 1e-9  # [s] durations below this are dropped
 EPS_S = 1e-9  # [m]
 
 
+@fast_state
 @dataclass(frozen=True, slots=True)
 class Limits:
     """Kinematic limits along a path."""
@@ -44,6 +47,7 @@ class InfeasibleError(ValueError):
         self.needed_s = needed_s
 
 
+@fast_state
 @dataclass(frozen=True, slots=True)
 class Profile:
     """Piecewise-constant acceleration motion along a segment.

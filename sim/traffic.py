@@ -37,6 +37,7 @@ from sim import cells
 from sim.fabmap import FabMap
 from sim.lasers import lateral_clearances
 from sim.params import NavParams, RobotParams
+from sim.pickling import fast_state
 from sim.traffic_index import FleetIndex, touching
 from sim.traffic_routes import RouteCells
 
@@ -140,6 +141,7 @@ class Agent:
         return t_end + (along_m - s_end) / cruise_mps
 
 
+@fast_state
 @dataclass(frozen=True, slots=True)
 class Hold:
     """Where a yielding robot waits: on leg `leg` (mission index), `s_m` along it."""
@@ -150,6 +152,7 @@ class Hold:
     y: float  # [m]
 
 
+@fast_state
 @dataclass(frozen=True, slots=True)
 class Yield:
     """A right-of-way decision in force: `robot_id` holds at `hold` until `for_robot`

@@ -6,6 +6,8 @@ import math
 from dataclasses import dataclass
 from typing import Literal
 
+from sim.pickling import fast_state
+
 Policy = Literal["asap", "deadline"]
 """How a late robot recovers: `asap` catches up as early as it can, then follows the
 original plan again (the paper's); `deadline` ends the current leg exactly at its planned
@@ -22,6 +24,7 @@ lines, `done` at the last waypoint."""
 Action = Literal["bypass_left", "bypass_right", "wait", "yield"]
 
 
+@fast_state
 @dataclass(frozen=True, slots=True)
 class Pose:
     """A planar pose in the fab's world frame."""
@@ -31,6 +34,7 @@ class Pose:
     theta: float = 0.0  # [rad] heading of the robot's x axis from the world x axis
 
 
+@fast_state
 @dataclass(frozen=True, slots=True)
 class Waypoint:
     """A point the robot must reach, at rest, at the end of a leg of planned duration."""
@@ -41,6 +45,7 @@ class Waypoint:
     duration_s: float  # [s] planned duration of the leg that ends here
 
 
+@fast_state
 @dataclass(frozen=True, slots=True)
 class Disturbance:
     """An obstacle that steps in during a mission (at `at_s`, or once the robot has come
@@ -66,6 +71,7 @@ class Disturbance:
     rather than of a moment, as the forecast's obstacle model has them."""
 
 
+@fast_state
 @dataclass(frozen=True, slots=True)
 class MissionSpec:
     """A transport mission: the same shape as `POST /missions` and `ontime simulate`."""
@@ -76,6 +82,7 @@ class MissionSpec:
     disturbances: tuple[Disturbance, ...] = ()
 
 
+@fast_state
 @dataclass(frozen=True, slots=True)
 class Rect:
     """An oriented rectangle on the floor: a piece of equipment, a wall or an obstacle."""
@@ -105,6 +112,7 @@ class Rect:
         return abs(u) <= self.length_m / 2 + margin and abs(v) <= self.width_m / 2 + margin
 
 
+@fast_state
 @dataclass(frozen=True, slots=True)
 class Obstacle:
     """A dynamic obstacle in the shared world, as every robot's lasers see it."""
