@@ -3,7 +3,7 @@
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, fields
 from typing import Any
 
 from sim import profiles
@@ -12,6 +12,8 @@ from sim.events import ProfileReason, SpeedProfile
 from sim.planning import MissionPlan
 from sim.profiles import Limits, Profile
 from sim.types import Action, Disturbance, MissionSpec
+
+MARGIN_DECIMALS = 6  # [s] the margin is reported to the microsecond
 
 
 @dataclass(slots=True)
@@ -52,9 +54,41 @@ class MissionRun:
     encounters: list[Encounter] = field(default_factory=list)
     pending: list[tuple[int, Disturbance]] = field(default_factory=list)
     """The mission's scripted disturbances not yet appeared, by time: (index, disturbance)."""
-    margin_s: float = 0.0
+    _margin: float = 0.0  # [s] `margin_s` as last computed or set
     end_s: float | None = None
     status: str = "running"  # running | completed | cancelled
+    _margin_at: tuple[float, int, float, float] | None = None
+    """(mission time [s], leg (0-based), position along it [m], speed [m/s]) of a margin
+    not computed yet: `defer_margin`'s, until `margin_s` is read or set."""
+
+    @property
+    def margin_s(self) -> float:
+        """[s] the compensable-delay margin (`MissionPlan.margin`) as the navigator last
+        set it, to `MARGIN_DECIMALS`; computed when read after `defer_margin`."""
+        at = self._margin_at
+        if at is not None:
+            self._margin = round(self.plan.margin(*at), MARGIN_DECIMALS) + 0.0
+            self._margin_at = None
+        return self._margin
+
+    @margin_s.setter
+    def margin_s(self, value: float) -> None:
+        self._margin = value
+        self._margin_at = None
+
+    def defer_margin(self, tau: float, leg: int, s_m: float, v_mps: float) -> None:
+        """The margin is now `plan.margin(tau, leg, s_m, v_mps)` to `MARGIN_DECIMALS`,
+        computed only if it is read before it is set again (most periods it is not)."""
+        self._margin_at = (tau, leg, s_m, v_mps)
+
+    def __getstate__(self) -> tuple[None, dict[str, Any]]:
+        # The state of a MissionRun whose margin was a plain field: the same checkpoint bytes.
+        return None, {name: getattr(self, name) for name in _STATE_NAMES}
+
+    def __setstate__(self, state: tuple[None, dict[str, Any]]) -> None:
+        self._margin_at = None
+        for name, value in state[1].items():
+            setattr(self, name, value)
 
     @classmethod
     def start(
@@ -186,3 +220,11 @@ class MissionRun:
             for o in self.encounters
             if o.delay_s is not None
         ]
+
+
+_STATE_NAMES = tuple(
+    "margin_s" if f.name == "_margin" else f.name
+    for f in fields(MissionRun)
+    if f.name != "_margin_at"
+)
+"""A MissionRun's pickled state, by name: its fields, the margin under its public name."""

@@ -35,7 +35,7 @@ from sim.events import (
     ReplanReason,
 )
 from sim.fabmap import FabMap
-from sim.mission import Encounter, MissionRun
+from sim.mission import MARGIN_DECIMALS, Encounter, MissionRun
 from sim.params import SimConfig
 from sim.placement import half_extents
 from sim.planning import LegPlan
@@ -45,7 +45,6 @@ from sim.shared import robot_of
 from sim.types import Action
 from sim.yielding import Drive, Release, Yielder
 
-MARGIN_DECIMALS = 6  # [s] the margin is reported to the microsecond
 RESTOP_M = 0.05  # [m] a near face seen this much closer than before re-plans the approach
 
 
@@ -581,12 +580,17 @@ class Navigator:
         if state is NavState.FOLLOWING or state is NavState.RECOVERING:
             assert run.leg_profile is not None
             s, v = sv if sv is not None else run.leg_profile.at(tau)[:2]
-            run.margin_s = plan.margin(tau, i, s, v)
             y = self.yielder.order
-            if y is not None and (y.hold.leg - 1 > i or (y.hold.leg - 1 == i and s <= y.hold.s_m)):
-                # a yield decided ahead: the robot stands at its hold point until release
-                t_go = max(self.yielder.release_tau(), tau)
-                run.margin_s = min(run.margin_s, plan.margin(t_go, y.hold.leg - 1, y.hold.s_m, 0.0))
+            if y is None or not (
+                y.hold.leg - 1 > i or (y.hold.leg - 1 == i and s <= y.hold.s_m)
+            ):  # from the plan alone: computed if it is read (`MissionRun.defer_margin`)
+                run.defer_margin(tau, i, s, v)
+                return
+            # a yield decided ahead: the robot stands at its hold point until release
+            t_go = max(self.yielder.release_tau(), tau)
+            run.margin_s = min(
+                plan.margin(tau, i, s, v), plan.margin(t_go, y.hold.leg - 1, y.hold.s_m, 0.0)
+            )
         elif state is NavState.YIELDING:
             assert run.leg_profile is not None
             t_go = max(self.yielder.release_tau(), run.leg_profile.t_end, tau)
