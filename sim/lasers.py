@@ -112,8 +112,19 @@ class LaserRig:
         The noise goes on the ranges of beams that hit something, which are then clipped
         to [0, max_range_m].
         """
-        c, s = math.cos(pose.theta), math.sin(pose.theta)
-        world_from_robot = np.array([[c, -s, pose.x], [s, c, pose.y], [0.0, 0.0, 1.0]])
+        origins_h, directions_t, ranges, hit = self.ranges(pose.x, pose.y, pose.theta, rects, rng)
+        points_t = directions_t * ranges
+        points_t += origins_h[:2]
+        return LaserScan(origins_h[:2].T, directions_t.T, ranges, points_t.T, hit, self.scanner)
+
+    def ranges(
+        self, x: float, y: float, theta: float, rects: RectSet, rng: np.random.Generator | None
+    ) -> tuple[FloatArray, FloatArray, FloatArray, BoolArray]:
+        """`scan`'s sweep from the pose (`x` [m], `y` [m], `theta` [rad]) without its hit
+        points: the beams' origins (3, N) homogeneous and directions (2, N), world frame,
+        their measured ranges (N,) [m] and whether each hit something (N,)."""
+        c, s = math.cos(theta), math.sin(theta)
+        world_from_robot = np.array([[c, -s, x], [s, c, y], [0.0, 0.0, 1.0]])
         origins_h = np.dot(world_from_robot, self._origins_h)  # (3, N), last row stays 1
         directions_t = np.dot(world_from_robot[:2, :2], self._directions_t)  # (2, N)
         ranges = rects.cast_columns(origins_h, directions_t, self.max_range_m)
@@ -124,9 +135,7 @@ class LaserRig:
             noise *= hit  # a beam that sees nothing reports its range, without noise
             ranges += noise
             np.clip(ranges, 0.0, self.max_range_m, out=ranges)
-        points_t = directions_t * ranges
-        points_t += origins_h[:2]
-        return LaserScan(origins_h[:2].T, directions_t.T, ranges, points_t.T, hit, self.scanner)
+        return origins_h, directions_t, ranges, hit
 
 
 def unexplained_hits(scan: LaserScan, fab_map_rects: RectSet, tol_m: float = 0.08) -> BoolArray:
@@ -138,10 +147,16 @@ def unexplained_hits(scan: LaserScan, fab_map_rects: RectSet, tol_m: float = 0.0
     """
     if not tol_m >= 0.0:
         raise ValueError(f"tol_m must be non-negative; got {tol_m}")
-    if not np.any(scan.hit):
-        return np.zeros(len(scan.hit), dtype=bool)
-    far = fab_map_rects.distance(scan.points) > tol_m
-    return np.asarray(scan.hit & far)
+    return unexplained(scan.points, scan.hit, fab_map_rects, tol_m)
+
+
+def unexplained(points: FloatArray, hit: BoolArray, rects: RectSet, tol_m: float) -> BoolArray:
+    """`unexplained_hits` of the hit points `points` (N, 2) [m] where `hit` (N,) holds,
+    the arguments unchecked (a sweep's own arrays, `LaserRig.ranges`')."""
+    if not np.any(hit):
+        return np.zeros(len(hit), dtype=bool)
+    far = rects.distance(points) > tol_m
+    return np.asarray(hit & far)
 
 
 def lateral_clearance(

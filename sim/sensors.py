@@ -12,10 +12,10 @@ import numpy as np
 from sim import model
 from sim.fabmap import FabMap
 from sim.geometry import FloatArray, RectSet
-from sim.lasers import LaserRig, LaserScan, unexplained_hits
+from sim.lasers import LaserRig, unexplained
 from sim.params import SimConfig
 from sim.scene import LaserScene
-from sim.types import Obstacle, Pose
+from sim.types import Obstacle
 
 NOISE_BLOCK = 512  # sensor noise is drawn this many periods at a time
 CULL_SLACK_M = 1.0  # [m] the lasers' scene is re-culled after this much travel
@@ -126,14 +126,14 @@ class Sensors:
         scene, alive = self.scene(x, obstacles, mission_id, world_t_s)
         # The beams travel from the true pose; the robot places what they hit from where
         # it believes it is (its estimate), as a real robot does.
-        scan = self._rig.scan(Pose(x[0], x[1], x[2]), scene, self._rng)
+        rig = self._rig
+        _, _, ranges, hit = rig.ranges(x[0], x[1], x[2], scene, self._rng)
         c, s = math.cos(est[2]), math.sin(est[2])
         rot_t = np.array([[c, s], [-s, c]])
-        origins = self._rig.origins_robot @ rot_t + (est[0], est[1])
-        points = origins + scan.ranges_m[:, None] * (self._rig.directions_robot @ rot_t)
-        scan = LaserScan(origins, scan.directions, scan.ranges_m, points, scan.hit, scan.scanner)
-        mask = unexplained_hits(scan, self._scene.near_map, self.config.nav.map_tol_m)
-        return Hits(scan.points[mask], scan.ranges_m[mask] * self._beam_step_rad, alive)
+        origins = rig.origins_robot @ rot_t + (est[0], est[1])
+        points = origins + ranges[:, None] * (rig.directions_robot @ rot_t)
+        mask = unexplained(points, hit, self._scene.near_map, self.config.nav.map_tol_m)
+        return Hits(points[mask], ranges[mask] * self._beam_step_rad, alive)
 
     def scene(
         self,

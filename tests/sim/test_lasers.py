@@ -59,6 +59,22 @@ def test_rig_ranges_and_hit_points_in_a_room() -> None:
     assert scan.hit.sum() > 0 and (~scan.hit).sum() > 0  # the room's corners are > 6 m away
 
 
+def test_rig_ranges_are_the_sweep_of_scan_without_its_points() -> None:
+    fab = load_map("paper")
+    world = fab.rects.merged(RectSet.from_rects([Rect(3.0, 1.0, 1.0, 0.6, 0.4, "obstacle")]))
+    rig = LaserRig(beams_per_scanner=28)
+    for x, y, theta in ((1.0, 0.5, 0.2), (20.0, 18.0, -2.9), (0.0, 0.0, 0.0)):
+        scan = rig.scan(Pose(x, y, theta), world, np.random.default_rng(5))
+        origins_h, directions_t, ranges, hit = rig.ranges(
+            x, y, theta, world, np.random.default_rng(5)
+        )
+        np.testing.assert_array_equal(ranges, scan.ranges_m)  # the same noise, bit for bit
+        np.testing.assert_array_equal(hit, scan.hit)
+        np.testing.assert_array_equal(origins_h[:2].T, scan.origins)
+        np.testing.assert_array_equal(directions_t.T, scan.directions)
+        assert hit.any()
+
+
 def test_range_noise_has_the_configured_sigma() -> None:
     room = FabMap("room", (-4.0, -3.0, 4.0, 3.0))
     rig = LaserRig(range_sigma_m=0.01)
