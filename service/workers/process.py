@@ -249,7 +249,7 @@ class Worker:
         eta = None
         if r.eta is not None and n % ETA_EVERY and r.sim.mission_active:
             age = r.world_t - r.eta_t
-            eta = tuple((s, t - age) for s, t in r.eta)
+            eta = tuple([(s, t - age) for s, t in r.eta])
         state = r.sim.shared_state(r.id, r.world_t, eta)
         if eta is None:
             r.eta, r.eta_t = state.eta, r.world_t
@@ -419,7 +419,8 @@ class Worker:
         dt = r.sim.config.dt_s
         r.world_t = t_world
         r.k += 1
-        moving = r.sim.moving  # false: its mission or its move to a refuge has just ended
+        active = r.sim.mission_active
+        moving = active or r.sim.moving  # false: its mission or its move to a refuge ended
         if r.k % self._scan_every == 0 or not moving:
             self._share_state(r)
         self.steps += 1
@@ -437,7 +438,6 @@ class Worker:
             kind, data = wire(ev)
             self.out.append(EventRec(r.id, r.k, r.mission_id, ev.t_s, kind, data, time.time()))
             flags = PUBLISH | HISTORY
-        active = r.sim.mission_active
         t = r.sim.mission_time()
         if wall - r.last_pub_wall >= 1.0 / cfg.telemetry_hz:
             flags |= PUBLISH
@@ -492,4 +492,8 @@ def _band(margin_s: float | None, thresholds: tuple[float, ...]) -> int | None:
     """How many thresholds the margin is at or above: a change is a crossing."""
     if margin_s is None:
         return None
-    return sum(1 for th in thresholds if margin_s >= th)
+    band = 0
+    for th in thresholds:  # (a loop: this runs every few periods of every robot)
+        if margin_s >= th:
+            band += 1
+    return band
