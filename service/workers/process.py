@@ -99,6 +99,7 @@ class _Robot:
         "last_mode",
         "last_pub_wall",
         "mission_id",
+        "moving",
         "sim",
         "started_t",
         "unseen",
@@ -111,6 +112,8 @@ class _Robot:
         self.sim = sim
         self.k = k  # control periods stepped
         self.world_t = world_t  # [s] world time at the end of step k
+        # `sim.moving` as of its last step, or of the last command (`Worker._due`)
+        self.moving = sim.moving
         self.last_pub_wall = -math.inf
         self.last_hist_t = -math.inf
         self.last_ckpt_t = -math.inf
@@ -153,6 +156,8 @@ class Worker:
         self.steps = 0
         self.late_steps = 0
         self.running = True
+        # every robot's `moving` is its sim's (a command may change any, a step its own)
+        self._moving_known = False
         self.stepper: Stepper = (
             Batched(config.batch_min_robots) if config.batch_min_robots > 0 else OneByOne()
         )
@@ -164,6 +169,7 @@ class Worker:
     # --- commands ------------------------------------------------------------------
 
     def handle(self, cmd: Command) -> None:
+        self._moving_known = False
         match cmd:
             case AddRobot(robot_id, pose):
                 self._add(robot_id, self._sim.new_robot(pose, self.fab_map), 0)
@@ -387,8 +393,12 @@ class Worker:
         due: list[_Robot] = []
         next_t: float | None = None
         lo = math.inf
+        if not self._moving_known:
+            for r in self.robots.values():
+                r.moving = r.sim.moving
+            self._moving_known = True
         for r in self.robots.values():
-            if r.sim.moving:
+            if r.moving:
                 t = r.world_t + r.sim.config.dt_s
                 if t <= now:
                     due.append(r)
@@ -421,6 +431,7 @@ class Worker:
         r.k += 1
         active = r.sim.mission_active
         moving = active or r.sim.moving  # false: its mission or its move to a refuge ended
+        r.moving = moving
         if r.k % self._scan_every == 0 or not moving:
             self._share_state(r)
         self.steps += 1
@@ -493,7 +504,6 @@ def _band(margin_s: float | None, thresholds: tuple[float, ...]) -> int | None:
     if margin_s is None:
         return None
     band = 0
-    for th in thresholds:  # (a loop: this runs every few periods of every robot)
-        if margin_s >= th:
-            band += 1
+    for th in thresholds:  # a loop, not a generator: this runs every few periods of each robot
+        band += margin_s >= th
     return band

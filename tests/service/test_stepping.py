@@ -12,6 +12,7 @@ from service.clock import ManualClock
 from service.workers.process import Worker, WorkerConfig
 from service.workers.protocol import (
     AddRobot,
+    CancelMission,
     CheckpointRec,
     EventRec,
     RobotStateRec,
@@ -238,3 +239,45 @@ def test_robots_ahead_wait_for_those_behind_so_that_a_round_steps_them_all_toget
         clock.advance(0.01)
         worker.step_due()
     assert batched.rebuilds == rebuilds  # the same robots in every round since
+
+
+def test_the_robots_stepped_are_those_moving_as_commands_and_steps_change_them() -> None:
+    """The worker keeps each robot's `moving` between commands: at every period it steps
+    exactly the robots whose simulation says they move, as missions start, are cancelled
+    (the robot brakes, then stands) and end."""
+    clock = ManualClock()
+    worker = Worker(WorkerConfig(0, "open", clock, 10.0, 10.0, 1.0, (0.0, 0.5)), REAL_SIM, FAB)
+    starts = [Pose(-140.0, -136.0 + 1.4 * i, 0.0) for i in range(3)]
+    for i, pose in enumerate(starts):
+        worker.handle(AddRobot(f"r{i}", pose))
+
+    def start(i: int, length_m: float, duration_s: float) -> None:
+        p = starts[i]
+        spec = MissionSpec(p, (Waypoint(p.x + length_m, p.y, 0.0, duration_s),))
+        now = clock.now()
+        worker.handle(StartMission(f"r{i}", f"m{i}", spec, plan_mission(spec), now + 60, now))
+        # the traffic rules saw its route and hold no robot
+        orders = tuple(TrafficOrder(f"r{j}", None, (), now) for j in range(3))
+        worker.handle(WorldShared((), orders, 0))
+
+    commands = {50: lambda: start(0, 10.0, 12.0), 80: lambda: start(1, 2.0, 6.0)}
+    commands[300] = lambda: worker.handle(CancelMission("r0", None))
+    stepped_by = {f"r{i}": 0 for i in range(3)}
+    for period in range(1500):
+        if period in commands:
+            commands[period]()
+        moving = {rid for rid, r in worker.robots.items() if r.sim.moving}
+        before = {rid: r.k for rid, r in worker.robots.items()}
+        clock.advance(0.01)
+        worker.step_due()
+        worker.take_output()
+        stepped = {rid for rid, r in worker.robots.items() if r.k != before[rid]}
+        assert stepped == moving, period
+        for rid in stepped:
+            stepped_by[rid] += 1
+    r0, r1 = worker.robots["r0"].sim, worker.robots["r1"].sim
+    assert not r0.mission_active and not r0.moving and not r1.moving
+    assert r1.leg_results() and r1.leg_results()[-1]["actual_end_s"] > 0  # it completed
+    assert 250 < stepped_by["r0"] < 600  # started, cancelled after 2.5 s, braked to rest
+    assert 350 < stepped_by["r1"] < 700  # a 6 s mission and its end
+    assert stepped_by["r2"] == 0  # never given one
