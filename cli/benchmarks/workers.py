@@ -6,9 +6,11 @@ worker process does per period but reading and writing its pipes) for 100 and 10
 in parallel lanes on the open map, 1.4 m apart (each sees its neighbours), driving 20 m
 east and back: `OneByOne`, and `Batched` with the numba and the numpy kernels. The
 variants run identical fleets on workers of their own, sample by sample in turn, so that
-a load on the machine falls on all alike. The figures are the thread's CPU time (the
-stepping is single-threaded and CPU bound, so other work on the machine inflates it far
-less than wall time): each the least of its samples, with the median beside it.
+a load on the machine falls on all alike; the heap is frozen once the fleets are built,
+as a worker process freezes it once its robots came (`service.workers.loop.HeapFreeze`).
+The figures are the thread's CPU time (the stepping is single-threaded and CPU bound, so
+other work on the machine inflates it far less than wall time): each the least of its
+samples, with the median beside it.
 """
 
 from __future__ import annotations
@@ -18,6 +20,7 @@ import time
 from typing import Any
 
 from service.clock import ManualClock
+from service.workers.loop import HeapFreeze
 from service.workers.process import Worker, WorkerConfig
 from service.workers.protocol import AddRobot, StartMission, TrafficOrder, WorldShared
 from service.workers.sim import REAL_SIM
@@ -78,24 +81,29 @@ def bench_workers(
     batched variant over one by one (of the least samples)."""
     backends = [*(["numba"] if numba_available() else []), "numpy"]
     out: dict[str, Any] = {"batch_min_robots": MIN_BATCH}
-    for n in sizes:
-        specs = _lanes(n)
-        periods = max(10, robot_periods // n)
-        workers = {"one_by_one": _worker(specs, OneByOne())}
-        for b in backends:
-            workers[f"batched_{b}"] = _worker(specs, Batched(MIN_BATCH, b))
-        times: dict[str, list[float]] = {k: [] for k in workers}
-        for _ in range(samples):
-            for name, w in workers.items():
-                t0 = time.thread_time()
-                _run(w, periods)
-                times[name].append((time.thread_time() - t0) / (periods * n) * 1e6)
-        for name, ts in times.items():
-            out[f"period_us_{name}_{n}"] = round(min(ts), 2)
-            out[f"period_us_median_{name}_{n}"] = round(statistics.median(ts), 2)
-        one = out[f"period_us_one_by_one_{n}"]
-        for b in backends:
-            out[f"speedup_{b}_{n}"] = round(one / out[f"period_us_batched_{b}_{n}"], 2)
-        moving = [sum(r.sim.moving for r in w.robots.values()) for w in workers.values()]
-        out[f"moving_at_end_{n}"] = min(moving)
+    heap = HeapFreeze()
+    try:
+        for n in sizes:
+            specs = _lanes(n)
+            periods = max(10, robot_periods // n)
+            workers = {"one_by_one": _worker(specs, OneByOne())}
+            for b in backends:
+                workers[f"batched_{b}"] = _worker(specs, Batched(MIN_BATCH, b))
+            heap.update(sum(len(w.robots) for w in workers.values()))
+            times: dict[str, list[float]] = {k: [] for k in workers}
+            for _ in range(samples):
+                for name, w in workers.items():
+                    t0 = time.thread_time()
+                    _run(w, periods)
+                    times[name].append((time.thread_time() - t0) / (periods * n) * 1e6)
+            for name, ts in times.items():
+                out[f"period_us_{name}_{n}"] = round(min(ts), 2)
+                out[f"period_us_median_{name}_{n}"] = round(statistics.median(ts), 2)
+            one = out[f"period_us_one_by_one_{n}"]
+            for b in backends:
+                out[f"speedup_{b}_{n}"] = round(one / out[f"period_us_batched_{b}_{n}"], 2)
+            moving = [sum(r.sim.moving for r in w.robots.values()) for w in workers.values()]
+            out[f"moving_at_end_{n}"] = min(moving)
+    finally:
+        heap.thaw()  # the process as it was
     return out

@@ -3,6 +3,7 @@ pipe, records written to the other in batches, and the process's end with the AP
 
 from __future__ import annotations
 
+import gc
 import os
 import threading
 import time
@@ -20,6 +21,41 @@ STATS_EVERY_S = 1.0  # [s] wall
 OUTPUT_EVERY_S = 0.025
 
 _ROUTINE = (TelemetryRec, CheckpointRec, RobotStateRec, StatsRec)
+FREEZE_GROWTH = 1.25  # the heap is frozen again once the robots grew by a quarter
+
+
+class HeapFreeze:
+    """A worker's long-lived objects (its robots, their missions as they stood) kept out of
+    the cyclic garbage collector's full passes: collected once, then `gc.freeze`d, when
+    the robots first came and again each time they grew by `FREEZE_GROWTH`.
+
+    A full pass walks every object of the process: at 1000 robots some 175,000, about
+    0.1 s, several a minute (a worker's periods leave many objects that outlive a young
+    pass). A worker's periods make no reference cycles (a collection after 400,000
+    robot-periods of the workers bench's fleet found none), so what is frozen is freed
+    by its reference count as before when it is dropped; only a cycle among frozen
+    objects would outlive its last use.
+    """
+
+    def __init__(self, growth: float = FREEZE_GROWTH) -> None:
+        self.growth = growth
+        self.robots = 0  # robots at the last freeze
+
+    def update(self, robots: int) -> bool:
+        """Freeze the heap if `robots` (the worker's count now) calls for it; whether it
+        did."""
+        if robots <= self.robots * self.growth:
+            return False
+        gc.collect()
+        gc.freeze()
+        self.robots = robots
+        return True
+
+    def thaw(self) -> None:
+        """Everything frozen back in the collector's care (a process that goes on to other
+        work: a bench, a test)."""
+        gc.unfreeze()
+        self.robots = 0
 
 
 def routine(records: list[Record]) -> bool:
@@ -62,6 +98,7 @@ def worker_main(
     if lifeline is not None:
         exit_when_orphaned(lifeline)
     worker = Worker(config, sim, sim.load_map(config.map_name))
+    heap = HeapFreeze()
     clock = config.clock
     last_send = time.monotonic()
     last_stats = last_send - STATS_EVERY_S  # the first stats go at once: the API hears it is up
@@ -72,6 +109,7 @@ def worker_main(
                 worker.handle(cmd_conn.recv())
             if not worker.running:
                 break
+            heap.update(len(worker.robots))
             due = worker.step_due()
             now_mono = time.monotonic()
             if now_mono >= worker.next_prune_wall:
