@@ -112,8 +112,7 @@ class _Robot:
         self.sim = sim
         self.k = k  # control periods stepped
         self.world_t = world_t  # [s] world time at the end of step k
-        # `sim.moving` as of its last step, or of the last command (`Worker._due`)
-        self.moving = sim.moving
+        self.moving = sim.moving  # as of its last step or the last command (`Worker._due`)
         self.last_pub_wall = -math.inf
         self.last_hist_t = -math.inf
         self.last_ckpt_t = -math.inf
@@ -156,8 +155,7 @@ class Worker:
         self.steps = 0
         self.late_steps = 0
         self.running = True
-        # every robot's `moving` is its sim's (a command may change any, a step its own)
-        self._moving_known = False
+        self._moving_known = False  # every robot's `moving` is its sim's (a command may change any)
         self.stepper: Stepper = (
             Batched(config.batch_min_robots) if config.batch_min_robots > 0 else OneByOne()
         )
@@ -430,8 +428,7 @@ class Worker:
         r.world_t = t_world
         r.k += 1
         active = r.sim.mission_active
-        moving = active or r.sim.moving  # false: its mission or its move to a refuge ended
-        r.moving = moving
+        r.moving = moving = active or r.sim.moving  # false: its mission or refuge move ended
         if r.k % self._scan_every == 0 or not moving:
             self._share_state(r)
         self.steps += 1
@@ -503,7 +500,4 @@ def _band(margin_s: float | None, thresholds: tuple[float, ...]) -> int | None:
     """How many thresholds the margin is at or above: a change is a crossing."""
     if margin_s is None:
         return None
-    band = 0
-    for th in thresholds:  # a loop, not a generator: this runs every few periods of each robot
-        band += margin_s >= th
-    return band
+    return sum([margin_s >= th for th in thresholds])  # a list: faster than a generator
