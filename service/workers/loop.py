@@ -30,11 +30,12 @@ class HeapFreeze:
     the robots first came and again each time they grew by `FREEZE_GROWTH`.
 
     A full pass walks every object of the process: at 1000 robots some 175,000, about
-    0.1 s, several a minute (a worker's periods leave many objects that outlive a young
-    pass). A worker's periods make no reference cycles (a collection after 400,000
-    robot-periods of the workers bench's fleet found none), so what is frozen is freed
-    by its reference count as before when it is dropped; only a cycle among frozen
-    objects would outlive its last use.
+    0.1 s, and 3-4 passes per 100,000 robot-periods (a second of 1000 robots), since a
+    worker's periods leave many objects that outlive a young pass (the workers bench's
+    fleet, counted by `gc.get_stats`). A worker's periods make no reference cycles (a
+    collection after 400,000 robot-periods of that fleet found none), so what is frozen
+    is freed by its reference count as before when it is dropped; only a cycle among
+    frozen objects would outlive its last use.
     """
 
     def __init__(self, growth: float = FREEZE_GROWTH) -> None:
