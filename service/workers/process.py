@@ -99,6 +99,7 @@ class _Robot:
         "last_mode",
         "last_pub_wall",
         "mission_id",
+        "moving",
         "sim",
         "started_t",
         "unseen",
@@ -111,6 +112,7 @@ class _Robot:
         self.sim = sim
         self.k = k  # control periods stepped
         self.world_t = world_t  # [s] world time at the end of step k
+        self.moving = sim.moving  # as of its last step or the last command (`Worker._due`)
         self.last_pub_wall = -math.inf
         self.last_hist_t = -math.inf
         self.last_ckpt_t = -math.inf
@@ -153,6 +155,7 @@ class Worker:
         self.steps = 0
         self.late_steps = 0
         self.running = True
+        self._moving_known = False  # every robot's `moving` is its sim's (a command may change any)
         self.stepper: Stepper = (
             Batched(config.batch_min_robots) if config.batch_min_robots > 0 else OneByOne()
         )
@@ -164,6 +167,7 @@ class Worker:
     # --- commands ------------------------------------------------------------------
 
     def handle(self, cmd: Command) -> None:
+        self._moving_known = False
         match cmd:
             case AddRobot(robot_id, pose):
                 self._add(robot_id, self._sim.new_robot(pose, self.fab_map), 0)
@@ -249,7 +253,7 @@ class Worker:
         eta = None
         if r.eta is not None and n % ETA_EVERY and r.sim.mission_active:
             age = r.world_t - r.eta_t
-            eta = tuple((s, t - age) for s, t in r.eta)
+            eta = tuple([(s, t - age) for s, t in r.eta])
         state = r.sim.shared_state(r.id, r.world_t, eta)
         if eta is None:
             r.eta, r.eta_t = state.eta, r.world_t
@@ -387,8 +391,12 @@ class Worker:
         due: list[_Robot] = []
         next_t: float | None = None
         lo = math.inf
+        if not self._moving_known:
+            for r in self.robots.values():
+                r.moving = r.sim.moving
+            self._moving_known = True
         for r in self.robots.values():
-            if r.sim.moving:
+            if r.moving:
                 t = r.world_t + r.sim.config.dt_s
                 if t <= now:
                     due.append(r)
@@ -419,7 +427,8 @@ class Worker:
         dt = r.sim.config.dt_s
         r.world_t = t_world
         r.k += 1
-        moving = r.sim.moving  # false: its mission or its move to a refuge has just ended
+        active = r.sim.mission_active
+        r.moving = moving = active or r.sim.moving  # false: its mission or refuge move ended
         if r.k % self._scan_every == 0 or not moving:
             self._share_state(r)
         self.steps += 1
@@ -437,7 +446,6 @@ class Worker:
             kind, data = wire(ev)
             self.out.append(EventRec(r.id, r.k, r.mission_id, ev.t_s, kind, data, time.time()))
             flags = PUBLISH | HISTORY
-        active = r.sim.mission_active
         t = r.sim.mission_time()
         if wall - r.last_pub_wall >= 1.0 / cfg.telemetry_hz:
             flags |= PUBLISH
@@ -492,4 +500,4 @@ def _band(margin_s: float | None, thresholds: tuple[float, ...]) -> int | None:
     """How many thresholds the margin is at or above: a change is a crossing."""
     if margin_s is None:
         return None
-    return sum(1 for th in thresholds if margin_s >= th)
+    return sum([margin_s >= th for th in thresholds])  # a list: faster than a generator
