@@ -20,6 +20,7 @@ import numpy as np
 
 from service.store.records import EventRecord
 from service.workers.protocol import TelemetrySample
+from sim.causes import Cause
 from sim.fabmap import FabMap
 from sim.forecast import Blocked, Forecast, Progress, forecast
 from sim.obstacle_model import ObstacleModel
@@ -82,7 +83,8 @@ def blocked_of(plan: MissionPlan, progress: Progress, events: Sequence[EventReco
         return progress
     d = seen.data
     cause, leg = d.get("cause"), d.get("leg")
-    if isinstance(cause, str) and cause.startswith("robot:"):
+    met = Cause.parse(cause) if isinstance(cause, str) else None
+    if met is not None and met.robot_id is not None:
         return progress
     x, y, v = d.get("x"), d.get("y"), d.get("speed_mps")
     if leg != progress.leg + 1 or not all(isinstance(c, int | float) for c in (x, y, v)):
