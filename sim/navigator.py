@@ -252,6 +252,11 @@ class Navigator:
         assert prof is not None
         yielder = self.yielder
         if yielder.aside is not None:
+            if hits is not None:
+                half_along, half_across = self._footprint(self.line.heading_rad, self.line.theta0)
+                guarded = yielder.guard_aside(self.line, tau, hits.points, half_along, half_across)
+                if guarded is not None:
+                    self.line = guarded
             self._drive(run, lp, yielder.step_aside(lp, tau, self.line, events), tau, events)
             self._update_margin(run, tau)
             return

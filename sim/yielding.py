@@ -13,6 +13,9 @@ import math
 from dataclasses import dataclass
 from typing import Literal
 
+import numpy as np
+import numpy.typing as npt
+
 from sim import profiles
 from sim.causes import Cause
 from sim.control import Line
@@ -24,6 +27,11 @@ from sim.profiles import Profile
 from sim.traffic import Yield
 
 REFUGE_REACH_M = 6.0  # [m] a refuge farther than this from the robot is not for it
+# [m] on its way to or from a refuge a robot stops when its lasers see anything within its
+# stopping distance and this much more ahead on its line (the traffic rules' protective
+# field, `TrafficParams.field_m`), and goes on once nothing is
+ASIDE_FIELD_M = 0.3
+ASIDE_RESUME_M = 0.5  # [m] held, it goes on once nothing is within this much more (no creep)
 
 
 @dataclass(slots=True)
@@ -35,6 +43,7 @@ class Aside:
     e_at: float  # [m] and to its left
     stage: Literal["out", "there", "back"]
     s_back: float = 0.0  # [m] along the leg where it goes back onto it
+    held: bool = False  # stopped on the way (`Yielder.guard_aside`): something stood ahead
 
 
 @dataclass(frozen=True, slots=True)
@@ -191,7 +200,7 @@ class Yielder:
         lets it (where the order says), on along the leg from there."""
         a = self.aside
         assert a is not None
-        if tau < line.profile.t_end - 1e-9:
+        if a.held or tau < line.profile.t_end - 1e-9:
             return None
         if a.stage == "back":
             self.aside = None
@@ -209,6 +218,50 @@ class Yielder:
         back = self._off_leg(lp, a.s_at, a.e_at, s_back, 0.0, tau, line)
         events.append(RefugeLeft(tau, lp.index))
         return back
+
+    def guard_aside(
+        self,
+        line: Line,
+        tau: float,
+        points: npt.NDArray[np.float64],
+        half_along: float,
+        half_across: float,
+    ) -> Line | None:
+        """On its way to or from a refuge the robot drives a line of its own, off the leg the
+        rules' reservations cover: it brakes to rest on it when a hit of its lasers
+        (`points`, world frame [m]) lies within its stopping distance and ASIDE_FIELD_M
+        ahead of its chassis, across its width and the field, and drives the rest of the
+        line once none does within ASIDE_RESUME_M more. The new line, or None to keep this one."""
+        a = self.aside
+        if a is None or a.stage == "there":
+            return None
+        s, v, _ = line.profile.at(tau)
+        brake = self.config.nav.brake_mps2
+        blocked = False
+        left = line.length - s  # [m] of the line still to drive
+        if len(points) and left > 0.02:
+            cx, cy = line.ox + s * line.ux, line.oy + s * line.uy
+            dx, dy = points[:, 0] - cx, points[:, 1] - cy
+            ahead = dx * line.ux + dy * line.uy
+            across = np.abs(dy * line.ux - dx * line.uy)
+            # (and what it drives until the next scan)
+            scan_s = 1.0 / self.config.sensors.laser_hz
+            reach = half_along + v * v / (2 * brake) + ASIDE_FIELD_M + v * scan_s
+            if a.held:  # it goes on only once the way is clear by ASIDE_RESUME_M more
+                reach = max(reach, half_along + ASIDE_FIELD_M + ASIDE_RESUME_M)
+            reach = min(reach, left + half_along + ASIDE_FIELD_M)
+            blocked = bool(
+                ((ahead > 0.0) & (ahead <= reach) & (across <= half_across + ASIDE_FIELD_M)).any()
+            )
+        if blocked and not a.held:
+            a.held = True
+            stop = profiles.stop_at(s, v, s, self.config.rec, tau, brake)
+            return Line(*_geometry(line), stop)
+        if not blocked and a.held and v < 1e-3:
+            a.held = False
+            rest = profiles.min_time(s, 0.0, line.length, self.config.rec, tau)
+            return Line(*_geometry(line), rest)
+        return None
 
     # ------------------------------------------------------------------ its parts
 
@@ -275,3 +328,8 @@ class Yielder:
         """A straight line from (s0, e0) to (s1, e1) in the leg frame, from rest to rest at
         the recommended limits, the heading held where `line` has it now."""
         return Line.offset(lp, s0, e0, s1, e1, line.at(tau).theta, self.config.rec, tau)
+
+
+def _geometry(line: Line) -> tuple[float, float, float, float, float, float, float]:
+    """`line` without its profile: origin, direction, length, heading and its change."""
+    return (line.ox, line.oy, line.ux, line.uy, line.length, line.theta0, line.dtheta)

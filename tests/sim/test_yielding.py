@@ -90,3 +90,39 @@ def test_sent_to_a_refuge_it_goes_aside_and_comes_back_once_the_order_lets_it() 
     assert isinstance(back, Line) and isinstance(events[-1], RefugeLeft)
     assert y.step_aside(lp, back.profile.t_end, back, events) == Release(10.0, 0.0)
     assert y.aside is None and isinstance(events[-1], YieldEnded)
+
+
+def test_on_its_way_aside_it_stops_for_what_its_lasers_see_ahead_and_then_goes_on() -> None:
+    """The line to a refuge is off the reserved stretch: something standing on it ahead (a
+    robot that came there meanwhile) stops the robot short of it, by the protective field;
+    nothing beside or behind the line does; once it has gone, the robot drives the rest."""
+    import numpy as np
+
+    from sim.yielding import ASIDE_FIELD_M, Aside
+
+    y = Yielder(CONFIG)
+    y.aside = Aside(10.0, 10.0, 3.0, "out")
+    lp = _run().plan.legs[0]
+    line = Line.offset(lp, 10.0, 0.0, 10.0, 3.0, 0.0, CONFIG.rec, 0.0)  # 3 m to the left
+    tau = 1.2  # under way
+    s, v, _ = line.profile.at(tau)
+    assert v > 0.3
+    half_along, half_across = 0.45, 0.3
+    here = (10.0, s)  # the line goes up the y axis from (10, 0)
+    beside = np.array([[here[0] + half_across + ASIDE_FIELD_M + 0.05, here[1] + 0.8]])
+    behind = np.array([[here[0], here[1] - half_along - 0.1]])
+    for pts in (np.zeros((0, 2)), beside, behind):
+        assert y.guard_aside(line, tau, pts, half_along, half_across) is None
+    ahead = np.array([[here[0], here[1] + half_along + ASIDE_FIELD_M + 0.1]])
+    stop = y.guard_aside(line, tau, ahead, half_along, half_across)
+    assert stop is not None and y.aside.held
+    t_end = stop.profile.t_end
+    s_stop, v_end, _ = stop.profile.at(t_end)
+    assert v_end == 0.0 and s < s_stop < line.length
+    # it stays there while the robot ahead stands, and goes on once it has gone
+    assert y.guard_aside(stop, t_end + 0.1, ahead, half_along, half_across) is None
+    assert y.step_aside(lp, t_end + 0.2, stop, []) is None  # held: not at the refuge
+    on = y.guard_aside(stop, t_end + 0.3, np.zeros((0, 2)), half_along, half_across)
+    assert on is not None and not y.aside.held
+    s_end, v_end, _ = on.profile.at(on.profile.t_end)
+    assert math.isclose(s_end, line.length) and v_end == 0.0
