@@ -18,6 +18,7 @@ import logging
 
 from service.errors import Conflict, Invalid, ServiceError
 from service.fleet.core import Fleet
+from service.fleet.onmap import robot_in_the_way
 from service.hub import Filter
 from service.messages import MissionMsg, StreamMessage
 from service.schemas import ENDED_STATUSES, MissionCreate
@@ -29,6 +30,8 @@ log = logging.getLogger(__name__)
 SCENARIOS = (2, 3, 4)
 PAUSE_S = 3.0  # [s] wall, at rest between two runs
 STAGGER_S = 30.0  # [s] world between the scenario robots' first starts: they follow apart
+ADD_RETRY_S = 1.0  # [s] world: a robot's start still taken, it is placed again this often
+ADD_TRIES = 600  # and this many times at most
 SHUTTLE = "shuttle-1"
 # The aisle of the paper route's second leg, from (50, 50) to (90, 0), and the shuttle's
 # two stops beyond its ends, off the paper route: it goes round and back, forever.
@@ -93,8 +96,7 @@ async def run_demo(fleet: Fleet) -> None:
             if i:  # the robot before has left the start pose by now: the next one fits there
                 await asyncio.sleep(STAGGER_S / fleet.clock.speed)
             if rid not in fleet.robots:
-                with contextlib.suppress(Conflict):
-                    await fleet.add_robot(rid, spec.start)
+                await _add_when_free(fleet, rid, spec.start)
             await _run_once(fleet, rid, spec)
         while True:
             for text in await ended.next_batch():
@@ -116,6 +118,21 @@ async def run_demo(fleet: Fleet) -> None:
             task.cancel()
 
 
+async def _add_when_free(fleet: Fleet, rid: str, pose: Pose) -> None:
+    """Add robot `rid` at `pose` as soon as no other robot stands there: the one started
+    before it from the same pose may not have left it yet (a loaded machine runs the world
+    slower than the clock's speed, and the stagger is counted in wall time)."""
+    for _ in range(ADD_TRIES):
+        try:
+            await fleet.add_robot(rid, pose)
+            return
+        except Conflict:
+            if rid in fleet.robots:
+                return
+            await asyncio.sleep(ADD_RETRY_S / fleet.clock.speed)
+    log.warning("The demo could not place %s at its start: another robot stays there.", rid)
+
+
 async def _again(fleet: Fleet, rid: str, spec: MissionSpec) -> None:
     await asyncio.sleep(PAUSE_S)
     r = fleet.robots.get(rid)
@@ -135,6 +152,14 @@ async def _trip(fleet: Fleet, trip: int) -> None:
 
 
 async def _run_once(fleet: Fleet, rid: str, spec: MissionSpec) -> None:
+    for _ in range(ADD_TRIES):  # never put back onto a robot standing at the start
+        others = (r for r in fleet.robots.values() if r.id != rid)
+        if robot_in_the_way(others, spec.start) is None:
+            break
+        await asyncio.sleep(ADD_RETRY_S / fleet.clock.speed)
+    else:
+        log.warning("The demo could not start a run on %s: its start stays taken.", rid)
+        return
     try:
         fleet.reset_robot(rid, spec.start)
         await fleet.create_mission(mission_body(rid, spec), "", None)
