@@ -176,6 +176,15 @@ def generated(tmp_path_factory: pytest.TempPathFactory) -> Path:
     return path
 
 
+def _copy(generated: Path, path: Path) -> sqlite3.Connection:
+    """A copy of the generated history at `path`, and a connection to it."""
+    src = sqlite3.connect(generated)
+    dst = sqlite3.connect(path)
+    src.backup(dst)
+    src.close()
+    return dst
+
+
 def test_the_generated_history_has_thousands_of_missions_of_every_end(generated: Path) -> None:
     conn = sqlite3.connect(generated)
     by_status = dict(conn.execute("SELECT status, COUNT(*) FROM missions GROUP BY status"))
@@ -201,11 +210,7 @@ def test_the_rollups_answer_the_report_the_missions_sum_to(generated: Path) -> N
 
 def test_the_rollups_follow_rewrites_and_deletes(generated: Path, tmp_path: Path) -> None:
     path = tmp_path / "h.db"
-    src = sqlite3.connect(generated)
-    dst = sqlite3.connect(path)
-    src.backup(dst)
-    src.close()
-    dst.close()
+    _copy(generated, path).close()
     store = Store(path)
     store.start()
     try:
@@ -234,10 +239,7 @@ def test_the_migration_fills_the_rollups_and_keeps_the_rows(
     generated: Path, tmp_path: Path
 ) -> None:
     path = tmp_path / "h.db"
-    src = sqlite3.connect(generated)
-    dst = sqlite3.connect(path)
-    src.backup(dst)
-    src.close()
+    dst = _copy(generated, path)
     tables = ("missions", "legs", "events", "alerts", "forecasts", "telemetry", "robots")
 
     def counts() -> dict[str, int]:
@@ -270,10 +272,7 @@ def test_the_migration_fills_the_rollups_and_keeps_the_rows(
 
 def test_a_refill_sums_what_the_triggers_kept(generated: Path, tmp_path: Path) -> None:
     path = tmp_path / "h.db"
-    src = sqlite3.connect(generated)
-    dst = sqlite3.connect(path)
-    src.backup(dst)
-    src.close()
+    dst = _copy(generated, path)
 
     def rollups_now() -> dict[str, list[tuple[Any, ...]]]:
         return {
