@@ -10,7 +10,7 @@ reference line itself.
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from typing import Literal
 
 import numpy as np
@@ -256,11 +256,11 @@ class Yielder:
         if blocked and not a.held:
             a.held = True
             stop = profiles.stop_at(s, v, s, self.config.rec, tau, brake)
-            return Line(*_geometry(line), stop)
+            return replace(line, profile=stop)
         if not blocked and a.held and v < 1e-3:
             a.held = False
             rest = profiles.min_time(s, 0.0, line.length, self.config.rec, tau)
-            return Line(*_geometry(line), rest)
+            return replace(line, profile=rest)
         return None
 
     # ------------------------------------------------------------------ its parts
@@ -328,8 +328,3 @@ class Yielder:
         """A straight line from (s0, e0) to (s1, e1) in the leg frame, from rest to rest at
         the recommended limits, the heading held where `line` has it now."""
         return Line.offset(lp, s0, e0, s1, e1, line.at(tau).theta, self.config.rec, tau)
-
-
-def _geometry(line: Line) -> tuple[float, float, float, float, float, float, float]:
-    """`line` without its profile: origin, direction, length, heading and its change."""
-    return (line.ox, line.oy, line.ux, line.uy, line.length, line.theta0, line.dtheta)
