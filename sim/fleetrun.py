@@ -15,12 +15,19 @@ from sim.params import SimConfig
 from sim.planning import PlanError, check_on_map, plan_mission
 from sim.profiles import REC, t_min
 from sim.robot import RobotSim
-from sim.shared import SharedWorld, least_between_robots, least_clearance, state_of
+from sim.shared import (
+    RobotState,
+    SharedWorld,
+    least_between_robots,
+    least_clearance,
+    state_of,
+)
 from sim.traffic import Traffic, TrafficParams
 from sim.types import Disturbance, MissionSpec, Obstacle, Policy, Pose, Waypoint
 
 CLEARANCE_CAP_M = 1e3  # [m] reported when nothing ever came closer
-STALL_S = 120.0  # [s] no robot with a mission moved for this long: a deadlock left unbroken
+STALL_S = 120.0  # [s] no robot with a mission got on for this long: a deadlock left unbroken
+PROGRESS_M = 0.5  # [m] further along its route than ever before in its mission: it got on
 
 
 @dataclass(frozen=True, slots=True)
@@ -68,6 +75,31 @@ class FleetResult:
 _COLUMNS = ("t_s", "x", "y", "theta", "speed_mps", "v_ref_mps", "margin_s", "mode")
 
 
+class Progress:
+    """Whether any robot with a mission got on along its route since the last look: a
+    leg or a mission further, or `PROGRESS_M` further along its leg than it has ever been
+    in that mission. Moving is not getting on: a robot that goes to a refuge and back
+    again and again moves all the time and never gets further."""
+
+    def __init__(self) -> None:
+        self._best: dict[str, tuple[int, int, float]] = {}
+
+    def got_on(self, states: dict[str, RobotState], missions: dict[str, int]) -> bool:
+        """`states`: the robots with a mission; `missions`: how many each has begun."""
+        on = False
+        for rid, s in states.items():
+            mark = (missions[rid], -len(s.route))
+            best = self._best.get(rid)
+            if (
+                best is None
+                or mark > best[:2]
+                or (mark == best[:2] and s.s_m > best[2] + PROGRESS_M)
+            ):
+                self._best[rid] = (*mark, s.s_m)
+                on = True
+        return on
+
+
 def simulate_fleet(
     spec: FleetSpec,
     fab_map: FabMap,
@@ -101,6 +133,7 @@ def simulate_fleet(
     touching: set[tuple[str, str]] = set()
     least = CLEARANCE_CAP_M
     gap = CLEARANCE_CAP_M
+    progress = Progress()
     last_move = 0.0
     k = 0
     t = 0.0
@@ -146,7 +179,7 @@ def simulate_fleet(
                 if (a, b) not in touching:
                     collisions.append({"t_s": round(t, 2), "robot_id": a, "with": b})
             touching = set(touch)
-            if any(shared.states[rid].speed_mps > 0.02 for rid in busy):
+            if progress.got_on({rid: shared.states[rid] for rid in busy}, counts):
                 last_move = t
             elif t - last_move > STALL_S:
                 deadlocks.append(

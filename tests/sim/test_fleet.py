@@ -9,14 +9,17 @@ import pytest
 
 from sim.fabmap import load_map
 from sim.fleetrun import (
+    PROGRESS_M,
     FleetMission,
     FleetResult,
     FleetRobot,
     FleetSpec,
+    Progress,
     random_fleet,
     simulate_fleet,
 )
-from sim.traffic import TrafficParams
+from sim.shared import RobotState
+from sim.traffic import RouteLeg, TrafficParams
 from sim.types import Pose, Waypoint
 
 PAPER = load_map("paper")
@@ -401,3 +404,25 @@ def test_a_stream_through_the_aisle_does_not_keep_the_other_way_waiting() -> Non
     assert _first_at(r, "sh", P) < _first_at(r, "s2", P)
     assert "robot:sh" in {d["cause"] for d in r.robots["s2"].delays}
     _causes_sum_to_lateness(r)
+
+
+def test_getting_on_is_progress_along_the_route_not_moving() -> None:
+    """The offline stall check: a robot shuttling between a refuge and its route moves and
+    never gets on; a leg further, a mission further or half a metre further along a leg
+    than ever before in the mission does."""
+    leg = RouteLeg(1, 0.0, 0.0, 10.0, 0.0)
+    two = (leg, RouteLeg(2, 10.0, 0.0, 10.0, 10.0))
+
+    def at(s_m: float, route: tuple[RouteLeg, ...] = two, y: float = 0.0) -> RobotState:
+        return RobotState("a", s_m, y, 0.0, 1.0, 0.0, route=route, s_m=s_m)
+
+    p = Progress()
+    assert p.got_on({"a": at(2.0)}, {"a": 1})  # first seen
+    assert not p.got_on({"a": at(2.3)}, {"a": 1})  # less than PROGRESS_M further
+    assert p.got_on({"a": at(2.0 + PROGRESS_M + 0.1)}, {"a": 1})
+    for _ in range(5):  # to a refuge beside the route and back, again and again
+        assert not p.got_on({"a": at(2.0, y=1.5)}, {"a": 1})
+        assert not p.got_on({"a": at(2.6)}, {"a": 1})
+    assert p.got_on({"a": at(0.0, route=two[1:])}, {"a": 1})  # a leg further
+    assert not p.got_on({"a": at(0.2, route=two[1:])}, {"a": 1})
+    assert p.got_on({"a": at(0.0)}, {"a": 2})  # its next mission
