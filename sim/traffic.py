@@ -417,27 +417,47 @@ class Traffic:
         refused: dict[str, list[str]] = {}
         revoked: dict[str, str] = {}  # holders whose grant was taken back, and for whom
         queued: list[_Request] = []  # the requests refused so far, in order
+
+        def queued_before(req: _Request) -> list[str]:
+            """No overtaking: a robot refused earlier in this order (the smaller margin)
+            keeps its turn over the stretch it waits for, against robots that hold nothing
+            yet (one that holds may be what it waits for), and a robot that has waited
+            `starve_s` against every robot it does not wait for: a stream going one way
+            through an aisle (each robot holding the stretch behind it) does not keep the
+            other way waiting for ever."""
+            if req.urgent:
+                return []
+            holds = len(self.held.get(req.rid, ((),))[0]) > 0
+            return [
+                q.rid
+                for q in queued
+                if req.rid not in refused[q.rid]
+                and turn(q.rid) < turn(req.rid)
+                and (not holds or (starving(q.rid) and not waits_on(q.rid, req.rid)))
+                and self._conflict(req, q.cells, q.ang)
+            ]
+
         for req in requests:
             blockers = self._blockers(req, paths, occ, static)
-            if blockers and self._take_back(req, blockers, paths, occ, static, by_id, t_s):
-                revoked.update((b, req.rid) for b in blockers)
-                blockers = self._blockers(req, paths, occ, static)
-            if not blockers and not req.urgent:
-                # no overtaking: a robot refused earlier in this order (the smaller
-                # margin) keeps its turn over the stretch it waits for, against robots
-                # that hold nothing yet (one that holds may be what it waits for), and a
-                # robot that has waited `starve_s` against every robot it does not wait
-                # for: a stream going one way through an aisle (each robot holding the
-                # stretch behind it) does not keep the other way waiting for ever
-                holds = len(self.held.get(req.rid, ((),))[0]) > 0
-                blockers = [
-                    q.rid
-                    for q in queued
-                    if req.rid not in refused[q.rid]
-                    and turn(q.rid) < turn(req.rid)
-                    and (not holds or (starving(q.rid) and not waits_on(q.rid, req.rid)))
-                    and self._conflict(req, q.cells, q.ang)
-                ]
+            if blockers:
+                kept = {b: self.held[b] for b in blockers if b in self.held}
+                took = self._took.get(req.rid)
+                if self._take_back(req, blockers, paths, occ, static, by_id, t_s):
+                    if queued_before(req):
+                        # it would wait all the same, for robots queued before it: nothing
+                        # is taken back (taken back for a robot the queue then refused,
+                        # a grant went back and forth between two decisions, and the
+                        # holder between its refuge and its route, for good)
+                        self.held.update(kept)
+                        if took is None:
+                            self._took.pop(req.rid, None)
+                        else:
+                            self._took[req.rid] = took
+                    else:
+                        revoked.update((b, req.rid) for b in blockers)
+                        blockers = self._blockers(req, paths, occ, static)
+            if not blockers:
+                blockers = queued_before(req)
             if blockers:
                 queued.append(req)
             if not blockers:
@@ -1535,6 +1555,16 @@ class Traffic:
                         out[blocker] = self._clear_order(b, rid, dest, t_s)
                 reason = f"{blocker} stands where it would go back onto its route"
                 out[rid] = self._wait_here(pa, blocker, reason, t_s)
+                pb = paths.get(blocker)
+                if pb is not None and pb.first_touching(occ[rid]) is not None:
+                    # half way back, it stands in the way of the robot it waits for (its
+                    # lasers stopped it there, and that robot's lasers stop for it): it goes
+                    # aside again, so that one can pass
+                    aside = self._refuge(pa.agent, paths, occ, by_id)
+                    if aside is not None:
+                        self.rejoining.discard(rid)
+                        self.refuges[rid] = aside
+                        out[rid] = _replace(out[rid], refuge=aside, reason=reason + "; aside")
                 continue
             hold = self._hold_at(pa, along)
             going[rid] = np.linspace((pa.agent.x, pa.agent.y), (hold.x, hold.y), 12)

@@ -32,6 +32,10 @@ REFUGE_REACH_M = 6.0  # [m] a refuge farther than this from the robot is not for
 # field, `TrafficParams.field_m`), and goes on once nothing is
 ASIDE_FIELD_M = 0.3
 ASIDE_RESUME_M = 0.5  # [m] held, it goes on once nothing is within this much more (no creep)
+# [m] across its line the band it looks in is this much wider than its chassis and the
+# field: the chassis follows the line within a few cm (a robot going back along one that
+# stood 0.30 m beside its line passed it at 0.297 m)
+ASIDE_TRACK_M = 0.05
 
 
 @dataclass(slots=True)
@@ -200,6 +204,8 @@ class Yielder:
         lets it (where the order says), on along the leg from there."""
         a = self.aside
         assert a is not None
+        if a.stage == "back" and a.held:
+            return self._turn_aside(lp, tau, line, events)
         if a.held or tau < line.profile.t_end - 1e-9:
             return None
         if a.stage == "back":
@@ -230,8 +236,9 @@ class Yielder:
         """On its way to or from a refuge the robot drives a line of its own, off the leg the
         rules' reservations cover: it brakes to rest on it when a hit of its lasers
         (`points`, world frame [m]) lies within its stopping distance and ASIDE_FIELD_M
-        ahead of its chassis, across its width and the field, and drives the rest of the
-        line once none does within ASIDE_RESUME_M more. The new line, or None to keep this one."""
+        ahead of its chassis, across its width, the field and ASIDE_TRACK_M, and drives the
+        rest of the line once none does within ASIDE_RESUME_M more. The new line, or None to
+        keep this one."""
         a = self.aside
         if a is None or a.stage == "there":
             return None
@@ -250,8 +257,9 @@ class Yielder:
             if a.held:  # it goes on only once the way is clear by ASIDE_RESUME_M more
                 reach = max(reach, half_along + ASIDE_FIELD_M + ASIDE_RESUME_M)
             reach = min(reach, left + half_along + ASIDE_FIELD_M)
+            band = ASIDE_FIELD_M + ASIDE_TRACK_M
             blocked = bool(
-                ((ahead > 0.0) & (ahead <= reach) & (across <= half_across + ASIDE_FIELD_M)).any()
+                ((ahead > 0.0) & (ahead <= reach) & (across <= half_across + band)).any()
             )
         if blocked and not a.held:
             a.held = True
@@ -321,6 +329,30 @@ class Yielder:
         out = self._off_leg(lp, s, 0.0, s_at, e_at, tau, line)
         events.append(RefugeTaken(tau, lp.index, spot[0], spot[1]))
         return out
+
+    def _turn_aside(
+        self, lp: LegPlan, tau: float, line: Line, events: list[NavEvent]
+    ) -> Line | None:
+        """Stopped by its lasers on its way back onto the leg, at rest: back to a refuge
+        when the order sends it to one (half way back it stood in the way of the robot it
+        waits for, whose lasers stopped for it in turn); else it waits where it is."""
+        a = self.aside
+        y = self.order
+        s, v, _ = line.profile.at(tau)
+        if a is None or y is None or y.refuge is None or not y.waits or v > 1e-3:
+            return None
+        if y.hold.leg != lp.index:
+            return None
+        c, n = math.cos(lp.heading_rad), math.sin(lp.heading_rad)
+        dx, dy = line.ox + s * line.ux - lp.start.x, line.oy + s * line.uy - lp.start.y
+        s0, e0 = dx * c + dy * n, -dx * n + dy * c
+        dx, dy = y.refuge[0] - lp.start.x, y.refuge[1] - lp.start.y
+        s_at, e_at = dx * c + dy * n, -dx * n + dy * c
+        if not 0.05 <= math.hypot(s_at - s0, e_at - e0) <= REFUGE_REACH_M:
+            return None
+        self.aside = Aside(a.s_from, s_at, e_at, "out")
+        events.append(RefugeTaken(tau, lp.index, y.refuge[0], y.refuge[1]))
+        return self._off_leg(lp, s0, e0, s_at, e_at, tau, line)
 
     def _off_leg(
         self, lp: LegPlan, s0: float, e0: float, s1: float, e1: float, tau: float, line: Line

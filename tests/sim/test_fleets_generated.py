@@ -95,6 +95,16 @@ def aisle_streams(seed: int) -> FleetSpec:
     return FleetSpec(tuple(robots), tuple(missions))
 
 
+def _streams_complete_apart(seed: int) -> None:
+    spec = aisle_streams(seed)
+    r = simulate_fleet(spec, PAPER, max_s=900.0)
+    assert r.collisions == []
+    assert r.min_robot_gap_m >= TrafficParams().field_m
+    assert [d for d in r.deadlocks if not d["broken"]] == []
+    statuses = [(rid, m["status"]) for rid, o in r.robots.items() for m in o.missions]
+    assert [s for s in statuses if s[1] != "completed"] == [], statuses
+
+
 @pytest.mark.skipif(not STREAM_EXAMPLES, reason="make fuzz (ONTIME_STREAM_EXAMPLES) draws these")
 @settings(
     max_examples=max(1, STREAM_EXAMPLES),
@@ -107,10 +117,14 @@ def test_generated_streams_through_the_aisle_from_both_ends(seed: int) -> None:
     """Up to eight robots through the narrow aisle from both ends and back, their goals
     each other's starts at times, some meeting an obstacle on the way: every mission
     completes, with no collision, the protective field kept and no deadlock left."""
-    spec = aisle_streams(seed)
-    r = simulate_fleet(spec, PAPER, max_s=900.0)
-    assert r.collisions == []
-    assert r.min_robot_gap_m >= TrafficParams().field_m
-    assert [d for d in r.deadlocks if not d["broken"]] == []
-    statuses = [(rid, m["status"]) for rid, o in r.robots.items() for m in o.missions]
-    assert [s for s in statuses if s[1] != "completed"] == [], statuses
+    _streams_complete_apart(seed)
+
+
+@pytest.mark.parametrize("seed", [0, 11])
+def test_streams_that_knotted_in_the_spur_south_of_the_aisle(seed: int) -> None:
+    """Two streams that stood still for good: seed 0 (three robots bound for one spot in
+    the spur south of Q, each with a mission back through the others) and seed 11 (a
+    robot half way back from its refuge stood in the way of the one it waited for, and a
+    grant went back and forth between two robots, one shuttling between its refuge and
+    its route)."""
+    _streams_complete_apart(seed)

@@ -98,7 +98,7 @@ def test_on_its_way_aside_it_stops_for_what_its_lasers_see_ahead_and_then_goes_o
     nothing beside or behind the line does; once it has gone, the robot drives the rest."""
     import numpy as np
 
-    from sim.yielding import ASIDE_FIELD_M, Aside
+    from sim.yielding import ASIDE_FIELD_M, ASIDE_TRACK_M, Aside
 
     y = Yielder(CONFIG)
     y.aside = Aside(10.0, 10.0, 3.0, "out")
@@ -109,7 +109,9 @@ def test_on_its_way_aside_it_stops_for_what_its_lasers_see_ahead_and_then_goes_o
     assert v > 0.3
     half_along, half_across = 0.45, 0.3
     here = (10.0, s)  # the line goes up the y axis from (10, 0)
-    beside = np.array([[here[0] + half_across + ASIDE_FIELD_M + 0.05, here[1] + 0.8]])
+    beside = np.array(
+        [[here[0] + half_across + ASIDE_FIELD_M + ASIDE_TRACK_M + 0.02, here[1] + 0.8]]
+    )
     behind = np.array([[here[0], here[1] - half_along - 0.1]])
     for pts in (np.zeros((0, 2)), beside, behind):
         assert y.guard_aside(line, tau, pts, half_along, half_across) is None
@@ -126,3 +128,35 @@ def test_on_its_way_aside_it_stops_for_what_its_lasers_see_ahead_and_then_goes_o
     assert on is not None and not y.aside.held
     s_end, v_end, _ = on.profile.at(on.profile.t_end)
     assert math.isclose(s_end, line.length) and v_end == 0.0
+
+
+def test_stopped_on_its_way_back_it_goes_aside_again_when_the_order_sends_it() -> None:
+    """Half way back onto its leg, its lasers stopped it for the robot it waits for, which
+    its own lasers stop for in turn: sent to a refuge again, it turns round there, from
+    where it stands; with no such order it waits where it is."""
+    import numpy as np
+
+    from sim.yielding import Aside
+
+    y = Yielder(CONFIG)
+    lp = _run().plan.legs[0]
+    y.aside = Aside(10.0, 10.0, 2.0, "back", s_back=10.0)
+    line = Line.offset(lp, 10.0, 2.0, 10.0, 0.0, 0.0, CONFIG.rec, 0.0)  # back down to the leg
+    ahead = np.array([[10.0, 0.3]])  # the other robot, on the leg where it would go back
+    stop = y.guard_aside(line, 2.0, ahead, 0.45, 0.3)
+    assert stop is not None and y.aside.held
+    t_rest = stop.profile.t_end
+    x_rest = stop.ox + stop.profile.at(t_rest)[0] * stop.ux
+    y_rest = stop.oy + stop.profile.at(t_rest)[0] * stop.uy
+    assert 0.5 < y_rest < 2.0  # stopped between refuge and leg
+    y.set_traffic(_order(1, 10.0), frozenset())  # refused, no refuge: it waits there
+    assert y.step_aside(lp, t_rest + 0.1, stop, []) is None and y.aside.stage == "back"
+    y.set_traffic(_order(1, 10.0, refuge=(11.0, 2.5)), frozenset())
+    events: list = []
+    out = y.step_aside(lp, t_rest + 0.2, stop, events)
+    assert isinstance(out, Line) and isinstance(events[-1], RefugeTaken)
+    assert y.aside.stage == "out" and not y.aside.held and y.aside.s_from == 10.0
+    assert math.isclose(out.ox, x_rest, abs_tol=1e-9) and math.isclose(out.oy, y_rest, abs_tol=1e-9)
+    end = out.profile.at(out.profile.t_end)[0]
+    assert math.isclose(out.ox + end * out.ux, 11.0, abs_tol=1e-6)
+    assert math.isclose(out.oy + end * out.uy, 2.5, abs_tol=1e-6)
