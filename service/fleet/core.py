@@ -35,7 +35,7 @@ from service.fleet.robots import Robots
 from service.fleet.state import MissionState, RobotState
 from service.fleet.stuck import Around, StuckWatch
 from service.fleet.traffic import FleetTraffic
-from service.fleet.zonehistory import ZoneHistory
+from service.fleet.zonehistory import ZoneHistory, restore_zones
 from service.hub import Hub
 from service.messages import AlertMsg, SnapshotMsg, TelemetryMessage
 from service.metrics import Metrics
@@ -62,7 +62,7 @@ from service.schemas.history import (
 from service.settings import Settings
 from service.store import history
 from service.store import robots as robots_db
-from service.store.records import CompletedRoute, RobotRecord, TelemetryRecord
+from service.store.records import RobotRecord, TelemetryRecord
 from service.store.writer import Store
 from service.util import unix_of
 from service.workers.backend import WorkerBackend, WorkerRestart
@@ -159,16 +159,16 @@ class Fleet:
     # --- lifecycle -----------------------------------------------------------------
 
     def load(self) -> None:
-        """Restore robots and idempotency keys from the database; end lost missions."""
+        """Restore robots and idempotency keys from the database; end lost missions; the
+        obstacle model from what it had learned (`restore_zones`)."""
 
-        def job(conn: sqlite3.Connection) -> tuple[list[RobotRecord], list[CompletedRoute]]:
+        def job(conn: sqlite3.Connection) -> list[RobotRecord]:
             self.missions.load(conn)
-            return robots_db.active(conn), history.completed_routes(conn)
+            return robots_db.active(conn)
 
-        robots, routes = self.store.call_blocking(job)
-        for record in robots:
+        for record in self.store.call_blocking(job):
             self._robots.place(record)
-        self.zones.learn(routes)  # the obstacle model, from every completed mission
+        restore_zones(self.zones, self.store)
 
     def tick(self) -> None:
         """Periodic housekeeping: due queued missions, expired obstacles, stuck robots."""

@@ -43,6 +43,7 @@ from service.schemas import (
     MissionPublic,
     MissionWhatIf,
 )
+from service.store import learned
 from service.store import missions as missions_db
 from service.store.records import CompletedRoute, LegRecord, MissionRecord, pose_json
 from service.store.writer import Store
@@ -451,7 +452,8 @@ class MissionBook:
         self.metrics.mission_lateness.observe(lateness_s)
         start = m.spec.start
         route = ((start.x, start.y), *((w.x, w.y) for w in m.spec.waypoints))
-        self.zones.add(CompletedRoute(route, tuple(m.obstacle_events)))
+        lesson = self.zones.add(CompletedRoute(route, tuple(m.obstacle_events), m.id))
+        self.store.submit(partial(learned.record, lessons=[lesson]))  # after the row's status
         self.zones.relearn()
         self.maybe_start(r)
         self.reschedule(r)

@@ -1,5 +1,6 @@
-"""The fab's obstacle model learned from the history: built from the completed missions at
-start, moved by every mission that completes since.
+"""The fab's obstacle model learned from the history: moved by every mission that
+completes, its sums kept in the history as they grow (`service.store.learned`) and read at
+start, with the completed missions not in them yet (`restore_zones`).
 
 What a completed mission teaches, zone by zone (`docs/forecast.md`):
 - **the obstacles it met**, one by one: every obstacle its lasers saw in the way (the
@@ -19,14 +20,20 @@ What a completed mission teaches, zone by zone (`docs/forecast.md`):
 
 from __future__ import annotations
 
+import functools
+import logging
 import math
+import time
 from collections.abc import Iterable, Sequence
 from dataclasses import dataclass, field
 
 import numpy as np
 
 from service.schemas.forecast import ObstacleModelPublic, PriorPublic, ZonePublic
+from service.store import learned
+from service.store.learned import Lesson, ZoneSums
 from service.store.records import CompletedRoute, EventRecord
+from service.store.writer import Store
 from sim.causes import Cause
 from sim.fabmap import FabMap
 from sim.forecast import AHEAD_M
@@ -57,6 +64,7 @@ HIDDEN_SHARE = 0.5
 not count as exposure when the robot then waits (one stepping in there is seen only if it
 outstays the one waited for: one time in two for two blocking times drawn alike)."""
 
+log = logging.getLogger(__name__)
 OBSTACLE_EVENTS = frozenset({"obstacle_detected", "obstacle_action", "obstacle_cleared"})
 
 
@@ -182,22 +190,25 @@ def _round(value: float, digits: int = 6) -> float:
     return float(f"{value:.{digits}g}")
 
 
+LEARNING_RULES = 1
+"""The version of what a mission teaches (`exposure_of`, `sightings_of`): part of the
+stored state's key, so a change of these rules has the history learned again."""
+
+
 class ZoneHistory:
     """The obstacle model of one map, and the history it was learned from, kept per zone
-    (exposure, obstacles, blocking times). The population level is fitted to every zone,
-    so a completed mission moves every zone's model a little: `relearn` builds it again
-    from the per-zone sums (the same as `ObstacleModel.learn` over the whole history, but
-    for the rates' level, fitted again only once the history grew by `REFIT_GROWTH`)."""
+    (exposure, obstacles, blocking times: `ZoneSums`). The population level is fitted to
+    every zone, so a completed mission moves every zone's model a little: `relearn` builds
+    it again from the per-zone sums (the same as `ObstacleModel.learn` over the whole
+    history, but for the rates' level, fitted again only once the history grew by
+    `REFIT_GROWTH`). The sums are exact and the blocking times sorted: the model depends on
+    the missions learned, not on their order."""
 
     def __init__(self, fab_map: FabMap, prior: Prior = PAPER_PRIOR) -> None:
         self.map_name = str(getattr(fab_map, "name", ""))
         self.grid = ZoneGrid.of_map(fab_map)
         self.prior = prior  # the anchor
-        self.missions = 0  # completed missions learned from
-        self._metres: dict[str, float] = {}
-        self._obstacles: dict[str, int] = {}
-        self._blockings: dict[str, list[float]] = {}
-        self._longer: dict[str, list[float]] = {}  # [s] blocking times known to be longer
+        self._sums = ZoneSums()
         self._dirty = False  # the model is due to be built again
         self._rates: RateHyper | None = None  # the rates' level, and the sums it was fitted to
         self._fitted_to = (0.0, 0)
@@ -205,47 +216,84 @@ class ZoneHistory:
         self.version = 0  # grows with every change of the model
         self._public: tuple[int, ObstacleModelPublic] | None = None
 
-    def add(self, route: CompletedRoute) -> None:
-        """Count one completed mission in (the model moves at the next `relearn`)."""
-        for zone, metres in exposure_of(route, self.grid).items():
-            self._metres[zone] = self._metres.get(zone, 0.0) + metres
+    @property
+    def missions(self) -> int:
+        """Completed missions learned from."""
+        return self._sums.missions
+
+    @property
+    def key(self) -> str:
+        """What the stored sums must have been learned under to be this model's: the rules
+        and the zone grid."""
+        g = self.grid
+        return (
+            f"rules {LEARNING_RULES}, tail {TAIL_M!r} m, hidden {HIDDEN_SHARE!r}; "
+            f"zones of {g.size_m!r} m over ({g.xmin!r}, {g.ymin!r}, {g.xmax!r}, {g.ymax!r})"
+        )
+
+    def restore(self, sums: ZoneSums) -> None:
+        """Take the sums of a history learned before (`service.store.learned`) as this
+        model's own (the model moves at the next `relearn`)."""
+        self._sums = sums
+        self._dirty = True
+
+    def lesson_of(self, route: CompletedRoute) -> Lesson:
+        """What one completed mission teaches, zone by zone (the module's rules)."""
+        metres = exposure_of(route, self.grid)
+        obstacles: dict[str, int] = {}
+        blockings, longer = [], []
         for s in sightings_of(route.events):
             zone = self.grid.zone_at(s.x, s.y)
-            self._obstacles[zone] = self._obstacles.get(zone, 0) + 1
+            obstacles[zone] = obstacles.get(zone, 0) + 1
             if s.blocked_s is not None and math.isfinite(s.blocked_s) and s.blocked_s >= 0:
-                self._blockings.setdefault(zone, []).append(s.blocked_s)
+                blockings.append((zone, s.blocked_s))
             elif s.longer_s is not None and math.isfinite(s.longer_s) and s.longer_s >= 0:
-                self._longer.setdefault(zone, []).append(s.longer_s)
+                longer.append((zone, s.longer_s))
+        return Lesson(
+            route.mission_id,
+            tuple((z, m) for z, m in metres.items() if math.isfinite(m)),
+            tuple(obstacles.items()),
+            tuple(blockings),
+            tuple(longer),
+        )
+
+    def add(self, route: CompletedRoute) -> Lesson:
+        """Count one completed mission in (the model moves at the next `relearn`); what it
+        taught, for the store to keep."""
+        lesson = self.lesson_of(route)
+        self._sums.take(lesson)
         self._dirty = True
-        self.missions += 1
+        return lesson
 
     def relearn(self) -> None:
         """The model with the missions counted in since the last time."""
         if not self._dirty:
             return
         self._dirty = False
+        sums = self._sums
         history = History(
-            dict(self._metres),
-            dict(self._obstacles),
-            {z: tuple(b) for z, b in self._blockings.items()},
-            {z: tuple(b) for z, b in self._longer.items()},
+            sums.exposure(),
+            {z: sums.obstacles[z] for z in sorted(sums.obstacles)},
+            {z: tuple(sums.blockings[z]) for z in sorted(sums.blockings)},
+            {z: tuple(sums.longer[z]) for z in sorted(sums.longer)},
         )
-        sums = (sum(self._metres.values()), sum(self._obstacles.values()))
+        total = (math.fsum(history.metres.values()), sum(history.obstacles.values()))
         was_m, was_n = self._fitted_to
         if self._rates is not None and (
-            sums[0] > was_m * (1 + REFIT_GROWTH) or sums[1] > was_n * (1 + REFIT_GROWTH)
+            total[0] > was_m * (1 + REFIT_GROWTH) or total[1] > was_n * (1 + REFIT_GROWTH)
         ):
             self._rates = None  # the history grew enough to move the rates' level: fit it again
         # A new model, never one changed in place: a forecast reads one whole model.
         self.model = ObstacleModel.of_history(self.grid, history, self.prior, self._rates)
         if self._rates is None:
-            self._rates, self._fitted_to = RateHyper.of(self.model.prior), sums
+            self._rates, self._fitted_to = RateHyper.of(self.model.prior), total
         self.version += 1
 
-    def learn(self, routes: Iterable[CompletedRoute]) -> None:
-        for route in routes:
-            self.add(route)
+    def learn(self, routes: Iterable[CompletedRoute]) -> list[Lesson]:
+        """Count every one of `routes` in and build the model; what each taught."""
+        lessons = [self.add(route) for route in routes]
         self.relearn()
+        return lessons
 
     def public(self, with_history: bool = False) -> ObstacleModelPublic:
         """GET /history/obstacles: every zone row by row (with_history: only those with any)."""
@@ -295,4 +343,44 @@ class ZoneHistory:
             blocking_p90_s=round(p90, 2),
             history_weight=round(min(z.rate_weight, z.blocking_weight), 4),
             enough=z.enough,
+        )
+
+
+def restore_zones(zones: ZoneHistory, store: Store, page: int = 5000) -> None:
+    """At start (off the event loop): the model from the sums the history keeps
+    (`service.store.learned`), and the completed missions not in them yet learned and
+    recorded, `page` at a time (after an upgrade, the whole history once; a stored state of
+    another map or other rules is learned again from the history kept)."""
+    t0 = time.perf_counter()
+    key = zones.key
+
+    def stored(conn: learned.Conn) -> ZoneSums | None:
+        sums = learned.load(conn, key)
+        if sums is None:
+            learned.reset(conn, key)
+        return sums
+
+    sums = store.call_blocking(stored)
+    if sums is not None:
+        zones.restore(sums)
+    after, added = 0, 0
+    while True:
+        found = store.call_blocking(
+            functools.partial(learned.unlearned, after_seq=after, limit=page)
+        )
+        if found.last_seq is None:
+            break
+        lessons = [zones.add(route) for route in found.routes]
+        store.submit(
+            functools.partial(learned.record, lessons=lessons, unreadable=found.unreadable)
+        )
+        after, added = found.last_seq, added + len(lessons)
+    zones.relearn()
+    if added or sums is None:
+        log.info(
+            "The obstacle model learned %d completed missions not in its stored state in "
+            "%.1f s (%d in all).",
+            added,
+            time.perf_counter() - t0,
+            zones.missions,
         )

@@ -172,6 +172,29 @@ MIGRATIONS: tuple[str | tuple[str, ...], ...] = (
     # GET /history/lateness's sums per robot and bucket of ended time (a day, an hour, five
     # minutes), kept by triggers, and each robot's completed missions by lateness
     tuple(rollup_schema.migration()),
+    # what the obstacle model has learned (service.store.learned): each completed mission
+    # marked once its lesson is in the sums, and the sums per zone; the first start learns
+    # the history kept (it knows the map's zones)
+    """
+    ALTER TABLE missions ADD COLUMN model_learned INTEGER;
+    CREATE INDEX missions_unlearned ON missions (seq)
+        WHERE status = 'completed' AND model_learned IS NULL;
+    CREATE TABLE model_state (
+        id INTEGER PRIMARY KEY CHECK (id = 1),
+        key TEXT NOT NULL,
+        missions INTEGER NOT NULL
+    );
+    CREATE TABLE model_zones (
+        zone TEXT PRIMARY KEY,
+        metres_json TEXT NOT NULL,
+        obstacles INTEGER NOT NULL
+    ) WITHOUT ROWID;
+    CREATE TABLE model_blockings (
+        zone TEXT NOT NULL,
+        whole INTEGER NOT NULL,
+        blocked_s REAL NOT NULL
+    );
+    """,
 )
 SCHEMA_VERSION = len(MIGRATIONS)
 

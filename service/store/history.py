@@ -168,7 +168,7 @@ def completed_routes(conn: Conn) -> list[CompletedRoute]:
             points += [(float(w["x"]), float(w["y"])) for w in loads(r["waypoints_json"])]
         except (ValueError, TypeError, KeyError):
             continue
-        out.append(CompletedRoute(tuple(points), tuple(events.get(r["id"], ()))))
+        out.append(CompletedRoute(tuple(points), tuple(events.get(r["id"], ())), r["id"]))
     return out
 
 

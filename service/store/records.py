@@ -358,3 +358,4 @@ class CompletedRoute:
 
     points: tuple[tuple[float, float], ...]  # [m] its start, then each waypoint
     events: tuple[EventRecord, ...]  # its obstacle events, in order
+    mission_id: str | None = None  # its row (None: not a stored mission)

@@ -186,14 +186,18 @@ def test_every_robot_of_a_large_backlog_has_its_next_delivery_read(
     assert deliveries.tidy(conn, A.key, CUTOFF, ()).pending == 2 * len(robots)
 
 
+BEFORE_WEBHOOKS = 3  # the schema version before the deliveries table
+
+
 def test_a_history_file_before_webhooks_migrates_and_shows_no_deliveries(
     tmp_path: Path,
 ) -> None:
     path = tmp_path / "old.db"
     raw = sqlite3.connect(path)
-    for script in db.MIGRATIONS[:-1]:
+    for script in db.MIGRATIONS[:BEFORE_WEBHOOKS]:
+        assert isinstance(script, str)
         raw.executescript(script)
-    raw.execute(f"PRAGMA user_version = {db.SCHEMA_VERSION - 1}")
+    raw.execute(f"PRAGMA user_version = {BEFORE_WEBHOOKS}")
     raw.execute(
         "INSERT INTO alerts (type, robot_id, mission_id, t_s, time, margin_s, "
         "predicted_lateness_s, message) VALUES ('mission_completed', 'amr-1', 'm-1', 3.0, "

@@ -252,7 +252,12 @@ def test_the_migration_fills_the_rollups_and_keeps_the_rows(
         "OR name = 'missions_lateness'"
     ).fetchall():
         dst.execute(f"DROP {kind.upper()} IF EXISTS {name}")
-    previous = len(MIGRATIONS) - 1
+    # and without what came after them: the obstacle model's stored state
+    dst.execute("DROP INDEX missions_unlearned")
+    dst.execute("ALTER TABLE missions DROP COLUMN model_learned")
+    for table in ("model_state", "model_zones", "model_blockings"):
+        dst.execute(f"DROP TABLE {table}")
+    previous = next(i for i, m in enumerate(MIGRATIONS) if m == tuple(rollup_schema.migration()))
     dst.execute(f"PRAGMA user_version = {previous}")
     dst.commit()
     assert not dst.execute("SELECT 1 FROM sqlite_schema WHERE name = 'lateness_rollup'").fetchall()
