@@ -203,7 +203,8 @@ def unlearned(conn: Conn, after_seq: int = 0, limit: int = 5000) -> Unlearned:
     """Up to `limit` completed missions past `after_seq` not marked learned, with their
     obstacle events in the order they happened (the missions' `seq` order)."""
     rows = conn.execute(
-        "SELECT seq, id, start_json, waypoints_json FROM missions "
+        # by the index of the missions not learned: at a start after the first, it is empty
+        "SELECT seq, id, start_json, waypoints_json FROM missions INDEXED BY missions_unlearned "
         "WHERE status = 'completed' AND model_learned IS NULL AND seq > ? ORDER BY seq LIMIT ?",
         (after_seq, limit),
     ).fetchall()
@@ -214,7 +215,7 @@ def unlearned(conn: Conn, after_seq: int = 0, limit: int = 5000) -> Unlearned:
     events: dict[str, list[EventRecord]] = {}
     for r in conn.execute(
         "SELECT e.mission_id, e.robot_id, e.t_s, e.time, e.kind, e.data_json "
-        "FROM missions m JOIN events e ON e.mission_id = m.id "
+        "FROM missions m INDEXED BY missions_unlearned JOIN events e ON e.mission_id = m.id "
         "WHERE m.status = 'completed' AND m.model_learned IS NULL AND m.seq > ? "
         f"AND m.seq <= ? AND e.kind IN ({kinds}) ORDER BY e.id",
         (after_seq, last, *OBSTACLE_EVENT_KINDS),
