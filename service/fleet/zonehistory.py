@@ -375,6 +375,7 @@ def restore_zones(zones: ZoneHistory, store: Store, page: int = 5000) -> None:
             functools.partial(learned.record, lessons=lessons, unreadable=found.unreadable)
         )
         after, added = found.last_seq, added + len(lessons)
+    store.submit(learned.compact)  # the times recorded since the last start, packed
     zones.relearn()
     if added or sums is None:
         log.info(

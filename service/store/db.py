@@ -194,6 +194,12 @@ MIGRATIONS: tuple[str | tuple[str, ...], ...] = (
         whole INTEGER NOT NULL,
         blocked_s REAL NOT NULL
     );
+    CREATE TABLE model_blocking_packs (
+        zone TEXT NOT NULL,
+        whole INTEGER NOT NULL,
+        times BLOB NOT NULL,
+        PRIMARY KEY (zone, whole)
+    ) WITHOUT ROWID;
     """,
 )
 SCHEMA_VERSION = len(MIGRATIONS)

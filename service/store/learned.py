@@ -3,7 +3,8 @@ start reads them instead of learning every completed mission again.
 
 The state is the model's sufficient statistics (`service.fleet.zonehistory`): per zone the
 exposure [m] and the obstacles met, and every blocking time seen whole or only known longer
-[s]; the rates' level and each zone's posterior are fitted from them at start, as from a
+[s] (recorded a row each, packed into one blob per zone at the next start: `compact`); the
+rates' level and each zone's posterior are fitted from them at start, as from a
 history learned whole. The exposure is an exact sum (Shewchuk's partials, `add_exact`) and
 the blocking times a multiset (kept sorted), so the model is a function of the set of
 missions learned, whatever the order: a start on the state gives the very model, to the
@@ -28,11 +29,14 @@ import sqlite3
 from collections.abc import Iterable, Sequence
 from dataclasses import dataclass, field
 
+import numpy as np
+
 from service.store.db import dumps, loads
 from service.store.records import CompletedRoute, EventRecord
 
 Conn = sqlite3.Connection
 OBSTACLE_EVENT_KINDS = ("obstacle_detected", "obstacle_action", "obstacle_cleared")
+PACKED = np.dtype("<f8")  # a pack's blocking times [s]: little-endian doubles, ascending
 
 
 def add_exact(partials: list[float], x: float) -> None:
@@ -108,13 +112,44 @@ def load(conn: Conn, key: str) -> ZoneSums | None:
             sums.metres[zone] = partials
         if n:
             sums.obstacles[zone] = int(n)
+    for zone, whole, packed in conn.execute(
+        "SELECT zone, whole, times FROM model_blocking_packs"
+    ).fetchall():
+        (sums.blockings if whole else sums.longer)[zone] = _unpack(packed)
+    loose = conn.execute("SELECT zone, whole, blocked_s FROM model_blockings").fetchall()
+    for zone, whole, s in loose:
+        (sums.blockings if whole else sums.longer).setdefault(zone, []).append(float(s))
+    if loose:
+        for times in (*sums.blockings.values(), *sums.longer.values()):
+            times.sort()
+    return sums
+
+
+def _unpack(packed: bytes) -> list[float]:
+    times: list[float] = np.frombuffer(packed, dtype=PACKED).tolist()
+    return times
+
+
+def compact(conn: Conn) -> int:
+    """Move the blocking times recorded one by one into each zone's pack (ascending, in
+    one blob: a start reads a few blobs, not a row per time); the times moved."""
+    loose: dict[tuple[str, int], list[float]] = {}
     for zone, whole, s in conn.execute(
         "SELECT zone, whole, blocked_s FROM model_blockings"
     ).fetchall():
-        (sums.blockings if whole else sums.longer).setdefault(zone, []).append(float(s))
-    for times in (*sums.blockings.values(), *sums.longer.values()):
-        times.sort()
-    return sums
+        loose.setdefault((zone, int(whole)), []).append(float(s))
+    for (zone, whole), times in loose.items():
+        row = conn.execute(
+            "SELECT times FROM model_blocking_packs WHERE zone = ? AND whole = ?", (zone, whole)
+        ).fetchone()
+        merged = sorted((_unpack(row[0]) if row is not None else []) + times)
+        conn.execute(
+            "INSERT INTO model_blocking_packs (zone, whole, times) VALUES (?, ?, ?) "
+            "ON CONFLICT (zone, whole) DO UPDATE SET times = excluded.times",
+            (zone, whole, np.asarray(merged, dtype=PACKED).tobytes()),
+        )
+    conn.execute("DELETE FROM model_blockings")
+    return sum(len(t) for t in loose.values())
 
 
 def reset(conn: Conn, key: str) -> None:
@@ -122,6 +157,7 @@ def reset(conn: Conn, key: str) -> None:
     `key`, to be learned again from the history kept."""
     conn.execute("DELETE FROM model_zones")
     conn.execute("DELETE FROM model_blockings")
+    conn.execute("DELETE FROM model_blocking_packs")
     conn.execute("UPDATE missions SET model_learned = NULL WHERE model_learned IS NOT NULL")
     conn.execute(
         "INSERT INTO model_state (id, key, missions) VALUES (1, ?, 0) "

@@ -141,10 +141,14 @@ def test_the_stored_sums_are_those_learned_and_a_mission_counts_once(
         lessons = zones.learn(routes)
         learned.reset(conn, zones.key)
         assert learned.record(conn, lessons[:100]) == 100
+        assert learned.compact(conn) > 0  # their times packed, the next ones recorded loose
         assert learned.record(conn, lessons) == len(lessons) - 100  # the first 100 kept once
         assert learned.record(conn, lessons[50:60]) == 0
         stored = learned.load(conn, zones.key)
         assert stored == zones._sums
+        learned.compact(conn)
+        assert conn.execute("SELECT COUNT(*) FROM model_blockings").fetchone()[0] == 0
+        assert learned.load(conn, zones.key) == stored
         assert stored is not None and stored.missions == len(routes)
         assert any(stored.blockings.values()) and any(stored.longer.values())
         assert learned.load(conn, zones.key + " (another map)") is None
@@ -244,7 +248,7 @@ def _before_the_stored_model(path: Path) -> None:
     with sqlite3.connect(path) as conn:
         conn.execute("DROP INDEX missions_unlearned")
         conn.execute("ALTER TABLE missions DROP COLUMN model_learned")
-        for table in ("model_state", "model_zones", "model_blockings"):
+        for table in ("model_state", "model_zones", "model_blockings", "model_blocking_packs"):
             conn.execute(f"DROP TABLE {table}")
         conn.execute(f"PRAGMA user_version = {SCHEMA_VERSION - 1}")
 
@@ -254,7 +258,7 @@ def test_a_history_from_before_the_stored_model_is_learned_once_at_its_first_sta
 ) -> None:
     path = _copy(generated, tmp_path)
     _before_the_stored_model(path)
-    assert MIGRATIONS[-1].count("CREATE TABLE") == 3
+    assert MIGRATIONS[-1].count("CREATE TABLE") == 4
     with sqlite3.connect(path) as conn:
         completed = conn.execute("SELECT COUNT(*) FROM missions WHERE status = 'completed'")
         n = completed.fetchone()[0]

@@ -255,7 +255,7 @@ def test_the_migration_fills_the_rollups_and_keeps_the_rows(
     # and without what came after them: the obstacle model's stored state
     dst.execute("DROP INDEX missions_unlearned")
     dst.execute("ALTER TABLE missions DROP COLUMN model_learned")
-    for table in ("model_state", "model_zones", "model_blockings"):
+    for table in ("model_state", "model_zones", "model_blockings", "model_blocking_packs"):
         dst.execute(f"DROP TABLE {table}")
     previous = next(i for i, m in enumerate(MIGRATIONS) if m == tuple(rollup_schema.migration()))
     dst.execute(f"PRAGMA user_version = {previous}")
