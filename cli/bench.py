@@ -31,10 +31,12 @@ SECTIONS = {
     "history_scale": ("cli.benchmarks.history_scale", "bench_history_scale"),
     "calibration": ("cli.benchmarks.calibration", "bench_calibration"),
     "scale": ("cli.benchmarks.scale", "bench_scale"),
+    "startup": ("cli.benchmarks.startup", "bench_startup"),
 }
 DRAWS = frozenset({"forecast"})  # sections that draw a figure into --out
-# sections run only when named with --only (history_scale builds a 2 GB file for ~15 min)
-NAMED_ONLY = frozenset({"history_scale"})
+# sections run only when named with --only (history_scale builds a 2 GB file for ~15 min;
+# startup builds a history of 10 robots x 30 days and starts the service on it)
+NAMED_ONLY = frozenset({"history_scale", "startup"})
 
 
 def add_parser(sub: Any) -> None:
