@@ -138,7 +138,9 @@ OBSTACLE_EVENT_KINDS = ("obstacle_detected", "obstacle_action", "obstacle_cleare
 
 def completed_routes(conn: Conn) -> list[CompletedRoute]:
     """Every completed mission's route and its obstacle events, in the order they happened
-    (what the obstacle model learns from). A row that cannot be read is left out."""
+    (what the obstacle model learns from), all at once: the whole history the stored model
+    (`service.store.learned`, read at start page by page) is checked against. A row that
+    cannot be read is left out."""
     kinds = ", ".join(f"'{k}'" for k in OBSTACLE_EVENT_KINDS)
     events: dict[str, list[EventRecord]] = {}
     for r in conn.execute(
