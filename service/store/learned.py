@@ -24,6 +24,7 @@ rules (its `key`); a start with another map or other rules learns the history ke
 from __future__ import annotations
 
 import bisect
+import logging
 import math
 import sqlite3
 from collections.abc import Iterable, Sequence
@@ -35,6 +36,7 @@ from service.store.db import dumps, loads
 from service.store.records import CompletedRoute, EventRecord
 
 Conn = sqlite3.Connection
+log = logging.getLogger(__name__)
 OBSTACLE_EVENT_KINDS = ("obstacle_detected", "obstacle_action", "obstacle_cleared")
 PACKED = np.dtype("<f8")  # a pack's blocking times [s]: little-endian doubles, ascending
 
@@ -99,11 +101,27 @@ class ZoneSums:
 
 
 def load(conn: Conn, key: str) -> ZoneSums | None:
-    """The stored sums if they were learned under `key` (None: none, or under another)."""
+    """The stored sums if they were learned under `key` (None: none, under another, or a
+    row that cannot be read: the history is then learned again)."""
     row = conn.execute("SELECT key, missions FROM model_state WHERE id = 1").fetchone()
     if row is None or row["key"] != key:
         return None
-    sums = ZoneSums(missions=int(row["missions"]))
+    try:
+        sums = _read(conn, int(row["missions"]))
+    except (ValueError, TypeError) as exc:
+        log.warning("The obstacle model's stored sums cannot be read (%s): learned again.", exc)
+        return None
+    numbers = [
+        v for d in (sums.metres, sums.blockings, sums.longer) for vs in d.values() for v in vs
+    ]
+    if not all(math.isfinite(v) for v in numbers):
+        log.warning("The obstacle model's stored sums are not all finite: learned again.")
+        return None
+    return sums
+
+
+def _read(conn: Conn, missions: int) -> ZoneSums:
+    sums = ZoneSums(missions=missions)
     for zone, metres_json, n in conn.execute(
         "SELECT zone, metres_json, obstacles FROM model_zones"
     ).fetchall():

@@ -314,6 +314,32 @@ def test_missions_deleted_by_the_retention_stay_learned(generated: Path, tmp_pat
     assert json.loads(kept) != json.loads(before[0])  # learning what is left would differ
 
 
+@pytest.mark.parametrize(
+    "corrupt",
+    [
+        "UPDATE model_zones SET metres_json = 'not json' WHERE zone = "
+        "(SELECT MIN(zone) FROM model_zones)",
+        "UPDATE model_zones SET metres_json = '[NaN]'",
+        "UPDATE model_blocking_packs SET times = x'0102'",
+    ],
+)
+def test_stored_sums_that_cannot_be_read_are_learned_again(
+    generated: Path, tmp_path: Path, corrupt: str
+) -> None:
+    path = _copy(generated, tmp_path)
+    InProcessService(tmp_path).close()  # learned, recorded, and its times packed at the next
+    InProcessService(tmp_path).close()
+    with sqlite3.connect(path) as conn:
+        assert conn.execute("SELECT COUNT(*) FROM model_blocking_packs").fetchone()[0] > 0
+        conn.execute(corrupt)
+    svc = InProcessService(tmp_path)
+    try:
+        model = _model(svc.fleet.zones)
+    finally:
+        svc.close()
+    assert model == _model(_learned_at_once(path))
+
+
 def test_an_empty_history_stores_an_empty_model(tmp_path: Path) -> None:
     svc = InProcessService(tmp_path)
     try:
