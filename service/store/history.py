@@ -148,30 +148,41 @@ def completed_routes(conn: Conn) -> list[CompletedRoute]:
         "JOIN missions m ON m.id = e.mission_id "
         f"WHERE m.status = 'completed' AND e.kind IN ({kinds}) ORDER BY e.id"
     ).fetchall():
-        data = loads(r["data_json"])
-        events.setdefault(r["mission_id"], []).append(
-            EventRecord(
-                r["mission_id"],
-                r["robot_id"],
-                r["t_s"],
-                r["time"],
-                r["kind"],
-                data if isinstance(data, dict) else {},
-            )
-        )
+        events.setdefault(r["mission_id"], []).append(event_of_row(r))
     out = []
     for r in conn.execute(
         "SELECT id, start_json, waypoints_json FROM missions WHERE status = 'completed' "
         "ORDER BY seq"
     ).fetchall():
-        try:
-            start = loads(r["start_json"])
-            points = [(float(start["x"]), float(start["y"]))]
-            points += [(float(w["x"]), float(w["y"])) for w in loads(r["waypoints_json"])]
-        except (ValueError, TypeError, KeyError):
-            continue
-        out.append(CompletedRoute(tuple(points), tuple(events.get(r["id"], ())), r["id"]))
+        points = route_of_row(r)
+        if points is not None:
+            out.append(CompletedRoute(points, tuple(events.get(r["id"], ())), r["id"]))
     return out
+
+
+def event_of_row(r: sqlite3.Row) -> EventRecord:
+    """An event from its row (mission_id, robot_id, t_s, time, kind, data_json)."""
+    data = loads(r["data_json"])
+    return EventRecord(
+        r["mission_id"],
+        r["robot_id"],
+        r["t_s"],
+        r["time"],
+        r["kind"],
+        data if isinstance(data, dict) else {},
+    )
+
+
+def route_of_row(r: sqlite3.Row) -> tuple[tuple[float, float], ...] | None:
+    """[m] a mission's start and waypoints from its row (start_json, waypoints_json); None
+    when they cannot be read."""
+    try:
+        start = loads(r["start_json"])
+        points = [(float(start["x"]), float(start["y"]))]
+        points += [(float(w["x"]), float(w["y"])) for w in loads(r["waypoints_json"])]
+    except (ValueError, TypeError, KeyError):
+        return None
+    return tuple(points)
 
 
 _TELEMETRY_COLUMNS = (

@@ -33,11 +33,11 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from service.store.db import dumps, loads
+from service.store.history import OBSTACLE_EVENT_KINDS, event_of_row, route_of_row
 from service.store.records import CompletedRoute, EventRecord
 
 Conn = sqlite3.Connection
 log = logging.getLogger(__name__)
-OBSTACLE_EVENT_KINDS = ("obstacle_detected", "obstacle_action", "obstacle_cleared")
 PACKED = np.dtype("<f8")  # a pack's blocking times [s]: little-endian doubles, ascending
 
 
@@ -274,25 +274,12 @@ def unlearned(conn: Conn, after_seq: int = 0, limit: int = 5000) -> Unlearned:
         f"AND m.seq <= ? AND e.kind IN ({kinds}) ORDER BY e.id",
         (after_seq, last, *OBSTACLE_EVENT_KINDS),
     ).fetchall():
-        data = loads(r["data_json"])
-        events.setdefault(r["mission_id"], []).append(
-            EventRecord(
-                r["mission_id"],
-                r["robot_id"],
-                r["t_s"],
-                r["time"],
-                r["kind"],
-                data if isinstance(data, dict) else {},
-            )
-        )
+        events.setdefault(r["mission_id"], []).append(event_of_row(r))
     routes, unreadable = [], []
     for r in rows:
-        try:
-            start = loads(r["start_json"])
-            points = [(float(start["x"]), float(start["y"]))]
-            points += [(float(w["x"]), float(w["y"])) for w in loads(r["waypoints_json"])]
-        except (ValueError, TypeError, KeyError):
+        points = route_of_row(r)
+        if points is None:
             unreadable.append(r["id"])
-            continue
-        routes.append(CompletedRoute(tuple(points), tuple(events.get(r["id"], ())), r["id"]))
+        else:
+            routes.append(CompletedRoute(points, tuple(events.get(r["id"], ())), r["id"]))
     return Unlearned(routes, unreadable, last)

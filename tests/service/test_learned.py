@@ -340,6 +340,26 @@ def test_stored_sums_that_cannot_be_read_are_learned_again(
     assert model == _model(_learned_at_once(path))
 
 
+def test_a_route_that_cannot_be_read_is_marked_with_nothing_learned(
+    generated: Path, tmp_path: Path
+) -> None:
+    path = _copy(generated, tmp_path)
+    with sqlite3.connect(path) as conn:
+        n = conn.execute("SELECT COUNT(*) FROM missions WHERE status = 'completed'").fetchone()[0]
+        conn.execute(
+            "UPDATE missions SET waypoints_json = '[{\"x\": 1}]' WHERE seq = "
+            "(SELECT MIN(seq) FROM missions WHERE status = 'completed')"
+        )
+    svc = InProcessService(tmp_path)
+    try:
+        assert svc.fleet.zones.missions == n - 1
+        model = _model(svc.fleet.zones)
+    finally:
+        svc.close()
+    assert _unmarked(path) == 0  # not read again at every start
+    assert model == _model(_learned_at_once(path))  # left out there too
+
+
 def test_an_empty_history_stores_an_empty_model(tmp_path: Path) -> None:
     svc = InProcessService(tmp_path)
     try:
