@@ -16,7 +16,7 @@ import pytest
 from cli.benchmarks.history_scale import build
 from service.clock import iso_from_unix
 from service.fleet.zonehistory import ZoneHistory
-from service.store import history, learned
+from service.store import details, history, learned
 from service.store.db import MIGRATIONS, SCHEMA_VERSION, connect
 from service.store.learned import Lesson, ZoneSums
 from service.store.records import CompletedRoute
@@ -302,6 +302,10 @@ def test_missions_deleted_by_the_retention_stay_learned(generated: Path, tmp_pat
             pass
         left = conn.execute("SELECT COUNT(*) FROM missions WHERE status = 'completed'")
         assert 0 < left.fetchone()[0] < learned_from * 0.7
+        # and every trace and restating event deleted (--history-detail-days)
+        while not details.thin_step(conn, NOW + 1.0).done:
+            pass
+        assert conn.execute("SELECT COUNT(*) FROM telemetry").fetchone()[0] == 0
     finally:
         conn.close()
     again = InProcessService(tmp_path)
