@@ -53,6 +53,8 @@ EXIT_SEEN_M = 5.0  # [m] and a route through one is seen at least this far past 
 # route: two routes that merge are seen to before the discs meet
 SWEEP_M = 2.0
 RING_RETRY_S = 5.0  # [s] a ring not broken yet is looked at again this often
+OFF_ROUTE_M = 0.15  # [m] farther than this from its leg's line, a robot is off its route
+ON_ITS_WAY_MPS = 0.05  # [m/s] faster than this, a robot is on its way (the traffic rules)
 STOP_SPARE_M = 0.05  # [m] a robot this close to its hold point and creeping onto it can stop there
 
 
@@ -1170,10 +1172,12 @@ class Traffic:
 
     @staticmethod
     def _sweep(pa: _Path, disc: IntArray, hold_m: float) -> IntArray:
-        """The cells of the robot's disc and, while it drives, of its route's discs
-        `SWEEP_M` on (not past `hold_m` along it, where its order holds it)."""
+        """The cells of the robot's disc and, while it drives along its route (following
+        another too), of its route's discs `SWEEP_M` on (not past `hold_m` along it, where
+        its order holds it). A follower counted only by its disc was seen by a robot on a
+        route merging with its own 1.3 m before it at 1.2 m/s (they came 0.12 m apart)."""
         a = pa.agent
-        if a.yielding or a.speed_mps < 0.05:
+        if a.speed_mps < ON_ITS_WAY_MPS or (a.route and _off_route(a) > OFF_ROUTE_M):
             return disc
         near = pa.keys[pa.s.along_m[pa.point] <= min(SWEEP_M, hold_m)]
         out: IntArray = np.union1d(disc, near)
@@ -1230,7 +1234,7 @@ class Traffic:
                 agent = by_id.get(b)
                 if agent is None or b in self.refuges or b in kept or other is None:
                     continue
-                if not other.waits or agent.speed_mps > 0.05:
+                if not other.waits or agent.speed_mps > ON_ITS_WAY_MPS:
                     continue  # it is on its way: it will leave
                 if len(pa.samples_touching(occ[b])) == 0:
                     continue  # it does not stand in the way
@@ -1272,7 +1276,7 @@ class Traffic:
         idle = [
             a
             for a in by_id.values()
-            if not a.route and a.speed_mps < 0.05 and a.id not in self.clearing
+            if not a.route and a.speed_mps < ON_ITS_WAY_MPS and a.id not in self.clearing
         ]
         if not idle:
             return making_room
@@ -1520,7 +1524,7 @@ class Traffic:
                     self.held[rid] = (keys[keep], ang[keep])
                 continue
             del self.refuges[rid]
-            if _off_route(agent) > 0.15:
+            if _off_route(agent) > OFF_ROUTE_M:
                 self.rejoining.add(rid)
         self._spots = {}  # (robots gone aside hold less)
         # the ways back of those sent back before in this decision: two robots aside do
@@ -1530,7 +1534,7 @@ class Traffic:
             self.rejoining, key=lambda r: _priority(by_id[r]) if r in by_id else (0.0, r)
         ):
             pa = paths.get(rid)
-            if pa is None or _off_route(pa.agent) < 0.15:
+            if pa is None or _off_route(pa.agent) < OFF_ROUTE_M:
                 self.rejoining.discard(rid)
                 continue
             along, blocker = self._rejoin(pa, paths, occ, by_id, going)
@@ -1600,7 +1604,7 @@ class Traffic:
                 waits[a.id] = str(a.waiting_for)
         ring = _cycle(waits)
         found: list[Deadlock] = []
-        if ring is None or any(by_id[r].speed_mps > 0.05 for r in ring):
+        if ring is None or any(by_id[r].speed_mps > ON_ITS_WAY_MPS for r in ring):
             return found  # a ring with a robot on its way is a queue that moves
         key = tuple(sorted(ring))
         if any(r in self.refuges for r in ring):
@@ -1614,7 +1618,7 @@ class Traffic:
             if rid in self.refuges:
                 go = rid
                 break
-            if agent.speed_mps > 0.05:
+            if agent.speed_mps > ON_ITS_WAY_MPS:
                 continue
             spot = self._refuge(agent, paths, occ, by_id)
             if spot is not None:

@@ -32,10 +32,6 @@ REFUGE_REACH_M = 6.0  # [m] a refuge farther than this from the robot is not for
 # field, `TrafficParams.field_m`), and goes on once nothing is
 ASIDE_FIELD_M = 0.3
 ASIDE_RESUME_M = 0.5  # [m] held, it goes on once nothing is within this much more (no creep)
-# [m] across its line the band it looks in is this much wider than its chassis and the
-# field: the chassis follows the line within a few cm (a robot going back along one that
-# stood 0.30 m beside its line passed it at 0.297 m)
-ASIDE_TRACK_M = 0.05
 
 
 @dataclass(slots=True)
@@ -236,9 +232,8 @@ class Yielder:
         """On its way to or from a refuge the robot drives a line of its own, off the leg the
         rules' reservations cover: it brakes to rest on it when a hit of its lasers
         (`points`, world frame [m]) lies within its stopping distance and ASIDE_FIELD_M
-        ahead of its chassis, across its width, the field and ASIDE_TRACK_M, and drives the
-        rest of the line once none does within ASIDE_RESUME_M more. The new line, or None to
-        keep this one."""
+        ahead of its chassis, across its width and the field, and drives the rest of the
+        line once none does within ASIDE_RESUME_M more. The new line, or None to keep this one."""
         a = self.aside
         if a is None or a.stage == "there":
             return None
@@ -257,9 +252,8 @@ class Yielder:
             if a.held:  # it goes on only once the way is clear by ASIDE_RESUME_M more
                 reach = max(reach, half_along + ASIDE_FIELD_M + ASIDE_RESUME_M)
             reach = min(reach, left + half_along + ASIDE_FIELD_M)
-            band = ASIDE_FIELD_M + ASIDE_TRACK_M
             blocked = bool(
-                ((ahead > 0.0) & (ahead <= reach) & (across <= half_across + band)).any()
+                ((ahead > 0.0) & (ahead <= reach) & (across <= half_across + ASIDE_FIELD_M)).any()
             )
         if blocked and not a.held:
             a.held = True

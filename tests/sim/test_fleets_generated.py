@@ -21,7 +21,7 @@ from sim.types import Disturbance, Pose, Waypoint
 PAPER = load_map("paper")
 EXAMPLES = int(os.environ.get("ONTIME_FLEET_EXAMPLES", "2"))
 # the aisle streams (each a few minutes of wall time): only `make fuzz` (or
-# ONTIME_STREAM_EXAMPLES) draws them; some still fail (see the note of issue 17)
+# ONTIME_STREAM_EXAMPLES) draws them; some still fail (docs/traffic.md, known faults)
 STREAM_EXAMPLES = int(os.environ.get("ONTIME_STREAM_EXAMPLES", "0"))
 MAX_ROBOTS = int(os.environ.get("ONTIME_FLEET_MAX_ROBOTS", "12"))  # `make fuzz`: 30
 WORLD_S = 600.0
@@ -120,11 +120,11 @@ def test_generated_streams_through_the_aisle_from_both_ends(seed: int) -> None:
     _streams_complete_apart(seed)
 
 
-@pytest.mark.parametrize("seed", [0, 11])
-def test_streams_that_knotted_in_the_spur_south_of_the_aisle(seed: int) -> None:
-    """Two streams that stood still for good: seed 0 (three robots bound for one spot in
-    the spur south of Q, each with a mission back through the others) and seed 11 (a
-    robot half way back from its refuge stood in the way of the one it waited for, and a
-    grant went back and forth between two robots, one shuttling between its refuge and
-    its route)."""
+@pytest.mark.parametrize("seed", [0, 14])
+def test_streams_that_knotted_or_came_too_close(seed: int) -> None:
+    """Two streams that failed: seed 0 stood still for good in the spur south of Q (three
+    robots bound for one spot there, each with a mission back through the others; it
+    completes since nothing is taken back for a robot the queue then refuses); in seed 14
+    two files merging at P came 0.12 m apart (the one that followed another was seen by
+    the other only by its disc)."""
     _streams_complete_apart(seed)

@@ -98,7 +98,7 @@ def test_on_its_way_aside_it_stops_for_what_its_lasers_see_ahead_and_then_goes_o
     nothing beside or behind the line does; once it has gone, the robot drives the rest."""
     import numpy as np
 
-    from sim.yielding import ASIDE_FIELD_M, ASIDE_TRACK_M, Aside
+    from sim.yielding import ASIDE_FIELD_M, Aside
 
     y = Yielder(CONFIG)
     y.aside = Aside(10.0, 10.0, 3.0, "out")
@@ -109,9 +109,7 @@ def test_on_its_way_aside_it_stops_for_what_its_lasers_see_ahead_and_then_goes_o
     assert v > 0.3
     half_along, half_across = 0.45, 0.3
     here = (10.0, s)  # the line goes up the y axis from (10, 0)
-    beside = np.array(
-        [[here[0] + half_across + ASIDE_FIELD_M + ASIDE_TRACK_M + 0.02, here[1] + 0.8]]
-    )
+    beside = np.array([[here[0] + half_across + ASIDE_FIELD_M + 0.05, here[1] + 0.8]])
     behind = np.array([[here[0], here[1] - half_along - 0.1]])
     for pts in (np.zeros((0, 2)), beside, behind):
         assert y.guard_aside(line, tau, pts, half_along, half_across) is None
