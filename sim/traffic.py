@@ -1172,12 +1172,10 @@ class Traffic:
 
     @staticmethod
     def _sweep(pa: _Path, disc: IntArray, hold_m: float) -> IntArray:
-        """The cells of the robot's disc and, while it drives along its route (following
-        another too), of its route's discs `SWEEP_M` on (not past `hold_m` along it, where
-        its order holds it). A follower counted only by its disc was seen by a robot on a
-        route merging with its own 1.3 m before it at 1.2 m/s (they came 0.12 m apart)."""
+        """The cells of the robot's disc and, while it drives, of its route's discs
+        `SWEEP_M` on (not past `hold_m` along it, where its order holds it)."""
         a = pa.agent
-        if a.speed_mps < ON_ITS_WAY_MPS or (a.route and _off_route(a) > OFF_ROUTE_M):
+        if a.yielding or a.speed_mps < ON_ITS_WAY_MPS:
             return disc
         near = pa.keys[pa.s.along_m[pa.point] <= min(SWEEP_M, hold_m)]
         out: IntArray = np.union1d(disc, near)

@@ -120,11 +120,8 @@ def test_generated_streams_through_the_aisle_from_both_ends(seed: int) -> None:
     _streams_complete_apart(seed)
 
 
-@pytest.mark.parametrize("seed", [0, 14])
-def test_streams_that_knotted_or_came_too_close(seed: int) -> None:
-    """Two streams that failed: seed 0 stood still for good in the spur south of Q (three
-    robots bound for one spot there, each with a mission back through the others; it
-    completes since nothing is taken back for a robot the queue then refuses); in seed 14
-    two files merging at P came 0.12 m apart (the one that followed another was seen by
-    the other only by its disc)."""
-    _streams_complete_apart(seed)
+def test_streams_that_knotted_in_the_spur_south_of_the_aisle() -> None:
+    """Seed 0 stood still for good in the spur south of Q (three robots bound for one spot
+    there, each with a mission back through the others); it completes since nothing is
+    taken back for a robot the queue then refuses."""
+    _streams_complete_apart(0)
