@@ -56,27 +56,34 @@ class Case:
     spec: MissionSpec  # with the drawn obstacles as scripted disturbances
 
 
-def random_mission(fab_map: FabMap, rng: random.Random) -> MissionSpec:
+def random_mission(fab_map: FabMap, rng: random.Random, start: Pose | None = None) -> MissionSpec:
     """A feasible mission of 1-3 straight legs (5-60 m each, 120 m at most) between free
-    points of `fab_map`, each leg planned at `SLACK` times its t_min."""
+    points of `fab_map`, each leg planned at `SLACK` times its t_min; from `start` when
+    given (where a robot stands), else from a free point."""
 
     def free_point() -> tuple[float, float]:
         return random_free_point(fab_map, rng)
 
     while True:
-        chain = [free_point()]
+        chain = [free_point() if start is None else (start.x, start.y)]
         for _ in range(rng.randint(1, 3)):
             chain.append(free_point())
         lengths = [math.dist(a, b) for a, b in itertools.pairwise(chain)]
         if min(lengths) < 5.0 or max(lengths) > 60.0 or sum(lengths) > 120.0:
             continue
         wps = tuple(
-            Waypoint(x, y, 0.0, round(t_min(d, REC) * rng.uniform(*SLACK), 2))
+            Waypoint(x, y, 0.0, _planned_s(t_min(d, REC), rng.uniform(*SLACK)))
             for (x, y), d in zip(chain[1:], lengths, strict=True)
         )
-        spec = MissionSpec(Pose(*chain[0], 0.0), wps)
+        spec = MissionSpec(Pose(*chain[0], 0.0) if start is None else start, wps)
         if not check_on_map(spec, fab_map):
             return spec
+
+
+def _planned_s(t_min_s: float, slack: float) -> float:
+    """[s] a leg's planned duration: `slack` times its t_min [s], in hundredths, never
+    rounded below t_min (a slack of 1.0004 on an 11.02 s leg would be refused)."""
+    return max(round(t_min_s * slack, 2), math.ceil(t_min_s * 100.0) / 100.0)
 
 
 def zone_rates(grid: ZoneGrid, seed: int = SEED) -> dict[str, float]:
@@ -137,10 +144,12 @@ def _run(case: Case) -> float:
 
 
 def reliability(p: np.ndarray, late: np.ndarray, bins: int = BINS) -> list[list[float | int]]:
-    """[[p_low, p_high, predicted_mean, observed_freq, n], ...] of the bins with a mission."""
+    """[[p_low, p_high, predicted_mean, observed_freq, n], ...] of the bins with a mission; a
+    forecast on a bin's edge (0.3) is in the bin it opens, whatever its binary rounding, as
+    the service's GET /history/forecast bins it."""
     out: list[list[float | int]] = []
     edges = np.linspace(0.0, 1.0, bins + 1)
-    idx = np.clip(np.digitize(p, edges[1:-1]), 0, bins - 1)
+    idx = np.clip(np.floor(np.asarray(p) * bins + 1e-9).astype(int), 0, bins - 1)
     for b in range(bins):
         sel = idx == b
         if sel.any():
@@ -169,17 +178,22 @@ class Scores:
         return (self.lateness_s > ON_TIME_TOLERANCE_S).astype(float)
 
     def brier(self) -> dict[str, Any]:
-        late = self.late
-        brier = float(np.mean((self.p_late - late) ** 2))
-        base = float(late.mean())
-        clim = float(np.mean((base - late) ** 2))
-        return {
-            "missions": len(late),
-            "late_share": round(base, 4),
-            "brier": round(brier, 4),
-            "brier_climatology": round(clim, 4),
-            "brier_skill": round(1 - brier / clim, 4) if clim > 0 else None,
-        }
+        return brier_of(self.p_late, self.late)
+
+
+def brier_of(p_late: np.ndarray, late: np.ndarray) -> dict[str, Any]:
+    """The Brier score of the forecasts `p_late` of missions late (1) or not (0), its
+    climatology (the missions' own share late forecast for each) and the skill over it."""
+    brier = float(np.mean((p_late - late) ** 2))
+    base = float(late.mean())
+    clim = float(np.mean((base - late) ** 2))
+    return {
+        "missions": len(late),
+        "late_share": round(base, 4),
+        "brier": round(brier, 4),
+        "brier_climatology": round(clim, 4),
+        "brier_skill": round(1 - brier / clim, 4) if clim > 0 else None,
+    }
 
 
 def calibrate(todo: list[Case], model: ObstacleModel) -> Scores:

@@ -60,3 +60,10 @@ def test_an_obstacle_of_a_place_must_be_ahead_of_the_robot() -> None:
     )
     with pytest.raises(PlanError, match="at_m must be >= 0 m, and goes with ahead_m"):
         plan_mission(spec)
+
+
+def test_a_leg_is_never_planned_below_its_t_min_by_the_rounding() -> None:
+    from cli.benchmarks.forecast import _planned_s
+
+    assert _planned_s(11.0249, 1.0004) == 11.03  # round() alone gives 11.02: refused
+    assert _planned_s(11.0249, 1.3) == round(11.0249 * 1.3, 2)  # the draws as they were
