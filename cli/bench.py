@@ -26,6 +26,7 @@ SECTIONS = {
     "traffic_scale": ("cli.benchmarks.traffic_scale", "bench_traffic_scale"),
     "forecast": ("cli.benchmarks.forecast", "bench_forecast"),
     "forecast_learned": ("cli.benchmarks.forecast_learned", "bench_forecast_learned"),
+    "forecast_served": ("cli.benchmarks.forecast_served", "bench_forecast_served"),
     "world": ("cli.benchmarks.world", "bench_world"),
     "history": ("cli.benchmarks.history", "bench_history"),
     "history_scale": ("cli.benchmarks.history_scale", "bench_history_scale"),
@@ -33,8 +34,9 @@ SECTIONS = {
     "scale": ("cli.benchmarks.scale", "bench_scale"),
 }
 DRAWS = frozenset({"forecast"})  # sections that draw a figure into --out
-# sections run only when named with --only (history_scale builds a 2 GB file for ~15 min)
-NAMED_ONLY = frozenset({"history_scale"})
+# sections run only when named with --only (history_scale builds a 2 GB file for ~15 min;
+# forecast_served drives a live service through 1600 missions for ~40 min)
+NAMED_ONLY = frozenset({"history_scale", "forecast_served"})
 
 
 def add_parser(sub: Any) -> None:

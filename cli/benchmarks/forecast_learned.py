@@ -7,6 +7,7 @@ forecast bench's zoned distribution and on one continuous across zones."""
 from __future__ import annotations
 
 import os
+from collections.abc import Callable
 from concurrent.futures import ProcessPoolExecutor
 from typing import Any
 
@@ -135,16 +136,19 @@ def _learned_on(rates: dict[str, float], learn: int, judged: int) -> dict[str, A
     return out
 
 
+def on_both(run: Callable[[dict[str, float]], dict[str, Any]], continuous: bool) -> dict[str, Any]:
+    """`run` of the zoned distribution's rates [1/m] and, with `continuous`, of those drawn
+    from a Gamma (`continuous_rates`), keyed "zoned" and "continuous"."""
+    grid = ZoneGrid.of_map(load_map("paper"))
+    out = {"zoned": run(zone_rates(grid))}
+    if continuous:
+        out["continuous"] = {"shape": CONTINUOUS_SHAPE, **run(continuous_rates(grid))}
+    return out
+
+
 def bench_forecast_learned(
     learn: int = LEARN_MISSIONS, judged: int = JUDGED_MISSIONS, continuous: bool = True
 ) -> dict[str, Any]:
     """The learned forecast on the forecast bench's zoned distribution and, with
     `continuous`, on one whose zone rates are drawn from a Gamma."""
-    grid = ZoneGrid.of_map(load_map("paper"))
-    out = {"zoned": _learned_on(zone_rates(grid), learn, judged)}
-    if continuous:
-        out["continuous"] = {
-            "shape": CONTINUOUS_SHAPE,
-            **_learned_on(continuous_rates(grid), learn, judged),
-        }
-    return out
+    return on_both(lambda rates: _learned_on(rates, learn, judged), continuous)
