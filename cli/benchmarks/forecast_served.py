@@ -53,6 +53,7 @@ JUDGED_MISSIONS = 300
 SEED = 29
 POLL_S = 0.2  # [s] wall between two reads of a running mission
 SPACING_M = 4.0  # [m] at least between two robots' first places
+READ_TRIES = 3  # a GET on a dropped connection is tried this many times in all
 MAX_REFUSED = 20  # missions refused in a row for one robot before the bench gives up
 ENDED = frozenset({"completed", "failed", "cancelled", "interrupted"})
 TOLERANCE = 1e-4  # the service rounds its figures to 4 decimals
@@ -196,6 +197,18 @@ class Driver:
         )
         return outcomes
 
+    async def _read(self, path: str) -> Any:
+        """GET `path`'s JSON, tried again on a dropped connection (one the server closed as
+        it sat idle in the pool, as a loaded machine makes likelier): a read is idempotent."""
+        for attempt in range(READ_TRIES):
+            try:
+                return (await self.http.get(path)).raise_for_status().json()
+            except httpx.TransportError:
+                if attempt == READ_TRIES - 1:
+                    raise
+                await asyncio.sleep(POLL_S)
+        raise AssertionError("unreachable")
+
     async def _post(
         self, robot_id: str, rng: random.Random, draws: np.random.Generator
     ) -> tuple[MissionSpec, dict[str, Any]]:
@@ -203,7 +216,7 @@ class Driver:
         one the service refuses (422: its check of the map or of the legs) is counted in
         `refused` and another drawn."""
         for _ in range(MAX_REFUSED):
-            got = (await self.http.get(f"/robots/{robot_id}")).raise_for_status().json()
+            got = await self._read(f"/robots/{robot_id}")
             pose = Pose(got["pose"]["x"], got["pose"]["y"], got["pose"]["theta"])
             mission = random_mission(self.fab_map, rng, pose)
             spec = with_obstacles(mission, self.grid, self.rates, draws)
@@ -234,7 +247,7 @@ class Driver:
             give_up = time.monotonic() + 60.0 + 5.0 * created["deadline_s"] / speed
             while True:
                 await asyncio.sleep(POLL_S)
-                m = (await self.http.get(f"/missions/{created['id']}")).raise_for_status().json()
+                m = await self._read(f"/missions/{created['id']}")
                 if m["status"] in ENDED:
                     break
                 if time.monotonic() > give_up:
