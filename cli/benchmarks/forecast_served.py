@@ -9,6 +9,7 @@ the continuous one of `forecast_learned`."""
 from __future__ import annotations
 
 import asyncio
+import math
 import os
 import random
 import tempfile
@@ -251,7 +252,10 @@ class Driver:
                 if m["status"] in ENDED:
                     break
                 if time.monotonic() > give_up:
-                    await self.http.post(f"/missions/{created['id']}/cancel")
+                    cancel = await self.http.post(f"/missions/{created['id']}/cancel", json={})
+                    if cancel.status_code not in (200, 409):  # 409: it ended meanwhile
+                        raise RuntimeError(f"cancel answered {cancel.status_code}: {cancel.text}")
+                    give_up = math.inf  # asked once
             fc = created["forecast"]
             outcomes.append(
                 Outcome(
