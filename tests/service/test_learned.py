@@ -47,15 +47,19 @@ def _copy(generated: Path, tmp_path: Path) -> Path:
     return path
 
 
-def _learned_at_once(path: Path) -> ZoneHistory:
-    """The model of every completed mission the file keeps, learned at once."""
+def _routes(path: Path) -> list[CompletedRoute]:
+    """Every completed mission the file keeps, as the model learns from it."""
     conn = connect(path)
     try:
-        routes = history.completed_routes(conn)
+        return history.completed_routes(conn)
     finally:
         conn.close()
+
+
+def _learned_at_once(path: Path) -> ZoneHistory:
+    """The model of every completed mission the file keeps, learned at once."""
     zones = ZoneHistory(FAB_MAP)
-    zones.learn(routes)
+    zones.learn(_routes(path))
     return zones
 
 
@@ -117,11 +121,7 @@ def test_an_exact_sum_is_the_same_in_any_order() -> None:
 
 
 def test_the_model_depends_on_the_missions_learned_not_their_order(generated: Path) -> None:
-    conn = connect(generated)
-    try:
-        routes = history.completed_routes(conn)
-    finally:
-        conn.close()
+    routes = _routes(generated)
     assert len(routes) > 300
     forward, backward = ZoneHistory(FAB_MAP), ZoneHistory(FAB_MAP)
     forward.learn(routes)
