@@ -5,7 +5,6 @@ from __future__ import annotations
 
 import math
 import os
-import signal
 import statistics
 import subprocess
 import sys
@@ -18,6 +17,7 @@ from typing import Any
 
 import httpx
 
+from cli.benchmarks.service import stop_server
 from service.clock import iso_from_unix
 
 REQUESTS = 200  # per endpoint, for the latency
@@ -93,12 +93,7 @@ def serve(db: Path, tree: Path | None = None, up_within_s: float = 900.0) -> Ite
             time.sleep(0.5)
         yield base
     finally:
-        proc.send_signal(signal.SIGTERM)
-        try:
-            proc.wait(60)
-        except subprocess.TimeoutExpired:
-            proc.kill()
-            proc.wait(10)
+        stop_server(proc, 60.0)
 
 
 def _unix(iso: str) -> float:

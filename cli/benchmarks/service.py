@@ -108,12 +108,17 @@ def _serve(
             time.sleep(0.05)
         yield base, proc
     finally:
-        proc.send_signal(signal.SIGTERM)
-        try:
-            proc.wait(30)
-        except subprocess.TimeoutExpired:
-            proc.kill()
-            proc.wait(5)
+        stop_server(proc, 30.0)
+
+
+def stop_server(proc: subprocess.Popen[bytes], grace_s: float) -> None:
+    """Stop a served process: SIGTERM, `grace_s` [s] to shut down, then SIGKILL."""
+    proc.send_signal(signal.SIGTERM)
+    try:
+        proc.wait(grace_s)
+    except subprocess.TimeoutExpired:
+        proc.kill()
+        proc.wait(10)
 
 
 def periods_on_time(

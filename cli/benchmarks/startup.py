@@ -15,7 +15,6 @@ import argparse
 import json
 import os
 import shutil
-import signal
 import sqlite3
 import subprocess
 import sys
@@ -25,6 +24,8 @@ from pathlib import Path
 from typing import Any
 
 import httpx
+
+from cli.benchmarks.service import stop_server
 
 ROBOTS, DAYS = 10, 30.0  # the history `ontime bench --only startup` builds (about 1 min)
 UP_WITHIN_S = 1800.0  # [s] a start on a month of history took 103-250 s before
@@ -62,12 +63,7 @@ def time_to_up(db: Path, tree: Path, poll_s: float = 0.05) -> dict[str, float]:
                     pass
                 time.sleep(poll_s)
     finally:
-        proc.send_signal(signal.SIGTERM)
-        try:
-            proc.wait(120)
-        except subprocess.TimeoutExpired:
-            proc.kill()
-            proc.wait(10)
+        stop_server(proc, 120.0)
     return out
 
 
