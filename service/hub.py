@@ -1,10 +1,12 @@
-"""Fan-out of stream messages to WebSocket clients: encoded once, the latest per key kept."""
+"""Fan-out of stream messages: to WebSocket clients encoded once, to in-process readers as
+they are; the latest per key kept."""
 
 from __future__ import annotations
 
 import asyncio
 import itertools
 from collections.abc import Callable, Iterator
+from typing import Generic, TypeVar
 
 from service.messages import StreamMessage, Topic, encode
 
@@ -14,6 +16,8 @@ Encoder = Callable[[Message], str]
 Slot = tuple[str, str] | tuple[str, int]
 
 MAX_UNKEYED = 1000  # pending one-off messages (events, alerts) per client before dropping
+
+T = TypeVar("T")  # what a subscription queues: the JSON text, or the message itself
 
 
 def encode_message(msg: Message) -> str:
@@ -31,16 +35,16 @@ def message_key(msg: Message) -> tuple[str, str] | None:
     return msg.key()
 
 
-class Subscription:
-    """One client's pending messages, already encoded: insertion-ordered slots, bounded.
+class _Slots(Generic[T]):
+    """One reader's pending messages: insertion-ordered slots, bounded.
 
-    The texts are shared by every subscription that holds them; a slot costs a client a
-    dict entry, not a copy of the message.
+    What a slot holds (a text, a message) is shared by every subscription that holds it;
+    a slot costs a reader a dict entry, not a copy of the message.
     """
 
     def __init__(self, accept: Filter | None = None) -> None:
         self._accept = accept
-        self._pending: dict[Slot, str] = {}
+        self._pending: dict[Slot, T] = {}
         self._seq = itertools.count()
         self._unkeyed = 0
         self._ready = asyncio.Event()
@@ -50,8 +54,8 @@ class Subscription:
     def accepts(self, msg: Message) -> bool:
         return not self.closed and (self._accept is None or self._accept(msg))
 
-    def put(self, key: tuple[str, str] | None, text: str) -> None:
-        """Keep `text` in slot `key` (None: a one-off), replacing what the slot held.
+    def put(self, key: tuple[str, str] | None, item: T) -> None:
+        """Keep `item` in slot `key` (None: a one-off), replacing what the slot held.
 
         A pose key has two slots, the robot's two latest poses, oldest first: a client
         served once per pose period gets every pose even when two of one robot fall
@@ -73,14 +77,14 @@ class Subscription:
             self._unkeyed += 1
         else:
             slot = key
-        self._pending[slot] = text
+        self._pending[slot] = item
         self._ready.set()
 
     def __len__(self) -> int:
         return len(self._pending)
 
-    def drain(self) -> list[str]:
-        """Take every pending message text, oldest slot first."""
+    def drain(self) -> list[T]:
+        """Take every pending message, oldest slot first."""
         out = list(self._pending.values())
         self._pending.clear()
         self._unkeyed = 0
@@ -91,7 +95,7 @@ class Subscription:
         """Until something is pending or the subscription is closed."""
         await self._ready.wait()
 
-    async def next_batch(self) -> list[str]:
+    async def next_batch(self) -> list[T]:
         """Wait until something is pending, then take all of it, oldest first."""
         await self.wait()
         return self.drain()
@@ -101,15 +105,25 @@ class Subscription:
         self._ready.set()
 
 
+class Subscription(_Slots[str]):
+    """A WebSocket client's pending messages, as the JSON text that it is sent."""
+
+
+class MessageSubscription(_Slots[Message]):
+    """An in-process reader's pending messages (the dashboard's), the message objects
+    themselves: nothing is encoded for it, nothing decoded."""
+
+
 class Hub:
     """Topics of subscriptions, used from the event loop only.
 
-    A message is encoded at most once, however many subscriptions take it, and not at
-    all when none does.
+    A message is encoded at most once, however many text subscriptions take it, and not at
+    all when none does (a message subscription takes it as it is).
     """
 
     def __init__(self, encode: Encoder = encode_message) -> None:
         self._subs: dict[Topic, set[Subscription]] = {}
+        self._readers: dict[Topic, set[MessageSubscription]] = {}
         self._encode = encode
 
     def subscribe(self, topic: Topic, accept: Filter | None = None) -> Subscription:
@@ -117,17 +131,30 @@ class Hub:
         self._subs.setdefault(topic, set()).add(sub)
         return sub
 
-    def unsubscribe(self, topic: Topic, sub: Subscription) -> None:
+    def subscribe_messages(self, topic: Topic, accept: Filter | None = None) -> MessageSubscription:
+        """A subscription that gets the message objects, for a reader in this process."""
+        sub = MessageSubscription(accept)
+        self._readers.setdefault(topic, set()).add(sub)
+        return sub
+
+    def unsubscribe(self, topic: Topic, sub: Subscription | MessageSubscription) -> None:
         sub.close()
-        self._subs.get(topic, set()).discard(sub)
+        if isinstance(sub, MessageSubscription):
+            self._readers.get(topic, set()).discard(sub)
+        else:
+            self._subs.get(topic, set()).discard(sub)
 
     def publish(self, topic: Topic, msg: Message) -> None:
         subs = self._subs.get(topic)
-        if not subs:
+        readers = self._readers.get(topic)
+        if not subs and not readers:
             return
-        text: str | None = None
         key = message_key(msg)
-        for sub in subs:
+        for reader in readers or ():
+            if reader.accepts(msg):
+                reader.put(key, msg)
+        text: str | None = None
+        for sub in subs or ():
             if sub.accepts(msg):
                 if text is None:
                     text = self._encode(msg)
@@ -144,4 +171,8 @@ class Hub:
         for subs in self._subs.values():
             for sub in subs:
                 sub.close()
+        for readers in self._readers.values():
+            for reader in readers:
+                reader.close()
         self._subs.clear()
+        self._readers.clear()

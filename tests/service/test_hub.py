@@ -133,3 +133,44 @@ def test_two_poses_of_one_robot_between_two_frames_both_arrive_in_order() -> Non
     for t in (3, 4, 5):  # a third pose pushes out the oldest; the two latest stay in order
         hub.publish("telemetry", pose("a", t))
     assert [m["t_s"] for m in decoded(sub.drain())] == [4, 5]
+
+
+def test_an_in_process_reader_gets_the_messages_themselves_and_costs_no_encoding() -> None:
+    encoded: list[Message] = []
+
+    def counting(msg: Message) -> str:
+        encoded.append(msg)
+        return encode_message(msg)
+
+    hub = Hub(encode=counting)
+    reader = hub.subscribe_messages("telemetry")
+    first, second = pose("a", 1), pose("b", 1)
+    hub.publish("telemetry", first)
+    hub.publish("telemetry", second)
+    assert encoded == []  # nobody reads text: nothing is encoded
+    client = hub.subscribe("telemetry")
+    third = pose("a", 2)
+    hub.publish("telemetry", third)
+    assert encoded == [third]  # once, for the client; the reader takes the object
+    assert [m is o for m, o in zip(reader.drain(), (first, second, third), strict=True)] == [
+        True,
+        True,
+        True,
+    ]
+    assert decoded(client.drain())[0]["t_s"] == 2
+
+
+def test_an_in_process_reader_keeps_the_latest_per_key_and_is_closed_with_the_hub() -> None:
+    hub = Hub()
+    reader = hub.subscribe_messages("telemetry", lambda m: m.robot() == "a")
+    for t in (1, 2, 3):
+        hub.publish("telemetry", pose("a", t))
+    hub.publish("telemetry", pose("b", 9))  # filtered out
+    assert [m.t_s for m in reader.drain() if isinstance(m, PoseMsg)] == [2, 3]
+    hub.unsubscribe("telemetry", reader)
+    assert reader.closed
+    hub.publish("telemetry", pose("a", 4))
+    assert len(reader) == 0
+    again = hub.subscribe_messages("alerts")
+    hub.close()
+    assert again.closed
