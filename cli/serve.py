@@ -11,6 +11,8 @@ from typing import TYPE_CHECKING, Any
 if TYPE_CHECKING:
     from fastapi import FastAPI
 
+    from service.lifespan import DashboardFactory
+
 # The demo's default speed: scenario 4's margin turns negative 120 s into the mission;
 # at 4x a visitor sees it half a minute after the start.
 DEMO_SPEED = 4.0
@@ -171,6 +173,13 @@ def add_parser(sub: Any) -> None:
     p.set_defaults(handler=run)
 
 
+def web_dashboard() -> DashboardFactory:
+    """The dashboard the service feeds (web.dashboard; viser is imported only when it is on)."""
+    from web.dashboard import Dashboard
+
+    return Dashboard
+
+
 def run(args: argparse.Namespace, extend_app: Callable[[FastAPI], None] | None = None) -> int:
     """Serve until SIGINT or SIGTERM; `extend_app` may add routes (the benchmark's baseline)."""
     import uvicorn
@@ -217,7 +226,7 @@ def run(args: argparse.Namespace, extend_app: Callable[[FastAPI], None] | None =
         log_config = None  # uvicorn's loggers go through the root's JSON handler
     else:
         logging.basicConfig(level=args.log_level.upper(), format=TEXT_FORMAT)
-    app = create_app(settings)
+    app = create_app(settings, dashboard_factory=web_dashboard() if settings.dashboard else None)
     if extend_app is not None:
         extend_app(app)
     config = uvicorn.Config(

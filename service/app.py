@@ -29,7 +29,7 @@ from service.door import Door, document_access
 from service.errors import Invalid, Refused, ServiceError
 from service.fleet.forecastpool import ForecastPool
 from service.fleet.onmap import document_bounds
-from service.lifespan import Services, start_services
+from service.lifespan import DashboardFactory, Services, start_services
 from service.limits import BodySizeLimit
 from service.logs import RequestId
 from service.metrics import HttpMetrics, Metrics
@@ -61,15 +61,24 @@ def create_app(
     clock: Clock | None = None,
     backend: WorkerBackend | None = None,
     forecast_pool: ForecastPool | None = None,
+    dashboard_factory: DashboardFactory | None = None,
 ) -> FastAPI:
     """The app; `sim`, `clock`, `backend` and `forecast_pool` are for tests (see
-    `start_services`)."""
+    `start_services`); `dashboard_factory` builds the dashboard when `settings.dashboard` is on
+    (the CLI passes web.dashboard's)."""
 
     @asynccontextmanager
     async def lifespan(app: FastAPI) -> AsyncIterator[None]:
         async with AsyncExitStack() as stack:
             app.state.services = await start_services(
-                settings, stack, sim, clock, backend, app.state.metrics, forecast_pool
+                settings,
+                stack,
+                sim,
+                clock,
+                backend,
+                app.state.metrics,
+                forecast_pool,
+                dashboard_factory,
             )
             yield
 

@@ -4,39 +4,46 @@ from __future__ import annotations
 
 import asyncio
 import contextlib
-import json
 import logging
 from collections.abc import Callable
 from contextlib import AsyncExitStack
 from dataclasses import dataclass, field
-from typing import TYPE_CHECKING, Any
+from typing import Any, Protocol
 
 import httpx
 
 from service.api.dashboard import DashboardActions, Tickets
+from service.api.streams import EncodedSnapshot
 from service.clock import Clock, WorldClock
 from service.door import DASHBOARD_PATH
 from service.fleet.core import Fleet, prune_periodically, sleep_ticks, traffic_ticks
 from service.fleet.forecastpool import ForecastPool
-from service.hub import Hub, Subscription
-from service.messages import as_json_dict
+from service.hub import Hub, MessageSubscription
+from service.messages import StreamMessage
 from service.metrics import Metrics
 from service.settings import Settings
+from service.sink import StreamSink
 from service.store import Store
 from service.webhooks.sender import AlertWebhooks
 from service.workers.backend import SimBackend, WorkerBackend
 from service.workers.process import WorkerConfig
 from service.workers.sim import REAL_SIM
-
-if TYPE_CHECKING:
-    from service.api.streams import EncodedSnapshot
-    from web.dashboard import Dashboard
+from sim.fabmap import FabMap
 
 log = logging.getLogger(__name__)
 
 TICK_S = 0.1  # [s] wall, fleet housekeeping period
 TRAFFIC_S = 0.1  # [s] world, traffic decision period
 MIN_TRAFFIC_WALL_S = 0.01  # [s] wall, the shortest traffic decision period
+
+
+class DashboardFactory(Protocol):
+    """Builds the dashboard (not started): the floor, its host and port (viser moves on when
+    the port is taken), the operator's actions, and whether the demo's controls show."""
+
+    def __call__(
+        self, fab_map: FabMap, host: str, port: int, actions: DashboardActions, demo: bool, /
+    ) -> StreamSink: ...
 
 
 def worker_config(settings: Settings, clock: Clock, index: int) -> WorkerConfig:
@@ -62,7 +69,7 @@ class Services:
     backend: WorkerBackend
     metrics: Metrics = field(default_factory=Metrics)
     webhooks: AlertWebhooks | None = None  # the alert webhooks' senders
-    dashboard: Dashboard | None = None
+    dashboard: StreamSink | None = None
     dashboard_port: int | None = None  # viser's own port, on loopback
     dashboard_tickets: Tickets = field(default_factory=Tickets)
     dashboard_http: httpx.AsyncClient | None = None  # the proxy's client to viser
@@ -79,13 +86,20 @@ async def start_services(
     backend: WorkerBackend | None = None,
     metrics: Metrics | None = None,
     forecast_pool: ForecastPool | None = None,
+    dashboard_factory: DashboardFactory | None = None,
 ) -> Services:
     """Start the store, the workers, the fleet, the dashboard; `stack` stops them.
 
     By default the robots run in worker processes on the wall clock; a test may pass its
     own `clock` and `backend` (service.workers.inprocess), and its `forecast_pool` (by
     default one of `settings.forecast_workers` processes, or none). `metrics` is the app's own
-    (/metrics); the fleet feeds it and it reads the services at every scrape."""
+    (/metrics); the fleet feeds it and it reads the services at every scrape.
+    `dashboard_factory` builds the dashboard that `settings.dashboard` asks for."""
+    if settings.dashboard and dashboard_factory is None:
+        raise ValueError(
+            "The settings ask for a dashboard but none was given: pass its factory "
+            "(create_app(..., dashboard_factory=...)) or turn the dashboard off (--no-dashboard)."
+        )
     metrics = metrics if metrics is not None else Metrics()
     loop = asyncio.get_running_loop()
     fab_map = sim.load_map(settings.map_name)
@@ -131,8 +145,8 @@ async def start_services(
 
     services = Services(settings, world, store, hub, fleet, backend, metrics, webhooks=webhooks)
     stack.callback(metrics.watch(services))
-    if settings.dashboard:
-        _start_dashboard(services, stack, loop)
+    if settings.dashboard and dashboard_factory is not None:
+        _start_dashboard(services, stack, loop, dashboard_factory)
 
     ticker = asyncio.create_task(sleep_ticks(fleet, TICK_S), name="ontime-ticker")
     stack.push_async_callback(_cancel, ticker)
@@ -155,17 +169,18 @@ async def start_services(
 
 
 def _start_dashboard(
-    services: Services, stack: AsyncExitStack, loop: asyncio.AbstractEventLoop
+    services: Services,
+    stack: AsyncExitStack,
+    loop: asyncio.AbstractEventLoop,
+    factory: DashboardFactory,
 ) -> None:
-    from web.dashboard import Dashboard
-
     s = services.settings
-    dash = Dashboard(
+    dash = factory(
         services.fleet.fab_map,
         s.dashboard_host,
         s.viser_port,
         DashboardActions(services.fleet, s, services.dashboard_tickets, loop),
-        demo=s.demo,
+        s.demo,
     )
     dash.start()
     stack.callback(dash.stop)
@@ -181,23 +196,25 @@ def _start_dashboard(
         DASHBOARD_PATH,
         " (open it once as /dashboard/?token=<token>)" if s.token is not None else "",
     )
-    # The dashboard is one more subscriber of the hub: subscribed before the snapshot is
+    # The dashboard is one more subscriber of the hub, in this process: it gets the message
+    # objects (nothing encoded for it, nothing decoded), subscribed before the snapshot is
     # taken, in the same loop turn, so that nothing falls between.
-    subs = [services.hub.subscribe("telemetry"), services.hub.subscribe("alerts")]
+    hub = services.hub
+    subs = [hub.subscribe_messages("telemetry"), hub.subscribe_messages("alerts")]
     for msg in services.fleet.snapshot():
-        dash.publish(as_json_dict(msg))
+        dash.publish(msg)
     for sub in subs:
         task = asyncio.create_task(_feed(sub, dash.publish), name="ontime-dashboard-feed")
         stack.push_async_callback(_cancel, task)
 
 
-async def _feed(sub: Subscription, publish: Callable[[dict[str, Any]], None]) -> None:
+async def _feed(sub: MessageSubscription, publish: Callable[[StreamMessage], None]) -> None:
     while not sub.closed:
-        for text in await sub.next_batch():
+        for msg in await sub.next_batch():
             try:
-                publish(json.loads(text))
+                publish(msg)
             except Exception:  # the dashboard's bug must not stop its feed
-                log.exception("The dashboard failed on the message %.80s.", text)
+                log.exception("The dashboard failed on a %s message.", type(msg).__name__)
 
 
 async def _cancel(task: asyncio.Task[Any]) -> None:

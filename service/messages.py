@@ -208,9 +208,3 @@ _encoder = msgspec.json.Encoder(enc_hook=_model)
 def encode(msg: StreamMessage) -> str:
     """The message as JSON text: the one encoding of every stream (NaN and inf: null)."""
     return _encoder.encode(msg).decode()
-
-
-def as_json_dict(msg: StreamMessage) -> dict[str, Any]:
-    """The plain dict its JSON decodes to, for readers in this process (the dashboard)."""
-    out: dict[str, Any] = msgspec.json.decode(_encoder.encode(msg))
-    return out

@@ -16,7 +16,7 @@ import numpy as np
 import viser
 import viser.uplot as uplot
 
-from web.state import ProfilePiece, RobotTrack
+from web.track import ProfilePiece, RobotTrack
 
 MAX_POINTS = 1_500  # samples of a measured series sent to a plot
 RETIRE_AFTER_S = 30.0  # [s] a replaced chart stays (hidden) this long before it is removed

@@ -13,16 +13,18 @@ from __future__ import annotations
 import logging
 import threading
 import time
-from collections.abc import Mapping
-from typing import Any
 
 import rich
 import viser
 
-from web.panel import ActionRefused, Actions, History, ObstacleHistory, Panel
+from service.messages import StreamMessage
+from service.sink import ActionRefused
+from web.mapview import FabMapLike, MapView
+from web.panel import Actions, History, ObstacleHistory, Panel
 from web.reliability import CALIBRATION_PERIOD_S, ForecastHistory, ReliabilityPanel
 from web.scene import Scene
-from web.state import FabMapLike, FleetState, MapView, StateLimits
+from web.state import FleetState
+from web.track import StateLimits
 from web.zones import ZONE_PERIOD_S, ZoneLayer
 
 log = logging.getLogger(__name__)
@@ -41,7 +43,8 @@ __all__ = [
 
 
 class Dashboard:
-    """The viser dashboard. Build it, `start()` it, `publish()` stream messages, `stop()` it."""
+    """The viser dashboard. Build it, `start()` it, `publish()` stream messages, `stop()` it
+    (the service's `StreamSink`)."""
 
     def __init__(
         self,
@@ -130,8 +133,9 @@ class Dashboard:
         self._thread.start()
         log.info("viser on http://%s:%d", self.host, self.port)
 
-    def publish(self, msg: Mapping[str, Any]) -> None:
-        """Take one stream message (docs/streams.md); thread-safe, never blocks on rendering."""
+    def publish(self, msg: StreamMessage) -> None:
+        """Take one stream message as the hub holds it (service.messages); thread-safe, never
+        blocks on rendering."""
         self.state.apply(msg)
 
     def stop(self) -> None:

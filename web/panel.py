@@ -16,10 +16,15 @@ from typing import Any, Literal, Protocol, runtime_checkable
 import numpy as np
 import viser
 
+from service.messages import AlertMsg
+from service.schemas import MissionPublic
+from service.sink import ActionRefused
 from web import charts, schedule
 from web.charts import RobotCharts
-from web.state import FleetState, LatenessSummary, RobotTrack, Status, natural_key, robot_status
+from web.lateness import LatenessSummary
+from web.state import FleetState, natural_key
 from web.style import STATUS_LABEL, STATUS_RGB, stylesheet
+from web.track import RobotTrack, Status, robot_status
 
 log = logging.getLogger(__name__)
 
@@ -36,10 +41,6 @@ NO_OBSTACLE = "(none)"
 NO_ROBOT = "(none)"
 HISTORY_WINDOW = timedelta(hours=24)  # the header's on-time figures cover this
 HISTORY_PERIOD_S = 15.0  # [s] wall between two reads of the service's history
-
-
-class ActionRefused(Exception):
-    """An action the service refused (no access, no such obstacle...); the message says why."""
 
 
 def _handshake_headers(server: viser.ViserServer, client_id: int) -> dict[str, str]:
@@ -307,9 +308,8 @@ class Panel:
         if self._remove_button.disabled != disabled:
             self._remove_button.disabled = disabled
         items = "".join(
-            f"<li><b>{html.escape(i)}</b> at ({float(o.get('x', 0)):.1f}, "
-            f"{float(o.get('y', 0)):.1f}) m"
-            + (f", ahead of {html.escape(str(o['robot_id']))}" if o.get("robot_id") else "")
+            f"<li><b>{html.escape(i)}</b> at ({o.x:.1f}, {o.y:.1f}) m"
+            + (f", ahead of {html.escape(o.robot_id)}" if o.robot_id else "")
             + "</li>"
             for i, o in sorted(obstacles.items())
         )
@@ -331,7 +331,7 @@ class Panel:
         clients = list(server.get_clients().values())
         for _, alert in new:
             title, body = _alert_text(alert)
-            kind = str(alert.get("type"))
+            kind = alert.type
             bad = ALERT_COLOR.get(kind) == "red"
             for client in clients:
                 client.add_notification(
@@ -445,8 +445,8 @@ def _fmt(value: float | None, fmt: str = "{:.1f}") -> str:
     return "–" if value is None or not math.isfinite(value) else fmt.format(value)
 
 
-def _row(r: RobotTrack, mission: Mapping[str, Any] | None) -> _Row:
-    n_legs = len(mission.get("waypoints") or ()) if mission else 0
+def _row(r: RobotTrack, mission: MissionPublic | None) -> _Row:
+    n_legs = len(mission.waypoints) if mission else 0
     leg = "–" if r.leg is None else (f"{r.leg}/{n_legs}" if n_legs else str(r.leg))
     return _Row(
         robot=r.robot_id,
@@ -536,11 +536,11 @@ def _table_html(rows: list[_Row], rows_max: int = TABLE_ROWS_MAX) -> str:
     )
 
 
-def _alert_text(alert: Mapping[str, Any]) -> tuple[str, str]:
-    kind = str(alert.get("type"))
-    robot = str(alert.get("robot_id") or "?")
-    margin = alert.get("margin_s")
-    waits = alert.get("waiting_for")
+def _alert_text(alert: AlertMsg) -> tuple[str, str]:
+    kind = alert.type
+    robot = alert.robot_id or "?"
+    margin = alert.margin_s
+    waits = alert.waiting_for
     stuck = f"{robot}: stuck" + (f", waiting for {waits}" if waits else "")
     titles = {
         "margin_negative": f"{robot}: predicted late",
@@ -551,21 +551,21 @@ def _alert_text(alert: Mapping[str, Any]) -> tuple[str, str]:
         "robot_stuck": stuck,
     }
     title = titles.get(kind, f"{robot}: {kind}")
-    body = str(alert.get("message") or "")
-    if not body and isinstance(margin, int | float):
+    body = alert.message
+    if not body and margin is not None and math.isfinite(margin):
         body = f"margin {margin:.1f} s"
     return title, body
 
 
-def _alerts_html(alerts: list[dict[str, Any]]) -> str:
+def _alerts_html(alerts: list[AlertMsg]) -> str:
     if not alerts:
         return _muted("No alerts yet.")
     items = []
     for alert in reversed(alerts):
         title, body = _alert_text(alert)
-        bad = ALERT_COLOR.get(str(alert.get("type"))) == "red"
+        bad = ALERT_COLOR.get(alert.type) == "red"
         cls = ' class="ontime-alert-bad"' if bad else ""
-        when = str(alert.get("time") or "")[11:19]
+        when = alert.time[11:19]
         items.append(
             f"<li{cls}><b>{html.escape(title)}</b> "
             f'{html.escape(body)} <span class="ontime-when">{html.escape(when)}</span></li>'

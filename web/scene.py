@@ -5,15 +5,16 @@ from __future__ import annotations
 import math
 import time
 from dataclasses import dataclass, field
-from typing import Any
 
 import numpy as np
 import viser
 
+from service.schemas import ObstaclePublic
 from web import geometry
 from web.labels import Anchor, LabelItem, Marker, Overview, declutter
-from web.state import FleetState, Status
+from web.state import FleetState
 from web.style import STATUS_RGB
+from web.track import Status
 
 FIXTURE_HEIGHT_M = {"wall": 1.2, "equipment": 1.0}  # low enough to see robots behind them
 FIXTURE_RGB = {"wall": (132, 140, 152), "equipment": (190, 202, 218)}
@@ -141,7 +142,7 @@ class Scene:
         self._trails: dict[str, _TrailNodes] = {}
         self._obstacles_drawn = -1
         self._obstacle_nodes: dict[str, viser.BoxHandle] = {}
-        self._obstacle_drawn: dict[str, dict[str, Any]] = {}
+        self._obstacle_drawn: dict[str, ObstaclePublic] = {}
         self._meshes = geometry.robot_meshes()
         self._yield_lines = FloorLines("/traffic/yields", 0.08, YIELD_RGB, 3.0)
         self._reserved_lines = FloorLines("/traffic/reserved", 0.05, RESERVED_RGB, 6.0)
@@ -254,8 +255,8 @@ class Scene:
                 LabelItem(
                     f"obstacle:{i}",
                     f"obstacle {i}",
-                    float(o.get("x", 0.0)),
-                    float(o.get("y", 0.0)),
+                    o.x,
+                    o.y,
                     OBSTACLE_HEIGHT_M + 0.15,
                     OBSTACLE_LABEL_SCALE,
                 )
@@ -422,10 +423,10 @@ class Scene:
         with self.state.lock:
             segments: list[tuple[float, ...]] = []
             for y in self.state.yields:
-                (x0, y0), (x1, y1) = y["zone"]
-                hx, hy = y["hold"]
+                (x0, y0), (x1, y1) = y.zone
+                hx, hy = y.hold
                 segments.append((x0, y0, x1, y1))
-                other = self.state.robots.get(str(y["for_robot"]))
+                other = self.state.robots.get(y.for_robot)
                 if other is not None:
                     segments.append((hx, hy, round(other.x, 1), round(other.y, 1)))
         self._yield_lines.draw(server, segments)
@@ -458,9 +459,8 @@ class Scene:
             if obstacle_id in self._obstacle_nodes:
                 continue
             self._obstacle_drawn[obstacle_id] = ob
-            x, y = float(ob.get("x", 0.0)), float(ob.get("y", 0.0))
-            yaw = float(ob.get("yaw", 0.0) or 0.0)
-            depth, width = float(ob.get("depth_m", 0.5)), float(ob.get("width_m", 0.5))
+            x, y, yaw = ob.x, ob.y, ob.yaw
+            depth, width = ob.depth_m, ob.width_m
             safe = _safe_name(obstacle_id)
             box = server.scene.add_box(
                 f"/obstacles/{safe}/box",

@@ -16,8 +16,10 @@ from dataclasses import dataclass
 from datetime import UTC, datetime, timedelta
 from typing import Any, Literal
 
-from web.state import Status, natural_key, parse_time
+from service.schemas import MissionPublic
+from web.state import natural_key, parse_time
 from web.style import STATUS_RGB, css_rgb
+from web.track import Status, finite
 
 WARN_MARGIN_S = 10.0  # [s] sim: a margin below this is shown as at risk
 MAX_AHEAD = timedelta(hours=2)  # the axis ends at most this far after now
@@ -39,20 +41,12 @@ MARGIN_LABEL: dict[MarginClass, str] = {
 }
 
 
-def _num(value: Any) -> float | None:
-    if isinstance(value, bool) or not isinstance(value, int | float):
-        return None
-    return float(value) if math.isfinite(value) else None
-
-
-def wall_per_sim(mission: Mapping[str, Any]) -> float:
+def wall_per_sim(mission: MissionPublic) -> float:
     """Wall seconds per sim second of a mission (1 / the service's --speed), from its legs'
     planned times in both clocks; 1.0 when they do not tell."""
-    for leg in mission.get("legs") or ():
-        if not isinstance(leg, Mapping):
-            continue
-        t0, t1 = parse_time(leg.get("planned_start_at")), parse_time(leg.get("planned_end_at"))
-        s0, s1 = _num(leg.get("planned_start_s")), _num(leg.get("planned_end_s"))
+    for leg in mission.legs:
+        t0, t1 = parse_time(leg.planned_start_at), parse_time(leg.planned_end_at)
+        s0, s1 = finite(leg.planned_start_s), finite(leg.planned_end_s)
         if t0 and t1 and s0 is not None and s1 is not None and s1 - s0 > 1e-6:
             ratio = (t1 - t0).total_seconds() / (s1 - s0)
             if ratio > 0:
@@ -99,51 +93,48 @@ class RobotRow:
         return min(margins) if margins else None
 
 
-def _duration_s(mission: Mapping[str, Any]) -> float:
+def _duration_s(mission: MissionPublic) -> float:
     """[s] sim: the planned duration of a mission (its legs' durations)."""
-    total = 0.0
-    for wp in mission.get("waypoints") or ():
-        if isinstance(wp, Mapping):
-            total += _num(wp.get("duration_s")) or 0.0
-    return total if total > 0 else (_num(mission.get("deadline_s")) or 0.0)
+    total = sum(finite(wp["duration_s"]) or 0.0 for wp in mission.waypoints)
+    return total if total > 0 else (finite(mission.deadline_s) or 0.0)
 
 
-def _queue_key(mission: Mapping[str, Any]) -> tuple[int, str, str]:
-    running = str(mission.get("status")) == "running"
-    when = str(mission.get("predicted_start_at") or mission.get("start_at") or "")
-    return (0 if running else 1, when, str(mission.get("created_at") or ""))
+def _queue_key(mission: MissionPublic) -> tuple[int, str, str]:
+    running = mission.status == "running"
+    when = mission.predicted_start_at or mission.start_at or ""
+    return (0 if running else 1, when, mission.created_at)
 
 
 def robot_row(
     robot_id: str,
-    missions: Iterable[Mapping[str, Any]],
+    missions: Iterable[MissionPublic],
     now: datetime,
     live_margin_s: float | None = None,
 ) -> RobotRow:
-    """The schedule of one robot from its live mission dicts (running and queued, any order).
+    """The schedule of one robot from its live missions (running and queued, any order).
 
     `live_margin_s` is the margin of the robot's latest pose, fresher than the running
-    mission's dict. A queued mission without a predicted start starts when the bar before
+    mission's own. A queued mission without a predicted start starts when the bar before
     it ends (or now, or its `start_at`, whichever is later); without a predicted end, it ends
     its planned duration later; a running one without a predicted end ends at its deadline
     less its margin, the margin being the time it can still lose at the max limits."""
     bars: list[Bar] = []
     previous_end = now
     for m in sorted(missions, key=_queue_key):
-        status = str(m.get("status") or "queued")
+        status = m.status
         scale = wall_per_sim(m)
-        deadline = parse_time(m.get("deadline_at")) or parse_time(m.get("due_at"))
-        margin = _num(m.get("margin_s"))
+        deadline = parse_time(m.deadline_at) or parse_time(m.due_at)
+        margin = finite(m.margin_s)
         if status == "running" and live_margin_s is not None:
             margin = live_margin_s
         estimated = False
-        start = parse_time(m.get("predicted_start_at"))
+        start = parse_time(m.predicted_start_at)
         if status == "running":
-            start = parse_time(m.get("started_at")) or start
+            start = parse_time(m.started_at) or start
         if start is None:
             estimated = True
-            start = max(previous_end, parse_time(m.get("start_at")) or previous_end)
-        end = parse_time(m.get("predicted_end_at"))
+            start = max(previous_end, parse_time(m.start_at) or previous_end)
+        end = parse_time(m.predicted_end_at)
         if end is None:
             estimated = True
             if status == "running" and deadline is not None and margin is not None:
@@ -154,16 +145,14 @@ def robot_row(
         if status != "running" and margin is None and deadline is not None:
             # Its margin, as the service defines it, from the times it gave or we estimated.
             margin = (deadline - end).total_seconds() / scale
-        lateness = _num(m.get("predicted_lateness_s"))
-        bars.append(
-            Bar(str(m.get("id")), status, start, end, deadline, margin, estimated, lateness)
-        )  # fmt: skip
+        lateness = finite(m.predicted_lateness_s)
+        bars.append(Bar(m.id, status, start, end, deadline, margin, estimated, lateness))
         previous_end = max(previous_end, end)
     return RobotRow(robot_id, tuple(bars))
 
 
 def schedule_rows(
-    live: Mapping[str, Sequence[Mapping[str, Any]]],
+    live: Mapping[str, Sequence[MissionPublic]],
     now: datetime,
     live_margins: Mapping[str, float | None] | None = None,
     rows_max: int = ROWS_MAX,

@@ -5,7 +5,7 @@ from __future__ import annotations
 from functools import cache
 from importlib.resources import files
 
-from web.state import Status
+from web.track import Status
 
 STATUS_RGB: dict[Status, tuple[int, int, int]] = {
     "on_plan": (34, 160, 80),

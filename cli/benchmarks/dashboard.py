@@ -13,9 +13,22 @@ import time
 from collections.abc import Iterator
 from dataclasses import dataclass, field
 from datetime import UTC, datetime
-from typing import Any
+from typing import Any, Literal
 
-from web.state import Fixture
+from service.messages import (
+    AlertMsg,
+    EventMsg,
+    ObstacleMsg,
+    PoseMsg,
+    ProfileMsg,
+    SnapshotMsg,
+    StreamMessage,
+    Velocity,
+)
+from service.schemas import MissionPublic, Mode, ObstaclePublic, RobotPublic
+from service.schemas.common import Pose
+from service.schemas.common import Velocity as VelocityPublic
+from web.mapview import Fixture
 
 CELL_X_M = 9.0  # [m] each robot loops in its own bay of the floor
 CELL_Y_M = 7.0
@@ -71,6 +84,32 @@ def synthetic_map(n_robots: int) -> SynthMap:
     return SynthMap("synthetic", (0.0, 0.0, w, h), tuple(fixtures))
 
 
+def mission_public(**fields: Any) -> MissionPublic:
+    """A mission as the stream carries it, from `fields` (id, robot_id, status, start,
+    waypoints at least); what they leave out is what a mission without predictions has."""
+    blank: dict[str, Any] = {
+        "policy": "asap", "disturbances": [], "legs": [], "due_at": None,
+        "deadline_s": sum(float(w["duration_s"]) for w in fields.get("waypoints", ())),
+        "deadline_at": None, "predicted_start_at": None, "predicted_end_at": None,
+        "margin_start_s": 0.0, "margin_s": None, "predicted_lateness_s": None,
+        "lateness_s": None, "causes": [], "created_at": "2025-01-01T00:00:00+00:00",
+        "start_at": None, "started_at": None, "ended_at": None, "reason": None,
+    }  # fmt: skip
+    return MissionPublic.model_validate(blank | fields)
+
+
+def robot_public(
+    robot_id: str, mission_id: str | None, x: float, y: float, **fields: Any
+) -> RobotPublic:
+    """A robot as a snapshot carries it, standing at (x, y) [m] unless `fields` say more."""
+    blank: dict[str, Any] = {
+        "id": robot_id, "pose": Pose(x=x, y=y, theta=0.0),
+        "velocity": VelocityPublic(vx=0.0, vy=0.0, omega=0.0), "speed_mps": 0.0,
+        "mode": "idle", "mission_id": mission_id, "worker": 0,
+    }  # fmt: skip
+    return RobotPublic.model_validate(blank | fields)
+
+
 def _trapezoid(duration_s: float, length_m: float, n: int = 21) -> tuple[list[float], list[float]]:
     """A rest-to-rest trapezoidal speed profile covering `length_m` in `duration_s`."""
     ramp = duration_s / 4
@@ -110,46 +149,45 @@ class SyntheticFleet:
             self.robots.append(
                 _Robot(f"r{k + 1}", f"m{k + 1}", corners, blocked=k % blocked_every == 1)
             )
-        self.obstacles: dict[str, dict[str, Any]] = {}
+        self.obstacles: dict[str, ObstaclePublic] = {}
 
-    def mission(self, r: _Robot) -> dict[str, Any]:
+    def mission(self, r: _Robot) -> MissionPublic:
         x0, y0 = r.corners[0]
         waypoints = []
         for (ax, ay), (bx, by) in zip(r.corners, r.corners[1:], strict=False):
             waypoints.append(
                 {"x": bx, "y": by, "theta": math.atan2(by - ay, bx - ax), "duration_s": LEG_S}
             )
-        deadline = LEG_S * len(waypoints)
-        return {
-            "id": r.mission_id, "robot_id": r.robot_id, "status": "running", "policy": "asap",
-            "start": {"x": x0, "y": y0, "theta": 0.0}, "waypoints": waypoints, "legs": [],
-            "deadline_s": deadline, "margin_s": 6.0, "lateness_s": 0.0,
-        }  # fmt: skip
+        return mission_public(
+            id=r.mission_id, robot_id=r.robot_id, status="running",
+            start={"x": x0, "y": y0, "theta": 0.0}, waypoints=waypoints,
+            margin_s=6.0, lateness_s=0.0,
+        )  # fmt: skip
 
-    def snapshot(self) -> dict[str, Any]:
-        return {
-            "type": "snapshot",
-            "robots": [{"id": r.robot_id, "mission_id": r.mission_id} for r in self.robots],
-            "missions": [self.mission(r) for r in self.robots],
-            "obstacles": list(self.obstacles.values()),
-            "map": self.map.to_dict(),
-        }
+    def snapshot(self) -> SnapshotMsg:
+        return SnapshotMsg(
+            robots=[robot_public(r.robot_id, r.mission_id, *r.corners[0]) for r in self.robots],
+            missions=[self.mission(r) for r in self.robots],
+            queued_total=0,
+            obstacles=list(self.obstacles.values()),
+            map=self.map.to_dict(),
+        )
 
-    def start(self) -> Iterator[dict[str, Any]]:
+    def start(self) -> Iterator[StreamMessage]:
         """The messages at mission start: the snapshot, then each mission's planned profile."""
         yield self.snapshot()
         for r in self.robots:
             yield self._planned(r)
 
-    def _planned(self, r: _Robot) -> dict[str, Any]:
+    def _planned(self, r: _Robot) -> ProfileMsg:
         ts: list[float] = []
         vs: list[float] = []
         for leg, ((ax, ay), (bx, by)) in enumerate(zip(r.corners, r.corners[1:], strict=False)):
             t, v = _trapezoid(LEG_S, math.hypot(bx - ax, by - ay))
             ts += [leg * LEG_S + x for x in t]
             vs += v
-        return {"type": "profile", "robot_id": r.robot_id, "mission_id": r.mission_id,
-                "reason": "planned", "t_s": ts, "v_mps": vs}  # fmt: skip
+        return ProfileMsg(robot_id=r.robot_id, mission_id=r.mission_id, reason="planned",
+                          t_s=ts, v_mps=vs)  # fmt: skip
 
     def _where(self, r: _Robot, t: float) -> tuple[float, float, float, float, int]:
         """Position, heading, speed and leg (1-based) at mission time `t` on the plan."""
@@ -172,12 +210,13 @@ class SyntheticFleet:
         f = min(1.0, s / length)
         return ax + f * (bx - ax), ay + f * (by - ay), math.atan2(by - ay, bx - ax), speed, leg + 1
 
-    def tick(self, dt_s: float) -> Iterator[dict[str, Any]]:
+    def tick(self, dt_s: float) -> Iterator[StreamMessage]:
         """Advance every robot by `dt_s` of mission time; yield the messages that makes."""
         now = datetime.now(UTC).isoformat()
         for r in self.robots:
             r.t_s += dt_s
-            mode, t_plan = "following", r.t_s
+            mode: Mode = "following"
+            t_plan = r.t_s
             # A blocked robot waits 6 s for an obstacle on its second leg, then catches up.
             if r.blocked and 11.0 <= r.t_s % 32.0 < 17.0:
                 mode, t_plan = "waiting", 11.0 + (r.t_s // 32.0) * 32.0
@@ -197,14 +236,13 @@ class SyntheticFleet:
                 margin = 6.0 - 1.5 * (phase - 11.0)
             elif mode == "recovering":
                 margin = -3.0 + 9.0 * (phase - 17.0) / 7.0
-            yield {
-                "type": "pose", "robot_id": r.robot_id, "mission_id": r.mission_id,
-                "t_s": r.t_s, "time": now, "x": x, "y": y, "theta": theta,
-                "velocity": {"vx": speed * math.cos(theta), "vy": speed * math.sin(theta),
-                             "omega": 0.0},
-                "speed_mps": speed, "v_ref_mps": speed, "mode": mode, "leg": leg,
-                "margin_s": margin, "lateness_s": max(0.0, -margin),
-            }  # fmt: skip
+            yield PoseMsg(
+                robot_id=r.robot_id, mission_id=r.mission_id, t_s=r.t_s, time=now,
+                x=x, y=y, theta=theta,
+                velocity=Velocity(speed * math.cos(theta), speed * math.sin(theta), 0.0),
+                speed_mps=speed, v_ref_mps=speed, mode=mode, leg=leg,
+                margin_s=margin, lateness_s=max(0.0, -margin),
+            )  # fmt: skip
             if margin < 0 and not r.late:
                 r.late = True
                 yield self._alert(r, "margin_negative", margin, now)
@@ -212,40 +250,46 @@ class SyntheticFleet:
                 r.late = False
                 yield self._alert(r, "margin_recovered", margin, now)
 
-    def _block(self, r: _Robot, now: str) -> Iterator[dict[str, Any]]:
+    def _block(self, r: _Robot, now: str) -> Iterator[StreamMessage]:
         x, y, theta, _, _ = self._where(r, r.t_s + 1.5)
         r.obstacle_id = f"ob-{r.robot_id}"
-        obstacle = {"id": r.obstacle_id, "x": x, "y": y, "yaw": theta, "width_m": 0.8,
-                    "depth_m": 0.5, "lifetime_s": 6.0, "appeared_at": now,
-                    "robot_id": r.robot_id}  # fmt: skip
+        obstacle = ObstaclePublic(
+            id=r.obstacle_id, x=x, y=y, yaw=theta, width_m=0.8, depth_m=0.5, lifetime_s=6.0,
+            appeared_at=now, robot_id=r.robot_id,
+        )  # fmt: skip
         self.obstacles[r.obstacle_id] = obstacle
-        yield {"type": "obstacle", "event": "added", "obstacle": obstacle}
-        yield {"type": "event", "robot_id": r.robot_id, "mission_id": r.mission_id,
-               "t_s": r.t_s, "time": now, "kind": "obstacle_detected",
-               "data": {"action": "wait"}}  # fmt: skip
+        yield ObstacleMsg(event="added", obstacle=obstacle)
+        yield EventMsg(robot_id=r.robot_id, mission_id=r.mission_id, t_s=r.t_s, time=now,
+                       kind="obstacle_detected", data={"action": "wait"})  # fmt: skip
 
-    def _unblock(self, r: _Robot, now: str) -> Iterator[dict[str, Any]]:
+    def _unblock(self, r: _Robot, now: str) -> Iterator[StreamMessage]:
         assert r.obstacle_id is not None
         obstacle = self.obstacles.pop(r.obstacle_id)
         r.obstacle_id = None
-        yield {"type": "obstacle", "event": "removed", "obstacle": obstacle}
+        yield ObstacleMsg(event="removed", obstacle=obstacle)
         t0 = r.t_s
         ts = [t0 + k * 0.5 for k in range(15)]
         vs = [min(1.6, 0.8 * (k * 0.5)) * min(1.0, (7.0 - k * 0.5) / 1.5) for k in range(15)]
-        yield {"type": "profile", "robot_id": r.robot_id, "mission_id": r.mission_id,
-               "reason": "reconfigured", "t_s": ts, "v_mps": vs}  # fmt: skip
-        yield {"type": "event", "robot_id": r.robot_id, "mission_id": r.mission_id,
-               "t_s": t0, "time": now, "kind": "replanned", "data": {}}  # fmt: skip
+        yield ProfileMsg(robot_id=r.robot_id, mission_id=r.mission_id, reason="reconfigured",
+                         t_s=ts, v_mps=vs)  # fmt: skip
+        yield EventMsg(robot_id=r.robot_id, mission_id=r.mission_id, t_s=t0, time=now,
+                       kind="replanned", data={})  # fmt: skip
 
-    def _alert(self, r: _Robot, kind: str, margin: float, now: str) -> dict[str, Any]:
+    def _alert(
+        self,
+        r: _Robot,
+        kind: Literal["margin_negative", "margin_recovered"],
+        margin: float,
+        now: str,
+    ) -> AlertMsg:
         text = (
             f"{r.robot_id} will be late by {-margin:.1f} s"
             if kind == "margin_negative"
             else f"{r.robot_id} is back within its margin ({margin:.1f} s)"
         )
-        return {"type": kind, "robot_id": r.robot_id, "mission_id": r.mission_id,
-                "t_s": r.t_s, "time": now, "margin_s": margin,
-                "predicted_lateness_s": max(0.0, -margin), "message": text}  # fmt: skip
+        return AlertMsg(type=kind, robot_id=r.robot_id, mission_id=r.mission_id, t_s=r.t_s,
+                        time=now, margin_s=margin, predicted_lateness_s=max(0.0, -margin),
+                        message=text)  # fmt: skip
 
 
 def bench_dashboard(n_robots: int = 100, hz: float = 10.0, seconds: float = 10.0) -> dict[str, Any]:

@@ -26,6 +26,7 @@ from service.fleet.calibration import forecast_report
 from service.fleet.core import Fleet
 from service.schemas import ObstacleCreate
 from service.settings import Settings
+from service.sink import ActionRefused
 
 log = logging.getLogger(__name__)
 
@@ -66,9 +67,9 @@ class Tickets:
 
 
 class DashboardActions:
-    """The dashboard's side of `web.dashboard.Actions`: each browser is the access it showed
-    at the door, and each action runs, on the event loop, the function that the REST route
-    runs (service.operator), with the same check. Called from viser's threads."""
+    """The dashboard's operator actions: each browser is the access it showed at the door,
+    and each action runs, on the event loop, the function that the REST route runs
+    (service.operator), with the same check. Called from viser's threads."""
 
     def __init__(
         self,
@@ -88,8 +89,6 @@ class DashboardActions:
         return access if access is not None else token_access(self._settings, None)
 
     def _run(self, fn: Any) -> None:
-        from web.dashboard import ActionRefused
-
         async def call() -> None:
             fn()
 
@@ -133,8 +132,6 @@ class DashboardActions:
         self._run(lambda: operator.remove_obstacle(self._fleet, access, obstacle_id))
 
     def drop_obstacle(self, operator_: object, robot_id: str, ahead_m: float) -> None:
-        from web.dashboard import ActionRefused
-
         access = _as_access(operator_)
         try:
             body = ObstacleCreate.model_validate({"robot_id": robot_id, "ahead_m": ahead_m})

@@ -18,6 +18,7 @@ import pytest
 import uvicorn
 from websockets.sync.client import ClientConnection, connect
 
+from cli.serve import web_dashboard
 from service.app import create_app
 from service.settings import Settings
 from service.workers.backend import SimBackend
@@ -51,7 +52,9 @@ class ThreadedServer:
     def __init__(self, settings: Settings, sim: SimBackend) -> None:
         self.settings = settings
         config = uvicorn.Config(
-            create_app(settings, sim),
+            create_app(
+                settings, sim, dashboard_factory=web_dashboard() if settings.dashboard else None
+            ),
             host="127.0.0.1",
             port=settings.port,
             log_level="warning",

@@ -21,7 +21,7 @@ from service.clock import ManualClock
 from service.fleet.core import Fleet
 from service.fleet.forecastpool import ForecastPool
 from service.hub import Subscription
-from service.lifespan import Services, worker_config
+from service.lifespan import DashboardFactory, Services, worker_config
 from service.settings import Settings
 from service.workers.backend import SimBackend
 from service.workers.inprocess import InProcessBackend
@@ -59,6 +59,7 @@ class InProcessService:
         tmp_path: Path,
         sim: SimBackend = REAL_SIM,
         forecast_pool: ForecastPool | None = None,
+        dashboard_factory: DashboardFactory | None = None,
         **overrides: Any,
     ) -> None:
         settings = Settings(
@@ -75,7 +76,12 @@ class InProcessService:
             self.clock, sim, worker_config(self.settings, self.clock, 0), self.settings.workers
         )
         self.app = create_app(
-            self.settings, sim, clock=self.clock, backend=self.backend, forecast_pool=forecast_pool
+            self.settings,
+            sim,
+            clock=self.clock,
+            backend=self.backend,
+            forecast_pool=forecast_pool,
+            dashboard_factory=dashboard_factory,
         )
         self.loop = asyncio.new_event_loop()
         self._lifespan: AbstractAsyncContextManager[None] = self.app.router.lifespan_context(

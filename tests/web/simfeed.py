@@ -15,6 +15,19 @@ from collections.abc import Mapping
 from dataclasses import dataclass, field
 from typing import Any
 
+from cli.benchmarks.dashboard import mission_public
+from service.messages import (
+    AlertMsg,
+    EventMsg,
+    MissionMsg,
+    ObstacleMsg,
+    PoseMsg,
+    ProfileMsg,
+    SnapshotMsg,
+    StreamMessage,
+    Velocity,
+)
+from service.schemas import MissionPublic, ObstaclePublic, RobotPublic
 from sim.events import wire
 from sim.fabmap import FabMap
 from sim.obstacle_model import ENOUGH_WEIGHT, ObstacleModel, Sighting, ZoneModel
@@ -73,39 +86,32 @@ class SimFeed:
 
     # -- messages ------------------------------------------------------------------------
 
-    def snapshot(self) -> dict[str, Any]:
-        return {
-            "type": "snapshot",
-            "robots": [
-                {"id": e.robot_id, "mission_id": e.mission_id, **self._pose_fields(e)}
-                for e in self.entries
-            ],
-            "missions": [self._mission(e, "running") for e in self.entries if e.mission_id],
-            "obstacles": [_obstacle_public(o) for o in self.world],
-            "map": self.fab_map.to_dict(),
-        }
+    def snapshot(self) -> SnapshotMsg:
+        return SnapshotMsg(
+            robots=[self._robot(e) for e in self.entries],
+            missions=[self._mission(e, "running") for e in self.entries if e.mission_id],
+            queued_total=0,
+            obstacles=[_obstacle_public(o) for o in self.world],
+            map=self.fab_map.to_dict(),
+        )
 
-    def advance(self, seconds: float) -> list[dict[str, Any]]:
+    def advance(self, seconds: float) -> list[StreamMessage]:
         """Step every robot by `seconds` of sim time; the messages that produced, in order."""
-        out: list[dict[str, Any]] = []
+        out: list[StreamMessage] = []
         dt = self.entries[0].sim.config.dt_s
         pose_every = max(1, round(1.0 / (POSE_HZ * dt)))
         for _ in range(round(seconds / dt)):
             self._apply_actions(out)
             for o in [o for o in self.world if not o.alive(self.t_s)]:
                 self.world.remove(o)
-                out.append(
-                    {"type": "obstacle", "event": "removed", "obstacle": _obstacle_public(o)}
-                )
+                out.append(ObstacleMsg(event="removed", obstacle=_obstacle_public(o)))
             for e in self.entries:
                 if e.spec is not None and e.mission_id is None and self.t_s >= e.starts_at_s:
                     out.extend(self._start(e))
                 step = e.sim.step(self.world, self.t_s)
                 for o in step.spawned:
                     self.world.append(o)
-                    out.append(
-                        {"type": "obstacle", "event": "added", "obstacle": _obstacle_public(o)}
-                    )
+                    out.append(ObstacleMsg(event="added", obstacle=_obstacle_public(o)))
                 for ev in step.events:
                     out.extend(self._event(e, ev.t_s, *wire(ev)))
             self.t_s += dt
@@ -115,47 +121,53 @@ class SimFeed:
                     out.extend(self._pose(e))
         return out
 
-    def _start(self, e: _Entry) -> list[dict[str, Any]]:
+    def _start(self, e: _Entry) -> list[StreamMessage]:
         assert e.spec is not None
         e.mission_id = f"m-{e.robot_id}"
         e.sim.start_mission(e.spec, e.mission_id)
         ts, vs = e.sim.predicted_profile(0.0)
         return [
-            {"type": "mission", "mission": self._mission(e, "running")},
-            {"type": "profile", "robot_id": e.robot_id, "mission_id": e.mission_id,
-             "reason": "planned", "t_s": ts, "v_mps": vs},
+            MissionMsg(mission=self._mission(e, "running")),
+            ProfileMsg(robot_id=e.robot_id, mission_id=e.mission_id, reason="planned",
+                       t_s=ts, v_mps=vs),
         ]  # fmt: skip
 
-    def _mission(self, e: _Entry, status: str) -> dict[str, Any]:
+    def _mission(self, e: _Entry, status: str) -> MissionPublic:
         assert e.spec is not None
         plan = e.sim.plan
         tel = e.sim.telemetry()
-        return {
-            "id": e.mission_id, "robot_id": e.robot_id, "status": status,
-            "policy": e.spec.policy,
-            "start": {"x": e.spec.start.x, "y": e.spec.start.y, "theta": e.spec.start.theta},
-            "waypoints": [{"x": w.x, "y": w.y, "theta": w.theta, "duration_s": w.duration_s}
-                          for w in e.spec.waypoints],
-            "legs": [], "deadline_s": plan.deadline_s if plan else None,
-            "margin_s": tel.margin_s, "lateness_s": tel.lateness_s,
-        }  # fmt: skip
+        return mission_public(
+            id=e.mission_id, robot_id=e.robot_id, status=status, policy=e.spec.policy,
+            start={"x": e.spec.start.x, "y": e.spec.start.y, "theta": e.spec.start.theta},
+            waypoints=[{"x": w.x, "y": w.y, "theta": w.theta, "duration_s": w.duration_s}
+                       for w in e.spec.waypoints],
+            deadline_s=plan.deadline_s if plan else 0.0,
+            margin_s=tel.margin_s, lateness_s=tel.lateness_s,
+        )  # fmt: skip
 
-    def _pose_fields(self, e: _Entry) -> dict[str, Any]:
+    def _robot(self, e: _Entry) -> RobotPublic:
         tel = e.sim.telemetry()
-        return {
-            "t_s": tel.t_s, "time": TIME, "x": tel.x, "y": tel.y, "theta": tel.theta,
-            "velocity": {"vx": tel.vx, "vy": tel.vy, "omega": tel.omega},
-            "speed_mps": tel.speed_mps, "v_ref_mps": tel.v_ref_mps, "mode": tel.mode,
-            "leg": tel.leg, "margin_s": tel.margin_s, "lateness_s": tel.lateness_s,
-        }  # fmt: skip
+        return RobotPublic.model_validate(
+            {"id": e.robot_id, "pose": {"x": tel.x, "y": tel.y, "theta": tel.theta},
+             "velocity": {"vx": tel.vx, "vy": tel.vy, "omega": tel.omega},
+             "speed_mps": tel.speed_mps, "v_ref_mps": tel.v_ref_mps, "mode": tel.mode,
+             "mission_id": e.mission_id, "leg": tel.leg, "t_s": tel.t_s,
+             "margin_s": tel.margin_s, "lateness_s": tel.lateness_s, "worker": 0}
+        )  # fmt: skip
 
-    def _pose(self, e: _Entry) -> list[dict[str, Any]]:
-        fields = self._pose_fields(e)
-        out: list[dict[str, Any]] = [
-            {"type": "pose", "robot_id": e.robot_id, "mission_id": e.mission_id, **fields}
-        ]
-        margin = fields["margin_s"]
-        if margin is not None and (margin < 0) != e.late and fields["mode"] != "done":
+    def _pose(self, e: _Entry) -> list[StreamMessage]:
+        tel = e.sim.telemetry()
+        out: list[StreamMessage] = [
+            PoseMsg(
+                robot_id=e.robot_id, mission_id=e.mission_id, t_s=tel.t_s, time=TIME,
+                x=tel.x, y=tel.y, theta=tel.theta,
+                velocity=Velocity(tel.vx, tel.vy, tel.omega), speed_mps=tel.speed_mps,
+                v_ref_mps=tel.v_ref_mps, mode=tel.mode, leg=tel.leg, margin_s=tel.margin_s,
+                lateness_s=tel.lateness_s,
+            )
+        ]  # fmt: skip
+        margin = tel.margin_s
+        if margin is not None and (margin < 0) != e.late and tel.mode != "done":
             e.late = margin < 0
             kind = "margin_negative" if e.late else "margin_recovered"
             text = (
@@ -164,38 +176,34 @@ class SimFeed:
                 else f"{e.robot_id} is back within its margin ({margin:.1f} s)"
             )
             out.append(
-                {"type": kind, "robot_id": e.robot_id, "mission_id": e.mission_id,
-                 "t_s": fields["t_s"], "time": TIME, "margin_s": margin,
-                 "predicted_lateness_s": max(0.0, -margin), "message": text}
+                AlertMsg(type=kind, robot_id=e.robot_id, mission_id=e.mission_id,
+                         t_s=tel.t_s, time=TIME, margin_s=margin,
+                         predicted_lateness_s=max(0.0, -margin), message=text)
             )  # fmt: skip
         return out
 
-    def _event(
-        self, e: _Entry, t_s: float, kind: str, data: dict[str, Any]
-    ) -> list[dict[str, Any]]:
+    def _event(self, e: _Entry, t_s: float, kind: str, data: dict[str, Any]) -> list[StreamMessage]:
         if kind == "profile":
             return [
-                {"type": "profile", "robot_id": e.robot_id, "mission_id": e.mission_id,
-                 "reason": data["reason"], "t_s": data["t_s"], "v_mps": data["v_mps"]}
+                ProfileMsg(robot_id=e.robot_id, mission_id=e.mission_id,
+                           reason=data["reason"], t_s=data["t_s"], v_mps=data["v_mps"])
             ]  # fmt: skip
-        out: list[dict[str, Any]] = [
-            {"type": "event", "robot_id": e.robot_id, "mission_id": e.mission_id,
-             "t_s": t_s, "time": TIME, "kind": kind, "data": data}
+        out: list[StreamMessage] = [
+            EventMsg(robot_id=e.robot_id, mission_id=e.mission_id, t_s=t_s, time=TIME,
+                     kind=kind, data=data)
         ]  # fmt: skip
         if kind == "mission_completed":
-            out.append({"type": "mission", "mission": self._mission(e, "completed")})
+            out.append(MissionMsg(mission=self._mission(e, "completed")))
         return out
 
-    def _apply_actions(self, out: list[dict[str, Any]]) -> None:
+    def _apply_actions(self, out: list[StreamMessage]) -> None:
         with self._lock:
             pending, self._pending = self._pending, []
         for action in pending:
             if action[0] == "remove_obstacle":
                 for o in [o for o in self.world if o.id == action[1]]:
                     self.world.remove(o)
-                    out.append(
-                        {"type": "obstacle", "event": "removed", "obstacle": _obstacle_public(o)}
-                    )
+                    out.append(ObstacleMsg(event="removed", obstacle=_obstacle_public(o)))
             else:
                 _, robot_id, ahead_m = action
                 e = next(e for e in self.entries if e.robot_id == robot_id)
@@ -209,18 +217,14 @@ class SimFeed:
                     self.t_s,
                 )  # fmt: skip
                 self.world.append(o)
-                out.append(
-                    {"type": "obstacle", "event": "added",
-                     "obstacle": {**_obstacle_public(o), "robot_id": robot_id}}
-                )  # fmt: skip
+                out.append(ObstacleMsg(event="added", obstacle=_obstacle_public(o, robot_id)))
 
 
-def _obstacle_public(o: Obstacle) -> dict[str, Any]:
-    return {
-        "id": o.id, "x": o.rect.cx, "y": o.rect.cy, "yaw": o.rect.yaw,
-        "width_m": o.rect.width_m, "depth_m": o.rect.length_m,
-        "lifetime_s": o.lifetime_s, "appeared_at": TIME,
-    }  # fmt: skip
+def _obstacle_public(o: Obstacle, robot_id: str | None = None) -> ObstaclePublic:
+    return ObstaclePublic(
+        id=o.id, x=o.rect.cx, y=o.rect.cy, yaw=o.rect.yaw, width_m=o.rect.width_m,
+        depth_m=o.rect.length_m, lifetime_s=o.lifetime_s, appeared_at=TIME, robot_id=robot_id,
+    )  # fmt: skip
 
 
 def obstacle_history(model: ObstacleModel, map_name: str) -> dict[str, Any]:

@@ -4,21 +4,21 @@ from __future__ import annotations
 
 import numpy as np
 
+from tests.web.messages import bare_pose, profile
 from web import charts
 from web.state import FleetState
 
 
 def _track_with_profiles() -> FleetState:
     state = FleetState()
-    state.apply({"type": "profile", "robot_id": "r1", "mission_id": "m1", "reason": "planned",
-                 "t_s": [0, 2, 8, 10], "v_mps": [0, 1, 1, 0]})  # fmt: skip
-    state.apply({"type": "profile", "robot_id": "r1", "mission_id": "m1", "reason": "reconfigured",
-                 "t_s": [5, 6, 9], "v_mps": [0, 1.5, 0]})  # fmt: skip
+    state.apply(profile("planned", [0, 2, 8, 10], [0, 1, 1, 0]))
+    state.apply(profile("reconfigured", [5, 6, 9], [0, 1.5, 0]))
     for k in range(40):
         t = 0.1 * k
-        state.apply({"type": "pose", "robot_id": "r1", "mission_id": "m1", "t_s": t, "x": t,
-                     "y": 0.0, "theta": 0.0, "speed_mps": min(1.0, t / 2), "mode": "following",
-                     "margin_s": 3.0 - t})  # fmt: skip
+        state.apply(
+            bare_pose("r1", "m1", t, x=t, speed_mps=min(1.0, t / 2), mode="following",
+                      margin_s=3.0 - t)
+        )  # fmt: skip
     return state
 
 
@@ -43,8 +43,7 @@ def test_velocity_series_shares_one_sorted_x_and_is_nan_only_outside_each_span()
 
 def test_reconfigured_profiles_chain_into_one_line_the_latest_winning() -> None:
     state = _track_with_profiles()
-    state.apply({"type": "profile", "robot_id": "r1", "mission_id": "m1", "reason": "reconfigured",
-                 "t_s": [7, 8, 9.5], "v_mps": [0.5, 1.8, 0]})  # fmt: skip
+    state.apply(profile("reconfigured", [7, 8, 9.5], [0.5, 1.8, 0]))
     s = charts.velocity_series(state.robots["r1"])
     assert s.labels == ("planned", "reconfigured", "measured")
     reconf = s.ys[1]
@@ -67,8 +66,7 @@ def test_margin_series_ends_at_the_latest_sample_and_ranges_below_zero() -> None
 def test_series_of_a_long_history_stay_small() -> None:
     state = FleetState()
     for k in range(3 * charts.MAX_POINTS):
-        state.apply({"type": "pose", "robot_id": "r1", "mission_id": "m1", "t_s": 0.1 * k,
-                     "x": 0.0, "y": 0.0, "speed_mps": 1.0, "margin_s": 1.0})  # fmt: skip
+        state.apply(bare_pose("r1", "m1", 0.1 * k, speed_mps=1.0, margin_s=1.0))
     track = state.robots["r1"]
     assert charts.velocity_series(track).x.size <= charts.MAX_POINTS + 1
     assert charts.margin_series(track).x.size <= charts.MAX_POINTS + 1
@@ -76,8 +74,7 @@ def test_series_of_a_long_history_stay_small() -> None:
 
 def test_empty_track_gives_plottable_ranges() -> None:
     state = FleetState()
-    state.apply({"type": "pose", "robot_id": "r1", "mission_id": None, "t_s": None,
-                 "x": 0.0, "y": 0.0})  # fmt: skip
+    state.apply(bare_pose("r1", None, None))
     s = charts.velocity_series(state.robots["r1"])
     lo, hi = charts.VELOCITY.roomy_range(*s.finite_range())
     assert hi > lo

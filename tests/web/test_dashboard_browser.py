@@ -23,6 +23,7 @@ from PIL import Image
 from sim.fabmap import load_map
 from sim.scenarios import paper_mission
 from sim.types import Pose
+from tests.web.messages import traffic
 from tests.web.serving import close_software_gl_notice
 from tests.web.simfeed import SimFeed
 from web.dashboard import Dashboard
@@ -169,8 +170,7 @@ def test_a_reserved_stretch_is_drawn_from_the_robot_along_its_route(
     page.wait_for_timeout(1500)
     before, drawn, after = (artifacts / f"reserved-{n}.png" for n in ("before", "on", "after"))
     page.screenshot(path=str(before))
-    held = {"robot_id": "r2", "path": [[50.0, 50.0], [70.0, 25.0]]}
-    session.dash.publish({"type": "traffic", "yields": [], "reservations": [held]})
+    session.dash.publish(traffic(reservations=[("r2", [(50.0, 50.0), (70.0, 25.0)])]))
     _wait_for(lambda: session.dash.scene._reserved_lines.drawn != [], page)
     page.wait_for_timeout(1500)
     page.screenshot(path=str(drawn))
@@ -178,7 +178,7 @@ def test_a_reserved_stretch_is_drawn_from_the_robot_along_its_route(
     assert len(line) > 300
     r, g, b = np.median(line, axis=0)
     assert g > r + 60 and b > r + 40 and g > b, (r, g, b)  # teal: RESERVED_RGB as rendered
-    session.dash.publish({"type": "traffic", "yields": [], "reservations": []})
+    session.dash.publish(traffic())
     _wait_for(lambda: session.dash.scene._reserved_lines.drawn == [], page)
     page.wait_for_timeout(1500)
     page.screenshot(path=str(after))

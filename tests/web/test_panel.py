@@ -9,8 +9,10 @@ from collections.abc import Mapping
 from datetime import UTC, datetime, timedelta
 from typing import Any
 
+from tests.web.messages import alert, bare_pose
+from web.lateness import LatenessSummary
 from web.panel import Panel, _alerts_html, _on_time_html, _row, _table_html
-from web.state import FleetState, LatenessSummary
+from web.state import FleetState
 from web.style import STATUS_RGB, css_rgb, stylesheet
 
 
@@ -24,8 +26,7 @@ def test_the_stylesheet_ships_with_the_package_and_colours_every_status() -> Non
 def test_a_late_robot_is_marked_in_the_table_and_the_others_are_not() -> None:
     state = FleetState()
     for robot, margin in (("r1", -2.0), ("r2", 3.0)):
-        state.apply({"type": "pose", "robot_id": robot, "mission_id": f"m-{robot}", "t_s": 1.0,
-                     "x": 0.0, "y": 0.0, "mode": "waiting", "margin_s": margin})  # fmt: skip
+        state.apply(bare_pose(robot, f"m-{robot}", 1.0, mode="waiting", margin_s=margin))
     rows = [_row(state.robots[r], None) for r in state.robot_ids()]
     table = _table_html(rows)
     assert '<tr data-robot="r1" data-late="true">' in table
@@ -37,8 +38,7 @@ def test_a_late_robot_is_marked_in_the_table_and_the_others_are_not() -> None:
 def test_the_fleet_table_puts_the_least_margin_first_and_its_margin_second() -> None:
     state = FleetState()
     for robot, margin in (("r1", 12.0), ("r2", None), ("r3", -4.0), ("r10", 12.0)):
-        state.apply({"type": "pose", "robot_id": robot, "mission_id": f"m-{robot}", "t_s": 1.0,
-                     "x": 0.0, "y": 0.0, "mode": "following", "margin_s": margin})  # fmt: skip
+        state.apply(bare_pose(robot, f"m-{robot}", 1.0, mode="following", margin_s=margin))
     table = _table_html([_row(state.robots[r], None) for r in state.robot_ids()])
     order = re.findall(r'<tr data-robot="([^"]+)"', table)
     assert order == ["r3", "r1", "r10", "r2"]
@@ -96,16 +96,17 @@ def test_actions_that_also_read_the_history_serve_as_it() -> None:
 
 def test_a_stuck_robot_is_a_red_alert_naming_whom_it_waits_for() -> None:
     base = {
-        "type": "robot_stuck",
-        "robot_id": "amr-2",
         "mission_id": "m-1",
+        "t_s": None,
+        "margin_s": None,
+        "predicted_lateness_s": None,
         "time": "2025-01-02T03:06:14.900Z",
         "message": "Robot amr-2 has stood still.",
     }
-    html = _alerts_html([{**base, "waiting_for": "amr-4"}])
+    html = _alerts_html([alert("robot_stuck", "amr-2", **base, waiting_for="amr-4")])
     assert '<li class="ontime-alert-bad"><b>amr-2: stuck, waiting for amr-4</b>' in html
     assert "Robot amr-2 has stood still." in html and "03:06:14" in html
-    alone = _alerts_html([{**base, "waiting_for": None}])
+    alone = _alerts_html([alert("robot_stuck", "amr-2", **base)])
     assert "<b>amr-2: stuck</b>" in alone
 
 
@@ -114,8 +115,7 @@ def test_a_large_fleet_shows_the_least_margins_and_says_how_many_are_not_shown()
     margins = {f"r{i}": float((i * 37) % 200 - 20) for i in range(300)}
     margins["r7"] = None  # type: ignore[assignment]
     for robot, margin in margins.items():
-        state.apply({"type": "pose", "robot_id": robot, "mission_id": f"m-{robot}", "t_s": 1.0,
-                     "x": 0.0, "y": 0.0, "mode": "moving", "margin_s": margin})  # fmt: skip
+        state.apply(bare_pose(robot, f"m-{robot}", 1.0, mode="following", margin_s=margin))
     table = _table_html([_row(state.robots[r], None) for r in state.robot_ids()], rows_max=50)
     shown = re.findall(r'<tr data-robot="([^"]+)"', table)
     least = sorted((m, r) for r, m in margins.items() if m is not None)[:50]

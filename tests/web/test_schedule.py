@@ -6,6 +6,8 @@ import xml.etree.ElementTree as ET
 from datetime import UTC, datetime, timedelta
 from typing import Any
 
+from cli.benchmarks.dashboard import mission_public
+from service.schemas import MissionPublic
 from web import schedule
 from web.schedule import Bar, robot_row, schedule_rows, schedule_svg, wall_per_sim
 from web.state import parse_time
@@ -22,21 +24,24 @@ def at(seconds: float) -> datetime:
     return NOW + timedelta(seconds=seconds)
 
 
-def mission(mid: str, status: str, **kw: Any) -> dict[str, Any]:
-    m: dict[str, Any] = {
+def mission(mid: str, status: str, **kw: Any) -> MissionPublic:
+    fields: dict[str, Any] = {
         "id": mid, "robot_id": "r1", "status": status, "created_at": iso(at(-100)),
+        "start": {"x": 0.0, "y": 0.0, "theta": 0.0},
         "waypoints": [{"x": 5.0, "y": 0.0, "theta": 0.0, "duration_s": 60.0},
                       {"x": 5.0, "y": 5.0, "theta": 0.0, "duration_s": 40.0}],
-        "legs": [], "deadline_s": 100.0, "start_at": None, "started_at": None,
+        "deadline_s": 100.0,
     }  # fmt: skip
-    m.update(kw)
-    return m
+    return mission_public(**(fields | kw))
 
 
 def legs_at_speed(speed: float) -> list[dict[str, Any]]:
     """A leg planned over 0..60 s sim, whose wall times are `speed` times shorter."""
     return [
-        {"planned_start_s": 0.0, "planned_end_s": 60.0, "planned_start_at": iso(at(0)),
+        {"index": 1, "start": {"x": 0.0, "y": 0.0, "theta": 0.0},
+         "end": {"x": 5.0, "y": 0.0, "theta": 0.0}, "duration_s": 60.0, "distance_m": 5.0,
+         "t_min_s": 10.0, "t_min_max_s": 8.0,
+         "planned_start_s": 0.0, "planned_end_s": 60.0, "planned_start_at": iso(at(0)),
          "planned_end_at": iso(at(60.0 / speed))}
     ]  # fmt: skip
 

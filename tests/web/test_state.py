@@ -10,36 +10,24 @@ import numpy as np
 import pytest
 
 from cli.benchmarks.dashboard import SyntheticFleet
+from service.messages import AlertMsg, EventMsg, MissionMsg, ObstacleMsg
 from service.schemas import ENDED_STATUSES
 from sim.types import Rect
-from web.state import (
-    FleetState,
-    LatenessSummary,
-    MapView,
-    StateLimits,
-    path_from_mission,
-    robot_status,
+from tests.web.messages import (
+    alert,
+    mission,
+    mission_msg,
+    obstacle,
+    pose,
+    profile,
+    snapshot,
+    traffic,
+    yield_out,
 )
-
-
-def pose(robot: str = "r1", mission: str | None = "m1", t: float | None = 1.0, **kw: Any) -> dict:
-    msg = {
-        "type": "pose", "robot_id": robot, "mission_id": mission, "t_s": t,
-        "time": "2025-01-01T00:00:00+00:00", "x": 1.0, "y": 2.0, "theta": 0.5,
-        "velocity": {"vx": 0.5, "vy": 0.0, "omega": 0.0}, "speed_mps": 0.5,
-        "v_ref_mps": 0.5, "mode": "following", "leg": 1, "margin_s": 4.0, "lateness_s": 0.0,
-    }  # fmt: skip
-    msg.update(kw)
-    return msg
-
-
-MISSION = {
-    "id": "m1", "robot_id": "r1", "status": "running", "policy": "asap",
-    "start": {"x": 0.0, "y": 0.0, "theta": 0.0},
-    "waypoints": [{"x": 5.0, "y": 0.0, "theta": 0.0, "duration_s": 10.0},
-                  {"x": 5.0, "y": 4.0, "theta": 1.57, "duration_s": 8.0}],
-    "legs": [], "deadline_s": 18.0, "margin_s": 3.0, "lateness_s": 0.0,
-}  # fmt: skip
+from web.lateness import LatenessSummary
+from web.mapview import MapView
+from web.state import FleetState, path_from_mission
+from web.track import StateLimits, robot_status
 
 
 @pytest.mark.parametrize(
@@ -134,21 +122,18 @@ def test_out_of_order_pose_moves_the_robot_but_not_the_plots() -> None:
 
 def test_mission_gives_the_planned_path() -> None:
     state = FleetState()
-    state.apply({"type": "mission", "mission": MISSION})
+    state.apply(mission_msg())
     track = state.robots["r1"]
     assert track.mission_id == "m1"
     np.testing.assert_allclose(track.path_xy, [[0, 0], [5, 0], [5, 4]])
-    assert path_from_mission(MISSION).shape == (3, 2)
+    assert path_from_mission(mission()).shape == (3, 2)
 
 
 def test_new_mission_resets_trail_plots_and_profiles() -> None:
     state = FleetState()
-    state.apply({"type": "mission", "mission": MISSION})
+    state.apply(mission_msg())
     state.apply(pose(t=1.0))
-    state.apply(
-        {"type": "profile", "robot_id": "r1", "mission_id": "m1", "reason": "planned",
-         "t_s": [0, 5, 10], "v_mps": [0, 1, 0]}
-    )  # fmt: skip
+    state.apply(profile("planned", [0, 5, 10], [0, 1, 0], mission="m1"))
     assert state.robots["r1"].planned
     state.apply(pose(mission="m2", t=0.5, x=9.0))
     track = state.robots["r1"]
@@ -160,10 +145,7 @@ def test_new_mission_resets_trail_plots_and_profiles() -> None:
 def test_late_news_of_a_previous_mission_does_not_undo_the_new_one() -> None:
     state = FleetState()
     state.apply(pose(mission="m1", t=50.0))
-    state.apply(
-        {"type": "profile", "robot_id": "r1", "mission_id": "m2", "reason": "planned",
-         "t_s": [0, 5, 10], "v_mps": [0, 1, 0]}
-    )  # fmt: skip
+    state.apply(profile("planned", [0, 5, 10], [0, 1, 0], mission="m2"))
     state.apply(pose(mission="m1", t=50.1, x=5.0, mode="done"))  # sent before m2 started
     track = state.robots["r1"]
     assert track.mission_id == "m2" and track.planned and track.x == 1.0
@@ -171,95 +153,96 @@ def test_late_news_of_a_previous_mission_does_not_undo_the_new_one() -> None:
 
 def test_mission_queued_behind_a_running_one_waits_for_its_first_pose() -> None:
     state = FleetState()
-    state.apply({"type": "mission", "mission": MISSION})
+    state.apply(mission_msg())
     state.apply(pose(mission="m1", t=1.0))
-    state.apply({"type": "mission", "mission": {**MISSION, "id": "m2", "status": "queued"}})
+    state.apply(mission_msg(id="m2", status="queued"))
     assert state.robots["r1"].mission_id == "m1"
-    state.apply({"type": "mission", "mission": {**MISSION, "status": "completed"}})
-    state.apply({"type": "mission", "mission": {**MISSION, "id": "m3", "status": "queued"}})
+    state.apply(mission_msg(status="completed"))
+    state.apply(mission_msg(id="m3", status="queued"))
     assert state.robots["r1"].mission_id == "m3"  # nothing runs: the next one shows
 
 
 @pytest.mark.parametrize("ended", sorted(ENDED_STATUSES))
 def test_every_status_the_service_ends_a_mission_with_frees_the_robot(ended: str) -> None:
     state = FleetState()
-    state.apply({"type": "mission", "mission": MISSION})
+    state.apply(mission_msg())
     state.apply(pose(mission="m1", t=1.0))
-    state.apply({"type": "mission", "mission": {**MISSION, "status": ended}})
-    state.apply({"type": "mission", "mission": {**MISSION, "id": "m2", "status": "queued"}})
+    state.apply(mission_msg(status=ended))
+    state.apply(mission_msg(id="m2", status="queued"))
     assert state.robots["r1"].mission_id == "m2"
 
 
 def test_finished_mission_does_not_take_over_the_robot() -> None:
     state = FleetState()
-    state.apply({"type": "mission", "mission": MISSION})
-    state.apply({"type": "mission", "mission": {**MISSION, "id": "m0", "status": "completed"}})
+    state.apply(mission_msg())
+    state.apply(mission_msg(id="m0", status="completed"))
     assert state.robots["r1"].mission_id == "m1"
 
 
 @pytest.mark.parametrize("status", sorted(ENDED_STATUSES))
 def test_after_any_end_the_service_sends_the_next_mission_takes_over(status: str) -> None:
     state = FleetState()
-    state.apply({"type": "mission", "mission": MISSION})
-    state.apply({"type": "mission", "mission": {**MISSION, "status": status}})
-    state.apply({"type": "mission", "mission": {**MISSION, "id": "m2", "status": "queued"}})
+    state.apply(mission_msg())
+    state.apply(mission_msg(status=status))
+    state.apply(mission_msg(id="m2", status="queued"))
     assert state.robots["r1"].mission_id == "m2"
 
 
 def test_profiles_planned_per_leg_extend_and_a_new_plan_replaces() -> None:
     state = FleetState()
 
-    def profile(reason: str, t: list[float], v: list[float]) -> None:
-        state.apply({"type": "profile", "robot_id": "r1", "mission_id": "m1", "reason": reason,
-                     "t_s": t, "v_mps": v})  # fmt: skip
-
-    profile("planned", [0, 5, 10], [0, 1, 0])
-    profile("planned", [10, 14, 18], [0, 1, 0])
+    state.apply(profile("planned", [0, 5, 10], [0, 1, 0]))
+    state.apply(profile("planned", [10, 14, 18], [0, 1, 0]))
     assert [p.t_s[0] for p in state.robots["r1"].planned] == [0, 10]
-    profile("reconfigured", [12, 13, 16], [0, 1.5, 0])
+    state.apply(profile("reconfigured", [12, 13, 16], [0, 1.5, 0]))
     assert len(state.robots["r1"].reconfigured) == 1
-    profile("planned", [0, 9, 18], [0, 1, 0])
+    state.apply(profile("planned", [0, 9, 18], [0, 1, 0]))
     assert [p.t_s[-1] for p in state.robots["r1"].planned] == [18]
 
 
 def test_malformed_profile_is_ignored() -> None:
     state = FleetState()
-    state.apply({"type": "profile", "robot_id": "r1", "mission_id": "m1", "reason": "planned",
-                 "t_s": [0, 1], "v_mps": [0]})  # fmt: skip
+    state.apply(profile("planned", [0, 1], [0]))
     assert state.robots["r1"].planned == []
     assert state.ignored == 1
 
 
 def test_obstacles_appear_and_leave() -> None:
     state = FleetState()
-    ob = {"id": "o1", "x": 3.0, "y": 1.0, "yaw": 0.0, "width_m": 0.8, "depth_m": 0.5,
-          "lifetime_s": None, "appeared_at": "2025-01-01T00:00:00+00:00"}  # fmt: skip
+    ob = obstacle("o1")
     assert state.obstacles_since(-1) == (state.obstacles_version, {})
-    state.apply({"type": "obstacle", "event": "added", "obstacle": ob})
+    state.apply(ObstacleMsg(event="added", obstacle=ob))
     assert list(state.obstacles) == ["o1"]
     v = state.obstacles_version
     assert state.obstacles_since(v - 1) == (v, {"o1": ob})
     assert state.obstacles_since(v) is None  # nothing new to draw
-    state.apply({"type": "obstacle", "event": "removed", "obstacle": ob})
+    state.apply(ObstacleMsg(event="removed", obstacle=ob))
     assert state.obstacles == {} and state.obstacles_version == v + 1
-    state.apply({"type": "obstacle", "event": "removed", "obstacle": ob})  # already gone
+    state.apply(ObstacleMsg(event="removed", obstacle=ob))  # already gone
     assert state.obstacles_version == v + 1
 
 
 def test_alerts_are_numbered_and_kept() -> None:
     state = FleetState()
     for kind in ("margin_negative", "margin_recovered", "mission_late"):
-        state.apply({"type": kind, "robot_id": "r1", "mission_id": "m1", "t_s": 3.0,
-                     "time": "", "margin_s": -1.0, "predicted_lateness_s": 1.0,
-                     "message": "r1 late"})  # fmt: skip
-    assert [a["type"] for _, a in state.alerts_after(1)] == ["margin_recovered", "mission_late"]
+        state.apply(alert(kind))
+    assert [a.type for _, a in state.alerts_after(1)] == ["margin_recovered", "mission_late"]
     assert state.alerts_seq == 3
 
 
-def test_unknown_message_type_is_counted() -> None:
+def test_an_event_changes_nothing_shown() -> None:
     state = FleetState()
-    state.apply({"type": "hello"})
-    assert state.ignored == 1 and state.robots == {}
+    state.apply(pose())
+    versions = (state.roster_version, state.robots["r1"].pose_version, state.schedule_version)
+    state.apply(
+        EventMsg(robot_id="r1", mission_id="m1", t_s=1.0, time="", kind="replanned", data={})
+    )
+    assert versions == (
+        state.roster_version,
+        state.robots["r1"].pose_version,
+        state.schedule_version,
+    )
+    assert state.ignored == 0
 
 
 def test_nan_and_null_fields_read_as_unknown() -> None:
@@ -303,20 +286,20 @@ def test_synthetic_fleet_drives_every_message_type() -> None:
     state = FleetState()
     kinds: set[str] = set()
     for msg in fleet.start():
-        kinds.add(msg["type"])
+        kinds.add(type(msg).__name__)
         state.apply(msg)
     for _ in range(250):
         for msg in fleet.tick(0.1):
-            kinds.add(msg["type"])
+            kinds.add(msg.type if isinstance(msg, AlertMsg) else type(msg).__name__)
             state.apply(msg)
-    assert {"snapshot", "profile", "pose", "obstacle", "event", "margin_negative"} <= kinds
+    assert {"SnapshotMsg", "ProfileMsg", "PoseMsg", "ObstacleMsg", "EventMsg"} <= kinds
+    assert "margin_negative" in kinds
     assert state.ignored == 0
     assert state.robots["r2"].reconfigured
 
 
-def _mission_msg(mid: str, status: str, robot: str = "r1", **kw: Any) -> dict:
-    return {"type": "mission", "mission": {**MISSION, "id": mid, "robot_id": robot,
-                                           "status": status, **kw}}  # fmt: skip
+def _mission_msg(mid: str, status: str, robot: str = "r1", **kw: Any) -> MissionMsg:
+    return mission_msg(id=mid, robot_id=robot, status=status, **kw)
 
 
 def test_live_missions_follow_the_lifecycle_and_the_snapshot() -> None:
@@ -324,18 +307,17 @@ def test_live_missions_follow_the_lifecycle_and_the_snapshot() -> None:
     state.apply(_mission_msg("A", "running", predicted_end_at="2026-03-01T10:01:00Z"))
     state.apply(_mission_msg("B", "queued", due_at="2026-03-01T10:05:00+00:00"))
     version = state.schedule_version
-    assert {r: sorted(m["id"] for m in ms) for r, ms in state.live_missions().items()} == {
+    assert {r: sorted(m.id for m in ms) for r, ms in state.live_missions().items()} == {
         "r1": ["A", "B"]
     }
-    assert state.live_missions()["r1"][1]["due_at"] == "2026-03-01T10:05:00+00:00"
+    assert state.live_missions()["r1"][1].due_at == "2026-03-01T10:05:00+00:00"
     state.apply(_mission_msg("A", "completed", ended_at="2026-03-01T10:01:02Z"))
     assert state.schedule_version > version
-    assert [m["id"] for m in state.live_missions()["r1"]] == ["B"]
+    assert [m.id for m in state.live_missions()["r1"]] == ["B"]
     state.apply(_mission_msg("B", "cancelled", ended_at="2026-03-01T10:02:00Z"))
     assert state.live_missions() == {}
-    state.apply({"type": "snapshot", "robots": [], "obstacles": [],
-                 "missions": [{**MISSION, "id": "C", "status": "queued"}]})  # fmt: skip
-    assert [m["id"] for m in state.live_missions()["r1"]] == ["C"]
+    state.apply(snapshot(missions=[mission(id="C", status="queued")]))
+    assert [m.id for m in state.live_missions()["r1"]] == ["C"]
 
 
 def test_ended_missions_are_counted_once_and_by_the_on_time_rule_of_the_history() -> None:
@@ -387,33 +369,20 @@ def test_the_lateness_report_is_read_as_it_is_today_and_when_it_grows() -> None:
 
 def test_traffic_messages_and_the_snapshot_give_the_yields_in_force() -> None:
     state = FleetState()
-    y = {
-        "robot_id": "a",
-        "for_robot": "b",
-        "kind": "head_on",
-        "reason": "smaller margin",
-        "hold": [50.0, 52.2],
-        "zone": [[50.0, 51.2], [90.0, 0.0]],
-        "release_at": None,
-    }
-    state.apply({"type": "traffic", "yields": [y]})
+    y = yield_out("a", "b")
+    state.apply(traffic([y]))
     assert state.yields == [y] and state.yields_version == 1
-    state.apply({"type": "traffic", "yields": [y]})  # a repeat changes nothing
+    state.apply(traffic([yield_out("a", "b")]))  # a repeat changes nothing
     assert state.yields_version == 1
-    state.apply({"type": "snapshot", "robots": [], "missions": [], "obstacles": [], "yields": []})
+    state.apply(snapshot())
     assert state.yields == [] and state.yields_version == 2
 
 
 def test_traffic_messages_and_the_snapshot_give_the_reserved_stretches() -> None:
     state = FleetState()
-    held = {"robot_id": "a", "path": [[50.0, 50.0], [90.0, 0.0]]}
-    bad = [
-        {"robot_id": "b", "path": [[1.0, float("nan")]]},  # no finite point: not shown
-        {"path": [[1.0, 2.0]]},  # no robot
-        {"robot_id": "c", "path": "nope"},
-    ]
-    state.apply({"type": "traffic", "yields": [], "reservations": [held, *bad]})
+    held = ("a", [(50.0, 50.0), (90.0, 0.0)])
+    bad = ("b", [(1.0, math.nan)])  # no finite point: not shown
+    state.apply(traffic(reservations=[held, bad]))
     assert state.reservations == {"a": [(50.0, 50.0), (90.0, 0.0)]}
-    snap = {"type": "snapshot", "robots": [], "missions": [], "obstacles": [], "yields": []}
-    state.apply(snap)  # a service before the reservations sends none: none shown
+    state.apply(snapshot())  # a snapshot without reservations: none shown
     assert state.reservations == {}
