@@ -1,0 +1,121 @@
+"""The layers' imports, read with `ast` (every import statement: at module level, inside a
+function, under `if TYPE_CHECKING`): service/ never imports web/, and web/'s own modules
+import one another without a cycle."""
+
+from __future__ import annotations
+
+import ast
+from collections.abc import Iterable
+from pathlib import Path
+
+ROOT = Path(__file__).resolve().parent.parent
+PACKAGES = ("sim", "service", "web")
+
+
+def modules(root: Path, packages: Iterable[str] = PACKAGES) -> dict[str, Path]:
+    """Every module of `packages` under `root`, by dotted name (a package by its own)."""
+    found: dict[str, Path] = {}
+    for package in packages:
+        for path in sorted((root / package).rglob("*.py")):
+            parts = list(path.relative_to(root).with_suffix("").parts)
+            if parts[-1] == "__init__":
+                parts.pop()
+            found[".".join(parts)] = path
+    return found
+
+
+def import_graph(found: dict[str, Path]) -> dict[str, set[str]]:
+    """module -> the modules of `found` it imports anywhere in its text."""
+
+    def known(name: str) -> str | None:
+        while name and name not in found:
+            name = name.rpartition(".")[0]
+        return name or None
+
+    graph: dict[str, set[str]] = {}
+    for name, path in found.items():
+        package = name.split(".") if path.name == "__init__.py" else name.split(".")[:-1]
+        targets: set[str] = set()
+        for node in ast.walk(ast.parse(path.read_text(), str(path))):
+            if isinstance(node, ast.Import):
+                targets.update(t for a in node.names if (t := known(a.name)))
+            elif isinstance(node, ast.ImportFrom):
+                base = package[: len(package) - node.level + 1] if node.level else []
+                module = ".".join([*base, *([node.module] if node.module else [])])
+                # `from a import b`: b may be the module a.b, else a name of a
+                targets.update(t for a in node.names if (t := known(f"{module}.{a.name}")))
+        targets.discard(name)
+        graph[name] = targets
+    return graph
+
+
+def cycles(graph: dict[str, set[str]]) -> list[list[str]]:
+    """The strongly connected components of more than one module (Tarjan), each sorted."""
+    index: dict[str, int] = {}
+    low: dict[str, int] = {}
+    stack: list[str] = []
+    on_stack: set[str] = set()
+    found: list[list[str]] = []
+
+    def visit(v: str) -> None:
+        index[v] = low[v] = len(index)
+        stack.append(v)
+        on_stack.add(v)
+        for w in sorted(graph.get(v, ())):
+            if w not in index:
+                visit(w)
+                low[v] = min(low[v], low[w])
+            elif w in on_stack:
+                low[v] = min(low[v], index[w])
+        if low[v] == index[v]:
+            component = []
+            while True:
+                w = stack.pop()
+                on_stack.discard(w)
+                component.append(w)
+                if w == v:
+                    break
+            if len(component) > 1:
+                found.append(sorted(component))
+
+    for v in sorted(graph):
+        if v not in index:
+            visit(v)
+    return found
+
+
+def test_every_kind_of_import_statement_is_read(tmp_path: Path) -> None:
+    (tmp_path / "service" / "api").mkdir(parents=True)
+    (tmp_path / "web").mkdir()
+    for init in ("service", "service/api", "web"):
+        (tmp_path / init / "__init__.py").write_text("")
+    (tmp_path / "web" / "a.py").write_text("from . import b\n")
+    (tmp_path / "web" / "b.py").write_text("def f():\n    import web.a\n")
+    (tmp_path / "service" / "api" / "x.py").write_text(
+        "from typing import TYPE_CHECKING\nif TYPE_CHECKING:\n    from web.a import f\n"
+    )
+    (tmp_path / "service" / "y.py").write_text("def g():\n    from ..web import b\n")
+    (tmp_path / "service" / "z.py").write_text("from .api import x\nimport web\n")
+    graph = import_graph(modules(tmp_path, ("service", "web")))
+    assert graph["service.api.x"] == {"web.a"}
+    assert graph["service.z"] == {"service.api.x", "web"}
+    assert graph["web.a"] == {"web.b"} and graph["web.b"] == {"web.a"}
+    assert cycles(graph) == [["web.a", "web.b"]]
+
+
+def test_service_never_imports_web() -> None:
+    graph = import_graph(modules(ROOT))
+    into_web = sorted(
+        f"{src} imports {dst}"
+        for src, dsts in graph.items()
+        if src.split(".")[0] == "service"
+        for dst in dsts
+        if dst.split(".")[0] == "web"
+    )
+    assert into_web == [], "service/ must not import web/ (the CLI passes the dashboard in)"
+
+
+def test_the_dashboards_modules_import_one_another_without_a_cycle() -> None:
+    graph = import_graph(modules(ROOT, ("web",)))
+    assert len(graph) > 10  # every module of web/ was read
+    assert cycles(graph) == []
