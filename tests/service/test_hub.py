@@ -100,14 +100,19 @@ def test_next_batch_wakes_on_publish_and_on_close() -> None:
     asyncio.run(scenario())
 
 
-def test_a_message_is_encoded_once_for_all_its_subscribers() -> None:
+def counting_hub() -> tuple[Hub, list[Message]]:
+    """A hub, and the messages it encoded, in order."""
     encoded: list[Message] = []
 
     def counting(msg: Message) -> str:
         encoded.append(msg)
         return encode_message(msg)
 
-    hub = Hub(encode=counting)
+    return Hub(encode=counting), encoded
+
+
+def test_a_message_is_encoded_once_for_all_its_subscribers() -> None:
+    hub, encoded = counting_hub()
     subs = [hub.subscribe("telemetry") for _ in range(50)]
     only_b = hub.subscribe("telemetry", lambda m: m.robot() == "b")
     hub.publish("telemetry", pose("a", 1))
@@ -136,13 +141,7 @@ def test_two_poses_of_one_robot_between_two_frames_both_arrive_in_order() -> Non
 
 
 def test_an_in_process_reader_gets_the_messages_themselves_and_costs_no_encoding() -> None:
-    encoded: list[Message] = []
-
-    def counting(msg: Message) -> str:
-        encoded.append(msg)
-        return encode_message(msg)
-
-    hub = Hub(encode=counting)
+    hub, encoded = counting_hub()
     reader = hub.subscribe_messages("telemetry")
     first, second = pose("a", 1), pose("b", 1)
     hub.publish("telemetry", first)
