@@ -8,6 +8,7 @@ events and alerts. It reports process CPU time over wall time while it runs.
 
 from __future__ import annotations
 
+import json
 import math
 import time
 from collections.abc import Iterator
@@ -292,12 +293,53 @@ class SyntheticFleet:
                         message=text)  # fmt: skip
 
 
+def bench_feed(n_robots: int = 100, ticks: int = 100, rounds: int = 3) -> dict[str, Any]:
+    """The service's in-process feed of the dashboard, per message [us]: `feed_us` the
+    hub's message subscriptions into the reducer (Hub.publish, the drain, FleetState.apply),
+    as the lifespan wires them; `text_roundtrip_us` the JSON text and its parse that the feed
+    spent on each message when it subscribed like a WebSocket client (messages.encode, then
+    json.loads), kept as the reference. The best of `rounds`, over `ticks` of the fleet."""
+    from service.hub import Hub
+    from service.messages import encode
+    from web.state import FleetState
+
+    fleet = SyntheticFleet(n_robots)
+    start = list(fleet.start())
+    batches = [list(fleet.tick(0.1)) for _ in range(ticks)]
+    messages = sum(len(b) for b in batches)
+    feed_s = text_s = math.inf
+    for _ in range(rounds):
+        hub = Hub()
+        subs = [hub.subscribe_messages("telemetry"), hub.subscribe_messages("alerts")]
+        state = FleetState()
+        for msg in start:
+            state.apply(msg)
+        t0 = time.perf_counter()
+        for batch in batches:
+            for msg in batch:
+                hub.publish("alerts" if isinstance(msg, AlertMsg) else "telemetry", msg)
+            for sub in subs:
+                for msg in sub.drain():
+                    state.apply(msg)
+        feed_s = min(feed_s, time.perf_counter() - t0)
+        t0 = time.perf_counter()
+        for batch in batches:
+            for msg in batch:
+                json.loads(encode(msg))
+        text_s = min(text_s, time.perf_counter() - t0)
+    return {
+        "feed_messages": messages,
+        "feed_us": 1e6 * feed_s / messages,
+        "text_roundtrip_us": 1e6 * text_s / messages,
+    }
+
+
 def bench_dashboard(n_robots: int = 100, hz: float = 10.0, seconds: float = 10.0) -> dict[str, Any]:
     """Run the dashboard for `seconds` with `n_robots` posing at `hz`; its share of one core.
 
     Returns `cpu_share` (process CPU time over wall time, less the time spent building the
     messages; publishing them counts), `render_cpu_share` (the render thread alone),
-    `publish_us` (mean time of one `publish`), and the counts behind them.
+    `publish_us` (mean time of one `publish`), the counts behind them, and `bench_feed`'s.
     """
     from web.dashboard import Dashboard
 
@@ -341,4 +383,5 @@ def bench_dashboard(n_robots: int = 100, hz: float = 10.0, seconds: float = 10.0
         "render_cpu_share": render_cpu / wall,
         "publish_us": 1e6 * publish_s / max(1, messages),
         "target_cpu_share": 0.10,
+        **bench_feed(n_robots),
     }
