@@ -2,41 +2,37 @@
 
 from __future__ import annotations
 
-import heapq
 import html
 import logging
-import math
 import threading
 import time
 from collections.abc import Mapping
 from dataclasses import dataclass, field
 from datetime import UTC, datetime, timedelta
-from typing import Any, Literal, Protocol, runtime_checkable
+from typing import Any, Protocol, runtime_checkable
 
 import numpy as np
 import viser
 
-from service.messages import AlertMsg
-from service.schemas import MissionPublic
 from service.sink import ActionRefused
 from web import charts, schedule
 from web.charts import RobotCharts
 from web.lateness import LatenessSummary
-from web.state import FleetState, natural_key
+from web.panelhtml import (
+    ALERT_COLOR,
+    alert_text,
+    alerts_html,
+    count_text,
+    fleet_row,
+    muted,
+    on_time_html,
+    table_html,
+)
+from web.state import FleetState
 from web.style import STATUS_LABEL, STATUS_RGB, stylesheet
-from web.track import RobotTrack, Status, robot_status
 
 log = logging.getLogger(__name__)
 
-NotificationColor = Literal["red", "green", "blue", "gray"]
-ALERT_COLOR: dict[str, NotificationColor] = {
-    "margin_negative": "red",
-    "mission_late": "red",
-    "worker_failed": "red",
-    "robot_stuck": "red",
-    "margin_recovered": "green",
-    "mission_completed": "blue",
-}
 NO_OBSTACLE = "(none)"
 NO_ROBOT = "(none)"
 HISTORY_WINDOW = timedelta(hours=24)  # the header's on-time figures cover this
@@ -151,7 +147,7 @@ class Panel:
         with gui.add_folder("Fleet", order=10):
             self._table = gui.add_html("", order=11)
         with gui.add_folder("Schedule", order=15):
-            self._schedule = gui.add_html(_muted("No running or queued missions."), order=16)
+            self._schedule = gui.add_html(muted("No running or queued missions."), order=16)
         with gui.add_folder("Obstacles", order=40):
             self._obstacle_list = gui.add_html("", order=41)
             self._obstacle_pick = gui.add_dropdown("Obstacle", (NO_OBSTACLE,), order=42)
@@ -172,7 +168,7 @@ class Panel:
                 )  # fmt: skip
             self._drop_button.on_click(self._drop_clicked)
         with gui.add_folder("Alerts", order=60):
-            self._alert_log = gui.add_html(_muted("No alerts yet."), order=61)
+            self._alert_log = gui.add_html(muted("No alerts yet."), order=61)
         server.on_client_connect(self._client_connected)
         server.on_client_disconnect(self._client_disconnected)
 
@@ -221,7 +217,7 @@ class Panel:
         with self.state.lock:
             ids = self.state.robot_ids()
             robots = [self.state.robots[i] for i in ids]
-            rows = [_row(r, self.state.missions.get(r.mission_id or "")) for r in robots]
+            rows = [fleet_row(r, self.state.missions.get(r.mission_id or "")) for r in robots]
             map_name = self.state.map.name if self.state.map else ""
             n_obstacles = len(self.state.obstacles)
             alerts = [a for _, a in self.state.alerts][-8:]
@@ -231,22 +227,22 @@ class Panel:
         late = sum(1 for row in rows if row.late)
         header = (
             f'<div class="ontime-header"><b>ontime</b> · map <b>{html.escape(map_name)}</b> · '
-            f"{_count(len(rows), 'robot')} · "
+            f"{count_text(len(rows), 'robot')} · "
             + (f'<b class="ontime-late">{late} late</b>' if late else "0 late")
-            + f" · {_count(n_obstacles, 'obstacle')}</div>"
-            + _on_time_html(self._lateness_summary(now) or seen)
+            + f" · {count_text(n_obstacles, 'obstacle')}</div>"
+            + on_time_html(self._lateness_summary(now) or seen)
         )
         if header != self._header_html:
             self._header.content = self._header_html = header
-        table = _table_html(rows)
+        table = table_html(rows)
         if table != self._table_html:
             self._table.content = self._table_html = table
         plan = schedule.schedule_svg(schedule.schedule_rows(live, now, margins), now)
         if plan != self._schedule_html:
             self._schedule.content = self._schedule_html = plan
-        alerts_html = _alerts_html(alerts)
-        if alerts_html != self._alerts_html:
-            self._alert_log.content = self._alerts_html = alerts_html
+        log_html = alerts_html(alerts)
+        if log_html != self._alerts_html:
+            self._alert_log.content = self._alerts_html = log_html
         options = tuple(ids) or (NO_ROBOT,)
         for panel in self._panels():
             if panel.robot.options != options:
@@ -316,7 +312,7 @@ class Panel:
         content = (
             f'<ul class="ontime-obstacles">{items}</ul>'
             if items
-            else _muted("No obstacles on the floor.")
+            else muted("No obstacles on the floor.")
         )
         if self._obstacle_list.content != content:
             self._obstacle_list.content = content
@@ -330,7 +326,7 @@ class Panel:
         self._alerts_sent = new[-1][0]
         clients = list(server.get_clients().values())
         for _, alert in new:
-            title, body = _alert_text(alert)
+            title, body = alert_text(alert)
             kind = alert.type
             bad = ALERT_COLOR.get(kind) == "red"
             for client in clients:
@@ -410,164 +406,3 @@ class Panel:
     def _notify(self, event: Any, title: str, body: str) -> None:
         if event.client is not None:
             event.client.add_notification(title, body, color="red", auto_close_seconds=10)
-
-
-# -- formatting ------------------------------------------------------------------------
-
-
-@dataclass(frozen=True, slots=True)
-class _Row:
-    """One line of the fleet table, as text (and its margin, to sort by)."""
-
-    robot: str
-    mission: str
-    leg: str
-    mode: str
-    lateness: str  # [s]
-    margin: str  # [s]
-    status: Status
-    margin_s: float | None = None
-
-    @property
-    def late(self) -> bool:
-        return self.status == "late"
-
-
-def _count(n: int, noun: str) -> str:
-    return f"{n} {noun}" if n == 1 else f"{n} {noun}s"
-
-
-def _muted(text: str) -> str:
-    return f'<div class="ontime-muted">{html.escape(text)}</div>'
-
-
-def _fmt(value: float | None, fmt: str = "{:.1f}") -> str:
-    return "–" if value is None or not math.isfinite(value) else fmt.format(value)
-
-
-def _row(r: RobotTrack, mission: MissionPublic | None) -> _Row:
-    n_legs = len(mission.waypoints) if mission else 0
-    leg = "–" if r.leg is None else (f"{r.leg}/{n_legs}" if n_legs else str(r.leg))
-    return _Row(
-        robot=r.robot_id,
-        mission=r.mission_id or "–",
-        leg=leg,
-        mode=r.mode if r.has_pose else "–",
-        lateness=_fmt(r.lateness_s),
-        margin=_fmt(r.margin_s),
-        status=robot_status(r.mode, r.margin_s),
-        margin_s=r.margin_s if r.margin_s is not None and math.isfinite(r.margin_s) else None,
-    )
-
-
-def _by_margin(row: _Row) -> tuple[bool, float, tuple[Any, ...]]:
-    """The least margin first; robots without one last; ties by robot id."""
-    return (row.margin_s is None, row.margin_s or 0.0, natural_key(row.robot))
-
-
-def _on_time_html(summary: LatenessSummary) -> str:
-    """The header's second line: on-time share and mean lateness over the last 24 h."""
-    pct = summary.on_time_pct
-    where = "history" if summary.source == "history" else "missions seen since start"
-    if pct is None or summary.mean_lateness_s is None:
-        body = "no mission completed"
-        attrs = ""
-    else:
-        cls = ' class="ontime-late"' if summary.on_time < summary.completed else ""
-        body = (
-            f"<b{cls}>{pct:.0f} % on time</b> ({summary.on_time} of {summary.completed}) · "
-            f"mean lateness <b>{summary.mean_lateness_s:.1f} s</b>"
-        )
-        attrs = (
-            f' data-on-time-pct="{pct:.1f}" data-mean-lateness-s="{summary.mean_lateness_s:.2f}"'
-        )
-    return (
-        f'<div class="ontime-header ontime-history"{attrs} title="over the missions completed'
-        f' in the last 24 h ({where})">last 24 h: {body}</div>'
-    )
-
-
-# (title, right-aligned); the margin right after the robot, so that it always shows
-_COLUMNS = (
-    ("Robot", False), ("Margin [s]", True), ("Late [s]", True), ("Mode", False),
-    ("Leg", True), ("Mission", False),
-)  # fmt: skip
-
-
-TABLE_ROWS_MAX = 50  # robots in the fleet table: the least margins (every late robot first)
-
-
-def _table_html(rows: list[_Row], rows_max: int = TABLE_ROWS_MAX) -> str:
-    """The fleet table, the least margin first: the `rows_max` robots that most need a
-    look, and under them how many are not shown (a browser gets tens of rows, not a
-    thousand, at every panel pass)."""
-    if not rows:
-        return _muted("No robots reported yet.")
-    total = len(rows)
-    rows = heapq.nsmallest(rows_max, rows, key=_by_margin)
-    head = "".join(
-        f'<th class="ontime-num">{h}</th>' if num else f"<th>{h}</th>" for h, num in _COLUMNS
-    )
-    body = []
-    for row in rows:
-        dot = f'<span class="ontime-dot ontime-status-{row.status}"></span>'
-        cells = (
-            f'<td class="ontime-robot" title="{html.escape(row.robot)}">{dot}'
-            f"{html.escape(row.robot)}</td>"
-            f'<td class="ontime-num ontime-margin">{row.margin}</td>'
-            f'<td class="ontime-num">{row.lateness}</td>'
-            f"<td>{html.escape(row.mode)}</td>"
-            f'<td class="ontime-num">{row.leg}</td>'
-            f'<td class="ontime-mission" title="{html.escape(row.mission)}">'
-            f"{html.escape(row.mission)}</td>"
-        )
-        late_attr = ' data-late="true"' if row.late else ""
-        body.append(f'<tr data-robot="{html.escape(row.robot)}"{late_attr}>{cells}</tr>')
-    more = ""
-    if total > len(rows):
-        more = (
-            f'<div class="ontime-muted ontime-table-more" data-shown="{len(rows)}" '
-            f'data-robots="{total}">{len(rows)} of {total} robots, the least margins first; '
-            "choose any robot below to follow it (GET /robots lists them all)</div>"
-        )
-    return (
-        '<div class="ontime-table-wrap"><table class="ontime-fleet">'
-        f"<thead><tr>{head}</tr></thead><tbody>{''.join(body)}</tbody></table></div>" + more
-    )
-
-
-def _alert_text(alert: AlertMsg) -> tuple[str, str]:
-    kind = alert.type
-    robot = alert.robot_id or "?"
-    margin = alert.margin_s
-    waits = alert.waiting_for
-    stuck = f"{robot}: stuck" + (f", waiting for {waits}" if waits else "")
-    titles = {
-        "margin_negative": f"{robot}: predicted late",
-        "mission_late": f"{robot}: mission late",
-        "margin_recovered": f"{robot}: back within its margin",
-        "mission_completed": f"{robot}: mission completed",
-        "worker_failed": f"{robot}: worker failed",
-        "robot_stuck": stuck,
-    }
-    title = titles.get(kind, f"{robot}: {kind}")
-    body = alert.message
-    if not body and margin is not None and math.isfinite(margin):
-        body = f"margin {margin:.1f} s"
-    return title, body
-
-
-def _alerts_html(alerts: list[AlertMsg]) -> str:
-    if not alerts:
-        return _muted("No alerts yet.")
-    items = []
-    for alert in reversed(alerts):
-        title, body = _alert_text(alert)
-        bad = ALERT_COLOR.get(alert.type) == "red"
-        cls = ' class="ontime-alert-bad"' if bad else ""
-        when = alert.time[11:19]
-        items.append(
-            f"<li{cls}><b>{html.escape(title)}</b> "
-            f'{html.escape(body)} <span class="ontime-when">{html.escape(when)}</span></li>'
-        )
-    return f'<ul class="ontime-alerts">{"".join(items)}</ul>'

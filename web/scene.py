@@ -13,7 +13,14 @@ from service.schemas import ObstaclePublic
 from web import geometry
 from web.labels import Anchor, LabelItem, Marker, Overview, declutter
 from web.state import FleetState
-from web.style import STATUS_RGB
+from web.style import (
+    LINE_STATUS_RGB,
+    LINE_STATUS_TABLE,
+    STATUS_INDEX,
+    STATUS_RGB,
+    STATUS_TABLE,
+    linear_rgb,
+)
 from web.track import Status
 
 FIXTURE_HEIGHT_M = {"wall": 1.2, "equipment": 1.0}  # low enough to see robots behind them
@@ -487,28 +494,6 @@ def _markers(
         pts[:, :, 2] = z_top
         pts[:, 1, 0] += dot_span_m
     return pts, np.repeat(rgb[:, None, :], 2, axis=1)
-
-
-def linear_rgb(rgb: tuple[int, int, int]) -> tuple[int, int, int]:
-    """The colour to give a line so that it shows as `rgb` (sRGB): three.js takes vertex
-    colours as linear and encodes them to sRGB on screen, which washes sRGB values out."""
-
-    def channel(c: int) -> int:
-        v = c / 255.0
-        lin = v / 12.92 if v <= 0.04045 else ((v + 0.055) / 1.055) ** 2.4
-        return round(255.0 * lin)
-
-    r, g, b = rgb
-    return (channel(r), channel(g), channel(b))
-
-
-LINE_STATUS_RGB: dict[Status, tuple[int, int, int]] = {
-    s: linear_rgb(rgb) for s, rgb in STATUS_RGB.items()
-}
-# The statuses as indices into colour tables: a fleet's colours in one lookup.
-STATUS_INDEX: dict[Status, int] = {s: i for i, s in enumerate(STATUS_RGB)}
-STATUS_TABLE = np.array(list(STATUS_RGB.values()), dtype=np.uint8)
-LINE_STATUS_TABLE = np.array([LINE_STATUS_RGB[s] for s in STATUS_RGB], dtype=np.uint8)
 
 
 def _safe_name(s: str) -> str:

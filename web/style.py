@@ -1,9 +1,12 @@
-"""The dashboard's colours and labels per status, and the panel's stylesheet (static/)."""
+"""The dashboard's colours and labels per status (as CSS and as line colours), and the
+panel's stylesheet (static/)."""
 
 from __future__ import annotations
 
 from functools import cache
 from importlib.resources import files
+
+import numpy as np
 
 from web.track import Status
 
@@ -26,6 +29,28 @@ STATUS_LABEL: dict[Status, str] = {
     "late": "margin negative",
     "idle": "idle",
 }
+
+
+def linear_rgb(rgb: tuple[int, int, int]) -> tuple[int, int, int]:
+    """The colour to give a line so that it shows as `rgb` (sRGB): three.js takes vertex
+    colours as linear and encodes them to sRGB on screen, which washes sRGB values out."""
+
+    def channel(c: int) -> int:
+        v = c / 255.0
+        lin = v / 12.92 if v <= 0.04045 else ((v + 0.055) / 1.055) ** 2.4
+        return round(255.0 * lin)
+
+    r, g, b = rgb
+    return (channel(r), channel(g), channel(b))
+
+
+LINE_STATUS_RGB: dict[Status, tuple[int, int, int]] = {
+    s: linear_rgb(rgb) for s, rgb in STATUS_RGB.items()
+}
+# The statuses as indices into colour tables: a fleet's colours in one lookup.
+STATUS_INDEX: dict[Status, int] = {s: i for i, s in enumerate(STATUS_RGB)}
+STATUS_TABLE = np.array(list(STATUS_RGB.values()), dtype=np.uint8)
+LINE_STATUS_TABLE = np.array([LINE_STATUS_RGB[s] for s in STATUS_RGB], dtype=np.uint8)
 
 
 def css_rgb(rgb: tuple[int, int, int]) -> str:

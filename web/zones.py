@@ -14,8 +14,7 @@ import viser
 
 from web.background import BackgroundRead
 from web.panel import ObstacleHistory
-from web.scene import linear_rgb
-from web.style import ZONE_RAMP_RGB
+from web.style import ZONE_RAMP_RGB, linear_rgb
 
 log = logging.getLogger(__name__)
 

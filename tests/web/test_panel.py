@@ -11,7 +11,8 @@ from typing import Any
 
 from tests.web.messages import alert, bare_pose
 from web.lateness import LatenessSummary
-from web.panel import Panel, _alerts_html, _on_time_html, _row, _table_html
+from web.panel import Panel
+from web.panelhtml import alerts_html, fleet_row, on_time_html, table_html
 from web.state import FleetState
 from web.style import STATUS_RGB, css_rgb, stylesheet
 
@@ -27,8 +28,8 @@ def test_a_late_robot_is_marked_in_the_table_and_the_others_are_not() -> None:
     state = FleetState()
     for robot, margin in (("r1", -2.0), ("r2", 3.0)):
         state.apply(bare_pose(robot, f"m-{robot}", 1.0, mode="waiting", margin_s=margin))
-    rows = [_row(state.robots[r], None) for r in state.robot_ids()]
-    table = _table_html(rows)
+    rows = [fleet_row(state.robots[r], None) for r in state.robot_ids()]
+    table = table_html(rows)
     assert '<tr data-robot="r1" data-late="true">' in table
     assert '<tr data-robot="r2">' in table
     assert "ontime-status-late" in table and "ontime-status-held" in table
@@ -39,7 +40,7 @@ def test_the_fleet_table_puts_the_least_margin_first_and_its_margin_second() -> 
     state = FleetState()
     for robot, margin in (("r1", 12.0), ("r2", None), ("r3", -4.0), ("r10", 12.0)):
         state.apply(bare_pose(robot, f"m-{robot}", 1.0, mode="following", margin_s=margin))
-    table = _table_html([_row(state.robots[r], None) for r in state.robot_ids()])
+    table = table_html([fleet_row(state.robots[r], None) for r in state.robot_ids()])
     order = re.findall(r'<tr data-robot="([^"]+)"', table)
     assert order == ["r3", "r1", "r10", "r2"]
     heads = re.findall(r"<th[^>]*>([^<]+)</th>", table)
@@ -50,10 +51,10 @@ def test_the_fleet_table_puts_the_least_margin_first_and_its_margin_second() -> 
 
 
 def test_the_header_shows_the_on_time_share_and_the_mean_lateness() -> None:
-    text = _on_time_html(LatenessSummary(4, 3, 2.25, "history"))
+    text = on_time_html(LatenessSummary(4, 3, 2.25, "history"))
     assert 'data-on-time-pct="75.0"' in text and 'data-mean-lateness-s="2.25"' in text
     assert "75 % on time" in text and "(3 of 4)" in text and "2.2 s" in text
-    assert "no mission completed" in _on_time_html(LatenessSummary(0, 0, None, "seen"))
+    assert "no mission completed" in on_time_html(LatenessSummary(0, 0, None, "seen"))
 
 
 class _History:
@@ -103,10 +104,10 @@ def test_a_stuck_robot_is_a_red_alert_naming_whom_it_waits_for() -> None:
         "time": "2025-01-02T03:06:14.900Z",
         "message": "Robot amr-2 has stood still.",
     }
-    html = _alerts_html([alert("robot_stuck", "amr-2", **base, waiting_for="amr-4")])
+    html = alerts_html([alert("robot_stuck", "amr-2", **base, waiting_for="amr-4")])
     assert '<li class="ontime-alert-bad"><b>amr-2: stuck, waiting for amr-4</b>' in html
     assert "Robot amr-2 has stood still." in html and "03:06:14" in html
-    alone = _alerts_html([alert("robot_stuck", "amr-2", **base)])
+    alone = alerts_html([alert("robot_stuck", "amr-2", **base)])
     assert "<b>amr-2: stuck</b>" in alone
 
 
@@ -116,11 +117,11 @@ def test_a_large_fleet_shows_the_least_margins_and_says_how_many_are_not_shown()
     margins["r7"] = None  # type: ignore[assignment]
     for robot, margin in margins.items():
         state.apply(bare_pose(robot, f"m-{robot}", 1.0, mode="following", margin_s=margin))
-    table = _table_html([_row(state.robots[r], None) for r in state.robot_ids()], rows_max=50)
+    table = table_html([fleet_row(state.robots[r], None) for r in state.robot_ids()], rows_max=50)
     shown = re.findall(r'<tr data-robot="([^"]+)"', table)
     least = sorted((m, r) for r, m in margins.items() if m is not None)[:50]
     assert len(shown) == 50 and set(shown) == {r for _, r in least}
     assert [margins[r] for r in shown] == sorted(margins[r] for r in shown)
     assert 'data-shown="50" data-robots="300"' in table and "50 of 300 robots" in table
-    small = _table_html([_row(state.robots[r], None) for r in ("r1", "r2")])
+    small = table_html([fleet_row(state.robots[r], None) for r in ("r1", "r2")])
     assert "ontime-table-more" not in small
