@@ -960,8 +960,13 @@ paths:
       description: 'Over missions that ended in [since, until). Lateness statistics are over completed
         missions; a mission is on time when it ends at most 0.1 s late. Each completed mission''s lateness
         is split by cause (obstacle:<id>, queue:<mission id>, start, unknown; the shares sum to it), and
-        each cause lies in a map zone, the fixture nearest to where it happened. With `Accept: text/csv`,
-        one row per robot, cause and zone (`group` says which).'
+        each cause lies in a map zone, the fixture nearest to where it happened. An obstacle''s id is
+        new for each disturbance, so the causes can be as many as the missions: the report lists the `causes`
+        largest shares by name (largest first, then by name) and sums the rest in `other_causes`, so that
+        the shares still sum to the lateness; GET /history/lateness/causes pages through all of them.
+        Each robot''s lateness is split by kind of cause (obstacle, robot, queue, start, unknown), each
+        zone''s too. With `Accept: text/csv`, one row per robot, listed cause and zone (`group` says which)
+        and one `other_causes` row.'
       operationId: history_lateness
       parameters:
       - name: robot_id
@@ -999,6 +1004,17 @@ paths:
           description: ISO 8601; UTC if no offset; from year 1970 up to 2999 as written
           title: Until
         description: ISO 8601; UTC if no offset; from year 1970 up to 2999 as written
+      - name: causes
+        in: query
+        required: false
+        schema:
+          type: integer
+          maximum: 1000
+          minimum: 0
+          description: how many causes `by_cause` lists by name, the largest shares
+          default: 20
+          title: Causes
+        description: how many causes `by_cause` lists by name, the largest shares
       responses:
         '200':
           description: 'JSON, or with `Accept: text/csv` the same as CSV with a header row.'
@@ -1102,6 +1118,139 @@ paths:
             application/json:
               schema:
                 $ref: '#/components/schemas/ForecastCalibration'
+        '404':
+          description: No robot has this id, nor has any mission of one in the history.
+          content:
+            application/json:
+              example:
+                detail: 'There is no robot ''amr-9'', nor any mission of one in the history: check the
+                  id (GET /robots lists the robots).'
+              schema:
+                $ref: '#/components/schemas/Problem'
+        '421':
+          description: The Host header is not a name this service answers to (see --allow-host).
+          content:
+            application/json:
+              schema:
+                $ref: '#/components/schemas/Problem'
+              example:
+                detail: 'Host ''evil.example:8000'' is not a name this service answers to: it answers
+                  only to this machine''s loopback names, its --host and the names given with --allow-host,
+                  so that a page on another site cannot reach it through DNS rebinding. If this is the
+                  service''s own name, start it with --allow-host evil.example (or ONTIME_ALLOW_HOST,
+                  comma-separated).'
+        '422':
+          description: A field is invalid; each error names it in `loc` and says why in `msg`.
+          content:
+            application/json:
+              example:
+                detail:
+                - type: infeasible_leg
+                  loc:
+                  - body
+                  - waypoints
+                  - 1
+                  - duration_s
+                  msg: leg 2 needs at least 50.97 s at the recommended limits; 45 s was planned
+                  input: 45
+                  ctx:
+                    leg: 2
+                    t_min_s: 50.97
+      security:
+      - {}
+      - HTTPBearer: []
+  /history/lateness/causes:
+    get:
+      tags:
+      - history
+      summary: Every cause of the lateness over a window, by name, largest share first, paged
+      description: 'The causes of GET /history/lateness''s `by_cause` and `other_causes`, all of them:
+        over the completed missions that ended in [since, until) (of `robot_id`, or all; of `kind`, or
+        every kind), the largest share first, then by name. Pass `next_after` as `after` for the next
+        page. A window with an `until` in the past pages through a fixed list; without one, missions that
+        end while it is read can move the causes between pages. Each page sums the whole window again
+        (its cost grows with the window, not with the page).'
+      operationId: history_lateness_causes
+      parameters:
+      - name: robot_id
+        in: query
+        required: false
+        schema:
+          anyOf:
+          - type: string
+            maxLength: 64
+          - type: 'null'
+          examples:
+          - amr-1
+          title: Robot Id
+      - name: since
+        in: query
+        required: false
+        schema:
+          anyOf:
+          - type: string
+            pattern: ^((19[7-9][0-9]|2[0-9]{3})-((0[13578]|1[02])-(0[1-9]|[12][0-9]|3[01])|(0[469]|11)-(0[1-9]|[12][0-9]|30)|02-(0[1-9]|1[0-9]|2[0-8]))|(19(7[26]|8[048]|9[26])|2[0-9](0[48]|[2468][048]|[13579][26])|2[048]00)-02-29)[T
+              ]([01][0-9]|2[0-3]):[0-5][0-9](:[0-5][0-9](\.[0-9]{1,6})?)?(Z|[+-]([01][0-9]|2[0-3]):[0-5][0-9])?$
+          - type: 'null'
+          description: ended at or after; ISO 8601; UTC if no offset; from year 1970 up to 2999 as written
+          title: Since
+        description: ended at or after; ISO 8601; UTC if no offset; from year 1970 up to 2999 as written
+      - name: until
+        in: query
+        required: false
+        schema:
+          anyOf:
+          - type: string
+            pattern: ^((19[7-9][0-9]|2[0-9]{3})-((0[13578]|1[02])-(0[1-9]|[12][0-9]|3[01])|(0[469]|11)-(0[1-9]|[12][0-9]|30)|02-(0[1-9]|1[0-9]|2[0-8]))|(19(7[26]|8[048]|9[26])|2[0-9](0[48]|[2468][048]|[13579][26])|2[048]00)-02-29)[T
+              ]([01][0-9]|2[0-3]):[0-5][0-9](:[0-5][0-9](\.[0-9]{1,6})?)?(Z|[+-]([01][0-9]|2[0-3]):[0-5][0-9])?$
+          - type: 'null'
+          description: ended before; ISO 8601; UTC if no offset; from year 1970 up to 2999 as written
+          title: Until
+        description: ended before; ISO 8601; UTC if no offset; from year 1970 up to 2999 as written
+      - name: kind
+        in: query
+        required: false
+        schema:
+          anyOf:
+          - enum:
+            - obstacle
+            - robot
+            - queue
+            - start
+            - unknown
+            type: string
+          - type: 'null'
+          description: only the causes of this kind
+          title: Kind
+        description: only the causes of this kind
+      - name: limit
+        in: query
+        required: false
+        schema:
+          type: integer
+          maximum: 1000
+          minimum: 1
+          default: 200
+          title: Limit
+      - name: after
+        in: query
+        required: false
+        schema:
+          anyOf:
+          - type: string
+            minLength: 1
+            maxLength: 400
+          - type: 'null'
+          description: '`next_after` of the previous page'
+          title: After
+        description: '`next_after` of the previous page'
+      responses:
+        '200':
+          description: Successful Response
+          content:
+            application/json:
+              schema:
+                $ref: '#/components/schemas/CausePage'
         '404':
           description: No robot has this id, nor has any mission of one in the history.
           content:
@@ -1726,7 +1875,7 @@ components:
         cause:
           type: string
           title: Cause
-          description: obstacle:<id>, queue:<mission id>, start or unknown
+          description: obstacle:<id>, robot:<id>, queue:<mission id>, start or unknown
         missions:
           type: integer
           title: Missions
@@ -1746,6 +1895,37 @@ components:
       - lateness_share_s
       - delay_s
       title: CauseLateness
+    CausePage:
+      properties:
+        causes:
+          items:
+            $ref: '#/components/schemas/CauseLateness'
+          type: array
+          title: Causes
+          description: largest share first, then by name
+        total:
+          type: integer
+          title: Total
+          description: distinct causes in the window (of the kind asked for)
+        next_after:
+          anyOf:
+          - type: string
+          - type: 'null'
+          title: Next After
+          description: pass as `after` for the next page; null on the last page
+      type: object
+      required:
+      - causes
+      - total
+      - next_after
+      title: CausePage
+      examples:
+      - causes:
+        - cause: obstacle:m-3f2a9c1b7d40-d1
+          delay_s: 46.3
+          lateness_share_s: 19.8
+          missions: 1
+        total: 1
     CausePublic:
       properties:
         cause:
@@ -2264,19 +2444,23 @@ components:
             $ref: '#/components/schemas/CauseLateness'
           type: array
           title: By Cause
-          description: largest share first
+          description: the `causes` largest shares, largest first (then by name); the rest in `other_causes`,
+            all of them paged by GET /history/lateness/causes
+        other_causes:
+          $ref: '#/components/schemas/OtherCauses'
         by_zone:
           items:
             $ref: '#/components/schemas/ZoneLateness'
           type: array
           title: By Zone
-          description: largest share first
+          description: 'every zone (a map''s fixtures: a few dozen), largest share first'
       type: object
       required:
       - since
       - until
       - robots
       - by_cause
+      - other_causes
       - by_zone
       title: LatenessReport
       examples:
@@ -2292,15 +2476,20 @@ components:
           lateness_share_s: 19.8
           missions: 1
           zone: CVD cluster C2
+        other_causes:
+          causes: 1
+          delay_s: 7.8
+          lateness_share_s: 7.8
+          missions: 1
         robots:
         - completed: 4
           delay_by_cause_s:
             bypass: 9.3
             wait: 21.0
           late: 2
-          lateness_by_cause_s:
-            obstacle:m-3f2a9c1b7d40-d1: 19.8
-            queue:m-3f2a9c1b7d40: 7.8
+          lateness_by_kind_s:
+            obstacle: 19.8
+            queue: 7.8
           max_lateness_s: 19.8
           mean_lateness_s: 6.9
           missions: 4
@@ -3654,6 +3843,34 @@ components:
         x: 20.0
         y: 20.0
         yaw: 0.7854
+    OtherCauses:
+      properties:
+        causes:
+          type: integer
+          title: Causes
+          description: how many distinct causes are not listed
+        missions:
+          type: integer
+          title: Missions
+          description: their entries summed (a completed mission each)
+        lateness_share_s:
+          type: number
+          title: Lateness Share S
+          description: '[s] their shares of the lateness, summed'
+        delay_s:
+          type: number
+          title: Delay S
+          description: '[s] their delays, summed'
+      type: object
+      required:
+      - causes
+      - missions
+      - lateness_share_s
+      - delay_s
+      title: OtherCauses
+      description: 'The causes not listed in `by_cause`, summed: with them the shares sum to the
+
+        window''s lateness.'
     Pose:
       properties:
         x:
@@ -3902,13 +4119,13 @@ components:
           type: object
           title: Delay By Cause S
           description: '[s] total delay caused by obstacles, by the action taken (bypass, wait)'
-        lateness_by_cause_s:
+        lateness_by_kind_s:
           additionalProperties:
             type: number
           type: object
-          title: Lateness By Cause S
-          description: '[s] the completed missions'' lateness by cause (obstacle:<id>, queue:<mission
-            id>, start, unknown); it sums to their lateness'
+          title: Lateness By Kind S
+          description: '[s] the completed missions'' lateness by kind of cause (obstacle, robot, queue,
+            start, unknown); it sums to their lateness. Each cause by name: GET /history/lateness/causes?robot_id='
       type: object
       required:
       - robot_id
@@ -3920,7 +4137,7 @@ components:
       - p95_lateness_s
       - max_lateness_s
       - delay_by_cause_s
-      - lateness_by_cause_s
+      - lateness_by_kind_s
       title: RobotLateness
     RobotPublic:
       properties:

@@ -2,6 +2,11 @@
 
 from __future__ import annotations
 
+import base64
+import binascii
+import json
+import math
+from datetime import datetime
 from typing import Annotated
 
 from fastapi import APIRouter, Depends, Query, Request
@@ -10,6 +15,7 @@ from service.api.deps import FleetDep, single_query_values
 from service.api.responses import INVALID, merge, problem
 from service.api.tables import LATENESS_COLUMNS, csv_doc, csv_response, lateness_rows, wants_csv
 from service.errors import Invalid, NotFound, field_error
+from service.fleet import reports
 from service.fleet.calibration import forecast_report
 from service.schemas import (
     TIME_MAX,
@@ -17,17 +23,26 @@ from service.schemas import (
     AlertPage,
     AlertType,
     ApiTime,
+    CauseKind,
+    CausePage,
     ForecastCalibration,
     LatenessReport,
     ObstacleModelPublic,
 )
+from service.store import history
 from service.store import missions as missions_db
+from service.store.causes import CauseKey
+from service.util import unix_of
 
 WINDOW_TIME = (
     f"ISO 8601; UTC if no offset; from year {TIME_MIN.year} up to {TIME_MAX.year - 1} as written"
 )
 
 router = APIRouter(tags=["history"], dependencies=[Depends(single_query_values)])
+
+TOP_CAUSES_MAX = 1000  # causes the report lists by name at most; the paged list has them all
+CAUSE_PAGE_MAX = 1000  # causes per page at most
+CURSOR_CHARS_MAX = 400  # an `after` cursor's length at most (a share and a cause id)
 
 
 @router.get(
@@ -38,8 +53,13 @@ router = APIRouter(tags=["history"], dependencies=[Depends(single_query_values)]
         "missions; a mission is on time when it ends at most 0.1 s late. Each completed "
         "mission's lateness is split by cause (obstacle:<id>, queue:<mission id>, start, "
         "unknown; the shares sum to it), and each cause lies in a map zone, the fixture "
-        "nearest to where it happened. With `Accept: text/csv`, one row per robot, cause "
-        "and zone (`group` says which)."
+        "nearest to where it happened. An obstacle's id is new for each disturbance, so the "
+        "causes can be as many as the missions: the report lists the `causes` largest "
+        "shares by name (largest first, then by name) and sums the rest in `other_causes`, "
+        "so that the shares still sum to the lateness; GET /history/lateness/causes pages "
+        "through all of them. Each robot's lateness is split by kind of cause (obstacle, "
+        "robot, queue, start, unknown), each zone's too. With `Accept: text/csv`, one row "
+        "per robot, listed cause and zone (`group` says which) and one `other_causes` row."
     ),
     operation_id="history_lateness",
     responses=merge(
@@ -53,8 +73,16 @@ async def history_lateness(
     robot_id: Annotated[str | None, Query(max_length=64, examples=["amr-1"])] = None,
     since: Annotated[ApiTime | None, Query(description=WINDOW_TIME)] = None,
     until: Annotated[ApiTime | None, Query(description=WINDOW_TIME)] = None,
+    causes: Annotated[
+        int,
+        Query(
+            ge=0,
+            le=TOP_CAUSES_MAX,
+            description="how many causes `by_cause` lists by name, the largest shares",
+        ),
+    ] = reports.TOP_CAUSES,
 ) -> LatenessReport:
-    report = await fleet.lateness_report(robot_id, since, until)
+    report = await fleet.lateness_report(robot_id, since, until, causes)
     if wants_csv(request):
         return csv_response(LATENESS_COLUMNS, lateness_rows(report))  # type: ignore[return-value]
     return report
@@ -90,6 +118,12 @@ async def history_forecast(
     since: Annotated[ApiTime | None, Query(description="ended at or after; " + WINDOW_TIME)] = None,
     until: Annotated[ApiTime | None, Query(description="ended before; " + WINDOW_TIME)] = None,
 ) -> ForecastCalibration:
+    _check_window(since, until)
+    await _check_robot(fleet, robot_id)
+    return await forecast_report(fleet.store, robot_id, since, until)
+
+
+def _check_window(since: datetime | None, until: datetime | None) -> None:
     if since is not None and until is not None and until <= since:
         raise Invalid(
             [
@@ -101,6 +135,10 @@ async def history_forecast(
                 )
             ]
         )
+
+
+async def _check_robot(fleet: FleetDep, robot_id: str | None) -> None:
+    """A 404 for a robot that is neither in the fleet nor in the history."""
     if robot_id is not None and robot_id not in fleet.robots:
         rid = robot_id
         if not await fleet.store.call(lambda conn: missions_db.robot_has_missions(conn, rid)):
@@ -108,7 +146,87 @@ async def history_forecast(
                 f"There is no robot {robot_id!r}, nor any mission of one in the history: "
                 "check the id (GET /robots lists the robots)."
             )
-    return await forecast_report(fleet.store, robot_id, since, until)
+
+
+def cursor_of(key: CauseKey) -> str:
+    """The `next_after` of a page that ended at `key`: opaque, URL-safe, exact (the share's
+    float round-trips through JSON)."""
+    text = json.dumps([key[0], key[1]], separators=(",", ":"))
+    return base64.urlsafe_b64encode(text.encode()).decode().rstrip("=")
+
+
+def key_of(cursor: str) -> CauseKey:
+    """The key a `next_after` cursor holds; a 422 naming `after` for anything else."""
+    try:
+        raw = base64.urlsafe_b64decode(cursor + "=" * (-len(cursor) % 4))
+        share, cause = json.loads(raw.decode())
+        if isinstance(share, int):
+            share = float(share)
+        if isinstance(share, float) and math.isfinite(share) and isinstance(cause, str):
+            return share, cause
+    except (binascii.Error, UnicodeDecodeError, ValueError, TypeError):
+        pass
+    raise Invalid(
+        [
+            field_error(
+                ("query", "after"),
+                "after is not a cursor of this endpoint: pass the `next_after` of the previous "
+                "page unchanged, or leave it out for the first page.",
+                cursor,
+            )
+        ]
+    )
+
+
+@router.get(
+    "/history/lateness/causes",
+    summary="Every cause of the lateness over a window, by name, largest share first, paged",
+    description=(
+        "The causes of GET /history/lateness's `by_cause` and `other_causes`, all of them: "
+        "over the completed missions that ended in [since, until) (of `robot_id`, or all; "
+        "of `kind`, or every kind), the largest share first, then by name. Pass "
+        "`next_after` as `after` for the next page. A window with an `until` in the past "
+        "pages through a fixed list; without one, missions that end while it is read can "
+        "move the causes between pages. Each page sums the whole window again (its cost "
+        "grows with the window, not with the page)."
+    ),
+    operation_id="history_lateness_causes",
+    responses=merge(
+        problem(
+            404,
+            "No robot has this id, nor has any mission of one in the history.",
+            "There is no robot 'amr-9', nor any mission of one in the history: check the id "
+            "(GET /robots lists the robots).",
+        ),
+        INVALID,
+    ),
+)
+async def history_lateness_causes(
+    fleet: FleetDep,
+    robot_id: Annotated[str | None, Query(max_length=64, examples=["amr-1"])] = None,
+    since: Annotated[ApiTime | None, Query(description="ended at or after; " + WINDOW_TIME)] = None,
+    until: Annotated[ApiTime | None, Query(description="ended before; " + WINDOW_TIME)] = None,
+    kind: Annotated[CauseKind | None, Query(description="only the causes of this kind")] = None,
+    limit: Annotated[int, Query(ge=1, le=CAUSE_PAGE_MAX)] = 200,
+    after: Annotated[
+        str | None,
+        Query(
+            min_length=1,
+            max_length=CURSOR_CHARS_MAX,
+            description="`next_after` of the previous page",
+        ),
+    ] = None,
+) -> CausePage:
+    _check_window(since, until)
+    key = None if after is None else key_of(after)
+    await _check_robot(fleet, robot_id)
+    window = history.EndedWindow(
+        robot_id,
+        None if since is None else unix_of(since),
+        None if until is None else unix_of(until),
+    )
+    rows, total, last = await reports.cause_page(fleet.store, window, kind, limit, key)
+    return CausePage(causes=rows, total=total, next_after=None if last is None else cursor_of(last))
 
 
 @router.get(

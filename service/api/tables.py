@@ -182,7 +182,8 @@ LATENESS_COLUMNS = (
 
 
 def lateness_rows(report: LatenessReport) -> Iterable[list[object]]:
-    """One row per robot, per cause and per zone (`group` says which; `key` names it)."""
+    """One row per robot, per listed cause and per zone (`group` says which; `key` names
+    it), and one of the causes not listed (`other_causes`; `key` says how many)."""
     for r in report.robots:
         yield [
             "robot",
@@ -194,12 +195,15 @@ def lateness_rows(report: LatenessReport) -> Iterable[list[object]]:
             r.mean_lateness_s,
             r.p95_lateness_s,
             r.max_lateness_s,
-            sum(r.lateness_by_cause_s.values()),
+            sum(r.lateness_by_kind_s.values()),
             sum(r.delay_by_cause_s.values()),
         ]
     for c in report.by_cause:
         yield ["cause", c.cause, c.missions, None, None, None, None, None, None,
                c.lateness_share_s, c.delay_s]  # fmt: skip
+    o = report.other_causes
+    yield ["other_causes", o.causes, o.missions, None, None, None, None, None, None,
+           o.lateness_share_s, o.delay_s]  # fmt: skip
     for z in report.by_zone:
         yield ["zone", z.zone, z.missions, None, None, None, None, None, None,
                z.lateness_share_s, z.delay_s]  # fmt: skip

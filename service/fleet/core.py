@@ -374,9 +374,13 @@ class Fleet:
     # --- reports -------------------------------------------------------------------
 
     async def lateness_report(
-        self, robot_id: str | None, since: datetime | None, until: datetime | None
+        self,
+        robot_id: str | None,
+        since: datetime | None,
+        until: datetime | None,
+        top_causes: int = reports.TOP_CAUSES,
     ) -> LatenessReport:
-        return await reports.lateness_report(self.store, robot_id, since, until)
+        return await reports.lateness_report(self.store, robot_id, since, until, top_causes)
 
     def obstacle_model(self, with_history: bool = False) -> ObstacleModelPublic:
         """GET /history/obstacles: the obstacle model per zone, as learned so far."""

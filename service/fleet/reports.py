@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import sqlite3
 from datetime import datetime
 from typing import TYPE_CHECKING
 
@@ -16,11 +17,12 @@ from service.schemas import (
     CauseLateness,
     Health,
     LatenessReport,
+    OtherCauses,
     RobotLateness,
     WorkerHealth,
     ZoneLateness,
 )
-from service.store import history, rollups
+from service.store import causes, history, rollups
 from service.store.writer import Store
 from service.util import jsonable, unix_of
 from service.workers.backend import WorkerBackend
@@ -28,40 +30,48 @@ from service.workers.backend import WorkerBackend
 if TYPE_CHECKING:
     from sim.fabmap import FabMap
 
+Conn = sqlite3.Connection
+
+
+TOP_CAUSES = 20  # causes GET /history/lateness lists by name unless asked for another number
+
 
 async def lateness_report(
-    store: Store, robot_id: str | None, since: datetime | None, until: datetime | None
+    store: Store,
+    robot_id: str | None,
+    since: datetime | None,
+    until: datetime | None,
+    top_causes: int = TOP_CAUSES,
 ) -> LatenessReport:
     """Lateness over the missions ended in [since, until), from the rollups
-    (`service.store.rollups`): the same figures as summing the missions one by one."""
+    (`service.store.rollups`): the same figures as summing the missions one by one; the
+    `top_causes` largest causes by name and the others summed (`service.store.causes`)."""
     window = history.EndedWindow(
         robot_id,
         None if since is None else unix_of(since),
         None if until is None else unix_of(until),
     )
-    sums = await store.call(lambda conn: rollups.lateness_sums(conn, window))
+
+    def read(conn: Conn) -> tuple[rollups.LatenessSums, causes.CauseRows]:
+        return rollups.lateness_sums(conn, window), causes.cause_rows(conn, window, top_causes)
+
+    sums, top = await store.call(read)
     delay_by_cause: dict[str, dict[str, float]] = {}
     for (rid, cause), (_, delay_s) in sorted(sums.delays.items()):
         delay_by_cause.setdefault(rid, {"bypass": 0.0, "wait": 0.0})
         delay_by_cause[rid][cause] = delay_by_cause[rid].get(cause, 0.0) + delay_s
-    by_robot_cause: dict[str, dict[str, float]] = {}
-    causes: dict[str, list[float]] = {}  # cause -> [missions, share, delay]
+    by_robot_kind: dict[str, dict[str, float]] = {}
     zones: dict[str | None, list[float]] = {}  # zone -> [missions, share, delay]
     zone_kinds: dict[str | None, dict[str, float]] = {}
-    for (rid, cause, zone), (n, share_s, delay_s) in sorted(
-        sums.causes.items(), key=lambda kv: (kv[0][0], kv[0][1], kv[0][2] or "")
+    for (rid, kind, zone), (_, share_s, delay_s) in sorted(
+        sums.kinds.items(), key=lambda kv: (kv[0][0], kv[0][1], kv[0][2] or "")
     ):
-        mine = by_robot_cause.setdefault(rid, {})
-        mine[cause] = mine.get(cause, 0.0) + share_s
-        row = causes.setdefault(cause, [0, 0.0, 0.0])
-        row[0] += n
-        row[1] += share_s
-        row[2] += delay_s
+        mine = by_robot_kind.setdefault(rid, {})
+        mine[kind] = mine.get(kind, 0.0) + share_s
         z = zones.setdefault(zone, [sums.zones.get(zone, 0), 0.0, 0.0])
         z[1] += share_s
         z[2] += delay_s
         kinds = zone_kinds.setdefault(zone, {})
-        kind = cause.partition(":")[0]
         kinds[kind] = kinds.get(kind, 0.0) + share_s
     robots = []
     for rid in sorted(sums.robots):
@@ -77,17 +87,15 @@ async def lateness_report(
                 p95_lateness_s=r.p95_lateness_s,
                 max_lateness_s=r.max_lateness_s,
                 delay_by_cause_s=delay_by_cause.get(rid, {"bypass": 0.0, "wait": 0.0}),
-                lateness_by_cause_s=by_robot_cause.get(rid, {}),
+                lateness_by_kind_s=by_robot_kind.get(rid, {}),
             )
         )
     return LatenessReport(
         since=None if window.since_unix is None else iso_from_unix(window.since_unix),
         until=None if window.until_unix is None else iso_from_unix(window.until_unix),
         robots=robots,
-        by_cause=[
-            CauseLateness(cause=c, missions=int(v[0]), lateness_share_s=v[1], delay_s=v[2])
-            for c, v in sorted(causes.items(), key=lambda kv: (-kv[1][1], kv[0]))
-        ],
+        by_cause=[cause_public(c) for c in top.rows],
+        other_causes=other_causes(top),
         by_zone=[
             ZoneLateness(
                 zone=z,
@@ -98,6 +106,44 @@ async def lateness_report(
             )
             for z, v in sorted(zones.items(), key=lambda kv: (-kv[1][1], kv[0] or ""))
         ],
+    )
+
+
+async def cause_page(
+    store: Store,
+    window: history.EndedWindow,
+    kind: str | None,
+    limit: int,
+    after: causes.CauseKey | None,
+) -> tuple[list[CauseLateness], int, causes.CauseKey | None]:
+    """A page of the window's causes (of `kind`, or all) in the report's order, after
+    `after`; how many there are; and the key of the page's last one (None when no more)."""
+    page = await store.call(lambda conn: causes.cause_rows(conn, window, limit + 1, kind, after))
+    rows = page.rows[:limit]
+    more = len(page.rows) > limit
+    last = (rows[-1].lateness_share_s, rows[-1].cause) if more and rows else None
+    return [cause_public(c) for c in rows], page.distinct, last
+
+
+def cause_public(c: causes.CauseSum) -> CauseLateness:
+    return CauseLateness(
+        cause=c.cause, missions=c.missions, lateness_share_s=c.lateness_share_s, delay_s=c.delay_s
+    )
+
+
+def other_causes(top: causes.CauseRows) -> OtherCauses:
+    """The window's causes not in `top.rows` (its first page), summed: the sums in all
+    less the rows'; nothing when every cause is listed."""
+    left = top.distinct - len(top.rows)
+    if left <= 0:
+        return OtherCauses(causes=0, missions=0, lateness_share_s=0.0, delay_s=0.0)
+    return OtherCauses(
+        causes=left,
+        missions=top.total.missions - sum(c.missions for c in top.rows),
+        lateness_share_s=max(
+            0.0, top.total.lateness_share_s - sum(c.lateness_share_s for c in top.rows)
+        ),
+        delay_s=max(0.0, top.total.delay_s - sum(c.delay_s for c in top.rows)),
     )
 
 

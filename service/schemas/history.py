@@ -22,19 +22,63 @@ class RobotLateness(Out):
     delay_by_cause_s: dict[str, float] = Field(
         description="[s] total delay caused by obstacles, by the action taken (bypass, wait)"
     )
-    lateness_by_cause_s: dict[str, float] = Field(
+    lateness_by_kind_s: dict[str, float] = Field(
         description=(
-            "[s] the completed missions' lateness by cause (obstacle:<id>, queue:<mission "
-            "id>, start, unknown); it sums to their lateness"
+            "[s] the completed missions' lateness by kind of cause (obstacle, robot, queue, "
+            "start, unknown); it sums to their lateness. Each cause by name: GET "
+            "/history/lateness/causes?robot_id="
         )
     )
 
 
+CauseKind = Literal["obstacle", "robot", "queue", "start", "unknown"]
+"""A cause's kind: its name up to the first colon (`obstacle:<id>`), or all of it."""
+
+
 class CauseLateness(Out):
-    cause: str = Field(description="obstacle:<id>, queue:<mission id>, start or unknown")
+    cause: str = Field(
+        description="obstacle:<id>, robot:<id>, queue:<mission id>, start or unknown"
+    )
     missions: int = Field(description="completed missions it delayed or made late")
     lateness_share_s: float = Field(description="[s] its share of their lateness, in all")
     delay_s: float = Field(description="[s] the delay it caused, absorbed or not")
+
+
+class OtherCauses(Out):
+    """The causes not listed in `by_cause`, summed: with them the shares sum to the
+    window's lateness."""
+
+    causes: int = Field(description="how many distinct causes are not listed")
+    missions: int = Field(description="their entries summed (a completed mission each)")
+    lateness_share_s: float = Field(description="[s] their shares of the lateness, summed")
+    delay_s: float = Field(description="[s] their delays, summed")
+
+
+class CausePage(Out):
+    model_config = ConfigDict(
+        json_schema_extra={
+            "examples": [
+                {
+                    "causes": [
+                        {
+                            "cause": "obstacle:m-3f2a9c1b7d40-d1",
+                            "missions": 1,
+                            "lateness_share_s": 19.8,
+                            "delay_s": 46.3,
+                        }
+                    ],
+                    "total": 1,
+                    "next_after": None,
+                }
+            ]
+        }
+    )
+
+    causes: list[CauseLateness] = Field(description="largest share first, then by name")
+    total: int = Field(description="distinct causes in the window (of the kind asked for)")
+    next_after: str | None = Field(
+        description="pass as `after` for the next page; null on the last page"
+    )
 
 
 class ZoneLateness(Out):
@@ -65,10 +109,7 @@ class LatenessReport(Out):
                             "p95_lateness_s": 19.1,
                             "max_lateness_s": 19.8,
                             "delay_by_cause_s": {"bypass": 9.3, "wait": 21.0},
-                            "lateness_by_cause_s": {
-                                "obstacle:m-3f2a9c1b7d40-d1": 19.8,
-                                "queue:m-3f2a9c1b7d40": 7.8,
-                            },
+                            "lateness_by_kind_s": {"obstacle": 19.8, "queue": 7.8},
                         }
                     ],
                     "by_cause": [
@@ -79,6 +120,12 @@ class LatenessReport(Out):
                             "delay_s": 46.3,
                         }
                     ],
+                    "other_causes": {
+                        "causes": 1,
+                        "missions": 1,
+                        "lateness_share_s": 7.8,
+                        "delay_s": 7.8,
+                    },
                     "by_zone": [
                         {
                             "zone": "CVD cluster C2",
@@ -96,8 +143,14 @@ class LatenessReport(Out):
     since: str | None
     until: str | None
     robots: list[RobotLateness]
-    by_cause: list[CauseLateness] = Field(description="largest share first")
-    by_zone: list[ZoneLateness] = Field(description="largest share first")
+    by_cause: list[CauseLateness] = Field(
+        description="the `causes` largest shares, largest first (then by name); the rest "
+        "in `other_causes`, all of them paged by GET /history/lateness/causes"
+    )
+    other_causes: OtherCauses
+    by_zone: list[ZoneLateness] = Field(
+        description="every zone (a map's fixtures: a few dozen), largest share first"
+    )
 
 
 class TraceSample(Out):

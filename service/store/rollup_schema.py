@@ -260,3 +260,21 @@ def triggers() -> list[str]:
             ],
         ),
     ]
+
+
+# The SQL of a stored mission's cause entries, for the reads that sum them as the triggers do.
+CAUSE_SQL = _CAUSE  # the cause of `value`, one entry of json_each
+SHARE_SQL = _SHARE  # [s] its share of the lateness
+CAUSE_DELAY_SQL = _CAUSE_DELAY  # [s] its delay
+
+
+def causes_sql(row: str) -> str:
+    """The json_each of mission `row`'s causes (none when they are not valid JSON)."""
+    return _causes(row)
+
+
+def kind_sql(cause: str) -> str:
+    """The kind of a cause in SQL: its text up to the first colon, all of it without one
+    (`service.store.causes.cause_kind`)."""
+    at = f"instr({cause}, ':')"
+    return f"(CASE WHEN {at} > 0 THEN substr({cause}, 1, {at} - 1) ELSE {cause} END)"

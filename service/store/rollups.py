@@ -11,7 +11,7 @@ from dataclasses import dataclass, field
 
 from service.fleet.status import MissionStatus
 from service.store.history import EndedWindow, ended_missions
-from service.store.rollup_schema import LATE_OVER_S, SPANS_S
+from service.store.rollup_schema import LATE_OVER_S, SPANS_S, kind_sql
 
 Conn = sqlite3.Connection
 P95 = 95.0
@@ -40,8 +40,9 @@ class LatenessSums:
     """What the lateness report is made of, summed over a window."""
 
     robots: dict[str, RobotSums] = field(default_factory=dict)
-    # (robot, cause, zone) -> [cause entries, lateness share [s], delay [s]]
-    causes: dict[tuple[str, str, str | None], list[float]] = field(default_factory=dict)
+    # (robot, cause kind, zone) -> [cause entries, lateness share [s], delay [s]]; the
+    # causes themselves, one by one, are read by `service.store.causes`
+    kinds: dict[tuple[str, str, str | None], list[float]] = field(default_factory=dict)
     zones: dict[str | None, int] = field(default_factory=dict)  # completed missions per zone
     # (robot, delay cause) -> [obstacle_cleared events, delay [s]]
     delays: dict[tuple[str, str], list[float]] = field(default_factory=dict)
@@ -107,7 +108,15 @@ def lateness_sums(conn: Conn, window: EndedWindow) -> LatenessSums:
     return out
 
 
-def _add_buckets(conn: Conn, out: LatenessSums, ranges: list[Piece], robot_id: str | None) -> None:
+def cause_kind(cause: str) -> str:
+    """The kind of a cause: `obstacle`, `robot`, `queue` (its text up to the first colon),
+    `start` or `unknown` (all of it); `rollup_schema.kind_sql` spells it in SQL."""
+    return cause.partition(":")[0]
+
+
+def bucket_where(ranges: list[Piece], robot_id: str | None) -> tuple[str, list[str | float]]:
+    """The WHERE clause of the rollups' rows in `ranges` (of `robot_id`, or all), and its
+    parameters."""
     clauses: list[str] = []
     params: list[str | float] = []
     for span, lo, hi in ranges:
@@ -124,6 +133,11 @@ def _add_buckets(conn: Conn, out: LatenessSums, ranges: list[Piece], robot_id: s
     if robot_id is not None:
         where += " AND robot_id = ?"
         params.append(robot_id)
+    return where, params
+
+
+def _add_buckets(conn: Conn, out: LatenessSums, ranges: list[Piece], robot_id: str | None) -> None:
+    where, params = bucket_where(ranges, robot_id)
     for rid, n, done, late, lateness in conn.execute(
         "SELECT robot_id, SUM(missions), SUM(completed), SUM(late), SUM(lateness_s) "
         f"FROM lateness_rollup WHERE {where} GROUP BY robot_id",
@@ -134,12 +148,12 @@ def _add_buckets(conn: Conn, out: LatenessSums, ranges: list[Piece], robot_id: s
         r.completed += done
         r.late += late
         r.lateness_s += float(lateness)
-    for rid, cause, zone_key, n, share, delay in conn.execute(
-        "SELECT robot_id, cause, zone_key, SUM(entries), SUM(share_s), SUM(delay_s) "
-        f"FROM cause_rollup WHERE {where} GROUP BY robot_id, cause, zone_key",
+    for rid, kind, zone_key, n, share, delay in conn.execute(
+        f"SELECT robot_id, {kind_sql('cause')}, zone_key, SUM(entries), SUM(share_s), "
+        f"SUM(delay_s) FROM cause_rollup WHERE {where} GROUP BY 1, 2, 3",
         params,
     ):
-        row = out.causes.setdefault((rid, cause, zone_key[1:] if zone_key else None), [0, 0.0, 0.0])
+        row = out.kinds.setdefault((rid, kind, zone_key[1:] if zone_key else None), [0, 0.0, 0.0])
         row[0] += n
         row[1] += float(share)
         row[2] += float(delay)
@@ -171,7 +185,7 @@ def _add_missions(conn: Conn, out: LatenessSums, window: EndedWindow) -> None:
         r.late += lateness > LATE_OVER_S
         r.lateness_s += lateness
         for c in m.causes:
-            row = out.causes.setdefault((m.robot_id, c.cause, c.zone), [0, 0.0, 0.0])
+            row = out.kinds.setdefault((m.robot_id, cause_kind(c.cause), c.zone), [0, 0.0, 0.0])
             row[0] += 1
             row[1] += c.lateness_share_s
             row[2] += c.delay_s

@@ -46,4 +46,4 @@ def test_every_operation_has_a_summary_an_id_and_an_example() -> None:
             assert op.get("operationId"), f"{where} has no operationId"
             bodies = [op.get("requestBody", {}), *list(op["responses"].values())]
             assert any(_has_example(b, schemas) for b in bodies), f"{where} has no example"
-    assert seen == 19  # /history/forecast the last added
+    assert seen == 20  # /history/lateness/causes the last added

@@ -183,6 +183,19 @@ def srv_b0(make_server: Callable[..., Server]) -> Server:
         ("/history/lateness?since=0001-01-01T00:00:00%2B14:00", ["query", "since"]),
         ("/missions?since=0001-01-01T00:00:00%2B14:00", ["query", "since"]),
         ("/missions?since=9999-12-31T23:59:59.999999-14:00", ["query", "since"]),
+        ("/history/lateness?causes=-1", ["query", "causes"]),
+        ("/history/lateness?causes=1001", ["query", "causes"]),
+        ("/history/lateness/causes?limit=0", ["query", "limit"]),
+        ("/history/lateness/causes?limit=1001", ["query", "limit"]),
+        ("/history/lateness/causes?kind=obstacles", ["query", "kind"]),
+        ("/history/lateness/causes?after=not-a-cursor", ["query", "after"]),
+        ("/history/lateness/causes?after=WyJ4IiwxXQ", ["query", "after"]),  # ["x",1]
+        ("/history/lateness/causes?after=WzEuMCwxXQ", ["query", "after"]),  # [1.0,1]
+        ("/history/lateness/causes?after=", ["query", "after"]),
+        (
+            "/history/lateness/causes?since=2026-01-02T00:00:00Z&until=2026-01-01T00:00:00Z",
+            ["query", "until"],
+        ),
     ],
 )
 def test_an_out_of_range_query_is_a_422_naming_it(
@@ -192,6 +205,12 @@ def test_an_out_of_range_query_is_a_422_naming_it(
     assert r.status_code == 422, r.text
     assert [e["loc"] for e in errors(r)] == [loc]
     every_read_answers(srv_b0)
+
+
+def test_the_causes_of_an_unknown_robot_are_a_404_naming_it(srv_b0: Server) -> None:
+    r = srv_b0.http.get("/history/lateness/causes?robot_id=amr-404")
+    assert r.status_code == 404, r.text
+    assert "amr-404" in r.text and "GET /robots" in r.text
 
 
 def test_a_window_within_the_bounds_is_echoed(srv_b0: Server) -> None:

@@ -1,6 +1,8 @@
 """GET /history/lateness from the rollups equals the sums over the missions one by one: at
 window edges, for cancelled and failed missions, after rewrites, deletes, a restart and
-the migration that adds the rollups to a database written before them."""
+the migration that adds the rollups to a database written before them; its top causes are
+the direct computation's first ones, the rest row their others summed, and the paged
+causes walked to the end are the whole list."""
 
 from __future__ import annotations
 
@@ -16,13 +18,14 @@ import pytest
 
 from cli.benchmarks.history_scale import build
 from service.alerts import ON_TIME_TOLERANCE_S
-from service.fleet.reports import lateness_report
+from service.fleet.reports import cause_page, lateness_report
 from service.fleet.status import ENDED, MissionStatus
 from service.store import Store, history, rollup_schema, rollups
 from service.store.db import MIGRATIONS, SCHEMA_VERSION, connect
 from service.util import percentile
 
 NOW = 1_800_000_000.0  # [s] Unix: the generated history ends here
+TOP = 7  # causes the report under test lists by name
 
 
 def direct_report(conn: sqlite3.Connection, window: history.EndedWindow) -> dict[str, Any]:
@@ -40,7 +43,7 @@ def direct_report(conn: sqlite3.Connection, window: history.EndedWindow) -> dict
         bucket = by_cause.setdefault(d.robot_id, {"bypass": 0.0, "wait": 0.0})
         cause = rollups.delay_cause(d.action)
         bucket[cause] = bucket.get(cause, 0.0) + d.delay_s
-    by_robot_cause: dict[str, dict[str, float]] = {}
+    by_robot_kind: dict[str, dict[str, float]] = {}
     causes: dict[str, list[float]] = {}
     zones: dict[str | None, list[float]] = {}
     zone_kinds: dict[str | None, dict[str, float]] = {}
@@ -49,8 +52,9 @@ def direct_report(conn: sqlite3.Connection, window: history.EndedWindow) -> dict
             continue
         seen: set[str | None] = set()
         for c in m.causes:
-            mine = by_robot_cause.setdefault(m.robot_id, {})
-            mine[c.cause] = mine.get(c.cause, 0.0) + c.lateness_share_s
+            kind = c.cause.partition(":")[0]
+            mine = by_robot_kind.setdefault(m.robot_id, {})
+            mine[kind] = mine.get(kind, 0.0) + c.lateness_share_s
             row = causes.setdefault(c.cause, [0, 0.0, 0.0])
             row[0] += 1
             row[1] += c.lateness_share_s
@@ -62,7 +66,6 @@ def direct_report(conn: sqlite3.Connection, window: history.EndedWindow) -> dict
             z[1] += c.lateness_share_s
             z[2] += c.delay_s
             kinds = zone_kinds.setdefault(c.zone, {})
-            kind = c.cause.partition(":")[0]
             kinds[kind] = kinds.get(kind, 0.0) + c.lateness_share_s
     robots = {}
     for rid in sorted(count):
@@ -77,11 +80,11 @@ def direct_report(conn: sqlite3.Connection, window: history.EndedWindow) -> dict
             "p95_lateness_s": percentile(lat, 95.0) if lat else None,
             "max_lateness_s": max(lat) if lat else None,
             "delay_by_cause_s": by_cause.get(rid, {"bypass": 0.0, "wait": 0.0}),
-            "lateness_by_cause_s": by_robot_cause.get(rid, {}),
+            "lateness_by_kind_s": by_robot_kind.get(rid, {}),
         }
     return {
         "robots": robots,
-        "by_cause": {c: v for c, v in causes.items()},
+        "by_cause": sorted(([c, *v] for c, v in causes.items()), key=lambda r: (-r[2], r[0])),
         "by_zone": {z: [*v, zone_kinds.get(z, {})] for z, v in zones.items()},
     }
 
@@ -91,15 +94,49 @@ def _served(store: Store, window: history.EndedWindow) -> dict[str, Any]:
         return None if unix is None else datetime.fromtimestamp(unix, UTC)
 
     report = asyncio.run(
-        lateness_report(store, window.robot_id, dt(window.since_unix), dt(window.until_unix))
+        lateness_report(store, window.robot_id, dt(window.since_unix), dt(window.until_unix), TOP)
     )
+    o = report.other_causes
     return {
         "robots": {r.robot_id: r.model_dump(exclude={"robot_id"}) for r in report.robots},
-        "by_cause": {c.cause: [c.missions, c.lateness_share_s, c.delay_s] for c in report.by_cause},
+        "by_cause": [[c.cause, c.missions, c.lateness_share_s, c.delay_s] for c in report.by_cause],
+        "other_causes": [o.causes, o.missions, o.lateness_share_s, o.delay_s],
         "by_zone": {
             z.zone: [z.missions, z.lateness_share_s, z.delay_s, z.causes] for z in report.by_zone
         },
     }
+
+
+def _walked(
+    store: Store, window: history.EndedWindow, limit: int, kind: str | None = None
+) -> tuple[list[list[Any]], set[int]]:
+    """Every cause of the window, page by page; and the totals the pages said."""
+    rows: list[list[Any]] = []
+    totals: set[int] = set()
+    after = None
+    while True:
+        page, total, after = asyncio.run(cause_page(store, window, kind, limit, after))
+        assert len(page) <= limit
+        rows += [[c.cause, c.missions, c.lateness_share_s, c.delay_s] for c in page]
+        totals.add(total)
+        if after is None:
+            return rows, totals
+
+
+def _same_causes(direct: dict[str, Any], served: dict[str, Any], where: str) -> None:
+    """The served top TOP are the direct list's first TOP; the rest row sums the others."""
+    listed = direct["by_cause"]
+    _same(listed[:TOP], served["by_cause"], where + ".by_cause")
+    rest = listed[TOP:]
+    others = [
+        len(rest),
+        sum(r[1] for r in rest),
+        math.fsum(r[2] for r in rest),
+        math.fsum(r[3] for r in rest),
+    ]
+    if not rest:
+        others = [0, 0, 0.0, 0.0]
+    _same(others, served["other_causes"], where + ".other_causes")
 
 
 def _same(a: Any, b: Any, where: str = "") -> None:
@@ -143,7 +180,10 @@ def _check(store: Store, path: Path) -> None:
     conn.row_factory = sqlite3.Row
     try:
         for w in _windows(conn):
-            _same(direct_report(conn, w), _served(store, w), repr(w))
+            direct, served = direct_report(conn, w), _served(store, w)
+            _same_causes(direct, served, repr(w))
+            for part in ("robots", "by_zone"):
+                _same(direct[part], served[part], f"{w!r}.{part}")
     finally:
         conn.close()
 
@@ -318,3 +358,30 @@ def test_a_window_is_cut_into_whole_buckets_and_ragged_ends() -> None:
     ]
     assert rollups.pieces(None, None) == [(86400, None, None)]
     assert rollups.pieces(5.0, 5.0) == []
+
+
+def test_the_causes_walked_page_by_page_are_the_whole_list(generated: Path) -> None:
+    store = Store(generated)
+    store.start()
+    conn = sqlite3.connect(generated)
+    conn.row_factory = sqlite3.Row
+    try:
+        for w in _windows(conn):
+            listed = direct_report(conn, w)["by_cause"]
+            rows, totals = _walked(store, w, 37)
+            _same(listed, rows, f"{w!r} walked")
+            assert totals == {len(listed)}
+            obstacles = [r for r in listed if r[0].startswith("obstacle:")]
+            rows, totals = _walked(store, w, 50, "obstacle")
+            _same(obstacles, rows, f"{w!r} obstacles walked")
+            assert totals == {len(obstacles)}
+        whole = history.EndedWindow()
+        listed = direct_report(conn, whole)["by_cause"]
+        assert len(listed) > 400  # more than ten pages of 37
+        rows, _ = _walked(store, whole, 1000)  # the largest page: the same list at once
+        assert [r[0] for r in rows] == [r[0] for r in listed]
+        page, _, after = asyncio.run(cause_page(store, whole, None, len(listed), None))
+        assert len(page) == len(listed) and after is None  # a last page that is full
+    finally:
+        conn.close()
+        store.close()

@@ -196,14 +196,29 @@ def test_history_reads_back_as_json_and_csv_and_retention_deletes_it(
 
     report = svc.http.get("/history/lateness").json()
     (robot,) = report["robots"]
-    assert robot["lateness_by_cause_s"][wait] == pytest.approx(done["lateness_s"], abs=0.05)
+    assert robot["lateness_by_kind_s"]["obstacle"] == pytest.approx(done["lateness_s"], abs=0.05)
     assert report["by_cause"][0]["cause"] == wait and report["by_cause"][0]["missions"] == 1
+    listed = sum(c["lateness_share_s"] for c in report["by_cause"])
+    rest = report["other_causes"]
+    assert listed + rest["lateness_share_s"] == pytest.approx(done["lateness_s"], abs=0.05)
+    one = svc.http.get("/history/lateness", params={"causes": 1}).json()
+    assert [c["cause"] for c in one["by_cause"]] == [wait]
+    assert one["other_causes"]["causes"] == len(report["by_cause"]) - 1
+    page = svc.http.get("/history/lateness/causes", params={"robot_id": "r1", "limit": 1}).json()
+    assert page["causes"] == report["by_cause"][:1] and page["total"] == len(report["by_cause"])
+    walked = page["causes"]
+    while page["next_after"] is not None:
+        page = svc.http.get(
+            "/history/lateness/causes", params={"limit": 1, "after": page["next_after"]}
+        ).json()
+        walked += page["causes"]
+    assert walked == report["by_cause"]
     (zone,) = [z for z in report["by_zone"] if z["lateness_share_s"] > 1]
     assert zone["zone"] and zone["causes"]["obstacle"] == pytest.approx(
         done["lateness_s"], abs=0.05
     )
     rows = parse_csv(svc.http.get("/history/lateness", headers={"Accept": "text/csv"}))
-    assert {r["group"] for r in rows} == {"robot", "cause", "zone"}
+    assert {r["group"] for r in rows} == {"robot", "cause", "other_causes", "zone"}
     (cause_row,) = [r for r in rows if r["group"] == "cause" and r["key"] == wait]
     assert float(cause_row["lateness_share_s"]) == pytest.approx(done["lateness_s"], abs=0.05)
 
