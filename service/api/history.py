@@ -160,7 +160,7 @@ def key_of(cursor: str) -> CauseKey:
     try:
         raw = base64.urlsafe_b64decode(cursor + "=" * (-len(cursor) % 4))
         share, cause = json.loads(raw.decode())
-        if isinstance(share, int):
+        if isinstance(share, int) and not isinstance(share, bool):
             share = float(share)
         if isinstance(share, float) and math.isfinite(share) and isinstance(cause, str):
             return share, cause
