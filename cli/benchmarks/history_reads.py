@@ -1,5 +1,6 @@
 """The reads of a large history through a real `ontime serve`: p50 / p99 of the missions'
-pages, of a recent and an old trace, and of GET /history/lateness over three windows."""
+pages, of a recent and an old trace, and of GET /history/lateness and the first page of
+GET /history/lateness/causes over three windows."""
 
 from __future__ import annotations
 
@@ -21,7 +22,8 @@ from cli.benchmarks.service import stop_server
 from service.clock import iso_from_unix
 
 REQUESTS = 200  # per endpoint, for the latency
-LATENESS_REQUESTS = 20  # per window of GET /history/lateness (seconds each at 30 days)
+LATENESS_REQUESTS = 20  # per window of GET /history/lateness (about 1 s each at 30 days)
+WINDOWS = ("24h", "7d", "30d")  # of the lateness reads, the names of `latency`'s figures
 
 
 def latency(
@@ -43,7 +45,9 @@ def latency(
         }
         for name, hours in (("24h", 24), ("7d", 168), ("30d", 720)):
             since = iso_from_unix(_unix(until) - hours * 3600.0)
-            paths[f"lateness_{name}"] = ("/history/lateness", {"since": since, "until": until})
+            window = {"since": since, "until": until}
+            paths[f"lateness_{name}"] = ("/history/lateness", window)
+            paths[f"causes_{name}"] = ("/history/lateness/causes", window)
         out = {}
         for name, (path, params) in paths.items():
             http.get(path, params=params).raise_for_status()  # warm

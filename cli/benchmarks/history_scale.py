@@ -428,7 +428,8 @@ def bench_history_scale(
             db = Path(stack.enter_context(tempfile.TemporaryDirectory())) / "fab.db"
         out = size_report(build(db, robots, days))
         with history_reads.serve(db) as base:
-            windows = ("lateness_24h", "lateness_7d", "lateness_30d")
-            fewer = dict.fromkeys(windows, lateness_requests)
+            windows = history_reads.WINDOWS
+            reads = [f"{r}_{w}" for r in ("lateness", "causes") for w in windows]
+            fewer = dict.fromkeys(reads, lateness_requests)
             out["latency"] = history_reads.latency(base, requests, fewer)
     return out

@@ -67,7 +67,7 @@ def test_the_bench_serves_the_generated_database(tmp_path: Path) -> None:
     got = bench_history_scale(robots=2, days=0.3, db=tmp_path / "h.db", requests=3)
     assert set(got["latency"]) == {
         "missions_default", "missions_robot_completed", "trace_recent", "trace_old",
-        "lateness_24h", "lateness_7d", "lateness_30d",
+        "lateness_24h", "lateness_7d", "lateness_30d", "causes_24h", "causes_7d", "causes_30d",
     }  # fmt: skip
     for figures in got["latency"].values():
         assert 0 < figures["p50_ms"] <= figures["p99_ms"]
