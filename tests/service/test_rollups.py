@@ -385,3 +385,24 @@ def test_the_causes_walked_page_by_page_are_the_whole_list(generated: Path) -> N
     finally:
         conn.close()
         store.close()
+
+
+def test_no_cause_by_name_sums_them_all_in_the_rest_row(generated: Path) -> None:
+    store = Store(generated)
+    store.start()
+    conn = sqlite3.connect(generated)
+    conn.row_factory = sqlite3.Row
+    try:
+        listed = direct_report(conn, history.EndedWindow())["by_cause"]
+        report = asyncio.run(lateness_report(store, None, None, None, 0))
+        assert report.by_cause == []
+        o = report.other_causes
+        _same(
+            [len(listed), sum(r[1] for r in listed), math.fsum(r[2] for r in listed)],
+            [o.causes, o.missions, o.lateness_share_s],
+        )
+        by_kind = math.fsum(v for r in report.robots for v in r.lateness_by_kind_s.values())
+        assert math.isclose(o.lateness_share_s, by_kind, rel_tol=1e-9)
+    finally:
+        conn.close()
+        store.close()
