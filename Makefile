@@ -6,8 +6,10 @@ BIN := $(VENV)/bin
 STAMP := $(VENV)/.installed-stamp
 CHROMIUM := /usr/bin/chromium
 PROMETHEUS := /usr/bin/prometheus
+MOSQUITTO := /usr/sbin/mosquitto
+VDA_PEER := tests/vda5050
 
-.PHONY: demo test fuzz contract lint bench browser prometheus clean
+.PHONY: demo test fuzz contract lint bench browser prometheus vda5050 clean
 
 $(STAMP): pyproject.toml
 	@test -x $(BIN)/python || $(PYTHON) -m venv $(VENV)
@@ -44,10 +46,28 @@ prometheus:
 	  fi; \
 	fi
 
+# The VDA 5050 tests run ontime against vehicles it did not write (the npm package
+# vda-5050-lib, pinned with the official JSON schemas in tests/vda5050/package-lock.json)
+# through Debian's mosquitto. Like the browser, a missing broker or node is an error.
+vda5050:
+	@if [ ! -x $(MOSQUITTO) ]; then \
+	  if [ "$$(id -u)" = "0" ] && [ -f /etc/debian_version ]; then \
+	    echo "installing Debian's mosquitto for the VDA 5050 tests"; \
+	    apt-get update -qq && DEBIAN_FRONTEND=noninteractive apt-get install -y -qq --no-install-recommends mosquitto; \
+	  else \
+	    echo "The VDA 5050 tests need Debian's mosquitto at $(MOSQUITTO): run 'sudo apt-get install --no-install-recommends mosquitto'." >&2; \
+	    exit 1; \
+	  fi; \
+	fi
+	@command -v npm >/dev/null || { echo "The VDA 5050 tests need node and npm (node 18 or later): install them, e.g. 'sudo apt-get install nodejs npm'." >&2; exit 1; }
+	@if [ ! -d $(VDA_PEER)/node_modules ] || [ $(VDA_PEER)/package-lock.json -nt $(VDA_PEER)/node_modules ]; then \
+	  npm ci --prefix $(VDA_PEER) --no-audit --no-fund --loglevel=error && touch $(VDA_PEER)/node_modules; \
+	fi
+
 demo: $(STAMP)
 	$(BIN)/ontime serve --demo
 
-test: $(STAMP) browser prometheus
+test: $(STAMP) browser prometheus vda5050
 	$(BIN)/python -m pytest --durations=30
 
 # The stateful fuzz of the API with a longer budget than `make test` gives it.

@@ -1,0 +1,213 @@
+"""The VDA 5050 tests' world: Debian's mosquitto on a free loopback port, virtual vehicles of
+vda-5050-lib (tests/vda5050/agents.js) and the JSON schemas vda-5050-cli ships.
+
+`make test` installs mosquitto and runs `npm ci` here; a missing broker, node or package is
+an error, never a skip."""
+
+from __future__ import annotations
+
+import contextlib
+import json
+import shutil
+import signal
+import socket
+import subprocess
+import time
+from collections.abc import Iterator
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import jsonschema_rs
+import pytest
+
+from tests.service.conftest import free_port
+
+HERE = Path(__file__).resolve().parent
+MOSQUITTO = Path("/usr/sbin/mosquitto")
+NODE_MODULES = HERE / "node_modules"
+START_BOUND_S = 30.0  # [s] only stops a broken fixture from hanging
+SCHEMA_HOST = "http://vda-5050-schema.org"
+TOPIC_SCHEMAS = {
+    "order": "order.schema.json",
+    "instantActions": "instant-actions.schema.json",
+    "state": "state.schema.json",
+    "visualization": "visualization.schema.json",
+    "connection": "connection.schema.json",
+    "factsheet": "factsheet.schema.json",
+}
+
+
+def _need(path: Path, what: str) -> None:
+    if not path.exists():
+        raise RuntimeError(f"{what} is missing at {path}: run `make vda5050` (or `make test`).")
+
+
+@dataclass(frozen=True)
+class Broker:
+    host: str
+    port: int
+
+    @property
+    def url(self) -> str:
+        return f"mqtt://{self.host}:{self.port}"
+
+
+def _wait_accepting(host: str, port: int, proc: subprocess.Popen[bytes]) -> None:
+    deadline = time.monotonic() + START_BOUND_S
+    while time.monotonic() < deadline:
+        if proc.poll() is not None:
+            raise RuntimeError(f"mosquitto exited with {proc.returncode} before accepting")
+        with contextlib.suppress(OSError), socket.create_connection((host, port), timeout=0.5):
+            return
+        time.sleep(0.05)
+    raise RuntimeError(f"mosquitto did not accept on {host}:{port} in {START_BOUND_S:g} s")
+
+
+def _stop(proc: subprocess.Popen[Any]) -> None:
+    if proc.poll() is None:
+        proc.send_signal(signal.SIGTERM)
+        try:
+            proc.wait(10)
+        except subprocess.TimeoutExpired:
+            proc.kill()
+            proc.wait()
+
+
+@pytest.fixture
+def broker(tmp_path: Path) -> Iterator[Broker]:
+    """A mosquitto of its own, anonymous, on a free 127.0.0.1 port; stopped after."""
+    _need(MOSQUITTO, "Debian's mosquitto")
+    port = free_port()
+    conf = tmp_path / "mosquitto.conf"
+    conf.write_text(f"listener {port} 127.0.0.1\nallow_anonymous true\npersistence false\n")
+    log = (tmp_path / "mosquitto.log").open("wb")
+    proc = subprocess.Popen([str(MOSQUITTO), "-c", str(conf)], stdout=log, stderr=log)
+    try:
+        _wait_accepting("127.0.0.1", port, proc)
+        yield Broker("127.0.0.1", port)
+    finally:
+        _stop(proc)
+        log.close()
+
+
+@dataclass
+class Vehicles:
+    """A launcher process of virtual vehicles; `kill` and `restart` are the disturbances."""
+
+    config_path: Path
+    log_path: Path
+    serials: tuple[str, ...]
+    proc: subprocess.Popen[str] | None = None
+    runs: list[subprocess.Popen[str]] = field(default_factory=list)
+
+    def start(self) -> None:
+        _need(NODE_MODULES / "vda-5050-lib", "the npm package vda-5050-lib")
+        node = shutil.which("node")
+        if node is None:
+            raise RuntimeError("node is not on PATH: install node 18 or later.")
+        log = self.log_path.open("a")
+        proc = subprocess.Popen(
+            [node, str(HERE / "agents.js"), str(self.config_path)],
+            cwd=HERE,
+            stdout=subprocess.PIPE,
+            stderr=log,
+            text=True,
+        )
+        self.proc = proc
+        self.runs.append(proc)
+        ready: set[str] = set()
+        assert proc.stdout is not None
+        while ready != set(self.serials):
+            line = proc.stdout.readline()
+            if not line:
+                raise RuntimeError(
+                    f"the vehicles exited before they were ready: {self.log_path.read_text()}"
+                )
+            if line.startswith("ready "):
+                ready.add(line.split()[1])
+
+    def kill(self) -> None:
+        """SIGKILL: no OFFLINE; the broker sends each vehicle's last will."""
+        if self.proc is not None and self.proc.poll() is None:
+            self.proc.kill()
+            self.proc.wait()
+
+    def stop(self) -> None:
+        for proc in self.runs:
+            _stop(proc)
+
+
+@pytest.fixture
+def make_vehicles(tmp_path: Path, broker: Broker) -> Iterator[Any]:
+    """`make_vehicles(vehicles, **options)` starts the launcher with `vehicles` (dicts of
+    serialNumber, x, y, theta, mapId) and returns its `Vehicles`; all stopped after."""
+    made: list[Vehicles] = []
+
+    def make(vehicles: list[dict[str, Any]], **options: Any) -> Vehicles:
+        config = {
+            "brokerUrl": broker.url,
+            "interfaceName": "uagv",
+            "manufacturer": "acme",
+            "vehicles": vehicles,
+            "speedMps": 1.8,
+            "accelerationMax": 0.5,
+            "decelerationMax": 0.5,
+            "stateIntervalMs": 1000,
+            "visualizationIntervalMs": 200,
+            **options,
+        }
+        path = tmp_path / f"vehicles-{len(made)}.json"
+        path.write_text(json.dumps(config))
+        v = Vehicles(
+            path, tmp_path / f"vehicles-{len(made)}.log", tuple(d["serialNumber"] for d in vehicles)
+        )
+        made.append(v)
+        v.start()
+        return v
+
+    yield make
+    for v in made:
+        v.stop()
+
+
+class Schemas:
+    """The VDA 5050 JSON schemas of one version, as vda-5050-cli exports them."""
+
+    def __init__(self, folder: Path, version: str) -> None:
+        resources = []
+        self.raw: dict[str, Any] = {}
+        for path in sorted(folder.glob("*.schema.json")):
+            doc = json.loads(path.read_text())
+            self.raw[path.name] = doc
+            resources.append((doc["$id"], doc))
+        registry = jsonschema_rs.Registry(resources)
+        self.validators = {
+            topic: jsonschema_rs.validator_for(
+                self.raw[name], registry=registry, validate_formats=True
+            )
+            for topic, name in TOPIC_SCHEMAS.items()
+            if name in self.raw
+        }
+        self.version = version
+
+    def errors(self, topic: str, message: dict[str, Any]) -> list[str]:
+        """Every way `message` breaks the schema of `topic` (none: it is valid)."""
+        return [str(e) for e in self.validators[topic].iter_errors(message)]
+
+
+@pytest.fixture(scope="session")
+def schemas(tmp_path_factory: pytest.TempPathFactory) -> dict[str, Schemas]:
+    """The schemas of VDA 5050 2.0 and 2.1, exported by `vda-5050 schema -l json` at test
+    time into a temporary folder (never into the repository)."""
+    _need(NODE_MODULES / "vda-5050-cli", "the npm package vda-5050-cli")
+    out: dict[str, Schemas] = {}
+    for version in ("2.0", "2.1"):
+        folder = tmp_path_factory.mktemp(f"vda5050-schemas-{version}")
+        subprocess.run(
+            [str(NODE_MODULES / ".bin" / "vda-5050"), "schema", "-q", "-l", "json",
+             "-V", version, "-o", str(folder)],
+            cwd=HERE, check=True, capture_output=True, timeout=120,
+        )  # fmt: skip
+        out[version] = Schemas(folder, version)
+    return out
