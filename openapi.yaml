@@ -42,7 +42,7 @@ paths:
     post:
       tags:
       - robots
-      summary: Add a simulated robot at a pose
+      summary: 'Add a robot: simulated, or a VDA 5050 vehicle over MQTT'
       operationId: create_robot
       requestBody:
         content:
@@ -76,7 +76,7 @@ paths:
                   are refused from other sites. Start the service with --allow-origin https://evil.example
                   to allow it.'
         '409':
-          description: A robot has this id already.
+          description: A robot has this id already, or another robot is this VDA 5050 vehicle.
           content:
             application/json:
               schema:
@@ -3851,6 +3851,20 @@ components:
           - amr-1
         pose:
           $ref: '#/components/schemas/PoseIn'
+          description: where it stands; a VDA 5050 vehicle's own reports replace it
+        source:
+          type: string
+          enum:
+          - sim
+          - vda5050
+          title: Source
+          description: 'sim: ontime simulates it; vda5050: a vehicle over MQTT'
+          default: sim
+        vehicle:
+          anyOf:
+          - $ref: '#/components/schemas/VehicleIn'
+          - type: 'null'
+          description: the VDA 5050 vehicle (with source vda5050 only)
       additionalProperties: false
       type: object
       required:
@@ -3863,6 +3877,15 @@ components:
           theta: 0
           x: 0
           y: 0
+      - id: agv-7
+        pose:
+          theta: 0
+          x: 5
+          y: 5
+        source: vda5050
+        vehicle:
+          manufacturer: acme
+          serial_number: agv-7
     RobotLateness:
       properties:
         robot_id:
@@ -3986,7 +4009,18 @@ components:
         worker:
           type: integer
           title: Worker
-          description: index of the worker process that runs it
+          description: 'index of the worker process that runs it (-1: none)'
+        source:
+          type: string
+          enum:
+          - sim
+          - vda5050
+          title: Source
+          default: sim
+        vehicle:
+          anyOf:
+          - $ref: '#/components/schemas/VehiclePublic'
+          - type: 'null'
       type: object
       required:
       - id
@@ -4105,6 +4139,97 @@ components:
       - msg
       - type
       title: ValidationError
+    VehicleIn:
+      properties:
+        manufacturer:
+          type: string
+          maxLength: 64
+          minLength: 1
+          pattern: ^[^/#+\x00]+$
+          title: Manufacturer
+        serial_number:
+          type: string
+          maxLength: 64
+          minLength: 1
+          pattern: ^[^/#+\x00]+$
+          title: Serial Number
+      additionalProperties: false
+      type: object
+      required:
+      - manufacturer
+      - serial_number
+      title: VehicleIn
+    VehiclePublic:
+      properties:
+        manufacturer:
+          type: string
+          title: Manufacturer
+        serial_number:
+          type: string
+          title: Serial Number
+        connection:
+          anyOf:
+          - type: string
+            enum:
+            - ONLINE
+            - OFFLINE
+            - CONNECTIONBROKEN
+          - type: 'null'
+          title: Connection
+          description: 'its last connection message (null: none yet)'
+        stale:
+          type: boolean
+          title: Stale
+          description: silent longer than its own stated interval
+        limits_source:
+          type: string
+          enum:
+          - factsheet
+          - default
+          title: Limits Source
+          description: 'where its motion limits come from: its factsheet, or ontime''s max limits'
+        speed_max_mps:
+          type: number
+          title: Speed Max Mps
+          description: '[m/s]'
+        acceleration_max_mps2:
+          type: number
+          title: Acceleration Max Mps2
+          description: '[m/s²]'
+        deceleration_max_mps2:
+          type: number
+          title: Deceleration Max Mps2
+          description: '[m/s²]'
+        order_id:
+          anyOf:
+          - type: string
+          - type: 'null'
+          title: Order Id
+          description: the order of its running mission
+        order_update_id:
+          anyOf:
+          - type: integer
+          - type: 'null'
+          title: Order Update Id
+        order_header_id:
+          anyOf:
+          - type: integer
+          - type: 'null'
+          title: Order Header Id
+          description: the headerId of that order
+      type: object
+      required:
+      - manufacturer
+      - serial_number
+      - connection
+      - stale
+      - limits_source
+      - speed_max_mps
+      - acceleration_max_mps2
+      - deceleration_max_mps2
+      - order_id
+      title: VehiclePublic
+      description: A VDA 5050 vehicle as ontime follows it.
     Velocity:
       properties:
         vx:

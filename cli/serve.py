@@ -168,6 +168,19 @@ def add_parser(sub: Any) -> None:
         "logger, message, and robot_id, mission_id, request_id where they apply), uvicorn's "
         "access log included",
     )
+    p.add_argument(
+        "--mqtt-url",
+        default=None,
+        metavar="URL",
+        help="the MQTT broker of the VDA 5050 vehicles, as mqtt://127.0.0.1:1883 (default: "
+        "none, simulated robots only); needs --speed 1",
+    )
+    p.add_argument(
+        "--mqtt-interface",
+        default="uagv",
+        metavar="NAME",
+        help="the VDA 5050 interface name, the first level of the vehicles' topics (default uagv)",
+    )
     p.set_defaults(handler=run)
 
 
@@ -206,6 +219,8 @@ def run(args: argparse.Namespace, extend_app: Callable[[FastAPI], None] | None =
             alert_webhooks=args.alert_webhook,
             alert_webhook_secret=args.alert_webhook_secret,
             alert_webhook_config=args.alert_webhook_config,
+            mqtt_url=args.mqtt_url,
+            mqtt_interface=args.mqtt_interface,
         )
         check_database(settings.db_path)
     except (SettingsError, DatabaseUnusable) as exc:

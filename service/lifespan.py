@@ -6,6 +6,7 @@ import asyncio
 import contextlib
 import json
 import logging
+import os
 from collections.abc import Callable
 from contextlib import AsyncExitStack
 from dataclasses import dataclass, field
@@ -30,6 +31,7 @@ from service.workers.sim import REAL_SIM
 
 if TYPE_CHECKING:
     from service.api.streams import EncodedSnapshot
+    from service.vda5050.bridge import VdaBridge
     from web.dashboard import Dashboard
 
 log = logging.getLogger(__name__)
@@ -37,6 +39,7 @@ log = logging.getLogger(__name__)
 TICK_S = 0.1  # [s] wall, fleet housekeeping period
 TRAFFIC_S = 0.1  # [s] world, traffic decision period
 MIN_TRAFFIC_WALL_S = 0.01  # [s] wall, the shortest traffic decision period
+VEHICLE_TICK_S = 0.1  # [s] wall, the VDA 5050 vehicles' margins between their messages
 
 
 def worker_config(settings: Settings, clock: Clock, index: int) -> WorkerConfig:
@@ -104,12 +107,24 @@ async def start_services(
         backend = WorkerPool(
             settings.workers, lambda i: worker_config(settings, world, i), loop, sim
         )
+    vehicles = None
+    if settings.mqtt is not None:  # VDA 5050 vehicles beside the workers' robots
+        from service.vda5050.bridge import VdaBridge
+        from service.vda5050.client import MqttLink
+
+        vehicles = VdaBridge(
+            backend, world, loop, settings.mqtt_interface, settings.map_name, settings.history_hz
+        )
+        vehicles.link = MqttLink(
+            settings.mqtt, settings.mqtt_interface, vehicles.on_message, f"ontime-{os.getpid()}"
+        )
+        backend = vehicles
     if forecast_pool is None and settings.forecast_workers > 0:
         forecast_pool = ForecastPool(fab_map, settings.forecast_workers)
     if forecast_pool is not None:
         stack.callback(forecast_pool.close)  # after the fleet's shutdown: nothing awaits it
         await asyncio.to_thread(forecast_pool.warm)
-    fleet = Fleet(settings, world, store, hub, fab_map, backend, metrics, forecast_pool)
+    fleet = Fleet(settings, world, store, hub, fab_map, backend, metrics, forecast_pool, vehicles)
     stack.callback(fleet.shutdown)  # runs before the store closes: its writes get flushed
     await asyncio.to_thread(backend.start, fleet)
     stack.callback(backend.stop)  # runs before the fleet's shutdown: no record comes after it
@@ -128,6 +143,12 @@ async def start_services(
     )
     await webhooks.start()
     stack.push_async_callback(webhooks.stop)
+
+    if vehicles is not None and vehicles.link is not None:
+        link = asyncio.create_task(vehicles.link.run(), name="ontime-mqtt")
+        stack.push_async_callback(_cancel, link)
+        ticks = asyncio.create_task(_vehicle_ticks(vehicles), name="ontime-vehicle-ticks")
+        stack.push_async_callback(_cancel, ticks)
 
     services = Services(settings, world, store, hub, fleet, backend, metrics, webhooks=webhooks)
     stack.callback(metrics.watch(services))
@@ -198,6 +219,16 @@ async def _feed(sub: Subscription, publish: Callable[[dict[str, Any]], None]) ->
                 publish(json.loads(text))
             except Exception:  # the dashboard's bug must not stop its feed
                 log.exception("The dashboard failed on the message %.80s.", text)
+
+
+async def _vehicle_ticks(vehicles: VdaBridge) -> None:
+    """The VDA 5050 vehicles' margins between their messages, every TICK_S of wall time."""
+    while True:
+        await asyncio.sleep(VEHICLE_TICK_S)
+        try:
+            vehicles.tick()
+        except Exception:
+            log.exception("The VDA 5050 vehicles' tick failed.")
 
 
 async def _cancel(task: asyncio.Task[Any]) -> None:

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import os
+import re
 from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -10,6 +11,7 @@ from typing import Literal
 
 from service.door import host_name, is_loopback_name, normalize_origin
 from service.fleet.stuck import STUCK_AFTER_S, check_stuck_after
+from service.vda5050.client import BrokerAddress
 from service.webhooks.config import DeliveryPolicy, Webhook, WebhookConfigError, build_webhooks
 from service.workers.stepping import MIN_BATCH
 
@@ -23,6 +25,9 @@ MAX_FORECAST_SAMPLES = 100_000  # a forecast's draws: 1000 take about 15 ms, thi
 DEFAULT_FORECAST_WORKERS = 2  # processes that forecast, off the event loop
 MAX_FORECAST_WORKERS = 32
 MAX_BATCH_MIN_ROBOTS = 100_000
+DEFAULT_MQTT_INTERFACE = "uagv"  # the standard's example interface name
+# an MQTT topic level: no wildcard, no separator, no NUL (VDA 5050 2.0, section 6.1)
+TOPIC_LEVEL = re.compile(r"[^/#+\x00]{1,64}")
 
 
 class SettingsError(ValueError):
@@ -70,6 +75,10 @@ class Settings:
     batch_min_robots: int = MIN_BATCH
     alert_webhooks: tuple[Webhook, ...] = ()  # receivers of every alert, signed (README)
     webhook_policy: DeliveryPolicy = field(default_factory=DeliveryPolicy)  # timeout, retries
+    # the MQTT broker of the VDA 5050 vehicles (None: simulated robots only), and the
+    # interface name, the first level of their topics
+    mqtt: BrokerAddress | None = None
+    mqtt_interface: str = DEFAULT_MQTT_INTERFACE
 
     @property
     def checks_host(self) -> bool:
@@ -147,6 +156,8 @@ def build_settings(
     alert_webhooks: Sequence[str] = (),
     alert_webhook_secret: str | None = None,
     alert_webhook_config: str | Path | None = None,
+    mqtt_url: str | None = None,
+    mqtt_interface: str = DEFAULT_MQTT_INTERFACE,
     environ: Mapping[str, str] | None = None,
 ) -> Settings:
     """Check the options and read `ONTIME_TOKEN`, `ONTIME_READ_TOKEN`, `ONTIME_ALLOW_ORIGIN`
@@ -239,6 +250,22 @@ def build_settings(
         )
     except WebhookConfigError as exc:
         raise SettingsError(str(exc)) from None
+    mqtt = None
+    if mqtt_url is not None:
+        try:
+            mqtt = BrokerAddress.parse(mqtt_url)
+        except ValueError as exc:
+            raise SettingsError(str(exc)) from None
+        if speed != 1.0:
+            raise SettingsError(
+                f"--speed {speed:g} with --mqtt-url: a VDA 5050 vehicle moves on the wall "
+                "clock, so the world must too. Leave --speed at 1."
+            )
+    if TOPIC_LEVEL.fullmatch(mqtt_interface) is None:
+        raise SettingsError(
+            f"--mqtt-interface {mqtt_interface!r} must be 1 to 64 characters without '/', "
+            "'#' or '+', as in uagv."
+        )
     n_workers = workers if workers is not None else max(1, min(os.cpu_count() or 1, 8))
     if n_workers < 1:
         raise SettingsError(f"--workers must be at least 1, got {n_workers}.")
@@ -267,4 +294,6 @@ def build_settings(
         batch_min_robots=batch_min_robots,
         alert_webhooks=hooks,
         webhook_policy=policy,
+        mqtt=mqtt,
+        mqtt_interface=mqtt_interface,
     )

@@ -9,6 +9,7 @@ from fastapi import APIRouter, Path, Response
 from service.api.deps import FleetDep, Writer
 from service.api.responses import INVALID, merge, problem
 from service.schemas import RobotCreate, RobotPublic
+from service.vda5050.ids import VehicleId
 from sim.types import Pose
 
 router = APIRouter(prefix="/robots", tags=["robots"])
@@ -20,17 +21,22 @@ NOT_FOUND = problem(404, "No robot has this id.", "There is no robot 'amr-9'.")
 @router.post(
     "",
     status_code=201,
-    summary="Add a simulated robot at a pose",
+    summary="Add a robot: simulated, or a VDA 5050 vehicle over MQTT",
     operation_id="create_robot",
     dependencies=Writer,
     responses=merge(
         INVALID,
-        problem(409, "A robot has this id already.", "Robot 'amr-1' already exists."),
+        problem(
+            409,
+            "A robot has this id already, or another robot is this VDA 5050 vehicle.",
+            "Robot 'amr-1' already exists.",
+        ),
     ),
 )
 async def create_robot(body: RobotCreate, fleet: FleetDep) -> RobotPublic:
-    p = body.pose
-    return await fleet.add_robot(body.id, Pose(p.x, p.y, p.theta))
+    p, v = body.pose, body.vehicle
+    vehicle = VehicleId(v.manufacturer, v.serial_number) if v is not None else None
+    return await fleet.add_robot(body.id, Pose(p.x, p.y, p.theta), vehicle)
 
 
 @router.get("", summary="Every robot's live state", operation_id="list_robots")

@@ -31,7 +31,7 @@ from service.fleet.onmap import nearest_fixture
 from service.fleet.publish import Publisher
 from service.fleet.recovery import Recovery
 from service.fleet.retention import decimate_history, thin_details
-from service.fleet.robots import Robots
+from service.fleet.robots import Robots, Vehicles
 from service.fleet.state import MissionState, RobotState
 from service.fleet.stuck import Around, StuckWatch
 from service.fleet.traffic import FleetTraffic
@@ -65,6 +65,7 @@ from service.store import robots as robots_db
 from service.store.records import RobotRecord, TelemetryRecord
 from service.store.writer import Store
 from service.util import unix_of
+from service.vda5050.ids import VehicleId
 from service.workers.backend import WorkerBackend, WorkerRestart
 from service.workers.protocol import Record, RobotStateRec
 from sim.params import RobotParams
@@ -101,8 +102,10 @@ class Fleet:
         backend: WorkerBackend,
         metrics: Metrics | None = None,
         forecast_pool: ChainRunner | None = None,
+        vehicles: Vehicles | None = None,
     ) -> None:
-        """`forecast_pool`: where the schedule forecasts run (None: on the event loop)."""
+        """`forecast_pool`: where the schedule forecasts run (None: on the event loop);
+        `vehicles`: the VDA 5050 vehicles among the robots (None: no MQTT broker)."""
         self.settings = settings
         self.metrics = metrics if metrics is not None else Metrics()
         self.clock = clock
@@ -113,7 +116,7 @@ class Fleet:
         self.alerts = AlertEngine(enter_s=0.0, recover_s=settings.margin_recover_s)
         publish = self._publish = Publisher(hub, store, settings.alert_webhooks)
         live: dict[str, MissionState] = {}
-        self._robots = Robots(clock, store, backend, fab_map, live)
+        self._robots = Robots(clock, store, backend, fab_map, live, vehicles)
         self.zones = ZoneHistory(fab_map)
         self.missions = MissionBook(
             clock,
@@ -312,8 +315,11 @@ class Fleet:
     def robots_public(self) -> list[RobotPublic]:
         return [self._robots.public(r) for r in self._robots.by_id.values()]
 
-    async def add_robot(self, robot_id: str, pose: Pose) -> RobotPublic:
-        return self._robots.public(await self._robots.add(robot_id, pose))
+    async def add_robot(
+        self, robot_id: str, pose: Pose, vehicle: VehicleId | None = None
+    ) -> RobotPublic:
+        """A simulated robot, or (`vehicle`) a VDA 5050 vehicle."""
+        return self._robots.public(await self._robots.add(robot_id, pose, vehicle))
 
     async def remove_robot(self, robot_id: str) -> None:
         await self._robots.remove(robot_id)

@@ -20,6 +20,7 @@ from service.schemas import (
     RobotPublic,
     Velocity,
 )
+from service.schemas.robots import VehiclePublic
 from service.store.records import EventRecord, LegRecord, MissionRecord, disturbance_json
 from service.util import finite
 from sim.types import Pose as SimPose
@@ -149,8 +150,9 @@ def _mission_fields(m: MissionRecord, legs: list[LegRecord]) -> dict[str, object
     }
 
 
-def robot_public(r: RobotState, running: bool) -> RobotPublic:
-    """A robot as the API shows it; `running`: its mission has started."""
+def robot_public(r: RobotState, running: bool, vehicle: VehiclePublic | None = None) -> RobotPublic:
+    """A robot as the API shows it; `running`: its mission has started; `vehicle`: the
+    VDA 5050 vehicle it is (None: a simulated robot)."""
     tel = r.tel
     live = tel if running else None
     return RobotPublic(
@@ -170,4 +172,6 @@ def robot_public(r: RobotState, running: bool) -> RobotPublic:
         margin_s=finite(live.margin_s) if live else None,
         lateness_s=finite(live.lateness_s) if live else None,
         worker=r.worker,
+        source="sim" if vehicle is None else "vda5050",
+        vehicle=vehicle,
     )

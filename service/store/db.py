@@ -201,6 +201,12 @@ MIGRATIONS: tuple[str | tuple[str, ...], ...] = (
         PRIMARY KEY (zone, whole)
     ) WITHOUT ROWID;
     """,
+    # a robot that is a VDA 5050 vehicle, named by its manufacturer and serial number (both
+    # NULL: a simulated robot)
+    """
+    ALTER TABLE robots ADD COLUMN manufacturer TEXT;
+    ALTER TABLE robots ADD COLUMN serial_number TEXT;
+    """,
 )
 SCHEMA_VERSION = len(MIGRATIONS)
 

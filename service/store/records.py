@@ -10,6 +10,7 @@ from typing import TYPE_CHECKING, Any
 from service.fleet.status import MissionStatus
 from service.messages import AlertMsg
 from service.store.db import Value, dumps, loads
+from service.vda5050.ids import VehicleId
 from service.webhooks.state import DeliveryState
 from sim.types import Disturbance, Pose, Waypoint
 
@@ -330,6 +331,7 @@ class RobotRecord:
     id: str
     pose: Pose
     created_at: str
+    vehicle: VehicleId | None = None  # a VDA 5050 vehicle (None: a simulated robot)
 
 
 @dataclass(frozen=True, slots=True)

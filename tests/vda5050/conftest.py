@@ -100,6 +100,7 @@ class Vehicles:
     serials: tuple[str, ...]
     proc: subprocess.Popen[str] | None = None
     runs: list[subprocess.Popen[str]] = field(default_factory=list)
+    files: list[Any] = field(default_factory=list)
 
     def start(self) -> None:
         _need(NODE_MODULES / "vda-5050-lib", "the npm package vda-5050-lib")
@@ -107,6 +108,7 @@ class Vehicles:
         if node is None:
             raise RuntimeError("node is not on PATH: install node 18 or later.")
         log = self.log_path.open("a")
+        self.files.append(log)
         proc = subprocess.Popen(
             [node, str(HERE / "agents.js"), str(self.config_path)],
             cwd=HERE,
@@ -136,6 +138,10 @@ class Vehicles:
     def stop(self) -> None:
         for proc in self.runs:
             _stop(proc)
+            if proc.stdout is not None:
+                proc.stdout.close()
+        for f in self.files:
+            f.close()
 
 
 @pytest.fixture

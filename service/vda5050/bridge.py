@@ -1,0 +1,289 @@
+"""The VDA 5050 robots behind the fleet's `WorkerBackend`: the others go to the workers.
+
+The fleet drives every robot through the same calls; for a vehicle a mission becomes an
+`order` on its MQTT topic and a cancel a `cancelOrder`, and its messages come back to the
+fleet as the same records a worker sends (`service.workers.protocol`), so that ingest,
+history, streams, alerts and the dashboard are one code for both.
+"""
+
+from __future__ import annotations
+
+import asyncio
+import logging
+import math
+from collections.abc import Mapping, Sequence
+from typing import TYPE_CHECKING
+
+import msgspec
+
+from service.clock import Clock, iso_from_unix
+from service.errors import Conflict
+from service.schemas.robots import VehiclePublic
+from service.vda5050.ids import VehicleId
+from service.vda5050.inbound import Accepted, Inbox
+from service.vda5050.messages import Connection, Factsheet, Outbound, State, Visualization
+from service.vda5050.orders import build_order, instant_actions
+from service.vda5050.vehicle import RunningOrder, Vehicle
+from service.workers.backend import FleetSink, WorkerBackend, WorkerStatus
+from service.workers.protocol import (
+    HISTORY,
+    Checkpoint,
+    ObstaclesChanged,
+    Record,
+    TelemetryRec,
+    TrafficOrder,
+)
+
+if TYPE_CHECKING:
+    from service.vda5050.client import MqttLink
+    from sim.planning import MissionPlan
+    from sim.shared import RobotState
+    from sim.types import MissionSpec, Pose
+
+log = logging.getLogger(__name__)
+
+VDA_WORKER = -1  # the `worker` of a VDA 5050 robot: no worker runs it
+ORDER_TOPIC = "order"
+INSTANT_TOPIC = "instantActions"
+TICK_S = 0.1  # [s] world: a vehicle on a mission unheard for this long gets a sample
+
+
+class VdaBridge:
+    """A `WorkerBackend` that keeps the VDA 5050 robots and passes the rest to `inner`."""
+
+    def __init__(
+        self,
+        inner: WorkerBackend,
+        clock: Clock,
+        loop: asyncio.AbstractEventLoop,
+        interface: str,
+        map_id: str,
+        history_hz: float,
+    ) -> None:
+        self.inner = inner
+        self.clock = clock
+        self.loop = loop
+        self.interface = interface
+        self.map_id = map_id
+        self.history_period_s = 1.0 / history_hz  # [s] world, between two kept samples
+        self.inbox = Inbox(interface)
+        self.link: MqttLink | None = None
+        self._sink: FleetSink | None = None
+        self._claimed: dict[str, VehicleId] = {}  # robot id -> vehicle, before it is added
+        self.by_robot: dict[str, Vehicle] = {}
+        self._by_vehicle: dict[VehicleId, Vehicle] = {}
+        self._header_ids: dict[tuple[VehicleId, str], int] = {}
+        self._kept_world: dict[str, float] = {}  # robot id -> world time of its last kept sample
+        self._sent_world: dict[str, float] = {}  # robot id -> world time of its last sample
+
+    # --- which robots are vehicles ------------------------------------------------------
+
+    def claim(self, robot_id: str, vehicle: VehicleId) -> None:
+        """Make robot `robot_id` the vehicle `vehicle` (before the fleet adds it)."""
+        for rid, v in [*self._claimed.items(), *((r, v.id) for r, v in self.by_robot.items())]:
+            if v == vehicle and rid != robot_id:
+                raise Conflict(
+                    f"Robot {rid!r} is the VDA 5050 vehicle {vehicle} already: remove it "
+                    "first, or name another vehicle."
+                )
+        self._claimed[robot_id] = vehicle
+
+    def vehicle_of(self, robot_id: str) -> Vehicle | None:
+        return self.by_robot.get(robot_id)
+
+    def public(self, robot_id: str) -> VehiclePublic | None:
+        v = self.by_robot.get(robot_id)
+        if v is None:
+            return None
+        lim, source = v.limits
+        o = v.order
+        return VehiclePublic(
+            manufacturer=v.id.manufacturer,
+            serial_number=v.id.serial_number,
+            connection=v.connection,  # type: ignore[arg-type]
+            stale=v.stale(self.clock.now()),
+            limits_source=source,
+            speed_max_mps=lim.v_mps,
+            acceleration_max_mps2=lim.a_mps2,
+            deceleration_max_mps2=lim.d_mps2,
+            order_id=o.order_id if o is not None else None,
+            order_update_id=o.order_update_id if o is not None else None,
+            order_header_id=v.order_header_id if o is not None else None,
+        )
+
+    # --- WorkerBackend --------------------------------------------------------------
+
+    def start(self, sink: FleetSink) -> None:
+        self._sink = sink
+        self.inner.start(sink)
+
+    def begin_stop(self) -> None:
+        self.inner.begin_stop()
+
+    def stop(self) -> None:
+        self.inner.stop()
+
+    def add_robot(self, robot_id: str, pose: Pose) -> int:
+        vid = self._claimed.pop(robot_id, None)
+        if vid is None:
+            return self.inner.add_robot(robot_id, pose)
+        v = Vehicle(robot_id, vid, self.map_id)
+        self.by_robot[robot_id] = v
+        self._by_vehicle[vid] = v
+        self.inbox.vehicles.add(vid)
+        for topic, payload in self.inbox.take_held(vid):  # heard before it was added
+            self.loop.call_soon(self.on_message, topic, payload)
+        self._publish(v, INSTANT_TOPIC, self._instant(v, "factsheetRequest", "stateRequest"))
+        return VDA_WORKER
+
+    def restore_robot(self, robot_id: str, checkpoint: Checkpoint, mission_id: str | None) -> None:
+        if robot_id not in self.by_robot:
+            self.inner.restore_robot(robot_id, checkpoint, mission_id)
+
+    def reset_robot(self, robot_id: str, pose: Pose) -> None:
+        if robot_id not in self.by_robot:
+            self.inner.reset_robot(robot_id, pose)
+        # a vehicle stands where it stands: ontime does not move it without an order
+
+    def remove_robot(self, robot_id: str) -> None:
+        v = self.by_robot.pop(robot_id, None)
+        if v is None:
+            self.inner.remove_robot(robot_id)
+            return
+        del self._by_vehicle[v.id]
+        self.inbox.forget(v.id)
+
+    def start_mission(
+        self,
+        robot_id: str,
+        mission_id: str,
+        spec: MissionSpec,
+        plan: MissionPlan,
+        deadline_world_s: float,
+        at_world_s: float,
+    ) -> None:
+        v = self.by_robot.get(robot_id)
+        if v is None:
+            self.inner.start_mission(robot_id, mission_id, spec, plan, deadline_world_s, at_world_s)
+            return
+        lim, _ = v.limits
+        order = RunningOrder.of_plan(
+            mission_id, plan, deadline_world_s, self.clock.now(), lim.v_mps
+        )
+        msg = build_order(self._header(v, ORDER_TOPIC), mission_id, order.plan, v.map_id, lim.v_mps)
+        self._publish(v, ORDER_TOPIC, msg)
+        started = v.started(order, spec.start)
+        v.order_header_id = msg.header_id
+        sent = v.event(
+            order,
+            0.0,
+            "order_sent",
+            {
+                "order_id": msg.order_id,
+                "order_update_id": msg.order_update_id,
+                "header_id": msg.header_id,
+                "nodes": len(msg.nodes),
+                "max_speed_mps": lim.v_mps,
+            },
+        )
+        records: list[Record] = [started, sent]
+        self.loop.call_soon(self._deliver, records)
+
+    def cancel_mission(self, robot_id: str, mission_id: str | None) -> None:
+        v = self.by_robot.get(robot_id)
+        if v is None:
+            self.inner.cancel_mission(robot_id, mission_id)
+            return
+        v.cancelled()
+        self._publish(v, INSTANT_TOPIC, self._instant(v, "cancelOrder"))
+
+    def change_obstacles(self, change: ObstaclesChanged) -> None:
+        self.inner.change_obstacles(change)
+
+    def share_world(
+        self, states: tuple[RobotState, ...], orders: Mapping[str, TrafficOrder]
+    ) -> None:
+        mine = {rid: o for rid, o in orders.items() if rid not in self.by_robot}
+        self.inner.share_world(states, mine)
+
+    def status(self) -> list[WorkerStatus]:
+        return self.inner.status()
+
+    # --- what the vehicles say ------------------------------------------------------
+
+    def on_message(self, topic: str, payload: bytes) -> None:
+        """An MQTT message (the link's callback): checked, then the vehicle's records."""
+        checked = self.inbox.check(topic, payload)
+        if not isinstance(checked, Accepted):
+            return
+        v = self._by_vehicle.get(checked.vehicle)
+        if v is None:
+            return
+        now = self.clock.now()
+        msg = checked.message
+        records: list[Record] = []
+        if isinstance(msg, State):
+            records = v.on_state(msg, now)
+        elif isinstance(msg, Visualization):
+            records = v.on_visualization(msg, now)
+        elif isinstance(msg, Factsheet):
+            v.on_factsheet(msg, now)
+        elif isinstance(msg, Connection):
+            v.heard(msg.version, now)
+            v.connection = msg.connection_state
+            if msg.connection_state == "ONLINE" and v.factsheet is None:
+                self._publish(v, INSTANT_TOPIC, self._instant(v, "factsheetRequest"))
+        self._deliver(self._rated(v, records, now))
+
+    def tick(self) -> None:
+        """Telemetry of the vehicles on a mission that have not spoken for a telemetry
+        period: extrapolated, or standing still once stale."""
+        now = self.clock.now()
+        for v in self.by_robot.values():
+            if v.order is not None and now - self._sent_world.get(v.robot_id, -math.inf) >= TICK_S:
+                self._deliver(self._rated(v, v.telemetry(now), now))
+
+    def _rated(self, v: Vehicle, records: list[Record], now: float) -> list[Record]:
+        """`records`, each telemetry one kept in the history at `history_hz` only."""
+        out: list[Record] = []
+        for rec in records:
+            if isinstance(rec, TelemetryRec):
+                self._sent_world[v.robot_id] = now
+                if now - self._kept_world.get(v.robot_id, -math.inf) >= self.history_period_s:
+                    self._kept_world[v.robot_id] = now
+                else:
+                    rec = msgspec.structs.replace(rec, flags=rec.flags & ~HISTORY)
+            out.append(rec)
+        return out
+
+    def _deliver(self, records: Sequence[Record]) -> None:
+        if records and self._sink is not None:
+            self._sink.on_records(VDA_WORKER, records)
+
+    # --- what ontime says -----------------------------------------------------------
+
+    def _header(self, v: Vehicle, topic: str) -> dict[str, object]:
+        key = (v.id, topic)
+        n = self._header_ids.get(key, 0) + 1
+        self._header_ids[key] = n
+        return {
+            "header_id": n,
+            "timestamp": iso_from_unix(self.clock.unix_now()),
+            "version": v.version,
+            "manufacturer": v.id.manufacturer,
+            "serial_number": v.id.serial_number,
+        }
+
+    def _instant(self, v: Vehicle, *types: str) -> Outbound:
+        header = self._header(v, INSTANT_TOPIC)
+        return instant_actions(header, f"ontime-{header['header_id']}", *types)
+
+    def topic(self, v: Vehicle, name: str) -> str:
+        major = v.version.split(".", 1)[0]
+        return f"{self.interface}/v{major}/{v.id.manufacturer}/{v.id.serial_number}/{name}"
+
+    def _publish(self, v: Vehicle, name: str, msg: Outbound) -> None:
+        if self.link is None:
+            log.warning("No MQTT link: the %s for %s was not sent.", name, v.id)
+            return
+        self.link.publish(self.topic(v, name), msgspec.json.encode(msg))
