@@ -1252,6 +1252,10 @@ paths:
             - worker_failed
             - mission_predicted_late
             - robot_stuck
+            - vehicle_offline
+            - vehicle_stale
+            - vehicle_error
+            - vehicle_resumed
             type: string
           - type: 'null'
           title: Type
@@ -1561,6 +1565,10 @@ components:
           - worker_failed
           - mission_predicted_late
           - robot_stuck
+          - vehicle_offline
+          - vehicle_stale
+          - vehicle_error
+          - vehicle_resumed
           title: Type
         robot_id:
           type: string

@@ -72,6 +72,7 @@ class Services:
     # the encoded /ws/telemetry snapshots, per robot filter (api/streams.py)
     snapshots: dict[str | None, EncodedSnapshot] = field(default_factory=dict)
     stopping: bool = False  # a stop signal came: /readyz says so until the lifespan ends
+    vehicles: VdaBridge | None = None  # the VDA 5050 vehicles, with an MQTT broker
 
 
 async def start_services(
@@ -145,12 +146,15 @@ async def start_services(
     stack.push_async_callback(webhooks.stop)
 
     if vehicles is not None and vehicles.link is not None:
+        vehicles.on_alerts = fleet.raise_alerts
         link = asyncio.create_task(vehicles.link.run(), name="ontime-mqtt")
         stack.push_async_callback(_cancel, link)
         ticks = asyncio.create_task(_vehicle_ticks(vehicles), name="ontime-vehicle-ticks")
         stack.push_async_callback(_cancel, ticks)
 
-    services = Services(settings, world, store, hub, fleet, backend, metrics, webhooks=webhooks)
+    services = Services(
+        settings, world, store, hub, fleet, backend, metrics, webhooks=webhooks, vehicles=vehicles
+    )
     stack.callback(metrics.watch(services))
     if settings.dashboard:
         _start_dashboard(services, stack, loop)

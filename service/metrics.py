@@ -25,6 +25,7 @@ from prometheus_client.registry import Collector
 from starlette.routing import BaseRoute, Match
 
 from service.fleet.status import ENDED
+from service.vda5050.inbound import Reason
 
 if TYPE_CHECKING:
     from service.lifespan import Services
@@ -253,6 +254,22 @@ class FleetCollector(Collector):
             "Rows the history's writer inserted, updated or deleted.",
             value=s.store.rows_written,
         )
+        if s.vehicles is not None:
+            refused = CounterMetricFamily(
+                "ontime_vda5050_messages_refused",
+                "Inbound VDA 5050 messages refused, by reason (malformed, unknown_vehicle, "
+                "wrong_version, out_of_order).",
+                labels=["reason"],
+            )
+            for reason in Reason:
+                refused.add_metric([reason.value], s.vehicles.inbox.refused[reason])
+            yield refused
+            link = s.vehicles.link
+            yield GaugeMetricFamily(
+                "ontime_vda5050_broker_connected",
+                "1 while the service's MQTT connection to the vehicles' broker is up.",
+                value=1.0 if link is not None and link.connected else 0.0,
+            )
 
 
 def route_template(scope: Scope, routes: Sequence[BaseRoute]) -> str:

@@ -304,6 +304,10 @@ class Fleet:
                 rest.append(rec)
         self.ingest.on_records(rest)
 
+    def raise_alerts(self, alerts: Sequence[AlertMsg]) -> None:
+        """Alerts from outside the workers' records (a VDA 5050 vehicle's connection)."""
+        self._publish.alerts(alerts)
+
     def on_worker_restarted(self, restart: WorkerRestart) -> None:
         self.recovery.on_worker_restarted(restart)
 

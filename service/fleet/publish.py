@@ -15,6 +15,8 @@ from service.util import jsonable
 
 MARGIN_ALERTS = ("margin_negative", "margin_recovered")  # also kept as a mission's events
 STUCK_ALERT = "robot_stuck"  # also kept as a mission's event, with what holds the robot
+# a VDA 5050 vehicle's connection, silence, FATAL error and their end: a mission's events too
+VEHICLE_ALERTS = ("vehicle_offline", "vehicle_stale", "vehicle_error", "vehicle_resumed")
 
 
 class Publisher:
@@ -75,3 +77,6 @@ class Publisher:
                     "margin_s": a.margin_s,
                 }
                 self.event(a.robot_id, a.mission_id, a.t_s, a.time, a.type, stuck)
+            elif a.type in VEHICLE_ALERTS and a.mission_id:
+                said: dict[str, object] = {"message": a.message, "margin_s": a.margin_s}
+                self.event(a.robot_id, a.mission_id, a.t_s, a.time, a.type, said)

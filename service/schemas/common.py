@@ -135,6 +135,10 @@ AlertType = Literal[
     "worker_failed",
     "mission_predicted_late",
     "robot_stuck",
+    "vehicle_offline",
+    "vehicle_stale",
+    "vehicle_error",
+    "vehicle_resumed",
 ]
 
 Metres = Annotated[float, Field(ge=-MAX_COORD_M, le=MAX_COORD_M)]

@@ -11,13 +11,15 @@ from __future__ import annotations
 import asyncio
 import logging
 import math
-from collections.abc import Mapping, Sequence
+from collections.abc import Callable, Mapping, Sequence
 from typing import TYPE_CHECKING
 
 import msgspec
 
 from service.clock import Clock, iso_from_unix
 from service.errors import Conflict
+from service.messages import AlertMsg
+from service.schemas import AlertType
 from service.schemas.robots import VehiclePublic
 from service.vda5050.ids import VehicleId
 from service.vda5050.inbound import Accepted, Inbox
@@ -75,6 +77,8 @@ class VdaBridge:
         self._header_ids: dict[tuple[VehicleId, str], int] = {}
         self._kept_world: dict[str, float] = {}  # robot id -> world time of its last kept sample
         self._sent_world: dict[str, float] = {}  # robot id -> world time of its last sample
+        self.on_alerts: Callable[[list[AlertMsg]], None] | None = None  # the fleet's alerts
+        self._silent: set[str] = set()  # robots whose vehicle is stale or offline, alerted
 
     # --- which robots are vehicles ------------------------------------------------------
 
@@ -222,15 +226,37 @@ class VdaBridge:
         now = self.clock.now()
         msg = checked.message
         records: list[Record] = []
+        if v.robot_id in self._silent and not (
+            isinstance(msg, Connection) and msg.connection_state != "ONLINE"
+        ):
+            self._silent.discard(v.robot_id)
+            self._alert(v, now, "vehicle_resumed", f"Vehicle {v.id} speaks again.")
         if isinstance(msg, State):
+            fatal_before = set(v.fatal)
             records = v.on_state(msg, now)
+            new = [e for e in v.fatal if e not in fatal_before]
+            if new:
+                self._alert(
+                    v, now, "vehicle_error", f"Vehicle {v.id} reports FATAL {', '.join(new)}."
+                )
         elif isinstance(msg, Visualization):
             records = v.on_visualization(msg, now)
         elif isinstance(msg, Factsheet):
             v.on_factsheet(msg, now)
         elif isinstance(msg, Connection):
             v.heard(msg.version, now)
-            v.connection = msg.connection_state
+            before, v.connection = v.connection, msg.connection_state
+            if msg.connection_state != "ONLINE" and before != msg.connection_state:
+                self._silent.add(v.robot_id)
+                why = "went offline" if msg.connection_state == "OFFLINE" else "lost its broker"
+                self._alert(
+                    v,
+                    now,
+                    "vehicle_offline",
+                    f"Vehicle {v.id} {why} ({msg.connection_state}): its position is no "
+                    "longer known and its margin counts it as standing still.",
+                )
+                v.heard_world = -math.inf  # stale from now on: no more extrapolation
             if msg.connection_state == "ONLINE" and v.factsheet is None:
                 self._publish(v, INSTANT_TOPIC, self._instant(v, "factsheetRequest"))
         self._deliver(self._rated(v, records, now))
@@ -240,8 +266,35 @@ class VdaBridge:
         period: extrapolated, or standing still once stale."""
         now = self.clock.now()
         for v in self.by_robot.values():
+            if v.heard_world is not None and v.stale(now) and v.robot_id not in self._silent:
+                self._silent.add(v.robot_id)
+                self._alert(
+                    v,
+                    now,
+                    "vehicle_stale",
+                    f"Vehicle {v.id} has said nothing for more than {v.stale_after_s:g} s, its "
+                    "own interval: its margin counts it as standing still.",
+                )
             if v.order is not None and now - self._sent_world.get(v.robot_id, -math.inf) >= TICK_S:
                 self._deliver(self._rated(v, v.telemetry(now), now))
+
+    def _alert(self, v: Vehicle, now: float, kind: AlertType, message: str) -> None:
+        o = v.order
+        found = v.margin(now)
+        margin = found[0] if found is not None else None
+        alert = AlertMsg(
+            type=kind,
+            robot_id=v.robot_id,
+            mission_id=o.mission_id if o is not None else None,
+            t_s=now - o.started_world if o is not None else None,
+            time=self.clock.iso(now),
+            margin_s=margin,
+            predicted_lateness_s=None if margin is None else max(0.0, -margin),
+            message=message,
+        )
+        log.warning("%s", message, extra={"robot_id": v.robot_id})
+        if self.on_alerts is not None:
+            self.on_alerts([alert])
 
     def _rated(self, v: Vehicle, records: list[Record], now: float) -> list[Record]:
         """`records`, each telemetry one kept in the history at `history_hz` only."""

@@ -11,115 +11,18 @@ tick (0.1 s) per edge and the messages' way, whatever ontime's margin (at the fa
 from __future__ import annotations
 
 import itertools
-import json
 import math
-import os
-import signal
-import subprocess
-import sys
-import threading
-import time
-from collections.abc import Iterator
-from pathlib import Path
 from typing import Any
 
 import httpx
-import paho.mqtt.client as mqtt
 import pytest
 
-from tests.service.conftest import free_port
-from tests.vda5050.conftest import Broker, Schemas
+from tests.vda5050.conftest import Capture, Schemas, until
 
 pytestmark = pytest.mark.e2e
 
-REPO = Path(__file__).resolve().parents[2]
-BOUND_S = 90.0  # [s] only stops a broken test from hanging
 TICK_SLACK_S = 0.1  # [s] per edge: the peer starts an edge on its next tick (10 Hz)
 WAY_SLACK_S = 1.0  # [s] the messages' way, the service's tick and a loaded machine
-
-
-class Capture:
-    """A test's own MQTT subscriber: what ontime publishes to the vehicles."""
-
-    def __init__(self, broker: Broker) -> None:
-        self.messages: list[tuple[str, dict[str, Any]]] = []
-        self.lock = threading.Lock()
-        self.client = mqtt.Client(mqtt.CallbackAPIVersion.VERSION2, client_id="test-capture")
-        self.client.on_message = self._on_message
-        self.client.connect(broker.host, broker.port)
-        self.client.subscribe([("uagv/+/+/+/order", 1), ("uagv/+/+/+/instantActions", 1)])
-        self.client.loop_start()
-
-    def _on_message(self, _c: object, _u: object, msg: mqtt.MQTTMessage) -> None:
-        with self.lock:
-            self.messages.append((msg.topic, json.loads(msg.payload)))
-
-    def of(self, topic_end: str) -> list[tuple[str, dict[str, Any]]]:
-        with self.lock:
-            return [(t, m) for t, m in self.messages if t.endswith("/" + topic_end)]
-
-    def close(self) -> None:
-        self.client.loop_stop()
-        self.client.disconnect()
-
-
-@pytest.fixture
-def capture(broker: Broker) -> Iterator[Capture]:
-    c = Capture(broker)
-    yield c
-    c.close()
-
-
-@pytest.fixture
-def serve(tmp_path: Path, broker: Broker) -> Iterator[httpx.Client]:
-    """`ontime serve --mqtt-url` on a free port, on the open map, stopped after."""
-    port = free_port()
-    log = (tmp_path / "serve.log").open("w")
-    proc = subprocess.Popen(
-        [
-            sys.executable, "-m", "cli.main", "serve", "--port", str(port),
-            "--db", str(tmp_path / "ontime.db"), "--no-dashboard", "--workers", "1",
-            "--forecast-workers", "0", "--map", "open", "--mqtt-url", broker.url,
-            "--log-level", "warning",
-        ],
-        cwd=REPO,
-        env={**os.environ, "PYTHONPATH": str(REPO)},
-        stdout=log,
-        stderr=subprocess.STDOUT,
-    )  # fmt: skip
-    http = httpx.Client(base_url=f"http://127.0.0.1:{port}", timeout=30)
-    try:
-        deadline = time.monotonic() + BOUND_S
-        while True:
-            assert proc.poll() is None, (tmp_path / "serve.log").read_text()
-            try:
-                if http.get("/healthz").status_code == 200:
-                    break
-            except httpx.TransportError:
-                pass
-            assert time.monotonic() < deadline, "ontime serve did not start"
-            time.sleep(0.1)
-        yield http
-    finally:
-        http.close()
-        proc.send_signal(signal.SIGTERM)
-        try:
-            proc.wait(30)
-        except subprocess.TimeoutExpired:
-            proc.kill()
-            proc.wait()
-        log.close()
-
-
-def until(what: str, probe: Any) -> Any:
-    """Poll `probe` until it returns something true (bounded by BOUND_S)."""
-    deadline = time.monotonic() + BOUND_S
-    while True:
-        got = probe()
-        if got:
-            return got
-        assert time.monotonic() < deadline, f"never: {what}"
-        time.sleep(0.1)
 
 
 def add_vehicle(http: httpx.Client, serial: str, x: float, y: float) -> None:
