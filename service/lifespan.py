@@ -114,7 +114,7 @@ async def start_services(
         from service.vda5050.client import MqttLink
 
         vehicles = VdaBridge(
-            backend, world, loop, settings.mqtt_interface, settings.map_name, settings.history_hz
+            backend, world, loop, settings.mqtt_interface, fab_map.name, settings.history_hz
         )
         vehicles.link = MqttLink(
             settings.mqtt, settings.mqtt_interface, vehicles.on_message, f"ontime-{os.getpid()}"
