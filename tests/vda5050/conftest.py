@@ -227,7 +227,8 @@ def schemas(tmp_path_factory: pytest.TempPathFactory) -> dict[str, Schemas]:
 
 
 class Capture:
-    """A test's own MQTT subscriber: what ontime publishes to the vehicles."""
+    """A test's own MQTT subscriber: what ontime publishes to the vehicles, and what the
+    vehicles say (the messages are JSON; a payload that is not is skipped)."""
 
     def __init__(self, broker: Broker) -> None:
         self.messages: list[tuple[str, dict[str, Any]]] = []
@@ -235,12 +236,17 @@ class Capture:
         self.client = mqtt.Client(mqtt.CallbackAPIVersion.VERSION2, client_id="test-capture")
         self.client.on_message = self._on_message
         self.client.connect(broker.host, broker.port)
-        self.client.subscribe([("uagv/+/+/+/order", 1), ("uagv/+/+/+/instantActions", 1)])
+        topics = ("order", "instantActions", "visualization", "state")
+        self.client.subscribe([(f"uagv/+/+/+/{t}", 1) for t in topics])
         self.client.loop_start()
 
     def _on_message(self, _c: object, _u: object, msg: mqtt.MQTTMessage) -> None:
+        try:
+            body = json.loads(msg.payload)
+        except ValueError:
+            return
         with self.lock:
-            self.messages.append((msg.topic, json.loads(msg.payload)))
+            self.messages.append((msg.topic, body))
 
     def of(self, topic_end: str) -> list[tuple[str, dict[str, Any]]]:
         with self.lock:

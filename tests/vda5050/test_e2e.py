@@ -12,17 +12,100 @@ from __future__ import annotations
 
 import itertools
 import math
+import threading
+from datetime import datetime
 from typing import Any
 
 import httpx
 import pytest
+from websockets.sync.client import connect
 
+from tests.service.conftest import receive
 from tests.vda5050.conftest import Capture, Schemas, until
 
 pytestmark = pytest.mark.e2e
 
 TICK_SLACK_S = 0.1  # [s] per edge: the peer starts an edge on its next tick (10 Hz)
 WAY_SLACK_S = 1.0  # [s] the messages' way, the service's tick and a loaded machine
+
+
+V_MPS, A_MPS2 = 1.8, 0.5  # the factsheet's speedMax and accelerationMax (= deceleration)
+MARGIN_TOL_S = 0.5  # [s] the issue's bound between ontime's margin and the reference
+
+
+def least_time(dist: float, v0: float) -> float:
+    """[s] to rest `dist` [m] ahead from `v0` [m/s] at V_MPS and A_MPS2 (a = d); too near
+    to stop at A_MPS2, braking as hard as it takes (the peer stops dead)."""
+    a, vm = A_MPS2, V_MPS
+    if v0 * v0 >= 2 * a * dist:
+        return 2 * dist / v0 if v0 > 0 else 0.0
+    peak2 = a * dist + v0 * v0 / 2
+    if peak2 <= vm * vm:
+        vp = math.sqrt(peak2)
+        return (2 * vp - v0) / a
+    return (vm - v0) / a + (dist - (2 * vm * vm - v0 * v0) / (2 * a)) / vm + vm / a
+
+
+class Poses:
+    """The pose messages of /ws/telemetry, collected in a thread."""
+
+    def __init__(self, base: str) -> None:
+        self.ws = connect(base.replace("http", "ws", 1) + "/ws/telemetry", open_timeout=10)
+        self.poses: list[dict[str, Any]] = []
+        self.stop = threading.Event()
+        self.thread = threading.Thread(target=self._run, daemon=True)
+        self.thread.start()
+
+    def _run(self) -> None:
+        while not self.stop.is_set():
+            try:
+                msg = receive(self.ws, 0.5)
+            except TimeoutError:
+                continue
+            except Exception:
+                return
+            if msg.get("type") == "pose":
+                self.poses.append(msg)
+
+    def close(self) -> None:
+        self.stop.set()
+        self.thread.join(5)
+        self.ws.close()
+
+
+def reference_margins(
+    poses: list[dict[str, Any]], vis: list[dict[str, Any]], deadline_s: float
+) -> list[tuple[float, float]]:
+    """(ontime's margin, the margin from the vehicle's own last visualization before it)
+    for agv-1's route (0, 0) -> (10, 0) -> (10, 4), at the samples where the vehicle drives
+    the same edge at its full speed in the visualizations on both sides (its speed jumps at
+    a node: the peer has no acceleration)."""
+    stamped = sorted((datetime.fromisoformat(m["timestamp"]).timestamp(), m) for m in vis)
+    out = []
+    for p in poses:
+        if p["robot_id"] != "agv-1" or p["margin_s"] is None or p["t_s"] is None:
+            continue
+        t = datetime.fromisoformat(p["time"]).timestamp()
+        before = [(ts, m) for ts, m in stamped if ts <= t]
+        after = [(ts, m) for ts, m in stamped if ts > t]
+        if not before or not after:
+            continue
+        (t0, m0), (_, m1) = before[-1], after[0]
+        speeds = [math.hypot(m["velocity"]["vx"], m["velocity"]["vy"]) for m in (m0, m1)]
+        x, y = m0["agvPosition"]["x"], m0["agvPosition"]["y"]
+        x1, y1 = m1["agvPosition"]["x"], m1["agvPosition"]["y"]
+        on_first = y < 1e-6 and y1 < 1e-6 and x1 < 9.5
+        on_second = x > 10 - 1e-6 and y > 0.5 and y1 < 3.5
+        if not (min(speeds) > V_MPS - 1e-6 and (on_first or on_second)):
+            continue
+        moved = V_MPS * (t - t0)  # extrapolated along the edge
+        t_rem = (
+            least_time(10.0 - x - moved, V_MPS) + least_time(4.0, 0.0)
+            if on_first
+            else least_time(4.0 - y - moved, V_MPS)
+        )
+        out.append((p["margin_s"], deadline_s - (p["t_s"] + t_rem)))
+    return out
 
 
 def add_vehicle(http: httpx.Client, serial: str, x: float, y: float) -> None:
@@ -86,6 +169,8 @@ def test_two_vehicles_drive_their_orders_and_complete_with_their_lateness(
     assert capture.of("instantActions"), "the factsheets were requested"
 
     # the vehicles drive them
+    poses = Poses(str(serve.base_url))
+
     def driving() -> bool:
         robots = {r["id"]: r for r in serve.get("/robots").json()}
         return all(robots[rid]["mode"] == "following" for rid in routes)
@@ -103,6 +188,15 @@ def test_two_vehicles_drive_their_orders_and_complete_with_their_lateness(
                 (m := serve.get(f"/missions/{mid}").json())["status"] == "completed" and m
             ),
         )
+    poses.close()
+    pairs = reference_margins(
+        poses.poses, [m for t, m in capture.of("visualization") if "/agv-1/" in t],
+        done["agv-1"]["deadline_s"],
+    )  # fmt: skip
+    assert len(pairs) >= 10, len(pairs)
+    worst = max(abs(ours - ref) for ours, ref in pairs)
+    print(f"margin against the reference: {len(pairs)} samples, worst {worst:.3f} s")
+    assert worst <= MARGIN_TOL_S, [p for p in pairs if abs(p[0] - p[1]) > MARGIN_TOL_S]
     for rid, m in done.items():
         route = [(0.0, 0.0 if rid == "agv-1" else 6.0), *((x, y) for x, y, _ in routes[rid])]
         length = sum(math.dist(a, b) for a, b in itertools.pairwise(route))
