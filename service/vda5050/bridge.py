@@ -193,6 +193,34 @@ class VdaBridge:
         records: list[Record] = [started, sent]
         self.loop.call_soon(self._deliver, records)
 
+    def _resend(self, v: Vehicle, now: float) -> list[Record]:
+        """The rest of the route again, as a new order, to a vehicle that lost its own."""
+        o, pose = v.order, v.pose
+        again = v.resend()
+        if o is None or pose is None or again is None:
+            return []
+        order_id, from_leg = again
+        msg = build_order(
+            self._header(v, ORDER_TOPIC),
+            order_id,
+            o.plan,
+            v.map_id,
+            o.max_speed_mps,
+            from_leg=from_leg,
+            start=pose,
+        )
+        self._publish(v, ORDER_TOPIC, msg)
+        v.order_header_id = msg.header_id
+        data: dict[str, object] = {
+            "order_id": order_id,
+            "order_update_id": 0,
+            "header_id": msg.header_id,
+            "nodes": len(msg.nodes),
+            "max_speed_mps": o.max_speed_mps,
+            "reason": "the vehicle came back without its order: the rest of the route again",
+        }
+        return [v.event(o, now - o.started_world, "order_sent", data)]
+
     def cancel_mission(self, robot_id: str, mission_id: str | None) -> None:
         v = self.by_robot.get(robot_id)
         if v is None:
@@ -234,6 +262,8 @@ class VdaBridge:
         if isinstance(msg, State):
             fatal_before = set(v.fatal)
             records = v.on_state(msg, now)
+            if v.lost_order:
+                records += self._resend(v, now)
             new = [e for e in v.fatal if e not in fatal_before]
             if new:
                 self._alert(

@@ -16,18 +16,19 @@ from service.vda5050.messages import (
     OrderNode,
 )
 from sim.planning import MissionPlan
+from sim.types import Pose
 
 ALLOWED_DEVIATION_XY_M = 0.5  # [m] how near a node the vehicle must come to have reached it
 ALLOWED_DEVIATION_THETA_RAD = 0.35  # [rad] the same for its orientation (20°)
 
 
 def node_id(order_id: str, index: int) -> str:
-    """The id of the route's `index`-th point (0: the start)."""
+    """The id of the order's `index`-th point (0: the start)."""
     return f"{order_id}-n{index}"
 
 
 def edge_id(order_id: str, leg: int) -> str:
-    """The id of leg `leg` (1-based)."""
+    """The id of the order's edge `leg` (1-based)."""
     return f"{order_id}-e{leg}"
 
 
@@ -38,10 +39,14 @@ def build_order(
     map_id: str,
     max_speed_mps: float,
     order_update_id: int = 0,
+    from_leg: int = 0,
+    start: Pose | None = None,
 ) -> Order:
-    """The order that drives `plan`'s legs in turn; each edge capped at `max_speed_mps`
+    """The order that drives `plan`'s legs in turn from leg `from_leg` (0-based; from
+    `start` when given, else from that leg's start); each edge capped at `max_speed_mps`
     [m/s]. `header`: headerId, timestamp, version, manufacturer, serialNumber."""
-    first = plan.legs[0].start
+    legs = plan.legs[from_leg:]
+    first = start if start is not None else legs[0].start
     nodes = [
         OrderNode(
             node_id=node_id(order_id, 0),
@@ -57,12 +62,12 @@ def build_order(
         )
     ]
     edges = []
-    for leg in plan.legs:
+    for k, leg in enumerate(legs, start=1):
         end = leg.end
         nodes.append(
             OrderNode(
-                node_id=node_id(order_id, leg.index),
-                sequence_id=2 * leg.index,
+                node_id=node_id(order_id, k),
+                sequence_id=2 * k,
                 released=True,
                 actions=(),
                 node_position=NodePosition(
@@ -77,11 +82,11 @@ def build_order(
         )
         edges.append(
             OrderEdge(
-                edge_id=edge_id(order_id, leg.index),
-                sequence_id=2 * leg.index - 1,
+                edge_id=edge_id(order_id, k),
+                sequence_id=2 * k - 1,
                 released=True,
-                start_node_id=node_id(order_id, leg.index - 1),
-                end_node_id=node_id(order_id, leg.index),
+                start_node_id=node_id(order_id, k - 1),
+                end_node_id=node_id(order_id, k),
                 actions=(),
                 max_speed=max_speed_mps,
             )

@@ -78,6 +78,8 @@ class RunningOrder:
     max_speed_mps: float  # [m/s] the edges' maxSpeed
     accepted: bool = False  # the vehicle reported the order as its own
     legs_done: int = 0
+    from_leg: int = 0  # the mission's leg (0-based) the order's first edge drives
+    sent: int = 1  # orders sent for the mission (another when the vehicle lost one)
     leg_ends_s: list[float] = field(default_factory=list)  # [s] mission time of each end
 
     @property
@@ -124,6 +126,7 @@ class Vehicle:
         self.factsheet: Factsheet | None = None
         self.order: RunningOrder | None = None
         self.order_header_id: int | None = None  # the headerId of the last order sent
+        self.lost_order = False  # its last state has not the order it had accepted
 
     # --- what it can do -----------------------------------------------------------
 
@@ -193,9 +196,12 @@ class Vehicle:
             self.velocity = (0.0, 0.0, 0.0)
         out: list[Record] = []
         o = self.order
+        self.lost_order = False
         if o is not None and msg.order_id == o.order_id:
             o.accepted = True
             out += self._progress(o, msg, now_world)
+        elif o is not None and o.accepted and not msg.driving:
+            self.lost_order = True  # it came back without it (its process restarted, say)
         elif o is not None and not o.accepted:
             refusal = [e for e in msg.errors if e.error_type in ORDER_REFUSALS]
             if refusal:
@@ -208,7 +214,7 @@ class Vehicle:
 
     def _progress(self, o: RunningOrder, msg: State, now_world: float) -> list[Record]:
         out: list[Record] = []
-        done = min(max(msg.last_node_sequence_id // 2, 0), len(o.legs))
+        done = min(o.from_leg + max(msg.last_node_sequence_id // 2, 0), len(o.legs))
         t_s = now_world - o.started_world
         while o.legs_done < done:
             leg = o.plan.legs[o.legs_done]
@@ -257,6 +263,28 @@ class Vehicle:
 
     def cancelled(self) -> None:
         self.order = None
+
+    def resend(self) -> tuple[str, int] | None:
+        """The rest of the route as a new order, after the vehicle lost its own: (the new
+        orderId, the mission's leg it starts with), from where the vehicle stands; None
+        without a position or an order."""
+        o = self.order
+        if o is None or self.pose is None or o.legs_done >= len(o.legs):
+            return None
+        o.sent += 1
+        o.order_id = f"{o.mission_id}-{o.sent}"
+        o.order_update_id = 0
+        o.accepted = False
+        o.from_leg = o.legs_done
+        leg = o.legs[o.legs_done]
+        dx, dy = leg.x1 - self.pose.x, leg.y1 - self.pose.y
+        o.legs = (
+            *o.legs[: o.legs_done],
+            Leg(self.pose.x, self.pose.y, leg.x1, leg.y1, math.hypot(dx, dy)),
+            *o.legs[o.legs_done + 1 :],
+        )
+        self.lost_order = False
+        return o.order_id, o.from_leg
 
     # --- the margin -----------------------------------------------------------------
 

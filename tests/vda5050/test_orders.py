@@ -78,3 +78,15 @@ def test_a_schema_refuses_what_it_should(schemas: dict[str, Schemas]) -> None:
     order = wire(build_order(header("2.0.0"), "m-1", PLAN, "open", 1.8))
     del order["nodes"][1]["actions"]
     assert schemas["2.0"].errors("order", order) != []
+
+
+def test_the_rest_of_a_route_is_an_order_from_where_the_vehicle_stands(
+    schemas: dict[str, Schemas],
+) -> None:
+    order = wire(
+        build_order(header("2.0.0"), "m-1-2", PLAN, "open", 1.8, from_leg=1, start=Pose(3, 4, 0))
+    )
+    assert schemas["2.0"].errors("order", order) == []
+    points = [(n["nodePosition"]["x"], n["nodePosition"]["y"]) for n in order["nodes"]]
+    assert points == [(3, 4), (10, 5), (0, 5)]
+    assert [n["sequenceId"] for n in order["nodes"]] == [0, 2, 4]

@@ -98,12 +98,12 @@ def test_a_pause_lowers_the_margin_by_its_length_and_raises_margin_negative_in_t
     until("completed", lambda: serve.get(f"/missions/{mid}").json()["status"] == "completed")
 
 
-def test_a_killed_vehicle_raises_an_alert_and_comes_back(
+def test_a_killed_vehicle_raises_an_alert_and_comes_back_to_finish(
     make_vehicles: Any, capture: Capture, serve: httpx.Client, schemas: dict[str, Schemas]
 ) -> None:
     vehicles = make_vehicles([AGV])
     add(serve)
-    mid = mission(serve, 40.0, 60.0)
+    mid = mission(serve, 20.0, 30.0)
     until("driving", lambda: serve.get("/robots/agv-1").json()["mode"] == "following")
     killed = time.time()
     vehicles.kill()  # SIGKILL: the broker sends its last will, CONNECTIONBROKEN
@@ -133,17 +133,21 @@ def test_a_killed_vehicle_raises_an_alert_and_comes_back(
         lambda: serve.get("/robots/agv-1").json()["vehicle"]["connection"] == "ONLINE",
     )
     assert serve.get("/robots/agv-1").json()["vehicle"]["stale"] is False
-    # the mission is cancelled through the API: a cancelOrder goes out
-    assert serve.post(f"/missions/{mid}/cancel", json={}).status_code == 200
-    cancels = until(
-        "a cancelOrder",
-        lambda: [
-            m
-            for _, m in capture.of("instantActions")
-            if any(a["actionType"] == "cancelOrder" for a in m["actions"])
-        ],
+    # it came back without its order (the peer forgets it): the rest of the route again
+    resent = until(
+        "the order again",
+        lambda: [m for _, m in capture.of("order") if m["orderId"] == f"{mid}-2"],
     )
-    assert schemas["2.0"].errors("instantActions", cancels[0]) == []
+    assert schemas["2.0"].errors("order", resent[0]) == []
+    first = resent[0]["nodes"][0]["nodePosition"]
+    assert (first["x"], first["y"]) == (0, 0)  # where the restarted peer stands
+    assert resent[0]["nodes"][-1]["nodePosition"]["x"] == 20.0
+    done = until(
+        "completed",
+        lambda: (m := serve.get(f"/missions/{mid}").json())["status"] == "completed" and m,
+    )
+    sent = [e for e in done["events"] if e["kind"] == "order_sent"]
+    assert [e["data"]["order_id"] for e in sent] == [mid, f"{mid}-2"]
 
 
 def test_malformed_and_out_of_order_messages_are_counted_and_change_nothing(
@@ -209,8 +213,12 @@ def refused(metrics: str, reason: str) -> float:
     return 0.0
 
 
-def test_post_robots_refuses_a_bad_vehicle_with_a_message(
-    make_vehicles: Any, serve: httpx.Client, make_server: Callable[..., Server]
+def test_post_robots_refuses_a_bad_vehicle_with_a_message_and_a_cancel_goes_out(
+    make_vehicles: Any,
+    capture: Capture,
+    serve: httpx.Client,
+    schemas: dict[str, Schemas],
+    make_server: Callable[..., Server],
 ) -> None:
     make_vehicles([AGV])
     cases: list[tuple[dict[str, Any], int, str]] = [
@@ -233,6 +241,20 @@ def test_post_robots_refuses_a_bad_vehicle_with_a_message(
     }
     r = serve.post("/robots", json=twin)
     assert r.status_code == 409 and "already" in r.text
+    # a mission cancelled through the API: a cancelOrder goes out
+    mid = mission(serve, 20.0, 30.0)
+    until("driving", lambda: serve.get("/robots/agv-1").json()["mode"] == "following")
+    assert serve.post(f"/missions/{mid}/cancel", json={}).status_code == 200
+    cancels = until(
+        "a cancelOrder",
+        lambda: [
+            m
+            for _, m in capture.of("instantActions")
+            if any(a["actionType"] == "cancelOrder" for a in m["actions"])
+        ],
+    )
+    assert schemas["2.0"].errors("instantActions", cancels[0]) == []
+    until("it stops", lambda: serve.get("/robots/agv-1").json()["speed_mps"] == 0.0)
     # a service without a broker says how to get one
     plain = make_server(workers=1, forecast_workers=0)
     r = plain.http.post("/robots", json={**twin, "id": "agv-1"})

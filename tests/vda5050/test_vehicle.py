@@ -148,3 +148,21 @@ def test_an_order_the_vehicle_refuses_fails_the_mission() -> None:
     assert len(failed) == 1 and failed[0].mission_id == "m-1"
     assert "validationError" in failed[0].message
     assert v.order is None
+
+
+def test_a_vehicle_that_lost_its_order_gets_the_rest_of_the_route() -> None:
+    v, order = vehicle()
+    v.on_state(at(10.0, 0.0, 0.0, driving=True, lastNodeSequenceId=2), T0 + 6.0)
+    assert order.legs_done == 1
+    # its process restarted: it stands at (2, 1), idle, without the order
+    v.on_state(at(2.0, 1.0, 0.0, driving=False, orderId="", lastNodeSequenceId=0), T0 + 8.0)
+    assert v.lost_order
+    assert v.resend() == ("m-1-2", 1)
+    assert order.legs[1].length_m == pytest.approx(math.hypot(8.0, 4.0))
+    # the new order's first edge is the mission's second leg
+    out = v.on_state(
+        at(10.0, 5.0, 0.0, driving=False, orderId="m-1-2", lastNodeSequenceId=2, nodeStates=[]),
+        T0 + 20.0,
+    )
+    kinds = [r.kind for r in out if isinstance(r, EventRec)]
+    assert kinds == ["leg_completed", "mission_completed"]
