@@ -9,7 +9,7 @@ PROMETHEUS := /usr/bin/prometheus
 MOSQUITTO := /usr/sbin/mosquitto
 VDA_PEER := tests/vda5050
 
-.PHONY: demo test fuzz contract lint bench browser prometheus vda5050 clean
+.PHONY: demo demo-vda test fuzz contract lint bench browser prometheus vda5050 clean
 
 $(STAMP): pyproject.toml
 	@test -x $(BIN)/python || $(PYTHON) -m venv $(VENV)
@@ -66,6 +66,10 @@ vda5050:
 
 demo: $(STAMP)
 	$(BIN)/ontime serve --demo
+
+# the demo's robots beside three VDA 5050 vehicles (mosquitto and vda-5050-lib's virtual ones)
+demo-vda: $(STAMP) vda5050
+	$(BIN)/python -m cli.demo_vda
 
 test: $(STAMP) browser prometheus vda5050
 	$(BIN)/python -m pytest --durations=30
