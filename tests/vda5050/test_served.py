@@ -158,7 +158,17 @@ def test_malformed_and_out_of_order_messages_are_counted_and_change_nothing(
     mid = mission(serve, 8.0, 12.0)
     until("completed", lambda: serve.get(f"/missions/{mid}").json()["status"] == "completed")
     before_robot = serve.get("/robots/agv-1").json()
-    before_missions = serve.get("/missions").json()
+    # the history as it settles after the completion (the writer's rows land in batches)
+    seen: list[Any] = [None]
+
+    def settled() -> Any:
+        now = serve.get("/missions").json()
+        same = now == seen[0]
+        seen[0] = now
+        time.sleep(0.3)
+        return same and now
+
+    before_missions = until("the history settled", settled)
     topic = "uagv/v2/acme/agv-1/state"
     old = {
         "headerId": 0,
