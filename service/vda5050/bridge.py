@@ -48,6 +48,7 @@ VDA_WORKER = -1  # the `worker` of a VDA 5050 robot: no worker runs it
 ORDER_TOPIC = "order"
 INSTANT_TOPIC = "instantActions"
 TICK_S = 0.1  # [s] world: a vehicle on a mission unheard for this long gets a sample
+FACTSHEET_AGAIN_S = 5.0  # [s] world: a factsheet asked for and not come is asked again
 
 
 class VdaBridge:
@@ -79,6 +80,7 @@ class VdaBridge:
         self._sent_world: dict[str, float] = {}  # robot id -> world time of its last sample
         self.on_alerts: Callable[[list[AlertMsg]], None] | None = None  # the fleet's alerts
         self._silent: set[str] = set()  # robots whose vehicle is stale or offline, alerted
+        self._asked_world: dict[str, float] = {}  # robot id -> when its factsheet was asked
 
     # --- which robots are vehicles ------------------------------------------------------
 
@@ -138,6 +140,7 @@ class VdaBridge:
         for topic, payload in self.inbox.take_held(vid):  # heard before it was added
             self.loop.call_soon(self.on_message, topic, payload)
         self._publish(v, INSTANT_TOPIC, self._instant(v, "factsheetRequest", "stateRequest"))
+        self._asked_world[robot_id] = self.clock.now()
         return VDA_WORKER
 
     def restore_robot(self, robot_id: str, checkpoint: Checkpoint, mission_id: str | None) -> None:
@@ -155,6 +158,7 @@ class VdaBridge:
             self.inner.remove_robot(robot_id)
             return
         del self._by_vehicle[v.id]
+        self._asked_world.pop(robot_id, None)
         self.inbox.forget(v.id)
 
     def start_mission(
@@ -289,6 +293,7 @@ class VdaBridge:
                 v.heard_world = -math.inf  # stale from now on: no more extrapolation
             if msg.connection_state == "ONLINE" and v.factsheet is None:
                 self._publish(v, INSTANT_TOPIC, self._instant(v, "factsheetRequest"))
+                self._asked_world[v.robot_id] = now
         self._deliver(self._rated(v, records, now))
 
     def tick(self) -> None:
@@ -296,6 +301,11 @@ class VdaBridge:
         period: extrapolated, or standing still once stale."""
         now = self.clock.now()
         for v in self.by_robot.values():
+            asked = self._asked_world.get(v.robot_id, -math.inf)
+            lost = v.factsheet is None and now - asked >= FACTSHEET_AGAIN_S
+            if lost and v.robot_id not in self._silent:  # the request or its answer was lost
+                self._publish(v, INSTANT_TOPIC, self._instant(v, "factsheetRequest"))
+                self._asked_world[v.robot_id] = now
             if v.heard_world is not None and v.stale(now) and v.robot_id not in self._silent:
                 self._silent.add(v.robot_id)
                 self._alert(
