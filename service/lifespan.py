@@ -5,10 +5,11 @@ from __future__ import annotations
 import asyncio
 import contextlib
 import logging
+import os
 from collections.abc import Callable
 from contextlib import AsyncExitStack
 from dataclasses import dataclass, field
-from typing import Any, Protocol
+from typing import TYPE_CHECKING, Any, Protocol
 
 import httpx
 
@@ -30,11 +31,15 @@ from service.workers.process import WorkerConfig
 from service.workers.sim import REAL_SIM
 from sim.fabmap import FabMap
 
+if TYPE_CHECKING:
+    from service.vda5050.bridge import VdaBridge
+
 log = logging.getLogger(__name__)
 
 TICK_S = 0.1  # [s] wall, fleet housekeeping period
 TRAFFIC_S = 0.1  # [s] world, traffic decision period
 MIN_TRAFFIC_WALL_S = 0.01  # [s] wall, the shortest traffic decision period
+VEHICLE_TICK_S = 0.1  # [s] wall, the VDA 5050 vehicles' margins between their messages
 
 
 class DashboardFactory(Protocol):
@@ -76,6 +81,7 @@ class Services:
     # the encoded /ws/telemetry snapshots, per robot filter (api/streams.py)
     snapshots: dict[str | None, EncodedSnapshot] = field(default_factory=dict)
     stopping: bool = False  # a stop signal came: /readyz says so until the lifespan ends
+    vehicles: VdaBridge | None = None  # the VDA 5050 vehicles, with an MQTT broker
 
 
 async def start_services(
@@ -118,12 +124,24 @@ async def start_services(
         backend = WorkerPool(
             settings.workers, lambda i: worker_config(settings, world, i), loop, sim
         )
+    vehicles = None
+    if settings.mqtt is not None:  # VDA 5050 vehicles beside the workers' robots
+        from service.vda5050.bridge import VdaBridge
+        from service.vda5050.client import MqttLink
+
+        vehicles = VdaBridge(
+            backend, world, loop, settings.mqtt_interface, fab_map.name, settings.history_hz
+        )
+        vehicles.link = MqttLink(
+            settings.mqtt, settings.mqtt_interface, vehicles.on_message, f"ontime-{os.getpid()}"
+        )
+        backend = vehicles
     if forecast_pool is None and settings.forecast_workers > 0:
         forecast_pool = ForecastPool(fab_map, settings.forecast_workers)
     if forecast_pool is not None:
         stack.callback(forecast_pool.close)  # after the fleet's shutdown: nothing awaits it
         await asyncio.to_thread(forecast_pool.warm)
-    fleet = Fleet(settings, world, store, hub, fab_map, backend, metrics, forecast_pool)
+    fleet = Fleet(settings, world, store, hub, fab_map, backend, metrics, forecast_pool, vehicles)
     stack.callback(fleet.shutdown)  # runs before the store closes: its writes get flushed
     await asyncio.to_thread(backend.start, fleet)
     stack.callback(backend.stop)  # runs before the fleet's shutdown: no record comes after it
@@ -143,7 +161,16 @@ async def start_services(
     await webhooks.start()
     stack.push_async_callback(webhooks.stop)
 
-    services = Services(settings, world, store, hub, fleet, backend, metrics, webhooks=webhooks)
+    if vehicles is not None and vehicles.link is not None:
+        vehicles.on_alerts = fleet.raise_alerts
+        link = asyncio.create_task(vehicles.link.run(), name="ontime-mqtt")
+        stack.push_async_callback(_cancel, link)
+        ticks = asyncio.create_task(_vehicle_ticks(vehicles), name="ontime-vehicle-ticks")
+        stack.push_async_callback(_cancel, ticks)
+
+    services = Services(
+        settings, world, store, hub, fleet, backend, metrics, webhooks=webhooks, vehicles=vehicles
+    )
     stack.callback(metrics.watch(services))
     if settings.dashboard and dashboard_factory is not None:
         _start_dashboard(services, stack, loop, dashboard_factory)
@@ -215,6 +242,16 @@ async def _feed(sub: MessageSubscription, publish: Callable[[StreamMessage], Non
                 publish(msg)
             except Exception:  # the dashboard's bug must not stop its feed
                 log.exception("The dashboard failed on a %s message.", type(msg).__name__)
+
+
+async def _vehicle_ticks(vehicles: VdaBridge) -> None:
+    """The VDA 5050 vehicles' margins between their messages, every TICK_S of wall time."""
+    while True:
+        await asyncio.sleep(VEHICLE_TICK_S)
+        try:
+            vehicles.tick()
+        except Exception:
+            log.exception("The VDA 5050 vehicles' tick failed.")
 
 
 async def _cancel(task: asyncio.Task[Any]) -> None:
