@@ -243,14 +243,22 @@ def test_a_start_learns_only_the_completed_missions_not_in_the_stored_model(
     assert shown == json.loads(at_once.public().model_dump_json())
 
 
+# the version before the stored model (its migration's index)
+BEFORE_STORED_MODEL = next(
+    i for i, m in enumerate(MIGRATIONS) if isinstance(m, str) and "CREATE TABLE model_state" in m
+)
+
+
 def _before_the_stored_model(path: Path) -> None:
-    """The file as the schema before the stored model left it."""
+    """The file as the schema before the stored model left it (and what came after it)."""
     with sqlite3.connect(path) as conn:
         conn.execute("DROP INDEX missions_unlearned")
         conn.execute("ALTER TABLE missions DROP COLUMN model_learned")
         for table in ("model_state", "model_zones", "model_blockings", "model_blocking_packs"):
             conn.execute(f"DROP TABLE {table}")
-        conn.execute(f"PRAGMA user_version = {SCHEMA_VERSION - 1}")
+        for column in ("manufacturer", "serial_number"):  # a robot's VDA 5050 names
+            conn.execute(f"ALTER TABLE robots DROP COLUMN {column}")
+        conn.execute(f"PRAGMA user_version = {BEFORE_STORED_MODEL}")
 
 
 def test_a_history_from_before_the_stored_model_is_learned_once_at_its_first_start(
@@ -258,7 +266,7 @@ def test_a_history_from_before_the_stored_model_is_learned_once_at_its_first_sta
 ) -> None:
     path = _copy(generated, tmp_path)
     _before_the_stored_model(path)
-    assert MIGRATIONS[-1].count("CREATE TABLE") == 4
+    assert str(MIGRATIONS[BEFORE_STORED_MODEL]).count("CREATE TABLE") == 4
     with sqlite3.connect(path) as conn:
         completed = conn.execute("SELECT COUNT(*) FROM missions WHERE status = 'completed'")
         n = completed.fetchone()[0]

@@ -297,6 +297,9 @@ def test_the_migration_fills_the_rollups_and_keeps_the_rows(
     dst.execute("ALTER TABLE missions DROP COLUMN model_learned")
     for table in ("model_state", "model_zones", "model_blockings", "model_blocking_packs"):
         dst.execute(f"DROP TABLE {table}")
+    # and a robot's VDA 5050 names
+    for column in ("manufacturer", "serial_number"):
+        dst.execute(f"ALTER TABLE robots DROP COLUMN {column}")
     previous = next(i for i, m in enumerate(MIGRATIONS) if m == tuple(rollup_schema.migration()))
     dst.execute(f"PRAGMA user_version = {previous}")
     dst.commit()
