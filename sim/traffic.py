@@ -423,19 +423,21 @@ class Traffic:
         def queued_before(req: _Request) -> list[str]:
             """No overtaking: a robot refused earlier in this order (the smaller margin)
             keeps its turn over the stretch it waits for, against robots that hold nothing
-            yet (one that holds may be what it waits for), and a robot that has waited
-            `starve_s` against every robot it does not wait for: a stream going one way
-            through an aisle (each robot holding the stretch behind it) does not keep the
-            other way waiting for ever."""
+            yet, and a robot that has waited `starve_s` against those that hold too: a
+            stream going one way through an aisle (each robot holding the stretch behind
+            it) does not keep the other way waiting for ever. Never against a robot it
+            waits for, directly or through others (for the holder behind it on its way,
+            say: refused for the queue, the robot in front of the holder kept the holder,
+            and so the queue, waiting for good)."""
             if req.urgent:
                 return []
             holds = len(self.held.get(req.rid, ((),))[0]) > 0
             return [
                 q.rid
                 for q in queued
-                if req.rid not in refused[q.rid]
+                if not waits_on(q.rid, req.rid)
                 and turn(q.rid) < turn(req.rid)
-                and (not holds or (starving(q.rid) and not waits_on(q.rid, req.rid)))
+                and (not holds or starving(q.rid))
                 and self._conflict(req, q.cells, q.ang)
             ]
 
@@ -1402,7 +1404,7 @@ class Traffic:
         taken = np.concatenate(busy) if busy else np.zeros(0, np.int64)
         options = sorted(
             (math.hypot(ds, de), ds, de)
-            for ds in (0.0, -1.0, 1.0, -2.0, 2.0)
+            for ds in (0.0, -1.0, 1.0, -2.0, 2.0, -3.0, 3.0)
             for de in (-3.0, -2.5, -2.0, -1.5, 1.5, 2.0, 2.5, 3.0)
             if math.hypot(ds, de) <= limit
         )
@@ -1528,9 +1530,21 @@ class Traffic:
         # the ways back of those sent back before in this decision: two robots aside do
         # not go back onto one point together (two bound for one goal did, and touched)
         going: dict[str, FloatArray] = {}
-        for rid in sorted(
-            self.rejoining, key=lambda r: _priority(by_id[r]) if r in by_id else (0.0, r)
-        ):
+        prev = self.yields
+
+        def turn(r: str) -> tuple[bool, float, str]:
+            # one already driving back onto its route goes on first: the ways back of the
+            # others keep clear of its way (two robots aside bound for the same point went
+            # back in turn, the first still on its way when the second was sent, again and
+            # again, and came 0.07 m apart)
+            a = by_id.get(r)
+            if a is None:
+                return (True, 0.0, r)
+            y = prev.get(r)
+            back = y is not None and y.kind == "rejoin" and a.speed_mps > ON_ITS_WAY_MPS
+            return (not back, *_priority(a))
+
+        for rid in sorted(self.rejoining, key=turn):
             pa = paths.get(rid)
             if pa is None or _off_route(pa.agent) < OFF_ROUTE_M:
                 self.rejoining.discard(rid)
@@ -1558,7 +1572,13 @@ class Traffic:
                 reason = f"{blocker} stands where it would go back onto its route"
                 out[rid] = self._wait_here(pa, blocker, reason, t_s)
                 pb = paths.get(blocker)
-                if pb is not None and pb.first_touching(occ[rid]) is not None:
+                # of two aside that stand in each other's way back (bound for one point,
+                # each its route through the other), the one that goes first waits where
+                # it is and only the other goes aside again (both went, again and again,
+                # and came back together, 0.07 m apart)
+                aside_too = blocker in self.rejoining or blocker in self.refuges
+                first = aside_too and turn(rid) < turn(blocker)
+                if not first and pb is not None and pb.first_touching(occ[rid]) is not None:
                     # half way back, it stands in the way of the robot it waits for (its
                     # lasers stopped it there, and that robot's lasers stop for it): it goes
                     # aside again, so that one can pass

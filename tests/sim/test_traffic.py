@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import math
+from dataclasses import replace
 
 import numpy as np
 import pytest
@@ -322,3 +323,60 @@ def test_the_broad_phase_decides_as_every_pair_does_through_a_fleet_run(
     assert len(views) > 800
     assert any(v.waits() for v in views) and any(v.reserved for v in views)
     assert not result.collisions
+
+
+def test_no_overtaking_spares_the_robot_in_front_of_one_the_queue_waits_for() -> None:
+    """`back` holds the aisle and follows `front`, which has just got its mission in front
+    of it; `opp`, waiting at the far mouth the other way, was refused before `front` (the
+    smaller margin). `opp` waits for `back`, which waits for `front`: `front` goes first,
+    not `opp`. Refused for `opp`, `front` waited at the mouth, `back` behind it and `opp`
+    for `back`, for good (seven robots of a generated stream stood so for 200 s)."""
+    traffic = Traffic(PAPER)
+    back = _agent("back", [(45, 55), P, Q, (111, 0.4)], 100.0, speed_mps=1.0)
+    opp = _agent("opp", [(104, -2), Q, P, (42, 46)], 500.0)
+    traffic.update([back, opp], 0.0)
+    assert "back" in traffic.held
+    back = _agent("back", [(45, 55), P, Q, (111, 0.4)], 1000.0, speed_mps=1.0)
+    front = _agent("front", [(47.5, 52.5), P, Q, (125, 0.6)], 900.0)
+    for k in range(1, 4):
+        view = traffic.update([back, opp, front], 0.5 * k)
+    assert view.yields["back"].kind == "follow" and view.yields["back"].for_robot == "front"
+    assert view.yields["opp"].waits and view.yields["opp"].for_robot == "back"
+    assert "front" not in view.waits(), view.yields.get("front")
+    assert view.held.get("front", 0) > 64.0 / traffic.params.cell_m
+
+
+def test_of_two_aside_bound_for_one_point_the_one_driving_back_goes_on() -> None:
+    """Two robots beside their routes go back onto the same point. The one already on its
+    way back keeps its way, though the other has the smaller margin: sent back in turn by
+    margin, the second was sent while the first was still driving back, again and again,
+    and the two came 0.07 m apart."""
+    traffic = Traffic(OPEN)
+    leg = RouteLeg(1, 30.0, 30.0, 50.0, 30.0)
+    a = Agent("a", 29.5, 28.5, (leg,), 1.0, -10.0)  # the smaller margin, standing aside
+    b = Agent("b", 32.5, 28.5, (leg,), 1.0, 20.0, speed_mps=0.4)  # on its way back
+    traffic.rejoining = {"a", "b"}
+    before = traffic.update([a, Agent("b", 33.0, 28.0, (leg,), 1.0, 20.0)], 0.0)
+    assert before.yields["a"].kind == "rejoin"  # a goes back first: the smaller margin
+    traffic.rejoining = {"a", "b"}
+    traffic.yields = {"b": replace(before.yields["a"], robot_id="b")}  # b was sent back
+    view = traffic.update([a, b], 0.1)
+    assert view.yields["b"].kind == "rejoin", view.yields["b"]
+    assert view.yields["a"].waits and view.yields["a"].for_robot == "b", view.yields["a"]
+
+
+def test_a_robot_without_a_mission_finds_room_three_metres_along_when_nearer_is_taken() -> None:
+    """An idle robot stands on another's goal against the fixtures south of the wet-bench
+    aisle's south-east end; a third robot's route passes 2 m north of it. The only free
+    spot within reach lies 3 m along: it goes there (with spots at most 2 m along it found
+    none, and the other stood short of its goal for good)."""
+    traffic = Traffic(PAPER)
+    late = _agent("late", [(100.6, 5.5), (101.7, 5.9)], 10.0)
+    idle = Agent("idle", 101.7, 5.9, still_since_s=0.0)
+    passing = _agent("passing", [(95.0, 8.0), (102.5, 8.0)], 50.0)
+    view = traffic.update([late, idle, passing], 20.0)
+    y = view.yields["idle"]
+    assert y.kind == "clear" and y.for_robot == "late" and y.refuge is not None, y
+    assert math.dist(y.refuge, (idle.x, idle.y)) > 3.0
+    assert math.dist(y.refuge, (idle.x, idle.y)) <= traffic.params.refuge_m
+    assert view.yields["late"].for_robot == "idle"  # it holds short of it meanwhile
