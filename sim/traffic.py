@@ -1408,6 +1408,11 @@ class Traffic:
             for de in (-3.0, -2.5, -2.0, -1.5, 1.5, 2.0, 2.5, 3.0)
             if math.hypot(ds, de) <= limit
         )
+        if pa is None:
+            # one without a mission has no route of its own to keep off: straight ahead or
+            # back too, once nothing beside it will do (idle on another's goal against the
+            # fixtures, with idle robots and routes on the open side, it found none)
+            options += [(abs(ds), ds, 0.0) for ds in (-1.5, 1.5, -2.0, 2.0, -2.5, 2.5, -3.0, 3.0)]
         room = self.radius_m + self.nav.clearance_m
         # and clear of the others' whole routes, not only of what the horizon shows of them
         if index is None:

@@ -380,3 +380,18 @@ def test_a_robot_without_a_mission_finds_room_three_metres_along_when_nearer_is_
     assert math.dist(y.refuge, (idle.x, idle.y)) > 3.0
     assert math.dist(y.refuge, (idle.x, idle.y)) <= traffic.params.refuge_m
     assert view.yields["late"].for_robot == "idle"  # it holds short of it meanwhile
+
+
+def test_a_robot_without_a_mission_makes_room_straight_ahead_when_nothing_beside_will_do() -> None:
+    """An idle robot on another's goal against the fixtures, another idle robot and a
+    route on the open side: no spot beside it is free, one 2 m along is (without it, the
+    other stood short of its goal for good in a generated fleet of make fuzz)."""
+    traffic = Traffic(PAPER)
+    late = _agent("late", [(110.3, 6.4), (111.8, 6.0)], 10.0)
+    idle = Agent("idle", 111.8, 6.0, still_since_s=0.0)
+    other = Agent("other", 112.6, 8.0, still_since_s=0.0)
+    passing = _agent("passing", [(104.0, 8.6), (110.5, 8.6)], 50.0)
+    view = traffic.update([late, idle, other, passing], 20.0)
+    y = view.yields["idle"]
+    assert y.kind == "clear" and y.for_robot == "late" and y.refuge is not None, y
+    assert abs(y.refuge[1] - idle.y) < 1e-9 and math.dist(y.refuge, (idle.x, idle.y)) >= 1.5
