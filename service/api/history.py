@@ -38,6 +38,15 @@ WINDOW_TIME = (
     f"ISO 8601; UTC if no offset; from year {TIME_MIN.year} up to {TIME_MAX.year - 1} as written"
 )
 
+
+# a robot id that names no robot, now or in the history
+UNKNOWN_IN_HISTORY = problem(
+    404,
+    "No robot has this id, nor has any mission of one in the history.",
+    "There is no robot 'amr-9', nor any mission of one in the history: check the id "
+    "(GET /robots lists the robots).",
+)
+
 router = APIRouter(tags=["history"], dependencies=[Depends(single_query_values)])
 
 TOP_CAUSES_MAX = 1000  # causes the report lists by name at most; the paged list has them all
@@ -103,12 +112,7 @@ async def history_lateness(
     ),
     operation_id="history_forecast",
     responses=merge(
-        problem(
-            404,
-            "No robot has this id, nor has any mission of one in the history.",
-            "There is no robot 'amr-9', nor any mission of one in the history: check the id "
-            "(GET /robots lists the robots).",
-        ),
+        UNKNOWN_IN_HISTORY,
         INVALID,
     ),
 )
@@ -192,12 +196,7 @@ def key_of(cursor: str) -> CauseKey:
     ),
     operation_id="history_lateness_causes",
     responses=merge(
-        problem(
-            404,
-            "No robot has this id, nor has any mission of one in the history.",
-            "There is no robot 'amr-9', nor any mission of one in the history: check the id "
-            "(GET /robots lists the robots).",
-        ),
+        UNKNOWN_IN_HISTORY,
         INVALID,
     ),
 )
