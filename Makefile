@@ -59,7 +59,15 @@ vda5050:
 	    exit 1; \
 	  fi; \
 	fi
-	@command -v npm >/dev/null || { echo "The VDA 5050 tests need node and npm (node 18 or later): install them, e.g. 'sudo apt-get install nodejs npm'." >&2; exit 1; }
+	@if ! command -v npm >/dev/null; then \
+	  if [ "$$(id -u)" = "0" ] && [ -f /etc/debian_version ]; then \
+	    echo "installing Debian's node and npm for the VDA 5050 tests"; \
+	    apt-get update -qq && DEBIAN_FRONTEND=noninteractive apt-get install -y -qq --no-install-recommends nodejs npm; \
+	  else \
+	    echo "The VDA 5050 tests need node and npm (node 18 or later): run 'sudo apt-get install nodejs npm'." >&2; \
+	    exit 1; \
+	  fi; \
+	fi
 	@if [ ! -d $(VDA_PEER)/node_modules ] || [ $(VDA_PEER)/package-lock.json -nt $(VDA_PEER)/node_modules ]; then \
 	  npm ci --prefix $(VDA_PEER) --no-audit --no-fund --loglevel=error && touch $(VDA_PEER)/node_modules; \
 	fi
