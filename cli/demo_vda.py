@@ -14,11 +14,12 @@ import sys
 import tempfile
 import time
 from pathlib import Path
+from typing import Any
 
 import httpx
 
-from cli.benchmarks.service import _free_port, stop_server
-from cli.benchmarks.vda5050 import MOSQUITTO, PEER, _wait_port
+from cli.benchmarks.service import _free_port, stop_server, wait_up
+from cli.benchmarks.vda5050 import MOSQUITTO, PEER, _wait_port, launcher_config, vehicle_robot
 
 PORT = 8000  # the API's, as `make demo`
 LANE_Y = (-20.0, -24.0, -28.0)  # [m] each vehicle's lane, south of the demo's robots
@@ -49,31 +50,20 @@ def main() -> int:
                 }
                 for i, y in enumerate(LANE_Y)
             ]
-            config = {
-                "brokerUrl": f"mqtt://127.0.0.1:{port}",
-                "interfaceName": "uagv",
-                "manufacturer": "acme",
-                "vehicles": vehicles,
-                "speedMps": 1.8,
-                "accelerationMax": 0.5,
-                "decelerationMax": 0.5,
-                "stateIntervalMs": 1000,
-                "visualizationIntervalMs": 200,
-            }
+            config = launcher_config(f"mqtt://127.0.0.1:{port}", vehicles)
             (folder / "vehicles.json").write_text(json.dumps(config))
             procs.append(
                 subprocess.Popen(
                     [node, str(PEER / "agents.js"), str(folder / "vehicles.json")], cwd=PEER
                 )
             )
-            procs.append(
-                subprocess.Popen(
-                    [sys.executable, "-m", "cli.main", "serve", "--demo", "--speed", "1",
-                     "--map", "open", "--port", str(PORT), "--db", str(folder / "demo.db"),
-                     "--mqtt-url", f"mqtt://127.0.0.1:{port}"]
-                )
+            serve = subprocess.Popen(
+                [sys.executable, "-m", "cli.main", "serve", "--demo", "--speed", "1",
+                 "--map", "open", "--port", str(PORT), "--db", str(folder / "demo.db"),
+                 "--mqtt-url", f"mqtt://127.0.0.1:{port}"]
             )  # fmt: skip
-            _drive(vehicles)
+            procs.append(serve)
+            _drive(vehicles, serve)
         except KeyboardInterrupt:
             pass
         finally:
@@ -82,29 +72,12 @@ def main() -> int:
     return 0
 
 
-def _drive(vehicles: list[dict[str, object]]) -> None:
-    http = httpx.Client(base_url=f"http://127.0.0.1:{PORT}", timeout=30)
-    deadline = time.monotonic() + 60
-    while True:
-        try:
-            if http.get("/healthz").status_code == 200:
-                break
-        except httpx.TransportError:
-            pass
-        if time.monotonic() > deadline:
-            raise RuntimeError("ontime serve did not come up")
-        time.sleep(0.2)
+def _drive(vehicles: list[dict[str, Any]], serve: subprocess.Popen[bytes]) -> None:
+    base = f"http://127.0.0.1:{PORT}"
+    wait_up(base, serve)
+    http = httpx.Client(base_url=base, timeout=30)
     for v in vehicles:
-        serial = str(v["serialNumber"])
-        http.post(
-            "/robots",
-            json={
-                "id": serial,
-                "pose": {"x": v["x"], "y": v["y"]},
-                "source": "vda5050",
-                "vehicle": {"manufacturer": "acme", "serial_number": serial},
-            },
-        )
+        http.post("/robots", json=vehicle_robot(str(v["serialNumber"]), v["x"], v["y"]))
     print(f"dashboard at http://127.0.0.1:{PORT}/dashboard/ (Ctrl-C stops)", flush=True)
     end = {str(v["serialNumber"]): 1 for v in vehicles}
     while True:

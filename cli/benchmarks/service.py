@@ -94,21 +94,27 @@ def _serve(
     )
     base = f"http://127.0.0.1:{port}"
     try:
-        deadline = time.monotonic() + 60
-        while True:
-            if proc.poll() is not None:
-                raise RuntimeError("ontime serve exited during the benchmark")
-            try:
-                if httpx.get(base + "/healthz", timeout=1).status_code == 200:
-                    break
-            except httpx.HTTPError:
-                pass
-            if time.monotonic() > deadline:
-                raise RuntimeError("ontime serve did not come up")
-            time.sleep(0.05)
+        wait_up(base, proc)
         yield base, proc
     finally:
         stop_server(proc, 30.0)
+
+
+def wait_up(base: str, proc: subprocess.Popen[bytes], timeout_s: float = 60.0) -> None:
+    """Until the served process at `base` answers /healthz; RuntimeError when it exits or
+    does not answer within `timeout_s` [s] wall."""
+    deadline = time.monotonic() + timeout_s
+    while True:
+        if proc.poll() is not None:
+            raise RuntimeError(f"ontime serve exited with {proc.returncode} before it came up")
+        try:
+            if httpx.get(base + "/healthz", timeout=1).status_code == 200:
+                return
+        except httpx.HTTPError:
+            pass
+        if time.monotonic() > deadline:
+            raise RuntimeError("ontime serve did not come up")
+        time.sleep(0.05)
 
 
 def stop_server(proc: subprocess.Popen[bytes], grace_s: float) -> None:

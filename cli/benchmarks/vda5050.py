@@ -32,6 +32,38 @@ MOSQUITTO = Path("/usr/sbin/mosquitto")
 VEHICLES = 50
 WINDOW_S = 60.0  # [s] wall, measured while every vehicle drives
 ROUTE_M = 130.0  # [m] each drives north this far: 72 s at 1.8 m/s, past the window
+MANUFACTURER = "acme"  # the virtual vehicles'
+
+
+def launcher_config(
+    broker_url: str, vehicles: list[dict[str, Any]], **options: Any
+) -> dict[str, Any]:
+    """The file of tests/vda5050/agents.js: `vehicles` (dicts of serialNumber, x, y, theta,
+    mapId) on the broker at `broker_url`, with the factsheet chosen for them (1.8 m/s,
+    0.5 m/s² both ways) and a state every 1 s, a visualization every 0.2 s; `options`
+    (the launcher's keys) override."""
+    return {
+        "brokerUrl": broker_url,
+        "interfaceName": "uagv",
+        "manufacturer": MANUFACTURER,
+        "vehicles": vehicles,
+        "speedMps": 1.8,
+        "accelerationMax": 0.5,
+        "decelerationMax": 0.5,
+        "stateIntervalMs": 1000,
+        "visualizationIntervalMs": 200,
+        **options,
+    }
+
+
+def vehicle_robot(serial: str, x: float, y: float) -> dict[str, Any]:
+    """The body of `POST /robots` for the launcher's vehicle `serial` standing at (x, y)."""
+    return {
+        "id": serial,
+        "pose": {"x": x, "y": y},
+        "source": "vda5050",
+        "vehicle": {"manufacturer": MANUFACTURER, "serial_number": serial},
+    }
 
 
 def _cpu_s(pid: int) -> float:
@@ -79,20 +111,15 @@ def bench_vda5050(n: int = VEHICLES, window_s: float = WINDOW_S) -> dict[str, An
 
 def _run(folder: Path, port: int, node: str, n: int, window_s: float) -> dict[str, Any]:
     serials = [f"agv-{i}" for i in range(n)]
-    config = {
-        "brokerUrl": f"mqtt://127.0.0.1:{port}",
-        "interfaceName": "uagv",
-        "manufacturer": "acme",
-        "vehicles": [
+    config = launcher_config(
+        f"mqtt://127.0.0.1:{port}",
+        [
             {"serialNumber": s, "x": 3.0 * i, "y": 0, "theta": 0, "mapId": "open"}
             for i, s in enumerate(serials)
         ],
-        "speedMps": 1.8,
-        "accelerationMax": 0.5,
-        "decelerationMax": 0.5,
-        "stateIntervalMs": 30000,  # vda-5050-lib's defaults
-        "visualizationIntervalMs": 1000,
-    }
+        stateIntervalMs=30000,  # vda-5050-lib's defaults
+        visualizationIntervalMs=1000,
+    )
     (folder / "vehicles.json").write_text(json.dumps(config))
     agents = subprocess.Popen(
         [node, str(PEER / "agents.js"), str(folder / "vehicles.json")],
@@ -147,13 +174,7 @@ def _measure(
 ) -> dict[str, Any]:
     http = httpx.Client(base_url=base, timeout=30)
     for i, s in enumerate(serials):
-        body = {
-            "id": s,
-            "pose": {"x": 3.0 * i, "y": 0},
-            "source": "vda5050",
-            "vehicle": {"manufacturer": "acme", "serial_number": s},
-        }
-        http.post("/robots", json=body).raise_for_status()
+        http.post("/robots", json=vehicle_robot(s, 3.0 * i, 0.0)).raise_for_status()
     deadline = time.monotonic() + 60
     while any(r["vehicle"]["limits_source"] != "factsheet" for r in http.get("/robots").json()):
         if time.monotonic() > deadline:

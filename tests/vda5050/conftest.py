@@ -26,6 +26,8 @@ import jsonschema_rs
 import paho.mqtt.client as mqtt
 import pytest
 
+from cli.benchmarks.service import stop_server, wait_up
+from cli.benchmarks.vda5050 import launcher_config, vehicle_robot
 from tests.service.conftest import free_port, make_server  # noqa: F401  (a fixture)
 
 HERE = Path(__file__).resolve().parent
@@ -158,18 +160,7 @@ def make_vehicles(tmp_path: Path, broker: Broker) -> Iterator[Any]:
     made: list[Vehicles] = []
 
     def make(vehicles: list[dict[str, Any]], **options: Any) -> Vehicles:
-        config = {
-            "brokerUrl": broker.url,
-            "interfaceName": "uagv",
-            "manufacturer": "acme",
-            "vehicles": vehicles,
-            "speedMps": 1.8,
-            "accelerationMax": 0.5,
-            "decelerationMax": 0.5,
-            "stateIntervalMs": 1000,
-            "visualizationIntervalMs": 200,
-            **options,
-        }
+        config = launcher_config(broker.url, vehicles, **options)
         path = tmp_path / f"vehicles-{len(made)}.json"
         path.write_text(json.dumps(config))
         v = Vehicles(
@@ -281,28 +272,32 @@ def serve(tmp_path: Path, broker: Broker) -> Iterator[httpx.Client]:
         stdout=log,
         stderr=subprocess.STDOUT,
     )  # fmt: skip
-    http = httpx.Client(base_url=f"http://127.0.0.1:{port}", timeout=30)
+    base = f"http://127.0.0.1:{port}"
+    http = httpx.Client(base_url=base, timeout=30)
     try:
-        deadline = time.monotonic() + BOUND_S
-        while True:
-            assert proc.poll() is None, (tmp_path / "serve.log").read_text()
-            try:
-                if http.get("/healthz").status_code == 200:
-                    break
-            except httpx.TransportError:
-                pass
-            assert time.monotonic() < deadline, "ontime serve did not start"
-            time.sleep(0.1)
+        try:
+            wait_up(base, proc, BOUND_S)
+        except RuntimeError as exc:
+            pytest.fail(f"{exc}: {(tmp_path / 'serve.log').read_text()}")
         yield http
     finally:
         http.close()
-        proc.send_signal(signal.SIGTERM)
-        try:
-            proc.wait(30)
-        except subprocess.TimeoutExpired:
-            proc.kill()
-            proc.wait()
+        stop_server(proc, 30.0)
         log.close()
+
+
+def add_vehicle(http: httpx.Client, serial: str = "agv-1", x: float = 0.0, y: float = 0.0) -> None:
+    """`POST /robots` for the launcher's vehicle `serial` at (x, y), then until the service
+    has it online with its factsheet."""
+    r = http.post("/robots", json=vehicle_robot(serial, x, y))
+    assert r.status_code == 201, r.text
+    assert r.json()["source"] == "vda5050"
+
+    def ready() -> bool:
+        v = http.get(f"/robots/{serial}").json()["vehicle"]
+        return bool(v["connection"] == "ONLINE" and v["limits_source"] == "factsheet")
+
+    until(f"{serial} online with its factsheet", ready)
 
 
 def until(what: str, probe: Any) -> Any:

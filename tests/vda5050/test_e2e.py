@@ -21,7 +21,7 @@ import pytest
 from websockets.sync.client import connect
 
 from tests.service.conftest import receive
-from tests.vda5050.conftest import Capture, Schemas, until
+from tests.vda5050.conftest import Capture, Schemas, add_vehicle, until
 
 pytestmark = pytest.mark.e2e
 
@@ -106,24 +106,6 @@ def reference_margins(
         )
         out.append((p["margin_s"], deadline_s - (p["t_s"] + t_rem)))
     return out
-
-
-def add_vehicle(http: httpx.Client, serial: str, x: float, y: float) -> None:
-    body = {
-        "id": serial,
-        "pose": {"x": x, "y": y},
-        "source": "vda5050",
-        "vehicle": {"manufacturer": "acme", "serial_number": serial},
-    }
-    r = http.post("/robots", json=body)
-    assert r.status_code == 201, r.text
-    assert r.json()["source"] == "vda5050"
-
-    def ready() -> bool:
-        v = http.get(f"/robots/{serial}").json()["vehicle"]
-        return bool(v["connection"] == "ONLINE" and v["limits_source"] == "factsheet")
-
-    until(f"{serial} online with its factsheet", ready)
 
 
 def test_two_vehicles_drive_their_orders_and_complete_with_their_lateness(

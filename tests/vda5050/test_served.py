@@ -14,27 +14,12 @@ import httpx
 import pytest
 
 from tests.service.conftest import Server
-from tests.vda5050.conftest import Broker, Capture, Schemas, publish, until
+from tests.vda5050.conftest import Broker, Capture, Schemas, add_vehicle, publish, until
 
 pytestmark = pytest.mark.e2e
 
 AGV = {"serialNumber": "agv-1", "x": 0, "y": 0, "theta": 0, "mapId": "open"}
 PAUSE_S = 20.0  # [s] the disturbance: how long the test holds the vehicle paused
-
-
-def add(http: httpx.Client, serial: str = "agv-1", x: float = 0.0, y: float = 0.0) -> None:
-    body = {
-        "id": serial,
-        "pose": {"x": x, "y": y},
-        "source": "vda5050",
-        "vehicle": {"manufacturer": "acme", "serial_number": serial},
-    }
-    r = http.post("/robots", json=body)
-    assert r.status_code == 201, r.text
-    until(
-        "the vehicle's factsheet",
-        lambda: http.get(f"/robots/{serial}").json()["vehicle"]["limits_source"] == "factsheet",
-    )
 
 
 def mission(http: httpx.Client, x: float, duration_s: float) -> str:
@@ -70,7 +55,7 @@ def test_a_pause_lowers_the_margin_by_its_length_and_raises_margin_negative_in_t
     make_vehicles: Any, broker: Broker, serve: httpx.Client
 ) -> None:
     make_vehicles([AGV])
-    add(serve)
+    add_vehicle(serve)
     mid = mission(serve, 30.0, 36.0)  # 30 m at 1.8 m/s: 16.7 s of driving in 36 s
     robot = until(
         "driving 5 m in",
@@ -102,7 +87,7 @@ def test_a_killed_vehicle_raises_an_alert_and_comes_back_to_finish(
     make_vehicles: Any, capture: Capture, serve: httpx.Client, schemas: dict[str, Schemas]
 ) -> None:
     vehicles = make_vehicles([AGV])
-    add(serve)
+    add_vehicle(serve)
     mid = mission(serve, 20.0, 30.0)
     until("driving", lambda: serve.get("/robots/agv-1").json()["mode"] == "following")
     killed = time.time()
@@ -154,7 +139,7 @@ def test_malformed_and_out_of_order_messages_are_counted_and_change_nothing(
     make_vehicles: Any, broker: Broker, serve: httpx.Client
 ) -> None:
     make_vehicles([AGV])
-    add(serve)
+    add_vehicle(serve)
     mid = mission(serve, 8.0, 12.0)
     until("completed", lambda: serve.get(f"/missions/{mid}").json()["status"] == "completed")
     before_robot = serve.get("/robots/agv-1").json()
@@ -242,7 +227,7 @@ def test_post_robots_refuses_a_bad_vehicle_with_a_message_and_a_cancel_goes_out(
         r = serve.post("/robots", json={"id": "r1", "pose": {"x": 0, "y": 0}, **extra})
         assert r.status_code == status, (extra, r.text)
         assert words in r.text
-    add(serve)
+    add_vehicle(serve)
     twin = {
         "id": "agv-twin",
         "pose": {"x": 5, "y": 5},
