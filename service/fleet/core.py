@@ -73,8 +73,7 @@ from sim.shared import point_segment_distance
 from sim.types import Pose
 
 if TYPE_CHECKING:
-    import sqlite3
-
+    from service.store.db import Connection
     from sim.fabmap import FabMap
 
 log = logging.getLogger(__name__)
@@ -165,7 +164,7 @@ class Fleet:
         """Restore robots and idempotency keys from the database; end lost missions; the
         obstacle model from what it had learned (`restore_zones`)."""
 
-        def job(conn: sqlite3.Connection) -> list[RobotRecord]:
+        def job(conn: Connection) -> list[RobotRecord]:
             self.missions.load(conn)
             return robots_db.active(conn)
 

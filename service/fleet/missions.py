@@ -54,8 +54,7 @@ from sim.planning import on_schedule
 from sim.types import Pose
 
 if TYPE_CHECKING:
-    import sqlite3
-
+    from service.store.db import Connection
     from sim.fabmap import FabMap
 
 log = logging.getLogger(__name__)
@@ -174,7 +173,7 @@ class MissionBook:
     def save_progress(self, m: MissionState) -> None:
         self._save(m, "margin_s", "lateness_s", "leg", "t_s", "last_seen_at")
 
-    def load(self, conn: sqlite3.Connection) -> None:
+    def load(self, conn: Connection) -> None:
         """At start: a row that cannot be shown is repaired (marked failed); what the last
         process left queued or running ends interrupted."""
         noticed = iso_from_unix(self.clock.unix_now())

@@ -2,7 +2,6 @@
 
 from __future__ import annotations
 
-import sqlite3
 from datetime import datetime
 from typing import TYPE_CHECKING
 
@@ -23,6 +22,7 @@ from service.schemas import (
     ZoneLateness,
 )
 from service.store import causes, history, rollups
+from service.store.db import Connection
 from service.store.writer import Store
 from service.util import jsonable, unix_of
 from service.workers.backend import WorkerBackend
@@ -30,7 +30,7 @@ from service.workers.backend import WorkerBackend
 if TYPE_CHECKING:
     from sim.fabmap import FabMap
 
-Conn = sqlite3.Connection
+Conn = Connection
 
 
 TOP_CAUSES = 20  # causes GET /history/lateness lists by name unless asked for another number

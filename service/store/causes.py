@@ -8,20 +8,21 @@ its whole buckets and the cause entries of its ragged ends' missions (the pieces
 
 from __future__ import annotations
 
-import sqlite3
 from dataclasses import dataclass
 
+from service.store.db import Connection
+from service.store.dialect import Dialect, dialect_of
 from service.store.history import EndedWindow
 from service.store.rollup_schema import (
-    CAUSE_DELAY_SQL,
-    CAUSE_SQL,
-    SHARE_SQL,
+    cause_delay_sql,
+    cause_sql,
     causes_sql,
     kind_sql,
+    share_sql,
 )
 from service.store.rollups import Piece, bucket_where, pieces
 
-Conn = sqlite3.Connection
+Conn = Connection
 
 CauseKey = tuple[float, str]
 """Where a page of causes ended: the last cause's lateness share [s] and its name."""
@@ -48,7 +49,7 @@ class CauseRows:
     distinct: int
 
 
-def _entries(window: EndedWindow) -> tuple[str, list[str | float]]:
+def _entries(window: EndedWindow, d: Dialect) -> tuple[str, list[str | float]]:
     """A SELECT of rows (cause, entries, share_s, delay_s) whose sums per cause are the
     window's: the rollups for its whole buckets, its ragged ends from the missions."""
     unbounded = window.since_unix is None and window.until_unix is None
@@ -69,16 +70,19 @@ def _entries(window: EndedWindow) -> tuple[str, list[str | float]]:
                 cond += f" AND {clause}"
                 params.append(value)
         parts.append(
-            f"SELECT {CAUSE_SQL} AS cause, 1 AS entries, {SHARE_SQL} AS share_s, "
-            f"{CAUSE_DELAY_SQL} AS delay_s FROM missions m, {causes_sql('m')} "
-            f"WHERE {cond} AND {CAUSE_SQL} IS NOT NULL"
+            f"SELECT {cause_sql(d)} AS cause, 1 AS entries, {share_sql(d)} AS share_s, "
+            f"{cause_delay_sql(d)} AS delay_s FROM missions m, {causes_sql('m', d)} "
+            f"WHERE {cond} AND {cause_sql(d)} IS NOT NULL"
         )
     if ranges:
         where, bucket_params = bucket_where(ranges, window.robot_id)
         parts.insert(0, f"SELECT cause, entries, share_s, delay_s FROM cause_rollup WHERE {where}")
         params[:0] = bucket_params
     if not parts:  # an empty window
-        return "SELECT '' AS cause, 0 AS entries, 0.0 AS share_s, 0.0 AS delay_s WHERE 0", []
+        return (
+            f"SELECT '' AS cause, 0 AS entries, 0.0 AS share_s, 0.0 AS delay_s WHERE {d.false}",
+            [],
+        )
     return " UNION ALL ".join(parts), params
 
 
@@ -92,14 +96,15 @@ def cause_rows(
     """Up to `limit` causes of the window (of `kind` only, when given), the largest share
     first and by name among equal shares, those after `after`; and the window's causes
     (of that kind) in all, after or not."""
-    entries, params = _entries(window)
+    d = dialect_of(conn)
+    entries, params = _entries(window, d)
     where = ""
     if kind is not None:
-        where = f" WHERE {kind_sql('cause')} = ?"
+        where = f" WHERE {kind_sql('cause', d)} = ?"
         params.append(kind)
     grouped = (
         "SELECT cause, SUM(entries) AS n, SUM(share_s) AS share, SUM(delay_s) AS delay "
-        f"FROM ({entries}){where} GROUP BY cause"
+        f"FROM ({entries}) AS e{where} GROUP BY cause"
     )
     keyed = ""
     if after is not None:
@@ -111,7 +116,7 @@ def cause_rows(
         "SELECT cause, n, share, delay, total_n, total_share, total_delay, distinct_n FROM "
         "(SELECT cause, n, share, delay, SUM(n) OVER () AS total_n, SUM(share) OVER () AS "
         "total_share, SUM(delay) OVER () AS total_delay, COUNT(*) OVER () AS distinct_n "
-        f"FROM ({grouped})){keyed} ORDER BY share DESC, cause LIMIT ?"
+        f"FROM ({grouped}) AS g) AS w{keyed} ORDER BY share DESC, cause LIMIT ?"
     )
     rows = conn.execute(sql, [*params, max(limit, 1)]).fetchall()
     total, distinct = CauseSum("", 0, 0.0, 0.0), 0

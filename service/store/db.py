@@ -1,14 +1,17 @@
-"""The SQLite file: WAL, versioned migrations, and the JSON of its JSON columns."""
+"""The SQLite file: WAL, versioned migrations, and the JSON of its JSON columns; the
+connection every reader takes, whichever database holds the history."""
 
 from __future__ import annotations
 
 import json
 import os
 import sqlite3
+from collections.abc import Iterable, Iterator
 from pathlib import Path
-from typing import Any
+from typing import Any, Protocol
 
 from service.store import rollup_schema
+from service.store.dialect import SQLITE, Dialect
 
 # Each entry migrates the schema from version i to i + 1 (PRAGMA user_version): a script
 # of statements split at `;`, or the statements themselves (a trigger has `;` inside).
@@ -212,12 +215,69 @@ SCHEMA_VERSION = len(MIGRATIONS)
 
 
 class DatabaseUnusable(RuntimeError):
-    """The database file cannot hold the history; the message says why and what to do."""
+    """The database cannot hold the history; the message says why and what to do."""
 
 
-def connect(path: Path) -> sqlite3.Connection:
+Row = Any
+"""A row of a query: read by position and by column name (`sqlite3.Row`, or the same
+shape from `service.store.postgres`)."""
+
+
+class Cursor(Protocol):
+    """What the readers use of a query's cursor."""
+
+    @property
+    def rowcount(self) -> int: ...
+
+    def fetchone(self) -> Any: ...
+
+    def fetchall(self) -> list[Any]: ...
+
+    def __iter__(self) -> Iterator[Any]: ...
+
+
+class Connection(Protocol):
+    """The history's connection as the readers and writers use it: SQLite's own, or
+    `service.store.postgres.PgConnection`, which takes the same SQL (`?` placeholders)."""
+
+    @property
+    def total_changes(self) -> int: ...
+
+    def execute(self, sql: str, parameters: Any = ..., /) -> Any: ...
+
+    def executemany(self, sql: str, parameters: Iterable[Any], /) -> Any: ...
+
+    def close(self) -> None: ...
+
+
+class SqliteConnection(sqlite3.Connection):
+    """SQLite's connection, naming its dialect."""
+
+    dialect: Dialect = SQLITE
+
+
+Location = Path | str
+"""Where the history is: an SQLite file's path, or a PostgreSQL URL."""
+
+PG_SCHEMES = ("postgresql://", "postgres://")
+
+
+def location_of(text: str | Path) -> Location:
+    """`--db`'s value: a PostgreSQL URL as it is, anything else the path of a file."""
+    if isinstance(text, str) and text.startswith(PG_SCHEMES):
+        return text
+    return Path(text)
+
+
+def is_postgres(location: Location) -> bool:
+    return isinstance(location, str) and location.startswith(PG_SCHEMES)
+
+
+def connect(path: Path) -> SqliteConnection:
     """Open the database file in WAL mode and bring its schema up to date."""
-    conn = sqlite3.connect(path, check_same_thread=False, isolation_level=None)
+    conn = sqlite3.connect(
+        path, check_same_thread=False, isolation_level=None, factory=SqliteConnection
+    )
     conn.row_factory = sqlite3.Row
     conn.execute("PRAGMA journal_mode=WAL")
     conn.execute("PRAGMA synchronous=NORMAL")
@@ -247,9 +307,16 @@ def migrate(conn: sqlite3.Connection) -> int:
     return SCHEMA_VERSION
 
 
-def check_database(path: Path) -> None:
-    """Open `path` as the history (creating it if absent), bring it up to date and take its
-    write lock once; raise `DatabaseUnusable` with one sentence naming what is wrong."""
+def check_database(location: Location) -> None:
+    """Open the history at `location` (an SQLite file, created if absent, or a PostgreSQL
+    URL), bring it up to date and, for a file, take its write lock once; raise
+    `DatabaseUnusable` with one sentence naming what is wrong."""
+    if isinstance(location, str) and is_postgres(location):
+        from service.store import postgres
+
+        postgres.check_database(location)
+        return
+    path = Path(location)
     try:
         conn = connect(path)
     except sqlite3.Error as exc:

@@ -23,8 +23,10 @@ the sample before it, so the sample kept before it stands in for it.
 from __future__ import annotations
 
 import math
-import sqlite3
 from dataclasses import dataclass
+
+from service.store.db import Connection
+from service.store.dialect import dialect_of
 
 MARK = "decimated_before"
 DELETE_CHUNK = 500  # rowids per DELETE statement
@@ -42,14 +44,14 @@ class Slice:
     next_unix: float | None
 
 
-def mark(conn: sqlite3.Connection) -> float | None:
+def mark(conn: Connection) -> float | None:
     """[s] Unix: the samples before this have been decimated (None: none yet)."""
     row = conn.execute("SELECT unix FROM marks WHERE name = ?", (MARK,)).fetchone()
     return None if row is None else float(row[0])
 
 
 def decimate_slice(
-    conn: sqlite3.Connection,
+    conn: Connection,
     from_unix: float | None,
     until_unix: float,
     slice_s: float,
@@ -87,7 +89,7 @@ def decimate_slice(
     return Slice(len(doomed), None if end >= until_unix else end)
 
 
-def _doomed(conn: sqlite3.Connection, run: list[Row], keep_every_s: float) -> list[int]:
+def _doomed(conn: Connection, run: list[Row], keep_every_s: float) -> list[int]:
     """The rowids of `run` (one mission's samples in the slice, in order) not kept."""
     mission, first, last = run[0][1], run[0], run[-1]
     before: Row | None = conn.execute(
@@ -115,9 +117,10 @@ def _doomed(conn: sqlite3.Connection, run: list[Row], keep_every_s: float) -> li
     return out
 
 
-def _set_mark(conn: sqlite3.Connection, unix: float) -> None:
+def _set_mark(conn: Connection, unix: float) -> None:
+    greater = dialect_of(conn).greatest("marks.unix", "excluded.unix")
     conn.execute(
         "INSERT INTO marks (name, unix) VALUES (?, ?) "
-        "ON CONFLICT (name) DO UPDATE SET unix = MAX(unix, excluded.unix)",
+        f"ON CONFLICT (name) DO UPDATE SET unix = {greater}",
         (MARK, unix),
     )

@@ -7,12 +7,12 @@ give-ups are the only writers of its state.
 
 from __future__ import annotations
 
-import sqlite3
 import uuid
 from collections.abc import Collection, Iterable, Sequence
 from dataclasses import dataclass
 from typing import Protocol
 
+from service.store.db import Connection
 from service.store.records import (
     ALERT_COLUMNS,
     DELIVERY_COLUMNS,
@@ -22,7 +22,7 @@ from service.store.records import (
 )
 from service.webhooks.state import DeliveryState, check_transition
 
-Conn = sqlite3.Connection
+Conn = Connection
 
 
 class Target(Protocol):
@@ -175,7 +175,7 @@ def give_up_unconfigured(conn: Conn, configured: Collection[str]) -> int:
     will send them. How many."""
     marks = ", ".join("?" * len(configured))
     others = f"AND webhook NOT IN ({marks})" if configured else ""
-    return conn.execute(
+    changed: int = conn.execute(
         f"UPDATE deliveries SET state = ?, given_up_reason = ? WHERE state = ? {others}",
         (
             DeliveryState.GIVEN_UP.value,
@@ -184,6 +184,7 @@ def give_up_unconfigured(conn: Conn, configured: Collection[str]) -> int:
             *configured,
         ),
     ).rowcount
+    return changed
 
 
 def of_alerts(conn: Conn, alert_ids: Sequence[int]) -> dict[int, list[DeliveryRecord]]:

@@ -16,11 +16,12 @@ deleted a batch per job from the oldest (none older stays).
 
 from __future__ import annotations
 
-import sqlite3
 from dataclasses import dataclass
 from datetime import datetime
 
 from service.clock import iso_from_unix
+from service.store.db import Connection
+from service.store.dialect import dialect_of
 
 MARK = "detailed_before"
 RESTATED_KINDS = (
@@ -43,14 +44,14 @@ class Step:
     done: bool
 
 
-def mark(conn: sqlite3.Connection) -> float | None:
+def mark(conn: Connection) -> float | None:
     """[s] Unix: the events before this have been thinned (None: none yet)."""
     row = conn.execute("SELECT unix FROM marks WHERE name = ?", (MARK,)).fetchone()
     return None if row is None else float(row[0])
 
 
 def thin_step(
-    conn: sqlite3.Connection,
+    conn: Connection,
     until_unix: float,
     slice_s: float = SLICE_S,
     samples: int = SAMPLES_PER_JOB,
@@ -86,9 +87,10 @@ def _unix_of(iso: str) -> float:
     return datetime.fromisoformat(iso.replace("Z", "+00:00")).timestamp()
 
 
-def _set_mark(conn: sqlite3.Connection, unix: float) -> None:
+def _set_mark(conn: Connection, unix: float) -> None:
+    greater = dialect_of(conn).greatest("marks.unix", "excluded.unix")
     conn.execute(
         "INSERT INTO marks (name, unix) VALUES (?, ?) "
-        "ON CONFLICT (name) DO UPDATE SET unix = MAX(unix, excluded.unix)",
+        f"ON CONFLICT (name) DO UPDATE SET unix = {greater}",
         (MARK, unix),
     )

@@ -3,15 +3,15 @@ judge them against the missions' outcomes."""
 
 from __future__ import annotations
 
-import sqlite3
 from dataclasses import dataclass
 from enum import StrEnum
 
 from service.fleet.status import ENDED, MissionStatus
-from service.store.db import Value, conditions
+from service.store.db import Connection, Value, conditions
+from service.store.dialect import dialect_of
 from service.store.history import EndedWindow
 
-Conn = sqlite3.Connection
+Conn = Connection
 
 
 class ForecastAt(StrEnum):
@@ -107,11 +107,13 @@ def judged(conn: Conn, window: EndedWindow, bins: int, tolerance_s: float) -> li
     into Python). Late is a lateness over `tolerance_s` [s]; a forecast on a bin's edge
     (0.3) is in the bin it opens, whatever its binary rounding."""
     where, params = _window(window, ("m.status = 'completed'", None))
-    late = "(m.lateness_s > ?)"
+    d = dialect_of(conn)
+    late = d.num("m.lateness_s > ?")
+    k = d.greatest("0", d.least(d.trunc("f.p_late * ? + 1e-9"), "?"))
     rows = conn.execute(
-        "SELECT f.at, MAX(0, MIN(CAST(f.p_late * ? + 1e-9 AS INTEGER), ?)) AS k, COUNT(*), "
+        f"SELECT f.at, {k} AS k, COUNT(*), "
         f"SUM(f.p_late), SUM({late}), SUM((f.p_late - {late}) * (f.p_late - {late})), "
-        "SUM(m.lateness_s <= ? OR m.lateness_s <= f.lateness_p90_s) "
+        f"SUM({d.num('m.lateness_s <= ? OR m.lateness_s <= f.lateness_p90_s')}) "
         "FROM missions m JOIN forecasts f ON f.mission_id = m.id "
         f"WHERE {where} AND m.lateness_s IS NOT NULL GROUP BY f.at, k",
         [bins, bins - 1, tolerance_s, tolerance_s, tolerance_s, tolerance_s, *params],

@@ -2,15 +2,15 @@
 
 from __future__ import annotations
 
-import sqlite3
 from collections.abc import Iterable
 from dataclasses import dataclass
 
 from service.fleet.status import ENDED, MissionStatus
 from service.messages import AlertMsg
 from service.store import deliveries
-from service.store.db import conditions, dumps, loads
+from service.store.db import Connection, Row, conditions, dumps, loads
 from service.store.deliveries import Target
+from service.store.dialect import dialect_of
 from service.store.records import (
     ALERT_COLUMNS,
     CauseShare,
@@ -22,7 +22,7 @@ from service.store.records import (
     TelemetryRecord,
 )
 
-Conn = sqlite3.Connection
+Conn = Connection
 
 
 def insert_event(conn: Conn, e: EventRecord) -> None:
@@ -39,7 +39,7 @@ def insert_alert(conn: Conn, a: AlertMsg, webhooks: Iterable[Target] = ()) -> in
     cursor = conn.execute(
         "INSERT INTO alerts (type, robot_id, mission_id, t_s, time, margin_s, "
         "predicted_lateness_s, message, waiting_for, mode, still_s, x, y) "
-        "VALUES (?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?)",
+        "VALUES (?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?) RETURNING id",
         (
             a.type,
             a.robot_id,
@@ -56,8 +56,7 @@ def insert_alert(conn: Conn, a: AlertMsg, webhooks: Iterable[Target] = ()) -> in
             a.y,
         ),
     )
-    alert_id = cursor.lastrowid
-    assert alert_id is not None  # an INSERT's row id
+    alert_id = int(cursor.fetchone()[0])
     deliveries.insert_pending(conn, alert_id, a.robot_id, webhooks)
     return alert_id
 
@@ -160,7 +159,7 @@ def completed_routes(conn: Conn) -> list[CompletedRoute]:
     return out
 
 
-def event_of_row(r: sqlite3.Row) -> EventRecord:
+def event_of_row(r: Row) -> EventRecord:
     """An event from its row (mission_id, robot_id, t_s, time, kind, data_json)."""
     data = loads(r["data_json"])
     return EventRecord(
@@ -173,7 +172,7 @@ def event_of_row(r: sqlite3.Row) -> EventRecord:
     )
 
 
-def route_of_row(r: sqlite3.Row) -> tuple[tuple[float, float], ...] | None:
+def route_of_row(r: Row) -> tuple[tuple[float, float], ...] | None:
     """[m] a mission's start and waypoints from its row (start_json, waypoints_json); None
     when they cannot be read."""
     try:
@@ -194,7 +193,8 @@ _TELEMETRY_COLUMNS = (
 def trace(conn: Conn, mission_id: str) -> list[TelemetryRecord]:
     """The stored samples of a mission, in time order, all at once (see `trace_page`)."""
     rows = conn.execute(
-        f"SELECT {_TELEMETRY_COLUMNS} FROM telemetry WHERE mission_id = ? ORDER BY t_s, rowid",
+        f"SELECT {_TELEMETRY_COLUMNS} FROM telemetry WHERE mission_id = ? "
+        f"ORDER BY {dialect_of(conn).nulls_first('t_s')}, rowid",
         (mission_id,),
     ).fetchall()
     return [TelemetryRecord(*row) for row in rows]
@@ -220,7 +220,7 @@ def trace_page(
         key, params = " AND (t_s > ? OR (t_s = ? AND rowid > ?))", (after[0], after[0], after[1])
     rows = conn.execute(
         f"SELECT rowid, {_TELEMETRY_COLUMNS} FROM telemetry WHERE mission_id = ?{key} "
-        "ORDER BY t_s, rowid LIMIT ?",
+        f"ORDER BY {dialect_of(conn).nulls_first('t_s')}, rowid LIMIT ?",
         (mission_id, *params, limit),
     ).fetchall()
     records = [TelemetryRecord(*row[1:]) for row in rows]

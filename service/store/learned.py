@@ -26,17 +26,16 @@ from __future__ import annotations
 import bisect
 import logging
 import math
-import sqlite3
 from collections.abc import Iterable, Sequence
 from dataclasses import dataclass, field
 
 import numpy as np
 
-from service.store.db import dumps, loads
+from service.store.db import Connection, dumps, loads
 from service.store.history import OBSTACLE_EVENT_KINDS, event_of_row, route_of_row
 from service.store.records import CompletedRoute, EventRecord
 
-Conn = sqlite3.Connection
+Conn = Connection
 log = logging.getLogger(__name__)
 PACKED = np.dtype("<f8")  # a pack's blocking times [s]: little-endian doubles, ascending
 

@@ -3,12 +3,12 @@
 from __future__ import annotations
 
 import logging
-import sqlite3
 from collections.abc import Iterable, Sequence
 from dataclasses import dataclass
 
 from service.schemas import TIME_MAX_UNIX, TIME_MIN_UNIX
-from service.store.db import Value, conditions, loads
+from service.store.db import Connection, Row, Value, conditions, loads
+from service.store.dialect import dialect_of
 from service.store.records import (
     COLUMN_OF,
     LEG_COLUMNS,
@@ -18,7 +18,7 @@ from service.store.records import (
     MissionRecord,
 )
 
-Conn = sqlite3.Connection
+Conn = Connection
 log = logging.getLogger(__name__)
 
 
@@ -102,7 +102,7 @@ class Unreadable(Exception):
     """A stored mission this version cannot read (the log has the row's error)."""
 
 
-def _record(row: sqlite3.Row) -> MissionRecord | None:
+def _record(row: Row) -> MissionRecord | None:
     try:
         return MissionRecord.from_row(row)
     except (ValueError, TypeError, KeyError):  # json.JSONDecodeError is a ValueError
@@ -194,6 +194,8 @@ def repair_unshowable(conn: Conn, now_iso: str) -> list[str]:
     """Mark `failed`, with the reason, each mission whose times cannot be shown, and drop
     the estimate that cannot; return their ids. Idempotent: a repaired row is showable."""
     bounds = {"lo": TIME_MIN_UNIX, "hi": TIME_MAX_UNIX}
+    d = dialect_of(conn)
+    ended = "COALESCE(ended_unix, created_unix)"
     rows = conn.execute(
         f"SELECT id, start_at, created_at FROM missions WHERE {_UNSHOWABLE}", bounds
     ).fetchall()
@@ -209,8 +211,8 @@ def repair_unshowable(conn: Conn, now_iso: str) -> list[str]:
             "expected_start_unix = NULL, "
             "started_unix = CASE WHEN started_unix BETWEEN :lo AND :hi - deadline_s / speed "
             "THEN started_unix END, "
-            "created_unix = MIN(MAX(created_unix, :lo), :hi), "
-            "ended_unix = MIN(MAX(COALESCE(ended_unix, created_unix), :lo), :hi), "
+            f"created_unix = {d.least(d.greatest('created_unix', ':lo'), ':hi')}, "
+            f"ended_unix = {d.least(d.greatest(ended, ':lo'), ':hi')}, "
             "ended_at = COALESCE(ended_at, :created_at) WHERE id = :id",
             {**bounds, "reason": reason, "created_at": created_at, "id": mission_id},
         )

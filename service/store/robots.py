@@ -2,13 +2,12 @@
 
 from __future__ import annotations
 
-import sqlite3
-
+from service.store.db import Connection
 from service.store.records import RobotRecord
 from service.vda5050.ids import VehicleId
 from sim.types import Pose
 
-Conn = sqlite3.Connection
+Conn = Connection
 
 
 def upsert(conn: Conn, robot: RobotRecord) -> None:

@@ -6,14 +6,15 @@ lateness index."""
 from __future__ import annotations
 
 import math
-import sqlite3
 from dataclasses import dataclass, field
 
 from service.fleet.status import MissionStatus
+from service.store.db import Connection
+from service.store.dialect import dialect_of
 from service.store.history import EndedWindow, ended_missions
 from service.store.rollup_schema import LATE_OVER_S, SPANS_S, kind_sql
 
-Conn = sqlite3.Connection
+Conn = Connection
 P95 = 95.0
 
 
@@ -148,8 +149,9 @@ def _add_buckets(conn: Conn, out: LatenessSums, ranges: list[Piece], robot_id: s
         r.completed += done
         r.late += late
         r.lateness_s += float(lateness)
+    kind_of = kind_sql("cause", dialect_of(conn))
     for rid, kind, zone_key, n, share, delay in conn.execute(
-        f"SELECT robot_id, {kind_sql('cause')}, zone_key, SUM(entries), SUM(share_s), "
+        f"SELECT robot_id, {kind_of}, zone_key, SUM(entries), SUM(share_s), "
         f"SUM(delay_s) FROM cause_rollup WHERE {where} GROUP BY 1, 2, 3",
         params,
     ):

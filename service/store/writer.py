@@ -1,4 +1,5 @@
-"""The one writer of the SQLite history: a thread that runs every job in order, batched."""
+"""The one writer of the history (SQLite or PostgreSQL): a thread that runs every job in
+order, batched."""
 
 from __future__ import annotations
 
@@ -12,12 +13,12 @@ from concurrent.futures import Future
 from pathlib import Path
 from typing import Any, TypeVar
 
-from service.store.db import connect
+from service.store.db import Connection, Location, connect, is_postgres
 
 T = TypeVar("T")
 log = logging.getLogger(__name__)
 
-Job = Callable[[sqlite3.Connection], Any]
+Job = Callable[[Connection], Any]
 _STOP = object()
 
 
@@ -29,22 +30,31 @@ class Store:
     a read sees every write submitted before it.
     """
 
-    def __init__(self, path: Path, max_batch: int = 2000) -> None:
-        self.path = path
+    def __init__(self, location: Location, max_batch: int = 2000) -> None:
+        self.location = location
         self._max_batch = max_batch
         self._jobs: queue.SimpleQueue[Any] = queue.SimpleQueue()
-        self._conn = connect(path)
+        self._conn: Connection
+        self._wal = not is_postgres(location)  # SQLite's file: its WAL is checkpointed
+        if isinstance(location, str) and is_postgres(location):
+            from service.store import postgres
+
+            self._conn = postgres.connect(location)
+            self._cursor_type: type = self._conn.cursor_type
+        else:
+            self._conn = connect(Path(location))
+            self._cursor_type = sqlite3.Cursor
+            # The writer never checkpoints the WAL itself (that fsyncs, and would stall the
+            # commit a request waits on): a second connection does it in the background.
+            self._conn.execute("PRAGMA wal_autocheckpoint = 0")
         self._thread = threading.Thread(target=self._run, name="ontime-store", daemon=True)
-        # The writer never checkpoints the WAL itself (that fsyncs, and would stall the
-        # commit a request waits on): a second connection does it in the background.
-        self._conn.execute("PRAGMA wal_autocheckpoint = 0")
         self._stop_ckpt = threading.Event()
         self._ckpt_thread = threading.Thread(
             target=self._checkpoint_loop, name="ontime-wal-checkpoint", daemon=True
         )
         self._closed = False
         self.batches = 0  # transactions committed
-        self.rows_written = 0  # rows inserted, updated or deleted (SQLite's total_changes)
+        self.rows_written = 0  # rows inserted, updated or deleted (the connection's count)
 
     @property
     def writer_alive(self) -> bool:
@@ -56,9 +66,17 @@ class Store:
         """Jobs waiting for the writer (approximate, as a queue's size is)."""
         return self._jobs.qsize()
 
+    @property
+    def path(self) -> Path:
+        """The SQLite file (a PostgreSQL history has none)."""
+        if not isinstance(self.location, Path):
+            raise AttributeError("A PostgreSQL history has no file; see `location`.")
+        return self.location
+
     def start(self) -> None:
         self._thread.start()
-        self._ckpt_thread.start()
+        if self._wal:
+            self._ckpt_thread.start()
 
     def _checkpoint_loop(self, period_s: float = 2.0) -> None:
         conn = sqlite3.connect(self.path, check_same_thread=False, isolation_level=None)
@@ -77,10 +95,13 @@ class Store:
             return
         self._closed = True
         self._stop_ckpt.set()
-        self._ckpt_thread.join(timeout=30)
+        if self._ckpt_thread.is_alive():
+            self._ckpt_thread.join(timeout=30)
         self._jobs.put(_STOP)
-        self._thread.join(timeout=30)
-        self._conn.execute("PRAGMA wal_checkpoint(TRUNCATE)")
+        if self._thread.is_alive():
+            self._thread.join(timeout=30)
+        if self._wal:
+            self._conn.execute("PRAGMA wal_checkpoint(TRUNCATE)")
         self._conn.close()
 
     def submit(self, job: Job) -> None:
@@ -94,13 +115,13 @@ class Store:
     def submit_many(self, sql: str, rows: Sequence[Sequence[Any]]) -> None:
         self.submit(lambda conn: conn.executemany(sql, rows))
 
-    def call_blocking(self, job: Callable[[sqlite3.Connection], T]) -> T:
+    def call_blocking(self, job: Callable[[Connection], T]) -> T:
         """Run `job` on the writer thread and wait for it (not from the event loop)."""
         fut: Future[T] = Future()
         self._jobs.put((job, fut))
         return fut.result()
 
-    async def call(self, job: Callable[[sqlite3.Connection], T]) -> T:
+    async def call(self, job: Callable[[Connection], T]) -> T:
         if self._closed:
             raise RuntimeError("The store is closed.")
         fut: Future[T] = Future()
@@ -127,7 +148,7 @@ class Store:
                 conn.execute("SAVEPOINT job")
                 try:
                     result = job(conn)
-                    if isinstance(result, sqlite3.Cursor):
+                    if isinstance(result, self._cursor_type):
                         result = None
                     conn.execute("RELEASE job")
                     if fut is not None:
