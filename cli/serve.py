@@ -60,7 +60,12 @@ def add_parser(sub: Any) -> None:
         help="a name besides loopback and --host that the service answers to, as "
         "ontime.fab.example (repeatable; with ONTIME_TOKEN set, giving one pins the names)",
     )
-    p.add_argument("--db", default="ontime.db", help="SQLite history file (default ontime.db)")
+    p.add_argument(
+        "--db",
+        default="ontime.db",
+        help="the history: an SQLite file (default ontime.db) or a PostgreSQL URL, "
+        "postgresql://user@host:port/dbname",
+    )
     p.add_argument(
         "--speed",
         type=float,
@@ -231,7 +236,7 @@ def run(args: argparse.Namespace, extend_app: Callable[[FastAPI], None] | None =
             mqtt_url=args.mqtt_url,
             mqtt_interface=args.mqtt_interface,
         )
-        check_database(settings.db_path)
+        check_database(settings.db)
     except (SettingsError, DatabaseUnusable) as exc:
         print(f"ontime serve: {exc}", file=sys.stderr)
         return 2

@@ -111,7 +111,7 @@ async def start_services(
     fab_map = sim.load_map(settings.map_name)
     world: Clock = clock if clock is not None else WorldClock.start(settings.speed)
 
-    store = Store(settings.db_path)
+    store = Store(settings.db)
     store.start()
     stack.callback(store.close)
 

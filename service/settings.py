@@ -11,6 +11,7 @@ from typing import Literal
 
 from service.door import host_name, is_loopback_name, normalize_origin
 from service.fleet.stuck import STUCK_AFTER_S, check_stuck_after
+from service.store.db import Location, location_of
 from service.vda5050.client import BrokerAddress
 from service.webhooks.config import DeliveryPolicy, Webhook, WebhookConfigError, build_webhooks
 from service.workers.stepping import MIN_BATCH
@@ -41,7 +42,10 @@ class Settings:
     host: str = "127.0.0.1"
     port: int = 8000
     viser_port: int = 8080
-    db_path: Path = Path("ontime.db")
+    db_path: Path = Path("ontime.db")  # the SQLite history file, unless db_url is set
+    db_url: str | None = field(
+        default=None, repr=False
+    )  # a PostgreSQL history (may carry a password)
     speed: float = 1.0  # sim seconds per wall second
     map_name: str = "paper"
     demo: bool = False
@@ -79,6 +83,11 @@ class Settings:
     # interface name, the first level of their topics
     mqtt: BrokerAddress | None = None
     mqtt_interface: str = DEFAULT_MQTT_INTERFACE
+
+    @property
+    def db(self) -> Location:
+        """Where the history is: the PostgreSQL URL when set, else the SQLite file."""
+        return self.db_url if self.db_url is not None else self.db_path
 
     @property
     def checks_host(self) -> bool:
@@ -266,6 +275,7 @@ def build_settings(
             f"--mqtt-interface {mqtt_interface!r} must be 1 to 64 characters without '/', "
             "'#' or '+', as in uagv."
         )
+    db = location_of(db_path)
     n_workers = workers if workers is not None else max(1, min(os.cpu_count() or 1, 8))
     if n_workers < 1:
         raise SettingsError(f"--workers must be at least 1, got {n_workers}.")
@@ -273,7 +283,8 @@ def build_settings(
         host=host,
         port=port,
         viser_port=viser_port,
-        db_path=Path(db_path),
+        db_path=Path("ontime.db") if isinstance(db, str) else db,
+        db_url=db if isinstance(db, str) else None,
         speed=speed,
         map_name=map_name,
         demo=demo,
