@@ -7,14 +7,15 @@ STAMP := $(VENV)/.installed-stamp
 CHROMIUM := /usr/bin/chromium
 PROMETHEUS := /usr/bin/prometheus
 MOSQUITTO := /usr/sbin/mosquitto
+PG_INITDB := $(firstword $(wildcard /usr/lib/postgresql/*/bin/initdb))
 VDA_PEER := tests/vda5050
 
-.PHONY: demo demo-vda test fuzz contract lint bench browser prometheus vda5050 clean
+.PHONY: demo demo-vda test test-postgresql fuzz contract lint bench browser prometheus vda5050 postgresql clean
 
 $(STAMP): pyproject.toml
 	@test -x $(BIN)/python || $(PYTHON) -m venv $(VENV)
 	$(BIN)/python -m pip install --quiet --upgrade pip
-	$(BIN)/python -m pip install --quiet -e '.[dev]'
+	$(BIN)/python -m pip install --quiet -e '.[dev,postgresql]'
 	@touch $@
 
 venv: $(STAMP)
@@ -72,6 +73,20 @@ vda5050:
 	  npm ci --prefix $(VDA_PEER) --no-audit --no-fund --loglevel=error && touch $(VDA_PEER)/node_modules; \
 	fi
 
+# The history's tests on PostgreSQL start Debian's server themselves (initdb in a temporary
+# folder, a free loopback port); like the browser, a server that cannot be installed is an
+# error under `make test`.
+postgresql:
+	@if [ -z "$(PG_INITDB)" ] && ! command -v initdb >/dev/null; then \
+	  if [ "$$(id -u)" = "0" ] && [ -f /etc/debian_version ]; then \
+	    echo "installing Debian's postgresql for the history's tests on PostgreSQL"; \
+	    apt-get update -qq && DEBIAN_FRONTEND=noninteractive apt-get install -y -qq --no-install-recommends postgresql; \
+	  else \
+	    echo "The history's tests on PostgreSQL need Debian's postgresql: run 'sudo apt-get install --no-install-recommends postgresql'." >&2; \
+	    exit 1; \
+	  fi; \
+	fi
+
 demo: $(STAMP)
 	$(BIN)/ontime serve --demo
 
@@ -79,8 +94,12 @@ demo: $(STAMP)
 demo-vda: $(STAMP) vda5050
 	$(BIN)/python -m cli.demo_vda
 
-test: $(STAMP) browser prometheus vda5050
+test: $(STAMP) browser prometheus vda5050 postgresql
 	$(BIN)/python -m pytest --durations=30
+
+# the service's history tests again, each on a PostgreSQL database of its own
+test-postgresql: $(STAMP) postgresql
+	$(BIN)/python -m pytest --db postgresql $(PG_TESTS)
 
 # The stateful fuzz of the API with a longer budget than `make test` gives it.
 FUZZ_STEPS ?= 3000

@@ -18,6 +18,7 @@ COMMAND_MODULES = (
     "cli.paper",
     "cli.bench",
     "cli.openapi",
+    "cli.db",
 )
 
 
