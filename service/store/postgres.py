@@ -102,6 +102,12 @@ def _hints_only(sql: str) -> str:
     return sql
 
 
+# The writer's transaction control that can wait for the next statement without
+# parameters: sent with it in one round trip ("RELEASE job; SAVEPOINT job"), so that a job
+# of one statement costs two round trips, not three.
+_DEFERRED = frozenset({"BEGIN", "RELEASE job"})
+
+
 class PgConnection:
     """A psycopg connection in autocommit mode (the writer says BEGIN and COMMIT, as it
     does to SQLite), taking the store's SQL."""
@@ -114,19 +120,31 @@ class PgConnection:
         self._conn = conn
         self.cursor_type: type = psycopg.Cursor
         self.total_changes = 0  # rows inserted, updated or deleted by the statements run
+        self._pending: list[str] = []  # deferred transaction control, in order
 
     def execute(self, sql: str, parameters: Any = None, /) -> Any:
         if parameters is None or (not isinstance(parameters, dict) and len(parameters) == 0):
-            cursor = self._conn.execute(_hints_only(sql))
+            if sql in _DEFERRED:
+                self._pending.append(sql)
+                return None
+            cursor = self._conn.execute("; ".join([*self._pending, _hints_only(sql)]))
+            self._pending.clear()
         else:
+            self._flush()
             cursor = self._conn.execute(
                 translate(sql, isinstance(parameters, dict)), _params(parameters)
             )
         self._count(cursor)
         return cursor
 
+    def _flush(self) -> None:
+        if self._pending:
+            self._conn.execute("; ".join(self._pending))
+            self._pending.clear()
+
     def executemany(self, sql: str, parameters: Iterable[Any], /) -> Any:
         rows = [_params(p) for p in parameters]
+        self._flush()
         cursor = self._conn.cursor()
         if rows:
             cursor.executemany(translate(sql, isinstance(rows[0], dict)), rows)
@@ -150,6 +168,7 @@ class PgConnection:
                 self.total_changes += 1
 
     def close(self) -> None:
+        self._pending.clear()  # a transaction never committed is rolled back by the server
         self._conn.close()
 
 
