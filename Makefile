@@ -97,7 +97,13 @@ demo-vda: $(STAMP) vda5050
 test: $(STAMP) browser prometheus vda5050 postgresql
 	$(BIN)/python -m pytest --durations=30
 
-# the service's history tests again, each on a PostgreSQL database of its own
+# the service's history tests again, each on a PostgreSQL database of its own (the modules
+# whose tests take the history_db fixture, restart and retention among them)
+PG_TESTS ?= tests/service/test_postgres.py tests/service/test_api.py \
+	tests/service/test_schedule.py tests/service/test_fleet.py tests/service/test_decimate.py \
+	tests/service/test_stuck.py tests/service/test_webhook_delivery.py \
+	tests/service/test_requeue.py tests/service/test_door.py tests/service/test_metrics.py \
+	tests/service/test_pool.py
 test-postgresql: $(STAMP) postgresql
 	$(BIN)/python -m pytest --db postgresql $(PG_TESTS)
 

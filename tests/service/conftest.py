@@ -90,13 +90,80 @@ def resolve_sim(sim: SimBackend | str) -> SimBackend:
     return backend
 
 
+@pytest.fixture(scope="session")
+def pg() -> Iterator[Any]:
+    """A PostgreSQL cluster for the session (skipped, with the reason, when there is no
+    PostgreSQL binary or no psycopg)."""
+    from tests.service.pg import pg_bindir, pg_cluster
+
+    bindir = pg_bindir()
+    if bindir is None:
+        pytest.skip(
+            "No PostgreSQL binary (initdb) found: install Debian's postgresql "
+            "(make test does, as root) to run the tests on PostgreSQL."
+        )
+    pytest.importorskip("psycopg", reason="psycopg 3 is missing: pip install 'ontime[postgresql]'")
+    with pg_cluster(bindir) as cluster:
+        yield cluster
+
+
 @pytest.fixture
-def make_server(tmp_path: Path) -> Iterator[Callable[..., Server]]:
+def pg_url(pg: Any) -> str:
+    """The URL of an empty PostgreSQL database of this test's own."""
+    url: str = pg.new_database()
+    return url
+
+
+@pytest.fixture
+def history_db(request: pytest.FixtureRequest) -> dict[str, Any]:
+    """The settings' overrides that put the history where `pytest --db` says: nothing for
+    SQLite (the test's own file), `db_url` of a database of its own for PostgreSQL."""
+    if request.config.getoption("--db") == "postgresql":
+        return {"db_url": request.getfixturevalue("pg_url")}
+    return {}
+
+
+@pytest.fixture(autouse=True)
+def _in_process_on_postgresql(
+    request: pytest.FixtureRequest, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    """Under `pytest --db postgresql`, every InProcessService keeps its history in a
+    PostgreSQL database of its folder's own (tests.service.inprocess)."""
+    if request.config.getoption("--db") != "postgresql":
+        return
+    from tests.service.inprocess import InProcessService
+
+    cluster = request.getfixturevalue("pg")
+    made: dict[Path, str] = {}
+
+    def database(folder: Path) -> str:
+        if folder not in made:
+            made[folder] = cluster.new_database()
+        return made[folder]
+
+    monkeypatch.setattr(InProcessService, "databases", staticmethod(database))
+
+
+@pytest.fixture(params=["sqlite", "postgresql"])
+def store_location(request: pytest.FixtureRequest, tmp_path: Path) -> Path | str:
+    """Where a store test keeps its history: each test runs on both."""
+    if request.param == "postgresql":
+        url: str = request.getfixturevalue("pg_url")
+        return url
+    return tmp_path / "h.db"
+
+
+@pytest.fixture
+def make_server(tmp_path: Path, history_db: dict[str, Any]) -> Iterator[Callable[..., Server]]:
     started: list[tuple[ThreadedServer, httpx.Client]] = []
 
     def make(sim: SimBackend | str = REAL_SIM, **overrides: Any) -> Server:
         settings = Settings(
-            db_path=tmp_path / "ontime.db", port=free_port(), dashboard=False, workers=2
+            db_path=tmp_path / "ontime.db",
+            port=free_port(),
+            dashboard=False,
+            workers=2,
+            **history_db,
         )
         settings = replace(settings, **overrides)
         ts = ThreadedServer(settings, resolve_sim(sim)).__enter__()
@@ -109,6 +176,44 @@ def make_server(tmp_path: Path) -> Iterator[Callable[..., Server]]:
     for ts, client in reversed(started):
         client.close()
         ts.__exit__(None, None, None)
+
+
+HISTORY_NOW = 1_800_000_000.0  # [s] Unix: the generated history ends here
+
+
+@pytest.fixture(scope="session")
+def generated(tmp_path_factory: pytest.TempPathFactory) -> Path:
+    """A few thousand missions of 6 robots over 1.5 days, some ending on bucket edges (an
+    SQLite file: a test copies it before it writes)."""
+    import math
+    import sqlite3
+
+    from cli.benchmarks.history_scale import build
+    from service.alerts import ON_TIME_TOLERANCE_S
+
+    path = tmp_path_factory.mktemp("rollups") / "h.db"
+    build(path, robots=6, days=1.5, seed=3, now_unix=HISTORY_NOW, full_hours=0.25)
+    conn = sqlite3.connect(path)
+    ids = [r[0] for r in conn.execute("SELECT id FROM missions ORDER BY seq")]
+    day = math.floor(HISTORY_NOW / 86400) * 86400.0
+    with conn:
+        for i, edge in enumerate((day, day - 3600.0, day - 300.0, day - 86400.0, day + 600.0)):
+            conn.execute("UPDATE missions SET ended_unix = ? WHERE id = ?", (edge, ids[7 * i]))
+            conn.execute(  # and one a float's last bit before the edge
+                "UPDATE missions SET ended_unix = ? WHERE id = ?",
+                (math.nextafter(edge, 0.0), ids[7 * i + 1]),
+            )
+        for mid in ids[100:130]:
+            conn.execute("UPDATE missions SET status = 'cancelled' WHERE id = ?", (mid,))
+        for mid in ids[130:140]:
+            conn.execute("UPDATE missions SET status = 'failed', lateness_s = NULL WHERE id = ?",
+                         (mid,))  # fmt: skip
+        conn.execute("UPDATE missions SET ended_unix = NULL WHERE id = ?", (ids[200],))
+        conn.execute(  # one exactly at the tolerance: on time
+            "UPDATE missions SET lateness_s = ? WHERE id = ?", (ON_TIME_TOLERANCE_S, ids[210])
+        )
+    conn.close()
+    return path
 
 
 _unread: weakref.WeakKeyDictionary[ClientConnection, deque[str]] = weakref.WeakKeyDictionary()

@@ -12,7 +12,7 @@ from collections.abc import Callable
 from contextlib import AbstractAsyncContextManager
 from dataclasses import replace
 from pathlib import Path
-from typing import Any
+from typing import Any, ClassVar
 
 import httpx
 
@@ -52,7 +52,13 @@ class SyncClient:
 
 class InProcessService:
     """`forecast_pool`: the forecasts in processes of their own (by default they run on the
-    test's loop, as each request comes: reproducible on a clock moved by hand)."""
+    test's loop, as each request comes: reproducible on a clock moved by hand).
+
+    `databases` (set by the tests' `--db postgresql`) gives the history of a folder a
+    PostgreSQL database of its own, the same one each time (a restart on the same folder
+    finds its history, as on the folder's file); None: the folder's SQLite file."""
+
+    databases: ClassVar[Callable[[Path], str] | None] = None
 
     def __init__(
         self,
@@ -70,6 +76,8 @@ class InProcessService:
             traffic_decider="thread",  # the decisions on the test's clock, in process
             forecast_workers=0,
         )
+        if self.databases is not None and "db_path" not in overrides:
+            settings = replace(settings, db_url=self.databases(tmp_path))
         self.settings = replace(settings, **overrides)
         self.clock = ManualClock(speed=self.settings.speed)
         self.backend = InProcessBackend(

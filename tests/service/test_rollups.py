@@ -14,17 +14,15 @@ from datetime import UTC, datetime
 from pathlib import Path
 from typing import Any
 
-import pytest
-
-from cli.benchmarks.history_scale import build
 from service.alerts import ON_TIME_TOLERANCE_S
 from service.fleet.reports import cause_page, lateness_report
 from service.fleet.status import ENDED, MissionStatus
 from service.store import Store, history, rollup_schema, rollups
 from service.store.db import MIGRATIONS, SCHEMA_VERSION, connect
 from service.util import percentile
+from tests.service.conftest import HISTORY_NOW
 
-NOW = 1_800_000_000.0  # [s] Unix: the generated history ends here
+NOW = HISTORY_NOW  # [s] Unix: the generated history ends here
 TOP = 7  # causes the report under test lists by name
 
 
@@ -186,34 +184,6 @@ def _check(store: Store, path: Path) -> None:
                 _same(direct[part], served[part], f"{w!r}.{part}")
     finally:
         conn.close()
-
-
-@pytest.fixture(scope="module")
-def generated(tmp_path_factory: pytest.TempPathFactory) -> Path:
-    """A few thousand missions of 6 robots over 1.5 days, some ending on bucket edges."""
-    path = tmp_path_factory.mktemp("rollups") / "h.db"
-    build(path, robots=6, days=1.5, seed=3, now_unix=NOW, full_hours=0.25)
-    conn = sqlite3.connect(path)
-    ids = [r[0] for r in conn.execute("SELECT id FROM missions ORDER BY seq")]
-    day = math.floor(NOW / 86400) * 86400.0
-    with conn:
-        for i, edge in enumerate((day, day - 3600.0, day - 300.0, day - 86400.0, day + 600.0)):
-            conn.execute("UPDATE missions SET ended_unix = ? WHERE id = ?", (edge, ids[7 * i]))
-            conn.execute(  # and one a float's last bit before the edge
-                "UPDATE missions SET ended_unix = ? WHERE id = ?",
-                (math.nextafter(edge, 0.0), ids[7 * i + 1]),
-            )
-        for mid in ids[100:130]:
-            conn.execute("UPDATE missions SET status = 'cancelled' WHERE id = ?", (mid,))
-        for mid in ids[130:140]:
-            conn.execute("UPDATE missions SET status = 'failed', lateness_s = NULL WHERE id = ?",
-                         (mid,))  # fmt: skip
-        conn.execute("UPDATE missions SET ended_unix = NULL WHERE id = ?", (ids[200],))
-        conn.execute(  # one exactly at the tolerance: on time
-            "UPDATE missions SET lateness_s = ? WHERE id = ?", (ON_TIME_TOLERANCE_S, ids[210])
-        )
-    conn.close()
-    return path
 
 
 def _copy(generated: Path, path: Path) -> sqlite3.Connection:

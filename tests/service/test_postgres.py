@@ -1,0 +1,317 @@
+"""The history on PostgreSQL: the same tables and columns as SQLite's, the same answers to
+the lateness report, its rollups kept by the triggers through rewrites and deletes, and a
+history copied from SQLite (`ontime db copy`) that answers as the file did."""
+
+from __future__ import annotations
+
+import asyncio
+import sqlite3
+from pathlib import Path
+from typing import Any
+
+import pytest
+
+from cli.main import main
+from service.store import Store, history, postgres, rollup_schema
+from service.store.db import SCHEMA_VERSION, DatabaseUnusable, connect
+from tests.service.test_rollups import (  # the generated history, and its checks
+    NOW,
+    _same,
+    _same_causes,
+    _served,
+    _windows,
+    direct_report,
+)
+
+
+def _columns_sqlite(path: Path) -> dict[str, list[tuple[str, bool]]]:
+    conn = sqlite3.connect(path)
+    tables = [r[0] for r in conn.execute("SELECT name FROM sqlite_schema WHERE type = 'table' "
+                                         "AND name NOT LIKE 'sqlite_%'")]  # fmt: skip
+    out = {
+        t: sorted((r[1], bool(r[3] or r[5])) for r in conn.execute(f"PRAGMA table_info({t})"))
+        for t in tables
+    }
+    conn.close()
+    return out
+
+
+def _columns_pg(url: str) -> dict[str, list[tuple[str, bool]]]:
+    conn = postgres.connect(url)
+    out: dict[str, list[tuple[str, bool]]] = {}
+    for table, column, nullable in conn.execute(
+        "SELECT table_name, column_name, is_nullable FROM information_schema.columns "
+        "WHERE table_schema = 'public'"
+    ).fetchall():
+        out.setdefault(table, []).append((column, nullable == "NO"))
+    conn.close()
+    return {t: sorted(c) for t, c in out.items()}
+
+
+def test_postgres_gets_the_tables_and_columns_of_sqlite(tmp_path: Path, pg_url: str) -> None:
+    """The same numbered steps give the same tables and columns (NOT NULL alike), besides
+    the version table and the rowid that SQLite keeps implicit."""
+    connect(tmp_path / "h.db").close()
+    lite, pg = _columns_sqlite(tmp_path / "h.db"), _columns_pg(pg_url)
+    assert pg.pop("ontime_schema") == [("version", True)]
+    for table in postgres.ROWID_TABLES:
+        pg[table].remove(("rowid", True))
+    assert pg == lite
+    conn = postgres.connect(pg_url)  # again: nothing to apply
+    assert conn.execute("SELECT version FROM ontime_schema").fetchall() == [(SCHEMA_VERSION,)]
+    triggers = {r[0] for r in conn.execute(
+        "SELECT DISTINCT trigger_name FROM information_schema.triggers")}  # fmt: skip
+    assert triggers == set(rollup_schema.TRIGGERS)
+    conn.close()
+
+
+def test_a_newer_schema_is_refused_with_a_message(pg_url: str) -> None:
+    postgres.connect(pg_url).close()
+    conn = postgres.connect(pg_url)
+    conn.execute("UPDATE ontime_schema SET version = ?", (SCHEMA_VERSION + 1,))
+    conn.close()
+    with pytest.raises(DatabaseUnusable, match="newer than this ontime"):
+        postgres.connect(pg_url)
+
+
+def test_no_server_is_a_message_that_names_the_url_without_its_password() -> None:
+    from tests.service.conftest import free_port
+
+    url = f"postgresql://ontime:secret@127.0.0.1:{free_port()}/ontime"
+    with pytest.raises(DatabaseUnusable, match="cannot connect") as caught:
+        postgres.connect(url)
+    assert "secret" not in str(caught.value) and "ontime:***@127.0.0.1" in str(caught.value)
+
+
+def _check(store: Store, path: Path) -> None:
+    """The report `store` serves equals the missions of the SQLite file summed one by one."""
+    conn = sqlite3.connect(path)
+    conn.row_factory = sqlite3.Row
+    try:
+        for w in _windows(conn):
+            direct, served = direct_report(conn, w), _served(store, w)
+            _same_causes(direct, served, repr(w))
+            for part in ("robots", "by_zone"):
+                _same(direct[part], served[part], f"{w!r}.{part}")
+    finally:
+        conn.close()
+
+
+@pytest.fixture
+def copied(generated: Path, tmp_path: Path, pg_url: str) -> tuple[Path, str]:
+    """The generated history of test_rollups, in a file of this test and copied to
+    PostgreSQL by `ontime db copy`."""
+    path = tmp_path / "h.db"
+    src, dst = sqlite3.connect(generated), sqlite3.connect(path)
+    src.backup(dst)
+    src.close()
+    dst.close()
+    assert main(["db", "copy", "--from", str(path), "--to", pg_url]) == 0
+    return path, pg_url
+
+
+def test_the_copied_history_answers_the_report_the_missions_sum_to(
+    copied: tuple[Path, str],
+) -> None:
+    path, url = copied
+    store = Store(url)
+    store.start()
+    try:
+        _check(store, path)
+    finally:
+        store.close()
+
+
+def _rollups(conn: Any) -> dict[str, list[tuple[Any, ...]]]:
+    return {
+        t: sorted(
+            tuple(round(v, 6) if isinstance(v, float) else v for v in row)
+            for row in conn.execute(f"SELECT * FROM {t}").fetchall()
+        )
+        for t in rollup_schema.TABLES
+    }
+
+
+def test_the_triggers_keep_the_rollups_through_rewrites_deletes_and_retention(
+    copied: tuple[Path, str],
+) -> None:
+    """The same churn on the file and on its copy: the rollups the triggers keep are the
+    same rows, and PostgreSQL's report is the sum of its missions."""
+    path, url = copied
+
+    def churn(conn: Any) -> None:
+        ids = [r[0] for r in conn.execute("SELECT id FROM missions ORDER BY seq").fetchall()]
+        conn.execute("UPDATE missions SET lateness_s = lateness_s + 7.5 WHERE id = ?",
+                     (ids[300],))  # fmt: skip
+        conn.execute("UPDATE missions SET robot_id = 'r0002' WHERE id = ?", (ids[301],))
+        conn.execute("UPDATE missions SET status = 'running', ended_unix = NULL "
+                     "WHERE id = ?", (ids[302],))  # fmt: skip
+        conn.execute("UPDATE missions SET causes_json = '[]' WHERE lateness_s > 0 "
+                     "AND seq % 5 = 0")  # fmt: skip
+        conn.execute("DELETE FROM events WHERE kind = 'obstacle_cleared' AND id % 3 = 0")
+        while history.prune(conn, NOW - 86400.0, "2027-01-15T08:00:00.000Z", 200):
+            pass
+
+    for where in (path, url):
+        store = Store(where)
+        store.start()
+        try:
+            store.call_blocking(churn)
+        finally:
+            store.close()
+    lite = sqlite3.connect(path)
+    pg = postgres.connect(url)
+    try:
+        assert _rollups(pg) == _rollups(lite)
+        for table in ("missions", "events", "telemetry", "alerts", "legs"):
+            q = f"SELECT COUNT(*) FROM {table}"
+            assert pg.execute(q).fetchone()[0] == lite.execute(q).fetchone()[0], table
+    finally:
+        pg.close()
+        lite.close()
+    store = Store(url)
+    store.start()
+    try:
+        _check(store, path)
+    finally:
+        store.close()
+
+
+def test_a_copy_into_a_database_that_holds_a_history_is_refused(
+    copied: tuple[Path, str], capsys: pytest.CaptureFixture[str]
+) -> None:
+    path, url = copied
+    assert main(["db", "copy", "--from", str(path), "--to", url]) == 1
+    assert "already holds a history" in capsys.readouterr().err
+    assert main(["db", "copy", "--from", str(path / "nope"), "--to", url]) == 1
+    assert main(["db", "copy", "--from", str(path), "--to", str(path)]) == 2
+
+
+def test_reads_see_the_writes_submitted_before_them_and_a_bad_job_spares_the_batch(
+    store_location: Path | str,
+) -> None:
+    store = Store(store_location)
+    store.start()
+    try:
+        for i in range(300):
+            store.submit_sql(
+                "INSERT INTO robots (id, x, y, theta, created_at) VALUES (?, 0, 0, 0, 'now')",
+                (f"r{i}",),
+            )
+
+        def bad(c: Any) -> None:
+            c.execute("INSERT INTO robots (id, x, y, theta, created_at) VALUES ('b', 0, 0, 0, 'x')")
+            c.execute("INSERT INTO nowhere VALUES (1)")
+
+        with pytest.raises(Exception, match="nowhere"):
+            store.call_blocking(bad)
+        n = asyncio.run(
+            store.call(lambda c: c.execute("SELECT COUNT(*) FROM robots").fetchone()[0])
+        )
+        assert n == 300  # the bad job's first insert rolled back with it, the rest kept
+        assert store.batches < 300
+    finally:
+        store.close()
+
+
+def test_a_run_copied_to_postgresql_answers_the_same_as_its_file(
+    tmp_path: Path, pg_url: str
+) -> None:
+    """A run on SQLite (missions completed, one running when it stopped, one cancelled),
+    copied by `ontime db copy`: a service on the copy answers GET /missions, each mission,
+    its trace, the alerts and the lateness report as a service on the file does."""
+    from tests.service.inprocess import InProcessService
+    from tests.service.test_fleet import PAPER_WAYPOINTS
+
+    (tmp_path / "run").mkdir()
+    run = InProcessService(tmp_path / "run")
+    try:
+        run.http.post("/robots", json={"id": "r1", "pose": {"x": 0, "y": 0}})
+        body = {"robot_id": "r1", "waypoints": PAPER_WAYPOINTS}
+        back = {"robot_id": "r1", "waypoints": [{**w, "duration_s": 90} for w in reversed(
+            [{"x": 0, "y": 0, "theta": 0}, *PAPER_WAYPOINTS[:2]])]}  # fmt: skip
+        for b in (body, back, body):
+            assert run.http.post("/missions", json=b).status_code == 201, b
+        cancelled = run.http.post("/missions", json=back)
+        assert cancelled.status_code == 201
+        run.advance(400.0)
+        done = run.http.post(f"/missions/{cancelled.json()['id']}/cancel", json={})
+        assert done.status_code == 200, done.text
+        run.advance(10.0)
+    finally:
+        run.close()
+    path = run.settings.db_path
+    assert main(["db", "copy", "--from", str(path), "--to", pg_url]) == 0
+
+    def answers(svc: InProcessService) -> dict[str, Any]:
+        listed = svc.http.get("/missions", params={"limit": 100}).json()
+        out: dict[str, Any] = {"missions": listed, "alerts": svc.http.get("/alerts").json()}
+        out["lateness"] = svc.http.get("/history/lateness").json()
+        for m in listed["missions"]:
+            out[m["id"]] = svc.http.get(f"/missions/{m['id']}").json()
+            out[m["id"] + "/trace"] = svc.http.get(f"/missions/{m['id']}/trace").json()
+        return out
+
+    got: list[dict[str, Any]] = []
+    for where in ({}, {"db_url": pg_url}):
+        svc = InProcessService(tmp_path / "run", **where)
+        try:
+            got.append(answers(svc))
+        finally:
+            svc.close()
+    lite, pg = got
+    assert len(lite["missions"]["missions"]) == 4
+    assert {m["status"] for m in lite["missions"]["missions"]} >= {"completed", "cancelled"}
+    assert any(len(v["samples"]) > 10 for k, v in lite.items() if k.endswith("/trace"))
+    assert pg == lite
+
+
+def test_serve_keeps_its_history_on_postgresql_across_a_restart(pg_url: str) -> None:
+    """`ontime serve --db postgresql://...` as a process: what it stored is there after a
+    SIGTERM and a start on the same database (and no file is made for it)."""
+    import subprocess
+
+    import httpx
+
+    from cli.benchmarks.service import stop_server, wait_up
+    from tests.service.conftest import free_port
+    from tests.service.test_serve import REPO, serve_command
+
+    answers = []
+    for _ in range(2):
+        port = free_port()
+        proc = subprocess.Popen(serve_command(port, pg_url), cwd=REPO)  # type: ignore[arg-type]
+        base = f"http://127.0.0.1:{port}"
+        try:
+            wait_up(base, proc)
+            if not answers:
+                r = httpx.post(base + "/robots", json={"id": "r1", "pose": {"x": 3, "y": 4}})
+                assert r.status_code == 201, r.text
+            answers.append(httpx.get(base + "/robots").json())
+        finally:
+            stop_server(proc, 30)
+        assert proc.returncode == 0
+    assert answers[1] == answers[0] and [r["id"] for r in answers[0]] == ["r1"]
+    assert not (REPO / "postgresql:").exists()
+
+
+def test_serve_refuses_a_postgresql_that_does_not_answer_in_one_line() -> None:
+    import subprocess
+
+    from tests.service.conftest import free_port
+    from tests.service.test_serve import REPO, serve_command
+
+    url = f"postgresql://ontime:secret@127.0.0.1:{free_port()}/ontime"
+    done = subprocess.run(
+        serve_command(free_port(), url),  # type: ignore[arg-type]
+        cwd=REPO,
+        capture_output=True,
+        text=True,
+        timeout=60,
+        check=False,
+    )
+    assert done.returncode == 2, done.stderr
+    lines = done.stderr.strip().splitlines()
+    assert len(lines) == 1, done.stderr
+    assert lines[0].startswith("ontime serve: --db postgresql://ontime:***@127.0.0.1:")
+    assert "cannot connect" in lines[0] and "secret" not in done.stderr
