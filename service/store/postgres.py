@@ -128,7 +128,10 @@ class PgConnection:
                 self._pending.append(sql)
                 return None
             cursor = self._conn.execute("; ".join([*self._pending, _hints_only(sql)]))
-            self._pending.clear()
+            if self._pending:
+                self._pending.clear()
+                while cursor.nextset():  # to the statement's own result, the last
+                    pass
         else:
             self._flush()
             cursor = self._conn.execute(

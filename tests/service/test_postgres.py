@@ -315,3 +315,23 @@ def test_serve_refuses_a_postgresql_that_does_not_answer_in_one_line() -> None:
     assert len(lines) == 1, done.stderr
     assert lines[0].startswith("ontime serve: --db postgresql://ontime:***@127.0.0.1:")
     assert "cannot connect" in lines[0] and "secret" not in done.stderr
+
+
+def test_a_statement_after_deferred_transaction_control_reads_its_own_result(
+    pg_url: str,
+) -> None:
+    """BEGIN and RELEASE wait for the next statement and go with it in one round trip:
+    that statement's rows and count are still its own."""
+    conn = postgres.connect(pg_url)
+    changes = conn.total_changes  # the migration's
+    try:
+        conn.execute("BEGIN")
+        assert conn.execute("SELECT version FROM ontime_schema").fetchall() == [(SCHEMA_VERSION,)]
+        conn.execute("SAVEPOINT job")
+        conn.execute("INSERT INTO marks (name, unix) VALUES ('a', 1), ('b', 2)")
+        conn.execute("RELEASE job")
+        assert conn.execute("DELETE FROM marks").rowcount == 2
+        conn.execute("COMMIT")
+        assert conn.total_changes - changes == 4
+    finally:
+        conn.close()
