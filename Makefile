@@ -97,13 +97,19 @@ demo-vda: $(STAMP) vda5050
 test: $(STAMP) browser prometheus vda5050 postgresql
 	$(BIN)/python -m pytest --durations=30
 
-# the service's history tests again, each on a PostgreSQL database of its own (the modules
-# whose tests take the history_db fixture, restart and retention among them)
+# the service's tests again, each history in a PostgreSQL database of its own (`pytest --db
+# postgresql` puts every InProcessService and make_server there): the modules that pass on
+# it, restart and retention among them (docs/scale-out.md names those that do not yet)
 PG_TESTS ?= tests/service/test_postgres.py tests/service/test_api.py \
 	tests/service/test_schedule.py tests/service/test_fleet.py tests/service/test_decimate.py \
 	tests/service/test_stuck.py tests/service/test_webhook_delivery.py \
+	tests/service/test_webhook_sender.py tests/service/test_webhooks.py \
 	tests/service/test_requeue.py tests/service/test_door.py tests/service/test_metrics.py \
-	tests/service/test_pool.py
+	tests/service/test_pool.py tests/service/test_readiness.py tests/service/test_logs.py \
+	tests/service/test_relay.py tests/service/test_stepping.py \
+	tests/service/test_forecastpool.py tests/service/test_alerts.py \
+	tests/service/test_causes.py tests/service/test_deliveries.py \
+	tests/service/test_details.py tests/service/test_zonehistory_world.py
 test-postgresql: $(STAMP) postgresql
 	$(BIN)/python -m pytest --db postgresql $(PG_TESTS)
 

@@ -1,6 +1,6 @@
 """Shared test settings.
 
-`pytest --db postgresql` runs the service tests that take the `history_db` fixture on a
+`pytest --db postgresql` runs the service tests that take the `history_backend` fixture on a
 real PostgreSQL instead of SQLite.
 
 Property tests are derandomised so that every run (and CI) checks the same cases; set

@@ -115,7 +115,7 @@ def pg_url(pg: Any) -> str:
 
 
 @pytest.fixture
-def history_db(request: pytest.FixtureRequest) -> dict[str, Any]:
+def history_backend(request: pytest.FixtureRequest) -> dict[str, Any]:
     """The settings' overrides that put the history where `pytest --db` says: nothing for
     SQLite (the test's own file), `db_url` of a database of its own for PostgreSQL."""
     if request.config.getoption("--db") == "postgresql":
@@ -154,7 +154,7 @@ def store_location(request: pytest.FixtureRequest, tmp_path: Path) -> Path | str
 
 
 @pytest.fixture
-def make_server(tmp_path: Path, history_db: dict[str, Any]) -> Iterator[Callable[..., Server]]:
+def make_server(tmp_path: Path, history_backend: dict[str, Any]) -> Iterator[Callable[..., Server]]:
     started: list[tuple[ThreadedServer, httpx.Client]] = []
 
     def make(sim: SimBackend | str = REAL_SIM, **overrides: Any) -> Server:
@@ -163,7 +163,7 @@ def make_server(tmp_path: Path, history_db: dict[str, Any]) -> Iterator[Callable
             port=free_port(),
             dashboard=False,
             workers=2,
-            **history_db,
+            **history_backend,
         )
         settings = replace(settings, **overrides)
         ts = ThreadedServer(settings, resolve_sim(sim)).__enter__()

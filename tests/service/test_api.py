@@ -26,8 +26,8 @@ PAPER_WAYPOINTS = [
 
 
 @pytest.fixture
-def srv(tmp_path: Path, history_db: dict[str, Any]) -> Iterator[InProcessService]:
-    server = InProcessService(tmp_path, **history_db)
+def srv(tmp_path: Path, history_backend: dict[str, Any]) -> Iterator[InProcessService]:
+    server = InProcessService(tmp_path, **history_backend)
     r = server.http.post("/robots", json={"id": "amr-1", "pose": {"x": 0, "y": 0, "theta": 0}})
     assert r.status_code == 201, r.text
     yield server

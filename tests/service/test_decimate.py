@@ -95,7 +95,7 @@ def test_samples_without_a_mission_time_and_after_the_window_are_kept(tmp_path: 
 
 
 def test_the_service_decimates_a_trace_past_its_full_rate_window(
-    tmp_path: Path, history_db: dict[str, Any]
+    tmp_path: Path, history_backend: dict[str, Any]
 ) -> None:
     """Scenario 4 run to its end through the service; seven hours on, its trace keeps its
     first and last samples, every mode it went through, and a sample at least every 60 s
@@ -104,7 +104,7 @@ def test_the_service_decimates_a_trace_past_its_full_rate_window(
     from sim.scenarios import paper_mission
     from tests.service.inprocess import InProcessService
 
-    svc = InProcessService(tmp_path, **history_db)
+    svc = InProcessService(tmp_path, **history_backend)
     try:
         assert svc.http.post("/robots", json={"id": "r1", "pose": {"x": 0, "y": 0}}).is_success
         m = svc.http.post("/missions", json={**mission_to_dict(paper_mission(4)), "robot_id": "r1"})

@@ -27,8 +27,8 @@ PAPER_WAYPOINTS = [
 
 
 @pytest.fixture
-def svc(tmp_path: Path, history_db: dict[str, Any]) -> Iterator[InProcessService]:
-    s = InProcessService(tmp_path, **history_db)
+def svc(tmp_path: Path, history_backend: dict[str, Any]) -> Iterator[InProcessService]:
+    s = InProcessService(tmp_path, **history_backend)
     assert s.http.post("/robots", json={"id": "r1", "pose": {"x": 0, "y": 0}}).status_code == 201
     yield s
     s.close()
@@ -109,15 +109,15 @@ def test_an_obstacle_ahead_near_a_legs_end_stands_on_the_next_leg(svc: InProcess
 
 
 def test_a_stopped_service_interrupts_what_runs_the_same_way_as_a_restart_finds_it(
-    tmp_path: Path, history_db: dict[str, Any]
+    tmp_path: Path, history_backend: dict[str, Any]
 ) -> None:
-    svc = InProcessService(tmp_path, **history_db)
+    svc = InProcessService(tmp_path, **history_backend)
     svc.http.post("/robots", json={"id": "r1", "pose": {"x": 0, "y": 0}})
     running = post_mission(svc)
     queued = post_mission(svc, waypoints=[{"x": 90, "y": 0, "theta": 0, "duration_s": 100}])
     svc.advance(10.0)
     svc.close()  # a clean stop: both end interrupted now
-    again = InProcessService(tmp_path, **history_db)
+    again = InProcessService(tmp_path, **history_backend)
     try:
         for m in (running, queued):
             got = again.http.get(f"/missions/{m['id']}").json()
@@ -162,9 +162,9 @@ def test_a_paper_scenario_ends_as_offline_and_streams_its_messages(
 
 
 def test_a_killed_worker_resumes_from_its_checkpoint(
-    tmp_path: Path, history_db: dict[str, Any]
+    tmp_path: Path, history_backend: dict[str, Any]
 ) -> None:
-    svc = InProcessService(tmp_path, sim=fake_sim, speed=1.0, **history_db)
+    svc = InProcessService(tmp_path, sim=fake_sim, speed=1.0, **history_backend)
     try:
         svc.http.post("/robots", json={"id": "r1", "pose": {"x": 0, "y": 0}})
         body = {

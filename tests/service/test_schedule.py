@@ -22,8 +22,8 @@ BACK = {"x": 110, "y": 1, "theta": 0, "duration_s": 45}  # from where scenario 4
 
 
 @pytest.fixture
-def svc(tmp_path: Path, history_db: dict[str, Any]) -> Iterator[InProcessService]:
-    s = InProcessService(tmp_path, **history_db)
+def svc(tmp_path: Path, history_backend: dict[str, Any]) -> Iterator[InProcessService]:
+    s = InProcessService(tmp_path, **history_backend)
     assert s.http.post("/robots", json={"id": "r1", "pose": {"x": 0, "y": 0}}).status_code == 201
     yield s
     s.close()

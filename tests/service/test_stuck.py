@@ -331,11 +331,11 @@ def test_robots_held_behind_a_robot_that_waits_for_an_obstacle_are_not_stuck(
 
 
 def test_the_alert_outlives_a_restart_and_the_interrupted_mission_raises_no_other(
-    tmp_path: Path, history_db: dict[str, Any]
+    tmp_path: Path, history_backend: dict[str, Any]
 ) -> None:
     """The stored robot_stuck reads back whole from SQLite after a restart; the mission it
     was raised on ends interrupted, so the robot standing there raises nothing more."""
-    first = InProcessService(tmp_path, workers=2, **history_db)
+    first = InProcessService(tmp_path, workers=2, **history_backend)
     try:
         _robot(first, "a", 50, 56)
         _robot(first, "b", *MIDDLE, theta=AISLE_YAW)
@@ -351,7 +351,7 @@ def test_the_alert_outlives_a_restart_and_the_interrupted_mission_raises_no_othe
     finally:
         first.close()
     assert [(s["robot_id"], s["mission_id"], s["waiting_for"]) for s in stored] == [("a", a, "b")]
-    again = InProcessService(tmp_path, workers=2, **history_db)
+    again = InProcessService(tmp_path, workers=2, **history_backend)
     try:
         assert again.http.get("/alerts", params={"type": "robot_stuck"}).json()["alerts"] == stored
         assert again.http.get(f"/missions/{a}").json()["status"] == "interrupted"
