@@ -1,7 +1,7 @@
 """Shared test settings.
 
-`pytest --db postgresql` runs the service tests that take the `history_backend` fixture on a
-real PostgreSQL instead of SQLite.
+`pytest --db postgresql` keeps the service tests' history (every in-process service's and
+test server's) on a real PostgreSQL instead of SQLite (tests/service/pg.py).
 
 Property tests are derandomised so that every run (and CI) checks the same cases; set
 ONTIME_HYPOTHESIS=wide to explore new random cases, five times as many, by hand.

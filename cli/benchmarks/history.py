@@ -36,17 +36,18 @@ def bench_history(rows: int = TRACE_ROWS) -> dict[str, Any]:
     return out
 
 
-def bench_writer(samples: int = WRITER_SAMPLES) -> dict[str, Any]:
+def bench_writer(samples: int = WRITER_SAMPLES, db: str | None = None) -> dict[str, Any]:
     """The writer's throughput as the service feeds it: per history sample, the jobs the
     API submits (the sample, the robot's pose, the mission's progress), queued as fast as
-    they come, timed until the last is committed."""
+    they come, timed until the last is committed; on a new SQLite file, or on the empty
+    PostgreSQL database `db` (a URL)."""
     from service.store import Store, history
     from service.store import robots as robots_db
     from service.store.records import TelemetryRecord
     from sim.types import Pose
 
     with tempfile.TemporaryDirectory() as tmp:
-        store = Store(Path(tmp) / "w.db")
+        store = Store(db if db is not None else Path(tmp) / "w.db")
         store.start()
         try:
             robots = [f"r{i:04d}" for i in range(1000)]
