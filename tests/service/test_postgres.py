@@ -335,3 +335,35 @@ def test_a_statement_after_deferred_transaction_control_reads_its_own_result(
         assert conn.total_changes - changes == 4
     finally:
         conn.close()
+
+
+def test_the_obstacle_model_learned_on_postgresql_is_read_back_at_a_restart(
+    copied: tuple[Path, str], tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    """The first start on the copied history learns every completed mission and stores
+    the sums (bytea packs, the marks); the next start learns none, yet answers
+    GET /history/obstacles and a forecast as that first start did, and as a start on the
+    SQLite file does."""
+    from tests.service.inprocess import InProcessService
+    from tests.service.test_forecast import UPPER, add_robot
+    from tests.service.test_learned import _answers, _count_lessons, _model
+
+    path, url = copied
+    got = []
+    for where in ({"db_url": url}, {"db_path": path}):
+        svc = InProcessService(tmp_path, **where)
+        try:
+            assert svc.fleet.zones.missions > 1000
+            add_robot(svc, "h", *UPPER[0])
+            got.append((_answers(svc), _model(svc.fleet.zones), svc.fleet.zones.missions))
+        finally:
+            svc.close()
+    assert got[0] == got[1]
+    lessons = _count_lessons(monkeypatch)
+    again = InProcessService(tmp_path, db_url=url)
+    try:
+        answered = (_answers(again), _model(again.fleet.zones), again.fleet.zones.missions)
+    finally:
+        again.close()
+    assert lessons == []  # read back, not learned again
+    assert answered == got[0]
