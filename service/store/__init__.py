@@ -1,4 +1,5 @@
-"""The SQLite history: the file and its migrations, the one writer, typed records, crud."""
+"""The history (an SQLite file, or PostgreSQL): the schema and its migrations, the one writer,
+typed records, crud."""
 
 from service.store.db import (
     MIGRATIONS,
