@@ -223,8 +223,8 @@ def test_a_run_copied_to_postgresql_answers_the_same_as_its_file(
     from tests.service.inprocess import InProcessService
     from tests.service.test_fleet import PAPER_WAYPOINTS
 
-    (tmp_path / "run").mkdir()
-    run = InProcessService(tmp_path / "run")
+    path = tmp_path / "run.db"
+    run = InProcessService(tmp_path, db_path=path)  # on SQLite under --db postgresql too
     try:
         run.http.post("/robots", json={"id": "r1", "pose": {"x": 0, "y": 0}})
         body = {"robot_id": "r1", "waypoints": PAPER_WAYPOINTS}
@@ -240,7 +240,6 @@ def test_a_run_copied_to_postgresql_answers_the_same_as_its_file(
         run.advance(10.0)
     finally:
         run.close()
-    path = run.settings.db_path
     assert main(["db", "copy", "--from", str(path), "--to", pg_url]) == 0
 
     def answers(svc: InProcessService) -> dict[str, Any]:
@@ -253,8 +252,8 @@ def test_a_run_copied_to_postgresql_answers_the_same_as_its_file(
         return out
 
     got: list[dict[str, Any]] = []
-    for where in ({}, {"db_url": pg_url}):
-        svc = InProcessService(tmp_path / "run", **where)
+    for where in ({"db_path": path}, {"db_url": pg_url}):
+        svc = InProcessService(tmp_path, **where)
         try:
             got.append(answers(svc))
         finally:
