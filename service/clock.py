@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import time
+from collections.abc import Callable
 from dataclasses import dataclass
 from datetime import UTC, datetime
 from typing import Protocol
@@ -45,23 +46,29 @@ class _WallTime:
 
 @dataclass(frozen=True, slots=True)
 class WorldClock(_WallTime):
-    """Maps wall time to world sim time and back.
+    """Maps wall time to world sim time and back, on a time base that every process of
+    the service reads alike.
 
-    Every process computes `now()` from the same epoch: `time.monotonic` is system-wide
-    on Linux, so workers and the API agree on the world time without messages.
+    Every process computes `now()` from the same epoch on the same base. The default base,
+    `time.monotonic`, is system-wide on Linux, so workers and the API agree on the world
+    time without messages; workers on other machines need a base that is shared across
+    them, `time.time` (kept in step by NTP, `--workers-on ray`), and then the world moves
+    with the wall clock's corrections. A base is a module-level function: the clock is
+    pickled to every worker, and the base goes by name.
     """
 
     speed: float  # sim seconds per wall second
-    epoch_mono: float  # [s] time.monotonic() at world time 0
+    epoch_base: float  # [s] time_base() at world time 0
     epoch_wall: float  # [s] time.time() at world time 0 (Unix)
+    time_base: Callable[[], float] = time.monotonic  # [s] a clock every worker reads alike
 
     @classmethod
-    def start(cls, speed: float) -> WorldClock:
-        return cls(speed=speed, epoch_mono=time.monotonic(), epoch_wall=time.time())
+    def start(cls, speed: float, time_base: Callable[[], float] = time.monotonic) -> WorldClock:
+        return cls(speed=speed, epoch_base=time_base(), epoch_wall=time.time(), time_base=time_base)
 
     def now(self) -> float:
         """[s] world sim time now."""
-        return (time.monotonic() - self.epoch_mono) * self.speed
+        return (self.time_base() - self.epoch_base) * self.speed
 
     def unix_now(self) -> float:
         """[s] Unix wall time now."""
