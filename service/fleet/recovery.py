@@ -55,9 +55,11 @@ class Recovery:
                 ckpt_t = max(0.0, r.ckpt.world_t_s - m.started_world)
             t_s = m.record.t_s if m else None
             when = self.ingest.mission_time(m, t_s)
+            how = "" if restart.exitcode is None else f" (exit code {restart.exitcode})"
+            as_pid = "" if restart.new_pid is None else f" as pid {restart.new_pid}"
             message = (
-                f"Worker {restart.index} (pid {restart.old_pid}) running robot {rid} died "
-                f"(exit code {restart.exitcode}); it was restarted as pid {restart.new_pid}"
+                f"Worker {restart.index} (pid {restart.old_pid}) running robot {rid} died"
+                f"{how}; it was restarted{as_pid}"
                 + (
                     f" and mission {m.id} goes on from its checkpoint at t = {ckpt_t:.1f} s."
                     if m is not None and ckpt_t is not None

@@ -1,5 +1,5 @@
-"""The worker process around a `service.workers.process.Worker`: commands read from one
-pipe, records written to the other in batches, and the process's end with the API's."""
+"""The loop around a `service.workers.process.Worker` (commands in, robots stepped, records
+out in batches), and the worker process that runs it over two pipes and ends with the API."""
 
 from __future__ import annotations
 
@@ -7,7 +7,9 @@ import gc
 import os
 import threading
 import time
+from collections.abc import Callable
 from multiprocessing.connection import Connection
+from typing import Any, Protocol
 
 from service.workers.backend import SimBackend
 from service.workers.process import Worker, WorkerConfig
@@ -85,6 +87,53 @@ def exit_when_orphaned(lifeline: Connection) -> threading.Thread:
     return thread
 
 
+class Inbox(Protocol):
+    """Where a worker's commands come from: a pipe's read end, or an actor's queue."""
+
+    def poll(self, timeout: float | None = 0.0) -> bool:
+        """Whether a command waits, after waiting up to `timeout` [s] wall for one."""
+        ...
+
+    def recv(self) -> Any:
+        """The next command (one waits: `poll` said so)."""
+        ...
+
+
+def run_worker(worker: Worker, inbox: Inbox, send: Callable[[list[Record]], None]) -> None:
+    """The worker's loop until it is told to stop: commands handled as they come, its
+    robots stepped as their periods come, its records handed to `send` in batches (at most
+    every `OUTPUT_EVERY_S`, at once for one that is not routine), its stats every
+    `STATS_EVERY_S`. A `send` that raises ends it (the API is gone)."""
+    heap = HeapFreeze()
+    clock = worker.config.clock
+    last_send = time.monotonic()
+    last_stats = last_send - STATS_EVERY_S  # the first stats go at once: the API hears it is up
+    send_blocked_s = 0.0  # [s] wall in `send`: the API not reading fast enough
+    while worker.running:
+        while inbox.poll(0):
+            worker.handle(inbox.recv())
+        if not worker.running:
+            break
+        heap.update(len(worker.robots))
+        due = worker.step_due()
+        now_mono = time.monotonic()
+        if now_mono >= worker.next_prune_wall:
+            worker.prune_obstacles()
+            worker.next_prune_wall = now_mono + 1.0
+        if now_mono - last_stats >= STATS_EVERY_S:
+            worker.out.append(worker.stats(send_blocked_s))
+            last_stats = now_mono
+        if worker.out and (now_mono - last_send >= OUTPUT_EVERY_S or not routine(worker.out)):
+            send(worker.take_output())
+            last_send = time.monotonic()
+            send_blocked_s += last_send - now_mono
+        wait = 0.05 if due is None else (due - clock.now()) / clock.speed
+        if wait > 0:
+            inbox.poll(min(wait, 0.05))
+    if worker.out:
+        send(worker.take_output())  # told to stop: what is left goes too
+
+
 def worker_main(
     config: WorkerConfig,
     cmd_conn: Connection,
@@ -99,35 +148,8 @@ def worker_main(
     if lifeline is not None:
         exit_when_orphaned(lifeline)
     worker = Worker(config, sim, sim.load_map(config.map_name))
-    heap = HeapFreeze()
-    clock = config.clock
-    last_send = time.monotonic()
-    last_stats = last_send - STATS_EVERY_S  # the first stats go at once: the API hears it is up
-    send_blocked_s = 0.0  # [s] wall in out_conn.send: the API not reading fast enough
     try:
-        while worker.running:
-            while cmd_conn.poll(0):
-                worker.handle(cmd_conn.recv())
-            if not worker.running:
-                break
-            heap.update(len(worker.robots))
-            due = worker.step_due()
-            now_mono = time.monotonic()
-            if now_mono >= worker.next_prune_wall:
-                worker.prune_obstacles()
-                worker.next_prune_wall = now_mono + 1.0
-            if now_mono - last_stats >= STATS_EVERY_S:
-                worker.out.append(worker.stats(send_blocked_s))
-                last_stats = now_mono
-            if worker.out and (now_mono - last_send >= OUTPUT_EVERY_S or not routine(worker.out)):
-                out_conn.send(worker.take_output())
-                last_send = time.monotonic()
-                send_blocked_s += last_send - now_mono
-            wait = 0.05 if due is None else (due - clock.now()) / clock.speed
-            if wait > 0:
-                cmd_conn.poll(min(wait, 0.05))
-        if worker.out:
-            out_conn.send(worker.take_output())  # told to stop: what is left goes too
+        run_worker(worker, cmd_conn, out_conn.send)
     except (EOFError, BrokenPipeError, ConnectionResetError):
         pass  # the API process is gone: nothing left to do
     finally:
