@@ -157,7 +157,32 @@ def add_parser(sub: Any) -> None:
         help="a YAML or JSON file of alert webhooks: {secret, webhooks: [URL or {url, "
         "secret}], timeout_s, retry_initial_s, retry_max_s}",
     )
-    p.add_argument("--workers", type=int, default=None, help="worker processes (default: CPUs)")
+    p.add_argument(
+        "--workers", type=int, default=None, help="worker processes or actors (default: CPUs)"
+    )
+    p.add_argument(
+        "--workers-on",
+        default="processes",
+        choices=["processes", "ray"],
+        help="what runs the robots' workers: processes of this machine (default), or Ray "
+        "actors (needs ontime[ray]), one per worker, spread over a cluster's nodes",
+    )
+    p.add_argument(
+        "--ray-address",
+        default=None,
+        metavar="HOST:PORT",
+        help="with --workers-on ray, the Ray cluster to run on (the address 'ray start "
+        "--head' prints); without it a local Ray instance on 127.0.0.1 starts and stops "
+        "with the service",
+    )
+    p.add_argument(
+        "--ray-node-ip",
+        default=None,
+        metavar="IP",
+        help="with --ray-address, this machine's address in the cluster, where Ray would "
+        "pick another (a machine with several addresses, or several Ray nodes on one); the "
+        "service attaches to the Ray node of that address",
+    )
     p.add_argument("--no-dashboard", action="store_true", help="do not start the dashboard")
     p.add_argument(
         "--log-level", default="info", choices=["critical", "error", "warning", "info", "debug"]
@@ -215,6 +240,9 @@ def run(args: argparse.Namespace, extend_app: Callable[[FastAPI], None] | None =
             telemetry_hz=args.telemetry_hz,
             dashboard=not args.no_dashboard,
             workers=args.workers,
+            workers_on=args.workers_on,
+            ray_address=args.ray_address,
+            ray_node_ip=args.ray_node_ip,
             allow_origins=args.allow_origin,
             allow_hosts=args.allow_host,
             history_days=args.history_days,
@@ -235,6 +263,14 @@ def run(args: argparse.Namespace, extend_app: Callable[[FastAPI], None] | None =
     except (SettingsError, DatabaseUnusable) as exc:
         print(f"ontime serve: {exc}", file=sys.stderr)
         return 2
+    if settings.workers_on == "ray":
+        from service.workers.rayactors import RayUnavailable, check_ray
+
+        try:
+            check_ray(settings.ray_address)
+        except RayUnavailable as exc:
+            print(f"ontime serve: {exc}", file=sys.stderr)
+            return 2
     log_config: dict[str, Any] | None = uvicorn.config.LOGGING_CONFIG
     if args.log_format == "json":
         configure_json_logging(args.log_level)

@@ -6,6 +6,7 @@ import asyncio
 import contextlib
 import logging
 import os
+import time
 from collections.abc import Callable
 from contextlib import AsyncExitStack
 from dataclasses import dataclass, field
@@ -109,7 +110,9 @@ async def start_services(
     metrics = metrics if metrics is not None else Metrics()
     loop = asyncio.get_running_loop()
     fab_map = sim.load_map(settings.map_name)
-    world: Clock = clock if clock is not None else WorldClock.start(settings.speed)
+    # workers on other machines share the Unix time base (NTP), not this one's monotonic
+    base = time.time if settings.workers_on == "ray" else time.monotonic
+    world: Clock = clock if clock is not None else WorldClock.start(settings.speed, base)
 
     store = Store(settings.db_path)
     store.start()
@@ -118,7 +121,19 @@ async def start_services(
     hub = Hub()
     stack.callback(hub.close)
 
-    if backend is None:
+    if backend is None and settings.workers_on == "ray":
+        from service.workers.rayactors import RayBackend
+
+        backend = RayBackend(
+            settings.workers,
+            lambda i: worker_config(settings, world, i),
+            loop,
+            sim,
+            settings.ray_address,
+            settings.ray_node_ip,
+        )
+        backend.connect()  # here, on the main thread: see its docstring
+    elif backend is None:
         from service.workers.pool import WorkerPool
 
         backend = WorkerPool(

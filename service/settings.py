@@ -52,7 +52,14 @@ class Settings:
     read_token: str | None = field(default=None, repr=False)  # ONTIME_READ_TOKEN: reads only
     allow_origins: tuple[str, ...] = ()  # other sites' origins allowed to write and stream
     allow_hosts: tuple[str, ...] = ()  # names besides loopback and --host that it answers to
-    workers: int = 2  # worker processes
+    workers: int = 2  # worker processes (or Ray actors)
+    # what runs the workers: processes of this machine, or Ray actors (`ray_address`: a
+    # cluster's host:port; None, a local Ray instance started with the service)
+    workers_on: Literal["processes", "ray"] = "processes"
+    ray_address: str | None = None
+    # this machine's address in the Ray cluster (None: the one Ray finds), for a machine
+    # with several, or several Ray nodes on one
+    ray_node_ip: str | None = None
     checkpoint_s: float = 1.0  # [s] sim time between checkpoints of a robot
     max_body_bytes: int = DEFAULT_MAX_BODY_BYTES
     margin_recover_s: float = 0.5  # [s] hysteresis: margin that re-arms margin_negative
@@ -131,6 +138,51 @@ def _listed(
     return out
 
 
+def _workers_on(
+    workers_on: str, ray_address: str | None, ray_node_ip: str | None
+) -> Literal["processes", "ray"]:
+    """--workers-on checked, with --ray-address and --ray-node-ip (a SettingsError saying
+    what to change)."""
+    if workers_on == "processes":
+        for name, value in (("--ray-address", ray_address), ("--ray-node-ip", ray_node_ip)):
+            if value is not None:
+                raise SettingsError(
+                    f"{name} is given but the workers run as processes: add "
+                    f"--workers-on ray, or leave {name} out."
+                )
+        return "processes"
+    if workers_on != "ray":
+        raise SettingsError(f"--workers-on must be processes or ray, got {workers_on!r}.")
+    import importlib.util
+
+    if importlib.util.find_spec("ray") is None:
+        raise SettingsError(
+            "--workers-on ray needs Ray, which is not installed: pip install 'ontime[ray]'."
+        )
+    if ray_node_ip is not None:
+        import ipaddress
+
+        try:
+            ipaddress.ip_address(ray_node_ip)
+        except ValueError:
+            raise SettingsError(
+                f"--ray-node-ip {ray_node_ip!r} must be an IP address of this machine, as 10.0.0.5."
+            ) from None
+        if ray_address is None:
+            raise SettingsError(
+                "--ray-node-ip is for joining a cluster: give its --ray-address too (a local "
+                "instance is on 127.0.0.1)."
+            )
+    if ray_address is not None:
+        from service.workers.rayactors import split_address
+
+        try:
+            split_address(ray_address)
+        except ValueError as exc:
+            raise SettingsError(str(exc)) from None
+    return "ray"
+
+
 def build_settings(
     *,
     host: str = "127.0.0.1",
@@ -143,6 +195,9 @@ def build_settings(
     telemetry_hz: float = 10.0,
     dashboard: bool = True,
     workers: int | None = None,
+    workers_on: str = "processes",
+    ray_address: str | None = None,
+    ray_node_ip: str | None = None,
     allow_origins: Sequence[str] = (),
     allow_hosts: Sequence[str] = (),
     history_days: float = 30.0,
@@ -269,6 +324,7 @@ def build_settings(
     n_workers = workers if workers is not None else max(1, min(os.cpu_count() or 1, 8))
     if n_workers < 1:
         raise SettingsError(f"--workers must be at least 1, got {n_workers}.")
+    hosts_of_workers = _workers_on(workers_on, ray_address, ray_node_ip)
     return Settings(
         host=host,
         port=port,
@@ -284,6 +340,9 @@ def build_settings(
         allow_origins=tuple(origins),
         allow_hosts=tuple(hosts),
         workers=n_workers,
+        workers_on=hosts_of_workers,
+        ray_address=None if ray_address is None else ray_address.strip(),
+        ray_node_ip=ray_node_ip,
         history_days=history_days,
         history_full_hours=history_full_hours,
         history_keep_every_s=history_keep_every_s,
