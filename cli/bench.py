@@ -34,13 +34,15 @@ SECTIONS = {
     "scale": ("cli.benchmarks.scale", "bench_scale"),
     "startup": ("cli.benchmarks.startup", "bench_startup"),
     "vda5050": ("cli.benchmarks.vda5050", "bench_vda5050"),
+    "ray": ("cli.benchmarks.ray_transport", "bench_ray"),
 }
 DRAWS = frozenset({"forecast"})  # sections that draw a figure into --out
 # sections run only when named with --only (history_scale builds a 2 GB file for ~15 min;
 # startup builds a history of 10 robots x 30 days and starts the service on it;
 # forecast_served drives a live service through 1600 missions for ~40 min)
 # vda5050 needs mosquitto and the npm packages of tests/vda5050 (`make vda5050`)
-NAMED_ONLY = frozenset({"history_scale", "startup", "forecast_served", "vda5050"})
+# ray needs ontime[ray], and starts a local Ray instance: run it in a network namespace
+NAMED_ONLY = frozenset({"history_scale", "startup", "forecast_served", "vda5050", "ray"})
 
 
 def add_parser(sub: Any) -> None:
