@@ -54,6 +54,14 @@ def test_the_ray_options_are_checked() -> None:
             build_settings(workers_on="ray", ray_address=bad, environ={})
     ok = build_settings(workers_on="ray", ray_address=" 127.0.0.1:6379 ", environ={})
     assert (ok.workers_on, ok.ray_address) == ("ray", "127.0.0.1:6379")
+    with pytest.raises(SettingsError, match="add --workers-on ray"):
+        build_settings(ray_node_ip="10.0.0.5", environ={})
+    with pytest.raises(SettingsError, match="must be an IP address"):
+        build_settings(workers_on="ray", ray_address="h:1", ray_node_ip="nope", environ={})
+    with pytest.raises(SettingsError, match="give its --ray-address too"):
+        build_settings(workers_on="ray", ray_node_ip="10.0.0.5", environ={})
+    at = build_settings(workers_on="ray", ray_address="h:1", ray_node_ip="10.0.0.5", environ={})
+    assert at.ray_node_ip == "10.0.0.5"
     assert build_settings(environ={}).workers_on == "processes"
 
 
