@@ -126,15 +126,17 @@ def _spawned(api_pid: int) -> int | None:
     return None
 
 
-def run_step(layout: str, n: int, window_s: float = WINDOW_S) -> dict[str, Any]:
+def run_step(
+    layout: str, n: int, window_s: float = WINDOW_S, workers_on: str = "processes"
+) -> dict[str, Any]:
+    """One step of the ramp: `n` robots of `layout` on workers of `workers_on` (`ray`: a
+    local Ray instance, which the caller confines to loopback, e.g. `unshare -rn`)."""
     fleet = LAYOUTS[layout](n)
     probe = probes()
+    serve_args = ("--speed", "1", "--workers", "2", "--map", "open", "--workers-on", workers_on)
     with (
         tempfile.TemporaryDirectory() as tmp,
-        _serve(Path(tmp) / "s.db", "--speed", "1", "--workers", "2", "--map", "open") as (
-            base,
-            proc,
-        ),
+        _serve(Path(tmp) / "s.db", *serve_args) as (base, proc),
         httpx.Client(base_url=base, timeout=120) as http,
     ):
         t0 = time.perf_counter()
@@ -172,6 +174,7 @@ def run_step(layout: str, n: int, window_s: float = WINDOW_S) -> dict[str, Any]:
     return {
         "layout": layout,
         "robots": n,
+        "workers_on": workers_on,
         "setup_s": round(setup_s, 1),
         "window_s": round(wall, 1),
         "control_periods": steps,
