@@ -56,6 +56,9 @@ RING_RETRY_S = 5.0  # [s] a ring not broken yet is looked at again this often
 OFF_ROUTE_M = 0.15  # [m] farther than this from its leg's line, a robot is off its route
 ON_ITS_WAY_MPS = 0.05  # [m/s] faster than this, a robot is on its way (the traffic rules)
 STOP_SPARE_M = 0.05  # [m] a robot this close to its hold point and creeping onto it can stop there
+# [m] two discs farther apart than this on the samples of a request do not conflict, cells
+# shared or not: half a sample's step for the distance the samples miss between them
+CLOSE_SPARE_M = 0.125
 
 
 @dataclass(frozen=True, slots=True)
@@ -438,7 +441,7 @@ class Traffic:
                 if not waits_on(q.rid, req.rid)
                 and turn(q.rid) < turn(req.rid)
                 and (not holds or starving(q.rid))
-                and self._conflict(req, q.cells, q.ang)
+                and self._conflict(req, q.cells, q.ang, paths, q.rid)
             ]
 
         for req in requests:
@@ -849,15 +852,68 @@ class Traffic:
         a, b = pa.agent, pb.agent
         return (b.x - a.x) * math.cos(pa.heading) + (b.y - a.y) * math.sin(pa.heading) > 0.0
 
-    def _conflict(self, req: _Request, keys: IntArray, ang: FloatArray) -> bool:
-        """Whether `req` asks for one of the cells `keys` (sorted) in another direction."""
+    def _conflict(
+        self,
+        req: _Request,
+        keys: IntArray,
+        ang: FloatArray,
+        paths: Mapping[str, _Path] | None = None,
+        other: str = "",
+        own: IntArray | None = None,
+    ) -> bool:
+        """Whether `req` asks for one of the cells `keys` (sorted) in another direction.
+        Given the paths and the `other` robot whose cells they are (its route's, or those
+        it holds, `own` then the cells under it), only where their discs come within reach of each
+        other (`_close`): the cells of two routes side by side overlap well before the
+        robots on them would."""
         if len(keys) == 0:
             return False
         idx, hit = _lookup(keys, req.cells)
         if not hit.any():
             return False
         gap = _least_gap(req.ang[hit], req.ang_out[hit], ang[idx[hit]])
-        return bool((gap >= self._gap_rad).any())
+        against = gap >= self._gap_rad
+        if not against.any():
+            return False
+        if paths is None or other not in paths:
+            return True
+        return self._close(req, paths[req.rid], paths[other], req.cells[hit][against], own)
+
+    def _close(
+        self,
+        req: _Request,
+        pa: _Path,
+        pb: _Path,
+        shared: IntArray,
+        own: IntArray | None = None,
+        route: bool = True,
+    ) -> bool:
+        """Whether the disc of `pb`'s robot, on its route (unless not `route`) or where it
+        stands, comes within `CLOSE_SPARE_M` of a disc of `req`'s robot (`pa`'s) on the
+        samples of `req` that touch the cells `shared`: two discs apart by more keep the
+        protective field between the chassis. Of cells it holds (`own`: then those under
+        it), any that neither its route ahead nor its place explain (a route changed under
+        a reservation) is a conflict whatever the distance."""
+        shared = np.unique(shared)
+        mine = pa.samples_touching(shared)
+        mine = mine[mine <= req.j1]
+        if len(mine) == 0:
+            return True
+        here = np.array([[pb.agent.x, pb.agent.y]])
+        theirs = pb.samples_touching(shared) if route else np.zeros(0, np.int64)
+        pts = np.concatenate((pb.s.xy[theirs], here))
+        if own is not None and not (np.isin(shared, pb.uniq) | np.isin(shared, own)).all():
+            return True
+        return self._within_reach(pa.s.xy[mine], pts)
+
+    def _within_reach(self, a: FloatArray, b: FloatArray) -> bool:
+        """Whether a disc at one of the points `a` comes within `CLOSE_SPARE_M` of a disc at
+        one of the points `b` ((n, 2) and (m, 2), world frame [m])."""
+        if len(a) == 0 or len(b) == 0:
+            return False
+        d2 = ((a[:, None, :] - b[None, :, :]) ** 2).sum(axis=2)
+        reach = 2 * self.disc_m + CLOSE_SPARE_M
+        return bool(d2.min() < reach * reach)
 
     def _blockers(
         self,
@@ -872,7 +928,7 @@ class Traffic:
         out: list[str] = []
         near = self._near[req.rid]
         for rid, (keys, ang) in self.held.items():
-            if rid in near and self._conflict(req, keys, ang):
+            if rid in near and self._conflict(req, keys, ang, paths, rid, occ.get(rid)):
                 out.append(rid)
         pa = paths[req.rid]
         for rid in self._touch[req.rid]:  # (neither on its stretch nor in front: the others)
@@ -880,13 +936,17 @@ class Traffic:
             if pb is None or rid in out:
                 continue
             _, hit = _lookup(occ[rid], req.cells)
+            against = _least_gap(req.ang[hit], req.ang_out[hit], pb.heading) >= self._gap_rad
             if (
                 hit.any()
                 and rid not in static
-                and (_least_gap(req.ang[hit], req.ang_out[hit], pb.heading) >= self._gap_rad).any()
+                and against.any()
+                and self._close(req, pa, pb, req.cells[hit][against], route=False)
             ):
                 out.append(rid)  # it stands on the stretch, going another way
-            elif self._in_front(pa, pb, occ[rid], req.j1) and self._conflict(req, pb.uniq, pb.ang):
+            elif self._in_front(pa, pb, occ[rid], req.j1) and self._conflict(
+                req, pb.uniq, pb.ang, paths, rid
+            ):
                 # one ahead going its way, that turns off across the stretch: a platoon
                 # splits in its order, whoever has the smaller margin (standing still for
                 # a while does not change that: it stands in the way all the same)
@@ -1137,7 +1197,8 @@ class Traffic:
             b = pb.agent if pb is not None else by_id[rid]
             if (b.x - a.x) * c + (b.y - a.y) * s <= 0.0:
                 continue  # behind it, or beside it
-            touching = pa.first_touching(sweep[rid] if pb is not None else occ[rid])
+            theirs = sweep[rid] if pb is not None else occ[rid]
+            touching = pa.first_touching(theirs)
             if touching is None or (best is not None and touching >= best[0]):
                 continue
             if pb is not None and self._leads(pa, pb, sweep, prev):

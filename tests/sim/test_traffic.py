@@ -9,8 +9,16 @@ import numpy as np
 import pytest
 
 from sim.fabmap import load_map
-from sim.fleetrun import crowded_fleet, random_fleet, simulate_fleet
+from sim.fleetrun import (
+    FleetMission,
+    FleetRobot,
+    FleetSpec,
+    crowded_fleet,
+    random_fleet,
+    simulate_fleet,
+)
 from sim.traffic import Agent, RouteLeg, Traffic, TrafficParams, TrafficView
+from sim.types import Pose, Waypoint
 
 PAPER = load_map("paper")
 OPEN = load_map("open")
@@ -395,3 +403,38 @@ def test_a_robot_without_a_mission_makes_room_straight_ahead_when_nothing_beside
     y = view.yields["idle"]
     assert y.kind == "clear" and y.for_robot == "late" and y.refuge is not None, y
     assert abs(y.refuge[1] - idle.y) < 1e-9 and math.dist(y.refuge, (idle.x, idle.y)) >= 1.5
+
+
+@pytest.mark.parametrize(("apart_m", "waits"), [(1.6, False), (1.0, True)])
+def test_routes_side_by_side_conflict_only_where_the_discs_come_within_reach(
+    apart_m: float, waits: bool
+) -> None:
+    """Two robots driving past each other on parallel routes, in full physics: 1.6 m apart
+    their discs (the chassis' circles and half the protective field each) never touch,
+    though the cells of the two routes overlap, and neither waits for the other (before,
+    the cells made it a head-on meeting: one waited 45 s, 25 s late); 1.0 m apart one
+    does. Both complete, the protective field kept."""
+    traffic = Traffic(OPEN)
+    a = _agent("a", [(20, 30), (50, 30)], 30.0)
+    b = _agent("b", [(50, 30 + apart_m), (20, 30 + apart_m)], 30.0)
+    paths = traffic._paths([a, b])
+    assert len(np.intersect1d(paths["a"].uniq, paths["b"].uniq)) > 0  # cells shared either way
+    assert (apart_m > 2 * traffic.disc_m) is not waits
+    spec = FleetSpec(
+        robots=(
+            FleetRobot("a", Pose(20, 30, 0.0)),
+            FleetRobot("b", Pose(50, 30 + apart_m, math.pi)),
+        ),
+        missions=(
+            FleetMission("a", (Waypoint(50, 30, 0.0, 40.0),)),
+            FleetMission("b", (Waypoint(20, 30 + apart_m, 0.0, 40.0),)),
+        ),
+    )
+    r = simulate_fleet(spec, OPEN, max_s=200.0)
+    assert [m["status"] for o in r.robots.values() for m in o.missions] == ["completed"] * 2
+    assert r.min_robot_gap_m >= TrafficParams().field_m
+    waited = sum(
+        d["delay_s"] for o in r.robots.values() for d in o.delays if d["cause"].startswith("robot:")
+    )
+    late = sum(o.final_lateness_s for o in r.robots.values())
+    assert (waited > 10.0 and late > 10.0) if waits else (waited < 1.0 and late == 0.0)
