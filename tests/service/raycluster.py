@@ -22,7 +22,7 @@ from typing import Any
 from tests.service.conftest import wait_for
 from tests.service.test_e2e import ServeProcess, scenario_body
 
-SPEED = 2.0  # the relay's wall latency costs a robot its product with the speed
+SPEED = 1.0  # the relay's wall latency costs a robot its product with the speed
 SCENARIO_ROBOT = "amr-4"
 OTHER_ROBOT = "amr-b"
 OTHER_START = {"x": 110.0, "y": 50.0, "theta": 0.0}

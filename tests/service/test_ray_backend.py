@@ -69,9 +69,9 @@ def test_the_ray_options_are_checked() -> None:
 def test_serve_refuses_a_ray_address_where_no_cluster_answers(tmp_path: Path) -> None:
     from tests.service.conftest import free_port
 
-    port = free_port()  # free: nothing listens there
+    port = free_port()  # free: nothing listens there (and Ray's client is confined too)
     done = subprocess.run(
-        [sys.executable, "-m", "cli.main", "serve", "--db", str(tmp_path / "o.db"),
+        [*loopback_only(), sys.executable, "-m", "cli.main", "serve", "--db", str(tmp_path / "o.db"),
          "--no-dashboard", "--workers-on", "ray", "--ray-address", f"127.0.0.1:{port}"],
         capture_output=True, text=True, timeout=120, cwd=ROOT,
     )  # fmt: skip
