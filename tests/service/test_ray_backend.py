@@ -71,8 +71,9 @@ def test_serve_refuses_a_ray_address_where_no_cluster_answers(tmp_path: Path) ->
 
     port = free_port()  # free: nothing listens there (and Ray's client is confined too)
     done = subprocess.run(
-        [*loopback_only(), sys.executable, "-m", "cli.main", "serve", "--db", str(tmp_path / "o.db"),
-         "--no-dashboard", "--workers-on", "ray", "--ray-address", f"127.0.0.1:{port}"],
+        [*loopback_only(), sys.executable, "-m", "cli.main", "serve",
+         "--db", str(tmp_path / "o.db"), "--no-dashboard",
+         "--workers-on", "ray", "--ray-address", f"127.0.0.1:{port}"],
         capture_output=True, text=True, timeout=120, cwd=ROOT,
     )  # fmt: skip
     assert done.returncode == 2
