@@ -28,7 +28,13 @@ import pytest
 
 from cli.benchmarks.service import stop_server, wait_up
 from cli.benchmarks.vda5050 import launcher_config, vehicle_robot
-from tests.service.conftest import free_port, make_server  # noqa: F401  (a fixture)
+from tests.service.conftest import (  # noqa: F401  (fixtures: make_server and what it needs)
+    free_port,
+    history_backend,
+    make_server,
+    pg,
+    pg_url,
+)
 
 HERE = Path(__file__).resolve().parent
 REPO = HERE.parents[1]
