@@ -862,10 +862,10 @@ class Traffic:
         own: IntArray | None = None,
     ) -> bool:
         """Whether `req` asks for one of the cells `keys` (sorted) in another direction.
-        Given the paths and the `other` robot whose cells they are (its route's, or those
-        it holds, `own` then the cells under it), only where their discs come within reach of each
-        other (`_close`): the cells of two routes side by side overlap well before the
-        robots on them would."""
+        Given the paths and the `other` robot whose cells they are (its route's; or those
+        it holds, `own` being the cells under it), only where the two discs come within
+        reach of each other (`_close`): the cells of two routes side by side overlap well
+        before the robots on them would."""
         if len(keys) == 0:
             return False
         idx, hit = _lookup(keys, req.cells)
@@ -895,23 +895,15 @@ class Traffic:
         it), any that neither its route ahead nor its place explain (a route changed under
         a reservation) is a conflict whatever the distance."""
         shared = np.unique(shared)
+        if own is not None and not (np.isin(shared, pb.uniq) | np.isin(shared, own)).all():
+            return True
         mine = pa.samples_touching(shared)
         mine = mine[mine <= req.j1]
         if len(mine) == 0:
             return True
-        here = np.array([[pb.agent.x, pb.agent.y]])
         theirs = pb.samples_touching(shared) if route else np.zeros(0, np.int64)
-        pts = np.concatenate((pb.s.xy[theirs], here))
-        if own is not None and not (np.isin(shared, pb.uniq) | np.isin(shared, own)).all():
-            return True
-        return self._within_reach(pa.s.xy[mine], pts)
-
-    def _within_reach(self, a: FloatArray, b: FloatArray) -> bool:
-        """Whether a disc at one of the points `a` comes within `CLOSE_SPARE_M` of a disc at
-        one of the points `b` ((n, 2) and (m, 2), world frame [m])."""
-        if len(a) == 0 or len(b) == 0:
-            return False
-        d2 = ((a[:, None, :] - b[None, :, :]) ** 2).sum(axis=2)
+        pts = np.concatenate((pb.s.xy[theirs], [[pb.agent.x, pb.agent.y]]))
+        d2 = ((pa.s.xy[mine][:, None, :] - pts[None, :, :]) ** 2).sum(axis=2)
         reach = 2 * self.disc_m + CLOSE_SPARE_M
         return bool(d2.min() < reach * reach)
 
@@ -1197,8 +1189,7 @@ class Traffic:
             b = pb.agent if pb is not None else by_id[rid]
             if (b.x - a.x) * c + (b.y - a.y) * s <= 0.0:
                 continue  # behind it, or beside it
-            theirs = sweep[rid] if pb is not None else occ[rid]
-            touching = pa.first_touching(theirs)
+            touching = pa.first_touching(sweep[rid] if pb is not None else occ[rid])
             if touching is None or (best is not None and touching >= best[0]):
                 continue
             if pb is not None and self._leads(pa, pb, sweep, prev):
