@@ -16,11 +16,7 @@ from service.store import Store, history, postgres, rollup_schema
 from service.store.db import SCHEMA_VERSION, DatabaseUnusable, connect
 from tests.service.test_rollups import (  # the generated history, and its checks
     NOW,
-    _same,
-    _same_causes,
-    _served,
-    _windows,
-    direct_report,
+    _check,
 )
 
 
@@ -81,20 +77,6 @@ def test_no_server_is_a_message_that_names_the_url_without_its_password() -> Non
     with pytest.raises(DatabaseUnusable, match="cannot connect") as caught:
         postgres.connect(url)
     assert "secret" not in str(caught.value) and "ontime:***@127.0.0.1" in str(caught.value)
-
-
-def _check(store: Store, path: Path) -> None:
-    """The report `store` serves equals the missions of the SQLite file summed one by one."""
-    conn = sqlite3.connect(path)
-    conn.row_factory = sqlite3.Row
-    try:
-        for w in _windows(conn):
-            direct, served = direct_report(conn, w), _served(store, w)
-            _same_causes(direct, served, repr(w))
-            for part in ("robots", "by_zone"):
-                _same(direct[part], served[part], f"{w!r}.{part}")
-    finally:
-        conn.close()
 
 
 @pytest.fixture
