@@ -8,7 +8,7 @@ import os
 import sqlite3
 from collections.abc import Iterable, Iterator
 from pathlib import Path
-from typing import Any, Protocol
+from typing import Any, Protocol, TypeGuard
 
 from service.store import rollup_schema
 from service.store.dialect import SQLITE, Dialect
@@ -264,12 +264,11 @@ PG_SCHEMES = ("postgresql://", "postgres://")
 
 def location_of(text: str | Path) -> Location:
     """`--db`'s value: a PostgreSQL URL as it is, anything else the path of a file."""
-    if isinstance(text, str) and text.startswith(PG_SCHEMES):
-        return text
-    return Path(text)
+    return text if is_postgres(text) else Path(text)
 
 
-def is_postgres(location: Location) -> bool:
+def is_postgres(location: Location) -> TypeGuard[str]:
+    """Whether `location` is a PostgreSQL URL (a path never is, whatever its text)."""
     return isinstance(location, str) and location.startswith(PG_SCHEMES)
 
 
@@ -311,7 +310,7 @@ def check_database(location: Location) -> None:
     """Open the history at `location` (an SQLite file, created if absent, or a PostgreSQL
     URL), bring it up to date and, for a file, take its write lock once; raise
     `DatabaseUnusable` with one sentence naming what is wrong."""
-    if isinstance(location, str) and is_postgres(location):
+    if is_postgres(location):
         from service.store import postgres
 
         postgres.check_database(location)

@@ -36,7 +36,7 @@ class Store:
         self._jobs: queue.SimpleQueue[Any] = queue.SimpleQueue()
         self._conn: Connection
         self._wal = not is_postgres(location)  # SQLite's file: its WAL is checkpointed
-        if isinstance(location, str) and is_postgres(location):
+        if is_postgres(location):
             from service.store import postgres
 
             self._conn = postgres.connect(location)
