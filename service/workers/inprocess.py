@@ -3,7 +3,6 @@ and simulation without processes or pipes, so the fleet's logic is testable in m
 
 from __future__ import annotations
 
-from collections.abc import Mapping
 from dataclasses import dataclass, field
 from typing import TYPE_CHECKING
 
@@ -14,27 +13,16 @@ from service.workers.backend import (
     SimBackend,
     WorkerRestart,
     WorkerStatus,
-    worlds_for,
 )
+from service.workers.commands import ShardCommands
 from service.workers.process import Worker, WorkerConfig
 from service.workers.protocol import (
-    AddRobot,
-    CancelMission,
-    Checkpoint,
     Command,
-    ObstaclesChanged,
-    RemoveRobot,
-    ResetRobot,
-    RestoreRobot,
-    StartMission,
     Stop,
-    TrafficOrder,
 )
 
 if TYPE_CHECKING:
-    from sim.planning import MissionPlan
-    from sim.shared import RobotState
-    from sim.types import MissionSpec, Pose
+    pass
 
 LOOP_TURN_S = 0.05  # [s] world time a worker loop turn covers, as a real worker's does
 
@@ -49,7 +37,7 @@ class _Slot:
     earlier_late_steps: int = 0
 
 
-class InProcessBackend:
+class InProcessBackend(ShardCommands):
     """`WorkerBackend` with `n` workers in this process. Nothing moves until the caller
     calls `pump` (deliver commands and records) or `advance` (move the clock and step)."""
 
@@ -90,50 +78,6 @@ class InProcessBackend:
         for slot in self._slots:
             slot.worker.handle(Stop())
 
-    def add_robot(self, robot_id: str, pose: Pose) -> int:
-        index = self._placement.place(robot_id)
-        self._slots[index].inbox.append(AddRobot(robot_id, pose))
-        return index
-
-    def restore_robot(self, robot_id: str, checkpoint: Checkpoint, mission_id: str | None) -> None:
-        self._to_robot(robot_id, RestoreRobot(robot_id, checkpoint, mission_id))
-
-    def reset_robot(self, robot_id: str, pose: Pose) -> None:
-        self._to_robot(robot_id, ResetRobot(robot_id, pose))
-
-    def remove_robot(self, robot_id: str) -> None:
-        index = self._placement.remove(robot_id)
-        if index is not None:
-            self._slots[index].inbox.append(RemoveRobot(robot_id))
-
-    def start_mission(
-        self,
-        robot_id: str,
-        mission_id: str,
-        spec: MissionSpec,
-        plan: MissionPlan,
-        deadline_world_s: float,
-        at_world_s: float,
-    ) -> None:
-        self._to_robot(
-            robot_id,
-            StartMission(robot_id, mission_id, spec, plan, deadline_world_s, at_world_s),
-        )
-
-    def cancel_mission(self, robot_id: str, mission_id: str | None) -> None:
-        self._to_robot(robot_id, CancelMission(robot_id, mission_id))
-
-    def change_obstacles(self, change: ObstaclesChanged) -> None:
-        for slot in self._slots:
-            slot.inbox.append(change)
-
-    def share_world(
-        self, states: tuple[RobotState, ...], orders: Mapping[str, TrafficOrder]
-    ) -> None:
-        worlds = worlds_for(self._placement, len(self._slots), states, orders)
-        for slot in self._slots:
-            slot.inbox.append(worlds[slot.index])
-
     def status(self) -> list[WorkerStatus]:
         return [
             WorkerStatus(
@@ -151,10 +95,12 @@ class InProcessBackend:
             for s in self._slots
         ]
 
-    def _to_robot(self, robot_id: str, cmd: Command) -> None:
-        index = self._placement.worker_of(robot_id)
-        if index is not None:
-            self._slots[index].inbox.append(cmd)
+    @property
+    def _shards(self) -> int:
+        return len(self._slots)
+
+    def _send(self, index: int, cmd: Command) -> None:
+        self._slots[index].inbox.append(cmd)
 
     # --- driven by the caller ------------------------------------------------------
 

@@ -8,7 +8,7 @@ import asyncio
 import contextlib
 import logging
 import queue
-from collections.abc import Callable, Mapping
+from collections.abc import Callable
 from dataclasses import dataclass, field
 from typing import TYPE_CHECKING, Generic, TypeVar
 
@@ -17,27 +17,16 @@ from service.workers.backend import (
     Placement,
     WorkerRestart,
     WorkerStatus,
-    worlds_for,
 )
+from service.workers.commands import ShardCommands
 from service.workers.protocol import (
-    AddRobot,
-    CancelMission,
-    Checkpoint,
     Command,
-    ObstaclesChanged,
     Record,
-    RemoveRobot,
-    ResetRobot,
-    RestoreRobot,
-    StartMission,
     StatsRec,
-    TrafficOrder,
 )
 
 if TYPE_CHECKING:
-    from sim.planning import MissionPlan
-    from sim.shared import RobotState
-    from sim.types import MissionSpec, Pose
+    pass
 
 log = logging.getLogger(__name__)
 
@@ -63,7 +52,7 @@ class ShardHandle:
 H = TypeVar("H", bound=ShardHandle)
 
 
-class ShardedBackend(Generic[H]):
+class ShardedBackend(ShardCommands, Generic[H]):
     """`WorkerBackend` over `n` slots whose hosts a subclass starts (`_spawn`) and stops.
     Never blocks the event loop: the hosts' threads call `_call` to reach it."""
 
@@ -88,50 +77,6 @@ class ShardedBackend(Generic[H]):
     def start(self, sink: FleetSink) -> None:
         self._sink = sink
         self._workers = [self._spawn(i, 0) for i in range(self.n)]
-
-    def add_robot(self, robot_id: str, pose: Pose) -> int:
-        index = self._placement.place(robot_id)
-        self._send(index, AddRobot(robot_id, pose))
-        return index
-
-    def restore_robot(self, robot_id: str, checkpoint: Checkpoint, mission_id: str | None) -> None:
-        self._to_robot(robot_id, RestoreRobot(robot_id, checkpoint, mission_id))
-
-    def reset_robot(self, robot_id: str, pose: Pose) -> None:
-        self._to_robot(robot_id, ResetRobot(robot_id, pose))
-
-    def remove_robot(self, robot_id: str) -> None:
-        index = self._placement.remove(robot_id)
-        if index is not None:
-            self._send(index, RemoveRobot(robot_id))
-
-    def start_mission(
-        self,
-        robot_id: str,
-        mission_id: str,
-        spec: MissionSpec,
-        plan: MissionPlan,
-        deadline_world_s: float,
-        at_world_s: float,
-    ) -> None:
-        self._to_robot(
-            robot_id,
-            StartMission(robot_id, mission_id, spec, plan, deadline_world_s, at_world_s),
-        )
-
-    def cancel_mission(self, robot_id: str, mission_id: str | None) -> None:
-        self._to_robot(robot_id, CancelMission(robot_id, mission_id))
-
-    def change_obstacles(self, change: ObstaclesChanged) -> None:
-        for w in self._workers:
-            self._send(w.index, change)
-
-    def share_world(
-        self, states: tuple[RobotState, ...], orders: Mapping[str, TrafficOrder]
-    ) -> None:
-        worlds = worlds_for(self._placement, len(self._workers), states, orders)
-        for w in self._workers:
-            self._send(w.index, worlds[w.index])
 
     def status(self) -> list[WorkerStatus]:
         return [
@@ -158,13 +103,12 @@ class ShardedBackend(Generic[H]):
 
     # --- routing -------------------------------------------------------------------
 
+    @property
+    def _shards(self) -> int:
+        return len(self._workers)
+
     def _send(self, index: int, cmd: Command) -> None:
         self._workers[index].commands.put(cmd)
-
-    def _to_robot(self, robot_id: str, cmd: Command) -> None:
-        index = self._placement.worker_of(robot_id)
-        if index is not None:
-            self._send(index, cmd)
 
     def _restart(self, index: int) -> H:
         """Start a new host in slot `index`; commands queued for the dead one and not yet
