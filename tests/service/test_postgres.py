@@ -12,11 +12,11 @@ from typing import Any
 import pytest
 
 from cli.main import main
-from service.store import Store, history, postgres, rollup_schema
+from service.store import Store, postgres, rollup_schema
 from service.store.db import SCHEMA_VERSION, DatabaseUnusable, connect
 from tests.service.test_rollups import (  # the generated history, and its checks
-    NOW,
     _check,
+    _churn,
 )
 
 
@@ -121,24 +121,11 @@ def test_the_triggers_keep_the_rollups_through_rewrites_deletes_and_retention(
     same rows, and PostgreSQL's report is the sum of its missions."""
     path, url = copied
 
-    def churn(conn: Any) -> None:
-        ids = [r[0] for r in conn.execute("SELECT id FROM missions ORDER BY seq").fetchall()]
-        conn.execute("UPDATE missions SET lateness_s = lateness_s + 7.5 WHERE id = ?",
-                     (ids[300],))  # fmt: skip
-        conn.execute("UPDATE missions SET robot_id = 'r0002' WHERE id = ?", (ids[301],))
-        conn.execute("UPDATE missions SET status = 'running', ended_unix = NULL "
-                     "WHERE id = ?", (ids[302],))  # fmt: skip
-        conn.execute("UPDATE missions SET causes_json = '[]' WHERE lateness_s > 0 "
-                     "AND seq % 5 = 0")  # fmt: skip
-        conn.execute("DELETE FROM events WHERE kind = 'obstacle_cleared' AND id % 3 = 0")
-        while history.prune(conn, NOW - 86400.0, "2027-01-15T08:00:00.000Z", 200):
-            pass
-
     for where in (path, url):
         store = Store(where)
         store.start()
         try:
-            store.call_blocking(churn)
+            store.call_blocking(_churn)
         finally:
             store.close()
     lite = sqlite3.connect(path)

@@ -218,28 +218,29 @@ def test_the_rollups_answer_the_report_the_missions_sum_to(generated: Path) -> N
         store.close()
 
 
+def _churn(conn: Any) -> None:
+    """Rewrites, deletes and retention on the generated history: lateness, robot, status
+    and causes of some missions changed, some events deleted, the old pruned."""
+    ids = [r[0] for r in conn.execute("SELECT id FROM missions ORDER BY seq").fetchall()]
+    conn.execute("UPDATE missions SET lateness_s = lateness_s + 7.5 WHERE id = ?",
+                 (ids[300],))  # fmt: skip
+    conn.execute("UPDATE missions SET robot_id = 'r0002' WHERE id = ?", (ids[301],))
+    conn.execute("UPDATE missions SET status = 'running', ended_unix = NULL "
+                 "WHERE id = ?", (ids[302],))  # fmt: skip
+    conn.execute("UPDATE missions SET causes_json = '[]' WHERE lateness_s > 0 "
+                 "AND seq % 5 = 0")  # fmt: skip
+    conn.execute("DELETE FROM events WHERE kind = 'obstacle_cleared' AND id % 3 = 0")
+    while history.prune(conn, NOW - 86400.0, "2027-01-15T08:00:00.000Z", 200):
+        pass
+
+
 def test_the_rollups_follow_rewrites_and_deletes(generated: Path, tmp_path: Path) -> None:
     path = tmp_path / "h.db"
     _copy(generated, path).close()
     store = Store(path)
     store.start()
     try:
-
-        def churn(conn: sqlite3.Connection) -> None:
-            ids = [r[0] for r in conn.execute("SELECT id FROM missions ORDER BY seq")]
-            conn.execute("UPDATE missions SET lateness_s = lateness_s + 7.5 WHERE id = ?",
-                         (ids[300],))  # fmt: skip
-            conn.execute("UPDATE missions SET robot_id = 'r0002' WHERE id = ?", (ids[301],))
-            conn.execute("UPDATE missions SET status = 'running', ended_unix = NULL "
-                         "WHERE id = ?", (ids[302],))  # fmt: skip
-            conn.execute("UPDATE missions SET causes_json = '[]' WHERE lateness_s > 0 "
-                         "AND seq % 5 = 0")  # fmt: skip
-            conn.execute("DELETE FROM events WHERE kind = 'obstacle_cleared' AND id % 3 = 0")
-            cutoff = NOW - 86400.0
-            while history.prune(conn, cutoff, "2027-01-15T08:00:00.000Z", 200):
-                pass
-
-        store.call_blocking(churn)
+        store.call_blocking(_churn)
         _check(store, path)
     finally:
         store.close()
