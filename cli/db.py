@@ -27,7 +27,8 @@ def add_parser(sub: Any) -> None:
 
 def _copy(args: argparse.Namespace) -> int:
     from service.store.copy import copy_history
-    from service.store.db import DatabaseUnusable, is_postgres
+    from service.store.db import DatabaseUnusable
+    from service.store.location import is_postgres
     from service.store.postgres import shown
 
     if not is_postgres(args.target):

@@ -11,7 +11,7 @@ from typing import Literal
 
 from service.door import host_name, is_loopback_name, normalize_origin
 from service.fleet.stuck import STUCK_AFTER_S, check_stuck_after
-from service.store.db import Location, location_of
+from service.store.location import Location, location_of
 from service.vda5050.client import BrokerAddress
 from service.webhooks.config import DeliveryPolicy, Webhook, WebhookConfigError, build_webhooks
 from service.workers.stepping import MIN_BATCH

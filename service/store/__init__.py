@@ -5,12 +5,12 @@ from service.store.db import (
     MIGRATIONS,
     SCHEMA_VERSION,
     DatabaseUnusable,
-    check_database,
     connect,
     dumps,
     loads,
     migrate,
 )
+from service.store.location import check_database
 from service.store.writer import Store
 
 __all__ = [

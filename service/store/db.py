@@ -8,7 +8,7 @@ import os
 import sqlite3
 from collections.abc import Iterable, Iterator
 from pathlib import Path
-from typing import Any, Protocol, TypeGuard
+from typing import Any, Protocol
 
 from service.store import rollup_schema
 from service.store.dialect import SQLITE, Dialect
@@ -256,22 +256,6 @@ class SqliteConnection(sqlite3.Connection):
     dialect: Dialect = SQLITE
 
 
-Location = Path | str
-"""Where the history is: an SQLite file's path, or a PostgreSQL URL."""
-
-PG_SCHEMES = ("postgresql://", "postgres://")
-
-
-def location_of(text: str | Path) -> Location:
-    """`--db`'s value: a PostgreSQL URL as it is, anything else the path of a file."""
-    return text if is_postgres(text) else Path(text)
-
-
-def is_postgres(location: Location) -> TypeGuard[str]:
-    """Whether `location` is a PostgreSQL URL (a path never is, whatever its text)."""
-    return isinstance(location, str) and location.startswith(PG_SCHEMES)
-
-
 def connect(path: Path) -> SqliteConnection:
     """Open the database file in WAL mode and bring its schema up to date."""
     conn = sqlite3.connect(
@@ -306,16 +290,9 @@ def migrate(conn: sqlite3.Connection) -> int:
     return SCHEMA_VERSION
 
 
-def check_database(location: Location) -> None:
-    """Open the history at `location` (an SQLite file, created if absent, or a PostgreSQL
-    URL), bring it up to date and, for a file, take its write lock once; raise
-    `DatabaseUnusable` with one sentence naming what is wrong."""
-    if is_postgres(location):
-        from service.store import postgres
-
-        postgres.check_database(location)
-        return
-    path = Path(location)
+def check_file(path: Path) -> None:
+    """Open the SQLite file at `path` (created if absent), bring it up to date and take its
+    write lock once; raise `DatabaseUnusable` with one sentence naming what is wrong."""
     try:
         conn = connect(path)
     except sqlite3.Error as exc:

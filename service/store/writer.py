@@ -13,7 +13,8 @@ from concurrent.futures import Future
 from pathlib import Path
 from typing import Any, TypeVar
 
-from service.store.db import Connection, Location, connect, is_postgres
+from service.store.db import Connection, connect
+from service.store.location import Location, is_postgres
 
 T = TypeVar("T")
 log = logging.getLogger(__name__)
