@@ -7,16 +7,16 @@ import enum
 import hashlib
 import hmac
 import html
-import ipaddress
 import json
 from collections.abc import Iterable, Mapping, Sequence
 from dataclasses import dataclass
 from http.cookies import SimpleCookie
 from typing import TYPE_CHECKING, Any
-from urllib.parse import parse_qs, urlsplit
+from urllib.parse import parse_qs
 
 from starlette.routing import Match
 
+from service.hosts import host_allowed, host_name, normalize_origin, origin_allowed
 from service.limits import body_too_large
 
 if TYPE_CHECKING:
@@ -35,8 +35,6 @@ BODY_METHODS = frozenset({"POST", "PUT", "PATCH"})
 DASHBOARD_PATH = "/dashboard"
 LOGIN_PARAM = "token"  # /dashboard/?token=... once: the browser then keeps the cookie
 COOKIE_NAME = "ontime_session"
-DEFAULT_PORTS = {"http": 80, "https": 443, "ws": 80, "wss": 443}
-WEB_SCHEME = {"http": "http", "https": "https", "ws": "http", "wss": "https"}
 
 
 class Access(enum.IntEnum):
@@ -85,82 +83,7 @@ def method_not_allowed(method: str, allowed: Iterable[str]) -> Refusal:
     )
 
 
-# -- origins -------------------------------------------------------------------------------
-
-
-def normalize_origin(text: str) -> str | None:
-    """`scheme://host[:port]` in one spelling (lower case, default port left out), or None
-    when `text` is not an origin (a path, a query, a user, another scheme, "null")."""
-    try:
-        parts = urlsplit(text.strip())
-        port = parts.port
-    except ValueError:
-        return None
-    scheme = parts.scheme.lower()
-    if scheme not in ("http", "https") or not parts.hostname or parts.username is not None:
-        return None
-    if parts.path not in ("", "/") or parts.query or parts.fragment:
-        return None
-    host = parts.hostname.lower()
-    if ":" in host:
-        host = f"[{host}]"
-    return f"{scheme}://{host}" + ("" if port in (None, DEFAULT_PORTS[scheme]) else f":{port}")
-
-
-def own_origin(scope: Scope, host_header: str | None) -> str | None:
-    """The origin the request came to: its scheme and the host and port it was sent to."""
-    if not host_header:
-        return None
-    scheme = WEB_SCHEME.get(str(scope.get("scheme", "http")), "http")
-    return normalize_origin(f"{scheme}://{host_header}")
-
-
-def origin_allowed(
-    origin: str, scope: Scope, host_header: str | None, allowed: Iterable[str]
-) -> bool:
-    given = normalize_origin(origin)
-    if given is None:
-        return False
-    return given == own_origin(scope, host_header) or given in set(allowed)
-
-
-# -- hosts ---------------------------------------------------------------------------------
-
-
-def host_name(text: str) -> str | None:
-    """The name in a Host header (`host[:port]`) in one spelling: lower case, without the
-    port, the IPv6 brackets or a final dot; None when `text` is no `host[:port]`."""
-    try:
-        parts = urlsplit(f"http://{text.strip()}")
-        parts.port  # noqa: B018 (read for its ValueError on a bad port)
-    except ValueError:
-        return None
-    if not parts.hostname or parts.username is not None or parts.password is not None:
-        return None
-    if parts.path or parts.query or parts.fragment:
-        return None
-    return parts.hostname.lower().removesuffix(".")
-
-
-def is_loopback_name(name: str) -> bool:
-    """Whether `name` (as `host_name` spells it) can only mean this machine: "localhost" or
-    a loopback address. No page on another site can rebind such a name to this service."""
-    if name == "localhost":
-        return True
-    try:
-        return ipaddress.ip_address(name).is_loopback
-    except ValueError:
-        return False
-
-
-def host_allowed(host_header: str | None, served: frozenset[str]) -> bool:
-    """Whether a request's Host names this service: a loopback name or one of `served`
-    (--host and --allow-host). A request without Host comes from no browser (every browser
-    sends one), so no rebinding page sent it."""
-    if host_header is None:
-        return True
-    name = host_name(host_header)
-    return name is not None and (is_loopback_name(name) or name in served)
+# -- hosts and origins -----------------------------------------------------------------------
 
 
 def foreign_host(host_header: str) -> Refusal:
@@ -335,7 +258,12 @@ class Door:
         if (
             (write or websocket)
             and origin is not None
-            and not origin_allowed(origin, scope, headers.get("host"), self.settings.allow_origins)
+            and not origin_allowed(
+                origin,
+                str(scope.get("scheme", "http")),
+                headers.get("host"),
+                self.settings.allow_origins,
+            )
         ):
             return _foreign_origin(origin)
         if path not in OPEN_PATHS and not (self._is_login(scope) and method == "GET"):

@@ -9,8 +9,8 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Literal
 
-from service.door import host_name, is_loopback_name, normalize_origin
 from service.fleet.stuck import STUCK_AFTER_S, check_stuck_after
+from service.hosts import host_name, is_loopback_name, normalize_origin
 from service.store.location import Location, location_of
 from service.vda5050.client import BrokerAddress
 from service.webhooks.config import DeliveryPolicy, Webhook, WebhookConfigError, build_webhooks
@@ -107,7 +107,7 @@ class Settings:
     @property
     def served_hosts(self) -> frozenset[str]:
         """The names besides loopback that the service answers to: --host (unless it is a
-        wildcard address) and --allow-host, as `service.door.host_name` spells them."""
+        wildcard address) and --allow-host, as `service.hosts.host_name` spells them."""
         names = set(self.allow_hosts)
         if self.host not in WILDCARD_HOSTS:
             names.add(self.host.lower().strip("[]").removesuffix("."))

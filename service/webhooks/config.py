@@ -19,7 +19,7 @@ import httpx
 import yaml
 from pydantic import BaseModel, ConfigDict, Field, ValidationError
 
-from service.door import is_loopback_name
+from service.hosts import is_loopback_name
 
 SECRET_ENV = "ONTIME_ALERT_WEBHOOK_SECRET"
 MIN_SECRET_CHARS = 16  # a shorter secret could be guessed offline from one signed delivery

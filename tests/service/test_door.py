@@ -12,7 +12,8 @@ import pytest
 from websockets.exceptions import InvalidStatus
 from websockets.sync.client import ClientConnection, connect
 
-from service.door import COOKIE_NAME, normalize_origin
+from service.door import COOKIE_NAME
+from service.hosts import normalize_origin
 from service.settings import SettingsError, build_settings
 from tests.service.conftest import Server, free_port, receive
 
