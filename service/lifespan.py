@@ -17,6 +17,7 @@ import httpx
 from service.api.dashboard import DashboardActions, Tickets
 from service.api.streams import EncodedSnapshot
 from service.clock import Clock, WorldClock
+from service.collector import FleetCollector
 from service.door import DASHBOARD_PATH
 from service.fleet.core import Fleet, prune_periodically, sleep_ticks, traffic_ticks
 from service.fleet.forecastpool import ForecastPool
@@ -186,7 +187,7 @@ async def start_services(
     services = Services(
         settings, world, store, hub, fleet, backend, metrics, webhooks=webhooks, vehicles=vehicles
     )
-    stack.callback(metrics.watch(services))
+    stack.callback(metrics.watch(FleetCollector(fleet, backend, store, vehicles)))
     if settings.dashboard and dashboard_factory is not None:
         _start_dashboard(services, stack, loop, dashboard_factory)
 

@@ -1,16 +1,16 @@
 """/metrics: the service's Prometheus metrics, in a registry of the app's own.
 
 What the fleet holds at any moment (margins, queues, the workers' counts, the store's
-queue) is read when Prometheus scrapes, by a collector over the live state: nothing is
-updated per telemetry record. What happens once (a mission ends, a forecast or a traffic
+queue) is read when Prometheus scrapes, by a collector over the live state (collector.py):
+nothing is updated per telemetry record. What happens once (a mission ends, a forecast or a traffic
 decision is made, a request is answered) is counted or timed where it happens.
 """
 
 from __future__ import annotations
 
 import time
-from collections.abc import Callable, Iterator, Sequence
-from typing import TYPE_CHECKING, Any
+from collections.abc import Callable, Sequence
+from typing import Any
 
 from prometheus_client import (
     CollectorRegistry,
@@ -19,16 +19,11 @@ from prometheus_client import (
     Histogram,
     generate_latest,
 )
-from prometheus_client.core import CounterMetricFamily, GaugeMetricFamily, Metric
 from prometheus_client.exposition import CONTENT_TYPE_PLAIN_0_0_4
 from prometheus_client.registry import Collector
 from starlette.routing import BaseRoute, Match
 
 from service.fleet.status import ENDED
-from service.vda5050.inbound import Reason
-
-if TYPE_CHECKING:
-    from service.lifespan import Services
 
 Scope = dict[str, Any]
 
@@ -151,125 +146,15 @@ class Metrics:
             registry=r,
         )
 
-    def watch(self, services: Services) -> Callable[[], None]:
-        """Read the running service's state at every scrape; the call that stops it."""
-        collector = FleetCollector(services)
+    def watch(self, collector: Collector) -> Callable[[], None]:
+        """Read `collector` (the running service's state) at every scrape; the call that
+        stops it."""
         self.registry.register(collector)
         return lambda: self.registry.unregister(collector)
 
     def exposition(self) -> bytes:
         """The text of a scrape. On the event loop: the fleet's state is read as it stands."""
         return generate_latest(self.registry)
-
-
-class FleetCollector(Collector):
-    """The gauges and the workers' and store's counters, read from the live state."""
-
-    def __init__(self, services: Services) -> None:
-        self.services = services
-
-    def collect(self) -> Iterator[Metric]:
-        s = self.services
-        fleet = s.fleet
-        margin = GaugeMetricFamily(
-            "ontime_robot_margin_seconds",
-            "Compensable-delay margin of the robot's running mission, sim seconds (negative: "
-            "predicted late). Only robots that run a mission.",
-            labels=["robot_id"],
-        )
-        lateness = GaugeMetricFamily(
-            "ontime_robot_predicted_lateness_seconds",
-            "Predicted lateness of the robot's running mission, sim seconds. Only robots that "
-            "run a mission.",
-            labels=["robot_id"],
-        )
-        queued = GaugeMetricFamily(
-            "ontime_robot_queue_length",
-            "Missions queued behind the robot's running one.",
-            labels=["robot_id"],
-        )
-        for robot in fleet.robots_public():
-            if robot.margin_s is not None:
-                margin.add_metric([robot.id], robot.margin_s)
-            if robot.lateness_s is not None:
-                lateness.add_metric([robot.id], robot.lateness_s)
-        for rid, state in fleet.robots.items():
-            queued.add_metric([rid], len(state.queue))
-        yield GaugeMetricFamily("ontime_robots", "Robots in the fleet.", value=len(fleet.robots))
-        yield margin
-        yield lateness
-        yield queued
-
-        steps = CounterMetricFamily(
-            "ontime_worker_control_periods",
-            "Control periods stepped, per worker slot (its restarted processes included).",
-            labels=["worker"],
-        )
-        late = CounterMetricFamily(
-            "ontime_worker_control_periods_late",
-            "Control periods stepped more than one period late, per worker slot.",
-            labels=["worker"],
-        )
-        restarts = CounterMetricFamily(
-            "ontime_worker_restarts",
-            "Times the worker slot's process died and was restarted.",
-            labels=["worker"],
-        )
-        up = GaugeMetricFamily(
-            "ontime_worker_up",
-            "1 when the worker's process is alive and has reported since it (re)started.",
-            labels=["worker"],
-        )
-        for w in s.backend.status():
-            label = [str(w.index)]
-            steps.add_metric(label, w.earlier_steps + w.steps)
-            late.add_metric(label, w.earlier_late_steps + w.late_steps)
-            restarts.add_metric(label, w.restarts)
-            up.add_metric(label, 1.0 if w.ready else 0.0)
-        yield steps
-        yield late
-        yield restarts
-        yield up
-
-        traffic = fleet.traffic
-        yield GaugeMetricFamily(
-            "ontime_robot_gap_meters",
-            "Least distance between two robots' chassis at the last traffic tick (true poses; "
-            "10 when none is closer).",
-            value=traffic.gap_m,
-        )
-        yield GaugeMetricFamily(
-            "ontime_robot_gap_least_meters",
-            "Least distance between two robots' chassis at any traffic tick since the service "
-            "started (the protective field keeps it at 0.3 m or more).",
-            value=traffic.least_gap_m,
-        )
-        yield GaugeMetricFamily(
-            "ontime_store_queue_depth",
-            "Jobs waiting for the history's writer thread.",
-            value=s.store.queued,
-        )
-        yield CounterMetricFamily(
-            "ontime_store_rows_written",
-            "Rows the history's writer inserted, updated or deleted.",
-            value=s.store.rows_written,
-        )
-        if s.vehicles is not None:
-            refused = CounterMetricFamily(
-                "ontime_vda5050_messages_refused",
-                "Inbound VDA 5050 messages refused, by reason (malformed, unknown_vehicle, "
-                "wrong_version, out_of_order).",
-                labels=["reason"],
-            )
-            for reason in Reason:
-                refused.add_metric([reason.value], s.vehicles.inbox.refused[reason])
-            yield refused
-            link = s.vehicles.link
-            yield GaugeMetricFamily(
-                "ontime_vda5050_broker_connected",
-                "1 while the service's MQTT connection to the vehicles' broker is up.",
-                value=1.0 if link is not None and link.connected else 0.0,
-            )
 
 
 def route_template(scope: Scope, routes: Sequence[BaseRoute]) -> str:
