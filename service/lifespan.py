@@ -19,8 +19,9 @@ from service.api.streams import EncodedSnapshot
 from service.clock import Clock, WorldClock
 from service.collector import FleetCollector
 from service.door import DASHBOARD_PATH
-from service.fleet.core import Fleet, prune_periodically, sleep_ticks, traffic_ticks
+from service.fleet.core import Fleet, sleep_ticks, traffic_ticks
 from service.fleet.forecastpool import ForecastPool
+from service.fleet.retention import prune_periodically
 from service.hub import Hub, MessageSubscription
 from service.messages import StreamMessage
 from service.metrics import Metrics
@@ -198,7 +199,7 @@ async def start_services(
     period = max(TRAFFIC_S / world.speed, MIN_TRAFFIC_WALL_S)
     traffic = asyncio.create_task(traffic_ticks(fleet, period), name="ontime-traffic")
     stack.push_async_callback(_cancel, traffic)
-    retention = asyncio.create_task(prune_periodically(fleet), name="ontime-retention")
+    retention = asyncio.create_task(prune_periodically(fleet.retention), name="ontime-retention")
     stack.push_async_callback(_cancel, retention)
     # the forecasts at start, kept for GET /history/forecast (in the pool, awaited)
     at_start = asyncio.create_task(fleet.missions.forecast_log.run(), name="ontime-start-forecasts")

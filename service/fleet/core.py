@@ -30,7 +30,7 @@ from service.fleet.obstacles import Obstacles
 from service.fleet.onmap import nearest_fixture
 from service.fleet.publish import Publisher
 from service.fleet.recovery import Recovery
-from service.fleet.retention import decimate_history, thin_details
+from service.fleet.retention import Retention
 from service.fleet.robots import Robots, Vehicles
 from service.fleet.state import MissionState, RobotState
 from service.fleet.stuck import Around, StuckWatch
@@ -84,8 +84,6 @@ IN_WAY_M = 1.0
 
 
 TRACE_PAGE_ROWS = 2000  # samples a trace reads from the store at a time
-PRUNE_BATCH_ROWS = 500  # rows of each table one retention job deletes
-PRUNE_PERIOD_S = 3600.0  # [s] wall between two runs of the retention job
 
 
 class Fleet:
@@ -144,6 +142,7 @@ class Fleet:
         )
         self.traffic = FleetTraffic(clock, backend, publish, fab_map, settings.traffic_decider)
         self.stuck = StuckWatch(settings.stuck_after_s)
+        self.retention = Retention(clock, store, settings)
         self.recovery = Recovery(
             backend, publish, self.alerts, self._robots, self.missions, self.obstacles, self.ingest
         )
@@ -462,34 +461,6 @@ class Fleet:
             next_after_id=found[-1].id if len(found) == limit else None,
         )
 
-    async def prune_history(self, now_unix: float | None = None) -> int:
-        """Delete what is older than `history_days`, a batch per writer job (other writes
-        run between two batches: the writer is never held for long); the rows deleted."""
-        now = self.clock.unix_now() if now_unix is None else now_unix
-        before = history.retention_cutoff(now, self.settings.history_days)
-        before_iso = iso_from_unix(before)
-        deleted = 0
-        while True:
-            n = await self.store.call(
-                lambda conn: history.prune(conn, before, before_iso, PRUNE_BATCH_ROWS)
-            )
-            deleted += n
-            if n == 0:
-                return deleted
-
-    async def decimate_history(self, now_unix: float | None = None) -> int:
-        """Thin the traces older than --history-full-hours (`service.fleet.retention`); the
-        samples removed."""
-        now = self.clock.unix_now() if now_unix is None else now_unix
-        s = self.settings
-        return await decimate_history(self.store, now, s.history_full_hours, s.history_keep_every_s)
-
-    async def thin_details(self, now_unix: float | None = None) -> tuple[int, int]:
-        """Delete the traces and the restating events older than --history-detail-days
-        (`service.fleet.retention`); (events, samples) deleted."""
-        now = self.clock.unix_now() if now_unix is None else now_unix
-        return await thin_details(self.store, now, self.settings.history_detail_days)
-
     def health(self, dashboard_port: int | None = None) -> Health:
         return reports.health(
             self.clock, self.backend, self.fab_map, len(self._robots.by_id), dashboard_port
@@ -536,28 +507,6 @@ def decode_cursor(cursor: str) -> int:
                 )
             ]
         ) from None
-
-
-async def prune_periodically(fleet: Fleet, period_s: float = PRUNE_PERIOD_S) -> None:
-    """The retention job: at start, then every `period_s`."""
-    while True:
-        try:
-            deleted = await fleet.prune_history()
-            if deleted:
-                log.info("Retention: %d history rows older than %g days deleted.", deleted,
-                         fleet.settings.history_days)  # fmt: skip
-            events, samples = await fleet.thin_details()
-            if events or samples:
-                days = fleet.settings.history_detail_days
-                log.info("Retention: %d events and %d trace samples older than %g days "
-                         "deleted.", events, samples, days)  # fmt: skip
-            thinned = await fleet.decimate_history()
-            if thinned:
-                log.info("Retention: %d trace samples older than %g hours decimated.", thinned,
-                         fleet.settings.history_full_hours)  # fmt: skip
-        except Exception:
-            log.exception("The retention job failed; it runs again in %g s.", period_s)
-        await asyncio.sleep(period_s)
 
 
 async def traffic_ticks(fleet: Fleet, period_s: float) -> None:

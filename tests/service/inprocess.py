@@ -101,7 +101,7 @@ class InProcessService:
         # not choose
         # Nor the retention job's: its writer jobs at start (the deletion, then the
         # decimation) would come between a test's own; tests run it by hand
-        # (`fleet.prune_history`, `fleet.decimate_history`).
+        # (`fleet.retention`).
         for task in asyncio.all_tasks(self.loop):
             if task.get_name() in ("ontime-traffic", "ontime-retention"):
                 task.cancel()

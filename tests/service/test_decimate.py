@@ -112,15 +112,15 @@ def test_the_service_decimates_a_trace_past_its_full_rate_window(
         svc.until(lambda: svc.http.get(f"/missions/{mid}").json()["status"] == "completed", 400)
         before = svc.http.get(f"/missions/{mid}").json()
         full = svc.http.get(f"/missions/{mid}/trace").json()["samples"]
-        assert svc.run(svc.fleet.decimate_history()) == 0  # within the window
+        assert svc.run(svc.fleet.retention.decimate()) == 0  # within the window
         later = svc.clock.unix_now() + 7 * 3600.0
-        removed = svc.run(svc.fleet.decimate_history(later))
+        removed = svc.run(svc.fleet.retention.decimate(later))
         thin = svc.http.get(f"/missions/{mid}/trace").json()["samples"]
         assert removed == len(full) - len(thin) and len(thin) < len(full) / 4
         assert thin[0] == full[0] and thin[-1] == full[-1]
         assert {s["mode"] for s in thin} == {s["mode"] for s in full}
         assert max(b["t_s"] - a["t_s"] for a, b in itertools.pairwise(thin)) <= 60.0
         assert svc.http.get(f"/missions/{mid}").json() == before
-        assert svc.run(svc.fleet.decimate_history(later)) == 0
+        assert svc.run(svc.fleet.retention.decimate(later)) == 0
     finally:
         svc.close()

@@ -270,13 +270,13 @@ def test_history_reads_back_as_json_and_csv_and_retention_deletes_it(
         "/missions", json={"robot_id": "r1", "waypoints": [BACK], "start_at": iso(svc, 1e5)}
     ).json()
     # a month on: what ended is deleted, the queued mission stays
-    deleted = svc.run(svc.fleet.prune_history(svc.clock.unix_now() + 31 * 86400.0))
+    deleted = svc.run(svc.fleet.retention.prune(svc.clock.unix_now() + 31 * 86400.0))
     assert deleted > len(samples)
     assert svc.http.get(f"/missions/{a_id}").status_code == 404
     assert svc.http.get(f"/missions/{a_id}/trace").status_code == 404
     assert svc.http.get("/alerts").json()["alerts"] == []
     assert svc.http.get(f"/missions/{queued['id']}").json()["status"] == "queued"
-    assert svc.run(svc.fleet.prune_history()) == 0  # within the window: nothing to delete
+    assert svc.run(svc.fleet.retention.prune()) == 0  # within the window: nothing to delete
 
 
 def test_the_dashboard_reads_the_lateness_history_as_the_rest_route_answers_it(
