@@ -102,7 +102,7 @@ class DashboardActions:
         """What GET /history/lateness?since=`since` answers, as JSON (the dashboard's header
         reads the last 24 h with it, from a thread of its own)."""
         future = asyncio.run_coroutine_threadsafe(
-            self._fleet.lateness_report(None, since, None), self._loop
+            self._fleet.history.lateness_report(None, since, None), self._loop
         )
         report = future.result(timeout=ACTION_TIMEOUT_S)
         out: dict[str, Any] = report.model_dump(mode="json")

@@ -91,7 +91,7 @@ async def history_lateness(
         ),
     ] = reports.TOP_CAUSES,
 ) -> LatenessReport:
-    report = await fleet.lateness_report(robot_id, since, until, causes)
+    report = await fleet.history.lateness_report(robot_id, since, until, causes)
     if wants_csv(request):
         return csv_response(LATENESS_COLUMNS, lateness_rows(report))  # type: ignore[return-value]
     return report
@@ -275,4 +275,6 @@ async def list_alerts(
     ] = None,
     limit: Annotated[int, Query(ge=1, le=1000)] = 200,
 ) -> AlertPage:
-    return await fleet.alerts_page(since, until, type, robot_id, mission_id, after_id, limit)
+    return await fleet.history.alerts_page(
+        since, until, type, robot_id, mission_id, after_id, limit
+    )

@@ -192,7 +192,7 @@ async def get_mission(mission_id: MissionPath, fleet: FleetDep) -> MissionDetail
 async def get_mission_trace(
     mission_id: MissionPath, fleet: FleetDep, request: Request
 ) -> MissionTrace:
-    pages = await fleet.mission_trace(mission_id)
+    pages = await fleet.history.mission_trace(mission_id)
     if wants_csv(request):
         return trace_csv(pages)  # type: ignore[return-value]
     return trace_json(mission_id, pages)  # type: ignore[return-value]

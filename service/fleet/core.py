@@ -9,21 +9,19 @@ from __future__ import annotations
 
 import asyncio
 import contextlib
-import functools
 import logging
 import re
-from collections.abc import AsyncIterator, Sequence
+from collections.abc import Sequence
 from datetime import datetime
 from typing import TYPE_CHECKING
 
-import msgspec
-
 from service.alerts import AlertEngine
-from service.clock import Clock, iso_from_unix
+from service.clock import Clock
 from service.errors import Invalid, field_error
 from service.fleet import reports
 from service.fleet.causes import robot_cause
 from service.fleet.forecasts import ChainRunner
+from service.fleet.historyreads import HistoryReader
 from service.fleet.ingest import Ingest
 from service.fleet.missions import MissionBook
 from service.fleet.obstacles import Obstacles
@@ -42,7 +40,6 @@ from service.metrics import Metrics
 from service.schemas import (
     CURSOR_PATTERN,
     Health,
-    LatenessReport,
     MissionCreate,
     MissionCreated,
     MissionDetail,
@@ -54,17 +51,10 @@ from service.schemas import (
     ObstaclePublic,
     RobotPublic,
 )
-from service.schemas.history import (
-    AlertDeliveryPublic,
-    AlertPage,
-    AlertPublic,
-)
 from service.settings import Settings
-from service.store import history
 from service.store import robots as robots_db
-from service.store.records import RobotRecord, TelemetryRecord
+from service.store.records import RobotRecord
 from service.store.writer import Store
-from service.util import unix_of
 from service.vda5050.ids import VehicleId
 from service.workers.backend import WorkerBackend, WorkerRestart
 from service.workers.protocol import Record, RobotStateRec
@@ -81,9 +71,6 @@ log = logging.getLogger(__name__)
 # [m] an obstacle whose footprint comes this close to the stretch a robot is held short of
 # is in its way (the stretch is its route's centre line; an aisle is about 2 m wide)
 IN_WAY_M = 1.0
-
-
-TRACE_PAGE_ROWS = 2000  # samples a trace reads from the store at a time
 
 
 class Fleet:
@@ -143,6 +130,7 @@ class Fleet:
         self.traffic = FleetTraffic(clock, backend, publish, fab_map, settings.traffic_decider)
         self.stuck = StuckWatch(settings.stuck_after_s)
         self.retention = Retention(clock, store, settings)
+        self.history = HistoryReader(store, settings.alert_webhooks, self.missions)
         self.recovery = Recovery(
             backend, publish, self.alerts, self._robots, self.missions, self.obstacles, self.ingest
         )
@@ -381,85 +369,9 @@ class Fleet:
 
     # --- reports -------------------------------------------------------------------
 
-    async def lateness_report(
-        self,
-        robot_id: str | None,
-        since: datetime | None,
-        until: datetime | None,
-        top_causes: int = reports.TOP_CAUSES,
-    ) -> LatenessReport:
-        return await reports.lateness_report(self.store, robot_id, since, until, top_causes)
-
     def obstacle_model(self, with_history: bool = False) -> ObstacleModelPublic:
         """GET /history/obstacles: the obstacle model per zone, as learned so far."""
         return self.zones.public(with_history)
-
-    async def mission_trace(self, mission_id: str) -> AsyncIterator[list[TelemetryRecord]]:
-        """A mission's stored samples in time order, TRACE_PAGE_ROWS at a time (the module's
-        value when the read begins): a 404 at once for
-        a mission that does not exist, then pages read one by one as they are consumed, so a
-        trace of any length is served in bounded memory and the writer is held one short
-        query at a time."""
-        await self.missions.get(mission_id)  # 404 for a mission that does not exist
-        store, page_rows = self.store, TRACE_PAGE_ROWS
-
-        async def pages() -> AsyncIterator[list[TelemetryRecord]]:
-            after: history.TraceKey | None = None
-            while True:
-                read = functools.partial(
-                    history.trace_page, mission_id=mission_id, after=after, limit=page_rows
-                )
-                rows, after = await store.call(read)
-                yield rows
-                if after is None:
-                    return
-
-        return pages()
-
-    async def alerts_page(
-        self,
-        since: datetime | None,
-        until: datetime | None,
-        kind: str | None,
-        robot_id: str | None,
-        mission_id: str | None,
-        after_id: int | None,
-        limit: int,
-    ) -> AlertPage:
-        where = history.AlertFilter(
-            None if since is None else iso_from_unix(unix_of(since)),
-            None if until is None else iso_from_unix(unix_of(until)),
-            kind,
-            robot_id,
-            mission_id,
-            after_id,
-        )
-        found = await self.store.call(lambda conn: history.alerts(conn, where, limit))
-        numbers = {w.key: w.index for w in self.settings.alert_webhooks}
-        return AlertPage(
-            alerts=[
-                AlertPublic(
-                    id=s.id,
-                    **msgspec.structs.asdict(s.alert),
-                    deliveries=[
-                        AlertDeliveryPublic(
-                            id=d.id,
-                            webhook=numbers.get(d.webhook),
-                            host=d.host,
-                            state=d.state.value,
-                            attempts=d.attempts,
-                            last_error=d.last_error,
-                            last_attempt_at=d.last_attempt_at,
-                            delivered_at=d.delivered_at,
-                            given_up_reason=d.given_up_reason,
-                        )
-                        for d in s.deliveries
-                    ],
-                )
-                for s in found
-            ],
-            next_after_id=found[-1].id if len(found) == limit else None,
-        )
 
     def health(self, dashboard_port: int | None = None) -> Health:
         return reports.health(

@@ -238,9 +238,9 @@ def test_history_reads_back_as_json_and_csv_and_retention_deletes_it(
     assert len(as_csv) == len(samples) and float(as_csv[-1]["t_s"]) == samples[-1]["t_s"]
     # read from the store in pages of 7 samples (and one short last page, or an empty one):
     # the same document, and the same table
-    import service.fleet.core
+    import service.fleet.historyreads
 
-    monkeypatch.setattr(service.fleet.core, "TRACE_PAGE_ROWS", 7)
+    monkeypatch.setattr(service.fleet.historyreads, "TRACE_PAGE_ROWS", 7)
     assert svc.http.get(f"/missions/{a_id}/trace").json() == trace
     stored = svc.run(svc.fleet.store.call(lambda c: history.trace(c, a_id)))
     fields = list(TraceSample.model_fields)
@@ -251,7 +251,7 @@ def test_history_reads_back_as_json_and_csv_and_retention_deletes_it(
     paged_csv = svc.http.get(f"/missions/{a_id}/trace", headers={"Accept": "text/csv"})
     assert paged_csv.headers["content-type"].startswith("text/csv")
     assert parse_csv(paged_csv) == as_csv
-    monkeypatch.setattr(service.fleet.core, "TRACE_PAGE_ROWS", len(samples))
+    monkeypatch.setattr(service.fleet.historyreads, "TRACE_PAGE_ROWS", len(samples))
     assert svc.http.get(f"/missions/{a_id}/trace").json() == trace
     assert svc.http.get("/missions/m-000000000000/trace").status_code == 404
 
