@@ -19,8 +19,9 @@ from service.api.streams import EncodedSnapshot
 from service.clock import Clock, WorldClock
 from service.collector import FleetCollector
 from service.door import DASHBOARD_PATH
-from service.fleet.core import Fleet, sleep_ticks, traffic_ticks
+from service.fleet.core import Fleet, sleep_ticks
 from service.fleet.forecastpool import ForecastPool
+from service.fleet.holdups import traffic_ticks
 from service.fleet.retention import prune_periodically
 from service.hub import Hub, MessageSubscription
 from service.messages import StreamMessage
@@ -197,7 +198,7 @@ async def start_services(
     # The traffic rules decide every 0.1 s of world time, at the laser rate (every 10 ms of
     # wall time at most, however fast the world runs).
     period = max(TRAFFIC_S / world.speed, MIN_TRAFFIC_WALL_S)
-    traffic = asyncio.create_task(traffic_ticks(fleet, period), name="ontime-traffic")
+    traffic = asyncio.create_task(traffic_ticks(fleet.holdups, period), name="ontime-traffic")
     stack.push_async_callback(_cancel, traffic)
     retention = asyncio.create_task(prune_periodically(fleet.retention), name="ontime-retention")
     stack.push_async_callback(_cancel, retention)

@@ -133,7 +133,7 @@ class InProcessService:
         self.backend.advance(seconds)
         self.fleet.tick()
         # the service's own traffic task, on the test's clock: its decision is waited for
-        self.fleet.traffic_tick(settle=True)
+        self.fleet.holdups.tick(settle=True)
         self.settle()
 
     def until(self, done: Callable[[], bool], within_s: float, step_s: float = 0.5) -> float:

@@ -384,7 +384,7 @@ def test_a_decision_in_progress_holds_neither_the_relay_nor_a_request(
 
     def tick() -> None:
         svc.backend.advance(0.1)
-        svc.fleet.traffic_tick()
+        svc.fleet.holdups.tick()
         svc.settle()
 
     # ticks until a decision is due and has started: every fifth tick at the earliest, and
