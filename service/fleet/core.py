@@ -130,7 +130,7 @@ class Fleet:
             self.metrics,
         )
         self.retention = Retention(clock, store, settings)
-        self.history = HistoryReader(store, settings.alert_webhooks, self.missions)
+        self.history = HistoryReader(store, settings.alert_webhooks, self.missions.reader)
         self.recovery = Recovery(
             backend, publish, self.alerts, self._robots, self.missions, self.obstacles, self.ingest
         )
@@ -225,7 +225,7 @@ class Fleet:
         return await self.missions.cancel(mission_id)
 
     async def get_mission(self, mission_id: str) -> MissionDetail:
-        return await self.missions.detail(mission_id)
+        return await self.missions.reader.detail(mission_id)
 
     async def list_missions(
         self,
@@ -236,7 +236,7 @@ class Fleet:
         cursor: str | None,
     ) -> MissionPage:
         before = decode_cursor(cursor) if cursor is not None else None
-        missions, next_seq, skipped = await self.missions.page(
+        missions, next_seq, skipped = await self.missions.reader.page(
             robot_id, status, since, limit, before
         )
         return MissionPage(

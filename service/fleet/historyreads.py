@@ -11,7 +11,7 @@ import msgspec
 
 from service.clock import iso_from_unix
 from service.fleet import reports
-from service.fleet.missions import MissionBook
+from service.fleet.reads import MissionReader
 from service.schemas import LatenessReport
 from service.schemas.history import AlertDeliveryPublic, AlertPage, AlertPublic
 from service.store import history
@@ -26,7 +26,7 @@ TRACE_PAGE_ROWS = 2000  # samples a trace reads from the store at a time
 class HistoryReader:
     """Reads of the history for the API, each one writer job at a time."""
 
-    def __init__(self, store: Store, webhooks: Sequence[Webhook], missions: MissionBook) -> None:
+    def __init__(self, store: Store, webhooks: Sequence[Webhook], missions: MissionReader) -> None:
         """`webhooks`: the alert webhooks as configured (a delivery names its webhook by its
         number among them); `missions`: where a trace's mission is looked up (404)."""
         self._store = store

@@ -3,7 +3,8 @@
 `MissionBook._to` is the one writer of a mission's status: it checks the transition, writes
 the record, streams the change and, at an end, forgets the mission's alert state. It owns
 the drafting and the choice of a robot (dispatch.py), the queues' predictions
-(timetable.py), the schedule forecasts (chains.py) and the reads (reads.py).
+(timetable.py), the schedule forecasts (chains.py) and the reads (reads.py, as
+`MissionBook.reader`).
 """
 
 from __future__ import annotations
@@ -12,7 +13,6 @@ import asyncio
 import logging
 import math
 from dataclasses import replace
-from datetime import datetime
 from functools import partial
 from typing import TYPE_CHECKING
 
@@ -39,7 +39,6 @@ from service.schemas import (
     DispatchPublic,
     MissionCreate,
     MissionCreated,
-    MissionDetail,
     MissionPublic,
     MissionWhatIf,
 )
@@ -263,7 +262,7 @@ class MissionBook:
                 f"Idempotency-Key {idempotency_key!r} was already used with another "
                 f"body (mission {seen[1]!r}): use a new key for a new mission."
             )
-        return await self.created(seen[1])
+        return await self.reader.created(seen[1])
 
     def _queue(
         self,
@@ -462,7 +461,7 @@ class MissionBook:
     async def cancel(self, mission_id: str) -> MissionPublic:
         m = self.live.get(mission_id)
         if m is None:
-            found = await self.get(mission_id)
+            found = await self.reader.get(mission_id)
             raise Conflict(
                 f"Mission {mission_id!r} has already ended ({found.status}): there is "
                 "nothing to cancel."
@@ -481,27 +480,3 @@ class MissionBook:
         self.maybe_start(r)
         self.reschedule(r)
         return live_public(m)
-
-    # --- read ----------------------------------------------------------------------
-
-    async def created(self, mission_id: str) -> MissionCreated:
-        """A mission as its 201 said it (an idempotent replay)."""
-        return await self.reader.created(mission_id)
-
-    async def get(self, mission_id: str) -> MissionPublic:
-        return await self.reader.get(mission_id)
-
-    async def detail(self, mission_id: str) -> MissionDetail:
-        return await self.reader.detail(mission_id)
-
-    async def page(
-        self,
-        robot_id: str | None,
-        status: str | None,
-        since: datetime | None,
-        limit: int,
-        before_seq: int | None,
-    ) -> tuple[list[MissionPublic], int | None, int]:
-        """A page of missions, the seq the next one starts before, and how many stored
-        missions of this page could not be shown (each is logged)."""
-        return await self.reader.page(robot_id, status, since, limit, before_seq)
