@@ -38,7 +38,7 @@ from cli.benchmarks.forecast import (
 from cli.benchmarks.forecast_learned import on_both
 from cli.benchmarks.service import _serve, periods_on_time
 from service.clock import iso_from_unix
-from service.schemas.missions import mission_to_dict
+from service.schemas.missionfile import mission_to_dict
 from sim.fabmap import FabMap, load_map
 from sim.fleetrun import random_free_point
 from sim.forecast import ON_TIME_TOLERANCE_S, forecast, within_p90

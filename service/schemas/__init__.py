@@ -59,21 +59,17 @@ from service.schemas.history import (
     TraceSample,
     ZoneLateness,
 )
+from service.schemas.missioncreate import DisturbanceIn, MissionCreate, WaypointIn
+from service.schemas.missionfile import MissionFile, mission_from_dict, mission_to_dict
 from service.schemas.missions import (
     CausePublic,
-    DisturbanceIn,
     EventPublic,
     LegPublic,
-    MissionCreate,
     MissionCreated,
     MissionDetail,
-    MissionFile,
     MissionPage,
     MissionPublic,
     MissionWhatIf,
-    WaypointIn,
-    mission_from_dict,
-    mission_to_dict,
 )
 from service.schemas.obstacles import ObstacleCreate, ObstaclePublic
 from service.schemas.robots import RobotCreate, RobotPublic

@@ -7,7 +7,7 @@ import math
 from pydantic import Field, ValidationError, model_validator
 
 from service.schemas.common import PoseIn, RobotId, Strict
-from service.schemas.missions import MissionInFile, problems_of
+from service.schemas.missionfile import MissionInFile, problems_of
 from sim.fleetrun import FleetMission, FleetRobot, FleetSpec
 from sim.params import RobotParams
 from sim.planning import PlanError

@@ -19,7 +19,7 @@ from cli.benchmarks.forecast_served import (
     served_run,
     verdict,
 )
-from service.schemas.missions import MissionCreate
+from service.schemas.missioncreate import MissionCreate
 from sim.fabmap import load_map
 from sim.planning import check_on_map, plan_mission
 from sim.types import Pose
