@@ -14,12 +14,12 @@ import logging
 import math
 import time
 import zlib
-from collections import OrderedDict
 from dataclasses import dataclass
 from typing import TYPE_CHECKING
 
 from service.clock import Clock
 from service.workers.backend import SimBackend, SimRobot
+from service.workers.obstacles import KnownObstacles
 from service.workers.protocol import (
     HISTORY,
     PUBLISH,
@@ -63,7 +63,6 @@ log = logging.getLogger(__name__)
 # rounds per loop turn at most: a worker far behind still reads its commands between them
 MAX_CATCHUP_STEPS = 500
 MARGIN_CHECK_EVERY = 5  # control periods: a margin crossing is seen within 50 ms of sim time
-MAX_REMOVED_IDS = 10_000  # operator-removed obstacle ids remembered, never to resurrect
 ETA_EVERY = 5  # states: a robot's predictions are made again every 0.5 s of world time
 PLAN_START_TOL_M = 0.1  # [m] the API's plan is reused when the robot stands this near its start
 _TELEMETRY_FIELDS = TelemetrySample.__struct_fields__
@@ -136,14 +135,7 @@ class Worker:
         self._sim = sim
         self.fab_map = fab_map
         self.robots: dict[str, _Robot] = {}
-        # Every obstacle this worker knows: the API's, and those its robots spawned. One
-        # leaves only when an operator removes it, or when its lifetime has passed for
-        # every robot here: a robot's clock may lag the world's, and it must see the
-        # obstacle for as long as it would have offline.
-        self._known: dict[str, Obstacle] = {}
-        self._removed: OrderedDict[str, None] = OrderedDict()
-        self.obstacles: list[Obstacle] = []
-        self._views: dict[str, list[Obstacle]] = {}
+        self.known = KnownObstacles()
         # Every robot's latest true footprint: this worker's own at the laser rate, the
         # others' as the API process last relayed them (at most a fleet tick behind).
         c = SimConfig()
@@ -197,7 +189,8 @@ class Worker:
                     robot.sim.cancel()
                     self._emit_telemetry(robot, PUBLISH | HISTORY, self._wall())
             case ObstaclesChanged(added, removed):
-                self._change_obstacles(added, removed)
+                self.known.change(added, removed)
+                self._forget_views()
             case WorldShared(states, orders, elsewhere):
                 self.elsewhere = elsewhere
                 self._share(states, orders)
@@ -205,17 +198,6 @@ class Worker:
                 self.running = False
             case _:
                 raise ValueError(f"Unknown worker command {cmd!r}.")
-
-    def _change_obstacles(self, added: tuple[Obstacle, ...], removed: tuple[str, ...]) -> None:
-        for oid in removed:
-            self._removed[oid] = None
-            self._known.pop(oid, None)
-        while len(self._removed) > MAX_REMOVED_IDS:
-            self._removed.popitem(last=False)
-        for o in added:
-            if o.id not in self._removed:
-                self._known[o.id] = o
-        self._rebuild_obstacles()
 
     def _add(self, robot_id: str, sim: SimRobot, k: int, world_t: float | None = None) -> None:
         r = _Robot(robot_id, sim, k, self._aligned_now() if world_t is None else world_t)
@@ -333,12 +315,8 @@ class Worker:
         t = r.sim.mission_time()
         return float(t) if t is not None else -math.inf
 
-    def _rebuild_obstacles(self) -> None:
-        """Everyone's obstacles, and per mission the view with its own scripted ones."""
-        known = list(self._known.values())
-        self.obstacles = [o for o in known if o.owner is None]
-        owners = {o.owner for o in known if o.owner is not None}
-        self._views = {m: [o for o in known if o.seen_by(m)] for m in owners}
+    def _forget_views(self) -> None:
+        """The known obstacles changed: each robot's lasers look them up again."""
         for r in self.robots.values():
             r.view = None
 
@@ -346,10 +324,7 @@ class Worker:
         """The obstacles and the other robots the lasers of `r` may see. The robots are
         looked up at the laser rate, when its lasers scan; the list is kept in between."""
         if r.view is None or r.k % self._scan_every == 0:
-            if not self._views or r.mission_id is None:
-                base = self.obstacles
-            else:
-                base = self._views.get(r.mission_id, self.obstacles)
+            base = self.known.seen_in(r.mission_id)
             others = self.world.view(r.id)
             r.view = [*base, *others] if others else base
         return r.view
@@ -360,15 +335,8 @@ class Worker:
             t_min = self.config.clock.now()
         else:
             t_min = min(r.world_t for r in self.robots.values())
-        dead = [
-            oid
-            for oid, o in self._known.items()
-            if o.lifetime_s is not None and t_min >= o.appeared_s + o.lifetime_s
-        ]
-        for oid in dead:
-            del self._known[oid]
-        if dead:
-            self._rebuild_obstacles()
+        if self.known.prune(t_min):
+            self._forget_views()
 
     def step_due(self) -> float | None:
         """Step every robot whose next period has come, in rounds of one period each (every
@@ -436,11 +404,9 @@ class Worker:
             self.late_steps += 1
         wall = now / cfg.clock.speed
         for obstacle in out.spawned:
-            if obstacle.id in self._removed or obstacle.id in self._known:
-                continue  # a repeat of a step past a checkpoint, or removed meanwhile
-            self._known[obstacle.id] = obstacle
-            self.out.append(SpawnRec(r.id, r.k, obstacle))
-            self._rebuild_obstacles()
+            if self.known.spawned(obstacle):
+                self.out.append(SpawnRec(r.id, r.k, obstacle))
+                self._forget_views()
         flags = 0
         for ev in out.events:
             kind, data = wire(ev)
