@@ -3,9 +3,10 @@
 `Dashboard.publish(msg)` only updates `FleetState` (a lock, a few dict and list operations);
 a render thread redraws what changed at `render_hz` (the scene) and `panel_hz` (the table, the
 charts), `trail_hz` (paths and trails), each pass grouped with `server.atomic()`. What is
-drawn lives in web/scene.py (3D), web/panel.py (the side panel, web/charts.py its charts) and
-web/zones.py (the zone layer: the obstacle history per zone, read on a thread of its own) and
-web/reliability.py (the forecast's reliability diagram, from the forecasts' history).
+drawn lives in web/scene.py (3D; web/trails.py its paths and trails), web/panel.py (the side
+panel, web/charts.py its charts) and web/zones.py (the zone layer: the obstacle history per
+zone, read on a thread of its own) and web/reliability.py (the forecast's reliability
+diagram, from the forecasts' history).
 """
 
 from __future__ import annotations
@@ -177,7 +178,7 @@ class Dashboard:
             self.panel.follow_cameras()
             if force or now >= self._next_trails:
                 t0 = time.monotonic()
-                self.scene.draw_paths_and_trails(server)
+                self.scene.trails.draw(server)
                 # At trail_hz, or slower when drawing them costs more than a fortieth of the
                 # time (a thousand robots' trails): the poses come first.
                 spent = time.monotonic() - t0

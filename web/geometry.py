@@ -169,3 +169,8 @@ def robot_meshes() -> RobotMeshes:
     )  # fmt: skip
     details = merge([*rollers, arrow])
     return RobotMeshes(body=body, wheels=wheels, details=details)
+
+
+def safe_name(s: str) -> str:
+    """`s` as one segment of a scene node path: letters, digits, `-` and `_` only."""
+    return "".join(c if c.isalnum() or c in "-_" else "_" for c in s)

@@ -1,4 +1,5 @@
-"""The dashboard's 3D scene: the fab floor, the robots, their paths and trails, the obstacles."""
+"""The dashboard's 3D scene: the fab floor, the robots, the obstacles, the traffic's lines;
+their paths and trails (web/trails.py)."""
 
 from __future__ import annotations
 
@@ -22,6 +23,7 @@ from web.style import (
     linear_rgb,
 )
 from web.track import Status
+from web.trails import Trails
 
 FIXTURE_HEIGHT_M = {"wall": 1.2, "equipment": 1.0}  # low enough to see robots behind them
 FIXTURE_RGB = {"wall": (132, 140, 152), "equipment": (190, 202, 218)}
@@ -30,7 +32,6 @@ YIELD_RGB = (168, 85, 247)  # who waits for whom, and the stretch it keeps clear
 RESERVED_RGB = (20, 184, 166)  # the stretch ahead a robot holds
 RESERVED_SNAP_M = 0.5  # [m] the line from a robot is drawn anew once it moved this far
 OBSTACLE_HEIGHT_M = 1.1
-PATH_RGB = (71, 85, 105)
 PIN_BOTTOM_M = 0.62  # [m] the marker's dot, just above the robot's load
 PIN_TOP_M = 3.4  # [m] the top of the marker's pin, where the robot's label sits: high enough
 # that at the overview camera the label clears the dot below it
@@ -41,7 +42,6 @@ ROBOT_LABEL_SCALE = 0.95  # font_screen_scale of a robot's label
 OBSTACLE_LABEL_SCALE = 0.8  # of an obstacle's
 LABEL_STEP_M = 0.05  # [m] a label moves once its robot moved this far
 LABEL_BUDGET_INVERSE = 20.0  # label passes take at most 1/20 of the render thread's time
-TRAIL_CHUNK = 400  # trail points per line-segment node; full chunks are never resent
 
 
 @dataclass(frozen=True, slots=True)
@@ -65,29 +65,6 @@ class _Label:
     xyz: tuple[float, float, float]  # [m]
     anchor: Anchor
     font_scale: float
-
-
-@dataclass(slots=True)
-class _TrailNodes:
-    mission_id: str | None = None
-    version: int = -1
-    points: int = 0  # trail points drawn
-    chunks: list[viser.LineSegmentsHandle] = field(default_factory=list)
-
-
-@dataclass(frozen=True, slots=True)
-class _TrailUpdate:
-    """What changed in a robot's trail: points from index `first` on, of `n` in all."""
-
-    robot_id: str
-    mission_id: str | None
-    version: int
-    restart: bool  # a new mission or a thinned trail: draw it anew
-    first: int
-    n: int
-    xs: np.ndarray  # [m] shape (n - first,)
-    ys: np.ndarray  # [m] shape (n - first,)
-    rgbs: list[tuple[int, int, int]]
 
 
 @dataclass
@@ -145,8 +122,7 @@ class Scene:
         self._labels: dict[str, _Label] = {}  # by the key of its first item
         self._labels_made = 0
         self._next_labels = 0.0
-        self._paths: dict[str, tuple[int, viser.LineSegmentsHandle | None]] = {}
-        self._trails: dict[str, _TrailNodes] = {}
+        self.trails = Trails(state)  # drawn at a rate of its own (the dashboard's)
         self._obstacles_drawn = -1
         self._obstacle_nodes: dict[str, viser.BoxHandle] = {}
         self._obstacle_drawn: dict[str, ObstaclePublic] = {}
@@ -339,91 +315,6 @@ class Scene:
             "/fleet/dots", empty, grey, thickness=DOT_PX, thickness_units="screen"
         )
 
-    def draw_paths_and_trails(self, server: viser.ViserServer) -> None:
-        paths = []
-        trails = []
-        with self.state.lock:
-            for robot_id, r in self.state.robots.items():
-                if self._paths.get(robot_id, (-1, None))[0] != r.path_version:
-                    paths.append((robot_id, r.path_version, r.path_xy.copy()))
-                nodes = self._trails.setdefault(robot_id, _TrailNodes())
-                if nodes.version == r.trail_version:
-                    continue
-                n = len(r.trail_x)
-                restart = nodes.mission_id != r.mission_id or n < nodes.points
-                # Copy only what is not drawn yet: from the start of the last chunk on.
-                first = 0 if restart else max(0, len(nodes.chunks) - 1) * TRAIL_CHUNK
-                trails.append(
-                    _TrailUpdate(
-                        robot_id, r.mission_id, r.trail_version, restart, first, n,
-                        np.array(r.trail_x[first:]), np.array(r.trail_y[first:]),
-                        [STATUS_RGB[st] for st in r.trail_status[first:]],
-                    )
-                )  # fmt: skip
-        for robot_id, version, path_xy in paths:
-            self._draw_path(server, robot_id, version, path_xy)
-        for trail in trails:
-            self._draw_trail(server, trail)
-
-    def _draw_path(
-        self, server: viser.ViserServer, robot_id: str, version: int, path_xy: np.ndarray
-    ) -> None:
-        _, old = self._paths.get(robot_id, (-1, None))
-        if old is not None:
-            old.remove()
-        handle = None
-        if len(path_xy) >= 2:
-            z = 0.015
-            legs = np.stack(
-                [np.c_[path_xy[:-1], np.full(len(path_xy) - 1, z)],
-                 np.c_[path_xy[1:], np.full(len(path_xy) - 1, z)]], axis=1,
-            )  # fmt: skip
-            posts = np.stack(
-                [np.c_[path_xy[1:], np.zeros(len(path_xy) - 1)],
-                 np.c_[path_xy[1:], np.full(len(path_xy) - 1, 0.6)]], axis=1,
-            )  # fmt: skip
-            handle = server.scene.add_line_segments(
-                f"/paths/{robot_id}",
-                np.concatenate([legs, posts]),
-                PATH_RGB,
-                thickness=0.04,
-            )
-        self._paths[robot_id] = (version, handle)
-
-    def _draw_trail(self, server: viser.ViserServer, trail: _TrailUpdate) -> None:
-        """Chunk k holds trail points [k * TRAIL_CHUNK, (k + 1) * TRAIL_CHUNK]; a full chunk is
-        never sent again, the last one is updated in place (cheaper than a new node)."""
-        nodes = self._trails[trail.robot_id]
-        if trail.restart:
-            for chunk in nodes.chunks:
-                chunk.remove()
-            nodes.chunks = []
-        first, n = trail.first, trail.n
-        nodes.mission_id, nodes.version, nodes.points = trail.mission_id, trail.version, n
-        if n < 2:
-            return
-        rgb = np.asarray(trail.rgbs, dtype=np.uint8)
-        z = np.full(len(trail.xs), 0.03)
-        pts = np.stack([trail.xs, trail.ys, z], axis=1)
-        for k in range(first // TRAIL_CHUNK, (n - 2) // TRAIL_CHUNK + 1):
-            lo, hi = k * TRAIL_CHUNK - first, min(n - 1, (k + 1) * TRAIL_CHUNK) - first
-            segments = np.stack([pts[lo:hi], pts[lo + 1 : hi + 1]], axis=1).astype(np.float32)
-            seg_rgb = rgb[lo + 1 : hi + 1]
-            colors = np.stack([seg_rgb, seg_rgb], axis=1)
-            if k < len(nodes.chunks):
-                chunk = nodes.chunks[k]
-                chunk.points = segments
-                chunk.colors = colors
-            else:
-                nodes.chunks.append(
-                    server.scene.add_line_segments(
-                        f"/trails/{_safe_name(trail.robot_id)}/{k}",
-                        segments,
-                        colors,
-                        thickness=0.07,
-                    )
-                )
-
     def draw_yields(self, server: viser.ViserServer) -> None:
         """Each yield: the stretch it keeps clear (a thick line on the waiting robot's route)
         and a line from where it waits to the robot it waits for."""
@@ -468,7 +359,7 @@ class Scene:
             self._obstacle_drawn[obstacle_id] = ob
             x, y, yaw = ob.x, ob.y, ob.yaw
             depth, width = ob.depth_m, ob.width_m
-            safe = _safe_name(obstacle_id)
+            safe = geometry.safe_name(obstacle_id)
             box = server.scene.add_box(
                 f"/obstacles/{safe}/box",
                 color=OBSTACLE_RGB,
@@ -494,8 +385,3 @@ def _markers(
         pts[:, :, 2] = z_top
         pts[:, 1, 0] += dot_span_m
     return pts, np.repeat(rgb[:, None, :], 2, axis=1)
-
-
-def _safe_name(s: str) -> str:
-    """`s` as one segment of a scene node path: letters, digits, `-` and `_` only."""
-    return "".join(c if c.isalnum() or c in "-_" else "_" for c in s)

@@ -48,7 +48,7 @@ def test_a_slow_layer_is_drawn_less_often_and_the_poses_every_pass(
     calls = {"trails": 0, "table": 0, "fleet": 0}
     scene, panel = dash.scene, dash.panel
     draw_trails, draw_table, draw_fleet = (
-        scene.draw_paths_and_trails,
+        scene.trails.draw,
         panel.draw_table,
         scene.draw_fleet,
     )
@@ -67,7 +67,7 @@ def test_a_slow_layer_is_drawn_less_often_and_the_poses_every_pass(
         calls["fleet"] += 1
         draw_fleet(server)
 
-    monkeypatch.setattr(scene, "draw_paths_and_trails", trails)
+    monkeypatch.setattr(scene.trails, "draw", trails)
     monkeypatch.setattr(panel, "draw_table", table)
     monkeypatch.setattr(scene, "draw_fleet", poses)
     dash._next_trails = dash._next_panel = 0.0
@@ -83,13 +83,13 @@ def test_a_cheap_layer_keeps_its_own_rate(dash: Dashboard, monkeypatch: pytest.M
     clock = _Clock()
     monkeypatch.setattr(web.dashboard, "time", clock)
     calls = {"trails": 0}
-    draw_trails = dash.scene.draw_paths_and_trails
+    draw_trails = dash.scene.trails.draw
 
     def trails(server: Any) -> None:
         calls["trails"] += 1
         draw_trails(server)
 
-    monkeypatch.setattr(dash.scene, "draw_paths_and_trails", trails)
+    monkeypatch.setattr(dash.scene.trails, "draw", trails)
     dash._next_trails = 0.0
     for _ in range(100):  # 10 s
         dash._render_pass()
