@@ -94,9 +94,6 @@ class VdaBridge:
                 )
         self._claimed[robot_id] = vehicle
 
-    def vehicle_of(self, robot_id: str) -> Vehicle | None:
-        return self.by_robot.get(robot_id)
-
     def public(self, robot_id: str) -> VehiclePublic | None:
         v = self.by_robot.get(robot_id)
         if v is None:
