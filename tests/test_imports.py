@@ -1,6 +1,7 @@
 """The layers' imports, read with `ast` (every import statement: at module level, inside a
-function, under `if TYPE_CHECKING`): service/ never imports web/, and web/'s own modules
-import one another without a cycle."""
+function, under `if TYPE_CHECKING`): service/ never imports web/, and service/'s and web/'s
+own modules import one another without a cycle. And their size: no module of service/ or
+web/ over MAX_LINES lines, no class there with more than MAX_METHODS methods."""
 
 from __future__ import annotations
 
@@ -10,6 +11,9 @@ from pathlib import Path
 
 ROOT = Path(__file__).resolve().parent.parent
 PACKAGES = ("sim", "service", "web")
+SIZED = ("service", "web")  # the packages held to the size rules below
+MAX_LINES = 500  # lines of one module
+MAX_METHODS = 25  # methods of one class (properties and dunders count: every def in its body)
 
 
 def modules(root: Path, packages: Iterable[str] = PACKAGES) -> dict[str, Path]:
@@ -119,3 +123,58 @@ def test_the_dashboards_modules_import_one_another_without_a_cycle() -> None:
     graph = import_graph(modules(ROOT, ("web",)))
     assert len(graph) > 10  # every module of web/ was read
     assert cycles(graph) == []
+
+
+def test_the_services_modules_import_one_another_without_a_cycle() -> None:
+    graph = import_graph(modules(ROOT, ("service",)))
+    assert len(graph) > 100  # every module of service/ was read
+    assert cycles(graph) == []
+
+
+def long_modules(found: dict[str, Path], max_lines: int = MAX_LINES) -> dict[str, int]:
+    """The modules of `found` with more than `max_lines` lines, and their line counts."""
+    counts = {name: len(path.read_text().splitlines()) for name, path in found.items()}
+    return {name: n for name, n in counts.items() if n > max_lines}
+
+
+def big_classes(found: dict[str, Path], max_methods: int = MAX_METHODS) -> dict[str, int]:
+    """`module.Class` -> its methods (every def in the class's own body), for the classes of
+    `found` (nested ones too) with more than `max_methods`."""
+    out: dict[str, int] = {}
+    for name, path in found.items():
+        for node in ast.walk(ast.parse(path.read_text(), str(path))):
+            if isinstance(node, ast.ClassDef):
+                n = sum(isinstance(b, ast.FunctionDef | ast.AsyncFunctionDef) for b in node.body)
+                if n > max_methods:
+                    out[f"{name}.{node.name}"] = n
+    return out
+
+
+def test_the_size_rules_count_lines_and_methods(tmp_path: Path) -> None:
+    (tmp_path / "web").mkdir()
+    (tmp_path / "web" / "__init__.py").write_text("")
+    (tmp_path / "web" / "long.py").write_text("x = 1\n" * 30)
+    (tmp_path / "web" / "short.py").write_text("x = 1\n" * 29)
+    methods = "".join(f"    def m{i}(self) -> None: ...\n" for i in range(3))
+    (tmp_path / "web" / "big.py").write_text(
+        f"class Big:\n{methods}    @property\n    async def p(self) -> int: ...\n"
+        f"class Small:\n{methods}    class Inner:\n{methods.replace('    ', '        ')}"
+    )
+    found = modules(tmp_path, ("web",))
+    assert long_modules(found, max_lines=29) == {"web.long": 30}
+    assert big_classes(found, max_methods=3) == {"web.big.Big": 4}
+    assert big_classes(found, max_methods=2) == {
+        "web.big.Big": 4,
+        "web.big.Small": 3,
+        "web.big.Inner": 3,
+    }
+
+
+def test_no_module_of_service_and_web_is_over_500_lines() -> None:
+    found = modules(ROOT, SIZED)
+    assert len(found) > 100
+    assert long_modules(found) == {}, "split the module by concept"
+
+
+def test_no_class_of_service_and_web_has_over_25_methods() -> None:
+    assert big_classes(modules(ROOT, SIZED)) == {}, "split the class by concept"
