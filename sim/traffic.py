@@ -134,6 +134,9 @@ class Agent:
     eta: tuple[tuple[float, float], ...] = ()
     """When it will have driven how far along `route` if nothing else happens: (along [m],
     in [s] from now) breakpoints, increasing; () when unknown (`cruise_mps` stands in)."""
+    aside: bool = True
+    """It can be sent to a refuge; False: never (a VDA 5050 vehicle, whose orders are
+    ontime's route only): the rules find it none, as on a map without one."""
 
     def time_to(self, along_m: float, cruise_mps: float) -> float:
         """[s] from now until it has driven `along_m` along its route."""
@@ -1424,7 +1427,10 @@ class Traffic:
         by_id: Mapping[str, Agent],
     ) -> tuple[float, float] | None:
         """`_find_refuge`, looked for once per robot while the cells held stay as they are
-        (the refuges of one decision: many robots may ask for the same one to go aside)."""
+        (the refuges of one decision: many robots may ask for the same one to go aside).
+        None for a robot that cannot go aside (`Agent.aside`)."""
+        if not agent.aside:
+            return None
         if not self.cull:
             return self._find_refuge(agent, paths, occ, by_id)
         if agent.id not in self._spots:

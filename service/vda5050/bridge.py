@@ -21,6 +21,7 @@ from service.errors import Conflict
 from service.messages import AlertMsg
 from service.schemas import AlertType
 from service.schemas.robots import VehiclePublic
+from service.vda5050.grants import extend, robot_state
 from service.vda5050.ids import VehicleId
 from service.vda5050.inbound import Accepted, Inbox
 from service.vda5050.messages import Connection, Factsheet, Outbound, State, Visualization
@@ -32,6 +33,7 @@ from service.workers.protocol import (
     Checkpoint,
     ObstaclesChanged,
     Record,
+    RobotStateRec,
     TelemetryRec,
     TrafficOrder,
 )
@@ -175,55 +177,62 @@ class VdaBridge:
             self.inner.start_mission(robot_id, mission_id, spec, plan, deadline_world_s, at_world_s)
             return
         lim, _ = v.limits
-        order = RunningOrder.of_plan(
-            mission_id, plan, deadline_world_s, self.clock.now(), lim.v_mps
-        )
-        msg = build_order(self._header(v, ORDER_TOPIC), mission_id, order.plan, v.map_id, lim.v_mps)
-        self._publish(v, ORDER_TOPIC, msg)
+        now = self.clock.now()
+        order = RunningOrder.of_plan(mission_id, plan, deadline_world_s, now, lim.v_mps)
         started = v.started(order, spec.start)
-        v.order_header_id = msg.header_id
-        sent = v.event(
-            order,
-            0.0,
-            "order_sent",
-            {
-                "order_id": msg.order_id,
-                "order_update_id": msg.order_update_id,
-                "header_id": msg.header_id,
-                "nodes": len(msg.nodes),
-                "max_speed_mps": lim.v_mps,
-            },
-        )
-        records: list[Record] = [started, sent]
+        # no grant, no entry: the start alone is released until the traffic rules have
+        # seen the route (`share_world` releases the rest)
+        records: list[Record] = [
+            started,
+            *self._send(v, 0, "the traffic rules have not seen it yet"),
+        ]
+        records += self._state(v, now)
         self.loop.call_soon(self._deliver, records)
 
-    def _resend(self, v: Vehicle, now: float) -> list[Record]:
-        """The rest of the route again, as a new order, to a vehicle that lost its own."""
-        o, pose = v.order, v.pose
-        again = v.resend()
-        if o is None or pose is None or again is None:
+    def _send(self, v: Vehicle, stitch: int, reason: str) -> list[Record]:
+        """Publish the running order's base from its point `stitch` on and its horizon (a
+        new order when `stitch` is 0 and the update id 0, else an update); its event."""
+        o = v.order
+        if o is None:
             return []
-        order_id, from_leg = again
+        points = [*o.base[stitch:], *o.horizon()]
         msg = build_order(
             self._header(v, ORDER_TOPIC),
-            order_id,
-            o.plan,
+            o.order_id,
+            points,
+            len(o.base) - stitch,
             v.map_id,
             o.max_speed_mps,
-            from_leg=from_leg,
-            start=pose,
+            o.order_update_id,
+            2 * stitch,
         )
         self._publish(v, ORDER_TOPIC, msg)
         v.order_header_id = msg.header_id
+        end = o.base[-1]
         data: dict[str, object] = {
-            "order_id": order_id,
-            "order_update_id": 0,
+            "order_id": msg.order_id,
+            "order_update_id": msg.order_update_id,
             "header_id": msg.header_id,
             "nodes": len(msg.nodes),
+            "released_to": [round(end.x, 3), round(end.y, 3)],
             "max_speed_mps": o.max_speed_mps,
-            "reason": "the vehicle came back without its order: the rest of the route again",
+            "reason": reason,
         }
-        return [v.event(o, now - o.started_world, "order_sent", data)]
+        return [v.event(o, self.clock.now() - o.started_world, "order_sent", data)]
+
+    def _state(self, v: Vehicle, now: float) -> list[Record]:
+        """The vehicle's state for the shared world (none before it said where it is)."""
+        state = robot_state(v, now)
+        return [] if state is None else [RobotStateRec(v.robot_id, v.k, state)]
+
+    def _resend(self, v: Vehicle, now: float) -> list[Record]:
+        """The rest of the route again, as a new order, to a vehicle that lost its own (its
+        start alone released until the traffic rules have seen the new route)."""
+        if v.order is None or v.pose is None or v.resend() is None:
+            return []
+        v.order.routed_world = now
+        why = "the vehicle came back without its order: the rest of the route again"
+        return self._send(v, 0, why)
 
     def cancel_mission(self, robot_id: str, mission_id: str | None) -> None:
         v = self.by_robot.get(robot_id)
@@ -241,6 +250,24 @@ class VdaBridge:
     ) -> None:
         mine = {rid: o for rid, o in orders.items() if rid not in self.by_robot}
         self.inner.share_world(states, mine)
+        for rid, v in self.by_robot.items():
+            order = orders.get(rid)
+            if order is not None:
+                self._obey(v, order)
+
+    def _obey(self, v: Vehicle, traffic: TrafficOrder) -> None:
+        """An order update that releases the base as far as the vehicle's traffic order
+        lets it go, once the rules have seen its route; nothing when that is no further."""
+        o = v.order
+        if o is None or traffic.seen_s < o.routed_world:
+            return  # the rules have not seen its route yet
+        stitch = extend(o, traffic.order)
+        if stitch is None:
+            return
+        o.order_update_id += 1
+        y = traffic.order
+        reason = "granted to the end of its route" if y is None else y.reason
+        self._deliver(self._send(v, stitch, reason))
 
     def status(self) -> list[WorkerStatus]:
         return self.inner.status()
@@ -294,7 +321,7 @@ class VdaBridge:
             if msg.connection_state == "ONLINE" and v.factsheet is None:
                 self._publish(v, INSTANT_TOPIC, self._instant(v, "factsheetRequest"))
                 self._asked_world[v.robot_id] = now
-        self._deliver(self._rated(v, records, now))
+        self._deliver(self._rated(v, records, now) + self._state(v, now))
 
     def tick(self) -> None:
         """Telemetry of the vehicles on a mission that have not spoken for a telemetry
@@ -316,7 +343,7 @@ class VdaBridge:
                     "own interval: its margin counts it as standing still.",
                 )
             if v.order is not None and now - self._sent_world.get(v.robot_id, -math.inf) >= TICK_S:
-                self._deliver(self._rated(v, v.telemetry(now), now))
+                self._deliver(self._rated(v, v.telemetry(now), now) + self._state(v, now))
 
     def _alert(self, v: Vehicle, now: float, kind: AlertType, message: str) -> None:
         o = v.order

@@ -23,6 +23,7 @@ from service.vda5050.messages import (
     VehicleVelocity,
     Visualization,
 )
+from service.vda5050.orders import Point, waypoints
 from service.workers.protocol import (
     HISTORY,
     PUBLISH,
@@ -81,6 +82,29 @@ class RunningOrder:
     from_leg: int = 0  # the mission's leg (0-based) the order's first edge drives
     sent: int = 1  # orders sent for the mission (another when the vehicle lost one)
     leg_ends_s: list[float] = field(default_factory=list)  # [s] mission time of each end
+    # the order's points from its start: the route's, then the base as released so far
+    # (the i-th has sequenceId 2 i; a hold short of a stretch is a point of its own)
+    points: list[Point] = field(default_factory=list)
+    base: list[Point] = field(default_factory=list)
+    routed_world: float = -math.inf  # [s] world time its route was last set (sent anew)
+
+    def horizon(self) -> list[Point]:
+        """The route's points beyond the base: not released yet."""
+        end = self.base[-1].key
+        return [p for p in self.points if p.key > end]
+
+    @property
+    def held(self) -> bool:
+        """Its base ends short of the route's end: it waits there for a grant."""
+        return bool(self.horizon())
+
+    def reached(self, sequence_id: int) -> int:
+        """The mission's legs done once the vehicle has reached the base node
+        `sequence_id`."""
+        i = sequence_id // 2
+        if sequence_id < 0 or i >= len(self.base):
+            return self.legs_done
+        return self.base[i].legs_done
 
     @property
     def deadline_s(self) -> float:
@@ -102,7 +126,19 @@ class RunningOrder:
             Leg(leg.start.x, leg.start.y, leg.end.x, leg.end.y, leg.distance_m)
             for leg in scheduled.legs
         )
-        return cls(mission_id, mission_id, 0, scheduled, legs, now_world, max_speed_mps)
+        points = waypoints(scheduled)
+        return cls(
+            mission_id,
+            mission_id,
+            0,
+            scheduled,
+            legs,
+            now_world,
+            max_speed_mps,
+            points=points,
+            base=points[:1],
+            routed_world=now_world,
+        )
 
 
 class Vehicle:
@@ -214,7 +250,7 @@ class Vehicle:
 
     def _progress(self, o: RunningOrder, msg: State, now_world: float) -> list[Record]:
         out: list[Record] = []
-        done = min(o.from_leg + max(msg.last_node_sequence_id // 2, 0), len(o.legs))
+        done = min(max(o.reached(msg.last_node_sequence_id), o.legs_done), len(o.legs))
         t_s = now_world - o.started_world
         while o.legs_done < done:
             leg = o.plan.legs[o.legs_done]
@@ -264,10 +300,10 @@ class Vehicle:
     def cancelled(self) -> None:
         self.order = None
 
-    def resend(self) -> tuple[str, int] | None:
-        """The rest of the route as a new order, after the vehicle lost its own: (the new
-        orderId, the mission's leg it starts with), from where the vehicle stands; None
-        without a position or an order."""
+    def resend(self) -> str | None:
+        """The rest of the route as a new order, after the vehicle lost its own: the new
+        orderId, from where the vehicle stands, its base that point alone (the traffic
+        rules release the rest); None without a position or an order."""
         o = self.order
         if o is None or self.pose is None or o.legs_done >= len(o.legs):
             return None
@@ -283,8 +319,10 @@ class Vehicle:
             Leg(self.pose.x, self.pose.y, leg.x1, leg.y1, math.hypot(dx, dy)),
             *o.legs[o.legs_done + 1 :],
         )
+        o.points = waypoints(o.plan, o.from_leg, self.pose)
+        o.base = o.points[:1]
         self.lost_order = False
-        return o.order_id, o.from_leg
+        return o.order_id
 
     # --- the margin -----------------------------------------------------------------
 

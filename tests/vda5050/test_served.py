@@ -132,7 +132,14 @@ def test_a_killed_vehicle_raises_an_alert_and_comes_back_to_finish(
         lambda: (m := serve.get(f"/missions/{mid}").json())["status"] == "completed" and m,
     )
     sent = [e for e in done["events"] if e["kind"] == "order_sent"]
-    assert [e["data"]["order_id"] for e in sent] == [mid, f"{mid}-2"]
+    # each order its start alone, then an update (the traffic rules saw its route) with the
+    # rest: the new order's base begins where the peer stands, not where the old one was
+    assert [(e["data"]["order_id"], e["data"]["order_update_id"]) for e in sent] == [
+        (mid, 0),
+        (mid, 1),
+        (f"{mid}-2", 0),
+        (f"{mid}-2", 1),
+    ]
 
 
 def test_malformed_and_out_of_order_messages_are_counted_and_change_nothing(

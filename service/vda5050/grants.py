@@ -1,0 +1,123 @@
+"""A VDA 5050 vehicle in the traffic rules: its state as an agent's, and its base released
+only as far as its traffic order lets it go.
+
+The vehicle is an agent like a simulated robot: its reported pose, the route left of its
+running order, its margin and its predictions at its own limits go into the shared world
+(`sim.shared.RobotState`), so the rules decide for it and the simulated robots' lasers see
+its chassis. Its traffic order (`sim.traffic.Yield`, or none) becomes the end of its base:
+a node at the hold point short of a stretch it does not hold, the rest of the route as the
+horizon; a grant further on is an order update that releases more. A base once released
+is never taken back (VDA 5050 lets an update only extend it), and a vehicle cannot be sent
+to a refuge (`RobotState.aside` False).
+"""
+
+from __future__ import annotations
+
+from service.vda5050.orders import Point
+from service.vda5050.vehicle import RunningOrder, Vehicle
+from sim import profiles
+from sim.profiles import Limits
+from sim.shared import STILL_MPS, RobotState
+from sim.traffic import RouteLeg, Yield
+
+MIN_STEP_M = 1.0  # [m] a hold moved on by less than this past the base's end waits
+AT_NODE_M = 0.05  # [m] a hold this near a waypoint is that waypoint
+AT_HOLD_M = 1.0  # [m] a vehicle standing this near its base's end waits there
+
+
+def _along(o: RunningOrder, key: tuple[int, float]) -> float:
+    """[m] along the order's route from the mission's start to the place `key`."""
+    legs_done, s_m = key
+    return sum(leg.length_m for leg in o.legs[:legs_done]) + s_m
+
+
+def extend(o: RunningOrder, y: Yield | None) -> int | None:
+    """Release `o`'s route as far as the traffic order `y` lets the vehicle go (None:
+    to its end): the points beyond the base up to `y`'s hold (a point of its own unless
+    it is a waypoint) join the base. The index of the base's last point before (the
+    update's first node), or None when nothing is released (the hold is not beyond the
+    base's end by MIN_STEP_M, or on no leg left)."""
+    end = o.base[-1]
+    rest = o.horizon()
+    if not rest:
+        return None
+    if y is None:
+        new = rest
+    else:
+        i = y.hold.leg - 1  # the mission's leg, 0-based (`RouteLeg.index` is from 1)
+        if not 0 <= i < len(o.legs) or i < o.legs_done:
+            return None
+        length = o.legs[i].length_m
+        s = min(max(y.hold.s_m, 0.0), length)
+        if s >= length - AT_NODE_M:
+            target, hold = (i + 1, 0.0), None
+        elif s <= AT_NODE_M:
+            target, hold = (i, 0.0), None
+        else:
+            target = (i, s)
+            hold = Point(y.hold.x, y.hold.y, None, i, s, hold=True)
+        gained = _along(o, target) - _along(o, end.key)
+        if gained <= 0.0 or (hold is not None and gained < MIN_STEP_M):
+            return None
+        new = [p for p in rest if p.key <= target]
+        if hold is not None:
+            new.append(hold)
+    stitch = len(o.base) - 1
+    o.base.extend(new)
+    return stitch
+
+
+def eta(o: RunningOrder, s_m: float, v_mps: float, lim: Limits) -> tuple[tuple[float, float], ...]:
+    """(along [m] from the vehicle, in [s] from now) at each node of the route left: the
+    current leg from `s_m` [m] along it at `v_mps` [m/s], every later one from rest to
+    rest, at `lim` (as its margin's T_rem)."""
+    out = [(0.0, 0.0)]
+    along, t = 0.0, 0.0
+    for k, leg in enumerate(o.legs[o.legs_done :]):
+        s0, v0 = (s_m, v_mps) if k == 0 else (0.0, 0.0)
+        t += profiles.min_time_s(s0, v0, leg.length_m, lim)
+        along += leg.length_m - s0
+        if along > out[-1][0]:
+            out.append((along, t))
+    return tuple(out)
+
+
+def robot_state(v: Vehicle, now_world: float) -> RobotState | None:
+    """The vehicle as the shared world keeps a robot, at world time `now_world` [s]: its
+    pose as reported, and on a mission the route left, its margin, its predictions and
+    whether it waits at the end of its base for a grant. None before it said where it is."""
+    pose = v.pose
+    if pose is None:
+        return None
+    moving = v.driving and not v.paused and not v.stale(now_world)
+    speed = v.speed_mps if moving else 0.0
+    o = v.order
+    if o is None or o.legs_done >= len(o.legs):
+        return RobotState(v.robot_id, pose.x, pose.y, pose.theta, speed, now_world, aside=False)
+    i = o.legs_done
+    route = tuple(
+        RouteLeg(o.plan.legs[j].index, leg.x0, leg.y0, leg.x1, leg.y1)
+        for j, leg in enumerate(o.legs)
+        if j >= i
+    )
+    s_m = o.legs[i].along(pose.x, pose.y)
+    found = v.margin(now_world)
+    lim, _ = v.limits
+    lim = Limits(min(lim.v_mps, o.max_speed_mps), lim.a_mps2, lim.d_mps2)
+    end = o.base[-1]
+    near_end = abs(_along(o, end.key) - _along(o, (i, s_m))) <= AT_HOLD_M
+    return RobotState(
+        v.robot_id,
+        pose.x,
+        pose.y,
+        pose.theta,
+        speed,
+        now_world,
+        found[0] if found is not None else None,
+        route,
+        s_m,
+        o.held and speed < STILL_MPS and near_end,
+        None,
+        eta(o, s_m, speed, lim),
+        aside=False,
+    )
