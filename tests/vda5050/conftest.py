@@ -261,16 +261,17 @@ def capture(broker: Broker) -> Iterator[Capture]:
     c.close()
 
 
-@pytest.fixture
-def serve(tmp_path: Path, broker: Broker) -> Iterator[httpx.Client]:
-    """`ontime serve --mqtt-url` on a free port, on the open map, stopped after."""
+@contextlib.contextmanager
+def served(tmp_path: Path, broker: Broker, map_name: str = "open") -> Iterator[httpx.Client]:
+    """`ontime serve --mqtt-url` on a free port, on the map `map_name`, one worker for the
+    simulated robots; stopped after."""
     port = free_port()
     log = (tmp_path / "serve.log").open("w")
     proc = subprocess.Popen(
         [
             sys.executable, "-m", "cli.main", "serve", "--port", str(port),
             "--db", str(tmp_path / "ontime.db"), "--no-dashboard", "--workers", "1",
-            "--forecast-workers", "0", "--map", "open", "--mqtt-url", broker.url,
+            "--forecast-workers", "0", "--map", map_name, "--mqtt-url", broker.url,
             "--log-level", "warning",
         ],
         cwd=REPO,
@@ -292,6 +293,13 @@ def serve(tmp_path: Path, broker: Broker) -> Iterator[httpx.Client]:
         log.close()
 
 
+@pytest.fixture
+def serve(tmp_path: Path, broker: Broker) -> Iterator[httpx.Client]:
+    """`served` on the open map."""
+    with served(tmp_path, broker) as http:
+        yield http
+
+
 def add_vehicle(http: httpx.Client, serial: str = "agv-1", x: float = 0.0, y: float = 0.0) -> None:
     """`POST /robots` for the launcher's vehicle `serial` at (x, y), then until the service
     has it online with its factsheet."""
@@ -306,9 +314,9 @@ def add_vehicle(http: httpx.Client, serial: str = "agv-1", x: float = 0.0, y: fl
     until(f"{serial} online with its factsheet", ready)
 
 
-def until(what: str, probe: Any) -> Any:
-    """Poll `probe` until it returns something true (bounded by BOUND_S)."""
-    deadline = time.monotonic() + BOUND_S
+def until(what: str, probe: Any, bound_s: float = BOUND_S) -> Any:
+    """Poll `probe` until it returns something true (bounded by `bound_s` [s])."""
+    deadline = time.monotonic() + bound_s
     while True:
         got = probe()
         if got:
