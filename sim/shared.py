@@ -58,7 +58,7 @@ class RobotState:
     yielding: bool = False
     waiting_for: str | None = None  # the robot its lasers stopped it for
     eta: tuple[tuple[float, float], ...] = ()  # (along [m], in [s]): see `traffic.Agent`
-    aside: bool = True  # it can be sent to a refuge: see `traffic.Agent`
+    steerable: bool = True  # its way may be changed: see `traffic.Agent`
 
     def footprint(self, robot: RobotParams) -> Rect:
         return Rect(self.x, self.y, robot.length_m, robot.width_m, self.theta, "robot", self.id)
@@ -197,7 +197,7 @@ class SharedWorld:
                 s.yielding,
                 s.waiting_for,
                 s.eta,
-                s.aside,
+                s.steerable,
             )
             for s in self.states.values()
         ]

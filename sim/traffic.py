@@ -134,9 +134,11 @@ class Agent:
     eta: tuple[tuple[float, float], ...] = ()
     """When it will have driven how far along `route` if nothing else happens: (along [m],
     in [s] from now) breakpoints, increasing; () when unknown (`cruise_mps` stands in)."""
-    aside: bool = True
-    """It can be sent to a refuge; False: never (a VDA 5050 vehicle, whose orders are
-    ontime's route only): the rules find it none, as on a map without one."""
+    steerable: bool = True
+    """The rules may change its way: send it to a refuge, take back a grant before it
+    enters it. False: a VDA 5050 vehicle, whose released base an order update can only
+    extend: the rules find it no refuge (as on a map without one) and never take back
+    what it holds."""
 
     def time_to(self, along_m: float, cruise_mps: float) -> float:
         """[s] from now until it has driven `along_m` along its route."""
@@ -992,6 +994,8 @@ class Traffic:
             pb = paths.get(b)
             if pb is None or b in self._took or b not in self.held:  # (`_took`: pruned)
                 return False
+            if not pb.agent.steerable:
+                return False  # its base is released: it keeps what it holds
             if np.isin(occ[b], req.cells).any():
                 return False  # it stands on the stretch
             if self._in_front(paths[req.rid], pb, occ[b], req.j1):
@@ -1428,8 +1432,8 @@ class Traffic:
     ) -> tuple[float, float] | None:
         """`_find_refuge`, looked for once per robot while the cells held stay as they are
         (the refuges of one decision: many robots may ask for the same one to go aside).
-        None for a robot that cannot go aside (`Agent.aside`)."""
-        if not agent.aside:
+        None for a robot that cannot go aside (`Agent.steerable`)."""
+        if not agent.steerable:
             return None
         if not self.cull:
             return self._find_refuge(agent, paths, occ, by_id)

@@ -258,15 +258,16 @@ class VdaBridge:
     def _obey(self, v: Vehicle, traffic: TrafficOrder) -> None:
         """An order update that releases the base as far as the vehicle's traffic order
         lets it go, once the rules have seen its route; nothing when that is no further."""
-        o = v.order
-        if o is None or traffic.seen_s < o.routed_world:
+        o, pose = v.order, v.pose
+        if o is None or pose is None or traffic.seen_s < o.routed_world:
             return  # the rules have not seen its route yet
-        stitch = extend(o, traffic.order)
+        i = min(o.legs_done, len(o.legs) - 1)
+        stitch = extend(o, traffic.order, (i, o.legs[i].along(pose.x, pose.y)))
         if stitch is None:
             return
         o.order_update_id += 1
         y = traffic.order
-        reason = "granted to the end of its route" if y is None else y.reason
+        reason = "no stretch in its way held by another" if y is None else y.reason
         self._deliver(self._send(v, stitch, reason))
 
     def status(self) -> list[WorkerStatus]:

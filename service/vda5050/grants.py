@@ -8,7 +8,7 @@ its chassis. Its traffic order (`sim.traffic.Yield`, or none) becomes the end of
 a node at the hold point short of a stretch it does not hold, the rest of the route as the
 horizon; a grant further on is an order update that releases more. A base once released
 is never taken back (VDA 5050 lets an update only extend it), and a vehicle cannot be sent
-to a refuge (`RobotState.aside` False).
+to a refuge (`RobotState.steerable` False).
 """
 
 from __future__ import annotations
@@ -18,11 +18,15 @@ from service.vda5050.vehicle import RunningOrder, Vehicle
 from sim import profiles
 from sim.profiles import Limits
 from sim.shared import STILL_MPS, RobotState
-from sim.traffic import RouteLeg, Yield
+from sim.traffic import RouteLeg, TrafficParams, Yield
 
 MIN_STEP_M = 1.0  # [m] a hold moved on by less than this past the base's end waits
 AT_NODE_M = 0.05  # [m] a hold this near a waypoint is that waypoint
 AT_HOLD_M = 1.0  # [m] a vehicle standing this near its base's end waits there
+# [m] the rules look this far along a route (`Traffic._sample`): a base goes no further
+# ahead of the vehicle, since a stretch beyond is one they have not decided on
+LOOK_M = TrafficParams().horizon_s * TrafficParams().cruise_mps
+LOOK_STEP_M = 5.0  # [m] a base that far ahead is extended once it can gain this much
 
 
 def _along(o: RunningOrder, key: tuple[int, float]) -> float:
@@ -31,37 +35,54 @@ def _along(o: RunningOrder, key: tuple[int, float]) -> float:
     return sum(leg.length_m for leg in o.legs[:legs_done]) + s_m
 
 
-def extend(o: RunningOrder, y: Yield | None) -> int | None:
+def _point_at(o: RunningOrder, along_m: float) -> Point:
+    """The point on the way `along_m` [m] from the mission's start (within the route)."""
+    for i, leg in enumerate(o.legs):
+        if along_m < leg.length_m:
+            f = along_m / leg.length_m if leg.length_m > 0 else 0.0
+            x, y = leg.x0 + f * (leg.x1 - leg.x0), leg.y0 + f * (leg.y1 - leg.y0)
+            return Point(x, y, None, i, along_m, hold=True)
+        along_m -= leg.length_m
+    return o.points[-1]
+
+
+def extend(o: RunningOrder, y: Yield | None, here: tuple[int, float]) -> int | None:
     """Release `o`'s route as far as the traffic order `y` lets the vehicle go (None:
-    to its end): the points beyond the base up to `y`'s hold (a point of its own unless
-    it is a waypoint) join the base. The index of the base's last point before (the
-    update's first node), or None when nothing is released (the hold is not beyond the
-    base's end by MIN_STEP_M, or on no leg left)."""
+    to its end), and no further than LOOK_M ahead of the vehicle's place `here`: the
+    points beyond the base up to there (the end a point of its own unless it is a
+    waypoint) join the base. The index of the base's last point before (the update's
+    first node), or None when nothing is released (no further than the base's end, by
+    MIN_STEP_M for a hold, by LOOK_STEP_M for the look ahead, or a hold on no leg left)."""
     end = o.base[-1]
     rest = o.horizon()
     if not rest:
         return None
-    if y is None:
-        new = rest
-    else:
+    target, point = rest[-1].key, None
+    step = 0.0
+    if y is not None:
         i = y.hold.leg - 1  # the mission's leg, 0-based (`RouteLeg.index` is from 1)
         if not 0 <= i < len(o.legs) or i < o.legs_done:
             return None
         length = o.legs[i].length_m
         s = min(max(y.hold.s_m, 0.0), length)
         if s >= length - AT_NODE_M:
-            target, hold = (i + 1, 0.0), None
+            target = (i + 1, 0.0)
         elif s <= AT_NODE_M:
-            target, hold = (i, 0.0), None
+            target = (i, 0.0)
         else:
             target = (i, s)
-            hold = Point(y.hold.x, y.hold.y, None, i, s, hold=True)
-        gained = _along(o, target) - _along(o, end.key)
-        if gained <= 0.0 or (hold is not None and gained < MIN_STEP_M):
-            return None
-        new = [p for p in rest if p.key <= target]
-        if hold is not None:
-            new.append(hold)
+            point = Point(y.hold.x, y.hold.y, None, i, s, hold=True)
+            step = MIN_STEP_M
+    look = _along(o, here) + LOOK_M
+    if look < _along(o, target):
+        point = _point_at(o, look)
+        target, step = point.key, LOOK_STEP_M
+    gained = _along(o, target) - _along(o, end.key)
+    if gained <= 0.0 or gained < step:
+        return None
+    new = [p for p in rest if p.key <= target]
+    if point is not None and (not new or new[-1].key < target):
+        new.append(point)
     stitch = len(o.base) - 1
     o.base.extend(new)
     return stitch
@@ -93,7 +114,7 @@ def robot_state(v: Vehicle, now_world: float) -> RobotState | None:
     speed = v.speed_mps if moving else 0.0
     o = v.order
     if o is None or o.legs_done >= len(o.legs):
-        return RobotState(v.robot_id, pose.x, pose.y, pose.theta, speed, now_world, aside=False)
+        return RobotState(v.robot_id, pose.x, pose.y, pose.theta, speed, now_world, steerable=False)
     i = o.legs_done
     route = tuple(
         RouteLeg(o.plan.legs[j].index, leg.x0, leg.y0, leg.x1, leg.y1)
@@ -119,5 +140,5 @@ def robot_state(v: Vehicle, now_world: float) -> RobotState | None:
         o.held and speed < STILL_MPS and near_end,
         None,
         eta(o, s_m, speed, lim),
-        aside=False,
+        steerable=False,
     )

@@ -1,7 +1,8 @@
 """A mission as a VDA 5050 order, and the instant actions ontime sends.
 
 A node per point of the route (the start, each waypoint, and a point where the traffic
-rules hold the vehicle short of a stretch it does not hold), an edge between each two:
+rules hold the vehicle short of a stretch it does not hold, or as far ahead as they look),
+an edge between each two:
 nodes take the even sequenceIds 0, 2, 4, ..., edges the odd ones between. The nodes as far
 as the vehicle's traffic grant reaches are the base (`released`), the rest the horizon; an
 order update starts at the last node of the base before it (VDA 5050 2.0, section 6.6).
@@ -36,7 +37,7 @@ class Point:
     theta: float | None  # [rad] a waypoint's orientation; None: any (a point on the way)
     legs_done: int  # the mission's legs completed once the vehicle stands here
     s_m: float = 0.0  # [m] along the mission's next leg (index `legs_done`, 0-based)
-    hold: bool = False  # a point short of a stretch, not a waypoint
+    hold: bool = False  # a point on the way (a hold, or as far as the rules look)
 
     @property
     def key(self) -> tuple[int, float]:

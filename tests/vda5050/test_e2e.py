@@ -6,7 +6,8 @@ The peer is not a real vehicle: it has no acceleration (it drives each edge at a
 speed, the lesser of its own and the edge's maxSpeed, from the first tick) and stops at
 every node. The expected figures account for it: a route of L m takes L / v plus up to a
 tick (0.1 s) per edge and the messages' way, whatever ontime's margin (at the factsheet's
-0.5 m/s²) expected."""
+0.5 m/s²) expected, from the order update that released the route (the traffic rules
+release it once they have seen it)."""
 
 from __future__ import annotations
 
@@ -27,6 +28,7 @@ pytestmark = pytest.mark.e2e
 
 TICK_SLACK_S = 0.1  # [s] per edge: the peer starts an edge on its next tick (10 Hz)
 WAY_SLACK_S = 1.0  # [s] the messages' way, the service's tick and a loaded machine
+DECIDER_START_S = 5.0  # [s] bounds the traffic decider's start, at the service's first robot
 
 
 V_MPS, A_MPS2 = 1.8, 0.5  # the factsheet's speedMax and accelerationMax (= deceleration)
@@ -182,7 +184,15 @@ def test_two_vehicles_drive_their_orders_and_complete_with_their_lateness(
     for rid, m in done.items():
         route = [(0.0, 0.0 if rid == "agv-1" else 6.0), *((x, y) for x, y, _ in routes[rid])]
         length = sum(math.dist(a, b) for a, b in itertools.pairwise(route))
-        drive_s = length / speeds[rid]
+        # no grant, no entry: the vehicle drives once an order update has released its
+        # route (the traffic rules saw it), not from the mission's start
+        sent = [e for e in m["events"] if e["kind"] == "order_sent"]
+        assert [e["data"]["order_update_id"] for e in sent] == [0, 1], sent
+        released_s = sent[1]["t_s"]
+        print(f"{rid}: its route released {released_s:.2f} s after the mission's start")
+        # (here the service's first decisions: they start the decider's process, ~1.5 s)
+        assert released_s < DECIDER_START_S
+        drive_s = released_s + length / speeds[rid]
         planned_s = sum(d for _, _, d in routes[rid])
         expected = max(0.0, drive_s - m["deadline_s"])
         assert m["deadline_s"] == pytest.approx(planned_s, abs=0.5)

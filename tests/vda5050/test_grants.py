@@ -5,6 +5,7 @@ its traffic order lets it go, in order updates stitched at the base's last node.
 from __future__ import annotations
 
 import asyncio
+import dataclasses
 import json
 import math
 from collections.abc import Iterator, Sequence
@@ -14,7 +15,7 @@ import pytest
 
 from service.clock import ManualClock
 from service.vda5050.bridge import VdaBridge
-from service.vda5050.grants import MIN_STEP_M, extend, robot_state
+from service.vda5050.grants import LOOK_M, LOOK_STEP_M, MIN_STEP_M, extend, robot_state
 from service.vda5050.ids import VehicleId
 from service.vda5050.vehicle import RunningOrder, Vehicle
 from service.workers.protocol import EventRec, Record, RobotStateRec, TrafficOrder
@@ -22,13 +23,15 @@ from sim.fabmap import load_map
 from sim.params import SimConfig
 from sim.planning import plan_mission
 from sim.shared import RobotState, SharedWorld, robot_obstacle_id
-from sim.traffic import Agent, Hold, RouteLeg, Traffic, Yield
+from sim.traffic import Agent, Hold, RouteLeg, Traffic, TrafficParams, Yield
 from sim.types import MissionSpec, Pose, Waypoint
+from tests.sim.test_traffic import _head_on
 from tests.vda5050.conftest import Schemas
 from tests.vda5050.test_vehicle import RECORDED, at
 
 P, Q = (50.0, 50.0), (90.0, 0.0)  # the paper map's narrow aisle
 T0 = 100.0  # [s] world time the mission starts
+HERE = (0, 0.0)  # the vehicle's place: at the start of the first leg
 PLAN = plan_mission(MissionSpec(Pose(0, 0, 0), (Waypoint(10, 0, 0, 20), Waypoint(10, 5, 0, 12))))
 
 
@@ -46,25 +49,43 @@ def running() -> tuple[Vehicle, RunningOrder]:
 def test_a_base_grows_to_the_hold_and_never_back() -> None:
     _, o = running()
     assert [p.key for p in o.base] == [(0, 0.0)] and o.held
-    assert extend(o, hold_yield(1, 6.0, 6.0, 0.0)) == 0  # stitched at the start
+    assert extend(o, hold_yield(1, 6.0, 6.0, 0.0), HERE) == 0  # stitched at the start
     assert [(p.x, p.y, p.hold) for p in o.base] == [(0, 0, False), (6.0, 0.0, True)]
     assert [p.key for p in o.horizon()] == [(1, 0.0), (2, 0.0)]
     # a hold short of the base's end, or less than MIN_STEP_M beyond it: nothing
-    assert extend(o, hold_yield(1, 4.0, 4.0, 0.0)) is None
-    assert extend(o, hold_yield(1, 6.0 + MIN_STEP_M / 2, 6.5, 0.0)) is None
+    assert extend(o, hold_yield(1, 4.0, 4.0, 0.0), HERE) is None
+    assert extend(o, hold_yield(1, 6.0 + MIN_STEP_M / 2, 6.5, 0.0), HERE) is None
     # a hold on the next leg releases the waypoint between, then the hold
-    assert extend(o, hold_yield(2, 2.0, 10.0, 2.0)) == 1
+    assert extend(o, hold_yield(2, 2.0, 10.0, 2.0), HERE) == 1
     assert [p.key for p in o.base] == [(0, 0.0), (0, 6.0), (1, 0.0), (1, 2.0)]
     assert o.reached(4) == 1 and o.reached(6) == 1 and o.reached(2) == 0
     # lifted: the rest
-    assert extend(o, None) == 3
+    assert extend(o, None, HERE) == 3
     assert [p.key for p in o.base][-1] == (2, 0.0) and not o.held
-    assert extend(o, None) is None
+    assert extend(o, None, HERE) is None
+
+
+def test_a_base_goes_no_further_ahead_than_the_rules_look() -> None:
+    """A long route without a hold: released LOOK_M ahead of the vehicle, then on as it
+    drives, in steps of LOOK_STEP_M at least."""
+    plan = plan_mission(MissionSpec(Pose(0, 0, 0), (Waypoint(100, 0, 0, 90),)))
+    o = RunningOrder.of_plan("m-1", plan, T0 + 90.0, T0, 1.8)
+    assert extend(o, None, (0, 0.0)) == 0
+    assert [(p.x, p.hold) for p in o.base] == [(0.0, False), (LOOK_M, True)]
+    assert o.held  # the rest is the horizon
+    assert extend(o, None, (0, LOOK_STEP_M / 2)) is None
+    assert extend(o, None, (0, LOOK_STEP_M)) == 1
+    assert o.base[-1].x == pytest.approx(LOOK_M + LOOK_STEP_M)
+    # a hold nearer than the look ahead ends the base there
+    assert extend(o, hold_yield(1, 60.0, 60.0, 0.0), (0, 50.0)) == 2
+    assert o.base[-1].x == 60.0
+    # near the end: the rest
+    assert extend(o, None, (0, 80.0)) == 3 and not o.held and o.base[-1].x == 100.0
 
 
 def test_a_hold_at_a_waypoint_is_that_waypoint() -> None:
     _, o = running()
-    assert extend(o, hold_yield(1, 10.0 - 0.01, 9.99, 0.0)) == 0
+    assert extend(o, hold_yield(1, 10.0 - 0.01, 9.99, 0.0), HERE) == 0
     assert [(p.key, p.hold) for p in o.base] == [((0, 0.0), False), ((1, 0.0), False)]
     assert o.base[-1].theta == 0.0  # the waypoint's orientation
 
@@ -82,7 +103,7 @@ def test_the_vehicles_state_is_a_robots_in_the_shared_world() -> None:
     assert st.s_m == pytest.approx(4.0)
     found = v.margin(T0 + 3.0)
     assert found is not None and st.margin_s == pytest.approx(found[0])
-    assert not st.aside and not st.yielding  # driving
+    assert not st.steerable and not st.yielding  # driving
     along = [a for a, _ in st.eta]
     times = [t for _, t in st.eta]
     assert along == pytest.approx([0.0, 6.0, 11.0])
@@ -101,7 +122,7 @@ def test_the_vehicles_state_is_a_robots_in_the_shared_world() -> None:
     world.update(RobotState("amr-1", 3.0, 0.0, math.pi, 0.0, T0 + 4.0))
     assert [o.id for o in world.view("amr-1")] == [robot_obstacle_id("agv-1")]
     (agent,) = [a for a in world.agents() if a.id == "agv-1"]
-    assert agent.route == st.route and agent.yielding and not agent.aside
+    assert agent.route == st.route and agent.yielding and not agent.steerable
 
 
 def test_without_a_mission_it_is_an_obstacle_with_no_route() -> None:
@@ -109,7 +130,7 @@ def test_without_a_mission_it_is_an_obstacle_with_no_route() -> None:
     assert robot_state(v, T0) is None  # it has not said where it is
     v.on_state(at(2.0, 1.0, 0.0, driving=False), T0)
     st = robot_state(v, T0)
-    assert st is not None and st.route == () and st.margin_s is None and not st.aside
+    assert st is not None and st.route == () and st.margin_s is None and not st.steerable
 
 
 def test_the_rules_never_send_a_vehicle_to_a_refuge() -> None:
@@ -120,9 +141,9 @@ def test_the_rules_never_send_a_vehicle_to_a_refuge() -> None:
     route = (RouteLeg(1, 2.0, 10.0, 18.0, 10.0),)
     mover = Agent("amr-1", 2.0, 10.0, route, 0.0, 30.0, 1.0)
 
-    def order_of_idle(aside: bool) -> Yield | None:
+    def order_of_idle(steerable: bool) -> Yield | None:
         traffic = Traffic(fab, c.robot, c.nav)
-        idle = Agent("x", 8.0, 10.0, (), 0.0, None, 0.0, aside=aside)
+        idle = Agent("x", 8.0, 10.0, (), 0.0, None, 0.0, steerable=steerable)
         view = None
         for k in range(3):
             view = traffic.update([mover, idle], T0 + 0.5 * k)
@@ -281,3 +302,17 @@ def test_no_grant_no_entry_through_the_bridge(
         state_msg(headerId=3, orderId="m-1", orderUpdateId=2, lastNodeSequenceId=4),
     )
     assert bridge.vehicle_of("agv-1").order.legs_done == 1  # type: ignore[union-attr]
+
+
+def test_a_grant_a_vehicle_holds_is_never_taken_back() -> None:
+    """As `tests/sim/test_traffic.py`'s grant taken back before entry for a smaller margin
+    that would be late, with a vehicle as the holder: its base is released, so the aisle
+    stays its own and the robot with the smaller margin waits."""
+    for steerable, waits in ((True, {"a"}), (False, {"b"})):
+        traffic = Traffic(load_map("paper"), params=TrafficParams(request_s=12.0))
+        a, b = _head_on(60.0, 10.0)  # a, 10 s from the aisle, asks for it
+        a = dataclasses.replace(a, steerable=steerable)
+        view = traffic.update([a, Agent("b", b.x, b.y, still_since_s=0.0)], 0.0)
+        assert view.waits() == {} and view.held["a"] > 64.0 / traffic.params.cell_m
+        view = traffic.update([a, b], 0.5)  # b's mission comes
+        assert set(view.waits()) == waits, steerable

@@ -46,7 +46,7 @@ def vehicle() -> tuple[Vehicle, RunningOrder]:
     v.on_factsheet(msgspec.json.decode(json.dumps(RECORDED["factsheet"]), type=Factsheet), T0)
     order = RunningOrder.of_plan("m-1", PLAN, T0 + 32.0, T0, V)
     v.started(order, Pose(0, 0, 0))
-    assert extend(order, None) == 0  # no traffic in the way: the whole route released
+    assert extend(order, None, (0, 0.0)) == 0  # no traffic in the way: the whole route released
     return v, order
 
 
@@ -160,7 +160,7 @@ def test_a_vehicle_that_lost_its_order_gets_the_rest_of_the_route() -> None:
     v.on_state(at(2.0, 1.0, 0.0, driving=False, orderId="", lastNodeSequenceId=0), T0 + 8.0)
     assert v.lost_order
     assert v.resend() == "m-1-2"
-    assert [p.legs_done for p in order.base] == [1] and extend(order, None) == 0
+    assert [p.legs_done for p in order.base] == [1] and extend(order, None, (0, 0.0)) == 0
     assert order.legs[1].length_m == pytest.approx(math.hypot(8.0, 4.0))
     # the new order's first edge is the mission's second leg
     out = v.on_state(
