@@ -129,7 +129,7 @@ class FleetCollector(Collector):
             for reason in Reason:
                 refused.add_metric([reason.value], vehicles.inbox.refused[reason])
             yield refused
-            link = vehicles.link
+            link = vehicles.outbox.link
             yield GaugeMetricFamily(
                 "ontime_vda5050_broker_connected",
                 "1 while the service's MQTT connection to the vehicles' broker is up.",

@@ -150,7 +150,7 @@ async def start_services(
         vehicles = VdaBridge(
             backend, world, loop, settings.mqtt_interface, fab_map.name, settings.history_hz
         )
-        vehicles.link = MqttLink(
+        vehicles.outbox.link = MqttLink(
             settings.mqtt, settings.mqtt_interface, vehicles.on_message, f"ontime-{os.getpid()}"
         )
         backend = vehicles
@@ -179,9 +179,9 @@ async def start_services(
     await webhooks.start()
     stack.push_async_callback(webhooks.stop)
 
-    if vehicles is not None and vehicles.link is not None:
+    if vehicles is not None and vehicles.outbox.link is not None:
         vehicles.on_alerts = fleet.raise_alerts
-        link = asyncio.create_task(vehicles.link.run(), name="ontime-mqtt")
+        link = asyncio.create_task(vehicles.outbox.link.run(), name="ontime-mqtt")
         stack.push_async_callback(_cancel, link)
         ticks = asyncio.create_task(_vehicle_ticks(vehicles), name="ontime-vehicle-ticks")
         stack.push_async_callback(_cancel, ticks)

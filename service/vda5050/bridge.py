@@ -16,7 +16,7 @@ from typing import TYPE_CHECKING
 
 import msgspec
 
-from service.clock import Clock, iso_from_unix
+from service.clock import Clock
 from service.errors import Conflict
 from service.messages import AlertMsg
 from service.schemas import AlertType
@@ -24,8 +24,8 @@ from service.schemas.robots import VehiclePublic
 from service.vda5050.grants import extend, robot_state
 from service.vda5050.ids import VehicleId
 from service.vda5050.inbound import Accepted, Inbox
-from service.vda5050.messages import Connection, Factsheet, Outbound, State, Visualization
-from service.vda5050.orders import build_order, instant_actions
+from service.vda5050.messages import Connection, Factsheet, State, Visualization
+from service.vda5050.outbox import Outbox
 from service.vda5050.vehicle import RunningOrder, Vehicle
 from service.workers.backend import FleetSink, WorkerBackend, WorkerStatus
 from service.workers.protocol import (
@@ -39,7 +39,6 @@ from service.workers.protocol import (
 )
 
 if TYPE_CHECKING:
-    from service.vda5050.client import MqttLink
     from sim.planning import MissionPlan
     from sim.shared import RobotState
     from sim.types import MissionSpec, Pose
@@ -47,8 +46,6 @@ if TYPE_CHECKING:
 log = logging.getLogger(__name__)
 
 VDA_WORKER = -1  # the `worker` of a VDA 5050 robot: no worker runs it
-ORDER_TOPIC = "order"
-INSTANT_TOPIC = "instantActions"
 TICK_S = 0.1  # [s] world: a vehicle on a mission unheard for this long gets a sample
 FACTSHEET_AGAIN_S = 5.0  # [s] world: a factsheet asked for and not come is asked again
 
@@ -72,12 +69,11 @@ class VdaBridge:
         self.map_id = map_id
         self.history_period_s = 1.0 / history_hz  # [s] world, between two kept samples
         self.inbox = Inbox(interface)
-        self.link: MqttLink | None = None
+        self.outbox = Outbox(interface, clock)  # what ontime says to the vehicles
         self._sink: FleetSink | None = None
         self._claimed: dict[str, VehicleId] = {}  # robot id -> vehicle, before it is added
         self.by_robot: dict[str, Vehicle] = {}
         self._by_vehicle: dict[VehicleId, Vehicle] = {}
-        self._header_ids: dict[tuple[VehicleId, str], int] = {}
         self._kept_world: dict[str, float] = {}  # robot id -> world time of its last kept sample
         self._sent_world: dict[str, float] = {}  # robot id -> world time of its last sample
         self.on_alerts: Callable[[list[AlertMsg]], None] | None = None  # the fleet's alerts
@@ -138,7 +134,7 @@ class VdaBridge:
         self.inbox.vehicles.add(vid)
         for topic, payload in self.inbox.take_held(vid):  # heard before it was added
             self.loop.call_soon(self.on_message, topic, payload)
-        self._publish(v, INSTANT_TOPIC, self._instant(v, "factsheetRequest", "stateRequest"))
+        self.outbox.instant(v, "factsheetRequest", "stateRequest")
         self._asked_world[robot_id] = self.clock.now()
         return VDA_WORKER
 
@@ -181,41 +177,10 @@ class VdaBridge:
         # seen the route (`share_world` releases the rest)
         records: list[Record] = [
             started,
-            *self._send(v, 0, "the traffic rules have not seen it yet"),
+            *self.outbox.order(v, 0, "the traffic rules have not seen it yet"),
         ]
         records += self._state(v, now)
         self.loop.call_soon(self._deliver, records)
-
-    def _send(self, v: Vehicle, stitch: int, reason: str) -> list[Record]:
-        """Publish the running order's base from its point `stitch` on and its horizon (a
-        new order when `stitch` is 0 and the update id 0, else an update); its event."""
-        o = v.order
-        if o is None:
-            return []
-        points = [*o.base[stitch:], *o.horizon()]
-        msg = build_order(
-            self._header(v, ORDER_TOPIC),
-            o.order_id,
-            points,
-            len(o.base) - stitch,
-            v.map_id,
-            o.max_speed_mps,
-            o.order_update_id,
-            2 * stitch,
-        )
-        self._publish(v, ORDER_TOPIC, msg)
-        v.order_header_id = msg.header_id
-        end = o.base[-1]
-        data: dict[str, object] = {
-            "order_id": msg.order_id,
-            "order_update_id": msg.order_update_id,
-            "header_id": msg.header_id,
-            "nodes": len(msg.nodes),
-            "released_to": [round(end.x, 3), round(end.y, 3)],
-            "max_speed_mps": o.max_speed_mps,
-            "reason": reason,
-        }
-        return [v.event(o, self.clock.now() - o.started_world, "order_sent", data)]
 
     def _state(self, v: Vehicle, now: float) -> list[Record]:
         """The vehicle's state for the shared world (none before it said where it is)."""
@@ -229,7 +194,7 @@ class VdaBridge:
             return []
         v.order.routed_world = now
         why = "the vehicle came back without its order: the rest of the route again"
-        return self._send(v, 0, why)
+        return self.outbox.order(v, 0, why)
 
     def cancel_mission(self, robot_id: str, mission_id: str | None) -> None:
         v = self.by_robot.get(robot_id)
@@ -237,7 +202,7 @@ class VdaBridge:
             self.inner.cancel_mission(robot_id, mission_id)
             return
         v.cancelled()
-        self._publish(v, INSTANT_TOPIC, self._instant(v, "cancelOrder"))
+        self.outbox.instant(v, "cancelOrder")
 
     def change_obstacles(self, change: ObstaclesChanged) -> None:
         self.inner.change_obstacles(change)
@@ -265,7 +230,7 @@ class VdaBridge:
         o.order_update_id += 1
         y = traffic.order
         reason = "no stretch in its way held by another" if y is None else y.reason
-        self._deliver(self._send(v, stitch, reason))
+        self._deliver(self.outbox.order(v, stitch, reason))
 
     def status(self) -> list[WorkerStatus]:
         return self.inner.status()
@@ -317,7 +282,7 @@ class VdaBridge:
                 )
                 v.heard_world = -math.inf  # stale from now on: no more extrapolation
             if msg.connection_state == "ONLINE" and v.factsheet is None:
-                self._publish(v, INSTANT_TOPIC, self._instant(v, "factsheetRequest"))
+                self.outbox.instant(v, "factsheetRequest")
                 self._asked_world[v.robot_id] = now
         self._deliver(self._rated(v, records, now) + self._state(v, now))
 
@@ -329,7 +294,7 @@ class VdaBridge:
             asked = self._asked_world.get(v.robot_id, -math.inf)
             lost = v.factsheet is None and now - asked >= FACTSHEET_AGAIN_S
             if lost and v.robot_id not in self._silent:  # the request or its answer was lost
-                self._publish(v, INSTANT_TOPIC, self._instant(v, "factsheetRequest"))
+                self.outbox.instant(v, "factsheetRequest")
                 self._asked_world[v.robot_id] = now
             if v.heard_world is not None and v.stale(now) and v.robot_id not in self._silent:
                 self._silent.add(v.robot_id)
@@ -377,31 +342,3 @@ class VdaBridge:
     def _deliver(self, records: Sequence[Record]) -> None:
         if records and self._sink is not None:
             self._sink.on_records(VDA_WORKER, records)
-
-    # --- what ontime says -----------------------------------------------------------
-
-    def _header(self, v: Vehicle, topic: str) -> dict[str, object]:
-        key = (v.id, topic)
-        n = self._header_ids.get(key, 0) + 1
-        self._header_ids[key] = n
-        return {
-            "header_id": n,
-            "timestamp": iso_from_unix(self.clock.unix_now()),
-            "version": v.version,
-            "manufacturer": v.id.manufacturer,
-            "serial_number": v.id.serial_number,
-        }
-
-    def _instant(self, v: Vehicle, *types: str) -> Outbound:
-        header = self._header(v, INSTANT_TOPIC)
-        return instant_actions(header, f"ontime-{header['header_id']}", *types)
-
-    def topic(self, v: Vehicle, name: str) -> str:
-        major = v.version.split(".", 1)[0]
-        return f"{self.interface}/v{major}/{v.id.manufacturer}/{v.id.serial_number}/{name}"
-
-    def _publish(self, v: Vehicle, name: str, msg: Outbound) -> None:
-        if self.link is None:
-            log.warning("No MQTT link: the %s for %s was not sent.", name, v.id)
-            return
-        self.link.publish(self.topic(v, name), msgspec.json.encode(msg))

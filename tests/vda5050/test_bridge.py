@@ -55,7 +55,7 @@ def test_a_factsheet_that_does_not_come_is_asked_for_again() -> None:
     try:
         inner, link = Inner(), Link()
         bridge = VdaBridge(inner, clock, loop, "uagv", "open", 2.0)  # type: ignore[arg-type]
-        bridge.link = link  # type: ignore[assignment]
+        bridge.outbox.link = link  # type: ignore[assignment]
         bridge.start(Sink())
         bridge.claim("agv-1", VehicleId("acme", "agv-1"))
         assert bridge.add_robot("agv-1", Pose(0, 0)) == VDA_WORKER

@@ -200,7 +200,7 @@ def bridged() -> Iterator[tuple[VdaBridge, Link, Inner, Sink, ManualClock]]:
     try:
         inner, link, sink = Inner(), Link(), Sink()
         bridge = VdaBridge(inner, clock, loop, "uagv", "open", 2.0)  # type: ignore[arg-type]
-        bridge.link = link  # type: ignore[assignment]
+        bridge.outbox.link = link  # type: ignore[assignment]
         bridge.start(sink)  # type: ignore[arg-type]
         bridge.claim("agv-1", VehicleId("acme", "agv-1"))
         bridge.add_robot("agv-1", Pose(0, 0))
@@ -296,12 +296,12 @@ def test_no_grant_no_entry_through_the_bridge(
         "uagv/v2/acme/agv-1/state",
         state_msg(headerId=2, orderId="m-1", orderUpdateId=2, lastNodeSequenceId=2),
     )
-    assert bridge.vehicle_of("agv-1").order.legs_done == 0  # type: ignore[union-attr]
+    assert bridge.by_robot["agv-1"].order.legs_done == 0  # type: ignore[union-attr]
     bridge.on_message(
         "uagv/v2/acme/agv-1/state",
         state_msg(headerId=3, orderId="m-1", orderUpdateId=2, lastNodeSequenceId=4),
     )
-    assert bridge.vehicle_of("agv-1").order.legs_done == 1  # type: ignore[union-attr]
+    assert bridge.by_robot["agv-1"].order.legs_done == 1  # type: ignore[union-attr]
 
 
 def test_a_grant_a_vehicle_holds_is_never_taken_back() -> None:
