@@ -94,8 +94,12 @@ demo: $(STAMP)
 demo-vda: $(STAMP) vda5050
 	$(BIN)/python -m cli.demo_vda
 
+# every test: the others in parallel on every core (pytest-xdist, a module's tests on one
+# worker; TEST_JOBS=0 for none), then those marked `alone` one at a time, the machine theirs
+TEST_JOBS ?= auto
 test: $(STAMP) browser prometheus vda5050 postgresql
-	$(BIN)/python -m pytest --durations=30
+	$(BIN)/python -m pytest -n $(TEST_JOBS) --dist loadscope -m "not alone" --durations=30
+	$(BIN)/python -m pytest -m alone --durations=10
 
 # the service's tests again, each history in a PostgreSQL database of its own (`pytest --db
 # postgresql` puts every InProcessService and make_server there): the modules that pass on

@@ -6,6 +6,8 @@ from __future__ import annotations
 from collections.abc import Callable
 from typing import Any
 
+import pytest
+
 from service.demo import ROBOT_IDS, SHUTTLE
 from sim.traffic import TrafficParams
 from tests.service.conftest import Server, receive, wait_for
@@ -66,6 +68,7 @@ def _metric(text: str, name: str) -> float:
     raise AssertionError(f"{name} is not in /metrics")
 
 
+@pytest.mark.alone
 def test_the_demo_never_gridlocks_and_keeps_the_protective_field(
     make_server: Callable[..., Server],
 ) -> None:

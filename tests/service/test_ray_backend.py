@@ -87,6 +87,7 @@ def lateness(report: dict[str, Any], robot: str) -> float:
     return float(value)
 
 
+@pytest.mark.alone
 @needs_ray
 @pytest.mark.e2e
 def test_two_nodes_match_the_pool_and_a_lost_node_costs_its_robot_a_restore(

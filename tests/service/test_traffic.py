@@ -144,6 +144,7 @@ def test_a_robot_on_another_worker_is_followed_and_makes_room(open_svc: InProces
     assert gap > 0.85 - 0.1
 
 
+@pytest.mark.alone
 @pytest.mark.e2e
 def test_through_ontime_serve_robots_on_two_worker_processes_yield(tmp_path: Path) -> None:
     """The head-on meeting in the narrow aisle, through a real `ontime serve` whose two
@@ -200,6 +201,7 @@ def test_through_ontime_serve_robots_on_two_worker_processes_yield(tmp_path: Pat
         srv.stop()
 
 
+@pytest.mark.alone
 @pytest.mark.parametrize("case", ["swap", "platoon"])
 def test_through_ontime_serve_the_aisle_cases_are_as_late_as_offline(case: str) -> None:
     """Two robots swapping the narrow aisle's ends, and the platoon of three against two

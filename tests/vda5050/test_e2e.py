@@ -110,6 +110,7 @@ def reference_margins(
     return out
 
 
+@pytest.mark.alone
 def test_two_vehicles_drive_their_orders_and_complete_with_their_lateness(
     make_vehicles: Any, capture: Capture, serve: httpx.Client, schemas: dict[str, Schemas]
 ) -> None:

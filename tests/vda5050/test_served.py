@@ -51,6 +51,7 @@ def alerts_of(http: httpx.Client, kind: str) -> list[dict[str, Any]]:
     return found
 
 
+@pytest.mark.alone
 def test_a_pause_lowers_the_margin_by_its_length_and_raises_margin_negative_in_time(
     make_vehicles: Any, broker: Broker, serve: httpx.Client
 ) -> None:
