@@ -32,6 +32,9 @@ REFUGE_REACH_M = 6.0  # [m] a refuge farther than this from the robot is not for
 # field, `TrafficParams.field_m`), and goes on once nothing is
 ASIDE_FIELD_M = 0.3
 ASIDE_RESUME_M = 0.5  # [m] held, it goes on once nothing is within this much more (no creep)
+# [m] held on its way back, it aims at the point the rules now give when that lies farther
+# than this from the one it aimed at
+REAIM_M = 0.1
 
 
 @dataclass(slots=True)
@@ -329,17 +332,26 @@ class Yielder:
     ) -> Line | None:
         """Stopped by its lasers on its way back onto the leg, at rest: back to a refuge
         when the order sends it to one (half way back it stood in the way of the robot it
-        waits for, whose lasers stopped for it in turn); else it waits where it is."""
+        waits for, whose lasers stopped for it in turn); back onto the leg where the order
+        now says, when that is elsewhere (the point it aimed at, chosen when it left the
+        refuge, is in front of a robot that has come up behind it since); else it waits
+        where it is."""
         a = self.aside
         y = self.order
         s, v, _ = line.profile.at(tau)
-        if a is None or y is None or y.refuge is None or not y.waits or v > 1e-3:
-            return None
-        if y.hold.leg != lp.index:
+        if a is None or y is None or v > 1e-3 or y.hold.leg != lp.index:
             return None
         c, n = math.cos(lp.heading_rad), math.sin(lp.heading_rad)
         dx, dy = line.ox + s * line.ux - lp.start.x, line.oy + s * line.uy - lp.start.y
         s0, e0 = dx * c + dy * n, -dx * n + dy * c
+        if y.kind == "rejoin":
+            s_back = min(max(y.hold.s_m, 0.0), lp.distance_m)
+            if abs(s_back - a.s_back) <= REAIM_M:
+                return None
+            a.s_back, a.held = s_back, False
+            return self._off_leg(lp, s0, e0, s_back, 0.0, tau, line)
+        if y.refuge is None or not y.waits:
+            return None
         dx, dy = y.refuge[0] - lp.start.x, y.refuge[1] - lp.start.y
         s_at, e_at = dx * c + dy * n, -dx * n + dy * c
         if not 0.05 <= math.hypot(s_at - s0, e_at - e0) <= REFUGE_REACH_M:

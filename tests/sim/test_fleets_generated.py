@@ -125,3 +125,12 @@ def test_streams_that_knotted_in_the_spur_south_of_the_aisle() -> None:
     there, each with a mission back through the others); it completes since nothing is
     taken back for a robot the queue then refuses."""
     _streams_complete_apart(0)
+
+
+def test_streams_that_knotted_at_the_north_west_mouth() -> None:
+    """Seed 24 stood still for good north of P: a robot left its refuge for the point of
+    its route it was told then, a robot bound the same way came up just behind that point,
+    and each waited for the other (the one aside stopped by its lasers, the one behind
+    refused the aisle for the one aside); it completes since a robot stopped on its way back
+    turns to where the rules' way back now is."""
+    _streams_complete_apart(24)

@@ -158,3 +158,40 @@ def test_stopped_on_its_way_back_it_goes_aside_again_when_the_order_sends_it() -
     end = out.profile.at(out.profile.t_end)[0]
     assert math.isclose(out.ox + end * out.ux, 11.0, abs_tol=1e-6)
     assert math.isclose(out.oy + end * out.uy, 2.5, abs_tol=1e-6)
+
+
+def test_stopped_on_its_way_back_it_goes_back_where_the_order_now_says() -> None:
+    """It left its refuge for the point the order gave then; a robot came up behind that
+    point and its lasers stopped it. Told by a new order to go back onto its leg farther on
+    (clear of that robot), it turns there from where it stands; told the same point again,
+    it waits where it is. (Aimed at the old point for good, it stood in front of the robot
+    behind, which waited for it in turn: seed 24 of the aisle streams.)"""
+    import numpy as np
+
+    from sim.yielding import REAIM_M, Aside
+
+    y = Yielder(CONFIG)
+    lp = _run().plan.legs[0]
+    y.aside = Aside(10.0, 10.0, 2.0, "back", s_back=10.0)
+    line = Line.offset(lp, 10.0, 2.0, 10.0, 0.0, 0.0, CONFIG.rec, 0.0)  # back down to the leg
+    stop = y.guard_aside(line, 2.0, np.array([[10.0, 0.3]]), 0.45, 0.3)
+    assert stop is not None and y.aside.held
+    t_rest = stop.profile.t_end
+    x_rest = stop.ox + stop.profile.at(t_rest)[0] * stop.ux
+    y_rest = stop.oy + stop.profile.at(t_rest)[0] * stop.uy
+
+    def rejoin(s_m: float) -> Yield:
+        hold = Hold(1, s_m, s_m, 0.0)
+        return Yield("a", "", hold, ((s_m, 0), (s_m, 0)), "rejoin", 0.0, 0.0, "back")
+
+    y.set_traffic(rejoin(10.0 + REAIM_M / 2), frozenset())  # the same point: it waits
+    assert y.step_aside(lp, t_rest + 0.1, stop, []) is None and y.aside.held
+    y.set_traffic(rejoin(12.5), frozenset())
+    out = y.step_aside(lp, t_rest + 0.2, stop, [])
+    assert isinstance(out, Line) and y.aside.stage == "back" and not y.aside.held
+    assert y.aside.s_back == 12.5
+    assert math.isclose(out.ox, x_rest, abs_tol=1e-9) and math.isclose(out.oy, y_rest, abs_tol=1e-9)
+    end = out.profile.at(out.profile.t_end)[0]
+    assert math.isclose(out.ox + end * out.ux, 12.5, abs_tol=1e-6)
+    assert math.isclose(out.oy + end * out.uy, 0.0, abs_tol=1e-6)
+    assert y.step_aside(lp, out.profile.t_end, out, []) == Release(12.5, 0.0)
