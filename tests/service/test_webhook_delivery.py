@@ -134,6 +134,7 @@ def check_arrived_once_in_order_signed(shown: list[dict[str, Any]], taken: list[
         assert came == sorted(came), f"robot {robot}'s alerts came out of order"
 
 
+@pytest.mark.alone
 def test_every_alert_arrives_once_in_order_and_what_a_hanging_receiver_missed_follows(
     make_server: Callable[..., Server],
 ) -> None:
