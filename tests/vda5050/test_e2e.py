@@ -66,8 +66,12 @@ class Poses:
                 continue
             except Exception:
                 return
-            if msg.get("type") == "pose":
-                self.poses.append(msg)
+            self.take(msg)
+
+    def take(self, msg: dict[str, Any]) -> None:
+        """One message of the stream: a pose is kept."""
+        if msg.get("type") == "pose":
+            self.poses.append(msg)
 
     def close(self) -> None:
         self.stop.set()

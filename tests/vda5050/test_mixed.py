@@ -20,7 +20,6 @@ import pytest
 
 from sim.shared import point_segment_distance
 from sim.traffic import TrafficParams
-from tests.service.conftest import receive
 from tests.vda5050.conftest import Broker, Capture, Schemas, add_vehicle, served, until
 from tests.vda5050.test_e2e import Poses
 
@@ -52,18 +51,10 @@ class Streams(Poses):
         self.traffic: list[tuple[float, dict[str, Any]]] = []
         super().__init__(base)
 
-    def _run(self) -> None:
-        while not self.stop.is_set():
-            try:
-                msg = receive(self.ws, 0.5)
-            except TimeoutError:
-                continue
-            except Exception:
-                return
-            if msg.get("type") == "pose":
-                self.poses.append(msg)
-            elif msg.get("type") == "traffic":
-                self.traffic.append((time.time(), msg))
+    def take(self, msg: dict[str, Any]) -> None:
+        super().take(msg)
+        if msg.get("type") == "traffic":
+            self.traffic.append((time.time(), msg))
 
 
 def _crosses(a0: Any, a1: Any, b0: Any, b1: Any) -> bool:
