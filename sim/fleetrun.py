@@ -20,7 +20,6 @@ from sim.shared import (
     SharedWorld,
     least_between_robots,
     least_clearance,
-    state_of,
 )
 from sim.traffic import Traffic, TrafficParams
 from sim.types import Disturbance, MissionSpec, Obstacle, Policy, Pose, Waypoint
@@ -150,7 +149,7 @@ def simulate_fleet(
         if k % scan_every == 0:
             world = [o for o in world if o.alive(t)]
             for rid, robot in robots.items():
-                shared.update(state_of(rid, robot, t))
+                shared.update(robot.shared_state(rid, t))
             views.clear()
             view = traffic.update(shared.agents(), t)
             for rid, robot in robots.items():

@@ -28,8 +28,8 @@ from sim.params import SimConfig
 from sim.placement import ahead_of_robot
 from sim.planning import MissionPlan, PlanError, check_on_map, on_schedule, plan_mission
 from sim.sensors import Sensors
-from sim.shared import RobotState, state_of
-from sim.traffic import Yield
+from sim.shared import RobotState, eta_of, route_left
+from sim.traffic import RouteLeg, Yield
 from sim.types import Disturbance, MissionSpec, Mode, Obstacle, Pose, Rect
 
 
@@ -197,9 +197,34 @@ class RobotSim:
     def shared_state(
         self, robot_id: str, world_t_s: float, eta: tuple[tuple[float, float], ...] | None = None
     ) -> RobotState:
-        """What the shared world keeps of this robot now (`sim.shared.state_of`); `eta`: the
-        predictions to use, if they are known (else computed)."""
-        return state_of(robot_id, self, world_t_s, eta)
+        """What the shared world keeps of this robot at world time `world_t_s` (true pose,
+        route left); `eta`: its predictions if the caller has them (else computed, which
+        costs a re-plan)."""
+        x = self.true_state()
+        tel = self.telemetry()
+        plan = self.plan
+        route: tuple[RouteLeg, ...] = ()
+        s_m = 0.0
+        if self.mission_active and plan is not None and tel.leg is not None:
+            route, s_m = route_left(plan, tel.leg - 1, x[0], x[1])
+            if eta is None and tel.t_s is not None:
+                eta = eta_of(*self.predicted_profile(tel.t_s), tel.t_s)
+        if eta is None or not route:
+            eta = ()
+        return RobotState(
+            robot_id,
+            x[0],
+            x[1],
+            x[2],
+            math.hypot(x[3], x[4]),
+            world_t_s,
+            tel.margin_s if self.mission_active else None,
+            route,
+            s_m,
+            tel.mode == "yielding",
+            self.waiting_for,
+            eta,
+        )
 
     def set_traffic(self, order: Yield | None, standing: frozenset[str] = frozenset()) -> None:
         """The traffic rules' word for this robot (`sim.traffic`): where to wait for whom,

@@ -12,7 +12,6 @@ from __future__ import annotations
 import math
 from collections.abc import Iterable, Mapping, Sequence
 from dataclasses import dataclass
-from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
@@ -24,9 +23,6 @@ from sim.scene import Footprint
 from sim.spatial import FootprintGrid
 from sim.traffic import Agent, RouteLeg
 from sim.types import Obstacle, Rect
-
-if TYPE_CHECKING:
-    from sim.robot import RobotSim
 
 STILL_MPS = 0.02  # [m/s] slower than this, a robot stands still
 
@@ -77,38 +73,6 @@ def route_left(
     ux, uy = math.cos(first.heading_rad), math.sin(first.heading_rad)
     s = (x - first.start.x) * ux + (y - first.start.y) * uy
     return route, min(max(s, 0.0), first.distance_m)
-
-
-def state_of(
-    rid: str, robot: RobotSim, t: float, eta: tuple[tuple[float, float], ...] | None = None
-) -> RobotState:
-    """What the shared world keeps of `robot` at world time `t` (true pose, route left);
-    `eta`: its predictions if the caller has them (computing them costs a re-plan)."""
-    x = robot.true_state()
-    tel = robot.telemetry()
-    plan = robot.plan
-    route: tuple[Any, ...] = ()
-    s_m = 0.0
-    if robot.mission_active and plan is not None and tel.leg is not None:
-        route, s_m = route_left(plan, tel.leg - 1, x[0], x[1])
-        if eta is None and tel.t_s is not None:
-            eta = eta_of(*robot.predicted_profile(tel.t_s), tel.t_s)
-    if eta is None or not route:
-        eta = ()
-    return RobotState(
-        rid,
-        x[0],
-        x[1],
-        x[2],
-        math.hypot(x[3], x[4]),
-        t,
-        tel.margin_s if robot.mission_active else None,
-        route,
-        s_m,
-        tel.mode == "yielding",
-        robot.waiting_for,
-        eta,
-    )
 
 
 def eta_of(ts: list[float], vs: list[float], tau: float) -> tuple[tuple[float, float], ...]:

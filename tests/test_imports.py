@@ -1,6 +1,6 @@
 """The layers' imports, read with `ast` (every import statement: at module level, inside a
-function, under `if TYPE_CHECKING`): service/ never imports web/, and service/'s and web/'s
-own modules import one another without a cycle. And their size: no module of service/ or
+function, under `if TYPE_CHECKING`): service/ never imports web/, and no cycle of imports,
+within sim/, service/ or web/ or across them. And their size: no module of service/ or
 web/ over MAX_LINES lines, no class there with more than MAX_METHODS methods."""
 
 from __future__ import annotations
@@ -129,6 +129,16 @@ def test_the_services_modules_import_one_another_without_a_cycle() -> None:
     graph = import_graph(modules(ROOT, ("service",)))
     assert len(graph) > 100  # every module of service/ was read
     assert cycles(graph) == []
+
+
+def test_the_simulations_modules_import_one_another_without_a_cycle() -> None:
+    graph = import_graph(modules(ROOT, ("sim",)))
+    assert len(graph) > 30  # every module of sim/ was read
+    assert cycles(graph) == []
+
+
+def test_no_cycle_runs_across_the_packages() -> None:
+    assert cycles(import_graph(modules(ROOT))) == []
 
 
 def long_modules(found: dict[str, Path], max_lines: int = MAX_LINES) -> dict[str, int]:
