@@ -171,18 +171,7 @@ class MissionCreate(Strict):
                 f"due_at {due_at.isoformat()} has no UTC offset: give one, as in "
                 f"{due_at.isoformat()}Z (UTC) or {due_at.isoformat()}+01:00"
             )
-        latest = datetime.fromtimestamp(time.time() + START_AT_HORIZON_DAYS * 86400.0, UTC)
-        try:
-            inside = TIME_MIN <= due_at <= latest
-        except OverflowError:  # its UTC time is before year 1 or after 9999
-            inside = False
-        if not inside:
-            raise ValueError(
-                f"due_at must be from {TIME_MIN.isoformat()} up to {START_AT_HORIZON_DAYS} "
-                f"days after now ({latest.isoformat(timespec='seconds')}), got "
-                f"{due_at.isoformat()}"
-            )
-        return due_at
+        return _within_horizon("due_at", due_at)
 
     @field_validator("start_at")
     @classmethod
@@ -191,18 +180,7 @@ class MissionCreate(Strict):
             return None
         if start_at.tzinfo is None:
             start_at = start_at.replace(tzinfo=UTC)
-        latest = datetime.fromtimestamp(time.time() + START_AT_HORIZON_DAYS * 86400.0, UTC)
-        try:
-            inside = TIME_MIN <= start_at <= latest
-        except OverflowError:  # its UTC time is before year 1 or after 9999
-            inside = False
-        if not inside:
-            raise ValueError(
-                f"start_at must be from {TIME_MIN.isoformat()} up to {START_AT_HORIZON_DAYS} "
-                f"days after now ({latest.isoformat(timespec='seconds')}), got "
-                f"{start_at.isoformat()}"
-            )
-        return start_at
+        return _within_horizon("start_at", start_at)
 
 
 def not_too_long(waypoints: list[WaypointInT]) -> list[WaypointInT]:
@@ -214,3 +192,19 @@ def not_too_long(waypoints: list[WaypointInT]) -> list[WaypointInT]:
             f"{MAX_MISSION_DURATION_S:g} s: split it into several missions"
         )
     return waypoints
+
+
+def _within_horizon(name: str, value: datetime) -> datetime:
+    """`value` (zoned) if it lies from TIME_MIN up to START_AT_HORIZON_DAYS after now; else
+    the error that says so, naming the field `name`."""
+    latest = datetime.fromtimestamp(time.time() + START_AT_HORIZON_DAYS * 86400.0, UTC)
+    try:
+        inside = TIME_MIN <= value <= latest
+    except OverflowError:  # its UTC time is before year 1 or after 9999
+        inside = False
+    if not inside:
+        raise ValueError(
+            f"{name} must be from {TIME_MIN.isoformat()} up to {START_AT_HORIZON_DAYS} "
+            f"days after now ({latest.isoformat(timespec='seconds')}), got {value.isoformat()}"
+        )
+    return value
