@@ -302,6 +302,19 @@ class _Request:
     ang_out: FloatArray  # and where it last touches each (`_Path.ang_out`)
 
 
+@dataclass(frozen=True, slots=True)
+class _RefugeArea:
+    """What a refuge of one robot must keep clear of, round where it stands (one decision)."""
+
+    robot: str
+    apart_m: float  # [m] from another robot's disc, or a route, to a refuge's
+    index: FleetIndex | None  # the decision's fleet index (`cull`), else None
+    taken: IntArray  # cells the others hold (and, without the index, their routes and discs)
+    under: IntArray  # cells others stand on, or hold where it does not stand already
+    ends: FloatArray  # (k, 4) the others' route legs nearby: x0, y0, x1, y1 [m]
+    near: FloatArray  # (n, 2) the other robots nearby [m]
+
+
 class Traffic:
     """Reservations for the robots of one map, decided every `params.period_s`."""
 
@@ -1450,20 +1463,12 @@ class Traffic:
     ) -> tuple[float, float] | None:
         """The nearest free spot beside `agent` that no other route, reservation or robot
         needs, reachable in a straight line that keeps its disc clear of every other
-        robot's; None when there is none."""
+        robot's; None when there is none. One without a mission that has none within
+        reach goes first to a point (`_way_to_refuge`) from which one is: that point is
+        its refuge for now, and the next decision finds it the rest of the way."""
         pa = paths.get(agent.id)
         heading = pa.heading if pa is not None else 0.0
-        c, s = math.cos(heading), math.sin(heading)
         limit = self.params.refuge_m
-        apart = 2 * self.disc_m + self.params.cell_m
-        index = self._fleet_index(paths, occ, by_id) if self.cull else None
-        # what the others hold lies on their routes (`_prune`, `_grant`), but it is asked
-        # for all the same: held cells are few
-        busy = [k for rid, (k, _) in self.held.items() if rid != agent.id and len(k)]
-        if index is None:
-            busy += [pb.uniq for rid, pb in paths.items() if rid != agent.id]
-            busy += [k for rid, k in occ.items() if rid != agent.id]
-        taken = np.concatenate(busy) if busy else np.zeros(0, np.int64)
         options = sorted(
             (math.hypot(ds, de), ds, de)
             for ds in (0.0, -1.0, 1.0, -2.0, 2.0, -3.0, 3.0)
@@ -1475,7 +1480,56 @@ class Traffic:
             # back too, once nothing beside it will do (idle on another's goal against the
             # fixtures, with idle robots and routes on the open side, it found none)
             options += [(abs(ds), ds, 0.0) for ds in (-1.5, 1.5, -2.0, 2.0, -2.5, 2.5, -3.0, 3.0)]
-        room = self.radius_m + self.nav.clearance_m
+        here = (agent.x, agent.y)
+        # looked for round where it stands, and, without a mission, round the points on
+        # its way (`limit` farther)
+        reach = limit * (2 if pa is None else 1)
+        area = self._refuge_area(agent, paths, occ, by_id, reach)
+        spot = self._free_spot(here, heading, options, area)
+        if spot is not None or pa is not None:
+            return spot
+        return self._way_to_refuge(here, options, area)
+
+    def _way_to_refuge(
+        self,
+        here: tuple[float, float],
+        options: Sequence[tuple[float, float, float]],
+        area: _RefugeArea,
+    ) -> tuple[float, float] | None:
+        """For one without a mission with no refuge in a straight line (one robot in the
+        refuge beside it, another behind it on the route it stands on): the nearest point
+        within `refuge_m` it can drive to in a straight line from which one is, as
+        `_free_spot` judges both lines; on that point it may stand on others' routes for a
+        moment, never under their discs, nor in their held cells unless it stands in them
+        already (on the goal of the robot behind it, in what that one holds). None when
+        there is none."""
+        for _, ds, de in options:
+            via = (here[0] + ds, here[1] + de)
+            if not self._reachable(here, via, area) or self._on_others(via, area):
+                continue
+            if self._free_spot(via, 0.0, options, area) is not None:
+                return via
+        return None
+
+    def _refuge_area(
+        self,
+        agent: Agent,
+        paths: Mapping[str, _Path],
+        occ: Mapping[str, IntArray],
+        by_id: Mapping[str, Agent],
+        reach_m: float,
+    ) -> _RefugeArea:
+        """What a refuge of `agent` within `reach_m` [m] of it must keep clear of."""
+        apart = 2 * self.disc_m + self.params.cell_m
+        index = self._fleet_index(paths, occ, by_id) if self.cull else None
+        # what the others hold lies on their routes (`_prune`, `_grant`), but it is asked
+        # for all the same: held cells are few
+        held = [k for rid, (k, _) in self.held.items() if rid != agent.id and len(k)]
+        discs = [k for rid, k in occ.items() if rid != agent.id]
+        busy = list(held)
+        if index is None:
+            busy += [pb.uniq for rid, pb in paths.items() if rid != agent.id]
+            busy += discs
         # and clear of the others' whole routes, not only of what the horizon shows of them
         if index is None:
             legs = [
@@ -1488,33 +1542,78 @@ class Traffic:
             close = [
                 b
                 for b in by_id.values()
-                if b.id != agent.id and math.hypot(b.x - agent.x, b.y - agent.y) < limit + apart
+                if b.id != agent.id and math.hypot(b.x - agent.x, b.y - agent.y) < reach_m + apart
             ]
-        else:  # the legs that may come within `apart` of a spot within `limit` of it
-            ends = index.legs_near(agent.x, agent.y, limit + apart, agent.id)
-            close = [by_id[r] for r in index.robots_near(agent.x, agent.y, limit + apart, agent.id)]
-        here = np.array((agent.x, agent.y))
-        near = np.array([(b.x, b.y) for b in close], dtype=float).reshape(-1, 2)
-        # the way there keeps `apart` from each other robot, or at least as far as it is now
-        keep = np.minimum(apart, np.hypot(*(near - here).T) - 1e-6)
+        else:  # the legs that may come within `apart` of a spot within `reach_m` of it
+            ends = index.legs_near(agent.x, agent.y, reach_m + apart, agent.id)
+            close = [
+                by_id[r] for r in index.robots_near(agent.x, agent.y, reach_m + apart, agent.id)
+            ]
+
+        def cells_of(parts: list[IntArray]) -> IntArray:
+            return np.concatenate(parts) if parts else np.zeros(0, np.int64)
+
+        # on its way it may cross what others hold where it stands in their way already
+        mine = occ.get(agent.id, self._disc(agent.x, agent.y))
+        crossing = [k for k in held if not np.isin(mine, k).any()]
+        return _RefugeArea(
+            agent.id,
+            apart,
+            index,
+            cells_of(busy),
+            cells_of(crossing + discs),
+            ends,
+            np.array([(b.x, b.y) for b in close], dtype=float).reshape(-1, 2),
+        )
+
+    def _free_spot(
+        self,
+        here: tuple[float, float],
+        heading: float,
+        options: Sequence[tuple[float, float, float]],
+        area: _RefugeArea,
+    ) -> tuple[float, float] | None:
+        """The first of `options` ((distance, along, beside) [m] in the frame at `here`
+        turned by `heading`) that is free of fixtures, of the others' routes, held cells
+        and discs, and reachable from `here` (`_reachable`)."""
+        c, s = math.cos(heading), math.sin(heading)
+        room = self.radius_m + self.nav.clearance_m
         for _, ds, de in options:
-            x = agent.x + c * ds - s * de
-            y = agent.y + s * ds + c * de
+            x = here[0] + c * ds - s * de
+            y = here[1] + s * ds + c * de
             if not self.fab_map.is_free(x, y, room):
                 continue
-            if len(ends) and _to_segments(x, y, ends).min() < apart:
-                continue
-            if not self.fab_map.segment_is_free((agent.x, agent.y), (x, y), self.radius_m):
+            if len(area.ends) and _to_segments(x, y, area.ends).min() < area.apart_m:
                 continue
             disc = self._disc(x, y)
-            if np.isin(disc, taken).any():
+            if np.isin(disc, area.taken).any():
                 continue
-            if index is not None and index.taken_by_others(disc, agent.id):
+            if area.index is not None and area.index.taken_by_others(disc, area.robot):
                 continue
-            if len(near) and (_segment_distance(here, np.array((x, y)), near) < keep).any():
-                continue  # the way there comes nearer another robot than is kept
+            if not self._reachable(here, (x, y), area):
+                continue
             return (x, y)
         return None
+
+    def _reachable(
+        self, here: tuple[float, float], there: tuple[float, float], area: _RefugeArea
+    ) -> bool:
+        """Whether a robot at `here` can drive straight to `there`: a free line on the map
+        that comes no nearer another robot than `apart_m`, or than it is now."""
+        if not self.fab_map.is_free(there[0], there[1], self.radius_m + self.nav.clearance_m):
+            return False
+        if not self.fab_map.segment_is_free(here, there, self.radius_m):
+            return False
+        if not len(area.near):
+            return True
+        p = np.array(here)
+        keep = np.minimum(area.apart_m, np.hypot(*(area.near - p).T) - 1e-6)
+        return not bool((_segment_distance(p, np.array(there), area.near) < keep).any())
+
+    def _on_others(self, xy: tuple[float, float], area: _RefugeArea) -> bool:
+        """Whether a disc at `xy` would stand where others stand, or in cells they hold
+        where it does not stand already."""
+        return bool(np.isin(self._disc(*xy), area.under).any())
 
     def _rejoin(
         self,

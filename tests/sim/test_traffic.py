@@ -405,6 +405,35 @@ def test_a_robot_without_a_mission_makes_room_straight_ahead_when_nothing_beside
     assert abs(y.refuge[1] - idle.y) < 1e-9 and math.dist(y.refuge, (idle.x, idle.y)) >= 1.5
 
 
+def test_a_robot_without_a_mission_with_no_refuge_in_a_straight_line_goes_by_way_of_a_point() -> (
+    None
+):
+    """Past the aisle's south-east mouth an idle robot stands on the goal of one behind it,
+    fixtures 1 m north, a robot aside 2 m south, a route from the east on its spot: every
+    free spot within reach lies beyond a line that passes too near the one aside (aisle
+    streams, seed 21: all stood still for good). It goes first 1.5 m along the route of the
+    one behind, in what that one holds, then from there to a spot off every route; the
+    one behind holds short of it all the while."""
+    traffic = Traffic(PAPER)
+    behind = _agent("behind", [(109.6, 0.35), (118.0, 0.5)], 10.0)
+    idle = Agent("idle", 111.0, 0.4, still_since_s=0.0)
+    aside = Agent("aside", 111.04, -1.55, still_since_s=0.0)
+    west = _agent("west", [(120.5, 0.53), (90.0, 0.0)], 20.0)
+    view = traffic.update([behind, idle, aside, west], 20.0)
+    y = view.yields["idle"]
+    assert y.kind == "clear" and y.for_robot == "behind" and y.refuge is not None, y
+    assert math.dist(y.refuge, (112.5, 0.4)) < 1e-6  # straight along, on the route
+    assert view.yields["behind"].for_robot == "idle"
+    there = Agent("idle", *y.refuge, still_since_s=0.0)
+    view = traffic.update([behind, there, aside, west], 23.0)
+    y = view.yields["idle"]
+    assert y.kind == "clear" and y.refuge is not None, y
+    assert _to_line(y.refuge, (109.6, 0.35), (118.0, 0.5)) >= 2 * traffic.disc_m
+    assert _to_line(y.refuge, (120.5, 0.53), (90.0, 0.0)) >= 2 * traffic.disc_m
+    assert math.dist(y.refuge, (aside.x, aside.y)) >= 2 * traffic.disc_m
+    assert view.yields["behind"].for_robot == "idle"
+
+
 @pytest.mark.parametrize(("apart_m", "waits"), [(1.6, False), (1.0, True)])
 def test_routes_side_by_side_conflict_only_where_the_discs_come_within_reach(
     apart_m: float, waits: bool
