@@ -164,10 +164,13 @@ class VdaBridge:
         plan: MissionPlan,
         deadline_world_s: float,
         at_world_s: float,
+        others: int = 0,
     ) -> None:
         v = self.by_robot.get(robot_id)
         if v is None:
-            self.inner.start_mission(robot_id, mission_id, spec, plan, deadline_world_s, at_world_s)
+            self.inner.start_mission(
+                robot_id, mission_id, spec, plan, deadline_world_s, at_world_s, len(self.by_robot)
+            )
             return
         lim, _ = v.limits
         now = self.clock.now()

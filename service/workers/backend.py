@@ -148,7 +148,13 @@ class WorkerBackend(Protocol):
         plan: MissionPlan,
         deadline_world_s: float,
         at_world_s: float,
-    ) -> None: ...
+        others: int = 0,
+    ) -> None:
+        """Start a mission on the robot's worker; `others`: how many agents that this
+        backend does not run share the world (vehicles): with none and no other robot, the
+        robot sets off without waiting for a traffic decision."""
+        ...
+
     def cancel_mission(self, robot_id: str, mission_id: str | None) -> None: ...
     def change_obstacles(self, change: ObstaclesChanged) -> None:
         """Tell every worker."""
@@ -233,6 +239,10 @@ class Placement:
 
     def worker_of(self, robot_id: str) -> int | None:
         return self._where.get(robot_id)
+
+    def __len__(self) -> int:
+        """How many robots are placed, on all workers."""
+        return len(self._where)
 
     def robots_on(self, index: int) -> tuple[str, ...]:
         return tuple(sorted(self._robots[index]))

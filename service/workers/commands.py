@@ -70,10 +70,12 @@ class ShardCommands:
         plan: MissionPlan,
         deadline_world_s: float,
         at_world_s: float,
+        others: int = 0,
     ) -> None:
+        alone = others == 0 and len(self._placement) == 1
         self._to_robot(
             robot_id,
-            StartMission(robot_id, mission_id, spec, plan, deadline_world_s, at_world_s),
+            StartMission(robot_id, mission_id, spec, plan, deadline_world_s, at_world_s, alone),
         )
 
     def cancel_mission(self, robot_id: str, mission_id: str | None) -> None:

@@ -271,10 +271,13 @@ class Worker:
         r.world_t = start_world
         r.mission_id = cmd.mission_id
         # no grant, no entry from the first period: until a decision has seen its route,
-        # the robot's authority ends where it stands (a robot alone needs no grant)
+        # the robot's authority ends where it stands (a robot alone needs no grant: alone
+        # in the fleet as the API knew it, and as this worker hears of it)
         r.started_t = start_world
-        alone = self.elsewhere == 0 and all(
-            rid == r.id for rid in (*self.robots, *self.world.states)
+        alone = (
+            cmd.alone
+            and self.elsewhere == 0
+            and all(rid == r.id for rid in (*self.robots, *self.world.states))
         )
         r.unseen = (
             None

@@ -62,7 +62,11 @@ class StartMission(_Msg, frozen=True, array_like=True):
     Either way the plan runs on the mission's schedule (`sim.planning.on_schedule`): it
     must end by world time `deadline_world_s`. It starts at world time `at_world_s` (when
     the robot became free for it) if the robot has stood idle since: the command takes a
-    while to arrive, and the robot steps from then to catch up, as a late worker does."""
+    while to arrive, and the robot steps from then to catch up, as a late worker does.
+    `alone`: the robot was the only one of the fleet (no other robot, no vehicle) when the
+    API sent it: it needs no grant to set off. Otherwise it waits where it stands until a
+    traffic decision has seen its route: a worker cannot tell by itself (the others'
+    states reach it late, and not at all from far away)."""
 
     robot_id: str
     mission_id: str
@@ -70,6 +74,7 @@ class StartMission(_Msg, frozen=True, array_like=True):
     plan: MissionPlan
     deadline_world_s: float  # [s] world time
     at_world_s: float  # [s] world time
+    alone: bool = False
 
 
 class CancelMission(_Msg, frozen=True, array_like=True):

@@ -14,6 +14,7 @@ from typing import Any
 import pytest
 
 from cli.benchmarks.traffic import aisle_fleet
+from service.clock import ManualClock
 from service.fleet.traffic import (
     DECIDE_DUTY,
     DECIDE_EVERY,
@@ -21,7 +22,21 @@ from service.fleet.traffic import (
     DECIDER_NICE,
     FleetTraffic,
 )
+from service.workers.backend import Placement
+from service.workers.commands import ShardCommands
+from service.workers.process import Worker, WorkerConfig
+from service.workers.protocol import (
+    AddRobot,
+    Command,
+    StartMission,
+    TrafficOrder,
+    WorldShared,
+)
+from service.workers.sim import REAL_SIM
+from sim.fabmap import load_map
+from sim.planning import plan_mission
 from sim.traffic import TrafficParams
+from sim.types import MissionSpec, Pose, Waypoint
 from tests.service.inprocess import InProcessService
 
 P, Q = (50.0, 50.0), (90.0, 0.0)  # the paper map's narrow aisle
@@ -101,6 +116,66 @@ def open_svc(tmp_path: Path) -> Iterator[InProcessService]:
     s = InProcessService(tmp_path, workers=2, map_name="open")
     yield s
     s.close()
+
+
+@pytest.mark.parametrize("alone", [False, True])
+def test_a_robot_sets_off_before_a_traffic_decision_only_if_the_api_started_it_alone(
+    alone: bool,
+) -> None:
+    """No grant, no entry: a robot whose worker has heard of no other robot yet (the others'
+    states reach it through the API, late under load, and not at all from far away) still
+    waits where it stands until a traffic decision has seen its route, unless the API
+    started it as the fleet's only robot. (Through `ontime serve` under load, two robots on
+    two workers each set off before the decider's first decision, met head-on inside the
+    narrow aisle, and waited there for each other for good.)"""
+    clock = ManualClock()
+    worker = Worker(
+        WorkerConfig(0, "open", clock, 10.0, 10.0, 1.0, (0.0, 0.5)), REAL_SIM, load_map("open")
+    )
+    start = Pose(-140.0, -136.0, 0.0)
+    worker.handle(AddRobot("r0", start))
+    spec = MissionSpec(start, (Waypoint(start.x + 10.0, start.y, 0.0, 20.0),))
+    worker.handle(StartMission("r0", "m0", spec, plan_mission(spec), 60.0, 0.0, alone))
+
+    def moved_m(seconds: float) -> float:
+        for _ in range(round(seconds / 0.01)):
+            clock.advance(0.01)
+            worker.step_due()
+        worker.take_output()
+        return worker.robots["r0"].sim.pose().x - start.x
+
+    assert (moved_m(3.0) > 0.5) == alone
+    if not alone:  # a decision that saw its route, and holds it nowhere
+        worker.handle(WorldShared((), (TrafficOrder("r0", None, (), 0.5),), 1))
+        assert moved_m(3.0) > 0.5
+
+
+def test_the_api_starts_a_robot_as_alone_only_when_the_fleet_has_no_other() -> None:
+    """`alone` comes from the API's placement of every robot on every worker (and the
+    vehicles a bridge adds), never from what one worker has heard of."""
+
+    class Sent(ShardCommands):
+        def __init__(self) -> None:
+            self._placement = Placement(2)
+            self.sent: list[Command] = []
+
+        @property
+        def _shards(self) -> int:
+            return 2
+
+        def _send(self, index: int, cmd: Command) -> None:
+            self.sent.append(cmd)
+
+    backend = Sent()
+    spec = MissionSpec(Pose(0.0, 0.0, 0.0), (Waypoint(5.0, 0.0, 0.0, 10.0),))
+    plan = plan_mission(spec)
+    backend.add_robot("a", spec.start)
+    backend.start_mission("a", "m1", spec, plan, 60.0, 0.0)
+    backend.start_mission("a", "m2", spec, plan, 60.0, 0.0, others=1)  # a vehicle too
+    backend.add_robot("b", Pose(90.0, 0.0, 0.0))  # on the other worker
+    backend.start_mission("a", "m3", spec, plan, 60.0, 0.0)
+    alone = {c.mission_id: c.alone for c in backend.sent if isinstance(c, StartMission)}
+    assert alone == {"m1": True, "m2": False, "m3": False}
 
 
 def test_a_robot_on_another_worker_is_followed_and_makes_room(open_svc: InProcessService) -> None:
