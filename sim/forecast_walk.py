@@ -11,7 +11,7 @@ What steps in while it is under way changes it as it changes the real robot:
   only in part, or not at all) holds the robot aside until it has left and the way has
   been seen clear (`NavParams.clear_s`);
 - a bypass whose pass point is the leg's waypoint waits beside it while an obstacle stands
-  on it (the navigator's `_rejoin_waypoint`).
+  on it (as `sim.bypass` drives it).
 """
 
 from __future__ import annotations

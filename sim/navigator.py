@@ -4,27 +4,25 @@ An explicit state machine (`NavState`, paper sections 3.3 and 4). Each period of
 mission it reads the estimate and, when the lasers scanned, their unexplained hits; it
 sets the straight-line reference the controller tracks (`line`) and the mission's margin,
 and reports what it did as events (`sim.events`). A new state is one more `NavState`
-value, its handler in `Navigator._HANDLERS` and its rule in `Navigator._update_margin`; a
-new kind of obstacle is one more query in `sim.lookout`. The traffic order and the waits it
+value (`sim.navstates`), its handler in `Navigator._HANDLERS` and its rule in
+`sim.navstates.update_margin`; a new kind of obstacle is one more query in `sim.lookout`.
+A bypass's side and its lines are `sim.bypass`'s. The traffic order and the waits it
 makes (`yielding`, a refuge and the way back) are its `Yielder`'s (`sim.yielding`): the
 navigator asks it, and drives what it answers.
 """
 
 from __future__ import annotations
 
-import enum
 import math
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 from typing import Any, ClassVar
 
-from sim import lookout, profiles
+from sim import bypass, lookout, profiles
+from sim.bypass import RESTOP_M, Bypass, ClearWatch
 from sim.causes import Cause
 from sim.control import Line
 from sim.events import (
-    BypassHeld,
-    BypassResumed,
-    BypassStage,
     LegCompleted,
     MissionCompleted,
     NavEvent,
@@ -35,31 +33,15 @@ from sim.events import (
     ReplanReason,
 )
 from sim.fabmap import FabMap
-from sim.mission import MARGIN_DECIMALS, Encounter, MissionRun
+from sim.mission import Encounter, MissionRun
+from sim.navstates import NavState, update_margin
 from sim.params import SimConfig
 from sim.placement import half_extents
 from sim.planning import LegPlan
 from sim.profiles import Profile
 from sim.sensors import Hits
 from sim.shared import robot_of
-from sim.types import Action
 from sim.yielding import Drive, Release, Yielder
-
-RESTOP_M = 0.05  # [m] a near face seen this much closer than before re-plans the approach
-
-
-class NavState(enum.StrEnum):
-    """What the navigator is doing; the values are the `mode` of the telemetry
-    (`sim.types.Mode`, which adds `idle` for a robot without a mission)."""
-
-    FOLLOWING = "following"  # the planned profile
-    RECOVERING = "recovering"  # a re-planned (max-limit) profile
-    STOPPING = "stopping"  # for an obstacle ahead, at the protection distance
-    WAITING = "waiting"  # for it to leave: no room to bypass it
-    BYPASSING = "bypassing"  # it, in straight lines
-    YIELDING = "yielding"  # short of a stretch another robot goes through first (traffic)
-    DONE = "done"  # at the last waypoint, or cancelled
-
 
 _Handler = Callable[["Navigator", MissionRun, "NavInput", list[NavEvent]], None]
 
@@ -72,19 +54,6 @@ class NavInput:
     est: Sequence[float]  # the estimate X̂ = (x, y, θ, ẋ, ẏ, θ̇)
     hits: Hits | None  # the lasers' unexplained hits, when they scanned this period
     world_t_s: float = 0.0  # [s] world time (the traffic rules' clock)
-
-
-@dataclass(slots=True)
-class Bypass:
-    """A bypass under way, in the leg's path frame (s along it, e to its left)."""
-
-    side: int  # +1 left, -1 right
-    e_target: float  # [m] lateral offset of the robot's centre while passing
-    s_start: float  # [m] along the leg where the robot stepped aside
-    s_pass: float  # [m] along the leg where it steps back
-    stage: BypassStage
-    held: bool = False  # stopped on the current line: something stepped into it
-    end_blocked: bool = False  # beside the waypoint, which something unexpected occupies
 
 
 class Navigator:
@@ -100,7 +69,7 @@ class Navigator:
         self._current: Encounter | None = None  # the obstacle met, until it is cleared
         self._bypass: Bypass | None = None
         self._s_hold = 0.0  # [m] along the leg where it waits
-        self._clear_since: float | None = None  # [s] since when the way has been seen clear
+        self._clear = ClearWatch()  # since when the way has been seen clear
         self.attach(fab_map)
 
     def attach(self, fab_map: FabMap) -> None:
@@ -119,7 +88,7 @@ class Navigator:
         self._current = None
         self._bypass = None
         self._s_hold = 0.0
-        self._clear_since = None
+        self._clear = ClearWatch()
         self._begin_leg(0, 0.0, [])
 
     def cancel(self, tau: float) -> None:
@@ -204,7 +173,7 @@ class Navigator:
         """An obstacle ahead at `hit` along the leg: what it is (the world knows), and the
         approach to the stop point short of it."""
         enc = Encounter(tau, hit, 0.0, 0.0, prof)
-        _, half_across = self._footprint(lp.heading_rad, self.line.theta0)
+        _, half_across = half_extents(self.config.robot, lp.heading_rad, self.line.theta0)
         ux, uy = math.cos(lp.heading_rad), math.sin(lp.heading_rad)
         src = hits.source_at(
             lp.start.x + ux * (hit + 0.05),
@@ -253,7 +222,9 @@ class Navigator:
         yielder = self.yielder
         if yielder.aside is not None:
             if hits is not None:
-                half_along, half_across = self._footprint(self.line.heading_rad, self.line.theta0)
+                half_along, half_across = half_extents(
+                    self.config.robot, self.line.heading_rad, self.line.theta0
+                )
                 guarded = yielder.guard_aside(self.line, tau, hits.points, half_along, half_across)
                 if guarded is not None:
                     self.line = guarded
@@ -294,7 +265,7 @@ class Navigator:
         assert prof is not None and current is not None
         s, v, _ = prof.at(tau)
         if hits is not None:
-            self._note_seen(hits, lp, current)
+            bypass.note_seen(hits, lp, current, self._bypass, self.line.theta0, self.config)
             hit = self._obstacle_ahead(hits, lp, s)
             if hit is None:  # it left before the robot stopped: go on at once
                 self._obstacle_cleared(run, tau, s, events)
@@ -315,7 +286,7 @@ class Navigator:
         lp = run.plan.legs[run.leg_i]
         cur = self._current
         if hits is not None and cur is not None:
-            self._note_seen(hits, lp, cur)
+            bypass.note_seen(hits, lp, cur, self._bypass, self.line.theta0, self.config)
         if self.yielder.makes_room(lp):
             # face to face with a robot that has the right of way: make room for it
             self._obstacle_cleared(run, tau, self._s_hold, events)
@@ -335,7 +306,9 @@ class Navigator:
             self._decide(run, hits, lp, self._s_hold, tau, events)
             if self.state is not NavState.WAITING:
                 return
-        if hits is not None and self._seen_clear(tau, self._obstacle_ahead(hits, lp, self._s_hold)):
+        if hits is not None and self._clear.seen_clear(
+            tau, self._obstacle_ahead(hits, lp, self._s_hold), self.config.nav.clear_s
+        ):
             self._obstacle_cleared(run, tau, self._s_hold, events)
             self._set_leg_profile(
                 run, run.replan(run.leg_i, self._s_hold, 0.0, tau), tau, events, "obstacle_left"
@@ -345,8 +318,22 @@ class Navigator:
 
     def _on_bypassing(self, run: MissionRun, inp: NavInput, events: list[NavEvent]) -> None:
         """Aside, forward past the obstacle (as far as its side is seen), back onto the leg."""
-        self._bypass_step(run, run.plan.legs[run.leg_i], inp.tau, inp.hits, events)
-        self._update_margin(run, inp.tau)
+        tau, hits = inp.tau, inp.hits
+        lp = run.plan.legs[run.leg_i]
+        bp, obs = self._bypass, self._current
+        assert bp is not None and obs is not None
+        if hits is not None:
+            bypass.note_seen(hits, lp, obs, bp, self.line.theta0, self.config)
+        line = bypass.advance(bp, obs, lp, self.line, tau, hits, self._clear, self.config, events)
+        if line is not None:
+            self.line = line
+        else:  # back on the leg
+            self._bypass = None
+            self._obstacle_cleared(run, tau, bp.s_pass, events)
+            self._set_leg_profile(
+                run, run.replan(run.leg_i, bp.s_pass, 0.0, tau), tau, events, "bypassed"
+            )
+        self._update_margin(run, tau)
 
     _HANDLERS: ClassVar[dict[NavState, _Handler]] = {
         NavState.FOLLOWING: _on_moving,
@@ -359,35 +346,15 @@ class Navigator:
 
     # ------------------------------------------------------------------ obstacle handling
 
-    def _footprint(self, heading: float, theta: float) -> tuple[float, float]:
-        """Half extents of the chassis (along, across) a direction of travel [m]."""
-        return half_extents(self.config.robot, heading, theta)
-
     def _stop_short_s(self, lp: LegPlan, hit: float) -> float:
         """[m] along the leg: where the robot stops for a hit at `hit` (the protection
         distance short of it)."""
-        half_along, _ = self._footprint(lp.heading_rad, self.line.theta0)
+        half_along, _ = half_extents(self.config.robot, lp.heading_rad, self.line.theta0)
         return hit - self.config.nav.protection_m - half_along
 
     def _obstacle_ahead(self, hits: Hits, lp: LegPlan, s_robot: float) -> float | None:
-        half_along, half_across = self._footprint(lp.heading_rad, self.line.theta0)
+        half_along, half_across = half_extents(self.config.robot, lp.heading_rad, self.line.theta0)
         return lookout.obstacle_ahead(hits, lp, s_robot, half_along, half_across, self.config.nav)
-
-    def _note_seen(self, hits: Hits, lp: LegPlan, enc: Encounter) -> None:
-        """Add to `enc.seen` the fab's obstacles the lasers see in the way the robot deals
-        with: from the near face of the one it met to past the stretch a bypass of it
-        sweeps (or past its pass point, once seen further)."""
-        if not hits.sources:
-            return
-        nav = self.config.nav
-        half_along, half_across = self._footprint(lp.heading_rad, self.line.theta0)
-        s_far = enc.s_near + lookout.ASSUMED_DEPTH_M + nav.clearance_m + 2 * half_along
-        if self._bypass is not None:
-            s_far = max(s_far, self._bypass.s_pass + half_along)
-        s_far = min(s_far, lp.distance_m + half_along + nav.protection_m)
-        enc.seen |= lookout.obstacles_in_way(
-            hits, lp, enc.s_near - RESTOP_M, s_far, half_across, nav, enc.seen
-        )
 
     def _approach(
         self, run: MissionRun, lp: LegPlan, s: float, v: float, hit: float, tau: float
@@ -413,22 +380,12 @@ class Navigator:
     ) -> None:
         """Stopped before an obstacle: bypass on the left if it fits, else on the right,
         else wait (paper section 3.3)."""
-        nav = self.config.nav
         obs = self._current
         assert obs is not None
-        pts = lookout.leg_points(hits, lp)
-        half_along, half_across = self._footprint(lp.heading_rad, self.line.theta0)
-        action: Action = "wait"
-        target = 0.0
-        if pts is not None:
-            side_reach = nav.max_bypass_offset_m + half_across + 1.0
-            extent = lookout.body_extent(pts, hits.gaps_m, obs.s_near, side_reach)
-            if extent is not None:
-                obs.e_lo, obs.e_hi = extent
-            action, target = lookout.choose_bypass(
-                pts, self.fab_map, lp, s_robot, obs.s_near, obs.e_lo, obs.e_hi,
-                half_along, half_across, nav,
-            )  # fmt: skip
+        half_along, half_across = half_extents(self.config.robot, lp.heading_rad, self.line.theta0)
+        action, target = bypass.choose_side(
+            hits, self.fab_map, lp, s_robot, obs, half_along, half_across, self.config.nav
+        )
         if obs.robot is not None and obs.robot not in self.yielder.standing:
             action = "wait"  # a robot on its way, or stopped for a moment: it will move on
         obs.action = action
@@ -438,128 +395,10 @@ class Navigator:
             self._s_hold = s_robot
             self.line = Line.along(lp, Profile(tau, s_robot, 0.0, (), ()))
             return
-        side = 1 if action == "bypass_left" else -1
-        self._bypass = Bypass(side, target, s_robot, s_robot, "aside")
+        self._bypass, self.line = bypass.begin(
+            action, target, lp, s_robot, self.line, self.config.rec, tau
+        )
         self.state = NavState.BYPASSING
-        self.line = self._bypass_line(lp, s_robot, 0.0, s_robot, target, tau)
-
-    def _bypass_line(
-        self, lp: LegPlan, s0: float, e0: float, s1: float, e1: float, tau: float, v0: float = 0.0
-    ) -> Line:
-        """A straight bypass segment from (s0, e0) to (s1, e1) in the leg frame, at the
-        recommended limits, the heading held where it is."""
-        theta = self.line.at(tau).theta
-        return Line.offset(lp, s0, e0, s1, e1, theta, self.config.rec, tau, v0)
-
-    def _bypass_step(
-        self, run: MissionRun, lp: LegPlan, tau: float, hits: Hits | None, events: list[NavEvent]
-    ) -> None:
-        nav = self.config.nav
-        bp = self._bypass
-        obs = self._current
-        assert bp is not None and obs is not None
-        half_along, _ = self._footprint(lp.heading_rad, self.line.theta0)
-        line = self.line
-        if hits is not None:
-            self._note_seen(hits, lp, obs)
-        if hits is not None and self._hold_for_blocker(hits, line, bp, tau, events):
-            return
-        if bp.held:
-            return
-        if bp.stage == "forward" and hits is not None:
-            s_far = lookout.far_side(hits, lp, obs.s_near, obs.e_lo, obs.e_hi)
-            if s_far is not None:
-                s_pass = s_far + nav.clearance_m + half_along
-                s_pass = min(s_pass, lp.distance_m)
-                if s_pass > bp.s_pass + 0.02:
-                    s_now, v_now, _ = line.profile.at(tau)
-                    bp.s_pass = s_pass
-                    self.line = self._bypass_line(
-                        lp, bp.s_start + s_now, bp.e_target, s_pass, bp.e_target, tau, v_now
-                    )
-                    line = self.line
-                    bp.s_start = bp.s_start + s_now
-        if tau < line.profile.t_end:
-            return
-        if bp.stage == "aside":
-            bp.stage = "forward"
-            s_pass = min(obs.s_near + 0.3 + nav.clearance_m + half_along, lp.distance_m)
-            bp.s_pass = s_pass
-            self.line = self._bypass_line(lp, bp.s_start, bp.e_target, s_pass, bp.e_target, tau)
-        elif bp.stage == "forward":
-            if bp.s_pass >= lp.distance_m - 1e-6 and not self._rejoin_waypoint(
-                lp, bp, tau, hits, events
-            ):
-                return
-            bp.stage = "back"
-            self.line = self._bypass_line(lp, bp.s_pass, bp.e_target, bp.s_pass, 0.0, tau)
-        else:
-            self._bypass = None
-            self._obstacle_cleared(run, tau, bp.s_pass, events)
-            self._set_leg_profile(
-                run, run.replan(run.leg_i, bp.s_pass, 0.0, tau), tau, events, "bypassed"
-            )
-
-    def _rejoin_waypoint(
-        self, lp: LegPlan, bp: Bypass, tau: float, hits: Hits | None, events: list[NavEvent]
-    ) -> bool:
-        """Beside the waypoint at the end of a bypass: whether the robot may step back onto
-        it. It stays aside while anything unexpected stands within the clearance of the
-        robot's footprint on the waypoint, or within the protection distance ahead of it
-        (stepping back that close would stop it at once), and goes on once the way has been
-        seen clear."""
-        if hits is None:
-            return False
-        half_along, half_across = self._footprint(lp.heading_rad, self.line.theta0)
-        blocked = lookout.waypoint_blocked(hits, lp, half_along, half_across, self.config.nav)
-        if not bp.end_blocked and not blocked:
-            return True
-        if not bp.end_blocked:
-            bp.end_blocked = True
-            self._clear_since = None
-            events.append(BypassHeld(tau, "back", 0.0))
-            return False
-        if self._seen_clear(tau, 0.0 if blocked else None):
-            bp.end_blocked = False
-            events.append(BypassResumed(tau, "back"))
-            return True
-        return False
-
-    def _seen_clear(self, tau: float, hit: float | None) -> bool:
-        """Whether the way has been seen clear for `nav.clear_s` (a person may fall between
-        two beams for one scan: one clear scan is not enough to go on)."""
-        if hit is not None:
-            self._clear_since = None
-            return False
-        if self._clear_since is None:
-            self._clear_since = tau
-        if tau - self._clear_since >= self.config.nav.clear_s - 1e-9:
-            self._clear_since = None
-            return True
-        return False
-
-    def _hold_for_blocker(
-        self, hits: Hits, line: Line, bp: Bypass, tau: float, events: list[NavEvent]
-    ) -> bool:
-        """Someone stepped into the bypass line the robot is on: stop short of them, and go
-        on along the same line once the lasers see it clear. True while held."""
-        nav = self.config.nav
-        s_now, v_now, _ = line.profile.at(tau)
-        half_along, half_across = self._footprint(line.heading_rad, line.theta0)
-        hit = lookout.line_ahead(hits, line, s_now, half_along, half_across, nav)
-        if hit is not None and not bp.held:
-            # stop now at the recommended deceleration, harder if that would come too close
-            rec = self.config.rec
-            soon = s_now + v_now * v_now / (2 * rec.d_mps2)
-            s_stop = max(min(hit - nav.protection_m - half_along, soon), s_now)
-            line.profile = profiles.stop_at(s_now, v_now, s_stop, rec, tau, nav.brake_mps2)
-            bp.held = True
-            events.append(BypassHeld(tau, bp.stage, hit - s_now))
-        elif bp.held and self._seen_clear(tau, hit) and tau >= line.profile.t_end:
-            line.profile = profiles.min_time(s_now, 0.0, line.length, self.config.rec, tau)
-            bp.held = False
-            events.append(BypassResumed(tau, bp.stage))
-        return bp.held
 
     def _obstacle_cleared(
         self, run: MissionRun, tau: float, s: float, events: list[NavEvent]
@@ -579,45 +418,10 @@ class Navigator:
     ) -> None:
         """The margin if nothing else happens, from where the current state leads; `sv`:
         the leg profile's position [m] and speed [m/s] at `tau`, when already known."""
-        plan = run.plan
-        i = run.leg_i
-        state = self.state
-        if state is NavState.FOLLOWING or state is NavState.RECOVERING:
-            assert run.leg_profile is not None
-            s, v = sv if sv is not None else run.leg_profile.at(tau)[:2]
-            y = self.yielder.order
-            if y is None or not (
-                y.hold.leg - 1 > i or (y.hold.leg - 1 == i and s <= y.hold.s_m)
-            ):  # from the plan alone: computed if it is read (`MissionRun.defer_margin`)
-                run.defer_margin(tau, i, s, v)
-                return
-            # a yield decided ahead: the robot stands at its hold point until release
-            t_go = max(self.yielder.release_tau(), tau)
-            run.margin_s = min(
-                plan.margin(tau, i, s, v), plan.margin(t_go, y.hold.leg - 1, y.hold.s_m, 0.0)
-            )
-        elif state is NavState.YIELDING:
-            assert run.leg_profile is not None
-            t_go = max(self.yielder.release_tau(), run.leg_profile.t_end, tau)
-            run.margin_s = plan.margin(t_go, i, run.leg_profile.s_end, 0.0)
-        elif state is NavState.STOPPING:
-            assert run.leg_profile is not None
-            t_stop = max(run.leg_profile.t_end, tau)
-            run.margin_s = plan.margin(t_stop, i, run.leg_profile.s_end, 0.0)
-        elif state is NavState.WAITING:
-            run.margin_s = plan.margin(tau, i, self._s_hold, 0.0)
-        elif state is NavState.BYPASSING and self._bypass is not None:
-            bp = self._bypass
-            rest = max(self.line.profile.t_end - tau, 0.0)
-            rec = self.config.rec
-            if bp.stage == "aside":
-                rest += profiles.t_min(max(bp.s_pass - bp.s_start, 0.3), rec)
-            if bp.stage in ("aside", "forward"):
-                rest += profiles.t_min(abs(bp.e_target), rec)
-            run.margin_s = plan.margin(tau + rest, i, bp.s_pass, 0.0)
-        # A recovery that ends exactly on time has no margin left in its last deceleration
-        # at d_max: zero, which rounding error must not turn into "late".
-        run.margin_s = round(run.margin_s, MARGIN_DECIMALS) + 0.0
+        update_margin(
+            run, self.state, tau, sv, self.yielder, self._s_hold, self._bypass, self.line,
+            self.config.rec,
+        )  # fmt: skip
 
     # ------------------------------------------------------------------ legs
 
