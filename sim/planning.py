@@ -175,7 +175,29 @@ def _check_disturbance(i: int, d: Disturbance, problems: list[LegProblem]) -> No
 
 def plan_mission(spec: MissionSpec, rec: Limits = REC, max_: Limits = MAX) -> MissionPlan:
     """Check every leg and plan it; raise PlanError listing every problem at once."""
-    problems: list[LegProblem] = []
+    problems = _input_problems(spec)
+    if problems:
+        raise PlanError(problems)
+    legs, route_m = _plan_legs(spec, rec, max_, problems)
+    problems.extend(_beyond_route(spec, route_m))
+    if problems:
+        raise PlanError(problems)
+    suffix = [0.0] * (len(legs) + 1)
+    for j in range(len(legs) - 1, -1, -1):
+        suffix[j] = suffix[j + 1] + legs[j].t_min_max_s
+    deadline = legs[-1].planned_end_s
+    return MissionPlan(
+        legs=tuple(legs),
+        deadline_s=deadline,
+        margin_start_s=deadline - suffix[0],
+        max_limits=max_,
+        _suffix_max_s=tuple(suffix),
+    )
+
+
+def _input_problems(spec: MissionSpec) -> list[LegProblem]:
+    """Every number of `spec` that is not finite, and every disturbance out of its bounds;
+    raises PlanError at once for a mission without 1 to `MAX_WAYPOINTS` waypoints."""
     n = len(spec.waypoints)
     if not 1 <= n <= MAX_WAYPOINTS:
         raise PlanError(
@@ -187,6 +209,7 @@ def plan_mission(spec: MissionSpec, rec: Limits = REC, max_: Limits = MAX) -> Mi
                 )
             ]
         )
+    problems: list[LegProblem] = []
     for name in ("x", "y", "theta"):
         _finite(getattr(spec.start, name), f"start.{name}", problems, None)
     for i, wp in enumerate(spec.waypoints):
@@ -194,71 +217,83 @@ def plan_mission(spec: MissionSpec, rec: Limits = REC, max_: Limits = MAX) -> Mi
             _finite(getattr(wp, name), f"waypoints[{i}].{name}", problems, i + 1)
     for i, d in enumerate(spec.disturbances):
         _check_disturbance(i, d, problems)
-    if problems:
-        raise PlanError(problems)
+    return problems
 
+
+def _plan_legs(
+    spec: MissionSpec, rec: Limits, max_: Limits, problems: list[LegProblem]
+) -> tuple[list[LegPlan], float]:
+    """Every feasible leg planned one after the other, the others' problems added to
+    `problems`; and [m] the route's length, the legs' lengths summed."""
     legs: list[LegPlan] = []
     start = spec.start
     t = 0.0
     route_m = 0.0  # [m] the legs' lengths summed, for the disturbances' at_m
     for i, wp in enumerate(spec.waypoints):
-        index = i + 1
-        dx, dy = wp.x - start.x, wp.y - start.y
-        dist = math.hypot(dx, dy)
-        where = f"waypoints[{i}]"
-        tmin = profiles.t_min(dist, rec)
-        tmax = profiles.t_min(dist, max_)
-        if dist < MIN_LEG_M:
-            problems.append(
-                LegProblem(
-                    index,
-                    where,
-                    f"leg {index} has zero length: waypoint {i} is where the robot already is "
-                    f"({wp.x:g}, {wp.y:g}); remove it or move it",
-                )
-            )
-        elif not 0 < wp.duration_s <= MAX_LEG_S:
-            problems.append(
-                LegProblem(
-                    index,
-                    f"{where}.duration_s",
-                    f"leg {index}: duration_s must be in (0, {MAX_LEG_S:.0f}] s, "
-                    f"got {wp.duration_s:g}",
-                    tmin,
-                    wp.duration_s,
-                )
-            )
-        elif wp.duration_s < tmin - 1e-9:
-            problems.append(
-                LegProblem(
-                    index,
-                    f"{where}.duration_s",
-                    f"leg {index} needs at least {tmin:.2f} s at the recommended limits; "
-                    f"{wp.duration_s:g} s was planned",
-                    tmin,
-                    wp.duration_s,
-                )
-            )
+        leg = _plan_leg(i, start, wp, t, rec, max_)
+        if isinstance(leg, LegPlan):
+            legs.append(leg)
         else:
-            prof = profiles.rest_to_rest(dist, wp.duration_s, rec, t0=t)
-            legs.append(
-                LegPlan(
-                    index=index,
-                    start=start,
-                    end=wp,
-                    distance_m=dist,
-                    heading_rad=math.atan2(dy, dx),
-                    duration_s=wp.duration_s,
-                    t_min_s=tmin,
-                    t_min_max_s=tmax,
-                    planned_start_s=t,
-                    planned_end_s=t + wp.duration_s,
-                    profile=prof,
-                )
-            )
+            problems.append(leg)
         t += wp.duration_s if math.isfinite(wp.duration_s) else 0.0
-        route_m += dist
+        route_m += math.hypot(wp.x - start.x, wp.y - start.y)
         start = Pose(wp.x, wp.y, wp.theta)
+    return legs, route_m
+
+
+def _plan_leg(
+    i: int, start: Pose, wp: Waypoint, t: float, rec: Limits, max_: Limits
+) -> LegPlan | LegProblem:
+    """Leg `i` (0-based) from `start` to `wp`, to start at `t` [s]: planned, or what is
+    wrong with it."""
+    index = i + 1
+    dx, dy = wp.x - start.x, wp.y - start.y
+    dist = math.hypot(dx, dy)
+    where = f"waypoints[{i}]"
+    tmin = profiles.t_min(dist, rec)
+    tmax = profiles.t_min(dist, max_)
+    if dist < MIN_LEG_M:
+        return LegProblem(
+            index,
+            where,
+            f"leg {index} has zero length: waypoint {i} is where the robot already is "
+            f"({wp.x:g}, {wp.y:g}); remove it or move it",
+        )
+    if not 0 < wp.duration_s <= MAX_LEG_S:
+        return LegProblem(
+            index,
+            f"{where}.duration_s",
+            f"leg {index}: duration_s must be in (0, {MAX_LEG_S:.0f}] s, got {wp.duration_s:g}",
+            tmin,
+            wp.duration_s,
+        )
+    if wp.duration_s < tmin - 1e-9:
+        return LegProblem(
+            index,
+            f"{where}.duration_s",
+            f"leg {index} needs at least {tmin:.2f} s at the recommended limits; "
+            f"{wp.duration_s:g} s was planned",
+            tmin,
+            wp.duration_s,
+        )
+    return LegPlan(
+        index=index,
+        start=start,
+        end=wp,
+        distance_m=dist,
+        heading_rad=math.atan2(dy, dx),
+        duration_s=wp.duration_s,
+        t_min_s=tmin,
+        t_min_max_s=tmax,
+        planned_start_s=t,
+        planned_end_s=t + wp.duration_s,
+        profile=profiles.rest_to_rest(dist, wp.duration_s, rec, t0=t),
+    )
+
+
+def _beyond_route(spec: MissionSpec, route_m: float) -> list[LegProblem]:
+    """The disturbances whose `at_m` lies beyond the end of the route, `route_m` [m] long."""
+    problems: list[LegProblem] = []
     at_most_m = math.floor(route_m * 100) / 100  # [m] to the centimetre, never beyond
     for i, d in enumerate(spec.disturbances):
         if d.at_m is not None and d.at_m > route_m + AT_M_TOL_M:
@@ -273,19 +308,7 @@ def plan_mission(spec: MissionSpec, rec: Limits = REC, max_: Limits = MAX) -> Mi
                     f"{at_most_m:.2f} m",
                 )
             )
-    if problems:
-        raise PlanError(problems)
-    suffix = [0.0] * (len(legs) + 1)
-    for j in range(len(legs) - 1, -1, -1):
-        suffix[j] = suffix[j + 1] + legs[j].t_min_max_s
-    deadline = legs[-1].planned_end_s
-    return MissionPlan(
-        legs=tuple(legs),
-        deadline_s=deadline,
-        margin_start_s=deadline - suffix[0],
-        max_limits=max_,
-        _suffix_max_s=tuple(suffix),
-    )
+    return problems
 
 
 def check_on_map(spec: MissionSpec, fab_map: Any, half_width_m: float = 0.3) -> list[LegProblem]:
