@@ -110,102 +110,170 @@ def simulate_fleet(
 ) -> FleetResult:
     """Run every robot's missions, in order, to their end (or to `max_s` of world time)."""
     config = config or SimConfig()
-    robots = {r.id: RobotSim(r.start, fab_map, config, seed + i) for i, r in enumerate(spec.robots)}
-    queues: dict[str, deque[FleetMission]] = {r.id: deque() for r in spec.robots}
-    for m in spec.missions:
-        queues[m.robot_id].append(m)
-    outcome = {rid: RobotOutcome(timeline={k: [] for k in _COLUMNS}) for rid in robots}
-    counts = dict.fromkeys(robots, 0)
-    r0 = config.robot
-    diag = math.hypot(r0.length_m, r0.width_m)
-    shared = SharedWorld(r0, config.sensors.laser_range_m + diag)
-    traffic = Traffic(fab_map, r0, config.nav, traffic_params)
+    run = _FleetRun.start(spec, fab_map, config, traffic_params, seed)
     dt = config.dt_s
     scan_every = max(1, round(1.0 / (config.sensors.laser_hz * dt)))
     sample_every = max(1, round(1.0 / (sample_hz * dt)))
-    world: list[Obstacle] = []
-    # the others' footprints each robot may see: they change only when the states do, at
-    # the laser rate, so each robot looks them up once per scan
-    views: dict[str, list[Obstacle]] = {}
-    collisions: list[dict[str, Any]] = []
-    deadlocks: list[dict[str, Any]] = []
-    touching: set[tuple[str, str]] = set()
-    least = CLEARANCE_CAP_M
-    gap = CLEARANCE_CAP_M
-    progress = Progress()
-    last_move = 0.0
     k = 0
     t = 0.0
     while True:
         t = k * dt
-        for rid, robot in robots.items():
-            if not robot.mission_active and queues[rid]:
-                _start_next(robot, rid, queues[rid], counts, outcome[rid], fab_map)
-        busy = [rid for rid, r in robots.items() if r.mission_active]
-        if not busy and not any(queues.values()):
+        busy = run.start_missions()
+        if not busy and not any(run.queues.values()):
             break
         if max_s is not None and t > max_s:
             break
-        if k % scan_every == 0:
-            world = [o for o in world if o.alive(t)]
-            for rid, robot in robots.items():
-                shared.update(robot.shared_state(rid, t))
-            views.clear()
-            view = traffic.update(shared.agents(), t)
-            for rid, robot in robots.items():
-                robot.set_traffic(view.yields.get(rid), view.standing.get(rid, frozenset()))
-            for d in view.deadlocks:
-                deadlocks.append(
-                    {
-                        "t_s": round(t, 2),
-                        "robots": list(d.robots),
-                        "released": d.released,
-                        "broken": True,
-                    }
-                )
-            feet = {rid: s.footprint(r0) for rid, s in shared.states.items()}
-            missions = {r.mission_id: rid for rid, r in robots.items() if r.mission_id}
-            d_min, touch = least_clearance(
-                feet,
-                fab_map.rects,
-                [o.rect for o in world],
-                least,
-                [None if o.owner is None else missions.get(o.owner, "") for o in world],
-            )
-            least = min(least, d_min)
-            gap = least_between_robots(feet, gap)
-            for a, b in touch:
-                if (a, b) not in touching:
-                    collisions.append({"t_s": round(t, 2), "robot_id": a, "with": b})
-            touching = set(touch)
-            if progress.got_on({rid: shared.states[rid] for rid in busy}, counts):
-                last_move = t
-            elif t - last_move > STALL_S:
-                deadlocks.append(
-                    {
-                        "t_s": round(t, 2),
-                        "robots": sorted(busy),
-                        "released": None,
-                        "broken": False,
-                    }
-                )
-                break
-        for rid, robot in robots.items():
-            was = robot.mission_active
-            others = views.get(rid)
-            if others is None:
-                others = views[rid] = shared.view(rid)
-            out = robot.step([*world, *others], t)
-            world.extend(out.spawned)
-            if k % sample_every == 0:
-                _sample(outcome[rid].timeline, robot, t)
-            if was and not robot.mission_active:
-                _ended(robot, outcome[rid])
+        if k % scan_every == 0 and run.scan(t, busy):
+            break
+        run.step(t, k % sample_every == 0)
         k += 1
-    for rid, robot in robots.items():
-        if robot.mission_active:
-            _ended(robot, outcome[rid], status="unfinished")
-    return FleetResult(outcome, least, collisions, deadlocks, t, gap)
+    return run.result(t)
+
+
+@dataclass(slots=True)
+class _FleetRun:
+    """A fleet run under way: the robots, their queues and outcomes, the shared world
+    and the traffic rules, and what the run watches (clearances, collisions, deadlocks,
+    progress)."""
+
+    fab_map: FabMap
+    config: SimConfig
+    robots: dict[str, RobotSim]
+    queues: dict[str, deque[FleetMission]]
+    outcome: dict[str, RobotOutcome]
+    counts: dict[str, int]  # missions begun, by robot
+    shared: SharedWorld
+    traffic: Traffic
+    world: list[Obstacle] = field(default_factory=list)  # the missions' own disturbances
+    # the others' footprints each robot may see: they change only when the states do, at
+    # the laser rate, so each robot looks them up once per scan
+    views: dict[str, list[Obstacle]] = field(default_factory=dict)
+    collisions: list[dict[str, Any]] = field(default_factory=list)
+    deadlocks: list[dict[str, Any]] = field(default_factory=list)
+    touching: set[tuple[str, str]] = field(default_factory=set)
+    least_m: float = CLEARANCE_CAP_M  # [m] between a robot and anything, so far
+    gap_m: float = CLEARANCE_CAP_M  # [m] between two robots' chassis, so far
+    progress: Progress = field(default_factory=Progress)
+    last_move_s: float = 0.0  # [s] world time some robot with a mission last got on
+
+    @classmethod
+    def start(
+        cls,
+        spec: FleetSpec,
+        fab_map: FabMap,
+        config: SimConfig,
+        traffic_params: TrafficParams | None,
+        seed: int,
+    ) -> _FleetRun:
+        """Every robot of `spec` at its start (seeded `seed` + its index), its missions
+        queued, nothing run yet."""
+        robots = {
+            r.id: RobotSim(r.start, fab_map, config, seed + i) for i, r in enumerate(spec.robots)
+        }
+        queues: dict[str, deque[FleetMission]] = {r.id: deque() for r in spec.robots}
+        for m in spec.missions:
+            queues[m.robot_id].append(m)
+        outcome = {rid: RobotOutcome(timeline={k: [] for k in _COLUMNS}) for rid in robots}
+        r0 = config.robot
+        diag = math.hypot(r0.length_m, r0.width_m)
+        shared = SharedWorld(r0, config.sensors.laser_range_m + diag)
+        traffic = Traffic(fab_map, r0, config.nav, traffic_params)
+        counts = dict.fromkeys(robots, 0)
+        return cls(fab_map, config, robots, queues, outcome, counts, shared, traffic)
+
+    def start_missions(self) -> list[str]:
+        """Start the next mission of every idle robot that has one queued; the robots with
+        a mission now."""
+        for rid, robot in self.robots.items():
+            if not robot.mission_active and self.queues[rid]:
+                _start_next(
+                    robot, rid, self.queues[rid], self.counts, self.outcome[rid], self.fab_map
+                )
+        return [rid for rid, r in self.robots.items() if r.mission_active]
+
+    def scan(self, t: float, busy: list[str]) -> bool:
+        """At the laser rate: share the states, follow the traffic rules, watch the
+        clearances; True when the `busy` robots have not got on for `STALL_S`."""
+        self._share_and_order(t)
+        self._watch_clearance(t)
+        if self.progress.got_on({rid: self.shared.states[rid] for rid in busy}, self.counts):
+            self.last_move_s = t
+        elif t - self.last_move_s > STALL_S:
+            self.deadlocks.append(
+                {
+                    "t_s": round(t, 2),
+                    "robots": sorted(busy),
+                    "released": None,
+                    "broken": False,
+                }
+            )
+            return True
+        return False
+
+    def _share_and_order(self, t: float) -> None:
+        """Every robot's state into the shared world, and the traffic rules' order to each;
+        the deadlocks the rules broke noted."""
+        self.world = [o for o in self.world if o.alive(t)]
+        for rid, robot in self.robots.items():
+            self.shared.update(robot.shared_state(rid, t))
+        self.views.clear()
+        view = self.traffic.update(self.shared.agents(), t)
+        for rid, robot in self.robots.items():
+            robot.set_traffic(view.yields.get(rid), view.standing.get(rid, frozenset()))
+        for d in view.deadlocks:
+            self.deadlocks.append(
+                {
+                    "t_s": round(t, 2),
+                    "robots": list(d.robots),
+                    "released": d.released,
+                    "broken": True,
+                }
+            )
+
+    def _watch_clearance(self, t: float) -> None:
+        """The least clearances so far, and a collision for each robot that touches
+        something it did not touch at the last scan."""
+        r0 = self.config.robot
+        feet = {rid: s.footprint(r0) for rid, s in self.shared.states.items()}
+        missions = {r.mission_id: rid for rid, r in self.robots.items() if r.mission_id}
+        world = self.world
+        d_min, touch = least_clearance(
+            feet,
+            self.fab_map.rects,
+            [o.rect for o in world],
+            self.least_m,
+            [None if o.owner is None else missions.get(o.owner, "") for o in world],
+        )
+        self.least_m = min(self.least_m, d_min)
+        self.gap_m = least_between_robots(feet, self.gap_m)
+        for a, b in touch:
+            if (a, b) not in self.touching:
+                self.collisions.append({"t_s": round(t, 2), "robot_id": a, "with": b})
+        self.touching = set(touch)
+
+    def step(self, t: float, sample: bool) -> None:
+        """One control period of every robot at world time `t`; its state sampled into its
+        timeline when `sample`."""
+        for rid, robot in self.robots.items():
+            was = robot.mission_active
+            others = self.views.get(rid)
+            if others is None:
+                others = self.views[rid] = self.shared.view(rid)
+            out = robot.step([*self.world, *others], t)
+            self.world.extend(out.spawned)
+            if sample:
+                _sample(self.outcome[rid].timeline, robot, t)
+            if was and not robot.mission_active:
+                _ended(robot, self.outcome[rid])
+
+    def result(self, t: float) -> FleetResult:
+        """The run ended at world time `t` [s]; a mission still under way is unfinished."""
+        for rid, robot in self.robots.items():
+            if robot.mission_active:
+                _ended(robot, self.outcome[rid], status="unfinished")
+        return FleetResult(
+            self.outcome, self.least_m, self.collisions, self.deadlocks, t, self.gap_m
+        )
 
 
 def _start_next(
