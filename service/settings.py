@@ -4,7 +4,8 @@ from __future__ import annotations
 
 import os
 import re
-from collections.abc import Callable, Mapping, Sequence
+from collections.abc import Callable, Iterator, Mapping, Sequence
+from contextlib import contextmanager
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Literal
@@ -119,6 +120,15 @@ class Settings:
         return DASHBOARD_HOST
 
 
+@contextmanager
+def _refused(*errors: type[Exception]) -> Iterator[None]:
+    """Turn `errors` raised in the block into a SettingsError with the same message."""
+    try:
+        yield
+    except errors as exc:
+        raise SettingsError(str(exc)) from None
+
+
 def is_loopback(host: str) -> bool:
     """Whether `host` names only this machine (localhost or a loopback address)."""
     return is_loopback_name(host)
@@ -185,11 +195,166 @@ def _workers_on(
     if ray_address is not None:
         from service.workers.rayactors import split_address
 
-        try:
+        with _refused(ValueError):
             split_address(ray_address)
-        except ValueError as exc:
-            raise SettingsError(str(exc)) from None
     return "ray"
+
+
+@dataclass(frozen=True, slots=True)
+class _Access:
+    """Who may reach the service: the two tokens, the other sites and the host names."""
+
+    token: str | None
+    read_token: str | None
+    origins: tuple[str, ...]
+    hosts: tuple[str, ...]
+
+
+def _access(
+    env: Mapping[str, str], host: str, allow_origins: Sequence[str], allow_hosts: Sequence[str]
+) -> _Access:
+    """The tokens from `env`, the allowed origins and hosts (options and variables), checked
+    together with --host, which needs ONTIME_TOKEN beyond this machine."""
+    token = env.get("ONTIME_TOKEN") or None
+    read_token = env.get("ONTIME_READ_TOKEN") or None
+    if read_token is not None and token is None:
+        raise SettingsError(
+            "ONTIME_READ_TOKEN is set without ONTIME_TOKEN: the writes would stay open. "
+            "Set ONTIME_TOKEN as well, or unset ONTIME_READ_TOKEN."
+        )
+    if read_token is not None and read_token == token:
+        raise SettingsError(
+            "ONTIME_READ_TOKEN equals ONTIME_TOKEN: a reader could write. Give it its own value."
+        )
+    origins = _listed(
+        allow_origins,
+        env.get("ONTIME_ALLOW_ORIGIN", ""),
+        normalize_origin,
+        "--allow-origin {!r} is not an origin: give a scheme, a host and an optional port, "
+        "nothing else, as in https://mes.fab.example:8443.",
+    )
+    hosts = _listed(
+        allow_hosts,
+        env.get("ONTIME_ALLOW_HOST", ""),
+        _bare_host,
+        "--allow-host {!r} is not a host name: give the name alone, without a scheme, a port "
+        "or a path, as in ontime.fab.example.",
+    )
+    if not is_loopback(host) and token is None:
+        raise SettingsError(
+            f"--host {host} would expose the service beyond this machine without "
+            "authentication: set ONTIME_TOKEN in the environment, or bind 127.0.0.1."
+        )
+    return _Access(token, read_token, tuple(origins), tuple(hosts))
+
+
+def _check_clock_and_ports(speed: float, telemetry_hz: float, port: int, viser_port: int) -> None:
+    """--speed and --telemetry-hz in their ranges, and the two ports TCP ports."""
+    if not (speed > 0 and speed <= 1000):
+        raise SettingsError(f"--speed must be in (0, 1000], got {speed}.")
+    if not (telemetry_hz > 0 and telemetry_hz <= 100):
+        raise SettingsError(f"--telemetry-hz must be in (0, 100], got {telemetry_hz}.")
+    for name, value in (("--port", port), ("--viser-port", viser_port)):
+        if not 0 <= value <= 65535:
+            raise SettingsError(f"{name} must be a TCP port (0 to 65535), got {value}.")
+
+
+def _check_history(days: float, full_hours: float, detail_days: float, keep_every_s: float) -> None:
+    """The history's retention (--history-days, --history-full-hours, --history-detail-days
+    and --history-keep-every-s) in its ranges, the detail kept at least as long as the
+    full rate."""
+    if not (days >= MIN_HISTORY_DAYS and days <= 36500):
+        raise SettingsError(
+            f"--history-days must be from {MIN_HISTORY_DAYS:.4f} (an hour, the retention "
+            f"job's period) to 36500, got {days:g}."
+        )
+    if not (full_hours >= 1 and full_hours <= 36500 * 24):
+        raise SettingsError(
+            f"--history-full-hours must be from 1 (the retention job's period) to "
+            f"{36500 * 24}, got {full_hours:g}."
+        )
+    if not (detail_days * 24 >= full_hours and detail_days <= 36500):
+        raise SettingsError(
+            f"--history-detail-days must be from --history-full-hours / 24 "
+            f"({full_hours / 24:g}, the traces' full-rate window) to 36500, got "
+            f"{detail_days:g}: raise it, or lower --history-full-hours."
+        )
+    if not (keep_every_s >= 1 and keep_every_s <= 3600):
+        raise SettingsError(f"--history-keep-every-s must be from 1 to 3600, got {keep_every_s:g}.")
+
+
+def _forecast_workers(samples: int, workers: int | None) -> int:
+    """--forecast-samples checked, and --forecast-workers (its default when None)."""
+    if not 1 <= samples <= MAX_FORECAST_SAMPLES:
+        raise SettingsError(
+            f"--forecast-samples must be from 1 to {MAX_FORECAST_SAMPLES}, got {samples}."
+        )
+    n_forecast = workers if workers is not None else DEFAULT_FORECAST_WORKERS
+    if not 0 <= n_forecast <= MAX_FORECAST_WORKERS:
+        raise SettingsError(
+            f"--forecast-workers must be from 0 (forecasts on the event loop) to "
+            f"{MAX_FORECAST_WORKERS}, got {n_forecast}."
+        )
+    return n_forecast
+
+
+def _batch_min_robots(given: int | None) -> int:
+    """--batch-min-robots (its default when None), checked."""
+    batch_min_robots = MIN_BATCH if given is None else given
+    if not 0 <= batch_min_robots <= MAX_BATCH_MIN_ROBOTS:
+        raise SettingsError(
+            f"--batch-min-robots must be from 0 (every robot stepped on its own) to "
+            f"{MAX_BATCH_MIN_ROBOTS}, got {batch_min_robots}."
+        )
+    return batch_min_robots
+
+
+def _webhooks(
+    urls: Sequence[str], secret: str | None, config: str | Path | None, env: Mapping[str, str]
+) -> tuple[tuple[Webhook, ...], DeliveryPolicy]:
+    """The alert webhooks and their delivery policy, from the options, `env` and the file."""
+    with _refused(WebhookConfigError):
+        return build_webhooks(urls, secret, None if config is None else Path(config), env)
+
+
+def _mqtt(url: str | None, interface: str, speed: float) -> BrokerAddress | None:
+    """The VDA 5050 vehicles' broker (None without --mqtt-url), which needs the wall clock,
+    and --mqtt-interface checked."""
+    mqtt = None
+    if url is not None:
+        with _refused(ValueError):
+            mqtt = BrokerAddress.parse(url)
+        if speed != 1.0:
+            raise SettingsError(
+                f"--speed {speed:g} with --mqtt-url: a VDA 5050 vehicle moves on the wall "
+                "clock, so the world must too. Leave --speed at 1."
+            )
+    if TOPIC_LEVEL.fullmatch(interface) is None:
+        raise SettingsError(
+            f"--mqtt-interface {interface!r} must be 1 to 64 characters without '/', "
+            "'#' or '+', as in uagv."
+        )
+    return mqtt
+
+
+@dataclass(frozen=True, slots=True)
+class _Workers:
+    """What runs the robots: how many workers, and on what."""
+
+    count: int
+    on: Literal["processes", "ray"]
+    ray_address: str | None  # stripped
+
+
+def _workers(
+    workers: int | None, workers_on: str, ray_address: str | None, ray_node_ip: str | None
+) -> _Workers:
+    """--workers (by default this machine's cores, up to 8) and --workers-on checked."""
+    n_workers = workers if workers is not None else max(1, min(os.cpu_count() or 1, 8))
+    if n_workers < 1:
+        raise SettingsError(f"--workers must be at least 1, got {n_workers}.")
+    on = _workers_on(workers_on, ray_address, ray_node_ip)
+    return _Workers(n_workers, on, None if ray_address is None else ray_address.strip())
 
 
 def build_settings(
@@ -228,113 +393,17 @@ def build_settings(
     and `ONTIME_ALLOW_HOST` (both comma-separated) and `ONTIME_ALERT_WEBHOOK_SECRET` from
     `environ` (the process's by default); the webhooks' file, if one is given."""
     env = os.environ if environ is None else environ
-    token = env.get("ONTIME_TOKEN") or None
-    read_token = env.get("ONTIME_READ_TOKEN") or None
-    if read_token is not None and token is None:
-        raise SettingsError(
-            "ONTIME_READ_TOKEN is set without ONTIME_TOKEN: the writes would stay open. "
-            "Set ONTIME_TOKEN as well, or unset ONTIME_READ_TOKEN."
-        )
-    if read_token is not None and read_token == token:
-        raise SettingsError(
-            "ONTIME_READ_TOKEN equals ONTIME_TOKEN: a reader could write. Give it its own value."
-        )
-    origins = _listed(
-        allow_origins,
-        env.get("ONTIME_ALLOW_ORIGIN", ""),
-        normalize_origin,
-        "--allow-origin {!r} is not an origin: give a scheme, a host and an optional port, "
-        "nothing else, as in https://mes.fab.example:8443.",
-    )
-    hosts = _listed(
-        allow_hosts,
-        env.get("ONTIME_ALLOW_HOST", ""),
-        _bare_host,
-        "--allow-host {!r} is not a host name: give the name alone, without a scheme, a port "
-        "or a path, as in ontime.fab.example.",
-    )
-    if not is_loopback(host) and token is None:
-        raise SettingsError(
-            f"--host {host} would expose the service beyond this machine without "
-            "authentication: set ONTIME_TOKEN in the environment, or bind 127.0.0.1."
-        )
-    if not (speed > 0 and speed <= 1000):
-        raise SettingsError(f"--speed must be in (0, 1000], got {speed}.")
-    if not (telemetry_hz > 0 and telemetry_hz <= 100):
-        raise SettingsError(f"--telemetry-hz must be in (0, 100], got {telemetry_hz}.")
-    for name, value in (("--port", port), ("--viser-port", viser_port)):
-        if not 0 <= value <= 65535:
-            raise SettingsError(f"{name} must be a TCP port (0 to 65535), got {value}.")
-    if not (history_days >= MIN_HISTORY_DAYS and history_days <= 36500):
-        raise SettingsError(
-            f"--history-days must be from {MIN_HISTORY_DAYS:.4f} (an hour, the retention "
-            f"job's period) to 36500, got {history_days:g}."
-        )
-    if not (history_full_hours >= 1 and history_full_hours <= 36500 * 24):
-        raise SettingsError(
-            f"--history-full-hours must be from 1 (the retention job's period) to "
-            f"{36500 * 24}, got {history_full_hours:g}."
-        )
-    if not (history_detail_days * 24 >= history_full_hours and history_detail_days <= 36500):
-        raise SettingsError(
-            f"--history-detail-days must be from --history-full-hours / 24 "
-            f"({history_full_hours / 24:g}, the traces' full-rate window) to 36500, got "
-            f"{history_detail_days:g}: raise it, or lower --history-full-hours."
-        )
-    if not (history_keep_every_s >= 1 and history_keep_every_s <= 3600):
-        raise SettingsError(
-            f"--history-keep-every-s must be from 1 to 3600, got {history_keep_every_s:g}."
-        )
-    if not 1 <= forecast_samples <= MAX_FORECAST_SAMPLES:
-        raise SettingsError(
-            f"--forecast-samples must be from 1 to {MAX_FORECAST_SAMPLES}, got {forecast_samples}."
-        )
-    n_forecast = forecast_workers if forecast_workers is not None else DEFAULT_FORECAST_WORKERS
-    if not 0 <= n_forecast <= MAX_FORECAST_WORKERS:
-        raise SettingsError(
-            f"--forecast-workers must be from 0 (forecasts on the event loop) to "
-            f"{MAX_FORECAST_WORKERS}, got {n_forecast}."
-        )
-    batch_min_robots = MIN_BATCH if batch_min_robots is None else batch_min_robots
-    if not 0 <= batch_min_robots <= MAX_BATCH_MIN_ROBOTS:
-        raise SettingsError(
-            f"--batch-min-robots must be from 0 (every robot stepped on its own) to "
-            f"{MAX_BATCH_MIN_ROBOTS}, got {batch_min_robots}."
-        )
-    try:
+    access = _access(env, host, allow_origins, allow_hosts)
+    _check_clock_and_ports(speed, telemetry_hz, port, viser_port)
+    _check_history(history_days, history_full_hours, history_detail_days, history_keep_every_s)
+    n_forecast = _forecast_workers(forecast_samples, forecast_workers)
+    batch_min_robots = _batch_min_robots(batch_min_robots)
+    with _refused(ValueError):
         check_stuck_after(stuck_after_s, "--stuck-after-s")
-    except ValueError as exc:
-        raise SettingsError(str(exc)) from None
-    try:
-        hooks, policy = build_webhooks(
-            alert_webhooks,
-            alert_webhook_secret,
-            None if alert_webhook_config is None else Path(alert_webhook_config),
-            env,
-        )
-    except WebhookConfigError as exc:
-        raise SettingsError(str(exc)) from None
-    mqtt = None
-    if mqtt_url is not None:
-        try:
-            mqtt = BrokerAddress.parse(mqtt_url)
-        except ValueError as exc:
-            raise SettingsError(str(exc)) from None
-        if speed != 1.0:
-            raise SettingsError(
-                f"--speed {speed:g} with --mqtt-url: a VDA 5050 vehicle moves on the wall "
-                "clock, so the world must too. Leave --speed at 1."
-            )
-    if TOPIC_LEVEL.fullmatch(mqtt_interface) is None:
-        raise SettingsError(
-            f"--mqtt-interface {mqtt_interface!r} must be 1 to 64 characters without '/', "
-            "'#' or '+', as in uagv."
-        )
+    hooks, policy = _webhooks(alert_webhooks, alert_webhook_secret, alert_webhook_config, env)
+    mqtt = _mqtt(mqtt_url, mqtt_interface, speed)
     db = location_of(db_path)
-    n_workers = workers if workers is not None else max(1, min(os.cpu_count() or 1, 8))
-    if n_workers < 1:
-        raise SettingsError(f"--workers must be at least 1, got {n_workers}.")
-    hosts_of_workers = _workers_on(workers_on, ray_address, ray_node_ip)
+    run_on = _workers(workers, workers_on, ray_address, ray_node_ip)
     return Settings(
         host=host,
         port=port,
@@ -346,13 +415,13 @@ def build_settings(
         demo=demo,
         telemetry_hz=telemetry_hz,
         dashboard=dashboard,
-        token=token,
-        read_token=read_token,
-        allow_origins=tuple(origins),
-        allow_hosts=tuple(hosts),
-        workers=n_workers,
-        workers_on=hosts_of_workers,
-        ray_address=None if ray_address is None else ray_address.strip(),
+        token=access.token,
+        read_token=access.read_token,
+        allow_origins=access.origins,
+        allow_hosts=access.hosts,
+        workers=run_on.count,
+        workers_on=run_on.on,
+        ray_address=run_on.ray_address,
         ray_node_ip=ray_node_ip,
         history_days=history_days,
         history_full_hours=history_full_hours,
