@@ -34,6 +34,15 @@ class FleetCollector(Collector):
         self.vehicles = vehicles
 
     def collect(self) -> Iterator[Metric]:
+        yield from self._robots()
+        yield from self._workers()
+        yield from self._traffic()
+        yield from self._store()
+        if self.vehicles is not None:
+            yield from _vda5050(self.vehicles)
+
+    def _robots(self) -> Iterator[Metric]:
+        """The robots' count, and each one's margin, predicted lateness and queue."""
         fleet = self.fleet
         margin = GaugeMetricFamily(
             "ontime_robot_margin_seconds",
@@ -64,6 +73,8 @@ class FleetCollector(Collector):
         yield lateness
         yield queued
 
+    def _workers(self) -> Iterator[Metric]:
+        """Each worker slot's control periods (late ones too), restarts and liveness."""
         steps = CounterMetricFamily(
             "ontime_worker_control_periods",
             "Control periods stepped, per worker slot (its restarted processes included).",
@@ -95,7 +106,9 @@ class FleetCollector(Collector):
         yield restarts
         yield up
 
-        traffic = fleet.traffic
+    def _traffic(self) -> Iterator[Metric]:
+        """The least gap between two robots, at the last traffic tick and ever."""
+        traffic = self.fleet.traffic
         yield GaugeMetricFamily(
             "ontime_robot_gap_meters",
             "Least distance between two robots' chassis at the last traffic tick (true poses; "
@@ -108,6 +121,9 @@ class FleetCollector(Collector):
             "started (the protective field keeps it at 0.3 m or more).",
             value=traffic.least_gap_m,
         )
+
+    def _store(self) -> Iterator[Metric]:
+        """The history's writer: its queue and the rows it wrote."""
         yield GaugeMetricFamily(
             "ontime_store_queue_depth",
             "Jobs waiting for the history's writer thread.",
@@ -118,20 +134,22 @@ class FleetCollector(Collector):
             "Rows the history's writer inserted, updated or deleted.",
             value=self.store.rows_written,
         )
-        vehicles = self.vehicles
-        if vehicles is not None:
-            refused = CounterMetricFamily(
-                "ontime_vda5050_messages_refused",
-                "Inbound VDA 5050 messages refused, by reason (malformed, unknown_vehicle, "
-                "wrong_version, out_of_order).",
-                labels=["reason"],
-            )
-            for reason in Reason:
-                refused.add_metric([reason.value], vehicles.inbox.refused[reason])
-            yield refused
-            link = vehicles.outbox.link
-            yield GaugeMetricFamily(
-                "ontime_vda5050_broker_connected",
-                "1 while the service's MQTT connection to the vehicles' broker is up.",
-                value=1.0 if link is not None and link.connected else 0.0,
-            )
+
+
+def _vda5050(vehicles: VdaBridge) -> Iterator[Metric]:
+    """The VDA 5050 vehicles' inbound messages refused, by reason, and the broker's link."""
+    refused = CounterMetricFamily(
+        "ontime_vda5050_messages_refused",
+        "Inbound VDA 5050 messages refused, by reason (malformed, unknown_vehicle, "
+        "wrong_version, out_of_order).",
+        labels=["reason"],
+    )
+    for reason in Reason:
+        refused.add_metric([reason.value], vehicles.inbox.refused[reason])
+    yield refused
+    link = vehicles.outbox.link
+    yield GaugeMetricFamily(
+        "ontime_vda5050_broker_connected",
+        "1 while the service's MQTT connection to the vehicles' broker is up.",
+        value=1.0 if link is not None and link.connected else 0.0,
+    )
