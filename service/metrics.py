@@ -55,7 +55,15 @@ class Metrics:
 
     def __init__(self) -> None:
         self.registry = CollectorRegistry()
-        r = self.registry
+        # registered in this order, the order of a scrape
+        self._add_mission_metrics(self.registry)
+        self._add_compute_metrics(self.registry)
+        self._add_stream_metrics(self.registry)
+        self._add_http_metrics(self.registry)
+        self._add_delivery_metrics(self.registry)
+
+    def _add_mission_metrics(self, r: CollectorRegistry) -> None:
+        """The missions ended, by outcome, and the completed ones' lateness."""
         self.missions = Counter(
             "ontime_missions",
             "Missions ended, by outcome (completed, cancelled, failed, interrupted).",
@@ -70,6 +78,9 @@ class Metrics:
             buckets=LATENESS_BUCKETS,
             registry=r,
         )
+
+    def _add_compute_metrics(self, r: CollectorRegistry) -> None:
+        """The wall time of a forecast and of a traffic decision."""
         self.forecast = Histogram(
             "ontime_forecast_seconds",
             "Wall time of one mission's forecast of lateness (--forecast-samples draws).",
@@ -83,6 +94,9 @@ class Metrics:
             buckets=COMPUTE_BUCKETS,
             registry=r,
         )
+
+    def _add_stream_metrics(self, r: CollectorRegistry) -> None:
+        """The streams: a pose's and an alert's latency to them, and their clients."""
         self.telemetry_latency = Histogram(
             "ontime_telemetry_latency_seconds",
             "Wall time from a worker's making a robot's telemetry record to the API process's "
@@ -109,6 +123,9 @@ class Metrics:
         )
         for stream in STREAMS:
             self.websocket_clients.labels(stream)
+
+    def _add_http_metrics(self, r: CollectorRegistry) -> None:
+        """The HTTP requests answered and their durations."""
         self.http_requests = Counter(
             "ontime_http_requests",
             "HTTP requests answered, by method, route template and status (refusals included).",
@@ -123,6 +140,9 @@ class Metrics:
             buckets=HTTP_BUCKETS,
             registry=r,
         )
+
+    def _add_delivery_metrics(self, r: CollectorRegistry) -> None:
+        """The alert webhooks' deliveries: their results, those pending and their latency."""
         self.alert_deliveries = Counter(
             "ontime_alert_deliveries",
             "Alert webhook deliveries, by webhook (its number, from 0, in the order "
