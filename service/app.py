@@ -41,6 +41,14 @@ from service.workers.sim import REAL_SIM
 
 log = logging.getLogger(__name__)
 
+DESCRIPTION = (  # the OpenAPI document's
+    "Fleet supervision for four-mecanum-wheel fab transport robots: checks each "
+    "mission's plan against the motion limits, runs the robots, predicts lateness "
+    "from the compensable-delay margin and re-plans to recover it. Times are sim "
+    "seconds since a mission's start (`*_s`) and ISO 8601 UTC (`*_at`, `time`). "
+    "WebSocket streams: /ws/telemetry and /ws/alerts (see docs/streams.md)."
+)
+
 
 def begin_shutdown(app: FastAPI) -> None:
     """The server was told to stop (a signal came; the lifespan ends later): from now on a
@@ -86,13 +94,7 @@ def create_app(
         title="ontime",
         version=package_version(),
         summary=service_doc,
-        description=(
-            "Fleet supervision for four-mecanum-wheel fab transport robots: checks each "
-            "mission's plan against the motion limits, runs the robots, predicts lateness "
-            "from the compensable-delay margin and re-plans to recover it. Times are sim "
-            "seconds since a mission's start (`*_s`) and ISO 8601 UTC (`*_at`, `time`). "
-            "WebSocket streams: /ws/telemetry and /ws/alerts (see docs/streams.md)."
-        ),
+        description=DESCRIPTION,
         lifespan=lifespan,
     )
     app.state.settings = settings
@@ -104,6 +106,24 @@ def create_app(
     app.add_middleware(Door, settings=settings, routes=routes)
     app.add_middleware(HttpMetrics, metrics=app.state.metrics, routes=routes)
     app.add_middleware(RequestId)  # the outermost: every answer and log line has its id
+
+    _answer_errors(app)
+    for module in modules:
+        app.include_router(module.router)
+
+    def openapi() -> dict[str, Any]:
+        if app.openapi_schema is None:
+            schema = document_access(FastAPI.openapi(app), settings)
+            app.openapi_schema = document_bounds(schema, sim.load_map(settings.map_name))
+        return app.openapi_schema
+
+    app.openapi = openapi  # type: ignore[method-assign]
+    return app
+
+
+def _answer_errors(app: FastAPI) -> None:
+    """The answers to the service's errors and to FastAPI's and Starlette's own: a JSON
+    object with the detail, as the routes document it."""
 
     @app.exception_handler(ServiceError)
     async def _service_error(request: Request, exc: ServiceError) -> JSONResponse:
@@ -129,15 +149,3 @@ def create_app(
     @app.exception_handler(Invalid)
     async def _invalid(request: Request, exc: Invalid) -> JSONResponse:
         return JSONResponse({"detail": jsonable(exc.errors)}, status_code=422)
-
-    for module in modules:
-        app.include_router(module.router)
-
-    def openapi() -> dict[str, Any]:
-        if app.openapi_schema is None:
-            schema = document_access(FastAPI.openapi(app), settings)
-            app.openapi_schema = document_bounds(schema, sim.load_map(settings.map_name))
-        return app.openapi_schema
-
-    app.openapi = openapi  # type: ignore[method-assign]
-    return app
