@@ -386,82 +386,90 @@ def document_access(schema: dict[str, Any], settings: Settings) -> dict[str, Any
     when the Host is checked (`Settings.checks_host`), every write the 403, every POST and
     DELETE the 413 (a body over the limit, whatever the route), every write with a body the
     415 and every operation with a request body the 400 (a body that is not UTF-8)."""
-    token = settings.token is not None
     for path, item in schema.get("paths", {}).items():
         for method, op in item.items():
-            responses = op.setdefault("responses", {})
-            verb = method.upper()
-            if verb not in ("GET", "HEAD", "OPTIONS"):
-                responses.setdefault(
-                    "413",
-                    _problem(
-                        f"The body is over {settings.max_body_bytes // 1024} KiB.",
-                        body_too_large(settings.max_body_bytes),
-                    ),
-                )
-            if "requestBody" in op:
-                responses.setdefault(
-                    "400",
-                    _problem(
-                        "The body is not text in UTF-8.",
-                        "The body is not JSON text in UTF-8: send a JSON object.",
-                    ),
-                )
-            if path in OPEN_PATHS:
-                op.pop("security", None)
-                op["responses"] = _sorted(responses)
-                continue
-            write = verb in WRITE_METHODS
-            if token:
-                op["security"] = [{BEARER_SCHEME: []}]
-                responses["401"] = _problem(
-                    "The request has no valid bearer token.", unauthorized(write).detail
-                )
-            else:
-                op["security"] = [{}, {BEARER_SCHEME: []}]
-                responses.pop("401", None)
-            if settings.checks_host:
-                responses.setdefault(
-                    "421",
-                    _problem(
-                        "The Host header is not a name this service answers to (see --allow-host).",
-                        foreign_host("evil.example:8000").detail,
-                    ),
-                )
-            if write:
-                responses["403"] = _problem(
-                    "The Origin header names another site (see --allow-origin)"
-                    + (", or the token is the read-only one." if token else "."),
-                    READ_ONLY.detail if token else _foreign_origin("https://evil.example").detail,
-                )
-            if verb in BODY_METHODS:
-                responses.setdefault(
-                    "415",
-                    _problem(
-                        "The body is not declared JSON.",
-                        "This write needs the header 'Content-Type: application/json' "
-                        "(got 'application/x-www-form-urlencoded'); send '{}' when there is "
-                        "nothing in the body.",
-                    ),
-                )
-            op["responses"] = _sorted(responses)
+            _document_operation(op, path, method.upper(), settings)
     scheme = schema.get("components", {}).get("securitySchemes", {}).get(BEARER_SCHEME)
     if scheme is not None:
-        scheme["description"] = (
-            "With ONTIME_TOKEN set, every route but /healthz and /readyz requires a token: "
-            "ONTIME_TOKEN, or ONTIME_READ_TOKEN for the reads and the streams (a browser "
-            "signed in at /dashboard/?token= carries it in a cookie for the reads); a "
-            "missing or wrong one gets 401. Without ONTIME_TOKEN the service reads no "
-            "token: every caller may read and write, and no route answers 401. This "
-            "document describes the service "
-            + (
-                "with ONTIME_TOKEN set."
-                if token
-                else "without ONTIME_TOKEN; the service's own "
-                "/openapi.json describes it as it runs."
-            )
-        )
+        scheme["description"] = _bearer_description(settings.token is not None)
     return schema
+
+
+def _document_operation(op: dict[str, Any], path: str, verb: str, settings: Settings) -> None:
+    """One operation's security and refusals, as `document_access` says (in place)."""
+    token = settings.token is not None
+    responses = op.setdefault("responses", {})
+    if verb not in ("GET", "HEAD", "OPTIONS"):
+        responses.setdefault(
+            "413",
+            _problem(
+                f"The body is over {settings.max_body_bytes // 1024} KiB.",
+                body_too_large(settings.max_body_bytes),
+            ),
+        )
+    if "requestBody" in op:
+        responses.setdefault(
+            "400",
+            _problem(
+                "The body is not text in UTF-8.",
+                "The body is not JSON text in UTF-8: send a JSON object.",
+            ),
+        )
+    if path in OPEN_PATHS:
+        op.pop("security", None)
+        op["responses"] = _sorted(responses)
+        return
+    write = verb in WRITE_METHODS
+    if token:
+        op["security"] = [{BEARER_SCHEME: []}]
+        responses["401"] = _problem(
+            "The request has no valid bearer token.", unauthorized(write).detail
+        )
+    else:
+        op["security"] = [{}, {BEARER_SCHEME: []}]
+        responses.pop("401", None)
+    if settings.checks_host:
+        responses.setdefault(
+            "421",
+            _problem(
+                "The Host header is not a name this service answers to (see --allow-host).",
+                foreign_host("evil.example:8000").detail,
+            ),
+        )
+    if write:
+        responses["403"] = _problem(
+            "The Origin header names another site (see --allow-origin)"
+            + (", or the token is the read-only one." if token else "."),
+            READ_ONLY.detail if token else _foreign_origin("https://evil.example").detail,
+        )
+    if verb in BODY_METHODS:
+        responses.setdefault(
+            "415",
+            _problem(
+                "The body is not declared JSON.",
+                "This write needs the header 'Content-Type: application/json' "
+                "(got 'application/x-www-form-urlencoded'); send '{}' when there is "
+                "nothing in the body.",
+            ),
+        )
+    op["responses"] = _sorted(responses)
+
+
+def _bearer_description(token: bool) -> str:
+    """The bearer scheme's description, with ONTIME_TOKEN set (`token`) or without."""
+    return (
+        "With ONTIME_TOKEN set, every route but /healthz and /readyz requires a token: "
+        "ONTIME_TOKEN, or ONTIME_READ_TOKEN for the reads and the streams (a browser "
+        "signed in at /dashboard/?token= carries it in a cookie for the reads); a "
+        "missing or wrong one gets 401. Without ONTIME_TOKEN the service reads no "
+        "token: every caller may read and write, and no route answers 401. This "
+        "document describes the service "
+        + (
+            "with ONTIME_TOKEN set."
+            if token
+            else "without ONTIME_TOKEN; the service's own /openapi.json describes it as it runs."
+        )
+    )
 
 
 def _sorted(responses: dict[str, Any]) -> dict[str, Any]:
