@@ -124,7 +124,40 @@ async def start_services(
     hub = Hub()
     stack.callback(hub.close)
 
-    if backend is None and settings.workers_on == "ray":
+    if backend is None:
+        backend = _worker_backend(settings, world, loop, sim)
+    vehicles = _vehicles(settings, backend, world, loop, fab_map)
+    if vehicles is not None:  # VDA 5050 vehicles beside the workers' robots
+        backend = vehicles
+    forecast_pool = await _start_forecast_pool(settings, fab_map, forecast_pool, stack)
+    fleet = Fleet(settings, world, store, hub, fab_map, backend, metrics, forecast_pool, vehicles)
+    stack.callback(fleet.shutdown)  # runs before the store closes: its writes get flushed
+    await asyncio.to_thread(backend.start, fleet)
+    stack.callback(backend.stop)  # runs before the fleet's shutdown: no record comes after it
+    await asyncio.to_thread(fleet.load)
+
+    webhooks = await _start_webhooks(settings, store, hub, world, metrics, stack)
+
+    if vehicles is not None:
+        _link_vehicles(vehicles, fleet, stack)
+
+    services = Services(
+        settings, world, store, hub, fleet, backend, metrics, webhooks=webhooks, vehicles=vehicles
+    )
+    stack.callback(metrics.watch(FleetCollector(fleet, backend, store, vehicles)))
+    if settings.dashboard and dashboard_factory is not None:
+        _start_dashboard(services, stack, loop, dashboard_factory)
+
+    _start_tasks(fleet, world, settings.demo, stack)
+    return services
+
+
+def _worker_backend(
+    settings: Settings, world: Clock, loop: asyncio.AbstractEventLoop, sim: SimBackend
+) -> WorkerBackend:
+    """The workers `settings` ask for, not started: Ray actors (connected to the cluster
+    here) or processes of this machine."""
+    if settings.workers_on == "ray":
         from service.workers.rayactors import RayBackend
 
         backend = RayBackend(
@@ -136,37 +169,60 @@ async def start_services(
             settings.ray_node_ip,
         )
         backend.connect()  # here, on the main thread: see its docstring
-    elif backend is None:
-        from service.workers.pool import WorkerPool
+        return backend
+    from service.workers.pool import WorkerPool
 
-        backend = WorkerPool(
-            settings.workers, lambda i: worker_config(settings, world, i), loop, sim
-        )
-    vehicles = None
-    if settings.mqtt is not None:  # VDA 5050 vehicles beside the workers' robots
-        from service.vda5050.bridge import VdaBridge
-        from service.vda5050.client import MqttLink
+    return WorkerPool(settings.workers, lambda i: worker_config(settings, world, i), loop, sim)
 
-        vehicles = VdaBridge(
-            backend, world, loop, settings.mqtt_interface, fab_map.name, settings.history_hz
-        )
-        vehicles.outbox.link = MqttLink(
-            settings.mqtt, settings.mqtt_interface, vehicles.on_message, f"ontime-{os.getpid()}"
-        )
-        backend = vehicles
-    if forecast_pool is None and settings.forecast_workers > 0:
-        forecast_pool = ForecastPool(fab_map, settings.forecast_workers)
-    if forecast_pool is not None:
-        stack.callback(forecast_pool.close)  # after the fleet's shutdown: nothing awaits it
-        await asyncio.to_thread(forecast_pool.warm)
-    fleet = Fleet(settings, world, store, hub, fab_map, backend, metrics, forecast_pool, vehicles)
-    stack.callback(fleet.shutdown)  # runs before the store closes: its writes get flushed
-    await asyncio.to_thread(backend.start, fleet)
-    stack.callback(backend.stop)  # runs before the fleet's shutdown: no record comes after it
-    await asyncio.to_thread(fleet.load)
 
-    # The alert webhooks deliver from the history (every alert is kept with its pending
-    # deliveries): what a stop left pending goes now. Stopped first, before the store closes.
+def _vehicles(
+    settings: Settings,
+    backend: WorkerBackend,
+    world: Clock,
+    loop: asyncio.AbstractEventLoop,
+    fab_map: FabMap,
+) -> VdaBridge | None:
+    """The VDA 5050 vehicles in front of `backend`, with their MQTT link (not yet run), when
+    `settings` name a broker."""
+    if settings.mqtt is None:
+        return None
+    from service.vda5050.bridge import VdaBridge
+    from service.vda5050.client import MqttLink
+
+    vehicles = VdaBridge(
+        backend, world, loop, settings.mqtt_interface, fab_map.name, settings.history_hz
+    )
+    vehicles.outbox.link = MqttLink(
+        settings.mqtt, settings.mqtt_interface, vehicles.on_message, f"ontime-{os.getpid()}"
+    )
+    return vehicles
+
+
+async def _start_forecast_pool(
+    settings: Settings, fab_map: FabMap, given: ForecastPool | None, stack: AsyncExitStack
+) -> ForecastPool | None:
+    """The forecasts' processes (`given`, else `settings.forecast_workers` of them, or none),
+    warmed up; `stack` closes them."""
+    pool = given
+    if pool is None and settings.forecast_workers > 0:
+        pool = ForecastPool(fab_map, settings.forecast_workers)
+    if pool is not None:
+        stack.callback(pool.close)  # after the fleet's shutdown: nothing awaits it
+        await asyncio.to_thread(pool.warm)
+    return pool
+
+
+async def _start_webhooks(
+    settings: Settings,
+    store: Store,
+    hub: Hub,
+    world: Clock,
+    metrics: Metrics,
+    stack: AsyncExitStack,
+) -> AlertWebhooks:
+    """The alert webhooks, started. They deliver from the history (every alert is kept with
+    its pending deliveries): what a stop left pending goes now. `stack` stops them first,
+    before the store closes."""
     webhooks = AlertWebhooks(
         settings.alert_webhooks,
         settings.webhook_policy,
@@ -178,21 +234,23 @@ async def start_services(
     )
     await webhooks.start()
     stack.push_async_callback(webhooks.stop)
+    return webhooks
 
-    if vehicles is not None and vehicles.outbox.link is not None:
-        vehicles.on_alerts = fleet.raise_alerts
-        link = asyncio.create_task(vehicles.outbox.link.run(), name="ontime-mqtt")
-        stack.push_async_callback(_cancel, link)
-        ticks = asyncio.create_task(_vehicle_ticks(vehicles), name="ontime-vehicle-ticks")
-        stack.push_async_callback(_cancel, ticks)
 
-    services = Services(
-        settings, world, store, hub, fleet, backend, metrics, webhooks=webhooks, vehicles=vehicles
-    )
-    stack.callback(metrics.watch(FleetCollector(fleet, backend, store, vehicles)))
-    if settings.dashboard and dashboard_factory is not None:
-        _start_dashboard(services, stack, loop, dashboard_factory)
+def _link_vehicles(vehicles: VdaBridge, fleet: Fleet, stack: AsyncExitStack) -> None:
+    """Run the vehicles' MQTT link and their ticks, their alerts raised by `fleet`."""
+    if vehicles.outbox.link is None:
+        return
+    vehicles.on_alerts = fleet.raise_alerts
+    link = asyncio.create_task(vehicles.outbox.link.run(), name="ontime-mqtt")
+    stack.push_async_callback(_cancel, link)
+    ticks = asyncio.create_task(_vehicle_ticks(vehicles), name="ontime-vehicle-ticks")
+    stack.push_async_callback(_cancel, ticks)
 
+
+def _start_tasks(fleet: Fleet, world: Clock, demo: bool, stack: AsyncExitStack) -> None:
+    """The fleet's periodic tasks (housekeeping, traffic, retention), the forecasts at start
+    and the demo's missions when `demo`; `stack` cancels them."""
     ticker = asyncio.create_task(sleep_ticks(fleet, TICK_S), name="ontime-ticker")
     stack.push_async_callback(_cancel, ticker)
     # The traffic rules decide every 0.1 s of world time, at the laser rate (every 10 ms of
@@ -205,12 +263,11 @@ async def start_services(
     # the forecasts at start, kept for GET /history/forecast (in the pool, awaited)
     at_start = asyncio.create_task(fleet.missions.forecast_log.run(), name="ontime-start-forecasts")
     stack.push_async_callback(_cancel, at_start)
-    if settings.demo:
+    if demo:
         from service.demo import run_demo
 
-        demo = asyncio.create_task(run_demo(fleet), name="ontime-demo")
-        stack.push_async_callback(_cancel, demo)
-    return services
+        task = asyncio.create_task(run_demo(fleet), name="ontime-demo")
+        stack.push_async_callback(_cancel, task)
 
 
 def _start_dashboard(
