@@ -22,6 +22,7 @@ CALIBRATION_WINDOW = timedelta(days=7)  # the diagram judges the missions ended 
 CALIBRATION_PERIOD_S = 30.0  # [s] wall between two reads of the history
 SIZE = 300  # [px] the SVG's width and height (viewBox units)
 PAD_L, PAD_B, PAD_T, PAD_R = 34, 28, 16, 14  # [px] room for the axes and the labels at 1
+PLOT_W, PLOT_H = SIZE - PAD_L - PAD_R, SIZE - PAD_T - PAD_B  # [px] the plot inside them
 AT_STYLE = {  # how each forecast is drawn: label, colour, marker
     "submit": ("at submit", "#2563eb", "circle"),
     "start": ("at start", "#ea580c", "square"),
@@ -137,56 +138,50 @@ def _marker(shape: str, x: float, y: float, r: float, colour: str, attrs: str) -
     )
 
 
-def reliability_svg(report: Calibration | None, window: timedelta = CALIBRATION_WINDOW) -> str:
-    """The diagram as inline SVG with its figures (HTML), or a line saying why there is none."""
-    if report is None:
-        return '<div class="ontime-muted">Reading the forecasts\' history…</div>'
-    days = window.total_seconds() / 86400
-    span = f"last {days:g} days" if days >= 1 else f"last {window.total_seconds() / 3600:g} h"
-    if not any(j.n for j in report.judged):
-        return (
-            f'<div class="ontime-muted ontime-reliability" data-n-submit="0" data-n-start="0">'
-            f"No completed mission with a forecast in the {span} yet.</div>"
-        )
-    w = SIZE - PAD_L - PAD_R
-    h = SIZE - PAD_T - PAD_B
+def _x_of(p: float) -> float:
+    """[px] The plot's x of a forecast P(late), clipped to [0, 1]."""
+    return PAD_L + PLOT_W * min(1.0, max(0.0, p))
 
-    def x_of(p: float) -> float:
-        return PAD_L + w * min(1.0, max(0.0, p))
 
-    def y_of(p: float) -> float:
-        return PAD_T + h * (1.0 - min(1.0, max(0.0, p)))
+def _y_of(p: float) -> float:
+    """[px] The plot's y of an observed share late, clipped to [0, 1]."""
+    return PAD_T + PLOT_H * (1.0 - min(1.0, max(0.0, p)))
 
-    parts = [
-        f'<svg class="ontime-reliability-plot" viewBox="0 0 {SIZE} {SIZE}" width="100%" '
-        'role="img" aria-label="Reliability: observed share late against forecast P(late)" '
-        'xmlns="http://www.w3.org/2000/svg">'
-    ]
+
+def _frame() -> str:
+    """The plot's grid with its ticks every 0.2, the diagonal and the axes' names."""
+    parts = []
     for k in range(0, 11, 2):
         v = k / 10
         parts.append(
-            f'<line class="ontime-grid" x1="{x_of(v):.1f}" y1="{PAD_T}" x2="{x_of(v):.1f}" '
-            f'y2="{PAD_T + h}"/><line class="ontime-grid" x1="{PAD_L}" y1="{y_of(v):.1f}" '
-            f'x2="{PAD_L + w}" y2="{y_of(v):.1f}"/>'
-            f'<text class="ontime-tick" x="{x_of(v):.1f}" y="{PAD_T + h + 11}" '
+            f'<line class="ontime-grid" x1="{_x_of(v):.1f}" y1="{PAD_T}" x2="{_x_of(v):.1f}" '
+            f'y2="{PAD_T + PLOT_H}"/><line class="ontime-grid" x1="{PAD_L}" y1="{_y_of(v):.1f}" '
+            f'x2="{PAD_L + PLOT_W}" y2="{_y_of(v):.1f}"/>'
+            f'<text class="ontime-tick" x="{_x_of(v):.1f}" y="{PAD_T + PLOT_H + 11}" '
             f'text-anchor="middle">{v:g}</text>'
-            f'<text class="ontime-tick" x="{PAD_L - 4}" y="{y_of(v) + 3:.1f}" '
+            f'<text class="ontime-tick" x="{PAD_L - 4}" y="{_y_of(v) + 3:.1f}" '
             f'text-anchor="end">{v:g}</text>'
         )
     parts.append(
-        f'<line class="ontime-diagonal" x1="{x_of(0):.1f}" y1="{y_of(0):.1f}" '
-        f'x2="{x_of(1):.1f}" y2="{y_of(1):.1f}"/>'
-        f'<text class="ontime-axis" x="{PAD_L + w / 2:.1f}" y="{SIZE - 3}" '
+        f'<line class="ontime-diagonal" x1="{_x_of(0):.1f}" y1="{_y_of(0):.1f}" '
+        f'x2="{_x_of(1):.1f}" y2="{_y_of(1):.1f}"/>'
+        f'<text class="ontime-axis" x="{PAD_L + PLOT_W / 2:.1f}" y="{SIZE - 3}" '
         'text-anchor="middle">forecast P(late)</text>'
-        f'<text class="ontime-axis" x="9" y="{PAD_T + h / 2:.1f}" text-anchor="middle" '
-        f'transform="rotate(-90 9 {PAD_T + h / 2:.1f})">observed share late</text>'
+        f'<text class="ontime-axis" x="9" y="{PAD_T + PLOT_H / 2:.1f}" text-anchor="middle" '
+        f'transform="rotate(-90 9 {PAD_T + PLOT_H / 2:.1f})">observed share late</text>'
     )
+    return "".join(parts)
+
+
+def _marks(report: Calibration) -> str:
+    """Each forecast's bins as marks, their area growing with the bin's count, labelled."""
     most = max((pt.n for j in report.judged for pt in j.points), default=1)
+    parts = []
     for j in report.judged:
         _, colour, shape = AT_STYLE[j.at]
         parts.append(f'<g class="ontime-reliability-{j.at}" data-at="{j.at}">')
         for pt in j.points:
-            x, y = x_of(pt.mean_p_late), y_of(pt.late_share)
+            x, y = _x_of(pt.mean_p_late), _y_of(pt.late_share)
             r = 2.5 + 3.5 * math.sqrt(pt.n / most)  # the area grows with the count
             attrs = (
                 f'data-n="{pt.n}" data-p="{pt.mean_p_late:.4f}" data-observed="{pt.late_share:.4f}"'
@@ -198,14 +193,36 @@ def reliability_svg(report: Calibration | None, window: timedelta = CALIBRATION_
                 f'fill="{colour}">{pt.n}</text>'
             )
         parts.append("</g>")
-    parts.append("</svg>")
-    figures = "".join(
+    return "".join(parts)
+
+
+def _figures(report: Calibration) -> str:
+    """Each forecast's line of figures under the plot: judged, skill, coverage, shares."""
+    return "".join(
         f'<div class="ontime-reliability-figures" data-at="{j.at}">'
         f'<span class="ontime-swatch" style="background: {AT_STYLE[j.at][1]}"></span>'
         f"<b>{AT_STYLE[j.at][0]}</b>: {j.n} judged · Brier skill <b>{_fmt(j.brier_skill)}</b>"
         f" · p90 coverage <b>{_fmt(j.p90_coverage)}</b>"
         f" · mean P(late) {_fmt(j.mean_p_late)}, share late {_fmt(j.late_share)}</div>"
         for j in report.judged
+    )
+
+
+def reliability_svg(report: Calibration | None, window: timedelta = CALIBRATION_WINDOW) -> str:
+    """The diagram as inline SVG with its figures (HTML), or a line saying why there is none."""
+    if report is None:
+        return '<div class="ontime-muted">Reading the forecasts\' history…</div>'
+    days = window.total_seconds() / 86400
+    span = f"last {days:g} days" if days >= 1 else f"last {window.total_seconds() / 3600:g} h"
+    if not any(j.n for j in report.judged):
+        return (
+            f'<div class="ontime-muted ontime-reliability" data-n-submit="0" data-n-start="0">'
+            f"No completed mission with a forecast in the {span} yet.</div>"
+        )
+    plot = (
+        f'<svg class="ontime-reliability-plot" viewBox="0 0 {SIZE} {SIZE}" width="100%" '
+        'role="img" aria-label="Reliability: observed share late against forecast P(late)" '
+        f'xmlns="http://www.w3.org/2000/svg">{_frame()}{_marks(report)}</svg>'
     )
     sub, start = report.judged
     attrs = (
@@ -215,10 +232,10 @@ def reliability_svg(report: Calibration | None, window: timedelta = CALIBRATION_
         f'data-points-submit="{len(sub.points)}" data-points-start="{len(start.points)}"'
     )
     return (
-        f'<div class="ontime-reliability" {attrs}>{"".join(parts)}'
+        f'<div class="ontime-reliability" {attrs}>{plot}'
         f'<div class="ontime-legend">{html.escape(span)}: {report.completed} completed; '
         "each mark a bin of 0.1 of P(late), with its count; on the dashed diagonal the "
-        f"forecast is right</div>{figures}</div>"
+        f"forecast is right</div>{_figures(report)}</div>"
     )
 
 
