@@ -1,7 +1,8 @@
 """The layers' imports, read with `ast` (every import statement: at module level, inside a
 function, under `if TYPE_CHECKING`): service/ never imports web/, and no cycle of imports,
 within sim/, service/ or web/ or across them. And their size: no module of service/ or
-web/ over MAX_LINES lines, no class there with more than MAX_METHODS methods."""
+web/ over MAX_LINES lines, no class there with more than MAX_METHODS methods, no function or
+method there over MAX_FUNCTION_LINES lines."""
 
 from __future__ import annotations
 
@@ -14,6 +15,7 @@ PACKAGES = ("sim", "service", "web")
 SIZED = ("service", "web")  # the packages held to the size rules below
 MAX_LINES = 500  # lines of one module
 MAX_METHODS = 25  # methods of one class (properties and dunders count: every def in its body)
+MAX_FUNCTION_LINES = 80  # lines of one function or method, from its `def` to its last line
 
 
 def modules(root: Path, packages: Iterable[str] = PACKAGES) -> dict[str, Path]:
@@ -188,3 +190,55 @@ def test_no_module_of_service_and_web_is_over_500_lines() -> None:
 
 def test_no_class_of_service_and_web_has_over_25_methods() -> None:
     assert big_classes(modules(ROOT, SIZED)) == {}, "split the class by concept"
+
+
+def long_functions(found: dict[str, Path], max_lines: int = MAX_FUNCTION_LINES) -> dict[str, int]:
+    """`module.qualified.name` -> its lines, from its `def` (its decorators not counted) to
+    its last line, for the functions and methods of `found` (nested ones too) with more
+    than `max_lines`."""
+    out: dict[str, int] = {}
+
+    def visit(node: ast.AST, prefix: str) -> None:
+        for child in ast.iter_child_nodes(node):
+            name = prefix
+            if isinstance(child, ast.FunctionDef | ast.AsyncFunctionDef | ast.ClassDef):
+                name = f"{prefix}.{child.name}"
+            if isinstance(child, ast.FunctionDef | ast.AsyncFunctionDef):
+                assert child.end_lineno is not None
+                n = child.end_lineno - child.lineno + 1
+                if n > max_lines:
+                    out[name] = n
+            visit(child, name)
+
+    for module, path in found.items():
+        visit(ast.parse(path.read_text(), str(path)), module)
+    return out
+
+
+def test_the_function_rule_counts_from_the_def_to_the_last_line(tmp_path: Path) -> None:
+    (tmp_path / "web").mkdir()
+    (tmp_path / "web" / "__init__.py").write_text("")
+    body = "    x = 1\n" * 3
+    (tmp_path / "web" / "f.py").write_text(
+        f"@decorator\n@another\ndef four():\n{body}"  # 1 + 3 lines
+        f"async def short():\n{body[:-10]}"  # 1 + 2 lines
+        "class C:\n"
+        f"    def method(self):\n{body.replace('    ', '        ')}"
+        "        def inner():\n"
+        "            return [\n                1,\n            ]\n"  # 4 lines, nested
+        "        return inner\n"  # method: 1 + 3 + 4 + 1 lines
+    )
+    found = modules(tmp_path, ("web",))
+    assert long_functions(found, max_lines=4) == {"web.f.C.method": 9}
+    assert long_functions(found, max_lines=3) == {
+        "web.f.four": 4,
+        "web.f.C.method": 9,
+        "web.f.C.method.inner": 4,
+    }
+    assert long_functions(found, max_lines=9) == {}
+
+
+def test_no_function_of_service_and_web_is_over_80_lines() -> None:
+    found = modules(ROOT, SIZED)
+    assert len(found) > 100
+    assert long_functions(found) == {}, "split the function by concept"
