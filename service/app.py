@@ -41,7 +41,7 @@ from service.workers.sim import REAL_SIM
 
 log = logging.getLogger(__name__)
 
-DESCRIPTION = (  # the OpenAPI document's
+DESCRIPTION = (  # the service as the OpenAPI document describes it
     "Fleet supervision for four-mecanum-wheel fab transport robots: checks each "
     "mission's plan against the motion limits, runs the robots, predicts lateness "
     "from the compensable-delay margin and re-plans to recover it. Times are sim "

@@ -343,7 +343,7 @@ class _Workers:
 
     count: int
     on: Literal["processes", "ray"]
-    ray_address: str | None  # stripped
+    ray_address: str | None  # --ray-address without the spaces around it
 
 
 def _workers(
