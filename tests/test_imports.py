@@ -1,7 +1,8 @@
 """The layers' imports, read with `ast` (every import statement: at module level, inside a
 function, under `if TYPE_CHECKING`): service/ never imports web/, and no cycle of imports,
 within sim/, service/ or web/ or across them. And their size: no module of service/ or
-web/ over MAX_LINES lines, no class there with more than MAX_METHODS methods."""
+web/ over MAX_LINES lines, no class there with more than MAX_METHODS methods. And their
+types: a counter of the uses of `Any`."""
 
 from __future__ import annotations
 
@@ -188,3 +189,71 @@ def test_no_module_of_service_and_web_is_over_500_lines() -> None:
 
 def test_no_class_of_service_and_web_has_over_25_methods() -> None:
     assert big_classes(modules(ROOT, SIZED)) == {}, "split the class by concept"
+
+
+def _is_any(node: ast.AST) -> bool:
+    return (isinstance(node, ast.Name) and node.id == "Any") or (
+        isinstance(node, ast.Attribute) and node.attr == "Any"
+    )
+
+
+def _type_strings(tree: ast.AST) -> Iterable[str]:
+    """The strings of `tree` that stand for types: in an annotation, in a subscript
+    (`list["Any"]`), or as the first argument of `cast`."""
+    holders: list[ast.AST] = []
+    for node in ast.walk(tree):
+        if isinstance(node, ast.arg | ast.AnnAssign) and node.annotation is not None:
+            holders.append(node.annotation)
+        elif isinstance(node, ast.FunctionDef | ast.AsyncFunctionDef) and node.returns:
+            holders.append(node.returns)
+        elif isinstance(node, ast.Subscript):
+            holders.append(node.slice)
+        elif isinstance(node, ast.Call) and node.args:
+            func = node.func
+            if (isinstance(func, ast.Name) and func.id == "cast") or (
+                isinstance(func, ast.Attribute) and func.attr == "cast"
+            ):
+                holders.append(node.args[0])
+    strings = {  # by node: a string in a subscript of an annotation is held twice
+        id(inner): inner.value
+        for holder in holders
+        for inner in ast.walk(holder)
+        if isinstance(inner, ast.Constant) and isinstance(inner.value, str)
+    }
+    return strings.values()
+
+
+def any_count(tree: ast.AST) -> int:
+    """The uses of the name `Any` in `tree` (`Any`, `typing.Any`, `t.Any`), those inside
+    string annotations too; an import of it is not a use."""
+    n = sum(_is_any(node) for node in ast.walk(tree))
+    for text in _type_strings(tree):
+        try:
+            inner = ast.parse(text.strip(), mode="eval")
+        except SyntaxError:
+            continue
+        n += any_count(inner)
+    return n
+
+
+def any_uses(found: dict[str, Path]) -> dict[str, int]:
+    """module -> its uses of `Any`, for the modules of `found` that have any."""
+    counts = {name: any_count(ast.parse(p.read_text(), str(p))) for name, p in found.items()}
+    return {name: n for name, n in counts.items() if n}
+
+
+def test_the_any_counter_counts_uses_not_imports(tmp_path: Path) -> None:
+    (tmp_path / "service").mkdir()
+    (tmp_path / "service" / "__init__.py").write_text("")
+    (tmp_path / "service" / "a.py").write_text(
+        "from typing import Any\nimport typing\nimport typing as t\n"
+        "def f(x: Any, y: typing.Any) -> t.Any: ...\n"
+        'z: "dict[str, Any]" = {}\n'
+        'w: list["Any"] = []\n'
+        'v = cast("Any", 1)\n'
+        'doc = "Any robot: Any"\n'
+        'msg = "Any"\n'
+    )
+    (tmp_path / "service" / "b.py").write_text("from typing import Any, cast\nx: object = 1\n")
+    (tmp_path / "service" / "c.py").write_text("Anything = 1\nAny_ = Anything\nmax(Any_)\n")
+    assert any_uses(modules(tmp_path, ("service",))) == {"service.a": 6}
