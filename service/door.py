@@ -14,17 +14,14 @@ from http.cookies import SimpleCookie
 from typing import TYPE_CHECKING, Any
 from urllib.parse import parse_qs
 
-from starlette.routing import Match
+from starlette.routing import BaseRoute, Match
+from starlette.types import ASGIApp, Receive, Scope, Send
 
 from service.hosts import host_allowed, host_name, normalize_origin, origin_allowed
 from service.limits import body_too_large
 
 if TYPE_CHECKING:
     from service.settings import Settings
-
-Scope = dict[str, Any]
-Receive = Any
-Send = Any
 
 BEARER_SCHEME = "HTTPBearer"  # the bearer token's name in the OpenAPI schema
 OPEN_PATHS = frozenset({"/healthz", "/readyz"})  # the probes: no token, any Host
@@ -57,7 +54,7 @@ class Refusal:
 # -- methods ---------------------------------------------------------------------------------
 
 
-def allowed_methods(routes: Sequence[Any], scope: Scope) -> frozenset[str] | None:
+def allowed_methods(routes: Sequence[BaseRoute], scope: Scope) -> frozenset[str] | None:
     """The methods the routes answer at the request's path, or None when the method is one
     of them (or no HTTP route has that path: a 404, the router's business). Every route of
     the path counts: the router alone would name only the first route's methods."""
@@ -216,7 +213,7 @@ class Door:
     405 with the path's methods in `Allow`; a write with a body needs a JSON content type
     (415). `/dashboard/?token=` trades the token for a cookie."""
 
-    def __init__(self, app: Any, settings: Settings, routes: Sequence[Any] = ()) -> None:
+    def __init__(self, app: ASGIApp, settings: Settings, routes: Sequence[BaseRoute] = ()) -> None:
         self.app = app
         self.settings = settings
         self.routes = tuple(routes)

@@ -13,11 +13,9 @@ import logging.config
 import re
 import uuid
 from contextvars import ContextVar
-from typing import Any
 
 from pythonjsonlogger.json import JsonFormatter
-
-Scope = dict[str, Any]
+from starlette.types import ASGIApp, Message, Receive, Scope, Send
 
 LOG_FORMATS = ("text", "json")
 TEXT_FORMAT = "%(asctime)s %(levelname)s %(name)s: %(message)s"  # the readable default
@@ -39,10 +37,10 @@ class RequestId:
     """ASGI middleware, the outermost: the request's id for its log lines and its answer's
     `X-Request-ID` header (a refusal's included; a WebSocket's on its accept)."""
 
-    def __init__(self, app: Any) -> None:
+    def __init__(self, app: ASGIApp) -> None:
         self.app = app
 
-    async def __call__(self, scope: Scope, receive: Any, send: Any) -> None:
+    async def __call__(self, scope: Scope, receive: Receive, send: Send) -> None:
         if scope["type"] not in ("http", "websocket"):
             await self.app(scope, receive, send)
             return
@@ -54,7 +52,7 @@ class RequestId:
         rid = request_id_of(given)
         header = (REQUEST_ID_HEADER.encode(), rid.encode())
 
-        async def send_with_id(message: dict[str, Any]) -> None:
+        async def send_with_id(message: Message) -> None:
             if message["type"] in (
                 "http.response.start",
                 "websocket.accept",

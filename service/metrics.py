@@ -10,7 +10,6 @@ from __future__ import annotations
 
 import time
 from collections.abc import Callable, Sequence
-from typing import Any
 
 from prometheus_client import (
     CollectorRegistry,
@@ -22,10 +21,9 @@ from prometheus_client import (
 from prometheus_client.exposition import CONTENT_TYPE_PLAIN_0_0_4
 from prometheus_client.registry import Collector
 from starlette.routing import BaseRoute, Match
+from starlette.types import ASGIApp, Message, Receive, Scope, Send
 
 from service.fleet.status import ENDED
-
-Scope = dict[str, Any]
 
 # The text exposition format in the version every Prometheus reads (the metric names are
 # plain ASCII: 1.0.0 would add nothing but a header older servers do not know).
@@ -178,19 +176,19 @@ class HttpMetrics:
     """ASGI middleware, the outermost but one: counts and times every HTTP request by its
     route template and status, the door's refusals included."""
 
-    def __init__(self, app: Any, metrics: Metrics, routes: Sequence[BaseRoute]) -> None:
+    def __init__(self, app: ASGIApp, metrics: Metrics, routes: Sequence[BaseRoute]) -> None:
         self.app = app
         self.metrics = metrics
         self.routes = routes  # the app's routes, in the order they match
 
-    async def __call__(self, scope: Scope, receive: Any, send: Any) -> None:
+    async def __call__(self, scope: Scope, receive: Receive, send: Send) -> None:
         if scope["type"] != "http":
             await self.app(scope, receive, send)
             return
         began = time.perf_counter()
         status = 500  # an app that never answers: the server answers 500 for it
 
-        async def send_status(message: dict[str, Any]) -> None:
+        async def send_status(message: Message) -> None:
             nonlocal status
             if message["type"] == "http.response.start":
                 status = int(message["status"])
