@@ -3,14 +3,13 @@ what happened, at submit and at start."""
 
 from __future__ import annotations
 
-from typing import Any
-
 from pydantic import ConfigDict, Field
 
+from service.jsontypes import JSONObject, JSONValue
 from service.schemas.common import Out
 
 
-def _bins_example(rows: list[tuple[int, float | None, float | None]]) -> list[dict[str, Any]]:
+def _bins_example(rows: list[tuple[int, float | None, float | None]]) -> list[JSONValue]:
     return [
         {
             "p_low": k / 10,
@@ -23,7 +22,7 @@ def _bins_example(rows: list[tuple[int, float | None, float | None]]) -> list[di
     ]
 
 
-CALIBRATION_EXAMPLE: dict[str, Any] = {
+CALIBRATION_EXAMPLE: JSONObject = {
     "since": "2025-01-01T00:00:00.000Z",
     "until": None,
     "ended": 212,

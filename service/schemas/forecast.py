@@ -2,13 +2,12 @@
 
 from __future__ import annotations
 
-from typing import Any
-
 from pydantic import ConfigDict, Field
 
+from service.jsontypes import JSONObject
 from service.schemas.common import Out
 
-FORECAST_EXAMPLE: dict[str, Any] = {
+FORECAST_EXAMPLE: JSONObject = {
     "p_late": 0.12,
     "lateness_p50_s": 0.0,
     "lateness_p90_s": 4.8,

@@ -5,10 +5,11 @@ from __future__ import annotations
 
 import time
 from datetime import UTC, datetime
-from typing import Any, Literal, TypeVar
+from typing import Literal, TypeVar
 
 from pydantic import ConfigDict, Field, field_validator, model_validator
 
+from service.jsontypes import JSONObject
 from service.schemas.common import (
     MAX_AHEAD_M,
     MAX_DISTURBANCES,
@@ -87,7 +88,7 @@ class DisturbanceIn(Strict):
         return self
 
 
-MISSION_CREATE_EXAMPLE: dict[str, Any] = {
+MISSION_CREATE_EXAMPLE: JSONObject = {
     "robot_id": "amr-1",
     "waypoints": [
         {"x": 50, "y": 50, "theta": 0, "duration_s": 60},

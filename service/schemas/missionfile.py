@@ -4,10 +4,11 @@ errors as problems naming the field, and the sim's spec to and from their JSON."
 from __future__ import annotations
 
 import dataclasses
-from typing import Any, Literal
+from typing import Literal
 
 from pydantic import Field, ValidationError, field_validator
 
+from service.jsontypes import JSONObject, JSONValue
 from service.schemas.common import MAX_DISTURBANCES, MAX_WAYPOINTS, PoseIn, Radians, Strict
 from service.schemas.missioncreate import DisturbanceIn, WaypointIn, not_too_long
 from sim.planning import LegProblem, PlanError
@@ -75,16 +76,17 @@ def mission_from_dict(data: object) -> MissionSpec:
     )
 
 
-def mission_to_dict(spec: MissionSpec) -> dict[str, Any]:
+def mission_to_dict(spec: MissionSpec) -> JSONObject:
     """The JSON shape of `spec` (what `mission_from_dict` reads)."""
-    out: dict[str, Any] = {
+    disturbances: list[JSONValue] = []
+    out: JSONObject = {
         "start": {"x": spec.start.x, "y": spec.start.y, "theta": spec.start.theta},
         "waypoints": [dataclasses.asdict(w) for w in spec.waypoints],
         "policy": spec.policy,
-        "disturbances": [],
+        "disturbances": disturbances,
     }
     for d in spec.disturbances:
-        item: dict[str, Any] = {
+        item: JSONObject = {
             "at_s": d.at_s,
             "width_m": d.width_m,
             "depth_m": d.depth_m,
@@ -98,5 +100,5 @@ def mission_to_dict(spec: MissionSpec) -> dict[str, Any]:
                 item["at_m"] = d.at_m
         else:
             item.update({"x": d.x, "y": d.y, "yaw_rad": d.yaw_rad})
-        out["disturbances"].append(item)
+        disturbances.append(item)
     return out

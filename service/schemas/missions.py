@@ -3,10 +3,11 @@ answer it, in detail and by the page."""
 
 from __future__ import annotations
 
-from typing import Any, Literal
+from typing import Literal
 
 from pydantic import ConfigDict, Field
 
+from service.jsontypes import JSONObject
 from service.schemas.common import MissionStatus, Out, Pose
 from service.schemas.forecast import FORECAST_EXAMPLE, DispatchPublic, ForecastPublic
 from service.schemas.missioncreate import MISSION_CREATE_EXAMPLE
@@ -49,10 +50,10 @@ class EventPublic(Out):
     t_s: float | None = Field(description="[s] since mission start")
     time: str
     kind: str
-    data: dict[str, Any]
+    data: dict[str, object]
 
 
-LEG_EXAMPLE: dict[str, Any] = {
+LEG_EXAMPLE: JSONObject = {
     "index": 1,
     "start": {"x": 0, "y": 0, "theta": 0},
     "end": {"x": 50, "y": 50, "theta": 0},
@@ -68,7 +69,7 @@ LEG_EXAMPLE: dict[str, Any] = {
     "actual_end_at": None,
     "lateness_s": None,
 }
-MISSION_EXAMPLE: dict[str, Any] = {
+MISSION_EXAMPLE: JSONObject = {
     "id": "m-3f2a9c1b7d40",
     "robot_id": "amr-1",
     "status": "running",
@@ -106,7 +107,7 @@ class MissionPublic(Out):
     policy: str
     start: Pose
     waypoints: list[dict[str, float]]
-    disturbances: list[dict[str, Any]]
+    disturbances: list[dict[str, object]]
     legs: list[LegPublic]
     due_at: str | None = Field(description="ISO 8601 UTC: the due time given, if any")
     deadline_s: float = Field(
@@ -232,7 +233,7 @@ class MissionWhatIf(Out):
     policy: str
     start: Pose = Field(description="where it would start: where the robot's queue ends")
     waypoints: list[dict[str, float]]
-    disturbances: list[dict[str, Any]]
+    disturbances: list[dict[str, object]]
     legs: list[LegPublic]
     due_at: str | None
     deadline_s: float = Field(description="[s] the deadline, since its predicted start")

@@ -2,10 +2,9 @@
 
 from __future__ import annotations
 
-from typing import Any
-
 from pydantic import ConfigDict, Field, model_validator
 
+from service.jsontypes import JSONObject
 from service.schemas.common import (
     MAX_AHEAD_M,
     MAX_OBSTACLE_M,
@@ -84,7 +83,7 @@ class ObstacleCreate(Strict):
         return self
 
 
-OBSTACLE_EXAMPLE: dict[str, Any] = {
+OBSTACLE_EXAMPLE: JSONObject = {
     "id": "o-1a2b3c4d",
     "x": 20.0,
     "y": 20.0,

@@ -2,10 +2,11 @@
 
 from __future__ import annotations
 
-from typing import Any, Literal
+from typing import Literal
 
 from pydantic import ConfigDict, Field, model_validator
 
+from service.jsontypes import JSONObject
 from service.schemas.common import Mode, Out, Pose, PoseIn, RobotId, Strict, Velocity
 
 # a VDA 5050 topic level: no MQTT wildcard or separator, no NUL
@@ -73,7 +74,7 @@ class VehiclePublic(Out):
     order_header_id: int | None = Field(None, description="the headerId of that order")
 
 
-ROBOT_EXAMPLE: dict[str, Any] = {
+ROBOT_EXAMPLE: JSONObject = {
     "id": "amr-1",
     "pose": {"x": 12.31, "y": 12.02, "theta": 0.0},
     "velocity": {"vx": 0.92, "vy": 0.9, "omega": 0.0},
