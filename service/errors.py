@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import re
 from collections.abc import Sequence
-from typing import TYPE_CHECKING, Any
+from typing import TYPE_CHECKING, NotRequired, TypedDict
 
 if TYPE_CHECKING:
     from sim.planning import LegProblem
@@ -37,18 +37,32 @@ class Refused(ServiceError):
         self.headers: dict[str, str] = dict(refusal.headers)
 
 
+class FieldError(TypedDict):
+    """One error of a 422, in FastAPI's shape, naming a field."""
+
+    type: str  # what kind of error: "value_error", "outside_map", ...
+    loc: list[str | int]  # where: ["body", "waypoints", 1, "duration_s"]
+    msg: str  # a sentence saying what is wrong
+    input: object  # the value given there (None when it is the whole request's fault)
+    ctx: NotRequired[dict[str, object]]  # the numbers the message is about
+
+
 class Invalid(Exception):
     """A 422 in FastAPI's shape: a list of {type, loc, msg, input, ctx?} naming each field."""
 
-    def __init__(self, errors: list[dict[str, Any]]) -> None:
+    def __init__(self, errors: list[FieldError]) -> None:
         super().__init__("; ".join(str(e["msg"]) for e in errors))
         self.errors = errors
 
 
 def field_error(
-    loc: tuple[str | int, ...], msg: str, value: Any = None, kind: str = "value_error", **ctx: Any
-) -> dict[str, Any]:
-    err: dict[str, Any] = {"type": kind, "loc": list(loc), "msg": msg, "input": value}
+    loc: tuple[str | int, ...],
+    msg: str,
+    value: object = None,
+    kind: str = "value_error",
+    **ctx: object,
+) -> FieldError:
+    err: FieldError = {"type": kind, "loc": list(loc), "msg": msg, "input": value}
     if ctx:
         err["ctx"] = ctx
     return err
@@ -79,11 +93,11 @@ def plan_errors(problems: Sequence[LegProblem], fallback: str) -> Invalid:
     return Invalid(out)
 
 
-def plan_error_list(problems: Sequence[LegProblem]) -> list[dict[str, Any]]:
+def plan_error_list(problems: Sequence[LegProblem]) -> list[FieldError]:
     """Each problem of a plan as a 422 error naming its field."""
     out = []
     for p in problems:
-        ctx: dict[str, Any] = {}
+        ctx: dict[str, object] = {}
         if p.index is not None:
             ctx["leg"] = p.index
         if p.t_min_s is not None:

@@ -5,10 +5,10 @@ from __future__ import annotations
 import math
 from collections.abc import Sequence
 from dataclasses import dataclass
-from typing import TYPE_CHECKING, Any
+from typing import TYPE_CHECKING
 
 from service.clock import Clock, iso_from_unix
-from service.errors import Invalid, field_error, plan_error_list, plan_errors
+from service.errors import FieldError, Invalid, field_error, plan_error_list, plan_errors
 from service.fleet.chains import Chains
 from service.fleet.forecasts import Step
 from service.fleet.onmap import outside_map_error, queue_horizon_error
@@ -280,7 +280,7 @@ class Dispatcher:
         )
 
 
-def _unreachable(due_at: str, late_s: float, start_at: str) -> dict[str, Any]:
+def _unreachable(due_at: str, late_s: float, start_at: str) -> FieldError:
     """The 422 error of a due time that cannot be met, refused by `if_late: reject`."""
     said = f"due_at {due_at}" if due_at else "the deadline"
     return field_error(
@@ -295,7 +295,7 @@ def _unreachable(due_at: str, late_s: float, start_at: str) -> dict[str, Any]:
     )
 
 
-def _no_robot(tried: Sequence[Tried]) -> dict[str, Any]:
+def _no_robot(tried: Sequence[Tried]) -> FieldError:
     """The 422 error of a mission posted without robot_id that no robot can take."""
     if not tried:
         msg = "no robot can take this mission: there is none; add one (POST /robots) first"

@@ -6,7 +6,7 @@ import math
 from collections.abc import Iterable
 from typing import TYPE_CHECKING, Any
 
-from service.errors import field_error
+from service.errors import FieldError, field_error
 from service.fleet.state import RobotState
 from service.schemas import QUEUE_HORIZON_DAYS
 from sim.params import RobotParams
@@ -21,8 +21,8 @@ ROBOT_CLEARANCE_M = math.hypot(RobotParams().length_m, RobotParams().width_m)
 
 
 def outside_map_error(
-    fab_map: FabMap, loc: tuple[str | int, ...], x: float, y: float, value: Any
-) -> dict[str, Any] | None:
+    fab_map: FabMap, loc: tuple[str | int, ...], x: float, y: float, value: object
+) -> FieldError | None:
     """A 422 error for a point outside the map's bounds, naming them; None if inside."""
     xmin, ymin, xmax, ymax = fab_map.bounds
     if xmin <= x <= xmax and ymin <= y <= ymax:
@@ -37,8 +37,8 @@ def outside_map_error(
 
 
 def off_floor_error(
-    fab_map: FabMap, loc: tuple[str | int, ...], x: float, y: float, value: Any
-) -> dict[str, Any] | None:
+    fab_map: FabMap, loc: tuple[str | int, ...], x: float, y: float, value: object
+) -> FieldError | None:
     """A 422 error for a point outside the map's bounds or inside one of its fixtures (the
     equipment and walls), naming them; None if it is on the free floor."""
     outside = outside_map_error(fab_map, loc, x, y, value)
@@ -64,7 +64,7 @@ def robot_in_the_way(robots: Iterable[RobotState], pose: Pose) -> RobotState | N
     return None
 
 
-def queue_horizon_error(end_unix: float, now_unix: float) -> dict[str, Any] | None:
+def queue_horizon_error(end_unix: float, now_unix: float) -> FieldError | None:
     """A 422 error when a mission would end (wall time, after its robot's queue) past the
     queue horizon; None when it ends within it."""
     ahead_days = (end_unix - now_unix) / 86400.0

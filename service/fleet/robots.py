@@ -6,7 +6,7 @@ import logging
 from typing import TYPE_CHECKING, Protocol
 
 from service.clock import Clock, iso_from_unix
-from service.errors import Conflict, Invalid, NotFound, field_error
+from service.errors import Conflict, FieldError, Invalid, NotFound, field_error
 from service.fleet.onmap import ROBOT_CLEARANCE_M, off_floor_error, robot_in_the_way
 from service.fleet.state import MissionState, RobotState
 from service.fleet.views import robot_public
@@ -146,7 +146,7 @@ class Robots:
         r.ckpt = None
         self.backend.reset_robot(robot_id, pose)
 
-    def pose_problems(self, loc: tuple[str | int, ...], pose: Pose) -> list[dict[str, object]]:
+    def pose_problems(self, loc: tuple[str | int, ...], pose: Pose) -> list[FieldError]:
         given = {"x": pose.x, "y": pose.y, "theta": pose.theta}
         off = off_floor_error(self.fab_map, loc, pose.x, pose.y, given)
         return [off] if off is not None else []
