@@ -10,7 +10,7 @@ NaN and inf are encoded as null.
 
 from __future__ import annotations
 
-from typing import Any, Literal
+from typing import Literal
 
 import msgspec
 from pydantic import BaseModel
@@ -115,7 +115,7 @@ class EventMsg(_Message, tag="event", kw_only=True):
     t_s: float | None
     time: str
     kind: str
-    data: dict[str, Any]
+    data: dict[str, object]
 
     def robot(self) -> str:
         return self.robot_id
@@ -185,7 +185,7 @@ class SnapshotMsg(_Message, tag="snapshot", kw_only=True):
     missions: list[MissionPublic]  # every running one, and the first queued ones
     queued_total: int  # how many missions are queued (the snapshot lists at most 100)
     obstacles: list[ObstaclePublic]
-    map: dict[str, Any]
+    map: dict[str, object]
     yields: list[YieldOut] = []  # the traffic decisions in force (as `traffic` sends them)
     reservations: list[ReservationOut] = []  # the stretches held (as `traffic` sends them)
 

@@ -6,7 +6,8 @@ import hashlib
 import math
 import secrets
 from datetime import UTC, datetime
-from typing import Any
+
+from service.jsontypes import JSONValue
 
 
 def finite(v: float | None) -> float | None:
@@ -16,10 +17,11 @@ def finite(v: float | None) -> float | None:
     return v
 
 
-def jsonable(value: Any) -> Any:
+def jsonable(value: object) -> JSONValue:
     """Plain JSON values: numpy scalars to floats, tuples to lists, NaN and inf to None.
 
-    `Any` in, `Any` out: it takes whatever a navigator event carries in its data."""
+    It takes whatever a navigator event carries in its data (a dict gives an object: see
+    `jsonable_fields`); anything else JSON has no value for becomes its `str`."""
     if isinstance(value, dict):
         return {str(k): jsonable(v) for k, v in value.items()}
     if isinstance(value, list | tuple):
@@ -31,10 +33,17 @@ def jsonable(value: Any) -> Any:
     if isinstance(value, float):
         return finite(float(value))
     if hasattr(value, "item"):  # numpy scalar
-        return jsonable(value.item())
+        scalar: object = value.item()
+        return jsonable(scalar)
     if hasattr(value, "tolist"):  # numpy array
-        return jsonable(value.tolist())
+        items: object = value.tolist()
+        return jsonable(items)
     return str(value)
+
+
+def jsonable_fields(data: dict[str, object]) -> dict[str, object]:
+    """`jsonable(data)` for a dict, typed as one: each value a plain JSON value."""
+    return {str(k): jsonable(v) for k, v in data.items()}
 
 
 def percentile(values: list[float], q: float) -> float:

@@ -24,7 +24,7 @@ from service.store import missions as missions_db
 from service.store import robots as robots_db
 from service.store.records import EventRecord, TelemetryRecord
 from service.store.writer import Store
-from service.util import finite, jsonable
+from service.util import finite, jsonable_fields
 from service.workers.protocol import (
     HISTORY,
     PUBLISH,
@@ -220,7 +220,7 @@ class Ingest:
     ) -> None:
         m = self.missions.live.get(mission_id) if mission_id is not None else None
         when = self.mission_time(m, t_s)
-        data: dict[str, object] = jsonable(raw)
+        data: dict[str, object] = jsonable_fields(raw)
         if m is not None and kind in DELAY_EVENTS:
             self._delay_cause(r, m, kind, data)
         if kind == "profile":

@@ -11,7 +11,7 @@ from service.store import history
 from service.store.deliveries import Target
 from service.store.records import EventRecord
 from service.store.writer import Store
-from service.util import jsonable
+from service.util import jsonable_fields
 
 MARGIN_ALERTS = ("margin_negative", "margin_recovered")  # also kept as a mission's events
 STUCK_ALERT = "robot_stuck"  # also kept as a mission's event, with what holds the robot
@@ -44,7 +44,7 @@ class Publisher:
         publish: bool = True,
     ) -> None:
         """Keep an event in the history and, unless `publish` is False, stream it."""
-        clean: dict[str, object] = jsonable(data)
+        clean: dict[str, object] = jsonable_fields(data)
         record = EventRecord(mission_id, robot_id, t_s, time_iso, kind, clean)
         self.store.submit(lambda conn: history.insert_event(conn, record))
         if publish:

@@ -24,7 +24,7 @@ from service.schemas import (
 from service.store import causes, history, rollups
 from service.store.db import Connection
 from service.store.writer import Store
-from service.util import jsonable, unix_of
+from service.util import jsonable_fields, unix_of
 from service.workers.backend import WorkerBackend
 
 if TYPE_CHECKING:
@@ -207,7 +207,7 @@ def snapshot(
         ],
         queued_total=sum(len(r.queue) for r in shown_robots),
         obstacles=obstacles.all_public(),
-        map=jsonable(fab_map.to_dict()),
+        map=jsonable_fields(fab_map.to_dict()),
     )
     profiles: list[ProfileMsg] = [r.profile for r in shown_robots if r.profile is not None]
     return [first, *profiles]
