@@ -7,15 +7,15 @@ import contextlib
 import logging
 import secrets
 import threading
-from collections.abc import Iterator, Mapping
+from collections.abc import Callable, Iterator, Mapping
 from datetime import datetime
-from typing import Any
 
 import httpx
 import websockets
 from fastapi import APIRouter, Request, WebSocket, WebSocketDisconnect
 from fastapi.responses import JSONResponse, RedirectResponse, Response, StreamingResponse
 from pydantic import ValidationError
+from starlette.applications import Starlette
 from starlette.background import BackgroundTask
 from websockets.asyncio.client import ClientConnection
 
@@ -24,6 +24,7 @@ from service.door import DASHBOARD_PATH, Access, request_access, token_access
 from service.errors import ServiceError
 from service.fleet.calibration import forecast_report
 from service.fleet.core import Fleet
+from service.jsontypes import JSONObject
 from service.schemas import ObstacleCreate
 from service.settings import Settings
 from service.sink import ActionRefused
@@ -88,7 +89,7 @@ class DashboardActions:
         # No ticket: a browser on viser's own loopback port, which showed nothing.
         return access if access is not None else token_access(self._settings, None)
 
-    def _run(self, fn: Any) -> None:
+    def _run(self, fn: Callable[[], object]) -> None:
         async def call() -> None:
             fn()
 
@@ -98,31 +99,31 @@ class DashboardActions:
         except ServiceError as exc:
             raise ActionRefused(exc.detail) from exc
 
-    def lateness(self, since: datetime) -> Mapping[str, Any]:
+    def lateness(self, since: datetime) -> JSONObject:
         """What GET /history/lateness?since=`since` answers, as JSON (the dashboard's header
         reads the last 24 h with it, from a thread of its own)."""
         future = asyncio.run_coroutine_threadsafe(
             self._fleet.history.lateness_report(None, since, None), self._loop
         )
         report = future.result(timeout=ACTION_TIMEOUT_S)
-        out: dict[str, Any] = report.model_dump(mode="json")
+        out: JSONObject = report.model_dump(mode="json")
         return out
 
-    def forecast_calibration(self, since: datetime) -> Mapping[str, Any]:
+    def forecast_calibration(self, since: datetime) -> JSONObject:
         """What GET /history/forecast?since=`since` answers, as JSON (the dashboard's
         reliability diagram reads it, from a thread of its own)."""
         future = asyncio.run_coroutine_threadsafe(
             forecast_report(self._fleet.store, None, since, None), self._loop
         )
-        out: dict[str, Any] = future.result(timeout=ACTION_TIMEOUT_S).model_dump(mode="json")
+        out: JSONObject = future.result(timeout=ACTION_TIMEOUT_S).model_dump(mode="json")
         return out
 
-    def obstacles(self) -> Mapping[str, Any]:
+    def obstacles(self) -> JSONObject:
         """What GET /history/obstacles answers, as JSON (the dashboard colours the zones
         by it, from a thread of its own)."""
 
-        async def read() -> dict[str, Any]:
-            out: dict[str, Any] = self._fleet.obstacle_model().model_dump(mode="json")
+        async def read() -> JSONObject:
+            out: JSONObject = self._fleet.obstacle_model().model_dump(mode="json")
             return out
 
         return asyncio.run_coroutine_threadsafe(read(), self._loop).result(timeout=ACTION_TIMEOUT_S)
@@ -144,7 +145,7 @@ def _as_access(operator_: object) -> Access:
     return operator_ if isinstance(operator_, Access) else Access.NONE
 
 
-def _viser_port(app: Any) -> int | None:
+def _viser_port(app: Starlette) -> int | None:
     services = getattr(app.state, "services", None)
     port = getattr(services, "dashboard_port", None)
     return int(port) if port is not None else None
