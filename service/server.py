@@ -6,11 +6,13 @@ import contextlib
 import signal
 from collections.abc import Callable, Iterator
 from types import FrameType
-from typing import Any
 
 import uvicorn
 
 STOP_SIGNALS = (signal.SIGINT, signal.SIGTERM)
+# what `signal.signal` takes and gives back: a function, SIG_DFL or SIG_IGN, or None (a
+# handler not installed from Python)
+SignalHandler = Callable[[int, FrameType | None], object] | int | signal.Handlers | None
 
 
 class Server(uvicorn.Server):
@@ -41,7 +43,7 @@ def stop_signals_end_cleanly() -> Iterator[None]:
     KeyboardInterrupt traceback for SIGINT). The stop is already complete by then: the
     handlers it finds here take the repeat and do nothing, and the originals come back after.
     """
-    previous: dict[int, Any] = {sig: signal.signal(sig, _absorb) for sig in STOP_SIGNALS}
+    previous: dict[int, SignalHandler] = {sig: signal.signal(sig, _absorb) for sig in STOP_SIGNALS}
     try:
         yield
     finally:

@@ -2,8 +2,6 @@
 
 from __future__ import annotations
 
-from typing import Any
-
 from fastapi import APIRouter, Request
 from fastapi.responses import JSONResponse
 
@@ -36,7 +34,7 @@ async def healthz(request: Request, fleet: FleetDep) -> Health:
         }
     },
 )
-async def readyz(request: Request) -> Any:
+async def readyz(request: Request) -> Readiness | JSONResponse:
     verdict = readiness(request.app.state.services)
     if verdict.status == "ready":
         return verdict

@@ -6,7 +6,7 @@ import asyncio
 import contextlib
 import enum
 from dataclasses import dataclass
-from typing import Any
+from typing import Protocol
 
 from fastapi import APIRouter, WebSocket, WebSocketDisconnect
 from fastapi.responses import JSONResponse
@@ -32,8 +32,21 @@ class EncodedSnapshot:
     texts: list[str]
 
 
+class SnapshotServices(Protocol):
+    """What a snapshot is made of: the services' fleet and hub, and their snapshots made."""
+
+    @property
+    def fleet(self) -> Fleet: ...
+
+    @property
+    def hub(self) -> Hub: ...
+
+    @property
+    def snapshots(self) -> dict[str | None, EncodedSnapshot]: ...
+
+
 def snapshot_texts(
-    services: Any, robot_id: str | None, max_age_s: float = SNAPSHOT_MAX_AGE_S
+    services: SnapshotServices, robot_id: str | None, max_age_s: float = SNAPSHOT_MAX_AGE_S
 ) -> list[str]:
     """The snapshot, encoded: the one already made if nothing but poses changed since and
     it is younger than `max_age_s`, so that 200 clients connecting together cost one
