@@ -9,11 +9,18 @@ import threading
 import time
 from collections.abc import Callable
 from multiprocessing.connection import Connection
-from typing import Any, Protocol
+from typing import Protocol
 
 from service.workers.backend import SimBackend
 from service.workers.process import Worker, WorkerConfig
-from service.workers.protocol import CheckpointRec, Record, RobotStateRec, StatsRec, TelemetryRec
+from service.workers.protocol import (
+    CheckpointRec,
+    Command,
+    Record,
+    RobotStateRec,
+    StatsRec,
+    TelemetryRec,
+)
 
 STATS_EVERY_S = 1.0  # [s] wall
 # [s] wall: telemetry and checkpoints of a few loop turns go in one pipe message, so that
@@ -94,7 +101,7 @@ class Inbox(Protocol):
         """Whether a command waits, after waiting up to `timeout` [s] wall for one."""
         ...
 
-    def recv(self) -> Any:
+    def recv(self) -> Command:
         """The next command (one waits: `poll` said so)."""
         ...
 

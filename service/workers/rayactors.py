@@ -24,13 +24,17 @@ import threading
 import time
 from collections.abc import Callable
 from dataclasses import dataclass, field
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
-from service.workers.backend import SimBackend
+from service.workers.backend import FleetSink, SimBackend
 from service.workers.loop import run_worker
 from service.workers.process import Worker, WorkerConfig
 from service.workers.protocol import Command, Record, Stop
 from service.workers.shards import ShardedBackend, ShardHandle
+
+if TYPE_CHECKING:
+    from ray import ObjectRef
+    from ray.actor import ActorHandle
 
 log = logging.getLogger(__name__)
 
@@ -192,7 +196,7 @@ class ShardActor:
 class ActorShard(ShardHandle):
     """The API side of one shard actor (one generation of it)."""
 
-    actor: Any = field(kw_only=True)  # ray.actor.ActorHandle of a ShardActor
+    actor: ActorHandle = field(kw_only=True)  # of a ShardActor
     process_id: int | None = None  # the actor's process, once it answered
     node_id: str | None = None  # the Ray node it runs on (hex), once it answered
     sender: threading.Thread | None = None
@@ -229,6 +233,8 @@ class RayBackend(ShardedBackend[ActorShard]):
         self._address = address
         self._node_ip = node_ip
         self._cpus = cpus_per_shard
+        # ray.remote(ShardActor), an ActorClass once connected (Ray's overloads type it as a
+        # remote function)
         self._actor_class: Any = None
 
     def connect(self) -> None:
@@ -262,7 +268,7 @@ class RayBackend(ShardedBackend[ActorShard]):
             signal.signal(sig, handler)
         self._actor_class = ray.remote(ShardActor)
 
-    def start(self, sink: Any) -> None:
+    def start(self, sink: FleetSink) -> None:
         self.connect()
         super().start(sink)
 
@@ -324,7 +330,7 @@ class RayBackend(ShardedBackend[ActorShard]):
         import ray
 
         seq = 0
-        sent: collections.deque[Any] = collections.deque()
+        sent: collections.deque[ObjectRef[None]] = collections.deque()
         while True:
             cmd = w.commands.get()
             batch: list[Command] = []
