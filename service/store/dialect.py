@@ -9,7 +9,6 @@ booleans as numbers, integer casts, two-argument MIN and MAX, triggers) is built
 from __future__ import annotations
 
 from dataclasses import dataclass
-from typing import Any
 
 
 @dataclass(frozen=True, slots=True)
@@ -105,7 +104,7 @@ SQLITE = Dialect("sqlite")
 POSTGRES = Dialect("postgresql")
 
 
-def dialect_of(conn: Any) -> Dialect:
+def dialect_of(conn: object) -> Dialect:
     """The dialect of a connection of the history (SQLite's for a plain sqlite3 one)."""
     dialect: Dialect = getattr(conn, "dialect", SQLITE)
     return dialect

@@ -29,7 +29,7 @@ never NULL):
 
 from __future__ import annotations
 
-from typing import Any
+from typing import Protocol
 
 from service.store.dialect import SQLITE, Dialect, dialect_of
 
@@ -212,17 +212,24 @@ TRIGGERS = (
 )
 
 
+class Executes(Protocol):
+    """What the rollups' bulk-load steps use of a connection of the history: running one
+    statement without parameters (service.store.db.Connection has more)."""
+
+    def execute(self, sql: str, /) -> object: ...
+
+
 TRIGGER_TABLES = ("missions", "missions", "missions", "events", "events")
 
 
-def suspend(conn: Any) -> None:
+def suspend(conn: Executes) -> None:
     """Drop the triggers, for a bulk load of missions and events (`refill` after it)."""
     d = dialect_of(conn)
     for name, table in zip(TRIGGERS, TRIGGER_TABLES, strict=True):
         conn.execute(d.drop_trigger(name, table))
 
 
-def refill(conn: Any) -> None:
+def refill(conn: Executes) -> None:
     """Sum the rollups afresh from the missions and events, and put the triggers back."""
     d = dialect_of(conn)
     for table in TABLES:
