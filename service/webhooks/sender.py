@@ -26,13 +26,13 @@ from collections.abc import Iterable
 from dataclasses import dataclass
 from datetime import datetime
 from functools import partial
-from typing import Any
 
 import httpx
 import msgspec
 
 from service.clock import Clock, iso_from_unix
 from service.hub import Hub, Subscription
+from service.jsontypes import JSONObject
 from service.metrics import DELIVERY_RESULTS, Metrics
 from service.schemas.history import AlertPublic
 from service.store import deliveries
@@ -67,7 +67,7 @@ def backoff_s(failures: int, policy: DeliveryPolicy, jitter: float) -> float:
     return min(policy.retry_max_s, doubled) * (0.5 + 0.5 * jitter)
 
 
-def alert_json(stored: StoredAlert) -> dict[str, Any]:
+def alert_json(stored: StoredAlert) -> JSONObject:
     """The alert as GET /alerts shows it, without its deliveries (the body's `alert`)."""
     public = AlertPublic(id=stored.id, **msgspec.structs.asdict(stored.alert))
     return public.model_dump(mode="json", exclude={"deliveries"})

@@ -13,7 +13,6 @@ import hashlib
 import hmac
 import math
 from collections.abc import Mapping
-from typing import Any
 
 from service.clock import iso_from_unix
 from service.store.db import dumps
@@ -39,7 +38,7 @@ def verify(secret: str, body: bytes, header: str | None) -> bool:
 
 
 def delivery_body(
-    delivery_id: str, attempt: int, sent_unix: int, alert: Mapping[str, Any]
+    delivery_id: str, attempt: int, sent_unix: int, alert: Mapping[str, object]
 ) -> bytes:
     """The JSON body of one attempt: the delivery, and the alert as GET /alerts shows it
     (`deliveries` aside)."""
