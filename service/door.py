@@ -11,17 +11,20 @@ import json
 from collections.abc import Iterable, Mapping, Sequence
 from dataclasses import dataclass
 from http.cookies import SimpleCookie
-from typing import TYPE_CHECKING, Any
+from typing import TYPE_CHECKING, Any, TypeVar
 from urllib.parse import parse_qs
 
 from starlette.routing import BaseRoute, Match
 from starlette.types import ASGIApp, Receive, Scope, Send
 
 from service.hosts import host_allowed, host_name, normalize_origin, origin_allowed
+from service.jsontypes import JSONObject
 from service.limits import body_too_large
 
 if TYPE_CHECKING:
     from service.settings import Settings
+
+V = TypeVar("V")
 
 BEARER_SCHEME = "HTTPBearer"  # the bearer token's name in the OpenAPI schema
 OPEN_PATHS = frozenset({"/healthz", "/readyz"})  # the probes: no token, any Host
@@ -362,7 +365,7 @@ async def _deny_websocket(scope: Scope, receive: Receive, send: Send, refusal: R
 # -- the schema ----------------------------------------------------------------------------
 
 
-def _problem(description: str, example: str) -> dict[str, Any]:
+def _problem(description: str, example: str) -> JSONObject:
     return {
         "description": description,
         "content": {
@@ -461,5 +464,5 @@ def document_access(schema: dict[str, Any], settings: Settings) -> dict[str, Any
     return schema
 
 
-def _sorted(responses: dict[str, Any]) -> dict[str, Any]:
+def _sorted(responses: dict[str, V]) -> dict[str, V]:
     return dict(sorted(responses.items(), key=lambda kv: str(kv[0])))

@@ -2,12 +2,14 @@
 
 from __future__ import annotations
 
-from typing import Any
-
 from service.schemas import Problem
 
+Responses = dict[int | str, dict[str, object]]
+"""A route's `responses=`: by status, its OpenAPI description (a text, examples, the
+model: a pydantic class)."""
 
-def problem(status: int, description: str, example: str) -> dict[int | str, dict[str, Any]]:
+
+def problem(status: int, description: str, example: str) -> Responses:
     return {
         status: {
             "model": Problem,
@@ -17,7 +19,7 @@ def problem(status: int, description: str, example: str) -> dict[int | str, dict
     }
 
 
-INVALID: dict[int | str, dict[str, Any]] = {
+INVALID: Responses = {
     422: {
         "description": "A field is invalid; each error names it in `loc` and says why in `msg`.",
         "content": {
@@ -40,8 +42,8 @@ INVALID: dict[int | str, dict[str, Any]] = {
 }
 
 
-def merge(*parts: dict[int | str, dict[str, Any]]) -> dict[int | str, dict[str, Any]]:
-    out: dict[int | str, dict[str, Any]] = {}
+def merge(*parts: Responses) -> Responses:
+    out: Responses = {}
     for p in parts:
         out.update(p)
     return out

@@ -5,12 +5,12 @@ from __future__ import annotations
 import csv
 import io
 from collections.abc import AsyncIterator, Iterable, Sequence
-from typing import Any
 
 import msgspec
 from fastapi import Request, Response
 from fastapi.responses import StreamingResponse
 
+from service.api.responses import Responses
 from service.schemas import LatenessReport, MissionPublic, TraceSample
 from service.store.records import TelemetryRecord
 
@@ -58,7 +58,7 @@ def wants_csv(request: Request) -> bool:
     return csv_q > 0 and csv_q >= (accepted_q(accept, JSON) or 0.0)
 
 
-def csv_doc(example: str) -> dict[int | str, dict[str, Any]]:
+def csv_doc(example: str) -> Responses:
     """The OpenAPI entry of a 200 that also answers text/csv."""
     return {
         200: {
