@@ -6,9 +6,9 @@ from __future__ import annotations
 import json
 import os
 import sqlite3
-from collections.abc import Iterable, Iterator
+from collections.abc import Iterable, Iterator, Mapping, Sequence
 from pathlib import Path
-from typing import Any, Protocol
+from typing import Any, Protocol, overload
 
 from service.store import rollup_schema
 from service.store.dialect import SQLITE, Dialect
@@ -218,9 +218,25 @@ class DatabaseUnusable(RuntimeError):
     """The database cannot hold the history; the message says why and what to do."""
 
 
-Row = Any
-"""A row of a query: read by position and by column name (`sqlite3.Row`, or the same
-shape from `service.store.postgres`)."""
+class Row(Protocol):
+    """A row of a query: read by position and by column name (`sqlite3.Row`, or the same
+    shape from `service.store.postgres`). A column's value is whatever the database holds
+    there (text, a number, bytes, NULL): the reader knows which."""
+
+    @overload
+    def __getitem__(self, key: int | str, /) -> Any: ...
+    @overload
+    def __getitem__(self, key: slice, /) -> tuple[Any, ...]: ...
+
+    def __iter__(self) -> Iterator[Any]: ...
+
+    def __len__(self) -> int: ...
+
+    def keys(self) -> list[str]: ...
+
+
+Params = Sequence[object] | Mapping[str, object]
+"""A statement's parameters: by position (`?`) or by name (`:name`)."""
 
 
 class Cursor(Protocol):
@@ -229,11 +245,11 @@ class Cursor(Protocol):
     @property
     def rowcount(self) -> int: ...
 
-    def fetchone(self) -> Any: ...
+    def fetchone(self) -> Row | None: ...
 
-    def fetchall(self) -> list[Any]: ...
+    def fetchall(self) -> list[Row]: ...
 
-    def __iter__(self) -> Iterator[Any]: ...
+    def __iter__(self) -> Iterator[Row]: ...
 
 
 class Connection(Protocol):
@@ -243,11 +259,19 @@ class Connection(Protocol):
     @property
     def total_changes(self) -> int: ...
 
-    def execute(self, sql: str, parameters: Any = ..., /) -> Any: ...
+    def execute(self, sql: str, parameters: Params = ..., /) -> Cursor: ...
 
-    def executemany(self, sql: str, parameters: Iterable[Any], /) -> Any: ...
+    def executemany(self, sql: str, parameters: Iterable[Params], /) -> Cursor: ...
 
     def close(self) -> None: ...
+
+
+def one(cursor: Cursor) -> Row:
+    """The row of a query that always answers one (an aggregate, an INSERT's RETURNING)."""
+    row = cursor.fetchone()
+    if row is None:
+        raise RuntimeError("The query answered no row, where it always answers one.")
+    return row
 
 
 class SqliteConnection(sqlite3.Connection):

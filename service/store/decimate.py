@@ -25,14 +25,13 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass
 
-from service.store.db import Connection
+from service.store.db import Connection, Row, one
 from service.store.dialect import dialect_of
 
 MARK = "decimated_before"
 DELETE_CHUNK = 500  # rowids per DELETE statement
 
-Row = tuple[int, str, float, str, int | None]  # rowid, mission_id, t_s, mode, leg
-_COLUMNS = "rowid, mission_id, t_s, mode, leg"
+_COLUMNS = "rowid, mission_id, t_s, mode, leg"  # of a sample's row, by position
 
 
 @dataclass(frozen=True, slots=True)
@@ -60,10 +59,12 @@ def decimate_slice(
     """Decimate the samples from the first at or after `from_unix` (the oldest when None)
     over `slice_s` seconds of Unix time, not past `until_unix`, and move the mark to the
     slice's end (a stretch without samples is skipped in one step)."""
-    start = conn.execute(
-        "SELECT MIN(unix) FROM telemetry WHERE unix >= ? AND unix < ?",
-        (-math.inf if from_unix is None else from_unix, until_unix),
-    ).fetchone()[0]
+    start = one(
+        conn.execute(
+            "SELECT MIN(unix) FROM telemetry WHERE unix >= ? AND unix < ?",
+            (-math.inf if from_unix is None else from_unix, until_unix),
+        )
+    )[0]
     if start is None:  # nothing left before the window's start
         _set_mark(conn, until_unix)
         return Slice(0, None)

@@ -12,7 +12,7 @@ from collections.abc import Collection, Iterable, Sequence
 from dataclasses import dataclass
 from typing import Protocol
 
-from service.store.db import Connection
+from service.store.db import Connection, one
 from service.store.records import (
     ALERT_COLUMNS,
     DELIVERY_COLUMNS,
@@ -93,10 +93,12 @@ def tidy(conn: Conn, webhook: str, before_iso: str, busy: Collection[str]) -> Ti
     retention's cutoff), but those in `busy` (an attempt is under way: its answer decides);
     and count those left pending."""
     robots = give_up_expired(conn, webhook, before_iso, busy)
-    (pending,) = conn.execute(
-        "SELECT COUNT(*) FROM deliveries WHERE webhook = ? AND state = ?",
-        (webhook, DeliveryState.PENDING.value),
-    ).fetchone()
+    (pending,) = one(
+        conn.execute(
+            "SELECT COUNT(*) FROM deliveries WHERE webhook = ? AND state = ?",
+            (webhook, DeliveryState.PENDING.value),
+        )
+    )
     return Tidy(len(robots), frozenset(robots), int(pending))
 
 

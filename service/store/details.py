@@ -20,7 +20,7 @@ from dataclasses import dataclass
 from datetime import datetime
 
 from service.clock import iso_from_unix
-from service.store.db import Connection
+from service.store.db import Connection, one
 from service.store.dialect import dialect_of
 
 MARK = "detailed_before"
@@ -65,10 +65,12 @@ def thin_step(
     ).rowcount
     start = mark(conn)
     until_iso = iso_from_unix(until_unix)
-    first = conn.execute(
-        "SELECT MIN(time) FROM events WHERE time >= ? AND time < ?",
-        ("" if start is None else iso_from_unix(start), until_iso),
-    ).fetchone()[0]
+    first = one(
+        conn.execute(
+            "SELECT MIN(time) FROM events WHERE time >= ? AND time < ?",
+            ("" if start is None else iso_from_unix(start), until_iso),
+        )
+    )[0]
     if first is None:  # every event before the cutoff is thinned
         _set_mark(conn, until_unix)
         return Step(0, gone, gone < samples)

@@ -8,7 +8,7 @@ from dataclasses import dataclass
 from service.fleet.status import ENDED, MissionStatus
 from service.messages import AlertMsg
 from service.store import deliveries
-from service.store.db import Connection, Row, conditions, dumps, loads
+from service.store.db import Connection, Row, conditions, dumps, loads, one
 from service.store.deliveries import Target
 from service.store.dialect import dialect_of
 from service.store.records import (
@@ -56,7 +56,7 @@ def insert_alert(conn: Conn, a: AlertMsg, webhooks: Iterable[Target] = ()) -> in
             a.y,
         ),
     )
-    alert_id = int(cursor.fetchone()[0])
+    alert_id = int(one(cursor)[0])
     deliveries.insert_pending(conn, alert_id, a.robot_id, webhooks)
     return alert_id
 

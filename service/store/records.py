@@ -3,21 +3,18 @@
 from __future__ import annotations
 
 import dataclasses
-import sqlite3
 from dataclasses import dataclass, field
 from typing import TYPE_CHECKING, Any
 
 from service.fleet.status import MissionStatus
 from service.messages import AlertMsg
-from service.store.db import Value, dumps, loads
+from service.store.db import Row, Value, dumps, loads
 from service.vda5050.ids import VehicleId
 from service.webhooks.state import DeliveryState
 from sim.types import Disturbance, Pose, Waypoint
 
 if TYPE_CHECKING:
     from sim.planning import LegPlan
-
-Row = sqlite3.Row
 
 
 def pose_json(p: Pose) -> dict[str, float]:

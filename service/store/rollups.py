@@ -9,7 +9,7 @@ import math
 from dataclasses import dataclass, field
 
 from service.fleet.status import MissionStatus
-from service.store.db import Connection
+from service.store.db import Connection, one
 from service.store.dialect import dialect_of
 from service.store.history import EndedWindow, ended_missions
 from service.store.rollup_schema import LATE_OVER_S, SPANS_S, kind_sql
@@ -221,7 +221,7 @@ def _add_tails(conn: Conn, out: LatenessSums, window: EndedWindow) -> None:
         pos = (n - 1) * P95 / 100.0
         lo = math.floor(pos)
         hi = min(lo + 1, n - 1)
-        top = conn.execute(ranked, (rid, *bounds, 1, 0)).fetchone()[0]
+        top = one(conn.execute(ranked, (rid, *bounds, 1, 0)))[0]
         near = [v for (v,) in conn.execute(ranked, (rid, *bounds, hi - lo + 1, n - 1 - hi))]
         at_hi, at_lo = near[0], near[-1]
         r.max_lateness_s = top
