@@ -23,6 +23,7 @@ the sample before it, so the sample kept before it stands in for it.
 from __future__ import annotations
 
 import math
+from collections.abc import Sequence
 from dataclasses import dataclass
 
 from service.store.db import Connection, Row, one
@@ -69,7 +70,7 @@ def decimate_slice(
         _set_mark(conn, until_unix)
         return Slice(0, None)
     end = min(start + slice_s, until_unix)
-    rows: list[Row] = conn.execute(
+    rows: Sequence[Row] = conn.execute(
         f"SELECT {_COLUMNS} FROM telemetry WHERE unix >= ? AND unix < ? "
         "AND mission_id IS NOT NULL AND t_s IS NOT NULL ORDER BY mission_id, t_s, rowid",
         (start, end),
@@ -90,7 +91,7 @@ def decimate_slice(
     return Slice(len(doomed), None if end >= until_unix else end)
 
 
-def _doomed(conn: Connection, run: list[Row], keep_every_s: float) -> list[int]:
+def _doomed(conn: Connection, run: Sequence[Row], keep_every_s: float) -> list[int]:
     """The rowids of `run` (one mission's samples in the slice, in order) not kept."""
     mission, first, last = run[0][1], run[0], run[-1]
     before: Row | None = conn.execute(

@@ -21,12 +21,15 @@ from __future__ import annotations
 import functools
 import re
 from collections.abc import Callable, Iterable, Sequence
-from typing import Any, ClassVar
+from typing import TYPE_CHECKING, Any, ClassVar
 from urllib.parse import urlsplit, urlunsplit
 
 from service.store import rollup_schema
-from service.store.db import MIGRATIONS, SCHEMA_VERSION, DatabaseUnusable
+from service.store.db import MIGRATIONS, SCHEMA_VERSION, DatabaseUnusable, Params
 from service.store.dialect import POSTGRES, Dialect
+
+if TYPE_CHECKING:
+    import psycopg
 
 # the steps of MIGRATIONS that PostgreSQL takes from elsewhere: the rollups' (its triggers)
 _ROLLUP_STEP = MIGRATIONS.index(tuple(rollup_schema.migration()))
@@ -57,7 +60,7 @@ class PgRow(tuple[Any, ...]):
         return list(self._index)
 
 
-def _row_factory(cursor: Any) -> Callable[[Sequence[Any]], PgRow]:
+def _row_factory(cursor: psycopg.Cursor[PgRow]) -> Callable[[Sequence[object]], PgRow]:
     names = [c.name for c in cursor.description or ()]
     cls = type("Row", (PgRow,), {"__slots__": (), "_index": {n: i for i, n in enumerate(names)}})
     return cls
@@ -114,7 +117,7 @@ class PgConnection:
 
     dialect: Dialect = POSTGRES
 
-    def __init__(self, conn: Any) -> None:
+    def __init__(self, conn: psycopg.Connection[PgRow]) -> None:
         import psycopg
 
         self._conn = conn
@@ -122,7 +125,9 @@ class PgConnection:
         self.total_changes = 0  # rows inserted, updated or deleted by the statements run
         self._pending: list[str] = []  # deferred transaction control, in order
 
-    def execute(self, sql: str, parameters: Any = None, /) -> Any:
+    # Any: psycopg's cursor, or None for a deferred BEGIN or RELEASE, which the writer alone
+    # sends and never reads
+    def execute(self, sql: str, parameters: Params | None = None, /) -> Any:
         if parameters is None or (not isinstance(parameters, dict) and len(parameters) == 0):
             if sql in _DEFERRED:
                 self._pending.append(sql)
@@ -145,7 +150,7 @@ class PgConnection:
             self._conn.execute("; ".join(self._pending))
             self._pending.clear()
 
-    def executemany(self, sql: str, parameters: Iterable[Any], /) -> Any:
+    def executemany(self, sql: str, parameters: Iterable[Params], /) -> psycopg.Cursor[PgRow]:
         rows = [_params(p) for p in parameters]
         self._flush()
         cursor = self._conn.cursor()
@@ -154,12 +159,14 @@ class PgConnection:
             self._count(cursor)
         return cursor
 
-    def _count(self, cursor: Any) -> None:
+    def _count(self, cursor: psycopg.Cursor[PgRow]) -> None:
         status = cursor.statusmessage or ""
         if status.startswith(("INSERT", "UPDATE", "DELETE")) and cursor.rowcount > 0:
             self.total_changes += cursor.rowcount
 
-    def copy_rows(self, table: str, columns: Sequence[str], rows: Iterable[Sequence[Any]]) -> None:
+    def copy_rows(
+        self, table: str, columns: Sequence[str], rows: Iterable[Sequence[object]]
+    ) -> None:
         """Append `rows` to `table` through COPY (a bulk load: many rows per round trip)."""
         names = ", ".join(columns)
         with (
@@ -175,7 +182,7 @@ class PgConnection:
         self._conn.close()
 
 
-def _params(p: Any) -> Any:
+def _params(p: Params) -> Params:
     if isinstance(p, dict):
         return p
     return [bytes(v) if isinstance(v, memoryview) else v for v in p]
