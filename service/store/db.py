@@ -381,7 +381,7 @@ def _statements(script: str | tuple[str, ...]) -> list[str]:
     return [s.strip() for s in script.split(";") if s.strip()]
 
 
-def dumps(value: Any) -> str:
+def dumps(value: object) -> str:
     return json.dumps(value, separators=(",", ":"), allow_nan=False)
 
 

@@ -13,13 +13,13 @@ from concurrent.futures import Future
 from pathlib import Path
 from typing import Any, TypeVar
 
-from service.store.db import Connection, connect
+from service.store.db import Connection, Params, connect
 from service.store.location import Location, is_postgres
 
 T = TypeVar("T")
 log = logging.getLogger(__name__)
 
-Job = Callable[[Connection], Any]
+Job = Callable[[Connection], object]  # its result is the caller's (`call`), or dropped
 _STOP = object()
 
 
@@ -110,10 +110,10 @@ class Store:
             return
         self._jobs.put((job, None))
 
-    def submit_sql(self, sql: str, params: Sequence[Any] = ()) -> None:
+    def submit_sql(self, sql: str, params: Params = ()) -> None:
         self.submit(lambda conn: conn.execute(sql, params))
 
-    def submit_many(self, sql: str, rows: Sequence[Sequence[Any]]) -> None:
+    def submit_many(self, sql: str, rows: Sequence[Params]) -> None:
         self.submit(lambda conn: conn.executemany(sql, rows))
 
     def call_blocking(self, job: Callable[[Connection], T]) -> T:
