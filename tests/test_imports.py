@@ -2,7 +2,7 @@
 function, under `if TYPE_CHECKING`): service/ never imports web/, and no cycle of imports,
 within sim/, service/ or web/ or across them. And their size: no module of service/ or
 web/ over MAX_LINES lines, no class there with more than MAX_METHODS methods. And their
-types: a counter of the uses of `Any`."""
+types: fewer than MAX_ANY uses of `Any` in service/ (imports not counted)."""
 
 from __future__ import annotations
 
@@ -15,6 +15,7 @@ PACKAGES = ("sim", "service", "web")
 SIZED = ("service", "web")  # the packages held to the size rules below
 MAX_LINES = 500  # lines of one module
 MAX_METHODS = 25  # methods of one class (properties and dunders count: every def in its body)
+MAX_ANY = 40  # uses of `Any` in all of service/ (issue 23): the count stays below it
 
 
 def modules(root: Path, packages: Iterable[str] = PACKAGES) -> dict[str, Path]:
@@ -257,3 +258,13 @@ def test_the_any_counter_counts_uses_not_imports(tmp_path: Path) -> None:
     (tmp_path / "service" / "b.py").write_text("from typing import Any, cast\nx: object = 1\n")
     (tmp_path / "service" / "c.py").write_text("Anything = 1\nAny_ = Anything\nmax(Any_)\n")
     assert any_uses(modules(tmp_path, ("service",))) == {"service.a": 6}
+
+
+def test_service_uses_any_fewer_than_40_times() -> None:
+    found = modules(ROOT, ("service",))
+    assert len(found) > 100  # every module of service/ was read
+    uses = any_uses(found)
+    assert sum(uses.values()) < MAX_ANY, (
+        f"{sum(uses.values())} uses of Any in service/, by module {uses}: give the values their "
+        "types (a model, a TypedDict, a protocol, object, service.jsontypes.JSONValue)"
+    )
