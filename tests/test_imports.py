@@ -2,7 +2,8 @@
 function, under `if TYPE_CHECKING`): service/ never imports web/, and no cycle of imports,
 within sim/, service/ or web/ or across them. And their size: no module of service/ or
 web/ over MAX_LINES lines, no class there with more than MAX_METHODS methods, no function or
-method there over MAX_FUNCTION_LINES lines."""
+method there over MAX_FUNCTION_LINES lines. And their types: fewer than MAX_ANY uses of
+`Any` in service/ (imports not counted)."""
 
 from __future__ import annotations
 
@@ -16,6 +17,7 @@ SIZED = ("service", "web")  # the packages held to the size rules below
 MAX_LINES = 500  # lines of one module
 MAX_METHODS = 25  # methods of one class (properties and dunders count: every def in its body)
 MAX_FUNCTION_LINES = 80  # lines of one function or method, from its `def` to its last line
+MAX_ANY = 40  # uses of `Any` in all of service/ (issue 23): the count stays below it
 
 
 def modules(root: Path, packages: Iterable[str] = PACKAGES) -> dict[str, Path]:
@@ -242,3 +244,81 @@ def test_no_function_of_service_and_web_is_over_80_lines() -> None:
     found = modules(ROOT, SIZED)
     assert len(found) > 100
     assert long_functions(found) == {}, "split the function by concept"
+
+
+def _is_any(node: ast.AST) -> bool:
+    return (isinstance(node, ast.Name) and node.id == "Any") or (
+        isinstance(node, ast.Attribute) and node.attr == "Any"
+    )
+
+
+def _type_strings(tree: ast.AST) -> Iterable[str]:
+    """The strings of `tree` that stand for types: in an annotation, in a subscript
+    (`list["Any"]`), or as the first argument of `cast`."""
+    holders: list[ast.AST] = []
+    for node in ast.walk(tree):
+        if isinstance(node, ast.arg | ast.AnnAssign) and node.annotation is not None:
+            holders.append(node.annotation)
+        elif isinstance(node, ast.FunctionDef | ast.AsyncFunctionDef) and node.returns:
+            holders.append(node.returns)
+        elif isinstance(node, ast.Subscript):
+            holders.append(node.slice)
+        elif isinstance(node, ast.Call) and node.args:
+            func = node.func
+            if (isinstance(func, ast.Name) and func.id == "cast") or (
+                isinstance(func, ast.Attribute) and func.attr == "cast"
+            ):
+                holders.append(node.args[0])
+    strings = {  # by node: a string in a subscript of an annotation is held twice
+        id(inner): inner.value
+        for holder in holders
+        for inner in ast.walk(holder)
+        if isinstance(inner, ast.Constant) and isinstance(inner.value, str)
+    }
+    return strings.values()
+
+
+def any_count(tree: ast.AST) -> int:
+    """The uses of the name `Any` in `tree` (`Any`, `typing.Any`, `t.Any`), those inside
+    string annotations too; an import of it is not a use."""
+    n = sum(_is_any(node) for node in ast.walk(tree))
+    for text in _type_strings(tree):
+        try:
+            inner = ast.parse(text.strip(), mode="eval")
+        except SyntaxError:
+            continue
+        n += any_count(inner)
+    return n
+
+
+def any_uses(found: dict[str, Path]) -> dict[str, int]:
+    """module -> its uses of `Any`, for the modules of `found` that have any."""
+    counts = {name: any_count(ast.parse(p.read_text(), str(p))) for name, p in found.items()}
+    return {name: n for name, n in counts.items() if n}
+
+
+def test_the_any_counter_counts_uses_not_imports(tmp_path: Path) -> None:
+    (tmp_path / "service").mkdir()
+    (tmp_path / "service" / "__init__.py").write_text("")
+    (tmp_path / "service" / "a.py").write_text(
+        "from typing import Any\nimport typing\nimport typing as t\n"
+        "def f(x: Any, y: typing.Any) -> t.Any: ...\n"
+        'z: "dict[str, Any]" = {}\n'
+        'w: list["Any"] = []\n'
+        'v = cast("Any", 1)\n'
+        'doc = "Any robot: Any"\n'
+        'msg = "Any"\n'
+    )
+    (tmp_path / "service" / "b.py").write_text("from typing import Any, cast\nx: object = 1\n")
+    (tmp_path / "service" / "c.py").write_text("Anything = 1\nAny_ = Anything\nmax(Any_)\n")
+    assert any_uses(modules(tmp_path, ("service",))) == {"service.a": 6}
+
+
+def test_service_uses_any_fewer_than_40_times() -> None:
+    found = modules(ROOT, ("service",))
+    assert len(found) > 100  # every module of service/ was read
+    uses = any_uses(found)
+    assert sum(uses.values()) < MAX_ANY, (
+        f"{sum(uses.values())} uses of Any in service/, by module {uses}: give the values their "
+        "types (a model, a TypedDict, a protocol, object, service.jsontypes.JSONValue)"
+    )

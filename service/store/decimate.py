@@ -23,16 +23,16 @@ the sample before it, so the sample kept before it stands in for it.
 from __future__ import annotations
 
 import math
+from collections.abc import Sequence
 from dataclasses import dataclass
 
-from service.store.db import Connection
+from service.store.db import Connection, Row, one
 from service.store.dialect import dialect_of
 
 MARK = "decimated_before"
 DELETE_CHUNK = 500  # rowids per DELETE statement
 
-Row = tuple[int, str, float, str, int | None]  # rowid, mission_id, t_s, mode, leg
-_COLUMNS = "rowid, mission_id, t_s, mode, leg"
+_COLUMNS = "rowid, mission_id, t_s, mode, leg"  # of a sample's row, by position
 
 
 @dataclass(frozen=True, slots=True)
@@ -60,15 +60,17 @@ def decimate_slice(
     """Decimate the samples from the first at or after `from_unix` (the oldest when None)
     over `slice_s` seconds of Unix time, not past `until_unix`, and move the mark to the
     slice's end (a stretch without samples is skipped in one step)."""
-    start = conn.execute(
-        "SELECT MIN(unix) FROM telemetry WHERE unix >= ? AND unix < ?",
-        (-math.inf if from_unix is None else from_unix, until_unix),
-    ).fetchone()[0]
+    start = one(
+        conn.execute(
+            "SELECT MIN(unix) FROM telemetry WHERE unix >= ? AND unix < ?",
+            (-math.inf if from_unix is None else from_unix, until_unix),
+        )
+    )[0]
     if start is None:  # nothing left before the window's start
         _set_mark(conn, until_unix)
         return Slice(0, None)
     end = min(start + slice_s, until_unix)
-    rows: list[Row] = conn.execute(
+    rows: Sequence[Row] = conn.execute(
         f"SELECT {_COLUMNS} FROM telemetry WHERE unix >= ? AND unix < ? "
         "AND mission_id IS NOT NULL AND t_s IS NOT NULL ORDER BY mission_id, t_s, rowid",
         (start, end),
@@ -89,7 +91,7 @@ def decimate_slice(
     return Slice(len(doomed), None if end >= until_unix else end)
 
 
-def _doomed(conn: Connection, run: list[Row], keep_every_s: float) -> list[int]:
+def _doomed(conn: Connection, run: Sequence[Row], keep_every_s: float) -> list[int]:
     """The rowids of `run` (one mission's samples in the slice, in order) not kept."""
     mission, first, last = run[0][1], run[0], run[-1]
     before: Row | None = conn.execute(
