@@ -7,6 +7,7 @@ from collections.abc import Sequence
 
 from sim.params import RobotParams
 from sim.planning import LegPlan
+from sim.types import Disturbance, Obstacle, Rect
 
 
 def half_extents(robot: RobotParams, heading: float, theta: float) -> tuple[float, float]:
@@ -58,3 +59,29 @@ def ahead_of_robot(
         lp.start.y + s * centre + c * offset_m,
         lp.heading_rad,
     )
+
+
+def disturbance_obstacle(
+    robot: RobotParams,
+    pose: Sequence[float],
+    legs: Sequence[LegPlan],
+    leg_i: int | None,
+    owner: str,
+    i: int,
+    d: Disturbance,
+    world_t_s: float,
+) -> Obstacle:
+    """Mission `owner`'s disturbance `i` as an obstacle from world time `world_t_s` [s]: at
+    its point, or `ahead_m` in front of the robot at `pose` (x [m], y [m], theta [rad],
+    ...) along its route (`ahead_of_robot`: into the next legs when the current one ends
+    sooner)."""
+    name = f"disturbance {i}"
+    if d.ahead_m is None:
+        assert d.x is not None and d.y is not None
+        rect = Rect(d.x, d.y, d.depth_m, d.width_m, d.yaw_rad, "obstacle", name)
+        return Obstacle(f"{owner}-d{i}", rect, world_t_s, d.lifetime_s, owner)
+    cx, cy, yaw = ahead_of_robot(
+        robot, pose[0], pose[1], pose[2], legs, leg_i, d.ahead_m, d.depth_m, d.offset_m
+    )
+    rect = Rect(cx, cy, d.depth_m, d.width_m, yaw, "obstacle", name)
+    return Obstacle(f"{owner}-d{i}", rect, world_t_s, d.lifetime_s, owner)

@@ -25,12 +25,12 @@ from sim.fabmap import FabMap
 from sim.mission import MissionRun
 from sim.navigator import Navigator, NavInput
 from sim.params import SimConfig
-from sim.placement import ahead_of_robot
+from sim.placement import disturbance_obstacle
 from sim.planning import MissionPlan, PlanError, check_on_map, on_schedule, plan_mission
 from sim.sensors import Sensors
 from sim.shared import RobotState, eta_of, route_left
 from sim.traffic import RouteLeg, Yield
-from sim.types import Disturbance, MissionSpec, Mode, Obstacle, Pose, Rect
+from sim.types import MissionSpec, Mode, Obstacle, Pose
 
 
 @dataclass(frozen=True, slots=True)
@@ -333,8 +333,12 @@ class RobotSim:
         """The mission's disturbances due at mission time `tau` [s], placed."""
         spawned: list[Obstacle] = []
         x_est = self._est.x
+        x = self._plant.state
+        robot = self.config.robot
         for i, d in run.due_disturbances(tau, run.route_m(x_est[0], x_est[1])):
-            spawned.append(self._spawn(run, i, d, world_t_s))
+            spawned.append(
+                disturbance_obstacle(robot, x, run.plan.legs, run.leg_i, run.id, i, d, world_t_s)
+            )
         return spawned
 
     def _navigate(
@@ -352,26 +356,3 @@ class RobotSim:
                 self._plant.state, self._est.x, [*obstacles, *spawned], run.id, world_t_s
             )
         return self._nav.step(NavInput(tau, self._est.x, hits, world_t_s))
-
-    def _spawn(self, run: MissionRun, i: int, d: Disturbance, world_t_s: float) -> Obstacle:
-        """Place a mission disturbance: at its point, or `ahead_m` in front of the robot
-        along its route (into the next legs when the current one ends sooner)."""
-        name = f"disturbance {i}"
-        if d.ahead_m is None:
-            assert d.x is not None and d.y is not None
-            rect = Rect(d.x, d.y, d.depth_m, d.width_m, d.yaw_rad, "obstacle", name)
-            return Obstacle(f"{run.id}-d{i}", rect, world_t_s, d.lifetime_s, run.id)
-        x = self._plant.state
-        cx, cy, yaw = ahead_of_robot(
-            self.config.robot,
-            x[0],
-            x[1],
-            x[2],
-            run.plan.legs,
-            run.leg_i,
-            d.ahead_m,
-            d.depth_m,
-            d.offset_m,
-        )
-        rect = Rect(cx, cy, d.depth_m, d.width_m, yaw, "obstacle", name)
-        return Obstacle(f"{run.id}-d{i}", rect, world_t_s, d.lifetime_s, run.id)
