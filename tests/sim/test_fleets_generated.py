@@ -134,3 +134,11 @@ def test_streams_that_knotted_at_the_north_west_mouth() -> None:
     refused the aisle for the one aside); it completes since a robot stopped on its way back
     turns to where the rules' way back now is."""
     _streams_complete_apart(24)
+
+
+def test_streams_that_knotted_past_the_south_east_mouth() -> None:
+    """Seed 21 stood still for good past the aisle's south-east mouth: a robot without a
+    mission stood on the goal of one behind it, the fixtures 1 m north, a robot in a refuge
+    2 m south and routes on its spot, with no straight way to a free spot; it completes
+    since such a robot goes there by way of a point from which there is one."""
+    _streams_complete_apart(21)
