@@ -1,10 +1,12 @@
 """A history moved from an SQLite file into an empty PostgreSQL database, whole: every
 table row for row (ids and rowids kept, so pages, cursors and deliveries read the same),
-the rollups summed afresh at the end, all in one transaction."""
+the rollups summed afresh at the end, all in one transaction. The file itself is only
+read: a snapshot of it is what is brought up to the current schema and copied."""
 
 from __future__ import annotations
 
 import sqlite3
+import tempfile
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -46,15 +48,41 @@ class Copied:
 
 
 def copy_history(source: Path, target: str) -> Copied:
-    """Copy the history in the SQLite file `source` (brought up to the current schema
-    first, as a start of the service would) into the PostgreSQL database `target`, which
-    must hold no history yet; raise `DatabaseUnusable` saying what to fix."""
+    """Copy the history in the SQLite file `source` into the PostgreSQL database `target`,
+    which must hold no history yet; raise `DatabaseUnusable` saying what to fix. The file
+    is left as it was (an older schema too, for the ontime that wrote it): a consistent
+    snapshot of it (SQLite's backup, a service writing it meanwhile or not) is brought up
+    to the current schema, as a start of the service would, and copied."""
     if not source.is_file():
         raise DatabaseUnusable(f"--from {source}: no such file: give the SQLite history to copy.")
+    with tempfile.TemporaryDirectory(prefix="ontime-copy-") as scratch:
+        snapshot = Path(scratch) / "history.db"
+        try:
+            _snapshot(source, snapshot)
+            src = connect(snapshot)
+        except sqlite3.Error as exc:
+            raise DatabaseUnusable(f"--from {source} cannot be read as a history ({exc}).") from exc
+        try:
+            return _copy_into(src, target)
+        finally:
+            src.close()
+
+
+def _snapshot(source: Path, to: Path) -> None:
+    """`source` as it stands, into the new file `to`, opened read-only."""
+    src = sqlite3.connect(f"{source.resolve().as_uri()}?mode=ro", uri=True)
     try:
-        src = connect(source)
-    except sqlite3.Error as exc:
-        raise DatabaseUnusable(f"--from {source} cannot be read as a history ({exc}).") from exc
+        dst = sqlite3.connect(to)
+        try:
+            src.backup(dst)
+        finally:
+            dst.close()
+    finally:
+        src.close()
+
+
+def _copy_into(src: sqlite3.Connection, target: str) -> Copied:
+    """Every table of `src` into the PostgreSQL database `target`, in one transaction."""
     dst = postgres.connect(target)
     try:
         held = [t for t in TABLES if dst.execute(f"SELECT 1 FROM {t} LIMIT 1").fetchone()]
@@ -82,7 +110,6 @@ def copy_history(source: Path, target: str) -> Copied:
         return Copied(counts)
     finally:
         dst.close()
-        src.close()
 
 
 def _copy_table(src: sqlite3.Connection, dst: postgres.PgConnection, table: str) -> int:

@@ -13,7 +13,7 @@ import pytest
 
 from cli.main import main
 from service.store import Store, postgres, rollup_schema
-from service.store.db import SCHEMA_VERSION, DatabaseUnusable, connect
+from service.store.db import MIGRATIONS, SCHEMA_VERSION, DatabaseUnusable, _statements, connect
 from tests.service.test_rollups import (  # the generated history, and its checks
     _check,
     _churn,
@@ -154,6 +154,35 @@ def test_a_copy_into_a_database_that_holds_a_history_is_refused(
     assert "already holds a history" in capsys.readouterr().err
     assert main(["db", "copy", "--from", str(path / "nope"), "--to", url]) == 1
     assert main(["db", "copy", "--from", str(path), "--to", str(path)]) == 2
+
+
+def test_a_copy_leaves_its_source_file_as_it_was(tmp_path: Path, pg_url: str) -> None:
+    """`db copy` only reads the file: one at the schema before this version's (written by
+    the ontime before) keeps its bytes and its version, and the copy is at this version's
+    schema with the file's rows (before, the copy brought the file itself up to date)."""
+    path = tmp_path / "old.db"
+    old = sqlite3.connect(path, isolation_level=None)
+    for version, script in enumerate(MIGRATIONS[:-1], start=1):
+        for statement in _statements(script):
+            old.execute(statement)
+        old.execute(f"PRAGMA user_version = {version}")
+    old.execute(
+        "INSERT INTO robots (id, x, y, theta, created_at) VALUES ('r1', 1, 2, 0, '2026-12-25')"
+    )
+    old.close()
+    before = path.read_bytes()
+    assert main(["db", "copy", "--from", str(path), "--to", pg_url]) == 0
+    assert path.read_bytes() == before
+    check = sqlite3.connect(path)
+    try:
+        assert check.execute("PRAGMA user_version").fetchone()[0] == SCHEMA_VERSION - 1
+    finally:
+        check.close()
+    pg = postgres.connect(pg_url)
+    try:
+        assert pg.execute("SELECT id, x, y FROM robots").fetchall() == [("r1", 1.0, 2.0)]
+    finally:
+        pg.close()
 
 
 def test_reads_see_the_writes_submitted_before_them_and_a_bad_job_spares_the_batch(
