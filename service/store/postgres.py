@@ -177,6 +177,12 @@ class PgConnection:
                 copy.write_row(row)
                 self.total_changes += 1
 
+    @property
+    def lost(self) -> bool:
+        """Whether the connection to the server is gone (the server restarted, the backend
+        was terminated, the network broke): a new one is needed."""
+        return bool(self._conn.broken or self._conn.closed)
+
     def close(self) -> None:
         self._pending.clear()  # a transaction never committed is rolled back by the server
         self._conn.close()

@@ -4,10 +4,12 @@ order, batched."""
 from __future__ import annotations
 
 import asyncio
+import contextlib
 import logging
 import queue
 import sqlite3
 import threading
+import time
 from collections.abc import Callable, Sequence
 from concurrent.futures import Future
 from pathlib import Path
@@ -21,6 +23,8 @@ log = logging.getLogger(__name__)
 
 Job = Callable[[Connection], object]  # its result is the caller's (`call`), or dropped
 _STOP = object()
+RECONNECT_FIRST_S = 0.2  # [s] the first wait before connecting again to a lost server
+RECONNECT_MAX_S = 5.0  # [s] and the longest, the waits doubling in between
 
 
 class Store:
@@ -29,6 +33,12 @@ class Store:
     `submit` queues a write and returns at once; the writer drains what is queued and runs
     it in one transaction (batched inserts). `call` queues a job and awaits its result, so
     a read sees every write submitted before it.
+
+    A PostgreSQL server that goes away (restarted, the backend terminated, the network
+    broken) loses no write: the batch it was running is not committed, so the writer
+    connects again (waits doubling from RECONNECT_FIRST_S to RECONNECT_MAX_S) and runs the
+    whole batch again; what is submitted meanwhile waits in the queue, and a `call` waits
+    for its answer.
     """
 
     def __init__(self, location: Location, max_batch: int = 2000) -> None:
@@ -54,6 +64,7 @@ class Store:
             target=self._checkpoint_loop, name="ontime-wal-checkpoint", daemon=True
         )
         self._closed = False
+        self.reconnects = 0  # connections made again after the server went away
         self.batches = 0  # transactions committed
         self.rows_written = 0  # rows inserted, updated or deleted (the connection's count)
 
@@ -130,7 +141,6 @@ class Store:
         return await asyncio.wrap_future(fut)
 
     def _run(self) -> None:
-        conn = self._conn
         stop = False
         while not stop:
             batch = [self._jobs.get()]
@@ -139,31 +149,15 @@ class Store:
                     batch.append(self._jobs.get_nowait())
                 except queue.Empty:
                     break
-            done: list[tuple[Future[Any], Any, BaseException | None]] = []
-            conn.execute("BEGIN")
-            for item in batch:
-                if item is _STOP:
-                    stop = True
-                    continue
-                job, fut = item
-                conn.execute("SAVEPOINT job")
+            while True:
                 try:
-                    result = job(conn)
-                    if isinstance(result, self._cursor_type):
-                        result = None
-                    conn.execute("RELEASE job")
-                    if fut is not None:
-                        done.append((fut, result, None))
-                except Exception as exc:  # one bad job must not lose the batch
-                    conn.execute("ROLLBACK TO job")
-                    conn.execute("RELEASE job")
-                    if fut is not None:
-                        done.append((fut, None, exc))
-                    else:
-                        log.exception("A queued database write failed and was skipped.")
-            conn.execute("COMMIT")
-            self.batches += 1
-            self.rows_written = conn.total_changes
+                    stop, done = self._apply(batch)
+                    break
+                except Exception:
+                    if not self._lost():
+                        raise
+                    if not self._reconnect():
+                        return  # closed while the server was away: nothing more can be written
             for fut, result, error in done:
                 if not fut.set_running_or_notify_cancel():
                     continue  # its caller was cancelled (at shutdown, say); the job ran
@@ -171,3 +165,72 @@ class Store:
                     fut.set_result(result)
                 else:
                     fut.set_exception(error)
+
+    def _apply(
+        self, batch: list[Any]
+    ) -> tuple[bool, list[tuple[Future[Any], Any, BaseException | None]]]:
+        """Run `batch` in one transaction; whether it held the stop, and the answers due."""
+        conn = self._conn
+        stop = False
+        done: list[tuple[Future[Any], Any, BaseException | None]] = []
+        conn.execute("BEGIN")
+        for item in batch:
+            if item is _STOP:
+                stop = True
+                continue
+            job, fut = item
+            conn.execute("SAVEPOINT job")
+            try:
+                result = job(conn)
+                if isinstance(result, self._cursor_type):
+                    result = None
+                conn.execute("RELEASE job")
+                if fut is not None:
+                    done.append((fut, result, None))
+            except Exception as exc:  # one bad job must not lose the batch
+                if self._lost():
+                    raise  # not the job's fault: the whole batch again, on a new connection
+                conn.execute("ROLLBACK TO job")
+                conn.execute("RELEASE job")
+                if fut is not None:
+                    done.append((fut, None, exc))
+                else:
+                    log.exception("A queued database write failed and was skipped.")
+        conn.execute("COMMIT")
+        self.batches += 1
+        self.rows_written = conn.total_changes
+        return stop, done
+
+    def _lost(self) -> bool:
+        """Whether the connection is gone (a PostgreSQL server that went away)."""
+        return bool(getattr(self._conn, "lost", False))
+
+    def _reconnect(self) -> bool:
+        """Connect again to the PostgreSQL server until it answers; False if the store was
+        closed meanwhile and the server still does not answer."""
+        from service.store import postgres
+
+        log.warning("The history's PostgreSQL connection was lost; connecting again.")
+        wait = RECONNECT_FIRST_S
+        with contextlib.suppress(Exception):
+            self._conn.close()
+        while True:
+            try:
+                conn = postgres.connect(str(self.location))
+            except Exception as exc:
+                if self._closed:
+                    log.error(
+                        "The history's PostgreSQL server is still away at shutdown: %d "
+                        "queued writes are lost (%s).",
+                        self._jobs.qsize(),
+                        exc,
+                    )
+                    return False
+                time.sleep(wait)
+                wait = min(2 * wait, RECONNECT_MAX_S)
+                continue
+            conn.total_changes = self._conn.total_changes
+            self._conn = conn
+            self.reconnects += 1
+            log.warning("The history's PostgreSQL connection is back; the batch runs again.")
+            return True

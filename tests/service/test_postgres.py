@@ -185,6 +185,42 @@ def test_a_copy_leaves_its_source_file_as_it_was(tmp_path: Path, pg_url: str) ->
         pg.close()
 
 
+def test_the_writer_connects_again_when_the_server_drops_it_and_loses_no_write(
+    pg_url: str,
+) -> None:
+    """The writer's backend terminated on the server (as a restart or a failover would end
+    it) while writes keep coming: the writer connects again, runs again the batch it was
+    running, and every write submitted before and after is there; a bad job still only
+    fails itself. (Before, the writer's thread died with the connection, and every later
+    write was lost.)"""
+    store = Store(pg_url)
+    store.start()
+    insert = "INSERT INTO robots (id, x, y, theta, created_at) VALUES (?, 0, 0, 0, 'now')"
+
+    def count(c: Any) -> int:
+        return int(c.execute("SELECT COUNT(*) FROM robots").fetchone()[0])
+
+    try:
+        for i in range(100):
+            store.submit_sql(insert, (f"a{i}",))
+        assert store.call_blocking(count) == 100
+        pid = store.call_blocking(lambda c: c.execute("SELECT pg_backend_pid()").fetchone()[0])
+        admin = postgres.connect(pg_url)
+        try:
+            admin.execute("SELECT pg_terminate_backend(?)", (pid,))
+        finally:
+            admin.close()
+        for i in range(100):
+            store.submit_sql(insert, (f"b{i}",))
+        store.submit_sql(insert, ("a0",))  # a duplicate: that job alone fails
+        assert store.call_blocking(count) == 200
+        assert store.reconnects == 1 and store.writer_alive
+        again = store.call_blocking(lambda c: c.execute("SELECT pg_backend_pid()").fetchone()[0])
+        assert again != pid
+    finally:
+        store.close()
+
+
 def test_reads_see_the_writes_submitted_before_them_and_a_bad_job_spares_the_batch(
     store_location: Path | str,
 ) -> None:
