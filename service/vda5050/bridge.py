@@ -21,7 +21,7 @@ from service.errors import Conflict
 from service.messages import AlertMsg
 from service.schemas import AlertType
 from service.schemas.robots import VehiclePublic
-from service.vda5050.grants import extend, robot_state
+from service.vda5050.grants import extend, robot_state, wait_events
 from service.vda5050.ids import VehicleId
 from service.vda5050.inbound import Accepted, Inbox
 from service.vda5050.messages import Connection, Factsheet, State, Visualization
@@ -222,10 +222,14 @@ class VdaBridge:
 
     def _obey(self, v: Vehicle, traffic: TrafficOrder) -> None:
         """An order update that releases the base as far as the vehicle's traffic order
-        lets it go, once the rules have seen its route; nothing when that is no further."""
+        lets it go, once the rules have seen its route; nothing when that is no further.
+        And its waits for other robots, as events (`wait_events`)."""
         o, pose = v.order, v.pose
         if o is None or pose is None or traffic.seen_s < o.routed_world:
             return  # the rules have not seen its route yet
+        waits = wait_events(v, traffic.order, self.clock.now())
+        if waits:
+            self._deliver(waits)
         i = min(o.legs_done, len(o.legs) - 1)
         stitch = extend(o, traffic.order, (i, o.legs[i].along(pose.x, pose.y)))
         if stitch is None:

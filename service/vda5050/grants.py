@@ -15,6 +15,7 @@ from __future__ import annotations
 
 from service.vda5050.orders import Point
 from service.vda5050.vehicle import RunningOrder, Vehicle
+from service.workers.protocol import EventRec
 from sim import profiles
 from sim.profiles import Limits
 from sim.shared import STILL_MPS, RobotState
@@ -142,3 +143,40 @@ def robot_state(v: Vehicle, now_world: float) -> RobotState | None:
         eta(o, s_m, speed, lim),
         steerable=False,
     )
+
+
+def wait_events(v: Vehicle, y: Yield | None, now_world: float) -> list[EventRec]:
+    """The vehicle's waits for other robots as a simulated robot's worker reports its own:
+    `yield_started` once it stands at the end of its base (`RobotState.yielding`) on an
+    order to wait for a robot, `yield_ended` once that wait is over (it goes on, or waits
+    for another), with the time it stood as its delay. The mission's lateness is then
+    booked to that robot (`robot:<id>`), as for a simulated robot."""
+    o = v.order
+    if o is None:
+        return []
+    state = robot_state(v, now_world)
+    standing = state is not None and state.yielding
+    other = y.for_robot if y is not None and y.waits and y.for_robot and standing else None
+    if other == o.waiting_for:
+        return []
+    t_s = now_world - o.started_world
+    out: list[EventRec] = []
+    if o.waiting_for is not None:
+        stood = round(now_world - o.waiting_since_world, 3)
+        data: dict[str, object] = {"for_robot": o.waiting_for, "delay_s": stood}
+        out.append(v.event(o, t_s, "yield_ended", data))
+    if other is not None and y is not None and state is not None:
+        i = min(o.legs_done, len(o.legs) - 1)
+        to_end = _along(o, o.base[-1].key) - _along(o, (i, state.s_m))
+        started: dict[str, object] = {
+            "leg": o.plan.legs[i].index,
+            "for_robot": other,
+            "kind": y.kind,
+            "reason": y.reason,
+            "hold_in_m": round(max(0.0, to_end), 3),
+            "release_t_s": round(y.release_s - o.started_world, 3),
+        }
+        out.append(v.event(o, t_s, "yield_started", started))
+    o.waiting_for = other
+    o.waiting_since_world = now_world
+    return out

@@ -87,6 +87,9 @@ class RunningOrder:
     points: list[Point] = field(default_factory=list)
     base: list[Point] = field(default_factory=list)
     routed_world: float = -math.inf  # [s] world time its route was last set (sent anew)
+    # the robot it stands waiting for at the end of its base (a yield), and since when
+    waiting_for: str | None = None
+    waiting_since_world: float = 0.0  # [s] world time
 
     def horizon(self) -> list[Point]:
         """The route's points beyond the base: not released yet."""

@@ -195,6 +195,16 @@ def test_a_vehicle_and_a_simulated_robot_meet_in_the_aisle_and_the_reservation_h
     assert a_waits <= {""}, a_waits
     sent = [e for e in done["agv-1"]["events"] if e["kind"] == "order_sent"]
     assert [e["data"]["order_update_id"] for e in sent] == list(range(len(orders)))
+    # the vehicle's wait is a wait for the robot, as a simulated robot's is: its events,
+    # and its lateness booked to the robot
+    v_events = done["agv-1"]["events"]
+    starts = [e["data"] for e in v_events if e["kind"] == "yield_started"]
+    ends = [e["data"] for e in v_events if e["kind"] == "yield_ended"]
+    assert starts and {d["for_robot"] for d in starts} == {"a"}, starts
+    assert len(ends) == len(starts) and all(d["delay_s"] > 0 for d in ends), ends
+    causes = {c["cause"]: c["lateness_share_s"] for c in done["agv-1"]["causes"]}
+    if done["agv-1"]["lateness_s"] > 0:
+        assert causes.get("robot:a", 0) > 0, causes
 
     # no two chassis came inside the protective field (the service's least gap since start)
     least = next(
