@@ -30,7 +30,7 @@ from sim.planning import MissionPlan, PlanError, check_on_map, on_schedule, plan
 from sim.sensors import Sensors
 from sim.shared import RobotState, eta_of, route_left
 from sim.traffic import RouteLeg, Yield
-from sim.types import MissionSpec, Mode, Obstacle, Pose
+from sim.types import START_TOL_M, MissionSpec, Mode, Obstacle, Pose
 
 
 @dataclass(frozen=True, slots=True)
@@ -275,7 +275,7 @@ class RobotSim:
         if deadline_s is not None:
             plan = on_schedule(plan, deadline_s)
         here = self.pose()
-        if math.hypot(spec.start.x - here.x, spec.start.y - here.y) > 0.1:
+        if math.hypot(spec.start.x - here.x, spec.start.y - here.y) > START_TOL_M:
             raise ValueError(
                 f"the mission starts at ({spec.start.x:g}, {spec.start.y:g}) but the robot is "
                 f"at ({here.x:.2f}, {here.y:.2f})"

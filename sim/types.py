@@ -71,6 +71,11 @@ class Disturbance:
     rather than of a moment, as the forecast's obstacle model has them."""
 
 
+START_TOL_M = 0.1
+"""[m] a mission starts where the robot stands, to this much: the start a caller gives, the
+pose a plan was made from (reused only that near), the robot's when it begins."""
+
+
 @fast_state
 @dataclass(frozen=True, slots=True)
 class MissionSpec:

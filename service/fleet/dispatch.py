@@ -20,12 +20,11 @@ from service.schemas import DispatchCandidate, DispatchPublic, MissionCreate
 from service.util import unix_of
 from sim.forecast import Forecast
 from sim.planning import MissionPlan, PlanError, check_on_map, plan_mission
-from sim.types import Disturbance, MissionSpec, Pose, Waypoint
+from sim.types import START_TOL_M, Disturbance, MissionSpec, Pose, Waypoint
 
 if TYPE_CHECKING:
     from sim.fabmap import FabMap
 
-START_TOLERANCE_M = 0.1  # [m] a given `start` must be this near where the mission begins
 CHOOSE_TRIES = 3  # a dispatch whose chosen robot's queue changed during its forecasts
 
 
@@ -258,7 +257,7 @@ class Dispatcher:
 
     def _spec(self, body: MissionCreate, start: Pose, robot_id: str) -> MissionSpec:
         if body.start is not None and (
-            math.hypot(body.start.x - start.x, body.start.y - start.y) > START_TOLERANCE_M
+            math.hypot(body.start.x - start.x, body.start.y - start.y) > START_TOL_M
         ):
             raise Invalid(
                 [

@@ -50,6 +50,7 @@ from sim.events import wire
 from sim.params import SimConfig
 from sim.shared import SharedWorld
 from sim.traffic import Hold, Yield
+from sim.types import START_TOL_M
 
 if TYPE_CHECKING:
     from service.workers.protocol import TrafficOrder
@@ -64,7 +65,6 @@ log = logging.getLogger(__name__)
 MAX_CATCHUP_STEPS = 500
 MARGIN_CHECK_EVERY = 5  # control periods: a margin crossing is seen within 50 ms of sim time
 ETA_EVERY = 5  # states: a robot's predictions are made again every 0.5 s of world time
-PLAN_START_TOL_M = 0.1  # [m] the API's plan is reused when the robot stands this near its start
 _TELEMETRY_FIELDS = TelemetrySample.__struct_fields__
 
 
@@ -249,7 +249,7 @@ class Worker:
             return
         here = r.sim.pose()
         start = cmd.spec.start
-        reuse = math.hypot(here.x - start.x, here.y - start.y) <= PLAN_START_TOL_M
+        reuse = math.hypot(here.x - start.x, here.y - start.y) <= START_TOL_M
         # From where the API planned it, the API's plan is the plan; from anywhere else
         # (a cancel left the robot elsewhere) it is planned again, from the robot's pose.
         spec = dataclasses.replace(cmd.spec, start=here)
