@@ -22,6 +22,9 @@ from service.store.records import CauseShare
 from sim.causes import UNKNOWN, Cause
 
 START = "start"
+# a wait the traffic rules have not confirmed yet (before their first decision on the
+# robot's route): booked here until the wait names its robot, then moved to that robot
+UNCONFIRMED = str(Cause.of_robot(""))
 
 
 def queue_cause(mission_id: str) -> str:
@@ -62,6 +65,9 @@ class Attribution:
     delays: dict[str, float] = field(default_factory=dict)
     zones: dict[str, str | None] = field(default_factory=dict)
     expected: str | None = None  # a wait decided ahead, not yet begun by an event
+    # when an unconfirmed wait ended unnamed (the order that ended it may be a wait for a
+    # robot further on): mission time [s], and what `unknown` had been booked by then
+    released: tuple[float, float] | None = None
 
     def _book(self, cause: str, lateness_s: float, zone: str | None = None) -> None:
         self.shares[cause] = self.shares.get(cause, 0.0) + lateness_s - self.lateness_s
@@ -124,6 +130,39 @@ class Attribution:
         self.current = cause
         self.shares.setdefault(cause, 0.0)
         self.zones.setdefault(cause, zone)
+
+    def confirm(self, cause: str) -> None:
+        """The unconfirmed wait (`UNCONFIRMED`) turned out a wait for `cause` (the robot
+        waits on, now for a named robot, as one wait): what was booked to it so far is
+        `cause`'s, and so is what follows while it lasts."""
+        if UNCONFIRMED not in self.shares:
+            return
+        share = self.shares.pop(UNCONFIRMED)
+        self.shares[cause] = self.shares.get(cause, 0.0) + share
+        delay = self.delays.pop(UNCONFIRMED, 0.0)
+        if delay:
+            self.delays[cause] = self.delays.get(cause, 0.0) + delay
+        zone = self.zones.pop(UNCONFIRMED, None)
+        self.zones.setdefault(cause, zone)
+        if self.current == UNCONFIRMED:
+            self.current = cause
+
+    def unconfirmed_ended(self, t_s: float) -> None:
+        """The unconfirmed wait ended without naming a robot, at mission time `t_s`."""
+        self.released = (t_s, self.shares.get(UNKNOWN, 0.0))
+
+    def begun_after_release(self, cause: str, t_s: float, within_s: float) -> None:
+        """A wait for `cause` began at mission time `t_s`: when the unconfirmed wait ended
+        unnamed less than `within_s` before (its end was the order to wait for `cause`
+        further on, which the margin showed at once), what was booked to `unknown` since
+        is `cause`'s."""
+        released, self.released = self.released, None
+        if released is None or not 0.0 <= t_s - released[0] < within_s:
+            return
+        grown = self.shares.get(UNKNOWN, 0.0) - released[1]
+        if grown > 0:
+            self.shares[UNKNOWN] -= grown
+            self.shares[cause] = self.shares.get(cause, 0.0) + grown
 
     def end(self, cause: str, delay_s: float) -> None:
         """The robot is past `cause`, which cost it `delay_s`."""

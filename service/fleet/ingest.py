@@ -9,7 +9,7 @@ from collections.abc import Sequence
 
 from service.alerts import AlertEngine
 from service.clock import Clock, iso_from_unix
-from service.fleet.causes import obstacle_cause, robot_cause
+from service.fleet.causes import UNCONFIRMED, obstacle_cause, robot_cause
 from service.fleet.missions import MissionBook
 from service.fleet.obstacles import Obstacles
 from service.fleet.onmap import nearest_fixture
@@ -44,6 +44,9 @@ log = logging.getLogger(__name__)
 
 # the events that begin or end a delay, booked to its cause
 DELAY_EVENTS = frozenset({"obstacle_detected", "obstacle_cleared", "yield_started", "yield_ended"})
+# [s] of mission time: a wait for a robot begun this soon after the wait for the rules' first
+# decision ended is that wait's sequel (the order that ended it held the robot further on)
+RELEASE_TO_WAIT_S = 5.0
 
 
 def _float_list(value: object) -> list[float]:
@@ -222,7 +225,7 @@ class Ingest:
         when = self.mission_time(m, t_s)
         data: dict[str, object] = jsonable_fields(raw)
         if m is not None and kind in DELAY_EVENTS:
-            self._delay_cause(r, m, kind, data)
+            self._delay_cause(r, m, kind, data, t_s)
         if kind == "profile":
             reason = data.get("reason")
             msg = ProfileMsg(
@@ -246,19 +249,27 @@ class Ingest:
             self._mission_completed(r, m, t_s, when, data, made_s)
 
     def _delay_cause(
-        self, r: RobotState, m: MissionState, kind: str, data: dict[str, object]
+        self, r: RobotState, m: MissionState, kind: str, data: dict[str, object], t_s: float
     ) -> None:
         """Name what delays the robot in the event (`data["cause"]`), and book the
         mission's lateness to it from its detection to its clearing."""
         if kind in ("obstacle_cleared", "yield_ended"):
+            other = data.get("for_robot")
+            if kind == "yield_ended" and isinstance(other, str) and other:
+                # a wait begun before the rules named the robot, ended as a wait for it
+                m.causes.confirm(robot_cause(other))
             cause = m.causes.current
             m.causes.end(cause, _number(data.get("delay_s")) or 0.0)
+            if cause == UNCONFIRMED:
+                m.causes.unconfirmed_ended(t_s)
             data["cause"] = cause
             return
         if kind == "yield_started":
             other = data.get("for_robot")
             cause = robot_cause(other) if isinstance(other, str) else UNKNOWN
             m.causes.begin(cause, nearest_fixture(self.obstacles.fab_map, r.pose.x, r.pose.y))
+            if cause != UNCONFIRMED:
+                m.causes.begun_after_release(cause, t_s, RELEASE_TO_WAIT_S)
             data["cause"] = cause
             return
         named = data.get("cause")  # the robot's world knew what it met

@@ -51,6 +51,7 @@ DECIDE_EVERY = 5
 DECIDE_DUTY = 0.2
 DECIDE_MAX_DUTY = 0.5
 DECIDER_NICE = 5  # added to the decider process's niceness: the workers' loops come first
+DECIDER_START_S = 30.0  # [s] of wall time the service's start waits for the decider at most
 GAP_CAP_M = 10.0  # [m] gaps between robots are measured up to this; farther counts as this
 
 Decider = Literal["process", "thread"]
@@ -68,6 +69,11 @@ def _start_decider(
     with contextlib.suppress(OSError):  # (a platform without niceness: the same priority)
         os.nice(DECIDER_NICE)
     _traffic = Traffic(fab_map, robot, nav)
+
+
+def _ready() -> bool:
+    """Nothing but to have the decider started (`_start_decider`) before a decision is due."""
+    return _traffic is not None
 
 
 def _decide(agents: list[Agent], t: float) -> tuple[TrafficView, float]:
@@ -118,7 +124,9 @@ class FleetTraffic:
         self._held: tuple[ReservationOut, ...] = ()
         self._since = DECIDE_EVERY  # ticks since the last decision began
         self._began_wall = -math.inf  # [s] perf_counter when the last decision began
+        self._warming: Future[bool] | None = None
         self._pool = self._new_pool()
+        self._wait_for_decider()
         self._pending: Future[tuple[TrafficView, float]] | None = None
         self._seen: dict[str, float] = {}  # per robot: the time of the state decided on
         self._seeing: dict[str, float] = {}  # the same, for the decision in progress
@@ -130,6 +138,21 @@ class FleetTraffic:
         # Called from the decision's thread when a decision started by `tick` is done: the
         # service's loop then takes it up with `adopt_now` (None: at the next tick).
         self.on_decided: Callable[[], None] | None = None
+
+    def _wait_for_decider(self) -> None:
+        """At the service's start, until the decider process has started (at most
+        DECIDER_START_S): the service takes missions once their first decision can come
+        at the next ticks."""
+        warming = self._warming
+        if warming is None:
+            return
+        try:
+            warming.result(timeout=DECIDER_START_S)
+        except Exception:
+            log.warning(
+                "The traffic decider did not start within %.0f s; the first decisions wait for it.",
+                DECIDER_START_S,
+            )
 
     def on_state(self, state: RobotState) -> None:
         self.world.update(state)
@@ -222,12 +245,17 @@ class FleetTraffic:
         # however it ended.
         self._close_lifeline()
         self._lifeline = ctx.Pipe(duplex=False)
-        return ProcessPoolExecutor(
+        pool = ProcessPoolExecutor(
             1,
             mp_context=ctx,
             initializer=_start_decider,
             initargs=(*self._decider_args, self._lifeline[0]),
         )
+        # started now, not at the first decision: a robot given a mission waits for that
+        # decision (no grant, no entry), and a process spawned then, its imports and its
+        # rules made, took 2 s of wall time under load (20 s of world time at --speed 10)
+        self._warming = pool.submit(_ready)
+        return pool
 
     def _close_lifeline(self) -> None:
         for conn in self._lifeline or ():

@@ -213,7 +213,8 @@ def test_a_robot_on_another_worker_is_followed_and_makes_room(open_svc: InProces
         if done == ["completed", "completed"]:
             break
     assert done == ["completed", "completed"]
-    assert yields and {y["for_robot"] for y in yields} == {"a"}
+    # for a, and at its start for the rules' first decision on its route (for nobody yet)
+    assert yields and {y["for_robot"] for y in yields} in ({"a"}, {"", "a"}), yields
     # behind it, the centres keep two half lengths and the protection distance (1.4 m);
     # beside it, two half widths and the clearance (0.85 m); less the sensing noise
     assert gap > 0.85 - 0.1
