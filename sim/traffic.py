@@ -25,26 +25,53 @@ margin counts the wait the moment it is decided. docs/traffic.md gives the rules
 from __future__ import annotations
 
 import dataclasses
-import itertools
 import math
-from collections.abc import Iterable, Mapping, Sequence
-from dataclasses import dataclass, field
+from collections.abc import Mapping, Sequence
+from dataclasses import dataclass
 
 import numpy as np
-import numpy.typing as npt
 
 from sim import cells
 from sim.fabmap import FabMap
 from sim.lasers import lateral_clearances
 from sim.params import NavParams, RobotParams
-from sim.pickling import fast_state
 from sim.traffic_index import FleetIndex, touching
+from sim.traffic_paths import (
+    BoolArray,
+    FloatArray,
+    IntArray,
+    RoutePath,
+    Samples,
+    least_gap,
+    lookup,
+    off_route,
+    pair_gap,
+    segment_distance,
+    to_segments,
+)
 from sim.traffic_routes import RouteCells
+from sim.traffic_types import (
+    Agent,
+    Deadlock,
+    Hold,
+    RouteLeg,
+    TrafficParams,
+    TrafficView,
+    Yield,
+    route_of,
+)
 
-FloatArray = npt.NDArray[np.float64]
-BoolArray = npt.NDArray[np.bool_]
-IntArray = npt.NDArray[np.int64]
-
+__all__ = [
+    "Agent",
+    "Deadlock",
+    "Hold",
+    "RouteLeg",
+    "Traffic",
+    "TrafficParams",
+    "TrafficView",
+    "Yield",
+    "route_of",
+]
 
 MAX_SEEN_M = 400.0  # [m] the farthest a route is looked at along a narrow stretch
 NARROW_CHUNK = 256  # windows of the map looked at in one array (bounded memory)
@@ -61,235 +88,6 @@ STOP_SPARE_M = 0.05  # [m] a robot this close to its hold point and creeping ont
 CLOSE_SPARE_M = 0.125
 
 
-@dataclass(frozen=True, slots=True)
-class TrafficParams:
-    """How far ahead the rules look, how fine the floor is cut, how much room they keep."""
-
-    period_s: float = 0.1  # [s] decisions at the laser rate
-    horizon_s: float = 30.0  # [s] routes are looked at this far ahead (at `cruise_mps`)
-    step_m: float = 0.25  # [m] routes are sampled this finely
-    cell_m: float = 0.5  # [m] the side of a reserved cell
-    field_m: float = 0.3  # [m] the protective field: no two chassis ever closer
-    request_s: float = 8.0  # [s] a robot asks for a stretch once it would reach it this soon
-    crossing_deg: float = 60.0  # [deg] routes this far apart in direction conflict
-    static_after_s: float = 10.0  # [s] a robot standing still this long is an obstacle
-    cruise_mps: float = 1.0  # [m/s] for predicted times along a route: below the planned cruise
-    refuge_m: float = 3.5  # [m] a refuge is looked for this far from the robot at most
-    reorder_s: float = 5.0  # [s] a grant is taken back only for a margin this much smaller
-    starve_s: float = 20.0  # [s] a robot that has waited this long goes before the margins
-
-    def validate(self) -> None:
-        for name in (
-            "period_s",
-            "horizon_s",
-            "step_m",
-            "cell_m",
-            "field_m",
-            "request_s",
-            "crossing_deg",
-            "static_after_s",
-            "cruise_mps",
-            "refuge_m",
-            "reorder_s",
-            "starve_s",
-        ):
-            value = getattr(self, name)
-            if not (math.isfinite(value) and value > 0):
-                raise ValueError(f"traffic parameter {name} must be positive, got {value!r}")
-        if self.crossing_deg >= 180:
-            raise ValueError(
-                f"traffic parameter crossing_deg must be below 180, got {self.crossing_deg!r}"
-            )
-
-
-@dataclass(frozen=True, slots=True)
-class RouteLeg:
-    """A straight leg a robot still has to drive: its mission leg index (from 1) and ends."""
-
-    index: int
-    x0: float  # [m]
-    y0: float  # [m]
-    x1: float  # [m]
-    y1: float  # [m]
-
-    @property
-    def length_m(self) -> float:
-        return math.hypot(self.x1 - self.x0, self.y1 - self.y0)
-
-
-@dataclass(frozen=True, slots=True)
-class Agent:
-    """What the traffic rules know of one robot at one instant (world time)."""
-
-    id: str
-    x: float  # [m] true position
-    y: float  # [m]
-    route: tuple[RouteLeg, ...] = ()  # the legs left, the current one first; () when idle
-    s_m: float = 0.0  # [m] how far along the first leg of `route` it is
-    margin_s: float | None = None  # its mission's margin; None without a mission
-    speed_mps: float = 0.0
-    still_since_s: float | None = None  # [s] standing still since then; None while moving
-    yielding: bool = False  # standing still because it yields (never a static obstacle)
-    waiting_for: str | None = None  # the robot its lasers stopped it for, if one did
-    eta: tuple[tuple[float, float], ...] = ()
-    """When it will have driven how far along `route` if nothing else happens: (along [m],
-    in [s] from now) breakpoints, increasing; () when unknown (`cruise_mps` stands in)."""
-    steerable: bool = True
-    """The rules may change its way: send it to a refuge, take back a grant before it
-    enters it. False: a VDA 5050 vehicle, whose released base an order update can only
-    extend: the rules find it no refuge (as on a map without one) and never take back
-    what it holds."""
-
-    def time_to(self, along_m: float, cruise_mps: float) -> float:
-        """[s] from now until it has driven `along_m` along its route."""
-        eta = self.eta
-        if not eta or along_m <= 0.0:
-            return max(along_m, 0.0) / cruise_mps
-        for (s0, t0), (s1, t1) in itertools.pairwise(eta):
-            if along_m <= s1:
-                return t0 + (t1 - t0) * (along_m - s0) / (s1 - s0) if s1 > s0 else t1
-        s_end, t_end = eta[-1]
-        return t_end + (along_m - s_end) / cruise_mps
-
-
-@fast_state
-@dataclass(frozen=True, slots=True)
-class Hold:
-    """Where a yielding robot waits: on leg `leg` (mission index), `s_m` along it."""
-
-    leg: int
-    s_m: float  # [m]
-    x: float  # [m]
-    y: float  # [m]
-
-
-@fast_state
-@dataclass(frozen=True, slots=True)
-class Yield:
-    """A right-of-way decision in force: `robot_id` holds at `hold` until `for_robot`
-    has left the stretch `zone` (world points of the stretch on the yielder's route)."""
-
-    robot_id: str
-    for_robot: str
-    hold: Hold
-    zone: tuple[tuple[float, float], tuple[float, float]]  # [m] its ends, world frame
-    kind: str  # head_on | crossing
-    decided_s: float  # [s] world time
-    release_s: float  # [s] world time the other is predicted to have left the stretch
-    reason: str  # why it waits, in words
-    refuge: tuple[float, float] | None = None
-    """[m] a free spot off the others' way where it waits instead (a swap), if one is due."""
-
-    @property
-    def waits(self) -> bool:
-        """Whether it waits for a robot (not only for its grant to be confirmed)."""
-        return bool(self.for_robot)
-
-
-@dataclass(frozen=True, slots=True)
-class Deadlock:
-    """A cycle of waits found and broken."""
-
-    robots: tuple[str, ...]
-    t_s: float  # [s] world time
-    released: str  # the robot let go
-
-
-@dataclass
-class _Samples:
-    """A route sampled from the robot's position: points, their leg and place on it."""
-
-    xy: FloatArray  # (n, 2)
-    along_m: FloatArray  # (n,) distance along the route from the robot
-    leg: npt.NDArray[np.int64]  # (n,) mission leg index
-    s_on_leg: FloatArray  # (n,) [m] along that leg
-    tangent: FloatArray  # (n, 2) unit direction of travel
-    legs_sampled: tuple[RouteLeg, ...]  # the legs the samples lie on, in order
-    narrow: BoolArray | None = None  # (n,) no room to bypass a robot there (once looked up)
-
-    def __post_init__(self) -> None:
-        self.corners = np.flatnonzero(np.diff(self.leg) != 0) + 1  # where a new leg begins
-
-
-@dataclass(slots=True)
-class TrafficView:
-    """The rules' answer at one instant: every robot's order, the cycles found, the cells
-    held."""
-
-    yields: dict[str, Yield] = field(default_factory=dict)  # by robot: where it must stop
-    deadlocks: list[Deadlock] = field(default_factory=list)  # found at this decision
-    standing: dict[str, frozenset[str]] = field(default_factory=dict)
-    """Per robot, the robots it may treat as standing obstacles (bypass them where the map
-    leaves room): those without a mission, and those standing still for a reason of their
-    own for `static_after_s`."""
-    held: dict[str, int] = field(default_factory=dict)  # by robot: how many cells it holds
-    reserved: dict[str, tuple[tuple[float, float], ...]] = field(default_factory=dict)
-    """By robot: the stretch of its route it holds, ahead of it (where it stands now, not
-    included): the corners it will pass, then the farthest point it may reach [m]."""
-
-    def waits(self) -> dict[str, Yield]:
-        """The orders that make a robot wait for another (the streams show these)."""
-        return {rid: y for rid, y in self.yields.items() if y.waits}
-
-
-@dataclass(slots=True)
-class _Path:
-    """A robot's route ahead as cells: each sample's disc, the distinct cells, and the
-    directions of travel where the route first enters each and where it last touches it
-    (they differ at a corner: a route round a corner passes its cells in both)."""
-
-    agent: Agent
-    s: _Samples
-    keys: IntArray  # (m,) the cells of every sample's disc, sample by sample
-    point: IntArray  # (m,) the sample of each
-    uniq: IntArray  # (u,) the distinct cells, sorted
-    first: IntArray  # (u,) the first sample that touches each
-    ang: FloatArray  # (u,) [rad] the direction of travel at that sample
-    heading: float  # [rad] the direction of travel now
-    inv: IntArray  # (m,) the index in `uniq` of each of `keys`
-    ang_out: FloatArray  # (u,) [rad] the direction of travel at the last sample touching each
-    last: IntArray  # (u,) the last sample that touches each
-
-    def s_heading(self, j: int) -> float:
-        """[rad] the direction of travel at sample `j`."""
-        tx, ty = self.s.tangent[j]
-        return math.atan2(float(ty), float(tx))
-
-    def cells_in(self, cells_: IntArray) -> BoolArray:
-        """(u,) which of the distinct cells `uniq` are among `cells_` (any order)."""
-        mask = np.zeros(len(self.uniq), dtype=bool)
-        if len(cells_):
-            idx, hit = _lookup(self.uniq, cells_)
-            mask[idx[hit]] = True
-        return mask
-
-    def samples_touching(self, cells_: IntArray) -> IntArray:
-        """The distinct samples whose disc touches any of `cells_`, in order."""
-        if len(cells_) == 0:
-            return np.zeros(0, np.int64)
-        touched = np.zeros(len(self.s.xy), dtype=bool)
-        touched[self.point[self.keys_in(cells_)]] = True
-        return np.flatnonzero(touched)
-
-    def last_touching(self, cells_: IntArray) -> int | None:
-        """The last sample whose disc touches any of `cells_`, if one does."""
-        if len(cells_) == 0:
-            return None
-        idx, hit = _lookup(self.uniq, cells_)
-        return int(self.last[idx[hit]].max()) if hit.any() else None
-
-    def first_touching(self, cells_: IntArray) -> int | None:
-        """The first sample whose disc touches any of `cells_`, if one does."""
-        if len(cells_) == 0:
-            return None
-        idx, hit = _lookup(self.uniq, cells_)
-        return int(self.first[idx[hit]].min()) if hit.any() else None
-
-    def keys_in(self, cells_: IntArray) -> BoolArray:
-        """(m,) which of `keys` are among `cells_` (`np.isin(keys, cells_)`, from `uniq`)."""
-        return self.cells_in(cells_)[self.inv]
-
-
 @dataclass(slots=True)
 class _Request:
     rid: str
@@ -299,7 +97,7 @@ class _Request:
     urgent: bool  # it can no longer stop short of them
     cells: IntArray  # the cells it asks for (those it does not hold yet)
     ang: FloatArray  # their directions of travel (where its route enters each)
-    ang_out: FloatArray  # and where it last touches each (`_Path.ang_out`)
+    ang_out: FloatArray  # and where it last touches each (`RoutePath.ang_out`)
 
 
 @dataclass(frozen=True, slots=True)
@@ -365,7 +163,7 @@ class Traffic:
         # and per robot, those of its neighbours whose disc or route `SWEEP_M` on touch its
         # route (`_touching`): the only ones that can stand or come in its way
         self._touch: dict[str, list[str]] = {}
-        self._last_paths: dict[str, _Path] = {}  # the last decision's (`_paths`)
+        self._last_paths: dict[str, RoutePath] = {}  # the last decision's (`_paths`)
         self._grids = RouteCells(self.disc_m, p.cell_m, p.step_m)  # (`_route_cells`)
         self._index: FleetIndex | None = None  # and its fleet, indexed once asked for
         # the refuges looked for since the cells held last changed (`_refuge`)
@@ -531,7 +329,9 @@ class Traffic:
         held = {rid: len(k) for rid, (k, _) in self.held.items() if len(k)}
         return TrafficView(dict(final), found, standing, held, self._reserved(paths))
 
-    def _reserved(self, paths: Mapping[str, _Path]) -> dict[str, tuple[tuple[float, float], ...]]:
+    def _reserved(
+        self, paths: Mapping[str, RoutePath]
+    ) -> dict[str, tuple[tuple[float, float], ...]]:
         """Each robot's reserved stretch (`TrafficView.reserved`): its route's samples from
         the first one it holds whole on to the last one before a sample it does not."""
         out = {}
@@ -555,7 +355,7 @@ class Traffic:
         return out
 
     def _neighbours(
-        self, agents: Sequence[Agent], paths: Mapping[str, _Path], occ: Mapping[str, IntArray]
+        self, agents: Sequence[Agent], paths: Mapping[str, RoutePath], occ: Mapping[str, IntArray]
     ) -> dict[str, dict[str, None]]:
         """The broad phase: per robot, the others that share a cell with it, of their discs
         or of their routes' discs. Exact for every rule that compares two robots: each asks
@@ -586,7 +386,7 @@ class Traffic:
         return near
 
     def _touching(
-        self, agents: Sequence[Agent], paths: Mapping[str, _Path], occ: Mapping[str, IntArray]
+        self, agents: Sequence[Agent], paths: Mapping[str, RoutePath], occ: Mapping[str, IntArray]
     ) -> dict[str, list[str]]:
         """Per robot, the others whose disc, or route `SWEEP_M` on, touches a cell of its
         route, in the order of the agents (every other robot without `cull`). A robot's
@@ -611,7 +411,10 @@ class Traffic:
         }
 
     def _fleet_index(
-        self, paths: Mapping[str, _Path], occ: Mapping[str, IntArray], by_id: Mapping[str, Agent]
+        self,
+        paths: Mapping[str, RoutePath],
+        occ: Mapping[str, IntArray],
+        by_id: Mapping[str, Agent],
     ) -> FleetIndex:
         """The decision's fleet indexed (`sim.traffic_index`), built the first time a rule
         asks for it in a decision."""
@@ -631,7 +434,7 @@ class Traffic:
         self,
         agents: Sequence[Agent],
         by_id: Mapping[str, Agent],
-        paths: Mapping[str, _Path],
+        paths: Mapping[str, RoutePath],
         t_s: float,
     ) -> set[str]:
         """The robots to bypass: those standing still for a reason of their own long enough
@@ -671,11 +474,11 @@ class Traffic:
         out: IntArray = np.unique(keys)
         return out
 
-    def _paths(self, agents: Sequence[Agent]) -> dict[str, _Path]:
+    def _paths(self, agents: Sequence[Agent]) -> dict[str, RoutePath]:
         """Every robot's route ahead as cells (`_path`). A robot whose route and place on it
         are those of the last decision (it stands, waiting) keeps the cells found then:
         they depend on nothing else."""
-        paths: dict[str, _Path] = {}
+        paths: dict[str, RoutePath] = {}
         last = self._last_paths
         self._grids.forget_unused()
         for a in agents:
@@ -703,7 +506,7 @@ class Traffic:
         cut = np.searchsorted(point, np.arange(len(agents) + 1))
         return {a.id: keys[cut[i] : cut[i + 1]] for i, a in enumerate(agents)}
 
-    def _path(self, a: Agent) -> _Path | None:
+    def _path(self, a: Agent) -> RoutePath | None:
         s = self._sample(a)
         if len(s.xy) == 0:
             return None
@@ -724,11 +527,11 @@ class Traffic:
         inv = np.searchsorted(uniq, keys)
         last = np.zeros(len(uniq), dtype=np.int64)
         np.maximum.at(last, inv, point)
-        return _Path(
+        return RoutePath(
             a, s, keys, point, uniq, first, theta[first], float(theta[0]), inv, theta[last], last
         )
 
-    def _route_cells(self, s: _Samples) -> tuple[IntArray, IntArray]:
+    def _route_cells(self, s: Samples) -> tuple[IntArray, IntArray]:
         """`cells.disc_cells` of the samples `s`, from each leg's grid kept across
         decisions (`sim.traffic_routes`; not without `cull`)."""
         runs = np.flatnonzero(np.diff(s.leg) != 0) + 1
@@ -741,7 +544,7 @@ class Traffic:
         ]
         return self._grids.disc_cells(s.xy, leg_of, s.s_on_leg)
 
-    def _prune(self, paths: Mapping[str, _Path]) -> None:
+    def _prune(self, paths: Mapping[str, RoutePath]) -> None:
         """Keep of each robot's cells those still ahead of it, in the same direction."""
         for rid in list(self.held):
             pa = paths.get(rid)
@@ -749,15 +552,15 @@ class Traffic:
                 del self.held[rid]
                 continue
             keys, ang = self.held[rid]
-            idx, hit = _lookup(pa.uniq, keys)
+            idx, hit = lookup(pa.uniq, keys)
             keep = hit.copy()
-            keep[hit] = _least_gap(pa.ang[idx[hit]], pa.ang_out[idx[hit]], ang[hit]) < self._gap_rad
+            keep[hit] = least_gap(pa.ang[idx[hit]], pa.ang_out[idx[hit]], ang[hit]) < self._gap_rad
             self.held[rid] = (keys[keep], ang[keep])
         for rid in list(self._took):
             if rid not in self.held or not np.isin(self._took[rid], self.held[rid][0]).any():
                 del self._took[rid]
 
-    def _restricted(self, pa: _Path, crossed: IntArray) -> BoolArray:
+    def _restricted(self, pa: RoutePath, crossed: IntArray) -> BoolArray:
         """(n,) the samples of `pa` whose disc needs a reservation: in a narrow stretch,
         or touching one of `crossed`, the cells another route passes in another direction
         (`_crossed`)."""
@@ -766,7 +569,7 @@ class Traffic:
             out[pa.samples_touching(crossed)] = True
         return out
 
-    def _crossed(self, paths: Mapping[str, _Path]) -> dict[str, IntArray]:
+    def _crossed(self, paths: Mapping[str, RoutePath]) -> dict[str, IntArray]:
         """Per robot, the cells of its route that another robot's route passes in another
         direction (`crossing_deg` apart or more). All routes at once: every route's cells
         sorted together, each compared with the others of its cell."""
@@ -786,7 +589,7 @@ class Traffic:
         for at in groups:  # (g, c): one cell's entries
             a, o = ang[at], ang_out[at]
             # each route's cells are distinct: the others of a cell are other robots
-            apart = _pair_gap(a[:, :, None], o[:, :, None], a[:, None, :], o[:, None, :]) >= (
+            apart = pair_gap(a[:, :, None], o[:, :, None], a[:, None, :], o[:, None, :]) >= (
                 self._gap_rad
             )
             hit[at] = apart.any(axis=2)
@@ -794,22 +597,22 @@ class Traffic:
             out[ids[i]] = np.sort(keys[hit & (owner == i)])
         return out
 
-    def _crossed_pairwise(self, pa: _Path, paths: Mapping[str, _Path]) -> IntArray:
+    def _crossed_pairwise(self, pa: RoutePath, paths: Mapping[str, RoutePath]) -> IntArray:
         """`_crossed` of one robot, pair by pair (the reference of the broad phase)."""
         conflict: list[IntArray] = []
         for rid, pb in paths.items():
             if rid == pa.agent.id:
                 continue
-            idx, hit = _lookup(pb.uniq, pa.uniq)
+            idx, hit = lookup(pb.uniq, pa.uniq)
             if not hit.any():
                 continue
             j = idx[hit]
-            gap = _pair_gap(pa.ang[hit], pa.ang_out[hit], pb.ang[j], pb.ang_out[j])
+            gap = pair_gap(pa.ang[hit], pa.ang_out[hit], pb.ang[j], pb.ang_out[j])
             conflict.append(pa.uniq[hit][gap >= self._gap_rad])
         return np.concatenate(conflict) if conflict else np.zeros(0, np.int64)
 
     def _request(
-        self, pa: _Path, restricted: BoolArray, occ: Mapping[str, IntArray], t_s: float
+        self, pa: RoutePath, restricted: BoolArray, occ: Mapping[str, IntArray], t_s: float
     ) -> _Request | None:
         """The stretch `pa`'s robot must hold before it goes on: from its first restricted
         sample it does not hold to the next sample where it may stand (restricted for
@@ -832,7 +635,7 @@ class Traffic:
         j1 = j0 + int(free[0]) if len(free) else len(pa.s.xy) - 1
         mine = pa.point <= j1
         want = np.unique(pa.keys[mine & missing])
-        idx, _ = _lookup(pa.uniq, want)
+        idx, _ = lookup(pa.uniq, want)
         along0 = float(pa.s.along_m[j0])
         hold_m = max(along0 - self.back_m, 0.0)
         theirs = [k for rid, (k, _) in self.held.items() if rid in near and len(k)]
@@ -853,7 +656,7 @@ class Traffic:
         urgent = j0 > 0 and hold_m + STOP_SPARE_M < v * v / (2 * self.nav.brake_mps2)
         return _Request(pa.agent.id, j0, j1, hold_m, urgent, want, pa.ang[idx], pa.ang_out[idx])
 
-    def _due(self, pa: _Path, req: _Request) -> bool:
+    def _due(self, pa: RoutePath, req: _Request) -> bool:
         """Whether the robot asks for the stretch now: it would reach it within
         `request_s`, or it is about to need to brake for it."""
         p = self.params
@@ -865,7 +668,7 @@ class Traffic:
         return pa.agent.time_to(float(pa.s.along_m[req.j0]), p.cruise_mps) <= p.request_s
 
     @staticmethod
-    def _ahead(pa: _Path, pb: _Path) -> bool:
+    def _ahead(pa: RoutePath, pb: RoutePath) -> bool:
         """Whether `pb`'s robot is in front of `pa`'s (in its direction of travel)."""
         a, b = pa.agent, pb.agent
         return (b.x - a.x) * math.cos(pa.heading) + (b.y - a.y) * math.sin(pa.heading) > 0.0
@@ -875,7 +678,7 @@ class Traffic:
         req: _Request,
         keys: IntArray,
         ang: FloatArray,
-        paths: Mapping[str, _Path] | None = None,
+        paths: Mapping[str, RoutePath] | None = None,
         other: str = "",
         own: IntArray | None = None,
     ) -> bool:
@@ -886,10 +689,10 @@ class Traffic:
         before the robots on them would."""
         if len(keys) == 0:
             return False
-        idx, hit = _lookup(keys, req.cells)
+        idx, hit = lookup(keys, req.cells)
         if not hit.any():
             return False
-        gap = _least_gap(req.ang[hit], req.ang_out[hit], ang[idx[hit]])
+        gap = least_gap(req.ang[hit], req.ang_out[hit], ang[idx[hit]])
         against = gap >= self._gap_rad
         if not against.any():
             return False
@@ -900,8 +703,8 @@ class Traffic:
     def _close(
         self,
         req: _Request,
-        pa: _Path,
-        pb: _Path,
+        pa: RoutePath,
+        pb: RoutePath,
         shared: IntArray,
         own: IntArray | None = None,
         route: bool = True,
@@ -928,7 +731,7 @@ class Traffic:
     def _blockers(
         self,
         req: _Request,
-        paths: Mapping[str, _Path],
+        paths: Mapping[str, RoutePath],
         occ: Mapping[str, IntArray],
         static: set[str],
     ) -> list[str]:
@@ -945,8 +748,8 @@ class Traffic:
             pb = paths.get(rid)
             if pb is None or rid in out:
                 continue
-            _, hit = _lookup(occ[rid], req.cells)
-            against = _least_gap(req.ang[hit], req.ang_out[hit], pb.heading) >= self._gap_rad
+            _, hit = lookup(occ[rid], req.cells)
+            against = least_gap(req.ang[hit], req.ang_out[hit], pb.heading) >= self._gap_rad
             if (
                 hit.any()
                 and rid not in static
@@ -963,7 +766,7 @@ class Traffic:
                 out.append(rid)
         return out
 
-    def _in_front(self, pa: _Path, pb: _Path, occ_b: IntArray, j1: int) -> bool:
+    def _in_front(self, pa: RoutePath, pb: RoutePath, occ_b: IntArray, j1: int) -> bool:
         """Whether `pb`'s robot stands on `pa`'s route, in front of `pa`'s robot, up to
         sample `j1`, going the same way."""
         j = pa.first_touching(occ_b)
@@ -978,7 +781,7 @@ class Traffic:
         self,
         req: _Request,
         blockers: list[str],
-        paths: Mapping[str, _Path],
+        paths: Mapping[str, RoutePath],
         occ: Mapping[str, IntArray],
         static: set[str],
         by_id: Mapping[str, Agent],
@@ -1062,7 +865,7 @@ class Traffic:
         self._took[req.rid] = req.cells
         return True
 
-    def _cut_behind(self, b: str, req: _Request, paths: Mapping[str, _Path]) -> None:
+    def _cut_behind(self, b: str, req: _Request, paths: Mapping[str, RoutePath]) -> None:
         """Robot `b`, behind `req`'s robot on its way, gives back what it holds from the
         first of `req`'s cells on its route: it keeps the stretch up to them (an aisle it is
         in stays closed to the other way), asks again for the rest once the robot in front
@@ -1076,24 +879,21 @@ class Traffic:
         keep = np.isin(keys, before) & ~np.isin(keys, req.cells)
         self.held[b] = (keys[keep], ang[keep])
 
-    def _opposite(self, req: _Request, rid: str, paths: Mapping[str, _Path]) -> bool:
+    def _opposite(self, req: _Request, rid: str, paths: Mapping[str, RoutePath]) -> bool:
         """Whether robot `rid` holds or drives cells of `req` against its direction."""
         against = math.pi * 2 / 3
         keys, ang = self.held.get(rid, (np.zeros(0, np.int64), np.zeros(0)))
-        idx, hit = _lookup(keys, req.cells)
-        if (
-            hit.any()
-            and (_least_gap(req.ang[hit], req.ang_out[hit], ang[idx[hit]]) > against).any()
-        ):
+        idx, hit = lookup(keys, req.cells)
+        if hit.any() and (least_gap(req.ang[hit], req.ang_out[hit], ang[idx[hit]]) > against).any():
             return True
         pb = paths.get(rid)
         if pb is None:
             return False
-        idx, hit = _lookup(pb.uniq, req.cells)
+        idx, hit = lookup(pb.uniq, req.cells)
         if not hit.any():
             return False
         j = idx[hit]
-        gap = _pair_gap(req.ang[hit], req.ang_out[hit], pb.ang[j], pb.ang_out[j])
+        gap = pair_gap(req.ang[hit], req.ang_out[hit], pb.ang[j], pb.ang_out[j])
         return bool((gap > against).any())
 
     def _grant(self, req: _Request) -> None:
@@ -1107,7 +907,7 @@ class Traffic:
 
     # ------------------------------------------------------------------ orders
 
-    def _hold_at(self, pa: _Path, along_m: float) -> Hold:
+    def _hold_at(self, pa: RoutePath, along_m: float) -> Hold:
         s = pa.s
         j = max(int(np.searchsorted(s.along_m, along_m, side="right") - 1), 0)
         extra = max(along_m - float(s.along_m[j]), 0.0)
@@ -1119,11 +919,13 @@ class Traffic:
             float(s.xy[j, 1] + ty * extra),
         )
 
-    def _zone(self, pa: _Path, j0: int, j1: int) -> tuple[tuple[float, float], tuple[float, float]]:
+    def _zone(
+        self, pa: RoutePath, j0: int, j1: int
+    ) -> tuple[tuple[float, float], tuple[float, float]]:
         xy = pa.s.xy
         return (float(xy[j0, 0]), float(xy[j0, 1])), (float(xy[j1, 0]), float(xy[j1, 1]))
 
-    def _mouth(self, pa: _Path, req: _Request, t_s: float) -> Yield:
+    def _mouth(self, pa: RoutePath, req: _Request, t_s: float) -> Yield:
         """Short of a stretch not asked for yet: the robot goes on until it asks."""
         return Yield(
             pa.agent.id,
@@ -1140,7 +942,7 @@ class Traffic:
         self,
         rid: str,
         cells_: IntArray,
-        paths: Mapping[str, _Path],
+        paths: Mapping[str, RoutePath],
         prev: Mapping[str, Yield],
         t_s: float,
         asker: str,
@@ -1164,7 +966,7 @@ class Traffic:
         self,
         req: _Request,
         blockers: list[str],
-        paths: Mapping[str, _Path],
+        paths: Mapping[str, RoutePath],
         prev: Mapping[str, Yield],
         t_s: float,
     ) -> Yield:
@@ -1187,8 +989,8 @@ class Traffic:
 
     def _follow(
         self,
-        pa: _Path,
-        paths: Mapping[str, _Path],
+        pa: RoutePath,
+        paths: Mapping[str, RoutePath],
         occ: Mapping[str, IntArray],
         sweep: Mapping[str, IntArray],
         static: set[str],
@@ -1227,10 +1029,10 @@ class Traffic:
         # one going its way (away from it, at a corner too) is followed; one coming at it
         # stands in its way
         same = bool(cells.angle_gap(pb.heading, pa.s_heading(j)) < math.pi / 2)
-        idx, hit = _lookup(pa.uniq, occ[rid])
+        idx, hit = lookup(pa.uniq, occ[rid])
         if not same and hit.any():  # where it stands, `pa`'s route passes its way
             i = idx[hit]
-            same = bool((_least_gap(pa.ang[i], pa.ang_out[i], pb.heading) < math.pi / 2).any())
+            same = bool((least_gap(pa.ang[i], pa.ang_out[i], pb.heading) < math.pi / 2).any())
         release = self._release_of(rid, occ[rid], paths, prev, t_s, a.id)
         order = Yield(
             a.id,
@@ -1245,7 +1047,7 @@ class Traffic:
         return _Follow(along, order)
 
     @staticmethod
-    def _sweep(pa: _Path, disc: IntArray, hold_m: float) -> IntArray:
+    def _sweep(pa: RoutePath, disc: IntArray, hold_m: float) -> IntArray:
         """The cells of the robot's disc and, while it drives, of its route's discs
         `SWEEP_M` on (not past `hold_m` along it, where its order holds it)."""
         a = pa.agent
@@ -1257,7 +1059,7 @@ class Traffic:
 
     @staticmethod
     def _leads(
-        pa: _Path, pb: _Path, sweep: Mapping[str, IntArray], prev: Mapping[str, Yield]
+        pa: RoutePath, pb: RoutePath, sweep: Mapping[str, IntArray], prev: Mapping[str, Yield]
     ) -> bool:
         """Whether `pa`'s robot goes before `pb`'s though `pb`'s is ahead of it: when `pa`'s
         is just as much ahead of `pb`'s (two routes that merge, the robots side by side), the
@@ -1280,7 +1082,7 @@ class Traffic:
         self,
         out: Mapping[str, Yield],
         refused: Mapping[str, list[str]],
-        paths: Mapping[str, _Path],
+        paths: Mapping[str, RoutePath],
         occ: Mapping[str, IntArray],
         by_id: Mapping[str, Agent],
         t_s: float,
@@ -1319,7 +1121,7 @@ class Traffic:
         self,
         out: dict[str, Yield],
         at: dict[str, float],
-        paths: Mapping[str, _Path],
+        paths: Mapping[str, RoutePath],
         occ: Mapping[str, IntArray],
         by_id: Mapping[str, Agent],
         t_s: float,
@@ -1391,7 +1193,7 @@ class Traffic:
         self,
         out: dict[str, Yield],
         at: dict[str, float],
-        pa: _Path,
+        pa: RoutePath,
         b: Agent,
         j: int,
         spot: tuple[float, float],
@@ -1408,7 +1210,7 @@ class Traffic:
             at[rid] = along
 
     def _short_of(
-        self, pa: _Path, b: Agent, j: int, along: float, release_s: float, why: str, t_s: float
+        self, pa: RoutePath, b: Agent, j: int, along: float, release_s: float, why: str, t_s: float
     ) -> Yield:
         """`pa`'s robot holds at `along` [m], short of `b`, which stands on its route from
         sample `j` on ("<b> <why>")."""
@@ -1423,7 +1225,7 @@ class Traffic:
             f"{b.id} {why}",
         )
 
-    def _wait_here(self, pa: _Path, other: str, reason: str, t_s: float) -> Yield:
+    def _wait_here(self, pa: RoutePath, other: str, reason: str, t_s: float) -> Yield:
         """`pa`'s robot waits where it is for `other` (aside, or to go aside)."""
         return Yield(
             pa.agent.id,
@@ -1439,7 +1241,7 @@ class Traffic:
     def _refuge(
         self,
         agent: Agent,
-        paths: Mapping[str, _Path],
+        paths: Mapping[str, RoutePath],
         occ: Mapping[str, IntArray],
         by_id: Mapping[str, Agent],
     ) -> tuple[float, float] | None:
@@ -1457,7 +1259,7 @@ class Traffic:
     def _find_refuge(
         self,
         agent: Agent,
-        paths: Mapping[str, _Path],
+        paths: Mapping[str, RoutePath],
         occ: Mapping[str, IntArray],
         by_id: Mapping[str, Agent],
     ) -> tuple[float, float] | None:
@@ -1514,7 +1316,7 @@ class Traffic:
     def _refuge_area(
         self,
         agent: Agent,
-        paths: Mapping[str, _Path],
+        paths: Mapping[str, RoutePath],
         occ: Mapping[str, IntArray],
         by_id: Mapping[str, Agent],
         reach_m: float,
@@ -1583,7 +1385,7 @@ class Traffic:
             y = here[1] + s * ds + c * de
             if not self.fab_map.is_free(x, y, room):
                 continue
-            if len(area.ends) and _to_segments(x, y, area.ends).min() < area.apart_m:
+            if len(area.ends) and to_segments(x, y, area.ends).min() < area.apart_m:
                 continue
             disc = self._disc(x, y)
             if np.isin(disc, area.taken).any():
@@ -1608,7 +1410,7 @@ class Traffic:
             return True
         p = np.array(here)
         keep = np.minimum(area.apart_m, np.hypot(*(area.near - p).T) - 1e-6)
-        return not bool((_segment_distance(p, np.array(there), area.near) < keep).any())
+        return not bool((segment_distance(p, np.array(there), area.near) < keep).any())
 
     def _on_others(self, xy: tuple[float, float], area: _RefugeArea) -> bool:
         """Whether a disc at `xy` would stand where others stand, or in cells they hold
@@ -1617,8 +1419,8 @@ class Traffic:
 
     def _rejoin(
         self,
-        pa: _Path,
-        paths: Mapping[str, _Path],
+        pa: RoutePath,
+        paths: Mapping[str, RoutePath],
         occ: Mapping[str, IntArray],
         by_id: Mapping[str, Agent],
         going: Mapping[str, FloatArray],
@@ -1645,14 +1447,14 @@ class Traffic:
         others = np.array([(b.x, b.y) for b in near] + [tuple(p) for _, pts in ways for p in pts])
         room = 2 * self.disc_m
         for j in range(len(pa.s.xy)):
-            d = _segment_distance(np.array([a.x, a.y]), pa.s.xy[j], others)
+            d = segment_distance(np.array([a.x, a.y]), pa.s.xy[j], others)
             if d.min() >= room:
                 return float(pa.s.along_m[j]), ""
         d = np.hypot(others[:, 0] - a.x, others[:, 1] - a.y)
         return None, who[int(np.argmin(d))]
 
     @staticmethod
-    def _along_of(pa: _Path, hold: Hold) -> float:
+    def _along_of(pa: RoutePath, hold: Hold) -> float:
         """[m] along `pa`'s route: where `hold` is (0 behind it, inf beyond what it sees)."""
         if len(pa.s.leg) == 0:
             return math.inf
@@ -1665,7 +1467,7 @@ class Traffic:
     def _with_refuges(
         self,
         out: dict[str, Yield],
-        paths: Mapping[str, _Path],
+        paths: Mapping[str, RoutePath],
         occ: Mapping[str, IntArray],
         by_id: Mapping[str, Agent],
         t_s: float,
@@ -1690,7 +1492,7 @@ class Traffic:
                     self.held[rid] = (keys[keep], ang[keep])
                 continue
             del self.refuges[rid]
-            if _off_route(agent) > OFF_ROUTE_M:
+            if off_route(agent) > OFF_ROUTE_M:
                 self.rejoining.add(rid)
         self._spots = {}  # (robots gone aside hold less)
         # the ways back of those sent back before in this decision: two robots aside do
@@ -1712,7 +1514,7 @@ class Traffic:
 
         for rid in sorted(self.rejoining, key=turn):
             pa = paths.get(rid)
-            if pa is None or _off_route(pa.agent) < OFF_ROUTE_M:
+            if pa is None or off_route(pa.agent) < OFF_ROUTE_M:
                 self.rejoining.discard(rid)
                 continue
             along, blocker = self._rejoin(pa, paths, occ, by_id, going)
@@ -1773,7 +1575,7 @@ class Traffic:
     def _cycles(
         self,
         out: dict[str, Yield],
-        paths: Mapping[str, _Path],
+        paths: Mapping[str, RoutePath],
         occ: Mapping[str, IntArray],
         by_id: Mapping[str, Agent],
         t_s: float,
@@ -1821,7 +1623,7 @@ class Traffic:
 
     # ------------------------------------------------------------------ geometry
 
-    def _sample(self, agent: Agent, reach: float | None = None) -> _Samples:
+    def _sample(self, agent: Agent, reach: float | None = None) -> Samples:
         """The agent's remaining route from where it is, every `step_m`, as far as it
         goes within the horizon (at `cruise_mps`) or `reach` [m]."""
         p = self.params
@@ -1829,7 +1631,7 @@ class Traffic:
             reach = p.horizon_s * p.cruise_mps + 2 * self.radius_m
         pts: list[FloatArray] = []
         along: list[FloatArray] = []
-        legs: list[npt.NDArray[np.int64]] = []
+        legs: list[IntArray] = []
         s_on: list[FloatArray] = []
         tan: list[FloatArray] = []
         sampled: list[RouteLeg] = []
@@ -1856,8 +1658,8 @@ class Traffic:
                 break
         if not pts:
             empty = np.zeros((0, 2))
-            return _Samples(empty, np.zeros(0), np.zeros(0, np.int64), np.zeros(0), empty, ())
-        return _Samples(
+            return Samples(empty, np.zeros(0), np.zeros(0, np.int64), np.zeros(0), empty, ())
+        return Samples(
             np.concatenate(pts),
             np.concatenate(along),
             np.concatenate(legs),
@@ -1866,7 +1668,7 @@ class Traffic:
             tuple(sampled),
         )
 
-    def narrow_of(self, samples: _Samples) -> BoolArray:
+    def narrow_of(self, samples: Samples) -> BoolArray:
         """(n,) whether each sample is in a narrow stretch (looked up once per sampling: it
         costs a look at the map per leg the first time, so only head-on meetings ask)."""
         if samples.narrow is None:
@@ -1926,47 +1728,6 @@ class _Follow:
     order: Yield
 
 
-def _lookup(sorted_keys: IntArray, keys: IntArray) -> tuple[IntArray, BoolArray]:
-    """For each of `keys`: its index in `sorted_keys` and whether it is there."""
-    if len(sorted_keys) == 0:
-        return np.zeros(len(keys), np.int64), np.zeros(len(keys), dtype=bool)
-    idx = np.searchsorted(sorted_keys, keys)
-    idx = np.minimum(idx, len(sorted_keys) - 1)
-    hit: BoolArray = sorted_keys[idx] == keys
-    return idx, hit
-
-
-def _segment_distance(p0: FloatArray, p1: FloatArray, points: FloatArray) -> FloatArray:
-    """(k,) [m] the distance of each of `points` (k, 2) from the segment p0-p1."""
-    d = p1 - p0
-    dd = float(d @ d)
-    rel = points - p0
-    t = np.clip(rel @ d / dd, 0.0, 1.0) if dd > 1e-12 else np.zeros(len(points))
-    gap = rel - t[:, None] * d[None, :]
-    out: FloatArray = np.sqrt((gap * gap).sum(axis=1))
-    return out
-
-
-def _to_segments(x: float, y: float, ends: FloatArray) -> FloatArray:
-    """(n,) [m] how far the point (x, y) lies from each segment (x0, y0, x1, y1) of `ends`."""
-    p0, d = ends[:, :2], ends[:, 2:] - ends[:, :2]
-    rel = np.array([x, y]) - p0
-    dd = np.maximum((d * d).sum(axis=1), 1e-12)
-    t = np.clip((rel * d).sum(axis=1) / dd, 0.0, 1.0)
-    out: FloatArray = np.hypot(*(rel - t[:, None] * d).T)
-    return out
-
-
-def _off_route(a: Agent) -> float:
-    """[m] how far `a` stands from the line of the leg it is on."""
-    leg = a.route[0]
-    length = leg.length_m
-    if length <= 1e-9:
-        return math.hypot(a.x - leg.x0, a.y - leg.y0)
-    ux, uy = (leg.x1 - leg.x0) / length, (leg.y1 - leg.y0) / length
-    return abs((a.x - leg.x0) * uy - (a.y - leg.y0) * ux)
-
-
 def _replace(y: Yield, **changes: object) -> Yield:
     return dataclasses.replace(y, **changes)  # type: ignore[arg-type]
 
@@ -1987,23 +1748,3 @@ def _cycle(waits: Mapping[str, str]) -> list[str] | None:
         if node is not None:
             return seen[seen.index(node) :]
     return None
-
-
-def route_of(legs: Iterable[RouteLeg]) -> tuple[RouteLeg, ...]:
-    """The legs as a route, the empty ones dropped."""
-    return tuple(leg for leg in legs if leg.length_m > 1e-9)
-
-
-def _least_gap(a_in: FloatArray, a_out: FloatArray, b: FloatArray | float) -> FloatArray:
-    """The lesser angle between `b` and either direction a route passes a cell in."""
-    out: FloatArray = np.minimum(cells.angle_gap(a_in, b), cells.angle_gap(a_out, b))
-    return out
-
-
-def _pair_gap(
-    a_in: FloatArray, a_out: FloatArray, b_in: FloatArray, b_out: FloatArray
-) -> FloatArray:
-    """The least angle between the directions two routes pass the same cells in: two
-    routes that pass a cell in directions this far apart at least cross there (a route
-    round a corner and one leaving that corner go the same way)."""
-    return np.minimum(_least_gap(a_in, a_out, b_in), _least_gap(a_in, a_out, b_out))
