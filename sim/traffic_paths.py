@@ -4,13 +4,16 @@ as cells, and the plane geometry the rules measure with."""
 from __future__ import annotations
 
 import math
+from collections.abc import Mapping
 from dataclasses import dataclass
 
 import numpy as np
 import numpy.typing as npt
 
 from sim import cells
-from sim.traffic_types import Agent, RouteLeg
+from sim.params import NavParams, RobotParams
+from sim.traffic_index import FleetIndex
+from sim.traffic_types import Agent, Hold, RouteLeg, TrafficParams, Yield
 
 FloatArray = npt.NDArray[np.float64]
 BoolArray = npt.NDArray[np.bool_]
@@ -145,3 +148,112 @@ def pair_gap(
     routes that pass a cell in directions this far apart at least cross there (a route
     round a corner and one leaving that corner go the same way)."""
     return np.minimum(least_gap(a_in, a_out, b_in), least_gap(a_in, a_out, b_out))
+
+
+@dataclass(frozen=True, slots=True)
+class Sizes:
+    """The robot's, the navigation's and the rules' parameters, and the lengths the rules
+    measure with (`Traffic` finds them)."""
+
+    robot: RobotParams
+    nav: NavParams
+    params: TrafficParams
+    radius_m: float  # [m] the footprint's circle
+    disc_m: float  # [m] a robot's disc: that circle and half the protective field
+    back_m: float  # [m] a robot without the grant holds its centre this far short of it
+    bypass_room_m: float  # [m] room a bypass of a robot standing on the route needs
+    gap_rad: float  # [rad] routes this far apart in direction conflict (`crossing_deg`)
+
+    def disc(self, x: float, y: float) -> IntArray:
+        """The cells of a robot's disc at (x, y)."""
+        keys, _ = cells.disc_cells(np.array([[x, y]]), self.disc_m, self.params.cell_m)
+        out: IntArray = np.unique(keys)
+        return out
+
+
+@dataclass(slots=True)
+class Decision:
+    """What one decision knows of the fleet, found at its start: the robots (in the order
+    of the agents), their routes ahead and discs as cells, the broad phase."""
+
+    t_s: float  # [s] world time
+    by_id: dict[str, Agent]
+    paths: dict[str, RoutePath]  # the robots with a route
+    occ: dict[str, IntArray]  # every robot's disc, as cells
+    static: set[str]  # the robots to bypass (`Traffic._static`)
+    # per robot, the robots that may share a cell with it (`Traffic._neighbours`)
+    near: dict[str, dict[str, None]]
+    # and those of its neighbours whose disc or route `SWEEP_M` on touch its route
+    # (`Traffic._touching`): the only ones that can stand or come in its way
+    touch: dict[str, list[str]]
+    prev: Mapping[str, Yield]  # the last decision's orders
+    cull: bool  # the broad phase and the fleet index (`Traffic`)
+    _index: FleetIndex | None = None
+
+    def index(self) -> FleetIndex:
+        """The decision's fleet indexed (`sim.traffic_index`), built the first time a rule
+        asks for it."""
+        if self._index is None:
+            paths = self.paths
+            self._index = FleetIndex.build(
+                self.by_id,
+                ((a.x, a.y) for a in self.by_id.values()),
+                {
+                    rid: (paths[rid].uniq, k) if rid in paths else (k,)
+                    for rid, k in self.occ.items()
+                },
+                {
+                    rid: [(leg.x0, leg.y0, leg.x1, leg.y1) for leg in pa.agent.route]
+                    for rid, pa in paths.items()
+                },
+            )
+        return self._index
+
+
+def hold_at(pa: RoutePath, along_m: float) -> Hold:
+    """The hold point `along_m` [m] along `pa`'s route."""
+    s = pa.s
+    j = max(int(np.searchsorted(s.along_m, along_m, side="right") - 1), 0)
+    extra = max(along_m - float(s.along_m[j]), 0.0)
+    tx, ty = s.tangent[j]
+    return Hold(
+        int(s.leg[j]),
+        float(s.s_on_leg[j]) + extra,
+        float(s.xy[j, 0] + tx * extra),
+        float(s.xy[j, 1] + ty * extra),
+    )
+
+
+def zone(pa: RoutePath, j0: int, j1: int) -> tuple[tuple[float, float], tuple[float, float]]:
+    """[m] the world points of `pa`'s samples `j0` and `j1`."""
+    xy = pa.s.xy
+    return (float(xy[j0, 0]), float(xy[j0, 1])), (float(xy[j1, 0]), float(xy[j1, 1]))
+
+
+def along_of(pa: RoutePath, hold: Hold) -> float:
+    """[m] along `pa`'s route: where `hold` is (0 behind it, inf beyond what it sees)."""
+    if len(pa.s.leg) == 0:
+        return math.inf
+    on = np.flatnonzero(pa.s.leg == hold.leg)
+    if len(on) == 0:
+        return 0.0 if hold.leg < int(pa.s.leg[0]) else math.inf
+    k = int(on[np.argmin(np.abs(pa.s.s_on_leg[on] - hold.s_m))])
+    return float(pa.s.along_m[k])
+
+
+def ahead(pa: RoutePath, pb: RoutePath) -> bool:
+    """Whether `pb`'s robot is in front of `pa`'s (in its direction of travel)."""
+    a, b = pa.agent, pb.agent
+    return (b.x - a.x) * math.cos(pa.heading) + (b.y - a.y) * math.sin(pa.heading) > 0.0
+
+
+def in_front(pa: RoutePath, pb: RoutePath, occ_b: IntArray, j1: int) -> bool:
+    """Whether `pb`'s robot stands on `pa`'s route, in front of `pa`'s robot, up to
+    sample `j1`, going the same way."""
+    j = pa.first_touching(occ_b)
+    return (
+        j is not None
+        and j <= j1
+        and bool(cells.angle_gap(pb.heading, pa.s_heading(j)) < math.pi / 2)
+        and ahead(pa, pb)
+    )

@@ -101,6 +101,10 @@ class Agent:
         s_end, t_end = eta[-1]
         return t_end + (along_m - s_end) / cruise_mps
 
+    def priority(self) -> tuple[float, str]:
+        """Who goes first: the smaller margin, then the smaller id. No mission: last."""
+        return (self.margin_s if self.margin_s is not None else math.inf, self.id)
+
 
 @fast_state
 @dataclass(frozen=True, slots=True)

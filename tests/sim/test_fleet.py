@@ -192,7 +192,7 @@ def test_the_platoon_and_the_oncoming_go_in_the_best_order(monkeypatch: pytest.M
     """The case above, its total lateness under the rules against each order of the two
     platoons forced (the one group before the other, whatever the margins): within 15 %
     of the better order."""
-    import sim.traffic
+    from sim.traffic import Agent
 
     spec = _platoon_against_oncoming()
 
@@ -202,11 +202,11 @@ def test_the_platoon_and_the_oncoming_go_in_the_best_order(monkeypatch: pytest.M
         return sum(m["final_lateness_s"] for o in r.robots.values() for m in o.missions)
 
     rules = total()
-    by_margin = sim.traffic._priority
+    by_margin = Agent.priority
     orders = {}
     for first in ("p", "o"):
         monkeypatch.setattr(
-            sim.traffic, "_priority", lambda a, f=first: (0 if a.id[0] == f else 1, *by_margin(a))
+            Agent, "priority", lambda a, f=first: (0 if a.id[0] == f else 1, *by_margin(a))
         )
         orders[first] = total()
     assert rules <= 1.15 * min(orders.values()), (rules, orders)

@@ -343,7 +343,7 @@ def test_no_overtaking_spares_the_robot_in_front_of_one_the_queue_waits_for() ->
     back = _agent("back", [(45, 55), P, Q, (111, 0.4)], 100.0, speed_mps=1.0)
     opp = _agent("opp", [(104, -2), Q, P, (42, 46)], 500.0)
     traffic.update([back, opp], 0.0)
-    assert "back" in traffic.held
+    assert "back" in traffic.grants.held
     back = _agent("back", [(45, 55), P, Q, (111, 0.4)], 1000.0, speed_mps=1.0)
     front = _agent("front", [(47.5, 52.5), P, Q, (125, 0.6)], 900.0)
     for k in range(1, 4):
@@ -363,10 +363,10 @@ def test_of_two_aside_bound_for_one_point_the_one_driving_back_goes_on() -> None
     leg = RouteLeg(1, 30.0, 30.0, 50.0, 30.0)
     a = Agent("a", 29.5, 28.5, (leg,), 1.0, -10.0)  # the smaller margin, standing aside
     b = Agent("b", 32.5, 28.5, (leg,), 1.0, 20.0, speed_mps=0.4)  # on its way back
-    traffic.rejoining = {"a", "b"}
+    traffic.aside.rejoining = {"a", "b"}
     before = traffic.update([a, Agent("b", 33.0, 28.0, (leg,), 1.0, 20.0)], 0.0)
     assert before.yields["a"].kind == "rejoin"  # a goes back first: the smaller margin
-    traffic.rejoining = {"a", "b"}
+    traffic.aside.rejoining = {"a", "b"}
     traffic.yields = {"b": replace(before.yields["a"], robot_id="b")}  # b was sent back
     view = traffic.update([a, b], 0.1)
     assert view.yields["b"].kind == "rejoin", view.yields["b"]

@@ -42,8 +42,8 @@ def test_narrow_stretches_from_the_fixtures_near_a_leg_equal_those_from_all() ->
     narrow = 0
     for leg in legs:
         s = np.arange(0.0, leg.length_m, 0.25)
-        got = culled._narrow_at(leg, s)
-        assert np.array_equal(got, every._narrow_at(leg, s))
+        got = culled.narrows.at(leg, s, culled.cull)
+        assert np.array_equal(got, every.narrows.at(leg, s, every.cull))
         narrow += int(got.sum())
     assert narrow > 100  # some legs pass between fixtures
 

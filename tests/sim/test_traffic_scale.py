@@ -24,14 +24,15 @@ UPDATE = Traffic.update  # (the fleet runs below patch it to decide both ways)
 
 def _state(traffic: Traffic) -> dict[str, Any]:
     """What a decision leaves for the next one: cells held, robots aside, orders, rings."""
+    held = traffic.grants.held
     return {
-        "held": {rid: (keys.tolist(), ang.tolist()) for rid, (keys, ang) in traffic.held.items()},
-        "refuges": dict(traffic.refuges),
-        "rejoining": set(traffic.rejoining),
-        "clearing": dict(traffic.clearing),
+        "held": {rid: (keys.tolist(), ang.tolist()) for rid, (keys, ang) in held.items()},
+        "refuges": dict(traffic.aside.refuges),
+        "rejoining": set(traffic.aside.rejoining),
+        "clearing": dict(traffic.aside.clearing),
         "yields": dict(traffic.yields),
         "deadlocks": list(traffic.deadlocks),
-        "took": {rid: k.tolist() for rid, k in traffic._took.items()},
+        "took": {rid: k.tolist() for rid, k in traffic.grants.took.items()},
     }
 
 
@@ -61,7 +62,7 @@ def test_decisions_equal_every_pair_on_snapshots(layout: str, n: int) -> None:
     # the rules had work to do: robots wait and hold stretches; across the flows some
     # stand where others must pass and are sent aside
     assert all(v.waits() and v.reserved for v in views)
-    assert culled.refuges or layout == "lanes"
+    assert culled.aside.refuges or layout == "lanes"
 
 
 @pytest.mark.parametrize("layout", sorted(LAYOUTS))

@@ -1,0 +1,229 @@
+"""Where a robot can go aside: a free spot beside it off the others' routes, reservations and
+discs, reachable in a straight line, and the point where it can go back onto its route."""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Mapping, Sequence
+from dataclasses import dataclass
+
+import numpy as np
+
+from sim.fabmap import FabMap
+from sim.traffic_index import FleetIndex
+from sim.traffic_paths import (
+    Decision,
+    FloatArray,
+    IntArray,
+    RoutePath,
+    Sizes,
+    segment_distance,
+    to_segments,
+)
+from sim.traffic_types import Agent
+
+Held = Mapping[str, tuple[IntArray, FloatArray]]  # by robot: the cells it holds, directions
+REJOIN_LOOK_M = 15.0  # [m] the robots this near one going back onto its route are kept clear of
+
+
+@dataclass(frozen=True, slots=True)
+class RefugeArea:
+    """What a refuge of one robot must keep clear of, round where it stands (one decision)."""
+
+    robot: str
+    apart_m: float  # [m] from another robot's disc, or a route, to a refuge's
+    index: FleetIndex | None  # the decision's fleet index (`cull`), else None
+    taken: IntArray  # cells the others hold (and, without the index, their routes and discs)
+    under: IntArray  # cells others stand on, or hold where it does not stand already
+    ends: FloatArray  # (k, 4) the others' route legs nearby: x0, y0, x1, y1 [m]
+    near: FloatArray  # (n, 2) the other robots nearby [m]
+
+
+@dataclass(frozen=True, slots=True)
+class SpotFinder:
+    """The refuges of one map, for robots of one size."""
+
+    fab_map: FabMap
+    sizes: Sizes
+
+    def find(self, agent: Agent, d: Decision, held: Held) -> tuple[float, float] | None:
+        """The nearest free spot beside `agent` that no other route, reservation or robot
+        needs, reachable in a straight line that keeps its disc clear of every other
+        robot's; None when there is none. One without a mission that has none within
+        reach goes first to a point (`way_to`) from which one is: that point is its
+        refuge for now, and the next decision finds it the rest of the way."""
+        pa = d.paths.get(agent.id)
+        heading = pa.heading if pa is not None else 0.0
+        limit = self.sizes.params.refuge_m
+        options = sorted(
+            (math.hypot(ds, de), ds, de)
+            for ds in (0.0, -1.0, 1.0, -2.0, 2.0, -3.0, 3.0)
+            for de in (-3.0, -2.5, -2.0, -1.5, 1.5, 2.0, 2.5, 3.0)
+            if math.hypot(ds, de) <= limit
+        )
+        if pa is None:
+            # one without a mission has no route of its own to keep off: straight ahead or
+            # back too, once nothing beside it will do (idle on another's goal against the
+            # fixtures, with idle robots and routes on the open side, it found none)
+            options += [(abs(ds), ds, 0.0) for ds in (-1.5, 1.5, -2.0, 2.0, -2.5, 2.5, -3.0, 3.0)]
+        here = (agent.x, agent.y)
+        # looked for round where it stands, and, without a mission, round the points on
+        # its way (`limit` farther)
+        reach = limit * (2 if pa is None else 1)
+        area = self.area(agent, d, held, reach)
+        spot = self.free_spot(here, heading, options, area)
+        if spot is not None or pa is not None:
+            return spot
+        return self.way_to(here, options, area)
+
+    def way_to(
+        self,
+        here: tuple[float, float],
+        options: Sequence[tuple[float, float, float]],
+        area: RefugeArea,
+    ) -> tuple[float, float] | None:
+        """For one without a mission with no refuge in a straight line (one robot in the
+        refuge beside it, another behind it on the route it stands on): the nearest point
+        within `refuge_m` it can drive to in a straight line from which one is, as
+        `free_spot` judges both lines; on that point it may stand on others' routes for a
+        moment, never under their discs, nor in their held cells unless it stands in them
+        already (on the goal of the robot behind it, in what that one holds). None when
+        there is none."""
+        for _, ds, de in options:
+            via = (here[0] + ds, here[1] + de)
+            if not self.reachable(here, via, area) or self.on_others(via, area):
+                continue
+            if self.free_spot(via, 0.0, options, area) is not None:
+                return via
+        return None
+
+    def area(self, agent: Agent, d: Decision, held: Held, reach_m: float) -> RefugeArea:
+        """What a refuge of `agent` within `reach_m` [m] of it must keep clear of."""
+        paths, occ, by_id = d.paths, d.occ, d.by_id
+        apart = 2 * self.sizes.disc_m + self.sizes.params.cell_m
+        index = d.index() if d.cull else None
+        # what the others hold lies on their routes (`Grants.prune`, `Grants.grant`), but
+        # it is asked for all the same: held cells are few
+        theirs = [k for rid, (k, _) in held.items() if rid != agent.id and len(k)]
+        discs = [k for rid, k in occ.items() if rid != agent.id]
+        busy = list(theirs)
+        if index is None:
+            busy += [pb.uniq for rid, pb in paths.items() if rid != agent.id]
+            busy += discs
+        # and clear of the others' whole routes, not only of what the horizon shows of them
+        if index is None:
+            legs = [
+                (leg.x0, leg.y0, leg.x1, leg.y1)
+                for rid, pb in paths.items()
+                if rid != agent.id
+                for leg in pb.agent.route
+            ]
+            ends = np.array(legs, dtype=float).reshape(-1, 4)
+            close = [
+                b
+                for b in by_id.values()
+                if b.id != agent.id and math.hypot(b.x - agent.x, b.y - agent.y) < reach_m + apart
+            ]
+        else:  # the legs that may come within `apart` of a spot within `reach_m` of it
+            ends = index.legs_near(agent.x, agent.y, reach_m + apart, agent.id)
+            close = [
+                by_id[r] for r in index.robots_near(agent.x, agent.y, reach_m + apart, agent.id)
+            ]
+
+        def cells_of(parts: list[IntArray]) -> IntArray:
+            return np.concatenate(parts) if parts else np.zeros(0, np.int64)
+
+        # on its way it may cross what others hold where it stands in their way already
+        mine = occ.get(agent.id, self.sizes.disc(agent.x, agent.y))
+        crossing = [k for k in theirs if not np.isin(mine, k).any()]
+        return RefugeArea(
+            agent.id,
+            apart,
+            index,
+            cells_of(busy),
+            cells_of(crossing + discs),
+            ends,
+            np.array([(b.x, b.y) for b in close], dtype=float).reshape(-1, 2),
+        )
+
+    def free_spot(
+        self,
+        here: tuple[float, float],
+        heading: float,
+        options: Sequence[tuple[float, float, float]],
+        area: RefugeArea,
+    ) -> tuple[float, float] | None:
+        """The first of `options` ((distance, along, beside) [m] in the frame at `here`
+        turned by `heading`) that is free of fixtures, of the others' routes, held cells
+        and discs, and reachable from `here` (`reachable`)."""
+        c, s = math.cos(heading), math.sin(heading)
+        room = self.sizes.radius_m + self.sizes.nav.clearance_m
+        for _, ds, de in options:
+            x = here[0] + c * ds - s * de
+            y = here[1] + s * ds + c * de
+            if not self.fab_map.is_free(x, y, room):
+                continue
+            if len(area.ends) and to_segments(x, y, area.ends).min() < area.apart_m:
+                continue
+            disc = self.sizes.disc(x, y)
+            if np.isin(disc, area.taken).any():
+                continue
+            if area.index is not None and area.index.taken_by_others(disc, area.robot):
+                continue
+            if not self.reachable(here, (x, y), area):
+                continue
+            return (x, y)
+        return None
+
+    def reachable(
+        self, here: tuple[float, float], there: tuple[float, float], area: RefugeArea
+    ) -> bool:
+        """Whether a robot at `here` can drive straight to `there`: a free line on the map
+        that comes no nearer another robot than `apart_m`, or than it is now."""
+        radius = self.sizes.radius_m
+        if not self.fab_map.is_free(there[0], there[1], radius + self.sizes.nav.clearance_m):
+            return False
+        if not self.fab_map.segment_is_free(here, there, radius):
+            return False
+        if not len(area.near):
+            return True
+        p = np.array(here)
+        keep = np.minimum(area.apart_m, np.hypot(*(area.near - p).T) - 1e-6)
+        return not bool((segment_distance(p, np.array(there), area.near) < keep).any())
+
+    def on_others(self, xy: tuple[float, float], area: RefugeArea) -> bool:
+        """Whether a disc at `xy` would stand where others stand, or in cells they hold
+        where it does not stand already."""
+        return bool(np.isin(self.sizes.disc(*xy), area.under).any())
+
+    def way_back(
+        self, pa: RoutePath, d: Decision, going: Mapping[str, FloatArray]
+    ) -> tuple[float | None, str]:
+        """(along [m] `pa`'s route, "") the first point it may go back to from where it
+        stands aside, in a straight line that keeps its disc clear of every other robot's
+        and of the ways back of those sent back before in this decision (`going`: by
+        robot, points from where it stands to where it goes back); (None, the nearest
+        robot in the way) when there is none: it stays aside."""
+        a = pa.agent
+        by_id = d.by_id
+        if d.cull:
+            index = d.index()
+            near = [by_id[r] for r in index.robots_near(a.x, a.y, REJOIN_LOOK_M, a.id)]
+        else:
+            near = [
+                b
+                for b in by_id.values()
+                if b.id != a.id and math.hypot(b.x - a.x, b.y - a.y) < REJOIN_LOOK_M
+            ]
+        ways = [(rid, pts) for rid, pts in going.items() if rid != a.id]
+        if not near and not ways:
+            return 0.0, ""
+        who = [b.id for b in near] + [rid for rid, pts in ways for _ in range(len(pts))]
+        others = np.array([(b.x, b.y) for b in near] + [tuple(p) for _, pts in ways for p in pts])
+        room = 2 * self.sizes.disc_m
+        for j in range(len(pa.s.xy)):
+            dist = segment_distance(np.array([a.x, a.y]), pa.s.xy[j], others)
+            if dist.min() >= room:
+                return float(pa.s.along_m[j]), ""
+        dist = np.hypot(others[:, 0] - a.x, others[:, 1] - a.y)
+        return None, who[int(np.argmin(dist))]
