@@ -1,9 +1,9 @@
 """The layers' imports, read with `ast` (every import statement: at module level, inside a
 function, under `if TYPE_CHECKING`): service/ never imports web/, and no cycle of imports,
-within sim/, service/ or web/ or across them. And their size: no module of service/ or
-web/ over MAX_LINES lines, no class there with more than MAX_METHODS methods, no function or
-method there over MAX_FUNCTION_LINES lines. And their types: fewer than MAX_ANY uses of
-`Any` in service/ (imports not counted)."""
+within sim/, service/ or web/ or across them. And their size: no module of sim/, service/
+or web/ over MAX_LINES lines, no function or method there over MAX_FUNCTION_LINES lines, no
+class of service/ or web/ with more than MAX_METHODS methods. And their types: fewer than
+MAX_ANY uses of `Any` in service/ (imports not counted)."""
 
 from __future__ import annotations
 
@@ -13,7 +13,9 @@ from pathlib import Path
 
 ROOT = Path(__file__).resolve().parent.parent
 PACKAGES = ("sim", "service", "web")
-SIZED = ("service", "web")  # the packages held to the size rules below
+SIZED = ("sim", "service", "web")  # the packages held to the line rules below
+# and to the method rule (sim/ not yet: sim.robot.RobotSim has 26 methods)
+METHODS_SIZED = ("service", "web")
 MAX_LINES = 500  # lines of one module
 MAX_METHODS = 25  # methods of one class (properties and dunders count: every def in its body)
 MAX_FUNCTION_LINES = 80  # lines of one function or method, from its `def` to its last line
@@ -184,14 +186,14 @@ def test_the_size_rules_count_lines_and_methods(tmp_path: Path) -> None:
     }
 
 
-def test_no_module_of_service_and_web_is_over_500_lines() -> None:
+def test_no_module_of_sim_service_and_web_is_over_500_lines() -> None:
     found = modules(ROOT, SIZED)
-    assert len(found) > 100
+    assert len(found) > 150
     assert long_modules(found) == {}, "split the module by concept"
 
 
 def test_no_class_of_service_and_web_has_over_25_methods() -> None:
-    assert big_classes(modules(ROOT, SIZED)) == {}, "split the class by concept"
+    assert big_classes(modules(ROOT, METHODS_SIZED)) == {}, "split the class by concept"
 
 
 def long_functions(found: dict[str, Path], max_lines: int = MAX_FUNCTION_LINES) -> dict[str, int]:
@@ -240,9 +242,9 @@ def test_the_function_rule_counts_from_the_def_to_the_last_line(tmp_path: Path) 
     assert long_functions(found, max_lines=9) == {}
 
 
-def test_no_function_of_service_and_web_is_over_80_lines() -> None:
+def test_no_function_of_sim_service_and_web_is_over_80_lines() -> None:
     found = modules(ROOT, SIZED)
-    assert len(found) > 100
+    assert len(found) > 150
     assert long_functions(found) == {}, "split the function by concept"
 
 
