@@ -2,7 +2,7 @@
 function, under `if TYPE_CHECKING`): service/ never imports web/, and no cycle of imports,
 within sim/, service/ or web/ or across them. And their size: no module of sim/, service/
 or web/ over MAX_LINES lines, no function or method there over MAX_FUNCTION_LINES lines, no
-class of service/ or web/ with more than MAX_METHODS methods. And their types: fewer than
+class there with more than MAX_METHODS methods. And their types: fewer than
 MAX_ANY uses of `Any` in service/ (imports not counted)."""
 
 from __future__ import annotations
@@ -13,9 +13,7 @@ from pathlib import Path
 
 ROOT = Path(__file__).resolve().parent.parent
 PACKAGES = ("sim", "service", "web")
-SIZED = ("sim", "service", "web")  # the packages held to the line rules below
-# and to the method rule (sim/ not yet: sim.robot.RobotSim has 26 methods)
-METHODS_SIZED = ("service", "web")
+SIZED = ("sim", "service", "web")  # the packages held to the size rules below
 MAX_LINES = 500  # lines of one module
 MAX_METHODS = 25  # methods of one class (properties and dunders count: every def in its body)
 MAX_FUNCTION_LINES = 80  # lines of one function or method, from its `def` to its last line
@@ -192,8 +190,8 @@ def test_no_module_of_sim_service_and_web_is_over_500_lines() -> None:
     assert long_modules(found) == {}, "split the module by concept"
 
 
-def test_no_class_of_service_and_web_has_over_25_methods() -> None:
-    assert big_classes(modules(ROOT, METHODS_SIZED)) == {}, "split the class by concept"
+def test_no_class_of_sim_service_and_web_has_over_25_methods() -> None:
+    assert big_classes(modules(ROOT, SIZED)) == {}, "split the class by concept"
 
 
 def long_functions(found: dict[str, Path], max_lines: int = MAX_FUNCTION_LINES) -> dict[str, int]:
