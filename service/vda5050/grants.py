@@ -104,6 +104,29 @@ def eta(o: RunningOrder, s_m: float, v_mps: float, lim: Limits) -> tuple[tuple[f
     return tuple(out)
 
 
+def _speed(v: Vehicle, now_world: float) -> float:
+    """[m/s] as the rules take it: 0 when paused or stale."""
+    moving = v.driving and not v.paused and not v.stale(now_world)
+    return v.speed_mps if moving else 0.0
+
+
+def _at_base_end(v: Vehicle, now_world: float) -> tuple[float, float] | None:
+    """On a mission with legs left, after it said where it is: how far along its current
+    leg it is [m], and how far short of its base's end [m] (negative past it)."""
+    o, pose = v.order, v.pose
+    if o is None or pose is None or o.legs_done >= len(o.legs):
+        return None
+    i = o.legs_done
+    s_m = o.legs[i].along(pose.x, pose.y)
+    return s_m, _along(o, o.base[-1].key) - _along(o, (i, s_m))
+
+
+def _waits_at_end(v: Vehicle, to_end_m: float, speed: float) -> bool:
+    """Whether it stands at the end of its base with the horizon left (`yielding`)."""
+    o = v.order
+    return o is not None and o.held and speed < STILL_MPS and abs(to_end_m) <= AT_HOLD_M
+
+
 def robot_state(v: Vehicle, now_world: float) -> RobotState | None:
     """The vehicle as the shared world keeps a robot, at world time `now_world` [s]: its
     pose as reported, and on a mission the route left, its margin, its predictions and
@@ -111,23 +134,21 @@ def robot_state(v: Vehicle, now_world: float) -> RobotState | None:
     pose = v.pose
     if pose is None:
         return None
-    moving = v.driving and not v.paused and not v.stale(now_world)
-    speed = v.speed_mps if moving else 0.0
+    speed = _speed(v, now_world)
     o = v.order
-    if o is None or o.legs_done >= len(o.legs):
+    where = _at_base_end(v, now_world)
+    if o is None or where is None:
         return RobotState(v.robot_id, pose.x, pose.y, pose.theta, speed, now_world, steerable=False)
+    s_m, to_end = where
     i = o.legs_done
     route = tuple(
         RouteLeg(o.plan.legs[j].index, leg.x0, leg.y0, leg.x1, leg.y1)
         for j, leg in enumerate(o.legs)
         if j >= i
     )
-    s_m = o.legs[i].along(pose.x, pose.y)
     found = v.margin(now_world)
     lim, _ = v.limits
     lim = Limits(min(lim.v_mps, o.max_speed_mps), lim.a_mps2, lim.d_mps2)
-    end = o.base[-1]
-    near_end = abs(_along(o, end.key) - _along(o, (i, s_m))) <= AT_HOLD_M
     return RobotState(
         v.robot_id,
         pose.x,
@@ -138,7 +159,7 @@ def robot_state(v: Vehicle, now_world: float) -> RobotState | None:
         found[0] if found is not None else None,
         route,
         s_m,
-        o.held and speed < STILL_MPS and near_end,
+        _waits_at_end(v, to_end, speed),
         None,
         eta(o, s_m, speed, lim),
         steerable=False,
@@ -150,12 +171,14 @@ def wait_events(v: Vehicle, y: Yield | None, now_world: float) -> list[EventRec]
     `yield_started` once it stands at the end of its base (`RobotState.yielding`) on an
     order to wait for a robot, `yield_ended` once that wait is over (it goes on, or waits
     for another), with the time it stood as its delay. The mission's lateness is then
-    booked to that robot (`robot:<id>`), as for a simulated robot."""
+    booked to that robot (`robot:<id>`), as for a simulated robot. Called at every relay:
+    it reads where the vehicle stands, never its margin or predictions."""
     o = v.order
     if o is None:
         return []
-    state = robot_state(v, now_world)
-    standing = state is not None and state.yielding
+    where = _at_base_end(v, now_world)
+    to_end = where[1] if where is not None else 0.0
+    standing = where is not None and _waits_at_end(v, to_end, _speed(v, now_world))
     other = y.for_robot if y is not None and y.waits and y.for_robot and standing else None
     if other == o.waiting_for:
         return []
@@ -165,11 +188,9 @@ def wait_events(v: Vehicle, y: Yield | None, now_world: float) -> list[EventRec]
         stood = round(now_world - o.waiting_since_world, 3)
         data: dict[str, object] = {"for_robot": o.waiting_for, "delay_s": stood}
         out.append(v.event(o, t_s, "yield_ended", data))
-    if other is not None and y is not None and state is not None:
-        i = min(o.legs_done, len(o.legs) - 1)
-        to_end = _along(o, o.base[-1].key) - _along(o, (i, state.s_m))
+    if other is not None and y is not None:
         started: dict[str, object] = {
-            "leg": o.plan.legs[i].index,
+            "leg": o.plan.legs[o.legs_done].index,
             "for_robot": other,
             "kind": y.kind,
             "reason": y.reason,
