@@ -6,6 +6,7 @@ from __future__ import annotations
 
 import asyncio
 import sqlite3
+import threading
 from pathlib import Path
 from typing import Any
 
@@ -213,7 +214,14 @@ def test_the_writer_connects_again_when_the_server_drops_it_and_loses_no_write(
         for i in range(100):
             store.submit_sql(insert, (f"b{i}",))
         store.submit_sql(insert, ("a0",))  # a duplicate: that job alone fails
-        assert store.call_blocking(count) == 200
+        # asked from a thread of its own: a writer that died with its connection never
+        # answers, and the test must fail, not hang
+        answers: list[int] = []
+        asking = threading.Thread(target=lambda: answers.append(store.call_blocking(count)))
+        asking.daemon = True
+        asking.start()
+        asking.join(timeout=120)
+        assert answers == [200], "the writer did not answer after its connection was lost"
         assert store.reconnects == 1 and store.writer_alive
         again = store.call_blocking(lambda c: c.execute("SELECT pg_backend_pid()").fetchone()[0])
         assert again != pid
