@@ -275,6 +275,8 @@ class Navigator:
                 return
             if hit < current.s_near - RESTOP_M:  # its near face is closer than seen
                 self._approach(run, lp, s, v, hit, tau)
+            elif self._stop_s(lp, hit) < prof.s_end - RESTOP_M:  # a traffic hold came first
+                self._approach(run, lp, s, v, hit, tau)
             current.s_near = min(current.s_near, hit)
             if tau >= prof.t_end:
                 self._decide(run, hits, lp, prof.s_end, tau, events)
@@ -352,6 +354,14 @@ class Navigator:
         half_along, _ = half_extents(self.config.robot, lp.heading_rad, self.line.theta0)
         return hit - self.config.nav.protection_m - half_along
 
+    def _stop_s(self, lp: LegPlan, hit: float) -> float:
+        """[m] along the leg: where the robot braking for a hit at `hit` stops, at the
+        traffic order's hold if that comes first (braking for an obstacle, it still keeps
+        out of the stretch another robot was given)."""
+        s_stop = min(self._stop_short_s(lp, hit), lp.distance_m)
+        h = self.yielder.hold_s(lp)
+        return s_stop if h is None else min(s_stop, h)
+
     def _obstacle_ahead(self, hits: Hits, lp: LegPlan, s_robot: float) -> float | None:
         half_along, half_across = half_extents(self.config.robot, lp.heading_rad, self.line.theta0)
         return lookout.obstacle_ahead(hits, lp, s_robot, half_along, half_across, self.config.nav)
@@ -363,8 +373,9 @@ class Navigator:
         time-optimal approach at the recommended limits from (s, v), braking harder only
         when the stop point is closer than the stopping distance."""
         nav = self.config.nav
-        s_stop = min(self._stop_short_s(lp, hit), lp.distance_m)
-        stop = profiles.stop_at(s, v, max(s_stop, s), self.config.rec, tau, nav.brake_mps2)
+        stop = profiles.stop_at(
+            s, v, max(self._stop_s(lp, hit), s), self.config.rec, tau, nav.brake_mps2
+        )
         run.leg_profile = stop
         self.line = Line.along(lp, stop)
         return stop
