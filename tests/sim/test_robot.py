@@ -95,6 +95,42 @@ def test_removing_the_obstacle_lets_the_waiting_robot_go_on() -> None:
     assert robot.telemetry().mode == "done"
 
 
+def test_braking_for_an_obstacle_it_stops_at_a_traffic_hold_that_comes_first() -> None:
+    """A robot braking for an obstacle its lasers saw far ahead, then told by the traffic
+    rules to hold short of a stretch another robot was given, stops at the hold, not at
+    the obstacle (it once kept driving to the obstacle, into the other robot's way)."""
+    from sim.traffic import Hold, Yield
+
+    fab = corridor(1.0, 1.0)
+    spec = MissionSpec(Pose(0, 0, 0), (Waypoint(40.0, 0.0, 0.0, 60.0),))
+    robot = RobotSim(spec.start, fab, seed=1)
+    robot.start_mission(spec, "m")
+    world = [Obstacle("o1", Rect(25.0, 0.0, 0.8, 0.8, 0.0, "obstacle"), 0.0, None)]
+    t, hold_s = 0.0, None
+    while t < 60.0:
+        robot.step(world, t)
+        t += 0.01
+        mode = robot.telemetry().mode
+        if hold_s is None and mode == "stopping":
+            x = float(robot.true_state()[0])
+            hold_s = x + 2.5  # room to stop at the recommended limits from 1 m/s or so
+            order = Yield(
+                "r",
+                "b",
+                Hold(1, hold_s, hold_s, 0.0),
+                ((hold_s, 0.0), (30.0, 0.0)),
+                "follow",
+                t,
+                t + 60.0,
+                "behind b",
+            )
+            robot.set_traffic(order)
+    assert hold_s is not None and hold_s < 25.0 - 0.4 - 0.6 - 0.4 - 1.0  # well short of it
+    x, _, _, vx, *_ = robot.true_state()
+    assert abs(float(vx)) < 0.02  # at rest
+    assert float(x) <= hold_s + 0.05
+
+
 def test_tracking_stays_within_5_cm_without_obstacles() -> None:
     r = simulate(paper_mission(1), PAPER)
     assert r.max_tracking_error_m < 0.05
