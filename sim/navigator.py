@@ -273,9 +273,9 @@ class Navigator:
                     run, run.replan(run.leg_i, s, v, tau), tau, events, "obstacle_left"
                 )
                 return
-            if hit < current.s_near - RESTOP_M:  # its near face is closer than seen
-                self._approach(run, lp, s, v, hit, tau)
-            elif self._stop_s(lp, hit) < prof.s_end - RESTOP_M:  # a traffic hold came first
+            # its near face is closer than seen, or a traffic hold comes before the stop
+            closer = hit < current.s_near - RESTOP_M
+            if closer or self._stop_s(lp, hit) < prof.s_end - RESTOP_M:
                 self._approach(run, lp, s, v, hit, tau)
             current.s_near = min(current.s_near, hit)
             if tau >= prof.t_end:

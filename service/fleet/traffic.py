@@ -138,6 +138,7 @@ class FleetTraffic:
         # Called from the decision's thread when a decision started by `tick` is done: the
         # service's loop then takes it up with `adopt_now` (None: at the next tick).
         self.on_decided: Callable[[], None] | None = None
+        self._closed = False
 
     def _wait_for_decider(self) -> None:
         """At the service's start, until the decider process has started (at most
@@ -165,6 +166,8 @@ class FleetTraffic:
         streams when who waits for whom has changed. True when a new view was taken up.
         `wait`: the decision started is waited for and relayed at once (a clock the caller
         moves by hand)."""
+        if self._closed:
+            return False  # (a tick between the service's shutdown and its ticker's end)
         adopted = self._adopt()
         if not self.world.states:
             return adopted
@@ -192,7 +195,7 @@ class FleetTraffic:
     def adopt_now(self) -> bool:
         """Take up the decision in progress if it is done, and relay its orders at once
         rather than at the next tick; True when a new view was taken up."""
-        if not self._adopt():
+        if self._closed or not self._adopt():
             return False
         if self.world.states:
             self._relay()
@@ -299,6 +302,8 @@ class FleetTraffic:
         return self._adopt()
 
     def close(self) -> None:
+        """Stop the decider; a tick after this does nothing."""
+        self._closed = True
         self._pool.shutdown(wait=True, cancel_futures=True)
         self._close_lifeline()
 

@@ -484,6 +484,25 @@ def test_a_decision_in_progress_holds_neither_the_relay_nor_a_request(
     assert traffic.view is not before and {"a", "b"} <= set(traffic.view.standing)
 
 
+def test_a_tick_after_the_traffic_is_closed_does_nothing(
+    svc: InProcessService, caplog: pytest.LogCaptureFixture
+) -> None:
+    """The service's shutdown closes the traffic rules while their ticker may still run
+    once: that tick neither decides (the decider is gone) nor relays, and logs nothing."""
+    svc.http.post("/robots", json={"id": "a", "pose": {"x": 50, "y": 56, "theta": 0}})
+    svc.http.post("/missions", json={"robot_id": "a", "waypoints": [_wp(*P, 15), _wp(*Q, 85)]})
+    svc.advance(1.0)
+    traffic = svc.fleet.traffic
+    traffic.close()
+    relayed: list[Any] = []
+    svc.backend.share_world = lambda states, orders: relayed.append(orders)  # type: ignore[method-assign]
+    with caplog.at_level("WARNING"):
+        for _ in range(12):
+            svc.backend.advance(0.1)
+            assert traffic.tick() is False and traffic.adopt_now() is False
+    assert relayed == [] and caplog.records == []
+
+
 def test_a_robot_waits_where_it_starts_until_the_rules_have_seen_its_route(
     svc: InProcessService,
 ) -> None:
