@@ -3996,7 +3996,7 @@ components:
         store:
           type: boolean
           title: Store
-          description: the history's writer thread runs
+          description: the history's writer thread runs and its database answers
         workers_ready:
           type: integer
           title: Workers Ready
@@ -4013,9 +4013,11 @@ components:
       - workers_ready
       - workers
       title: Readiness
-      description: 'Whether the service can take work now: the store''s writer runs and every worker is
+      description: 'Whether the service can take work now: the store''s writer runs (its database
 
-        up (alive and heard from since it last started), and the service is not stopping.'
+        answering) and every worker is up (alive and heard from since it last started), and
+
+        the service is not stopping.'
       examples:
       - reasons: []
         status: ready

@@ -62,8 +62,9 @@ class Health(Out):
 
 
 class Readiness(Out):
-    """Whether the service can take work now: the store's writer runs and every worker is
-    up (alive and heard from since it last started), and the service is not stopping."""
+    """Whether the service can take work now: the store's writer runs (its database
+    answering) and every worker is up (alive and heard from since it last started), and
+    the service is not stopping."""
 
     model_config = ConfigDict(
         json_schema_extra={
@@ -85,6 +86,6 @@ class Readiness(Out):
 
     status: Literal["ready", "not_ready"]
     reasons: list[str] = Field(description="why it is not ready, one sentence each; empty if it is")
-    store: bool = Field(description="the history's writer thread runs")
+    store: bool = Field(description="the history's writer thread runs and its database answers")
     workers_ready: int = Field(description="worker processes up and running their robots")
     workers: int = Field(description="worker processes the service runs")

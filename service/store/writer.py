@@ -65,6 +65,8 @@ class Store:
         )
         self._closed = False
         self.reconnects = 0  # connections made again after the server went away
+        # [s] (time.monotonic) since the server went away, while the writer waits for it
+        self.away_since: float | None = None
         self.batches = 0  # transactions committed
         self.rows_written = 0  # rows inserted, updated or deleted (the connection's count)
 
@@ -211,6 +213,7 @@ class Store:
         from service.store import postgres
 
         log.warning("The history's PostgreSQL connection was lost; connecting again.")
+        self.away_since = time.monotonic()
         wait = RECONNECT_FIRST_S
         with contextlib.suppress(Exception):
             self._conn.close()
@@ -232,5 +235,6 @@ class Store:
             conn.total_changes = self._conn.total_changes
             self._conn = conn
             self.reconnects += 1
+            self.away_since = None
             log.warning("The history's PostgreSQL connection is back; the batch runs again.")
             return True

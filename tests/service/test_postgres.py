@@ -229,6 +229,53 @@ def test_the_writer_connects_again_when_the_server_drops_it_and_loses_no_write(
         store.close()
 
 
+def test_readyz_says_the_history_is_away_while_its_server_refuses_and_is_ready_once_back(
+    tmp_path: Path, pg: Any, pg_url: str
+) -> None:
+    """The history's server drops the writer and refuses it for a while (connections to its
+    database not allowed): /readyz answers 503, `store` false and a reason that says the
+    writes wait in memory; once the server lets it in again the writer connects, the
+    queued write is there and /readyz is ready again."""
+    import time
+
+    import psycopg
+
+    from tests.service.inprocess import InProcessService
+
+    svc = InProcessService(tmp_path, db_url=pg_url)
+    name = pg_url.rsplit("/", 1)[1].split("?")[0]
+    admin = psycopg.connect(pg.admin_url, autocommit=True)
+    try:
+        assert svc.http.get("/readyz").json()["status"] == "ready"
+        store = svc.fleet.store
+        pid = store.call_blocking(lambda c: c.execute("SELECT pg_backend_pid()").fetchone()[0])
+        admin.execute(f"ALTER DATABASE {name} ALLOW_CONNECTIONS false")
+        admin.execute("SELECT pg_terminate_backend(%s)", (pid,))
+        insert = "INSERT INTO robots (id, x, y, theta, created_at) VALUES (?, 0, 0, 0, 'now')"
+        store.submit_sql(insert, ("queued",))  # the writer finds its connection gone
+        deadline = time.monotonic() + 60.0
+        while store.away_since is None:
+            assert time.monotonic() < deadline, "the writer never noticed the server away"
+            time.sleep(0.05)
+        r = svc.http.get("/readyz")
+        body = r.json()
+        assert r.status_code == 503 and body["status"] == "not_ready" and body["store"] is False
+        assert any("PostgreSQL server has not answered" in why for why in body["reasons"])
+        admin.execute(f"ALTER DATABASE {name} ALLOW_CONNECTIONS true")
+        while store.away_since is not None:
+            assert time.monotonic() < deadline, "the writer never connected again"
+            time.sleep(0.05)
+        assert svc.http.get("/readyz").json()["status"] == "ready"
+        rows = store.call_blocking(
+            lambda c: c.execute("SELECT id FROM robots WHERE id = 'queued'").fetchall()
+        )
+        assert [tuple(r) for r in rows] == [("queued",)] and store.reconnects == 1
+    finally:
+        admin.execute(f"ALTER DATABASE {name} ALLOW_CONNECTIONS true")
+        admin.close()
+        svc.close()
+
+
 def test_reads_see_the_writes_submitted_before_them_and_a_bad_job_spares_the_batch(
     store_location: Path | str,
 ) -> None:
