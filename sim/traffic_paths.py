@@ -126,13 +126,15 @@ def to_segments(x: float, y: float, ends: FloatArray) -> FloatArray:
 
 
 def off_route(a: Agent) -> float:
-    """[m] how far `a` stands from the line of the leg it is on."""
+    """[m] how far `a` stands from the line of the leg it is on, or behind the leg's start
+    on that line (backed out of an aisle: its way back is off the route the rules see)."""
     leg = a.route[0]
     length = leg.length_m
     if length <= 1e-9:
         return math.hypot(a.x - leg.x0, a.y - leg.y0)
     ux, uy = (leg.x1 - leg.x0) / length, (leg.y1 - leg.y0) / length
-    return abs((a.x - leg.x0) * uy - (a.y - leg.y0) * ux)
+    behind = -((a.x - leg.x0) * ux + (a.y - leg.y0) * uy)
+    return max(abs((a.x - leg.x0) * uy - (a.y - leg.y0) * ux), behind)
 
 
 def least_gap(a_in: FloatArray, a_out: FloatArray, b: FloatArray | float) -> FloatArray:

@@ -45,6 +45,8 @@ class Refuges:
         self.sizes = sizes
         self.finder = SpotFinder(fab_map, sizes)
         self.refuges: dict[str, tuple[float, float]] = {}  # robots sent aside, and where
+        # [m] how far from its refuge a robot sent aside may be and still go there
+        self.reach: dict[str, float] = {}
         self.rejoining: set[str] = set()  # robots on their way back from a refuge
         # robots without a mission on their way to a refuge: for whom, and where to
         self.clearing: dict[str, tuple[str, tuple[float, float]]] = {}
@@ -63,9 +65,10 @@ class Refuges:
             self.spots[agent.id] = self.finder.find(agent, d, held)
         return self.spots[agent.id]
 
-    def send(self, rid: str, spot: tuple[float, float]) -> None:
-        """Robot `rid` goes aside to `spot`."""
-        self.refuges[rid] = spot
+    def send(self, agent: Agent, spot: tuple[float, float]) -> None:
+        """`agent`'s robot goes aside to `spot` (from as far as it stands from it now)."""
+        self.refuges[agent.id] = spot
+        self.reach[agent.id] = math.dist((agent.x, agent.y), spot) + 1.0
 
     def send_aside(
         self, out: Mapping[str, Yield], refused: Mapping[str, list[str]], d: Decision, held: Held
@@ -98,7 +101,7 @@ class Refuges:
                     continue  # it does not stand in the way
                 spot = self.refuge(agent, d, held)
                 if spot is not None:
-                    self.refuges[b] = spot
+                    self.send(agent, spot)
                     kept.add(rid)
 
     def clear_the_way(
@@ -224,15 +227,16 @@ class Refuges:
             if pa is None or agent is None:
                 del self.refuges[rid]
                 continue
-            near = (
-                math.hypot(agent.x - spot[0], agent.y - spot[1]) <= self.sizes.params.refuge_m + 1
-            )
+            # (a refuge behind it, out of an aisle, is as near as it was when it was found)
+            reach = max(self.reach.get(rid, 0.0), self.sizes.params.refuge_m + 1)
+            near = math.hypot(agent.x - spot[0], agent.y - spot[1]) <= reach
             if y is not None and y.waits and y.kind != "follow" and near:
                 out[rid] = replace(y, refuge=spot, reason=y.reason + "; aside")
                 # gone aside, it holds nothing of its route: it asks again to go back
                 grants.keep_only(rid, d.occ[rid])
                 continue
             del self.refuges[rid]
+            self.reach.pop(rid, None)
             if off_route(agent) > OFF_ROUTE_M:
                 self.rejoining.add(rid)
 
@@ -277,5 +281,5 @@ class Refuges:
             aside = self.refuge(pa.agent, d, held)
             if aside is not None:
                 self.rejoining.discard(rid)
-                self.refuges[rid] = aside
+                self.send(pa.agent, aside)
                 out[rid] = replace(out[rid], refuge=aside, reason=reason + "; aside")

@@ -53,7 +53,7 @@ class Rings:
                 continue
             spot = aside.refuge(agent, d, held)
             if spot is not None:
-                aside.send(rid, spot)
+                aside.send(agent, spot)
                 go = rid
                 pa = d.paths.get(rid)
                 y = out.get(rid)

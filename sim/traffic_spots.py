@@ -24,6 +24,10 @@ from sim.traffic_types import Agent
 
 Held = Mapping[str, tuple[IntArray, FloatArray]]  # by robot: the cells it holds, directions
 REJOIN_LOOK_M = 15.0  # [m] the robots this near one going back onto its route are kept clear of
+# [m] a robot with a mission that has no refuge beside it (inside an aisle with no room to
+# pass) looks for one behind it, on the way it came, this far at most (out of the aisle)
+BACK_OUT_M = 80.0
+BACK_OUT_STEP_M = 1.0  # [m] the spots behind it are tried this far apart
 
 
 @dataclass(frozen=True, slots=True)
@@ -72,9 +76,41 @@ class SpotFinder:
         reach = limit * (2 if pa is None else 1)
         area = self.area(agent, d, held, reach)
         spot = self.free_spot(here, heading, options, area)
-        if spot is not None or pa is not None:
+        if spot is not None:
             return spot
+        if pa is not None:
+            return self.behind(agent, heading, d, held)
         return self.way_to(here, options, area)
+
+    def behind(
+        self, agent: Agent, heading: float, d: Decision, held: Held
+    ) -> tuple[float, float] | None:
+        """For one with a mission that has no refuge beside it (inside an aisle with no
+        room to pass, face to face with another robot there): the nearest free spot behind
+        it, on the line it came along and as far beside that line as a refuge beside it
+        may be, up to `BACK_OUT_M` back while that line stays free of fixtures; it backs
+        out of the aisle in a straight line (`free_spot`'s checks). None when there is
+        none."""
+        here = (agent.x, agent.y)
+        c, s = math.cos(heading), math.sin(heading)
+        radius = self.sizes.radius_m
+        far = BACK_OUT_STEP_M * 2
+        while far < BACK_OUT_M:  # how far back the line it came along is free
+            nxt = far + BACK_OUT_STEP_M
+            if not self.fab_map.segment_is_free(
+                here, (here[0] - c * nxt, here[1] - s * nxt), radius
+            ):
+                break
+            far = nxt
+        limit = self.sizes.params.refuge_m
+        sides = (0.0, -1.5, 1.5, -2.0, 2.0, -2.5, 2.5, -3.0, 3.0)
+        options = [
+            (back, -back, de)
+            for back in np.arange(2 * BACK_OUT_STEP_M, far + limit, BACK_OUT_STEP_M).tolist()
+            for de in sides
+        ]
+        area = self.area(agent, d, held, far + limit)
+        return self.free_spot(here, heading, options, area)
 
     def way_to(
         self,
@@ -206,14 +242,18 @@ class SpotFinder:
         robot in the way) when there is none: it stays aside."""
         a = pa.agent
         by_id = d.by_id
+        # (from a refuge behind it, out of an aisle, its way back is as long as the way out)
+        look = REJOIN_LOOK_M
+        if len(pa.s.xy):
+            look += math.hypot(float(pa.s.xy[0, 0]) - a.x, float(pa.s.xy[0, 1]) - a.y)
         if d.cull:
             index = d.index()
-            near = [by_id[r] for r in index.robots_near(a.x, a.y, REJOIN_LOOK_M, a.id)]
+            near = [by_id[r] for r in index.robots_near(a.x, a.y, look, a.id)]
         else:
             near = [
                 b
                 for b in by_id.values()
-                if b.id != a.id and math.hypot(b.x - a.x, b.y - a.y) < REJOIN_LOOK_M
+                if b.id != a.id and math.hypot(b.x - a.x, b.y - a.y) < look
             ]
         ways = [(rid, pts) for rid, pts in going.items() if rid != a.id]
         if not near and not ways:
@@ -221,9 +261,14 @@ class SpotFinder:
         who = [b.id for b in near] + [rid for rid, pts in ways for _ in range(len(pts))]
         others = np.array([(b.x, b.y) for b in near] + [tuple(p) for _, pts in ways for p in pts])
         room = 2 * self.sizes.disc_m
+        here = np.array([a.x, a.y])
         for j in range(len(pa.s.xy)):
-            dist = segment_distance(np.array([a.x, a.y]), pa.s.xy[j], others)
-            if dist.min() >= room:
+            dist = segment_distance(here, pa.s.xy[j], others)
+            # (and a line the map leaves free: from a refuge behind it, out of an aisle,
+            # only the points on the line it came along are)
+            if dist.min() >= room and self.fab_map.segment_is_free(
+                here, pa.s.xy[j], self.sizes.radius_m
+            ):
                 return float(pa.s.along_m[j]), ""
         dist = np.hypot(others[:, 0] - a.x, others[:, 1] - a.y)
         return None, who[int(np.argmin(dist))]

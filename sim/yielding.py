@@ -26,7 +26,9 @@ from sim.planning import LegPlan
 from sim.profiles import Profile
 from sim.traffic import Yield
 
-REFUGE_REACH_M = 6.0  # [m] a refuge farther than this from the robot is not for it
+# [m] a refuge farther than this from the robot is not for it: as far as the traffic rules
+# look for one (behind it, out of an aisle: `sim.traffic_spots.BACK_OUT_M`)
+REFUGE_REACH_M = 85.0
 # [m] on its way to or from a refuge a robot stops when its lasers see anything within its
 # stopping distance and this much more ahead on its line (the traffic rules' protective
 # field, `TrafficParams.field_m`), and goes on once nothing is

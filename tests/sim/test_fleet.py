@@ -138,6 +138,37 @@ def test_two_robots_swapping_ends_of_the_narrow_aisle() -> None:
     _causes_sum_to_lateness(r)
 
 
+@pytest.mark.parametrize(
+    "placed",
+    [
+        # two face to face, 16 m apart inside the aisle, each bound through the other
+        (("a", (60.0, 37.5), [Q, (97, -1)]), ("b", (70.0, 25.0), [P, (47.5, 53.1)])),
+        # two one way, one the other: the one behind the pair backs out past it
+        (
+            ("a", (58.0, 40.0), [Q, (104, 0.2)]),
+            ("b", (66.0, 30.0), [Q, (97, -1)]),
+            ("c", (78.0, 15.0), [P, (47.5, 53.1)]),
+        ),
+    ],
+    ids=["two", "three"],
+)
+def test_robots_placed_inside_the_narrow_aisle_face_to_face_back_out_and_pass(
+    placed: tuple[tuple[str, tuple[float, float], list[tuple[float, float]]], ...],
+) -> None:
+    """Robots put down inside the narrow aisle (no room to pass, no refuge beside them),
+    sent through each other: one backs out of the aisle on the line it stands on to a spot
+    past the mouth behind it, off the others' routes, waits there and goes back in once
+    the way is clear. (Before, they never moved: a ring of waits with no refuge.)"""
+    robots = tuple(FleetRobot(rid, Pose(*at, 0)) for rid, at, _ in placed)
+    missions = tuple(
+        _mission(rid, goals, [max(6.0, math.dist(at, goals[0]) * 1.3 + 4), 20])
+        for rid, at, goals in placed
+    )
+    r = simulate_fleet(FleetSpec(robots, missions), PAPER, max_s=400.0)
+    _all_done_and_apart(r)
+    _causes_sum_to_lateness(r)
+
+
 def test_two_robots_swapping_ends_of_a_corridor_on_open_floor() -> None:
     """30 m apart in the corridor south-east of the aisle, each bound for the other's start:
     one makes room in a refuge; once the other has arrived and stands idle on its goal, the
