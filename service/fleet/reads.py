@@ -10,7 +10,7 @@ from service.fleet.chains import Chains
 from service.fleet.dispatch import Draft
 from service.fleet.state import MissionState
 from service.fleet.status import MissionStatus
-from service.fleet.views import live_public, mission_public, try_detail, try_public
+from service.fleet.views import Shown, mission_as, try_as, try_detail, try_public
 from service.schemas import (
     DispatchPublic,
     ForecastPublic,
@@ -19,7 +19,6 @@ from service.schemas import (
     MissionPublic,
     MissionWhatIf,
 )
-from service.schemas.missions import WHAT_IF_FIELDS
 from service.store import missions as missions_db
 from service.store.records import LegRecord, MissionRecord
 from service.store.writer import Store
@@ -61,19 +60,20 @@ class MissionReader:
             predicted_end_unix=self.clock.wall_of(d.end_world),
             predicted_lateness_s=d.predicted_lateness_s,
         )
-        shown = mission_public(record, [LegRecord.of_plan("dry-run", leg) for leg in d.plan.legs])
-        fields = shown.model_dump()
-        return MissionWhatIf(
-            **{k: fields[k] for k in WHAT_IF_FIELDS},
+        return mission_as(
+            MissionWhatIf,
+            record,
+            [LegRecord.of_plan("dry-run", leg) for leg in d.plan.legs],
             forecast=ForecastPublic.model_validate(fc.public()),
             dispatch=dispatch,
         )
 
     def created_of(self, m: MissionState, fc: Forecast | None) -> MissionCreated:
         """The 201 of a live mission, with its forecast `fc`."""
-        shown = live_public(m)
-        return MissionCreated(
-            **shown.model_dump(),
+        return mission_as(
+            MissionCreated,
+            m.record,
+            m.legs,
             forecast=None if fc is None else ForecastPublic.model_validate(fc.public()),
             dispatch=m.dispatch,
         )
@@ -84,8 +84,7 @@ class MissionReader:
         m = self.live.get(mission_id)
         if m is not None:
             return self.created_of(m, await self.chains.forecast_of(m))
-        shown = await self.get(mission_id)
-        return MissionCreated(**shown.model_dump(), forecast=None, dispatch=None)
+        return await self._shown(mission_id, MissionCreated, forecast=None, dispatch=None)
 
     async def _stored(self, mission_id: str, with_events: bool) -> missions_db.StoredMission | None:
         try:
@@ -98,13 +97,17 @@ class MissionReader:
             raise _unshowable(mission_id) from None
 
     async def get(self, mission_id: str) -> MissionPublic:
+        return await self._shown(mission_id, MissionPublic)
+
+    async def _shown(self, mission_id: str, model: type[Shown], **extra: object) -> Shown:
+        """The mission as `model` shows it (`mission_as`), live or stored."""
         live = self.live.get(mission_id)
         if live is not None:
-            return live_public(live)
+            return mission_as(model, live.record, live.legs, **extra)
         stored = await self._stored(mission_id, with_events=False)
         if stored is None:
             raise NotFound(f"There is no mission {mission_id!r}.")
-        shown = try_public(stored.mission, stored.legs)
+        shown = try_as(model, stored.mission, stored.legs, **extra)
         if shown is None:
             raise _unshowable(mission_id)
         return shown

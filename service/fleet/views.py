@@ -4,6 +4,9 @@ from __future__ import annotations
 
 import dataclasses
 import logging
+from typing import TypeVar
+
+from pydantic import BaseModel
 
 from service.clock import iso_from_unix
 from service.fleet.state import MissionState, RobotState
@@ -27,6 +30,8 @@ from sim.types import Pose as SimPose
 
 log = logging.getLogger(__name__)
 
+Shown = TypeVar("Shown", bound=BaseModel)
+
 
 def _pose(p: SimPose) -> Pose:
     return Pose(x=p.x, y=p.y, theta=p.theta)
@@ -34,7 +39,18 @@ def _pose(p: SimPose) -> Pose:
 
 def mission_public(m: MissionRecord, legs: list[LegRecord]) -> MissionPublic:
     """A mission as the API shows it, from its record."""
-    return MissionPublic.model_validate(_mission_fields(m, legs))
+    return mission_as(MissionPublic, m, legs)
+
+
+def mission_as(
+    model: type[Shown], m: MissionRecord, legs: list[LegRecord], **extra: object
+) -> Shown:
+    """A mission as `model` shows it, validated once from its record: `MissionPublic`'s
+    fields that `model` has (all of them for a subclass, such as the 201's
+    `MissionCreated`; a dry run's `MissionWhatIf` has some), then `extra`, the fields it
+    adds (a forecast, a dispatch)."""
+    fields = {k: v for k, v in _mission_fields(m, legs).items() if k in model.model_fields}
+    return model.model_validate(fields | extra)
 
 
 def mission_detail(
@@ -54,8 +70,15 @@ def live_public(m: MissionState) -> MissionPublic:
 def try_public(m: MissionRecord, legs: list[LegRecord]) -> MissionPublic | None:
     """`mission_public`, or None (logged) for a record that cannot be shown: one bad row
     must not take a list, a snapshot or a stream down with it."""
+    return try_as(MissionPublic, m, legs)
+
+
+def try_as(
+    model: type[Shown], m: MissionRecord, legs: list[LegRecord], **extra: object
+) -> Shown | None:
+    """`mission_as`, or None (logged) for a record that cannot be shown."""
     try:
-        return mission_public(m, legs)
+        return mission_as(model, m, legs, **extra)
     except Exception:
         log.warning("Mission %r cannot be shown; it was left out.", m.id, exc_info=True,
                     extra={"robot_id": m.robot_id, "mission_id": m.id})  # fmt: skip
