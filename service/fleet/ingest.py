@@ -30,6 +30,7 @@ from service.workers.protocol import (
     PUBLISH,
     CheckpointRec,
     EventRec,
+    ProfileRec,
     Record,
     SpawnRec,
     StartedRec,
@@ -38,6 +39,7 @@ from service.workers.protocol import (
     TelemetrySample,
 )
 from sim.causes import UNKNOWN
+from sim.events import SpeedProfile
 from sim.types import Pose
 
 log = logging.getLogger(__name__)
@@ -49,10 +51,9 @@ DELAY_EVENTS = frozenset({"obstacle_detected", "obstacle_cleared", "yield_starte
 RELEASE_TO_WAIT_S = 5.0
 
 
-def _float_list(value: object) -> list[float]:
-    if not isinstance(value, list | tuple):
-        return []
-    return [float(v) if isinstance(v, int | float) else math.nan for v in value]
+def _floats(values: tuple[float, ...]) -> list[float]:
+    """The stream's numbers of a profile: a non-finite one as NaN (sent as null)."""
+    return [float(v) if math.isfinite(v) else math.nan for v in values]
 
 
 class Ingest:
@@ -110,6 +111,8 @@ class Ingest:
                 self._on_telemetry(r, tel, flags, made_s)
             case EventRec(mission_id=mid, t_s=t_s, kind=kind, data=data, made_s=made_s):
                 self._on_event(r, mid, t_s, kind, data, made_s)
+            case ProfileRec(mission_id=mid, profile=profile):
+                self._on_profile(r, mid, profile)
             case SpawnRec(obstacle=obstacle):
                 self.obstacles.add(obstacle, r.id)
             case CheckpointRec(checkpoint=ckpt):
@@ -212,6 +215,18 @@ class Ingest:
         if m is not None:
             self.missions.save_progress(m)
 
+    def _on_profile(self, r: RobotState, mission_id: str | None, p: SpeedProfile) -> None:
+        """Streamed and kept for the snapshots; too bulky for the history (replans are kept)."""
+        msg = ProfileMsg(
+            robot_id=r.id,
+            mission_id=mission_id,
+            reason=p.reason,
+            t_s=_floats(p.times_s),
+            v_mps=_floats(p.speeds_mps),
+        )
+        r.profile = msg
+        self.publish.telemetry(msg)
+
     def _on_event(
         self,
         r: RobotState,
@@ -226,18 +241,6 @@ class Ingest:
         data: dict[str, object] = jsonable_fields(raw)
         if m is not None and kind in DELAY_EVENTS:
             self._delay_cause(r, m, kind, data, t_s)
-        if kind == "profile":
-            reason = data.get("reason")
-            msg = ProfileMsg(
-                robot_id=r.id,
-                mission_id=mission_id,
-                reason=reason if isinstance(reason, str) else None,
-                t_s=_float_list(data.get("t_s")),
-                v_mps=_float_list(data.get("v_mps")),
-            )
-            r.profile = msg
-            self.publish.telemetry(msg)
-            return  # the speed samples are too bulky for the history; replans are kept
         self.publish.event(r.id, mission_id, t_s, when, kind, data)
         if m is None:
             return

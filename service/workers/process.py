@@ -30,6 +30,7 @@ from service.workers.protocol import (
     Command,
     EventRec,
     ObstaclesChanged,
+    ProfileRec,
     Record,
     RemoveRobot,
     ResetRobot,
@@ -46,7 +47,7 @@ from service.workers.protocol import (
     WorldShared,
 )
 from service.workers.stepping import MIN_BATCH, Batched, OneByOne, Stepper
-from sim.events import wire
+from sim.events import SpeedProfile, wire
 from sim.params import SimConfig
 from sim.shared import SharedWorld
 from sim.traffic import Hold, Yield
@@ -412,8 +413,11 @@ class Worker:
                 self._forget_views()
         flags = 0
         for ev in out.events:
-            kind, data = wire(ev)
-            self.out.append(EventRec(r.id, r.k, r.mission_id, ev.t_s, kind, data, time.time()))
+            if isinstance(ev, SpeedProfile):  # typed across the pipe: the stream's, not a row
+                self.out.append(ProfileRec(r.id, r.k, r.mission_id, ev))
+            else:
+                kind, data = wire(ev)
+                self.out.append(EventRec(r.id, r.k, r.mission_id, ev.t_s, kind, data, time.time()))
             flags = PUBLISH | HISTORY
         t = r.sim.mission_time()
         if wall - r.last_pub_wall >= 1.0 / cfg.telemetry_hz:

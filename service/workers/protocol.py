@@ -13,12 +13,14 @@ from typing import TYPE_CHECKING
 import msgspec
 
 if TYPE_CHECKING:
+    from sim.events import SpeedProfile
     from sim.planning import LegProblem, MissionPlan
     from sim.shared import RobotState
     from sim.traffic import Yield
     from sim.types import MissionSpec, Mode, Obstacle, Pose
 else:  # msgspec reads the annotations at class creation; the sim types stay opaque here
     LegProblem = MissionPlan = MissionSpec = Obstacle = Pose = RobotState = Yield = object
+    SpeedProfile = object
     Mode = str
 
 PUBLISH = 1  # a telemetry flag: due on the wire
@@ -182,6 +184,16 @@ class EventRec(_Msg, frozen=True, array_like=True):
     made_s: float = 0.0  # [s] Unix wall time the worker made the record (0: not known)
 
 
+class ProfileRec(_Msg, frozen=True, array_like=True):
+    """The reference speed profile the navigator set at step `k`, the sim's value as it is:
+    for the telemetry stream and the snapshots, never the history."""
+
+    robot_id: str
+    k: int
+    mission_id: str | None
+    profile: SpeedProfile
+
+
 class SpawnRec(_Msg, frozen=True, array_like=True):
     """One of a mission's own disturbances appeared at step `k`."""
 
@@ -233,6 +245,7 @@ class StatsRec(_Msg, frozen=True, array_like=True):
 Record = (
     TelemetryRec
     | EventRec
+    | ProfileRec
     | SpawnRec
     | CheckpointRec
     | StartedRec
