@@ -324,6 +324,28 @@ def test_robots_sent_to_one_goal_make_room_for_each_other_through_the_workers(
     assert svc.fleet.traffic.least_gap_m >= TrafficParams().field_m
 
 
+def test_robots_put_down_inside_the_narrow_aisle_face_to_face_all_complete(
+    svc: InProcessService,
+) -> None:
+    """Through the API: two robots put down 16 m apart inside the narrow aisle, each sent
+    through the other and on. One backs out of the aisle, the other passes, and both
+    complete, never inside the protective field. (Before, neither ever moved.)"""
+    placed = {"a": ((60.0, 37.5), [Q, (97.0, -1.0)]), "b": ((70.0, 25.0), [P, (47.5, 53.1)])}
+    ids = []
+    for rid, (at, _) in placed.items():
+        pose = {"x": at[0], "y": at[1], "theta": 0.0}
+        assert svc.http.post("/robots", json={"id": rid, "pose": pose}).status_code == 201
+    for rid, (at, goals) in placed.items():
+        m = svc.http.post("/missions", json={"robot_id": rid, "waypoints": _legs([at, *goals])})
+        assert m.status_code == 201, m.text
+        ids.append(m.json()["id"])
+    svc.until(
+        lambda: all(svc.http.get(f"/missions/{i}").json()["status"] == "completed" for i in ids),
+        within_s=400,
+    )
+    assert svc.fleet.traffic.least_gap_m >= TrafficParams().field_m
+
+
 def _in_aisle(svc: InProcessService, prefix: int) -> set[str]:
     """The first `prefix` letters of the ids of the robots on a mission inside the narrow
     aisle now, from their true states (as the traffic rules last had them: the poses on the
