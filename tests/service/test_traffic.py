@@ -402,9 +402,10 @@ def test_thirty_robots_through_the_blocked_aisle_from_both_ends_all_complete(
         assert [status.get(i) for i in ids] == ["completed"] * 30, status
         assert both == []
         assert [d for d in svc.fleet.traffic.deadlocks] == []
-        # Not asserted: the protective field. Where the two files merge at (90, 0) the least
-        # gap has been 0.17-0.38 m from run to run (the two workers' order of records is
-        # not the same every run); the field there is left for the next issue.
+        # Not asserted: the protective field. Two robots coming back from refuges at the
+        # north-west mouth (50, 50), each on its line back, stop 0.22 m apart (two runs:
+        # 0.215 m both; the lasers guarding a line aside stop for what stands ahead, and
+        # both move); it is left for the next issue.
     finally:
         svc.close()
 
