@@ -60,11 +60,17 @@ class RobotState:
         return Rect(self.x, self.y, robot.length_m, robot.width_m, self.theta, "robot", self.id)
 
 
+# [m] farther than this behind its leg's start, a robot has a way back to it to drive (the
+# route the traffic rules see begins where it stands)
+BEHIND_M = 0.5
+
+
 def route_left(
     plan: MissionPlan, leg_i: int, x: float, y: float
 ) -> tuple[tuple[RouteLeg, ...], float]:
     """The legs a robot still has to drive from leg `leg_i` (0-based) and how far along it
-    the point (x, y) lies [m] (its projection on the leg, clipped to it)."""
+    the point (x, y) lies [m] (its projection on the leg's line, no farther than its end;
+    negative behind its start: a robot backed out of an aisle has that way back to drive)."""
     legs = plan.legs[leg_i:]
     route = tuple(RouteLeg(lp.index, lp.start.x, lp.start.y, lp.end.x, lp.end.y) for lp in legs)
     if not route:
@@ -72,7 +78,9 @@ def route_left(
     first = plan.legs[leg_i]
     ux, uy = math.cos(first.heading_rad), math.sin(first.heading_rad)
     s = (x - first.start.x) * ux + (y - first.start.y) * uy
-    return route, min(max(s, 0.0), first.distance_m)
+    if s > -BEHIND_M:
+        s = max(s, 0.0)  # (at its start, within what a start may be off by)
+    return route, min(s, first.distance_m)
 
 
 def eta_of(ts: list[float], vs: list[float], tau: float) -> tuple[tuple[float, float], ...]:

@@ -5,6 +5,7 @@ ONTIME_FLEET_EXAMPLES) draws more."""
 
 from __future__ import annotations
 
+import itertools
 import math
 import os
 import random
@@ -142,3 +143,41 @@ def test_streams_that_knotted_past_the_south_east_mouth() -> None:
     2 m south and routes on its spot, with no straight way to a free spot; it completes
     since such a robot goes there by way of a point from which there is one."""
     _streams_complete_apart(21)
+
+
+def placed_in_aisle(seed: int) -> FleetSpec:
+    """2-4 robots put down inside the narrow aisle, at least 2.5 m apart, each sent out of
+    its nearer or farther end (half the time each) and on to a spot beyond it."""
+    rng = random.Random(seed)
+    n = rng.randint(2, 4)
+    length = math.dist(P, Q)
+    while True:
+        along = sorted(rng.uniform(4.0, length - 4.0) for _ in range(n))
+        if all(b - a > 2.5 for a, b in itertools.pairwise(along)):
+            break
+    robots, missions = [], []
+    for i, s in enumerate(along):
+        at = (P[0] + (Q[0] - P[0]) * s / length, P[1] + (Q[1] - P[1]) * s / length)
+        rid = f"r{i}"
+        robots.append(FleetRobot(rid, Pose(*at, 0.0)))
+        goals = [Q, rng.choice(SOUTH_EAST)] if rng.random() < 0.5 else [P, rng.choice(NORTH_WEST)]
+        wps, prev = [], at
+        for g in goals:
+            wps.append(Waypoint(g[0], g[1], 0.0, max(6.0, math.dist(prev, g) * 1.3 + 4.0)))
+            prev = g
+        missions.append(FleetMission(rid, tuple(wps)))
+    return FleetSpec(tuple(robots), tuple(missions))
+
+
+@pytest.mark.parametrize("seed", [5, 7, 12])
+def test_robots_put_down_inside_the_aisle_all_get_out(seed: int) -> None:
+    """Robots put down inside the aisle, some bound through others: those facing another
+    back out (seed 5, four robots, stood still for good while the way back of one backed
+    out was not on its route: a robot without a mission was sent aside onto it, again and
+    again); every mission completes, apart and without a deadlock."""
+    r = simulate_fleet(placed_in_aisle(seed), PAPER, max_s=600.0)
+    assert r.collisions == []
+    assert r.min_robot_gap_m >= TrafficParams().field_m
+    assert [d for d in r.deadlocks if not d["broken"]] == []
+    statuses = [m["status"] for o in r.robots.values() for m in o.missions]
+    assert statuses == ["completed"] * len(r.robots)
