@@ -115,6 +115,17 @@ def pg_url(pg: Any) -> str:
 
 
 @pytest.fixture
+def svc(tmp_path: Path) -> Iterator[Any]:
+    """An in-process service (tests.service.inprocess) with one worker, on its own
+    history; a test file that needs another set-up defines its own `svc`."""
+    from tests.service.inprocess import InProcessService
+
+    s = InProcessService(tmp_path)
+    yield s
+    s.close()
+
+
+@pytest.fixture
 def history_backend(request: pytest.FixtureRequest) -> dict[str, Any]:
     """The settings' overrides that put the history where `pytest --db` says: nothing for
     SQLite (the test's own file), `db_url` of a database of its own for PostgreSQL."""

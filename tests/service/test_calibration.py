@@ -5,7 +5,6 @@ start kept across a restart."""
 from __future__ import annotations
 
 import sqlite3
-from collections.abc import Iterator
 from pathlib import Path
 from typing import Any
 
@@ -127,13 +126,6 @@ def test_the_stores_p90_coverage_is_the_benches_rule(tmp_path: Path) -> None:
 
 
 # --- through the service ----------------------------------------------------------------
-
-
-@pytest.fixture
-def svc(tmp_path: Path) -> Iterator[InProcessService]:
-    s = InProcessService(tmp_path)
-    yield s
-    s.close()
 
 
 def run_all(svc: InProcessService, ids: list[str]) -> list[dict[str, Any]]:

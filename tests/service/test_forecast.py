@@ -65,13 +65,6 @@ def zones(svc: InProcessService) -> dict[str, dict[str, Any]]:
     return {z["id"]: z for z in r.json()["zones"]}
 
 
-@pytest.fixture
-def svc(tmp_path: Path) -> Iterator[InProcessService]:
-    s = InProcessService(tmp_path)
-    yield s
-    s.close()
-
-
 @pytest.fixture(scope="module")
 def history_db(tmp_path_factory: pytest.TempPathFactory) -> Path:
     """A database whose history has robot h make 8 trips along the aisle's upper half, each

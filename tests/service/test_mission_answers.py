@@ -3,11 +3,7 @@ it, field for field and in the same order, with the forecast and the dispatch af
 
 from __future__ import annotations
 
-from collections.abc import Iterator
-from pathlib import Path
 from typing import Any
-
-import pytest
 
 from service.schemas.missions import WHAT_IF_FIELDS
 from tests.service.inprocess import InProcessService
@@ -15,13 +11,6 @@ from tests.service.inprocess import InProcessService
 LEG = {"x": 70.0, "y": 25.0, "theta": 0.0, "duration_s": 40}  # an int: shown as 40.0
 BACK = {"x": 50.0, "y": 50.0, "theta": 0.0, "duration_s": 40.0}
 WAIT = {"at_s": 8, "ahead_m": 3, "width_m": 0.8, "depth_m": 0.8, "lifetime_s": 40}
-
-
-@pytest.fixture()
-def svc(tmp_path: Path) -> Iterator[InProcessService]:
-    s = InProcessService(tmp_path)
-    yield s
-    s.close()
 
 
 def shown(svc: InProcessService, mission_id: str) -> dict[str, Any]:

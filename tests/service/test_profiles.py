@@ -4,11 +4,7 @@ stream and in the snapshot: the sim's own breakpoints, as floats, in the message
 from __future__ import annotations
 
 import json
-from collections.abc import Iterator
-from pathlib import Path
 from typing import Any
-
-import pytest
 
 from service.messages import encode
 from tests.service.inprocess import InProcessService
@@ -19,13 +15,6 @@ LEGS = [
 ]
 # 3 m ahead 8 s after the start, gone 10 s later: the robot waits, then re-plans
 WAIT = {"at_s": 8, "ahead_m": 3, "width_m": 0.8, "depth_m": 0.8, "lifetime_s": 10}
-
-
-@pytest.fixture()
-def svc(tmp_path: Path) -> Iterator[InProcessService]:
-    s = InProcessService(tmp_path)
-    yield s
-    s.close()
 
 
 def test_a_replan_streams_its_profile_and_the_snapshot_keeps_it(svc: InProcessService) -> None:
