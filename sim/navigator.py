@@ -60,6 +60,8 @@ class Navigator:
     """The obstacle state machine of one robot, and the reference line it sets; `yielder`
     follows the traffic rules' order for it."""
 
+    _started: tuple[NavEvent, ...] = ()  # a start's events (its planned profile), told next
+
     def __init__(self, config: SimConfig, fab_map: FabMap, line: Line) -> None:
         self.config = config
         self.line = line
@@ -89,7 +91,9 @@ class Navigator:
         self._bypass = None
         self._s_hold = 0.0
         self._clear = ClearWatch()
-        self._begin_leg(0, 0.0, [])
+        started: list[NavEvent] = []
+        self._begin_leg(0, 0.0, started)
+        self._started = tuple(started)
 
     def cancel(self, tau: float) -> None:
         """Brake to rest on the current line at the max deceleration; the run ends."""
@@ -116,7 +120,8 @@ class Navigator:
         """One period of the running mission: what the navigator did, as events."""
         run = self.run
         assert run is not None and run.running
-        events: list[NavEvent] = []
+        events: list[NavEvent] = list(self._started)
+        self._started = ()
         self.yielder.tick(inp.world_t_s, inp.tau)
         self._HANDLERS[self.state](self, run, inp, events)
         return events

@@ -29,6 +29,7 @@ def test_a_replan_streams_its_profile_and_the_snapshot_keeps_it(svc: InProcessSe
 
     def profiled() -> bool:
         texts.extend(t for t in tel.drain() if t.startswith('{"type":"profile"'))
+        texts[:] = [t for t in texts if '"reason":"reconfigured"' in t]  # (not the start's)
         return bool(texts)
 
     svc.until(profiled, 60, 1.0)
@@ -46,3 +47,25 @@ def test_a_replan_streams_its_profile_and_the_snapshot_keeps_it(svc: InProcessSe
     assert all(v == round(v, 4) for v in [*t_s, *v_mps])  # the sim's, to 0.1 ms
     kept = svc.fleet.robots["r1"].profile
     assert kept is not None and encode(kept) == text  # what a new client's snapshot sends
+
+
+def test_a_mission_streams_its_planned_profile_when_it_starts(svc: InProcessService) -> None:
+    """The first leg's planned reference profile goes out on the telemetry stream once the
+    robot starts (the dashboard draws it as "planned"; it was made, then dropped)."""
+    assert svc.http.post("/robots", json={"id": "r1", "pose": {"x": 50, "y": 50}}).is_success
+    tel = svc.subscribe("telemetry")
+    r = svc.http.post("/missions", json={"robot_id": "r1", "waypoints": LEGS})
+    assert r.status_code == 201, r.text
+    mission = r.json()
+    texts: list[str] = []
+
+    def profiled() -> bool:
+        texts.extend(t for t in tel.drain() if t.startswith('{"type":"profile"'))
+        return bool(texts)
+
+    svc.until(profiled, 10, 0.5)
+    msg: dict[str, Any] = json.loads(texts[0])
+    assert msg["reason"] == "planned" and msg["mission_id"] == mission["id"]
+    t_s, v_mps = msg["t_s"], msg["v_mps"]
+    assert t_s[0] == 0.0 and v_mps[0] == 0.0 and v_mps[-1] == 0.0
+    assert {leg["planned_end_s"] for leg in mission["legs"]} <= set(t_s)
