@@ -419,7 +419,10 @@ class Traffic:
         done = 0.0
         for k, leg in enumerate(agent.route):
             length = leg.length_m
-            s0 = min(agent.s_m, length) if k == 0 else 0.0  # (behind its start: backed out)
+            s0 = 0.0
+            if k == 0:  # (behind its leg's start, backed out: from where it stands)
+                backed = agent.id in self.aside.backed
+                s0 = min(agent.s_m if backed else max(agent.s_m, 0.0), length)
             if length <= 1e-9:
                 continue
             ux, uy = (leg.x1 - leg.x0) / length, (leg.y1 - leg.y0) / length

@@ -47,6 +47,9 @@ class Refuges:
         self.refuges: dict[str, tuple[float, float]] = {}  # robots sent aside, and where
         # [m] how far from its refuge a robot sent aside may be and still go there
         self.reach: dict[str, float] = {}
+        # robots sent to a refuge behind them, out of an aisle, until back on their routes:
+        # the route the rules see of one begins where it stands (`Traffic._sample`)
+        self.backed: set[str] = set()
         self.rejoining: set[str] = set()  # robots on their way back from a refuge
         # robots without a mission on their way to a refuge: for whom, and where to
         self.clearing: dict[str, tuple[str, tuple[float, float]]] = {}
@@ -69,6 +72,8 @@ class Refuges:
         """`agent`'s robot goes aside to `spot` (from as far as it stands from it now)."""
         self.refuges[agent.id] = spot
         self.reach[agent.id] = math.dist((agent.x, agent.y), spot) + 1.0
+        if self.reach[agent.id] > self.sizes.params.refuge_m + 2.0:
+            self.backed.add(agent.id)
 
     def send_aside(
         self, out: Mapping[str, Yield], refused: Mapping[str, list[str]], d: Decision, held: Held
@@ -191,6 +196,7 @@ class Refuges:
             pa = d.paths.get(rid)
             if pa is None or off_route(pa.agent) < OFF_ROUTE_M:
                 self.rejoining.discard(rid)
+                self.backed.discard(rid)
                 continue
             along, blocker = self.finder.way_back(pa, d, going)
             y = out.get(rid)
@@ -226,6 +232,7 @@ class Refuges:
             agent = d.by_id.get(rid)
             if pa is None or agent is None:
                 del self.refuges[rid]
+                self.backed.discard(rid)
                 continue
             # (a refuge behind it, out of an aisle, is as near as it was when it was found)
             reach = max(self.reach.get(rid, 0.0), self.sizes.params.refuge_m + 1)
@@ -237,6 +244,8 @@ class Refuges:
                 continue
             del self.refuges[rid]
             self.reach.pop(rid, None)
+            if off_route(agent) <= OFF_ROUTE_M:
+                self.backed.discard(rid)
             if off_route(agent) > OFF_ROUTE_M:
                 self.rejoining.add(rid)
 
