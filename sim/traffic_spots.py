@@ -94,6 +94,11 @@ class SpotFinder:
         here = (agent.x, agent.y)
         c, s = math.cos(heading), math.sin(heading)
         radius = self.sizes.radius_m
+        side = 2 * self.sizes.disc_m  # (only between fixtures on both sides: an aisle)
+        if any(
+            self.fab_map.is_free(here[0] - s * e, here[1] + c * e, radius) for e in (-side, side)
+        ):
+            return None
         far = BACK_OUT_STEP_M * 2
         while far < BACK_OUT_M:  # how far back the line it came along is free
             nxt = far + BACK_OUT_STEP_M
