@@ -244,10 +244,10 @@ class Refuges:
                 continue
             del self.refuges[rid]
             self.reach.pop(rid, None)
-            if off_route(agent) <= OFF_ROUTE_M:
-                self.backed.discard(rid)
             if off_route(agent) > OFF_ROUTE_M:
                 self.rejoining.add(rid)
+            else:
+                self.backed.discard(rid)
 
     def _turn(self, r: str, d: Decision) -> tuple[bool, float, str]:
         """The order in which robots aside go back: one already driving back onto its route

@@ -25,10 +25,11 @@ from sim.params import SimConfig
 from sim.planning import LegPlan
 from sim.profiles import Profile
 from sim.traffic import Yield
+from sim.traffic_spots import BACK_OUT_M
 
 # [m] a refuge farther than this from the robot is not for it: as far as the traffic rules
-# look for one (behind it, out of an aisle: `sim.traffic_spots.BACK_OUT_M`)
-REFUGE_REACH_M = 85.0
+# look for one (behind it, out of an aisle, and beside that line)
+REFUGE_REACH_M = BACK_OUT_M + 5.0
 # [m] on its way to or from a refuge a robot stops when its lasers see anything within its
 # stopping distance and this much more ahead on its line (the traffic rules' protective
 # field, `TrafficParams.field_m`), and goes on once nothing is
