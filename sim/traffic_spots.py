@@ -11,6 +11,7 @@ import numpy as np
 
 from sim.fabmap import FabMap
 from sim.traffic_index import FleetIndex
+from sim.traffic_orders import ON_ITS_WAY_MPS
 from sim.traffic_paths import (
     Decision,
     FloatArray,
@@ -28,6 +29,11 @@ REJOIN_LOOK_M = 15.0  # [m] the robots this near one going back onto its route a
 # pass) looks for one behind it, on the way it came, this far at most (out of the aisle)
 BACK_OUT_M = 80.0
 BACK_OUT_STEP_M = 1.0  # [m] the spots behind it are tried this far apart
+# [s] from a decision until a robot served acts on its order (the next decision's half
+# second, the relay to its worker): a robot going back onto its route keeps clear of the
+# routes of the moving robots near it as far as they come in this time more than its way
+# back takes
+REJOIN_LAG_S = 1.0
 
 
 @dataclass(frozen=True, slots=True)
@@ -241,10 +247,11 @@ class SpotFinder:
         self, pa: RoutePath, d: Decision, going: Mapping[str, FloatArray]
     ) -> tuple[float | None, str]:
         """(along [m] `pa`'s route, "") the first point it may go back to from where it
-        stands aside, in a straight line that keeps its disc clear of every other robot's
-        and of the ways back of those sent back before in this decision (`going`: by
-        robot, points from where it stands to where it goes back); (None, the nearest
-        robot in the way) when there is none: it stays aside."""
+        stands aside, in a straight line that keeps its disc clear of every other robot's,
+        of the ways back of those sent back before in this decision (`going`: by robot,
+        points from where it stands to where it goes back) and of the routes of the moving
+        robots as far as they come before it is back (`_coming`); (None, the nearest robot
+        in the way) when there is none: it stays aside."""
         a = pa.agent
         by_id = d.by_id
         # (from a refuge behind it, out of an aisle, its way back is as long as the way out)
@@ -265,15 +272,49 @@ class SpotFinder:
             return 0.0, ""
         who = [b.id for b in near] + [rid for rid, pts in ways for _ in range(len(pts))]
         others = np.array([(b.x, b.y) for b in near] + [tuple(p) for _, pts in ways for p in pts])
+        c_who, c_xy, c_ahead, c_v = self._coming(near, d)
+        brake = self.sizes.nav.brake_mps2
+        cruise = self.sizes.params.cruise_mps
         room = 2 * self.sizes.disc_m
         here = np.array([a.x, a.y])
         for j in range(len(pa.s.xy)):
             dist = segment_distance(here, pa.s.xy[j], others)
+            if dist.min() < room:
+                continue
+            # (the moving robots' routes as far as they come while it goes back, twice
+            # its way at cruise from a standstill, and then brake to a stop)
+            t_back = REJOIN_LAG_S + 2 * float(np.hypot(*(pa.s.xy[j] - here))) / cruise
+            k = c_ahead <= c_v * t_back + c_v * c_v / (2 * brake)
+            if k.any() and segment_distance(here, pa.s.xy[j], c_xy[k]).min() < room:
+                continue
             # (and a line the map leaves free: from a refuge behind it, out of an aisle,
             # only the points on the line it came along are)
-            if dist.min() >= room and self.fab_map.segment_is_free(
-                here, pa.s.xy[j], self.sizes.radius_m
-            ):
+            if self.fab_map.segment_is_free(here, pa.s.xy[j], self.sizes.radius_m):
                 return float(pa.s.along_m[j]), ""
+        if len(c_xy):
+            others = np.vstack([others, c_xy])
+            who += c_who
         dist = np.hypot(others[:, 0] - a.x, others[:, 1] - a.y)
         return None, who[int(np.argmin(dist))]
+
+    def _coming(
+        self, near: Sequence[Agent], d: Decision
+    ) -> tuple[list[str], FloatArray, FloatArray, FloatArray]:
+        """The route samples of the moving robots of `near`: whose each is, where, how far
+        ahead of its robot [m], that robot's speed [m/s]. (A robot sent back onto its route
+        clear of where one coming at 1.3 m/s stood, 2.4 m away, was passed 0.21 m apart:
+        that one's order to follow it came when it was past where it had to stop.)"""
+        who: list[str] = []
+        xy, ahead, v = [], [], []
+        for b in near:
+            pb = d.paths.get(b.id)
+            if pb is None or b.speed_mps <= ON_ITS_WAY_MPS or not len(pb.s.xy):
+                continue
+            n = len(pb.s.xy)
+            who += [b.id] * n
+            xy.append(pb.s.xy)
+            ahead.append(pb.s.along_m - pb.s.along_m[0])
+            v.append(np.full(n, b.speed_mps))
+        if not who:
+            return who, np.zeros((0, 2)), np.zeros(0), np.zeros(0)
+        return who, np.vstack(xy), np.concatenate(ahead), np.concatenate(v)

@@ -373,6 +373,29 @@ def test_of_two_aside_bound_for_one_point_the_one_driving_back_goes_on() -> None
     assert view.yields["a"].waits and view.yields["a"].for_robot == "b", view.yields["a"]
 
 
+def test_a_robot_aside_does_not_go_back_in_front_of_one_coming_that_could_not_stop() -> None:
+    """A robot beside its route waits to go back while another comes along that route at
+    1.4 m/s, 3 m short of where it would go back, and goes back behind it once it has
+    passed. (Through a served service, sent back clear of where that one stood, 2.4 m from
+    it coming at 1.3 m/s, it was passed 0.21 m apart: the order to follow it came when that
+    one was already past where it had to stop.)"""
+    traffic = Traffic(OPEN)
+    mine = RouteLeg(1, 30.0, 30.0, 50.0, 30.0)
+    theirs = RouteLeg(1, 22.0, 30.0, 50.0, 30.0)
+    a = Agent("a", 30.0, 28.5, (mine,), 0.0, 10.0)
+    coming = Agent("b", 27.0, 30.0, (theirs,), 5.0, 20.0, speed_mps=1.4)
+    traffic.aside.rejoining = {"a"}
+    view = traffic.update([a, coming], 0.0)
+    assert view.yields["a"].waits and view.yields["a"].for_robot == "b", view.yields["a"]
+    passed = Agent("b", 33.0, 30.0, (theirs,), 11.0, 20.0, speed_mps=1.4)
+    view = traffic.update([a, passed], 0.5)
+    assert view.yields["a"].kind == "rejoin", view.yields["a"]
+    standing = Agent("b", 27.0, 30.0, (theirs,), 5.0, 20.0)  # (standing: as before)
+    traffic.aside.rejoining = {"a"}
+    traffic.yields = {}
+    assert traffic.update([a, standing], 1.0).yields["a"].kind == "rejoin"
+
+
 def test_a_robot_without_a_mission_finds_room_three_metres_along_when_nearer_is_taken() -> None:
     """An idle robot stands on another's goal against the fixtures south of the wet-bench
     aisle's south-east end; a third robot's route passes 2 m north of it. The only free
