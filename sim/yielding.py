@@ -38,6 +38,9 @@ ASIDE_RESUME_M = 0.5  # [m] held, it goes on once nothing is within this much mo
 # [m] held on its way back, it aims at the point the rules now give when that lies farther
 # than this from the one it aimed at
 REAIM_M = 0.1
+# [m] a hold this near the start of the next leg is where this one ends (the rules see a
+# robot standing at a leg's end on the next one)
+LEG_END_M = 0.3
 
 
 @dataclass(slots=True)
@@ -102,6 +105,21 @@ class Yielder:
             return None  # (an order to make room is for a robot without a mission)
         return y.hold.s_m if y.hold.leg == lp.index else -math.inf
 
+    def _on_leg(self, lp: LegPlan) -> float | None:
+        """[m] along this leg: where the order holds the robot, when that is on this leg or
+        where it ends (the next leg's start); None when it is elsewhere or there is none.
+        (A robot sent aside from a leg's end, its order's hold on the next leg's start, took
+        itself for no longer refused in its refuge and for not sent aside again on its way
+        back: it drove back into another robot doing the same.)"""
+        y = self.order
+        if y is None:
+            return None
+        if y.hold.leg == lp.index:
+            return y.hold.s_m
+        if y.hold.leg == lp.index + 1 and y.hold.s_m <= LEG_END_M:
+            return lp.distance_m
+        return None
+
     def brake_room(self, v: float) -> float:
         """[m] room to stop from `v` at the recommended deceleration, and a little more."""
         return v * v / (2 * self.config.rec.d_mps2) + 0.3 * v + 0.3
@@ -130,7 +148,7 @@ class Yielder:
         """Whether the order sends the robot, stopped face to face with one that has the
         right of way, to a refuge from this leg."""
         y = self.order
-        return y is not None and y.refuge is not None and y.hold.leg == lp.index
+        return y is not None and y.refuge is not None and self._on_leg(lp) is not None
 
     # ------------------------------------------------------------------ the wait
 
@@ -216,11 +234,12 @@ class Yielder:
             return Release(a.s_back, 0.0)
         a.stage = "there"
         y = self.order
-        if y is not None and y.waits and y.hold.leg == lp.index:
+        at = self._on_leg(lp)
+        if y is not None and y.waits and at is not None:
             return None  # still refused: it waits where it is
         s_back = a.s_from
-        if y is not None and y.kind == "rejoin" and y.hold.leg == lp.index:
-            s_back = min(max(y.hold.s_m, 0.0), lp.distance_m)
+        if y is not None and y.kind == "rejoin" and at is not None:
+            s_back = min(max(at, 0.0), lp.distance_m)
         a.stage = "back"
         a.s_back = s_back
         back = self._off_leg(lp, a.s_at, a.e_at, s_back, 0.0, tau, line)
@@ -342,13 +361,14 @@ class Yielder:
         a = self.aside
         y = self.order
         s, v, _ = line.profile.at(tau)
-        if a is None or y is None or v > 1e-3 or y.hold.leg != lp.index:
+        at = self._on_leg(lp)
+        if a is None or y is None or v > 1e-3 or at is None:
             return None
         c, n = math.cos(lp.heading_rad), math.sin(lp.heading_rad)
         dx, dy = line.ox + s * line.ux - lp.start.x, line.oy + s * line.uy - lp.start.y
         s0, e0 = dx * c + dy * n, -dx * n + dy * c
         if y.kind == "rejoin":
-            s_back = min(max(y.hold.s_m, 0.0), lp.distance_m)
+            s_back = min(max(at, 0.0), lp.distance_m)
             if abs(s_back - a.s_back) <= REAIM_M:
                 return None
             a.s_back, a.held = s_back, False

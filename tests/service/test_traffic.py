@@ -372,7 +372,8 @@ def test_thirty_robots_through_the_blocked_aisle_from_both_ends_all_complete(
     """25 robots in two files in the corridor south-east of the aisle, bound for the north
     through it, and 5 north of it bound for the south-east; an obstacle blocks the aisle for
     the first 60 s. Every mission completes, the aisle drains one direction at a time (never
-    a robot of each inside), and no ring of waits is left."""
+    a robot of each inside), no ring of waits is left, and no two robots come inside the
+    protective field."""
     svc = InProcessService(tmp_path, workers=2)
     try:
         routes = dict(aisle_fleet())
@@ -402,10 +403,10 @@ def test_thirty_robots_through_the_blocked_aisle_from_both_ends_all_complete(
         assert [status.get(i) for i in ids] == ["completed"] * 30, status
         assert both == []
         assert [d for d in svc.fleet.traffic.deadlocks] == []
-        # Not asserted: the protective field. Two robots coming back from refuges at the
-        # north-west mouth (50, 50), each on its line back, stop 0.22 m apart (two runs:
-        # 0.215 m both; the lasers guarding a line aside stop for what stands ahead, and
-        # both move); it is left for the next issue.
+        # (two robots sent aside at the north-west mouth's leg end, (50, 50), went back
+        # together and stopped 0.17-0.22 m apart: each took its order, held at the next
+        # leg's start, for one not on its leg)
+        assert svc.fleet.traffic.least_gap_m >= TrafficParams().field_m
     finally:
         svc.close()
 
