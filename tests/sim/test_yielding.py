@@ -195,3 +195,35 @@ def test_stopped_on_its_way_back_it_goes_back_where_the_order_now_says() -> None
     assert math.isclose(out.ox + end * out.ux, 12.5, abs_tol=1e-6)
     assert math.isclose(out.oy + end * out.uy, 0.0, abs_tol=1e-6)
     assert y.step_aside(lp, out.profile.t_end, out, []) == Release(12.5, 0.0)
+
+
+def test_held_at_the_next_legs_start_a_robot_aside_from_its_legs_end_is_still_refused() -> None:
+    """The rules see a robot standing at a leg's end on the next leg's start, and hold it
+    there. Sent aside from the end of its first leg, it stays in its refuge while so held
+    and goes back once held farther on; stopped by its lasers on its way back, it goes
+    aside again when so sent. (It took such an order for none on its leg: two robots aside
+    at the aisle's mouth went back together and stood 0.17 m apart for good.)"""
+    import numpy as np
+
+    from sim.yielding import Aside
+
+    y = Yielder(CONFIG)
+    lp = _run().plan.legs[0]
+    end = lp.distance_m
+    y.aside = Aside(end, end, 2.0, "out")
+    out = Line.offset(lp, end, 0.0, end, 2.0, 0.0, CONFIG.rec, 0.0)  # 2 m to the left
+    t_there = out.profile.t_end
+    y.set_traffic(_order(2, 0.0), frozenset())
+    assert y.step_aside(lp, t_there, out, []) is None and y.aside.stage == "there"
+    assert y.step_aside(lp, t_there + 1.0, out, []) is None  # still refused
+    y.set_traffic(_order(2, 5.0), frozenset())  # held farther on: it goes back to the end
+    back = y.step_aside(lp, t_there + 2.0, out, [])
+    assert isinstance(back, Line) and y.aside.stage == "back" and y.aside.s_back == end
+    stop = y.guard_aside(back, t_there + 4.0, np.array([[end, 0.5]]), 0.45, 0.3)
+    assert stop is not None and y.aside.held
+    t_rest = stop.profile.t_end
+    y.set_traffic(_order(2, 0.0, refuge=(end + 1.0, 2.5)), frozenset())
+    events: list = []
+    again = y.step_aside(lp, t_rest + 0.1, stop, events)
+    assert isinstance(again, Line) and isinstance(events[-1], RefugeTaken)
+    assert y.aside.stage == "out"
