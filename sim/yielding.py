@@ -53,6 +53,7 @@ class Aside:
     stage: Literal["out", "there", "back"]
     s_back: float = 0.0  # [m] along the leg where it goes back onto it
     held: bool = False  # stopped on the way (`Yielder.guard_aside`): something stood ahead
+    ordered: bool = False  # stopped on its way back because the order holds it (`_hold_back`)
 
 
 @dataclass(frozen=True, slots=True)
@@ -224,6 +225,10 @@ class Yielder:
         lets it (where the order says), on along the leg from there."""
         a = self.aside
         assert a is not None
+        if a.stage == "back":
+            stop = self._hold_back(lp, tau, line)
+            if stop is not None:
+                return stop
         if a.stage == "back" and a.held:
             return self._turn_aside(lp, tau, line, events)
         if a.held or tau < line.profile.t_end - 1e-9:
@@ -284,13 +289,35 @@ class Yielder:
             a.held = True
             stop = profiles.stop_at(s, v, s, self.config.rec, tau, brake)
             return replace(line, profile=stop)
-        if not blocked and a.held and v < 1e-3:
+        if not blocked and a.held and not a.ordered and v < 1e-3:
             a.held = False
             rest = profiles.min_time(s, 0.0, line.length, self.config.rec, tau)
             return replace(line, profile=rest)
         return None
 
     # ------------------------------------------------------------------ its parts
+
+    def _hold_back(self, lp: LegPlan, tau: float, line: Line) -> Line | None:
+        """On its way back onto the leg: once the order makes it wait for a robot at or short
+        of where it goes back, it brakes to rest where it is (held, as by its lasers: it
+        may be sent aside again from there), and is let go on once the order no longer
+        holds it there. (Driving on back until its lasers stopped it, a robot whose order
+        had turned to waiting for one coming along the leg stopped 0.2 m from that one.)"""
+        a = self.aside
+        y = self.order
+        assert a is not None
+        at = self._on_leg(lp)
+        holds = y is not None and y.waits and at is not None and at <= a.s_back + REAIM_M
+        if holds and not a.ordered:
+            a.ordered = True
+            s, v, _ = line.profile.at(tau)
+            if not a.held or v > 1e-3:  # (at rest already, it may turn aside at once)
+                a.held = True
+                brake = self.config.nav.brake_mps2
+                return replace(line, profile=profiles.stop_at(s, v, s, self.config.rec, tau, brake))
+        if not holds:
+            a.ordered = False  # (its lasers' guard lets it go on once nothing stands ahead)
+        return None
 
     def _began(
         self,
