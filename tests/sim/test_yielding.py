@@ -227,3 +227,33 @@ def test_held_at_the_next_legs_start_a_robot_aside_from_its_legs_end_is_still_re
     again = y.step_aside(lp, t_rest + 0.1, stop, events)
     assert isinstance(again, Line) and isinstance(events[-1], RefugeTaken)
     assert y.aside.stage == "out"
+
+
+def test_on_its_way_back_an_order_to_wait_stops_it_until_the_order_lets_it_go_on() -> None:
+    """Driving back onto its leg, the robot's order turns to waiting for a robot where it
+    goes back: it brakes to rest where it is, stays there while the order holds it (with
+    nothing ahead of its lasers), and drives the rest of the way once the order lets it.
+    (Driving on until its lasers stopped it, it stood 0.2 m from the robot it waited for.)"""
+    import numpy as np
+
+    from sim.yielding import Aside
+
+    y = Yielder(CONFIG)
+    lp = _run().plan.legs[0]
+    y.aside = Aside(10.0, 10.0, 2.0, "back", s_back=10.0)
+    line = Line.offset(lp, 10.0, 2.0, 10.0, 0.0, 0.0, CONFIG.rec, 0.0)  # back down to the leg
+    assert y.step_aside(lp, 1.0, line, []) is None  # no order: on its way
+    y.set_traffic(_order(1, 10.0), frozenset())
+    stop = y.step_aside(lp, 2.0, line, [])
+    assert isinstance(stop, Line) and y.aside.held and y.aside.ordered
+    t_rest = stop.profile.t_end
+    s_rest, v_rest, _ = stop.profile.at(t_rest)
+    assert v_rest == 0.0 and s_rest < line.length
+    nothing = np.zeros((0, 2))
+    assert y.guard_aside(stop, t_rest + 0.1, nothing, 0.45, 0.3) is None  # still held
+    assert y.step_aside(lp, t_rest + 0.2, stop, []) is None and y.aside.stage == "back"
+    y.set_traffic(None, frozenset())
+    assert y.step_aside(lp, t_rest + 0.3, stop, []) is None and not y.aside.ordered
+    on = y.guard_aside(stop, t_rest + 0.4, nothing, 0.45, 0.3)
+    assert on is not None and not y.aside.held
+    assert math.isclose(on.profile.at(on.profile.t_end)[0], line.length)
