@@ -229,8 +229,8 @@ class Yielder:
             stop = self._hold_back(lp, tau, line)
             if stop is not None:
                 return stop
-        if a.stage == "back" and a.held:
-            return self._turn_aside(lp, tau, line, events)
+            if a.held:
+                return self._turn_aside(lp, tau, line, events)
         if a.held or tau < line.profile.t_end - 1e-9:
             return None
         if a.stage == "back":
@@ -287,8 +287,7 @@ class Yielder:
             )
         if blocked and not a.held:
             a.held = True
-            stop = profiles.stop_at(s, v, s, self.config.rec, tau, brake)
-            return replace(line, profile=stop)
+            return self._rest(line, tau)
         if not blocked and a.held and not a.ordered and v < 1e-3:
             a.held = False
             rest = profiles.min_time(s, 0.0, line.length, self.config.rec, tau)
@@ -310,14 +309,19 @@ class Yielder:
         holds = y is not None and y.waits and at is not None and at <= a.s_back + REAIM_M
         if holds and not a.ordered:
             a.ordered = True
-            s, v, _ = line.profile.at(tau)
-            if not a.held or v > 1e-3:  # (at rest already, it may turn aside at once)
+            if not a.held or line.profile.at(tau)[1] > 1e-3:  # (at rest, it may turn aside)
                 a.held = True
-                brake = self.config.nav.brake_mps2
-                return replace(line, profile=profiles.stop_at(s, v, s, self.config.rec, tau, brake))
+                return self._rest(line, tau)
         if not holds:
             a.ordered = False  # (its lasers' guard lets it go on once nothing stands ahead)
         return None
+
+    def _rest(self, line: Line, tau: float) -> Line:
+        """`line` braked to rest from where the robot is on it at `tau`, at the hardest
+        braking for an obstacle."""
+        s, v, _ = line.profile.at(tau)
+        stop = profiles.stop_at(s, v, s, self.config.rec, tau, self.config.nav.brake_mps2)
+        return replace(line, profile=stop)
 
     def _began(
         self,
